@@ -1,0 +1,29 @@
+"""Typed errors of tinbuild. No click here: the CLI turns them into one-line messages."""
+
+
+class TinbuildError(ValueError):
+    """Base class of every error that tinbuild raises on bad data or bad options."""
+
+
+class InputError(TinbuildError):
+    """The input points (or a file of them) cannot be used: NaN, too few points, parse errors."""
+
+
+class DegenerateInputError(InputError):
+    """The points admit no triangulation: fewer than 3 distinct points, or all collinear."""
+
+
+class DuplicatePointError(InputError):
+    """Duplicate points were found and the duplicate rule is ``error``."""
+
+
+class CRSError(TinbuildError):
+    """A coordinate reference system is missing, broken or conflicting."""
+
+
+class OutputError(TinbuildError):
+    """An output cannot be written (exists, unwritable folder, format limit)."""
+
+
+class VerificationError(TinbuildError):
+    """``Tin.verify()`` found the triangulation invalid or not Delaunay."""
