@@ -1,0 +1,239 @@
+"""Coordinate reference systems: parsing, comparison, sanity checks and reprojection (pyproj).
+
+Every function turns pyproj's exceptions into :class:`tinbuild.errors.CRSError` with a one-line
+message that quotes the offending value. Checks that only *suspect* a problem (coordinates
+outside the CRS's area of use, degrees) return a warning string instead of raising.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pyproj import CRS, Transformer
+from pyproj.enums import WktVersion
+from pyproj.exceptions import CRSError as _ProjCRSError
+from pyproj.exceptions import ProjError
+
+from tinbuild.errors import CRSError
+
+__all__ = [
+    "area_of_use_warning",
+    "crs_equal",
+    "crs_label",
+    "crs_to_esri_wkt",
+    "horizontal_crs",
+    "horizontal_unit",
+    "looks_like_degrees",
+    "parse_crs",
+    "reproject_xy",
+]
+
+# Degrees of slack around a CRS's area of use before we call the data "outside" it. The areas in
+# the EPSG database are generous bounding boxes, but a mislabelled unit (feet read as metres) or a
+# wrong zone moves the data by far more than this.
+AREA_MARGIN_DEG = 1.0
+
+_US_FOOT = 1200.0 / 3937.0
+_FOOT = 0.3048
+
+
+def parse_crs(value, what: str = "--crs") -> CRS:
+    """Parse anything :meth:`pyproj.CRS.from_user_input` accepts; raise CRSError quoting it."""
+    if isinstance(value, CRS):
+        return value
+    text = value.strip() if isinstance(value, str) else value
+    if isinstance(text, str) and not text:
+        raise CRSError(f"{what}: empty CRS string")
+    try:
+        return CRS.from_user_input(text)
+    except (_ProjCRSError, ProjError, TypeError, ValueError) as exc:
+        shown = text if not isinstance(text, str) or len(text) <= 80 else text[:77] + "..."
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CRSError(f"{what}: cannot understand CRS {shown!r} ({reason})") from None
+
+
+def crs_label(crs: CRS | None) -> str:
+    """A short human name: 'EPSG:26995 (NAD83 / Mississippi West)' or the CRS name."""
+    if crs is None:
+        return "no CRS"
+    auth = crs.to_authority(min_confidence=100)
+    name = crs.name or "unnamed CRS"
+    if auth is not None:
+        return f"{auth[0]}:{auth[1]} ({name})"
+    return name
+
+
+def crs_equal(a: CRS | None, b: CRS | None) -> bool:
+    """Whether two CRSs are the same system (axis order ignored; ESRI vs EPSG WKT tolerated)."""
+    if a is None or b is None:
+        return a is None and b is None
+    if a == b:
+        return True
+    try:
+        if a.equals(b, ignore_axis_order=True):
+            return True
+    except (_ProjCRSError, ProjError):
+        pass
+    # The same EPSG system written by different software (ESRI .prj vs EPSG WKT2) does not compare
+    # equal above; the authority code identified at high confidence settles it.
+    code_a = a.to_authority(min_confidence=90)
+    code_b = b.to_authority(min_confidence=90)
+    return code_a is not None and code_a == code_b
+
+
+def crs_to_esri_wkt(crs: CRS) -> str:
+    """The CRS as ESRI WKT1, the dialect of shapefile ``.prj`` files."""
+    try:
+        wkt = crs.to_wkt(WktVersion.WKT1_ESRI)
+    except (_ProjCRSError, ProjError) as exc:
+        raise CRSError(f"cannot write {crs_label(crs)} as ESRI WKT: {exc}") from None
+    if not wkt:
+        # Some CRSs (e.g. certain compound ones) have no ESRI WKT1 form; keep the horizontal part.
+        horizontal = horizontal_crs(crs)
+        if horizontal is not crs:
+            return crs_to_esri_wkt(horizontal)
+        raise CRSError(f"{crs_label(crs)} has no ESRI WKT1 representation for a .prj file")
+    return wkt
+
+
+def horizontal_crs(crs: CRS) -> CRS:
+    """The horizontal component of a compound CRS (the CRS itself otherwise)."""
+    if crs.is_compound:
+        for sub in crs.sub_crs_list:
+            if sub.is_projected or sub.is_geographic:
+                return sub
+    return crs
+
+
+def horizontal_unit(crs: CRS) -> tuple[str, float]:
+    """Name and factor to metres (or to radians for angles) of the first horizontal axis."""
+    axes = horizontal_crs(crs).axis_info
+    if not axes:
+        return "unknown", float("nan")
+    return axes[0].unit_name, float(axes[0].unit_conversion_factor)
+
+
+def _is_geographic(crs: CRS) -> bool:
+    return bool(horizontal_crs(crs).is_geographic)
+
+
+def looks_like_degrees(xy: np.ndarray, crs: CRS | None) -> bool:
+    """True if the coordinates are (or look like) longitude/latitude degrees.
+
+    With a CRS: whether it is geographic. Without: whether every |x| <= 180 and |y| <= 90.
+    """
+    if crs is not None:
+        return _is_geographic(crs)
+    xy = np.asarray(xy, dtype=np.float64)
+    if xy.size == 0:
+        return False
+    return bool(np.all(np.abs(xy[:, 0]) <= 180.0) and np.all(np.abs(xy[:, 1]) <= 90.0))
+
+
+def _area_of_use(crs: CRS):
+    area = crs.area_of_use
+    if area is None:
+        auth = crs.to_authority(min_confidence=70)
+        if auth is not None:
+            try:
+                area = CRS.from_authority(*auth).area_of_use
+            except (_ProjCRSError, ProjError):
+                area = None
+    return area
+
+
+def _lonlat_inside(lon: float, lat: float, area, margin: float) -> bool:
+    if not (np.isfinite(lon) and np.isfinite(lat)):
+        return False
+    if not (area.south - margin <= lat <= area.north + margin):
+        return False
+    if area.west <= area.east:
+        return area.west - margin <= lon <= area.east + margin
+    # The area crosses the antimeridian.
+    return lon >= area.west - margin or lon <= area.east + margin
+
+
+def _centre_lonlat(crs: CRS, x: float, y: float) -> tuple[float, float]:
+    geodetic = crs.geodetic_crs
+    transformer = Transformer.from_crs(crs, geodetic, always_xy=True)
+    lon, lat = transformer.transform(x, y, errcheck=False)
+    return float(lon), float(lat)
+
+
+def area_of_use_warning(xy: np.ndarray, crs: CRS, source: str) -> str | None:
+    """A warning if the centre of the data lies outside the area of use of ``crs``.
+
+    That is the symptom of a header naming the wrong CRS or the wrong unit (a tile in US survey
+    feet declared in metres lands hundreds of kilometres away). When reading the coordinates in
+    another length unit would put them inside, the warning says so. None when all is well or when
+    the CRS has no area of use to check against.
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    if xy.size == 0:
+        return None
+    horizontal = horizontal_crs(crs)
+    area = _area_of_use(crs) or _area_of_use(horizontal)
+    if area is None or not (horizontal.is_geographic or horizontal.geodetic_crs is not None):
+        return None
+    cx = 0.5 * (float(np.min(xy[:, 0])) + float(np.max(xy[:, 0])))
+    cy = 0.5 * (float(np.min(xy[:, 1])) + float(np.max(xy[:, 1])))
+    try:
+        if horizontal.is_geographic:
+            lon, lat = cx, cy
+        else:
+            lon, lat = _centre_lonlat(horizontal, cx, cy)
+    except (_ProjCRSError, ProjError):
+        return None
+    if _lonlat_inside(lon, lat, area, AREA_MARGIN_DEG):
+        return None
+    hint = ""
+    if horizontal.is_projected:
+        unit, factor = horizontal_unit(horizontal)
+        # Try the two classic mix-ups: feet written where the CRS says metres, and the reverse.
+        alternatives = []
+        if abs(factor - 1.0) < 1e-12:
+            alternatives = [("US survey feet", _US_FOOT), ("international feet", _FOOT)]
+        elif abs(factor - _US_FOOT) < 1e-9 or abs(factor - _FOOT) < 1e-9:
+            alternatives = [("metres", 1.0 / factor)]
+        for name, scale in alternatives:
+            # Reinterpret the numbers in another unit, keeping false easting/northing in the CRS's
+            # own unit: convert the coordinate to the CRS unit and transform that.
+            try:
+                alon, alat = _centre_lonlat(horizontal, cx * scale, cy * scale)
+            except (_ProjCRSError, ProjError):
+                continue
+            if _lonlat_inside(alon, alat, area, AREA_MARGIN_DEG):
+                hint = (
+                    f"; read as {name} they would fall inside ({alon:.2f}, {alat:.2f}), so the "
+                    f"header probably names the wrong unit"
+                )
+                break
+    where = f"({lon:.2f}, {lat:.2f})" if np.isfinite(lon) and np.isfinite(lat) else "(off the map)"
+    return (
+        f"{source}: the data centre {where} lies outside the area of use of {crs_label(crs)} "
+        f"(lon {area.west:.2f}..{area.east:.2f}, lat {area.south:.2f}..{area.north:.2f}): the "
+        f"file may name the wrong CRS or units{hint}; check it and pass --crs to override"
+    )
+
+
+def reproject_xy(xy: np.ndarray, src: CRS, dst: CRS) -> np.ndarray:
+    """Reproject the (N, 2) x, y columns from ``src`` to ``dst`` (always_xy, x = easting/lon).
+
+    Raises CRSError if pyproj cannot build the transformation or a point does not convert.
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    try:
+        transformer = Transformer.from_crs(horizontal_crs(src), horizontal_crs(dst), always_xy=True)
+        x, y = transformer.transform(xy[:, 0], xy[:, 1], errcheck=False)
+    except (_ProjCRSError, ProjError) as exc:
+        raise CRSError(
+            f"cannot reproject from {crs_label(src)} to {crs_label(dst)}: {exc}"
+        ) from None
+    out = np.column_stack([np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)])
+    bad = ~np.isfinite(out).all(axis=1)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise CRSError(
+            f"{int(bad.sum())} point(s) cannot be reprojected from {crs_label(src)} to "
+            f"{crs_label(dst)} (first: x={xy[first, 0]!r}, y={xy[first, 1]!r})"
+        )
+    return out

@@ -1,0 +1,119 @@
+"""LAS/LAZ points via laspy (lazrs backend): scaled coordinates, class filter, header CRS.
+
+The CRS records of the header are inspected one by one instead of trusting
+``LasHeader.parse_crs()`` alone, because that returns None both for "no CRS record" and for an
+empty WKT record; the two deserve different messages (a warning vs. an error asking for --crs).
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from tinbuild.errors import InputError
+
+
+def _crs_records(header):
+    """The LASF_Projection records of the header (VLRs and EVLRs)."""
+    records = list(header.vlrs.get_by_id("LASF_Projection"))
+    if header.evlrs is not None:
+        records.extend(header.evlrs.get_by_id("LASF_Projection"))
+    return records
+
+
+def header_crs(header, source: str):
+    """(crs or None, problem or None, warnings) from the LAS header's CRS records.
+
+    No CRS record at all gives (None, None, []): the merge step warns "no CRS" once for all inputs.
+    """
+    from laspy.vlrs.known import GeoKeyDirectoryVlr, WktCoordinateSystemVlr
+    from pyproj.exceptions import CRSError as ProjCRSError
+
+    records = _crs_records(header)
+    wkt_records = [r for r in records if isinstance(r, WktCoordinateSystemVlr)]
+    geokey_records = [r for r in records if isinstance(r, GeoKeyDirectoryVlr)]
+    if not wkt_records and not geokey_records:
+        return None, None, []
+
+    problems = []
+    for rec in wkt_records:
+        text = (rec.string or "").strip("\x00 \t\r\n")
+        if not text:
+            problems.append("the LAS header's WKT CRS record is empty")
+            continue
+        try:
+            from pyproj import CRS
+
+            return CRS.from_wkt(text), None, []
+        except ProjCRSError as exc:
+            reason = str(exc).splitlines()[0]
+            problems.append(f"the LAS header's WKT CRS cannot be parsed ({reason})")
+    for rec in geokey_records:
+        try:
+            crs = rec.parse_crs()
+        except Exception as exc:  # laspy raises assorted errors on odd GeoTIFF keys
+            problems.append(f"the LAS header's GeoTIFF CRS keys cannot be parsed ({exc})")
+            continue
+        if crs is not None:
+            return crs, None, []
+        problems.append("the LAS header's GeoTIFF CRS keys name no CRS that pyproj knows")
+    return None, "; ".join(problems), []
+
+
+def read_las(path: str, *, stream=None, classes=None):
+    """Read one LAS/LAZ file (or ``stream``) into a FilePoints."""
+    import laspy
+    from laspy.errors import LaspyException
+
+    from tinbuild.io.readers import FilePoints
+
+    try:
+        if stream is not None:
+            las = laspy.read(io.BytesIO(stream.read()))
+        else:
+            las = laspy.read(path)
+    except (LaspyException, OSError, ValueError, EOFError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"{path}: not a readable LAS/LAZ file ({reason})") from None
+
+    n = len(las.points)
+    if n == 0:
+        raise InputError(f"{path}: the LAS file holds no points")
+    xyz = np.column_stack(
+        [
+            np.asarray(las.x, dtype=np.float64),
+            np.asarray(las.y, dtype=np.float64),
+            np.asarray(las.z, dtype=np.float64),
+        ]
+    )
+    n_filtered = 0
+    if classes is not None:
+        cls = np.asarray(las.classification)
+        keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
+        n_filtered = int(n - keep.sum())
+        if not keep.any():
+            present, count = np.unique(cls, return_counts=True)
+            listing = ", ".join(
+                f"{int(c)} ({int(k)} points)" for c, k in zip(present, count, strict=True)
+            )
+            wanted = ",".join(str(c) for c in classes)
+            raise InputError(
+                f"{path}: no point has class {wanted}; the classes present are: {listing}"
+            )
+        xyz = xyz[keep]
+    bad = ~np.isfinite(xyz).all(axis=1)
+    if bad.any():  # scaled integers cannot be NaN; a scale of inf/NaN in the header can
+        raise InputError(
+            f"{path}: {int(bad.sum())} points have non-finite coordinates (bad header scale/offset)"
+        )
+
+    crs, problem, warnings = header_crs(las.header, path)
+    return FilePoints(
+        xyz=np.ascontiguousarray(xyz),
+        crs=crs,
+        crs_problem=problem,
+        warnings=warnings,
+        n_bad_rows=0,
+        n_filtered=n_filtered,
+    )

@@ -1,0 +1,286 @@
+"""Read elevation points from any supported input and merge them: :func:`read_points`.
+
+The format comes from the extension (``--input-format`` overrides it); each file is read by its
+reader (:mod:`tinbuild.io.text`, :mod:`tinbuild.io.vector_in`, :mod:`tinbuild.io.lidar`) into a
+:class:`FilePoints`; then the CRSs are reconciled (``--crs`` wins, ``--to-crs`` reprojects, a
+conflict is an error) and the rows are concatenated in input order. Nothing is dropped silently:
+skipped rows are counted in ``n_bad_rows``, class-filtered LAS points in ``n_filtered``, and
+every suspicious thing becomes a one-line message in ``warnings``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from tinbuild.errors import CRSError, InputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pyproj
+
+INPUT_FORMATS = ("csv", "vector", "las")
+
+_EXTENSIONS = {
+    ".csv": "csv",
+    ".txt": "csv",
+    ".xyz": "csv",
+    ".pts": "csv",
+    ".tsv": "csv",
+    ".shp": "vector",
+    ".gpkg": "vector",
+    ".geojson": "vector",
+    ".json": "vector",
+    ".fgb": "vector",
+    ".las": "las",
+    ".laz": "las",
+}
+
+
+@dataclass
+class FilePoints:
+    """What one reader returns for one input."""
+
+    xyz: np.ndarray
+    crs: pyproj.CRS | None
+    crs_problem: str | None = None  # the file's CRS exists but cannot be used (empty/broken)
+    warnings: list[str] = field(default_factory=list)
+    n_bad_rows: int = 0
+    n_filtered: int = 0
+
+
+@dataclass
+class PointCloud:
+    xyz: np.ndarray  # (N, 3) float64, all input rows kept in input order (merged over files)
+    crs: pyproj.CRS | None  # after --crs / --to-crs handling
+    warnings: list[str]  # one-line human messages for stderr
+    n_bad_rows: int  # rows skipped with skip_bad_rows=True
+    n_filtered: int  # LAS points removed by the class filter
+    sources: list[str]  # the input paths ("-" for stdin)
+    source_of_row: np.ndarray  # (N,) int32 index into sources
+
+
+def detect_format(path: str, input_format: str | None) -> str:
+    """The reader for ``path``: ``input_format`` if given, else from the extension."""
+    if input_format is not None:
+        fmt = str(input_format).lower()
+        if fmt not in INPUT_FORMATS:
+            raise InputError(
+                f"unknown input format {input_format!r}; choose one of {', '.join(INPUT_FORMATS)}"
+            )
+        return fmt
+    if path == "-":
+        return "csv"
+    ext = os.path.splitext(path)[1].lower()
+    fmt = _EXTENSIONS.get(ext)
+    if fmt is None:
+        known = " ".join(sorted(_EXTENSIONS))
+        raise InputError(
+            f"{path}: cannot tell the format from the extension {ext or '(none)'!r} "
+            f"(known: {known}); use --input-format {'|'.join(INPUT_FORMATS)}"
+        )
+    return fmt
+
+
+def _check_readable(path: str) -> None:
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such file")
+    if os.path.isdir(path) and os.path.splitext(path)[1].lower() != ".gdb":
+        raise InputError(f"{path}: is a directory, not a file")
+    if not os.access(path, os.R_OK):
+        raise InputError(f"{path}: cannot read the file (permission denied)")
+
+
+def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin) -> FilePoints:
+    if path == "-":
+        stream = stdin if stdin is not None else sys.stdin.buffer
+        if fmt == "csv":
+            from tinbuild.io.text import read_text
+
+            return read_text("-", stream=stream, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
+        if fmt == "las":
+            from tinbuild.io.lidar import read_las
+
+            return read_las("-", stream=stream, classes=classes)
+        raise InputError("-: vector points cannot be read from stdin; give a file name")
+    _check_readable(path)
+    if fmt == "csv":
+        from tinbuild.io.text import read_text
+
+        return read_text(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
+    if fmt == "vector":
+        from tinbuild.io.vector_in import read_vector
+
+        return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
+    from tinbuild.io.lidar import read_las
+
+    return read_las(path, classes=classes)
+
+
+def read_points(
+    paths,
+    *,
+    input_format=None,
+    x=None,
+    y=None,
+    z=None,
+    classes=None,
+    skip_bad_rows=False,
+    crs=None,
+    to_crs=None,
+    stdin=None,
+) -> PointCloud:
+    """Read and merge the points of ``paths`` (a path, "-" for stdin, or a sequence of them).
+
+    x, y, z: column name or 1-based index for text (z: attribute name for vector points).
+    classes: LAS classification codes to keep. crs: overrides the files' CRS. to_crs: reproject
+    x, y to it. Raises InputError / CRSError with one-line messages.
+    """
+    from tinbuild import crs as crsmod
+
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    sources = [os.fspath(p) for p in paths]
+    if not sources:
+        raise InputError("no input file given")
+    if sources.count("-") > 1:
+        raise InputError("stdin ('-') can be given only once")
+    if classes is not None:
+        classes = sorted({int(c) for c in classes}) or None
+    override = crsmod.parse_crs(crs, "--crs") if crs is not None else None
+    target = crsmod.parse_crs(to_crs, "--to-crs") if to_crs is not None else None
+
+    formats = [detect_format(p, input_format) for p in sources]
+    if classes is not None and "las" not in formats:
+        raise InputError("--classes filters LAS/LAZ points, but no input is a LAS/LAZ file")
+
+    warnings: list[str] = []
+    files: list[FilePoints] = []
+    for path, fmt in zip(sources, formats, strict=True):
+        fp = _read_one(
+            path, fmt, x=x, y=y, z=z, classes=classes, skip_bad_rows=skip_bad_rows, stdin=stdin
+        )
+        warnings.extend(fp.warnings)
+        files.append(fp)
+
+    # --- the CRS of each input --------------------------------------------------------------
+    src_crs: list = []
+    for path, fp in zip(sources, files, strict=True):
+        if override is not None:
+            if fp.crs_problem is not None:
+                warnings.append(
+                    f"{path}: ignoring its unusable CRS ({fp.crs_problem}); using --crs"
+                )
+            elif fp.crs is not None and not crsmod.crs_equal(fp.crs, override):
+                warnings.append(
+                    f"{path}: --crs {crsmod.crs_label(override)} overrides the file's CRS "
+                    f"{crsmod.crs_label(fp.crs)}"
+                )
+            src_crs.append(override)
+        else:
+            if fp.crs_problem is not None:
+                raise CRSError(f"{path}: {fp.crs_problem}; pass --crs to set the CRS")
+            src_crs.append(fp.crs)
+
+    # Inputs are compatible when their horizontal CRSs agree (x, y is what the TIN is built on);
+    # a differing vertical part (EPSG:7415 = RD New + NAP vs EPSG:28992 = RD New) is a warning.
+    distinct: list = []
+    for path, c in zip(sources, src_crs, strict=True):
+        if c is None:
+            continue
+        same = [
+            d
+            for d in distinct
+            if crsmod.crs_equal(crsmod.horizontal_crs(c), crsmod.horizontal_crs(d))
+        ]
+        if not same:
+            distinct.append(c)
+        elif not crsmod.crs_equal(c, same[0]):
+            warnings.append(
+                f"{path}: its CRS {crsmod.crs_label(c)} has the same horizontal system as "
+                f"{crsmod.crs_label(same[0])} but differs in the vertical part; the z values "
+                f"are merged as they are"
+            )
+    if len(distinct) > 1 and target is None:
+        listing = "; ".join(
+            f"{p}: {crsmod.crs_label(c)}" for p, c in zip(sources, src_crs, strict=True)
+        )
+        raise CRSError(
+            f"the inputs have different CRSs ({listing}); pass --to-crs to reproject them to "
+            f"one CRS, or --crs to override"
+        )
+    missing = [i for i, c in enumerate(src_crs) if c is None]
+    if missing and distinct:
+        if len(distinct) > 1:
+            raise CRSError(
+                f"{sources[missing[0]]} has no CRS and the other inputs have different ones; "
+                f"pass --crs"
+            )
+        for i in missing:
+            warnings.append(
+                f"{sources[i]}: no CRS; assuming {crsmod.crs_label(distinct[0])} like the "
+                f"other input(s)"
+            )
+            src_crs[i] = distinct[0]
+    if not distinct:
+        if target is not None:
+            raise CRSError(
+                "--to-crs needs the CRS of the input, but none has one; pass --crs to set it"
+            )
+        names = ", ".join(sources)
+        warnings.append(
+            f"{names}: no CRS (no --crs, no .prj sidecar, no CRS in the file); the outputs "
+            f"will have none"
+        )
+
+    # --- sanity of each input's CRS against its coordinates, then reprojection ---------------
+    for path, fp, c in zip(sources, files, src_crs, strict=True):
+        if c is None or fp.xyz.shape[0] == 0:
+            continue
+        message = crsmod.area_of_use_warning(fp.xyz[:, :2], c, path)
+        if message is not None:
+            warnings.append(message)
+    xyz_parts = []
+    for fp, c in zip(files, src_crs, strict=True):
+        xyz = fp.xyz
+        if target is not None and not crsmod.crs_equal(c, target):
+            xyz = xyz.copy()
+            xyz[:, :2] = crsmod.reproject_xy(xyz[:, :2], c, target)
+        xyz_parts.append(xyz)
+    xyz = np.ascontiguousarray(np.concatenate(xyz_parts, axis=0), dtype=np.float64)
+    source_of_row = np.concatenate(
+        [np.full(part.shape[0], i, dtype=np.int32) for i, part in enumerate(xyz_parts)]
+    )
+    final_crs = target if target is not None else (distinct[0] if distinct else None)
+    if final_crs is not None:
+        unit, _ = crsmod.horizontal_unit(final_crs)
+        if "foot" in unit.lower() or "feet" in unit.lower():
+            warnings.append(
+                f"note: {crsmod.crs_label(final_crs)} has its x and y in {unit}; lengths and "
+                f"areas of the TIN are in that unit"
+            )
+
+    if xyz.shape[0] and crsmod.looks_like_degrees(xyz[:, :2], final_crs):
+        why = (
+            f"the CRS {crsmod.crs_label(final_crs)} is geographic"
+            if final_crs is not None
+            else "there is no CRS and every |x| <= 180, |y| <= 90"
+        )
+        warnings.append(
+            f"the coordinates look like degrees ({why}): a planar TIN in degrees is distorted; "
+            f"use --to-crs to reproject to a projected CRS"
+            + ("" if final_crs is not None else " (after --crs), or --crs if they are not degrees")
+        )
+
+    return PointCloud(
+        xyz=xyz,
+        crs=final_crs,
+        warnings=warnings,
+        n_bad_rows=sum(fp.n_bad_rows for fp in files),
+        n_filtered=sum(fp.n_filtered for fp in files),
+        sources=sources,
+        source_of_row=source_of_row,
+    )

@@ -1,0 +1,605 @@
+"""Delimited text points (.csv .txt .xyz .pts, stdin): header and delimiter detection, fast parse.
+
+The whole file is read as bytes. Python looks at the first lines only (header, delimiter,
+columns); a numba kernel then walks every line once: it strips ``#`` comments and blank lines,
+splits the fields (quotes respected), checks the field count, validates the three selected
+tokens and converts them. Numbers with at most 2**53 as integer mantissa and a decimal exponent
+within +-22 are converted exactly in the kernel (Clinger's fast path: one correctly rounded
+IEEE multiplication or division of two exact doubles). Every other valid token (e.g. the 17
+significant digits of Python's ``repr``) is handed to numpy's correctly rounded ``fromstring``.
+So the values are bit-identical to ``float(token)`` either way.
+
+The kernel never raises: it records each bad line (line number, reason, token span) and the
+Python side turns the first one into an :class:`InputError`, or counts them all with
+``skip_bad_rows``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import warnings
+
+import numpy as np
+
+from tinbuild._jit import jit
+from tinbuild.errors import InputError
+
+TEXT_EXTENSIONS = (".csv", ".txt", ".xyz", ".pts", ".tsv")
+
+# Header names recognised for each role, in order of preference (compared case-insensitively).
+X_NAMES = ("x", "easting", "east", "e", "lon", "longitude", "long", "lng")
+Y_NAMES = ("y", "northing", "north", "n", "lat", "latitude")
+Z_NAMES = ("z", "elevation", "elev", "height", "h", "alt", "altitude")
+
+_NUMBER_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
+_NUMBER_COMMA_RE = re.compile(r"^[+-]?(\d+[.,]?\d*|[.,]\d+)([eE][+-]?\d+)?$")
+_NONFINITE = {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "+infinity", "-infinity"}
+
+# Kernel status codes of a bad line.
+_BAD_FIELD_COUNT = 1
+_BAD_NUMBER = 2
+_BAD_EMPTY = 3
+_BAD_NONFINITE = 4
+
+# Exact powers of ten (every 10**k for k <= 22 is a double).
+_P10 = np.array([10.0**k for k in range(23)], dtype=np.float64)
+
+_SAMPLE_LINES = 50
+
+
+@jit
+def _parse_number(buf, s, e, decimal_comma):
+    """Validate the token buf[s:e] and convert it when the fast path is exact.
+
+    Returns (status, value): 0 converted, 1 valid but needs the slow (correctly rounded) path,
+    2 not a number, 3 empty.
+    """
+    if s >= e:
+        return 3, 0.0
+    i = s
+    neg = False
+    c = buf[i]
+    if c == 43 or c == 45:  # + -
+        neg = c == 45
+        i += 1
+    m = 0
+    big = False
+    scale = 0
+    ndigits = 0
+    while i < e and 48 <= buf[i] <= 57:
+        if m < 100000000000000000:  # 1e17: m*10+9 still fits in int64
+            m = m * 10 + (buf[i] - 48)
+        else:
+            big = True
+            scale += 1
+        ndigits += 1
+        i += 1
+    if i < e and (buf[i] == 46 or (decimal_comma and buf[i] == 44)):  # . or ,
+        i += 1
+        while i < e and 48 <= buf[i] <= 57:
+            if m < 100000000000000000:
+                m = m * 10 + (buf[i] - 48)
+                scale -= 1
+            else:
+                big = True
+            ndigits += 1
+            i += 1
+    if ndigits == 0:
+        return 2, 0.0
+    if i < e and (buf[i] == 101 or buf[i] == 69):  # e E
+        i += 1
+        eneg = False
+        if i < e and (buf[i] == 43 or buf[i] == 45):
+            eneg = buf[i] == 45
+            i += 1
+        ed = 0
+        ex = 0
+        while i < e and 48 <= buf[i] <= 57:
+            if ex < 100000:
+                ex = ex * 10 + (buf[i] - 48)
+            ed += 1
+            i += 1
+        if ed == 0:
+            return 2, 0.0
+        scale += -ex if eneg else ex
+    if i != e:
+        return 2, 0.0
+    if m == 0:
+        return 0, (-0.0 if neg else 0.0)
+    if big or m > 9007199254740992 or scale < -22 or scale > 22:
+        return 1, 0.0
+    v = float(m)
+    if scale >= 0:
+        v = v * _P10[scale]
+    else:
+        v = v / _P10[-scale]
+    return 0, (-v if neg else v)
+
+
+@jit
+def _parse_lines(
+    buf,
+    start,
+    line0,
+    delim,
+    ncols,
+    cols,
+    decimal_comma,
+    vals,
+    row_line,
+    slow_buf,
+    slow_idx,
+    bad_line,
+    bad_code,
+    bad_arg,
+    bad_t0,
+    bad_t1,
+    counts,
+):
+    """Parse the data lines of ``buf`` (uint8) from byte ``start``.
+
+    delim: byte value of the delimiter, 0 for runs of blanks. ncols: expected field count, or -1
+    to take it from the first data line. cols: (3,) int64 0-based columns of x, y, z. line0: the
+    1-based number of the line that starts at ``start``.
+    Outputs: vals (R, 3) float64 and row_line (R,) int64 per good row; slow tokens copied to
+    slow_buf (space-separated, ',' made '.') with their flat index into vals in slow_idx; bad lines
+    in bad_* (line, code, arg = field count or column slot, token span). counts gets
+    [rows, slow tokens, bad lines, slow_buf length, ncols].
+    """
+    n = buf.shape[0]
+    fs = np.zeros(3, dtype=np.int64)
+    fe = np.zeros(3, dtype=np.int64)
+    nrow = 0
+    nslow = 0
+    nbad = 0
+    slen = 0
+    lineno = line0 - 1
+    pos = start
+    while pos < n:
+        ls = pos
+        le = pos
+        while le < n and buf[le] != 10:
+            le += 1
+        pos = le + 1
+        lineno += 1
+        while le > ls and buf[le - 1] == 13:
+            le -= 1
+        for k in range(3):
+            fs[k] = -1
+            fe[k] = -1
+        nf = 0
+        i = ls
+        if delim == 0:
+            while True:
+                while i < le and (buf[i] == 32 or buf[i] == 9):
+                    i += 1
+                if i >= le or buf[i] == 35:
+                    break
+                if buf[i] == 34:
+                    s = i + 1
+                    j = s
+                    while j < le and buf[j] != 34:
+                        j += 1
+                    f_end = j
+                    i = j + 1 if j < le else j
+                else:
+                    s = i
+                    while i < le and buf[i] != 32 and buf[i] != 9 and buf[i] != 35:
+                        i += 1
+                    f_end = i
+                for k in range(3):
+                    if cols[k] == nf:
+                        fs[k] = s
+                        fe[k] = f_end
+                nf += 1
+        else:
+            j = ls
+            while j < le and (buf[j] == 32 or buf[j] == 9):
+                j += 1
+            if j < le and buf[j] != 35:
+                while True:
+                    s = i
+                    inq = False
+                    while i < le:
+                        c = buf[i]
+                        if c == 34:
+                            inq = not inq
+                        elif not inq and (c == delim or c == 35):
+                            break
+                        i += 1
+                    f_end = i
+                    while s < f_end and (buf[s] == 32 or buf[s] == 9):
+                        s += 1
+                    while f_end > s and (buf[f_end - 1] == 32 or buf[f_end - 1] == 9):
+                        f_end -= 1
+                    if f_end - s >= 2 and buf[s] == 34 and buf[f_end - 1] == 34:
+                        s += 1
+                        f_end -= 1
+                    for k in range(3):
+                        if cols[k] == nf:
+                            fs[k] = s
+                            fe[k] = f_end
+                    nf += 1
+                    if i >= le or buf[i] == 35:
+                        break
+                    i += 1
+        if nf == 0:
+            continue
+        if ncols < 0:
+            ncols = nf
+        if nf != ncols:
+            bad_line[nbad] = lineno
+            bad_code[nbad] = 1
+            bad_arg[nbad] = nf
+            bad_t0[nbad] = ls
+            bad_t1[nbad] = le
+            nbad += 1
+            continue
+        ok = True
+        nslow_row = 0
+        for k in range(3):
+            status, v = _parse_number(buf, fs[k], fe[k], decimal_comma)
+            if status == 0:
+                vals[nrow, k] = v
+            elif status == 1:
+                nslow_row += 1
+                vals[nrow, k] = np.nan
+            else:
+                bad_line[nbad] = lineno
+                bad_code[nbad] = 2 if status == 2 else 3
+                bad_arg[nbad] = k
+                bad_t0[nbad] = fs[k]
+                bad_t1[nbad] = fe[k]
+                nbad += 1
+                ok = False
+                break
+        if not ok:
+            continue
+        if nslow_row > 0:
+            for k in range(3):
+                if np.isnan(vals[nrow, k]):
+                    slow_idx[nslow] = nrow * 3 + k
+                    nslow += 1
+                    for q in range(fs[k], fe[k]):
+                        c = buf[q]
+                        slow_buf[slen] = 46 if c == 44 else c
+                        slen += 1
+                    slow_buf[slen] = 32
+                    slen += 1
+        row_line[nrow] = lineno
+        nrow += 1
+    counts[0] = nrow
+    counts[1] = nslow
+    counts[2] = nbad
+    counts[3] = slen
+    counts[4] = ncols
+
+
+# ----------------------------------------------------------------------------------------------
+# Python side: sampling the first lines
+
+
+def _strip_comment(line: str) -> str:
+    inq = False
+    for i, ch in enumerate(line):
+        if ch == '"':
+            inq = not inq
+        elif ch == "#" and not inq:
+            return line[:i]
+    return line
+
+
+def _split(line: str, delim: str | None) -> list[str]:
+    """Split one (comment-stripped) line like the kernel does; quotes removed."""
+    if delim is None:
+        out = []
+        for m in re.finditer(r'"([^"]*)"?|[^\s"]+', line):
+            out.append(m.group(1) if m.group(0).startswith('"') else m.group(0))
+        return out
+    fields, cur, inq = [], [], False
+    for ch in line:
+        if ch == '"':
+            inq = not inq
+            cur.append(ch)
+        elif ch == delim and not inq:
+            fields.append("".join(cur))
+            cur = []
+        else:
+            cur.append(ch)
+    fields.append("".join(cur))
+    out = []
+    for f in fields:
+        f = f.strip(" \t")
+        if len(f) >= 2 and f[0] == '"' and f[-1] == '"':
+            f = f[1:-1]
+        out.append(f)
+    return out
+
+
+def _count_outside_quotes(line: str, ch: str) -> int:
+    n, inq = 0, False
+    for c in line:
+        if c == '"':
+            inq = not inq
+        elif c == ch and not inq:
+            n += 1
+    return n
+
+
+def detect_delimiter(lines: list[str]) -> str | None:
+    """';', ',' or tab if it occurs the same number of times on every sampled line, else blanks.
+
+    ';' is tried first because decimal-comma files also contain commas.
+    """
+    for cand in (";", ",", "\t"):
+        counts = [_count_outside_quotes(line, cand) for line in lines]
+        if counts and min(counts) > 0 and min(counts) == max(counts):
+            return cand
+    for cand in (";", ",", "\t"):
+        counts = [_count_outside_quotes(line, cand) for line in lines]
+        if counts and min(counts) > 0:
+            return cand
+    return None
+
+
+def _is_number(field: str, decimal_comma: bool) -> bool:
+    return bool((_NUMBER_COMMA_RE if decimal_comma else _NUMBER_RE).match(field.strip()))
+
+
+def _delim_name(delim: str | None) -> str:
+    return {None: "blanks", ",": "comma", ";": "semicolon", "\t": "tab"}[delim]
+
+
+def _resolve_column(spec, role: str, header: list[str] | None, ncols: int, source: str) -> int:
+    """0-based column of ``spec`` (name or 1-based index), or of the usual names for ``role``."""
+    seen = ", ".join(header) if header is not None else f"{ncols} unnamed columns"
+    if spec is not None:
+        text = str(spec).strip()
+        if isinstance(spec, int) or text.isdigit():
+            idx = int(text)
+            if idx < 1:
+                raise InputError(f"{source}: --{role} {text}: column indices are 1-based")
+            if idx > ncols:
+                raise InputError(
+                    f"{source}: --{role} {text}: the file has only {ncols} columns ({seen})"
+                )
+            return idx - 1
+        if header is None:
+            raise InputError(
+                f"{source}: --{role} {text!r} names a column, but the file has no header line "
+                f"({ncols} columns); give a 1-based column number"
+            )
+        lowered = [h.strip().lower() for h in header]
+        if text.lower() in lowered:
+            return lowered.index(text.lower())
+        raise InputError(f"{source}: no column named {text!r} for --{role} (columns: {seen})")
+    if header is None:
+        default = {"x": 0, "y": 1, "z": 2}[role]
+        if default >= ncols:
+            raise InputError(
+                f"{source}: no {role} column: the file has {ncols} column(s) and no header; "
+                f"pass --{role} with a column number"
+            )
+        return default
+    names = {"x": X_NAMES, "y": Y_NAMES, "z": Z_NAMES}[role]
+    lowered = [h.strip().lower() for h in header]
+    for name in names:
+        if name in lowered:
+            return lowered.index(name)
+    raise InputError(
+        f"{source}: no {role} column found in the header (columns: {seen}); "
+        f"pass --{role} NAME or a 1-based column number"
+    )
+
+
+def _bad_message(code, arg, token, lineno, header, cols, expected):
+    """'line N: reason' for one bad row."""
+    if code == _BAD_FIELD_COUNT:
+        return f"line {lineno}: {arg} fields where {expected} were expected"
+    k = int(arg)
+    role = "xyz"[k]
+    col = int(cols[k]) + 1
+    name = f"column {col}" + (f" {header[cols[k]]!r}" if header is not None else "") + f" ({role})"
+    if code == _BAD_EMPTY:
+        return f"line {lineno}: {name} is empty"
+    if code == _BAD_NONFINITE or token.strip().lower() in _NONFINITE:
+        return f"line {lineno}: {token!r} in {name} is not a finite number"
+    return f"line {lineno}: {token!r} in {name} is not a number"
+
+
+def parse_text_bytes(
+    data: bytes,
+    source: str,
+    *,
+    x=None,
+    y=None,
+    z=None,
+    skip_bad_rows: bool = False,
+) -> tuple[np.ndarray, list[str], int]:
+    """Parse delimited text into (xyz (N, 3) float64, warnings, n_bad_rows).
+
+    Raises InputError for an empty file, a header without rows, unknown columns and (unless
+    ``skip_bad_rows``) the first row that does not parse.
+    """
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    if b"\x00" in data[:4096]:
+        raise InputError(f"{source}: looks like a binary file, not delimited text")
+    if not data.strip():
+        raise InputError(f"{source}: the file is empty")
+
+    # Sample the first content lines (after comments and blank lines) for header and delimiter.
+    sample: list[str] = []
+    first_offset = None  # byte offset of the first content line
+    first_lineno = 0
+    header_end = 0  # byte offset just past the first content line
+    offset = 0
+    lineno = 0
+    while offset < len(data) and len(sample) < _SAMPLE_LINES:
+        nl = data.find(b"\n", offset)
+        end = len(data) if nl < 0 else nl
+        lineno += 1
+        raw = data[offset:end].decode("utf-8", errors="replace").rstrip("\r")
+        content = _strip_comment(raw)
+        if content.strip():
+            if first_offset is None:
+                first_offset, first_lineno, header_end = offset, lineno, end + 1
+            sample.append(content)
+        offset = end + 1
+    if not sample:
+        raise InputError(f"{source}: no data: the file holds only comments and blank lines")
+
+    delim = detect_delimiter(sample)
+    decimal_comma = delim == ";"
+    first_fields = _split(sample[0], delim)
+    has_header = not any(_is_number(f, decimal_comma) for f in first_fields) and any(
+        f.strip() for f in first_fields
+    )
+    header = [f.strip() for f in first_fields] if has_header else None
+    ncols = len(first_fields)
+    if has_header and len(sample) == 1:
+        raise InputError(f"{source}: the file has a header ({', '.join(header)}) but no data rows")
+
+    cols = np.array(
+        [
+            _resolve_column(spec, role, header, ncols, source)
+            for spec, role in ((x, "x"), (y, "y"), (z, "z"))
+        ],
+        dtype=np.int64,
+    )
+    if len(set(cols.tolist())) < 3:
+        raise InputError(
+            f"{source}: x, y and z must be three different columns (got columns "
+            f"{', '.join(str(c + 1) for c in cols)})"
+        )
+
+    start = header_end if has_header else first_offset
+    line0 = first_lineno + 1 if has_header else first_lineno
+    buf = np.frombuffer(data, dtype=np.uint8)
+    nlines = int(np.count_nonzero(buf[start:] == 10)) + 1
+    vals = np.empty((nlines, 3), dtype=np.float64)
+    row_line = np.empty(nlines, dtype=np.int64)
+    slow_buf = np.empty(max(len(data) - start, 0) + 4 * nlines + 8, dtype=np.uint8)
+    slow_idx = np.empty(3 * nlines, dtype=np.int64)
+    bad_line = np.empty(nlines, dtype=np.int64)
+    bad_code = np.empty(nlines, dtype=np.int64)
+    bad_arg = np.empty(nlines, dtype=np.int64)
+    bad_t0 = np.empty(nlines, dtype=np.int64)
+    bad_t1 = np.empty(nlines, dtype=np.int64)
+    counts = np.zeros(5, dtype=np.int64)
+    _parse_lines(
+        buf,
+        start,
+        line0,
+        0 if delim is None else ord(delim),
+        ncols,
+        cols,
+        decimal_comma,
+        vals,
+        row_line,
+        slow_buf,
+        slow_idx,
+        bad_line,
+        bad_code,
+        bad_arg,
+        bad_t0,
+        bad_t1,
+        counts,
+    )
+    nrow, nslow, nbad, slen = (int(c) for c in counts[:4])
+    vals = vals[:nrow]
+    row_line = row_line[:nrow]
+
+    if nslow:
+        text = slow_buf[:slen].tobytes()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            try:
+                parsed = np.fromstring(text, dtype=np.float64, sep=" ")
+            except ValueError:
+                parsed = np.empty(0)
+        if parsed.shape[0] != nslow:  # cannot happen for validated tokens; stay correct anyway
+            parsed = np.array([float(t) for t in text.split()], dtype=np.float64)
+        vals.reshape(-1)[slow_idx[:nslow]] = parsed
+
+    def token(i: int) -> str:
+        return data[bad_t0[i] : bad_t1[i]].decode("utf-8", errors="replace")
+
+    bads = [
+        (int(bad_line[i]), int(bad_code[i]), int(bad_arg[i]), token(i)) for i in range(min(nbad, 3))
+    ]
+    # Overflowing tokens (1e999) pass the syntax check and come back infinite.
+    nonfinite = ~np.isfinite(vals).all(axis=1)
+    n_nonfinite = int(nonfinite.sum())
+    if n_nonfinite:
+        for r in np.flatnonzero(nonfinite)[:3]:
+            k = int(np.flatnonzero(~np.isfinite(vals[r]))[0])
+            bads.append((int(row_line[r]), _BAD_NONFINITE, k, repr(float(vals[r, k]))))
+        bads.sort()
+        bads = bads[:3]
+        vals = vals[~nonfinite]
+        row_line = row_line[~nonfinite]
+    n_bad = nbad + n_nonfinite
+
+    warnings_out: list[str] = []
+    if n_bad:
+        first = _bad_message(*bads[0][1:], bads[0][0], header, cols, ncols)
+        if not skip_bad_rows:
+            more = f" (and {n_bad - 1} more bad rows)" if n_bad > 1 else ""
+            raise InputError(f"{source}, {first}{more}; use --skip-bad-rows to skip such rows")
+        examples = "; ".join(
+            _bad_message(b[1], b[2], b[3], b[0], header, cols, ncols) for b in bads
+        )
+        warnings_out.append(f"{source}: skipped {n_bad} bad row(s): {examples}")
+    if vals.shape[0] == 0:
+        if n_bad:
+            raise InputError(f"{source}: no valid rows (all {n_bad} rows are bad)")
+        raise InputError(f"{source}: the file has a header but no data rows")
+    return np.ascontiguousarray(vals), warnings_out, n_bad
+
+
+def read_prj_sidecar(path: str):
+    """The text of ``<stem>.prj`` next to ``path`` (any case of the extension), or None."""
+    stem, _ = os.path.splitext(path)
+    for ext in (".prj", ".PRJ", ".Prj"):
+        candidate = stem + ext
+        if os.path.isfile(candidate):
+            with open(candidate, encoding="utf-8", errors="replace") as fh:
+                return candidate, fh.read()
+    return None
+
+
+def read_text(path: str, *, stream=None, x=None, y=None, z=None, skip_bad_rows=False):
+    """Read one delimited text file (or ``stream`` for stdin) into a FilePoints."""
+    from tinbuild.crs import parse_crs
+    from tinbuild.errors import CRSError
+    from tinbuild.io.readers import FilePoints
+
+    if stream is not None:
+        data = stream.read()
+        if isinstance(data, str):
+            data = data.encode("utf-8")
+    else:
+        try:
+            with open(path, "rb") as fh:
+                data = fh.read()
+        except OSError as exc:
+            raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
+    xyz, warns, n_bad = parse_text_bytes(data, path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
+    crs = None
+    crs_problem = None
+    if stream is None:
+        sidecar = read_prj_sidecar(path)
+        if sidecar is not None:
+            prj_path, text = sidecar
+            if not text.strip():
+                crs_problem = f"{prj_path} is empty"
+            else:
+                try:
+                    crs = parse_crs(text, what=prj_path)
+                except CRSError as exc:
+                    crs_problem = str(exc)
+    return FilePoints(
+        xyz=xyz, crs=crs, crs_problem=crs_problem, warnings=warns, n_bad_rows=n_bad, n_filtered=0
+    )

@@ -1,0 +1,176 @@
+"""Vector points (.shp .gpkg .geojson .fgb) via fiona: z from the geometry or an attribute.
+
+Point and MultiPoint layers only (each part of a MultiPoint is one row). The layer CRS is used.
+A feature without geometry or without a usable z is a bad row: an InputError naming the feature,
+or counted with ``skip_bad_rows``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tinbuild.errors import InputError
+
+_POINT_TYPES = {"Point", "MultiPoint"}
+
+
+def _choose_layer(path: str) -> str | None:
+    import fiona
+
+    try:
+        layers = fiona.listlayers(path)
+    except Exception as exc:  # fiona raises DriverError and friends
+        raise InputError(f"{path}: not a readable vector file ({_first_line(exc)})") from None
+    if len(layers) <= 1:
+        return layers[0] if layers else None
+    point_layers = []
+    for name in layers:
+        with fiona.open(path, layer=name) as src:
+            if _base_type(src.schema.get("geometry")) in _POINT_TYPES:
+                point_layers.append(name)
+    if len(point_layers) == 1:
+        return point_layers[0]
+    raise InputError(
+        f"{path}: {len(point_layers) or 'none'} of its layers ({', '.join(layers)}) hold points; "
+        f"a file with exactly one point layer is needed"
+    )
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc)
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _base_type(gtype) -> str:
+    if not gtype:
+        return "Unknown"
+    return str(gtype).replace("3D ", "").replace("Measured ", "").strip()
+
+
+def _as_float(value) -> float | None:
+    if value is None or isinstance(value, bool):
+        return None
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        return None
+    return out if math.isfinite(out) else None
+
+
+def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False):
+    """Read one point layer into a FilePoints."""
+    import fiona
+
+    from tinbuild.crs import parse_crs
+    from tinbuild.errors import CRSError
+    from tinbuild.io.readers import FilePoints
+
+    warnings: list[str] = []
+    if x is not None or y is not None:
+        warnings.append(
+            f"{path}: --x/--y are ignored for vector points (x, y come from the geometry)"
+        )
+    layer = _choose_layer(path)
+    try:
+        src = fiona.open(path, layer=layer) if layer is not None else fiona.open(path)
+    except Exception as exc:
+        raise InputError(f"{path}: not a readable vector file ({_first_line(exc)})") from None
+    with src:
+        schema_type = _base_type(src.schema.get("geometry"))
+        if schema_type not in _POINT_TYPES and schema_type not in ("Unknown", "Any", "None"):
+            raise InputError(
+                f"{path}: the layer holds {schema_type} geometries, not points; "
+                f"a TIN is built from Point or MultiPoint layers"
+            )
+        fields = list(src.schema.get("properties", {}))
+        z_field = None
+        if z is not None:
+            wanted = str(z).strip()
+            lowered = {f.lower(): f for f in fields}
+            if wanted.lower() not in lowered:
+                raise InputError(
+                    f"{path}: no attribute named {wanted!r} for --z "
+                    f"(attributes: {', '.join(fields) or 'none'})"
+                )
+            z_field = lowered[wanted.lower()]
+        crs_wkt = src.crs_wkt
+        rows: list[tuple[float, float, float]] = []
+        bad: list[str] = []
+        missing_z = 0
+        for number, feat in enumerate(src, start=1):
+            geom = feat.geometry
+            if geom is None:
+                bad.append(f"feature {number}: no geometry")
+                continue
+            if geom.type not in _POINT_TYPES:
+                raise InputError(
+                    f"{path}: feature {number} is a {geom.type}, not a point; "
+                    f"a TIN is built from Point or MultiPoint layers"
+                )
+            parts = [geom.coordinates] if geom.type == "Point" else list(geom.coordinates)
+            if z_field is not None:
+                zval = _as_float(feat.properties.get(z_field))
+                if zval is None:
+                    bad.append(
+                        f"feature {number}: attribute {z_field!r} = "
+                        f"{feat.properties.get(z_field)!r} is not a finite number"
+                    )
+                    continue
+            feature_rows = []
+            reason = None
+            for part in parts:
+                if part is None or len(part) < 2:
+                    reason = f"feature {number}: an empty point"
+                    break
+                px, py = _as_float(part[0]), _as_float(part[1])
+                if px is None or py is None:
+                    reason = f"feature {number}: coordinates {tuple(part)!r} are not finite"
+                    break
+                if z_field is not None:
+                    pz = zval
+                elif len(part) >= 3:
+                    pz = _as_float(part[2])
+                    if pz is None:
+                        reason = f"feature {number}: z {part[2]!r} is not a finite number"
+                        break
+                else:
+                    missing_z += 1
+                    reason = f"feature {number}: the point has no z"
+                    break
+                feature_rows.append((px, py, pz))
+            if reason is not None:
+                bad.append(reason)
+                continue
+            if not feature_rows:
+                bad.append(f"feature {number}: an empty MultiPoint")
+                continue
+            rows.extend(feature_rows)
+
+    n_features_with_z_missing = missing_z
+    if n_features_with_z_missing and not rows:
+        candidates = ", ".join(fields) if fields else "none"
+        raise InputError(
+            f"{path}: the points are 2D (no z in the geometry) and no z attribute was given; "
+            f"pass --z FIELD (attributes: {candidates})"
+        )
+    if bad:
+        if not skip_bad_rows:
+            more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+            raise InputError(f"{path}, {bad[0]}{more}; use --skip-bad-rows to skip such features")
+        warnings.append(f"{path}: skipped {len(bad)} bad feature(s): {'; '.join(bad[:3])}")
+    if not rows:
+        raise InputError(f"{path}: the layer holds no usable points")
+
+    crs = None
+    problem = None
+    if crs_wkt:
+        try:
+            crs = parse_crs(crs_wkt, what=f"{path} layer CRS")
+        except CRSError as exc:
+            problem = str(exc)
+    xyz = np.array(rows, dtype=np.float64).reshape(-1, 3)
+    return FilePoints(
+        xyz=xyz, crs=crs, crs_problem=problem, warnings=warnings, n_bad_rows=len(bad), n_filtered=0
+    )

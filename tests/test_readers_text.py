@@ -1,0 +1,381 @@
+"""Delimited text points: real survey files and synthetic delimiter / comment / bad-row cases."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import random
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tinbuild.errors import CRSError, InputError
+from tinbuild.io.readers import INPUT_FORMATS, read_points
+from tinbuild.io.text import detect_delimiter, parse_text_bytes
+
+DATA = Path(__file__).parent / "data"
+SHARED = Path("/work/shared/data")
+
+
+def write(tmp_path: Path, name: str, text: str | bytes) -> str:
+    path = tmp_path / name
+    if isinstance(text, str):
+        path.write_text(text, encoding="utf-8")
+    else:
+        path.write_bytes(text)
+    return str(path)
+
+
+def expected_from_csv(path: Path, cols: tuple[str, str, str]) -> np.ndarray:
+    """Independent reading with the csv module (handles the quoted header)."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return np.array([[float(r[c]) for c in cols] for r in rows])
+
+
+# --- real files ---------------------------------------------------------------------------------
+
+
+def test_mass_topo_skips_rownames_column():
+    pc = read_points([DATA / "MASS_topo.csv"])
+    expected = expected_from_csv(DATA / "MASS_topo.csv", ("x", "y", "z"))
+    assert pc.xyz.shape == (52, 3)
+    assert pc.xyz.dtype == np.float64
+    np.testing.assert_array_equal(pc.xyz, expected)
+    assert pc.xyz[0].tolist() == [0.3, 6.1, 870.0]
+    assert pc.crs is None
+    assert pc.sources == [str(DATA / "MASS_topo.csv")]
+    assert pc.source_of_row.dtype == np.int32 and (pc.source_of_row == 0).all()
+    assert any("no CRS" in w for w in pc.warnings)
+    # x in 0..6.3, y in 0..6.2 and no CRS: they look like degrees.
+    assert any("look like degrees" in w and "--to-crs" in w for w in pc.warnings)
+
+
+def test_meuse_quoted_header_elev_is_z():
+    pc = read_points([DATA / "meuse.txt"])
+    expected = expected_from_csv(DATA / "meuse.txt", ("x", "y", "elev"))
+    assert pc.xyz.shape == (155, 3)
+    np.testing.assert_array_equal(pc.xyz, expected)
+    assert pc.xyz[:, 2].min() == pytest.approx(5.18) and pc.xyz[:, 2].max() == pytest.approx(10.52)
+    assert not any("degrees" in w for w in pc.warnings)
+
+
+def test_meuse_z_by_name_and_index():
+    by_name = read_points([DATA / "meuse.txt"], z="ZINC")
+    by_index = read_points([DATA / "meuse.txt"], z=6)
+    by_index_str = read_points([DATA / "meuse.txt"], z="6")
+    expected = expected_from_csv(DATA / "meuse.txt", ("x", "y", "zinc"))
+    for pc in (by_name, by_index, by_index_str):
+        np.testing.assert_array_equal(pc.xyz, expected)
+
+
+def test_hagtest_space_separated():
+    pc = read_points([DATA / "hagtest.txt"])
+    rows = [
+        [float(v) for v in line.split()[:3]]
+        for line in (DATA / "hagtest.txt").read_text().splitlines()[1:]
+        if line.strip()
+    ]
+    assert pc.xyz.shape == (10, 3)
+    np.testing.assert_array_equal(pc.xyz, np.array(rows))
+
+
+def test_robustness_csv_bit_identical_to_json():
+    base = SHARED / "robustness" / "delaunator-rs" / "robust2"
+    if not base.with_suffix(".csv").exists():
+        pytest.skip("shared robustness data not present")
+    pc = read_points([str(base.with_suffix(".csv"))])
+    xy = np.array(json.loads(base.with_suffix(".json").read_text()), dtype=np.float64)
+    assert pc.xyz.shape == (100, 3)
+    assert np.array_equal(pc.xyz[:, :2].view(np.int64), xy.view(np.int64))
+
+
+# --- parser exactness --------------------------------------------------------------------------
+
+
+def test_tokens_bit_identical_to_python_float():
+    rnd = random.Random(7)
+    tokens = []
+    for _ in range(6000):
+        kind = rnd.randrange(6)
+        if kind == 0:
+            tokens.append(f"{rnd.uniform(-1e7, 1e7):.{rnd.randint(0, 9)}f}")
+        elif kind == 1:
+            tokens.append(repr(rnd.uniform(-1e3, 1e3) * 10.0 ** rnd.randint(-30, 30)))
+        elif kind == 2:
+            tokens.append(str(rnd.randint(-(10**19), 10**19)))
+        elif kind == 3:
+            tokens.append(f"{rnd.randint(0, 999999)}e{rnd.randint(-30, 30)}")
+        elif kind == 4:
+            tokens.append(f"{rnd.choice('+-')}.{rnd.randint(0, 10**12)}")
+        else:
+            tokens.append(f"-0.{rnd.randint(0, 10**8):08d}E+{rnd.randint(0, 25)}")
+    rows = [tokens[i : i + 3] for i in range(0, len(tokens), 3)]
+    expected = np.array([[float(t) for t in r] for r in rows])
+    xyz, _, _ = parse_text_bytes(("\n".join(",".join(r) for r in rows)).encode(), "t")
+    assert np.array_equal(xyz.view(np.int64), expected.view(np.int64))
+    comma = "\n".join(";".join(t.replace(".", ",") for t in r) for r in rows).encode()
+    xyz2, _, _ = parse_text_bytes(comma, "t")
+    assert np.array_equal(xyz2.view(np.int64), expected.view(np.int64))
+
+
+# --- delimiters, comments, headers ------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "x,y,z\n1.5,2,3\n4,5.25,6\n",
+        "x;y;z\n1,5;2;3\n4;5,25;6\n",
+        "x\ty\tz\n1.5\t2\t3\n4\t5.25\t6\n",
+        "x   y  z\n  1.5   2 3\n4\t 5.25    6   \n",
+        "# a comment\nx, y, z   # trailing\n\n1.5 , 2 , 3\n# another\n\n4,5.25,6 # c\n",
+        "1.5,2,3\r\n4,5.25,6\r\n",
+        "E;N;H\n1,5;2;3\n4;5,25;6",
+        "Easting,Northing,Elevation\n1.5,2,3\n4,5.25,6\n",
+        "LON,LAT,ALT\n1.5,2,3\n4,5.25,6\n",
+        '"id","x","y","height"\n"a",1.5,2,3\n"b",4,5.25,6\n',
+        "\ufeffX,Y,Z\n1.5,2,3\n4,5.25,6\n",
+    ],
+    ids=[
+        "comma",
+        "semicolon-decimal-comma",
+        "tab",
+        "spaces",
+        "comments",
+        "crlf-noheader",
+        "ENH",
+        "easting",
+        "lonlat",
+        "quoted-id",
+        "bom",
+    ],
+)
+def test_delimiters_and_headers(tmp_path, text):
+    path = write(tmp_path, "p.csv", text)
+    pc = read_points([path])
+    np.testing.assert_array_equal(pc.xyz, [[1.5, 2.0, 3.0], [4.0, 5.25, 6.0]])
+    assert pc.n_bad_rows == 0
+
+
+def test_detect_delimiter_prefers_semicolon_over_decimal_comma():
+    assert detect_delimiter(["1,5;2,25;3", "4;5;6,5"]) == ";"
+    assert detect_delimiter(["1,2,3", "4,5,6"]) == ","
+    assert detect_delimiter(["1 2 3", "4\t5 6"]) is None
+
+
+def test_input_formats_constant():
+    assert INPUT_FORMATS == ("csv", "vector", "las")
+
+
+def test_xyz_extension_and_input_format_override(tmp_path):
+    a = write(tmp_path, "p.xyz", "1 2 3\n4 5 6\n7 8 9\n")
+    b = write(tmp_path, "p.data", "1 2 3\n4 5 6\n7 8 9\n")
+    assert read_points([a]).xyz.shape == (3, 3)
+    np.testing.assert_array_equal(read_points([b], input_format="csv").xyz, read_points([a]).xyz)
+
+
+def test_stdin(tmp_path):
+    stream = io.BytesIO(b"x,y,z\n1,2,3\n4,5,6\n")
+    pc = read_points(["-"], stdin=stream)
+    assert pc.sources == ["-"]
+    np.testing.assert_array_equal(pc.xyz, [[1, 2, 3], [4, 5, 6]])
+
+
+def test_merge_keeps_order_and_sources(tmp_path):
+    a = write(tmp_path, "a.csv", "x,y,z\n1,2,3\n4,5,6\n")
+    b = write(tmp_path, "b.txt", "7 8 9\n")
+    pc = read_points([a, b])
+    np.testing.assert_array_equal(pc.xyz, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
+    assert pc.sources == [a, b]
+    assert pc.source_of_row.tolist() == [0, 0, 1]
+
+
+# --- columns ------------------------------------------------------------------------------------
+
+
+def test_no_z_column_names_file_and_columns(tmp_path):
+    path = write(tmp_path, "p.csv", "x,y,depth_code\n1,2,3\n")
+    with pytest.raises(InputError) as err:
+        read_points([path])
+    msg = str(err.value)
+    assert path in msg and "no z column" in msg and "x, y, depth_code" in msg and "--z" in msg
+
+
+def test_two_columns_without_header(tmp_path):
+    path = write(tmp_path, "p.csv", "1,2\n3,4\n")
+    with pytest.raises(InputError, match=r"no z column.*2 column"):
+        read_points([path])
+
+
+def test_unknown_named_column(tmp_path):
+    path = write(tmp_path, "p.csv", "x,y,z\n1,2,3\n")
+    with pytest.raises(InputError, match=r"no column named 'elev' for --z \(columns: x, y, z\)"):
+        read_points([path], z="elev")
+
+
+def test_column_index_out_of_range_and_zero(tmp_path):
+    path = write(tmp_path, "p.csv", "x,y,z\n1,2,3\n")
+    with pytest.raises(InputError, match=r"--z 7: the file has only 3 columns"):
+        read_points([path], z=7)
+    with pytest.raises(InputError, match="1-based"):
+        read_points([path], x="0")
+
+
+def test_name_without_header(tmp_path):
+    path = write(tmp_path, "p.csv", "1,2,3\n")
+    with pytest.raises(InputError, match="no header line"):
+        read_points([path], z="elev")
+
+
+def test_index_columns_select_and_reorder(tmp_path):
+    path = write(tmp_path, "p.csv", "9,1,2,3\n9,4,5,6\n")
+    pc = read_points([path], x=4, y="3", z=2)
+    np.testing.assert_array_equal(pc.xyz, [[3, 2, 1], [6, 5, 4]])
+
+
+# --- bad rows ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "body, line, fragment",
+    [
+        ("1,2,3\n4,abc,6\n", 3, "'abc' in column 2 'y' (y) is not a number"),
+        ("1,2,3\n4,5,nan\n", 3, "'nan' in column 3 'z' (z) is not a finite number"),
+        ("1,2,3\n4,5,inf\n", 3, "'inf' in column 3 'z' (z) is not a finite number"),
+        ("1,2,3\n4,5,1e999\n", 3, "is not a finite number"),
+        ("1,2,3\n\n# c\n4,5\n", 5, "2 fields where 3 were expected"),
+        ("1,2,3\n4,,6\n", 3, "column 2 'y' (y) is empty"),
+        ("1,2,3\n4,5,6,7\n", 3, "4 fields where 3 were expected"),
+        ("1,2,3\n4,5.5.5,6\n", 3, "'5.5.5'"),
+    ],
+)
+def test_bad_row_error_names_file_line_value(tmp_path, body, line, fragment):
+    path = write(tmp_path, "p.csv", "x,y,z\n" + body)
+    with pytest.raises(InputError) as err:
+        read_points([path])
+    msg = str(err.value)
+    assert msg.startswith(f"{path}, line {line}: ")
+    assert fragment in msg
+    assert "--skip-bad-rows" in msg
+
+
+def test_skip_bad_rows_counts_and_warns(tmp_path):
+    path = write(tmp_path, "p.csv", "x,y,z\n1,2,3\n4,abc,6\n7,8,9\n1,2\n10,11,nan\n12,13,14\n")
+    pc = read_points([path], skip_bad_rows=True)
+    np.testing.assert_array_equal(pc.xyz, [[1, 2, 3], [7, 8, 9], [12, 13, 14]])
+    assert pc.n_bad_rows == 3
+    skipped = [w for w in pc.warnings if "skipped 3 bad row" in w]
+    assert len(skipped) == 1 and "line 3" in skipped[0] and "line 5" in skipped[0]
+
+
+def test_bad_row_count_in_message(tmp_path):
+    path = write(tmp_path, "p.csv", "x,y,z\n1,a,3\n4,b,6\n")
+    with pytest.raises(InputError, match=r"line 2: 'a'.*\(and 1 more bad rows\)"):
+        read_points([path])
+
+
+def test_all_rows_bad_with_skip(tmp_path):
+    path = write(tmp_path, "p.csv", "x,y,z\n1,a,3\n4,b,6\n")
+    with pytest.raises(InputError, match="no valid rows"):
+        read_points([path], skip_bad_rows=True)
+
+
+def test_first_line_with_text_is_data_not_header(tmp_path):
+    # A row mixing numbers and text is a bad data row, not a header.
+    path = write(tmp_path, "p.csv", "1,abc,3\n4,5,6\n")
+    with pytest.raises(InputError, match=r"line 1: 'abc'"):
+        read_points([path])
+
+
+# --- empty, header-only, missing, unknown -----------------------------------------------------
+
+
+def test_empty_file(tmp_path):
+    path = write(tmp_path, "p.csv", "")
+    with pytest.raises(InputError, match="the file is empty"):
+        read_points([path])
+    blank = write(tmp_path, "q.csv", "\n \n")
+    with pytest.raises(InputError, match="the file is empty"):
+        read_points([blank])
+
+
+def test_comments_only(tmp_path):
+    path = write(tmp_path, "p.csv", "# nothing\n# here\n")
+    with pytest.raises(InputError, match="only comments"):
+        read_points([path])
+
+
+def test_header_only(tmp_path):
+    path = write(tmp_path, "p.csv", "x,y,z\n")
+    with pytest.raises(InputError, match=r"header \(x, y, z\) but no data rows"):
+        read_points([path])
+
+
+def test_binary_as_text(tmp_path):
+    with pytest.raises(InputError, match="binary"):
+        read_points([str(DATA / "simple.las")], input_format="csv")
+
+
+def test_missing_file(tmp_path):
+    path = str(tmp_path / "nope.csv")
+    with pytest.raises(InputError, match=f"{path}: no such file"):
+        read_points([path])
+
+
+def test_directory_is_not_a_file(tmp_path):
+    d = tmp_path / "dir.csv"
+    d.mkdir()
+    with pytest.raises(InputError, match="is a directory"):
+        read_points([str(d)])
+
+
+def test_unknown_extension(tmp_path):
+    path = write(tmp_path, "p.foo", "1 2 3\n")
+    with pytest.raises(InputError) as err:
+        read_points([path])
+    assert path in str(err.value) and "--input-format" in str(err.value)
+
+
+def test_unknown_input_format(tmp_path):
+    path = write(tmp_path, "p.csv", "1 2 3\n")
+    with pytest.raises(InputError, match="unknown input format 'xls'"):
+        read_points([path], input_format="xls")
+
+
+def test_unreadable_file(tmp_path):
+    import os
+
+    if os.geteuid() == 0:
+        pytest.skip("root can read files without permission bits")
+    path = write(tmp_path, "p.csv", "1 2 3\n")
+    os.chmod(path, 0)
+    with pytest.raises(InputError, match="permission denied"):
+        read_points([path])
+
+
+# --- .prj sidecar -------------------------------------------------------------------------------
+
+
+def test_prj_sidecar_is_read(tmp_path):
+    from pyproj import CRS
+
+    from tinbuild.crs import crs_to_esri_wkt
+
+    path = write(tmp_path, "p.csv", "x,y,z\n181072,333611,7.9\n181025,333558,6.9\n")
+    (tmp_path / "p.prj").write_text(crs_to_esri_wkt(CRS.from_epsg(28992)))
+    pc = read_points([path])
+    assert pc.crs is not None and pc.crs.to_epsg() == 28992
+    assert not any("no CRS" in w for w in pc.warnings)
+
+
+def test_broken_prj_needs_crs(tmp_path):
+    path = write(tmp_path, "p.csv", "x,y,z\n181072,333611,7.9\n")
+    (tmp_path / "p.prj").write_text("GARBAGE")
+    with pytest.raises(CRSError, match=r"p\.prj.*--crs"):
+        read_points([path])
+    pc = read_points([path], crs="EPSG:28992")
+    assert pc.crs.to_epsg() == 28992
+    assert any("unusable CRS" in w for w in pc.warnings)
