@@ -1,0 +1,195 @@
+"""Per-triangle attributes of a TIN, computed vectorised with numpy (no per-triangle Python).
+
+Definitions, for a triangle with CCW vertices A, B, C (x, y, z) and the normal of the plane
+through them, ``n = (B - A) x (C - A)`` (components ``nx, ny, nz``; ``nz > 0`` for a CCW
+triangle of a TIN):
+
+``z_min``, ``z_max``, ``z_mean``
+    minimum, maximum and arithmetic mean of the three vertex elevations.
+``area_2d``
+    planimetric area, ``|nz| / 2``.
+``area_3d``
+    surface area of the 3D facet, ``|n| / 2``.
+``slope_deg``
+    inclination of the facet plane, ``degrees(atan2(hypot(nx, ny), |nz|))``, in [0, 90].
+``slope_pct``
+    slope in percent (rise over run times 100), ``100 * hypot(nx, ny) / |nz|``
+    (45 degrees is 100 %).
+``aspect``
+    compass direction of steepest *descent* of the facet, degrees clockwise from north (the +y
+    axis) in [0, 360): 0 the surface falls towards north, 90 towards east, 180 south, 270 west.
+    It is ``-1`` where the facet is flat, that is where ``nx == ny == 0`` exactly (three equal
+    elevations give exactly zero, as the products of the coordinate differences vanish).
+    For the plane ``z = a x + b y + c`` the descent direction is ``(-a, -b)``; with
+    ``n = nz (-a, -b, 1)`` this is ``sign(nz) (nx, ny)``, so
+    ``aspect = degrees(atan2(s nx, s ny)) mod 360`` with ``s = sign(nz)`` (1 where nz = 0).
+``max_edge``
+    length of the longest side in 2D (x, y), each side computed as ``sqrt(dx*dx + dy*dy)``; the
+    boundary control of :mod:`tinbuild.trim` uses the same formula, so a triangle's ``max_edge``
+    and the ``--max-edge`` threshold compare consistently.
+
+Coordinates are differenced from vertex A before the products, which keeps full precision for
+projected coordinates of millions of metres. A triangle that is degenerate in 2D (never the case
+in a Delaunay TIN) has ``nz == 0``: it gets ``slope_deg`` 90 and ``slope_pct`` inf. Where the points
+carry no z (NaN), every z-dependent attribute is NaN; ``area_2d`` and ``max_edge`` stay defined.
+
+The column names are at most 10 characters (the dBASE field-name limit of shapefiles).
+"""
+
+import numpy as np
+
+from tinbuild.errors import InputError
+
+ATTRIBUTE_NAMES = (
+    "z_min",
+    "z_max",
+    "z_mean",
+    "area_2d",
+    "area_3d",
+    "slope_deg",
+    "slope_pct",
+    "aspect",
+    "max_edge",
+)
+"""The computed attribute columns, in output order."""
+
+TABLE_COLUMNS = ("id", *ATTRIBUTE_NAMES, "nbr1", "nbr2", "nbr3")
+"""The full column set of a TIN triangle layer, in output order."""
+
+
+def _check_inputs(points, triangles):
+    points = np.asarray(points, dtype=np.float64)
+    triangles = np.asarray(triangles)
+    if points.ndim != 2 or points.shape[1] not in (2, 3):
+        raise InputError(f"points must have shape (n, 2) or (n, 3), got {points.shape}")
+    if triangles.ndim != 2 or triangles.shape[1] != 3:
+        raise InputError(f"triangles must have shape (T, 3), got {triangles.shape}")
+    if not np.issubdtype(triangles.dtype, np.integer):
+        raise InputError(f"triangles must hold integer vertex ids, got dtype {triangles.dtype}")
+    if triangles.size and (triangles.min() < 0 or triangles.max() >= len(points)):
+        raise InputError("triangles refer to vertex ids outside the points array")
+    if points.shape[1] == 2:
+        points = np.column_stack([points, np.full(len(points), np.nan)])
+    return points, triangles
+
+
+def triangle_attributes(points, triangles):
+    """Compute the per-triangle attributes of a TIN.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 3) float64
+        Vertex coordinates x, y, z (a (n, 2) array is taken as having no z).
+    triangles : array_like, shape (T, 3) int
+        CCW vertex ids of each triangle.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Float64 arrays of length T, keyed by :data:`ATTRIBUTE_NAMES` in that order. See the
+        module docstring for the definitions.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> pts = np.array([[0.0, 0.0, 10.0], [1.0, 0.0, 9.0], [0.0, 1.0, 10.0]])
+    >>> a = triangle_attributes(pts, np.array([[0, 1, 2]]))
+    >>> float(a["slope_pct"][0]), float(a["aspect"][0])
+    (100.0, 90.0)
+    """
+    points, triangles = _check_inputs(points, triangles)
+    # Gather by column: three (T, 3) gathers are much faster than row gathers of (n, 3).
+    tx = np.ascontiguousarray(points[:, 0])[triangles]
+    ty = np.ascontiguousarray(points[:, 1])[triangles]
+    tz = np.ascontiguousarray(points[:, 2])[triangles]
+    x0, x1, x2 = tx[:, 0], tx[:, 1], tx[:, 2]
+    y0, y1, y2 = ty[:, 0], ty[:, 1], ty[:, 2]
+    z0, z1, z2 = tz[:, 0], tz[:, 1], tz[:, 2]
+    abx, aby, abz = x1 - x0, y1 - y0, z1 - z0
+    acx, acy, acz = x2 - x0, y2 - y0, z2 - z0
+    bcx, bcy = x2 - x1, y2 - y1
+    nx = aby * acz - abz * acy
+    ny = abz * acx - abx * acz
+    nz = abx * acy - aby * acx
+
+    z_min = np.minimum(np.minimum(z0, z1), z2)
+    z_max = np.maximum(np.maximum(z0, z1), z2)
+    z_mean = (z0 + z1 + z2) / 3.0
+
+    abs_nz = np.abs(nz)
+    horizontal = np.hypot(nx, ny)
+    area_2d = 0.5 * abs_nz
+    area_3d = 0.5 * np.hypot(horizontal, nz)
+    slope_deg = np.degrees(np.arctan2(horizontal, abs_nz))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope_pct = 100.0 * horizontal / abs_nz
+    # 0/0 (flat and degenerate) is a flat facet, not NaN; x/0 with x > 0 stays inf.
+    slope_pct[(horizontal == 0.0) & (abs_nz == 0.0)] = 0.0
+
+    flip = nz < 0.0
+    sx = np.where(flip, -nx, nx)
+    sy = np.where(flip, -ny, ny)
+    aspect = np.degrees(np.arctan2(sx, sy)) % 360.0
+    # x % 360 of a tiny negative x rounds to exactly 360.0, outside [0, 360).
+    aspect[aspect >= 360.0] = 0.0
+    aspect[(nx == 0.0) & (ny == 0.0)] = -1.0
+
+    l_ab = np.sqrt(abx * abx + aby * aby)
+    l_bc = np.sqrt(bcx * bcx + bcy * bcy)
+    l_ca = np.sqrt(acx * acx + acy * acy)
+    max_edge = np.maximum(np.maximum(l_ab, l_bc), l_ca)
+
+    return {
+        "z_min": z_min,
+        "z_max": z_max,
+        "z_mean": z_mean,
+        "area_2d": area_2d,
+        "area_3d": area_3d,
+        "slope_deg": slope_deg,
+        "slope_pct": slope_pct,
+        "aspect": aspect,
+        "max_edge": max_edge,
+    }
+
+
+def attribute_table(points, triangles, neighbors, ids):
+    """The full, ordered column set of a TIN triangle layer.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 3) float64
+    triangles : array_like, shape (T, 3) int
+        CCW vertex ids of the triangles to write (e.g. ``tin.triangles[keep]``).
+    neighbors : array_like, shape (T, 3) int
+        The triangle across side k (``triangles[t, k] -> triangles[t, (k + 1) % 3]``), -1 for
+        none; for a trimmed TIN pass ``neighbors_after_trim(tin.neighbors, keep)[keep]``.
+    ids : array_like, shape (T,) int
+        The Tin's own triangle ids of these rows (e.g. ``np.flatnonzero(keep)``).
+
+    Returns
+    -------
+    dict of str to ndarray
+        Keys :data:`TABLE_COLUMNS` in order: ``id`` (int32), the attributes of
+        :func:`triangle_attributes` (float64), ``nbr1 nbr2 nbr3`` (int32, neighbours across
+        sides 0, 1, 2). int32 holds every id of a Tin (its tables are int32) and keeps
+        the dBASE fields of a shapefile narrow.
+    """
+    points, triangles = _check_inputs(points, triangles)
+    neighbors = np.asarray(neighbors)
+    ids = np.asarray(ids)
+    t = len(triangles)
+    if neighbors.shape != (t, 3):
+        raise InputError(f"neighbors must have shape ({t}, 3), got {neighbors.shape}")
+    if ids.shape != (t,):
+        raise InputError(f"ids must have shape ({t},), got {ids.shape}")
+    limit = np.iinfo(np.int32).max
+    for name, arr in (("ids", ids), ("neighbors", neighbors)):
+        if not np.issubdtype(arr.dtype, np.integer):
+            raise InputError(f"{name} must be integers, got dtype {arr.dtype}")
+        if arr.size and (arr.max() > limit or arr.min() < -1):
+            raise InputError(f"{name} must lie in [-1, {limit}]")
+    table = {"id": ids.astype(np.int32)}
+    table.update(triangle_attributes(points, triangles))
+    for k in range(3):
+        table[f"nbr{k + 1}"] = neighbors[:, k].astype(np.int32)
+    return table

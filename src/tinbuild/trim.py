@@ -1,0 +1,428 @@
+"""Boundary control of a TIN: ``--max-edge`` peeling and ``--clip`` to polygons.
+
+Nothing here changes the Tin. Every function returns (or works on) a boolean mask ``keep`` of
+shape (T,) over the Tin's triangles; writers take ``(tin, keep)`` and write a neighbour that was
+trimmed away as -1 (:func:`neighbors_after_trim`).
+
+Max-edge peeling (:func:`max_edge_mask`)
+----------------------------------------
+The Delaunay TIN covers the convex hull of the points; where the data has a concave outline
+(a coast, a survey along a road, outliers far from the cloud) the hull is filled with long,
+skinny triangles that interpolate over land nobody measured. Peeling removes them from the
+outside inwards:
+
+    A triangle is removed when one of its sides lies on the *current* boundary -- a side on the
+    convex hull (neighbour -1) or a side shared with a triangle already removed -- and that
+    side is longer than ``max_edge`` (2D length, strictly greater). This repeats until no
+    triangle qualifies.
+
+So the criterion is "the boundary side is long", not "any side is long". In other words a
+triangle is removed exactly when it can be reached from outside the hull by crossing only
+edges longer than ``max_edge``. This is what a lidar or survey user expects of a concave hull
+(LAStools' ``-concavity``, ArcGIS' Delineate TIN Data Area):
+
+* the result has no boundary edge longer than ``max_edge``: the outline follows the data;
+* a long edge inside the data (across a lake with no returns, between two survey lines)
+  stays, unless the outside reaches it through long edges: no holes are punched inside;
+* with "any side is long" a hull triangle whose hull side is short but whose inner side is long
+  would be removed, exposing that inner edge, and the peeling would eat along chains of long
+  interior edges into the data, which is the hole-punching the rule must avoid.
+
+The kept region may fall into several pieces, or pieces that touch at one vertex, where the data
+itself has gaps wider than ``max_edge``; an isolated outlier keeps no triangle at all (the point
+stays in the Tin and in a ``nodes`` layer, it just has no facet). Peeling is idempotent.
+
+Automatic length (:func:`auto_max_edge`)
+----------------------------------------
+``--max-edge auto`` takes ``AUTO_EDGE_FACTOR`` (5) times the median 2D length of the TIN's
+triangle sides (every interior edge counted from both of its triangles). The median edge is the
+typical point spacing, insensitive to the few very long hull slivers it is meant to remove and
+to clusters of near-duplicate points (a nearest-neighbour spacing is not: overlapping lidar
+swaths or points dense along survey lines make it far smaller than the spacing across them).
+In uniform data fewer than one interior edge in a million is longer than 5 median edges, so the
+interior is never peeled; hull slivers towards outliers or across concave bays are.
+
+Clipping (:func:`clip_mask`)
+----------------------------
+A triangle is kept when it is entirely covered by the clip area (the union of the polygons,
+boundary included) -- shapely's ``covers``. A triangle crossing the clip boundary is removed, so
+the kept TIN never extends outside the area (it stops at the last whole triangle inside, it
+does not cut triangles). A hole of a polygon is outside the area. The test is vectorised: the
+vertices are tested with ``shapely.intersects_xy`` against the prepared area; a triangle with a
+vertex outside is removed, one with all vertices inside and far from the area's boundary (a
+grid over the TIN marks the cells the boundary passes near) is kept, and only the triangles near
+the boundary get the exact ``shapely.covers`` test.
+"""
+
+from dataclasses import asdict, dataclass
+from numbers import Real
+
+import numpy as np
+
+from tinbuild.errors import InputError
+
+AUTO_EDGE_FACTOR = 5.0
+"""``--max-edge auto`` is this many times the median edge length of the TIN."""
+
+
+@dataclass
+class TrimReport:
+    """What the boundary control removed. Counts are triangles."""
+
+    triangles: int
+    """Triangles of the Tin before trimming."""
+    kept: int
+    """Triangles kept."""
+    removed_max_edge: int = 0
+    """Removed by max-edge peeling."""
+    removed_clip: int = 0
+    """Removed by the clip, among those the peeling kept."""
+    max_edge: float | None = None
+    """The peeling length used (None when there was no peeling)."""
+    max_edge_auto: bool = False
+    """Whether ``max_edge`` was chosen by :func:`auto_max_edge`."""
+
+    def as_dict(self):
+        return asdict(self)
+
+
+def _check_tin_arrays(points, triangles, neighbors=None):
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] < 2:
+        raise InputError(f"points must have shape (n, 2) or (n, 3), got {points.shape}")
+    triangles = np.asarray(triangles)
+    if triangles.ndim != 2 or triangles.shape[1] != 3:
+        raise InputError(f"triangles must have shape (T, 3), got {triangles.shape}")
+    if not np.issubdtype(triangles.dtype, np.integer):
+        raise InputError(f"triangles must hold integer vertex ids, got dtype {triangles.dtype}")
+    if triangles.size and (triangles.min() < 0 or triangles.max() >= len(points)):
+        raise InputError("triangles refer to vertex ids outside the points array")
+    triangles = np.ascontiguousarray(triangles, dtype=np.int32)
+    if neighbors is None:
+        return points, triangles
+    neighbors = np.asarray(neighbors)
+    if neighbors.shape != triangles.shape:
+        raise InputError(f"neighbors must have shape {triangles.shape}, got {neighbors.shape}")
+    if not np.issubdtype(neighbors.dtype, np.integer):
+        raise InputError(f"neighbors must hold integer triangle ids, got dtype {neighbors.dtype}")
+    if neighbors.size and (neighbors.min() < -1 or neighbors.max() >= len(triangles)):
+        raise InputError("neighbors refer to triangle ids outside the triangles array")
+    return points, triangles, np.ascontiguousarray(neighbors, dtype=np.int32)
+
+
+def check_max_edge(max_edge):
+    """Return ``max_edge`` as a float, or raise InputError unless it is a positive length."""
+    if isinstance(max_edge, bool) or not isinstance(max_edge, Real):
+        raise InputError(f"max_edge must be a positive length, got {max_edge!r}")
+    value = float(max_edge)
+    if not value > 0.0:  # also catches NaN
+        raise InputError(f"max_edge must be a positive length, got {value!r}")
+    return value
+
+
+def max_edge_mask(points, triangles, neighbors, max_edge):
+    """Peel triangles with a long boundary side, from the outside inwards only.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2 or 3) float64
+    triangles : array_like, shape (T, 3) int
+        CCW vertex ids.
+    neighbors : array_like, shape (T, 3) int
+        The triangle across side k (``triangles[t, k] -> triangles[t, (k + 1) % 3]``), -1 on
+        the hull.
+    max_edge : float
+        Length in map units (> 0; ``inf`` peels nothing). A boundary side strictly longer is
+        peeled.
+
+    Returns
+    -------
+    keep : ndarray, shape (T,) bool
+        See the module docstring for the exact rule. O(T) time, numba kernel.
+    """
+    limit = check_max_edge(max_edge)
+    points, triangles, neighbors = _check_tin_arrays(points, triangles, neighbors)
+    from tinbuild.kernels.trim import peel_long_boundary_edges
+
+    keep = np.ones(len(triangles), dtype=np.bool_)
+    if len(triangles):
+        x = np.ascontiguousarray(points[:, 0])
+        y = np.ascontiguousarray(points[:, 1])
+        peel_long_boundary_edges(x, y, triangles, neighbors, limit, keep)
+    return keep
+
+
+def auto_max_edge(points, triangles):
+    """The automatic ``max_edge``: ``AUTO_EDGE_FACTOR`` times the median side length.
+
+    The median is over the 2D lengths of all 3T triangle sides (an interior edge counts once
+    from each of its two triangles, a hull edge once). See the module docstring for why.
+    """
+    points, triangles = _check_tin_arrays(points, triangles)
+    if len(triangles) == 0:
+        raise InputError("cannot choose an automatic max_edge: the TIN has no triangles")
+    tx = np.ascontiguousarray(points[:, 0])[triangles]
+    ty = np.ascontiguousarray(points[:, 1])[triangles]
+    dx = np.roll(tx, -1, axis=1)
+    dx -= tx
+    dy = np.roll(ty, -1, axis=1)
+    dy -= ty
+    lengths = np.sqrt(dx * dx + dy * dy).ravel()
+    median = float(np.median(lengths))
+    if not median > 0.0 or not np.isfinite(median):
+        raise InputError(f"cannot choose an automatic max_edge: median edge length is {median}")
+    return AUTO_EDGE_FACTOR * median
+
+
+def neighbors_after_trim(neighbors, keep):
+    """Copy of ``neighbors`` with every neighbour that ``keep`` removes set to -1.
+
+    Applied to all rows (the rows of removed triangles too); writers use the kept rows,
+    ``neighbors_after_trim(neighbors, keep)[keep]``.
+    """
+    neighbors = np.asarray(neighbors)
+    keep = np.asarray(keep, dtype=bool)
+    if neighbors.ndim != 2 or neighbors.shape[1] != 3 or keep.shape != (len(neighbors),):
+        raise InputError(
+            f"neighbors (T, 3) and keep (T,) do not match: {neighbors.shape}, {keep.shape}"
+        )
+    out = neighbors.copy()
+    valid = out >= 0
+    gone = np.zeros(out.shape, dtype=bool)
+    gone[valid] = ~keep[out[valid]]
+    out[gone] = -1
+    return out
+
+
+# --- clipping -------------------------------------------------------------------------------
+
+
+def _clip_area(polygons):
+    """The clip area as one 2D (Multi)Polygon, from a geometry or a sequence of geometries."""
+    import shapely
+
+    geoms = np.asarray(polygons, dtype=object).ravel()
+    if geoms.size == 0:
+        raise InputError("the clip area has no polygons")
+    parts = shapely.get_parts(shapely.get_parts(geoms))
+    parts = parts[~shapely.is_empty(parts)] if parts.size else parts
+    if parts.size == 0:
+        raise InputError("the clip area has no polygons")
+    kinds = shapely.get_type_id(parts)
+    if not np.all(kinds == shapely.GeometryType.POLYGON):
+        bad = shapely.GeometryType(int(kinds[kinds != shapely.GeometryType.POLYGON][0])).name
+        raise InputError(f"the clip area must be polygons, got a {bad.lower()} geometry")
+    parts = shapely.force_2d(parts)
+    area = shapely.union_all(parts)
+    if area.is_empty:
+        raise InputError("the clip area has no polygons")
+    return area
+
+
+def _near_boundary(x, y, triangles, boundary):
+    """Conservative flags: True for triangles the clip boundary may touch.
+
+    A uniform grid over the points' bounding box marks the cells of samples taken along the
+    boundary at most half a cell apart; a triangle is flagged when its bounding box, grown by
+    two cells, holds a marked cell (summed-area table, O(1) per triangle). Every boundary point
+    is within a quarter cell of a sample, hence in the sample's cell or a neighbour of it, so a
+    triangle that the boundary touches is always flagged (the extra cell absorbs rounding of
+    the cell index).
+    """
+    import shapely
+
+    n_tri = len(triangles)
+    x0, x1 = float(x.min()), float(x.max())
+    y0, y1 = float(y.min()), float(y.max())
+    span = max(x1 - x0, y1 - y0)
+    cells_long = int(min(2048, max(16, np.sqrt(len(x)))))
+    h = span / cells_long
+    if not h > 0.0:
+        return np.ones(n_tri, dtype=bool)
+    nx = int(np.floor((x1 - x0) / h)) + 1
+    ny = int(np.floor((y1 - y0) / h)) + 1
+    margin = 3.0 * h
+    clipped = shapely.clip_by_rect(boundary, x0 - margin, y0 - margin, x1 + margin, y1 + margin)
+    lines = shapely.get_parts(shapely.get_parts(clipped))
+    marks = np.zeros((ny, nx), dtype=np.int32)
+    if lines.size:
+        coords, index = shapely.get_coordinates(lines, return_index=True)
+        same = index[1:] == index[:-1]
+        p0 = coords[:-1][same]
+        p1 = coords[1:][same]
+        seg_len = np.hypot(p1[:, 0] - p0[:, 0], p1[:, 1] - p0[:, 1])
+        m = (np.ceil(2.0 * seg_len / h).astype(np.int64) + 1).clip(min=2)
+        seg = np.repeat(np.arange(len(m)), m)
+        first = np.cumsum(m) - m
+        f = (np.arange(int(m.sum())) - first[seg]) / (m[seg] - 1)
+        sx = p0[seg, 0] + f * (p1[seg, 0] - p0[seg, 0])
+        sy = p0[seg, 1] + f * (p1[seg, 1] - p0[seg, 1])
+        # isolated points (rings of one coordinate) are not segments; keep them as samples
+        sx = np.concatenate([sx, coords[:, 0]])
+        sy = np.concatenate([sy, coords[:, 1]])
+        ix = np.floor((sx - x0) / h).astype(np.int64).clip(0, nx - 1)
+        iy = np.floor((sy - y0) / h).astype(np.int64).clip(0, ny - 1)
+        marks[iy, ix] = 1
+    sat = np.zeros((ny + 1, nx + 1), dtype=np.int64)
+    sat[1:, 1:] = marks.cumsum(axis=0).cumsum(axis=1)
+    tx = x[triangles]
+    ty = y[triangles]
+    i0 = (np.floor((tx.min(axis=1) - x0) / h).astype(np.int64) - 2).clip(0, nx - 1)
+    i1 = (np.floor((tx.max(axis=1) - x0) / h).astype(np.int64) + 2).clip(0, nx - 1)
+    j0 = (np.floor((ty.min(axis=1) - y0) / h).astype(np.int64) - 2).clip(0, ny - 1)
+    j1 = (np.floor((ty.max(axis=1) - y0) / h).astype(np.int64) + 2).clip(0, ny - 1)
+    count = sat[j1 + 1, i1 + 1] - sat[j0, i1 + 1] - sat[j1 + 1, i0] + sat[j0, i0]
+    return count > 0
+
+
+def clip_mask(points, triangles, polygons):
+    """Keep the triangles entirely covered by the clip area.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2 or 3) float64
+    triangles : array_like, shape (T, 3) int
+    polygons : shapely geometry or sequence of geometries
+        Polygons / MultiPolygons (z is ignored); their union is the clip area, holes are
+        outside it.
+
+    Returns
+    -------
+    keep : ndarray, shape (T,) bool
+        True where ``area.covers(triangle)``; see the module docstring.
+    """
+    import shapely
+
+    points, triangles = _check_tin_arrays(points, triangles)
+    area = _clip_area(polygons)
+    keep = np.zeros(len(triangles), dtype=bool)
+    if len(triangles) == 0:
+        return keep
+    x = np.ascontiguousarray(points[:, 0])
+    y = np.ascontiguousarray(points[:, 1])
+    shapely.prepare(area)
+    inside = shapely.intersects_xy(area, x, y)
+    candidates = np.flatnonzero(inside[triangles].all(axis=1))
+    if candidates.size == 0:
+        return keep
+    keep[candidates] = True
+    near = candidates[_near_boundary(x, y, triangles[candidates], area.boundary)]
+    if near.size:
+        corners = points[triangles[near]][:, :, :2]
+        rings = np.concatenate([corners, corners[:, :1]], axis=1)
+        keep[near] = shapely.covers(area, shapely.polygons(rings))
+    return keep
+
+
+def read_clip_polygons(path, layer=None):
+    """Read the clip area from a vector file that fiona can open.
+
+    Parameters
+    ----------
+    path : str or path-like
+    layer : str or int, optional
+        Layer of a multi-layer source (GeoPackage); default the first.
+
+    Returns
+    -------
+    (area, crs)
+        ``area`` the union of the file's Polygon / MultiPolygon features as one 2D shapely
+        geometry; ``crs`` a ``pyproj.CRS``, or None when the file has none.
+
+    Raises InputError for a missing or unreadable file and for a file with no polygons (point
+    or line features are refused, not skipped: a clip must be an area). Invalid polygons are
+    repaired with ``shapely.make_valid``, keeping the polygonal part, with a warning.
+    """
+    import os
+    import warnings
+
+    import fiona
+    import shapely
+    from shapely.geometry import shape
+
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError(f"clip file not found: {path}")
+    try:
+        with fiona.open(path, layer=layer) as src:
+            crs_wkt = src.crs_wkt
+            geoms = []
+            for i, feature in enumerate(src):
+                if feature.geometry is None:
+                    continue
+                g = shape(feature.geometry)
+                if g.is_empty:
+                    continue
+                if g.geom_type not in ("Polygon", "MultiPolygon"):
+                    raise InputError(
+                        f"clip file {path}: feature {i} is a {g.geom_type}, "
+                        "the clip area must be polygons"
+                    )
+                geoms.append(g)
+    except InputError:
+        raise
+    except Exception as exc:  # fiona's DriverError, ValueError on a bad layer, ...
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"cannot read clip file {path}: {msg}") from None
+    if not geoms:
+        raise InputError(f"clip file {path} has no polygons")
+    geoms = np.asarray(geoms, dtype=object)
+    invalid = ~shapely.is_valid(geoms)
+    if invalid.any():
+        reason = shapely.is_valid_reason(geoms[invalid][0])
+        warnings.warn(
+            f"clip file {path}: {int(invalid.sum())} invalid polygon(s) repaired ({reason})",
+            stacklevel=2,
+        )
+        fixed = shapely.make_valid(geoms[invalid])
+        geoms[invalid] = [
+            shapely.union_all(
+                [p for p in shapely.get_parts(f) if p.geom_type in ("Polygon", "MultiPolygon")]
+            )
+            for f in fixed
+        ]
+    area = _clip_area(geoms)
+    crs = None
+    if crs_wkt:
+        from pyproj import CRS
+
+        crs = CRS.from_wkt(crs_wkt)
+    return area, crs
+
+
+def trim(points, triangles, neighbors, *, max_edge=None, clip=None):
+    """Apply the boundary control of the CLI: peeling first, then the clip.
+
+    Parameters
+    ----------
+    max_edge : float, "auto" or None
+        Peeling length (see :func:`max_edge_mask`); ``"auto"`` uses :func:`auto_max_edge`.
+    clip : shapely geometry, sequence of geometries, or None
+        Clip area (see :func:`clip_mask`).
+
+    Returns
+    -------
+    (keep, TrimReport)
+        Peeling runs on the whole TIN (so the outline follows the data, whatever the clip), the
+        clip then removes what lies outside the area; ``removed_clip`` counts only triangles the
+        peeling had kept.
+    """
+    points, triangles, neighbors = _check_tin_arrays(points, triangles, neighbors)
+    keep = np.ones(len(triangles), dtype=bool)
+    report = TrimReport(triangles=len(triangles), kept=len(triangles))
+    if max_edge is not None:
+        if isinstance(max_edge, str):
+            if max_edge.strip().lower() != "auto":
+                raise InputError(f"max_edge must be a positive length or 'auto', got {max_edge!r}")
+            report.max_edge = auto_max_edge(points, triangles)
+            report.max_edge_auto = True
+        else:
+            report.max_edge = check_max_edge(max_edge)
+        keep = max_edge_mask(points, triangles, neighbors, report.max_edge)
+        report.removed_max_edge = int(len(keep) - keep.sum())
+    if clip is not None:
+        inside = clip_mask(points, triangles, clip)
+        report.removed_clip = int((keep & ~inside).sum())
+        keep &= inside
+    report.kept = int(keep.sum())
+    return keep, report
