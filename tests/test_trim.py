@@ -406,6 +406,21 @@ def test_read_clip_polygons_errors(tmp_path):
         read_clip_polygons(junk)
 
 
+def test_read_clip_polygons_layers(tmp_path):
+    path = tmp_path / "two.gpkg"
+    schema = {"geometry": "Polygon", "properties": {}}
+    for name, box in (("first", (0, 0, 1, 1)), ("second", (0, 0, 2, 2))):
+        with fiona.open(path, "w", driver="GPKG", layer=name, schema=schema) as dst:
+            dst.write({"geometry": mapping(shapely.box(*box)), "properties": {}})
+    with pytest.warns(UserWarning, match="2 layers; using the first, 'first'"):
+        area, _ = read_clip_polygons(path)
+    assert area.area == pytest.approx(1.0)
+    area, _ = read_clip_polygons(path, layer="second")
+    assert area.area == pytest.approx(4.0)
+    with pytest.raises(InputError, match="cannot read clip file"):
+        read_clip_polygons(path, layer="third")
+
+
 def test_read_clip_polygons_without_crs_and_multipolygon(tmp_path):
     mp = shapely.MultiPolygon([shapely.box(0, 0, 1, 1), shapely.box(2, 0, 3, 1)])
     path = tmp_path / "clip.geojson"

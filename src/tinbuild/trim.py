@@ -39,8 +39,10 @@ triangle sides (every interior edge counted from both of its triangles). The med
 typical point spacing, insensitive to the few very long hull slivers it is meant to remove and
 to clusters of near-duplicate points (a nearest-neighbour spacing is not: overlapping lidar
 swaths or points dense along survey lines make it far smaller than the spacing across them).
-In uniform data fewer than one interior edge in a million is longer than 5 median edges, so the
-interior is never peeled; hull slivers towards outliers or across concave bays are.
+In uniform random data (200,000 points, measured) none of the 1.05 million edges away from the
+hull is longer than 5 median edges (2 are longer than 4, 618 longer than 3), so the interior is
+not peeled; hull slivers towards outliers or across concave bays, and the few slivers along a
+straight side whose hull edge spans more than 5 spacings, are.
 
 Clipping (:func:`clip_mask`)
 ----------------------------
@@ -263,14 +265,21 @@ def _near_boundary(x, y, triangles, boundary):
         ix = np.floor((sx - x0) / h).astype(np.int64).clip(0, nx - 1)
         iy = np.floor((sy - y0) / h).astype(np.int64).clip(0, ny - 1)
         marks[iy, ix] = 1
+    if not marks.any():
+        return np.zeros(n_tri, dtype=bool)
     sat = np.zeros((ny + 1, nx + 1), dtype=np.int64)
     sat[1:, 1:] = marks.cumsum(axis=0).cumsum(axis=1)
     tx = x[triangles]
     ty = y[triangles]
-    i0 = (np.floor((tx.min(axis=1) - x0) / h).astype(np.int64) - 2).clip(0, nx - 1)
-    i1 = (np.floor((tx.max(axis=1) - x0) / h).astype(np.int64) + 2).clip(0, nx - 1)
-    j0 = (np.floor((ty.min(axis=1) - y0) / h).astype(np.int64) - 2).clip(0, ny - 1)
-    j1 = (np.floor((ty.max(axis=1) - y0) / h).astype(np.int64) + 2).clip(0, ny - 1)
+    # column-wise min / max: a reduction along axis 1 of a (T, 3) array is several times slower
+    xmin = np.minimum(np.minimum(tx[:, 0], tx[:, 1]), tx[:, 2])
+    xmax = np.maximum(np.maximum(tx[:, 0], tx[:, 1]), tx[:, 2])
+    ymin = np.minimum(np.minimum(ty[:, 0], ty[:, 1]), ty[:, 2])
+    ymax = np.maximum(np.maximum(ty[:, 0], ty[:, 1]), ty[:, 2])
+    i0 = (np.floor((xmin - x0) / h).astype(np.int64) - 2).clip(0, nx - 1)
+    i1 = (np.floor((xmax - x0) / h).astype(np.int64) + 2).clip(0, nx - 1)
+    j0 = (np.floor((ymin - y0) / h).astype(np.int64) - 2).clip(0, ny - 1)
+    j1 = (np.floor((ymax - y0) / h).astype(np.int64) + 2).clip(0, ny - 1)
     count = sat[j1 + 1, i1 + 1] - sat[j0, i1 + 1] - sat[j1 + 1, i0] + sat[j0, i0]
     return count > 0
 
@@ -302,7 +311,9 @@ def clip_mask(points, triangles, polygons):
     y = np.ascontiguousarray(points[:, 1])
     shapely.prepare(area)
     inside = shapely.intersects_xy(area, x, y)
-    candidates = np.flatnonzero(inside[triangles].all(axis=1))
+    candidates = np.flatnonzero(
+        inside[triangles[:, 0]] & inside[triangles[:, 1]] & inside[triangles[:, 2]]
+    )
     if candidates.size == 0:
         return keep
     keep[candidates] = True
@@ -321,7 +332,8 @@ def read_clip_polygons(path, layer=None):
     ----------
     path : str or path-like
     layer : str or int, optional
-        Layer of a multi-layer source (GeoPackage); default the first.
+        Layer of a multi-layer source (GeoPackage); default the first (with a warning when
+        there are several).
 
     Returns
     -------
@@ -344,6 +356,13 @@ def read_clip_polygons(path, layer=None):
     if not os.path.exists(path):
         raise InputError(f"clip file not found: {path}")
     try:
+        if layer is None:
+            layers = fiona.listlayers(path)
+            if len(layers) > 1:
+                warnings.warn(
+                    f"clip file {path} has {len(layers)} layers; using the first, {layers[0]!r}",
+                    stacklevel=2,
+                )
         with fiona.open(path, layer=layer) as src:
             crs_wkt = src.crs_wkt
             geoms = []
