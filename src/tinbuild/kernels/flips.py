@@ -1,0 +1,165 @@
+r"""Edge flips on the directed-edge / triangle tables, and the two flip loops.
+
+The tables (all int32, -1 for "none"):
+
+- ``es, ee, el, er`` (E,): start point, end point, left triangle, right triangle of each
+  directed edge. In its left triangle an edge is traversed start -> end, in its right triangle
+  end -> start.
+- ``te`` (T, 3): the three edge ids of each triangle, counter-clockwise.
+- ``tv`` (T, 3): the matching vertices: side k of triangle t runs from ``tv[t, k]`` to
+  ``tv[t, (k + 1) % 3]`` and is edge ``te[t, k]``.
+
+A flip keeps the edge's number; only its end points and its two triangles' contents change::
+
+              C                               C
+             / \                             /|\
+       e_CA /   \ e_BC                 e_CA / | \ e_BC
+           /  t1 \                         /  |  \
+          A-------B        ==>            A t1|t2 B
+           \  e  /                         \  |e /
+       e_AD \ t2/ e_DB                 e_AD \ | / e_DB
+             \ /                             \|/
+              D                               D
+
+    before: t1 = (A, B, C) with sides e (A->B), e_BC, e_CA;  t2 = (B, A, D): e (B->A), e_AD, e_DB
+    after:  t1 = (C, A, D) with sides e_CA, e_AD, e (D->C);  t2 = (D, B, C): e_DB, e_BC, e (C->D)
+
+so e becomes D -> C with t1 on its left and t2 on its right; e_AD moves from t2 to t1 and e_BC
+from t1 to t2. The flip test is the paper's S(A, B, C, D): flip iff S < 0 (D strictly inside the
+circle through A, B, C), never when S == 0.
+"""
+
+import numpy as np
+
+from tinbuild._jit import jit
+from tinbuild.kernels.predicates import flip_s
+
+
+@jit
+def side_of(te, t, e):
+    """Position k (0, 1, 2) of edge e in triangle t."""
+    if te[t, 0] == e:
+        return 0
+    if te[t, 1] == e:
+        return 1
+    return 2
+
+
+@jit
+def _replace_triangle(el, er, e, old, new):
+    if el[e] == old:
+        el[e] = new
+    else:
+        er[e] = new
+
+
+@jit
+def flip(es, ee, el, er, te, tv, e, t1, k1, t2, k2):
+    """Flip edge e, which is side k1 of t1 (A -> B) and side k2 of t2 (B -> A). See the diagram."""
+    a = tv[t1, k1]
+    b = tv[t1, (k1 + 1) % 3]
+    c = tv[t1, (k1 + 2) % 3]
+    d = tv[t2, (k2 + 2) % 3]
+    e_bc = te[t1, (k1 + 1) % 3]
+    e_ca = te[t1, (k1 + 2) % 3]
+    e_ad = te[t2, (k2 + 1) % 3]
+    e_db = te[t2, (k2 + 2) % 3]
+    tv[t1, 0] = c
+    tv[t1, 1] = a
+    tv[t1, 2] = d
+    te[t1, 0] = e_ca
+    te[t1, 1] = e_ad
+    te[t1, 2] = e
+    tv[t2, 0] = d
+    tv[t2, 1] = b
+    tv[t2, 2] = c
+    te[t2, 0] = e_db
+    te[t2, 1] = e_bc
+    te[t2, 2] = e
+    es[e] = d
+    ee[e] = c
+    el[e] = t1
+    er[e] = t2
+    _replace_triangle(el, er, e_ad, t2, t1)
+    _replace_triangle(el, er, e_bc, t1, t2)
+
+
+@jit
+def legalize_around(x, y, es, ee, el, er, te, tv, p, stack, sp, counters):
+    """Legalise after inserting point p: the edges on ``stack[:sp]`` are opposite p.
+
+    Only edges opposite p need re-testing: after a flip the two outer edges of the other
+    triangle become opposite p and are pushed; the edges through p are legal. ``counters`` is
+    int64 [flip tests, flips]. Returns nothing; the stack is empty at the end."""
+    while sp > 0:
+        sp -= 1
+        e = stack[sp]
+        t1 = el[e]
+        t2 = er[e]
+        if t1 < 0 or t2 < 0:
+            continue
+        k1 = side_of(te, t1, e)
+        if tv[t1, (k1 + 2) % 3] != p:
+            t1, t2 = t2, t1
+            k1 = side_of(te, t1, e)
+        k2 = side_of(te, t2, e)
+        a = tv[t1, k1]
+        b = tv[t1, (k1 + 1) % 3]
+        d = tv[t2, (k2 + 2) % 3]
+        counters[0] += 1
+        if flip_s(x[a], y[a], x[b], y[b], x[p], y[p], x[d], y[d]) < 0.0:
+            flip(es, ee, el, er, te, tv, e, t1, k1, t2, k2)
+            counters[1] += 1
+            # t1 = (p, a, d): the side opposite p is 1 (a -> d); t2 = (d, b, p): side 0 (d -> b).
+            e_ad = te[t1, 1]
+            e_db = te[t2, 0]
+            if el[e_ad] >= 0 and er[e_ad] >= 0:
+                stack[sp] = e_ad
+                sp += 1
+            if el[e_db] >= 0 and er[e_db] >= 0:
+                stack[sp] = e_db
+                sp += 1
+
+
+@jit
+def flip_all(x, y, es, ee, el, er, te, tv, ne, counters):
+    """The course's flip loop (section VIII) over the whole triangulation.
+
+    Every internal edge is pushed and marked; hull edges are marked and never pushed. Pop an
+    edge, unmark it; if illegal, flip it and push the unmarked internal edges of its
+    quadrilateral. With exact predicates the loop terminates; a bound of ne * ne flips guards
+    against a broken table (status 1 if reached). ``counters`` is int64 [flip tests, flips]."""
+    mark = np.zeros(ne, np.uint8)
+    stack = np.empty(ne, np.int32)
+    sp = 0
+    for e in range(ne):
+        mark[e] = 1
+        if el[e] >= 0 and er[e] >= 0:
+            stack[sp] = e
+            sp += 1
+    limit = np.int64(ne) * np.int64(ne) + 16
+    while sp > 0:
+        sp -= 1
+        e = stack[sp]
+        mark[e] = 0
+        t1 = el[e]
+        t2 = er[e]
+        k1 = side_of(te, t1, e)
+        k2 = side_of(te, t2, e)
+        a = tv[t1, k1]
+        b = tv[t1, (k1 + 1) % 3]
+        c = tv[t1, (k1 + 2) % 3]
+        d = tv[t2, (k2 + 2) % 3]
+        counters[0] += 1
+        if flip_s(x[a], y[a], x[b], y[b], x[c], y[c], x[d], y[d]) < 0.0:
+            flip(es, ee, el, er, te, tv, e, t1, k1, t2, k2)
+            counters[1] += 1
+            if counters[1] > limit:
+                return 1
+            # t1 = (c, a, d) sides e_ca, e_ad; t2 = (d, b, c) sides e_db, e_bc
+            for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
+                if mark[q] == 0:
+                    mark[q] = 1
+                    stack[sp] = q
+                    sp += 1
+    return 0

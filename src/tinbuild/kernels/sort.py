@@ -1,0 +1,242 @@
+"""Scan-line order (x, then y; input order on exact ties) and duplicate merging.
+
+The order is a stable least-significant-digit radix sort on the IEEE-754 bit patterns of y, then
+of x, mapped to unsigned integers that sort like the floats (negative numbers have all bits
+flipped, positive numbers only the sign bit). Passes whose digit is the same for every point are
+skipped. -0.0 must have been normalised to +0.0 by the caller (``x + 0.0``).
+"""
+
+import numpy as np
+
+from tinbuild._jit import jit
+
+DIGIT_BITS = 16
+BUCKETS = 1 << DIGIT_BITS
+
+# z rules for merged duplicates
+Z_FIRST = 0
+Z_LAST = 1
+Z_MIN = 2
+Z_MAX = 3
+Z_MEAN = 4
+
+
+@jit
+def float_keys(v):
+    """uint64 keys that sort like the float64 values v (no NaN)."""
+    bits = v.view(np.uint64)
+    out = np.empty(v.shape[0], np.uint64)
+    sign = np.uint64(1) << np.uint64(63)
+    for i in range(v.shape[0]):
+        b = bits[i]
+        if b & sign:
+            out[i] = ~b
+        else:
+            out[i] = b | sign
+    return out
+
+
+@jit
+def radix_sort_pairs(keys, idx):
+    """Stable sort of (keys, idx) by keys, in place (LSD radix, 16-bit digits)."""
+    n = keys.shape[0]
+    k2 = np.empty_like(keys)
+    i2 = np.empty_like(idx)
+    count = np.zeros(BUCKETS, np.int64)
+    mask = np.uint64(BUCKETS - 1)
+    src_k = keys
+    src_i = idx
+    dst_k = k2
+    dst_i = i2
+    swapped = False
+    for p in range(64 // DIGIT_BITS):
+        shift = np.uint64(p * DIGIT_BITS)
+        count[:] = 0
+        for j in range(n):
+            count[(src_k[j] >> shift) & mask] += 1
+        single = False
+        for b in range(BUCKETS):
+            if count[b] == n:
+                single = True
+                break
+            if count[b] != 0:
+                break
+        if single:
+            continue
+        total = 0
+        for b in range(BUCKETS):
+            c = count[b]
+            count[b] = total
+            total += c
+        for j in range(n):
+            d = (src_k[j] >> shift) & mask
+            pos = count[d]
+            dst_k[pos] = src_k[j]
+            dst_i[pos] = src_i[j]
+            count[d] = pos + 1
+        src_k, dst_k = dst_k, src_k
+        src_i, dst_i = dst_i, src_i
+        swapped = not swapped
+    if swapped:
+        keys[:] = src_k
+        idx[:] = src_i
+
+
+@jit
+def scanline_order(x, y):
+    """Indices that sort the points by x, then y, then input index (all stable)."""
+    n = x.shape[0]
+    idx = np.arange(n).astype(np.int64)
+    ky = float_keys(y)
+    radix_sort_pairs(ky, idx)
+    kx = np.empty(n, np.uint64)
+    kxall = float_keys(x)
+    for j in range(n):
+        kx[j] = kxall[idx[j]]
+    radix_sort_pairs(kx, idx)
+    return idx
+
+
+@jit
+def _apply_z_rule(z, rule, members, m0, m1):
+    """z of a merged group given by input rows members[m0:m1] in increasing input order."""
+    if rule == Z_FIRST:
+        return z[members[m0]]
+    if rule == Z_LAST:
+        return z[members[m1 - 1]]
+    v = z[members[m0]]
+    if rule == Z_MEAN:
+        s = 0.0
+        for j in range(m0, m1):
+            s += z[members[j]]
+        return s / (m1 - m0)
+    for j in range(m0 + 1, m1):
+        w = z[members[j]]
+        if rule == Z_MIN:
+            if w < v:
+                v = w
+        elif w > v:
+            v = w
+    return v
+
+
+@jit
+def merge_exact(x, y, z, order, rule):
+    """Merge points with equal (x, y). ``order`` is the scan-line order.
+
+    Returns (rep, point_of_input, zm): ``rep[j]`` the input row (the first of its group) of the
+    j-th distinct point in scan-line order, ``point_of_input[r]`` the distinct point of input
+    row r, ``zm[j]`` its z by the rule."""
+    n = x.shape[0]
+    rep = np.empty(n, np.int64)
+    zm = np.empty(n, np.float64)
+    point_of_input = np.empty(n, np.int64)
+    m = 0
+    g0 = 0
+    while g0 < n:
+        r0 = order[g0]
+        g1 = g0 + 1
+        while g1 < n and x[order[g1]] == x[r0] and y[order[g1]] == y[r0]:
+            g1 += 1
+        rep[m] = r0  # stable sort: the group is in increasing input order
+        zm[m] = _apply_z_rule(z, rule, order, g0, g1)
+        for j in range(g0, g1):
+            point_of_input[order[j]] = m
+        m += 1
+        g0 = g1
+    return rep[:m], point_of_input, zm[:m]
+
+
+@jit
+def _cell_key(cx, cy):
+    # wrapping int64 arithmetic: a hash, not an injective key (collisions are harmless)
+    return (cx * np.int64(73856093)) ^ (cy * np.int64(19349663))
+
+
+@jit
+def cluster_tolerance(x, y, tol):
+    """Greedy merge within ``tol``: in input order, each point within distance ``tol`` of an
+    earlier kept point joins the earliest such point; otherwise it is kept.
+
+    Uses a uniform grid of cell size ``tol``: only the 3 x 3 cells around a point can hold a
+    kept point within ``tol``. Cells are hashed to a key (sorted, so a cell's points are found
+    by binary search); two cells sharing a key only add candidates, each checked by distance.
+    Returns ``leader[r]``, the input row that row r merges into (itself when kept)."""
+    n = x.shape[0]
+    x0 = x.min()
+    y0 = y.min()
+    cx = np.empty(n, np.int64)
+    cy = np.empty(n, np.int64)
+    for i in range(n):
+        cx[i] = np.int64(np.floor((x[i] - x0) / tol))
+        cy[i] = np.int64(np.floor((y[i] - y0) / tol))
+    key = np.empty(n, np.int64)
+    for i in range(n):
+        key[i] = _cell_key(cx[i], cy[i])
+    order = np.argsort(key, kind="mergesort")
+    skey = key[order]
+    leader = np.full(n, -1, np.int64)
+    tol2 = tol * tol
+    for i in range(n):
+        best = -1
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                k = _cell_key(cx[i] + dx, cy[i] + dy)
+                lo = np.searchsorted(skey, k, side="left")
+                hi = np.searchsorted(skey, k, side="right")
+                for s in range(lo, hi):
+                    j = order[s]
+                    if j >= i or leader[j] != j:
+                        continue
+                    ddx = x[j] - x[i]
+                    ddy = y[j] - y[i]
+                    if ddx * ddx + ddy * ddy <= tol2 and (best < 0 or j < best):
+                        best = j
+        leader[i] = i if best < 0 else best
+    return leader
+
+
+@jit
+def merge_by_leader(x, y, z, leader, rule):
+    """Merge the groups given by ``leader`` (from cluster_tolerance); the kept point's x, y.
+
+    Returns (rep, point_of_input, zm) like merge_exact, reps in scan-line order."""
+    n = x.shape[0]
+    kept = np.zeros(n, np.bool_)
+    nk = 0
+    for r in range(n):
+        if leader[r] == r:
+            kept[r] = True
+            nk += 1
+    reps = np.empty(nk, np.int64)
+    j = 0
+    for r in range(n):
+        if kept[r]:
+            reps[j] = r
+            j += 1
+    xr = x[reps] + 0.0
+    yr = y[reps] + 0.0
+    o = scanline_order(xr, yr)
+    rep = reps[o]
+    slot = np.full(n, -1, np.int64)  # input row of a leader -> its distinct point id
+    for m in range(nk):
+        slot[rep[m]] = m
+    # members of each group in increasing input order, via counting sort by group id
+    gid = np.empty(n, np.int64)
+    counts = np.zeros(nk + 1, np.int64)
+    for r in range(n):
+        g = slot[leader[r]]
+        gid[r] = g
+        counts[g + 1] += 1
+    for m in range(nk):
+        counts[m + 1] += counts[m]
+    members = np.empty(n, np.int64)
+    fill = counts[:nk].copy()
+    for r in range(n):
+        g = gid[r]
+        members[fill[g]] = r
+        fill[g] += 1
+    zm = np.empty(nk, np.float64)
+    for m in range(nk):
+        zm[m] = _apply_z_rule(z, rule, members, counts[m], counts[m + 1])
+    return rep, gid, zm

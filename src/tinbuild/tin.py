@@ -1,0 +1,351 @@
+"""The Tin: the paper's tables as numpy arrays, built by :func:`triangulate`.
+
+This is the thin Python layer over the kernels: it validates the input, raises typed errors,
+times the phases, and owns the tables.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from tinbuild.errors import (
+    DegenerateInputError,
+    DuplicatePointError,
+    InputError,
+    VerificationError,
+)
+
+DUPLICATE_RULES = ("first", "last", "min", "max", "mean", "error")
+LEGALIZE_MODES = ("incremental", "after")
+
+
+@dataclass
+class TinStats:
+    """Statistics of one triangulation (``Tin.stats``; ``as_dict()`` for JSON).
+
+    ``comparisons_*`` are the hull-edge orientation tests made to insert each point after the
+    first triangle (the measure of the paper's Table 1). ``legalize`` is ``"incremental"``
+    (flips right after each insertion: ``seconds_sweep`` then includes the flips and
+    ``seconds_flips`` is 0) or ``"after"`` (the paper's order: all flips after the sweep)."""
+
+    points_in: int
+    duplicates_merged: int
+    points: int
+    hull_vertices: int
+    triangles: int
+    edges: int
+    comparisons_min: int
+    comparisons_max: int
+    comparisons_avg: float
+    comparisons_total: int
+    flips: int
+    flip_tests: int
+    legalize: str
+    seconds_sort: float
+    seconds_sweep: float
+    seconds_flips: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class Tin:
+    """A Delaunay TIN on the tables of Chen & Huang.
+
+    Attributes (numpy arrays; ids are 0-based and -1 means "none"):
+
+    points : (n, 3) float64
+        The distinct points in scan-line order (x, then y). z is NaN when the input had none.
+    has_z : bool
+        Whether the input carried z.
+    input_index : (n,) int64
+        The input row of each ordered point (for merged duplicates: the first row of the group).
+    point_of_input : (N,) int64
+        For each input row, the ordered point it became (merged duplicates share one).
+    edge_table : (E, 4) int32
+        Directed edges: start point, end point, left triangle, right triangle. In its left
+        triangle an edge runs start -> end (counter-clockwise), in its right one end -> start.
+    triangle_table : (T, 3) int32
+        The three edge ids of each triangle, counter-clockwise.
+    triangles : (T, 3) int32
+        Derived: the CCW vertex ids. Side k of triangle t runs from ``triangles[t, k]`` to
+        ``triangles[t, (k + 1) % 3]`` and is edge ``triangle_table[t, k]``.
+    neighbors : (T, 3) int32
+        Derived: the triangle across side k of t, -1 on the convex hull.
+    hull_table : (H, 3) int32
+        The convex hull, CCW: edge id, start point, end point (the interior on the left). H is
+        the number of hull vertices, collinear boundary points included.
+    stats : TinStats
+    n_duplicates : int
+        Input rows merged into another row (``points_in - points``).
+
+    Counts: T = 2n - H - 2 and E = 3n - H - 3.
+    """
+
+    def __init__(
+        self,
+        points,
+        has_z,
+        input_index,
+        point_of_input,
+        edge_table,
+        triangle_table,
+        triangles,
+        hull_table,
+        stats,
+        kernel_scale=1.0,
+    ):
+        self.points = points
+        self.has_z = has_z
+        self.input_index = input_index
+        self.point_of_input = point_of_input
+        self.edge_table = edge_table
+        self.triangle_table = triangle_table
+        self.triangles = triangles
+        self.hull_table = hull_table
+        self.stats = stats
+        self._neighbors = None
+        # the exact power of two the kernels multiplied x, y by (see _power_of_two_scale)
+        self._kernel_scale = kernel_scale
+
+    @property
+    def n_duplicates(self) -> int:
+        return self.stats.duplicates_merged
+
+    @property
+    def neighbors(self) -> np.ndarray:
+        if self._neighbors is None:
+            te = self.triangle_table
+            left = self.edge_table[te, 2]
+            right = self.edge_table[te, 3]
+            own = np.arange(te.shape[0], dtype=np.int32)[:, None]
+            self._neighbors = np.where(left == own, right, left).astype(np.int32)
+        return self._neighbors
+
+    def __repr__(self) -> str:
+        s = self.stats
+        return (
+            f"<Tin {s.points} points, {s.triangles} triangles, {s.hull_vertices} hull "
+            f"vertices, {s.duplicates_merged} duplicates merged>"
+        )
+
+    def verify(self) -> None:
+        """Check the tables and the empty-circle property exactly, in O(n).
+
+        Raises VerificationError naming the first failed check; returns None when valid."""
+        from tinbuild.kernels import verify as kv
+
+        et = self.edge_table
+        code, index = kv.verify_tables(
+            np.ascontiguousarray(self.points[:, 0]) * self._kernel_scale,
+            np.ascontiguousarray(self.points[:, 1]) * self._kernel_scale,
+            np.ascontiguousarray(et[:, 0]),
+            np.ascontiguousarray(et[:, 1]),
+            np.ascontiguousarray(et[:, 2]),
+            np.ascontiguousarray(et[:, 3]),
+            np.ascontiguousarray(self.triangle_table),
+            np.ascontiguousarray(self.triangles),
+            np.ascontiguousarray(self.hull_table),
+        )
+        if code == kv.VALID:
+            return
+        messages = {
+            kv.BAD_COUNT: "the counts break T = 2n - h - 2 or E = 3n - h - 3",
+            kv.BAD_TRIANGLE_ORIENTATION: f"triangle {index} is not CCW with positive area",
+            kv.BAD_EDGE_LINK: f"edge {index} and its triangles disagree",
+            kv.UNUSED_POINT: f"point {index} is in no triangle",
+            kv.BAD_HULL: f"the hull table is not a closed loop of boundary edges (row {index})",
+            kv.NOT_CONVEX: f"the hull is not convex (row {index})",
+            kv.NOT_DELAUNAY: f"edge {index} is illegal: not Delaunay",
+            kv.BAD_INDEX: f"triangle {index} has an out-of-range id",
+        }
+        raise VerificationError("verification failed: " + messages.get(code, f"code {code}"))
+
+
+def _as_points(points) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    try:
+        arr = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"points must be an (n, 2) or (n, 3) array of numbers: {exc}") from None
+    if arr.ndim != 2 or arr.shape[1] not in (2, 3):
+        raise InputError(f"points must be an (n, 2) or (n, 3) array, got shape {arr.shape}")
+    has_z = arr.shape[1] == 3
+    names = ("x", "y", "z")
+    for j in range(arr.shape[1]):
+        bad = ~np.isfinite(arr[:, j])
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise InputError(
+                f"{names[j]} of point {row} is {float(arr[row, j])!r}: coordinates must be finite "
+                f"({int(bad.sum())} such points)"
+            )
+    # +0.0 turns -0.0 into +0.0, so that the sort keys see one zero
+    x = np.ascontiguousarray(arr[:, 0]) + 0.0
+    y = np.ascontiguousarray(arr[:, 1]) + 0.0
+    z = np.ascontiguousarray(arr[:, 2]) if has_z else np.full(arr.shape[0], np.nan)
+    return x, y, z, has_z
+
+
+def _power_of_two_scale(x, y) -> float:
+    """An exact power of two that brings the largest |coordinate| near 1 when the data are
+    uniformly tiny (below 2**-64) or huge (above 2**64).
+
+    Multiplying by a power of two is exact and scales every orientation determinant by s**2
+    and every in-circle determinant by s**4, so no predicate changes sign; it only keeps the
+    products of coordinate differences away from underflow and overflow. The predicates stay
+    exact as long as no product of four coordinate differences underflows: points closer than
+    about 1e-70 times the extent of the data are outside that domain."""
+    m = max(float(np.abs(x).max()), float(np.abs(y).max()))
+    if m == 0.0:
+        return 1.0
+    e = np.frexp(m)[1]
+    if -64 <= e <= 64:
+        return 1.0
+    return float(np.ldexp(1.0, -int(e)))
+
+
+def triangulate(
+    points, *, duplicates: str = "first", tolerance: float = 0.0, legalize: str = "incremental"
+) -> Tin:
+    """Delaunay-triangulate scattered points with the Chen-Huang sweep and exact flips.
+
+    Parameters
+    ----------
+    points : array_like, (n, 2) or (n, 3)
+        x, y and optionally z. z is carried to the Tin and never used by the geometry.
+    duplicates : {"first", "last", "min", "max", "mean", "error"}
+        How the z of points with equal x, y (or within ``tolerance``) is merged: the z of the
+        first or last input row of the group, the lowest, the highest or the mean; ``"error"``
+        raises DuplicatePointError instead. The merged point keeps the first row's x, y.
+    tolerance : float
+        0 merges exact duplicates only. Above 0, a point within ``tolerance`` (Euclidean, in
+        x, y) of an earlier kept point, in input order, joins the earliest such point.
+    legalize : {"incremental", "after"}
+        Flip right after each insertion, re-testing only the edges opposite the new point
+        (default, the faster), or run the course's flip loop once after the sweep (the paper).
+
+    Raises
+    ------
+    InputError
+        Not an (n, 2)/(n, 3) array, NaN or infinite coordinates, bad option.
+    DegenerateInputError
+        Fewer than 3 distinct points, or all points collinear.
+    DuplicatePointError
+        Duplicates found and ``duplicates="error"``.
+
+    Examples
+    --------
+    >>> import tinbuild
+    >>> tin = tinbuild.triangulate([[0, 0, 1.0], [1, 0, 2.0], [0, 1, 3.0], [1, 1, 4.0]])
+    >>> tin.triangles.shape, tin.hull_table.shape[0]
+    ((2, 3), 4)
+    >>> tin.verify()
+    """
+    from tinbuild.kernels import flips as kf
+    from tinbuild.kernels import sort as ks
+    from tinbuild.kernels import sweep as kw
+
+    if duplicates not in DUPLICATE_RULES:
+        raise InputError(
+            f"unknown duplicate rule {duplicates!r}: use one of {', '.join(DUPLICATE_RULES)}"
+        )
+    if legalize not in LEGALIZE_MODES:
+        raise InputError(f"unknown legalize mode {legalize!r}: use one of {LEGALIZE_MODES}")
+    try:
+        tolerance = float(tolerance)
+    except (TypeError, ValueError):
+        raise InputError(f"tolerance must be a number, got {tolerance!r}") from None
+    if not np.isfinite(tolerance) or tolerance < 0:
+        raise InputError(f"tolerance must be finite and >= 0, got {tolerance!r}")
+    x, y, z, has_z = _as_points(points)
+    n_in = x.shape[0]
+    if n_in < 3:
+        raise DegenerateInputError(f"need at least 3 points to triangulate, got {n_in}")
+    rule = {
+        "first": ks.Z_FIRST,
+        "last": ks.Z_LAST,
+        "min": ks.Z_MIN,
+        "max": ks.Z_MAX,
+        "mean": ks.Z_MEAN,
+        "error": ks.Z_FIRST,
+    }[duplicates]
+
+    t0 = time.perf_counter()
+    if tolerance > 0:
+        leader = ks.cluster_tolerance(x, y, tolerance)
+        rep, point_of_input, zm = ks.merge_by_leader(x, y, z, leader, rule)
+    else:
+        order = ks.scanline_order(x, y)
+        rep, point_of_input, zm = ks.merge_exact(x, y, z, order, rule)
+    m = rep.shape[0]
+    if duplicates == "error" and m < n_in:
+        dup = np.flatnonzero(rep[point_of_input] != np.arange(n_in))[0]
+        first = rep[point_of_input[dup]]
+        how = "the same x, y" if tolerance == 0 else f"x, y within {tolerance}"
+        raise DuplicatePointError(
+            f"input rows {first} and {dup} have {how} ({x[dup]!r}, {y[dup]!r}); "
+            f"{n_in - m} duplicate rows in all"
+        )
+    if m < 3:
+        raise DegenerateInputError(
+            f"need at least 3 distinct points to triangulate, got {m} "
+            f"({n_in - m} of {n_in} input points are duplicates)"
+        )
+    xs = np.ascontiguousarray(x[rep])
+    ys = np.ascontiguousarray(y[rep])
+    scale = _power_of_two_scale(xs, ys)
+    kx, ky = (xs * scale, ys * scale) if scale != 1.0 else (xs, ys)
+    t1 = time.perf_counter()
+    incremental = legalize == "incremental"
+    status, first, counters, es, ee, el, er, te, tv, hull_next, hull_edge, comps = kw.sweep(
+        kx, ky, incremental
+    )
+    if status == kw.COLLINEAR:
+        raise DegenerateInputError(
+            f"all {m} distinct points are collinear: there is no triangulation"
+        )
+    if status != kw.OK:
+        raise InputError(f"the sweep failed with status {status} (please report this)")
+    t2 = time.perf_counter()
+    if not incremental:
+        if kf.flip_all(kx, ky, es, ee, el, er, te, tv, es.shape[0], counters) != 0:
+            raise InputError("the flip loop did not converge (please report this)")
+    t3 = time.perf_counter()
+
+    hull_table = kw.hull_loop(hull_next, hull_edge, 0)
+    edge_table = np.column_stack((es, ee, el, er))
+    inserted = comps[first + 1 :]
+    stats = TinStats(
+        points_in=n_in,
+        duplicates_merged=n_in - m,
+        points=m,
+        hull_vertices=int(hull_table.shape[0]),
+        triangles=int(te.shape[0]),
+        edges=int(es.shape[0]),
+        comparisons_min=int(inserted.min()) if inserted.size else 0,
+        comparisons_max=int(inserted.max()) if inserted.size else 0,
+        comparisons_avg=float(inserted.mean()) if inserted.size else 0.0,
+        comparisons_total=int(inserted.sum()),
+        flips=int(counters[1]),
+        flip_tests=int(counters[0]),
+        legalize=legalize,
+        seconds_sort=t1 - t0,
+        seconds_sweep=t2 - t1,
+        seconds_flips=0.0 if incremental else t3 - t2,
+    )
+    pts = np.column_stack((xs, ys, zm))
+    return Tin(
+        points=pts,
+        has_z=has_z,
+        input_index=rep,
+        point_of_input=point_of_input,
+        edge_table=edge_table,
+        triangle_table=np.ascontiguousarray(te),
+        triangles=np.ascontiguousarray(tv),
+        hull_table=hull_table,
+        stats=stats,
+        kernel_scale=scale,
+    )

@@ -1,0 +1,28 @@
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+DATA = Path(__file__).parent / "data"
+ROBUSTNESS = DATA / "robustness"
+
+
+def robustness_cases():
+    with open(ROBUSTNESS / "reference_counts.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def load_case(name):
+    """The x, y of a case, parsed with Python's float() (correctly rounded, bit-exact)."""
+    with open(ROBUSTNESS / name, newline="") as f:
+        rows = list(csv.reader(f))[1:]
+    return np.array([[float(r[0]), float(r[1])] for r in rows], dtype=np.float64)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261213)

@@ -1,0 +1,113 @@
+"""The exact predicates against rational arithmetic, on random and degenerate inputs."""
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from exact import flip_s_q, incircle_q, orient_q, sign
+from tinbuild.kernels.predicates import flip_s, incircle, orient2d
+
+# the documented domain of the kernels: no product of four differences underflows (the Python
+# layer rescales uniformly tiny data by a power of two before calling them)
+finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False).filter(
+    lambda v: v == 0.0 or abs(v) >= 1e-30
+)
+point = st.tuples(finite, finite)
+
+
+def _orient(a, b, c):
+    return orient2d(a[0], a[1], b[0], b[1], c[0], c[1])
+
+
+def _incircle(a, b, c, d):
+    return incircle(a[0], a[1], b[0], b[1], c[0], c[1], d[0], d[1])
+
+
+def _s(a, b, c, d):
+    return flip_s(a[0], a[1], b[0], b[1], c[0], c[1], d[0], d[1])
+
+
+def test_s_is_minus_the_incircle_determinant_as_polynomials(rng):
+    for _ in range(200):
+        p = [tuple(v) for v in rng.integers(-1000, 1000, size=(4, 2)).astype(float)]
+        assert flip_s_q(*p) == -incircle_q(*p)
+
+
+@settings(max_examples=300, deadline=None)
+@given(point, point, point)
+def test_orient2d_sign_is_exact_on_random_points(a, b, c):
+    assert sign(_orient(a, b, c)) == sign(orient_q(a, b, c))
+
+
+@settings(max_examples=300, deadline=None)
+@given(point, point, point, point)
+def test_incircle_and_s_signs_are_exact_on_random_points(a, b, c, d):
+    q = incircle_q(a, b, c, d)
+    assert sign(_incircle(a, b, c, d)) == sign(q)
+    assert sign(_s(a, b, c, d)) == -sign(q)
+
+
+def _nearly_collinear(rng, offset, n=300):
+    """c on the line a b, then nudged by a few ulps: the float determinant is mostly noise."""
+    out = []
+    for _ in range(n):
+        a = rng.random(2) * 10 + offset
+        b = rng.random(2) * 10 + offset
+        t = rng.random()
+        c = a + t * (b - a)
+        c = c + np.array([rng.integers(-3, 4), rng.integers(-3, 4)]) * np.spacing(c)
+        out.append((tuple(a), tuple(b), tuple(c)))
+    return out
+
+
+def test_orient2d_sign_is_exact_on_nearly_collinear_points(rng):
+    for offset in (0.0, 5e6, 1e10):
+        for a, b, c in _nearly_collinear(rng, offset):
+            assert sign(_orient(a, b, c)) == sign(orient_q(a, b, c))
+
+
+def _nearly_cocircular(rng, offset, n=300):
+    out = []
+    for _ in range(n):
+        cx, cy, r = rng.random() + offset, rng.random() + offset, 1 + rng.random()
+        angles = np.sort(rng.random(4) * 2 * math.pi)
+        pts = [(cx + r * math.cos(t), cy + r * math.sin(t)) for t in angles]
+        a, b, c, d = pts[0], pts[1], pts[2], pts[3]  # a, b, c CCW on the circle
+        d = (d[0] + rng.integers(-2, 3) * np.spacing(d[0]), d[1])
+        out.append((a, b, c, d))
+    return out
+
+
+def test_incircle_and_s_signs_are_exact_on_nearly_cocircular_points(rng):
+    for offset in (0.0, 1e5, 5e6, 1e10):
+        for a, b, c, d in _nearly_cocircular(rng, offset):
+            q = incircle_q(a, b, c, d)
+            assert sign(_incircle(a, b, c, d)) == sign(q)
+            assert sign(_s(a, b, c, d)) == -sign(q)
+
+
+def test_exactly_cocircular_integer_points_give_zero():
+    # (+-5, 0), (0, +-5), (3, 4), (4, -3): all on the circle of radius 5
+    circle = [(5.0, 0.0), (3.0, 4.0), (0.0, 5.0), (-5.0, 0.0), (0.0, -5.0), (4.0, -3.0)]
+    for offset in (0.0, 1e5, 5e6, 1e10):
+        p = [(x + offset, y + offset) for x, y in circle]
+        for i in range(len(p) - 3):
+            assert _incircle(p[i], p[i + 1], p[i + 2], p[i + 3]) == 0.0
+            assert _s(p[i], p[i + 1], p[i + 2], p[i + 3]) == 0.0
+
+
+def test_exactly_collinear_points_give_zero():
+    for offset in (0.0, 1e10):
+        a, b, c = (offset, offset), (offset + 1.0, offset + 2.0), (offset + 3.0, offset + 6.0)
+        assert _orient(a, b, c) == 0.0
+
+
+def test_s_sign_convention_d_inside_means_negative():
+    # D inside the circle through A, B, C: the edge AB is illegal and S < 0 (the paper's
+    # sentence read literally would say the opposite; the empty-circle rule decides)
+    a, b, c = (0.0, 0.0), (2.0, 0.0), (1.0, 1.0)
+    assert _s(a, b, c, (1.0, -0.5)) < 0
+    assert _s(a, b, c, (1.0, -2.0)) > 0
+    assert _s(a, b, c, (1.0, -1.0)) == 0  # on the circle: centre (1, 0), radius 1

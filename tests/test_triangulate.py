@@ -1,0 +1,350 @@
+"""triangulate(): exact Delaunay on the robustness cases, scaled and shifted, and on
+property-based inputs; the tables, the statistics and the errors."""
+
+import numpy as np
+import pytest
+import triangle as shewchuk
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import tinbuild
+from conftest import load_case, robustness_cases
+from exact import incircle_q, orient_q
+from tinbuild.errors import DegenerateInputError, DuplicatePointError, InputError
+
+CASES = robustness_cases()
+SCALES = (1e-9, 1e-2, 1e2, 1e9)
+SHIFTS = (1e5, 5e6, 1e10)
+
+
+def triangle_count(xy):
+    """Shewchuk's Triangle (exact) on the distinct points."""
+    u = np.unique(xy, axis=0)
+    return len(shewchuk.triangulate({"vertices": u})["triangles"]), len(u)
+
+
+def distinct_not_collinear(xy):
+    u = np.unique(xy, axis=0)
+    if len(u) < 3:
+        return False
+    a, b = u[0], u[1]
+    return any(orient_q(a, b, c) != 0 for c in u[2:])
+
+
+def check_tin(tin, xy):
+    tin.verify()
+    n = len(np.unique(xy, axis=0))
+    s = tin.stats
+    assert s.points == n == tin.points.shape[0]
+    assert s.triangles == 2 * n - s.hull_vertices - 2
+    assert s.edges == 3 * n - s.hull_vertices - 3
+    assert s.duplicates_merged == len(xy) - n
+    # every input row maps to a point with its own x, y
+    np.testing.assert_array_equal(tin.points[tin.point_of_input, :2], xy)
+    np.testing.assert_array_equal(tin.points[:, :2], xy[tin.input_index])
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c["csv_file"] for c in CASES])
+@pytest.mark.parametrize("legalize", ["incremental", "after"])
+def test_robustness_case_matches_triangle(case, legalize):
+    xy = load_case(case["csv_file"])
+    tin = tinbuild.triangulate(xy, legalize=legalize)
+    check_tin(tin, xy)
+    assert tin.stats.triangles == int(case["triangles_Triangle_exact"])
+    assert tin.stats.points == int(case["n_unique_xy"])
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c["csv_file"] for c in CASES])
+@pytest.mark.parametrize(
+    "transform",
+    [("scale", s) for s in SCALES] + [("shift", s) for s in SHIFTS],
+    ids=lambda t: f"{t[0]}{t[1]:g}",
+)
+def test_robustness_case_scaled_and_shifted(case, transform):
+    xy = load_case(case["csv_file"])
+    kind, v = transform
+    xy = xy * v if kind == "scale" else xy + v
+    if not distinct_not_collinear(xy):
+        # e.g. a 1e-11 cluster shifted by 1e10 collapses onto one or two points
+        with pytest.raises(DegenerateInputError):
+            tinbuild.triangulate(xy)
+        return
+    tin = tinbuild.triangulate(xy)
+    check_tin(tin, xy)
+    count, _ = triangle_count(xy)
+    assert tin.stats.triangles == count
+
+
+def test_unique_triangulation_equals_triangles_triangle_set():
+    # no cocircular interior edges in this case: the Delaunay triangulation is unique
+    xy = load_case("delaunator/issue44.csv")
+    tin = tinbuild.triangulate(xy)
+    ours = {tuple(sorted(tin.input_index[t])) for t in tin.triangles}
+    u, first = np.unique(xy, axis=0, return_index=True)
+    ref = shewchuk.triangulate({"vertices": u})["triangles"]
+    theirs = {tuple(sorted(first[t])) for t in ref}
+    assert ours == theirs
+
+
+# --- property tests -------------------------------------------------------------------------
+
+coord = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)
+offsets = st.sampled_from([0.0, 1e5, 5e6, 1e10])
+
+
+def run_property(xy):
+    if not distinct_not_collinear(xy):
+        with pytest.raises(DegenerateInputError):
+            tinbuild.triangulate(xy)
+        return None
+    tin = tinbuild.triangulate(xy)
+    check_tin(tin, xy)
+    assert tin.stats.triangles == triangle_count(xy)[0]
+    return tin
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(coord, coord), min_size=3, max_size=60), offsets)
+def test_property_random_sets(pts, offset):
+    run_property(np.array(pts) + offset)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 4), st.integers(0, 4)), min_size=3, max_size=80), offsets)
+def test_property_heavy_duplicates_on_a_small_lattice(pts, offset):
+    run_property(np.array(pts, dtype=float) + offset)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(2, 30),
+    st.integers(0, 5),
+    st.sampled_from([(1, 0), (0, 1), (1, 1), (3, -2)]),
+    offsets,
+    st.integers(0, 2**32 - 1),
+)
+def test_property_collinear_runs(run, extra, direction, offset, seed):
+    r = np.random.default_rng(seed)
+    t = np.arange(run, dtype=float)
+    line = np.column_stack((t * direction[0], t * direction[1]))
+    pts = np.vstack((line, r.integers(-10, 10, size=(extra, 2)).astype(float)))
+    r.shuffle(pts)
+    run_property(pts + offset)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 25), st.integers(2, 25), st.booleans(), offsets, st.integers(0, 2**32 - 1))
+def test_property_exact_and_jittered_grids(nx, ny, jitter, offset, seed):
+    gx, gy = np.meshgrid(np.arange(nx, dtype=float), np.arange(ny, dtype=float))
+    pts = np.column_stack((gx.ravel(), gy.ravel()))
+    if jitter:
+        pts = pts + np.random.default_rng(seed).uniform(-1e-9, 1e-9, pts.shape)
+    run_property(pts + offset)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(3, 200), st.booleans(), offsets, st.integers(0, 2**32 - 1))
+def test_property_points_on_a_circle(n, with_centre, offset, seed):
+    t = np.random.default_rng(seed).random(n) * 2 * np.pi
+    pts = np.column_stack((np.cos(t), np.sin(t))) * 100.0
+    if with_centre:
+        pts = np.vstack((pts, [[0.0, 0.0]]))
+    run_property(pts + offset)
+
+
+def test_exactly_cocircular_points_give_a_valid_triangulation():
+    # 8 integer points on the circle of radius 5 plus its centre: S == 0 on every diagonal
+    circle = [
+        (5, 0),
+        (4, 3),
+        (3, 4),
+        (0, 5),
+        (-3, 4),
+        (-4, 3),
+        (-5, 0),
+        (-4, -3),
+        (-3, -4),
+        (0, -5),
+        (3, -4),
+        (4, -3),
+    ]
+    xy = np.array(circle, dtype=float) + 5e6
+    tin = tinbuild.triangulate(xy)
+    check_tin(tin, xy)
+    assert tin.stats.hull_vertices == 12 and tin.stats.triangles == 10
+
+
+# --- the flip -------------------------------------------------------------------------------
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(coord, coord), min_size=4, max_size=4, unique=True))
+def test_a_flip_never_leaves_an_illegal_edge_behind(quad):
+    """Two triangles on a convex quadrilateral: after the flip test (and flip), the diagonal
+    is legal, checked in rational arithmetic."""
+    from tinbuild.kernels.flips import flip
+    from tinbuild.kernels.predicates import flip_s
+
+    a, b, c, d = quad
+    if orient_q(a, b, c) <= 0 or orient_q(b, a, d) <= 0:
+        return
+    if orient_q(c, a, d) <= 0 or orient_q(d, b, c) <= 0:  # not strictly convex: no flip
+        return
+    x = np.array([a[0], b[0], c[0], d[0]])
+    y = np.array([a[1], b[1], c[1], d[1]])
+    # edges: 0 = a->b (t0 left, t1 right), 1 = b->c, 2 = c->a, 3 = a->d, 4 = d->b
+    es = np.array([0, 1, 2, 0, 3], np.int32)
+    ee = np.array([1, 2, 0, 3, 1], np.int32)
+    el = np.array([0, 0, 0, -1, -1], np.int32)
+    er = np.array([1, -1, -1, 1, 1], np.int32)
+    te = np.array([[0, 1, 2], [0, 3, 4]], np.int32)
+    tv = np.array([[0, 1, 2], [1, 0, 3]], np.int32)
+    if flip_s(x[0], y[0], x[1], y[1], x[2], y[2], x[3], y[3]) < 0:
+        flip(es, ee, el, er, te, tv, 0, 0, 0, 1, 0)
+    t0, t1 = tv[0], tv[1]
+    pts = [a, b, c, d]
+    assert orient_q(*[pts[i] for i in t0]) > 0 and orient_q(*[pts[i] for i in t1]) > 0
+    apex = [v for v in t1 if v not in t0][0]
+    assert incircle_q(*[pts[i] for i in t0], pts[apex]) <= 0
+
+
+# --- statistics -----------------------------------------------------------------------------
+
+
+def test_average_hull_comparisons_at_most_four_on_uniform_points(rng):
+    tin = tinbuild.triangulate(rng.random((50_000, 2)))
+    s = tin.stats
+    assert s.comparisons_avg <= 4.0
+    assert s.comparisons_min >= 2
+    assert s.comparisons_total == pytest.approx(s.comparisons_avg * (s.points - 3), abs=5)
+    assert s.flips > 0 and s.flip_tests >= s.flips
+
+
+def test_both_flip_orders_give_the_same_triangulation_on_unique_input(rng):
+    xy = rng.random((3000, 2))
+    a = tinbuild.triangulate(xy, legalize="incremental")
+    b = tinbuild.triangulate(xy, legalize="after")
+    assert {tuple(sorted(t)) for t in a.triangles} == {tuple(sorted(t)) for t in b.triangles}
+    assert a.stats.seconds_flips == 0 and b.stats.legalize == "after"
+
+
+def test_tables_are_consistent(rng):
+    tin = tinbuild.triangulate(rng.random((500, 3)))
+    et, tt, tv = tin.edge_table, tin.triangle_table, tin.triangles
+    for t in range(len(tt)):
+        for k in range(3):
+            e = tt[t, k]
+            p, q = tv[t, k], tv[t, (k + 1) % 3]
+            assert (et[e, 2] == t and (et[e, 0], et[e, 1]) == (p, q)) or (
+                et[e, 3] == t and (et[e, 0], et[e, 1]) == (q, p)
+            )
+            nb = tin.neighbors[t, k]
+            assert nb == (et[e, 3] if et[e, 2] == t else et[e, 2])
+    h = tin.hull_table
+    assert np.all(h[:, 2] == np.roll(h[:, 1], -1))
+    assert np.all(et[h[:, 0], 3] == -1)
+
+
+# --- duplicates and z -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "rule,expected", [("first", 1.0), ("last", 3.0), ("min", 0.5), ("max", 3.0), ("mean", 1.5)]
+)
+def test_duplicate_z_rules(rule, expected):
+    pts = [[0, 0, 9], [5, 5, 1.0], [5, 0, 7], [5, 5, 0.5], [0, 5, 2], [5, 5, 3.0]]
+    tin = tinbuild.triangulate(pts, duplicates=rule)
+    assert tin.n_duplicates == 2
+    j = tin.point_of_input[1]
+    assert tin.points[j, 2] == expected
+    assert tin.input_index[j] == 1
+    assert tin.point_of_input[3] == tin.point_of_input[5] == j
+
+
+def test_duplicates_error_names_the_rows():
+    with pytest.raises(DuplicatePointError, match="rows 1 and 3"):
+        tinbuild.triangulate([[0, 0], [1, 1], [1, 0], [1, 1]], duplicates="error")
+
+
+def test_tolerance_merges_close_points_into_the_earliest():
+    pts = np.array(
+        [[0, 0, 1], [10, 0, 2], [0, 10, 3], [10.0005, 0, 4], [10, 10, 5], [10.0009, 0.0003, 6]]
+    )
+    tin = tinbuild.triangulate(pts, tolerance=0.001, duplicates="max")
+    assert tin.stats.points == 4 and tin.n_duplicates == 2
+    j = tin.point_of_input[1]
+    assert tin.point_of_input[3] == tin.point_of_input[5] == j
+    np.testing.assert_array_equal(tin.points[j], [10, 0, 6])
+    tin.verify()
+
+
+def test_tolerance_merge_on_large_coordinates(rng):
+    xy = rng.random((2000, 2)) * 1000 + [500000, 4000000]
+    near = xy[:200] + rng.uniform(-1e-4, 1e-4, (200, 2))
+    tin = tinbuild.triangulate(np.vstack((xy, near)), tolerance=1e-3)
+    assert tin.stats.points == 2000
+    tin.verify()
+
+
+def test_z_is_carried_and_nan_without_z():
+    tin = tinbuild.triangulate([[0, 0, 1.5], [1, 0, 2.5], [0, 1, 3.5]])
+    assert tin.has_z and sorted(tin.points[:, 2]) == [1.5, 2.5, 3.5]
+    tin2 = tinbuild.triangulate([[0, 0], [1, 0], [0, 1]])
+    assert not tin2.has_z and np.isnan(tin2.points[:, 2]).all()
+
+
+def test_negative_zero_is_the_same_coordinate_as_zero():
+    tin = tinbuild.triangulate([[-0.0, 5.0], [0.0, 3.0], [1.0, 4.0], [0.0, 5.0]])
+    assert tin.stats.points == 3 and tin.n_duplicates == 1
+    tin.verify()
+
+
+# --- bad input ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "points,error,message",
+    [
+        ([[0, 0], [1, 1]], DegenerateInputError, "at least 3 points"),
+        (
+            [[0, 0], [1, 1], [0, 0], [1, 1]],
+            DegenerateInputError,
+            "3 distinct points to triangulate, got 2",
+        ),
+        ([[0, 0], [1, 1], [2, 2], [3, 3]], DegenerateInputError, "collinear"),
+        ([[0, 0], [1, np.nan], [2, 0]], InputError, "y of point 1 is nan"),
+        ([[0, 0], [np.inf, 1], [2, 0]], InputError, "x of point 1 is inf"),
+        ([[0, 0, 1], [1, 1, np.nan], [2, 0, 1]], InputError, "z of point 1"),
+        ([0, 1, 2], InputError, "shape"),
+        ([[0, 0, 0, 0]] * 3, InputError, "shape"),
+        ([["a", "b"]] * 3, InputError, "array of numbers"),
+    ],
+)
+def test_bad_input_raises_a_typed_error(points, error, message):
+    with pytest.raises(error, match=message):
+        tinbuild.triangulate(points)
+
+
+def test_bad_options_raise():
+    pts = [[0, 0], [1, 0], [0, 1]]
+    with pytest.raises(InputError, match="duplicate rule"):
+        tinbuild.triangulate(pts, duplicates="median")
+    with pytest.raises(InputError, match="tolerance"):
+        tinbuild.triangulate(pts, tolerance=-1)
+    with pytest.raises(InputError, match="legalize"):
+        tinbuild.triangulate(pts, legalize="never")
+
+
+def test_uniformly_tiny_coordinates_are_exact():
+    # hypothesis found orient2d underflowing on points 3.9e-163 apart; the Python layer scales
+    # such data by an exact power of two before the kernels
+    xy = np.array(
+        [[0.0, 0.0], [0.0, 3.903857769107696e-163], [3.903857769107696e-163, 0.0], [2e-163, 2e-163]]
+    )
+    tin = tinbuild.triangulate(xy)
+    check_tin(tin, xy)
+    assert tin.stats.triangles == 2
+
+
+def test_errors_are_value_errors():
+    assert issubclass(DegenerateInputError, ValueError)
