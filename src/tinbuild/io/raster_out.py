@@ -1,0 +1,401 @@
+"""DEM writer: the (trimmed) TIN rasterised to a GeoTIFF or an ESRI ASCII grid, window by window.
+
+- GeoTIFF (``.tif``/``.tiff``, driver ``GTiff``): default creation options ``TILED=YES``,
+  ``COMPRESS=DEFLATE``, ``PREDICTOR=3`` (the floating-point predictor), ``BIGTIFF=IF_SAFER``
+  and ``NUM_THREADS=ALL_CPUS`` (parallel compression). ``creation_options`` override them by
+  name; GDAL itself validates them (an unknown option or value is an :class:`OutputError`).
+  ``overviews=True`` adds internal overviews (factors 2, 4, 8, ... down to about 256 cells,
+  ``average`` resampling, which skips nodata).
+- ESRI ASCII grid (``.asc``, driver ``AAIGrid``): GDAL cannot create it directly; the DEM is
+  written window by window to a temporary GeoTIFF next to the output and then copied with
+  GDAL's CreateCopy (:func:`rasterio.shutil.copy`). The CRS goes to a ``.prj``. The format
+  needs square cells and a numeric nodata.
+
+Memory is bounded whatever the grid size: at most ``max_cells`` cells (default
+:data:`tinbuild.grid.DEFAULT_MAX_CELLS` = 4,194,304) are computed at a time, costing
+``max_cells * (itemsize + 4)`` bytes (about 34 MB for float32, 50 MB for float64), plus O(T)
+for the per-triangle tables and GDAL's block cache. Output is atomic
+(:func:`tinbuild.io.atomic.atomic_output`): nothing is left behind on error and an existing file
+is replaced only with ``overwrite=True``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tinbuild.errors import CRSError, InputError, OutputError
+from tinbuild.grid import DEFAULT_MAX_CELLS, GridSpec, GridWindow
+from tinbuild.io.atomic import atomic_output
+
+__all__ = [
+    "DEFAULT_GTIFF_OPTIONS",
+    "driver_for_path",
+    "grid_from_raster",
+    "same_crs",
+    "write_dem",
+]
+
+DEFAULT_GTIFF_OPTIONS = {
+    "TILED": "YES",
+    "COMPRESS": "DEFLATE",
+    "PREDICTOR": "3",
+    "BIGTIFF": "IF_SAFER",
+    "NUM_THREADS": "ALL_CPUS",
+}
+_PREDICTOR_CODECS = {"DEFLATE", "LZW", "ZSTD", "LZMA"}
+_EXTENSIONS = {".tif": "GTiff", ".tiff": "GTiff", ".asc": "AAIGrid"}
+_DRIVERS = {"gtiff": "GTiff", "aaigrid": "AAIGrid"}
+
+
+def driver_for_path(path, driver=None) -> str:
+    """``GTiff`` or ``AAIGrid``, from ``driver`` if given, else from the extension."""
+    if driver:
+        name = _DRIVERS.get(str(driver).lower())
+        if name is None:
+            raise OutputError(f"DEM driver must be GTiff or AAIGrid, got {driver!r}")
+        return name
+    ext = Path(os.fspath(path)).suffix.lower()
+    name = _EXTENSIONS.get(ext)
+    if name is None:
+        raise OutputError(
+            f"cannot tell the DEM format of {os.fspath(path)!r} from its extension; "
+            "use .tif or .asc (or --driver GTiff|AAIGrid)"
+        )
+    return name
+
+
+def _normalise_options(creation_options) -> dict[str, str]:
+    if not creation_options:
+        return {}
+    if isinstance(creation_options, dict):
+        items = list(creation_options.items())
+    else:
+        items = []
+        for item in creation_options:
+            if isinstance(item, tuple) and len(item) == 2:
+                items.append(item)
+                continue
+            name, sep, val = str(item).partition("=")
+            if not sep or not name.strip() or not val.strip():
+                raise OutputError(f"creation option {item!r} is not of the form NAME=VALUE")
+            items.append((name, val))
+    out: dict[str, str] = {}
+    for name, val in items:
+        key = str(name).strip().upper()
+        if not key or val is None or not str(val).strip():
+            raise OutputError(f"creation option {name!r}={val!r} is not of the form NAME=VALUE")
+        out[key] = str(val).strip()
+    return out
+
+
+def _creation_options(driver: str, user: dict[str, str]) -> dict[str, str]:
+    if driver != "GTiff":
+        return dict(user)
+    opts = dict(DEFAULT_GTIFF_OPTIONS)
+    codec = user.get("COMPRESS", opts["COMPRESS"]).upper()
+    if codec not in _PREDICTOR_CODECS and "PREDICTOR" not in user:
+        del opts["PREDICTOR"]
+    if user.get("TILED", "YES").upper() in ("NO", "FALSE", "OFF", "0"):
+        opts.pop("TILED")
+    opts.update(user)
+    return opts
+
+
+class _GdalWarnings(logging.Handler):
+    """Collects GDAL's complaints about creation options (rasterio logs them as warnings)."""
+
+    MARKERS = ("creation option", "is an unexpected value", "value not recognised")
+
+    def __init__(self):
+        super().__init__(level=logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record):
+        msg = record.getMessage()
+        if any(m in msg for m in self.MARKERS):
+            self.messages.append(msg.replace("CPLE_NotSupported in ", "").replace(
+                "CPLE_IllegalArg in ", ""))  # fmt: skip
+
+
+@contextlib.contextmanager
+def _option_errors():
+    handler = _GdalWarnings()
+    logger = logging.getLogger("rasterio._env")
+    logger.addHandler(handler)
+    try:
+        yield handler
+    finally:
+        logger.removeHandler(handler)
+    if handler.messages:
+        raise OutputError("bad creation option: " + "; ".join(dict.fromkeys(handler.messages)))
+
+
+def _to_rasterio_crs(crs):
+    if crs is None:
+        return None
+    from rasterio.crs import CRS as RioCRS
+    from rasterio.errors import CRSError as RioCRSError
+
+    try:
+        if isinstance(crs, RioCRS):
+            return crs
+        if hasattr(crs, "to_wkt"):
+            return RioCRS.from_wkt(crs.to_wkt())
+        return RioCRS.from_user_input(crs)
+    except (RioCRSError, TypeError, ValueError) as exc:
+        raise CRSError(f"cannot write CRS {crs!r} to the DEM: {exc}") from None
+
+
+def same_crs(a, b) -> bool:
+    """Whether two CRS values (pyproj, rasterio, strings) describe the same system."""
+    from tinbuild.crs import crs_equal, parse_crs
+
+    def as_pyproj(c):
+        if hasattr(c, "to_wkt") and not hasattr(c, "to_authority"):
+            return parse_crs(c.to_wkt())
+        return parse_crs(c)
+
+    return crs_equal(as_pyproj(a), as_pyproj(b))
+
+
+def grid_from_raster(path) -> GridSpec:
+    """The grid (transform, size, CRS) of an existing raster, for ``--like``.
+
+    The CRS is returned as a :class:`pyproj.CRS` (None when the raster has none).
+    """
+    import rasterio
+    from rasterio.errors import RasterioError
+
+    p = os.fspath(path)
+    if not os.path.exists(p):
+        raise InputError(f"--like {p}: no such file")
+    try:
+        with rasterio.open(p) as ds:
+            transform, width, height = ds.transform, ds.width, ds.height
+            crs_wkt = ds.crs.to_wkt() if ds.crs else None
+    except RasterioError as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"--like {p}: cannot open as a raster ({reason})") from None
+    crs = None
+    if crs_wkt:
+        from tinbuild.crs import parse_crs
+
+        crs = parse_crs(crs_wkt, what=f"--like {p}")
+    try:
+        return GridSpec(transform=transform, width=width, height=height, crs=crs)
+    except InputError as exc:
+        raise InputError(f"--like {p}: {exc}") from None
+
+
+def _overview_factors(grid: GridSpec, overviews) -> list[int]:
+    if overviews is True:
+        factors = []
+        f = 2
+        while max(grid.width, grid.height) / f >= 256:
+            factors.append(f)
+            f *= 2
+        return factors or [2]
+    try:
+        factors = [int(v) for v in overviews]
+    except (TypeError, ValueError):
+        raise OutputError(
+            f"overviews must be True or a list of factors, got {overviews!r}"
+        ) from None
+    if not factors or any(v < 2 for v in factors):
+        raise OutputError(f"overview factors must be integers >= 2, got {overviews!r}")
+    return sorted(set(factors))
+
+
+def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, info):
+    from rasterio.windows import Window
+
+    from tinbuild.grid import _window_shape
+
+    bh, bw = ds.block_shapes[0]
+    shape = _window_shape(grid, max_cells, (bh, bw))
+    if rasterizer.window_shape != shape:
+        rasterizer.index_windows(shape)
+    total = grid.n_cells
+    done = 0
+    t_r = t_w = 0.0
+    H, W = grid.height, grid.width
+    for r in range(0, H, shape[0]):
+        for c in range(0, W, shape[1]):
+            win = GridWindow(r, c, min(shape[0], H - r), min(shape[1], W - c))
+            t0 = time.perf_counter()
+            values, _, st = rasterizer.render(win, nodata=nodata, dtype=dtype)
+            t1 = time.perf_counter()
+            ds.write(values, 1, window=Window(win.col_off, win.row_off, win.width, win.height))
+            t_w += time.perf_counter() - t1
+            t_r += t1 - t0
+            info["cells_with_data"] += st["cells_in_triangles"] + st["cells_on_boundary"]
+            info["windows"] += 1
+            done += win.height * win.width
+            if progress is not None:
+                progress(done, total)
+    info["seconds"]["rasterize"] += t_r
+    info["seconds"]["gdal_write"] += t_w
+
+
+def write_dem(
+    path,
+    tin,
+    grid: GridSpec,
+    *,
+    keep=None,
+    nodata=-9999.0,
+    dtype="float32",
+    driver=None,
+    creation_options=None,
+    overviews=False,
+    overwrite=False,
+    progress=None,
+    max_cells: int = DEFAULT_MAX_CELLS,
+) -> dict:
+    """Write the TIN (with its ``keep`` mask) as a DEM on ``grid``.
+
+    Parameters
+    ----------
+    path
+        Output file, ``.tif``/``.tiff`` (GeoTIFF) or ``.asc`` (ESRI ASCII grid).
+    tin, keep
+        The TIN and its (T,) bool trimming mask (None: all triangles).
+    grid
+        :class:`tinbuild.grid.GridSpec`; its ``crs`` is written to the file.
+    nodata
+        Value of cells outside the kept TIN; a number representable in ``dtype`` or ``nan``.
+    dtype
+        ``"float32"`` (default) or ``"float64"``.
+    driver
+        ``"GTiff"`` or ``"AAIGrid"``; default from the extension.
+    creation_options
+        ``{NAME: VALUE}`` or ``["NAME=VALUE", ...]``; they override the defaults (GeoTIFF:
+        :data:`DEFAULT_GTIFF_OPTIONS`).
+    overviews
+        False, True (factors 2, 4, ... until the smallest level is ~256 cells) or a factor list.
+        GeoTIFF only.
+    overwrite
+        Replace an existing output; otherwise an existing output is an :class:`OutputError`.
+    progress
+        Called as ``progress(cells_done, cells_total)`` after each window.
+    max_cells
+        Memory bound: at most this many cells are held at a time.
+
+    Returns
+    -------
+    dict
+        ``path, driver, width, height, res, bounds, dtype, nodata, crs, creation_options,
+        cells, cells_with_data, cells_nodata, windows, window_shape, overviews, seconds``.
+
+    Raises
+    ------
+    InputError
+        Bad TIN, keep mask, dtype or nodata.
+    OutputError
+        Existing output without ``overwrite``, bad driver / creation options / overviews, a
+        format limit, or a GDAL write failure. Nothing is left behind.
+    """
+    import rasterio
+    import rasterio.shutil
+    from rasterio.enums import Resampling
+    from rasterio.errors import RasterioError
+
+    from tinbuild.rasterize import Rasterizer, _check_dtype, _check_nodata
+
+    t_start = time.perf_counter()
+    if not isinstance(grid, GridSpec):
+        raise InputError(f"grid must be a GridSpec, got {type(grid).__name__}")
+    drv = driver_for_path(path, driver)
+    np_dtype = _check_dtype(dtype)
+    nodata = _check_nodata(nodata, np_dtype)
+    user_opts = _normalise_options(creation_options)
+    opts = _creation_options(drv, user_opts)
+    if drv == "AAIGrid":
+        xres, yres = grid.res
+        if xres != yres and opts.get("FORCE_CELLSIZE", "NO").upper() not in ("YES", "TRUE"):
+            raise OutputError(
+                f"an ESRI ASCII grid needs square cells, got {xres:g} x {yres:g}; "
+                "use one --res value or write a GeoTIFF"
+            )
+        if math.isnan(nodata):
+            raise OutputError("an ESRI ASCII grid cannot use nodata nan; give a number")
+        if overviews:
+            raise OutputError("an ESRI ASCII grid cannot hold overviews; write a GeoTIFF")
+    factors = _overview_factors(grid, overviews) if overviews else []
+    rio_crs = _to_rasterio_crs(grid.crs)
+    if not (isinstance(max_cells, int) and max_cells >= 1):
+        raise InputError(f"max_cells must be a positive integer, got {max_cells!r}")
+
+    t0 = time.perf_counter()
+    rasterizer = Rasterizer(tin, grid, keep=keep)
+    info = {
+        "path": os.fspath(path),
+        "driver": drv,
+        "width": grid.width,
+        "height": grid.height,
+        "res": grid.res,
+        "bounds": grid.bounds,
+        "dtype": np.dtype(np_dtype).name,
+        "nodata": nodata,
+        "crs": rio_crs.to_string() if rio_crs else None,
+        "creation_options": opts,
+        "cells": grid.n_cells,
+        "cells_with_data": 0,
+        "windows": 0,
+        "overviews": factors,
+        "seconds": {"prepare": time.perf_counter() - t0, "rasterize": 0.0, "gdal_write": 0.0},
+    }
+    profile = dict(
+        width=grid.width,
+        height=grid.height,
+        count=1,
+        dtype=info["dtype"],
+        transform=grid.transform,
+        crs=rio_crs,
+        nodata=nodata,
+    )
+    sidecars = (".prj", ".asc.aux.xml") if drv == "AAIGrid" else (Path(path).suffix + ".aux.xml",)
+    try:
+        with atomic_output(path, overwrite=overwrite, sidecars=sidecars) as target:
+            if drv == "GTiff":
+                with _option_errors():
+                    ds = rasterio.open(target.tmp, "w", driver="GTiff", **profile, **opts)
+                with ds:
+                    _write_windows(ds, rasterizer, grid, nodata, np_dtype, max_cells, progress,
+                                   info)  # fmt: skip
+                    if factors:
+                        t1 = time.perf_counter()
+                        ds.build_overviews(factors, Resampling.average)
+                        ds.update_tags(ns="rio_overview", resampling="average")
+                        info["seconds"]["overviews"] = time.perf_counter() - t1
+                info["window_shape"] = rasterizer.window_shape
+            else:
+                src = target.sidecar(".src.tif")
+                try:
+                    with rasterio.open(
+                        src, "w", driver="GTiff", tiled=True, BIGTIFF="IF_SAFER", **profile
+                    ) as ds:
+                        _write_windows(ds, rasterizer, grid, nodata, np_dtype, max_cells,
+                                       progress, info)  # fmt: skip
+                    t1 = time.perf_counter()
+                    # no PAM .aux.xml: the copy would only carry AREA_OR_POINT=Area over
+                    with _option_errors(), rasterio.Env(GDAL_PAM_ENABLED="NO"):
+                        rasterio.shutil.copy(src, target.tmp, driver="AAIGrid", **opts)
+                    info["seconds"]["gdal_write"] += time.perf_counter() - t1
+                finally:
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(src)
+                info["window_shape"] = rasterizer.window_shape
+    except RasterioError as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise OutputError(f"cannot write {os.fspath(path)}: {reason}") from None
+    info["cells_nodata"] = info["cells"] - info["cells_with_data"]
+    info["seconds"]["total"] = time.perf_counter() - t_start
+    return info

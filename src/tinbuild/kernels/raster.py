@@ -1,0 +1,504 @@
+"""Triangle scan conversion at cell centres (the DEM kernel).
+
+Grid convention (pixel-is-area): cell (row, col) has its centre at
+``x = a * (col + 0.5) + xoff`` and ``y = e * (row + 0.5) + yoff`` with ``a > 0`` and ``e < 0``
+(a north-up affine transform without rotation). These two expressions, evaluated in binary64
+exactly as written, *are* the cell centres: every test in this module is applied to those
+floats. Both are monotone in row / col (rounding is monotone), which the range searches rely on.
+
+Value of a cell: the plane of the triangle that claims its centre,
+``z = z0 + gx * (x - x0) + gy * (y - y0)`` with ``(x0, y0, z0)`` the triangle's first vertex
+and ``(gx, gy)`` its gradient (:func:`triangle_gradients`).
+
+Tie rule (who claims a centre that lies exactly on an edge or a vertex). Pass 1 decides with a
+symbolic perturbation: centre ``p`` is treated as ``p + (d, d**2)`` for an infinitesimal
+``d > 0`` (a nudge to the right and a far smaller nudge up). The nudged point lies on no line
+through two distinct points, so inside a tiling it is in exactly one open triangle. For a CCW
+triangle and its edge ``u -> v``, with ``orient2d(u, v, p) == 0`` (exact sign, from
+:mod:`tinbuild.kernels.predicates`) the nudged point is inside iff ``v.y < u.y``, or
+``v.y == u.y`` and ``v.x > u.x``: the triangle's *left* and *bottom* edges are inclusive, its
+right and top edges are not. Both comparisons are exact. Two triangles that share an edge see it
+in opposite directions, so exactly one of them claims a centre on it; around a vertex, exactly
+one triangle of the fan claims it.
+
+Pass 2 closes the data region: the nudge can push a centre that lies exactly on a *boundary*
+edge (a hull edge, or an edge whose neighbour was trimmed away) out of the region. For every
+boundary edge of a kept triangle the centres exactly on the closed segment (exact orientation
+test again) that are still unclaimed are given to that triangle. So every centre in the closed
+kept region is claimed exactly once, and no centre outside it is claimed.
+
+Kernels never raise on data: they return counters (``status``) that the Python layer checks.
+"""
+
+import numpy as np
+from numba import njit, prange
+
+from tinbuild._jit import jit
+from tinbuild.kernels.predicates import orient2d
+
+# The parallel kernel needs its own decorator; same cache/nogil policy, never fastmath.
+pjit = njit(cache=True, nogil=True, parallel=True)
+
+# status array layout returned by rasterize_window
+STATUS_DOUBLE_CLAIMS = 0  # centres claimed by two triangles in pass 1 (overlapping triangles)
+STATUS_PASS1_CELLS = 1  # centres claimed in pass 1
+STATUS_PASS2_CELLS = 2  # centres claimed in pass 2 (on boundary edges)
+STATUS_LEN = 3
+
+
+@jit
+def _xc(col, a, xoff):
+    return a * (col + 0.5) + xoff
+
+
+@jit
+def _yc(row, e, yoff):
+    return e * (row + 0.5) + yoff
+
+
+@jit
+def first_col_ge(x, a, xoff, ncols):
+    """Smallest col in [0, ncols] with centre x >= ``x`` (ncols if none)."""
+    est = (x - xoff) / a - 0.5
+    if not est > -1.0:  # also catches NaN
+        est = -1.0
+    if est > ncols:
+        est = float(ncols)
+    c = int(np.floor(est))
+    if c < 0:
+        c = 0
+    while c > 0 and _xc(c - 1, a, xoff) >= x:
+        c -= 1
+    while c < ncols and _xc(c, a, xoff) < x:
+        c += 1
+    return c
+
+
+@jit
+def last_col_le(x, a, xoff, ncols):
+    """Largest col in [-1, ncols - 1] with centre x <= ``x`` (-1 if none)."""
+    est = (x - xoff) / a - 0.5
+    if not est > -1.0:
+        est = -1.0
+    if est > ncols:
+        est = float(ncols)
+    c = int(np.ceil(est))
+    if c > ncols - 1:
+        c = ncols - 1
+    while c < ncols - 1 and _xc(c + 1, a, xoff) <= x:
+        c += 1
+    while c >= 0 and _xc(c, a, xoff) > x:
+        c -= 1
+    return c
+
+
+@jit
+def first_row_le(y, e, yoff, nrows):
+    """Smallest row in [0, nrows] with centre y <= ``y`` (nrows if none). Needs e < 0."""
+    est = (y - yoff) / e - 0.5
+    if not est > -1.0:
+        est = -1.0
+    if est > nrows:
+        est = float(nrows)
+    r = int(np.floor(est))
+    if r < 0:
+        r = 0
+    while r > 0 and _yc(r - 1, e, yoff) <= y:
+        r -= 1
+    while r < nrows and _yc(r, e, yoff) > y:
+        r += 1
+    return r
+
+
+@jit
+def last_row_ge(y, e, yoff, nrows):
+    """Largest row in [-1, nrows - 1] with centre y >= ``y`` (-1 if none). Needs e < 0."""
+    est = (y - yoff) / e - 0.5
+    if not est > -1.0:
+        est = -1.0
+    if est > nrows:
+        est = float(nrows)
+    r = int(np.ceil(est))
+    if r > nrows - 1:
+        r = nrows - 1
+    while r < nrows - 1 and _yc(r + 1, e, yoff) >= y:
+        r += 1
+    while r >= 0 and _yc(r, e, yoff) < y:
+        r -= 1
+    return r
+
+
+@jit
+def triangle_gradients(points, triangles):
+    """Plane gradient ``(gx, gy)`` of every triangle, (T, 2) float64.
+
+    ``points`` (n, 3) float64, ``triangles`` (T, 3) int32. Computed relative to the first
+    vertex so that large map coordinates cost no precision. A zero-area triangle gets NaN.
+    """
+    T = triangles.shape[0]
+    g = np.empty((T, 2), dtype=np.float64)
+    for t in range(T):
+        i0 = triangles[t, 0]
+        i1 = triangles[t, 1]
+        i2 = triangles[t, 2]
+        x0 = points[i0, 0]
+        y0 = points[i0, 1]
+        z0 = points[i0, 2]
+        d1x = points[i1, 0] - x0
+        d1y = points[i1, 1] - y0
+        d1z = points[i1, 2] - z0
+        d2x = points[i2, 0] - x0
+        d2y = points[i2, 1] - y0
+        d2z = points[i2, 2] - z0
+        det = d1x * d2y - d1y * d2x
+        if det == 0.0:
+            g[t, 0] = np.nan
+            g[t, 1] = np.nan
+        else:
+            g[t, 0] = (d1z * d2y - d2z * d1y) / det
+            g[t, 1] = (d1x * d2z - d2x * d1z) / det
+    return g
+
+
+@jit
+def triangle_cell_ranges(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols):
+    """Rows and columns of the centres in each triangle's closed bounding box.
+
+    Returns (k, 4) int64 ``[row_first, row_last, col_first, col_last]`` for the triangles
+    ``tri_ids`` (k,) int64, clipped to the grid; empty when first > last.
+    """
+    k = tri_ids.shape[0]
+    out = np.empty((k, 4), dtype=np.int64)
+    for j in range(k):
+        t = tri_ids[j]
+        xmin = np.inf
+        xmax = -np.inf
+        ymin = np.inf
+        ymax = -np.inf
+        for m in range(3):
+            i = triangles[t, m]
+            x = points[i, 0]
+            y = points[i, 1]
+            xmin = min(xmin, x)
+            xmax = max(xmax, x)
+            ymin = min(ymin, y)
+            ymax = max(ymax, y)
+        out[j, 0] = first_row_le(ymax, e, yoff, nrows)
+        out[j, 1] = last_row_ge(ymin, e, yoff, nrows)
+        out[j, 2] = first_col_ge(xmin, a, xoff, ncols)
+        out[j, 3] = last_col_le(xmax, a, xoff, ncols)
+    return out
+
+
+@jit
+def boundary_edges(triangles, neighbors, keep):
+    """Boundary edges of the kept region, (B, 2) int64 ``[triangle, side]``.
+
+    Side k of t (from vertex k to vertex k+1) is a boundary edge when t is kept and the
+    triangle across it does not exist (-1) or is not kept.
+    """
+    T = triangles.shape[0]
+    count = 0
+    for t in range(T):
+        if keep[t]:
+            for k in range(3):
+                nb = neighbors[t, k]
+                if nb < 0 or not keep[nb]:
+                    count += 1
+    out = np.empty((count, 2), dtype=np.int64)
+    j = 0
+    for t in range(T):
+        if keep[t]:
+            for k in range(3):
+                nb = neighbors[t, k]
+                if nb < 0 or not keep[nb]:
+                    out[j, 0] = t
+                    out[j, 1] = k
+                    j += 1
+    return out
+
+
+@jit
+def edge_cell_ranges(points, triangles, edges, a, xoff, e, yoff, nrows, ncols):
+    """Like :func:`triangle_cell_ranges` for boundary edges (B, 2) ``[triangle, side]``."""
+    k = edges.shape[0]
+    out = np.empty((k, 4), dtype=np.int64)
+    for j in range(k):
+        t = edges[j, 0]
+        s = edges[j, 1]
+        iu = triangles[t, s]
+        iv = triangles[t, (s + 1) % 3]
+        xmin = min(points[iu, 0], points[iv, 0])
+        xmax = max(points[iu, 0], points[iv, 0])
+        ymin = min(points[iu, 1], points[iv, 1])
+        ymax = max(points[iu, 1], points[iv, 1])
+        out[j, 0] = first_row_le(ymax, e, yoff, nrows)
+        out[j, 1] = last_row_ge(ymin, e, yoff, nrows)
+        out[j, 2] = first_col_ge(xmin, a, xoff, ncols)
+        out[j, 3] = last_col_le(xmax, a, xoff, ncols)
+    return out
+
+
+@jit
+def bin_by_window(ranges, win_h, win_w, nwin_r, nwin_c):
+    """Assign items (rows of ``ranges``, (k, 4) int64) to the windows their cell box touches.
+
+    Windows are ``win_h`` x ``win_w`` cells, ``nwin_r`` x ``nwin_c`` of them, numbered row-major.
+    Returns CSR arrays ``(offsets (nwin + 1,) int64, items (m,) int64)``: the items of window w
+    are ``items[offsets[w]:offsets[w + 1]]``. Memory O(k + nwin + m), never O(cells).
+    """
+    nwin = nwin_r * nwin_c
+    counts = np.zeros(nwin + 1, dtype=np.int64)
+    k = ranges.shape[0]
+    for j in range(k):
+        r0 = ranges[j, 0]
+        r1 = ranges[j, 1]
+        c0 = ranges[j, 2]
+        c1 = ranges[j, 3]
+        if r0 > r1 or c0 > c1:
+            continue
+        for wr in range(r0 // win_h, r1 // win_h + 1):
+            for wc in range(c0 // win_w, c1 // win_w + 1):
+                counts[wr * nwin_c + wc + 1] += 1
+    for w in range(nwin):
+        counts[w + 1] += counts[w]
+    items = np.empty(counts[nwin], dtype=np.int64)
+    fill = counts[:nwin].copy()
+    for j in range(k):
+        r0 = ranges[j, 0]
+        r1 = ranges[j, 1]
+        c0 = ranges[j, 2]
+        c1 = ranges[j, 3]
+        if r0 > r1 or c0 > c1:
+            continue
+        for wr in range(r0 // win_h, r1 // win_h + 1):
+            for wc in range(c0 // win_w, c1 // win_w + 1):
+                w = wr * nwin_c + wc
+                items[fill[w]] = j
+                fill[w] += 1
+    return counts, items
+
+
+@jit
+def _edge_claims(ux, uy, vx, vy, px, py):
+    """Pass-1 test of one CCW edge u -> v: does the nudged centre lie on the inner side?"""
+    o = orient2d(ux, uy, vx, vy, px, py)
+    if o > 0.0:
+        return True
+    if o < 0.0:
+        return False
+    return vy < uy or (vy == uy and vx > ux)
+
+
+@jit
+def _claims(ax, ay, bx, by, cx, cy, px, py):
+    return (
+        _edge_claims(ax, ay, bx, by, px, py)
+        and _edge_claims(bx, by, cx, cy, px, py)
+        and _edge_claims(cx, cy, ax, ay, px, py)
+    )
+
+
+@jit
+def _band_pass1(
+    points, triangles, grad, tri_ids, tri_ranges, win_tris, a, xoff, e, yoff,
+    row_off, col_off, b0, b1, out, owner, status,
+):  # fmt: skip
+    """Pass 1 for window rows [b0, b1) (window-relative); see the module docstring."""
+    win_w = out.shape[1]
+    gc0 = col_off
+    gc1 = col_off + win_w - 1
+    for jj in range(win_tris.shape[0]):
+        j = win_tris[jj]
+        r0 = max(tri_ranges[j, 0], row_off + b0)
+        r1 = min(tri_ranges[j, 1], row_off + b1 - 1)
+        if r0 > r1:
+            continue
+        c0 = max(tri_ranges[j, 2], gc0)
+        c1 = min(tri_ranges[j, 3], gc1)
+        if c0 > c1:
+            continue
+        t = tri_ids[j]
+        gx = grad[t, 0]
+        gy = grad[t, 1]
+        if not (np.isfinite(gx) and np.isfinite(gy)):
+            continue
+        i0 = triangles[t, 0]
+        i1 = triangles[t, 1]
+        i2 = triangles[t, 2]
+        ax_ = points[i0, 0]
+        ay_ = points[i0, 1]
+        az_ = points[i0, 2]
+        bx_ = points[i1, 0]
+        by_ = points[i1, 1]
+        cx_ = points[i2, 0]
+        cy_ = points[i2, 1]
+        for r in range(r0, r1 + 1):
+            py = _yc(r, e, yoff)
+            # float estimate of the row's interval, then exact walks at both ends
+            xl = np.inf
+            xr = -np.inf
+            for m in range(3):
+                if m == 0:
+                    ux, uy, vx, vy = ax_, ay_, bx_, by_
+                elif m == 1:
+                    ux, uy, vx, vy = bx_, by_, cx_, cy_
+                else:
+                    ux, uy, vx, vy = cx_, cy_, ax_, ay_
+                if (uy <= py <= vy) or (vy <= py <= uy):
+                    if uy == vy:
+                        xs0 = min(ux, vx)
+                        xs1 = max(ux, vx)
+                    else:
+                        xs0 = ux + (py - uy) * (vx - ux) / (vy - uy)
+                        xs1 = xs0
+                    xl = min(xl, xs0)
+                    xr = max(xr, xs1)
+            if xl > xr:
+                continue
+            cl = first_col_ge(xl, a, xoff, gc1 + 1)
+            cr = last_col_le(xr, a, xoff, gc1 + 1)
+            lo = max(min(cl, cr) - 1, c0)
+            hi = min(max(cl, cr) + 1, c1)
+            s = -1
+            for c in range(lo, hi + 1):
+                if _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(c, a, xoff), py):
+                    s = c
+                    break
+            if s < 0:
+                continue
+            while s - 1 >= c0 and _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(s - 1, a, xoff), py):
+                s -= 1
+            f = max(s, min(max(cl, cr), c1))
+            if _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(f, a, xoff), py):
+                while f + 1 <= c1 and _claims(
+                    ax_, ay_, bx_, by_, cx_, cy_, _xc(f + 1, a, xoff), py
+                ):
+                    f += 1
+            else:
+                while f > s and not _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(f, a, xoff), py):
+                    f -= 1
+            rr = r - row_off
+            dyz = gy * (py - ay_)
+            for c in range(s, f + 1):
+                cc = c - col_off
+                if owner[rr, cc] >= 0:
+                    status[STATUS_DOUBLE_CLAIMS] += 1
+                    continue
+                owner[rr, cc] = t
+                out[rr, cc] = az_ + gx * (_xc(c, a, xoff) - ax_) + dyz
+                status[STATUS_PASS1_CELLS] += 1
+
+
+@jit
+def _band_pass2(
+    points, triangles, grad, edges, edge_ranges, win_edges, a, xoff, e, yoff,
+    row_off, col_off, b0, b1, out, owner, status,
+):  # fmt: skip
+    """Pass 2 for window rows [b0, b1): unclaimed centres exactly on boundary edges."""
+    win_w = out.shape[1]
+    gc0 = col_off
+    gc1 = col_off + win_w - 1
+    for jj in range(win_edges.shape[0]):
+        j = win_edges[jj]
+        r0 = max(edge_ranges[j, 0], row_off + b0)
+        r1 = min(edge_ranges[j, 1], row_off + b1 - 1)
+        if r0 > r1:
+            continue
+        c0 = max(edge_ranges[j, 2], gc0)
+        c1 = min(edge_ranges[j, 3], gc1)
+        if c0 > c1:
+            continue
+        t = edges[j, 0]
+        side = edges[j, 1]
+        gx = grad[t, 0]
+        gy = grad[t, 1]
+        if not (np.isfinite(gx) and np.isfinite(gy)):
+            continue
+        i0 = triangles[t, 0]
+        iu = triangles[t, side]
+        iv = triangles[t, (side + 1) % 3]
+        ux = points[iu, 0]
+        uy = points[iu, 1]
+        vx = points[iv, 0]
+        vy = points[iv, 1]
+        x0 = points[i0, 0]
+        y0 = points[i0, 1]
+        z0 = points[i0, 2]
+        for r in range(r0, r1 + 1):
+            py = _yc(r, e, yoff)
+            if uy == vy:
+                lo = c0
+                hi = c1
+            else:
+                xs = ux + (py - uy) * (vx - ux) / (vy - uy)
+                cm = first_col_ge(xs, a, xoff, gc1 + 1)
+                lo = max(cm - 2, c0)
+                hi = min(cm + 2, c1)
+            for c in range(lo, hi + 1):
+                cc = c - col_off
+                rr = r - row_off
+                if owner[rr, cc] >= 0:
+                    continue
+                px = _xc(c, a, xoff)
+                if uy != vy and orient2d(ux, uy, vx, vy, px, py) != 0.0:
+                    continue
+                owner[rr, cc] = t
+                out[rr, cc] = z0 + gx * (px - x0) + gy * (py - y0)
+                status[STATUS_PASS2_CELLS] += 1
+
+
+@pjit
+def rasterize_window(
+    points, triangles, grad, tri_ids, tri_ranges, win_tris, edges, edge_ranges, win_edges,
+    a, xoff, e, yoff, row_off, col_off, nbands, out, owner,
+):  # fmt: skip
+    """Rasterise one window in place, parallel over bands of rows.
+
+    Inputs: ``points`` (n, 3) float64; ``triangles`` (T, 3) int32 CCW; ``grad`` (T, 2) float64
+    from :func:`triangle_gradients`; ``tri_ids`` (k,) int64 the kept triangles and
+    ``tri_ranges`` (k, 4) int64 their cell boxes; ``win_tris`` (m,) int64 indices into
+    ``tri_ids`` of the triangles touching this window; ``edges`` (B, 2), ``edge_ranges``
+    (B, 4), ``win_edges`` the same for boundary edges. ``out`` (h, w) float32/float64 is
+    pre-filled with nodata and ``owner`` (h, w) int32 with -1; the window's top-left cell is
+    (``row_off``, ``col_off``) of the grid. Returns the status counters (STATUS_LEN,) int64.
+    """
+    h = out.shape[0]
+    nb = max(1, min(nbands, h))
+    band = (h + nb - 1) // nb
+    st = np.zeros((nb, STATUS_LEN), dtype=np.int64)
+    for b in prange(nb):
+        b0 = b * band
+        b1 = min(h, b0 + band)
+        if b0 >= b1:
+            continue
+        _band_pass1(
+            points, triangles, grad, tri_ids, tri_ranges, win_tris, a, xoff, e, yoff,
+            row_off, col_off, b0, b1, out, owner, st[b],
+        )  # fmt: skip
+        _band_pass2(
+            points, triangles, grad, edges, edge_ranges, win_edges, a, xoff, e, yoff,
+            row_off, col_off, b0, b1, out, owner, st[b],
+        )  # fmt: skip
+    total = np.zeros(STATUS_LEN, dtype=np.int64)
+    for b in range(nb):
+        for s in range(STATUS_LEN):
+            total[s] += st[b, s]
+    return total
+
+
+@jit
+def count_not_ccw(points, triangles, tri_ids):
+    """Number of the triangles ``tri_ids`` that are not strictly CCW (exact orientation)."""
+    bad = 0
+    for j in range(tri_ids.shape[0]):
+        t = tri_ids[j]
+        i0 = triangles[t, 0]
+        i1 = triangles[t, 1]
+        i2 = triangles[t, 2]
+        o = orient2d(
+            points[i0, 0], points[i0, 1], points[i1, 0], points[i1, 1], points[i2, 0], points[i2, 1]
+        )
+        if not o > 0.0:
+            bad += 1
+    return bad

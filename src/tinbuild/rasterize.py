@@ -1,0 +1,313 @@
+"""Python side of the DEM: the TIN sampled at cell centres, window by window.
+
+Every cell whose centre lies in a kept triangle gets that triangle's plane at the centre
+(linear interpolation); every other cell -- outside the convex hull, or in a triangle removed by
+trimming (``keep[t] == False``) -- gets ``nodata``. Centres exactly on edges and vertices are
+claimed by exactly one triangle (the tie rule of :mod:`tinbuild.kernels.raster`).
+
+Memory: the per-triangle tables cost O(T) (about 60 bytes per kept triangle: cell boxes, the
+gradient and the triangle-to-window index); a window of ``h x w`` cells costs
+``h * w * (itemsize + 4)`` bytes (values and the owning triangle id). The whole grid is never
+held unless a single window of that size is asked for.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tinbuild.errors import InputError, VerificationError
+from tinbuild.grid import DEFAULT_MAX_CELLS, GridSpec, GridWindow, _window_shape
+
+__all__ = ["Rasterizer", "iter_windows", "rasterize", "tin_arrays"]
+
+_DTYPES = {"float32": np.float32, "float64": np.float64}
+
+
+def iter_windows(grid: GridSpec, max_cells: int = DEFAULT_MAX_CELLS, align=(256, 256)):
+    """Block iteration over ``grid``: windows of at most ``max_cells`` cells (bounded memory).
+
+    See :func:`tinbuild.grid.iter_windows`.
+    """
+    from tinbuild.grid import iter_windows as _iter
+
+    return _iter(grid, max_cells, align)
+
+
+def _neighbors_from_triangles(triangles: np.ndarray) -> np.ndarray:
+    """(T, 3) int32: the triangle across side k (vertex k -> k+1) of each triangle, -1 if none."""
+    T = triangles.shape[0]
+    a = triangles.astype(np.int64)
+    u = a.reshape(-1)
+    v = np.roll(a, -1, axis=1).reshape(-1)
+    lo = np.minimum(u, v)
+    hi = np.maximum(u, v)
+    n = int(a.max()) + 1 if T else 1
+    key = lo * n + hi
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    nb = np.full(3 * T, -1, dtype=np.int64)
+    same = np.flatnonzero(ks[1:] == ks[:-1])
+    if same.size:
+        triple = (same[1:] - same[:-1]) == 1
+        if triple.any():
+            raise InputError("an edge is shared by more than two triangles: not a triangulation")
+        i = order[same]
+        j = order[same + 1]
+        nb[i] = j // 3
+        nb[j] = i // 3
+    return nb.reshape(T, 3).astype(np.int32)
+
+
+def tin_arrays(tin):
+    """``(points (n, 3) float64, triangles (T, 3) int32, neighbors (T, 3) int32)`` of a Tin.
+
+    Accepts the :class:`tinbuild.Tin` or any object with ``points`` and ``triangles`` (and
+    optionally ``neighbors``, same convention: across side k, from vertex k to k + 1).
+    """
+    try:
+        points = np.ascontiguousarray(tin.points, dtype=np.float64)
+        triangles = np.ascontiguousarray(tin.triangles, dtype=np.int32)
+    except AttributeError:
+        raise InputError("rasterize needs a Tin (points and triangles)") from None
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"Tin points must be (n, 3), got {points.shape}")
+    if triangles.ndim != 2 or triangles.shape[1] != 3:
+        raise InputError(f"Tin triangles must be (T, 3), got {triangles.shape}")
+    if triangles.size and (triangles.min() < 0 or triangles.max() >= points.shape[0]):
+        raise InputError("Tin triangles refer to points that do not exist")
+    nbrs = getattr(tin, "neighbors", None)
+    if nbrs is None:
+        nbrs = _neighbors_from_triangles(triangles)
+    nbrs = np.ascontiguousarray(nbrs, dtype=np.int32)
+    if nbrs.shape != triangles.shape:
+        raise InputError(f"Tin neighbors must be {triangles.shape}, got {nbrs.shape}")
+    return points, triangles, nbrs
+
+
+def _check_dtype(dtype):
+    name = np.dtype(dtype).name if not isinstance(dtype, str) else dtype.lower()
+    if name not in _DTYPES:
+        raise InputError(f"DEM dtype must be float32 or float64, got {dtype!r}")
+    return _DTYPES[name]
+
+
+def _check_nodata(nodata, dtype):
+    try:
+        value = float(nodata)
+    except (TypeError, ValueError):
+        raise InputError(f"nodata must be a number or nan, got {nodata!r}") from None
+    if np.isinf(value):
+        raise InputError("nodata cannot be infinite")
+    if not np.isnan(value):
+        finfo = np.finfo(dtype)
+        if abs(value) > finfo.max or float(np.asarray(value, dtype=dtype)) != value:
+            raise InputError(f"nodata {value!r} is not representable in {np.dtype(dtype).name}")
+    return value
+
+
+class Rasterizer:
+    """Prepared rasterisation of one (tin, keep) onto one grid.
+
+    Construction costs O(T): kept triangles, their gradients and cell boxes, the boundary edges
+    of the kept region, and -- with ``window_shape`` -- the triangle-to-window index of the
+    regular windows of that shape (:func:`tinbuild.grid.iter_windows`). :meth:`render` then
+    computes any window.
+    """
+
+    def __init__(self, tin, grid: GridSpec, *, keep=None, window_shape=None, nbands=None):
+        from tinbuild.kernels import raster as K
+
+        self._K = K
+        if not isinstance(grid, GridSpec):
+            raise InputError(f"grid must be a GridSpec, got {type(grid).__name__}")
+        points, triangles, nbrs = tin_arrays(tin)
+        T = triangles.shape[0]
+        if keep is None:
+            keep_arr = np.ones(T, dtype=np.bool_)
+        else:
+            keep_arr = np.asarray(keep)
+            if keep_arr.shape != (T,) or keep_arr.dtype != np.bool_:
+                raise InputError(
+                    f"keep must be a ({T},) boolean mask, got {keep_arr.dtype} {keep_arr.shape}"
+                )
+        if getattr(tin, "has_z", True) is False:
+            raise InputError("the points have no z values: a DEM needs elevations")
+        tri_ids = np.flatnonzero(keep_arr).astype(np.int64)
+        used = np.unique(triangles[tri_ids])
+        if used.size and not np.isfinite(points[used]).all():
+            bad = used[~np.isfinite(points[used]).all(axis=1)]
+            raise InputError(
+                f"{bad.size} TIN points have NaN or infinite coordinates or z "
+                f"(first: point {int(bad[0])}); a DEM needs finite elevations"
+            )
+        not_ccw = K.count_not_ccw(points, triangles, tri_ids)
+        if not_ccw:
+            raise VerificationError(
+                f"{not_ccw} triangles are not strictly counter-clockwise (zero area or CW); "
+                "the TIN is invalid"
+            )
+        t = grid.transform
+        self.grid = grid
+        self.points, self.triangles = points, triangles
+        self.a, self.xoff, self.e, self.yoff = float(t.a), float(t.c), float(t.e), float(t.f)
+        H, W = grid.height, grid.width
+        self.tri_ids = tri_ids
+        self.grad = K.triangle_gradients(points, triangles)
+        self.tri_ranges = K.triangle_cell_ranges(
+            points, triangles, tri_ids, self.a, self.xoff, self.e, self.yoff, H, W
+        )
+        self.edges = K.boundary_edges(triangles, nbrs, keep_arr)
+        self.edge_ranges = K.edge_cell_ranges(
+            points, triangles, self.edges, self.a, self.xoff, self.e, self.yoff, H, W
+        )
+        if nbands is None:
+            import numba
+
+            nbands = 4 * numba.get_num_threads()
+        self.nbands = int(nbands)
+        self.window_shape = None
+        if window_shape is not None:
+            self.index_windows(window_shape)
+
+    def index_windows(self, window_shape):
+        """Build the triangle-to-window index of the regular ``(h, w)`` windows (O(T))."""
+        K = self._K
+        H, W = self.grid.height, self.grid.width
+        wh, ww = (int(v) for v in window_shape)
+        nr = -(-H // wh)
+        nc = -(-W // ww)
+        self._nwin_c = nc
+        self._tri_csr = K.bin_by_window(self.tri_ranges, wh, ww, nr, nc)
+        self._edge_csr = K.bin_by_window(self.edge_ranges, wh, ww, nr, nc)
+        self.window_shape = (wh, ww)
+
+    @staticmethod
+    def _select(ranges, window):
+        r0, r1 = window.row_off, window.row_off + window.height - 1
+        c0, c1 = window.col_off, window.col_off + window.width - 1
+        m = (
+            (ranges[:, 0] <= r1)
+            & (ranges[:, 1] >= r0)
+            & (ranges[:, 2] <= c1)
+            & (ranges[:, 3] >= c0)
+            & (ranges[:, 0] <= ranges[:, 1])
+            & (ranges[:, 2] <= ranges[:, 3])
+        )
+        return np.flatnonzero(m).astype(np.int64)
+
+    def _lists(self, window):
+        if self.window_shape is not None:
+            wh, ww = self.window_shape
+            if window.row_off % wh == 0 and window.col_off % ww == 0:
+                wr, wc = window.row_off // wh, window.col_off // ww
+                full_h = min(wh, self.grid.height - window.row_off)
+                full_w = min(ww, self.grid.width - window.col_off)
+                if window.height == full_h and window.width == full_w:
+                    w = wr * self._nwin_c + wc
+                    off, items = self._tri_csr
+                    eoff, eitems = self._edge_csr
+                    return items[off[w] : off[w + 1]], eitems[eoff[w] : eoff[w + 1]]
+        return self._select(self.tri_ranges, window), self._select(self.edge_ranges, window)
+
+    def render(self, window=None, *, nodata=-9999.0, dtype="float32"):
+        """Compute one window: ``(values (h, w), owner (h, w) int32, status dict)``.
+
+        ``owner`` holds the id of the triangle that claimed each centre, -1 for nodata.
+        """
+        out_dtype = _check_dtype(dtype)
+        nodata = _check_nodata(nodata, out_dtype)
+        win = _as_window(window, self.grid)
+        values = np.full((win.height, win.width), nodata, dtype=out_dtype)
+        owner = np.full((win.height, win.width), -1, dtype=np.int32)
+        tris, edges = self._lists(win)
+        st = self._K.rasterize_window(
+            self.points, self.triangles, self.grad, self.tri_ids, self.tri_ranges, tris,
+            self.edges, self.edge_ranges, edges, self.a, self.xoff, self.e, self.yoff,
+            win.row_off, win.col_off, self.nbands, values, owner,
+        )  # fmt: skip
+        K = self._K
+        status = {
+            "double_claims": int(st[K.STATUS_DOUBLE_CLAIMS]),
+            "cells_in_triangles": int(st[K.STATUS_PASS1_CELLS]),
+            "cells_on_boundary": int(st[K.STATUS_PASS2_CELLS]),
+        }
+        if status["double_claims"]:
+            raise VerificationError(
+                f"{status['double_claims']} cell centres lie in two triangles: the TIN has "
+                "overlapping triangles"
+            )
+        return values, owner, status
+
+
+def _as_window(window, grid: GridSpec) -> GridWindow:
+    if window is None:
+        return GridWindow(0, 0, grid.height, grid.width)
+    if isinstance(window, tuple) and len(window) == 4:
+        window = GridWindow(*(int(v) for v in window))
+    try:
+        w = GridWindow(
+            int(window.row_off), int(window.col_off), int(window.height), int(window.width)
+        )
+    except (AttributeError, TypeError, ValueError):
+        raise InputError(
+            "window must be a GridWindow, a rasterio Window or (row_off, col_off, height, width)"
+        ) from None
+    if (
+        w.row_off < 0
+        or w.col_off < 0
+        or w.height < 1
+        or w.width < 1
+        or w.row_off + w.height > grid.height
+        or w.col_off + w.width > grid.width
+    ):
+        raise InputError(f"window {w} is not inside the {grid.height} x {grid.width} grid")
+    return w
+
+
+def rasterize(
+    tin,
+    grid: GridSpec,
+    *,
+    keep=None,
+    nodata=-9999.0,
+    dtype="float32",
+    window=None,
+    return_owner: bool = False,
+):
+    """Sample the TIN at the cell centres of ``grid`` (or of one ``window`` of it).
+
+    Parameters
+    ----------
+    tin
+        A :class:`tinbuild.Tin` (``points`` (n, 3), ``triangles`` (T, 3) CCW, ``neighbors``).
+    grid
+        The output grid (:class:`tinbuild.grid.GridSpec`).
+    keep
+        (T,) bool: the triangles that exist after trimming; cells in the others are nodata.
+    nodata
+        Value of cells outside the kept TIN (a number or ``nan``).
+    dtype
+        ``"float32"`` (default) or ``"float64"``. Values are computed in float64.
+    window
+        ``(row_off, col_off, height, width)``, a :class:`~tinbuild.grid.GridWindow` or a
+        rasterio ``Window``; default the whole grid (then the whole grid is in memory: use
+        :func:`tinbuild.io.raster_out.write_dem` for large grids).
+    return_owner
+        Also return the (h, w) int32 array of the triangle that claimed each cell (-1: nodata).
+
+    Returns
+    -------
+    numpy.ndarray
+        (h, w) values, row 0 at the top (north).
+    """
+    win = _as_window(window, grid)
+    r = Rasterizer(tin, grid, keep=keep)
+    values, owner, _ = r.render(win, nodata=nodata, dtype=dtype)
+    if return_owner:
+        return values, owner
+    return values
+
+
+def window_shape_for(grid: GridSpec, max_cells=DEFAULT_MAX_CELLS, align=(256, 256)):
+    """``(h, w)`` of the regular windows :func:`iter_windows` yields for these settings."""
+    return _window_shape(grid, max_cells, align)

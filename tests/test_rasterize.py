@@ -1,0 +1,272 @@
+"""The DEM rasteriser: values at cell centres, the tie rule, nodata, windows."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from affine import Affine
+from scipy.interpolate import LinearNDInterpolator
+
+import tinbuild
+from dem_support import DATA, closed_contains, scipy_tin
+from tinbuild.errors import InputError, VerificationError
+from tinbuild.grid import GridSpec, cell_centers, iter_windows
+from tinbuild.rasterize import Rasterizer, rasterize
+
+
+def _centres_mesh(grid):
+    x, y = cell_centers(grid)
+    return np.meshgrid(x, y)
+
+
+def _compare_with_scipy(points, grid, rtol=1e-9):
+    """Rasterise scipy's own triangulation and compare with LinearNDInterpolator on it."""
+    tin, d = scipy_tin(points)
+    got = rasterize(tin, grid, dtype="float64", nodata=np.nan)
+    X, Y = _centres_mesh(grid)
+    ref = LinearNDInterpolator(d, points[:, 2])(X, Y)
+    valid_got = ~np.isnan(got)
+    valid_ref = ~np.isnan(ref)
+    # scipy's point location accepts centres within ~1e-13 (relative) outside the hull; ours is
+    # exact. Any disagreement must be such a centre, on the hull boundary to rounding.
+    differ = valid_got != valid_ref
+    assert differ.sum() <= max(2, valid_ref.sum() // 100_000)
+    both = valid_got & valid_ref
+    assert both.sum() > 0.5 * grid.n_cells
+    scale = np.abs(points[:, 2]).max()
+    np.testing.assert_allclose(got[both], ref[both], rtol=rtol, atol=rtol * scale)
+    return got, ref
+
+
+def test_plane_is_reproduced_exactly():
+    rng = np.random.default_rng(42)
+    n = 3000
+    x = 500_000.0 + rng.uniform(0, 1000, n)
+    y = 4_200_000.0 + rng.uniform(0, 800, n)
+    z = 0.37 * (x - 500_000.0) - 1.2 * (y - 4_200_000.0) + 250.0
+    tin = tinbuild.triangulate(np.column_stack([x, y, z]))
+    grid = GridSpec.from_options(points_xy=tin.points, res=5.0)
+    got = rasterize(tin, grid, dtype="float64", nodata=np.nan)
+    X, Y = _centres_mesh(grid)
+    plane = 0.37 * (X - 500_000.0) - 1.2 * (Y - 4_200_000.0) + 250.0
+    inside = ~np.isnan(got)
+    assert inside.mean() > 0.9
+    # float rounding only: z is ~1e3, coordinates ~1e6 (their ulp is 1e-10)
+    np.testing.assert_allclose(got[inside], plane[inside], rtol=0, atol=1e-8)
+
+
+def test_values_match_linear_nd_interpolator_random():
+    rng = np.random.default_rng(7)
+    n = 5000
+    pts = np.column_stack(
+        [rng.uniform(-50, 50, n), rng.uniform(10, 90, n), rng.normal(100.0, 20.0, n)]
+    )
+    grid = GridSpec.from_options(points_xy=pts, res=0.37)
+    _compare_with_scipy(pts, grid)
+
+
+def test_values_match_linear_nd_interpolator_real_dem():
+    """Points sampled (with jitter) from the Luxembourg DEM cells that have data."""
+    import rasterio
+
+    with rasterio.open(DATA / "terra_elev_luxembourg.tif") as ds:
+        elev = ds.read(1, masked=True)
+        t = ds.transform
+    rows, cols = np.nonzero(~elev.mask)
+    rng = np.random.default_rng(3)
+    jitter = rng.uniform(-0.4, 0.4, (rows.size, 2))
+    x = t.c + t.a * (cols + 0.5 + jitter[:, 0])
+    y = t.f + t.e * (rows + 0.5 + jitter[:, 1])
+    pts = np.column_stack([x, y, elev.compressed().astype(np.float64)])
+    grid = GridSpec.from_options(points_xy=pts, res=t.a / 3.0)
+    got, _ = _compare_with_scipy(pts, grid)
+    assert np.nanmax(got) <= elev.max() and np.nanmin(got) >= elev.min()
+
+
+def test_values_match_linear_nd_interpolator_lidar():
+    laspy = pytest.importorskip("laspy")
+    las = laspy.read(DATA / "autzen_trim.laz")
+    ground = np.asarray(las.classification) == 2
+    pts = np.column_stack([las.x[ground], las.y[ground], las.z[ground]]).astype(np.float64)
+    _, first = np.unique(pts[:, :2], axis=0, return_index=True)
+    pts = pts[np.sort(first)]
+    grid = GridSpec.from_options(points_xy=pts, res=10.0)
+    _compare_with_scipy(pts, grid)
+
+
+def test_tinbuild_triangulation_gives_scipy_values_on_unique_delaunay():
+    """Random points: the Delaunay TIN is unique, so tinbuild's and scipy's triangles agree."""
+    rng = np.random.default_rng(11)
+    pts = np.column_stack(
+        [rng.uniform(0, 10, 2000), rng.uniform(0, 10, 2000), rng.normal(size=2000)]
+    )
+    tin = tinbuild.triangulate(pts)
+    ours = {tuple(sorted(t)) for t in tin.triangles.tolist()}
+    ref_tin, d = scipy_tin(tin.points)
+    assert ours == {tuple(sorted(t)) for t in ref_tin.triangles.tolist()}
+    grid = GridSpec.from_options(points_xy=tin.points, res=0.05)
+    got = rasterize(tin, grid, dtype="float64", nodata=np.nan)
+    X, Y = _centres_mesh(grid)
+    ref = LinearNDInterpolator(d, tin.points[:, 2])(X, Y)
+    both = ~np.isnan(got) & ~np.isnan(ref)
+    assert (np.isnan(got) != np.isnan(ref)).sum() <= 2
+    np.testing.assert_allclose(got[both], ref[both], rtol=1e-9, atol=1e-9)
+
+
+def _lattice_tin(k, seed, use_scipy):
+    rng = np.random.default_rng(seed)
+    gx, gy = np.meshgrid(np.arange(k + 1.0), np.arange(k + 1.0))
+    pts = np.column_stack([gx.ravel(), gy.ravel(), rng.normal(size=gx.size)])
+    if use_scipy:
+        tin, _ = scipy_tin(pts)
+        return tin
+    return tinbuild.triangulate(pts)
+
+
+def _exact_owner_check(tin, grid, owner, claimable):
+    """Every claimable centre owned once by a triangle containing it; no other centre owned."""
+    x, y = cell_centers(grid)
+    assert np.array_equal(owner >= 0, claimable)
+    for r, c in zip(*np.nonzero(owner >= 0), strict=True):
+        assert closed_contains(tin.points, tin.triangles[owner[r, c]], x[c], y[r])
+
+
+@pytest.mark.parametrize("use_scipy", [False, True])
+@pytest.mark.parametrize("res", [1.0, 0.5, 0.25])
+def test_centres_on_edges_and_vertices_claimed_exactly_once(use_scipy, res):
+    """An integer lattice: centres on vertices (res 1), on edges and diagonals (0.5, 0.25).
+
+    A double claim raises VerificationError inside rasterize, so passing means none happened.
+    """
+    k = 8
+    tin = _lattice_tin(k, 5, use_scipy)
+    half = res / 2
+    grid = GridSpec.from_options(res=res, bounds=(-1 - half, -1 - half, k + 1 + half, k + 1 + half))
+    values, owner = rasterize(tin, grid, dtype="float64", return_owner=True)
+    x, y = cell_centers(grid)
+    X, Y = np.meshgrid(x, y)
+    claimable = (X >= 0) & (X <= k) & (Y >= 0) & (Y <= k)
+    assert claimable.sum() == (int(k / res) + 1) ** 2
+    _exact_owner_check(tin, grid, owner, claimable)
+    assert (values[~claimable] == -9999.0).all()
+    # on a vertex the value is the vertex's z
+    on_vertex = claimable & (X == np.round(X)) & (Y == np.round(Y))
+    z = tin.points[:, 2]
+    lookup = {(p[0], p[1]): p[2] for p in tin.points.tolist()}
+    for r, c in zip(*np.nonzero(on_vertex), strict=True):
+        assert values[r, c] == pytest.approx(lookup[(x[c], y[r])], abs=1e-12 * np.abs(z).max())
+
+
+def test_trimmed_triangles_are_nodata_and_their_boundary_is_kept():
+    k = 10
+    tin = _lattice_tin(k, 9, False)
+    rng = np.random.default_rng(2)
+    keep = rng.random(len(tin.triangles)) > 0.35
+    grid = GridSpec.from_options(res=0.5, bounds=(-0.25, -0.25, k + 0.25, k + 0.25))
+    values, owner = rasterize(tin, grid, keep=keep, dtype="float64", return_owner=True)
+    # exact: in the closed union of the kept triangles (integers * 4 are exact in int64)
+    x, y = cell_centers(grid)
+    X, Y = (np.rint(v * 4).astype(np.int64) for v in np.meshgrid(x, y))
+    P = np.rint(tin.points[:, :2] * 4).astype(np.int64)
+    claimable = np.zeros(grid.shape, dtype=bool)
+    for t in np.flatnonzero(keep):
+        a, b, c = P[tin.triangles[t]]
+        inside = np.ones(grid.shape, dtype=bool)
+        for u, v in ((a, b), (b, c), (c, a)):
+            inside &= (v[0] - u[0]) * (Y - u[1]) - (v[1] - u[1]) * (X - u[0]) >= 0
+        claimable |= inside
+    assert 0 < claimable.sum() < grid.n_cells
+    assert np.array_equal(owner >= 0, claimable)
+    assert keep[owner[owner >= 0]].all()
+    assert (values[owner < 0] == -9999.0).all()
+    _exact_owner_check(tin, grid, owner, claimable)
+
+
+@pytest.mark.parametrize("use_scipy", [False, True])
+def test_pdal_faceraster_basic(use_scipy):
+    """PDAL's FaceRasterTest.basic: either diagonal of the cocircular quad is valid."""
+    expected = json.loads((DATA / "faceraster_basic_expected.json").read_text())
+    rows = np.loadtxt(DATA / "hagtest.txt", skiprows=1)
+    ground = rows[rows[:, 3] == 2][:, :3]
+    tin = scipy_tin(ground)[0] if use_scipy else tinbuild.triangulate(ground)
+    g = expected["grid_as_deduced"]
+    left, bottom, res = g["origin_x_lower_left"], g["origin_y_lower_left"], g["resolution"]
+    grid = GridSpec.from_options(
+        res=res, bounds=(left, bottom, left + g["width"] * res, bottom + g["height"] * res)
+    )
+    got = rasterize(tin, grid, nodata=-9999.0, dtype="float64")
+    candidates = [
+        np.array(expected["expected_rows_top_to_bottom"], dtype=float),
+        np.array(expected["alternative_valid_rows_other_diagonal"], dtype=float),
+    ]
+    matches = [np.allclose(got, c, rtol=0, atol=expected["tolerance"]) for c in candidates]
+    assert any(matches), got
+
+
+def test_windows_assemble_to_the_full_grid():
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(0, 30, 800), rng.uniform(0, 20, 800), rng.normal(size=800)])
+    tin = tinbuild.triangulate(pts)
+    grid = GridSpec.from_options(points_xy=tin.points, res=0.1)
+    full = rasterize(tin, grid)
+    # an arbitrary window through the public function
+    part = rasterize(tin, grid, window=(17, 33, 50, 91))
+    assert np.array_equal(part, full[17:67, 33:124])
+    # regular windows with the triangle-to-window index, tiles of 37 x 29 cells
+    r = Rasterizer(tin, grid, window_shape=(37, 29))
+    out = np.empty_like(full)
+    count = 0
+    for w in iter_windows(grid, max_cells=37 * 29, align=(37, 29)):
+        assert w.height * w.width <= 37 * 29
+        out[w.toslices()] = r.render(w)[0]
+        count += 1
+    assert count == -(-grid.height // 37) * -(-grid.width // 29)
+    assert np.array_equal(out, full)
+
+
+def test_nodata_nan_and_outside_hull():
+    pts = np.array([[0, 0, 1.0], [10, 0, 2.0], [0, 10, 3.0]])
+    tin = tinbuild.triangulate(pts)
+    grid = GridSpec.from_options(res=1.0, bounds=(-5, -5, 15, 15))
+    got = rasterize(tin, grid, nodata=np.nan)
+    assert got.dtype == np.float32
+    X, Y = _centres_mesh(grid)
+    inside = (X >= 0) & (Y >= 0) & (X + Y <= 10)
+    assert np.array_equal(~np.isnan(got), inside)
+    np.testing.assert_allclose(got[inside], (1 + 0.1 * X + 0.2 * Y)[inside], rtol=1e-6)
+
+
+def test_bad_inputs_raise_typed_errors():
+    pts = np.array([[0, 0, 1.0], [10, 0, 2.0], [0, 10, 3.0], [10, 10, 4.0]])
+    tin = tinbuild.triangulate(pts)
+    grid = GridSpec.from_options(res=1.0, bounds=(0, 0, 10, 10))
+    with pytest.raises(InputError, match="keep"):
+        rasterize(tin, grid, keep=np.ones(5, dtype=bool))
+    with pytest.raises(InputError, match="dtype"):
+        rasterize(tin, grid, dtype="int16")
+    with pytest.raises(InputError, match="representable"):
+        rasterize(tin, grid, nodata=1e300)
+    with pytest.raises(InputError, match="window"):
+        rasterize(tin, grid, window=(5, 5, 10, 10))
+    with pytest.raises(InputError, match="no z"):
+        rasterize(tinbuild.triangulate(pts[:, :2]), grid)
+    cw = SimpleNamespace(points=pts, triangles=np.array([[0, 2, 1]], dtype=np.int32))
+    with pytest.raises(VerificationError, match="counter-clockwise"):
+        rasterize(cw, grid)
+    twice = SimpleNamespace(
+        points=pts,
+        triangles=np.array([[0, 1, 2], [0, 1, 2]], dtype=np.int32),
+        neighbors=np.full((2, 3), -1, dtype=np.int32),
+    )
+    with pytest.raises(VerificationError, match="overlapping"):
+        rasterize(twice, grid)
+
+
+def test_south_up_or_rotated_grid_rejected():
+    with pytest.raises(InputError, match="north-up"):
+        GridSpec(Affine(1, 0, 0, 0, 1, 0), 10, 10)
+    with pytest.raises(InputError, match="rotated"):
+        GridSpec(Affine(1, 0.1, 0, 0, -1, 0), 10, 10)
