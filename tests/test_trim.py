@@ -466,3 +466,52 @@ def test_trim_reports_counts():
     assert report.as_dict()["kept"] == 200
     with pytest.raises(InputError, match="auto"):
         trim(pts, tri, nbr, max_edge="big")
+
+
+# --- with the Tin, on real data ------------------------------------------------------------------
+
+MEUSE = __import__("pathlib").Path(__file__).parent / "data" / "meuse.txt"
+
+
+@pytest.mark.skipif(not MEUSE.exists(), reason="tests/data/meuse.txt not present")
+def test_meuse_survey_auto_trim_and_attribute_table():
+    from tinbuild.attributes import attribute_table
+
+    try:
+        from tinbuild import triangulate
+    except (ImportError, AttributeError):
+        pytest.skip("tinbuild.triangulate not available")
+    xyz = np.genfromtxt(MEUSE, delimiter=",", skip_header=1, usecols=(0, 1, 6))
+    assert xyz.shape == (155, 3)
+    tin = triangulate(xyz)
+    keep, report = trim(tin.points, tin.triangles, tin.neighbors, max_edge="auto")
+    # the survey follows a river bend: the hull over the unsurveyed side is peeled, ...
+    assert 0 < report.removed_max_edge < 0.2 * len(tin.triangles)
+    np.testing.assert_array_equal(
+        keep, reference_peel(tin.points, tin.triangles, tin.neighbors, report.max_edge)
+    )
+    lengths = side_lengths(tin.points, tin.triangles)
+    assert np.all(lengths[boundary_sides(tin.triangles, tin.neighbors, keep)] <= report.max_edge)
+    # ... while every survey point of this data set keeps at least one triangle
+    used = np.zeros(len(tin.points), dtype=bool)
+    used[tin.triangles[keep].ravel()] = True
+    assert used.all()
+
+    ids = np.flatnonzero(keep)
+    table = attribute_table(
+        tin.points, tin.triangles[keep], neighbors_after_trim(tin.neighbors, keep)[keep], ids
+    )
+    assert len(table["id"]) == report.kept
+    kept_ids = set(ids.tolist())
+    for row in range(len(ids)):
+        t = ids[row]
+        for k in range(3):
+            u = table[f"nbr{k + 1}"][row]
+            if u >= 0:
+                # a written neighbour is kept and shares side k (reversed)
+                assert u in kept_ids
+                a, b = tin.triangles[t, k], tin.triangles[t, (k + 1) % 3]
+                ring = list(tin.triangles[u]) * 2
+                assert any(ring[j] == b and ring[j + 1] == a for j in range(3))
+            else:
+                assert tin.neighbors[t, k] < 0 or not keep[tin.neighbors[t, k]]
