@@ -515,3 +515,17 @@ def test_meuse_survey_auto_trim_and_attribute_table():
                 assert any(ring[j] == b and ring[j + 1] == a for j in range(3))
             else:
                 assert tin.neighbors[t, k] < 0 or not keep[tin.neighbors[t, k]]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_clouds_against_reference(seed):
+    # clustered clouds with gaps of every size: the stack kernel equals the fixpoint rule
+    rng = np.random.default_rng(100 + seed)
+    centres = rng.random((6, 2)) * 100.0
+    xy = np.concatenate([c + rng.normal(0.0, rng.uniform(1, 8), (60, 2)) for c in centres])
+    pts, tri, nbr = make_tin(xy)
+    for limit in rng.uniform(0.5, 40.0, 4):
+        keep = max_edge_mask(pts, tri, nbr, limit)
+        np.testing.assert_array_equal(keep, reference_peel(pts, tri, nbr, limit))
+        lengths = side_lengths(pts, tri)
+        assert np.all(lengths[boundary_sides(tri, nbr, keep)] <= limit)
