@@ -59,6 +59,11 @@ def test_class_filter_empty_lists_classes_present():
         assert part in msg
 
 
+def test_class_out_of_range():
+    with pytest.raises(InputError, match=r"--classes: LAS classes are 0\.\.255"):
+        read_points([DATA / "simple.las"], classes=[2, 300])
+
+
 def test_classes_without_las_input(tmp_path):
     path = tmp_path / "p.csv"
     path.write_text("x,y,z\n1,2,3\n")
@@ -199,3 +204,13 @@ def test_truncated_las_file(tmp_path):
     path.write_bytes((DATA / "simple.las").read_bytes()[:5000])
     with pytest.raises(InputError, match=r"cut\.las: not a readable LAS/LAZ file"):
         read_points([path])
+
+
+def test_empty_wkt_next_to_good_geotiff_keys(tmp_path):
+    las = laspy.read(DATA / "mvk-thin.las")
+    las.header.vlrs.append(WktCoordinateSystemVlr(""))
+    path = tmp_path / "mvk_emptywkt.las"
+    las.write(path)
+    pc = read_points([path])
+    assert pc.crs.to_epsg() == 26995
+    assert any("WKT CRS record is empty; using its GeoTIFF CRS keys" in w for w in pc.warnings)

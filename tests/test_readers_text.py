@@ -138,6 +138,9 @@ def test_tokens_bit_identical_to_python_float():
         "LON,LAT,ALT\n1.5,2,3\n4,5.25,6\n",
         '"id","x","y","height"\n"a",1.5,2,3\n"b",4,5.25,6\n',
         "\ufeffX,Y,Z\n1.5,2,3\n4,5.25,6\n",
+        "x\ty\tz\n1,5\t2\t3\n4\t5,25\t6\n",
+        "1,5 2 3\n4 5,25 6\n",
+        "1.5, 2, 3\n4, 5.25, 6\n",
     ],
     ids=[
         "comma",
@@ -151,6 +154,9 @@ def test_tokens_bit_identical_to_python_float():
         "lonlat",
         "quoted-id",
         "bom",
+        "tab-decimal-comma",
+        "blanks-decimal-comma",
+        "comma-space",
     ],
 )
 def test_delimiters_and_headers(tmp_path, text):
@@ -161,9 +167,17 @@ def test_delimiters_and_headers(tmp_path, text):
 
 
 def test_detect_delimiter_prefers_semicolon_over_decimal_comma():
-    assert detect_delimiter(["1,5;2,25;3", "4;5;6,5"]) == ";"
+    assert detect_delimiter(["x;y;z", "1,5;2,25;3", "4;5;6,5"]) == ";"
     assert detect_delimiter(["1,2,3", "4,5,6"]) == ","
     assert detect_delimiter(["1 2 3", "4\t5 6"]) is None
+    assert detect_delimiter(["x\ty\tz", "1,5\t2,5\t3", "4\t5\t6,5"]) == "\t"
+
+
+def test_comma_decimal_not_guessed_when_dots_present(tmp_path):
+    # Blank-separated with dots: a stray comma is an error, not a decimal separator.
+    path = write(tmp_path, "p.txt", "1.5 2 3\n4 5,25 6\n")
+    with pytest.raises(InputError, match=r"line 2: '5,25' in column 2 \(y\) is not a number"):
+        read_points([path])
 
 
 def test_input_formats_constant():

@@ -149,3 +149,24 @@ def test_vector_from_stdin_refused():
 
     with pytest.raises(InputError, match="cannot be read from stdin"):
         read_points(["-"], input_format="vector", stdin=io.BytesIO(b""))
+
+
+@pytest.mark.parametrize(
+    "name, z", [("MASS_topo_DERIVED.shp", None), ("meuse_elev_DERIVED.gpkg", "elev")]
+)
+def test_fast_path_equals_fiona_loop(monkeypatch, name, z):
+    from tinbuild.io import vector_in
+
+    fast = read_points([DATA / name], z=z)
+    assert vector_in._read_fast(str(DATA / name), None, z and z.lower()) is not None
+    monkeypatch.setattr(vector_in, "_read_fast", lambda *a: None)
+    slow = read_points([DATA / name], z=z)
+    np.testing.assert_array_equal(fast.xyz, slow.xyz)
+    assert fast.warnings == slow.warnings
+
+
+def test_empty_layer(tmp_path):
+    path = tmp_path / "empty.gpkg"
+    write_layer(path, "3D Point", [])
+    with pytest.raises(InputError, match=r"empty\.gpkg: the layer holds no usable points"):
+        read_points([path])

@@ -45,7 +45,11 @@ def header_crs(header, source: str):
         try:
             from pyproj import CRS
 
-            return CRS.from_wkt(text), None, []
+            return (
+                CRS.from_wkt(text),
+                None,
+                [f"{source}: {p}; using the next CRS record" for p in problems],
+            )
         except ProjCRSError as exc:
             reason = str(exc).splitlines()[0]
             problems.append(f"the LAS header's WKT CRS cannot be parsed ({reason})")
@@ -56,7 +60,8 @@ def header_crs(header, source: str):
             problems.append(f"the LAS header's GeoTIFF CRS keys cannot be parsed ({exc})")
             continue
         if crs is not None:
-            return crs, None, []
+            notes = [f"{source}: {p}; using its GeoTIFF CRS keys instead" for p in problems]
+            return crs, None, notes
         problems.append("the LAS header's GeoTIFF CRS keys name no CRS that pyproj knows")
     return None, "; ".join(problems), []
 

@@ -149,7 +149,12 @@ def read_points(
     if sources.count("-") > 1:
         raise InputError("stdin ('-') can be given only once")
     if classes is not None:
-        classes = sorted({int(c) for c in classes}) or None
+        try:
+            classes = sorted({int(c) for c in classes}) or None
+        except (TypeError, ValueError):
+            raise InputError(f"--classes: {classes!r} is not a list of integers") from None
+        if classes is not None and not all(0 <= c <= 255 for c in classes):
+            raise InputError(f"--classes: LAS classes are 0..255, got {classes}")
     override = crsmod.parse_crs(crs, "--crs") if crs is not None else None
     target = crsmod.parse_crs(to_crs, "--to-crs") if to_crs is not None else None
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import re
 import warnings
+from collections import Counter
 
 import numpy as np
 
@@ -328,19 +329,45 @@ def _count_outside_quotes(line: str, ch: str) -> int:
 
 
 def detect_delimiter(lines: list[str]) -> str | None:
-    """';', ',' or tab if it occurs the same number of times on every sampled line, else blanks.
+    """The delimiter of the sampled (comment-stripped) lines: ';', ',', tab, or None for blanks.
 
-    ';' is tried first because decimal-comma files also contain commas.
+    A candidate must occur on most lines and split most of them into the same number (> 1) of
+    fields; among those,
+    the one that yields the most numbers wins (a decimal comma counts as a number for every
+    delimiter but ','), ties going to ';' then ',' then tab then blanks. So "1,5;2,5" is ';' with
+    decimal commas, "1,5<TAB>2,5" is tab, and "1, 2, 3" is ','.
     """
-    for cand in (";", ",", "\t"):
-        counts = [_count_outside_quotes(line, cand) for line in lines]
-        if counts and min(counts) > 0 and min(counts) == max(counts):
-            return cand
-    for cand in (";", ",", "\t"):
-        counts = [_count_outside_quotes(line, cand) for line in lines]
-        if counts and min(counts) > 0:
-            return cand
-    return None
+    best, best_score = None, -1
+    data_lines = lines[1:] if len(lines) > 1 else lines
+    for cand in (";", ",", "\t", None):
+        if (
+            cand is not None
+            and sum(_count_outside_quotes(ln, cand) > 0 for ln in lines) < len(lines) / 2
+        ):
+            continue
+        splits = [_split(line, cand) for line in data_lines]
+        counts = Counter(len(fields) for fields in splits)
+        ncols, agreeing = counts.most_common(1)[0]
+        # Most lines must agree on the field count (a few bad rows are reported later).
+        if ncols < 2 or agreeing < 0.5 * len(splits):
+            continue
+        score = sum(
+            _is_number(f, cand != ",") for fields in splits if len(fields) == ncols for f in fields
+        )
+        if score > best_score:
+            best, best_score = cand, score
+    return best
+
+
+def _uses_decimal_comma(lines: list[str], delim: str | None) -> bool:
+    """Whether numbers are written with a decimal comma: always allowed with ';' (as in
+    European spreadsheets); with tab or blanks only if the numbers use ',' and never '.'."""
+    if delim == ";":
+        return True
+    if delim == ",":
+        return False
+    tokens = [f for line in lines for f in _split(line, delim) if _is_number(f, True)]
+    return any("," in t for t in tokens) and not any("." in t for t in tokens)
 
 
 def _is_number(field: str, decimal_comma: bool) -> bool:
@@ -451,7 +478,7 @@ def parse_text_bytes(
         raise InputError(f"{source}: no data: the file holds only comments and blank lines")
 
     delim = detect_delimiter(sample)
-    decimal_comma = delim == ";"
+    decimal_comma = _uses_decimal_comma(sample, delim)
     first_fields = _split(sample[0], delim)
     has_header = not any(_is_number(f, decimal_comma) for f in first_fields) and any(
         f.strip() for f in first_fields
