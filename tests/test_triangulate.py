@@ -193,14 +193,13 @@ def test_a_flip_never_leaves_an_illegal_edge_behind(quad):
     x = np.array([a[0], b[0], c[0], d[0]])
     y = np.array([a[1], b[1], c[1], d[1]])
     # edges: 0 = a->b (t0 left, t1 right), 1 = b->c, 2 = c->a, 3 = a->d, 4 = d->b
-    es = np.array([0, 1, 2, 0, 3], np.int32)
-    ee = np.array([1, 2, 0, 3, 1], np.int32)
-    el = np.array([0, 0, 0, -1, -1], np.int32)
-    er = np.array([1, -1, -1, 1, 1], np.int32)
+    ed = np.array(
+        [[0, 1, 0, 1], [1, 2, 0, -1], [2, 0, 0, -1], [0, 3, 1, -1], [3, 1, 1, -1]], np.int32
+    )
     te = np.array([[0, 1, 2], [0, 3, 4]], np.int32)
     tv = np.array([[0, 1, 2], [1, 0, 3]], np.int32)
     if flip_s(x[0], y[0], x[1], y[1], x[2], y[2], x[3], y[3]) < 0:
-        flip(es, ee, el, er, te, tv, 0, 0, 0, 1, 0)
+        flip(ed, te, tv, 0, 0, 0, 1, 0)
     t0, t1 = tv[0], tv[1]
     pts = [a, b, c, d]
     assert orient_q(*[pts[i] for i in t0]) > 0 and orient_q(*[pts[i] for i in t1]) > 0

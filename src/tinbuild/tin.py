@@ -138,14 +138,10 @@ class Tin:
         Raises VerificationError naming the first failed check; returns None when valid."""
         from tinbuild.kernels import verify as kv
 
-        et = self.edge_table
+        xy = self.points if self._kernel_scale == 1.0 else self.points[:, :2] * self._kernel_scale
         code, index = kv.verify_tables(
-            np.ascontiguousarray(self.points[:, 0]) * self._kernel_scale,
-            np.ascontiguousarray(self.points[:, 1]) * self._kernel_scale,
-            np.ascontiguousarray(et[:, 0]),
-            np.ascontiguousarray(et[:, 1]),
-            np.ascontiguousarray(et[:, 2]),
-            np.ascontiguousarray(et[:, 3]),
+            xy,
+            np.ascontiguousarray(self.edge_table),
             np.ascontiguousarray(self.triangle_table),
             np.ascontiguousarray(self.triangles),
             np.ascontiguousarray(self.hull_table),
@@ -294,14 +290,18 @@ def triangulate(
             f"need at least 3 distinct points to triangulate, got {m} "
             f"({n_in - m} of {n_in} input points are duplicates)"
         )
-    xs = np.ascontiguousarray(x[rep])
-    ys = np.ascontiguousarray(y[rep])
-    scale = _power_of_two_scale(xs, ys)
-    kx, ky = (xs * scale, ys * scale) if scale != 1.0 else (xs, ys)
+    pts = np.empty((m, 3))
+    pts[:, 0] = x[rep]
+    pts[:, 1] = y[rep]
+    pts[:, 2] = zm
+    del zm
+    scale = _power_of_two_scale(pts[:, 0], pts[:, 1])
+    # the kernels read columns 0 and 1 of a C-ordered (m, >= 2) array
+    kxy = pts if scale == 1.0 else pts[:, :2] * scale
     t1 = time.perf_counter()
     incremental = legalize == "incremental"
-    status, first, counters, es, ee, el, er, te, tv, hull_next, hull_edge, comps = kw.sweep(
-        kx, ky, incremental
+    status, first, counters, edge_table, te, tv, hull_next, hull_edge, comps = kw.sweep(
+        kxy, incremental
     )
     if status == kw.COLLINEAR:
         raise DegenerateInputError(
@@ -311,12 +311,12 @@ def triangulate(
         raise InputError(f"the sweep failed with status {status} (please report this)")
     t2 = time.perf_counter()
     if not incremental:
-        if kf.flip_all(kx, ky, es, ee, el, er, te, tv, es.shape[0], counters) != 0:
+        if kf.flip_all(kxy, edge_table, te, tv, counters) != 0:
             raise InputError("the flip loop did not converge (please report this)")
     t3 = time.perf_counter()
 
     hull_table = kw.hull_loop(hull_next, hull_edge, 0)
-    edge_table = np.column_stack((es, ee, el, er))
+    del kxy
     inserted = comps[first + 1 :]
     stats = TinStats(
         points_in=n_in,
@@ -324,7 +324,7 @@ def triangulate(
         points=m,
         hull_vertices=int(hull_table.shape[0]),
         triangles=int(te.shape[0]),
-        edges=int(es.shape[0]),
+        edges=int(edge_table.shape[0]),
         comparisons_min=int(inserted.min()) if inserted.size else 0,
         comparisons_max=int(inserted.max()) if inserted.size else 0,
         comparisons_avg=float(inserted.mean()) if inserted.size else 0.0,
@@ -336,15 +336,14 @@ def triangulate(
         seconds_sweep=t2 - t1,
         seconds_flips=0.0 if incremental else t3 - t2,
     )
-    pts = np.column_stack((xs, ys, zm))
     return Tin(
         points=pts,
         has_z=has_z,
         input_index=rep,
         point_of_input=point_of_input,
         edge_table=edge_table,
-        triangle_table=np.ascontiguousarray(te),
-        triangles=np.ascontiguousarray(tv),
+        triangle_table=te,
+        triangles=tv,
         hull_table=hull_table,
         stats=stats,
         kernel_scale=scale,

@@ -2,9 +2,9 @@ r"""Edge flips on the directed-edge / triangle tables, and the two flip loops.
 
 The tables (all int32, -1 for "none"):
 
-- ``es, ee, el, er`` (E,): start point, end point, left triangle, right triangle of each
-  directed edge. In its left triangle an edge is traversed start -> end, in its right triangle
-  end -> start.
+- ``ed`` (E, 4): start point, end point, left triangle, right triangle of each directed edge
+  (one row per edge, so a flip touches one cache line per edge). In its left triangle an edge
+  is traversed start -> end, in its right triangle end -> start.
 - ``te`` (T, 3): the three edge ids of each triangle, counter-clockwise.
 - ``tv`` (T, 3): the matching vertices: side k of triangle t runs from ``tv[t, k]`` to
   ``tv[t, (k + 1) % 3]`` and is edge ``te[t, k]``.
@@ -46,24 +46,40 @@ def side_of(te, t, e):
 
 
 @jit
-def _replace_triangle(el, er, e, old, new):
-    if el[e] == old:
-        el[e] = new
-    else:
-        er[e] = new
+def nxt(k):
+    """(k + 1) % 3 without a division."""
+    return 0 if k == 2 else k + 1
 
 
 @jit
-def flip(es, ee, el, er, te, tv, e, t1, k1, t2, k2):
+def prv(k):
+    """(k + 2) % 3 without a division."""
+    return 2 if k == 0 else k - 1
+
+
+@jit
+def _replace_triangle(ed, e, old, new):
+    if ed[e, 2] == old:
+        ed[e, 2] = new
+    else:
+        ed[e, 3] = new
+
+
+@jit
+def flip(ed, te, tv, e, t1, k1, t2, k2):
     """Flip edge e, which is side k1 of t1 (A -> B) and side k2 of t2 (B -> A). See the diagram."""
+    k1n = nxt(k1)
+    k1p = prv(k1)
+    k2n = nxt(k2)
+    k2p = prv(k2)
     a = tv[t1, k1]
-    b = tv[t1, (k1 + 1) % 3]
-    c = tv[t1, (k1 + 2) % 3]
-    d = tv[t2, (k2 + 2) % 3]
-    e_bc = te[t1, (k1 + 1) % 3]
-    e_ca = te[t1, (k1 + 2) % 3]
-    e_ad = te[t2, (k2 + 1) % 3]
-    e_db = te[t2, (k2 + 2) % 3]
+    b = tv[t1, k1n]
+    c = tv[t1, k1p]
+    d = tv[t2, k2p]
+    e_bc = te[t1, k1n]
+    e_ca = te[t1, k1p]
+    e_ad = te[t2, k2n]
+    e_db = te[t2, k2p]
     tv[t1, 0] = c
     tv[t1, 1] = a
     tv[t1, 2] = d
@@ -76,16 +92,16 @@ def flip(es, ee, el, er, te, tv, e, t1, k1, t2, k2):
     te[t2, 0] = e_db
     te[t2, 1] = e_bc
     te[t2, 2] = e
-    es[e] = d
-    ee[e] = c
-    el[e] = t1
-    er[e] = t2
-    _replace_triangle(el, er, e_ad, t2, t1)
-    _replace_triangle(el, er, e_bc, t1, t2)
+    ed[e, 0] = d
+    ed[e, 1] = c
+    ed[e, 2] = t1
+    ed[e, 3] = t2
+    _replace_triangle(ed, e_ad, t2, t1)
+    _replace_triangle(ed, e_bc, t1, t2)
 
 
 @jit
-def legalize_around(x, y, es, ee, el, er, te, tv, p, stack, sp, counters):
+def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
     """Legalise after inserting point p: the edges on ``stack[:sp]`` are opposite p.
 
     Only edges opposite p need re-testing: after a flip the two outer edges of the other
@@ -94,47 +110,51 @@ def legalize_around(x, y, es, ee, el, er, te, tv, p, stack, sp, counters):
     while sp > 0:
         sp -= 1
         e = stack[sp]
-        t1 = el[e]
-        t2 = er[e]
+        t1 = ed[e, 2]
+        t2 = ed[e, 3]
         if t1 < 0 or t2 < 0:
             continue
         k1 = side_of(te, t1, e)
-        if tv[t1, (k1 + 2) % 3] != p:
+        if tv[t1, prv(k1)] != p:
             t1, t2 = t2, t1
             k1 = side_of(te, t1, e)
         k2 = side_of(te, t2, e)
         a = tv[t1, k1]
-        b = tv[t1, (k1 + 1) % 3]
-        d = tv[t2, (k2 + 2) % 3]
+        b = tv[t1, nxt(k1)]
+        d = tv[t2, prv(k2)]
         counters[0] += 1
-        if flip_s(x[a], y[a], x[b], y[b], x[p], y[p], x[d], y[d]) < 0.0:
-            flip(es, ee, el, er, te, tv, e, t1, k1, t2, k2)
+        if (
+            flip_s(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[p, 0], xy[p, 1], xy[d, 0], xy[d, 1])
+            < 0.0
+        ):
+            flip(ed, te, tv, e, t1, k1, t2, k2)
             counters[1] += 1
             # t1 = (p, a, d): the side opposite p is 1 (a -> d); t2 = (d, b, p): side 0 (d -> b).
             e_ad = te[t1, 1]
             e_db = te[t2, 0]
-            if el[e_ad] >= 0 and er[e_ad] >= 0:
+            if ed[e_ad, 2] >= 0 and ed[e_ad, 3] >= 0:
                 stack[sp] = e_ad
                 sp += 1
-            if el[e_db] >= 0 and er[e_db] >= 0:
+            if ed[e_db, 2] >= 0 and ed[e_db, 3] >= 0:
                 stack[sp] = e_db
                 sp += 1
 
 
 @jit
-def flip_all(x, y, es, ee, el, er, te, tv, ne, counters):
+def flip_all(xy, ed, te, tv, counters):
     """The course's flip loop (section VIII) over the whole triangulation.
 
     Every internal edge is pushed and marked; hull edges are marked and never pushed. Pop an
     edge, unmark it; if illegal, flip it and push the unmarked internal edges of its
     quadrilateral. With exact predicates the loop terminates; a bound of ne * ne flips guards
     against a broken table (status 1 if reached). ``counters`` is int64 [flip tests, flips]."""
+    ne = ed.shape[0]
     mark = np.zeros(ne, np.uint8)
     stack = np.empty(ne, np.int32)
     sp = 0
     for e in range(ne):
         mark[e] = 1
-        if el[e] >= 0 and er[e] >= 0:
+        if ed[e, 2] >= 0 and ed[e, 3] >= 0:
             stack[sp] = e
             sp += 1
     limit = np.int64(ne) * np.int64(ne) + 16
@@ -142,17 +162,20 @@ def flip_all(x, y, es, ee, el, er, te, tv, ne, counters):
         sp -= 1
         e = stack[sp]
         mark[e] = 0
-        t1 = el[e]
-        t2 = er[e]
+        t1 = ed[e, 2]
+        t2 = ed[e, 3]
         k1 = side_of(te, t1, e)
         k2 = side_of(te, t2, e)
         a = tv[t1, k1]
-        b = tv[t1, (k1 + 1) % 3]
-        c = tv[t1, (k1 + 2) % 3]
-        d = tv[t2, (k2 + 2) % 3]
+        b = tv[t1, nxt(k1)]
+        c = tv[t1, prv(k1)]
+        d = tv[t2, prv(k2)]
         counters[0] += 1
-        if flip_s(x[a], y[a], x[b], y[b], x[c], y[c], x[d], y[d]) < 0.0:
-            flip(es, ee, el, er, te, tv, e, t1, k1, t2, k2)
+        if (
+            flip_s(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1])
+            < 0.0
+        ):
+            flip(ed, te, tv, e, t1, k1, t2, k2)
             counters[1] += 1
             if counters[1] > limit:
                 return 1

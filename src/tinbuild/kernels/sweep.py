@@ -26,78 +26,87 @@ FLIP_LIMIT = 4
 
 
 @jit
-def _new_edge(es, ee, el, er, ne, s, t):
-    es[ne] = s
-    ee[ne] = t
-    el[ne] = -1
-    er[ne] = -1
+def _new_edge(ed, ne, s, t):
+    ed[ne, 0] = s
+    ed[ne, 1] = t
+    ed[ne, 2] = -1
+    ed[ne, 3] = -1
     return ne + 1
 
 
 @jit
-def _reverse_edge(es, ee, el, er, e):
-    s = es[e]
-    es[e] = ee[e]
-    ee[e] = s
-    t = el[e]
-    el[e] = er[e]
-    er[e] = t
+def _reverse_edge(ed, e):
+    s = ed[e, 0]
+    ed[e, 0] = ed[e, 1]
+    ed[e, 1] = s
+    t = ed[e, 2]
+    ed[e, 2] = ed[e, 3]
+    ed[e, 3] = t
 
 
 @jit
-def _empty_result(n):
-    z1 = np.zeros(0, np.int32)
-    z2 = np.zeros((0, 3), np.int32)
-    zc = np.zeros(n, np.int32)
-    return z1, z1, z1, z1, z2, z2, z1, z1, zc
-
-
-@jit
-def sweep(x, y, incremental):
-    """Triangulate distinct points x, y (float64, scan-line order).
+def sweep(xy, incremental):
+    """Triangulate distinct points ``xy`` ((n, >= 2) float64, C order; columns 0, 1 are x, y)
+    in scan-line order.
 
     ``incremental``: legalise right after each insertion (True), or leave every flip to
     ``flips.flip_all`` after the whole sweep (False, the paper's order).
 
-    Returns (status, first, counters, es, ee, el, er, te, tv, hull_next, hull_edge, comparisons)
-    where ``first`` is the index of the first point off the line p0 p1, ``counters`` int64
-    [flip tests, flips] and ``comparisons[i]`` the hull-edge tests made to insert point i.
+    Returns (status, first, counters, ed, te, tv, hull_next, hull_edge, comparisons): ``first``
+    is the index of the first point off the line p0 p1, ``counters`` int64 [flip tests, flips],
+    ``ed`` (E, 4) the directed-edge table, ``te``/``tv`` (T, 3) the triangles' edges and
+    vertices, and ``comparisons[i]`` the hull-edge tests made to insert point i.
     """
-    n = x.shape[0]
+    n = xy.shape[0]
     counters = np.zeros(2, np.int64)
+    comparisons = np.zeros(n, np.int32)
     if n < 3:
-        r = _empty_result(n)
-        return TOO_FEW, 0, counters, r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]
+        return (
+            TOO_FEW,
+            0,
+            counters,
+            np.zeros((0, 4), np.int32),
+            np.zeros((0, 3), np.int32),
+            np.zeros((0, 3), np.int32),
+            comparisons,
+            comparisons,
+            comparisons,
+        )
     # first point off the line p0 p1
     k = 2
-    while k < n and orient2d(x[0], y[0], x[1], y[1], x[k], y[k]) == 0.0:
+    while k < n and orient2d(xy[0, 0], xy[0, 1], xy[1, 0], xy[1, 1], xy[k, 0], xy[k, 1]) == 0.0:
         k += 1
     if k == n:
-        r = _empty_result(n)
-        return COLLINEAR, k, counters, r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]
+        return (
+            COLLINEAR,
+            k,
+            counters,
+            np.zeros((0, 4), np.int32),
+            np.zeros((0, 3), np.int32),
+            np.zeros((0, 3), np.int32),
+            comparisons,
+            comparisons,
+            comparisons,
+        )
 
     max_e = 3 * n
     max_t = 2 * n
-    es = np.empty(max_e, np.int32)
-    ee = np.empty(max_e, np.int32)
-    el = np.empty(max_e, np.int32)
-    er = np.empty(max_e, np.int32)
+    ed = np.empty((max_e, 4), np.int32)
     te = np.empty((max_t, 3), np.int32)
     tv = np.empty((max_t, 3), np.int32)
     hull_next = np.full(n, -1, np.int32)
     hull_prev = np.full(n, -1, np.int32)
     hull_edge = np.full(n, -1, np.int32)
-    comparisons = np.zeros(n, np.int32)
     stack = np.empty(max_e, np.int32)
 
     # --- first hull: fan p_k to the collinear chain p0 ... p(k-1) --------------------------
     ne = 0
     nt = 0
     for j in range(k - 1):  # chain edges j -> j+1 get ids 0 .. k-2
-        ne = _new_edge(es, ee, el, er, ne, j, j + 1)
+        ne = _new_edge(ed, ne, j, j + 1)
     for j in range(k):  # spokes j -> k get ids k-1 .. 2k-2
-        ne = _new_edge(es, ee, el, er, ne, j, k)
-    left = orient2d(x[0], y[0], x[1], y[1], x[k], y[k]) > 0.0
+        ne = _new_edge(ed, ne, j, k)
+    left = orient2d(xy[0, 0], xy[0, 1], xy[1, 0], xy[1, 1], xy[k, 0], xy[k, 1]) > 0.0
     for j in range(k - 1):
         c = j
         sa = k - 1 + j
@@ -109,9 +118,9 @@ def sweep(x, y, incremental):
             te[nt, 0] = c
             te[nt, 1] = sb
             te[nt, 2] = sa
-            el[c] = nt
-            el[sb] = nt
-            er[sa] = nt
+            ed[c, 2] = nt
+            ed[sb, 2] = nt
+            ed[sa, 3] = nt
         else:  # (j+1, j, k) is CCW
             tv[nt, 0] = j + 1
             tv[nt, 1] = j
@@ -119,9 +128,9 @@ def sweep(x, y, incremental):
             te[nt, 0] = c
             te[nt, 1] = sa
             te[nt, 2] = sb
-            er[c] = nt
-            el[sa] = nt
-            er[sb] = nt
+            ed[c, 3] = nt
+            ed[sa, 2] = nt
+            ed[sb, 3] = nt
         nt += 1
     if left:  # CCW hull 0 -> 1 -> ... -> k-1 -> k -> 0
         for j in range(k - 1):
@@ -131,32 +140,32 @@ def sweep(x, y, incremental):
         hull_edge[k - 1] = 2 * k - 2
         hull_next[k] = 0
         hull_edge[k] = k - 1
-        _reverse_edge(es, ee, el, er, k - 1)  # spoke 0 -> k becomes k -> 0
+        _reverse_edge(ed, k - 1)  # spoke 0 -> k becomes k -> 0
     else:  # CCW hull 0 -> k -> k-1 -> ... -> 1 -> 0
         hull_next[0] = k
         hull_edge[0] = k - 1
         hull_next[k] = k - 1
         hull_edge[k] = 2 * k - 2
-        _reverse_edge(es, ee, el, er, 2 * k - 2)  # spoke k-1 -> k becomes k -> k-1
+        _reverse_edge(ed, 2 * k - 2)  # spoke k-1 -> k becomes k -> k-1
         for j in range(1, k):
             hull_next[j] = j - 1
             hull_edge[j] = j - 1
-            _reverse_edge(es, ee, el, er, j - 1)  # chain j-1 -> j becomes j -> j-1
+            _reverse_edge(ed, j - 1)  # chain j-1 -> j becomes j -> j-1
     for v in range(k + 1):
         hull_prev[hull_next[v]] = v
     hull_size = k + 1
     if incremental:
         sp = 0
         for e in range(k - 1, 2 * k - 1):
-            if el[e] >= 0 and er[e] >= 0:
+            if ed[e, 2] >= 0 and ed[e, 3] >= 0:
                 stack[sp] = e
                 sp += 1
-        legalize_around(x, y, es, ee, el, er, te, tv, k, stack, sp, counters)
+        legalize_around(xy, ed, te, tv, k, stack, sp, counters)
 
     # --- the sweep --------------------------------------------------------------------------
     for i in range(k + 1, n):
-        px = x[i]
-        py = y[i]
+        px = xy[i, 0]
+        py = xy[i, 1]
         v = i - 1
         count = 0
         w = v  # walk forward (CCW) while p_i is strictly right of w -> next(w)
@@ -164,7 +173,7 @@ def sweep(x, y, incremental):
         while steps < hull_size:
             nw = hull_next[w]
             count += 1
-            if orient2d(x[w], y[w], x[nw], y[nw], px, py) < 0.0:
+            if orient2d(xy[w, 0], xy[w, 1], xy[nw, 0], xy[nw, 1], px, py) < 0.0:
                 w = nw
                 steps += 1
             else:
@@ -173,7 +182,7 @@ def sweep(x, y, incremental):
         while steps < hull_size:
             pu = hull_prev[u]
             count += 1
-            if orient2d(x[pu], y[pu], x[u], y[u], px, py) < 0.0:
+            if orient2d(xy[pu, 0], xy[pu, 1], xy[u, 0], xy[u, 1], px, py) < 0.0:
                 u = pu
                 steps += 1
             else:
@@ -184,10 +193,7 @@ def sweep(x, y, incremental):
                 NOT_SORTED,
                 k,
                 counters,
-                es[:ne],
-                ee[:ne],
-                el[:ne],
-                er[:ne],
+                ed[:ne],
                 te[:nt],
                 tv[:nt],
                 hull_next,
@@ -196,21 +202,20 @@ def sweep(x, y, incremental):
             )
         # join p_i to the visible chain u -> ... -> w
         spoke_a = ne
-        ne = _new_edge(es, ee, el, er, ne, u, i)  # u -> p_i, a new hull edge
+        ne = _new_edge(ed, ne, u, i)  # u -> p_i, a new hull edge
         spoke_u = spoke_a
         sp = 0
         a = u
         while a != w:
             b = hull_next[a]
             h = hull_edge[a]
+            spoke_b = ne
             if b == w:
-                spoke_b = ne
-                ne = _new_edge(es, ee, el, er, ne, i, w)  # p_i -> w, a new hull edge
-                el[spoke_b] = nt
+                ne = _new_edge(ed, ne, i, w)  # p_i -> w, a new hull edge
+                ed[spoke_b, 2] = nt
             else:
-                spoke_b = ne
-                ne = _new_edge(es, ee, el, er, ne, b, i)
-                er[spoke_b] = nt
+                ne = _new_edge(ed, ne, b, i)
+                ed[spoke_b, 3] = nt
             # triangle (a, p_i, b): sides a -> p_i (spoke_a, forward), p_i -> b, b -> a (h)
             tv[nt, 0] = a
             tv[nt, 1] = i
@@ -218,8 +223,8 @@ def sweep(x, y, incremental):
             te[nt, 0] = spoke_a
             te[nt, 1] = spoke_b
             te[nt, 2] = h
-            el[spoke_a] = nt
-            er[h] = nt
+            ed[spoke_a, 2] = nt
+            ed[h, 3] = nt
             stack[sp] = h
             sp += 1
             nt += 1
@@ -238,22 +243,9 @@ def sweep(x, y, incremental):
         hull_prev[w] = i
         hull_size += 1
         if incremental:
-            legalize_around(x, y, es, ee, el, er, te, tv, i, stack, sp, counters)
+            legalize_around(xy, ed, te, tv, i, stack, sp, counters)
 
-    return (
-        OK,
-        k,
-        counters,
-        es[:ne],
-        ee[:ne],
-        el[:ne],
-        er[:ne],
-        te[:nt],
-        tv[:nt],
-        hull_next,
-        hull_edge,
-        comparisons,
-    )
+    return OK, k, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, comparisons
 
 
 @jit

@@ -41,7 +41,13 @@ BAD_INDEX = 8
 
 
 @jit
-def verify_tables(x, y, es, ee, el, er, te, tv, hull):
+def verify_tables(xy, ed, te, tv, hull):
+    x = xy[:, 0]
+    y = xy[:, 1]
+    es = ed[:, 0]
+    ee = ed[:, 1]
+    el = ed[:, 2]
+    er = ed[:, 3]
     n = x.shape[0]
     ne = es.shape[0]
     nt = te.shape[0]
