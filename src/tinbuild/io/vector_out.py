@@ -1,0 +1,453 @@
+"""Vector TIN writers: shapefile, GeoPackage, GeoJSON, FlatGeobuf.
+
+:func:`write_tin` writes the triangles of a :class:`~tinbuild.tin.Tin` (those that the
+boundary-control mask ``keep`` keeps) with the attributes of :mod:`tinbuild.attributes`:
+
+* ``.shp``: one PolygonZ per triangle, the ring clockwise as the shapefile format requires,
+  written by the vectorised writer of :mod:`tinbuild.io.shapefile` (byte-identical to what
+  GDAL writes for the same data and field widths, at about a million triangles a second).
+  ``.prj`` in ESRI WKT, ``.cpg`` UTF-8. A shapefile that would pass the 2 GB limit is refused
+  before anything is written.
+* ``.gpkg``: layers ``triangles``, ``nodes`` (PointZ, ``input_id`` the input row),
+  ``edges`` (LineStringZ, ``left`` / ``right`` triangle ids) and ``hull`` (PolygonZ of the
+  area covered: the convex hull, or for a trimmed TIN the union of the kept triangles, one
+  feature per connected piece), written by GDAL through pyogrio.
+* ``.geojson`` / ``.json`` and ``.fgb``: the triangles layer, through pyogrio.
+
+Outside the shapefile, rings are counter-clockwise (exterior) as RFC 7946 and the OGC simple
+features convention have them. Triangle ids are the Tin's own; a neighbour (or an edge side)
+that was trimmed away is -1. Every output is written atomically (:mod:`tinbuild.io.atomic`).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from tinbuild._jit import jit
+from tinbuild.errors import InputError, OutputError
+
+__all__ = ["DRIVERS", "EXTENSIONS", "resolve_driver", "write_tin"]
+
+EXTENSIONS = {
+    ".shp": "ESRI Shapefile",
+    ".gpkg": "GPKG",
+    ".geojson": "GeoJSON",
+    ".json": "GeoJSON",
+    ".fgb": "FlatGeobuf",
+}
+"""Output extension (lower case) -> GDAL driver."""
+
+DRIVERS = {
+    "esri shapefile": "ESRI Shapefile",
+    "shapefile": "ESRI Shapefile",
+    "shp": "ESRI Shapefile",
+    "gpkg": "GPKG",
+    "geopackage": "GPKG",
+    "geojson": "GeoJSON",
+    "flatgeobuf": "FlatGeobuf",
+    "fgb": "FlatGeobuf",
+}
+"""Accepted ``driver=`` names (case-insensitive) -> GDAL driver."""
+
+SHAPEFILE_SIDECARS = (".shx", ".dbf", ".prj", ".cpg")
+
+
+def resolve_driver(path, driver: str | None = None) -> str:
+    """The GDAL driver for ``path``: ``driver`` if given, else from the extension."""
+    if driver is not None:
+        name = DRIVERS.get(str(driver).lower())
+        if name is None:
+            known = ", ".join(sorted(set(DRIVERS.values())))
+            raise OutputError(f"unknown vector driver {driver!r}; supported: {known}")
+        return name
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    name = EXTENSIONS.get(ext)
+    if name is None:
+        known = " ".join(EXTENSIONS)
+        shown = ext or "no extension"
+        raise OutputError(
+            f"cannot write a TIN to {os.fspath(path)!r} ({shown}); supported extensions: {known}"
+        )
+    return name
+
+
+# --------------------------------------------------------------------------------------------
+# selection of the triangles to write
+
+
+def _has_z(tin) -> bool:
+    has_z = getattr(tin, "has_z", None)
+    if has_z is None:
+        has_z = not np.isnan(tin.points[:, 2]).all()
+    return bool(has_z)
+
+
+def _selection(tin, keep):
+    """(ids, triangles, neighbours with trimmed ones -1, keep mask) of the triangles written."""
+    n_tri = len(tin.triangles)
+    neighbors = np.asarray(tin.neighbors)
+    if keep is None:
+        return np.arange(n_tri, dtype=np.int32), np.asarray(tin.triangles), neighbors, None
+    keep = np.asarray(keep)
+    if keep.dtype != np.bool_ or keep.shape != (n_tri,):
+        raise InputError(
+            f"keep must be a boolean mask of shape ({n_tri},), got {keep.dtype} {keep.shape}"
+        )
+    ids = np.flatnonzero(keep).astype(np.int32)
+    nb = neighbors[ids]
+    valid = nb >= 0
+    gone = np.zeros(nb.shape, dtype=bool)
+    gone[valid] = ~keep[nb[valid]]
+    nb = np.where(gone, -1, nb).astype(np.int32)
+    return ids, np.asarray(tin.triangles)[ids], nb, keep
+
+
+# --------------------------------------------------------------------------------------------
+# WKB (ISO, little-endian), built as whole arrays
+
+
+def _wkb_objects(records: np.ndarray) -> np.ndarray:
+    """An object array of one ``bytes`` per record of a fixed-size structured array."""
+    size = records.dtype.itemsize
+    buffer = records.tobytes()
+    out = np.empty(len(records), dtype=object)
+    out[:] = [buffer[i : i + size] for i in range(0, len(buffer), size)]
+    return out
+
+
+def _polygon_wkb(points, triangles, has_z: bool) -> np.ndarray:
+    """WKB of each triangle as a closed CCW Polygon (Z)."""
+    dim = 3 if has_z else 2
+    dtype = np.dtype(
+        [("order", "u1"), ("type", "<u4"), ("rings", "<u4"), ("n", "<u4"), ("xyz", "<f8", (4, dim))]
+    )
+    rec = np.empty(len(triangles), dtype=dtype)
+    rec["order"] = 1
+    rec["type"] = 1003 if has_z else 3
+    rec["rings"] = 1
+    rec["n"] = 4
+    rec["xyz"] = points[np.asarray(triangles)[:, (0, 1, 2, 0)], :dim]
+    return _wkb_objects(rec)
+
+
+def _point_wkb(points, has_z: bool) -> np.ndarray:
+    dim = 3 if has_z else 2
+    dtype = np.dtype([("order", "u1"), ("type", "<u4"), ("xyz", "<f8", dim)])
+    rec = np.empty(len(points), dtype=dtype)
+    rec["order"] = 1
+    rec["type"] = 1001 if has_z else 1
+    rec["xyz"] = points[:, :dim]
+    return _wkb_objects(rec)
+
+
+def _line_wkb(points, segments, has_z: bool) -> np.ndarray:
+    dim = 3 if has_z else 2
+    dtype = np.dtype([("order", "u1"), ("type", "<u4"), ("n", "<u4"), ("xyz", "<f8", (2, dim))])
+    rec = np.empty(len(segments), dtype=dtype)
+    rec["order"] = 1
+    rec["type"] = 1002 if has_z else 2
+    rec["n"] = 2
+    rec["xyz"] = points[np.asarray(segments), :dim]
+    return _wkb_objects(rec)
+
+
+# --------------------------------------------------------------------------------------------
+# the area covered (hull layer)
+
+
+@jit
+def _boundary_rings(triangles, neighbors, keep):
+    """Walk the boundary of the kept triangles into closed rings.
+
+    triangles (T, 3) int32 CCW; neighbors (T, 3) int32 with -1 across every side whose other
+    triangle is missing or not kept; keep (T,) bool. A boundary side is a side of a kept
+    triangle with -1 across; it runs with the kept area on its left. From the end vertex v of
+    a side the walk turns through the kept fan around v until the next boundary side, so a
+    vertex where two pieces touch is left by the right side and every ring is simple.
+
+    Returns (vertices, starts): the ring vertex ids (each ring not repeated at its end) and
+    the start of each ring in ``vertices`` with a final sentinel. Rings with the area on their
+    left (CCW) are shells, CW ones are holes.
+    """
+    t_count = triangles.shape[0]
+    visited = np.zeros((t_count, 3), dtype=np.bool_)
+    n_boundary = 0
+    for t in range(t_count):
+        if keep[t]:
+            for k in range(3):
+                if neighbors[t, k] < 0:
+                    n_boundary += 1
+    vertices = np.empty(n_boundary, dtype=np.int64)
+    starts = np.empty(n_boundary + 1, dtype=np.int64)
+    n_v = 0
+    n_r = 0
+    for t0 in range(t_count):
+        if not keep[t0]:
+            continue
+        for k0 in range(3):
+            if neighbors[t0, k0] >= 0 or visited[t0, k0]:
+                continue
+            starts[n_r] = n_v
+            n_r += 1
+            t = t0
+            k = k0
+            while not visited[t, k]:
+                visited[t, k] = True
+                vertices[n_v] = triangles[t, k]
+                n_v += 1
+                # turn around v = end of side k until the next boundary side
+                side = (k + 1) % 3
+                while neighbors[t, side] >= 0:
+                    w = triangles[t, (side + 1) % 3]
+                    t2 = neighbors[t, side]
+                    j = 0
+                    while triangles[t2, j] != w:
+                        j += 1
+                    t = t2
+                    side = (j + 1) % 3
+                k = side
+    starts[n_r] = n_v
+    return vertices, starts[: n_r + 1]
+
+
+def _signed_area(xy: np.ndarray) -> float:
+    x, y = xy[:, 0], xy[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def _hull_polygons(tin, keep, has_z: bool):
+    """Shapely polygons of the area covered by the (kept) triangles."""
+    import shapely
+
+    dim = 3 if has_z else 2
+    points = tin.points
+    if keep is None:
+        ring = np.asarray(tin.hull_table)[:, 1]
+        coords = points[np.append(ring, ring[0]), :dim]
+        return [shapely.Polygon(coords)]
+    nb = np.asarray(tin.neighbors).copy()
+    valid = nb >= 0
+    gone = np.zeros(nb.shape, dtype=bool)
+    gone[valid] = ~keep[nb[valid]]
+    nb[gone] = -1
+    vertices, starts = _boundary_rings(
+        np.ascontiguousarray(tin.triangles, dtype=np.int32),
+        np.ascontiguousarray(nb, dtype=np.int32),
+        np.ascontiguousarray(keep, dtype=np.bool_),
+    )
+    shells, holes = [], []
+    for a, b in zip(starts[:-1], starts[1:], strict=True):
+        ids = vertices[a:b]
+        coords = points[np.append(ids, ids[0]), :dim]
+        (shells if _signed_area(coords[:-1, :2]) > 0 else holes).append(coords)
+    if not holes:
+        return [shapely.Polygon(c) for c in shells]
+    shell_polys = [shapely.Polygon(c) for c in shells]
+    inside = [shapely.Polygon(c).point_on_surface() for c in holes]
+    tree = shapely.STRtree(shell_polys)
+    owners: list[list[np.ndarray]] = [[] for _ in shells]
+    areas = shapely.area(np.array(shell_polys, dtype=object))
+    for hole, probe in zip(holes, inside, strict=True):
+        candidates = tree.query(probe, predicate="within")
+        if len(candidates) == 0:  # cannot happen for a proper boundary; keep nothing unowned
+            raise OutputError("internal error: a hole of the trimmed TIN lies in no shell")
+        owner = candidates[np.argmin(areas[candidates])]
+        owners[owner].append(hole)
+    return [shapely.Polygon(s, owners[i]) for i, s in enumerate(shells)]
+
+
+# --------------------------------------------------------------------------------------------
+# layers
+
+
+def _triangle_columns(tin, ids, triangles, neighbors):
+    from tinbuild.attributes import attribute_table
+
+    return attribute_table(tin.points, triangles, neighbors, ids)
+
+
+def _edge_layer(tin, keep):
+    """(segments (E', 2), columns) of the edges to write."""
+    edges = np.asarray(tin.edge_table)
+    left = edges[:, 2].astype(np.int32)
+    right = edges[:, 3].astype(np.int32)
+    if keep is not None:
+        left_kept = (left >= 0) & keep[np.maximum(left, 0)]
+        right_kept = (right >= 0) & keep[np.maximum(right, 0)]
+        rows = np.flatnonzero(left_kept | right_kept)
+        left = np.where(left_kept, left, -1)[rows]
+        right = np.where(right_kept, right, -1)[rows]
+    else:
+        rows = np.arange(len(edges))
+    columns = {"id": rows.astype(np.int32), "left": left, "right": right}
+    return edges[rows, :2], columns
+
+
+def _node_layer(tin, triangles):
+    n = len(tin.points)
+    used = np.zeros(n, dtype=bool)
+    used[np.asarray(triangles).ravel()] = True
+    rows = np.flatnonzero(used) if not used.all() else np.arange(n)
+    columns = {
+        "id": rows.astype(np.int32),
+        "input_id": np.asarray(tin.input_index)[rows].astype(np.int64),
+    }
+    return rows, columns
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def _pyogrio_write(path, layer, geometry, columns, geometry_type, crs_wkt, append, driver):
+    import warnings
+
+    import pyogrio.raw
+
+    with warnings.catch_warnings():
+        # "crs was not provided": a TIN without a CRS is written without one, on purpose.
+        warnings.filterwarnings("ignore", message=".*crs.*not provided", category=UserWarning)
+        pyogrio.raw.write(
+            os.fspath(path),
+            geometry,
+            list(columns.values()),
+            list(columns.keys()),
+            layer=layer,
+            driver=driver,
+            geometry_type=geometry_type,
+            crs=crs_wkt,
+            append=append,
+            promote_to_multi=False,
+        )
+
+
+def write_tin(
+    path,
+    tin,
+    *,
+    keep=None,
+    crs=None,
+    driver: str | None = None,
+    overwrite: bool = False,
+    progress=None,
+) -> dict:
+    """Write a TIN as a vector dataset.
+
+    Parameters
+    ----------
+    path
+        Output file; the driver comes from its extension (``.shp .gpkg .geojson .json .fgb``)
+        unless ``driver`` names it.
+    tin : Tin
+    keep : (T,) bool array, optional
+        The triangles to write (boundary control); all when None.
+    crs
+        Anything :func:`tinbuild.crs.parse_crs` accepts, or None to write no CRS.
+    driver
+        ``"ESRI Shapefile"``, ``"GPKG"``, ``"GeoJSON"`` or ``"FlatGeobuf"`` (case-insensitive).
+    overwrite
+        Replace an existing output (otherwise :class:`OutputError`).
+    progress
+        Optional ``progress(done, total)`` callback, called per layer.
+
+    Returns
+    -------
+    dict
+        ``driver``, ``features`` (per layer) and ``seconds`` (``attributes``, ``geometry``,
+        ``write``, ``total``).
+    """
+    from tinbuild.io.atomic import STALE_SIDECARS, atomic_output
+
+    t_start = time.perf_counter()
+    driver = resolve_driver(path, driver)
+    seconds = {"attributes": 0.0, "geometry": 0.0, "write": 0.0}
+    crs_obj = None
+    if crs is not None:
+        from tinbuild.crs import parse_crs
+
+        crs_obj = parse_crs(crs)
+
+    ids, triangles, neighbors, keep_mask = _selection(tin, keep)
+    if len(ids) == 0:
+        raise OutputError("no triangle to write (every triangle was trimmed)")
+    has_z = _has_z(tin)
+    t0 = time.perf_counter()
+    columns = _triangle_columns(tin, ids, triangles, neighbors)
+    seconds["attributes"] = time.perf_counter() - t0
+    features = {"triangles": int(len(ids))}
+
+    if driver == "ESRI Shapefile":
+        from tinbuild.io import shapefile
+
+        fields = shapefile.dbf_fields(columns)
+        shapefile.check_shapefile_size(len(ids), fields, has_z)  # before anything is written
+        prj = None
+        if crs_obj is not None:
+            from tinbuild.crs import crs_to_esri_wkt
+
+            prj = crs_to_esri_wkt(crs_obj)
+        with atomic_output(
+            path, overwrite=overwrite, sidecars=SHAPEFILE_SIDECARS, stale_sidecars=STALE_SIDECARS
+        ) as target:
+            paths = {".shp": target.tmp}
+            paths.update({ext: target.sidecar(ext) for ext in SHAPEFILE_SIDECARS})
+            shapefile.write_triangle_shapefile(
+                paths,
+                tin.points,
+                triangles,
+                columns,
+                has_z=has_z,
+                fields=fields,
+                prj_wkt=prj,
+                timings=seconds,
+            )
+            if progress is not None:
+                progress(1, 1)
+    else:
+        crs_wkt = crs_obj.to_wkt() if crs_obj is not None else None
+        poly = "Polygon Z" if has_z else "Polygon"
+        layers = [("triangles", lambda: _polygon_wkb(tin.points, triangles, has_z), columns, poly)]
+        if driver == "GPKG":
+            segments, edge_columns = _edge_layer(tin, keep_mask)
+            node_rows, node_columns = _node_layer(tin, triangles)
+
+            def hull_geometry():
+                import shapely
+
+                polys = _hull_polygons(tin, keep_mask, has_z)
+                return np.array(shapely.to_wkb(polys, output_dimension=3 if has_z else 2))
+
+            layers += [
+                (
+                    "nodes",
+                    lambda: _point_wkb(tin.points[node_rows], has_z),
+                    node_columns,
+                    "Point Z" if has_z else "Point",
+                ),
+                (
+                    "edges",
+                    lambda: _line_wkb(tin.points, segments, has_z),
+                    edge_columns,
+                    "LineString Z" if has_z else "LineString",
+                ),
+                ("hull", hull_geometry, None, poly),
+            ]
+        with atomic_output(path, overwrite=overwrite) as target:
+            for i, (name, make_geometry, cols, gtype) in enumerate(layers):
+                t0 = time.perf_counter()
+                geometry = make_geometry()
+                if cols is None:  # the hull: one feature per connected piece
+                    n_hull = len(geometry)
+                    cols = {"id": np.arange(n_hull, dtype=np.int32)}
+                seconds["geometry"] += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                _pyogrio_write(target.tmp, name, geometry, cols, gtype, crs_wkt, i > 0, driver)
+                seconds["write"] += time.perf_counter() - t0
+                features[name] = int(len(geometry))
+                del geometry
+                if progress is not None:
+                    progress(i + 1, len(layers))
+    seconds["total"] = time.perf_counter() - t_start
+    return {"driver": driver, "features": features, "seconds": seconds}
