@@ -59,6 +59,12 @@ def test_class_filter_empty_lists_classes_present():
         assert part in msg
 
 
+def test_column_options_ignored_for_las():
+    pc = read_points([DATA / "simple.las"], z="elev")
+    assert pc.xyz.shape == (1065, 3)
+    assert any("--x/--y/--z are ignored for LAS/LAZ" in w for w in pc.warnings)
+
+
 def test_class_out_of_range():
     with pytest.raises(InputError, match=r"--classes: LAS classes are 0\.\.255"):
         read_points([DATA / "simple.las"], classes=[2, 300])

@@ -166,6 +166,14 @@ def test_delimiters_and_headers(tmp_path, text):
     assert pc.n_bad_rows == 0
 
 
+def test_german_latin1_header(tmp_path):
+    path = write(
+        tmp_path, "p.csv", "Punkt;Rechtswert;Hochwert;Höhe\n1;3500,5;5800;12,25\n".encode("latin-1")
+    )
+    pc = read_points([path])
+    np.testing.assert_array_equal(pc.xyz, [[3500.5, 5800.0, 12.25]])
+
+
 def test_detect_delimiter_prefers_semicolon_over_decimal_comma():
     assert detect_delimiter(["x;y;z", "1,5;2,25;3", "4;5;6,5"]) == ";"
     assert detect_delimiter(["1,2,3", "4,5,6"]) == ","
@@ -351,6 +359,12 @@ def test_unknown_extension(tmp_path):
     with pytest.raises(InputError) as err:
         read_points([path])
     assert path in str(err.value) and "--input-format" in str(err.value)
+
+
+def test_json_is_not_guessed(tmp_path):
+    path = write(tmp_path, "pts.json", "[[0, 0], [1, 1]]")
+    with pytest.raises(InputError, match=r"cannot tell the format from the extension '\.json'"):
+        read_points([path])
 
 
 def test_unknown_input_format(tmp_path):

@@ -33,7 +33,6 @@ _EXTENSIONS = {
     ".shp": "vector",
     ".gpkg": "vector",
     ".geojson": "vector",
-    ".json": "vector",
     ".fgb": "vector",
     ".las": "las",
     ".laz": "las",
@@ -120,6 +119,12 @@ def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin) -> FilePoint
     return read_las(path, classes=classes)
 
 
+def _ignored_column_options(path: str, fmt: str, x, y, z) -> list[str]:
+    if fmt == "las" and (x is not None or y is not None or z is not None):
+        return [f"{path}: --x/--y/--z are ignored for LAS/LAZ input (x, y, z are the point's)"]
+    return []
+
+
 def read_points(
     paths,
     *,
@@ -168,6 +173,7 @@ def read_points(
         fp = _read_one(
             path, fmt, x=x, y=y, z=z, classes=classes, skip_bad_rows=skip_bad_rows, stdin=stdin
         )
+        warnings.extend(_ignored_column_options(path, fmt, x, y, z))
         warnings.extend(fp.warnings)
         files.append(fp)
 

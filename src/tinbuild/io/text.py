@@ -29,9 +29,10 @@ from tinbuild.errors import InputError
 TEXT_EXTENSIONS = (".csv", ".txt", ".xyz", ".pts", ".tsv")
 
 # Header names recognised for each role, in order of preference (compared case-insensitively).
-X_NAMES = ("x", "easting", "east", "e", "lon", "longitude", "long", "lng")
-Y_NAMES = ("y", "northing", "north", "n", "lat", "latitude")
-Z_NAMES = ("z", "elevation", "elev", "height", "h", "alt", "altitude")
+# (German survey exports say Rechtswert / Hochwert / Höhe.)
+X_NAMES = ("x", "easting", "east", "e", "lon", "longitude", "long", "lng", "rechtswert")
+Y_NAMES = ("y", "northing", "north", "n", "lat", "latitude", "hochwert")
+Z_NAMES = ("z", "elevation", "elev", "height", "h", "alt", "altitude", "höhe", "hoehe")
 
 _NUMBER_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
 _NUMBER_COMMA_RE = re.compile(r"^[+-]?(\d+[.,]?\d*|[.,]\d+)([eE][+-]?\d+)?$")
@@ -281,6 +282,14 @@ def _parse_lines(
 # Python side: sampling the first lines
 
 
+def _decode(raw: bytes) -> str:
+    """A header line as text: UTF-8, else Latin-1 (older Windows exports)."""
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return raw.decode("latin-1")
+
+
 def _strip_comment(line: str) -> str:
     inq = False
     for i, ch in enumerate(line):
@@ -453,8 +462,6 @@ def parse_text_bytes(
         data = data[3:]
     if b"\x00" in data[:4096]:
         raise InputError(f"{source}: looks like a binary file, not delimited text")
-    if not data.strip():
-        raise InputError(f"{source}: the file is empty")
 
     # Sample the first content lines (after comments and blank lines) for header and delimiter.
     sample: list[str] = []
@@ -467,7 +474,7 @@ def parse_text_bytes(
         nl = data.find(b"\n", offset)
         end = len(data) if nl < 0 else nl
         lineno += 1
-        raw = data[offset:end].decode("utf-8", errors="replace").rstrip("\r")
+        raw = _decode(data[offset:end]).rstrip("\r")
         content = _strip_comment(raw)
         if content.strip():
             if first_offset is None:
@@ -475,6 +482,8 @@ def parse_text_bytes(
             sample.append(content)
         offset = end + 1
     if not sample:
+        if re.fullmatch(rb"\s*", data):
+            raise InputError(f"{source}: the file is empty")
         raise InputError(f"{source}: no data: the file holds only comments and blank lines")
 
     delim = detect_delimiter(sample)
@@ -551,7 +560,7 @@ def parse_text_bytes(
         vals.reshape(-1)[slow_idx[:nslow]] = parsed
 
     def token(i: int) -> str:
-        return data[bad_t0[i] : bad_t1[i]].decode("utf-8", errors="replace")
+        return _decode(data[bad_t0[i] : bad_t1[i]])
 
     bads = [
         (int(bad_line[i]), int(bad_code[i]), int(bad_arg[i]), token(i)) for i in range(min(nbad, 3))
