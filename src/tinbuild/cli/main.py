@@ -1,0 +1,789 @@
+"""The ``tinbuild`` command: points in, TIN (shapefile, GeoPackage, ...) or DEM (GeoTIFF) out.
+
+A thin layer over the library: it parses options, checks what can be checked before any work
+(outputs that exist, folders that cannot be written), calls the readers, ``triangulate``, the
+trimming masks and the writers, and turns their typed errors into one-line messages.
+
+Nothing heavy is imported at module level: ``tinbuild --help`` must not load numba, numpy's
+friends or the GDAL bindings (fiona, rasterio, pyogrio, laspy, pyproj, shapely).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import os
+import signal
+import sys
+import tempfile
+import threading
+import time
+
+import click
+
+from tinbuild import __version__
+from tinbuild.cli import options as opt
+from tinbuild.errors import InputError, OutputError, TinbuildError
+
+log = logging.getLogger("tinbuild")
+
+#: Exit status after Ctrl-C, as shells report a process killed by SIGINT.
+EXIT_INTERRUPTED = 130
+
+#: Library modules whose own exception classes are turned into one-line errors too, as a safety
+#: net under the typed errors that tinbuild's readers and writers raise.
+_LIBRARY_ERROR_MODULES = {"fiona", "rasterio", "pyogrio", "laspy", "pyproj", "shapely"}
+
+HELP = """Build an exact Delaunay TIN from elevation points; write it as a TIN or a DEM.
+
+\b
+  tinbuild INPUT... -o OUTPUT [options]
+
+INPUT is delimited text (.csv .txt .xyz .pts, or - for standard input), vector points (.shp .gpkg
+.geojson .fgb) or lidar (.las .laz); the format comes from the extension (--input-format to
+override). Several inputs are merged into one TIN. Text columns are found from the header (x/y/z,
+easting/northing/elevation, lon/lat/alt, E/N/H in any case) or named with --x --y --z.
+
+The output format comes from the extension of -o (-f to override): .shp .gpkg .geojson .fgb write
+the TIN, one 3D triangle per feature with the attributes id, z_min, z_max, z_mean, area_2d,
+area_3d, slope_deg, slope_pct, aspect (-1 where flat), max_edge, nbr1 nbr2 nbr3 (a .gpkg also
+gets the layers nodes, edges and hull); .tif .tiff .asc write a DEM. -o may be repeated: all
+outputs come from the same (trimmed) TIN.
+
+DEMs are pixel-is-area: a cell is a rectangle of --res, --bounds are the outer edges of the cells
+(as in gdal_translate and rio), and each cell holds the TIN's plane at the cell CENTRE (linear
+interpolation in the triangle that contains the centre). A cell whose centre lies outside the
+TIN, or in triangles removed by --max-edge or --clip, gets --nodata. Without --res (or --like)
+the cell size is sqrt(hull area / number of points), about one point per cell, rounded down to
+1, 2 or 5 x 10^k.
+
+--max-edge L removes triangles with an edge longer than L, peeling from the outside inwards only:
+interior triangles stay, however long their edges. {max_edge_auto}
+
+The CRS comes from the input (.prj sidecar, LAS header, GeoPackage) or --crs, which wins (with a
+warning when the file disagrees). Warnings and progress go to standard error; standard output
+stays empty. An existing output is never replaced without --overwrite; outputs are written to a
+temporary file and renamed at the end, so a failed or interrupted run leaves nothing behind.
+
+Exit status: 0 success; 1 data or runtime error (one line "Error: ..."); 2 usage error (unknown
+option, bad option value); 130 interrupted (Ctrl-C).
+
+\b
+Examples:
+  tinbuild sample_data/meuse.csv -o meuse.gpkg
+  tinbuild sample_data/MASS_topo.csv --x x --y y --z z -o topo.shp
+  tinbuild survey.csv -o tin.shp --max-edge auto --report run.json
+  tinbuild a.laz b.laz --classes 2 -o tin.gpkg -o dem.tif --res 1 --tap
+  tinbuild points.xyz -o dem.tif --res 0.5 --bounds 0 0 100 100 --nodata nan
+  cat points.xyz | tinbuild - --crs EPSG:25832 -o tin.fgb
+"""
+
+MAX_EDGE_AUTO = (
+    "--max-edge auto uses L = 5 x the median 2D length of the TIN's triangle sides (the typical "
+    "point spacing): it removes the long slivers across concave bays and towards outliers, "
+    "never the interior."
+)
+
+
+class _ClickEchoHandler(logging.Handler):
+    """Log records to standard error through click (so CliRunner captures them too).
+
+    Warnings are also collected for the ``--report``, even when ``-q`` hides them.
+    """
+
+    def __init__(self, display_level: int):
+        super().__init__(logging.NOTSET)
+        self.display_level = display_level
+        self.warnings: list[str] = []
+
+    def emit(self, record):
+        try:
+            msg = record.getMessage()
+            if record.levelno == logging.WARNING:
+                self.warnings.append(msg)
+            if record.levelno < self.display_level:
+                return
+            if record.levelno >= logging.WARNING:
+                prefix = "Warning: " if record.levelno < logging.ERROR else "Error: "
+                msg = prefix + msg
+            click.echo(msg, err=True)
+        except Exception:  # pragma: no cover - logging must never raise
+            self.handleError(record)
+
+
+def _setup_logging(quiet: bool, verbose: int) -> tuple[_ClickEchoHandler, int]:
+    if quiet:
+        level = logging.ERROR
+    elif verbose >= 2:
+        level = logging.DEBUG
+    elif verbose == 1:
+        level = logging.INFO
+    else:
+        level = logging.WARNING
+    handler = _ClickEchoHandler(level)
+    old_level = log.level
+    log.addHandler(handler)
+    log.setLevel(min(level, logging.WARNING))
+    log.propagate = False
+    return handler, old_level
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        msg = f"{exc.strerror}: {exc.filename}"
+    else:
+        msg = str(exc) or type(exc).__name__
+    return " ".join(msg.split())
+
+
+def _is_library_error(exc: BaseException) -> bool:
+    return type(exc).__module__.split(".")[0] in _LIBRARY_ERROR_MODULES
+
+
+def _check_folder(path: str) -> None:
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise OutputError(f"cannot write {path}: the folder {folder} does not exist")
+    # os.access() says yes to root even on read-only file systems: try a real file instead.
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".tinbuild-probe-")
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise OutputError(f"cannot write {path}: {reason.lower()} in {folder}") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def _targets(path: str, kind: str, driver: str) -> list[str]:
+    """The files an output will create: a shapefile brings its sidecars."""
+    if driver == "ESRI Shapefile":
+        stem = os.path.splitext(path)[0]
+        return [path, *(stem + ext for ext in opt.SHAPEFILE_SIDECARS)]
+    return [path]
+
+
+def _check_not_existing(paths: list[str], overwrite: bool) -> None:
+    if overwrite:
+        return
+    for target in paths:
+        if os.path.lexists(target):
+            raise OutputError(f"{target} already exists; use --overwrite to replace it")
+
+
+def _validate_crs(value: str | None, hint: str):
+    if value is None:
+        return None
+    import pyproj
+
+    try:
+        return pyproj.CRS.from_user_input(value)
+    except pyproj.exceptions.CRSError as exc:
+        raise click.BadParameter(
+            f"{value!r} is not a CRS that pyproj understands ({_one_line(exc)})", param_hint=hint
+        ) from None
+
+
+class _InterruptGuard:
+    """Ctrl-C handling that cannot crash the interpreter.
+
+    A KeyboardInterrupt raised while a numba kernel hands its arrays back to Python can crash
+    the interpreter with a segmentation fault (numba issue #2324; seen here in the sweep), which
+    would leave temporary files behind. So the first Ctrl-C only records the request; the
+    command stops at the next check point (between phases, and between the chunks a writer
+    reports through its progress callback), where a plain KeyboardInterrupt unwinds the atomic
+    writers cleanly. A second Ctrl-C stops at once. If SIGINT was ignored when we started (a
+    background job), it stays ignored.
+    """
+
+    def __init__(self):
+        self.pending = False
+        self.immediate = False
+        self._old = None
+        self._installed = False
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            old = signal.getsignal(signal.SIGINT)
+            if old is not signal.SIG_IGN:
+                self._old = old
+                signal.signal(signal.SIGINT, self._handler)
+                self._installed = True
+        return self
+
+    def __exit__(self, *exc):
+        if self._installed:
+            signal.signal(signal.SIGINT, self._old)
+            self._installed = False
+        return False
+
+    def _handler(self, signum, frame):
+        if self.pending or self.immediate:
+            raise KeyboardInterrupt
+        self.pending = True
+        click.echo(
+            "Interrupt: stopping at the end of this step (Ctrl-C again to stop now)", err=True
+        )
+
+    @contextlib.contextmanager
+    def at_once(self):
+        """A pure-Python blocking step (reading stdin): Ctrl-C stops it at once."""
+        self.check()
+        self.immediate = True
+        try:
+            yield
+        finally:
+            self.immediate = False
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt if Ctrl-C was pressed (call only outside numba kernels)."""
+        if self.pending:
+            raise KeyboardInterrupt
+
+
+def _progress_factory(enabled: bool, guard: _InterruptGuard):
+    """``make(label)`` -> a ``progress(done, total)`` callback for the writers.
+
+    It always checks for a pending Ctrl-C; it draws a bar on stderr only when ``enabled``.
+    """
+
+    def make(label: str):
+        state = {"bar": None, "done": 0}
+
+        def progress(done: int, total: int) -> None:
+            guard.check()
+            if not enabled:
+                return
+            if state["bar"] is None:
+                state["bar"] = click.progressbar(
+                    length=max(int(total), 1), label=label, file=sys.stderr
+                )
+                state["bar"].__enter__()
+            bar = state["bar"]
+            bar.update(int(done) - state["done"])
+            state["done"] = int(done)
+            if done >= total:
+                bar.__exit__(None, None, None)
+
+        return progress
+
+    return make
+
+
+@click.command(
+    name="tinbuild",
+    help=HELP.format(max_edge_auto=MAX_EDGE_AUTO),
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+)
+@click.argument("inputs", nargs=-1, required=True, metavar="INPUT...")
+@click.option(
+    "-o",
+    "--output",
+    "outputs",
+    multiple=True,
+    required=True,
+    metavar="OUTPUT",
+    help="Output file; its extension picks the format. Repeat for several outputs.",
+)
+@click.option("--overwrite", is_flag=True, help="Replace existing outputs (and report).")
+@click.option(
+    "-f",
+    "--driver",
+    metavar="DRIVER",
+    help="Output driver (GPKG, 'ESRI Shapefile', GeoJSON, FlatGeobuf, GTiff, AAIGrid) when the "
+    "extension does not say it.",
+)
+@click.option(
+    "--input-format",
+    type=click.Choice(opt.INPUT_FORMATS, case_sensitive=False),
+    help="Read every input as this format, whatever its extension.",
+)
+@click.option(
+    "--x", "x_col", metavar="COLUMN", help="x column of text input: name or 1-based index."
+)
+@click.option(
+    "--y", "y_col", metavar="COLUMN", help="y column of text input: name or 1-based index."
+)
+@click.option(
+    "--z",
+    "z_col",
+    metavar="COLUMN",
+    help="z column of text input (name or 1-based index), or z field of vector points.",
+)
+@click.option(
+    "--classes",
+    type=opt.ClassesParam(),
+    help="Keep only these LAS classification codes, e.g. 2 (ground) or 2,9.",
+)
+@click.option(
+    "--skip-bad-rows",
+    is_flag=True,
+    help="Skip (and count) text rows that do not parse instead of failing.",
+)
+@click.option(
+    "--crs", metavar="CRS", help="CRS of the input (EPSG:xxxx, WKT, PROJ); wins over the file's."
+)
+@click.option(
+    "--to-crs", metavar="CRS", help="Reproject the points to this CRS before triangulating."
+)
+@click.option(
+    "--duplicates",
+    type=click.Choice(opt.DUPLICATE_RULES, case_sensitive=False),
+    default="first",
+    show_default=True,
+    help="z of points with the same x, y: keep the first/last, the min/max, the mean, or fail.",
+)
+@click.option(
+    "--tolerance",
+    type=click.FloatRange(min=0.0),
+    default=0.0,
+    show_default=True,
+    help="Points closer than this in x, y are merged as duplicates.",
+)
+@click.option(
+    "--max-edge",
+    type=opt.MaxEdgeParam(),
+    help="Peel boundary triangles with an edge longer than L (or auto) from the outside in.",
+)
+@click.option(
+    "--clip",
+    type=click.Path(dir_okay=False),
+    metavar="AREA",
+    help="Keep only the triangles inside the polygons of this vector file.",
+)
+@click.option(
+    "--report",
+    "report_path",
+    type=click.Path(dir_okay=False),
+    metavar="FILE.json",
+    help="Write counts, trimmed triangles, comparisons, flips and seconds per phase as JSON.",
+)
+@click.option(
+    "--verify", is_flag=True, help="Check the TIN is exactly Delaunay (O(n)); fail if not."
+)
+@click.option(
+    "-r",
+    "--res",
+    type=opt.PositiveFloat(),
+    multiple=True,
+    callback=opt.check_res,
+    help="DEM cell size; give it twice for x then y (-r 2 -r 1). Default: from the point spacing.",
+)
+@click.option(
+    "--bounds",
+    nargs=4,
+    type=float,
+    callback=opt.check_bounds,
+    metavar="LEFT BOTTOM RIGHT TOP",
+    help="DEM extent: the outer edges of the cells. Default: the data extent.",
+)
+@click.option(
+    "--tap", is_flag=True, help="Snap the DEM bounds to multiples of --res (aligned tiles)."
+)
+@click.option(
+    "--like",
+    type=click.Path(exists=True, dir_okay=False),
+    metavar="FILE",
+    help="Copy the grid (transform, size, CRS) of this raster.",
+)
+@click.option(
+    "-t",
+    "--dtype",
+    type=click.Choice(["float32", "float64"], case_sensitive=False),
+    default="float32",
+    show_default=True,
+    help="DEM data type.",
+)
+@click.option(
+    "--nodata",
+    type=opt.NodataParam(),
+    default=-9999.0,
+    show_default=True,
+    help="DEM value of cells outside the TIN: a number or nan.",
+)
+@click.option(
+    "--co",
+    "creation_options",
+    type=opt.CreationOptionParam(),
+    multiple=True,
+    callback=opt.check_creation_options,
+    help="GDAL creation option for the DEM, repeatable (--co COMPRESS=LZW --co BLOCKXSIZE=512).",
+)
+@click.option(
+    "--overviews", is_flag=True, help="Add overviews (reduced-resolution copies) to the DEM."
+)
+@click.option("-q", "--quiet", is_flag=True, help="No warnings, no progress: errors only.")
+@click.option("-v", "--verbose", count=True, help="Say what happens (-vv: debug details).")
+@click.version_option(
+    __version__, "--version", prog_name="tinbuild", message="%(prog)s %(version)s"
+)
+@click.pass_context
+def cli(ctx, quiet, verbose, **kwargs):
+    handler, old_level = _setup_logging(quiet, verbose)
+    written: list[str] = []
+    guard = _InterruptGuard()
+    try:
+        with guard:
+            plan = _plan(kwargs, quiet)
+            plan["warnings"] = handler.warnings
+            plan["guard"] = guard
+            plan["progress"] = _progress_factory(plan["show_progress"], guard)
+            _run(plan, written)
+            guard.check()
+    except KeyboardInterrupt:
+        if written:
+            done = ", ".join(written)
+            click.echo(
+                f"Interrupted: stopped after writing {done}; nothing else written.", err=True
+            )
+        else:
+            click.echo("Interrupted: nothing written.", err=True)
+        ctx.exit(EXIT_INTERRUPTED)
+    except (TinbuildError, OSError) as exc:
+        raise click.ClickException(_one_line(exc)) from None
+    except Exception as exc:
+        if _is_library_error(exc):
+            raise click.ClickException(f"{type(exc).__name__}: {_one_line(exc)}") from None
+        raise
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(old_level)
+
+
+def _plan(kw: dict, quiet: bool) -> dict:
+    """Usage checks and every check that needs no data: done before any reading."""
+    inputs = list(kw["inputs"])
+    outputs = list(kw["outputs"])
+    driver = kw["driver"]
+
+    if driver is not None and len(outputs) > 1:
+        raise click.BadParameter("-f applies to a single output", param_hint="'-f' / '--driver'")
+    resolved = [os.path.realpath(p) for p in outputs]
+    if len(set(resolved)) != len(resolved):
+        raise click.BadParameter("the same output is given twice", param_hint="'-o' / '--output'")
+    out = []
+    for path in outputs:
+        kind, drv = opt.output_kind(path, driver)
+        out.append(
+            {"path": path, "kind": kind, "driver": drv, "targets": _targets(path, kind, drv)}
+        )
+
+    if kw["like"] is not None:
+        clash = [
+            name
+            for name, given in (
+                ("--res", kw["res"] is not None),
+                ("--bounds", kw["bounds"] is not None),
+                ("--tap", kw["tap"]),
+            )
+            if given
+        ]
+        if clash:
+            raise click.BadParameter(
+                f"--like copies the whole grid; it cannot be combined with {', '.join(clash)}",
+                param_hint="'--like'",
+            )
+    if inputs.count("-") > 1:
+        raise click.BadParameter("standard input (-) can be read only once", param_hint="INPUT")
+    raster = any(o["kind"] == "raster" for o in out)
+    if not raster:
+        dem_only = [
+            name
+            for name, given in (
+                ("--res", kw["res"] is not None),
+                ("--bounds", kw["bounds"] is not None),
+                ("--tap", kw["tap"]),
+                ("--like", kw["like"] is not None),
+                ("--co", bool(kw["creation_options"])),
+                ("--overviews", kw["overviews"]),
+            )
+            if given
+        ]
+        if dem_only:
+            log.warning("%s only apply to a DEM output (.tif .asc); ignored", ", ".join(dem_only))
+    if kw["classes"] is not None and kw["input_format"] not in (None, "las"):
+        log.debug("--classes given with --input-format %s", kw["input_format"])
+
+    # Inputs must exist (a missing file is a data error, exit 1, like `cat`).
+    for path in inputs:
+        if path == "-":
+            continue
+        if not os.path.exists(path):
+            raise InputError(f"input file not found: {path}")
+        if os.path.isdir(path):
+            raise InputError(f"input is a folder, not a file: {path}")
+    if kw["clip"] is not None and not os.path.isfile(kw["clip"]):
+        raise InputError(f"--clip file not found: {kw['clip']}")
+
+    # Outputs: not an input, folder writable, nothing clobbered without --overwrite.
+    input_real = {os.path.realpath(p) for p in inputs if p != "-"}
+    all_targets = [t for o in out for t in o["targets"]]
+    report_path = kw["report_path"]
+    if report_path is not None:
+        if os.path.realpath(report_path) in {os.path.realpath(t) for t in all_targets}:
+            raise click.BadParameter("the report cannot be an output", param_hint="'--report'")
+        all_targets.append(report_path)
+    for target in all_targets:
+        if os.path.realpath(target) in input_real:
+            raise OutputError(f"{target} is also an input; choose another output name")
+    for target in all_targets:
+        _check_folder(target)
+    _check_not_existing(all_targets, kw["overwrite"])
+
+    crs = _validate_crs(kw["crs"], "'--crs'")
+    to_crs = _validate_crs(kw["to_crs"], "'--to-crs'")
+    show_progress = (not quiet) and sys.stderr.isatty()
+    return {
+        **kw,
+        "inputs": inputs,
+        "outputs": out,
+        "crs_obj": crs,
+        "to_crs_obj": to_crs,
+        "show_progress": show_progress,
+    }
+
+
+def _run(plan: dict, written: list[str]) -> None:
+    t_start = time.perf_counter()
+    seconds: dict[str, float] = {}
+
+    import numpy as np
+
+    from tinbuild.crs import crs_equal, crs_label, reproject_xy
+    from tinbuild.errors import DegenerateInputError
+    from tinbuild.io.readers import read_points
+    from tinbuild.tin import triangulate
+    from tinbuild.trim import read_clip_polygons, trim
+
+    progress = plan["progress"]
+    guard = plan["guard"]
+    stdin = None
+    if "-" in plan["inputs"]:
+        with guard.at_once():
+            stdin = io.BytesIO(click.get_binary_stream("stdin").read())
+
+    # --- read -------------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    cloud = read_points(
+        plan["inputs"],
+        input_format=plan["input_format"],
+        x=plan["x_col"],
+        y=plan["y_col"],
+        z=plan["z_col"],
+        classes=list(plan["classes"]) if plan["classes"] else None,
+        skip_bad_rows=plan["skip_bad_rows"],
+        crs=plan["crs_obj"],
+        to_crs=plan["to_crs_obj"],
+        stdin=stdin,
+    )
+    seconds["read"] = time.perf_counter() - t0
+    for message in cloud.warnings:
+        log.warning("%s", message)
+    xyz = cloud.xyz
+    log.info(
+        "read %d points from %d input(s) in %.2f s (%s)",
+        len(xyz),
+        len(plan["inputs"]),
+        seconds["read"],
+        crs_label(cloud.crs),
+    )
+    if len(xyz) < 3:
+        raise DegenerateInputError(
+            f"{len(xyz)} point(s) read from {', '.join(plan['inputs'])}: a TIN needs at least 3"
+        )
+
+    guard.check()
+    # --- DEM grid: with --res or --like it is checked before triangulating (fail fast); the
+    # default resolution needs the triangles (the area they cover), so it waits for them.
+    raster_outputs = [o for o in plan["outputs"] if o["kind"] == "raster"]
+    grid = None
+
+    def make_grid(points_xy, triangles=None):
+        from tinbuild.grid import GridSpec
+
+        g = GridSpec.from_options(
+            points_xy=points_xy,
+            res=plan["res"],
+            bounds=plan["bounds"],
+            tap=plan["tap"],
+            like=plan["like"],
+            crs=cloud.crs,
+            triangles=triangles,
+        )
+        log.info(
+            "DEM grid: %d x %d cells of %g x %g, bounds %s",
+            g.width,
+            g.height,
+            *g.res,
+            " ".join(f"{v:.12g}" for v in g.bounds),
+        )
+        return g
+
+    if raster_outputs and (plan["res"] is not None or plan["like"] is not None):
+        grid = make_grid(xyz[:, :2])
+
+    guard.check()
+    # --- triangulate ------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    tin = triangulate(xyz, duplicates=plan["duplicates"], tolerance=plan["tolerance"])
+    t_triangulate = time.perf_counter() - t0
+    if tin.n_duplicates:
+        log.warning(
+            "merged %d duplicate point(s) (--duplicates %s%s)",
+            tin.n_duplicates,
+            plan["duplicates"],
+            f", --tolerance {plan['tolerance']:g}" if plan["tolerance"] else "",
+        )
+    n_triangles = len(tin.triangles)
+    log.info(
+        "triangulated %d points into %d triangles in %.2f s",
+        len(tin.points),
+        n_triangles,
+        t_triangulate,
+    )
+
+    guard.check()
+    if plan["verify"]:
+        t0 = time.perf_counter()
+        tin.verify()
+        seconds["verify"] = time.perf_counter() - t0
+        log.info("verified: the TIN is valid and Delaunay (%.2f s)", seconds["verify"])
+
+    guard.check()
+    if raster_outputs and grid is None:
+        grid = make_grid(tin.points[:, :2], tin.triangles)
+
+    # --- trim -------------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    keep = None
+    trim_report = None
+    if plan["max_edge"] is not None or plan["clip"] is not None:
+        clip_area = None
+        if plan["clip"] is not None:
+            clip_area, clip_crs = read_clip_polygons(plan["clip"])
+            if (
+                clip_crs is not None
+                and cloud.crs is not None
+                and not crs_equal(clip_crs, cloud.crs)
+            ):
+                import shapely
+
+                log.warning(
+                    "--clip %s is in %s; reprojected to the points' %s",
+                    plan["clip"],
+                    crs_label(clip_crs),
+                    crs_label(cloud.crs),
+                )
+                clip_area = shapely.transform(
+                    clip_area, lambda xy: reproject_xy(xy, clip_crs, cloud.crs)
+                )
+            elif (clip_crs is None) != (cloud.crs is None):
+                log.warning(
+                    "--clip %s is in %s and the points in %s: assuming the same coordinates",
+                    plan["clip"],
+                    crs_label(clip_crs),
+                    crs_label(cloud.crs),
+                )
+        keep, trim_report = trim(
+            tin.points, tin.triangles, tin.neighbors, max_edge=plan["max_edge"], clip=clip_area
+        )
+        if trim_report.max_edge_auto:
+            log.info("--max-edge auto: %g", trim_report.max_edge)
+        log.info(
+            "trimmed %d triangle(s) by --max-edge, %d by --clip; %d kept",
+            trim_report.removed_max_edge,
+            trim_report.removed_clip,
+            trim_report.kept,
+        )
+        if trim_report.kept == 0:
+            raise InputError("no triangle is left after --max-edge / --clip")
+    seconds["trim"] = time.perf_counter() - t0
+
+    guard.check()
+    # --- write ------------------------------------------------------------------------------
+    write_info = []
+    attributes_s = 0.0
+    rasterize_s = 0.0
+    write_s = 0.0
+    crs = cloud.crs
+    for o in plan["outputs"]:
+        guard.check()
+        t0 = time.perf_counter()
+        if o["kind"] == "vector":
+            from tinbuild.io.vector_out import write_tin
+
+            info = write_tin(
+                o["path"],
+                tin,
+                keep=keep,
+                crs=crs,
+                driver=plan["driver"] and o["driver"],
+                overwrite=plan["overwrite"],
+                progress=progress(f"writing {o['path']}"),
+            )
+        else:
+            from tinbuild.io.raster_out import write_dem
+
+            info = write_dem(
+                o["path"],
+                tin,
+                grid,
+                keep=keep,
+                nodata=plan["nodata"],
+                dtype=plan["dtype"],
+                driver=plan["driver"] and o["driver"],
+                creation_options=plan["creation_options"],
+                overviews=plan["overviews"],
+                overwrite=plan["overwrite"],
+                progress=progress(f"writing {o['path']}"),
+            )
+        elapsed = time.perf_counter() - t0
+        info = dict(info or {})
+        inner = info.get("seconds") or {}
+        a_s = float(inner.get("attributes", 0.0))
+        r_s = float(inner.get("rasterize", 0.0))
+        attributes_s += a_s
+        rasterize_s += r_s
+        write_s += elapsed - a_s - r_s
+        written.append(o["path"])
+        write_info.append({"path": o["path"], "kind": o["kind"], "driver": o["driver"], **info})
+        log.info("wrote %s in %.2f s", o["path"], elapsed)
+    seconds["attributes"] = attributes_s
+    seconds["rasterize"] = rasterize_s
+    seconds["write"] = write_s
+
+    guard.check()
+    # --- report -----------------------------------------------------------------------------
+    seconds["total"] = time.perf_counter() - t_start
+    if plan["report_path"] is not None:
+        from tinbuild.cli.report import build_report, write_report
+
+        report = build_report(
+            plan=plan,
+            cloud=cloud,
+            tin=tin,
+            keep=keep,
+            trim_report=trim_report,
+            outputs=write_info,
+            seconds=seconds,
+            warnings=plan["warnings"],
+        )
+        write_report(plan["report_path"], report)
+        written.append(plan["report_path"])
+    kept = n_triangles if keep is None else int(np.count_nonzero(keep))
+    log.info(
+        "done: %d points, %d triangles written to %s in %.2f s",
+        len(tin.points),
+        kept,
+        ", ".join(o["path"] for o in plan["outputs"]),
+        seconds["total"],
+    )
+
+
+def main(argv=None):
+    """Console entry point (``tinbuild = tinbuild.cli.main:main``)."""
+    return cli.main(args=argv, prog_name="tinbuild")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,141 @@
+"""The ``--report FILE.json`` of the ``tinbuild`` command: what a run read, built and wrote.
+
+The report is written atomically (a temporary file in the target folder, renamed at the end), so a
+failed or interrupted run never leaves a half-written report, and an existing report is only
+replaced when the whole new one is on disk.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from typing import Any
+
+#: Bumped when a key of the report changes meaning or disappears.
+REPORT_VERSION = 1
+
+PHASES = ("read", "sort", "sweep", "flips", "trim", "attributes", "rasterize", "write", "total")
+
+
+def _plain(value: Any) -> Any:
+    """Turn numpy scalars/arrays and non-finite floats into what JSON can hold."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        return _plain(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_report(path: str, report: dict) -> None:
+    """Write ``report`` as indented JSON to ``path``, atomically.
+
+    The temporary file lives in the target folder (so the final rename stays on one file
+    system) and is removed on any error, including ``KeyboardInterrupt``.
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    text = json.dumps(_plain(report), indent=2, allow_nan=False) + "\n"
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _crs_entry(crs) -> dict | None:
+    if crs is None:
+        return None
+    from tinbuild.crs import crs_label
+
+    return {
+        "label": crs_label(crs),
+        "name": crs.name,
+        "epsg": crs.to_epsg(),
+        "wkt": crs.to_wkt(),
+    }
+
+
+def build_report(*, plan, cloud, tin, keep, trim_report, outputs, seconds, warnings) -> dict:
+    """The ``--report`` document of one run (see docs/cli.md for every key).
+
+    ``seconds`` holds the phases the CLI timed itself (read, trim, attributes, write, total);
+    sort, sweep and flips come from ``tin.stats``.
+    """
+    stats = tin.stats.as_dict()
+    n_read = int(len(cloud.xyz))
+    n_triangles = int(len(tin.triangles))
+    kept = n_triangles if keep is None else int(keep.sum())
+    phases = {
+        "read": seconds.get("read"),
+        "sort": stats["seconds_sort"],
+        "sweep": stats["seconds_sweep"],
+        "flips": stats["seconds_flips"],
+        "trim": seconds.get("trim", 0.0),
+        "attributes": seconds.get("attributes", 0.0),
+        "rasterize": seconds.get("rasterize", 0.0),
+        "write": seconds.get("write", 0.0),
+        "total": seconds.get("total"),
+    }
+    if "verify" in seconds:
+        phases["verify"] = seconds["verify"]
+    max_edge = None
+    if trim_report is not None and trim_report.max_edge is not None:
+        max_edge = {"value": trim_report.max_edge, "auto": bool(trim_report.max_edge_auto)}
+    from tinbuild import __version__
+
+    return {
+        "report_version": REPORT_VERSION,
+        "tinbuild_version": __version__,
+        "inputs": [p if p == "-" else os.path.abspath(p) for p in cloud.sources],
+        "outputs": [{**o, "path": os.path.abspath(o["path"])} for o in outputs],
+        "crs": _crs_entry(cloud.crs),
+        "options": {
+            "duplicates": plan["duplicates"],
+            "tolerance": plan["tolerance"],
+            "max_edge": plan["max_edge"],
+            "clip": plan["clip"],
+            "classes": list(plan["classes"]) if plan["classes"] else None,
+            "skip_bad_rows": plan["skip_bad_rows"],
+            "verify": plan["verify"],
+        },
+        "counts": {
+            "input_rows": n_read + int(cloud.n_bad_rows) + int(cloud.n_filtered),
+            "bad_rows_skipped": int(cloud.n_bad_rows),
+            "class_filtered": int(cloud.n_filtered),
+            "points_read": n_read,
+            "duplicates_merged": int(tin.n_duplicates),
+            "points": int(stats["points"]),
+            "hull_vertices": int(stats["hull_vertices"]),
+            "edges": int(stats["edges"]),
+            "triangles": n_triangles,
+            "trimmed_max_edge": 0 if trim_report is None else int(trim_report.removed_max_edge),
+            "trimmed_clip": 0 if trim_report is None else int(trim_report.removed_clip),
+            "triangles_written": kept,
+        },
+        "max_edge": max_edge,
+        "comparisons_per_point": {
+            "min": stats["comparisons_min"],
+            "max": stats["comparisons_max"],
+            "avg": stats["comparisons_avg"],
+            "total": stats["comparisons_total"],
+        },
+        "flip_tests": stats["flip_tests"],
+        "flips": stats["flips"],
+        "legalize": stats["legalize"],
+        "verified": bool(plan["verify"]),
+        "seconds": phases,
+        "warnings": list(warnings),
+    }

@@ -1,0 +1,258 @@
+"""Each bad input gives its own one-line message and exit code, and leaves the folder unchanged."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from click.testing import CliRunner
+
+from tinbuild.cli.main import cli
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SAMPLE = os.path.join(REPO, "sample_data")
+EXE = os.path.join(os.path.dirname(sys.executable), "tinbuild")
+
+WGS84_PRJ = (
+    'GEOGCS["GCS_WGS_1984",DATUM["D_WGS_1984",SPHEROID["WGS_1984",6378137.0,298.257223563]],'
+    'PRIMEM["Greenwich",0.0],UNIT["Degree",0.0174532925199433]]'
+)
+
+
+def fail(folder, args, code=1):
+    """Run in ``folder``; check exit code, one ``Error:`` line, nothing created or changed."""
+    before = {name: (folder / name).read_bytes() for name in os.listdir(folder)}
+    old = os.getcwd()
+    os.chdir(folder)
+    try:
+        result = CliRunner().invoke(cli, [str(a) for a in args])
+    finally:
+        os.chdir(old)
+    assert result.exit_code == code, (result.output, result.exception)
+    assert result.stdout == ""
+    errors = [line for line in result.stderr.splitlines() if line.startswith("Error: ")]
+    assert len(errors) == 1, result.stderr
+    assert "Traceback" not in result.output
+    after = {name: (folder / name).read_bytes() for name in os.listdir(folder)}
+    assert after == before, "the folder changed"
+    return errors[0]
+
+
+def csv(folder, name, text):
+    (folder / name).write_text(text)
+    return name
+
+
+def test_empty_file(tmp_path):
+    msg = fail(tmp_path, [csv(tmp_path, "e.csv", ""), "-o", "t.gpkg"])
+    assert msg == "Error: e.csv: the file is empty"
+
+
+def test_header_only(tmp_path):
+    msg = fail(tmp_path, [csv(tmp_path, "h.csv", "x,y,z\n"), "-o", "t.gpkg"])
+    assert "e.csv" not in msg and "h.csv" in msg and "no data rows" in msg
+
+
+def test_text_in_a_number_column(tmp_path):
+    name = csv(tmp_path, "t.csv", "x,y,z\n0,0,1\n1,0,abc\n0,1,2\n")
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert "t.csv, line 3" in msg and "'abc'" in msg and "--skip-bad-rows" in msg
+
+
+def test_text_in_a_number_column_skipped_is_counted(tmp_path):
+    name = csv(tmp_path, "t.csv", "x,y,z\n0,0,1\n1,0,abc\n0,1,2\n1,1,5\n")
+    result = CliRunner().invoke(
+        cli, [str(tmp_path / name), "--skip-bad-rows", "-o", str(tmp_path / "t.gpkg")]
+    )
+    assert result.exit_code == 0, result.output
+    assert "skipped 1 bad row" in result.stderr
+    assert os.path.exists(tmp_path / "t.gpkg")
+
+
+def test_nan(tmp_path):
+    name = csv(tmp_path, "n.csv", "x,y,z\n0,0,1\n1,0,nan\n0,1,2\n")
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert "n.csv, line 3" in msg and "not a finite number" in msg
+
+
+def test_fewer_than_three_points(tmp_path):
+    msg = fail(tmp_path, [csv(tmp_path, "two.csv", "x,y,z\n0,0,1\n1,0,2\n"), "-o", "t.gpkg"])
+    assert "2 point(s)" in msg and "at least 3" in msg
+
+
+def test_fewer_than_three_distinct_points(tmp_path):
+    name = csv(tmp_path, "d.csv", "x,y,z\n0,0,1\n1,0,2\n0,0,3\n1,0,4\n")
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert "at least 3 distinct points" in msg
+
+
+def test_all_collinear(tmp_path):
+    name = csv(tmp_path, "c.csv", "x,y,z\n0,0,1\n1,1,2\n2,2,3\n3,3,3\n")
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert "collinear" in msg
+
+
+def test_duplicates_error_rule(tmp_path):
+    name = csv(tmp_path, "d.csv", "x,y,z\n0,0,1\n1,0,2\n0,1,3\n0,0,4\n")
+    msg = fail(tmp_path, [name, "-o", "t.gpkg", "--duplicates", "error"])
+    assert "input rows 0 and 3" in msg
+
+
+def test_unknown_input_extension(tmp_path):
+    name = csv(tmp_path, "p.dat", "x,y,z\n0,0,1\n1,0,2\n0,1,3\n")
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert "'.dat'" in msg and "--input-format" in msg
+
+
+def test_unknown_x_column(tmp_path):
+    name = csv(tmp_path, "p.csv", "x,y,z\n0,0,1\n1,0,2\n0,1,3\n")
+    msg = fail(tmp_path, [name, "--x", "east", "-o", "t.gpkg"])
+    assert msg == "Error: p.csv: no column named 'east' for --x (columns: x, y, z)"
+
+
+def test_conflicting_crs_between_inputs(tmp_path):
+    csv(tmp_path, "a.csv", "x,y,z\n0,0,1\n1,0,2\n0,1,3\n")
+    csv(tmp_path, "b.csv", "x,y,z\n5,5,1\n6,5,2\n5,6,3\n")
+    (tmp_path / "a.prj").write_bytes(open(os.path.join(SAMPLE, "meuse.prj"), "rb").read())
+    (tmp_path / "b.prj").write_text(WGS84_PRJ)
+    msg = fail(tmp_path, ["a.csv", "b.csv", "-o", "t.gpkg"])
+    assert "different CRSs" in msg and "EPSG:28992" in msg and "EPSG:4326" in msg
+
+
+def test_crs_option_that_disagrees_with_the_file_warns(tmp_path):
+    pts = "x,y,z\n180000,330000,1\n180100,330000,2\n180000,330100,3\n"
+    csv(tmp_path, "a.csv", pts)
+    (tmp_path / "a.prj").write_bytes(open(os.path.join(SAMPLE, "meuse.prj"), "rb").read())
+    result = CliRunner().invoke(
+        cli, [str(tmp_path / "a.csv"), "--crs", "EPSG:25831", "-o", str(tmp_path / "t.gpkg")]
+    )
+    assert result.exit_code == 0, result.output
+    assert "overrides the file's CRS" in result.stderr
+
+
+@pytest.fixture
+def broken_crs_las(tmp_path):
+    laspy = pytest.importorskip("laspy")
+    from laspy.vlrs.known import WktCoordinateSystemVlr
+
+    las = laspy.read(os.path.join(SAMPLE, "simple.las"))
+    las.header.vlrs.append(WktCoordinateSystemVlr("PROJCS[garbage, not WKT at all"))
+    las.write(str(tmp_path / "broken.las"))
+    return tmp_path / "broken.las"
+
+
+def test_las_with_broken_crs(tmp_path, broken_crs_las):
+    msg = fail(tmp_path, [broken_crs_las.name, "-o", "t.gpkg"])
+    assert "broken.las" in msg and "WKT CRS cannot be parsed" in msg and "--crs" in msg
+
+
+def test_las_with_broken_crs_and_crs_option(tmp_path, broken_crs_las):
+    result = CliRunner().invoke(
+        cli, [str(broken_crs_las), "--crs", "EPSG:2994", "-o", str(tmp_path / "t.fgb"), "-q"]
+    )
+    assert result.exit_code == 0, result.output
+    assert result.stderr == "", "-q hides warnings"
+    result = CliRunner().invoke(
+        cli, [str(broken_crs_las), "--crs", "EPSG:2994", "-o", str(tmp_path / "u.fgb")]
+    )
+    assert result.exit_code == 0
+    assert "ignoring its unusable CRS" in result.stderr
+
+
+def test_classes_without_las(tmp_path):
+    name = csv(tmp_path, "p.csv", "x,y,z\n0,0,1\n1,0,2\n0,1,3\n")
+    msg = fail(tmp_path, [name, "--classes", "2", "-o", "t.gpkg"])
+    assert "--classes" in msg
+
+
+def test_nothing_left_after_trimming(tmp_path):
+    name = csv(tmp_path, "p.csv", "x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n")
+    msg = fail(tmp_path, [name, "--max-edge", "1", "-o", "t.gpkg"])
+    assert "no triangle is left" in msg
+
+
+def test_like_is_not_a_raster(tmp_path):
+    name = csv(tmp_path, "p.csv", "x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n")
+    msg = fail(tmp_path, [name, "--like", name, "-o", "d.tif"])
+    assert "p.csv" in msg
+
+
+def test_like_with_res_is_a_usage_error(tmp_path):
+    name = csv(tmp_path, "p.csv", "x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n")
+    msg = fail(tmp_path, [name, "--like", name, "--res", "1", "-o", "d.tif"], code=2)
+    assert "--like" in msg and "--res" in msg
+
+
+def test_bad_creation_option_value(tmp_path):
+    name = csv(tmp_path, "p.csv", "x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n")
+    msg = fail(tmp_path, [name, "--res", "1", "--co", "COMPRESS=NOPE", "-o", "d.tif"])
+    assert "COMPRESS" in msg or "NOPE" in msg
+
+
+def test_existing_output_untouched_when_the_run_fails_later(tmp_path):
+    """With --overwrite an existing output survives a run that fails on its data."""
+    (tmp_path / "t.gpkg").write_bytes(b"old result")
+    name = csv(tmp_path, "c.csv", "x,y,z\n0,0,1\n1,1,2\n2,2,3\n")
+    fail(tmp_path, [name, "-o", "t.gpkg", "--overwrite"])
+    assert (tmp_path / "t.gpkg").read_bytes() == b"old result"
+
+
+def test_ctrl_c_leaves_nothing_and_exits_130(tmp_path):
+    """A real SIGINT to a running subprocess: exit 130, no output, no temporary file."""
+    if not os.path.exists(EXE):
+        pytest.skip("console script not installed")
+    # Enough points that the run lasts a while (reading + triangulating + writing).
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    xyz = rng.uniform(0, 1000, (400_000, 3))
+    np.savetxt(tmp_path / "big.csv", xyz, fmt="%.4f", delimiter=",", header="x,y,z", comments="")
+    before = sorted(os.listdir(tmp_path))
+    proc = subprocess.Popen(
+        [EXE, "big.csv", "-o", "big.shp", "--crs", "EPSG:32631", "--report", "r.json"],
+        cwd=tmp_path,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the interrupt")
+    assert proc.returncode == 130, err
+    assert "Interrupted" in err and "Traceback" not in err
+    assert sorted(os.listdir(tmp_path)) == before
+
+
+def test_ctrl_c_while_writing_removes_the_temporary_files(tmp_path, monkeypatch):
+    """SIGINT arrives while the shapefile writer has half-written its temporary files."""
+    from tinbuild.io import shapefile
+
+    real = shapefile.write_triangle_shapefile
+
+    def interrupted(paths, *args, **kwargs):
+        real(paths, *args, **kwargs)  # temporary files complete on disk
+        assert any(os.path.exists(p) for p in paths.values())
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C now
+
+    monkeypatch.setattr(shapefile, "write_triangle_shapefile", interrupted)
+    name = csv(tmp_path, "p.csv", "x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n")
+    (tmp_path / "r.json").write_text("old report")
+    before = sorted(os.listdir(tmp_path))
+    result = CliRunner().invoke(
+        cli,
+        [
+            str(tmp_path / name),
+            "-o",
+            str(tmp_path / "t.shp"),
+            "--report",
+            str(tmp_path / "r.json"),
+            "--overwrite",
+        ],
+    )
+    assert result.exit_code == 130, result.output
+    assert "Interrupted: nothing written." in result.stderr
+    assert sorted(os.listdir(tmp_path)) == before
+    assert (tmp_path / "r.json").read_text() == "old report"

@@ -1,0 +1,422 @@
+"""End-to-end runs of the tinbuild command, every output read back and checked against an
+independent recomputation (a known plane: slope, aspect, areas; scipy's convex hull)."""
+
+import json
+import math
+import os
+import shutil
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tinbuild.cli.main import cli
+
+fiona = pytest.importorskip("fiona")
+rasterio = pytest.importorskip("rasterio")
+spatial = pytest.importorskip("scipy.spatial")
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SAMPLE = os.path.join(REPO, "sample_data")
+EXE = os.path.join(os.path.dirname(sys.executable), "tinbuild")
+
+# The plane z = A x + B y + C over random points; EPSG:32631 (UTM 31N) coordinates.
+A, B, C = 0.2, -0.1, 50.0
+X0, Y0 = 500_000.0, 5_700_000.0
+N = 400
+CRS = "EPSG:32631"
+SLOPE_DEG = math.degrees(math.atan(math.hypot(A, B)))
+# steepest descent is (-A, -B); aspect is degrees clockwise from north (+y)
+ASPECT = math.degrees(math.atan2(-A, -B)) % 360.0
+AREA_FACTOR = math.sqrt(1.0 + A * A + B * B)  # area_3d / area_2d on the plane
+
+
+def plane_points(n=N, seed=7):
+    rng = np.random.default_rng(seed)
+    x = X0 + np.round(rng.uniform(0.0, 100.0, n), 3)
+    y = Y0 + np.round(rng.uniform(0.0, 100.0, n), 3)
+    z = A * (x - X0) + B * (y - Y0) + C
+    return np.column_stack([x, y, z])
+
+
+def write_csv(path, xyz):
+    with open(path, "w") as fh:
+        fh.write("x,y,z\n")
+        for x, y, z in xyz:
+            fh.write(f"{float(x)!r},{float(y)!r},{float(z)!r}\n")
+
+
+@pytest.fixture(scope="module")
+def plane(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("plane")
+    xyz = plane_points()
+    csv = folder / "plane.csv"
+    write_csv(csv, xyz)
+    hull = spatial.ConvexHull(xyz[:, :2])
+    return {
+        "folder": folder,
+        "csv": str(csv),
+        "xyz": xyz,
+        "hull_area": hull.volume,
+        "n_hull": len(hull.vertices),
+        # Euler for a triangulated convex polygon with all points used: T = 2n - 2 - h
+        "n_triangles": 2 * len(xyz) - 2 - len(hull.vertices),
+    }
+
+
+def run(args, cwd=None):
+    old = os.getcwd()
+    if cwd is not None:
+        os.chdir(cwd)
+    try:
+        result = CliRunner().invoke(cli, [str(a) for a in args])
+    finally:
+        os.chdir(old)
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert result.stdout == "", "stdout must stay clean"
+    return result
+
+
+def vertex_set(xyz):
+    return {tuple(map(float, p)) for p in xyz}
+
+
+def ring_signed_area(coords):
+    # differences from the first vertex keep the precision at UTM magnitudes
+    x = np.array([c[0] for c in coords]) - coords[0][0]
+    y = np.array([c[1] for c in coords]) - coords[0][1]
+    return 0.5 * float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1]))
+
+
+def check_triangle_features(features, plane, exact=True):
+    """Geometry and attributes of TIN triangles against the plane."""
+    inputs = vertex_set(plane["xyz"])
+    total = 0.0
+    ids = set()
+    for f in features:
+        props = f["properties"]
+        ring = f["geometry"]["coordinates"][0]
+        assert len(ring) == 4 and tuple(ring[0]) == tuple(ring[-1]), "closed triangle ring"
+        for v in ring:
+            assert len(v) == 3, "3D vertices"
+            if exact:
+                assert tuple(map(float, v)) in inputs, f"vertex {v} is not an input point"
+            else:
+                assert np.abs(plane["xyz"] - np.array(v)).max(axis=1).min() < 1e-6
+        area = abs(ring_signed_area(ring))
+        total += area
+        zs = [v[2] for v in ring[:3]]
+        assert props["z_min"] == pytest.approx(min(zs), abs=1e-9)
+        assert props["z_max"] == pytest.approx(max(zs), abs=1e-9)
+        assert props["z_mean"] == pytest.approx(sum(zs) / 3, abs=1e-9)
+        assert props["area_2d"] == pytest.approx(area, rel=1e-9)
+        assert props["area_3d"] == pytest.approx(area * AREA_FACTOR, rel=1e-9)
+        assert props["slope_deg"] == pytest.approx(SLOPE_DEG, abs=1e-6)
+        assert props["slope_pct"] == pytest.approx(100 * math.hypot(A, B), abs=1e-6)
+        assert props["aspect"] == pytest.approx(ASPECT, abs=1e-6)
+        sides = [math.dist(ring[k][:2], ring[k + 1][:2]) for k in range(3)]
+        assert props["max_edge"] == pytest.approx(max(sides), rel=1e-9)
+        ids.add(props["id"])
+        for k in ("nbr1", "nbr2", "nbr3"):
+            assert props[k] >= -1
+    assert len(ids) == len(features), "triangle ids are unique"
+    assert total == pytest.approx(plane["hull_area"], rel=1e-9), "triangles tile the hull"
+
+
+def read_shp_polygon_rings(path):
+    """Parse the .shp records (PolygonZ) ourselves: ring point order as stored on disk."""
+    data = open(path, "rb").read()
+    assert struct.unpack(">i", data[:4])[0] == 9994
+    assert struct.unpack("<i", data[32:36])[0] == 15, "shape type PolygonZ"
+    pos, rings = 100, []
+    while pos < len(data):
+        _, length = struct.unpack(">ii", data[pos : pos + 8])
+        rec = data[pos + 8 : pos + 8 + 2 * length]
+        assert struct.unpack("<i", rec[:4])[0] == 15
+        nparts, npoints = struct.unpack("<ii", rec[36:44])
+        assert nparts == 1
+        xy_at = 44 + 4 * nparts
+        xy = struct.unpack(f"<{2 * npoints}d", rec[xy_at : xy_at + 16 * npoints])
+        rings.append(list(zip(xy[0::2], xy[1::2], strict=True)))
+        pos += 8 + 2 * length
+    return rings
+
+
+def test_shapefile(plane):
+    folder = plane["folder"] / "shp"
+    folder.mkdir()
+    run([plane["csv"], "-o", folder / "tin.shp", "--crs", CRS])
+    assert sorted(os.listdir(folder)) == ["tin.cpg", "tin.dbf", "tin.prj", "tin.shp", "tin.shx"]
+    with fiona.open(folder / "tin.shp") as src:
+        assert src.schema["geometry"] in ("3D Polygon", "Polygon")
+        assert src.crs.to_epsg() == 32631
+        features = list(src)
+        fields = list(src.schema["properties"])
+    assert fields == [
+        "id", "z_min", "z_max", "z_mean", "area_2d", "area_3d", "slope_deg", "slope_pct",
+        "aspect", "max_edge", "nbr1", "nbr2", "nbr3",
+    ]  # fmt: skip
+    assert len(features) == plane["n_triangles"]
+    check_triangle_features(features, plane)
+    # The shapefile format wants outer rings clockwise (negative signed area), as stored.
+    rings = read_shp_polygon_rings(folder / "tin.shp")
+    assert len(rings) == plane["n_triangles"]
+    assert all(ring_signed_area(r) < 0 for r in rings)
+    assert (folder / "tin.cpg").read_text().strip().upper() in ("UTF-8", "UTF8")
+
+
+@pytest.mark.skipif(shutil.which("ogrinfo") is None, reason="ogrinfo (gdal-bin) not installed")
+def test_shapefile_with_ogrinfo(plane):
+    folder = plane["folder"] / "ogr"
+    folder.mkdir()
+    run([plane["csv"], "-o", folder / "tin.shp", "--crs", CRS])
+    out = subprocess.run(
+        ["ogrinfo", "-ro", "-so", "-al", str(folder / "tin.shp")],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert f"Feature Count: {plane['n_triangles']}" in out
+    assert "3D Polygon" in out
+    assert "UTM zone 31N" in out
+    for field in ("slope_deg: Real", "nbr1: Integer", "aspect: Real"):
+        assert field in out
+
+
+def test_geopackage_layers(plane):
+    folder = plane["folder"] / "gpkg"
+    folder.mkdir()
+    run([plane["csv"], "-o", folder / "tin.gpkg", "--crs", CRS])
+    assert os.listdir(folder) == ["tin.gpkg"]
+    layers = fiona.listlayers(folder / "tin.gpkg")
+    assert set(layers) >= {"triangles", "nodes", "edges", "hull"}
+    with fiona.open(folder / "tin.gpkg", layer="triangles") as src:
+        assert src.crs.to_epsg() == 32631
+        features = list(src)
+    assert len(features) == plane["n_triangles"]
+    check_triangle_features(features, plane)
+    with fiona.open(folder / "tin.gpkg", layer="nodes") as src:
+        nodes = list(src)
+    assert len(nodes) == len(plane["xyz"])
+    assert vertex_set(n["geometry"]["coordinates"] for n in nodes) == vertex_set(plane["xyz"])
+    with fiona.open(folder / "tin.gpkg", layer="edges") as src:
+        n_edges = len(src)
+    # Euler: V - E + F = 1 for a triangulated disc
+    assert n_edges == len(plane["xyz"]) + plane["n_triangles"] - 1
+    with fiona.open(folder / "tin.gpkg", layer="hull") as src:
+        hull = list(src)
+    assert len(hull) == 1
+    ring = hull[0]["geometry"]["coordinates"][0]
+    assert abs(ring_signed_area(ring)) == pytest.approx(plane["hull_area"], rel=1e-9)
+
+
+@pytest.mark.parametrize("ext, exact", [("fgb", True), ("geojson", False)])
+def test_other_vector_formats(plane, ext, exact):
+    folder = plane["folder"] / ext
+    folder.mkdir()
+    run([plane["csv"], "-o", folder / f"tin.{ext}", "--crs", CRS])
+    assert os.listdir(folder) == [f"tin.{ext}"]
+    with fiona.open(folder / f"tin.{ext}") as src:
+        features = list(src)
+        if ext == "fgb":
+            assert src.crs.to_epsg() == 32631
+    assert len(features) == plane["n_triangles"]
+    check_triangle_features(features, plane, exact=exact)
+
+
+def test_dem_plane_at_cell_centres(plane):
+    folder = plane["folder"] / "dem"
+    folder.mkdir()
+    bounds = (X0, Y0, X0 + 100.0, Y0 + 100.0)
+    run(
+        [plane["csv"], "-o", folder / "dem.tif", "--crs", CRS, "--res", "2", "-t", "float64"]
+        + ["--bounds", *bounds]
+    )
+    with rasterio.open(folder / "dem.tif") as ds:
+        assert ds.crs.to_epsg() == 32631
+        assert ds.res == (2.0, 2.0)
+        assert tuple(ds.bounds) == bounds
+        assert ds.dtypes[0] == "float64"
+        assert ds.nodata == -9999.0
+        dem = ds.read(1)
+        transform = ds.transform
+    rows, cols = np.mgrid[0 : dem.shape[0], 0 : dem.shape[1]]
+    # pixel-is-area: the value of cell (r, c) is the plane at the cell centre
+    cx = transform.c + (cols + 0.5) * transform.a
+    cy = transform.f + (rows + 0.5) * transform.e
+    assert (cx[0, 0], cy[0, 0]) == (X0 + 1.0, Y0 + 99.0)
+    expected = A * (cx - X0) + B * (cy - Y0) + C
+    hull = spatial.Delaunay(plane["xyz"][:, :2])
+    inside = hull.find_simplex(np.column_stack([cx.ravel(), cy.ravel()])) >= 0
+    inside = inside.reshape(dem.shape)
+    valid = dem != -9999.0
+    # nodata exactly outside the hull (cells whose centre is on the hull boundary may go either
+    # way in scipy's float test; the random points keep them away from cell centres)
+    assert np.array_equal(valid, inside)
+    np.testing.assert_allclose(dem[valid], expected[valid], rtol=0, atol=1e-9)
+
+
+def test_dem_ascii_grid_default_float32(plane):
+    folder = plane["folder"] / "asc"
+    folder.mkdir()
+    run([plane["csv"], "-o", folder / "dem.asc", "--crs", CRS, "--res", "5", "--nodata", "-1"])
+    assert "dem.asc" in os.listdir(folder)
+    assert not [f for f in os.listdir(folder) if "tmp" in f]
+    with rasterio.open(folder / "dem.asc") as ds:
+        assert ds.driver == "AAIGrid"
+        assert ds.res == (5.0, 5.0)
+        dem = ds.read(1)
+        t = ds.transform
+    rows, cols = np.mgrid[0 : dem.shape[0], 0 : dem.shape[1]]
+    cx = t.c + (cols + 0.5) * t.a
+    cy = t.f + (rows + 0.5) * t.e
+    ok = dem != -1
+    assert ok.sum() > 0.5 * dem.size
+    np.testing.assert_allclose(dem[ok], (A * (cx - X0) + B * (cy - Y0) + C)[ok], atol=1e-3)
+
+
+def test_vector_and_dem_from_one_trimmed_tin_with_report(plane, tmp_path):
+    # A concave cloud: an L shape, so --max-edge peels the hull triangles over the notch.
+    xyz = plane["xyz"]
+    lshape = xyz[~((xyz[:, 0] > X0 + 50) & (xyz[:, 1] > Y0 + 50))]
+    csv = tmp_path / "l.csv"
+    write_csv(csv, lshape)
+    run(
+        [csv, "-o", tmp_path / "l.gpkg", "-o", tmp_path / "l.tif", "--res", "1", "--crs", CRS]
+        + ["--max-edge", "auto", "--report", tmp_path / "l.json", "--verify"]
+    )
+    report = json.loads((tmp_path / "l.json").read_text())
+    counts = report["counts"]
+    assert counts["points"] == len(lshape)
+    assert counts["input_rows"] == len(lshape)
+    assert counts["duplicates_merged"] == 0
+    hull = spatial.ConvexHull(lshape[:, :2])
+    assert counts["hull_vertices"] == len(hull.vertices)
+    assert counts["triangles"] == 2 * len(lshape) - 2 - len(hull.vertices)
+    assert counts["trimmed_max_edge"] > 0
+    assert counts["trimmed_clip"] == 0
+    kept = counts["triangles"] - counts["trimmed_max_edge"]
+    assert counts["triangles_written"] == kept
+    with fiona.open(tmp_path / "l.gpkg", layer="triangles") as src:
+        assert len(src) == kept
+        kept_area = sum(f["properties"]["area_2d"] for f in src)
+    assert kept_area < hull.volume
+    for phase in ("read", "sort", "sweep", "flips", "trim", "attributes", "write", "total"):
+        assert report["seconds"][phase] >= 0.0
+    assert report["seconds"]["total"] >= report["seconds"]["read"]
+    cpp = report["comparisons_per_point"]
+    assert 0 <= cpp["min"] <= cpp["avg"] <= cpp["max"]
+    assert report["flips"] >= 0 and report["flip_tests"] >= report["flips"]
+    assert report["max_edge"]["auto"] is True and report["max_edge"]["value"] > 0
+    assert report["crs"]["epsg"] == 32631
+    assert {o["path"] for o in report["outputs"]} == {
+        str(tmp_path / "l.gpkg"),
+        str(tmp_path / "l.tif"),
+    }
+    # the DEM has nodata in the notch that the peeling removed
+    with rasterio.open(tmp_path / "l.tif") as ds:
+        dem = ds.read(1)
+        row, col = ds.index(X0 + 80.0, Y0 + 80.0)
+        assert dem[row, col] == ds.nodata
+        row, col = ds.index(X0 + 20.0, Y0 + 20.0)
+        cx, cy = ds.xy(row, col)  # the cell centre
+        assert dem[row, col] == pytest.approx(A * (cx - X0) + B * (cy - Y0) + C, abs=1e-4)
+
+
+def test_several_inputs_merge_into_one_tin(plane, tmp_path):
+    xyz = plane["xyz"]
+    write_csv(tmp_path / "a.csv", xyz[:150])
+    write_csv(tmp_path / "b.csv", xyz[150:])
+    run([tmp_path / "a.csv", tmp_path / "b.csv", "-o", tmp_path / "ab.gpkg", "--crs", CRS])
+    with fiona.open(tmp_path / "ab.gpkg", layer="triangles") as src:
+        assert len(src) == plane["n_triangles"]
+    with fiona.open(tmp_path / "ab.gpkg", layer="nodes") as src:
+        assert vertex_set(f["geometry"]["coordinates"] for f in src) == vertex_set(xyz)
+
+
+def test_duplicates_are_merged_and_reported(plane, tmp_path):
+    xyz = plane["xyz"][:50]
+    write_csv(tmp_path / "a.csv", xyz)
+    shifted = xyz.copy()
+    shifted[:, 2] += 10.0
+    write_csv(tmp_path / "b.csv", shifted)
+    result = run(
+        [tmp_path / "a.csv", tmp_path / "b.csv", "-o", tmp_path / "d.gpkg", "--crs", CRS]
+        + ["--duplicates", "max", "--report", tmp_path / "d.json"]
+    )
+    assert "merged 50 duplicate point(s)" in result.stderr
+    report = json.loads((tmp_path / "d.json").read_text())
+    assert report["counts"]["duplicates_merged"] == 50
+    assert report["counts"]["input_rows"] == 100 and report["counts"]["points"] == 50
+    with fiona.open(tmp_path / "d.gpkg", layer="nodes") as src:
+        zs = sorted(f["geometry"]["coordinates"][2] for f in src)
+    assert zs == sorted(shifted[:, 2])
+
+
+def test_stdin(plane, tmp_path):
+    data = open(plane["csv"], "rb").read()
+    result = CliRunner().invoke(cli, ["-", "-o", str(tmp_path / "s.fgb"), "--crs", CRS], input=data)
+    assert result.exit_code == 0, result.output
+    with fiona.open(tmp_path / "s.fgb") as src:
+        assert len(src) == plane["n_triangles"]
+
+
+def test_las_classes(tmp_path):
+    laspy = pytest.importorskip("laspy")
+    las = laspy.read(os.path.join(SAMPLE, "simple.las"))
+    ground = las.classification == 2
+    run(
+        [os.path.join(SAMPLE, "simple.las"), "--classes", "2", "--crs", "EPSG:2994"]
+        + ["-o", tmp_path / "g.gpkg", "--report", tmp_path / "g.json"]
+    )
+    report = json.loads((tmp_path / "g.json").read_text())
+    assert report["counts"]["class_filtered"] == int((~ground).sum())
+    with fiona.open(tmp_path / "g.gpkg", layer="nodes") as src:
+        got = vertex_set(f["geometry"]["coordinates"] for f in src)
+    expected = vertex_set(np.column_stack([las.x, las.y, las.z])[ground])
+    # duplicates (if any) are merged, so the nodes are a subset of the same size as distinct xy
+    assert got <= expected
+    assert len(got) == report["counts"]["points"]
+
+
+def test_readme_main_job_from_repository_root(tmp_path):
+    """`tinbuild sample_data/meuse.csv -o meuse.gpkg` as the README runs it (real subprocess)."""
+    if not os.path.exists(EXE):
+        pytest.skip("console script not installed")
+    out = tmp_path / "meuse.gpkg"
+    proc = subprocess.run(
+        [EXE, "sample_data/meuse.csv", "-o", str(out)], cwd=REPO, capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == ""
+    with fiona.open(out, layer="triangles") as src:
+        assert src.crs.to_epsg() == 28992
+        assert len(src) > 250  # 155 survey points
+    with fiona.open(out, layer="nodes") as src:
+        assert len(src) == 155
+
+
+@pytest.mark.parametrize("ext", ["shp", "gpkg", "geojson", "fgb", "tif", "asc"])
+def test_real_subprocess_per_output_type(plane, tmp_path, ext):
+    if not os.path.exists(EXE):
+        pytest.skip("console script not installed")
+    out = tmp_path / f"out.{ext}"
+    extra = ["--res", "4"] if ext in ("tif", "asc") else []
+    proc = subprocess.run(
+        [EXE, plane["csv"], "-o", str(out), "--crs", CRS, *extra], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == ""
+    if ext in ("tif", "asc"):
+        with rasterio.open(out) as ds:
+            dem = ds.read(1, masked=True)
+            assert ds.res == (4.0, 4.0)
+            assert dem.count() > 0.5 * dem.size
+            if ext == "tif":
+                assert ds.crs.to_epsg() == 32631
+    else:
+        with fiona.open(out) as src:
+            assert len(src) == plane["n_triangles"]

@@ -1,0 +1,211 @@
+"""The tinbuild command without data: --help, --version, usage errors (exit 2) and the checks
+done before any work (exit 1), each leaving the folder as it was."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+from click.testing import CliRunner
+
+from tinbuild.cli import options
+from tinbuild.cli.main import cli
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")
+HEAVY = ("numba", "fiona", "rasterio", "pyogrio", "laspy", "pyproj", "shapely", "osgeo")
+
+
+def invoke(args, folder):
+    """Run the command in ``folder``; return the result and check it left the folder unchanged."""
+    before = sorted(os.listdir(folder))
+    old = os.getcwd()
+    os.chdir(folder)
+    try:
+        result = CliRunner().invoke(cli, args)
+    finally:
+        os.chdir(old)
+    return result, before, sorted(os.listdir(folder))
+
+
+def test_help_imports_nothing_heavy_and_is_fast():
+    code = (
+        "import sys, time\n"
+        "t = time.perf_counter()\n"
+        "from tinbuild.cli.main import main\n"
+        "try:\n"
+        "    main(['--help'])\n"
+        "except SystemExit as e:\n"
+        "    assert e.code == 0, e.code\n"
+        "dt = time.perf_counter() - t\n"
+        f"heavy = [m for m in {HEAVY!r} if m in sys.modules]\n"
+        "print('HEAVY', ','.join(heavy))\n"
+        "print('SECONDS', dt)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    lines = dict(
+        line.split(" ", 1) for line in out.stdout.splitlines() if line[:5] in ("HEAVY", "SECON")
+    )
+    assert lines["HEAVY"].strip() == "", f"--help imported {lines['HEAVY']}"
+    # In-process import + help; the whole interpreter start is checked below.
+    assert float(lines["SECONDS"]) < 0.5
+    assert "pixel-is-area" in out.stdout and "--max-edge auto" in out.stdout
+
+
+def test_help_via_console_script_is_fast():
+    exe = os.path.join(os.path.dirname(sys.executable), "tinbuild")
+    if not os.path.exists(exe):
+        pytest.skip("console script not installed")
+    out = subprocess.run(
+        [sys.executable, "-X", "importtime", exe, "--help"], capture_output=True, text=True
+    )
+    assert out.returncode == 0
+    imported = {line.split("|")[-1].strip().split(".")[0] for line in out.stderr.splitlines()}
+    assert not imported.intersection(HEAVY), imported.intersection(HEAVY)
+    # cumulative microseconds of the top-level import of the CLI module
+    total_us = sum(
+        int(line.split("|")[1])
+        for line in out.stderr.splitlines()
+        if line.startswith("import time:") and line.split("|")[-1].strip() == "tinbuild.cli.main"
+    )
+    assert total_us < 300_000
+
+
+def test_version():
+    result = CliRunner().invoke(cli, ["--version"])
+    assert result.exit_code == 0
+    assert result.output.strip().startswith("tinbuild ")
+
+
+def test_input_formats_match_the_readers():
+    readers = pytest.importorskip("tinbuild.io.readers")
+    assert tuple(options.INPUT_FORMATS) == tuple(readers.INPUT_FORMATS)
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["--max-egde", "3"], "No such option"),
+        (["--res", "abc", "-o", "d.tif"], "'abc' is not a number"),
+        (["--res", "-1", "-o", "d.tif"], "positive"),
+        (["-r", "1", "-r", "2", "-r", "3", "-o", "d.tif"], "one value"),
+        (["--classes", "2,x", "-o", "t.gpkg"], "LAS class numbers"),
+        (["--classes", "300", "-o", "t.gpkg"], "0 to 255"),
+        (["--bounds", "10", "0", "0", "10", "-o", "d.tif"], "left < right"),
+        (["--co", "COMPRESS", "-o", "d.tif"], "NAME=VALUE"),
+        (["--co", "A=1", "--co", "A=2", "-o", "d.tif"], "given twice"),
+        (["--nodata", "none", "-o", "d.tif"], "neither a number nor 'nan'"),
+        (["--max-edge", "long", "-o", "t.gpkg"], "neither a length nor 'auto'"),
+        (["--max-edge", "0", "-o", "t.gpkg"], "positive"),
+        (["--duplicates", "median", "-o", "t.gpkg"], "median"),
+        (["--tolerance", "-1", "-o", "t.gpkg"], "--tolerance"),
+        (["-o", "t.xyz"], "cannot tell the output format"),
+        (["-o", "t.bin", "-f", "NetCDF"], "unknown driver"),
+        (["-o", "a.gpkg", "-o", "a.gpkg"], "given twice"),
+        (["-o", "a.gpkg", "-o", "b.shp", "-f", "GPKG"], "single output"),
+        (["--like", "missing.tif", "-o", "d.tif"], "missing.tif"),
+        (["--crs", "EPSG:99999999", "-o", "t.gpkg"], "not a CRS"),
+        ([], "Missing option '-o'"),
+    ],
+)
+def test_usage_errors_exit_2(tmp_path, args, fragment):
+    result, before, after = invoke([MEUSE, *args], tmp_path)
+    assert result.exit_code == 2, result.output
+    assert fragment in result.output
+    assert after == before
+
+
+def test_no_input_is_a_usage_error(tmp_path):
+    result, before, after = invoke(["-o", "t.gpkg"], tmp_path)
+    assert result.exit_code == 2
+    assert "Missing argument 'INPUT...'" in result.output
+    assert after == before
+
+
+def test_existing_output_refused_before_any_work(tmp_path):
+    (tmp_path / "tin.gpkg").write_bytes(b"precious")
+    result, before, after = invoke([MEUSE, "-o", "tin.gpkg"], tmp_path)
+    assert result.exit_code == 1
+    assert result.output.strip() == "Error: tin.gpkg already exists; use --overwrite to replace it"
+    assert after == before
+    assert (tmp_path / "tin.gpkg").read_bytes() == b"precious"
+
+
+def test_existing_shapefile_sidecar_refused(tmp_path):
+    (tmp_path / "tin.dbf").write_bytes(b"other dataset")
+    result, before, after = invoke([MEUSE, "-o", "tin.shp"], tmp_path)
+    assert result.exit_code == 1
+    assert "tin.dbf already exists" in result.output
+    assert after == before
+
+
+def test_existing_report_refused(tmp_path):
+    (tmp_path / "run.json").write_text("{}")
+    result, before, after = invoke([MEUSE, "-o", "tin.gpkg", "--report", "run.json"], tmp_path)
+    assert result.exit_code == 1
+    assert "run.json already exists" in result.output
+    assert after == before
+
+
+def test_missing_input(tmp_path):
+    result, before, after = invoke(["nothere.csv", "-o", "tin.gpkg"], tmp_path)
+    assert result.exit_code == 1
+    assert result.output.strip() == "Error: input file not found: nothere.csv"
+    assert after == before
+
+
+def test_input_is_a_folder(tmp_path):
+    (tmp_path / "sub").mkdir()
+    result, before, after = invoke(["sub", "-o", "tin.gpkg"], tmp_path)
+    assert result.exit_code == 1
+    assert "input is a folder" in result.output
+    assert after == before
+
+
+def test_output_folder_missing(tmp_path):
+    result, before, after = invoke([MEUSE, "-o", "nowhere/tin.gpkg"], tmp_path)
+    assert result.exit_code == 1
+    assert "the folder" in result.output and "does not exist" in result.output
+    assert after == before
+
+
+def test_output_folder_unwritable(tmp_path):
+    if os.geteuid() == 0:
+        # root ignores permission bits; sysfs refuses new files even to root
+        folder = "/sys"
+        if not os.path.isdir(folder):
+            pytest.skip("no read-only folder available for root")
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        folder = str(ro)
+    target = os.path.join(folder, "tin.gpkg")
+    listing = sorted(os.listdir(folder))
+    result, before, after = invoke([MEUSE, "-o", target], tmp_path)
+    assert result.exit_code == 1
+    assert result.output.startswith("Error: cannot write ")
+    assert len(result.output.strip().splitlines()) == 1
+    assert sorted(os.listdir(folder)) == listing
+    assert after == before
+
+
+def test_output_is_an_input(tmp_path):
+    src = tmp_path / "pts.gpkg"
+    src.write_bytes(b"points")
+    result, before, after = invoke(["pts.gpkg", "-o", "pts.gpkg", "--overwrite"], tmp_path)
+    assert result.exit_code == 1
+    assert "is also an input" in result.output
+    assert src.read_bytes() == b"points"
+    assert after == before
+
+
+def test_output_kind_table():
+    assert options.output_kind("a.SHP", None) == ("vector", "ESRI Shapefile")
+    assert options.output_kind("a.gpkg", None) == ("vector", "GPKG")
+    assert options.output_kind("a.fgb", None) == ("vector", "FlatGeobuf")
+    assert options.output_kind("a.geojson", None) == ("vector", "GeoJSON")
+    assert options.output_kind("a.tif", None) == ("raster", "GTiff")
+    assert options.output_kind("a.asc", None) == ("raster", "AAIGrid")
+    assert options.output_kind("a.dat", "gtiff") == ("raster", "GTiff")
+    assert options.output_kind("a.dat", "esri shapefile") == ("vector", "ESRI Shapefile")
