@@ -112,8 +112,27 @@ def test_tokens_bit_identical_to_python_float():
             tokens.append(f"{rnd.choice('+-')}.{rnd.randint(0, 10**12)}")
         else:
             tokens.append(f"-0.{rnd.randint(0, 10**8):08d}E+{rnd.randint(0, 25)}")
+    # Hard cases: halfway between doubles (2**53 + 1), subnormals, the extremes, underflow to 0,
+    # and 17-digit repr values over the whole exponent range (the Eisel-Lemire tier).
+    tokens += [
+        "9007199254740993",
+        "9007199254740995",
+        "4503599627370497.5",
+        "1.00000000000000011102230246251565404236316680908203125",
+        "2.2250738585072011e-308",
+        "2.2250738585072014e-308",
+        "4.9e-324",
+        "1.7976931348623157e308",
+        "1e-400",
+        "123456789012345678",
+        "0.000000000000000000000000000001234567890123456789",
+    ]
+    tokens += [repr(rnd.uniform(-1, 1) * 10.0 ** rnd.randint(-320, 307)) for _ in range(3000)]
+    tokens += [f"{rnd.randint(1, 10**18)}e{rnd.randint(-345, 280)}" for _ in range(3000)]
+    tokens += ["0"] * (-len(tokens) % 3)
     rows = [tokens[i : i + 3] for i in range(0, len(tokens), 3)]
     expected = np.array([[float(t) for t in r] for r in rows])
+    assert np.isfinite(expected).all()
     xyz, _, _ = parse_text_bytes(("\n".join(",".join(r) for r in rows)).encode(), "t")
     assert np.array_equal(xyz.view(np.int64), expected.view(np.int64))
     comma = "\n".join(";".join(t.replace(".", ",") for t in r) for r in rows).encode()

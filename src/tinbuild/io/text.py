@@ -3,11 +3,18 @@
 The whole file is read as bytes. Python looks at the first lines only (header, delimiter,
 columns); a numba kernel then walks every line once: it strips ``#`` comments and blank lines,
 splits the fields (quotes respected), checks the field count, validates the three selected
-tokens and converts them. Numbers with at most 2**53 as integer mantissa and a decimal exponent
-within +-22 are converted exactly in the kernel (Clinger's fast path: one correctly rounded
-IEEE multiplication or division of two exact doubles). Every other valid token (e.g. the 17
-significant digits of Python's ``repr``) is handed to numpy's correctly rounded ``fromstring``.
-So the values are bit-identical to ``float(token)`` either way.
+tokens and converts them, correctly rounded, in three tiers:
+
+1. mantissa <= 2**53 and decimal exponent within +-22: Clinger's fast path, one correctly
+   rounded IEEE multiplication or division of two exact doubles;
+2. otherwise, a mantissa of at most 18 digits (the 17 significant digits of Python's ``repr``
+   included): the Eisel-Lemire algorithm (D. Lemire, "Number Parsing at a Gigabyte per Second",
+   2021; written here from the paper's description) with a 128-bit table of powers of ten. It
+   reports the rare cases it cannot decide;
+3. those, longer mantissas, subnormals and overflows go to numpy's correctly rounded
+   ``fromstring``.
+
+So the values are bit-identical to ``float(token)`` whichever tier converts them.
 
 The kernel never raises: it records each bad line (line number, reason, token span) and the
 Python side turns the first one into an :class:`InputError`, or counts them all with
@@ -16,6 +23,7 @@ Python side turns the first one into an :class:`InputError`, or counts them all 
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import warnings
@@ -46,6 +54,103 @@ _BAD_NONFINITE = 4
 
 # Exact powers of ten (every 10**k for k <= 22 is a double).
 _P10 = np.array([10.0**k for k in range(23)], dtype=np.float64)
+
+_MIN_E10 = -348
+_MAX_E10 = 347
+
+
+def _powers_of_ten_128() -> tuple[np.ndarray, np.ndarray]:
+    """128-bit mantissas of 10**e, rounded down, top bit set, as (high, low) uint64 words."""
+    hi = np.empty(_MAX_E10 - _MIN_E10 + 1, dtype=np.uint64)
+    lo = np.empty_like(hi)
+    for i, e in enumerate(range(_MIN_E10, _MAX_E10 + 1)):
+        if e >= 0:
+            v = 10**e
+            b = v.bit_length()
+            m = v >> (b - 128) if b >= 128 else v << (128 - b)
+        else:
+            d = 10 ** (-e)
+            q = (1 << (128 + d.bit_length())) // d
+            m = q >> (q.bit_length() - 128)  # floor of a floor is the floor
+        hi[i] = m >> 64
+        lo[i] = m & 0xFFFFFFFFFFFFFFFF
+    return hi, lo
+
+
+_T_HI, _T_LO = _powers_of_ten_128()
+# uint64 constants: numba, like numpy, turns uint64 (op) int64 into float64.
+_U1 = np.uint64(1)
+_U3 = np.uint64(3)
+_U9 = np.uint64(9)
+_U32 = np.uint64(32)
+_U53 = np.uint64(53)
+_U63 = np.uint64(63)
+_U0 = np.uint64(0)
+_MASK32 = np.uint64(0xFFFFFFFF)
+_M1FF = np.uint64(0x1FF)
+_TOP = np.uint64(1 << 63)
+
+
+@jit
+def _mul64(a, b):
+    """The 128-bit product of two uint64 as (high, low) words."""
+    a_lo = a & _MASK32
+    a_hi = a >> _U32
+    b_lo = b & _MASK32
+    b_hi = b >> _U32
+    p0 = a_lo * b_lo
+    p1 = a_lo * b_hi
+    p2 = a_hi * b_lo
+    p3 = a_hi * b_hi
+    mid = (p0 >> _U32) + (p1 & _MASK32) + (p2 & _MASK32)
+    lo = (p0 & _MASK32) | (mid << _U32)
+    hi = p3 + (p1 >> _U32) + (p2 >> _U32) + (mid >> _U32)
+    return hi, lo
+
+
+@jit
+def _eisel_lemire(w, q):
+    """(ok, value) of w * 10**q for 0 < w < 2**63 (int64) and int64 q; not ok = undecided.
+
+    The 64 leading bits of w times the 128-bit 10**q give the 54 bits needed for rounding
+    unless the truncated bits could carry into them (then undecided), or the result is a
+    halfway case, subnormal or overflows (undecided as well: the slow path handles them).
+    """
+    if q < _MIN_E10 or q > _MAX_E10:
+        return False, 0.0
+    man = np.uint64(w)
+    clz = 0
+    while (man & _TOP) == _U0:
+        man = man << _U1
+        clz += 1
+    exp2 = ((217706 * q) >> 16) + 64 + 1023 - clz
+    idx = q - _MIN_E10
+    x_hi, x_lo = _mul64(man, _T_HI[idx])
+    if (x_hi & _M1FF) == _M1FF and x_lo + man < man:
+        # The low word of the table may carry into the bits that decide the rounding.
+        y_hi, y_lo = _mul64(man, _T_LO[idx])
+        merged_hi = x_hi
+        merged_lo = x_lo + y_hi
+        if merged_lo < x_lo:
+            merged_hi += _U1
+        if (merged_hi & _M1FF) == _M1FF and merged_lo + _U1 == _U0 and y_lo + man < man:
+            return False, 0.0
+        x_hi = merged_hi
+        x_lo = merged_lo
+    msb = x_hi >> _U63
+    mant = x_hi >> (msb + _U9)
+    exp2 -= 1 - int(msb)
+    if x_lo == _U0 and (x_hi & _M1FF) == _U0 and (mant & _U3) == _U1:
+        return False, 0.0  # exactly halfway between two doubles: let the slow path decide
+    mant += mant & _U1
+    mant >>= _U1
+    if (mant >> _U53) > _U0:
+        mant >>= _U1
+        exp2 += 1
+    if exp2 <= 0 or exp2 >= 0x7FF:
+        return False, 0.0  # subnormal or overflow
+    return True, math.ldexp(float(mant), exp2 - 1075)
+
 
 _SAMPLE_LINES = 50
 
@@ -109,8 +214,13 @@ def _parse_number(buf, s, e, decimal_comma):
         return 2, 0.0
     if m == 0:
         return 0, (-0.0 if neg else 0.0)
-    if big or m > 9007199254740992 or scale < -22 or scale > 22:
+    if big:
         return 1, 0.0
+    if m > 9007199254740992 or scale < -22 or scale > 22:
+        ok, v = _eisel_lemire(m, scale)
+        if not ok:
+            return 1, 0.0
+        return 0, (-v if neg else v)
     v = float(m)
     if scale >= 0:
         v = v * _P10[scale]
