@@ -133,29 +133,27 @@ class Rasterizer:
         if getattr(tin, "has_z", True) is False:
             raise InputError("the points have no z values: a DEM needs elevations")
         tri_ids = np.flatnonzero(keep_arr).astype(np.int64)
-        used = np.unique(triangles[tri_ids])
-        if used.size and not np.isfinite(points[used]).all():
-            bad = used[~np.isfinite(points[used]).all(axis=1)]
-            raise InputError(
-                f"{bad.size} TIN points have NaN or infinite coordinates or z "
-                f"(first: point {int(bad[0])}); a DEM needs finite elevations"
-            )
-        not_ccw = K.count_not_ccw(points, triangles, tri_ids)
-        if not_ccw:
-            raise VerificationError(
-                f"{not_ccw} triangles are not strictly counter-clockwise (zero area or CW); "
-                "the TIN is invalid"
-            )
         t = grid.transform
         self.grid = grid
         self.points, self.triangles = points, triangles
         self.a, self.xoff, self.e, self.yoff = float(t.a), float(t.c), float(t.e), float(t.f)
         H, W = grid.height, grid.width
         self.tri_ids = tri_ids
-        self.grad = K.triangle_gradients(points, triangles)
-        self.tri_ranges = K.triangle_cell_ranges(
+        self.grad, self.tri_ranges, flags = K.prepare_triangles(
             points, triangles, tri_ids, self.a, self.xoff, self.e, self.yoff, H, W
         )
+        nonfinite = np.flatnonzero(flags == 2)
+        if nonfinite.size:
+            raise InputError(
+                f"{nonfinite.size} triangles have a vertex with NaN or infinite coordinates or z "
+                f"(first: triangle {int(tri_ids[nonfinite[0]])}); a DEM needs finite elevations"
+            )
+        not_ccw = int((flags == 1).sum())
+        if not_ccw:
+            raise VerificationError(
+                f"{not_ccw} triangles are not strictly counter-clockwise (zero area or CW); "
+                "the TIN is invalid"
+            )
         self.edges = K.boundary_edges(triangles, nbrs, keep_arr)
         self.edge_ranges = K.edge_cell_ranges(
             points, triangles, self.edges, self.a, self.xoff, self.e, self.yoff, H, W

@@ -8,7 +8,7 @@ floats. Both are monotone in row / col (rounding is monotone), which the range s
 
 Value of a cell: the plane of the triangle that claims its centre,
 ``z = z0 + gx * (x - x0) + gy * (y - y0)`` with ``(x0, y0, z0)`` the triangle's first vertex
-and ``(gx, gy)`` its gradient (:func:`triangle_gradients`).
+and ``(gx, gy)`` its gradient (:func:`prepare_triangles`).
 
 Tie rule (who claims a centre that lies exactly on an edge or a vertex). Pass 1 decides with a
 symbolic perturbation: centre ``p`` is treated as ``p + (d, d**2)`` for an infinitesimal
@@ -128,66 +128,65 @@ def last_row_ge(y, e, yoff, nrows):
     return r
 
 
-@jit
-def triangle_gradients(points, triangles):
-    """Plane gradient ``(gx, gy)`` of every triangle, (T, 2) float64.
+@pjit
+def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols):
+    """One parallel pass over the kept triangles ``tri_ids`` (k,) int64.
 
-    ``points`` (n, 3) float64, ``triangles`` (T, 3) int32. Computed relative to the first
-    vertex so that large map coordinates cost no precision. A zero-area triangle gets NaN.
+    Returns ``grad`` (k, 2) float64 (the plane gradient; NaN for zero area),
+    ``ranges`` (k, 4) int64 ``[row_first, row_last, col_first, col_last]``, the centres in
+    the triangle's closed bounding box, clipped to the grid (empty when first > last), and
+    ``flags`` (k,) int8: 1 if the triangle is not strictly CCW (exact orientation), 2 if a
+    vertex has a NaN or infinite coordinate or z, 0 otherwise.
     """
-    T = triangles.shape[0]
-    g = np.empty((T, 2), dtype=np.float64)
-    for t in range(T):
+    k = tri_ids.shape[0]
+    grad = np.empty((k, 2), dtype=np.float64)
+    ranges = np.empty((k, 4), dtype=np.int64)
+    flags = np.zeros(k, dtype=np.int8)
+    for j in prange(k):
+        t = tri_ids[j]
         i0 = triangles[t, 0]
         i1 = triangles[t, 1]
         i2 = triangles[t, 2]
         x0 = points[i0, 0]
         y0 = points[i0, 1]
         z0 = points[i0, 2]
-        d1x = points[i1, 0] - x0
-        d1y = points[i1, 1] - y0
-        d1z = points[i1, 2] - z0
-        d2x = points[i2, 0] - x0
-        d2y = points[i2, 1] - y0
-        d2z = points[i2, 2] - z0
+        x1 = points[i1, 0]
+        y1 = points[i1, 1]
+        z1 = points[i1, 2]
+        x2 = points[i2, 0]
+        y2 = points[i2, 1]
+        z2 = points[i2, 2]
+        grad[j, 0] = np.nan
+        grad[j, 1] = np.nan
+        ranges[j, 0] = 1
+        ranges[j, 1] = 0
+        ranges[j, 2] = 1
+        ranges[j, 3] = 0
+        if not (
+            np.isfinite(x0) and np.isfinite(y0) and np.isfinite(z0)
+            and np.isfinite(x1) and np.isfinite(y1) and np.isfinite(z1)
+            and np.isfinite(x2) and np.isfinite(y2) and np.isfinite(z2)
+        ):  # fmt: skip
+            flags[j] = 2
+            continue
+        if not orient2d(x0, y0, x1, y1, x2, y2) > 0.0:
+            flags[j] = 1
+            continue
+        d1x = x1 - x0
+        d1y = y1 - y0
+        d1z = z1 - z0
+        d2x = x2 - x0
+        d2y = y2 - y0
+        d2z = z2 - z0
         det = d1x * d2y - d1y * d2x
-        if det == 0.0:
-            g[t, 0] = np.nan
-            g[t, 1] = np.nan
-        else:
-            g[t, 0] = (d1z * d2y - d2z * d1y) / det
-            g[t, 1] = (d1x * d2z - d2x * d1z) / det
-    return g
-
-
-@jit
-def triangle_cell_ranges(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols):
-    """Rows and columns of the centres in each triangle's closed bounding box.
-
-    Returns (k, 4) int64 ``[row_first, row_last, col_first, col_last]`` for the triangles
-    ``tri_ids`` (k,) int64, clipped to the grid; empty when first > last.
-    """
-    k = tri_ids.shape[0]
-    out = np.empty((k, 4), dtype=np.int64)
-    for j in range(k):
-        t = tri_ids[j]
-        xmin = np.inf
-        xmax = -np.inf
-        ymin = np.inf
-        ymax = -np.inf
-        for m in range(3):
-            i = triangles[t, m]
-            x = points[i, 0]
-            y = points[i, 1]
-            xmin = min(xmin, x)
-            xmax = max(xmax, x)
-            ymin = min(ymin, y)
-            ymax = max(ymax, y)
-        out[j, 0] = first_row_le(ymax, e, yoff, nrows)
-        out[j, 1] = last_row_ge(ymin, e, yoff, nrows)
-        out[j, 2] = first_col_ge(xmin, a, xoff, ncols)
-        out[j, 3] = last_col_le(xmax, a, xoff, ncols)
-    return out
+        if det != 0.0:
+            grad[j, 0] = (d1z * d2y - d2z * d1y) / det
+            grad[j, 1] = (d1x * d2z - d2x * d1z) / det
+        ranges[j, 0] = first_row_le(max(y0, y1, y2), e, yoff, nrows)
+        ranges[j, 1] = last_row_ge(min(y0, y1, y2), e, yoff, nrows)
+        ranges[j, 2] = first_col_ge(min(x0, x1, x2), a, xoff, ncols)
+        ranges[j, 3] = last_col_le(max(x0, x1, x2), a, xoff, ncols)
+    return grad, ranges, flags
 
 
 @jit
@@ -220,7 +219,7 @@ def boundary_edges(triangles, neighbors, keep):
 
 @jit
 def edge_cell_ranges(points, triangles, edges, a, xoff, e, yoff, nrows, ncols):
-    """Like :func:`triangle_cell_ranges` for boundary edges (B, 2) ``[triangle, side]``."""
+    """Cell boxes (B, 4) of the boundary edges (B, 2) ``[triangle, side]``, as for triangles."""
     k = edges.shape[0]
     out = np.empty((k, 4), dtype=np.int64)
     for j in range(k):
@@ -300,6 +299,16 @@ def _claims(ax, ay, bx, by, cx, cy, px, py):
 
 
 @jit
+def _put(out, owner, status, rr, cc, t, z):
+    if owner[rr, cc] >= 0:
+        status[STATUS_DOUBLE_CLAIMS] += 1
+        return
+    owner[rr, cc] = t
+    out[rr, cc] = z
+    status[STATUS_PASS1_CELLS] += 1
+
+
+@jit
 def _band_pass1(
     points, triangles, grad, tri_ids, tri_ranges, win_tris, a, xoff, e, yoff,
     row_off, col_off, b0, b1, out, owner, status,
@@ -319,8 +328,8 @@ def _band_pass1(
         if c0 > c1:
             continue
         t = tri_ids[j]
-        gx = grad[t, 0]
-        gy = grad[t, 1]
+        gx = grad[j, 0]
+        gy = grad[j, 1]
         if not (np.isfinite(gx) and np.isfinite(gy)):
             continue
         i0 = triangles[t, 0]
@@ -335,6 +344,15 @@ def _band_pass1(
         cy_ = points[i2, 1]
         for r in range(r0, r1 + 1):
             py = _yc(r, e, yoff)
+            rr = r - row_off
+            dyz = gy * (py - ay_)
+            if c1 - c0 < 4:
+                # small triangle: the exact test on each centre of its box is cheapest
+                for c in range(c0, c1 + 1):
+                    px = _xc(c, a, xoff)
+                    if _claims(ax_, ay_, bx_, by_, cx_, cy_, px, py):
+                        _put(out, owner, status, rr, c - col_off, t, az_ + gx * (px - ax_) + dyz)
+                continue
             # float estimate of the row's interval, then exact walks at both ends
             xl = np.inf
             xr = -np.inf
@@ -367,7 +385,11 @@ def _band_pass1(
                     break
             if s < 0:
                 continue
-            while s - 1 >= c0 and _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(s - 1, a, xoff), py):
+            while (
+                s == lo
+                and s - 1 >= c0
+                and _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(s - 1, a, xoff), py)
+            ):
                 s -= 1
             f = max(s, min(max(cl, cr), c1))
             if _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(f, a, xoff), py):
@@ -378,21 +400,60 @@ def _band_pass1(
             else:
                 while f > s and not _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(f, a, xoff), py):
                     f -= 1
-            rr = r - row_off
-            dyz = gy * (py - ay_)
             for c in range(s, f + 1):
-                cc = c - col_off
-                if owner[rr, cc] >= 0:
-                    status[STATUS_DOUBLE_CLAIMS] += 1
-                    continue
-                owner[rr, cc] = t
-                out[rr, cc] = az_ + gx * (_xc(c, a, xoff) - ax_) + dyz
-                status[STATUS_PASS1_CELLS] += 1
+                _put(
+                    out, owner, status, rr, c - col_off, t, az_ + gx * (_xc(c, a, xoff) - ax_) + dyz
+                )
+
+
+@jit
+def _gradient(points, triangles, t):
+    i0 = triangles[t, 0]
+    i1 = triangles[t, 1]
+    i2 = triangles[t, 2]
+    d1x = points[i1, 0] - points[i0, 0]
+    d1y = points[i1, 1] - points[i0, 1]
+    d1z = points[i1, 2] - points[i0, 2]
+    d2x = points[i2, 0] - points[i0, 0]
+    d2y = points[i2, 1] - points[i0, 1]
+    d2z = points[i2, 2] - points[i0, 2]
+    det = d1x * d2y - d1y * d2x
+    if det == 0.0:
+        return np.nan, np.nan
+    return (d1z * d2y - d2z * d1y) / det, (d1x * d2z - d2x * d1z) / det
+
+
+@jit
+def _band_items(ranges, items, row_off, h, band, nb):
+    """CSR of ``items`` (indices into ``ranges``) by the bands of ``band`` rows they touch."""
+    counts = np.zeros(nb + 1, dtype=np.int64)
+    for jj in range(items.shape[0]):
+        j = items[jj]
+        r0 = max(ranges[j, 0] - row_off, 0)
+        r1 = min(ranges[j, 1] - row_off, h - 1)
+        if r0 > r1 or ranges[j, 2] > ranges[j, 3]:
+            continue
+        for b in range(r0 // band, r1 // band + 1):
+            counts[b + 1] += 1
+    for b in range(nb):
+        counts[b + 1] += counts[b]
+    out = np.empty(counts[nb], dtype=np.int64)
+    fill = counts[:nb].copy()
+    for jj in range(items.shape[0]):
+        j = items[jj]
+        r0 = max(ranges[j, 0] - row_off, 0)
+        r1 = min(ranges[j, 1] - row_off, h - 1)
+        if r0 > r1 or ranges[j, 2] > ranges[j, 3]:
+            continue
+        for b in range(r0 // band, r1 // band + 1):
+            out[fill[b]] = j
+            fill[b] += 1
+    return counts, out
 
 
 @jit
 def _band_pass2(
-    points, triangles, grad, edges, edge_ranges, win_edges, a, xoff, e, yoff,
+    points, triangles, edges, edge_ranges, win_edges, a, xoff, e, yoff,
     row_off, col_off, b0, b1, out, owner, status,
 ):  # fmt: skip
     """Pass 2 for window rows [b0, b1): unclaimed centres exactly on boundary edges."""
@@ -411,8 +472,7 @@ def _band_pass2(
             continue
         t = edges[j, 0]
         side = edges[j, 1]
-        gx = grad[t, 0]
-        gy = grad[t, 1]
+        gx, gy = _gradient(points, triangles, t)
         if not (np.isfinite(gx) and np.isfinite(gy)):
             continue
         i0 = triangles[t, 0]
@@ -455,50 +515,36 @@ def rasterize_window(
 ):  # fmt: skip
     """Rasterise one window in place, parallel over bands of rows.
 
-    Inputs: ``points`` (n, 3) float64; ``triangles`` (T, 3) int32 CCW; ``grad`` (T, 2) float64
-    from :func:`triangle_gradients`; ``tri_ids`` (k,) int64 the kept triangles and
-    ``tri_ranges`` (k, 4) int64 their cell boxes; ``win_tris`` (m,) int64 indices into
-    ``tri_ids`` of the triangles touching this window; ``edges`` (B, 2), ``edge_ranges``
-    (B, 4), ``win_edges`` the same for boundary edges. ``out`` (h, w) float32/float64 is
-    pre-filled with nodata and ``owner`` (h, w) int32 with -1; the window's top-left cell is
-    (``row_off``, ``col_off``) of the grid. Returns the status counters (STATUS_LEN,) int64.
+    Inputs: ``points`` (n, 3) float64; ``triangles`` (T, 3) int32 CCW; ``tri_ids`` (k,) int64
+    the kept triangles, ``grad`` (k, 2) float64 their gradients and ``tri_ranges`` (k, 4)
+    int64 their cell boxes (both from :func:`prepare_triangles`); ``win_tris`` (m,) int64
+    indices into ``tri_ids`` of the triangles touching this window; ``edges`` (B, 2),
+    ``edge_ranges`` (B, 4), ``win_edges`` the same for boundary edges. ``out`` (h, w)
+    float32/float64 is pre-filled with nodata and ``owner`` (h, w) int32 with -1; the window's
+    top-left cell is (``row_off``, ``col_off``) of the grid. Returns the status counters
+    (STATUS_LEN,) int64.
     """
     h = out.shape[0]
     nb = max(1, min(nbands, h))
     band = (h + nb - 1) // nb
     st = np.zeros((nb, STATUS_LEN), dtype=np.int64)
+    toff, titems = _band_items(tri_ranges, win_tris, row_off, h, band, nb)
+    eoff, eitems = _band_items(edge_ranges, win_edges, row_off, h, band, nb)
     for b in prange(nb):
         b0 = b * band
         b1 = min(h, b0 + band)
         if b0 >= b1:
             continue
         _band_pass1(
-            points, triangles, grad, tri_ids, tri_ranges, win_tris, a, xoff, e, yoff,
-            row_off, col_off, b0, b1, out, owner, st[b],
+            points, triangles, grad, tri_ids, tri_ranges, titems[toff[b] : toff[b + 1]],
+            a, xoff, e, yoff, row_off, col_off, b0, b1, out, owner, st[b],
         )  # fmt: skip
         _band_pass2(
-            points, triangles, grad, edges, edge_ranges, win_edges, a, xoff, e, yoff,
-            row_off, col_off, b0, b1, out, owner, st[b],
+            points, triangles, edges, edge_ranges, eitems[eoff[b] : eoff[b + 1]],
+            a, xoff, e, yoff, row_off, col_off, b0, b1, out, owner, st[b],
         )  # fmt: skip
     total = np.zeros(STATUS_LEN, dtype=np.int64)
     for b in range(nb):
         for s in range(STATUS_LEN):
             total[s] += st[b, s]
     return total
-
-
-@jit
-def count_not_ccw(points, triangles, tri_ids):
-    """Number of the triangles ``tri_ids`` that are not strictly CCW (exact orientation)."""
-    bad = 0
-    for j in range(tri_ids.shape[0]):
-        t = tri_ids[j]
-        i0 = triangles[t, 0]
-        i1 = triangles[t, 1]
-        i2 = triangles[t, 2]
-        o = orient2d(
-            points[i0, 0], points[i0, 1], points[i1, 0], points[i1, 1], points[i2, 0], points[i2, 1]
-        )
-        if not o > 0.0:
-            bad += 1
-    return bad
