@@ -49,6 +49,17 @@ def test_incircle_and_s_signs_are_exact_on_random_points(a, b, c, d):
     assert sign(_s(a, b, c, d)) == -sign(q)
 
 
+@settings(max_examples=300, deadline=None)
+@given(point, point, point, point, st.sampled_from([0.0, 1e5, 5e6, 1e10]))
+def test_exact_fallbacks_alone_agree_with_rationals(a, b, c, d, offset):
+    """The exact expansion paths, called directly (the filter would usually decide)."""
+    from tinbuild.kernels.predicates import incircle_exact, orient2d_exact
+
+    a, b, c, d = [(p[0] + offset, p[1] + offset) for p in (a, b, c, d)]
+    assert sign(orient2d_exact(*a, *b, *c)) == sign(orient_q(a, b, c))
+    assert sign(incircle_exact(*a, *b, *c, *d)) == sign(incircle_q(a, b, c, d))
+
+
 def _nearly_collinear(rng, offset, n=300):
     """c on the line a b, then nudged by a few ulps: the float determinant is mostly noise."""
     out = []

@@ -347,3 +347,14 @@ def test_uniformly_tiny_coordinates_are_exact():
 
 def test_errors_are_value_errors():
     assert issubclass(DegenerateInputError, ValueError)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(1, 3000), st.integers(1, 50), st.integers(0, 2**32 - 1))
+def test_scanline_order_is_x_then_y_then_input_order(n, levels, seed):
+    from tinbuild.kernels.sort import scanline_order
+
+    r = np.random.default_rng(seed)
+    x = r.integers(-levels, levels, n).astype(float) * 0.5 + 0.0  # many ties in x
+    y = r.integers(-levels, levels, n).astype(float)
+    np.testing.assert_array_equal(scanline_order(x, y), np.lexsort((np.arange(n), y, x)))

@@ -102,22 +102,21 @@ def flip(ed, te, tv, e, t1, k1, t2, k2):
 
 @jit
 def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
-    """Legalise after inserting point p: the edges on ``stack[:sp]`` are opposite p.
+    """Legalise after inserting point p.
 
-    Only edges opposite p need re-testing: after a flip the two outer edges of the other
-    triangle become opposite p and are pushed; the edges through p are legal. ``counters`` is
-    int64 [flip tests, flips]. Returns nothing; the stack is empty at the end."""
+    ``stack[:sp]`` holds ``4 * t + k`` for triangles t that contain p, k being the side of t
+    opposite p. Only edges opposite p need re-testing: after a flip the two outer sides of the
+    other triangle become opposite p and are pushed; the edges through p are legal. Each entry
+    names the one side opposite p of a triangle around p, so no flip can invalidate an entry
+    still on the stack. ``counters`` is int64 [flip tests, flips]."""
     while sp > 0:
         sp -= 1
-        e = stack[sp]
-        t1 = ed[e, 2]
-        t2 = ed[e, 3]
-        if t1 < 0 or t2 < 0:
-            continue
-        k1 = side_of(te, t1, e)
-        if tv[t1, prv(k1)] != p:
-            t1, t2 = t2, t1
-            k1 = side_of(te, t1, e)
+        t1 = stack[sp] >> 2
+        k1 = stack[sp] & 3
+        e = te[t1, k1]
+        t2 = ed[e, 3] if ed[e, 2] == t1 else ed[e, 2]
+        if t2 < 0:
+            continue  # a hull edge
         k2 = side_of(te, t2, e)
         a = tv[t1, k1]
         b = tv[t1, nxt(k1)]
@@ -129,15 +128,10 @@ def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
         ):
             flip(ed, te, tv, e, t1, k1, t2, k2)
             counters[1] += 1
-            # t1 = (p, a, d): the side opposite p is 1 (a -> d); t2 = (d, b, p): side 0 (d -> b).
-            e_ad = te[t1, 1]
-            e_db = te[t2, 0]
-            if ed[e_ad, 2] >= 0 and ed[e_ad, 3] >= 0:
-                stack[sp] = e_ad
-                sp += 1
-            if ed[e_db, 2] >= 0 and ed[e_db, 3] >= 0:
-                stack[sp] = e_db
-                sp += 1
+            # now t1 = (p, a, d): side 1 (a -> d) is opposite p; t2 = (d, b, p): side 0 (d -> b)
+            stack[sp] = 4 * t1 + 1
+            stack[sp + 1] = 4 * t2
+            sp += 2
 
 
 @jit

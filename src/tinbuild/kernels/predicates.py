@@ -104,38 +104,68 @@ def two_product(a, b):
 
 
 # --- expansions: arrays of non-overlapping components, increasing magnitude -----------------
+#
+# Every function writes its result into a caller-provided array and returns its length. The
+# exact predicates allocate one scratch array per call and carve it into slices (views, no
+# allocation), so the rare exact path costs one allocation.
 
 
 @jit
-def grow_expansion(e, elen, b, h):
-    """h = e + b (Grow-Expansion with zero elimination); returns len(h). h may not alias e."""
-    q = b
+def fast_expansion_sum(e, elen, f, flen, h):
+    """h = e + f (Shewchuk's Fast-Expansion-Sum with zero elimination); returns len(h).
+
+    e and f must be strongly non-overlapping (as every expansion made here is); h may not
+    alias e or f."""
+    ei = 0
+    fi = 0
+    enow = e[0]
+    fnow = f[0]
+    if (fnow > enow) == (fnow > -enow):  # |enow| < |fnow|: the smaller first
+        q = enow
+        ei += 1
+    else:
+        q = fnow
+        fi += 1
     hlen = 0
-    for i in range(elen):
-        q, hh = two_sum(q, e[i])
+    if ei < elen and fi < flen:
+        enow = e[ei]
+        fnow = f[fi]
+        if (fnow > enow) == (fnow > -enow):
+            q, hh = fast_two_sum(enow, q)
+            ei += 1
+        else:
+            q, hh = fast_two_sum(fnow, q)
+            fi += 1
+        if hh != 0.0:
+            h[hlen] = hh
+            hlen += 1
+        while ei < elen and fi < flen:
+            enow = e[ei]
+            fnow = f[fi]
+            if (fnow > enow) == (fnow > -enow):
+                q, hh = two_sum(q, enow)
+                ei += 1
+            else:
+                q, hh = two_sum(q, fnow)
+                fi += 1
+            if hh != 0.0:
+                h[hlen] = hh
+                hlen += 1
+    while ei < elen:
+        q, hh = two_sum(q, e[ei])
+        ei += 1
+        if hh != 0.0:
+            h[hlen] = hh
+            hlen += 1
+    while fi < flen:
+        q, hh = two_sum(q, f[fi])
+        fi += 1
         if hh != 0.0:
             h[hlen] = hh
             hlen += 1
     if q != 0.0 or hlen == 0:
         h[hlen] = q
         hlen += 1
-    return hlen
-
-
-@jit
-def expansion_sum(e, elen, f, flen, h, tmp):
-    """h = e + f by repeated Grow-Expansion (Shewchuk's Expansion-Sum); returns len(h).
-
-    ``tmp`` is scratch of the same size as ``h``; neither may alias e or f.
-    """
-    for i in range(elen):
-        h[i] = e[i]
-    hlen = elen
-    for j in range(flen):
-        tlen = grow_expansion(h, hlen, f[j], tmp)
-        for i in range(tlen):
-            h[i] = tmp[i]
-        hlen = tlen
     return hlen
 
 
@@ -164,19 +194,17 @@ def scale_expansion(e, elen, b, h):
 
 
 @jit
-def expansion_product(e, elen, f, flen, h):
-    """h = e * f, the sum of Scale-Expansion(e, f[j]) over f's components; returns len(h)."""
-    n = 2 * elen * flen + 2
-    part = np.empty(2 * elen + 2)
-    acc = np.empty(n)
-    tmp = np.empty(n)
-    hlen = 1
-    h[0] = 0.0
-    for j in range(flen):
+def expansion_product(e, elen, f, flen, h, w):
+    """h = e * f, the sum of Scale-Expansion(e, f[j]) over f's components; returns len(h).
+
+    h needs 2 * elen * flen entries, the scratch w 2 * elen * (flen + 1) + 2."""
+    part = w[: 2 * elen]
+    acc = w[2 * elen :]
+    hlen = scale_expansion(e, elen, f[0], h)
+    for j in range(1, flen):
         plen = scale_expansion(e, elen, f[j], part)
-        alen = expansion_sum(h, hlen, part, plen, acc, tmp)
-        for i in range(alen):
-            h[i] = acc[i]
+        alen = fast_expansion_sum(h, hlen, part, plen, acc)
+        h[:alen] = acc[:alen]
         hlen = alen
     return hlen
 
@@ -185,15 +213,6 @@ def expansion_product(e, elen, f, flen, h):
 def negate(e, elen):
     for i in range(elen):
         e[i] = -e[i]
-
-
-@jit
-def estimate(e, elen):
-    """The float sum of an expansion (its sign is the sign of the last non-zero component)."""
-    s = 0.0
-    for i in range(elen):
-        s += e[i]
-    return s
 
 
 @jit
@@ -213,23 +232,24 @@ def _diff_expansion(a, b, out):
 @jit
 def orient2d_exact(ax, ay, bx, by, cx, cy):
     """Exact value (as a float with the exact sign) of (a - c) x (b - c)."""
-    acx = np.empty(2)
-    acy = np.empty(2)
-    bcx = np.empty(2)
-    bcy = np.empty(2)
+    w = np.empty(96)
+    acx = w[0:2]
+    acy = w[2:4]
+    bcx = w[4:6]
+    bcy = w[6:8]
+    left = w[8:16]
+    right = w[16:24]
+    det = w[24:40]
+    scratch = w[40:96]
     lacx = _diff_expansion(ax, cx, acx)
     lacy = _diff_expansion(ay, cy, acy)
     lbcx = _diff_expansion(bx, cx, bcx)
     lbcy = _diff_expansion(by, cy, bcy)
-    left = np.empty(16)
-    right = np.empty(16)
-    ll = expansion_product(acx, lacx, bcy, lbcy, left)
-    lr = expansion_product(acy, lacy, bcx, lbcx, right)
+    ll = expansion_product(acx, lacx, bcy, lbcy, left, scratch)
+    lr = expansion_product(acy, lacy, bcx, lbcx, right, scratch)
     negate(right, lr)
-    det = np.empty(32)
-    tmp = np.empty(32)
-    ld = expansion_sum(left, ll, right, lr, det, tmp)
-    return det[ld - 1] if ld > 0 else 0.0
+    ld = fast_expansion_sum(left, ll, right, lr, det)
+    return det[ld - 1]
 
 
 @jit
@@ -260,52 +280,61 @@ def orient2d(ax, ay, bx, by, cx, cy):
 
 
 @jit
-def _lift_times_cross(ux, lux, uy, luy, vx, lvx, vy, lvy, wx, lwx, wy, lwy, out):
-    """out = (u.x^2 + u.y^2) * (v.x * w.y - w.x * v.y) for expansions; returns len(out)."""
-    a = np.empty(16)
-    b = np.empty(16)
-    la = expansion_product(vx, lvx, wy, lwy, a)
-    lb = expansion_product(wx, lwx, vy, lvy, b)
+def _lift_times_cross(ux, lux, uy, luy, vx, lvx, vy, lvy, wx, lwx, wy, lwy, out, w):
+    """out = (u.x^2 + u.y^2) * (v.x * w.y - w.x * v.y) for expansions of length <= 2 each.
+
+    out needs 512 entries, the scratch w 1200."""
+    a = w[0:8]
+    b = w[8:16]
+    cross = w[16:32]
+    sx = w[32:40]
+    sy = w[40:48]
+    lift = w[48:64]
+    scratch = w[64:]
+    la = expansion_product(vx, lvx, wy, lwy, a, scratch)
+    lb = expansion_product(wx, lwx, vy, lvy, b, scratch)
     negate(b, lb)
-    cross = np.empty(32)
-    tmp = np.empty(32)
-    lc = expansion_sum(a, la, b, lb, cross, tmp)
-    sx = np.empty(16)
-    sy = np.empty(16)
-    lsx = expansion_product(ux, lux, ux, lux, sx)
-    lsy = expansion_product(uy, luy, uy, luy, sy)
-    lift = np.empty(32)
-    ll = expansion_sum(sx, lsx, sy, lsy, lift, tmp)
-    return expansion_product(lift, ll, cross, lc, out)
+    lc = fast_expansion_sum(a, la, b, lb, cross)
+    lsx = expansion_product(ux, lux, ux, lux, sx, scratch)
+    lsy = expansion_product(uy, luy, uy, luy, sy, scratch)
+    ll = fast_expansion_sum(sx, lsx, sy, lsy, lift)
+    return expansion_product(lift, ll, cross, lc, out, scratch)
 
 
 @jit
 def incircle_exact(ax, ay, bx, by, cx, cy, dx, dy):
     """Exact value (as a float with the exact sign) of the in-circle determinant."""
-    adx = np.empty(2)
-    ady = np.empty(2)
-    bdx = np.empty(2)
-    bdy = np.empty(2)
-    cdx = np.empty(2)
-    cdy = np.empty(2)
+    wk = np.empty(4200)
+    adx = wk[0:2]
+    ady = wk[2:4]
+    bdx = wk[4:6]
+    bdy = wk[6:8]
+    cdx = wk[8:10]
+    cdy = wk[10:12]
+    ta = wk[16:528]
+    tb = wk[528:1040]
+    tc = wk[1040:1552]
+    ab = wk[1552:2576]
+    det = wk[2576:4200]
+    scratch = wk[2576:4200]  # used by the three products, before det is written
     ladx = _diff_expansion(ax, dx, adx)
     lady = _diff_expansion(ay, dy, ady)
     lbdx = _diff_expansion(bx, dx, bdx)
     lbdy = _diff_expansion(by, dy, bdy)
     lcdx = _diff_expansion(cx, dx, cdx)
     lcdy = _diff_expansion(cy, dy, cdy)
-    ta = np.empty(2100)
-    tb = np.empty(2100)
-    tc = np.empty(2100)
-    la = _lift_times_cross(adx, ladx, ady, lady, bdx, lbdx, bdy, lbdy, cdx, lcdx, cdy, lcdy, ta)
-    lb = _lift_times_cross(bdx, lbdx, bdy, lbdy, cdx, lcdx, cdy, lcdy, adx, ladx, ady, lady, tb)
-    lc = _lift_times_cross(cdx, lcdx, cdy, lcdy, adx, ladx, ady, lady, bdx, lbdx, bdy, lbdy, tc)
-    ab = np.empty(4200)
-    tmp = np.empty(6300)
-    lab = expansion_sum(ta, la, tb, lb, ab, tmp)
-    det = np.empty(6300)
-    ld = expansion_sum(ab, lab, tc, lc, det, tmp)
-    return det[ld - 1] if ld > 0 else 0.0
+    la = _lift_times_cross(
+        adx, ladx, ady, lady, bdx, lbdx, bdy, lbdy, cdx, lcdx, cdy, lcdy, ta, scratch
+    )
+    lb = _lift_times_cross(
+        bdx, lbdx, bdy, lbdy, cdx, lcdx, cdy, lcdy, adx, ladx, ady, lady, tb, scratch
+    )
+    lc = _lift_times_cross(
+        cdx, lcdx, cdy, lcdy, adx, ladx, ady, lady, bdx, lbdx, bdy, lbdy, tc, scratch
+    )
+    lab = fast_expansion_sum(ta, la, tb, lb, ab)
+    ld = fast_expansion_sum(ab, lab, tc, lc, det)
+    return det[ld - 1]
 
 
 @jit

@@ -1,16 +1,17 @@
 """Scan-line order (x, then y; input order on exact ties) and duplicate merging.
 
-The order is a stable least-significant-digit radix sort on the IEEE-754 bit patterns of y, then
-of x, mapped to unsigned integers that sort like the floats (negative numbers have all bits
-flipped, positive numbers only the sign bit). Passes whose digit is the same for every point are
-skipped. -0.0 must have been normalised to +0.0 by the caller (``x + 0.0``).
+The order is a stable least-significant-digit radix sort on the IEEE-754 bit patterns of x,
+mapped to unsigned integers that sort like the floats (negative numbers have all bits flipped,
+positive numbers only the sign bit); passes whose digit is the same for every point are
+skipped. Runs of equal x are then sorted by y. -0.0 must have been normalised to +0.0 by the
+caller (``x + 0.0``).
 """
 
 import numpy as np
 
 from tinbuild._jit import jit
 
-DIGIT_BITS = 16
+DIGIT_BITS = 11
 BUCKETS = 1 << DIGIT_BITS
 
 # z rules for merged duplicates
@@ -38,7 +39,7 @@ def float_keys(v):
 
 @jit
 def radix_sort_pairs(keys, idx):
-    """Stable sort of (keys, idx) by keys, in place (LSD radix, 16-bit digits)."""
+    """Stable sort of (keys, idx) by keys, in place (LSD radix, 11-bit digits)."""
     n = keys.shape[0]
     k2 = np.empty_like(keys)
     i2 = np.empty_like(idx)
@@ -49,7 +50,7 @@ def radix_sort_pairs(keys, idx):
     dst_k = k2
     dst_i = i2
     swapped = False
-    for p in range(64 // DIGIT_BITS):
+    for p in range((64 + DIGIT_BITS - 1) // DIGIT_BITS):
         shift = np.uint64(p * DIGIT_BITS)
         count[:] = 0
         for j in range(n):
@@ -83,17 +84,42 @@ def radix_sort_pairs(keys, idx):
 
 
 @jit
+def _sort_run_by_y(idx, y, lo, hi):
+    """Stable sort of idx[lo:hi] by y (insertion sort for short runs, merge sort else)."""
+    if hi - lo <= 32:
+        for i in range(lo + 1, hi):
+            v = idx[i]
+            yv = y[v]
+            j = i - 1
+            while j >= lo and y[idx[j]] > yv:
+                idx[j + 1] = idx[j]
+                j -= 1
+            idx[j + 1] = v
+        return
+    run = idx[lo:hi].copy()
+    o = np.argsort(y[run], kind="mergesort")
+    for i in range(hi - lo):
+        idx[lo + i] = run[o[i]]
+
+
+@jit
 def scanline_order(x, y):
-    """Indices that sort the points by x, then y, then input index (all stable)."""
+    """Indices that sort the points by x, then y, then input index (all stable).
+
+    One radix sort on x (stable, so input order is kept on ties), then each run of equal x,
+    usually short, is sorted by y in place."""
     n = x.shape[0]
     idx = np.arange(n).astype(np.int64)
-    ky = float_keys(y)
-    radix_sort_pairs(ky, idx)
-    kx = np.empty(n, np.uint64)
-    kxall = float_keys(x)
-    for j in range(n):
-        kx[j] = kxall[idx[j]]
+    kx = float_keys(x)
     radix_sort_pairs(kx, idx)
+    lo = 0
+    while lo < n:
+        hi = lo + 1
+        while hi < n and kx[hi] == kx[lo]:
+            hi += 1
+        if hi - lo > 1:
+            _sort_run_by_y(idx, y, lo, hi)
+        lo = hi
     return idx
 
 

@@ -97,7 +97,7 @@ def sweep(xy, incremental):
     hull_next = np.full(n, -1, np.int32)
     hull_prev = np.full(n, -1, np.int32)
     hull_edge = np.full(n, -1, np.int32)
-    stack = np.empty(max_e, np.int32)
+    stack = np.empty(max_t + 8, np.int32)  # at most one entry per triangle around p
 
     # --- first hull: fan p_k to the collinear chain p0 ... p(k-1) --------------------------
     ne = 0
@@ -155,12 +155,10 @@ def sweep(xy, incremental):
         hull_prev[hull_next[v]] = v
     hull_size = k + 1
     if incremental:
-        sp = 0
-        for e in range(k - 1, 2 * k - 1):
-            if ed[e, 2] >= 0 and ed[e, 3] >= 0:
-                stack[sp] = e
-                sp += 1
-        legalize_around(xy, ed, te, tv, k, stack, sp, counters)
+        # triangle t = (j, j+1, k) or (j+1, j, k): side 0 (the chain edge) is opposite p_k
+        for t in range(nt):
+            stack[t] = 4 * t
+        legalize_around(xy, ed, te, tv, k, stack, nt, counters)
 
     # --- the sweep --------------------------------------------------------------------------
     for i in range(k + 1, n):
@@ -225,7 +223,7 @@ def sweep(xy, incremental):
             te[nt, 2] = h
             ed[spoke_a, 2] = nt
             ed[h, 3] = nt
-            stack[sp] = h
+            stack[sp] = 4 * nt + 2  # side 2 (b -> a, the old hull edge) is opposite p_i
             sp += 1
             nt += 1
             if a != u:
