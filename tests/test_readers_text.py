@@ -82,13 +82,21 @@ def test_hagtest_space_separated():
     np.testing.assert_array_equal(pc.xyz, np.array(rows))
 
 
-def test_robustness_csv_bit_identical_to_json():
-    base = SHARED / "robustness" / "delaunator-rs" / "robust2"
-    if not base.with_suffix(".csv").exists():
-        pytest.skip("shared robustness data not present")
-    pc = read_points([str(base.with_suffix(".csv"))])
-    xy = np.array(json.loads(base.with_suffix(".json").read_text()), dtype=np.float64)
-    assert pc.xyz.shape == (100, 3)
+ROBUSTNESS_CASES = sorted(
+    p for p in (SHARED / "robustness").glob("*/*.json") if p.with_suffix(".csv").exists()
+)
+
+
+@pytest.mark.skipif(not ROBUSTNESS_CASES, reason="shared robustness data not present")
+@pytest.mark.parametrize("case", ROBUSTNESS_CASES, ids=lambda p: p.stem)
+def test_robustness_csv_bit_identical_to_json(case):
+    csv_path = case.with_suffix(".csv")
+    data = json.loads(case.read_text())
+    if isinstance(data, dict):  # matplotlib's case keeps the points under a key
+        data = data["tri_points"]
+    xy = np.array(data, dtype=np.float64)
+    pc = read_points([str(csv_path)])
+    assert pc.xyz.shape == (xy.shape[0], 3)
     assert np.array_equal(pc.xyz[:, :2].view(np.int64), xy.view(np.int64))
 
 
