@@ -400,6 +400,17 @@ def test_unknown_input_format(tmp_path):
         read_points([path], input_format="xls")
 
 
+def test_unreadable_file_message(tmp_path, monkeypatch):
+    # Runs as root too: the permission check is what reports it, before any reader opens it.
+    import os
+
+    path = write(tmp_path, "p.csv", "1 2 3\n")
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode: False if p == path else real_access(p, mode))
+    with pytest.raises(InputError, match=r"p\.csv: cannot read the file \(permission denied\)"):
+        read_points([path])
+
+
 def test_unreadable_file(tmp_path):
     import os
 
