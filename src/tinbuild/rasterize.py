@@ -100,7 +100,7 @@ def _check_nodata(nodata, dtype):
         raise InputError("nodata cannot be infinite")
     if not np.isnan(value):
         finfo = np.finfo(dtype)
-        if abs(value) > finfo.max or float(np.asarray(value, dtype=dtype)) != value:
+        if abs(value) > float(finfo.max) or float(np.asarray(value, dtype=dtype)) != value:
             raise InputError(f"nodata {value!r} is not representable in {np.dtype(dtype).name}")
     return value
 

@@ -1,0 +1,235 @@
+"""DEM benchmark: tinbuild against scipy's LinearNDInterpolator and Debian's ``gdal_grid``.
+
+Two comparisons on the same random points (a smooth surface plus noise on a 10 km square) and
+the same grids (1000 x 1000 cells of 10 m, 4000 x 4000 cells of 2.5 m):
+
+1. in-process: ``tinbuild.triangulate`` + ``rasterize`` (float64) against
+   ``LinearNDInterpolator(xy, z)`` (Qhull) evaluated at the same cell centres;
+2. whole command: ``tinbuild points.csv -o dem.tif --res R --bounds 0 0 10000 10000`` (a
+   subprocess, after a warm-up run that fills numba's cache) against
+   ``gdal_grid -a linear:radius=0`` on the same CSV (through an OGR VRT) and the same grid.
+   Phase seconds of the command come from its ``--report``.
+
+    /work/venv/bin/python benchmarks/bench_dem.py                  # everything (several minutes)
+    /work/venv/bin/python benchmarks/bench_dem.py -n 100000 --grids 1000 --no-gdal
+
+Prints markdown tables for docs/benchmarks.md. Run it when the machine is quiet: it is a
+measurement, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+EXTENT = 10_000.0
+
+
+def make_points(n: int, seed: int = 1) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, EXTENT, n)
+    y = rng.uniform(0.0, EXTENT, n)
+    z = 300.0 + 80.0 * np.sin(x / 900.0) * np.cos(y / 700.0) + rng.normal(0.0, 0.3, n)
+    # the values the CSV will hold, so that both sides of every comparison see the same numbers
+    return np.round(np.column_stack([x, y, z]), 3)
+
+
+def write_csv(path: str, pts: np.ndarray) -> None:
+    np.savetxt(path, pts, fmt="%.3f", delimiter=",", header="x,y,z", comments="")
+
+
+def write_vrt(csv_path: str) -> str:
+    layer = os.path.splitext(os.path.basename(csv_path))[0]
+    vrt = csv_path[:-4] + ".vrt"
+    with open(vrt, "w") as f:
+        f.write(
+            f"""<OGRVRTDataSource>
+  <OGRVRTLayer name="{layer}">
+    <SrcDataSource>{csv_path}</SrcDataSource>
+    <GeometryType>wkbPoint</GeometryType>
+    <GeometryField encoding="PointFromColumns" x="x" y="y" z="z"/>
+  </OGRVRTLayer>
+</OGRVRTDataSource>
+"""
+        )
+    return vrt
+
+
+def tinbuild_exe() -> list[str]:
+    exe = shutil.which("tinbuild") or os.path.join(os.path.dirname(sys.executable), "tinbuild")
+    return [exe] if os.path.exists(exe) else [sys.executable, "-m", "tinbuild.cli.main"]
+
+
+def timed_run(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr}")
+    return wall
+
+
+def bench_in_process(pts: np.ndarray, cells: int) -> dict:
+    from scipy.interpolate import LinearNDInterpolator
+
+    import tinbuild
+    from tinbuild.grid import GridSpec, cell_centers
+    from tinbuild.rasterize import rasterize
+
+    res = EXTENT / cells
+    grid = GridSpec.from_options(res=res, bounds=(0.0, 0.0, EXTENT, EXTENT))
+    t0 = time.perf_counter()
+    tin = tinbuild.triangulate(pts)
+    t1 = time.perf_counter()
+    ours = rasterize(tin, grid, dtype="float64", nodata=np.nan)
+    t2 = time.perf_counter()
+    del tin
+    gc.collect()
+    x, y = cell_centers(grid)
+    t3 = time.perf_counter()
+    interp = LinearNDInterpolator(pts[:, :2], pts[:, 2])
+    t4 = time.perf_counter()
+    X, Y = np.meshgrid(x, y)
+    ref = interp(X, Y)
+    t5 = time.perf_counter()
+    both = ~np.isnan(ours) & ~np.isnan(ref)
+    maxdiff = float(np.abs(ours[both] - ref[both]).max())
+    del ref, X, Y, interp, ours
+    gc.collect()
+    return {
+        "triangulate": t1 - t0,
+        "rasterize": t2 - t1,
+        "ours": t2 - t0,
+        "qhull": t4 - t3,
+        "evaluate": t5 - t4,
+        "scipy": t5 - t3,
+        "maxdiff": maxdiff,
+    }
+
+
+def bench_cli(csv: str, vrt: str, cells: int, tmp: str, gdal: bool) -> dict:
+    res = EXTENT / cells
+    dem = os.path.join(tmp, "dem.tif")
+    report = os.path.join(tmp, "report.json")
+    cmd = tinbuild_exe() + [
+        csv, "-o", dem, "--res", repr(res), "--bounds", "0", "0", repr(EXTENT), repr(EXTENT),
+        "--overwrite", "-q", "--report", report,
+    ]  # fmt: skip
+    wall = timed_run(cmd)
+    with open(report) as f:
+        seconds = json.load(f)["seconds"]
+    out = {"cli": wall, "phases": seconds}
+    if gdal:
+        gdem = os.path.join(tmp, "gdal_grid.tif")
+        layer = os.path.splitext(os.path.basename(csv))[0]
+        gcmd = [
+            "gdal_grid", "-q", "-a", "linear:radius=0", "-zfield", "z", "-l", layer,
+            "-txe", "0", repr(EXTENT), "-tye", "0", repr(EXTENT),
+            "-outsize", str(cells), str(cells), "-ot", "Float32", "-of", "GTiff", vrt, gdem,
+        ]  # fmt: skip
+        if os.path.exists(gdem):
+            os.unlink(gdem)
+        out["gdal_grid"] = timed_run(gcmd)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("-n", type=int, nargs="+", default=[100_000, 1_000_000])
+    parser.add_argument("--grids", type=int, nargs="+", default=[1000, 4000], help="cells a side")
+    parser.add_argument("--no-gdal", action="store_true", help="skip gdal_grid")
+    parser.add_argument("--no-scipy", action="store_true", help="skip the in-process comparison")
+    parser.add_argument("--no-cli", action="store_true", help="skip the command comparison")
+    args = parser.parse_args()
+    gdal = not args.no_gdal and shutil.which("gdal_grid") is not None
+
+    import numba
+
+    print(f"# DEM benchmark, {time.strftime('%Y-%m-%d %H:%M')}")
+    print(
+        f"\n{platform.node()}: {platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} CPUs, numba {numba.__version__} ({numba.get_num_threads()} threads), "
+        f"Python {platform.python_version()}; load average before: {os.getloadavg()[0]:.2f}\n"
+    )
+    rows_ip, rows_cli = [], []
+    with tempfile.TemporaryDirectory(prefix="bench_dem_") as tmp:
+        # warm-up: numba's cache, in this process and for the command
+        warm = make_points(2000, seed=9)
+        warm_csv = os.path.join(tmp, "warm.csv")
+        write_csv(warm_csv, warm)
+        if not args.no_scipy:
+            bench_in_process(warm, 100)
+        if not args.no_cli:
+            bench_cli(warm_csv, write_vrt(warm_csv), 100, tmp, gdal=False)
+        for n in args.n:
+            pts = make_points(n)
+            csv = os.path.join(tmp, f"points_{n}.csv")
+            write_csv(csv, pts)
+            vrt = write_vrt(csv)
+            for cells in args.grids:
+                label = f"{n:,} pts → {cells}×{cells}"
+                if not args.no_scipy:
+                    r = bench_in_process(pts, cells)
+                    rows_ip.append((label, r))
+                    print(f"in-process {label}: {r}", file=sys.stderr)
+                if not args.no_cli:
+                    r = bench_cli(csv, vrt, cells, tmp, gdal)
+                    rows_cli.append((label, r))
+                    print(f"command {label}: {r}", file=sys.stderr)
+
+    if rows_ip:
+        print("## In-process: triangulate + rasterize vs LinearNDInterpolator\n")
+        print(
+            "| case | tinbuild triangulate s | rasterize s | **tinbuild total s** | "
+            "scipy Qhull s | scipy evaluate s | **scipy total s** | **speed-up** | "
+            "rasterize vs evaluate | max abs diff |"
+        )
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for label, r in rows_ip:
+            print(
+                f"| {label} | {r['triangulate']:.2f} | {r['rasterize']:.2f} | **{r['ours']:.2f}** "
+                f"| {r['qhull']:.2f} | {r['evaluate']:.2f} | **{r['scipy']:.2f}** | "
+                f"**{r['scipy'] / r['ours']:.1f}×** | {r['evaluate'] / r['rasterize']:.0f}× | "
+                f"{r['maxdiff']:.1e} |"
+            )
+    if rows_cli:
+        print("\n## Whole command: `tinbuild points.csv -o dem.tif`", end="")
+        print(" vs `gdal_grid -a linear:radius=0`")
+        print()
+        print(
+            "| case | **tinbuild s** | read s | sort+sweep+flips s | rasterize s | write s | "
+            "other s | **gdal_grid s** | **speed-up** |"
+        )
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for label, r in rows_cli:
+            p = r["phases"]
+            tri = p.get("sort", 0) + p.get("sweep", 0) + p.get("flips", 0)
+            ras = p.get("rasterize", 0.0)
+            write = p.get("write", 0.0) - ras if p.get("write", 0.0) >= ras else p.get("write", 0.0)
+            other = r["cli"] - p.get("read", 0) - tri - p.get("write", 0.0)
+            g = r.get("gdal_grid")
+            gtxt = f"**{g:.2f}**" if g else "–"
+            sp = f"**{g / r['cli']:.1f}×**" if g else "–"
+            read = p.get("read", 0.0)
+            print(
+                f"| {label} | **{r['cli']:.2f}** | {read:.2f} | {tri:.2f} | {ras:.2f} | "
+                f"{write:.2f} | {other:.2f} | {gtxt} | {sp} |"
+            )
+        print(
+            "\n`other` is the command's wall time not covered by its phases: interpreter start, "
+            "imports (numba, GDAL), loading numba's cache, the grid and trim steps."
+        )
+
+
+if __name__ == "__main__":
+    main()
