@@ -12,6 +12,7 @@ import shapely
 from pyproj import CRS
 
 import tinbuild
+from tinbuild.attributes import TABLE_COLUMNS, attribute_table
 from tinbuild.crs import crs_equal
 from tinbuild.errors import OutputError
 from tinbuild.io import shapefile, vector_out
@@ -114,7 +115,7 @@ def test_shapefile_read_back(tmp_path, tin):
     feats, schema, crs = _read(out)
     assert len(feats) == t
     assert schema["geometry"] == "3D Polygon"
-    assert list(schema["properties"]) == list(tinbuild.attributes.TABLE_COLUMNS)
+    assert list(schema["properties"]) == list(TABLE_COLUMNS)
     assert schema["properties"]["id"].startswith("int")
     assert schema["properties"]["slope_pct"].startswith("float")
     assert crs_equal(CRS.from_user_input(crs.to_wkt()), CRS.from_user_input(EPSG))
@@ -189,9 +190,7 @@ def mine_and_gdal(tmp_path):
         [rng.uniform(3e5, 3.1e5, 300), rng.uniform(6e6, 6.01e6, 300), rng.normal(100, 30, 300)]
     )
     tin = tinbuild.triangulate(pts)
-    cols = tinbuild.attributes.attribute_table(
-        tin.points, tin.triangles, tin.neighbors, np.arange(len(tin.triangles))
-    )
+    cols = attribute_table(tin.points, tin.triangles, tin.neighbors, np.arange(len(tin.triangles)))
     # the awkward values: a null, infinities, a -0.0, printf rounding ties (1/128 at 13 decimals
     # is exact; k/2**11 values sit exactly between two 14-decimal numbers)
     cols["z_min"][0] = np.nan
@@ -249,9 +248,7 @@ def test_shapefile_reads_like_gdal_with_ogrinfo(mine_and_gdal):
 def test_shapefile_sizes_are_computed_in_advance(tmp_path, tin):
     out = tmp_path / "tin.shp"
     write_tin(out, tin)
-    cols = tinbuild.attributes.attribute_table(
-        tin.points, tin.triangles, tin.neighbors, np.arange(len(tin.triangles))
-    )
+    cols = attribute_table(tin.points, tin.triangles, tin.neighbors, np.arange(len(tin.triangles)))
     shp, shx, dbf = shapefile.shapefile_sizes(len(tin.triangles), shapefile.dbf_fields(cols))
     assert (shp, shx, dbf) == tuple(
         os.path.getsize(out.with_suffix(e)) for e in (".shp", ".shx", ".dbf")
@@ -347,7 +344,7 @@ def test_geopackage_layers(tmp_path, tin):
 
     tris, schema, _ = _read(out, "triangles")
     assert schema["geometry"] == "3D Polygon"
-    assert list(schema["properties"]) == list(tinbuild.attributes.TABLE_COLUMNS)
+    assert list(schema["properties"]) == list(TABLE_COLUMNS)
     for f in tris:
         i = f.properties["id"]
         ring = _ring(f.geometry)
@@ -460,10 +457,10 @@ def test_error_while_writing_geopackage_leaves_nothing(tmp_path, tin, monkeypatc
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
     real = vector_out._pyogrio_write
 
-    def broken(path, layer, *args):
+    def broken(path, layer, *args, **kwargs):
         if layer == "edges":  # two layers are already in the temporary file
             raise KeyboardInterrupt
-        return real(path, layer, *args)
+        return real(path, layer, *args, **kwargs)
 
     monkeypatch.setattr(vector_out, "_pyogrio_write", broken)
     with pytest.raises(KeyboardInterrupt):
@@ -510,3 +507,109 @@ def test_trimmed_hull_with_pinch_vertices(tmp_path):
     assert all(p.is_valid and len(p.exterior.coords) == 4 for p in polys)
     expected = sum(shapely.Polygon(tin.points[tri[t], :2]).area for t in chosen)
     assert sum(p.area for p in polys) == pytest.approx(expected, rel=1e-12)
+
+
+# --- the bulk GeoPackage writer against GDAL's own -------------------------------------------
+
+
+def _gdal_reference_gpkg(path, tin, crs):
+    """The same four layers written feature by feature by GDAL (pyogrio.raw.write)."""
+    import pyogrio.raw
+
+    has_z = tin.has_z
+    z = " Z" if has_z else ""
+    n_tri = len(tin.triangles)
+    columns = attribute_table(
+        tin.points, tin.triangles, tin.neighbors, np.arange(n_tri, dtype=np.int32)
+    )
+    segments, edge_columns = vector_out._edge_layer(tin, None)
+    node_rows, node_columns = vector_out._node_layer(tin, tin.triangles)
+    dim = 3 if has_z else 2
+    ccw = tin.points[tin.triangles[:, [0, 1, 2, 0]], :dim]
+    layers = [
+        ("triangles", shapely.to_wkb(shapely.polygons(ccw)), columns, "Polygon" + z),
+        ("nodes", shapely.to_wkb(shapely.points(tin.points[node_rows, :dim])), node_columns,
+         "Point" + z),
+        ("edges", shapely.to_wkb(shapely.linestrings(tin.points[segments, :dim])), edge_columns,
+         "LineString" + z),
+        ("hull", shapely.to_wkb(vector_out._hull_polygons(tin, None, has_z)),
+         {"id": np.zeros(1, dtype=np.int32)}, "Polygon" + z),
+    ]  # fmt: skip
+    for i, (name, geometry, cols, gtype) in enumerate(layers):
+        pyogrio.raw.write(
+            path, np.asarray(geometry, dtype=object), list(cols.values()), list(cols.keys()),
+            layer=name, driver="GPKG", geometry_type=gtype, crs=crs, append=i > 0,
+            dataset_options=None if i else {"VERSION": "1.3"},
+        )  # fmt: skip
+
+
+@pytest.fixture(params=["xyz", "xy"])
+def gpkg_mine_and_gdal(request, tmp_path):
+    rng = np.random.default_rng(8)
+    cols = 3 if request.param == "xyz" else 2
+    pts = rng.uniform(0, 1000, (300, cols)) + np.array([4e5, 5e6, 0][:cols])
+    tin = tinbuild.triangulate(pts)
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "gdal").mkdir()
+    mine = tmp_path / "mine" / "tin.gpkg"
+    gdal = tmp_path / "gdal" / "tin.gpkg"
+    write_tin(mine, tin, crs=EPSG)
+    _gdal_reference_gpkg(str(gdal), tin, CRS.from_user_input(EPSG).to_wkt())
+    return mine, gdal
+
+
+def test_geopackage_reads_like_gdal_with_fiona(gpkg_mine_and_gdal):
+    mine, gdal = gpkg_mine_and_gdal
+    assert fiona.listlayers(mine) == fiona.listlayers(gdal)
+    for layer in fiona.listlayers(gdal):
+        a, schema_a, crs_a = _read(mine, layer)
+        b, schema_b, crs_b = _read(gdal, layer)
+        assert schema_a == schema_b, layer
+        assert crs_a == crs_b, layer
+        assert len(a) == len(b) > 0, layer
+        for fa, fb in zip(a, b, strict=True):
+            assert fa.id == fb.id
+            assert fa.geometry["type"] == fb.geometry["type"]
+            assert fa.geometry["coordinates"] == fb.geometry["coordinates"]
+            assert dict(fa.properties) == dict(fb.properties)
+
+
+def test_geopackage_is_a_sound_sqlite_database(gpkg_mine_and_gdal):
+    import sqlite3
+
+    mine, gdal = gpkg_mine_and_gdal
+    con = sqlite3.connect(mine)
+    try:
+        assert con.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
+        assert con.execute("PRAGMA application_id").fetchone()[0] == 0x47504B47  # "GPKG"
+        counts = dict(con.execute("SELECT table_name, feature_count FROM gpkg_ogr_contents"))
+        for name, n in counts.items():
+            assert con.execute(f'SELECT count(*), max(fid) FROM "{name}"').fetchone() == (n, n)
+            assert con.execute(
+                "SELECT seq FROM sqlite_sequence WHERE name = ?", (name,)
+            ).fetchone() == (n,)
+        # the extents GDAL would record
+        ref = sqlite3.connect(gdal)
+        q = "SELECT table_name, min_x, min_y, max_x, max_y, srs_id FROM gpkg_contents"
+        assert sorted(con.execute(q)) == sorted(ref.execute(q))
+        ref.close()
+        # the table is still an ordinary one: SQLite can append to it
+        with con:
+            con.execute('INSERT INTO "triangles" (geom, id) VALUES (NULL, -5)')
+        last = con.execute('SELECT max(fid) FROM "triangles"').fetchone()[0]
+        assert last == counts["triangles"] + 1
+    finally:
+        con.close()
+
+
+@pytest.mark.skipif(shutil.which("ogrinfo") is None, reason="ogrinfo (gdal-bin) not installed")
+def test_geopackage_reads_like_gdal_with_ogrinfo(gpkg_mine_and_gdal):
+    mine, gdal = gpkg_mine_and_gdal
+    run = [shutil.which("ogrinfo"), "-ro", "-al"]
+    out_a = subprocess.run([*run, str(mine)], capture_output=True, text=True, check=True)
+    out_b = subprocess.run([*run, str(gdal)], capture_output=True, text=True, check=True)
+    assert out_a.stderr == ""  # no warning at all
+    text_a = out_a.stdout.replace(str(mine.parent), "DIR")
+    text_b = out_b.stdout.replace(str(gdal.parent), "DIR")
+    assert "OGRFeature(triangles):1" in text_a and "OGRFeature(hull):1" in text_a
+    assert text_a == text_b

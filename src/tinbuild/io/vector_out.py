@@ -119,7 +119,12 @@ def _wkb_objects(records: np.ndarray) -> np.ndarray:
 
 
 def _polygon_wkb(points, triangles, has_z: bool) -> np.ndarray:
-    """WKB of each triangle as a closed CCW Polygon (Z)."""
+    """WKB of each triangle as a closed CCW Polygon (Z), one ``bytes`` each."""
+    return _wkb_objects(_polygon_records(points, triangles, has_z))
+
+
+def _polygon_records(points, triangles, has_z: bool) -> np.ndarray:
+    """WKB of each triangle as a closed CCW Polygon (Z), as a structured array."""
     dim = 3 if has_z else 2
     dtype = np.dtype(
         [("order", "u1"), ("type", "<u4"), ("rings", "<u4"), ("n", "<u4"), ("xyz", "<f8", (4, dim))]
@@ -130,20 +135,20 @@ def _polygon_wkb(points, triangles, has_z: bool) -> np.ndarray:
     rec["rings"] = 1
     rec["n"] = 4
     rec["xyz"] = points[np.asarray(triangles)[:, (0, 1, 2, 0)], :dim]
-    return _wkb_objects(rec)
+    return rec
 
 
-def _point_wkb(points, has_z: bool) -> np.ndarray:
+def _point_records(points, has_z: bool) -> np.ndarray:
     dim = 3 if has_z else 2
     dtype = np.dtype([("order", "u1"), ("type", "<u4"), ("xyz", "<f8", dim)])
     rec = np.empty(len(points), dtype=dtype)
     rec["order"] = 1
     rec["type"] = 1001 if has_z else 1
     rec["xyz"] = points[:, :dim]
-    return _wkb_objects(rec)
+    return rec
 
 
-def _line_wkb(points, segments, has_z: bool) -> np.ndarray:
+def _line_records(points, segments, has_z: bool) -> np.ndarray:
     dim = 3 if has_z else 2
     dtype = np.dtype([("order", "u1"), ("type", "<u4"), ("n", "<u4"), ("xyz", "<f8", (2, dim))])
     rec = np.empty(len(segments), dtype=dtype)
@@ -151,7 +156,7 @@ def _line_wkb(points, segments, has_z: bool) -> np.ndarray:
     rec["type"] = 1002 if has_z else 2
     rec["n"] = 2
     rec["xyz"] = points[np.asarray(segments), :dim]
-    return _wkb_objects(rec)
+    return rec
 
 
 # --------------------------------------------------------------------------------------------
@@ -301,7 +306,18 @@ def _node_layer(tin, triangles):
 # --------------------------------------------------------------------------------------------
 
 
-def _pyogrio_write(path, layer, geometry, columns, geometry_type, crs_wkt, append, driver):
+def _pyogrio_write(
+    path,
+    layer,
+    geometry,
+    columns,
+    geometry_type,
+    crs_wkt,
+    append,
+    driver,
+    layer_options=None,
+    dataset_options=None,
+):
     import warnings
 
     import pyogrio.raw
@@ -320,7 +336,113 @@ def _pyogrio_write(path, layer, geometry, columns, geometry_type, crs_wkt, appen
             crs=crs_wkt,
             append=append,
             promote_to_multi=False,
+            layer_options=layer_options,
+            dataset_options=dataset_options,
         )
+
+
+def _envelopes(coords: np.ndarray) -> np.ndarray:
+    """(N, 2*dim) [minx maxx miny maxy (minz maxz)] of (N, k, dim) vertex coordinates."""
+    lo = coords.min(axis=1)
+    hi = coords.max(axis=1)
+    return np.stack([lo, hi], axis=2).reshape(len(coords), -1)
+
+
+def _extent(envelope: np.ndarray):
+    return envelope[:, 0].min(), envelope[:, 2].min(), envelope[:, 1].max(), envelope[:, 3].max()
+
+
+def _write_gpkg(
+    path, tin, triangles, columns, keep, has_z, crs_wkt, overwrite, seconds, features, progress
+):
+    """The four GeoPackage layers: GDAL makes them, :mod:`tinbuild.io.gpkg` fills the big ones."""
+    from tinbuild.io import gpkg
+    from tinbuild.io.atomic import atomic_output
+
+    dim = 3 if has_z else 2
+    z = " Z" if has_z else ""
+    points = tin.points
+    segments, edge_columns = _edge_layer(tin, keep)
+    node_rows, node_columns = _node_layer(tin, triangles)
+    bulk = [
+        ("triangles", columns, "Polygon" + z),
+        ("nodes", node_columns, "Point" + z),
+        ("edges", edge_columns, "LineString" + z),
+    ]
+    with atomic_output(path, overwrite=overwrite) as target:
+        t0 = time.perf_counter()
+        for i, (name, cols, gtype) in enumerate(bulk):
+            empty = {k: np.asarray(v)[:0] for k, v in cols.items()}
+            _pyogrio_write(
+                target.tmp,
+                name,
+                np.empty(0, dtype=object),
+                empty,
+                gtype,
+                crs_wkt,
+                i > 0,
+                "GPKG",
+                layer_options={"SPATIAL_INDEX": "NO"},
+                # GeoPackage 1.3: read without a version warning by older GDAL (Debian's 3.6)
+                dataset_options=None if i else {"VERSION": "1.3"},
+            )
+        seconds["write"] += time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        import shapely
+
+        hull = _hull_polygons(tin, keep, has_z)
+        hull_wkb = np.array(shapely.to_wkb(hull, output_dimension=dim), dtype=object)
+        srs_id = gpkg.layer_srs_id(target.tmp, "triangles")
+        tri_xyz = points[triangles][:, :, :dim]
+        tri_env = _envelopes(tri_xyz)
+        seg_env = _envelopes(points[segments][:, :, :dim])
+        node_xyz = points[node_rows]
+        tables = [
+            {
+                "name": "triangles",
+                "blobs": gpkg.geometry_blobs(
+                    _polygon_records(points, triangles, has_z), srs_id, tri_env
+                ),
+                "columns": columns,
+                "extent": _extent(tri_env),
+            },
+            {
+                "name": "nodes",
+                "blobs": gpkg.geometry_blobs(_point_records(node_xyz, has_z), srs_id, None),
+                "columns": node_columns,
+                "extent": (
+                    node_xyz[:, 0].min(),
+                    node_xyz[:, 1].min(),
+                    node_xyz[:, 0].max(),
+                    node_xyz[:, 1].max(),
+                ),
+            },
+            {
+                "name": "edges",
+                "blobs": gpkg.geometry_blobs(
+                    _line_records(points, segments, has_z), srs_id, seg_env
+                ),
+                "columns": edge_columns,
+                "extent": _extent(seg_env),
+            },
+        ]
+        seconds["geometry"] += time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        gpkg.append_rows(target.tmp, tables)
+        if progress is not None:
+            progress(3, 4)
+        hull_columns = {"id": np.arange(len(hull_wkb), dtype=np.int32)}
+        _pyogrio_write(
+            target.tmp, "hull", hull_wkb, hull_columns, "Polygon" + z, crs_wkt, True, "GPKG"
+        )
+        seconds["write"] += time.perf_counter() - t0
+        for t in tables:
+            features[t["name"]] = int(len(t["blobs"]))
+        features["hull"] = int(len(hull_wkb))
+        if progress is not None:
+            progress(4, 4)
 
 
 def write_tin(
@@ -405,49 +527,32 @@ def write_tin(
             )
             if progress is not None:
                 progress(1, 1)
+    elif driver == "GPKG":
+        crs_wkt = crs_obj.to_wkt() if crs_obj is not None else None
+        _write_gpkg(
+            path,
+            tin,
+            triangles,
+            columns,
+            keep_mask,
+            has_z,
+            crs_wkt,
+            overwrite,
+            seconds,
+            features,
+            progress,
+        )
     else:
         crs_wkt = crs_obj.to_wkt() if crs_obj is not None else None
         poly = "Polygon Z" if has_z else "Polygon"
-        layers = [("triangles", lambda: _polygon_wkb(tin.points, triangles, has_z), columns, poly)]
-        if driver == "GPKG":
-            segments, edge_columns = _edge_layer(tin, keep_mask)
-            node_rows, node_columns = _node_layer(tin, triangles)
-
-            def hull_geometry():
-                import shapely
-
-                polys = _hull_polygons(tin, keep_mask, has_z)
-                return np.array(shapely.to_wkb(polys, output_dimension=3 if has_z else 2))
-
-            layers += [
-                (
-                    "nodes",
-                    lambda: _point_wkb(tin.points[node_rows], has_z),
-                    node_columns,
-                    "Point Z" if has_z else "Point",
-                ),
-                (
-                    "edges",
-                    lambda: _line_wkb(tin.points, segments, has_z),
-                    edge_columns,
-                    "LineString Z" if has_z else "LineString",
-                ),
-                ("hull", hull_geometry, None, poly),
-            ]
         with atomic_output(path, overwrite=overwrite) as target:
-            for i, (name, make_geometry, cols, gtype) in enumerate(layers):
-                t0 = time.perf_counter()
-                geometry = make_geometry()
-                if cols is None:  # the hull: one feature per connected piece
-                    n_hull = len(geometry)
-                    cols = {"id": np.arange(n_hull, dtype=np.int32)}
-                seconds["geometry"] += time.perf_counter() - t0
-                t0 = time.perf_counter()
-                _pyogrio_write(target.tmp, name, geometry, cols, gtype, crs_wkt, i > 0, driver)
-                seconds["write"] += time.perf_counter() - t0
-                features[name] = int(len(geometry))
-                del geometry
-                if progress is not None:
-                    progress(i + 1, len(layers))
+            t0 = time.perf_counter()
+            geometry = _polygon_wkb(tin.points, triangles, has_z)
+            seconds["geometry"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            _pyogrio_write(target.tmp, "triangles", geometry, columns, poly, crs_wkt, False, driver)
+            seconds["write"] += time.perf_counter() - t0
+            if progress is not None:
+                progress(1, 1)
     seconds["total"] = time.perf_counter() - t_start
     return {"driver": driver, "features": features, "seconds": seconds}

@@ -1,0 +1,397 @@
+"""Bulk GeoPackage layers: GDAL makes the layer, numba writes its rows as SQLite pages.
+
+Writing millions of features through GDAL (or through SQLite's own INSERT, even from C) costs
+several microseconds a row; a TIN of 1M points has 2M triangles, 3M edges and 1M nodes. The
+rows of a feature table are fixed-layout records keyed by ``fid`` 1..N, so the table's B-tree
+can be built directly, bottom-up, in the SQLite file format (https://www.sqlite.org/fileformat2.html):
+
+1. GDAL (pyogrio) creates the layer with no features and ``SPATIAL_INDEX=NO``: the table, its
+   ``gpkg_contents`` / ``gpkg_geometry_columns`` / ``gpkg_ogr_contents`` rows, the SRS, all
+   exactly as GDAL makes them. The empty table is one leaf page, its root.
+2. :func:`_leaf_pages` packs the records (``fid`` as the rowid, the GeoPackage geometry blob,
+   the attributes) into table-leaf pages appended to the file; :func:`_interior_pages` builds
+   the interior levels, the top one written over the table's root page, so the schema is
+   unchanged. The header's page count and change counter are updated.
+3. SQLite then sets ``gpkg_ogr_contents.feature_count``, ``sqlite_sequence`` (the table is
+   AUTOINCREMENT) and the extent in ``gpkg_contents``.
+
+Geometry blobs are those GDAL writes: ``GP``, version 0, flags (little-endian; an x/y/z
+envelope for lines and polygons, none for points), the srs_id, then ISO WKB. Integers are
+stored with SQLite's smallest serial type, reals as 8-byte IEEE (NaN as NULL, as GDAL does).
+The layers have no R-tree spatial index (GDAL's own would cost more than the write itself);
+QGIS and GDAL read them without one, and ``ogrinfo`` reports no warning.
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+
+import numpy as np
+
+from tinbuild._jit import jit
+from tinbuild.errors import OutputError
+
+__all__ = ["append_rows", "geometry_blobs", "layer_srs_id"]
+
+_PAGE_LEAF = 13
+_PAGE_INTERIOR = 5
+_KIND_INT = 0
+_KIND_REAL = 1
+
+
+# --------------------------------------------------------------------------------------------
+# GeoPackage geometry blobs
+
+
+def geometry_blobs(wkb_records: np.ndarray, srs_id: int, envelope: np.ndarray | None):
+    """(N, L) uint8 GeoPackage blobs of fixed-size WKB records.
+
+    wkb_records: a structured array of fixed-size ISO WKB (one record per feature);
+    envelope: (N, 6) float64 [minx maxx miny maxy minz maxz] or (N, 4) without z, or None
+    (points: GDAL writes no envelope for them).
+    """
+    n = len(wkb_records)
+    fields = [("magic", "S2"), ("version", "u1"), ("flags", "u1"), ("srs", "<i4")]
+    if envelope is not None:
+        fields.append(("env", "<f8", envelope.shape[1]))
+    fields.append(("wkb", "V", wkb_records.dtype.itemsize))
+    blobs = np.empty(n, dtype=np.dtype(fields))
+    blobs["magic"] = b"GP"
+    blobs["version"] = 0
+    code = 0 if envelope is None else (1 if envelope.shape[1] == 4 else 2)
+    blobs["flags"] = 1 | (code << 1)  # bit 0: little-endian; bits 1-3: envelope contents
+    blobs["srs"] = srs_id
+    if envelope is not None:
+        blobs["env"] = envelope
+    blobs["wkb"] = wkb_records.view(f"V{wkb_records.dtype.itemsize}")
+    return blobs.view(np.uint8).reshape(n, blobs.dtype.itemsize)
+
+
+# --------------------------------------------------------------------------------------------
+# SQLite records and pages
+
+
+@jit
+def _varint_len(v):
+    n = 1
+    while n < 9 and v >= (np.int64(1) << np.int64(7 * n)):
+        n += 1
+    return n
+
+
+@jit
+def _put_varint(page, at, v):
+    """SQLite varint (big-endian base 128) of v >= 0 at page[at]; returns its length."""
+    n = _varint_len(v)
+    if n == 9:
+        page[at + 8] = v & 0xFF
+        v >>= 8
+        for k in range(7, -1, -1):
+            page[at + k] = (v & 0x7F) | 0x80
+            v >>= 7
+        return 9
+    for k in range(n - 1, -1, -1):
+        byte = v & 0x7F
+        if k != n - 1:
+            byte |= 0x80
+        page[at + k] = byte
+        v >>= 7
+    return n
+
+
+@jit
+def _int_serial(v):
+    """SQLite's serial type for the integer v and its byte count."""
+    if v == 0:
+        return 8, 0
+    if v == 1:
+        return 9, 0
+    if -128 <= v <= 127:
+        return 1, 1
+    if -32768 <= v <= 32767:
+        return 2, 2
+    if -8388608 <= v <= 8388607:
+        return 3, 3
+    if -2147483648 <= v <= 2147483647:
+        return 4, 4
+    if -140737488355328 <= v <= 140737488355327:
+        return 5, 6
+    return 6, 8
+
+
+@jit
+def _put_be(page, at, v, nbytes):
+    for k in range(nbytes):
+        page[at + nbytes - 1 - k] = (v >> np.int64(8 * k)) & 0xFF
+
+
+@jit
+def _leaf_pages(blobs, kinds, slots, ints, reals, real_bits, page_size):
+    """Pack rows 1..N into SQLite table-leaf pages.
+
+    blobs (N, L) uint8 geometry blobs; kinds (C,) int64: 0 integer / 1 real per attribute
+    column, slots (C,) its row in ints (I, N) int64 or reals (R, N) float64 (real_bits: the
+    same memory viewed as int64). Record columns:
+    fid (NULL: it is the rowid), geom, the attributes. Returns (pages (P, page_size) uint8,
+    last rowid of each page (P,) int64).
+    """
+    n = blobs.shape[0]
+    blob_len = blobs.shape[1]
+    n_cols = kinds.shape[0]
+    blob_serial = 2 * blob_len + 12
+    # an upper bound on the pages: every row at its largest size
+    header_max = 1 + 1 + _varint_len(blob_serial) + n_cols
+    body_max = blob_len + 8 * n_cols
+    cell_max = 9 + 9 + header_max + body_max
+    per_page = max(1, (page_size - 8) // (cell_max + 2))
+    pages = np.zeros((n // per_page + 2, page_size), dtype=np.uint8)
+    last = np.zeros(n // per_page + 2, dtype=np.int64)
+    serials = np.empty(n_cols, dtype=np.int64)
+    sizes = np.empty(n_cols, dtype=np.int64)
+    p = 0
+    n_cells = 0
+    content = page_size  # the cell content area grows down from the end of the page
+    for i in range(n):
+        rowid = np.int64(i + 1)
+        header = 1 + 1 + _varint_len(blob_serial)  # size byte, fid NULL, geom
+        body = blob_len
+        for c in range(n_cols):
+            if kinds[c] == 0:
+                st, sz = _int_serial(ints[slots[c], i])
+            else:
+                x = reals[slots[c], i]
+                if x != x:
+                    st, sz = 0, 0
+                else:
+                    st, sz = 7, 8
+            serials[c] = st
+            sizes[c] = sz
+            header += 1
+            body += sz
+        payload = header + body
+        cell = _varint_len(payload) + _varint_len(rowid) + payload
+        if 8 + 2 * (n_cells + 1) > content - cell:  # page full: close it
+            page = pages[p]
+            page[0] = _PAGE_LEAF
+            _put_be(page, 3, n_cells, 2)
+            _put_be(page, 5, content, 2)
+            p += 1
+            n_cells = 0
+            content = page_size
+        page = pages[p]
+        content -= cell
+        _put_be(page, 8 + 2 * n_cells, content, 2)
+        at = content
+        at += _put_varint(page, at, payload)
+        at += _put_varint(page, at, rowid)
+        page[at] = header  # < 128, one byte
+        at += 1
+        page[at] = 0  # fid: NULL (alias of the rowid)
+        at += 1
+        at += _put_varint(page, at, blob_serial)
+        for c in range(n_cols):
+            page[at] = serials[c]
+            at += 1
+        for k in range(blob_len):
+            page[at + k] = blobs[i, k]
+        at += blob_len
+        for c in range(n_cols):
+            if sizes[c] == 0:
+                continue
+            if kinds[c] == 0:
+                _put_be(page, at, ints[slots[c], i], sizes[c])
+            else:
+                _put_be(page, at, real_bits[slots[c], i], 8)
+            at += sizes[c]
+        n_cells += 1
+        last[p] = rowid
+    page = pages[p]
+    page[0] = _PAGE_LEAF
+    _put_be(page, 3, n_cells, 2)
+    _put_be(page, 5, content % 65536, 2)
+    return pages[: p + 1], last[: p + 1]
+
+
+@jit
+def _interior_pages(children, keys, page_size):
+    """One interior level over child pages (page numbers ``children``, largest rowid ``keys``).
+
+    Each interior page holds cells (child, key) and its last child as the right-most pointer;
+    no page is left with a single child. Returns (pages, largest key of each page, the
+    number of children of each page).
+    """
+    n = children.shape[0]
+    # group the children: as many as fit, never a last group of one
+    group_end = np.empty(n, dtype=np.int64)
+    g = 0
+    i = 0
+    while i < n:
+        used = 12
+        j = i
+        while j < n:
+            need = 2 + 4 + _varint_len(keys[j])
+            if j > i and used + need > page_size:
+                break
+            used += need
+            j += 1
+        group_end[g] = j
+        g += 1
+        i = j
+    if g > 1 and group_end[g - 1] - group_end[g - 2] == 1:
+        group_end[g - 2] -= 1  # hand one child of the previous page to the last one
+    pages = np.zeros((g, page_size), dtype=np.uint8)
+    top = np.empty(g, dtype=np.int64)
+    counts = np.empty(g, dtype=np.int64)
+    start = 0
+    for q in range(g):
+        end = group_end[q]
+        page = pages[q]
+        page[0] = _PAGE_INTERIOR
+        content = page_size
+        n_cells = end - 1 - start
+        for c in range(n_cells):
+            child = children[start + c]
+            key = keys[start + c]
+            size = 4 + _varint_len(key)
+            content -= size
+            _put_be(page, 12 + 2 * c, content, 2)
+            _put_be(page, content, child, 4)
+            _put_varint(page, content + 4, key)
+        _put_be(page, 3, n_cells, 2)
+        _put_be(page, 5, content % 65536, 2)
+        _put_be(page, 8, children[end - 1], 4)
+        top[q] = keys[end - 1]
+        counts[q] = end - start
+        start = end
+    return pages, top, counts
+
+
+def _write_table_pages(fh, root_page: int, first_free: int, page_size: int, leaves, last):
+    """Append the B-tree of one table; returns the next free page number."""
+    if len(leaves) == 1:
+        fh.seek((root_page - 1) * page_size)
+        fh.write(leaves[0].tobytes())
+        return first_free
+    numbers = np.arange(first_free, first_free + len(leaves), dtype=np.int64)
+    fh.seek((first_free - 1) * page_size)
+    leaves.tofile(fh)
+    next_free = first_free + len(leaves)
+    keys = last
+    while True:
+        pages, keys, _ = _interior_pages(numbers, keys, page_size)
+        if len(pages) == 1:
+            fh.seek((root_page - 1) * page_size)
+            fh.write(pages[0].tobytes())
+            return next_free
+        numbers = np.arange(next_free, next_free + len(pages), dtype=np.int64)
+        fh.seek((next_free - 1) * page_size)
+        pages.tofile(fh)
+        next_free += len(pages)
+
+
+def layer_srs_id(path, layer: str) -> int:
+    """The srs_id that GDAL gave a layer (its geometry blobs must carry the same)."""
+    con = sqlite3.connect(os.fspath(path))
+    try:
+        row = con.execute(
+            "SELECT srs_id FROM gpkg_geometry_columns WHERE lower(table_name) = lower(?)",
+            (layer,),
+        ).fetchone()
+    finally:
+        con.close()
+    if row is None:
+        raise OutputError(f"internal error: no layer {layer} in {path}")
+    return int(row[0])
+
+
+def append_rows(path, tables: list[dict]) -> None:
+    """Fill empty GDAL-made feature tables with rows, in the file format.
+
+    ``tables``: dicts with ``name``, ``blobs`` (N, L) uint8, ``columns`` (dict of the
+    attribute arrays in the table's column order) and ``extent`` (minx, miny, maxx, maxy).
+    """
+    path = os.fspath(path)
+    con = sqlite3.connect(path)
+    try:
+        page_size = con.execute("PRAGMA page_size").fetchone()[0]
+        if con.execute("PRAGMA auto_vacuum").fetchone()[0] != 0:
+            raise OutputError("internal error: GeoPackage with auto_vacuum")
+        if con.execute("PRAGMA freelist_count").fetchone()[0] != 0:
+            raise OutputError("internal error: GeoPackage with free pages")
+        roots = {}
+        for t in tables:
+            row = con.execute(
+                "SELECT rootpage FROM sqlite_master WHERE type = 'table' AND name = ?",
+                (t["name"],),
+            ).fetchone()
+            if row is None:
+                raise OutputError(f"internal error: no table {t['name']} in {path}")
+            if con.execute(f'SELECT count(*) FROM "{t["name"]}"').fetchone()[0] != 0:
+                raise OutputError(f"internal error: table {t['name']} is not empty")
+            roots[t["name"]] = row[0]
+        n_pages = con.execute("PRAGMA page_count").fetchone()[0]
+    finally:
+        con.close()
+
+    with open(path, "r+b") as fh:
+        header = bytearray(fh.read(100))
+        if header[:16] != b"SQLite format 3\x00":
+            raise OutputError(f"internal error: {path} is not an SQLite database")
+        next_free = n_pages + 1
+        for t in tables:
+            columns = t["columns"]
+            kinds, slots, int_rows, real_rows = [], [], [], []
+            for values in columns.values():
+                values = np.asarray(values)
+                if np.issubdtype(values.dtype, np.integer):
+                    kinds.append(_KIND_INT)
+                    slots.append(len(int_rows))
+                    int_rows.append(values.astype(np.int64))
+                else:
+                    kinds.append(_KIND_REAL)
+                    slots.append(len(real_rows))
+                    real_rows.append(values.astype(np.float64))
+            n = len(t["blobs"])
+            ints = np.stack(int_rows) if int_rows else np.zeros((0, n), dtype=np.int64)
+            reals = np.stack(real_rows) if real_rows else np.zeros((0, n), dtype=np.float64)
+            leaves, last = _leaf_pages(
+                np.ascontiguousarray(t["blobs"]),
+                np.array(kinds, dtype=np.int64),
+                np.array(slots, dtype=np.int64),
+                ints,
+                reals,
+                reals.view(np.int64),
+                page_size,
+            )
+            del ints, reals
+            next_free = _write_table_pages(fh, roots[t["name"]], next_free, page_size, leaves, last)
+        counter = int.from_bytes(header[24:28], "big") + 1
+        header[24:28] = counter.to_bytes(4, "big")
+        header[28:32] = (next_free - 1).to_bytes(4, "big")
+        header[92:96] = counter.to_bytes(4, "big")
+        fh.seek(0)
+        fh.write(bytes(header))
+        fh.truncate((next_free - 1) * page_size)
+
+    con = sqlite3.connect(path)
+    try:
+        with con:
+            for t in tables:
+                name, n = t["name"], len(t["blobs"])
+                con.execute(
+                    "UPDATE gpkg_ogr_contents SET feature_count = ? WHERE lower(table_name) = "
+                    "lower(?)",
+                    (n, name),
+                )
+                con.execute("DELETE FROM sqlite_sequence WHERE name = ?", (name,))
+                con.execute("INSERT INTO sqlite_sequence (name, seq) VALUES (?, ?)", (name, n))
+                minx, miny, maxx, maxy = (float(v) for v in t["extent"])
+                con.execute(
+                    "UPDATE gpkg_contents SET min_x = ?, min_y = ?, max_x = ?, max_y = ?, "
+                    "last_change = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+                    "WHERE lower(table_name) = lower(?)",
+                    (minx, miny, maxx, maxy, name),
+                )
+    finally:
+        con.close()
