@@ -100,38 +100,25 @@ def main() -> None:
         f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}\n"
     )
-    head = [
-        "output",
-        "triangles",
-        "wall (s)",
-        "read",
-        "triangulate",
-        "trim",
-        "attributes",
-        "write",
-        "total (report)",
-        "size (MB)",
-    ]
+    head = ["output", "triangles", "wall (s)", "read", "triangulate", "trim", "attributes",
+            "rasterize", "write", "other", "total (report)", "size (MB)"]  # fmt: skip
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for ext, tri, wall, sec, size in rows:
         triangulate = sum(sec.get(k) or 0.0 for k in ("sort", "sweep", "flips"))
+        parts = [sec.get(k) or 0.0 for k in ("read", "trim", "attributes", "rasterize", "write")]
+        other = sec["total"] - triangulate - sum(parts)
         cells = [
-            f".{ext}",
-            f"{tri:,}",
-            f"{wall:.2f}",
-            f"{sec['read']:.2f}",
-            f"{triangulate:.2f}",
-            f"{sec.get('trim') or 0.0:.2f}",
-            f"{sec.get('attributes') or 0.0:.2f}",
-            f"{sec['write']:.2f}",
-            f"{sec['total']:.2f}",
-            f"{size / 1e6:.0f}",
-        ]
+            f".{ext}", f"{tri:,}", f"{wall:.2f}", f"{parts[0]:.2f}", f"{triangulate:.2f}",
+            f"{parts[1]:.2f}", f"{parts[2]:.2f}", f"{parts[3]:.2f}", f"{parts[4]:.2f}",
+            f"{other:.2f}", f"{sec['total']:.2f}", f"{size / 1e6:.0f}",
+        ]  # fmt: skip
         print("| " + " | ".join(cells) + " |")
     print(
         "\nwall = the whole subprocess (interpreter start, imports, numba cache load); "
-        "triangulate = sort + sweep + flips. Phases from `--report`."
+        "triangulate = sort + sweep + flips; other = total - the phases (imports of the "
+        "readers, engine and writers, numba cache loads, checks, the DEM grid). Phases from "
+        "`--report`."
     )
 
 

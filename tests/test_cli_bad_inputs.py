@@ -256,3 +256,39 @@ def test_ctrl_c_while_writing_removes_the_temporary_files(tmp_path, monkeypatch)
     assert "Interrupted: nothing written." in result.stderr
     assert sorted(os.listdir(tmp_path)) == before
     assert (tmp_path / "r.json").read_text() == "old report"
+
+
+POINTS = "x,y,z\n180000,330000,1\n180100,330000,2\n180000,330100,3\n180100,330100,4\n"
+
+
+def test_output_appearing_during_the_run_is_not_clobbered(tmp_path, monkeypatch):
+    """The existence check runs again at write time (another process may have written it)."""
+    import tinbuild.tin
+
+    real = tinbuild.tin.triangulate
+
+    def and_meanwhile(*args, **kwargs):
+        tin = real(*args, **kwargs)
+        (tmp_path / "t.gpkg").write_bytes(b"written by someone else")
+        return tin
+
+    monkeypatch.setattr(tinbuild.tin, "triangulate", and_meanwhile)
+    name = csv(tmp_path, "p.csv", POINTS)
+    result = CliRunner().invoke(cli, [str(tmp_path / name), "-o", str(tmp_path / "t.gpkg")])
+    assert result.exit_code == 1
+    assert "exists" in result.stderr and "--overwrite" in result.stderr
+    assert (tmp_path / "t.gpkg").read_bytes() == b"written by someone else"
+    assert sorted(os.listdir(tmp_path)) == ["p.csv", "t.gpkg"]
+
+
+def test_verify_failure_exits_1_and_writes_nothing(tmp_path, monkeypatch):
+    import tinbuild.tin
+    from tinbuild.errors import VerificationError
+
+    def broken(self):
+        raise VerificationError("verification failed: edge 3 is illegal: not Delaunay")
+
+    monkeypatch.setattr(tinbuild.tin.Tin, "verify", broken)
+    name = csv(tmp_path, "p.csv", POINTS)
+    msg = fail(tmp_path, [name, "--verify", "-o", "t.gpkg", "--report", "r.json"])
+    assert msg == "Error: verification failed: edge 3 is illegal: not Delaunay"

@@ -209,3 +209,47 @@ def test_output_kind_table():
     assert options.output_kind("a.asc", None) == ("raster", "AAIGrid")
     assert options.output_kind("a.dat", "gtiff") == ("raster", "GTiff")
     assert options.output_kind("a.dat", "esri shapefile") == ("vector", "ESRI Shapefile")
+
+
+def test_help_states_the_auto_rules_of_the_library():
+    from tinbuild import trim
+
+    text = CliRunner().invoke(cli, ["--help"]).output
+    factor = f"{trim.AUTO_EDGE_FACTOR:g}"
+    assert f"--max-edge auto uses L = {factor} x the median" in " ".join(text.split())
+    assert "rounded down to 1, 2 or 5 x 10^k" in " ".join(text.split())
+
+
+def test_messages_go_to_stderr_and_follow_q_and_v(tmp_path):
+    pts = tmp_path / "p.csv"
+    pts.write_text("x,y,z\n0,0,1\n1,0,2\n0,1,3\n1,1,4\n")  # no CRS: two warnings
+    base = [str(pts), "--report", str(tmp_path / "r.json"), "--overwrite"]
+    normal = CliRunner().invoke(cli, [*base, "-o", str(tmp_path / "a.gpkg")])
+    quiet = CliRunner().invoke(cli, [*base, "-o", str(tmp_path / "b.gpkg"), "-q"])
+    verbose = CliRunner().invoke(cli, [*base, "-o", str(tmp_path / "c.gpkg"), "-v"])
+    for r in (normal, quiet, verbose):
+        assert r.exit_code == 0, r.output
+        assert r.stdout == ""
+    assert "Warning: " in normal.stderr and "no CRS" in normal.stderr
+    assert "triangulated" not in normal.stderr
+    assert quiet.stderr == ""
+    assert (
+        "Warning: " in verbose.stderr and "triangulated 4 points into 2 triangles" in verbose.stderr
+    )
+    import json
+
+    report = json.loads((tmp_path / "r.json").read_text())  # from the -v run
+    assert any("no CRS" in w for w in report["warnings"])
+
+
+def test_quiet_run_still_records_warnings_in_the_report(tmp_path):
+    import json
+
+    pts = tmp_path / "p.csv"
+    pts.write_text("x,y,z\n0,0,1\n1,0,2\n0,1,3\n1,1,4\n")
+    r = CliRunner().invoke(
+        cli, [str(pts), "-o", str(tmp_path / "b.gpkg"), "-q", "--report", str(tmp_path / "r.json")]
+    )
+    assert r.exit_code == 0 and r.stderr == ""
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert any("degrees" in w for w in report["warnings"])
