@@ -399,3 +399,49 @@ def write_dem(
     info["cells_nodata"] = info["cells"] - info["cells_with_data"]
     info["seconds"]["total"] = time.perf_counter() - t_start
     return info
+
+
+PREVIEW_MAX_SIDE = 2048
+
+
+def write_preview(dem_path, png_path, *, overwrite=False, max_side=PREVIEW_MAX_SIDE) -> dict:
+    """A hillshaded, coloured PNG quick-look of a DEM (needs matplotlib).
+
+    The DEM is read decimated (nearest cell) so that the longer side has at most ``max_side``
+    pixels: memory stays bounded for any DEM. Nodata is transparent. In a geographic CRS the
+    cell size is converted from degrees to metres at the centre latitude for the shading.
+    """
+    try:
+        import matplotlib
+        import matplotlib.image
+    except ImportError:
+        raise OutputError(
+            "--preview needs matplotlib, which is not installed (pip install matplotlib)"
+        ) from None
+    import rasterio
+    from rasterio.enums import Resampling
+    from rasterio.errors import RasterioError
+
+    from tinbuild.hillshade import hillshade, quicklook_rgba
+
+    if Path(os.fspath(png_path)).suffix.lower() != ".png":
+        raise OutputError(f"--preview {os.fspath(png_path)}: the quick-look is a .png file")
+    try:
+        with rasterio.open(dem_path) as ds:
+            scale = max(1.0, max(ds.width, ds.height) / max_side)
+            out_shape = (max(1, round(ds.height / scale)), max(1, round(ds.width / scale)))
+            z = ds.read(1, out_shape=out_shape, resampling=Resampling.nearest, masked=True)
+            res_x = abs(ds.transform.a) * ds.width / out_shape[1]
+            res_y = abs(ds.transform.e) * ds.height / out_shape[0]
+            if ds.crs is not None and ds.crs.is_geographic:
+                lat = math.radians((ds.bounds.bottom + ds.bounds.top) / 2.0)
+                res_x *= 111_320.0 * math.cos(lat)
+                res_y *= 110_574.0
+    except RasterioError as exc:
+        raise OutputError(f"cannot read {os.fspath(dem_path)} for the preview: {exc}") from None
+    zf = z.astype(np.float64).filled(np.nan)
+    shade = hillshade(zf, res_x, res_y)
+    rgba = quicklook_rgba(zf, shade, matplotlib.colormaps["terrain"])
+    with atomic_output(png_path, overwrite=overwrite) as target:
+        matplotlib.image.imsave(target.tmp, rgba, format="png")
+    return {"path": os.fspath(png_path), "width": out_shape[1], "height": out_shape[0]}
