@@ -292,3 +292,9 @@ def test_verify_failure_exits_1_and_writes_nothing(tmp_path, monkeypatch):
     name = csv(tmp_path, "p.csv", POINTS)
     msg = fail(tmp_path, [name, "--verify", "-o", "t.gpkg", "--report", "r.json"])
     assert msg == "Error: verification failed: edge 3 is illegal: not Delaunay"
+
+
+def test_bad_creation_option_leaves_no_vector_output_of_the_same_run(tmp_path):
+    name = csv(tmp_path, "p.csv", POINTS)
+    msg = fail(tmp_path, [name, "-o", "t.gpkg", "-o", "d.tif", "-r", "10", "--co", "COMPRESS=NOPE"])
+    assert "already written" not in msg

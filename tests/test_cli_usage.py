@@ -253,3 +253,18 @@ def test_quiet_run_still_records_warnings_in_the_report(tmp_path):
     assert r.exit_code == 0 and r.stderr == ""
     report = json.loads((tmp_path / "r.json").read_text())
     assert any("degrees" in w for w in report["warnings"])
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["--nodata", "nan"], "cannot use nodata nan"),
+        (["-r", "1", "-r", "2"], "square cells"),
+        (["-r", "1", "--overviews"], "cannot hold overviews"),
+    ],
+)
+def test_ascii_grid_limits_are_usage_errors(tmp_path, args, fragment):
+    result, before, after = invoke([MEUSE, "-o", "d.asc", *args], tmp_path)
+    assert result.exit_code == 2, result.output
+    assert fragment in result.output
+    assert after == before

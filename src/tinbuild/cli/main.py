@@ -137,6 +137,11 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(msg.split())
 
 
+def _already(written: list[str]) -> str:
+    """Tail of an error message when earlier outputs of the run are already complete."""
+    return f" (already written, complete: {', '.join(written)})" if written else ""
+
+
 def _is_library_error(exc: BaseException) -> bool:
     return type(exc).__module__.split(".")[0] in _LIBRARY_ERROR_MODULES
 
@@ -419,12 +424,14 @@ def _progress_factory(enabled: bool, guard: _InterruptGuard):
 )
 @click.pass_context
 def cli(ctx, quiet, verbose, **kwargs):
+    t_start = time.perf_counter()
     handler, old_level = _setup_logging(quiet, verbose)
     written: list[str] = []
     guard = _InterruptGuard()
     try:
         with guard:
             plan = _plan(kwargs, quiet)
+            plan["t_start"] = t_start
             plan["warnings"] = handler.warnings
             plan["guard"] = guard
             plan["progress"] = _progress_factory(plan["show_progress"], guard)
@@ -440,10 +447,11 @@ def cli(ctx, quiet, verbose, **kwargs):
             click.echo("Interrupted: nothing written.", err=True)
         ctx.exit(EXIT_INTERRUPTED)
     except (TinbuildError, OSError) as exc:
-        raise click.ClickException(_one_line(exc)) from None
+        raise click.ClickException(_one_line(exc) + _already(written)) from None
     except Exception as exc:
         if _is_library_error(exc):
-            raise click.ClickException(f"{type(exc).__name__}: {_one_line(exc)}") from None
+            msg = f"{type(exc).__name__}: {_one_line(exc)}"
+            raise click.ClickException(msg + _already(written)) from None
         raise
     finally:
         log.removeHandler(handler)
@@ -483,6 +491,25 @@ def _plan(kw: dict, quiet: bool) -> dict:
                 f"--like copies the whole grid; it cannot be combined with {', '.join(clash)}",
                 param_hint="'--like'",
             )
+    for o in out:
+        if o["driver"] != "AAIGrid":
+            continue
+        # What an ESRI ASCII grid cannot hold is a usage error, found before any work.
+        if kw["nodata"] != kw["nodata"]:  # NaN
+            raise click.BadParameter(
+                f"an ESRI ASCII grid ({o['path']}) cannot use nodata nan; give a number",
+                param_hint="'--nodata'",
+            )
+        if kw["res"] is not None and kw["res"][0] != kw["res"][1]:
+            raise click.BadParameter(
+                f"an ESRI ASCII grid ({o['path']}) needs square cells; give one --res value",
+                param_hint="'-r' / '--res'",
+            )
+        if kw["overviews"]:
+            raise click.BadParameter(
+                f"an ESRI ASCII grid ({o['path']}) cannot hold overviews; write a GeoTIFF",
+                param_hint="'--overviews'",
+            )
     if inputs.count("-") > 1:
         raise click.BadParameter("standard input (-) can be read only once", param_hint="INPUT")
     raster = any(o["kind"] == "raster" for o in out)
@@ -501,8 +528,6 @@ def _plan(kw: dict, quiet: bool) -> dict:
         ]
         if dem_only:
             log.warning("%s only apply to a DEM output (.tif .asc); ignored", ", ".join(dem_only))
-    if kw["classes"] is not None and kw["input_format"] not in (None, "las"):
-        log.debug("--classes given with --input-format %s", kw["input_format"])
 
     # Inputs must exist (a missing file is a data error, exit 1, like `cat`).
     for path in inputs:
@@ -544,7 +569,7 @@ def _plan(kw: dict, quiet: bool) -> dict:
 
 
 def _run(plan: dict, written: list[str]) -> None:
-    t_start = time.perf_counter()
+    t_start = plan["t_start"]
     seconds: dict[str, float] = {}
 
     import numpy as np
@@ -706,7 +731,10 @@ def _run(plan: dict, written: list[str]) -> None:
     rasterize_s = 0.0
     write_s = 0.0
     crs = cloud.crs
-    for o in plan["outputs"]:
+    # DEMs first: their writer refuses bad creation options before writing anything, so a
+    # mistake there does not leave a vector output of the same run behind.
+    ordered = sorted(plan["outputs"], key=lambda o: o["kind"] != "raster")
+    for o in ordered:
         guard.check()
         t0 = time.perf_counter()
         if o["kind"] == "vector":
