@@ -9,7 +9,8 @@ tokens and converts them, correctly rounded, in three tiers:
    rounded IEEE multiplication or division of two exact doubles;
 2. otherwise, a mantissa of at most 18 digits (the 17 significant digits of Python's ``repr``
    included): the Eisel-Lemire algorithm (D. Lemire, "Number Parsing at a Gigabyte per Second",
-   2021; written here from the paper's description) with a 128-bit table of powers of ten. It
+   Software: Practice and Experience, 2021; the steps are those of the paper, as also used by
+   Go's strconv), with a 128-bit table of powers of ten computed here with Python integers. It
    reports the rare cases it cannot decide;
 3. those, longer mantissas, subnormals and overflows go to numpy's correctly rounded
    ``fromstring``.
