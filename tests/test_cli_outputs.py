@@ -420,3 +420,22 @@ def test_real_subprocess_per_output_type(plane, tmp_path, ext):
     else:
         with fiona.open(out) as src:
             assert len(src) == plane["n_triangles"]
+
+
+def test_preview_png_of_the_dem(plane, tmp_path):
+    pytest.importorskip("matplotlib")
+    import matplotlib.image
+
+    run(
+        [plane["csv"], "--crs", CRS, "-o", tmp_path / "d.tif", "-r", "2"]
+        + ["--preview", tmp_path / "q.png", "--report", tmp_path / "r.json"]
+    )
+    assert (tmp_path / "q.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rgba = matplotlib.image.imread(tmp_path / "q.png")
+    with rasterio.open(tmp_path / "d.tif") as ds:
+        valid = ds.read_masks(1) > 0
+    assert rgba.shape[:2] == valid.shape
+    # nodata outside the hull is transparent, data is opaque
+    assert np.array_equal(rgba[..., 3] > 0, valid)
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert [o["kind"] for o in report["outputs"]] == ["raster", "preview"]

@@ -268,3 +268,11 @@ def test_ascii_grid_limits_are_usage_errors(tmp_path, args, fragment):
     assert result.exit_code == 2, result.output
     assert fragment in result.output
     assert after == before
+
+
+def test_preview_needs_a_dem_and_a_png(tmp_path):
+    result, before, after = invoke([MEUSE, "-o", "t.gpkg", "--preview", "q.png"], tmp_path)
+    assert result.exit_code == 2 and "add a raster output" in result.output
+    result, before, after = invoke([MEUSE, "-o", "d.tif", "--preview", "q.jpg"], tmp_path)
+    assert result.exit_code == 2 and ".png" in result.output
+    assert after == before

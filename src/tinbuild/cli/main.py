@@ -417,6 +417,12 @@ def _progress_factory(enabled: bool, guard: _InterruptGuard):
 @click.option(
     "--overviews", is_flag=True, help="Add overviews (reduced-resolution copies) to the DEM."
 )
+@click.option(
+    "--preview",
+    type=click.Path(dir_okay=False),
+    metavar="FILE.png",
+    help="Also write a hillshaded, coloured quick-look PNG of the DEM (needs matplotlib).",
+)
 @click.option("-q", "--quiet", is_flag=True, help="No warnings, no progress: errors only.")
 @click.option("-v", "--verbose", count=True, help="Say what happens (-vv: debug details).")
 @click.version_option(
@@ -491,6 +497,7 @@ def _plan(kw: dict, quiet: bool) -> dict:
                 f"--like copies the whole grid; it cannot be combined with {', '.join(clash)}",
                 param_hint="'--like'",
             )
+    raster = any(o["kind"] == "raster" for o in out)
     for o in out:
         if o["driver"] != "AAIGrid":
             continue
@@ -510,9 +517,18 @@ def _plan(kw: dict, quiet: bool) -> dict:
                 f"an ESRI ASCII grid ({o['path']}) cannot hold overviews; write a GeoTIFF",
                 param_hint="'--overviews'",
             )
+    preview = kw["preview"]
+    if preview is not None:
+        if not raster:
+            raise click.BadParameter(
+                "--preview draws a DEM; add a raster output (-o dem.tif)", param_hint="'--preview'"
+            )
+        if os.path.splitext(preview)[1].lower() != ".png":
+            raise click.BadParameter(
+                f"{preview!r}: the quick-look is a .png file", param_hint="'--preview'"
+            )
     if inputs.count("-") > 1:
         raise click.BadParameter("standard input (-) can be read only once", param_hint="INPUT")
-    raster = any(o["kind"] == "raster" for o in out)
     if not raster:
         dem_only = [
             name
@@ -543,6 +559,11 @@ def _plan(kw: dict, quiet: bool) -> dict:
     # Outputs: not an input, folder writable, nothing clobbered without --overwrite.
     input_real = {os.path.realpath(p) for p in inputs if p != "-"}
     all_targets = [t for o in out for t in o["targets"]]
+    for extra in (preview,):
+        if extra is not None:
+            if os.path.realpath(extra) in {os.path.realpath(t) for t in all_targets}:
+                raise click.BadParameter("--preview cannot be an output", param_hint="'--preview'")
+            all_targets.append(extra)
     report_path = kw["report_path"]
     if report_path is not None:
         if os.path.realpath(report_path) in {os.path.realpath(t) for t in all_targets}:
@@ -776,6 +797,17 @@ def _run(plan: dict, written: list[str]) -> None:
         written.append(o["path"])
         write_info.append({"path": o["path"], "kind": o["kind"], "driver": o["driver"], **info})
         log.info("wrote %s in %.2f s", o["path"], elapsed)
+    if plan["preview"] is not None:
+        guard.check()
+        from tinbuild.io.raster_out import write_preview
+
+        t0 = time.perf_counter()
+        dem = next(o["path"] for o in ordered if o["kind"] == "raster")
+        info = write_preview(dem, plan["preview"], overwrite=plan["overwrite"])
+        write_s += time.perf_counter() - t0
+        written.append(plan["preview"])
+        write_info.append({"kind": "preview", "driver": "PNG", "dem": dem, **info})
+        log.info("wrote the quick-look %s of %s", plan["preview"], dem)
     seconds["attributes"] = attributes_s
     seconds["rasterize"] = rasterize_s
     seconds["write"] = write_s
