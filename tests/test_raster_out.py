@@ -128,9 +128,8 @@ def test_esri_ascii_grid(tmp_path, tin, grid):
         assert ds.nodata == -9999.0
         assert crs_equal(CRS.from_wkt(ds.crs.to_wkt()), CRS.from_epsg(32632))
         data = ds.read(1)
-    ref = rasterize(tin, grid)
-    assert np.array_equal(data == -9999.0, ref == -9999.0)
-    np.testing.assert_allclose(data, ref, rtol=1e-6)
+    # 9 significant digits: every float32 value reads back bit-identical
+    assert np.array_equal(data, rasterize(tin, grid))
 
 
 def test_ascii_grid_limits(tmp_path, tin):

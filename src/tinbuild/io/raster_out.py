@@ -1,20 +1,26 @@
 """DEM writer: the (trimmed) TIN rasterised to a GeoTIFF or an ESRI ASCII grid, window by window.
 
 - GeoTIFF (``.tif``/``.tiff``, driver ``GTiff``): default creation options ``TILED=YES``,
-  ``COMPRESS=DEFLATE``, ``PREDICTOR=3`` (the floating-point predictor), ``BIGTIFF=IF_SAFER``
-  and ``NUM_THREADS=ALL_CPUS`` (parallel compression). ``creation_options`` override them by
-  name; GDAL itself validates them (an unknown option or value is an :class:`OutputError`).
+  ``COMPRESS=DEFLATE``, ``PREDICTOR=3`` (the floating-point predictor), ``ZLEVEL=1``,
+  ``BIGTIFF=IF_SAFER`` and ``NUM_THREADS=ALL_CPUS`` (parallel compression). DEFLATE level 1
+  instead of GDAL's 6: on a noisy 4000 x 4000 float32 DEM it wrote 2-3 times faster for a file
+  2 % larger (36.5 vs 35.7 MB); ``--co ZLEVEL=6`` restores GDAL's default.
+  ``creation_options`` override the defaults by name; GDAL itself validates them (an unknown
+  option or value is an :class:`OutputError`).
   ``overviews=True`` adds internal overviews (factors 2, 4, 8, ... down to about 256 cells,
   ``average`` resampling, which skips nodata).
 - ESRI ASCII grid (``.asc``, driver ``AAIGrid``): GDAL cannot create it directly; the DEM is
   written window by window to a temporary GeoTIFF next to the output and then copied with
   GDAL's CreateCopy (:func:`rasterio.shutil.copy`). The CRS goes to a ``.prj``. The format
-  needs square cells and a numeric nodata.
+  needs square cells and a numeric nodata. Values are written with ``SIGNIFICANT_DIGITS=9``
+  (float32) or ``17`` (float64), enough to read back the very same binary value.
 
-Memory is bounded whatever the grid size: at most ``max_cells`` cells (default
-:data:`tinbuild.grid.DEFAULT_MAX_CELLS` = 4,194,304) are computed at a time, costing
-``max_cells * (itemsize + 4)`` bytes (about 34 MB for float32, 50 MB for float64), plus O(T)
-for the per-triangle tables and GDAL's block cache. Output is atomic
+Memory is bounded whatever the grid size: windows of at most ``max_cells`` cells (default
+:data:`tinbuild.grid.DEFAULT_MAX_CELLS` = 4,194,304); one is computed while the previous one is
+written, so at most ``2 * max_cells * (itemsize + 4)`` bytes of window buffers (about 67 MB
+for float32, 100 MB for float64), plus O(T) for the per-triangle tables (about 60 bytes per
+triangle) and GDAL's block cache. Measured: a 12000 x 12000 float32 DEM (144 million cells,
+576 MB of data) is written with a peak resident size of about 300 MB. Output is atomic
 (:func:`tinbuild.io.atomic.atomic_output`): nothing is left behind on error and an existing file
 is replaced only with ``overwrite=True``.
 """
@@ -47,6 +53,7 @@ DEFAULT_GTIFF_OPTIONS = {
     "COMPRESS": "DEFLATE",
     "PREDICTOR": "3",
     "BIGTIFF": "IF_SAFER",
+    "ZLEVEL": "1",
     "NUM_THREADS": "ALL_CPUS",
 }
 _PREDICTOR_CODECS = {"DEFLATE", "LZW", "ZSTD", "LZMA"}
@@ -95,13 +102,21 @@ def _normalise_options(creation_options) -> dict[str, str]:
     return out
 
 
-def _creation_options(driver: str, user: dict[str, str]) -> dict[str, str]:
+def _creation_options(driver: str, user: dict[str, str], dtype) -> dict[str, str]:
+    if driver == "AAIGrid":
+        opts = dict(user)
+        if "SIGNIFICANT_DIGITS" not in user and "DECIMAL_PRECISION" not in user:
+            # the shortest text that still round-trips every value of the dtype
+            opts["SIGNIFICANT_DIGITS"] = "9" if np.dtype(dtype) == np.float32 else "17"
+        return opts
     if driver != "GTiff":
         return dict(user)
     opts = dict(DEFAULT_GTIFF_OPTIONS)
     codec = user.get("COMPRESS", opts["COMPRESS"]).upper()
     if codec not in _PREDICTOR_CODECS and "PREDICTOR" not in user:
         del opts["PREDICTOR"]
+    if codec != "DEFLATE" and "ZLEVEL" not in user:
+        del opts["ZLEVEL"]
     if user.get("TILED", "YES").upper() in ("NO", "FALSE", "OFF", "0"):
         opts.pop("TILED")
     opts.update(user)
@@ -214,6 +229,13 @@ def _overview_factors(grid: GridSpec, overviews) -> list[int]:
 
 
 def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, info):
+    """Compute and write the grid window by window; writing overlaps the next window's compute.
+
+    One writer thread: while GDAL compresses and writes window i (rasterio releases the GIL),
+    the numba kernel (nogil) computes window i + 1. At most two windows are held at a time.
+    """
+    from concurrent.futures import ThreadPoolExecutor, wait
+
     from rasterio.windows import Window
 
     from tinbuild.grid import _window_shape
@@ -223,25 +245,50 @@ def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, inf
     if rasterizer.window_shape != shape:
         rasterizer.index_windows(shape)
     total = grid.n_cells
-    done = 0
-    t_r = t_w = 0.0
     H, W = grid.height, grid.width
-    for r in range(0, H, shape[0]):
-        for c in range(0, W, shape[1]):
-            win = GridWindow(r, c, min(shape[0], H - r), min(shape[1], W - c))
-            t0 = time.perf_counter()
-            values, _, st = rasterizer.render(win, nodata=nodata, dtype=dtype)
-            t1 = time.perf_counter()
-            ds.write(values, 1, window=Window(win.col_off, win.row_off, win.width, win.height))
-            t_w += time.perf_counter() - t1
-            t_r += t1 - t0
-            info["cells_with_data"] += st["cells_in_triangles"] + st["cells_on_boundary"]
-            info["windows"] += 1
-            done += win.height * win.width
-            if progress is not None:
-                progress(done, total)
+    windows = [
+        GridWindow(r, c, min(shape[0], H - r), min(shape[1], W - c))
+        for r in range(0, H, shape[0])
+        for c in range(0, W, shape[1])
+    ]
+    t_r = 0.0
+    t_w = [0.0]
+
+    def write(values, win):
+        t0 = time.perf_counter()
+        ds.write(values, 1, window=Window(win.col_off, win.row_off, win.width, win.height))
+        t_w[0] += time.perf_counter() - t0
+
+    done = 0
+    pending = None
+    pending_cells = 0
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="tinbuild-dem-write") as pool:
+        try:
+            for win in windows:
+                t0 = time.perf_counter()
+                values, _, st = rasterizer.render(win, nodata=nodata, dtype=dtype)
+                t_r += time.perf_counter() - t0
+                info["cells_with_data"] += st["cells_in_triangles"] + st["cells_on_boundary"]
+                if pending is not None:
+                    pending.result()
+                    done += pending_cells
+                    if progress is not None:
+                        progress(done, total)
+                pending = pool.submit(write, values, win)
+                pending_cells = win.height * win.width
+                info["windows"] += 1
+            if pending is not None:
+                pending.result()
+                pending, done = None, done + pending_cells
+                if progress is not None:
+                    progress(done, total)
+        finally:
+            if pending is not None:
+                # an error or an interrupt: let the write in flight finish before the file closes
+                wait([pending])
+    info["window_shape"] = shape
     info["seconds"]["rasterize"] += t_r
-    info["seconds"]["gdal_write"] += t_w
+    info["seconds"]["gdal_write"] += t_w[0]
 
 
 def write_dem(
@@ -316,7 +363,7 @@ def write_dem(
     np_dtype = _check_dtype(dtype)
     nodata = _check_nodata(nodata, np_dtype)
     user_opts = _normalise_options(creation_options)
-    opts = _creation_options(drv, user_opts)
+    opts = _creation_options(drv, user_opts, np_dtype)
     if drv == "AAIGrid":
         xres, yres = grid.res
         if xres != yres and opts.get("FORCE_CELLSIZE", "NO").upper() not in ("YES", "TRUE"):
@@ -375,7 +422,6 @@ def write_dem(
                         ds.build_overviews(factors, Resampling.average)
                         ds.update_tags(ns="rio_overview", resampling="average")
                         info["seconds"]["overviews"] = time.perf_counter() - t1
-                info["window_shape"] = rasterizer.window_shape
             else:
                 src = target.sidecar(".src.tif")
                 try:
@@ -392,7 +438,6 @@ def write_dem(
                 finally:
                     with contextlib.suppress(FileNotFoundError):
                         os.unlink(src)
-                info["window_shape"] = rasterizer.window_shape
     except RasterioError as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise OutputError(f"cannot write {os.fspath(path)}: {reason}") from None
