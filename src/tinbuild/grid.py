@@ -296,10 +296,10 @@ def default_resolution(points_xy, triangles=None) -> float:
 
     Rule: ``s = sqrt(A / n)`` with ``A`` the area covered by the TIN (the sum of the triangle
     areas, i.e. the convex-hull area; the bounding-box area when ``triangles`` is None) and
-    ``n`` the number of points: the side of a square that holds one point on average. The value
-    is then rounded *down* to the nearest 1, 2 or 5 times a power of ten (0.37 -> 0.2,
-    1.3 -> 1, 7.9 -> 5) so that cells are no larger than the point spacing and have a round
-    size. Lidar at 2 points per m^2 gives 0.5 m.
+    ``n`` the number of points (every point of a TIN is a vertex): the side of a square that
+    holds one point on average. The value is then rounded *down* to the nearest 1, 2 or 5 times
+    a power of ten (0.37 -> 0.2, 1.3 -> 1, 7.9 -> 5) so that cells are no larger than the point
+    spacing and have a round size. Lidar at 2 points per m^2 gives 0.5 m.
 
     ``triangles`` may also be a triangle count, in which case the bounding box is used for A.
     """
@@ -322,8 +322,6 @@ def default_resolution(points_xy, triangles=None) -> float:
                 - (y[tri[:, 1]] - y0) * (x[tri[:, 2]] - x0)
             ).sum()
         )
-        used = np.unique(tri).size
-        n = used if used >= 3 else n
     else:
         area = (x.max() - x.min()) * (y.max() - y.min())
     if not (math.isfinite(area) and area > 0.0):
