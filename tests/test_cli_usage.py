@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import click
 import pytest
 from click.testing import CliRunner
 
@@ -208,7 +209,10 @@ def test_output_kind_table():
     assert options.output_kind("a.tif", None) == ("raster", "GTiff")
     assert options.output_kind("a.asc", None) == ("raster", "AAIGrid")
     assert options.output_kind("a.dat", "gtiff") == ("raster", "GTiff")
-    assert options.output_kind("a.dat", "esri shapefile") == ("vector", "ESRI Shapefile")
+    assert options.output_kind("a.dat", "gpkg") == ("vector", "GPKG")
+    assert options.output_kind("a.shp", "esri shapefile") == ("vector", "ESRI Shapefile")
+    with pytest.raises(click.BadParameter, match=r"must be named \*\.shp"):
+        options.output_kind("a.dat", "ESRI Shapefile")
 
 
 def test_help_states_the_auto_rules_of_the_library():

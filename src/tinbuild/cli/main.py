@@ -605,8 +605,11 @@ def _run(plan: dict, written: list[str]) -> None:
     guard = plan["guard"]
     stdin = None
     if "-" in plan["inputs"]:
+        raw = click.get_binary_stream("stdin")
+        if raw.isatty():
+            log.warning("reading points typed on the terminal (INPUT -); end them with Ctrl-D")
         with guard.at_once():
-            stdin = io.BytesIO(click.get_binary_stream("stdin").read())
+            stdin = io.BytesIO(raw.read())
 
     # --- read -------------------------------------------------------------------------------
     t0 = time.perf_counter()
@@ -681,6 +684,7 @@ def _run(plan: dict, written: list[str]) -> None:
             f", --tolerance {plan['tolerance']:g}" if plan["tolerance"] else "",
         )
     n_triangles = len(tin.triangles)
+    log.debug("triangulation statistics: %s", tin.stats.as_dict())
     log.info(
         "triangulated %d points into %d triangles in %.2f s",
         len(tin.points),
@@ -797,6 +801,7 @@ def _run(plan: dict, written: list[str]) -> None:
         written.append(o["path"])
         write_info.append({"path": o["path"], "kind": o["kind"], "driver": o["driver"], **info})
         log.info("wrote %s in %.2f s", o["path"], elapsed)
+        log.debug("%s: %s", o["path"], info)
     if plan["preview"] is not None:
         guard.check()
         from tinbuild.io.raster_out import write_preview

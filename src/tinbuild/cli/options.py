@@ -48,6 +48,11 @@ def output_kind(path: str, driver: str | None) -> tuple[str, str]:
     if driver is not None:
         key = driver.lower()
         if key in VECTOR_DRIVERS:
+            if key == "esri shapefile" and os.path.splitext(path)[1].lower() != ".shp":
+                # GDAL finds a shapefile by its .shp extension only
+                raise click.BadParameter(
+                    f"a shapefile must be named *.shp, not {path!r}", param_hint="'-o' / '--output'"
+                )
             return "vector", VECTOR_DRIVERS[key]
         if key in RASTER_DRIVERS:
             return "raster", RASTER_DRIVERS[key]
