@@ -439,3 +439,37 @@ def test_preview_png_of_the_dem(plane, tmp_path):
     assert np.array_equal(rgba[..., 3] > 0, valid)
     report = json.loads((tmp_path / "r.json").read_text())
     assert [o["kind"] for o in report["outputs"]] == ["raster", "preview"]
+
+
+def run_on_pty(args):
+    """Run with stderr on a pseudo-terminal; return (exit code, stdout, what the pty received)."""
+    import pty
+
+    leader, follower = pty.openpty()
+    proc = subprocess.run(args, stdout=subprocess.PIPE, stderr=follower)
+    os.close(follower)
+    chunks = []
+    while True:
+        try:
+            data = os.read(leader, 65536)
+        except OSError:  # EIO once the child's end is closed
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(leader)
+    return proc.returncode, proc.stdout, b"".join(chunks)
+
+
+def test_progress_bars_only_on_a_terminal(plane, tmp_path):
+    """A bar is drawn on stderr when it is a terminal (a pty here), never on a pipe or with -q."""
+    if not os.path.exists(EXE) or sys.platform == "win32":
+        pytest.skip("needs the console script and a pty")
+    args = [EXE, plane["csv"], "--crs", CRS, "-o"]
+    piped = subprocess.run(args + [str(tmp_path / "a.gpkg")], capture_output=True, text=True)
+    assert piped.returncode == 0 and "writing" not in piped.stderr
+    code, out, tty = run_on_pty(args + [str(tmp_path / "b.gpkg")])
+    assert code == 0 and out == b""
+    assert b"writing " in tty and b"100%" in tty
+    code, out, tty = run_on_pty(args + [str(tmp_path / "c.gpkg"), "-q"])
+    assert code == 0 and out == b"" and tty == b""

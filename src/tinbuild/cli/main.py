@@ -58,8 +58,8 @@ TIN, or in triangles removed by --max-edge or --clip, gets --nodata. Without --r
 the cell size is sqrt(hull area / number of points), about one point per cell, rounded down to
 1, 2 or 5 x 10^k.
 
---max-edge L removes triangles with an edge longer than L, peeling from the outside inwards only:
-interior triangles stay, however long their edges. {max_edge_auto}
+--max-edge L peels triangles from the outside inwards while their side on the boundary is longer
+than L: the outline follows the data, and interior triangles stay, however long their edges. {max_edge_auto}
 
 The CRS comes from the input (.prj sidecar, LAS header, GeoPackage) or --crs, which wins (with a
 warning when the file disagrees). Warnings and progress go to standard error; standard output
