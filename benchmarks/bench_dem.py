@@ -143,6 +143,17 @@ def bench_cli(csv: str, vrt: str, cells: int, tmp: str, gdal: bool) -> dict:
     return out
 
 
+def best_of(k: int, key: str, fn, *args) -> dict:
+    """Run ``fn(*args)`` k times; keep the run with the smallest ``key``, other timings at
+    their minimum."""
+    runs = [fn(*args) for _ in range(max(1, k))]
+    best = dict(min(runs, key=lambda r: r[key]))
+    for name in ("scipy", "qhull", "evaluate", "gdal_grid"):
+        if name in best:
+            best[name] = min(r[name] for r in runs)
+    return best
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("-n", type=int, nargs="+", default=[100_000, 1_000_000])
@@ -150,12 +161,15 @@ def main() -> None:
     parser.add_argument("--no-gdal", action="store_true", help="skip gdal_grid")
     parser.add_argument("--no-scipy", action="store_true", help="skip the in-process comparison")
     parser.add_argument("--no-cli", action="store_true", help="skip the command comparison")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="runs per measurement; the fastest is kept"
+    )
     args = parser.parse_args()
     gdal = not args.no_gdal and shutil.which("gdal_grid") is not None
 
     import numba
 
-    print(f"# DEM benchmark, {time.strftime('%Y-%m-%d %H:%M')}")
+    print(f"# DEM benchmark, {time.strftime('%Y-%m-%d %H:%M')} (best of {args.repeat})")
     print(
         f"\n{platform.node()}: {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} CPUs, numba {numba.__version__} ({numba.get_num_threads()} threads), "
@@ -179,11 +193,11 @@ def main() -> None:
             for cells in args.grids:
                 label = f"{n:,} pts → {cells}×{cells}"
                 if not args.no_scipy:
-                    r = bench_in_process(pts, cells)
+                    r = best_of(args.repeat, "ours", bench_in_process, pts, cells)
                     rows_ip.append((label, r))
                     print(f"in-process {label}: {r}", file=sys.stderr)
                 if not args.no_cli:
-                    r = bench_cli(csv, vrt, cells, tmp, gdal)
+                    r = best_of(args.repeat, "cli", bench_cli, csv, vrt, cells, tmp, gdal)
                     rows_cli.append((label, r))
                     print(f"command {label}: {r}", file=sys.stderr)
 
