@@ -473,3 +473,81 @@ def test_progress_bars_only_on_a_terminal(plane, tmp_path):
     assert b"writing " in tty and b"100%" in tty
     code, out, tty = run_on_pty(args + [str(tmp_path / "c.gpkg"), "-q"])
     assert code == 0 and out == b"" and tty == b""
+
+
+def test_vector_point_inputs_3d_and_z_field(plane, tmp_path):
+    xyz = plane["xyz"]
+    schema3 = {"geometry": "3D Point", "properties": {}}
+    with fiona.open(tmp_path / "p3.gpkg", "w", driver="GPKG", schema=schema3, crs=CRS) as dst:
+        dst.writerecords(
+            {"geometry": {"type": "Point", "coordinates": tuple(p)}, "properties": {}} for p in xyz
+        )
+    schema2 = {"geometry": "Point", "properties": {"elev": "float"}}
+    with fiona.open(
+        tmp_path / "p2.shp", "w", driver="ESRI Shapefile", schema=schema2, crs=CRS
+    ) as dst:
+        dst.writerecords(
+            {
+                "geometry": {"type": "Point", "coordinates": (p[0], p[1])},
+                "properties": {"elev": p[2]},
+            }
+            for p in xyz
+        )
+    run([tmp_path / "p3.gpkg", "-o", tmp_path / "a.gpkg"])
+    run([tmp_path / "p2.shp", "--z", "elev", "-o", tmp_path / "b.gpkg"])
+    for name in ("a.gpkg", "b.gpkg"):
+        with fiona.open(tmp_path / name, layer="triangles") as src:
+            assert src.crs.to_epsg() == 32631  # from the input files
+            features = list(src)
+        assert len(features) == plane["n_triangles"]
+        check_triangle_features(features, plane)
+
+
+def test_to_crs_reprojects_before_triangulating(tmp_path):
+    pyproj = pytest.importorskip("pyproj")
+    meuse = os.path.join(SAMPLE, "meuse.csv")
+    run([meuse, "--to-crs", "EPSG:32631", "-o", tmp_path / "m.gpkg"])
+    raw = np.genfromtxt(meuse, delimiter=",", names=True)
+    t = pyproj.Transformer.from_crs("EPSG:28992", "EPSG:32631", always_xy=True)
+    ex, ey = t.transform(raw["x"], raw["y"])
+    with fiona.open(tmp_path / "m.gpkg", layer="nodes") as src:
+        assert src.crs.to_epsg() == 32631
+        got = np.array(sorted(f["geometry"]["coordinates"] for f in src))
+    expected = np.array(sorted(zip(ex, ey, raw["elev"], strict=True)))
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
+
+
+def test_tap_and_like_give_the_same_grid(plane, tmp_path):
+    run([plane["csv"], "--crs", CRS, "-o", tmp_path / "a.tif", "-r", "7", "--tap"])
+    run([plane["csv"], "--crs", CRS, "-o", tmp_path / "b.tif", "--like", tmp_path / "a.tif"])
+    with rasterio.open(tmp_path / "a.tif") as a, rasterio.open(tmp_path / "b.tif") as b:
+        assert a.transform == b.transform and a.shape == b.shape and a.crs == b.crs
+        # --tap: the outer edges are multiples of the resolution, and cover the data
+        left, bottom, right, top = a.bounds
+        for edge in (left, bottom, right, top):
+            assert edge / 7.0 == pytest.approx(round(edge / 7.0), abs=1e-9)
+        xyz = plane["xyz"]
+        assert left <= xyz[:, 0].min() and right >= xyz[:, 0].max()
+        assert bottom <= xyz[:, 1].min() and top >= xyz[:, 1].max()
+        np.testing.assert_array_equal(a.read(1), b.read(1))
+
+
+def test_clip_keeps_only_triangles_inside_the_area(plane, tmp_path):
+    shapely = pytest.importorskip("shapely")
+    box = shapely.box(X0 + 20, Y0 + 20, X0 + 70, Y0 + 60)
+    schema = {"geometry": "Polygon", "properties": {}}
+    with fiona.open(tmp_path / "area.gpkg", "w", driver="GPKG", schema=schema, crs=CRS) as dst:
+        dst.write({"geometry": shapely.geometry.mapping(box), "properties": {}})
+    run(
+        [plane["csv"], "--crs", CRS, "--clip", tmp_path / "area.gpkg", "-o", tmp_path / "c.shp"]
+        + ["--report", tmp_path / "c.json"]
+    )
+    with fiona.open(tmp_path / "c.shp") as src:
+        rings = [shapely.geometry.shape(f["geometry"]) for f in src]
+    assert rings and all(box.covers(r) for r in rings)
+    report = json.loads((tmp_path / "c.json").read_text())
+    assert report["counts"]["trimmed_clip"] == plane["n_triangles"] - len(rings)
+    # every triangle of the full TIN that the box covers is kept
+    tri = spatial.Delaunay(plane["xyz"][:, :2])
+    inside = sum(box.covers(shapely.Polygon(plane["xyz"][s, :2])) for s in tri.simplices)
+    assert len(rings) == inside
