@@ -588,10 +588,14 @@ def test_geopackage_is_a_sound_sqlite_database(gpkg_mine_and_gdal):
             assert con.execute(
                 "SELECT seq FROM sqlite_sequence WHERE name = ?", (name,)
             ).fetchone() == (n,)
-        # the extents GDAL would record
         ref = sqlite3.connect(gdal)
+        # the extents GDAL would record
         q = "SELECT table_name, min_x, min_y, max_x, max_y, srs_id FROM gpkg_contents"
         assert sorted(con.execute(q)) == sorted(ref.execute(q))
+        # every row, geometry blob included, is the one GDAL writes
+        for name in counts:
+            q = f'SELECT * FROM "{name}" ORDER BY fid'
+            assert con.execute(q).fetchall() == ref.execute(q).fetchall(), name
         ref.close()
         # the table is still an ordinary one: SQLite can append to it
         with con:
@@ -613,3 +617,34 @@ def test_geopackage_reads_like_gdal_with_ogrinfo(gpkg_mine_and_gdal):
     text_b = out_b.stdout.replace(str(gdal.parent), "DIR")
     assert "OGRFeature(triangles):1" in text_a and "OGRFeature(hull):1" in text_a
     assert text_a == text_b
+
+
+def test_geopackage_btree_with_several_levels(tmp_path):
+    """Enough rows for interior pages over interior pages; SQLite must search and check it."""
+    import sqlite3
+
+    rng = np.random.default_rng(4)
+    tin = tinbuild.triangulate(rng.uniform(0, 1000, (6000, 3)))
+    out = tmp_path / "deep.gpkg"
+    write_tin(out, tin)
+    con = sqlite3.connect(out)
+    try:
+        assert con.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
+        page_size = con.execute("PRAGMA page_size").fetchone()[0]
+        root = con.execute("SELECT rootpage FROM sqlite_master WHERE name = 'edges'").fetchone()
+        raw = out.read_bytes()
+
+        def page(number):
+            return raw[(number - 1) * page_size : number * page_size]
+
+        top = page(root[0])
+        assert top[0] == 5  # an interior table page ...
+        first_child = int.from_bytes(top[8:12], "big")  # (its right-most child)
+        assert page(first_child)[0] == 5  # ... over interior pages
+        n_edges = len(tin.edge_table)
+        for fid in rng.integers(1, n_edges + 1, 50):
+            row = con.execute('SELECT id, "left", "right" FROM edges WHERE fid = ?', (int(fid),))
+            assert row.fetchone() == tuple(int(v) for v in (fid - 1, *tin.edge_table[fid - 1, 2:]))
+        assert con.execute("SELECT count(*) FROM edges").fetchone()[0] == n_edges
+    finally:
+        con.close()

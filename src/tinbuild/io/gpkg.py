@@ -44,28 +44,107 @@ _KIND_REAL = 1
 # GeoPackage geometry blobs
 
 
-def geometry_blobs(wkb_records: np.ndarray, srs_id: int, envelope: np.ndarray | None):
-    """(N, L) uint8 GeoPackage blobs of fixed-size WKB records.
+@jit
+def _put_u32_le(row, at, v):
+    for k in range(4):
+        row[at + k] = (v >> (8 * k)) & 0xFF
 
-    wkb_records: a structured array of fixed-size ISO WKB (one record per feature);
-    envelope: (N, 6) float64 [minx maxx miny maxy minz maxz] or (N, 4) without z, or None
-    (points: GDAL writes no envelope for them).
+
+@jit
+def _put_f64(row, at, v, scratch, scratch_bytes):
+    scratch[0] = v
+    for k in range(8):
+        row[at + k] = scratch_bytes[k]
+
+
+@jit
+def _write_blob(row, at, points, ids, polygon, dim, envelope, srs_id, scratch, scratch_bytes):
+    """Write the GeoPackage blob of one feature at row[at]; returns the position after it.
+
+    points (n, 3) float64; ids (k,) the feature's vertices (a polygon's ring is closed here
+    by repeating the first); dim 2 or 3; envelope: write the x/y(/z) envelope (GDAL does for
+    lines and polygons, not for points); scratch (1,) float64 with scratch_bytes its view.
     """
-    n = len(wkb_records)
-    fields = [("magic", "S2"), ("version", "u1"), ("flags", "u1"), ("srs", "<i4")]
-    if envelope is not None:
-        fields.append(("env", "<f8", envelope.shape[1]))
-    fields.append(("wkb", "V", wkb_records.dtype.itemsize))
-    blobs = np.empty(n, dtype=np.dtype(fields))
-    blobs["magic"] = b"GP"
-    blobs["version"] = 0
-    code = 0 if envelope is None else (1 if envelope.shape[1] == 4 else 2)
-    blobs["flags"] = 1 | (code << 1)  # bit 0: little-endian; bits 1-3: envelope contents
-    blobs["srs"] = srs_id
-    if envelope is not None:
-        blobs["env"] = envelope
-    blobs["wkb"] = wkb_records.view(f"V{wkb_records.dtype.itemsize}")
-    return blobs.view(np.uint8).reshape(n, blobs.dtype.itemsize)
+    k = ids.shape[0]
+    n_coords = k + 1 if polygon else k
+    base_type = 3 if polygon else (2 if k > 1 else 1)
+    wkb_type = base_type + (1000 if dim == 3 else 0)
+    code = 0 if not envelope else (2 if dim == 3 else 1)
+    row[at] = 71  # G
+    row[at + 1] = 80  # P
+    row[at + 2] = 0
+    row[at + 3] = 1 | (code << 1)  # bit 0: little-endian; bits 1-3: envelope contents
+    _put_u32_le(row, at + 4, srs_id)
+    at += 8
+    if envelope:
+        for d in range(dim):
+            lo = np.inf
+            hi = -np.inf
+            for j in range(k):
+                v = points[ids[j], d]
+                lo = min(lo, v)
+                hi = max(hi, v)
+            _put_f64(row, at, lo, scratch, scratch_bytes)
+            _put_f64(row, at + 8, hi, scratch, scratch_bytes)
+            at += 16
+    row[at] = 1  # little-endian ISO WKB
+    _put_u32_le(row, at + 1, wkb_type)
+    at += 5
+    if polygon:
+        _put_u32_le(row, at, 1)
+        at += 4
+    if base_type != 1:
+        _put_u32_le(row, at, n_coords)
+        at += 4
+    for j in range(n_coords):
+        p = ids[j % k]
+        for d in range(dim):
+            _put_f64(row, at, points[p, d], scratch, scratch_bytes)
+            at += 8
+    return at
+
+
+@jit
+def _fill_blobs(points, vertex_ids, polygon, dim, envelope, srs_id, out, scratch, scratch_bytes):
+    """The blob of each feature (see :func:`_write_blob`) into out (N, L) uint8."""
+    for i in range(vertex_ids.shape[0]):
+        _write_blob(
+            out[i], 0, points, vertex_ids[i], polygon, dim, envelope, srs_id, scratch, scratch_bytes
+        )
+
+
+def _blob_size(k: int, polygon: bool, dim: int) -> int:
+    envelope = k > 1
+    n_coords = k + 1 if polygon else k
+    size = 8 + (2 * dim * 8 if envelope else 0) + 5 + (4 if polygon else 0)
+    return size + (4 if k > 1 else 0) + n_coords * dim * 8
+
+
+def geometry_blobs(points, vertex_ids, *, polygon: bool, has_z: bool, srs_id: int):
+    """(N, L) uint8 GeoPackage geometry blobs, as GDAL writes them.
+
+    points (n, 3) float64; vertex_ids (N, k): k = 1 a point, k = 2 a line, k = 3 with
+    ``polygon`` a closed triangle ring in the given (CCW) order. Lines and polygons carry an
+    x/y(/z) envelope, points none (as in GDAL).
+    """
+    vertex_ids = np.ascontiguousarray(vertex_ids, dtype=np.int64)
+    n, k = vertex_ids.shape
+    dim = 3 if has_z else 2
+    envelope = k > 1
+    out = np.empty((n, _blob_size(k, polygon, dim)), dtype=np.uint8)
+    scratch = np.zeros(1)
+    _fill_blobs(
+        np.ascontiguousarray(points, dtype=np.float64),
+        vertex_ids,
+        polygon,
+        dim,
+        envelope,
+        srs_id,
+        out,
+        scratch,
+        scratch.view(np.uint8),
+    )
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -127,17 +206,34 @@ def _put_be(page, at, v, nbytes):
 
 
 @jit
-def _leaf_pages(blobs, kinds, slots, ints, reals, real_bits, page_size):
+def _leaf_pages(
+    points,
+    vertex_ids,
+    polygon,
+    dim,
+    srs_id,
+    blob_len,
+    kinds,
+    slots,
+    ints,
+    reals,
+    real_bits,
+    page_size,
+    scratch,
+    scratch_bytes,
+):
     """Pack rows 1..N into SQLite table-leaf pages.
 
-    blobs (N, L) uint8 geometry blobs; kinds (C,) int64: 0 integer / 1 real per attribute
+    points, vertex_ids (N, k), polygon, dim, srs_id: the geometry, written in place as the
+    GeoPackage blob of :func:`_write_blob` (blob_len bytes); kinds (C,) int64: 0 integer /
+    1 real per attribute
     column, slots (C,) its row in ints (I, N) int64 or reals (R, N) float64 (real_bits: the
     same memory viewed as int64). Record columns:
     fid (NULL: it is the rowid), geom, the attributes. Returns (pages (P, page_size) uint8,
     last rowid of each page (P,) int64).
     """
-    n = blobs.shape[0]
-    blob_len = blobs.shape[1]
+    n = vertex_ids.shape[0]
+    envelope = vertex_ids.shape[1] > 1
     n_cols = kinds.shape[0]
     blob_serial = 2 * blob_len + 12
     # an upper bound on the pages: every row at its largest size
@@ -193,9 +289,9 @@ def _leaf_pages(blobs, kinds, slots, ints, reals, real_bits, page_size):
         for c in range(n_cols):
             page[at] = serials[c]
             at += 1
-        for k in range(blob_len):
-            page[at + k] = blobs[i, k]
-        at += blob_len
+        at = _write_blob(
+            page, at, points, vertex_ids[i], polygon, dim, envelope, srs_id, scratch, scratch_bytes
+        )
         for c in range(n_cols):
             if sizes[c] == 0:
                 continue
@@ -305,11 +401,50 @@ def layer_srs_id(path, layer: str) -> int:
     return int(row[0])
 
 
-def append_rows(path, tables: list[dict]) -> None:
+def _table_leaves(job):
+    """The geometry blobs and leaf pages of one table (see :func:`_leaf_pages`)."""
+    t, points, has_z, srs_id, page_size = job
+    vertex_ids = np.ascontiguousarray(t["vertex_ids"], dtype=np.int64)
+    dim = 3 if has_z else 2
+    kinds, slots, int_rows, real_rows = [], [], [], []
+    for values in t["columns"].values():
+        values = np.asarray(values)
+        if np.issubdtype(values.dtype, np.integer):
+            kinds.append(_KIND_INT)
+            slots.append(len(int_rows))
+            int_rows.append(values.astype(np.int64))
+        else:
+            kinds.append(_KIND_REAL)
+            slots.append(len(real_rows))
+            real_rows.append(values.astype(np.float64))
+    n = len(vertex_ids)
+    ints = np.stack(int_rows) if int_rows else np.zeros((0, n), dtype=np.int64)
+    reals = np.stack(real_rows) if real_rows else np.zeros((0, n), dtype=np.float64)
+    scratch = np.zeros(1)
+    return _leaf_pages(
+        points,
+        vertex_ids,
+        bool(t["polygon"]),
+        dim,
+        srs_id,
+        _blob_size(vertex_ids.shape[1], bool(t["polygon"]), dim),
+        np.array(kinds, dtype=np.int64),
+        np.array(slots, dtype=np.int64),
+        ints,
+        reals,
+        reals.view(np.int64),
+        page_size,
+        scratch,
+        scratch.view(np.uint8),
+    )
+
+
+def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None:
     """Fill empty GDAL-made feature tables with rows, in the file format.
 
-    ``tables``: dicts with ``name``, ``blobs`` (N, L) uint8, ``columns`` (dict of the
-    attribute arrays in the table's column order) and ``extent`` (minx, miny, maxx, maxy).
+    ``points`` (n, 3) float64; ``tables``: dicts with ``name``, ``vertex_ids`` (N, k) and
+    ``polygon`` (the geometry, see :func:`geometry_blobs`), ``columns`` (the attribute arrays
+    in the table's column order) and ``extent`` (minx, miny, maxx, maxy).
     """
     path = os.fspath(path)
     con = sqlite3.connect(path)
@@ -330,42 +465,35 @@ def append_rows(path, tables: list[dict]) -> None:
             if con.execute(f'SELECT count(*) FROM "{t["name"]}"').fetchone()[0] != 0:
                 raise OutputError(f"internal error: table {t['name']} is not empty")
             roots[t["name"]] = row[0]
+        srs = {
+            t["name"]: con.execute(
+                "SELECT srs_id FROM gpkg_geometry_columns WHERE lower(table_name) = lower(?)",
+                (t["name"],),
+            ).fetchone()[0]
+            for t in tables
+        }
         n_pages = con.execute("PRAGMA page_count").fetchone()[0]
     finally:
         con.close()
+
+    # The tables are built in parallel (the kernels release the GIL), then written one after
+    # the other.
+    from concurrent.futures import ThreadPoolExecutor
+
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    jobs = [(t, points, has_z, srs[t["name"]], page_size) for t in tables]
+    with ThreadPoolExecutor(2) as pool:
+        packed = list(pool.map(_table_leaves, jobs))
 
     with open(path, "r+b") as fh:
         header = bytearray(fh.read(100))
         if header[:16] != b"SQLite format 3\x00":
             raise OutputError(f"internal error: {path} is not an SQLite database")
         next_free = n_pages + 1
-        for t in tables:
-            columns = t["columns"]
-            kinds, slots, int_rows, real_rows = [], [], [], []
-            for values in columns.values():
-                values = np.asarray(values)
-                if np.issubdtype(values.dtype, np.integer):
-                    kinds.append(_KIND_INT)
-                    slots.append(len(int_rows))
-                    int_rows.append(values.astype(np.int64))
-                else:
-                    kinds.append(_KIND_REAL)
-                    slots.append(len(real_rows))
-                    real_rows.append(values.astype(np.float64))
-            n = len(t["blobs"])
-            ints = np.stack(int_rows) if int_rows else np.zeros((0, n), dtype=np.int64)
-            reals = np.stack(real_rows) if real_rows else np.zeros((0, n), dtype=np.float64)
-            leaves, last = _leaf_pages(
-                np.ascontiguousarray(t["blobs"]),
-                np.array(kinds, dtype=np.int64),
-                np.array(slots, dtype=np.int64),
-                ints,
-                reals,
-                reals.view(np.int64),
-                page_size,
-            )
-            del ints, reals
+        for t, (leaves, last) in zip(tables, packed, strict=True):
             next_free = _write_table_pages(fh, roots[t["name"]], next_free, page_size, leaves, last)
+            del leaves, last
+        counter = int.from_bytes(header[24:28], "big") + 1
         counter = int.from_bytes(header[24:28], "big") + 1
         header[24:28] = counter.to_bytes(4, "big")
         header[28:32] = (next_free - 1).to_bytes(4, "big")
@@ -376,9 +504,11 @@ def append_rows(path, tables: list[dict]) -> None:
 
     con = sqlite3.connect(path)
     try:
+        # no fsync: like every other writer here, the file is complete once renamed
+        con.execute("PRAGMA synchronous = OFF")
         with con:
             for t in tables:
-                name, n = t["name"], len(t["blobs"])
+                name, n = t["name"], len(t["vertex_ids"])
                 con.execute(
                     "UPDATE gpkg_ogr_contents SET feature_count = ? WHERE lower(table_name) = "
                     "lower(?)",

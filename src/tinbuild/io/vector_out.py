@@ -138,27 +138,6 @@ def _polygon_records(points, triangles, has_z: bool) -> np.ndarray:
     return rec
 
 
-def _point_records(points, has_z: bool) -> np.ndarray:
-    dim = 3 if has_z else 2
-    dtype = np.dtype([("order", "u1"), ("type", "<u4"), ("xyz", "<f8", dim)])
-    rec = np.empty(len(points), dtype=dtype)
-    rec["order"] = 1
-    rec["type"] = 1001 if has_z else 1
-    rec["xyz"] = points[:, :dim]
-    return rec
-
-
-def _line_records(points, segments, has_z: bool) -> np.ndarray:
-    dim = 3 if has_z else 2
-    dtype = np.dtype([("order", "u1"), ("type", "<u4"), ("n", "<u4"), ("xyz", "<f8", (2, dim))])
-    rec = np.empty(len(segments), dtype=dtype)
-    rec["order"] = 1
-    rec["type"] = 1002 if has_z else 2
-    rec["n"] = 2
-    rec["xyz"] = points[np.asarray(segments), :dim]
-    return rec
-
-
 # --------------------------------------------------------------------------------------------
 # the area covered (hull layer)
 
@@ -341,17 +320,6 @@ def _pyogrio_write(
         )
 
 
-def _envelopes(coords: np.ndarray) -> np.ndarray:
-    """(N, 2*dim) [minx maxx miny maxy (minz maxz)] of (N, k, dim) vertex coordinates."""
-    lo = coords.min(axis=1)
-    hi = coords.max(axis=1)
-    return np.stack([lo, hi], axis=2).reshape(len(coords), -1)
-
-
-def _extent(envelope: np.ndarray):
-    return envelope[:, 0].min(), envelope[:, 2].min(), envelope[:, 1].max(), envelope[:, 3].max()
-
-
 def _write_gpkg(
     path, tin, triangles, columns, keep, has_z, crs_wkt, overwrite, seconds, features, progress
 ):
@@ -393,44 +361,22 @@ def _write_gpkg(
 
         hull = _hull_polygons(tin, keep, has_z)
         hull_wkb = np.array(shapely.to_wkb(hull, output_dimension=dim), dtype=object)
-        srs_id = gpkg.layer_srs_id(target.tmp, "triangles")
-        tri_xyz = points[triangles][:, :, :dim]
-        tri_env = _envelopes(tri_xyz)
-        seg_env = _envelopes(points[segments][:, :, :dim])
-        node_xyz = points[node_rows]
+        x, y = points[:, 0], points[:, 1]
+        # the nodes are the vertices of every triangle and edge written: one extent for all
+        extent = (x[node_rows].min(), y[node_rows].min(), x[node_rows].max(), y[node_rows].max())
         tables = [
-            {
-                "name": "triangles",
-                "blobs": gpkg.geometry_blobs(
-                    _polygon_records(points, triangles, has_z), srs_id, tri_env
-                ),
-                "columns": columns,
-                "extent": _extent(tri_env),
-            },
-            {
-                "name": "nodes",
-                "blobs": gpkg.geometry_blobs(_point_records(node_xyz, has_z), srs_id, None),
-                "columns": node_columns,
-                "extent": (
-                    node_xyz[:, 0].min(),
-                    node_xyz[:, 1].min(),
-                    node_xyz[:, 0].max(),
-                    node_xyz[:, 1].max(),
-                ),
-            },
-            {
-                "name": "edges",
-                "blobs": gpkg.geometry_blobs(
-                    _line_records(points, segments, has_z), srs_id, seg_env
-                ),
-                "columns": edge_columns,
-                "extent": _extent(seg_env),
-            },
+            {"name": "triangles", "vertex_ids": triangles, "polygon": True},
+            {"name": "nodes", "vertex_ids": node_rows[:, None], "polygon": False},
+            {"name": "edges", "vertex_ids": segments, "polygon": False},
         ]
+        for t, cols in zip(tables, (columns, node_columns, edge_columns), strict=True):
+            t["columns"] = cols
+            t["extent"] = extent
         seconds["geometry"] += time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        gpkg.append_rows(target.tmp, tables)
+        # geometry blobs and pages are built and written here (their time is in "write")
+        gpkg.append_rows(target.tmp, points, tables, has_z=has_z)
         if progress is not None:
             progress(3, 4)
         hull_columns = {"id": np.arange(len(hull_wkb), dtype=np.int32)}
@@ -439,7 +385,7 @@ def _write_gpkg(
         )
         seconds["write"] += time.perf_counter() - t0
         for t in tables:
-            features[t["name"]] = int(len(t["blobs"]))
+            features[t["name"]] = int(len(t["vertex_ids"]))
         features["hull"] = int(len(hull_wkb))
         if progress is not None:
             progress(4, 4)
