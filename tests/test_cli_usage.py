@@ -280,3 +280,11 @@ def test_preview_needs_a_dem_and_a_png(tmp_path):
     result, before, after = invoke([MEUSE, "-o", "d.tif", "--preview", "q.jpg"], tmp_path)
     assert result.exit_code == 2 and ".png" in result.output
     assert after == before
+
+
+def test_existing_ascii_grid_prj_refused_before_any_work(tmp_path):
+    (tmp_path / "dem.prj").write_text("someone's CRS")
+    result, before, after = invoke([MEUSE, "-o", "dem.asc", "-r", "10"], tmp_path)
+    assert result.exit_code == 1
+    assert "dem.prj already exists" in result.output
+    assert after == before

@@ -59,7 +59,8 @@ the cell size is sqrt(hull area / number of points), about one point per cell, r
 1, 2 or 5 x 10^k.
 
 --max-edge L peels triangles from the outside inwards while their side on the boundary is longer
-than L: the outline follows the data, and interior triangles stay, however long their edges. {max_edge_auto}
+than L: the outline follows the data, and interior triangles stay, however long their edges.
+{max_edge_auto}
 
 The CRS comes from the input (.prj sidecar, LAS header, GeoPackage) or --crs, which wins (with a
 warning when the file disagrees). Warnings and progress go to standard error; standard output
@@ -161,10 +162,14 @@ def _check_folder(path: str) -> None:
 
 
 def _targets(path: str, kind: str, driver: str) -> list[str]:
-    """The files an output will create: a shapefile brings its sidecars."""
+    """The files an output may create (the writers refuse to clobber any of them)."""
+    stem = os.path.splitext(path)[0]
     if driver == "ESRI Shapefile":
-        stem = os.path.splitext(path)[0]
         return [path, *(stem + ext for ext in opt.SHAPEFILE_SIDECARS)]
+    if driver == "AAIGrid":
+        return [path, stem + ".prj", path + ".aux.xml"]
+    if kind == "raster":
+        return [path, path + ".aux.xml"]
     return [path]
 
 
