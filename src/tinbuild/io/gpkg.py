@@ -58,10 +58,13 @@ def _put_f64(row, at, v, scratch, scratch_bytes):
 
 
 @jit
-def _write_blob(row, at, points, ids, polygon, dim, envelope, srs_id, scratch, scratch_bytes):
+def _write_blob(
+    row, at, points, point_bytes, ids, polygon, dim, envelope, srs_id, scratch, scratch_bytes
+):
     """Write the GeoPackage blob of one feature at row[at]; returns the position after it.
 
-    points (n, 3) float64; ids (k,) the feature's vertices (a polygon's ring is closed here
+    points (n, 3) float64 and point_bytes (n, 24) uint8, the same memory; ids (k,) the
+    feature's vertices (a polygon's ring is closed here
     by repeating the first); dim 2 or 3; envelope: write the x/y(/z) envelope (GDAL does for
     lines and polygons, not for points); scratch (1,) float64 with scratch_bytes its view.
     """
@@ -98,14 +101,16 @@ def _write_blob(row, at, points, ids, polygon, dim, envelope, srs_id, scratch, s
         at += 4
     for j in range(n_coords):
         p = ids[j % k]
-        for d in range(dim):
-            _put_f64(row, at, points[p, d], scratch, scratch_bytes)
-            at += 8
+        for b in range(8 * dim):  # the coordinates' bytes, copied as they are in memory
+            row[at + b] = point_bytes[p, b]
+        at += 8 * dim
     return at
 
 
 @jit
-def _fill_blobs(points, vertex_ids, polygon, dim, envelope, srs_id, out, scratch, scratch_bytes):
+def _fill_blobs(
+    points, point_bytes, vertex_ids, polygon, dim, envelope, srs_id, out, scratch, scratch_bytes
+):
     """The blob of each feature (see :func:`_write_blob`) into out (N, L) uint8."""
     for i in range(vertex_ids.shape[0]):
         _write_blob(
@@ -133,8 +138,10 @@ def geometry_blobs(points, vertex_ids, *, polygon: bool, has_z: bool, srs_id: in
     envelope = k > 1
     out = np.empty((n, _blob_size(k, polygon, dim)), dtype=np.uint8)
     scratch = np.zeros(1)
+    points = np.ascontiguousarray(points, dtype=np.float64)
     _fill_blobs(
-        np.ascontiguousarray(points, dtype=np.float64),
+        points,
+        points.view(np.uint8).reshape(len(points), 24),
         vertex_ids,
         polygon,
         dim,
@@ -208,6 +215,7 @@ def _put_be(page, at, v, nbytes):
 @jit
 def _leaf_pages(
     points,
+    point_bytes,
     vertex_ids,
     polygon,
     dim,
@@ -224,9 +232,9 @@ def _leaf_pages(
 ):
     """Pack rows 1..N into SQLite table-leaf pages.
 
-    points, vertex_ids (N, k), polygon, dim, srs_id: the geometry, written in place as the
-    GeoPackage blob of :func:`_write_blob` (blob_len bytes); kinds (C,) int64: 0 integer /
-    1 real per attribute
+    points (and point_bytes), vertex_ids (N, k), polygon, dim, srs_id: the geometry, written
+    in place as the GeoPackage blob of :func:`_write_blob` (blob_len bytes); kinds (C,)
+    int64: 0 integer / 1 real per attribute
     column, slots (C,) its row in ints (I, N) int64 or reals (R, N) float64 (real_bits: the
     same memory viewed as int64). Record columns:
     fid (NULL: it is the rowid), geom, the attributes. Returns (pages (P, page_size) uint8,
@@ -290,7 +298,17 @@ def _leaf_pages(
             page[at] = serials[c]
             at += 1
         at = _write_blob(
-            page, at, points, vertex_ids[i], polygon, dim, envelope, srs_id, scratch, scratch_bytes
+            page,
+            at,
+            points,
+            point_bytes,
+            vertex_ids[i],
+            polygon,
+            dim,
+            envelope,
+            srs_id,
+            scratch,
+            scratch_bytes,
         )
         for c in range(n_cols):
             if sizes[c] == 0:
@@ -423,6 +441,7 @@ def _table_leaves(job):
     scratch = np.zeros(1)
     return _leaf_pages(
         points,
+        points.view(np.uint8).reshape(len(points), 24),
         vertex_ids,
         bool(t["polygon"]),
         dim,
