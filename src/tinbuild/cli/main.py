@@ -610,7 +610,7 @@ def _run(plan: dict, written: list[str]) -> None:
     guard = plan["guard"]
     stdin = None
     if "-" in plan["inputs"]:
-        raw = click.get_binary_stream("stdin")
+        raw = getattr(sys.stdin, "buffer", sys.stdin)  # bytes: the readers detect encodings
         if raw.isatty():
             log.warning("reading points typed on the terminal (INPUT -); end them with Ctrl-D")
         with guard.at_once():
