@@ -199,8 +199,11 @@ def test_existing_output_untouched_when_the_run_fails_later(tmp_path):
     assert (tmp_path / "t.gpkg").read_bytes() == b"old result"
 
 
-def test_ctrl_c_leaves_nothing_and_exits_130(tmp_path):
-    """A real SIGINT to a running subprocess: exit 130, no output, no temporary file."""
+@pytest.mark.parametrize(
+    "signum, code, word", [(signal.SIGINT, 130, "Interrupted"), (signal.SIGTERM, 143, "Terminated")]
+)
+def test_ctrl_c_leaves_nothing_and_exits_130(tmp_path, signum, code, word):
+    """A real SIGINT (or SIGTERM) to a running subprocess: exit 130 (143), nothing left."""
     if not os.path.exists(EXE):
         pytest.skip("console script not installed")
     # Enough points that the run lasts a while (reading + triangulating + writing).
@@ -217,12 +220,12 @@ def test_ctrl_c_leaves_nothing_and_exits_130(tmp_path):
         text=True,
     )
     time.sleep(2.0)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     _, err = proc.communicate(timeout=60)
     if proc.returncode == 0:
         pytest.skip("the run finished before the interrupt")
-    assert proc.returncode == 130, err
-    assert "Interrupted" in err and "Traceback" not in err
+    assert proc.returncode == code, err
+    assert f"{word}: nothing written." in err and "Traceback" not in err
     assert sorted(os.listdir(tmp_path)) == before
 
 

@@ -28,9 +28,6 @@ from tinbuild.errors import InputError, OutputError, TinbuildError
 
 log = logging.getLogger("tinbuild")
 
-#: Exit status after Ctrl-C, as shells report a process killed by SIGINT.
-EXIT_INTERRUPTED = 130
-
 #: Library modules whose own exception classes are turned into one-line errors too, as a safety
 #: net under the typed errors that tinbuild's readers and writers raise.
 _LIBRARY_ERROR_MODULES = {"fiona", "rasterio", "pyogrio", "laspy", "pyproj", "shapely"}
@@ -68,7 +65,7 @@ stays empty. An existing output is never replaced without --overwrite; outputs a
 temporary file and renamed at the end, so a failed or interrupted run leaves nothing behind.
 
 Exit status: 0 success; 1 data or runtime error (one line "Error: ..."); 2 usage error (unknown
-option, bad option value); 130 interrupted (Ctrl-C).
+option, bad option value); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
 
 \b
 Examples:
@@ -195,45 +192,53 @@ def _validate_crs(value: str | None, hint: str):
 
 
 class _InterruptGuard:
-    """Ctrl-C handling that cannot crash the interpreter.
+    """Ctrl-C (SIGINT) and SIGTERM handling that cannot crash the interpreter.
 
     A KeyboardInterrupt raised while a numba kernel hands its arrays back to Python can crash
     the interpreter with a segmentation fault (numba issue #2324; seen here in the sweep), which
-    would leave temporary files behind. So the first Ctrl-C only records the request; the
+    would leave temporary files behind. So the first signal only records the request; the
     command stops at the next check point (between phases, and between the chunks a writer
     reports through its progress callback), where a plain KeyboardInterrupt unwinds the atomic
-    writers cleanly. A second Ctrl-C stops at once. If SIGINT was ignored when we started (a
-    background job), it stays ignored.
+    writers cleanly. A second signal stops at once. SIGTERM (batch schedulers, ``timeout``) is
+    treated like Ctrl-C, so a killed batch job leaves no temporary files either; the exit status
+    is 128 + the signal number (130, 143). A signal that was ignored when we started (SIGINT of a
+    background job) stays ignored.
     """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self):
         self.pending = False
         self.immediate = False
-        self._old = None
-        self._installed = False
+        self.signum = signal.SIGINT
+        self._old = {}
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
-            old = signal.getsignal(signal.SIGINT)
-            if old is not signal.SIG_IGN:
-                self._old = old
-                signal.signal(signal.SIGINT, self._handler)
-                self._installed = True
+            for sig in self.SIGNALS:
+                old = signal.getsignal(sig)
+                if old is not signal.SIG_IGN:
+                    self._old[sig] = old
+                    signal.signal(sig, self._handler)
         return self
 
     def __exit__(self, *exc):
-        if self._installed:
-            signal.signal(signal.SIGINT, self._old)
-            self._installed = False
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
         return False
 
+    @property
+    def exit_code(self) -> int:
+        return 128 + int(self.signum)
+
     def _handler(self, signum, frame):
+        self.signum = signum
         if self.pending or self.immediate:
             raise KeyboardInterrupt
         self.pending = True
-        click.echo(
-            "Interrupt: stopping at the end of this step (Ctrl-C again to stop now)", err=True
-        )
+        what = "Interrupt" if signum == signal.SIGINT else "Terminate signal"
+        click.echo(f"{what}: stopping at the end of this step (again to stop now)", err=True)
 
     @contextlib.contextmanager
     def at_once(self):
@@ -449,14 +454,13 @@ def cli(ctx, quiet, verbose, **kwargs):
             _run(plan, written)
             guard.check()
     except KeyboardInterrupt:
+        what = "Interrupted" if guard.signum == signal.SIGINT else "Terminated"
         if written:
             done = ", ".join(written)
-            click.echo(
-                f"Interrupted: stopped after writing {done}; nothing else written.", err=True
-            )
+            click.echo(f"{what}: stopped after writing {done}; nothing else written.", err=True)
         else:
-            click.echo("Interrupted: nothing written.", err=True)
-        ctx.exit(EXIT_INTERRUPTED)
+            click.echo(f"{what}: nothing written.", err=True)
+        ctx.exit(guard.exit_code)
     except (TinbuildError, OSError) as exc:
         raise click.ClickException(_one_line(exc) + _already(written)) from None
     except Exception as exc:
