@@ -301,3 +301,15 @@ def test_bad_creation_option_leaves_no_vector_output_of_the_same_run(tmp_path):
     name = csv(tmp_path, "p.csv", POINTS)
     msg = fail(tmp_path, [name, "-o", "t.gpkg", "-o", "d.tif", "-r", "10", "--co", "COMPRESS=NOPE"])
     assert "already written" not in msg
+
+
+def test_out_of_memory_is_one_line(tmp_path, monkeypatch):
+    import tinbuild.tin
+
+    def no_memory(*args, **kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(tinbuild.tin, "triangulate", no_memory)
+    name = csv(tmp_path, "p.csv", POINTS)
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert msg.startswith("Error: out of memory")

@@ -463,6 +463,9 @@ def cli(ctx, quiet, verbose, **kwargs):
         ctx.exit(guard.exit_code)
     except (TinbuildError, OSError) as exc:
         raise click.ClickException(_one_line(exc) + _already(written)) from None
+    except MemoryError:
+        msg = "out of memory; split the input into tiles (or use a coarser --res for a DEM)"
+        raise click.ClickException(msg + _already(written)) from None
     except Exception as exc:
         if _is_library_error(exc):
             msg = f"{type(exc).__name__}: {_one_line(exc)}"
