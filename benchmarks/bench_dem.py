@@ -79,7 +79,14 @@ def timed_run(cmd: list[str]) -> float:
     return wall
 
 
-def bench_in_process(pts: np.ndarray, cells: int) -> dict:
+def bench_in_process(pts: np.ndarray, cells: int, scipy_max_cells: int) -> dict:
+    """tinbuild (triangulate + rasterize) and scipy (Qhull + evaluation) on the same grid.
+
+    scipy's evaluation of more than ``scipy_max_cells`` cells is timed on whole rows evenly
+    spread over the grid (``scipy_max_cells`` cells in all) and scaled to the grid; the result
+    says so (``evaluate_fraction`` < 1). Evenly spread rows keep the mix of cells near and far
+    from the hull representative.
+    """
     from scipy.interpolate import LinearNDInterpolator
 
     import tinbuild
@@ -96,23 +103,30 @@ def bench_in_process(pts: np.ndarray, cells: int) -> dict:
     del tin
     gc.collect()
     x, y = cell_centers(grid)
+    band = min(grid.height, max(1, scipy_max_cells // grid.width))
+    rows = np.unique(np.linspace(0, grid.height - 1, band).round().astype(np.int64))
+    y = y[rows]
+    fraction = rows.size / grid.height
     t3 = time.perf_counter()
     interp = LinearNDInterpolator(pts[:, :2], pts[:, 2])
     t4 = time.perf_counter()
     X, Y = np.meshgrid(x, y)
     ref = interp(X, Y)
     t5 = time.perf_counter()
-    both = ~np.isnan(ours) & ~np.isnan(ref)
-    maxdiff = float(np.abs(ours[both] - ref[both]).max())
-    del ref, X, Y, interp, ours
+    mine = ours[rows]
+    both = ~np.isnan(mine) & ~np.isnan(ref)
+    maxdiff = float(np.abs(mine[both] - ref[both]).max())
+    del ref, X, Y, interp, ours, mine
     gc.collect()
+    evaluate = (t5 - t4) / fraction
     return {
         "triangulate": t1 - t0,
         "rasterize": t2 - t1,
         "ours": t2 - t0,
         "qhull": t4 - t3,
-        "evaluate": t5 - t4,
-        "scipy": t5 - t3,
+        "evaluate": evaluate,
+        "evaluate_fraction": fraction,
+        "scipy": (t4 - t3) + evaluate,
         "maxdiff": maxdiff,
     }
 
@@ -162,6 +176,12 @@ def main() -> None:
     parser.add_argument("--no-scipy", action="store_true", help="skip the in-process comparison")
     parser.add_argument("--no-cli", action="store_true", help="skip the command comparison")
     parser.add_argument(
+        "--scipy-max-cells",
+        type=int,
+        default=1_000_000,
+        help="time scipy's evaluation on a band of this many cells and scale it (it is slow)",
+    )
+    parser.add_argument(
         "--repeat", type=int, default=1, help="runs per measurement; the fastest is kept"
     )
     args = parser.parse_args()
@@ -182,7 +202,7 @@ def main() -> None:
         warm_csv = os.path.join(tmp, "warm.csv")
         write_csv(warm_csv, warm)
         if not args.no_scipy:
-            bench_in_process(warm, 100)
+            bench_in_process(warm, 100, args.scipy_max_cells)
         if not args.no_cli:
             bench_cli(warm_csv, write_vrt(warm_csv), 100, tmp, gdal=False)
         for n in args.n:
@@ -193,7 +213,9 @@ def main() -> None:
             for cells in args.grids:
                 label = f"{n:,} pts → {cells}×{cells}"
                 if not args.no_scipy:
-                    r = best_of(args.repeat, "ours", bench_in_process, pts, cells)
+                    r = best_of(
+                        args.repeat, "ours", bench_in_process, pts, cells, args.scipy_max_cells
+                    )
                     rows_ip.append((label, r))
                     print(f"in-process {label}: {r}", file=sys.stderr)
                 if not args.no_cli:
@@ -210,11 +232,19 @@ def main() -> None:
         )
         print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for label, r in rows_ip:
+            approx = "≈" if r["evaluate_fraction"] < 1 else ""
             print(
                 f"| {label} | {r['triangulate']:.2f} | {r['rasterize']:.2f} | **{r['ours']:.2f}** "
-                f"| {r['qhull']:.2f} | {r['evaluate']:.2f} | **{r['scipy']:.2f}** | "
+                f"| {r['qhull']:.2f} | {approx}{r['evaluate']:.2f} | "
+                f"**{approx}{r['scipy']:.2f}** | "
                 f"**{r['scipy'] / r['ours']:.1f}×** | {r['evaluate'] / r['rasterize']:.0f}× | "
                 f"{r['maxdiff']:.1e} |"
+            )
+        if any(r["evaluate_fraction"] < 1 for _, r in rows_ip):
+            print(
+                "\n≈: scipy's evaluation timed on whole rows evenly spread over the grid "
+                f"({args.scipy_max_cells:,} cells) and scaled to the whole grid; its max abs diff "
+                "is over those rows."
             )
     if rows_cli:
         print("\n## Whole command: `tinbuild points.csv -o dem.tif`", end="")
