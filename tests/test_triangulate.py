@@ -45,10 +45,13 @@ def check_tin(tin, xy):
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c["csv_file"] for c in CASES])
-@pytest.mark.parametrize("legalize", ["incremental", "after"])
-def test_robustness_case_matches_triangle(case, legalize):
+@pytest.mark.parametrize("mode", ["incremental", "after", "two-halves"])
+def test_robustness_case_matches_triangle(case, mode):
     xy = load_case(case["csv_file"])
-    tin = tinbuild.triangulate(xy, legalize=legalize)
+    if mode == "two-halves":
+        tin = tinbuild.triangulate(xy, threads=2)
+    else:
+        tin = tinbuild.triangulate(xy, legalize=mode, threads=1)
     check_tin(tin, xy)
     assert tin.stats.triangles == int(case["triangles_Triangle_exact"])
     assert tin.stats.points == int(case["n_unique_xy"])
@@ -69,21 +72,37 @@ def test_robustness_case_scaled_and_shifted(case, transform):
         with pytest.raises(DegenerateInputError):
             tinbuild.triangulate(xy)
         return
-    tin = tinbuild.triangulate(xy)
-    check_tin(tin, xy)
     count, _ = triangle_count(xy)
-    assert tin.stats.triangles == count
+    for threads in (1, 2):
+        tin = tinbuild.triangulate(xy, threads=threads)
+        check_tin(tin, xy)
+        assert tin.stats.triangles == count
 
 
-def test_unique_triangulation_equals_triangles_triangle_set():
+@pytest.mark.parametrize("threads", [1, 2])
+def test_unique_triangulation_equals_triangles_triangle_set(threads):
     # no cocircular interior edges in this case: the Delaunay triangulation is unique
     xy = load_case("delaunator/issue44.csv")
-    tin = tinbuild.triangulate(xy)
+    tin = tinbuild.triangulate(xy, threads=threads)
+    assert tin.stats.threads == threads
     ours = {tuple(sorted(tin.input_index[t])) for t in tin.triangles}
     u, first = np.unique(xy, axis=0, return_index=True)
     ref = shewchuk.triangulate({"vertices": u})["triangles"]
     theirs = {tuple(sorted(first[t])) for t in ref}
     assert ours == theirs
+
+
+def test_two_halves_on_a_large_set_and_the_automatic_choice(rng):
+    xy = rng.random((250_000, 2)) * 1000 + [500000, 4000000]
+    auto = tinbuild.triangulate(xy)
+    one = tinbuild.triangulate(xy, threads=1)
+    assert one.stats.threads == 1
+    assert auto.stats.threads == (2 if (__import__("os").cpu_count() or 1) >= 2 else 1)
+    auto.verify()
+    a = {tuple(sorted(t)) for t in auto.input_index[auto.triangles]}
+    b = {tuple(sorted(t)) for t in one.input_index[one.triangles]}
+    assert a == b
+    assert auto.stats.comparisons_avg <= 4.0
 
 
 # --- property tests -------------------------------------------------------------------------
@@ -97,9 +116,11 @@ def run_property(xy):
         with pytest.raises(DegenerateInputError):
             tinbuild.triangulate(xy)
         return None
-    tin = tinbuild.triangulate(xy)
-    check_tin(tin, xy)
-    assert tin.stats.triangles == triangle_count(xy)[0]
+    count = triangle_count(xy)[0]
+    for threads in (2, 1):
+        tin = tinbuild.triangulate(xy, threads=threads)
+        check_tin(tin, xy)
+        assert tin.stats.triangles == count
     return tin
 
 
@@ -332,6 +353,8 @@ def test_bad_options_raise():
         tinbuild.triangulate(pts, tolerance=-1)
     with pytest.raises(InputError, match="legalize"):
         tinbuild.triangulate(pts, legalize="never")
+    with pytest.raises(InputError, match="threads"):
+        tinbuild.triangulate(pts, threads=3)
 
 
 def test_uniformly_tiny_coordinates_are_exact():

@@ -29,7 +29,9 @@ class TinStats:
     ``comparisons_*`` are the hull-edge orientation tests made to insert each point after the
     first triangle (the measure of the paper's Table 1). ``legalize`` is ``"incremental"``
     (flips right after each insertion: ``seconds_sweep`` then includes the flips and
-    ``seconds_flips`` is 0) or ``"after"`` (the paper's order: all flips after the sweep)."""
+    ``seconds_flips`` is 0) or ``"after"`` (the paper's order: all flips after the sweep).
+    ``threads`` is 2 when two half sweeps ran at once and were stitched (then ``flips`` and
+    ``flip_tests`` include the stitch's)."""
 
     points_in: int
     duplicates_merged: int
@@ -44,6 +46,7 @@ class TinStats:
     flips: int
     flip_tests: int
     legalize: str
+    threads: int
     seconds_sort: float
     seconds_sweep: float
     seconds_flips: float
@@ -203,8 +206,112 @@ def _power_of_two_scale(x, y) -> float:
     return float(np.ldexp(1.0, -int(e)))
 
 
+PARALLEL_MIN_POINTS = 200_000
+
+
+def _split_index(x) -> int:
+    """A split near the middle between two different x values (0 if there is none)."""
+    n = x.shape[0]
+    change = np.flatnonzero(x[1:] != x[:-1]) + 1  # x[i - 1] < x[i]
+    if change.size == 0:
+        return 0
+    m = int(change[np.argmin(np.abs(change - n // 2))])
+    return m if 3 <= m <= n - 3 else 0
+
+
+def _sweep_two_halves(kxy, m):
+    """The left and right halves swept at once on two threads (the kernels release the GIL),
+    then stitched (kernels/merge.py). Returns the sweep's tuple, or None to fall back."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tinbuild.kernels import merge as km
+    from tinbuild.kernels import sweep as kw
+
+    n = kxy.shape[0]
+    nr = n - m
+    ed = np.empty((3 * n, 4), np.int32)
+    te = np.empty((2 * n, 3), np.int32)
+    tv = np.empty((2 * n, 3), np.int32)
+    left = kxy[:m]
+    right = km.right_half(kxy, m)
+    hl = [np.full(m, -1, np.int32) for _ in range(3)]
+    hr = [np.full(nr, -1, np.int32) for _ in range(3)]
+    comps_l = np.zeros(m, np.int32)
+    comps_r = np.zeros(nr, np.int32)
+    counters = [np.zeros(2, np.int64), np.zeros(2, np.int64)]
+    with ThreadPoolExecutor(2) as pool:
+        fl = pool.submit(
+            kw.sweep_into,
+            left,
+            True,
+            ed[: 3 * m],
+            te[: 2 * m],
+            tv[: 2 * m],
+            hl[0],
+            hl[1],
+            hl[2],
+            comps_l,
+            counters[0],
+        )
+        fr = pool.submit(
+            kw.sweep_into,
+            right,
+            True,
+            ed[3 * m :],
+            te[2 * m :],
+            tv[2 * m :],
+            hr[0],
+            hr[1],
+            hr[2],
+            comps_r,
+            counters[1],
+        )
+        st_l, k_l, ne_l, nt_l = fl.result()
+        st_r, k_r, ne_r, nt_r = fr.result()
+    if st_l != kw.OK or st_r != kw.OK:
+        return None
+    km.move_and_renumber(ed, te, tv, n, 3 * m, ne_r, ne_l, 2 * m, nt_r, nt_l)
+    seam = np.empty(2 * n + 8, np.int32)
+    st, ne, nt, ns = km.zipper(
+        kxy,
+        m,
+        hl[0],
+        hl[1],
+        hl[2],
+        hr[0],
+        hr[1],
+        hr[2],
+        ed,
+        te,
+        tv,
+        ne_l + ne_r,
+        nt_l + nt_r,
+        ne_l,
+        seam,
+    )
+    if st != km.OK:
+        return None
+    ed = ed[:ne]
+    te = te[:nt]
+    tv = tv[:nt]
+    count = counters[0] + counters[1]
+    km.flip_from(kxy, ed, te, tv, seam, ns, count)
+    hull_next, hull_edge = km.hull_from_edges(ed, n)
+    comps = np.empty(n, np.int32)
+    comps[:m] = comps_l
+    comps[m:] = comps_r[::-1]
+    comps[: k_l + 1] = -1  # the first hull of each half: no comparisons
+    comps[n - 1 - k_r :] = -1
+    return kw.OK, -1, count, ed, te, tv, hull_next, hull_edge, comps
+
+
 def triangulate(
-    points, *, duplicates: str = "first", tolerance: float = 0.0, legalize: str = "incremental"
+    points,
+    *,
+    duplicates: str = "first",
+    tolerance: float = 0.0,
+    legalize: str = "incremental",
+    threads: int | None = None,
 ) -> Tin:
     """Delaunay-triangulate scattered points with the Chen-Huang sweep and exact flips.
 
@@ -222,6 +329,12 @@ def triangulate(
     legalize : {"incremental", "after"}
         Flip right after each insertion, re-testing only the edges opposite the new point
         (default, the faster), or run the course's flip loop once after the sweep (the paper).
+    threads : {None, 1, 2}
+        1: one sweep over all points, exactly the paper's algorithm. 2 (incremental only):
+        the left and right halves (split between two x values) are swept at the same time on
+        two cores, the right one from the right, then stitched along the pocket between their
+        hulls and legalised; the result is again exactly Delaunay (the same triangulation when
+        it is unique). None (default): 2 when there are at least 200,000 points and 2 cores.
 
     Raises
     ------
@@ -248,6 +361,8 @@ def triangulate(
         raise InputError(
             f"unknown duplicate rule {duplicates!r}: use one of {', '.join(DUPLICATE_RULES)}"
         )
+    if threads not in (None, 1, 2):
+        raise InputError(f"threads must be 1 or 2 (or None for automatic), got {threads!r}")
     if legalize not in LEGALIZE_MODES:
         raise InputError(f"unknown legalize mode {legalize!r}: use one of {LEGALIZE_MODES}")
     try:
@@ -300,9 +415,18 @@ def triangulate(
     kxy = pts if scale == 1.0 else pts[:, :2] * scale
     t1 = time.perf_counter()
     incremental = legalize == "incremental"
-    status, first, counters, edge_table, te, tv, hull_next, hull_edge, comps = kw.sweep(
-        kxy, incremental
-    )
+    if threads is None:
+        import os
+
+        threads = 2 if m >= PARALLEL_MIN_POINTS and (os.cpu_count() or 1) >= 2 else 1
+    result = None
+    split = _split_index(kxy[:, 0]) if threads == 2 and incremental else 0
+    if split:
+        result = _sweep_two_halves(kxy, split)
+    halves = result is not None
+    if result is None:
+        result = kw.sweep(kxy, incremental)
+    status, first, counters, edge_table, te, tv, hull_next, hull_edge, comps = result
     if status == kw.COLLINEAR:
         raise DegenerateInputError(
             f"all {m} distinct points are collinear: there is no triangulation"
@@ -332,6 +456,7 @@ def triangulate(
         flips=int(counters[1]),
         flip_tests=int(counters[0]),
         legalize=legalize,
+        threads=2 if halves else 1,
         seconds_sort=t1 - t0,
         seconds_sweep=t2 - t1,
         seconds_flips=0.0 if incremental else t3 - t2,

@@ -60,44 +60,32 @@ def sweep(xy, incremental):
     n = xy.shape[0]
     counters = np.zeros(2, np.int64)
     comparisons = np.zeros(n, np.int32)
+    ed = np.empty((max(3 * n, 1), 4), np.int32)
+    te = np.empty((max(2 * n, 1), 3), np.int32)
+    tv = np.empty((max(2 * n, 1), 3), np.int32)
+    hull_next = np.full(n, -1, np.int32)
+    hull_prev = np.full(n, -1, np.int32)
+    hull_edge = np.full(n, -1, np.int32)
+    status, k, ne, nt = sweep_into(
+        xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, comparisons, counters
+    )
+    return status, k, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, comparisons
+
+
+@jit
+def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, comparisons, counters):
+    """The sweep writing into caller-provided tables (ed at least 3n rows, te/tv 2n, the
+    hull arrays n, filled with -1). Returns (status, first, edges used, triangles used)."""
+    n = xy.shape[0]
     if n < 3:
-        return (
-            TOO_FEW,
-            0,
-            counters,
-            np.zeros((0, 4), np.int32),
-            np.zeros((0, 3), np.int32),
-            np.zeros((0, 3), np.int32),
-            comparisons,
-            comparisons,
-            comparisons,
-        )
+        return TOO_FEW, 0, 0, 0
     # first point off the line p0 p1
     k = 2
     while k < n and orient2d(xy[0, 0], xy[0, 1], xy[1, 0], xy[1, 1], xy[k, 0], xy[k, 1]) == 0.0:
         k += 1
     if k == n:
-        return (
-            COLLINEAR,
-            k,
-            counters,
-            np.zeros((0, 4), np.int32),
-            np.zeros((0, 3), np.int32),
-            np.zeros((0, 3), np.int32),
-            comparisons,
-            comparisons,
-            comparisons,
-        )
-
-    max_e = 3 * n
-    max_t = 2 * n
-    ed = np.empty((max_e, 4), np.int32)
-    te = np.empty((max_t, 3), np.int32)
-    tv = np.empty((max_t, 3), np.int32)
-    hull_next = np.full(n, -1, np.int32)
-    hull_prev = np.full(n, -1, np.int32)
-    hull_edge = np.full(n, -1, np.int32)
-    stack = np.empty(max_t + 8, np.int32)  # at most one entry per triangle around p
+        return COLLINEAR, k, 0, 0
+    stack = np.empty(2 * n + 8, np.int32)  # at most one entry per triangle around p
 
     # --- first hull: fan p_k to the collinear chain p0 ... p(k-1) --------------------------
     ne = 0
@@ -187,17 +175,7 @@ def sweep(xy, incremental):
                 break
         comparisons[i] = count
         if u == w or steps >= hull_size:
-            return (
-                NOT_SORTED,
-                k,
-                counters,
-                ed[:ne],
-                te[:nt],
-                tv[:nt],
-                hull_next,
-                hull_edge,
-                comparisons,
-            )
+            return NOT_SORTED, k, ne, nt
         # join p_i to the visible chain u -> ... -> w
         spoke_a = ne
         ne = _new_edge(ed, ne, u, i)  # u -> p_i, a new hull edge
@@ -243,7 +221,7 @@ def sweep(xy, incremental):
         if incremental:
             legalize_around(xy, ed, te, tv, i, stack, sp, counters)
 
-    return OK, k, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, comparisons
+    return OK, k, ne, nt
 
 
 @jit

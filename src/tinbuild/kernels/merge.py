@@ -1,0 +1,314 @@
+"""Two sweeps at once: the left half swept as the paper says, the right half swept from the
+right (its coordinates turned by 180 degrees, an exact negation that keeps CCW as CCW), both on
+their own core, then stitched.
+
+The stitch: the lower and upper common tangents of the two hulls (exact orientation tests,
+innermost points on collinear tangents), then a zipper up the pocket between the two facing hull
+chains, one triangle per step on the base edge (l, r):
+
+    L chain   l2              r2   R chain          candidate l2 = next of l on L's hull (up)
+               \\  ?        ?  /                     candidate r2 = prev of r on R's hull (up)
+                l ---------- r                      base edge l -> r, the new triangle above
+
+A candidate is taken only if the new cross edge leaves both hulls at its end points (exact
+orientation tests), so the pocket is tiled without overlap; between two valid candidates the
+in-circle test picks the Delaunay one. The former hull chains and the cross edges are then
+legalised with the course's flip loop (stack and marks). Every kernel returns a status; a
+failure sends the caller back to the single sweep.
+
+Ids: the left half keeps its point ids 0 .. m-1; the right half's local point j is global
+point n - 1 - j. The right half's tables are moved down behind the left half's and renumbered.
+"""
+
+import numpy as np
+
+from tinbuild._jit import jit
+from tinbuild.kernels.flips import flip, nxt, prv, side_of
+from tinbuild.kernels.predicates import flip_s, incircle, orient2d
+
+OK = 0
+NO_CANDIDATE = 1
+NO_TANGENT = 2
+
+
+@jit
+def right_half(xy, m):
+    """The right half's points, turned by 180 degrees, in its own scan-line order."""
+    n = xy.shape[0]
+    nr = n - m
+    out = np.empty((nr, 2))
+    for j in range(nr):
+        out[j, 0] = -xy[n - 1 - j, 0]
+        out[j, 1] = -xy[n - 1 - j, 1]
+    return out
+
+
+@jit
+def move_and_renumber(ed, te, tv, n, src_e, ne_r, dst_e, src_t, nt_r, dst_t):
+    """Move the right half's rows down (dst <= src: a forward copy is safe) and renumber
+    points (j -> n - 1 - j), edges (+ dst_e) and triangles (+ dst_t)."""
+    for i in range(ne_r):
+        a = ed[src_e + i, 0]
+        b = ed[src_e + i, 1]
+        lt = ed[src_e + i, 2]
+        rt = ed[src_e + i, 3]
+        ed[dst_e + i, 0] = n - 1 - a
+        ed[dst_e + i, 1] = n - 1 - b
+        ed[dst_e + i, 2] = lt + dst_t if lt >= 0 else -1
+        ed[dst_e + i, 3] = rt + dst_t if rt >= 0 else -1
+    for i in range(nt_r):
+        for k in range(3):
+            tv[dst_t + i, k] = n - 1 - tv[src_t + i, k]
+            te[dst_t + i, k] = te[src_t + i, k] + dst_e
+
+
+@jit
+def _r_next(hn_r, n, g):
+    return n - 1 - hn_r[n - 1 - g]
+
+
+@jit
+def _r_prev(hp_r, n, g):
+    return n - 1 - hp_r[n - 1 - g]
+
+
+@jit
+def _o(xy, a, b, c):
+    return orient2d(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1])
+
+
+@jit
+def tangents(xy, m, hn_l, hp_l, hn_r, hp_r):
+    """Lower (l0, r0) and upper (lu, ru) common tangents; status first."""
+    n = xy.shape[0]
+    limit = 4 * n + 8
+    l = m - 1
+    r = m
+    steps = 0
+    moved = True
+    while moved and steps < limit:
+        moved = False
+        while steps < limit:
+            l2 = hp_l[l]
+            if _o(xy, l, r, l2) < 0.0:
+                l = l2
+                moved = True
+                steps += 1
+            else:
+                break
+        while steps < limit:
+            r2 = _r_next(hn_r, n, r)
+            if _o(xy, l, r, r2) < 0.0:
+                r = r2
+                moved = True
+                steps += 1
+            else:
+                break
+    l0 = l
+    r0 = r
+    l = m - 1
+    r = m
+    moved = True
+    while moved and steps < limit:
+        moved = False
+        while steps < limit:
+            l2 = hn_l[l]
+            if _o(xy, r, l, l2) < 0.0:
+                l = l2
+                moved = True
+                steps += 1
+            else:
+                break
+        while steps < limit:
+            r2 = _r_prev(hp_r, n, r)
+            if _o(xy, r, l, r2) < 0.0:
+                r = r2
+                moved = True
+                steps += 1
+            else:
+                break
+    if steps >= limit:
+        return NO_TANGENT, l0, r0, l, r
+    return OK, l0, r0, l, r
+
+
+@jit
+def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_r, seam):
+    """Tile the pocket between the hulls, from the lower to the upper tangent.
+
+    ``he_r`` holds the right half's local hull-edge ids, ``e_off_r`` their offset. ``seam``
+    receives the edges to legalise. Returns (status, ne, nt, nseam)."""
+    n = xy.shape[0]
+    st, l, r, lu, ru = tangents(xy, m, hn_l, hp_l, hn_r, hp_r)
+    if st != OK:
+        return st, ne, nt, 0
+    # the facing chains: L from l0 up (next) to lu, R from r0 up (prev) to ru. When both
+    # tangents touch a hull at one vertex, the whole of that hull faces the other one.
+    cl = 1
+    v = hn_l[l]
+    while v != lu and cl <= n:
+        v = hn_l[v]
+        cl += 1
+    if l == lu:
+        cl = 0
+        v = l
+        while True:
+            v = hn_l[v]
+            cl += 1
+            if v == l or cl > n:
+                break
+    elif cl > n:
+        return NO_TANGENT, ne, nt, 0
+    cr = 1
+    v = _r_prev(hp_r, n, r)
+    while v != ru and cr <= n:
+        v = _r_prev(hp_r, n, v)
+        cr += 1
+    if r == ru:
+        cr = 0
+        v = r
+        while True:
+            v = _r_prev(hp_r, n, v)
+            cr += 1
+            if v == r or cr > n:
+                break
+    elif cr > n:
+        return NO_TANGENT, ne, nt, 0
+    ns = 0
+    base = ne  # l0 -> r0: the lower tangent, a hull edge with the first triangle on its left
+    ed[ne, 0] = l
+    ed[ne, 1] = r
+    ed[ne, 2] = -1
+    ed[ne, 3] = -1
+    ne += 1
+    while cl > 0 or cr > 0:
+        ok_l = False
+        ok_r = False
+        l2 = -1
+        r2 = -1
+        if cl > 0:
+            l2 = hn_l[l]
+            # r strictly outside L's edge l -> l2, and l2 outside R's angle at r
+            if _o(xy, l, r, l2) > 0.0:
+                ru2 = _r_prev(hp_r, n, r)
+                rd2 = _r_next(hn_r, n, r)
+                ok_l = _o(xy, ru2, r, l2) < 0.0 or _o(xy, r, rd2, l2) < 0.0
+        if cr > 0:
+            r2 = _r_prev(hp_r, n, r)
+            if _o(xy, l, r, r2) > 0.0:
+                lu2 = hn_l[l]
+                ld2 = hp_l[l]
+                ok_r = _o(xy, l, lu2, r2) < 0.0 or _o(xy, ld2, l, r2) < 0.0
+        if ok_l and ok_r:
+            p = incircle(
+                xy[l, 0], xy[l, 1], xy[r, 0], xy[r, 1], xy[l2, 0], xy[l2, 1], xy[r2, 0], xy[r2, 1]
+            )
+            if p > 0.0:
+                ok_l = False
+            else:
+                ok_r = False
+        if not ok_l and not ok_r:
+            return NO_CANDIDATE, ne, nt, ns
+        t = nt
+        nt += 1
+        ed[base, 2] = t
+        if ok_l:
+            # t = (l, r, l2): base l -> r, new base l2 -> r (t on its right), L's edge l -> l2
+            h = he_l[l]
+            ed[ne, 0] = l2
+            ed[ne, 1] = r
+            ed[ne, 2] = -1
+            ed[ne, 3] = t
+            tv[t, 0] = l
+            tv[t, 1] = r
+            tv[t, 2] = l2
+            te[t, 0] = base
+            te[t, 1] = ne
+            te[t, 2] = h
+            ed[h, 3] = t
+            l = l2
+            cl -= 1
+        else:
+            # t = (l, r, r2): base l -> r, R's edge r2 -> r, new base l -> r2 (t on its right)
+            h = he_r[n - 1 - r2] + e_off_r
+            ed[ne, 0] = l
+            ed[ne, 1] = r2
+            ed[ne, 2] = -1
+            ed[ne, 3] = t
+            tv[t, 0] = l
+            tv[t, 1] = r
+            tv[t, 2] = r2
+            te[t, 0] = base
+            te[t, 1] = h
+            te[t, 2] = ne
+            ed[h, 3] = t
+            r = r2
+            cr -= 1
+        seam[ns] = h
+        ns += 1
+        if ed[base, 3] >= 0:  # the previous cross edge, now between two triangles
+            seam[ns] = base
+            ns += 1
+        base = ne
+        ne += 1
+    # the last base is the upper tangent: a hull edge, turned so that its triangle is on the left
+    s = ed[base, 0]
+    ed[base, 0] = ed[base, 1]
+    ed[base, 1] = s
+    ed[base, 2] = ed[base, 3]
+    ed[base, 3] = -1
+    return OK, ne, nt, ns
+
+
+@jit
+def flip_from(xy, ed, te, tv, seeds, nseeds, counters):
+    """The course's flip loop started from ``seeds`` only: hull edges marked, never pushed."""
+    ne = ed.shape[0]
+    mark = np.zeros(ne, np.uint8)
+    stack = np.empty(ne, np.int32)
+    sp = 0
+    for e in range(ne):
+        if ed[e, 2] < 0 or ed[e, 3] < 0:
+            mark[e] = 1
+    for i in range(nseeds):
+        e = seeds[i]
+        if mark[e] == 0:
+            mark[e] = 1
+            stack[sp] = e
+            sp += 1
+    while sp > 0:
+        sp -= 1
+        e = stack[sp]
+        mark[e] = 0
+        t1 = ed[e, 2]
+        t2 = ed[e, 3]
+        k1 = side_of(te, t1, e)
+        k2 = side_of(te, t2, e)
+        a = tv[t1, k1]
+        b = tv[t1, nxt(k1)]
+        c = tv[t1, prv(k1)]
+        d = tv[t2, prv(k2)]
+        counters[0] += 1
+        if (
+            flip_s(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1])
+            < 0
+        ):
+            flip(ed, te, tv, e, t1, k1, t2, k2)
+            counters[1] += 1
+            for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
+                if mark[q] == 0:
+                    mark[q] = 1
+                    stack[sp] = q
+                    sp += 1
+
+
+@jit
+def hull_from_edges(ed, n):
+    """hull_next / hull_edge from the edges with no right triangle (the interior on the left)."""
+    hull_next = np.full(n, -1, np.int32)
+    hull_edge = np.full(n, -1, np.int32)
+    for e in range(ed.shape[0]):
+        if ed[e, 3] < 0:
+            hull_next[ed[e, 0]] = ed[e, 1]
+            hull_edge[ed[e, 0]] = e
+    return hull_next, hull_edge
