@@ -32,7 +32,7 @@ import numpy as np
 from tinbuild._jit import jit
 from tinbuild.errors import OutputError
 
-__all__ = ["append_rows", "geometry_blobs", "layer_srs_id"]
+__all__ = ["append_rows", "geometry_blobs"]
 
 _PAGE_LEAF = 13
 _PAGE_INTERIOR = 5
@@ -402,21 +402,6 @@ def _write_table_pages(fh, root_page: int, first_free: int, page_size: int, leav
         fh.seek((next_free - 1) * page_size)
         pages.tofile(fh)
         next_free += len(pages)
-
-
-def layer_srs_id(path, layer: str) -> int:
-    """The srs_id that GDAL gave a layer (its geometry blobs must carry the same)."""
-    con = sqlite3.connect(os.fspath(path))
-    try:
-        row = con.execute(
-            "SELECT srs_id FROM gpkg_geometry_columns WHERE lower(table_name) = lower(?)",
-            (layer,),
-        ).fetchone()
-    finally:
-        con.close()
-    if row is None:
-        raise OutputError(f"internal error: no layer {layer} in {path}")
-    return int(row[0])
 
 
 def _table_leaves(job):

@@ -11,7 +11,9 @@ boundary-control mask ``keep`` keeps) with the attributes of :mod:`tinbuild.attr
 * ``.gpkg``: layers ``triangles``, ``nodes`` (PointZ, ``input_id`` the input row),
   ``edges`` (LineStringZ, ``left`` / ``right`` triangle ids) and ``hull`` (PolygonZ of the
   area covered: the convex hull, or for a trimmed TIN the union of the kept triangles, one
-  feature per connected piece), written by GDAL through pyogrio.
+  feature per connected piece). GDAL (pyogrio) creates the layers and writes the hull;
+  :mod:`tinbuild.io.gpkg` writes the rows of the three big layers straight into the SQLite
+  file (the same rows, byte for byte, as GDAL writes them; no R-tree on those three).
 * ``.geojson`` / ``.json`` and ``.fgb``: the triangles layer, through pyogrio.
 
 Outside the shapefile, rings are counter-clockwise (exterior) as RFC 7946 and the OGC simple
@@ -437,6 +439,8 @@ def write_tin(
 
         crs_obj = parse_crs(crs)
 
+    if driver == "ESRI Shapefile" and os.path.splitext(os.fspath(path))[1].lower() != ".shp":
+        raise OutputError(f"a shapefile must be named *.shp, not {os.fspath(path)!r}")
     ids, triangles, neighbors, keep_mask = _selection(tin, keep)
     if len(ids) == 0:
         raise OutputError("no triangle to write (every triangle was trimmed)")
