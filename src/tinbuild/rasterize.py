@@ -175,8 +175,14 @@ class Rasterizer:
         nr = -(-H // wh)
         nc = -(-W // ww)
         self._nwin_c = nc
-        self._tri_csr = K.bin_by_window(self.tri_ranges, wh, ww, nr, nc)
-        self._edge_csr = K.bin_by_window(self.edge_ranges, wh, ww, nr, nc)
+        if nr * nc == 1:
+            # one window: every item is in it (the kernel skips the empty ones itself)
+            k, b = len(self.tri_ranges), len(self.edge_ranges)
+            self._tri_csr = (np.array([0, k]), np.arange(k, dtype=np.int64))
+            self._edge_csr = (np.array([0, b]), np.arange(b, dtype=np.int64))
+        else:
+            self._tri_csr = K.bin_by_window(self.tri_ranges, wh, ww, nr, nc)
+            self._edge_csr = K.bin_by_window(self.edge_ranges, wh, ww, nr, nc)
         self.window_shape = (wh, ww)
 
     @staticmethod

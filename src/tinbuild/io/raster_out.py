@@ -243,7 +243,9 @@ def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, inf
     bh, bw = ds.block_shapes[0]
     shape = _window_shape(grid, max_cells, (bh, bw))
     if rasterizer.window_shape != shape:
+        t0 = time.perf_counter()
         rasterizer.index_windows(shape)
+        info["seconds"]["prepare"] += time.perf_counter() - t0
     total = grid.n_cells
     H, W = grid.height, grid.width
     windows = [

@@ -59,12 +59,12 @@ def _yc(row, e, yoff):
 @jit
 def first_col_ge(x, a, xoff, ncols):
     """Smallest col in [0, ncols] with centre x >= ``x`` (ncols if none)."""
-    est = (x - xoff) / a - 0.5
+    est = (x - xoff) * (1.0 / a) - 0.5  # usually exact; the walks below make it so
     if not est > -1.0:  # also catches NaN
         est = -1.0
     if est > ncols:
         est = float(ncols)
-    c = int(np.floor(est))
+    c = int(np.ceil(est))
     if c < 0:
         c = 0
     while c > 0 and _xc(c - 1, a, xoff) >= x:
@@ -77,12 +77,12 @@ def first_col_ge(x, a, xoff, ncols):
 @jit
 def last_col_le(x, a, xoff, ncols):
     """Largest col in [-1, ncols - 1] with centre x <= ``x`` (-1 if none)."""
-    est = (x - xoff) / a - 0.5
+    est = (x - xoff) * (1.0 / a) - 0.5  # usually exact; the walks below make it so
     if not est > -1.0:
         est = -1.0
     if est > ncols:
         est = float(ncols)
-    c = int(np.ceil(est))
+    c = int(np.floor(est))
     if c > ncols - 1:
         c = ncols - 1
     while c < ncols - 1 and _xc(c + 1, a, xoff) <= x:
@@ -95,12 +95,12 @@ def last_col_le(x, a, xoff, ncols):
 @jit
 def first_row_le(y, e, yoff, nrows):
     """Smallest row in [0, nrows] with centre y <= ``y`` (nrows if none). Needs e < 0."""
-    est = (y - yoff) / e - 0.5
+    est = (y - yoff) * (1.0 / e) - 0.5  # usually exact; the walks below make it so
     if not est > -1.0:
         est = -1.0
     if est > nrows:
         est = float(nrows)
-    r = int(np.floor(est))
+    r = int(np.ceil(est))
     if r < 0:
         r = 0
     while r > 0 and _yc(r - 1, e, yoff) <= y:
@@ -113,12 +113,12 @@ def first_row_le(y, e, yoff, nrows):
 @jit
 def last_row_ge(y, e, yoff, nrows):
     """Largest row in [-1, nrows - 1] with centre y >= ``y`` (-1 if none). Needs e < 0."""
-    est = (y - yoff) / e - 0.5
+    est = (y - yoff) * (1.0 / e) - 0.5  # usually exact; the walks below make it so
     if not est > -1.0:
         est = -1.0
     if est > nrows:
         est = float(nrows)
-    r = int(np.ceil(est))
+    r = int(np.floor(est))
     if r > nrows - 1:
         r = nrows - 1
     while r < nrows - 1 and _yc(r + 1, e, yoff) >= y:
