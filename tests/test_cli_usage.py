@@ -288,3 +288,23 @@ def test_existing_ascii_grid_prj_refused_before_any_work(tmp_path):
     assert result.exit_code == 1
     assert "dem.prj already exists" in result.output
     assert after == before
+
+
+def test_docs_have_an_example_for_every_option():
+    """docs/cli.md shows every option of the command in at least one example command."""
+    import re
+
+    text = open(os.path.join(REPO, "docs", "cli.md"), encoding="utf-8").read()
+    examples = " ".join(
+        line
+        for block in re.findall(r"```\n(.*?)```", text, re.S)
+        for line in block.replace("\\\n", " ").splitlines()
+        if "tinbuild " in line
+    )
+    words = set(examples.split())
+    missing = []
+    for param in cli.params:
+        if isinstance(param, click.Option) and param.name != "help":
+            if not any(o in words for o in param.opts):
+                missing.append(param.opts[-1])
+    assert missing == [], f"options without an example in docs/cli.md: {missing}"
