@@ -160,17 +160,12 @@ def test_centres_on_edges_and_vertices_claimed_exactly_once(use_scipy, res):
         assert values[r, c] == pytest.approx(lookup[(x[c], y[r])], abs=1e-12 * np.abs(z).max())
 
 
-def test_trimmed_triangles_are_nodata_and_their_boundary_is_kept():
-    k = 10
-    tin = _lattice_tin(k, 9, False)
-    rng = np.random.default_rng(2)
-    keep = rng.random(len(tin.triangles)) > 0.35
-    grid = GridSpec.from_options(res=0.5, bounds=(-0.25, -0.25, k + 0.25, k + 0.25))
-    values, owner = rasterize(tin, grid, keep=keep, dtype="float64", return_owner=True)
-    # exact: in the closed union of the kept triangles (integers * 4 are exact in int64)
+def _claimable_exact(tin, grid, keep, scale):
+    """Centres in the closed union of the kept triangles; coordinates * scale are integers."""
     x, y = cell_centers(grid)
-    X, Y = (np.rint(v * 4).astype(np.int64) for v in np.meshgrid(x, y))
-    P = np.rint(tin.points[:, :2] * 4).astype(np.int64)
+    X, Y = (np.rint(v * scale).astype(np.int64) for v in np.meshgrid(x, y))
+    P = np.rint(tin.points[:, :2] * scale).astype(np.int64)
+    assert np.array_equal(P / scale, tin.points[:, :2])
     claimable = np.zeros(grid.shape, dtype=bool)
     for t in np.flatnonzero(keep):
         a, b, c = P[tin.triangles[t]]
@@ -178,11 +173,49 @@ def test_trimmed_triangles_are_nodata_and_their_boundary_is_kept():
         for u, v in ((a, b), (b, c), (c, a)):
             inside &= (v[0] - u[0]) * (Y - u[1]) - (v[1] - u[1]) * (X - u[0]) >= 0
         claimable |= inside
+    return claimable
+
+
+def test_trimmed_triangles_are_nodata_and_their_boundary_is_kept():
+    k = 10
+    tin = _lattice_tin(k, 9, False)
+    rng = np.random.default_rng(2)
+    keep = rng.random(len(tin.triangles)) > 0.35
+    grid = GridSpec.from_options(res=0.5, bounds=(-0.25, -0.25, k + 0.25, k + 0.25))
+    values, owner = rasterize(tin, grid, keep=keep, dtype="float64", return_owner=True)
+    claimable = _claimable_exact(tin, grid, keep, 4)
     assert 0 < claimable.sum() < grid.n_cells
     assert np.array_equal(owner >= 0, claimable)
     assert keep[owner[owner >= 0]].all()
     assert (values[owner < 0] == -9999.0).all()
     _exact_owner_check(tin, grid, owner, claimable)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("trim", [False, True])
+def test_centres_on_edges_of_any_slope(seed, trim):
+    """Random integer points: many centres (multiples of 0.5) lie exactly on edges of every
+    slope and on vertices; each centre of the closed kept region is claimed once, no other."""
+    rng = np.random.default_rng(seed)
+    xy = np.unique(rng.integers(0, 25, (120, 2)), axis=0).astype(np.float64)
+    pts = np.column_stack([xy, rng.normal(size=len(xy))])
+    tin = tinbuild.triangulate(pts)
+    keep = rng.random(len(tin.triangles)) > 0.3 if trim else np.ones(len(tin.triangles), bool)
+    grid = GridSpec.from_options(res=0.5, bounds=(-0.75, -0.75, 25.25, 25.25))
+    values, owner = rasterize(tin, grid, keep=keep, dtype="float64", return_owner=True)
+    claimable = _claimable_exact(tin, grid, keep, 4)
+    assert np.array_equal(owner >= 0, claimable)
+    assert keep[owner[owner >= 0]].all()
+    _exact_owner_check(tin, grid, owner, claimable)
+    # and the value is the owner's plane (barycentric coordinates, solved independently)
+    x, y = cell_centers(grid)
+    for r, c in list(zip(*np.nonzero(owner >= 0), strict=True))[::7]:
+        i0, i1, i2 = tin.triangles[owner[r, c]]
+        p0, p1, p2 = tin.points[[i0, i1, i2]]
+        m = np.array([[p1[0] - p0[0], p2[0] - p0[0]], [p1[1] - p0[1], p2[1] - p0[1]]])
+        u, v = np.linalg.solve(m, [x[c] - p0[0], y[r] - p0[1]])
+        expected = p0[2] + u * (p1[2] - p0[2]) + v * (p2[2] - p0[2])
+        assert values[r, c] == pytest.approx(expected, abs=1e-9)
 
 
 @pytest.mark.parametrize("use_scipy", [False, True])
