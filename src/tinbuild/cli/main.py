@@ -32,57 +32,6 @@ log = logging.getLogger("tinbuild")
 #: net under the typed errors that tinbuild's readers and writers raise.
 _LIBRARY_ERROR_MODULES = {"fiona", "rasterio", "pyogrio", "laspy", "pyproj", "shapely"}
 
-HELP = """Build an exact Delaunay TIN from elevation points; write it as a TIN or a DEM.
-
-\b
-  tinbuild INPUT... -o OUTPUT [options]
-
-INPUT is delimited text (.csv .txt .xyz .pts, or - for standard input), vector points (.shp .gpkg
-.geojson .fgb) or lidar (.las .laz); the format comes from the extension (--input-format to
-override). Several inputs are merged into one TIN. Text columns are found from the header (x/y/z,
-easting/northing/elevation, lon/lat/alt, E/N/H in any case) or named with --x --y --z.
-
-The output format comes from the extension of -o (-f to override): .shp .gpkg .geojson .fgb write
-the TIN, one 3D triangle per feature with the attributes id, z_min, z_max, z_mean, area_2d,
-area_3d, slope_deg, slope_pct, aspect (-1 where flat), max_edge, nbr1 nbr2 nbr3 (a .gpkg also
-gets the layers nodes, edges and hull); .tif .tiff .asc write a DEM. -o may be repeated: all
-outputs come from the same (trimmed) TIN.
-
-DEMs are pixel-is-area: a cell is a rectangle of --res, --bounds are the outer edges of the cells
-(as in gdal_translate and rio), and each cell holds the TIN's plane at the cell CENTRE (linear
-interpolation in the triangle that contains the centre). A cell whose centre lies outside the
-TIN, or in triangles removed by --max-edge or --clip, gets --nodata. Without --res (or --like)
-the cell size is sqrt(hull area / number of points), about one point per cell, rounded down to
-1, 2 or 5 x 10^k.
-
---max-edge L peels triangles from the outside inwards while their side on the boundary is longer
-than L: the outline follows the data, and interior triangles stay, however long their edges.
-{max_edge_auto}
-
-The CRS comes from the input (.prj sidecar, LAS header, GeoPackage) or --crs, which wins (with a
-warning when the file disagrees). Warnings and progress go to standard error; standard output
-stays empty. An existing output is never replaced without --overwrite; outputs are written to a
-temporary file and renamed at the end, so a failed or interrupted run leaves nothing behind.
-
-Exit status: 0 success; 1 data or runtime error (one line "Error: ..."); 2 usage error (unknown
-option, bad option value); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
-
-\b
-Examples:
-  tinbuild sample_data/meuse.csv -o meuse.gpkg
-  tinbuild sample_data/MASS_topo.csv --x x --y y --z z -o topo.shp
-  tinbuild survey.csv -o tin.shp --max-edge auto --report run.json
-  tinbuild a.laz b.laz --classes 2 -o tin.gpkg -o dem.tif --res 1 --tap
-  tinbuild points.xyz -o dem.tif --res 0.5 --bounds 0 0 100 100 --nodata nan
-  cat points.xyz | tinbuild - --crs EPSG:25832 -o tin.fgb
-"""
-
-MAX_EDGE_AUTO = (
-    "--max-edge auto uses L = 5 x the median 2D length of the TIN's triangle sides (the typical "
-    "point spacing): it removes the long slivers across concave bays and towards outliers, "
-    "never the interior."
-)
-
 
 class _ClickEchoHandler(logging.Handler):
     """Log records to standard error through click (so CliRunner captures them too).
@@ -287,7 +236,6 @@ def _progress_factory(enabled: bool, guard: _InterruptGuard):
 
 @click.command(
     name="tinbuild",
-    help=HELP.format(max_edge_auto=MAX_EDGE_AUTO),
     context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
 )
 @click.argument("inputs", nargs=-1, required=True, metavar="INPUT...")
@@ -440,6 +388,53 @@ def _progress_factory(enabled: bool, guard: _InterruptGuard):
 )
 @click.pass_context
 def cli(ctx, quiet, verbose, **kwargs):
+    """Build an exact Delaunay TIN from elevation points; write it as a TIN or a DEM.
+
+    \b
+      tinbuild INPUT... -o OUTPUT [options]
+
+    INPUT is delimited text (.csv .txt .xyz .pts, or - for standard input), vector points (.shp
+    .gpkg .geojson .fgb) or lidar (.las .laz); the format comes from the extension (--input-format
+    to override). Several inputs are merged into one TIN. Text columns are found from the header
+    (x/y/z, easting/northing/elevation, lon/lat/alt, E/N/H in any case) or named with --x --y --z.
+
+    The output format comes from the extension of -o (-f to override): .shp .gpkg .geojson .fgb
+    write the TIN, one 3D triangle per feature with the attributes id, z_min, z_max, z_mean,
+    area_2d, area_3d, slope_deg, slope_pct, aspect (-1 where flat), max_edge, nbr1 nbr2 nbr3 (a
+    .gpkg also gets the layers nodes, edges and hull); .tif .tiff .asc write a DEM. -o may be
+    repeated: all outputs come from the same (trimmed) TIN.
+
+    DEMs are pixel-is-area: a cell is a rectangle of --res, --bounds are the outer edges of the
+    cells (as in gdal_translate and rio), and each cell holds the TIN's plane at the cell CENTRE
+    (linear interpolation in the triangle that contains the centre). A cell whose centre lies
+    outside the TIN, or in triangles removed by --max-edge or --clip, gets --nodata. Without --res
+    (or --like) the cell size is sqrt(hull area / number of points), about one point per cell,
+    rounded down to 1, 2 or 5 x 10^k.
+
+    --max-edge L peels triangles from the outside inwards while their side on the boundary is longer
+    than L: the outline follows the data, and interior triangles stay, however long their edges.
+    --max-edge auto uses L = 5 x the median 2D length of the TIN's triangle sides (the typical point
+    spacing): it removes the long slivers across concave bays and towards outliers, never the
+    interior.
+
+    The CRS comes from the input (.prj sidecar, LAS header, GeoPackage) or --crs, which wins (with a
+    warning when the file disagrees). Warnings and progress go to standard error; standard output
+    stays empty. An existing output is never replaced without --overwrite; outputs are written to a
+    temporary file and renamed at the end, so a failed or interrupted run leaves nothing behind.
+
+    Exit status: 0 success; 1 data or runtime error (one line "Error: ..."); 2 usage error (unknown
+    option, bad option value); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
+
+    \b
+    Examples:
+      tinbuild sample_data/meuse.csv -o meuse.gpkg
+      tinbuild sample_data/MASS_topo.csv --x x --y y --z z -o topo.shp
+      tinbuild survey.csv -o tin.shp --max-edge auto --report run.json
+      tinbuild a.laz b.laz --classes 2 -o tin.gpkg -o dem.tif --res 1 --tap
+      tinbuild points.xyz -o dem.tif --res 0.5 --bounds 0 0 100 100 --nodata nan
+      cat points.xyz | tinbuild - --crs EPSG:25832 -o tin.fgb
+
+    """
     t_start = time.perf_counter()
     handler, old_level = _setup_logging(quiet, verbose)
     written: list[str] = []
