@@ -308,3 +308,13 @@ def test_docs_have_an_example_for_every_option():
             if not any(o in words for o in param.opts):
                 missing.append(param.opts[-1])
     assert missing == [], f"options without an example in docs/cli.md: {missing}"
+
+
+def test_the_command_restores_the_logging_configuration(tmp_path):
+    import logging
+
+    logger = logging.getLogger("tinbuild")
+    state = (logger.level, logger.propagate, list(logger.handlers))
+    invoke([MEUSE, "-o", "t.gpkg", "-v", "--res", "1"], tmp_path)  # a run that warns
+    invoke(["missing.csv", "-o", "t.gpkg"], tmp_path)  # a run that fails
+    assert (logger.level, logger.propagate, list(logger.handlers)) == state

@@ -59,7 +59,7 @@ class _ClickEchoHandler(logging.Handler):
             self.handleError(record)
 
 
-def _setup_logging(quiet: bool, verbose: int) -> tuple[_ClickEchoHandler, int]:
+def _setup_logging(quiet: bool, verbose: int) -> tuple[_ClickEchoHandler, tuple[int, bool]]:
     if quiet:
         level = logging.ERROR
     elif verbose >= 2:
@@ -69,11 +69,11 @@ def _setup_logging(quiet: bool, verbose: int) -> tuple[_ClickEchoHandler, int]:
     else:
         level = logging.WARNING
     handler = _ClickEchoHandler(level)
-    old_level = log.level
+    old = (log.level, log.propagate)
     log.addHandler(handler)
     log.setLevel(min(level, logging.WARNING))
-    log.propagate = False
-    return handler, old_level
+    log.propagate = False  # our handler is the only one that prints
+    return handler, old
 
 
 def _one_line(exc: BaseException) -> str:
@@ -436,7 +436,7 @@ def cli(ctx, quiet, verbose, **kwargs):
 
     """
     t_start = time.perf_counter()
-    handler, old_level = _setup_logging(quiet, verbose)
+    handler, old_logging = _setup_logging(quiet, verbose)
     written: list[str] = []
     guard = _InterruptGuard()
     try:
@@ -468,7 +468,8 @@ def cli(ctx, quiet, verbose, **kwargs):
         raise
     finally:
         log.removeHandler(handler)
-        log.setLevel(old_level)
+        log.setLevel(old_logging[0])
+        log.propagate = old_logging[1]
 
 
 def _plan(kw: dict, quiet: bool) -> dict:
