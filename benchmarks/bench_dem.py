@@ -20,7 +20,9 @@ measurement, not a test.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
+import io
 import json
 import os
 import platform
@@ -157,6 +159,14 @@ def bench_cli(csv: str, vrt: str, cells: int, tmp: str, gdal: bool) -> dict:
     return out
 
 
+def gdal_version() -> str:
+    try:
+        out = subprocess.run(["gdal_grid", "--version"], capture_output=True, text=True).stdout
+    except OSError:
+        return "not installed"
+    return out.split(",")[0].replace("GDAL ", "").strip() or "unknown"
+
+
 def best_of(k: int, key: str, fn, *args) -> dict:
     """Run ``fn(*args)`` k times; keep the run with the smallest ``key``, other timings at
     their minimum."""
@@ -184,7 +194,19 @@ def main() -> None:
     parser.add_argument(
         "--repeat", type=int, default=1, help="runs per measurement; the fastest is kept"
     )
+    parser.add_argument("--output", help="also write the markdown to this file")
     args = parser.parse_args()
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        run_all(args)
+    text = buffer.getvalue()
+    sys.stdout.write(text)
+    if args.output:
+        with open(args.output, "w") as f:
+            f.write(text)
+
+
+def run_all(args) -> None:
     gdal = not args.no_gdal and shutil.which("gdal_grid") is not None
 
     import numba
@@ -193,7 +215,8 @@ def main() -> None:
     print(
         f"\n{platform.node()}: {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} CPUs, numba {numba.__version__} ({numba.get_num_threads()} threads), "
-        f"Python {platform.python_version()}; load average before: {os.getloadavg()[0]:.2f}\n"
+        f"Python {platform.python_version()}, GDAL {gdal_version()} (gdal_grid); "
+        f"load average before: {os.getloadavg()[0]:.2f}\n"
     )
     rows_ip, rows_cli = [], []
     with tempfile.TemporaryDirectory(prefix="bench_dem_") as tmp:
@@ -273,6 +296,7 @@ def main() -> None:
             "\n`other` is the command's wall time not covered by its phases: interpreter start, "
             "imports (numba, GDAL), loading numba's cache, the grid and trim steps."
         )
+    print(f"\nLoad average after: {os.getloadavg()[0]:.2f} (2 cores, shared machine).")
 
 
 if __name__ == "__main__":
