@@ -160,6 +160,38 @@ def test_centres_on_edges_and_vertices_claimed_exactly_once(use_scipy, res):
         assert values[r, c] == pytest.approx(lookup[(x[c], y[r])], abs=1e-12 * np.abs(z).max())
 
 
+@pytest.mark.parametrize("scale", [2.0**-30, 2.0**30, 1e-9, 1e9])
+def test_tie_rule_at_any_scale(scale):
+    """The lattice scaled (exactly by powers of two, inexactly by 1e-9 / 1e9) and offset: still
+    every centre of the closed hull claimed once and only those (exact rational check)."""
+    k = 6
+    rng = np.random.default_rng(4)
+    offset = 1000.0 * scale
+    g1 = np.arange(k + 1.0) * scale + offset
+    gx, gy = np.meshgrid(g1, g1)
+    pts = np.column_stack([gx.ravel(), gy.ravel(), rng.normal(size=gx.size)])
+    tin = tinbuild.triangulate(pts)
+    res = 0.5 * scale
+    lo, hi = g1[0] - 1.25 * scale, g1[-1] + 1.25 * scale
+    grid = GridSpec.from_options(res=res, bounds=(lo, lo, hi, hi))
+    _, owner = rasterize(tin, grid, dtype="float64", return_owner=True)
+    x, y = cell_centers(grid)
+    from dem_support import closed_contains
+
+    # exact brute force: is the centre in the closed union of the triangles?
+    claimable = np.array(
+        [
+            [any(closed_contains(tin.points, t, x[c], y[r]) for t in tin.triangles) for c in
+             range(grid.width)]
+            for r in range(grid.height)
+        ]
+    )  # fmt: skip
+    assert claimable.sum() >= (2 * k - 1) ** 2
+    assert np.array_equal(owner >= 0, claimable)
+    for r, c in zip(*np.nonzero(owner >= 0), strict=True):
+        assert closed_contains(tin.points, tin.triangles[owner[r, c]], x[c], y[r])
+
+
 def _claimable_exact(tin, grid, keep, scale):
     """Centres in the closed union of the kept triangles; coordinates * scale are integers."""
     x, y = cell_centers(grid)
