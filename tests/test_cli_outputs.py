@@ -551,3 +551,19 @@ def test_clip_keeps_only_triangles_inside_the_area(plane, tmp_path):
     tri = spatial.Delaunay(plane["xyz"][:, :2])
     inside = sum(box.covers(shapely.Polygon(plane["xyz"][s, :2])) for s in tri.simplices)
     assert len(rings) == inside
+
+
+def test_library_warnings_become_warning_lines(plane, tmp_path):
+    """A Python warning of tinbuild (an invalid clip polygon repaired) is a "Warning:" line."""
+    bowtie = [(X0, Y0), (X0 + 100, Y0 + 100), (X0 + 100, Y0), (X0, Y0 + 100), (X0, Y0)]
+    schema = {"geometry": "Polygon", "properties": {}}
+    with fiona.open(tmp_path / "bow.gpkg", "w", driver="GPKG", schema=schema, crs=CRS) as dst:
+        dst.write({"geometry": {"type": "Polygon", "coordinates": [bowtie]}, "properties": {}})
+    result = run(
+        [plane["csv"], "--crs", CRS, "--clip", tmp_path / "bow.gpkg", "-o", tmp_path / "b.fgb"]
+        + ["--report", tmp_path / "b.json"]
+    )
+    lines = [line for line in result.stderr.splitlines() if "invalid polygon" in line]
+    assert len(lines) == 1 and lines[0].startswith("Warning: clip file ")
+    report = json.loads((tmp_path / "b.json").read_text())
+    assert any("invalid polygon" in w for w in report["warnings"])

@@ -19,6 +19,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 
 import click
 
@@ -74,6 +75,19 @@ def _setup_logging(quiet: bool, verbose: int) -> tuple[_ClickEchoHandler, tuple[
     log.setLevel(min(level, logging.WARNING))
     log.propagate = False  # our handler is the only one that prints
     return handler, old
+
+
+_PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Python warnings during a run: tinbuild's own become "Warning: ..." lines on stderr (and
+    in the report); other libraries' go to the -vv debug output."""
+    text = " ".join(str(message).split())
+    if os.path.abspath(filename).startswith(_PACKAGE_DIR + os.sep):
+        log.warning("%s", text)
+    else:
+        log.debug("%s (%s:%s): %s", category.__name__, filename, lineno, text)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -440,7 +454,8 @@ def cli(ctx, quiet, verbose, **kwargs):
     written: list[str] = []
     guard = _InterruptGuard()
     try:
-        with guard:
+        with guard, warnings.catch_warnings():
+            warnings.showwarning = _show_warning
             plan = _plan(kwargs, quiet)
             plan["t_start"] = t_start
             plan["warnings"] = handler.warnings
