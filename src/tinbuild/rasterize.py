@@ -5,7 +5,7 @@ Every cell whose centre lies in a kept triangle gets that triangle's plane at th
 trimming (``keep[t] == False``) -- gets ``nodata``. Centres exactly on edges and vertices are
 claimed by exactly one triangle (the tie rule of :mod:`tinbuild.kernels.raster`).
 
-Memory: the per-triangle tables cost O(T) (about 60 bytes per kept triangle: cell boxes, the
+Memory: the per-triangle tables cost O(T) (about 70 bytes per kept triangle: cell boxes, the
 gradient and the triangle-to-window index); a window of ``h x w`` cells costs
 ``h * w * (itemsize + 4)`` bytes (values and the owning triangle id). The whole grid is never
 held unless a single window of that size is asked for.

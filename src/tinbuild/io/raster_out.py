@@ -17,9 +17,10 @@
 
 Memory is bounded whatever the grid size: windows of at most ``max_cells`` cells (default
 :data:`tinbuild.grid.DEFAULT_MAX_CELLS` = 4,194,304); one is computed while the previous one is
-written, so at most ``2 * max_cells * (itemsize + 4)`` bytes of window buffers (about 67 MB
-for float32, 100 MB for float64), plus O(T) for the per-triangle tables (about 60 bytes per
-triangle) and GDAL's block cache. Measured: a 12000 x 12000 float32 DEM (144 million cells,
+written, so at most ``max_cells * (2 * itemsize + 4)`` bytes of window buffers (the values of
+two windows and the owner ids of one: about 50 MB for float32, 84 MB for float64), plus O(T)
+for the per-triangle tables (about 70 bytes per triangle) and GDAL's block cache
+(``GDAL_CACHEMAX``). Measured: a 12000 x 12000 float32 DEM (144 million cells,
 576 MB of data) is written with a peak resident size of about 300 MB. Output is atomic
 (:func:`tinbuild.io.atomic.atomic_output`): nothing is left behind on error and an existing file
 is replaced only with ``overwrite=True``.
