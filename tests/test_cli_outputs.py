@@ -316,6 +316,9 @@ def test_vector_and_dem_from_one_trimmed_tin_with_report(plane, tmp_path):
         str(tmp_path / "l.gpkg"),
         str(tmp_path / "l.tif"),
     }
+    listed = sorted(f for o in report["outputs"] for f in o["files"])
+    on_disk = sorted(str(tmp_path / f) for f in os.listdir(tmp_path) if f.startswith("l."))
+    assert listed == [f for f in on_disk if not f.endswith((".json", ".csv"))]
     # the DEM has nodata in the notch that the peeling removed
     with rasterio.open(tmp_path / "l.tif") as ds:
         dem = ds.read(1)

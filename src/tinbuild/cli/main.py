@@ -822,7 +822,10 @@ def _run(plan: dict, written: list[str]) -> None:
         rasterize_s += r_s
         write_s += elapsed - a_s - r_s
         written.append(o["path"])
-        write_info.append({"path": o["path"], "kind": o["kind"], "driver": o["driver"], **info})
+        files = [os.path.abspath(t) for t in o["targets"] if os.path.exists(t)]
+        write_info.append(
+            {"path": o["path"], "kind": o["kind"], "driver": o["driver"], "files": files, **info}
+        )
         log.info("wrote %s in %.2f s", o["path"], elapsed)
         log.debug("%s: %s", o["path"], info)
     if plan["preview"] is not None:
