@@ -570,3 +570,13 @@ def test_library_warnings_become_warning_lines(plane, tmp_path):
     assert len(lines) == 1 and lines[0].startswith("Warning: clip file ")
     report = json.loads((tmp_path / "b.json").read_text())
     assert any("invalid polygon" in w for w in report["warnings"])
+
+
+def test_report_to_stdout(plane, tmp_path):
+    result = CliRunner().invoke(
+        cli, [plane["csv"], "--crs", CRS, "-o", str(tmp_path / "t.fgb"), "--report", "-"]
+    )
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert report["counts"]["triangles"] == plane["n_triangles"]
+    assert os.listdir(tmp_path) == ["t.fgb"]

@@ -333,7 +333,8 @@ def _progress_factory(enabled: bool, guard: _InterruptGuard):
     "report_path",
     type=click.Path(dir_okay=False),
     metavar="FILE.json",
-    help="Write counts, trimmed triangles, comparisons, flips and seconds per phase as JSON.",
+    help="Write counts, trimmed triangles, comparisons, flips and seconds per phase as JSON "
+    "('-': to standard output).",
 )
 @click.option(
     "--verify", is_flag=True, help="Check the TIN is exactly Delaunay (O(n)); fail if not."
@@ -433,8 +434,9 @@ def cli(ctx, quiet, verbose, **kwargs):
 
     The CRS comes from the input (.prj sidecar, LAS header, GeoPackage) or --crs, which wins (with a
     warning when the file disagrees). Warnings and progress go to standard error; standard output
-    stays empty. An existing output is never replaced without --overwrite; outputs are written to a
-    temporary file and renamed at the end, so a failed or interrupted run leaves nothing behind.
+    stays empty (unless --report -). An existing output is never replaced without --overwrite;
+    outputs are written to a temporary file and renamed at the end, so a failed or interrupted run
+    leaves nothing behind.
 
     Exit status: 0 success; 1 data or runtime error (one line "Error: ..."); 2 usage error (unknown
     option, bad option value); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
@@ -588,7 +590,7 @@ def _plan(kw: dict, quiet: bool) -> dict:
                 raise click.BadParameter("--preview cannot be an output", param_hint="'--preview'")
             all_targets.append(extra)
     report_path = kw["report_path"]
-    if report_path is not None:
+    if report_path is not None and report_path != "-":
         if os.path.realpath(report_path) in {os.path.realpath(t) for t in all_targets}:
             raise click.BadParameter("the report cannot be an output", param_hint="'--report'")
         all_targets.append(report_path)
@@ -847,7 +849,7 @@ def _run(plan: dict, written: list[str]) -> None:
     # --- report -----------------------------------------------------------------------------
     seconds["total"] = time.perf_counter() - t_start
     if plan["report_path"] is not None:
-        from tinbuild.cli.report import build_report, write_report
+        from tinbuild.cli.report import build_report, report_text, write_report
 
         report = build_report(
             plan=plan,
@@ -859,8 +861,11 @@ def _run(plan: dict, written: list[str]) -> None:
             seconds=seconds,
             warnings=plan["warnings"],
         )
-        write_report(plan["report_path"], report)
-        written.append(plan["report_path"])
+        if plan["report_path"] == "-":
+            click.echo(report_text(report), nl=False)  # the only thing on stdout
+        else:
+            write_report(plan["report_path"], report)
+            written.append(plan["report_path"])
     kept = n_triangles if keep is None else int(np.count_nonzero(keep))
     log.info(
         "done: %d points, %d triangles written to %s in %.2f s",

@@ -32,6 +32,11 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def report_text(report: dict) -> str:
+    """The report as indented JSON text (non-finite numbers become null)."""
+    return json.dumps(_plain(report), indent=2, allow_nan=False) + "\n"
+
+
 def write_report(path: str, report: dict) -> None:
     """Write ``report`` as indented JSON to ``path``, atomically.
 
@@ -39,7 +44,7 @@ def write_report(path: str, report: dict) -> None:
     system) and is removed on any error, including ``KeyboardInterrupt``.
     """
     folder = os.path.dirname(os.path.abspath(path))
-    text = json.dumps(_plain(report), indent=2, allow_nan=False) + "\n"
+    text = report_text(report)
     fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
