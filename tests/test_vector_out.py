@@ -603,13 +603,36 @@ def test_geopackage_is_a_sound_sqlite_database(gpkg_mine_and_gdal):
             q = f'SELECT * FROM "{name}" ORDER BY fid'
             assert con.execute(q).fetchall() == ref.execute(q).fetchall(), name
         ref.close()
-        # the table is still an ordinary one: SQLite can append to it
-        with con:
-            con.execute('INSERT INTO "triangles" (geom, id) VALUES (NULL, -5)')
-        last = con.execute('SELECT max(fid) FROM "triangles"').fetchone()[0]
-        assert last == counts["triangles"] + 1
     finally:
         con.close()
+
+
+def test_geopackage_can_be_extended_by_gdal(gpkg_mine_and_gdal):
+    """GDAL appends to a layer of ours: fid, feature count and R-tree (its triggers) follow."""
+    import sqlite3
+
+    import pyogrio.raw
+
+    mine, _ = gpkg_mine_and_gdal
+    with sqlite3.connect(mine) as con:
+        n = con.execute("SELECT feature_count FROM gpkg_ogr_contents WHERE table_name = 'nodes'")
+        n = n.fetchone()[0]
+    z = [9.0] if fiona.open(mine, layer="nodes").schema["geometry"] == "3D Point" else []
+    geom = shapely.to_wkb(shapely.Point(400500.0, 5000500.0, *z))
+    cols = {"id": np.array([-7], dtype=np.int32), "input_id": np.array([-7], dtype=np.int64)}
+    pyogrio.raw.write(str(mine), np.array([geom], dtype=object), list(cols.values()), list(cols),
+                      layer="nodes", driver="GPKG", append=True,
+                      geometry_type="Point Z" if z else "Point", crs=EPSG)  # fmt: skip
+    con = sqlite3.connect(mine)
+    try:
+        assert con.execute("SELECT max(fid), count(*) FROM nodes").fetchone() == (n + 1, n + 1)
+        assert con.execute("SELECT id FROM nodes WHERE fid = ?", (n + 1,)).fetchone() == (-7,)
+        assert con.execute("SELECT count(*) FROM rtree_nodes_geom").fetchone() == (n + 1,)
+        assert con.execute("SELECT rtreecheck('rtree_nodes_geom')").fetchone() == ("ok",)
+        assert con.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
+    finally:
+        con.close()
+    assert len(_read(mine, "nodes")[0]) == n + 1
 
 
 @pytest.mark.skipif(shutil.which("ogrinfo") is None, reason="ogrinfo (gdal-bin) not installed")
@@ -654,3 +677,47 @@ def test_geopackage_btree_with_several_levels(tmp_path):
         assert con.execute("SELECT count(*) FROM edges").fetchone()[0] == n_edges
     finally:
         con.close()
+
+
+def test_geopackage_spatial_index(tmp_path):
+    """Each layer has the R-tree GDAL would give it; SQLite checks it, queries find the right
+    triangles, and GDAL's spatial filter (which uses it) agrees with a brute-force test."""
+    import sqlite3
+
+    rng = np.random.default_rng(9)
+    tin = tinbuild.triangulate(rng.uniform(0, 1000, (5000, 3)))
+    out = tmp_path / "tin.gpkg"
+    info = write_tin(out, tin)
+    box = (200.0, 300.0, 450.0, 520.0)  # minx miny maxx maxy
+    con = sqlite3.connect(out)
+    try:
+        ext = dict(con.execute("SELECT table_name, extension_name FROM gpkg_extensions"))
+        assert ext == {name: "gpkg_rtree_index" for name in info["features"]}
+        for name, n in info["features"].items():
+            assert con.execute(f"SELECT rtreecheck('rtree_{name}_geom')").fetchone() == ("ok",)
+            assert con.execute(f"SELECT count(*) FROM rtree_{name}_geom").fetchone() == (n,)
+        hits = {
+            fid - 1
+            for (fid,) in con.execute(
+                "SELECT id FROM rtree_triangles_geom WHERE maxx >= ? AND minx <= ? AND "
+                "maxy >= ? AND miny <= ?",
+                (box[0], box[2], box[1], box[3]),
+            )
+        }
+    finally:
+        con.close()
+    v = tin.points[tin.triangles]
+    exact = set(
+        np.flatnonzero(
+            (v[:, :, 0].max(1) >= box[0])
+            & (v[:, :, 0].min(1) <= box[2])
+            & (v[:, :, 1].max(1) >= box[1])
+            & (v[:, :, 1].min(1) <= box[3])
+        )
+    )
+    assert exact and exact <= hits  # float32 boxes are rounded outwards: never a miss
+    assert len(hits - exact) <= 0.01 * len(exact)
+    with fiona.open(out, layer="triangles") as src:
+        found = {f.properties["id"] for f in src.filter(bbox=box)}
+    expected = {i for i in exact if shapely.Polygon(v[i, :, :2]).intersects(shapely.box(*box))}
+    assert found == expected

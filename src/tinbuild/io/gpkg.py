@@ -242,10 +242,12 @@ def _leaf_pages(
     """
     n = vertex_ids.shape[0]
     envelope = vertex_ids.shape[1] > 1
+    has_geom = vertex_ids.shape[1] > 0  # (N, 0): a table without geometry
     n_cols = kinds.shape[0]
     blob_serial = 2 * blob_len + 12
+    geom_header = _varint_len(blob_serial) if has_geom else 0
     # an upper bound on the pages: every row at its largest size
-    header_max = 1 + 1 + _varint_len(blob_serial) + n_cols
+    header_max = 1 + 1 + geom_header + n_cols
     body_max = blob_len + 8 * n_cols
     cell_max = 9 + 9 + header_max + body_max
     per_page = max(1, (page_size - 8) // (cell_max + 2))
@@ -258,8 +260,8 @@ def _leaf_pages(
     content = page_size  # the cell content area grows down from the end of the page
     for i in range(n):
         rowid = np.int64(i + 1)
-        header = 1 + 1 + _varint_len(blob_serial)  # size byte, fid NULL, geom
-        body = blob_len
+        header = 1 + 1 + geom_header  # size byte, fid NULL, geom
+        body = blob_len if has_geom else 0
         for c in range(n_cols):
             if kinds[c] == 0:
                 st, sz = _int_serial(ints[slots[c], i])
@@ -293,23 +295,25 @@ def _leaf_pages(
         at += 1
         page[at] = 0  # fid: NULL (alias of the rowid)
         at += 1
-        at += _put_varint(page, at, blob_serial)
+        if has_geom:
+            at += _put_varint(page, at, blob_serial)
         for c in range(n_cols):
             page[at] = serials[c]
             at += 1
-        at = _write_blob(
-            page,
-            at,
-            points,
-            point_bytes,
-            vertex_ids[i],
-            polygon,
-            dim,
-            envelope,
-            srs_id,
-            scratch,
-            scratch_bytes,
-        )
+        if has_geom:
+            at = _write_blob(
+                page,
+                at,
+                points,
+                point_bytes,
+                vertex_ids[i],
+                polygon,
+                dim,
+                envelope,
+                srs_id,
+                scratch,
+                scratch_bytes,
+            )
         for c in range(n_cols):
             if sizes[c] == 0:
                 continue
@@ -381,6 +385,117 @@ def _interior_pages(children, keys, page_size):
     return pages, top, counts
 
 
+# --------------------------------------------------------------------------------------------
+# the R-tree spatial index (SQLite's rtree module, as the GeoPackage extension uses it)
+
+# SQLite's rtree.c: a node holds at most RTREE_MAXCELLS = 51 cells, so a node blob is
+# 4 + 51 * 24 bytes for 2 dimensions (the size SQLite gives the empty root node GDAL makes).
+_RTREE_CELL = 8 + 4 * 4
+
+
+@jit
+def _boxes(points, vertex_ids):
+    """(N, 4) float64 [minx maxx miny maxy] of each feature's vertices."""
+    n, k = vertex_ids.shape
+    out = np.empty((n, 4))
+    for i in range(n):
+        p = vertex_ids[i, 0]
+        x0 = x1 = points[p, 0]
+        y0 = y1 = points[p, 1]
+        for j in range(1, k):
+            p = vertex_ids[i, j]
+            x0 = min(x0, points[p, 0])
+            x1 = max(x1, points[p, 0])
+            y0 = min(y0, points[p, 1])
+            y1 = max(y1, points[p, 1])
+        out[i, 0] = x0
+        out[i, 1] = x1
+        out[i, 2] = y0
+        out[i, 3] = y1
+    return out
+
+
+def _outward_float32(boxes: np.ndarray) -> np.ndarray:
+    """The boxes as float32, min rounded down and max rounded up (the rtree module's rule:
+    a stored box always contains the exact one)."""
+    f = boxes.astype(np.float32)
+    for col, down in ((0, True), (1, False), (2, True), (3, False)):
+        exact = boxes[:, col]
+        v = f[:, col]
+        wrong = v > exact if down else v < exact
+        v[wrong] = np.nextafter(v[wrong], np.float32(-np.inf if down else np.inf))
+    return f
+
+
+def _str_groups(boxes: np.ndarray, m: int) -> np.ndarray:
+    """Sort-Tile-Recursive order of the boxes for groups of m: vertical slices by x centre,
+    each sorted by y centre. Returns the permutation."""
+    n = len(boxes)
+    n_groups = -(-n // m)
+    n_slices = max(1, int(np.ceil(np.sqrt(n_groups))))
+    per_slice = n_slices * m
+    cx = boxes[:, 0] + boxes[:, 1]
+    cy = boxes[:, 2] + boxes[:, 3]
+    by_x = np.argsort(cx, kind="stable")
+    slice_of = np.arange(n) // per_slice
+    return by_x[np.lexsort((cy[by_x], slice_of))]
+
+
+def _rtree(points, vertex_ids, node_size: int):
+    """The R-tree of the features (rowid = fid = row + 1), packed bottom-up (STR).
+
+    Returns (blobs: {nodeno: bytes}, parent (M, 2) int64 [nodeno, parent], leaf_of (N,)
+    int64 the leaf node of each row). Node 1 is the root; its first two bytes are the depth.
+    """
+    m = (node_size - 4) // _RTREE_CELL
+    boxes = _boxes(np.ascontiguousarray(points, dtype=np.float64),
+                   np.ascontiguousarray(vertex_ids, dtype=np.int64))  # fmt: skip
+    n = len(boxes)
+    ids = np.arange(1, n + 1, dtype=np.int64)  # leaf cells point at fids
+    levels = []  # bottom-up: (cell ids (in node order), cell boxes, node start offsets)
+    while True:
+        order = _str_groups(boxes, m)
+        ids, boxes = ids[order], boxes[order]
+        starts = np.arange(0, len(ids), m)
+        levels.append((ids, boxes, starts))
+        if len(starts) == 1:
+            break
+        lo = np.minimum.reduceat(boxes[:, [0, 2]], starts, axis=0)
+        hi = np.maximum.reduceat(boxes[:, [1, 3]], starts, axis=0)
+        boxes = np.column_stack([lo[:, 0], hi[:, 0], lo[:, 1], hi[:, 1]])
+        ids = np.arange(len(starts), dtype=np.int64)  # node indices, numbered below
+    depth = len(levels) - 1
+    # number the nodes top-down: root 1, then each level below
+    first = {}
+    next_no = 1
+    for level in range(depth, -1, -1):
+        first[level] = next_no
+        next_no += len(levels[level][2])
+    blobs = {}
+    parent_rows = []
+    leaf_of = np.empty(n, dtype=np.int64)
+    for level in range(depth, -1, -1):
+        cell_ids, cell_boxes, starts = levels[level]
+        if level > 0:
+            cell_ids = cell_ids + first[level - 1]  # child node numbers
+        cells = np.empty(len(cell_ids), dtype=[("id", ">i8"), ("box", ">f4", 4)])
+        cells["id"] = cell_ids
+        cells["box"] = _outward_float32(cell_boxes)
+        raw = cells.tobytes()
+        ends = np.append(starts[1:], len(cell_ids))
+        for q, (a, b) in enumerate(zip(starts, ends, strict=True)):
+            nodeno = first[level] + q
+            head = (depth if nodeno == 1 else 0).to_bytes(2, "big") + int(b - a).to_bytes(2, "big")
+            body = raw[a * _RTREE_CELL : b * _RTREE_CELL]
+            blobs[nodeno] = head + body + bytes(node_size - 4 - len(body))
+            if level > 0:
+                for child in cell_ids[a:b]:
+                    parent_rows.append((int(child), nodeno))
+            else:
+                leaf_of[cell_ids[a:b] - 1] = nodeno
+    return blobs, parent_rows, leaf_of
+
+
 def _write_table_pages(fh, root_page: int, first_free: int, page_size: int, leaves, last):
     """Append the B-tree of one table; returns the next free page number."""
     if len(leaves) == 1:
@@ -402,6 +517,41 @@ def _write_table_pages(fh, root_page: int, first_free: int, page_size: int, leav
         fh.seek((next_free - 1) * page_size)
         pages.tofile(fh)
         next_free += len(pages)
+
+
+def _int_table_leaves(values: np.ndarray, page_size: int):
+    """Leaf pages of a table (rowid INTEGER PRIMARY KEY, one integer column), rowids 1..N."""
+    n = len(values)
+    none = np.zeros((n, 0), dtype=np.int64)
+    scratch = np.zeros(1)
+    empty_points = np.zeros((1, 3))
+    return _leaf_pages(
+        empty_points,
+        empty_points.view(np.uint8).reshape(1, 24),
+        none,
+        False,
+        2,
+        0,
+        0,
+        np.array([_KIND_INT], dtype=np.int64),
+        np.array([0], dtype=np.int64),
+        np.ascontiguousarray(values, dtype=np.int64)[None, :],
+        np.zeros((0, n)),
+        np.zeros((0, n), dtype=np.int64),
+        page_size,
+        scratch,
+        scratch.view(np.uint8),
+    )
+
+
+def _build_table(job):
+    """Leaf pages of one table and, if it has one, of its R-tree (see :func:`_rtree`)."""
+    t, points, has_z, srs_id, page_size, node_size = job
+    leaves = _table_leaves((t, points, has_z, srs_id, page_size))
+    if node_size is None:
+        return leaves, None
+    blobs, parents, leaf_of = _rtree(points, t["vertex_ids"], node_size)
+    return leaves, (blobs, parents, _int_table_leaves(leaf_of, page_size))
 
 
 def _table_leaves(job):
@@ -459,6 +609,7 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
         if con.execute("PRAGMA freelist_count").fetchone()[0] != 0:
             raise OutputError("internal error: GeoPackage with free pages")
         roots = {}
+        rtrees = {}
         for t in tables:
             row = con.execute(
                 "SELECT rootpage FROM sqlite_master WHERE type = 'table' AND name = ?",
@@ -469,6 +620,19 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
             if con.execute(f'SELECT count(*) FROM "{t["name"]}"').fetchone()[0] != 0:
                 raise OutputError(f"internal error: table {t['name']} is not empty")
             roots[t["name"]] = row[0]
+            # the R-tree GDAL made for the layer: empty, its root node alone
+            rtree = f"rtree_{t['name']}_geom"
+            row = con.execute(
+                "SELECT rootpage FROM sqlite_master WHERE type = 'table' AND name = ?",
+                (rtree + "_rowid",),
+            ).fetchone()
+            if row is not None:
+                nodes = con.execute(f'SELECT nodeno, length(data) FROM "{rtree}_node"').fetchall()
+                if len(nodes) != 1 or nodes[0][0] != 1:
+                    raise OutputError(f"internal error: R-tree {rtree} is not empty")
+                if con.execute(f'SELECT count(*) FROM "{rtree}_rowid"').fetchone()[0]:
+                    raise OutputError(f"internal error: R-tree {rtree} is not empty")
+                rtrees[t["name"]] = (rtree, row[0], nodes[0][1])
         srs = {
             t["name"]: con.execute(
                 "SELECT srs_id FROM gpkg_geometry_columns WHERE lower(table_name) = lower(?)",
@@ -485,19 +649,27 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
     from concurrent.futures import ThreadPoolExecutor
 
     points = np.ascontiguousarray(points, dtype=np.float64)
-    jobs = [(t, points, has_z, srs[t["name"]], page_size) for t in tables]
+    jobs = [
+        (t, points, has_z, srs[t["name"]], page_size, rtrees.get(t["name"], (0, 0, None))[2])
+        for t in tables
+    ]
     with ThreadPoolExecutor(2) as pool:
-        packed = list(pool.map(_table_leaves, jobs))
+        packed = list(pool.map(_build_table, jobs))
 
     with open(path, "r+b") as fh:
         header = bytearray(fh.read(100))
         if header[:16] != b"SQLite format 3\x00":
             raise OutputError(f"internal error: {path} is not an SQLite database")
         next_free = n_pages + 1
-        for t, (leaves, last) in zip(tables, packed, strict=True):
+        for t, ((leaves, last), index) in zip(tables, packed, strict=True):
             next_free = _write_table_pages(fh, roots[t["name"]], next_free, page_size, leaves, last)
             del leaves, last
-        counter = int.from_bytes(header[24:28], "big") + 1
+            if index is not None:
+                rowid_leaves, rowid_last = index[2]
+                rowid_root = rtrees[t["name"]][1]
+                next_free = _write_table_pages(
+                    fh, rowid_root, next_free, page_size, rowid_leaves, rowid_last
+                )
         counter = int.from_bytes(header[24:28], "big") + 1
         header[24:28] = counter.to_bytes(4, "big")
         header[28:32] = (next_free - 1).to_bytes(4, "big")
@@ -526,6 +698,19 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
                     "last_change = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
                     "WHERE lower(table_name) = lower(?)",
                     (minx, miny, maxx, maxy, name),
+                )
+            for t, (_, index) in zip(tables, packed, strict=True):
+                if index is None:
+                    continue
+                rtree = rtrees[t["name"]][0]
+                blobs, parents, _ = index
+                con.execute(f'UPDATE "{rtree}_node" SET data = ? WHERE nodeno = 1', (blobs[1],))
+                con.executemany(
+                    f'INSERT INTO "{rtree}_node" (nodeno, data) VALUES (?, ?)',
+                    ((k, v) for k, v in blobs.items() if k != 1),
+                )
+                con.executemany(
+                    f'INSERT INTO "{rtree}_parent" (nodeno, parentnode) VALUES (?, ?)', parents
                 )
     finally:
         con.close()

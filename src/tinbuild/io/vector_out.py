@@ -352,7 +352,6 @@ def _write_gpkg(
                 crs_wkt,
                 i > 0,
                 "GPKG",
-                layer_options={"SPATIAL_INDEX": "NO"},
                 # GeoPackage 1.3: read without a version warning by older GDAL (Debian's 3.6)
                 dataset_options=None if i else {"VERSION": "1.3"},
             )
