@@ -353,7 +353,9 @@ def _band_pass1(
                     if _claims(ax_, ay_, bx_, by_, cx_, cy_, px, py):
                         _put(out, owner, status, rr, c - col_off, t, az_ + gx * (px - ax_) + dyz)
                 continue
-            # float estimate of the row's interval, then exact walks at both ends
+            # float estimate of the row's interval, then exact walks at both ends. The estimate
+            # is off by a few ulps of the coordinates, far less than a cell: the exact search
+            # one column around it finds the interval's ends.
             xl = np.inf
             xr = -np.inf
             for m in range(3):
@@ -385,12 +387,11 @@ def _band_pass1(
                     break
             if s < 0:
                 continue
-            while (
-                s == lo
-                and s - 1 >= c0
-                and _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(s - 1, a, xoff), py)
-            ):
-                s -= 1
+            if s == lo:  # the interval may start further left than estimated
+                while s - 1 >= c0 and _claims(
+                    ax_, ay_, bx_, by_, cx_, cy_, _xc(s - 1, a, xoff), py
+                ):
+                    s -= 1
             f = max(s, min(max(cl, cr), c1))
             if _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(f, a, xoff), py):
                 while f + 1 <= c1 and _claims(
