@@ -91,6 +91,29 @@ def ring_signed_area(coords):
     return 0.5 * float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1]))
 
 
+def check_neighbours(features):
+    """nbr1..3 are the written triangles sharing a side, recomputed from the geometry; -1 on the
+    boundary (the hull, or where a neighbour was trimmed away)."""
+    by_side = {}
+    for f in features:
+        ring = [tuple(v[:2]) for v in f["geometry"]["coordinates"][0][:3]]
+        for k in range(3):
+            by_side.setdefault(frozenset((ring[k], ring[(k + 1) % 3])), []).append(
+                f["properties"]["id"]
+            )
+    for f in features:
+        props = f["properties"]
+        ring = [tuple(v[:2]) for v in f["geometry"]["coordinates"][0][:3]]
+        expected = []
+        for k in range(3):
+            others = [
+                t for t in by_side[frozenset((ring[k], ring[(k + 1) % 3]))] if t != props["id"]
+            ]
+            assert len(others) <= 1
+            expected.append(others[0] if others else -1)
+        assert sorted([props["nbr1"], props["nbr2"], props["nbr3"]]) == sorted(expected)
+
+
 def check_triangle_features(features, plane, exact=True):
     """Geometry and attributes of TIN triangles against the plane."""
     inputs = vertex_set(plane["xyz"])
@@ -120,9 +143,8 @@ def check_triangle_features(features, plane, exact=True):
         sides = [math.dist(ring[k][:2], ring[k + 1][:2]) for k in range(3)]
         assert props["max_edge"] == pytest.approx(max(sides), rel=1e-9)
         ids.add(props["id"])
-        for k in ("nbr1", "nbr2", "nbr3"):
-            assert props[k] >= -1
     assert len(ids) == len(features), "triangle ids are unique"
+    check_neighbours(features)
     assert total == pytest.approx(plane["hull_area"], rel=1e-9), "triangles tile the hull"
 
 
@@ -301,8 +323,10 @@ def test_vector_and_dem_from_one_trimmed_tin_with_report(plane, tmp_path):
     kept = counts["triangles"] - counts["trimmed_max_edge"]
     assert counts["triangles_written"] == kept
     with fiona.open(tmp_path / "l.gpkg", layer="triangles") as src:
-        assert len(src) == kept
-        kept_area = sum(f["properties"]["area_2d"] for f in src)
+        kept_features = list(src)
+    assert len(kept_features) == kept
+    kept_area = sum(f["properties"]["area_2d"] for f in kept_features)
+    check_neighbours(kept_features)
     assert kept_area < hull.volume
     for phase in ("read", "sort", "sweep", "flips", "trim", "attributes", "write", "total"):
         assert report["seconds"][phase] >= 0.0
