@@ -224,10 +224,27 @@ def test_geopackage_layers(plane):
         nodes = list(src)
     assert len(nodes) == len(plane["xyz"])
     assert vertex_set(n["geometry"]["coordinates"] for n in nodes) == vertex_set(plane["xyz"])
+    for node in nodes:  # input_id is the input row of the node
+        row = plane["xyz"][node["properties"]["input_id"]]
+        assert tuple(map(float, row)) == tuple(node["geometry"]["coordinates"])
     with fiona.open(folder / "tin.gpkg", layer="edges") as src:
-        n_edges = len(src)
+        edges = list(src)
     # Euler: V - E + F = 1 for a triangulated disc
-    assert n_edges == len(plane["xyz"]) + plane["n_triangles"] - 1
+    assert len(edges) == len(plane["xyz"]) + plane["n_triangles"] - 1
+    # left / right: the triangles on either side of the edge (-1 outside), as in the geometry
+    corners = {
+        f["properties"]["id"]: {tuple(v[:2]) for v in f["geometry"]["coordinates"][0]}
+        for f in features
+    }
+    for e in edges:
+        a, b = (tuple(v[:2]) for v in e["geometry"]["coordinates"])
+        left, right = e["properties"]["left"], e["properties"]["right"]
+        sides = [t for t in (left, right) if t != -1]
+        assert sides and all({a, b} <= corners[t] for t in sides)
+        third = next(iter(corners[left] - {a, b})) if left != -1 else None
+        if third is not None:  # the left triangle lies to the left of a -> b
+            cross = (b[0] - a[0]) * (third[1] - a[1]) - (b[1] - a[1]) * (third[0] - a[0])
+            assert cross > 0
     with fiona.open(folder / "tin.gpkg", layer="hull") as src:
         hull = list(src)
     assert len(hull) == 1
