@@ -597,8 +597,12 @@ def _plan(kw: dict, quiet: bool) -> dict:
     for target in all_targets:
         if os.path.realpath(target) in input_real:
             raise OutputError(f"{target} is also an input; choose another output name")
+    checked = set()
     for target in all_targets:
-        _check_folder(target)
+        folder = os.path.dirname(os.path.abspath(target))
+        if folder not in checked:
+            _check_folder(target)
+            checked.add(folder)
     _check_not_existing(all_targets, kw["overwrite"])
 
     crs = _validate_crs(kw["crs"], "'--crs'")
