@@ -721,3 +721,16 @@ def test_geopackage_spatial_index(tmp_path):
         found = {f.properties["id"] for f in src.filter(bbox=box)}
     expected = {i for i in exact if shapely.Polygon(v[i, :, :2]).intersects(shapely.box(*box))}
     assert found == expected
+
+
+def test_rtree_boxes_are_rounded_outwards():
+    from tinbuild.io.gpkg import _outward_float32
+
+    rng = np.random.default_rng(12)
+    boxes = rng.uniform(-1e7, 1e7, (20000, 4))
+    boxes[0] = [0.1, 0.1, -0.1, -0.1]  # not representable in float32
+    boxes[1] = [0.5, 0.5, 2.0, 2.0]  # representable: kept as they are
+    f = _outward_float32(boxes).astype(np.float64)
+    assert (f[:, [0, 2]] <= boxes[:, [0, 2]]).all() and (f[:, [1, 3]] >= boxes[:, [1, 3]]).all()
+    assert (np.abs(f - boxes) <= np.abs(boxes) * 2.0**-23).all()  # one float32 step at most
+    assert f[0, 0] < 0.1 < f[0, 1] and np.array_equal(f[1], boxes[1])

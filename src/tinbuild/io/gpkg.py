@@ -415,16 +415,23 @@ def _boxes(points, vertex_ids):
     return out
 
 
-def _outward_float32(boxes: np.ndarray) -> np.ndarray:
-    """The boxes as float32, min rounded down and max rounded up (the rtree module's rule:
-    a stored box always contains the exact one)."""
-    f = boxes.astype(np.float32)
-    for col, down in ((0, True), (1, False), (2, True), (3, False)):
-        exact = boxes[:, col]
-        v = f[:, col]
-        wrong = v > exact if down else v < exact
-        v[wrong] = np.nextafter(v[wrong], np.float32(-np.inf if down else np.inf))
-    return f
+@jit
+def _outward_float32(boxes):
+    """The (N, 4) boxes [minx maxx miny maxy] as float32, min rounded down and max rounded up
+    (the rtree module's rule: a stored box always contains the exact one)."""
+    out = np.empty(boxes.shape, dtype=np.float32)
+    down = np.float32(-np.inf)
+    up = np.float32(np.inf)
+    for i in range(boxes.shape[0]):
+        for c in range(4):
+            v = boxes[i, c]
+            f = np.float32(v)
+            if c % 2 == 0 and f > v:
+                f = np.nextafter(f, down)
+            elif c % 2 == 1 and f < v:
+                f = np.nextafter(f, up)
+            out[i, c] = f
+    return out
 
 
 def _str_groups(boxes: np.ndarray, m: int) -> np.ndarray:
@@ -434,18 +441,20 @@ def _str_groups(boxes: np.ndarray, m: int) -> np.ndarray:
     n_groups = -(-n // m)
     n_slices = max(1, int(np.ceil(np.sqrt(n_groups))))
     per_slice = n_slices * m
-    cx = boxes[:, 0] + boxes[:, 1]
-    cy = boxes[:, 2] + boxes[:, 3]
-    by_x = np.argsort(cx, kind="stable")
-    slice_of = np.arange(n) // per_slice
-    return by_x[np.lexsort((cy[by_x], slice_of))]
+    by_x = np.argsort(boxes[:, 0] + boxes[:, 1])
+    cy = (boxes[:, 2] + boxes[:, 3])[by_x]
+    for start in range(0, n, per_slice):
+        part = slice(start, start + per_slice)
+        by_x[part] = by_x[part][np.argsort(cy[part])]
+    return by_x
 
 
 def _rtree(points, vertex_ids, node_size: int):
     """The R-tree of the features (rowid = fid = row + 1), packed bottom-up (STR).
 
-    Returns (blobs: {nodeno: bytes}, parent (M, 2) int64 [nodeno, parent], leaf_of (N,)
-    int64 the leaf node of each row). Node 1 is the root; its first two bytes are the depth.
+    Returns (blobs (M, node_size) uint8, row q the node q + 1; parent (M - 1, 2) int64
+    [nodeno, parent] of every node but the root; leaf_of (N,) int64 the leaf node of each
+    row). Node 1 is the root; its first two bytes are the depth.
     """
     m = (node_size - 4) // _RTREE_CELL
     boxes = _boxes(np.ascontiguousarray(points, dtype=np.float64),
@@ -471,8 +480,9 @@ def _rtree(points, vertex_ids, node_size: int):
     for level in range(depth, -1, -1):
         first[level] = next_no
         next_no += len(levels[level][2])
-    blobs = {}
-    parent_rows = []
+    n_nodes = next_no - 1
+    blobs = np.zeros((n_nodes, node_size), dtype=np.uint8)  # row q is node q + 1
+    parent = np.zeros(n_nodes, dtype=np.int64)  # 0 for the root
     leaf_of = np.empty(n, dtype=np.int64)
     for level in range(depth, -1, -1):
         cell_ids, cell_boxes, starts = levels[level]
@@ -480,19 +490,26 @@ def _rtree(points, vertex_ids, node_size: int):
             cell_ids = cell_ids + first[level - 1]  # child node numbers
         cells = np.empty(len(cell_ids), dtype=[("id", ">i8"), ("box", ">f4", 4)])
         cells["id"] = cell_ids
-        cells["box"] = _outward_float32(cell_boxes)
-        raw = cells.tobytes()
-        ends = np.append(starts[1:], len(cell_ids))
-        for q, (a, b) in enumerate(zip(starts, ends, strict=True)):
-            nodeno = first[level] + q
-            head = (depth if nodeno == 1 else 0).to_bytes(2, "big") + int(b - a).to_bytes(2, "big")
-            body = raw[a * _RTREE_CELL : b * _RTREE_CELL]
-            blobs[nodeno] = head + body + bytes(node_size - 4 - len(body))
-            if level > 0:
-                for child in cell_ids[a:b]:
-                    parent_rows.append((int(child), nodeno))
-            else:
-                leaf_of[cell_ids[a:b] - 1] = nodeno
+        cells["box"] = _outward_float32(np.ascontiguousarray(cell_boxes))
+        raw = cells.view(np.uint8).reshape(len(cells), _RTREE_CELL)
+        counts = np.diff(np.append(starts, len(cell_ids)))
+        nodes = first[level] - 1 + np.arange(len(starts))  # rows in blobs
+        # every node but the last is full (m cells): place them in one go
+        full = len(starts) - 1
+        if full:
+            blobs[nodes[:full], 4 : 4 + m * _RTREE_CELL] = raw[: full * m].reshape(full, -1)
+        last = raw[full * m :].reshape(-1)
+        blobs[nodes[-1], 4 : 4 + len(last)] = last
+        blobs[nodes, 2] = counts >> 8
+        blobs[nodes, 3] = counts & 0xFF
+        owner = np.repeat(nodes + 1, counts)  # node number of each cell
+        if level > 0:
+            parent[cell_ids - 1] = owner
+        else:
+            leaf_of[cell_ids - 1] = owner
+    blobs[0, 0] = depth >> 8
+    blobs[0, 1] = depth & 0xFF
+    parent_rows = np.column_stack([np.arange(2, n_nodes + 1), parent[1:]])
     return blobs, parent_rows, leaf_of
 
 
@@ -704,13 +721,16 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
                     continue
                 rtree = rtrees[t["name"]][0]
                 blobs, parents, _ = index
-                con.execute(f'UPDATE "{rtree}_node" SET data = ? WHERE nodeno = 1', (blobs[1],))
-                con.executemany(
-                    f'INSERT INTO "{rtree}_node" (nodeno, data) VALUES (?, ?)',
-                    ((k, v) for k, v in blobs.items() if k != 1),
+                con.execute(
+                    f'UPDATE "{rtree}_node" SET data = ? WHERE nodeno = 1', (blobs[0].tobytes(),)
                 )
                 con.executemany(
-                    f'INSERT INTO "{rtree}_parent" (nodeno, parentnode) VALUES (?, ?)', parents
+                    f'INSERT INTO "{rtree}_node" (nodeno, data) VALUES (?, ?)',
+                    ((q + 1, blobs[q].tobytes()) for q in range(1, len(blobs))),
+                )
+                con.executemany(
+                    f'INSERT INTO "{rtree}_parent" (nodeno, parentnode) VALUES (?, ?)',
+                    parents.tolist(),
                 )
     finally:
         con.close()
