@@ -5,21 +5,27 @@ several microseconds a row; a TIN of 1M points has 2M triangles, 3M edges and 1M
 rows of a feature table are fixed-layout records keyed by ``fid`` 1..N, so the table's B-tree
 can be built directly, bottom-up, in the SQLite file format (https://www.sqlite.org/fileformat2.html):
 
-1. GDAL (pyogrio) creates the layer with no features and ``SPATIAL_INDEX=NO``: the table, its
-   ``gpkg_contents`` / ``gpkg_geometry_columns`` / ``gpkg_ogr_contents`` rows, the SRS, all
-   exactly as GDAL makes them. The empty table is one leaf page, its root.
+1. GDAL (pyogrio) creates the layer with no features: the table, its ``gpkg_contents`` /
+   ``gpkg_geometry_columns`` / ``gpkg_ogr_contents`` / ``gpkg_extensions`` rows, the SRS, the
+   R-tree virtual table ``rtree_<layer>_geom`` and its triggers, all exactly as GDAL makes
+   them. The empty table is one leaf page, its root.
 2. :func:`_leaf_pages` packs the records (``fid`` as the rowid, the GeoPackage geometry blob,
    the attributes) into table-leaf pages appended to the file; :func:`_interior_pages` builds
    the interior levels, the top one written over the table's root page, so the schema is
    unchanged. The header's page count and change counter are updated.
-3. SQLite then sets ``gpkg_ogr_contents.feature_count``, ``sqlite_sequence`` (the table is
+3. The R-tree is packed bottom-up (Sort-Tile-Recursive, :func:`_rtree`) in the node format of
+   SQLite's rtree module (big-endian cells: rowid, then float32 minx maxx miny maxy rounded
+   outwards; at most 51 cells a node, the root's first two bytes the depth); its ``_rowid``
+   shadow table (2M rows) goes in as pages like the features, ``_node`` and ``_parent`` (one
+   row per node, 1/50 of the features) through SQLite.
+4. SQLite then sets ``gpkg_ogr_contents.feature_count``, ``sqlite_sequence`` (the table is
    AUTOINCREMENT) and the extent in ``gpkg_contents``.
 
 Geometry blobs are those GDAL writes: ``GP``, version 0, flags (little-endian; an x/y/z
 envelope for lines and polygons, none for points), the srs_id, then ISO WKB. Integers are
 stored with SQLite's smallest serial type, reals as 8-byte IEEE (NaN as NULL, as GDAL does).
-The layers have no R-tree spatial index (GDAL's own would cost more than the write itself);
-QGIS and GDAL read them without one, and ``ogrinfo`` reports no warning.
+The tests compare every row with GDAL's own file, run ``PRAGMA integrity_check`` and
+``rtreecheck()``, query the index, and let GDAL append to a layer afterwards.
 """
 
 from __future__ import annotations

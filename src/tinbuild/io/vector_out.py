@@ -13,7 +13,7 @@ boundary-control mask ``keep`` keeps) with the attributes of :mod:`tinbuild.attr
   area covered: the convex hull, or for a trimmed TIN the union of the kept triangles, one
   feature per connected piece). GDAL (pyogrio) creates the layers and writes the hull;
   :mod:`tinbuild.io.gpkg` writes the rows of the three big layers straight into the SQLite
-  file (the same rows, byte for byte, as GDAL writes them; no R-tree on those three).
+  file (the same rows, byte for byte, as GDAL writes them, and their R-tree indexes).
 * ``.geojson`` / ``.json`` and ``.fgb``: the triangles layer, through pyogrio.
 
 Outside the shapefile, rings are counter-clockwise (exterior) as RFC 7946 and the OGC simple
