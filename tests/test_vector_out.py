@@ -734,3 +734,25 @@ def test_rtree_boxes_are_rounded_outwards():
     assert (f[:, [0, 2]] <= boxes[:, [0, 2]]).all() and (f[:, [1, 3]] >= boxes[:, [1, 3]]).all()
     assert (np.abs(f - boxes) <= np.abs(boxes) * 2.0**-23).all()  # one float32 step at most
     assert f[0, 0] < 0.1 < f[0, 1] and np.array_equal(f[1], boxes[1])
+
+
+def test_error_inside_the_bulk_geopackage_writer_leaves_nothing(tmp_path, tin, monkeypatch):
+    from tinbuild.io import gpkg
+
+    out = tmp_path / "tin.gpkg"
+    write_tin(out, tin)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    real = gpkg._write_table_pages
+    calls = []
+
+    def broken(*args):
+        calls.append(1)
+        if len(calls) == 3:  # pages of two tables are in the temporary file already
+            raise OSError(28, "No space left on device")
+        return real(*args)
+
+    monkeypatch.setattr(gpkg, "_write_table_pages", broken)
+    with pytest.raises(OutputError, match="No space left on device"):
+        write_tin(out, tin, overwrite=True)
+    assert len(calls) == 3
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
