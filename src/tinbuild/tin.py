@@ -219,6 +219,21 @@ def _split_index(x) -> int:
     return m if 3 <= m <= n - 3 else 0
 
 
+def _sweep_one(kxy, incremental):
+    """The paper's single sweep over all points (kernels/sweep.py)."""
+    from tinbuild.kernels import sweep as kw
+
+    n = kxy.shape[0]
+    ed = np.empty((3 * n, 4), np.int32)
+    te = np.empty((2 * n, 3), np.int32)
+    tv = np.empty((2 * n, 3), np.int32)
+    hull = [np.full(n, -1, np.int32) for _ in range(3)]
+    comps = np.zeros(n, np.int32)
+    counters = np.zeros(2, np.int64)
+    status, first, ne, nt = kw.sweep_into(kxy, incremental, ed, te, tv, *hull, comps, counters)
+    return status, first, counters, ed[:ne], te[:nt], tv[:nt], hull[0], hull[2], comps
+
+
 def _sweep_two_halves(kxy, m):
     """The left and right halves swept at once on two threads (the kernels release the GIL),
     then stitched (kernels/merge.py). Returns the sweep's tuple, or None to fall back."""
@@ -270,33 +285,15 @@ def _sweep_two_halves(kxy, m):
         st_r, k_r, ne_r, nt_r = fr.result()
     if st_l != kw.OK or st_r != kw.OK:
         return None
-    km.move_and_renumber(ed, te, tv, n, 3 * m, ne_r, ne_l, 2 * m, nt_r, nt_l)
-    seam = np.empty(2 * n + 8, np.int32)
-    st, ne, nt, ns = km.zipper(
-        kxy,
-        m,
-        hl[0],
-        hl[1],
-        hl[2],
-        hr[0],
-        hr[1],
-        hr[2],
-        ed,
-        te,
-        tv,
-        ne_l + ne_r,
-        nt_l + nt_r,
-        ne_l,
-        seam,
+    count = counters[0] + counters[1]
+    st, ne, nt, hull_next, hull_edge = km.stitch(
+        kxy, m, ed, te, tv, ne_l, nt_l, 3 * m, ne_r, 2 * m, nt_r, *hl, *hr, count
     )
     if st != km.OK:
         return None
     ed = ed[:ne]
     te = te[:nt]
     tv = tv[:nt]
-    count = counters[0] + counters[1]
-    km.flip_from(kxy, ed, te, tv, seam, ns, count)
-    hull_next, hull_edge = km.hull_from_edges(ed, n)
     comps = np.empty(n, np.int32)
     comps[:m] = comps_l
     comps[m:] = comps_r[::-1]
@@ -425,7 +422,7 @@ def triangulate(
         result = _sweep_two_halves(kxy, split)
     halves = result is not None
     if result is None:
-        result = kw.sweep(kxy, incremental)
+        result = _sweep_one(kxy, incremental)
     status, first, counters, edge_table, te, tv, hull_next, hull_edge, comps = result
     if status == kw.COLLINEAR:
         raise DegenerateInputError(

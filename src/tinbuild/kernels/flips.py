@@ -31,11 +31,11 @@ circle through A, B, C), never when S == 0.
 
 import numpy as np
 
-from tinbuild._jit import jit
+from tinbuild._jit import jit, jit_inline
 from tinbuild.kernels.predicates import flip_s
 
 
-@jit
+@jit_inline
 def side_of(te, t, e):
     """Position k (0, 1, 2) of edge e in triangle t."""
     if te[t, 0] == e:
@@ -45,19 +45,19 @@ def side_of(te, t, e):
     return 2
 
 
-@jit
+@jit_inline
 def nxt(k):
     """(k + 1) % 3 without a division."""
     return 0 if k == 2 else k + 1
 
 
-@jit
+@jit_inline
 def prv(k):
     """(k + 2) % 3 without a division."""
     return 2 if k == 0 else k - 1
 
 
-@jit
+@jit_inline
 def _replace_triangle(ed, e, old, new):
     if ed[e, 2] == old:
         ed[e, 2] = new

@@ -22,7 +22,7 @@ point n - 1 - j. The right half's tables are moved down behind the left half's a
 
 import numpy as np
 
-from tinbuild._jit import jit
+from tinbuild._jit import jit, jit_inline
 from tinbuild.kernels.flips import flip, nxt, prv, side_of
 from tinbuild.kernels.predicates import flip_s, incircle, orient2d
 
@@ -62,17 +62,17 @@ def move_and_renumber(ed, te, tv, n, src_e, ne_r, dst_e, src_t, nt_r, dst_t):
             te[dst_t + i, k] = te[src_t + i, k] + dst_e
 
 
-@jit
+@jit_inline
 def _r_next(hn_r, n, g):
     return n - 1 - hn_r[n - 1 - g]
 
 
-@jit
+@jit_inline
 def _r_prev(hp_r, n, g):
     return n - 1 - hp_r[n - 1 - g]
 
 
-@jit
+@jit_inline
 def _o(xy, a, b, c):
     return orient2d(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1])
 
@@ -312,3 +312,56 @@ def hull_from_edges(ed, n):
             hull_next[ed[e, 0]] = ed[e, 1]
             hull_edge[ed[e, 0]] = e
     return hull_next, hull_edge
+
+
+@jit
+def stitch(
+    xy,
+    m,
+    ed,
+    te,
+    tv,
+    ne_l,
+    nt_l,
+    src_e,
+    ne_r,
+    src_t,
+    nt_r,
+    hl_next,
+    hl_prev,
+    hl_edge,
+    hr_next,
+    hr_prev,
+    hr_edge,
+    counters,
+):
+    """Everything after the two half sweeps, in one kernel (one compiled module): move and
+    renumber the right half, zip the pocket, legalise the seam, rebuild the hull links.
+
+    Returns (status, edges used, triangles used, hull_next, hull_edge)."""
+    n = xy.shape[0]
+    move_and_renumber(ed, te, tv, n, src_e, ne_r, ne_l, src_t, nt_r, nt_l)
+    seam = np.empty(2 * n + 8, np.int32)
+    st, ne, nt, ns = zipper(
+        xy,
+        m,
+        hl_next,
+        hl_prev,
+        hl_edge,
+        hr_next,
+        hr_prev,
+        hr_edge,
+        ed,
+        te,
+        tv,
+        ne_l + ne_r,
+        nt_l + nt_r,
+        ne_l,
+        seam,
+    )
+    if st != OK:
+        empty = np.zeros(0, np.int32)
+        return st, ne, nt, empty, empty
+    flip_from(xy, ed[:ne], te[:nt], tv[:nt], seam, ns, counters)
+    hull_next, hull_edge = hull_from_edges(ed[:ne], n)
+    return OK, ne, nt, hull_next, hull_edge

@@ -31,7 +31,7 @@ Assumptions: IEEE-754 binary64 with round-to-nearest, no FMA contraction and no 
 
 import numpy as np
 
-from tinbuild._jit import jit
+from tinbuild._jit import jit, jit_inline
 
 EPS = 2.0**-53  # half an ulp of 1.0: |fl(a op b) - (a op b)| <= EPS |a op b|
 SPLITTER = 2.0**27 + 1.0
@@ -52,7 +52,7 @@ FLIP_ERRBOUND_A = 12.0 * EPS
 # --- error-free transformations -------------------------------------------------------------
 
 
-@jit
+@jit_inline
 def two_sum(a, b):
     """x + y == a + b exactly, x = fl(a + b)."""
     x = a + b
@@ -63,7 +63,7 @@ def two_sum(a, b):
     return x, ar + br
 
 
-@jit
+@jit_inline
 def two_diff(a, b):
     """x + y == a - b exactly, x = fl(a - b)."""
     x = a - b
@@ -74,7 +74,7 @@ def two_diff(a, b):
     return x, ar + br
 
 
-@jit
+@jit_inline
 def fast_two_sum(a, b):
     """x + y == a + b exactly; requires |a| >= |b| (or a == 0)."""
     x = a + b
@@ -82,7 +82,7 @@ def fast_two_sum(a, b):
     return x, b - bv
 
 
-@jit
+@jit_inline
 def split(a):
     """a == hi + lo, each with at most 26 significant bits."""
     c = SPLITTER * a
@@ -91,7 +91,7 @@ def split(a):
     return hi, a - hi
 
 
-@jit
+@jit_inline
 def two_product(a, b):
     """x + y == a * b exactly, x = fl(a * b) (Dekker's product with Veltkamp's split)."""
     x = a * b
@@ -204,18 +204,19 @@ def expansion_product(e, elen, f, flen, h, w):
     for j in range(1, flen):
         plen = scale_expansion(e, elen, f[j], part)
         alen = fast_expansion_sum(h, hlen, part, plen, acc)
-        h[:alen] = acc[:alen]
+        for i in range(alen):  # a loop: slice assignment costs seconds of compile time
+            h[i] = acc[i]
         hlen = alen
     return hlen
 
 
-@jit
+@jit_inline
 def negate(e, elen):
     for i in range(elen):
         e[i] = -e[i]
 
 
-@jit
+@jit_inline
 def _diff_expansion(a, b, out):
     x, y = two_diff(a, b)
     if y != 0.0:

@@ -52,7 +52,8 @@ def radix_sort_pairs(keys, idx):
     swapped = False
     for p in range((64 + DIGIT_BITS - 1) // DIGIT_BITS):
         shift = np.uint64(p * DIGIT_BITS)
-        count[:] = 0
+        for b in range(BUCKETS):
+            count[b] = 0
         for j in range(n):
             count[(src_k[j] >> shift) & mask] += 1
         single = False
@@ -79,13 +80,14 @@ def radix_sort_pairs(keys, idx):
         src_i, dst_i = dst_i, src_i
         swapped = not swapped
     if swapped:
-        keys[:] = src_k
-        idx[:] = src_i
+        for j in range(n):
+            keys[j] = src_k[j]
+            idx[j] = src_i[j]
 
 
 @jit
 def _sort_run_by_y(idx, y, lo, hi):
-    """Stable sort of idx[lo:hi] by y (insertion sort for short runs, merge sort else)."""
+    """Stable sort of idx[lo:hi] by y: insertion sort for short runs, the radix sort else."""
     if hi - lo <= 32:
         for i in range(lo + 1, hi):
             v = idx[i]
@@ -96,10 +98,25 @@ def _sort_run_by_y(idx, y, lo, hi):
                 j -= 1
             idx[j + 1] = v
         return
-    run = idx[lo:hi].copy()
-    o = np.argsort(y[run], kind="mergesort")
-    for i in range(hi - lo):
-        idx[lo + i] = run[o[i]]
+    m = hi - lo
+    run = np.empty(m, np.int64)
+    for i in range(m):
+        run[i] = idx[lo + i]
+    keys = _float_keys_of(y, run)
+    radix_sort_pairs(keys, run)
+    for i in range(m):
+        idx[lo + i] = run[i]
+
+
+@jit
+def _float_keys_of(v, rows):
+    sign = np.uint64(1) << np.uint64(63)
+    bits = v.view(np.uint64)
+    out = np.empty(rows.shape[0], np.uint64)
+    for i in range(rows.shape[0]):
+        b = bits[rows[i]]
+        out[i] = ~b if b & sign else b | sign
+    return out
 
 
 @jit

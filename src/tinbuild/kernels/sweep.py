@@ -14,7 +14,7 @@ Status codes (the kernel never raises): 0 ok, 1 all points collinear, 2 fewer th
 
 import numpy as np
 
-from tinbuild._jit import jit
+from tinbuild._jit import jit, jit_inline
 from tinbuild.kernels.flips import legalize_around
 from tinbuild.kernels.predicates import orient2d
 
@@ -25,7 +25,7 @@ NOT_SORTED = 3
 FLIP_LIMIT = 4
 
 
-@jit
+@jit_inline
 def _new_edge(ed, ne, s, t):
     ed[ne, 0] = s
     ed[ne, 1] = t
@@ -34,7 +34,7 @@ def _new_edge(ed, ne, s, t):
     return ne + 1
 
 
-@jit
+@jit_inline
 def _reverse_edge(ed, e):
     s = ed[e, 0]
     ed[e, 0] = ed[e, 1]
@@ -45,37 +45,18 @@ def _reverse_edge(ed, e):
 
 
 @jit
-def sweep(xy, incremental):
+def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, comparisons, counters):
     """Triangulate distinct points ``xy`` ((n, >= 2) float64, C order; columns 0, 1 are x, y)
-    in scan-line order.
+    in scan-line order, into caller-provided tables.
 
     ``incremental``: legalise right after each insertion (True), or leave every flip to
-    ``flips.flip_all`` after the whole sweep (False, the paper's order).
+    ``flips.flip_all`` after the whole sweep (False, the paper's order). ``ed`` (>= 3n, 4) is
+    the directed-edge table, ``te``/``tv`` (>= 2n, 3) the triangles' edges and vertices, the
+    hull arrays (n,) are filled with -1, ``comparisons[i]`` receives the hull-edge tests made
+    to insert point i and ``counters`` (int64) [flip tests, flips] is added to.
 
-    Returns (status, first, counters, ed, te, tv, hull_next, hull_edge, comparisons): ``first``
-    is the index of the first point off the line p0 p1, ``counters`` int64 [flip tests, flips],
-    ``ed`` (E, 4) the directed-edge table, ``te``/``tv`` (T, 3) the triangles' edges and
-    vertices, and ``comparisons[i]`` the hull-edge tests made to insert point i.
-    """
-    n = xy.shape[0]
-    counters = np.zeros(2, np.int64)
-    comparisons = np.zeros(n, np.int32)
-    ed = np.empty((max(3 * n, 1), 4), np.int32)
-    te = np.empty((max(2 * n, 1), 3), np.int32)
-    tv = np.empty((max(2 * n, 1), 3), np.int32)
-    hull_next = np.full(n, -1, np.int32)
-    hull_prev = np.full(n, -1, np.int32)
-    hull_edge = np.full(n, -1, np.int32)
-    status, k, ne, nt = sweep_into(
-        xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, comparisons, counters
-    )
-    return status, k, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, comparisons
-
-
-@jit
-def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, comparisons, counters):
-    """The sweep writing into caller-provided tables (ed at least 3n rows, te/tv 2n, the
-    hull arrays n, filled with -1). Returns (status, first, edges used, triangles used)."""
+    Returns (status, first, edges used, triangles used); ``first`` is the index of the first
+    point off the line p0 p1."""
     n = xy.shape[0]
     if n < 3:
         return TOO_FEW, 0, 0, 0
