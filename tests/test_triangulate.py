@@ -381,3 +381,13 @@ def test_scanline_order_is_x_then_y_then_input_order(n, levels, seed):
     x = r.integers(-levels, levels, n).astype(float) * 0.5 + 0.0  # many ties in x
     y = r.integers(-levels, levels, n).astype(float)
     np.testing.assert_array_equal(scanline_order(x, y), np.lexsort((np.arange(n), y, x)))
+
+
+def test_two_halves_when_both_tangents_touch_one_hull_at_a_single_vertex():
+    # spade fuzz_05 split after x = 0: both common tangents touch the left hull at (-20, 10),
+    # so the whole left hull faces the right one; the first zipper stopped at once there
+    xy = load_case("spade/bulk_load_fuzz_05.csv")
+    tin = tinbuild.triangulate(xy, threads=2)
+    assert tin.stats.threads == 2
+    check_tin(tin, xy)
+    assert tin.stats.triangles == 12
