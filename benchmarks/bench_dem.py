@@ -32,7 +32,12 @@ import sys
 import tempfile
 import time
 
-import numpy as np
+# scipy computes one tiny 3x3 LAPACK solve per simplex (Delaunay.transform); with threaded
+# OpenBLAS on a busy 2-core machine the thread hand-offs made that 10-50x slower and erratic.
+# One BLAS thread is scipy's best case here (tinbuild uses no BLAS).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 EXTENT = 10_000.0
 
@@ -111,6 +116,7 @@ def bench_in_process(pts: np.ndarray, cells: int, scipy_max_cells: int) -> dict:
     fraction = rows.size / grid.height
     t3 = time.perf_counter()
     interp = LinearNDInterpolator(pts[:, :2], pts[:, 2])
+    interp.tri.transform  # noqa: B018  (computed lazily on first use: part of the set-up)
     t4 = time.perf_counter()
     X, Y = np.meshgrid(x, y)
     ref = interp(X, Y)
@@ -250,7 +256,7 @@ def run_all(args) -> None:
         print("## In-process: triangulate + rasterize vs LinearNDInterpolator\n")
         print(
             "| case | tinbuild triangulate s | rasterize s | **tinbuild total s** | "
-            "scipy Qhull s | scipy evaluate s | **scipy total s** | **speed-up** | "
+            "scipy Qhull + transform s | scipy evaluate s | **scipy total s** | **speed-up** | "
             "rasterize vs evaluate | max abs diff |"
         )
         print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")

@@ -299,13 +299,13 @@ def _claims(ax, ay, bx, by, cx, cy, px, py):
 
 
 @jit
-def _put(out, owner, status, rr, cc, t, z):
+def _put(out, owner, rr, cc, t, z):
+    """Claim a cell for triangle t; False if another triangle had claimed it (overlap)."""
     if owner[rr, cc] >= 0:
-        status[STATUS_DOUBLE_CLAIMS] += 1
-        return
+        return False
     owner[rr, cc] = t
     out[rr, cc] = z
-    status[STATUS_PASS1_CELLS] += 1
+    return True
 
 
 @jit
@@ -314,6 +314,8 @@ def _band_pass1(
     row_off, col_off, b0, b1, out, owner, status,
 ):  # fmt: skip
     """Pass 1 for window rows [b0, b1) (window-relative); see the module docstring."""
+    claimed = 0
+    doubles = 0
     win_w = out.shape[1]
     gc0 = col_off
     gc1 = col_off + win_w - 1
@@ -351,7 +353,10 @@ def _band_pass1(
                 for c in range(c0, c1 + 1):
                     px = _xc(c, a, xoff)
                     if _claims(ax_, ay_, bx_, by_, cx_, cy_, px, py):
-                        _put(out, owner, status, rr, c - col_off, t, az_ + gx * (px - ax_) + dyz)
+                        if _put(out, owner, rr, c - col_off, t, az_ + gx * (px - ax_) + dyz):
+                            claimed += 1
+                        else:
+                            doubles += 1
                 continue
             # float estimate of the row's interval, then exact walks at both ends. The estimate
             # is off by a few ulps of the coordinates, far less than a cell: the exact search
@@ -402,9 +407,12 @@ def _band_pass1(
                 while f > s and not _claims(ax_, ay_, bx_, by_, cx_, cy_, _xc(f, a, xoff), py):
                     f -= 1
             for c in range(s, f + 1):
-                _put(
-                    out, owner, status, rr, c - col_off, t, az_ + gx * (_xc(c, a, xoff) - ax_) + dyz
-                )
+                if _put(out, owner, rr, c - col_off, t, az_ + gx * (_xc(c, a, xoff) - ax_) + dyz):
+                    claimed += 1
+                else:
+                    doubles += 1
+    status[STATUS_PASS1_CELLS] += claimed
+    status[STATUS_DOUBLE_CLAIMS] += doubles
 
 
 @jit
