@@ -32,9 +32,9 @@ import sys
 import tempfile
 import time
 
-# scipy computes one tiny 3x3 LAPACK solve per simplex (Delaunay.transform); with threaded
-# OpenBLAS on a busy 2-core machine the thread hand-offs made that 10-50x slower and erratic.
-# One BLAS thread is scipy's best case here (tinbuild uses no BLAS).
+# scipy computes one tiny LAPACK solve per simplex (Delaunay.transform): BLAS threads only add
+# hand-offs there (measured 2.6 s with one thread vs 3.4 s with two for 100k points), so scipy
+# gets its best case. tinbuild uses no BLAS.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
