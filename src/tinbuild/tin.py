@@ -283,6 +283,7 @@ def _sweep_two_halves(kxy, m):
         )
         st_l, k_l, ne_l, nt_l = fl.result()
         st_r, k_r, ne_r, nt_r = fr.result()
+    del right
     if st_l != kw.OK or st_r != kw.OK:
         return None
     count = counters[0] + counters[1]
@@ -406,7 +407,7 @@ def triangulate(
     pts[:, 0] = x[rep]
     pts[:, 1] = y[rep]
     pts[:, 2] = zm
-    del zm
+    del zm, x, y, z  # the input copies are no longer needed: keep the peak low
     scale = _power_of_two_scale(pts[:, 0], pts[:, 1])
     # the kernels read columns 0 and 1 of a C-ordered (m, >= 2) array
     kxy = pts if scale == 1.0 else pts[:, :2] * scale

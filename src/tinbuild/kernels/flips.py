@@ -101,6 +101,17 @@ def flip(ed, te, tv, e, t1, k1, t2, k2):
 
 
 @jit
+def grown(stack, need):
+    """``stack`` itself if it holds ``need`` entries, else a copy twice as large (or more)."""
+    if need <= stack.shape[0]:
+        return stack
+    bigger = np.empty(max(2 * stack.shape[0], need), stack.dtype)
+    for i in range(stack.shape[0]):
+        bigger[i] = stack[i]
+    return bigger
+
+
+@jit
 def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
     """Legalise after inserting point p.
 
@@ -108,7 +119,8 @@ def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
     opposite p. Only edges opposite p need re-testing: after a flip the two outer sides of the
     other triangle become opposite p and are pushed; the edges through p are legal. Each entry
     names the one side opposite p of a triangle around p, so no flip can invalidate an entry
-    still on the stack. ``counters`` is int64 [flip tests, flips]."""
+    still on the stack. ``counters`` is int64 [flip tests, flips]. Returns the stack (grown
+    when it had to be)."""
     while sp > 0:
         sp -= 1
         t1 = stack[sp] >> 2
@@ -129,9 +141,11 @@ def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
             flip(ed, te, tv, e, t1, k1, t2, k2)
             counters[1] += 1
             # now t1 = (p, a, d): side 1 (a -> d) is opposite p; t2 = (d, b, p): side 0 (d -> b)
+            stack = grown(stack, sp + 2)
             stack[sp] = 4 * t1 + 1
             stack[sp + 1] = 4 * t2
             sp += 2
+    return stack
 
 
 @jit

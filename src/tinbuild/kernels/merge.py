@@ -23,7 +23,7 @@ point n - 1 - j. The right half's tables are moved down behind the left half's a
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.kernels.flips import flip, nxt, prv, side_of
+from tinbuild.kernels.flips import flip, grown, nxt, prv, side_of
 from tinbuild.kernels.predicates import flip_s, incircle, orient2d
 
 OK = 0
@@ -133,15 +133,16 @@ def tangents(xy, m, hn_l, hp_l, hn_r, hp_r):
 
 
 @jit
-def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_r, seam):
+def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_r):
     """Tile the pocket between the hulls, from the lower to the upper tangent.
 
-    ``he_r`` holds the right half's local hull-edge ids, ``e_off_r`` their offset. ``seam``
-    receives the edges to legalise. Returns (status, ne, nt, nseam)."""
+    ``he_r`` holds the right half's local hull-edge ids, ``e_off_r`` their offset. Returns
+    (status, ne, nt, seam, nseam), ``seam[:nseam]`` the edges to legalise."""
     n = xy.shape[0]
     st, l, r, lu, ru = tangents(xy, m, hn_l, hp_l, hn_r, hp_r)
+    seam = np.empty(0, np.int32)
     if st != OK:
-        return st, ne, nt, 0
+        return st, ne, nt, seam, 0
     # the facing chains: L from l0 up (next) to lu, R from r0 up (prev) to ru. When both
     # tangents touch a hull at one vertex, the whole of that hull faces the other one.
     cl = 1
@@ -158,7 +159,7 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
             if v == l or cl > n:
                 break
     elif cl > n:
-        return NO_TANGENT, ne, nt, 0
+        return NO_TANGENT, ne, nt, seam, 0
     cr = 1
     v = _r_prev(hp_r, n, r)
     while v != ru and cr <= n:
@@ -173,7 +174,8 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
             if v == r or cr > n:
                 break
     elif cr > n:
-        return NO_TANGENT, ne, nt, 0
+        return NO_TANGENT, ne, nt, seam, 0
+    seam = np.empty(2 * (cl + cr) + 8, np.int32)  # a chain edge and a cross edge per step
     ns = 0
     base = ne  # l0 -> r0: the lower tangent, a hull edge with the first triangle on its left
     ed[ne, 0] = l
@@ -208,7 +210,7 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
             else:
                 ok_r = False
         if not ok_l and not ok_r:
-            return NO_CANDIDATE, ne, nt, ns
+            return NO_CANDIDATE, ne, nt, seam, ns
         t = nt
         nt += 1
         ed[base, 2] = t
@@ -257,7 +259,7 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
     ed[base, 1] = s
     ed[base, 2] = ed[base, 3]
     ed[base, 3] = -1
-    return OK, ne, nt, ns
+    return OK, ne, nt, seam, ns
 
 
 @jit
@@ -265,7 +267,7 @@ def flip_from(xy, ed, te, tv, seeds, nseeds, counters):
     """The course's flip loop started from ``seeds`` only: hull edges marked, never pushed."""
     ne = ed.shape[0]
     mark = np.zeros(ne, np.uint8)
-    stack = np.empty(ne, np.int32)
+    stack = np.empty(2 * nseeds + 1024, np.int32)  # grows when it must
     sp = 0
     for e in range(ne):
         if ed[e, 2] < 0 or ed[e, 3] < 0:
@@ -295,6 +297,7 @@ def flip_from(xy, ed, te, tv, seeds, nseeds, counters):
         ):
             flip(ed, te, tv, e, t1, k1, t2, k2)
             counters[1] += 1
+            stack = grown(stack, sp + 4)
             for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
                 if mark[q] == 0:
                     mark[q] = 1
@@ -341,8 +344,7 @@ def stitch(
     Returns (status, edges used, triangles used, hull_next, hull_edge)."""
     n = xy.shape[0]
     move_and_renumber(ed, te, tv, n, src_e, ne_r, ne_l, src_t, nt_r, nt_l)
-    seam = np.empty(2 * n + 8, np.int32)
-    st, ne, nt, ns = zipper(
+    st, ne, nt, seam, ns = zipper(
         xy,
         m,
         hl_next,
@@ -357,7 +359,6 @@ def stitch(
         ne_l + ne_r,
         nt_l + nt_r,
         ne_l,
-        seam,
     )
     if st != OK:
         empty = np.zeros(0, np.int32)

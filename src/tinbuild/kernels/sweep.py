@@ -15,7 +15,7 @@ Status codes (the kernel never raises): 0 ok, 1 all points collinear, 2 fewer th
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.kernels.flips import legalize_around
+from tinbuild.kernels.flips import grown, legalize_around
 from tinbuild.kernels.predicates import orient2d
 
 OK = 0
@@ -66,7 +66,7 @@ def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, com
         k += 1
     if k == n:
         return COLLINEAR, k, 0, 0
-    stack = np.empty(2 * n + 8, np.int32)  # at most one entry per triangle around p
+    stack = np.empty(max(1024, k + 8), np.int32)  # grows (flips.grown) when it must
 
     # --- first hull: fan p_k to the collinear chain p0 ... p(k-1) --------------------------
     ne = 0
@@ -127,7 +127,7 @@ def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, com
         # triangle t = (j, j+1, k) or (j+1, j, k): side 0 (the chain edge) is opposite p_k
         for t in range(nt):
             stack[t] = 4 * t
-        legalize_around(xy, ed, te, tv, k, stack, nt, counters)
+        stack = legalize_around(xy, ed, te, tv, k, stack, nt, counters)
 
     # --- the sweep --------------------------------------------------------------------------
     for i in range(k + 1, n):
@@ -182,6 +182,7 @@ def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, com
             te[nt, 2] = h
             ed[spoke_a, 2] = nt
             ed[h, 3] = nt
+            stack = grown(stack, sp + 1)
             stack[sp] = 4 * nt + 2  # side 2 (b -> a, the old hull edge) is opposite p_i
             sp += 1
             nt += 1
@@ -200,7 +201,7 @@ def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, com
         hull_prev[w] = i
         hull_size += 1
         if incremental:
-            legalize_around(xy, ed, te, tv, i, stack, sp, counters)
+            stack = legalize_around(xy, ed, te, tv, i, stack, sp, counters)
 
     return OK, k, ne, nt
 
