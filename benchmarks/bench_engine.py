@@ -5,7 +5,8 @@
 Each (tool, data set) runs in a fresh subprocess so that peak memory is its own: the data are
 made (or read) first, the tool is warmed up on a tiny input, then one timed call runs while a
 thread samples the resident set size every millisecond; "memory added" is the peak during the
-call minus the RSS before it. Times are wall-clock seconds of one call (best of ``--repeat``).
+call minus the RSS before it, on the first call. Times are wall-clock seconds of one call (best
+of ``--repeat``).
 
 Peers: Shewchuk's Triangle (``triangle``, exact), scipy.spatial.Delaunay (Qhull, default
 options: not exact, see docs/benchmarks.md) and startinpy (robust predicates, snap tolerance
@@ -181,6 +182,7 @@ def worker(tool, name, repeat):
     pts = dataset(name)
     run_tool(tool, np.random.default_rng(0).random((50, 2)))  # import, compile / load cache
     best = None
+    first_mb = None
     for _ in range(repeat):
         with PeakRSS() as mem:
             t0 = time.perf_counter()
@@ -188,10 +190,12 @@ def worker(tool, name, repeat):
             dt = time.perf_counter() - t0
         res.pop("keep")
         res["seconds"] = dt
-        res["added_mb"] = (mem.peak - mem.base) / 2**20
+        if first_mb is None:  # later calls reuse the pages the first one freed
+            first_mb = (mem.peak - mem.base) / 2**20
         if best is None or dt < best["seconds"]:
             best = res
         del res
+    best["added_mb"] = first_mb
     best["points_in"] = len(pts)
     print(json.dumps(best))
 
