@@ -149,23 +149,13 @@ def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
 
 
 @jit
-def flip_all(xy, ed, te, tv, counters):
-    """The course's flip loop (section VIII) over the whole triangulation.
+def flip_loop(xy, ed, te, tv, mark, stack, sp, counters, limit):
+    """The course's flip loop (section VIII) on a marked stack ``stack[:sp]``.
 
-    Every internal edge is pushed and marked; hull edges are marked and never pushed. Pop an
-    edge, unmark it; if illegal, flip it and push the unmarked internal edges of its
-    quadrilateral. With exact predicates the loop terminates; a bound of ne * ne flips guards
-    against a broken table (status 1 if reached). ``counters`` is int64 [flip tests, flips]."""
-    ne = ed.shape[0]
-    mark = np.zeros(ne, np.uint8)
-    stack = np.empty(ne, np.int32)
-    sp = 0
-    for e in range(ne):
-        mark[e] = 1
-        if ed[e, 2] >= 0 and ed[e, 3] >= 0:
-            stack[sp] = e
-            sp += 1
-    limit = np.int64(ne) * np.int64(ne) + 16
+    Pop an edge, unmark it; if illegal, flip it and push the unmarked edges of its
+    quadrilateral. Hull edges stay marked, so they are never pushed. With exact predicates the
+    loop terminates; ``limit`` flips guard against a broken table (status 1 if reached).
+    ``counters`` is int64 [flip tests, flips]."""
     while sp > 0:
         sp -= 1
         e = stack[sp]
@@ -188,9 +178,26 @@ def flip_all(xy, ed, te, tv, counters):
             if counters[1] > limit:
                 return 1
             # t1 = (c, a, d) sides e_ca, e_ad; t2 = (d, b, c) sides e_db, e_bc
+            stack = grown(stack, sp + 4)
             for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
                 if mark[q] == 0:
                     mark[q] = 1
                     stack[sp] = q
                     sp += 1
     return 0
+
+
+@jit
+def flip_all(xy, ed, te, tv, counters):
+    """The flip loop over the whole triangulation (the paper's order: after the sweep).
+
+    Every internal edge is pushed and marked; hull edges are marked and never pushed."""
+    ne = ed.shape[0]
+    mark = np.ones(ne, np.uint8)
+    stack = np.empty(ne, np.int32)
+    sp = 0
+    for e in range(ne):
+        if ed[e, 2] >= 0 and ed[e, 3] >= 0:
+            stack[sp] = e
+            sp += 1
+    return flip_loop(xy, ed, te, tv, mark, stack, sp, counters, np.int64(ne) * np.int64(ne) + 16)

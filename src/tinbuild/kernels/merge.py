@@ -23,8 +23,8 @@ point n - 1 - j. The right half's tables are moved down behind the left half's a
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.kernels.flips import flip, grown, nxt, prv, side_of
-from tinbuild.kernels.predicates import flip_s, incircle, orient2d
+from tinbuild.kernels.flips import flip_loop
+from tinbuild.kernels.predicates import incircle, orient2d
 
 OK = 0
 NO_CANDIDATE = 1
@@ -278,31 +278,7 @@ def flip_from(xy, ed, te, tv, seeds, nseeds, counters):
             mark[e] = 1
             stack[sp] = e
             sp += 1
-    while sp > 0:
-        sp -= 1
-        e = stack[sp]
-        mark[e] = 0
-        t1 = ed[e, 2]
-        t2 = ed[e, 3]
-        k1 = side_of(te, t1, e)
-        k2 = side_of(te, t2, e)
-        a = tv[t1, k1]
-        b = tv[t1, nxt(k1)]
-        c = tv[t1, prv(k1)]
-        d = tv[t2, prv(k2)]
-        counters[0] += 1
-        if (
-            flip_s(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1])
-            < 0
-        ):
-            flip(ed, te, tv, e, t1, k1, t2, k2)
-            counters[1] += 1
-            stack = grown(stack, sp + 4)
-            for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
-                if mark[q] == 0:
-                    mark[q] = 1
-                    stack[sp] = q
-                    sp += 1
+    return flip_loop(xy, ed, te, tv, mark, stack, sp, counters, np.int64(ne) * np.int64(ne) + 16)
 
 
 @jit
@@ -363,6 +339,8 @@ def stitch(
     if st != OK:
         empty = np.zeros(0, np.int32)
         return st, ne, nt, empty, empty
-    flip_from(xy, ed[:ne], te[:nt], tv[:nt], seam, ns, counters)
+    if flip_from(xy, ed[:ne], te[:nt], tv[:nt], seam, ns, counters) != 0:
+        empty = np.zeros(0, np.int32)
+        return NO_CANDIDATE, ne, nt, empty, empty
     hull_next, hull_edge = hull_from_edges(ed[:ne], n)
     return OK, ne, nt, hull_next, hull_edge
