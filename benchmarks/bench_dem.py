@@ -287,9 +287,12 @@ def run_all(args) -> None:
         for label, r in rows_cli:
             p = r["phases"]
             tri = p.get("sort", 0) + p.get("sweep", 0) + p.get("flips", 0)
+            # the report's phases: "rasterize" is the DEM kernel, "write" the rest of the DEM
+            # writer (triangle tables, GDAL compression and I/O not overlapped by the kernel)
             ras = p.get("rasterize", 0.0)
-            write = p.get("write", 0.0) - ras if p.get("write", 0.0) >= ras else p.get("write", 0.0)
-            other = r["cli"] - p.get("read", 0) - tri - p.get("write", 0.0)
+            write = p.get("write", 0.0)
+            phases = p.get("read", 0) + tri + p.get("trim", 0) + ras + write
+            other = r["cli"] - phases
             g = r.get("gdal_grid")
             gtxt = f"**{g:.2f}**" if g else "–"
             sp = f"**{g / r['cli']:.1f}×**" if g else "–"
@@ -299,8 +302,12 @@ def run_all(args) -> None:
                 f"{write:.2f} | {other:.2f} | {gtxt} | {sp} |"
             )
         print(
-            "\n`other` is the command's wall time not covered by its phases: interpreter start, "
-            "imports (numba, GDAL), loading numba's cache, the grid and trim steps."
+            "\n`sort+sweep+flips` is the triangulation (the lead's engine); `rasterize` the DEM "
+            "kernel (it runs while GDAL compresses the previous window in another thread, so the "
+            "two share the 2 cores); `write` the rest of the DEM writer (triangle tables, GDAL "
+            "compression and I/O not hidden behind the kernel). `other` is the command's wall "
+            "time outside its phases: interpreter start, imports (numba, GDAL), loading numba's "
+            "cache, duplicate handling, the grid."
         )
     print(f"\nLoad average after: {os.getloadavg()[0]:.2f} (2 cores, shared machine).")
 
