@@ -335,3 +335,21 @@ def test_south_up_or_rotated_grid_rejected():
         GridSpec(Affine(1, 0, 0, 0, 1, 0), 10, 10)
     with pytest.raises(InputError, match="rotated"):
         GridSpec(Affine(1, 0.1, 0, 0, -1, 0), 10, 10)
+
+
+def test_hull_sides_equal_the_neighbour_boundary():
+    """The untrimmed boundary from the hull table is the neighbour-derived one."""
+    from tinbuild.kernels.raster import boundary_edges
+    from tinbuild.rasterize import _hull_sides, tin_neighbors
+
+    rng = np.random.default_rng(12)
+    gx, gy = np.meshgrid(np.arange(7.0), np.arange(5.0))  # collinear hull points
+    lattice = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    for pts in (rng.uniform(0, 1, (500, 3)), lattice):
+        tin = tinbuild.triangulate(pts)
+        hull = _hull_sides(tin, tin.triangles)
+        assert hull is not None
+        keep = np.ones(len(tin.triangles), dtype=bool)
+        ref = boundary_edges(tin.triangles, tin_neighbors(tin, tin.triangles), keep)
+        assert sorted(map(tuple, hull.tolist())) == sorted(map(tuple, ref.tolist()))
+        assert len(hull) == len(tin.hull_table)

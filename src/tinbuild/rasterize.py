@@ -18,7 +18,7 @@ import numpy as np
 from tinbuild.errors import InputError, VerificationError
 from tinbuild.grid import DEFAULT_MAX_CELLS, GridSpec, GridWindow, _window_shape
 
-__all__ = ["Rasterizer", "iter_windows", "rasterize", "tin_arrays"]
+__all__ = ["Rasterizer", "iter_windows", "rasterize", "tin_arrays", "tin_neighbors"]
 
 _DTYPES = {"float32": np.float32, "float64": np.float64}
 
@@ -59,10 +59,9 @@ def _neighbors_from_triangles(triangles: np.ndarray) -> np.ndarray:
 
 
 def tin_arrays(tin):
-    """``(points (n, 3) float64, triangles (T, 3) int32, neighbors (T, 3) int32)`` of a Tin.
+    """``(points (n, 3) float64, triangles (T, 3) int32)`` of a Tin.
 
-    Accepts the :class:`tinbuild.Tin` or any object with ``points`` and ``triangles`` (and
-    optionally ``neighbors``, same convention: across side k, from vertex k to k + 1).
+    Accepts the :class:`tinbuild.Tin` or any object with ``points`` and ``triangles``.
     """
     try:
         points = np.ascontiguousarray(tin.points, dtype=np.float64)
@@ -75,13 +74,50 @@ def tin_arrays(tin):
         raise InputError(f"Tin triangles must be (T, 3), got {triangles.shape}")
     if triangles.size and (triangles.min() < 0 or triangles.max() >= points.shape[0]):
         raise InputError("Tin triangles refer to points that do not exist")
+    return points, triangles
+
+
+def tin_neighbors(tin, triangles) -> np.ndarray:
+    """(T, 3) int32: the triangle across side k (vertex k -> k + 1), -1 on the hull.
+
+    The Tin's ``neighbors`` when it has them (same convention), else computed from the
+    triangles.
+    """
     nbrs = getattr(tin, "neighbors", None)
     if nbrs is None:
         nbrs = _neighbors_from_triangles(triangles)
     nbrs = np.ascontiguousarray(nbrs, dtype=np.int32)
     if nbrs.shape != triangles.shape:
         raise InputError(f"Tin neighbors must be {triangles.shape}, got {nbrs.shape}")
-    return points, triangles, nbrs
+    return nbrs
+
+
+def _hull_sides(tin, triangles):
+    """Boundary edges ``[triangle, side]`` of an untrimmed Tin from its hull and edge tables.
+
+    Saves deriving all neighbours when only the hull is needed. None when the Tin has no such
+    tables or they do not match the triangles (the caller then uses the neighbours).
+    """
+    hull = getattr(tin, "hull_table", None)
+    edge_table = getattr(tin, "edge_table", None)
+    if hull is None or edge_table is None:
+        return None
+    hull = np.asarray(hull, dtype=np.int64)
+    edge_table = np.asarray(edge_table, dtype=np.int64)
+    if hull.ndim != 2 or hull.shape[1] != 3 or edge_table.ndim != 2 or edge_table.shape[1] != 4:
+        return None
+    if hull.size == 0 or hull[:, 0].max() >= len(edge_table) or hull[:, 0].min() < 0:
+        return None
+    lr = edge_table[hull[:, 0], 2:4]
+    t = np.where(lr[:, 0] >= 0, lr[:, 0], lr[:, 1])
+    if (t < 0).any() or (t >= len(triangles)).any() or ((lr >= 0).sum(axis=1) != 1).any():
+        return None
+    tri = triangles[t].astype(np.int64)
+    nxt = np.roll(tri, -1, axis=1)
+    match = (tri == hull[:, 1:2]) & (nxt == hull[:, 2:3])
+    if not (match.sum(axis=1) == 1).all():
+        return None
+    return np.ascontiguousarray(np.column_stack([t, match.argmax(axis=1)]), dtype=np.int64)
 
 
 def _check_dtype(dtype):
@@ -120,7 +156,7 @@ class Rasterizer:
         self._K = K
         if not isinstance(grid, GridSpec):
             raise InputError(f"grid must be a GridSpec, got {type(grid).__name__}")
-        points, triangles, nbrs = tin_arrays(tin)
+        points, triangles = tin_arrays(tin)
         T = triangles.shape[0]
         if keep is None:
             keep_arr = np.ones(T, dtype=np.bool_)
@@ -154,7 +190,10 @@ class Rasterizer:
                 f"{not_ccw} triangles are not strictly counter-clockwise (zero area or CW); "
                 "the TIN is invalid"
             )
-        self.edges = K.boundary_edges(triangles, nbrs, keep_arr)
+        edges = _hull_sides(tin, triangles) if keep is None else None
+        if edges is None:
+            edges = K.boundary_edges(triangles, tin_neighbors(tin, triangles), keep_arr)
+        self.edges = edges
         self.edge_ranges = K.edge_cell_ranges(
             points, triangles, self.edges, self.a, self.xoff, self.e, self.yoff, H, W
         )
