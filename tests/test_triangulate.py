@@ -102,7 +102,8 @@ def test_two_halves_on_a_large_set_and_the_automatic_choice(rng):
     a = {tuple(sorted(t)) for t in auto.input_index[auto.triangles]}
     b = {tuple(sorted(t)) for t in one.input_index[one.triangles]}
     assert a == b
-    assert auto.stats.comparisons_avg <= 4.0
+    # the first hull of each half has no hull walk: it must not count as -1 comparisons
+    assert 2 <= auto.stats.comparisons_min and auto.stats.comparisons_avg <= 4.0
 
 
 # --- property tests -------------------------------------------------------------------------

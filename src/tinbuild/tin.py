@@ -439,7 +439,9 @@ def triangulate(
 
     hull_table = kw.hull_loop(hull_next, hull_edge, 0)
     del kxy
-    inserted = comps[first + 1 :]
+    if not halves:
+        comps[: first + 1] = -1  # the first hull: no hull walk
+    inserted = comps[comps >= 0]
     stats = TinStats(
         points_in=n_in,
         duplicates_merged=n_in - m,
