@@ -58,6 +58,7 @@ def main() -> None:
     parser.add_argument("-n", type=int, default=1_000_000, help="number of points")
     parser.add_argument("--outputs", nargs="+", default=["shp", "gpkg"], help="output extensions")
     parser.add_argument("--res", type=float, default=1.0, help="DEM cell size for tif outputs")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per output; the best is shown")
     ns = parser.parse_args()
 
     with tempfile.TemporaryDirectory(prefix="bench_cli_") as tmp:
@@ -81,22 +82,26 @@ def main() -> None:
             out = os.path.join(tmp, f"tin.{ext}")
             report = os.path.join(tmp, f"report_{ext}.json")
             extra = ["--res", str(ns.res)] if ext in ("tif", "asc") else []
-            wall = run([csv, "-o", out, "--crs", "EPSG:32631", "--report", report, *extra])
-            with open(report, encoding="utf-8") as fh:
-                rep = json.load(fh)
-            sec = rep["seconds"]
-            size = sum(
-                os.path.getsize(os.path.join(tmp, f))
-                for f in os.listdir(tmp)
-                if f.startswith("tin.")
-            )
-            rows.append((ext, rep["counts"]["triangles"], wall, sec, size))
-            for f in os.listdir(tmp):
-                if f.startswith("tin."):
-                    os.unlink(os.path.join(tmp, f))
+            best = None
+            for _ in range(ns.repeat):  # best of --repeat runs: the machine is shared
+                wall = run([csv, "-o", out, "--crs", "EPSG:32631", "--report", report, *extra])
+                with open(report, encoding="utf-8") as fh:
+                    rep = json.load(fh)
+                size = sum(
+                    os.path.getsize(os.path.join(tmp, f))
+                    for f in os.listdir(tmp)
+                    if f.startswith("tin.")
+                )
+                for f in os.listdir(tmp):
+                    if f.startswith("tin.") or f.startswith("report_"):
+                        os.unlink(os.path.join(tmp, f))
+                row = (ext, rep["counts"]["triangles"], wall, rep["seconds"], size)
+                if best is None or row[3]["total"] < best[3]["total"]:
+                    best = row
+            rows.append(best)
 
     print(
-        f"\n`tinbuild points.csv -o tin.<ext>`, {ns.n:,} random points, "
+        f"\n`tinbuild points.csv -o tin.<ext>`, {ns.n:,} random points, best of {ns.repeat}, "
         f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}\n"
     )
