@@ -392,3 +392,32 @@ def test_two_halves_when_both_tangents_touch_one_hull_at_a_single_vertex():
     assert tin.stats.threads == 2
     check_tin(tin, xy)
     assert tin.stats.triangles == 12
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("offset", [0.0, 5e6, 1e10])
+def test_vertical_runs_of_an_exact_grid_are_joined_at_once(threads, offset):
+    """Each grid column after the first two is one vertical run, zipped to the hull: a few
+    flips a point instead of O(column length) (156 a point on a 316 x 316 grid before)."""
+    gx, gy = np.meshgrid(np.arange(40.0), np.arange(30.0))
+    xy = np.column_stack((gx.ravel(), gy.ravel())) + offset
+    tin = tinbuild.triangulate(xy, threads=threads)
+    check_tin(tin, xy)
+    assert tin.stats.triangles == triangle_count(xy)[0]
+    s = tin.stats
+    assert s.vertical_runs >= 36 and s.run_points == 30 * s.vertical_runs
+    assert s.flips / s.points < 2.0
+    assert s.comparisons_min >= 2  # run points are left out of the per-point statistics
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(3, 12), st.integers(3, 15), st.integers(0, 40), st.integers(0, 2**32 - 1))
+def test_property_columns_mixed_with_scattered_points(ncols, nrows, extra, seed):
+    """Vertical runs of uneven length, with scattered points between and beside them."""
+    r = np.random.default_rng(seed)
+    cols = []
+    for c in range(ncols):
+        ys = np.unique(r.integers(0, 3 * nrows, size=nrows)).astype(float)
+        cols.append(np.column_stack((np.full(len(ys), float(c)), ys)))
+    pts = np.vstack(cols + [r.uniform(-1, ncols, size=(extra, 2)) * [1, 3 * nrows / ncols]])
+    run_property(pts)

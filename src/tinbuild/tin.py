@@ -30,7 +30,11 @@ class TinStats:
     first triangle (the measure of the paper's Table 1). ``legalize`` is ``"incremental"``
     (flips right after each insertion: ``seconds_sweep`` then includes the flips and
     ``seconds_flips`` is 0) or ``"after"`` (the paper's order: all flips after the sweep).
-    ``threads`` is 2 when two half sweeps ran at once and were stitched (then ``flips`` and
+    ``vertical_runs`` counts runs of >= 3 points with equal x (columns of a grid) joined at once
+    by a zipper (``run_points`` points in all); their hull walks are the run's two tangents,
+    ``run_comparisons`` tests in all, and they are left out of ``comparisons_*``, which
+    describe the points joined one at a time as in the paper. ``threads`` is 2 when two half
+    sweeps ran at once and were stitched (then ``flips`` and
     ``flip_tests`` include the stitch's)."""
 
     points_in: int
@@ -45,6 +49,9 @@ class TinStats:
     comparisons_total: int
     flips: int
     flip_tests: int
+    vertical_runs: int
+    run_points: int
+    run_comparisons: int
     legalize: str
     threads: int
     seconds_sort: float
@@ -229,7 +236,7 @@ def _sweep_one(kxy, incremental):
     tv = np.empty((2 * n, 3), np.int32)
     hull = [np.full(n, -1, np.int32) for _ in range(3)]
     comps = np.zeros(n, np.int32)
-    counters = np.zeros(2, np.int64)
+    counters = np.zeros(5, np.int64)
     status, first, ne, nt = kw.sweep_into(kxy, incremental, ed, te, tv, *hull, comps, counters)
     return status, first, counters, ed[:ne], te[:nt], tv[:nt], hull[0], hull[2], comps
 
@@ -253,7 +260,7 @@ def _sweep_two_halves(kxy, m):
     hr = [np.full(nr, -1, np.int32) for _ in range(3)]
     comps_l = np.zeros(m, np.int32)
     comps_r = np.zeros(nr, np.int32)
-    counters = [np.zeros(2, np.int64), np.zeros(2, np.int64)]
+    counters = [np.zeros(5, np.int64), np.zeros(5, np.int64)]
     with ThreadPoolExecutor(2) as pool:
         fl = pool.submit(
             kw.sweep_into,
@@ -455,6 +462,9 @@ def triangulate(
         comparisons_total=int(inserted.sum()),
         flips=int(counters[1]),
         flip_tests=int(counters[0]),
+        vertical_runs=int(counters[2]),
+        run_points=int(counters[3]),
+        run_comparisons=int(counters[4]),
         legalize=legalize,
         threads=2 if halves else 1,
         seconds_sort=t1 - t0,

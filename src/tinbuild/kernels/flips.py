@@ -153,9 +153,9 @@ def flip_loop(xy, ed, te, tv, mark, stack, sp, counters, limit):
     """The course's flip loop (section VIII) on a marked stack ``stack[:sp]``.
 
     Pop an edge, unmark it; if illegal, flip it and push the unmarked edges of its
-    quadrilateral. Hull edges stay marked, so they are never pushed. With exact predicates the
+    internal edges of its quadrilateral (hull edges are never pushed). With exact predicates the
     loop terminates; ``limit`` flips guard against a broken table (status 1 if reached).
-    ``counters`` is int64 [flip tests, flips]."""
+    ``counters`` is int64 [flip tests, flips, ...]."""
     while sp > 0:
         sp -= 1
         e = stack[sp]
@@ -180,7 +180,7 @@ def flip_loop(xy, ed, te, tv, mark, stack, sp, counters, limit):
             # t1 = (c, a, d) sides e_ca, e_ad; t2 = (d, b, c) sides e_db, e_bc
             stack = grown(stack, sp + 4)
             for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
-                if mark[q] == 0:
+                if mark[q] == 0 and ed[q, 2] >= 0 and ed[q, 3] >= 0:
                     mark[q] = 1
                     stack[sp] = q
                     sp += 1

@@ -24,7 +24,8 @@ import numpy as np
 
 from tinbuild._jit import jit, jit_inline
 from tinbuild.kernels.flips import flip_loop
-from tinbuild.kernels.predicates import incircle, orient2d
+from tinbuild.kernels.predicates import orient2d
+from tinbuild.kernels.sweep import incircle_float
 
 OK = 0
 NO_CANDIDATE = 1
@@ -202,10 +203,8 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
                 ld2 = hp_l[l]
                 ok_r = _o(xy, l, lu2, r2) < 0.0 or _o(xy, ld2, l, r2) < 0.0
         if ok_l and ok_r:
-            p = incircle(
-                xy[l, 0], xy[l, 1], xy[r, 0], xy[r, 1], xy[l2, 0], xy[l2, 1], xy[r2, 0], xy[r2, 1]
-            )
-            if p > 0.0:
+            # the choice only saves flips (either triangle is valid): a float estimate will do
+            if incircle_float(xy, l, r, l2, r2) > 0.0:
                 ok_l = False
             else:
                 ok_r = False

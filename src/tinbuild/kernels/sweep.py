@@ -15,7 +15,7 @@ Status codes (the kernel never raises): 0 ok, 1 all points collinear, 2 fewer th
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.kernels.flips import grown, legalize_around
+from tinbuild.kernels.flips import flip_loop, grown, legalize_around
 from tinbuild.kernels.predicates import orient2d
 
 OK = 0
@@ -130,9 +130,44 @@ def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, com
         stack = legalize_around(xy, ed, te, tv, k, stack, nt, counters)
 
     # --- the sweep --------------------------------------------------------------------------
-    for i in range(k + 1, n):
+    mark = np.zeros(0, np.uint8)  # stack marks for the seam flips of vertical runs
+    i = k
+    while i + 1 < n:
+        i += 1
         px = xy[i, 0]
         py = xy[i, 1]
+        if px > xy[i - 1, 0] and i + 2 < n and xy[i + 2, 0] == px:
+            # a vertical run of >= 3 points right of all before it: a column of a grid
+            r = 3
+            while i + r < n and xy[i + r, 0] == px:
+                r += 1
+            if mark.shape[0] == 0:
+                mark = np.zeros(ed.shape[0], np.uint8)
+            st, ne2, nt2, hs2, stack = insert_run(
+                xy,
+                i,
+                r,
+                ed,
+                te,
+                tv,
+                hull_next,
+                hull_prev,
+                hull_edge,
+                ne,
+                nt,
+                hull_size,
+                comparisons,
+                counters,
+                incremental,
+                mark,
+                stack,
+            )
+            if st == OK:
+                ne = ne2
+                nt = nt2
+                hull_size = hs2
+                i += r - 1
+                continue
         v = i - 1
         count = 0
         w = v  # walk forward (CCW) while p_i is strictly right of w -> next(w)
@@ -204,6 +239,241 @@ def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, com
             stack = legalize_around(xy, ed, te, tv, i, stack, sp, counters)
 
     return OK, k, ne, nt
+
+
+@jit
+def _lower_tangent(xy, hull_prev, v, b, limit):
+    """Walk clockwise from hull vertex v to the touching point of the lower tangent from b."""
+    count = 0
+    while count < limit:
+        w = hull_prev[v]
+        count += 1
+        if orient2d(xy[v, 0], xy[v, 1], xy[b, 0], xy[b, 1], xy[w, 0], xy[w, 1]) < 0.0:
+            v = w
+        else:
+            break
+    return v, count
+
+
+@jit
+def _upper_tangent(xy, hull_next, v, t, limit):
+    """Walk counter-clockwise from hull vertex v to the touching point of the upper tangent."""
+    count = 0
+    while count < limit:
+        w = hull_next[v]
+        count += 1
+        if orient2d(xy[t, 0], xy[t, 1], xy[v, 0], xy[v, 1], xy[w, 0], xy[w, 1]) < 0.0:
+            v = w
+        else:
+            break
+    return v, count
+
+
+@jit_inline
+def incircle_float(xy, a, b, c, d):
+    """The plain floating-point in-circle determinant (not exact: for choices only)."""
+    adx = xy[a, 0] - xy[d, 0]
+    ady = xy[a, 1] - xy[d, 1]
+    bdx = xy[b, 0] - xy[d, 0]
+    bdy = xy[b, 1] - xy[d, 1]
+    cdx = xy[c, 0] - xy[d, 0]
+    cdy = xy[c, 1] - xy[d, 1]
+    return (
+        (adx * adx + ady * ady) * (bdx * cdy - cdx * bdy)
+        + (bdx * bdx + bdy * bdy) * (cdx * ady - adx * cdy)
+        + (cdx * cdx + cdy * cdy) * (adx * bdy - bdx * ady)
+    )
+
+
+@jit
+def _zip_step(xy, l, r, top, hull_next, hull_prev, cl):
+    """Which triangle the zipper adds on base l -> r: 0 (advance on the hull, apex next(l)),
+    1 (advance on the run, apex r + 1) or -1 (neither is valid)."""
+    ok_l = False
+    ok_r = False
+    if cl > 0:
+        l2 = hull_next[l]
+        ok_l = orient2d(xy[l, 0], xy[l, 1], xy[r, 0], xy[r, 1], xy[l2, 0], xy[l2, 1]) > 0.0
+    if r < top:
+        r2 = r + 1
+        lu = hull_next[l]
+        ld = hull_prev[l]
+        # r2 must be outside the hull's angle at l (the run side needs no test: it is a
+        # vertical segment right of every hull point)
+        ok_r = (
+            orient2d(xy[l, 0], xy[l, 1], xy[lu, 0], xy[lu, 1], xy[r2, 0], xy[r2, 1]) < 0.0
+            or orient2d(xy[ld, 0], xy[ld, 1], xy[l, 0], xy[l, 1], xy[r2, 0], xy[r2, 1]) < 0.0
+        )
+    if ok_l and ok_r:
+        # the choice only saves flips (either triangle is valid): a float estimate will do
+        if incircle_float(xy, l, r, hull_next[l], r + 1) > 0.0:
+            return 1
+        return 0
+    if ok_l:
+        return 0
+    if ok_r:
+        return 1
+    return -1
+
+
+@jit
+def insert_run(
+    xy,
+    b,
+    r,
+    ed,
+    te,
+    tv,
+    hull_next,
+    hull_prev,
+    hull_edge,
+    ne,
+    nt,
+    hull_size,
+    comparisons,
+    counters,
+    incremental,
+    mark,
+    stack,
+):
+    """Join a vertical run b .. b + r - 1 (equal x, right of every point before it) at once.
+
+    Joined one point at a time, the run's first point would see the whole previous column and
+    fan to it, and every later point of the run would undo that fan with flips: O(r) flips a
+    point, O(n^1.5) on an exact grid. Instead: the lower tangent from b and the upper tangent
+    from the run's top t (walks from p(b-1) as in the sweep), then a zipper up the pocket
+    between the hull's facing chain and the run, as in kernels/merge.py, then the seam's flips.
+    The zipper is run dry first; if it cannot finish (status 1) nothing has been changed and
+    the caller joins the points one by one. Returns (status, ne, nt, hull_size, stack)."""
+    t = b + r - 1
+    v = b - 1
+    l0, c0 = _lower_tangent(xy, hull_prev, v, b, hull_size)
+    lu, c1 = _upper_tangent(xy, hull_next, v, t, hull_size)
+    if l0 == lu:
+        return 1, ne, nt, hull_size, stack
+    cl = 0
+    w = l0
+    while w != lu and cl <= hull_size:
+        w = hull_next[w]
+        cl += 1
+    if cl > hull_size:
+        return 1, ne, nt, hull_size, stack
+    # dry run
+    l = l0
+    rr = b
+    c = cl
+    while c > 0 or rr < t:
+        step = _zip_step(xy, l, rr, t, hull_next, hull_prev, c)
+        if step < 0:
+            return 1, ne, nt, hull_size, stack
+        if step == 0:
+            l = hull_next[l]
+            c -= 1
+        else:
+            rr += 1
+    for j in range(b, t + 1):
+        comparisons[j] = -1  # joined with the run: counted in counters[4], not per point
+    counters[2] += 1
+    counters[3] += r
+    counters[4] += c0 + c1
+    # the run's edges j -> j + 1, upward, the zipper's triangles on their left: hull edges
+    chain0 = ne
+    for j in range(b, t):
+        ed[ne, 0] = j
+        ed[ne, 1] = j + 1
+        ed[ne, 2] = -1
+        ed[ne, 3] = -1
+        ne += 1
+    base = ne  # l0 -> b: the lower tangent, a hull edge
+    ed[ne, 0] = l0
+    ed[ne, 1] = b
+    ed[ne, 2] = -1
+    ed[ne, 3] = -1
+    ne += 1
+    seeds = np.empty(2 * (cl + r) + 8, np.int32)
+    ns = 0
+    l = l0
+    rr = b
+    c = cl
+    removed = 0
+    while c > 0 or rr < t:
+        step = _zip_step(xy, l, rr, t, hull_next, hull_prev, c)
+        tri = nt
+        nt += 1
+        ed[base, 2] = tri
+        if step == 0:
+            # (l, rr, l2): base l -> rr, new base l2 -> rr (tri on its right), hull edge l -> l2
+            l2 = hull_next[l]
+            h = hull_edge[l]
+            ed[ne, 0] = l2
+            ed[ne, 1] = rr
+            ed[ne, 2] = -1
+            ed[ne, 3] = tri
+            tv[tri, 0] = l
+            tv[tri, 1] = rr
+            tv[tri, 2] = l2
+            te[tri, 0] = base
+            te[tri, 1] = ne
+            te[tri, 2] = h
+            ed[h, 3] = tri
+            seeds[ns] = h
+            ns += 1
+            if l != l0:
+                hull_next[l] = -1
+                hull_prev[l] = -1
+                hull_edge[l] = -1
+                removed += 1
+            l = l2
+            c -= 1
+        else:
+            # (l, rr, rr + 1): base l -> rr, run edge rr -> rr + 1 (tri on its left), new base
+            # l -> rr + 1 (tri on its right)
+            h = chain0 + (rr - b)
+            ed[ne, 0] = l
+            ed[ne, 1] = rr + 1
+            ed[ne, 2] = -1
+            ed[ne, 3] = tri
+            tv[tri, 0] = l
+            tv[tri, 1] = rr
+            tv[tri, 2] = rr + 1
+            te[tri, 0] = base
+            te[tri, 1] = h
+            te[tri, 2] = ne
+            ed[h, 2] = tri
+            rr += 1
+        if ed[base, 3] >= 0:
+            seeds[ns] = base
+            ns += 1
+        base = ne
+        ne += 1
+    # the last base is the upper tangent lu -> t: turn it so that its triangle is on its left
+    ed[base, 0] = t
+    ed[base, 1] = lu
+    ed[base, 2] = ed[base, 3]
+    ed[base, 3] = -1
+    hull_next[l0] = b
+    hull_prev[b] = l0
+    hull_edge[l0] = chain0 + r - 1
+    for j in range(b, t):
+        hull_next[j] = j + 1
+        hull_prev[j + 1] = j
+        hull_edge[j] = chain0 + (j - b)
+    hull_next[t] = lu
+    hull_prev[lu] = t
+    hull_edge[t] = base
+    hull_size += r - removed
+    if incremental:
+        sp = 0
+        for q in range(ns):
+            e = seeds[q]
+            if mark[e] == 0:
+                stack = grown(stack, sp + 1)
+                mark[e] = 1
+                stack[sp] = e
+                sp += 1
+        if flip_loop(xy, ed, te, tv, mark, stack, sp, counters, np.int64(1) << 62) != 0:
+            return 2, ne, nt, hull_size, stack
+    return 0, ne, nt, hull_size, stack
 
 
 @jit
