@@ -122,3 +122,36 @@ def test_s_sign_convention_d_inside_means_negative():
     assert _s(a, b, c, (1.0, -0.5)) < 0
     assert _s(a, b, c, (1.0, -2.0)) > 0
     assert _s(a, b, c, (1.0, -1.0)) == 0  # on the circle: centre (1, 0), radius 1
+
+
+dyadic = st.integers(-(2**20), 2**20).map(lambda v: v / 8.0)
+dyadic_point = st.tuples(dyadic, dyadic)
+
+
+@settings(max_examples=400, deadline=None)
+@given(dyadic_point, dyadic_point, dyadic_point, dyadic_point, st.sampled_from([0.0, 5e6, 1e10]))
+def test_rounding_free_stage_on_short_dyadic_coordinates(a, b, c, d, offset):
+    """Grid-like data: the stage that certifies a rounding-free float evaluation (and falls
+    through to the expansions when something rounds) agrees with rational arithmetic."""
+    a, b, c, d = [(p[0] + offset, p[1] + offset) for p in (a, b, c, d)]
+    q = incircle_q(a, b, c, d)
+    assert sign(_orient(a, b, c)) == sign(orient_q(a, b, c))
+    assert sign(_incircle(a, b, c, d)) == sign(q)
+    assert sign(_s(a, b, c, d)) == -sign(q)
+
+
+def test_cocircular_grid_squares_take_the_rounding_free_stage():
+    from tinbuild.kernels.predicates import _flip_s_if_exact, _incircle_if_exact
+
+    for offset in (0.0, 500000.5, 4e6):
+        sq = [
+            (offset, offset),
+            (offset + 1, offset),
+            (offset + 1, offset + 1),
+            (offset, offset + 1),
+        ]
+        flat = [v for p in sq for v in p]
+        assert _flip_s_if_exact(*flat) == (True, 0.0)
+        assert _incircle_if_exact(*flat) == (True, 0.0)
+    # a difference that rounds: the stage declines and the expansions decide
+    assert _flip_s_if_exact(0.1, 0.0, 1.0, 0.3, 0.7, 1.0, 0.0, 1.0 / 3.0)[0] is False

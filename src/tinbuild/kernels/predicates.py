@@ -274,6 +274,16 @@ def orient2d(ax, ay, bx, by, cx, cy):
     errbound = CCW_ERRBOUND_A * detsum
     if det >= errbound or -det >= errbound:
         return det
+    acx, e1 = _exact_diff(ax, cx)
+    bcy, e2 = _exact_diff(by, cy)
+    acy, e3 = _exact_diff(ay, cy)
+    bcx, e4 = _exact_diff(bx, cx)
+    if e1 and e2 and e3 and e4:
+        left, f1 = _exact_product(acx, bcy)
+        right, f2 = _exact_product(acy, bcx)
+        d, f3 = _exact_sum(left, -right)
+        if f1 and f2 and f3:
+            return d  # no operation rounded (collinear grid points, for instance)
     return orient2d_exact(ax, ay, bx, by, cx, cy)
 
 
@@ -367,6 +377,9 @@ def incircle(ax, ay, bx, by, cx, cy, dx, dy):
     errbound = ICC_ERRBOUND_A * permanent
     if det > errbound or -det > errbound:
         return det
+    exact, v = _incircle_if_exact(ax, ay, bx, by, cx, cy, dx, dy)
+    if exact:
+        return v
     return incircle_exact(ax, ay, bx, by, cx, cy, dx, dy)
 
 
@@ -403,4 +416,131 @@ def flip_s(x1, y1, x2, y2, x3, y3, x4, y4):
     errbound = FLIP_ERRBOUND_A * perm
     if s > errbound or -s > errbound:
         return s
+    exact, v = _flip_s_if_exact(x1, y1, x2, y2, x3, y3, x4, y4)
+    if exact:
+        return v
     return -incircle_exact(x1, y1, x2, y2, x3, y3, x4, y4)
+
+
+@jit_inline
+def _exact_diff(a, b):
+    x, y = two_diff(a, b)
+    return x, y == 0.0
+
+
+@jit_inline
+def _exact_product(a, b):
+    x, y = two_product(a, b)
+    return x, y == 0.0
+
+
+@jit_inline
+def _exact_sum(a, b):
+    x, y = two_sum(a, b)
+    return x, y == 0.0
+
+
+@jit
+def _flip_s_if_exact(x1, y1, x2, y2, x3, y3, x4, y4):
+    """(True, S) when evaluating S in floating point rounds nowhere, else (False, 0).
+
+    Error-free transformations certify every operation; on grids and other data whose
+    coordinate differences are short dyadic numbers (cocircular quadruples, S == 0) this
+    settles the sign in a few dozen operations instead of the expansion arithmetic."""
+    acx, e1 = _exact_diff(x1, x3)
+    acy, e2 = _exact_diff(y1, y3)
+    bcx, e3 = _exact_diff(x2, x3)
+    bcy, e4 = _exact_diff(y2, y3)
+    adx, e5 = _exact_diff(x1, x4)
+    ady, e6 = _exact_diff(y1, y4)
+    bdx, e7 = _exact_diff(x2, x4)
+    bdy, e8 = _exact_diff(y2, y4)
+    if not (e1 and e2 and e3 and e4 and e5 and e6 and e7 and e8):
+        return False, 0.0
+    t1, f1 = _exact_product(acx, bcy)
+    t2, f2 = _exact_product(bcx, acy)
+    u1, f3 = _exact_product(bdx, adx)
+    u2, f4 = _exact_product(bdy, ady)
+    v1, f5 = _exact_product(bdx, ady)
+    v2, f6 = _exact_product(adx, bdy)
+    w1, f7 = _exact_product(acx, bcx)
+    w2, f8 = _exact_product(acy, bcy)
+    if not (f1 and f2 and f3 and f4 and f5 and f6 and f7 and f8):
+        return False, 0.0
+    p1, g1 = _exact_sum(t1, -t2)
+    q1, g2 = _exact_sum(u1, u2)
+    p2, g3 = _exact_sum(v1, -v2)
+    q2, g4 = _exact_sum(w1, w2)
+    if not (g1 and g2 and g3 and g4):
+        return False, 0.0
+    m1, h1 = _exact_product(p1, q1)
+    m2, h2 = _exact_product(p2, q2)
+    r, h3 = _exact_sum(m1, m2)
+    if not (h1 and h2 and h3):
+        return False, 0.0
+    return True, r
+
+
+@jit
+def _incircle_if_exact(ax, ay, bx, by, cx, cy, dx, dy):
+    """(True, det) when the floating-point in-circle determinant rounds nowhere."""
+    adx, e1 = _exact_diff(ax, dx)
+    ady, e2 = _exact_diff(ay, dy)
+    bdx, e3 = _exact_diff(bx, dx)
+    bdy, e4 = _exact_diff(by, dy)
+    cdx, e5 = _exact_diff(cx, dx)
+    cdy, e6 = _exact_diff(cy, dy)
+    if not (e1 and e2 and e3 and e4 and e5 and e6):
+        return False, 0.0
+    ok = True
+    p1, f = _exact_product(bdx, cdy)
+    ok = ok and f
+    p2, f = _exact_product(cdx, bdy)
+    ok = ok and f
+    p3, f = _exact_product(cdx, ady)
+    ok = ok and f
+    p4, f = _exact_product(adx, cdy)
+    ok = ok and f
+    p5, f = _exact_product(adx, bdy)
+    ok = ok and f
+    p6, f = _exact_product(bdx, ady)
+    ok = ok and f
+    a2, f = _exact_product(adx, adx)
+    ok = ok and f
+    a3, f = _exact_product(ady, ady)
+    ok = ok and f
+    b2, f = _exact_product(bdx, bdx)
+    ok = ok and f
+    b3, f = _exact_product(bdy, bdy)
+    ok = ok and f
+    c2, f = _exact_product(cdx, cdx)
+    ok = ok and f
+    c3, f = _exact_product(cdy, cdy)
+    ok = ok and f
+    if not ok:
+        return False, 0.0
+    ca, f = _exact_sum(p1, -p2)
+    ok = ok and f
+    cb, f = _exact_sum(p3, -p4)
+    ok = ok and f
+    cc, f = _exact_sum(p5, -p6)
+    ok = ok and f
+    la, f = _exact_sum(a2, a3)
+    ok = ok and f
+    lb, f = _exact_sum(b2, b3)
+    ok = ok and f
+    lc, f = _exact_sum(c2, c3)
+    ok = ok and f
+    ta, f = _exact_product(la, ca)
+    ok = ok and f
+    tb, f = _exact_product(lb, cb)
+    ok = ok and f
+    tc, f = _exact_product(lc, cc)
+    ok = ok and f
+    sab, f = _exact_sum(ta, tb)
+    ok = ok and f
+    r, f = _exact_sum(sab, tc)
+    ok = ok and f
+    if not ok:
+        return False, 0.0
+    return True, r
