@@ -213,7 +213,7 @@ def _power_of_two_scale(x, y) -> float:
     return float(np.ldexp(1.0, -int(e)))
 
 
-PARALLEL_MIN_POINTS = 200_000
+PARALLEL_MIN_POINTS = 20_000
 
 
 def _split_index(x) -> int:
@@ -339,7 +339,7 @@ def triangulate(
         the left and right halves (split between two x values) are swept at the same time on
         two cores, the right one from the right, then stitched along the pocket between their
         hulls and legalised; the result is again exactly Delaunay (the same triangulation when
-        it is unique). None (default): 2 when there are at least 200,000 points and 2 cores.
+        it is unique). None (default): 2 when there are at least 20,000 points and 2 cores.
 
     Raises
     ------
