@@ -112,7 +112,17 @@ coord = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity
 offsets = st.sampled_from([0.0, 1e5, 5e6, 1e10])
 
 
+def outside_exact_range(xy):
+    a = np.abs(xy)
+    return bool(((a > 0) & (a < a.max() * 2.0**-120)).any())
+
+
 def run_property(xy):
+    if outside_exact_range(xy):
+        # hypothesis found subnormals next to 1.0, where products of differences underflow
+        with pytest.raises(InputError, match="too small next to the largest coordinate"):
+            tinbuild.triangulate(xy)
+        return None
     if not distinct_not_collinear(xy):
         with pytest.raises(DegenerateInputError):
             tinbuild.triangulate(xy)
@@ -237,7 +247,8 @@ def test_average_hull_comparisons_at_most_four_on_uniform_points(rng):
     s = tin.stats
     assert s.comparisons_avg <= 4.0
     assert s.comparisons_min >= 2
-    assert s.comparisons_total == pytest.approx(s.comparisons_avg * (s.points - 3), abs=5)
+    # the points after the first hull(s) are counted (two first hulls with two half sweeps)
+    assert s.points - 20 <= s.comparisons_total / s.comparisons_avg <= s.points
     assert s.flips > 0 and s.flip_tests >= s.flips
 
 
@@ -367,6 +378,14 @@ def test_uniformly_tiny_coordinates_are_exact():
     tin = tinbuild.triangulate(xy)
     check_tin(tin, xy)
     assert tin.stats.triangles == 2
+
+
+def test_subnormal_next_to_one_is_refused_not_triangulated_wrongly():
+    # hypothesis found these: the products of differences underflow, and an unchecked sweep
+    # returned a non-convex hull or failed
+    xy = np.array([[0.0, 0.0], [0.0, 3.727166513733584e-81], [2.2250738585e-313, 0.0], [-1.0, 0.0]])
+    with pytest.raises(InputError, match="x of point 2 = 2.22507385852[0-9]*e-313 is too small"):
+        tinbuild.triangulate(xy)
 
 
 def test_errors_are_value_errors():

@@ -195,15 +195,39 @@ def _as_points(points) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     return x, y, z, has_z
 
 
+#: Non-zero coordinates must be at least this fraction of the largest |coordinate|.
+EXACT_RANGE = 2.0**-120
+
+
+def _check_exact_range(x, y) -> None:
+    """Refuse data outside the domain where the predicates are exact.
+
+    The expansion arithmetic is exact as long as nothing underflows: two different
+    coordinates differ by at least an ulp of the smaller, so it suffices that every non-zero
+    |coordinate| is at least ``EXACT_RANGE`` (2**-120, about 7.5e-37) times the largest. Data
+    outside that domain (a subnormal next to 1.0, say) get InputError rather than a wrong
+    triangulation."""
+    ax = np.abs(x)
+    ay = np.abs(y)
+    m = max(float(ax.max()), float(ay.max())) if ax.size else 0.0
+    for name, a in (("x", ax), ("y", ay)):
+        nz = np.flatnonzero((a > 0.0) & (a < m * EXACT_RANGE))
+        if nz.size:
+            i = int(nz[0])
+            raise InputError(
+                f"{name} of point {i} = {float(a[i]):.17g} is too small next to the largest "
+                f"coordinate {m:.17g}: exact predicates need every non-zero coordinate to be "
+                f"at least {EXACT_RANGE:.2g} times the largest (round such values to 0)"
+            )
+
+
 def _power_of_two_scale(x, y) -> float:
     """An exact power of two that brings the largest |coordinate| near 1 when the data are
     uniformly tiny (below 2**-64) or huge (above 2**64).
 
     Multiplying by a power of two is exact and scales every orientation determinant by s**2
     and every in-circle determinant by s**4, so no predicate changes sign; it only keeps the
-    products of coordinate differences away from underflow and overflow. The predicates stay
-    exact as long as no product of four coordinate differences underflows: points closer than
-    about 1e-70 times the extent of the data are outside that domain."""
+    products of coordinate differences away from underflow and overflow."""
     m = max(float(np.abs(x).max()), float(np.abs(y).max()))
     if m == 0.0:
         return 1.0
@@ -377,6 +401,7 @@ def triangulate(
     if not np.isfinite(tolerance) or tolerance < 0:
         raise InputError(f"tolerance must be finite and >= 0, got {tolerance!r}")
     x, y, z, has_z = _as_points(points)
+    _check_exact_range(x, y)
     n_in = x.shape[0]
     if n_in < 3:
         raise DegenerateInputError(f"need at least 3 points to triangulate, got {n_in}")
