@@ -308,7 +308,9 @@ def main():
     results = {}
     for name in datasets:
         for tool in TOOLS:
-            results[(name, tool)] = measure(tool, name, a.repeat)
+            # the slow peers once: they are 5 to 60 times slower, one call is precise enough
+            reps = a.repeat if tool in ("tinbuild", "triangle") else 1
+            results[(name, tool)] = measure(tool, name, reps)
             print(name, tool, results[(name, tool)].get("seconds"), file=sys.stderr)
     sizes = [n for n, *_ in PAPER_TABLE1]
     t1 = [measure("tinbuild", f"terrain_{n}", a.repeat) for n in sizes]
