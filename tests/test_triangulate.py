@@ -440,3 +440,15 @@ def test_property_columns_mixed_with_scattered_points(ncols, nrows, extra, seed)
         cols.append(np.column_stack((np.full(len(ys), float(c)), ys)))
     pts = np.vstack(cols + [r.uniform(-1, ncols, size=(extra, 2)) * [1, 3 * nrows / ncols]])
     run_property(pts)
+
+
+def test_public_api_names_resolve_lazily():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, tinbuild; assert 'numba' not in sys.modules; "
+        "[getattr(tinbuild, n) for n in tinbuild.__all__]; print('ok')"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout.strip() == "ok", out.stderr

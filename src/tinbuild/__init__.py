@@ -1,6 +1,8 @@
 """tinbuild: exact Delaunay TINs and DEMs from scattered elevation points.
 
-Public API: :func:`triangulate`, :class:`Tin` and the typed errors of :mod:`tinbuild.errors`.
+Public API: :func:`triangulate` and :class:`Tin` (the engine), :func:`read_points`,
+:func:`write_tin`, :class:`GridSpec`, :func:`rasterize` and :func:`write_dem`, and the typed
+errors of :mod:`tinbuild.errors`.
 The heavy modules (numba kernels, GDAL bindings) are imported lazily, on first use, so that
 ``import tinbuild`` and ``tinbuild --help`` stay instant.
 """
@@ -20,10 +22,16 @@ __version__ = "0.1.0"
 _LAZY = {
     "triangulate": "tinbuild.tin",
     "Tin": "tinbuild.tin",
+    "rasterize": "tinbuild.rasterize",
+    "GridSpec": "tinbuild.grid",
+    "write_dem": "tinbuild.io.raster_out",
+    "write_tin": "tinbuild.io.vector_out",
+    "read_points": "tinbuild.io.readers",
 }
 
 __all__ = [
     "CRSError",
+    "GridSpec",
     "DegenerateInputError",
     "DuplicatePointError",
     "InputError",
@@ -32,7 +40,11 @@ __all__ = [
     "TinbuildError",
     "VerificationError",
     "__version__",
+    "rasterize",
+    "read_points",
     "triangulate",
+    "write_dem",
+    "write_tin",
 ]
 
 
