@@ -113,7 +113,7 @@ DATASETS = [
     "autzen_lidar",
 ]
 QUICK_DATASETS = ["uniform_100k", "exact_grid_316", "autzen_lidar"]
-TOOLS = ["tinbuild", "triangle", "scipy", "startinpy"]
+TOOLS = ["tinbuild", "tinbuild_1thread", "triangle", "scipy", "startinpy"]
 
 
 # --- one measurement in this process ---------------------------------------------------------
@@ -146,10 +146,10 @@ class PeakRSS:
 
 def run_tool(tool, pts):
     xy = np.ascontiguousarray(pts[:, :2])
-    if tool == "tinbuild":
+    if tool in ("tinbuild", "tinbuild_1thread"):
         import tinbuild
 
-        tin = tinbuild.triangulate(pts)
+        tin = tinbuild.triangulate(pts, threads=1 if tool == "tinbuild_1thread" else None)
         s = tin.stats
         return {
             "triangles": s.triangles,
@@ -309,7 +309,7 @@ def main():
     for name in datasets:
         for tool in TOOLS:
             # the slow peers once: they are 5 to 60 times slower, one call is precise enough
-            reps = a.repeat if tool in ("tinbuild", "triangle") else 1
+            reps = a.repeat if tool in ("tinbuild", "tinbuild_1thread", "triangle") else 1
             results[(name, tool)] = measure(tool, name, reps)
             print(name, tool, results[(name, tool)].get("seconds"), file=sys.stderr)
     sizes = [n for n, *_ in PAPER_TABLE1]

@@ -294,7 +294,7 @@ def test_duplicate_z_rules(rule, expected):
 
 
 def test_duplicates_error_names_the_rows():
-    with pytest.raises(DuplicatePointError, match="rows 1 and 3"):
+    with pytest.raises(DuplicatePointError, match=r"rows 1 and 3 have the same x, y \(1.0, 1.0\)"):
         tinbuild.triangulate([[0, 0], [1, 1], [1, 0], [1, 1]], duplicates="error")
 
 

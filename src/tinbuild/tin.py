@@ -427,7 +427,7 @@ def triangulate(
         first = rep[point_of_input[dup]]
         how = "the same x, y" if tolerance == 0 else f"x, y within {tolerance}"
         raise DuplicatePointError(
-            f"input rows {first} and {dup} have {how} ({x[dup]!r}, {y[dup]!r}); "
+            f"input rows {first} and {dup} have {how} ({float(x[dup])!r}, {float(y[dup])!r}); "
             f"{n_in - m} duplicate rows in all"
         )
     if m < 3:
