@@ -291,10 +291,10 @@ def test_existing_ascii_grid_prj_refused_before_any_work(tmp_path):
 
 
 def test_docs_have_an_example_for_every_option():
-    """docs/cli.md shows every option of the command in at least one example command."""
+    """The README shows every option of the command in at least one example command."""
     import re
 
-    text = open(os.path.join(REPO, "docs", "cli.md"), encoding="utf-8").read()
+    text = open(os.path.join(REPO, "README.md"), encoding="utf-8").read()
     examples = " ".join(
         line
         for block in re.findall(r"```\n(.*?)```", text, re.S)
@@ -307,7 +307,7 @@ def test_docs_have_an_example_for_every_option():
         if isinstance(param, click.Option) and param.name != "help":
             if not any(o in words for o in param.opts):
                 missing.append(param.opts[-1])
-    assert missing == [], f"options without an example in docs/cli.md: {missing}"
+    assert missing == [], f"options without an example in the README: {missing}"
 
 
 def test_the_command_restores_the_logging_configuration(tmp_path):

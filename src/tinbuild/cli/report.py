@@ -74,7 +74,7 @@ def _crs_entry(crs) -> dict | None:
 
 
 def build_report(*, plan, cloud, tin, keep, trim_report, outputs, seconds, warnings) -> dict:
-    """The ``--report`` document of one run (see docs/cli.md for every key).
+    """The ``--report`` document of one run (the README's --report section lists every key).
 
     ``seconds`` holds the phases the CLI timed itself (read, trim, attributes, write, total);
     sort, sweep and flips come from ``tin.stats``.
