@@ -146,10 +146,13 @@ class PeakRSS:
 
 def run_tool(tool, pts):
     xy = np.ascontiguousarray(pts[:, :2])
-    if tool in ("tinbuild", "tinbuild_1thread"):
+    if tool in ("tinbuild", "tinbuild_1thread", "tinbuild_paper"):
         import tinbuild
 
-        tin = tinbuild.triangulate(pts, threads=1 if tool == "tinbuild_1thread" else None)
+        if tool == "tinbuild_paper":  # the paper's algorithm exactly: one sweep, point by point
+            tin = tinbuild.triangulate(pts, threads=1, join_runs=False)
+        else:
+            tin = tinbuild.triangulate(pts, threads=1 if tool == "tinbuild_1thread" else None)
         s = tin.stats
         return {
             "triangles": s.triangles,
@@ -313,7 +316,8 @@ def main():
             results[(name, tool)] = measure(tool, name, reps)
             print(name, tool, results[(name, tool)].get("seconds"), file=sys.stderr)
     sizes = [n for n, *_ in PAPER_TABLE1]
-    t1 = [measure("tinbuild", f"terrain_{n}", a.repeat) for n in sizes]
+    t1 = [measure("tinbuild_paper", f"terrain_{n}", a.repeat) for n in sizes]
+    t1_default = [measure("tinbuild", f"terrain_{n}", a.repeat) for n in sizes]
     st = startup()
     load = os.getloadavg()
     doc = [
@@ -333,9 +337,22 @@ def main():
         'Random subsets (without replacement) of the cell centres of two real 3" DEMs '
         "(`dem/jacksboro_fault_dem_DERIVED.tif`, 138,632 cells, and `dem/pysheds_dem.tif`, "
         "131,753 cells, in degrees), at the paper's six sizes; comparisons are hull-edge "
-        "orientation tests per inserted point.",
+        "orientation tests per inserted point. Run as the paper does: one sweep, every point "
+        "joined on its own (`threads=1, join_runs=False`).",
         "",
         table1(t1),
+        "",
+        "The same sets with tinbuild's defaults (two half sweeps; grid columns joined as vertical "
+        "runs, whose points are left out of the per-point comparisons):",
+        "",
+        "| points | seconds | flips / point | vertical runs | points in runs |",
+        "|---:|---:|---:|---:|---:|",
+        *[
+            f"| {r['stats']['points']:,} | {r['seconds']:.3f} | "
+            f"{r['stats']['flips'] / r['stats']['points']:.1f} | "
+            f"{r['stats']['vertical_runs']:,} | {r['stats']['run_points']:,} |"
+            for r in t1_default
+        ],
         "",
         "### Start-up (first `triangulate` + `verify` in a fresh process)",
         "",

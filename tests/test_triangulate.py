@@ -452,3 +452,18 @@ def test_public_api_names_resolve_lazily():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.stdout.strip() == "ok", out.stderr
+
+
+def test_join_runs_false_is_the_papers_point_by_point_sweep():
+    gx, gy = np.meshgrid(np.arange(25.0), np.arange(20.0))
+    xy = np.column_stack((gx.ravel(), gy.ravel()))
+    paper = tinbuild.triangulate(xy, threads=1, join_runs=False)
+    runs = tinbuild.triangulate(xy, threads=1)
+    check_tin(paper, xy)
+    assert paper.stats.vertical_runs == 0 and runs.stats.vertical_runs > 0
+    assert paper.stats.flips > 5 * runs.stats.flips  # the fans undone flip by flip
+    assert paper.stats.triangles == runs.stats.triangles == triangle_count(xy)[0]
+    # every point after the first hull is joined on its own and counted
+    assert paper.stats.comparisons_total / paper.stats.comparisons_avg == pytest.approx(
+        paper.stats.points - 21, abs=1
+    )

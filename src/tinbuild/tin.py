@@ -71,9 +71,9 @@ class Tin:
         The distinct points in scan-line order (x, then y). z is NaN when the input had none.
     has_z : bool
         Whether the input carried z.
-    input_index : (n,) int64
+    input_index : (n,) int32
         The input row of each ordered point (for merged duplicates: the first row of the group).
-    point_of_input : (N,) int64
+    point_of_input : (N,) int32
         For each input row, the ordered point it became (merged duplicates share one).
     edge_table : (E, 4) int32
         Directed edges: start point, end point, left triangle, right triangle. In its left
@@ -250,7 +250,7 @@ def _split_index(x) -> int:
     return m if 3 <= m <= n - 3 else 0
 
 
-def _sweep_one(kxy, incremental):
+def _sweep_one(kxy, incremental, join_runs):
     """The paper's single sweep over all points (kernels/sweep.py)."""
     from tinbuild.kernels import sweep as kw
 
@@ -261,11 +261,13 @@ def _sweep_one(kxy, incremental):
     hull = [np.full(n, -1, np.int32) for _ in range(3)]
     comps = np.zeros(n, np.int32)
     counters = np.zeros(5, np.int64)
-    status, first, ne, nt = kw.sweep_into(kxy, incremental, ed, te, tv, *hull, comps, counters)
+    status, first, ne, nt = kw.sweep_into(
+        kxy, incremental, join_runs, ed, te, tv, *hull, comps, counters
+    )
     return status, first, counters, ed[:ne], te[:nt], tv[:nt], hull[0], hull[2], comps
 
 
-def _sweep_two_halves(kxy, m):
+def _sweep_two_halves(kxy, m, join_runs):
     """The left and right halves swept at once on two threads (the kernels release the GIL),
     then stitched (kernels/merge.py). Returns the sweep's tuple, or None to fall back."""
     from concurrent.futures import ThreadPoolExecutor
@@ -290,6 +292,7 @@ def _sweep_two_halves(kxy, m):
             kw.sweep_into,
             left,
             True,
+            join_runs,
             ed[: 3 * m],
             te[: 2 * m],
             tv[: 2 * m],
@@ -303,6 +306,7 @@ def _sweep_two_halves(kxy, m):
             kw.sweep_into,
             right,
             True,
+            join_runs,
             ed[3 * m :],
             te[2 * m :],
             tv[2 * m :],
@@ -341,6 +345,7 @@ def triangulate(
     tolerance: float = 0.0,
     legalize: str = "incremental",
     threads: int | None = None,
+    join_runs: bool = True,
 ) -> Tin:
     """Delaunay-triangulate scattered points with the Chen-Huang sweep and exact flips.
 
@@ -364,6 +369,13 @@ def triangulate(
         two cores, the right one from the right, then stitched along the pocket between their
         hulls and legalised; the result is again exactly Delaunay (the same triangulation when
         it is unique). None (default): 2 when there are at least 20,000 points and 2 cores.
+
+    join_runs : bool
+        True (default): a vertical run (>= 3 points with equal x, right of every earlier point:
+        a grid column) is joined at once by a zipper, instead of fanning its first point to the
+        whole previous column and undoing the fan with O(run length) flips a point. False
+        joins every point on its own, as the paper does (with ``threads=1``: the paper's
+        algorithm exactly, as used for its Table 1 in docs/benchmarks.md).
 
     Raises
     ------
@@ -392,6 +404,7 @@ def triangulate(
         )
     if threads not in (None, 1, 2):
         raise InputError(f"threads must be 1 or 2 (or None for automatic), got {threads!r}")
+    join_runs = bool(join_runs)
     if legalize not in LEGALIZE_MODES:
         raise InputError(f"unknown legalize mode {legalize!r}: use one of {LEGALIZE_MODES}")
     try:
@@ -452,10 +465,10 @@ def triangulate(
     result = None
     split = _split_index(kxy[:, 0]) if threads == 2 and incremental else 0
     if split:
-        result = _sweep_two_halves(kxy, split)
+        result = _sweep_two_halves(kxy, split, join_runs)
     halves = result is not None
     if result is None:
-        result = _sweep_one(kxy, incremental)
+        result = _sweep_one(kxy, incremental, join_runs)
     status, first, counters, edge_table, te, tv, hull_next, hull_edge, comps = result
     if status == kw.COLLINEAR:
         raise DegenerateInputError(

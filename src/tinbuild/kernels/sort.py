@@ -171,9 +171,9 @@ def merge_exact(x, y, z, order, rule):
     j-th distinct point in scan-line order, ``point_of_input[r]`` the distinct point of input
     row r, ``zm[j]`` its z by the rule."""
     n = x.shape[0]
-    rep = np.empty(n, np.int64)
+    rep = np.empty(n, np.int32)
     zm = np.empty(n, np.float64)
-    point_of_input = np.empty(n, np.int64)
+    point_of_input = np.empty(n, np.int32)
     m = 0
     g0 = 0
     while g0 < n:
@@ -260,12 +260,12 @@ def merge_by_leader(x, y, z, leader, rule):
     xr = x[reps] + 0.0
     yr = y[reps] + 0.0
     o = scanline_order(xr, yr)
-    rep = reps[o]
+    rep = reps[o].astype(np.int32)
     slot = np.full(n, -1, np.int64)  # input row of a leader -> its distinct point id
     for m in range(nk):
         slot[rep[m]] = m
     # members of each group in increasing input order, via counting sort by group id
-    gid = np.empty(n, np.int64)
+    gid = np.empty(n, np.int32)
     counts = np.zeros(nk + 1, np.int64)
     for r in range(n):
         g = slot[leader[r]]

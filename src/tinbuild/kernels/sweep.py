@@ -45,12 +45,16 @@ def _reverse_edge(ed, e):
 
 
 @jit
-def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, comparisons, counters):
+def sweep_into(
+    xy, incremental, join_runs, ed, te, tv, hull_next, hull_prev, hull_edge, comparisons, counters
+):
     """Triangulate distinct points ``xy`` ((n, >= 2) float64, C order; columns 0, 1 are x, y)
     in scan-line order, into caller-provided tables.
 
     ``incremental``: legalise right after each insertion (True), or leave every flip to
-    ``flips.flip_all`` after the whole sweep (False, the paper's order). ``ed`` (>= 3n, 4) is
+    ``flips.flip_all`` after the whole sweep (False, the paper's order). ``join_runs``: join
+    vertical runs (>= 3 points of equal x) at once (``insert_run``) instead of one point at a
+    time as the paper does. ``ed`` (>= 3n, 4) is
     the directed-edge table, ``te``/``tv`` (>= 2n, 3) the triangles' edges and vertices, the
     hull arrays (n,) are filled with -1, ``comparisons[i]`` receives the hull-edge tests made
     to insert point i and ``counters`` (int64) [flip tests, flips] is added to.
@@ -136,7 +140,7 @@ def sweep_into(xy, incremental, ed, te, tv, hull_next, hull_prev, hull_edge, com
         i += 1
         px = xy[i, 0]
         py = xy[i, 1]
-        if px > xy[i - 1, 0] and i + 2 < n and xy[i + 2, 0] == px:
+        if join_runs and px > xy[i - 1, 0] and i + 2 < n and xy[i + 2, 0] == px:
             # a vertical run of >= 3 points right of all before it: a column of a grid
             r = 3
             while i + r < n and xy[i + r, 0] == px:
