@@ -139,7 +139,6 @@ def sweep_into(
     while i + 1 < n:
         i += 1
         px = xy[i, 0]
-        py = xy[i, 1]
         if join_runs and px > xy[i - 1, 0] and i + 2 < n and xy[i + 2, 0] == px:
             # a vertical run of >= 3 points right of all before it: a column of a grid
             r = 3
@@ -172,29 +171,12 @@ def sweep_into(
                 hull_size = hs2
                 i += r - 1
                 continue
-        v = i - 1
-        count = 0
-        w = v  # walk forward (CCW) while p_i is strictly right of w -> next(w)
-        steps = 0
-        while steps < hull_size:
-            nw = hull_next[w]
-            count += 1
-            if orient2d(xy[w, 0], xy[w, 1], xy[nw, 0], xy[nw, 1], px, py) < 0.0:
-                w = nw
-                steps += 1
-            else:
-                break
-        u = v  # walk backward while p_i is strictly right of prev(u) -> u
-        while steps < hull_size:
-            pu = hull_prev[u]
-            count += 1
-            if orient2d(xy[pu, 0], xy[pu, 1], xy[u, 0], xy[u, 1], px, py) < 0.0:
-                u = pu
-                steps += 1
-            else:
-                break
-        comparisons[i] = count
-        if u == w or steps >= hull_size:
+        # walk forward (CCW) from p(i-1) while p_i is strictly right of w -> next(w), and
+        # backward while it is strictly right of prev(u) -> u: the visible chain u ... w
+        w, c_fwd = _upper_tangent(xy, hull_next, i - 1, i, hull_size)
+        u, c_back = _lower_tangent(xy, hull_prev, i - 1, i, hull_size)
+        comparisons[i] = c_fwd + c_back
+        if u == w or (c_fwd - 1) + (c_back - 1) >= hull_size:  # each walk ends on a failed test
             return NOT_SORTED, k, ne, nt
         # join p_i to the visible chain u -> ... -> w
         spoke_a = ne
@@ -245,9 +227,11 @@ def sweep_into(
     return OK, k, ne, nt
 
 
-@jit
+@jit_inline
 def _lower_tangent(xy, hull_prev, v, b, limit):
-    """Walk clockwise from hull vertex v to the touching point of the lower tangent from b."""
+    """Walk clockwise from hull vertex v while b is strictly right of the hull edge
+    prev -> v: to the touching point of the lower tangent from b (the clockwise end of the
+    chain b sees). Returns (vertex, orientation tests made)."""
     count = 0
     while count < limit:
         w = hull_prev[v]
@@ -259,9 +243,10 @@ def _lower_tangent(xy, hull_prev, v, b, limit):
     return v, count
 
 
-@jit
+@jit_inline
 def _upper_tangent(xy, hull_next, v, t, limit):
-    """Walk counter-clockwise from hull vertex v to the touching point of the upper tangent."""
+    """Walk counter-clockwise from hull vertex v while t is strictly right of the hull edge
+    v -> next: to the touching point of the upper tangent from t. Returns (vertex, tests)."""
     count = 0
     while count < limit:
         w = hull_next[v]
