@@ -195,7 +195,7 @@ def flip_all(xy, ed, te, tv, counters):
     ne = ed.shape[0]
     mark = np.ones(ne, np.uint8)
     stack = np.empty(ne, np.int32)
-    sp = 0
+    sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     for e in range(ne):
         if ed[e, 2] >= 0 and ed[e, 3] >= 0:
             stack[sp] = e

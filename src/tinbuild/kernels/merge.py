@@ -177,7 +177,7 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
     elif cr > n:
         return NO_TANGENT, ne, nt, seam, 0
     seam = np.empty(2 * (cl + cr) + 8, np.int32)  # a chain edge and a cross edge per step
-    ns = 0
+    ns = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     base = ne  # l0 -> r0: the lower tangent, a hull edge with the first triangle on its left
     ed[ne, 0] = l
     ed[ne, 1] = r
@@ -267,7 +267,7 @@ def flip_from(xy, ed, te, tv, seeds, nseeds, counters):
     ne = ed.shape[0]
     mark = np.zeros(ne, np.uint8)
     stack = np.empty(2 * nseeds + 1024, np.int32)  # grows when it must
-    sp = 0
+    sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     for e in range(ne):
         if ed[e, 2] < 0 or ed[e, 3] < 0:
             mark[e] = 1

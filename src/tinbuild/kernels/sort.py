@@ -129,7 +129,7 @@ def scanline_order(x, y):
     idx = np.arange(n).astype(np.int64)
     kx = float_keys(x)
     radix_sort_pairs(kx, idx)
-    lo = 0
+    lo = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     while lo < n:
         hi = lo + 1
         while hi < n and kx[hi] == kx[lo]:
@@ -175,7 +175,7 @@ def merge_exact(x, y, z, order, rule):
     zm = np.empty(n, np.float64)
     point_of_input = np.empty(n, np.int32)
     m = 0
-    g0 = 0
+    g0 = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     while g0 < n:
         r0 = order[g0]
         g1 = g0 + 1

@@ -73,8 +73,8 @@ def sweep_into(
     stack = np.empty(max(1024, k + 8), np.int32)  # grows (flips.grown) when it must
 
     # --- first hull: fan p_k to the collinear chain p0 ... p(k-1) --------------------------
-    ne = 0
-    nt = 0
+    ne = np.int64(0)  # not Literal[int](0): one compiled signature per callee
+    nt = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     for j in range(k - 1):  # chain edges j -> j+1 get ids 0 .. k-2
         ne = _new_edge(ed, ne, j, j + 1)
     for j in range(k):  # spokes j -> k get ids k-1 .. 2k-2
@@ -182,7 +182,7 @@ def sweep_into(
         spoke_a = ne
         ne = _new_edge(ed, ne, u, i)  # u -> p_i, a new hull edge
         spoke_u = spoke_a
-        sp = 0
+        sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
         a = u
         while a != w:
             b = hull_next[a]
@@ -380,7 +380,7 @@ def insert_run(
     ed[ne, 3] = -1
     ne += 1
     seeds = np.empty(2 * (cl + r) + 8, np.int32)
-    ns = 0
+    ns = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     l = l0
     rr = b
     c = cl
@@ -452,7 +452,7 @@ def insert_run(
     hull_edge[t] = base
     hull_size += r - removed
     if incremental:
-        sp = 0
+        sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
         for q in range(ns):
             e = seeds[q]
             if mark[e] == 0:
