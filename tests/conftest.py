@@ -26,3 +26,10 @@ def load_case(name):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+def load_found(name):
+    """A case found by tinbuild's own tests (tests/data/found/), parsed bit-exactly."""
+    with open(DATA / "found" / name, newline="") as f:
+        rows = list(csv.reader(f))[1:]
+    return np.array([[float(r[0]), float(r[1])] for r in rows], dtype=np.float64)

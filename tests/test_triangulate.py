@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import tinbuild
-from conftest import load_case, robustness_cases
+from conftest import load_case, load_found, robustness_cases
 from exact import incircle_q, orient_q
 from tinbuild.errors import DegenerateInputError, DuplicatePointError, InputError
 
@@ -372,9 +372,7 @@ def test_bad_options_raise():
 def test_uniformly_tiny_coordinates_are_exact():
     # hypothesis found orient2d underflowing on points 3.9e-163 apart; the Python layer scales
     # such data by an exact power of two before the kernels
-    xy = np.array(
-        [[0.0, 0.0], [0.0, 3.903857769107696e-163], [3.903857769107696e-163, 0.0], [2e-163, 2e-163]]
-    )
+    xy = load_found("uniformly_tiny_1e-163.csv")
     tin = tinbuild.triangulate(xy)
     check_tin(tin, xy)
     assert tin.stats.triangles == 2
@@ -383,7 +381,7 @@ def test_uniformly_tiny_coordinates_are_exact():
 def test_subnormal_next_to_one_is_refused_not_triangulated_wrongly():
     # hypothesis found these: the products of differences underflow, and an unchecked sweep
     # returned a non-convex hull or failed
-    xy = np.array([[0.0, 0.0], [0.0, 3.727166513733584e-81], [2.2250738585e-313, 0.0], [-1.0, 0.0]])
+    xy = load_found("subnormal_next_to_one.csv")
     with pytest.raises(InputError, match="x of point 2 = 2.22507385852[0-9]*e-313 is too small"):
         tinbuild.triangulate(xy)
 
