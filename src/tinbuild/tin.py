@@ -35,7 +35,16 @@ class TinStats:
     ``run_comparisons`` tests in all, and they are left out of ``comparisons_*``, which
     describe the points joined one at a time as in the paper. ``threads`` is 2 when two half
     sweeps ran at once and were stitched (then ``flips`` and
-    ``flip_tests`` include the stitch's)."""
+    ``flip_tests`` include the stitch's).
+
+    With breaklines: ``segments_in`` segments given, ``segments_zero_length`` dropped (both ends
+    the same point after duplicate merging), ``constrained_edges`` edges in the result,
+    ``segment_splits_at_points`` splits where a segment runs through an existing point,
+    ``segment_overlaps`` edges constrained twice (overlapping or repeated segments),
+    ``crossing_points`` points inserted where two segments cross (``crossings_on_points`` of
+    them rounded onto an existing point, so no point was added), ``constraint_crossed_flips``
+    flips that removed crossed edges, and ``constraint_flip_tests`` / ``constraint_flips`` of
+    the legalisation after each segment."""
 
     points_in: int
     duplicates_merged: int
@@ -57,6 +66,18 @@ class TinStats:
     seconds_sort: float
     seconds_sweep: float
     seconds_flips: float
+    # breaklines (triangulate(..., segments=...)); all 0 without them
+    segments_in: int = 0
+    segments_zero_length: int = 0
+    constrained_edges: int = 0
+    segment_splits_at_points: int = 0
+    segment_overlaps: int = 0
+    crossing_points: int = 0
+    crossings_on_points: int = 0
+    constraint_crossed_flips: int = 0
+    constraint_flip_tests: int = 0
+    constraint_flips: int = 0
+    seconds_constrain: float = 0.0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -88,11 +109,17 @@ class Tin:
     hull_table : (H, 3) int32
         The convex hull, CCW: edge id, start point, end point (the interior on the left). H is
         the number of hull vertices, collinear boundary points included.
+    edge_constraint : (E,) uint8
+        0 for an ordinary edge, 1 (``HARD``) or 2 (``SOFT``) for an edge of a breakline.
     stats : TinStats
     n_duplicates : int
         Input rows merged into another row (``points_in - points``).
 
     Counts: T = 2n - H - 2 and E = 3n - H - 3.
+
+    With breaklines the triangulation is the constrained Delaunay triangulation: every edge
+    that is not a breakline edge is locally Delaunay. Points added where breaklines cross come
+    after the others in ``points``, with ``input_index`` -1.
     """
 
     def __init__(
@@ -107,6 +134,7 @@ class Tin:
         hull_table,
         stats,
         kernel_scale=1.0,
+        edge_constraint=None,
     ):
         self.points = points
         self.has_z = has_z
@@ -117,6 +145,9 @@ class Tin:
         self.triangles = triangles
         self.hull_table = hull_table
         self.stats = stats
+        if edge_constraint is None:
+            edge_constraint = np.zeros(edge_table.shape[0], np.uint8)
+        self.edge_constraint = edge_constraint
         self._neighbors = None
         # the exact power of two the kernels multiplied x, y by (see _power_of_two_scale)
         self._kernel_scale = kernel_scale
@@ -142,8 +173,29 @@ class Tin:
             f"vertices, {s.duplicates_merged} duplicates merged>"
         )
 
+    def interpolate(self, xy) -> np.ndarray:
+        """z of the TIN's linear surface at points ``xy`` (k, 2); NaN outside the TIN."""
+        from tinbuild.kernels.locate import interpolate
+
+        q = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        s = self._kernel_scale
+        kxy = np.ascontiguousarray(self.points[:, :2] * s)
+        out, _ = interpolate(
+            kxy,
+            np.ascontiguousarray(self.points[:, 2]),
+            self.edge_table,
+            self.triangle_table,
+            self.triangles,
+            np.ascontiguousarray(q[:, 0] * s),
+            np.ascontiguousarray(q[:, 1] * s),
+        )
+        return out
+
     def verify(self) -> None:
         """Check the tables and the empty-circle property exactly, in O(n).
+
+        With breaklines: every edge that is not constrained must be locally Delaunay (the
+        constrained Delaunay triangulation).
 
         Raises VerificationError naming the first failed check; returns None when valid."""
         from tinbuild.kernels import verify as kv
@@ -155,6 +207,7 @@ class Tin:
             np.ascontiguousarray(self.triangle_table),
             np.ascontiguousarray(self.triangles),
             np.ascontiguousarray(self.hull_table),
+            np.ascontiguousarray(self.edge_constraint, dtype=np.uint8),
         )
         if code == kv.VALID:
             return
@@ -166,6 +219,7 @@ class Tin:
             kv.BAD_HULL: f"the hull table is not a closed loop of boundary edges (row {index})",
             kv.NOT_CONVEX: f"the hull is not convex (row {index})",
             kv.NOT_DELAUNAY: f"edge {index} is illegal: not Delaunay",
+            kv.BAD_CONSTRAINT: f"constraint flag of edge {index} is not 0, 1 or 2",
             kv.BAD_INDEX: f"triangle {index} has an out-of-range id",
         }
         raise VerificationError("verification failed: " + messages.get(code, f"code {code}"))
@@ -338,6 +392,107 @@ def _sweep_two_halves(kxy, m, join_runs):
     return kw.OK, -1, count, ed, te, tv, hull_next, hull_edge, comps
 
 
+KIND_CODES = {"hard": 1, "soft": 2}
+
+
+def _as_segments(segments, kinds, n_in, point_of_input):
+    """Validate the segments (row pairs) and kinds; map them to the ordered points.
+
+    Returns (segments (S', 2) int32 of point ids without the zero-length ones, kinds (S',)
+    uint8, number dropped as zero-length, number given)."""
+    if segments is None:
+        if kinds is not None:
+            raise InputError("segment_kinds given without segments")
+        return None, None, 0, 0
+    try:
+        seg = np.asarray(segments)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"segments must be an (S, 2) array of point rows: {exc}") from None
+    if seg.size == 0:
+        seg = seg.reshape(0, 2)
+    if seg.ndim != 2 or seg.shape[1] != 2:
+        raise InputError(f"segments must be an (S, 2) array of point rows, got shape {seg.shape}")
+    if seg.shape[0] and not np.issubdtype(seg.dtype, np.integer):
+        if not np.issubdtype(seg.dtype, np.floating) or not np.all(seg == np.round(seg)):
+            raise InputError("segments must hold integer row numbers of the points")
+    seg = seg.astype(np.int64)
+    bad = (seg < 0) | (seg >= n_in)
+    if bad.any():
+        i = int(np.argmax(bad.any(axis=1)))
+        raise InputError(
+            f"segment {i} refers to point row {int(seg[i][bad[i]][0])}, but there are {n_in} "
+            f"points (rows 0 to {n_in - 1})"
+        )
+    ns = seg.shape[0]
+    if kinds is None:
+        kind = np.full(ns, 1, np.uint8)
+    elif isinstance(kinds, str):
+        if kinds not in KIND_CODES:
+            raise InputError(f"unknown segment kind {kinds!r}: use 'hard' or 'soft'")
+        kind = np.full(ns, KIND_CODES[kinds], np.uint8)
+    else:
+        raw = np.asarray(kinds)
+        if raw.shape != (ns,):
+            raise InputError(
+                f"segment_kinds must have one entry per segment ({ns}), got {raw.shape}"
+            )
+        if raw.dtype.kind in "US":
+            unknown = sorted(set(raw.tolist()) - set(KIND_CODES))
+            if unknown:
+                raise InputError(f"unknown segment kind {unknown[0]!r}: use 'hard' or 'soft'")
+            kind = np.array([KIND_CODES[k] for k in raw.tolist()], np.uint8)
+        else:
+            if ns and not np.isin(raw, (1, 2)).all():
+                raise InputError("segment_kinds must be 'hard'/'soft' or 1 (hard) / 2 (soft)")
+            kind = raw.astype(np.uint8)
+    ids = point_of_input[seg].astype(np.int32)
+    keep = ids[:, 0] != ids[:, 1]
+    return np.ascontiguousarray(ids[keep]), kind[keep], int(ns - keep.sum()), ns
+
+
+def _constrain(pts, kxy, scale, ed, te, tv, seg, kinds, counters):
+    """Insert the segments (kernels/constrain.py). Returns the new arrays and the number of
+    points added at crossings."""
+    from tinbuild.kernels import constrain as kc
+
+    n = pts.shape[0]
+    ne = ed.shape[0]
+    nt = te.shape[0]
+    extra = 256 + seg.shape[0] // 16
+    xy = np.empty((n + extra, 2))
+    xy[:n] = kxy[:, :2]
+    z = np.full(n + extra, np.nan)
+    z[:n] = pts[:, 2]
+    ed2 = np.empty((ne + 3 * extra, 4), np.int32)
+    ed2[:ne] = ed
+    te2 = np.empty((nt + 2 * extra, 3), np.int32)
+    te2[:nt] = te
+    tv2 = np.empty((nt + 2 * extra, 3), np.int32)
+    tv2[:nt] = tv
+    # each crossing adds 4 pieces; S segments cross at most S (S - 1) / 2 times
+    ns = np.int64(seg.shape[0])
+    max_steps = 4 * ns * ns + 64 * ns + 100_000
+    status, xy, z, ed2, te2, tv2, cons, n2, ne2, nt2 = kc.constrain(
+        xy, z, ed2, te2, tv2, n, ne, nt, seg, kinds, counters, max_steps
+    )
+    if status == kc.OUTSIDE:
+        raise DegenerateInputError(
+            "two breaklines cross so close to the edge of the TIN that their crossing point "
+            "rounds outside it; move or shorten one of them"
+        )
+    if status != kc.OK:
+        raise InputError(f"inserting the breaklines failed with status {status} (please report)")
+    added = n2 - n
+    if added:
+        new = np.empty((n2, 3))
+        new[:n] = pts
+        new[n:, :2] = xy[n:n2] / scale
+        new[n:, 2] = z[n:n2]
+        pts = new
+        kxy = pts if scale == 1.0 else np.ascontiguousarray(xy[:n2])
+    return pts, kxy, ed2[:ne2], te2[:nt2], tv2[:nt2], cons[:ne2], added
+
+
 def triangulate(
     points,
     *,
@@ -346,6 +501,8 @@ def triangulate(
     legalize: str = "incremental",
     threads: int | None = None,
     join_runs: bool = True,
+    segments=None,
+    segment_kinds=None,
 ) -> Tin:
     """Delaunay-triangulate scattered points with the Chen-Huang sweep and exact flips.
 
@@ -376,6 +533,17 @@ def triangulate(
         whole previous column and undoing the fan with O(run length) flips a point. False
         joins every point on its own, as the paper does (with ``threads=1``: the paper's
         algorithm exactly, as used for its Table 1 in docs/benchmarks.md).
+    segments : array_like of int, (S, 2), optional
+        Breakline segments as pairs of row numbers of ``points``. Each becomes a chain of
+        constrained edges and the result is the constrained Delaunay triangulation. Segments
+        through an existing point are split there, overlapping ones merged, zero-length ones
+        (both ends the same point after duplicate merging) dropped, and crossing ones split at
+        a new point (its x, y rounded from the exact crossing, see kernels/constrain.py; its
+        z interpolated along the lines). ``Tin.stats`` counts each case.
+    segment_kinds : "hard", "soft" or array_like (S,) of those (or 1 / 2), optional
+        Default "hard". Both kinds are edges of the TIN, so the linear surface follows both;
+        the kind is kept in ``Tin.edge_constraint`` (hard wins where they share an edge) and
+        decides the z of a crossing point (a hard line's z wins over a soft one's).
 
     Raises
     ------
@@ -482,7 +650,22 @@ def triangulate(
             raise InputError("the flip loop did not converge (please report this)")
     t3 = time.perf_counter()
 
-    hull_table = kw.hull_loop(hull_next, hull_edge, 0)
+    seg, kinds, n_zero, n_seg = _as_segments(segments, segment_kinds, n_in, point_of_input)
+    edge_constraint = None
+    ccount = np.zeros(8, np.int64)
+    t4 = time.perf_counter()
+    if seg is not None and seg.shape[0]:
+        pts, kxy, edge_table, te, tv, edge_constraint, added = _constrain(
+            pts, kxy, scale, edge_table, te, tv, seg, kinds, ccount
+        )
+        if added:
+            from tinbuild.kernels import merge as km
+
+            hull_next, hull_edge = km.hull_from_edges(edge_table, pts.shape[0])
+            rep = np.concatenate([rep, np.full(added, -1, rep.dtype)])
+    t5 = time.perf_counter()
+    start = int(np.argmax(hull_next >= 0))
+    hull_table = kw.hull_loop(hull_next, hull_edge, start)
     del kxy
     if not halves:
         comps[: first + 1] = -1  # the first hull: no hull walk
@@ -490,7 +673,7 @@ def triangulate(
     stats = TinStats(
         points_in=n_in,
         duplicates_merged=n_in - m,
-        points=m,
+        points=pts.shape[0],
         hull_vertices=int(hull_table.shape[0]),
         triangles=int(te.shape[0]),
         edges=int(edge_table.shape[0]),
@@ -508,6 +691,17 @@ def triangulate(
         seconds_sort=t1 - t0,
         seconds_sweep=t2 - t1,
         seconds_flips=0.0 if incremental else t3 - t2,
+        segments_in=n_seg,
+        segments_zero_length=n_zero,
+        constrained_edges=0 if edge_constraint is None else int(np.count_nonzero(edge_constraint)),
+        segment_splits_at_points=int(ccount[2]),
+        segment_overlaps=int(ccount[3]),
+        crossing_points=int(ccount[4]),
+        crossings_on_points=int(ccount[5]),
+        constraint_crossed_flips=int(ccount[6]),
+        constraint_flip_tests=int(ccount[0]),
+        constraint_flips=int(ccount[1]),
+        seconds_constrain=t5 - t4,
     )
     return Tin(
         points=pts,
@@ -520,4 +714,5 @@ def triangulate(
         hull_table=hull_table,
         stats=stats,
         kernel_scale=scale,
+        edge_constraint=edge_constraint,
     )

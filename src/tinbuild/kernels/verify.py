@@ -11,7 +11,8 @@ What is checked, and why it is enough:
    one triangle (on their left), each turn is a left turn or straight (exact orient2d), and the
    loop winds once;
 5. every internal edge is legal: the apex of the right triangle is not strictly inside the
-   circle of the left one (exact in-circle test, independent of the S test used to build).
+   circle of the left one (exact in-circle test, independent of the S test used to build);
+   with breaklines, every internal edge that is not a breakline edge (``cons`` 0) is legal.
 
 With 2-4, the triangles form a disk (Euler characteristic 1, one boundary loop) mapped to the
 plane with every triangle positively oriented and the boundary onto a convex polygon winding
@@ -38,10 +39,11 @@ BAD_HULL = 5
 NOT_CONVEX = 6
 NOT_DELAUNAY = 7
 BAD_INDEX = 8
+BAD_CONSTRAINT = 9
 
 
 @jit
-def verify_tables(xy, ed, te, tv, hull):
+def verify_tables(xy, ed, te, tv, hull, cons):
     x = xy[:, 0]
     y = xy[:, 1]
     es = ed[:, 0]
@@ -128,11 +130,15 @@ def verify_tables(xy, ed, te, tv, hull):
         turning += math.atan2(ux * vy - uy * vx, dot)
     if abs(turning - 2.0 * math.pi) > 1.0:
         return NOT_CONVEX, -1
-    # Delaunay: one in-circle test per internal edge
+    # Delaunay: one in-circle test per internal edge that is not a breakline edge
+    if cons.shape[0] != ne:
+        return BAD_CONSTRAINT, -1
     for e in range(ne):
+        if cons[e] > 2:
+            return BAD_CONSTRAINT, e
         t1 = el[e]
         t2 = er[e]
-        if t1 < 0 or t2 < 0:
+        if t1 < 0 or t2 < 0 or cons[e] != 0:
             continue
         a = es[e]
         b = ee[e]

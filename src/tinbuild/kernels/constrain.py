@@ -1,0 +1,619 @@
+r"""Breaklines: segments inserted into a Delaunay triangulation, giving the constrained
+Delaunay triangulation (CDT).
+
+Each segment a -> b is inserted by a walk and edge flips (S. W. Sloan, "A fast algorithm for
+generating constrained Delaunay triangulations", Computers & Structures 47 (1993) 441-450):
+
+1. Around a, find the edge that runs along a -> b, or the triangle whose wedge at a holds the
+   direction to b (exact orientation tests).
+2. Walk from that triangle towards b, collecting the edges the segment crosses. The walk stops
+   early at a point lying exactly on the segment (orient2d == 0): the segment is split there
+   and the rest, x -> b, is inserted afterwards.
+3. While edges still cross a -> b, flip one whose quadrilateral is strictly convex (one always
+   is; Sloan's lemma); a flipped edge that still crosses goes back in the queue.
+4. Mark the edge a -> b constrained, then restore the empty-circle property with the course's
+   flip loop, which never flips a constrained edge (Lawson's flips converge to the CDT).
+
+Cases the issue names, each counted:
+
+- an edge already constrained along the segment (overlapping or repeated segments): kept once,
+  ``hard`` wins over ``soft``;
+- a segment through an existing point: split there;
+- a segment crossing an already inserted constrained edge u -> w: the intersection point p is
+  computed (see :func:`intersection`), inserted as a new vertex (in a triangle, on an edge, or
+  onto an existing vertex when it rounds onto one), and both segments are re-inserted in two
+  pieces through p. p is off the exact lines by rounding, so the pieces are re-walked, never
+  assumed to be edges.
+
+The tables grow as vertices are added (capacity doubled when full); the function returns the
+(possibly new) arrays. It never raises: the status says what went wrong.
+"""
+
+import numpy as np
+
+from tinbuild._jit import jit, jit_inline
+from tinbuild.kernels.flips import flip, grown, nxt, prv, side_of
+from tinbuild.kernels.locate import _AT_VERTEX, _FAILED, _IN, _OUTSIDE, _other, locate
+from tinbuild.kernels.predicates import flip_s, orient2d, orient2d_exact
+
+OK = 0
+LOOP_LIMIT = 1  # far more steps than any valid input needs: a broken table or a runaway cascade
+OUTSIDE = 2  # an intersection point rounded outside the convex hull
+BROKEN = 3  # a table inconsistency met during a walk
+
+NONE = 0
+HARD = 1
+SOFT = 2
+
+# counters (int64): 0 flip tests, 1 flips (legalisation), 2 splits at existing points,
+# 3 overlaps (an edge constrained twice), 4 crossing points inserted, 5 crossing points that
+# rounded onto an existing vertex, 6 crossed edges removed (Sloan flips), 7 constrained edges
+N_COUNTERS = 8
+
+
+@jit_inline
+def _merge_kind(a, b):
+    """The constraint kept when two segments share an edge: hard wins over soft."""
+    if a == HARD or b == HARD:
+        return np.uint8(HARD)
+    if a == SOFT or b == SOFT:
+        return np.uint8(SOFT)
+    return np.uint8(NONE)
+
+
+@jit_inline
+def _flip_tracked(ed, te, tv, vedge, e, t1, k1, t2, k2):
+    """flip() and keep ``vedge`` (one edge per vertex) valid: A and B lose edge e."""
+    a = tv[t1, k1]
+    b = tv[t1, nxt(k1)]
+    flip(ed, te, tv, e, t1, k1, t2, k2)
+    # after the flip t1 = (C, A, D) with sides e_CA, e_AD, e; t2 = (D, B, C): e_DB, e_BC, e
+    vedge[a] = te[t1, 0]
+    vedge[b] = te[t2, 1]
+
+
+@jit
+def legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, sp, counters):
+    """The course's flip loop on ``stack[:sp]`` (marked edges), never flipping a constrained
+    or hull edge. Returns the (possibly grown) stack."""
+    while sp > 0:
+        sp -= 1
+        e = stack[sp]
+        mark[e] = 0
+        if cons[e] != NONE:
+            continue
+        t1 = ed[e, 2]
+        t2 = ed[e, 3]
+        if t1 < 0 or t2 < 0:
+            continue
+        k1 = side_of(te, t1, e)
+        k2 = side_of(te, t2, e)
+        a = tv[t1, k1]
+        b = tv[t1, nxt(k1)]
+        c = tv[t1, prv(k1)]
+        d = tv[t2, prv(k2)]
+        counters[0] += 1
+        if (
+            flip_s(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1])
+            < 0.0
+        ):
+            _flip_tracked(ed, te, tv, vedge, e, t1, k1, t2, k2)
+            counters[1] += 1
+            stack = grown(stack, sp + 4)
+            for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
+                if mark[q] == 0 and cons[q] == NONE and ed[q, 2] >= 0 and ed[q, 3] >= 0:
+                    mark[q] = 1
+                    stack[sp] = q
+                    sp += 1
+    return stack
+
+
+@jit_inline
+def _push_edge(ed, cons, mark, stack, sp, q):
+    if mark[q] == 0 and cons[q] == NONE and ed[q, 2] >= 0 and ed[q, 3] >= 0:
+        mark[q] = 1
+        stack[sp] = q
+        sp += 1
+    return sp
+
+
+@jit
+def intersection(xy, z, a, b, ka, u, w, ku):
+    """The crossing point of segments a-b and u-w (which cross properly), and its z.
+
+    With D1 = orient(u, w, a), D2 = orient(u, w, b) computed exactly (expansions, rounded to
+    their leading component: relative error below 2**-51), t = D1 / (D1 - D2) has no
+    cancellation (D1 and D2 have opposite signs) and is accurate to a few ulps; likewise s on
+    u-w. The point is a + t (b - a) on the SHORTER of the two segments, so its error is a few
+    ulps of the shorter length (and of the coordinates' magnitude). z is interpolated along
+    each line at t and s: a hard line's z wins over a soft one's; two lines of the same kind
+    give the mean."""
+    ax = xy[a, 0]
+    ay = xy[a, 1]
+    bx = xy[b, 0]
+    by = xy[b, 1]
+    ux = xy[u, 0]
+    uy = xy[u, 1]
+    wx = xy[w, 0]
+    wy = xy[w, 1]
+    d1 = orient2d_exact(ux, uy, wx, wy, ax, ay)
+    d2 = orient2d_exact(ux, uy, wx, wy, bx, by)
+    t = d1 / (d1 - d2)
+    e1 = orient2d_exact(ax, ay, bx, by, ux, uy)
+    e2 = orient2d_exact(ax, ay, bx, by, wx, wy)
+    s = e1 / (e1 - e2)
+    t = min(max(t, 0.0), 1.0)
+    s = min(max(s, 0.0), 1.0)
+    lab = (bx - ax) * (bx - ax) + (by - ay) * (by - ay)
+    luw = (wx - ux) * (wx - ux) + (wy - uy) * (wy - uy)
+    if lab <= luw:
+        px = ax + t * (bx - ax)
+        py = ay + t * (by - ay)
+    else:
+        px = ux + s * (wx - ux)
+        py = uy + s * (wy - uy)
+    z_ab = z[a] + t * (z[b] - z[a])
+    z_uw = z[u] + s * (z[w] - z[u])
+    if ka == HARD and ku != HARD:
+        pz = z_ab
+    elif ku == HARD and ka != HARD:
+        pz = z_uw
+    else:
+        pz = 0.5 * (z_ab + z_uw)
+    return px, py, pz
+
+
+@jit
+def _grow_rows(a, rows):
+    if rows <= a.shape[0]:
+        return a
+    out = np.empty((max(rows, a.shape[0] + a.shape[0] // 8 + 1024), a.shape[1]), a.dtype)
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            out[i, j] = a[i, j]
+    return out
+
+
+@jit
+def _grow_flat(a, rows, fill):
+    if rows <= a.shape[0]:
+        return a
+    out = np.full(max(rows, a.shape[0] + a.shape[0] // 8 + 1024), fill, a.dtype)
+    for i in range(a.shape[0]):
+        out[i] = a[i]
+    return out
+
+
+@jit
+def _insert_in_triangle(ed, te, tv, vedge, t, p, ne, nt):
+    """Split triangle t = (v0, v1, v2) at p into (v0, v1, p), (v1, v2, p), (v2, v0, p).
+
+    New edges f_k = v_k -> p (ne, ne + 1, ne + 2), new triangles nt, nt + 1. Returns the three
+    old sides (now opposite p)."""
+    v0 = tv[t, 0]
+    v1 = tv[t, 1]
+    v2 = tv[t, 2]
+    e0 = te[t, 0]
+    e1 = te[t, 1]
+    e2 = te[t, 2]
+    f0 = ne
+    f1 = ne + 1
+    f2 = ne + 2
+    t0 = t
+    t1 = nt
+    t2 = nt + 1
+    tv[t0, 0] = v0
+    tv[t0, 1] = v1
+    tv[t0, 2] = p
+    te[t0, 0] = e0
+    te[t0, 1] = f1
+    te[t0, 2] = f0
+    tv[t1, 0] = v1
+    tv[t1, 1] = v2
+    tv[t1, 2] = p
+    te[t1, 0] = e1
+    te[t1, 1] = f2
+    te[t1, 2] = f1
+    tv[t2, 0] = v2
+    tv[t2, 1] = v0
+    tv[t2, 2] = p
+    te[t2, 0] = e2
+    te[t2, 1] = f0
+    te[t2, 2] = f2
+    # f_k: v_k -> p, left where traversed v_k -> p
+    ed[f0, 0] = v0
+    ed[f0, 1] = p
+    ed[f0, 2] = t2
+    ed[f0, 3] = t0
+    ed[f1, 0] = v1
+    ed[f1, 1] = p
+    ed[f1, 2] = t0
+    ed[f1, 3] = t1
+    ed[f2, 0] = v2
+    ed[f2, 1] = p
+    ed[f2, 2] = t1
+    ed[f2, 3] = t2
+    if ed[e1, 2] == t:
+        ed[e1, 2] = t1
+    else:
+        ed[e1, 3] = t1
+    if ed[e2, 2] == t:
+        ed[e2, 2] = t2
+    else:
+        ed[e2, 3] = t2
+    vedge[p] = f0
+    return e0, e1, e2
+
+
+@jit
+def _insert_on_edge(ed, te, tv, cons, vedge, t1, k1, p, ne, nt):
+    """Split side k1 of t1 (edge e: A -> B, t1 = (A, B, C)) at p, and the triangle t2 = (B, A,
+    D) on its other side if there is one. e becomes A -> p, g = p -> B is new (both keep e's
+    constraint), h = p -> C and i = p -> D are new. Returns (edges used, triangles used,
+    outer edges: e_BC, e_CA, e_AD, e_DB with -1 for the missing ones on the hull)."""
+    e = te[t1, k1]
+    a = tv[t1, k1]
+    b = tv[t1, nxt(k1)]
+    c = tv[t1, prv(k1)]
+    e_bc = te[t1, nxt(k1)]
+    e_ca = te[t1, prv(k1)]
+    t2 = _other(ed, e, t1)
+    g = ne
+    h = ne + 1
+    t3 = nt
+    # t1 -> (A, p, C): e (A -> p), h (p -> C), e_CA; t3 = (p, B, C): g, e_BC, h reversed
+    tv[t1, 0] = a
+    tv[t1, 1] = p
+    tv[t1, 2] = c
+    te[t1, 0] = e
+    te[t1, 1] = h
+    te[t1, 2] = e_ca
+    tv[t3, 0] = p
+    tv[t3, 1] = b
+    tv[t3, 2] = c
+    te[t3, 0] = g
+    te[t3, 1] = e_bc
+    te[t3, 2] = h
+    if ed[e_bc, 2] == t1:
+        ed[e_bc, 2] = t3
+    else:
+        ed[e_bc, 3] = t3
+    ed[h, 0] = p
+    ed[h, 1] = c
+    ed[h, 2] = t1
+    ed[h, 3] = t3
+    # e was A -> B with t1 on its left (t1 traverses A -> B)
+    ed[e, 0] = a
+    ed[e, 1] = p
+    ed[e, 2] = t1
+    ed[g, 0] = p
+    ed[g, 1] = b
+    ed[g, 2] = t3
+    cons[g] = cons[e]
+    vedge[p] = e
+    vedge[b] = g
+    e_ad = -1
+    e_db = -1
+    if t2 < 0:
+        ed[e, 3] = -1
+        ed[g, 3] = -1
+        return ne + 2, nt + 1, e_bc, e_ca, e_ad, e_db
+    k2 = side_of(te, t2, e)  # t2 = (B, A, D): side k2 runs B -> A
+    d = tv[t2, prv(k2)]
+    e_ad = te[t2, nxt(k2)]
+    e_db = te[t2, prv(k2)]
+    i = ne + 2
+    t4 = nt + 1
+    # t2 -> (p, A, D): e reversed (p -> A), e_AD, i reversed (D -> p); t4 = (B, p, D)
+    tv[t2, 0] = p
+    tv[t2, 1] = a
+    tv[t2, 2] = d
+    te[t2, 0] = e
+    te[t2, 1] = e_ad
+    te[t2, 2] = i
+    tv[t4, 0] = b
+    tv[t4, 1] = p
+    tv[t4, 2] = d
+    te[t4, 0] = g
+    te[t4, 1] = i
+    te[t4, 2] = e_db
+    if ed[e_db, 2] == t2:
+        ed[e_db, 2] = t4
+    else:
+        ed[e_db, 3] = t4
+    ed[e, 3] = t2
+    ed[g, 3] = t4
+    ed[i, 0] = p
+    ed[i, 1] = d
+    ed[i, 2] = t4
+    ed[i, 3] = t2
+    return ne + 3, nt + 2, e_bc, e_ca, e_ad, e_db
+
+
+@jit
+def _around(xy, ed, te, tv, vedge, a, b):
+    """Around a: (0, edge) when an edge runs from a along the ray to b; (1, triangle) when b
+    is strictly inside the triangle's wedge at a; (-1, -1) when neither is found."""
+    e0 = vedge[a]
+    if e0 < 0:
+        return -1, -1
+    t0 = ed[e0, 2] if ed[e0, 2] >= 0 else ed[e0, 3]
+    ax = xy[a, 0]
+    ay = xy[a, 1]
+    bx = xy[b, 0]
+    by = xy[b, 1]
+    for direction in range(2):  # CCW from t0 until the hull, then CW
+        t = t0
+        for _ in range(te.shape[0] + 1):
+            ka = 0
+            if tv[t, 1] == a:
+                ka = 1
+            elif tv[t, 2] == a:
+                ka = 2
+            u = tv[t, nxt(ka)]
+            w = tv[t, prv(ka)]
+            o1 = orient2d(ax, ay, xy[u, 0], xy[u, 1], bx, by)
+            if o1 == 0.0 and (xy[u, 0] - ax) * (bx - ax) + (xy[u, 1] - ay) * (by - ay) > 0.0:
+                return 0, te[t, ka]
+            o2 = orient2d(ax, ay, xy[w, 0], xy[w, 1], bx, by)
+            if o2 == 0.0 and (xy[w, 0] - ax) * (bx - ax) + (xy[w, 1] - ay) * (by - ay) > 0.0:
+                return 0, te[t, prv(ka)]
+            if o1 > 0.0 and o2 < 0.0:
+                return 1, t
+            # CCW: across the side w -> a; CW: across the side a -> u
+            e = te[t, prv(ka)] if direction == 0 else te[t, ka]
+            t = _other(ed, e, t)
+            if t < 0 or t == t0:
+                break
+        if t == t0:
+            break  # a full turn: a is inside, nothing more to see
+    return -1, -1
+
+
+@jit
+def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
+    """Insert segments ``seg`` (S, 2) of point ids, of kinds ``kind`` (S,) (HARD / SOFT), into
+    the Delaunay triangulation held in the first n / ne / nt rows of xy, z, ed, te / tv.
+
+    Returns (status, xy, z, ed, te, tv, cons, n, ne, nt): the arrays possibly reallocated
+    (larger), ``cons`` the constraint of each edge (NONE / HARD / SOFT)."""
+    cons = np.zeros(ed.shape[0], np.uint8)
+    mark = np.zeros(ed.shape[0], np.uint8)
+    vedge = np.full(xy.shape[0], -1, np.int32)
+    for e in range(ne):
+        vedge[ed[e, 0]] = e
+        vedge[ed[e, 1]] = e
+    ns = seg.shape[0]
+    cap = ns + 64
+    wa = np.empty(cap, np.int32)
+    wb = np.empty(cap, np.int32)
+    wk = np.empty(cap, np.uint8)
+    sp = 0
+    for s in range(ns - 1, -1, -1):
+        wa[sp] = seg[s, 0]
+        wb[sp] = seg[s, 1]
+        wk[sp] = kind[s]
+        sp += 1
+    crossed = np.empty(64, np.int32)
+    ctri = np.empty(64, np.int32)
+    stack = np.empty(64, np.int32)
+    steps = np.int64(0)
+    while sp > 0:
+        sp -= 1
+        a = wa[sp]
+        b = wb[sp]
+        k = wk[sp]
+        if a == b:
+            continue
+        steps += 1
+        if steps > max_steps:
+            return LOOP_LIMIT, xy, z, ed, te, tv, cons, n, ne, nt
+        case, first = _around(xy, ed, te, tv, vedge, a, b)
+        if case < 0:
+            return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
+        if case == 0:
+            e = first
+            u = ed[e, 1] if ed[e, 0] == a else ed[e, 0]
+            if cons[e] != NONE:
+                counters[3] += 1
+            else:
+                counters[7] += 1
+            cons[e] = _merge_kind(cons[e], k)
+            if u != b:
+                counters[2] += 1  # through an existing point
+                wa, wb, wk = _grow_work(wa, wb, wk, sp + 1)
+                wa[sp] = u
+                wb[sp] = b
+                wk[sp] = k
+                sp += 1
+            continue
+        # the walk from the wedge triangle towards b
+        t = first
+        ka = 0
+        if tv[t, 1] == a:
+            ka = 1
+        elif tv[t, 2] == a:
+            ka = 2
+        u = tv[t, nxt(ka)]
+        w = tv[t, prv(ka)]
+        e = te[t, nxt(ka)]
+        nc = 0
+        end = -1
+        hit = -1  # a constrained edge crossed
+        for _ in range(te.shape[0] + 1):
+            if cons[e] != NONE:
+                hit = e
+                break
+            crossed = grown(crossed, nc + 2)
+            ctri = grown(ctri, nc + 2)
+            crossed[nc] = e
+            ctri[nc] = t
+            nc += 1
+            t2 = _other(ed, e, t)
+            if t2 < 0:
+                return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
+            k2 = side_of(te, t2, e)
+            x = tv[t2, prv(k2)]
+            if x == b:
+                ctri[nc] = t2
+                end = b
+                break
+            o = orient2d(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[x, 0], xy[x, 1])
+            if o == 0.0:
+                ctri[nc] = t2
+                end = x
+                break
+            if o > 0.0:
+                e = te[t2, nxt(k2)]  # u -> x
+                w = x
+            else:
+                e = te[t2, prv(k2)]  # x -> w
+                u = x
+            t = t2
+        if hit >= 0:
+            # the segment crosses the constrained edge u -> w: insert their crossing point
+            ku = cons[hit]
+            px, py, pz = intersection(xy, z, a, b, k, u, w, ku)
+            res, lt, lk = locate(xy, ed, te, tv, t, px, py)
+            if res == _OUTSIDE:
+                return OUTSIDE, xy, z, ed, te, tv, cons, n, ne, nt
+            if res == _FAILED:
+                return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
+            cons[hit] = NONE
+            counters[7] -= 1
+            counters[4] += 1
+            stack = grown(stack, 9)
+            sp0 = 0
+            if res == _AT_VERTEX:
+                v = lk
+                counters[5] += 1
+            else:
+                xy = _grow_rows(xy, n + 1)
+                z = _grow_flat(z, n + 1, np.nan)
+                vedge = _grow_flat(vedge, n + 1, -1)
+                ed = _grow_rows(ed, ne + 3)
+                cons = _grow_flat(cons, ne + 3, 0)
+                mark = _grow_flat(mark, ne + 3, 0)
+                te = _grow_rows(te, nt + 2)
+                tv = _grow_rows(tv, nt + 2)
+                v = n
+                xy[v, 0] = px
+                xy[v, 1] = py
+                z[v] = pz
+                n += 1
+                stack = grown(stack, 9)
+                if res == _IN:
+                    o0, o1, o2 = _insert_in_triangle(ed, te, tv, vedge, lt, v, ne, nt)
+                    ne += 3
+                    nt += 2
+                    sp0 = _push_edge(ed, cons, mark, stack, sp0, o0)
+                    sp0 = _push_edge(ed, cons, mark, stack, sp0, o1)
+                    sp0 = _push_edge(ed, cons, mark, stack, sp0, o2)
+                else:
+                    se = te[lt, lk]
+                    if cons[se] != NONE:
+                        # p is exactly on another constrained edge: both halves keep it
+                        counters[7] += 1
+                    ne, nt, q0, q1, q2, q3 = _insert_on_edge(
+                        ed, te, tv, cons, vedge, lt, lk, v, ne, nt
+                    )
+                    sp0 = _push_edge(ed, cons, mark, stack, sp0, q0)
+                    sp0 = _push_edge(ed, cons, mark, stack, sp0, q1)
+                    if q2 >= 0:
+                        sp0 = _push_edge(ed, cons, mark, stack, sp0, q2)
+                        sp0 = _push_edge(ed, cons, mark, stack, sp0, q3)
+            # u -> w is free now: it may have to flip (wherever p landed)
+            sp0 = _push_edge(ed, cons, mark, stack, sp0, hit)
+            stack = legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, sp0, counters)
+            # LIFO: the crossed line's two pieces first, then the segment's
+            wa, wb, wk = _grow_work(wa, wb, wk, sp + 4)
+            wa[sp] = a
+            wb[sp] = v
+            wk[sp] = k
+            wa[sp + 1] = v
+            wb[sp + 1] = b
+            wk[sp + 1] = k
+            wa[sp + 2] = u
+            wb[sp + 2] = v
+            wk[sp + 2] = ku
+            wa[sp + 3] = v
+            wb[sp + 3] = w
+            wk[sp + 3] = ku
+            sp += 4
+            continue
+        if end < 0:
+            return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
+        if end != b:
+            counters[2] += 1
+            wa, wb, wk = _grow_work(wa, wb, wk, sp + 1)
+            wa[sp] = end
+            wb[sp] = b
+            wk[sp] = k
+            sp += 1
+        # Sloan: flip the crossed edges away (a queue; a flipped edge still crossing returns)
+        head = 0
+        count = nc
+        guard = np.int64(0)
+        limit = np.int64(nc) * np.int64(nc) * 4 + 64
+        found = -1
+        while count > 0:
+            guard += 1
+            if guard > limit:
+                return LOOP_LIMIT, xy, z, ed, te, tv, cons, n, ne, nt
+            e = crossed[head]
+            head = head + 1 if head + 1 < nc else 0
+            count -= 1
+            t1 = ed[e, 2]
+            t2 = ed[e, 3]
+            k1 = side_of(te, t1, e)
+            k2 = side_of(te, t2, e)
+            pa = tv[t1, k1]
+            pb = tv[t1, nxt(k1)]
+            pc = tv[t1, prv(k1)]
+            pd = tv[t2, prv(k2)]
+            oa = orient2d(xy[pc, 0], xy[pc, 1], xy[pd, 0], xy[pd, 1], xy[pa, 0], xy[pa, 1])
+            ob = orient2d(xy[pc, 0], xy[pc, 1], xy[pd, 0], xy[pd, 1], xy[pb, 0], xy[pb, 1])
+            if (oa > 0.0 and ob < 0.0) or (oa < 0.0 and ob > 0.0):
+                _flip_tracked(ed, te, tv, vedge, e, t1, k1, t2, k2)
+                counters[6] += 1
+                # the new edge pd -> pc: does it still cross a -> end?
+                if pc != a and pc != end and pd != a and pd != end:
+                    oc = orient2d(xy[a, 0], xy[a, 1], xy[end, 0], xy[end, 1], xy[pc, 0], xy[pc, 1])
+                    od = orient2d(xy[a, 0], xy[a, 1], xy[end, 0], xy[end, 1], xy[pd, 0], xy[pd, 1])
+                    if (oc > 0.0 and od < 0.0) or (oc < 0.0 and od > 0.0):
+                        crossed[(head + count) % nc] = e
+                        count += 1
+                        continue
+                if (pc == a and pd == end) or (pc == end and pd == a):
+                    found = e
+            else:
+                crossed[(head + count) % nc] = e
+                count += 1
+        if found < 0:
+            return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
+        cons[found] = k
+        counters[7] += 1
+        # restore the empty-circle property inside the cavity and on its border
+        sp0 = 0
+        stack = grown(stack, 3 * (nc + 1))
+        for i in range(nc + 1):
+            tt = ctri[i]
+            for j in range(3):
+                sp0 = _push_edge(ed, cons, mark, stack, sp0, te[tt, j])
+        stack = legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, sp0, counters)
+    return OK, xy, z, ed, te, tv, cons, n, ne, nt
+
+
+@jit
+def _grow_work(wa, wb, wk, need):
+    if need <= wa.shape[0]:
+        return wa, wb, wk
+    m = max(need, 2 * wa.shape[0])
+    na = np.empty(m, wa.dtype)
+    nb = np.empty(m, wb.dtype)
+    nk = np.empty(m, wk.dtype)
+    for i in range(wa.shape[0]):
+        na[i] = wa[i]
+        nb[i] = wb[i]
+        nk[i] = wk[i]
+    return na, nb, nk
