@@ -577,6 +577,8 @@ def test_tap_and_like_give_the_same_grid(plane, tmp_path):
 
 
 def test_clip_keeps_only_triangles_inside_the_area(plane, tmp_path):
+    """The clip polygon's boundary is inserted as (soft) breaklines, so the kept triangles
+    tile the polygon exactly instead of stopping at a jagged line of whole triangles."""
     shapely = pytest.importorskip("shapely")
     box = shapely.box(X0 + 20, Y0 + 20, X0 + 70, Y0 + 60)
     schema = {"geometry": "Polygon", "properties": {}}
@@ -590,11 +592,16 @@ def test_clip_keeps_only_triangles_inside_the_area(plane, tmp_path):
         rings = [shapely.geometry.shape(f["geometry"]) for f in src]
     assert rings and all(box.covers(r) for r in rings)
     report = json.loads((tmp_path / "c.json").read_text())
-    assert report["counts"]["trimmed_clip"] == plane["n_triangles"] - len(rings)
-    # every triangle of the full TIN that the box covers is kept
-    tri = spatial.Delaunay(plane["xyz"][:, :2])
-    inside = sum(box.covers(shapely.Polygon(plane["xyz"][s, :2])) for s in tri.simplices)
-    assert len(rings) == inside
+    assert report["counts"]["trimmed_clip"] == report["counts"]["triangles"] - len(rings)
+    # the kept triangles cover the box exactly (the plane's points surround it)
+    kept = shapely.union_all(rings)
+    assert kept.area == pytest.approx(box.area, rel=1e-12)
+    assert box.symmetric_difference(kept).area < 1e-9 * box.area
+    # the clip corners are TIN points with the surface z of the plane (z = f(x, y) exactly
+    # linear in the fixture, so interpolation is exact up to rounding)
+    corners = {(round(x, 6), round(y, 6)) for r in rings for x, y, _ in r.exterior.coords}
+    for c in shapely.get_coordinates(box)[:4]:
+        assert (round(c[0], 6), round(c[1], 6)) in corners
 
 
 def test_library_warnings_become_warning_lines(plane, tmp_path):

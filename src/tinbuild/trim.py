@@ -409,7 +409,21 @@ def read_clip_polygons(path, layer=None):
     return area, crs
 
 
-def trim(points, triangles, neighbors, *, max_edge=None, clip=None):
+def clip_mask_constrained(points, triangles, polygons):
+    """Keep the triangles inside the clip area when its boundary is made of TIN edges (the
+    clip rings were inserted as breaklines): then no triangle crosses the boundary, and a
+    triangle is inside exactly when its centroid is (strictly inside, far from the edges by a
+    third of its heights), so the kept TIN follows the polygon exactly."""
+    import shapely
+
+    points, triangles = _check_tin_arrays(points, triangles)
+    area = _clip_area(polygons)
+    shapely.prepare(area)
+    c = points[triangles][:, :, :2].mean(axis=1)
+    return np.asarray(shapely.intersects_xy(area, c[:, 0], c[:, 1]), bool)
+
+
+def trim(points, triangles, neighbors, *, max_edge=None, clip=None, clip_constrained=False):
     """Apply the boundary control of the CLI: peeling first, then the clip.
 
     Parameters
@@ -418,6 +432,9 @@ def trim(points, triangles, neighbors, *, max_edge=None, clip=None):
         Peeling length (see :func:`max_edge_mask`); ``"auto"`` uses :func:`auto_max_edge`.
     clip : shapely geometry, sequence of geometries, or None
         Clip area (see :func:`clip_mask`).
+    clip_constrained : bool
+        The clip rings are edges of the TIN (inserted as breaklines): keep the triangles
+        inside them (:func:`clip_mask_constrained`) instead of the covered ones.
 
     Returns
     -------
@@ -440,7 +457,8 @@ def trim(points, triangles, neighbors, *, max_edge=None, clip=None):
         keep = max_edge_mask(points, triangles, neighbors, report.max_edge)
         report.removed_max_edge = int(len(keep) - keep.sum())
     if clip is not None:
-        inside = clip_mask(points, triangles, clip)
+        mask = clip_mask_constrained if clip_constrained else clip_mask
+        inside = mask(points, triangles, clip)
         report.removed_clip = int((keep & ~inside).sum())
         keep &= inside
     report.kept = int(keep.sum())

@@ -329,6 +329,31 @@ def _progress_factory(enabled: bool, guard: _InterruptGuard):
     help="Keep only the triangles inside the polygons of this vector file.",
 )
 @click.option(
+    "--breaklines",
+    "breaklines",
+    type=click.Path(dir_okay=False),
+    multiple=True,
+    metavar="LINES",
+    help="Hard breaklines (vector lines, with or without Z): their segments become TIN edges. "
+    "Repeatable.",
+)
+@click.option(
+    "--soft-breaklines",
+    "soft_breaklines",
+    type=click.Path(dir_okay=False),
+    multiple=True,
+    metavar="LINES",
+    help="Soft breaklines: TIN edges as well, marked soft (hard wins where they meet). Repeatable.",
+)
+@click.option(
+    "--breakline-z",
+    type=click.Choice(["line", "surface"], case_sensitive=False),
+    default="line",
+    show_default=True,
+    help="z of breakline vertices when the lines have Z: the line's own, or the points' surface "
+    "(lines without Z always take the surface).",
+)
+@click.option(
     "--report",
     "report_path",
     type=click.Path(dir_okay=False),
@@ -580,9 +605,23 @@ def _plan(kw: dict, quiet: bool) -> dict:
             raise InputError(f"input is a folder, not a file: {path}")
     if kw["clip"] is not None and not os.path.isfile(kw["clip"]):
         raise InputError(f"--clip file not found: {kw['clip']}")
+    for option, paths in (
+        ("--breaklines", kw["breaklines"]),
+        ("--soft-breaklines", kw["soft_breaklines"]),
+    ):
+        for path in paths:
+            if not os.path.exists(path):
+                raise InputError(f"{option} file not found: {path}")
+            if os.path.isdir(path):
+                raise InputError(f"{option} is a folder, not a file: {path}")
 
     # Outputs: not an input, folder writable, nothing clobbered without --overwrite.
     input_real = {os.path.realpath(p) for p in inputs if p != "-"}
+    input_real |= {
+        os.path.realpath(p)
+        for p in (*kw["breaklines"], *kw["soft_breaklines"], kw["clip"])
+        if p is not None
+    }
     all_targets = [t for o in out for t in o["targets"]]
     for extra in (preview,):
         if extra is not None:
@@ -618,17 +657,79 @@ def _plan(kw: dict, quiet: bool) -> dict:
     }
 
 
+def _read_clip(plan: dict, cloud):
+    """The --clip area, in the points' CRS."""
+    from tinbuild.crs import crs_equal, crs_label, reproject_xy
+    from tinbuild.trim import read_clip_polygons
+
+    clip_area, clip_crs = read_clip_polygons(plan["clip"])
+    if clip_crs is not None and cloud.crs is not None and not crs_equal(clip_crs, cloud.crs):
+        import shapely
+
+        log.warning(
+            "--clip %s is in %s; reprojected to the points' %s",
+            plan["clip"],
+            crs_label(clip_crs),
+            crs_label(cloud.crs),
+        )
+        clip_area = shapely.transform(clip_area, lambda xy: reproject_xy(xy, clip_crs, cloud.crs))
+    elif (clip_crs is None) != (cloud.crs is None):
+        log.warning(
+            "--clip %s is in %s and the points in %s: assuming the same coordinates",
+            plan["clip"],
+            crs_label(clip_crs),
+            crs_label(cloud.crs),
+        )
+    return clip_area
+
+
+def _read_breaklines(plan: dict, cloud) -> list:
+    """The --breaklines / --soft-breaklines files, reprojected to the points' CRS."""
+    from tinbuild.breaklines import read_lines
+    from tinbuild.crs import crs_equal, crs_label, reproject_xy
+
+    sets = []
+    for option, kind, paths in (
+        ("--breaklines", "hard", plan["breaklines"]),
+        ("--soft-breaklines", "soft", plan["soft_breaklines"]),
+    ):
+        for path in paths:
+            s = read_lines(path, kind)
+            for message in s.warnings:
+                log.warning("%s", message)
+            if s.crs is not None and cloud.crs is not None and not crs_equal(s.crs, cloud.crs):
+                log.warning(
+                    "%s %s is in %s; reprojected to the points' %s",
+                    option,
+                    path,
+                    crs_label(s.crs),
+                    crs_label(cloud.crs),
+                )
+                for line in s.lines:
+                    line[:, :2] = reproject_xy(line[:, :2], s.crs, cloud.crs)
+            elif (s.crs is None) != (cloud.crs is None):
+                log.warning(
+                    "%s %s is in %s and the points in %s: assuming the same coordinates",
+                    option,
+                    path,
+                    crs_label(s.crs),
+                    crs_label(cloud.crs),
+                )
+            sets.append(s)
+    return sets
+
+
 def _run(plan: dict, written: list[str]) -> None:
     t_start = plan["t_start"]
     seconds: dict[str, float] = {}
 
     import numpy as np
 
-    from tinbuild.crs import crs_equal, crs_label, reproject_xy
+    from tinbuild.crs import crs_label
     from tinbuild.errors import DegenerateInputError
     from tinbuild.io.readers import read_points
     from tinbuild.tin import triangulate
-    from tinbuild.trim import read_clip_polygons, trim
+    from tinbuild.trim import trim
 
     progress = plan["progress"]
     guard = plan["guard"]
@@ -701,14 +802,67 @@ def _run(plan: dict, written: list[str]) -> None:
         grid = make_grid(xyz[:, :2])
 
     guard.check()
+    clip_area = _read_clip(plan, cloud) if plan["clip"] is not None else None
+    line_sets = _read_breaklines(plan, cloud)
+
+    guard.check()
     # --- triangulate ------------------------------------------------------------------------
     t0 = time.perf_counter()
-    tin = triangulate(xyz, duplicates=plan["duplicates"], tolerance=plan["tolerance"])
+    n_input_points = len(xyz)
+    if line_sets or clip_area is not None:
+        from tinbuild.breaklines import assemble, clip_rings
+
+        duplicates = plan["duplicates"]
+        if duplicates == "error":
+            # the rule is about the points: line vertices on points or shared by lines merge
+            triangulate(xyz, duplicates="error", tolerance=plan["tolerance"], threads=1)
+            duplicates = "first"
+
+        def surface():
+            log.info("triangulating the points alone: the surface z of breaklines without Z")
+            return triangulate(xyz, duplicates=duplicates, tolerance=plan["tolerance"])
+
+        asm = assemble(
+            xyz,
+            line_sets,
+            z_mode=plan["breakline_z"],
+            surface=surface,
+            extra_soft=clip_rings(clip_area) if clip_area is not None else (),
+        )
+        for message in asm.warnings:
+            log.warning("%s", message)
+        guard.check()
+        tin = triangulate(
+            asm.points,
+            duplicates=duplicates,
+            tolerance=plan["tolerance"],
+            segments=asm.segments,
+            segment_kinds=asm.kinds,
+        )
+        st = tin.stats
+        log.info(
+            "breaklines: %d line(s), %d vertices, %d segments -> %d constrained edges "
+            "(%d split at points, %d overlaps, %d crossing points, %d zero-length dropped) "
+            "in %.2f s",
+            asm.lines_in,
+            asm.vertices,
+            st.segments_in,
+            st.constrained_edges,
+            st.segment_splits_at_points,
+            st.segment_overlaps,
+            st.crossing_points,
+            st.segments_zero_length,
+            st.seconds_constrain,
+        )
+        point_dups = n_input_points - len(np.unique(tin.point_of_input[:n_input_points]))
+    else:
+        tin = triangulate(xyz, duplicates=plan["duplicates"], tolerance=plan["tolerance"])
+        point_dups = tin.n_duplicates
     t_triangulate = time.perf_counter() - t0
-    if tin.n_duplicates:
+    if point_dups:
         log.warning(
             "merged %d duplicate point(s) (--duplicates %s%s)",
-            tin.n_duplicates,
+            point_dups,
             plan["duplicates"],
             f", --tolerance {plan['tolerance']:g}" if plan["tolerance"] else "",
         )
@@ -736,35 +890,14 @@ def _run(plan: dict, written: list[str]) -> None:
     t0 = time.perf_counter()
     keep = None
     trim_report = None
-    if plan["max_edge"] is not None or plan["clip"] is not None:
-        clip_area = None
-        if plan["clip"] is not None:
-            clip_area, clip_crs = read_clip_polygons(plan["clip"])
-            if (
-                clip_crs is not None
-                and cloud.crs is not None
-                and not crs_equal(clip_crs, cloud.crs)
-            ):
-                import shapely
-
-                log.warning(
-                    "--clip %s is in %s; reprojected to the points' %s",
-                    plan["clip"],
-                    crs_label(clip_crs),
-                    crs_label(cloud.crs),
-                )
-                clip_area = shapely.transform(
-                    clip_area, lambda xy: reproject_xy(xy, clip_crs, cloud.crs)
-                )
-            elif (clip_crs is None) != (cloud.crs is None):
-                log.warning(
-                    "--clip %s is in %s and the points in %s: assuming the same coordinates",
-                    plan["clip"],
-                    crs_label(clip_crs),
-                    crs_label(cloud.crs),
-                )
+    if plan["max_edge"] is not None or clip_area is not None:
         keep, trim_report = trim(
-            tin.points, tin.triangles, tin.neighbors, max_edge=plan["max_edge"], clip=clip_area
+            tin.points,
+            tin.triangles,
+            tin.neighbors,
+            max_edge=plan["max_edge"],
+            clip=clip_area,
+            clip_constrained=clip_area is not None,
         )
         if trim_report.max_edge_auto:
             log.info("--max-edge auto: %g", trim_report.max_edge)

@@ -44,6 +44,7 @@ _PAGE_LEAF = 13
 _PAGE_INTERIOR = 5
 _KIND_INT = 0
 _KIND_REAL = 1
+_KIND_TEXT4 = 2  # a 4-byte ASCII text (the edges' constraint: none / hard / soft)
 
 
 # --------------------------------------------------------------------------------------------
@@ -240,7 +241,7 @@ def _leaf_pages(
 
     points (and point_bytes), vertex_ids (N, k), polygon, dim, srs_id: the geometry, written
     in place as the GeoPackage blob of :func:`_write_blob` (blob_len bytes); kinds (C,)
-    int64: 0 integer / 1 real per attribute
+    int64: 0 integer / 1 real / 2 four-byte text per attribute
     column, slots (C,) its row in ints (I, N) int64 or reals (R, N) float64 (real_bits: the
     same memory viewed as int64). Record columns:
     fid (NULL: it is the rowid), geom, the attributes. Returns (pages (P, page_size) uint8,
@@ -271,6 +272,8 @@ def _leaf_pages(
         for c in range(n_cols):
             if kinds[c] == 0:
                 st, sz = _int_serial(ints[slots[c], i])
+            elif kinds[c] == 2:
+                st, sz = 21, 4  # TEXT of 4 bytes: serial type 13 + 2 * 4
             else:
                 x = reals[slots[c], i]
                 if x != x:
@@ -323,7 +326,7 @@ def _leaf_pages(
         for c in range(n_cols):
             if sizes[c] == 0:
                 continue
-            if kinds[c] == 0:
+            if kinds[c] == 0 or kinds[c] == 2:
                 _put_be(page, at, ints[slots[c], i], sizes[c])
             else:
                 _put_be(page, at, real_bits[slots[c], i], 8)
@@ -585,7 +588,15 @@ def _table_leaves(job):
     kinds, slots, int_rows, real_rows = [], [], [], []
     for values in t["columns"].values():
         values = np.asarray(values)
-        if np.issubdtype(values.dtype, np.integer):
+        if values.dtype.kind in "US":
+            raw = values.astype("S4")
+            if raw.size and (np.char.str_len(raw) != 4).any():
+                raise ValueError("text columns of the bulk writer hold exactly 4 ASCII bytes")
+            kinds.append(_KIND_TEXT4)
+            slots.append(len(int_rows))
+            # the 4 bytes, big-endian, are the integer that _put_be writes back as those bytes
+            int_rows.append(np.ascontiguousarray(raw).view(">u4").astype(np.int64))
+        elif np.issubdtype(values.dtype, np.integer):
             kinds.append(_KIND_INT)
             slots.append(len(int_rows))
             int_rows.append(values.astype(np.int64))

@@ -268,7 +268,15 @@ def _edge_layer(tin, keep):
         right = np.where(right_kept, right, -1)[rows]
     else:
         rows = np.arange(len(edges))
-    columns = {"id": rows.astype(np.int32), "left": left, "right": right}
+    names = np.array(["none", "hard", "soft"])
+    constraint = getattr(tin, "edge_constraint", None)
+    code = np.zeros(len(rows), np.uint8) if constraint is None else np.asarray(constraint)[rows]
+    columns = {
+        "id": rows.astype(np.int32),
+        "left": left,
+        "right": right,
+        "constraint": names[code],
+    }
     return edges[rows, :2], columns
 
 
