@@ -128,6 +128,8 @@ def _targets(path: str, kind: str, driver: str) -> list[str]:
         return [path, *(stem + ext for ext in opt.SHAPEFILE_SIDECARS)]
     if driver == "AAIGrid":
         return [path, stem + ".prj", path + ".aux.xml"]
+    if driver == "2DM":
+        return [path, stem + ".prj"]  # the CRS of a 2DM mesh goes to a .prj sidecar
     if kind == "raster":
         return [path, path + ".aux.xml"]
     return [path]
@@ -267,8 +269,8 @@ def _progress_factory(enabled: bool, guard: _InterruptGuard):
     "-f",
     "--driver",
     metavar="DRIVER",
-    help="Output driver (GPKG, 'ESRI Shapefile', GeoJSON, FlatGeobuf, GTiff, AAIGrid) when the "
-    "extension does not say it.",
+    help="Output driver (GPKG, 'ESRI Shapefile', GeoJSON, FlatGeobuf, GTiff, AAIGrid, LandXML, "
+    "PLY, OBJ, 2DM) when the extension does not say it.",
 )
 @click.option(
     "--input-format",
@@ -416,8 +418,9 @@ def cli(ctx, quiet, verbose, **kwargs):
     The output format comes from the extension of -o (-f to override): .shp .gpkg .geojson .fgb
     write the TIN, one 3D triangle per feature with the attributes id, z_min, z_max, z_mean,
     area_2d, area_3d, slope_deg, slope_pct, aspect (-1 where flat), max_edge, nbr1 nbr2 nbr3 (a
-    .gpkg also gets the layers nodes, edges and hull); .tif .tiff .asc write a DEM. -o may be
-    repeated: all outputs come from the same (trimmed) TIN.
+    .gpkg also gets the layers nodes, edges and hull); .tif .tiff .asc write a DEM; .xml .landxml a
+    LandXML 1.2 surface; .ply .obj .2dm a mesh. -o may be repeated: all outputs come from the
+    same (trimmed) TIN.
 
     DEMs are pixel-is-area: a cell is a rectangle of --res, --bounds are the outer edges of the
     cells (as in gdal_translate and rio), and each cell holds the TIN's plane at the cell CENTRE
@@ -780,6 +783,11 @@ def _run(plan: dict, written: list[str]) -> None:
 
     guard.check()
     # --- write ------------------------------------------------------------------------------
+    if any(o["kind"] == "landxml" for o in plan["outputs"]):
+        # A CRS that LandXML cannot describe (degrees) fails before any output is written.
+        from tinbuild.io.landxml import landxml_units
+
+        landxml_units(cloud.crs)
     write_info = []
     attributes_s = 0.0
     rasterize_s = 0.0
@@ -791,7 +799,30 @@ def _run(plan: dict, written: list[str]) -> None:
     for o in ordered:
         guard.check()
         t0 = time.perf_counter()
-        if o["kind"] == "vector":
+        if o["kind"] == "landxml":
+            from tinbuild.io.landxml import write_landxml
+
+            info = write_landxml(
+                o["path"],
+                tin,
+                keep=keep,
+                crs=crs,
+                overwrite=plan["overwrite"],
+                progress=progress(f"writing {o['path']}"),
+            )
+        elif o["kind"] == "mesh":
+            from tinbuild.io.mesh import write_mesh
+
+            info = write_mesh(
+                o["path"],
+                tin,
+                keep=keep,
+                crs=crs,
+                overwrite=plan["overwrite"],
+                progress=progress(f"writing {o['path']}"),
+                fmt=o["driver"],
+            )
+        elif o["kind"] == "vector":
             from tinbuild.io.vector_out import write_tin
 
             info = write_tin(

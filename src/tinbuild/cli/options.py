@@ -26,7 +26,16 @@ RASTER_EXTENSIONS = {
     ".tiff": "GTiff",
     ".asc": "AAIGrid",
 }
+#: LandXML surfaces and meshes (tinbuild.io.landxml, tinbuild.io.mesh): extension -> driver name.
+EXPORT_EXTENSIONS = {
+    ".xml": "LandXML",
+    ".landxml": "LandXML",
+    ".ply": "PLY",
+    ".obj": "OBJ",
+    ".2dm": "2DM",
+}
 VECTOR_DRIVERS = {name.lower(): name for name in VECTOR_EXTENSIONS.values()}
+EXPORT_DRIVERS = {name.lower(): name for name in EXPORT_EXTENSIONS.values()}
 RASTER_DRIVERS = {name.lower(): name for name in RASTER_EXTENSIONS.values()}
 
 #: Shapefile sidecars that a ``.shp`` output also writes (and must therefore not clobber).
@@ -40,7 +49,8 @@ DUPLICATE_RULES = ("first", "last", "min", "max", "mean", "error")
 
 
 def output_kind(path: str, driver: str | None) -> tuple[str, str]:
-    """Return ``(kind, driver)`` for an output path; kind is ``"vector"`` or ``"raster"``.
+    """Return ``(kind, driver)`` for an output path; kind is ``"vector"``, ``"raster"``,
+    ``"landxml"`` or ``"mesh"``.
 
     ``driver`` (from ``-f/--driver``) wins over the extension. Raises ``click.BadParameter``
     when neither says what to write.
@@ -56,7 +66,12 @@ def output_kind(path: str, driver: str | None) -> tuple[str, str]:
             return "vector", VECTOR_DRIVERS[key]
         if key in RASTER_DRIVERS:
             return "raster", RASTER_DRIVERS[key]
-        known = ", ".join(sorted([*VECTOR_DRIVERS.values(), *RASTER_DRIVERS.values()]))
+        if key in EXPORT_DRIVERS:
+            name = EXPORT_DRIVERS[key]
+            return ("landxml" if name == "LandXML" else "mesh"), name
+        known = ", ".join(
+            sorted([*VECTOR_DRIVERS.values(), *RASTER_DRIVERS.values(), *EXPORT_DRIVERS.values()])
+        )
         raise click.BadParameter(
             f"unknown driver {driver!r}; known drivers: {known}", param_hint="'-f' / '--driver'"
         )
@@ -65,7 +80,10 @@ def output_kind(path: str, driver: str | None) -> tuple[str, str]:
         return "vector", VECTOR_EXTENSIONS[ext]
     if ext in RASTER_EXTENSIONS:
         return "raster", RASTER_EXTENSIONS[ext]
-    known = " ".join(sorted([*VECTOR_EXTENSIONS, *RASTER_EXTENSIONS]))
+    if ext in EXPORT_EXTENSIONS:
+        name = EXPORT_EXTENSIONS[ext]
+        return ("landxml" if name == "LandXML" else "mesh"), name
+    known = " ".join(sorted([*VECTOR_EXTENSIONS, *RASTER_EXTENSIONS, *EXPORT_EXTENSIONS]))
     raise click.BadParameter(
         f"cannot tell the output format of {path!r} from its extension "
         f"(known: {known}); name the driver with -f",
