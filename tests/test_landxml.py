@@ -303,3 +303,13 @@ def test_cli_geographic_input_fails_before_writing(tmp_path):
     assert result.exit_code == 1
     assert "projected coordinates" in result.output
     assert sorted(os.listdir(tmp_path)) == ["ll.csv"]
+
+
+def test_cli_no_crs_warns_that_units_are_metres(tmp_path):
+    # meuse.csv without its .prj: no CRS at all
+    (tmp_path / "m.csv").write_bytes(open(MEUSE, "rb").read())
+    result = run(["m.csv", "-o", "s.xml"], tmp_path)
+    assert result.exit_code == 0, result.output
+    assert "Warning: no CRS: the LandXML surface is written in metres" in result.output
+    doc = parse(tmp_path / "s.xml")
+    assert doc["units"].get("linearUnit") == "meter" and doc["coord"] is None
