@@ -307,3 +307,19 @@ def test_cli_existing_2dm_sidecar_refused_and_driver_names(tmp_path):
     assert result.exit_code == 2 and ".2dm" in result.output and ".ply" in result.output
     result = run([MEUSE, "-o", "mesh.stl", "-f", "STL"], tmp_path)
     assert result.exit_code == 2 and "2DM" in result.output and "LandXML" in result.output
+
+
+def test_output_kind_of_the_exports():
+    import click
+
+    from tinbuild.cli import options
+
+    assert options.output_kind("a.XML", None) == ("landxml", "LandXML")
+    assert options.output_kind("a.landxml", None) == ("landxml", "LandXML")
+    assert options.output_kind("a.ply", None) == ("mesh", "PLY")
+    assert options.output_kind("a.obj", None) == ("mesh", "OBJ")
+    assert options.output_kind("a.2DM", None) == ("mesh", "2DM")
+    assert options.output_kind("a.dat", "2dm") == ("mesh", "2DM")
+    assert options.output_kind("a.dat", "landxml") == ("landxml", "LandXML")
+    with pytest.raises(click.BadParameter, match="known drivers: .*OBJ.*PLY"):
+        options.output_kind("a.dat", "stl")
