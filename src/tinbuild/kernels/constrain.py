@@ -47,7 +47,8 @@ SOFT = 2
 
 # counters (int64): 0 flip tests, 1 flips (legalisation), 2 splits at existing points,
 # 3 overlaps (an edge constrained twice), 4 crossing points inserted, 5 crossing points that
-# rounded onto an existing vertex, 6 crossed edges removed (Sloan flips), 7 constrained edges
+# rounded onto an existing vertex, 6 crossed edges removed (Sloan flips), 7 turns of Sloan's
+# queue (flipped or not)
 N_COUNTERS = 8
 
 
@@ -397,6 +398,8 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
     crossed = np.empty(64, np.int32)
     ctri = np.empty(64, np.int32)
     stack = np.empty(64, np.int32)
+    frozen = np.empty(64, np.int32)
+    fresh = np.empty(64, np.int32)
     steps = np.int64(0)
     while sp > 0:
         sp -= 1
@@ -416,8 +419,6 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
             u = ed[e, 1] if ed[e, 0] == a else ed[e, 0]
             if cons[e] != NONE:
                 counters[3] += 1
-            else:
-                counters[7] += 1
             cons[e] = _merge_kind(cons[e], k)
             if u != b:
                 counters[2] += 1  # through an existing point
@@ -480,7 +481,6 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
             if res == _FAILED:
                 return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
             cons[hit] = NONE
-            counters[7] -= 1
             counters[4] += 1
             stack = grown(stack, 9)
             sp0 = 0
@@ -510,10 +510,7 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
                     sp0 = _push_edge(ed, cons, mark, stack, sp0, o1)
                     sp0 = _push_edge(ed, cons, mark, stack, sp0, o2)
                 else:
-                    se = te[lt, lk]
-                    if cons[se] != NONE:
-                        # p is exactly on another constrained edge: both halves keep it
-                        counters[7] += 1
+                    # (p exactly on another constrained edge: both halves keep its kind)
                     ne, nt, q0, q1, q2, q3 = _insert_on_edge(
                         ed, te, tv, cons, vedge, lt, lk, v, ne, nt
                     )
@@ -556,8 +553,11 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
         guard = np.int64(0)
         limit = np.int64(nc) * np.int64(nc) * 4 + 64
         found = -1
+        fresh = grown(fresh, nc)
+        nfresh = 0
         while count > 0:
             guard += 1
+            counters[7] += 1
             if guard > limit:
                 return LOOP_LIMIT, xy, z, ed, te, tv, cons, n, ne, nt
             e = crossed[head]
@@ -586,21 +586,41 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
                         continue
                 if (pc == a and pd == end) or (pc == end and pd == a):
                     found = e
+                fresh[nfresh] = e  # out of the queue for good: an edge of the new cavity
+                nfresh += 1
             else:
                 crossed[(head + count) % nc] = e
                 count += 1
         if found < 0:
             return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
         cons[found] = k
-        counters[7] += 1
-        # restore the empty-circle property inside the cavity and on its border
+        # Restore the empty-circle property inside the cavity only. The cavity is two
+        # polygons on either side of the new edge; once each is triangulated by its own
+        # constrained Delaunay triangulation (Lawson's flips inside it, its border fixed), the
+        # whole is the CDT (Anglada 1997; Shewchuk & Brown 2015), so the border edges need no
+        # test: they are marked (frozen) while the loop runs, which also keeps the loop from
+        # touching the triangles outside (cold in the cache).
         sp0 = 0
-        stack = grown(stack, 3 * (nc + 1))
+        stack = grown(stack, nc + 1)
+        frozen = grown(frozen, 3 * (nc + 1))
+        nf = 0
+        for i in range(nfresh):
+            q = fresh[i]
+            if cons[q] == NONE and mark[q] == 0:
+                mark[q] = 1
+                stack[sp0] = q
+                sp0 += 1
         for i in range(nc + 1):
             tt = ctri[i]
             for j in range(3):
-                sp0 = _push_edge(ed, cons, mark, stack, sp0, te[tt, j])
+                q = te[tt, j]
+                if mark[q] == 0 and cons[q] == NONE:
+                    mark[q] = 1
+                    frozen[nf] = q
+                    nf += 1
         stack = legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, sp0, counters)
+        for i in range(nf):
+            mark[frozen[i]] = 0
     return OK, xy, z, ed, te, tv, cons, n, ne, nt
 
 
