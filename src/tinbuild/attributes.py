@@ -73,6 +73,61 @@ def _check_inputs(points, triangles):
     return points, triangles
 
 
+def _gather(points, triangles):
+    """Per-vertex coordinate columns ``(xs, ys, zs)``, each a triple of (T,) arrays."""
+    # Gather by column: three (T, 3) gathers are much faster than row gathers of (n, 3).
+    out = []
+    for k in range(3):
+        col = np.ascontiguousarray(points[:, k])[triangles]
+        out.append((col[:, 0], col[:, 1], col[:, 2]))
+    return out
+
+
+def facet_normals(points, triangles):
+    """``(nx, ny, nz)``, each (T,) float64: ``(B - A) x (C - A)`` of every triangle.
+
+    Coordinates are differenced from vertex A first (full precision for projected
+    coordinates). ``nz > 0`` for a CCW triangle.
+    """
+    points, triangles = _check_inputs(points, triangles)
+    (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = _gather(points, triangles)
+    abx, aby, abz = x1 - x0, y1 - y0, z1 - z0
+    acx, acy, acz = x2 - x0, y2 - y0, z2 - z0
+    return aby * acz - abz * acy, abz * acx - abx * acz, abx * acy - aby * acx
+
+
+def slope_from_normals(nx, ny, nz, z_factor=1.0):
+    """``(slope_deg, slope_pct)`` of facets with normals (nx, ny, nz) (module docstring).
+
+    ``z_factor`` multiplies the elevations first (it scales ``nx`` and ``ny``, not ``nz``),
+    as gdaldem's ``-z``.
+    """
+    abs_nz = np.abs(nz)
+    horizontal = np.hypot(nx, ny) * z_factor
+    slope_deg = np.degrees(np.arctan2(horizontal, abs_nz))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope_pct = 100.0 * horizontal / abs_nz
+    # 0/0 (flat and degenerate) is a flat facet, not NaN; x/0 with x > 0 stays inf.
+    slope_pct[(horizontal == 0.0) & (abs_nz == 0.0)] = 0.0
+    return slope_deg, slope_pct
+
+
+def aspect_from_normals(nx, ny, nz, flat=-1.0):
+    """Aspect in degrees clockwise from north, [0, 360), of facets with normals (nx, ny, nz).
+
+    The compass direction of steepest descent (module docstring); ``flat`` where
+    ``nx == ny == 0`` exactly.
+    """
+    flip = nz < 0.0
+    sx = np.where(flip, -nx, nx)
+    sy = np.where(flip, -ny, ny)
+    aspect = np.degrees(np.arctan2(sx, sy)) % 360.0
+    # x % 360 of a tiny negative x rounds to exactly 360.0, outside [0, 360).
+    aspect[aspect >= 360.0] = 0.0
+    aspect[(nx == 0.0) & (ny == 0.0)] = flat
+    return aspect
+
+
 def triangle_attributes(points, triangles):
     """Compute the per-triangle attributes of a TIN.
 
@@ -98,13 +153,7 @@ def triangle_attributes(points, triangles):
     (100.0, 90.0)
     """
     points, triangles = _check_inputs(points, triangles)
-    # Gather by column: three (T, 3) gathers are much faster than row gathers of (n, 3).
-    tx = np.ascontiguousarray(points[:, 0])[triangles]
-    ty = np.ascontiguousarray(points[:, 1])[triangles]
-    tz = np.ascontiguousarray(points[:, 2])[triangles]
-    x0, x1, x2 = tx[:, 0], tx[:, 1], tx[:, 2]
-    y0, y1, y2 = ty[:, 0], ty[:, 1], ty[:, 2]
-    z0, z1, z2 = tz[:, 0], tz[:, 1], tz[:, 2]
+    (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = _gather(points, triangles)
     abx, aby, abz = x1 - x0, y1 - y0, z1 - z0
     acx, acy, acz = x2 - x0, y2 - y0, z2 - z0
     bcx, bcy = x2 - x1, y2 - y1
@@ -120,19 +169,8 @@ def triangle_attributes(points, triangles):
     horizontal = np.hypot(nx, ny)
     area_2d = 0.5 * abs_nz
     area_3d = 0.5 * np.hypot(horizontal, nz)
-    slope_deg = np.degrees(np.arctan2(horizontal, abs_nz))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        slope_pct = 100.0 * horizontal / abs_nz
-    # 0/0 (flat and degenerate) is a flat facet, not NaN; x/0 with x > 0 stays inf.
-    slope_pct[(horizontal == 0.0) & (abs_nz == 0.0)] = 0.0
-
-    flip = nz < 0.0
-    sx = np.where(flip, -nx, nx)
-    sy = np.where(flip, -ny, ny)
-    aspect = np.degrees(np.arctan2(sx, sy)) % 360.0
-    # x % 360 of a tiny negative x rounds to exactly 360.0, outside [0, 360).
-    aspect[aspect >= 360.0] = 0.0
-    aspect[(nx == 0.0) & (ny == 0.0)] = -1.0
+    slope_deg, slope_pct = slope_from_normals(nx, ny, nz)
+    aspect = aspect_from_normals(nx, ny, nz)
 
     l_ab = np.sqrt(abx * abx + aby * aby)
     l_bc = np.sqrt(bcx * bcx + bcy * bcy)

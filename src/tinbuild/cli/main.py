@@ -133,6 +133,18 @@ def _targets(path: str, kind: str, driver: str) -> list[str]:
     return [path]
 
 
+def _derived_targets(path: str, driver: str, also, qgis_style: bool) -> list[str]:
+    """Files a DEM's ``--also`` siblings (and their styles) may create."""
+    stem, ext = os.path.splitext(path)
+    out = []
+    for name in also or ():
+        sib = f"{stem}_{name}{ext}"
+        out += _targets(sib, "raster", driver)
+        if qgis_style:
+            out.append(f"{stem}_{name}.qml")
+    return out
+
+
 def _check_not_existing(paths: list[str], overwrite: bool) -> None:
     if overwrite:
         return
@@ -396,6 +408,42 @@ def _progress_factory(enabled: bool, guard: _InterruptGuard):
     metavar="FILE.png",
     help="Also write a hillshaded, coloured quick-look PNG of the DEM (needs matplotlib).",
 )
+@click.option(
+    "--also",
+    type=opt.AlsoParam(),
+    help="Also write these rasters of the TIN's facets next to the DEM, on its grid: "
+    "dem_slope.tif, dem_aspect.tif, dem_hillshade.tif (any of slope,aspect,hillshade).",
+)
+@click.option(
+    "--z-factor",
+    type=opt.PositiveFloat(),
+    help="Vertical exaggeration for --also slope and hillshade, as gdaldem -z (default 1; "
+    "about 1/111120 for a DEM in degrees with elevations in metres).",
+)
+@click.option(
+    "--azimuth",
+    type=float,
+    callback=lambda ctx, param, v: v if v is None else opt._finite(v, param, ctx, "--azimuth"),
+    help="Hillshade: direction of the light, degrees clockwise from north (default 315).",
+)
+@click.option(
+    "--altitude",
+    type=click.FloatRange(0.0, 90.0),
+    help="Hillshade: height of the light above the horizon, degrees (default 45).",
+)
+@click.option(
+    "--slope-percent", is_flag=True, help="--also slope in percent, not degrees (gdaldem -p)."
+)
+@click.option(
+    "--zero-for-flat",
+    is_flag=True,
+    help="--also aspect: 0 on flat triangles instead of nodata (gdaldem -zero_for_flat).",
+)
+@click.option(
+    "--qgis-style",
+    is_flag=True,
+    help="Also write a QGIS style (.qml, an elevation colour ramp) next to each output.",
+)
 @click.option("-q", "--quiet", is_flag=True, help="No warnings, no progress: errors only.")
 @click.option("-v", "--verbose", count=True, help="Say what happens (-vv: debug details).")
 @click.version_option(
@@ -503,9 +551,23 @@ def _plan(kw: dict, quiet: bool) -> dict:
     out = []
     for path in outputs:
         kind, drv = opt.output_kind(path, driver)
-        out.append(
-            {"path": path, "kind": kind, "driver": drv, "targets": _targets(path, kind, drv)}
-        )
+        targets = _targets(path, kind, drv)
+        if kw["qgis_style"]:
+            targets.append(os.path.splitext(path)[0] + ".qml")
+        if kind == "raster":
+            targets += _derived_targets(path, drv, kw["also"], kw["qgis_style"])
+        out.append({"path": path, "kind": kind, "driver": drv, "targets": targets})
+    owner_of: dict[str, str] = {}
+    for o in out:
+        for target in o["targets"]:
+            real = os.path.realpath(target)
+            if real in owner_of and owner_of[real] != o["path"]:
+                raise click.BadParameter(
+                    f"{target} would be written for both {owner_of[real]} and {o['path']}; "
+                    "rename one output",
+                    param_hint="'-o' / '--output'",
+                )
+            owner_of[real] = o["path"]
 
     if kw["like"] is not None:
         clash = [
@@ -542,6 +604,21 @@ def _plan(kw: dict, quiet: bool) -> dict:
                 f"an ESRI ASCII grid ({o['path']}) cannot hold overviews; write a GeoTIFF",
                 param_hint="'--overviews'",
             )
+    if kw["also"] and not raster:
+        raise click.BadParameter(
+            "--also writes rasters next to a DEM; add a raster output (-o dem.tif)",
+            param_hint="'--also'",
+        )
+    also = kw["also"] or ()
+    for name, given, used, what in (
+        ("--z-factor", kw["z_factor"] is not None, {"slope", "hillshade"}, "slope or hillshade"),
+        ("--azimuth", kw["azimuth"] is not None, {"hillshade"}, "hillshade"),
+        ("--altitude", kw["altitude"] is not None, {"hillshade"}, "hillshade"),
+        ("--slope-percent", kw["slope_percent"], {"slope"}, "slope"),
+        ("--zero-for-flat", kw["zero_for_flat"], {"aspect"}, "aspect"),
+    ):
+        if given and not used.intersection(also):
+            log.warning("%s only applies to --also %s; ignored", name, what)
     preview = kw["preview"]
     if preview is not None:
         if not raster:
@@ -785,6 +862,23 @@ def _run(plan: dict, written: list[str]) -> None:
     rasterize_s = 0.0
     write_s = 0.0
     crs = cloud.crs
+    derived_options = None
+    if plan["also"]:
+        from tinbuild.derived import DerivedOptions
+
+        derived_options = DerivedOptions(
+            z_factor=1.0 if plan["z_factor"] is None else plan["z_factor"],
+            azimuth=315.0 if plan["azimuth"] is None else plan["azimuth"],
+            altitude=45.0 if plan["altitude"] is None else plan["altitude"],
+            percent=plan["slope_percent"],
+            zero_for_flat=plan["zero_for_flat"],
+        )
+        geographic = grid is not None and grid.crs is not None and grid.crs.is_geographic
+        if geographic and plan["z_factor"] is None and {"slope", "hillshade"} & set(plan["also"]):
+            log.warning(
+                "the DEM is in degrees: slope and hillshade take the elevations in degrees too; "
+                "give --z-factor (about 0.000009 for elevations in metres, 1/111120)"
+            )
     # DEMs first: their writer refuses bad creation options before writing anything, so a
     # mistake there does not leave a vector output of the same run behind.
     ordered = sorted(plan["outputs"], key=lambda o: o["kind"] != "raster")
@@ -803,6 +897,9 @@ def _run(plan: dict, written: list[str]) -> None:
                 overwrite=plan["overwrite"],
                 progress=progress(f"writing {o['path']}"),
             )
+            if plan["qgis_style"]:
+                info = dict(info or {})
+                info["styles"] = _write_tin_style(o["path"], tin, keep, plan["overwrite"])
         else:
             from tinbuild.io.raster_out import write_dem
 
@@ -818,6 +915,9 @@ def _run(plan: dict, written: list[str]) -> None:
                 overviews=plan["overviews"],
                 overwrite=plan["overwrite"],
                 progress=progress(f"writing {o['path']}"),
+                derived=plan["also"] or (),
+                derived_options=derived_options,
+                qgis_style=plan["qgis_style"],
             )
         elapsed = time.perf_counter() - t0
         info = dict(info or {})
@@ -878,6 +978,25 @@ def _run(plan: dict, written: list[str]) -> None:
         ", ".join(o["path"] for o in plan["outputs"]),
         seconds["total"],
     )
+
+
+def _write_tin_style(path: str, tin, keep, overwrite: bool) -> list[str]:
+    """The QGIS style of a vector TIN: a graduated ramp on ``z_mean`` of the written triangles."""
+    import numpy as np
+
+    from tinbuild.io.qml import qml_path, vector_style, write_style
+
+    triangles = tin.triangles if keep is None else tin.triangles[keep]
+    z = np.ascontiguousarray(tin.points[:, 2])[triangles]
+    z_mean = (z[:, 0] + z[:, 1] + z[:, 2]) / 3.0  # as tinbuild.attributes
+    z_mean = z_mean[np.isfinite(z_mean)]
+    if z_mean.size == 0:
+        log.warning("%s has no elevations: no QGIS style written for it", path)
+        return []
+    target = qml_path(path)
+    write_style(target, vector_style(float(z_mean.min()), float(z_mean.max())), overwrite=overwrite)
+    log.info("wrote the QGIS style %s", target)
+    return [target]
 
 
 def main(argv=None):

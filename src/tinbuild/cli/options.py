@@ -38,6 +38,10 @@ INPUT_FORMATS = ("csv", "vector", "las")
 
 DUPLICATE_RULES = ("first", "last", "min", "max", "mean", "error")
 
+#: The derived rasters of ``--also``; kept equal to ``tinbuild.derived.DERIVED_NAMES`` (a test
+#: checks it) without importing numpy at ``--help`` time.
+DERIVED_NAMES = ("slope", "aspect", "hillshade")
+
 
 def output_kind(path: str, driver: str | None) -> tuple[str, str]:
     """Return ``(kind, driver)`` for an output path; kind is ``"vector"`` or ``"raster"``.
@@ -117,6 +121,33 @@ class MaxEdgeParam(click.ParamType):
         if not (math.isfinite(length) and length > 0):
             self.fail(f"the edge length must be positive and finite, not {value!r}", param, ctx)
         return length
+
+
+class AlsoParam(click.ParamType):
+    """A comma-separated list of derived rasters: ``slope,aspect,hillshade`` (any subset)."""
+
+    name = "slope,aspect,hillshade"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        names = []
+        for part in str(value).split(","):
+            name = part.strip().lower()
+            if not name:
+                continue
+            if name not in DERIVED_NAMES:
+                self.fail(
+                    f"unknown derived raster {part.strip()!r}; choose from "
+                    f"{', '.join(DERIVED_NAMES)} (comma-separated)",
+                    param,
+                    ctx,
+                )
+            if name not in names:
+                names.append(name)
+        if not names:
+            self.fail(f"name at least one of {', '.join(DERIVED_NAMES)}", param, ctx)
+        return tuple(n for n in DERIVED_NAMES if n in names)
 
 
 class PositiveFloat(click.ParamType):

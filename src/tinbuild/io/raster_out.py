@@ -229,11 +229,16 @@ def _overview_factors(grid: GridSpec, overviews) -> list[int]:
     return sorted(set(factors))
 
 
-def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, info):
+def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, info, siblings=(),
+                   want_range=False):  # fmt: skip
     """Compute and write the grid window by window; writing overlaps the next window's compute.
 
     One writer thread: while GDAL compresses and writes window i (rasterio releases the GIL),
     the numba kernel (nogil) computes window i + 1. At most two windows are held at a time.
+    ``siblings`` are ``(dataset, table)`` pairs of derived rasters: ``table`` (T + 1,) holds
+    each triangle's value and, last, the nodata value, so that ``table[owner]`` (owner -1 for
+    nodata) is the derived window, with exactly the DEM's data cells. ``want_range``: record
+    the minimum and maximum data value of the DEM (and of each sibling) in ``info["range"]``.
     """
     from concurrent.futures import ThreadPoolExecutor, wait
 
@@ -256,11 +261,21 @@ def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, inf
     ]
     t_r = 0.0
     t_w = [0.0]
+    lo = [math.inf] * (1 + len(siblings))
+    hi = [-math.inf] * (1 + len(siblings))
 
-    def write(values, win):
+    def write(arrays, win):
         t0 = time.perf_counter()
-        ds.write(values, 1, window=Window(win.col_off, win.row_off, win.width, win.height))
+        w = Window(win.col_off, win.row_off, win.width, win.height)
+        for target, values in arrays:
+            target.write(values, 1, window=w)
         t_w[0] += time.perf_counter() - t0
+
+    def track(k, values, mask):
+        if mask.any():
+            data = values[mask]
+            lo[k] = min(lo[k], float(data.min()))
+            hi[k] = max(hi[k], float(data.max()))
 
     done = 0
     pending = None
@@ -269,7 +284,14 @@ def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, inf
         try:
             for win in windows:
                 t0 = time.perf_counter()
-                values, _, st = rasterizer.render(win, nodata=nodata, dtype=dtype)
+                values, owner, st = rasterizer.render(win, nodata=nodata, dtype=dtype)
+                arrays = [(ds, values)]
+                for target, table in siblings:
+                    arrays.append((target, table[owner]))
+                if want_range:
+                    mask = owner >= 0
+                    for k, (_, arr) in enumerate(arrays):
+                        track(k, arr, mask)
                 t_r += time.perf_counter() - t0
                 info["cells_with_data"] += st["cells_in_triangles"] + st["cells_on_boundary"]
                 if pending is not None:
@@ -277,7 +299,7 @@ def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, inf
                     done += pending_cells
                     if progress is not None:
                         progress(done, total)
-                pending = pool.submit(write, values, win)
+                pending = pool.submit(write, arrays, win)
                 pending_cells = win.height * win.width
                 info["windows"] += 1
             if pending is not None:
@@ -292,6 +314,8 @@ def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, inf
     info["window_shape"] = shape
     info["seconds"]["rasterize"] += t_r
     info["seconds"]["gdal_write"] += t_w[0]
+    if want_range:
+        info["range"] = list(zip(lo, hi, strict=True))
 
 
 def write_dem(
@@ -308,6 +332,9 @@ def write_dem(
     overwrite=False,
     progress=None,
     max_cells: int = DEFAULT_MAX_CELLS,
+    derived=(),
+    derived_options=None,
+    qgis_style: bool = False,
 ) -> dict:
     """Write the TIN (with its ``keep`` mask) as a DEM on ``grid``.
 
@@ -337,12 +364,25 @@ def write_dem(
         Called as ``progress(cells_done, cells_total)`` after each window.
     max_cells
         Memory bound: at most this many cells are held at a time.
+    derived
+        Names from :data:`tinbuild.derived.DERIVED_NAMES` (``slope``, ``aspect``,
+        ``hillshade``): also write these rasters, ``<stem>_<name><ext>`` next to the DEM
+        (same format, grid, CRS and creation options; hillshade Byte, predictor 2 instead of
+        3), in the same pass, each cell the value of the triangle that gives the DEM cell its
+        value (:mod:`tinbuild.derived`). All the files are written atomically together.
+    derived_options
+        :class:`tinbuild.derived.DerivedOptions` (z factor, sun, percent, flat aspect).
+    qgis_style
+        Also write a QGIS style ``<stem>.qml`` next to the DEM and each derived raster
+        (:mod:`tinbuild.io.qml`), with the data range of the DEM.
 
     Returns
     -------
     dict
         ``path, driver, width, height, res, bounds, dtype, nodata, crs, creation_options,
-        cells, cells_with_data, cells_nodata, windows, window_shape, overviews, seconds``.
+        cells, cells_with_data, cells_nodata, windows, window_shape, overviews, seconds``;
+        with ``derived`` also ``derived`` (``{name: {path, dtype, nodata}}``); with
+        ``qgis_style`` also ``data_range`` (min, max of the DEM) and ``styles`` (paths).
 
     Raises
     ------
@@ -383,6 +423,20 @@ def write_dem(
     if not (isinstance(max_cells, int) and max_cells >= 1):
         raise InputError(f"max_cells must be a positive integer, got {max_cells!r}")
 
+    from tinbuild.derived import (
+        HILLSHADE_NODATA,
+        DerivedOptions,
+        derived_dtype,
+        facet_values,
+        float_nodata,
+        parse_names,
+        sibling_path,
+    )
+
+    names = parse_names(derived) if derived else ()
+    if names and derived_options is None:
+        derived_options = DerivedOptions()
+
     t0 = time.perf_counter()
     rasterizer = Rasterizer(tin, grid, keep=keep)
     info = {
@@ -411,42 +465,109 @@ def write_dem(
         crs=rio_crs,
         nodata=nodata,
     )
-    sidecars = (".prj", ".asc.aux.xml") if drv == "AAIGrid" else (Path(path).suffix + ".aux.xml",)
+    # The outputs: the DEM, then its derived siblings. Each: (name, path, profile, options,
+    # overview resampling, per-triangle table or None).
+    outputs = [(None, path, profile, opts, Resampling.average, None)]
+    if names:
+        t1 = time.perf_counter()
+        tri_ids = rasterizer.tri_ids
+        kept = rasterizer.triangles[tri_ids]
+        T = rasterizer.triangles.shape[0]
+        fnodata = float_nodata(nodata)
+        info["derived"] = {}
+        for name in names:
+            dt = derived_dtype(name)
+            nd = HILLSHADE_NODATA if name == "hillshade" else fnodata
+            # index T (owner -1 wraps to the last entry) is nodata; trimmed triangles too
+            table = np.full(T + 1, nd, dtype=dt)
+            table[tri_ids] = facet_values(rasterizer.points, kept, name, derived_options, nd)
+            sib_opts = dict(opts)
+            if dt == np.uint8 and sib_opts.get("PREDICTOR") == "3":
+                sib_opts["PREDICTOR"] = "2"  # the floating-point predictor needs floats
+            sib_profile = dict(profile, dtype=dt.name, nodata=nd)
+            resampling = Resampling.nearest if name == "aspect" else Resampling.average
+            sib_path = sibling_path(path, name)
+            outputs.append((name, sib_path, sib_profile, sib_opts, resampling, table))
+            info["derived"][name] = {"path": sib_path, "dtype": dt.name, "nodata": nd}
+        info["derived_options"] = derived_options.as_dict()
+        info["seconds"]["derived_prepare"] = time.perf_counter() - t1
+
+    def sidecars_of(p):
+        side = (".prj", ".asc.aux.xml") if drv == "AAIGrid" else (Path(p).suffix + ".aux.xml",)
+        return (*side, ".qml") if qgis_style else side
+
+    sources = []
     try:
-        with atomic_output(path, overwrite=overwrite, sidecars=sidecars) as target:
-            if drv == "GTiff":
-                with _option_errors():
-                    ds = rasterio.open(target.tmp, "w", driver="GTiff", **profile, **opts)
-                with ds:
-                    _write_windows(ds, rasterizer, grid, nodata, np_dtype, max_cells, progress,
-                                   info)  # fmt: skip
-                    if factors:
-                        t1 = time.perf_counter()
-                        ds.build_overviews(factors, Resampling.average)
-                        ds.update_tags(ns="rio_overview", resampling="average")
-                        info["seconds"]["overviews"] = time.perf_counter() - t1
-            else:
-                src = target.sidecar(".src.tif")
-                try:
-                    with rasterio.open(
-                        src, "w", driver="GTiff", tiled=True, BIGTIFF="IF_SAFER", **profile
-                    ) as ds:
-                        _write_windows(ds, rasterizer, grid, nodata, np_dtype, max_cells,
-                                       progress, info)  # fmt: skip
+        with contextlib.ExitStack() as outs:
+            # every target is checked (exists, folder) before anything is computed
+            targets = [
+                outs.enter_context(
+                    atomic_output(o[1], overwrite=overwrite, sidecars=sidecars_of(o[1]))
+                )
+                for o in outputs
+            ]
+            with contextlib.ExitStack() as files:
+                datasets = []
+                for (_name, _p, prof, o_opts, _rs, _t), target in zip(
+                    outputs, targets, strict=True
+                ):
+                    if drv == "GTiff":
+                        with _option_errors():
+                            ds = rasterio.open(target.tmp, "w", driver="GTiff", **prof, **o_opts)
+                    else:
+                        src = target.sidecar(".src.tif")
+                        sources.append(src)
+                        ds = rasterio.open(
+                            src, "w", driver="GTiff", tiled=True, BIGTIFF="IF_SAFER", **prof
+                        )
+                    datasets.append(files.enter_context(ds))
+                siblings = [(d, o[5]) for d, o in zip(datasets[1:], outputs[1:], strict=True)]
+                _write_windows(datasets[0], rasterizer, grid, nodata, np_dtype, max_cells,
+                               progress, info, siblings, want_range=qgis_style)  # fmt: skip
+                if factors:
                     t1 = time.perf_counter()
+                    for ds, o in zip(datasets, outputs, strict=True):
+                        ds.build_overviews(factors, o[4])
+                        ds.update_tags(ns="rio_overview", resampling=o[4].name)
+                    info["seconds"]["overviews"] = time.perf_counter() - t1
+            if drv == "AAIGrid":
+                t1 = time.perf_counter()
+                for src, target in zip(sources, targets, strict=True):
                     # no PAM .aux.xml: the copy would only carry AREA_OR_POINT=Area over
                     with _option_errors(), rasterio.Env(GDAL_PAM_ENABLED="NO"):
                         rasterio.shutil.copy(src, target.tmp, driver="AAIGrid", **opts)
-                    info["seconds"]["gdal_write"] += time.perf_counter() - t1
-                finally:
-                    with contextlib.suppress(FileNotFoundError):
-                        os.unlink(src)
+                info["seconds"]["gdal_write"] += time.perf_counter() - t1
+            if qgis_style:
+                _write_styles(info, outputs, targets)
     except RasterioError as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise OutputError(f"cannot write {os.fspath(path)}: {reason}") from None
+    finally:
+        for src in sources:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(src)
     info["cells_nodata"] = info["cells"] - info["cells_with_data"]
     info["seconds"]["total"] = time.perf_counter() - t_start
     return info
+
+
+def _write_styles(info, outputs, targets):
+    """The ``.qml`` of the DEM and of each derived raster, as sidecars of their targets."""
+    from tinbuild.io.qml import qml_path, raster_style
+
+    ranges = info.pop("range")
+    lo, hi = ranges[0]
+    if not lo <= hi:  # no data cell at all: any range will do
+        lo, hi = 0.0, 1.0
+    info["data_range"] = (lo, hi)
+    info["styles"] = []
+    for k, (o, target) in enumerate(zip(outputs, targets, strict=True)):
+        name = o[0] or "dem"
+        s_hi = ranges[k][1] if ranges[k][0] <= ranges[k][1] else 1.0
+        text = raster_style(lo, hi, "dem") if name == "dem" else raster_style(0.0, s_hi, name)
+        with open(target.sidecar(".qml"), "w", encoding="utf-8") as f:
+            f.write(text)
+        info["styles"].append(qml_path(o[1]))
 
 
 PREVIEW_MAX_SIDE = 2048
