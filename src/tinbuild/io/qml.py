@@ -20,7 +20,8 @@ Written here (QGIS 3 style format, ``<qgis version="3.28..." styleCategories=...
 - a hillshade: ``singlebandgray`` black to white, stretched 1..255;
 - a triangle layer: ``renderer-v2 type="graduatedSymbol"`` on ``z_mean`` (the mean elevation of
   the three vertices, :mod:`tinbuild.attributes`), equal intervals from the minimum to the
-  maximum ``z_mean`` of the written triangles, filled with the DEM's ramp.
+  maximum ``z_mean`` of the written triangles (rounded outwards by about a thousandth of the
+  range, so that no triangle falls outside the classes), filled with the DEM's ramp.
 
 Every style file is written atomically (:mod:`tinbuild.io.atomic`).
 """
@@ -39,6 +40,7 @@ __all__ = [
     "QGIS_VERSION",
     "TERRAIN_RAMP",
     "equal_interval_breaks",
+    "outer_bounds",
     "qml_path",
     "raster_style",
     "vector_style",
@@ -223,6 +225,25 @@ def equal_interval_breaks(vmin, vmax, classes: int = DEFAULT_CLASSES) -> np.ndar
     return b
 
 
+def outer_bounds(vmin, vmax) -> tuple[float, float]:
+    """``(lo, hi)`` with ``lo <= vmin`` and ``hi >= vmax``, rounded outwards to a step of about
+    a thousandth of the range (a power of ten).
+
+    A class bound exactly at the data minimum would miss the minimum once a format has rounded
+    the attribute (a shapefile keeps 15 significant digits): the outer bounds leave room.
+    """
+    lo, hi = _range(vmin, vmax)
+    step = 10.0 ** math.floor(math.log10((hi - lo) / 1000.0))
+    digits = max(0, -int(math.floor(math.log10(step))))
+    a = round(math.floor(lo / step) * step, digits)
+    b = round(math.ceil(hi / step) * step, digits)
+    while a > lo - step / 2:  # leave at least half a step of room
+        a = round(a - step, digits)
+    while b < hi + step / 2:
+        b = round(b + step, digits)
+    return a, b
+
+
 def _fill_symbol(parent, name: str, color) -> None:
     sym = ET.SubElement(
         parent,
@@ -254,10 +275,11 @@ def _fill_symbol(parent, name: str, color) -> None:
 def vector_style(vmin, vmax, attribute: str = "z_mean", classes: int = DEFAULT_CLASSES) -> str:
     """The ``.qml`` text of a triangle layer: a graduated fill on ``attribute``.
 
-    ``classes`` equal intervals from ``vmin`` to ``vmax`` (:func:`equal_interval_breaks`), each
-    filled with the colour of its middle on :data:`TERRAIN_RAMP`.
+    ``classes`` equal intervals (:func:`equal_interval_breaks`) over the data range ``vmin`` ..
+    ``vmax`` widened to :func:`outer_bounds`, each filled with the colour of its middle on
+    :data:`TERRAIN_RAMP`.
     """
-    breaks = equal_interval_breaks(vmin, vmax, classes)
+    breaks = equal_interval_breaks(*outer_bounds(vmin, vmax), classes)
     root = _root("Symbology|Rendering")
     rend = ET.SubElement(
         root,
