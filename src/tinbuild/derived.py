@@ -138,15 +138,18 @@ def float_nodata(dem_nodata) -> float:
     return GDALDEM_NODATA
 
 
-def facet_values(points, triangles, name: str, options: DerivedOptions, nodata=GDALDEM_NODATA):
+def facet_values(points, triangles, name: str, options: DerivedOptions, nodata=GDALDEM_NODATA,
+                 normals=None):  # fmt: skip
     """Value of the derived raster ``name`` on each triangle, (T,) in its dtype.
 
     ``points`` (n, 3) float64 and ``triangles`` (T, 3) CCW vertex ids; ``nodata`` is the
-    float nodata (used for flat aspect). Vectorised: O(T), no per-triangle Python.
+    float nodata (used for flat aspect); ``normals`` the ``(nx, ny, nz)`` of
+    :func:`tinbuild.attributes.facet_normals` when already computed (several rasters share
+    them). Vectorised: O(T), no per-triangle Python.
     """
     if name not in DERIVED_NAMES:
         raise InputError(f"unknown derived raster {name!r}; choose from {', '.join(DERIVED_NAMES)}")
-    nx, ny, nz = facet_normals(points, triangles)
+    nx, ny, nz = facet_normals(points, triangles) if normals is None else normals
     zf = options.z_factor
     if name == "slope":
         deg, pct = slope_from_normals(nx, ny, nz, zf)

@@ -474,6 +474,12 @@ def cli(ctx, quiet, verbose, **kwargs):
     (or --like) the cell size is sqrt(hull area / number of points), about one point per cell,
     rounded down to 1, 2 or 5 x 10^k.
 
+    --also slope,aspect,hillshade writes DEM_slope.tif, DEM_aspect.tif, DEM_hillshade.tif next to
+    the DEM, on its grid, as gdaldem defines them (degrees, aspect clockwise from north and nodata
+    where flat, hillshade 1..255 Byte), each cell from the plane of the triangle that gives the DEM
+    cell its value: the same data cells as the DEM, no lost edge pixel. --qgis-style writes a QGIS
+    style (same name, .qml: an elevation ramp) next to each output.
+
     --max-edge L peels triangles from the outside inwards while their side on the boundary is longer
     than L: the outline follows the data, and interior triangles stay, however long their edges.
     --max-edge auto uses L = 5 x the median 2D length of the TIN's triangle sides (the typical point
@@ -496,6 +502,7 @@ def cli(ctx, quiet, verbose, **kwargs):
       tinbuild survey.csv -o tin.shp --max-edge auto --report run.json
       tinbuild a.laz b.laz --classes 2 -o tin.gpkg -o dem.tif --res 1 --tap
       tinbuild points.xyz -o dem.tif --res 0.5 --bounds 0 0 100 100 --nodata nan
+      tinbuild points.xyz -o dem.tif --res 1 --also slope,hillshade --qgis-style
       cat points.xyz | tinbuild - --crs EPSG:25832 -o tin.fgb
 
     """

@@ -21,7 +21,11 @@ written, so at most ``max_cells * (2 * itemsize + 4)`` bytes of window buffers (
 two windows and the owner ids of one: about 50 MB for float32, 84 MB for float64), plus O(T)
 for the per-triangle tables (about 70 bytes per triangle) and GDAL's block cache
 (``GDAL_CACHEMAX``). Measured: a 12000 x 12000 float32 DEM (144 million cells,
-576 MB of data) is written with a peak resident size of about 300 MB. Output is atomic
+576 MB of data) is written with a peak resident size of about 300 MB. With derived rasters
+(``derived``: slope, aspect, hillshade, :mod:`tinbuild.derived`) the same windows also hold their
+values, 4 + 4 + 1 bytes per cell, two windows at a time (about 75 MB more at the default
+``max_cells``), plus a (T,) table per derived raster; they are computed in the same pass from the
+DEM window's owning triangles, not by a second rasterisation. Output is atomic
 (:func:`tinbuild.io.atomic.atomic_output`): nothing is left behind on error and an existing file
 is replaced only with ``overwrite=True``.
 """
@@ -423,6 +427,7 @@ def write_dem(
     if not (isinstance(max_cells, int) and max_cells >= 1):
         raise InputError(f"max_cells must be a positive integer, got {max_cells!r}")
 
+    from tinbuild.attributes import facet_normals
     from tinbuild.derived import (
         HILLSHADE_NODATA,
         DerivedOptions,
@@ -474,13 +479,16 @@ def write_dem(
         kept = rasterizer.triangles[tri_ids]
         T = rasterizer.triangles.shape[0]
         fnodata = float_nodata(nodata)
+        normals = facet_normals(rasterizer.points, kept)  # shared by the derived rasters
         info["derived"] = {}
         for name in names:
             dt = derived_dtype(name)
             nd = HILLSHADE_NODATA if name == "hillshade" else fnodata
             # index T (owner -1 wraps to the last entry) is nodata; trimmed triangles too
             table = np.full(T + 1, nd, dtype=dt)
-            table[tri_ids] = facet_values(rasterizer.points, kept, name, derived_options, nd)
+            table[tri_ids] = facet_values(
+                rasterizer.points, kept, name, derived_options, nd, normals=normals
+            )
             sib_opts = dict(opts)
             if dt == np.uint8 and sib_opts.get("PREDICTOR") == "3":
                 sib_opts["PREDICTOR"] = "2"  # the floating-point predictor needs floats
