@@ -217,3 +217,13 @@ def test_cli_dem_and_siblings_styles(tmp_path, csv):
     with rasterio.open(tmp_path / "dem.asc") as ds:
         dem = ds.read(1, masked=True)
     check_pseudocolor(parse(tmp_path / "dem.qml"), float(dem.min()), float(dem.max()))
+
+
+def test_cli_style_failure_after_the_tin_says_the_tin_is_complete(tmp_path, csv):
+    (tmp_path / "tin.qml").mkdir()  # passes --overwrite's checks, then cannot be a file
+    r = run(tmp_path, csv, "-o", "tin.shp", "--qgis-style", "--overwrite", code=1)
+    assert "tin.qml is a folder" in r.output
+    assert "already written, complete: tin.shp" in r.output
+    assert sorted(os.listdir(tmp_path)) == sorted(
+        ["pts.csv", "tin.qml", "tin.shp", "tin.shx", "tin.dbf", "tin.cpg"]
+    )

@@ -906,7 +906,11 @@ def _run(plan: dict, written: list[str]) -> None:
             )
             if plan["qgis_style"]:
                 info = dict(info or {})
-                info["styles"] = _write_tin_style(o["path"], tin, keep, plan["overwrite"])
+                try:
+                    info["styles"] = _write_tin_style(o["path"], tin, keep, plan["overwrite"])
+                except BaseException:
+                    written.append(o["path"])  # the TIN itself is complete
+                    raise
         else:
             from tinbuild.io.raster_out import write_dem
 
