@@ -359,6 +359,18 @@ def test_nan_nodata_and_a_nodata_that_could_be_a_slope(tmp_path, small_tin):
     assert p["nodata"] == -9999.0 and np.array_equal(s == -9999.0, dem == 0.0)
 
 
+def test_float64_dem_gets_float32_siblings(tmp_path, small_tin):
+    grid = grid_for(small_tin, 2.0)
+    write_dem(tmp_path / "d.tif", small_tin, grid, derived=ALL, dtype="float64", nodata=-32768)
+    dem, dp = read(tmp_path / "d.tif")
+    assert dp["dtype"] == "float64"
+    for name, dtype, nodata in (("slope", "float32", -32768), ("aspect", "float32", -32768),
+                                ("hillshade", "uint8", 0)):  # fmt: skip
+        values, p = read(tmp_path / f"d_{name}.tif")
+        assert (p["dtype"], p["nodata"]) == (dtype, nodata)
+        assert np.array_equal(values != nodata, dem != -32768)
+
+
 def test_existing_sibling_is_refused_and_nothing_written(tmp_path, small_tin):
     grid = grid_for(small_tin, 2.0)
     (tmp_path / "dem_aspect.tif").write_bytes(b"keep me")

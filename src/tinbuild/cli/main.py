@@ -559,7 +559,7 @@ def _plan(kw: dict, quiet: bool) -> dict:
     for path in outputs:
         kind, drv = opt.output_kind(path, driver)
         targets = _targets(path, kind, drv)
-        if kw["qgis_style"]:
+        if kw["qgis_style"] and kind in ("vector", "raster"):  # TIN triangles and DEMs
             targets.append(os.path.splitext(path)[0] + ".qml")
         if kind == "raster":
             targets += _derived_targets(path, drv, kw["also"], kw["qgis_style"])
