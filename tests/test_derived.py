@@ -475,6 +475,8 @@ def test_cli_usage_errors(tmp_path, csv):
     assert "dem_slope.tif would be written for both" in r.output
     r = run(tmp_path, csv, "-o", "dem.tif", "--also", "slope", "--altitude", "95", code=2)
     r = run(tmp_path, csv, "-o", "dem.tif", "--also", "slope", "--z-factor", "0", code=2)
+    r = run(tmp_path, csv, "-o", "dem.tif", "--also", "hillshade", "--azimuth", "inf", code=2)
+    assert "must be a finite number" in r.output
     assert os.listdir(tmp_path) == ["pts.csv"]
 
 

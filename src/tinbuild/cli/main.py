@@ -422,8 +422,7 @@ def _progress_factory(enabled: bool, guard: _InterruptGuard):
 )
 @click.option(
     "--azimuth",
-    type=float,
-    callback=lambda ctx, param, v: v if v is None else opt._finite(v, param, ctx, "--azimuth"),
+    type=opt.FiniteFloat(),
     help="Hillshade: direction of the light, degrees clockwise from north (default 315).",
 )
 @click.option(

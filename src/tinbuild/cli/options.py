@@ -167,6 +167,23 @@ class PositiveFloat(click.ParamType):
         return number
 
 
+class FiniteFloat(click.ParamType):
+    """Any finite number (an angle)."""
+
+    name = "NUMBER"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float):
+            return value
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} must be a finite number", param, ctx)
+        return number
+
+
 class NodataParam(click.ParamType):
     """A number or ``nan``, as in ``rio``'s ``--nodata``."""
 
