@@ -302,6 +302,29 @@ def test_close_to_gdaldem_on_a_smooth_surface(tmp_path):
     assert np.median(dh) <= 1 and np.percentile(dh, 99) <= 3 and dh.max() <= 8
 
 
+@pytest.mark.skipif(shutil.which("gdaldem") is None, reason="gdaldem (gdal-bin) not installed")
+@pytest.mark.parametrize("a,b", [(0.3, -0.2), (-0.9, 0.1), (1.7, 1.1)])
+def test_equal_to_gdaldem_on_a_plane_and_no_lost_edge_pixel(tmp_path, a, b):
+    """On a plane gdaldem's 3 x 3 window is exact too: its hillshade equals ours byte for byte
+    wherever it has data (a float64 DEM, so that gdaldem sees the plane unrounded); slope and
+    aspect agree to 1e-3 degrees (measured at most 4e-4: gdaldem computes in float32). And
+    gdaldem loses the cells next to nodata, which we keep."""
+    tin = plane_tin(a, b, n=1500, seed=21, size=(100.0, 80.0))
+    grid = grid_for(tin, 1.0)
+    out = tmp_path / "d.tif"
+    write_dem(out, tin, grid, derived=ALL, dtype="float64")
+    for name, tol in (("slope", 1e-3), ("aspect", 1e-3), ("hillshade", 0)):
+        g = tmp_path / f"g_{name}.tif"
+        subprocess.run(["gdaldem", name, "-q", str(out), str(g)], check=True)
+        theirs, tp = read(g)
+        ours, op = read(sibling_path(out, name))
+        t_data, o_data = theirs != tp["nodata"], ours != op["nodata"]
+        assert (o_data | ~t_data).all()  # every gdaldem data cell is one of ours
+        assert o_data.sum() > t_data.sum() + 100  # and we keep the edge cells it loses
+        diff = np.abs(theirs.astype(np.float64) - ours.astype(np.float64))[t_data]
+        assert diff.max() <= tol, (name, diff.max())
+
+
 # --- the writer: formats, grid, atomicity ---------------------------------------------------
 
 
