@@ -47,6 +47,10 @@ INPUT_FORMATS = ("csv", "vector", "las")
 
 DUPLICATE_RULES = ("first", "last", "min", "max", "mean", "error")
 
+#: The derived rasters of ``--also``; kept equal to ``tinbuild.derived.DERIVED_NAMES`` (a test
+#: checks it) without importing numpy at ``--help`` time.
+DERIVED_NAMES = ("slope", "aspect", "hillshade")
+
 
 def output_kind(path: str, driver: str | None) -> tuple[str, str]:
     """Return ``(kind, driver)`` for an output path; kind is ``"vector"``, ``"raster"``,
@@ -137,6 +141,33 @@ class MaxEdgeParam(click.ParamType):
         return length
 
 
+class AlsoParam(click.ParamType):
+    """A comma-separated list of derived rasters: ``slope,aspect,hillshade`` (any subset)."""
+
+    name = "slope,aspect,hillshade"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        names = []
+        for part in str(value).split(","):
+            name = part.strip().lower()
+            if not name:
+                continue
+            if name not in DERIVED_NAMES:
+                self.fail(
+                    f"unknown derived raster {part.strip()!r}; choose from "
+                    f"{', '.join(DERIVED_NAMES)} (comma-separated)",
+                    param,
+                    ctx,
+                )
+            if name not in names:
+                names.append(name)
+        if not names:
+            self.fail(f"name at least one of {', '.join(DERIVED_NAMES)}", param, ctx)
+        return tuple(n for n in DERIVED_NAMES if n in names)
+
+
 class PositiveFloat(click.ParamType):
     """A strictly positive, finite number (a resolution)."""
 
@@ -151,6 +182,23 @@ class PositiveFloat(click.ParamType):
             self.fail(f"{value!r} is not a number", param, ctx)
         if not (math.isfinite(number) and number > 0):
             self.fail(f"{value!r} must be a positive, finite number", param, ctx)
+        return number
+
+
+class FiniteFloat(click.ParamType):
+    """Any finite number (an angle)."""
+
+    name = "NUMBER"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float):
+            return value
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} must be a finite number", param, ctx)
         return number
 
 
