@@ -534,3 +534,20 @@ def test_cli_usage_errors_and_nothing_left_behind(tmp_path, rng):
     r = run(["p.csv", "-o", "t.shp", "--contours", "1e-9"], tmp_path)
     assert r.exit_code == 1 and "levels" in r.output
     assert sorted(os.listdir(tmp_path)) == before
+
+
+def test_cli_failed_tin_write_leaves_no_contour_file(tmp_path, rng, monkeypatch):
+    import tinbuild.io.vector_out as vector_out
+    from tinbuild.errors import OutputError
+
+    write_plane_csv(tmp_path / "p.csv", rng, n=30)
+    before = sorted(os.listdir(tmp_path))
+
+    def failing(path, *args, **kwargs):  # the contours file is complete (temporary) by now
+        raise OutputError("simulated failure")
+
+    monkeypatch.setattr(vector_out, "write_tin", failing)
+    for out in ("t.fgb", "t.shp", "t.geojson"):
+        r = run(["p.csv", "-o", out, "--contours", "1"], tmp_path)
+        assert r.exit_code == 1 and "simulated failure" in r.output
+        assert sorted(os.listdir(tmp_path)) == before

@@ -329,6 +329,19 @@ def _progress_factory(enabled: bool, guard: _InterruptGuard):
     help="Keep only the triangles inside the polygons of this vector file.",
 )
 @click.option(
+    "--contours",
+    type=opt.PositiveFloat(),
+    metavar="INTERVAL",
+    help="Also trace contour lines on the TIN every INTERVAL of z: a 'contours' layer in a "
+    ".gpkg, a NAME_contours file next to a .shp/.geojson/.fgb.",
+)
+@click.option(
+    "--contour-base",
+    type=opt.FiniteFloat(),
+    metavar="BASE",
+    help="The contours are at BASE + k x INTERVAL (default 0).",
+)
+@click.option(
     "--report",
     "report_path",
     type=click.Path(dir_okay=False),
@@ -417,7 +430,9 @@ def cli(ctx, quiet, verbose, **kwargs):
     write the TIN, one 3D triangle per feature with the attributes id, z_min, z_max, z_mean,
     area_2d, area_3d, slope_deg, slope_pct, aspect (-1 where flat), max_edge, nbr1 nbr2 nbr3 (a
     .gpkg also gets the layers nodes, edges and hull); .tif .tiff .asc write a DEM. -o may be
-    repeated: all outputs come from the same (trimmed) TIN.
+    repeated: all outputs come from the same (trimmed) TIN. --contours INTERVAL also traces contour
+    lines on the TIN's triangles: a layer 'contours' in a .gpkg, a file NAME_contours.EXT next to
+    a .shp .geojson .fgb.
 
     DEMs are pixel-is-area: a cell is a rectangle of --res, --bounds are the outer edges of the
     cells (as in gdal_translate and rio), and each cell holds the TIN's plane at the cell CENTRE
@@ -448,6 +463,7 @@ def cli(ctx, quiet, verbose, **kwargs):
       tinbuild survey.csv -o tin.shp --max-edge auto --report run.json
       tinbuild a.laz b.laz --classes 2 -o tin.gpkg -o dem.tif --res 1 --tap
       tinbuild points.xyz -o dem.tif --res 0.5 --bounds 0 0 100 100 --nodata nan
+      tinbuild survey.csv -o tin.gpkg --max-edge auto --contours 0.5
       cat points.xyz | tinbuild - --crs EPSG:25832 -o tin.fgb
 
     """
@@ -552,6 +568,31 @@ def _plan(kw: dict, quiet: bool) -> dict:
             raise click.BadParameter(
                 f"{preview!r}: the quick-look is a .png file", param_hint="'--preview'"
             )
+    if kw["contours"] is not None:
+        from tinbuild.io.contours_out import contour_path
+
+        vectors = [o for o in out if o["kind"] == "vector"]
+        if not vectors:
+            raise click.BadParameter(
+                "contours are lines: add a vector output (.gpkg, .shp, .geojson, .fgb)",
+                param_hint="'--contours'",
+            )
+        for o in vectors:
+            if o["driver"] != "GPKG":  # single-layer formats: a sibling file
+                o["contours_path"] = contour_path(o["path"])
+                o["targets"] = o["targets"] + _targets(o["contours_path"], "vector", o["driver"])
+        seen: dict[str, str] = {}
+        for o in out:
+            for t in o["targets"]:
+                other = seen.setdefault(os.path.realpath(t), o["path"])
+                if other != o["path"]:
+                    raise click.BadParameter(
+                        f"{t} would be written twice (for {other} and for {o['path']}): "
+                        "--contours writes NAME_contours next to a .shp/.geojson/.fgb output",
+                        param_hint="'-o' / '--output'",
+                    )
+    elif kw["contour_base"] is not None:
+        log.warning("--contour-base only applies with --contours; ignored")
     if inputs.count("-") > 1:
         raise click.BadParameter("standard input (-) can be read only once", param_hint="INPUT")
     if not raster:
@@ -779,6 +820,24 @@ def _run(plan: dict, written: list[str]) -> None:
     seconds["trim"] = time.perf_counter() - t0
 
     guard.check()
+    # --- contours (before any output: a bad interval writes nothing) ------------------------
+    contours = None
+    if plan["contours"] is not None:
+        from tinbuild.contours import contour_lines
+
+        t0 = time.perf_counter()
+        base = plan["contour_base"] if plan["contour_base"] is not None else 0.0
+        contours = contour_lines(tin, plan["contours"], base=base, keep=keep)
+        seconds["contours"] = time.perf_counter() - t0
+        log.info(
+            "traced %d contour line(s) (%d closed) at %d level(s) in %.2f s",
+            len(contours),
+            int(np.count_nonzero(contours.closed)),
+            len(contours.levels),
+            seconds["contours"],
+        )
+
+    guard.check()
     # --- write ------------------------------------------------------------------------------
     write_info = []
     attributes_s = 0.0
@@ -794,15 +853,42 @@ def _run(plan: dict, written: list[str]) -> None:
         if o["kind"] == "vector":
             from tinbuild.io.vector_out import write_tin
 
-            info = write_tin(
-                o["path"],
-                tin,
-                keep=keep,
-                crs=crs,
-                driver=plan["driver"] and o["driver"],
-                overwrite=plan["overwrite"],
-                progress=progress(f"writing {o['path']}"),
-            )
+            extra = []
+            sibling = contextlib.nullcontext()
+            if contours is not None:
+                from tinbuild.io import contours_out
+
+                if o.get("contours_path") is None:
+                    extra.append(contours_out.contour_layer(contours))
+                else:  # renamed into place together with the TIN, or not at all
+                    sibling = contours_out.contours_file(
+                        o["contours_path"],
+                        contours,
+                        crs=crs,
+                        driver=o["driver"],
+                        overwrite=plan["overwrite"],
+                    )
+            with sibling:
+                info = write_tin(
+                    o["path"],
+                    tin,
+                    keep=keep,
+                    crs=crs,
+                    driver=plan["driver"] and o["driver"],
+                    overwrite=plan["overwrite"],
+                    progress=progress(f"writing {o['path']}"),
+                    extra_layers=extra,
+                )
+            if contours is not None:
+                info = dict(info or {})
+                info["contours"] = {
+                    "where": o.get("contours_path") or f"{o['path']} layer contours",
+                    "lines": len(contours),
+                    "closed": int(np.count_nonzero(contours.closed)),
+                    "levels": len(contours.levels),
+                    "vertices": len(contours.xy),
+                    "seconds": seconds["contours"],
+                }
         else:
             from tinbuild.io.raster_out import write_dem
 
@@ -828,6 +914,8 @@ def _run(plan: dict, written: list[str]) -> None:
         rasterize_s += r_s
         write_s += elapsed - a_s - r_s
         written.append(o["path"])
+        if o.get("contours_path") is not None:
+            written.append(o["contours_path"])
         files = [os.path.abspath(t) for t in o["targets"] if os.path.exists(t)]
         write_info.append(
             {"path": o["path"], "kind": o["kind"], "driver": o["driver"], "files": files, **info}

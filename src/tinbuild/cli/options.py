@@ -136,6 +136,21 @@ class PositiveFloat(click.ParamType):
         return number
 
 
+class FiniteFloat(click.ParamType):
+    """Any finite number."""
+
+    name = "NUMBER"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float):
+            return _finite(value, param, ctx, "the value")
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        return _finite(number, param, ctx, "the value")
+
+
 class NodataParam(click.ParamType):
     """A number or ``nan``, as in ``rio``'s ``--nodata``."""
 

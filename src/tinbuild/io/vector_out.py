@@ -323,9 +323,23 @@ def _pyogrio_write(
 
 
 def _write_gpkg(
-    path, tin, triangles, columns, keep, has_z, crs_wkt, overwrite, seconds, features, progress
+    path,
+    tin,
+    triangles,
+    columns,
+    keep,
+    has_z,
+    crs_wkt,
+    overwrite,
+    seconds,
+    features,
+    progress,
+    extra_layers=(),
 ):
-    """The four GeoPackage layers: GDAL makes them, :mod:`tinbuild.io.gpkg` fills the big ones."""
+    """The four GeoPackage layers: GDAL makes them, :mod:`tinbuild.io.gpkg` fills the big ones.
+
+    ``extra_layers``: further ``(name, wkb, columns, geometry_type)`` layers written by GDAL
+    into the same file, inside the same atomic write (the contours)."""
     from tinbuild.io import gpkg
     from tinbuild.io.atomic import atomic_output
 
@@ -388,6 +402,11 @@ def _write_gpkg(
         for t in tables:
             features[t["name"]] = int(len(t["vertex_ids"]))
         features["hull"] = int(len(hull_wkb))
+        for name, wkb, cols, gtype in extra_layers:
+            t0 = time.perf_counter()
+            _pyogrio_write(target.tmp, name, wkb, cols, gtype, crs_wkt, True, "GPKG")
+            seconds["write"] += time.perf_counter() - t0
+            features[name] = int(len(wkb))
         if progress is not None:
             progress(4, 4)
 
@@ -401,6 +420,7 @@ def write_tin(
     driver: str | None = None,
     overwrite: bool = False,
     progress=None,
+    extra_layers=(),
 ) -> dict:
     """Write a TIN as a vector dataset.
 
@@ -420,6 +440,9 @@ def write_tin(
         Replace an existing output (otherwise :class:`OutputError`).
     progress
         Optional ``progress(done, total)`` callback, called per layer.
+    extra_layers
+        GeoPackage only: further ``(name, wkb, columns, geometry_type)`` layers written into
+        the same file (for example the contours of :mod:`tinbuild.io.contours_out`).
 
     Returns
     -------
@@ -440,6 +463,9 @@ def write_tin(
 
     if driver == "ESRI Shapefile" and os.path.splitext(os.fspath(path))[1].lower() != ".shp":
         raise OutputError(f"a shapefile must be named *.shp, not {os.fspath(path)!r}")
+    extra_layers = tuple(extra_layers or ())
+    if extra_layers and driver != "GPKG":
+        raise OutputError(f"only a GeoPackage holds several layers, not {driver}")
     ids, triangles, neighbors, keep_mask = _selection(tin, keep)
     if len(ids) == 0:
         raise OutputError("no triangle to write (every triangle was trimmed)")
@@ -490,6 +516,7 @@ def write_tin(
             seconds,
             features,
             progress,
+            extra_layers,
         )
     else:
         crs_wkt = crs_obj.to_wkt() if crs_obj is not None else None
