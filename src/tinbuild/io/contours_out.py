@@ -80,7 +80,7 @@ def contours_file(path, contours, *, crs=None, driver: str, overwrite: bool = Fa
         raise OutputError(f"a shapefile must be named *.shp, not {os.fspath(path)!r}")
     sidecars = SHAPEFILE_SIDECARS if shp else ()
     stale = STALE_SIDECARS if shp else ()
-    layer_options = {"ENCODING": "UTF-8"} if shp else None
+    layer_options = {"ENCODING": "UTF-8", "SHPT": "ARCZ"} if shp else None
     with atomic_output(
         path, overwrite=overwrite, sidecars=sidecars, stale_sidecars=stale
     ) as target:
