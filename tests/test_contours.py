@@ -6,6 +6,7 @@ triangle's piece by brute force and compares the lines with them.
 
 import math
 import os
+import shutil
 from collections import Counter
 
 import numpy as np
@@ -551,3 +552,52 @@ def test_cli_failed_tin_write_leaves_no_contour_file(tmp_path, rng, monkeypatch)
         r = run(["p.csv", "-o", out, "--contours", "1"], tmp_path)
         assert r.exit_code == 1 and "simulated failure" in r.output
         assert sorted(os.listdir(tmp_path)) == before
+
+
+@pytest.mark.skipif(shutil.which("gdal_contour") is None, reason="gdal_contour not installed")
+def test_same_crossings_as_gdal_contour_on_the_grid_edges(tmp_path):
+    """On a grid of points, GDAL's marching squares interpolates linearly along the cell edges
+    as the TIN does along its axis-parallel edges: inside the data the two vertex sets agree
+    (GDAL has no diagonal crossings and extends lines half a cell beyond the data)."""
+    import subprocess
+
+    import rasterio
+
+    nx, ny = 40, 30
+    x, y = np.meshgrid(np.arange(nx, dtype=float), np.arange(ny, dtype=float))
+    z = 10 * np.sin(x / 9.0 + 0.3) * np.cos(y / 7.0 + 0.1) + 0.05 * x + 0.0123
+    profile = dict(driver="GTiff", width=nx, height=ny, count=1, dtype="float64")
+    transform = rasterio.Affine(1.0, 0.0, -0.5, 0.0, -1.0, ny - 0.5)  # centres on the points
+    with rasterio.open(tmp_path / "g.tif", "w", transform=transform, **profile) as ds:
+        ds.write(z[::-1], 1)
+    subprocess.run(
+        ["gdal_contour", "-q", "-a", "elev", "-i", "2", "-f", "GPKG", "g.tif", "g.gpkg"],
+        cwd=tmp_path,
+        check=True,
+    )
+    fields, geoms, _ = read_layer(tmp_path / "g.gpkg")
+    tin = tinbuild.triangulate(np.c_[x.ravel(), y.ravel(), z.ravel()])
+    c = contour_lines(tin, 2.0)
+    check_contours(tin, c)
+    n = len(tin.points)
+    import shapely
+
+    assert set(fields["elev"].tolist()) == set(c.elev.tolist())
+    for level in np.unique(fields["elev"]):
+        theirs = np.concatenate(
+            [
+                shapely.get_coordinates(g)
+                for g, e in zip(geoms, fields["elev"], strict=True)
+                if e == level
+            ]
+        )
+        inside = (theirs >= 0).all(axis=1) & (theirs[:, 0] <= nx - 1) & (theirs[:, 1] <= ny - 1)
+        theirs = np.unique(theirs[inside], axis=0)
+        sel = np.flatnonzero(c.elev == level)
+        xy = np.concatenate([c.xy[c.starts[i] : c.starts[i + 1]] for i in sel])
+        nodes = np.concatenate([c.nodes[c.starts[i] : c.starts[i + 1]] for i in sel])
+        p, q = (tin.points[tin.edge_table[nodes - n, j], :2] for j in (0, 1))
+        mine = np.unique(xy[(p[:, 0] == q[:, 0]) | (p[:, 1] == q[:, 1])], axis=0)
+        assert len(mine) == len(theirs) > 0
+        d = np.hypot(*(theirs[:, None, :] - mine[None, :, :]).transpose(2, 0, 1))
+        assert d.min(axis=1).max() < 1e-9 and d.min(axis=0).max() < 1e-9
