@@ -120,7 +120,9 @@ def check_contours(tin, c, keep=None, tol=1e-9):
                 s = float(np.dot(p - pts[u, :2], d) / np.dot(d, d))
                 assert -tol <= s <= 1 + tol
                 assert np.allclose(p, pts[u, :2] + s * d, atol=tol * scale, rtol=0)
-                assert abs(zu + s * (zw - zu) - level) <= tol * zscale
+                # s carries the rounding of coordinates of size `scale` over an edge of length |d|
+                slack = abs(zw - zu) * 8 * np.finfo(float).eps * scale / math.sqrt(np.dot(d, d))
+                assert abs(zu + s * (zw - zu) - level) <= tol * zscale + slack
         # no zero-length piece; consecutive vertices share a kept triangle
         assert np.all(np.any(xy[1:] != xy[:-1], axis=1)), "zero-length piece"
         for p, q in zip(nodes[:-1], nodes[1:], strict=True):
@@ -601,3 +603,41 @@ def test_same_crossings_as_gdal_contour_on_the_grid_edges(tmp_path):
         assert len(mine) == len(theirs) > 0
         d = np.hypot(*(theirs[:, None, :] - mine[None, :, :]).transpose(2, 0, 1))
         assert d.min(axis=1).max() < 1e-9 and d.min(axis=0).max() < 1e-9
+
+
+def test_real_lidar_trimmed(tmp_path):
+    """simple.las (PDAL's test data; z in hundredths, so some vertices sit exactly on levels),
+    trimmed with --max-edge auto: every invariant holds against brute force."""
+    from tinbuild.io.readers import read_points
+    from tinbuild.trim import trim
+
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    cloud = read_points([os.path.join(repo, "sample_data", "simple.las")])
+    tin = tinbuild.triangulate(cloud.xyz)
+    keep, report = trim(tin.points, tin.triangles, tin.neighbors, max_edge="auto", clip=None)
+    assert report.removed_max_edge > 0
+    lines = contour_lines(tin, 2.5, keep=keep)
+    assert np.isin(tin.points[:, 2], lines.levels).any()
+    assert len(lines) > 100 and lines.closed.any() and not lines.closed.all()
+    check_contours(tin, lines, keep=keep)
+
+
+def test_cli_contours_follow_the_trimmed_tin(tmp_path, rng):
+    import shapely
+
+    xy, z = write_plane_csv(tmp_path / "p.csv", rng, n=300)
+    with open(tmp_path / "p.csv", "a") as f:  # two far outliers make long hull slivers
+        f.write("500.0,50.0,155.0\n-400.0,50.0,-115.0\n")
+    r = run(["p.csv", "-o", "t.gpkg", "--contours", "5", "--max-edge", "auto"], tmp_path)
+    assert r.exit_code == 0, r.output
+    fields, lines, _ = read_layer(tmp_path / "t.gpkg", "contours")
+    _, hull, _ = read_layer(tmp_path / "t.gpkg", "hull")
+    area = shapely.union_all(hull)
+    assert area.bounds[0] > -100 and area.bounds[2] < 200  # the outliers were peeled off
+    assert len(lines) > 0
+    edge = area.boundary
+    for line, closed in zip(lines, fields["closed"], strict=True):
+        assert shapely.covers(shapely.buffer(area, 1e-9), line)
+        if not closed:
+            ends = shapely.points(shapely.get_coordinates(line)[[0, -1]])
+            assert shapely.distance(ends, edge).max() < 1e-9
