@@ -537,6 +537,9 @@ def test_cli_usage_errors_and_nothing_left_behind(tmp_path, rng):
     r = run(["p.csv", "-o", "t.shp", "--contours", "1e-9"], tmp_path)
     assert r.exit_code == 1 and "levels" in r.output
     assert sorted(os.listdir(tmp_path)) == before
+    r = run(["p.csv", "-o", "t.fgb", "--contour-base", "1"], tmp_path)
+    assert r.exit_code == 0 and "--contour-base only applies with --contours" in r.output
+    assert sorted(os.listdir(tmp_path)) == sorted([*before, "t.fgb"])
 
 
 def test_cli_failed_tin_write_leaves_no_contour_file(tmp_path, rng, monkeypatch):

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from decimal import Decimal
+from decimal import Decimal, localcontext
 
 import numpy as np
 
@@ -126,18 +126,26 @@ def contour_levels(zmin: float, zmax: float, interval: float, base: float = 0.0)
         raise InputError(f"the contour interval must be a positive number, not {interval!r}")
     if not math.isfinite(base):
         raise InputError(f"the contour base must be a finite number, not {base!r}")
-    d_int, d_base = _decimal(interval), _decimal(base)
-    k_lo = math.ceil((_decimal(zmin) - d_base) / d_int)
-    k_hi = math.floor((_decimal(zmax) - d_base) / d_int)
-    count = k_hi - k_lo + 1
-    if count > MAX_LEVELS:
-        raise InputError(
-            f"contour interval {interval:g} gives {count} levels over z {zmin:g} .. {zmax:g}; "
-            f"at most {MAX_LEVELS} are traced (choose a larger interval)"
-        )
-    levels = np.array([float(d_base + k * d_int) for k in range(k_lo, k_hi + 1)], dtype=np.float64)
-    # decimal -> double rounding may step just outside [zmin, zmax]; such a level crosses nothing
-    return levels[(levels >= zmin) & (levels <= zmax)]
+    with localcontext() as ctx:
+        # enough digits that sums and products of the numbers' shortest decimals are exact
+        # (doubles span about 630 decimal orders of magnitude, 17 significant digits each)
+        ctx.prec = 800
+        d_int, d_base = _decimal(interval), _decimal(base)
+        k_lo = math.ceil((_decimal(zmin) - d_base) / d_int)
+        k_hi = math.floor((_decimal(zmax) - d_base) / d_int)
+        count = k_hi - k_lo + 1
+        if count > MAX_LEVELS:
+            raise InputError(
+                f"contour interval {interval:g} gives {count} levels over z {zmin:g} .. "
+                f"{zmax:g}; at most {MAX_LEVELS} are traced (choose a larger interval)"
+            )
+        # one more on each side: a quotient rounded in its last digit cannot lose a level
+        values = [float(d_base + k * d_int) for k in range(k_lo - 1, k_hi + 2)]
+    levels = np.array(values, dtype=np.float64)
+    # the decimal -> double rounding may step just outside [zmin, zmax]: such a level crosses
+    # nothing; and distinct decimals may round to the same double (a tiny interval far from 0)
+    levels = np.unique(levels[(levels >= zmin) & (levels <= zmax)])
+    return levels
 
 
 def _kept_neighbors(tin, keep):
