@@ -214,6 +214,9 @@ def test_levels_are_the_decimal_values():
         1.0,
     ]
     assert contour_levels(10.05, 10.31, 0.1, base=0.05).tolist() == [10.05, 10.15, 10.25]
+    # the levels are the doubles a text file's decimals read as, so such z hit them exactly
+    levels = contour_levels(100.0, 101.1, 0.1)
+    assert [float(f"{100 + k / 10:.1f}") for k in range(12)] == levels.tolist()
 
 
 # --- cones ------------------------------------------------------------------------------------
