@@ -186,20 +186,18 @@ class PositiveFloat(click.ParamType):
 
 
 class FiniteFloat(click.ParamType):
-    """Any finite number (an angle)."""
+    """Any finite number."""
 
     name = "NUMBER"
 
     def convert(self, value, param, ctx):
         if isinstance(value, float):
-            return value
+            return _finite(value, param, ctx, "the value")
         try:
             number = float(value)
         except (TypeError, ValueError):
             self.fail(f"{value!r} is not a number", param, ctx)
-        if not math.isfinite(number):
-            self.fail(f"{value!r} must be a finite number", param, ctx)
-        return number
+        return _finite(number, param, ctx, "the value")
 
 
 class NodataParam(click.ParamType):
