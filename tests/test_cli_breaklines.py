@@ -272,3 +272,39 @@ def test_breakline_file_cannot_be_an_output(ridge_data):
         d, [d / "pts.csv", "-o", d / "ridge.gpkg", "--overwrite", "--breaklines", d / "ridge.gpkg"]
     )
     assert "also an input" in msg
+
+
+def test_duplicates_error_is_about_the_points_not_the_line_vertices(ridge_data):
+    """A line vertex on an input point, and vertices shared by two lines, are not duplicate
+    points: --duplicates error refuses only duplicate input points."""
+    d = ridge_data
+    xyz = np.loadtxt(d / "pts.csv", delimiter=",", skiprows=1)
+    on_point = tuple(xyz[3])
+    write_lines(
+        d / "two.gpkg", [[on_point, (60.0, 60.0, 1.0)], [(60.0, 60.0, 1.0), (70.0, 20.0, 2.0)]]
+    )
+    run(
+        [
+            d / "pts.csv",
+            "-o",
+            d / "ok.gpkg",
+            "--duplicates",
+            "error",
+            "--breaklines",
+            d / "two.gpkg",
+        ]
+    )
+    write_csv(d / "dup.csv", np.vstack([xyz, xyz[:1]]))
+    msg = fail(
+        d,
+        [
+            d / "dup.csv",
+            "-o",
+            d / "no.gpkg",
+            "--duplicates",
+            "error",
+            "--breaklines",
+            d / "two.gpkg",
+        ],
+    )
+    assert "input rows 0 and 1504 have the same x, y" in msg

@@ -458,17 +458,18 @@ def _constrain(pts, kxy, scale, ed, te, tv, seg, kinds, counters):
     n = pts.shape[0]
     ne = ed.shape[0]
     nt = te.shape[0]
-    extra = 256 + seg.shape[0] // 16
-    xy = np.empty((n + extra, 2))
-    xy[:n] = kxy[:, :2]
-    z = np.full(n + extra, np.nan)
-    z[:n] = pts[:, 2]
-    ed2 = np.empty((ne + 3 * extra, 4), np.int32)
-    ed2[:ne] = ed
-    te2 = np.empty((nt + 2 * extra, 3), np.int32)
-    te2[:nt] = te
-    tv2 = np.empty((nt + 2 * extra, 3), np.int32)
-    tv2[:nt] = tv
+    # In scan-line order of their first point: the tables are laid out in roughly that order
+    # (the sweep numbers edges and triangles as it goes), so consecutive segments work on
+    # memory that is already in the cache. The order does not change the result.
+    order = np.argsort(np.minimum(seg[:, 0], seg[:, 1]), kind="stable")
+    seg = np.ascontiguousarray(seg[order])
+    kinds = np.ascontiguousarray(kinds[order])
+    # The sweep's own arrays, not copies: without crossings nothing grows, and the kernel
+    # reallocates (by an eighth) only when a crossing point needs room. It never writes into
+    # the rows it was given beyond the tables' own updates.
+    xy = kxy  # (n, 2) or (n, 3) C-ordered; the kernel reads columns 0 and 1
+    z = np.ascontiguousarray(pts[:, 2])
+    ed2, te2, tv2 = ed, te, tv
     # each crossing adds 4 pieces; S segments cross at most S (S - 1) / 2 times
     ns = np.int64(seg.shape[0])
     max_steps = 4 * ns * ns + 64 * ns + 100_000
@@ -486,10 +487,10 @@ def _constrain(pts, kxy, scale, ed, te, tv, seg, kinds, counters):
     if added:
         new = np.empty((n2, 3))
         new[:n] = pts
-        new[n:, :2] = xy[n:n2] / scale
+        new[n:, :2] = xy[n:n2, :2] / scale
         new[n:, 2] = z[n:n2]
         pts = new
-        kxy = pts if scale == 1.0 else np.ascontiguousarray(xy[:n2])
+        kxy = pts if scale == 1.0 else np.ascontiguousarray(xy[:n2, :2])
     return pts, kxy, ed2[:ne2], te2[:nt2], tv2[:nt2], cons[:ne2], added
 
 

@@ -938,15 +938,22 @@ def _run(plan: dict, written: list[str]) -> None:
     if line_sets or clip_area is not None:
         from tinbuild.breaklines import assemble, clip_rings
 
+        points_only = []
+
+        def surface():
+            """The TIN of the points alone (built once): the surface z of Z-less lines."""
+            if not points_only:
+                log.info("triangulating the points alone (the surface of lines without Z)")
+                points_only.append(
+                    triangulate(xyz, duplicates=plan["duplicates"], tolerance=plan["tolerance"])
+                )
+            return points_only[0]
+
         duplicates = plan["duplicates"]
         if duplicates == "error":
             # the rule is about the points: line vertices on points or shared by lines merge
-            triangulate(xyz, duplicates="error", tolerance=plan["tolerance"], threads=1)
+            surface()
             duplicates = "first"
-
-        def surface():
-            log.info("triangulating the points alone: the surface z of breaklines without Z")
-            return triangulate(xyz, duplicates=duplicates, tolerance=plan["tolerance"])
 
         asm = assemble(
             xyz,
