@@ -308,3 +308,10 @@ def test_duplicates_error_is_about_the_points_not_the_line_vertices(ridge_data):
         ],
     )
     assert "input rows 0 and 1504 have the same x, y" in msg
+
+
+def test_breakline_file_without_geometries_says_so(ridge_data):
+    """A CSV of points given as breaklines has features but no geometry: not 'empty'."""
+    d = ridge_data
+    msg = fail(d, [d / "pts.csv", "-o", d / "t.gpkg", "--crs", CRS, "--breaklines", d / "pts.csv"])
+    assert "none of its 1504 features has a geometry" in msg

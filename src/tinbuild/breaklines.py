@@ -67,6 +67,11 @@ def read_lines(path, kind: str = "hard") -> LineSet:
                     f"first, {layer!r}"
                 )
         meta, _, wkb, _ = pyogrio.raw.read(path, layer=layer, columns=[])
+        n_features = (
+            len(wkb)
+            if wkb is not None
+            else int(pyogrio.read_info(path, layer=layer).get("features", 0) or 0)
+        )
     except InputError:
         raise
     except Exception as exc:
@@ -77,6 +82,11 @@ def read_lines(path, kind: str = "hard") -> LineSet:
     if geoms.size:
         geoms = geoms[~shapely.is_empty(geoms)]
     if geoms.size == 0:
+        if n_features:
+            raise InputError(
+                f"breakline file {path} has no lines: none of its {n_features} features has "
+                "a geometry"
+            )
         raise InputError(f"breakline file {path} has no lines (it is empty)")
     types = shapely.get_type_id(geoms)
     bad = ~np.isin(types, _LINE_TYPES)

@@ -234,6 +234,7 @@ def reproject_xy(xy: np.ndarray, src: CRS, dst: CRS) -> np.ndarray:
         first = int(np.flatnonzero(bad)[0])
         raise CRSError(
             f"{int(bad.sum())} point(s) cannot be reprojected from {crs_label(src)} to "
-            f"{crs_label(dst)} (first: x={xy[first, 0]!r}, y={xy[first, 1]!r})"
+            f"{crs_label(dst)} (first: x={float(xy[first, 0])!r}, y={float(xy[first, 1])!r}); "
+            f"are they really in {crs_label(src)}?"
         )
     return out
