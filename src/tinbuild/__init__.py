@@ -1,8 +1,9 @@
 """tinbuild: exact Delaunay TINs and DEMs from scattered elevation points.
 
-Public API: :func:`triangulate` and :class:`Tin` (the engine), :func:`read_points`,
-:func:`write_tin`, :class:`GridSpec`, :func:`rasterize` and :func:`write_dem`, and the typed
-errors of :mod:`tinbuild.errors`.
+Public API: :func:`triangulate` and :class:`Tin` (the engine, breaklines included),
+:func:`read_points`, :func:`write_tin`, :class:`GridSpec`, :func:`rasterize` and
+:func:`write_dem`, :func:`contour_lines`, :func:`write_landxml`, :func:`write_mesh`, and the
+typed errors of :mod:`tinbuild.errors`.
 The heavy modules (numba kernels, GDAL bindings) are imported lazily, on first use, so that
 ``import tinbuild`` and ``tinbuild --help`` stay instant.
 """
@@ -27,6 +28,9 @@ _LAZY = {
     "write_dem": "tinbuild.io.raster_out",
     "write_tin": "tinbuild.io.vector_out",
     "read_points": "tinbuild.io.readers",
+    "contour_lines": "tinbuild.contours",
+    "write_landxml": "tinbuild.io.landxml",
+    "write_mesh": "tinbuild.io.mesh",
 }
 
 __all__ = [
@@ -40,10 +44,13 @@ __all__ = [
     "TinbuildError",
     "VerificationError",
     "__version__",
+    "contour_lines",
     "rasterize",
     "read_points",
     "triangulate",
     "write_dem",
+    "write_landxml",
+    "write_mesh",
     "write_tin",
 ]
 

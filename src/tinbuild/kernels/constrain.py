@@ -100,7 +100,8 @@ def legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, sp, counters)
         ):
             _flip_tracked(ed, te, tv, vedge, e, t1, k1, t2, k2)
             counters[1] += 1
-            stack = grown(stack, sp + 4)
+            if sp + 4 > stack.shape[0]:
+                stack = grown(stack, sp + 4)
             for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
                 if mark[q] == 0 and cons[q] == NONE and ed[q, 2] >= 0 and ed[q, 3] >= 0:
                     mark[q] = 1
@@ -422,7 +423,8 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
             cons[e] = _merge_kind(cons[e], k)
             if u != b:
                 counters[2] += 1  # through an existing point
-                wa, wb, wk = _grow_work(wa, wb, wk, sp + 1)
+                if sp + 1 > wa.shape[0]:
+                    wa, wb, wk = _grow_work(wa, wb, wk, sp + 1)
                 wa[sp] = u
                 wb[sp] = b
                 wk[sp] = k
@@ -445,8 +447,10 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
             if cons[e] != NONE:
                 hit = e
                 break
-            crossed = grown(crossed, nc + 2)
-            ctri = grown(ctri, nc + 2)
+            if nc + 2 > crossed.shape[0]:
+                crossed = grown(crossed, nc + 2)
+            if nc + 2 > ctri.shape[0]:
+                ctri = grown(ctri, nc + 2)
             crossed[nc] = e
             ctri[nc] = t
             nc += 1
@@ -482,7 +486,8 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
                 return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
             cons[hit] = NONE
             counters[4] += 1
-            stack = grown(stack, 9)
+            if 9 > stack.shape[0]:
+                stack = grown(stack, 9)
             sp0 = 0
             if res == _AT_VERTEX:
                 v = lk
@@ -501,7 +506,8 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
                 xy[v, 1] = py
                 z[v] = pz
                 n += 1
-                stack = grown(stack, 9)
+                if 9 > stack.shape[0]:
+                    stack = grown(stack, 9)
                 if res == _IN:
                     o0, o1, o2 = _insert_in_triangle(ed, te, tv, vedge, lt, v, ne, nt)
                     ne += 3
@@ -523,7 +529,8 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
             sp0 = _push_edge(ed, cons, mark, stack, sp0, hit)
             stack = legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, sp0, counters)
             # LIFO: the crossed line's two pieces first, then the segment's
-            wa, wb, wk = _grow_work(wa, wb, wk, sp + 4)
+            if sp + 4 > wa.shape[0]:
+                wa, wb, wk = _grow_work(wa, wb, wk, sp + 4)
             wa[sp] = a
             wb[sp] = v
             wk[sp] = k
@@ -542,7 +549,8 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
             return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
         if end != b:
             counters[2] += 1
-            wa, wb, wk = _grow_work(wa, wb, wk, sp + 1)
+            if sp + 1 > wa.shape[0]:
+                wa, wb, wk = _grow_work(wa, wb, wk, sp + 1)
             wa[sp] = end
             wb[sp] = b
             wk[sp] = k
@@ -553,7 +561,8 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
         guard = np.int64(0)
         limit = np.int64(nc) * np.int64(nc) * 4 + 64
         found = -1
-        fresh = grown(fresh, nc)
+        if nc > fresh.shape[0]:
+            fresh = grown(fresh, nc)
         nfresh = 0
         while count > 0:
             guard += 1
@@ -601,8 +610,10 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
         # test: they are marked (frozen) while the loop runs, which also keeps the loop from
         # touching the triangles outside (cold in the cache).
         sp0 = 0
-        stack = grown(stack, nc + 1)
-        frozen = grown(frozen, 3 * (nc + 1))
+        if nc + 1 > stack.shape[0]:
+            stack = grown(stack, nc + 1)
+        if 3 * (nc + 1) > frozen.shape[0]:
+            frozen = grown(frozen, 3 * (nc + 1))
         nf = 0
         for i in range(nfresh):
             q = fresh[i]

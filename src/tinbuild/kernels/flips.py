@@ -141,7 +141,8 @@ def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
             flip(ed, te, tv, e, t1, k1, t2, k2)
             counters[1] += 1
             # now t1 = (p, a, d): side 1 (a -> d) is opposite p; t2 = (d, b, p): side 0 (d -> b)
-            stack = grown(stack, sp + 2)
+            if sp + 2 > stack.shape[0]:  # no call (and no refcount) when it fits
+                stack = grown(stack, sp + 2)
             stack[sp] = 4 * t1 + 1
             stack[sp + 1] = 4 * t2
             sp += 2
@@ -178,7 +179,8 @@ def flip_loop(xy, ed, te, tv, mark, stack, sp, counters, limit):
             if counters[1] > limit:
                 return 1
             # t1 = (c, a, d) sides e_ca, e_ad; t2 = (d, b, c) sides e_db, e_bc
-            stack = grown(stack, sp + 4)
+            if sp + 4 > stack.shape[0]:  # no call (and no refcount) when it fits
+                stack = grown(stack, sp + 4)
             for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
                 if mark[q] == 0 and ed[q, 2] >= 0 and ed[q, 3] >= 0:
                     mark[q] = 1

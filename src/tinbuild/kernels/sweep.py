@@ -203,7 +203,8 @@ def sweep_into(
             te[nt, 2] = h
             ed[spoke_a, 2] = nt
             ed[h, 3] = nt
-            stack = grown(stack, sp + 1)
+            if sp + 1 > stack.shape[0]:  # no call (and no refcount) when it fits
+                stack = grown(stack, sp + 1)
             stack[sp] = 4 * nt + 2  # side 2 (b -> a, the old hull edge) is opposite p_i
             sp += 1
             nt += 1
@@ -456,7 +457,8 @@ def insert_run(
         for q in range(ns):
             e = seeds[q]
             if mark[e] == 0:
-                stack = grown(stack, sp + 1)
+                if sp + 1 > stack.shape[0]:  # no call (and no refcount) when it fits
+                    stack = grown(stack, sp + 1)
                 mark[e] = 1
                 stack[sp] = e
                 sp += 1
