@@ -313,3 +313,53 @@ def test_cli_no_crs_warns_that_units_are_metres(tmp_path):
     assert "Warning: no CRS: the LandXML surface is written in metres" in result.output
     doc = parse(tmp_path / "s.xml")
     assert doc["units"].get("linearUnit") == "meter" and doc["coord"] is None
+
+
+def test_breaklines_go_to_source_data_as_chains(tmp_path):
+    """The constrained edges are written as Surface/SourceData/Breaklines, one Breakline per
+    chain (northing easting elevation), hard and soft told apart; the faces come after."""
+    rng = np.random.default_rng(3)
+    xy = rng.random((300, 2)) * 100 + [500000.0, 6000000.0]
+    ridge = np.column_stack([np.full(6, 500050.5), np.linspace(6000005.0, 6000095.0, 6)])
+    road = np.array([[500010.0, 6000020.0], [500030.0, 6000040.0], [500080.0, 6000045.0]])
+    pts = np.vstack([xy, ridge, road])
+    z = np.concatenate([np.zeros(300), np.full(6, 9.0), np.full(3, 4.0)])
+    seg = [[300 + i, 301 + i] for i in range(5)] + [[306, 307], [307, 308]]
+    kinds = ["hard"] * 5 + ["soft"] * 2
+    tin = tinbuild.triangulate(np.column_stack([pts, z]), segments=seg, segment_kinds=kinds)
+    out = tmp_path / "b.xml"
+    info = write_landxml(out, tin, crs="EPSG:25832")
+    tree = ET.parse(out)
+    surface = tree.getroot().find(f"{NS}Surfaces/{NS}Surface")
+    children = [c.tag for c in surface]
+    assert children == [NS + "SourceData", NS + "Definition"]
+    lines = surface.findall(f"{NS}SourceData/{NS}Breaklines/{NS}Breakline")
+    assert len(lines) == info["breaklines"] >= 2
+    got = {}
+    for line in lines:
+        nez = np.array(line.find(f"{NS}PntList3D").text.split(), float).reshape(-1, 3)
+        got.setdefault(line.get("desc"), []).append(nez)
+    # every constrained edge is a consecutive pair of exactly one chain of its kind
+    pairs = {"hard": set(), "soft": set()}
+    for desc, chains in got.items():
+        for nez in chains:
+            for p, q in zip(nez[:-1], nez[1:], strict=True):
+                pairs[desc].add(frozenset([(p[1], p[0], p[2]), (q[1], q[0], q[2])]))
+    want = {"hard": set(), "soft": set()}
+    for e in np.flatnonzero(tin.edge_constraint):
+        a, b = tin.edge_table[e, :2]
+        want["hard" if tin.edge_constraint[e] == 1 else "soft"].add(
+            frozenset([tuple(tin.points[a]), tuple(tin.points[b])])
+        )
+    assert pairs == want
+    # the ridge's points, plus the point where the road crosses it (a point of both chains)
+    crossing = {(y, x, z) for x, y, z in tin.points[tin.input_index < 0]}
+    assert len(crossing) == 1
+    hard = {tuple(p) for nez in got["hard"] for p in nez}
+    assert hard == {(y, x, 9.0) for x, y in ridge} | crossing
+    assert crossing <= {tuple(p) for nez in got["soft"] for p in nez}
+
+
+def test_no_source_data_without_breaklines(tin, tmp_path):
+    write_landxml(tmp_path / "plain.xml", tin, crs="EPSG:25832")
+    assert b"SourceData" not in (tmp_path / "plain.xml").read_bytes()

@@ -18,7 +18,12 @@ them). Around them:
 * ``CoordinateSystem`` with ``name``, ``epsgCode`` when pyproj identifies one (for a compound
   CRS, the compound code, else the horizontal one) and ``ogcWktCode`` (the OGC WKT1, so that a
   CRS without an EPSG code is still described);
-* ``Application name="tinbuild"`` with the version.
+* ``Application name="tinbuild"`` with the version;
+* with breaklines, ``Surface/SourceData/Breaklines``: one ``Breakline`` (``brkType="standard"``,
+  ``desc`` "hard" or "soft") per chain of constrained edges of the kept triangles, its
+  ``PntList3D`` in the same northing easting elevation order, so that software that rebuilds
+  the surface from its source data (Civil 3D does) keeps the lines too. The faces already
+  follow them.
 
 The text is formatted in blocks of rows by the numba kernels of :mod:`tinbuild.io.numtext` and
 written as it is made, never held whole in memory. Coordinates are the shortest decimals that
@@ -115,7 +120,7 @@ def _attrs(pairs) -> str:
     return "".join(f" {k}={quoteattr(str(v))}" for k, v in pairs if v is not None)
 
 
-def _header(crs_obj, system, linear, name, elev_min, elev_max, now) -> str:
+def _header(crs_obj, system, linear, name, elev_min, elev_max, now, breaklines=()) -> str:
     units = dict(_UNIT_ATTRIBUTES[system])
     units["linearUnit"] = linear
     lines = [
@@ -164,12 +169,85 @@ def _header(crs_obj, system, linear, name, elev_min, elev_max, now) -> str:
         + "/>",
         "  <Surfaces>",
         f"    <Surface{_attrs([('name', name)])}>",
+        *breaklines,
         "      <Definition"
         + _attrs([("surfType", "TIN"), ("elevMin", repr(elev_min)), ("elevMax", repr(elev_max))])
         + ">",
         "        <Pnts>",
     ]
     return "\n".join(lines) + "\n"
+
+
+def breakline_chains(tin, keep=None) -> list:
+    """The constrained edges of the kept triangles joined into chains: a list of
+    (vertex ids (k,), kind 1 hard / 2 soft). A chain runs through vertices with exactly two
+    constrained edges of its kind, so it stops at line ends, junctions and crossings."""
+    cons = getattr(tin, "edge_constraint", None)
+    if cons is None or not np.any(cons):
+        return []
+    ed = np.asarray(tin.edge_table)
+    rows = np.flatnonzero(cons)
+    if keep is not None:
+        keep = np.asarray(keep, bool)
+        left, right = ed[rows, 2], ed[rows, 3]
+        kept = ((left >= 0) & keep[np.maximum(left, 0)]) | (
+            (right >= 0) & keep[np.maximum(right, 0)]
+        )
+        rows = rows[kept]
+    chains = []
+    for kind in (1, 2):
+        sel = rows[np.asarray(cons)[rows] == kind]
+        if sel.size == 0:
+            continue
+        adj = {}
+        for a, b in ed[sel, :2].tolist():
+            adj.setdefault(a, []).append(b)
+            adj.setdefault(b, []).append(a)
+        used = set()
+
+        for v, nbs in adj.items():  # from the ends and junctions first
+            if len(nbs) != 2:
+                for w in nbs:
+                    if (min(v, w), max(v, w)) not in used:
+                        chains.append((np.array(_walk_chain(adj, used, v, w)), kind))
+        for v, nbs in adj.items():  # what is left are closed loops
+            for w in nbs:
+                if (min(v, w), max(v, w)) not in used:
+                    chains.append((np.array(_walk_chain(adj, used, v, w)), kind))
+    return chains
+
+
+def _walk_chain(adj, used, start, nxt) -> list:
+    """Follow constrained edges from start through nxt while the vertices have two of them."""
+    line = [start, nxt]
+    used.add((min(start, nxt), max(start, nxt)))
+    prev, cur = start, nxt
+    while len(adj[cur]) == 2:
+        step = adj[cur][0] if adj[cur][0] != prev else adj[cur][1]
+        key = (min(cur, step), max(cur, step))
+        if key in used:
+            break
+        used.add(key)
+        line.append(step)
+        prev, cur = cur, step
+    return line
+
+
+def _breaklines_xml(tin, chains) -> list:
+    if not chains:
+        return []
+    pts = np.asarray(tin.points, dtype=np.float64)
+    out = ["      <SourceData>", "        <Breaklines>"]
+    for i, (ids, kind) in enumerate(chains):
+        xyz = pts[ids]
+        text = " ".join(f"{float(y)!r} {float(x)!r} {float(z)!r}" for x, y, z in xyz)
+        desc = "hard" if kind == 1 else "soft"
+        out.append(
+            f'          <Breakline name="{i + 1}" desc="{desc}" brkType="standard">'
+            f"<PntList3D>{text}</PntList3D></Breakline>"
+        )
+    out += ["        </Breaklines>", "      </SourceData>"]
+    return out
 
 
 def write_landxml(
@@ -221,7 +299,10 @@ def write_landxml(
     now = _dt.datetime.now()
     elev_min = float(points[:, 2].min())
     elev_max = float(points[:, 2].max())
-    header = _header(crs_obj, system, linear, name, elev_min, elev_max, now)
+    chains = breakline_chains(tin, keep)
+    header = _header(
+        crs_obj, system, linear, name, elev_min, elev_max, now, _breaklines_xml(tin, chains)
+    )
     t_select = time.perf_counter() - t_start
 
     t0 = time.perf_counter()
@@ -257,6 +338,7 @@ def write_landxml(
         "driver": "LandXML",
         "points": int(n_pts),
         "faces": int(n_faces),
+        "breaklines": len(chains),
         "units": linear,
         "epsg": _epsg(crs_obj),
         "bytes": int(size),
