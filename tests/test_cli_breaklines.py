@@ -315,3 +315,27 @@ def test_breakline_file_without_geometries_says_so(ridge_data):
     d = ridge_data
     msg = fail(d, [d / "pts.csv", "-o", d / "t.gpkg", "--crs", CRS, "--breaklines", d / "pts.csv"])
     assert "none of its 1504 features has a geometry" in msg
+
+
+def test_lines_without_crs_are_in_the_crs_given_with_crs(tmp_path):
+    """--crs A --to-crs B: points and CRS-less lines are both in A, and both end up in B."""
+    rng = np.random.default_rng(12)
+    xy = rng.random((400, 2)) * 1000 + [500000.0, 5700000.0]
+    write_csv(tmp_path / "p.csv", np.column_stack([xy, np.zeros(400)]))
+    line = [(500200.0, 5700300.0, 5.0), (500700.0, 5700600.0, 5.0)]
+    write_lines(tmp_path / "l.gpkg", [line], crs=None)
+    result = run(
+        [tmp_path / "p.csv", "-o", tmp_path / "t.gpkg", "--crs", "EPSG:25832"]
+        + ["--to-crs", "EPSG:25833", "--breaklines", tmp_path / "l.gpkg", "--verify"]
+    )
+    assert "assuming the same coordinates" not in result.stderr
+    from pyproj import Transformer
+
+    tr = Transformer.from_crs("EPSG:25832", "EPSG:25833", always_xy=True)
+    want = {tuple(np.round(tr.transform(x, y), 6)) for x, y, _ in line}
+    with fiona.open(tmp_path / "t.gpkg", layer="edges") as src:
+        hard = [
+            shapely.geometry.shape(f.geometry) for f in src if f.properties["constraint"] == "hard"
+        ]
+    got = {(round(x, 6), round(y, 6)) for g in hard for x, y, _ in g.coords}
+    assert want <= got

@@ -823,6 +823,10 @@ def _read_breaklines(plan: dict, cloud) -> list:
             s = read_lines(path, kind)
             for message in s.warnings:
                 log.warning("%s", message)
+            if s.crs is None and plan["crs_obj"] is not None:
+                # lines without a CRS of their own are in the points' input CRS (--crs)
+                s.crs = plan["crs_obj"]
+                log.info("%s %s has no CRS: taking --crs %s", option, path, crs_label(s.crs))
             if s.crs is not None and cloud.crs is not None and not crs_equal(s.crs, cloud.crs):
                 log.warning(
                     "%s %s is in %s; reprojected to the points' %s",
