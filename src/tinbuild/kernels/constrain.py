@@ -32,7 +32,7 @@ The tables grow as vertices are added (capacity doubled when full); the function
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.kernels.flips import flip, grown, nxt, prv, side_of
+from tinbuild.kernels.flips import _replace_triangle, flip, grown, nxt, prv, side_of
 from tinbuild.kernels.locate import _AT_VERTEX, _FAILED, _IN, _OUTSIDE, _other, locate
 from tinbuild.kernels.predicates import flip_s, orient2d, orient2d_exact
 
@@ -186,6 +186,25 @@ def _grow_flat(a, rows, fill):
     return out
 
 
+@jit_inline
+def _set_triangle(tv, te, t, a, b, c, ea, eb, ec):
+    """Triangle t = (a, b, c) CCW with sides ea (a -> b), eb (b -> c), ec (c -> a)."""
+    tv[t, 0] = a
+    tv[t, 1] = b
+    tv[t, 2] = c
+    te[t, 0] = ea
+    te[t, 1] = eb
+    te[t, 2] = ec
+
+
+@jit_inline
+def _set_edge(ed, e, start, end, left, right):
+    ed[e, 0] = start
+    ed[e, 1] = end
+    ed[e, 2] = left
+    ed[e, 3] = right
+
+
 @jit
 def _insert_in_triangle(ed, te, tv, vedge, t, p, ne, nt):
     """Split triangle t = (v0, v1, v2) at p into (v0, v1, p), (v1, v2, p), (v2, v0, p).
@@ -204,45 +223,15 @@ def _insert_in_triangle(ed, te, tv, vedge, t, p, ne, nt):
     t0 = t
     t1 = nt
     t2 = nt + 1
-    tv[t0, 0] = v0
-    tv[t0, 1] = v1
-    tv[t0, 2] = p
-    te[t0, 0] = e0
-    te[t0, 1] = f1
-    te[t0, 2] = f0
-    tv[t1, 0] = v1
-    tv[t1, 1] = v2
-    tv[t1, 2] = p
-    te[t1, 0] = e1
-    te[t1, 1] = f2
-    te[t1, 2] = f1
-    tv[t2, 0] = v2
-    tv[t2, 1] = v0
-    tv[t2, 2] = p
-    te[t2, 0] = e2
-    te[t2, 1] = f0
-    te[t2, 2] = f2
+    _set_triangle(tv, te, t0, v0, v1, p, e0, f1, f0)
+    _set_triangle(tv, te, t1, v1, v2, p, e1, f2, f1)
+    _set_triangle(tv, te, t2, v2, v0, p, e2, f0, f2)
     # f_k: v_k -> p, left where traversed v_k -> p
-    ed[f0, 0] = v0
-    ed[f0, 1] = p
-    ed[f0, 2] = t2
-    ed[f0, 3] = t0
-    ed[f1, 0] = v1
-    ed[f1, 1] = p
-    ed[f1, 2] = t0
-    ed[f1, 3] = t1
-    ed[f2, 0] = v2
-    ed[f2, 1] = p
-    ed[f2, 2] = t1
-    ed[f2, 3] = t2
-    if ed[e1, 2] == t:
-        ed[e1, 2] = t1
-    else:
-        ed[e1, 3] = t1
-    if ed[e2, 2] == t:
-        ed[e2, 2] = t2
-    else:
-        ed[e2, 3] = t2
+    _set_edge(ed, f0, v0, p, t2, t0)
+    _set_edge(ed, f1, v1, p, t0, t1)
+    _set_edge(ed, f2, v2, p, t1, t2)
+    _replace_triangle(ed, e1, t, t1)
+    _replace_triangle(ed, e2, t, t2)
     vedge[p] = f0
     return e0, e1, e2
 
@@ -264,26 +253,10 @@ def _insert_on_edge(ed, te, tv, cons, vedge, t1, k1, p, ne, nt):
     h = ne + 1
     t3 = nt
     # t1 -> (A, p, C): e (A -> p), h (p -> C), e_CA; t3 = (p, B, C): g, e_BC, h reversed
-    tv[t1, 0] = a
-    tv[t1, 1] = p
-    tv[t1, 2] = c
-    te[t1, 0] = e
-    te[t1, 1] = h
-    te[t1, 2] = e_ca
-    tv[t3, 0] = p
-    tv[t3, 1] = b
-    tv[t3, 2] = c
-    te[t3, 0] = g
-    te[t3, 1] = e_bc
-    te[t3, 2] = h
-    if ed[e_bc, 2] == t1:
-        ed[e_bc, 2] = t3
-    else:
-        ed[e_bc, 3] = t3
-    ed[h, 0] = p
-    ed[h, 1] = c
-    ed[h, 2] = t1
-    ed[h, 3] = t3
+    _set_triangle(tv, te, t1, a, p, c, e, h, e_ca)
+    _set_triangle(tv, te, t3, p, b, c, g, e_bc, h)
+    _replace_triangle(ed, e_bc, t1, t3)
+    _set_edge(ed, h, p, c, t1, t3)
     # e was A -> B with t1 on its left (t1 traverses A -> B)
     ed[e, 0] = a
     ed[e, 1] = p
@@ -307,28 +280,12 @@ def _insert_on_edge(ed, te, tv, cons, vedge, t1, k1, p, ne, nt):
     i = ne + 2
     t4 = nt + 1
     # t2 -> (p, A, D): e reversed (p -> A), e_AD, i reversed (D -> p); t4 = (B, p, D)
-    tv[t2, 0] = p
-    tv[t2, 1] = a
-    tv[t2, 2] = d
-    te[t2, 0] = e
-    te[t2, 1] = e_ad
-    te[t2, 2] = i
-    tv[t4, 0] = b
-    tv[t4, 1] = p
-    tv[t4, 2] = d
-    te[t4, 0] = g
-    te[t4, 1] = i
-    te[t4, 2] = e_db
-    if ed[e_db, 2] == t2:
-        ed[e_db, 2] = t4
-    else:
-        ed[e_db, 3] = t4
+    _set_triangle(tv, te, t2, p, a, d, e, e_ad, i)
+    _set_triangle(tv, te, t4, b, p, d, g, i, e_db)
+    _replace_triangle(ed, e_db, t2, t4)
     ed[e, 3] = t2
     ed[g, 3] = t4
-    ed[i, 0] = p
-    ed[i, 1] = d
-    ed[i, 2] = t4
-    ed[i, 3] = t2
+    _set_edge(ed, i, p, d, t4, t2)
     return ne + 3, nt + 2, e_bc, e_ca, e_ad, e_db
 
 
