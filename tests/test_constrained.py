@@ -456,3 +456,24 @@ def test_freed_edge_is_legalised_when_a_crossing_rounds_onto_a_point():
     assert tin.stats.crossings_on_points > 0
     tin.verify()
     assert_segments_present(tin, xy, seg)
+
+
+def test_crossings_near_one_place_do_not_cascade():
+    """tests/data/found/breakline_cascade_*.csv: lines crossing almost at one place spawned new
+    crossing points a few ulps apart forever (status 1 after 7,500 points). A crossing within
+    rounding of an existing vertex now snaps to it."""
+    import csv
+
+    from conftest import DATA
+
+    with open(DATA / "found" / "breakline_cascade_points.csv", newline="") as f:
+        pts = np.array([[float(v) for v in r] for r in list(csv.reader(f))[1:]])
+    with open(DATA / "found" / "breakline_cascade_segments.csv", newline="") as f:
+        seg = np.array([[int(v) for v in r] for r in list(csv.reader(f))[1:]])
+    tin = triangulate(pts, segments=seg)
+    tin.verify()
+    assert_segments_present(tin, pts, seg)
+    assert tin.stats.crossings_on_points > 0
+    # at most one new point per pair of crossing input segments
+    assert 0 < tin.stats.crossing_points <= len(seg) * (len(seg) - 1) // 2
+    assert len(tin.points) - len(pts) <= tin.stats.crossing_points

@@ -29,6 +29,8 @@ The tables grow as vertices are added (capacity doubled when full); the function
 (possibly new) arrays. It never raises: the status says what went wrong.
 """
 
+import math
+
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
@@ -203,6 +205,43 @@ def _set_edge(ed, e, start, end, left, right):
     ed[e, 1] = end
     ed[e, 2] = left
     ed[e, 3] = right
+
+
+@jit
+def _snap_vertex(xy, tv, t, a, b, u, w, px, py):
+    """An existing vertex within rounding of the crossing point p, or -1.
+
+    p is the exact crossing rounded: off both lines by a few ulps of the coordinates plus a few
+    ulps of the shorter segment's length. A vertex closer than that bound (8 ulps of the
+    coordinates + 2**-48 of the shorter length) is taken for p, so that lines crossing (almost)
+    at one place do not spawn a cluster of new points a few ulps apart, each crossing the
+    pieces made at the one before (a cascade that need not end). Candidates: the corners of
+    the triangle p falls in and the four ends."""
+    m = max(abs(px), abs(py))
+    ulp = math.ldexp(1.0, math.frexp(m)[1] - 53) if m > 0.0 else 0.0
+    lab = math.hypot(xy[b, 0] - xy[a, 0], xy[b, 1] - xy[a, 1])
+    luw = math.hypot(xy[w, 0] - xy[u, 0], xy[w, 1] - xy[u, 1])
+    tol = 8.0 * ulp + math.ldexp(min(lab, luw), -48)
+    best = -1
+    best_d = tol * tol
+    for j in range(7):
+        if j < 3:
+            q = tv[t, j]
+        elif j == 3:
+            q = a
+        elif j == 4:
+            q = b
+        elif j == 5:
+            q = u
+        else:
+            q = w
+        dx = xy[q, 0] - px
+        dy = xy[q, 1] - py
+        d = dx * dx + dy * dy
+        if d <= best_d:
+            best = q
+            best_d = d
+    return best
 
 
 @jit
@@ -441,6 +480,11 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
                 return OUTSIDE, xy, z, ed, te, tv, cons, n, ne, nt
             if res == _FAILED:
                 return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
+            if res != _AT_VERTEX:
+                near = _snap_vertex(xy, tv, lt, a, b, u, w, px, py)
+                if near >= 0:
+                    res = _AT_VERTEX
+                    lk = near
             cons[hit] = NONE
             counters[4] += 1
             if 9 > stack.shape[0]:
