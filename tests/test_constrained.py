@@ -58,11 +58,14 @@ def assert_segments_present(tin, points, segments):
     """Every segment is a chain of constrained edges from one end to the other, through points
     exactly on it, or through crossing points (input_index -1) within rounding of it. When
     segments cross, a crossing point may round onto an existing point (counted in
-    ``crossings_on_points``): then the chain may pass through points within rounding too."""
+    ``crossings_on_points``), and the pieces through a crossing point are walked anew: with
+    crossings, the chain may pass through points within rounding too."""
     xy = tin.points[:, :2]
     g = constrained_graph(tin)
     steiner = tin.input_index < 0
-    if tin.stats.crossings_on_points:
+    if tin.stats.crossing_points:
+        # the pieces through a rounded crossing point are walked anew, and may run exactly
+        # through input points that are only within rounding of the original line
         steiner = np.ones(len(xy), bool)
     for i, (ra, rb) in enumerate(segments):
         a = int(tin.point_of_input[ra])
@@ -91,7 +94,7 @@ def assert_no_stray_constraints(tin, segments):
     """Every constrained edge lies on some input segment (no constraint made up)."""
     xy = tin.points[:, :2]
     steiner = tin.input_index < 0
-    if tin.stats.crossings_on_points:
+    if tin.stats.crossing_points:
         steiner = np.ones(len(xy), bool)
     ends = [(xy[tin.point_of_input[a]], xy[tin.point_of_input[b]]) for a, b in segments]
     for e in np.flatnonzero(tin.edge_constraint):

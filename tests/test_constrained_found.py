@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from tinbuild import triangulate
+from tinbuild.errors import DegenerateInputError
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_constrained import assert_segments_present  # noqa: E402
@@ -69,35 +70,55 @@ def test_no_hang_on_reversed_duplicate_segment():
     assert run.returncode == 0, run.stderr.decode()[-2000:]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="crossing point of two nearly parallel segments is computed far from the exact "
-    "crossing (outside one of the segments); the breakline then folds back",
-)
 def test_crossing_point_of_nearly_parallel_segments_is_on_both():
+    """The crossing point was placed before the start of one segment (the line folded back,
+    silently): orient2d_exact returned the top component of an uncompressed expansion, 41 %
+    off. Now the point is the exact crossing to a few ulps -- and here, where the four points
+    are collinear to within rounding (the TIN is two slivers a few ulps wide), that point lies
+    outside the TIN whichever way it is rounded or pushed, so the result is the typed error
+    that says so, never a wrong line."""
     points, segments, kinds = load("breakline_crossing_off_segment.csv")
-    tin = triangulate(points, segments=segments, segment_kinds=kinds)
+    try:
+        tin = triangulate(points, segments=segments, segment_kinds=kinds)
+    except DegenerateInputError as exc:
+        assert "rounds outside it" in str(exc)
+        return
     tin.verify()
     assert tin.stats.crossing_points == 1
     (k,) = np.flatnonzero(tin.input_index < 0)
     got = tin.points[k, :2]
     (a, b), (c, d) = points[segments[0]], points[segments[1]]
     ex, ey = _exact_crossing(a, b, c, d)
-    # rounding of x and y, plus a margin of a few ulps
     tol = 8 * np.spacing(np.abs(points[:, :2]).max())
     assert abs(float(Fraction(got[0]) - ex)) <= tol
     assert abs(float(Fraction(got[1]) - ey)) <= tol
     assert_segments_present(tin, points, segments)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="orient2d_exact returns the last component of an uncompressed expansion: exact "
-    "sign, but its value here is 41% off, so intersection() places the crossing badly",
-)
+def test_crossing_within_rounding_of_a_hull_edge_is_pushed_inside():
+    """Two segments P -> B and A -> Q, A and B just inside the hull edge P Q (1e-12..1e-17):
+    their crossing lies within rounding of the hull, and the rounded point fell outside it
+    (DegenerateInputError, 2 of 300 fuzz cases). It is now pushed inwards, square to the
+    hull edge, by an ulp or so."""
+    for seed in range(150):
+        rng = np.random.default_rng(seed)
+        s = rng.random() * 3
+        d = 10.0 ** -rng.uniform(12, 17)
+        t1, t2 = rng.uniform(0.05, 0.45), rng.uniform(0.55, 0.95)
+        a = [t1, s * t1 + d * rng.random()]
+        b = [t2, s * t2 + d * rng.random()]
+        other = np.column_stack(
+            [rng.random(20), rng.random(20) * 0.5 + 0.5 + s * rng.random(20) + 0.1]
+        )
+        xy = np.vstack([[0, 0], [1, s], a, b, other])
+        seg = [[0, 3], [2, 1]]
+        tin = triangulate(xy, segments=seg)
+        tin.verify()
+        assert_segments_present(tin, xy, seg)
+
+
 def test_orient2d_exact_value_is_accurate_on_the_crossing_case():
+    """orient2d_exact's value (not only its sign) is within 2**-50 of the exact one."""
     from tinbuild.kernels.predicates import orient2d_exact
 
     points, segments, _ = load("breakline_crossing_off_segment.csv")

@@ -473,8 +473,9 @@ def _constrain(pts, kxy, scale, ed, te, tv, seg, kinds, counters):
     # each crossing adds 4 pieces; S segments cross at most S (S - 1) / 2 times
     ns = np.int64(seg.shape[0])
     max_steps = 4 * ns * ns + 64 * ns + 100_000
+    max_crossings = ns * (ns - 1) // 2 + 8 * ns + 64
     status, xy, z, ed2, te2, tv2, cons, n2, ne2, nt2 = kc.constrain(
-        xy, z, ed2, te2, tv2, n, ne, nt, seg, kinds, counters, max_steps
+        xy, z, ed2, te2, tv2, n, ne, nt, seg, kinds, counters, max_steps, max_crossings
     )
     if status == kc.OUTSIDE:
         raise DegenerateInputError(

@@ -369,9 +369,11 @@ def _around(xy, ed, te, tv, vedge, a, b):
 
 
 @jit
-def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
+def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_crossings):
     """Insert segments ``seg`` (S, 2) of point ids, of kinds ``kind`` (S,) (HARD / SOFT), into
     the Delaunay triangulation held in the first n / ne / nt rows of xy, z, ed, te / tv.
+    ``max_steps`` bounds the segment pieces handled, ``max_crossings`` the crossing points
+    (S segments cross S (S - 1) / 2 times at most): past either, LOOP_LIMIT.
 
     Returns (status, xy, z, ed, te, tv, cons, n, ne, nt): the arrays possibly reallocated
     (larger), ``cons`` the constraint of each edge (NONE / HARD / SOFT)."""
@@ -476,6 +478,26 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
             ku = cons[hit]
             px, py, pz = intersection(xy, z, a, b, k, u, w, ku)
             res, lt, lk = locate(xy, ed, te, tv, t, px, py)
+            f = 2.0**-52
+            while res == _OUTSIDE and f < 2.0**-20:
+                # A crossing on (or within rounding of) the hull, as where a line crosses a
+                # hull edge, rounds outside it half of the time: push the point inwards,
+                # square to the hull edge it left by, a tiny fraction of that edge's length
+                # (from 2**-52, growing), until it is inside.
+                h0 = tv[lt, lk]
+                h1 = tv[lt, nxt(lk)]
+                qx = px - f * (xy[h1, 1] - xy[h0, 1])
+                qy = py + f * (xy[h1, 0] - xy[h0, 0])
+                res, lt2, lk2 = locate(xy, ed, te, tv, lt, qx, qy)
+                if res != _OUTSIDE:
+                    px = qx
+                    py = qy
+                    lt = lt2
+                    lk = lk2
+                else:
+                    lt = lt2
+                    lk = lk2
+                f *= 4.0
             if res == _OUTSIDE:
                 return OUTSIDE, xy, z, ed, te, tv, cons, n, ne, nt
             if res == _FAILED:
@@ -487,6 +509,9 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps):
                     lk = near
             cons[hit] = NONE
             counters[4] += 1
+            if counters[4] > max_crossings:
+                # more crossings than the segments can make: a cascade of rounded points
+                return LOOP_LIMIT, xy, z, ed, te, tv, cons, n, ne, nt
             if 9 > stack.shape[0]:
                 stack = grown(stack, 9)
             sp0 = 0

@@ -232,7 +232,7 @@ def _diff_expansion(a, b, out):
 
 @jit
 def orient2d_exact(ax, ay, bx, by, cx, cy):
-    """Exact value (as a float with the exact sign) of (a - c) x (b - c)."""
+    """(a - c) x (b - c): the exact sign, and the value to a few ulps (:func:`estimate`)."""
     w = np.empty(96)
     acx = w[0:2]
     acy = w[2:4]
@@ -250,7 +250,21 @@ def orient2d_exact(ax, ay, bx, by, cx, cy):
     lr = expansion_product(acy, lacy, bcx, lbcx, right, scratch)
     negate(right, lr)
     ld = fast_expansion_sum(left, ll, right, lr, det)
-    return det[ld - 1]
+    return estimate(det, ld)
+
+
+@jit_inline
+def estimate(e, elen):
+    """The float nearest (to a few ulps) the value of a nonoverlapping expansion: its
+    components summed from the smallest up. The largest component alone has the right sign
+    but can be far from the value (an expansion that is not compressed: 1 + 0.75 is two
+    components), so the sum is what callers that use the magnitude need (the crossing points
+    of breaklines). The sign stays exact: the smaller components add up to less than the
+    lowest bit of the largest."""
+    s = 0.0
+    for i in range(elen):
+        s += e[i]
+    return s
 
 
 @jit
