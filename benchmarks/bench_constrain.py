@@ -11,7 +11,9 @@ same process, alternating, best of R repeats:
   triangles outside the segments).
 
 Prints a markdown table: seconds, the cost of the constraints as a fraction of the
-unconstrained run, and tinbuild's time as a ratio of Triangle's.
+unconstrained run (the difference of two best-of-R times: noisy), the constrain phase itself
+(``Tin.stats.seconds_constrain``, median of the R runs) against the plain run, and tinbuild's
+time as a ratio of Triangle's.
 
     python benchmarks/bench_constrain.py                  # 1M points, 10k and 100k segments
     python benchmarks/bench_constrain.py -n 200000 -s 1000 10000 -r 1
@@ -47,12 +49,12 @@ def contour_lines(n_segments: int, rng):
 
 def best(fn, repeats):
     times = []
-    out = None
+    outs = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = fn()
+        outs.append(fn())
         times.append(time.perf_counter() - t0)
-    return min(times), out
+    return min(times), outs
 
 
 def main(argv=None):
@@ -73,24 +75,30 @@ def main(argv=None):
     print()
     print(
         "| segments | tinbuild plain s | tinbuild with segments s | constraint cost | "
+        "constrain phase s (median) | phase / plain | "
         "Triangle plain s | Triangle 'pc' s | Triangle cost | tinbuild / Triangle (with) |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for s in args.s:
         line_xy, seg = contour_lines(s, rng)
         pts = np.vstack([line_xy, rng.random((args.n - len(line_xy), 2))])
         t_plain, _ = best(lambda pts=pts: triangulate(pts), args.r)
-        t_seg, tin = best(lambda pts=pts, seg=seg: triangulate(pts, segments=seg), args.r)
+        t_seg, tins = best(lambda pts=pts, seg=seg: triangulate(pts, segments=seg), args.r)
+        tin = tins[-1]
+        phase = float(np.median([t.stats.seconds_constrain for t in tins]))
+        del tins
         tri_plain, _ = best(lambda pts=pts: triangle.triangulate({"vertices": pts}, "Q"), args.r)
-        tri_seg, ref = best(
+        tri_seg, refs = best(
             lambda pts=pts, seg=seg: triangle.triangulate(
                 {"vertices": pts, "segments": seg.astype(np.int32)}, "pcQ"
             ),
             args.r,
         )
-        assert len(ref["triangles"]) == len(tin.triangles), "triangle counts differ"
+        assert len(refs[-1]["triangles"]) == len(tin.triangles), "triangle counts differ"
+        del refs
         print(
             f"| {len(seg):,} | {t_plain:.2f} | {t_seg:.2f} | {(t_seg - t_plain) / t_plain:.0%} | "
+            f"{phase:.3f} | {phase / t_plain:.0%} | "
             f"{tri_plain:.2f} | {tri_seg:.2f} | {(tri_seg - tri_plain) / tri_plain:.0%} | "
             f"{t_seg / tri_seg:.2f}x |"
         )
