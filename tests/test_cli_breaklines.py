@@ -339,3 +339,17 @@ def test_lines_without_crs_are_in_the_crs_given_with_crs(tmp_path):
         ]
     got = {(round(x, 6), round(y, 6)) for g in hard for x, y, _ in g.coords}
     assert want <= got
+
+
+def test_gpkg_text4_codes_are_the_four_bytes():
+    """The edges' constraint field goes into the GeoPackage pages as 4-byte TEXT; the codes
+    are built from the array's memory (np.char per element cost a second at 3M edges)."""
+    from tinbuild.io.gpkg import _text4_codes
+
+    words = np.array(["none", "hard", "soft", "Zz09"])
+    codes = _text4_codes(words)
+    assert [int(c).to_bytes(4, "big").decode() for c in codes] == list(words)
+    np.testing.assert_array_equal(_text4_codes(words.astype("S4")), codes)
+    for bad in (np.array(["abc"]), np.array(["abcde"]), np.array(["héhé"])):
+        with pytest.raises(ValueError, match="exactly 4 ASCII"):
+            _text4_codes(bad)

@@ -580,6 +580,24 @@ def _build_table(job):
     return leaves, (blobs, parents, _int_table_leaves(leaf_of, page_size))
 
 
+def _text4_codes(values: np.ndarray) -> np.ndarray:
+    """Texts of exactly 4 ASCII characters as the int64 whose 4 big-endian bytes they are
+    (what :func:`_put_be` writes back as those bytes). Vectorised on the array's memory: a
+    str array holds 4-byte code points (numpy's UCS-4), a bytes array the bytes."""
+    values = np.ascontiguousarray(values)
+    if values.dtype.kind == "U":
+        if values.dtype.itemsize != 16:
+            raise ValueError("text columns of the bulk writer hold exactly 4 ASCII characters")
+        code = values.view(np.uint32).reshape(-1, 4).astype(np.int64)
+    else:
+        if values.dtype.itemsize != 4:
+            raise ValueError("text columns of the bulk writer hold exactly 4 ASCII characters")
+        code = values.view(np.uint8).reshape(-1, 4).astype(np.int64)
+    if code.size and ((code <= 0) | (code > 127)).any():
+        raise ValueError("text columns of the bulk writer hold exactly 4 ASCII characters")
+    return (code[:, 0] << 24) | (code[:, 1] << 16) | (code[:, 2] << 8) | code[:, 3]
+
+
 def _table_leaves(job):
     """The geometry blobs and leaf pages of one table (see :func:`_leaf_pages`)."""
     t, points, has_z, srs_id, page_size = job
@@ -589,13 +607,9 @@ def _table_leaves(job):
     for values in t["columns"].values():
         values = np.asarray(values)
         if values.dtype.kind in "US":
-            raw = values.astype("S4")
-            if raw.size and (np.char.str_len(raw) != 4).any():
-                raise ValueError("text columns of the bulk writer hold exactly 4 ASCII bytes")
             kinds.append(_KIND_TEXT4)
             slots.append(len(int_rows))
-            # the 4 bytes, big-endian, are the integer that _put_be writes back as those bytes
-            int_rows.append(np.ascontiguousarray(raw).view(">u4").astype(np.int64))
+            int_rows.append(_text4_codes(values))
         elif np.issubdtype(values.dtype, np.integer):
             kinds.append(_KIND_INT)
             slots.append(len(int_rows))
