@@ -353,3 +353,18 @@ def test_gpkg_text4_codes_are_the_four_bytes():
     for bad in (np.array(["abc"]), np.array(["abcde"]), np.array(["héhé"])):
         with pytest.raises(ValueError, match="exactly 4 ASCII"):
             _text4_codes(bad)
+
+
+def test_nodes_input_id_is_minus_one_for_breakline_vertices(ridge_data):
+    """input_id joins back to the input points: breakline vertices are not input rows."""
+    d = ridge_data
+    run([d / "pts.csv", "-o", d / "n.gpkg", "--crs", CRS, "--breaklines", d / "ridge.gpkg"])
+    xyz = np.loadtxt(d / "pts.csv", delimiter=",", skiprows=1)
+    with fiona.open(d / "n.gpkg", layer="nodes") as src:
+        rows = [(f.properties["input_id"], f.geometry.coordinates) for f in src]
+    ridge_nodes = [c for i, c in rows if i == -1]
+    assert len(ridge_nodes) == 11 and all(c[0] == 50.5 and c[2] == 10.0 for c in ridge_nodes)
+    for i, c in rows:
+        if i >= 0:
+            assert tuple(xyz[i]) == tuple(c)
+    assert sum(1 for i, _ in rows if i >= 0) == len(xyz)

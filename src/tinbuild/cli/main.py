@@ -992,6 +992,11 @@ def _run(plan: dict, written: list[str]) -> None:
             st.seconds_constrain,
         )
         point_dups = n_input_points - len(np.unique(tin.point_of_input[:n_input_points]))
+        # the nodes' input_id names input points only: breakline vertices (rows after the
+        # points) are -1 like the crossing points
+        tin.input_index = np.where(tin.input_index >= n_input_points, -1, tin.input_index).astype(
+            np.int32
+        )
     else:
         tin = triangulate(xyz, duplicates=plan["duplicates"], tolerance=plan["tolerance"])
         point_dups = tin.n_duplicates
