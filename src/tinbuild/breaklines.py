@@ -176,11 +176,20 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=()):
     kinds = []
     cut = dropped = 0
     at = n
+    # the surface z of every vertex that needs it, in one call: the kernel walks from each
+    # vertex to the next along the lines instead of from the TIN's first triangle each time
+    surface_z = []
+    if tin0 is not None:
+        needing = [j[0][:, :2] for j in jobs if j[2]]
+        if needing:
+            flat = tin0.interpolate(np.vstack(needing))
+            surface_z = np.split(flat, np.cumsum([len(x) for x in needing])[:-1])
+    next_z = iter(surface_z)
     for line, kind, need_surface, si in jobs:
         pieces = [line]
         if need_surface:
             xy = line[:, :2]
-            z = tin0.interpolate(xy)
+            z = next(next_z)
             if np.isnan(z).any():
                 geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
                 inter = shapely.intersection(geom, hull)

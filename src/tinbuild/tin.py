@@ -149,6 +149,7 @@ class Tin:
             edge_constraint = np.zeros(edge_table.shape[0], np.uint8)
         self.edge_constraint = edge_constraint
         self._neighbors = None
+        self._surface = None  # (x, y scaled, z) for interpolate(), made on first use
         # the exact power of two the kernels multiplied x, y by (see _power_of_two_scale)
         self._kernel_scale = kernel_scale
 
@@ -179,10 +180,16 @@ class Tin:
 
         q = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         s = self._kernel_scale
-        kxy = np.ascontiguousarray(self.points[:, :2] * s)
+        if self._surface is None:
+            # the kernel's copies of x, y (scaled) and z, made once: callers ask line by line
+            self._surface = (
+                np.ascontiguousarray(self.points[:, :2] * s),
+                np.ascontiguousarray(self.points[:, 2]),
+            )
+        kxy, z = self._surface
         out, _ = interpolate(
             kxy,
-            np.ascontiguousarray(self.points[:, 2]),
+            z,
             self.edge_table,
             self.triangle_table,
             self.triangles,

@@ -4,6 +4,8 @@ Used to insert breakline crossing points and to give Z-less breakline vertices t
 points' surface.
 """
 
+import math
+
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
@@ -30,6 +32,9 @@ def locate(xy, ed, te, tv, t, px, py):
     the fallback. Returns (result, triangle, k): k is the side p lies on (_ON_EDGE) or the
     vertex id p equals (_AT_VERTEX)."""
     nt = te.shape[0]
+    # a straight walk across the TIN takes about sqrt(2 nt) steps; far more means it cycles
+    # (possible in a non-Delaunay triangulation): then the scan below
+    limit = 8 * int(math.sqrt(nt)) + 1000
     entry = -1
     for step in range(4 * nt + 64):
         moved = False
@@ -50,7 +55,7 @@ def locate(xy, ed, te, tv, t, px, py):
                 break
         if not moved:
             return _classify(xy, tv, t, px, py)
-        if step > 1000:
+        if step > limit:
             break
     for t in range(nt):
         r, tt, k = _classify(xy, tv, t, px, py)
