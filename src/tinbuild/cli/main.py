@@ -1106,28 +1106,23 @@ def _run(plan: dict, written: list[str]) -> None:
     for o in ordered:
         guard.check()
         t0 = time.perf_counter()
-        if o["kind"] == "landxml":
-            from tinbuild.io.landxml import write_landxml
+        if o["kind"] in ("landxml", "mesh"):
+            if o["kind"] == "landxml":
+                from tinbuild.io.landxml import write_landxml as writer
 
-            info = write_landxml(
+                fmt = {}
+            else:
+                from tinbuild.io.mesh import write_mesh as writer
+
+                fmt = {"fmt": o["driver"]}
+            info = writer(
                 o["path"],
                 tin,
                 keep=keep,
                 crs=crs,
                 overwrite=plan["overwrite"],
                 progress=progress(f"writing {o['path']}"),
-            )
-        elif o["kind"] == "mesh":
-            from tinbuild.io.mesh import write_mesh
-
-            info = write_mesh(
-                o["path"],
-                tin,
-                keep=keep,
-                crs=crs,
-                overwrite=plan["overwrite"],
-                progress=progress(f"writing {o['path']}"),
-                fmt=o["driver"],
+                **fmt,
             )
         elif o["kind"] == "vector":
             from tinbuild.io.vector_out import write_tin
