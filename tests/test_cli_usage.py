@@ -9,7 +9,6 @@ import click
 import pytest
 from click.testing import CliRunner
 
-from tinbuild.cli import options
 from tinbuild.cli.main import cli
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -76,11 +75,6 @@ def test_version():
     result = CliRunner().invoke(cli, ["--version"])
     assert result.exit_code == 0
     assert result.output.strip().startswith("tinbuild ")
-
-
-def test_input_formats_match_the_readers():
-    readers = pytest.importorskip("tinbuild.io.readers")
-    assert tuple(options.INPUT_FORMATS) == tuple(readers.INPUT_FORMATS)
 
 
 @pytest.mark.parametrize(
@@ -202,17 +196,21 @@ def test_output_is_an_input(tmp_path):
 
 
 def test_output_kind_table():
-    assert options.output_kind("a.SHP", None) == ("vector", "ESRI Shapefile")
-    assert options.output_kind("a.gpkg", None) == ("vector", "GPKG")
-    assert options.output_kind("a.fgb", None) == ("vector", "FlatGeobuf")
-    assert options.output_kind("a.geojson", None) == ("vector", "GeoJSON")
-    assert options.output_kind("a.tif", None) == ("raster", "GTiff")
-    assert options.output_kind("a.asc", None) == ("raster", "AAIGrid")
-    assert options.output_kind("a.dat", "gtiff") == ("raster", "GTiff")
-    assert options.output_kind("a.dat", "gpkg") == ("vector", "GPKG")
-    assert options.output_kind("a.shp", "esri shapefile") == ("vector", "ESRI Shapefile")
-    with pytest.raises(click.BadParameter, match=r"must be named \*\.shp"):
-        options.output_kind("a.dat", "ESRI Shapefile")
+    from tinbuild.errors import ParameterError
+    from tinbuild.formats import output_kind
+
+    assert output_kind("a.SHP", None) == ("vector", "ESRI Shapefile")
+    assert output_kind("a.gpkg", None) == ("vector", "GPKG")
+    assert output_kind("a.fgb", None) == ("vector", "FlatGeobuf")
+    assert output_kind("a.geojson", None) == ("vector", "GeoJSON")
+    assert output_kind("a.tif", None) == ("raster", "GTiff")
+    assert output_kind("a.asc", None) == ("raster", "AAIGrid")
+    assert output_kind("a.dat", "gtiff") == ("raster", "GTiff")
+    assert output_kind("a.dat", "gpkg") == ("vector", "GPKG")
+    assert output_kind("a.shp", "esri shapefile") == ("vector", "ESRI Shapefile")
+    with pytest.raises(ParameterError, match=r"must be named \*\.shp") as err:
+        output_kind("a.dat", "ESRI Shapefile")
+    assert err.value.param == "outputs"
 
 
 def test_help_states_the_auto_rules_of_the_library():

@@ -14,8 +14,9 @@ from rasterio.rio.main import main_group
 from rasterio.transform import xy as rio_xy
 from rasterio.warp import aligned_target
 
-from tinbuild.errors import CRSError, InputError
+from tinbuild.errors import CRSError, InputError, ParameterError
 from tinbuild.grid import GridSpec, cell_centers, default_resolution, iter_windows
+from tinbuild.io.raster_out import grid_from_raster
 
 
 def _rio_rasterize_grid(tmp_path, bounds, res):
@@ -127,26 +128,31 @@ def test_like_copies_transform_size_and_crs(tmp_path):
         crs="EPSG:32631",
     ) as ds:  # fmt: skip
         ds.write(np.zeros((1, 21, 33), dtype=np.uint8))
-    g = GridSpec.from_options(like=path, points_xy=np.zeros((3, 2)))
+    like = grid_from_raster(path)
+    g = GridSpec.from_options(like=like, points_xy=np.zeros((3, 2)))
     assert (g.transform, g.width, g.height) == (t, 33, 21)
     assert g.crs.to_epsg() == 32631
     # same CRS written differently is fine, a different one is not
     from pyproj import CRS
 
-    assert GridSpec.from_options(like=path, crs=CRS.from_epsg(32631)).width == 33
+    assert GridSpec.from_options(like=like, crs=CRS.from_epsg(32631)).width == 33
     with pytest.raises(CRSError):
-        GridSpec.from_options(like=path, crs=CRS.from_epsg(4326))
-    with pytest.raises(InputError, match="--like"):
-        GridSpec.from_options(like=path, res=1.0)
+        GridSpec.from_options(like=like, crs=CRS.from_epsg(4326))
+    with pytest.raises(ParameterError, match="like copies the whole grid") as err:
+        GridSpec.from_options(like=like, res=1.0)
+    assert err.value.param == "like"
+    # the grid module reads no file itself (only io/ touches GDAL)
+    with pytest.raises(InputError, match="must be a GridSpec"):
+        GridSpec.from_options(like=path)
 
 
 def test_bad_like_values(tmp_path):
     with pytest.raises(InputError, match="no such file"):
-        GridSpec.from_options(like=tmp_path / "missing.tif")
+        grid_from_raster(tmp_path / "missing.tif")
     text = tmp_path / "not_a_raster.tif"
     text.write_text("hello")
     with pytest.raises(InputError, match="cannot open as a raster"):
-        GridSpec.from_options(like=text)
+        grid_from_raster(text)
     rotated = tmp_path / "rotated.tif"
     with rasterio.open(
         rotated, "w", driver="GTiff", width=4, height=4, count=1, dtype="uint8",
@@ -154,7 +160,7 @@ def test_bad_like_values(tmp_path):
     ) as ds:  # fmt: skip
         ds.write(np.zeros((1, 4, 4), dtype=np.uint8))
     with pytest.raises(InputError, match="rotated"):
-        GridSpec.from_options(like=rotated)
+        grid_from_raster(rotated)
 
 
 @pytest.mark.parametrize(

@@ -310,16 +310,16 @@ def test_cli_existing_2dm_sidecar_refused_and_driver_names(tmp_path):
 
 
 def test_output_kind_of_the_exports():
-    import click
+    from tinbuild.errors import ParameterError
+    from tinbuild.formats import output_kind
 
-    from tinbuild.cli import options
-
-    assert options.output_kind("a.XML", None) == ("landxml", "LandXML")
-    assert options.output_kind("a.landxml", None) == ("landxml", "LandXML")
-    assert options.output_kind("a.ply", None) == ("mesh", "PLY")
-    assert options.output_kind("a.obj", None) == ("mesh", "OBJ")
-    assert options.output_kind("a.2DM", None) == ("mesh", "2DM")
-    assert options.output_kind("a.dat", "2dm") == ("mesh", "2DM")
-    assert options.output_kind("a.dat", "landxml") == ("landxml", "LandXML")
-    with pytest.raises(click.BadParameter, match="known drivers: .*OBJ.*PLY"):
-        options.output_kind("a.dat", "stl")
+    assert output_kind("a.XML", None) == ("landxml", "LandXML")
+    assert output_kind("a.landxml", None) == ("landxml", "LandXML")
+    assert output_kind("a.ply", None) == ("mesh", "PLY")
+    assert output_kind("a.obj", None) == ("mesh", "OBJ")
+    assert output_kind("a.2DM", None) == ("mesh", "2DM")
+    assert output_kind("a.dat", "2dm") == ("mesh", "2DM")
+    assert output_kind("a.dat", "landxml") == ("landxml", "LandXML")
+    with pytest.raises(ParameterError, match="known drivers: .*OBJ.*PLY") as err:
+        output_kind("a.dat", "stl")
+    assert err.value.param == "driver"

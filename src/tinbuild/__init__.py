@@ -1,6 +1,7 @@
 """tinbuild: exact Delaunay TINs and DEMs from scattered elevation points.
 
-Public API: :func:`triangulate` and :class:`Tin` (the engine, breaklines included),
+Public API: :class:`Job` and :func:`run` (the whole pipeline, as the command runs it; ``run``
+returns a :class:`Result`), :func:`triangulate` and :class:`Tin` (the engine, breaklines included),
 :func:`read_points`, :func:`write_tin`, :class:`GridSpec`, :func:`rasterize` and
 :func:`write_dem`, :func:`contour_lines`, :func:`write_landxml`, :func:`write_mesh`, and the
 typed errors of :mod:`tinbuild.errors`.
@@ -9,11 +10,13 @@ The heavy modules (numba kernels, GDAL bindings) are imported lazily, on first u
 """
 
 from tinbuild.errors import (
+    Cancelled,
     CRSError,
     DegenerateInputError,
     DuplicatePointError,
     InputError,
     OutputError,
+    ParameterError,
     TinbuildError,
     VerificationError,
 )
@@ -21,6 +24,9 @@ from tinbuild.errors import (
 __version__ = "0.1.0"
 
 _LAZY = {
+    "Job": "tinbuild.job",
+    "run": "tinbuild.pipeline",
+    "Result": "tinbuild.pipeline",
     "triangulate": "tinbuild.tin",
     "Tin": "tinbuild.tin",
     "rasterize": "tinbuild.rasterize",
@@ -35,11 +41,15 @@ _LAZY = {
 
 __all__ = [
     "CRSError",
+    "Cancelled",
     "GridSpec",
     "DegenerateInputError",
     "DuplicatePointError",
     "InputError",
+    "Job",
     "OutputError",
+    "ParameterError",
+    "Result",
     "Tin",
     "TinbuildError",
     "VerificationError",
@@ -47,6 +57,7 @@ __all__ = [
     "contour_lines",
     "rasterize",
     "read_points",
+    "run",
     "triangulate",
     "write_dem",
     "write_landxml",

@@ -25,14 +25,13 @@ This module imports no GDAL binding: reading a ``like`` raster goes through
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from affine import Affine
 
-from tinbuild.errors import CRSError, InputError
+from tinbuild.errors import CRSError, InputError, ParameterError, opt
 
 __all__ = [
     "DEFAULT_MAX_CELLS",
@@ -162,14 +161,12 @@ class GridSpec:
             Bad ``res``, ``bounds`` or ``like`` values, or a grid too large for GDAL.
         """
         if like is not None:
-            if res is not None or bounds is not None or tap:
-                raise InputError("--like copies the grid; it cannot be combined with --res, "
-                                 "--bounds or --tap")  # fmt: skip
+            check_like(like, res, bounds, tap)
             return _grid_like(like, crs)
 
         if bounds is None:
             if points_xy is None:
-                raise InputError("no --bounds and no points to take the extent from")
+                raise InputError(f"no {opt('bounds')} and no points to take the extent from")
             pts = np.asarray(points_xy, dtype=np.float64)
             if pts.ndim != 2 or pts.shape[0] == 0 or pts.shape[1] < 2:
                 raise InputError("points_xy must be an (n, 2) array with n >= 1")
@@ -180,14 +177,17 @@ class GridSpec:
             right, top = (float(v) for v in xy.max(axis=0))
             if left == right or bottom == top:
                 raise InputError(
-                    f"the points have zero extent in {'x' if left == right else 'y'}; give --bounds"
+                    f"the points have zero extent in {'x' if left == right else 'y'}; "
+                    f"give {opt('bounds')}"
                 )
         else:
             left, bottom, right, top = _parse_bounds(bounds)
 
         if res is None:
             if points_xy is None:
-                raise InputError("no --res and no points to derive a default resolution from")
+                raise InputError(
+                    f"no {opt('res')} and no points to derive a default resolution from"
+                )
             xres = yres = default_resolution(points_xy, triangles)
         else:
             xres, yres = _parse_res(res)
@@ -201,7 +201,7 @@ class GridSpec:
             if v > MAX_DIMENSION:
                 raise InputError(
                     f"the grid would be {width} x {height} cells: {name} exceeds GDAL's limit "
-                    f"of {MAX_DIMENSION}; use a coarser --res"
+                    f"of {MAX_DIMENSION}; use a coarser {opt('res')}"
                 )
         return cls(transform=transform, width=width, height=height, crs=crs)
 
@@ -230,26 +230,28 @@ def _float_list(value, what: str) -> list[float]:
 
 
 def _parse_res(res) -> tuple[float, float]:
-    vals = _float_list(res, "--res")
+    vals = _float_list(res, opt("res"))
     if len(vals) not in (1, 2):
-        raise InputError(f"--res takes one value or two (x y), got {len(vals)}: {res!r}")
+        raise InputError(f"{opt('res')} takes one value or two (x y), got {len(vals)}: {res!r}")
     for v in vals:
         if not (math.isfinite(v) and v > 0.0):
-            raise InputError(f"--res must be positive and finite, got {v}")
+            raise InputError(f"{opt('res')} must be positive and finite, got {v}")
     return (vals[0], vals[-1])
 
 
 def _parse_bounds(bounds) -> tuple[float, float, float, float]:
-    vals = _float_list(bounds, "--bounds")
+    vals = _float_list(bounds, opt("bounds"))
     if len(vals) != 4:
-        raise InputError(f"--bounds takes four values (left bottom right top), got {len(vals)}")
+        raise InputError(
+            f"{opt('bounds')} takes four values (left bottom right top), got {len(vals)}"
+        )
     if not all(math.isfinite(v) for v in vals):
-        raise InputError(f"--bounds must be finite, got {vals}")
+        raise InputError(f"{opt('bounds')} must be finite, got {vals}")
     left, bottom, right, top = vals
     if not left < right:
-        raise InputError(f"--bounds: left ({left}) must be less than right ({right})")
+        raise InputError(f"{opt('bounds')}: left ({left}) must be less than right ({right})")
     if not bottom < top:
-        raise InputError(f"--bounds: bottom ({bottom}) must be less than top ({top})")
+        raise InputError(f"{opt('bounds')}: bottom ({bottom}) must be less than top ({top})")
     return left, bottom, right, top
 
 
@@ -269,24 +271,39 @@ def _aligned_target(transform: Affine, width: int, height: int, res):
     return dst_transform, dst_width, dst_height
 
 
-def _grid_like(like, crs) -> GridSpec:
-    if isinstance(like, GridSpec):
-        grid = like
-    elif isinstance(like, (str, os.PathLike)):
-        from tinbuild.io.raster_out import grid_from_raster
+def check_like(like, res, bounds, tap) -> None:
+    """``like`` copies the whole grid: no ``res``, ``bounds`` or ``tap`` with it."""
+    if like is None:
+        return
+    clash = [
+        opt(n) for n, v in (("res", res), ("bounds", bounds), ("tap", tap or None)) if v is not None
+    ]
+    if clash:
+        raise ParameterError(
+            "like",
+            f"{opt('like')} copies the whole grid; it cannot be combined with {', '.join(clash)}",
+        )
 
-        grid = grid_from_raster(like)
-    else:
-        raise InputError(f"--like must be a raster path or a GridSpec, got {type(like).__name__}")
+
+def _grid_like(like, crs) -> GridSpec:
+    """The grid of ``like`` (a GridSpec: :func:`tinbuild.io.raster_out.grid_from_raster` reads
+    one from a raster), with the points' CRS checked against it."""
+    from tinbuild.crs import crs_equal
+
+    if not isinstance(like, GridSpec):
+        raise InputError(
+            f"{opt('like')} must be a GridSpec (grid_from_raster reads one from a raster), "
+            f"got {type(like).__name__}"
+        )
+    grid = like
     if crs is None:
         return grid
     if grid.crs is None:
         return GridSpec(grid.transform, grid.width, grid.height, crs)
-    from tinbuild.io.raster_out import same_crs
-
-    if not same_crs(crs, grid.crs):
+    if not crs_equal(crs, grid.crs):
         raise CRSError(
-            "the points' CRS differs from the --like raster's CRS; reproject the points first"
+            f"the points' CRS differs from the {opt('like')} raster's CRS; "
+            "reproject the points first"
         )
     return grid
 
@@ -325,7 +342,7 @@ def default_resolution(points_xy, triangles=None) -> float:
     else:
         area = (x.max() - x.min()) * (y.max() - y.min())
     if not (math.isfinite(area) and area > 0.0):
-        raise InputError("the points cover no area; give --res")
+        raise InputError(f"the points cover no area; give {opt('res')}")
     s = math.sqrt(area / n)
     k = math.floor(math.log10(s))
     for m in (5.0, 2.0, 1.0):

@@ -264,10 +264,25 @@ class Rasterizer:
         owner = np.full((win.height, win.width), -1, dtype=np.int32)
         tris, edges = self._lists(win)
         st = self._K.rasterize_window(
-            self.points, self.triangles, self.grad, self.tri_ids, self.tri_ranges, tris,
-            self.edges, self.edge_ranges, edges, self.a, self.xoff, self.e, self.yoff,
-            win.row_off, win.col_off, self.nbands, values, owner,
-        )  # fmt: skip
+            self.points,
+            self.triangles,
+            self.grad,
+            self.tri_ids,
+            self.tri_ranges,
+            tris,
+            self.edges,
+            self.edge_ranges,
+            edges,
+            self.a,
+            self.xoff,
+            self.e,
+            self.yoff,
+            win.row_off,
+            win.col_off,
+            self.nbands,
+            values,
+            owner,
+        )
         K = self._K
         status = {
             "double_claims": int(st[K.STATUS_DOUBLE_CLAIMS]),
@@ -354,3 +369,107 @@ def rasterize(
 def window_shape_for(grid: GridSpec, max_cells=DEFAULT_MAX_CELLS, align=(256, 256)):
     """``(h, w)`` of the regular windows :func:`iter_windows` yields for these settings."""
     return _window_shape(grid, max_cells, align)
+
+
+class DemSource:
+    """The values of a DEM and of its derived rasters, window by window, for the writers.
+
+    It owns the :class:`Rasterizer` of one (tin, keep) on one grid and, for each derived raster
+    (``derived``: slope, aspect, hillshade), the (T + 1,) table of per-triangle values whose
+    last entry is the nodata value, so that ``table[owner]`` is the derived window with exactly
+    the DEM's data cells (owner -1 wraps to it). A writer asks for :meth:`windows` of the shape
+    its file's blocks want; it never computes values itself.
+
+    ``bands``: one ``(name, dtype, nodata)`` per raster, the DEM first (name None).
+    ``info``: what the preparation did (seconds, derived options), merged into the writer's.
+    """
+
+    def __init__(
+        self,
+        tin,
+        grid: GridSpec,
+        *,
+        keep=None,
+        nodata=-9999.0,
+        dtype="float32",
+        derived=(),
+        derived_options=None,
+    ):
+        import time
+
+        from tinbuild.derived import DerivedOptions, parse_names
+
+        if not isinstance(grid, GridSpec):
+            raise InputError(f"grid must be a GridSpec, got {type(grid).__name__}")
+        self.grid = grid
+        self.dtype = _check_dtype(dtype)
+        self.nodata = _check_nodata(nodata, self.dtype)
+        self.names = parse_names(derived) if derived else ()
+        if self.names and derived_options is None:
+            derived_options = DerivedOptions()
+        t0 = time.perf_counter()
+        self.rasterizer = Rasterizer(tin, grid, keep=keep)
+        self.info = {"seconds": {"prepare": time.perf_counter() - t0}}
+        self.bands = [(None, np.dtype(self.dtype), self.nodata)]
+        self.tables = []
+        if self.names:
+            t1 = time.perf_counter()
+            self._derived_tables(derived_options)
+            self.info["derived_options"] = derived_options.as_dict()
+            self.info["seconds"]["derived_prepare"] = time.perf_counter() - t1
+        self.range = None
+
+    def _derived_tables(self, options) -> None:
+        from tinbuild.attributes import facet_normals
+        from tinbuild.derived import HILLSHADE_NODATA, derived_dtype, facet_values, float_nodata
+
+        r = self.rasterizer
+        kept = r.triangles[r.tri_ids]
+        T = r.triangles.shape[0]
+        fnodata = float_nodata(self.nodata)
+        normals = facet_normals(r.points, kept)  # shared by the derived rasters
+        for name in self.names:
+            dt = derived_dtype(name)
+            nd = HILLSHADE_NODATA if name == "hillshade" else fnodata
+            # index T (owner -1 wraps to the last entry) is nodata; trimmed triangles too
+            table = np.full(T + 1, nd, dtype=dt)
+            table[r.tri_ids] = facet_values(r.points, kept, name, options, nd, normals=normals)
+            self.bands.append((name, np.dtype(dt), nd))
+            self.tables.append(table)
+
+    def windows(self, block_shape, max_cells: int = DEFAULT_MAX_CELLS, want_range: bool = False):
+        """Yield ``(window, [dem values, derived values...], cells with data, seconds)``
+        over the grid, in windows of at most ``max_cells`` cells aligned to ``block_shape``.
+
+        With ``want_range`` the data range of every raster is in :attr:`range` at the end:
+        one ``(min, max)`` per band (``(inf, -inf)`` when it has no data cell).
+        """
+        import time
+
+        grid, r = self.grid, self.rasterizer
+        shape = _window_shape(grid, max_cells, block_shape)
+        if r.window_shape != shape:
+            t0 = time.perf_counter()
+            r.index_windows(shape)
+            self.info["seconds"]["prepare"] += time.perf_counter() - t0
+        self.window_shape = shape
+        lo = [np.inf] * len(self.bands)
+        hi = [-np.inf] * len(self.bands)
+        H, W = grid.height, grid.width
+        for row in range(0, H, shape[0]):
+            for col in range(0, W, shape[1]):
+                t0 = time.perf_counter()
+                win = GridWindow(row, col, min(shape[0], H - row), min(shape[1], W - col))
+                values, owner, st = r.render(win, nodata=self.nodata, dtype=self.dtype)
+                arrays = [values] + [table[owner] for table in self.tables]
+                if want_range:
+                    mask = owner >= 0
+                    if mask.any():
+                        for k, arr in enumerate(arrays):
+                            data = arr[mask]
+                            lo[k] = min(lo[k], float(data.min()))
+                            hi[k] = max(hi[k], float(data.max()))
+                cells = st["cells_in_triangles"] + st["cells_on_boundary"]
+                yield win, arrays, cells, time.perf_counter() - t0
+        if want_range:
+            self.range = list(zip(lo, hi, strict=True))

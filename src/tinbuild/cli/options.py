@@ -1,4 +1,4 @@
-"""Click parameter types and the output-kind table of the ``tinbuild`` command.
+"""Click parameter types of the ``tinbuild`` command.
 
 This module is imported by ``tinbuild --help``: it imports click and the standard library only
 (no numpy, numba, GDAL bindings or pyproj). Bad values raise ``click.BadParameter`` so that click
@@ -8,91 +8,15 @@ exits with status 2, like every usage error.
 from __future__ import annotations
 
 import math
-import os
 
 import click
 
-#: Output kinds by file extension (lower case). The writers choose the GDAL driver themselves;
-#: the CLI only needs to know whether an output is a vector TIN or a raster DEM.
-VECTOR_EXTENSIONS = {
-    ".shp": "ESRI Shapefile",
-    ".gpkg": "GPKG",
-    ".geojson": "GeoJSON",
-    ".json": "GeoJSON",
-    ".fgb": "FlatGeobuf",
-}
-RASTER_EXTENSIONS = {
-    ".tif": "GTiff",
-    ".tiff": "GTiff",
-    ".asc": "AAIGrid",
-}
-#: LandXML surfaces and meshes (tinbuild.io.landxml, tinbuild.io.mesh): extension -> driver name.
-EXPORT_EXTENSIONS = {
-    ".xml": "LandXML",
-    ".landxml": "LandXML",
-    ".ply": "PLY",
-    ".obj": "OBJ",
-    ".2dm": "2DM",
-}
-VECTOR_DRIVERS = {name.lower(): name for name in VECTOR_EXTENSIONS.values()}
-EXPORT_DRIVERS = {name.lower(): name for name in EXPORT_EXTENSIONS.values()}
-RASTER_DRIVERS = {name.lower(): name for name in RASTER_EXTENSIONS.values()}
+from tinbuild import formats
 
-#: Shapefile sidecars that a ``.shp`` output also writes (and must therefore not clobber).
-SHAPEFILE_SIDECARS = (".shx", ".dbf", ".prj", ".cpg")
-
-#: The input formats of ``--input-format``; kept equal to ``tinbuild.io.readers.INPUT_FORMATS``
-#: (a test checks it) without importing the readers at ``--help`` time.
-INPUT_FORMATS = ("csv", "vector", "las")
-
-DUPLICATE_RULES = ("first", "last", "min", "max", "mean", "error")
-
-#: The derived rasters of ``--also``; kept equal to ``tinbuild.derived.DERIVED_NAMES`` (a test
-#: checks it) without importing numpy at ``--help`` time.
-DERIVED_NAMES = ("slope", "aspect", "hillshade")
-
-
-def output_kind(path: str, driver: str | None) -> tuple[str, str]:
-    """Return ``(kind, driver)`` for an output path; kind is ``"vector"``, ``"raster"``,
-    ``"landxml"`` or ``"mesh"``.
-
-    ``driver`` (from ``-f/--driver``) wins over the extension. Raises ``click.BadParameter``
-    when neither says what to write.
-    """
-    if driver is not None:
-        key = driver.lower()
-        if key in VECTOR_DRIVERS:
-            if key == "esri shapefile" and os.path.splitext(path)[1].lower() != ".shp":
-                # GDAL finds a shapefile by its .shp extension only
-                raise click.BadParameter(
-                    f"a shapefile must be named *.shp, not {path!r}", param_hint="'-o' / '--output'"
-                )
-            return "vector", VECTOR_DRIVERS[key]
-        if key in RASTER_DRIVERS:
-            return "raster", RASTER_DRIVERS[key]
-        if key in EXPORT_DRIVERS:
-            name = EXPORT_DRIVERS[key]
-            return ("landxml" if name == "LandXML" else "mesh"), name
-        known = ", ".join(
-            sorted([*VECTOR_DRIVERS.values(), *RASTER_DRIVERS.values(), *EXPORT_DRIVERS.values()])
-        )
-        raise click.BadParameter(
-            f"unknown driver {driver!r}; known drivers: {known}", param_hint="'-f' / '--driver'"
-        )
-    ext = os.path.splitext(path)[1].lower()
-    if ext in VECTOR_EXTENSIONS:
-        return "vector", VECTOR_EXTENSIONS[ext]
-    if ext in RASTER_EXTENSIONS:
-        return "raster", RASTER_EXTENSIONS[ext]
-    if ext in EXPORT_EXTENSIONS:
-        name = EXPORT_EXTENSIONS[ext]
-        return ("landxml" if name == "LandXML" else "mesh"), name
-    known = " ".join(sorted([*VECTOR_EXTENSIONS, *RASTER_EXTENSIONS, *EXPORT_EXTENSIONS]))
-    raise click.BadParameter(
-        f"cannot tell the output format of {path!r} from its extension "
-        f"(known: {known}); name the driver with -f",
-        param_hint="'-o' / '--output'",
-    )
+#: The command's choices, from the one formats table.
+INPUT_FORMATS = formats.INPUT_FORMATS
+DUPLICATE_RULES = formats.DUPLICATE_RULES
+DERIVED_NAMES = formats.DERIVED_NAMES
 
 
 def _finite(value: float, param, ctx, what: str) -> float:

@@ -37,16 +37,18 @@ import logging
 import math
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from tinbuild.errors import CRSError, InputError, OutputError
-from tinbuild.grid import DEFAULT_MAX_CELLS, GridSpec, GridWindow
+from tinbuild.errors import CRSError, InputError, OutputError, opt
+from tinbuild.grid import DEFAULT_MAX_CELLS, GridSpec
 from tinbuild.io.atomic import atomic_output
 
 __all__ = [
     "DEFAULT_GTIFF_OPTIONS",
+    "write_windows",
     "driver_for_path",
     "grid_from_raster",
     "same_crs",
@@ -62,20 +64,19 @@ DEFAULT_GTIFF_OPTIONS = {
     "NUM_THREADS": "ALL_CPUS",
 }
 _PREDICTOR_CODECS = {"DEFLATE", "LZW", "ZSTD", "LZMA"}
-_EXTENSIONS = {".tif": "GTiff", ".tiff": "GTiff", ".asc": "AAIGrid"}
-_DRIVERS = {"gtiff": "GTiff", "aaigrid": "AAIGrid"}
 
 
 def driver_for_path(path, driver=None) -> str:
     """``GTiff`` or ``AAIGrid``, from ``driver`` if given, else from the extension."""
+    from tinbuild.formats import OUTPUT_EXTENSIONS, drivers_of
+
     if driver:
-        name = _DRIVERS.get(str(driver).lower())
+        name = drivers_of("raster").get(str(driver).lower())
         if name is None:
             raise OutputError(f"DEM driver must be GTiff or AAIGrid, got {driver!r}")
         return name
-    ext = Path(os.fspath(path)).suffix.lower()
-    name = _EXTENSIONS.get(ext)
-    if name is None:
+    kind, name = OUTPUT_EXTENSIONS.get(Path(os.fspath(path)).suffix.lower(), (None, None))
+    if kind != "raster":
         raise OutputError(
             f"cannot tell the DEM format of {os.fspath(path)!r} from its extension; "
             "use .tif or .asc (or --driver GTiff|AAIGrid)"
@@ -194,24 +195,25 @@ def grid_from_raster(path) -> GridSpec:
     from rasterio.errors import RasterioError
 
     p = os.fspath(path)
+    like = opt("like")
     if not os.path.exists(p):
-        raise InputError(f"--like {p}: no such file")
+        raise InputError(f"{like} {p}: no such file", param="like")
     try:
         with rasterio.open(p) as ds:
             transform, width, height = ds.transform, ds.width, ds.height
             crs_wkt = ds.crs.to_wkt() if ds.crs else None
     except RasterioError as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f"--like {p}: cannot open as a raster ({reason})") from None
+        raise InputError(f"{like} {p}: cannot open as a raster ({reason})", param="like") from None
     crs = None
     if crs_wkt:
         from tinbuild.crs import parse_crs
 
-        crs = parse_crs(crs_wkt, what=f"--like {p}")
+        crs = parse_crs(crs_wkt, what=f"{like} {p}")
     try:
         return GridSpec(transform=transform, width=width, height=height, crs=crs)
     except InputError as exc:
-        raise InputError(f"--like {p}: {exc}") from None
+        raise InputError(f"{like} {p}: {exc}", param="like") from None
 
 
 def _overview_factors(grid: GridSpec, overviews) -> list[int]:
@@ -233,71 +235,65 @@ def _overview_factors(grid: GridSpec, overviews) -> list[int]:
     return sorted(set(factors))
 
 
-def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, info, siblings=(),
-                   want_range=False):  # fmt: skip
-    """Compute and write the grid window by window; writing overlaps the next window's compute.
+@dataclass
+class _Settings:
+    """The writer's own checked parameters (everything but the values)."""
+
+    driver: str
+    options: dict
+    factors: list
+    crs: object
+
+
+def _settings(path, grid, driver, dtype, nodata, creation_options, overviews, max_cells):
+    """Check what the writer itself is given, before any value is computed."""
+    from tinbuild.formats import aaigrid_problem
+    from tinbuild.rasterize import _check_dtype, _check_nodata
+
+    if not isinstance(grid, GridSpec):
+        raise InputError(f"grid must be a GridSpec, got {type(grid).__name__}")
+    drv = driver_for_path(path, driver)
+    np_dtype = _check_dtype(dtype)
+    nodata = _check_nodata(nodata, np_dtype)
+    opts = _creation_options(drv, _normalise_options(creation_options), np_dtype)
+    force = opts.get("FORCE_CELLSIZE", "NO").upper() in ("YES", "TRUE")
+    problem = aaigrid_problem(os.fspath(path), drv, nodata, None if force else grid.res, overviews)
+    if problem is not None:
+        raise OutputError(problem[1], param=problem[0])
+    factors = _overview_factors(grid, overviews) if overviews else []
+    if not (isinstance(max_cells, int) and max_cells >= 1):
+        raise InputError(f"max_cells must be a positive integer, got {max_cells!r}")
+    return _Settings(drv, opts, factors, _to_rasterio_crs(grid.crs))
+
+
+def _write_all(datasets, source, max_cells, progress, info, want_range):
+    """Write the source's windows; writing overlaps the computing of the next window.
 
     One writer thread: while GDAL compresses and writes window i (rasterio releases the GIL),
     the numba kernel (nogil) computes window i + 1. At most two windows are held at a time.
-    ``siblings`` are ``(dataset, table)`` pairs of derived rasters: ``table`` (T + 1,) holds
-    each triangle's value and, last, the nodata value, so that ``table[owner]`` (owner -1 for
-    nodata) is the derived window, with exactly the DEM's data cells. ``want_range``: record
-    the minimum and maximum data value of the DEM (and of each sibling) in ``info["range"]``.
     """
     from concurrent.futures import ThreadPoolExecutor, wait
 
     from rasterio.windows import Window
 
-    from tinbuild.grid import _window_shape
-
-    bh, bw = ds.block_shapes[0]
-    shape = _window_shape(grid, max_cells, (bh, bw))
-    if rasterizer.window_shape != shape:
-        t0 = time.perf_counter()
-        rasterizer.index_windows(shape)
-        info["seconds"]["prepare"] += time.perf_counter() - t0
-    total = grid.n_cells
-    H, W = grid.height, grid.width
-    windows = [
-        GridWindow(r, c, min(shape[0], H - r), min(shape[1], W - c))
-        for r in range(0, H, shape[0])
-        for c in range(0, W, shape[1])
-    ]
-    t_r = 0.0
     t_w = [0.0]
-    lo = [math.inf] * (1 + len(siblings))
-    hi = [-math.inf] * (1 + len(siblings))
 
     def write(arrays, win):
         t0 = time.perf_counter()
         w = Window(win.col_off, win.row_off, win.width, win.height)
-        for target, values in arrays:
+        for target, values in zip(datasets, arrays, strict=True):
             target.write(values, 1, window=w)
         t_w[0] += time.perf_counter() - t0
 
-    def track(k, values, mask):
-        if mask.any():
-            data = values[mask]
-            lo[k] = min(lo[k], float(data.min()))
-            hi[k] = max(hi[k], float(data.max()))
-
-    done = 0
+    total = source.grid.n_cells
+    done = pending_cells = 0
     pending = None
-    pending_cells = 0
+    windows = source.windows(datasets[0].block_shapes[0], max_cells, want_range=want_range)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="tinbuild-dem-write") as pool:
         try:
-            for win in windows:
-                t0 = time.perf_counter()
-                values, owner, st = rasterizer.render(win, nodata=nodata, dtype=dtype)
-                arrays = [(ds, values)]
-                for target, table in siblings:
-                    arrays.append((target, table[owner]))
-                if want_range:
-                    mask = owner >= 0
-                    for k, (_, arr) in enumerate(arrays):
-                        track(k, arr, mask)
-                t_r += time.perf_counter() - t0
-                info["cells_with_data"] += st["cells_in_triangles"] + st["cells_on_boundary"]
+            for win, arrays, cells, seconds in windows:
+                info["seconds"]["rasterize"] += seconds
+                info["cells_with_data"] += cells
                 if pending is not None:
                     pending.result()
                     done += pending_cells
@@ -315,11 +311,8 @@ def _write_windows(ds, rasterizer, grid, nodata, dtype, max_cells, progress, inf
             if pending is not None:
                 # an error or an interrupt: let the write in flight finish before the file closes
                 wait([pending])
-    info["window_shape"] = shape
-    info["seconds"]["rasterize"] += t_r
+    info["window_shape"] = source.window_shape
     info["seconds"]["gdal_write"] += t_w[0]
-    if want_range:
-        info["range"] = list(zip(lo, hi, strict=True))
 
 
 def write_dem(
@@ -369,7 +362,7 @@ def write_dem(
     max_cells
         Memory bound: at most this many cells are held at a time.
     derived
-        Names from :data:`tinbuild.derived.DERIVED_NAMES` (``slope``, ``aspect``,
+        Names from :data:`tinbuild.formats.DERIVED_NAMES` (``slope``, ``aspect``,
         ``hillshade``): also write these rasters, ``<stem>_<name><ext>`` next to the DEM
         (same format, grid, CRS and creation options; hillshade Byte, predictor 2 instead of
         3), in the same pass, each cell the value of the triangle that gives the DEM cell its
@@ -396,109 +389,87 @@ def write_dem(
         Existing output without ``overwrite``, bad driver / creation options / overviews, a
         format limit, or a GDAL write failure. Nothing is left behind.
     """
-    import rasterio
-    import rasterio.shutil
-    from rasterio.enums import Resampling
-    from rasterio.errors import RasterioError
-
-    from tinbuild.rasterize import Rasterizer, _check_dtype, _check_nodata
+    from tinbuild.rasterize import DemSource
 
     t_start = time.perf_counter()
-    if not isinstance(grid, GridSpec):
-        raise InputError(f"grid must be a GridSpec, got {type(grid).__name__}")
-    drv = driver_for_path(path, driver)
-    np_dtype = _check_dtype(dtype)
-    nodata = _check_nodata(nodata, np_dtype)
-    user_opts = _normalise_options(creation_options)
-    opts = _creation_options(drv, user_opts, np_dtype)
-    if drv == "AAIGrid":
-        xres, yres = grid.res
-        if xres != yres and opts.get("FORCE_CELLSIZE", "NO").upper() not in ("YES", "TRUE"):
-            raise OutputError(
-                f"an ESRI ASCII grid needs square cells, got {xres:g} x {yres:g}; "
-                "use one --res value or write a GeoTIFF"
-            )
-        if math.isnan(nodata):
-            raise OutputError("an ESRI ASCII grid cannot use nodata nan; give a number")
-        if overviews:
-            raise OutputError("an ESRI ASCII grid cannot hold overviews; write a GeoTIFF")
-    factors = _overview_factors(grid, overviews) if overviews else []
-    rio_crs = _to_rasterio_crs(grid.crs)
-    if not (isinstance(max_cells, int) and max_cells >= 1):
-        raise InputError(f"max_cells must be a positive integer, got {max_cells!r}")
+    _settings(path, grid, driver, dtype, nodata, creation_options, overviews, max_cells)
+    source = DemSource(tin, grid, keep=keep, nodata=nodata, dtype=dtype, derived=derived,
+                       derived_options=derived_options)  # fmt: skip
+    return write_windows(path, source, driver=driver, creation_options=creation_options,
+                         overviews=overviews, overwrite=overwrite, progress=progress,
+                         max_cells=max_cells, qgis_style=qgis_style, t_start=t_start)  # fmt: skip
 
-    from tinbuild.attributes import facet_normals
-    from tinbuild.derived import (
-        HILLSHADE_NODATA,
-        DerivedOptions,
-        derived_dtype,
-        facet_values,
-        float_nodata,
-        parse_names,
-        sibling_path,
-    )
 
-    names = parse_names(derived) if derived else ()
-    if names and derived_options is None:
-        derived_options = DerivedOptions()
+def _open_all(files, outputs, targets, drv, sources):
+    """Open a GDAL dataset per raster: the final GeoTIFF, or a temporary one for AAIGrid."""
+    import rasterio
 
-    t0 = time.perf_counter()
-    rasterizer = Rasterizer(tin, grid, keep=keep)
-    info = {
-        "path": os.fspath(path),
-        "driver": drv,
-        "width": grid.width,
-        "height": grid.height,
-        "res": grid.res,
-        "bounds": grid.bounds,
-        "dtype": np.dtype(np_dtype).name,
-        "nodata": nodata,
-        "crs": rio_crs.to_string() if rio_crs else None,
-        "creation_options": opts,
-        "cells": grid.n_cells,
-        "cells_with_data": 0,
-        "windows": 0,
-        "overviews": factors,
-        "seconds": {"prepare": time.perf_counter() - t0, "rasterize": 0.0, "gdal_write": 0.0},
-    }
-    profile = dict(
-        width=grid.width,
-        height=grid.height,
-        count=1,
-        dtype=info["dtype"],
-        transform=grid.transform,
-        crs=rio_crs,
-        nodata=nodata,
-    )
-    # The outputs: the DEM, then its derived siblings. Each: (name, path, profile, options,
-    # overview resampling, per-triangle table or None).
-    outputs = [(None, path, profile, opts, Resampling.average, None)]
-    if names:
-        t1 = time.perf_counter()
-        tri_ids = rasterizer.tri_ids
-        kept = rasterizer.triangles[tri_ids]
-        T = rasterizer.triangles.shape[0]
-        fnodata = float_nodata(nodata)
-        normals = facet_normals(rasterizer.points, kept)  # shared by the derived rasters
+    datasets = []
+    for (_name, _p, prof, o_opts, _rs), target in zip(outputs, targets, strict=True):
+        if drv == "GTiff":
+            with _option_errors():
+                ds = rasterio.open(target.tmp, "w", driver="GTiff", **prof, **o_opts)
+        else:
+            src = target.sidecar(".src.tif")
+            sources.append(src)
+            ds = rasterio.open(src, "w", driver="GTiff", tiled=True, BIGTIFF="IF_SAFER", **prof)
+        datasets.append(files.enter_context(ds))
+    return datasets
+
+
+def _band_outputs(path, source, settings, info):
+    """``(name, path, profile, options, overview resampling)`` of the DEM and its siblings."""
+    from rasterio.enums import Resampling
+
+    from tinbuild.formats import derived_sibling
+
+    grid = source.grid
+    profile = dict(width=grid.width, height=grid.height, count=1, dtype=info["dtype"],
+                   transform=grid.transform, crs=settings.crs, nodata=source.nodata)  # fmt: skip
+    outputs = [(None, path, profile, settings.options, Resampling.average)]
+    if source.names:
         info["derived"] = {}
-        for name in names:
-            dt = derived_dtype(name)
-            nd = HILLSHADE_NODATA if name == "hillshade" else fnodata
-            # index T (owner -1 wraps to the last entry) is nodata; trimmed triangles too
-            table = np.full(T + 1, nd, dtype=dt)
-            table[tri_ids] = facet_values(
-                rasterizer.points, kept, name, derived_options, nd, normals=normals
-            )
-            sib_opts = dict(opts)
-            if dt == np.uint8 and sib_opts.get("PREDICTOR") == "3":
-                sib_opts["PREDICTOR"] = "2"  # the floating-point predictor needs floats
-            sib_profile = dict(profile, dtype=dt.name, nodata=nd)
-            resampling = Resampling.nearest if name == "aspect" else Resampling.average
-            sib_path = sibling_path(path, name)
-            outputs.append((name, sib_path, sib_profile, sib_opts, resampling, table))
-            info["derived"][name] = {"path": sib_path, "dtype": dt.name, "nodata": nd}
-        info["derived_options"] = derived_options.as_dict()
-        info["seconds"]["derived_prepare"] = time.perf_counter() - t1
+    for name, dt, nd in source.bands[1:]:
+        sib_opts = dict(settings.options)
+        if dt == np.uint8 and sib_opts.get("PREDICTOR") == "3":
+            sib_opts["PREDICTOR"] = "2"  # the floating-point predictor needs floats
+        resampling = Resampling.nearest if name == "aspect" else Resampling.average
+        sib_path = derived_sibling(path, name)
+        sib_profile = dict(profile, dtype=dt.name, nodata=nd)
+        outputs.append((name, sib_path, sib_profile, sib_opts, resampling))
+        info["derived"][name] = {"path": sib_path, "dtype": dt.name, "nodata": nd}
+    return outputs
+
+
+def write_windows(path, source, *, driver=None, creation_options=None, overviews=False,
+                  overwrite=False, progress=None, max_cells: int = DEFAULT_MAX_CELLS,
+                  qgis_style: bool = False, t_start=None) -> dict:  # fmt: skip
+    """Write the rasters of a :class:`~tinbuild.rasterize.DemSource` (the DEM, then its derived
+    siblings) to ``path`` and its siblings, window by window, atomically together.
+
+    The parameters and the returned dict are those of :func:`write_dem`.
+    """
+    import rasterio.shutil
+    from rasterio.errors import RasterioError
+
+    t_start = time.perf_counter() if t_start is None else t_start
+    grid = source.grid
+    settings = _settings(path, grid, driver, source.dtype, source.nodata, creation_options,
+                         overviews, max_cells)  # fmt: skip
+    drv, opts = settings.driver, settings.options
+    info = {
+        "path": os.fspath(path), "driver": drv, "width": grid.width, "height": grid.height,
+        "res": grid.res, "bounds": grid.bounds, "dtype": np.dtype(source.dtype).name,
+        "nodata": source.nodata, "crs": settings.crs.to_string() if settings.crs else None,
+        "creation_options": opts, "cells": grid.n_cells, "cells_with_data": 0, "windows": 0,
+        "overviews": settings.factors,
+        "seconds": {"prepare": source.info["seconds"]["prepare"], "rasterize": 0.0,
+                    "gdal_write": 0.0},
+    }  # fmt: skip
+    outputs = _band_outputs(path, source, settings, info)
+    if "derived_options" in source.info:
+        info["derived_options"] = source.info["derived_options"]
+        info["seconds"]["derived_prepare"] = source.info["seconds"]["derived_prepare"]
 
     def sidecars_of(p):
         side = (".prj", ".asc.aux.xml") if drv == "AAIGrid" else (Path(p).suffix + ".aux.xml",)
@@ -515,27 +486,12 @@ def write_dem(
                 for o in outputs
             ]
             with contextlib.ExitStack() as files:
-                datasets = []
-                for (_name, _p, prof, o_opts, _rs, _t), target in zip(
-                    outputs, targets, strict=True
-                ):
-                    if drv == "GTiff":
-                        with _option_errors():
-                            ds = rasterio.open(target.tmp, "w", driver="GTiff", **prof, **o_opts)
-                    else:
-                        src = target.sidecar(".src.tif")
-                        sources.append(src)
-                        ds = rasterio.open(
-                            src, "w", driver="GTiff", tiled=True, BIGTIFF="IF_SAFER", **prof
-                        )
-                    datasets.append(files.enter_context(ds))
-                siblings = [(d, o[5]) for d, o in zip(datasets[1:], outputs[1:], strict=True)]
-                _write_windows(datasets[0], rasterizer, grid, nodata, np_dtype, max_cells,
-                               progress, info, siblings, want_range=qgis_style)  # fmt: skip
-                if factors:
+                datasets = _open_all(files, outputs, targets, drv, sources)
+                _write_all(datasets, source, max_cells, progress, info, qgis_style)
+                if settings.factors:
                     t1 = time.perf_counter()
                     for ds, o in zip(datasets, outputs, strict=True):
-                        ds.build_overviews(factors, o[4])
+                        ds.build_overviews(settings.factors, o[4])
                         ds.update_tags(ns="rio_overview", resampling=o[4].name)
                     info["seconds"]["overviews"] = time.perf_counter() - t1
             if drv == "AAIGrid":
@@ -546,6 +502,7 @@ def write_dem(
                         rasterio.shutil.copy(src, target.tmp, driver="AAIGrid", **opts)
                 info["seconds"]["gdal_write"] += time.perf_counter() - t1
             if qgis_style:
+                info["range"] = source.range
                 _write_styles(info, outputs, targets)
     except RasterioError as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -1,4 +1,5 @@
-"""The ``--report FILE.json`` of the ``tinbuild`` command: what a run read, built and wrote.
+"""The report of a run (``Result.report``, the ``--report FILE.json`` of the command): what a run
+read, built and wrote.
 
 The report is written atomically (a temporary file in the target folder, renamed at the end), so a
 failed or interrupted run never leaves a half-written report, and an existing report is only
@@ -73,12 +74,14 @@ def _crs_entry(crs) -> dict | None:
     }
 
 
-def build_report(*, plan, cloud, tin, keep, trim_report, outputs, seconds, warnings) -> dict:
-    """The ``--report`` document of one run (the README's --report section lists every key).
+def build_report(result) -> dict:
+    """The report document of one run (the README's --report section lists every key).
 
-    ``seconds`` holds the phases the CLI timed itself (read, trim, attributes, write, total);
-    sort, sweep and flips come from ``tin.stats``.
+    ``result.seconds`` holds the phases the pipeline timed itself (read, trim, attributes, write,
+    total); sort, sweep and flips come from ``tin.stats``.
     """
+    job, cloud, tin, keep = result.job, result.cloud, result.tin, result.keep
+    trim_report, outputs, seconds = result.trim_report, result.outputs, result.seconds
     stats = tin.stats.as_dict()
     n_read = int(len(cloud.xyz))
     n_triangles = int(len(tin.triangles))
@@ -108,13 +111,13 @@ def build_report(*, plan, cloud, tin, keep, trim_report, outputs, seconds, warni
         "outputs": [{**o, "path": os.path.abspath(o["path"])} for o in outputs],
         "crs": _crs_entry(cloud.crs),
         "options": {
-            "duplicates": plan["duplicates"],
-            "tolerance": plan["tolerance"],
-            "max_edge": plan["max_edge"],
-            "clip": plan["clip"],
-            "classes": list(plan["classes"]) if plan["classes"] else None,
-            "skip_bad_rows": plan["skip_bad_rows"],
-            "verify": plan["verify"],
+            "duplicates": job.duplicates,
+            "tolerance": job.tolerance,
+            "max_edge": job.max_edge,
+            "clip": job.clip,
+            "classes": list(job.classes) if job.classes else None,
+            "skip_bad_rows": job.skip_bad_rows,
+            "verify": job.verify,
         },
         "counts": {
             "input_rows": n_read + int(cloud.n_bad_rows) + int(cloud.n_filtered),
@@ -132,9 +135,9 @@ def build_report(*, plan, cloud, tin, keep, trim_report, outputs, seconds, warni
         },
         "max_edge": max_edge,
         "breaklines": {
-            "hard_files": list(plan.get("breaklines") or ()),
-            "soft_files": list(plan.get("soft_breaklines") or ()),
-            "z": plan.get("breakline_z", "line"),
+            "hard_files": list(job.breaklines),
+            "soft_files": list(job.soft_breaklines),
+            "z": job.breakline_z,
             "segments": stats.get("segments_in", 0),
             "zero_length_dropped": stats.get("segments_zero_length", 0),
             "constrained_edges": stats.get("constrained_edges", 0),
@@ -154,7 +157,7 @@ def build_report(*, plan, cloud, tin, keep, trim_report, outputs, seconds, warni
         "flip_tests": stats["flip_tests"],
         "flips": stats["flips"],
         "legalize": stats["legalize"],
-        "verified": bool(plan["verify"]),
+        "verified": bool(job.verify),
         "seconds": phases,
-        "warnings": list(warnings),
+        "warnings": list(result.warnings),
     }

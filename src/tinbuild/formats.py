@@ -1,0 +1,197 @@
+"""The one table of what tinbuild reads and writes: extensions, kinds, drivers, sidecars, rules.
+
+Every other module (the command's options, the readers, the writers) takes its formats from
+here. Standard library only: ``tinbuild --help`` imports it, and it must stay instant (no numpy,
+numba or GDAL bindings).
+"""
+
+from __future__ import annotations
+
+import os
+
+from tinbuild.errors import ParameterError, opt
+
+__all__ = [
+    "DERIVED_NAMES",
+    "DRIVER_ALIASES",
+    "DRIVER_KIND",
+    "DUPLICATE_RULES",
+    "INPUT_EXTENSIONS",
+    "INPUT_FORMATS",
+    "OUTPUT_EXTENSIONS",
+    "SHAPEFILE_SIDECARS",
+    "contour_sibling",
+    "derived_sibling",
+    "input_format_of",
+    "output_kind",
+    "output_targets",
+]
+
+#: Output extension (lower case) -> (kind, GDAL driver or format name). Kinds: ``vector`` (the
+#: TIN's triangles, written by GDAL/our own writers), ``raster`` (a DEM), ``landxml``, ``mesh``.
+OUTPUT_EXTENSIONS = {
+    ".shp": ("vector", "ESRI Shapefile"),
+    ".gpkg": ("vector", "GPKG"),
+    ".geojson": ("vector", "GeoJSON"),
+    ".json": ("vector", "GeoJSON"),
+    ".fgb": ("vector", "FlatGeobuf"),
+    ".tif": ("raster", "GTiff"),
+    ".tiff": ("raster", "GTiff"),
+    ".asc": ("raster", "AAIGrid"),
+    ".xml": ("landxml", "LandXML"),
+    ".landxml": ("landxml", "LandXML"),
+    ".ply": ("mesh", "PLY"),
+    ".obj": ("mesh", "OBJ"),
+    ".2dm": ("mesh", "2DM"),
+}
+
+#: Driver (format) name -> kind, in the order ``--help`` lists them.
+DRIVER_KIND = {
+    "GPKG": "vector",
+    "ESRI Shapefile": "vector",
+    "GeoJSON": "vector",
+    "FlatGeobuf": "vector",
+    "GTiff": "raster",
+    "AAIGrid": "raster",
+    "LandXML": "landxml",
+    "PLY": "mesh",
+    "OBJ": "mesh",
+    "2DM": "mesh",
+}
+
+#: Further names the library's writers accept for a driver (case-insensitive); the command
+#: takes the driver names themselves only.
+DRIVER_ALIASES = {
+    "shapefile": "ESRI Shapefile",
+    "shp": "ESRI Shapefile",
+    "geopackage": "GPKG",
+    "fgb": "FlatGeobuf",
+}
+
+#: Shapefile sidecars that a ``.shp`` output also writes (and must therefore not clobber).
+SHAPEFILE_SIDECARS = (".shx", ".dbf", ".prj", ".cpg")
+
+#: Input formats (``--input-format``) and the extensions that select them.
+INPUT_FORMATS = ("csv", "vector", "las")
+INPUT_EXTENSIONS = {
+    ".csv": "csv",
+    ".txt": "csv",
+    ".xyz": "csv",
+    ".pts": "csv",
+    ".tsv": "csv",
+    ".shp": "vector",
+    ".gpkg": "vector",
+    ".geojson": "vector",
+    ".fgb": "vector",
+    ".las": "las",
+    ".laz": "las",
+}
+
+#: z of points with the same x, y (``--duplicates``).
+DUPLICATE_RULES = ("first", "last", "min", "max", "mean", "error")
+
+#: The derived rasters of ``--also``, in the order they are written.
+DERIVED_NAMES = ("slope", "aspect", "hillshade")
+
+
+def drivers_of(kind: str | None = None) -> dict[str, str]:
+    """``{lower-case driver name: driver}`` of one kind (all kinds with None)."""
+    return {d.lower(): d for d, k in DRIVER_KIND.items() if kind is None or k == kind}
+
+
+def output_kind(path: str, driver: str | None) -> tuple[str, str]:
+    """``(kind, driver)`` of an output path; ``driver`` (``-f``) wins over the extension.
+
+    Raises :class:`~tinbuild.errors.ParameterError` (``driver`` or ``outputs``) when neither
+    says what to write.
+    """
+    if driver is not None:
+        key = driver.lower()
+        name = drivers_of().get(key)
+        if name is None:
+            known = ", ".join(sorted(DRIVER_KIND))
+            raise ParameterError("driver", f"unknown driver {driver!r}; known drivers: {known}")
+        if name == "ESRI Shapefile" and os.path.splitext(path)[1].lower() != ".shp":
+            # GDAL finds a shapefile by its .shp extension only
+            raise ParameterError("outputs", f"a shapefile must be named *.shp, not {path!r}")
+        return DRIVER_KIND[name], name
+    ext = os.path.splitext(path)[1].lower()
+    if ext in OUTPUT_EXTENSIONS:
+        return OUTPUT_EXTENSIONS[ext]
+    known = " ".join(sorted(OUTPUT_EXTENSIONS))
+    raise ParameterError(
+        "outputs",
+        f"cannot tell the output format of {path!r} from its extension "
+        f"(known: {known}); name the driver with {opt('driver')}",
+    )
+
+
+def output_targets(path: str, kind: str, driver: str) -> list[str]:
+    """The files an output of this kind and driver may create (none may be clobbered)."""
+    stem = os.path.splitext(path)[0]
+    if driver == "ESRI Shapefile":
+        return [path, *(stem + ext for ext in SHAPEFILE_SIDECARS)]
+    if driver == "AAIGrid":
+        return [path, stem + ".prj", path + ".aux.xml"]
+    if driver == "2DM":
+        return [path, stem + ".prj"]  # the CRS of a 2DM mesh goes to a .prj sidecar
+    if kind == "raster":
+        return [path, path + ".aux.xml"]
+    return [path]
+
+
+def derived_sibling(dem_path, name: str) -> str:
+    """``<stem>_<name><ext>`` next to the DEM: ``dem.tif`` -> ``dem_slope.tif``."""
+    stem, ext = os.path.splitext(os.fspath(dem_path))
+    return f"{stem}_{name}{ext}"
+
+
+def contour_sibling(path) -> str:
+    """The contour file next to a single-layer output: ``dir/stem_contours.ext``."""
+    stem, ext = os.path.splitext(os.fspath(path))
+    return f"{stem}_contours{ext}"
+
+
+def style_sibling(path) -> str:
+    """The QGIS style next to an output: ``dir/stem.qml``."""
+    return os.path.splitext(os.fspath(path))[0] + ".qml"
+
+
+def aaigrid_problem(path, driver: str, nodata, res, overviews) -> tuple[str, str] | None:
+    """``(parameter, message)`` when an ESRI ASCII grid cannot hold what is asked, else None."""
+    if driver != "AAIGrid":
+        return None
+    if nodata != nodata:  # NaN
+        return "nodata", f"an ESRI ASCII grid ({path}) cannot use nodata nan; give a number"
+    if res is not None and res[0] != res[1]:
+        return "res", (
+            f"an ESRI ASCII grid ({path}) needs square cells; give one {opt('res')} value"
+        )
+    if overviews:
+        return "overviews", (f"an ESRI ASCII grid ({path}) cannot hold overviews; write a GeoTIFF")
+    return None
+
+
+def input_format_of(path: str, input_format: str | None) -> str:
+    """The reader for ``path``: ``input_format`` if given, else from the extension."""
+    from tinbuild.errors import InputError
+
+    if input_format is not None:
+        fmt = str(input_format).lower()
+        if fmt not in INPUT_FORMATS:
+            raise InputError(
+                f"unknown input format {input_format!r}; choose one of {', '.join(INPUT_FORMATS)}",
+                param="input_format",
+            )
+        return fmt
+    if path == "-":
+        return "csv"
+    ext = os.path.splitext(path)[1].lower()
+    fmt = INPUT_EXTENSIONS.get(ext)
+    if fmt is None:
+        known = " ".join(sorted(INPUT_EXTENSIONS))
+        raise InputError(
+            f"{path}: cannot tell the format from the extension {ext or '(none)'!r} "
+            f"(known: {known}); use {opt('input_format')} {'|'.join(INPUT_FORMATS)}"
+        )
+    return fmt

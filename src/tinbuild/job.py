@@ -1,0 +1,381 @@
+"""One run of tinbuild, described: :class:`Job` (frozen, typed, no click in it).
+
+The fields are the command's long options with ``_`` for ``-`` (``max_edge`` is ``--max-edge``,
+``co`` the ``--co`` creation options, ``report`` the ``--report`` file), plus ``points`` (an
+in-memory (n, 3) array instead of input files) and ``stdin`` (what ``-`` reads). Values are
+normalised when the Job is made (lists become tuples, ``res=1`` becomes ``(1.0, 1.0)``);
+:meth:`Job.validate` does every check that needs no data -- before anything is read -- and
+returns the :class:`Plan`: the writers of the outputs, the warnings, the parsed CRSs.
+
+Errors name the parameter: :class:`~tinbuild.errors.ParameterError` (a usage error: the command
+exits 2 and names the option), :class:`~tinbuild.errors.InputError` (an input that does not
+exist) and :class:`~tinbuild.errors.OutputError` (an output that cannot be written).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from tinbuild import formats
+from tinbuild.errors import InputError, OutputError, ParameterError, opt, render
+
+__all__ = ["Job", "Plan"]
+
+_CHOICES = {
+    "duplicates": formats.DUPLICATE_RULES,
+    "breakline_z": ("line", "surface"),
+    "dtype": ("float32", "float64"),
+    "input_format": formats.INPUT_FORMATS,
+}
+
+
+def _number(name: str, value, *, positive=False, minimum=None, maximum=None) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, f"{opt(name)}: {value!r} is not a number") from None
+    if not math.isfinite(number):
+        raise ParameterError(name, f"{opt(name)} must be a finite number, not {value!r}")
+    if positive and not number > 0:
+        raise ParameterError(name, f"{opt(name)}: {value!r} must be a positive, finite number")
+    if (minimum is not None and number < minimum) or (maximum is not None and number > maximum):
+        raise ParameterError(
+            name, f"{opt(name)} must be in [{minimum:g}, {maximum:g}], not {value!r}"
+        )
+    return number
+
+
+def _names(value) -> tuple:
+    if value is None:
+        return ()
+    if isinstance(value, (str, os.PathLike)):
+        return (os.fspath(value),)
+    return tuple(os.fspath(v) if isinstance(v, os.PathLike) else v for v in value)
+
+
+def _pair(name: str, value):
+    if value is None:
+        return None
+    vals = [value] if isinstance(value, (int, float)) else list(value)
+    if len(vals) not in (1, 2):
+        raise ParameterError(
+            name, f"give one value (square cells) or two (x and y), not {len(vals)}"
+        )
+    xy = [_number(name, v, positive=True) for v in vals]
+    return (xy[0], xy[-1])
+
+
+def _bounds(value):
+    if value is None:
+        return None
+    vals = [_number("bounds", v) for v in value]
+    if len(vals) != 4:
+        raise ParameterError("bounds", f"{opt('bounds')} takes four values, got {len(vals)}")
+    left, bottom, right, top = vals
+    if not (left < right and bottom < top):
+        raise ParameterError(
+            "bounds",
+            f"need left < right and bottom < top, got {left:g} {bottom:g} {right:g} {top:g}",
+        )
+    return tuple(vals)
+
+
+def _classes(value):
+    if value is None or value == ():
+        return None
+    parts = str(value).split(",") if isinstance(value, str) else list(value)
+    try:
+        codes = tuple(sorted({int(p) for p in parts}))
+    except (TypeError, ValueError):
+        raise ParameterError("classes", f"{value!r} is not a list of LAS class numbers") from None
+    if any(not 0 <= c <= 255 for c in codes):
+        raise ParameterError("classes", f"LAS class numbers run from 0 to 255, not {value!r}")
+    return codes or None
+
+
+def _also(value) -> tuple:
+    if not value:
+        return ()
+    parts = value.split(",") if isinstance(value, str) else list(value)
+    names = [str(p).strip().lower() for p in parts if str(p).strip()]
+    bad = [n for n in names if n not in formats.DERIVED_NAMES]
+    if bad or not names:
+        raise ParameterError(
+            "also",
+            f"unknown derived raster {bad[0] if bad else ''!r}; choose from "
+            f"{', '.join(formats.DERIVED_NAMES)}",
+        )
+    return tuple(n for n in formats.DERIVED_NAMES if n in names)
+
+
+def _co(value) -> dict:
+    if not value:
+        return {}
+    items = value.items() if isinstance(value, dict) else value
+    out: dict[str, str] = {}
+    for item in items:
+        name, val = item if isinstance(item, tuple) else str(item).partition("=")[::2]
+        name, val = str(name).strip().upper(), str(val).strip()
+        if not name or not val:
+            raise ParameterError(
+                "co", f"{item!r} is not of the form NAME=VALUE (e.g. COMPRESS=LZW)"
+            )
+        if name in out and out[name] != val:
+            raise ParameterError("co", f"{name} given twice ({out[name]!r} and {val!r})")
+        out[name] = val
+    return out
+
+
+def _max_edge(value):
+    if value is None or value == "auto":
+        return value
+    if isinstance(value, str) and value.strip().lower() == "auto":
+        return "auto"
+    return _number("max_edge", value, positive=True)
+
+
+def _nodata(value) -> float:
+    if isinstance(value, str) and value.strip().lower() == "nan":
+        return math.nan
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError("nodata", f"{value!r} is neither a number nor 'nan'") from None
+    if math.isinf(number):
+        raise ParameterError("nodata", "the nodata value must be finite or 'nan'")
+    return number
+
+
+def _points(value):
+    if value is None:
+        return None
+    import numpy as np
+
+    xyz = np.asarray(value, dtype=np.float64)
+    if xyz.ndim != 2 or xyz.shape[1] not in (2, 3):
+        raise ParameterError("points", f"points must be an (n, 3) or (n, 2) array, not {xyz.shape}")
+    return xyz
+
+
+@dataclass(frozen=True, eq=False)
+class Job:
+    """One run: what to read, how to build the TIN, what to write. See the README's "From Python".
+
+    Examples
+    --------
+    >>> job = Job(inputs=["sample_data/meuse.csv"], outputs=["tin.gpkg", "dem.tif"], res=50)
+    """
+
+    inputs: tuple = ()
+    outputs: tuple = ()
+    points: Any = None  # (n, 3) or (n, 2) array instead of input files
+    stdin: Any = None  # what input "-" reads: bytes, a binary stream or a callable giving bytes
+    overwrite: bool = False
+    driver: str | None = None
+    input_format: str | None = None
+    x: str | None = None
+    y: str | None = None
+    z: str | None = None
+    classes: Any = None
+    skip_bad_rows: bool = False
+    crs: Any = None
+    to_crs: Any = None
+    duplicates: str = "first"
+    tolerance: float = 0.0
+    max_edge: Any = None
+    clip: str | None = None
+    breaklines: tuple = ()
+    soft_breaklines: tuple = ()
+    breakline_z: str = "line"
+    contours: float | None = None
+    contour_base: float | None = None
+    report: str | None = None
+    verify: bool = False
+    res: Any = None
+    bounds: Any = None
+    tap: bool = False
+    like: str | None = None
+    dtype: str = "float32"
+    nodata: Any = -9999.0
+    co: Any = field(default_factory=dict)
+    overviews: bool = False
+    preview: str | None = None
+    also: Any = ()
+    z_factor: float | None = None
+    azimuth: float | None = None
+    altitude: float | None = None
+    slope_percent: bool = False
+    zero_for_flat: bool = False
+    qgis_style: bool = False
+
+    def __post_init__(self):
+        def put(name, value):
+            object.__setattr__(self, name, value)
+
+        for name in ("inputs", "outputs", "breaklines", "soft_breaklines"):
+            put(name, _names(getattr(self, name)))
+        for name in ("clip", "like", "report", "preview"):
+            value = getattr(self, name)
+            put(name, os.fspath(value) if isinstance(value, os.PathLike) else value)
+        for name, choices in _CHOICES.items():
+            value = getattr(self, name)
+            if value is None:
+                continue
+            value = str(value).lower()
+            if value not in choices:
+                raise ParameterError(
+                    name, f"{opt(name)} must be one of {', '.join(choices)}, not {value!r}"
+                )
+            put(name, value)
+        put("points", _points(self.points))
+        put("res", _pair("res", self.res))
+        put("bounds", _bounds(self.bounds))
+        put("classes", _classes(self.classes))
+        put("also", _also(self.also))
+        put("co", _co(self.co))
+        put("max_edge", _max_edge(self.max_edge))
+        put("nodata", _nodata(self.nodata))
+        put("tolerance", _number("tolerance", self.tolerance, minimum=0.0, maximum=math.inf))
+        for name in ("contours", "z_factor"):
+            if getattr(self, name) is not None:
+                put(name, _number(name, getattr(self, name), positive=True))
+        for name in ("contour_base", "azimuth"):
+            if getattr(self, name) is not None:
+                put(name, _number(name, getattr(self, name)))
+        if self.altitude is not None:
+            put("altitude", _number("altitude", self.altitude, minimum=0.0, maximum=90.0))
+
+    def replace(self, **changes) -> Job:
+        """A copy with some fields changed (a tile's outputs and bounds, say)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(changes)
+        return Job(**values)
+
+    def validate(self, warn=None, names=None) -> Plan:
+        """Every check that needs no data, in a fixed order; the :class:`Plan` of the run.
+
+        ``warn(message)`` is told each warning as it is found (options that do not apply), with
+        the parameters named by ``names(param)`` (default: their Python names).
+        Raises :class:`ParameterError`, :class:`InputError` or :class:`OutputError`.
+        """
+        from tinbuild.outputs import plan_outputs
+
+        plan = Plan(job=self, tell=warn, names=names)
+        if not self.outputs:
+            raise ParameterError("outputs", "no output given")
+        if (self.points is None) == (not self.inputs):
+            raise ParameterError(
+                "inputs", "give inputs (files) or points (an array), not both or none"
+            )
+        if "-" in self.inputs and self.stdin is None:
+            raise ParameterError(
+                "stdin", "input - reads stdin: give what it holds (bytes, a stream)"
+            )
+        plan.outputs = plan_outputs(self, plan.warn)
+        _check_inputs(self)
+        _check_targets(self, plan)
+        plan.crs = _parse_crs(self.crs, "crs")
+        plan.to_crs = _parse_crs(self.to_crs, "to_crs")
+        return plan
+
+
+@dataclass(eq=False)
+class Plan:
+    """What :meth:`Job.validate` found: the writers, the warnings, the parsed CRSs."""
+
+    job: Job
+    outputs: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+    crs: Any = None
+    to_crs: Any = None
+    tell: Any = None
+    names: Any = None
+
+    def warn(self, message: str) -> None:
+        self.warnings.append(render(message))
+        if self.tell is not None:
+            self.tell(render(message, self.names))
+
+    @property
+    def targets(self) -> list[str]:
+        return [t for o in self.outputs for t in o.targets()]
+
+
+def _check_inputs(job: Job) -> None:
+    """Inputs must exist (a missing file is a data error, like ``cat``)."""
+    for path in job.inputs:
+        if path == "-":
+            continue
+        if not os.path.exists(path):
+            raise InputError(f"input file not found: {path}", param="inputs")
+        if os.path.isdir(path):
+            raise InputError(f"input is a folder, not a file: {path}", param="inputs")
+    if job.clip is not None and not os.path.isfile(job.clip):
+        raise InputError(f"{opt('clip')} file not found: {job.clip}", param="clip")
+    for name in ("breaklines", "soft_breaklines"):
+        for path in getattr(job, name):
+            if not os.path.exists(path):
+                raise InputError(f"{opt(name)} file not found: {path}", param=name)
+            if os.path.isdir(path):
+                raise InputError(f"{opt(name)} is a folder, not a file: {path}", param=name)
+
+
+def _check_targets(job: Job, plan: Plan) -> None:
+    """Outputs: not an input, folder writable, nothing clobbered without ``overwrite``."""
+    real = os.path.realpath
+    inputs = {real(p) for p in job.inputs if p != "-"}
+    inputs |= {real(p) for p in (*job.breaklines, *job.soft_breaklines, job.clip) if p is not None}
+    targets = plan.targets
+    if job.report is not None and job.report != "-":
+        if real(job.report) in {real(t) for t in targets}:
+            raise ParameterError("report", "the report cannot be an output")
+        targets.append(job.report)
+    for target in targets:
+        if real(target) in inputs:
+            raise OutputError(f"{target} is also an input; choose another output name")
+    checked = set()
+    for target in targets:
+        folder = os.path.dirname(os.path.abspath(target))
+        if folder not in checked:
+            check_folder(target)
+            checked.add(folder)
+    if not job.overwrite:
+        for target in targets:
+            if os.path.lexists(target):
+                raise OutputError(f"{target} already exists; use {opt('overwrite')} to replace it")
+
+
+def check_folder(path: str) -> None:
+    """The folder of ``path`` exists and a file can really be made in it."""
+    import tempfile
+
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise OutputError(f"cannot write {path}: the folder {folder} does not exist")
+    # os.access() says yes to root even on read-only file systems: try a real file instead.
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".tinbuild-probe-")
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise OutputError(f"cannot write {path}: {reason.lower()} in {folder}") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def _parse_crs(value, name: str):
+    if value is None:
+        return None
+    import pyproj
+
+    if isinstance(value, pyproj.CRS):
+        return value
+    try:
+        return pyproj.CRS.from_user_input(value)
+    except pyproj.exceptions.CRSError as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise ParameterError(
+            name, f"{value!r} is not a CRS that pyproj understands ({reason})"
+        ) from None

@@ -1,0 +1,644 @@
+"""The pipeline: ``run(job) -> Result``, one named step after another.
+
+    read -> clean -> constrain -> triangulate -> trim -> grid -> contours -> write
+
+Each step is a function of the run's state (:class:`RunState`) that can be called alone in a
+test. :func:`run` works in any thread: it installs no signal handler (the caller passes
+``cancel``, checked between steps and between the chunks a writer reports), never reads standard
+input itself (``Job.stdin`` gives what ``-`` reads) and sets up no logging; it logs to the
+``tinbuild`` logger and collects the warnings of its own thread into the :class:`Result`.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from tinbuild.errors import Cancelled, DegenerateInputError, InputError, opt, render
+from tinbuild.job import Job, Plan
+
+__all__ = ["STEPS", "Result", "RunState", "run"]
+
+log = logging.getLogger("tinbuild")
+
+
+@dataclass(eq=False)
+class Result:
+    """What a run read, built and wrote.
+
+    ``cloud`` (the points read: ``xyz``, ``crs``, counts), ``tin`` and its ``keep`` mask (None:
+    every triangle), ``trim_report``, ``grid`` (the DEM grid, None without a DEM), ``contours``,
+    ``outputs`` (one dict per output written: path, kind, driver, files, and what its writer
+    reported), ``written`` (the files complete, in order), ``seconds`` per step, ``warnings``, and
+    :attr:`report`, the document that ``--report`` writes.
+    """
+
+    job: Job
+    cloud: Any = None
+    tin: Any = None
+    keep: Any = None
+    trim_report: Any = None
+    grid: Any = None
+    contours: Any = None
+    outputs: list = field(default_factory=list)
+    written: list = field(default_factory=list)
+    seconds: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+
+    @property
+    def report(self) -> dict:
+        from tinbuild.report import build_report
+
+        return build_report(self)
+
+
+class _Collector(logging.Handler):
+    """The warnings the ``tinbuild`` logger passes in one thread, for the Result."""
+
+    def __init__(self, into: list):
+        super().__init__(logging.WARNING)
+        self.thread = threading.get_ident()
+        self.into = into
+
+    def emit(self, record):
+        if record.thread == self.thread and record.levelno == logging.WARNING:
+            self.into.append(record.getMessage())
+
+
+@dataclass(eq=False)
+class RunState:
+    """The state the steps share: the job, its plan, what was built so far."""
+
+    job: Job
+    plan: Plan | None = None
+    result: Result | None = None
+    names: Callable[[str], str] | None = None
+    progress: Callable | None = None
+    cancel: Any = None
+    xyz: Any = None
+    clip_area: Any = None
+    line_sets: list = field(default_factory=list)
+    t_start: float = 0.0
+
+    def say(self, level: int, template: str, *args) -> None:
+        """Log a message; parameters named with :func:`~tinbuild.errors.opt` as ``names`` says."""
+        if log.isEnabledFor(level):
+            log.log(level, "%s", render(template % args if args else template, self.names))
+
+    def check(self) -> None:
+        """Stop here if the caller asked to (``cancel``)."""
+        c = self.cancel
+        if c is not None and (c.is_set() if hasattr(c, "is_set") else c()):
+            raise Cancelled("cancelled")
+
+    def progress_of(self, label: str):
+        def progress(done: int, total: int) -> None:
+            self.check()
+            if self.progress is not None:
+                self.progress(label, done, total)
+
+        return progress
+
+    def timed(self, name: str):
+        return _Timer(self.result.seconds, name)
+
+
+class _Timer:
+    def __init__(self, seconds: dict, name: str):
+        self.seconds, self.name = seconds, name
+
+    def __enter__(self):
+        self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.elapsed = time.perf_counter() - self.t0
+        self.seconds[self.name] = self.seconds.get(self.name, 0.0) + self.elapsed
+        return False
+
+
+def run(job: Job, *, progress=None, cancel=None, names=None) -> Result:
+    """Run ``job``: read, build, write; return the :class:`Result`.
+
+    ``progress(label, done, total)`` is called as each output is written; ``cancel`` (a callable
+    returning True, or a :class:`threading.Event`) stops the run between steps and between the
+    chunks of a writer with :class:`~tinbuild.errors.Cancelled`. ``names(param)`` names the
+    parameters in messages (default: their Python names; the command passes its options).
+
+    Errors are the typed errors of :mod:`tinbuild.errors`; each carries ``written``, the files
+    that were already complete when it happened.
+    """
+    state = RunState(job=job, names=names, progress=progress, cancel=cancel)
+    state.t_start = time.perf_counter()
+    state.result = Result(job=job)
+    collector = _Collector(state.result.warnings)
+    log.addHandler(collector)
+    try:
+        state.plan = job.validate(warn=lambda m: state.say(logging.WARNING, m), names=names)
+        for step in STEPS:
+            state.check()
+            step(state)
+        state.check()
+        return state.result
+    except BaseException as exc:
+        try:
+            exc.written = list(state.result.written)
+        except (AttributeError, TypeError):  # pragma: no cover - exceptions without a __dict__
+            pass
+        raise
+    finally:
+        log.removeHandler(collector)
+
+
+# --- the steps ---------------------------------------------------------------------------------
+
+
+def _stdin(job: Job):
+    data = job.stdin
+    if callable(data):
+        data = data()
+    if isinstance(data, (bytes, bytearray, memoryview)):
+        return io.BytesIO(bytes(data))
+    if data is None:
+        raise InputError(f"input - needs {opt('stdin')}: what standard input holds", param="stdin")
+    return data
+
+
+def read(state: RunState) -> None:
+    """The points: every input file merged, or the job's array; CRS handling."""
+    from tinbuild.crs import crs_label
+
+    job, plan, result = state.job, state.plan, state.result
+    with state.timed("read") as t:
+        if job.points is not None:
+            result.cloud = _array_cloud(job.points, plan.crs, plan.to_crs)
+        else:
+            from tinbuild.io.readers import read_points
+
+            result.cloud = read_points(
+                list(job.inputs),
+                input_format=job.input_format,
+                x=job.x,
+                y=job.y,
+                z=job.z,
+                classes=list(job.classes) if job.classes else None,
+                skip_bad_rows=job.skip_bad_rows,
+                crs=plan.crs,
+                to_crs=plan.to_crs,
+                stdin=_stdin(job) if "-" in job.inputs else None,
+            )
+    cloud = result.cloud
+    for message in cloud.warnings:
+        state.say(logging.WARNING, message)
+    state.xyz = cloud.xyz
+    state.say(
+        logging.INFO,
+        "read %d points from %d input(s) in %.2f s (%s)",
+        len(cloud.xyz),
+        len(cloud.sources),
+        t.elapsed,
+        crs_label(cloud.crs),
+    )
+
+
+def _array_cloud(points, crs, to_crs):
+    import numpy as np
+
+    from tinbuild.crs import reproject_xy
+    from tinbuild.io.readers import PointCloud
+
+    xyz = np.full((len(points), 3), np.nan)
+    xyz[:, : points.shape[1]] = points
+    if to_crs is not None and crs is not None:
+        xyz[:, :2] = reproject_xy(xyz[:, :2], crs, to_crs)
+        crs = to_crs
+    return PointCloud(
+        xyz=xyz,
+        crs=crs,
+        warnings=[],
+        n_bad_rows=0,
+        n_filtered=0,
+        sources=["<array>"],
+        source_of_row=np.zeros(len(xyz), np.int32),
+    )
+
+
+def clean(state: RunState) -> None:
+    """Checks on the points before the work: enough of them; the DEM grid that ``res`` or
+    ``like`` fixes (a grid that cannot be made fails here, before triangulating)."""
+    job = state.job
+    if len(state.xyz) < 3:
+        where = ", ".join(job.inputs) if job.points is None else "the points array"
+        raise DegenerateInputError(
+            f"{len(state.xyz)} point(s) read from {where}: a TIN needs at least 3"
+        )
+    if _dems(state) and (job.res is not None or job.like is not None):
+        state.result.grid = _make_grid(state, state.xyz[:, :2])
+
+
+def _dems(state: RunState) -> list:
+    from tinbuild.outputs import DemOutput
+
+    return [o for o in state.plan.outputs if isinstance(o, DemOutput)]
+
+
+def _make_grid(state: RunState, points_xy, triangles=None):
+    from tinbuild.grid import GridSpec
+
+    job = state.job
+    like = None
+    if job.like is not None:
+        from tinbuild.io.raster_out import grid_from_raster
+
+        like = grid_from_raster(job.like)
+    g = GridSpec.from_options(
+        points_xy=points_xy,
+        res=job.res,
+        bounds=job.bounds,
+        tap=job.tap,
+        like=like,
+        crs=state.result.cloud.crs,
+        triangles=triangles,
+    )
+    state.say(
+        logging.INFO,
+        "DEM grid: %d x %d cells of %g x %g, bounds %s",
+        g.width,
+        g.height,
+        *g.res,
+        " ".join(f"{v:.12g}" for v in g.bounds),
+    )
+    return g
+
+
+def constrain(state: RunState) -> None:
+    """The ``clip`` area and the breakline files, in the points' CRS."""
+    if state.job.clip is not None:
+        state.clip_area = _read_clip(state)
+    state.line_sets = _read_breaklines(state)
+
+
+def _crs_note(state, what: str, path: str, crs, points_crs) -> bool:
+    """Warn about a CRS mismatch; True when ``crs`` must be reprojected to the points'."""
+    from tinbuild.crs import crs_equal, crs_label
+
+    if crs is not None and points_crs is not None and not crs_equal(crs, points_crs):
+        state.say(
+            logging.WARNING,
+            "%s %s is in %s; reprojected to the points' %s",
+            what,
+            path,
+            crs_label(crs),
+            crs_label(points_crs),
+        )
+        return True
+    if (crs is None) != (points_crs is None):
+        state.say(
+            logging.WARNING,
+            "%s %s is in %s and the points in %s: assuming the same coordinates",
+            what,
+            path,
+            crs_label(crs),
+            crs_label(points_crs),
+        )
+    return False
+
+
+def _read_clip(state: RunState):
+    from tinbuild.crs import reproject_xy
+    from tinbuild.trim import read_clip_polygons
+
+    path, crs = state.job.clip, state.result.cloud.crs
+    area, clip_crs = read_clip_polygons(path)
+    if _crs_note(state, opt("clip"), path, clip_crs, crs):
+        import shapely
+
+        area = shapely.transform(area, lambda xy: reproject_xy(xy, clip_crs, crs))
+    return area
+
+
+def _read_breaklines(state: RunState) -> list:
+    from tinbuild.breaklines import read_lines
+    from tinbuild.crs import crs_label, reproject_xy
+
+    job, crs = state.job, state.result.cloud.crs
+    sets = []
+    for name, kind in (("breaklines", "hard"), ("soft_breaklines", "soft")):
+        for path in getattr(job, name):
+            s = read_lines(path, kind)
+            for message in s.warnings:
+                state.say(logging.WARNING, message)
+            if s.crs is None and state.plan.crs is not None:
+                # lines without a CRS of their own are in the points' input CRS (crs)
+                s.crs = state.plan.crs
+                state.say(
+                    logging.INFO,
+                    "%s %s has no CRS: taking %s %s",
+                    opt(name),
+                    path,
+                    opt("crs"),
+                    crs_label(s.crs),
+                )
+            if _crs_note(state, opt(name), path, s.crs, crs):
+                for line in s.lines:
+                    line[:, :2] = reproject_xy(line[:, :2], s.crs, crs)
+            sets.append(s)
+    return sets
+
+
+def triangulate(state: RunState) -> None:
+    """The (constrained) Delaunay TIN of the points, breaklines and clip rings."""
+    from tinbuild.tin import triangulate as build
+
+    job, result = state.job, state.result
+    xyz = state.xyz
+    t0 = time.perf_counter()  # (the report takes sort, sweep, flips from tin.stats)
+    if state.line_sets or state.clip_area is not None:
+        tin, point_dups = _constrained(state)
+    else:
+        tin = build(xyz, duplicates=job.duplicates, tolerance=job.tolerance)
+        point_dups = tin.n_duplicates
+    elapsed = time.perf_counter() - t0
+    if point_dups:
+        tol = f", {opt('tolerance')} {job.tolerance:g}" if job.tolerance else ""
+        state.say(
+            logging.WARNING,
+            "merged %d duplicate point(s) (%s %s%s)",
+            point_dups,
+            opt("duplicates"),
+            job.duplicates,
+            tol,
+        )
+    result.tin = tin
+    log.debug("triangulation statistics: %s", tin.stats.as_dict())
+    state.say(
+        logging.INFO,
+        "triangulated %d points into %d triangles in %.2f s",
+        len(tin.points),
+        len(tin.triangles),
+        elapsed,
+    )
+    if job.verify:
+        state.check()
+        with state.timed("verify") as v:
+            tin.verify()
+        state.say(logging.INFO, "verified: the TIN is valid and Delaunay (%.2f s)", v.elapsed)
+
+
+def _constrained(state: RunState):
+    """Breaklines and clip rings: the points and line vertices assembled, then the CDT."""
+    import numpy as np
+
+    from tinbuild.breaklines import assemble, clip_rings
+    from tinbuild.tin import triangulate as build
+
+    job, xyz = state.job, state.xyz
+    points_only = []
+
+    def surface():
+        """The TIN of the points alone (built once): the surface z of Z-less lines."""
+        if not points_only:
+            log.info("triangulating the points alone (the surface of lines without Z)")
+            points_only.append(build(xyz, duplicates=job.duplicates, tolerance=job.tolerance))
+        return points_only[0]
+
+    duplicates = job.duplicates
+    if duplicates == "error":
+        # the rule is about the points: line vertices on points or shared by lines merge
+        surface()
+        duplicates = "first"
+    extra = clip_rings(state.clip_area) if state.clip_area is not None else ()
+    asm = assemble(xyz, state.line_sets, z_mode=job.breakline_z, surface=surface, extra_soft=extra)
+    for message in asm.warnings:
+        state.say(logging.WARNING, message)
+    state.check()
+    tin = build(
+        asm.points,
+        duplicates=duplicates,
+        tolerance=job.tolerance,
+        segments=asm.segments,
+        segment_kinds=asm.kinds,
+    )
+    st = tin.stats
+    state.say(
+        logging.INFO,
+        "breaklines: %d line(s), %d vertices, %d segments -> %d constrained "
+        "edges (%d split at points, %d overlaps, %d crossing points, %d zero-length "
+        "dropped) in %.2f s",
+        asm.lines_in,
+        asm.vertices,
+        st.segments_in,
+        st.constrained_edges,
+        st.segment_splits_at_points,
+        st.segment_overlaps,
+        st.crossing_points,
+        st.segments_zero_length,
+        st.seconds_constrain,
+    )
+    n = len(xyz)
+    point_dups = n - len(np.unique(tin.point_of_input[:n]))
+    # the nodes' input_id names input points only: breakline vertices (rows after the points)
+    # are -1 like the crossing points
+    tin.input_index = np.where(tin.input_index >= n, -1, tin.input_index).astype(np.int32)
+    return tin, point_dups
+
+
+def trim(state: RunState) -> None:
+    """Boundary control: the ``keep`` mask of ``max_edge`` peeling and ``clip``."""
+    from tinbuild.trim import trim as trim_mask
+
+    job, result = state.job, state.result
+    with state.timed("trim"):
+        if job.max_edge is None and state.clip_area is None:
+            return
+        tin = result.tin
+        result.keep, rep = trim_mask(
+            tin.points,
+            tin.triangles,
+            tin.neighbors,
+            max_edge=job.max_edge,
+            clip=state.clip_area,
+            clip_constrained=state.clip_area is not None,
+        )
+        result.trim_report = rep
+    if rep.max_edge_auto:
+        state.say(logging.INFO, "%s auto: %g", opt("max_edge"), rep.max_edge)
+    state.say(
+        logging.INFO,
+        "trimmed %d triangle(s) by %s, %d by %s; %d kept",
+        rep.removed_max_edge,
+        opt("max_edge"),
+        rep.removed_clip,
+        opt("clip"),
+        rep.kept,
+    )
+    if rep.kept == 0:
+        raise InputError(f"no triangle is left after {opt('max_edge')} / {opt('clip')}")
+
+
+def grid(state: RunState) -> None:
+    """The DEM grid (the default cell size needs the triangles) and the window source."""
+    result = state.result
+    if not _dems(state):
+        return
+    if result.grid is None:
+        tin = result.tin
+        result.grid = _make_grid(state, tin.points[:, :2], tin.triangles)
+
+
+def contours(state: RunState) -> None:
+    """Contour lines on the (trimmed) TIN, before any output: a bad interval writes nothing."""
+    import numpy as np
+
+    from tinbuild.contours import contour_lines
+
+    job, result = state.job, state.result
+    if job.contours is None:
+        return
+    base = job.contour_base if job.contour_base is not None else 0.0
+    with state.timed("contours") as t:
+        result.contours = contour_lines(result.tin, job.contours, base=base, keep=result.keep)
+    c = result.contours
+    state.say(
+        logging.INFO,
+        "traced %d contour line(s) (%d closed) at %d level(s) in %.2f s",
+        len(c),
+        int(np.count_nonzero(c.closed)),
+        len(c.levels),
+        t.elapsed,
+    )
+
+
+def write(state: RunState) -> None:
+    """Every output, DEMs first (their writer refuses bad creation options before writing
+    anything, so a mistake there leaves no vector output of the same run behind), then the
+    preview, then the report."""
+    from tinbuild.outputs import Built, DemOutput, LandXMLOutput
+
+    result = state.result
+    outputs = state.plan.outputs
+    if any(isinstance(o, LandXMLOutput) for o in outputs):
+        # A CRS that LandXML cannot describe (degrees) fails before any output is written.
+        from tinbuild.io.landxml import landxml_units
+
+        landxml_units(result.cloud.crs)
+    built = Built(
+        tin=result.tin,
+        keep=result.keep,
+        crs=result.cloud.crs,
+        grid=result.grid,
+        contours=result.contours,
+        contours_seconds=result.seconds.get("contours", 0.0),
+    )
+    if _dems(state):
+        built.dem = _dem_source(state)
+    for key in ("attributes", "rasterize", "write"):
+        result.seconds[key] = 0.0
+    for o in sorted(outputs, key=lambda o: not isinstance(o, DemOutput)):
+        state.check()
+        _write_one(state, o, built)
+    _finish(state)
+
+
+def _dem_source(state: RunState):
+    from tinbuild.rasterize import DemSource
+
+    job, result = state.job, state.result
+    options = None
+    if job.also:
+        from tinbuild.derived import DerivedOptions
+
+        options = DerivedOptions(
+            z_factor=1.0 if job.z_factor is None else job.z_factor,
+            azimuth=315.0 if job.azimuth is None else job.azimuth,
+            altitude=45.0 if job.altitude is None else job.altitude,
+            percent=job.slope_percent,
+            zero_for_flat=job.zero_for_flat,
+        )
+        g = result.grid
+        if (
+            g.crs is not None
+            and g.crs.is_geographic
+            and job.z_factor is None
+            and ({"slope", "hillshade"} & set(job.also))
+        ):
+            state.say(
+                logging.WARNING,
+                "the DEM is in degrees: slope and hillshade take the "
+                "elevations in degrees too; give %s (about 0.000009 for elevations in "
+                "metres, 1/111120)",
+                opt("z_factor"),
+            )
+    return DemSource(
+        result.tin,
+        result.grid,
+        keep=result.keep,
+        nodata=job.nodata,
+        dtype=job.dtype,
+        derived=job.also,
+        derived_options=options,
+    )
+
+
+def _write_one(state: RunState, o, built) -> None:
+    import os
+
+    result = state.result
+    t0 = time.perf_counter()
+    try:
+        info = dict(o.write(built, state.progress_of(f"writing {o.path}")) or {})
+    except BaseException as exc:
+        if getattr(exc, "tin_complete", False):
+            result.written.append(o.path)
+        raise
+    elapsed = time.perf_counter() - t0
+    inner = info.get("seconds") or {}
+    a_s = float(inner.get("attributes", 0.0))
+    r_s = float(inner.get("rasterize", 0.0))
+    result.seconds["attributes"] += a_s
+    result.seconds["rasterize"] += r_s
+    result.seconds["write"] += elapsed - a_s - r_s
+    result.written.extend(o.written())
+    if o.kind == "preview":
+        result.outputs.append({"kind": "preview", "driver": "PNG", **info})
+        state.say(logging.INFO, "wrote the quick-look %s of %s", o.path, o.dem.path)
+        return
+    files = [os.path.abspath(t) for t in o.targets() if os.path.exists(t)]
+    result.outputs.append(
+        {"path": o.path, "kind": o.kind, "driver": o.driver, "files": files, **info}
+    )
+    state.say(logging.INFO, "wrote %s in %.2f s", o.path, elapsed)
+    log.debug("%s: %s", o.path, info)
+
+
+def _finish(state: RunState) -> None:
+    """The report file (``report``; ``-`` is left to the caller) and the closing line."""
+    import numpy as np
+
+    job, result = state.job, state.result
+    state.check()
+    result.seconds["total"] = time.perf_counter() - state.t_start
+    if job.report is not None and job.report != "-":
+        from tinbuild.report import write_report
+
+        write_report(job.report, result.report)
+        result.written.append(job.report)
+    tin = result.tin
+    kept = len(tin.triangles) if result.keep is None else int(np.count_nonzero(result.keep))
+    state.say(
+        logging.INFO,
+        "done: %d points, %d triangles written to %s in %.2f s",
+        len(tin.points),
+        kept,
+        ", ".join(job.outputs),
+        result.seconds["total"],
+    )
+
+
+#: The steps of :func:`run`, in order.
+STEPS = (read, clean, constrain, triangulate, trim, grid, contours, write)
