@@ -24,6 +24,16 @@ def load_case(name):
 
 
 @pytest.fixture
+def cli():
+    """The tinbuild command in-process: ``cli.run(*args, code=0, cwd=None, input=None,
+    stdout=None)`` runs it, asserts its exit code and returns click's Result (see
+    ``cli_support.run_cli``, the plain function for module-scoped fixtures)."""
+    from cli_support import Cli
+
+    return Cli()
+
+
+@pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
 

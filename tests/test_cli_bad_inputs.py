@@ -7,9 +7,8 @@ import sys
 import time
 
 import pytest
-from click.testing import CliRunner
 
-from tinbuild.cli.main import cli
+from cli_support import run_cli
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SAMPLE = os.path.join(REPO, "sample_data")
@@ -24,14 +23,7 @@ WGS84_PRJ = (
 def fail(folder, args, code=1):
     """Run in ``folder``; check exit code, one ``Error:`` line, nothing created or changed."""
     before = {name: (folder / name).read_bytes() for name in os.listdir(folder)}
-    old = os.getcwd()
-    os.chdir(folder)
-    try:
-        result = CliRunner().invoke(cli, [str(a) for a in args])
-    finally:
-        os.chdir(old)
-    assert result.exit_code == code, (result.output, result.exception)
-    assert result.stdout == ""
+    result = run_cli(*args, code=code, cwd=folder, stdout="")
     errors = [line for line in result.stderr.splitlines() if line.startswith("Error: ")]
     assert len(errors) == 1, result.stderr
     assert "Traceback" not in result.output
@@ -61,12 +53,9 @@ def test_text_in_a_number_column(tmp_path):
     assert "t.csv, line 3" in msg and "'abc'" in msg and "--skip-bad-rows" in msg
 
 
-def test_text_in_a_number_column_skipped_is_counted(tmp_path):
+def test_text_in_a_number_column_skipped_is_counted(tmp_path, cli):
     name = csv(tmp_path, "t.csv", "x,y,z\n0,0,1\n1,0,abc\n0,1,2\n1,1,5\n")
-    result = CliRunner().invoke(
-        cli, [str(tmp_path / name), "--skip-bad-rows", "-o", str(tmp_path / "t.gpkg")]
-    )
-    assert result.exit_code == 0, result.output
+    result = cli.run(tmp_path / name, "--skip-bad-rows", "-o", tmp_path / "t.gpkg")
     assert "skipped 1 bad row" in result.stderr
     assert os.path.exists(tmp_path / "t.gpkg")
 
@@ -121,14 +110,11 @@ def test_conflicting_crs_between_inputs(tmp_path):
     assert "different CRSs" in msg and "EPSG:28992" in msg and "EPSG:4326" in msg
 
 
-def test_crs_option_that_disagrees_with_the_file_warns(tmp_path):
+def test_crs_option_that_disagrees_with_the_file_warns(tmp_path, cli):
     pts = "x,y,z\n180000,330000,1\n180100,330000,2\n180000,330100,3\n"
     csv(tmp_path, "a.csv", pts)
     (tmp_path / "a.prj").write_bytes(open(os.path.join(SAMPLE, "meuse.prj"), "rb").read())
-    result = CliRunner().invoke(
-        cli, [str(tmp_path / "a.csv"), "--crs", "EPSG:25831", "-o", str(tmp_path / "t.gpkg")]
-    )
-    assert result.exit_code == 0, result.output
+    result = cli.run(tmp_path / "a.csv", "--crs", "EPSG:25831", "-o", tmp_path / "t.gpkg")
     assert "overrides the file's CRS" in result.stderr
 
 
@@ -148,16 +134,10 @@ def test_las_with_broken_crs(tmp_path, broken_crs_las):
     assert "broken.las" in msg and "WKT CRS cannot be parsed" in msg and "--crs" in msg
 
 
-def test_las_with_broken_crs_and_crs_option(tmp_path, broken_crs_las):
-    result = CliRunner().invoke(
-        cli, [str(broken_crs_las), "--crs", "EPSG:2994", "-o", str(tmp_path / "t.fgb"), "-q"]
-    )
-    assert result.exit_code == 0, result.output
+def test_las_with_broken_crs_and_crs_option(tmp_path, broken_crs_las, cli):
+    result = cli.run(broken_crs_las, "--crs", "EPSG:2994", "-o", tmp_path / "t.fgb", "-q")
     assert result.stderr == "", "-q hides warnings"
-    result = CliRunner().invoke(
-        cli, [str(broken_crs_las), "--crs", "EPSG:2994", "-o", str(tmp_path / "u.fgb")]
-    )
-    assert result.exit_code == 0
+    result = cli.run(broken_crs_las, "--crs", "EPSG:2994", "-o", tmp_path / "u.fgb")
     assert "ignoring its unusable CRS" in result.stderr
 
 
@@ -229,7 +209,7 @@ def test_ctrl_c_leaves_nothing_and_exits_130(tmp_path, signum, code, word):
     assert sorted(os.listdir(tmp_path)) == before
 
 
-def test_ctrl_c_while_writing_removes_the_temporary_files(tmp_path, monkeypatch):
+def test_ctrl_c_while_writing_removes_the_temporary_files(tmp_path, monkeypatch, cli):
     """SIGINT arrives while the shapefile writer has half-written its temporary files."""
     from tinbuild.io import shapefile
 
@@ -244,18 +224,11 @@ def test_ctrl_c_while_writing_removes_the_temporary_files(tmp_path, monkeypatch)
     name = csv(tmp_path, "p.csv", "x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n")
     (tmp_path / "r.json").write_text("old report")
     before = sorted(os.listdir(tmp_path))
-    result = CliRunner().invoke(
-        cli,
-        [
-            str(tmp_path / name),
-            "-o",
-            str(tmp_path / "t.shp"),
-            "--report",
-            str(tmp_path / "r.json"),
-            "--overwrite",
-        ],
+    result = cli.run(
+        *[tmp_path / name, "-o", tmp_path / "t.shp", "--report", tmp_path / "r.json"],
+        *["--overwrite"],
+        code=130,
     )
-    assert result.exit_code == 130, result.output
     assert "Interrupted: nothing written." in result.stderr
     assert sorted(os.listdir(tmp_path)) == before
     assert (tmp_path / "r.json").read_text() == "old report"
@@ -264,7 +237,7 @@ def test_ctrl_c_while_writing_removes_the_temporary_files(tmp_path, monkeypatch)
 POINTS = "x,y,z\n180000,330000,1\n180100,330000,2\n180000,330100,3\n180100,330100,4\n"
 
 
-def test_output_appearing_during_the_run_is_not_clobbered(tmp_path, monkeypatch):
+def test_output_appearing_during_the_run_is_not_clobbered(tmp_path, monkeypatch, cli):
     """The existence check runs again at write time (another process may have written it)."""
     import tinbuild.tin
 
@@ -277,8 +250,7 @@ def test_output_appearing_during_the_run_is_not_clobbered(tmp_path, monkeypatch)
 
     monkeypatch.setattr(tinbuild.tin, "triangulate", and_meanwhile)
     name = csv(tmp_path, "p.csv", POINTS)
-    result = CliRunner().invoke(cli, [str(tmp_path / name), "-o", str(tmp_path / "t.gpkg")])
-    assert result.exit_code == 1
+    result = cli.run(tmp_path / name, "-o", tmp_path / "t.gpkg", code=1)
     assert "exists" in result.stderr and "--overwrite" in result.stderr
     assert (tmp_path / "t.gpkg").read_bytes() == b"written by someone else"
     assert sorted(os.listdir(tmp_path)) == ["p.csv", "t.gpkg"]

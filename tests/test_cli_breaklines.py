@@ -8,24 +8,15 @@ import numpy as np
 import pytest
 import rasterio
 import shapely
-from click.testing import CliRunner
 
-from tinbuild.cli.main import cli
+from cli_support import run_cli
 
 CRS = "EPSG:25832"
 
 
-def run(args, ok=True):
-    result = CliRunner().invoke(cli, [str(a) for a in args])
-    if ok:
-        assert result.exit_code == 0, (result.output, result.exception)
-    return result
-
-
 def fail(folder, args, code=1):
     before = sorted(os.listdir(folder))
-    result = run(args, ok=False)
-    assert result.exit_code == code, (result.output, result.exception)
+    result = run_cli(*args, code=code)
     errors = [line for line in result.stderr.splitlines() if line.startswith("Error: ")]
     assert len(errors) == 1, result.stderr
     assert "Traceback" not in result.output
@@ -66,13 +57,13 @@ def ridge_data(tmp_path):
     return tmp_path
 
 
-def test_dem_profile_across_a_ridge_stays_on_the_line(ridge_data):
+def test_dem_profile_across_a_ridge_stays_on_the_line(ridge_data, cli):
     """Cell centres at x = 50.5 lie on the ridge line: with the breakline the DEM holds the
     line's elevation there; without it the TIN cuts the ridge and the DEM sags below it."""
     d = ridge_data
     common = ["--crs", CRS, "--res", "1", "--bounds", "0", "0", "101", "100"]
-    run([d / "pts.csv", "-o", d / "with.tif", "--breaklines", d / "ridge.gpkg", *common])
-    run([d / "pts.csv", "-o", d / "without.tif", *common])
+    cli.run(d / "pts.csv", "-o", d / "with.tif", "--breaklines", d / "ridge.gpkg", *common)
+    cli.run(d / "pts.csv", "-o", d / "without.tif", *common)
     with rasterio.open(d / "with.tif") as src:
         col = src.index(50.5, 50.0)[1]
         assert src.xy(0, col)[0] == 50.5
@@ -87,13 +78,13 @@ def test_dem_profile_across_a_ridge_stays_on_the_line(ridge_data):
     np.testing.assert_allclose(across, ridge(np.arange(40, 61) + 0.5), rtol=0, atol=0.05)
 
 
-def test_edges_layer_carries_the_constraint(ridge_data, tmp_path):
+def test_edges_layer_carries_the_constraint(ridge_data, tmp_path, cli):
     d = ridge_data
     write_lines(d / "soft.gpkg", [[(10.0, 10.0, 9.0), (30.0, 80.0, 7.0)]])
-    run(
-        [d / "pts.csv", "-o", d / "t.gpkg", "--crs", CRS]
-        + ["--breaklines", d / "ridge.gpkg", "--soft-breaklines", d / "soft.gpkg"]
-        + ["--report", d / "r.json", "--verify"]
+    cli.run(
+        *[d / "pts.csv", "-o", d / "t.gpkg", "--crs", CRS],
+        *["--breaklines", d / "ridge.gpkg", "--soft-breaklines", d / "soft.gpkg"],
+        *["--report", d / "r.json", "--verify"],
     )
     import json
 
@@ -112,23 +103,16 @@ def test_edges_layer_carries_the_constraint(ridge_data, tmp_path):
     assert kinds.count("soft") >= 1
 
 
-def test_lines_without_z_take_the_points_surface(tmp_path):
+def test_lines_without_z_take_the_points_surface(tmp_path, cli):
     rng = np.random.default_rng(8)
     xy = rng.random((400, 2)) * 100
     xyz = np.column_stack([xy, 2.0 * xy[:, 0] + 0.5 * xy[:, 1]])
     write_csv(tmp_path / "p.csv", xyz)
     line = [(20.0, 20.0, 0.0), (60.0, 70.0, 0.0), (80.0, 30.0, 0.0)]
     write_lines(tmp_path / "flat.gpkg", line and [line], z=False)
-    run(
-        [
-            tmp_path / "p.csv",
-            "-o",
-            tmp_path / "t.gpkg",
-            "--crs",
-            CRS,
-            "--breaklines",
-            tmp_path / "flat.gpkg",
-        ]
+    cli.run(
+        *[tmp_path / "p.csv", "-o", tmp_path / "t.gpkg", "--crs", CRS],
+        *["--breaklines", tmp_path / "flat.gpkg"],
     )
     with fiona.open(tmp_path / "t.gpkg", layer="nodes") as src:
         nodes = [f.geometry.coordinates for f in src]
@@ -137,32 +121,23 @@ def test_lines_without_z_take_the_points_surface(tmp_path):
         assert found[(x, y)] == pytest.approx(2 * x + 0.5 * y, abs=1e-9)
 
 
-def test_breakline_z_surface_overrides_the_lines_z(tmp_path):
+def test_breakline_z_surface_overrides_the_lines_z(tmp_path, cli):
     rng = np.random.default_rng(9)
     xy = rng.random((300, 2)) * 100
     write_csv(tmp_path / "p.csv", np.column_stack([xy, xy[:, 0]]))
     write_lines(tmp_path / "l.gpkg", [[(30.0, 30.0, 500.0), (70.0, 60.0, 500.0)]])
     for mode, expect in (("line", 500.0), ("surface", None)):
         out = tmp_path / f"{mode}.gpkg"
-        run(
-            [
-                tmp_path / "p.csv",
-                "-o",
-                out,
-                "--crs",
-                CRS,
-                "--breaklines",
-                tmp_path / "l.gpkg",
-                "--breakline-z",
-                mode,
-            ]
+        cli.run(
+            *[tmp_path / "p.csv", "-o", out, "--crs", CRS],
+            *["--breaklines", tmp_path / "l.gpkg", "--breakline-z", mode],
         )
         with fiona.open(out, layer="nodes") as src:
             z = {(x, y): zz for x, y, zz in (f.geometry.coordinates for f in src)}
         assert z[(30.0, 30.0)] == pytest.approx(expect if expect else 30.0, abs=1e-9)
 
 
-def test_zless_line_beyond_the_points_is_cut_with_a_warning(tmp_path):
+def test_zless_line_beyond_the_points_is_cut_with_a_warning(tmp_path, cli):
     rng = np.random.default_rng(10)
     xy = rng.random((300, 2)) * 100
     write_csv(tmp_path / "p.csv", np.column_stack([xy, xy[:, 1]]))
@@ -171,17 +146,9 @@ def test_zless_line_beyond_the_points_is_cut_with_a_warning(tmp_path):
         [[(50.0, 50.0, 0), (250.0, 50.0, 0)], [(300, 300, 0), (400, 300, 0)]],
         z=False,
     )
-    result = run(
-        [
-            tmp_path / "p.csv",
-            "-o",
-            tmp_path / "t.gpkg",
-            "--crs",
-            CRS,
-            "--breaklines",
-            tmp_path / "l.gpkg",
-            "--verify",
-        ]
+    result = cli.run(
+        *[tmp_path / "p.csv", "-o", tmp_path / "t.gpkg", "--crs", CRS],
+        *["--breaklines", tmp_path / "l.gpkg", "--verify"],
     )
     assert "1 line(s) cut at its edge, 1 outside it dropped" in result.stderr
     with fiona.open(tmp_path / "t.gpkg", layer="edges") as src:
@@ -192,7 +159,7 @@ def test_zless_line_beyond_the_points_is_cut_with_a_warning(tmp_path):
     assert min(xs) == 50.0 and max(xs) <= 100.0
 
 
-def test_lines_in_another_crs_are_reprojected(ridge_data):
+def test_lines_in_another_crs_are_reprojected(ridge_data, cli):
     d = ridge_data
     from pyproj import Transformer
 
@@ -202,7 +169,9 @@ def test_lines_in_another_crs_are_reprojected(ridge_data):
     xy = rng.random((500, 2)) * 100 + [500000, 5700000]
     write_csv(d / "utm.csv", np.column_stack([xy, xy[:, 0] * 0]))
     write_lines(d / "wgs.gpkg", [[(lon[0], lat[0], 1.0), (lon[1], lat[1], 1.0)]], crs="EPSG:4326")
-    result = run([d / "utm.csv", "-o", d / "t.gpkg", "--crs", CRS, "--breaklines", d / "wgs.gpkg"])
+    result = cli.run(
+        d / "utm.csv", "-o", d / "t.gpkg", "--crs", CRS, "--breaklines", d / "wgs.gpkg"
+    )
     assert "reprojected to the points'" in result.stderr
     with fiona.open(d / "t.gpkg", layer="edges") as src:
         hard = [
@@ -212,13 +181,13 @@ def test_lines_in_another_crs_are_reprojected(ridge_data):
     assert min(xs) == pytest.approx(500050.5, abs=1e-6)
 
 
-def test_clip_boundary_is_followed_exactly(ridge_data):
+def test_clip_boundary_is_followed_exactly(ridge_data, cli):
     d = ridge_data
     area = shapely.Polygon([(10, 10), (90, 15), (60, 85), (20, 60)])
     schema = {"geometry": "Polygon", "properties": {}}
     with fiona.open(d / "area.gpkg", "w", driver="GPKG", schema=schema, crs=CRS) as dst:
         dst.write({"geometry": shapely.geometry.mapping(area), "properties": {}})
-    run([d / "pts.csv", "-o", d / "c.shp", "--crs", CRS, "--clip", d / "area.gpkg"])
+    cli.run(d / "pts.csv", "-o", d / "c.shp", "--crs", CRS, "--clip", d / "area.gpkg")
     with fiona.open(d / "c.shp") as src:
         kept = shapely.union_all([shapely.geometry.shape(f.geometry) for f in src])
     assert kept.area == pytest.approx(area.area, rel=1e-12)
@@ -274,7 +243,7 @@ def test_breakline_file_cannot_be_an_output(ridge_data):
     assert "also an input" in msg
 
 
-def test_duplicates_error_is_about_the_points_not_the_line_vertices(ridge_data):
+def test_duplicates_error_is_about_the_points_not_the_line_vertices(ridge_data, cli):
     """A line vertex on an input point, and vertices shared by two lines, are not duplicate
     points: --duplicates error refuses only duplicate input points."""
     d = ridge_data
@@ -283,16 +252,8 @@ def test_duplicates_error_is_about_the_points_not_the_line_vertices(ridge_data):
     write_lines(
         d / "two.gpkg", [[on_point, (60.0, 60.0, 1.0)], [(60.0, 60.0, 1.0), (70.0, 20.0, 2.0)]]
     )
-    run(
-        [
-            d / "pts.csv",
-            "-o",
-            d / "ok.gpkg",
-            "--duplicates",
-            "error",
-            "--breaklines",
-            d / "two.gpkg",
-        ]
+    cli.run(
+        d / "pts.csv", "-o", d / "ok.gpkg", "--duplicates", "error", "--breaklines", d / "two.gpkg"
     )
     write_csv(d / "dup.csv", np.vstack([xyz, xyz[:1]]))
     msg = fail(
@@ -317,16 +278,16 @@ def test_breakline_file_without_geometries_says_so(ridge_data):
     assert "none of its 1504 features has a geometry" in msg
 
 
-def test_lines_without_crs_are_in_the_crs_given_with_crs(tmp_path):
+def test_lines_without_crs_are_in_the_crs_given_with_crs(tmp_path, cli):
     """--crs A --to-crs B: points and CRS-less lines are both in A, and both end up in B."""
     rng = np.random.default_rng(12)
     xy = rng.random((400, 2)) * 1000 + [500000.0, 5700000.0]
     write_csv(tmp_path / "p.csv", np.column_stack([xy, np.zeros(400)]))
     line = [(500200.0, 5700300.0, 5.0), (500700.0, 5700600.0, 5.0)]
     write_lines(tmp_path / "l.gpkg", [line], crs=None)
-    result = run(
-        [tmp_path / "p.csv", "-o", tmp_path / "t.gpkg", "--crs", "EPSG:25832"]
-        + ["--to-crs", "EPSG:25833", "--breaklines", tmp_path / "l.gpkg", "--verify"]
+    result = cli.run(
+        *[tmp_path / "p.csv", "-o", tmp_path / "t.gpkg", "--crs", "EPSG:25832"],
+        *["--to-crs", "EPSG:25833", "--breaklines", tmp_path / "l.gpkg", "--verify"],
     )
     assert "assuming the same coordinates" not in result.stderr
     from pyproj import Transformer
@@ -355,10 +316,10 @@ def test_gpkg_text4_codes_are_the_four_bytes():
             _text4_codes(bad)
 
 
-def test_nodes_input_id_is_minus_one_for_breakline_vertices(ridge_data):
+def test_nodes_input_id_is_minus_one_for_breakline_vertices(ridge_data, cli):
     """input_id joins back to the input points: breakline vertices are not input rows."""
     d = ridge_data
-    run([d / "pts.csv", "-o", d / "n.gpkg", "--crs", CRS, "--breaklines", d / "ridge.gpkg"])
+    cli.run(d / "pts.csv", "-o", d / "n.gpkg", "--crs", CRS, "--breaklines", d / "ridge.gpkg")
     xyz = np.loadtxt(d / "pts.csv", delimiter=",", skiprows=1)
     with fiona.open(d / "n.gpkg", layer="nodes") as src:
         rows = [(f.properties["input_id"], f.geometry.coordinates) for f in src]

@@ -11,9 +11,6 @@ import sys
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
-from tinbuild.cli.main import cli
 
 fiona = pytest.importorskip("fiona")
 rasterio = pytest.importorskip("rasterio")
@@ -65,19 +62,6 @@ def plane(tmp_path_factory):
         # Euler for a triangulated convex polygon with all points used: T = 2n - 2 - h
         "n_triangles": 2 * len(xyz) - 2 - len(hull.vertices),
     }
-
-
-def run(args, cwd=None):
-    old = os.getcwd()
-    if cwd is not None:
-        os.chdir(cwd)
-    try:
-        result = CliRunner().invoke(cli, [str(a) for a in args])
-    finally:
-        os.chdir(old)
-    assert result.exit_code == 0, (result.output, result.exception)
-    assert result.stdout == "", "stdout must stay clean"
-    return result
 
 
 def vertex_set(xyz):
@@ -167,10 +151,10 @@ def read_shp_polygon_rings(path):
     return rings
 
 
-def test_shapefile(plane):
+def test_shapefile(plane, cli):
     folder = plane["folder"] / "shp"
     folder.mkdir()
-    run([plane["csv"], "-o", folder / "tin.shp", "--crs", CRS])
+    cli.run(plane["csv"], "-o", folder / "tin.shp", "--crs", CRS, stdout="")
     assert sorted(os.listdir(folder)) == ["tin.cpg", "tin.dbf", "tin.prj", "tin.shp", "tin.shx"]
     with fiona.open(folder / "tin.shp") as src:
         assert src.schema["geometry"] in ("3D Polygon", "Polygon")
@@ -191,10 +175,10 @@ def test_shapefile(plane):
 
 
 @pytest.mark.skipif(shutil.which("ogrinfo") is None, reason="ogrinfo (gdal-bin) not installed")
-def test_shapefile_with_ogrinfo(plane):
+def test_shapefile_with_ogrinfo(plane, cli):
     folder = plane["folder"] / "ogr"
     folder.mkdir()
-    run([plane["csv"], "-o", folder / "tin.shp", "--crs", CRS])
+    cli.run(plane["csv"], "-o", folder / "tin.shp", "--crs", CRS, stdout="")
     out = subprocess.run(
         ["ogrinfo", "-ro", "-so", "-al", str(folder / "tin.shp")],
         capture_output=True,
@@ -208,10 +192,10 @@ def test_shapefile_with_ogrinfo(plane):
         assert field in out
 
 
-def test_geopackage_layers(plane):
+def test_geopackage_layers(plane, cli):
     folder = plane["folder"] / "gpkg"
     folder.mkdir()
-    run([plane["csv"], "-o", folder / "tin.gpkg", "--crs", CRS])
+    cli.run(plane["csv"], "-o", folder / "tin.gpkg", "--crs", CRS, stdout="")
     assert os.listdir(folder) == ["tin.gpkg"]
     layers = fiona.listlayers(folder / "tin.gpkg")
     assert set(layers) >= {"triangles", "nodes", "edges", "hull"}
@@ -253,10 +237,10 @@ def test_geopackage_layers(plane):
 
 
 @pytest.mark.parametrize("ext, exact", [("fgb", True), ("geojson", False)])
-def test_other_vector_formats(plane, ext, exact):
+def test_other_vector_formats(plane, ext, exact, cli):
     folder = plane["folder"] / ext
     folder.mkdir()
-    run([plane["csv"], "-o", folder / f"tin.{ext}", "--crs", CRS])
+    cli.run(plane["csv"], "-o", folder / f"tin.{ext}", "--crs", CRS, stdout="")
     assert os.listdir(folder) == [f"tin.{ext}"]
     with fiona.open(folder / f"tin.{ext}") as src:
         features = list(src)
@@ -266,13 +250,14 @@ def test_other_vector_formats(plane, ext, exact):
     check_triangle_features(features, plane, exact=exact)
 
 
-def test_dem_plane_at_cell_centres(plane):
+def test_dem_plane_at_cell_centres(plane, cli):
     folder = plane["folder"] / "dem"
     folder.mkdir()
     bounds = (X0, Y0, X0 + 100.0, Y0 + 100.0)
-    run(
-        [plane["csv"], "-o", folder / "dem.tif", "--crs", CRS, "--res", "2", "-t", "float64"]
-        + ["--bounds", *bounds]
+    cli.run(
+        *[plane["csv"], "-o", folder / "dem.tif", "--crs", CRS, "--res", "2", "-t", "float64"],
+        *["--bounds", *bounds],
+        stdout="",
     )
     with rasterio.open(folder / "dem.tif") as ds:
         assert ds.crs.to_epsg() == 32631
@@ -298,10 +283,13 @@ def test_dem_plane_at_cell_centres(plane):
     np.testing.assert_allclose(dem[valid], expected[valid], rtol=0, atol=1e-9)
 
 
-def test_dem_ascii_grid_default_float32(plane):
+def test_dem_ascii_grid_default_float32(plane, cli):
     folder = plane["folder"] / "asc"
     folder.mkdir()
-    run([plane["csv"], "-o", folder / "dem.asc", "--crs", CRS, "--res", "5", "--nodata", "-1"])
+    cli.run(
+        *[plane["csv"], "-o", folder / "dem.asc", "--crs", CRS, "--res", "5", "--nodata", "-1"],
+        stdout="",
+    )
     assert "dem.asc" in os.listdir(folder)
     assert not [f for f in os.listdir(folder) if "tmp" in f]
     with rasterio.open(folder / "dem.asc") as ds:
@@ -317,15 +305,16 @@ def test_dem_ascii_grid_default_float32(plane):
     np.testing.assert_allclose(dem[ok], (A * (cx - X0) + B * (cy - Y0) + C)[ok], atol=1e-3)
 
 
-def test_vector_and_dem_from_one_trimmed_tin_with_report(plane, tmp_path):
+def test_vector_and_dem_from_one_trimmed_tin_with_report(plane, tmp_path, cli):
     # A concave cloud: an L shape, so --max-edge peels the hull triangles over the notch.
     xyz = plane["xyz"]
     lshape = xyz[~((xyz[:, 0] > X0 + 50) & (xyz[:, 1] > Y0 + 50))]
     csv = tmp_path / "l.csv"
     write_csv(csv, lshape)
-    run(
-        [csv, "-o", tmp_path / "l.gpkg", "-o", tmp_path / "l.tif", "--res", "1", "--crs", CRS]
-        + ["--max-edge", "auto", "--report", tmp_path / "l.json", "--verify"]
+    cli.run(
+        *[csv, "-o", tmp_path / "l.gpkg", "-o", tmp_path / "l.tif", "--res", "1", "--crs", CRS],
+        *["--max-edge", "auto", "--report", tmp_path / "l.json", "--verify"],
+        stdout="",
     )
     report = json.loads((tmp_path / "l.json").read_text())
     counts = report["counts"]
@@ -370,26 +359,29 @@ def test_vector_and_dem_from_one_trimmed_tin_with_report(plane, tmp_path):
         assert dem[row, col] == pytest.approx(A * (cx - X0) + B * (cy - Y0) + C, abs=1e-4)
 
 
-def test_several_inputs_merge_into_one_tin(plane, tmp_path):
+def test_several_inputs_merge_into_one_tin(plane, tmp_path, cli):
     xyz = plane["xyz"]
     write_csv(tmp_path / "a.csv", xyz[:150])
     write_csv(tmp_path / "b.csv", xyz[150:])
-    run([tmp_path / "a.csv", tmp_path / "b.csv", "-o", tmp_path / "ab.gpkg", "--crs", CRS])
+    cli.run(
+        tmp_path / "a.csv", tmp_path / "b.csv", "-o", tmp_path / "ab.gpkg", "--crs", CRS, stdout=""
+    )
     with fiona.open(tmp_path / "ab.gpkg", layer="triangles") as src:
         assert len(src) == plane["n_triangles"]
     with fiona.open(tmp_path / "ab.gpkg", layer="nodes") as src:
         assert vertex_set(f["geometry"]["coordinates"] for f in src) == vertex_set(xyz)
 
 
-def test_duplicates_are_merged_and_reported(plane, tmp_path):
+def test_duplicates_are_merged_and_reported(plane, tmp_path, cli):
     xyz = plane["xyz"][:50]
     write_csv(tmp_path / "a.csv", xyz)
     shifted = xyz.copy()
     shifted[:, 2] += 10.0
     write_csv(tmp_path / "b.csv", shifted)
-    result = run(
-        [tmp_path / "a.csv", tmp_path / "b.csv", "-o", tmp_path / "d.gpkg", "--crs", CRS]
-        + ["--duplicates", "max", "--report", tmp_path / "d.json"]
+    result = cli.run(
+        *[tmp_path / "a.csv", tmp_path / "b.csv", "-o", tmp_path / "d.gpkg", "--crs", CRS],
+        *["--duplicates", "max", "--report", tmp_path / "d.json"],
+        stdout="",
     )
     assert "merged 50 duplicate point(s)" in result.stderr
     report = json.loads((tmp_path / "d.json").read_text())
@@ -400,21 +392,21 @@ def test_duplicates_are_merged_and_reported(plane, tmp_path):
     assert zs == sorted(shifted[:, 2])
 
 
-def test_stdin(plane, tmp_path):
+def test_stdin(plane, tmp_path, cli):
     data = open(plane["csv"], "rb").read()
-    result = CliRunner().invoke(cli, ["-", "-o", str(tmp_path / "s.fgb"), "--crs", CRS], input=data)
-    assert result.exit_code == 0, result.output
+    cli.run("-", "-o", tmp_path / "s.fgb", "--crs", CRS, input=data)
     with fiona.open(tmp_path / "s.fgb") as src:
         assert len(src) == plane["n_triangles"]
 
 
-def test_las_classes(tmp_path):
+def test_las_classes(tmp_path, cli):
     laspy = pytest.importorskip("laspy")
     las = laspy.read(os.path.join(SAMPLE, "simple.las"))
     ground = las.classification == 2
-    run(
-        [os.path.join(SAMPLE, "simple.las"), "--classes", "2", "--crs", "EPSG:2994"]
-        + ["-o", tmp_path / "g.gpkg", "--report", tmp_path / "g.json"]
+    cli.run(
+        *[os.path.join(SAMPLE, "simple.las"), "--classes", "2", "--crs", "EPSG:2994"],
+        *["-o", tmp_path / "g.gpkg", "--report", tmp_path / "g.json"],
+        stdout="",
     )
     report = json.loads((tmp_path / "g.json").read_text())
     assert report["counts"]["class_filtered"] == int((~ground).sum())
@@ -466,13 +458,14 @@ def test_real_subprocess_per_output_type(plane, tmp_path, ext):
             assert len(src) == plane["n_triangles"]
 
 
-def test_preview_png_of_the_dem(plane, tmp_path):
+def test_preview_png_of_the_dem(plane, tmp_path, cli):
     pytest.importorskip("matplotlib")
     import matplotlib.image
 
-    run(
-        [plane["csv"], "--crs", CRS, "-o", tmp_path / "d.tif", "-r", "2"]
-        + ["--preview", tmp_path / "q.png", "--report", tmp_path / "r.json"]
+    cli.run(
+        *[plane["csv"], "--crs", CRS, "-o", tmp_path / "d.tif", "-r", "2"],
+        *["--preview", tmp_path / "q.png", "--report", tmp_path / "r.json"],
+        stdout="",
     )
     assert (tmp_path / "q.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rgba = matplotlib.image.imread(tmp_path / "q.png")
@@ -519,7 +512,7 @@ def test_progress_bars_only_on_a_terminal(plane, tmp_path):
     assert code == 0 and out == b"" and tty == b""
 
 
-def test_vector_point_inputs_3d_and_z_field(plane, tmp_path):
+def test_vector_point_inputs_3d_and_z_field(plane, tmp_path, cli):
     xyz = plane["xyz"]
     schema3 = {"geometry": "3D Point", "properties": {}}
     with fiona.open(tmp_path / "p3.gpkg", "w", driver="GPKG", schema=schema3, crs=CRS) as dst:
@@ -537,8 +530,8 @@ def test_vector_point_inputs_3d_and_z_field(plane, tmp_path):
             }
             for p in xyz
         )
-    run([tmp_path / "p3.gpkg", "-o", tmp_path / "a.gpkg"])
-    run([tmp_path / "p2.shp", "--z", "elev", "-o", tmp_path / "b.gpkg"])
+    cli.run(tmp_path / "p3.gpkg", "-o", tmp_path / "a.gpkg", stdout="")
+    cli.run(tmp_path / "p2.shp", "--z", "elev", "-o", tmp_path / "b.gpkg", stdout="")
     for name in ("a.gpkg", "b.gpkg"):
         with fiona.open(tmp_path / name, layer="triangles") as src:
             assert src.crs.to_epsg() == 32631  # from the input files
@@ -547,10 +540,10 @@ def test_vector_point_inputs_3d_and_z_field(plane, tmp_path):
         check_triangle_features(features, plane)
 
 
-def test_to_crs_reprojects_before_triangulating(tmp_path):
+def test_to_crs_reprojects_before_triangulating(tmp_path, cli):
     pyproj = pytest.importorskip("pyproj")
     meuse = os.path.join(SAMPLE, "meuse.csv")
-    run([meuse, "--to-crs", "EPSG:32631", "-o", tmp_path / "m.gpkg"])
+    cli.run(meuse, "--to-crs", "EPSG:32631", "-o", tmp_path / "m.gpkg", stdout="")
     raw = np.genfromtxt(meuse, delimiter=",", names=True)
     t = pyproj.Transformer.from_crs("EPSG:28992", "EPSG:32631", always_xy=True)
     ex, ey = t.transform(raw["x"], raw["y"])
@@ -561,9 +554,12 @@ def test_to_crs_reprojects_before_triangulating(tmp_path):
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
 
 
-def test_tap_and_like_give_the_same_grid(plane, tmp_path):
-    run([plane["csv"], "--crs", CRS, "-o", tmp_path / "a.tif", "-r", "7", "--tap"])
-    run([plane["csv"], "--crs", CRS, "-o", tmp_path / "b.tif", "--like", tmp_path / "a.tif"])
+def test_tap_and_like_give_the_same_grid(plane, tmp_path, cli):
+    cli.run(plane["csv"], "--crs", CRS, "-o", tmp_path / "a.tif", "-r", "7", "--tap", stdout="")
+    cli.run(
+        *[plane["csv"], "--crs", CRS, "-o", tmp_path / "b.tif", "--like", tmp_path / "a.tif"],
+        stdout="",
+    )
     with rasterio.open(tmp_path / "a.tif") as a, rasterio.open(tmp_path / "b.tif") as b:
         assert a.transform == b.transform and a.shape == b.shape and a.crs == b.crs
         # --tap: the outer edges are multiples of the resolution, and cover the data
@@ -576,7 +572,7 @@ def test_tap_and_like_give_the_same_grid(plane, tmp_path):
         np.testing.assert_array_equal(a.read(1), b.read(1))
 
 
-def test_clip_keeps_only_triangles_inside_the_area(plane, tmp_path):
+def test_clip_keeps_only_triangles_inside_the_area(plane, tmp_path, cli):
     """The clip polygon's boundary is inserted as (soft) breaklines, so the kept triangles
     tile the polygon exactly instead of stopping at a jagged line of whole triangles."""
     shapely = pytest.importorskip("shapely")
@@ -584,9 +580,10 @@ def test_clip_keeps_only_triangles_inside_the_area(plane, tmp_path):
     schema = {"geometry": "Polygon", "properties": {}}
     with fiona.open(tmp_path / "area.gpkg", "w", driver="GPKG", schema=schema, crs=CRS) as dst:
         dst.write({"geometry": shapely.geometry.mapping(box), "properties": {}})
-    run(
-        [plane["csv"], "--crs", CRS, "--clip", tmp_path / "area.gpkg", "-o", tmp_path / "c.shp"]
-        + ["--report", tmp_path / "c.json"]
+    cli.run(
+        *[plane["csv"], "--crs", CRS, "--clip", tmp_path / "area.gpkg", "-o", tmp_path / "c.shp"],
+        *["--report", tmp_path / "c.json"],
+        stdout="",
     )
     with fiona.open(tmp_path / "c.shp") as src:
         rings = [shapely.geometry.shape(f["geometry"]) for f in src]
@@ -604,15 +601,16 @@ def test_clip_keeps_only_triangles_inside_the_area(plane, tmp_path):
         assert (round(c[0], 6), round(c[1], 6)) in corners
 
 
-def test_library_warnings_become_warning_lines(plane, tmp_path):
+def test_library_warnings_become_warning_lines(plane, tmp_path, cli):
     """A Python warning of tinbuild (an invalid clip polygon repaired) is a "Warning:" line."""
     bowtie = [(X0, Y0), (X0 + 100, Y0 + 100), (X0 + 100, Y0), (X0, Y0 + 100), (X0, Y0)]
     schema = {"geometry": "Polygon", "properties": {}}
     with fiona.open(tmp_path / "bow.gpkg", "w", driver="GPKG", schema=schema, crs=CRS) as dst:
         dst.write({"geometry": {"type": "Polygon", "coordinates": [bowtie]}, "properties": {}})
-    result = run(
-        [plane["csv"], "--crs", CRS, "--clip", tmp_path / "bow.gpkg", "-o", tmp_path / "b.fgb"]
-        + ["--report", tmp_path / "b.json"]
+    result = cli.run(
+        *[plane["csv"], "--crs", CRS, "--clip", tmp_path / "bow.gpkg", "-o", tmp_path / "b.fgb"],
+        *["--report", tmp_path / "b.json"],
+        stdout="",
     )
     lines = [line for line in result.stderr.splitlines() if "invalid polygon" in line]
     assert len(lines) == 1 and lines[0].startswith("Warning: clip file ")
@@ -620,11 +618,8 @@ def test_library_warnings_become_warning_lines(plane, tmp_path):
     assert any("invalid polygon" in w for w in report["warnings"])
 
 
-def test_report_to_stdout(plane, tmp_path):
-    result = CliRunner().invoke(
-        cli, [plane["csv"], "--crs", CRS, "-o", str(tmp_path / "t.fgb"), "--report", "-"]
-    )
-    assert result.exit_code == 0, result.output
+def test_report_to_stdout(plane, tmp_path, cli):
+    result = cli.run(plane["csv"], "--crs", CRS, "-o", tmp_path / "t.fgb", "--report", "-")
     report = json.loads(result.stdout)
     assert report["counts"]["triangles"] == plane["n_triangles"]
     assert os.listdir(tmp_path) == ["t.fgb"]

@@ -7,25 +7,21 @@ import sys
 
 import click
 import pytest
-from click.testing import CliRunner
 
+from cli_support import run_cli
 from tinbuild.cli import options
-from tinbuild.cli.main import cli
+from tinbuild.cli.main import cli as command
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")
 HEAVY = ("numba", "fiona", "rasterio", "pyogrio", "laspy", "pyproj", "shapely", "osgeo")
 
 
-def invoke(args, folder):
-    """Run the command in ``folder``; return the result and check it left the folder unchanged."""
+def invoke(args, folder, code=None):
+    """Run the command in ``folder`` (exit code ``code`` unless None); return the result and the
+    folder's listings before and after, to check it left the folder unchanged."""
     before = sorted(os.listdir(folder))
-    old = os.getcwd()
-    os.chdir(folder)
-    try:
-        result = CliRunner().invoke(cli, args)
-    finally:
-        os.chdir(old)
+    result = run_cli(*args, cwd=folder, code=code)
     return result, before, sorted(os.listdir(folder))
 
 
@@ -72,9 +68,8 @@ def test_help_via_console_script_is_fast():
     assert total_us < 300_000
 
 
-def test_version():
-    result = CliRunner().invoke(cli, ["--version"])
-    assert result.exit_code == 0
+def test_version(cli):
+    result = cli.run("--version")
     assert result.output.strip().startswith("tinbuild ")
 
 
@@ -110,23 +105,20 @@ def test_input_formats_match_the_readers():
     ],
 )
 def test_usage_errors_exit_2(tmp_path, args, fragment):
-    result, before, after = invoke([MEUSE, *args], tmp_path)
-    assert result.exit_code == 2, result.output
+    result, before, after = invoke([MEUSE, *args], tmp_path, code=2)
     assert fragment in result.output
     assert after == before
 
 
 def test_no_input_is_a_usage_error(tmp_path):
-    result, before, after = invoke(["-o", "t.gpkg"], tmp_path)
-    assert result.exit_code == 2
+    result, before, after = invoke(["-o", "t.gpkg"], tmp_path, code=2)
     assert "Missing argument 'INPUT...'" in result.output
     assert after == before
 
 
 def test_existing_output_refused_before_any_work(tmp_path):
     (tmp_path / "tin.gpkg").write_bytes(b"precious")
-    result, before, after = invoke([MEUSE, "-o", "tin.gpkg"], tmp_path)
-    assert result.exit_code == 1
+    result, before, after = invoke([MEUSE, "-o", "tin.gpkg"], tmp_path, code=1)
     assert result.output.strip() == "Error: tin.gpkg already exists; use --overwrite to replace it"
     assert after == before
     assert (tmp_path / "tin.gpkg").read_bytes() == b"precious"
@@ -134,38 +126,35 @@ def test_existing_output_refused_before_any_work(tmp_path):
 
 def test_existing_shapefile_sidecar_refused(tmp_path):
     (tmp_path / "tin.dbf").write_bytes(b"other dataset")
-    result, before, after = invoke([MEUSE, "-o", "tin.shp"], tmp_path)
-    assert result.exit_code == 1
+    result, before, after = invoke([MEUSE, "-o", "tin.shp"], tmp_path, code=1)
     assert "tin.dbf already exists" in result.output
     assert after == before
 
 
 def test_existing_report_refused(tmp_path):
     (tmp_path / "run.json").write_text("{}")
-    result, before, after = invoke([MEUSE, "-o", "tin.gpkg", "--report", "run.json"], tmp_path)
-    assert result.exit_code == 1
+    result, before, after = invoke(
+        [MEUSE, "-o", "tin.gpkg", "--report", "run.json"], tmp_path, code=1
+    )
     assert "run.json already exists" in result.output
     assert after == before
 
 
 def test_missing_input(tmp_path):
-    result, before, after = invoke(["nothere.csv", "-o", "tin.gpkg"], tmp_path)
-    assert result.exit_code == 1
+    result, before, after = invoke(["nothere.csv", "-o", "tin.gpkg"], tmp_path, code=1)
     assert result.output.strip() == "Error: input file not found: nothere.csv"
     assert after == before
 
 
 def test_input_is_a_folder(tmp_path):
     (tmp_path / "sub").mkdir()
-    result, before, after = invoke(["sub", "-o", "tin.gpkg"], tmp_path)
-    assert result.exit_code == 1
+    result, before, after = invoke(["sub", "-o", "tin.gpkg"], tmp_path, code=1)
     assert "input is a folder" in result.output
     assert after == before
 
 
 def test_output_folder_missing(tmp_path):
-    result, before, after = invoke([MEUSE, "-o", "nowhere/tin.gpkg"], tmp_path)
-    assert result.exit_code == 1
+    result, before, after = invoke([MEUSE, "-o", "nowhere/tin.gpkg"], tmp_path, code=1)
     assert "the folder" in result.output and "does not exist" in result.output
     assert after == before
 
@@ -183,8 +172,7 @@ def test_output_folder_unwritable(tmp_path):
         folder = str(ro)
     target = os.path.join(folder, "tin.gpkg")
     listing = sorted(os.listdir(folder))
-    result, before, after = invoke([MEUSE, "-o", target], tmp_path)
-    assert result.exit_code == 1
+    result, before, after = invoke([MEUSE, "-o", target], tmp_path, code=1)
     assert result.output.startswith("Error: cannot write ")
     assert len(result.output.strip().splitlines()) == 1
     assert sorted(os.listdir(folder)) == listing
@@ -194,8 +182,7 @@ def test_output_folder_unwritable(tmp_path):
 def test_output_is_an_input(tmp_path):
     src = tmp_path / "pts.gpkg"
     src.write_bytes(b"points")
-    result, before, after = invoke(["pts.gpkg", "-o", "pts.gpkg", "--overwrite"], tmp_path)
-    assert result.exit_code == 1
+    result, before, after = invoke(["pts.gpkg", "-o", "pts.gpkg", "--overwrite"], tmp_path, code=1)
     assert "is also an input" in result.output
     assert src.read_bytes() == b"points"
     assert after == before
@@ -215,25 +202,22 @@ def test_output_kind_table():
         options.output_kind("a.dat", "ESRI Shapefile")
 
 
-def test_help_states_the_auto_rules_of_the_library():
+def test_help_states_the_auto_rules_of_the_library(cli):
     from tinbuild import trim
 
-    text = CliRunner().invoke(cli, ["--help"]).output
+    text = cli.run("--help", code=None).output
     factor = f"{trim.AUTO_EDGE_FACTOR:g}"
     assert f"--max-edge auto uses L = {factor} x the median" in " ".join(text.split())
     assert "rounded down to 1, 2 or 5 x 10^k" in " ".join(text.split())
 
 
-def test_messages_go_to_stderr_and_follow_q_and_v(tmp_path):
+def test_messages_go_to_stderr_and_follow_q_and_v(tmp_path, cli):
     pts = tmp_path / "p.csv"
     pts.write_text("x,y,z\n0,0,1\n1,0,2\n0,1,3\n1,1,4\n")  # no CRS: two warnings
-    base = [str(pts), "--report", str(tmp_path / "r.json"), "--overwrite"]
-    normal = CliRunner().invoke(cli, [*base, "-o", str(tmp_path / "a.gpkg")])
-    quiet = CliRunner().invoke(cli, [*base, "-o", str(tmp_path / "b.gpkg"), "-q"])
-    verbose = CliRunner().invoke(cli, [*base, "-o", str(tmp_path / "c.gpkg"), "-v"])
-    for r in (normal, quiet, verbose):
-        assert r.exit_code == 0, r.output
-        assert r.stdout == ""
+    base = [pts, "--report", tmp_path / "r.json", "--overwrite"]
+    normal = cli.run(*base, "-o", tmp_path / "a.gpkg", stdout="")
+    quiet = cli.run(*base, "-o", tmp_path / "b.gpkg", "-q", stdout="")
+    verbose = cli.run(*base, "-o", tmp_path / "c.gpkg", "-v", stdout="")
     assert "Warning: " in normal.stderr and "no CRS" in normal.stderr
     assert "triangulated" not in normal.stderr
     assert quiet.stderr == ""
@@ -246,15 +230,13 @@ def test_messages_go_to_stderr_and_follow_q_and_v(tmp_path):
     assert any("no CRS" in w for w in report["warnings"])
 
 
-def test_quiet_run_still_records_warnings_in_the_report(tmp_path):
+def test_quiet_run_still_records_warnings_in_the_report(tmp_path, cli):
     import json
 
     pts = tmp_path / "p.csv"
     pts.write_text("x,y,z\n0,0,1\n1,0,2\n0,1,3\n1,1,4\n")
-    r = CliRunner().invoke(
-        cli, [str(pts), "-o", str(tmp_path / "b.gpkg"), "-q", "--report", str(tmp_path / "r.json")]
-    )
-    assert r.exit_code == 0 and r.stderr == ""
+    r = cli.run(pts, "-o", tmp_path / "b.gpkg", "-q", "--report", tmp_path / "r.json")
+    assert r.stderr == ""
     report = json.loads((tmp_path / "r.json").read_text())
     assert any("degrees" in w for w in report["warnings"])
 
@@ -268,24 +250,22 @@ def test_quiet_run_still_records_warnings_in_the_report(tmp_path):
     ],
 )
 def test_ascii_grid_limits_are_usage_errors(tmp_path, args, fragment):
-    result, before, after = invoke([MEUSE, "-o", "d.asc", *args], tmp_path)
-    assert result.exit_code == 2, result.output
+    result, before, after = invoke([MEUSE, "-o", "d.asc", *args], tmp_path, code=2)
     assert fragment in result.output
     assert after == before
 
 
 def test_preview_needs_a_dem_and_a_png(tmp_path):
-    result, before, after = invoke([MEUSE, "-o", "t.gpkg", "--preview", "q.png"], tmp_path)
-    assert result.exit_code == 2 and "add a raster output" in result.output
-    result, before, after = invoke([MEUSE, "-o", "d.tif", "--preview", "q.jpg"], tmp_path)
-    assert result.exit_code == 2 and ".png" in result.output
+    result, before, after = invoke([MEUSE, "-o", "t.gpkg", "--preview", "q.png"], tmp_path, code=2)
+    assert "add a raster output" in result.output
+    result, before, after = invoke([MEUSE, "-o", "d.tif", "--preview", "q.jpg"], tmp_path, code=2)
+    assert ".png" in result.output
     assert after == before
 
 
 def test_existing_ascii_grid_prj_refused_before_any_work(tmp_path):
     (tmp_path / "dem.prj").write_text("someone's CRS")
-    result, before, after = invoke([MEUSE, "-o", "dem.asc", "-r", "10"], tmp_path)
-    assert result.exit_code == 1
+    result, before, after = invoke([MEUSE, "-o", "dem.asc", "-r", "10"], tmp_path, code=1)
     assert "dem.prj already exists" in result.output
     assert after == before
 
@@ -303,7 +283,7 @@ def test_docs_have_an_example_for_every_option():
     )
     words = set(examples.split())
     missing = []
-    for param in cli.params:
+    for param in command.params:
         if isinstance(param, click.Option) and param.name != "help":
             if not any(o in words for o in param.opts):
                 missing.append(param.opts[-1])

@@ -11,12 +11,10 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import tinbuild
-from tinbuild.cli.main import cli
 from tinbuild.contours import MAX_LEVELS, contour_levels, contour_lines
 from tinbuild.errors import InputError
 
@@ -464,22 +462,12 @@ def read_layer(path, layer=None):
     return fields, shapely.from_wkb(wkb), meta["crs"]
 
 
-def run(args, cwd):
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        return CliRunner().invoke(cli, args)
-    finally:
-        os.chdir(old)
-
-
-def test_cli_gpkg_layer_and_shapefile_sibling(tmp_path, rng):
+def test_cli_gpkg_layer_and_shapefile_sibling(tmp_path, rng, cli):
     import pyogrio
     import shapely
 
     write_plane_csv(tmp_path / "p.csv", rng)
-    r = run(["p.csv", "-o", "t.gpkg", "--contours", "5", "--crs", "EPSG:25832"], tmp_path)
-    assert r.exit_code == 0, r.output
+    cli.run("p.csv", "-o", "t.gpkg", "--contours", "5", "--crs", "EPSG:25832", cwd=tmp_path)
     layers = [name for name, _ in pyogrio.list_layers(tmp_path / "t.gpkg")]
     assert set(layers) == {"triangles", "nodes", "edges", "hull", "contours"}
     df, geoms, crs = read_layer(tmp_path / "t.gpkg", "contours")
@@ -494,8 +482,7 @@ def test_cli_gpkg_layer_and_shapefile_sibling(tmp_path, rng):
         assert np.abs(0.3 * xyz[:, 0] + 0.1 * xyz[:, 1] - elev).max() < 1e-9
     gpkg_levels = set(df["elev"].tolist())
 
-    r = run(["p.csv", "-o", "t.shp", "--contours", "5", "--contour-base", "2.5"], tmp_path)
-    assert r.exit_code == 0, r.output
+    cli.run("p.csv", "-o", "t.shp", "--contours", "5", "--contour-base", "2.5", cwd=tmp_path)
     sibling = tmp_path / "t_contours.shp"
     assert sibling.exists() and (tmp_path / "t_contours.dbf").exists()
     shp, shp_geoms, _ = read_layer(sibling)
@@ -508,44 +495,44 @@ def test_cli_gpkg_layer_and_shapefile_sibling(tmp_path, rng):
     for ext in (".shp", ".shx", ".dbf", ".cpg"):
         os.unlink(tmp_path / ("t" + ext))
     before = sorted(os.listdir(tmp_path))
-    r = run(["p.csv", "-o", "t.shp", "--contours", "5"], tmp_path)
-    assert r.exit_code == 1 and "t_contours.shp already exists" in r.output
+    r = cli.run("p.csv", "-o", "t.shp", "--contours", "5", cwd=tmp_path, code=1)
+    assert "t_contours.shp already exists" in r.output
     assert sorted(os.listdir(tmp_path)) == before
-    r = run(["p.csv", "-o", "t.shp", "--contours", "5", "--overwrite"], tmp_path)
-    assert r.exit_code == 0, r.output
+    cli.run("p.csv", "-o", "t.shp", "--contours", "5", "--overwrite", cwd=tmp_path)
 
 
 @pytest.mark.parametrize("ext", [".geojson", ".fgb"])
-def test_cli_single_layer_formats_get_a_sibling(tmp_path, rng, ext):
+def test_cli_single_layer_formats_get_a_sibling(tmp_path, rng, ext, cli):
     write_plane_csv(tmp_path / "p.csv", rng, n=60)
-    r = run(["p.csv", "-o", "t" + ext, "--contours", "10"], tmp_path)
-    assert r.exit_code == 0, r.output
+    cli.run("p.csv", "-o", "t" + ext, "--contours", "10", cwd=tmp_path)
     df, geoms, _ = read_layer(tmp_path / f"t_contours{ext}")
     assert len(geoms) > 0 and set(df) == {"id", "elev", "closed"}
     assert all(g.has_z for g in geoms)
     assert sorted(os.listdir(tmp_path)) == sorted(["p.csv", "t" + ext, f"t_contours{ext}"])
 
 
-def test_cli_usage_errors_and_nothing_left_behind(tmp_path, rng):
+def test_cli_usage_errors_and_nothing_left_behind(tmp_path, rng, cli):
     write_plane_csv(tmp_path / "p.csv", rng, n=30)
     before = sorted(os.listdir(tmp_path))
-    r = run(["p.csv", "-o", "d.tif", "--contours", "1"], tmp_path)
-    assert r.exit_code == 2 and "vector output" in r.output
-    r = run(["p.csv", "-o", "t.gpkg", "--contours", "0"], tmp_path)
-    assert r.exit_code == 2
-    r = run(["p.csv", "-o", "t.gpkg", "--contours", "1", "--contour-base", "nan"], tmp_path)
-    assert r.exit_code == 2
-    r = run(["p.csv", "-o", "a.fgb", "-o", "a_contours.fgb", "--contours", "1"], tmp_path)
-    assert r.exit_code == 2 and "written twice" in r.output
-    r = run(["p.csv", "-o", "t.shp", "--contours", "1e-9"], tmp_path)
-    assert r.exit_code == 1 and "levels" in r.output
+    r = cli.run("p.csv", "-o", "d.tif", "--contours", "1", cwd=tmp_path, code=2)
+    assert "vector output" in r.output
+    cli.run("p.csv", "-o", "t.gpkg", "--contours", "0", cwd=tmp_path, code=2)
+    cli.run(
+        "p.csv", "-o", "t.gpkg", "--contours", "1", "--contour-base", "nan", cwd=tmp_path, code=2
+    )
+    r = cli.run(
+        "p.csv", "-o", "a.fgb", "-o", "a_contours.fgb", "--contours", "1", cwd=tmp_path, code=2
+    )
+    assert "written twice" in r.output
+    r = cli.run("p.csv", "-o", "t.shp", "--contours", "1e-9", cwd=tmp_path, code=1)
+    assert "levels" in r.output
     assert sorted(os.listdir(tmp_path)) == before
-    r = run(["p.csv", "-o", "t.fgb", "--contour-base", "1"], tmp_path)
-    assert r.exit_code == 0 and "--contour-base only applies with --contours" in r.output
+    r = cli.run("p.csv", "-o", "t.fgb", "--contour-base", "1", cwd=tmp_path)
+    assert "--contour-base only applies with --contours" in r.output
     assert sorted(os.listdir(tmp_path)) == sorted([*before, "t.fgb"])
 
 
-def test_cli_failed_tin_write_leaves_no_contour_file(tmp_path, rng, monkeypatch):
+def test_cli_failed_tin_write_leaves_no_contour_file(tmp_path, rng, monkeypatch, cli):
     import tinbuild.io.vector_out as vector_out
     from tinbuild.errors import OutputError
 
@@ -557,8 +544,8 @@ def test_cli_failed_tin_write_leaves_no_contour_file(tmp_path, rng, monkeypatch)
 
     monkeypatch.setattr(vector_out, "write_tin", failing)
     for out in ("t.fgb", "t.shp", "t.geojson"):
-        r = run(["p.csv", "-o", out, "--contours", "1"], tmp_path)
-        assert r.exit_code == 1 and "simulated failure" in r.output
+        r = cli.run("p.csv", "-o", out, "--contours", "1", cwd=tmp_path, code=1)
+        assert "simulated failure" in r.output
         assert sorted(os.listdir(tmp_path)) == before
 
 
@@ -628,14 +615,13 @@ def test_real_lidar_trimmed(tmp_path):
     check_contours(tin, lines, keep=keep)
 
 
-def test_cli_contours_follow_the_trimmed_tin(tmp_path, rng):
+def test_cli_contours_follow_the_trimmed_tin(tmp_path, rng, cli):
     import shapely
 
     xy, z = write_plane_csv(tmp_path / "p.csv", rng, n=300)
     with open(tmp_path / "p.csv", "a") as f:  # two far outliers make long hull slivers
         f.write("500.0,50.0,155.0\n-400.0,50.0,-115.0\n")
-    r = run(["p.csv", "-o", "t.gpkg", "--contours", "5", "--max-edge", "auto"], tmp_path)
-    assert r.exit_code == 0, r.output
+    cli.run("p.csv", "-o", "t.gpkg", "--contours", "5", "--max-edge", "auto", cwd=tmp_path)
     fields, lines, _ = read_layer(tmp_path / "t.gpkg", "contours")
     _, hull, _ = read_layer(tmp_path / "t.gpkg", "hull")
     area = shapely.union_all(hull)

@@ -6,9 +6,6 @@ import os
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
-from tinbuild.cli.main import cli
 
 rasterio = pytest.importorskip("rasterio")
 
@@ -26,17 +23,11 @@ def csv(tmp_path):
     return path
 
 
-def run(*args, code=0):
-    result = CliRunner().invoke(cli, [str(a) for a in args])
-    assert result.exit_code == code, (result.output, result.exception)
-    return result
-
-
-def test_tap_snaps_to_multiples_of_res(csv, tmp_path):
+def test_tap_snaps_to_multiples_of_res(csv, tmp_path, cli):
     from rasterio.warp import aligned_target
 
-    run(csv, "-o", tmp_path / "plain.tif", "--res", "4", "--crs", "EPSG:32631", "-q")
-    run(csv, "-o", tmp_path / "tap.tif", "--res", "4", "--tap", "--crs", "EPSG:32631", "-q")
+    cli.run(csv, "-o", tmp_path / "plain.tif", "--res", "4", "--crs", "EPSG:32631", "-q")
+    cli.run(csv, "-o", tmp_path / "tap.tif", "--res", "4", "--tap", "--crs", "EPSG:32631", "-q")
     with rasterio.open(tmp_path / "plain.tif") as a, rasterio.open(tmp_path / "tap.tif") as b:
         assert (b.transform, b.width, b.height) == aligned_target(
             a.transform, a.width, a.height, (4.0, 4.0)
@@ -45,22 +36,24 @@ def test_tap_snaps_to_multiples_of_res(csv, tmp_path):
         assert b.crs.to_epsg() == 32631
 
 
-def test_like_copies_the_grid_and_refuses_another_crs(csv, tmp_path):
-    run(csv, "-o", tmp_path / "a.tif", "--res", "3", "--crs", "EPSG:32631", "-q")
-    run(csv, "-o", tmp_path / "b.tif", "--like", tmp_path / "a.tif", "--crs", "EPSG:32631", "-q")
+def test_like_copies_the_grid_and_refuses_another_crs(csv, tmp_path, cli):
+    cli.run(csv, "-o", tmp_path / "a.tif", "--res", "3", "--crs", "EPSG:32631", "-q")
+    cli.run(
+        csv, "-o", tmp_path / "b.tif", "--like", tmp_path / "a.tif", "--crs", "EPSG:32631", "-q"
+    )
     with rasterio.open(tmp_path / "a.tif") as a, rasterio.open(tmp_path / "b.tif") as b:
         assert (a.transform, a.shape, a.crs) == (b.transform, b.shape, b.crs)
         assert np.array_equal(a.read(1), b.read(1))
     before = sorted(os.listdir(tmp_path))
-    result = run(
+    result = cli.run(
         csv, "-o", tmp_path / "c.tif", "--like", tmp_path / "a.tif", "--crs", "EPSG:4326", code=1
     )
     assert "CRS" in result.output
     assert sorted(os.listdir(tmp_path)) == before
 
 
-def test_overviews_option(csv, tmp_path):
-    run(csv, "-o", tmp_path / "o.tif", "--res", "0.1", "--overviews", "-q")
+def test_overviews_option(csv, tmp_path, cli):
+    cli.run(csv, "-o", tmp_path / "o.tif", "--res", "0.1", "--overviews", "-q")
     with rasterio.open(tmp_path / "o.tif") as ds:
         assert ds.overviews(1) == [2]
 
@@ -77,8 +70,8 @@ def test_overviews_option(csv, tmp_path):
         (["--like", "missing.tif"], 2),
     ],
 )
-def test_bad_dem_values_leave_nothing(csv, tmp_path, extra, code):
+def test_bad_dem_values_leave_nothing(csv, tmp_path, extra, code, cli):
     before = sorted(os.listdir(tmp_path))
-    result = run(csv, "-o", tmp_path / "d.tif", *extra, code=code)
+    result = cli.run(csv, "-o", tmp_path / "d.tif", *extra, code=code)
     assert "Traceback" not in result.output
     assert sorted(os.listdir(tmp_path)) == before

@@ -16,12 +16,10 @@ import subprocess
 import numpy as np
 import pytest
 import rasterio
-from click.testing import CliRunner
 from rasterio.transform import from_origin
 
 from tinbuild import triangulate
 from tinbuild.attributes import triangle_attributes
-from tinbuild.cli.main import cli
 from tinbuild.derived import (
     DERIVED_NAMES,
     DerivedOptions,
@@ -439,21 +437,10 @@ def csv(tmp_path):
     return path
 
 
-def run(tmp_path, *args, code=0):
-    old = os.getcwd()
-    os.chdir(tmp_path)
-    try:
-        result = CliRunner().invoke(cli, [str(a) for a in args])
-    finally:
-        os.chdir(old)
-    assert result.exit_code == code, (result.output, result.exception)
-    return result
-
-
-def test_cli_writes_the_siblings_on_the_dem_grid(tmp_path, csv):
-    run(tmp_path, csv, "-o", "dem.tif", "-r", "2", "--crs", "EPSG:32632",
-        "--also", "slope,hillshade", "--z-factor", "2", "--azimuth", "270", "--altitude", "30",
-        "-q")  # fmt: skip
+def test_cli_writes_the_siblings_on_the_dem_grid(tmp_path, csv, cli):
+    cli.run(csv, "-o", "dem.tif", "-r", "2", "--crs", "EPSG:32632",
+            "--also", "slope,hillshade", "--z-factor", "2", "--azimuth", "270", "--altitude", "30",
+            "-q", cwd=tmp_path)  # fmt: skip
     assert sorted(os.listdir(tmp_path)) == ["dem.tif", "dem_hillshade.tif", "dem_slope.tif",
                                             "pts.csv"]  # fmt: skip
     dem, dp = read(tmp_path / "dem.tif")
@@ -466,51 +453,57 @@ def test_cli_writes_the_siblings_on_the_dem_grid(tmp_path, csv):
     assert np.array_equal(slope != sp["nodata"], data)
     assert f32_close(slope[data], math.degrees(math.atan(2 * math.hypot(0.4, 0.1)))).all()
     assert (shade[data] == expected_hillshade(0.4, 0.1, 2.0, 270.0, 30.0)).all()
-    run(tmp_path, csv, "-o", "dem.tif", "-r", "2", "--also", "slope", "--slope-percent",
-        "--overwrite", "-q")  # fmt: skip
+    cli.run(csv, "-o", "dem.tif", "-r", "2", "--also", "slope", "--slope-percent",
+            "--overwrite", "-q", cwd=tmp_path)  # fmt: skip
     slope, _ = read(tmp_path / "dem_slope.tif")
     assert f32_close(slope[data], 100 * math.hypot(0.4, 0.1)).all()
 
 
-def test_cli_refuses_existing_siblings_before_any_work(tmp_path, csv):
+def test_cli_refuses_existing_siblings_before_any_work(tmp_path, csv, cli):
     (tmp_path / "dem_hillshade.tif").write_bytes(b"old")
-    r = run(tmp_path, csv, "-o", "dem.tif", "-r", "2", "--also", "hillshade", code=1)
+    r = cli.run(csv, "-o", "dem.tif", "-r", "2", "--also", "hillshade", cwd=tmp_path, code=1)
     assert "dem_hillshade.tif already exists; use --overwrite" in r.output
     assert sorted(os.listdir(tmp_path)) == ["dem_hillshade.tif", "pts.csv"]
     assert (tmp_path / "dem_hillshade.tif").read_bytes() == b"old"
-    run(tmp_path, csv, "-o", "dem.tif", "-r", "2", "--also", "hillshade", "--overwrite", "-q")
+    cli.run(
+        csv, "-o", "dem.tif", "-r", "2", "--also", "hillshade", "--overwrite", "-q", cwd=tmp_path
+    )
     assert read(tmp_path / "dem_hillshade.tif")[1]["dtype"] == "uint8"
 
 
-def test_cli_leaves_nothing_after_an_error(tmp_path, csv):
-    r = run(tmp_path, csv, "-o", "dem.tif", "-r", "2", "--also", "slope,aspect,hillshade",
-            "--co", "COMPRESS=NOPE", code=1)  # fmt: skip
+def test_cli_leaves_nothing_after_an_error(tmp_path, csv, cli):
+    r = cli.run(csv, "-o", "dem.tif", "-r", "2", "--also", "slope,aspect,hillshade",
+                "--co", "COMPRESS=NOPE", cwd=tmp_path, code=1)  # fmt: skip
     assert "creation option" in r.output
     assert os.listdir(tmp_path) == ["pts.csv"]
 
 
-def test_cli_usage_errors(tmp_path, csv):
-    r = run(tmp_path, csv, "-o", "dem.tif", "--also", "slope,aspekt", code=2)
+def test_cli_usage_errors(tmp_path, csv, cli):
+    r = cli.run(csv, "-o", "dem.tif", "--also", "slope,aspekt", cwd=tmp_path, code=2)
     assert "unknown derived raster 'aspekt'" in r.output
-    r = run(tmp_path, csv, "-o", "tin.gpkg", "--also", "slope", code=2)
+    r = cli.run(csv, "-o", "tin.gpkg", "--also", "slope", cwd=tmp_path, code=2)
     assert "add a raster output" in r.output
-    r = run(tmp_path, csv, "-o", "dem.tif", "-o", "dem_slope.tif", "--also", "slope", code=2)
+    r = cli.run(
+        csv, "-o", "dem.tif", "-o", "dem_slope.tif", "--also", "slope", cwd=tmp_path, code=2
+    )
     assert "dem_slope.tif would be written for both" in r.output
-    r = run(tmp_path, csv, "-o", "dem.tif", "--also", "slope", "--altitude", "95", code=2)
-    r = run(tmp_path, csv, "-o", "dem.tif", "--also", "slope", "--z-factor", "0", code=2)
-    r = run(tmp_path, csv, "-o", "dem.tif", "--also", "hillshade", "--azimuth", "inf", code=2)
+    r = cli.run(csv, "-o", "dem.tif", "--also", "slope", "--altitude", "95", cwd=tmp_path, code=2)
+    r = cli.run(csv, "-o", "dem.tif", "--also", "slope", "--z-factor", "0", cwd=tmp_path, code=2)
+    r = cli.run(
+        csv, "-o", "dem.tif", "--also", "hillshade", "--azimuth", "inf", cwd=tmp_path, code=2
+    )
     assert "must be a finite number" in r.output
     assert os.listdir(tmp_path) == ["pts.csv"]
 
 
-def test_cli_warns_about_unused_sun_options_and_degrees(tmp_path, csv):
-    r = run(tmp_path, csv, "-o", "dem.tif", "-r", "2", "--also", "slope", "--azimuth", "10")
+def test_cli_warns_about_unused_sun_options_and_degrees(tmp_path, csv, cli):
+    r = cli.run(csv, "-o", "dem.tif", "-r", "2", "--also", "slope", "--azimuth", "10", cwd=tmp_path)
     assert "--azimuth only applies to --also hillshade; ignored" in r.output
     lonlat = tmp_path / "ll.csv"
     rng = np.random.default_rng(2)
     xy = np.column_stack([6 + rng.uniform(0, 0.01, 200), 50 + rng.uniform(0, 0.01, 200)])
     np.savetxt(lonlat, np.column_stack([xy, 100 + 1000 * xy[:, 0]]), delimiter=",",
                header="lon,lat,z", comments="", fmt="%.6f")  # fmt: skip
-    r = run(tmp_path, lonlat, "--crs", "EPSG:4326", "-o", "ll.tif", "-r", "0.0005",
-            "--also", "hillshade")  # fmt: skip
+    r = cli.run(lonlat, "--crs", "EPSG:4326", "-o", "ll.tif", "-r", "0.0005",
+                "--also", "hillshade", cwd=tmp_path)  # fmt: skip
     assert "the DEM is in degrees" in r.output and "--z-factor" in r.output

@@ -12,10 +12,8 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 import tinbuild
-from tinbuild.cli.main import cli
 from tinbuild.errors import CRSError, OutputError
 from tinbuild.io.landxml import NAMESPACE, write_landxml
 
@@ -235,33 +233,12 @@ def test_streamed_in_blocks_and_matches_a_single_block(tmp_path, monkeypatch):
 # --- the command ------------------------------------------------------------------------------
 
 
-def run(args, folder):
-    old = os.getcwd()
-    os.chdir(folder)
-    try:
-        return CliRunner().invoke(cli, args)
-    finally:
-        os.chdir(old)
-
-
-def test_cli_landxml_with_other_outputs_trimmed_and_reported(tmp_path):
-    result = run(
-        [
-            MEUSE,
-            "-o",
-            "m.xml",
-            "-o",
-            "m.ply",
-            "-o",
-            "m.gpkg",
-            "--max-edge",
-            "auto",
-            "--report",
-            "r.json",
-        ],
-        tmp_path,
+def test_cli_landxml_with_other_outputs_trimmed_and_reported(tmp_path, cli):
+    cli.run(
+        *[MEUSE, "-o", "m.xml", "-o", "m.ply", "-o", "m.gpkg"],
+        *["--max-edge", "auto", "--report", "r.json"],
+        cwd=tmp_path,
     )
-    assert result.exit_code == 0, result.output
     report = json.loads((tmp_path / "r.json").read_text())
     by_path = {os.path.basename(o["path"]): o for o in report["outputs"]}
     assert by_path["m.xml"]["kind"] == "landxml" and by_path["m.xml"]["driver"] == "LandXML"
@@ -277,39 +254,36 @@ def test_cli_landxml_with_other_outputs_trimmed_and_reported(tmp_path):
     assert (orient(doc["nez"][:, [1, 0]], doc["faces"] - 1) > 0).all()
 
 
-def test_cli_existing_landxml_refused_before_any_work(tmp_path):
+def test_cli_existing_landxml_refused_before_any_work(tmp_path, cli):
     (tmp_path / "m.xml").write_bytes(b"precious")
-    result = run([MEUSE, "-o", "m.gpkg", "-o", "m.xml"], tmp_path)
-    assert result.exit_code == 1
+    result = cli.run(MEUSE, "-o", "m.gpkg", "-o", "m.xml", cwd=tmp_path, code=1)
     assert result.output.strip() == "Error: m.xml already exists; use --overwrite to replace it"
     assert sorted(os.listdir(tmp_path)) == ["m.xml"]
     assert (tmp_path / "m.xml").read_bytes() == b"precious"
 
 
-def test_cli_driver_name_and_bad_extension(tmp_path):
-    result = run([MEUSE, "-o", "surface.txt", "-f", "landxml"], tmp_path)
-    assert result.exit_code == 0, result.output
+def test_cli_driver_name_and_bad_extension(tmp_path, cli):
+    result = cli.run(MEUSE, "-o", "surface.txt", "-f", "landxml", cwd=tmp_path)
     assert parse(tmp_path / "surface.txt")["definition"]["surfType"] == "TIN"
-    result = run([MEUSE, "-o", "surface.lxml"], tmp_path)
-    assert result.exit_code == 2
+    result = cli.run(MEUSE, "-o", "surface.lxml", cwd=tmp_path, code=2)
     assert "cannot tell the output format" in result.output
     assert ".landxml" in result.output and ".xml" in result.output
 
 
-def test_cli_geographic_input_fails_before_writing(tmp_path):
+def test_cli_geographic_input_fails_before_writing(tmp_path, cli):
     lonlat = tmp_path / "ll.csv"
     lonlat.write_text("lon,lat,alt\n5.1,52.1,1\n5.2,52.1,2\n5.15,52.2,3\n5.3,52.3,4\n")
-    result = run(["ll.csv", "--crs", "EPSG:4326", "-o", "t.gpkg", "-o", "s.xml"], tmp_path)
-    assert result.exit_code == 1
+    result = cli.run(
+        "ll.csv", "--crs", "EPSG:4326", "-o", "t.gpkg", "-o", "s.xml", cwd=tmp_path, code=1
+    )
     assert "projected coordinates" in result.output
     assert sorted(os.listdir(tmp_path)) == ["ll.csv"]
 
 
-def test_cli_no_crs_warns_that_units_are_metres(tmp_path):
+def test_cli_no_crs_warns_that_units_are_metres(tmp_path, cli):
     # meuse.csv without its .prj: no CRS at all
     (tmp_path / "m.csv").write_bytes(open(MEUSE, "rb").read())
-    result = run(["m.csv", "-o", "s.xml"], tmp_path)
-    assert result.exit_code == 0, result.output
+    result = cli.run("m.csv", "-o", "s.xml", cwd=tmp_path)
     assert "Warning: no CRS: the LandXML surface is written in metres" in result.output
     doc = parse(tmp_path / "s.xml")
     assert doc["units"].get("linearUnit") == "meter" and doc["coord"] is None

@@ -7,10 +7,8 @@ import os
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 import tinbuild
-from tinbuild.cli.main import cli
 from tinbuild.errors import OutputError
 from tinbuild.io.mesh import write_mesh
 from tinbuild.io.numtext import RowFormat, format_rows, shortest_decimals
@@ -251,35 +249,12 @@ def test_row_format_mixes_ints_floats_and_literals():
 # --- the command -----------------------------------------------------------------------------
 
 
-def run(args, folder):
-    old = os.getcwd()
-    os.chdir(folder)
-    try:
-        return CliRunner().invoke(cli, args)
-    finally:
-        os.chdir(old)
-
-
-def test_cli_meshes_trimmed_like_the_tin(tmp_path):
-    result = run(
-        [
-            MEUSE,
-            "-o",
-            "m.ply",
-            "-o",
-            "m.obj",
-            "-o",
-            "m.2dm",
-            "-o",
-            "m.gpkg",
-            "--max-edge",
-            "auto",
-            "--report",
-            "r.json",
-        ],
-        tmp_path,
+def test_cli_meshes_trimmed_like_the_tin(tmp_path, cli):
+    cli.run(
+        *[MEUSE, "-o", "m.ply", "-o", "m.obj", "-o", "m.2dm", "-o", "m.gpkg"],
+        *["--max-edge", "auto", "--report", "r.json"],
+        cwd=tmp_path,
     )
-    assert result.exit_code == 0, result.output
     report = json.loads((tmp_path / "r.json").read_text())
     by_path = {os.path.basename(o["path"]): o for o in report["outputs"]}
     written = report["counts"]["triangles_written"]
@@ -294,19 +269,17 @@ def test_cli_meshes_trimmed_like_the_tin(tmp_path):
     assert by_path["m.2dm"]["files"] == [str(tmp_path / "m.2dm"), str(tmp_path / "m.prj")]
 
 
-def test_cli_existing_2dm_sidecar_refused_and_driver_names(tmp_path):
+def test_cli_existing_2dm_sidecar_refused_and_driver_names(tmp_path, cli):
     (tmp_path / "m.prj").write_text("precious")
-    result = run([MEUSE, "-o", "m.2dm"], tmp_path)
-    assert result.exit_code == 1
+    result = cli.run(MEUSE, "-o", "m.2dm", cwd=tmp_path, code=1)
     assert result.output.strip() == "Error: m.prj already exists; use --overwrite to replace it"
     assert sorted(os.listdir(tmp_path)) == ["m.prj"]
-    result = run([MEUSE, "-o", "mesh.dat", "-f", "ply"], tmp_path)
-    assert result.exit_code == 0, result.output
+    result = cli.run(MEUSE, "-o", "mesh.dat", "-f", "ply", cwd=tmp_path)
     assert len(read_ply(tmp_path / "mesh.dat")[1]) > 0
-    result = run([MEUSE, "-o", "mesh.stl"], tmp_path)
-    assert result.exit_code == 2 and ".2dm" in result.output and ".ply" in result.output
-    result = run([MEUSE, "-o", "mesh.stl", "-f", "STL"], tmp_path)
-    assert result.exit_code == 2 and "2DM" in result.output and "LandXML" in result.output
+    result = cli.run(MEUSE, "-o", "mesh.stl", cwd=tmp_path, code=2)
+    assert ".2dm" in result.output and ".ply" in result.output
+    result = cli.run(MEUSE, "-o", "mesh.stl", "-f", "STL", cwd=tmp_path, code=2)
+    assert "2DM" in result.output and "LandXML" in result.output
 
 
 def test_output_kind_of_the_exports():

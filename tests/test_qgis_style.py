@@ -14,10 +14,8 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pytest
 import rasterio
-from click.testing import CliRunner
 
 from tinbuild import triangulate
-from tinbuild.cli.main import cli
 from tinbuild.errors import InputError
 from tinbuild.grid import GridSpec
 from tinbuild.io.qml import (
@@ -158,17 +156,6 @@ def test_dem_style_has_the_data_range(tmp_path, hill):
     assert gray.get("type") == "singlebandgray"
 
 
-def run(tmp_path, *args, code=0):
-    old = os.getcwd()
-    os.chdir(tmp_path)
-    try:
-        result = CliRunner().invoke(cli, [str(a) for a in args])
-    finally:
-        os.chdir(old)
-    assert result.exit_code == code, (result.output, result.exception)
-    return result
-
-
 @pytest.fixture
 def csv(tmp_path, hill):
     path = tmp_path / "pts.csv"
@@ -177,10 +164,10 @@ def csv(tmp_path, hill):
 
 
 @pytest.mark.parametrize("ext", [".shp", ".gpkg", ".fgb"])
-def test_tin_style_breaks_from_z_mean(tmp_path, csv, ext):
+def test_tin_style_breaks_from_z_mean(tmp_path, csv, ext, cli):
     import pyogrio
 
-    run(tmp_path, csv, "-o", f"tin{ext}", "--qgis-style", "--max-edge", "auto", "-q")
+    cli.run(csv, "-o", f"tin{ext}", "--qgis-style", "--max-edge", "auto", "-q", cwd=tmp_path)
     assert os.path.exists(tmp_path / "tin.qml")
     layer = "triangles" if ext == ".gpkg" else None
     _, table = pyogrio.raw.read(tmp_path / f"tin{ext}", layer=layer, read_geometry=False)[2:4]
@@ -189,28 +176,30 @@ def test_tin_style_breaks_from_z_mean(tmp_path, csv, ext):
     check_graduated(parse(tmp_path / "tin.qml"), "z_mean", z_mean, 10)
 
 
-def test_cli_styles_refused_without_overwrite(tmp_path, csv):
+def test_cli_styles_refused_without_overwrite(tmp_path, csv, cli):
     (tmp_path / "tin.qml").write_text("mine")
-    r = run(tmp_path, csv, "-o", "tin.shp", "--qgis-style", code=1)
+    r = cli.run(csv, "-o", "tin.shp", "--qgis-style", cwd=tmp_path, code=1)
     assert "tin.qml already exists" in r.output
     assert sorted(os.listdir(tmp_path)) == ["pts.csv", "tin.qml"]
     assert (tmp_path / "tin.qml").read_text() == "mine"
-    run(tmp_path, csv, "-o", "tin.shp", "--qgis-style", "--overwrite", "-q")
+    cli.run(csv, "-o", "tin.shp", "--qgis-style", "--overwrite", "-q", cwd=tmp_path)
     parse(tmp_path / "tin.qml")
     # without --qgis-style an unrelated .qml is not a target: left alone
     (tmp_path / "dem.qml").write_text("mine")
-    run(tmp_path, csv, "-o", "dem.tif", "-r", "2", "-q")
+    cli.run(csv, "-o", "dem.tif", "-r", "2", "-q", cwd=tmp_path)
     assert (tmp_path / "dem.qml").read_text() == "mine"
 
 
-def test_cli_style_clash_is_a_usage_error(tmp_path, csv):
-    r = run(tmp_path, csv, "-o", "x.gpkg", "-o", "x.tif", "--qgis-style", code=2)
+def test_cli_style_clash_is_a_usage_error(tmp_path, csv, cli):
+    r = cli.run(csv, "-o", "x.gpkg", "-o", "x.tif", "--qgis-style", cwd=tmp_path, code=2)
     assert "x.qml would be written for both x.gpkg and x.tif" in r.output
     assert os.listdir(tmp_path) == ["pts.csv"]
 
 
-def test_cli_dem_and_siblings_styles(tmp_path, csv):
-    run(tmp_path, csv, "-o", "dem.asc", "-r", "2", "--also", "hillshade", "--qgis-style", "-q")
+def test_cli_dem_and_siblings_styles(tmp_path, csv, cli):
+    cli.run(
+        csv, "-o", "dem.asc", "-r", "2", "--also", "hillshade", "--qgis-style", "-q", cwd=tmp_path
+    )
     assert sorted(os.listdir(tmp_path)) == sorted(
         ["pts.csv", "dem.asc", "dem.qml", "dem_hillshade.asc", "dem_hillshade.qml"]
     )
@@ -219,9 +208,9 @@ def test_cli_dem_and_siblings_styles(tmp_path, csv):
     check_pseudocolor(parse(tmp_path / "dem.qml"), float(dem.min()), float(dem.max()))
 
 
-def test_cli_style_failure_after_the_tin_says_the_tin_is_complete(tmp_path, csv):
+def test_cli_style_failure_after_the_tin_says_the_tin_is_complete(tmp_path, csv, cli):
     (tmp_path / "tin.qml").mkdir()  # passes --overwrite's checks, then cannot be a file
-    r = run(tmp_path, csv, "-o", "tin.shp", "--qgis-style", "--overwrite", code=1)
+    r = cli.run(csv, "-o", "tin.shp", "--qgis-style", "--overwrite", cwd=tmp_path, code=1)
     assert "tin.qml is a folder" in r.output
     assert "already written, complete: tin.shp" in r.output
     assert sorted(os.listdir(tmp_path)) == sorted(
