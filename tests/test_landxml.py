@@ -170,7 +170,7 @@ def test_no_crs_is_metres_with_a_warning(tmp_path, tin):
 
 def test_geographic_crs_is_refused_and_nothing_written(tmp_path, tin):
     path = tmp_path / "geo.xml"
-    with pytest.raises(CRSError, match="projected coordinates.*--to-crs"):
+    with pytest.raises(CRSError, match="projected coordinates.*reproject with to_crs"):
         write_landxml(path, tin, crs="EPSG:4326")
     assert os.listdir(tmp_path) == []
 

@@ -13,7 +13,7 @@ from pyproj.enums import WktVersion
 from pyproj.exceptions import CRSError as _ProjCRSError
 from pyproj.exceptions import ProjError
 
-from tinbuild.errors import CRSError
+from tinbuild.errors import CRSError, opt
 
 __all__ = [
     "area_of_use_warning",
@@ -36,7 +36,7 @@ _US_FOOT = 1200.0 / 3937.0
 _FOOT = 0.3048
 
 
-def parse_crs(value, what: str = "--crs") -> CRS:
+def parse_crs(value, what: str = opt("crs")) -> CRS:
     """Parse anything :meth:`pyproj.CRS.from_user_input` accepts; raise CRSError quoting it."""
     if isinstance(value, CRS):
         return value

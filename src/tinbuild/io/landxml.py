@@ -43,7 +43,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from tinbuild import __version__
-from tinbuild.errors import CRSError
+from tinbuild.errors import CRSError, opt
 
 __all__ = ["NAMESPACE", "landxml_units", "write_landxml"]
 
@@ -89,7 +89,7 @@ def landxml_units(crs_obj) -> tuple[str, str, str | None]:
     if horizontal.is_geographic:
         raise CRSError(
             f"LandXML needs projected coordinates (northing, easting), not the degrees of "
-            f"{crs_label(crs_obj)}; reproject with --to-crs"
+            f"{crs_label(crs_obj)}; reproject with {opt('to_crs')}"
         )
     unit, factor = horizontal_unit(crs_obj)
     if factor == 1.0:
@@ -100,7 +100,7 @@ def landxml_units(crs_obj) -> tuple[str, str, str | None]:
         return "Imperial", "foot", None
     raise CRSError(
         f"LandXML cannot name the unit {unit!r} of {crs_label(crs_obj)} (only metre, US survey "
-        "foot and foot); reproject with --to-crs"
+        f"foot and foot); reproject with {opt('to_crs')}"
     )
 
 

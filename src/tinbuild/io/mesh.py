@@ -38,11 +38,12 @@ import time
 import numpy as np
 
 from tinbuild import __version__
-from tinbuild.errors import InputError, OutputError
+from tinbuild.errors import InputError, OutputError, opt
+from tinbuild.formats import OUTPUT_EXTENSIONS
 
 __all__ = ["FORMATS", "mesh_format", "select_mesh", "write_mesh"]
 
-FORMATS = {".ply": "PLY", ".obj": "OBJ", ".2dm": "2DM"}
+FORMATS = {ext: name for ext, (kind, name) in OUTPUT_EXTENSIONS.items() if kind == "mesh"}
 """Output extension (lower case) -> mesh format name (the ``-f`` driver name)."""
 
 #: Rows formatted per block of a text output (about 5 MB of text at a time).
@@ -51,9 +52,10 @@ BLOCK_ROWS = 65536
 
 def mesh_format(path, fmt: str | None = None) -> str:
     """``"PLY"``, ``"OBJ"`` or ``"2DM"`` for ``path`` (``fmt`` wins over the extension)."""
+    from tinbuild.formats import drivers_of
+
     if fmt is not None:
-        names = {name.lower(): name for name in FORMATS.values()}
-        name = names.get(str(fmt).lower())
+        name = drivers_of("mesh").get(str(fmt).lower())
         if name is None:
             known = ", ".join(FORMATS.values())
             raise OutputError(f"unknown mesh format {fmt!r}; supported: {known}")
@@ -93,7 +95,7 @@ def select_mesh(tin, keep=None, what: str = "a mesh") -> tuple[np.ndarray, np.nd
         has_z = not np.isnan(points[:, 2]).all()
     if not has_z:
         raise OutputError(
-            f"{what} needs elevations, and the points have no z (name the z column with --z)"
+            f"{what} needs elevations, and the points have no z (name the z column with {opt('z')})"
         )
     used = np.zeros(len(points), dtype=bool)
     used[triangles.ravel()] = True

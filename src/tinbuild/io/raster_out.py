@@ -79,7 +79,7 @@ def driver_for_path(path, driver=None) -> str:
     if kind != "raster":
         raise OutputError(
             f"cannot tell the DEM format of {os.fspath(path)!r} from its extension; "
-            "use .tif or .asc (or --driver GTiff|AAIGrid)"
+            f"use .tif or .asc (or {opt('driver')} GTiff|AAIGrid)"
         )
     return name
 
@@ -550,7 +550,7 @@ def write_preview(dem_path, png_path, *, overwrite=False, max_side=PREVIEW_MAX_S
         import matplotlib.image
     except ImportError:
         raise OutputError(
-            "--preview needs matplotlib, which is not installed (pip install matplotlib)"
+            f"{opt('preview')} needs matplotlib, which is not installed (pip install matplotlib)"
         ) from None
     import rasterio
     from rasterio.enums import Resampling
@@ -559,7 +559,7 @@ def write_preview(dem_path, png_path, *, overwrite=False, max_side=PREVIEW_MAX_S
     from tinbuild.hillshade import hillshade, quicklook_rgba
 
     if Path(os.fspath(png_path)).suffix.lower() != ".png":
-        raise OutputError(f"--preview {os.fspath(png_path)}: the quick-look is a .png file")
+        raise OutputError(f"{opt('preview')} {os.fspath(png_path)}: the quick-look is a .png file")
     try:
         with rasterio.open(dem_path) as ds:
             scale = max(1.0, max(ds.width, ds.height) / max_side)
