@@ -257,16 +257,16 @@ class PreviewOutput(Output):
         return [self.path]
 
     def check(self) -> None:
-        import importlib.util
-
-        if importlib.util.find_spec("matplotlib") is None:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
             from tinbuild.errors import OutputError
 
             raise OutputError(
                 f"{opt('preview')} needs matplotlib, which is not installed "
                 "(pip install matplotlib)",
                 param="preview",
-            )
+            ) from None
 
     def write(self, built: Built, progress) -> dict:
         from tinbuild.io.raster_out import write_preview

@@ -23,7 +23,7 @@ import click
 
 from tinbuild import __version__
 from tinbuild.cli import options as opt
-from tinbuild.errors import Cancelled, InputError, ParameterError, TinbuildError
+from tinbuild.errors import Cancelled, InputError, OutputError, ParameterError, TinbuildError
 from tinbuild.job import Job
 from tinbuild.pipeline import run
 
@@ -124,10 +124,14 @@ class _InterruptGuard:
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    #: Keep the handlers until the process exits (the console command; tests restore them): a
+    #: signal after the run's last check only records itself, the process never dies by it.
+    keep_until_exit = False
 
     def __init__(self):
         self.pending = False
         self.immediate = False
+        self.finished = False
         self.signum = signal.SIGINT
         self._old = {}
 
@@ -141,9 +145,11 @@ class _InterruptGuard:
         return self
 
     def __exit__(self, *exc):
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        self._old = {}
+        self.finished = True
+        if not self.keep_until_exit:
+            for sig, old in self._old.items():
+                signal.signal(sig, old)
+            self._old = {}
         return False
 
     @property
@@ -151,6 +157,8 @@ class _InterruptGuard:
         return 128 + int(self.signum)
 
     def _handler(self, signum, frame):
+        if self.finished:
+            return
         self.signum = signum
         if self.pending or self.immediate:
             raise KeyboardInterrupt
@@ -468,14 +476,13 @@ def cli(ctx, quiet, verbose, **kwargs):
             warnings.showwarning = _show_warning
             job = _job(kwargs, guard)
             show = (not quiet) and sys.stderr is not None and sys.stderr.isatty()
-            result = run(job, progress=_progress_display(show), cancel=lambda: guard.pending,
-                         names=flag)  # fmt: skip
+            result = _run(job, progress=_progress_display(show), cancel=lambda: guard.pending)
             if job.report == "-":
                 from tinbuild.report import report_text
 
                 click.echo(report_text(result.report), nl=False)  # the only thing on stdout
             guard.check()
-    except (KeyboardInterrupt, Cancelled) as exc:
+    except (KeyboardInterrupt, Cancelled, _KernelInterrupted) as exc:
         what = "Interrupted" if guard.signum == signal.SIGINT else "Terminated"
         written = _written(exc, result)
         if written:
@@ -500,6 +507,22 @@ def cli(ctx, quiet, verbose, **kwargs):
         log.removeHandler(handler)
         log.setLevel(old_logging[0])
         log.propagate = old_logging[1]
+
+
+class _KernelInterrupted(Exception):
+    """A signal raised inside a numba kernel: numba hands it back as a SystemError."""
+
+
+def _run(job, **kw):
+    try:
+        return run(job, names=flag, **kw)
+    except SystemError as exc:
+        cause = exc.__cause__ or exc.__context__
+        if isinstance(cause, KeyboardInterrupt):
+            stop = _KernelInterrupted(*exc.args)
+            stop.written = getattr(exc, "written", [])
+            raise stop from cause
+        raise
 
 
 def _written(exc: BaseException, result) -> list[str]:
@@ -543,6 +566,8 @@ def _job(kwargs: dict, guard: _InterruptGuard):
             return raw.read()
 
     values = {_FIELDS.get(k, k): v for k, v in kwargs.items()}
+    if values["report"] == "-" and (sys.stdout is None or sys.stdout.closed):
+        raise OutputError("standard output is closed: the report (--report -) cannot be written")
     return Job(**values, stdin=read_stdin if "-" in values["inputs"] else None)
 
 
@@ -568,6 +593,7 @@ def _progress_display(enabled: bool):
 
 def main(argv=None):
     """Console entry point (``tinbuild = tinbuild.cli.main:main``)."""
+    _InterruptGuard.keep_until_exit = True
     return cli.main(args=argv, prog_name="tinbuild")
 
 

@@ -1,0 +1,86 @@
+"""Faults found by the hostile-input review (issue 11) in the command's own part: each test is
+named after what broke, and checks the message, the exit code and that nothing was left."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")
+
+
+def _command(args, **kw):
+    code = "import sys; from tinbuild.cli.main import main; sys.exit(main())"
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+                          text=True, timeout=600, **kw)  # fmt: skip
+
+
+def test_tolerance_nan_is_a_usage_error(tmp_path, cli):
+    r = cli.run(MEUSE, "-o", tmp_path / "t.gpkg", "--tolerance", "nan", code=2)
+    assert "Invalid value for '--tolerance': --tolerance must be a finite number" in r.output
+    assert os.listdir(tmp_path) == []
+
+
+def test_closed_stdin_is_a_one_line_error(tmp_path):
+    r = _command(["-", "-o", tmp_path / "t.gpkg"], stdin=subprocess.DEVNULL, close_fds=True,
+                 preexec_fn=lambda: os.close(0))  # fmt: skip
+    assert r.returncode == 1, r.stderr
+    assert r.stderr.strip().splitlines() == [
+        "Error: standard input is closed: nothing to read for input -"
+    ]
+    assert os.listdir(tmp_path) == []
+
+
+def test_report_to_closed_stdout_is_an_error(tmp_path):
+    r = _command([MEUSE, "-o", tmp_path / "t.gpkg", "--report", "-"],
+                 preexec_fn=lambda: os.close(1))  # fmt: skip
+    assert r.returncode == 1
+    assert "standard output is closed: the report (--report -) cannot be written" in r.stderr
+    assert os.listdir(tmp_path) == []
+
+
+def test_preview_without_matplotlib_fails_before_the_work(tmp_path, cli, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
+    r = cli.run(MEUSE, "-o", tmp_path / "d.tif", "--res", "50", "--preview", tmp_path / "p.png",
+                code=1)  # fmt: skip
+    assert "Error: --preview needs matplotlib, which is not installed" in r.output
+    assert os.listdir(tmp_path) == []  # the DEM was not written either
+
+
+def test_second_signal_inside_a_kernel_exits_130_not_1(tmp_path, cli, monkeypatch):
+    """numba hands a KeyboardInterrupt raised inside a kernel back as a SystemError whose
+    cause is the interrupt (CPython's "returned a result with an exception set")."""
+    import tinbuild.tin
+
+    def interrupted_kernel(*args, **kwargs):
+        message = "CPUDispatcher(prepare) returned a result with an exception set"
+        raise SystemError(message) from KeyboardInterrupt()
+
+    monkeypatch.setattr(tinbuild.tin, "triangulate", interrupted_kernel)
+    r = cli.run(MEUSE, "-o", tmp_path / "t.gpkg", code=130)
+    assert r.output.strip().splitlines()[-1] == "Interrupted: nothing written."
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.skipif(not hasattr(os, "getpgid"), reason="POSIX signals")
+def test_signal_after_the_run_does_not_kill_the_process(tmp_path):
+    """The handlers stay until the process exits: a SIGTERM during the last moments is recorded
+    (exit 143 after the outputs were committed, or 0 once done), never a death by the signal."""
+    code = (
+        "import os, signal, sys\n"
+        "from tinbuild.cli import main as m\n"
+        "real = m.run\n"
+        "def run(job, **kw):\n"
+        "    result = real(job, **kw)\n"
+        "    os.kill(os.getpid(), signal.SIGTERM)  # arrives as the outputs are complete\n"
+        "    return result\n"
+        "m.run = run\n"
+        "sys.exit(m.main())\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code, MEUSE, "-o", str(tmp_path / "t.gpkg")],
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 143, (r.returncode, r.stderr)
+    assert "Terminated: stopped after writing" in r.stderr and "t.gpkg" in r.stderr
+    assert os.listdir(tmp_path) == ["t.gpkg"]
