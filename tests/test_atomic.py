@@ -1,13 +1,27 @@
 """Atomic output: refuse, check the folder, rename at the end, clean up on any error."""
 
+import errno
 import os
+import re
+import signal
 import stat
+import subprocess
 import sys
+import threading
+import time
 
 import pytest
 
 from tinbuild.errors import OutputError
-from tinbuild.io.atomic import STALE_SIDECARS, atomic_output
+from tinbuild.io import atomic
+from tinbuild.io.atomic import (
+    STALE_SIDECARS,
+    atomic_output,
+    check_replaceable,
+    commit_group,
+    deferred_signals,
+    remove_stale_temporaries,
+)
 
 SHP_SIDECARS = (".shx", ".dbf", ".prj", ".cpg")
 
@@ -101,10 +115,20 @@ def test_exception_midway_removes_temps_and_keeps_old_output(tmp_path, exc_type)
 
 def test_oserror_in_writer_becomes_output_error(tmp_path):
     out = tmp_path / "tin.gpkg"
-    with pytest.raises(OutputError, match="No space left"):
+    with pytest.raises(OutputError, match=r"cannot write .*tin\.gpkg: Input/output error"):
+        with atomic_output(out) as target:
+            target.tmp.write_bytes(b"x")
+            raise OSError(5, "Input/output error")
+    assert _listing(tmp_path) == []
+
+
+def test_enospc_in_writer_is_the_no_space_line(tmp_path):
+    out = tmp_path / "tin.gpkg"
+    with pytest.raises(OutputError) as info:
         with atomic_output(out) as target:
             target.tmp.write_bytes(b"x")
             raise OSError(28, "No space left on device")
+    assert str(info.value) == f"no space left on device writing {out}"
     assert _listing(tmp_path) == []
 
 
@@ -149,3 +173,473 @@ def test_failed_overwrite_keeps_stale_sidecars(tmp_path):
             raise ValueError("boom")
     assert _listing(tmp_path) == ["tin.prj", "tin.qix", "tin.shp"]
     assert (tmp_path / "tin.shp").read_bytes() == b"old"
+
+
+# --------------------------------------------------------------------------------------------
+# no clobbering at the moment of the rename
+
+
+def _race_in_threads(out, n=2, overwrite=False):
+    """n threads write ``out``; all pass the check before any renames. Returns the results."""
+    barrier = threading.Barrier(n)
+    results = [None] * n
+
+    def run(i):
+        try:
+            with atomic_output(out, overwrite=overwrite) as target:
+                target.tmp.write_bytes(f"writer {i}".encode())
+                barrier.wait(timeout=30)  # everyone is past the existence check
+            results[i] = "ok"
+        except OutputError as exc:
+            results[i] = str(exc)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(n)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    return results
+
+
+@pytest.mark.parametrize("rename", ["renameat2", "link"])
+def test_two_runs_writing_the_same_output_do_not_clobber(tmp_path, monkeypatch, rename):
+    if rename == "link":  # the fallback of kernels / libcs without renameat2
+        monkeypatch.setattr(atomic, "_renameat2", lambda: None)
+    elif atomic._renameat2() is None:
+        pytest.skip("no renameat2 here")
+    out = tmp_path / "tin.gpkg"
+    results = _race_in_threads(out, n=4)
+    assert results.count("ok") == 1, results
+    winner = results.index("ok")
+    for i, r in enumerate(results):
+        if i != winner:
+            assert r == f"{out} exists; use --overwrite to replace it"
+    assert out.read_bytes() == f"writer {winner}".encode()
+    assert _listing(tmp_path) == ["tin.gpkg"]
+
+
+def test_racing_runs_with_overwrite_all_succeed_and_leave_one_whole_file(tmp_path):
+    out = tmp_path / "tin.gpkg"
+    out.write_bytes(b"old")
+    results = _race_in_threads(out, n=3, overwrite=True)
+    assert results == ["ok"] * 3
+    assert out.read_bytes() in {f"writer {i}".encode() for i in range(3)}
+    assert _listing(tmp_path) == ["tin.gpkg"]
+
+
+_RACER = """
+import os, sys, time
+from tinbuild.io.atomic import atomic_output
+from tinbuild.errors import OutputError
+out, me, folder = sys.argv[1], sys.argv[2], sys.argv[3]
+try:
+    with atomic_output(out) as target:
+        target.tmp.write_bytes(b"process " + me.encode())
+        open(os.path.join(folder, "ready-" + me), "w").close()
+        deadline = time.time() + 30
+        while len([n for n in os.listdir(folder) if n.startswith("ready-")]) < 2:
+            assert time.time() < deadline
+            time.sleep(0.001)
+    print("ok")
+except OutputError as exc:
+    print(exc)
+"""
+
+
+def test_two_processes_writing_the_same_output_do_not_clobber(tmp_path):
+    """Two real processes, both past the existence check before either renames."""
+    folder = tmp_path / "sync"
+    folder.mkdir()
+    out = tmp_path / "dem.tif"
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _RACER, str(out), str(i), str(folder)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    outputs = [p.communicate(timeout=60) for p in procs]
+    assert all(p.returncode == 0 for p in procs), outputs
+    lines = [o.strip() for o, _ in outputs]
+    assert sorted(lines) == sorted(["ok", f"{out} exists; use --overwrite to replace it"]), lines
+    winner = lines.index("ok")
+    assert out.read_bytes() == f"process {winner}".encode()
+    assert _listing(tmp_path) == ["dem.tif", "sync"]
+
+
+def test_output_appearing_while_writing_is_refused_at_rename(tmp_path):
+    out = tmp_path / "tin.shp"
+    with pytest.raises(OutputError, match=r"tin\.dbf exists; use --overwrite to replace it"):
+        with atomic_output(out, sidecars=SHP_SIDECARS) as target:
+            for ext in (".shx", ".dbf"):
+                target.sidecar(ext).write_bytes(b"new")
+            target.tmp.write_bytes(b"new")
+            (tmp_path / "tin.dbf").write_bytes(b"someone else's")
+    # nothing of ours was renamed in (the .shx neither): all or none
+    assert _listing(tmp_path) == ["tin.dbf"]
+    assert (tmp_path / "tin.dbf").read_bytes() == b"someone else's"
+
+
+# --------------------------------------------------------------------------------------------
+# only regular files are replaced
+
+
+def _fifo(path):
+    os.mkfifo(path)
+    return path
+
+
+def _socket(path):
+    import socket
+
+    s = socket.socket(socket.AF_UNIX)
+    s.bind(str(path))
+    s.close()
+    return path
+
+
+def _char_device(path):
+    if os.geteuid() != 0:
+        pytest.skip("making a device node needs root")
+    try:  # the same device as /dev/null (1, 3), but our own node under tmp_path
+        os.mknod(path, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    except PermissionError:
+        pytest.skip("device nodes cannot be made here (no CAP_MKNOD)")
+    return path
+
+
+SPECIAL = {
+    "FIFO (named pipe)": (_fifo, stat.S_ISFIFO),
+    "socket": (_socket, stat.S_ISSOCK),
+    "character device": (_char_device, stat.S_ISCHR),
+}
+
+
+@pytest.mark.parametrize("kind", list(SPECIAL))
+@pytest.mark.parametrize("overwrite", [False, True])
+def test_device_fifo_or_socket_output_is_never_replaced(tmp_path, kind, overwrite):
+    make, is_kind = SPECIAL[kind]
+    node = make(tmp_path / "out.gpkg")
+    with pytest.raises(OutputError) as info:
+        with atomic_output(node, overwrite=overwrite) as target:
+            target.tmp.write_bytes(b"would replace the node")
+    assert str(info.value) == (
+        f"cannot write {node}: it is a {kind}, not a regular file (tinbuild replaces only "
+        "regular files, --overwrite or not)"
+    )
+    assert is_kind(os.lstat(node).st_mode)
+    assert _listing(tmp_path) == ["out.gpkg"]
+
+
+@pytest.mark.parametrize("kind", list(SPECIAL))
+def test_symlink_to_a_device_is_refused_too(tmp_path, kind):
+    make, is_kind = SPECIAL[kind]
+    node = make(tmp_path / "node")
+    (tmp_path / "out.tif").symlink_to(node)
+    with pytest.raises(OutputError, match=f"it is a {re.escape(kind)}"):
+        check_replaceable(tmp_path / "out.tif")
+    with pytest.raises(OutputError, match="not a regular file"):
+        with atomic_output(tmp_path / "out.tif", overwrite=True) as target:
+            target.tmp.write_bytes(b"x")
+    assert is_kind(os.lstat(node).st_mode) and os.path.islink(tmp_path / "out.tif")
+
+
+def test_sidecar_that_is_a_fifo_is_refused(tmp_path):
+    _fifo(tmp_path / "tin.dbf")
+    with pytest.raises(OutputError, match=r"tin\.dbf: it is a FIFO"):
+        with atomic_output(tmp_path / "tin.shp", overwrite=True, sidecars=SHP_SIDECARS):
+            pass
+    assert stat.S_ISFIFO(os.lstat(tmp_path / "tin.dbf").st_mode)
+
+
+def test_fifo_appearing_while_writing_is_refused_at_rename(tmp_path):
+    out = tmp_path / "tin.gpkg"
+    with pytest.raises(OutputError, match="it is a FIFO"):
+        with atomic_output(out, overwrite=True) as target:
+            target.tmp.write_bytes(b"new")
+            _fifo(out)
+    assert stat.S_ISFIFO(os.lstat(out).st_mode)
+    assert _listing(tmp_path) == ["tin.gpkg"]
+
+
+def test_regular_file_and_symlink_to_one_are_replaceable(tmp_path):
+    (tmp_path / "real.tif").write_bytes(b"old")
+    (tmp_path / "link.tif").symlink_to(tmp_path / "real.tif")
+    (tmp_path / "dangling.tif").symlink_to(tmp_path / "nowhere.tif")
+    for name in ("real.tif", "link.tif", "dangling.tif", "absent.tif"):
+        check_replaceable(tmp_path / name)
+    with atomic_output(tmp_path / "link.tif", overwrite=True) as target:
+        target.tmp.write_bytes(b"new")
+    # the link itself is replaced by the new file; what it pointed to is untouched
+    assert not os.path.islink(tmp_path / "link.tif")
+    assert (tmp_path / "link.tif").read_bytes() == b"new"
+    assert (tmp_path / "real.tif").read_bytes() == b"old"
+
+
+# --------------------------------------------------------------------------------------------
+# commit groups: the outputs of one run, all or none
+
+
+def _write(path, data, **kw):
+    with atomic_output(path, **kw) as target:
+        target.tmp.write_bytes(data)
+
+
+def _write_shp(folder, stem, tag, **kw):
+    with atomic_output(folder / f"{stem}.shp", sidecars=SHP_SIDECARS, **kw) as target:
+        for ext in (".shx", ".dbf"):
+            target.sidecar(ext).write_bytes(tag + ext.encode())
+        target.tmp.write_bytes(tag + b".shp")
+
+
+def test_commit_group_renames_everything_at_its_end(tmp_path):
+    with commit_group() as group:
+        _write(tmp_path / "a.gpkg", b"A")
+        _write_shp(tmp_path, "b", b"B")
+        # written, not yet visible
+        assert not (tmp_path / "a.gpkg").exists() and not (tmp_path / "b.shp").exists()
+        assert group.pending == [tmp_path / "a.gpkg", tmp_path / "b.shp"]
+    assert group.committed == [tmp_path / "a.gpkg", tmp_path / "b.shp"]
+    assert _listing(tmp_path) == ["a.gpkg", "b.dbf", "b.shp", "b.shx"]
+    assert (tmp_path / "b.dbf").read_bytes() == b"B.dbf"
+
+
+def test_exception_in_commit_group_renames_nothing(tmp_path):
+    (tmp_path / "a.gpkg").write_bytes(b"old A")
+    with pytest.raises(KeyboardInterrupt):
+        with commit_group() as group:
+            _write(tmp_path / "a.gpkg", b"A", overwrite=True)
+            _write(tmp_path / "b.tif", b"B")
+            raise KeyboardInterrupt
+    assert group.committed == []
+    assert _listing(tmp_path) == ["a.gpkg"]
+    assert (tmp_path / "a.gpkg").read_bytes() == b"old A"
+
+
+def test_failing_writer_in_commit_group_leaves_nothing_of_the_others(tmp_path):
+    with pytest.raises(OutputError, match="no space left"):
+        with commit_group():
+            _write(tmp_path / "a.gpkg", b"A")
+            with atomic_output(tmp_path / "b.tif") as target:
+                target.tmp.write_bytes(b"half")
+                raise OSError(28, "No space left on device")
+    assert _listing(tmp_path) == []
+
+
+def test_clobber_found_at_commit_renames_none_of_the_group(tmp_path):
+    with pytest.raises(OutputError, match=r"c\.tif exists; use --overwrite"):
+        with commit_group() as group:
+            _write(tmp_path / "a.gpkg", b"A")
+            _write_shp(tmp_path, "b", b"B")
+            _write(tmp_path / "c.tif", b"C")
+            (tmp_path / "c.tif").write_bytes(b"another run's")
+    assert group.committed == []
+    assert _listing(tmp_path) == ["c.tif"]
+    assert (tmp_path / "c.tif").read_bytes() == b"another run's"
+
+
+def test_rename_failing_midway_restores_every_old_file(tmp_path, monkeypatch):
+    """The 4th rename of the commit fails (an I/O error): the three done are undone."""
+    old = {"a.gpkg": b"old A", "b.shp": b"old B.shp", "b.dbf": b"old B.dbf", "b.prj": b"old"}
+    for name, data in old.items():
+        (tmp_path / name).write_bytes(data)
+    with commit_group() as group:
+        _write(tmp_path / "a.gpkg", b"A", overwrite=True)
+        _write_shp(tmp_path, "b", b"B", overwrite=True)
+        _write(tmp_path / "c.tif", b"C")
+        calls = []
+        real_replace = os.replace
+
+        def failing_replace(src, dst):
+            if os.path.basename(os.fspath(src)).startswith(".b.") and dst == tmp_path / "b.shp":
+                calls.append(dst)
+                raise OSError(5, "Input/output error")
+            return real_replace(src, dst)
+
+        monkeypatch.setattr(os, "replace", failing_replace)
+        with pytest.raises(OutputError, match=r"cannot write .*b\.shp: Input/output error"):
+            group.commit()
+        monkeypatch.setattr(os, "replace", real_replace)
+    assert calls and group.committed == []
+    assert _listing(tmp_path) == sorted(old)
+    for name, data in old.items():
+        assert (tmp_path / name).read_bytes() == data
+
+
+def test_commit_group_is_per_thread(tmp_path):
+    seen = {}
+
+    def other():
+        _write(tmp_path / "other.tif", b"O")  # not in the main thread's group
+        seen["visible"] = (tmp_path / "other.tif").exists()
+
+    with commit_group() as group:
+        t = threading.Thread(target=other)
+        t.start()
+        t.join()
+        _write(tmp_path / "mine.tif", b"M")
+        assert not (tmp_path / "mine.tif").exists()
+    assert seen == {"visible": True}
+    assert group.committed == [tmp_path / "mine.tif"]
+
+
+def test_commit_inside_the_group_then_more_outputs(tmp_path):
+    with commit_group() as group:
+        _write(tmp_path / "a.tif", b"A")
+        assert group.commit() == [tmp_path / "a.tif"]
+        assert (tmp_path / "a.tif").exists()
+        _write(tmp_path / "b.tif", b"B")
+        assert not (tmp_path / "b.tif").exists()
+    assert group.committed == [tmp_path / "a.tif", tmp_path / "b.tif"]
+
+
+def test_sigterm_during_commit_is_held_until_every_output_is_in_place(tmp_path, monkeypatch):
+    """A SIGTERM arriving at the first rename: the commit completes, then the signal acts."""
+    got = []
+
+    def on_term(signum, frame):
+        got.append([n for n in ("a.tif", "b.tif", "c.tif") if (tmp_path / n).exists()])
+        raise KeyboardInterrupt
+
+    old_handler = signal.signal(signal.SIGTERM, on_term)
+    real_link = os.link
+    sent = []
+
+    def link_and_signal(*args, **kwargs):
+        if not sent:
+            sent.append(True)
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # the handler would run here, between two renames
+        return real_link(*args, **kwargs)
+
+    monkeypatch.setattr(atomic, "_renameat2", lambda: None)  # renames through os.link
+    monkeypatch.setattr(os, "link", link_and_signal)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with commit_group() as group:
+                for name in ("a.tif", "b.tif", "c.tif"):
+                    _write(tmp_path / name, name.encode())
+    finally:
+        signal.signal(signal.SIGTERM, old_handler)
+    assert sent
+    assert got == [["a.tif", "b.tif", "c.tif"]]  # the handler ran after the whole commit
+    assert len(group.committed) == 3
+    assert _listing(tmp_path) == ["a.tif", "b.tif", "c.tif"]
+
+
+def test_deferred_signals_raise_the_signal_again_at_the_end():
+    with pytest.raises(KeyboardInterrupt):
+        with deferred_signals() as received:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(100):  # let Python run its signal handler
+                time.sleep(0.001)
+            assert received == [signal.SIGINT]  # recorded, no KeyboardInterrupt yet
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+# --------------------------------------------------------------------------------------------
+# temporaries: names and stale ones
+
+
+def _age(path, seconds):
+    t = time.time() - seconds
+    os.utime(path, (t, t), follow_symlinks=False)
+
+
+def test_remove_stale_temporaries_removes_only_ours_and_only_old(tmp_path):
+    day = 86400
+    ours_old = [
+        ".tin.tinbuild-tmp-0123456789ab.gpkg",
+        ".tin.tinbuild-tmp-0123456789ab.gpkg-journal",
+        ".dem.tinbuild-tmp-aaaaaaaaaaaa.tif.aux.xml",
+        ".x.tinbuild-tmp-bbbbbbbbbbbb",
+    ]
+    ours_fresh = [".run.tinbuild-tmp-cccccccccccc.shp"]
+    # one file of a token is fresh: the run may still be at work, all of its files stay
+    mixed = [".m.tinbuild-tmp-dddddddddddd.shp", ".m.tinbuild-tmp-dddddddddddd.dbf"]
+    others = ["tin.tinbuild-tmp-0123456789ab.gpkg", ".tin.tinbuild-tmp-0123456789.gpkg",
+              ".tin.tinbuild-tmp-0123456789abc.gpkg", ".tin.tinbuild-tmp-0123456789ab.gpkg~",
+              ".tin.tinbuild-tmp-XYZ456789abc.gpkg", "tin.gpkg", ".tin.gpkg.tmp"]  # fmt: skip
+    for name in ours_old + ours_fresh + mixed + others:
+        (tmp_path / name).write_bytes(b"x")
+    for name in ours_old + others + mixed[:1]:
+        _age(tmp_path / name, 2 * day)
+    folder = tmp_path / ".d.tinbuild-tmp-eeeeeeeeeeee.gpkg"  # a folder: never ours
+    folder.mkdir()
+    link = tmp_path / ".l.tinbuild-tmp-ffffffffffff.gpkg"
+    link.symlink_to(tmp_path / "tin.gpkg")
+    _age(link, 2 * day)
+    _age(folder, 2 * day)
+    removed = remove_stale_temporaries(tmp_path)
+    assert sorted(p.name for p in removed) == sorted(ours_old)
+    assert _listing(tmp_path) == sorted(ours_fresh + mixed + others + [folder.name, link.name])
+    assert (tmp_path / "tin.gpkg").read_bytes() == b"x"
+
+
+def test_atomic_output_removes_stale_temporaries_of_its_folder(tmp_path):
+    stale = tmp_path / ".old.tinbuild-tmp-0123456789ab.gpkg"
+    stale.write_bytes(b"left by a killed run")
+    _age(stale, 3 * 86400)
+    fresh = tmp_path / ".busy.tinbuild-tmp-123456789abc.gpkg"
+    fresh.write_bytes(b"another run at work")
+    _write(tmp_path / "new.tif", b"N")
+    assert _listing(tmp_path) == [fresh.name, "new.tif"]
+
+
+def test_temporary_names_carry_the_token_and_only_plain_characters(tmp_path):
+    with atomic_output(tmp_path / "a\nb c\té.gpkg") as target:
+        assert "\n" not in target.tmp.name and " " not in target.tmp.name
+        assert atomic._TMP_NAME.fullmatch(target.tmp.name)
+        assert atomic._TMP_NAME.fullmatch(target.tmp.name + "-journal")
+        assert atomic._TMP_NAME.fullmatch(target.sidecar(".tif.aux.xml").name)
+        target.tmp.write_bytes(b"x")
+    assert _listing(tmp_path) == ["a\nb c\té.gpkg"]
+
+
+def test_long_output_name_gives_a_temporary_name_within_name_max(tmp_path):
+    name = "x" * 240 + ".gpkg"
+    with atomic_output(tmp_path / name) as target:
+        assert len(os.fsencode(target.tmp.name)) < 255
+        target.tmp.write_bytes(b"x")
+    assert _listing(tmp_path) == [name]
+
+
+@pytest.mark.parametrize("rename", ["renameat2", "link", "neither"])
+def test_the_rename_itself_refuses_an_existing_target(tmp_path, monkeypatch, rename):
+    """The no-clobber rename primitive, with each of its ways (no check before it)."""
+    if rename != "renameat2":
+        monkeypatch.setattr(atomic, "_renameat2", lambda: None)
+    elif atomic._renameat2() is None:
+        pytest.skip("no renameat2 here")
+    if rename == "neither":  # a file system without hard links
+
+        def no_links(*args, **kwargs):
+            raise OSError(errno.EPERM, "Operation not permitted")
+
+        monkeypatch.setattr(os, "link", no_links)
+    src, dst = tmp_path / "src", tmp_path / "dst"
+    src.write_bytes(b"new")
+    dst.write_bytes(b"theirs")
+    with pytest.raises(FileExistsError):
+        atomic._rename_noreplace(src, dst)
+    assert src.read_bytes() == b"new" and dst.read_bytes() == b"theirs"
+    dst.unlink()
+    atomic._rename_noreplace(src, dst)
+    assert dst.read_bytes() == b"new" and not src.exists()
+
+
+def test_commit_refuses_at_the_rename_even_past_its_check(tmp_path, monkeypatch):
+    """The target appears after the commit's own check, right before the rename."""
+    real_check = atomic._Pending.check
+
+    def check_then_someone_writes(self):
+        real_check(self)
+        self.target.final.write_bytes(b"another run's")
+
+    monkeypatch.setattr(atomic._Pending, "check", check_then_someone_writes)
+    with pytest.raises(OutputError, match=r"tin\.gpkg exists; use --overwrite to replace it"):
+        _write(tmp_path / "tin.gpkg", b"mine")
+    assert (tmp_path / "tin.gpkg").read_bytes() == b"another run's"
+    assert _listing(tmp_path) == ["tin.gpkg"]

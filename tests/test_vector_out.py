@@ -752,7 +752,7 @@ def test_error_inside_the_bulk_geopackage_writer_leaves_nothing(tmp_path, tin, m
         return real(*args)
 
     monkeypatch.setattr(gpkg, "_write_table_pages", broken)
-    with pytest.raises(OutputError, match="No space left on device"):
+    with pytest.raises(OutputError, match=r"no space left on device writing .*tin\.gpkg$"):
         write_tin(out, tin, overwrite=True)
     assert len(calls) == 3
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
