@@ -38,7 +38,7 @@ import numpy as np
 from tinbuild._jit import jit
 from tinbuild.errors import OutputError
 
-__all__ = ["append_rows", "geometry_blobs"]
+__all__ = ["append_rows", "check_complete", "geometry_blobs"]
 
 _PAGE_LEAF = 13
 _PAGE_INTERIOR = 5
@@ -763,5 +763,46 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
                     f'INSERT INTO "{rtree}_parent" (nodeno, parentnode) VALUES (?, ?)',
                     parents.tolist(),
                 )
+    finally:
+        con.close()
+
+
+def check_complete(path, features: dict[str, int]) -> None:
+    """Raise :class:`OutputError` unless the GeoPackage at ``path`` is whole.
+
+    GDAL can fail to write a layer without telling (a full disk while it creates or fills a
+    table): so every layer of ``features`` (name -> feature count) must be there with its
+    count, no SQLite journal may be left (an unfinished transaction), and the file must be as
+    long as its header says.
+    """
+    path = os.fspath(path)
+    incomplete = OutputError(f"cannot write {path}: the file came out incomplete")
+    if any(os.path.exists(path + s) for s in ("-journal", "-wal")):
+        raise incomplete
+    with open(path, "rb") as fh:
+        header = fh.read(100)
+    if len(header) < 100 or header[:16] != b"SQLite format 3\x00":
+        raise incomplete
+    page_size = int.from_bytes(header[16:18], "big")
+    page_size = 65536 if page_size == 1 else page_size
+    n_pages = int.from_bytes(header[28:32], "big")
+    # the page count in the header is valid when its "version-valid-for" is the change counter
+    if header[92:96] == header[24:28] and os.path.getsize(path) != n_pages * page_size:
+        raise incomplete
+    from urllib.parse import quote
+
+    con = sqlite3.connect(f"file:{quote(path)}?mode=ro", uri=True)
+    try:
+        for name, n in features.items():
+            row = con.execute(
+                "SELECT feature_count FROM gpkg_ogr_contents WHERE lower(table_name) = lower(?)",
+                (name,),
+            ).fetchone()
+            if row is None or row[0] != n:
+                raise incomplete
+            if n < 100_000 and con.execute(f'SELECT count(*) FROM "{name}"').fetchone()[0] != n:
+                raise incomplete
+    except sqlite3.DatabaseError:
+        raise incomplete from None
     finally:
         con.close()

@@ -415,8 +415,86 @@ def _write_gpkg(
             _pyogrio_write(target.tmp, name, wkb, cols, gtype, crs_wkt, True, "GPKG")
             seconds["write"] += time.perf_counter() - t0
             features[name] = int(len(wkb))
+        gpkg.check_complete(target.tmp, features)
         if progress is not None:
             progress(4, 4)
+
+
+# --------------------------------------------------------------------------------------------
+# GDAL does not report a write that failed when the file is closed (a full disk): pyogrio
+# returns as if all was well and the file is cut short. So each file GDAL wrote is checked for
+# its end before it is renamed into place.
+
+
+def _incomplete(path) -> OutputError:
+    return OutputError(f"cannot write {os.fspath(path)}: the file came out incomplete")
+
+
+def _check_geojson_complete(path) -> None:
+    """A GeoJSON FeatureCollection as GDAL writes it ends with its closing brackets and a
+    newline (any cut removes some of it)."""
+    with open(path, "rb") as fh:
+        fh.seek(max(0, os.path.getsize(path) - 16))
+        tail = fh.read()
+    if not tail.endswith(b"\n]\n}\n"):
+        raise _incomplete(path)
+
+
+def _flatgeobuf_field(header: bytes, k: int, fmt: str, default):
+    """Field ``k`` of the FlatGeobuf header (a FlatBuffers table), or its default."""
+    import struct
+
+    root = struct.unpack_from("<I", header, 0)[0]
+    vtable = root - struct.unpack_from("<i", header, root)[0]
+    vtable_size = struct.unpack_from("<H", header, vtable)[0]
+    if 4 + 2 * k >= vtable_size:
+        return default
+    offset = struct.unpack_from("<H", header, vtable + 4 + 2 * k)[0]
+    return default if offset == 0 else struct.unpack_from(fmt, header, root + offset)[0]
+
+
+def _check_flatgeobuf_complete(path, n_features: int) -> None:
+    """A FlatGeobuf file (https://flatgeobuf.org): magic, header, packed Hilbert R-tree, then
+    the features, each a 4-byte size and its bytes. The index leaves hold each feature's
+    offset: the one furthest in must end exactly at the end of the file."""
+    import struct
+
+    size = os.path.getsize(path)
+    with open(path, "rb") as fh:
+        head = fh.read(12)
+        if len(head) < 12 or head[:3] != b"fgb":
+            raise _incomplete(path)
+        header = fh.read(struct.unpack_from("<I", head, 8)[0])
+        try:
+            count = _flatgeobuf_field(header, 8, "<Q", 0)  # features_count
+            node_size = _flatgeobuf_field(header, 9, "<H", 16)  # index_node_size
+        except struct.error:  # the header is cut short
+            raise _incomplete(path) from None
+        if count != n_features:
+            raise _incomplete(path)
+        if count == 0:
+            return
+        if node_size < 2:  # no index: read through to the last feature
+            import pyogrio.raw
+
+            pyogrio.raw.read(path, skip_features=count - 1, max_features=1)
+            return
+        nodes = level = count
+        while True:  # the R-tree's levels, leaves last
+            level = -(-level // node_size)
+            nodes += level
+            if level == 1:
+                break
+        features_start = 12 + len(header) + 40 * nodes
+        fh.seek(features_start - 40 * count)
+        leaves = np.fromfile(fh, dtype=[("box", "<f8", 4), ("offset", "<u8")], count=count)
+        if len(leaves) != count:
+            raise _incomplete(path)
+        last = int(leaves["offset"].max())
+        fh.seek(features_start + last)
+        prefix = fh.read(4)
+    if len(prefix) < 4 or features_start + last + 4 + struct.unpack("<I", prefix)[0] != size:
+        raise _incomplete(path)
 
 
 def write_tin(
@@ -535,6 +613,10 @@ def write_tin(
             seconds["geometry"] += time.perf_counter() - t0
             t0 = time.perf_counter()
             _pyogrio_write(target.tmp, "triangles", geometry, columns, poly, crs_wkt, False, driver)
+            if driver == "GeoJSON":
+                _check_geojson_complete(target.tmp)
+            elif driver == "FlatGeobuf":
+                _check_flatgeobuf_complete(target.tmp, len(ids))
             seconds["write"] += time.perf_counter() - t0
             if progress is not None:
                 progress(1, 1)
