@@ -10,9 +10,11 @@ can be built directly, bottom-up, in the SQLite file format (https://www.sqlite.
    R-tree virtual table ``rtree_<layer>_geom`` and its triggers, all exactly as GDAL makes
    them. The empty table is one leaf page, its root.
 2. :func:`_leaf_pages` packs the records (``fid`` as the rowid, the GeoPackage geometry blob,
-   the attributes) into table-leaf pages appended to the file; :func:`_interior_pages` builds
-   the interior levels, the top one written over the table's root page, so the schema is
-   unchanged. The header's page count and change counter are updated.
+   the attributes) into table-leaf pages appended to the file, a chunk of rows at a time
+   (:data:`CHUNK_BYTES` of pages, made ahead of the writes in a second thread), so that memory
+   never holds a whole table; :func:`_interior_pages` builds the interior levels, the top one
+   written over the table's root page, so the schema is unchanged. The header's page count and
+   change counter are updated.
 3. The R-tree is packed bottom-up (Sort-Tile-Recursive, :func:`_rtree`) in the node format of
    SQLite's rtree module (big-endian cells: rowid, then float32 minx maxx miny maxy rounded
    outwards; at most 51 cells a node, the root's first two bytes the depth); its ``_rowid``
@@ -32,6 +34,8 @@ from __future__ import annotations
 
 import os
 import sqlite3
+from collections import deque
+from itertools import islice
 
 import numpy as np
 
@@ -236,8 +240,10 @@ def _leaf_pages(
     page_size,
     scratch,
     scratch_bytes,
+    first_rowid,
 ):
-    """Pack rows 1..N into SQLite table-leaf pages.
+    """Pack N rows, rowids ``first_rowid`` .. ``first_rowid + N - 1``, into SQLite table-leaf
+    pages.
 
     points (and point_bytes), vertex_ids (N, k), polygon, dim, srs_id: the geometry, written
     in place as the GeoPackage blob of :func:`_write_blob` (blob_len bytes); kinds (C,)
@@ -266,7 +272,7 @@ def _leaf_pages(
     n_cells = 0
     content = page_size  # the cell content area grows down from the end of the page
     for i in range(n):
-        rowid = np.int64(i + 1)
+        rowid = np.int64(first_rowid + i)
         header = 1 + 1 + geom_header  # size byte, fid NULL, geom
         body = blob_len if has_geom else 0
         for c in range(n_cols):
@@ -522,17 +528,9 @@ def _rtree(points, vertex_ids, node_size: int):
     return blobs, parent_rows, leaf_of
 
 
-def _write_table_pages(fh, root_page: int, first_free: int, page_size: int, leaves, last):
-    """Append the B-tree of one table; returns the next free page number."""
-    if len(leaves) == 1:
-        fh.seek((root_page - 1) * page_size)
-        fh.write(leaves[0].tobytes())
-        return first_free
-    numbers = np.arange(first_free, first_free + len(leaves), dtype=np.int64)
-    fh.seek((first_free - 1) * page_size)
-    leaves.tofile(fh)
-    next_free = first_free + len(leaves)
-    keys = last
+def _interior_levels(fh, root_page: int, next_free: int, page_size: int, numbers, keys):
+    """Append the interior levels over the leaf pages ``numbers`` (largest rowid ``keys``),
+    the top one written over the table's root page; returns the next free page number."""
     while True:
         pages, keys, _ = _interior_pages(numbers, keys, page_size)
         if len(pages) == 1:
@@ -545,39 +543,88 @@ def _write_table_pages(fh, root_page: int, first_free: int, page_size: int, leav
         next_free += len(pages)
 
 
-def _int_table_leaves(values: np.ndarray, page_size: int):
-    """Leaf pages of a table (rowid INTEGER PRIMARY KEY, one integer column), rowids 1..N."""
-    n = len(values)
-    none = np.zeros((n, 0), dtype=np.int64)
-    scratch = np.zeros(1)
-    empty_points = np.zeros((1, 3))
-    return _leaf_pages(
-        empty_points,
-        empty_points.view(np.uint8).reshape(1, 24),
-        none,
-        False,
-        2,
-        0,
-        0,
-        np.array([_KIND_INT], dtype=np.int64),
-        np.array([0], dtype=np.int64),
-        np.ascontiguousarray(values, dtype=np.int64)[None, :],
-        np.zeros((0, n)),
-        np.zeros((0, n), dtype=np.int64),
-        page_size,
-        scratch,
-        scratch.view(np.uint8),
+def _in_order(pool, fn, items, ahead: int = 2):
+    """``fn(*item)`` of each item, computed in ``pool`` at most ``ahead`` items in advance,
+    yielded in order (so that at most ``ahead + 1`` results are held at a time)."""
+    items = iter(items)
+    futures = deque(pool.submit(fn, *item) for item in islice(items, ahead))
+    while futures:
+        done = futures.popleft()
+        item = next(items, None)
+        if item is not None:
+            futures.append(pool.submit(fn, *item))
+        yield done.result()
+
+
+def _write_table_pages(fh, pool, root_page: int, first_free: int, page_size: int, n_rows, make):
+    """Write the B-tree of one table with rows 1..``n_rows``; returns the next free page.
+
+    The leaf pages are made in chunks of rows by ``make(first_row, stop_row)`` -> (pages,
+    largest rowid of each page), computed in ``pool`` ahead of the writes and appended to the
+    file from page ``first_free`` on, so that memory holds a few chunks, never the table.
+    Each chunk starts a new page (its last one may be partly full: a valid B-tree all the same).
+    A table that fits one page is written over its root page.
+    """
+    chunk = _chunk_rows(make)
+    bounds = [(a, min(a + chunk, n_rows + 1)) for a in range(1, n_rows + 1, chunk)] or [(1, 1)]
+    numbers, keys = [], []
+    next_free = first_free
+    for pages, last in _in_order(pool, make, bounds):
+        if len(bounds) == 1 and len(pages) == 1:
+            fh.seek((root_page - 1) * page_size)
+            fh.write(pages[0].tobytes())
+            return first_free
+        fh.seek((next_free - 1) * page_size)
+        pages.tofile(fh)
+        numbers.append(np.arange(next_free, next_free + len(pages), dtype=np.int64))
+        keys.append(last)
+        next_free += len(pages)
+        del pages, last
+    return _interior_levels(
+        fh, root_page, next_free, page_size, np.concatenate(numbers), np.concatenate(keys)
     )
 
 
-def _build_table(job):
-    """Leaf pages of one table and, if it has one, of its R-tree (see :func:`_rtree`)."""
-    t, points, has_z, srs_id, page_size, node_size = job
-    leaves = _table_leaves((t, points, has_z, srs_id, page_size))
-    if node_size is None:
-        return leaves, None
-    blobs, parents, leaf_of = _rtree(points, t["vertex_ids"], node_size)
-    return leaves, (blobs, parents, _int_table_leaves(leaf_of, page_size))
+CHUNK_BYTES = 32 << 20
+"""About how many bytes of leaf pages one chunk of rows makes (the writer holds a few)."""
+
+
+def _chunk_rows(make) -> int:
+    return max(1024, CHUNK_BYTES // max(1, getattr(make, "row_bytes", 64)))
+
+
+class _IntTable:
+    """Leaf pages of a table (rowid INTEGER PRIMARY KEY, one integer column), by chunks."""
+
+    row_bytes = 24
+
+    def __init__(self, values: np.ndarray, page_size: int):
+        self.values = values
+        self.page_size = page_size
+
+    def __call__(self, start: int, stop: int):
+        values = np.ascontiguousarray(self.values[start - 1 : stop - 1], dtype=np.int64)
+        n = len(values)
+        scratch = np.zeros(1)
+        empty_points = np.zeros((1, 3))
+        return _leaf_pages(
+            empty_points,
+            empty_points.view(np.uint8).reshape(1, 24),
+            np.zeros((n, 0), dtype=np.int64),
+            False,
+            2,
+            0,
+            0,
+            np.array([_KIND_INT], dtype=np.int64),
+            np.array([0], dtype=np.int64),
+            values[None, :],
+            np.zeros((0, n)),
+            np.zeros((0, n), dtype=np.int64),
+            self.page_size,
+            scratch,
+            scratch.view(np.uint8),
+            start,
+        )
 
 
 def _text4_codes(values: np.ndarray) -> np.ndarray:
@@ -598,47 +645,65 @@ def _text4_codes(values: np.ndarray) -> np.ndarray:
     return (code[:, 0] << 24) | (code[:, 1] << 16) | (code[:, 2] << 8) | code[:, 3]
 
 
-def _table_leaves(job):
-    """The geometry blobs and leaf pages of one table (see :func:`_leaf_pages`)."""
-    t, points, has_z, srs_id, page_size = job
-    vertex_ids = np.ascontiguousarray(t["vertex_ids"], dtype=np.int64)
-    dim = 3 if has_z else 2
-    kinds, slots, int_rows, real_rows = [], [], [], []
-    for values in t["columns"].values():
-        values = np.asarray(values)
-        if values.dtype.kind in "US":
-            kinds.append(_KIND_TEXT4)
-            slots.append(len(int_rows))
-            int_rows.append(_text4_codes(values))
-        elif np.issubdtype(values.dtype, np.integer):
-            kinds.append(_KIND_INT)
-            slots.append(len(int_rows))
-            int_rows.append(values.astype(np.int64))
-        else:
-            kinds.append(_KIND_REAL)
-            slots.append(len(real_rows))
-            real_rows.append(values.astype(np.float64))
-    n = len(vertex_ids)
-    ints = np.stack(int_rows) if int_rows else np.zeros((0, n), dtype=np.int64)
-    reals = np.stack(real_rows) if real_rows else np.zeros((0, n), dtype=np.float64)
-    scratch = np.zeros(1)
-    return _leaf_pages(
-        points,
-        points.view(np.uint8).reshape(len(points), 24),
-        vertex_ids,
-        bool(t["polygon"]),
-        dim,
-        srs_id,
-        _blob_size(vertex_ids.shape[1], bool(t["polygon"]), dim),
-        np.array(kinds, dtype=np.int64),
-        np.array(slots, dtype=np.int64),
-        ints,
-        reals,
-        reals.view(np.int64),
-        page_size,
-        scratch,
-        scratch.view(np.uint8),
-    )
+class _FeatureTable:
+    """Leaf pages of one feature table (see :func:`_leaf_pages`), by chunks of rows: the
+    geometry blobs and the attributes of a chunk are made from the table's arrays only then."""
+
+    def __init__(self, t: dict, points: np.ndarray, has_z: bool, srs_id: int, page_size: int):
+        self.vertex_ids = np.asarray(t["vertex_ids"])
+        self.polygon = bool(t["polygon"])
+        self.points = points
+        self.dim = 3 if has_z else 2
+        self.srs_id = srs_id
+        self.page_size = page_size
+        self.blob_len = _blob_size(self.vertex_ids.shape[1], self.polygon, self.dim)
+        kinds, slots, self.int_columns, self.real_columns = [], [], [], []
+        for values in t["columns"].values():
+            values = np.asarray(values)
+            if values.dtype.kind in "US":
+                kinds.append(_KIND_TEXT4)
+                slots.append(len(self.int_columns))
+                self.int_columns.append((values, _text4_codes))
+            elif np.issubdtype(values.dtype, np.integer):
+                kinds.append(_KIND_INT)
+                slots.append(len(self.int_columns))
+                self.int_columns.append((values, None))
+            else:
+                kinds.append(_KIND_REAL)
+                slots.append(len(self.real_columns))
+                self.real_columns.append(values)
+        self.kinds = np.array(kinds, dtype=np.int64)
+        self.slots = np.array(slots, dtype=np.int64)
+        self.row_bytes = 32 + self.blob_len + 8 * len(kinds)
+
+    def __call__(self, start: int, stop: int):
+        i0, i1 = start - 1, stop - 1
+        n = i1 - i0
+        ints = np.empty((len(self.int_columns), n), dtype=np.int64)
+        for k, (values, convert) in enumerate(self.int_columns):
+            ints[k] = values[i0:i1] if convert is None else convert(values[i0:i1])
+        reals = np.empty((len(self.real_columns), n), dtype=np.float64)
+        for k, values in enumerate(self.real_columns):
+            reals[k] = values[i0:i1]
+        scratch = np.zeros(1)
+        return _leaf_pages(
+            self.points,
+            self.points.view(np.uint8).reshape(len(self.points), 24),
+            np.ascontiguousarray(self.vertex_ids[i0:i1], dtype=np.int64),
+            self.polygon,
+            self.dim,
+            self.srs_id,
+            self.blob_len,
+            self.kinds,
+            self.slots,
+            ints,
+            reals,
+            reals.view(np.int64),
+            self.page_size,
+            scratch,
+            scratch.view(np.uint8),
+            start,
+        )
 
 
 def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None:
@@ -692,32 +757,36 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
     finally:
         con.close()
 
-    # The tables are built in parallel (the kernels release the GIL), then written one after
-    # the other.
+    # Table by table, the leaf pages are made in chunks (the kernels release the GIL) ahead
+    # of their writes, while the table's R-tree is packed in the other thread.
     from concurrent.futures import ThreadPoolExecutor
 
     points = np.ascontiguousarray(points, dtype=np.float64)
-    jobs = [
-        (t, points, has_z, srs[t["name"]], page_size, rtrees.get(t["name"], (0, 0, None))[2])
-        for t in tables
-    ]
-    with ThreadPoolExecutor(2) as pool:
-        packed = list(pool.map(_build_table, jobs))
-
-    with open(path, "r+b") as fh:
+    indexes = []
+    with ThreadPoolExecutor(2) as pool, open(path, "r+b") as fh:
         header = bytearray(fh.read(100))
         if header[:16] != b"SQLite format 3\x00":
             raise OutputError(f"internal error: {path} is not an SQLite database")
         next_free = n_pages + 1
-        for t, ((leaves, last), index) in zip(tables, packed, strict=True):
-            next_free = _write_table_pages(fh, roots[t["name"]], next_free, page_size, leaves, last)
-            del leaves, last
-            if index is not None:
-                rowid_leaves, rowid_last = index[2]
-                rowid_root = rtrees[t["name"]][1]
-                next_free = _write_table_pages(
-                    fh, rowid_root, next_free, page_size, rowid_leaves, rowid_last
-                )
+        for t in tables:
+            name = t["name"]
+            rtree = rtrees.get(name)
+            index = None
+            if rtree is not None:
+                index = pool.submit(_rtree, points, t["vertex_ids"], rtree[2])
+            rows = _FeatureTable(t, points, has_z, srs[name], page_size)
+            n = len(t["vertex_ids"])
+            next_free = _write_table_pages(fh, pool, roots[name], next_free, page_size, n, rows)
+            del rows
+            if index is None:
+                indexes.append(None)
+                continue
+            blobs, parents, leaf_of = index.result()
+            next_free = _write_table_pages(
+                fh, pool, rtree[1], next_free, page_size, n, _IntTable(leaf_of, page_size)
+            )
+            indexes.append((blobs, parents))
+            del leaf_of
         counter = int.from_bytes(header[24:28], "big") + 1
         header[24:28] = counter.to_bytes(4, "big")
         header[28:32] = (next_free - 1).to_bytes(4, "big")
@@ -747,11 +816,11 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
                     "WHERE lower(table_name) = lower(?)",
                     (minx, miny, maxx, maxy, name),
                 )
-            for t, (_, index) in zip(tables, packed, strict=True):
+            for t, index in zip(tables, indexes, strict=True):
                 if index is None:
                     continue
                 rtree = rtrees[t["name"]][0]
-                blobs, parents, _ = index
+                blobs, parents = index
                 con.execute(
                     f'UPDATE "{rtree}_node" SET data = ? WHERE nodeno = 1', (blobs[0].tobytes(),)
                 )
