@@ -226,3 +226,28 @@ def test_vector_tin_cut_short_at_close_is_caught(small_disk, small_tin, tmp_path
 
 def test_free_space_helper_sees_the_small_disk(small_disk):
     assert 0 < free_bytes(small_disk) <= 2 * 1024 * 1024
+
+
+MEUSE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "sample_data",
+                     "meuse.csv")  # fmt: skip
+
+
+@pytest.mark.parametrize("overwrite", [False, True])
+def test_dem_on_a_full_disk_exits_1_and_keeps_the_old_dem(small_disk, overwrite, cli):
+    """The command wrote an unreadable DEM and exited 0 on a full disk (issue 11); with
+    --overwrite the good DEM and its --also siblings were lost."""
+    out = small_disk / "dem.tif"
+    args = [MEUSE, "-o", out, "--res", "2", "--also", "slope,hillshade"]
+    old = {}
+    if overwrite:
+        cli.run(*args, "--res", "40")  # a small good DEM first
+        old = {n: (small_disk / n).read_bytes() for n in os.listdir(small_disk)}
+    fill(small_disk, leave=600_000)
+    before = sorted(n for n in os.listdir(small_disk) if n != "filler")
+    r = cli.run(*args, *(["--overwrite"] if overwrite else []), code=1)
+    lines = r.output.strip().splitlines()
+    assert lines[-1].startswith("Error: no space left on device writing ")
+    assert "_tiffWriteProc" not in r.output and len(lines[-1]) < 300
+    assert sorted(n for n in os.listdir(small_disk) if n != "filler") == before
+    for name, data in old.items():
+        assert (small_disk / name).read_bytes() == data

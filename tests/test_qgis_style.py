@@ -208,11 +208,10 @@ def test_cli_dem_and_siblings_styles(tmp_path, csv, cli):
     check_pseudocolor(parse(tmp_path / "dem.qml"), float(dem.min()), float(dem.max()))
 
 
-def test_cli_style_failure_after_the_tin_says_the_tin_is_complete(tmp_path, csv, cli):
-    (tmp_path / "tin.qml").mkdir()  # passes --overwrite's checks, then cannot be a file
+def test_cli_style_target_that_is_a_folder_is_refused_before_the_work(tmp_path, csv, cli):
+    """A folder in the style's place passed --overwrite's checks and failed after the TIN was
+    written; now every target is checked first (never replace anything but a regular file)."""
+    (tmp_path / "tin.qml").mkdir()
     r = cli.run(csv, "-o", "tin.shp", "--qgis-style", "--overwrite", cwd=tmp_path, code=1)
-    assert "tin.qml is a folder" in r.output
-    assert "already written, complete: tin.shp" in r.output
-    assert sorted(os.listdir(tmp_path)) == sorted(
-        ["pts.csv", "tin.qml", "tin.shp", "tin.shx", "tin.dbf", "tin.cpg"]
-    )
+    assert r.output.strip().splitlines() == ["Error: tin.qml is a folder, not an output file"]
+    assert sorted(os.listdir(tmp_path)) == sorted(["pts.csv", "tin.qml"])

@@ -333,9 +333,12 @@ def _check_targets(job: Job, plan: Plan) -> None:
         if real(job.report) in {real(t) for t in targets}:
             raise ParameterError("report", "the report cannot be an output")
         targets.append(job.report)
+    from tinbuild.io.atomic import check_replaceable
+
     for target in targets:
         if real(target) in inputs:
             raise OutputError(f"{target} is also an input; choose another output name")
+        check_replaceable(target)  # a device, FIFO, socket or folder: never, overwrite or not
     checked = set()
     for target in targets:
         folder = os.path.dirname(os.path.abspath(target))

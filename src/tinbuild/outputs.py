@@ -127,11 +127,7 @@ class VectorTinOutput(Output):
         if built.contours is not None:
             info["contours"] = self._contours_info(built)
         if job.qgis_style:
-            try:
-                info["styles"] = self._write_style(built)
-            except BaseException as exc:
-                exc.tin_complete = True  # the TIN itself is complete
-                raise
+            info["styles"] = self._write_style(built)
         return info
 
     def _contours_info(self, built: Built) -> dict:

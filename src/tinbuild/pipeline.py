@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import io
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -515,10 +516,12 @@ def contours(state: RunState) -> None:
 
 
 def write(state: RunState) -> None:
-    """Every output, DEMs first (their writer refuses bad creation options before writing
-    anything, so a mistake there leaves no vector output of the same run behind), then the
-    preview, then the report."""
-    from tinbuild.outputs import Built, DemOutput, LandXMLOutput
+    """Every output, committed as one step: DEMs first (their writer refuses bad creation
+    options before writing anything), then the others, each into its temporary files; then all
+    renamed into place together (:func:`tinbuild.io.atomic.commit_group`: all or none), then the
+    preview (it reads the DEM) and the report."""
+    from tinbuild.io.atomic import commit_group
+    from tinbuild.outputs import Built, DemOutput, LandXMLOutput, PreviewOutput
 
     result = state.result
     outputs = state.plan.outputs
@@ -527,21 +530,29 @@ def write(state: RunState) -> None:
         from tinbuild.io.landxml import landxml_units
 
         landxml_units(result.cloud.crs)
-    built = Built(
-        tin=result.tin,
-        keep=result.keep,
-        crs=result.cloud.crs,
-        grid=result.grid,
-        contours=result.contours,
-        contours_seconds=result.seconds.get("contours", 0.0),
-    )
+    built = Built(tin=result.tin, keep=result.keep, crs=result.cloud.crs, grid=result.grid,
+                  contours=result.contours,
+                  contours_seconds=result.seconds.get("contours", 0.0))  # fmt: skip
     if _dems(state):
         built.dem = _dem_source(state)
     for key in ("attributes", "rasterize", "write"):
         result.seconds[key] = 0.0
-    for o in sorted(outputs, key=lambda o: not isinstance(o, DemOutput)):
+    main = sorted((o for o in outputs if not isinstance(o, PreviewOutput)),
+                  key=lambda o: not isinstance(o, DemOutput))  # fmt: skip
+    with commit_group() as group:
+        done = [_write_one(state, o, built) for o in main]
         state.check()
-        _write_one(state, o, built)
+        t0 = time.perf_counter()
+        group.commit()  # (SIGINT / SIGTERM are held back for these few renames)
+        result.seconds["write"] += time.perf_counter() - t0
+    for o, entry in zip(main, done, strict=True):
+        entry["files"] = [os.path.abspath(t) for t in o.targets() if os.path.exists(t)]
+        result.written.extend(o.written())
+    for o in outputs:
+        if isinstance(o, PreviewOutput):
+            state.check()
+            _write_one(state, o, built)
+            result.written.append(o.path)
     _finish(state)
 
 
@@ -585,17 +596,11 @@ def _dem_source(state: RunState):
     )
 
 
-def _write_one(state: RunState, o, built) -> None:
-    import os
-
+def _write_one(state: RunState, o, built) -> dict:
+    """One writer; its entry in ``Result.outputs`` (``files`` filled in once committed)."""
     result = state.result
     t0 = time.perf_counter()
-    try:
-        info = dict(o.write(built, state.progress_of(f"writing {o.path}")) or {})
-    except BaseException as exc:
-        if getattr(exc, "tin_complete", False):
-            result.written.append(o.path)
-        raise
+    info = dict(o.write(built, state.progress_of(f"writing {o.path}")) or {})
     elapsed = time.perf_counter() - t0
     inner = info.get("seconds") or {}
     a_s = float(inner.get("attributes", 0.0))
@@ -603,17 +608,15 @@ def _write_one(state: RunState, o, built) -> None:
     result.seconds["attributes"] += a_s
     result.seconds["rasterize"] += r_s
     result.seconds["write"] += elapsed - a_s - r_s
-    result.written.extend(o.written())
     if o.kind == "preview":
-        result.outputs.append({"kind": "preview", "driver": "PNG", **info})
+        entry = {"kind": "preview", "driver": "PNG", **info}
         state.say(logging.INFO, "wrote the quick-look %s of %s", o.path, o.dem.path)
-        return
-    files = [os.path.abspath(t) for t in o.targets() if os.path.exists(t)]
-    result.outputs.append(
-        {"path": o.path, "kind": o.kind, "driver": o.driver, "files": files, **info}
-    )
-    state.say(logging.INFO, "wrote %s in %.2f s", o.path, elapsed)
-    log.debug("%s: %s", o.path, info)
+    else:
+        entry = {"path": o.path, "kind": o.kind, "driver": o.driver, "files": [], **info}
+        state.say(logging.INFO, "wrote %s in %.2f s", o.path, elapsed)
+        log.debug("%s: %s", o.path, info)
+    result.outputs.append(entry)
+    return entry
 
 
 def _finish(state: RunState) -> None:
@@ -626,7 +629,7 @@ def _finish(state: RunState) -> None:
     if job.report is not None and job.report != "-":
         from tinbuild.report import write_report
 
-        write_report(job.report, result.report)
+        write_report(job.report, result.report, overwrite=job.overwrite)
         result.written.append(job.report)
     tin = result.tin
     kept = len(tin.triangles) if result.keep is None else int(np.count_nonzero(result.keep))

@@ -1,8 +1,8 @@
 """The report of a run (``Result.report``, the ``--report FILE.json`` of the command): what a run
 read, built and wrote.
 
-The report is written atomically (a temporary file in the target folder, renamed at the end), so a
-failed or interrupted run never leaves a half-written report, and an existing report is only
+The report is written atomically (a temporary file in the target folder, renamed at the end), so
+a failed or interrupted run never leaves a half-written report, and an existing report is only
 replaced when the whole new one is on disk.
 """
 
@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from typing import Any
 
 #: Bumped when a key of the report changes meaning or disappears.
@@ -38,27 +37,17 @@ def report_text(report: dict) -> str:
     return json.dumps(_plain(report), indent=2, allow_nan=False) + "\n"
 
 
-def write_report(path: str, report: dict) -> None:
-    """Write ``report`` as indented JSON to ``path``, atomically.
+def write_report(path: str, report: dict, *, overwrite: bool = True) -> None:
+    """Write ``report`` as indented JSON to ``path``, atomically (:mod:`tinbuild.io.atomic`:
+    a temporary file in the target folder, renamed at the end, removed on any error)."""
+    from tinbuild.io.atomic import atomic_output
 
-    The temporary file lives in the target folder (so the final rename stays on one file
-    system) and is removed on any error, including ``KeyboardInterrupt``.
-    """
-    folder = os.path.dirname(os.path.abspath(path))
     text = report_text(report)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+    with atomic_output(path, overwrite=overwrite) as target:
+        with open(target.tmp, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 def _crs_entry(crs) -> dict | None:

@@ -45,6 +45,7 @@ import numpy as np
 from tinbuild.errors import CRSError, InputError, OutputError, opt
 from tinbuild.grid import DEFAULT_MAX_CELLS, GridSpec
 from tinbuild.io.atomic import atomic_output
+from tinbuild.io.gdal_errors import gdal_errors, verify_raster
 
 __all__ = [
     "DEFAULT_GTIFF_OPTIONS",
@@ -485,7 +486,10 @@ def write_windows(path, source, *, driver=None, creation_options=None, overviews
                 )
                 for o in outputs
             ]
-            with contextlib.ExitStack() as files:
+            # GDAL reports a full disk through its error handler and on close, not always as an
+            # exception: the writes and the closes are watched, and every file is verified
+            # before it is renamed into place.
+            with gdal_errors(path), contextlib.ExitStack() as files:
                 datasets = _open_all(files, outputs, targets, drv, sources)
                 _write_all(datasets, source, max_cells, progress, info, qgis_style)
                 if settings.factors:
@@ -498,9 +502,14 @@ def write_windows(path, source, *, driver=None, creation_options=None, overviews
                 t1 = time.perf_counter()
                 for src, target in zip(sources, targets, strict=True):
                     # no PAM .aux.xml: the copy would only carry AREA_OR_POINT=Area over
-                    with _option_errors(), rasterio.Env(GDAL_PAM_ENABLED="NO"):
-                        rasterio.shutil.copy(src, target.tmp, driver="AAIGrid", **opts)
+                    with gdal_errors(target.final), _option_errors():
+                        with rasterio.Env(GDAL_PAM_ENABLED="NO"):
+                            rasterio.shutil.copy(src, target.tmp, driver="AAIGrid", **opts)
                 info["seconds"]["gdal_write"] += time.perf_counter() - t1
+            sparse = str(opts.get("SPARSE_OK", "NO")).upper() in ("YES", "TRUE", "ON", "1")
+            for target in targets:
+                verify_raster(target.tmp, grid.width, grid.height, 1, name=target.final,
+                              sparse_ok=sparse)  # fmt: skip
             if qgis_style:
                 info["range"] = source.range
                 _write_styles(info, outputs, targets)
