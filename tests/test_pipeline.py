@@ -240,3 +240,17 @@ def test_too_few_points_from_an_array(tmp_path):
     with pytest.raises(InputError, match="2 point\\(s\\) read from the points array"):
         run(Job(points=[[0, 0, 1], [1, 0, 2]], outputs=[tmp_path / "t.gpkg"]))
     assert os.listdir(tmp_path) == []
+
+
+def test_co_given_as_one_string_is_one_creation_option(tmp_path):
+    """Job(co="COMPRESS=DEFLATE") was read letter by letter ("'C' is not of the form
+    NAME=VALUE"); one string is one creation option, as one --co is."""
+    assert Job(inputs=[MEUSE], outputs=["d.tif"], co="compress=DEFLATE").co == {
+        "COMPRESS": "DEFLATE"
+    }
+    result = run(Job(inputs=[MEUSE], outputs=[tmp_path / "d.tif"], res=50, co="COMPRESS=DEFLATE"))
+    with rasterio.open(tmp_path / "d.tif") as ds:
+        assert ds.compression.name == "deflate"
+    assert result.written == [str(tmp_path / "d.tif")]
+    with pytest.raises(ParameterError, match="'COMPRESS' is not of the form NAME=VALUE"):
+        Job(inputs=[MEUSE], outputs=["d.tif"], co="COMPRESS")

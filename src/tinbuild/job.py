@@ -114,6 +114,8 @@ def _also(value) -> tuple:
 def _co(value) -> dict:
     if not value:
         return {}
+    if isinstance(value, str):  # one NAME=VALUE, not a sequence of one-letter options
+        value = [value]
     items = value.items() if isinstance(value, dict) else value
     out: dict[str, str] = {}
     for item in items:
