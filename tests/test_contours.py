@@ -1,4 +1,5 @@
-"""Contours traced on the TIN: planes, cones, vertices exactly at a level, trimmed TINs, the CLI.
+"""Contours traced on the TIN: planes, cones, vertices exactly at a level, trimmed TINs, run(Job)
+and the command's usage errors.
 
 The checker :func:`check_contours` is independent of the tracing kernel: it recomputes each
 triangle's piece by brute force and compares the lines with them.
@@ -15,8 +16,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import tinbuild
+from tinbuild import Job, run
 from tinbuild.contours import MAX_LEVELS, contour_levels, contour_lines
-from tinbuild.errors import InputError
+from tinbuild.errors import InputError, OutputError
 
 # --- the independent checker -----------------------------------------------------------------
 
@@ -462,12 +464,13 @@ def read_layer(path, layer=None):
     return fields, shapely.from_wkb(wkb), meta["crs"]
 
 
-def test_cli_gpkg_layer_and_shapefile_sibling(tmp_path, rng, cli):
+def test_run_gpkg_layer_and_shapefile_sibling(tmp_path, rng):
     import pyogrio
     import shapely
 
     write_plane_csv(tmp_path / "p.csv", rng)
-    cli.run("p.csv", "-o", "t.gpkg", "--contours", "5", "--crs", "EPSG:25832", cwd=tmp_path)
+    result = run(Job(inputs=[tmp_path / "p.csv"], outputs=[tmp_path / "t.gpkg"], contours=5,
+                     crs="EPSG:25832"))  # fmt: skip
     layers = [name for name, _ in pyogrio.list_layers(tmp_path / "t.gpkg")]
     assert set(layers) == {"triangles", "nodes", "edges", "hull", "contours"}
     df, geoms, crs = read_layer(tmp_path / "t.gpkg", "contours")
@@ -481,10 +484,18 @@ def test_cli_gpkg_layer_and_shapefile_sibling(tmp_path, rng, cli):
         assert np.all(xyz[:, 2] == elev)
         assert np.abs(0.3 * xyz[:, 0] + 0.1 * xyz[:, 1] - elev).max() < 1e-9
     gpkg_levels = set(df["elev"].tolist())
+    # the layer is the Result's contours, line for line
+    assert len(result.contours) == len(geoms)
+    assert df["elev"].tolist() == result.contours.elev.tolist()
+    check_contours(result.tin, result.contours)
+    info = result.outputs[0]["contours"]
+    assert info["where"] == f"{tmp_path / 't.gpkg'} layer contours" and info["lines"] == len(geoms)
 
-    cli.run("p.csv", "-o", "t.shp", "--contours", "5", "--contour-base", "2.5", cwd=tmp_path)
+    result = run(Job(inputs=[tmp_path / "p.csv"], outputs=[tmp_path / "t.shp"], contours=5,
+                     contour_base=2.5))  # fmt: skip
     sibling = tmp_path / "t_contours.shp"
     assert sibling.exists() and (tmp_path / "t_contours.dbf").exists()
+    assert result.written == [str(tmp_path / "t.shp"), str(sibling)]
     shp, shp_geoms, _ = read_layer(sibling)
     assert len(shp_geoms) > 0 and all(g.has_z for g in shp_geoms)
     k = (shp["elev"] - 2.5) / 5
@@ -495,20 +506,25 @@ def test_cli_gpkg_layer_and_shapefile_sibling(tmp_path, rng, cli):
     for ext in (".shp", ".shx", ".dbf", ".cpg"):
         os.unlink(tmp_path / ("t" + ext))
     before = sorted(os.listdir(tmp_path))
-    r = cli.run("p.csv", "-o", "t.shp", "--contours", "5", cwd=tmp_path, code=1)
-    assert "t_contours.shp already exists" in r.output
+    job = Job(inputs=[tmp_path / "p.csv"], outputs=[tmp_path / "t.shp"], contours=5)
+    with pytest.raises(OutputError, match="t_contours.shp already exists") as err:
+        run(job)
+    assert err.value.written == []
     assert sorted(os.listdir(tmp_path)) == before
-    cli.run("p.csv", "-o", "t.shp", "--contours", "5", "--overwrite", cwd=tmp_path)
+    run(job.replace(overwrite=True))
+    assert (tmp_path / "t.shp").exists()
 
 
 @pytest.mark.parametrize("ext", [".geojson", ".fgb"])
-def test_cli_single_layer_formats_get_a_sibling(tmp_path, rng, ext, cli):
+def test_run_single_layer_formats_get_a_sibling(tmp_path, rng, ext):
     write_plane_csv(tmp_path / "p.csv", rng, n=60)
-    cli.run("p.csv", "-o", "t" + ext, "--contours", "10", cwd=tmp_path)
+    result = run(Job(inputs=[tmp_path / "p.csv"], outputs=[tmp_path / ("t" + ext)], contours=10))
     df, geoms, _ = read_layer(tmp_path / f"t_contours{ext}")
     assert len(geoms) > 0 and set(df) == {"id", "elev", "closed"}
     assert all(g.has_z for g in geoms)
     assert sorted(os.listdir(tmp_path)) == sorted(["p.csv", "t" + ext, f"t_contours{ext}"])
+    assert len(geoms) == len(result.contours)
+    assert result.outputs[0]["contours"]["where"] == str(tmp_path / f"t_contours{ext}")
 
 
 def test_cli_usage_errors_and_nothing_left_behind(tmp_path, rng, cli):
@@ -532,9 +548,8 @@ def test_cli_usage_errors_and_nothing_left_behind(tmp_path, rng, cli):
     assert sorted(os.listdir(tmp_path)) == sorted([*before, "t.fgb"])
 
 
-def test_cli_failed_tin_write_leaves_no_contour_file(tmp_path, rng, monkeypatch, cli):
+def test_failed_tin_write_leaves_no_contour_file(tmp_path, rng, monkeypatch):
     import tinbuild.io.vector_out as vector_out
-    from tinbuild.errors import OutputError
 
     write_plane_csv(tmp_path / "p.csv", rng, n=30)
     before = sorted(os.listdir(tmp_path))
@@ -544,8 +559,9 @@ def test_cli_failed_tin_write_leaves_no_contour_file(tmp_path, rng, monkeypatch,
 
     monkeypatch.setattr(vector_out, "write_tin", failing)
     for out in ("t.fgb", "t.shp", "t.geojson"):
-        r = cli.run("p.csv", "-o", out, "--contours", "1", cwd=tmp_path, code=1)
-        assert "simulated failure" in r.output
+        with pytest.raises(OutputError, match="simulated failure") as err:
+            run(Job(inputs=[tmp_path / "p.csv"], outputs=[tmp_path / out], contours=1))
+        assert err.value.written == []
         assert sorted(os.listdir(tmp_path)) == before
 
 
@@ -615,13 +631,14 @@ def test_real_lidar_trimmed(tmp_path):
     check_contours(tin, lines, keep=keep)
 
 
-def test_cli_contours_follow_the_trimmed_tin(tmp_path, rng, cli):
+def test_run_contours_follow_the_trimmed_tin(tmp_path, rng):
     import shapely
 
     xy, z = write_plane_csv(tmp_path / "p.csv", rng, n=300)
     with open(tmp_path / "p.csv", "a") as f:  # two far outliers make long hull slivers
         f.write("500.0,50.0,155.0\n-400.0,50.0,-115.0\n")
-    cli.run("p.csv", "-o", "t.gpkg", "--contours", "5", "--max-edge", "auto", cwd=tmp_path)
+    result = run(Job(inputs=[tmp_path / "p.csv"], outputs=[tmp_path / "t.gpkg"], contours=5,
+                     max_edge="auto"))  # fmt: skip
     fields, lines, _ = read_layer(tmp_path / "t.gpkg", "contours")
     _, hull, _ = read_layer(tmp_path / "t.gpkg", "hull")
     area = shapely.union_all(hull)
@@ -633,3 +650,6 @@ def test_cli_contours_follow_the_trimmed_tin(tmp_path, rng, cli):
         if not closed:
             ends = shapely.points(shapely.get_coordinates(line)[[0, -1]])
             assert shapely.distance(ends, edge).max() < 1e-9
+    # the Result's contours are traced on the kept triangles
+    assert result.trim_report.removed_max_edge > 0 and len(result.contours) == len(lines)
+    check_contours(result.tin, result.contours, keep=result.keep)

@@ -1,61 +1,33 @@
-"""DEM options end to end through the command: --tap, --like, --overviews, bad values."""
+"""DEM options through the command: bad values are usage errors (2) or data errors (1), one
+line, nothing left. (What the DEM options build: test_run_dem.py.)"""
 
 from __future__ import annotations
 
 import os
 
-import numpy as np
 import pytest
+
+from scenes import make_slope_csv
 
 rasterio = pytest.importorskip("rasterio")
 
 
 @pytest.fixture
 def csv(tmp_path):
-    rng = np.random.default_rng(3)
-    n = 300
-    x = 500_000 + np.round(rng.uniform(0, 90, n), 3)
-    y = 5_700_000 + np.round(rng.uniform(0, 60, n), 3)
-    z = 0.3 * (x - 500_000) - 0.2 * (y - 5_700_000) + 40
-    path = tmp_path / "pts.csv"
-    np.savetxt(path, np.column_stack([x, y, z]), fmt="%.3f", delimiter=",", header="x,y,z",
-               comments="")  # fmt: skip
-    return path
+    return make_slope_csv(tmp_path / "pts.csv")
 
 
-def test_tap_snaps_to_multiples_of_res(csv, tmp_path, cli):
-    from rasterio.warp import aligned_target
-
-    cli.run(csv, "-o", tmp_path / "plain.tif", "--res", "4", "--crs", "EPSG:32631", "-q")
-    cli.run(csv, "-o", tmp_path / "tap.tif", "--res", "4", "--tap", "--crs", "EPSG:32631", "-q")
-    with rasterio.open(tmp_path / "plain.tif") as a, rasterio.open(tmp_path / "tap.tif") as b:
-        assert (b.transform, b.width, b.height) == aligned_target(
-            a.transform, a.width, a.height, (4.0, 4.0)
-        )
-        assert b.transform.c % 4 == 0 and b.transform.f % 4 == 0
-        assert b.crs.to_epsg() == 32631
-
-
-def test_like_copies_the_grid_and_refuses_another_crs(csv, tmp_path, cli):
+def test_like_with_another_crs_is_one_error_line(csv, tmp_path, cli):
     cli.run(csv, "-o", tmp_path / "a.tif", "--res", "3", "--crs", "EPSG:32631", "-q")
-    cli.run(
-        csv, "-o", tmp_path / "b.tif", "--like", tmp_path / "a.tif", "--crs", "EPSG:32631", "-q"
-    )
-    with rasterio.open(tmp_path / "a.tif") as a, rasterio.open(tmp_path / "b.tif") as b:
-        assert (a.transform, a.shape, a.crs) == (b.transform, b.shape, b.crs)
-        assert np.array_equal(a.read(1), b.read(1))
     before = sorted(os.listdir(tmp_path))
     result = cli.run(
         csv, "-o", tmp_path / "c.tif", "--like", tmp_path / "a.tif", "--crs", "EPSG:4326", code=1
     )
     assert "CRS" in result.output
+    errors = [line for line in result.stderr.splitlines() if line.startswith("Error: ")]
+    assert errors == [result.stderr.splitlines()[-1]]
+    assert errors[0].endswith("differs from the --like raster's CRS; reproject the points first")
     assert sorted(os.listdir(tmp_path)) == before
-
-
-def test_overviews_option(csv, tmp_path, cli):
-    cli.run(csv, "-o", tmp_path / "o.tif", "--res", "0.1", "--overviews", "-q")
-    with rasterio.open(tmp_path / "o.tif") as ds:
-        assert ds.overviews(1) == [2]
 
 
 @pytest.mark.parametrize(

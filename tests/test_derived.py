@@ -18,7 +18,7 @@ import pytest
 import rasterio
 from rasterio.transform import from_origin
 
-from tinbuild import triangulate
+from tinbuild import Job, run, triangulate
 from tinbuild.attributes import triangle_attributes
 from tinbuild.derived import (
     DERIVED_NAMES,
@@ -437,44 +437,58 @@ def csv(tmp_path):
     return path
 
 
-def test_cli_writes_the_siblings_on_the_dem_grid(tmp_path, csv, cli):
-    cli.run(csv, "-o", "dem.tif", "-r", "2", "--crs", "EPSG:32632",
-            "--also", "slope,hillshade", "--z-factor", "2", "--azimuth", "270", "--altitude", "30",
-            "-q", cwd=tmp_path)  # fmt: skip
+def test_run_writes_the_siblings_on_the_dem_grid(tmp_path, csv):
+    result = run(Job(inputs=[csv], outputs=[tmp_path / "dem.tif"], res=2, crs="EPSG:32632",
+                     also="slope,hillshade", z_factor=2, azimuth=270, altitude=30))  # fmt: skip
     assert sorted(os.listdir(tmp_path)) == ["dem.tif", "dem_hillshade.tif", "dem_slope.tif",
                                             "pts.csv"]  # fmt: skip
+    derived = result.outputs[0]["derived"]
+    assert sorted(derived) == ["hillshade", "slope"]
+    assert derived["slope"]["path"] == str(tmp_path / "dem_slope.tif")
+    assert not result.warnings
     dem, dp = read(tmp_path / "dem.tif")
     slope, sp = read(tmp_path / "dem_slope.tif")
     shade, hp = read(tmp_path / "dem_hillshade.tif")
     for p in (sp, hp):
         assert (p["transform"], p["width"], p["height"], p["crs"]) == (
             dp["transform"], dp["width"], dp["height"], dp["crs"])  # fmt: skip
+    assert (dp["width"], dp["height"]) == (result.grid.width, result.grid.height)
     data = dem != dp["nodata"]
     assert np.array_equal(slope != sp["nodata"], data)
     assert f32_close(slope[data], math.degrees(math.atan(2 * math.hypot(0.4, 0.1)))).all()
     assert (shade[data] == expected_hillshade(0.4, 0.1, 2.0, 270.0, 30.0)).all()
-    cli.run(csv, "-o", "dem.tif", "-r", "2", "--also", "slope", "--slope-percent",
-            "--overwrite", "-q", cwd=tmp_path)  # fmt: skip
+    run(Job(inputs=[csv], outputs=[tmp_path / "dem.tif"], res=2, also="slope",
+            slope_percent=True, overwrite=True))  # fmt: skip
     slope, _ = read(tmp_path / "dem_slope.tif")
     assert f32_close(slope[data], 100 * math.hypot(0.4, 0.1)).all()
 
 
-def test_cli_refuses_existing_siblings_before_any_work(tmp_path, csv, cli):
+def test_run_refuses_existing_siblings_before_any_work(tmp_path, csv):
     (tmp_path / "dem_hillshade.tif").write_bytes(b"old")
-    r = cli.run(csv, "-o", "dem.tif", "-r", "2", "--also", "hillshade", cwd=tmp_path, code=1)
-    assert "dem_hillshade.tif already exists; use --overwrite" in r.output
+    job = Job(inputs=[csv], outputs=[tmp_path / "dem.tif"], res=2, also="hillshade")
+    with pytest.raises(OutputError, match="dem_hillshade.tif already exists; use overwrite") as e:
+        run(job)
+    assert e.value.written == []
     assert sorted(os.listdir(tmp_path)) == ["dem_hillshade.tif", "pts.csv"]
     assert (tmp_path / "dem_hillshade.tif").read_bytes() == b"old"
-    cli.run(
-        csv, "-o", "dem.tif", "-r", "2", "--also", "hillshade", "--overwrite", "-q", cwd=tmp_path
-    )
+    result = run(job.replace(overwrite=True))
     assert read(tmp_path / "dem_hillshade.tif")[1]["dtype"] == "uint8"
+    assert result.written == [str(tmp_path / "dem.tif")]
 
 
-def test_cli_leaves_nothing_after_an_error(tmp_path, csv, cli):
+def test_run_leaves_nothing_after_an_error(tmp_path, csv):
+    with pytest.raises(OutputError, match="creation option") as err:
+        run(Job(inputs=[csv], outputs=[tmp_path / "dem.tif"], res=2,
+                also="slope,aspect,hillshade", co=["COMPRESS=NOPE"]))  # fmt: skip
+    assert err.value.written == []
+    assert os.listdir(tmp_path) == ["pts.csv"]
+
+
+def test_cli_bad_creation_option_is_one_error_line(tmp_path, csv, cli):
     r = cli.run(csv, "-o", "dem.tif", "-r", "2", "--also", "slope,aspect,hillshade",
                 "--co", "COMPRESS=NOPE", cwd=tmp_path, code=1)  # fmt: skip
-    assert "creation option" in r.output
+    errors = [line for line in r.stderr.splitlines() if line.startswith("Error: ")]
+    assert errors == [r.stderr.splitlines()[-1]] and "bad creation option" in errors[0]
     assert os.listdir(tmp_path) == ["pts.csv"]
 
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import tinbuild
+from tinbuild import Job, run
 from tinbuild.errors import CRSError, OutputError
 from tinbuild.io.landxml import NAMESPACE, write_landxml
 
@@ -233,11 +234,14 @@ def test_streamed_in_blocks_and_matches_a_single_block(tmp_path, monkeypatch):
 # --- the command ------------------------------------------------------------------------------
 
 
-def test_cli_landxml_with_other_outputs_trimmed_and_reported(tmp_path, cli):
-    cli.run(
-        *[MEUSE, "-o", "m.xml", "-o", "m.ply", "-o", "m.gpkg"],
-        *["--max-edge", "auto", "--report", "r.json"],
-        cwd=tmp_path,
+def test_run_landxml_with_other_outputs_trimmed_and_reported(tmp_path):
+    result = run(
+        Job(
+            inputs=[MEUSE],
+            outputs=[tmp_path / "m.xml", tmp_path / "m.ply", tmp_path / "m.gpkg"],
+            max_edge="auto",
+            report=tmp_path / "r.json",
+        )
     )
     report = json.loads((tmp_path / "r.json").read_text())
     by_path = {os.path.basename(o["path"]): o for o in report["outputs"]}
@@ -246,12 +250,19 @@ def test_cli_landxml_with_other_outputs_trimmed_and_reported(tmp_path, cli):
     written = report["counts"]["triangles_written"]
     assert report["counts"]["trimmed_max_edge"] > 0
     assert by_path["m.xml"]["faces"] == written == by_path["m.gpkg"]["features"]["triangles"]
+    assert written == int(result.keep.sum()) < len(result.tin.triangles)
+    assert result.written == [str(tmp_path / n) for n in ("m.xml", "m.ply", "m.gpkg", "r.json")]
     doc = parse(tmp_path / "m.xml")
     assert len(doc["faces"]) == written
     # meuse is in EPSG:28992 (Amersfoort / RD New, metres): x 178605..181390, y 329714..333611
     assert doc["units"].get("linearUnit") == "meter" and doc["coord"]["epsgCode"] == "28992"
     assert (doc["nez"][:, 0] > 329_000).all() and (doc["nez"][:, 1] < 182_000).all()
     assert (orient(doc["nez"][:, [1, 0]], doc["faces"] - 1) > 0).all()
+    # the points written are exactly the vertices of the kept triangles, bit for bit
+    used = np.unique(result.tin.triangles[result.keep])
+    assert np.array_equal(
+        bits(np.sort(doc["nez"][:, 2])), bits(np.sort(result.tin.points[used, 2]))
+    )
 
 
 def test_cli_existing_landxml_refused_before_any_work(tmp_path, cli):
@@ -270,13 +281,25 @@ def test_cli_driver_name_and_bad_extension(tmp_path, cli):
     assert ".landxml" in result.output and ".xml" in result.output
 
 
-def test_cli_geographic_input_fails_before_writing(tmp_path, cli):
+def test_run_geographic_input_fails_before_writing(tmp_path):
+    lonlat = tmp_path / "ll.csv"
+    lonlat.write_text("lon,lat,alt\n5.1,52.1,1\n5.2,52.1,2\n5.15,52.2,3\n5.3,52.3,4\n")
+    with pytest.raises(CRSError, match="projected coordinates") as err:
+        run(
+            Job(inputs=[lonlat], crs="EPSG:4326", outputs=[tmp_path / "t.gpkg", tmp_path / "s.xml"])
+        )
+    assert err.value.written == []
+    assert sorted(os.listdir(tmp_path)) == ["ll.csv"]
+
+
+def test_cli_geographic_input_is_one_error_line(tmp_path, cli):
     lonlat = tmp_path / "ll.csv"
     lonlat.write_text("lon,lat,alt\n5.1,52.1,1\n5.2,52.1,2\n5.15,52.2,3\n5.3,52.3,4\n")
     result = cli.run(
         "ll.csv", "--crs", "EPSG:4326", "-o", "t.gpkg", "-o", "s.xml", cwd=tmp_path, code=1
     )
-    assert "projected coordinates" in result.output
+    errors = [line for line in result.stderr.splitlines() if line.startswith("Error: ")]
+    assert len(errors) == 1 and "projected coordinates" in errors[0]
     assert sorted(os.listdir(tmp_path)) == ["ll.csv"]
 
 

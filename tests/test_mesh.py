@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import tinbuild
+from tinbuild import Job, run
 from tinbuild.errors import OutputError
 from tinbuild.io.mesh import write_mesh
 from tinbuild.io.numtext import RowFormat, format_rows, shortest_decimals
@@ -249,16 +250,15 @@ def test_row_format_mixes_ints_floats_and_literals():
 # --- the command -----------------------------------------------------------------------------
 
 
-def test_cli_meshes_trimmed_like_the_tin(tmp_path, cli):
-    cli.run(
-        *[MEUSE, "-o", "m.ply", "-o", "m.obj", "-o", "m.2dm", "-o", "m.gpkg"],
-        *["--max-edge", "auto", "--report", "r.json"],
-        cwd=tmp_path,
-    )
+def test_run_meshes_trimmed_like_the_tin(tmp_path):
+    outputs = [tmp_path / f"m.{ext}" for ext in ("ply", "obj", "2dm", "gpkg")]
+    result = run(Job(inputs=[MEUSE], outputs=outputs, max_edge="auto", report=tmp_path / "r.json"))
     report = json.loads((tmp_path / "r.json").read_text())
     by_path = {os.path.basename(o["path"]): o for o in report["outputs"]}
     written = report["counts"]["triangles_written"]
     assert report["counts"]["trimmed_max_edge"] > 0
+    assert written == int(result.keep.sum())
+    kept = result.tin.triangles[result.keep]
     for ext in ("ply", "obj", "2dm"):
         pts, faces, _ = READERS[ext](tmp_path / f"m.{ext}")
         assert by_path[f"m.{ext}"]["kind"] == "mesh"
@@ -266,6 +266,11 @@ def test_cli_meshes_trimmed_like_the_tin(tmp_path, cli):
         assert (orient(pts[:, :2], faces) > 0).all()
         # meuse's elev column, read back exactly: 3 decimals, from 5.18 to 10.52
         assert pts[:, 2].min() >= 5.18 and pts[:, 2].max() <= 10.52
+        # the faces are the kept triangles of the Result's Tin, bit for bit
+        assert np.array_equal(
+            bits(np.sort(pts[faces].reshape(-1, 3), axis=0)),
+            bits(np.sort(result.tin.points[kept].reshape(-1, 3), axis=0)),
+        )
     assert by_path["m.2dm"]["files"] == [str(tmp_path / "m.2dm"), str(tmp_path / "m.prj")]
 
 

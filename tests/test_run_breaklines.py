@@ -22,6 +22,12 @@ def ridge_data(tmp_path):
     return make_ridge(tmp_path)
 
 
+def build(points, output, **options):
+    """run(Job) on one point file into one output, in the ridge's CRS unless told otherwise."""
+    options.setdefault("crs", CRS)
+    return run(Job(inputs=[points], outputs=[output], **options))
+
+
 def hard_edges(path):
     with fiona.open(path, layer="edges") as src:
         return [
@@ -56,16 +62,13 @@ def test_dem_profile_across_a_ridge_stays_on_the_line(ridge_data):
 def test_edges_layer_carries_the_constraint(ridge_data):
     d = ridge_data
     write_lines(d / "soft.gpkg", [[(10.0, 10.0, 9.0), (30.0, 80.0, 7.0)]])
-    result = run(
-        Job(
-            inputs=[d / "pts.csv"],
-            outputs=[d / "t.gpkg"],
-            crs=CRS,
-            breaklines=[d / "ridge.gpkg"],
-            soft_breaklines=[d / "soft.gpkg"],
-            report=d / "r.json",
-            verify=True,
-        )
+    result = build(
+        d / "pts.csv",
+        d / "t.gpkg",
+        breaklines=[d / "ridge.gpkg"],
+        soft_breaklines=[d / "soft.gpkg"],
+        report=d / "r.json",
+        verify=True,
     )
     report = json.loads((d / "r.json").read_text())["breaklines"]
     assert report["segments"] == 11 and report["constrained_edges"] >= 11
@@ -93,14 +96,7 @@ def test_lines_without_z_take_the_points_surface(tmp_path):
     write_csv(tmp_path / "p.csv", xyz)
     line = [(20.0, 20.0, 0.0), (60.0, 70.0, 0.0), (80.0, 30.0, 0.0)]
     write_lines(tmp_path / "flat.gpkg", [line], z=False)
-    result = run(
-        Job(
-            inputs=[tmp_path / "p.csv"],
-            outputs=[tmp_path / "t.gpkg"],
-            crs=CRS,
-            breaklines=[tmp_path / "flat.gpkg"],
-        )
-    )
+    result = build(tmp_path / "p.csv", tmp_path / "t.gpkg", breaklines=[tmp_path / "flat.gpkg"])
     with fiona.open(tmp_path / "t.gpkg", layer="nodes") as src:
         nodes = [f.geometry.coordinates for f in src]
     found = {(x, y): z for x, y, z in nodes}
@@ -117,15 +113,7 @@ def test_breakline_z_surface_overrides_the_lines_z(tmp_path):
     write_lines(tmp_path / "l.gpkg", [[(30.0, 30.0, 500.0), (70.0, 60.0, 500.0)]])
     for mode, expect in (("line", 500.0), ("surface", None)):
         out = tmp_path / f"{mode}.gpkg"
-        result = run(
-            Job(
-                inputs=[tmp_path / "p.csv"],
-                outputs=[out],
-                crs=CRS,
-                breaklines=[tmp_path / "l.gpkg"],
-                breakline_z=mode,
-            )
-        )
+        result = build(tmp_path / "p.csv", out, breaklines=[tmp_path / "l.gpkg"], breakline_z=mode)
         with fiona.open(out, layer="nodes") as src:
             z = {(x, y): zz for x, y, zz in (f.geometry.coordinates for f in src)}
         assert z[(30.0, 30.0)] == pytest.approx(expect if expect else 30.0, abs=1e-9)
@@ -142,14 +130,11 @@ def test_zless_line_beyond_the_points_is_cut_with_a_warning(tmp_path):
         [[(50.0, 50.0, 0), (250.0, 50.0, 0)], [(300, 300, 0), (400, 300, 0)]],
         z=False,
     )
-    result = run(
-        Job(
-            inputs=[tmp_path / "p.csv"],
-            outputs=[tmp_path / "t.gpkg"],
-            crs=CRS,
-            breaklines=[tmp_path / "l.gpkg"],
-            verify=True,
-        )
+    result = build(
+        tmp_path / "p.csv",
+        tmp_path / "t.gpkg",
+        breaklines=[tmp_path / "l.gpkg"],
+        verify=True,
     )
     cut = [w for w in result.warnings if "1 line(s) cut at its edge, 1 outside it dropped" in w]
     assert len(cut) == 1
@@ -168,9 +153,7 @@ def test_lines_in_another_crs_are_reprojected(ridge_data):
     xy = rng.random((500, 2)) * 100 + [500000, 5700000]
     write_csv(d / "utm.csv", np.column_stack([xy, xy[:, 0] * 0]))
     write_lines(d / "wgs.gpkg", [[(lon[0], lat[0], 1.0), (lon[1], lat[1], 1.0)]], crs="EPSG:4326")
-    result = run(
-        Job(inputs=[d / "utm.csv"], outputs=[d / "t.gpkg"], crs=CRS, breaklines=[d / "wgs.gpkg"])
-    )
+    result = build(d / "utm.csv", d / "t.gpkg", breaklines=[d / "wgs.gpkg"])
     assert any("reprojected to the points'" in w for w in result.warnings)
     xs = [x for g in hard_edges(d / "t.gpkg") for x, _, _ in g.coords]
     assert min(xs) == pytest.approx(500050.5, abs=1e-6)
@@ -183,7 +166,7 @@ def test_clip_boundary_is_followed_exactly(ridge_data):
     schema = {"geometry": "Polygon", "properties": {}}
     with fiona.open(d / "area.gpkg", "w", driver="GPKG", schema=schema, crs=CRS) as dst:
         dst.write({"geometry": shapely.geometry.mapping(area), "properties": {}})
-    result = run(Job(inputs=[d / "pts.csv"], outputs=[d / "c.shp"], crs=CRS, clip=d / "area.gpkg"))
+    result = build(d / "pts.csv", d / "c.shp", clip=d / "area.gpkg")
     with fiona.open(d / "c.shp") as src:
         kept = shapely.union_all([shapely.geometry.shape(f.geometry) for f in src])
         assert len(src) == int(result.keep.sum())
@@ -201,27 +184,13 @@ def test_duplicates_error_is_about_the_points_not_the_line_vertices(ridge_data):
     write_lines(
         d / "two.gpkg", [[on_point, (60.0, 60.0, 1.0)], [(60.0, 60.0, 1.0), (70.0, 20.0, 2.0)]]
     )
-    result = run(
-        Job(
-            inputs=[d / "pts.csv"],
-            outputs=[d / "ok.gpkg"],
-            duplicates="error",
-            breaklines=[d / "two.gpkg"],
-        )
-    )
+    result = build(d / "pts.csv", d / "ok.gpkg", duplicates="error", breaklines=[d / "two.gpkg"])
     assert result.written == [str(d / "ok.gpkg")]
     assert not any("merged" in w for w in result.warnings)  # no point was a duplicate
     write_csv(d / "dup.csv", np.vstack([xyz, xyz[:1]]))
     before = sorted(os.listdir(d))
     with pytest.raises(DuplicatePointError, match="input rows 0 and 1504 have the same x, y") as e:
-        run(
-            Job(
-                inputs=[d / "dup.csv"],
-                outputs=[d / "no.gpkg"],
-                duplicates="error",
-                breaklines=[d / "two.gpkg"],
-            )
-        )
+        build(d / "dup.csv", d / "no.gpkg", duplicates="error", breaklines=[d / "two.gpkg"])
     assert e.value.written == []
     assert sorted(os.listdir(d)) == before
 
@@ -233,15 +202,13 @@ def test_lines_without_crs_are_in_the_crs_given_with_crs(tmp_path):
     write_csv(tmp_path / "p.csv", np.column_stack([xy, np.zeros(400)]))
     line = [(500200.0, 5700300.0, 5.0), (500700.0, 5700600.0, 5.0)]
     write_lines(tmp_path / "l.gpkg", [line], crs=None)
-    result = run(
-        Job(
-            inputs=[tmp_path / "p.csv"],
-            outputs=[tmp_path / "t.gpkg"],
-            crs="EPSG:25832",
-            to_crs="EPSG:25833",
-            breaklines=[tmp_path / "l.gpkg"],
-            verify=True,
-        )
+    result = build(
+        tmp_path / "p.csv",
+        tmp_path / "t.gpkg",
+        crs="EPSG:25832",
+        to_crs="EPSG:25833",
+        breaklines=[tmp_path / "l.gpkg"],
+        verify=True,
     )
     assert not any("assuming the same coordinates" in w for w in result.warnings)
     assert result.cloud.crs.to_epsg() == 25833
@@ -272,9 +239,7 @@ def test_gpkg_text4_codes_are_the_four_bytes():
 def test_nodes_input_id_is_minus_one_for_breakline_vertices(ridge_data):
     """input_id joins back to the input points: breakline vertices are not input rows."""
     d = ridge_data
-    result = run(
-        Job(inputs=[d / "pts.csv"], outputs=[d / "n.gpkg"], crs=CRS, breaklines=[d / "ridge.gpkg"])
-    )
+    result = build(d / "pts.csv", d / "n.gpkg", breaklines=[d / "ridge.gpkg"])
     xyz = np.loadtxt(d / "pts.csv", delimiter=",", skiprows=1)
     with fiona.open(d / "n.gpkg", layer="nodes") as src:
         rows = [(f.properties["input_id"], f.geometry.coordinates) for f in src]
