@@ -200,6 +200,27 @@ def test_output_kind_table():
     assert err.value.param == "outputs"
 
 
+def test_flatgeobuf_output_not_named_fgb_is_refused_not_written_as_a_folder(tmp_path, cli):
+    """-o t.gpkg -f FlatGeobuf exited 0 and left a FOLDER t.gpkg (GDAL's FlatGeobuf driver makes
+    one, holding triangles.fgb, for a name without .fgb): now a usage error, nothing written."""
+    from tinbuild.errors import ParameterError
+    from tinbuild.formats import output_kind
+
+    assert output_kind("t.FGB", "flatgeobuf") == ("vector", "FlatGeobuf")
+    with pytest.raises(ParameterError, match=r"must be named \*\.fgb") as err:
+        output_kind("t.gpkg", "FlatGeobuf")
+    assert err.value.param == "outputs"
+    pts = tmp_path / "p.csv"
+    pts.write_text("x,y,z\n0,0,1\n1,0,2\n0,1,3\n1,1,4\n")
+    for name in ("t.gpkg", "t"):
+        r = cli.run(pts, "-o", tmp_path / name, "-f", "FlatGeobuf", "--crs", "EPSG:25832", code=2)
+        assert r.stderr.splitlines()[-1] == (
+            f"Error: Invalid value for '-o' / '--output': a FlatGeobuf file must be named *.fgb, "
+            f"not '{tmp_path / name}'"
+        )
+        assert os.listdir(tmp_path) == ["p.csv"]
+
+
 def test_help_states_the_auto_rules_of_the_library(cli):
     from tinbuild import trim
 

@@ -100,6 +100,9 @@ def test_driver_override_and_unknown(tmp_path, tin):
         write_tin(tmp_path / "t.shp", tin, driver="KML")
     with pytest.raises(OutputError, match=r"must be named \*\.shp"):
         write_tin(tmp_path / "t.dat", tin, driver="ESRI Shapefile")
+    with pytest.raises(OutputError, match=r"must be named \*\.fgb"):  # not a folder t.gpkg
+        write_tin(tmp_path / "t.gpkg", tin, driver="FlatGeobuf")
+    assert not os.path.exists(tmp_path / "t.gpkg")
     with pytest.warns(RuntimeWarning, match="extension"):  # GDAL's own remark, passed on
         info = write_tin(tmp_path / "t.dat", tin, driver="GPKG")  # -f wins over the extension
     assert info["driver"] == "GPKG" and fiona.listlayers(tmp_path / "t.dat")[0] == "triangles"

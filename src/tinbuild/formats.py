@@ -114,6 +114,9 @@ def output_kind(path: str, driver: str | None) -> tuple[str, str]:
         if name == "ESRI Shapefile" and os.path.splitext(path)[1].lower() != ".shp":
             # GDAL finds a shapefile by its .shp extension only
             raise ParameterError("outputs", f"a shapefile must be named *.shp, not {path!r}")
+        if name == "FlatGeobuf" and os.path.splitext(path)[1].lower() != ".fgb":
+            # without .fgb GDAL makes a folder of that name with one .fgb file per layer
+            raise ParameterError("outputs", f"a FlatGeobuf file must be named *.fgb, not {path!r}")
         return DRIVER_KIND[name], name
     ext = os.path.splitext(path)[1].lower()
     if ext in OUTPUT_EXTENSIONS:

@@ -471,6 +471,9 @@ def write_tin(
 
     if driver == "ESRI Shapefile" and os.path.splitext(os.fspath(path))[1].lower() != ".shp":
         raise OutputError(f"a shapefile must be named *.shp, not {os.fspath(path)!r}")
+    if driver == "FlatGeobuf" and os.path.splitext(os.fspath(path))[1].lower() != ".fgb":
+        # GDAL would make a folder of that name, one .fgb file per layer in it
+        raise OutputError(f"a FlatGeobuf file must be named *.fgb, not {os.fspath(path)!r}")
     extra_layers = tuple(extra_layers or ())
     if extra_layers and driver != "GPKG":
         raise OutputError(f"only a GeoPackage holds several layers, not {driver}")
