@@ -571,10 +571,87 @@ def triangulate(
     ((2, 3), 4)
     >>> tin.verify()
     """
-    from tinbuild.kernels import flips as kf
-    from tinbuild.kernels import sort as ks
-    from tinbuild.kernels import sweep as kw
+    tolerance, join_runs = _check_options(duplicates, tolerance, legalize, threads, join_runs)
+    x, y, z, has_z = _as_points(points)
+    _check_exact_range(x, y)
+    n_in = x.shape[0]
+    if n_in < 3:
+        raise DegenerateInputError(f"need at least 3 points to triangulate, got {n_in}")
 
+    t0 = time.perf_counter()
+    rep, point_of_input, pts = _merge_duplicates(x, y, z, duplicates, tolerance)
+    del x, y, z  # the input copies are no longer needed: keep the peak low
+    m = pts.shape[0]
+    scale = _power_of_two_scale(pts[:, 0], pts[:, 1])
+    # the kernels read columns 0 and 1 of a C-ordered (m, >= 2) array
+    kxy = pts if scale == 1.0 else pts[:, :2] * scale
+    t1 = time.perf_counter()
+    incremental = legalize == "incremental"
+    result, halves = _sweep(kxy, incremental, threads, join_runs)
+    status, first, counters, edge_table, te, tv, hull_next, hull_edge, comps = result
+    t2 = time.perf_counter()
+    if not incremental:
+        from tinbuild.kernels import flips as kf
+
+        if kf.flip_all(kxy, edge_table, te, tv, counters) != 0:
+            raise InputError("the flip loop did not converge (please report this)")
+    t3 = time.perf_counter()
+
+    seg, kinds, n_zero, n_seg = _as_segments(segments, segment_kinds, n_in, point_of_input)
+    edge_constraint = None
+    ccount = np.zeros(8, np.int64)
+    t4 = time.perf_counter()
+    if seg is not None and seg.shape[0]:
+        pts, kxy, edge_table, te, tv, edge_constraint, added = _constrain(
+            pts, kxy, scale, edge_table, te, tv, seg, kinds, ccount
+        )
+        if added:
+            from tinbuild.kernels import merge as km
+
+            hull_next, hull_edge = km.hull_from_edges(edge_table, pts.shape[0])
+            rep = np.concatenate([rep, np.full(added, -1, rep.dtype)])
+    t5 = time.perf_counter()
+    hull_table = _hull_table(hull_next, hull_edge)
+    del kxy
+    if not halves:
+        comps[: first + 1] = -1  # the first hull: no hull walk
+    stats = TinStats(
+        points_in=n_in,
+        duplicates_merged=n_in - m,
+        points=pts.shape[0],
+        hull_vertices=int(hull_table.shape[0]),
+        triangles=int(te.shape[0]),
+        edges=int(edge_table.shape[0]),
+        **_comparison_stats(comps),
+        **_counter_fields(SWEEP_COUNTERS, counters),
+        legalize=legalize,
+        threads=2 if halves else 1,
+        seconds_sort=t1 - t0,
+        seconds_sweep=t2 - t1,
+        seconds_flips=0.0 if incremental else t3 - t2,
+        segments_in=n_seg,
+        segments_zero_length=n_zero,
+        constrained_edges=0 if edge_constraint is None else int(np.count_nonzero(edge_constraint)),
+        **_counter_fields(CONSTRAINT_COUNTERS, ccount),
+        seconds_constrain=t5 - t4,
+    )
+    return Tin(
+        points=pts,
+        has_z=has_z,
+        input_index=rep,
+        point_of_input=point_of_input,
+        edge_table=edge_table,
+        triangle_table=te,
+        triangles=tv,
+        hull_table=hull_table,
+        stats=stats,
+        kernel_scale=scale,
+        edge_constraint=edge_constraint,
+    )
+
+
+def _check_options(duplicates, tolerance, legalize, threads, join_runs) -> tuple[float, bool]:
+    """Refuse unknown options; returns (tolerance as a float, join_runs as a bool)."""
     if duplicates not in DUPLICATE_RULES:
         raise InputError(
             f"unknown duplicate rule {duplicates!r}: use one of {', '.join(DUPLICATE_RULES)}"
@@ -590,11 +667,18 @@ def triangulate(
         raise InputError(f"tolerance must be a number, got {tolerance!r}") from None
     if not np.isfinite(tolerance) or tolerance < 0:
         raise InputError(f"tolerance must be finite and >= 0, got {tolerance!r}")
-    x, y, z, has_z = _as_points(points)
-    _check_exact_range(x, y)
+    return tolerance, join_runs
+
+
+def _merge_duplicates(x, y, z, duplicates, tolerance):
+    """Scan-line order and duplicate merging (kernels/sort.py).
+
+    Returns (rep: the input row of each distinct point, point_of_input, pts (m, 3) in
+    scan-line order); raises DuplicatePointError (``duplicates="error"``) or
+    DegenerateInputError (fewer than 3 distinct points)."""
+    from tinbuild.kernels import sort as ks
+
     n_in = x.shape[0]
-    if n_in < 3:
-        raise DegenerateInputError(f"need at least 3 points to triangulate, got {n_in}")
     rule = {
         "first": ks.Z_FIRST,
         "last": ks.Z_LAST,
@@ -603,8 +687,6 @@ def triangulate(
         "mean": ks.Z_MEAN,
         "error": ks.Z_FIRST,
     }[duplicates]
-
-    t0 = time.perf_counter()
     if tolerance > 0:
         leader = ks.cluster_tolerance(x, y, tolerance)
         rep, point_of_input, zm = ks.merge_by_leader(x, y, z, leader, rule)
@@ -629,12 +711,16 @@ def triangulate(
     pts[:, 0] = x[rep]
     pts[:, 1] = y[rep]
     pts[:, 2] = zm
-    del zm, x, y, z  # the input copies are no longer needed: keep the peak low
-    scale = _power_of_two_scale(pts[:, 0], pts[:, 1])
-    # the kernels read columns 0 and 1 of a C-ordered (m, >= 2) array
-    kxy = pts if scale == 1.0 else pts[:, :2] * scale
-    t1 = time.perf_counter()
-    incremental = legalize == "incremental"
+    return rep, point_of_input, pts
+
+
+def _sweep(kxy, incremental, threads, join_runs):
+    """One sweep, or two half sweeps stitched (threads); raises on collinear input.
+
+    Returns (the sweep's tuple, whether two halves ran)."""
+    from tinbuild.kernels import sweep as kw
+
+    m = kxy.shape[0]
     if threads is None:
         import os
 
@@ -646,82 +732,48 @@ def triangulate(
     halves = result is not None
     if result is None:
         result = _sweep_one(kxy, incremental, join_runs)
-    status, first, counters, edge_table, te, tv, hull_next, hull_edge, comps = result
+    status = result[0]
     if status == kw.COLLINEAR:
         raise DegenerateInputError(
             f"all {m} distinct points are collinear: there is no triangulation"
         )
     if status != kw.OK:
         raise InputError(f"the sweep failed with status {status} (please report this)")
-    t2 = time.perf_counter()
-    if not incremental:
-        if kf.flip_all(kxy, edge_table, te, tv, counters) != 0:
-            raise InputError("the flip loop did not converge (please report this)")
-    t3 = time.perf_counter()
+    return result, halves
 
-    seg, kinds, n_zero, n_seg = _as_segments(segments, segment_kinds, n_in, point_of_input)
-    edge_constraint = None
-    ccount = np.zeros(8, np.int64)
-    t4 = time.perf_counter()
-    if seg is not None and seg.shape[0]:
-        pts, kxy, edge_table, te, tv, edge_constraint, added = _constrain(
-            pts, kxy, scale, edge_table, te, tv, seg, kinds, ccount
-        )
-        if added:
-            from tinbuild.kernels import merge as km
 
-            hull_next, hull_edge = km.hull_from_edges(edge_table, pts.shape[0])
-            rep = np.concatenate([rep, np.full(added, -1, rep.dtype)])
-    t5 = time.perf_counter()
+def _hull_table(hull_next, hull_edge):
+    """The hull table (H, 3), CCW, from the hull's next-point links (kernels/sweep.py)."""
+    from tinbuild.kernels import sweep as kw
+
     start = int(np.argmax(hull_next >= 0))
-    hull_table = kw.hull_loop(hull_next, hull_edge, start)
-    del kxy
-    if not halves:
-        comps[: first + 1] = -1  # the first hull: no hull walk
+    return kw.hull_loop(hull_next, hull_edge, start)
+
+
+def _comparison_stats(comps) -> dict:
+    """comparisons_* of TinStats from the per-point counts (-1: no hull walk)."""
     inserted = comps[comps >= 0]
-    stats = TinStats(
-        points_in=n_in,
-        duplicates_merged=n_in - m,
-        points=pts.shape[0],
-        hull_vertices=int(hull_table.shape[0]),
-        triangles=int(te.shape[0]),
-        edges=int(edge_table.shape[0]),
-        comparisons_min=int(inserted.min()) if inserted.size else 0,
-        comparisons_max=int(inserted.max()) if inserted.size else 0,
-        comparisons_avg=float(inserted.mean()) if inserted.size else 0.0,
-        comparisons_total=int(inserted.sum()),
-        flips=int(counters[1]),
-        flip_tests=int(counters[0]),
-        vertical_runs=int(counters[2]),
-        run_points=int(counters[3]),
-        run_comparisons=int(counters[4]),
-        legalize=legalize,
-        threads=2 if halves else 1,
-        seconds_sort=t1 - t0,
-        seconds_sweep=t2 - t1,
-        seconds_flips=0.0 if incremental else t3 - t2,
-        segments_in=n_seg,
-        segments_zero_length=n_zero,
-        constrained_edges=0 if edge_constraint is None else int(np.count_nonzero(edge_constraint)),
-        segment_splits_at_points=int(ccount[2]),
-        segment_overlaps=int(ccount[3]),
-        crossing_points=int(ccount[4]),
-        crossings_on_points=int(ccount[5]),
-        constraint_crossed_flips=int(ccount[6]),
-        constraint_flip_tests=int(ccount[0]),
-        constraint_flips=int(ccount[1]),
-        seconds_constrain=t5 - t4,
-    )
-    return Tin(
-        points=pts,
-        has_z=has_z,
-        input_index=rep,
-        point_of_input=point_of_input,
-        edge_table=edge_table,
-        triangle_table=te,
-        triangles=tv,
-        hull_table=hull_table,
-        stats=stats,
-        kernel_scale=scale,
-        edge_constraint=edge_constraint,
-    )
+    return {
+        "comparisons_min": int(inserted.min()) if inserted.size else 0,
+        "comparisons_max": int(inserted.max()) if inserted.size else 0,
+        "comparisons_avg": float(inserted.mean()) if inserted.size else 0.0,
+        "comparisons_total": int(inserted.sum()),
+    }
+
+
+#: The sweep's counters (kernels/sweep.py) and the constrain kernel's (kernels/constrain.py),
+#: in their index order, as TinStats fields.
+SWEEP_COUNTERS = ("flip_tests", "flips", "vertical_runs", "run_points", "run_comparisons")
+CONSTRAINT_COUNTERS = (
+    "constraint_flip_tests",
+    "constraint_flips",
+    "segment_splits_at_points",
+    "segment_overlaps",
+    "crossing_points",
+    "crossings_on_points",
+    "constraint_crossed_flips",
+)
+
+
+def _counter_fields(names, counters) -> dict:
+    return {name: int(counters[i]) for i, name in enumerate(names)}
