@@ -386,6 +386,73 @@ def test_subnormal_next_to_one_is_refused_not_triangulated_wrongly():
         tinbuild.triangulate(xy)
 
 
+def assert_exactly_delaunay(tin):
+    """Independent of the kernels: every triangle CCW, every internal edge locally Delaunay
+    and every point on the left of (or on) every hull edge, in rational arithmetic."""
+    xy = tin.points[:, :2]
+    for t in tin.triangles:
+        assert orient_q(*xy[t]) > 0
+    nb = tin.neighbors
+    for t, tri in enumerate(tin.triangles):
+        for k in range(3):
+            o = nb[t, k]
+            if o < 0:
+                continue
+            apex = [v for v in tin.triangles[o] if v not in (tri[k], tri[(k + 1) % 3])][0]
+            assert incircle_q(*xy[tri], xy[apex]) <= 0
+    for _, a, b in tin.hull_table:
+        assert all(orient_q(xy[a], xy[b], p) >= 0 for p in xy)
+
+
+def test_all_subnormal_coordinates_no_longer_fail_the_sweep_with_status_3():
+    # hypothesis found these: the largest |coordinate| is itself subnormal, the power of two
+    # that scales the data (2**1046 here) overflowed to inf, and the sweep ran on inf - inf
+    # (status 3, "please report"). Now the scale is capped at 2**1022 and they are exact.
+    xy = load_found("subnormal_largest_coordinate.csv")
+    tin = tinbuild.triangulate(xy)
+    check_tin(tin, xy)
+    assert_exactly_delaunay(tin)
+    assert tin.stats.triangles == triangle_count(np.ldexp(xy, 1040))[0]  # scaled exactly
+    # the linear surface is defined there too, and a query far outside is NaN, not inf
+    ztin = tinbuild.triangulate(np.column_stack((xy, [1.0, 2.0, 3.0, 4.0])))
+    assert ztin.interpolate(xy).tolist() == [1.0, 2.0, 3.0, 4.0]
+    assert np.isnan(ztin.interpolate([[1.0, 1.0], [-1e300, 0.0]])).all()
+
+
+subnormal = st.integers(-(2**20), 2**20).map(lambda i: float(np.ldexp(float(i), -1074)))
+mixed_coord = st.one_of(
+    subnormal,
+    st.just(0.0),
+    st.floats(min_value=-1e-290, max_value=1e-290, allow_subnormal=True),
+    st.floats(min_value=-1e3, max_value=1e3, allow_subnormal=True),
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(st.tuples(subnormal, subnormal), min_size=3, max_size=25),
+    st.lists(st.tuples(mixed_coord, mixed_coord), max_size=4),
+)
+def test_property_subnormals_mixed_with_ordinary_values_are_exact_or_refused(base, extra):
+    xy = np.array(base + extra, dtype=float).reshape(-1, 2)
+    if outside_exact_range(xy):
+        with pytest.raises(InputError, match="too small next to the largest coordinate"):
+            tinbuild.triangulate(xy)
+        return
+    if not distinct_not_collinear(xy):
+        with pytest.raises(DegenerateInputError):
+            tinbuild.triangulate(xy)
+        return
+    # Triangle on the same points scaled (exactly, by a power of two) into the normal range
+    e = np.frexp(np.abs(xy).max())[1]
+    count = triangle_count(np.ldexp(xy, -e))[0]
+    for threads in (1, 2):
+        tin = tinbuild.triangulate(xy, threads=threads)
+        check_tin(tin, xy)
+        assert_exactly_delaunay(tin)
+        assert tin.stats.triangles == count
+
+
 def test_errors_are_value_errors():
     assert issubclass(DegenerateInputError, ValueError)
 

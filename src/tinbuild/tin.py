@@ -185,17 +185,29 @@ class Tin:
             self._surface = (
                 np.ascontiguousarray(self.points[:, :2] * s),
                 np.ascontiguousarray(self.points[:, 2]),
+                self.points[:, :2].min(axis=0),
+                self.points[:, :2].max(axis=0),
             )
-        kxy, z = self._surface
-        out, _ = interpolate(
+        kxy, z, lo, hi = self._surface
+        # Outside the bounding box is outside the TIN: such queries (and NaN) are left out,
+        # so that the kernel never sees a coordinate whose differences (or scaled value)
+        # could overflow. The walk starts from the last query found inside either way.
+        inside = (q[:, 0] >= lo[0]) & (q[:, 0] <= hi[0]) & (q[:, 1] >= lo[1]) & (q[:, 1] <= hi[1])
+        every = bool(inside.all())
+        qin = q if every else q[inside]
+        res, _ = interpolate(
             kxy,
             z,
             self.edge_table,
             self.triangle_table,
             self.triangles,
-            np.ascontiguousarray(q[:, 0] * s),
-            np.ascontiguousarray(q[:, 1] * s),
+            np.ascontiguousarray(qin[:, 0] * s),
+            np.ascontiguousarray(qin[:, 1] * s),
         )
+        if every:
+            return res
+        out = np.full(q.shape[0], np.nan)
+        out[inside] = res
         return out
 
     def verify(self) -> None:
@@ -288,14 +300,18 @@ def _power_of_two_scale(x, y) -> float:
 
     Multiplying by a power of two is exact and scales every orientation determinant by s**2
     and every in-circle determinant by s**4, so no predicate changes sign; it only keeps the
-    products of coordinate differences away from underflow and overflow."""
+    products of coordinate differences away from underflow and overflow.
+
+    When even the largest |coordinate| is subnormal (below 2**-1022), 2**-e would overflow:
+    the scale is 2**1022 then, which brings the data to at least 2**-52 (every double is a
+    multiple of 2**-1074), far enough from underflow."""
     m = max(float(np.abs(x).max()), float(np.abs(y).max()))
     if m == 0.0:
         return 1.0
     e = np.frexp(m)[1]
     if -64 <= e <= 64:
         return 1.0
-    return float(np.ldexp(1.0, -int(e)))
+    return float(np.ldexp(1.0, min(-int(e), 1022)))
 
 
 PARALLEL_MIN_POINTS = 20_000
