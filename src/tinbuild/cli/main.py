@@ -450,8 +450,8 @@ def cli(ctx, quiet, verbose, **kwargs):
     The CRS comes from the input (.prj sidecar, LAS header, GeoPackage) or --crs, which wins (with a
     warning when the file disagrees). Warnings and progress go to standard error; standard output
     stays empty (unless --report -). An existing output is never replaced without --overwrite;
-    outputs are written to a temporary file and renamed at the end, so a failed or interrupted run
-    leaves nothing behind.
+    outputs are written to temporary files and renamed into place together at the end, so a failed
+    or interrupted run leaves nothing behind.
 
     Exit status: 0 success; 1 data or runtime error (one line "Error: ..."); 2 usage error (unknown
     option, bad option value); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
