@@ -11,6 +11,8 @@ import shapely
 from click.testing import CliRunner
 
 from tinbuild.cli.main import cli
+from tinbuild.errors import InputError
+from tinbuild.io.lines_in import read_lines
 
 CRS = "EPSG:25832"
 
@@ -237,6 +239,10 @@ def test_breakline_file_of_polygons_is_refused(ridge_data):
         d, [d / "pts.csv", "-o", d / "t.gpkg", "--crs", CRS, "--breaklines", d / "poly.gpkg"]
     )
     assert "breaklines must be lines" in msg and "--clip" in msg
+    for kind, param in (("hard", "breaklines"), ("soft", "soft_breaklines")):
+        with pytest.raises(InputError, match="breaklines must be lines") as err:
+            read_lines(d / "poly.gpkg", kind)
+        assert err.value.param == param
 
 
 def test_empty_breakline_file_is_refused(ridge_data):

@@ -445,3 +445,41 @@ def test_broken_prj_needs_crs(tmp_path):
     pc = read_points([path], crs="EPSG:28992")
     assert pc.crs.to_epsg() == 28992
     assert any("unusable CRS" in w for w in pc.warnings)
+
+
+# --- errors name the Python parameter (issue 10) ------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "body, kwargs, param, flag",
+    [
+        ("x,y,z\n0,0,1\n1,0,abc\n", {}, "skip_bad_rows", "--skip-bad-rows"),
+        ("x,y,z\n0,0,1\n1,0,2\n", {"x": 9}, "x_col", "--x 9"),
+        ("x,y,z\n0,0,1\n1,0,2\n", {"y": "north"}, "y_col", "--y"),
+        ("1 2\n3 4\n", {}, "z_col", "pass --z"),
+        ("x,y,z\n0,0,1\n1,0,2\n", {"classes": [2]}, "classes", "--classes"),
+        ("x,y,z\n0,0,1\n1,0,2\n", {"classes": [300]}, "classes", "--classes"),
+        ("x,y,z\n0,0,1\n1,0,2\n", {"crs": "EPSG:99999999"}, "crs", "--crs"),
+        ("x,y,z\n0,0,1\n1,0,2\n", {"to_crs": "EPSG:25832"}, "to_crs", "--to-crs"),
+    ],
+)
+def test_errors_that_name_a_flag_carry_the_parameter(tmp_path, body, kwargs, param, flag):
+    path = write(tmp_path, "p.csv", body)
+    with pytest.raises((InputError, CRSError)) as err:
+        read_points([path], **kwargs)
+    assert err.value.param == param
+    assert flag in str(err.value)  # the message itself is unchanged
+
+
+def test_unknown_extension_error_carries_input_format(tmp_path):
+    path = write(tmp_path, "p.dat", "x,y,z\n0,0,1\n")
+    with pytest.raises(InputError) as err:
+        read_points([path])
+    assert err.value.param == "input_format" and "--input-format" in str(err.value)
+
+
+def test_errors_without_a_parameter_have_param_none(tmp_path):
+    path = write(tmp_path, "e.csv", "")
+    with pytest.raises(InputError) as err:
+        read_points([path])
+    assert err.value.param is None

@@ -50,13 +50,17 @@ def test_gpkg_2d_without_z_says_so():
 
 
 def test_unknown_z_attribute():
-    with pytest.raises(InputError, match=r"no attribute named 'height' for --z"):
+    with pytest.raises(InputError, match=r"no attribute named 'height' for --z") as err:
         read_points([DATA / "meuse_elev_DERIVED.gpkg"], z="height")
+    assert err.value.param == "z_col"
 
 
 def test_text_attribute_as_z_is_a_bad_row():
-    with pytest.raises(InputError, match=r"feature 1: attribute 'landuse' = 'Ah' is not a finite"):
+    with pytest.raises(
+        InputError, match=r"feature 1: attribute 'landuse' = 'Ah' is not a finite"
+    ) as err:
         read_points([DATA / "meuse_elev_DERIVED.gpkg"], z="landuse")
+    assert err.value.param == "skip_bad_rows"
 
 
 def test_gpkg_and_text_with_same_crs_merge():

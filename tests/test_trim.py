@@ -9,6 +9,7 @@ import shapely
 from shapely.geometry import mapping
 
 from tinbuild.errors import InputError
+from tinbuild.io.lines_in import read_clip_polygons
 from tinbuild.trim import (
     AUTO_EDGE_FACTOR,
     TrimReport,
@@ -16,7 +17,6 @@ from tinbuild.trim import (
     clip_mask,
     max_edge_mask,
     neighbors_after_trim,
-    read_clip_polygons,
     trim,
 )
 

@@ -1,4 +1,5 @@
-"""Breaklines from vector files, turned into TIN points and constraint segments.
+"""Breaklines turned into TIN points and constraint segments (the files are read by
+:func:`tinbuild.io.lines_in.read_lines`).
 
 Decisions (documented in the README):
 
@@ -17,14 +18,11 @@ Decisions (documented in the README):
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from tinbuild.errors import InputError
-
-_LINE_TYPES = (1, 2, 5)  # LineString, LinearRing, MultiLineString (shapely type ids)
 
 
 @dataclass
@@ -38,83 +36,6 @@ class LineSet:
     has_z: np.ndarray
     crs: object = None
     warnings: list = field(default_factory=list)
-
-
-def read_lines(path, kind: str = "hard") -> LineSet:
-    """Read the LineString / MultiLineString features of a vector file (pyogrio + shapely).
-
-    Raises InputError for a missing or unreadable file, a file without lines, features that are
-    not lines (polygons are refused: an area boundary goes to ``--clip``), or non-finite
-    coordinates."""
-    import pyogrio
-    import shapely
-
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise InputError(f"breakline file not found: {path}")
-    try:
-        layers = pyogrio.list_layers(path)
-        layer = None
-        warn = []
-        if len(layers) > 1:
-            lines_layers = [str(n) for n, g in layers if g and "line" in str(g).lower()]
-            if not lines_layers:
-                raise InputError(f"breakline file {path}: none of its layers holds lines")
-            layer = lines_layers[0]
-            if len(lines_layers) > 1:
-                warn.append(
-                    f"breakline file {path} has {len(lines_layers)} line layers; using the "
-                    f"first, {layer!r}"
-                )
-        meta, _, wkb, _ = pyogrio.raw.read(path, layer=layer, columns=[])
-        n_features = (
-            len(wkb)
-            if wkb is not None
-            else int(pyogrio.read_info(path, layer=layer).get("features", 0) or 0)
-        )
-    except InputError:
-        raise
-    except Exception as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f"cannot read breakline file {path}: {msg}") from None
-    geoms = shapely.from_wkb(wkb) if wkb is not None and len(wkb) else np.empty(0, object)
-    geoms = geoms[~shapely.is_missing(geoms)] if geoms.size else geoms
-    if geoms.size:
-        geoms = geoms[~shapely.is_empty(geoms)]
-    if geoms.size == 0:
-        if n_features:
-            raise InputError(
-                f"breakline file {path} has no lines: none of its {n_features} features has "
-                "a geometry"
-            )
-        raise InputError(f"breakline file {path} has no lines (it is empty)")
-    types = shapely.get_type_id(geoms)
-    bad = ~np.isin(types, _LINE_TYPES)
-    if bad.any():
-        i = int(np.argmax(bad))
-        name = shapely.GeometryType(int(types[i])).name.lower()
-        hint = " (an area's boundary goes to --clip)" if "polygon" in name else ""
-        raise InputError(
-            f"breakline file {path}: feature {i} is a {name}; breaklines must be lines{hint}"
-        )
-    parts = shapely.get_parts(geoms)
-    parts = parts[~shapely.is_empty(parts)]
-    has_z = np.asarray(shapely.has_z(parts), bool)
-    coords, owner = shapely.get_coordinates(parts, include_z=True, return_index=True)
-    if not np.isfinite(coords[:, :2]).all():
-        raise InputError(f"breakline file {path}: a line has a non-finite coordinate")
-    zbad = has_z[owner] & ~np.isfinite(coords[:, 2])
-    if zbad.any():
-        raise InputError(f"breakline file {path}: a line has a non-finite z")
-    cuts = np.flatnonzero(np.diff(owner)) + 1
-    lines = np.split(coords, cuts)
-    crs = None
-    crs_text = meta.get("crs") if isinstance(meta, dict) else None
-    if crs_text:
-        from pyproj import CRS
-
-        crs = CRS.from_user_input(crs_text)
-    return LineSet(path=path, kind=kind, lines=lines, has_z=has_z, crs=crs, warnings=warn)
 
 
 def clip_rings(area) -> list:

@@ -2,7 +2,15 @@
 
 
 class TinbuildError(ValueError):
-    """Base class of every error that tinbuild raises on bad data or bad options."""
+    """Base class of every error that tinbuild raises on bad data or bad options.
+
+    ``param`` names the Python parameter at fault (``skip_bad_rows``, ``x_col``, ``crs``, ...)
+    when the error is about one, so that a front end can say it in its own words.
+    """
+
+    def __init__(self, *args, param: str | None = None):
+        super().__init__(*args)
+        self.param = param
 
 
 class InputError(TinbuildError):

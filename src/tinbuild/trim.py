@@ -199,7 +199,7 @@ def neighbors_after_trim(neighbors, keep):
 # --- clipping -------------------------------------------------------------------------------
 
 
-def _clip_area(polygons):
+def clip_area(polygons):
     """The clip area as one 2D (Multi)Polygon, from a geometry or a sequence of geometries."""
     import shapely
 
@@ -303,7 +303,7 @@ def clip_mask(points, triangles, polygons):
     import shapely
 
     points, triangles = _check_tin_arrays(points, triangles)
-    area = _clip_area(polygons)
+    area = clip_area(polygons)
     keep = np.zeros(len(triangles), dtype=bool)
     if len(triangles) == 0:
         return keep
@@ -325,90 +325,6 @@ def clip_mask(points, triangles, polygons):
     return keep
 
 
-def read_clip_polygons(path, layer=None):
-    """Read the clip area from a vector file that fiona can open.
-
-    Parameters
-    ----------
-    path : str or path-like
-    layer : str or int, optional
-        Layer of a multi-layer source (GeoPackage); default the first (with a warning when
-        there are several).
-
-    Returns
-    -------
-    (area, crs)
-        ``area`` the union of the file's Polygon / MultiPolygon features as one 2D shapely
-        geometry; ``crs`` a ``pyproj.CRS``, or None when the file has none.
-
-    Raises InputError for a missing or unreadable file and for a file with no polygons (point
-    or line features are refused, not skipped: a clip must be an area). Invalid polygons are
-    repaired with ``shapely.make_valid``, keeping the polygonal part, with a warning.
-    """
-    import os
-    import warnings
-
-    import fiona
-    import shapely
-    from shapely.geometry import shape
-
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise InputError(f"clip file not found: {path}")
-    try:
-        if layer is None:
-            layers = fiona.listlayers(path)
-            if len(layers) > 1:
-                warnings.warn(
-                    f"clip file {path} has {len(layers)} layers; using the first, {layers[0]!r}",
-                    stacklevel=2,
-                )
-        with fiona.open(path, layer=layer) as src:
-            crs_wkt = src.crs_wkt
-            geoms = []
-            for i, feature in enumerate(src):
-                if feature.geometry is None:
-                    continue
-                g = shape(feature.geometry)
-                if g.is_empty:
-                    continue
-                if g.geom_type not in ("Polygon", "MultiPolygon"):
-                    raise InputError(
-                        f"clip file {path}: feature {i} is a {g.geom_type}, "
-                        "the clip area must be polygons"
-                    )
-                geoms.append(g)
-    except InputError:
-        raise
-    except Exception as exc:  # fiona's DriverError, ValueError on a bad layer, ...
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f"cannot read clip file {path}: {msg}") from None
-    if not geoms:
-        raise InputError(f"clip file {path} has no polygons")
-    geoms = np.asarray(geoms, dtype=object)
-    invalid = ~shapely.is_valid(geoms)
-    if invalid.any():
-        reason = shapely.is_valid_reason(geoms[invalid][0])
-        warnings.warn(
-            f"clip file {path}: {int(invalid.sum())} invalid polygon(s) repaired ({reason})",
-            stacklevel=2,
-        )
-        fixed = shapely.make_valid(geoms[invalid])
-        geoms[invalid] = [
-            shapely.union_all(
-                [p for p in shapely.get_parts(f) if p.geom_type in ("Polygon", "MultiPolygon")]
-            )
-            for f in fixed
-        ]
-    area = _clip_area(geoms)
-    crs = None
-    if crs_wkt:
-        from pyproj import CRS
-
-        crs = CRS.from_wkt(crs_wkt)
-    return area, crs
-
-
 def clip_mask_constrained(points, triangles, polygons):
     """Keep the triangles inside the clip area when its boundary is made of TIN edges (the
     clip rings were inserted as breaklines): then no triangle crosses the boundary, and a
@@ -417,7 +333,7 @@ def clip_mask_constrained(points, triangles, polygons):
     import shapely
 
     points, triangles = _check_tin_arrays(points, triangles)
-    area = _clip_area(polygons)
+    area = clip_area(polygons)
     shapely.prepare(area)
     c = points[triangles][:, :, :2].mean(axis=1)
     return np.asarray(shapely.intersects_xy(area, c[:, 0], c[:, 1]), bool)

@@ -786,7 +786,7 @@ def _plan(kw: dict, quiet: bool) -> dict:
 def _read_clip(plan: dict, cloud):
     """The --clip area, in the points' CRS."""
     from tinbuild.crs import crs_equal, crs_label, reproject_xy
-    from tinbuild.trim import read_clip_polygons
+    from tinbuild.io.lines_in import read_clip_polygons
 
     clip_area, clip_crs = read_clip_polygons(plan["clip"])
     if clip_crs is not None and cloud.crs is not None and not crs_equal(clip_crs, cloud.crs):
@@ -811,8 +811,8 @@ def _read_clip(plan: dict, cloud):
 
 def _read_breaklines(plan: dict, cloud) -> list:
     """The --breaklines / --soft-breaklines files, reprojected to the points' CRS."""
-    from tinbuild.breaklines import read_lines
     from tinbuild.crs import crs_equal, crs_label, reproject_xy
+    from tinbuild.io.lines_in import read_lines
 
     sets = []
     for option, kind, paths in (

@@ -12,6 +12,7 @@ import io
 import numpy as np
 
 from tinbuild.errors import InputError
+from tinbuild.io.points import FilePoints, first_line
 
 
 def _crs_records(header):
@@ -71,16 +72,13 @@ def read_las(path: str, *, stream=None, classes=None):
     import laspy
     from laspy.errors import LaspyException
 
-    from tinbuild.io.readers import FilePoints
-
     try:
         if stream is not None:
             las = laspy.read(io.BytesIO(stream.read()))
         else:
             las = laspy.read(path)
     except (LaspyException, OSError, ValueError, EOFError) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f"{path}: not a readable LAS/LAZ file ({reason})") from None
+        raise InputError(f"{path}: not a readable LAS/LAZ file ({first_line(exc)})") from None
 
     n = len(las.points)
     if n == 0:

@@ -12,12 +12,17 @@ from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from tinbuild import crs as crsmod
 from tinbuild.errors import CRSError, InputError
+from tinbuild.io.lidar import read_las
+from tinbuild.io.points import FilePoints
+from tinbuild.io.text import read_text
+from tinbuild.io.vector_in import read_vector
 
 if TYPE_CHECKING:  # pragma: no cover
     import pyproj
@@ -40,18 +45,6 @@ _EXTENSIONS = {
 
 
 @dataclass
-class FilePoints:
-    """What one reader returns for one input."""
-
-    xyz: np.ndarray
-    crs: pyproj.CRS | None
-    crs_problem: str | None = None  # the file's CRS exists but cannot be used (empty/broken)
-    warnings: list[str] = field(default_factory=list)
-    n_bad_rows: int = 0
-    n_filtered: int = 0
-
-
-@dataclass
 class PointCloud:
     xyz: np.ndarray  # (N, 3) float64, all input rows kept in input order (merged over files)
     crs: pyproj.CRS | None  # after --crs / --to-crs handling
@@ -68,7 +61,8 @@ def detect_format(path: str, input_format: str | None) -> str:
         fmt = str(input_format).lower()
         if fmt not in INPUT_FORMATS:
             raise InputError(
-                f"unknown input format {input_format!r}; choose one of {', '.join(INPUT_FORMATS)}"
+                f"unknown input format {input_format!r}; choose one of {', '.join(INPUT_FORMATS)}",
+                param="input_format",
             )
         return fmt
     if path == "-":
@@ -79,7 +73,8 @@ def detect_format(path: str, input_format: str | None) -> str:
         known = " ".join(sorted(_EXTENSIONS))
         raise InputError(
             f"{path}: cannot tell the format from the extension {ext or '(none)'!r} "
-            f"(known: {known}); use --input-format {'|'.join(INPUT_FORMATS)}"
+            f"(known: {known}); use --input-format {'|'.join(INPUT_FORMATS)}",
+            param="input_format",
         )
     return fmt
 
@@ -97,25 +92,15 @@ def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin) -> FilePoint
     if path == "-":
         stream = stdin if stdin is not None else sys.stdin.buffer
         if fmt == "csv":
-            from tinbuild.io.text import read_text
-
             return read_text("-", stream=stream, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
         if fmt == "las":
-            from tinbuild.io.lidar import read_las
-
             return read_las("-", stream=stream, classes=classes)
         raise InputError("-: vector points cannot be read from stdin; give a file name")
     _check_readable(path)
     if fmt == "csv":
-        from tinbuild.io.text import read_text
-
         return read_text(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
     if fmt == "vector":
-        from tinbuild.io.vector_in import read_vector
-
         return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
-    from tinbuild.io.lidar import read_las
-
     return read_las(path, classes=classes)
 
 
@@ -125,59 +110,35 @@ def _ignored_column_options(path: str, fmt: str, x, y, z) -> list[str]:
     return []
 
 
-def read_points(
-    paths,
-    *,
-    input_format=None,
-    x=None,
-    y=None,
-    z=None,
-    classes=None,
-    skip_bad_rows=False,
-    crs=None,
-    to_crs=None,
-    stdin=None,
-) -> PointCloud:
-    """Read and merge the points of ``paths`` (a path, "-" for stdin, or a sequence of them).
+def _check_classes(classes):
+    """The sorted distinct LAS classes to keep, or None for all."""
+    if classes is None:
+        return None
+    try:
+        classes = sorted({int(c) for c in classes}) or None
+    except (TypeError, ValueError):
+        raise InputError(
+            f"--classes: {classes!r} is not a list of integers", param="classes"
+        ) from None
+    if classes is not None and not all(0 <= c <= 255 for c in classes):
+        raise InputError(f"--classes: LAS classes are 0..255, got {classes}", param="classes")
+    return classes
 
-    x, y, z: column name or 1-based index for text (z: attribute name for vector points).
-    classes: LAS classification codes to keep. crs: overrides the files' CRS. to_crs: reproject
-    x, y to it. Raises InputError / CRSError with one-line messages.
-    """
-    from tinbuild import crs as crsmod
 
-    if isinstance(paths, (str, os.PathLike)):
-        paths = [paths]
-    sources = [os.fspath(p) for p in paths]
-    if not sources:
-        raise InputError("no input file given")
-    if sources.count("-") > 1:
-        raise InputError("stdin ('-') can be given only once")
-    if classes is not None:
-        try:
-            classes = sorted({int(c) for c in classes}) or None
-        except (TypeError, ValueError):
-            raise InputError(f"--classes: {classes!r} is not a list of integers") from None
-        if classes is not None and not all(0 <= c <= 255 for c in classes):
-            raise InputError(f"--classes: LAS classes are 0..255, got {classes}")
-    override = crsmod.parse_crs(crs, "--crs") if crs is not None else None
-    target = crsmod.parse_crs(to_crs, "--to-crs") if to_crs is not None else None
+def _parse_crs_option(value, option: str, param: str):
+    """``crs`` / ``to_crs`` parsed, or None; a CRSError names the parameter."""
+    if value is None:
+        return None
+    try:
+        return crsmod.parse_crs(value, option)
+    except CRSError as exc:
+        exc.param = param
+        raise
 
-    formats = [detect_format(p, input_format) for p in sources]
-    if classes is not None and "las" not in formats:
-        raise InputError("--classes filters LAS/LAZ points, but no input is a LAS/LAZ file")
 
-    warnings: list[str] = []
-    files: list[FilePoints] = []
-    for path, fmt in zip(sources, formats, strict=True):
-        fp = _read_one(
-            path, fmt, x=x, y=y, z=z, classes=classes, skip_bad_rows=skip_bad_rows, stdin=stdin
-        )
-        warnings.extend(_ignored_column_options(path, fmt, x, y, z))
-        warnings.extend(fp.warnings)
-        files.append(fp)
-
-    # --- the CRS of each input --------------------------------------------------------------
+def _source_crss(sources, files, override, warnings) -> list:
+    """The CRS each input is in: ``--crs`` where given (with a note when it differs from the
+    file's), else the file's own; a file with an unusable CRS and no ``--crs`` is an error."""
     src_crs: list = []
     for path, fp in zip(sources, files, strict=True):
         if override is not None:
@@ -193,11 +154,18 @@ def read_points(
             src_crs.append(override)
         else:
             if fp.crs_problem is not None:
-                raise CRSError(f"{path}: {fp.crs_problem}; pass --crs to set the CRS")
+                raise CRSError(f"{path}: {fp.crs_problem}; pass --crs to set the CRS", param="crs")
             src_crs.append(fp.crs)
+    return src_crs
 
-    # Inputs are compatible when their horizontal CRSs agree (x, y is what the TIN is built on);
-    # a differing vertical part (EPSG:7415 = RD New + NAP vs EPSG:28992 = RD New) is a warning.
+
+def _distinct_crss(sources, src_crs, target, warnings) -> list:
+    """The distinct horizontal CRSs of the inputs (an error when they differ without
+    ``--to-crs``).
+
+    Inputs are compatible when their horizontal CRSs agree (x, y is what the TIN is built on);
+    a differing vertical part (EPSG:7415 = RD New + NAP vs EPSG:28992 = RD New) is a warning.
+    """
     distinct: list = []
     for path, c in zip(sources, src_crs, strict=True):
         if c is None:
@@ -221,14 +189,22 @@ def read_points(
         )
         raise CRSError(
             f"the inputs have different CRSs ({listing}); pass --to-crs to reproject them to "
-            f"one CRS, or --crs to override"
+            f"one CRS, or --crs to override",
+            param="to_crs",
         )
+    return distinct
+
+
+def _fill_missing_crs(sources, src_crs, distinct, target, warnings) -> None:
+    """Inputs without a CRS take the one CRS of the others (with a note); none at all is a
+    warning, or an error with ``--to-crs``."""
     missing = [i for i, c in enumerate(src_crs) if c is None]
     if missing and distinct:
         if len(distinct) > 1:
             raise CRSError(
                 f"{sources[missing[0]]} has no CRS and the other inputs have different ones; "
-                f"pass --crs"
+                f"pass --crs",
+                param="crs",
             )
         for i in missing:
             warnings.append(
@@ -239,7 +215,8 @@ def read_points(
     if not distinct:
         if target is not None:
             raise CRSError(
-                "--to-crs needs the CRS of the input, but none has one; pass --crs to set it"
+                "--to-crs needs the CRS of the input, but none has one; pass --crs to set it",
+                param="to_crs",
             )
         names = ", ".join(sources)
         warnings.append(
@@ -247,7 +224,10 @@ def read_points(
             f"will have none"
         )
 
-    # --- sanity of each input's CRS against its coordinates, then reprojection ---------------
+
+def _merge(sources, files, src_crs, target, warnings):
+    """(xyz, source_of_row): every input's rows, reprojected to ``target`` where given, in
+    input order; each input's CRS is first checked against its coordinates."""
     for path, fp, c in zip(sources, files, src_crs, strict=True):
         if c is None or fp.xyz.shape[0] == 0:
             continue
@@ -265,7 +245,11 @@ def read_points(
     source_of_row = np.concatenate(
         [np.full(part.shape[0], i, dtype=np.int32) for i, part in enumerate(xyz_parts)]
     )
-    final_crs = target if target is not None else (distinct[0] if distinct else None)
+    return xyz, source_of_row
+
+
+def _unit_notes(xyz, final_crs, warnings) -> None:
+    """A note on feet, and a warning when the coordinates look like degrees."""
     if final_crs is not None:
         unit, _ = crsmod.horizontal_unit(final_crs)
         if "foot" in unit.lower() or "feet" in unit.lower():
@@ -273,7 +257,6 @@ def read_points(
                 f"note: {crsmod.crs_label(final_crs)} has its x and y in {unit}; lengths and "
                 f"areas of the TIN are in that unit"
             )
-
     if xyz.shape[0] and crsmod.looks_like_degrees(xyz[:, :2], final_crs):
         why = (
             f"the CRS {crsmod.crs_label(final_crs)} is geographic"
@@ -286,6 +269,59 @@ def read_points(
             + ("" if final_crs is not None else " (after --crs), or --crs if they are not degrees")
         )
 
+
+def read_points(
+    paths,
+    *,
+    input_format=None,
+    x=None,
+    y=None,
+    z=None,
+    classes=None,
+    skip_bad_rows=False,
+    crs=None,
+    to_crs=None,
+    stdin=None,
+) -> PointCloud:
+    """Read and merge the points of ``paths`` (a path, "-" for stdin, or a sequence of them).
+
+    x, y, z: column name or 1-based index for text (z: attribute name for vector points).
+    classes: LAS classification codes to keep. crs: overrides the files' CRS. to_crs: reproject
+    x, y to it. Raises InputError / CRSError with one-line messages.
+    """
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    sources = [os.fspath(p) for p in paths]
+    if not sources:
+        raise InputError("no input file given")
+    if sources.count("-") > 1:
+        raise InputError("stdin ('-') can be given only once")
+    classes = _check_classes(classes)
+    override = _parse_crs_option(crs, "--crs", "crs")
+    target = _parse_crs_option(to_crs, "--to-crs", "to_crs")
+
+    formats = [detect_format(p, input_format) for p in sources]
+    if classes is not None and "las" not in formats:
+        raise InputError(
+            "--classes filters LAS/LAZ points, but no input is a LAS/LAZ file", param="classes"
+        )
+
+    warnings: list[str] = []
+    files: list[FilePoints] = []
+    for path, fmt in zip(sources, formats, strict=True):
+        fp = _read_one(
+            path, fmt, x=x, y=y, z=z, classes=classes, skip_bad_rows=skip_bad_rows, stdin=stdin
+        )
+        warnings.extend(_ignored_column_options(path, fmt, x, y, z))
+        warnings.extend(fp.warnings)
+        files.append(fp)
+
+    src_crs = _source_crss(sources, files, override, warnings)
+    distinct = _distinct_crss(sources, src_crs, target, warnings)
+    _fill_missing_crs(sources, src_crs, distinct, target, warnings)
+    xyz, source_of_row = _merge(sources, files, src_crs, target, warnings)
+    final_crs = target if target is not None else (distinct[0] if distinct else None)
+    _unit_notes(xyz, final_crs, warnings)
     return PointCloud(
         xyz=xyz,
         crs=final_crs,

@@ -29,11 +29,14 @@ import os
 import re
 import warnings
 from collections import Counter
+from dataclasses import dataclass
 
 import numpy as np
 
-from tinbuild._jit import jit
-from tinbuild.errors import InputError
+from tinbuild._jit import jit, jit_inline
+from tinbuild.crs import parse_crs
+from tinbuild.errors import CRSError, InputError
+from tinbuild.io.points import FilePoints
 
 TEXT_EXTENSIONS = (".csv", ".txt", ".xyz", ".pts", ".tsv")
 
@@ -231,34 +234,50 @@ def _parse_number(buf, s, e, decimal_comma):
 
 
 @jit
+def _note_bad(bad, nbad, lineno, code, arg, t0, t1):
+    """Record bad line number ``nbad``: (line, code, arg, token start, token end)."""
+    bad[nbad, 0] = lineno
+    bad[nbad, 1] = code
+    bad[nbad, 2] = arg
+    bad[nbad, 3] = t0
+    bad[nbad, 4] = t1
+    return nbad + 1
+
+
+@jit_inline
+def _copy_slow(buf, fs, fe, vals, r, slow_buf, slow_idx, nslow, slen):
+    """Append the NaN-marked tokens of row ``r`` to slow_buf (',' made '.', space-separated)
+    and their flat index into vals to slow_idx. Returns the new (nslow, slen)."""
+    for k in range(3):
+        if np.isnan(vals[r, k]):
+            slow_idx[nslow] = r * 3 + k
+            nslow += 1
+            for q in range(fs[k], fe[k]):
+                c = buf[q]
+                slow_buf[slen] = 46 if c == 44 else c
+                slen += 1
+            slow_buf[slen] = 32
+            slen += 1
+    return nslow, slen
+
+
+@jit
 def _parse_lines(
-    buf,
-    start,
-    line0,
-    delim,
-    ncols,
-    cols,
-    decimal_comma,
-    vals,
-    row_line,
-    slow_buf,
-    slow_idx,
-    bad_line,
-    bad_code,
-    bad_arg,
-    bad_t0,
-    bad_t1,
-    counts,
+    buf, start, line0, delim, ncols, cols, comma, vals, row_line, slow_buf, slow_idx, bad, counts
 ):
     """Parse the data lines of ``buf`` (uint8) from byte ``start``.
 
     delim: byte value of the delimiter, 0 for runs of blanks. ncols: expected field count, or -1
-    to take it from the first data line. cols: (3,) int64 0-based columns of x, y, z. line0: the
-    1-based number of the line that starts at ``start``.
+    to take it from the first data line. cols: (3,) int64 0-based columns of x, y, z. comma:
+    whether a decimal comma is allowed. line0: the 1-based number of the line that starts at
+    ``start``.
     Outputs: vals (R, 3) float64 and row_line (R,) int64 per good row; slow tokens copied to
     slow_buf (space-separated, ',' made '.') with their flat index into vals in slow_idx; bad lines
-    in bad_* (line, code, arg = field count or column slot, token span). counts gets
-    [rows, slow tokens, bad lines, slow_buf length, ncols].
+    in the rows of bad (line, code, arg = field count or column slot, token start, token end).
+    counts gets [rows, slow tokens, bad lines, slow_buf length, ncols].
+
+    The splitting of a line stays in this loop (not in a helper): as helpers, numba's code for
+    it ran 4-15 % slower.
     """
     n = buf.shape[0]
     fs = np.zeros(3, dtype=np.int64)
@@ -342,44 +361,26 @@ def _parse_lines(
         if ncols < 0:
             ncols = nf
         if nf != ncols:
-            bad_line[nbad] = lineno
-            bad_code[nbad] = 1
-            bad_arg[nbad] = nf
-            bad_t0[nbad] = ls
-            bad_t1[nbad] = le
-            nbad += 1
+            nbad = _note_bad(bad, nbad, lineno, _BAD_FIELD_COUNT, nf, ls, le)
             continue
         ok = True
         nslow_row = 0
         for k in range(3):
-            status, v = _parse_number(buf, fs[k], fe[k], decimal_comma)
+            status, v = _parse_number(buf, fs[k], fe[k], comma)
             if status == 0:
                 vals[nrow, k] = v
             elif status == 1:
                 nslow_row += 1
                 vals[nrow, k] = np.nan
             else:
-                bad_line[nbad] = lineno
-                bad_code[nbad] = 2 if status == 2 else 3
-                bad_arg[nbad] = k
-                bad_t0[nbad] = fs[k]
-                bad_t1[nbad] = fe[k]
-                nbad += 1
+                code = _BAD_NUMBER if status == 2 else _BAD_EMPTY
+                nbad = _note_bad(bad, nbad, lineno, code, k, fs[k], fe[k])
                 ok = False
                 break
         if not ok:
             continue
         if nslow_row > 0:
-            for k in range(3):
-                if np.isnan(vals[nrow, k]):
-                    slow_idx[nslow] = nrow * 3 + k
-                    nslow += 1
-                    for q in range(fs[k], fe[k]):
-                        c = buf[q]
-                        slow_buf[slen] = 46 if c == 44 else c
-                        slen += 1
-                    slow_buf[slen] = 32
-                    slen += 1
+            nslow, slen = _copy_slow(buf, fs, fe, vals, nrow, slow_buf, slow_idx, nslow, slen)
         row_line[nrow] = lineno
         nrow += 1
     counts[0] = nrow
@@ -501,32 +502,40 @@ def _delim_name(delim: str | None) -> str:
 def _resolve_column(spec, role: str, header: list[str] | None, ncols: int, source: str) -> int:
     """0-based column of ``spec`` (name or 1-based index), or of the usual names for ``role``."""
     seen = ", ".join(header) if header is not None else f"{ncols} unnamed columns"
+    param = f"{role}_col"
     if spec is not None:
         text = str(spec).strip()
         if isinstance(spec, int) or text.isdigit():
             idx = int(text)
             if idx < 1:
-                raise InputError(f"{source}: --{role} {text}: column indices are 1-based")
+                raise InputError(
+                    f"{source}: --{role} {text}: column indices are 1-based", param=param
+                )
             if idx > ncols:
                 raise InputError(
-                    f"{source}: --{role} {text}: the file has only {ncols} columns ({seen})"
+                    f"{source}: --{role} {text}: the file has only {ncols} columns ({seen})",
+                    param=param,
                 )
             return idx - 1
         if header is None:
             raise InputError(
                 f"{source}: --{role} {text!r} names a column, but the file has no header line "
-                f"({ncols} columns); give a 1-based column number"
+                f"({ncols} columns); give a 1-based column number",
+                param=param,
             )
         lowered = [h.strip().lower() for h in header]
         if text.lower() in lowered:
             return lowered.index(text.lower())
-        raise InputError(f"{source}: no column named {text!r} for --{role} (columns: {seen})")
+        raise InputError(
+            f"{source}: no column named {text!r} for --{role} (columns: {seen})", param=param
+        )
     if header is None:
         default = {"x": 0, "y": 1, "z": 2}[role]
         if default >= ncols:
             raise InputError(
                 f"{source}: no {role} column: the file has {ncols} column(s) and no header; "
-                f"pass --{role} with a column number"
+                f"pass --{role} with a column number",
+                param=param,
             )
         return default
     names = {"x": X_NAMES, "y": Y_NAMES, "z": Z_NAMES}[role]
@@ -536,7 +545,8 @@ def _resolve_column(spec, role: str, header: list[str] | None, ncols: int, sourc
             return lowered.index(name)
     raise InputError(
         f"{source}: no {role} column found in the header (columns: {seen}); "
-        f"pass --{role} NAME or a 1-based column number"
+        f"pass --{role} NAME or a 1-based column number",
+        param=param,
     )
 
 
@@ -553,6 +563,144 @@ def _bad_message(code, arg, token, lineno, header, cols, expected):
     if code == _BAD_NONFINITE or token.strip().lower() in _NONFINITE:
         return f"line {lineno}: {token!r} in {name} is not a finite number"
     return f"line {lineno}: {token!r} in {name} is not a number"
+
+
+@dataclass
+class _Layout:
+    """How the data lines of a text file are read: found from its first lines."""
+
+    start: int  # byte offset of the first data line
+    line0: int  # its 1-based line number
+    delim: str | None  # ';', ',', tab, or None for runs of blanks
+    decimal_comma: bool
+    header: list[str] | None
+    ncols: int
+    cols: np.ndarray  # (3,) int64: 0-based columns of x, y, z
+
+
+def _sample_lines(data: bytes, source: str):
+    """The first content lines (comments and blank lines left out), for header and delimiter:
+    (lines, byte offset of the first, its line number, offset just past it)."""
+    sample: list[str] = []
+    first_offset = None
+    first_lineno = 0
+    header_end = 0
+    offset = 0
+    lineno = 0
+    while offset < len(data) and len(sample) < _SAMPLE_LINES:
+        nl = data.find(b"\n", offset)
+        end = len(data) if nl < 0 else nl
+        lineno += 1
+        raw = _decode(data[offset:end]).rstrip("\r")
+        content = _strip_comment(raw)
+        if content.strip():
+            if first_offset is None:
+                first_offset, first_lineno, header_end = offset, lineno, end + 1
+            sample.append(content)
+        offset = end + 1
+    if not sample:
+        if re.fullmatch(rb"\s*", data):
+            raise InputError(f"{source}: the file is empty")
+        raise InputError(f"{source}: no data: the file holds only comments and blank lines")
+    return sample, first_offset, first_lineno, header_end
+
+
+def _layout(data: bytes, source: str, x, y, z) -> _Layout:
+    """Delimiter, decimal comma, header and the x, y, z columns, from the first lines."""
+    sample, first_offset, first_lineno, header_end = _sample_lines(data, source)
+    delim = detect_delimiter(sample)
+    decimal_comma = _uses_decimal_comma(sample, delim)
+    first_fields = _split(sample[0], delim)
+    has_header = not any(_is_number(f, decimal_comma) for f in first_fields) and any(
+        f.strip() for f in first_fields
+    )
+    header = [f.strip() for f in first_fields] if has_header else None
+    ncols = len(first_fields)
+    if has_header and len(sample) == 1:
+        raise InputError(f"{source}: the file has a header ({', '.join(header)}) but no data rows")
+    cols = np.array(
+        [
+            _resolve_column(spec, role, header, ncols, source)
+            for spec, role in ((x, "x"), (y, "y"), (z, "z"))
+        ],
+        dtype=np.int64,
+    )
+    if len(set(cols.tolist())) < 3:
+        raise InputError(
+            f"{source}: x, y and z must be three different columns (got columns "
+            f"{', '.join(str(c + 1) for c in cols)})"
+        )
+    return _Layout(
+        start=header_end if has_header else first_offset,
+        line0=first_lineno + 1 if has_header else first_lineno,
+        delim=delim,
+        decimal_comma=decimal_comma,
+        header=header,
+        ncols=ncols,
+        cols=cols,
+    )
+
+
+def _convert_slow(text: bytes, n: int) -> np.ndarray:
+    """The ``n`` space-separated tokens of ``text``, correctly rounded."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            parsed = np.fromstring(text, dtype=np.float64, sep=" ")
+        except ValueError:
+            parsed = np.empty(0)
+    if parsed.shape[0] != n:  # cannot happen for validated tokens; stay correct anyway
+        parsed = np.array([float(t) for t in text.split()], dtype=np.float64)
+    return parsed
+
+
+def _parse_data(data: bytes, lay: _Layout):
+    """Run the kernel over the data lines: (vals, row_line, bad (nbad, 5) int64)."""
+    buf = np.frombuffer(data, dtype=np.uint8)
+    nlines = int(np.count_nonzero(buf[lay.start :] == 10)) + 1
+    vals = np.empty((nlines, 3), dtype=np.float64)
+    row_line = np.empty(nlines, dtype=np.int64)
+    slow_buf = np.empty(max(len(data) - lay.start, 0) + 4 * nlines + 8, dtype=np.uint8)
+    slow_idx = np.empty(3 * nlines, dtype=np.int64)
+    bad = np.empty((nlines, 5), dtype=np.int64)
+    counts = np.zeros(5, dtype=np.int64)
+    delim = 0 if lay.delim is None else ord(lay.delim)
+    _parse_lines(
+        buf,
+        lay.start,
+        lay.line0,
+        delim,
+        lay.ncols,
+        lay.cols,
+        lay.decimal_comma,
+        vals,
+        row_line,
+        slow_buf,
+        slow_idx,
+        bad,
+        counts,
+    )
+    nrow, nslow, nbad, slen = (int(c) for c in counts[:4])
+    vals = vals[:nrow]
+    if nslow:
+        vals.reshape(-1)[slow_idx[:nslow]] = _convert_slow(slow_buf[:slen].tobytes(), nslow)
+    return vals, row_line[:nrow], bad[:nbad]
+
+
+def _bad_rows(data: bytes, vals, row_line, bad):
+    """The rows that cannot be used: the kernel's bad lines and the rows with a value that came
+    back infinite (an overflowing token, 1e999, passes the syntax check). Returns (good vals,
+    number of bad rows, the first three as (line, code, arg, token))."""
+    bads = [(int(b[0]), int(b[1]), int(b[2]), _decode(data[b[3] : b[4]])) for b in bad[:3].tolist()]
+    nonfinite = ~np.isfinite(vals).all(axis=1)
+    n_nonfinite = int(nonfinite.sum())
+    if n_nonfinite:
+        for r in np.flatnonzero(nonfinite)[:3]:
+            k = int(np.flatnonzero(~np.isfinite(vals[r]))[0])
+            bads.append((int(row_line[r]), _BAD_NONFINITE, k, repr(float(vals[r, k]))))
+        bads.sort()
+        vals = vals[~nonfinite]
+    return vals, len(bad) + n_nonfinite, bads[:3]
 
 
 def parse_text_bytes(
@@ -573,132 +721,21 @@ def parse_text_bytes(
         data = data[3:]
     if b"\x00" in data[:4096]:
         raise InputError(f"{source}: looks like a binary file, not delimited text")
-
-    # Sample the first content lines (after comments and blank lines) for header and delimiter.
-    sample: list[str] = []
-    first_offset = None  # byte offset of the first content line
-    first_lineno = 0
-    header_end = 0  # byte offset just past the first content line
-    offset = 0
-    lineno = 0
-    while offset < len(data) and len(sample) < _SAMPLE_LINES:
-        nl = data.find(b"\n", offset)
-        end = len(data) if nl < 0 else nl
-        lineno += 1
-        raw = _decode(data[offset:end]).rstrip("\r")
-        content = _strip_comment(raw)
-        if content.strip():
-            if first_offset is None:
-                first_offset, first_lineno, header_end = offset, lineno, end + 1
-            sample.append(content)
-        offset = end + 1
-    if not sample:
-        if re.fullmatch(rb"\s*", data):
-            raise InputError(f"{source}: the file is empty")
-        raise InputError(f"{source}: no data: the file holds only comments and blank lines")
-
-    delim = detect_delimiter(sample)
-    decimal_comma = _uses_decimal_comma(sample, delim)
-    first_fields = _split(sample[0], delim)
-    has_header = not any(_is_number(f, decimal_comma) for f in first_fields) and any(
-        f.strip() for f in first_fields
-    )
-    header = [f.strip() for f in first_fields] if has_header else None
-    ncols = len(first_fields)
-    if has_header and len(sample) == 1:
-        raise InputError(f"{source}: the file has a header ({', '.join(header)}) but no data rows")
-
-    cols = np.array(
-        [
-            _resolve_column(spec, role, header, ncols, source)
-            for spec, role in ((x, "x"), (y, "y"), (z, "z"))
-        ],
-        dtype=np.int64,
-    )
-    if len(set(cols.tolist())) < 3:
-        raise InputError(
-            f"{source}: x, y and z must be three different columns (got columns "
-            f"{', '.join(str(c + 1) for c in cols)})"
-        )
-
-    start = header_end if has_header else first_offset
-    line0 = first_lineno + 1 if has_header else first_lineno
-    buf = np.frombuffer(data, dtype=np.uint8)
-    nlines = int(np.count_nonzero(buf[start:] == 10)) + 1
-    vals = np.empty((nlines, 3), dtype=np.float64)
-    row_line = np.empty(nlines, dtype=np.int64)
-    slow_buf = np.empty(max(len(data) - start, 0) + 4 * nlines + 8, dtype=np.uint8)
-    slow_idx = np.empty(3 * nlines, dtype=np.int64)
-    bad_line = np.empty(nlines, dtype=np.int64)
-    bad_code = np.empty(nlines, dtype=np.int64)
-    bad_arg = np.empty(nlines, dtype=np.int64)
-    bad_t0 = np.empty(nlines, dtype=np.int64)
-    bad_t1 = np.empty(nlines, dtype=np.int64)
-    counts = np.zeros(5, dtype=np.int64)
-    _parse_lines(
-        buf,
-        start,
-        line0,
-        0 if delim is None else ord(delim),
-        ncols,
-        cols,
-        decimal_comma,
-        vals,
-        row_line,
-        slow_buf,
-        slow_idx,
-        bad_line,
-        bad_code,
-        bad_arg,
-        bad_t0,
-        bad_t1,
-        counts,
-    )
-    nrow, nslow, nbad, slen = (int(c) for c in counts[:4])
-    vals = vals[:nrow]
-    row_line = row_line[:nrow]
-
-    if nslow:
-        text = slow_buf[:slen].tobytes()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
-            try:
-                parsed = np.fromstring(text, dtype=np.float64, sep=" ")
-            except ValueError:
-                parsed = np.empty(0)
-        if parsed.shape[0] != nslow:  # cannot happen for validated tokens; stay correct anyway
-            parsed = np.array([float(t) for t in text.split()], dtype=np.float64)
-        vals.reshape(-1)[slow_idx[:nslow]] = parsed
-
-    def token(i: int) -> str:
-        return _decode(data[bad_t0[i] : bad_t1[i]])
-
-    bads = [
-        (int(bad_line[i]), int(bad_code[i]), int(bad_arg[i]), token(i)) for i in range(min(nbad, 3))
-    ]
-    # Overflowing tokens (1e999) pass the syntax check and come back infinite.
-    nonfinite = ~np.isfinite(vals).all(axis=1)
-    n_nonfinite = int(nonfinite.sum())
-    if n_nonfinite:
-        for r in np.flatnonzero(nonfinite)[:3]:
-            k = int(np.flatnonzero(~np.isfinite(vals[r]))[0])
-            bads.append((int(row_line[r]), _BAD_NONFINITE, k, repr(float(vals[r, k]))))
-        bads.sort()
-        bads = bads[:3]
-        vals = vals[~nonfinite]
-        row_line = row_line[~nonfinite]
-    n_bad = nbad + n_nonfinite
+    lay = _layout(data, source, x, y, z)
+    vals, n_bad, bads = _bad_rows(data, *_parse_data(data, lay))
 
     warnings_out: list[str] = []
     if n_bad:
-        first = _bad_message(*bads[0][1:], bads[0][0], header, cols, ncols)
+        messages = [
+            _bad_message(b[1], b[2], b[3], b[0], lay.header, lay.cols, lay.ncols) for b in bads
+        ]
         if not skip_bad_rows:
             more = f" (and {n_bad - 1} more bad rows)" if n_bad > 1 else ""
-            raise InputError(f"{source}, {first}{more}; use --skip-bad-rows to skip such rows")
-        examples = "; ".join(
-            _bad_message(b[1], b[2], b[3], b[0], header, cols, ncols) for b in bads
-        )
-        warnings_out.append(f"{source}: skipped {n_bad} bad row(s): {examples}")
+            raise InputError(
+                f"{source}, {messages[0]}{more}; use --skip-bad-rows to skip such rows",
+                param="skip_bad_rows",
+            )
+        warnings_out.append(f"{source}: skipped {n_bad} bad row(s): {'; '.join(messages)}")
     if vals.shape[0] == 0:
         if n_bad:
             raise InputError(f"{source}: no valid rows (all {n_bad} rows are bad)")
@@ -719,10 +756,6 @@ def read_prj_sidecar(path: str):
 
 def read_text(path: str, *, stream=None, x=None, y=None, z=None, skip_bad_rows=False):
     """Read one delimited text file (or ``stream`` for stdin) into a FilePoints."""
-    from tinbuild.crs import parse_crs
-    from tinbuild.errors import CRSError
-    from tinbuild.io.readers import FilePoints
-
     if stream is not None:
         data = stream.read()
         if isinstance(data, str):

@@ -16,7 +16,9 @@ import math
 
 import numpy as np
 
-from tinbuild.errors import InputError
+from tinbuild.crs import parse_crs
+from tinbuild.errors import CRSError, InputError
+from tinbuild.io.points import FilePoints, first_line
 
 _POINT_TYPES = {"Point", "MultiPoint"}
 
@@ -27,7 +29,7 @@ def _choose_layer(path: str) -> str | None:
     try:
         layers = fiona.listlayers(path)
     except Exception as exc:  # fiona raises DriverError and friends
-        raise InputError(f"{path}: not a readable vector file ({_first_line(exc)})") from None
+        raise InputError(f"{path}: not a readable vector file ({first_line(exc)})") from None
     if len(layers) <= 1:
         return layers[0] if layers else None
     point_layers = []
@@ -41,11 +43,6 @@ def _choose_layer(path: str) -> str | None:
         f"{path}: {len(point_layers) or 'none'} of its layers ({', '.join(layers)}) hold points; "
         f"a file with exactly one point layer is needed"
     )
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc)
-    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def _base_type(gtype) -> str:
@@ -113,10 +110,6 @@ def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False):
     """Read one point layer into a FilePoints."""
     import fiona
 
-    from tinbuild.crs import parse_crs
-    from tinbuild.errors import CRSError
-    from tinbuild.io.readers import FilePoints
-
     warnings: list[str] = []
     if x is not None or y is not None:
         warnings.append(
@@ -126,7 +119,7 @@ def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False):
     try:
         src = fiona.open(path, layer=layer) if layer is not None else fiona.open(path)
     except Exception as exc:
-        raise InputError(f"{path}: not a readable vector file ({_first_line(exc)})") from None
+        raise InputError(f"{path}: not a readable vector file ({first_line(exc)})") from None
     with src:
         schema_type = _base_type(src.schema.get("geometry"))
         if schema_type not in _POINT_TYPES and schema_type not in ("Unknown", "Any", "None"):
@@ -142,7 +135,8 @@ def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False):
             if wanted.lower() not in lowered:
                 raise InputError(
                     f"{path}: no attribute named {wanted!r} for --z "
-                    f"(attributes: {', '.join(fields) or 'none'})"
+                    f"(attributes: {', '.join(fields) or 'none'})",
+                    param="z_col",
                 )
             z_field = lowered[wanted.lower()]
         crs_wkt = src.crs_wkt
@@ -203,12 +197,16 @@ def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False):
         candidates = ", ".join(fields) if fields else "none"
         raise InputError(
             f"{path}: the points are 2D (no z in the geometry) and no z attribute was given; "
-            f"pass --z FIELD (attributes: {candidates})"
+            f"pass --z FIELD (attributes: {candidates})",
+            param="z_col",
         )
     if bad:
         if not skip_bad_rows:
             more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
-            raise InputError(f"{path}, {bad[0]}{more}; use --skip-bad-rows to skip such features")
+            raise InputError(
+                f"{path}, {bad[0]}{more}; use --skip-bad-rows to skip such features",
+                param="skip_bad_rows",
+            )
         warnings.append(f"{path}: skipped {len(bad)} bad feature(s): {'; '.join(bad[:3])}")
     if fast is None and not rows:
         raise InputError(f"{path}: the layer holds no usable points")

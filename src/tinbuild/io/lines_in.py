@@ -1,0 +1,171 @@
+"""Lines and areas from vector files: breaklines (:func:`read_lines`) and the ``--clip``
+area (:func:`read_clip_polygons`).
+
+Only the reading lives here (pyogrio, fiona, shapely); what is done with the geometry is
+:mod:`tinbuild.breaklines` and :mod:`tinbuild.trim`.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import fiona
+import numpy as np
+import pyogrio
+import shapely
+from pyproj import CRS
+from shapely.geometry import shape
+
+from tinbuild.breaklines import LineSet
+from tinbuild.errors import InputError
+from tinbuild.io.points import first_line
+from tinbuild.trim import clip_area
+
+_LINE_TYPES = (1, 2, 5)  # LineString, LinearRing, MultiLineString (shapely type ids)
+
+
+def read_lines(path, kind: str = "hard") -> LineSet:
+    """Read the LineString / MultiLineString features of a vector file (pyogrio + shapely).
+
+    Raises InputError for a missing or unreadable file, a file without lines, features that are
+    not lines (polygons are refused: an area boundary goes to ``--clip``), or non-finite
+    coordinates."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError(f"breakline file not found: {path}")
+    try:
+        layers = pyogrio.list_layers(path)
+        layer = None
+        warn = []
+        if len(layers) > 1:
+            lines_layers = [str(n) for n, g in layers if g and "line" in str(g).lower()]
+            if not lines_layers:
+                raise InputError(f"breakline file {path}: none of its layers holds lines")
+            layer = lines_layers[0]
+            if len(lines_layers) > 1:
+                warn.append(
+                    f"breakline file {path} has {len(lines_layers)} line layers; using the "
+                    f"first, {layer!r}"
+                )
+        meta, _, wkb, _ = pyogrio.raw.read(path, layer=layer, columns=[])
+        n_features = (
+            len(wkb)
+            if wkb is not None
+            else int(pyogrio.read_info(path, layer=layer).get("features", 0) or 0)
+        )
+    except InputError:
+        raise
+    except Exception as exc:
+        raise InputError(f"cannot read breakline file {path}: {first_line(exc)}") from None
+    geoms = shapely.from_wkb(wkb) if wkb is not None and len(wkb) else np.empty(0, object)
+    geoms = geoms[~shapely.is_missing(geoms)] if geoms.size else geoms
+    if geoms.size:
+        geoms = geoms[~shapely.is_empty(geoms)]
+    if geoms.size == 0:
+        if n_features:
+            raise InputError(
+                f"breakline file {path} has no lines: none of its {n_features} features has "
+                "a geometry"
+            )
+        raise InputError(f"breakline file {path} has no lines (it is empty)")
+    types = shapely.get_type_id(geoms)
+    bad = ~np.isin(types, _LINE_TYPES)
+    if bad.any():
+        i = int(np.argmax(bad))
+        name = shapely.GeometryType(int(types[i])).name.lower()
+        hint = " (an area's boundary goes to --clip)" if "polygon" in name else ""
+        raise InputError(
+            f"breakline file {path}: feature {i} is a {name}; breaklines must be lines{hint}",
+            param="breaklines" if kind == "hard" else "soft_breaklines",
+        )
+    parts = shapely.get_parts(geoms)
+    parts = parts[~shapely.is_empty(parts)]
+    has_z = np.asarray(shapely.has_z(parts), bool)
+    coords, owner = shapely.get_coordinates(parts, include_z=True, return_index=True)
+    if not np.isfinite(coords[:, :2]).all():
+        raise InputError(f"breakline file {path}: a line has a non-finite coordinate")
+    zbad = has_z[owner] & ~np.isfinite(coords[:, 2])
+    if zbad.any():
+        raise InputError(f"breakline file {path}: a line has a non-finite z")
+    cuts = np.flatnonzero(np.diff(owner)) + 1
+    lines = np.split(coords, cuts)
+    crs = None
+    crs_text = meta.get("crs") if isinstance(meta, dict) else None
+    if crs_text:
+        crs = CRS.from_user_input(crs_text)
+    return LineSet(path=path, kind=kind, lines=lines, has_z=has_z, crs=crs, warnings=warn)
+
+
+def read_clip_polygons(path, layer=None):
+    """Read the clip area from a vector file that fiona can open.
+
+    Parameters
+    ----------
+    path : str or path-like
+    layer : str or int, optional
+        Layer of a multi-layer source (GeoPackage); default the first (with a warning when
+        there are several).
+
+    Returns
+    -------
+    (area, crs)
+        ``area`` the union of the file's Polygon / MultiPolygon features as one 2D shapely
+        geometry; ``crs`` a ``pyproj.CRS``, or None when the file has none.
+
+    Raises InputError for a missing or unreadable file and for a file with no polygons (point
+    or line features are refused, not skipped: a clip must be an area). Invalid polygons are
+    repaired with ``shapely.make_valid``, keeping the polygonal part, with a warning.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError(f"clip file not found: {path}")
+    try:
+        if layer is None:
+            layers = fiona.listlayers(path)
+            if len(layers) > 1:
+                warnings.warn(
+                    f"clip file {path} has {len(layers)} layers; using the first, {layers[0]!r}",
+                    stacklevel=2,
+                )
+        with fiona.open(path, layer=layer) as src:
+            crs_wkt = src.crs_wkt
+            geoms = []
+            for i, feature in enumerate(src):
+                if feature.geometry is None:
+                    continue
+                g = shape(feature.geometry)
+                if g.is_empty:
+                    continue
+                if g.geom_type not in ("Polygon", "MultiPolygon"):
+                    raise InputError(
+                        f"clip file {path}: feature {i} is a {g.geom_type}, "
+                        "the clip area must be polygons"
+                    )
+                geoms.append(g)
+    except InputError:
+        raise
+    except Exception as exc:  # fiona's DriverError, ValueError on a bad layer, ...
+        raise InputError(f"cannot read clip file {path}: {first_line(exc)}") from None
+    if not geoms:
+        raise InputError(f"clip file {path} has no polygons")
+    geoms = np.asarray(geoms, dtype=object)
+    invalid = ~shapely.is_valid(geoms)
+    if invalid.any():
+        reason = shapely.is_valid_reason(geoms[invalid][0])
+        warnings.warn(
+            f"clip file {path}: {int(invalid.sum())} invalid polygon(s) repaired ({reason})",
+            stacklevel=2,
+        )
+        fixed = shapely.make_valid(geoms[invalid])
+        geoms[invalid] = [
+            shapely.union_all(
+                [p for p in shapely.get_parts(f) if p.geom_type in ("Polygon", "MultiPolygon")]
+            )
+            for f in fixed
+        ]
+    area = clip_area(geoms)
+    crs = None
+    if crs_wkt:
+        crs = CRS.from_wkt(crs_wkt)
+    return area, crs
