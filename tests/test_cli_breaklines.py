@@ -10,6 +10,8 @@ import shapely
 from cli_support import run_cli
 from scenes import RIDGE_CRS as CRS
 from scenes import make_ridge, write_lines
+from tinbuild.errors import InputError
+from tinbuild.io.lines_in import read_lines
 
 
 def fail(folder, args, code=1):
@@ -36,6 +38,10 @@ def test_breakline_file_of_polygons_is_refused(ridge_data):
         d, [d / "pts.csv", "-o", d / "t.gpkg", "--crs", CRS, "--breaklines", d / "poly.gpkg"]
     )
     assert "breaklines must be lines" in msg and "--clip" in msg
+    for kind, param in (("hard", "breaklines"), ("soft", "soft_breaklines")):
+        with pytest.raises(InputError, match="breaklines must be lines") as err:
+            read_lines(d / "poly.gpkg", kind)
+        assert err.value.param == param
 
 
 def test_empty_breakline_file_is_refused(ridge_data):

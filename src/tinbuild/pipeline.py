@@ -312,7 +312,7 @@ def _crs_note(state, what: str, path: str, crs, points_crs) -> bool:
 
 def _read_clip(state: RunState):
     from tinbuild.crs import reproject_xy
-    from tinbuild.trim import read_clip_polygons
+    from tinbuild.io.lines_in import read_clip_polygons
 
     path, crs = state.job.clip, state.result.cloud.crs
     area, clip_crs = read_clip_polygons(path)
@@ -324,8 +324,8 @@ def _read_clip(state: RunState):
 
 
 def _read_breaklines(state: RunState) -> list:
-    from tinbuild.breaklines import read_lines
     from tinbuild.crs import crs_label, reproject_xy
+    from tinbuild.io.lines_in import read_lines
 
     job, crs = state.job, state.result.cloud.crs
     sets = []

@@ -714,6 +714,13 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
     in the table's column order) and ``extent`` (minx, miny, maxx, maxy).
     """
     path = os.fspath(path)
+    page_size, roots, rtrees, srs, n_pages = _inspect(path, tables)
+    indexes = _write_pages(path, points, tables, has_z, page_size, roots, rtrees, srs, n_pages)
+    _finish_tables(path, tables, rtrees, indexes)
+
+
+def _inspect(path, tables):
+    """The empty tables GDAL made: page size, root pages, their R-trees, SRS ids, page count."""
     con = sqlite3.connect(path)
     try:
         page_size = con.execute("PRAGMA page_size").fetchone()[0]
@@ -756,7 +763,11 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
         n_pages = con.execute("PRAGMA page_count").fetchone()[0]
     finally:
         con.close()
+    return page_size, roots, rtrees, srs, n_pages
 
+
+def _write_pages(path, points, tables, has_z, page_size, roots, rtrees, srs, n_pages):
+    """The tables' pages appended to the file; returns each table's R-tree nodes (or None)."""
     # Table by table, the leaf pages are made in chunks (the kernels release the GIL) ahead
     # of their writes, while the table's R-tree is packed in the other thread.
     from concurrent.futures import ThreadPoolExecutor
@@ -794,7 +805,11 @@ def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None
         fh.seek(0)
         fh.write(bytes(header))
         fh.truncate((next_free - 1) * page_size)
+    return indexes
 
+
+def _finish_tables(path, tables, rtrees, indexes) -> None:
+    """Counts, sequences, extents and the R-tree nodes, through SQLite itself."""
     con = sqlite3.connect(path)
     try:
         # no fsync: like every other writer here, the file is complete once renamed
