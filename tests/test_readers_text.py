@@ -454,9 +454,9 @@ def test_broken_prj_needs_crs(tmp_path):
     "body, kwargs, param, flag",
     [
         ("x,y,z\n0,0,1\n1,0,abc\n", {}, "skip_bad_rows", "--skip-bad-rows"),
-        ("x,y,z\n0,0,1\n1,0,2\n", {"x": 9}, "x_col", "--x 9"),
-        ("x,y,z\n0,0,1\n1,0,2\n", {"y": "north"}, "y_col", "--y"),
-        ("1 2\n3 4\n", {}, "z_col", "pass --z"),
+        ("x,y,z\n0,0,1\n1,0,2\n", {"x": 9}, "x", "--x 9"),
+        ("x,y,z\n0,0,1\n1,0,2\n", {"y": "north"}, "y", "--y"),
+        ("1 2\n3 4\n", {}, "z", "pass --z"),
         ("x,y,z\n0,0,1\n1,0,2\n", {"classes": [2]}, "classes", "--classes"),
         ("x,y,z\n0,0,1\n1,0,2\n", {"classes": [300]}, "classes", "--classes"),
         ("x,y,z\n0,0,1\n1,0,2\n", {"crs": "EPSG:99999999"}, "crs", "--crs"),

@@ -502,7 +502,7 @@ def _delim_name(delim: str | None) -> str:
 def _resolve_column(spec, role: str, header: list[str] | None, ncols: int, source: str) -> int:
     """0-based column of ``spec`` (name or 1-based index), or of the usual names for ``role``."""
     seen = ", ".join(header) if header is not None else f"{ncols} unnamed columns"
-    param = f"{role}_col"
+    param = role
     if spec is not None:
         text = str(spec).strip()
         if isinstance(spec, int) or text.isdigit():
