@@ -89,9 +89,7 @@ def expected_hillshade(a, b, z_factor, azimuth, altitude):
 
 
 def test_names_and_options():
-    from tinbuild.cli import options
-
-    assert options.DERIVED_NAMES == DERIVED_NAMES == ALL
+    assert DERIVED_NAMES == ALL
     assert parse_names("hillshade, slope") == ("slope", "hillshade")
     with pytest.raises(InputError, match="unknown derived raster 'slop'"):
         parse_names("slop")

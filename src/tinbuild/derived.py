@@ -37,6 +37,7 @@ import math
 
 import numpy as np
 
+from tinbuild import formats
 from tinbuild.attributes import aspect_from_normals, facet_normals, slope_from_normals
 from tinbuild.errors import InputError
 
@@ -49,8 +50,8 @@ __all__ = [
     "sibling_path",
 ]
 
-DERIVED_NAMES = ("slope", "aspect", "hillshade")
-"""The derived rasters, in the order they are written."""
+DERIVED_NAMES = formats.DERIVED_NAMES
+"""The derived rasters, in the order they are written (:mod:`tinbuild.formats`)."""
 
 HILLSHADE_NODATA = 0
 """Nodata of a hillshade (Byte), as gdaldem: shaded cells are 1..255."""

@@ -19,6 +19,8 @@ import numpy as np
 
 from tinbuild import crs as crsmod
 from tinbuild.errors import CRSError, InputError
+from tinbuild.formats import INPUT_EXTENSIONS as _EXTENSIONS
+from tinbuild.formats import INPUT_FORMATS
 from tinbuild.io.lidar import read_las
 from tinbuild.io.points import FilePoints
 from tinbuild.io.text import read_text
@@ -26,22 +28,6 @@ from tinbuild.io.vector_in import read_vector
 
 if TYPE_CHECKING:  # pragma: no cover
     import pyproj
-
-INPUT_FORMATS = ("csv", "vector", "las")
-
-_EXTENSIONS = {
-    ".csv": "csv",
-    ".txt": "csv",
-    ".xyz": "csv",
-    ".pts": "csv",
-    ".tsv": "csv",
-    ".shp": "vector",
-    ".gpkg": "vector",
-    ".geojson": "vector",
-    ".fgb": "vector",
-    ".las": "las",
-    ".laz": "las",
-}
 
 
 @dataclass

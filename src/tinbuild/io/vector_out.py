@@ -28,33 +28,19 @@ import time
 
 import numpy as np
 
+from tinbuild import formats
 from tinbuild._jit import jit
 from tinbuild.errors import InputError, OutputError
 
 __all__ = ["DRIVERS", "EXTENSIONS", "resolve_driver", "write_tin"]
 
-EXTENSIONS = {
-    ".shp": "ESRI Shapefile",
-    ".gpkg": "GPKG",
-    ".geojson": "GeoJSON",
-    ".json": "GeoJSON",
-    ".fgb": "FlatGeobuf",
-}
-"""Output extension (lower case) -> GDAL driver."""
+EXTENSIONS = {e: d for e, (kind, d) in formats.OUTPUT_EXTENSIONS.items() if kind == "vector"}
+"""Output extension (lower case) -> GDAL driver (from :mod:`tinbuild.formats`)."""
 
-DRIVERS = {
-    "esri shapefile": "ESRI Shapefile",
-    "shapefile": "ESRI Shapefile",
-    "shp": "ESRI Shapefile",
-    "gpkg": "GPKG",
-    "geopackage": "GPKG",
-    "geojson": "GeoJSON",
-    "flatgeobuf": "FlatGeobuf",
-    "fgb": "FlatGeobuf",
-}
+DRIVERS = {**formats.drivers_of("vector"), **formats.DRIVER_ALIASES}
 """Accepted ``driver=`` names (case-insensitive) -> GDAL driver."""
 
-SHAPEFILE_SIDECARS = (".shx", ".dbf", ".prj", ".cpg")
+SHAPEFILE_SIDECARS = formats.SHAPEFILE_SIDECARS
 
 
 def resolve_driver(path, driver: str | None = None) -> str:
