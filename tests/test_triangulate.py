@@ -1,6 +1,8 @@
 """triangulate(): exact Delaunay on the robustness cases, scaled and shifted, and on
 property-based inputs; the tables, the statistics and the errors."""
 
+import warnings
+
 import numpy as np
 import pytest
 import triangle as shewchuk
@@ -318,6 +320,34 @@ def test_tolerance_merge_on_large_coordinates(rng):
     tin.verify()
 
 
+def test_tiny_tolerance_no_longer_puts_every_point_in_one_cell(rng):
+    # (x - x0) / 1e-300 overflowed to inf, every point got the same cell and the merge
+    # compared every pair: 400,000 points took 280 s. Cells are now at least 2**-52 of the
+    # extent, and a tolerance that small merges exact duplicates only.
+    from tinbuild.kernels.sort import tolerance_cells
+
+    xy = rng.random((5000, 2)) * 1000 + [500000, 4000000]
+    cx, cy = tolerance_cells(xy[:, 0], xy[:, 1], 1e-300)
+    assert len(set(zip(cx.tolist(), cy.tolist(), strict=True))) == 5000
+    pts = np.vstack((xy, xy[:100]))
+    tin = tinbuild.triangulate(pts, tolerance=1e-300)
+    assert tin.stats.points == 5000 and tin.n_duplicates == 100
+    np.testing.assert_array_equal(tin.point_of_input[5000:], tin.point_of_input[:100])
+
+
+def test_tolerance_whose_square_underflows_does_not_merge_farther_points():
+    # 1e-170 squared underflows to 0, and so did the squared distance 1.5e-170 of the first two
+    # points (in neighbouring cells): 0 <= 0 merged them although they are 1.5 times as far apart
+    pts = np.array(
+        [[0, 0], [1.5e-170, 0], [0, 1e-160], [1e-160, 1e-160], [1e-160, 1e-160 + 5e-171]]
+    )
+    tin = tinbuild.triangulate(pts, tolerance=1e-170)
+    assert tin.stats.points == 4 and tin.n_duplicates == 1
+    assert tin.point_of_input[4] == tin.point_of_input[3]  # 5e-171 apart: merged
+    assert tin.point_of_input[1] != tin.point_of_input[0]
+    tin.verify()
+
+
 def test_z_is_carried_and_nan_without_z():
     tin = tinbuild.triangulate([[0, 0, 1.5], [1, 0, 2.5], [0, 1, 3.5]])
     assert tin.has_z and sorted(tin.points[:, 2]) == [1.5, 2.5, 3.5]
@@ -355,6 +385,40 @@ def test_negative_zero_is_the_same_coordinate_as_zero():
 def test_bad_input_raises_a_typed_error(points, error, message):
     with pytest.raises(error, match=message):
         tinbuild.triangulate(points)
+
+
+@pytest.mark.parametrize(
+    "points,message",
+    [
+        # differences overflow: 1e308 - (-1e308) is inf
+        ([[1e308, 0], [-1e308, 0], [0, 1e308], [1, 1]], r"x of point 0 = 1e\+308 is beyond"),
+        # the differences are finite, their products (the areas) are not
+        ([[0, 0], [1e200, 0], [0, 1e200]], r"x of point 1 = 1e\+200 is beyond"),
+        ([[0, 0, 1], [1, 0, 2], [0, -1.5e150, 3]], r"y of point 2 = -1.5e\+150 is beyond"),
+    ],
+)
+def test_coordinates_near_1e308_are_refused_naming_the_limit(points, message):
+    # they were accepted: the kernels scale by a power of two and triangulate them, but the
+    # areas, edge lengths and slopes of the result were inf, with numpy's overflow warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError, match=message + r".*largest coordinate tinbuild accepts, "
+                           r"1e\+150 in absolute value"):  # fmt: skip
+            tinbuild.triangulate(points)
+
+
+def test_coordinates_at_the_limit_give_finite_attributes():
+    from tinbuild.attributes import triangle_attributes
+
+    m = tinbuild.tin.MAX_COORDINATE
+    xy = np.array([[-m, -m, 0.0], [m, -m, 1.0], [m, m, 2.0], [-m, m, 3.0], [0.0, 0.0, 4.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tin = tinbuild.triangulate(xy)
+        tin.verify()
+        attrs = triangle_attributes(tin.points, tin.triangles)
+    assert all(np.isfinite(v).all() for v in attrs.values())
+    assert attrs["area_2d"].sum() == 4 * m * m
 
 
 def test_bad_options_raise():

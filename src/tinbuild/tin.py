@@ -259,7 +259,7 @@ def _as_points(points) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
             row = int(np.argmax(bad))
             raise InputError(
                 f"{names[j]} of point {row} is {float(arr[row, j])!r}: coordinates must be finite "
-                f"({int(bad.sum())} such points)"
+                f"({_points_note(int(bad.sum()))})"
             )
     # +0.0 turns -0.0 into +0.0, so that the sort keys see one zero
     x = np.ascontiguousarray(arr[:, 0]) + 0.0
@@ -271,11 +271,24 @@ def _as_points(points) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
 #: Non-zero coordinates must be at least this fraction of the largest |coordinate|.
 EXACT_RANGE = 2.0**-120
 
+#: The largest |x| or |y| accepted. Beyond about 1.3e154 the products of two coordinate
+#: differences (areas, squared edge lengths, the normals of the facets) overflow float64;
+#: beyond 9e307 even the differences do.
+MAX_COORDINATE = 1e150
 
-def _check_exact_range(x, y) -> None:
-    """Refuse data outside the domain where the predicates are exact.
 
-    The expansion arithmetic is exact as long as nothing underflows: two different
+def _points_note(count) -> str:
+    return "1 such point" if count == 1 else f"{count} such points"
+
+
+def _check_range(x, y) -> None:
+    """Refuse data outside the domain where the predicates are exact and the results finite,
+    before any kernel runs.
+
+    Huge: beyond ``MAX_COORDINATE`` the kernels would still triangulate (they scale by a
+    power of two), but the edge lengths, areas and slopes of the result would be infinite.
+
+    Tiny: the expansion arithmetic is exact as long as nothing underflows: two different
     coordinates differ by at least an ulp of the smaller, so it suffices that every non-zero
     |coordinate| is at least ``EXACT_RANGE`` (2**-120, about 7.5e-37) times the largest. Data
     outside that domain (a subnormal next to 1.0, say) get InputError rather than a wrong
@@ -283,6 +296,18 @@ def _check_exact_range(x, y) -> None:
     ax = np.abs(x)
     ay = np.abs(y)
     m = max(float(ax.max()), float(ay.max())) if ax.size else 0.0
+    if m > MAX_COORDINATE:
+        for name, a in (("x", ax), ("y", ay)):
+            big = np.flatnonzero(a > MAX_COORDINATE)
+            if big.size:
+                i = int(big[0])
+                v = float(x[i] if name == "x" else y[i])
+                raise InputError(
+                    f"{name} of point {i} = {v!r} is beyond the largest coordinate tinbuild "
+                    f"accepts, {MAX_COORDINATE:g} in absolute value: edge lengths and areas "
+                    f"(products of coordinate differences) would overflow "
+                    f"({_points_note(big.size)})"
+                )
     for name, a in (("x", ax), ("y", ay)):
         nz = np.flatnonzero((a > 0.0) & (a < m * EXACT_RANGE))
         if nz.size:
@@ -573,7 +598,9 @@ def triangulate(
     Raises
     ------
     InputError
-        Not an (n, 2)/(n, 3) array, NaN or infinite coordinates, bad option.
+        Not an (n, 2)/(n, 3) array, NaN or infinite coordinates, x or y beyond
+        ``MAX_COORDINATE`` (1e150) in absolute value, non-zero coordinates too small next to
+        the largest (``EXACT_RANGE``), bad option.
     DegenerateInputError
         Fewer than 3 distinct points, or all points collinear.
     DuplicatePointError
@@ -589,7 +616,7 @@ def triangulate(
     """
     tolerance, join_runs = _check_options(duplicates, tolerance, legalize, threads, join_runs)
     x, y, z, has_z = _as_points(points)
-    _check_exact_range(x, y)
+    _check_range(x, y)
     n_in = x.shape[0]
     if n_in < 3:
         raise DegenerateInputError(f"need at least 3 points to triangulate, got {n_in}")

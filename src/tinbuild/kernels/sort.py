@@ -7,6 +7,8 @@ skipped. Runs of equal x are then sorted by y. -0.0 must have been normalised to
 caller (``x + 0.0``).
 """
 
+import math
+
 import numpy as np
 
 from tinbuild._jit import jit
@@ -204,15 +206,13 @@ def cluster_tolerance(x, y, tol):
     Uses a uniform grid of cell size ``tol``: only the 3 x 3 cells around a point can hold a
     kept point within ``tol``. Cells are hashed to a key (sorted, so a cell's points are found
     by binary search); two cells sharing a key only add candidates, each checked by distance.
+    A cell is never smaller than 2**-52 of the data's extent (a cell larger than ``tol`` still
+    finds every point within it), so a tiny ``tol`` cannot overflow the cell numbers into one
+    cell. Within a key, candidates come in input order: the first kept one within ``tol`` is
+    the earliest there, and rows from ``i`` on are never candidates.
     Returns ``leader[r]``, the input row that row r merges into (itself when kept)."""
     n = x.shape[0]
-    x0 = x.min()
-    y0 = y.min()
-    cx = np.empty(n, np.int64)
-    cy = np.empty(n, np.int64)
-    for i in range(n):
-        cx[i] = np.int64(np.floor((x[i] - x0) / tol))
-        cy[i] = np.int64(np.floor((y[i] - y0) / tol))
+    cx, cy = tolerance_cells(x, y, tol)
     key = np.empty(n, np.int64)
     for i in range(n):
         key[i] = _cell_key(cx[i], cy[i])
@@ -220,6 +220,8 @@ def cluster_tolerance(x, y, tol):
     skey = key[order]
     leader = np.full(n, -1, np.int64)
     tol2 = tol * tol
+    # tol * tol underflows (or overflows) outside this range: compare the distance itself
+    squares = 1e-150 < tol < 1e150
     for i in range(n):
         best = -1
         for dx in range(-1, 2):
@@ -229,14 +231,41 @@ def cluster_tolerance(x, y, tol):
                 hi = np.searchsorted(skey, k, side="right")
                 for s in range(lo, hi):
                     j = order[s]
-                    if j >= i or leader[j] != j:
+                    if j >= i:
+                        break
+                    if leader[j] != j:
                         continue
                     ddx = x[j] - x[i]
                     ddy = y[j] - y[i]
-                    if ddx * ddx + ddy * ddy <= tol2 and (best < 0 or j < best):
-                        best = j
+                    if squares:
+                        near = ddx * ddx + ddy * ddy <= tol2
+                    else:
+                        near = math.hypot(ddx, ddy) <= tol
+                    if near:
+                        if best < 0 or j < best:
+                            best = j
+                        break
         leader[i] = i if best < 0 else best
     return leader
+
+
+@jit
+def tolerance_cells(x, y, tol):
+    """The grid cell (cx, cy) (n,) int64 of each point for :func:`cluster_tolerance`: cells of
+    size ``tol``, or 2**-52 of the extent when that is larger."""
+    n = x.shape[0]
+    x0 = x.min()
+    y0 = y.min()
+    cell = tol
+    span = max(x.max() - x0, y.max() - y0)
+    if span > cell * 2.0**52:
+        cell = span * 2.0**-52
+    cx = np.empty(n, np.int64)
+    cy = np.empty(n, np.int64)
+    for i in range(n):
+        cx[i] = np.int64(np.floor((x[i] - x0) / cell))
+        cy[i] = np.int64(np.floor((y[i] - y0) / cell))
+    return cx, cy
 
 
 @jit
