@@ -1,6 +1,8 @@
 """Per-triangle attributes against hand-computed planes and independent computations."""
 
 import math
+import warnings
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -246,3 +248,56 @@ def test_bad_inputs():
         attribute_table(pts, np.array([[0, 1, 2]]), np.array([[-1, -1]]), np.array([0]))
     with pytest.raises(InputError, match="ids"):
         attribute_table(pts, np.array([[0, 1, 2]]), -np.ones((1, 3), int), np.array([0, 1]))
+
+
+@pytest.mark.parametrize("a,b", [(3e288, -2e288), (-1e287, 4e288)])
+def test_huge_z_attributes_without_numpy_overflow_warnings(a, b):
+    # z ~ 1e300 on facets 1e10 wide: the products in the normal overflowed; numpy's raw
+    # warnings reached the user and slope, aspect and area_3d were NaN
+    rng = np.random.default_rng(4)
+    xy, tri, _ = make_tin(rng.random((300, 2)) * 1e11)
+    pts = np.column_stack([xy, a * xy[:, 0] + b * xy[:, 1]])
+    assert np.abs(pts[:, 2]).max() > 1e299
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        attrs = triangle_attributes(pts, tri)
+    for name in ("z_min", "z_max", "z_mean", "area_2d", "slope_deg", "slope_pct", "aspect"):
+        assert np.isfinite(attrs[name]).all(), name
+    g = math.hypot(a, b)
+    np.testing.assert_allclose(attrs["slope_pct"], 100 * g, rtol=1e-9)
+    np.testing.assert_allclose(attrs["slope_deg"], 90.0)
+    np.testing.assert_allclose(attrs["aspect"], math.degrees(math.atan2(-a, -b)) % 360, atol=1e-9)
+    # area_3d is area_2d * |grad z| ~ 1e308 here: inf exactly where that is beyond a double
+    fits = attrs["area_2d"] < np.finfo(float).max / g
+    assert fits.any() and (~fits).any()
+    np.testing.assert_allclose(attrs["area_3d"][fits], attrs["area_2d"][fits] * g, rtol=1e-9)
+    assert (attrs["area_3d"][~fits] == np.inf).all()
+    z = pts[:, 2][tri]
+    np.testing.assert_array_equal(attrs["z_mean"], z.sum(axis=1) / 3.0)
+
+
+def test_z_near_1e308_attributes_are_finite_or_inf_never_nan():
+    # the differences z1 - z0 and the sum z0 + z1 + z2 overflow: the normals, slopes, aspects
+    # and means were inf or NaN, with numpy's warnings
+    rng = np.random.default_rng(8)
+    xy, tri, _ = make_tin(rng.uniform(0, 100, (200, 2)))
+    z = np.where(rng.random(len(xy)) < 0.5, -1.7e308, 1.7e308)
+    z[::7] = 1.75e308
+    pts = np.column_stack([xy, z])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        attrs = triangle_attributes(pts, tri)
+    for name in ("z_min", "z_max", "z_mean", "area_2d", "slope_deg", "aspect", "max_edge"):
+        assert np.isfinite(attrs[name]).all(), name
+    zt = z[tri]
+    exact = [float(sum(Fraction(v) for v in row) / 3) for row in zt]
+    np.testing.assert_allclose(attrs["z_mean"], exact, rtol=1e-15)
+    steep = zt.max(axis=1) != zt.min(axis=1)
+    assert steep.any() and (~steep).any()
+    np.testing.assert_allclose(attrs["slope_deg"][steep], 90.0)
+    assert (attrs["slope_deg"][~steep] == 0).all() and (attrs["aspect"][~steep] == -1).all()
+    # beyond the largest double, as documented: inf (the true values are above 1e308)
+    for name in ("slope_pct", "area_3d"):
+        v = attrs[name][steep]
+        assert not np.isnan(v).any() and ((v == np.inf) | (v > 1e306)).all(), name
+    np.testing.assert_array_equal(attrs["area_3d"][~steep], attrs["area_2d"][~steep])

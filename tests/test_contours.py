@@ -7,6 +7,7 @@ triangle's piece by brute force and compares the lines with them.
 import math
 import os
 import shutil
+import warnings
 from collections import Counter
 
 import numpy as np
@@ -647,3 +648,31 @@ def test_cli_contours_follow_the_trimmed_tin(tmp_path, rng):
         if not closed:
             ends = shapely.points(shapely.get_coordinates(line)[[0, -1]])
             assert shapely.distance(ends, edge).max() < 1e-9
+
+
+def test_contours_with_z_near_1e308_have_finite_vertices(rng):
+    # z[w] - z[u] overflowed to inf on edges from -1.7e308 to 1.7e308: (level - z[u]) / inf
+    # put the vertex on u, and level - z[u] = inf too gave NaN coordinates
+    from fractions import Fraction
+
+    xy = rng.uniform(0, 100, (120, 2))
+    z = np.where(rng.random(120) < 0.5, -1.7e308, 1.7e308)
+    tin = tinbuild.triangulate(np.c_[xy, z])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        c = contour_lines(tin, 2.5e307)
+    assert len(c) > 0 and np.isfinite(c.xy).all()
+    n = len(tin.points)
+    line = c.line_of_vertex
+    for p, node, level in zip(c.xy, c.nodes, c.elev[line], strict=True):
+        if node < n:
+            continue
+        u, w = tin.edge_table[node - n, :2]
+        if tin.points[u, 2] > tin.points[w, 2]:
+            u, w = w, u
+        zu, zw = Fraction(tin.points[u, 2]), Fraction(tin.points[w, 2])
+        s = float((Fraction(level) - zu) / (zw - zu))
+        assert 0 < s < 1
+        np.testing.assert_allclose(
+            p, tin.points[u, :2] + s * (tin.points[w, :2] - tin.points[u, :2])
+        )

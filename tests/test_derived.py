@@ -12,6 +12,7 @@ import math
 import os
 import shutil
 import subprocess
+import warnings
 
 import numpy as np
 import pytest
@@ -514,3 +515,59 @@ def test_cli_warns_about_unused_sun_options_and_degrees(tmp_path, csv):
     r = run(tmp_path, lonlat, "--crs", "EPSG:4326", "-o", "ll.tif", "-r", "0.0005",
             "--also", "hillshade")  # fmt: skip
     assert "the DEM is in degrees" in r.output and "--z-factor" in r.output
+
+
+@pytest.mark.parametrize("a,b", [(3e297, -2e297), (-1e296, 4e297)])
+def test_huge_z_derived_rasters_without_numpy_overflow_warnings(a, b):
+    # z ~ 1e300: the squares in the hillshade's normalisation overflowed ("overflow
+    # encountered in multiply" reached the user) and every facet got the shade of a NaN
+    tin = plane_tin(a, b, n=300, seed=5)
+    assert np.abs(tin.points[:, 2]).max() > 1e299
+    opts = [DerivedOptions(), DerivedOptions(azimuth=100, altitude=30, percent=True)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for opt in opts:
+            shade = facet_values(tin.points, tin.triangles, "hillshade", opt)
+            assert (shade == expected_hillshade(a, b, 1.0, opt.azimuth, opt.altitude)).all()
+            slope = facet_values(tin.points, tin.triangles, "slope", opt)
+            if opt.percent:  # 3.6e299 % does not fit float32: inf, as documented
+                assert np.isinf(slope).all() and (slope > 0).all()
+            else:
+                np.testing.assert_allclose(slope, 90.0)
+            aspect = facet_values(tin.points, tin.triangles, "aspect", opt)
+            want = math.degrees(math.atan2(-a, -b)) % 360
+            np.testing.assert_allclose(aspect, want, atol=1e-4)
+
+
+def test_z_near_1e308_derived_rasters_are_finite_without_warnings():
+    # z differences of 3.4e308 overflow: the normals were inf / NaN
+    rng = np.random.default_rng(8)
+    xy = rng.uniform(0, 100, (200, 2))
+    z = np.where(rng.random(200) < 0.5, -1.7e308, 1.7e308)
+    tin = triangulate(np.column_stack([xy, z]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        values = {n: facet_values(tin.points, tin.triangles, n, DerivedOptions()) for n in ALL}
+    assert np.isfinite(values["slope"]).all() and (values["slope"] <= 90).all()
+    aspect = values["aspect"]
+    flat = triangle_attributes(tin.points, tin.triangles)["aspect"] == -1
+    assert ((aspect[~flat] >= 0) & (aspect[~flat] < 360)).all()
+    # the facets are (numerically) vertical: cos i = cos(altitude) cos(azimuth - aspect)
+    asp = np.radians(triangle_attributes(tin.points, tin.triangles)["aspect"][~flat])
+    cos_i = math.cos(math.radians(45)) * np.cos(math.radians(315) - asp)
+    want = np.rint(1 + 254 * np.clip(cos_i, 0, 1))
+    assert np.abs(values["hillshade"][~flat].astype(int) - want).max() <= 1
+
+
+def test_hillshade_of_tiny_facets_no_longer_flat_black():
+    # coordinates and z ~ 1e-99: the squares of the normal's components underflowed to 0 and
+    # 0 / 0 gave half of the facets the shade 1; the same surface scaled up is the reference
+    rng = np.random.default_rng(11)
+    xyz = np.column_stack([rng.random((500, 2)) * 100, rng.normal(0, 10, 500)])
+    big = triangulate(xyz)
+    tiny = triangulate(xyz * 2.0**-330)
+    assert (big.triangles == tiny.triangles).all()
+    opt = DerivedOptions(z_factor=3, azimuth=10, altitude=80)
+    want = facet_values(big.points, big.triangles, "hillshade", opt)
+    got = facet_values(tiny.points, tiny.triangles, "hillshade", opt)
+    assert (got == want).all()

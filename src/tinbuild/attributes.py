@@ -29,7 +29,12 @@ triangle of a TIN):
     and the ``--max-edge`` threshold compare consistently.
 
 Coordinates are differenced from vertex A before the products, which keeps full precision for
-projected coordinates of millions of metres. A triangle that is degenerate in 2D (never the case
+projected coordinates of millions of metres. Elevations of any finite size are handled: where a
+triangle's |z| exceeds 2**500 its z are multiplied by a power of two first (exact), so that the
+differences and the normal do not overflow (:class:`FacetNormals`), and ``z_mean`` is taken as
+``z0/3 + z1/3 + z2/3`` where the plain sum overflows. A value whose true size is beyond the
+largest double (about 1.8e308: an ``area_3d`` or ``slope_pct`` of a facet with elevations near
+1e308) is ``inf``; ``slope_deg`` is then 90. A triangle that is degenerate in 2D (never the case
 in a Delaunay TIN) has ``nz == 0``: it gets ``slope_deg`` 90 and ``slope_pct`` inf. Where the points
 carry no z (NaN), every z-dependent attribute is NaN; ``area_2d`` and ``max_edge`` stay defined.
 
@@ -83,32 +88,72 @@ def _gather(points, triangles):
     return out
 
 
+#: A triangle whose largest |z| exceeds this gets its z scaled down by a power of two before
+#: the normal is computed: with |x|, |y| <= 1e150 (``tinbuild.tin.MAX_COORDINATE``) the
+#: differences and products then stay below 2**1004.
+Z_SCALE_ABOVE = 2.0**500
+
+
+class FacetNormals(tuple):
+    """``(nx, ny, nz)`` of :func:`facet_normals` (unpacks as a 3-tuple), with ``z_scale``.
+
+    ``z_scale`` is 1.0, or (T,) powers of two the z of each triangle were multiplied by (those
+    whose |z| exceeds :data:`Z_SCALE_ABOVE`): ``nx`` and ``ny`` are then ``z_scale`` times the
+    true components, which would overflow; ``nz`` does not depend on z. Slope, aspect and
+    hillshade (:func:`slope_from_normals`, :func:`aspect_from_normals`,
+    :func:`tinbuild.derived.facet_values`) take it into account."""
+
+    def __new__(cls, nx, ny, nz, z_scale=1.0):
+        self = super().__new__(cls, (nx, ny, nz))
+        self.z_scale = z_scale
+        return self
+
+
+def _normals(points, triangles):
+    """The gathered columns and :class:`FacetNormals` of every triangle."""
+    (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = cols = _gather(points, triangles)
+    z_scale = 1.0
+    if np.max(np.abs(points[:, 2]), initial=0.0) > Z_SCALE_ABOVE:
+        top = np.maximum(np.maximum(np.abs(z0), np.abs(z1)), np.abs(z2))
+        shift = np.maximum(np.frexp(top)[1] - 500, 0)
+        z0, z1, z2 = (np.ldexp(v, -shift) for v in (z0, z1, z2))
+        z_scale = np.ldexp(1.0, -shift)
+    abx, aby, abz = x1 - x0, y1 - y0, z1 - z0
+    acx, acy, acz = x2 - x0, y2 - y0, z2 - z0
+    normals = FacetNormals(
+        aby * acz - abz * acy, abz * acx - abx * acz, abx * acy - aby * acx, z_scale
+    )
+    return cols, normals
+
+
 def facet_normals(points, triangles):
     """``(nx, ny, nz)``, each (T,) float64: ``(B - A) x (C - A)`` of every triangle.
 
     Coordinates are differenced from vertex A first (full precision for projected
-    coordinates). ``nz > 0`` for a CCW triangle.
+    coordinates). ``nz > 0`` for a CCW triangle. A :class:`FacetNormals`: for elevations
+    above 2**500 (about 3e150), ``nx`` and ``ny`` are scaled by its ``z_scale``.
     """
     points, triangles = _check_inputs(points, triangles)
-    (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = _gather(points, triangles)
-    abx, aby, abz = x1 - x0, y1 - y0, z1 - z0
-    acx, acy, acz = x2 - x0, y2 - y0, z2 - z0
-    return aby * acz - abz * acy, abz * acx - abx * acz, abx * acy - aby * acx
+    return _normals(points, triangles)[1]
 
 
-def slope_from_normals(nx, ny, nz, z_factor=1.0):
+def slope_from_normals(nx, ny, nz, z_factor=1.0, z_scale=1.0):
     """``(slope_deg, slope_pct)`` of facets with normals (nx, ny, nz) (module docstring).
 
     ``z_factor`` multiplies the elevations first (it scales ``nx`` and ``ny``, not ``nz``),
-    as gdaldem's ``-z``.
+    as gdaldem's ``-z``; ``z_scale`` is that of :class:`FacetNormals` (``nx``, ``ny`` are
+    ``z_scale`` times the true ones). A slope whose tangent is beyond the largest double
+    (elevations near 1e308, or a huge ``z_factor``) is 90 degrees and ``inf`` percent.
     """
     abs_nz = np.abs(nz)
-    horizontal = np.hypot(nx, ny) * z_factor
-    slope_deg = np.degrees(np.arctan2(horizontal, abs_nz))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        slope_pct = 100.0 * horizontal / abs_nz
+    with np.errstate(over="ignore"):
+        horizontal = np.hypot(nx, ny) * z_factor
+        run = abs_nz if np.isscalar(z_scale) and z_scale == 1.0 else abs_nz * z_scale
+    slope_deg = np.degrees(np.arctan2(horizontal, run))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        slope_pct = 100.0 * horizontal / run
     # 0/0 (flat and degenerate) is a flat facet, not NaN; x/0 with x > 0 stays inf.
-    slope_pct[(horizontal == 0.0) & (abs_nz == 0.0)] = 0.0
+    slope_pct[(horizontal == 0.0) & (run == 0.0)] = 0.0
     return slope_deg, slope_pct
 
 
@@ -126,6 +171,17 @@ def aspect_from_normals(nx, ny, nz, flat=-1.0):
     aspect[aspect >= 360.0] = 0.0
     aspect[(nx == 0.0) & (ny == 0.0)] = flat
     return aspect
+
+
+def _mean3(z0, z1, z2):
+    """(z0 + z1 + z2) / 3, or z0/3 + z1/3 + z2/3 where the sum overflows (|z| near 1e308)."""
+    with np.errstate(over="ignore"):
+        total = z0 + z1 + z2
+    mean = total / 3.0
+    over = np.isinf(total)
+    if over.any():
+        mean[over] = z0[over] / 3.0 + z1[over] / 3.0 + z2[over] / 3.0
+    return mean
 
 
 def triangle_attributes(points, triangles):
@@ -153,23 +209,26 @@ def triangle_attributes(points, triangles):
     (100.0, 90.0)
     """
     points, triangles = _check_inputs(points, triangles)
-    (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = _gather(points, triangles)
-    abx, aby, abz = x1 - x0, y1 - y0, z1 - z0
-    acx, acy, acz = x2 - x0, y2 - y0, z2 - z0
+    ((x0, x1, x2), (y0, y1, y2), (z0, z1, z2)), normals = _normals(points, triangles)
+    nx, ny, nz = normals
+    z_scale = normals.z_scale
+    abx, aby = x1 - x0, y1 - y0
+    acx, acy = x2 - x0, y2 - y0
     bcx, bcy = x2 - x1, y2 - y1
-    nx = aby * acz - abz * acy
-    ny = abz * acx - abx * acz
-    nz = abx * acy - aby * acx
 
     z_min = np.minimum(np.minimum(z0, z1), z2)
     z_max = np.maximum(np.maximum(z0, z1), z2)
-    z_mean = (z0 + z1 + z2) / 3.0
+    z_mean = _mean3(z0, z1, z2)
 
     abs_nz = np.abs(nz)
     horizontal = np.hypot(nx, ny)
     area_2d = 0.5 * abs_nz
-    area_3d = 0.5 * np.hypot(horizontal, nz)
-    slope_deg, slope_pct = slope_from_normals(nx, ny, nz)
+    if np.isscalar(z_scale):
+        area_3d = 0.5 * np.hypot(horizontal, nz)
+    else:
+        with np.errstate(over="ignore"):  # inf where the area is beyond the largest double
+            area_3d = 0.5 * np.hypot(horizontal, nz * z_scale) / z_scale
+    slope_deg, slope_pct = slope_from_normals(nx, ny, nz, z_scale=z_scale)
     aspect = aspect_from_normals(nx, ny, nz)
 
     l_ab = np.sqrt(abx * abx + aby * aby)

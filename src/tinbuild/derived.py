@@ -25,6 +25,11 @@ Definitions, as ``gdaldem`` (GDAL 3.6) and consistent with the triangle attribut
     ``cos i = (nz sin(alt) + z (nx sin(az) + ny cos(az)) cos(alt)) / |(z nx, z ny, nz)|``
     for ``nz > 0``.
 
+Elevations of any finite size work (see :class:`tinbuild.attributes.FacetNormals`): near-vertical
+facets get slope 90 (a percentage beyond float32, above about 3.4e38 %, is ``inf``), and the
+hillshade is computed from the slope angle and the downhill direction where the squares of the
+normal's components would overflow or underflow.
+
 ``z_factor`` is the ratio of the vertical to the horizontal unit, as gdaldem's ``-z`` (its
 ``-s scale`` is ``1 / z_factor``): a DEM in degrees with elevations in metres needs about
 ``1 / 111120``. It applies to slope and hillshade; aspect does not depend on it (it must be
@@ -149,26 +154,61 @@ def facet_values(points, triangles, name: str, options: DerivedOptions, nodata=G
     """
     if name not in DERIVED_NAMES:
         raise InputError(f"unknown derived raster {name!r}; choose from {', '.join(DERIVED_NAMES)}")
-    nx, ny, nz = facet_normals(points, triangles) if normals is None else normals
+    if normals is None:
+        normals = facet_normals(points, triangles)
+    nx, ny, nz = normals
+    z_scale = getattr(normals, "z_scale", 1.0)  # see tinbuild.attributes.FacetNormals
     zf = options.z_factor
     if name == "slope":
-        deg, pct = slope_from_normals(nx, ny, nz, zf)
-        return (pct if options.percent else deg).astype(np.float32)
+        with np.errstate(over="ignore"):  # a percentage beyond the largest double: inf
+            deg, pct = slope_from_normals(nx, ny, nz, zf, z_scale)
+            return (pct if options.percent else deg).astype(np.float32)
     if name == "aspect":
         flat = 0.0 if options.zero_for_flat else float(nodata)
         aspect = aspect_from_normals(nx, ny, nz, flat=flat).astype(np.float32)
         # float32 rounding can lift 359.99999... to 360.0: keep [0, 360)
         aspect[aspect == np.float32(360.0)] = 0.0
         return aspect
-    # hillshade: orient the normals upwards (nz > 0 for CCW triangles already)
+    return _hillshade(nx, ny, nz, z_scale, options)
+
+
+def _hillshade(nx, ny, nz, z_scale, options):
+    """Hillshade values (module docstring) from the normals, (T,) uint8."""
+    # orient the normals upwards (nz > 0 for CCW triangles already); with z_scale the vector
+    # is the true one times z_scale, which has the same direction
+    zf = options.z_factor
     s = np.where(nz < 0.0, -1.0, 1.0)
-    ux, uy, uz = s * zf * nx, s * zf * ny, s * nz
     az = math.radians(options.azimuth)
     alt = math.radians(options.altitude)
+    with np.errstate(over="ignore"):
+        ux, uy = s * zf * nx, s * zf * ny
+        uz = s * nz if np.isscalar(z_scale) and z_scale == 1.0 else s * nz * z_scale
+        norm2 = ux * ux + uy * uy + uz * uz
     with np.errstate(divide="ignore", invalid="ignore"):
         cos_i = (
             uz * math.sin(alt) + (ux * math.sin(az) + uy * math.cos(az)) * math.cos(alt)
-        ) / np.sqrt(ux * ux + uy * uy + uz * uz)
+        ) / np.sqrt(norm2)
+    # Where the squares overflowed or underflowed (elevations near 1e308, a huge z factor,
+    # tiny facets), the same cosine from the facet's slope angle and downhill direction.
+    poor = (~np.isfinite(norm2) | (norm2 < 2.0**-1022)) & ((ux != 0) | (uy != 0) | (uz != 0))
+    if poor.any():
+        cos_i[poor] = _cos_incidence(nx[poor], ny[poor], nz[poor], z_scale, poor, zf, az, alt)
     cos_i = np.where(np.isfinite(cos_i), cos_i, 0.0)
     shade = np.rint(1.0 + 254.0 * np.clip(cos_i, 0.0, 1.0))
     return shade.astype(np.uint8)
+
+
+def _cos_incidence(nx, ny, nz, z_scale, rows, zf, az, alt):
+    """cos i = sin(alt) cos(slope) + cos(alt) sin(slope) (sin(az) dx + cos(az) dy), with
+    (dx, dy) the unit horizontal part of the upward normal: no squares of the components."""
+    zs = z_scale if np.isscalar(z_scale) else z_scale[rows]
+    s = np.where(nz < 0.0, -1.0, 1.0)
+    h = np.hypot(nx, ny)
+    with np.errstate(over="ignore"):
+        slope = np.arctan2(h * zf, np.abs(nz) * zs)  # 90 degrees where h * zf overflows
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dx = np.where(h > 0.0, s * nx / h, 0.0)
+        dy = np.where(h > 0.0, s * ny / h, 0.0)
+    return math.sin(alt) * np.cos(slope) + math.cos(alt) * np.sin(slope) * (
+        math.sin(az) * dx + math.cos(az) * dy
+    )

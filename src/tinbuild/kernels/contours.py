@@ -14,8 +14,9 @@ with the above ground on its left::
 
 The crossing point of a side depends on its edge and the level only: with u the below and w the
 above end, it is w itself when ``z[w] == L`` (a *node* that is a TIN vertex), else
-``u + (L - z[u]) / (z[w] - z[u]) * (w - u)`` (a node on TIN edge e, key ``n + e``). Both
-triangles of an edge therefore get bit-identical coordinates.
+``u + (L - z[u]) / (z[w] - z[u]) * (w - u)`` (a node on TIN edge e, key ``n + e``; the z halved
+first where ``z[w] - z[u]`` overflows). Both triangles of an edge therefore get bit-identical
+coordinates.
 
 Degenerate pieces, which only appear with vertices exactly at a level:
 
@@ -118,7 +119,12 @@ def node_xy(key, n, xy, z, edge_table, level):
     else:
         u = q
         w = p
-    s = (level - z[u]) / (z[w] - z[u])
+    dz = z[w] - z[u]
+    if dz == np.inf:
+        # elevations near 1e308: the halves give the same ratio (halving is exact there)
+        s = (0.5 * level - 0.5 * z[u]) / (0.5 * z[w] - 0.5 * z[u])
+    else:
+        s = (level - z[u]) / dz
     return xy[u, 0] + s * (xy[w, 0] - xy[u, 0]), xy[u, 1] + s * (xy[w, 1] - xy[u, 1])
 
 

@@ -136,7 +136,9 @@ def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols
     ``ranges`` (k, 4) int64 ``[row_first, row_last, col_first, col_last]``, the centres in
     the triangle's closed bounding box, clipped to the grid (empty when first > last), and
     ``flags`` (k,) int8: 1 if the triangle is not strictly CCW (exact orientation), 2 if a
-    vertex has a NaN or infinite coordinate or z, 0 otherwise.
+    vertex has a NaN or infinite coordinate or z, 3 if its gradient is not finite although
+    its area is positive (z differences that overflow float64, as with elevations near 1e308:
+    its plane cannot be evaluated, and its cells stay nodata), 0 otherwise.
     """
     k = tri_ids.shape[0]
     grad = np.empty((k, 2), dtype=np.float64)
@@ -182,6 +184,8 @@ def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols
         if det != 0.0:
             grad[j, 0] = (d1z * d2y - d2z * d1y) / det
             grad[j, 1] = (d1x * d2z - d2x * d1z) / det
+            if not (np.isfinite(grad[j, 0]) and np.isfinite(grad[j, 1])):
+                flags[j] = 3
         ranges[j, 0] = first_row_le(max(y0, y1, y2), e, yoff, nrows)
         ranges[j, 1] = last_row_ge(min(y0, y1, y2), e, yoff, nrows)
         ranges[j, 2] = first_col_ge(min(x0, x1, x2), a, xoff, ncols)
