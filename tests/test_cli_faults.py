@@ -84,3 +84,20 @@ def test_signal_after_the_run_does_not_kill_the_process(tmp_path):
     assert r.returncode == 143, (r.returncode, r.stderr)
     assert "Terminated: stopped after writing" in r.stderr and "t.gpkg" in r.stderr
     assert os.listdir(tmp_path) == ["t.gpkg"]
+
+
+@pytest.mark.parametrize("option", ["--report", "--preview", "-o"])
+def test_a_folder_as_any_output_exits_1_like_other_unwritable_outputs(tmp_path, cli, option):
+    """--report DIR exited 2 (click's dir_okay=False) where other unwritable outputs exit 1."""
+    folder = tmp_path / ("out.png" if option == "--preview" else "out.json")
+    if option == "-o":
+        folder = tmp_path / "out.gpkg"
+    folder.mkdir()
+    args = [MEUSE, "-o", tmp_path / "d.tif", "--res", "50"]
+    if option == "-o":
+        args = [MEUSE, "-o", folder, "--overwrite"]
+    else:
+        args += [option, folder]
+    r = cli.run(*args, code=1)
+    assert r.output.strip().splitlines() == [f"Error: {folder} is a folder, not an output file"]
+    assert os.listdir(tmp_path) == [folder.name]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -131,3 +132,24 @@ def test_reproject_xy_matches_pyproj_and_rejects_impossible():
     np.testing.assert_allclose(out[:, 1], lat, rtol=1e-13)
     with pytest.raises(CRSError, match="cannot be reprojected"):
         reproject_xy(np.array([[0.0, 95.0]]), CRS.from_epsg(4326), CRS.from_epsg(3857))
+
+
+def test_points_at_the_pole_do_not_reproject_to_mercator(tmp_path, cli):
+    """--to-crs EPSG:3857 on points at the pole wrote coordinates of 2.4e8 (PROJ's finite
+    answer at a singularity): now an error naming how many points do not reproject."""
+    from tinbuild.crs import parse_crs, reproject_xy
+
+    lonlat = np.array([[10.0, 90.0], [11.0, 89.0], [12.0, 88.0], [13.0, -90.0]])
+    with pytest.raises(CRSError, match=r"2 point\(s\) do not reproject .* EPSG:3857"):
+        reproject_xy(lonlat, parse_crs("EPSG:4326"), parse_crs("EPSG:3857"))
+    # a zone or two beside a UTM zone is still fine, and so is Mercator short of the pole
+    utm = reproject_xy(np.array([[13.0, 49.0]]), parse_crs("EPSG:4326"), parse_crs("EPSG:32631"))
+    assert np.isfinite(utm).all()
+    near = reproject_xy(lonlat[1:3], parse_crs("EPSG:4326"), parse_crs("EPSG:3857"))
+    assert np.isfinite(near).all()
+    pts = tmp_path / "pole.csv"
+    pts.write_text("lon,lat,z\n10,90,1\n11,89,2\n12,88,3\n13,89.5,4\n")
+    r = cli.run(pts, "--crs", "EPSG:4326", "--to-crs", "EPSG:3857", "-o", tmp_path / "t.gpkg",
+                code=1)  # fmt: skip
+    assert "1 point(s) do not reproject" in r.output.strip().splitlines()[-1]
+    assert sorted(os.listdir(tmp_path)) == ["pole.csv"]

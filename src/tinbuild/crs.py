@@ -215,6 +215,33 @@ def area_of_use_warning(xy: np.ndarray, crs: CRS, source: str) -> str | None:
     )
 
 
+def _beyond_area_of_use(out: np.ndarray, dst: CRS) -> np.ndarray:
+    """(N,) bool: projected points farther outside ``dst``'s area of use than its own size.
+
+    A projection's singular places (the poles of Mercator) map to huge but finite coordinates;
+    the area of use, projected and widened by its own width and height on each side, bounds
+    where a point can sensibly land (a UTM point a zone or two away stays inside).
+    """
+    horizontal = horizontal_crs(dst)
+    area = horizontal.area_of_use
+    if area is None or not horizontal.is_projected:
+        return np.zeros(len(out), dtype=bool)
+    try:
+        to_dst = Transformer.from_crs(horizontal.geodetic_crs, horizontal, always_xy=True)
+        left, bottom, right, top = to_dst.transform_bounds(
+            area.west, area.south, area.east, area.north, errcheck=True
+        )
+    except (_ProjCRSError, ProjError):
+        return np.zeros(len(out), dtype=bool)
+    if not all(np.isfinite(v) for v in (left, bottom, right, top)):
+        return np.zeros(len(out), dtype=bool)
+    w, h = right - left, top - bottom
+    return (
+        (out[:, 0] < left - w) | (out[:, 0] > right + w) | (out[:, 1] < bottom - h)
+        | (out[:, 1] > top + h)
+    )  # fmt: skip
+
+
 def reproject_xy(xy: np.ndarray, src: CRS, dst: CRS) -> np.ndarray:
     """Reproject the (N, 2) x, y columns from ``src`` to ``dst`` (always_xy, x = easting/lon).
 
@@ -230,6 +257,16 @@ def reproject_xy(xy: np.ndarray, src: CRS, dst: CRS) -> np.ndarray:
         ) from None
     out = np.column_stack([np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)])
     bad = ~np.isfinite(out).all(axis=1)
+    far = _beyond_area_of_use(out, dst) & ~bad
+    if far.any():
+        first = int(np.flatnonzero(far)[0])
+        raise CRSError(
+            f"{int(far.sum())} point(s) do not reproject from {crs_label(src)} to "
+            f"{crs_label(dst)}: they land far outside its area of use (first: x="
+            f"{float(xy[first, 0])!r}, y={float(xy[first, 1])!r} -> {float(out[first, 0]):.6g}, "
+            f"{float(out[first, 1]):.6g}), where the projection does not hold (a pole in "
+            "Mercator, say)"
+        )
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
         raise CRSError(

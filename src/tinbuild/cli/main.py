@@ -303,7 +303,7 @@ class _InterruptGuard:
 @click.option(
     "--report",
     "report_path",
-    type=click.Path(dir_okay=False),
+    type=click.Path(),
     metavar="FILE.json",
     help="Write counts, trimmed triangles, comparisons, flips and seconds per phase as JSON "
     "('-': to standard output).",
@@ -364,7 +364,7 @@ class _InterruptGuard:
 )
 @click.option(
     "--preview",
-    type=click.Path(dir_okay=False),
+    type=click.Path(),
     metavar="FILE.png",
     help="Also write a hillshaded, coloured quick-look PNG of the DEM (needs matplotlib).",
 )
