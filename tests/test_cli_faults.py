@@ -7,8 +7,11 @@ import sys
 
 import pytest
 
+import fs_support
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")
+small_disk = fs_support.small_disk  # the fixture (a 2 MB tmpfs, root only)
 
 
 def _command(args, **kw):
@@ -101,3 +104,39 @@ def test_a_folder_as_any_output_exits_1_like_other_unwritable_outputs(tmp_path, 
     r = cli.run(*args, code=1)
     assert r.output.strip().splitlines() == [f"Error: {folder} is a folder, not an output file"]
     assert os.listdir(tmp_path) == [folder.name]
+
+
+def test_default_cell_size_on_a_near_degenerate_extent_is_refused_at_once(tmp_path, cli):
+    """Three points, one pair 1 mm apart 1,000 km away: the default cell size planned a
+    100,000 x 100,001 grid and ran past 120 s; now refused before any cell is computed."""
+    pts = tmp_path / "p.csv"
+    pts.write_text("x,y,z\n0,0,1\n1000000,1000000,2\n1000000,1000000.001,3\n")
+    r = cli.run(pts, "-o", tmp_path / "d.tif", code=1)
+    last = r.output.strip().splitlines()[-1]
+    assert last.startswith("Error: the DEM grid would be 100000 x 100001 = 10,000,100,000 cells")
+    assert "(the default cell size, from the points' spacing)" in last
+    assert "--max-grid-cells" in last
+    assert sorted(os.listdir(tmp_path)) == ["p.csv"]
+
+
+def test_a_centimetre_grid_over_a_kilometre_into_asc_is_refused_at_once(tmp_path, cli):
+    r = cli.run(MEUSE, "-o", tmp_path / "d.asc", "--res", "0.01", code=1)
+    assert "more than --max-grid-cells 4,294,967,296; give a coarser --res" in r.output
+    assert os.listdir(tmp_path) == []
+
+
+def test_max_grid_cells_is_the_limit(tmp_path, cli):
+    cli.run(MEUSE, "-o", tmp_path / "a.tif", "--res", "50", "--max-grid-cells", "100", code=1)
+    cli.run(MEUSE, "-o", tmp_path / "b.tif", "--res", "50", "--max-grid-cells", "4368")
+    assert os.listdir(tmp_path) == ["b.tif"]  # 56 x 78 = 4368 cells
+
+
+def test_an_uncompressed_dem_bigger_than_the_free_space_is_refused_before_the_work(small_disk, cli):
+    """A 10^10-cell .asc wrote a 20 GB temporary GeoTIFF before failing; an uncompressed DEM
+    that cannot fit is now refused before the work (here: 2.7 million cells on a 2 MB disk)."""
+    out = small_disk / "d.asc"
+    r = cli.run(MEUSE, "-o", out, "--res", "2", code=1)
+    last = r.output.strip().splitlines()[-1]
+    assert last.startswith(f"Error: {out} needs about 0.0")
+    assert "cells, uncompressed) and 0.00" in last and "GB are free; give a coarser --res" in last
+    assert os.listdir(small_disk) == []

@@ -212,6 +212,7 @@ class Job:
     slope_percent: bool = False
     zero_for_flat: bool = False
     qgis_style: bool = False
+    max_grid_cells: int = 2**32  # a DEM grid beyond this many cells is refused before the work
 
     def __post_init__(self):
         def put(name, value):
@@ -247,6 +248,12 @@ class Job:
         for name in ("contour_base", "azimuth"):
             if getattr(self, name) is not None:
                 put(name, _number(name, getattr(self, name)))
+        cells = _number("max_grid_cells", self.max_grid_cells, positive=True)
+        if cells != int(cells):
+            raise ParameterError(
+                "max_grid_cells", f"{opt('max_grid_cells')} must be a whole number"
+            )
+        put("max_grid_cells", int(cells))
         if self.altitude is not None:
             put("altitude", _number("altitude", self.altitude, minimum=0.0, maximum=90.0))
 

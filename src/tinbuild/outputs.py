@@ -182,6 +182,19 @@ class DemOutput(Output):
                 out.append(formats.style_sibling(sibling))
         return out
 
+    def uncompressed_bytes(self, cells: int) -> int | None:
+        """Bytes this DEM and its siblings take on disk when written uncompressed (an ESRI ASCII
+        grid and its temporary GeoTIFF; a GeoTIFF with COMPRESS=NONE), else None (unknown)."""
+        job = self.job
+        item = 8 if job.dtype == "float64" else 4
+        rasters = 1 + len(job.also)
+        if self.driver == "AAIGrid":
+            digits = 18 if job.dtype == "float64" else 10  # SIGNIFICANT_DIGITS + a separator
+            return cells * (item + digits) * rasters
+        if str(job.co.get("COMPRESS", "DEFLATE")).upper() == "NONE":
+            return cells * item * rasters
+        return None
+
     def check(self) -> None:
         """What an ESRI ASCII grid cannot hold is a usage error, found before any work."""
         problem = formats.aaigrid_problem(

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from tinbuild.errors import Cancelled, DegenerateInputError, InputError, opt, render
+from tinbuild.errors import Cancelled, DegenerateInputError, InputError, OutputError, opt, render
 from tinbuild.job import Job, Plan
 
 __all__ = ["STEPS", "Result", "RunState", "run"]
@@ -274,7 +274,37 @@ def _make_grid(state: RunState, points_xy, triangles=None):
         *g.res,
         " ".join(f"{v:.12g}" for v in g.bounds),
     )
+    _check_grid_size(state, g, default_res=job.res is None and job.like is None)
     return g
+
+
+def _check_grid_size(state: RunState, g, default_res: bool) -> None:
+    """Refuse, before any cell is computed, a grid beyond ``max_grid_cells`` or an
+    uncompressed DEM (ESRI ASCII grid, GeoTIFF with COMPRESS=NONE) bigger than the free space."""
+    import shutil
+
+    job = state.job
+    cells = g.width * g.height
+    if cells > job.max_grid_cells:
+        why = " (the default cell size, from the points' spacing)" if default_res else ""
+        raise InputError(
+            f"the DEM grid would be {g.width} x {g.height} = {cells:,} cells of "
+            f"{g.res[0]:g} x {g.res[1]:g}{why}, more than {opt('max_grid_cells')} "
+            f"{job.max_grid_cells:,}; give a coarser {opt('res')} (or raise "
+            f"{opt('max_grid_cells')})",
+            param="res",
+        )
+    for o in _dems(state):
+        need = o.uncompressed_bytes(cells)
+        if need is None:
+            continue
+        free = shutil.disk_usage(os.path.dirname(os.path.abspath(o.path))).free
+        if need > free:
+            raise OutputError(
+                f"{o.path} needs about {need / 1e9:.3g} GB ({cells:,} cells, uncompressed) and "
+                f"{free / 1e9:.3g} GB are free; give a coarser {opt('res')}",
+                param="res",
+            )
 
 
 def constrain(state: RunState) -> None:

@@ -360,6 +360,15 @@ class _InterruptGuard:
     help="GDAL creation option for the DEM, repeatable (--co COMPRESS=LZW --co BLOCKXSIZE=512).",
 )
 @click.option(
+    "--max-grid-cells",
+    type=click.IntRange(min=1),
+    default=2**32,
+    show_default=True,
+    metavar="N",
+    help="Refuse a DEM grid of more cells than this before any work (a typo in --res, or the "
+    "default cell size of a near-degenerate extent).",
+)
+@click.option(
     "--overviews", is_flag=True, help="Add overviews (reduced-resolution copies) to the DEM."
 )
 @click.option(
