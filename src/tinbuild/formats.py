@@ -99,6 +99,33 @@ def drivers_of(kind: str | None = None) -> dict[str, str]:
     return {d.lower(): d for d, k in DRIVER_KIND.items() if kind is None or k == kind}
 
 
+def library_driver(path, driver: str | None, kind: str, noun: str) -> str:
+    """The driver of a library writer of one ``kind``: ``driver`` (a name of that kind, or for
+    vectors an alias) if given, else the extension's. ``noun`` names it in messages ("vector
+    driver", "mesh format"); errors are :class:`~tinbuild.errors.OutputError`."""
+    from tinbuild.errors import OutputError
+
+    names = drivers_of(kind)
+    if kind == "vector":
+        names = {**names, **DRIVER_ALIASES}
+    if driver is not None:
+        name = names.get(str(driver).lower())
+        if name is None:
+            known = ", ".join(dict.fromkeys(names.values()))
+            raise OutputError(f"unknown {noun} {driver!r}; supported: {known}")
+        return name
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    kind_of, name = OUTPUT_EXTENSIONS.get(ext, (None, None))
+    if kind_of != kind:
+        known = " ".join(e for e, (k, _) in OUTPUT_EXTENSIONS.items() if k == kind)
+        what = "a TIN" if kind == "vector" else "a mesh"
+        raise OutputError(
+            f"cannot write {what} to {os.fspath(path)!r} ({ext or 'no extension'}); "
+            f"supported extensions: {known}"
+        )
+    return name
+
+
 def output_kind(path: str, driver: str | None) -> tuple[str, str]:
     """``(kind, driver)`` of an output path; ``driver`` (``-f``) wins over the extension.
 

@@ -52,23 +52,9 @@ BLOCK_ROWS = 65536
 
 def mesh_format(path, fmt: str | None = None) -> str:
     """``"PLY"``, ``"OBJ"`` or ``"2DM"`` for ``path`` (``fmt`` wins over the extension)."""
-    from tinbuild.formats import drivers_of
+    from tinbuild.formats import library_driver
 
-    if fmt is not None:
-        name = drivers_of("mesh").get(str(fmt).lower())
-        if name is None:
-            known = ", ".join(FORMATS.values())
-            raise OutputError(f"unknown mesh format {fmt!r}; supported: {known}")
-        return name
-    ext = os.path.splitext(os.fspath(path))[1].lower()
-    name = FORMATS.get(ext)
-    if name is None:
-        known = " ".join(FORMATS)
-        shown = ext or "no extension"
-        raise OutputError(
-            f"cannot write a mesh to {os.fspath(path)!r} ({shown}); supported extensions: {known}"
-        )
-    return name
+    return library_driver(path, fmt, "mesh", "mesh format")
 
 
 def select_mesh(tin, keep=None, what: str = "a mesh") -> tuple[np.ndarray, np.ndarray]:

@@ -45,21 +45,7 @@ SHAPEFILE_SIDECARS = formats.SHAPEFILE_SIDECARS
 
 def resolve_driver(path, driver: str | None = None) -> str:
     """The GDAL driver for ``path``: ``driver`` if given, else from the extension."""
-    if driver is not None:
-        name = DRIVERS.get(str(driver).lower())
-        if name is None:
-            known = ", ".join(sorted(set(DRIVERS.values())))
-            raise OutputError(f"unknown vector driver {driver!r}; supported: {known}")
-        return name
-    ext = os.path.splitext(os.fspath(path))[1].lower()
-    name = EXTENSIONS.get(ext)
-    if name is None:
-        known = " ".join(EXTENSIONS)
-        shown = ext or "no extension"
-        raise OutputError(
-            f"cannot write a TIN to {os.fspath(path)!r} ({shown}); supported extensions: {known}"
-        )
-    return name
+    return formats.library_driver(path, driver, "vector", "vector driver")
 
 
 # --------------------------------------------------------------------------------------------
