@@ -52,6 +52,7 @@ DRIVER_KIND = {
     "GeoJSON": "vector",
     "FlatGeobuf": "vector",
     "GTiff": "raster",
+    "COG": "raster",
     "AAIGrid": "raster",
     "LandXML": "landxml",
     "PLY": "mesh",

@@ -288,8 +288,15 @@ _CLASSES = {"vector": VectorTinOutput, "raster": DemOutput, "landxml": LandXMLOu
 
 
 def _writer(job, path: str) -> Output:
-    kind, driver = formats.output_kind(path, job.driver)
+    driver = job.driver
+    if _cog_for_dems(job) and formats.output_kind(path, None)[0] != "raster":
+        driver = None  # -f COG with several outputs names the DEMs' format only
+    kind, driver = formats.output_kind(path, driver)
     return _CLASSES.get(kind, MeshOutput)(path, driver, job)
+
+
+def _cog_for_dems(job) -> bool:
+    return job.driver is not None and job.driver.lower() == "cog" and len(job.outputs) > 1
 
 
 def _check_clashes(outputs: list[Output], message, contours: bool) -> None:
@@ -318,8 +325,10 @@ def plan_outputs(job, warn) -> list[Output]:
 
     ``warn(message)`` receives the warnings (options that do not apply).
     """
-    if job.driver is not None and len(job.outputs) > 1:
-        raise ParameterError("driver", f"{opt('driver')} applies to a single output")
+    if job.driver is not None and len(job.outputs) > 1 and not _cog_for_dems(job):
+        raise ParameterError(
+            "driver", f"{opt('driver')} applies to a single output (or COG: to every DEM)"
+        )
     resolved = [os.path.realpath(p) for p in job.outputs]
     if len(set(resolved)) != len(resolved):
         raise ParameterError("outputs", "the same output is given twice")

@@ -201,8 +201,9 @@ class _InterruptGuard:
     "-f",
     "--driver",
     metavar="DRIVER",
-    help="Output driver (GPKG, 'ESRI Shapefile', GeoJSON, FlatGeobuf, GTiff, AAIGrid, LandXML, "
-    "PLY, OBJ, 2DM) when the extension does not say it.",
+    help="Output driver (GPKG, 'ESRI Shapefile', GeoJSON, FlatGeobuf, GTiff, COG, AAIGrid, "
+    "LandXML, PLY, OBJ, 2DM) when the extension does not say it; -f COG writes a "
+    "Cloud-Optimized GeoTIFF.",
 )
 @click.option(
     "--input-format",
@@ -369,7 +370,10 @@ class _InterruptGuard:
     "default cell size of a near-degenerate extent).",
 )
 @click.option(
-    "--overviews", is_flag=True, help="Add overviews (reduced-resolution copies) to the DEM."
+    "--overviews",
+    is_flag=True,
+    help="Add overviews (reduced-resolution copies) to the DEM. Alone this is not a COG (the "
+    "layout differs): write one with -f COG, which always has overviews.",
 )
 @click.option(
     "--preview",

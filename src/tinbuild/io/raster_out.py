@@ -68,13 +68,13 @@ _PREDICTOR_CODECS = {"DEFLATE", "LZW", "ZSTD", "LZMA"}
 
 
 def driver_for_path(path, driver=None) -> str:
-    """``GTiff`` or ``AAIGrid``, from ``driver`` if given, else from the extension."""
+    """``GTiff``, ``COG`` or ``AAIGrid``: ``driver`` if given, else from the extension."""
     from tinbuild.formats import OUTPUT_EXTENSIONS, drivers_of
 
     if driver:
         name = drivers_of("raster").get(str(driver).lower())
         if name is None:
-            raise OutputError(f"DEM driver must be GTiff or AAIGrid, got {driver!r}")
+            raise OutputError(f"DEM driver must be GTiff, COG or AAIGrid, got {driver!r}")
         return name
     kind, name = OUTPUT_EXTENSIONS.get(Path(os.fspath(path)).suffix.lower(), (None, None))
     if kind != "raster":
@@ -109,7 +109,28 @@ def _normalise_options(creation_options) -> dict[str, str]:
     return out
 
 
+#: The COG driver's defaults (GDAL's COG options: PREDICTOR=YES picks the predictor of the data
+#: type; overviews are made by the driver, averaged as for --overviews).
+DEFAULT_COG_OPTIONS = {
+    "COMPRESS": "DEFLATE",
+    "PREDICTOR": "YES",
+    "LEVEL": "1",
+    "BIGTIFF": "IF_SAFER",
+    "NUM_THREADS": "ALL_CPUS",
+    "RESAMPLING": "AVERAGE",
+}
+
+
 def _creation_options(driver: str, user: dict[str, str], dtype) -> dict[str, str]:
+    if driver == "COG":
+        opts = dict(DEFAULT_COG_OPTIONS)
+        codec = user.get("COMPRESS", opts["COMPRESS"]).upper()
+        if codec not in _PREDICTOR_CODECS and "PREDICTOR" not in user:
+            del opts["PREDICTOR"]
+        if codec not in ("DEFLATE", "ZSTD", "LZMA", "LERC_DEFLATE", "LERC_ZSTD"):
+            del opts["LEVEL"]
+        opts.update(user)
+        return opts
     if driver == "AAIGrid":
         opts = dict(user)
         if "SIGNIFICANT_DIGITS" not in user and "DECIMAL_PRECISION" not in user:
@@ -402,7 +423,8 @@ def write_dem(
 
 
 def _open_all(files, outputs, targets, drv, sources):
-    """Open a GDAL dataset per raster: the final GeoTIFF, or a temporary one for AAIGrid."""
+    """Open a GDAL dataset per raster: the final GeoTIFF, or a temporary one that GDAL copies
+    into an ESRI ASCII grid or a COG (both drivers only create by copy)."""
     import rasterio
 
     datasets = []
@@ -413,7 +435,9 @@ def _open_all(files, outputs, targets, drv, sources):
         else:
             src = target.sidecar(".src.tif")
             sources.append(src)
-            ds = rasterio.open(src, "w", driver="GTiff", tiled=True, BIGTIFF="IF_SAFER", **prof)
+            packed = {"COMPRESS": "DEFLATE", "ZLEVEL": "1"} if drv == "COG" else {}
+            ds = rasterio.open(src, "w", driver="GTiff", tiled=True, BIGTIFF="IF_SAFER", **prof,
+                               **packed)  # fmt: skip
         datasets.append(files.enter_context(ds))
     return datasets
 
@@ -435,6 +459,8 @@ def _band_outputs(path, source, settings, info):
         if dt == np.uint8 and sib_opts.get("PREDICTOR") == "3":
             sib_opts["PREDICTOR"] = "2"  # the floating-point predictor needs floats
         resampling = Resampling.nearest if name == "aspect" else Resampling.average
+        if settings.driver == "COG" and "RESAMPLING" in sib_opts and name == "aspect":
+            sib_opts["RESAMPLING"] = "NEAREST"  # directions do not average
         sib_path = derived_sibling(path, name)
         sib_profile = dict(profile, dtype=dt.name, nodata=nd)
         outputs.append((name, sib_path, sib_profile, sib_opts, resampling))
@@ -492,19 +518,20 @@ def write_windows(path, source, *, driver=None, creation_options=None, overviews
             with gdal_errors(path), contextlib.ExitStack() as files:
                 datasets = _open_all(files, outputs, targets, drv, sources)
                 _write_all(datasets, source, max_cells, progress, info, qgis_style)
-                if settings.factors:
+                if settings.factors and drv != "COG":  # the COG driver makes its own
                     t1 = time.perf_counter()
                     for ds, o in zip(datasets, outputs, strict=True):
                         ds.build_overviews(settings.factors, o[4])
                         ds.update_tags(ns="rio_overview", resampling=o[4].name)
                     info["seconds"]["overviews"] = time.perf_counter() - t1
-            if drv == "AAIGrid":
+            if sources:
                 t1 = time.perf_counter()
-                for src, target in zip(sources, targets, strict=True):
+                for src, target, o in zip(sources, targets, outputs, strict=True):
                     # no PAM .aux.xml: the copy would only carry AREA_OR_POINT=Area over
                     with gdal_errors(target.final), _option_errors():
                         with rasterio.Env(GDAL_PAM_ENABLED="NO"):
-                            rasterio.shutil.copy(src, target.tmp, driver="AAIGrid", **opts)
+                            rasterio.shutil.copy(src, target.tmp, driver=drv, **o[3])
+                    os.unlink(src)  # at once: the next copy may need the space
                 info["seconds"]["gdal_write"] += time.perf_counter() - t1
             sparse = str(opts.get("SPARSE_OK", "NO")).upper() in ("YES", "TRUE", "ON", "1")
             for target in targets:
