@@ -213,6 +213,7 @@ class Job:
     zero_for_flat: bool = False
     qgis_style: bool = False
     max_grid_cells: int = 2**32  # a DEM grid beyond this many cells is refused before the work
+    skip_existing: bool = False  # every output there already: do nothing (a rerun after a crash)
 
     def __post_init__(self):
         def put(name, value):
@@ -284,6 +285,15 @@ class Job:
                 "stdin", "input - reads stdin: give what it holds (bytes, a stream)"
             )
         plan.outputs = plan_outputs(self, plan.warn)
+        if self.skip_existing:
+            if self.overwrite:
+                raise ParameterError(
+                    "skip_existing",
+                    f"{opt('skip_existing')} and {opt('overwrite')} exclude each other",
+                )
+            if _all_exist(plan):
+                plan.skip = True
+                return plan
         _check_inputs(self)
         _check_targets(self, plan)
         plan.crs = _parse_crs(self.crs, "crs")
@@ -300,6 +310,7 @@ class Plan:
     warnings: list = field(default_factory=list)
     crs: Any = None
     to_crs: Any = None
+    skip: bool = False  # skip_existing found every output: nothing to do
     tell: Any = None
     names: Any = None
 
@@ -311,6 +322,20 @@ class Plan:
     @property
     def targets(self) -> list[str]:
         return [t for o in self.outputs for t in o.targets()]
+
+
+def _all_exist(plan: Plan) -> bool:
+    """Whether every product of every output exists; some but not all is an error naming them."""
+    products = [p for o in plan.outputs for p in o.products()]
+    there = [p for p in products if os.path.exists(p)]
+    if there and len(there) < len(products):
+        missing = [p for p in products if p not in there]
+        raise OutputError(
+            f"{', '.join(there)} already exist(s) but {', '.join(missing)} not: "
+            f"{opt('skip_existing')} skips a run only when every output is there; use "
+            f"{opt('overwrite')} to redo it"
+        )
+    return bool(there)
 
 
 def _check_inputs(job: Job) -> None:

@@ -69,6 +69,10 @@ class Output:
         """The names to list as complete once :meth:`write` returned."""
         return [self.path]
 
+    def products(self) -> list[str]:
+        """The files a run always makes for this output (``skip_existing`` looks for them)."""
+        return self.written()
+
 
 class VectorTinOutput(Output):
     """The TIN's triangles (.shp .gpkg .geojson .fgb); contours as a layer or a sibling file;
@@ -194,6 +198,9 @@ class DemOutput(Output):
         if str(job.co.get("COMPRESS", "DEFLATE")).upper() == "NONE":
             return cells * item * rasters
         return None
+
+    def products(self) -> list[str]:
+        return [self.path] + [formats.derived_sibling(self.path, n) for n in self.job.also]
 
     def check(self) -> None:
         """What an ESRI ASCII grid cannot hold is a usage error, found before any work."""

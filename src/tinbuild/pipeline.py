@@ -50,6 +50,7 @@ class Result:
     written: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    skipped: bool = False  # skip_existing: every output was there, nothing was done
 
     @property
     def report(self) -> dict:
@@ -136,11 +137,16 @@ def run(job: Job, *, progress=None, cancel=None, names=None) -> Result:
     """
     state = RunState(job=job, names=names, progress=progress, cancel=cancel)
     state.t_start = time.perf_counter()
-    state.result = Result(job=job)
+    state.result = result = Result(job=job)
     collector = _Collector(state.result.warnings)
     log.addHandler(collector)
     try:
         state.plan = job.validate(warn=lambda m: state.say(logging.WARNING, m), names=names)
+        if state.plan.skip:
+            state.say(logging.INFO, "every output exists (%s): nothing to do, %s",
+                      opt("skip_existing"), ", ".join(job.outputs))  # fmt: skip
+            result.skipped = True
+            return result
         for step in STEPS:
             state.check()
             step(state)

@@ -198,6 +198,12 @@ class _InterruptGuard:
 )
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs (and report).")
 @click.option(
+    "--skip-existing",
+    is_flag=True,
+    help="When every output already exists, do nothing and exit 0 (a rerun after a crash); "
+    "when only some do, it is an error naming them.",
+)
+@click.option(
     "-f",
     "--driver",
     metavar="DRIVER",
@@ -416,13 +422,19 @@ class _InterruptGuard:
     is_flag=True,
     help="Also write a QGIS style (.qml, an elevation colour ramp) next to each output.",
 )
+@click.option(
+    "--progress",
+    is_flag=True,
+    help="Print GDAL's 0...10...20...100 - done. progress per output on standard error, also when "
+    "it is not a terminal (logs, batch scripts).",
+)
 @click.option("-q", "--quiet", is_flag=True, help="No warnings, no progress: errors only.")
 @click.option("-v", "--verbose", count=True, help="Say what happens (-vv: debug details).")
 @click.version_option(
     __version__, "--version", prog_name="tinbuild", message="%(prog)s %(version)s"
 )
 @click.pass_context
-def cli(ctx, quiet, verbose, **kwargs):
+def cli(ctx, quiet, verbose, progress, **kwargs):
     """Build an exact Delaunay TIN from elevation points; write it as a TIN or a DEM.
 
     \b
@@ -482,6 +494,7 @@ def cli(ctx, quiet, verbose, **kwargs):
 
     """
     handler, old_logging = _setup_logging(quiet, verbose)
+    kwargs_progress = progress and not quiet
     guard = _InterruptGuard()
     result = None
     try:
@@ -489,8 +502,9 @@ def cli(ctx, quiet, verbose, **kwargs):
             warnings.showwarning = _show_warning
             job = _job(kwargs, guard)
             show = (not quiet) and sys.stderr is not None and sys.stderr.isatty()
-            result = _run(job, progress=_progress_display(show), cancel=lambda: guard.pending)
-            if job.report == "-":
+            display = _progress_display(show, gdal_style=kwargs_progress)
+            result = _run(job, progress=display, cancel=lambda: guard.pending)
+            if job.report == "-" and not result.skipped:
                 from tinbuild.report import report_text
 
                 click.echo(report_text(result.report), nl=False)  # the only thing on stdout
@@ -584,22 +598,43 @@ def _job(kwargs: dict, guard: _InterruptGuard):
     return Job(**values, stdin=read_stdin if "-" in values["inputs"] else None)
 
 
-def _progress_display(enabled: bool):
-    """``progress(label, done, total)``: a bar on stderr per label, when ``enabled``."""
+def _progress_display(enabled: bool, gdal_style: bool = False):
+    """``progress(label, done, total)``: a bar on stderr per label when ``enabled`` (a terminal),
+    or with ``gdal_style`` GDAL's ``0...10...20...30...40...50...60...70...80...90...100 - done.``
+    per label, which logs and scripts can read."""
     bars: dict[str, list] = {}
 
-    def progress(label: str, done: int, total: int) -> None:
-        if not enabled:
-            return
+    def bar(label: str, done: int, total: int) -> None:
         if label not in bars:
-            bar = click.progressbar(length=max(int(total), 1), label=label, file=sys.stderr)
-            bar.__enter__()
-            bars[label] = [bar, 0]
+            b = click.progressbar(length=max(int(total), 1), label=label, file=sys.stderr)
+            b.__enter__()
+            bars[label] = [b, 0]
         state = bars[label]
         state[0].update(int(done) - state[1])
         state[1] = int(done)
         if done >= total:
             state[0].__exit__(None, None, None)
+
+    def dots(label: str, done: int, total: int) -> None:
+        if label not in bars:
+            bars[label] = [0]
+            click.echo(f"{label}: 0", err=True, nl=False)
+        shown = bars[label][0]
+        ticks = 40 if done >= total else int(40 * done / max(int(total), 1))
+        marks = (str(k // 4 * 10) if k % 4 == 0 else "." for k in range(shown + 1, ticks + 1))
+        text = "".join(marks)
+        bars[label][0] = max(ticks, shown)
+        if ticks == 40:
+            text += " - done.\n"
+            bars[label][0] = 41
+        click.echo(text, err=True, nl=False)
+
+    def progress(label: str, done: int, total: int) -> None:
+        if gdal_style:
+            if bars.get(label, [0])[0] <= 40:
+                dots(label, done, total)
+        elif enabled:
+            bar(label, done, total)
 
     return progress
 
