@@ -74,12 +74,13 @@ def test_signal_after_the_run_does_not_kill_the_process(tmp_path):
     code = (
         "import os, signal, sys\n"
         "from tinbuild.cli import main as m\n"
-        "real = m.run\n"
+        "import tinbuild.pipeline as p\n"
+        "real = p.run\n"
         "def run(job, **kw):\n"
         "    result = real(job, **kw)\n"
         "    os.kill(os.getpid(), signal.SIGTERM)  # arrives as the outputs are complete\n"
         "    return result\n"
-        "m.run = run\n"
+        "p.run = run\n"
         "sys.exit(m.main())\n"
     )
     r = subprocess.run([sys.executable, "-c", code, MEUSE, "-o", str(tmp_path / "t.gpkg")],

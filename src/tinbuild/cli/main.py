@@ -24,8 +24,6 @@ import click
 from tinbuild import __version__
 from tinbuild.cli import options as opt
 from tinbuild.errors import Cancelled, InputError, OutputError, ParameterError, TinbuildError
-from tinbuild.job import Job
-from tinbuild.pipeline import run
 
 log = logging.getLogger("tinbuild")
 
@@ -541,6 +539,8 @@ class _KernelInterrupted(Exception):
 
 
 def _run(job, **kw):
+    from tinbuild.pipeline import run
+
     try:
         return run(job, names=flag, **kw)
     except SystemError as exc:
@@ -591,6 +591,8 @@ def _job(kwargs: dict, guard: _InterruptGuard):
             log.warning("reading points typed on the terminal (INPUT -); end them with Ctrl-D")
         with guard.at_once():
             return raw.read()
+
+    from tinbuild.job import Job
 
     values = {_FIELDS.get(k, k): v for k, v in kwargs.items()}
     if values["report"] == "-" and (sys.stdout is None or sys.stdout.closed):
