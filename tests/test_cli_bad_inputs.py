@@ -1,7 +1,10 @@
 """Each bad input gives its own one-line message and exit code, and leaves the folder unchanged."""
 
+import json
 import os
+import random
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -313,3 +316,243 @@ def test_out_of_memory_is_one_line(tmp_path, monkeypatch):
     name = csv(tmp_path, "p.csv", POINTS)
     msg = fail(tmp_path, [name, "-o", "t.gpkg"])
     assert msg.startswith("Error: out of memory")
+
+
+# --- hostile inputs on the read side (issue 11) -----------------------------------------------
+
+DATA = os.path.join(REPO, "tests", "data")
+
+
+def derived(folder, source, name, edit):
+    """A copy of the real file ``source`` (tests/data) in ``folder``, changed by ``edit``
+    (a function of a bytearray that changes it in place or returns new bytes)."""
+    with open(os.path.join(DATA, source), "rb") as fh:
+        data = bytearray(fh.read())
+    data = edit(data) or data
+    (folder / name).write_bytes(bytes(data))
+    return name
+
+
+def put(fmt, at, value):
+    def edit(data):
+        struct.pack_into(fmt, data, at, value)
+
+    return edit
+
+
+def evlrs_at(offset):
+    """LAS 1.4: three extended VLRs at ``offset`` (start u64 at byte 235, count u32 at 243)."""
+
+    def edit(data):
+        struct.pack_into("<QI", data, 235, offset, 3)
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    "source, cut, reason",
+    [
+        ("autzen_trim.laz", 2_144, "the header puts the compressed points at byte 2,144, but "),
+        ("autzen_trim.laz", 10_000, "its chunk table should be at byte 603,333, but "),
+        ("autzen_trim.laz", 300_000, "its chunk table should be at byte 603,333, but "),
+        ("ahn_small.laz", 10_000, "its chunk table should be at byte 226,799, but "),
+        ("ahn_small.laz", 226_812, "its chunk table cannot be read (IoError: failed to fill "),
+    ],
+)
+def test_truncated_laz_is_one_line_error(tmp_path, source, cut, reason):
+    # was: lazrs.LazrsError: IoError: failed to fill whole buffer (a traceback)
+    name = derived(tmp_path, source, "cut.laz", lambda d: d[:cut])
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert msg.startswith("Error: cut.laz: truncated or damaged LAZ file: " + reason)
+    if reason.endswith("but "):
+        assert msg.endswith(f"the file has {cut:,} bytes")
+
+
+def test_laz_with_a_damaged_chunk_is_one_line_error(tmp_path):
+    def damage(data):
+        data[50_000:50_064] = bytes(64)  # inside the first of autzen's three chunks
+
+    name = derived(tmp_path, "autzen_trim.laz", "bad.laz", damage)
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert msg == (
+        "Error: bad.laz: truncated or damaged LAZ file: the header declares 110,000 points but "
+        "the compressed data cannot be read (IoError: failed to fill whole buffer)"
+    )
+
+
+def test_laz_whose_chunk_table_moved_is_refused_before_lazrs_aborts(tmp_path):
+    # 3,000 bytes inserted in the points: the chunk table offset then points into the data, and
+    # lazrs tried to allocate 39 GB for the "chunks" it read there and aborted the process
+    name = derived(
+        tmp_path, "ahn_small.laz", "bad.laz", lambda d: d[:150_000] + bytes(3000) + d[150_000:]
+    )
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert msg.startswith("Error: bad.laz: truncated or damaged LAZ file: its chunk table ")
+
+
+def test_laz_header_declaring_more_points_than_its_chunk_table(tmp_path):
+    # LAS 1.4: the 64-bit point count at byte 247; was an "out of memory"
+    name = derived(tmp_path, "ahn_small.laz", "many.laz", put("<Q", 247, 2**40))
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert msg == (
+        "Error: many.laz: truncated or damaged LAZ file: the header declares "
+        "1,099,511,627,776 points but its chunk table 50,000 (in 1 chunks)"
+    )
+
+
+@pytest.mark.parametrize(
+    "cut, there", [(227 + 500 * 34, 500), (227 + 500 * 34 + 7, 500)], ids=["record", "mid"]
+)
+def test_truncated_las_fails_naming_both_counts(tmp_path, cut, there):
+    # cut at a record boundary: was read silently (500 of 1,065 points)
+    name = derived(tmp_path, "simple.las", "cut.las", lambda d: d[:cut])
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert msg == (
+        f"Error: cut.las: truncated LAS file: the header declares 1,065 points but the file "
+        f"holds {there}; use --skip-bad-rows to read the {there} that are there"
+    )
+
+
+def test_truncated_las_with_skip_bad_rows_reads_what_is_there(tmp_path):
+    name = derived(tmp_path, "simple.las", "cut.las", lambda d: d[: 227 + 500 * 34])
+    result = CliRunner().invoke(
+        cli,
+        [str(tmp_path / name), "--skip-bad-rows", "--report", str(tmp_path / "r.json")]
+        + ["-o", str(tmp_path / "t.gpkg")],
+    )
+    assert result.exit_code == 0, result.output
+    assert (
+        "Warning: " + str(tmp_path / name) + ": truncated LAS file: the header declares 1,065 "
+        "points but the file holds 500; read those 500"
+    ) in result.stderr.splitlines()
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["counts"]["input_rows"] == 500
+
+
+def test_las_header_declaring_more_points_than_the_file_holds(tmp_path):
+    name = derived(tmp_path, "simple.las", "more.las", put("<I", 107, 1_165))
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert "the header declares 1,165 points but the file holds 1,065" in msg
+
+
+@pytest.mark.parametrize(
+    "source, edit, fragment",
+    [
+        # 4,294,967,295 VLRs: was 11 GB of memory and more than 130 s before being killed
+        ("simple.las", put("<I", 100, 0xFFFFFFFF), "the header declares 4,294,967,295 VLRs"),
+        ("simple.las", put("<I", 100, 1_000), "the header declares 1,000 VLRs"),  # was silent
+        ("simple.las", put("<I", 96, 0xFFFFFF00), "puts the point data at byte 4,294,967,040"),
+        ("simple.las", put("<H", 94, 60_000), "declares a header of 60,000 bytes"),
+        ("ahn_small.laz", evlrs_at(2**62), "puts the extended VLRs at byte"),
+    ],
+    ids=["vlr-count", "vlr-count-small", "point-offset", "header-size", "evlr-offset"],
+)
+def test_las_header_sizes_beyond_the_file_are_refused_at_once(tmp_path, source, edit, fragment):
+    name = derived(tmp_path, source, "bad" + os.path.splitext(source)[1], edit)
+    t0 = time.perf_counter()
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert time.perf_counter() - t0 < 30
+    assert msg.startswith(f"Error: {name}: truncated or damaged LA")
+    assert fragment in msg and "but the file has" in msg
+
+
+@pytest.mark.parametrize(
+    "at, value, fragment",
+    [
+        (131, 1e305, "1,065 points have coordinates out of range (the first: inf, "),
+        (155, 1.5e308, "1,065 points have coordinates out of range (the first: 1.5e+308, "),
+    ],
+    ids=["x-scale", "x-offset"],
+)
+def test_las_scale_or_offset_that_overflows_names_the_limit(tmp_path, at, value, fragment):
+    # was: numpy's "overflow encountered" warning and infinite coordinates written
+    name = derived(tmp_path, "simple.las", "big.las", put("<d", at, value))
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert fragment in msg and "x and y must lie within +-1e+307, z must be finite" in msg
+
+
+def test_las_scale_that_is_nan_is_refused(tmp_path):
+    name = derived(tmp_path, "simple.las", "nan.las", put("<d", 139, float("nan")))
+    msg = fail(tmp_path, [name, "-o", "t.gpkg"])
+    assert msg == (
+        "Error: nan.las: the LAS header's scale/offset holds nan: the coordinates cannot be "
+        "computed"
+    )
+
+
+def garbage(n=20_000, seed=3):
+    return bytes(random.Random(seed).randrange(256) for _ in range(n))
+
+
+def test_binary_file_read_as_vector_is_one_line_error(tmp_path):
+    # GDAL's CSV driver opens any .csv; fiona then fails to decode the "field names" of the
+    # first line: was a UnicodeDecodeError traceback
+    (tmp_path / "garbage.csv").write_bytes((bytes(range(128, 256)) + b"\n") * 100)
+    msg = fail(tmp_path, ["garbage.csv", "--input-format", "vector", "-o", "t.gpkg"])
+    assert msg == (
+        "Error: cannot read garbage.csv as vector points: its text is not UTF-8 (a binary "
+        "file, or another encoding)"
+    )
+
+
+@pytest.mark.parametrize("name", ["garbage.geojson", "garbage.gpkg", "garbage.bin"])
+def test_binary_file_named_as_vector_is_one_line_error(tmp_path, name):
+    (tmp_path / name).write_bytes(garbage())
+    extra = ["--input-format", "vector"] if name.endswith(".bin") else []
+    msg = fail(tmp_path, [name, *extra, "-o", "t.gpkg"])
+    assert msg.startswith(f"Error: {name}: not a readable vector file (")
+
+
+def test_single_line_csv_is_refused_at_once(tmp_path):
+    # a 100 MB file without a line break took 88 s to be rejected; the limit is 1 MiB
+    (tmp_path / "one.csv").write_text(",".join(["1.5"] * 800_000))  # 3.2 MB
+    t0 = time.perf_counter()
+    msg = fail(tmp_path, ["one.csv", "-o", "t.gpkg"])
+    assert time.perf_counter() - t0 < 30
+    assert msg == (
+        "Error: one.csv, line 1: more than 1,048,576 bytes (1 MiB) without a line break: not "
+        "delimited point text"
+    )
+
+
+def test_overlong_line_after_the_header_is_refused(tmp_path):
+    text = "x,y,z\n0,0,1\n1,0,2\n" + "7" * 1_200_000 + "\n0,1,3\n"
+    msg = fail(tmp_path, [csv(tmp_path, "p.csv", text), "-o", "t.gpkg"])
+    assert msg.startswith("Error: p.csv, line 4: more than 1,048,576 bytes (1 MiB)")
+
+
+def test_coordinates_near_1e308_are_refused_naming_the_limit(tmp_path):
+    # were accepted with numpy's overflow warnings and written as infinite values
+    text = "x,y,z\n0,0,1\n1.7e308,0,2\n0,1e308,3\n-1.7e308,-1e308,4\n1,1,5\n"
+    msg = fail(tmp_path, [csv(tmp_path, "big.csv", text), "-o", "t.gpkg"])
+    assert msg == (
+        "Error: big.csv, line 3: 1.7e+308 in column 1 'x' (x) lies beyond +-1e+307 "
+        "(differences of such coordinates overflow) (and 2 more bad rows); use "
+        "--skip-bad-rows to skip such rows"
+    )
+
+
+def test_coordinates_near_1e308_skipped_with_skip_bad_rows(tmp_path):
+    text = "x,y,z\n0,0,1\n1.7e308,0,2\n2,0,2\n0,1,3\n1,1,5\n"
+    csv(tmp_path, "big.csv", text)
+    result = CliRunner().invoke(
+        cli, [str(tmp_path / "big.csv"), "--skip-bad-rows", "-o", str(tmp_path / "t.gpkg")]
+    )
+    assert result.exit_code == 0, result.output
+    assert "skipped 1 bad row(s): line 3: 1.7e+308 in column 1 'x' (x) lies beyond" in result.stderr
+    assert "overflow encountered" not in result.stderr
+    assert (tmp_path / "t.gpkg").exists()
+
+
+@pytest.mark.parametrize("token", ["inf", "-inf", "nan", "1e999"])
+def test_non_finite_coordinates_stay_a_clean_error(tmp_path, token):
+    text = f"x,y,z\n0,0,1\n{token},0,2\n0,1,3\n1,1,4\n"
+    msg = fail(tmp_path, [csv(tmp_path, "n.csv", text), "-o", "t.gpkg"])
+    assert msg.startswith("Error: n.csv, line 3: ") and "is not a finite number" in msg
+
+
+def test_long_bad_token_is_shortened_in_the_message(tmp_path):
+    text = "x,y,z\n0,0,1\n1,0," + "a" * 5000 + "\n0,1,3\n"
+    msg = fail(tmp_path, [csv(tmp_path, "t.csv", text), "-o", "t.gpkg"])
+    assert "'" + "a" * 37 + "...' in column 3 'z' (z) is not a number" in msg
+    assert len(msg) < 200

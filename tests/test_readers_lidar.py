@@ -207,9 +207,13 @@ def test_not_a_las_file(tmp_path):
 
 def test_truncated_las_file(tmp_path):
     path = tmp_path / "cut.las"
-    path.write_bytes((DATA / "simple.las").read_bytes()[:5000])
-    with pytest.raises(InputError, match=r"cut\.las: not a readable LAS/LAZ file"):
+    path.write_bytes((DATA / "simple.las").read_bytes()[:5000])  # 140 records and a part
+    with pytest.raises(InputError) as err:
         read_points([path])
+    assert str(err.value) == (
+        f"{path}: truncated LAS file: the header declares 1,065 points but the file holds "
+        f"140; use --skip-bad-rows to read the 140 that are there"
+    )
 
 
 def test_empty_wkt_next_to_good_geotiff_keys(tmp_path):
@@ -220,3 +224,31 @@ def test_empty_wkt_next_to_good_geotiff_keys(tmp_path):
     pc = read_points([path])
     assert pc.crs.to_epsg() == 26995
     assert any("WKT CRS record is empty; using its GeoTIFF CRS keys" in w for w in pc.warnings)
+
+
+def test_truncated_las_from_stdin_names_both_counts():
+    data = (DATA / "simple.las").read_bytes()[: 227 + 300 * 34]
+    with pytest.raises(InputError, match=r"^-: truncated LAS file: the header declares 1,065 "):
+        read_points(["-"], input_format="las", stdin=io.BytesIO(data))
+    pc = read_points(["-"], input_format="las", stdin=io.BytesIO(data), skip_bad_rows=True)
+    full, _ = independent_xyz(DATA / "simple.las")
+    np.testing.assert_array_equal(pc.xyz, full[:300])
+    assert "-: truncated LAS file: the header declares 1,065 points but the file holds 300" in (
+        "; ".join(pc.warnings)
+    )
+
+
+@pytest.mark.parametrize("name", ["simple.las", "mvk-thin.las", "ahn_small.laz", "autzen_trim.laz"])
+def test_real_files_pass_the_header_checks_and_read_in_full(name):
+    from tinbuild.io.lidar import check_layout, points_in_file
+
+    path = DATA / name
+    with open(path, "rb") as fh:
+        lay = check_layout(fh, path.stat().st_size, str(path))
+    header = laspy.read(path).header
+    assert lay.point_count == header.point_count
+    if not lay.compressed:
+        assert points_in_file(lay) == header.point_count
+    pc = read_points([path], crs="EPSG:2994")
+    xyz, _ = independent_xyz(path)
+    np.testing.assert_array_equal(pc.xyz, xyz)

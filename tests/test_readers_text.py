@@ -130,7 +130,6 @@ def test_tokens_bit_identical_to_python_float():
         "2.2250738585072011e-308",
         "2.2250738585072014e-308",
         "4.9e-324",
-        "1.7976931348623157e308",
         "1e-400",
         "123456789012345678",
         "0.000000000000000000000000000001234567890123456789",
@@ -139,6 +138,7 @@ def test_tokens_bit_identical_to_python_float():
     tokens += [f"{rnd.randint(1, 10**18)}e{rnd.randint(-345, 280)}" for _ in range(3000)]
     tokens += ["0"] * (-len(tokens) % 3)
     rows = [tokens[i : i + 3] for i in range(0, len(tokens), 3)]
+    rows.append(["0", "1", "1.7976931348623157e308"])  # the largest double: z only (x, y <= 1e307)
     expected = np.array([[float(t) for t in r] for r in rows])
     assert np.isfinite(expected).all()
     xyz, _, _ = parse_text_bytes(("\n".join(",".join(r) for r in rows)).encode(), "t")

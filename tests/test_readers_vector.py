@@ -174,3 +174,25 @@ def test_empty_layer(tmp_path):
     write_layer(path, "3D Point", [])
     with pytest.raises(InputError, match=r"empty\.gpkg: the layer holds no usable points"):
         read_points([path])
+
+
+@pytest.mark.parametrize("ext", [".geojson", ".gpkg"])
+def test_point_beyond_the_coordinate_limit_is_a_bad_feature(tmp_path, ext):
+    # was read as it is: differences of such coordinates overflow to inf downstream
+    path = tmp_path / f"p{ext}"
+    feats = [
+        ({"type": "Point", "coordinates": (500000, 1, 5)}, {}),
+        ({"type": "Point", "coordinates": (1.7e308, 2, 6)}, {}),
+        ({"type": "Point", "coordinates": (500002, 3, 7)}, {}),
+        ({"type": "Point", "coordinates": (500003, -1.5e307, 8)}, {}),
+    ]
+    write_layer(path, "3D Point", feats)
+    with pytest.raises(InputError) as err:
+        read_points([path])
+    assert str(err.value) == (
+        f"{path}, feature 2: coordinates (1.7e+308, 2.0) lie beyond +-1e+307 (their "
+        f"differences would overflow) (and 1 more); use --skip-bad-rows to skip such features"
+    )
+    pc = read_points([path], skip_bad_rows=True)
+    np.testing.assert_array_equal(pc.xyz, [[500000, 1, 5], [500002, 3, 7]])
+    assert pc.n_bad_rows == 2

@@ -3,16 +3,31 @@
 The CRS records of the header are inspected one by one instead of trusting
 ``LasHeader.parse_crs()`` alone, because that returns None both for "no CRS record" and for an
 empty WKT record; the two deserve different messages (a warning vs. an error asking for --crs).
+
+Hostile files: before laspy reads anything, the sizes the header declares (header, VLRs,
+EVLRs, point data, LAZ chunk table) are checked against the file size (:func:`check_layout`):
+laspy and lazrs trust them and allocate or loop accordingly (a VLR count of 2**32 - 1 ran for
+minutes in 11 GB; a damaged chunk table made lazrs abort the process on a 39 GB allocation).
+An uncompressed file holding fewer records than declared is refused naming both counts, or read
+as far as it goes with ``skip_bad_rows``. The points are read a bounded number at a time, and
+coordinates that a header scale/offset makes non-finite or larger than ``COORD_LIMIT`` are an
+error.
 """
 
 from __future__ import annotations
 
 import io
+import logging
+import math
+import os
+import struct
+from dataclasses import dataclass
 
 import numpy as np
+from lazrs import LazrsError
 
 from tinbuild.errors import InputError
-from tinbuild.io.points import FilePoints, first_line
+from tinbuild.io.points import COORD_LIMIT, FilePoints, all_usable, beyond_limit, first_line
 
 
 def _crs_records(header):
@@ -67,56 +82,322 @@ def header_crs(header, source: str):
     return None, "; ".join(problems), []
 
 
-def read_las(path: str, *, stream=None, classes=None):
-    """Read one LAS/LAZ file (or ``stream``) into a FilePoints."""
-    import laspy
-    from laspy.errors import LaspyException
+# --- the header's sizes, checked against the file before laspy reads anything ----------------
 
-    try:
-        if stream is not None:
-            las = laspy.read(io.BytesIO(stream.read()))
-        else:
-            las = laspy.read(path)
-    except (LaspyException, OSError, ValueError, EOFError) as exc:
-        raise InputError(f"{path}: not a readable LAS/LAZ file ({first_line(exc)})") from None
+_VLR_HEADER = 54  # bytes of a VLR's own header
+_EVLR_HEADER = 60
+_CHUNK_POINTS = 1 << 21  # points decompressed per call: bounds the memory a header can claim
 
-    n = len(las.points)
-    if n == 0:
-        raise InputError(f"{path}: the LAS file holds no points")
-    xyz = np.column_stack(
-        [
-            np.asarray(las.x, dtype=np.float64),
-            np.asarray(las.y, dtype=np.float64),
-            np.asarray(las.z, dtype=np.float64),
-        ]
+
+@dataclass
+class LasLayout:
+    """What the public header block declares (LAS 1.0-1.4), checked against the file size."""
+
+    size: int  # bytes in the file
+    header_size: int
+    offset: int  # offset to point data
+    n_vlrs: int
+    compressed: bool
+    record_length: int
+    point_count: int
+    scales: tuple
+    offsets: tuple
+    evlr_start: int
+    n_evlrs: int
+
+
+def _u(fmt: str, head: bytes, at: int) -> int:
+    return struct.unpack_from("<" + fmt, head, at)[0]
+
+
+def _parse_header(head: bytes, size: int) -> LasLayout | None:
+    """The sizes of the public header block, or None if ``head`` is not a LAS header."""
+    if len(head) < 227 or head[:4] != b"LASF":
+        return None
+    las14 = head[25] >= 4 and len(head) >= 375 and _u("H", head, 94) >= 375
+    return LasLayout(
+        size=size,
+        header_size=_u("H", head, 94),
+        offset=_u("I", head, 96),
+        n_vlrs=_u("I", head, 100),
+        compressed=bool(head[104] & 0xC0),
+        record_length=_u("H", head, 105),
+        point_count=_u("Q", head, 247) if las14 else _u("I", head, 107),
+        scales=struct.unpack_from("<3d", head, 131),
+        offsets=struct.unpack_from("<3d", head, 155),
+        evlr_start=_u("Q", head, 235) if las14 else 0,
+        n_evlrs=_u("I", head, 243) if las14 else 0,
     )
-    n_filtered = 0
-    if classes is not None:
-        cls = np.asarray(las.classification)
-        keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
-        n_filtered = int(n - keep.sum())
-        if not keep.any():
-            present, count = np.unique(cls, return_counts=True)
-            listing = ", ".join(
-                f"{int(c)} ({int(k)} points)" for c, k in zip(present, count, strict=True)
-            )
-            wanted = ",".join(str(c) for c in classes)
-            raise InputError(
-                f"{path}: no point has class {wanted}; the classes present are: {listing}"
-            )
-        xyz = xyz[keep]
-    bad = ~np.isfinite(xyz).all(axis=1)
-    if bad.any():  # scaled integers cannot be NaN; a scale of inf/NaN in the header can
-        raise InputError(
-            f"{path}: {int(bad.sum())} points have non-finite coordinates (bad header scale/offset)"
+
+
+def _walk_records(fh, start: int, count: int, header: int, fmt: str, end: int):
+    """Follow ``count`` (E)VLRs from byte ``start`` (each: ``header`` bytes whose length field,
+    of struct format ``fmt``, is at byte 20, then the payload). Returns [(user id, record id,
+    payload start, payload length)], or None as soon as one would run past ``end``."""
+    records = []
+    pos = start
+    for _ in range(count):
+        if pos + header > end:
+            return None
+        fh.seek(pos)
+        head = fh.read(header)
+        length = _u(fmt, head, 20)
+        records.append((head[2:18].rstrip(b"\0"), _u("H", head, 18), pos + header, length))
+        pos += header + length
+        if pos > end:
+            return None
+    return records
+
+
+def _refuse(path: str, lay: LasLayout, what: str, *, size_note: bool = True):
+    kind = "LAZ" if lay.compressed else "LAS"
+    note = f", but the file has {lay.size:,} bytes" if size_note else ""
+    raise InputError(f"{path}: truncated or damaged {kind} file: {what}{note}")
+
+
+def _check_records(fh, lay: LasLayout, path: str) -> list:
+    """The header, VLRs and EVLRs must fit the file; returns the VLRs (see _walk_records)."""
+    if not 227 <= lay.header_size <= lay.size:
+        _refuse(path, lay, f"the header declares a header of {lay.header_size:,} bytes")
+    if not lay.header_size <= lay.offset <= lay.size:
+        _refuse(path, lay, f"the header puts the point data at byte {lay.offset:,}")
+    vlrs = _walk_records(fh, lay.header_size, lay.n_vlrs, _VLR_HEADER, "H", lay.offset)
+    if vlrs is None:
+        _refuse(
+            path,
+            lay,
+            f"the header declares {lay.n_vlrs:,} VLRs that do not fit between the header and "
+            f"the point data (byte {lay.offset:,})",
+        )
+    if lay.n_evlrs:
+        if not lay.offset <= lay.evlr_start <= lay.size:
+            _refuse(path, lay, f"the header puts the extended VLRs at byte {lay.evlr_start:,}")
+        if _walk_records(fh, lay.evlr_start, lay.n_evlrs, _EVLR_HEADER, "Q", lay.size) is None:
+            _refuse(path, lay, f"the header declares {lay.n_evlrs:,} extended VLRs past its end")
+    return vlrs
+
+
+def _check_chunk_table(fh, lay: LasLayout, vlrs: list, path: str) -> None:
+    """A LAZ file's chunk table must lie in the file and describe its compressed bytes and its
+    points: lazrs trusts it and allocates what it says (a damaged table aborted the process)."""
+    import lazrs
+
+    if lay.offset + 8 > lay.size:
+        _refuse(path, lay, f"the header puts the compressed points at byte {lay.offset:,}")
+    fh.seek(lay.offset)
+    table = _u("q", fh.read(8), 0)  # where the chunk table is; -1: in the file's last 8 bytes
+    if table == -1 and lay.size >= lay.offset + 16:
+        fh.seek(lay.size - 8)
+        table = _u("q", fh.read(8), 0)
+    if not lay.offset + 8 <= table <= lay.size - 8:
+        _refuse(path, lay, f"its chunk table should be at byte {table:,}")
+    fh.seek(table)
+    version, n_chunks = struct.unpack("<II", fh.read(8))
+    data_bytes = table - lay.offset - 8
+    if version != 0 or not 1 <= n_chunks <= max(data_bytes, 1):
+        _refuse(
+            path,
+            lay,
+            f"its chunk table declares {n_chunks:,} chunks in {data_bytes:,} bytes",
+            size_note=False,
+        )
+    laszip = [r for r in vlrs if r[0] == b"laszip encoded" and r[1] == 22204]
+    if not laszip:
+        return  # laspy says that the LasZip VLR is missing
+    fh.seek(laszip[0][2])
+    try:
+        vlr = lazrs.LazVlr(fh.read(laszip[0][3]))
+        fh.seek(lay.offset)
+        chunks = lazrs.read_chunk_table(fh, vlr)
+    except (lazrs.LazrsError, ValueError, OSError) as exc:
+        _refuse(path, lay, f"its chunk table cannot be read ({first_line(exc)})", size_note=False)
+    points = sum(int(c[0]) for c in chunks)  # a fixed chunk size counts the last one full
+    stored = sum(int(c[1]) for c in chunks)
+    fixed = vlr.chunk_size() != 0xFFFFFFFF
+    if stored > data_bytes:
+        _refuse(
+            path,
+            lay,
+            f"its chunk table lists {stored:,} compressed bytes where there are {data_bytes:,}",
+            size_note=False,
+        )
+    if points < lay.point_count or (fixed and points - vlr.chunk_size() >= lay.point_count):
+        _refuse(
+            path,
+            lay,
+            f"the header declares {lay.point_count:,} points but its chunk table "
+            f"{points:,} (in {len(chunks):,} chunks)",
+            size_note=False,
         )
 
-    crs, problem, warnings = header_crs(las.header, path)
+
+def check_layout(fh, size: int, path: str) -> LasLayout | None:
+    """Refuse at once a LAS/LAZ header whose sizes do not fit the file (a damaged header, or a
+    truncated file), before laspy tries to read (or allocate) what it claims. None when the
+    file is not LAS at all (laspy then says what it is not)."""
+    fh.seek(0)
+    lay = _parse_header(fh.read(375), size)
+    if lay is None:
+        return None
+    vlrs = _check_records(fh, lay, path)
+    if lay.compressed and lay.point_count:
+        _check_chunk_table(fh, lay, vlrs, path)
+    bad_scale = [v for v in lay.scales + lay.offsets if not math.isfinite(v)]
+    if bad_scale:
+        raise InputError(
+            f"{path}: the LAS header's scale/offset holds {bad_scale[0]!r}: the coordinates "
+            f"cannot be computed"
+        )
+    return lay
+
+
+def points_in_file(lay: LasLayout) -> int | None:
+    """How many whole point records an uncompressed file holds (None for LAZ: unknown)."""
+    if lay.compressed or lay.record_length == 0:
+        return None
+    end = lay.evlr_start if lay.n_evlrs and lay.evlr_start >= lay.offset else lay.size
+    return (end - lay.offset) // lay.record_length
+
+
+def _points_to_read(lay: LasLayout | None, path: str, skip_bad_rows: bool) -> tuple[int, list]:
+    """(how many points to read, warnings): all the header declares, or with
+    ``skip_bad_rows`` those that are there when the file holds fewer."""
+    if lay is None:
+        return -1, []
+    there = points_in_file(lay)
+    if there is None or there >= lay.point_count:
+        return lay.point_count, []
+    what = f"the header declares {lay.point_count:,} points but the file holds {there:,}"
+    if not skip_bad_rows:
+        raise InputError(
+            f"{path}: truncated LAS file: {what}; use --skip-bad-rows to read the {there:,} "
+            f"that are there",
+            param="skip_bad_rows",
+        )
+    return there, [f"{path}: truncated LAS file: {what}; read those {there:,}"]
+
+
+class _LogRecords(logging.Handler):
+    """laspy's own log messages during a read, kept to become warnings of the file."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record):
+        self.messages.append(record.getMessage())
+
+
+def _read_records(fh, n: int):
+    """(header, xyz (n, 3), classification (n,)) of the first ``n`` points (-1: all) of an
+    open file, read (and decompressed) a bounded number of points at a time."""
+    import laspy
+
+    parts = []
+    with laspy.open(fh, closefd=False) as reader:
+        header = reader.header
+        left = header.point_count if n < 0 else n
+        while left > 0:
+            pts = reader.read_points(min(left, _CHUNK_POINTS))
+            if len(pts) == 0:
+                break
+            with np.errstate(over="ignore", invalid="ignore"):
+                parts.append(
+                    (
+                        np.asarray(pts.x, dtype=np.float64),
+                        np.asarray(pts.y, dtype=np.float64),
+                        np.asarray(pts.z, dtype=np.float64),
+                        np.asarray(pts.classification),
+                    )
+                )
+            left -= len(pts)
+    if not parts:
+        return header, np.empty((0, 3)), np.empty(0, np.uint8)
+    xyz = np.column_stack([np.concatenate([p[k] for p in parts]) for k in range(3)])
+    return header, xyz, np.concatenate([p[3] for p in parts])
+
+
+def _read_file(fh, size: int, path: str, skip_bad_rows: bool):
+    """(header, xyz, classification, warnings) of an open LAS/LAZ file."""
+    from laspy.errors import LaspyException
+
+    lay = check_layout(fh, size, path)
+    n, warnings = _points_to_read(lay, path, skip_bad_rows)
+    log = logging.getLogger("laspy")
+    catcher = _LogRecords()
+    log.addHandler(catcher)
+    try:
+        fh.seek(0)
+        header, xyz, cls = _read_records(fh, n)
+    except (LaspyException, OSError, ValueError, EOFError) as exc:
+        raise InputError(f"{path}: not a readable LAS/LAZ file ({first_line(exc)})") from None
+    except LazrsError as exc:  # the decompressor ran out of data, or met nonsense
+        declared = f"the header declares {lay.point_count:,} points but " if lay else ""
+        raise InputError(
+            f"{path}: truncated or damaged LAZ file: {declared}the compressed data cannot be "
+            f"read ({first_line(exc)})"
+        ) from None
+    finally:
+        log.removeHandler(catcher)
+    warnings += [f"{path}: {m}" for m in catcher.messages]
+    return header, xyz, cls, warnings
+
+
+def _class_filter(path: str, xyz, cls, classes):
+    """(kept xyz, number filtered out); no point left is an error listing the classes."""
+    if classes is None:
+        return xyz, 0
+    keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
+    if not keep.any():
+        present, count = np.unique(cls, return_counts=True)
+        listing = ", ".join(
+            f"{int(c)} ({int(k)} points)" for c, k in zip(present, count, strict=True)
+        )
+        wanted = ",".join(str(c) for c in classes)
+        raise InputError(f"{path}: no point has class {wanted}; the classes present are: {listing}")
+    return xyz[keep], int(len(keep) - keep.sum())
+
+
+def _check_coordinates(path: str, xyz, header) -> None:
+    """Scaled integers cannot be NaN, but a header scale/offset can make them overflow."""
+    if all_usable(xyz):
+        return
+    bad = ~np.isfinite(xyz).all(axis=1) | beyond_limit(xyz)
+    if bad.any():
+        i = int(np.argmax(bad))
+        scales = ", ".join(f"{v:g}" for v in header.scales)
+        offsets = ", ".join(f"{v:g}" for v in header.offsets)
+        raise InputError(
+            f"{path}: {int(bad.sum()):,} points have coordinates out of range (the first: "
+            f"{xyz[i, 0]:g}, {xyz[i, 1]:g}, {xyz[i, 2]:g}; header scale {scales}, offset "
+            f"{offsets}): x and y must lie within +-{COORD_LIMIT:g}, z must be finite"
+        )
+
+
+def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False):
+    """Read one LAS/LAZ file (or ``stream``) into a FilePoints.
+
+    The header's sizes are checked against the file first (:func:`check_layout`); an
+    uncompressed file that holds fewer points than its header declares is an error, or with
+    ``skip_bad_rows`` the points that are there with a warning naming both counts.
+    """
+    if stream is not None:
+        data = stream.read()
+        header, xyz, cls, warnings = _read_file(io.BytesIO(data), len(data), path, skip_bad_rows)
+    else:
+        with open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            header, xyz, cls, warnings = _read_file(fh, size, path, skip_bad_rows)
+    if xyz.shape[0] == 0:
+        raise InputError(f"{path}: the LAS file holds no points")
+    xyz, n_filtered = _class_filter(path, xyz, cls, classes)
+    _check_coordinates(path, xyz, header)
+    crs, problem, crs_warnings = header_crs(header, path)
     return FilePoints(
         xyz=np.ascontiguousarray(xyz),
         crs=crs,
         crs_problem=problem,
-        warnings=warnings,
+        warnings=crs_warnings + warnings,
         n_bad_rows=0,
         n_filtered=n_filtered,
     )

@@ -16,6 +16,11 @@ if TYPE_CHECKING:  # pragma: no cover
     import pyproj
 
 
+#: The largest |x| and |y| a reader accepts: the difference of two coordinates (and the sum of
+#: a few) then stays finite, where 1.7e308 - (-1.7e308) overflows to inf.
+COORD_LIMIT = 1e307
+
+
 @dataclass
 class FilePoints:
     """What one reader returns for one input."""
@@ -32,3 +37,18 @@ def first_line(exc: BaseException) -> str:
     """The first line of an exception's message, or its class name when it has none."""
     text = str(exc)
     return text.splitlines()[0] if text else type(exc).__name__
+
+
+def all_usable(xyz: np.ndarray) -> bool:
+    """Whether every x and y lies within +-COORD_LIMIT and every z is finite. The usual case
+    costs two reductions over the whole array (a NaN fails every comparison): much faster than
+    the row masks, which are only computed when a value is out of that range."""
+    if xyz.shape[0] == 0 or -COORD_LIMIT <= xyz.min() and xyz.max() <= COORD_LIMIT:
+        return True
+    return not beyond_limit(xyz).any() and bool(np.isfinite(xyz[:, 2]).all())
+
+
+def beyond_limit(xyz: np.ndarray) -> np.ndarray:
+    """(N,) bool: the rows whose x or y is larger in magnitude than :data:`COORD_LIMIT`."""
+    with np.errstate(invalid="ignore"):
+        return (np.abs(xyz[:, :2]) > COORD_LIMIT).any(axis=1)

@@ -94,14 +94,14 @@ def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin) -> FilePoint
         if fmt == "csv":
             return read_text("-", stream=stream, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
         if fmt == "las":
-            return read_las("-", stream=stream, classes=classes)
+            return read_las("-", stream=stream, classes=classes, skip_bad_rows=skip_bad_rows)
         raise InputError("-: vector points cannot be read from stdin; give a file name")
     _check_readable(path)
     if fmt == "csv":
         return read_text(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
     if fmt == "vector":
         return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
-    return read_las(path, classes=classes)
+    return read_las(path, classes=classes, skip_bad_rows=skip_bad_rows)
 
 
 def _ignored_column_options(path: str, fmt: str, x, y, z) -> list[str]:

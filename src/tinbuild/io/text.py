@@ -19,7 +19,10 @@ So the values are bit-identical to ``float(token)`` whichever tier converts them
 
 The kernel never raises: it records each bad line (line number, reason, token span) and the
 Python side turns the first one into an :class:`InputError`, or counts them all with
-``skip_bad_rows``.
+``skip_bad_rows``. A row whose x or y lies beyond ``COORD_LIMIT`` (1e307: differences of such
+coordinates overflow) is a bad row too. A line of more than ``MAX_LINE_BYTES`` (1 MiB) among
+the first lines (the ones header and delimiter are read from) is refused at once: such a file
+is not point text, and splitting it in Python took minutes.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import numpy as np
 from tinbuild._jit import jit, jit_inline
 from tinbuild.crs import parse_crs
 from tinbuild.errors import CRSError, InputError
-from tinbuild.io.points import FilePoints
+from tinbuild.io.points import COORD_LIMIT, FilePoints, all_usable, beyond_limit
 
 TEXT_EXTENSIONS = (".csv", ".txt", ".xyz", ".pts", ".tsv")
 
@@ -55,6 +58,13 @@ _BAD_FIELD_COUNT = 1
 _BAD_NUMBER = 2
 _BAD_EMPTY = 3
 _BAD_NONFINITE = 4
+_BAD_TOO_LARGE = 5  # set on the Python side: |x| or |y| beyond COORD_LIMIT
+
+#: The longest line accepted among the first lines (those the header and delimiter are read
+#: from): a file of one 100 MB line is refused at once instead of being split in Python.
+MAX_LINE_BYTES = 1 << 20
+#: Characters of a bad token quoted in a message.
+_TOKEN_SHOWN = 40
 
 # Exact powers of ten (every 10**k for k <= 22 is a double).
 _P10 = np.array([10.0**k for k in range(23)], dtype=np.float64)
@@ -560,9 +570,15 @@ def _bad_message(code, arg, token, lineno, header, cols, expected):
     name = f"column {col}" + (f" {header[cols[k]]!r}" if header is not None else "") + f" ({role})"
     if code == _BAD_EMPTY:
         return f"line {lineno}: {name} is empty"
+    if code == _BAD_TOO_LARGE:
+        return (
+            f"line {lineno}: {token} in {name} lies beyond +-{COORD_LIMIT:g} (differences of "
+            f"such coordinates overflow)"
+        )
+    shown = token if len(token) <= _TOKEN_SHOWN else token[: _TOKEN_SHOWN - 3] + "..."
     if code == _BAD_NONFINITE or token.strip().lower() in _NONFINITE:
-        return f"line {lineno}: {token!r} in {name} is not a finite number"
-    return f"line {lineno}: {token!r} in {name} is not a number"
+        return f"line {lineno}: {shown!r} in {name} is not a finite number"
+    return f"line {lineno}: {shown!r} in {name} is not a number"
 
 
 @dataclass
@@ -588,9 +604,14 @@ def _sample_lines(data: bytes, source: str):
     offset = 0
     lineno = 0
     while offset < len(data) and len(sample) < _SAMPLE_LINES:
-        nl = data.find(b"\n", offset)
+        nl = data.find(b"\n", offset, offset + MAX_LINE_BYTES + 2)
         end = len(data) if nl < 0 else nl
         lineno += 1
+        if end - offset > MAX_LINE_BYTES + 1:  # (+1: a "\r" before the "\n")
+            raise InputError(
+                f"{source}, line {lineno}: more than {MAX_LINE_BYTES:,} bytes (1 MiB) without "
+                f"a line break: not delimited point text"
+            )
         raw = _decode(data[offset:end]).rstrip("\r")
         content = _strip_comment(raw)
         if content.strip():
@@ -688,19 +709,27 @@ def _parse_data(data: bytes, lay: _Layout):
 
 
 def _bad_rows(data: bytes, vals, row_line, bad):
-    """The rows that cannot be used: the kernel's bad lines and the rows with a value that came
-    back infinite (an overflowing token, 1e999, passes the syntax check). Returns (good vals,
-    number of bad rows, the first three as (line, code, arg, token))."""
+    """The rows that cannot be used: the kernel's bad lines, the rows with a value that came
+    back infinite (an overflowing token, 1e999, passes the syntax check) and those whose x or y
+    lies beyond COORD_LIMIT. Returns (good vals, number of bad rows, the first three as (line,
+    code, arg, token))."""
     bads = [(int(b[0]), int(b[1]), int(b[2]), _decode(data[b[3] : b[4]])) for b in bad[:3].tolist()]
-    nonfinite = ~np.isfinite(vals).all(axis=1)
-    n_nonfinite = int(nonfinite.sum())
-    if n_nonfinite:
-        for r in np.flatnonzero(nonfinite)[:3]:
-            k = int(np.flatnonzero(~np.isfinite(vals[r]))[0])
-            bads.append((int(row_line[r]), _BAD_NONFINITE, k, repr(float(vals[r, k]))))
+    if all_usable(vals):
+        return vals, len(bad), bads
+    nonfinite = ~np.isfinite(vals)
+    unusable = nonfinite.any(axis=1) | beyond_limit(vals)
+    n_unusable = int(unusable.sum())
+    if n_unusable:
+        for r in np.flatnonzero(unusable)[:3]:
+            if nonfinite[r].any():
+                k = int(np.flatnonzero(nonfinite[r])[0])
+                bads.append((int(row_line[r]), _BAD_NONFINITE, k, repr(float(vals[r, k]))))
+            else:
+                k = 0 if abs(vals[r, 0]) > COORD_LIMIT else 1
+                bads.append((int(row_line[r]), _BAD_TOO_LARGE, k, repr(float(vals[r, k]))))
         bads.sort()
-        vals = vals[~nonfinite]
-    return vals, len(bad) + n_nonfinite, bads[:3]
+        vals = vals[~unusable]
+    return vals, len(bad) + n_unusable, bads[:3]
 
 
 def parse_text_bytes(

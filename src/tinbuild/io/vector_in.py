@@ -18,7 +18,7 @@ import numpy as np
 
 from tinbuild.crs import parse_crs
 from tinbuild.errors import CRSError, InputError
-from tinbuild.io.points import FilePoints, first_line
+from tinbuild.io.points import COORD_LIMIT, FilePoints, all_usable, first_line
 
 _POINT_TYPES = {"Point", "MultiPoint"}
 
@@ -101,97 +101,141 @@ def _read_fast(path: str, layer: str | None, z_field: str | None) -> np.ndarray 
             return None
         xy = shapely.get_coordinates(parts)
         xyz = np.column_stack([xy, zval[owner]])
-    if xyz.shape[0] != parts.shape[0] or not np.isfinite(xyz).all():
+    if xyz.shape[0] != parts.shape[0] or not all_usable(xyz):
         return None
     return np.ascontiguousarray(xyz, dtype=np.float64)
 
 
-def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False):
-    """Read one point layer into a FilePoints."""
+def _z_field(src, path: str, z) -> tuple[list[str], str | None]:
+    """(the layer's attribute names, the one ``z`` names or None); a layer of other
+    geometries than points is an error."""
+    schema_type = _base_type(src.schema.get("geometry"))
+    if schema_type not in _POINT_TYPES and schema_type not in ("Unknown", "Any", "None"):
+        raise InputError(
+            f"{path}: the layer holds {schema_type} geometries, not points; "
+            f"a TIN is built from Point or MultiPoint layers"
+        )
+    fields = list(src.schema.get("properties", {}))
+    if z is None:
+        return fields, None
+    wanted = str(z).strip()
+    lowered = {f.lower(): f for f in fields}
+    if wanted.lower() not in lowered:
+        raise InputError(
+            f"{path}: no attribute named {wanted!r} for --z "
+            f"(attributes: {', '.join(fields) or 'none'})",
+            param="z_col",
+        )
+    return fields, lowered[wanted.lower()]
+
+
+def _point_row(part, number: int, zval):
+    """(row, None) for one point of feature ``number``, or (None, why it is bad)."""
+    if part is None or len(part) < 2:
+        return None, f"feature {number}: an empty point"
+    px, py = _as_float(part[0]), _as_float(part[1])
+    if px is None or py is None:
+        return None, f"feature {number}: coordinates {tuple(part)!r} are not finite"
+    if abs(px) > COORD_LIMIT or abs(py) > COORD_LIMIT:
+        return None, (
+            f"feature {number}: coordinates {(px, py)!r} lie beyond +-{COORD_LIMIT:g} "
+            f"(their differences would overflow)"
+        )
+    if zval is not None:
+        return (px, py, zval), None
+    if len(part) >= 3:
+        pz = _as_float(part[2])
+        if pz is None:
+            return None, f"feature {number}: z {part[2]!r} is not a finite number"
+        return (px, py, pz), None
+    return None, f"feature {number}: the point has no z"
+
+
+def _feature_rows(feat, number: int, path: str, z_field: str | None):
+    """(rows, None) of one feature, or (None, why it is bad)."""
+    geom = feat.geometry
+    if geom is None:
+        return None, f"feature {number}: no geometry"
+    if geom.type not in _POINT_TYPES:
+        raise InputError(
+            f"{path}: feature {number} is a {geom.type}, not a point; "
+            f"a TIN is built from Point or MultiPoint layers"
+        )
+    parts = [geom.coordinates] if geom.type == "Point" else list(geom.coordinates)
+    zval = None
+    if z_field is not None:
+        zval = _as_float(feat.properties.get(z_field))
+        if zval is None:
+            value = feat.properties.get(z_field)
+            return (
+                None,
+                f"feature {number}: attribute {z_field!r} = {value!r} is not a finite number",
+            )
+    rows = []
+    for part in parts:
+        row, reason = _point_row(part, number, zval)
+        if reason is not None:
+            return None, reason
+        rows.append(row)
+    if not rows:
+        return None, f"feature {number}: an empty MultiPoint"
+    return rows, None
+
+
+def _read_features(src, path: str, z_field: str | None):
+    """The slow path, feature by feature: (rows, bad-feature reasons, how many lack a z)."""
+    rows: list[tuple[float, float, float]] = []
+    bad: list[str] = []
+    missing_z = 0
+    for number, feat in enumerate(src, start=1):
+        feature_rows, reason = _feature_rows(feat, number, path, z_field)
+        if reason is None:
+            rows.extend(feature_rows)
+            continue
+        bad.append(reason)
+        missing_z += reason.endswith("the point has no z")
+    return rows, bad, missing_z
+
+
+def _open_layer(path: str, layer: str | None, z):
+    """(fields, z_field, crs_wkt, fast xyz or None, rows, bad, missing_z) of the layer; any
+    failure of the driver is one InputError (a binary file that GDAL took for CSV gives
+    UnicodeDecodeError on the attribute names, for one)."""
     import fiona
 
+    try:
+        src = fiona.open(path, layer=layer) if layer is not None else fiona.open(path)
+    except Exception as exc:
+        raise InputError(f"{path}: not a readable vector file ({first_line(exc)})") from None
+    try:
+        with src:
+            fields, z_field = _z_field(src, path, z)
+            crs_wkt = src.crs_wkt
+            fast = _read_fast(path, layer, z_field)
+            rows, bad, missing_z = (
+                ([], [], 0) if fast is not None else _read_features(src, path, z_field)
+            )
+    except InputError:
+        raise
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"cannot read {path} as vector points: its text is not {exc.encoding.upper()} "
+            f"(a binary file, or another encoding)"
+        ) from None
+    except Exception as exc:
+        raise InputError(f"cannot read {path} as vector points: {first_line(exc)}") from None
+    return fields, crs_wkt, fast, rows, bad, missing_z
+
+
+def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False):
+    """Read one point layer into a FilePoints."""
     warnings: list[str] = []
     if x is not None or y is not None:
         warnings.append(
             f"{path}: --x/--y are ignored for vector points (x, y come from the geometry)"
         )
     layer = _choose_layer(path)
-    try:
-        src = fiona.open(path, layer=layer) if layer is not None else fiona.open(path)
-    except Exception as exc:
-        raise InputError(f"{path}: not a readable vector file ({first_line(exc)})") from None
-    with src:
-        schema_type = _base_type(src.schema.get("geometry"))
-        if schema_type not in _POINT_TYPES and schema_type not in ("Unknown", "Any", "None"):
-            raise InputError(
-                f"{path}: the layer holds {schema_type} geometries, not points; "
-                f"a TIN is built from Point or MultiPoint layers"
-            )
-        fields = list(src.schema.get("properties", {}))
-        z_field = None
-        if z is not None:
-            wanted = str(z).strip()
-            lowered = {f.lower(): f for f in fields}
-            if wanted.lower() not in lowered:
-                raise InputError(
-                    f"{path}: no attribute named {wanted!r} for --z "
-                    f"(attributes: {', '.join(fields) or 'none'})",
-                    param="z_col",
-                )
-            z_field = lowered[wanted.lower()]
-        crs_wkt = src.crs_wkt
-        fast = _read_fast(path, layer, z_field)
-        rows: list[tuple[float, float, float]] = []
-        bad: list[str] = []
-        missing_z = 0
-        for number, feat in enumerate(src if fast is None else (), start=1):
-            geom = feat.geometry
-            if geom is None:
-                bad.append(f"feature {number}: no geometry")
-                continue
-            if geom.type not in _POINT_TYPES:
-                raise InputError(
-                    f"{path}: feature {number} is a {geom.type}, not a point; "
-                    f"a TIN is built from Point or MultiPoint layers"
-                )
-            parts = [geom.coordinates] if geom.type == "Point" else list(geom.coordinates)
-            if z_field is not None:
-                zval = _as_float(feat.properties.get(z_field))
-                if zval is None:
-                    bad.append(
-                        f"feature {number}: attribute {z_field!r} = "
-                        f"{feat.properties.get(z_field)!r} is not a finite number"
-                    )
-                    continue
-            feature_rows = []
-            reason = None
-            for part in parts:
-                if part is None or len(part) < 2:
-                    reason = f"feature {number}: an empty point"
-                    break
-                px, py = _as_float(part[0]), _as_float(part[1])
-                if px is None or py is None:
-                    reason = f"feature {number}: coordinates {tuple(part)!r} are not finite"
-                    break
-                if z_field is not None:
-                    pz = zval
-                elif len(part) >= 3:
-                    pz = _as_float(part[2])
-                    if pz is None:
-                        reason = f"feature {number}: z {part[2]!r} is not a finite number"
-                        break
-                else:
-                    missing_z += 1
-                    reason = f"feature {number}: the point has no z"
-                    break
-                feature_rows.append((px, py, pz))
-            if reason is not None:
-                bad.append(reason)
-                continue
-            if not feature_rows:
-                bad.append(f"feature {number}: an empty MultiPoint")
-                continue
-            rows.extend(feature_rows)
+    fields, crs_wkt, fast, rows, bad, missing_z = _open_layer(path, layer, z)
 
     if missing_z and not rows:
         candidates = ", ".join(fields) if fields else "none"
