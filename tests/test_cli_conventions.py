@@ -45,3 +45,41 @@ def test_progress_prints_gdal_style_without_a_terminal(tmp_path, cli):
     ]
     quiet = cli.run(MEUSE, "-o", tmp_path / "q.tif", "--res", "5", "--progress", "-q")
     assert not re.search(r"\d\.\.\.", quiet.output)
+
+
+def _two_point_layers(path):
+    import fiona
+
+    schema = {"geometry": "Point", "properties": {"elev": "float"}}
+    for name, shift in (("survey_a", 0.0), ("survey_b", 1000.0)):
+        with fiona.open(path, "w", driver="GPKG", layer=name, schema=schema,
+                        crs="EPSG:25832") as dst:  # fmt: skip
+            for k, (x, y) in enumerate([(0, 0), (10, 0), (0, 10), (10, 10), (5, 4)]):
+                dst.write({"geometry": {"type": "Point", "coordinates": (x + shift, y)},
+                           "properties": {"elev": float(k)}})  # fmt: skip
+    line_schema = {"geometry": "LineString", "properties": {}}
+    with fiona.open(path, "w", driver="GPKG", layer="kerbs", schema=line_schema,
+                    crs="EPSG:25832") as dst:  # fmt: skip
+        dst.write({"geometry": {"type": "LineString", "coordinates": [(0, 0), (5, 5)]},
+                   "properties": {}})  # fmt: skip
+
+
+def test_layer_names_the_points_of_a_multi_layer_file(tmp_path, cli):
+    src = tmp_path / "survey.gpkg"
+    _two_point_layers(src)
+    r = cli.run(src, "--z", "elev", "-o", tmp_path / "t.gpkg", code=1)
+    assert r.output.strip().splitlines()[-1] == (
+        f"Error: {src}: 2 of its layers hold points (survey_a, survey_b); name one with --layer"
+    )
+    result = run(Job(inputs=[src], z="elev", layer="survey_b", outputs=[tmp_path / "b.gpkg"]))
+    assert result.cloud.xyz[:, 0].min() == 1000.0 and len(result.cloud.xyz) == 5
+    r = cli.run(src, "--z", "elev", "--layer", "nope", "-o", tmp_path / "n.gpkg", code=1)
+    assert "no layer named 'nope' (layers: survey_a, survey_b, kerbs)" in r.output
+    assert sorted(os.listdir(tmp_path)) == ["b.gpkg", "survey.gpkg"]
+
+
+def test_layer_on_text_inputs_is_ignored_with_a_warning(tmp_path, cli):
+    r = cli.run(MEUSE, "--layer", "x", "-o", tmp_path / "t.gpkg")
+    assert "Warning: --layer names a layer of vector inputs, and no input is one; ignored" in (
+        r.output
+    )

@@ -181,6 +181,7 @@ class Job:
     x: str | None = None
     y: str | None = None
     z: str | None = None
+    layer: str | None = None  # the layer of vector inputs with several
     classes: Any = None
     skip_bad_rows: bool = False
     crs: Any = None

@@ -198,6 +198,7 @@ def read(state: RunState) -> None:
                 crs=plan.crs,
                 to_crs=plan.to_crs,
                 stdin=_stdin(job) if "-" in job.inputs else None,
+                layer=job.layer,
             )
     cloud = result.cloud
     for message in cloud.warnings:

@@ -227,6 +227,11 @@ class _InterruptGuard:
     help="z column of text input (name or 1-based index), or z field of vector points.",
 )
 @click.option(
+    "--layer",
+    metavar="NAME",
+    help="The layer of vector inputs with several (a GeoPackage with points and lines).",
+)
+@click.option(
     "--classes",
     type=opt.ClassesParam(),
     help="Keep only these LAS classification codes, e.g. 2 (ground) or 2,9.",

@@ -74,7 +74,7 @@ def _check_readable(path: str) -> None:
         raise InputError(f"{path}: cannot read the file (permission denied)")
 
 
-def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin) -> FilePoints:
+def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, layer=None) -> FilePoints:
     if path == "-":
         stream = stdin if stdin is not None else sys.stdin.buffer
         if fmt == "csv":
@@ -86,7 +86,7 @@ def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin) -> FilePoint
     if fmt == "csv":
         return read_text(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
     if fmt == "vector":
-        return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
+        return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows, layer=layer)
     return read_las(path, classes=classes, skip_bad_rows=skip_bad_rows)
 
 
@@ -268,6 +268,7 @@ def read_points(
     crs=None,
     to_crs=None,
     stdin=None,
+    layer=None,
 ) -> PointCloud:
     """Read and merge the points of ``paths`` (a path, "-" for stdin, or a sequence of them).
 
@@ -293,10 +294,20 @@ def read_points(
         )
 
     warnings: list[str] = []
+    if layer is not None and "vector" not in formats:
+        warnings.append("--layer names a layer of vector inputs, and no input is one; ignored")
     files: list[FilePoints] = []
     for path, fmt in zip(sources, formats, strict=True):
         fp = _read_one(
-            path, fmt, x=x, y=y, z=z, classes=classes, skip_bad_rows=skip_bad_rows, stdin=stdin
+            path,
+            fmt,
+            x=x,
+            y=y,
+            z=z,
+            classes=classes,
+            skip_bad_rows=skip_bad_rows,
+            stdin=stdin,
+            layer=layer,
         )
         warnings.extend(_ignored_column_options(path, fmt, x, y, z))
         warnings.extend(fp.warnings)

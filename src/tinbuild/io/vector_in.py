@@ -23,13 +23,21 @@ from tinbuild.io.points import COORD_LIMIT, FilePoints, all_usable, first_line
 _POINT_TYPES = {"Point", "MultiPoint"}
 
 
-def _choose_layer(path: str) -> str | None:
+def _choose_layer(path: str, wanted: str | None = None) -> str | None:
+    """The layer to read: ``wanted`` (``--layer``), else the file's only point layer."""
     import fiona
 
     try:
         layers = fiona.listlayers(path)
     except Exception as exc:  # fiona raises DriverError and friends
         raise InputError(f"{path}: not a readable vector file ({first_line(exc)})") from None
+    if wanted is not None:
+        if wanted not in layers:
+            raise InputError(
+                f"{path}: no layer named {wanted!r} (layers: {', '.join(layers) or 'none'})",
+                param="layer",
+            )
+        return wanted
     if len(layers) <= 1:
         return layers[0] if layers else None
     point_layers = []
@@ -39,9 +47,15 @@ def _choose_layer(path: str) -> str | None:
                 point_layers.append(name)
     if len(point_layers) == 1:
         return point_layers[0]
+    if point_layers:
+        raise InputError(
+            f"{path}: {len(point_layers)} of its layers hold points "
+            f"({', '.join(point_layers)}); name one with --layer",
+            param="layer",
+        )
     raise InputError(
-        f"{path}: {len(point_layers) or 'none'} of its layers ({', '.join(layers)}) hold points; "
-        f"a file with exactly one point layer is needed"
+        f"{path}: none of its layers ({', '.join(layers)}) hold points; "
+        f"a TIN is built from Point or MultiPoint layers"
     )
 
 
@@ -227,14 +241,14 @@ def _open_layer(path: str, layer: str | None, z):
     return fields, crs_wkt, fast, rows, bad, missing_z
 
 
-def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False):
-    """Read one point layer into a FilePoints."""
+def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False, layer=None):
+    """Read one point layer (``layer``, or the file's only one) into a FilePoints."""
     warnings: list[str] = []
     if x is not None or y is not None:
         warnings.append(
             f"{path}: --x/--y are ignored for vector points (x, y come from the geometry)"
         )
-    layer = _choose_layer(path)
+    layer = _choose_layer(path, layer)
     fields, crs_wkt, fast, rows, bad, missing_z = _open_layer(path, layer, z)
 
     if missing_z and not rows:
