@@ -83,3 +83,24 @@ def test_layer_on_text_inputs_is_ignored_with_a_warning(tmp_path, cli):
     assert "Warning: --layer names a layer of vector inputs, and no input is one; ignored" in (
         r.output
     )
+
+
+def test_cli_says_how_many_noise_points_it_left_out(tmp_path, cli):
+    import laspy
+    import numpy as np
+
+    las = laspy.read(os.path.join(REPO, "tests", "data", "autzen_trim.laz"))
+    cls = np.asarray(las.classification).copy()
+    cls[:10] = 7  # real lidar, ten points marked as low noise
+    las.classification = cls
+    las.write(str(tmp_path / "n.las"))
+    r = cli.run(tmp_path / "n.las", "-o", tmp_path / "t.gpkg", "-v")
+    assert "left out 10 noise (class 7/18) point(s) by default (--classes all keeps them)" in (
+        r.output
+    )
+    r = cli.run(tmp_path / "n.las", "-o", tmp_path / "a.gpkg", "--classes", "all",
+                "--report", tmp_path / "r.json")  # fmt: skip
+    import json
+
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["options"]["classes"] == "all" and report["counts"]["class_filtered"] == 0

@@ -252,3 +252,53 @@ def test_real_files_pass_the_header_checks_and_read_in_full(name):
     pc = read_points([path], crs="EPSG:2994")
     xyz, _ = independent_xyz(path)
     np.testing.assert_array_equal(pc.xyz, xyz)
+
+
+def _with_noise(tmp_path):
+    """tests/data/autzen_trim.laz (real lidar) with some of its points marked as noise (classes 7
+    and 18) and withheld, as a noisy survey would come: the default filters must drop them."""
+    import laspy
+
+    las = laspy.read(str(DATA / "autzen_trim.laz"))
+    rng = np.random.default_rng(5)
+    n = len(las.points)
+    idx = rng.permutation(n)
+    cls = np.asarray(las.classification).copy()
+    cls[idx[:300]] = 7
+    cls[idx[300:500]] = 18
+    las.classification = cls
+    withheld = np.zeros(n, dtype=np.uint8)
+    withheld[idx[450:700]] = 1  # 50 of them noise too: counted once, as noise
+    las.withheld = withheld
+    path = tmp_path / "noisy.las"
+    las.write(str(path))
+    return path, n
+
+
+def test_noise_and_withheld_points_are_left_out_by_default(tmp_path):
+    path, n = _with_noise(tmp_path)
+    cloud = read_points([path])
+    assert len(cloud.xyz) == n - 700 and cloud.n_filtered == 700
+    assert cloud.notes == [
+        f"{path}: left out 500 noise (class 7/18), 200 withheld point(s) by default "
+        "(--classes all keeps them)"
+    ]
+    every = read_points([path], classes="all")
+    assert len(every.xyz) == n and every.notes == []
+    ground = read_points([path], classes=[2])
+    import laspy
+
+    cls = np.asarray(laspy.read(str(path)).classification)
+    assert len(ground.xyz) == int((cls == 2).sum())
+
+
+def test_returns_first_and_last(tmp_path):
+    import laspy
+
+    las = laspy.read(str(DATA / "autzen_trim.laz"))
+    rn, nr = np.asarray(las.return_number), np.asarray(las.number_of_returns)
+    assert len(read_points([str(DATA / "autzen_trim.laz")], returns="first").xyz) == int(
+        (rn <= 1).sum()
+    )
+    last = read_points([str(DATA / "autzen_trim.laz")], returns="last")
+    assert len(last.xyz) == int((rn >= nr).sum()) < len(rn)

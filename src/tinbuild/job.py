@@ -29,6 +29,7 @@ _CHOICES = {
     "breakline_z": ("line", "surface"),
     "dtype": ("float32", "float64"),
     "input_format": formats.INPUT_FORMATS,
+    "returns": ("all", "first", "last"),
 }
 
 
@@ -86,6 +87,8 @@ def _bounds(value):
 def _classes(value):
     if value is None or value == ():
         return None
+    if isinstance(value, str) and value.strip().lower() == "all":
+        return "all"
     parts = str(value).split(",") if isinstance(value, str) else list(value)
     try:
         codes = tuple(sorted({int(p) for p in parts}))
@@ -182,7 +185,8 @@ class Job:
     y: str | None = None
     z: str | None = None
     layer: str | None = None  # the layer of vector inputs with several
-    classes: Any = None
+    classes: Any = None  # None: noise (7, 18), withheld and overlap points left out; "all"
+    returns: str = "all"  # LAS returns kept: all, first, last
     skip_bad_rows: bool = False
     crs: Any = None
     to_crs: Any = None

@@ -193,16 +193,19 @@ def read(state: RunState) -> None:
                 x=job.x,
                 y=job.y,
                 z=job.z,
-                classes=list(job.classes) if job.classes else None,
+                classes=job.classes if job.classes in (None, "all") else list(job.classes),
                 skip_bad_rows=job.skip_bad_rows,
                 crs=plan.crs,
                 to_crs=plan.to_crs,
                 stdin=_stdin(job) if "-" in job.inputs else None,
                 layer=job.layer,
+                returns=job.returns,
             )
     cloud = result.cloud
     for message in cloud.warnings:
         state.say(logging.WARNING, message)
+    for message in getattr(cloud, "notes", ()):
+        state.say(logging.INFO, message)
     state.xyz = cloud.xyz
     state.say(
         logging.INFO,

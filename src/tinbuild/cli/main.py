@@ -234,7 +234,15 @@ class _InterruptGuard:
 @click.option(
     "--classes",
     type=opt.ClassesParam(),
-    help="Keep only these LAS classification codes, e.g. 2 (ground) or 2,9.",
+    help="Keep only these LAS classification codes, e.g. 2 (ground) or 2,9; all keeps every point. "
+    "Default: every class but noise (7, 18), and no withheld or overlap point.",
+)
+@click.option(
+    "--returns",
+    type=click.Choice(["all", "first", "last"], case_sensitive=False),
+    default="all",
+    show_default=True,
+    help="LAS returns to keep (for files without classification: last returns ~ the ground).",
 )
 @click.option(
     "--skip-bad-rows",

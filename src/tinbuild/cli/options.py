@@ -26,14 +26,16 @@ def _finite(value: float, param, ctx, what: str) -> float:
 
 
 class ClassesParam(click.ParamType):
-    """A comma-separated list of LAS classification codes, e.g. ``2,9``."""
+    """A comma-separated list of LAS classification codes, e.g. ``2,9``, or ``all``."""
 
-    name = "CLASSES"
+    name = "CLASSES|all"
 
     def convert(self, value, param, ctx):
-        if isinstance(value, tuple):
+        if isinstance(value, tuple) or value == "all":
             return value
         text = str(value).strip()
+        if text.lower() == "all":
+            return "all"
         parts = [p.strip() for p in text.split(",")]
         try:
             codes = tuple(int(p) for p in parts)

@@ -288,9 +288,20 @@ class _LogRecords(logging.Handler):
         self.messages.append(record.getMessage())
 
 
+#: Per-point fields read besides x, y, z: what the class, flag and return filters need.
+_FIELDS = ("classification", "withheld", "overlap", "return_number", "number_of_returns")
+
+
+def _field(pts, name: str) -> np.ndarray:
+    """A per-point field, zeros where the point format lacks it (overlap before format 6)."""
+    if name in pts.point_format.dimension_names:
+        return np.asarray(getattr(pts, name)).astype(np.uint8, copy=False)
+    return np.zeros(len(pts), np.uint8)
+
+
 def _read_records(fh, n: int):
-    """(header, xyz (n, 3), classification (n,)) of the first ``n`` points (-1: all) of an
-    open file, read (and decompressed) a bounded number of points at a time."""
+    """(header, xyz (n, 3), {field: (n,) uint8} of :data:`_FIELDS`) of the first ``n`` points
+    (-1: all) of an open file, read (and decompressed) a bounded number of points at a time."""
     import laspy
 
     parts = []
@@ -302,19 +313,14 @@ def _read_records(fh, n: int):
             if len(pts) == 0:
                 break
             with np.errstate(over="ignore", invalid="ignore"):
-                parts.append(
-                    (
-                        np.asarray(pts.x, dtype=np.float64),
-                        np.asarray(pts.y, dtype=np.float64),
-                        np.asarray(pts.z, dtype=np.float64),
-                        np.asarray(pts.classification),
-                    )
-                )
+                xyz = [np.asarray(getattr(pts, c), dtype=np.float64) for c in "xyz"]
+            parts.append((xyz, [_field(pts, name) for name in _FIELDS]))
             left -= len(pts)
     if not parts:
-        return header, np.empty((0, 3)), np.empty(0, np.uint8)
-    xyz = np.column_stack([np.concatenate([p[k] for p in parts]) for k in range(3)])
-    return header, xyz, np.concatenate([p[3] for p in parts])
+        return header, np.empty((0, 3)), {name: np.empty(0, np.uint8) for name in _FIELDS}
+    xyz = np.column_stack([np.concatenate([p[0][k] for p in parts]) for k in range(3)])
+    fields = {name: np.concatenate([p[1][k] for p in parts]) for k, name in enumerate(_FIELDS)}
+    return header, xyz, fields
 
 
 def _read_file(fh, size: int, path: str, skip_bad_rows: bool):
@@ -343,19 +349,66 @@ def _read_file(fh, size: int, path: str, skip_bad_rows: bool):
     return header, xyz, cls, warnings
 
 
-def _class_filter(path: str, xyz, cls, classes):
-    """(kept xyz, number filtered out); no point left is an error listing the classes."""
+#: Left out by default (``classes=None``), as WhiteboxTools does: noise (low 7, high 18).
+NOISE_CLASSES = (7, 18)
+
+
+def _default_filter(fields) -> tuple[np.ndarray, list[str]]:
+    """The points kept by default: no noise class, not withheld, not overlap; what went."""
+    cls = fields["classification"]
+    noise = np.isin(cls, np.asarray(NOISE_CLASSES, dtype=cls.dtype))
+    withheld = fields["withheld"] != 0
+    overlap = (fields["overlap"] != 0) & ~noise & ~withheld
+    withheld &= ~noise
+    said = [
+        f"{int(k):,} {what}"
+        for k, what in (
+            (noise.sum(), "noise (class 7/18)"),
+            (withheld.sum(), "withheld"),
+            (overlap.sum(), "overlap"),
+        )  # fmt: skip
+        if k
+    ]
+    return ~(noise | withheld | overlap), said
+
+
+def _return_filter(fields, returns: str) -> np.ndarray:
+    if returns == "first":
+        return fields["return_number"] <= 1
+    if returns == "last":
+        return fields["return_number"] >= fields["number_of_returns"]
+    return np.ones(len(fields["return_number"]), dtype=bool)
+
+
+def _class_filter(path: str, xyz, fields, classes, returns="all"):
+    """(kept xyz, number filtered out, info lines). ``classes``: None (the default: noise,
+    withheld and overlap points left out), ``"all"`` or the codes to keep; no point left is an
+    error listing the classes present."""
+    cls = fields["classification"]
+    notes = []
     if classes is None:
-        return xyz, 0
-    keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
+        keep, said = _default_filter(fields)
+        if said:
+            notes.append(f"{path}: left out {', '.join(said)} point(s) by default "
+                         "(--classes all keeps them)")  # fmt: skip
+    elif classes == "all":
+        keep = np.ones(len(cls), dtype=bool)
+    else:
+        keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
+    keep &= _return_filter(fields, returns)
     if not keep.any():
         present, count = np.unique(cls, return_counts=True)
         listing = ", ".join(
             f"{int(c)} ({int(k)} points)" for c, k in zip(present, count, strict=True)
         )
+        if classes is None or classes == "all":
+            raise InputError(f"{path}: no point is left by --returns {returns} (and the default "
+                             f"filters); the classes present are: {listing}")  # fmt: skip
         wanted = ",".join(str(c) for c in classes)
         raise InputError(f"{path}: no point has class {wanted}; the classes present are: {listing}")
-    return xyz[keep], int(len(keep) - keep.sum())
+    if keep.all():
+        return xyz, 0, notes
+    return xyz[keep], int(len(keep) - keep.sum()), notes
 
 
 def _check_coordinates(path: str, xyz, header) -> None:
@@ -374,7 +427,7 @@ def _check_coordinates(path: str, xyz, header) -> None:
         )
 
 
-def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False):
+def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, returns="all"):
     """Read one LAS/LAZ file (or ``stream``) into a FilePoints.
 
     The header's sizes are checked against the file first (:func:`check_layout`); an
@@ -390,7 +443,7 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False):
             header, xyz, cls, warnings = _read_file(fh, size, path, skip_bad_rows)
     if xyz.shape[0] == 0:
         raise InputError(f"{path}: the LAS file holds no points")
-    xyz, n_filtered = _class_filter(path, xyz, cls, classes)
+    xyz, n_filtered, notes = _class_filter(path, xyz, cls, classes, returns)
     _check_coordinates(path, xyz, header)
     crs, problem, crs_warnings = header_crs(header, path)
     return FilePoints(
@@ -400,4 +453,5 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False):
         warnings=crs_warnings + warnings,
         n_bad_rows=0,
         n_filtered=n_filtered,
+        notes=notes,
     )

@@ -31,6 +31,7 @@ class FilePoints:
     warnings: list[str] = field(default_factory=list)
     n_bad_rows: int = 0
     n_filtered: int = 0
+    notes: list[str] = field(default_factory=list)  # info lines (what default filters left out)
 
 
 def first_line(exc: BaseException) -> str:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -39,6 +39,7 @@ class PointCloud:
     n_filtered: int  # LAS points removed by the class filter
     sources: list[str]  # the input paths ("-" for stdin)
     source_of_row: np.ndarray  # (N,) int32 index into sources
+    notes: list[str] = field(default_factory=list)  # info lines of the readers
 
 
 def detect_format(path: str, input_format: str | None) -> str:
@@ -74,20 +75,22 @@ def _check_readable(path: str) -> None:
         raise InputError(f"{path}: cannot read the file (permission denied)")
 
 
-def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, layer=None) -> FilePoints:
+def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, layer=None,
+              returns="all") -> FilePoints:  # fmt: skip
     if path == "-":
         stream = stdin if stdin is not None else sys.stdin.buffer
         if fmt == "csv":
             return read_text("-", stream=stream, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
         if fmt == "las":
-            return read_las("-", stream=stream, classes=classes, skip_bad_rows=skip_bad_rows)
+            return read_las("-", stream=stream, classes=classes, skip_bad_rows=skip_bad_rows,
+                            returns=returns)  # fmt: skip
         raise InputError("-: vector points cannot be read from stdin; give a file name")
     _check_readable(path)
     if fmt == "csv":
         return read_text(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
     if fmt == "vector":
         return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows, layer=layer)
-    return read_las(path, classes=classes, skip_bad_rows=skip_bad_rows)
+    return read_las(path, classes=classes, skip_bad_rows=skip_bad_rows, returns=returns)
 
 
 def _ignored_column_options(path: str, fmt: str, x, y, z) -> list[str]:
@@ -97,9 +100,9 @@ def _ignored_column_options(path: str, fmt: str, x, y, z) -> list[str]:
 
 
 def _check_classes(classes):
-    """The sorted distinct LAS classes to keep, or None for all."""
-    if classes is None:
-        return None
+    """The sorted distinct LAS classes to keep; None (the default filters) or "all" as given."""
+    if classes is None or classes == "all":
+        return classes
     try:
         classes = sorted({int(c) for c in classes}) or None
     except (TypeError, ValueError):
@@ -269,6 +272,7 @@ def read_points(
     to_crs=None,
     stdin=None,
     layer=None,
+    returns="all",
 ) -> PointCloud:
     """Read and merge the points of ``paths`` (a path, "-" for stdin, or a sequence of them).
 
@@ -288,7 +292,7 @@ def read_points(
     target = _parse_crs_option(to_crs, "--to-crs", "to_crs")
 
     formats = [detect_format(p, input_format) for p in sources]
-    if classes is not None and "las" not in formats:
+    if classes not in (None, "all") and "las" not in formats:
         raise InputError(
             "--classes filters LAS/LAZ points, but no input is a LAS/LAZ file", param="classes"
         )
@@ -308,6 +312,7 @@ def read_points(
             skip_bad_rows=skip_bad_rows,
             stdin=stdin,
             layer=layer,
+            returns=returns,
         )
         warnings.extend(_ignored_column_options(path, fmt, x, y, z))
         warnings.extend(fp.warnings)
@@ -327,4 +332,5 @@ def read_points(
         n_filtered=sum(fp.n_filtered for fp in files),
         sources=sources,
         source_of_row=source_of_row,
+        notes=[n for fp in files for n in fp.notes],
     )
