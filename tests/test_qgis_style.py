@@ -1,14 +1,16 @@
 """QGIS style sidecars (--qgis-style): valid QGIS 3 .qml, the right renderer, breaks from the data.
 
-There is no QGIS here: the styles are parsed back and their structure checked against what QGIS
-3 reads (``<qgis version styleCategories>``, ``renderer-v2`` for vector layers,
-``pipe/rasterrenderer`` for rasters).
+The styles are parsed back and their structure checked against what QGIS 3 reads
+(``<qgis version styleCategories>``, ``renderer-v2`` for vector layers, ``pipe/rasterrenderer``
+for rasters); test_gpkg_styles.py has the styles inside a GeoPackage and opens the files in the
+real QGIS where it is installed.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import sqlite3
 from xml.etree import ElementTree as ET
 
 import numpy as np
@@ -168,12 +170,20 @@ def test_tin_style_breaks_from_z_mean(tmp_path, csv, ext, cli):
     import pyogrio
 
     cli.run(csv, "-o", f"tin{ext}", "--qgis-style", "--max-edge", "auto", "-q", cwd=tmp_path)
-    assert os.path.exists(tmp_path / "tin.qml")
     layer = "triangles" if ext == ".gpkg" else None
     _, table = pyogrio.raw.read(tmp_path / f"tin{ext}", layer=layer, read_geometry=False)[2:4]
     fields = list(pyogrio.read_info(tmp_path / f"tin{ext}", layer=layer)["fields"])
     z_mean = np.asarray(table[fields.index("z_mean")], dtype=np.float64)
-    check_graduated(parse(tmp_path / "tin.qml"), "z_mean", z_mean, 10)
+    style = tmp_path / "tin.qml"
+    if ext == ".gpkg":  # the style is inside the GeoPackage, no sidecar
+        assert not os.path.exists(style)
+        con = sqlite3.connect(tmp_path / "tin.gpkg")
+        (text,) = con.execute(
+            "SELECT styleQML FROM layer_styles WHERE f_table_name = 'triangles'"
+        ).fetchone()
+        con.close()
+        style.write_text(text, encoding="utf-8")
+    check_graduated(parse(style), "z_mean", z_mean, 10)
 
 
 def test_cli_styles_refused_without_overwrite(tmp_path, csv, cli):
@@ -191,8 +201,8 @@ def test_cli_styles_refused_without_overwrite(tmp_path, csv, cli):
 
 
 def test_cli_style_clash_is_a_usage_error(tmp_path, csv, cli):
-    r = cli.run(csv, "-o", "x.gpkg", "-o", "x.tif", "--qgis-style", cwd=tmp_path, code=2)
-    assert "x.qml would be written for both x.gpkg and x.tif" in r.output
+    r = cli.run(csv, "-o", "x.shp", "-o", "x.tif", "--qgis-style", cwd=tmp_path, code=2)
+    assert "x.qml would be written for both x.shp and x.tif" in r.output
     assert os.listdir(tmp_path) == ["pts.csv"]
 
 

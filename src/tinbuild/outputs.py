@@ -76,7 +76,8 @@ class Output:
 
 class VectorTinOutput(Output):
     """The TIN's triangles (.shp .gpkg .geojson .fgb); contours as a layer or a sibling file;
-    the triangles' QGIS style."""
+    the QGIS styles: the triangles' ``.qml`` sidecar, or for a GeoPackage one default style per
+    layer inside the file (its ``layer_styles`` table, no sidecar)."""
 
     kind = "vector"
 
@@ -88,7 +89,7 @@ class VectorTinOutput(Output):
 
     def targets(self, contours: bool = True) -> list[str]:
         out = super().targets()
-        if self.job.qgis_style:
+        if self.job.qgis_style and self.driver != "GPKG":  # a GeoPackage holds its styles
             out.append(formats.style_sibling(self.path))
         if contours and self.contours_path is not None:
             out += formats.output_targets(self.contours_path, "vector", self.driver)
@@ -116,6 +117,9 @@ class VectorTinOutput(Output):
                     driver=self.driver,
                     overwrite=job.overwrite,
                 )
+        styles = None
+        if job.qgis_style and self.driver == "GPKG":
+            styles = self._layer_styles(built)
         with sibling:
             info = write_tin(
                 self.path,
@@ -126,11 +130,15 @@ class VectorTinOutput(Output):
                 overwrite=job.overwrite,
                 progress=progress,
                 extra_layers=extra,
+                styles=styles,
             )
         info = dict(info or {})
         if built.contours is not None:
             info["contours"] = self._contours_info(built)
-        if job.qgis_style:
+        if styles is not None:
+            info["styles"] = [f"{self.path} layer_styles {name}" for name in styles]
+            log.info("wrote the QGIS styles of %s into its layer_styles", self.path)
+        elif job.qgis_style:
             info["styles"] = self._write_style(built)
         return info
 
@@ -147,11 +155,11 @@ class VectorTinOutput(Output):
             "seconds": built.contours_seconds,
         }
 
-    def _write_style(self, built: Built) -> list[str]:
-        """A graduated ramp on ``z_mean`` of the written triangles."""
+    def _triangle_style(self, built: Built) -> str | None:
+        """A graduated ramp on ``z_mean`` of the written triangles (None: no elevations)."""
         import numpy as np
 
-        from tinbuild.io.qml import vector_style, write_style
+        from tinbuild.io.qml import vector_style
 
         tin, keep = built.tin, built.keep
         triangles = tin.triangles if keep is None else tin.triangles[keep]
@@ -159,13 +167,39 @@ class VectorTinOutput(Output):
         z_mean = (z[:, 0] + z[:, 1] + z[:, 2]) / 3.0  # as tinbuild.attributes
         z_mean = z_mean[np.isfinite(z_mean)]
         if z_mean.size == 0:
-            log.warning("%s has no elevations: no QGIS style written for it", self.path)
+            log.warning("%s has no elevations: no QGIS style for its triangles", self.path)
+            return None
+        return vector_style(float(z_mean.min()), float(z_mean.max()))
+
+    def _write_style(self, built: Built) -> list[str]:
+        """The triangles' style as the ``.qml`` sidecar of a single-layer output."""
+        from tinbuild.io.qml import write_style
+
+        style = self._triangle_style(built)
+        if style is None:
             return []
         target = formats.style_sibling(self.path)
-        style = vector_style(float(z_mean.min()), float(z_mean.max()))
         write_style(target, style, overwrite=self.job.overwrite)
         log.info("wrote the QGIS style %s", target)
         return [target]
+
+    def _layer_styles(self, built: Built) -> dict[str, str]:
+        """Layer name -> style of every layer of the GeoPackage: triangles (the elevation
+        ramp), edges (breaklines apart), hull (outline), nodes (points), contours (every fifth
+        level thick and labelled)."""
+        from tinbuild.io import qml
+
+        styles = {}
+        triangles = self._triangle_style(built)
+        if triangles is not None:
+            styles["triangles"] = triangles
+        styles.update(nodes=qml.node_style(), edges=qml.edge_style(), hull=qml.hull_style())
+        if built.contours is not None:
+            from tinbuild.io.contours_out import CONTOUR_LAYER
+
+            base = self.job.contour_base if self.job.contour_base is not None else 0.0
+            styles[CONTOUR_LAYER] = qml.contour_style(self.job.contours, base)
+        return styles
 
 
 class DemOutput(Output):

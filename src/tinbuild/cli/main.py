@@ -420,7 +420,8 @@ class _InterruptGuard:
 @click.option(
     "--qgis-style",
     is_flag=True,
-    help="Also write a QGIS style (.qml, an elevation colour ramp) next to each output.",
+    help="Also write QGIS styles: a .qml (an elevation colour ramp) next to each output; "
+    "in a .gpkg, one default style per layer inside the file (table layer_styles).",
 )
 @click.option(
     "--progress",
@@ -464,7 +465,8 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     the DEM, on its grid, as gdaldem defines them (degrees, aspect clockwise from north and nodata
     where flat, hillshade 1..255 Byte), each cell from the plane of the triangle that gives the DEM
     cell its value: the same data cells as the DEM, no lost edge pixel. --qgis-style writes a QGIS
-    style (same name, .qml: an elevation ramp) next to each output.
+    style (same name, .qml: an elevation ramp) next to each output; a .gpkg holds its layers'
+    styles inside (table layer_styles), with no .qml.
 
     --max-edge L peels triangles from the outside inwards while their side on the boundary is longer
     than L: the outline follows the data, and interior triangles stay, however long their edges.

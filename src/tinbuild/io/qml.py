@@ -1,14 +1,14 @@
-"""QGIS layer styles (``.qml`` sidecars) for the TIN and the DEM.
+"""QGIS layer styles: ``.qml`` sidecars for the TIN and the DEM, and the styles of a
+GeoPackage's layers.
 
 QGIS, when it opens a file-based layer, looks for a style file with the same folder and base
 name and the extension ``.qml`` (``QgsMapLayer::styleURI``: ``<folder>/<completeBaseName>.qml``
 of the data source's path, the layer name stripped) and applies it: ``dem.tif`` gets
-``dem.qml``, ``tin.shp`` gets ``tin.qml``. For a GeoPackage the same ``tin.qml`` is offered to
-*every* layer opened from ``tin.gpkg``; the styles written here carry
-``<layerGeometryType>2</layerGeometryType>`` (polygon), so QGIS refuses the triangle style for
-the ``nodes`` (points) and ``edges`` (lines) layers, which keep QGIS's default style. The
-``hull`` layer is a polygon layer without ``z_mean``: with the style applied its features match
-no class and are not drawn (give it a style by hand, or load the layers from the project).
+``dem.qml``, ``tin.shp`` gets ``tin.qml``. For a GeoPackage that one file would be offered to
+*every* layer of ``tin.gpkg``; so a GeoPackage gets no sidecar but one style per layer in its
+``layer_styles`` table (:func:`tinbuild.io.vector_out.write_tin`'s ``styles``), which QGIS
+reads first. Each vector style carries its ``<layerGeometryType>`` (0 points, 1 lines,
+2 polygons): QGIS refuses a style made for another geometry type.
 
 Written here (QGIS 3 style format, ``<qgis version="3.28..." styleCategories=...>``):
 
@@ -21,7 +21,13 @@ Written here (QGIS 3 style format, ``<qgis version="3.28..." styleCategories=...
 - a triangle layer: ``renderer-v2 type="graduatedSymbol"`` on ``z_mean`` (the mean elevation of
   the three vertices, :mod:`tinbuild.attributes`), equal intervals from the minimum to the
   maximum ``z_mean`` of the written triangles (rounded outwards by about a thousandth of the
-  range, so that no triangle falls outside the classes), filled with the DEM's ramp.
+  range, so that no triangle falls outside the classes), filled with the DEM's ramp;
+- the edges layer (:func:`edge_style`): ``categorizedSymbol`` on ``constraint``, breaklines
+  drawn apart from (and above) ordinary edges;
+- the hull (:func:`hull_style`): an outline without fill; the nodes (:func:`node_style`):
+  small points;
+- contour lines (:func:`contour_style`): ``RuleRenderer``, every fifth level thicker and
+  labelled with its ``elev`` (rule-based labels), the others thin.
 
 Every style file is written atomically (:mod:`tinbuild.io.atomic`).
 """
@@ -37,9 +43,15 @@ import numpy as np
 from tinbuild.errors import InputError
 
 __all__ = [
+    "EDGE_CLASSES",
     "QGIS_VERSION",
     "TERRAIN_RAMP",
+    "contour_style",
+    "edge_style",
     "equal_interval_breaks",
+    "hull_style",
+    "index_contour_filter",
+    "node_style",
     "outer_bounds",
     "qml_path",
     "raster_style",
@@ -67,6 +79,8 @@ ASPECT_RAMP = (
     (1.0, (215, 25, 28)),
 )
 DEFAULT_CLASSES = 10
+POINT, LINE, POLYGON = 0, 1, 2
+"""QGIS's geometry types (``<layerGeometryType>`` of a vector style)."""
 
 
 def qml_path(path) -> str:
@@ -244,32 +258,60 @@ def outer_bounds(vmin, vmax) -> tuple[float, float]:
     return a, b
 
 
-def _fill_symbol(parent, name: str, color) -> None:
+_NO_SCALE = "3x:0,0,0,0,0,0"
+
+
+def _symbol(parent, kind: str, name: str, layer_class: str, props: dict, level: int = 0) -> None:
+    """A one-layer QGIS symbol (``kind`` fill, line or marker) with its properties written both
+    as an ``Option`` map (QGIS >= 3.26) and as ``prop`` elements (older QGIS); ``level`` is the
+    layer's drawing pass (used when the renderer draws with symbol levels)."""
     sym = ET.SubElement(
         parent,
         "symbol",
-        {"type": "fill", "name": name, "alpha": "1", "clip_to_extent": "1", "force_rhr": "0",
+        {"type": kind, "name": name, "alpha": "1", "clip_to_extent": "1", "force_rhr": "0",
          "frame_rate": "10", "is_animated": "0"},
     )  # fmt: skip
     layer = ET.SubElement(
-        sym, "layer", {"class": "SimpleFill", "enabled": "1", "locked": "0", "pass": "0"}
+        sym, "layer", {"class": layer_class, "enabled": "1", "locked": "0", "pass": str(level)}
     )
-    props = {
-        "border_width_map_unit_scale": "3x:0,0,0,0,0,0",
-        "color": _rgb(color),
-        "joinstyle": "bevel",
-        "offset": "0,0",
-        "offset_map_unit_scale": "3x:0,0,0,0,0,0",
-        "offset_unit": "MM",
-        "outline_color": "35,35,35,90",
-        "outline_style": "solid",
-        "outline_width": "0.06",
-        "outline_width_unit": "MM",
-        "style": "solid",
-    }
     _options(layer, props)
     for k, v in props.items():  # QGIS < 3.26 reads <prop>
         ET.SubElement(layer, "prop", {"k": k, "v": v})
+
+
+def _fill_props(color, outline=(35, 35, 35, 90), width: float = 0.06, fill: bool = True) -> dict:
+    return {
+        "border_width_map_unit_scale": _NO_SCALE,
+        "color": _rgb(color),
+        "joinstyle": "bevel",
+        "offset": "0,0",
+        "offset_map_unit_scale": _NO_SCALE,
+        "offset_unit": "MM",
+        "outline_color": ",".join(str(v) for v in outline),
+        "outline_style": "solid",
+        "outline_width": f"{width:g}",
+        "outline_width_unit": "MM",
+        "style": "solid" if fill else "no",
+    }
+
+
+def _line_props(color, width: float, style: str = "solid") -> dict:
+    return {
+        "capstyle": "round",
+        "joinstyle": "round",
+        "line_color": _rgb(color),
+        "line_style": style,
+        "line_width": f"{width:g}",
+        "line_width_unit": "MM",
+        "offset": "0",
+        "offset_map_unit_scale": _NO_SCALE,
+        "offset_unit": "MM",
+        "width_map_unit_scale": _NO_SCALE,
+    }
+
+
+def _fill_symbol(parent, name: str, color) -> None:
+    _symbol(parent, "fill", name, "SimpleFill", _fill_props(color))
 
 
 def vector_style(vmin, vmax, attribute: str = "z_mean", classes: int = DEFAULT_CLASSES) -> str:
@@ -281,13 +323,7 @@ def vector_style(vmin, vmax, attribute: str = "z_mean", classes: int = DEFAULT_C
     """
     breaks = equal_interval_breaks(*outer_bounds(vmin, vmax), classes)
     root = _root("Symbology|Rendering")
-    rend = ET.SubElement(
-        root,
-        "renderer-v2",
-        {"type": "graduatedSymbol", "attr": attribute, "graduatedMethod": "GraduatedColor",
-         "symbollevels": "0", "forceraster": "0", "enableorderby": "0",
-         "referencescale": "-1"},
-    )  # fmt: skip
+    rend = _renderer(root, "graduatedSymbol", attr=attribute, graduatedMethod="GraduatedColor")
     ranges = ET.SubElement(rend, "ranges")
     symbols = ET.SubElement(rend, "symbols")
     n = len(breaks) - 1
@@ -310,12 +346,167 @@ def vector_style(vmin, vmax, attribute: str = "z_mean", classes: int = DEFAULT_C
     )
     ET.SubElement(cm, "parameters")
     ET.SubElement(cm, "extraInformation")
+    return _vector_tail(root, rend, POLYGON)  # polygon: QGIS applies it to no other
+
+
+def _vector_tail(root, rend, geometry: int) -> str:
+    """The end of a vector style: blend modes and the geometry type it is made for (QGIS
+    refuses a style of another geometry type)."""
     ET.SubElement(rend, "rotation")
     ET.SubElement(rend, "sizescale")
     ET.SubElement(root, "blendMode").text = "0"
     ET.SubElement(root, "featureBlendMode").text = "0"
-    ET.SubElement(root, "layerGeometryType").text = "2"  # polygon: QGIS applies it to no other
+    ET.SubElement(root, "layerGeometryType").text = str(geometry)
     return _serialise(root)
+
+
+def _renderer(root, kind: str, levels: bool = False, **attributes) -> ET.Element:
+    """The ``renderer-v2`` element; ``levels``: draw with symbol levels (by layer pass)."""
+    base = {"symbollevels": "1" if levels else "0", "forceraster": "0", "enableorderby": "0",
+            "referencescale": "-1"}  # fmt: skip
+    return ET.SubElement(root, "renderer-v2", {"type": kind, **attributes, **base})
+
+
+#: (constraint value, label, colour, width in mm, line style): the edges layer's classes,
+#: drawn in this order (breaklines above ordinary edges).
+EDGE_CLASSES = (
+    ("none", "edge", (150, 150, 150), 0.1, "solid"),
+    ("soft", "soft breakline", (31, 120, 180), 0.5, "dash"),
+    ("hard", "hard breakline", (227, 26, 28), 0.7, "solid"),
+)
+
+
+def edge_style(attribute: str = "constraint") -> str:
+    """The style of the edges layer: categorised on ``attribute`` (``none`` / ``soft`` /
+    ``hard``, :data:`EDGE_CLASSES`): thin grey edges, dashed blue soft and thick red hard
+    breaklines, drawn with symbol levels so that breaklines lie above the other edges."""
+    root = _root("Symbology|Rendering")
+    rend = _renderer(root, "categorizedSymbol", levels=True, attr=attribute)
+    categories = ET.SubElement(rend, "categories")
+    symbols = ET.SubElement(rend, "symbols")
+    for i, (value, label, color, width, style) in enumerate(EDGE_CLASSES):
+        ET.SubElement(
+            categories,
+            "category",
+            {"value": value, "symbol": str(i), "label": label, "render": "true"},
+        )
+        _symbol(symbols, "line", str(i), "SimpleLine", _line_props(color, width, style), i)
+    source = ET.SubElement(rend, "source-symbol")
+    _symbol(source, "line", "0", "SimpleLine", _line_props(EDGE_CLASSES[0][2], 0.1))
+    return _vector_tail(root, rend, LINE)
+
+
+def _single(kind: str, layer_class: str, props: dict, geometry: int) -> str:
+    root = _root("Symbology|Rendering")
+    rend = _renderer(root, "singleSymbol")
+    symbols = ET.SubElement(rend, "symbols")
+    _symbol(symbols, kind, "0", layer_class, props)
+    return _vector_tail(root, rend, geometry)
+
+
+def hull_style() -> str:
+    """The style of the hull layer: its outline only (no fill), dark grey, 0.6 mm."""
+    return _single(
+        "fill", "SimpleFill", _fill_props((0, 0, 0), (50, 50, 50, 255), 0.6, fill=False), POLYGON
+    )
+
+
+def node_style() -> str:
+    """The style of the nodes layer: small dark points (1 mm circles)."""
+    props = {
+        "angle": "0",
+        "color": "40,40,40,255",
+        "name": "circle",
+        "offset": "0,0",
+        "offset_map_unit_scale": _NO_SCALE,
+        "offset_unit": "MM",
+        "outline_color": "255,255,255,255",
+        "outline_style": "solid",
+        "outline_width": "0.1",
+        "outline_width_unit": "MM",
+        "scale_method": "diameter",
+        "size": "1",
+        "size_map_unit_scale": _NO_SCALE,
+        "size_unit": "MM",
+    }
+    return _single("marker", "SimpleMarker", props, POINT)
+
+
+def index_contour_filter(interval: float, base: float = 0.0, every: int = 5, attribute="elev"):
+    """The QGIS expression true on every ``every``-th level ``base + k * interval`` (k a
+    multiple of ``every``: with base 0 and interval 10, the levels 0, 50, 100, ...)."""
+    if not (math.isfinite(interval) and interval > 0 and math.isfinite(base)):
+        raise InputError(f"contour styles need a positive interval, got {interval!r}")
+    k = f'(("{attribute}" - {_num(base)}) / {_num(interval)})'
+    return f"abs({k} - {every} * round({k} / {every})) < 0.001"
+
+
+def contour_style(interval: float, base: float = 0.0, every: int = 5) -> str:
+    """The style of contour lines: a rule-based renderer, every ``every``-th level
+    (:func:`index_contour_filter`) thick and labelled with its ``elev``, the others thin."""
+    index = index_contour_filter(interval, base, every)
+    root = _root("Symbology|Labeling|Rendering")
+    root.set("labelsEnabled", "1")
+    rend = _renderer(root, "RuleRenderer")
+    rules = ET.SubElement(rend, "rules", {"key": "{tinbuild-contours}"})
+    symbols = ET.SubElement(rend, "symbols")
+    brown = (130, 80, 30)
+    for i, (label, rule, width) in enumerate(
+        ((f"index (every {every}th level)", index, 0.6), ("intermediate", "ELSE", 0.2))
+    ):
+        ET.SubElement(
+            rules,
+            "rule",
+            {"key": f"{{tinbuild-contours-{i}}}", "filter": rule, "symbol": str(i),
+             "label": label},
+        )  # fmt: skip
+        _symbol(symbols, "line", str(i), "SimpleLine", _line_props(brown, width))
+    _contour_labels(root, index, brown)
+    return _vector_tail(root, rend, LINE)
+
+
+def _contour_labels(root, rule: str, color) -> None:
+    """Rule-based labels: ``elev`` along the index contours, on the line, with a halo."""
+    labeling = ET.SubElement(root, "labeling", {"type": "rule-based"})
+    rules = ET.SubElement(labeling, "rules", {"key": "{tinbuild-labels}"})
+    r = ET.SubElement(
+        rules, "rule", {"key": "{tinbuild-labels-0}", "filter": rule, "description": "index"}
+    )
+    settings = ET.SubElement(r, "settings", {"calloutType": "simple"})
+    style = ET.SubElement(
+        settings,
+        "text-style",
+        {"fieldName": "elev", "isExpression": "0", "fontSize": "8", "fontSizeUnit": "Point",
+         "textColor": _rgb(color), "textOpacity": "1", "namedStyle": "Regular",
+         "fontWeight": "50", "fontItalic": "0", "multilineHeight": "1"},
+    )  # fmt: skip
+    ET.SubElement(
+        style,
+        "text-buffer",
+        {"bufferDraw": "1", "bufferSize": "0.8", "bufferSizeUnits": "MM",
+         "bufferColor": "255,255,255,255", "bufferOpacity": "1", "bufferNoFill": "1",
+         "bufferJoinStyle": "128"},
+    )  # fmt: skip
+    ET.SubElement(
+        settings,
+        "text-format",
+        {"formatNumbers": "0", "decimals": "3", "plussign": "0", "wrapChar": "",
+         "multilineAlign": "0"},
+    )  # fmt: skip
+    ET.SubElement(
+        settings,
+        "placement",
+        # 3: curved along the line; flags 1: on the line; repeated every 60 mm
+        {"placement": "3", "placementFlags": "1", "repeatDistance": "60",
+         "repeatDistanceUnits": "MM", "maxCurvedCharAngleIn": "25",
+         "maxCurvedCharAngleOut": "-25", "priority": "5", "layerType": "LineGeometry"},
+    )  # fmt: skip
+    ET.SubElement(
+        settings,
+        "rendering",
+        {"drawLabels": "1", "obstacle": "1", "upsidedownLabels": "0", "mergeLines": "0",
+         "displayAll": "0", "scaleVisibility": "0"},
+    )  # fmt: skip
 
 
 def _serialise(root: ET.Element) -> str:

@@ -14,6 +14,8 @@ boundary-control mask ``keep`` keeps) with the attributes of :mod:`tinbuild.attr
   feature per connected piece). GDAL (pyogrio) creates the layers and writes the hull;
   :mod:`tinbuild.io.gpkg` writes the rows of the three big layers straight into the SQLite
   file (the same rows, byte for byte, as GDAL writes them, and their R-tree indexes).
+  With ``styles``, the QGIS style of each layer goes into the table ``layer_styles``
+  (:func:`_write_layer_styles`), where QGIS finds a layer's default style.
 * ``.geojson`` / ``.json`` and ``.fgb``: the triangles layer, through pyogrio.
 
 Outside the shapefile, rings are counter-clockwise (exterior) as RFC 7946 and the OGC simple
@@ -32,7 +34,7 @@ from tinbuild import formats
 from tinbuild._jit import jit
 from tinbuild.errors import InputError, OutputError
 
-__all__ = ["DRIVERS", "EXTENSIONS", "resolve_driver", "write_tin"]
+__all__ = ["DRIVERS", "EXTENSIONS", "LAYER_STYLES", "resolve_driver", "write_tin"]
 
 EXTENSIONS = {e: d for e, (kind, d) in formats.OUTPUT_EXTENSIONS.items() if kind == "vector"}
 """Output extension (lower case) -> GDAL driver (from :mod:`tinbuild.formats`)."""
@@ -41,6 +43,12 @@ DRIVERS = {**formats.drivers_of("vector"), **formats.DRIVER_ALIASES}
 """Accepted ``driver=`` names (case-insensitive) -> GDAL driver."""
 
 SHAPEFILE_SIDECARS = formats.SHAPEFILE_SIDECARS
+
+EDGE_CONSTRAINTS = ("none", "hard", "soft")
+"""The edges layer's ``constraint`` values, by the TIN's edge constraint code 0, 1, 2."""
+
+LAYER_STYLES = "layer_styles"
+"""The GeoPackage table of QGIS layer styles (QGIS applies a layer's ``useAsDefault`` row)."""
 
 
 def resolve_driver(path, driver: str | None = None) -> str:
@@ -240,7 +248,7 @@ def _edge_layer(tin, keep):
         right = np.where(right_kept, right, -1)[rows]
     else:
         rows = np.arange(len(edges))
-    names = np.array(["none", "hard", "soft"])
+    names = np.array(EDGE_CONSTRAINTS)
     constraint = getattr(tin, "edge_constraint", None)
     code = np.zeros(len(rows), np.uint8) if constraint is None else np.asarray(constraint)[rows]
     columns = {
@@ -315,11 +323,13 @@ def _write_gpkg(
     features,
     progress,
     extra_layers=(),
+    styles=None,
 ):
     """The four GeoPackage layers: GDAL makes them, :mod:`tinbuild.io.gpkg` fills the big ones.
 
     ``extra_layers``: further ``(name, wkb, columns, geometry_type)`` layers written by GDAL
-    into the same file, inside the same atomic write (the contours)."""
+    into the same file, inside the same atomic write (the contours); ``styles``: layer name ->
+    QGIS style (``.qml`` text), into ``layer_styles`` inside the same atomic write."""
     from tinbuild.io import gpkg
     from tinbuild.io.atomic import atomic_output
 
@@ -387,9 +397,67 @@ def _write_gpkg(
             _pyogrio_write(target.tmp, name, wkb, cols, gtype, crs_wkt, True, "GPKG")
             seconds["write"] += time.perf_counter() - t0
             features[name] = int(len(wkb))
-        gpkg.check_complete(target.tmp, features)
+        tables = dict(features)
+        if styles:
+            t0 = time.perf_counter()
+            tables[LAYER_STYLES] = _write_layer_styles(target.tmp, styles)
+            seconds["write"] += time.perf_counter() - t0
+        gpkg.check_complete(target.tmp, tables)
         if progress is not None:
             progress(4, 4)
+
+
+def _write_layer_styles(path, styles: dict[str, str]) -> int:
+    """Write ``styles`` (layer name -> QGIS style text) as the GeoPackage's ``layer_styles``
+    table, one default style per layer; returns the number of rows.
+
+    The table is the one QGIS makes when it saves a style into a GeoPackage (the OGR
+    provider's ``saveStyle``): a GDAL table without geometry (so registered in
+    ``gpkg_contents`` as ``attributes``), FID ``id``, the columns ``f_table_catalog``,
+    ``f_table_schema``, ``f_table_name``, ``f_geometry_column``, ``styleName``, ``styleQML``,
+    ``styleSLD``, ``useAsDefault`` (boolean), ``description``, ``owner``, ``ui``,
+    ``update_time``. QGIS takes a layer's style from the row with ``f_table_schema`` '',
+    its table name and geometry column, ``useAsDefault`` first.
+    """
+    import sqlite3
+
+    from tinbuild import __version__
+
+    con = sqlite3.connect(os.fspath(path))
+    try:
+        geometry_column = dict(
+            con.execute("SELECT table_name, column_name FROM gpkg_geometry_columns").fetchall()
+        )
+    finally:
+        con.close()
+    names = list(styles)
+    missing = [n for n in names if n not in geometry_column]
+    if missing:
+        raise OutputError(f"internal error: a style for no layer of {path}: {', '.join(missing)}")
+    n = len(names)
+
+    def texts(values):
+        return np.array(values, dtype=object)
+
+    now = np.datetime64(time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()), "ms")
+    columns = {
+        "f_table_catalog": texts([""] * n),
+        "f_table_schema": texts([""] * n),
+        "f_table_name": texts(names),
+        "f_geometry_column": texts([geometry_column[name] for name in names]),
+        "styleName": texts(names),
+        "styleQML": texts([styles[name] for name in names]),
+        "styleSLD": texts([""] * n),
+        "useAsDefault": np.ones(n, dtype=bool),
+        "description": texts([f"tinbuild {__version__}: {name}" for name in names]),
+        "owner": texts([""] * n),
+        "ui": texts([None] * n),
+        "update_time": np.full(n, now),
+    }
+    _pyogrio_write(
+        path, LAYER_STYLES, None, columns, None, None, True, "GPKG", layer_options={"FID": "id"}
+    )
+    return n
 
 
 # --------------------------------------------------------------------------------------------
@@ -479,6 +547,7 @@ def write_tin(
     overwrite: bool = False,
     progress=None,
     extra_layers=(),
+    styles=None,
 ) -> dict:
     """Write a TIN as a vector dataset.
 
@@ -501,6 +570,9 @@ def write_tin(
     extra_layers
         GeoPackage only: further ``(name, wkb, columns, geometry_type)`` layers written into
         the same file (for example the contours of :mod:`tinbuild.io.contours_out`).
+    styles
+        GeoPackage only: layer name -> QGIS style (``.qml`` text, :mod:`tinbuild.io.qml`),
+        written into the file's ``layer_styles`` table as each layer's default style.
 
     Returns
     -------
@@ -527,6 +599,8 @@ def write_tin(
     extra_layers = tuple(extra_layers or ())
     if extra_layers and driver != "GPKG":
         raise OutputError(f"only a GeoPackage holds several layers, not {driver}")
+    if styles and driver != "GPKG":
+        raise OutputError(f"only a GeoPackage holds layer styles, not {driver}")
     ids, triangles, neighbors, keep_mask = _selection(tin, keep)
     if len(ids) == 0:
         raise OutputError("no triangle to write (every triangle was trimmed)")
@@ -578,6 +652,7 @@ def write_tin(
             features,
             progress,
             extra_layers,
+            styles,
         )
     else:
         crs_wkt = crs_obj.to_wkt() if crs_obj is not None else None
