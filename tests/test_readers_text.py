@@ -246,11 +246,13 @@ def test_merge_keeps_order_and_sources(tmp_path):
 
 
 def test_no_z_column_names_file_and_columns(tmp_path):
-    path = write(tmp_path, "p.csv", "x,y,depth_code\n1,2,3\n")
+    # (one unrecognised numeric column would be taken as z: two are ambiguous)
+    path = write(tmp_path, "p.csv", "x,y,depth_code,quality\n1,2,3,4\n")
     with pytest.raises(InputError) as err:
         read_points([path])
     msg = str(err.value)
-    assert path in msg and "no z column" in msg and "x, y, depth_code" in msg and "--z" in msg
+    assert path in msg and "no z column" in msg and "x, y, depth_code, quality" in msg
+    assert "--z" in msg
 
 
 def test_two_columns_without_header(tmp_path):
@@ -483,3 +485,27 @@ def test_errors_without_a_parameter_have_param_none(tmp_path):
     with pytest.raises(InputError) as err:
         read_points([path])
     assert err.value.param is None
+
+
+def test_lon_lat_columns_in_0_360_warn_as_degrees(tmp_path):
+    """Ship soundings use 0..360 longitudes: |x| > 180 escaped the degree warning."""
+    path = write(tmp_path, "sea.csv", "lon,lat,depth\n350.5,10,1\n351,10.5,2\n352,11,3\n")
+    cloud = read_points([path])
+    assert any(
+        "look like degrees (there is no CRS and the columns of" in w and "named lon/lat" in w
+        for w in cloud.warnings
+    )
+    # the same numbers under projected-looking names: no degree warning
+    plain = write(tmp_path, "plain.csv", "x,y,z\n350.5,10,1\n351,10.5,2\n352,11,3\n")
+    assert not any("degrees" in w for w in read_points([plain]).warnings)
+
+
+def test_the_one_unrecognised_numeric_column_is_z(tmp_path):
+    path = write(tmp_path, "p.csv", "easting,northing,depth,name\n0,0,5,a\n1,0,6,b\n0,1,7,c\n")
+    cloud = read_points([path])
+    assert cloud.xyz[:, 2].tolist() == [5.0, 6.0, 7.0]
+    assert cloud.notes == [f"{path}: no z column named; taking the one other numeric column, "
+                           "'depth', as z"]  # fmt: skip
+    two = write(tmp_path, "two.csv", "x,y,a,b\n0,0,5,1\n1,0,6,2\n0,1,7,3\n")
+    with pytest.raises(InputError, match="no z column found in the header"):
+        read_points([two])

@@ -32,6 +32,7 @@ class FilePoints:
     n_bad_rows: int = 0
     n_filtered: int = 0
     notes: list[str] = field(default_factory=list)  # info lines (what default filters left out)
+    degrees_by_name: bool = False  # x and y come from columns named lon/lat (degrees)
 
 
 def first_line(exc: BaseException) -> str:

@@ -237,8 +237,10 @@ def _merge(sources, files, src_crs, target, warnings):
     return xyz, source_of_row
 
 
-def _unit_notes(xyz, final_crs, warnings) -> None:
-    """A note on feet, and a warning when the coordinates look like degrees."""
+def _unit_notes(xyz, final_crs, warnings, named=()) -> None:
+    """A note on feet, and a warning when the coordinates look like degrees: by their range, or
+    (``named``: the text inputs whose x, y columns are named lon/lat) by their header, 0..360
+    longitudes included."""
     if final_crs is not None:
         unit, _ = crsmod.horizontal_unit(final_crs)
         if "foot" in unit.lower() or "feet" in unit.lower():
@@ -246,17 +248,29 @@ def _unit_notes(xyz, final_crs, warnings) -> None:
                 f"note: {crsmod.crs_label(final_crs)} has its x and y in {unit}; lengths and "
                 f"areas of the TIN are in that unit"
             )
-    if xyz.shape[0] and crsmod.looks_like_degrees(xyz[:, :2], final_crs):
+    if not xyz.shape[0]:
+        return
+    if crsmod.looks_like_degrees(xyz[:, :2], final_crs):
         why = (
             f"the CRS {crsmod.crs_label(final_crs)} is geographic"
             if final_crs is not None
             else "there is no CRS and every |x| <= 180, |y| <= 90"
         )
-        warnings.append(
-            f"the coordinates look like degrees ({why}): a planar TIN in degrees is distorted; "
-            f"use --to-crs to reproject to a projected CRS"
-            + ("" if final_crs is not None else " (after --crs), or --crs if they are not degrees")
-        )
+    elif final_crs is None and named and _degree_range(xyz):
+        why = f"there is no CRS and the columns of {', '.join(named)} are named lon/lat"
+    else:
+        return
+    warnings.append(
+        f"the coordinates look like degrees ({why}): a planar TIN in degrees is distorted; "
+        f"use --to-crs to reproject to a projected CRS"
+        + ("" if final_crs is not None else " (after --crs), or --crs if they are not degrees")
+    )
+
+
+def _degree_range(xyz) -> bool:
+    """Longitudes in -180..360 (both conventions) and latitudes in -90..90."""
+    x, y = xyz[:, 0], xyz[:, 1]
+    return bool(x.min() >= -180 and x.max() <= 360 and np.abs(y).max() <= 90)
 
 
 def read_points(
@@ -323,7 +337,8 @@ def read_points(
     _fill_missing_crs(sources, src_crs, distinct, target, warnings)
     xyz, source_of_row = _merge(sources, files, src_crs, target, warnings)
     final_crs = target if target is not None else (distinct[0] if distinct else None)
-    _unit_notes(xyz, final_crs, warnings)
+    named = [p for p, fp in zip(sources, files, strict=True) if fp.degrees_by_name]
+    _unit_notes(xyz, final_crs, warnings, named)
     return PointCloud(
         xyz=xyz,
         crs=final_crs,

@@ -32,7 +32,7 @@ import os
 import re
 import warnings
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -592,6 +592,7 @@ class _Layout:
     header: list[str] | None
     ncols: int
     cols: np.ndarray  # (3,) int64: 0-based columns of x, y, z
+    notes: list = field(default_factory=list)  # info lines (a z column taken by elimination)
 
 
 def _sample_lines(data: bytes, source: str):
@@ -639,13 +640,11 @@ def _layout(data: bytes, source: str, x, y, z) -> _Layout:
     ncols = len(first_fields)
     if has_header and len(sample) == 1:
         raise InputError(f"{source}: the file has a header ({', '.join(header)}) but no data rows")
-    cols = np.array(
-        [
-            _resolve_column(spec, role, header, ncols, source)
-            for spec, role in ((x, "x"), (y, "y"), (z, "z"))
-        ],
-        dtype=np.int64,
-    )
+    notes: list[str] = []
+    roles = [_resolve_column(spec, role, header, ncols, source)
+             for spec, role in ((x, "x"), (y, "y"))]  # fmt: skip
+    roles.append(_z_column(z, header, ncols, source, roles, sample, delim, decimal_comma, notes))
+    cols = np.array(roles, dtype=np.int64)
     if len(set(cols.tolist())) < 3:
         raise InputError(
             f"{source}: x, y and z must be three different columns (got columns "
@@ -659,7 +658,39 @@ def _layout(data: bytes, source: str, x, y, z) -> _Layout:
         header=header,
         ncols=ncols,
         cols=cols,
+        notes=notes,
     )
+
+
+def _z_column(z, header, ncols, source, xy_cols, sample, delim, decimal_comma, notes) -> int:
+    """The z column: named or recognised as usual; else, in a file with a header, the one
+    numeric column left besides x and y (an info line names it)."""
+    if z is not None or header is None:
+        return _resolve_column(z, "z", header, ncols, source)
+    lowered = [h.strip().lower() for h in header]
+    if any(name in lowered for name in Z_NAMES):
+        return _resolve_column(z, "z", header, ncols, source)
+    row = _split(sample[1], delim) if len(sample) > 1 else []
+    numeric = [k for k, f in enumerate(row) if k not in xy_cols and _is_number(f, decimal_comma)]
+    if len(numeric) != 1:
+        return _resolve_column(z, "z", header, ncols, source)  # the usual error
+    k = numeric[0]
+    notes.append(f"{source}: no z column named; taking the one other numeric column, "
+                 f"{header[k]!r}, as z")  # fmt: skip
+    return k
+
+
+#: Header names that mean degrees of longitude and latitude (also 0..360 longitudes).
+LON_NAMES = ("lon", "long", "longitude", "lng")
+LAT_NAMES = ("lat", "latitude")
+
+
+def degree_columns(lay) -> bool:
+    """Whether the x and y columns are named as longitude and latitude."""
+    if lay.header is None:
+        return False
+    xname, yname = (lay.header[int(c)].strip().lower() for c in lay.cols[:2])
+    return xname in LON_NAMES and yname in LAT_NAMES
 
 
 def _convert_slow(text: bytes, n: int) -> np.ndarray:
@@ -740,6 +771,7 @@ def parse_text_bytes(
     y=None,
     z=None,
     skip_bad_rows: bool = False,
+    layout_out: list | None = None,
 ) -> tuple[np.ndarray, list[str], int]:
     """Parse delimited text into (xyz (N, 3) float64, warnings, n_bad_rows).
 
@@ -751,6 +783,8 @@ def parse_text_bytes(
     if b"\x00" in data[:4096]:
         raise InputError(f"{source}: looks like a binary file, not delimited text")
     lay = _layout(data, source, x, y, z)
+    if layout_out is not None:
+        layout_out.append(lay)
     vals, n_bad, bads = _bad_rows(data, *_parse_data(data, lay))
 
     warnings_out: list[str] = []
@@ -795,7 +829,9 @@ def read_text(path: str, *, stream=None, x=None, y=None, z=None, skip_bad_rows=F
                 data = fh.read()
         except OSError as exc:
             raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
-    xyz, warns, n_bad = parse_text_bytes(data, path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
+    layout: list = []
+    xyz, warns, n_bad = parse_text_bytes(data, path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows,
+                                         layout_out=layout)  # fmt: skip
     crs = None
     crs_problem = None
     if stream is None:
@@ -810,5 +846,12 @@ def read_text(path: str, *, stream=None, x=None, y=None, z=None, skip_bad_rows=F
                 except CRSError as exc:
                     crs_problem = str(exc)
     return FilePoints(
-        xyz=xyz, crs=crs, crs_problem=crs_problem, warnings=warns, n_bad_rows=n_bad, n_filtered=0
+        xyz=xyz,
+        crs=crs,
+        crs_problem=crs_problem,
+        warnings=warns,
+        n_bad_rows=n_bad,
+        n_filtered=0,
+        notes=layout[0].notes,
+        degrees_by_name=degree_columns(layout[0]),
     )
