@@ -1,0 +1,304 @@
+"""Fuzz the command (issue 11): hypothesis writes hostile but realistic text inputs and draws
+option values from the command's real options, runs ``tinbuild`` in-process in a fresh folder
+per example and checks what must hold whatever the input:
+
+- the exit code is 0, 1 or 2, and no Python traceback escapes (click's Result holds no exception
+  but SystemExit), nor a raw numpy warning ("overflow encountered in ...");
+- standard output stays empty (it is for ``--report -`` only);
+- on an error, one line "Error: ..." ends standard error (for 2, click's usage block before it is
+  fine), and the folder is as it was: no output, no temporary (``.NAME.tinbuild-tmp-*``);
+- on success every ``-o`` file exists, no temporary is left, and standard error holds only
+  "Warning: ..." lines.
+
+The budget is bounded (``max_examples`` below, tiny inputs, numba's cache warmed once per module):
+the whole file runs in well under a minute on two cores; ``TINBUILD_FUZZ_EXAMPLES=2000`` makes a
+longer hunt. In CI (``CI=true``) the examples are derandomised, so a run there is reproducible;
+locally each run tries new ones.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from cli_support import run_cli
+
+pytest.importorskip("rasterio")
+pytest.importorskip("pyogrio")
+
+FUZZ = settings(
+    max_examples=int(os.environ.get("TINBUILD_FUZZ_EXAMPLES", "60")),  # more: a longer hunt
+    deadline=None,
+    database=None,  # nothing written outside the test's folders
+    derandomize=os.environ.get("CI") == "true",
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    print_blob=True,
+)
+
+# --- the invariants ---------------------------------------------------------------------------
+
+
+def run_and_check(folder, args, outputs):
+    """Run ``tinbuild *args`` in ``folder`` and assert the invariants; return click's Result."""
+    before = sorted(os.listdir(folder))
+    result = run_cli(*args, code=None, cwd=folder)
+    what = f"tinbuild {' '.join(map(repr, args))}\nexit {result.exit_code}\n{result.output}"
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        import traceback
+
+        raise AssertionError(
+            what + "".join(traceback.format_exception(*result.exc_info))
+        ) from result.exception
+    assert result.exit_code in (0, 1, 2), what
+    event(f"exit {result.exit_code}")  # (pytest --hypothesis-show-statistics)
+    assert "Traceback" not in result.output, what
+    assert not re.search(r"(overflow|invalid value|divide by zero) encountered", result.output), (
+        "a raw numpy warning reached the user\n" + what
+    )
+    assert result.stdout == "", what
+    after = sorted(os.listdir(folder))
+    assert not [name for name in after if "tinbuild-tmp" in name], what
+    if result.exit_code == 0:
+        for name in outputs:
+            assert os.path.isfile(os.path.join(folder, name)), f"{name} missing\n{what}"
+        assert all(line.startswith("Warning: ") for line in result.stderr.splitlines()), what
+        return result
+    lines = result.stderr.rstrip("\n").split("\n")
+    errors = [line for line in lines if line.startswith("Error:")]
+    assert len(errors) == 1 and lines[-1] == errors[0], what
+    assert len(errors[0]) > len("Error: "), what
+    if result.exit_code == 1:  # a data error: only warnings before the error line
+        assert all(line.startswith("Warning: ") for line in lines[:-1]), what
+    assert after == before, f"the folder changed: {before} -> {after}\n{what}"
+    return result
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    """A folder for the examples' folders, after one run that loads every numba kernel."""
+    folder = tmp_path_factory.mktemp("fuzz")
+    warm = folder / "warm"
+    warm.mkdir()
+    rows = "".join(f"{x},{y},{(x * 7 + y * 3) % 5}\n" for x in range(4) for y in range(4))
+    (warm / "p.csv").write_text("x,y,z\n" + rows)
+    args = ["p.csv", "-o", "t.gpkg", "-o", "d.tif", "-o", "m.ply", "--res", "0.5"]
+    run_cli(*args, "--max-edge", "auto", "--contours", "1", "--also", "slope", code=0, cwd=warm)
+    run_cli("p.csv", "-o", "s.xml", "--tolerance", "0.1", "--duplicates", "mean", code=0, cwd=warm)
+    return folder
+
+
+def fresh(base) -> str:
+    return tempfile.mkdtemp(dir=base, prefix="ex-")
+
+
+# --- (a) text inputs ------------------------------------------------------------------------------
+
+HEADERS = [
+    ("x", "y", "z"),
+    ("X", "Y", "Z"),
+    ("easting", "northing", "elevation"),
+    ("lon", "lat", "alt"),
+    ("E", "N", "H"),
+    ("x", "y"),
+    ("x", "y", "z", "intensity"),
+    ("a", "b", "c"),
+    ("x", "x", "z"),
+    ("", "", ""),
+    None,  # no header line
+]
+SEPARATORS = [",", ";", "\t", " ", "  ", ", ", "|"]
+EXTREME = ["1e75", "-1e75", "1e15", "1e-300", "5e-324", "2.2250738585072014e-308", "0", "-0",
+           "nan", "NaN", "inf", "-inf", "Infinity", "1e400", "-1e400"]  # fmt: skip
+# Left out: values beyond about 1e76, whose products of four overflow (1e154 and more failed:
+# 1e200, 1e308, 1.7976931348623157e308). Known bug (issue 11, "Accepted although wrong"): such an
+# x, y or z is accepted -- the sweep is exact, scaled by a power of two -- but the triangles'
+# attributes overflow: raw numpy "overflow encountered in multiply" / "invalid value encountered
+# in subtract" warnings reach the user and area_2d, slope_deg ... are written as inf / nan, exit
+# 0 (a .shp output then fails with exit 1). Put them in EXTREME once they are refused or
+# computed without overflow.
+GARBAGE = ["", "abc", "1.2.3", "1e", "--1", "+-2", "0x10", "1_000", "١٢", "\x00", "\udcff", "½",
+           '"1"', "'2'", "1 e3", ".", "-"]  # fmt: skip
+
+ordinary = st.one_of(
+    st.integers(-50, 50).map(str),
+    st.floats(-100, 100, allow_nan=False).map(repr),
+    st.floats(-100, 100, allow_nan=False).map(lambda v: f"{v:.3f}"),
+)
+token = st.one_of(ordinary, ordinary, ordinary, st.sampled_from(EXTREME), st.sampled_from(GARBAGE))
+
+
+@st.composite
+def text_files(draw):
+    """(file name, bytes): a delimited text file as found in the wild, and sometimes not.
+
+    A third of the files are "clean" (a header the reader knows or none, a common separator, at
+    least three rows of numbers, as many as the columns): these mostly build a TIN, so the
+    writers are fuzzed too; a third are clean but for one extreme or garbage cell; the others
+    mix extreme numbers, garbage, rows of the wrong length and headers that name nothing the
+    reader knows.
+    """
+    mode = draw(st.sampled_from(["clean", "one odd cell", "messy"]))
+    clean = mode != "messy"
+    header = draw(st.sampled_from(HEADERS[:5] + [None] if clean else HEADERS))
+    sep = draw(st.sampled_from(SEPARATORS[:4] if clean else SEPARATORS))
+    ncols = len(header) if header else draw(st.integers(2, 4))
+    if clean:  # numbers in every cell, as many as the header says
+        cells, width, least = ordinary, st.just(ncols), 3
+    else:
+        cells, width, least = token, st.integers(max(1, ncols - 1), ncols + 1), 0
+    row = width.flatmap(lambda k: st.lists(cells, min_size=k, max_size=k))
+    rows = draw(st.lists(row, min_size=least, max_size=9))
+    if mode == "one odd cell":  # one extreme or garbage value among good numbers
+        i, j = draw(st.integers(0, len(rows) - 1)), draw(st.integers(0, ncols - 1))
+        rows[i][j] = draw(token)
+    decimal_comma = draw(st.booleans()) and sep in (";", "\t", " ")
+    lines = [sep.join(header)] if header else []
+    for cells_of_row in rows:
+        if decimal_comma:
+            cells_of_row = [t.replace(".", ",") for t in cells_of_row]
+        lines.append(sep.join(cells_of_row) + (sep if draw(st.integers(0, 9)) == 0 else ""))
+    for _ in range(draw(st.integers(0, 2))):  # blank lines anywhere
+        lines.insert(draw(st.integers(0, len(lines))), draw(st.sampled_from(["", " ", "\t"])))
+    newline = draw(st.sampled_from(["\n", "\r\n"]))
+    text = newline.join(lines) + (newline if draw(st.booleans()) else "")
+    data = text.encode("utf-8", "surrogateescape")  # "\udcff" is the byte 0xff: not UTF-8
+    if draw(st.integers(0, 4)) == 0:
+        data = b"\xef\xbb\xbf" + data  # a UTF-8 byte order mark
+    ext = draw(st.sampled_from([".csv", ".txt", ".xyz", ".pts"]))
+    return "points" + ext, data
+
+
+# what to build from a fuzzed file: DEMs always on a bounded grid (see BOUNDED below)
+TEXT_RUNS = [
+    ["-o", "t.gpkg"],
+    ["-o", "t.shp", "--max-edge", "auto"],
+    ["-o", "t.fgb", "--contours", "1"],
+    ["-o", "d.tif", "--res", "1", "--bounds", "-50", "-50", "50", "50"],
+    ["-o", "s.xml", "-o", "m.ply", "--duplicates", "mean"],
+    ["-o", "t.geojson", "--skip-bad-rows", "--tolerance", "0.5"],
+    ["-o", "m.2dm", "--duplicates", "error"],
+]
+
+
+@FUZZ
+@given(file=text_files(), run=st.sampled_from(TEXT_RUNS))
+def test_fuzzed_text_inputs(base, file, run):
+    folder = fresh(base)
+    name, data = file
+    with open(os.path.join(folder, name), "wb") as f:
+        f.write(data)
+    outputs = [run[i + 1] for i, a in enumerate(run) if a == "-o"]
+    run_and_check(folder, [name, *run], outputs)
+
+
+# --- (b) option values -------------------------------------------------------------------------
+
+POINTS = "x,y,z\n" + "".join(
+    f"{x},{y},{z}\n"
+    for x, y, z in [
+        (0, 0, 1),
+        (10, 0, 2),
+        (10, 10, 3),
+        (0, 10, 2),
+        (5, 5, 8),
+        (2, 7, 4),
+        (8, 3, 5),
+        (5, 5, 9),
+        (60, 5, 1),
+    ]  # fmt: skip
+)
+
+NUMBERS = ["1", "2.5", "0.5", "10", "100", "0", "-1", "1e-9", "1e9", "nan", "inf", "-inf", "abc",
+           "", "1,5", "1e400", "5e-324"]  # fmt: skip
+VECTOR_EXTS = ["gpkg", "shp", "geojson", "fgb"]
+RASTER_EXTS = ["tif", "asc"]
+OTHER_EXTS = ["xml", "ply", "obj", "2dm", "txt", "dat", ""]
+DRIVERS = ["GPKG", "GeoJSON", "ESRI Shapefile", "FlatGeobuf", "GTiff", "AAIGrid", "LandXML",
+           "PLY", "OBJ", "2DM", "gtiff", "XYZ", ""]  # fmt: skip
+CREATION = ["COMPRESS=LZW", "COMPRESS=DEFLATE", "TILED=YES", "BLOCKXSIZE=7", "FOO=BAR",
+            "COMPRESS=NOPE", "NOEQUALS", "=1", "PREDICTOR=2", "compress=zstd"]  # fmt: skip
+
+# BOUNDED: the size of a DEM grid is not checked against the memory or the time it takes
+# (issue 11, "Hangs and runaway memory": a near-degenerate extent or a fine --res on a wide one
+# runs for minutes). Every fuzzed DEM therefore gets a --bounds box of at most 200 x 200 and a
+# --res of at least 0.5 (400 x 400 cells at most) -- or a value that is refused before the work.
+BOUNDS = [["0", "0", "10", "10"], ["-100", "-100", "100", "100"], ["5", "5", "5.5", "5.5"],
+          ["10", "0", "0", "10"], ["0", "0", "nan", "1"], ["0", "0", "1"],
+          ["a", "b", "c", "d"]]  # fmt: skip
+DEM_RES = ["0.5", "1", "2.5", "10", "1000", "0", "-1", "nan", "inf", "abc", "1e-300"]
+
+
+def option(name, values):
+    return st.sampled_from(values).map(lambda v: [name, v])
+
+
+def flags(name):
+    return st.just([name])
+
+
+@st.composite
+def command_lines(draw):
+    """(arguments after the input, the -o names)."""
+    exts = draw(st.lists(st.sampled_from(VECTOR_EXTS + RASTER_EXTS + OTHER_EXTS), min_size=1,
+                         max_size=3))  # fmt: skip
+    outputs = [f"out{i}.{ext}" if ext else f"out{i}" for i, ext in enumerate(exts)]
+    args = [a for o in outputs for a in ("-o", o)]
+    if any(ext in RASTER_EXTS for ext in exts) or draw(st.integers(0, 5)) == 0:
+        args += [
+            "--bounds",
+            *draw(st.sampled_from(BOUNDS)),
+            "--res",
+            draw(st.sampled_from(DEM_RES)),
+        ]
+    extra = st.one_of(
+        option("--tolerance", NUMBERS),
+        option("--max-edge", [*NUMBERS, "auto", "AUTO", "Auto "]),
+        option("--nodata", [*NUMBERS, "-9999", "255", "NaN"]),
+        option("--classes", ["2", "2,9", "256", "-1", "a", "", "2,,3"]),
+        option("--co", CREATION),
+        option("--duplicates", ["first", "last", "min", "max", "mean", "error", "median", ""]),
+        option("--contours", NUMBERS),
+        option("--contour-base", NUMBERS),
+        option("-f", DRIVERS),
+        option("-t", ["float32", "float64", "int16"]),
+        flags("--tap"),
+        flags("--overwrite"),
+        flags("--skip-bad-rows"),
+    )
+    for more in draw(st.lists(extra, max_size=4)):
+        args += more
+    return args, outputs
+
+
+# DEMs only with a bounded grid (BOUNDED above): the driver -f could make any output a DEM
+def bounded(line) -> bool:
+    args, outputs = line
+    return "--bounds" in args or not any(
+        a == "-f" and args[i + 1].lower() in ("gtiff", "aaigrid") for i, a in enumerate(args)
+    )
+
+
+@FUZZ
+@given(line=command_lines().filter(bounded))
+def test_fuzzed_option_values(base, line):
+    folder = fresh(base)
+    with open(os.path.join(folder, "p.csv"), "w") as f:
+        f.write(POINTS)
+    args, outputs = line
+    run_and_check(folder, ["p.csv", *args], outputs)
+
+
+@FUZZ
+@given(file=text_files(), line=command_lines().filter(bounded))
+def test_fuzzed_files_with_fuzzed_options(base, file, line):
+    folder = fresh(base)
+    name, data = file
+    with open(os.path.join(folder, name), "wb") as f:
+        f.write(data)
+    args, outputs = line
+    run_and_check(folder, [name, *args], outputs)
