@@ -113,14 +113,11 @@ HEADERS = [
 ]
 SEPARATORS = [",", ";", "\t", " ", "  ", ", ", "|"]
 EXTREME = ["1e75", "-1e75", "1e15", "1e-300", "5e-324", "2.2250738585072014e-308", "0", "-0",
-           "nan", "NaN", "inf", "-inf", "Infinity", "1e400", "-1e400"]  # fmt: skip
-# Left out: values beyond about 1e76, whose products of four overflow (1e154 and more failed:
-# 1e200, 1e308, 1.7976931348623157e308). Known bug (issue 11, "Accepted although wrong"): such an
-# x, y or z is accepted -- the sweep is exact, scaled by a power of two -- but the triangles'
-# attributes overflow: raw numpy "overflow encountered in multiply" / "invalid value encountered
-# in subtract" warnings reach the user and area_2d, slope_deg ... are written as inf / nan, exit
-# 0 (a .shp output then fails with exit 1). Put them in EXTREME once they are refused or
-# computed without overflow.
+           "nan", "NaN", "inf", "-inf", "Infinity", "1e400", "-1e400", "1e154", "1e200", "1e308",
+           "-1e308", "1.7976931348623157e308"]  # fmt: skip
+# Values beyond about 1e154 (products of four overflow) were accepted with raw numpy overflow
+# warnings and inf / nan attributes (issue 11): x and y beyond 1e150 are now refused naming the
+# limit, and a huge z is computed without overflow (they are in EXTREME since).
 GARBAGE = ["", "abc", "1.2.3", "1e", "--1", "+-2", "0x10", "1_000", "١٢", "\x00", "\udcff", "½",
            '"1"', "'2'", "1 e3", ".", "-"]  # fmt: skip
 
@@ -223,10 +220,10 @@ DRIVERS = ["GPKG", "GeoJSON", "ESRI Shapefile", "FlatGeobuf", "GTiff", "AAIGrid"
 CREATION = ["COMPRESS=LZW", "COMPRESS=DEFLATE", "TILED=YES", "BLOCKXSIZE=7", "FOO=BAR",
             "COMPRESS=NOPE", "NOEQUALS", "=1", "PREDICTOR=2", "compress=zstd"]  # fmt: skip
 
-# BOUNDED: the size of a DEM grid is not checked against the memory or the time it takes
-# (issue 11, "Hangs and runaway memory": a near-degenerate extent or a fine --res on a wide one
-# runs for minutes). Every fuzzed DEM therefore gets a --bounds box of at most 200 x 200 and a
-# --res of at least 0.5 (400 x 400 cells at most) -- or a value that is refused before the work.
+# BOUNDED: a DEM grid beyond --max-grid-cells (2^32 cells) is refused before the work, but a
+# legal grid of a billion cells still takes minutes: to keep the budget, every fuzzed DEM gets a
+# --bounds box of at most 200 x 200 and a --res of at least 0.5 (400 x 400 cells at most) -- or
+# a value that is refused before the work. (The refusals themselves: tests/test_cli_faults.py.)
 BOUNDS = [["0", "0", "10", "10"], ["-100", "-100", "100", "100"], ["5", "5", "5.5", "5.5"],
           ["10", "0", "0", "10"], ["0", "0", "nan", "1"], ["0", "0", "1"],
           ["a", "b", "c", "d"]]  # fmt: skip
