@@ -43,3 +43,17 @@ def load_found(name):
     with open(DATA / "found" / name, newline="") as f:
         rows = list(csv.reader(f))[1:]
     return np.array([[float(r[0]), float(r[1])] for r in rows], dtype=np.float64)
+
+
+def float_side_lengths(points, triangles):
+    """(T, 3) 2D side lengths as tinbuild.trim defines them (``--max-edge``, ``--concavity`` and
+    the ``max_edge`` attribute): the double ``sqrt(dx*dx + dy*dy)``, side k from vertex k to
+    vertex k + 1."""
+    p = np.asarray(points, dtype=np.float64)
+    out = np.empty((len(triangles), 3))
+    for k in range(3):
+        a, b = triangles[:, k], triangles[:, (k + 1) % 3]
+        dx = p[b, 0] - p[a, 0]
+        dy = p[b, 1] - p[a, 1]
+        out[:, k] = np.sqrt(dx * dx + dy * dy)
+    return out

@@ -150,10 +150,11 @@ def test_classes_without_las(tmp_path):
     assert "--classes" in msg
 
 
-def test_nothing_left_after_trimming(tmp_path):
+@pytest.mark.parametrize("option", ["--max-edge", "--concavity"])
+def test_nothing_left_after_trimming(tmp_path, option):
     name = csv(tmp_path, "p.csv", "x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n")
-    msg = fail(tmp_path, [name, "--max-edge", "1", "-o", "t.gpkg"])
-    assert "no triangle is left" in msg
+    msg = fail(tmp_path, [name, option, "1", "-o", "t.gpkg"])
+    assert f"no triangle is left after {option}" in msg
 
 
 def test_like_is_not_a_raster(tmp_path):

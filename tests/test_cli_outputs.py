@@ -39,7 +39,7 @@ BOUNDS = [str(v) for v in (X0, Y0, X0 + 100.0, Y0 + 100.0)]
         (["dem.asc"], ["--res", "5", "--nodata", "-1"]),
         (
             ["l.gpkg", "l.tif"],
-            ["--res", "1", "--max-edge", "auto", "--report", "l.json", "--verify"],
+            ["--res", "1", "--concavity", "auto", "--report", "l.json", "--verify"],
         ),
         pytest.param(
             ["d.tif"],

@@ -45,7 +45,7 @@ def test_help_imports_nothing_heavy_and_is_fast():
     assert lines["HEAVY"].strip() == "", f"--help imported {lines['HEAVY']}"
     # In-process import + help; the whole interpreter start is checked below.
     assert float(lines["SECONDS"]) < 0.5
-    assert "pixel-is-area" in out.stdout and "--max-edge auto" in out.stdout
+    assert "pixel-is-area" in out.stdout and "--concavity L peels" in out.stdout
 
 
 def test_help_via_console_script_is_fast():
@@ -84,6 +84,8 @@ def test_version(cli):
         (["--nodata", "none", "-o", "d.tif"], "neither a number nor 'nan'"),
         (["--max-edge", "long", "-o", "t.gpkg"], "neither a length nor 'auto'"),
         (["--max-edge", "0", "-o", "t.gpkg"], "positive"),
+        (["--concavity", "long", "-o", "t.gpkg"], "neither a length nor 'auto'"),
+        (["--concavity", "-2", "-o", "t.gpkg"], "positive"),
         (["--duplicates", "median", "-o", "t.gpkg"], "median"),
         (["--tolerance", "-1", "-o", "t.gpkg"], "--tolerance"),
         (["-o", "t.xyz"], "cannot tell the output format"),
@@ -223,7 +225,7 @@ def test_help_states_the_auto_rules_of_the_library(cli):
 
     text = cli.run("--help", code=None).output
     factor = f"{trim.AUTO_EDGE_FACTOR:g}"
-    assert f"--max-edge auto uses L = {factor} x the median" in " ".join(text.split())
+    assert f"auto, for either, is L = {factor} x the median" in " ".join(text.split())
     assert "rounded down to 1, 2 or 5 x 10^k" in " ".join(text.split())
 
 

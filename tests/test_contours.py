@@ -617,15 +617,15 @@ def test_same_crossings_as_gdal_contour_on_the_grid_edges(tmp_path):
 
 def test_real_lidar_trimmed(tmp_path):
     """simple.las (PDAL's test data; z in hundredths, so some vertices sit exactly on levels),
-    trimmed with --max-edge auto: every invariant holds against brute force."""
+    trimmed with --concavity auto: every invariant holds against brute force."""
     from tinbuild.io.readers import read_points
     from tinbuild.trim import trim
 
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     cloud = read_points([os.path.join(repo, "sample_data", "simple.las")])
     tin = tinbuild.triangulate(cloud.xyz)
-    keep, report = trim(tin.points, tin.triangles, tin.neighbors, max_edge="auto", clip=None)
-    assert report.removed_max_edge > 0
+    keep, report = trim(tin.points, tin.triangles, tin.neighbors, concavity="auto", clip=None)
+    assert report.removed_concavity > 0
     lines = contour_lines(tin, 2.5, keep=keep)
     assert np.isin(tin.points[:, 2], lines.levels).any()
     assert len(lines) > 100 and lines.closed.any() and not lines.closed.all()
@@ -639,7 +639,7 @@ def test_run_contours_follow_the_trimmed_tin(tmp_path, rng):
     with open(tmp_path / "p.csv", "a") as f:  # two far outliers make long hull slivers
         f.write("500.0,50.0,155.0\n-400.0,50.0,-115.0\n")
     result = run(Job(inputs=[tmp_path / "p.csv"], outputs=[tmp_path / "t.gpkg"], contours=5,
-                     max_edge="auto"))  # fmt: skip
+                     concavity="auto"))  # fmt: skip
     fields, lines, _ = read_layer(tmp_path / "t.gpkg", "contours")
     _, hull, _ = read_layer(tmp_path / "t.gpkg", "hull")
     area = shapely.union_all(hull)
@@ -652,7 +652,7 @@ def test_run_contours_follow_the_trimmed_tin(tmp_path, rng):
             ends = shapely.points(shapely.get_coordinates(line)[[0, -1]])
             assert shapely.distance(ends, edge).max() < 1e-9
     # the Result's contours are traced on the kept triangles
-    assert result.trim_report.removed_max_edge > 0 and len(result.contours) == len(lines)
+    assert result.trim_report.removed_concavity > 0 and len(result.contours) == len(lines)
     check_contours(result.tin, result.contours, keep=result.keep)
 
 

@@ -239,7 +239,7 @@ def test_run_landxml_with_other_outputs_trimmed_and_reported(tmp_path):
         Job(
             inputs=[MEUSE],
             outputs=[tmp_path / "m.xml", tmp_path / "m.ply", tmp_path / "m.gpkg"],
-            max_edge="auto",
+            concavity="auto",
             report=tmp_path / "r.json",
         )
     )
@@ -248,7 +248,7 @@ def test_run_landxml_with_other_outputs_trimmed_and_reported(tmp_path):
     assert by_path["m.xml"]["kind"] == "landxml" and by_path["m.xml"]["driver"] == "LandXML"
     assert by_path["m.ply"]["kind"] == "mesh" and by_path["m.ply"]["driver"] == "PLY"
     written = report["counts"]["triangles_written"]
-    assert report["counts"]["trimmed_max_edge"] > 0
+    assert report["counts"]["trimmed_concavity"] > 0
     assert by_path["m.xml"]["faces"] == written == by_path["m.gpkg"]["features"]["triangles"]
     assert written == int(result.keep.sum()) < len(result.tin.triangles)
     assert result.written == [str(tmp_path / n) for n in ("m.xml", "m.ply", "m.gpkg", "r.json")]

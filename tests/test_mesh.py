@@ -252,11 +252,11 @@ def test_row_format_mixes_ints_floats_and_literals():
 
 def test_run_meshes_trimmed_like_the_tin(tmp_path):
     outputs = [tmp_path / f"m.{ext}" for ext in ("ply", "obj", "2dm", "gpkg")]
-    result = run(Job(inputs=[MEUSE], outputs=outputs, max_edge="auto", report=tmp_path / "r.json"))
+    result = run(Job(inputs=[MEUSE], outputs=outputs, concavity="auto", report=tmp_path / "r.json"))
     report = json.loads((tmp_path / "r.json").read_text())
     by_path = {os.path.basename(o["path"]): o for o in report["outputs"]}
     written = report["counts"]["triangles_written"]
-    assert report["counts"]["trimmed_max_edge"] > 0
+    assert report["counts"]["trimmed_concavity"] > 0
     assert written == int(result.keep.sum())
     kept = result.tin.triangles[result.keep]
     for ext in ("ply", "obj", "2dm"):

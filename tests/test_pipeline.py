@@ -87,8 +87,8 @@ def test_run_in_a_thread_writes_the_same(tmp_path):
 
 def test_report_is_what_the_command_writes(tmp_path):
     a, b = tmp_path / "a.gpkg", tmp_path / "b.gpkg"
-    result = run(Job(inputs=[MEUSE], outputs=[a], max_edge="auto", report=tmp_path / "a.json"))
-    r = CliRunner().invoke(cli, [MEUSE, "-o", str(b), "--max-edge", "auto", "--report", "-"])
+    result = run(Job(inputs=[MEUSE], outputs=[a], concavity="auto", report=tmp_path / "a.json"))
+    r = CliRunner().invoke(cli, [MEUSE, "-o", str(b), "--concavity", "auto", "--report", "-"])
     assert r.exit_code == 0, r.output
     from_cli = json.loads(r.stdout)
     from_file = json.loads((tmp_path / "a.json").read_text())
@@ -98,7 +98,7 @@ def test_report_is_what_the_command_writes(tmp_path):
         doc.pop("outputs")
         doc["breaklines"].pop("seconds")
     assert from_cli == from_result == from_file
-    assert from_file["counts"]["trimmed_max_edge"] > 0
+    assert from_file["counts"]["trimmed_concavity"] > 0
     assert result.written == [str(a), str(tmp_path / "a.json")]
 
 
@@ -210,7 +210,7 @@ def test_progress_reports_each_output(tmp_path):
 
 def test_steps_run_one_by_one(tmp_path):
     """Each step is a function of the run state: here the first ones, then the last, alone."""
-    job = Job(inputs=[MEUSE], outputs=[tmp_path / "t.gpkg"], max_edge=300.0)
+    job = Job(inputs=[MEUSE], outputs=[tmp_path / "t.gpkg"], concavity=300.0)
     state = RunState(job=job, result=Result(job=job))
     state.plan = job.validate()
     names = [s.__name__ for s in STEPS]
@@ -226,7 +226,7 @@ def test_steps_run_one_by_one(tmp_path):
     assert len(state.result.tin.triangles) == 296
     trim(state)
     kept = int(state.result.keep.sum())
-    assert 0 < kept < 296 and state.result.trim_report.removed_max_edge == 296 - kept
+    assert 0 < kept < 296 and state.result.trim_report.removed_concavity == 296 - kept
     grid(state)
     assert state.result.grid is None  # no DEM output
     contours(state)

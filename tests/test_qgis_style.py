@@ -169,7 +169,7 @@ def csv(tmp_path, hill):
 def test_tin_style_breaks_from_z_mean(tmp_path, csv, ext, cli):
     import pyogrio
 
-    cli.run(csv, "-o", f"tin{ext}", "--qgis-style", "--max-edge", "auto", "-q", cwd=tmp_path)
+    cli.run(csv, "-o", f"tin{ext}", "--qgis-style", "--concavity", "auto", "-q", cwd=tmp_path)
     layer = "triangles" if ext == ".gpkg" else None
     _, table = pyogrio.raw.read(tmp_path / f"tin{ext}", layer=layer, read_geometry=False)[2:4]
     fields = list(pyogrio.read_info(tmp_path / f"tin{ext}", layer=layer)["fields"])

@@ -35,7 +35,7 @@ def test_readme_example_runs(k, tmp_path, monkeypatch):
     if k == 0:
         assert lines[0] == "['meuse.tif', 'meuse.gpkg']"
         built, kept = (int(v) for v in lines[1].split())
-        assert built == 296 and 0 < kept < built  # max_edge auto peels some
+        assert built == 296 and 0 < kept < built  # concavity auto peels some
         assert lines[2].endswith("(50.0, 50.0)")
         assert int(lines[3]) == kept
         assert os.path.getsize("meuse.gpkg") > 0 and os.path.getsize("meuse.tif") > 0

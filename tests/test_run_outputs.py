@@ -298,7 +298,7 @@ def test_dem_ascii_grid_default_float32(plane):
 
 
 def test_vector_and_dem_from_one_trimmed_tin_with_report(plane, tmp_path):
-    # A concave cloud: an L shape, so max_edge peels the hull triangles over the notch.
+    # A concave cloud: an L shape, so concavity peels the hull triangles over the notch.
     xyz = plane["xyz"]
     lshape = xyz[~((xyz[:, 0] > X0 + 50) & (xyz[:, 1] > Y0 + 50))]
     csv = tmp_path / "l.csv"
@@ -309,7 +309,7 @@ def test_vector_and_dem_from_one_trimmed_tin_with_report(plane, tmp_path):
             outputs=[tmp_path / "l.gpkg", tmp_path / "l.tif"],
             res=1,
             crs=CRS,
-            max_edge="auto",
+            concavity="auto",
             report=tmp_path / "l.json",
             verify=True,
         )
@@ -322,9 +322,9 @@ def test_vector_and_dem_from_one_trimmed_tin_with_report(plane, tmp_path):
     hull = spatial.ConvexHull(lshape[:, :2])
     assert counts["hull_vertices"] == len(hull.vertices)
     assert counts["triangles"] == 2 * len(lshape) - 2 - len(hull.vertices)
-    assert counts["trimmed_max_edge"] > 0
+    assert counts["trimmed_concavity"] > 0 and counts["trimmed_max_edge"] == 0
     assert counts["trimmed_clip"] == 0
-    kept = counts["triangles"] - counts["trimmed_max_edge"]
+    kept = counts["triangles"] - counts["trimmed_concavity"]
     assert counts["triangles_written"] == kept == int(result.keep.sum())
     assert result.report["counts"] == counts
     with fiona.open(tmp_path / "l.gpkg", layer="triangles") as src:
@@ -339,8 +339,9 @@ def test_vector_and_dem_from_one_trimmed_tin_with_report(plane, tmp_path):
     cpp = report["comparisons_per_point"]
     assert 0 <= cpp["min"] <= cpp["avg"] <= cpp["max"]
     assert report["flips"] >= 0 and report["flip_tests"] >= report["flips"]
-    assert report["max_edge"]["auto"] is True and report["max_edge"]["value"] > 0
-    assert report["max_edge"]["value"] == result.trim_report.max_edge
+    assert report["concavity"]["auto"] is True and report["concavity"]["value"] > 0
+    assert report["concavity"]["value"] == result.trim_report.concavity
+    assert report["max_edge"] is None
     assert report["crs"]["epsg"] == 32631
     assert {o["path"] for o in report["outputs"]} == {
         str(tmp_path / "l.gpkg"),

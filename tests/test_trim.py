@@ -1,4 +1,5 @@
-"""Boundary control: max-edge peeling from the outside, the automatic length, clipping."""
+"""Boundary control: --concavity peeling from the outside, --max-edge (every triangle with a long
+side), the automatic length, clipping."""
 
 import math
 
@@ -8,6 +9,7 @@ import pytest
 import shapely
 from shapely.geometry import mapping
 
+from conftest import float_side_lengths
 from tinbuild.errors import InputError
 from tinbuild.io.lines_in import read_clip_polygons
 from tinbuild.trim import (
@@ -15,6 +17,7 @@ from tinbuild.trim import (
     TrimReport,
     auto_max_edge,
     clip_mask,
+    concavity_mask,
     max_edge_mask,
     neighbors_after_trim,
     trim,
@@ -128,34 +131,34 @@ CHAIN_TRIANGLES = np.array([[0, 1, 2], [0, 2, 3], [0, 4, 1], [0, 5, 4], [4, 5, 1
 def test_chain_of_peeling():
     nbr = neighbors_of(CHAIN_TRIANGLES)
     # L = 2: S1a, S1b go (hull sides 6.02), which exposes 0-4 and 4-1 (3.04): S2 goes too
-    keep = max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, 2.0)
+    keep = concavity_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, 2.0)
     assert keep.tolist() == [True, True, False, False, False]
     # L = 3.5: the slivers go, the exposed sides of S2 are short enough: S2 stays
-    keep = max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, 3.5)
+    keep = concavity_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, 3.5)
     assert keep.tolist() == [True, True, True, False, False]
     # L = 6.1: no hull side is longer
-    keep = max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, 6.1)
+    keep = concavity_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, 6.1)
     assert keep.all()
     # L = 0.5: everything is reachable through long sides (the core's sides are >= 1)
-    assert not max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, 0.5).any()
+    assert not concavity_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, 0.5).any()
 
 
 def test_threshold_is_strictly_greater():
     nbr = neighbors_of(CHAIN_TRIANGLES)
     hull = math.sqrt(0.5**2 + 6.0**2)
-    assert max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, hull).all()
-    assert not max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, np.nextafter(hull, 0))[3]
+    assert concavity_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, hull).all()
+    assert not concavity_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, np.nextafter(hull, 0))[3]
 
 
 def test_long_interior_edge_stays():
     # two triangles sharing a diagonal of length 2, all four hull sides ~1.02
     pts = np.array([[0.0, 0.0], [1.0, -0.2], [2.0, 0.0], [1.0, 0.2]])
     tri = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32)
-    keep = max_edge_mask(pts, tri, neighbors_of(tri), 1.5)
+    keep = concavity_mask(pts, tri, neighbors_of(tri), 1.5)
     assert keep.all()
     # "any side is long" would remove both; the boundary-side rule removes them only when the
     # hull sides are long
-    assert not max_edge_mask(pts, tri, neighbors_of(tri), 1.0).any()
+    assert not concavity_mask(pts, tri, neighbors_of(tri), 1.0).any()
 
 
 def test_ring_of_points_keeps_the_long_edges_inside():
@@ -172,7 +175,7 @@ def test_ring_of_points_keeps_the_long_edges_inside():
     )
     pts, tri, nbr = make_tin(ring)
     assert side_lengths(pts, tri).max() > 5.0  # there are long interior edges
-    keep = max_edge_mask(pts, tri, nbr, 1.5)
+    keep = concavity_mask(pts, tri, nbr, 1.5)
     assert keep.all()
 
 
@@ -182,7 +185,7 @@ def test_outlier_fan_is_peeled_but_the_square_stays():
     outlier = np.array([[10.0, 80.0]])
     pts, tri, nbr = make_tin(np.concatenate([square, outlier]))
     far = np.flatnonzero((pts == outlier).all(axis=1))[0]
-    keep = max_edge_mask(pts, tri, nbr, 6.0)
+    keep = concavity_mask(pts, tri, nbr, 6.0)
     uses_outlier = (tri == far).any(axis=1)
     assert uses_outlier.sum() >= 3
     assert not keep[uses_outlier].any()  # the whole fan, most of it reached through the chain
@@ -200,12 +203,12 @@ def test_agrees_with_reference_and_boundary_is_short(seed):
     xy = np.concatenate([xy, [[-40.0, 15.0], [60.0, 60.0], [15.0, -25.0]]])
     pts, tri, nbr = make_tin(xy)
     for limit in (1.0, 2.5, 5.0, 100.0):
-        keep = max_edge_mask(pts, tri, nbr, limit)
+        keep = concavity_mask(pts, tri, nbr, limit)
         np.testing.assert_array_equal(keep, reference_peel(pts, tri, nbr, limit))
         lengths = side_lengths(pts, tri)
         assert np.all(lengths[boundary_sides(tri, nbr, keep)] <= limit)
     # the bay is opened (triangles over the empty rectangle are gone), the body stays
-    keep = max_edge_mask(pts, tri, nbr, 2.5)
+    keep = concavity_mask(pts, tri, nbr, 2.5)
     centroids = pts[tri].mean(axis=1)
     in_bay = (centroids[:, 0] > 12) & (centroids[:, 1] > 12) & (centroids[:, 1] < 18)
     assert in_bay.any() and not keep[in_bay].any()
@@ -218,7 +221,7 @@ def test_idempotent():
     rng = np.random.default_rng(11)
     xy = np.concatenate([rng.random((800, 2)) * 10.0, rng.random((10, 2)) * 60.0 - 25.0])
     pts, tri, nbr = make_tin(xy)
-    keep = max_edge_mask(pts, tri, nbr, 1.5)
+    keep = concavity_mask(pts, tri, nbr, 1.5)
     assert 0 < keep.sum() < len(tri)
     # peel the trimmed TIN again: nothing more goes
     kept = np.flatnonzero(keep)
@@ -226,30 +229,30 @@ def test_idempotent():
     remap[kept] = np.arange(len(kept), dtype=np.int32)
     nb = neighbors_after_trim(nbr, keep)[keep]
     nb = np.where(nb >= 0, remap[np.where(nb >= 0, nb, 0)], -1).astype(np.int32)
-    again = max_edge_mask(pts, tri[keep], nb, 1.5)
+    again = concavity_mask(pts, tri[keep], nb, 1.5)
     assert again.all()
 
 
-def test_infinite_max_edge_keeps_everything():
+def test_infinite_concavity_keeps_everything():
     pts, tri, nbr = make_tin(np.random.default_rng(1).random((50, 2)))
-    assert max_edge_mask(pts, tri, nbr, math.inf).all()
+    assert concavity_mask(pts, tri, nbr, math.inf).all()
 
 
 @pytest.mark.parametrize("bad", [0, 0.0, -1.0, math.nan, "3", None, True])
-def test_bad_max_edge(bad):
+def test_bad_concavity(bad):
     nbr = neighbors_of(CHAIN_TRIANGLES)
-    with pytest.raises(InputError, match="max_edge must be a positive length"):
-        max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, bad)
+    with pytest.raises(InputError, match="concavity must be a positive length"):
+        concavity_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr, bad)
 
 
 def test_bad_arrays():
     nbr = neighbors_of(CHAIN_TRIANGLES)
     with pytest.raises(InputError, match="neighbors"):
-        max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr[:, :2], 1.0)
+        concavity_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr[:, :2], 1.0)
     with pytest.raises(InputError, match="outside"):
-        max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr + 10, 1.0)
+        concavity_mask(CHAIN_POINTS, CHAIN_TRIANGLES, nbr + 10, 1.0)
     with pytest.raises(InputError, match="outside"):
-        max_edge_mask(CHAIN_POINTS[:4], CHAIN_TRIANGLES, nbr, 1.0)
+        concavity_mask(CHAIN_POINTS[:4], CHAIN_TRIANGLES, nbr, 1.0)
 
 
 def test_neighbors_after_trim():
@@ -261,6 +264,118 @@ def test_neighbors_after_trim():
     assert out[0].tolist().count(1) == 1 and out[1].tolist().count(0) == 1
     np.testing.assert_array_equal(nbr, neighbors_of(CHAIN_TRIANGLES))  # input untouched
     assert np.all((out == nbr) | (out == -1))
+
+
+# --- max-edge: every triangle with a long side ----------------------------------------------------
+
+
+def covered(points, triangles, xy):
+    """For each point of xy: whether it lies in (or on) one of the CCW triangles."""
+    p = np.asarray(points)[:, :2]
+    a, b, c = (p[triangles[:, k]][None, :, :] for k in range(3))
+    q = np.asarray(xy, dtype=np.float64)[:, None, :]
+
+    def left(u, v):
+        return (v[..., 0] - u[..., 0]) * (q[..., 1] - u[..., 1]) - (v[..., 1] - u[..., 1]) * (
+            q[..., 0] - u[..., 0]
+        ) >= 0
+
+    return (left(a, b) & left(b, c) & left(c, a)).any(axis=1)
+
+
+def check_max_edge_rule(points, triangles, keep, limit):
+    """Every kept triangle has all three sides <= limit, every dropped one a side > limit."""
+    longest = float_side_lengths(points, triangles).max(axis=1)
+    assert np.all(longest[keep] <= limit)
+    assert np.all(longest[~keep] > limit)
+
+
+def test_max_edge_drops_the_long_interior_edge_that_concavity_keeps():
+    # two triangles sharing a diagonal of length 2, all four hull sides ~1.02
+    pts = np.array([[0.0, 0.0], [1.0, -0.2], [2.0, 0.0], [1.0, 0.2]])
+    tri = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32)
+    assert concavity_mask(pts, tri, neighbors_of(tri), 1.5).all()
+    assert not max_edge_mask(pts, tri, 1.5).any()
+    assert max_edge_mask(pts, tri, 2.0).all()  # the diagonal is exactly 2: not longer
+
+
+def test_max_edge_threshold_is_strictly_greater():
+    # a 3-4-5 triangle: its sides are exact doubles
+    pts = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]])
+    tri = np.array([[0, 1, 2]], dtype=np.int32)
+    assert max_edge_mask(pts, tri, 5.0).all()
+    assert not max_edge_mask(pts, tri, np.nextafter(5.0, 0.0)).any()
+    # a side whose length is not a double: the rule compares the rounded sqrt(2)
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    diagonal = math.sqrt(2.0)
+    assert max_edge_mask(pts, tri, diagonal).all()
+    assert not max_edge_mask(pts, tri, np.nextafter(diagonal, 0.0)).any()
+
+
+def test_max_edge_punches_a_hole_where_concavity_does_not():
+    # a jittered grid with a disc of radius 6 emptied in the middle: a lake without returns
+    rng = np.random.default_rng(21)
+    gx, gy = np.meshgrid(np.arange(31.0), np.arange(31.0))
+    xy = np.column_stack([gx.ravel(), gy.ravel()]) + rng.uniform(-0.2, 0.2, (961, 2))
+    xy = xy[np.hypot(xy[:, 0] - 15.0, xy[:, 1] - 15.0) > 6.0]
+    pts, tri, nbr = make_tin(xy)
+    keep = max_edge_mask(pts, tri, 2.5)
+    check_max_edge_rule(pts, tri, keep, 2.5)
+    # the lake is a hole: no point of it lies in a kept triangle (it did in the TIN)
+    s = np.linspace(-5.5, 5.5, 23)
+    lake = np.column_stack([g.ravel() for g in np.meshgrid(s, s)]) + 15.0
+    lake = lake[np.hypot(lake[:, 0] - 15.0, lake[:, 1] - 15.0) < 5.5]
+    assert covered(pts, tri, lake).all() and not covered(pts, tri[keep], lake).any()
+    # the rest stays: away from the lake and from the hull (where a hull side may skip a point
+    # jittered inwards) every edge is < 2 long
+    far = np.hypot(pts[:, 0] - 15.0, pts[:, 1] - 15.0) > 6.5
+    far &= ((pts > 1.0) & (pts < 29.0)).all(axis=1)
+    assert far[tri].all(axis=1).sum() > 1000 and keep[far[tri].all(axis=1)].all()
+    # the peel never reaches the lake from outside: it keeps the lake's triangles
+    peel = concavity_mask(pts, tri, nbr, 2.5)
+    assert covered(pts, tri[peel], lake).all()
+    assert peel[far[tri].all(axis=1)].all() and (~peel & keep).sum() == 0
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_max_edge_rule_on_clustered_clouds(seed):
+    from tinbuild.attributes import triangle_attributes
+
+    rng = np.random.default_rng(300 + seed)
+    centres = rng.random((6, 2)) * 100.0
+    xy = np.concatenate([c + rng.normal(0.0, rng.uniform(1, 8), (60, 2)) for c in centres])
+    pts, tri, _ = make_tin(xy + 4.5e5)  # projected-size coordinates
+    lengths = float_side_lengths(pts, tri)
+    # random limits, and limits equal to a side length (a tie: that side stays)
+    for limit in [*rng.uniform(0.5, 40.0, 3), *rng.choice(lengths.ravel(), 3)]:
+        keep = max_edge_mask(pts, tri, limit)
+        check_max_edge_rule(pts, tri, keep, limit)
+        # the written attribute max_edge compares the same way
+        attrs = triangle_attributes(np.column_stack([pts, np.zeros(len(pts))]), tri)
+        np.testing.assert_array_equal(keep, attrs["max_edge"] <= limit)
+
+
+def test_max_edge_idempotent_and_infinite():
+    rng = np.random.default_rng(12)
+    xy = np.concatenate([rng.random((800, 2)) * 10.0, rng.random((10, 2)) * 60.0 - 25.0])
+    pts, tri, _ = make_tin(xy)
+    keep = max_edge_mask(pts, tri, 0.6)
+    assert 0 < keep.sum() < len(tri)
+    assert max_edge_mask(pts, tri[keep], 0.6).all()
+    assert max_edge_mask(pts, tri, math.inf).all()
+
+
+@pytest.mark.parametrize("bad", [0, 0.0, -1.0, math.nan, "3", None, True])
+def test_bad_max_edge(bad):
+    with pytest.raises(InputError, match="max_edge must be a positive length"):
+        max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES, bad)
+
+
+def test_max_edge_bad_arrays():
+    with pytest.raises(InputError, match="outside"):
+        max_edge_mask(CHAIN_POINTS[:4], CHAIN_TRIANGLES, 1.0)
+    with pytest.raises(InputError, match="triangles must have shape"):
+        max_edge_mask(CHAIN_POINTS, CHAIN_TRIANGLES[:, :2], 1.0)
 
 
 # --- automatic length --------------------------------------------------------------------------
@@ -280,7 +395,7 @@ def test_auto_on_dense_square_with_far_outliers():
     pts, tri, nbr = make_tin(np.concatenate([square, outliers]))
     limit = auto_max_edge(pts, tri)
     assert 2.0 < limit < 10.0  # a few grid spacings, not driven by the outlier slivers
-    keep = max_edge_mask(pts, tri, nbr, limit)
+    keep = concavity_mask(pts, tri, nbr, limit)
     is_outlier = (np.abs(pts) > 100.0).any(axis=1)
     skinny = is_outlier[tri].any(axis=1)
     assert skinny.sum() > 10
@@ -455,17 +570,48 @@ def test_trim_reports_counts():
     fan = np.array([[top[i + 1], len(pts) - 1, top[i]] for i in range(10)], dtype=np.int32)
     tri = np.concatenate([tri, fan])
     nbr = neighbors_of(tri)
-    keep, report = trim(pts, tri, nbr, max_edge=3.0, clip=shapely.box(0.0, 0.0, 10.0, 5.0))
+    keep, report = trim(pts, tri, nbr, concavity=3.0, clip=shapely.box(0.0, 0.0, 10.0, 5.0))
     assert isinstance(report, TrimReport)
-    assert report.removed_max_edge == 10
+    assert report.removed_concavity == 10
     assert report.removed_clip == 100  # the upper half of the grid
     assert report.kept == keep.sum() == 100
-    assert report.max_edge == 3.0 and not report.max_edge_auto
-    keep, report = trim(pts, tri, nbr, max_edge="auto")
-    assert report.max_edge_auto and report.removed_max_edge == 10 and report.removed_clip == 0
+    assert report.concavity == 3.0 and not report.concavity_auto
+    keep, report = trim(pts, tri, nbr, concavity="auto")
+    assert report.concavity_auto and report.removed_concavity == 10 and report.removed_clip == 0
     assert report.as_dict()["kept"] == 200
+    assert report.max_edge is None and report.removed_max_edge == 0
     with pytest.raises(InputError, match="auto"):
+        trim(pts, tri, nbr, concavity="big")
+
+
+def test_trim_with_concavity_and_max_edge():
+    # a C-shaped cloud with a lake in its body and far outliers
+    rng = np.random.default_rng(31)
+    xy = rng.random((3000, 2)) * 30.0
+    xy = xy[~((xy[:, 0] > 10.0) & (xy[:, 1] > 10.0) & (xy[:, 1] < 20.0))]  # the bay
+    xy = xy[np.hypot(xy[:, 0] - 5.0, xy[:, 1] - 15.0) > 3.0]  # the lake
+    xy = np.concatenate([xy, [[-40.0, 15.0], [60.0, 60.0], [15.0, -25.0]]])
+    pts, tri, nbr = make_tin(xy)
+    for concavity, max_edge in [(1.0, 2.0), (2.0, 1.0), ("auto", "auto"), (1.0, "auto")]:
+        keep, report = trim(pts, tri, nbr, concavity=concavity, max_edge=max_edge)
+        peel = concavity_mask(pts, tri, nbr, report.concavity)
+        short = max_edge_mask(pts, tri, report.max_edge)
+        np.testing.assert_array_equal(keep, peel & short)
+        assert report.removed_concavity == (~peel).sum() > 0
+        assert report.removed_max_edge == (peel & ~short).sum() > 0  # the lake, at least
+        assert report.removed_concavity + report.removed_max_edge + report.kept == len(tri)
+        assert report.concavity_auto == (concavity == "auto")
+        assert report.max_edge_auto == (max_edge == "auto")
+    # both automatic: one length for both
+    _, report = trim(pts, tri, nbr, concavity="auto", max_edge="auto")
+    assert report.concavity == report.max_edge == auto_max_edge(pts, tri)
+    # a peeling length at least the max-edge length adds nothing to max_edge alone
+    keep, report = trim(pts, tri, nbr, concavity=3.0, max_edge=2.0)
+    np.testing.assert_array_equal(keep, max_edge_mask(pts, tri, 2.0))
+    with pytest.raises(InputError, match="max_edge must be a positive length or 'auto'"):
         trim(pts, tri, nbr, max_edge="big")
+    with pytest.raises(InputError, match="concavity must be a positive length"):
+        trim(pts, tri, nbr, concavity=-1.0)
 
 
 # --- with the Tin, on real data ------------------------------------------------------------------
@@ -484,14 +630,14 @@ def test_meuse_survey_auto_trim_and_attribute_table():
     xyz = np.genfromtxt(MEUSE, delimiter=",", skip_header=1, usecols=(0, 1, 6))
     assert xyz.shape == (155, 3)
     tin = triangulate(xyz)
-    keep, report = trim(tin.points, tin.triangles, tin.neighbors, max_edge="auto")
+    keep, report = trim(tin.points, tin.triangles, tin.neighbors, concavity="auto")
     # the survey follows a river bend: the hull over the unsurveyed side is peeled, ...
-    assert 0 < report.removed_max_edge < 0.2 * len(tin.triangles)
+    assert 0 < report.removed_concavity < 0.2 * len(tin.triangles)
     np.testing.assert_array_equal(
-        keep, reference_peel(tin.points, tin.triangles, tin.neighbors, report.max_edge)
+        keep, reference_peel(tin.points, tin.triangles, tin.neighbors, report.concavity)
     )
     lengths = side_lengths(tin.points, tin.triangles)
-    assert np.all(lengths[boundary_sides(tin.triangles, tin.neighbors, keep)] <= report.max_edge)
+    assert np.all(lengths[boundary_sides(tin.triangles, tin.neighbors, keep)] <= report.concavity)
     # ... while every survey point of this data set keeps at least one triangle
     used = np.zeros(len(tin.points), dtype=bool)
     used[tin.triangles[keep].ravel()] = True
@@ -525,7 +671,7 @@ def test_random_clouds_against_reference(seed):
     xy = np.concatenate([c + rng.normal(0.0, rng.uniform(1, 8), (60, 2)) for c in centres])
     pts, tri, nbr = make_tin(xy)
     for limit in rng.uniform(0.5, 40.0, 4):
-        keep = max_edge_mask(pts, tri, nbr, limit)
+        keep = concavity_mask(pts, tri, nbr, limit)
         np.testing.assert_array_equal(keep, reference_peel(pts, tri, nbr, limit))
         lengths = side_lengths(pts, tri)
         assert np.all(lengths[boundary_sides(tri, nbr, keep)] <= limit)

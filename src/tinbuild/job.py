@@ -134,12 +134,13 @@ def _co(value) -> dict:
     return out
 
 
-def _max_edge(value):
+def _length_or_auto(name: str, value):
+    """``max_edge`` / ``concavity``: None, ``"auto"`` or a positive length."""
     if value is None or value == "auto":
         return value
     if isinstance(value, str) and value.strip().lower() == "auto":
         return "auto"
-    return _number("max_edge", value, positive=True)
+    return _number(name, value, positive=True)
 
 
 def _nodata(value) -> float:
@@ -192,7 +193,8 @@ class Job:
     to_crs: Any = None
     duplicates: str = "first"
     tolerance: float = 0.0
-    max_edge: Any = None
+    max_edge: Any = None  # drop every triangle with a 2D side longer than this (or "auto")
+    concavity: Any = None  # peel triangles with a long side from the outside in (or "auto")
     clip: str | None = None
     breaklines: tuple = ()
     soft_breaklines: tuple = ()
@@ -245,7 +247,8 @@ class Job:
         put("classes", _classes(self.classes))
         put("also", _also(self.also))
         put("co", _co(self.co))
-        put("max_edge", _max_edge(self.max_edge))
+        for name in ("max_edge", "concavity"):
+            put(name, _length_or_auto(name, getattr(self, name)))
         put("nodata", _nodata(self.nodata))
         put("tolerance", _number("tolerance", self.tolerance, minimum=0.0, maximum=math.inf))
         for name in ("contours", "z_factor"):

@@ -490,12 +490,15 @@ def _constrained(state: RunState):
 
 
 def trim(state: RunState) -> None:
-    """Boundary control: the ``keep`` mask of ``max_edge`` peeling and ``clip``."""
+    """Boundary control: the ``keep`` mask of the ``concavity`` peel, ``max_edge`` and ``clip``."""
     from tinbuild.trim import trim as trim_mask
 
     job, result = state.job, state.result
+    given = [n for n in ("concavity", "max_edge") if getattr(job, n) is not None]
+    if state.clip_area is not None:
+        given.append("clip")
     with state.timed("trim"):
-        if job.max_edge is None and state.clip_area is None:
+        if not given:
             return
         tin = result.tin
         result.keep, rep = trim_mask(
@@ -503,23 +506,27 @@ def trim(state: RunState) -> None:
             tin.triangles,
             tin.neighbors,
             max_edge=job.max_edge,
+            concavity=job.concavity,
             clip=state.clip_area,
             clip_constrained=state.clip_area is not None,
         )
         result.trim_report = rep
-    if rep.max_edge_auto:
-        state.say(logging.INFO, "%s auto: %g", opt("max_edge"), rep.max_edge)
+    removed = {
+        "concavity": rep.removed_concavity,
+        "max_edge": rep.removed_max_edge,
+        "clip": rep.removed_clip,
+    }
+    for name in ("concavity", "max_edge"):
+        if getattr(rep, name + "_auto"):
+            state.say(logging.INFO, "%s auto: %g", opt(name), getattr(rep, name))
     state.say(
         logging.INFO,
-        "trimmed %d triangle(s) by %s, %d by %s; %d kept",
-        rep.removed_max_edge,
-        opt("max_edge"),
-        rep.removed_clip,
-        opt("clip"),
+        "trimmed %s; %d kept",
+        ", ".join(f"{removed[n]} triangle(s) by {opt(n)}" for n in given),
         rep.kept,
     )
     if rep.kept == 0:
-        raise InputError(f"no triangle is left after {opt('max_edge')} / {opt('clip')}")
+        raise InputError(f"no triangle is left after {' / '.join(opt(n) for n in given)}")
 
 
 def grid(state: RunState) -> None:

@@ -13,8 +13,10 @@ import math
 import os
 from typing import Any
 
-#: Bumped when a key of the report changes meaning or disappears.
-REPORT_VERSION = 1
+#: Bumped when a key of the report changes meaning or disappears. 2: ``max_edge``,
+#: ``options.max_edge`` and ``counts.trimmed_max_edge`` are the new ``--max-edge`` (every triangle
+#: with a long side); the old peel from the outside is ``concavity`` (section, option and count).
+REPORT_VERSION = 2
 
 PHASES = ("read", "sort", "sweep", "flips", "trim", "attributes", "rasterize", "write", "total")
 
@@ -88,9 +90,15 @@ def build_report(result) -> dict:
     }
     if "verify" in seconds:
         phases["verify"] = seconds["verify"]
-    max_edge = None
-    if trim_report is not None and trim_report.max_edge is not None:
-        max_edge = {"value": trim_report.max_edge, "auto": bool(trim_report.max_edge_auto)}
+    removed = {
+        name: 0 if trim_report is None else int(getattr(trim_report, "removed_" + name))
+        for name in ("concavity", "max_edge", "clip")
+    }
+    lengths = {}
+    for name in ("max_edge", "concavity"):
+        value = None if trim_report is None else getattr(trim_report, name)
+        auto = value is not None and bool(getattr(trim_report, name + "_auto"))
+        lengths[name] = None if value is None else {"value": value, "auto": auto}
     from tinbuild import __version__
 
     return {
@@ -103,6 +111,7 @@ def build_report(result) -> dict:
             "duplicates": job.duplicates,
             "tolerance": job.tolerance,
             "max_edge": job.max_edge,
+            "concavity": job.concavity,
             "clip": job.clip,
             "classes": job.classes if job.classes in (None, "all") else list(job.classes),
             "returns": job.returns,
@@ -119,11 +128,13 @@ def build_report(result) -> dict:
             "hull_vertices": int(stats["hull_vertices"]),
             "edges": int(stats["edges"]),
             "triangles": n_triangles,
-            "trimmed_max_edge": 0 if trim_report is None else int(trim_report.removed_max_edge),
-            "trimmed_clip": 0 if trim_report is None else int(trim_report.removed_clip),
+            "trimmed_concavity": removed["concavity"],
+            "trimmed_max_edge": removed["max_edge"],
+            "trimmed_clip": removed["clip"],
             "triangles_written": kept,
         },
-        "max_edge": max_edge,
+        "max_edge": lengths["max_edge"],
+        "concavity": lengths["concavity"],
         "breaklines": {
             "hard_files": list(job.breaklines),
             "soft_files": list(job.soft_breaklines),

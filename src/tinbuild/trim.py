@@ -1,48 +1,81 @@
-"""Boundary control of a TIN: ``--max-edge`` peeling and ``--clip`` to polygons.
+"""Boundary control of a TIN: ``--max-edge``, ``--concavity`` and ``--clip`` to polygons.
 
 Nothing here changes the Tin. Every function returns (or works on) a boolean mask ``keep`` of
 shape (T,) over the Tin's triangles; writers take ``(tin, keep)`` and write a neighbour that was
 trimmed away as -1 (:func:`neighbors_after_trim`).
 
-Max-edge peeling (:func:`max_edge_mask`)
-----------------------------------------
+The 2D length of a side
+-----------------------
+Both length rules compare the 2D length of a triangle's side a-b, defined as the float64 value
+``sqrt(dx*dx + dy*dy)`` with ``dx = x[b] - x[a]``, ``dy = y[b] - y[a]``, every operation rounded
+to nearest (IEEE 754, no fused multiply-add: the kernels never use fastmath). A side is *longer
+than* ``L`` when that value is strictly greater than ``L``; a side of exactly ``L`` stays. The
+``max_edge`` attribute of the triangles (:mod:`tinbuild.attributes`) is the largest of the same
+three values, so a written TIN can be checked against the threshold exactly.
+
+Max edge (:func:`max_edge_mask`)
+--------------------------------
+``--max-edge L`` removes *every* triangle with a side longer than ``L``, wherever it lies --
+what PDAL (``max_triangle_edge_length``), WhiteboxTools (``--max_triangle_edge_length``),
+LAStools (``-kill``) and lidR (``max_edge``) mean by a maximum edge length. Besides the long
+slivers of the convex hull it removes the triangles spanning interior gaps of the data (water
+bodies without returns, building footprints in a ground-only cloud, voids between survey
+lines): they become holes of the TIN and nodata in a DEM. The rule is local (one triangle at a
+time) and idempotent.
+
+Concavity: peeling from the outside (:func:`concavity_mask`)
+------------------------------------------------------------
 The Delaunay TIN covers the convex hull of the points; where the data has a concave outline
 (a coast, a survey along a road, outliers far from the cloud) the hull is filled with long,
-skinny triangles that interpolate over land nobody measured. Peeling removes them from the
-outside inwards:
+skinny triangles that interpolate over land nobody measured. ``--concavity L`` peels them from
+the outside inwards:
 
     A triangle is removed when one of its sides lies on the *current* boundary -- a side on the
     convex hull (neighbour -1) or a side shared with a triangle already removed -- and that
-    side is longer than ``max_edge`` (2D length, strictly greater). This repeats until no
+    side is longer than ``L`` (2D length, strictly greater). This repeats until no
     triangle qualifies.
 
 So the criterion is "the boundary side is long", not "any side is long". In other words a
 triangle is removed exactly when it can be reached from outside the hull by crossing only
-edges longer than ``max_edge``. This is what a lidar or survey user expects of a concave hull
+edges longer than ``L``. This is what a lidar or survey user expects of a concave hull
 (LAStools' ``-concavity``, ArcGIS' Delineate TIN Data Area):
 
-* the result has no boundary edge longer than ``max_edge``: the outline follows the data;
+* the result has no boundary edge longer than ``L``: the outline follows the data;
 * a long edge inside the data (across a lake with no returns, between two survey lines)
-  stays, unless the outside reaches it through long edges: no holes are punched inside;
+  stays, unless the outside reaches it through long edges: no holes are punched inside (that
+  is what ``--max-edge`` does);
 * with "any side is long" a hull triangle whose hull side is short but whose inner side is long
   would be removed, exposing that inner edge, and the peeling would eat along chains of long
   interior edges into the data, which is the hole-punching the rule must avoid.
 
 The kept region may fall into several pieces, or pieces that touch at one vertex, where the data
-itself has gaps wider than ``max_edge``; an isolated outlier keeps no triangle at all (the point
+itself has gaps wider than ``L``; an isolated outlier keeps no triangle at all (the point
 stays in the Tin and in a ``nodes`` layer, it just has no facet). Peeling is idempotent.
+
+``--max-edge`` used to mean this peel (issue 13 gave it the meaning of the other tools).
+
+Both together (:func:`trim`)
+----------------------------
+The peel runs first on the whole TIN, then ``--max-edge`` removes every remaining triangle with
+a long side, then the clip. Because the ``--max-edge`` rule is local, the result is the same as
+applying the two length rules independently and keeping what both keep: the holes punched by
+``--max-edge`` are not grown by the peel. ``--concavity`` with a length at least the
+``--max-edge`` length removes nothing more (every triangle it reaches has a side longer than
+both).
 
 Automatic length (:func:`auto_max_edge`)
 ----------------------------------------
-``--max-edge auto`` takes ``AUTO_EDGE_FACTOR`` (5) times the median 2D length of the TIN's
-triangle sides (every interior edge counted from both of its triangles). The median edge is the
-typical point spacing, insensitive to the few very long hull slivers it is meant to remove and
-to clusters of near-duplicate points (a nearest-neighbour spacing is not: overlapping lidar
-swaths or points dense along survey lines make it far smaller than the spacing across them).
-In uniform random data (200,000 points, measured) none of the 1.05 million edges away from the
-hull is longer than 5 median edges (2 are longer than 4, 618 longer than 3), so the interior is
-not peeled; hull slivers towards outliers or across concave bays, and the few slivers along a
-straight side whose hull edge spans more than 5 spacings, are.
+``--concavity auto`` and ``--max-edge auto`` take ``AUTO_EDGE_FACTOR`` (5) times the median 2D
+length of the TIN's triangle sides (every interior edge counted from both of its triangles). The
+median edge is the typical point spacing, insensitive to the few very long hull slivers it is
+meant to remove and to clusters of near-duplicate points (a nearest-neighbour spacing is not:
+overlapping lidar swaths or points dense along survey lines make it far smaller than the spacing
+across them). In uniform random data (200,000 points, measured) none of the 1.05 million edges
+away from the hull is longer than 5 median edges (2 are longer than 4, 618 longer than 3), so
+neither rule removes anything from the interior of evenly spaced data; hull slivers towards
+outliers or across concave bays, and the few slivers along a straight side whose hull edge spans
+more than 5 spacings, go -- and with ``--max-edge auto`` also every interior gap wider than
+about 5 spacings.
 
 Clipping (:func:`clip_mask`)
 ----------------------------
@@ -65,7 +98,7 @@ import numpy as np
 from tinbuild.errors import InputError
 
 AUTO_EDGE_FACTOR = 5.0
-"""``--max-edge auto`` is this many times the median edge length of the TIN."""
+"""``--max-edge auto`` and ``--concavity auto`` are this many times the median edge length."""
 
 
 @dataclass
@@ -77,13 +110,19 @@ class TrimReport:
     kept: int
     """Triangles kept."""
     removed_max_edge: int = 0
-    """Removed by max-edge peeling."""
+    """Removed by ``max_edge`` (a side longer than it), among those the peeling kept."""
     removed_clip: int = 0
-    """Removed by the clip, among those the peeling kept."""
+    """Removed by the clip, among those both length rules kept."""
     max_edge: float | None = None
-    """The peeling length used (None when there was no peeling)."""
+    """The ``max_edge`` length used (None without it)."""
     max_edge_auto: bool = False
     """Whether ``max_edge`` was chosen by :func:`auto_max_edge`."""
+    removed_concavity: int = 0
+    """Removed by the ``concavity`` peeling from the outside."""
+    concavity: float | None = None
+    """The peeling length used (None when there was no peeling)."""
+    concavity_auto: bool = False
+    """Whether ``concavity`` was chosen by :func:`auto_max_edge`."""
 
     def as_dict(self):
         return asdict(self)
@@ -113,17 +152,46 @@ def _check_tin_arrays(points, triangles, neighbors=None):
     return points, triangles, np.ascontiguousarray(neighbors, dtype=np.int32)
 
 
-def check_max_edge(max_edge):
-    """Return ``max_edge`` as a float, or raise InputError unless it is a positive length."""
+def check_max_edge(max_edge, name="max_edge"):
+    """Return ``max_edge`` as a float, or raise InputError unless it is a positive length
+    (``name`` is the parameter the message names)."""
     if isinstance(max_edge, bool) or not isinstance(max_edge, Real):
-        raise InputError(f"max_edge must be a positive length, got {max_edge!r}")
+        raise InputError(f"{name} must be a positive length, got {max_edge!r}")
     value = float(max_edge)
     if not value > 0.0:  # also catches NaN
-        raise InputError(f"max_edge must be a positive length, got {value!r}")
+        raise InputError(f"{name} must be a positive length, got {value!r}")
     return value
 
 
-def max_edge_mask(points, triangles, neighbors, max_edge):
+def max_edge_mask(points, triangles, max_edge):
+    """Keep the triangles whose three sides are all at most ``max_edge`` long (2D).
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2 or 3) float64
+    triangles : array_like, shape (T, 3) int
+    max_edge : float
+        Length in map units (> 0; ``inf`` removes nothing). A triangle with a side strictly
+        longer (the float length of the module docstring) is removed, wherever it lies.
+
+    Returns
+    -------
+    keep : ndarray, shape (T,) bool
+        O(T) time, numba kernel, no temporary arrays.
+    """
+    limit = check_max_edge(max_edge)
+    points, triangles = _check_tin_arrays(points, triangles)
+    from tinbuild.kernels.trim import drop_long_edges
+
+    keep = np.ones(len(triangles), dtype=np.bool_)
+    if len(triangles):
+        x = np.ascontiguousarray(points[:, 0])
+        y = np.ascontiguousarray(points[:, 1])
+        drop_long_edges(x, y, triangles, limit, keep)
+    return keep
+
+
+def concavity_mask(points, triangles, neighbors, concavity):
     """Peel triangles with a long boundary side, from the outside inwards only.
 
     Parameters
@@ -134,7 +202,7 @@ def max_edge_mask(points, triangles, neighbors, max_edge):
     neighbors : array_like, shape (T, 3) int
         The triangle across side k (``triangles[t, k] -> triangles[t, (k + 1) % 3]``), -1 on
         the hull.
-    max_edge : float
+    concavity : float
         Length in map units (> 0; ``inf`` peels nothing). A boundary side strictly longer is
         peeled.
 
@@ -143,7 +211,7 @@ def max_edge_mask(points, triangles, neighbors, max_edge):
     keep : ndarray, shape (T,) bool
         See the module docstring for the exact rule. O(T) time, numba kernel.
     """
-    limit = check_max_edge(max_edge)
+    limit = check_max_edge(concavity, "concavity")
     points, triangles, neighbors = _check_tin_arrays(points, triangles, neighbors)
     from tinbuild.kernels.trim import peel_long_boundary_edges
 
@@ -156,7 +224,8 @@ def max_edge_mask(points, triangles, neighbors, max_edge):
 
 
 def auto_max_edge(points, triangles):
-    """The automatic ``max_edge``: ``AUTO_EDGE_FACTOR`` times the median side length.
+    """The automatic length of ``max_edge`` and ``concavity``: ``AUTO_EDGE_FACTOR`` times the
+    median side length.
 
     The median is over the 2D lengths of all 3T triangle sides (an interior edge counts once
     from each of its two triangles, a hull edge once). See the module docstring for why.
@@ -340,13 +409,36 @@ def clip_mask_constrained(points, triangles, polygons):
     return np.asarray(shapely.intersects_xy(area, c[:, 0], c[:, 1]), bool)
 
 
-def trim(points, triangles, neighbors, *, max_edge=None, clip=None, clip_constrained=False):
-    """Apply the boundary control of the CLI: peeling first, then the clip.
+def _length(value, name, points, triangles, auto):
+    """(length, chosen automatically) of a ``max_edge`` / ``concavity`` value; ``auto()`` is
+    the automatic length (computed once for both)."""
+    if isinstance(value, str):
+        if value.strip().lower() != "auto":
+            raise InputError(f"{name} must be a positive length or 'auto', got {value!r}")
+        return auto(), True
+    return check_max_edge(value, name), False
+
+
+def trim(
+    points,
+    triangles,
+    neighbors,
+    *,
+    max_edge=None,
+    concavity=None,
+    clip=None,
+    clip_constrained=False,
+):
+    """Apply the boundary control of the CLI: the peel, then the long-edge rule, then the clip.
 
     Parameters
     ----------
     max_edge : float, "auto" or None
-        Peeling length (see :func:`max_edge_mask`); ``"auto"`` uses :func:`auto_max_edge`.
+        Remove every triangle with a side longer than this (see :func:`max_edge_mask`);
+        ``"auto"`` uses :func:`auto_max_edge`.
+    concavity : float, "auto" or None
+        Peeling length from the outside (see :func:`concavity_mask`); ``"auto"`` uses
+        :func:`auto_max_edge`.
     clip : shapely geometry, sequence of geometries, or None
         Clip area (see :func:`clip_mask`).
     clip_constrained : bool
@@ -356,23 +448,35 @@ def trim(points, triangles, neighbors, *, max_edge=None, clip=None, clip_constra
     Returns
     -------
     (keep, TrimReport)
-        Peeling runs on the whole TIN (so the outline follows the data, whatever the clip), the
-        clip then removes what lies outside the area; ``removed_clip`` counts only triangles the
-        peeling had kept.
+        Peeling runs on the whole TIN (so the outline follows the data, whatever the clip);
+        ``max_edge`` then removes the triangles with a long side among those kept (a local rule:
+        the same as applying both independently), and the clip what lies outside the area.
+        ``removed_concavity``, ``removed_max_edge`` and ``removed_clip`` count in that order,
+        each among the triangles still kept, so they add up to ``triangles - kept``.
     """
     points, triangles, neighbors = _check_tin_arrays(points, triangles, neighbors)
     keep = np.ones(len(triangles), dtype=bool)
     report = TrimReport(triangles=len(triangles), kept=len(triangles))
+    median = []
+
+    def auto():
+        if not median:
+            median.append(auto_max_edge(points, triangles))
+        return median[0]
+
+    if concavity is not None:
+        report.concavity, report.concavity_auto = _length(
+            concavity, "concavity", points, triangles, auto
+        )
+        keep = concavity_mask(points, triangles, neighbors, report.concavity)
+        report.removed_concavity = int(len(keep) - keep.sum())
     if max_edge is not None:
-        if isinstance(max_edge, str):
-            if max_edge.strip().lower() != "auto":
-                raise InputError(f"max_edge must be a positive length or 'auto', got {max_edge!r}")
-            report.max_edge = auto_max_edge(points, triangles)
-            report.max_edge_auto = True
-        else:
-            report.max_edge = check_max_edge(max_edge)
-        keep = max_edge_mask(points, triangles, neighbors, report.max_edge)
-        report.removed_max_edge = int(len(keep) - keep.sum())
+        report.max_edge, report.max_edge_auto = _length(
+            max_edge, "max_edge", points, triangles, auto
+        )
+        short = max_edge_mask(points, triangles, report.max_edge)
+        report.removed_max_edge = int((keep & ~short).sum())
+        keep &= short
     if clip is not None:
         mask = clip_mask_constrained if clip_constrained else clip_mask
         inside = mask(points, triangles, clip)

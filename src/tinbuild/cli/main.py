@@ -272,7 +272,14 @@ class _InterruptGuard:
 @click.option(
     "--max-edge",
     type=opt.MaxEdgeParam(),
-    help="Peel boundary triangles with an edge longer than L (or auto) from the outside in.",
+    help="Drop every triangle with a 2D edge longer than L (or auto), anywhere: gaps inside the "
+    "data (lakes, voids) become holes / nodata, as in PDAL, WhiteboxTools, LAStools -kill, lidR.",
+)
+@click.option(
+    "--concavity",
+    type=opt.MaxEdgeParam(),
+    help="Peel triangles whose boundary edge is longer than L (or auto) from the outside in "
+    "only: no interior holes (LAStools -concavity; what --max-edge did before).",
 )
 @click.option(
     "--clip",
@@ -468,9 +475,9 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     DEMs are pixel-is-area: a cell is a rectangle of --res, --bounds are the outer edges of the
     cells (as in gdal_translate and rio), and each cell holds the TIN's plane at the cell CENTRE
     (linear interpolation in the triangle that contains the centre). A cell whose centre lies
-    outside the TIN, or in triangles removed by --max-edge or --clip, gets --nodata. Without --res
-    (or --like) the cell size is sqrt(hull area / number of points), about one point per cell,
-    rounded down to 1, 2 or 5 x 10^k.
+    outside the TIN, or in triangles removed by --max-edge, --concavity or --clip, gets --nodata.
+    Without --res (or --like) the cell size is sqrt(hull area / number of points), about one
+    point per cell, rounded down to 1, 2 or 5 x 10^k.
 
     --also slope,aspect,hillshade writes DEM_slope.tif, DEM_aspect.tif, DEM_hillshade.tif next to
     the DEM, on its grid, as gdaldem defines them (degrees, aspect clockwise from north and nodata
@@ -479,11 +486,14 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     style (same name, .qml: an elevation ramp) next to each output; a .gpkg holds its layers'
     styles inside (table layer_styles), with no .qml.
 
-    --max-edge L peels triangles from the outside inwards while their side on the boundary is longer
-    than L: the outline follows the data, and interior triangles stay, however long their edges.
-    --max-edge auto uses L = 5 x the median 2D length of the TIN's triangle sides (the typical point
-    spacing): it removes the long slivers across concave bays and towards outliers, never the
-    interior.
+    --max-edge L drops every triangle with a 2D edge longer than L, wherever it is: besides the
+    hull's slivers, lakes without returns and other voids inside the data become holes in the TIN
+    and nodata in a DEM (the meaning of PDAL, WhiteboxTools, LAStools -kill and lidR; before,
+    --max-edge meant the peel that is now --concavity). --concavity L peels triangles from the
+    outside inwards while their side on the boundary is longer than L: the outline follows the
+    data, and interior triangles stay, however long their edges. auto, for either, is L = 5 x the
+    median 2D length of the TIN's triangle sides (the typical point spacing). Both may be given
+    (the peel first, then --max-edge); they trim every output alike.
 
     The CRS comes from the input (.prj sidecar, LAS header, GeoPackage) or --crs, which wins (with a
     warning when the file disagrees). Warnings and progress go to standard error; standard output
@@ -498,11 +508,12 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     Examples:
       tinbuild sample_data/meuse.csv -o meuse.gpkg
       tinbuild sample_data/MASS_topo.csv --x x --y y --z z -o topo.shp
-      tinbuild survey.csv -o tin.shp --max-edge auto --report run.json
+      tinbuild survey.csv -o tin.shp --concavity auto --report run.json
       tinbuild a.laz b.laz --classes 2 -o tin.gpkg -o dem.tif --res 1 --tap
       tinbuild points.xyz -o dem.tif --res 0.5 --bounds 0 0 100 100 --nodata nan
       tinbuild points.xyz -o dem.tif --res 1 --also slope,hillshade --qgis-style
-      tinbuild survey.csv -o tin.gpkg --max-edge auto --contours 0.5
+      tinbuild survey.csv -o tin.gpkg --concavity auto --contours 0.5
+      tinbuild ground.laz --classes 2 -o dem.tif --res 1 --max-edge 5 --concavity auto
       cat points.xyz | tinbuild - --crs EPSG:25832 -o tin.fgb
 
     """
