@@ -480,3 +480,113 @@ def test_crossings_near_one_place_do_not_cascade():
     # at most one new point per pair of crossing input segments
     assert 0 < tin.stats.crossing_points <= len(seg) * (len(seg) - 1) // 2
     assert len(tin.points) - len(pts) <= tin.stats.crossing_points
+
+
+# --- stars: many lines through one point ------------------------------------------------------
+
+
+def star(count, centre=(0.0, 0.0), radius=1.5, cloud=2000, seed=0, nudge_ulps=0, turn=0.0):
+    """A point cloud and ``count`` lines from angle t_k to t_k + pi through ``centre``, their
+    ends computed with cos / sin (so rounded: the lines miss the centre by about an ulp),
+    optionally each first end moved by up to ``nudge_ulps`` ulps."""
+    rng = np.random.default_rng(seed)
+    c = np.asarray(centre, float)
+    pts = c + rng.uniform(-radius / 1.5, radius / 1.5, (cloud, 2))
+    t = turn + np.pi * np.arange(count) / count
+    a = np.column_stack((c[0] + radius * np.cos(t), c[1] + radius * np.sin(t)))
+    b = np.column_stack((c[0] + radius * np.cos(t + np.pi), c[1] + radius * np.sin(t + np.pi)))
+    if nudge_ulps:
+        a = a + rng.integers(-nudge_ulps, nudge_ulps + 1, a.shape) * np.spacing(np.abs(a))
+    seg = np.column_stack((cloud + np.arange(count), cloud + count + np.arange(count)))
+    return np.vstack((pts, a, b)), seg
+
+
+def assert_monotone_chains(tin, points, segments):
+    """Every segment a -> b is a chain of constrained edges from a to b whose vertices advance
+    along it and lie on it within rounding (the tolerance of :func:`_near_segment`). The same
+    check as :func:`assert_segments_present`, walked instead of searched: that search is
+    quadratic at a vertex that 4,000 constrained edges meet."""
+    xy = tin.points[:, :2]
+    g = {v: np.fromiter(ws, np.int64) for v, ws in constrained_graph(tin).items()}
+    for i, (ra, rb) in enumerate(segments):
+        a, b = int(tin.point_of_input[ra]), int(tin.point_of_input[rb])
+        pa, d = xy[a], xy[b] - xy[a]
+        length = np.hypot(*d)
+        v, t = a, 0.0
+        while v != b:
+            w = g.get(v, np.empty(0, np.int64))
+            q = xy[w] - pa
+            tw = q @ d / (length * length)
+            off = np.abs(q[:, 0] * d[1] - q[:, 1] * d[0]) / length
+            big = np.maximum(np.abs(xy[w]).max(axis=1), np.abs([pa, xy[b]]).max())
+            ok = (tw > t) & (tw <= 1 + 1e-12) & (off <= 16 * np.spacing(big) + 1e-12 * length)
+            assert ok.any(), f"segment {i} ({ra}, {rb}) is not a chain of constrained edges"
+            j = np.flatnonzero(ok)[np.argmin(tw[ok])]
+            v, t = int(w[j]), float(tw[j])
+
+
+def assert_one_star_point(tin, pts, seg, centre, radius):
+    """verify() exactly, every segment a chain of constrained edges, one point added (the
+    crossing, near the centre), and every line through it: two constrained edges per line."""
+    tin.verify()
+    assert_monotone_chains(tin, pts, seg)
+    assert tin.stats.points == len(pts) + 1
+    assert tin.stats.crossing_points >= 1
+    (c,) = np.flatnonzero(tin.input_index < 0)
+    err = np.abs(tin.points[c, :2] - centre).max()
+    assert err <= 64 * np.spacing(max(np.abs(centre).max(), radius))
+    assert len(constrained_graph(tin)[int(c)]) == 2 * len(seg)
+
+
+def test_2000_breaklines_crossing_at_one_point_insert_it_once():
+    # "inserting the breaklines failed with status 1": the crossings of nearly parallel lines
+    # (whose rounded ends miss the centre by an ulp) scattered over 1e-13, each new point was
+    # a few ulps off the lines through the earlier ones, and the points multiplied (2 million
+    # over 50,000 points through the command) until the crossing cap stopped it
+    pts, seg = star(2000, cloud=20_000)
+    tin = triangulate(pts, segments=seg)
+    assert_one_star_point(tin, pts, seg, (0.0, 0.0), 1.5)
+    # every later line went through that point: a crossing onto it, or a split there
+    assert tin.stats.crossing_points - tin.stats.crossings_on_points == 1
+
+
+@pytest.mark.parametrize("count", [2, 3, 4, 7, 50, 201, 600])
+@pytest.mark.parametrize(
+    "centre", [(0.0, 0.0), (0.3, 0.7), (500_000.1, 4_000_000.3)], ids=["origin", "unit", "utm"]
+)
+def test_stars_of_odd_and_even_counts_insert_their_centre_once(count, centre):
+    pts, seg = star(count, centre, turn=0.1 * count)
+    rng = np.random.default_rng(count)
+    seg = seg[rng.permutation(count)]  # any order, either direction
+    seg[::3] = seg[::3, ::-1]
+    tin = triangulate(pts, segments=seg)
+    assert_one_star_point(tin, pts, seg, centre, 1.5)
+
+
+@pytest.mark.parametrize("count", [3, 8, 31, 400])
+def test_star_lines_whose_crossings_round_a_few_ulps_apart_share_one_point(count):
+    # ends moved by an ulp: the lines miss each other's crossings by a few ulps
+    for seed in range(5):
+        pts, seg = star(count, (0.3, 0.7), cloud=500, seed=seed, nudge_ulps=1)
+        tin = triangulate(pts, segments=seg)
+        assert_one_star_point(tin, pts, seg, (0.3, 0.7), 1.5)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    count=st.integers(2, 60),
+    centre=st.tuples(*[st.integers(-(10**7), 10**7).map(lambda i: i / 7)] * 2),
+    radius=st.floats(1e-3, 1e3),
+    turn=st.integers(0, 10**6).map(lambda i: i * 3.2e-6),
+    nudge=st.integers(0, 1),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_property_stars_insert_one_point_and_keep_every_line(
+    count, centre, radius, turn, nudge, seed
+):
+    pts, seg = star(count, centre, radius, cloud=200, seed=seed, nudge_ulps=nudge, turn=turn)
+    if len(np.unique(pts, axis=0)) < len(pts):
+        return  # ends rounded onto each other: not a star of distinct lines
+    seg = seg[np.random.default_rng(seed).permutation(count)]
+    tin = triangulate(pts, segments=seg)
+    assert_one_star_point(tin, pts, seg, centre, radius)

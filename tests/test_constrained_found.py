@@ -76,7 +76,9 @@ def test_crossing_point_of_nearly_parallel_segments_is_on_both():
     off. Now the point is the exact crossing to a few ulps -- and here, where the four points
     are collinear to within rounding (the TIN is two slivers a few ulps wide), that point lies
     outside the TIN whichever way it is rounded or pushed, so the result is the typed error
-    that says so, never a wrong line."""
+    that says so, never a wrong line -- or, since an end within rounding of both segments is
+    taken for their crossing (the star of lines through one centre), the first segment goes
+    through the end of the second that lies on it within rounding, and no point is added."""
     points, segments, kinds = load("breakline_crossing_off_segment.csv")
     try:
         tin = triangulate(points, segments=segments, segment_kinds=kinds)
@@ -85,6 +87,22 @@ def test_crossing_point_of_nearly_parallel_segments_is_on_both():
         return
     tin.verify()
     assert tin.stats.crossing_points == 1
+    assert_segments_present(tin, points, segments)
+    if tin.stats.crossings_on_points:
+        assert not (tin.input_index < 0).any()
+        # the end taken lies within 8 ulps + 2**-48 of the length of the other segment
+        (a, b), (c, d) = points[segments[0], :2], points[segments[1], :2]
+        for end, (p, q) in ((c, (a, b)), (d, (a, b)), (a, (c, d)), (b, (c, d))):
+            pq = q - p
+            fp, fq, fe = ([Fraction(v) for v in pt] for pt in (p, q, end))
+            cross = (fq[0] - fp[0]) * (fe[1] - fp[1]) - (fq[1] - fp[1]) * (fe[0] - fp[0])
+            dist = abs(float(cross)) / np.hypot(*pq)
+            tol = 8 * np.spacing(np.abs([p, q]).max()) + np.hypot(*pq) * 2.0**-48
+            if dist <= tol and 0 <= np.dot(end - p, pq) <= np.dot(pq, pq):
+                break
+        else:
+            pytest.fail("no end lies within rounding of the other segment")
+        return
     (k,) = np.flatnonzero(tin.input_index < 0)
     got = tin.points[k, :2]
     (a, b), (c, d) = points[segments[0]], points[segments[1]]

@@ -25,6 +25,19 @@ Cases the issue names, each counted:
   pieces through p. p is off the exact lines by rounding, so the pieces are re-walked, never
   assumed to be edges.
 
+Lines through (almost) one point, as a star of lines through a centre whose ends were rounded,
+must meet at one vertex, not at a cluster of crossing points a few ulps apart, each off the
+lines through the others (which cross again: the points multiplied without end). Two rules:
+
+- an end of either segment that lies within rounding of both (8 ulps of the segment's
+  coordinates plus 2**-48 of its length, :func:`_on_both_segments`) is their crossing: once a
+  crossing vertex exists, every further line through it goes through it, wherever the exact
+  crossing of the two segments lies (nearly parallel lines cross far from where they meet
+  within rounding);
+- a crossing at an angle below 30 degrees (its point uncertain along the lines by twice the
+  rounding or more) is put off until every other piece is in, and then tried again: by then a
+  wider crossing may have placed the vertex it goes through (:func:`_shallow`).
+
 The tables grow as vertices are added (capacity doubled when full); the function returns the
 (possibly new) arrays. It never raises: the status says what went wrong.
 """
@@ -35,7 +48,7 @@ import numpy as np
 
 from tinbuild._jit import jit, jit_inline
 from tinbuild.kernels.flips import _replace_triangle, flip, grown, nxt, prv, side_of
-from tinbuild.kernels.locate import _AT_VERTEX, _FAILED, _IN, _OUTSIDE, _other, locate
+from tinbuild.kernels.locate import _AT_VERTEX, _FAILED, _IN, _ON_EDGE, _OUTSIDE, _other, locate
 from tinbuild.kernels.predicates import flip_s, orient2d, orient2d_exact
 
 OK = 0
@@ -244,6 +257,72 @@ def _snap_vertex(xy, tv, t, a, b, u, w, px, py):
     return best
 
 
+@jit_inline
+def _line_tolerance(xy, a, b):
+    """How far a point may be from segment a-b and still count as on it: the rounding of its
+    ends (8 ulps of their largest coordinate) plus 2**-48 of its length."""
+    m = max(max(abs(xy[a, 0]), abs(xy[a, 1])), max(abs(xy[b, 0]), abs(xy[b, 1])))
+    ulp = math.ldexp(1.0, math.frexp(m)[1] - 53) if m > 0.0 else 0.0
+    length = math.hypot(xy[b, 0] - xy[a, 0], xy[b, 1] - xy[a, 1])
+    return 8.0 * ulp + math.ldexp(length, -48)
+
+
+@jit
+def _near_segment(xy, a, b, v, tol):
+    """Whether vertex v is within ``tol`` of the closed segment a-b."""
+    ax = xy[a, 0]
+    ay = xy[a, 1]
+    dx = xy[b, 0] - ax
+    dy = xy[b, 1] - ay
+    vx = xy[v, 0]
+    vy = xy[v, 1]
+    length2 = dx * dx + dy * dy
+    t = ((vx - ax) * dx + (vy - ay) * dy) / length2
+    if t <= 0.0:
+        d = math.hypot(vx - ax, vy - ay)
+    elif t >= 1.0:
+        d = math.hypot(vx - xy[b, 0], vy - xy[b, 1])
+    else:
+        d = abs(orient2d_exact(ax, ay, xy[b, 0], xy[b, 1], vx, vy)) / math.sqrt(length2)
+    return d <= tol
+
+
+@jit
+def _on_both_segments(xy, a, b, u, w, px, py):
+    """One of the four ends that lies within rounding of both segments a-b and u-w (the one
+    nearest the crossing point p), or -1.
+
+    Lines that pass (almost) through one point, as a star of lines through a centre whose ends
+    were rounded, cross each other a few ulps apart, and when they are nearly parallel their
+    crossing points scatter far more (by the rounding over the sine of their angle). Once one
+    crossing vertex v exists, every further line that passes within rounding of v goes
+    through v, wherever the exact crossing of the two segments lies."""
+    tol_ab = _line_tolerance(xy, a, b)
+    tol_uw = _line_tolerance(xy, u, w)
+    best = -1
+    best_d = np.inf
+    for q in (u, w, a, b):
+        if _near_segment(xy, a, b, q, tol_ab) and _near_segment(xy, u, w, q, tol_uw):
+            d = math.hypot(xy[q, 0] - px, xy[q, 1] - py)
+            if d < best_d:
+                best = q
+                best_d = d
+    return best
+
+
+@jit_inline
+def _shallow(xy, a, b, u, w):
+    """Whether segments a-b and u-w cross at an angle below 30 degrees (sine below 1/2): their
+    crossing point is then uncertain along the lines by twice the rounding of their ends or
+    more, and a line through the same place at a wider angle pins the place better."""
+    abx = xy[b, 0] - xy[a, 0]
+    aby = xy[b, 1] - xy[a, 1]
+    uwx = xy[w, 0] - xy[u, 0]
+    uwy = xy[w, 1] - xy[u, 1]
+    cross = abs(abx * uwy - aby * uwx)
+    return 2.0 * cross < math.hypot(abx, aby) * math.hypot(uwx, uwy)
+
+
 @jit
 def _insert_in_triangle(ed, te, tv, vedge, t, p, ne, nt):
     """Split triangle t = (v0, v1, v2) at p into (v0, v1, p), (v1, v2, p), (v2, v0, p).
@@ -399,8 +478,24 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
     stack = np.empty(64, np.int32)
     frozen = np.empty(64, np.int32)
     fresh = np.empty(64, np.int32)
+    # pieces whose crossing is shallow, put off until every other piece is in
+    da = np.empty(64, np.int32)
+    db = np.empty(64, np.int32)
+    dk = np.empty(64, np.uint8)
+    nd = 0
+    final = False
     steps = np.int64(0)
-    while sp > 0:
+    while sp > 0 or nd > 0:
+        if sp == 0:
+            if nd > wa.shape[0]:
+                wa, wb, wk = _grow_work(wa, wb, wk, nd)
+            for i in range(nd - 1, -1, -1):  # the first put off comes first
+                wa[sp] = da[i]
+                wb[sp] = db[i]
+                wk[sp] = dk[i]
+                sp += 1
+            nd = 0
+            final = True
         sp -= 1
         a = wa[sp]
         b = wb[sp]
@@ -421,12 +516,7 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
             cons[e] = _merge_kind(cons[e], k)
             if u != b:
                 counters[2] += 1  # through an existing point
-                if sp + 1 > wa.shape[0]:
-                    wa, wb, wk = _grow_work(wa, wb, wk, sp + 1)
-                wa[sp] = u
-                wb[sp] = b
-                wk[sp] = k
-                sp += 1
+                wa, wb, wk, sp = _push_piece(wa, wb, wk, sp, u, b, k)
             continue
         # the walk from the wedge triangle towards b
         t = first
@@ -477,36 +567,20 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
             # the segment crosses the constrained edge u -> w: insert their crossing point
             ku = cons[hit]
             px, py, pz = intersection(xy, z, a, b, k, u, w, ku)
-            res, lt, lk = locate(xy, ed, te, tv, t, px, py)
-            f = 2.0**-52
-            while res == _OUTSIDE and f < 2.0**-20:
-                # A crossing on (or within rounding of) the hull, as where a line crosses a
-                # hull edge, rounds outside it half of the time: push the point inwards,
-                # square to the hull edge it left by, a tiny fraction of that edge's length
-                # (from 2**-52, growing), until it is inside.
-                h0 = tv[lt, lk]
-                h1 = tv[lt, nxt(lk)]
-                qx = px - f * (xy[h1, 1] - xy[h0, 1])
-                qy = py + f * (xy[h1, 0] - xy[h0, 0])
-                res, lt2, lk2 = locate(xy, ed, te, tv, lt, qx, qy)
-                if res != _OUTSIDE:
-                    px = qx
-                    py = qy
-                    lt = lt2
-                    lk = lk2
-                else:
-                    lt = lt2
-                    lk = lk2
-                f *= 4.0
+            lt = -1
+            lk = _on_both_segments(xy, a, b, u, w, px, py)
+            if lk >= 0:
+                res = _AT_VERTEX
+            elif not final and _shallow(xy, a, b, u, w):
+                # an uncertain crossing point: made last, it may find a vertex to go through
+                da, db, dk, nd = _push_piece(da, db, dk, nd, a, b, k)
+                continue
+            else:
+                res, lt, lk, px, py = _locate_crossing(xy, ed, te, tv, t, a, b, u, w, px, py)
             if res == _OUTSIDE:
                 return OUTSIDE, xy, z, ed, te, tv, cons, n, ne, nt
             if res == _FAILED:
                 return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
-            if res != _AT_VERTEX:
-                near = _snap_vertex(xy, tv, lt, a, b, u, w, px, py)
-                if near >= 0:
-                    res = _AT_VERTEX
-                    lk = near
             cons[hit] = NONE
             counters[4] += 1
             if counters[4] > max_crossings:
@@ -575,12 +649,7 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
             return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
         if end != b:
             counters[2] += 1
-            if sp + 1 > wa.shape[0]:
-                wa, wb, wk = _grow_work(wa, wb, wk, sp + 1)
-            wa[sp] = end
-            wb[sp] = b
-            wk[sp] = k
-            sp += 1
+            wa, wb, wk, sp = _push_piece(wa, wb, wk, sp, end, b, k)
         # Sloan: flip the crossed edges away (a queue; a flipped edge still crossing returns)
         head = 0
         count = nc
@@ -659,6 +728,48 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
         for i in range(nf):
             mark[frozen[i]] = 0
     return OK, xy, z, ed, te, tv, cons, n, ne, nt
+
+
+@jit
+def _locate_crossing(xy, ed, te, tv, t, a, b, u, w, px, py):
+    """Locate the crossing point p of a-b and u-w from triangle t: (result, triangle, side or
+    vertex, px, py) as :func:`locate`, with p pushed inside when it rounded outside the hull,
+    and an existing vertex within rounding of p taken for it (:func:`_snap_vertex`)."""
+    res, lt, lk = locate(xy, ed, te, tv, t, px, py)
+    f = 2.0**-52
+    while res == _OUTSIDE and f < 2.0**-20:
+        # A crossing on (or within rounding of) the hull, as where a line crosses a hull
+        # edge, rounds outside it half of the time: push the point inwards, square to the
+        # hull edge it left by, a tiny fraction of that edge's length (from 2**-52, growing),
+        # until it is inside.
+        h0 = tv[lt, lk]
+        h1 = tv[lt, nxt(lk)]
+        qx = px - f * (xy[h1, 1] - xy[h0, 1])
+        qy = py + f * (xy[h1, 0] - xy[h0, 0])
+        res, lt2, lk2 = locate(xy, ed, te, tv, lt, qx, qy)
+        if res != _OUTSIDE:
+            px = qx
+            py = qy
+        lt = lt2
+        lk = lk2
+        f *= 4.0
+    if res == _IN or res == _ON_EDGE:
+        near = _snap_vertex(xy, tv, lt, a, b, u, w, px, py)
+        if near >= 0:
+            res = _AT_VERTEX
+            lk = near
+    return res, lt, lk, px, py
+
+
+@jit_inline
+def _push_piece(wa, wb, wk, sp, a, b, k):
+    """Push the piece a -> b of kind k on a work stack (grown when full)."""
+    if sp + 1 > wa.shape[0]:
+        wa, wb, wk = _grow_work(wa, wb, wk, sp + 1)
+    wa[sp] = a
+    wb[sp] = b
+    wk[sp] = k
+    return wa, wb, wk, sp + 1
 
 
 @jit
