@@ -15,6 +15,7 @@ from tinbuild.attributes import (
     triangle_attributes,
 )
 from tinbuild.errors import InputError
+from tinbuild.kernels.raster import canonical_triangles
 
 
 def make_tin(xy):
@@ -272,8 +273,9 @@ def test_huge_z_attributes_without_numpy_overflow_warnings(a, b):
     assert fits.any() and (~fits).any()
     np.testing.assert_allclose(attrs["area_3d"][fits], attrs["area_2d"][fits] * g, rtol=1e-9)
     assert (attrs["area_3d"][~fits] == np.inf).all()
-    z = pts[:, 2][tri]
-    np.testing.assert_array_equal(attrs["z_mean"], z.sum(axis=1) / 3.0)
+    # the mean sums the vertices in their canonical order (kernels.raster.canonical_vertices)
+    z = pts[:, 2][canonical_triangles(pts, tri.astype(np.int32))]
+    np.testing.assert_array_equal(attrs["z_mean"], (z[:, 0] + z[:, 1] + z[:, 2]) / 3.0)
 
 
 def test_z_near_1e308_attributes_are_finite_or_inf_never_nan():

@@ -353,3 +353,53 @@ def test_hull_sides_equal_the_neighbour_boundary():
         ref = boundary_edges(tin.triangles, tin_neighbors(tin, tin.triangles), keep)
         assert sorted(map(tuple, hull.tolist())) == sorted(map(tuple, ref.tolist()))
         assert len(hull) == len(tin.hull_table)
+
+
+def _renumbered(tin, rng):
+    """The same triangles with other point ids, another triangle order and other first
+    vertices (a TIN of another run, a tile), as a plain object with points and triangles."""
+    perm = rng.permutation(len(tin.points))
+    new_id = np.empty_like(perm)
+    new_id[perm] = np.arange(len(perm))
+    tris = new_id[tin.triangles][rng.permutation(len(tin.triangles))]
+    shift = rng.integers(0, 3, len(tris))
+    tris = np.stack([np.roll(t, -s) for t, s in zip(tris, shift, strict=True)])
+    return SimpleNamespace(points=tin.points[perm], triangles=tris.astype(np.int32))
+
+
+@pytest.mark.parametrize("res", [0.37, 1.0])
+def test_dem_cells_do_not_depend_on_triangle_numbering_or_first_vertex(rng, res):
+    # a cell's plane came from the triangle's first vertex as the table listed it: the same
+    # triangles in another TIN (a tile and the whole run) gave cells an ulp apart
+    xyz = np.column_stack([rng.uniform(0, 60, 400) + 612_345.6, rng.uniform(0, 40, 400) + 5.7e6,
+                           rng.normal(300, 20, 400)])  # fmt: skip
+    tin = tinbuild.triangulate(xyz)
+    grid = GridSpec.from_options(points_xy=tin.points, res=res, tap=True)
+    ref, ref_owner = rasterize(tin, grid, dtype="float64", return_owner=True)
+    other = _renumbered(tin, rng)
+    got, owner = rasterize(other, grid, dtype="float64", return_owner=True)
+    assert (ref_owner >= 0).sum() > 0.5 * grid.n_cells
+    assert np.array_equal(owner >= 0, ref_owner >= 0)
+    assert ref.tobytes() == got.tobytes()
+    # the same triangle claims each cell
+    key = np.sort(tin.points[tin.triangles][:, :, :2].reshape(-1, 6), axis=1)
+    okey = np.sort(other.points[other.triangles][:, :, :2].reshape(-1, 6), axis=1)
+    data = ref_owner >= 0
+    assert np.array_equal(key[ref_owner[data]], okey[owner[data]])
+
+
+def test_facet_values_do_not_depend_on_the_first_vertex(rng):
+    from tinbuild.attributes import triangle_attributes
+    from tinbuild.derived import DerivedOptions, facet_values
+
+    xyz = np.column_stack([rng.uniform(0, 60, 300) + 612_345.6, rng.uniform(0, 40, 300) + 5.7e6,
+                           rng.normal(300, 20, 300)])  # fmt: skip
+    tin = tinbuild.triangulate(xyz)
+    rolled = np.roll(tin.triangles, 1, axis=1)
+    for name in ("slope", "aspect", "hillshade"):
+        a = facet_values(tin.points, tin.triangles, name, DerivedOptions())
+        b = facet_values(tin.points, rolled, name, DerivedOptions())
+        assert a.tobytes() == b.tobytes(), name
+    a, b = triangle_attributes(tin.points, tin.triangles), triangle_attributes(tin.points, rolled)
+    for name, values in a.items():
+        assert values.tobytes() == b[name].tobytes(), name

@@ -110,7 +110,16 @@ class FacetNormals(tuple):
 
 
 def _normals(points, triangles):
-    """The gathered columns and :class:`FacetNormals` of every triangle."""
+    """The gathered columns and :class:`FacetNormals` of every triangle.
+
+    The vertices are taken in their canonical order (the CCW cycle from the vertex opposite the
+    longest side, :func:`tinbuild.kernels.raster.canonical_vertices`): every value depends on
+    the triangle's points only, not on its numbering or first vertex, as the DEM's cells do.
+    """
+    from tinbuild.kernels.raster import canonical_triangles
+
+    if len(triangles):
+        triangles = canonical_triangles(points, np.ascontiguousarray(triangles, dtype=np.int32))
     (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = cols = _gather(points, triangles)
     z_scale = 1.0
     if np.max(np.abs(points[:, 2]), initial=0.0) > Z_SCALE_ABOVE:

@@ -120,6 +120,28 @@ def _hull_sides(tin, triangles):
     return np.ascontiguousarray(np.column_stack([t, match.argmax(axis=1)]), dtype=np.int64)
 
 
+def sort_edges(points, triangles, edges) -> np.ndarray:
+    """Boundary edges ``[triangle, side]`` (B, 2) int64 in the (x, y) order of their end points
+    (each edge's two ends taken in (x, y) order, then sorted by the first end, then the second).
+
+    The order does not depend on the triangles' numbering: pass 2 of the kernel gives a centre
+    that lies on two boundary edges (a hull vertex) to the first of them, so the same triangles
+    give the same cells in every TIN that holds them (a tile and the whole collection).
+    """
+    edges = np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2)
+    if len(edges) < 2:
+        return edges
+    t, side = edges[:, 0], edges[:, 1]
+    iu = triangles[t, side].astype(np.int64)
+    iv = triangles[t, (side + 1) % 3].astype(np.int64)
+    ux, uy, vx, vy = points[iu, 0], points[iu, 1], points[iv, 0], points[iv, 1]
+    swap = (vx < ux) | ((vx == ux) & (vy < uy))
+    first_x, first_y = np.where(swap, vx, ux), np.where(swap, vy, uy)
+    second_x, second_y = np.where(swap, ux, vx), np.where(swap, uy, vy)
+    order = np.lexsort((second_y, second_x, first_y, first_x))
+    return np.ascontiguousarray(edges[order])
+
+
 def _check_dtype(dtype):
     name = np.dtype(dtype).name if not isinstance(dtype, str) else dtype.lower()
     if name not in _DTYPES:
@@ -193,7 +215,7 @@ class Rasterizer:
         edges = _hull_sides(tin, triangles) if keep is None else None
         if edges is None:
             edges = K.boundary_edges(triangles, tin_neighbors(tin, triangles), keep_arr)
-        self.edges = edges
+        self.edges = sort_edges(points, triangles, edges)
         self.edge_ranges = K.edge_cell_ranges(
             points, triangles, self.edges, self.a, self.xoff, self.e, self.yoff, H, W
         )

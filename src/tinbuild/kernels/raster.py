@@ -7,8 +7,15 @@ exactly as written, *are* the cell centres: every test in this module is applied
 floats. Both are monotone in row / col (rounding is monotone), which the range searches rely on.
 
 Value of a cell: the plane of the triangle that claims its centre,
-``z = z0 + gx * (x - x0) + gy * (y - y0)`` with ``(x0, y0, z0)`` the triangle's first vertex
-and ``(gx, gy)`` its gradient (:func:`prepare_triangles`).
+``z = z0 + gx * (x - x0) + gy * (y - y0)`` with ``(x0, y0, z0)`` the triangle's *canonical*
+first vertex and ``(gx, gy)`` its gradient (:func:`prepare_triangles`), computed from the
+vertices in the canonical order of :func:`canonical_vertices`: the CCW cycle rotated so that it
+starts at the vertex opposite the longest side (ties: the smallest in (x, y) order). So a
+cell's value depends only on the
+triangle's three points, never on the triangle's number or on which vertex a table lists first:
+the same triangle in two TINs (two tiles, or a tile and the whole collection) gives
+bit-identical cells. The boundary edges of pass 2 are taken in the (x, y) order of their end
+points for the same reason (:func:`tinbuild.rasterize.sort_edges`).
 
 Tie rule (who claims a centre that lies exactly on an edge or a vertex). Pass 1 decides with a
 symbolic perturbation: centre ``p`` is treated as ``p + (d, d**2)`` for an infinitesimal
@@ -54,6 +61,64 @@ def _xc(col, a, xoff):
 @jit
 def _yc(row, e, yoff):
     return e * (row + 0.5) + yoff
+
+
+@jit
+def _lex_less(points, i, j):
+    """Point i before point j in (x, y) order."""
+    return points[i, 0] < points[j, 0] or (
+        points[i, 0] == points[j, 0] and points[i, 1] < points[j, 1]
+    )
+
+
+@jit
+def _sq(points, i, j):
+    dx = points[i, 0] - points[j, 0]
+    dy = points[i, 1] - points[j, 1]
+    return dx * dx + dy * dy
+
+
+@jit
+def canonical_vertices(points, triangles, t):
+    """The vertex ids of triangle t in CCW order, starting at its canonical first vertex.
+
+    The first vertex is the one opposite the longest side (the largest angle: the plane and the
+    normal computed from it are the best conditioned); between sides of the same length, the
+    vertex smallest in (x, y) order. A rotation, not a sort: the orientation is kept. The
+    squared side lengths do not depend on the direction a side is walked, so two tables that
+    list the same triangle (any numbering, any first vertex) give the same triple.
+    """
+    i0 = triangles[t, 0]
+    i1 = triangles[t, 1]
+    i2 = triangles[t, 2]
+    l0 = _sq(points, i1, i2)
+    l1 = _sq(points, i2, i0)
+    l2 = _sq(points, i0, i1)
+    k = 0
+    if l1 > l0 or (l1 == l0 and _lex_less(points, i1, i0)):
+        k = 1
+    lk = l1 if k == 1 else l0
+    ik = i1 if k == 1 else i0
+    if l2 > lk or (l2 == lk and _lex_less(points, i2, ik)):
+        k = 2
+    if k == 1:
+        return i1, i2, i0
+    if k == 2:
+        return i2, i0, i1
+    return i0, i1, i2
+
+
+@jit
+def canonical_triangles(points, triangles):
+    """(T, 3) int32: every triangle's vertices in the order of :func:`canonical_vertices`."""
+    T = triangles.shape[0]
+    out = np.empty((T, 3), dtype=np.int32)
+    for t in range(T):
+        a, b, c = canonical_vertices(points, triangles, t)
+        out[t, 0] = a
+        out[t, 1] = b
+        out[t, 2] = c
+    return out
 
 
 @jit
@@ -132,7 +197,8 @@ def last_row_ge(y, e, yoff, nrows):
 def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols):
     """One parallel pass over the kept triangles ``tri_ids`` (k,) int64.
 
-    Returns ``grad`` (k, 2) float64 (the plane gradient; NaN for zero area),
+    Returns ``grad`` (k, 2) float64 (the plane gradient, from the vertices in the order of
+    :func:`canonical_vertices`; NaN for zero area),
     ``ranges`` (k, 4) int64 ``[row_first, row_last, col_first, col_last]``, the centres in
     the triangle's closed bounding box, clipped to the grid (empty when first > last), and
     ``flags`` (k,) int8: 1 if the triangle is not strictly CCW (exact orientation), 2 if a
@@ -146,9 +212,7 @@ def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols
     flags = np.zeros(k, dtype=np.int8)
     for j in prange(k):
         t = tri_ids[j]
-        i0 = triangles[t, 0]
-        i1 = triangles[t, 1]
-        i2 = triangles[t, 2]
+        i0, i1, i2 = canonical_vertices(points, triangles, t)
         x0 = points[i0, 0]
         y0 = points[i0, 1]
         z0 = points[i0, 2]
@@ -338,9 +402,7 @@ def _band_pass1(
         gy = grad[j, 1]
         if not (np.isfinite(gx) and np.isfinite(gy)):
             continue
-        i0 = triangles[t, 0]
-        i1 = triangles[t, 1]
-        i2 = triangles[t, 2]
+        i0, i1, i2 = canonical_vertices(points, triangles, t)
         ax_ = points[i0, 0]
         ay_ = points[i0, 1]
         az_ = points[i0, 2]
@@ -421,9 +483,8 @@ def _band_pass1(
 
 @jit
 def _gradient(points, triangles, t):
-    i0 = triangles[t, 0]
-    i1 = triangles[t, 1]
-    i2 = triangles[t, 2]
+    """The plane gradient of triangle t, as :func:`prepare_triangles` computes it."""
+    i0, i1, i2 = canonical_vertices(points, triangles, t)
     d1x = points[i1, 0] - points[i0, 0]
     d1y = points[i1, 1] - points[i0, 1]
     d1z = points[i1, 2] - points[i0, 2]
@@ -488,7 +549,7 @@ def _band_pass2(
         gx, gy = _gradient(points, triangles, t)
         if not (np.isfinite(gx) and np.isfinite(gy)):
             continue
-        i0 = triangles[t, 0]
+        i0 = canonical_vertices(points, triangles, t)[0]
         iu = triangles[t, side]
         iv = triangles[t, (side + 1) % 3]
         ux = points[iu, 0]
