@@ -38,6 +38,7 @@ __all__ = [
     "GridSpec",
     "GridWindow",
     "cell_centers",
+    "core_window",
     "default_resolution",
     "iter_windows",
 ]
@@ -207,7 +208,51 @@ class GridSpec:
 
     def window_transform(self, window) -> Affine:
         """The transform of a window of this grid."""
-        return self.transform * Affine.translation(window.col_off, window.row_off)
+        return self.transform @ Affine.translation(window.col_off, window.row_off)
+
+    def window_grid(self, window) -> GridSpec:
+        """The grid of a window of this grid (its cells, the same CRS)."""
+        return GridSpec(self.window_transform(window), window.width, window.height, self.crs)
+
+
+def _first(cond, estimate: float, n: int) -> int:
+    """The first i in [0, n] with ``cond(i)`` (cond false, then true: monotone), n if none;
+    ``estimate`` is a guess that the walks correct."""
+    i = int(min(max(estimate, 0.0), float(n))) if math.isfinite(estimate) else 0
+    while i > 0 and cond(i - 1):
+        i -= 1
+    while i < n and not cond(i):
+        i += 1
+    return i
+
+
+def core_window(grid: GridSpec, core, bounds=None) -> GridWindow | None:
+    """The cells of ``grid`` whose centres lie in the half-open box ``core`` =
+    (xmin, ymin, xmax, ymax): ``xmin <= x < xmax`` and ``ymin <= y < ymax``, tested on the very
+    floats the rasteriser uses (:func:`cell_centers`); None when no centre does.
+
+    Half-open, so that the cores of a tiling give every cell to exactly one tile. With
+    ``bounds`` (left, bottom, right, top) the centres must lie in them too (half-open the same
+    way): a grid made from bounds may have one column or row beyond them after rounding.
+    """
+    x0, y0, x1, y1 = (float(v) for v in core)
+    if bounds is not None:
+        x0, y0 = max(x0, bounds[0]), max(y0, bounds[1])
+        x1, y1 = min(x1, bounds[2]), min(y1, bounds[3])
+    t = grid.transform
+    a, xoff, e, yoff = t.a, t.c, t.e, t.f
+
+    def cols_from(v):
+        return _first(lambda c: a * (c + 0.5) + xoff >= v, (v - xoff) / a - 0.5, grid.width)
+
+    def rows_below(v):
+        return _first(lambda r: e * (r + 0.5) + yoff < v, (v - yoff) / e - 0.5, grid.height)
+
+    c0, c1 = cols_from(x0), cols_from(x1)
+    r0, r1 = rows_below(y1), rows_below(y0)
+    if c1 <= c0 or r1 <= r0:
+        return None
+    return GridWindow(r0, c0, r1 - r0, c1 - c0)
 
 
 def _float_list(value, what: str) -> list[float]:

@@ -68,19 +68,32 @@ def _pair(name: str, value):
     return (xy[0], xy[-1])
 
 
-def _bounds(value):
+def _box(name: str, value):
+    """``bounds``, ``core``, ``window``: four finite numbers, left < right and bottom < top."""
     if value is None:
         return None
-    vals = [_number("bounds", v) for v in value]
+    try:
+        vals = [_number(name, v) for v in value]
+    except TypeError:
+        raise ParameterError(name, f"{opt(name)} takes four numbers, not {value!r}") from None
     if len(vals) != 4:
-        raise ParameterError("bounds", f"{opt('bounds')} takes four values, got {len(vals)}")
+        raise ParameterError(name, f"{opt(name)} takes four values, got {len(vals)}")
     left, bottom, right, top = vals
     if not (left < right and bottom < top):
         raise ParameterError(
-            "bounds",
+            name,
             f"need left < right and bottom < top, got {left:g} {bottom:g} {right:g} {top:g}",
         )
     return tuple(vals)
+
+
+def _inside(inner, outer) -> bool:
+    return (
+        outer[0] <= inner[0]
+        and outer[1] <= inner[1]
+        and inner[2] <= outer[2]
+        and (inner[3] <= outer[3])
+    )
 
 
 def _classes(value):
@@ -213,6 +226,9 @@ class Job:
     zero_for_flat: bool = False
     qgis_style: bool = False
     max_grid_cells: int = 2**32  # a DEM grid beyond this many cells is refused before the work
+    core: Any = None  # (xmin, ymin, xmax, ymax): write only this tile's part (tinbuild.certify)
+    window: Any = None  # (xmin, ymin, xmax, ymax): read only the points inside it
+    threads: int | None = None  # triangulation threads: None (automatic), 1 or 2
 
     def __post_init__(self):
         def put(name, value):
@@ -235,7 +251,18 @@ class Job:
             put(name, value)
         put("points", _points(self.points))
         put("res", _pair("res", self.res))
-        put("bounds", _bounds(self.bounds))
+        for name in ("bounds", "core", "window"):
+            put(name, _box(name, getattr(self, name)))
+        if (
+            self.core is not None
+            and self.window is not None
+            and not _inside(self.core, self.window)
+        ):
+            raise ParameterError("window", f"the {opt('window')} must contain the {opt('core')}")
+        if self.threads not in (None, 1, 2):
+            raise ParameterError(
+                "threads", f"{opt('threads')} is 1, 2 or None, not {self.threads!r}"
+            )
         put("classes", _classes(self.classes))
         put("also", _also(self.also))
         put("co", _co(self.co))

@@ -85,6 +85,9 @@ class RunState:
     clip_area: Any = None
     line_sets: list = field(default_factory=list)
     t_start: float = 0.0
+    full_grid: Any = None  # with a core: the whole grid, of which result.grid is the window
+    dem_window: Any = None  # with a core: the core's window of full_grid
+    dem_keep: Any = None  # with a core: the DEM's mask (the trimming; keep is what is owned)
 
     def say(self, level: int, template: str, *args) -> None:
         """Log a message; parameters named with :func:`~tinbuild.errors.opt` as ``names`` says."""
@@ -123,13 +126,16 @@ class _Timer:
         return False
 
 
-def run(job: Job, *, progress=None, cancel=None, names=None) -> Result:
+def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) -> Result:
     """Run ``job``: read, build, write; return the :class:`Result`.
 
     ``progress(label, done, total)`` is called as each output is written; ``cancel`` (a callable
     returning True, or a :class:`threading.Event`) stops the run between steps and between the
     chunks of a writer with :class:`~tinbuild.errors.Cancelled`. ``names(param)`` names the
     parameters in messages (default: their Python names; the command passes its options).
+    ``after_step(name, state)`` is called after each step with the :class:`RunState` (a tile
+    certifies its TIN after ``triangulate``, :mod:`tinbuild.tiles`); what it raises stops the
+    run there.
 
     Errors are the typed errors of :mod:`tinbuild.errors`; each carries ``written``, the files
     that were already complete when it happened.
@@ -144,6 +150,8 @@ def run(job: Job, *, progress=None, cancel=None, names=None) -> Result:
         for step in STEPS:
             state.check()
             step(state)
+            if after_step is not None:
+                after_step(step.__name__, state)
         state.check()
         return state.result
     except BaseException as exc:
@@ -177,7 +185,7 @@ def read(state: RunState) -> None:
     job, plan, result = state.job, state.plan, state.result
     with state.timed("read") as t:
         if job.points is not None:
-            result.cloud = _array_cloud(job.points, plan.crs, plan.to_crs)
+            result.cloud = _array_cloud(job.points, plan.crs, plan.to_crs, job.window)
         else:
             from tinbuild.io.readers import read_points
 
@@ -192,11 +200,15 @@ def read(state: RunState) -> None:
                 crs=plan.crs,
                 to_crs=plan.to_crs,
                 stdin=_stdin(job) if "-" in job.inputs else None,
+                window=job.window,
             )
     cloud = result.cloud
     for message in cloud.warnings:
         state.say(logging.WARNING, message)
     state.xyz = cloud.xyz
+    if job.window is not None:
+        state.say(logging.INFO, "the %s %s: %d points inside", opt("window"),
+                  " ".join(f"{v:.12g}" for v in job.window), len(cloud.xyz))  # fmt: skip
     state.say(
         logging.INFO,
         "read %d points from %d input(s) in %.2f s (%s)",
@@ -207,10 +219,11 @@ def read(state: RunState) -> None:
     )
 
 
-def _array_cloud(points, crs, to_crs):
+def _array_cloud(points, crs, to_crs, window=None):
     import numpy as np
 
     from tinbuild.crs import reproject_xy
+    from tinbuild.io.lidar import in_window
     from tinbuild.io.readers import PointCloud
 
     xyz = np.full((len(points), 3), np.nan)
@@ -218,7 +231,12 @@ def _array_cloud(points, crs, to_crs):
     if to_crs is not None and crs is not None:
         xyz[:, :2] = reproject_xy(xyz[:, :2], crs, to_crs)
         crs = to_crs
+    outside = 0
+    if window is not None:
+        inside = in_window(xyz, window)
+        xyz, outside = np.ascontiguousarray(xyz[inside]), int(len(xyz) - inside.sum())
     return PointCloud(
+        n_outside_window=outside,
         xyz=xyz,
         crs=crs,
         warnings=[],
@@ -235,6 +253,8 @@ def clean(state: RunState) -> None:
     job = state.job
     if len(state.xyz) < 3:
         where = ", ".join(job.inputs) if job.points is None else "the points array"
+        if job.window is not None:
+            where += f" inside the {opt('window')}"
         raise DegenerateInputError(
             f"{len(state.xyz)} point(s) read from {where}: a TIN needs at least 3"
         )
@@ -274,8 +294,30 @@ def _make_grid(state: RunState, points_xy, triangles=None):
         *g.res,
         " ".join(f"{v:.12g}" for v in g.bounds),
     )
+    if job.core is not None:
+        g = _core_grid(state, g)
     _check_grid_size(state, g, default_res=job.res is None and job.like is None)
     return g
+
+
+def _core_grid(state: RunState, g):
+    """With a core: the window of the grid whose cell centres lie in it (the tile's DEM)."""
+    from tinbuild.grid import core_window
+
+    job = state.job
+    win = core_window(g, job.core, job.bounds)
+    if win is None:
+        raise InputError(
+            f"the {opt('core')} {' '.join(f'{v:.12g}' for v in job.core)} holds no cell centre "
+            "of the DEM grid",
+            param="core",
+        )
+    state.full_grid, state.dem_window = g, win
+    sub = g.window_grid(win)
+    state.say(logging.INFO, "the core's DEM: %d x %d cells from row %d, column %d, bounds %s",
+              win.width, win.height, win.row_off, win.col_off,
+              " ".join(f"{v:.12g}" for v in sub.bounds))  # fmt: skip
+    return sub
 
 
 def _check_grid_size(state: RunState, g, default_res: bool) -> None:
@@ -392,7 +434,7 @@ def triangulate(state: RunState) -> None:
     if state.line_sets or state.clip_area is not None:
         tin, point_dups = _constrained(state)
     else:
-        tin = build(xyz, duplicates=job.duplicates, tolerance=job.tolerance)
+        tin = build(xyz, duplicates=job.duplicates, tolerance=job.tolerance, threads=job.threads)
         point_dups = tin.n_duplicates
     elapsed = time.perf_counter() - t0
     if point_dups:
@@ -435,7 +477,9 @@ def _constrained(state: RunState):
         """The TIN of the points alone (built once): the surface z of Z-less lines."""
         if not points_only:
             log.info("triangulating the points alone (the surface of lines without Z)")
-            points_only.append(build(xyz, duplicates=job.duplicates, tolerance=job.tolerance))
+            points_only.append(
+                build(xyz, duplicates=job.duplicates, tolerance=job.tolerance, threads=job.threads)
+            )
         return points_only[0]
 
     duplicates = job.duplicates
@@ -454,6 +498,7 @@ def _constrained(state: RunState):
         tolerance=job.tolerance,
         segments=asm.segments,
         segment_kinds=asm.kinds,
+        threads=job.threads,
     )
     st = tin.stats
     state.say(
@@ -480,7 +525,35 @@ def _constrained(state: RunState):
 
 
 def trim(state: RunState) -> None:
-    """Boundary control: the ``keep`` mask of ``max_edge`` peeling and ``clip``."""
+    """Boundary control: the ``keep`` mask of ``max_edge`` peeling and ``clip``; with a
+    ``core``, ``keep`` is then what the tile owns (the DEM keeps the trimming's mask)."""
+    _trim(state)
+    if state.job.core is not None:
+        _own(state)
+
+
+def _own(state: RunState) -> None:
+    import numpy as np
+
+    from tinbuild.certify import owned_triangles
+
+    result = state.result
+    tin = result.tin
+    state.dem_keep = result.keep
+    owned = owned_triangles(tin.points, tin.triangles, state.job.core)
+    result.keep = owned if result.keep is None else result.keep & owned
+    others = [o.path for o in state.plan.outputs if o.kind not in ("raster", "preview")]
+    if others and not result.keep.any():
+        raise InputError(
+            f"the {opt('core')} owns no triangle (none has its centroid in it): nothing to "
+            f"write to {', '.join(others)}",
+            param="core",
+        )
+    state.say(logging.INFO, "the %s owns %d of the %d triangles (by centroid)", opt("core"),
+              int(np.count_nonzero(result.keep)), len(tin.triangles))  # fmt: skip
+
+
+def _trim(state: RunState) -> None:
     from tinbuild.trim import trim as trim_mask
 
     job, result = state.job, state.result
@@ -615,10 +688,12 @@ def _dem_source(state: RunState):
                 "metres, 1/111120)",
                 opt("z_factor"),
             )
+    windowed = state.dem_window is not None
     return DemSource(
         result.tin,
-        result.grid,
-        keep=result.keep,
+        state.full_grid if windowed else result.grid,
+        window=state.dem_window,
+        keep=state.dem_keep if windowed else result.keep,
         nodata=job.nodata,
         dtype=job.dtype,
         derived=job.also,

@@ -402,6 +402,10 @@ class DemSource:
     the DEM's data cells (owner -1 wraps to it). A writer asks for :meth:`windows` of the shape
     its file's blocks want; it never computes values itself.
 
+    With ``window`` (a window of ``grid``: a tile's core, :func:`tinbuild.grid.core_window`)
+    :attr:`grid` is that window's grid, and its cells are computed from the whole grid's cell
+    centres: bit-identical to the same cells of the whole grid's DEM.
+
     ``bands``: one ``(name, dtype, nodata)`` per raster, the DEM first (name None).
     ``info``: what the preparation did (seconds, derived options), merged into the writer's.
     """
@@ -416,6 +420,7 @@ class DemSource:
         dtype="float32",
         derived=(),
         derived_options=None,
+        window=None,
     ):
         import time
 
@@ -423,7 +428,9 @@ class DemSource:
 
         if not isinstance(grid, GridSpec):
             raise InputError(f"grid must be a GridSpec, got {type(grid).__name__}")
-        self.grid = grid
+        # a window of the grid (a tile's core): its cells, computed on the whole grid's centres
+        self.window = None if window is None else _as_window(window, grid)
+        self.grid = grid if window is None else grid.window_grid(self.window)
         self.dtype = _check_dtype(dtype)
         self.nodata = _check_nodata(nodata, self.dtype)
         self.names = parse_names(derived) if derived else ()
@@ -470,7 +477,8 @@ class DemSource:
 
         grid, r = self.grid, self.rasterizer
         shape = _window_shape(grid, max_cells, block_shape)
-        if r.window_shape != shape:
+        r0, c0 = (0, 0) if self.window is None else (self.window.row_off, self.window.col_off)
+        if r.window_shape != shape and self.window is None:
             t0 = time.perf_counter()
             r.index_windows(shape)
             self.info["seconds"]["prepare"] += time.perf_counter() - t0
@@ -482,7 +490,8 @@ class DemSource:
             for col in range(0, W, shape[1]):
                 t0 = time.perf_counter()
                 win = GridWindow(row, col, min(shape[0], H - row), min(shape[1], W - col))
-                values, owner, st = r.render(win, nodata=self.nodata, dtype=self.dtype)
+                of_grid = GridWindow(r0 + row, c0 + col, win.height, win.width)
+                values, owner, st = r.render(of_grid, nodata=self.nodata, dtype=self.dtype)
                 arrays = [values] + [table[owner] for table in self.tables]
                 if want_range:
                     mask = owner >= 0

@@ -67,11 +67,79 @@ def header_crs(header, source: str):
     return None, "; ".join(problems), []
 
 
-def read_las(path: str, *, stream=None, classes=None):
-    """Read one LAS/LAZ file (or ``stream``) into a FilePoints."""
+#: Points decompressed at a time when a window is read.
+CHUNK_POINTS = 1_000_000
+
+
+def las_extent(path: str) -> tuple:
+    """``(xmin, ymin, xmax, ymax, points)`` from a LAS/LAZ file's header (nothing else read)."""
     import laspy
     from laspy.errors import LaspyException
 
+    try:
+        with laspy.open(path) as reader:
+            h = reader.header
+            return (float(h.mins[0]), float(h.mins[1]), float(h.maxs[0]), float(h.maxs[1]),
+                    int(h.point_count))  # fmt: skip
+    except (LaspyException, OSError, ValueError, EOFError) as exc:
+        raise InputError(f"{path}: not a readable LAS/LAZ file ({first_line(exc)})") from None
+
+
+def in_window(xyz: np.ndarray, window) -> np.ndarray:
+    """(n,) bool: the rows whose x, y lie in the closed box ``window``."""
+    x0, y0, x1, y1 = window
+    x, y = xyz[:, 0], xyz[:, 1]
+    return (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+
+
+def _read_window(path: str, classes, window):
+    """The points of ``path`` inside the closed box ``window``: a file whose header bounds miss
+    it is not read at all, the others in chunks of :data:`CHUNK_POINTS` (memory: one chunk plus
+    the points kept)."""
+    import laspy
+    from laspy.errors import LaspyException
+
+    wanted = None if classes is None else np.asarray(list(classes))
+    parts, n_filtered = [], 0
+    try:
+        with laspy.open(path) as reader:
+            h = reader.header
+            if h.point_count == 0:
+                raise InputError(f"{path}: the LAS file holds no points")
+            crs, problem, warnings = header_crs(h, path)
+            x0, y0, x1, y1 = window
+            if not (h.mins[0] > x1 or h.maxs[0] < x0 or h.mins[1] > y1 or h.maxs[1] < y0):
+                for chunk in reader.chunk_iterator(CHUNK_POINTS):
+                    xyz = np.column_stack([np.asarray(chunk.x, dtype=np.float64),
+                                           np.asarray(chunk.y, dtype=np.float64),
+                                           np.asarray(chunk.z, dtype=np.float64)])  # fmt: skip
+                    keep = in_window(xyz, window)
+                    if wanted is not None:
+                        cls = np.asarray(chunk.classification)
+                        of_class = np.isin(cls, wanted.astype(cls.dtype))
+                        n_filtered += int((keep & ~of_class).sum())
+                        keep &= of_class
+                    parts.append(xyz[keep])
+    except (LaspyException, OSError, ValueError, EOFError) as exc:
+        raise InputError(f"{path}: not a readable LAS/LAZ file ({first_line(exc)})") from None
+    xyz = np.concatenate(parts) if parts else np.empty((0, 3))
+    if not np.isfinite(xyz).all():
+        raise InputError(f"{path}: points with non-finite coordinates (bad header scale/offset)")
+    return FilePoints(xyz=np.ascontiguousarray(xyz), crs=crs, crs_problem=problem,
+                      warnings=warnings, n_filtered=n_filtered)  # fmt: skip
+
+
+def read_las(path: str, *, stream=None, classes=None, window=None):
+    """Read one LAS/LAZ file (or ``stream``) into a FilePoints.
+
+    With ``window`` (xmin, ymin, xmax, ymax; a file only) only the points inside it are kept
+    (:func:`_read_window`); a window may hold none, and none of the ``classes``.
+    """
+    import laspy
+    from laspy.errors import LaspyException
+
+    if window is not None and stream is None:
+        return _read_window(path, classes, window)
     try:
         if stream is not None:
             las = laspy.read(io.BytesIO(stream.read()))

@@ -39,6 +39,7 @@ class PointCloud:
     n_filtered: int  # LAS points removed by the class filter
     sources: list[str]  # the input paths ("-" for stdin)
     source_of_row: np.ndarray  # (N,) int32 index into sources
+    n_outside_window: int = 0  # rows read and left out by window= (LAS: not even read)
 
 
 def detect_format(path: str, input_format: str | None) -> str:
@@ -74,7 +75,7 @@ def _check_readable(path: str) -> None:
         raise InputError(f"{path}: cannot read the file (permission denied)")
 
 
-def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin) -> FilePoints:
+def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, window=None) -> FilePoints:
     if path == "-":
         stream = stdin if stdin is not None else sys.stdin.buffer
         if fmt == "csv":
@@ -87,7 +88,7 @@ def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin) -> FilePoint
         return read_text(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
     if fmt == "vector":
         return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
-    return read_las(path, classes=classes)
+    return read_las(path, classes=classes, window=window)
 
 
 def _ignored_column_options(path: str, fmt: str, x, y, z) -> list[str]:
@@ -268,12 +269,16 @@ def read_points(
     crs=None,
     to_crs=None,
     stdin=None,
+    window=None,
 ) -> PointCloud:
     """Read and merge the points of ``paths`` (a path, "-" for stdin, or a sequence of them).
 
     x, y, z: column name or 1-based index for text (z: attribute name for vector points).
     classes: LAS classification codes to keep. crs: overrides the files' CRS. to_crs: reproject
-    x, y to it. Raises InputError / CRSError with one-line messages.
+    x, y to it. window: keep only the points inside this closed box (xmin, ymin, xmax, ymax;
+    after ``to_crs``); LAS/LAZ files are then chosen by their header bounds and read in chunks
+    (without ``to_crs``), the other inputs filtered once read. Raises InputError / CRSError
+    with one-line messages.
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
@@ -295,9 +300,8 @@ def read_points(
     warnings: list[str] = []
     files: list[FilePoints] = []
     for path, fmt in zip(sources, formats, strict=True):
-        fp = _read_one(
-            path, fmt, x=x, y=y, z=z, classes=classes, skip_bad_rows=skip_bad_rows, stdin=stdin
-        )
+        fp = _read_one(path, fmt, x=x, y=y, z=z, classes=classes, skip_bad_rows=skip_bad_rows,
+                       stdin=stdin, window=window if target is None else None)  # fmt: skip
         warnings.extend(_ignored_column_options(path, fmt, x, y, z))
         warnings.extend(fp.warnings)
         files.append(fp)
@@ -306,6 +310,13 @@ def read_points(
     distinct = _distinct_crss(sources, src_crs, target, warnings)
     _fill_missing_crs(sources, src_crs, distinct, target, warnings)
     xyz, source_of_row = _merge(sources, files, src_crs, target, warnings)
+    outside = 0
+    if window is not None:
+        from tinbuild.io.lidar import in_window
+
+        inside = in_window(xyz, window)
+        outside = int(len(inside) - inside.sum())
+        xyz, source_of_row = np.ascontiguousarray(xyz[inside]), source_of_row[inside]
     final_crs = target if target is not None else (distinct[0] if distinct else None)
     _unit_notes(xyz, final_crs, warnings)
     return PointCloud(
@@ -316,4 +327,5 @@ def read_points(
         n_filtered=sum(fp.n_filtered for fp in files),
         sources=sources,
         source_of_row=source_of_row,
+        n_outside_window=outside,
     )

@@ -64,7 +64,7 @@ def _yc(row, e, yoff):
 
 
 @jit
-def _lex_less(points, i, j):
+def lex_less(points, i, j):
     """Point i before point j in (x, y) order."""
     return points[i, 0] < points[j, 0] or (
         points[i, 0] == points[j, 0] and points[i, 1] < points[j, 1]
@@ -95,11 +95,11 @@ def canonical_vertices(points, triangles, t):
     l1 = _sq(points, i2, i0)
     l2 = _sq(points, i0, i1)
     k = 0
-    if l1 > l0 or (l1 == l0 and _lex_less(points, i1, i0)):
+    if l1 > l0 or (l1 == l0 and lex_less(points, i1, i0)):
         k = 1
     lk = l1 if k == 1 else l0
     ik = i1 if k == 1 else i0
-    if l2 > lk or (l2 == lk and _lex_less(points, i2, ik)):
+    if l2 > lk or (l2 == lk and lex_less(points, i2, ik)):
         k = 2
     if k == 1:
         return i1, i2, i0
