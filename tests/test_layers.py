@@ -93,7 +93,8 @@ def _layer(module: str) -> str:
     parts = module.split(".")
     if len(parts) > 1 and parts[1] in ("cli", "io", "kernels"):
         return parts[1]
-    if module in ("tinbuild.pipeline", "tinbuild.outputs", "tinbuild.job", "tinbuild.report"):
+    if module in ("tinbuild.pipeline", "tinbuild.outputs", "tinbuild.job", "tinbuild.report",
+                  "tinbuild.tiles"):  # fmt: skip
         return "pipeline"
     if module in ("tinbuild", "tinbuild.errors", "tinbuild.formats", "tinbuild._jit"):
         return "base"

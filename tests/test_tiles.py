@@ -1,6 +1,10 @@
-"""Tiles (issue 12): a Job's core and window, the ownership rule, the certificate."""
+"""Tiles (issue 12): a Job's core and window, the certificate, and batches that equal one big run
+(bit-identical DEM cells, every triangle exactly once), in this process and in workers."""
 
 from __future__ import annotations
+
+import logging
+import shutil
 
 import laspy
 import numpy as np
@@ -9,13 +13,22 @@ import pytest
 import tinbuild
 from tiles_support import (
     DATA,
+    assert_same_dem,
+    assert_same_triangles,
+    boxes,
+    files_of,
+    fringe_points,
     mosaic,
     split_las,
+    triangles_of,
+    write_las,
+    written,
 )
 from tinbuild.certify import certify, owned_triangles
-from tinbuild.errors import InputError, ParameterError
+from tinbuild.errors import DegenerateInputError, InputError, ParameterError
 from tinbuild.grid import GridSpec, core_window
 from tinbuild.io.readers import read_points
+from tinbuild.tiles import plan_tiles, run_tiles
 
 # --- a Job's core and window ---------------------------------------------------------------
 
@@ -129,3 +142,262 @@ def test_core_with_no_cell_centre_is_an_error(tmp_path, rng):
     with pytest.raises(InputError, match="holds no cell centre") as err:
         tinbuild.run(job)
     assert err.value.param == "core" and not (tmp_path / "t.tif").exists()
+
+
+# --- batches against one run ---------------------------------------------------------------
+
+
+def _one_run(folder, inputs, plan, **options):
+    """The one-TIN run of the whole collection on the batch's grid."""
+    outputs = [folder / "full.tif", folder / "full.shp"]
+    tinbuild.run(tinbuild.Job(inputs=inputs, outputs=outputs, bounds=plan.grid_bounds,
+                              overwrite=True, **options))  # fmt: skip
+    return outputs
+
+
+@pytest.fixture(scope="module")
+def fringe(tmp_path_factory):
+    """300 x 200 m: 2500 random points and points every 5 m along the sides, in 6 files."""
+    folder = tmp_path_factory.mktemp("fringe")
+    xyz = fringe_points(np.random.default_rng(12), 300, 200, 2500)
+    return folder, files_of(xyz, folder, boxes([0, 100, 200, 300], [0, 100, 200]))
+
+
+def _batch(folder, inputs, jobs=1, res=0.7, **kw):
+    out = folder / "tiles"
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir()
+    job = tinbuild.Job(inputs=inputs, outputs=[out / "dem_{tile}.tif", out / "tin_{tile}.shp"],
+                       res=res, tap=True)  # fmt: skip
+    plan = plan_tiles(job, **kw)
+    return plan, run_tiles(plan, jobs=jobs), out
+
+
+def test_tiles_equal_one_run_on_a_synthetic_collection(fringe):
+    folder, inputs = fringe
+    plan, batch, out = _batch(folder, inputs, tile_size=50)
+    # x 0..300 and y 0..200 in 50 m tiles: a last column and row hold the far sides' points
+    assert plan.total == 7 * 5 and len(plan.tiles) + len(plan.empty) == 35
+    assert batch.named("failed") == [] and batch.uncertified == []
+    full = _one_run(folder, inputs, plan, res=0.7)
+    cells = assert_same_dem(full[0], written(out / "dem_*.tif"))
+    triangles = assert_same_triangles(full[1], written(out / "tin_*.shp"))
+    assert cells > 100_000 and triangles > 5000
+    # the tiles of the far sides own few cells and no triangle: those write their DEM only;
+    # a tile that owns nothing writes nothing
+    done, empty = batch.named("done"), batch.named("empty") + plan.empty
+    assert len(done) + len(empty) == 35 and empty
+    assert set(written(out / "dem_*.tif")) == {str(out / f"dem_{t}.tif") for t in done}
+    assert not any((out / f"tin_{t}.shp").exists() or (out / f"dem_{t}.tif").exists()
+                   for t in empty)  # fmt: skip
+    assert batch.line().startswith(f"tiles: {len(done)} of 35 written, {len(empty)} empty")
+
+
+def test_buffer_zero_is_reported_not_hidden(fringe, caplog):
+    folder, inputs = fringe
+    with caplog.at_level(logging.WARNING, logger="tinbuild"):
+        plan, batch, out = _batch(folder, inputs, tile_size=50, buffer=0)
+    full = _one_run(folder, inputs, plan, res=0.7)
+    unc = set(batch.uncertified)
+    assert unc and f"{len(unc)} not certified" in batch.line()
+    assert any("is not certified with a buffer of 0" in r.getMessage() for r in caplog.records)
+    # each tile that differs from the one run is among the uncertified ones
+    everything = set(triangles_of(full[1]))
+    differ = {s["tile"] for s in batch.summaries
+              if s["status"] == "done"
+              and not set(triangles_of(out / f"tin_{s['tile']}.shp")) <= everything}  # fmt: skip
+    assert differ and differ <= unc
+
+
+def _dem_values(paths) -> dict:
+    import rasterio
+
+    out = {}
+    for p in paths:
+        with rasterio.open(p) as f:
+            out[p] = f.read(1).tobytes()
+    return out
+
+
+def test_jobs_2_equal_jobs_1(fringe):
+    folder, inputs = fringe
+    plan, one, out = _batch(folder, inputs, tile_size=100)
+    dems = _dem_values(written(out / "dem_*.tif"))
+    tins = {p: sorted(triangles_of(p)) for p in written(out / "tin_*.shp")}
+    plan, two, out = _batch(folder, inputs, tile_size=100, jobs=2)
+    assert [(s["tile"], s["status"], s["buffer"], s["certified"]) for s in two.summaries] == [
+        (s["tile"], s["status"], s["buffer"], s["certified"]) for s in one.summaries
+    ]
+    assert len(dems) == len(one.named("done")) > 4
+    assert _dem_values(written(out / "dem_*.tif")) == dems
+    assert {p: sorted(triangles_of(p)) for p in written(out / "tin_*.shp")} == tins
+
+
+def _certified_tiles_match(batch, full_dem, out):
+    """Each certified tile's DEM equals the one run's cells in its core (uncertified tiles may
+    differ: they are named in the summary)."""
+    checked = 0
+    for s in batch.summaries:
+        if s["status"] == "done" and s["certified"]:
+            dem = next(p for p in s["outputs"] if p.endswith(".tif"))
+            big, got, count, _ = mosaic(full_dem, [dem])
+            mine = count == 1
+            assert got[mine].astype(big.dtype).tobytes() == big[mine].tobytes(), s["tile"]
+            checked += 1
+    return checked
+
+
+def test_real_lidar_split_into_files(simple_parts, tmp_path):
+    # a buffer that reaches the whole collection: every tile certified, all equal
+    plan, batch, out = _batch(tmp_path, simple_parts, res=10, tile_size=1500, buffer=5000)
+    assert plan.total == 3 * 5 and batch.uncertified == [] and batch.named("failed") == []
+    full = _one_run(tmp_path, simple_parts, plan, res=10)
+    assert_same_dem(full[0], written(out / "dem_*.tif"))
+    assert assert_same_triangles(full[1], written(out / "tin_*.shp")) == 2114
+    # buffer auto: sparse points (120 m apart) and long hull edges: the tiles at the
+    # collection's border are not certified with a buffer capped at the tile size; the
+    # others are, and equal the one run
+    plan, batch, out = _batch(tmp_path, simple_parts, res=10, tile_size=1500)
+    unc = batch.uncertified
+    assert 0 < len(unc) < len(plan.tiles) and f"{len(unc)} not certified" in batch.line()
+    assert _certified_tiles_match(batch, full[0], out) == len(plan.tiles) - len(unc)
+    auto = {s["buffer"] for s in batch.summaries}
+    assert min(auto) == pytest.approx(8 * plan.spacing) and max(auto) == 1500
+
+
+def test_a_tile_whose_points_are_all_in_its_buffer(tmp_path):
+    # a lake: the tile 412100_5612050 has no point in its core, the TIN spans it
+    lake = (90, 40, 160, 110)
+    xyz = fringe_points(np.random.default_rng(5), 250, 150, 1500, holes=[lake])
+    inputs = files_of(xyz, tmp_path, boxes([0, 125, 250], [0, 150]))
+    plan, batch, out = _batch(tmp_path, inputs, tile_size=50)
+    lake_tile = next(s for s in batch.summaries if s["tile"] == "412100_5612050")
+    assert lake_tile["points_in_core"] == 0 and lake_tile["points"] > 0
+    assert lake_tile["status"] == "done" and lake_tile["certified"]
+    full = _one_run(tmp_path, inputs, plan, res=0.7)
+    # its neighbours have triangles across the lake whose circles reach beyond a buffer of
+    # the tile size: those are said; the certified tiles equal the one run
+    unc = batch.uncertified
+    assert "412050_5612050" in unc and f"{len(unc)} not certified" in batch.line()
+    assert _certified_tiles_match(batch, full[0], out) == len(batch.named("done")) - len(unc)
+    # a buffer across the lake certifies every tile: all equal
+    plan, batch, out = _batch(tmp_path, inputs, tile_size=50, buffer=120)
+    assert batch.uncertified == []
+    assert_same_dem(full[0], written(out / "dem_*.tif"))
+    assert_same_triangles(full[1], written(out / "tin_*.shp"))
+
+
+def test_tiles_with_no_points_write_nothing(tmp_path):
+    # an L: two files, no point in the top right. Tiles beyond the hull of the files' boxes
+    # are empty without a run; the one run has long triangles across the notch, which tiles
+    # near it cannot see with a buffer of the tile size: they say so
+    xyz = fringe_points(np.random.default_rng(6), 200, 200, 2000)
+    inputs = files_of(xyz, tmp_path, boxes([0, 200], [0, 100]) + boxes([0, 100], [100, 200]))
+    plan, batch, out = _batch(tmp_path, inputs, tile_size=40)
+    assert "412160_5612160" in plan.empty and not (out / "dem_412160_5612160.tif").exists()
+    notch = next(s for s in batch.summaries if s["tile"] == "412120_5612160")
+    assert notch["points"] > 0 and notch["points_in_core"] == 0  # its points: in the buffer
+    assert notch["status"] == "empty" and not notch["certified"] and notch["outputs"] == []
+    full = _one_run(tmp_path, inputs, plan, res=0.7)
+    big, got, count, nodata = mosaic(full[0], written(out / "dem_*.tif"))
+    assert count.max() == 1 and ((big != nodata) & (count == 0)).any()
+    assert _certified_tiles_match(batch, full[0], out) > 10
+    # with a buffer that reaches across the notch every tile is certified and equal, the
+    # planned-empty ones included (the one run has nothing there)
+    plan, batch, out = _batch(tmp_path, inputs, tile_size=40, buffer=200)
+    assert batch.uncertified == [] and "412160_5612160" in plan.empty
+    assert_same_dem(full[0], written(out / "dem_*.tif"))
+    assert_same_triangles(full[1], written(out / "tin_*.shp"))
+
+
+def test_overlapping_files(tmp_path, simple_parts):
+    # files that overlap by 300 m: each point is in one or two files (merged as duplicates)
+    parts = split_las(DATA / "simple.las", tmp_path, 2, 2, overlap=300)
+    assert sum(len(laspy.read(p).points) for p in parts) > 1065
+    plan, batch, out = _batch(tmp_path, parts, res=10, tile_size=1500, buffer=5000)
+    full = _one_run(tmp_path, parts, plan, res=10)
+    assert_same_dem(full[0], written(out / "dem_*.tif"))
+    assert assert_same_triangles(full[1], written(out / "tin_*.shp")) == 2114
+    # one tile per file: the cores overlap, said before the work; the tiles are still right
+    plan, batch, out = _batch(tmp_path, parts, res=10, each=True, buffer=5000)
+    assert any("extents (the tiles' cores) overlap" in w for w in plan.warnings)
+    assert [s["tile"] for s in batch.summaries] == ["part_0_0", "part_1_0", "part_0_1", "part_1_1"]
+    assert _certified_tiles_match(batch, full[0], out) == 4
+
+
+def test_a_collection_whose_tiles_hold_3_points(tmp_path):
+    # 3 points a tile: most tiles own no triangle (writing their DEM cells only) or nothing
+    rng = np.random.default_rng(8)
+    xyz = np.concatenate([rng.uniform([x, y], [x + 20, y + 20], (3, 2)) + [412_000, 5_612_000]
+                          for x in range(0, 80, 20) for y in range(0, 60, 20)])  # fmt: skip
+    xyz = np.column_stack([np.round(xyz, 3), np.round(rng.uniform(0, 5, len(xyz)), 3)])
+    inputs = [write_las(tmp_path / "sparse.las", xyz)]
+    plan, batch, out = _batch(tmp_path, inputs, res=0.5, tile_size=20, buffer=200)
+    assert batch.named("failed") == [] and batch.uncertified == []
+    full = _one_run(tmp_path, inputs, plan, res=0.5)
+    assert_same_dem(full[0], written(out / "dem_*.tif"))
+    assert_same_triangles(full[1], written(out / "tin_*.shp"))
+    assert max(s["points_in_core"] for s in batch.summaries) <= 3
+
+
+def test_a_failed_tile_does_not_lose_the_others(tmp_path, simple_parts):
+    # a file whose points are cut short: the tiles that read it fail, the others are written
+    broken = tmp_path / "broken.las"
+    data = open(simple_parts[3], "rb").read()
+    broken.write_bytes(data[: len(data) - 3000])
+    inputs = [*simple_parts[:3], str(broken)]
+    plan, batch, out = _batch(tmp_path, inputs, res=10, tile_size=1500, buffer=0)
+    failed = batch.named("failed")
+    assert 0 < len(failed) < len(plan.tiles)
+    for s in batch.summaries:
+        dem = out / f"dem_{s['tile']}.tif"
+        assert dem.exists() == (s["status"] == "done")
+        if s["status"] == "failed":
+            assert "broken.las: not a readable LAS/LAZ file" in s["error"]
+    assert f"{len(failed)} failed ({failed[0]}" in batch.line()
+
+
+@pytest.mark.parametrize(
+    "options, param, words",
+    [
+        ({"max_edge": "auto"}, "max_edge", "does not work with tiles yet"),
+        ({"breaklines": ["lines.gpkg"]}, "breaklines", "constrained edges are not certified"),
+        ({"tolerance": 0.1}, "tolerance", "does not work with tiles"),
+        ({"report": "r.json"}, "report", "no batch report yet"),
+        ({"res": None}, "res", "tiled DEMs need"),
+    ],
+)
+def test_what_tiles_cannot_do_is_refused_before_any_work(simple_parts, tmp_path, options,
+                                                         param, words):  # fmt: skip
+    values = {"inputs": simple_parts, "outputs": [tmp_path / "d_{tile}.tif"], "res": 10, **options}
+    with pytest.raises(ParameterError, match=words) as err:
+        plan_tiles(tinbuild.Job(**values), tile_size=1000)
+    assert err.value.param == param and list(tmp_path.iterdir()) == []
+
+
+def test_output_patterns(simple_parts, tmp_path):
+    job = tinbuild.Job(inputs=simple_parts, outputs=[tmp_path / "a.tif"], res=10)
+    with pytest.raises(ParameterError, match="would both write .*a.tif: put {tile}") as err:
+        plan_tiles(job, tile_size=2000)
+    assert err.value.param == "outputs"
+    job = job.replace(outputs=[tmp_path / "{nope}.tif"])
+    with pytest.raises(ParameterError, match="'nope' is not a tile field"):
+        plan_tiles(job, tile_size=2000)
+    job = job.replace(outputs=[tmp_path / "r{row}c{col}_{x}_{y}.tif", tmp_path / "{stem}.shp"])
+    plan = plan_tiles(job, each=True)
+    names = [[p.rsplit("/", 1)[1] for p in t.job.outputs] for t in plan.tiles]
+    # {col} and {row} with each: the ranks of the files' left edges from the west, top edges
+    # from the north
+    headers = [laspy.open(p).header for p in simple_parts]
+    lefts = sorted({h.mins[0] for h in headers})
+    tops = sorted({h.maxs[1] for h in headers}, reverse=True)
+    for h, n in zip(headers, names, strict=True):
+        row, col = tops.index(h.maxs[1]), lefts.index(h.mins[0])
+        x, y = (f"{v:.6f}".rstrip("0").rstrip(".") for v in h.mins[:2])  # 6 decimals at most
+        assert n[0] == f"r{row}c{col}_{x}_{y}.tif"
+    assert [n[1] for n in names] == ["part_0_0.shp", "part_1_0.shp", "part_0_1.shp", "part_1_1.shp"]
+    with pytest.raises(ParameterError, match="not both"):
+        plan_tiles(job, each=True, tile_size=100)
+    line = write_las(tmp_path / "line.las", np.array([[0.0, 5, 0], [1, 5, 1], [2, 5, 2]]))
+    with pytest.raises(DegenerateInputError, match="the inputs cover no area"):
+        plan_tiles(job.replace(inputs=[line], outputs=[tmp_path / "{tile}.tif"]), tile_size=1)

@@ -1,0 +1,664 @@
+"""Tiles and batches: one :class:`~tinbuild.Job` per tile, each equal to one big run in its core.
+
+:func:`plan_tiles` cuts a collection of inputs into tiles -- ``tile_size`` S: S x S cores aligned
+at multiples of S over the union of the inputs' extents; ``each``: one tile per input file, its
+core the file's extent -- and gives each tile its Job (the outputs' patterns filled in, the
+``core`` set, the collection's DEM grid fixed). :func:`run_tile` runs one tile: it reads the
+points of the core plus a buffer (``window``), triangulates them, certifies the TIN
+(:func:`tinbuild.certify.certify`; with ``buffer="auto"`` the buffer doubles until the tile is
+certified, up to a cap) and writes what the core owns. :func:`run_tiles` runs the tiles one
+after another or in worker processes, and a failed tile does not stop the others.
+
+``run_tile(tile) -> dict`` is a plain picklable function of a picklable :class:`Tile`, returning
+a plain dict: any executor (a process pool here, a Dask cluster later) can run it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from tinbuild import formats
+from tinbuild.errors import (
+    Cancelled,
+    DegenerateInputError,
+    InputError,
+    ParameterError,
+    TinbuildError,
+    opt,
+    render,
+)
+from tinbuild.job import Job
+
+__all__ = ["Batch", "Tile", "TilePlan", "plan_tiles", "run_tile", "run_tiles"]
+
+log = logging.getLogger("tinbuild")
+
+#: The first buffer of ``buffer="auto"``, in typical point spacings of the collection.
+AUTO_SPACINGS = 8.0
+
+#: Job fields that a tile cannot honour: their effect reaches beyond any buffer (constrained
+#: edges, trimming from the outside), or they are one file for the whole batch.
+_REFUSED = {
+    "breaklines": "breaklines are cut by no buffer: constrained edges are not certified",
+    "soft_breaklines": "breaklines are cut by no buffer: constrained edges are not certified",
+    "clip": "clip polygons become constrained edges, which are not certified",
+    "max_edge": "max-edge peeling runs from the whole TIN's hull inwards, not per tile",
+    "to_crs": "the tiles are cut in the inputs' CRS; reproject the inputs first",
+    "preview": "there is no quick-look of a batch yet",
+    "report": "there is no batch report yet",
+    "core": "the tiles set their own core",
+    "window": "the tiles set their own window",
+    "points": "tiles read input files",
+}
+
+
+@dataclass(frozen=True)
+class Tile:
+    """One tile of a batch: its Job and what certifying it needs (picklable)."""
+
+    job: Job  # outputs filled in, core set, the collection's DEM grid
+    name: str  # {tile} ("x_y") or, with each, the input's stem
+    index: int
+    core: tuple  # (xmin, ymin, xmax, ymax), half-open
+    extent: tuple  # the collection's extent: the union of the inputs' bounding boxes
+    buffer: float | str  # "auto" or a fixed buffer in map units
+    spacing: float  # the collection's typical point spacing
+    cap: float  # the largest buffer "auto" tries
+    log_level: int = logging.WARNING  # what the tile's log keeps
+    names: Any = None  # names(param) for messages (a module-level function: picklable)
+
+
+@dataclass
+class TilePlan:
+    """What :func:`plan_tiles` made: the tiles to run, and those known empty without a look."""
+
+    tiles: list
+    extent: tuple
+    spacing: float
+    empty: list = field(default_factory=list)  # names of tiles outside the inputs' hull
+    grid_bounds: tuple | None = None  # the collection's DEM grid (res and these bounds)
+    warnings: list = field(default_factory=list)
+
+    @property
+    def total(self) -> int:
+        return len(self.tiles) + len(self.empty)
+
+
+@dataclass
+class Batch:
+    """What :func:`run_tiles` did: one summary per tile (see :func:`run_tile`), by index."""
+
+    plan: TilePlan
+    summaries: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    def named(self, status: str) -> list:
+        return [s["tile"] for s in self.summaries if s["status"] == status]
+
+    @property
+    def uncertified(self) -> list:
+        return [s["tile"] for s in self.summaries
+                if s["status"] in ("done", "empty") and not s["certified"]]  # fmt: skip
+
+    def line(self) -> str:
+        """The one-line summary of the batch."""
+        done, failed = self.named("done"), self.named("failed")
+        empty = len(self.named("empty")) + len(self.plan.empty)
+        unc = self.uncertified
+        text = f"tiles: {len(done)} of {self.plan.total} written, {empty} empty (nothing written)"
+        text += f", {len(failed)} failed" + (f" ({_listing(failed)})" if failed else "")
+        text += f", {len(unc)} not certified" + (f" ({_listing(unc)})" if unc else "")
+        return text + f"; {self.seconds:.1f} s"
+
+
+def _listing(names, most=8) -> str:
+    more = len(names) - most
+    return ", ".join(names[:most]) + (f" and {more} more" if more > 0 else "")
+
+
+# --- planning ----------------------------------------------------------------------------------
+
+
+def _number(value) -> str:
+    """A coordinate for a file name: an integer where it is whole, else up to 6 decimals."""
+    value = float(value)
+    return str(int(value)) if value.is_integer() else f"{value:.6f}".rstrip("0").rstrip(".")
+
+
+def _stem(path: str) -> str:
+    base = os.path.basename(path)
+    stem = os.path.splitext(base)[0]
+    return stem[: -len(".copc")] if stem.lower().endswith(".copc") else stem
+
+
+def input_extents(job: Job) -> list:
+    """``(path, (xmin, ymin, xmax, ymax), points)`` of each input: LAS/LAZ from the header,
+    the others read once (one at a time)."""
+    from tinbuild.io.lidar import las_extent
+    from tinbuild.io.readers import detect_format, read_points
+
+    out = []
+    for path in job.inputs:
+        if detect_format(path, job.input_format) == "las":
+            x0, y0, x1, y1, n = las_extent(path)
+        else:
+            cloud = read_points([path], input_format=job.input_format, x=job.x, y=job.y,
+                                z=job.z, skip_bad_rows=job.skip_bad_rows, crs=job.crs)  # fmt: skip
+            xy = cloud.xyz[:, :2]
+            if len(xy) == 0:
+                raise InputError(f"{path}: no point to tile")
+            (x0, y0), (x1, y1), n = xy.min(axis=0), xy.max(axis=0), len(xy)
+        out.append((path, (float(x0), float(y0), float(x1), float(y1)), int(n)))
+    return out
+
+
+def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
+    """The options a batch cannot take, and its own: one tiled mode, a sane buffer."""
+    if (tile_size is None) == (not each):
+        raise ParameterError("tile_size", f"give {opt('tile_size')} or {opt('each')}, not both")
+    if tile_size is not None and not (math.isfinite(tile_size) and tile_size > 0):
+        raise ParameterError("tile_size", f"{opt('tile_size')} must be a positive number")
+    if buffer != "auto" and not (isinstance(buffer, (int, float)) and math.isfinite(buffer)
+                                 and buffer >= 0):  # fmt: skip
+        raise ParameterError(
+            "buffer", f"{opt('buffer')} is a distance >= 0 or auto, not {buffer!r}"
+        )
+    for name, why in _REFUSED.items():
+        value = getattr(job, name)
+        given = len(value) > 0 if isinstance(value, (tuple, list, str)) else value is not None
+        if given:
+            raise ParameterError(name, f"{opt(name)} does not work with tiles yet: {why}")
+    if job.tolerance:
+        raise ParameterError("tolerance", f"{opt('tolerance')} merges chains of points across "
+                             "tiles: it does not work with tiles yet")  # fmt: skip
+    if not job.inputs:
+        raise ParameterError("inputs", "tiles read input files: give inputs")
+    if "-" in job.inputs:
+        raise ParameterError("inputs", "standard input (-) cannot be cut into tiles: give files")
+
+
+def _dem_grid(job: Job, extent):
+    """``(bounds, tap, grid)`` the tiles' DEMs share: the collection's grid, fixed once (grid
+    None without a DEM output)."""
+    if not _dem_outputs(job):
+        return job.bounds, job.tap, None
+    if job.res is None and job.like is None:
+        raise ParameterError("res", f"tiled DEMs need {opt('res')} (or {opt('like')}): every "
+                             "tile must be a window of one grid")  # fmt: skip
+    from tinbuild.grid import GridSpec
+
+    if job.like is not None:
+        from tinbuild.io.raster_out import grid_from_raster
+
+        return job.bounds, job.tap, GridSpec.from_options(like=grid_from_raster(job.like))
+    bounds, tap = job.bounds, job.tap
+    if bounds is None:
+        x0, y0, x1, y1 = extent
+        g = GridSpec.from_options(points_xy=[[x0, y0], [x1, y1]], res=job.res, tap=tap)
+        bounds, tap = g.bounds, False
+    # the grid as every tile computes it from these options
+    return bounds, tap, GridSpec.from_options(bounds=bounds, res=job.res, tap=tap)
+
+
+def _cores(extents, tile_size, each: bool) -> list:
+    """``(core, fields, name)`` of every tile: fields for the output patterns."""
+    if each:
+        xs = sorted({e[1][0] for e in extents})
+        ys = sorted({e[1][3] for e in extents}, reverse=True)
+        out = []
+        for path, (x0, y0, x1, y1), _ in extents:
+            if not (x0 < x1 and y0 < y1):
+                raise InputError(f"{path}: its points have no area (extent {x0:g} {y0:g} "
+                                 f"{x1:g} {y1:g}): it cannot be a tile")  # fmt: skip
+            fields_ = {"x": _number(x0), "y": _number(y0), "col": xs.index(x0),
+                       "row": ys.index(y1), "stem": _stem(path)}  # fmt: skip
+            out.append(((x0, y0, x1, y1), fields_, fields_["stem"]))
+        return out
+    S = float(tile_size)
+    ex0, ey0, ex1, ey1 = _union(extents)
+    i0, i1 = math.floor(ex0 / S), math.floor(ex1 / S)
+    j0, j1 = math.floor(ey0 / S), math.floor(ey1 / S)
+    out = []
+    for j in range(j1, j0 - 1, -1):
+        for i in range(i0, i1 + 1):
+            core = (i * S, j * S, (i + 1) * S, (j + 1) * S)
+            fields_ = {"x": _number(core[0]), "y": _number(core[1]), "col": i - i0,
+                       "row": j1 - j}  # fmt: skip
+            out.append((core, fields_, f"{fields_['x']}_{fields_['y']}"))
+    return out
+
+
+def _union(extents) -> tuple:
+    boxes = [e[1] for e in extents]
+    return (min(b[0] for b in boxes), min(b[1] for b in boxes),
+            max(b[2] for b in boxes), max(b[3] for b in boxes))  # fmt: skip
+
+
+def _outputs(job: Job, fields_: dict, each: bool) -> tuple:
+    names = {"tile": f"{fields_['x']}_{fields_['y']}", **fields_}
+    out = []
+    for pattern in job.outputs:
+        try:
+            out.append(pattern.format_map(names))
+        except (KeyError, IndexError, ValueError) as exc:
+            known = "{tile} {x} {y} {col} {row}" + (" {stem}" if each else "")
+            raise ParameterError("outputs", f"{pattern!r}: {exc} is not a tile field; use "
+                                 f"{known}") from None  # fmt: skip
+    return tuple(out)
+
+
+def _outside_hull(extents, core, spacing) -> bool:
+    """The core is outside the convex hull of the inputs' bounding boxes: no triangle of the
+    collection can reach it."""
+    import shapely
+
+    from tinbuild.certify import grow
+
+    corners = [(x, y) for _, (x0, y0, x1, y1), _ in extents for x in (x0, x1) for y in (y0, y1)]
+    hull = shapely.MultiPoint(corners).convex_hull
+    return not hull.intersects(shapely.box(*grow(core, 1e-6 * spacing)))
+
+
+def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
+               log_level=logging.WARNING) -> TilePlan:  # fmt: skip
+    """The tiles of ``job`` (its outputs are patterns: ``{tile}``, ``{x}``, ``{y}``, ``{col}``,
+    ``{row}``, with ``each`` ``{stem}``); every tile's Job is validated here, before any work.
+
+    Raises :class:`ParameterError` for what a batch cannot do (breaklines, clip, max_edge, a
+    DEM without res, two tiles writing one file), and the errors of :meth:`Job.validate`.
+    """
+    from tinbuild.grid import core_window
+
+    _check_job(job, tile_size, each, buffer)
+    extents = input_extents(job)
+    extent = _union(extents)
+    area = (extent[2] - extent[0]) * (extent[3] - extent[1])
+    n = sum(e[2] for e in extents)
+    if not (area > 0 and n >= 3):
+        raise DegenerateInputError(f"the inputs cover no area ({n} points): nothing to tile")
+    spacing = math.sqrt(area / n)
+    bounds, tap, grid = _dem_grid(job, extent)
+    plan = TilePlan(tiles=[], extent=extent, spacing=spacing, grid_bounds=bounds)
+    owner: dict[str, str] = {}
+    for core, fields_, name in _cores(extents, tile_size, each):
+        outputs = all_outputs = _outputs(job, fields_, each)
+        _check_unique(outputs, name, owner, each)
+        if grid is not None and core_window(grid, core, bounds) is None:
+            # no cell of the collection's grid has its centre in this core: no DEM here
+            outputs = tuple(p for p in outputs if formats.output_kind(p, job.driver)[0] != "raster")
+        if not outputs or (not each and _outside_hull(extents, core, spacing)):
+            plan.empty.append(name)
+            continue
+        cap = float(tile_size) if not each else max(core[2] - core[0], core[3] - core[1])
+        tile_job = job.replace(outputs=outputs, core=core, bounds=bounds, tap=tap)
+        if outputs != all_outputs:
+            tile_job = _only(tile_job)
+        tile_job.validate()
+        plan.tiles.append(Tile(job=tile_job, name=name, index=len(plan.tiles), core=core,
+                               extent=extent, buffer=buffer, spacing=spacing,
+                               cap=float(buffer) if buffer != "auto" else cap,
+                               log_level=log_level))  # fmt: skip
+    if each:
+        plan.warnings.extend(_cover_warnings([t.core for t in plan.tiles], extent))
+    return plan
+
+
+def _check_unique(outputs, name: str, owner: dict, each: bool) -> None:
+    """No two tiles write the same file."""
+    for path in outputs:
+        real = os.path.realpath(path)
+        if real in owner:
+            raise ParameterError("outputs", f"tiles {owner[real]} and {name} would both write "
+                                 f"{path}: put {{tile}} (or {{x}} {{y}}, {{col}} {{row}}"
+                                 f"{', {stem}' if each else ''}) in every output")  # fmt: skip
+        owner[real] = name
+
+
+def _cover_warnings(cores, extent, most=2000) -> list:
+    """With ``each``: where the files' extents overlap (written twice) or leave gaps inside
+    the collection's extent (written by no tile)."""
+    import numpy as np
+
+    if len(cores) > most:
+        return []
+    xs = np.unique([v for c in cores for v in (c[0], c[2])] + [extent[0], extent[2]])
+    ys = np.unique([v for c in cores for v in (c[1], c[3])] + [extent[1], extent[3]])
+    count = np.zeros((len(ys) - 1, len(xs) - 1), dtype=np.int32)
+    for x0, y0, x1, y1 in cores:
+        i0, i1 = np.searchsorted(xs, [x0, x1])
+        j0, j1 = np.searchsorted(ys, [y0, y1])
+        count[j0:j1, i0:i1] += 1
+    cell = np.outer(np.diff(ys), np.diff(xs))
+    total = cell.sum()
+    out = []
+    for share, what in ((cell[count > 1].sum() / total, "overlap: triangles and cells there are "
+                         "written by each tile that holds them"),
+                        (cell[count == 0].sum() / total, "leave gaps: triangles and cells there "
+                         "are written by no tile")):  # fmt: skip
+        if share > 0:
+            out.append(f"the input files' extents (the tiles' cores) {what} ({100 * share:.3g}% "
+                       f"of the collection's extent); {opt('tile_size')} cuts cores that "
+                       "cover it exactly once")  # fmt: skip
+    return out
+
+
+# --- one tile ----------------------------------------------------------------------------------
+
+
+class _Stop(Exception):
+    """Raised by the tile's hook to stop a run before anything is written."""
+
+    def __init__(self, why: str, cert=None):
+        super().__init__(why)
+        self.why, self.cert = why, cert
+
+
+def _buffers(tile: Tile) -> list:
+    if tile.buffer != "auto":
+        return [float(tile.buffer)]
+    b = min(AUTO_SPACINGS * tile.spacing, tile.cap)
+    out = [b]
+    while b < tile.cap:
+        b = min(2 * b, tile.cap)
+        out.append(b)
+    return out
+
+
+class _Records(logging.Handler):
+    def __init__(self, into: list, level: int):
+        super().__init__(level)
+        self.into = into
+
+    def emit(self, record):
+        self.into.append((record.levelno, record.getMessage()))
+
+
+@contextlib.contextmanager
+def _captured(level: int):
+    """The ``tinbuild`` logger's records, kept (not shown) while a tile runs."""
+    saved = (log.handlers[:], log.level, log.propagate)
+    records: list = []
+    log.handlers = [_Records(records, level)]
+    log.setLevel(min(level, logging.WARNING))
+    log.propagate = False
+    try:
+        yield records
+    finally:
+        log.handlers, log.level, log.propagate = saved[0], saved[1], saved[2]
+
+
+def run_tile(tile: Tile, cancel=None) -> dict:
+    """Run one tile; a summary dict (plain values, picklable) whatever happens.
+
+    Keys: ``tile``, ``index``, ``core``, ``status`` ("done", "empty": nothing written, or
+    "failed"), ``error``, ``buffer`` (the one used), ``certified``, ``reason`` (why not),
+    ``certificate`` (:meth:`tinbuild.certify.Certificate.as_dict`), ``points`` (in the
+    window), ``points_in_core``, ``triangles`` (written), ``outputs`` (files written),
+    ``attempts``, ``seconds``, ``warnings`` and ``log`` (``(level, message)`` records).
+    """
+    t0 = time.perf_counter()
+    s = _summary(tile)
+    with _captured(tile.log_level) as records:
+        try:
+            _run_tile(tile, s, cancel, records)
+        except Cancelled:
+            s["error"] = "cancelled"
+        except (TinbuildError, OSError, MemoryError) as exc:
+            s["error"] = _one_line(exc, tile.names)
+        except Exception as exc:  # a bug: the batch goes on, the tile says what happened
+            log.debug("tile %s", tile.name, exc_info=True)
+            s["error"] = f"{type(exc).__name__}: {_one_line(exc)}"
+    s["log"] = records
+    s["seconds"] = time.perf_counter() - t0
+    return s
+
+
+def _summary(tile: Tile, error=None) -> dict:
+    """A tile's summary before it ran (see :func:`run_tile`)."""
+    return {"tile": tile.name, "index": tile.index, "core": list(tile.core), "status": "failed",
+            "error": error, "buffer": None, "certified": False, "reason": "",
+            "certificate": None, "points": 0, "points_in_core": 0, "triangles": 0,
+            "outputs": [], "attempts": 0, "seconds": 0.0, "warnings": [], "log": []}  # fmt: skip
+
+
+def _one_line(exc: BaseException, names=None) -> str:
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        return f"{exc.strerror}: {exc.filename}"
+    text = exc.render(names) if isinstance(exc, TinbuildError) else str(exc)
+    return " ".join((text or type(exc).__name__).split())
+
+
+def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
+    """The buffers in turn until the tile is certified (or the last); then it is written.
+    An attempt given up for a larger buffer keeps only its info records (its warnings would
+    repeat or contradict the next attempt's)."""
+    from tinbuild.certify import certify, grow
+
+    job = tile.job
+    buffers = _buffers(tile)
+    k = 0
+    while k < len(buffers):
+        last = k == len(buffers) - 1
+        s["buffer"], s["attempts"] = buffers[k], s["attempts"] + 1
+        window = grow(tile.core, buffers[k])
+        start = len(records)
+        try:
+            result = _attempt(tile, job.replace(window=window), window, last, cancel, s)
+        except _Stop as stop:
+            if stop.why == "grow":
+                records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
+                k += 1
+                continue
+            if stop.why == "dem only":  # owns no triangle: its DEM cells only, same buffer
+                records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
+                log.info("the core owns no triangle: writing its DEM cells only")
+                job = _only(job.replace(outputs=_dem_outputs(job)))
+                continue
+            s["status"] = "empty"
+            return
+        except DegenerateInputError as exc:  # < 3 points in the window, or all collinear
+            cert = certify(None, tile.core, window, tile.extent)
+            _certificate(s, cert)
+            if cert.can_grow and not last:
+                records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
+                k += 1
+                continue
+            log.info("no TIN in the window: %s", _one_line(exc))
+            s["status"] = "empty"
+            return
+        s["status"] = "done"
+        s["outputs"] = list(result.written)
+        s["triangles"] = int(result.keep.sum()) if result.keep is not None else 0
+        s["warnings"] = list(result.warnings)
+        return
+
+
+def _dem_outputs(job: Job) -> tuple:
+    return tuple(p for p in job.outputs if formats.output_kind(p, job.driver)[0] == "raster")
+
+
+#: The options of DEM outputs, and of the other outputs, and their values when unused.
+_DEM_OPTIONS = {"also": (), "res": None, "bounds": None, "tap": False, "like": None, "co": {},
+                "overviews": False, "z_factor": None, "azimuth": None, "altitude": None,
+                "slope_percent": False, "zero_for_flat": False}  # fmt: skip
+_TIN_OPTIONS = {"contours": None, "contour_base": None}
+
+
+def _only(job: Job) -> Job:
+    """The job without the options of the output kinds it no longer has (a tile whose core
+    holds no cell of the grid, or owns no triangle): they would be errors or warnings there."""
+    dems = _dem_outputs(job)
+    if not dems:
+        return job.replace(**_DEM_OPTIONS)
+    if len(dems) == len(job.outputs):
+        return job.replace(**_TIN_OPTIONS)
+    return job
+
+
+def _certificate(s: dict, cert) -> None:
+    s["certified"], s["reason"], s["certificate"] = cert.certified, cert.reason(), cert.as_dict()
+
+
+def _attempt(tile: Tile, job: Job, window, last: bool, cancel, s: dict):
+    """One run of the tile's job with this window; its hook certifies the TIN before the
+    work goes on, and stops the run (:class:`_Stop`) when a larger buffer is needed, the tile
+    is empty, or it owns no triangle but has DEM cells."""
+    import numpy as np
+
+    from tinbuild.certify import certify, owned_triangles
+    from tinbuild.pipeline import run
+
+    def after(name, state):
+        if name == "read":
+            xyz = state.xyz
+            x0, y0, x1, y1 = tile.core
+            s["points"] = len(xyz)
+            s["points_in_core"] = int(
+                np.count_nonzero(
+                    (xyz[:, 0] >= x0) & (xyz[:, 0] < x1) & (xyz[:, 1] >= y0) & (xyz[:, 1] < y1)
+                )
+            )
+        if name != "triangulate":
+            return
+        cert = certify(state.result.tin, tile.core, window, tile.extent)
+        _certificate(s, cert)
+        log.info("buffer %g: %s", s["buffer"], "certified" if cert.certified else cert.reason())
+        if cert.can_grow and not last:
+            raise _Stop("grow", cert)
+        if cert.empty:
+            raise _Stop("empty", cert)
+        tin = state.result.tin
+        if (
+            _dem_outputs(job) != job.outputs
+            and not owned_triangles(tin.points, tin.triangles, tile.core).any()
+        ):
+            if not _dem_outputs(job):
+                raise _Stop("empty", cert)
+            raise _Stop("dem only", cert)
+
+    return run(job, after_step=after, cancel=cancel, names=tile.names)
+
+
+# --- a batch -----------------------------------------------------------------------------------
+
+
+def _init_worker() -> None:
+    """A worker process: single-threaded kernels (N workers use N cores), no Ctrl-C of its
+    own (the parent stops the batch), no log output of its own (run_tile captures it)."""
+    import signal
+    import sys
+
+    if "numba" in sys.modules:
+        import numba
+
+        numba.set_num_threads(1)
+    else:
+        os.environ["NUMBA_NUM_THREADS"] = "1"
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    log.addHandler(logging.NullHandler())
+    log.propagate = False
+
+
+def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None) -> Batch:
+    """Run the tiles of ``plan``: in this process (``jobs`` 1) or in ``jobs`` worker processes
+    (spawned fresh, single-threaded kernels). Each finished tile is logged ("tile 17/240 ...",
+    info) with its own log records; a failed tile does not stop the others. ``cancel`` (a
+    callable) stops starting new tiles: :class:`~tinbuild.errors.Cancelled` is raised once the
+    running ones finished, with the :class:`Batch` so far as its ``batch``. ``names(param)``
+    names the parameters in messages (a module-level function, for the workers)."""
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise ParameterError("jobs", f"{opt('jobs')} must be a whole number >= 1, not {jobs!r}")
+    t0 = time.perf_counter()
+    batch = Batch(plan=plan)
+    if names is not None:
+        plan = dataclasses.replace(plan, tiles=[dataclasses.replace(t, names=names)
+                                                for t in plan.tiles])  # fmt: skip
+        batch.plan = plan
+    for message in plan.warnings:
+        log.warning("%s", render(message, names))
+    if plan.empty:
+        log.info("%d tile(s) outside the inputs' hull: empty, not run", len(plan.empty))
+    seen: set = set()
+
+    def finished(summary):
+        batch.summaries.append(summary)
+        _report_tile(summary, len(batch.summaries), len(plan.tiles), seen)
+
+    try:
+        if jobs == 1 or len(plan.tiles) <= 1:
+            for tile in plan.tiles:
+                if cancel is not None and cancel():
+                    raise Cancelled("cancelled")
+                finished(run_tile(tile, cancel=cancel))
+        else:
+            _pool(plan, jobs, cancel, finished)
+    except Cancelled as exc:
+        batch.seconds = time.perf_counter() - t0
+        exc.batch = batch
+        raise
+    batch.summaries.sort(key=lambda s: s["index"])
+    batch.seconds = time.perf_counter() - t0
+    return batch
+
+
+def _pool(plan: TilePlan, jobs: int, cancel, finished) -> None:
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    tiles = [dataclasses.replace(t, job=t.job.replace(threads=1)) for t in plan.tiles]
+    stopped = False
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tiles)), mp_context=context,
+                             initializer=_init_worker) as pool:  # fmt: skip
+        pending = {pool.submit(run_tile, t): t for t in tiles}
+        while pending:
+            done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+            for future in done:
+                tile = pending.pop(future)
+                if future.cancelled():
+                    continue
+                try:
+                    finished(future.result())
+                except Exception as exc:  # the worker died (killed, out of memory, a crash)
+                    finished(_summary(tile, f"its worker process died ({type(exc).__name__})"))
+            if not stopped and cancel is not None and cancel():
+                stopped = True
+                for future in pending:
+                    future.cancel()
+    if stopped:
+        raise Cancelled("cancelled")
+
+
+def _report_tile(s: dict, done: int, total: int, seen: set) -> None:
+    """A finished tile in the log: its records (each warning once per batch), a progress line,
+    its failure or lack of certificate."""
+    for level, message in s["log"]:
+        if level >= logging.WARNING:
+            if message in seen:
+                continue
+            seen.add(message)
+        log.log(level, "tile %s: %s", s["tile"], message)
+    what = {"done": f"{len(s['outputs'])} file(s)", "empty": "empty, nothing written",
+            "failed": "failed"}[s["status"]]  # fmt: skip
+    cert = (
+        ""
+        if s["buffer"] is None
+        else (
+            f", buffer {s['buffer']:g}" + (", certified" if s["certified"] else ", NOT certified")
+        )
+    )
+    log.info("tile %d/%d %s: %s%s (%.2f s)", done, total, s["tile"], what, cert, s["seconds"])
+    if s["status"] == "failed":
+        log.error("tile %s failed: %s", s["tile"], s["error"])
+    elif not s["certified"]:
+        log.warning("tile %s is not certified with a buffer of %g (%s): its core may differ "
+                    "from one run over the whole collection", s["tile"], s["buffer"] or 0,
+                    s["reason"] or "no certificate")  # fmt: skip
