@@ -401,3 +401,75 @@ def test_output_patterns(simple_parts, tmp_path):
     line = write_las(tmp_path / "line.las", np.array([[0.0, 5, 0], [1, 5, 1], [2, 5, 2]]))
     with pytest.raises(DegenerateInputError, match="the inputs cover no area"):
         plan_tiles(job.replace(inputs=[line], outputs=[tmp_path / "{tile}.tif"]), tile_size=1)
+
+
+# --- the command ---------------------------------------------------------------------------
+
+
+def test_command_tile_size_equals_the_one_run(cli, simple_parts, tmp_path):
+    (tmp_path / "dem").mkdir()
+    r = cli.run(*simple_parts, "--tile-size", 1500, "--buffer", 5000, "-o", "dem/{tile}.tif",
+                "-o", "tin_{col}_{row}.shp", "--res", 10, "--tap", "-v", cwd=tmp_path)  # fmt: skip
+    assert r.stdout == ""
+    assert "tile 1/15 " in r.stderr and "tile 15/15 " in r.stderr
+    assert "tiles: 15 of 15 written, 0 empty (nothing written), 0 failed, 0 not certified" in (
+        r.stderr
+    )
+    cli.run(*simple_parts, "-o", "full.tif", "-o", "full.shp", "--res", 10, "--tap", cwd=tmp_path)
+    assert_same_dem(tmp_path / "full.tif", written(tmp_path / "dem" / "*.tif"))
+    assert_same_triangles(tmp_path / "full.shp", written(tmp_path / "tin_*_*.shp"))
+    assert (tmp_path / "dem" / "634500_847500.tif").exists()
+    tins = {p.name for p in tmp_path.glob("tin_*_*.shp")}
+    assert tins and tins <= {f"tin_{c}_{r}.shp" for c in range(3) for r in range(5)}
+
+
+def test_command_each_in_two_workers(cli, simple_parts, tmp_path):
+    r = cli.run(*simple_parts, "--each", "-j", 2, "-o", "{stem}.tif", "--res", 10, "--tap",
+                cwd=tmp_path)  # fmt: skip
+    assert sorted(p.name for p in tmp_path.glob("*.tif")) == [
+        "part_0_0.tif", "part_0_1.tif", "part_1_0.tif", "part_1_1.tif"]  # fmt: skip
+    assert "Warning: the input files' extents (the tiles' cores) leave gaps" in r.stderr
+    assert "--tile-size cuts cores that cover it exactly once" in r.stderr
+    assert "tiles: 4 of 4 written" in r.stderr
+
+
+@pytest.mark.parametrize(
+    "args, option, words",
+    [
+        (["--buffer", "3"], "--buffer", "--buffer applies to tiles"),
+        (["-j", "2"], "'-j' / '--jobs'", "--jobs applies to tiles"),
+        (["--tile-size", "100", "--each"], "--tile-size", "not both"),
+        (["--each", "--max-edge", "auto"], "--max-edge", "does not work with tiles yet"),
+        (["--each", "--buffer", "-1"], "--buffer", "must be >= 0"),
+        (["--each", "-o", "more.tif"], "'-o' / '--output'", "would both write"),
+    ],
+)
+def test_command_tile_options_usage_errors(cli, simple_parts, tmp_path, args, option, words):
+    r = cli.run(*simple_parts, "-o", "d.tif", "--res", 10, *args, code=2, cwd=tmp_path)
+    assert f"Invalid value for {option}" in r.stderr or f"'{option}'" in r.stderr
+    assert words in r.stderr and list(tmp_path.iterdir()) == []
+
+
+def test_command_failed_tiles_exit_1_and_are_named(cli, simple_parts, tmp_path):
+    broken = tmp_path / "broken.las"
+    data = open(simple_parts[3], "rb").read()
+    broken.write_bytes(data[: len(data) - 3000])
+    r = cli.run(*simple_parts[:3], broken, "--tile-size", 1500, "--buffer", 0,
+                "-o", "d_{tile}.tif", "--res", 10, code=1, cwd=tmp_path)  # fmt: skip
+    line = next(x for x in r.stderr.splitlines() if "tile(s) failed" in x)
+    names = line.split("failed (")[1].split(")")[0].split(", ")
+    assert line.startswith(f"Error: {len(names)} of 15 tile(s) failed") and names
+    assert "the other tiles are written" in line
+    for name in names:
+        assert f"Error: tile {name} failed: " in r.stderr and "broken.las" in r.stderr
+        assert not (tmp_path / f"d_{name}.tif").exists()
+    done = int(r.stderr.split("tiles: ")[1].split(" of 15 written")[0])
+    assert len(list(tmp_path.glob("d_*.tif"))) == done > 0
+
+
+def test_command_buffer_0_is_a_buffer_of_0_not_auto(cli, simple_parts, tmp_path):
+    # --buffer 0 was taken for "not given": the tiles grew their buffers as with auto
+    r = cli.run(*simple_parts, "--tile-size", 1500, "--buffer", 0, "-o", "d_{tile}.tif",
+                "--res", 10, cwd=tmp_path)  # fmt: skip
+    assert "not certified with a buffer of 0 (" in r.stderr
+    assert "with a buffer of 1500" not in r.stderr and "written" in r.stderr

@@ -412,6 +412,33 @@ class _InterruptGuard:
     is_flag=True,
     help="Also write a QGIS style (.qml, an elevation colour ramp) next to each output.",
 )
+@click.option(
+    "--tile-size",
+    type=opt.PositiveFloat(),
+    metavar="S",
+    help="Tiles: cut the inputs' extent into S x S tiles aligned at multiples of S, one run "
+    "each; every -o is a pattern with {tile} ({x}_{y}, the core's lower-left corner), {x}, "
+    "{y}, {col}, {row}.",
+)
+@click.option(
+    "--each",
+    is_flag=True,
+    help="Tiles: one tile per input file, its core the file's extent (patterns also take "
+    "{stem}, the file name without extension).",
+)
+@click.option(
+    "--buffer",
+    type=opt.BufferParam(),
+    help="Tiles: read this far around each core (map units), or auto (the default): grow the "
+    "buffer until the tile provably equals one run over all inputs.",
+)
+@click.option(
+    "-j",
+    "--jobs",
+    type=click.IntRange(min=1),
+    metavar="N",
+    help="Tiles: run N tiles at a time, in N worker processes (default 1).",
+)
 @click.option("-q", "--quiet", is_flag=True, help="No warnings, no progress: errors only.")
 @click.option("-v", "--verbose", count=True, help="Say what happens (-vv: debug details).")
 @click.version_option(
@@ -465,6 +492,13 @@ def cli(ctx, quiet, verbose, **kwargs):
     Exit status: 0 success; 1 data or runtime error (one line "Error: ..."); 2 usage error (unknown
     option, bad option value); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
 
+    Tiles: --tile-size S or --each run one job per tile and write, per tile, only its core (DEM
+    cells whose centres lie in it, triangles whose centroid does) from the points of the core and
+    a --buffer around it; with --buffer auto each tile is certified (by the empty-circle property)
+    to equal one run over all the inputs, and a tile that cannot be is a warning. -j N runs N
+    tiles at a time. Tiled DEMs need --res (or --like); breaklines, --clip and --max-edge are not
+    supported with tiles yet.
+
     \b
     Examples:
       tinbuild sample_data/meuse.csv -o meuse.gpkg
@@ -475,6 +509,7 @@ def cli(ctx, quiet, verbose, **kwargs):
       tinbuild points.xyz -o dem.tif --res 1 --also slope,hillshade --qgis-style
       tinbuild survey.csv -o tin.gpkg --max-edge auto --contours 0.5
       cat points.xyz | tinbuild - --crs EPSG:25832 -o tin.fgb
+      tinbuild tiles/*.laz --each -o dem/{stem}.tif --res 1 --tap -j 2
 
     """
     handler, old_logging = _setup_logging(quiet, verbose)
@@ -483,7 +518,11 @@ def cli(ctx, quiet, verbose, **kwargs):
     try:
         with guard, warnings.catch_warnings():
             warnings.showwarning = _show_warning
+            tiling = {k: kwargs.pop(k) for k in ("tile_size", "each", "buffer", "jobs")}
             job = _job(kwargs, guard)
+            if tiling["tile_size"] is not None or tiling["each"]:
+                return _run_tiled(job, tiling, guard, handler.display_level, quiet)
+            _untiled(tiling)
             show = (not quiet) and sys.stderr is not None and sys.stderr.isatty()
             result = _run(job, progress=_progress_display(show), cancel=lambda: guard.pending)
             if job.report == "-":
@@ -518,6 +557,40 @@ def cli(ctx, quiet, verbose, **kwargs):
         log.propagate = old_logging[1]
 
 
+def _untiled(tiling: dict) -> None:
+    """--buffer and -j belong to the tiled modes."""
+    for name in ("buffer", "jobs"):
+        if tiling[name] is not None:
+            raise ParameterError(
+                name, f"{flag(name)} applies to tiles: give --tile-size S or --each"
+            )
+
+
+def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: bool) -> None:
+    """The batch: plan every tile (all checked before any work), run them, sum up; a failed
+    tile is an error (exit 1) once the others are done."""
+    from tinbuild.tiles import plan_tiles, run_tiles
+
+    plan = plan_tiles(job, tile_size=tiling["tile_size"], each=tiling["each"],
+                      buffer="auto" if tiling["buffer"] is None else tiling["buffer"],
+                      log_level=level)  # fmt: skip
+    try:
+        batch = run_tiles(plan, jobs=tiling["jobs"] or 1, cancel=lambda: guard.pending,
+                          names=flag)  # fmt: skip
+    except Cancelled as exc:
+        done = getattr(exc, "batch", None)
+        exc.written = [p for s in (done.summaries if done else []) for p in s["outputs"]]
+        raise
+    if not quiet:
+        click.echo(batch.line(), err=True)
+    failed = batch.named("failed")
+    if failed:
+        raise click.ClickException(
+            f"{len(failed)} of {plan.total} tile(s) failed ({', '.join(failed)}); the other "
+            "tiles are written"
+        )
+
+
 class _KernelInterrupted(Exception):
     """A signal raised inside a numba kernel: numba hands it back as a SystemError."""
 
@@ -544,7 +617,7 @@ def _written(exc: BaseException, result) -> list[str]:
 #: Job fields whose command option is not ``--`` + the field name with ``-`` for ``_``.
 _FLAGS = {"driver": "-f", "outputs": "-o", "inputs": "INPUT", "report": "--report"}
 _HINTS = {"driver": "'-f' / '--driver'", "outputs": "'-o' / '--output'", "res": "'-r' / '--res'",
-          "inputs": "INPUT"}  # fmt: skip
+          "inputs": "INPUT", "jobs": "'-j' / '--jobs'"}  # fmt: skip
 #: Parsed option names that differ from the Job's fields.
 _FIELDS = {"x_col": "x", "y_col": "y", "z_col": "z", "report_path": "report",
            "creation_options": "co"}  # fmt: skip

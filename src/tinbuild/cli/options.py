@@ -45,10 +45,11 @@ class ClassesParam(click.ParamType):
         return tuple(sorted(set(codes)))
 
 
-class MaxEdgeParam(click.ParamType):
-    """A positive edge length, or ``auto``."""
+class _LengthOrAuto(click.ParamType):
+    """A finite length (positive, or >= 0 with ``zero_ok``), or ``auto``."""
 
-    name = "L|auto"
+    what = "the length"
+    zero_ok = False
 
     def convert(self, value, param, ctx):
         if isinstance(value, float) or value == "auto":
@@ -60,9 +61,25 @@ class MaxEdgeParam(click.ParamType):
             length = float(text)
         except ValueError:
             self.fail(f"{value!r} is neither a length nor 'auto'", param, ctx)
-        if not (math.isfinite(length) and length > 0):
-            self.fail(f"the edge length must be positive and finite, not {value!r}", param, ctx)
+        if not (math.isfinite(length) and (length >= 0 if self.zero_ok else length > 0)):
+            rule = ">= 0" if self.zero_ok else "positive"
+            self.fail(f"{self.what} must be {rule} and finite, not {value!r}", param, ctx)
         return length
+
+
+class MaxEdgeParam(_LengthOrAuto):
+    """A positive edge length, or ``auto``."""
+
+    name = "L|auto"
+    what = "the edge length"
+
+
+class BufferParam(_LengthOrAuto):
+    """A tile's buffer: a distance >= 0 in map units, or ``auto``."""
+
+    name = "B|auto"
+    what = "the buffer"
+    zero_ok = True
 
 
 class AlsoParam(click.ParamType):
