@@ -120,6 +120,28 @@ def _hull_sides(tin, triangles):
     return np.ascontiguousarray(np.column_stack([t, match.argmax(axis=1)]), dtype=np.int64)
 
 
+def sort_edges(points, triangles, edges) -> np.ndarray:
+    """Boundary edges ``[triangle, side]`` (B, 2) int64 in the (x, y) order of their end points
+    (each edge's two ends taken in (x, y) order, then sorted by the first end, then the second).
+
+    The order does not depend on the triangles' numbering: pass 2 of the kernel gives a centre
+    that lies on two boundary edges (a hull vertex) to the first of them, so the same triangles
+    give the same cells in every TIN that holds them (a tile and the whole collection).
+    """
+    edges = np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2)
+    if len(edges) < 2:
+        return edges
+    t, side = edges[:, 0], edges[:, 1]
+    iu = triangles[t, side].astype(np.int64)
+    iv = triangles[t, (side + 1) % 3].astype(np.int64)
+    ux, uy, vx, vy = points[iu, 0], points[iu, 1], points[iv, 0], points[iv, 1]
+    swap = (vx < ux) | ((vx == ux) & (vy < uy))
+    first_x, first_y = np.where(swap, vx, ux), np.where(swap, vy, uy)
+    second_x, second_y = np.where(swap, ux, vx), np.where(swap, uy, vy)
+    order = np.lexsort((second_y, second_x, first_y, first_x))
+    return np.ascontiguousarray(edges[order])
+
+
 def _check_dtype(dtype):
     name = np.dtype(dtype).name if not isinstance(dtype, str) else dtype.lower()
     if name not in _DTYPES:
@@ -193,7 +215,7 @@ class Rasterizer:
         edges = _hull_sides(tin, triangles) if keep is None else None
         if edges is None:
             edges = K.boundary_edges(triangles, tin_neighbors(tin, triangles), keep_arr)
-        self.edges = edges
+        self.edges = sort_edges(points, triangles, edges)
         self.edge_ranges = K.edge_cell_ranges(
             points, triangles, self.edges, self.a, self.xoff, self.e, self.yoff, H, W
         )
@@ -380,6 +402,10 @@ class DemSource:
     the DEM's data cells (owner -1 wraps to it). A writer asks for :meth:`windows` of the shape
     its file's blocks want; it never computes values itself.
 
+    With ``window`` (a window of ``grid``: a tile's core, :func:`tinbuild.grid.core_window`)
+    :attr:`grid` is that window's grid, and its cells are computed from the whole grid's cell
+    centres: bit-identical to the same cells of the whole grid's DEM.
+
     ``bands``: one ``(name, dtype, nodata)`` per raster, the DEM first (name None).
     ``info``: what the preparation did (seconds, derived options), merged into the writer's.
     """
@@ -394,6 +420,7 @@ class DemSource:
         dtype="float32",
         derived=(),
         derived_options=None,
+        window=None,
     ):
         import time
 
@@ -401,7 +428,9 @@ class DemSource:
 
         if not isinstance(grid, GridSpec):
             raise InputError(f"grid must be a GridSpec, got {type(grid).__name__}")
-        self.grid = grid
+        # a window of the grid (a tile's core): its cells, computed on the whole grid's centres
+        self.window = None if window is None else _as_window(window, grid)
+        self.grid = grid if window is None else grid.window_grid(self.window)
         self.dtype = _check_dtype(dtype)
         self.nodata = _check_nodata(nodata, self.dtype)
         self.names = parse_names(derived) if derived else ()
@@ -448,7 +477,8 @@ class DemSource:
 
         grid, r = self.grid, self.rasterizer
         shape = _window_shape(grid, max_cells, block_shape)
-        if r.window_shape != shape:
+        r0, c0 = (0, 0) if self.window is None else (self.window.row_off, self.window.col_off)
+        if r.window_shape != shape and self.window is None:
             t0 = time.perf_counter()
             r.index_windows(shape)
             self.info["seconds"]["prepare"] += time.perf_counter() - t0
@@ -460,7 +490,8 @@ class DemSource:
             for col in range(0, W, shape[1]):
                 t0 = time.perf_counter()
                 win = GridWindow(row, col, min(shape[0], H - row), min(shape[1], W - col))
-                values, owner, st = r.render(win, nodata=self.nodata, dtype=self.dtype)
+                of_grid = GridWindow(r0 + row, c0 + col, win.height, win.width)
+                values, owner, st = r.render(of_grid, nodata=self.nodata, dtype=self.dtype)
                 arrays = [values] + [table[owner] for table in self.tables]
                 if want_range:
                     mask = owner >= 0

@@ -86,7 +86,7 @@ def header_crs(header, source: str):
 
 _VLR_HEADER = 54  # bytes of a VLR's own header
 _EVLR_HEADER = 60
-_CHUNK_POINTS = 1 << 21  # points decompressed per call: bounds the memory a header can claim
+CHUNK_POINTS = 1 << 21  # points decompressed per call: bounds the memory a header can claim
 
 
 @dataclass
@@ -309,7 +309,7 @@ def _read_records(fh, n: int):
         header = reader.header
         left = header.point_count if n < 0 else n
         while left > 0:
-            pts = reader.read_points(min(left, _CHUNK_POINTS))
+            pts = reader.read_points(min(left, CHUNK_POINTS))
             if len(pts) == 0:
                 break
             with np.errstate(over="ignore", invalid="ignore"):
@@ -380,7 +380,7 @@ def _return_filter(fields, returns: str) -> np.ndarray:
     return np.ones(len(fields["return_number"]), dtype=bool)
 
 
-def _class_filter(path: str, xyz, fields, classes, returns="all"):
+def _class_filter(path: str, xyz, fields, classes, returns="all", may_empty=False):
     """(kept xyz, number filtered out, info lines). ``classes``: None (the default: noise,
     withheld and overlap points left out), ``"all"`` or the codes to keep; no point left is an
     error listing the classes present."""
@@ -396,6 +396,8 @@ def _class_filter(path: str, xyz, fields, classes, returns="all"):
     else:
         keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
     keep &= _return_filter(fields, returns)
+    if not keep.any() and may_empty:  # a tile's window may hold none of the classes
+        return xyz[keep], int(len(keep)), notes
     if not keep.any():
         present, count = np.unique(cls, return_counts=True)
         listing = ", ".join(
@@ -427,13 +429,54 @@ def _check_coordinates(path: str, xyz, header) -> None:
         )
 
 
-def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, returns="all"):
+def las_extent(path: str) -> tuple:
+    """``(xmin, ymin, xmax, ymax, points)`` from a LAS/LAZ file's header (nothing else read)."""
+    import laspy
+    from laspy.errors import LaspyException
+
+    try:
+        with laspy.open(path) as reader:
+            h = reader.header
+            return (float(h.mins[0]), float(h.mins[1]), float(h.maxs[0]), float(h.maxs[1]),
+                    int(h.point_count))  # fmt: skip
+    except (LaspyException, OSError, ValueError, EOFError) as exc:
+        raise InputError(f"{path}: not a readable LAS/LAZ file ({first_line(exc)})") from None
+
+
+def in_window(xyz: np.ndarray, window) -> np.ndarray:
+    """(n,) bool: the rows whose x, y lie in the closed box ``window``."""
+    x0, y0, x1, y1 = window
+    x, y = xyz[:, 0], xyz[:, 1]
+    return (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+
+
+def _outside(path: str, window):
+    """The FilePoints of a file whose header bounds miss ``window`` (nothing read), or None."""
+    import laspy
+
+    x0, y0, x1, y1, _ = las_extent(path)
+    if not (x0 > window[2] or x1 < window[0] or y0 > window[3] or y1 < window[1]):
+        return None
+    with laspy.open(path) as reader:
+        crs, problem, warnings = header_crs(reader.header, path)
+    return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem, warnings=warnings)
+
+
+def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, returns="all",
+             window=None):  # fmt: skip
     """Read one LAS/LAZ file (or ``stream``) into a FilePoints.
 
     The header's sizes are checked against the file first (:func:`check_layout`); an
     uncompressed file that holds fewer points than its header declares is an error, or with
-    ``skip_bad_rows`` the points that are there with a warning naming both counts.
+    ``skip_bad_rows`` the points that are there with a warning naming both counts. With
+    ``window`` (xmin, ymin, xmax, ymax; a file only) only the points inside it are kept, before
+    the class filter (a file whose header bounds miss it is not read at all; a window may hold
+    no point, and none of the ``classes``).
     """
+    if window is not None and stream is None:
+        missed = _outside(path, window)
+        if missed is not None:
+            return missed
     if stream is not None:
         data = stream.read()
         header, xyz, cls, warnings = _read_file(io.BytesIO(data), len(data), path, skip_bad_rows)
@@ -443,7 +486,14 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, retur
             header, xyz, cls, warnings = _read_file(fh, size, path, skip_bad_rows)
     if xyz.shape[0] == 0:
         raise InputError(f"{path}: the LAS file holds no points")
-    xyz, n_filtered, notes = _class_filter(path, xyz, cls, classes, returns)
+    if window is not None and stream is None:
+        inside = in_window(xyz, window)
+        xyz, cls = xyz[inside], {k: v[inside] for k, v in cls.items()}
+        if not len(xyz):
+            crs, problem, crs_warnings = header_crs(header, path)
+            return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem,
+                              warnings=crs_warnings + warnings)  # fmt: skip
+    xyz, n_filtered, notes = _class_filter(path, xyz, cls, classes, returns, window is not None)
     _check_coordinates(path, xyz, header)
     crs, problem, crs_warnings = header_crs(header, path)
     return FilePoints(

@@ -40,6 +40,7 @@ class PointCloud:
     sources: list[str]  # the input paths ("-" for stdin)
     source_of_row: np.ndarray  # (N,) int32 index into sources
     notes: list[str] = field(default_factory=list)  # info lines of the readers
+    n_outside_window: int = 0  # rows read and left out by window= (LAS: not even read)
 
 
 def detect_format(path: str, input_format: str | None) -> str:
@@ -76,7 +77,7 @@ def _check_readable(path: str) -> None:
 
 
 def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, layer=None,
-              returns="all") -> FilePoints:  # fmt: skip
+              returns="all", window=None) -> FilePoints:  # fmt: skip
     if path == "-":
         stream = stdin if stdin is not None else sys.stdin.buffer
         if fmt == "csv":
@@ -90,7 +91,8 @@ def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, layer=None,
         return read_text(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
     if fmt == "vector":
         return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows, layer=layer)
-    return read_las(path, classes=classes, skip_bad_rows=skip_bad_rows, returns=returns)
+    return read_las(path, classes=classes, skip_bad_rows=skip_bad_rows, returns=returns,
+                    window=window)  # fmt: skip
 
 
 def _ignored_column_options(path: str, fmt: str, x, y, z) -> list[str]:
@@ -287,12 +289,16 @@ def read_points(
     stdin=None,
     layer=None,
     returns="all",
+    window=None,
 ) -> PointCloud:
     """Read and merge the points of ``paths`` (a path, "-" for stdin, or a sequence of them).
 
     x, y, z: column name or 1-based index for text (z: attribute name for vector points).
     classes: LAS classification codes to keep. crs: overrides the files' CRS. to_crs: reproject
-    x, y to it. Raises InputError / CRSError with one-line messages.
+    x, y to it. window: keep only the points inside this closed box (xmin, ymin, xmax, ymax;
+    after ``to_crs``); LAS/LAZ files are then chosen by their header bounds and read in chunks
+    (without ``to_crs``), the other inputs filtered once read. Raises InputError / CRSError
+    with one-line messages.
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
@@ -327,6 +333,7 @@ def read_points(
             stdin=stdin,
             layer=layer,
             returns=returns,
+            window=window if target is None else None,
         )
         warnings.extend(_ignored_column_options(path, fmt, x, y, z))
         warnings.extend(fp.warnings)
@@ -336,6 +343,13 @@ def read_points(
     distinct = _distinct_crss(sources, src_crs, target, warnings)
     _fill_missing_crs(sources, src_crs, distinct, target, warnings)
     xyz, source_of_row = _merge(sources, files, src_crs, target, warnings)
+    outside = 0
+    if window is not None:
+        from tinbuild.io.lidar import in_window
+
+        inside = in_window(xyz, window)
+        outside = int(len(inside) - inside.sum())
+        xyz, source_of_row = np.ascontiguousarray(xyz[inside]), source_of_row[inside]
     final_crs = target if target is not None else (distinct[0] if distinct else None)
     named = [p for p, fp in zip(sources, files, strict=True) if fp.degrees_by_name]
     _unit_notes(xyz, final_crs, warnings, named)
@@ -348,4 +362,5 @@ def read_points(
         sources=sources,
         source_of_row=source_of_row,
         notes=[n for fp in files for n in fp.notes],
+        n_outside_window=outside,
     )
