@@ -163,12 +163,12 @@ def fringe(tmp_path_factory):
     return folder, files_of(xyz, folder, boxes([0, 100, 200, 300], [0, 100, 200]))
 
 
-def _batch(folder, inputs, jobs=1, res=0.7, **kw):
+def _batch(folder, inputs, jobs=1, res=0.7, max_edge=None, **kw):
     out = folder / "tiles"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir()
     job = tinbuild.Job(inputs=inputs, outputs=[out / "dem_{tile}.tif", out / "tin_{tile}.shp"],
-                       res=res, tap=True)  # fmt: skip
+                       res=res, tap=True, max_edge=max_edge)  # fmt: skip
     plan = plan_tiles(job, **kw)
     return plan, run_tiles(plan, jobs=jobs), out
 
@@ -191,6 +191,20 @@ def test_tiles_equal_one_run_on_a_synthetic_collection(fringe):
     assert not any((out / f"tin_{t}.shp").exists() or (out / f"dem_{t}.tif").exists()
                    for t in empty)  # fmt: skip
     assert batch.line().startswith(f"tiles: {len(done)} of 35 written, {len(empty)} empty")
+
+
+def test_max_edge_tiles_equal_one_run(fringe):
+    """--max-edge L drops each long-edged triangle on its own: tiles give the one run's holes."""
+    folder, inputs = fringe
+    plan, batch, out = _batch(folder, inputs, tile_size=100, max_edge=6.0)
+    assert batch.named("failed") == [] and batch.uncertified == []
+    full = _one_run(folder, inputs, plan, res=0.7, max_edge=6.0)
+    cells = assert_same_dem(full[0], written(out / "dem_*.tif"))
+    triangles = assert_same_triangles(full[1], written(out / "tin_*.shp"))
+    assert cells > 10_000 and triangles > 1000
+    check = tinbuild.run(tinbuild.Job(inputs=inputs, outputs=[folder / "check.gpkg"],
+                                      max_edge=6.0, overwrite=True))  # fmt: skip
+    assert check.trim_report.removed_max_edge > 100  # the rule did drop triangles
 
 
 def test_buffer_zero_is_reported_not_hidden(fringe, caplog):
@@ -360,7 +374,8 @@ def test_a_failed_tile_does_not_lose_the_others(tmp_path, simple_parts):
 @pytest.mark.parametrize(
     "options, param, words",
     [
-        ({"max_edge": "auto"}, "max_edge", "does not work with tiles yet"),
+        ({"max_edge": "auto"}, "max_edge", "auto does not work with tiles yet"),
+        ({"concavity": 30.0}, "concavity", "peel runs from the whole TIN's hull inwards"),
         ({"breaklines": ["lines.gpkg"]}, "breaklines", "constrained edges are not certified"),
         ({"tolerance": 0.1}, "tolerance", "does not work with tiles"),
         ({"report": "r.json"}, "report", "no batch report yet"),

@@ -49,7 +49,7 @@ _REFUSED = {
     "breaklines": "breaklines are cut by no buffer: constrained edges are not certified",
     "soft_breaklines": "breaklines are cut by no buffer: constrained edges are not certified",
     "clip": "clip polygons become constrained edges, which are not certified",
-    "max_edge": "max-edge peeling runs from the whole TIN's hull inwards, not per tile",
+    "concavity": "the concavity peel runs from the whole TIN's hull inwards, not per tile",
     "to_crs": "the tiles are cut in the inputs' CRS; reproject the inputs first",
     "preview": "there is no quick-look of a batch yet",
     "report": "there is no batch report yet",
@@ -175,6 +175,12 @@ def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
         given = len(value) > 0 if isinstance(value, (tuple, list, str)) else value is not None
         if given:
             raise ParameterError(name, f"{opt(name)} does not work with tiles yet: {why}")
+    if job.max_edge == "auto":  # a fixed length is a rule of each triangle alone: it tiles
+        raise ParameterError(
+            "max_edge",
+            f"{opt('max_edge')} auto does not work with tiles yet: its length comes from the "
+            "whole TIN's edges; give a length",
+        )
     if job.tolerance:
         raise ParameterError("tolerance", f"{opt('tolerance')} merges chains of points across "
                              "tiles: it does not work with tiles yet")  # fmt: skip
@@ -271,8 +277,9 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
     """The tiles of ``job`` (its outputs are patterns: ``{tile}``, ``{x}``, ``{y}``, ``{col}``,
     ``{row}``, with ``each`` ``{stem}``); every tile's Job is validated here, before any work.
 
-    Raises :class:`ParameterError` for what a batch cannot do (breaklines, clip, max_edge, a
-    DEM without res, two tiles writing one file), and the errors of :meth:`Job.validate`.
+    Raises :class:`ParameterError` for what a batch cannot do (breaklines, clip, concavity,
+    max_edge auto, a DEM without res, two tiles writing one file), and the errors of
+    :meth:`Job.validate`.
     """
     from tinbuild.grid import core_window
 
