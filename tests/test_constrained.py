@@ -587,6 +587,8 @@ def test_property_stars_insert_one_point_and_keep_every_line(
     pts, seg = star(count, centre, radius, cloud=200, seed=seed, nudge_ulps=nudge, turn=turn)
     if len(np.unique(pts, axis=0)) < len(pts):
         return  # ends rounded onto each other: not a star of distinct lines
+    if np.any((pts != 0) & (np.abs(pts) < 1e-300)):
+        return  # an end at 0 nudged by an ulp is subnormal: refused by design (too small)
     seg = seg[np.random.default_rng(seed).permutation(count)]
     tin = triangulate(pts, segments=seg)
     assert_one_star_point(tin, pts, seg, centre, radius)

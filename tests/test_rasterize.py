@@ -403,3 +403,31 @@ def test_facet_values_do_not_depend_on_the_first_vertex(rng):
     a, b = triangle_attributes(tin.points, tin.triangles), triangle_attributes(tin.points, rolled)
     for name, values in a.items():
         assert values.tobytes() == b[name].tobytes(), name
+
+
+def test_float32_dem_of_elevations_beyond_its_range_is_an_error_not_inf(tmp_path):
+    """A float32 DEM of |z| > 3.4e38 silently got cells of inf."""
+    from tinbuild import triangulate
+    from tinbuild.io.raster_out import write_dem
+
+    pts = np.array([[0, 0, 1e300], [10, 0, 2e300], [0, 10, 3e300], [10, 10, 1.5e300]])
+    tin = triangulate(pts)
+    grid = GridSpec.from_options(points_xy=pts, res=1.0)
+    with pytest.raises(InputError, match="do not fit a float32 DEM .* dtype float64") as err:
+        write_dem(tmp_path / "d.tif", tin, grid)
+    assert err.value.param == "dtype" and list(tmp_path.iterdir()) == []
+    info = write_dem(tmp_path / "d64.tif", tin, grid, dtype="float64")
+    assert info["cells_with_data"] == 100
+
+
+def test_z_differences_beyond_float64_are_an_error_not_silent_nodata(tmp_path):
+    """Triangles from -1.7e308 to 1.7e308 (gradient overflows) left their cells nodata silently."""
+    from tinbuild import triangulate
+    from tinbuild.io.raster_out import write_dem
+
+    pts = np.array([[0, 0, -1.7e308], [10, 0, 1.7e308], [0, 10, 1.7e308], [10, 10, -1.7e308]])
+    tin = triangulate(pts)
+    grid = GridSpec.from_options(points_xy=pts, res=1.0)
+    with pytest.raises(InputError, match="z differences beyond the float64 range"):
+        write_dem(tmp_path / "d.tif", tin, grid, dtype="float64")
+    assert list(tmp_path.iterdir()) == []

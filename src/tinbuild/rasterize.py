@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tinbuild.errors import InputError, VerificationError
+from tinbuild.errors import InputError, VerificationError, opt
 from tinbuild.grid import DEFAULT_MAX_CELLS, GridSpec, GridWindow, _window_shape
 
 __all__ = ["Rasterizer", "iter_windows", "rasterize", "tin_arrays", "tin_neighbors"]
@@ -206,6 +206,12 @@ class Rasterizer:
                 f"{nonfinite.size} triangles have a vertex with NaN or infinite coordinates or z "
                 f"(first: triangle {int(tri_ids[nonfinite[0]])}); a DEM needs finite elevations"
             )
+        overflow = np.flatnonzero(flags == 3)
+        if overflow.size:  # their cells stayed nodata, silently
+            raise InputError(
+                f"{overflow.size} triangles have z differences beyond the float64 range (first: "
+                f"triangle {int(tri_ids[overflow[0]])}); the DEM cannot interpolate them"
+            )
         not_ccw = int((flags == 1).sum())
         if not_ccw:
             raise VerificationError(
@@ -393,6 +399,22 @@ def window_shape_for(grid: GridSpec, max_cells=DEFAULT_MAX_CELLS, align=(256, 25
     return _window_shape(grid, max_cells, align)
 
 
+def _check_range(tin, keep, dtype) -> None:
+    """Elevations that a float32 DEM cannot hold are an error, not cells of inf."""
+    if np.dtype(dtype) != np.float32:
+        return
+    triangles = tin.triangles if keep is None else tin.triangles[np.asarray(keep, dtype=bool)]
+    z = np.asarray(tin.points[:, 2])[np.unique(triangles)] if len(triangles) else np.empty(0)
+    z = z[np.isfinite(z)]
+    limit = float(np.finfo(np.float32).max)
+    if z.size and float(np.abs(z).max()) > limit:
+        raise InputError(
+            f"elevations up to {float(np.abs(z).max()):.6g} in absolute value do not fit a float32 "
+            f"DEM (largest {limit:.6g}); write it with {opt('dtype')} float64",
+            param="dtype",
+        )
+
+
 class DemSource:
     """The values of a DEM and of its derived rasters, window by window, for the writers.
 
@@ -433,6 +455,7 @@ class DemSource:
         self.grid = grid if window is None else grid.window_grid(self.window)
         self.dtype = _check_dtype(dtype)
         self.nodata = _check_nodata(nodata, self.dtype)
+        _check_range(tin, keep, self.dtype)
         self.names = parse_names(derived) if derived else ()
         if self.names and derived_options is None:
             derived_options = DerivedOptions()
