@@ -399,12 +399,12 @@ def window_shape_for(grid: GridSpec, max_cells=DEFAULT_MAX_CELLS, align=(256, 25
     return _window_shape(grid, max_cells, align)
 
 
-def _check_range(tin, keep, dtype) -> None:
+def _check_range(r: Rasterizer, dtype) -> None:
     """Elevations that a float32 DEM cannot hold are an error, not cells of inf."""
     if np.dtype(dtype) != np.float32:
         return
-    triangles = tin.triangles if keep is None else tin.triangles[np.asarray(keep, dtype=bool)]
-    z = np.asarray(tin.points[:, 2])[np.unique(triangles)] if len(triangles) else np.empty(0)
+    triangles = r.triangles[r.tri_ids]
+    z = np.asarray(r.points[:, 2])[np.unique(triangles)] if len(triangles) else np.empty(0)
     z = z[np.isfinite(z)]
     limit = float(np.finfo(np.float32).max)
     if z.size and float(np.abs(z).max()) > limit:
@@ -455,12 +455,12 @@ class DemSource:
         self.grid = grid if window is None else grid.window_grid(self.window)
         self.dtype = _check_dtype(dtype)
         self.nodata = _check_nodata(nodata, self.dtype)
-        _check_range(tin, keep, self.dtype)
         self.names = parse_names(derived) if derived else ()
         if self.names and derived_options is None:
             derived_options = DerivedOptions()
         t0 = time.perf_counter()
         self.rasterizer = Rasterizer(tin, grid, keep=keep)
+        _check_range(self.rasterizer, self.dtype)
         self.info = {"seconds": {"prepare": time.perf_counter() - t0}}
         self.bands = [(None, np.dtype(self.dtype), self.nodata)]
         self.tables = []
