@@ -206,6 +206,33 @@ def test_exactly_cocircular_points_give_a_valid_triangulation():
     tin = tinbuild.triangulate(xy)
     check_tin(tin, xy)
     assert tin.stats.hull_vertices == 12 and tin.stats.triangles == 10
+    # the ties broken by the perturbation: the same TIN from the points in any order
+    for seed in range(3):
+        order = np.random.default_rng(seed).permutation(len(xy))
+        assert _triangle_set(tinbuild.triangulate(xy[order])) == _triangle_set(tin)
+
+
+def _triangle_set(tin) -> set:
+    return {tuple(sorted(map(tuple, tri))) for tri in tin.points[tin.triangles][:, :, :2].tolist()}
+
+
+def test_cocircular_points_give_the_same_tin_in_every_run(rng):
+    # integer points: many exactly cocircular quadruples. The sweep kept whichever diagonal it
+    # made first, so the order of the points, one or two threads, the flip mode, or a subset
+    # (a tile) gave other diagonals: not the same TIN, not the same DEM
+    g = np.stack(np.meshgrid(np.arange(150.0), np.arange(150.0)), axis=-1).reshape(-1, 2)
+    xy = g[rng.random(len(g)) < 0.4] + [3e5, 6e6]
+    one = tinbuild.triangulate(xy, threads=1)
+    assert one.stats.tie_flips > 0
+    runs = [tinbuild.triangulate(xy[::-1].copy(), threads=2),
+            tinbuild.triangulate(xy, legalize="after", join_runs=False, threads=1)]  # fmt: skip
+    for tin in runs:
+        tin.verify()
+        assert tin.stats.threads in (1, 2) and _triangle_set(tin) == _triangle_set(one)
+    # a window of the points: the triangles well inside it are the whole run's
+    part = tinbuild.triangulate(xy[(xy[:, 0] >= 3e5 + 40) & (xy[:, 0] <= 3e5 + 110)])
+    inside = {t for t in _triangle_set(part) if all(3e5 + 55 < v[0] < 3e5 + 95 for v in t)}
+    assert len(inside) > 1000 and inside <= _triangle_set(one)
 
 
 # --- the flip -------------------------------------------------------------------------------

@@ -66,6 +66,7 @@ class TinStats:
     seconds_sort: float
     seconds_sweep: float
     seconds_flips: float
+    tie_flips: int = 0  # cocircular edges flipped to the perturbation's diagonal (kernels.ties)
     # breaklines (triangulate(..., segments=...)); all 0 without them
     segments_in: int = 0
     segments_zero_length: int = 0
@@ -638,6 +639,9 @@ def triangulate(
 
         if kf.flip_all(kxy, edge_table, te, tv, counters) != 0:
             raise InputError("the flip loop did not converge (please report this)")
+    from tinbuild.kernels.ties import break_ties
+
+    tie_flips = break_ties(kxy, edge_table, te, tv)  # cocircular points: one TIN, every run
     t3 = time.perf_counter()
 
     seg, kinds, n_zero, n_seg = _as_segments(segments, segment_kinds, n_in, point_of_input)
@@ -672,6 +676,7 @@ def triangulate(
         seconds_sort=t1 - t0,
         seconds_sweep=t2 - t1,
         seconds_flips=0.0 if incremental else t3 - t2,
+        tie_flips=int(tie_flips),
         segments_in=n_seg,
         segments_zero_length=n_zero,
         constrained_edges=0 if edge_constraint is None else int(np.count_nonzero(edge_constraint)),

@@ -100,6 +100,17 @@ def flip(ed, te, tv, e, t1, k1, t2, k2):
     _replace_triangle(ed, e_bc, t1, t2)
 
 
+@jit_inline
+def quad(ed, te, tv, e):
+    """The quadrilateral of interior edge e: ``(t1, k1, t2, k2, a, b, c, d)``, e being side k1
+    (A -> B) of t1 = (A, B, C) and side k2 of t2, whose third vertex is D (see the diagram)."""
+    t1 = ed[e, 2]
+    t2 = ed[e, 3]
+    k1 = side_of(te, t1, e)
+    k2 = side_of(te, t2, e)
+    return t1, k1, t2, k2, tv[t1, k1], tv[t1, nxt(k1)], tv[t1, prv(k1)], tv[t2, prv(k2)]
+
+
 @jit
 def grown(stack, need):
     """``stack`` itself if it holds ``need`` entries, else a copy twice as large (or more)."""
