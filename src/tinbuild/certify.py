@@ -19,21 +19,20 @@ The certificate (:func:`certify`)
        clipped to ``E``, inside ``W`` -- then every point of the collection in that disc was
        loaded, the disc holds none in its interior (the tile's TIN is Delaunay), so the
        triangle is Delaunay in the whole collection too;
-    2. none of those triangles has a neighbour whose apex lies exactly on its circle (exact
-       in-circle test): with four cocircular points the Delaunay TIN is not unique, and two
-       runs may choose different diagonals;
-    3. every edge of the TIN's convex hull that has a corner of ``C`` strictly beyond it has no
+    2. every edge of the TIN's convex hull that has a corner of ``C`` strictly beyond it has no
        corner of ``E`` minus ``W`` strictly beyond it (exact orientation tests) -- then no point
        of the collection lies beyond it, and the collection's hull meets ``C`` only where the
        tile's hull does.
 
     Then the triangles that touch the core are exactly those of the one-TIN run of the whole
-    collection (3 gives that every triangle of the big run near ``C`` lies in the tile's hull;
-    1 and 2 that each tile triangle there is one of them), so the tile's owned triangles and
-    its DEM cells (values from the canonical vertex order, :mod:`tinbuild.kernels.raster`) are
-    bit-identical to the big run's. Test 1 is done in floating point with a margin that bounds
-    the rounding of the circumcentre and radius (conservative: a triangle on the edge of
-    certainty counts as uncertified, never the reverse). With no triangle meeting ``C``, 3
+    collection (2 gives that every triangle of the big run near ``C`` lies in the tile's hull;
+    1 that each tile triangle there is one of them: cocircular points on its circle are all
+    loaded, and every run breaks such ties the same way, :mod:`tinbuild.kernels.ties`), so
+    the tile's owned triangles and its DEM cells (values from the canonical vertex order,
+    :mod:`tinbuild.kernels.raster`) are bit-identical to the big run's. Test 1 is done in
+    floating point with a margin that bounds the rounding of the circumcentre and radius
+    (conservative: a triangle on the edge of certainty counts as uncertified, never the
+    reverse). With no triangle meeting ``C``, 2
     alone proves that the big run has none there either: the tile is certified *empty*.
 
     It covers plain Delaunay TINs: breaklines, clip polygons and ``max_edge`` trimming reach
@@ -42,11 +41,12 @@ The certificate (:func:`certify`)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Certificate", "certify", "grow", "owned_triangles", "strips"]
+__all__ = ["Certificate", "certify", "grow", "inside", "owned_triangles", "strips"]
 
 EPS = 2.0**-52
 
@@ -55,6 +55,12 @@ def grow(box, d: float) -> tuple:
     """``box`` (xmin, ymin, xmax, ymax) grown by ``d`` on every side."""
     x0, y0, x1, y1 = box
     return (x0 - d, y0 - d, x1 + d, y1 + d)
+
+
+def inside(inner, outer) -> bool:
+    """Box ``inner`` lies in box ``outer`` (both (xmin, ymin, xmax, ymax), closed)."""
+    return (outer[0] <= inner[0] and outer[1] <= inner[1]
+            and inner[2] <= outer[2] and inner[3] <= outer[3])  # fmt: skip
 
 
 def owned_triangles(points, triangles, core) -> np.ndarray:
@@ -99,31 +105,53 @@ class Certificate:
     """What :func:`certify` found. ``certified``: the tile equals the big run in its core.
 
     ``touching``: triangles whose bounding box meets the core (the ones checked; 0: the tile is
-    empty); ``open_discs``: of those, circumdiscs that may reach unloaded points;
-    ``cocircular``: of those, triangles with a cocircular neighbour; ``facing_hull`` /
-    ``open_hull``: hull edges that face the core, and of those the ones that unloaded points
-    could lie beyond.
+    empty); ``open_discs``: of those, circumdiscs that may reach unloaded points,
+    ``border_discs`` of those the ones that reach beyond the collection's extent (long thin
+    triangles along its hull: only a window along the whole border could close them), and
+    ``needed``: the buffer that would hold the others (inf if unknown); ``facing_hull`` /
+    ``open_hull`` / ``inward_hull``:
+    hull edges that face the core, of those the ones that unloaded points could lie beyond, and
+    of those the ones that face a side where the window does not reach the collection's border
+    yet (the others face the border: only a window along the whole border could close them).
     """
 
     touching: int = 0
     open_discs: int = 0
-    cocircular: int = 0
+    border_discs: int = 0
+    needed: float = 0.0
     facing_hull: int = 0
     open_hull: int = 0
+    inward_hull: int = 0
     no_tin: bool = False
 
     @property
     def certified(self) -> bool:
-        return not self.no_tin and not (self.open_discs or self.cocircular or self.open_hull)
+        return not self.no_tin and not (self.open_discs or self.open_hull)
 
     @property
     def empty(self) -> bool:
         return self.touching == 0
 
-    @property
-    def can_grow(self) -> bool:
-        """A larger window could certify the tile (cocircular points never get certified)."""
-        return bool(self.no_tin or self.open_discs or self.open_hull)
+    def next_buffer(self, buffer: float, cap: float, first: float):
+        """The buffer to try after ``buffer`` (at most ``cap``; ``first``: the first one), or
+        None: certified, or not worth a larger window. Open circles inside the extent: a
+        buffer that holds them (at least twice this one); hull edges facing inwards, or no
+        TIN: twice this one. Circles and hull edges that reach the collection's border are
+        long thin triangles along the one-TIN run's convex hull, which only a window along the
+        whole border could settle: for them the buffer doubles once (a slightly larger window
+        often changes the tile's own hull there), not up to the cap."""
+        if self.certified or buffer >= cap:
+            return None
+        grow = []
+        if self.open_discs > self.border_discs:
+            grow.append(max(2.0 * buffer, 1.01 * self.needed))
+        if self.inward_hull or self.no_tin:
+            grow.append(2.0 * buffer)
+        border = self.border_discs or self.open_hull > self.inward_hull
+        if border and buffer < 2.0 * first:
+            grow.append(2.0 * buffer)
+        nxt = min(max(grow, default=buffer), cap)
+        return nxt if nxt > buffer else None
 
     def reason(self) -> str:
         """Why the tile is not certified, in words ("" when it is)."""
@@ -134,16 +162,18 @@ class Certificate:
             parts.append(
                 f"{self.open_discs} of the {self.touching} triangles at the core have circles "
                 "reaching beyond the buffer"
+                + (
+                    f" ({self.border_discs} along the collection's border)"
+                    if self.border_discs
+                    else ""
+                )  # fmt: skip
             )
         if self.open_hull:
+            border = self.open_hull - self.inward_hull
             parts.append(
                 f"{self.open_hull} hull edge(s) facing the core may have points beyond them "
                 "outside the buffer"
-            )
-        if self.cocircular:
-            parts.append(
-                f"{self.cocircular} triangle(s) at the core have four or more points on their "
-                "circle (the Delaunay TIN is not unique there)"
+                + (f" ({border} along the collection's border)" if border else "")
             )
         return "; ".join(parts)
 
@@ -153,9 +183,11 @@ class Certificate:
             "empty": self.empty,
             "touching": self.touching,
             "open_discs": self.open_discs,
-            "cocircular": self.cocircular,
+            "border_discs": self.border_discs,
             "facing_hull": self.facing_hull,
             "open_hull": self.open_hull,
+            "inward_hull": self.inward_hull,
+            "needed": self.needed if math.isfinite(self.needed) else None,
         }
 
 
@@ -175,8 +207,22 @@ def _touching(points, triangles, box) -> np.ndarray:
     )  # fmt: skip
 
 
-def open_discs(points, triangles, extent, window) -> np.ndarray:
-    """(T,) bool: triangles whose closed circumdisc may meet ``extent`` outside ``window``.
+def _needed(X, Y, reach, core, extent) -> float:
+    """The buffer around ``core`` that holds these discs, clipped to ``extent``."""
+    if len(X) == 0:
+        return 0.0
+    if not (np.isfinite(X).all() and np.isfinite(Y).all() and np.isfinite(reach).all()):
+        return math.inf
+    x0, y0 = np.maximum(X - reach, extent[0]), np.maximum(Y - reach, extent[1])
+    x1, y1 = np.minimum(X + reach, extent[2]), np.minimum(Y + reach, extent[3])
+    far = np.maximum.reduce([core[0] - x0, x1 - core[2], core[1] - y0, y1 - core[3]])
+    return float(max(far.max(), 0.0))
+
+
+def open_discs(points, triangles, extent, window, core=None):
+    """(T,) bool: triangles whose closed circumdisc may meet ``extent`` outside ``window``;
+    with ``core``, ``(open, border, needed)``: also which of them reach beyond ``extent``, and
+    the buffer around ``core`` that would hold the others (:func:`_needed`).
 
     The circumcentre and radius are computed relative to the first vertex; the test keeps a
     margin of ``128 eps (R L^2 / |d| + R + |a|)`` (R the radius, L the longest side, d four
@@ -204,14 +250,21 @@ def open_discs(points, triangles, extent, window) -> np.ndarray:
             dy = np.maximum(np.maximum(sy0 - Y, 0.0), Y - sy1)
             dist = np.hypot(dx, dy)
             bad |= ~(dist > reach + 4.0 * EPS * (dist + reach))
-    return bad
+    if core is None:
+        return bad
+    with np.errstate(invalid="ignore"):
+        out = ~((X - reach > extent[0]) & (X + reach < extent[2])
+                & (Y - reach > extent[1]) & (Y + reach < extent[3]))  # fmt: skip
+    border = bad & out
+    inner = bad & ~out
+    return bad, border, _needed(X[inner], Y[inner], reach[inner], core, extent)
 
 
 def certify(tin, core, window, extent) -> Certificate:
     """The :class:`Certificate` of a tile's TIN (``tin``: points, triangles, neighbors,
     hull_table; None when the window held no TIN) for its ``core``, the ``window`` it loaded
     and the collection's ``extent`` (all three boxes ``(xmin, ymin, xmax, ymax)``)."""
-    from tinbuild.kernels.certify import cocircular_triangles, open_hull_edges
+    from tinbuild.kernels.certify import open_hull_edges
 
     box = grow(core, _margin(core))
     unloaded = strips(extent, window)
@@ -225,13 +278,10 @@ def certify(tin, core, window, extent) -> Certificate:
     near = _touching(points, triangles, box)
     cert = Certificate(touching=len(near))
     if len(near) and unloaded:
-        cert.open_discs = int(open_discs(points, triangles[near], extent, window).sum())
-    if len(near):
-        neighbors = np.ascontiguousarray(tin.neighbors, dtype=np.int32)
-        cert.cocircular = int(cocircular_triangles(points, triangles, neighbors,
-                                                   near.astype(np.int64)))  # fmt: skip
+        bad, border, cert.needed = open_discs(points, triangles[near], extent, window, core)
+        cert.open_discs, cert.border_discs = int(bad.sum()), int(border.sum())
     hull = np.ascontiguousarray(tin.hull_table, dtype=np.int64)
-    cert.facing_hull, cert.open_hull = (
-        int(v) for v in open_hull_edges(points, hull, _corners([box]), _corners(unloaded))
-    )
+    boxes = (np.array(window, dtype=np.float64), np.array(extent, dtype=np.float64))
+    found = open_hull_edges(points, hull, _corners([box]), _corners(unloaded), *boxes)
+    cert.facing_hull, cert.open_hull, cert.inward_hull = (int(v) for v in found)
     return cert

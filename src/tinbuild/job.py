@@ -87,15 +87,6 @@ def _box(name: str, value):
     return tuple(vals)
 
 
-def _inside(inner, outer) -> bool:
-    return (
-        outer[0] <= inner[0]
-        and outer[1] <= inner[1]
-        and inner[2] <= outer[2]
-        and (inner[3] <= outer[3])
-    )
-
-
 def _classes(value):
     if value is None or value == ():
         return None
@@ -253,11 +244,9 @@ class Job:
         put("res", _pair("res", self.res))
         for name in ("bounds", "core", "window"):
             put(name, _box(name, getattr(self, name)))
-        if (
-            self.core is not None
-            and self.window is not None
-            and not _inside(self.core, self.window)
-        ):
+        from tinbuild.certify import inside
+
+        if self.core is not None and self.window is not None and not inside(self.core, self.window):
             raise ParameterError("window", f"the {opt('window')} must contain the {opt('core')}")
         if self.threads not in (None, 1, 2):
             raise ParameterError(

@@ -197,7 +197,7 @@ class Rasterizer:
         self.a, self.xoff, self.e, self.yoff = float(t.a), float(t.c), float(t.e), float(t.f)
         H, W = grid.height, grid.width
         self.tri_ids = tri_ids
-        self.grad, self.tri_ranges, flags = K.prepare_triangles(
+        self.grad, self.tri_ranges, flags, self.rot = K.prepare_triangles(
             points, triangles, tri_ids, self.a, self.xoff, self.e, self.yoff, H, W
         )
         nonfinite = np.flatnonzero(flags == 2)
@@ -289,6 +289,7 @@ class Rasterizer:
             self.points,
             self.triangles,
             self.grad,
+            self.rot,
             self.tri_ids,
             self.tri_ranges,
             tris,

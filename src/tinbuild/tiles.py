@@ -353,22 +353,18 @@ def _cover_warnings(cores, extent, most=2000) -> list:
 
 
 class _Stop(Exception):
-    """Raised by the tile's hook to stop a run before anything is written."""
+    """Raised by the tile's hook to stop a run before anything is written: "grow" (to
+    ``buffer``), "empty", "dem only" (it owns no triangle)."""
 
-    def __init__(self, why: str, cert=None):
+    def __init__(self, why: str, buffer=None):
         super().__init__(why)
-        self.why, self.cert = why, cert
+        self.why, self.buffer = why, buffer
 
 
-def _buffers(tile: Tile) -> list:
+def _first_buffer(tile: Tile) -> float:
     if tile.buffer != "auto":
-        return [float(tile.buffer)]
-    b = min(AUTO_SPACINGS * tile.spacing, tile.cap)
-    out = [b]
-    while b < tile.cap:
-        b = min(2 * b, tile.cap)
-        out.append(b)
-    return out
+        return float(tile.buffer)
+    return min(AUTO_SPACINGS * tile.spacing, tile.cap)
 
 
 class _Records(logging.Handler):
@@ -436,41 +432,44 @@ def _one_line(exc: BaseException, names=None) -> str:
 
 
 def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
-    """The buffers in turn until the tile is certified (or the last); then it is written.
-    An attempt given up for a larger buffer keeps only its info records (its warnings would
-    repeat or contradict the next attempt's)."""
+    """Attempts with growing buffers until the tile is certified (or nothing more can be done:
+    :meth:`tinbuild.certify.Certificate.next_buffer`); the last one is written. An attempt
+    given up for a larger buffer keeps only its info records (its warnings would repeat or
+    contradict the next attempt's)."""
+    import gc
+
     from tinbuild.certify import certify, grow
 
-    job = tile.job
-    buffers = _buffers(tile)
-    k = 0
-    while k < len(buffers):
-        last = k == len(buffers) - 1
-        s["buffer"], s["attempts"] = buffers[k], s["attempts"] + 1
-        window = grow(tile.core, buffers[k])
+    job, buffer = tile.job, _first_buffer(tile)
+    points = _Points(tile)
+    while True:
+        s["buffer"], s["attempts"] = buffer, s["attempts"] + 1
+        window = grow(tile.core, buffer)
+        attempt = points.job(job, window, buffer)
         start = len(records)
         try:
-            result = _attempt(tile, job.replace(window=window), window, last, cancel, s)
+            result = _attempt(tile, attempt, window, cancel, s)
         except _Stop as stop:
+            if stop.why == "empty":
+                s["status"] = "empty"
+                return
+            records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
             if stop.why == "grow":
-                records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
-                k += 1
-                continue
-            if stop.why == "dem only":  # owns no triangle: its DEM cells only, same buffer
-                records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
+                buffer = stop.buffer
+            else:  # owns no triangle: its DEM cells only, the same buffer
                 log.info("the core owns no triangle: writing its DEM cells only")
                 job = _only(job.replace(outputs=_dem_outputs(job)))
-                continue
-            s["status"] = "empty"
-            return
+            gc.collect()  # the given-up attempt's TIN, before the next one is built
+            continue
         except DegenerateInputError as exc:  # < 3 points in the window, or all collinear
             cert = certify(None, tile.core, window, tile.extent)
             _certificate(s, cert)
-            if cert.can_grow and not last:
+            nxt = _next(tile, cert, buffer)
+            if nxt is not None:
                 records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
-                k += 1
+                buffer = nxt
                 continue
-            log.info("no TIN in the window: %s", _one_line(exc))
+            log.info("no TIN in the window: %s", _one_line(exc, tile.names))
             s["status"] = "empty"
             return
         s["status"] = "done"
@@ -478,6 +477,51 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
         s["triangles"] = int(result.keep.sum()) if result.keep is not None else 0
         s["warnings"] = list(result.warnings)
         return
+
+
+class _Points:
+    """A tile's points, read once for a window that its first buffers fit in (twice the
+    first), and again only for a larger one: a LAZ file decompresses whole, so a second read
+    costs as much as the first, and points are cheap to hold (24 bytes) next to a TIN."""
+
+    def __init__(self, tile: Tile):
+        self.tile, self.box, self.cloud = tile, None, None
+
+    def job(self, job: Job, window, buffer: float) -> Job:
+        """``job`` reading this ``window``'s points from the memory copy."""
+        from tinbuild.certify import grow, inside
+        from tinbuild.io.lidar import in_window
+
+        if self.box is None or not inside(window, self.box):
+            tile = self.tile
+            far = buffer if tile.buffer != "auto" else min(
+                max(buffer, 2.0 * _first_buffer(tile)), tile.cap)  # fmt: skip
+            self.box = grow(tile.core, far)
+            self.cloud = _read(tile.job, self.box)
+        xyz = self.cloud.xyz
+        return job.replace(inputs=(), points=xyz[in_window(xyz, window)], crs=self.cloud.crs,
+                           input_format=None, x=None, y=None, z=None, classes=None,
+                           skip_bad_rows=False, window=window)  # fmt: skip
+
+
+def _read(job: Job, window):
+    """The inputs' points inside ``window`` (the pipeline's read, once per tile)."""
+    from tinbuild.io.readers import read_points
+
+    cloud = read_points(list(job.inputs), input_format=job.input_format, x=job.x, y=job.y,
+                        z=job.z, classes=list(job.classes) if job.classes else None,
+                        skip_bad_rows=job.skip_bad_rows, crs=job.crs, window=window)  # fmt: skip
+    for message in cloud.warnings:
+        log.warning("%s", message)
+    log.info("read %d points inside %s", len(cloud.xyz), " ".join(f"{v:.12g}" for v in window))
+    return cloud
+
+
+def _next(tile: Tile, cert, buffer: float):
+    """The next buffer of an ``auto`` tile, or None (a fixed buffer is tried once)."""
+    if tile.buffer != "auto":
+        return None
+    return cert.next_buffer(buffer, tile.cap, _first_buffer(tile))
 
 
 def _dem_outputs(job: Job) -> tuple:
@@ -506,7 +550,7 @@ def _certificate(s: dict, cert) -> None:
     s["certified"], s["reason"], s["certificate"] = cert.certified, cert.reason(), cert.as_dict()
 
 
-def _attempt(tile: Tile, job: Job, window, last: bool, cancel, s: dict):
+def _attempt(tile: Tile, job: Job, window, cancel, s: dict):
     """One run of the tile's job with this window; its hook certifies the TIN before the
     work goes on, and stops the run (:class:`_Stop`) when a larger buffer is needed, the tile
     is empty, or it owns no triangle but has DEM cells."""
@@ -530,18 +574,19 @@ def _attempt(tile: Tile, job: Job, window, last: bool, cancel, s: dict):
         cert = certify(state.result.tin, tile.core, window, tile.extent)
         _certificate(s, cert)
         log.info("buffer %g: %s", s["buffer"], "certified" if cert.certified else cert.reason())
-        if cert.can_grow and not last:
-            raise _Stop("grow", cert)
+        nxt = _next(tile, cert, s["buffer"])
+        if nxt is not None:
+            raise _Stop("grow", nxt)
         if cert.empty:
-            raise _Stop("empty", cert)
+            raise _Stop("empty")
         tin = state.result.tin
         if (
             _dem_outputs(job) != job.outputs
             and not owned_triangles(tin.points, tin.triangles, tile.core).any()
         ):
             if not _dem_outputs(job):
-                raise _Stop("empty", cert)
-            raise _Stop("dem only", cert)
+                raise _Stop("empty")
+            raise _Stop("dem only")
 
     return run(job, after_step=after, cancel=cancel, names=tile.names)
 

@@ -1,13 +1,10 @@
 """Exact tests behind a tile's certificate (:mod:`tinbuild.certify`).
 
-- :func:`cocircular_triangles`: triangles whose circumcircle passes through the apex of a
-  neighbour (exact in-circle test == 0): there the Delaunay TIN is not unique, and two runs may
-  choose different diagonals.
 - :func:`open_hull_edges`: hull edges of a tile's TIN that face the tile's core (a corner of
   the core lies strictly beyond them) and behind which a point of the collection could still
   hide outside the loaded window (a corner of the unloaded region lies strictly beyond them).
 
-Both use the exact predicates of :mod:`tinbuild.kernels.predicates`; they never raise.
+It uses the exact orientation test of :mod:`tinbuild.kernels.predicates`; it never raises.
 :func:`centroids` is the ownership rule's centroid: the same floats for the same triangle in
 every TIN.
 """
@@ -15,7 +12,7 @@ every TIN.
 import numpy as np
 
 from tinbuild._jit import jit
-from tinbuild.kernels.predicates import incircle, orient2d
+from tinbuild.kernels.predicates import orient2d
 from tinbuild.kernels.raster import lex_less
 
 
@@ -41,40 +38,16 @@ def centroids(points, triangles):
 
 
 @jit
-def cocircular_triangles(points, triangles, neighbors, tri_ids):
-    """How many of the triangles ``tri_ids`` have a neighbour whose apex is on their circle."""
-    count = 0
-    for j in range(tri_ids.shape[0]):
-        t = tri_ids[j]
-        a = triangles[t, 0]
-        b = triangles[t, 1]
-        c = triangles[t, 2]
-        for k in range(3):
-            n = neighbors[t, k]
-            if n < 0:
-                continue
-            d = -1
-            for m in range(3):
-                v = triangles[n, m]
-                if v != a and v != b and v != c:
-                    d = v
-            if d < 0:
-                continue
-            s = incircle(points[a, 0], points[a, 1], points[b, 0], points[b, 1],
-                         points[c, 0], points[c, 1], points[d, 0], points[d, 1])  # fmt: skip
-            if s == 0.0:
-                count += 1
-                break
-    return count
-
-
-@jit
-def open_hull_edges(points, hull, core_corners, strip_corners):
-    """``(facing, open)``: hull edges (rows ``[edge, start, end]``, CCW, interior on the left)
-    with a corner of the core strictly beyond them, and of those, the ones with a corner of
-    the unloaded strips (``strip_corners`` (m, 2)) strictly beyond them too."""
+def open_hull_edges(points, hull, core_corners, strip_corners, window, extent):
+    """``(facing, open, inward)``: hull edges (rows ``[edge, start, end]``, CCW, interior on
+    the left) with a corner of the core strictly beyond them; of those, the ones with a corner
+    of the unloaded strips (``strip_corners`` (m, 2)) strictly beyond them too; and of those,
+    the ones that face a side where the ``window`` (x0, y0, x1, y1) does not yet reach the
+    collection's ``extent`` (a larger window may close them; one that faces the collection's
+    border can only be closed by reaching along that border, far away)."""
     facing = 0
     opened = 0
+    inward = 0
     for h in range(hull.shape[0]):
         u = hull[h, 1]
         v = hull[h, 2]
@@ -93,5 +66,13 @@ def open_hull_edges(points, hull, core_corners, strip_corners):
         for k in range(strip_corners.shape[0]):
             if orient2d(ux, uy, vx, vy, strip_corners[k, 0], strip_corners[k, 1]) < 0.0:
                 opened += 1
+                nx = vy - uy  # the outer normal (the interior is on the left)
+                ny = ux - vx
+                if abs(nx) >= abs(ny):
+                    reached = window[2] >= extent[2] if nx > 0 else window[0] <= extent[0]
+                else:
+                    reached = window[3] >= extent[3] if ny > 0 else window[1] <= extent[1]
+                if not reached:
+                    inward += 1
                 break
-    return facing, opened
+    return facing, opened, inward

@@ -197,22 +197,25 @@ def last_row_ge(y, e, yoff, nrows):
 def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols):
     """One parallel pass over the kept triangles ``tri_ids`` (k,) int64.
 
-    Returns ``grad`` (k, 2) float64 (the plane gradient, from the vertices in the order of
-    :func:`canonical_vertices`; NaN for zero area),
-    ``ranges`` (k, 4) int64 ``[row_first, row_last, col_first, col_last]``, the centres in
+    Returns ``(grad, ranges, flags, rot)``: ``grad`` (k, 2) float64 (the plane gradient, from
+    the vertices in the order of :func:`canonical_vertices`; NaN for zero area), ``ranges``
+    (k, 4) int64 ``[row_first, row_last, col_first, col_last]``, the centres in
     the triangle's closed bounding box, clipped to the grid (empty when first > last), and
     ``flags`` (k,) int8: 1 if the triangle is not strictly CCW (exact orientation), 2 if a
     vertex has a NaN or infinite coordinate or z, 3 if its gradient is not finite although
     its area is positive (z differences that overflow float64, as with elevations near 1e308:
-    its plane cannot be evaluated, and its cells stay nodata), 0 otherwise.
+    its plane cannot be evaluated, and its cells stay nodata), 0 otherwise; ``rot`` (k,) int8:
+    where that order starts (position 0, 1 or 2 of the table's row), for the pass-1 kernel.
     """
     k = tri_ids.shape[0]
     grad = np.empty((k, 2), dtype=np.float64)
     ranges = np.empty((k, 4), dtype=np.int64)
     flags = np.zeros(k, dtype=np.int8)
+    rot = np.zeros(k, dtype=np.int8)
     for j in prange(k):
         t = tri_ids[j]
         i0, i1, i2 = canonical_vertices(points, triangles, t)
+        rot[j] = 0 if i0 == triangles[t, 0] else (1 if i0 == triangles[t, 1] else 2)
         x0 = points[i0, 0]
         y0 = points[i0, 1]
         z0 = points[i0, 2]
@@ -254,7 +257,7 @@ def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols
         ranges[j, 1] = last_row_ge(min(y0, y1, y2), e, yoff, nrows)
         ranges[j, 2] = first_col_ge(min(x0, x1, x2), a, xoff, ncols)
         ranges[j, 3] = last_col_le(max(x0, x1, x2), a, xoff, ncols)
-    return grad, ranges, flags
+    return grad, ranges, flags, rot
 
 
 @jit
@@ -378,7 +381,7 @@ def _put(out, owner, rr, cc, t, z):
 
 @jit
 def _band_pass1(
-    points, triangles, grad, tri_ids, tri_ranges, win_tris, a, xoff, e, yoff,
+    points, triangles, grad, rot, tri_ids, tri_ranges, win_tris, a, xoff, e, yoff,
     row_off, col_off, b0, b1, out, owner, status,
 ):  # fmt: skip
     """Pass 1 for window rows [b0, b1) (window-relative); see the module docstring."""
@@ -402,7 +405,10 @@ def _band_pass1(
         gy = grad[j, 1]
         if not (np.isfinite(gx) and np.isfinite(gy)):
             continue
-        i0, i1, i2 = canonical_vertices(points, triangles, t)
+        r = rot[j]
+        i0 = triangles[t, r]
+        i1 = triangles[t, 0 if r == 2 else r + 1]
+        i2 = triangles[t, 2 if r == 0 else r - 1]
         ax_ = points[i0, 0]
         ay_ = points[i0, 1]
         az_ = points[i0, 2]
@@ -584,14 +590,15 @@ def _band_pass2(
 
 @pjit
 def rasterize_window(
-    points, triangles, grad, tri_ids, tri_ranges, win_tris, edges, edge_ranges, win_edges,
+    points, triangles, grad, rot, tri_ids, tri_ranges, win_tris, edges, edge_ranges, win_edges,
     a, xoff, e, yoff, row_off, col_off, nbands, out, owner,
 ):  # fmt: skip
     """Rasterise one window in place, parallel over bands of rows.
 
     Inputs: ``points`` (n, 3) float64; ``triangles`` (T, 3) int32 CCW; ``tri_ids`` (k,) int64
-    the kept triangles, ``grad`` (k, 2) float64 their gradients and ``tri_ranges`` (k, 4)
-    int64 their cell boxes (both from :func:`prepare_triangles`); ``win_tris`` (m,) int64
+    the kept triangles, ``grad`` (k, 2) float64 their gradients, ``rot`` (k,) int8 their
+    canonical first vertices and ``tri_ranges`` (k, 4) int64 their cell boxes (all from
+    :func:`prepare_triangles`); ``win_tris`` (m,) int64
     indices into ``tri_ids`` of the triangles touching this window; ``edges`` (B, 2),
     ``edge_ranges`` (B, 4), ``win_edges`` the same for boundary edges. ``out`` (h, w)
     float32/float64 is pre-filled with nodata and ``owner`` (h, w) int32 with -1; the window's
@@ -610,7 +617,7 @@ def rasterize_window(
         if b0 >= b1:
             continue
         _band_pass1(
-            points, triangles, grad, tri_ids, tri_ranges, titems[toff[b] : toff[b + 1]],
+            points, triangles, grad, rot, tri_ids, tri_ranges, titems[toff[b] : toff[b + 1]],
             a, xoff, e, yoff, row_off, col_off, b0, b1, out, owner, st[b],
         )  # fmt: skip
         _band_pass2(
