@@ -473,3 +473,20 @@ def test_command_buffer_0_is_a_buffer_of_0_not_auto(cli, simple_parts, tmp_path)
                 "--res", 10, cwd=tmp_path)  # fmt: skip
     assert "not certified with a buffer of 0 (" in r.stderr
     assert "with a buffer of 1500" not in r.stderr and "written" in r.stderr
+
+
+def test_cocircular_points_do_not_keep_tiles_from_equalling_one_run(tmp_path):
+    # points of a 1 m lattice: thousands of exactly cocircular quadruples, whose diagonals a
+    # tile and the one run (two half sweeps from 20,000 points on) took differently
+    rng = np.random.default_rng(9)
+    g = np.stack(np.meshgrid(np.arange(201.0), np.arange(151.0)), axis=-1).reshape(-1, 2)
+    border = (g[:, 0] % 200 == 0) | (g[:, 1] % 150 == 0)
+    xy = g[border | (rng.random(len(g)) < 0.8)] + [412_000, 5_612_000]
+    xyz = np.column_stack([xy, np.round(rng.uniform(0, 5, len(xy)), 3)])
+    inputs = [write_las(tmp_path / "lattice.las", xyz)]
+    plan, batch, out = _batch(tmp_path, inputs, tile_size=50)
+    assert batch.uncertified == [] and batch.named("failed") == []
+    full = _one_run(tmp_path, inputs, plan, res=0.7)
+    assert_same_dem(full[0], written(out / "dem_*.tif"))
+    assert_same_triangles(full[1], written(out / "tin_*.shp"))
+    assert tinbuild.triangulate(xyz).stats.tie_flips > 0

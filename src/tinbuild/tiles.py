@@ -5,9 +5,11 @@ at multiples of S over the union of the inputs' extents; ``each``: one tile per 
 core the file's extent -- and gives each tile its Job (the outputs' patterns filled in, the
 ``core`` set, the collection's DEM grid fixed). :func:`run_tile` runs one tile: it reads the
 points of the core plus a buffer (``window``), triangulates them, certifies the TIN
-(:func:`tinbuild.certify.certify`; with ``buffer="auto"`` the buffer doubles until the tile is
-certified, up to a cap) and writes what the core owns. :func:`run_tiles` runs the tiles one
-after another or in worker processes, and a failed tile does not stop the others.
+(:func:`tinbuild.certify.certify`; with ``buffer="auto"`` the buffer grows until the tile is
+certified, where a larger window can help, up to a cap:
+:meth:`tinbuild.certify.Certificate.next_buffer`) and writes what the core owns.
+:func:`run_tiles` runs the tiles one after another or in worker processes, and a failed tile
+does not stop the others.
 
 ``run_tile(tile) -> dict`` is a plain picklable function of a picklable :class:`Tile`, returning
 a plain dict: any executor (a process pool here, a Dask cluster later) can run it.

@@ -430,7 +430,7 @@ class _InterruptGuard:
     "--buffer",
     type=opt.BufferParam(),
     help="Tiles: read this far around each core (map units), or auto (the default): grow the "
-    "buffer until the tile provably equals one run over all inputs.",
+    "buffer, where that can help, until the tile provably equals one run over all inputs.",
 )
 @click.option(
     "-j",
