@@ -7,6 +7,8 @@ outside the CRS's area of use, degrees) return a warning string instead of raisi
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from pyproj import CRS, Transformer
 from pyproj.enums import WktVersion
@@ -35,6 +37,35 @@ AREA_MARGIN_DEG = 1.0
 _US_FOOT = 1200.0 / 3937.0
 _FOOT = 0.3048
 
+#: (the CRS's definition, min_confidence) -> its authority code or None. Identifying a CRS that
+#: names no authority (an ESRI WKT) searches PROJ's database: about 0.35 s a call, paid by every
+#: label, comparison and area-of-use check -- and by every tile of a batch. The answer depends on
+#: the definition only.
+_AUTHORITY: dict = {}
+
+
+def _authority(crs: CRS, min_confidence: int):
+    """``crs.to_authority(min_confidence=...)``, looked up once per definition and process."""
+    key = (crs.srs, min_confidence)
+    if key not in _AUTHORITY:
+        if len(_AUTHORITY) > 256:
+            _AUTHORITY.clear()
+        _AUTHORITY[key] = crs.to_authority(min_confidence=min_confidence)
+    return _AUTHORITY[key]
+
+
+@functools.lru_cache(maxsize=64)
+def parse_text(text: str) -> CRS:
+    """A CRS from its text, parsed once per process (a WKT takes PROJ about 0.1 s; every tile of
+    a batch reads the same one). pyproj's CRS objects are immutable, so sharing one is safe."""
+    return CRS.from_user_input(text)
+
+
+@functools.lru_cache(maxsize=64)
+def wkt_crs(text: str) -> CRS:
+    """``CRS.from_wkt(text)``, parsed once per process (a file's CRS record, read by every tile)."""
+    return CRS.from_wkt(text)
+
 
 def parse_crs(value, what: str = opt("crs")) -> CRS:
     """Parse anything :meth:`pyproj.CRS.from_user_input` accepts; raise CRSError quoting it."""
@@ -44,6 +75,8 @@ def parse_crs(value, what: str = opt("crs")) -> CRS:
     if isinstance(text, str) and not text:
         raise CRSError(f"{what}: empty CRS string")
     try:
+        if isinstance(text, str):
+            return parse_text(text)
         return CRS.from_user_input(text)
     except (_ProjCRSError, ProjError, TypeError, ValueError) as exc:
         shown = text if not isinstance(text, str) or len(text) <= 80 else text[:77] + "..."
@@ -55,7 +88,7 @@ def crs_label(crs: CRS | None) -> str:
     """A short human name: 'EPSG:26995 (NAD83 / Mississippi West)' or the CRS name."""
     if crs is None:
         return "no CRS"
-    auth = crs.to_authority(min_confidence=100)
+    auth = _authority(crs, 100)
     name = crs.name or "unnamed CRS"
     if auth is not None:
         return f"{auth[0]}:{auth[1]} ({name})"
@@ -75,8 +108,8 @@ def crs_equal(a: CRS | None, b: CRS | None) -> bool:
         pass
     # The same EPSG system written by different software (ESRI .prj vs EPSG WKT2) does not compare
     # equal above; the authority code identified at high confidence settles it.
-    code_a = a.to_authority(min_confidence=90)
-    code_b = b.to_authority(min_confidence=90)
+    code_a = _authority(a, 90)
+    code_b = _authority(b, 90)
     return code_a is not None and code_a == code_b
 
 
@@ -132,7 +165,7 @@ def looks_like_degrees(xy: np.ndarray, crs: CRS | None) -> bool:
 def _area_of_use(crs: CRS):
     area = crs.area_of_use
     if area is None:
-        auth = crs.to_authority(min_confidence=70)
+        auth = _authority(crs, 70)
         if auth is not None:
             try:
                 area = CRS.from_authority(*auth).area_of_use

@@ -445,8 +445,6 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
     :meth:`tinbuild.certify.Certificate.next_buffer`); the last one is written. An attempt
     given up for a larger buffer keeps only its info records (its warnings would repeat or
     contradict the next attempt's)."""
-    import gc
-
     from tinbuild.certify import certify, grow
 
     job, buffer = tile.job, _first_buffer(tile)
@@ -468,7 +466,8 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
             else:  # owns no triangle: its DEM cells only, the same buffer
                 log.info("the core owns no triangle: writing its DEM cells only")
                 job = _only(job.replace(outputs=_dem_outputs(job)))
-            gc.collect()  # the given-up attempt's TIN, before the next one is built
+            # (the given-up attempt's TIN is freed here, by reference counting: a full
+            # gc.collect() cost 0.2 s a retry among numba's many objects)
             continue
         except DegenerateInputError as exc:  # < 3 points in the window, or all collinear
             cert = certify(None, tile.core, window, tile.extent)

@@ -59,10 +59,10 @@ def header_crs(header, source: str):
             problems.append("the LAS header's WKT CRS record is empty")
             continue
         try:
-            from pyproj import CRS
+            from tinbuild.crs import wkt_crs
 
             return (
-                CRS.from_wkt(text),
+                wkt_crs(text),
                 None,
                 [f"{source}: {p}; using the next CRS record" for p in problems],
             )

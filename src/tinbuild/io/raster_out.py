@@ -468,6 +468,23 @@ def _band_outputs(path, source, settings, info):
     return outputs
 
 
+_CRS_STRINGS: dict = {}
+
+
+def _crs_string(crs) -> str | None:
+    """``crs.to_string()`` (an authority code where GDAL finds one, else the WKT), once per CRS
+    and process: identifying a CRS without an authority (an ESRI WKT) takes GDAL 0.2-0.3 s, on
+    every DEM of a batch of tiles."""
+    if not crs:
+        return None
+    key = crs.to_wkt()
+    if key not in _CRS_STRINGS:
+        if len(_CRS_STRINGS) > 64:
+            _CRS_STRINGS.clear()
+        _CRS_STRINGS[key] = crs.to_string()
+    return _CRS_STRINGS[key]
+
+
 def write_windows(path, source, *, driver=None, creation_options=None, overviews=False,
                   overwrite=False, progress=None, max_cells: int = DEFAULT_MAX_CELLS,
                   qgis_style: bool = False, t_start=None) -> dict:  # fmt: skip
@@ -487,7 +504,7 @@ def write_windows(path, source, *, driver=None, creation_options=None, overviews
     info = {
         "path": os.fspath(path), "driver": drv, "width": grid.width, "height": grid.height,
         "res": grid.res, "bounds": grid.bounds, "dtype": np.dtype(source.dtype).name,
-        "nodata": source.nodata, "crs": settings.crs.to_string() if settings.crs else None,
+        "nodata": source.nodata, "crs": _crs_string(settings.crs),
         "creation_options": opts, "cells": grid.n_cells, "cells_with_data": 0, "windows": 0,
         "overviews": settings.factors,
         "seconds": {"prepare": source.info["seconds"]["prepare"], "rasterize": 0.0,
