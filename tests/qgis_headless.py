@@ -154,6 +154,33 @@ def scenario_dem():
     return answer
 
 
+def scenario_dem_trims():
+    """MAX_EDGE (every long triangle) and CONCAVITY (the peel) reach the command, in the DEM
+    algorithm too: each removes cells the untrimmed DEM has."""
+    import numpy as np
+    from osgeo import gdal
+
+    base = folder("dem_trims")
+    answer = {}
+    for key, params in (
+        ("plain", {}),
+        ("max_edge", {"MAX_EDGE": "150"}),
+        ("concavity", {"CONCAVITY": "auto"}),
+    ):
+        out = os.path.join(base, f"{key}.tif")
+        got = run(
+            "tinbuild:dem",
+            {"INPUT": MEUSE, "Z_FIELD": "elev", "RESOLUTION": 40, "OUTPUT": out, **params},
+        )
+        ds = gdal.Open(out) if "results" in got else None
+        if ds is not None:
+            band = ds.GetRasterBand(1)
+            got["data_cells"] = int(np.count_nonzero(band.ReadAsArray() != band.GetNoDataValue()))
+        got["command"] = [i for i in got.get("infos", []) if "--overwrite" in i]
+        answer[key] = got
+    return answer
+
+
 def scenario_dem_extent_tap():
     out = os.path.join(folder("dem_tap"), "dem.tif")
     # the extent in another CRS (WGS 84): the algorithm transforms it to the points' CRS

@@ -324,6 +324,21 @@ def test_provider_registered_without_a_reference_keeps_its_algorithms(qgis):
 
 
 @needs_qgis
+def test_dem_max_edge_drops_long_triangles_and_concavity_peels_in_the_dem_algorithm(qgis):
+    # the MAX_EDGE parameter kept the old peel's name and help after --max-edge changed meaning,
+    # and the DEM algorithm had no CONCAVITY
+    got = answer(qgis, "dem_trims")
+    plain, max_edge, concavity = got["plain"], got["max_edge"], got["concavity"]
+    for one in (plain, max_edge, concavity):
+        assert "results" in one, one
+    assert "--max-edge 150" in max_edge["command"][0]
+    assert "--concavity auto" in concavity["command"][0]
+    assert "--max-edge" not in plain["command"][0] and "--concavity" not in plain["command"][0]
+    assert 0 < max_edge["data_cells"] < plain["data_cells"]
+    assert 0 < concavity["data_cells"] < plain["data_cells"]
+
+
+@needs_qgis
 def test_provider_registers_the_fixed_algorithm_ids(qgis):
     provider = answer(qgis, "provider")
     assert provider["algorithms"] == ["tinbuild:dem", "tinbuild:tin"]
@@ -351,8 +366,9 @@ def test_provider_registers_the_fixed_algorithm_ids(qgis):
         "OUTPUT",
     ):
         assert name in dem
-    # CONCAVITY exactly when the command has --concavity
+    # CONCAVITY, in both, exactly when the command has --concavity
     assert ("CONCAVITY" in tin) == ("--concavity" in runner.command_options(EXE))
+    assert ("CONCAVITY" in dem) == ("--concavity" in runner.command_options(EXE))
     assert {"TRIANGLES", "CONTOURS"} <= set(provider["outputs"]["tinbuild:tin"])
     assert {"SLOPE", "ASPECT", "HILLSHADE"} <= set(provider["outputs"]["tinbuild:dem"])
 

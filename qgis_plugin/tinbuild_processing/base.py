@@ -146,6 +146,7 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
         "BREAKLINES": "--breaklines",
         "SOFT_BREAKLINES": "--soft-breaklines",
         "MAX_EDGE": "--max-edge",
+        "CONCAVITY": "--concavity",
     }
 
     def __init__(self, options: dict | None = None):
@@ -179,7 +180,7 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
     # --- parameters -----------------------------------------------------------------------
 
     def add_point_parameters(self):
-        """INPUT, Z_FIELD, BREAKLINES, SOFT_BREAKLINES, MAX_EDGE (and CRS, advanced)."""
+        """INPUT, Z_FIELD, BREAKLINES, SOFT_BREAKLINES, MAX_EDGE, CONCAVITY (and CRS, advanced)."""
         self.add(
             QgsProcessingParameterFeatureSource(
                 "INPUT",
@@ -221,12 +222,25 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
             )
         self.add(
             QgsProcessingParameterString(
-                "MAX_EDGE", "Maximum boundary edge (length or auto)", optional=True
+                "MAX_EDGE", "Maximum edge length (length or auto)", optional=True
             ),
-            "Removes triangles with a boundary side longer than this, peeling from the outside "
-            "inwards (interior triangles stay). 'auto' is 5 x the median edge length, the "
-            "typical point spacing. Empty: the whole convex hull.",
+            "Drops every triangle with a 2D edge longer than this, wherever it is: besides the "
+            "hull's slivers, lakes and other voids inside the data become holes in the TIN and "
+            "NODATA in a DEM (as PDAL, WhiteboxTools, LAStools -kill and lidR mean it). 'auto' "
+            "is 5 x the median edge length, the typical point spacing. Empty: no such limit.",
         )
+        if "--concavity" in self.options:  # only where the command has it
+            self.add(
+                QgsProcessingParameterString(
+                    "CONCAVITY",
+                    "Concavity: peel long boundary edges (length or auto)",
+                    optional=True,
+                ),
+                "Peels triangles from the outside inwards while their side on the boundary is "
+                "longer than this, so that the outline follows the data; interior triangles "
+                "stay, however long their edges (LAStools -concavity). 'auto' as for the "
+                "maximum edge length. Both may be given: the peel first.",
+            )
 
     def add_crs_parameter(self):
         self.add(
@@ -259,9 +273,12 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
         for name in ("BREAKLINES", "SOFT_BREAKLINES"):
             for path in self.line_files(parameters, name, context, feedback, temp):
                 args += [self.OPTIONS[name], path]
-        max_edge = self.parameterAsString(parameters, "MAX_EDGE", context).strip()
-        if max_edge:
-            args += ["--max-edge", max_edge]
+        for name in ("MAX_EDGE", "CONCAVITY"):
+            if name == "CONCAVITY" and "--concavity" not in self.options:
+                continue
+            value = self.parameterAsString(parameters, name, context).strip()
+            if value:
+                args += [self.OPTIONS[name], value]
         return args
 
     def input_file(self, parameters, context, feedback, temp: list[str]) -> str:

@@ -23,7 +23,6 @@ class TinAlgorithm(TinbuildAlgorithm):
     DISPLAY = "TIN from points (exact Delaunay, breaklines, contours)"
     OPTIONS = {
         **TinbuildAlgorithm.OPTIONS,
-        "CONCAVITY": "--concavity",
         "CONTOUR_INTERVAL": "--contours",
         "CONTOUR_BASE": "--contour-base",
     }
@@ -46,17 +45,6 @@ class TinAlgorithm(TinbuildAlgorithm):
 
     def initAlgorithm(self, config=None):
         self.add_point_parameters()
-        if "--concavity" in self.options:  # only where the command has it
-            self.add(
-                QgsProcessingParameterNumber(
-                    "CONCAVITY",
-                    "Concavity",
-                    QgsProcessingParameterNumber.Double,
-                    optional=True,
-                    minValue=0.0,
-                ),
-                self.options["--concavity"],
-            )
         self.add(
             QgsProcessingParameterNumber(
                 "CONTOUR_INTERVAL",
@@ -89,8 +77,6 @@ class TinAlgorithm(TinbuildAlgorithm):
 
     def build(self, parameters, context, feedback, temp):
         args = self.point_arguments(parameters, context, feedback, temp)
-        if "--concavity" in self.options and parameters.get("CONCAVITY") is not None:
-            args += ["--concavity", repr(self.parameterAsDouble(parameters, "CONCAVITY", context))]
         contours = parameters.get("CONTOUR_INTERVAL") is not None
         if contours:
             interval = self.parameterAsDouble(parameters, "CONTOUR_INTERVAL", context)
