@@ -159,6 +159,41 @@ def _nodata(value) -> float:
     return number
 
 
+def _value(value):
+    """``value``: a dimension, column or attribute name, or a 1-based column number."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (str, int)) or not str(value).strip():
+        raise ParameterError(
+            "value", f"{opt('value')} names a dimension, column or attribute, not {value!r}"
+        )
+    return str(value).strip()
+
+
+def _check_value(job, plan) -> None:
+    """What ``value`` cannot do: points given as an array, breaklines (their vertices carry z
+    only); LandXML and meshes keep the geometry's z (a warning)."""
+    if job.points is not None:
+        raise ParameterError(
+            "value",
+            f"{opt('value')} names a dimension or column of the input files; with points "
+            "given as an array, put the value in their z",
+        )
+    for name in ("breaklines", "soft_breaklines"):
+        if getattr(job, name):
+            raise ParameterError(
+                "value",
+                f"{opt('value')} cannot be combined with {opt(name)}: breakline vertices carry "
+                "a z, not the value",
+            )
+    z_only = [o.path for o in plan.outputs if o.kind in ("landxml", "mesh")]
+    if z_only:
+        plan.warn(
+            f"{', '.join(z_only)}: LandXML and mesh outputs hold the TIN's z, not "
+            f"{opt('value')} {job.value}"
+        )
+
+
 def _points(value):
     if value is None:
         return None
@@ -189,6 +224,7 @@ class Job:
     x: str | None = None
     y: str | None = None
     z: str | None = None
+    value: str | None = None  # build the surface from this dimension / column, not from z
     layer: str | None = None  # the layer of vector inputs with several
     classes: Any = None  # None: noise (7, 18), withheld and overlap points left out; "all"
     returns: str = "all"  # LAS returns kept: all, first, last
@@ -249,6 +285,7 @@ class Job:
                 )
             put(name, value)
         put("points", _points(self.points))
+        put("value", _value(self.value))
         put("res", _pair("res", self.res))
         for name in ("bounds", "core", "window"):
             put(name, _box(name, getattr(self, name)))
@@ -309,6 +346,8 @@ class Job:
                 "stdin", "input - reads stdin: give what it holds (bytes, a stream)"
             )
         plan.outputs = plan_outputs(self, plan.warn)
+        if self.value is not None:
+            _check_value(self, plan)
         if self.skip_existing:
             if self.overwrite:
                 raise ParameterError(

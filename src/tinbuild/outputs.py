@@ -43,6 +43,12 @@ class Built:
     dem: Any = None  # tinbuild.rasterize.DemSource of the grid (DEM outputs only)
     contours: Any = None
     contours_seconds: float = 0.0
+    surface: Any = None  # the TIN whose z the attributes use (``value``: that value), or tin
+    value: str | None = None  # the ``value`` the surface is of (None: z)
+
+    def __post_init__(self):
+        if self.surface is None:
+            self.surface = self.tin
 
 
 class Output:
@@ -131,6 +137,8 @@ class VectorTinOutput(Output):
                 progress=progress,
                 extra_layers=extra,
                 styles=styles,
+                surface=built.surface,
+                value=built.value,
             )
         info = dict(info or {})
         if built.contours is not None:
@@ -161,7 +169,7 @@ class VectorTinOutput(Output):
 
         from tinbuild.io.qml import vector_style
 
-        tin, keep = built.tin, built.keep
+        tin, keep = built.surface, built.keep
         triangles = tin.triangles if keep is None else tin.triangles[keep]
         z = np.ascontiguousarray(tin.points[:, 2])[triangles]
         z_mean = (z[:, 0] + z[:, 1] + z[:, 2]) / 3.0  # as tinbuild.attributes

@@ -32,8 +32,10 @@ log = logging.getLogger("tinbuild")
 class Result:
     """What a run read, built and wrote.
 
-    ``cloud`` (the points read: ``xyz``, ``crs``, counts), ``tin`` and its ``keep`` mask (None:
-    every triangle), ``trim_report``, ``grid`` (the DEM grid, None without a DEM), ``contours``,
+    ``cloud`` (the points read: ``xyz``, ``crs``, counts, ``value``), ``tin`` and its ``keep`` mask
+    (None: every triangle), ``surface`` (the TIN whose z the DEM, the contours and the
+    triangles' attributes use: ``tin`` itself, or with ``value`` the same TIN with that value as
+    its z), ``trim_report``, ``grid`` (the DEM grid, None without a DEM), ``contours``,
     ``outputs`` (one dict per output written: path, kind, driver, files, and what its writer
     reported), ``written`` (the files complete, in order), ``seconds`` per step, ``warnings``, and
     :attr:`report`, the document that ``--report`` writes.
@@ -43,6 +45,7 @@ class Result:
     cloud: Any = None
     tin: Any = None
     keep: Any = None
+    surface: Any = None
     trim_report: Any = None
     grid: Any = None
     contours: Any = None
@@ -89,6 +92,7 @@ class RunState:
     full_grid: Any = None  # with a core: the whole grid, of which result.grid is the window
     dem_window: Any = None  # with a core: the core's window of full_grid
     dem_keep: Any = None  # with a core: the DEM's mask (the trimming; keep is what is owned)
+    points_alone: Any = None  # with clip or breaklines: the TIN of the points alone, if built
 
     def say(self, level: int, template: str, *args) -> None:
         """Log a message; parameters named with :func:`~tinbuild.errors.opt` as ``names`` says."""
@@ -209,6 +213,7 @@ def read(state: RunState) -> None:
                 layer=job.layer,
                 returns=job.returns,
                 window=job.window,
+                value=job.value,
             )
     cloud = result.cloud
     for message in cloud.warnings:
@@ -458,6 +463,7 @@ def triangulate(state: RunState) -> None:
             tol,
         )
     result.tin = tin
+    result.surface = tin if job.value is None else _value_surface(state, tin)
     log.debug("triangulation statistics: %s", tin.stats.as_dict())
     state.say(
         logging.INFO,
@@ -471,6 +477,44 @@ def triangulate(state: RunState) -> None:
         with state.timed("verify") as v:
             tin.verify()
         state.say(logging.INFO, "verified: the TIN is valid and Delaunay (%.2f s)", v.elapsed)
+
+
+def _value_surface(state: RunState, tin):
+    """The TIN with ``value`` as its z: the input rows' values merged by the duplicate rule as
+    z was; the vertices no input point became (the clip rings') take the value surface of the
+    points alone, as their z takes the points' surface."""
+    import numpy as np
+
+    from tinbuild.tin import merge_values
+
+    job, values = state.job, state.result.cloud.value
+    rule = "first" if job.duplicates == "error" else job.duplicates
+    n = len(values)
+    if len(tin.point_of_input) > n:  # clip ring vertices after the points
+        if state.points_alone is None:
+            state.points_alone = _points_alone(state)
+        alone = state.points_alone
+        surface = alone.with_z(merge_values(alone, values, rule))
+        ring_xy = tin.points[tin.point_of_input[n:], :2]
+        values = np.concatenate([values, surface.interpolate(ring_xy)])
+        merged = merge_values(tin, values, rule)
+        added = np.flatnonzero(np.isnan(merged))  # where rings cross: no input row
+        merged[added] = surface.interpolate(tin.points[added, :2])
+    else:
+        merged = merge_values(tin, values, rule)
+    v = merged[np.isfinite(merged)]
+    if v.size:
+        state.say(logging.INFO, "the surface is %s %s (%s): %.6g to %.6g", opt("value"),
+                  job.value, ", ".join(sorted(set(state.result.cloud.value_fields))),
+                  float(v.min()), float(v.max()))  # fmt: skip
+    return tin.with_z(merged)
+
+
+def _points_alone(state: RunState):
+    from tinbuild.tin import triangulate as build
+
+    job = state.job
+    return build(state.xyz, duplicates=job.duplicates, tolerance=job.tolerance, threads=job.threads)
 
 
 def _constrained(state: RunState):
@@ -490,6 +534,7 @@ def _constrained(state: RunState):
             points_only.append(
                 build(xyz, duplicates=job.duplicates, tolerance=job.tolerance, threads=job.threads)
             )
+            state.points_alone = points_only[0]
         return points_only[0]
 
     duplicates = job.duplicates
@@ -623,7 +668,7 @@ def contours(state: RunState) -> None:
         return
     base = job.contour_base if job.contour_base is not None else 0.0
     with state.timed("contours") as t:
-        result.contours = contour_lines(result.tin, job.contours, base=base, keep=result.keep)
+        result.contours = contour_lines(result.surface, job.contours, base=base, keep=result.keep)
     c = result.contours
     state.say(
         logging.INFO,
@@ -651,7 +696,7 @@ def write(state: RunState) -> None:
 
         landxml_units(result.cloud.crs)
     built = Built(tin=result.tin, keep=result.keep, crs=result.cloud.crs, grid=result.grid,
-                  contours=result.contours,
+                  contours=result.contours, surface=result.surface, value=state.job.value,
                   contours_seconds=result.seconds.get("contours", 0.0))  # fmt: skip
     if _dems(state):
         built.dem = _dem_source(state)
@@ -707,7 +752,7 @@ def _dem_source(state: RunState):
             )
     windowed = state.dem_window is not None
     return DemSource(
-        result.tin,
+        result.surface,
         state.full_grid if windowed else result.grid,
         window=state.dem_window,
         keep=state.dem_keep if windowed else result.keep,
@@ -715,6 +760,7 @@ def _dem_source(state: RunState):
         dtype=job.dtype,
         derived=job.also,
         derived_options=options,
+        value=job.value,
     )
 
 

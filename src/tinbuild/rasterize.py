@@ -430,6 +430,7 @@ class DemSource:
     centres: bit-identical to the same cells of the whole grid's DEM.
 
     ``bands``: one ``(name, dtype, nodata)`` per raster, the DEM first (name None).
+    ``value``: the name of the value the TIN's z holds (``--value``), for the files' metadata.
     ``info``: what the preparation did (seconds, derived options), merged into the writer's.
     """
 
@@ -444,6 +445,7 @@ class DemSource:
         derived=(),
         derived_options=None,
         window=None,
+        value=None,
     ):
         import time
 
@@ -471,6 +473,7 @@ class DemSource:
             self.info["derived_options"] = derived_options.as_dict()
             self.info["seconds"]["derived_prepare"] = time.perf_counter() - t1
         self.range = None
+        self.value = value  # the --value the TIN's z holds (named in the files' metadata)
 
     def _derived_tables(self, options) -> None:
         from tinbuild.attributes import facet_normals

@@ -65,6 +65,23 @@ def _crs_entry(crs) -> dict | None:
     }
 
 
+def _value_entry(result) -> dict | None:
+    """What the surface (DEM, contours, the triangles' attributes) is of: None for z, else the
+    ``value`` given, the field each input gave it from and its range over the TIN's points."""
+    if result.job.value is None:
+        return None
+    import numpy as np
+
+    z = result.surface.points[:, 2]
+    z = z[np.isfinite(z)]
+    return {
+        "name": result.job.value,
+        "fields": list(result.cloud.value_fields),
+        "min": float(z.min()) if z.size else None,
+        "max": float(z.max()) if z.size else None,
+    }
+
+
 def build_report(result) -> dict:
     """The report document of one run (the README's --report section lists every key).
 
@@ -117,6 +134,7 @@ def build_report(result) -> dict:
             "returns": job.returns,
             "skip_bad_rows": job.skip_bad_rows,
             "verify": job.verify,
+            "value": job.value,
         },
         "counts": {
             "input_rows": n_read + int(cloud.n_bad_rows) + int(cloud.n_filtered),
@@ -133,6 +151,7 @@ def build_report(result) -> dict:
             "trimmed_clip": removed["clip"],
             "triangles_written": kept,
         },
+        "value": _value_entry(result),
         "max_edge": lengths["max_edge"],
         "concavity": lengths["concavity"],
         "breaklines": {

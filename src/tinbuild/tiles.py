@@ -58,6 +58,7 @@ _REFUSED = {
     "core": "the tiles set their own core",
     "window": "the tiles set their own window",
     "points": "tiles read input files",
+    "value": "a tile's points reach its run as x, y, z only",
 }
 
 

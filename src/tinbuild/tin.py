@@ -175,6 +175,21 @@ class Tin:
             f"vertices, {s.duplicates_merged} duplicates merged>"
         )
 
+    def with_z(self, z) -> Tin:
+        """The same TIN (tables shared) with ``z`` (n,) as its points' z: the surface of another
+        value per point (``--value``), its geometry unchanged."""
+        import copy
+
+        z = np.asarray(z, dtype=np.float64)
+        if z.shape != (len(self.points),):
+            raise InputError(f"z must have one value per point ({len(self.points)}), "
+                             f"got shape {z.shape}")  # fmt: skip
+        other = copy.copy(self)
+        other.points = np.column_stack([self.points[:, :2], z])
+        other.has_z = True
+        other._surface = None
+        return other
+
     def interpolate(self, xy) -> np.ndarray:
         """z of the TIN's linear surface at points ``xy`` (k, 2); NaN outside the TIN."""
         from tinbuild.kernels.locate import interpolate
@@ -718,6 +733,34 @@ def _check_options(duplicates, tolerance, legalize, threads, join_runs) -> tuple
     return tolerance, join_runs
 
 
+def _z_rule(duplicates: str) -> int:
+    """The kernels' code of a duplicate rule ("error" merges nothing: the first row's z)."""
+    from tinbuild.kernels import sort as ks
+
+    return {"first": ks.Z_FIRST, "last": ks.Z_LAST, "min": ks.Z_MIN, "max": ks.Z_MAX,
+            "mean": ks.Z_MEAN, "error": ks.Z_FIRST}[duplicates]  # fmt: skip
+
+
+def merge_values(tin: Tin, values, duplicates: str = "first") -> np.ndarray:
+    """(n,) one value per point of ``tin``: the per-input-row ``values`` (N,) merged over each
+    group of duplicates by the ``duplicates`` rule, exactly as :func:`triangulate` merged z
+    (the same rows, in the same order: bit-identical to triangulating with z = ``values``).
+
+    Points that no input row became (breakline crossings) get NaN."""
+    from tinbuild.kernels import sort as ks
+
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    poi = tin.point_of_input
+    if values.shape != poi.shape:
+        raise InputError(f"values must have one entry per input row ({poi.shape[0]}), "
+                         f"got shape {values.shape}")  # fmt: skip
+    n = len(tin.points)
+    m = int(poi.max()) + 1 if poi.size else 0
+    out = np.full(n, np.nan)
+    out[:m] = ks.merge_values(values, poi, m, _z_rule(duplicates))
+    return out
+
+
 def _merge_duplicates(x, y, z, duplicates, tolerance):
     """Scan-line order and duplicate merging (kernels/sort.py).
 
@@ -727,14 +770,7 @@ def _merge_duplicates(x, y, z, duplicates, tolerance):
     from tinbuild.kernels import sort as ks
 
     n_in = x.shape[0]
-    rule = {
-        "first": ks.Z_FIRST,
-        "last": ks.Z_LAST,
-        "min": ks.Z_MIN,
-        "max": ks.Z_MAX,
-        "mean": ks.Z_MEAN,
-        "error": ks.Z_FIRST,
-    }[duplicates]
+    rule = _z_rule(duplicates)
     if tolerance > 0:
         leader = ks.cluster_tolerance(x, y, tolerance)
         rep, point_of_input, zm = ks.merge_by_leader(x, y, z, leader, rule)

@@ -227,6 +227,13 @@ class _InterruptGuard:
     help="z column of text input (name or 1-based index), or z field of vector points.",
 )
 @click.option(
+    "--value",
+    metavar="NAME",
+    help="Build the surface (DEM, contours, triangle attributes) from this value per point "
+    "instead of z: a LAS dimension (intensity, gps_time, return_number, classification, extra "
+    "bytes), a text column (name or 1-based index) or a vector attribute. The TIN keeps z.",
+)
+@click.option(
     "--layer",
     metavar="NAME",
     help="The layer of vector inputs with several (a GeoPackage with points and lines).",

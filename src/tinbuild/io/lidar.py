@@ -299,14 +299,38 @@ def _field(pts, name: str) -> np.ndarray:
     return np.zeros(len(pts), np.uint8)
 
 
-def _read_records(fh, n: int):
+#: The key of the ``--value`` dimension (float64) among the fields of :func:`_read_records`.
+VALUE = "value"
+
+
+def value_dimension(point_format, wanted: str, path: str) -> str:
+    """The dimension ``--value`` names (case-insensitively, extra-bytes dimensions included;
+    x, y, z are the scaled coordinates); an InputError listing the dimensions otherwise."""
+    names = [n.lower() if n in ("X", "Y", "Z") else n for n in point_format.dimension_names]
+    text = str(wanted).strip()
+    if text in names:
+        return text
+    matches = [n for n in names if n.lower() == text.lower()]
+    if len(matches) == 1:
+        return matches[0]
+    raise InputError(
+        f"{path}: no dimension named {text!r} for --value (dimensions: {', '.join(names)})",
+        param="value",
+    )
+
+
+def _read_records(fh, n: int, value: str | None = None, path: str = ""):
     """(header, xyz (n, 3), {field: (n,) uint8} of :data:`_FIELDS`) of the first ``n`` points
-    (-1: all) of an open file, read (and decompressed) a bounded number of points at a time."""
+    (-1: all) of an open file, read (and decompressed) a bounded number of points at a time.
+    With ``value`` (a dimension name) the fields also hold it as float64 under :data:`VALUE`."""
     import laspy
 
     parts = []
+    names = [*_FIELDS, VALUE] if value is not None else list(_FIELDS)
     with laspy.open(fh, closefd=False) as reader:
         header = reader.header
+        if value is not None:
+            value = value_dimension(header.point_format, value, path)
         left = header.point_count if n < 0 else n
         while left > 0:
             pts = reader.read_points(min(left, CHUNK_POINTS))
@@ -314,17 +338,23 @@ def _read_records(fh, n: int):
                 break
             with np.errstate(over="ignore", invalid="ignore"):
                 xyz = [np.asarray(getattr(pts, c), dtype=np.float64) for c in "xyz"]
-            parts.append((xyz, [_field(pts, name) for name in _FIELDS]))
+                fields = [_field(pts, name) for name in _FIELDS]
+                if value is not None:
+                    fields.append(np.asarray(getattr(pts, value), dtype=np.float64))
+            parts.append((xyz, fields))
             left -= len(pts)
     if not parts:
-        return header, np.empty((0, 3)), {name: np.empty(0, np.uint8) for name in _FIELDS}
+        empty = {name: np.empty(0, np.uint8) for name in _FIELDS}
+        if value is not None:
+            empty[VALUE] = np.empty(0)
+        return header, np.empty((0, 3)), empty
     xyz = np.column_stack([np.concatenate([p[0][k] for p in parts]) for k in range(3)])
-    fields = {name: np.concatenate([p[1][k] for p in parts]) for k, name in enumerate(_FIELDS)}
+    fields = {name: np.concatenate([p[1][k] for p in parts]) for k, name in enumerate(names)}
     return header, xyz, fields
 
 
-def _read_file(fh, size: int, path: str, skip_bad_rows: bool):
-    """(header, xyz, classification, warnings) of an open LAS/LAZ file."""
+def _read_file(fh, size: int, path: str, skip_bad_rows: bool, value=None):
+    """(header, xyz, fields, warnings) of an open LAS/LAZ file (see :func:`_read_records`)."""
     from laspy.errors import LaspyException
 
     lay = check_layout(fh, size, path)
@@ -334,7 +364,9 @@ def _read_file(fh, size: int, path: str, skip_bad_rows: bool):
     log.addHandler(catcher)
     try:
         fh.seek(0)
-        header, xyz, cls = _read_records(fh, n)
+        header, xyz, cls = _read_records(fh, n, value, path)
+    except InputError:  # no such --value dimension
+        raise
     except (LaspyException, OSError, ValueError, EOFError) as exc:
         raise InputError(f"{path}: not a readable LAS/LAZ file ({first_line(exc)})") from None
     except LazrsError as exc:  # the decompressor ran out of data, or met nonsense
@@ -381,9 +413,9 @@ def _return_filter(fields, returns: str) -> np.ndarray:
 
 
 def _class_filter(path: str, xyz, fields, classes, returns="all", may_empty=False):
-    """(kept xyz, number filtered out, info lines). ``classes``: None (the default: noise,
-    withheld and overlap points left out), ``"all"`` or the codes to keep; no point left is an
-    error listing the classes present."""
+    """(kept xyz, number filtered out, info lines, the kept rows' mask or None for all).
+    ``classes``: None (the default: noise, withheld and overlap points left out), ``"all"`` or
+    the codes to keep; no point left is an error listing the classes present."""
     cls = fields["classification"]
     notes = []
     if classes is None:
@@ -397,7 +429,7 @@ def _class_filter(path: str, xyz, fields, classes, returns="all", may_empty=Fals
         keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
     keep &= _return_filter(fields, returns)
     if not keep.any() and may_empty:  # a tile's window may hold none of the classes
-        return xyz[keep], int(len(keep)), notes
+        return xyz[keep], int(len(keep)), notes, keep
     if not keep.any():
         present, count = np.unique(cls, return_counts=True)
         listing = ", ".join(
@@ -409,8 +441,8 @@ def _class_filter(path: str, xyz, fields, classes, returns="all", may_empty=Fals
         wanted = ",".join(str(c) for c in classes)
         raise InputError(f"{path}: no point has class {wanted}; the classes present are: {listing}")
     if keep.all():
-        return xyz, 0, notes
-    return xyz[keep], int(len(keep) - keep.sum()), notes
+        return xyz, 0, notes, None
+    return xyz[keep], int(len(keep) - keep.sum()), notes, keep
 
 
 def _check_coordinates(path: str, xyz, header) -> None:
@@ -450,7 +482,7 @@ def in_window(xyz: np.ndarray, window) -> np.ndarray:
     return (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
 
 
-def _outside(path: str, window):
+def _outside(path: str, window, value=None):
     """The FilePoints of a file whose header bounds miss ``window`` (nothing read), or None."""
     import laspy
 
@@ -459,11 +491,33 @@ def _outside(path: str, window):
         return None
     with laspy.open(path) as reader:
         crs, problem, warnings = header_crs(reader.header, path)
-    return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem, warnings=warnings)
+        field = None if value is None else value_dimension(reader.header.point_format, value, path)
+    return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem, warnings=warnings,
+                      **_no_values(field))  # fmt: skip
+
+
+def _no_values(field) -> dict:
+    """The value fields of a FilePoints without rows."""
+    return {} if field is None else {"value": np.empty(0), "value_field": field}
+
+
+def _bad_values(path: str, field: str, xyz, values, skip_bad_rows: bool):
+    """(xyz, values, rows skipped, warnings): a point whose ``--value`` is NaN or infinite (a
+    floating-point extra-bytes dimension) is a bad row, as a bad z is in text."""
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return xyz, values, 0, []
+    n_bad = int(bad.sum())
+    what = f"{n_bad:,} point(s) have a {field} that is not a finite number (the first: point " \
+           f"{int(np.argmax(bad)) + 1:,}, {values[bad][0]!r})"  # fmt: skip
+    if not skip_bad_rows:
+        raise InputError(f"{path}: {what}; use --skip-bad-rows to skip them",
+                         param="skip_bad_rows")  # fmt: skip
+    return xyz[~bad], values[~bad], n_bad, [f"{path}: skipped {what}"]
 
 
 def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, returns="all",
-             window=None):  # fmt: skip
+             window=None, value=None):  # fmt: skip
     """Read one LAS/LAZ file (or ``stream``) into a FilePoints.
 
     The header's sizes are checked against the file first (:func:`check_layout`); an
@@ -471,19 +525,22 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, retur
     ``skip_bad_rows`` the points that are there with a warning naming both counts. With
     ``window`` (xmin, ymin, xmax, ymax; a file only) only the points inside it are kept, before
     the class filter (a file whose header bounds miss it is not read at all; a window may hold
-    no point, and none of the ``classes``).
+    no point, and none of the ``classes``). ``value``: a dimension (:func:`value_dimension`)
+    read into ``FilePoints.value``.
     """
     if window is not None and stream is None:
-        missed = _outside(path, window)
+        missed = _outside(path, window, value)
         if missed is not None:
             return missed
     if stream is not None:
         data = stream.read()
-        header, xyz, cls, warnings = _read_file(io.BytesIO(data), len(data), path, skip_bad_rows)
+        fh = io.BytesIO(data)
+        header, xyz, cls, warnings = _read_file(fh, len(data), path, skip_bad_rows, value)
     else:
         with open(path, "rb") as fh:
             size = os.fstat(fh.fileno()).st_size
-            header, xyz, cls, warnings = _read_file(fh, size, path, skip_bad_rows)
+            header, xyz, cls, warnings = _read_file(fh, size, path, skip_bad_rows, value)
+    field = None if value is None else value_dimension(header.point_format, value, path)
     if xyz.shape[0] == 0:
         raise InputError(f"{path}: the LAS file holds no points")
     if window is not None and stream is None:
@@ -492,16 +549,24 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, retur
         if not len(xyz):
             crs, problem, crs_warnings = header_crs(header, path)
             return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem,
-                              warnings=crs_warnings + warnings)  # fmt: skip
-    xyz, n_filtered, notes = _class_filter(path, xyz, cls, classes, returns, window is not None)
+                              warnings=crs_warnings + warnings, **_no_values(field))  # fmt: skip
+    xyz, n_filtered, notes, kept = _class_filter(path, xyz, cls, classes, returns,
+                                                 window is not None)  # fmt: skip
     _check_coordinates(path, xyz, header)
+    values, n_bad = None, 0
+    if value is not None:
+        values = cls[VALUE] if kept is None else cls[VALUE][kept]
+        xyz, values, n_bad, bad_warnings = _bad_values(path, field, xyz, values, skip_bad_rows)
+        warnings += bad_warnings
     crs, problem, crs_warnings = header_crs(header, path)
     return FilePoints(
         xyz=np.ascontiguousarray(xyz),
         crs=crs,
         crs_problem=problem,
         warnings=crs_warnings + warnings,
-        n_bad_rows=0,
+        n_bad_rows=n_bad,
         n_filtered=n_filtered,
         notes=notes,
+        value=values,
+        value_field=field,
     )

@@ -33,6 +33,8 @@ class FilePoints:
     n_filtered: int = 0
     notes: list[str] = field(default_factory=list)  # info lines (what default filters left out)
     degrees_by_name: bool = False  # x and y come from columns named lon/lat (degrees)
+    value: np.ndarray | None = None  # (N,) float64: the --value of each row (None without it)
+    value_field: str | None = None  # the dimension, column or attribute it came from
 
 
 def first_line(exc: BaseException) -> str:

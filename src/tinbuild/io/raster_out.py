@@ -422,13 +422,14 @@ def write_dem(
                          max_cells=max_cells, qgis_style=qgis_style, t_start=t_start)  # fmt: skip
 
 
-def _open_all(files, outputs, targets, drv, sources):
+def _open_all(files, outputs, targets, drv, sources, value=None):
     """Open a GDAL dataset per raster: the final GeoTIFF, or a temporary one that GDAL copies
-    into an ESRI ASCII grid or a COG (both drivers only create by copy)."""
+    into an ESRI ASCII grid or a COG (both drivers only create by copy). With ``value`` (the
+    DEM is of that ``--value``), each is tagged ``TINBUILD_VALUE`` and its band described."""
     import rasterio
 
     datasets = []
-    for (_name, _p, prof, o_opts, _rs), target in zip(outputs, targets, strict=True):
+    for (name, _p, prof, o_opts, _rs), target in zip(outputs, targets, strict=True):
         if drv == "GTiff":
             with _option_errors():
                 ds = rasterio.open(target.tmp, "w", driver="GTiff", **prof, **o_opts)
@@ -439,6 +440,9 @@ def _open_all(files, outputs, targets, drv, sources):
             ds = rasterio.open(src, "w", driver="GTiff", tiled=True, BIGTIFF="IF_SAFER", **prof,
                                **packed)  # fmt: skip
         datasets.append(files.enter_context(ds))
+        if value is not None:
+            ds.update_tags(TINBUILD_VALUE=value)
+            ds.set_band_description(1, value if name is None else f"{name} of {value}")
     return datasets
 
 
@@ -516,7 +520,8 @@ def write_windows(path, source, *, driver=None, creation_options=None, overviews
             # exception: the writes and the closes are watched, and every file is verified
             # before it is renamed into place.
             with gdal_errors(path), contextlib.ExitStack() as files:
-                datasets = _open_all(files, outputs, targets, drv, sources)
+                datasets = _open_all(files, outputs, targets, drv, sources,
+                                     getattr(source, "value", None))  # fmt: skip
                 _write_all(datasets, source, max_cells, progress, info, qgis_style)
                 if settings.factors and drv != "COG":  # the COG driver makes its own
                     t1 = time.perf_counter()

@@ -41,6 +41,8 @@ class PointCloud:
     source_of_row: np.ndarray  # (N,) int32 index into sources
     notes: list[str] = field(default_factory=list)  # info lines of the readers
     n_outside_window: int = 0  # rows read and left out by window= (LAS: not even read)
+    value: np.ndarray | None = None  # (N,) float64: the value= of each row (None without it)
+    value_fields: list = field(default_factory=list)  # per input: where the value came from
 
 
 def detect_format(path: str, input_format: str | None) -> str:
@@ -77,22 +79,24 @@ def _check_readable(path: str) -> None:
 
 
 def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, layer=None,
-              returns="all", window=None) -> FilePoints:  # fmt: skip
+              returns="all", window=None, value=None) -> FilePoints:  # fmt: skip
     if path == "-":
         stream = stdin if stdin is not None else sys.stdin.buffer
         if fmt == "csv":
-            return read_text("-", stream=stream, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
+            return read_text("-", stream=stream, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows,
+                             value=value)  # fmt: skip
         if fmt == "las":
             return read_las("-", stream=stream, classes=classes, skip_bad_rows=skip_bad_rows,
-                            returns=returns)  # fmt: skip
+                            returns=returns, value=value)  # fmt: skip
         raise InputError("-: vector points cannot be read from stdin; give a file name")
     _check_readable(path)
     if fmt == "csv":
-        return read_text(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows)
+        return read_text(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows, value=value)
     if fmt == "vector":
-        return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows, layer=layer)
+        return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows, layer=layer,
+                           value=value)  # fmt: skip
     return read_las(path, classes=classes, skip_bad_rows=skip_bad_rows, returns=returns,
-                    window=window)  # fmt: skip
+                    window=window, value=value)  # fmt: skip
 
 
 def _ignored_column_options(path: str, fmt: str, x, y, z) -> list[str]:
@@ -290,6 +294,7 @@ def read_points(
     layer=None,
     returns="all",
     window=None,
+    value=None,
 ) -> PointCloud:
     """Read and merge the points of ``paths`` (a path, "-" for stdin, or a sequence of them).
 
@@ -297,8 +302,10 @@ def read_points(
     classes: LAS classification codes to keep. crs: overrides the files' CRS. to_crs: reproject
     x, y to it. window: keep only the points inside this closed box (xmin, ymin, xmax, ymax;
     after ``to_crs``); LAS/LAZ files are then chosen by their header bounds and read in chunks
-    (without ``to_crs``), the other inputs filtered once read. Raises InputError / CRSError
-    with one-line messages.
+    (without ``to_crs``), the other inputs filtered once read. value: a LAS dimension, text
+    column (name or 1-based number) or vector attribute read per point into
+    ``PointCloud.value`` (its rows follow ``xyz``'s). Raises InputError / CRSError with
+    one-line messages.
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
@@ -334,6 +341,7 @@ def read_points(
             layer=layer,
             returns=returns,
             window=window if target is None else None,
+            value=value,
         )
         warnings.extend(_ignored_column_options(path, fmt, x, y, z))
         warnings.extend(fp.warnings)
@@ -343,6 +351,7 @@ def read_points(
     distinct = _distinct_crss(sources, src_crs, target, warnings)
     _fill_missing_crs(sources, src_crs, distinct, target, warnings)
     xyz, source_of_row = _merge(sources, files, src_crs, target, warnings)
+    values = None if value is None else np.concatenate([fp.value for fp in files])
     outside = 0
     if window is not None:
         from tinbuild.io.lidar import in_window
@@ -350,6 +359,7 @@ def read_points(
         inside = in_window(xyz, window)
         outside = int(len(inside) - inside.sum())
         xyz, source_of_row = np.ascontiguousarray(xyz[inside]), source_of_row[inside]
+        values = None if values is None else values[inside]
     final_crs = target if target is not None else (distinct[0] if distinct else None)
     named = [p for p, fp in zip(sources, files, strict=True) if fp.degrees_by_name]
     _unit_notes(xyz, final_crs, warnings, named)
@@ -363,4 +373,6 @@ def read_points(
         source_of_row=source_of_row,
         notes=[n for fp in files for n in fp.notes],
         n_outside_window=outside,
+        value=values,
+        value_fields=[fp.value_field for fp in files] if value is not None else [],
     )

@@ -258,9 +258,10 @@ def _note_bad(bad, nbad, lineno, code, arg, t0, t1):
 def _copy_slow(buf, fs, fe, vals, r, slow_buf, slow_idx, nslow, slen):
     """Append the NaN-marked tokens of row ``r`` to slow_buf (',' made '.', space-separated)
     and their flat index into vals to slow_idx. Returns the new (nslow, slen)."""
-    for k in range(3):
+    nsel = vals.shape[1]
+    for k in range(nsel):
         if np.isnan(vals[r, k]):
-            slow_idx[nslow] = r * 3 + k
+            slow_idx[nslow] = r * nsel + k
             nslow += 1
             for q in range(fs[k], fe[k]):
                 c = buf[q]
@@ -278,20 +279,22 @@ def _parse_lines(
     """Parse the data lines of ``buf`` (uint8) from byte ``start``.
 
     delim: byte value of the delimiter, 0 for runs of blanks. ncols: expected field count, or -1
-    to take it from the first data line. cols: (3,) int64 0-based columns of x, y, z. comma:
-    whether a decimal comma is allowed. line0: the 1-based number of the line that starts at
-    ``start``.
-    Outputs: vals (R, 3) float64 and row_line (R,) int64 per good row; slow tokens copied to
-    slow_buf (space-separated, ',' made '.') with their flat index into vals in slow_idx; bad lines
-    in the rows of bad (line, code, arg = field count or column slot, token start, token end).
+    to take it from the first data line. cols: (3,) int64 0-based columns of x, y, z, or (4,)
+    with the ``value`` column last. comma: whether a decimal comma is allowed. line0: the
+    1-based number of the line that starts at ``start``.
+    Outputs: vals (R, len(cols)) float64 and row_line (R,) int64 per good row; slow tokens
+    copied to slow_buf (space-separated, ',' made '.') with their flat index into vals in
+    slow_idx; bad lines in the rows of bad (line, code, arg = field count or column slot,
+    token start, token end).
     counts gets [rows, slow tokens, bad lines, slow_buf length, ncols].
 
     The splitting of a line stays in this loop (not in a helper): as helpers, numba's code for
     it ran 4-15 % slower.
     """
     n = buf.shape[0]
-    fs = np.zeros(3, dtype=np.int64)
-    fe = np.zeros(3, dtype=np.int64)
+    nsel = cols.shape[0]
+    fs = np.zeros(nsel, dtype=np.int64)
+    fe = np.zeros(nsel, dtype=np.int64)
     nrow = 0
     nslow = 0
     nbad = 0
@@ -307,7 +310,7 @@ def _parse_lines(
         lineno += 1
         while le > ls and buf[le - 1] == 13:
             le -= 1
-        for k in range(3):
+        for k in range(nsel):
             fs[k] = -1
             fe[k] = -1
         nf = 0
@@ -330,7 +333,7 @@ def _parse_lines(
                     while i < le and buf[i] != 32 and buf[i] != 9 and buf[i] != 35:
                         i += 1
                     f_end = i
-                for k in range(3):
+                for k in range(nsel):
                     if cols[k] == nf:
                         fs[k] = s
                         fe[k] = f_end
@@ -358,7 +361,7 @@ def _parse_lines(
                     if f_end - s >= 2 and buf[s] == 34 and buf[f_end - 1] == 34:
                         s += 1
                         f_end -= 1
-                    for k in range(3):
+                    for k in range(nsel):
                         if cols[k] == nf:
                             fs[k] = s
                             fe[k] = f_end
@@ -375,7 +378,7 @@ def _parse_lines(
             continue
         ok = True
         nslow_row = 0
-        for k in range(3):
+        for k in range(nsel):
             status, v = _parse_number(buf, fs[k], fe[k], comma)
             if status == 0:
                 vals[nrow, k] = v
@@ -565,7 +568,7 @@ def _bad_message(code, arg, token, lineno, header, cols, expected):
     if code == _BAD_FIELD_COUNT:
         return f"line {lineno}: {arg} fields where {expected} were expected"
     k = int(arg)
-    role = "xyz"[k]
+    role = ("x", "y", "z", "value")[k]
     col = int(cols[k]) + 1
     name = f"column {col}" + (f" {header[cols[k]]!r}" if header is not None else "") + f" ({role})"
     if code == _BAD_EMPTY:
@@ -591,7 +594,7 @@ class _Layout:
     decimal_comma: bool
     header: list[str] | None
     ncols: int
-    cols: np.ndarray  # (3,) int64: 0-based columns of x, y, z
+    cols: np.ndarray  # (3,) int64: 0-based columns of x, y, z; (4,): the value column last
     notes: list = field(default_factory=list)  # info lines (a z column taken by elimination)
 
 
@@ -627,8 +630,9 @@ def _sample_lines(data: bytes, source: str):
     return sample, first_offset, first_lineno, header_end
 
 
-def _layout(data: bytes, source: str, x, y, z) -> _Layout:
-    """Delimiter, decimal comma, header and the x, y, z columns, from the first lines."""
+def _layout(data: bytes, source: str, x, y, z, value=None) -> _Layout:
+    """Delimiter, decimal comma, header and the x, y, z columns (and the ``value`` column,
+    named or numbered as x, y, z are), from the first lines."""
     sample, first_offset, first_lineno, header_end = _sample_lines(data, source)
     delim = detect_delimiter(sample)
     decimal_comma = _uses_decimal_comma(sample, delim)
@@ -650,6 +654,8 @@ def _layout(data: bytes, source: str, x, y, z) -> _Layout:
             f"{source}: x, y and z must be three different columns (got columns "
             f"{', '.join(str(c + 1) for c in cols)})"
         )
+    if value is not None:  # a fourth column read alongside (it may be one of x, y, z)
+        cols = np.append(cols, _resolve_column(value, "value", header, ncols, source))
     return _Layout(
         start=header_end if has_header else first_offset,
         line0=first_lineno + 1 if has_header else first_lineno,
@@ -710,10 +716,10 @@ def _parse_data(data: bytes, lay: _Layout):
     """Run the kernel over the data lines: (vals, row_line, bad (nbad, 5) int64)."""
     buf = np.frombuffer(data, dtype=np.uint8)
     nlines = int(np.count_nonzero(buf[lay.start :] == 10)) + 1
-    vals = np.empty((nlines, 3), dtype=np.float64)
+    vals = np.empty((nlines, len(lay.cols)), dtype=np.float64)
     row_line = np.empty(nlines, dtype=np.int64)
     slow_buf = np.empty(max(len(data) - lay.start, 0) + 4 * nlines + 8, dtype=np.uint8)
-    slow_idx = np.empty(3 * nlines, dtype=np.int64)
+    slow_idx = np.empty(len(lay.cols) * nlines, dtype=np.int64)
     bad = np.empty((nlines, 5), dtype=np.int64)
     counts = np.zeros(5, dtype=np.int64)
     delim = 0 if lay.delim is None else ord(lay.delim)
@@ -745,7 +751,7 @@ def _bad_rows(data: bytes, vals, row_line, bad):
     lies beyond COORD_LIMIT. Returns (good vals, number of bad rows, the first three as (line,
     code, arg, token))."""
     bads = [(int(b[0]), int(b[1]), int(b[2]), _decode(data[b[3] : b[4]])) for b in bad[:3].tolist()]
-    if all_usable(vals):
+    if all_usable(vals) and (vals.shape[1] == 3 or np.isfinite(vals[:, 3]).all()):
         return vals, len(bad), bads
     nonfinite = ~np.isfinite(vals)
     unusable = nonfinite.any(axis=1) | beyond_limit(vals)
@@ -772,8 +778,11 @@ def parse_text_bytes(
     z=None,
     skip_bad_rows: bool = False,
     layout_out: list | None = None,
+    value=None,
 ) -> tuple[np.ndarray, list[str], int]:
-    """Parse delimited text into (xyz (N, 3) float64, warnings, n_bad_rows).
+    """Parse delimited text into (xyz (N, 3) float64, warnings, n_bad_rows); with ``value`` (a
+    column name or 1-based number) the array is (N, 4), that column last (a row whose value is
+    not a number is a bad row, as for x, y, z).
 
     Raises InputError for an empty file, a header without rows, unknown columns and (unless
     ``skip_bad_rows``) the first row that does not parse.
@@ -782,7 +791,7 @@ def parse_text_bytes(
         data = data[3:]
     if b"\x00" in data[:4096]:
         raise InputError(f"{source}: looks like a binary file, not delimited text")
-    lay = _layout(data, source, x, y, z)
+    lay = _layout(data, source, x, y, z, value)
     if layout_out is not None:
         layout_out.append(lay)
     vals, n_bad, bads = _bad_rows(data, *_parse_data(data, lay))
@@ -817,8 +826,9 @@ def read_prj_sidecar(path: str):
     return None
 
 
-def read_text(path: str, *, stream=None, x=None, y=None, z=None, skip_bad_rows=False):
-    """Read one delimited text file (or ``stream`` for stdin) into a FilePoints."""
+def read_text(path: str, *, stream=None, x=None, y=None, z=None, skip_bad_rows=False, value=None):
+    """Read one delimited text file (or ``stream`` for stdin) into a FilePoints (with
+    ``value``: that column in ``FilePoints.value``)."""
     if stream is not None:
         data = stream.read()
         if isinstance(data, str):
@@ -831,7 +841,13 @@ def read_text(path: str, *, stream=None, x=None, y=None, z=None, skip_bad_rows=F
             raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
     layout: list = []
     xyz, warns, n_bad = parse_text_bytes(data, path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows,
-                                         layout_out=layout)  # fmt: skip
+                                         layout_out=layout, value=value)  # fmt: skip
+    values = values_from = None
+    if value is not None:
+        xyz, values = np.ascontiguousarray(xyz[:, :3]), np.ascontiguousarray(xyz[:, 3])
+        lay = layout[0]
+        col = int(lay.cols[3])
+        values_from = lay.header[col] if lay.header is not None else f"column {col + 1}"
     crs = None
     crs_problem = None
     if stream is None:
@@ -854,4 +870,6 @@ def read_text(path: str, *, stream=None, x=None, y=None, z=None, skip_bad_rows=F
         n_filtered=0,
         notes=layout[0].notes,
         degrees_by_name=degree_columns(layout[0]),
+        value=values,
+        value_field=values_from,
     )

@@ -75,17 +75,18 @@ def _as_float(value) -> float | None:
     return out if math.isfinite(out) else None
 
 
-def _read_fast(path: str, layer: str | None, z_field: str | None) -> np.ndarray | None:
-    """All points as (N, 3) via pyogrio + shapely, or None if anything needs the slow path."""
+def _read_fast(path: str, layer: str | None, z_field: str | None,
+               value_field: str | None = None) -> np.ndarray | None:  # fmt: skip
+    """All points as (N, 3) via pyogrio + shapely (with ``value_field``: (N, 4), that attribute
+    last), or None if anything needs the slow path."""
     try:
         import pyogrio
         import shapely
     except ImportError:  # pragma: no cover - both are dependencies
         return None
     try:
-        _, _, wkb, field_data = pyogrio.raw.read(
-            path, layer=layer, columns=[z_field] if z_field else []
-        )
+        columns = list(dict.fromkeys(f for f in (z_field, value_field) if f))
+        _, _, wkb, field_data = pyogrio.raw.read(path, layer=layer, columns=columns)
     except Exception:
         return None
     if wkb is None or len(wkb) == 0 or any(g is None for g in wkb):
@@ -102,27 +103,39 @@ def _read_fast(path: str, layer: str | None, z_field: str | None) -> np.ndarray 
         parts, owner = geoms, np.arange(geoms.shape[0])
     if shapely.is_empty(parts).any():
         return None
+    attributes = [_float_column(data) for data in field_data]
+    if any(a is None for a in attributes):
+        return None
     if z_field is None:
         if not shapely.has_z(parts).all():
             return None
         xyz = shapely.get_coordinates(parts, include_z=True)
     else:
-        try:
-            zval = np.asarray(field_data[0], dtype=np.float64)
-        except (TypeError, ValueError):
-            return None
-        if np.ma.isMaskedArray(field_data[0]) and np.ma.getmaskarray(field_data[0]).any():
-            return None
-        xy = shapely.get_coordinates(parts)
-        xyz = np.column_stack([xy, zval[owner]])
+        xyz = np.column_stack([shapely.get_coordinates(parts), attributes[0][owner]])
     if xyz.shape[0] != parts.shape[0] or not all_usable(xyz):
         return None
+    if value_field is not None:
+        values = attributes[-1][owner]
+        if not np.isfinite(values).all():
+            return None
+        xyz = np.column_stack([xyz, values])
     return np.ascontiguousarray(xyz, dtype=np.float64)
 
 
-def _z_field(src, path: str, z) -> tuple[list[str], str | None]:
-    """(the layer's attribute names, the one ``z`` names or None); a layer of other
-    geometries than points is an error."""
+def _float_column(data) -> np.ndarray | None:
+    """An attribute's values as float64, or None when one is null or not a number."""
+    try:
+        values = np.asarray(data, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if np.ma.isMaskedArray(data) and np.ma.getmaskarray(data).any():
+        return None
+    return values
+
+
+def _z_field(src, path: str, z, value=None) -> tuple[list[str], str | None, str | None]:
+    """(the layer's attribute names, the one ``z`` names or None, the one ``value`` names or
+    None); a layer of other geometries than points is an error."""
     schema_type = _base_type(src.schema.get("geometry"))
     if schema_type not in _POINT_TYPES and schema_type not in ("Unknown", "Any", "None"):
         raise InputError(
@@ -130,17 +143,22 @@ def _z_field(src, path: str, z) -> tuple[list[str], str | None]:
             f"a TIN is built from Point or MultiPoint layers"
         )
     fields = list(src.schema.get("properties", {}))
-    if z is None:
-        return fields, None
-    wanted = str(z).strip()
+    return fields, _attribute(fields, z, path, "z"), _attribute(fields, value, path, "value")
+
+
+def _attribute(fields: list[str], wanted, path: str, param: str) -> str | None:
+    """The attribute ``wanted`` names (case-insensitively), or None when not given."""
+    if wanted is None:
+        return None
+    wanted = str(wanted).strip()
     lowered = {f.lower(): f for f in fields}
     if wanted.lower() not in lowered:
         raise InputError(
-            f"{path}: no attribute named {wanted!r} for --z "
+            f"{path}: no attribute named {wanted!r} for --{param} "
             f"(attributes: {', '.join(fields) or 'none'})",
-            param="z",
+            param=param,
         )
-    return fields, lowered[wanted.lower()]
+    return lowered[wanted.lower()]
 
 
 def _point_row(part, number: int, zval):
@@ -165,8 +183,18 @@ def _point_row(part, number: int, zval):
     return None, f"feature {number}: the point has no z"
 
 
-def _feature_rows(feat, number: int, path: str, z_field: str | None):
-    """(rows, None) of one feature, or (None, why it is bad)."""
+def _attribute_value(feat, number: int, field: str):
+    """(the attribute as a finite float, None) or (None, why it is bad)."""
+    value = _as_float(feat.properties.get(field))
+    if value is None:
+        raw = feat.properties.get(field)
+        return None, f"feature {number}: attribute {field!r} = {raw!r} is not a finite number"
+    return value, None
+
+
+def _feature_rows(feat, number: int, path: str, z_field: str | None, value_field=None):
+    """(rows, None) of one feature (with ``value_field``: that attribute last in each row), or
+    (None, why it is bad)."""
     geom = feat.geometry
     if geom is None:
         return None, f"feature {number}: no geometry"
@@ -176,33 +204,33 @@ def _feature_rows(feat, number: int, path: str, z_field: str | None):
             f"a TIN is built from Point or MultiPoint layers"
         )
     parts = [geom.coordinates] if geom.type == "Point" else list(geom.coordinates)
-    zval = None
+    zval = extra = None
     if z_field is not None:
-        zval = _as_float(feat.properties.get(z_field))
-        if zval is None:
-            value = feat.properties.get(z_field)
-            return (
-                None,
-                f"feature {number}: attribute {z_field!r} = {value!r} is not a finite number",
-            )
+        zval, reason = _attribute_value(feat, number, z_field)
+        if reason is not None:
+            return None, reason
+    if value_field is not None:
+        extra, reason = _attribute_value(feat, number, value_field)
+        if reason is not None:
+            return None, reason
     rows = []
     for part in parts:
         row, reason = _point_row(part, number, zval)
         if reason is not None:
             return None, reason
-        rows.append(row)
+        rows.append(row if extra is None else (*row, extra))
     if not rows:
         return None, f"feature {number}: an empty MultiPoint"
     return rows, None
 
 
-def _read_features(src, path: str, z_field: str | None):
+def _read_features(src, path: str, z_field: str | None, value_field=None):
     """The slow path, feature by feature: (rows, bad-feature reasons, how many lack a z)."""
     rows: list[tuple[float, float, float]] = []
     bad: list[str] = []
     missing_z = 0
     for number, feat in enumerate(src, start=1):
-        feature_rows, reason = _feature_rows(feat, number, path, z_field)
+        feature_rows, reason = _feature_rows(feat, number, path, z_field, value_field)
         if reason is None:
             rows.extend(feature_rows)
             continue
@@ -211,8 +239,8 @@ def _read_features(src, path: str, z_field: str | None):
     return rows, bad, missing_z
 
 
-def _open_layer(path: str, layer: str | None, z):
-    """(fields, z_field, crs_wkt, fast xyz or None, rows, bad, missing_z) of the layer; any
+def _open_layer(path: str, layer: str | None, z, value=None):
+    """(fields, crs_wkt, fast xyz or None, rows, bad, missing_z, value_field) of the layer; any
     failure of the driver is one InputError (a binary file that GDAL took for CSV gives
     UnicodeDecodeError on the attribute names, for one)."""
     import fiona
@@ -223,11 +251,11 @@ def _open_layer(path: str, layer: str | None, z):
         raise InputError(f"{path}: not a readable vector file ({first_line(exc)})") from None
     try:
         with src:
-            fields, z_field = _z_field(src, path, z)
+            fields, z_field, value_field = _z_field(src, path, z, value)
             crs_wkt = src.crs_wkt
-            fast = _read_fast(path, layer, z_field)
+            fast = _read_fast(path, layer, z_field, value_field)
             rows, bad, missing_z = (
-                ([], [], 0) if fast is not None else _read_features(src, path, z_field)
+                ([], [], 0) if fast is not None else _read_features(src, path, z_field, value_field)
             )
     except InputError:
         raise
@@ -238,18 +266,21 @@ def _open_layer(path: str, layer: str | None, z):
         ) from None
     except Exception as exc:
         raise InputError(f"cannot read {path} as vector points: {first_line(exc)}") from None
-    return fields, crs_wkt, fast, rows, bad, missing_z
+    return fields, crs_wkt, fast, rows, bad, missing_z, value_field
 
 
-def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False, layer=None):
-    """Read one point layer (``layer``, or the file's only one) into a FilePoints."""
+def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False, layer=None,
+                value=None):  # fmt: skip
+    """Read one point layer (``layer``, or the file's only one) into a FilePoints (``value``: an
+    attribute read into ``FilePoints.value``; a feature where it is not a number is a bad
+    row)."""
     warnings: list[str] = []
     if x is not None or y is not None:
         warnings.append(
             f"{path}: --x/--y are ignored for vector points (x, y come from the geometry)"
         )
     layer = _choose_layer(path, layer)
-    fields, crs_wkt, fast, rows, bad, missing_z = _open_layer(path, layer, z)
+    fields, crs_wkt, fast, rows, bad, missing_z, value_field = _open_layer(path, layer, z, value)
 
     if missing_z and not rows:
         candidates = ", ".join(fields) if fields else "none"
@@ -276,7 +307,11 @@ def read_vector(path: str, *, x=None, y=None, z=None, skip_bad_rows=False, layer
             crs = parse_crs(crs_wkt, what=f"{path} layer CRS")
         except CRSError as exc:
             problem = str(exc)
-    xyz = fast if fast is not None else np.array(rows, dtype=np.float64).reshape(-1, 3)
-    return FilePoints(
-        xyz=xyz, crs=crs, crs_problem=problem, warnings=warnings, n_bad_rows=len(bad), n_filtered=0
-    )
+    width = 3 if value_field is None else 4
+    xyz = fast if fast is not None else np.array(rows, dtype=np.float64).reshape(-1, width)
+    values = None
+    if value_field is not None:
+        xyz, values = np.ascontiguousarray(xyz[:, :3]), np.ascontiguousarray(xyz[:, 3])
+    return FilePoints(xyz=xyz, crs=crs, crs_problem=problem, warnings=warnings,
+                      n_bad_rows=len(bad), n_filtered=0, value=values,
+                      value_field=value_field)  # fmt: skip

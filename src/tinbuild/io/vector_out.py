@@ -235,6 +235,14 @@ def _triangle_columns(tin, ids, triangles, neighbors):
     return attribute_table(tin.points, triangles, neighbors, ids)
 
 
+def value_description(value: str | None) -> str | None:
+    """The triangles layer's description when its attributes are of a ``--value``."""
+    if value is None:
+        return None
+    return (f"tinbuild TIN: z_min, z_max, z_mean, slope and aspect are of the value {value!r} "
+            "(--value); the geometry's z is the elevation")  # fmt: skip
+
+
 def _edge_layer(tin, keep):
     """(segments (E', 2), columns) of the edges to write."""
     edges = np.asarray(tin.edge_table)
@@ -324,6 +332,7 @@ def _write_gpkg(
     progress,
     extra_layers=(),
     styles=None,
+    description=None,
 ):
     """The four GeoPackage layers: GDAL makes them, :mod:`tinbuild.io.gpkg` fills the big ones.
 
@@ -358,6 +367,7 @@ def _write_gpkg(
                 "GPKG",
                 # GeoPackage 1.3: read without a version warning by older GDAL (Debian's 3.6)
                 dataset_options=None if i else {"VERSION": "1.3"},
+                layer_options={"DESCRIPTION": description} if description and not i else None,
             )
         seconds["write"] += time.perf_counter() - t0
 
@@ -548,6 +558,8 @@ def write_tin(
     progress=None,
     extra_layers=(),
     styles=None,
+    surface=None,
+    value: str | None = None,
 ) -> dict:
     """Write a TIN as a vector dataset.
 
@@ -573,6 +585,12 @@ def write_tin(
     styles
         GeoPackage only: layer name -> QGIS style (``.qml`` text, :mod:`tinbuild.io.qml`),
         written into the file's ``layer_styles`` table as each layer's default style.
+    surface : Tin, optional
+        The same TIN with another value as its z (``--value``): the triangles' attributes
+        (z_min, z_max, z_mean, slope, aspect) are computed from it, the geometry from ``tin``.
+    value
+        The name of that value, written in the triangles layer's description (GeoPackage,
+        GeoJSON, FlatGeobuf; a shapefile has none).
 
     Returns
     -------
@@ -606,7 +624,8 @@ def write_tin(
         raise OutputError("no triangle to write (every triangle was trimmed)")
     has_z = _has_z(tin)
     t0 = time.perf_counter()
-    columns = _triangle_columns(tin, ids, triangles, neighbors)
+    columns = _triangle_columns(tin if surface is None else surface, ids, triangles, neighbors)
+    description = value_description(value)
     seconds["attributes"] = time.perf_counter() - t0
     features = {"triangles": int(len(ids))}
 
@@ -653,6 +672,7 @@ def write_tin(
             progress,
             extra_layers,
             styles,
+            description,
         )
     else:
         crs_wkt = crs_obj.to_wkt() if crs_obj is not None else None
@@ -662,7 +682,13 @@ def write_tin(
             geometry = _polygon_wkb(tin.points, triangles, has_z)
             seconds["geometry"] += time.perf_counter() - t0
             t0 = time.perf_counter()
-            _pyogrio_write(target.tmp, "triangles", geometry, columns, poly, crs_wkt, False, driver)
+            options = None
+            if description is not None:
+                options = {"DESCRIPTION": description}
+                if driver == "FlatGeobuf":
+                    options["TITLE"] = "triangles"
+            _pyogrio_write(target.tmp, "triangles", geometry, columns, poly, crs_wkt, False, driver,
+                           layer_options=options)  # fmt: skip
             if driver == "GeoJSON":
                 _check_geojson_complete(target.tmp)
             elif driver == "FlatGeobuf":

@@ -293,13 +293,22 @@ def merge_by_leader(x, y, z, leader, rule):
     slot = np.full(n, -1, np.int64)  # input row of a leader -> its distinct point id
     for m in range(nk):
         slot[rep[m]] = m
-    # members of each group in increasing input order, via counting sort by group id
     gid = np.empty(n, np.int32)
+    for r in range(n):
+        gid[r] = slot[leader[r]]
+    return rep, gid, merge_values(z, gid, nk, rule)
+
+
+@jit
+def merge_values(z, gid, nk, rule):
+    """(nk,) the values ``z`` (one per input row) merged by ``rule`` over the groups ``gid``
+    (the distinct point of each row: ``point_of_input``), as merge_exact and merge_by_leader
+    merge z: each group's members in increasing input order (so "mean" sums in that order)."""
+    n = z.shape[0]
+    # members of each group in increasing input order, via counting sort by group id
     counts = np.zeros(nk + 1, np.int64)
     for r in range(n):
-        g = slot[leader[r]]
-        gid[r] = g
-        counts[g + 1] += 1
+        counts[gid[r] + 1] += 1
     for m in range(nk):
         counts[m + 1] += counts[m]
     members = np.empty(n, np.int64)
@@ -311,4 +320,4 @@ def merge_by_leader(x, y, z, leader, rule):
     zm = np.empty(nk, np.float64)
     for m in range(nk):
         zm[m] = _apply_z_rule(z, rule, members, counts[m], counts[m + 1])
-    return rep, gid, zm
+    return zm
