@@ -504,7 +504,7 @@ def _value_surface(state: RunState, tin):
         merged = merge_values(tin, values, rule)
     v = merged[np.isfinite(merged)]
     if v.size:
-        state.say(logging.INFO, "the surface is %s %s (%s): %.6g to %.6g", opt("value"),
+        state.say(logging.INFO, "the surface: %s %s (from %s), %.6g to %.6g", opt("value"),
                   job.value, ", ".join(sorted(set(state.result.cloud.value_fields))),
                   float(v.min()), float(v.max()))  # fmt: skip
     return tin.with_z(merged)
