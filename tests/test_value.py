@@ -289,3 +289,16 @@ def test_value_with_clip_equals_the_reference(tmp_path):
 def test_help_lists_value():
     result = run_cli("--help")
     assert "--value NAME" in result.stdout
+
+
+@pytest.mark.parametrize("ext", ["fgb", "geojson"])
+def test_single_layer_vector_tin_describes_the_value(tmp_path, ext):
+    import pyogrio
+
+    out = tmp_path / f"tin.{ext}"
+    run_cli(MEUSE, "--value", "zinc", "-o", out)
+    description = pyogrio.read_info(out)["layer_metadata"]["DESCRIPTION"]
+    assert "the value 'zinc' (--value)" in description
+    plain = tmp_path / f"plain.{ext}"
+    run_cli(MEUSE, "-o", plain)
+    assert "DESCRIPTION" not in (pyogrio.read_info(plain)["layer_metadata"] or {})
