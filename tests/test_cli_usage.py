@@ -295,7 +295,8 @@ def test_docs_have_an_example_for_every_option():
     text = open(os.path.join(REPO, "README.md"), encoding="utf-8").read()
     examples = " ".join(
         line
-        for block in re.findall(r"```\n(.*?)```", text, re.S)
+        for lang, block in re.findall(r"^```(\w*)\n(.*?)^```$", text, re.S | re.M)
+        if lang == ""
         for line in block.replace("\\\n", " ").splitlines()
         if "tinbuild " in line
     )

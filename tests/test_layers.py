@@ -94,7 +94,7 @@ def _layer(module: str) -> str:
     if len(parts) > 1 and parts[1] in ("cli", "io", "kernels"):
         return parts[1]
     if module in ("tinbuild.pipeline", "tinbuild.outputs", "tinbuild.job", "tinbuild.report",
-                  "tinbuild.tiles"):  # fmt: skip
+                  "tinbuild.tiles", "tinbuild.batch"):  # fmt: skip
         return "pipeline"
     if module in ("tinbuild", "tinbuild.errors", "tinbuild.formats", "tinbuild._jit"):
         return "base"

@@ -378,7 +378,6 @@ def test_a_failed_tile_does_not_lose_the_others(tmp_path, simple_parts):
         ({"concavity": 30.0}, "concavity", "peel runs from the whole TIN's hull inwards"),
         ({"breaklines": ["lines.gpkg"]}, "breaklines", "constrained edges are not certified"),
         ({"tolerance": 0.1}, "tolerance", "does not work with tiles"),
-        ({"report": "r.json"}, "report", "no batch report yet"),
         ({"res": None}, "res", "tiled DEMs need"),
     ],
 )

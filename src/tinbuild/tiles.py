@@ -54,7 +54,6 @@ _REFUSED = {
     "concavity": "the concavity peel runs from the whole TIN's hull inwards, not per tile",
     "to_crs": "the tiles are cut in the inputs' CRS; reproject the inputs first",
     "preview": "there is no quick-look of a batch yet",
-    "report": "there is no batch report yet",
     "core": "the tiles set their own core",
     "window": "the tiles set their own window",
     "points": "tiles read input files",
@@ -87,10 +86,16 @@ class TilePlan:
     empty: list = field(default_factory=list)  # names of tiles outside the inputs' hull
     grid_bounds: tuple | None = None  # the collection's DEM grid (res and these bounds)
     warnings: list = field(default_factory=list)
+    skipped: list = field(default_factory=list)  # Tiles whose outputs exist (skip_existing)
+    grid: Any = None  # the collection's DEM grid (a GridSpec), None without a DEM output
+    job: Any = None  # the batch's Job (its report is the batch report)
+    options: dict = field(default_factory=dict)  # tile_size, each, buffer
+    dems: dict = field(default_factory=dict)  # tile name -> its first DEM output (the mosaic's)
+    kept: set = field(default_factory=set)  # tiles run again for their non-DEM outputs only
 
     @property
     def total(self) -> int:
-        return len(self.tiles) + len(self.empty)
+        return len(self.tiles) + len(self.empty) + len(self.skipped)
 
 
 @dataclass
@@ -100,6 +105,9 @@ class Batch:
     plan: TilePlan
     summaries: list = field(default_factory=list)
     seconds: float = 0.0
+    settings: dict = field(default_factory=dict)  # jobs, scheduler, mosaic
+    mosaic: dict | None = None  # what the mosaic is (path, driver, tiles, ...), once written
+    mosaic_error: str | None = None  # why the mosaic was not written
 
     def named(self, status: str) -> list:
         return [s["tile"] for s in self.summaries if s["status"] == status]
@@ -115,6 +123,8 @@ class Batch:
         empty = len(self.named("empty")) + len(self.plan.empty)
         unc = self.uncertified
         text = f"tiles: {len(done)} of {self.plan.total} written, {empty} empty (nothing written)"
+        skipped = len(self.named("skipped"))
+        text += f", {skipped} skipped (outputs exist)" if skipped else ""
         text += f", {len(failed)} failed" + (f" ({_listing(failed)})" if failed else "")
         text += f", {len(unc)} not certified" + (f" ({_listing(unc)})" if unc else "")
         return text + f"; {self.seconds:.1f} s"
@@ -294,7 +304,9 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
         raise DegenerateInputError(f"the inputs cover no area ({n} points): nothing to tile")
     spacing = math.sqrt(area / n)
     bounds, tap, grid = _dem_grid(job, extent)
-    plan = TilePlan(tiles=[], extent=extent, spacing=spacing, grid_bounds=bounds)
+    plan = TilePlan(tiles=[], extent=extent, spacing=spacing, grid_bounds=bounds, grid=grid,
+                    job=job, options={"tile_size": tile_size, "each": bool(each),
+                                      "buffer": buffer})  # fmt: skip
     owner: dict[str, str] = {}
     for core, fields_, name in _cores(extents, tile_size, each):
         outputs = all_outputs = _outputs(job, fields_, each)
@@ -306,17 +318,44 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
             plan.empty.append(name)
             continue
         cap = float(tile_size) if not each else max(core[2] - core[0], core[3] - core[1])
-        tile_job = job.replace(outputs=outputs, core=core, bounds=bounds, tap=tap)
+        tile_job = job.replace(outputs=outputs, core=core, bounds=bounds, tap=tap, report=None)
         if outputs != all_outputs:
             tile_job = _only(tile_job)
-        tile_job.validate()
-        plan.tiles.append(Tile(job=tile_job, name=name, index=len(plan.tiles), core=core,
-                               extent=extent, buffer=buffer, spacing=spacing,
-                               cap=float(buffer) if buffer != "auto" else cap,
-                               log_level=log_level))  # fmt: skip
+        tile = Tile(job=tile_job, name=name, index=len(plan.tiles) + len(plan.skipped),
+                    core=core, extent=extent, buffer=buffer, spacing=spacing,
+                    cap=float(buffer) if buffer != "auto" else cap,
+                    log_level=log_level)  # fmt: skip
+        if _dem_outputs(tile_job):
+            plan.dems[name] = _dem_outputs(tile_job)[0]
+        if job.skip_existing:
+            tile = _resume(plan, tile)
+            if tile is None:
+                continue
+        tile.job.validate()
+        plan.tiles.append(tile)
     if each:
         plan.warnings.extend(_cover_warnings([t.core for t in plan.tiles], extent))
     return plan
+
+
+def _resume(plan: TilePlan, tile: Tile):
+    """With ``skip_existing``: None (the tile is in ``plan.skipped``) when all its outputs
+    exist; the tile without its DEM outputs when exactly those exist (a tile that owns no
+    triangle writes its DEM cells only: it is run again for the rest, which it may write or
+    not); the tile when none exist; an error naming them when some other part exists."""
+    from tinbuild.batch import existing_outputs, partial_error
+
+    there, missing, dem = existing_outputs(tile.job)
+    if there and not missing:
+        plan.skipped.append(tile)
+        return None
+    if there and sorted(there) == sorted(dem):
+        plan.kept.add(tile.name)
+        others = tuple(p for p in tile.job.outputs if p not in _dem_outputs(tile.job))
+        return dataclasses.replace(tile, job=_only(tile.job.replace(outputs=others)))
+    if there:
+        raise partial_error(tile.name, there, missing)
+    return tile
 
 
 def _check_unique(outputs, name: str, owner: dict, each: bool) -> None:
@@ -620,17 +659,31 @@ def _init_worker() -> None:
     log.propagate = False
 
 
-def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None) -> Batch:
-    """Run the tiles of ``plan``: in this process (``jobs`` 1) or in ``jobs`` worker processes
-    (spawned fresh, single-threaded kernels). Each finished tile is logged ("tile 17/240 ...",
-    info) with its own log records; a failed tile does not stop the others. ``cancel`` (a
-    callable) stops starting new tiles: :class:`~tinbuild.errors.Cancelled` is raised once the
-    running ones finished, with the :class:`Batch` so far as its ``batch``. ``names(param)``
-    names the parameters in messages (a module-level function, for the workers)."""
+def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, scheduler=None,
+              mosaic=None) -> Batch:  # fmt: skip
+    """Run the tiles of ``plan``: in this process (``jobs`` 1), in ``jobs`` worker processes
+    (spawned fresh, single-threaded kernels) or on a dask.distributed cluster (``scheduler``:
+    its address, ``tcp://host:8786``, or a ``distributed.Client``; not with ``jobs`` > 1).
+    Each finished tile is logged ("tile 17/240 ...", info) with its own log records; a failed
+    tile does not stop the others. ``cancel`` (a callable) stops starting new tiles:
+    :class:`~tinbuild.errors.Cancelled` is raised once the running ones finished, with the
+    :class:`Batch` so far as its ``batch``. ``names(param)`` names the parameters in messages
+    (a module-level function, for the workers).
+
+    ``mosaic`` (a ``.vrt`` or ``.tif`` path) is written after the tiles when none failed
+    (``Batch.mosaic``; else ``Batch.mosaic_error`` says why not); the batch's ``job.report``
+    is written at the end (:func:`tinbuild.batch.batch_report`), also when tiles failed.
+    Both are checked before any work."""
+    from tinbuild import batch as batches
+
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ParameterError("jobs", f"{opt('jobs')} must be a whole number >= 1, not {jobs!r}")
+    batches.check_scheduler(scheduler, jobs)
+    mosaic_plan = batches.check_batch(plan, mosaic)
     t0 = time.perf_counter()
-    batch = Batch(plan=plan)
+    where = scheduler if scheduler is None or isinstance(scheduler, str) else "a Client"
+    settings = {"jobs": jobs, "scheduler": where, "mosaic": mosaic and os.fspath(mosaic)}
+    batch = Batch(plan=plan, settings=settings)
     if names is not None:
         plan = dataclasses.replace(plan, tiles=[dataclasses.replace(t, names=names)
                                                 for t in plan.tiles])  # fmt: skip
@@ -639,6 +692,8 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None) -> Batc
         log.warning("%s", render(message, names))
     if plan.empty:
         log.info("%d tile(s) outside the inputs' hull: empty, not run", len(plan.empty))
+    if plan.skipped:
+        log.info("%d tile(s) skipped: their outputs exist", len(plan.skipped))
     seen: set = set()
 
     def finished(summary):
@@ -646,7 +701,9 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None) -> Batc
         _report_tile(summary, len(batch.summaries), len(plan.tiles), seen)
 
     try:
-        if jobs == 1 or len(plan.tiles) <= 1:
+        if scheduler is not None and plan.tiles:
+            batches.run_on_dask(plan.tiles, scheduler, cancel, finished, run_tile, _summary)
+        elif jobs == 1 or len(plan.tiles) <= 1:
             for tile in plan.tiles:
                 if cancel is not None and cancel():
                     raise Cancelled("cancelled")
@@ -657,8 +714,23 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None) -> Batc
         batch.seconds = time.perf_counter() - t0
         exc.batch = batch
         raise
+    for tile in plan.skipped:
+        s = _summary(tile)
+        s.update(status="skipped", certified=None, outputs=batches.existing_outputs(tile.job)[0])
+        batch.summaries.append(s)
     batch.summaries.sort(key=lambda s: s["index"])
+    error = None
+    if mosaic_plan is not None:
+        try:
+            batches.write_mosaic(batch, mosaic_plan)
+        except (TinbuildError, OSError) as exc:  # the report still says what the tiles did
+            batch.mosaic_error, error = _one_line(exc, names), exc
     batch.seconds = time.perf_counter() - t0
+    if plan.job is not None and plan.job.report is not None:
+        batches.write_batch_report(batch)
+    if error is not None:
+        error.batch = batch
+        raise error
     return batch
 
 

@@ -199,7 +199,8 @@ class _InterruptGuard:
     "--skip-existing",
     is_flag=True,
     help="When every output already exists, do nothing and exit 0 (a rerun after a crash); "
-    "when only some do, it is an error naming them.",
+    "when only some do, it is an error naming them. Tiles: per tile, so a rerun of a killed or "
+    "failed batch redoes only the missing tiles.",
 )
 @click.option(
     "-f",
@@ -331,7 +332,7 @@ class _InterruptGuard:
     type=click.Path(),
     metavar="FILE.json",
     help="Write counts, trimmed triangles, comparisons, flips and seconds per phase as JSON "
-    "('-': to standard output).",
+    "('-': to standard output). Tiles: one report of the batch, per tile and in total.",
 )
 @click.option(
     "--verify", is_flag=True, help="Check the TIN is exactly Delaunay (O(n)); fail if not."
@@ -474,6 +475,18 @@ class _InterruptGuard:
     metavar="N",
     help="Tiles: run N tiles at a time, in N worker processes (default 1).",
 )
+@click.option(
+    "--scheduler",
+    metavar="ADDRESS",
+    help="Tiles: run them on a running dask.distributed scheduler (tcp://host:8786) instead "
+    "of here; needs pip install 'tinbuild[dask]'; not with -j > 1.",
+)
+@click.option(
+    "--mosaic",
+    metavar="PATH",
+    help="Tiles: after them, write the tile DEMs (the first DEM -o) as one PATH.vrt (a GDAL VRT, "
+    "relative paths) or PATH.tif (a Cloud-Optimized GeoTIFF); only if no tile failed.",
+)
 @click.option("-q", "--quiet", is_flag=True, help="No warnings, no progress: errors only.")
 @click.option("-v", "--verbose", count=True, help="Say what happens (-vv: debug details).")
 @click.version_option(
@@ -535,8 +548,10 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     cells whose centres lie in it, triangles whose centroid does) from the points of the core and
     a --buffer around it; with --buffer auto each tile is certified (by the empty-circle property)
     to equal one run over all the inputs, and a tile that cannot be is a warning. -j N runs N
-    tiles at a time. Tiled DEMs need --res (or --like); breaklines, --clip and --max-edge are not
-    supported with tiles yet.
+    tiles at a time, --scheduler ADDRESS runs them on a Dask cluster. --skip-existing resumes a
+    batch (tiles whose outputs exist are not redone), --mosaic dem.vrt|dem.tif puts the tile DEMs
+    together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
+    breaklines, --clip and --concavity are not supported with tiles yet.
 
     \b
     Examples:
@@ -549,7 +564,7 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
       tinbuild survey.csv -o tin.gpkg --concavity auto --contours 0.5
       tinbuild ground.laz --classes 2 -o dem.tif --res 1 --max-edge 5 --concavity auto
       cat points.xyz | tinbuild - --crs EPSG:25832 -o tin.fgb
-      tinbuild tiles/*.laz --each -o dem/{stem}.tif --res 1 --tap -j 2
+      tinbuild tiles/*.laz --each -o dem/{stem}.tif --res 1 --tap -j 2 --mosaic dem.vrt
 
     """
     handler, old_logging = _setup_logging(quiet, verbose)
@@ -559,7 +574,7 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     try:
         with guard, warnings.catch_warnings():
             warnings.showwarning = _show_warning
-            tiling = {k: kwargs.pop(k) for k in ("tile_size", "each", "buffer", "jobs")}
+            tiling = {k: kwargs.pop(k) for k in _TILING}
             job = _job(kwargs, guard)
             if tiling["tile_size"] is not None or tiling["each"]:
                 return _run_tiled(job, tiling, guard, handler.display_level, quiet)
@@ -599,9 +614,13 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
         log.propagate = old_logging[1]
 
 
+#: The options of the tiled modes (not Job fields).
+_TILING = ("tile_size", "each", "buffer", "jobs", "scheduler", "mosaic")
+
+
 def _untiled(tiling: dict) -> None:
-    """--buffer and -j belong to the tiled modes."""
-    for name in ("buffer", "jobs"):
+    """--buffer, -j, --scheduler and --mosaic belong to the tiled modes."""
+    for name in _TILING[2:]:
         if tiling[name] is not None:
             raise ParameterError(
                 name, f"{flag(name)} applies to tiles: give --tile-size S or --each"
@@ -618,10 +637,17 @@ def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: boo
                       log_level=level)  # fmt: skip
     try:
         batch = run_tiles(plan, jobs=tiling["jobs"] or 1, cancel=lambda: guard.pending,
-                          names=flag)  # fmt: skip
-    except Cancelled as exc:
+                          names=flag, scheduler=tiling["scheduler"],
+                          mosaic=tiling["mosaic"])  # fmt: skip
+    except (Cancelled, TinbuildError, OSError) as exc:
         done = getattr(exc, "batch", None)
-        exc.written = [p for s in (done.summaries if done else []) for p in s["outputs"]]
+        if done is not None:
+            n = len(done.named("done"))
+            exc.written = (
+                [f"the outputs of {n} tile(s)"] if n and isinstance(exc, Cancelled) else []
+            )
+            if not quiet:
+                click.echo(done.line(), err=True)
         raise
     if not quiet:
         click.echo(batch.line(), err=True)
@@ -630,6 +656,8 @@ def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: boo
         raise click.ClickException(
             f"{len(failed)} of {plan.total} tile(s) failed ({', '.join(failed)}); the other "
             "tiles are written"
+            + (f"; {batch.mosaic_error}" if batch.mosaic_error else "")
+            + "; rerun with --skip-existing to redo only the failed ones"
         )
 
 

@@ -1,0 +1,458 @@
+"""Batches (issue 12, items 4 and 5): tiles on a dask.distributed cluster, --skip-existing after
+a killed batch, --mosaic (VRT and COG), the batch --report, Ctrl-C during -j 2."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+
+from cli_support import run_cli
+from tiles_support import (
+    DATA,
+    assert_same_dem,
+    assert_same_triangles,
+    boxes,
+    files_of,
+    fringe_points,
+    split_las,
+    triangles_of,
+    written,
+)
+
+SRC = Path(__file__).resolve().parent.parent / "src"
+GDALINFO = shutil.which("gdalinfo")
+TMP_TOKEN = ".tinbuild-tmp-"
+
+
+def _tiled(*args, folder, code=0):
+    """The batch command over the collection in ``folder`` (dem/{tile}.tif, tin/{tile}.shp)."""
+    inputs = sorted(str(p) for p in folder.glob("f*.las"))
+    return run_cli(*inputs, "--tile-size", 100, "-o", "dem/{tile}.tif", "-o", "tin/{tile}.shp",
+                   "--res", 0.7, "--tap", *args, code=code, cwd=folder)  # fmt: skip
+
+
+def _copy(source: Path, folder: Path) -> Path:
+    """``folder`` with the collection's files of ``source`` and empty dem/ and tin/."""
+    for p in source.glob("f*.las"):
+        shutil.copy(p, folder)
+    return _fresh(folder)
+
+
+def _fresh(folder: Path) -> Path:
+    for name in ("dem", "tin"):
+        shutil.rmtree(folder / name, ignore_errors=True)
+        (folder / name).mkdir()
+    return folder
+
+
+@pytest.fixture(scope="module")
+def collection(tmp_path_factory):
+    """300 x 200 m in 6 LAS files (12 tiles of 100 m: 8 written, the last column's own no
+    triangle, so they write their DEM cells only), the local -j 1 batch and the one-TIN run on
+    the batch's grid (full.tif, full.shp)."""
+    folder = tmp_path_factory.mktemp("collection")
+    xyz = fringe_points(np.random.default_rng(12), 300, 200, 2500)
+    files_of(xyz, folder, boxes([0, 100, 200, 300], [0, 100, 200]))
+    _fresh(folder)
+    r = _tiled("--report", "local.json", folder=folder)
+    assert "tiles: 8 of 12 written" in r.stderr
+    bounds = json.loads((folder / "local.json").read_text())["grid"]["bounds"]
+    inputs = sorted(str(p) for p in folder.glob("f*.las"))
+    run_cli(*inputs, "-o", "full.tif", "-o", "full.shp", "--res", 0.7, "--bounds", *bounds,
+            cwd=folder)  # fmt: skip
+    local = folder / "local"
+    local.mkdir()
+    for name in ("dem", "tin"):
+        shutil.move(folder / name, local / name)
+    return folder
+
+
+def _dems(folder) -> dict:
+    out = {}
+    for p in written(folder / "dem" / "*.tif"):
+        with rasterio.open(p) as f:
+            out[os.path.basename(p)] = (f.transform, f.read(1).tobytes())
+    return out
+
+
+def _tins(folder) -> dict:
+    return {os.path.basename(p): sorted(triangles_of(p)) for p in written(folder / "tin" / "*.shp")}
+
+
+# --- Dask ------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """Two worker processes of one thread each, started here (a few seconds), shared."""
+    distributed = pytest.importorskip("distributed")
+    env = {"PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")])}
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None, env=env) as c:  # fmt: skip
+        yield c
+
+
+def test_scheduler_equals_the_local_run(collection, cluster, tmp_path):
+    work = _copy(collection, tmp_path)
+    r = _tiled("--scheduler", cluster.scheduler_address, "-v", folder=work)
+    assert "tile 1/12 " in r.stderr and "tile 12/12 " in r.stderr
+    assert "tiles: 8 of 12 written, 4 empty (nothing written), 0 failed, 0 not certified" in (
+        r.stderr
+    )
+    local = collection / "local"
+    assert _dems(work) == _dems(local) and len(_dems(work)) == 8
+    assert _tins(work) == _tins(local) and len(_tins(work)) == 6
+    assert_same_dem(collection / "full.tif", written(work / "dem" / "*.tif"))
+    assert_same_triangles(collection / "full.shp", written(work / "tin" / "*.shp"))
+
+
+def test_a_tile_that_fails_on_a_dask_worker_is_named(cluster, tmp_path):
+    parts = split_las(DATA / "simple.las", tmp_path, 2, 2)
+    broken = Path(parts[3])
+    data = broken.read_bytes()
+    broken.write_bytes(data[: len(data) - 3000])
+    r = run_cli(*parts, "--tile-size", 1500, "--buffer", 0, "-o", "d_{tile}.tif", "--res", 10,
+                "--scheduler", cluster.scheduler_address, code=1, cwd=tmp_path)  # fmt: skip
+    line = next(x for x in r.stderr.splitlines() if "tile(s) failed" in x)
+    names = line.split("failed (")[1].split(")")[0].split(", ")
+    assert names and all(f"Error: tile {n} failed: " in r.stderr for n in names)
+    assert "broken" not in line and "part_1_1.las: truncated LAS file" in r.stderr
+    for n in names:
+        assert not (tmp_path / f"d_{n}.tif").exists()
+    done = int(r.stderr.split("tiles: ")[1].split(" of 15 written")[0])
+    assert len(list(tmp_path.glob("d_*.tif"))) == done > 0
+
+
+def test_scheduler_from_python_takes_a_client(collection, cluster, tmp_path):
+    import distributed
+
+    import tinbuild
+    from tinbuild.tiles import plan_tiles, run_tiles
+
+    inputs = sorted(str(p) for p in collection.glob("f*.las"))
+    job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "{tile}.tif"], res=0.7, tap=True)
+    plan = plan_tiles(job, tile_size=200)
+    with distributed.Client(cluster.scheduler_address) as client:
+        batch = run_tiles(plan, scheduler=client)
+        assert client.status == "running"  # the caller's client is not closed
+    assert batch.named("failed") == [] and len(batch.named("done")) == 2
+    assert_same_dem(collection / "full.tif", written(tmp_path / "*.tif"))
+
+
+def test_scheduler_without_dask_is_a_one_line_error(collection, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    work = _fresh(tmp_path)
+    inputs = [str(p) for p in collection.glob("f*.las")]
+    r = run_cli(*inputs, "--tile-size", 100, "-o", "dem/{tile}.tif", "--res", 1,
+                "--scheduler", "tcp://127.0.0.1:1", code=1, cwd=work)  # fmt: skip
+    assert r.stderr.strip().splitlines() == [
+        "Error: --scheduler needs dask.distributed, which is not installed: pip install "
+        "'tinbuild[dask]' (or pip install 'dask[distributed]')"
+    ]
+    assert list((work / "dem").iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "args, option, words",
+    [
+        (["--each", "--scheduler", "tcp://h:1", "-j", "2"], "--scheduler", "--jobs > 1 exclude"),
+        (["--scheduler", "tcp://h:1"], "--scheduler", "--scheduler applies to tiles"),
+        (["--mosaic", "m.vrt"], "--mosaic", "--mosaic applies to tiles"),
+        (["--each", "--mosaic", "m.png"], "--mosaic", "is a .vrt (GDAL VRT) or a .tif"),
+    ],
+)
+def test_batch_options_usage_errors(collection, tmp_path, args, option, words):
+    inputs = [str(p) for p in collection.glob("f*.las")]
+    r = run_cli(*inputs, "-o", "{stem}.tif", "--res", 1, *args, code=2, cwd=tmp_path)
+    assert f"Invalid value for '{option}'" in r.stderr and words in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unreachable_scheduler_is_a_one_line_error(collection, tmp_path):
+    pytest.importorskip("distributed")
+    inputs = [str(p) for p in collection.glob("f*.las")]
+    r = run_cli(*inputs, "--each", "-o", "{stem}.tif", "--res", 1, "--scheduler",
+                "tcp://127.0.0.1:9", code=1, cwd=tmp_path)  # fmt: skip
+    lines = [x for x in r.stderr.splitlines() if x.startswith("Error:")]
+    assert len(lines) == 1 and "cannot reach the Dask scheduler tcp://127.0.0.1:9" in lines[0]
+    assert not list(tmp_path.glob("*.tif"))
+
+
+def test_readme_dask_example_runs(tmp_path, monkeypatch):
+    """The README's Python Dask example, as written (a LocalCluster of its own)."""
+    import re
+
+    pytest.importorskip("distributed")
+    text = (SRC.parent / "README.md").read_text(encoding="utf-8")
+    section = text.split("#### `--scheduler ADDRESS` (Dask)", 1)[1].split("\n#### ", 1)[0]
+    (code,) = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    os.symlink(SRC.parent / "sample_data", tmp_path / "sample_data")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]))
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(code, "README Dask example", "exec"), {})
+    assert out.getvalue().startswith("tiles: 14 of 15 written, 1 empty (nothing written), 0 failed")
+    with rasterio.open(tmp_path / "dem.vrt") as f:
+        assert f.driver == "VRT" and len(f.files) == 1 + 14
+    assert len(list(tmp_path.glob("dem_*.tif"))) == 14
+
+
+# --- the mosaic ------------------------------------------------------------------------------
+
+
+def _mosaic_cells(path):
+    with rasterio.open(path) as f:
+        return f.transform, f.read(1), f.nodata, f.crs
+
+
+def _assert_mosaic_equals_one_run(mosaic, full):
+    t, got, nodata, _ = _mosaic_cells(mosaic)
+    ft, want, fnodata, _ = _mosaic_cells(full)
+    assert tuple(t) == tuple(ft) and got.shape == want.shape and nodata == fnodata
+    assert got.tobytes() == want.tobytes()  # every cell, nodata included
+    assert (want != nodata).sum() > 50_000
+
+
+def test_mosaic_vrt_equals_the_one_run(collection, tmp_path):
+    work = tmp_path / "batch"
+    work.mkdir()
+    for p in collection.glob("f*.las"):
+        shutil.copy(p, work)
+    _fresh(work)
+    r = _tiled("--mosaic", "all.vrt", "-v", folder=work)
+    assert "mosaic all.vrt: 8 tile DEM(s), 430 x 288 cells" in r.stderr
+    text = (work / "all.vrt").read_text()
+    assert text.count('relativeToVRT="1">dem/') == 8 and str(work) not in text
+    _assert_mosaic_equals_one_run(work / "all.vrt", collection / "full.tif")
+    # relative paths: the folder moved elsewhere still opens
+    moved = tmp_path / "moved"
+    shutil.move(work, moved)
+    _assert_mosaic_equals_one_run(moved / "all.vrt", collection / "full.tif")
+    if GDALINFO:
+        info = subprocess.run([GDALINFO, "-json", moved / "all.vrt"], capture_output=True,
+                              text=True, check=True)  # fmt: skip
+        doc = json.loads(info.stdout)
+        assert doc["driverShortName"] == "VRT" and doc["size"] == [430, 288]
+        assert doc["bands"][0]["noDataValue"] == -9999 and len(doc["files"]) == 9
+
+
+def test_mosaic_tif_is_one_cog_equal_to_the_one_run(collection, tmp_path):
+    work = _copy(collection, tmp_path)
+    _tiled("--mosaic", "all.tif", folder=work)
+    _assert_mosaic_equals_one_run(work / "all.tif", collection / "full.tif")
+    assert not [p for p in work.iterdir() if TMP_TOKEN in p.name]
+    if GDALINFO:
+        info = subprocess.run([GDALINFO, work / "all.tif"], capture_output=True, text=True,
+                              check=True)  # fmt: skip
+        assert "LAYOUT=COG" in info.stdout and "Driver: GTiff" in info.stdout
+
+
+@pytest.mark.parametrize(
+    "args, code, words",
+    [
+        (["-o", "t_{tile}.shp", "--mosaic", "m.vrt"], 2, "covers the tiles' DEMs: give a DEM"),
+        (["-o", "d_{tile}.tif", "--mosaic", "m.jpg"], 2, "is a .vrt (GDAL VRT) or a .tif"),
+        (
+            ["-o", "d_{tile}.tif", "--mosaic", "old.vrt"],
+            1,
+            "old.vrt exists; use --overwrite to replace it",
+        ),
+        (["-o", "d_{tile}.tif", "--mosaic", "nofolder/m.vrt"], 1, "does not exist"),
+        (
+            ["-o", "d_{tile}.tif", "--report", "old.vrt"],
+            1,
+            "old.vrt exists; use --overwrite to replace it",
+        ),
+    ],
+)
+def test_mosaic_and_report_refused_before_any_work(collection, tmp_path, args, code, words):
+    (tmp_path / "old.vrt").write_text("mine")
+    inputs = [str(p) for p in collection.glob("f*.las")]
+    r = run_cli(*inputs, "--tile-size", 100, "--res", 1, *args, code=code, cwd=tmp_path)
+    assert words in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.vrt"]
+    assert (tmp_path / "old.vrt").read_text() == "mine"
+
+
+def test_mosaic_not_written_when_tiles_failed_then_skip_existing_redoes_them(tmp_path):
+    parts = split_las(DATA / "simple.las", tmp_path, 2, 2)
+    good = Path(parts[3]).read_bytes()
+    Path(parts[3]).write_bytes(good[: len(good) - 3000])
+    args = [*parts, "--tile-size", 1500, "--buffer", 0, "-o", "d_{tile}.tif", "--res", 10,
+            "--mosaic", "m.vrt", "--report", "r.json"]  # fmt: skip
+    r = run_cli(*args, code=1, cwd=tmp_path)
+    line = next(x for x in r.stderr.splitlines() if "tile(s) failed" in x)
+    failed = line.split("failed (")[1].split(")")[0].split(", ")
+    assert f"the mosaic m.vrt is not written because tiles {', '.join(failed)} failed" in line
+    assert "rerun with --skip-existing" in line and not (tmp_path / "m.vrt").exists()
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["totals"]["failed"] == len(failed) and report["mosaic"]["error"]
+    assert {t["tile"] for t in report["tiles"] if t["status"] == "failed"} == set(failed)
+    assert all("truncated LAS file" in t["error"] for t in report["tiles"] if t["error"])
+    before = {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("d_*.tif")}
+    Path(parts[3]).write_bytes(good)  # the file fixed: the rerun redoes only the failed tiles
+    r = run_cli(*args, "--skip-existing", cwd=tmp_path)
+    assert f", {len(before)} skipped (outputs exist), 0 failed" in r.stderr
+    assert f"tiles: {len(failed)} of 15 written" in r.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("d_*.tif") if p.name in before} == (
+        before
+    )
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["totals"]["skipped"] == len(before) and report["totals"]["written"] == len(failed)
+    assert (
+        report["mosaic"]["tiles"] == len(before) + len(failed) == len(written(tmp_path / "d_*.tif"))
+    )
+    full = run_cli(*parts, "-o", "full.tif", "--res", 10, "--bounds", *report["grid"]["bounds"],
+                   cwd=tmp_path)  # fmt: skip
+    assert full.exit_code == 0
+    with rasterio.open(tmp_path / "m.vrt") as m, rasterio.open(tmp_path / "full.tif") as f:
+        assert m.read(1).shape == f.read(1).shape and m.transform == f.transform
+        # buffer 0: uncertified tiles may differ from the one run; the mosaic holds the tiles
+        assert (m.read(1) != m.nodata).sum() > 0
+    assert_same_mosaic_cells(tmp_path / "m.vrt", written(tmp_path / "d_*.tif"))
+
+
+def assert_same_mosaic_cells(mosaic, tiles):
+    """The mosaic's cells are the tiles' cells, each at its place."""
+    with rasterio.open(mosaic) as m:
+        whole, mt = m.read(1), m.transform
+    for p in tiles:
+        with rasterio.open(p) as t:
+            part, tt = t.read(1), t.transform
+        r, c = round((tt.f - mt.f) / mt.e), round((tt.c - mt.c) / mt.a)
+        assert whole[r : r + part.shape[0], c : c + part.shape[1]].tobytes() == part.tobytes()
+
+
+# --- --skip-existing -------------------------------------------------------------------------
+
+
+def test_skip_existing_partial_tile_is_an_error_naming_it(collection, tmp_path):
+    work = _copy(collection, tmp_path)
+    shutil.copytree(collection / "local" / "dem", work / "dem", dirs_exist_ok=True)
+    shutil.copytree(collection / "local" / "tin", work / "tin", dirs_exist_ok=True)
+    (work / "dem" / "412100_5612000.tif").unlink()  # its TIN is there, its DEM not
+    before = {p: p.stat().st_mtime_ns for p in work.rglob("*") if p.is_file()}
+    r = _tiled("--skip-existing", code=1, folder=work)
+    assert "Error: tile 412100_5612000: tin/412100_5612000.shp already exist(s) but " in r.stderr
+    assert "dem/412100_5612000.tif not: --skip-existing skips a tile only when all its" in r.stderr
+    assert {p: p.stat().st_mtime_ns for p in work.rglob("*") if p.is_file()} == before
+
+
+def test_skip_existing_tiles_that_wrote_their_dem_only_are_not_redone(collection, tmp_path):
+    # the last column's tiles own no triangle: DEM cells only, no TIN; a rerun keeps them
+    work = _copy(collection, tmp_path)
+    for name in ("dem", "tin"):
+        shutil.copytree(collection / "local" / name, work / name, dirs_exist_ok=True)
+    assert (work / "dem" / "412300_5612000.tif").exists()
+    assert not (work / "tin" / "412300_5612000.shp").exists()
+    # a tile that owns triangles, its TIN removed: it is run again for its TIN only
+    for p in (work / "tin").glob("412100_5612000.*"):
+        p.unlink()
+    before = {p: p.stat().st_mtime_ns for p in work.rglob("*") if p.is_file()}
+    r = _tiled("--skip-existing", "--mosaic", "m.vrt", folder=work)
+    assert "tiles: 1 of 12 written, 6 empty (nothing written), 5 skipped (outputs exist)" in (
+        r.stderr
+    )
+    assert {p: p.stat().st_mtime_ns for p in before} == before
+    assert _tins(work) == _tins(collection / "local")
+    _assert_mosaic_equals_one_run(work / "m.vrt", collection / "full.tif")
+
+
+def _big_collection(folder: Path, n=40_000) -> list[str]:
+    xyz = fringe_points(np.random.default_rng(3), 400, 200, n)
+    return files_of(xyz, folder, boxes([0, 200, 400], [0, 200]))
+
+
+def _start(folder: Path, *args):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]))
+    inputs = sorted(str(p) for p in folder.glob("f*.las"))
+    cmd = [sys.executable, "-m", "tinbuild.cli.main", *inputs, "--tile-size", "100", "-o",
+           "dem/{tile}.tif", "-o", "tin/{tile}.shp", "--res", "0.5", "--tap", *args]  # fmt: skip
+    return subprocess.Popen(cmd, cwd=folder, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+
+
+def _wait_for_a_tile(proc, folder: Path, timeout=300.0) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if [p for p in (folder / "dem").glob("*.tif") if TMP_TOKEN not in p.name]:
+            return
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.02)
+    raise AssertionError("no tile written in time")
+
+
+@pytest.fixture(scope="module")
+def big(tmp_path_factory):
+    """400 x 200 m, 40,000 points in 4 files; its clean batch (dem/, tin/) in clean/."""
+    folder = tmp_path_factory.mktemp("big")
+    _big_collection(folder)
+    clean = folder / "clean"
+    clean.mkdir()
+    for p in folder.glob("f*.las"):
+        shutil.copy(p, clean)
+    _fresh(clean)
+    proc = _start(clean)
+    out, err = proc.communicate(timeout=900)
+    assert proc.returncode == 0, err
+    return folder
+
+
+def _leftovers(folder: Path) -> list:
+    return [p for p in folder.rglob("*") if TMP_TOKEN in p.name]
+
+
+def test_skip_existing_after_killing_a_batch(big, tmp_path):
+    work = _copy(big, tmp_path)
+    proc = _start(work, "-j", "1")
+    _wait_for_a_tile(proc, work)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.communicate()
+    done = {
+        p: p.stat().st_mtime_ns for p in (work / "dem").glob("*.tif") if TMP_TOKEN not in p.name
+    }
+    total = len(list((big / "clean" / "dem").glob("*.tif")))
+    assert 0 < len(done) < total
+    proc = _start(work, "--skip-existing")
+    out, err = proc.communicate(timeout=900)
+    assert proc.returncode == 0, err
+    assert f"{len(done)} skipped (outputs exist)" in err
+    assert {p: p.stat().st_mtime_ns for p in done} == done  # not redone
+    for name in ("dem", "tin"):
+        got = sorted(p.name for p in (work / name).iterdir() if TMP_TOKEN not in p.name)
+        assert got == sorted(p.name for p in (big / "clean" / name).iterdir())
+    assert _dems(work) == _dems(big / "clean") and _tins(work) == _tins(big / "clean")
+
+
+def test_ctrl_c_during_jobs_2_exits_130_and_leaves_whole_tiles(big, tmp_path):
+    work = _copy(big, tmp_path)
+    proc = _start(work, "-j", "2")
+    _wait_for_a_tile(proc, work)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole process group
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 130, err
+    assert "Interrupt: stopping at the end of this step" in err
+    n = int(err.split("Interrupted: stopped after writing the outputs of ")[1].split(" ")[0])
+    assert f"tiles: {n} of " in err and out == ""
+    assert _leftovers(work) == []
+    dems = _dems(work)
+    total = len(list((big / "clean" / "dem").glob("*.tif")))
+    assert 0 < len(dems) < total and len(dems) <= n
+    clean = _dems(big / "clean")
+    assert all(dems[k] == clean[k] for k in dems)  # each file written whole
+    for shp in (work / "tin").glob("*.shp"):  # a TIN is there with all its parts
+        assert all(shp.with_suffix(ext).exists() for ext in (".shx", ".dbf"))
+        assert sorted(triangles_of(shp)) == sorted(triangles_of(big / "clean" / "tin" / shp.name))
