@@ -456,3 +456,20 @@ def test_ctrl_c_during_jobs_2_exits_130_and_leaves_whole_tiles(big, tmp_path):
     for shp in (work / "tin").glob("*.shp"):  # a TIN is there with all its parts
         assert all(shp.with_suffix(ext).exists() for ext in (".shx", ".dbf"))
         assert sorted(triangles_of(shp)) == sorted(triangles_of(big / "clean" / "tin" / shp.name))
+
+
+def test_batch_progress_is_gdal_style_and_survives_interleaved_messages(collection, tmp_path):
+    # --progress printed nothing in a batch: no output of a tile reports to the command
+    folder = _copy(collection, tmp_path)
+    r = _tiled("--progress", "-v", folder=folder)
+    lines = [line for line in r.stderr.splitlines() if line.startswith("writing 12 tiles: ")]
+    assert lines, r.stderr
+    # every line is a whole GDAL progress line (the tiles' messages come between them, each on
+    # its own line), the dots only grow, and the last one is done
+    dots = "0...10...20...30...40...50...60...70...80...90...100"
+    bodies = [line[len("writing 12 tiles: ") :] for line in lines]
+    assert all(dots.startswith(b) for b in bodies[:-1]), bodies
+    assert bodies[-1] == dots + " - done."
+    assert [len(b) for b in bodies] == sorted(len(b) for b in bodies)
+    assert len(lines) > 1  # the -v tile lines broke it
+    assert any(line.startswith("tile 12/12 ") for line in r.stderr.splitlines())

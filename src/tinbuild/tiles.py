@@ -660,7 +660,7 @@ def _init_worker() -> None:
 
 
 def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, scheduler=None,
-              mosaic=None) -> Batch:  # fmt: skip
+              mosaic=None, progress=None) -> Batch:  # fmt: skip
     """Run the tiles of ``plan``: in this process (``jobs`` 1), in ``jobs`` worker processes
     (spawned fresh, single-threaded kernels) or on a dask.distributed cluster (``scheduler``:
     its address, ``tcp://host:8786``, or a ``distributed.Client``; not with ``jobs`` > 1).
@@ -673,7 +673,8 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, schedul
     ``mosaic`` (a ``.vrt`` or ``.tif`` path) is written after the tiles when none failed
     (``Batch.mosaic``; else ``Batch.mosaic_error`` says why not); the batch's ``job.report``
     is written at the end (:func:`tinbuild.batch.batch_report`), also when tiles failed.
-    Both are checked before any work."""
+    Both are checked before any work. ``progress(label, done, total)`` is called as each tile
+    finishes (label ``writing N tiles``), as :func:`tinbuild.run` reports each output."""
     from tinbuild import batch as batches
 
     if not (isinstance(jobs, int) and jobs >= 1):
@@ -699,6 +700,8 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, schedul
     def finished(summary):
         batch.summaries.append(summary)
         _report_tile(summary, len(batch.summaries), len(plan.tiles), seen)
+        if progress is not None:
+            progress(f"writing {len(plan.tiles)} tiles", len(batch.summaries), len(plan.tiles))
 
     try:
         if scheduler is not None and plan.tiles:

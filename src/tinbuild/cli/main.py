@@ -42,6 +42,7 @@ class _ClickEchoHandler(logging.Handler):
         super().__init__(logging.NOTSET)
         self.display_level = display_level
         self.warnings: list[str] = []
+        self.break_line = None  # ends an open progress line before a message (--progress)
 
     def emit(self, record):
         try:
@@ -53,6 +54,8 @@ class _ClickEchoHandler(logging.Handler):
             if record.levelno >= logging.WARNING:
                 prefix = "Warning: " if record.levelno < logging.ERROR else "Error: "
                 msg = prefix + msg
+            if self.break_line is not None:
+                self.break_line()
             click.echo(msg, err=True)
         except Exception:  # pragma: no cover - logging must never raise
             self.handleError(record)
@@ -583,11 +586,13 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
             warnings.showwarning = _show_warning
             tiling = {k: kwargs.pop(k) for k in _TILING}
             job = _job(kwargs, guard)
-            if tiling["tile_size"] is not None or tiling["each"]:
-                return _run_tiled(job, tiling, guard, handler.display_level, quiet)
-            _untiled(tiling)
             show = (not quiet) and sys.stderr is not None and sys.stderr.isatty()
             display = _progress_display(show, gdal_style=kwargs_progress)
+            handler.break_line = display.break_line
+            if tiling["tile_size"] is not None or tiling["each"]:
+                return _run_tiled(job, tiling, guard, handler.display_level, quiet,
+                                  kwargs_progress and display)  # fmt: skip
+            _untiled(tiling)
             result = _run(job, progress=display, cancel=lambda: guard.pending)
             if job.report == "-" and not result.skipped:
                 from tinbuild.report import report_text
@@ -634,9 +639,11 @@ def _untiled(tiling: dict) -> None:
             )
 
 
-def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: bool) -> None:
+def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: bool,
+               progress=None) -> None:  # fmt: skip
     """The batch: plan every tile (all checked before any work), run them, sum up; a failed
-    tile is an error (exit 1) once the others are done."""
+    tile is an error (exit 1) once the others are done. ``progress`` (--progress): the tiles
+    done, GDAL-style."""
     from tinbuild.tiles import plan_tiles, run_tiles
 
     plan = plan_tiles(job, tile_size=tiling["tile_size"], each=tiling["each"],
@@ -645,7 +652,7 @@ def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: boo
     try:
         batch = run_tiles(plan, jobs=tiling["jobs"] or 1, cancel=lambda: guard.pending,
                           names=flag, scheduler=tiling["scheduler"],
-                          mosaic=tiling["mosaic"])  # fmt: skip
+                          mosaic=tiling["mosaic"], progress=progress or None)  # fmt: skip
     except (Cancelled, TinbuildError, OSError) as exc:
         done = getattr(exc, "batch", None)
         if done is not None:
@@ -737,7 +744,9 @@ def _job(kwargs: dict, guard: _InterruptGuard):
 def _progress_display(enabled: bool, gdal_style: bool = False):
     """``progress(label, done, total)``: a bar on stderr per label when ``enabled`` (a terminal),
     or with ``gdal_style`` GDAL's ``0...10...20...30...40...50...60...70...80...90...100 - done.``
-    per label, which logs and scripts can read."""
+    per label, which logs and scripts can read. ``progress.break_line()`` ends a dots line that
+    is still open before a message is printed; the next call prints the label and the dots so
+    far again (``writing 240 tiles: 0...10...20``), so every line stays a readable progress line."""
     bars: dict[str, list] = {}
 
     def bar(label: str, done: int, total: int) -> None:
@@ -751,14 +760,19 @@ def _progress_display(enabled: bool, gdal_style: bool = False):
         if done >= total:
             state[0].__exit__(None, None, None)
 
+    def marks(first: int, last: int) -> str:
+        return "".join(str(k // 4 * 10) if k % 4 == 0 else "." for k in range(first, last + 1))
+
     def dots(label: str, done: int, total: int) -> None:
         if label not in bars:
-            bars[label] = [0]
+            bars[label] = [0, True]
             click.echo(f"{label}: 0", err=True, nl=False)
+        elif not bars[label][1]:  # reopened after a message: the label and the dots so far
+            click.echo(f"{label}: {marks(0, bars[label][0])}", err=True, nl=False)
+            bars[label][1] = True
         shown = bars[label][0]
         ticks = 40 if done >= total else int(40 * done / max(int(total), 1))
-        marks = (str(k // 4 * 10) if k % 4 == 0 else "." for k in range(shown + 1, ticks + 1))
-        text = "".join(marks)
+        text = marks(shown + 1, ticks)
         bars[label][0] = max(ticks, shown)
         if ticks == 40:
             text += " - done.\n"
@@ -772,6 +786,13 @@ def _progress_display(enabled: bool, gdal_style: bool = False):
         elif enabled:
             bar(label, done, total)
 
+    def break_line() -> None:
+        for state in bars.values():
+            if gdal_style and state[0] <= 40 and state[1]:
+                click.echo("", err=True)
+                state[1] = False
+
+    progress.break_line = break_line
     return progress
 
 
