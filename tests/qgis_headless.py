@@ -181,6 +181,29 @@ def scenario_dem_trims():
     return answer
 
 
+def scenario_tiles():
+    base = folder("tiles_out")
+    mosaic = os.path.join(base, "mosaic.vrt")
+    out = os.path.join(base, "dem")
+    answer = run(
+        "tinbuild:tiles",
+        {"FOLDER": CONFIG["tiles"], "PATTERN": "*.las", "RESOLUTION": 10, "TAP": True,
+         "JOBS": 2, "OUTPUT_FOLDER": out, "MOSAIC": mosaic},
+    )  # fmt: skip
+    answer["tile_files"] = sorted(n for n in os.listdir(out) if n.endswith(".tif"))
+    answer["mosaic"] = {**raster(mosaic), "path": mosaic}
+    return answer
+
+
+def scenario_tiles_no_files():
+    return run(
+        "tinbuild:tiles",
+        {"FOLDER": CONFIG["tiles"], "PATTERN": "*.nothing", "RESOLUTION": 10,
+         "OUTPUT_FOLDER": folder("tiles_none"),
+         "MOSAIC": os.path.join(WORK, "never.vrt")},
+    )  # fmt: skip
+
+
 def scenario_dem_extent_tap():
     out = os.path.join(folder("dem_tap"), "dem.tif")
     # the extent in another CRS (WGS 84): the algorithm transforms it to the points' CRS

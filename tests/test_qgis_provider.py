@@ -16,7 +16,10 @@ import sys
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
+import rasterio
+import rasterio.windows
 
 ROOT = Path(__file__).resolve().parent.parent
 PLUGIN_ROOT = ROOT / "qgis_plugin"
@@ -285,6 +288,7 @@ def qgis(tmp_path_factory):
         "work": str(base / "work"),
         "results": str(base / "results.json"),
         "extent_wgs84": f"{wgs[0]},{wgs[2]},{wgs[1]},{wgs[3]} [EPSG:4326]",
+        "tiles": _tile_folder(base / "tiles"),
     }
     (base / "config.json").write_text(json.dumps(config))
     env = runner.child_environment()  # QGIS's settings, caches and temporary files in tmp
@@ -310,6 +314,15 @@ def qgis(tmp_path_factory):
     return answers
 
 
+def _tile_folder(folder) -> str:
+    """sample_data/simple.las cut into 2 x 2 LAS files: tinbuild:tiles reads a folder."""
+    from tiles_support import split_las
+
+    folder.mkdir()
+    split_las(ROOT / "sample_data" / "simple.las", folder, 2, 2)
+    return str(folder)
+
+
 def answer(qgis, name):
     result = qgis[name]
     assert "crashed" not in result, result["crashed"]
@@ -320,7 +333,7 @@ def answer(qgis, name):
 def test_provider_registered_without_a_reference_keeps_its_algorithms(qgis):
     provider = answer(qgis, "provider")
     assert provider["class"] == "TinbuildProvider"  # not a bare QgsProcessingProvider
-    assert provider["algorithms"] == ["tinbuild:dem", "tinbuild:tin"]
+    assert provider["algorithms"] == ["tinbuild:dem", "tinbuild:tiles", "tinbuild:tin"]
 
 
 @needs_qgis
@@ -339,9 +352,35 @@ def test_dem_max_edge_drops_long_triangles_and_concavity_peels_in_the_dem_algori
 
 
 @needs_qgis
+def test_tiles_algorithm_writes_tile_dems_and_a_mosaic_equal_to_one_run(qgis, tmp_path):
+    got = answer(qgis, "tiles")
+    assert "results" in got, got
+    assert got["tile_files"] == ["part_0_0.tif", "part_0_1.tif", "part_1_0.tif", "part_1_1.tif"]
+    assert got["mosaic"]["valid"] and got["mosaic"]["path"].endswith("mosaic.vrt")
+    assert got["progress"] and max(got["progress"]) == 100
+    assert any("--each" in i and "--mosaic" in i for i in got["infos"])
+    # the mosaic QGIS loaded holds every tile DEM cell for cell (whether the tiles equal one
+    # TIN over the whole collection is the command's business: tests/test_batch.py)
+    with rasterio.open(Path(got["mosaic"]["path"])) as m:
+        whole = m.read(1)
+        for name in got["tile_files"]:
+            with rasterio.open(Path(got["mosaic"]["path"]).parent / "dem" / name) as t:
+                w = rasterio.windows.from_bounds(*t.bounds, transform=m.transform)
+                w = w.round_offsets().round_lengths()
+                part = whole[w.row_off : w.row_off + w.height, w.col_off : w.col_off + w.width]
+                tile = t.read(1)
+                assert part.shape == tile.shape
+                data = tile != t.nodata
+                assert data.any()
+                assert np.array_equal(part[data], tile[data])
+    bad = answer(qgis, "tiles_no_files")
+    assert "no file in" in bad["error"] and "[parameter FOLDER, PATTERN]" in bad["error"]
+
+
+@needs_qgis
 def test_provider_registers_the_fixed_algorithm_ids(qgis):
     provider = answer(qgis, "provider")
-    assert provider["algorithms"] == ["tinbuild:dem", "tinbuild:tin"]
+    assert provider["algorithms"] == ["tinbuild:dem", "tinbuild:tiles", "tinbuild:tin"]
     assert provider["setting"] == EXE
     tin, dem = provider["params"]["tinbuild:tin"], provider["params"]["tinbuild:dem"]
     for name in (

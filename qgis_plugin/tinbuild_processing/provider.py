@@ -8,6 +8,7 @@ from qgis.PyQt.QtGui import QIcon
 from . import runner
 from .base import ICON, SETTING, executable_setting
 from .dem import DemAlgorithm
+from .tiles import TilesAlgorithm
 from .tin import TinAlgorithm
 
 #: Providers registered and not yet unloaded. The registry holds only the C++ object: without
@@ -73,7 +74,8 @@ class TinbuildProvider(QgsProcessingProvider):
         options = command_options()
         self.addAlgorithm(TinAlgorithm(options))
         self.addAlgorithm(DemAlgorithm(options))
-        # tinbuild:tiles needs the command's batch modes (--tile-size, --each): not there yet.
+        if "--each" in options and "--mosaic" in options:  # a command with the batch modes
+            self.addAlgorithm(TilesAlgorithm(options))
 
     # The formats the command writes, so that Processing offers only those.
     def supportedOutputRasterLayerExtensions(self):
