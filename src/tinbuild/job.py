@@ -228,6 +228,9 @@ class Job:
     core: Any = None  # (xmin, ymin, xmax, ymax): write only this tile's part (tinbuild.certify)
     window: Any = None  # (xmin, ymin, xmax, ymax): read only the points inside it
     threads: int | None = None  # triangulation threads: None (automatic), 1 or 2
+    # True (Python callers): the Result keeps the points read and the whole Tin. False (the
+    # command): the run frees them as soon as no later step needs them (tinbuild.pipeline.Result)
+    keep_data: bool = True
 
     def __post_init__(self):
         def put(name, value):

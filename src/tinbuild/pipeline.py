@@ -37,6 +37,13 @@ class Result:
     ``outputs`` (one dict per output written: path, kind, driver, files, and what its writer
     reported), ``written`` (the files complete, in order), ``seconds`` per step, ``warnings``, and
     :attr:`report`, the document that ``--report`` writes.
+
+    Memory: with ``Job(keep_data=False)`` (what the command runs) the run frees what it no
+    longer needs, so that a large point cloud fits: ``cloud.xyz`` is None once the TIN is
+    built (its memory became ``tin.points``, in scan-line order; ``cloud.n_points`` keeps the
+    count), and when every
+    output is a DEM (or its preview) the Tin's edge tables are released before the DEM is
+    computed (:meth:`tinbuild.Tin.release_tables`).
     """
 
     job: Job
@@ -444,7 +451,12 @@ def triangulate(state: RunState) -> None:
     if state.line_sets or state.clip_area is not None:
         tin, point_dups = _constrained(state)
     else:
-        tin = build(xyz, duplicates=job.duplicates, tolerance=job.tolerance, threads=job.threads)
+        lend = not job.keep_data  # (an array job's cloud is a copy of the array, also ours)
+        if lend:  # the points' memory becomes tin.points: no second copy of the cloud
+            state.xyz = result.cloud.xyz = None
+        tin = build(xyz, duplicates=job.duplicates, tolerance=job.tolerance, threads=job.threads,
+                    overwrite_points=lend)  # fmt: skip
+        del xyz
         point_dups = tin.n_duplicates
     elapsed = time.perf_counter() - t0
     if point_dups:
@@ -654,6 +666,8 @@ def write(state: RunState) -> None:
                   contours=result.contours,
                   contours_seconds=result.seconds.get("contours", 0.0))  # fmt: skip
     if _dems(state):
+        if not state.job.keep_data and all(o.kind in ("raster", "preview") for o in outputs):
+            result.tin.release_tables()  # a DEM needs the points and triangles only
         built.dem = _dem_source(state)
     for key in ("attributes", "rasterize", "write"):
         result.seconds[key] = 0.0

@@ -98,6 +98,8 @@ def _hull_sides(tin, triangles):
     Saves deriving all neighbours when only the hull is needed. None when the Tin has no such
     tables or they do not match the triangles (the caller then uses the neighbours).
     """
+    if getattr(tin, "released", False) is True:  # a Tin that dropped its edge tables
+        return np.ascontiguousarray(tin.hull_sides, dtype=np.int64)
     hull = getattr(tin, "hull_table", None)
     edge_table = getattr(tin, "edge_table", None)
     if hull is None or edge_table is None:
@@ -404,10 +406,13 @@ def _check_range(r: Rasterizer, dtype) -> None:
     """Elevations that a float32 DEM cannot hold are an error, not cells of inf."""
     if np.dtype(dtype) != np.float32:
         return
+    limit = float(np.finfo(np.float32).max)
+    with np.errstate(invalid="ignore"):
+        if not np.nanmax(np.abs(r.points[:, 2]), initial=0.0) > limit:
+            return  # no point is that high: no vertex of a kept triangle is (no temporaries)
     triangles = r.triangles[r.tri_ids]
     z = np.asarray(r.points[:, 2])[np.unique(triangles)] if len(triangles) else np.empty(0)
     z = z[np.isfinite(z)]
-    limit = float(np.finfo(np.float32).max)
     if z.size and float(np.abs(z).max()) > limit:
         raise InputError(
             f"elevations up to {float(np.abs(z).max()):.6g} in absolute value do not fit a float32 "

@@ -74,7 +74,7 @@ def build_report(result) -> dict:
     job, cloud, tin, keep = result.job, result.cloud, result.tin, result.keep
     trim_report, outputs, seconds = result.trim_report, result.outputs, result.seconds
     stats = tin.stats.as_dict()
-    n_read = int(len(cloud.xyz))
+    n_read = int(cloud.n_points)
     n_triangles = int(len(tin.triangles))
     kept = n_triangles if keep is None else int(keep.sum())
     phases = {

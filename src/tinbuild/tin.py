@@ -159,8 +159,45 @@ class Tin:
         return self.stats.duplicates_merged
 
     @property
+    def released(self) -> bool:
+        """True once :meth:`release_tables` dropped the edge and triangle-edge tables."""
+        return self.edge_table is None
+
+    @property
+    def hull_sides(self) -> np.ndarray:
+        """(H, 2) int64: ``[triangle, side k]`` of each hull row (the side that is the hull
+        edge), from the tables; kept by :meth:`release_tables`."""
+        if getattr(self, "_hull_sides", None) is None:
+            t = self.edge_table[self.hull_table[:, 0], 2].astype(np.int64)
+            side = np.argmax(self.triangle_table[t] == self.hull_table[:, :1], axis=1)
+            self._hull_sides = np.column_stack([t, side]).astype(np.int64)
+        return self._hull_sides
+
+    def release_tables(self) -> None:
+        """Drop what a DEM or a mesh does not need, to free memory: the edge table, the
+        triangles' edge ids, the edge constraint flags, ``input_index`` and ``point_of_input``
+        (all set to None). ``points``, ``triangles``, ``hull_table``, ``hull_sides``,
+        ``stats`` and ``neighbors`` (if it was already derived) stay. :meth:`verify`,
+        :meth:`interpolate` and a first use of :attr:`neighbors` then fail with an error. The
+        pipeline does this with ``Job(keep_data=False)`` (the command) once every later step
+        can do without them."""
+        if self.released:
+            return
+        self.hull_sides  # noqa: B018 - derived (and kept) before its tables go
+        self.edge_table = self.triangle_table = self.edge_constraint = None
+        self.input_index = self.point_of_input = None
+
+    def _need_tables(self, what: str) -> None:
+        if self.released:
+            raise InputError(
+                f"{what} needs the Tin's edge tables, which were released to save memory "
+                "(a run with Job(keep_data=True), the default, keeps them)"
+            )
+
+    @property
     def neighbors(self) -> np.ndarray:
         if self._neighbors is None:
+            self._need_tables("neighbors")
             te = self.triangle_table
             left = self.edge_table[te, 2]
             right = self.edge_table[te, 3]
@@ -179,6 +216,7 @@ class Tin:
         """z of the TIN's linear surface at points ``xy`` (k, 2); NaN outside the TIN."""
         from tinbuild.kernels.locate import interpolate
 
+        self._need_tables("interpolate()")
         q = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         s = self._kernel_scale
         if self._surface is None:
@@ -220,6 +258,7 @@ class Tin:
         Raises VerificationError naming the first failed check; returns None when valid."""
         from tinbuild.kernels import verify as kv
 
+        self._need_tables("verify()")
         xy = self.points if self._kernel_scale == 1.0 else self.points[:, :2] * self._kernel_scale
         code, index = kv.verify_tables(
             xy,
@@ -367,7 +406,11 @@ def _sweep_one(kxy, incremental, join_runs):
     status, first, ne, nt = kw.sweep_into(
         kxy, incremental, join_runs, ed, te, tv, *hull, comps, counters
     )
-    return status, first, counters, ed[:ne], te[:nt], tv[:nt], hull[0], hull[2], comps
+    del hull[1]  # hull_prev: only the sweep needs it
+    comps[: first + 1] = -1  # the first hull: no hull walk
+    cstats = _comparison_stats(comps)
+    del comps
+    return status, first, counters, ed[:ne], te[:nt], tv[:nt], hull[0], hull[1], cstats
 
 
 def _sweep_two_halves(kxy, m, join_runs):
@@ -387,8 +430,9 @@ def _sweep_two_halves(kxy, m, join_runs):
     right = km.right_half(kxy, m)
     hl = [np.full(m, -1, np.int32) for _ in range(3)]
     hr = [np.full(nr, -1, np.int32) for _ in range(3)]
-    comps_l = np.zeros(m, np.int32)
-    comps_r = np.zeros(nr, np.int32)
+    comps = np.zeros(n, np.int32)  # the two halves' counts side by side (order is irrelevant)
+    comps_l = comps[:m]
+    comps_r = comps[m:]
     counters = [np.zeros(5, np.int64), np.zeros(5, np.int64)]
     with ThreadPoolExecutor(2) as pool:
         fl = pool.submit(
@@ -424,21 +468,17 @@ def _sweep_two_halves(kxy, m, join_runs):
     del right
     if st_l != kw.OK or st_r != kw.OK:
         return None
+    comps_l[: k_l + 1] = -1  # the first hull of each half: no comparisons
+    comps_r[: k_r + 1] = -1
+    cstats = _comparison_stats(comps)
+    del comps, comps_l, comps_r
     count = counters[0] + counters[1]
     st, ne, nt, hull_next, hull_edge = km.stitch(
         kxy, m, ed, te, tv, ne_l, nt_l, 3 * m, ne_r, 2 * m, nt_r, *hl, *hr, count
     )
     if st != km.OK:
         return None
-    ed = ed[:ne]
-    te = te[:nt]
-    tv = tv[:nt]
-    comps = np.empty(n, np.int32)
-    comps[:m] = comps_l
-    comps[m:] = comps_r[::-1]
-    comps[: k_l + 1] = -1  # the first hull of each half: no comparisons
-    comps[n - 1 - k_r :] = -1
-    return kw.OK, -1, count, ed, te, tv, hull_next, hull_edge, comps
+    return kw.OK, -1, count, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats
 
 
 KIND_CODES = {"hard": 1, "soft": 2}
@@ -554,6 +594,7 @@ def triangulate(
     join_runs: bool = True,
     segments=None,
     segment_kinds=None,
+    overwrite_points: bool = False,
 ) -> Tin:
     """Delaunay-triangulate scattered points with the Chen-Huang sweep and exact flips.
 
@@ -595,6 +636,11 @@ def triangulate(
         Default "hard". Both kinds are edges of the TIN, so the linear surface follows both;
         the kind is kept in ``Tin.edge_constraint`` (hard wins where they share an edge) and
         decides the z of a crossing point (a hard line's z wins over a soft one's).
+    overwrite_points : bool
+        False (default): ``points`` is left as it is. True: when ``points`` is a writeable
+        C-ordered (n, 3) float64 array, its memory becomes ``Tin.points`` (the rows are
+        reordered in place, merged duplicates dropped), which saves a copy of the points; its
+        contents are undefined afterwards (the pipeline passes the points it read this way).
 
     Raises
     ------
@@ -621,9 +667,12 @@ def triangulate(
     n_in = x.shape[0]
     if n_in < 3:
         raise DegenerateInputError(f"need at least 3 points to triangulate, got {n_in}")
+    reuse = points if overwrite_points and _reusable(points) else None
+    del points
 
     t0 = time.perf_counter()
-    rep, point_of_input, pts = _merge_duplicates(x, y, z, duplicates, tolerance)
+    rep, point_of_input, pts = _merge_duplicates(x, y, z, duplicates, tolerance, reuse)
+    del reuse
     del x, y, z  # the input copies are no longer needed: keep the peak low
     m = pts.shape[0]
     scale = _power_of_two_scale(pts[:, 0], pts[:, 1])
@@ -632,7 +681,7 @@ def triangulate(
     t1 = time.perf_counter()
     incremental = legalize == "incremental"
     result, halves = _sweep(kxy, incremental, threads, join_runs)
-    status, first, counters, edge_table, te, tv, hull_next, hull_edge, comps = result
+    status, first, counters, edge_table, te, tv, hull_next, hull_edge, cstats = result
     t2 = time.perf_counter()
     if not incremental:
         from tinbuild.kernels import flips as kf
@@ -660,8 +709,6 @@ def triangulate(
     t5 = time.perf_counter()
     hull_table = _hull_table(hull_next, hull_edge)
     del kxy
-    if not halves:
-        comps[: first + 1] = -1  # the first hull: no hull walk
     stats = TinStats(
         points_in=n_in,
         duplicates_merged=n_in - m,
@@ -669,7 +716,7 @@ def triangulate(
         hull_vertices=int(hull_table.shape[0]),
         triangles=int(te.shape[0]),
         edges=int(edge_table.shape[0]),
-        **_comparison_stats(comps),
+        **cstats,
         **_counter_fields(SWEEP_COUNTERS, counters),
         legalize=legalize,
         threads=2 if halves else 1,
@@ -718,12 +765,25 @@ def _check_options(duplicates, tolerance, legalize, threads, join_runs) -> tuple
     return tolerance, join_runs
 
 
-def _merge_duplicates(x, y, z, duplicates, tolerance):
+def _reusable(points) -> bool:
+    """Whether ``points`` can hold the Tin's points in its own memory (overwrite_points)."""
+    return (
+        isinstance(points, np.ndarray)
+        and points.dtype == np.float64
+        and points.ndim == 2
+        and points.shape[1] == 3
+        and points.flags.c_contiguous
+        and points.flags.writeable
+    )
+
+
+def _merge_duplicates(x, y, z, duplicates, tolerance, reuse=None):
     """Scan-line order and duplicate merging (kernels/sort.py).
 
     Returns (rep: the input row of each distinct point, point_of_input, pts (m, 3) in
     scan-line order); raises DuplicatePointError (``duplicates="error"``) or
-    DegenerateInputError (fewer than 3 distinct points)."""
+    DegenerateInputError (fewer than 3 distinct points). ``reuse``: the (n, 3) input array
+    whose memory holds ``pts`` (reordered in place) instead of a new array."""
     from tinbuild.kernels import sort as ks
 
     n_in = x.shape[0]
@@ -755,6 +815,9 @@ def _merge_duplicates(x, y, z, duplicates, tolerance):
             f"need at least 3 distinct points to triangulate, got {m} "
             f"({n_in - m} of {n_in} input points are duplicates)"
         )
+    if reuse is not None:
+        ks.gather_rows_inplace(reuse, rep, zm)
+        return rep, point_of_input, reuse[:m]
     pts = np.empty((m, 3))
     pts[:, 0] = x[rep]
     pts[:, 1] = y[rep]
@@ -800,12 +863,18 @@ def _hull_table(hull_next, hull_edge):
 
 def _comparison_stats(comps) -> dict:
     """comparisons_* of TinStats from the per-point counts (-1: no hull walk)."""
-    inserted = comps[comps >= 0]
+    walked = comps >= 0
+    count = int(np.count_nonzero(walked))
+    if not count:
+        return {"comparisons_min": 0, "comparisons_max": 0, "comparisons_avg": 0.0,
+                "comparisons_total": 0}  # fmt: skip
+    big = np.iinfo(np.int32).max
+    total = int(comps.sum(dtype=np.int64)) + (comps.shape[0] - count)  # the -1 entries
     return {
-        "comparisons_min": int(inserted.min()) if inserted.size else 0,
-        "comparisons_max": int(inserted.max()) if inserted.size else 0,
-        "comparisons_avg": float(inserted.mean()) if inserted.size else 0.0,
-        "comparisons_total": int(inserted.sum()),
+        "comparisons_min": int(np.where(walked, comps, big).min()),
+        "comparisons_max": int(comps.max()),
+        "comparisons_avg": total / count,
+        "comparisons_total": total,
     }
 
 

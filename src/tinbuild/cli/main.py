@@ -696,7 +696,8 @@ def _job(kwargs: dict, guard: _InterruptGuard):
     values = {_FIELDS.get(k, k): v for k, v in kwargs.items()}
     if values["report"] == "-" and (sys.stdout is None or sys.stdout.closed):
         raise OutputError("standard output is closed: the report (--report -) cannot be written")
-    return Job(**values, stdin=read_stdin if "-" in values["inputs"] else None)
+    # keep_data=False: the command needs no Result data after the run, so the run frees them
+    return Job(**values, stdin=read_stdin if "-" in values["inputs"] else None, keep_data=False)
 
 
 def _progress_display(enabled: bool, gdal_style: bool = False):

@@ -301,25 +301,34 @@ def _field(pts, name: str) -> np.ndarray:
 
 def _read_records(fh, n: int):
     """(header, xyz (n, 3), {field: (n,) uint8} of :data:`_FIELDS`) of the first ``n`` points
-    (-1: all) of an open file, read (and decompressed) a bounded number of points at a time."""
+    (-1: all) of an open file, read (and decompressed) a bounded number of points at a time.
+
+    The arrays are made once at the size the header declares and filled chunk by chunk (the
+    scaled coordinates written straight into their columns): no list of parts to concatenate,
+    no laspy record kept beyond its chunk. A short file gives the rows it held."""
     import laspy
 
-    parts = []
     with laspy.open(fh, closefd=False) as reader:
         header = reader.header
-        left = header.point_count if n < 0 else n
-        while left > 0:
-            pts = reader.read_points(min(left, CHUNK_POINTS))
-            if len(pts) == 0:
+        total = header.point_count if n < 0 else n
+        xyz = np.empty((total, 3))
+        fields = {name: np.empty(total, np.uint8) for name in _FIELDS}
+        done = 0
+        while done < total:
+            pts = reader.read_points(min(total - done, CHUNK_POINTS))
+            k = len(pts)
+            if k == 0:
                 break
             with np.errstate(over="ignore", invalid="ignore"):
-                xyz = [np.asarray(getattr(pts, c), dtype=np.float64) for c in "xyz"]
-            parts.append((xyz, [_field(pts, name) for name in _FIELDS]))
-            left -= len(pts)
-    if not parts:
-        return header, np.empty((0, 3)), {name: np.empty(0, np.uint8) for name in _FIELDS}
-    xyz = np.column_stack([np.concatenate([p[0][k] for p in parts]) for k in range(3)])
-    fields = {name: np.concatenate([p[1][k] for p in parts]) for k, name in enumerate(_FIELDS)}
+                for j, c in enumerate("xyz"):
+                    xyz[done : done + k, j] = getattr(pts, c)
+            for name in _FIELDS:
+                fields[name][done : done + k] = _field(pts, name)
+            done += k
+            del pts
+    if done < total:
+        xyz = xyz[:done].copy()
+        fields = {name: v[:done].copy() for name, v in fields.items()}
     return header, xyz, fields
 
 
@@ -410,7 +419,21 @@ def _class_filter(path: str, xyz, fields, classes, returns="all", may_empty=Fals
         raise InputError(f"{path}: no point has class {wanted}; the classes present are: {listing}")
     if keep.all():
         return xyz, 0, notes
-    return xyz[keep], int(len(keep) - keep.sum()), notes
+    return compact_rows(xyz, keep), int(len(keep) - keep.sum()), notes
+
+
+def compact_rows(xyz: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """``xyz[keep]`` made in the memory of ``xyz`` (which is consumed): the kept rows are moved
+    forward a chunk at a time and the array shrunk, so no second full-size array is made."""
+    w = 0
+    for a in range(0, len(xyz), CHUNK_POINTS):
+        rows = np.flatnonzero(keep[a : a + CHUNK_POINTS]) + a
+        xyz[w : w + len(rows)] = xyz[rows]  # rows >= w: the rows still to move are intact
+        w += len(rows)
+    if xyz.base is None and xyz.flags.owndata:
+        xyz.resize((w, 3), refcheck=False)  # realloc: the tail goes back to the system
+        return xyz
+    return xyz[:w].copy()
 
 
 def _check_coordinates(path: str, xyz, header) -> None:
@@ -488,7 +511,7 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, retur
         raise InputError(f"{path}: the LAS file holds no points")
     if window is not None and stream is None:
         inside = in_window(xyz, window)
-        xyz, cls = xyz[inside], {k: v[inside] for k, v in cls.items()}
+        xyz, cls = compact_rows(xyz, inside), {k: v[inside] for k, v in cls.items()}
         if not len(xyz):
             crs, problem, crs_warnings = header_crs(header, path)
             return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem,

@@ -41,6 +41,11 @@ class PointCloud:
     source_of_row: np.ndarray  # (N,) int32 index into sources
     notes: list[str] = field(default_factory=list)  # info lines of the readers
     n_outside_window: int = 0  # rows read and left out by window= (LAS: not even read)
+    n_points: int = -1  # rows of xyz (kept when the pipeline frees xyz; -1: not set)
+
+    def __post_init__(self):
+        if self.n_points < 0 and self.xyz is not None:
+            self.n_points = len(self.xyz)
 
 
 def detect_format(path: str, input_format: str | None) -> str:
@@ -232,11 +237,15 @@ def _merge(sources, files, src_crs, target, warnings):
             xyz = xyz.copy()
             xyz[:, :2] = crsmod.reproject_xy(xyz[:, :2], c, target)
         xyz_parts.append(xyz)
-    xyz = np.ascontiguousarray(np.concatenate(xyz_parts, axis=0), dtype=np.float64)
-    source_of_row = np.concatenate(
-        [np.full(part.shape[0], i, dtype=np.int32) for i, part in enumerate(xyz_parts)]
-    )
-    return xyz, source_of_row
+    if len(xyz_parts) == 1:  # one input: its array itself, and no per-row source numbers
+        xyz = np.ascontiguousarray(xyz_parts[0], dtype=np.float64)
+        return xyz, np.broadcast_to(np.int32(0), (xyz.shape[0],))
+    counts = [part.shape[0] for part in xyz_parts]
+    xyz = np.concatenate(xyz_parts, axis=0).astype(np.float64, copy=False)
+    xyz_parts.clear()
+    for fp in files:  # the merged array holds them now: free each input's own
+        fp.xyz = None
+    return xyz, np.repeat(np.arange(len(files), dtype=np.int32), counts)
 
 
 def _unit_notes(xyz, final_crs, warnings, named=()) -> None:

@@ -312,3 +312,50 @@ def merge_by_leader(x, y, z, leader, rule):
     for m in range(nk):
         zm[m] = _apply_z_rule(z, rule, members, counts[m], counts[m + 1])
     return rep, gid, zm
+
+
+@jit
+def gather_rows_inplace(a, rep, zm):
+    """``a[:m] = a[rep]`` in place (m = len(rep), ``rep`` injective), column 2 then set to
+    ``zm`` and columns 0, 1 normalised (+0.0, so -0.0 becomes +0.0): the scan-line ordered
+    points made in the memory of the input rows, without a second (n, 3) array.
+
+    The gather is completed to a permutation of all n rows (the rows not in ``rep`` after
+    them, in any order) and applied cycle by cycle; rows m .. n - 1 are left holding the
+    unused input rows."""
+    n = a.shape[0]
+    m = rep.shape[0]
+    done = np.zeros(n, np.uint8)
+    perm = np.empty(n, np.int32)
+    for j in range(m):
+        perm[j] = rep[j]
+        done[rep[j]] = 1
+    k = m
+    for r in range(n):
+        if done[r] == 0:
+            perm[k] = r
+            k += 1
+    done[:] = 0
+    for i in range(n):
+        if done[i] or perm[i] == i:
+            continue
+        t0 = a[i, 0]
+        t1 = a[i, 1]
+        t2 = a[i, 2]
+        j = i
+        while True:
+            done[j] = 1
+            s = perm[j]
+            if s == i:
+                a[j, 0] = t0
+                a[j, 1] = t1
+                a[j, 2] = t2
+                break
+            a[j, 0] = a[s, 0]
+            a[j, 1] = a[s, 1]
+            a[j, 2] = a[s, 2]
+            j = s
+    for j in range(m):
+        a[j, 0] += 0.0
+        a[j, 1] += 0.0
+        a[j, 2] = zm[j]

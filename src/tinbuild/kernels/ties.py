@@ -44,17 +44,21 @@ def perturbed_inside(xy, a, b, c, d):
 @jit
 def break_ties(xy, ed, te, tv):
     """Flip the exactly cocircular edges of a Delaunay TIN to the perturbation's diagonals
-    (in place); returns the number of flips. Every interior edge is tested once, and the four
-    outer sides of each flipped quadrilateral again."""
+    (in place); returns the number of flips. Every interior edge is tested once, in edge
+    order, and the four outer sides of each flipped quadrilateral again (from a small stack
+    that grows only with the flips: no array the size of the edge table is made)."""
     ne = ed.shape[0]
-    stack = np.arange(ne).astype(np.int32)
-    mark = np.ones(ne, np.uint8)
-    sp = ne
+    stack = np.empty(64, np.int32)
+    sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     flips = 0
-    while sp > 0:
-        sp -= 1
-        e = stack[sp]
-        mark[e] = 0
+    nxt_edge = np.int64(0)
+    while sp > 0 or nxt_edge < ne:
+        if sp > 0:
+            sp -= 1
+            e = np.int64(stack[sp])
+        else:
+            e = nxt_edge
+            nxt_edge += 1
         if ed[e, 2] < 0 or ed[e, 3] < 0:
             continue  # a hull edge
         t1, k1, t2, k2, a, b, c, d = quad(ed, te, tv, e)
@@ -62,10 +66,9 @@ def break_ties(xy, ed, te, tv):
             continue
         flip(ed, te, tv, e, t1, k1, t2, k2)
         flips += 1
-        stack = grown(stack, sp + 4)
+        if sp + 4 > stack.shape[0]:
+            stack = grown(stack, sp + 4)
         for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):  # the quadrilateral's sides
-            if mark[q] == 0:
-                mark[q] = 1
-                stack[sp] = q
-                sp += 1
+            stack[sp] = q
+            sp += 1
     return flips
