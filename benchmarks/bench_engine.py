@@ -8,10 +8,14 @@ thread samples the resident set size every millisecond; "memory added" is the pe
 call minus the RSS before it, on the first call. Times are wall-clock seconds of one call (best
 of ``--repeat``).
 
-Peers: Shewchuk's Triangle (``triangle``, exact), scipy.spatial.Delaunay (Qhull, default
-options: not exact, see docs/benchmarks.md) and startinpy (robust predicates, snap tolerance
-1 mm by default). Also: the paper's Table 1 on real terrain sets, and the numba start-up cost
-with a cold and a warm cache.
+Peers: Shewchuk's Triangle (``triangle``, exact), CGAL 6 (``cgal``: its
+``Delaunay_triangulation_2``, exact predicates, one thread; the insert of a list of
+``Point_2`` is timed, not the making of the Python point objects), scipy.spatial.Delaunay
+(Qhull, default options: not exact, see docs/benchmarks.md) and startinpy (robust predicates,
+snap tolerance 1 mm by default). At 10M points only tinbuild (two threads and one),
+Triangle and CGAL run (the others take minutes). ``tinbuild_1thread`` is the single sweep:
+what a tile of the batch modes runs. Also: the paper's Table 1 on real terrain sets, and the
+numba start-up cost with a cold and a warm cache.
 """
 
 from __future__ import annotations
@@ -84,6 +88,10 @@ def dataset(name):
         return r.random((100_000, 2))
     if name == "uniform_1M":
         return r.random((1_000_000, 2))
+    if name == "uniform_10M":
+        return r.random((10_000_000, 2))
+    if name == "utm_10M":
+        return r.random((10_000_000, 2)) * 3162.0 + [500000.0, 4000000.0]
     if name == "utm_1M":
         return r.random((1_000_000, 2)) * 1000.0 + [500000.0, 4000000.0]
     if name == "jittered_grid_1M":
@@ -111,9 +119,16 @@ DATASETS = [
     "jittered_grid_1M",
     "exact_grid_316",
     "autzen_lidar",
+    "uniform_10M",
+    "utm_10M",
 ]
 QUICK_DATASETS = ["uniform_100k", "exact_grid_316", "autzen_lidar"]
-TOOLS = ["tinbuild", "tinbuild_1thread", "triangle", "scipy", "startinpy"]
+TOOLS = ["tinbuild", "tinbuild_1thread", "triangle", "cgal", "scipy", "startinpy"]
+BIG_TOOLS = ["tinbuild", "tinbuild_1thread", "triangle", "cgal"]  # the 10M sets
+
+
+def tools_for(name):
+    return BIG_TOOLS if name.endswith("10M") else TOOLS
 
 
 # --- one measurement in this process ---------------------------------------------------------
@@ -144,7 +159,26 @@ class PeakRSS:
         self.peak = max(self.peak, _rss())
 
 
+def prepare(tool, pts):
+    """What a tool's timed call takes, made before the clock starts (CGAL: the Point_2 list)."""
+    if tool == "cgal":
+        from CGAL.CGAL_Kernel import Point_2
+
+        return [Point_2(x, y) for x, y in pts[:, :2].tolist()]
+    return pts
+
+
 def run_tool(tool, pts):
+    if tool == "cgal":
+        from CGAL.CGAL_Triangulation_2 import Delaunay_triangulation_2
+
+        dt = Delaunay_triangulation_2()
+        dt.insert(pts)  # pts: the list of Point_2 made by prepare()
+        return {
+            "triangles": dt.number_of_faces(),
+            "vertices": dt.number_of_vertices(),
+            "keep": dt,
+        }
     xy = np.ascontiguousarray(pts[:, :2])
     if tool in ("tinbuild", "tinbuild_1thread", "tinbuild_paper"):
         import tinbuild
@@ -182,8 +216,8 @@ def run_tool(tool, pts):
 
 
 def worker(tool, name, repeat):
-    pts = dataset(name)
-    run_tool(tool, np.random.default_rng(0).random((50, 2)))  # import, compile / load cache
+    pts = prepare(tool, dataset(name))
+    run_tool(tool, prepare(tool, np.random.default_rng(0).random((50, 2))))  # import, warm up
     best = None
     first_mb = None
     for _ in range(repeat):
@@ -200,6 +234,7 @@ def worker(tool, name, repeat):
         del res
     best["added_mb"] = first_mb
     best["points_in"] = len(pts)
+    del pts
     print(json.dumps(best))
 
 
@@ -257,18 +292,20 @@ def table1(rows):
 
 def peers_table(results, datasets):
     lines = [
-        "| data | points | tool | seconds | × Triangle | memory added (MB) | triangles | "
+        "| data | points | tool | seconds | × Triangle | × CGAL | memory added (MB) | triangles | "
         "vertices used |",
-        "|---|---:|---|---:|---:|---:|---:|---:|",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
     ]
     for name in datasets:
         ref = results[(name, "triangle")].get("seconds")
-        for tool in TOOLS:
+        cg = results[(name, "cgal")].get("seconds")
+        for tool in tools_for(name):
             r = results[(name, tool)]
             if "error" in r:
-                lines.append(f"| {name} | | {tool} | failed: {r['error']} | | | | |")
+                lines.append(f"| {name} | | {tool} | failed: {r['error']} | | | | | |")
                 continue
             ratio = f"{r['seconds'] / ref:.2f}" if ref else ""
+            ratio += f" | {r['seconds'] / cg:.2f}" if cg else " | "
             lines.append(
                 f"| {name} | {r['points_in']:,} | {tool} | {r['seconds']:.3f} | {ratio} | "
                 f"{r['added_mb']:.0f} | {r['triangles']:,} | {r['vertices']:,} |"
@@ -303,18 +340,31 @@ def main():
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out")
+    ap.add_argument("--data", nargs="+", help="only these data sets (e.g. uniform_10M utm_10M)")
+    ap.add_argument("--no-extras", action="store_true", help="skip Table 1 and the start-up")
     a = ap.parse_args()
     if a.worker:
         worker(*a.worker, a.repeat)
         return
-    datasets = QUICK_DATASETS if a.quick else DATASETS
+    datasets = a.data or (QUICK_DATASETS if a.quick else DATASETS)
     results = {}
     for name in datasets:
-        for tool in TOOLS:
+        for tool in tools_for(name):
             # the slow peers once: they are 5 to 60 times slower, one call is precise enough
-            reps = a.repeat if tool in ("tinbuild", "tinbuild_1thread", "triangle") else 1
+            reps = a.repeat if tool in BIG_TOOLS else 1
             results[(name, tool)] = measure(tool, name, reps)
             print(name, tool, results[(name, tool)].get("seconds"), file=sys.stderr)
+    if a.no_extras:
+        load = os.getloadavg()[0]
+        text = (
+            f"Run {datetime.date.today()} on {platform.machine()}, {os.cpu_count()} cores, "
+            f"load average after {load:.2f}; best of {a.repeat}, each tool in its own process.\n\n"
+            f"{peers_table(results, datasets)}\n\n{stats_table(results, datasets)}\n"
+        )
+        print(text)
+        if a.out:
+            Path(a.out).write_text(text)
+        return
     sizes = [n for n, *_ in PAPER_TABLE1]
     t1 = [measure("tinbuild_paper", f"terrain_{n}", a.repeat) for n in sizes]
     t1_default = [measure("tinbuild", f"terrain_{n}", a.repeat) for n in sizes]
