@@ -406,6 +406,8 @@ def _read_clip(state: RunState):
 
 
 def _read_breaklines(state: RunState) -> list:
+    if not (state.job.breaklines or state.job.soft_breaklines):
+        return []  # the line readers import fiona, pyogrio, shapely: not for a run without lines
     from tinbuild.crs import crs_label, reproject_xy
     from tinbuild.io.lines_in import read_lines
 

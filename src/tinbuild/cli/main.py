@@ -32,6 +32,11 @@ log = logging.getLogger("tinbuild")
 _LIBRARY_ERROR_MODULES = {"fiona", "rasterio", "pyogrio", "laspy", "pyproj", "shapely"}
 
 
+#: tinbuild._jit.NOTICE (not imported: it imports numba): "compiling tinbuild's kernels once",
+#: shown unless -q, not a warning.
+_NOTICE = 25
+
+
 class _ClickEchoHandler(logging.Handler):
     """Log records to standard error through click (so CliRunner captures them too).
 
@@ -48,7 +53,8 @@ class _ClickEchoHandler(logging.Handler):
             msg = record.getMessage()
             if record.levelno == logging.WARNING:
                 self.warnings.append(msg)
-            if record.levelno < self.display_level:
+            notice = record.levelno == _NOTICE and self.display_level <= logging.WARNING
+            if record.levelno < self.display_level and not notice:
                 return
             if record.levelno >= logging.WARNING:
                 prefix = "Warning: " if record.levelno < logging.ERROR else "Error: "
@@ -70,7 +76,7 @@ def _setup_logging(quiet: bool, verbose: int) -> tuple[_ClickEchoHandler, tuple[
     handler = _ClickEchoHandler(level)
     old = (log.level, log.propagate)
     log.addHandler(handler)
-    log.setLevel(min(level, logging.WARNING))
+    log.setLevel(min(level, _NOTICE))
     log.propagate = False  # our handler is the only one that prints
     return handler, old
 

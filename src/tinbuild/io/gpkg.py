@@ -39,7 +39,7 @@ from itertools import islice
 
 import numpy as np
 
-from tinbuild._jit import jit
+from tinbuild._jit import jit, jit_inline
 from tinbuild.errors import OutputError
 
 __all__ = ["append_rows", "check_complete", "geometry_blobs"]
@@ -55,7 +55,7 @@ _KIND_TEXT4 = 2  # a 4-byte ASCII text (the edges' constraint: none / hard / sof
 # GeoPackage geometry blobs
 
 
-@jit
+@jit_inline
 def _put_u32_le(row, at, v):
     for k in range(4):
         row[at + k] = (v >> (8 * k)) & 0xFF
@@ -217,7 +217,7 @@ def _int_serial(v):
     return 6, 8
 
 
-@jit
+@jit_inline
 def _put_be(page, at, v, nbytes):
     for k in range(nbytes):
         page[at + nbytes - 1 - k] = (v >> np.int64(8 * k)) & 0xFF

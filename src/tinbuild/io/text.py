@@ -243,7 +243,7 @@ def _parse_number(buf, s, e, decimal_comma):
     return 0, (-v if neg else v)
 
 
-@jit
+@jit_inline
 def _note_bad(bad, nbad, lineno, code, arg, t0, t1):
     """Record bad line number ``nbad``: (line, code, arg, token start, token end)."""
     bad[nbad, 0] = lineno

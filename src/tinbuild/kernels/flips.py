@@ -134,7 +134,7 @@ def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
     when it had to be)."""
     while sp > 0:
         sp -= 1
-        t1 = stack[sp] >> 2
+        t1 = np.int32(stack[sp] >> 2)  # int32 like every other caller of flip(): one compile
         k1 = stack[sp] & 3
         e = te[t1, k1]
         t2 = ed[e, 3] if ed[e, 2] == t1 else ed[e, 2]

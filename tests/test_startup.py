@@ -1,0 +1,64 @@
+"""Start-up: the compile notice of a cold numba cache, and what a small run imports.
+
+SLOW: ``test_cold_cache_says_once_that_it_compiles`` compiles the quick start's kernels into an
+empty private cache (NUMBA_CACHE_DIR under tmp_path): about 10-40 s, the only such test.
+"""
+
+import glob
+import os
+import subprocess
+import sys
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")
+NOTICE = "compiling tinbuild's kernels once"
+
+
+def _command(tmp_path, *args, cache=None, debug_cache=False):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.path.join(REPO, "src") + os.pathsep + env.get("PYTHONPATH", "")
+    if cache is not None:
+        env["NUMBA_CACHE_DIR"] = str(cache)
+    env.pop("NUMBA_DEBUG_CACHE", None)
+    if debug_cache:
+        env["NUMBA_DEBUG_CACHE"] = "1"
+    return subprocess.run(
+        [sys.executable, "-m", "tinbuild.cli.main", *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+    )
+
+
+def test_cold_cache_says_once_that_it_compiles(tmp_path):
+    """SLOW (a cold compile). Cold: one notice line; warm: none and nothing recompiled; a module
+    whose cache entries are gone recompiles silently with -q and with the notice without."""
+    cache = tmp_path / "numba-cache"
+    cold = _command(tmp_path, MEUSE, "-o", "m.gpkg", cache=cache)
+    assert cold.returncode == 0, cold.stderr
+    notices = [line for line in cold.stderr.splitlines() if NOTICE in line]
+    assert len(notices) == 1, cold.stderr
+    assert "later runs load them from the cache" in notices[0]
+    assert not notices[0].startswith("Warning")
+
+    warm = _command(tmp_path, MEUSE, "-o", "m2.gpkg", cache=cache, debug_cache=True)
+    assert warm.returncode == 0, warm.stderr
+    assert NOTICE not in warm.stderr
+    assert "data loaded" in warm.stdout + warm.stderr
+    assert "data saved" not in warm.stdout + warm.stderr  # a second process does not recompile
+
+    def forget_ties():
+        gone = glob.glob(str(cache / "**" / "ties.*.nb[ic]"), recursive=True)
+        assert gone, sorted(os.listdir(cache))
+        for path in gone:
+            os.remove(path)
+
+    forget_ties()
+    quiet = _command(tmp_path, MEUSE, "-o", "m3.gpkg", "-q", cache=cache)
+    assert quiet.returncode == 0, quiet.stderr
+    assert quiet.stderr == ""
+    forget_ties()
+    again = _command(tmp_path, MEUSE, "-o", "m4.gpkg", cache=cache)
+    assert again.returncode == 0, again.stderr
+    assert NOTICE in again.stderr
