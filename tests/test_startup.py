@@ -62,3 +62,29 @@ def test_cold_cache_says_once_that_it_compiles(tmp_path):
     again = _command(tmp_path, MEUSE, "-o", "m4.gpkg", cache=cache)
     assert again.returncode == 0, again.stderr
     assert NOTICE in again.stderr
+
+
+def test_csv_without_crs_to_dem_imports_no_crs_or_vector_bindings(tmp_path):
+    """A CSV without CRS -> DEM needs rasterio and numba, not pyproj, fiona, pyogrio, shapely
+    or scipy.linalg (which numba's registries would import)."""
+    csv = tmp_path / "pts.csv"
+    csv.write_text("x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n5,5,2\n")
+    code = (
+        "import sys\n"
+        "from tinbuild.cli.main import main\n"
+        "try:\n"
+        f"    main([{str(csv)!r}, '-o', 'dem.tif', '--res', '1', '-q'])\n"
+        "except SystemExit as e:\n"
+        "    assert e.code == 0, e.code\n"
+        "mods = ('pyproj', 'fiona', 'pyogrio', 'shapely', 'scipy.linalg', 'rasterio', 'numba')\n"
+        "print('LOADED', ','.join(m for m in mods if m in sys.modules))\n"
+    )
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.path.join(REPO, "src") + os.pathsep + env.get("PYTHONPATH", "")
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env
+    )
+    assert out.returncode == 0, out.stderr
+    loaded = [line for line in out.stdout.splitlines() if line.startswith("LOADED")]
+    assert loaded == ["LOADED rasterio,numba"], out.stdout
+    assert (tmp_path / "dem.tif").exists()

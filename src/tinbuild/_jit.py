@@ -53,18 +53,21 @@ jit_inline = njit(cache=True, nogil=True, inline="always")
 #: not collected as one).
 NOTICE = 25
 
-#: Cold-compile CPU seconds of each kernel module's kernels, measured on the 2-core project
-#: machine (benchmarks/bench_startup.py); the notice adds those of the imported modules whose
-#: kernels are not in the cache yet.
+#: Rough cold-compile seconds of each module's kernels on the 2-core project machine (from the
+#: compile time of each kernel; the quick start's modules add up to about 25 s, the DEM's raster
+#: kernels 9 s more). The notice adds those of the imported modules that have nothing cached.
 COMPILE_SECONDS = {
-    "tinbuild.io.text": 2.0,
+    "tinbuild.io.text": 3.0,
     "tinbuild.kernels.sort": 2.0,
-    "tinbuild.kernels.sweep": 6.0,
+    "tinbuild.kernels.predicates": 6.0,
+    "tinbuild.kernels.flips": 3.0,
+    "tinbuild.kernels.sweep": 4.0,
     "tinbuild.kernels.ties": 1.0,
-    "tinbuild.kernels.raster": 6.0,
+    "tinbuild.kernels.raster": 9.0,
     "tinbuild.io.gpkg": 4.0,
     "tinbuild.io.shapefile": 2.0,
     "tinbuild.io.numtext": 2.0,
+    "tinbuild.kernels.merge": 4.0,
     "tinbuild.kernels.constrain": 8.0,
     "tinbuild.kernels.contours": 3.0,
     "tinbuild.kernels.trim": 1.0,

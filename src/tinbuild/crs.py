@@ -8,12 +8,11 @@ outside the CRS's area of use, degrees) return a warning string instead of raisi
 from __future__ import annotations
 
 import numpy as np
-from pyproj import CRS, Transformer
-from pyproj.enums import WktVersion
-from pyproj.exceptions import CRSError as _ProjCRSError
-from pyproj.exceptions import ProjError
 
 from tinbuild.errors import CRSError, opt
+
+# pyproj is imported on first need (_pyproj()): a run whose points have no CRS never imports it.
+CRS = Transformer = WktVersion = _ProjCRSError = ProjError = None
 
 __all__ = [
     "area_of_use_warning",
@@ -36,8 +35,19 @@ _US_FOOT = 1200.0 / 3937.0
 _FOOT = 0.3048
 
 
+def _pyproj() -> None:
+    """Bind this module's pyproj names (the import is paid once, by the first CRS)."""
+    global CRS, Transformer, WktVersion, _ProjCRSError, ProjError
+    if CRS is None:
+        from pyproj import CRS, Transformer
+        from pyproj.enums import WktVersion
+        from pyproj.exceptions import CRSError as _ProjCRSError
+        from pyproj.exceptions import ProjError
+
+
 def parse_crs(value, what: str = opt("crs")) -> CRS:
     """Parse anything :meth:`pyproj.CRS.from_user_input` accepts; raise CRSError quoting it."""
+    _pyproj()
     if isinstance(value, CRS):
         return value
     text = value.strip() if isinstance(value, str) else value
@@ -66,6 +76,7 @@ def crs_equal(a: CRS | None, b: CRS | None) -> bool:
     """Whether two CRSs are the same system (axis order ignored; ESRI vs EPSG WKT tolerated)."""
     if a is None or b is None:
         return a is None and b is None
+    _pyproj()
     if a == b:
         return True
     try:
@@ -82,6 +93,7 @@ def crs_equal(a: CRS | None, b: CRS | None) -> bool:
 
 def crs_to_esri_wkt(crs: CRS) -> str:
     """The CRS as ESRI WKT1, the dialect of shapefile ``.prj`` files."""
+    _pyproj()
     try:
         wkt = crs.to_wkt(WktVersion.WKT1_ESRI)
     except (_ProjCRSError, ProjError) as exc:
@@ -130,6 +142,7 @@ def looks_like_degrees(xy: np.ndarray, crs: CRS | None) -> bool:
 
 
 def _area_of_use(crs: CRS):
+    _pyproj()
     area = crs.area_of_use
     if area is None:
         auth = crs.to_authority(min_confidence=70)
@@ -153,6 +166,7 @@ def _lonlat_inside(lon: float, lat: float, area, margin: float) -> bool:
 
 
 def _centre_lonlat(crs: CRS, x: float, y: float) -> tuple[float, float]:
+    _pyproj()
     geodetic = crs.geodetic_crs
     transformer = Transformer.from_crs(crs, geodetic, always_xy=True)
     lon, lat = transformer.transform(x, y, errcheck=False)
@@ -167,6 +181,7 @@ def area_of_use_warning(xy: np.ndarray, crs: CRS, source: str) -> str | None:
     another length unit would put them inside, the warning says so. None when all is well or when
     the CRS has no area of use to check against.
     """
+    _pyproj()
     xy = np.asarray(xy, dtype=np.float64)
     if xy.size == 0:
         return None
@@ -222,6 +237,7 @@ def _beyond_area_of_use(out: np.ndarray, dst: CRS) -> np.ndarray:
     the area of use, projected and widened by its own width and height on each side, bounds
     where a point can sensibly land (a UTM point a zone or two away stays inside).
     """
+    _pyproj()
     horizontal = horizontal_crs(dst)
     area = horizontal.area_of_use
     if area is None or not horizontal.is_projected:
@@ -247,6 +263,7 @@ def reproject_xy(xy: np.ndarray, src: CRS, dst: CRS) -> np.ndarray:
 
     Raises CRSError if pyproj cannot build the transformation or a point does not convert.
     """
+    _pyproj()
     xy = np.asarray(xy, dtype=np.float64)
     try:
         transformer = Transformer.from_crs(horizontal_crs(src), horizontal_crs(dst), always_xy=True)
