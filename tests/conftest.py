@@ -1,4 +1,5 @@
 import csv
+import logging
 import sys
 from pathlib import Path
 
@@ -8,6 +9,12 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 
 DATA = Path(__file__).parent / "data"
+
+# The "compiling tinbuild's kernels once" notice (tinbuild._jit.NOTICE, level 25) depends on the
+# state of the numba cache, not on the test: in-process runs never show it, so that a fresh
+# checkout's first CLI test sees the same stderr as a warm one (tests/test_startup.py checks the
+# notice in its own processes).
+logging.getLogger("tinbuild").addFilter(lambda record: record.levelno != 25)
 ROBUSTNESS = DATA / "robustness"
 
 

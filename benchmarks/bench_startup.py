@@ -1,0 +1,186 @@
+"""Start-up: the tiny job against gdal_grid, the cold first runs, and where the imports go.
+
+    /work/venv/bin/python benchmarks/bench_startup.py [--repeat 5] [--batch 100] [--no-cold]
+
+Every figure is the wall time of its own process (best of ``--repeat``; the cold runs once each,
+in a private empty NUMBA_CACHE_DIR). The commands run the sources of this checkout
+(PYTHONPATH=src) with Python's bytecode cache enabled, as after ``pip install``. gdal_grid reads
+the same points through an OGR VRT over the CSV and writes the same grid (extent and size taken
+from tinbuild's DEM). Prints markdown tables with the ratios; run it on a quiet machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")
+IMPORTS = ("numpy", "numba", "rasterio", "pyproj", "fiona", "pyogrio", "scipy.linalg")
+
+
+def environment(cache: str | None = None) -> dict:
+    env = dict(os.environ, PYTHONPATH=os.path.join(REPO, "src"))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # an installed package has its .pyc files
+    env.pop("NUMBA_DEBUG_CACHE", None)
+    if cache is not None:
+        env["NUMBA_CACHE_DIR"] = cache
+    return env
+
+
+class Seconds(tuple):
+    """(wall, cpu) of child processes; cpu = their user + system time (steadier on a loaded
+    machine than the wall time)."""
+
+    def __add__(self, other):
+        return Seconds((self[0] + other[0], self[1] + other[1]))
+
+
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def timed(args: list[str], env: dict | None = None, cwd: str | None = None) -> Seconds:
+    t0, c0 = time.perf_counter(), _children_cpu()
+    proc = subprocess.run(args, env=env or environment(), cwd=cwd, capture_output=True, text=True)
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(args)} failed:\n{proc.stderr}")
+    return Seconds((wall, cpu))
+
+
+def fastest(runs) -> Seconds:
+    runs = list(runs)
+    return Seconds((min(r[0] for r in runs), min(r[1] for r in runs)))
+
+
+def best(args: list[str], repeat: int, **kw) -> Seconds:
+    timed(args, **kw)  # warm-up: caches, page cache
+    return fastest(timed(args, **kw) for _ in range(repeat))
+
+
+def tinbuild(*args: str) -> list[str]:
+    return [sys.executable, "-m", "tinbuild.cli.main", *args]
+
+
+def vrt(csv: str, folder: str) -> str:
+    """An OGR VRT that gdal_grid reads the CSV's x, y, elev (or z) through."""
+    layer = os.path.splitext(os.path.basename(csv))[0]
+    z = "elev" if "elev" in open(csv).readline() else "z"
+    path = os.path.join(folder, layer + ".vrt")
+    with open(path, "w") as f:
+        f.write(
+            f'<OGRVRTDataSource><OGRVRTLayer name="{layer}"><SrcDataSource>{csv}</SrcDataSource>'
+            f'<GeometryType>wkbPoint</GeometryType><GeometryField encoding="PointFromColumns" '
+            f'x="x" y="y" z="{z}"/></OGRVRTLayer></OGRVRTDataSource>'
+        )
+    return path
+
+
+def gdal_grid(csv: str, like: str, out: str, folder: str) -> list[str]:
+    """gdal_grid -a linear onto the grid of the DEM ``like``."""
+    import rasterio
+
+    with rasterio.open(like) as ds:
+        b, (h, w) = ds.bounds, ds.shape
+    layer = os.path.splitext(os.path.basename(csv))[0]
+    return ["gdal_grid", "-q", "-a", "linear", "-ot", "Float32", "-l", layer,
+            "-txe", repr(b.left), repr(b.right), "-tye", repr(b.top), repr(b.bottom),
+            "-outsize", str(w), str(h), vrt(csv, folder), out]  # fmt: skip
+
+
+def tiny(tmp: str, repeat: int) -> list[tuple]:
+    dem = os.path.join(tmp, "tiny.tif")
+    ours = best(tinbuild(MEUSE, "-o", dem, "--res", "40", "--overwrite"), repeat)
+    peer = best(gdal_grid(MEUSE, dem, os.path.join(tmp, "gg.tif"), tmp), repeat)
+    return [("tiny job: meuse.csv (155 points) -> 40 m DEM, warm, best of "
+             f"{repeat}", ours, "gdal_grid -a linear", peer)]  # fmt: skip
+
+
+def batch(tmp: str, n: int, repeat: int) -> list[tuple]:
+    folder = os.path.join(tmp, "batch")
+    os.makedirs(os.path.join(folder, "dem"))
+    rng = np.random.default_rng(7)
+    files = []
+    for i in range(n):
+        x, y = 1000.0 * i + rng.uniform(0, 1000, 155), rng.uniform(0, 1000, 155)
+        path = os.path.join(folder, f"t{i:03d}.csv")
+        np.savetxt(path, np.column_stack([x, y, 10 + np.sin(x / 90) * np.cos(y / 70)]),
+                   fmt="%.3f", delimiter=",", header="x,y,z", comments="")  # fmt: skip
+        files.append(path)
+    ours = best(tinbuild(*files, "--each", "-o", os.path.join(folder, "dem", "{stem}.tif"),
+                         "--res", "40", "--overwrite"), repeat)  # fmt: skip
+    calls = [gdal_grid(p, os.path.join(folder, "dem", os.path.basename(p)[:-4] + ".tif"),
+                       os.path.join(folder, os.path.basename(p)[:-4] + "_gg.tif"), folder)
+             for p in files]  # fmt: skip
+
+    def all_calls() -> Seconds:
+        total = Seconds((0.0, 0.0))
+        for c in calls:
+            total = total + timed(c)
+        return total
+
+    all_calls()
+    peer = fastest(all_calls() for _ in range(max(1, repeat // 2)))
+    return [(f"{n} tiny CSVs -> DEMs, one --each call", ours, f"{n} gdal_grid calls", peer)]
+
+
+def cold(tmp: str) -> list[tuple]:
+    cache = os.path.join(tmp, "numba-cache")
+    env = environment(cache)
+    first = timed(tinbuild(MEUSE, "-o", os.path.join(tmp, "q.gpkg")), env=env)
+    dem = timed(tinbuild(MEUSE, "-o", os.path.join(tmp, "q.tif"), "--res", "40"), env=env)
+    warm = timed(tinbuild(MEUSE, "-o", os.path.join(tmp, "q2.gpkg")), env=env)
+    shutil.rmtree(cache, ignore_errors=True)
+    return [
+        ("quick start meuse.csv -> TIN .gpkg, empty numba cache", first, "the same, warm", warm),
+        ("then the first DEM (its kernels compile)", dem, "target", Seconds((10.0, 10.0))),
+    ]
+
+
+def imports(repeat: int) -> list[tuple]:
+    bare = best([sys.executable, "-c", "pass"], repeat)
+    rows = [("python -c pass", bare, "", None)]
+    for name in IMPORTS:
+        wall = best([sys.executable, "-c", f"import {name}"], repeat)
+        rows.append((f"import {name} (incl. interpreter)", wall, "", None))
+    rows.append(("tinbuild --help", best(tinbuild("--help"), repeat), "", None))
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--batch", type=int, default=100, help="files in the batch row (0: none)")
+    ap.add_argument("--no-cold", action="store_true", help="skip the cold-cache rows")
+    opts = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench-startup-") as tmp:
+        rows = tiny(tmp, opts.repeat)
+        if opts.batch:
+            rows += batch(tmp, opts.batch, opts.repeat)
+        if not opts.no_cold:
+            rows += cold(tmp)
+        print("| work | tinbuild s (CPU s) | peer | peer s (CPU s) | ratio (CPU) |")
+        print("|---|---:|---|---:|---:|")
+        for name, ours, peer, theirs in rows:
+            ratio = f"{ours[0] / theirs[0]:.1f}× ({ours[1] / theirs[1]:.1f}×)"
+            print(f"| {name} | {ours[0]:.2f} ({ours[1]:.2f}) | {peer} | {theirs[0]:.2f} "
+                  f"({theirs[1]:.2f}) | {ratio} |")  # fmt: skip
+        print()
+        print("| import (own process) | s (CPU s) |")
+        print("|---|---:|")
+        for name, s, _, _ in imports(opts.repeat):
+            print(f"| {name} | {s[0]:.2f} ({s[1]:.2f}) |")
+
+
+if __name__ == "__main__":
+    main()
