@@ -1,4 +1,4 @@
-"""A CRS without an authority code (an ESRI WKT, as in autzen_trim.laz) is identified by a
+"""Tiles: a CRS without an authority code (an ESRI WKT, as in autzen_trim.laz) is identified by a
 search of PROJ's database, 0.2-0.35 s a time. A batch of tiles paid it five times per tile (the
 area-of-use check, the unit note, the log's label, the DEM's CRS string): 24 tiles of a 600 kB
 file took 47 s. It is now identified once per process and definition."""
@@ -51,3 +51,18 @@ def test_tiles_identify_an_esri_crs_once_per_process_not_per_tile(tmp_path, monk
     for tile in plan.tiles[1:3]:
         assert run_tile(tile)["status"] == "done"
     assert len(calls) == after_one, calls[after_one:]  # the next tiles never again
+
+
+def test_a_tile_keeps_the_compile_notice_at_the_default_level(monkeypatch):
+    # a tile kept warnings only, so a batch on a cold cache compiled in silence
+    import logging
+
+    from tinbuild import _jit, tiles
+
+    monkeypatch.setattr(logging.getLogger("tinbuild"), "filters", [])  # (conftest hides it)
+
+    with tiles._captured(logging.WARNING) as records:
+        logging.getLogger("tinbuild").log(_jit.NOTICE, "compiling tinbuild's kernels once")
+        logging.getLogger("tinbuild").info("an info line")
+    assert records == [(_jit.NOTICE, "compiling tinbuild's kernels once")]
+    assert tiles._NOTICE == _jit.NOTICE

@@ -10,12 +10,11 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from pyproj import CRS, Transformer
-from pyproj.enums import WktVersion
-from pyproj.exceptions import CRSError as _ProjCRSError
-from pyproj.exceptions import ProjError
 
 from tinbuild.errors import CRSError, opt
+
+# pyproj is imported on first need (_pyproj()): a run whose points have no CRS never imports it.
+CRS = Transformer = WktVersion = _ProjCRSError = ProjError = None
 
 __all__ = [
     "area_of_use_warning",
@@ -58,17 +57,30 @@ def _authority(crs: CRS, min_confidence: int):
 def parse_text(text: str) -> CRS:
     """A CRS from its text, parsed once per process (a WKT takes PROJ about 0.1 s; every tile of
     a batch reads the same one). pyproj's CRS objects are immutable, so sharing one is safe."""
+    _pyproj()
     return CRS.from_user_input(text)
 
 
 @functools.lru_cache(maxsize=64)
 def wkt_crs(text: str) -> CRS:
     """``CRS.from_wkt(text)``, parsed once per process (a file's CRS record, read by every tile)."""
+    _pyproj()
     return CRS.from_wkt(text)
+
+
+def _pyproj() -> None:
+    """Bind this module's pyproj names (the import is paid once, by the first CRS)."""
+    global CRS, Transformer, WktVersion, _ProjCRSError, ProjError
+    if CRS is None:
+        from pyproj import CRS, Transformer
+        from pyproj.enums import WktVersion
+        from pyproj.exceptions import CRSError as _ProjCRSError
+        from pyproj.exceptions import ProjError
 
 
 def parse_crs(value, what: str = opt("crs")) -> CRS:
     """Parse anything :meth:`pyproj.CRS.from_user_input` accepts; raise CRSError quoting it."""
+    _pyproj()
     if isinstance(value, CRS):
         return value
     text = value.strip() if isinstance(value, str) else value
@@ -99,6 +111,7 @@ def crs_equal(a: CRS | None, b: CRS | None) -> bool:
     """Whether two CRSs are the same system (axis order ignored; ESRI vs EPSG WKT tolerated)."""
     if a is None or b is None:
         return a is None and b is None
+    _pyproj()
     if a == b:
         return True
     try:
@@ -115,6 +128,7 @@ def crs_equal(a: CRS | None, b: CRS | None) -> bool:
 
 def crs_to_esri_wkt(crs: CRS) -> str:
     """The CRS as ESRI WKT1, the dialect of shapefile ``.prj`` files."""
+    _pyproj()
     try:
         wkt = crs.to_wkt(WktVersion.WKT1_ESRI)
     except (_ProjCRSError, ProjError) as exc:
@@ -163,6 +177,7 @@ def looks_like_degrees(xy: np.ndarray, crs: CRS | None) -> bool:
 
 
 def _area_of_use(crs: CRS):
+    _pyproj()
     area = crs.area_of_use
     if area is None:
         auth = _authority(crs, 70)
@@ -186,6 +201,7 @@ def _lonlat_inside(lon: float, lat: float, area, margin: float) -> bool:
 
 
 def _centre_lonlat(crs: CRS, x: float, y: float) -> tuple[float, float]:
+    _pyproj()
     geodetic = crs.geodetic_crs
     transformer = Transformer.from_crs(crs, geodetic, always_xy=True)
     lon, lat = transformer.transform(x, y, errcheck=False)
@@ -200,6 +216,7 @@ def area_of_use_warning(xy: np.ndarray, crs: CRS, source: str) -> str | None:
     another length unit would put them inside, the warning says so. None when all is well or when
     the CRS has no area of use to check against.
     """
+    _pyproj()
     xy = np.asarray(xy, dtype=np.float64)
     if xy.size == 0:
         return None
@@ -255,6 +272,7 @@ def _beyond_area_of_use(out: np.ndarray, dst: CRS) -> np.ndarray:
     the area of use, projected and widened by its own width and height on each side, bounds
     where a point can sensibly land (a UTM point a zone or two away stays inside).
     """
+    _pyproj()
     horizontal = horizontal_crs(dst)
     area = horizontal.area_of_use
     if area is None or not horizontal.is_projected:
@@ -280,6 +298,7 @@ def reproject_xy(xy: np.ndarray, src: CRS, dst: CRS) -> np.ndarray:
 
     Raises CRSError if pyproj cannot build the transformation or a point does not convert.
     """
+    _pyproj()
     xy = np.asarray(xy, dtype=np.float64)
     try:
         transformer = Transformer.from_crs(horizontal_crs(src), horizontal_crs(dst), always_xy=True)

@@ -42,6 +42,9 @@ __all__ = ["Batch", "Tile", "TilePlan", "plan_tiles", "run_tile", "run_tiles"]
 
 log = logging.getLogger("tinbuild")
 
+#: tinbuild._jit.NOTICE ("compiling tinbuild's kernels once"; not imported: it imports numba).
+_NOTICE = 25
+
 #: The first buffer of ``buffer="auto"``, in typical point spacings of the collection.
 AUTO_SPACINGS = 8.0
 
@@ -430,8 +433,9 @@ def _captured(level: int):
     """The ``tinbuild`` logger's records, kept (not shown) while a tile runs."""
     saved = (log.handlers[:], log.level, log.propagate)
     records: list = []
+    level = min(level, _NOTICE)  # the compile notice too (tinbuild._jit.NOTICE)
     log.handlers = [_Records(records, level)]
-    log.setLevel(min(level, logging.WARNING))
+    log.setLevel(level)
     log.propagate = False
     try:
         yield records
@@ -770,7 +774,7 @@ def _report_tile(s: dict, done: int, total: int, seen: set) -> None:
     """A finished tile in the log: its records (each warning once per batch), a progress line,
     its failure or lack of certificate."""
     for level, message in s["log"]:
-        if level >= logging.WARNING:
+        if level >= _NOTICE:  # warnings, and the compile notice of each worker, once a batch
             if message in seen:
                 continue
             seen.add(message)
