@@ -75,6 +75,7 @@ class Tile:
     cap: float  # the largest buffer "auto" tries
     log_level: int = logging.WARNING  # what the tile's log keeps
     names: Any = None  # names(param) for messages (a module-level function: picklable)
+    bins: Any = None  # tinbuild.io.bins.TileBins: its points, binned once for the batch
 
 
 @dataclass
@@ -490,40 +491,94 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
 
 class _Points:
     """A tile's points, read once for a window that its first buffers fit in (twice the
-    first), and again only for a larger one: a LAZ file decompresses whole, so a second read
-    costs as much as the first, and points are cheap to hold (24 bytes) next to a TIN."""
+    first: :func:`_read_box`), and again only for a larger one. They come from the tile's
+    bins (:mod:`tinbuild.io.bins`: each input decompressed once for the batch), or from the
+    inputs for a window beyond the bins (a LAZ file decompresses whole)."""
 
     def __init__(self, tile: Tile):
         self.tile, self.box, self.cloud = tile, None, None
 
     def job(self, job: Job, window, buffer: float) -> Job:
         """``job`` reading this ``window``'s points from the memory copy."""
-        from tinbuild.certify import grow, inside
+        from tinbuild.certify import inside
         from tinbuild.io.lidar import in_window
 
         if self.box is None or not inside(window, self.box):
-            tile = self.tile
-            far = buffer if tile.buffer != "auto" else min(
-                max(buffer, 2.0 * _first_buffer(tile)), tile.cap)  # fmt: skip
-            self.box = grow(tile.core, far)
-            self.cloud = _read(tile.job, self.box)
+            self.box = _read_box(self.tile, buffer)
+            self.cloud = _read(self.tile, self.box)
         xyz = self.cloud.xyz
         return job.replace(inputs=(), points=xyz[in_window(xyz, window)], crs=self.cloud.crs,
                            input_format=None, x=None, y=None, z=None, classes=None,
-                           skip_bad_rows=False, window=window)  # fmt: skip
+                           returns="all", layer=None, skip_bad_rows=False,
+                           window=window)  # fmt: skip
 
 
-def _read(job: Job, window):
-    """The inputs' points inside ``window`` (the pipeline's read, once per tile)."""
+def _read_box(tile: Tile, buffer: float) -> tuple:
+    """The box a tile reads for an attempt with ``buffer``: with ``auto`` at least twice the
+    first buffer (its first growths fit in it), at most the cap."""
+    from tinbuild.certify import grow
+
+    far = buffer if tile.buffer != "auto" else min(max(buffer, 2.0 * _first_buffer(tile)),
+                                                   tile.cap)  # fmt: skip
+    return grow(tile.core, far)
+
+
+def _reader_options(job: Job, las_only: bool = False) -> dict:
+    """The job's options for the point readers (``las_only``: those of :func:`read_las`)."""
+    classes = job.classes if job.classes in (None, "all") else list(job.classes)
+    options = {"classes": classes, "returns": job.returns, "skip_bad_rows": job.skip_bad_rows}
+    if not las_only:
+        options.update(input_format=job.input_format, x=job.x, y=job.y, z=job.z,
+                       layer=job.layer)  # fmt: skip
+    return options
+
+
+def _read(tile: Tile, window):
+    """The inputs' points inside ``window``: from the tile's bins where they hold it, else
+    the pipeline's read."""
+    from tinbuild.certify import inside
     from tinbuild.io.readers import read_points
 
-    cloud = read_points(list(job.inputs), input_format=job.input_format, x=job.x, y=job.y,
-                        z=job.z, classes=list(job.classes) if job.classes else None,
-                        skip_bad_rows=job.skip_bad_rows, crs=job.crs, window=window)  # fmt: skip
+    job, bins, where = tile.job, tile.bins, " ".join(f"{v:.12g}" for v in window)
+    if bins is not None and inside(window, bins.box):
+        from types import SimpleNamespace
+
+        from tinbuild.io.bins import load
+
+        xyz = load(bins, window, _reader_options(job, las_only=True))
+        log.info("read %d points inside %s from the tile's bins", len(xyz), where)
+        return SimpleNamespace(xyz=xyz, crs=bins.crs)
+    if bins is not None:
+        log.info("the window %s reaches beyond the tile's bins: reading the inputs", where)
+    cloud = read_points(list(job.inputs), crs=job.crs, window=window, **_reader_options(job))
     for message in cloud.warnings:
         log.warning("%s", message)
-    log.info("read %d points inside %s", len(cloud.xyz), " ".join(f"{v:.12g}" for v in window))
+    log.info("read %d points inside %s", len(cloud.xyz), where)
     return cloud
+
+
+@contextlib.contextmanager
+def _binned(plan: TilePlan, jobs: int, cancel):
+    """``plan`` with every tile's bins (:func:`tinbuild.io.bins.binned`: each input read once,
+    in ``jobs`` processes), removed on leaving. A single tile reads its inputs itself."""
+    from tinbuild.io.bins import binned
+
+    if len(plan.tiles) < 2:
+        yield plan
+        return
+    job = plan.tiles[0].job
+    boxes = [_read_box(t, _first_buffer(t)) for t in plan.tiles]
+    with binned(job.inputs, boxes, _reader_options(job), crs=job.crs, jobs=jobs, cancel=cancel,
+                near=job.outputs[0]) as done:  # fmt: skip
+        for message in done.warnings:
+            log.warning("%s", message)
+        for message in done.notes:
+            log.info("%s", message)
+        log.info("read %d points of %d input(s) into the bins of %d tiles in %.2f s",
+                 done.points, len(job.inputs), len(plan.tiles), done.seconds)  # fmt: skip
+        tiles = [dataclasses.replace(t, bins=b) for t, b in zip(plan.tiles, done.tiles,
+                                                                strict=True)]  # fmt: skip
+        yield dataclasses.replace(plan, tiles=tiles)
 
 
 def _next(tile: Tile, cert, buffer: float):
@@ -626,9 +681,15 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None) -> Batc
     info) with its own log records; a failed tile does not stop the others. ``cancel`` (a
     callable) stops starting new tiles: :class:`~tinbuild.errors.Cancelled` is raised once the
     running ones finished, with the :class:`Batch` so far as its ``batch``. ``names(param)``
-    names the parameters in messages (a module-level function, for the workers)."""
+    names the parameters in messages (a module-level function, for the workers). First every
+    input is read once into the tiles' bins (:func:`_binned`), removed afterwards."""
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ParameterError("jobs", f"{opt('jobs')} must be a whole number >= 1, not {jobs!r}")
+    with _binned(plan, jobs, cancel) as plan:  # tileread: the inputs read once, into bins
+        return _run_tiles(plan, jobs=jobs, cancel=cancel, names=names)
+
+
+def _run_tiles(plan: TilePlan, *, jobs: int, cancel, names) -> Batch:
     t0 = time.perf_counter()
     batch = Batch(plan=plan)
     if names is not None:

@@ -299,9 +299,11 @@ def _field(pts, name: str) -> np.ndarray:
     return np.zeros(len(pts), np.uint8)
 
 
-def _read_records(fh, n: int):
+def _read_records(fh, n: int, keep=None):
     """(header, xyz (n, 3), {field: (n,) uint8} of :data:`_FIELDS`) of the first ``n`` points
-    (-1: all) of an open file, read (and decompressed) a bounded number of points at a time."""
+    (-1: all) of an open file, read (and decompressed) a bounded number of points at a time.
+    ``keep(xyz, fields)``: the (n,) bool mask of each chunk's points to keep (None: all), so
+    that only one chunk and the points kept are held at a time."""
     import laspy
 
     parts = []
@@ -312,10 +314,16 @@ def _read_records(fh, n: int):
             pts = reader.read_points(min(left, CHUNK_POINTS))
             if len(pts) == 0:
                 break
+            left -= len(pts)
             with np.errstate(over="ignore", invalid="ignore"):
                 xyz = [np.asarray(getattr(pts, c), dtype=np.float64) for c in "xyz"]
-            parts.append((xyz, [_field(pts, name) for name in _FIELDS]))
-            left -= len(pts)
+            fields = [_field(pts, name) for name in _FIELDS]
+            del pts
+            if keep is not None:
+                mask = keep(np.column_stack(xyz), dict(zip(_FIELDS, fields, strict=True)))
+                if not mask.all():
+                    xyz, fields = [v[mask] for v in xyz], [v[mask] for v in fields]
+            parts.append((xyz, fields))
     if not parts:
         return header, np.empty((0, 3)), {name: np.empty(0, np.uint8) for name in _FIELDS}
     xyz = np.column_stack([np.concatenate([p[0][k] for p in parts]) for k in range(3)])
@@ -323,8 +331,9 @@ def _read_records(fh, n: int):
     return header, xyz, fields
 
 
-def _read_file(fh, size: int, path: str, skip_bad_rows: bool):
-    """(header, xyz, classification, warnings) of an open LAS/LAZ file."""
+def _read_file(fh, size: int, path: str, skip_bad_rows: bool, keep=None):
+    """(header, xyz, fields, warnings) of an open LAS/LAZ file (``keep``: see
+    :func:`_read_records`)."""
     from laspy.errors import LaspyException
 
     lay = check_layout(fh, size, path)
@@ -334,7 +343,7 @@ def _read_file(fh, size: int, path: str, skip_bad_rows: bool):
     log.addHandler(catcher)
     try:
         fh.seek(0)
-        header, xyz, cls = _read_records(fh, n)
+        header, xyz, cls = _read_records(fh, n, keep)
     except (LaspyException, OSError, ValueError, EOFError) as exc:
         raise InputError(f"{path}: not a readable LAS/LAZ file ({first_line(exc)})") from None
     except LazrsError as exc:  # the decompressor ran out of data, or met nonsense
@@ -353,23 +362,26 @@ def _read_file(fh, size: int, path: str, skip_bad_rows: bool):
 NOISE_CLASSES = (7, 18)
 
 
-def _default_filter(fields) -> tuple[np.ndarray, list[str]]:
-    """The points kept by default: no noise class, not withheld, not overlap; what went."""
+_DEFAULT_OUT = ("noise (class 7/18)", "withheld", "overlap")
+
+
+def _default_mask(fields) -> tuple[np.ndarray, tuple]:
+    """The points kept by default (no noise class, not withheld, not overlap) and how many of
+    each of :data:`_DEFAULT_OUT` went."""
     cls = fields["classification"]
     noise = np.isin(cls, np.asarray(NOISE_CLASSES, dtype=cls.dtype))
     withheld = fields["withheld"] != 0
     overlap = (fields["overlap"] != 0) & ~noise & ~withheld
     withheld &= ~noise
-    said = [
-        f"{int(k):,} {what}"
-        for k, what in (
-            (noise.sum(), "noise (class 7/18)"),
-            (withheld.sum(), "withheld"),
-            (overlap.sum(), "overlap"),
-        )  # fmt: skip
-        if k
-    ]
-    return ~(noise | withheld | overlap), said
+    return ~(noise | withheld | overlap), (int(noise.sum()), int(withheld.sum()),
+                                            int(overlap.sum()))  # fmt: skip
+
+
+def _default_note(path: str, counts) -> list[str]:
+    said = [f"{k:,} {what}" for k, what in zip(counts, _DEFAULT_OUT, strict=True) if k]
+    if not said:
+        return []
+    return [f"{path}: left out {', '.join(said)} point(s) by default (--classes all keeps them)"]
 
 
 def _return_filter(fields, returns: str) -> np.ndarray:
@@ -380,22 +392,26 @@ def _return_filter(fields, returns: str) -> np.ndarray:
     return np.ones(len(fields["return_number"]), dtype=bool)
 
 
+def _filter_mask(fields, classes, returns) -> tuple[np.ndarray, tuple]:
+    """(the points the class and return filters keep, the default filter's counts)."""
+    counts = (0, 0, 0)
+    if classes is None:
+        keep, counts = _default_mask(fields)
+    elif classes == "all":
+        keep = np.ones(len(fields["classification"]), dtype=bool)
+    else:
+        cls = fields["classification"]
+        keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
+    return keep & _return_filter(fields, returns), counts
+
+
 def _class_filter(path: str, xyz, fields, classes, returns="all", may_empty=False):
     """(kept xyz, number filtered out, info lines). ``classes``: None (the default: noise,
     withheld and overlap points left out), ``"all"`` or the codes to keep; no point left is an
     error listing the classes present."""
     cls = fields["classification"]
-    notes = []
-    if classes is None:
-        keep, said = _default_filter(fields)
-        if said:
-            notes.append(f"{path}: left out {', '.join(said)} point(s) by default "
-                         "(--classes all keeps them)")  # fmt: skip
-    elif classes == "all":
-        keep = np.ones(len(cls), dtype=bool)
-    else:
-        keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
-    keep &= _return_filter(fields, returns)
+    keep, counts = _filter_mask(fields, classes, returns)
+    notes = _default_note(path, counts)
     if not keep.any() and may_empty:  # a tile's window may hold none of the classes
         return xyz[keep], int(len(keep)), notes
     if not keep.any():
@@ -462,6 +478,63 @@ def _outside(path: str, window):
     return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem, warnings=warnings)
 
 
+def las_info(path: str) -> FilePoints:
+    """A LAS/LAZ file's header as a FilePoints: its CRS, and the corners of its header bounds
+    as the points (nothing else read)."""
+    import laspy
+    from laspy.errors import LaspyException
+
+    try:
+        with laspy.open(path) as reader:
+            h = reader.header
+            crs, problem, warnings = header_crs(h, path)
+            corners = np.array([h.mins, h.maxs], dtype=np.float64)
+    except (LaspyException, OSError, ValueError, EOFError) as exc:
+        raise InputError(f"{path}: not a readable LAS/LAZ file ({first_line(exc)})") from None
+    return FilePoints(xyz=corners, crs=crs, crs_problem=problem, warnings=warnings)
+
+
+def is_copc(path: str) -> bool:
+    """Whether ``path`` is a COPC file (LAS 1.4 whose first VLR is the COPC info record)."""
+    try:
+        with open(path, "rb") as fh:
+            lay = _parse_header(fh.read(375), os.fstat(fh.fileno()).st_size)
+            if lay is None or not lay.compressed or lay.n_vlrs < 1:
+                return False
+            fh.seek(lay.header_size)
+            head = fh.read(_VLR_HEADER)
+    except OSError:
+        return False
+    return (
+        len(head) == _VLR_HEADER
+        and head[2:18].rstrip(b"\0") == b"copc"
+        and (_u("H", head, 18) == 1)
+    )
+
+
+def _read_copc(path: str, window):
+    """(header, xyz, fields) of the points of a COPC file in ``window``: only the octree
+    nodes that meet it are decompressed (laspy's CopcReader)."""
+    import laspy
+    from laspy.copc import Bounds
+    from laspy.errors import LaspyException
+
+    try:
+        with laspy.CopcReader.open(path) as reader:
+            header = reader.header
+            pad = np.asarray(header.scales[:2], dtype=np.float64)  # a unit of the file's grid
+            box = Bounds(mins=np.array(window[:2], dtype=np.float64) - pad,
+                         maxs=np.array(window[2:], dtype=np.float64) + pad)  # fmt: skip
+            pts = reader.query(bounds=box)
+    except (LaspyException, LazrsError, OSError, ValueError, EOFError) as exc:
+        raise InputError(f"{path}: not a readable COPC file ({first_line(exc)})") from None
+    with np.errstate(over="ignore", invalid="ignore"):
+        xyz = np.column_stack([np.asarray(getattr(pts, c), dtype=np.float64) for c in "xyz"])
+    fields = {name: _field(pts, name) for name in _FIELDS}
+    inside = in_window(xyz, window)
+    return header, xyz[inside], {k: v[inside] for k, v in fields.items()}
+
+
 def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, returns="all",
              window=None):  # fmt: skip
     """Read one LAS/LAZ file (or ``stream``) into a FilePoints.
@@ -470,30 +543,33 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, retur
     uncompressed file that holds fewer points than its header declares is an error, or with
     ``skip_bad_rows`` the points that are there with a warning naming both counts. With
     ``window`` (xmin, ymin, xmax, ymax; a file only) only the points inside it are kept, before
-    the class filter (a file whose header bounds miss it is not read at all; a window may hold
-    no point, and none of the ``classes``).
+    the class filter: a file whose header bounds miss it is not read at all, a COPC file
+    (:func:`is_copc`) decompresses only the octree nodes that meet it, any other is read in
+    chunks that keep only the window's points; a window may hold no point, and none of the
+    ``classes``.
     """
-    if window is not None and stream is None:
+    windowed = window is not None and stream is None
+    if windowed:
         missed = _outside(path, window)
         if missed is not None:
             return missed
     if stream is not None:
         data = stream.read()
         header, xyz, cls, warnings = _read_file(io.BytesIO(data), len(data), path, skip_bad_rows)
+    elif windowed and is_copc(path):
+        (header, xyz, cls), warnings = _read_copc(path, window), []
     else:
         with open(path, "rb") as fh:
             size = os.fstat(fh.fileno()).st_size
-            header, xyz, cls, warnings = _read_file(fh, size, path, skip_bad_rows)
-    if xyz.shape[0] == 0:
+            keep = (lambda xyz, _: in_window(xyz, window)) if windowed else None
+            header, xyz, cls, warnings = _read_file(fh, size, path, skip_bad_rows, keep)
+    if xyz.shape[0] == 0 and not windowed:
         raise InputError(f"{path}: the LAS file holds no points")
-    if window is not None and stream is None:
-        inside = in_window(xyz, window)
-        xyz, cls = xyz[inside], {k: v[inside] for k, v in cls.items()}
-        if not len(xyz):
-            crs, problem, crs_warnings = header_crs(header, path)
-            return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem,
-                              warnings=crs_warnings + warnings)  # fmt: skip
-    xyz, n_filtered, notes = _class_filter(path, xyz, cls, classes, returns, window is not None)
+    if windowed and not len(xyz):
+        crs, problem, crs_warnings = header_crs(header, path)
+        return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem,
+                          warnings=crs_warnings + warnings)  # fmt: skip
+    xyz, n_filtered, notes = _class_filter(path, xyz, cls, classes, returns, windowed)
     _check_coordinates(path, xyz, header)
     crs, problem, crs_warnings = header_crs(header, path)
     return FilePoints(
@@ -505,3 +581,33 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, retur
         n_filtered=n_filtered,
         notes=notes,
     )
+
+
+def scan_las(path: str, visit, *, classes=None, skip_bad_rows=False, returns="all"):
+    """Read a LAS/LAZ file chunk by chunk, handing each chunk's points that the class and
+    return filters keep to ``visit(xyz)`` (in file order; one chunk is held at a time). Returns
+    the file's FilePoints without points: its CRS, warnings, notes and counts."""
+    filtered, counts, box = [0], np.zeros(3, np.int64), []
+
+    def keep(xyz, fields):
+        mask, out = _filter_mask(fields, classes, returns)
+        counts[:] += out
+        filtered[0] += int(len(mask) - mask.sum())
+        xyz = xyz[mask] if not mask.all() else xyz
+        if not all_usable(xyz):
+            _check_coordinates(path, xyz, box[0])
+        if len(xyz):
+            visit(np.ascontiguousarray(xyz))
+        return np.zeros(len(mask), dtype=bool)
+
+    with open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        lay = check_layout(fh, size, path)
+        box.append(lay)  # its scales and offsets, for a coordinate error's message
+        header, _, _, warnings = _read_file(fh, size, path, skip_bad_rows, keep)
+    if header.point_count == 0:
+        raise InputError(f"{path}: the LAS file holds no points")
+    crs, problem, crs_warnings = header_crs(header, path)
+    return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem,
+                      warnings=crs_warnings + warnings, n_filtered=filtered[0],
+                      notes=_default_note(path, counts.tolist()))  # fmt: skip

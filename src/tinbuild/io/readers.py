@@ -216,15 +216,20 @@ def _fill_missing_crs(sources, src_crs, distinct, target, warnings) -> None:
         )
 
 
-def _merge(sources, files, src_crs, target, warnings):
-    """(xyz, source_of_row): every input's rows, reprojected to ``target`` where given, in
-    input order; each input's CRS is first checked against its coordinates."""
+def _area_warnings(sources, files, src_crs, warnings) -> None:
+    """Each input's CRS checked against its coordinates (the centre of their extent)."""
     for path, fp, c in zip(sources, files, src_crs, strict=True):
         if c is None or fp.xyz.shape[0] == 0:
             continue
         message = crsmod.area_of_use_warning(fp.xyz[:, :2], c, path)
         if message is not None:
             warnings.append(message)
+
+
+def _merge(sources, files, src_crs, target, warnings):
+    """(xyz, source_of_row): every input's rows, reprojected to ``target`` where given, in
+    input order; each input's CRS is first checked against its coordinates."""
+    _area_warnings(sources, files, src_crs, warnings)
     xyz_parts = []
     for fp, c in zip(files, src_crs, strict=True):
         xyz = fp.xyz
@@ -273,6 +278,40 @@ def _degree_range(xyz) -> bool:
     """Longitudes in -180..360 (both conventions) and latitudes in -90..90."""
     x, y = xyz[:, 0], xyz[:, 1]
     return bool(x.min() >= -180 and x.max() <= 360 and np.abs(y).max() <= 90)
+
+
+def _reconcile(sources, files, override, target, warnings):
+    """(the CRS of each input, the points' CRS): see :func:`read_points`."""
+    src_crs = _source_crss(sources, files, override, warnings)
+    distinct = _distinct_crss(sources, src_crs, target, warnings)
+    _fill_missing_crs(sources, src_crs, distinct, target, warnings)
+    return src_crs, target if target is not None else (distinct[0] if distinct else None)
+
+
+def read_input(path: str, *, input_format=None, x=None, y=None, z=None, classes=None,
+               skip_bad_rows=False, layer=None, returns="all") -> FilePoints:  # fmt: skip
+    """One input file's points, as its reader gives them (no CRS handling: see
+    :func:`reconcile`)."""
+    fmt = detect_format(path, input_format)
+    fp = _read_one(path, fmt, x=x, y=y, z=z, classes=_check_classes(classes), stdin=None,
+                   skip_bad_rows=skip_bad_rows, layer=layer, returns=returns)  # fmt: skip
+    fp.warnings = _ignored_column_options(path, fmt, x, y, z) + fp.warnings
+    return fp
+
+
+def reconcile(sources, files, *, crs=None) -> tuple:
+    """``(crs, warnings)`` of the inputs ``sources`` whose readers gave ``files`` (FilePoints;
+    their ``xyz`` may be any points spanning each file's extent, e.g. its corners), as
+    :func:`read_points` finds them: ``crs`` overrides, different CRSs are a CRSError, the
+    coordinates are checked against each CRS's area of use and for degrees."""
+    warnings: list[str] = []
+    override = _parse_crs_option(crs, "--crs", "crs")
+    src_crs, final_crs = _reconcile(sources, files, override, None, warnings)
+    _area_warnings(sources, files, src_crs, warnings)
+    xyz = np.concatenate([fp.xyz for fp in files]) if files else np.empty((0, 3))
+    named = [p for p, fp in zip(sources, files, strict=True) if fp.degrees_by_name]
+    _unit_notes(xyz, final_crs, warnings, named)
+    return final_crs, warnings
 
 
 def read_points(
@@ -339,9 +378,7 @@ def read_points(
         warnings.extend(fp.warnings)
         files.append(fp)
 
-    src_crs = _source_crss(sources, files, override, warnings)
-    distinct = _distinct_crss(sources, src_crs, target, warnings)
-    _fill_missing_crs(sources, src_crs, distinct, target, warnings)
+    src_crs, final_crs = _reconcile(sources, files, override, target, warnings)
     xyz, source_of_row = _merge(sources, files, src_crs, target, warnings)
     outside = 0
     if window is not None:
@@ -350,7 +387,6 @@ def read_points(
         inside = in_window(xyz, window)
         outside = int(len(inside) - inside.sum())
         xyz, source_of_row = np.ascontiguousarray(xyz[inside]), source_of_row[inside]
-    final_crs = target if target is not None else (distinct[0] if distinct else None)
     named = [p for p, fp in zip(sources, files, strict=True) if fp.degrees_by_name]
     _unit_notes(xyz, final_crs, warnings, named)
     return PointCloud(

@@ -1,0 +1,212 @@
+"""Tiles read only what they need (issue 12, item 3): each input read once into per-tile bins
+in a private temporary folder that is gone afterwards; COPC read by bounds."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tracemalloc
+
+import fiona
+import laspy
+import numpy as np
+import pytest
+
+import tinbuild
+from tiles_support import (
+    DATA,
+    ORIGIN,
+    assert_same_dem,
+    assert_same_triangles,
+    boxes,
+    fringe_points,
+    split_las,
+    write_las,
+    written,
+)
+from tinbuild.errors import Cancelled, CRSError
+from tinbuild.io.bins import binned
+from tinbuild.io.lidar import is_copc, read_las
+from tinbuild.tiles import plan_tiles, run_tiles
+
+COPC = DATA / "simple_DERIVED.copc.laz"
+
+
+def _inside(xyz, box):
+    x0, y0, x1, y1 = box
+    return (xyz[:, 0] >= x0) & (xyz[:, 0] <= x1) & (xyz[:, 1] >= y0) & (xyz[:, 1] <= y1)
+
+
+def _bins_left(folder) -> list:
+    return sorted(p.name for p in folder.glob("*tinbuild-bins-*"))
+
+
+def _tiles(folder, inputs, jobs=1, **kw):
+    """A batch of DEM + TIN tiles in folder/tiles; also the one-run outputs' names."""
+    out = folder / "tiles"
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir()
+    options = {"res": kw.pop("res", 0.7), "tap": True}
+    for name in ("classes", "returns", "crs"):
+        if name in kw:
+            options[name] = kw.pop(name)
+    job = tinbuild.Job(inputs=inputs, outputs=[out / "dem_{tile}.tif", out / "tin_{tile}.shp"],
+                       **options)  # fmt: skip
+    plan = plan_tiles(job, log_level=logging.INFO, **kw)
+    batch = run_tiles(plan, jobs=jobs)
+    full = [folder / "full.tif", folder / "full.shp"]
+    tinbuild.run(job.replace(outputs=full, bounds=plan.grid_bounds, tap=False, overwrite=True)
+                 if plan.grid_bounds else job.replace(outputs=full, overwrite=True))  # fmt: skip
+    return plan, batch, out, full
+
+
+def _from_bins(batch) -> int:
+    return sum(any("from the tile's bins" in m for _, m in s["log"]) for s in batch.summaries)
+
+
+def _write_csv(path, xyz):
+    with open(path, "w") as fh:
+        fh.write("x,y,z\n")
+        np.savetxt(fh, xyz, fmt="%.3f", delimiter=",")
+    return str(path)
+
+
+def _write_gpkg(path, xyz):
+    schema = {"geometry": "3D Point", "properties": {}}
+    with fiona.open(path, "w", driver="GPKG", schema=schema, crs="EPSG:32632") as dst:
+        dst.writerecords({"geometry": {"type": "Point", "coordinates": tuple(p)},
+                          "properties": {}} for p in xyz.tolist())  # fmt: skip
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory):
+    """300 x 200 m of random points with a fringe: two CSV files and a GeoPackage of points."""
+    folder = tmp_path_factory.mktemp("mixed")
+    xyz = fringe_points(np.random.default_rng(21), 300, 200, 2500)
+    parts = [xyz[_inside(xyz, b)] for b in boxes([0, 100, 200, 300], [0, 200])]
+    inputs = [_write_csv(folder / "a.csv", parts[0]), _write_csv(folder / "b.csv", parts[1]),
+              _write_gpkg(folder / "c.gpkg", parts[2])]  # fmt: skip
+    return folder, inputs
+
+
+@pytest.mark.parametrize("jobs, size", [(1, 50), (2, 100)])
+def test_tiles_of_text_and_vector_inputs_read_their_bins_and_equal_the_one_run(mixed, jobs, size):
+    folder, inputs = mixed
+    plan, batch, out, full = _tiles(folder, inputs, jobs=jobs, tile_size=size, crs="EPSG:32632")
+    assert batch.named("failed") == [] and batch.uncertified == []
+    assert_same_dem(full[0], written(out / "dem_*.tif"))
+    assert assert_same_triangles(full[1], written(out / "tin_*.shp")) > 5000
+    # every tile read its bins, not the text and vector files; the bins are gone
+    assert _from_bins(batch) == len(plan.tiles) > 5
+    assert _bins_left(out) == []
+
+
+def test_the_bins_folder_is_gone_after_a_failed_tile(tmp_path):
+    parts = split_las(DATA / "simple.las", tmp_path, 2, 2)
+    broken = tmp_path / "broken.las"
+    data = open(parts[3], "rb").read()
+    broken.write_bytes(data[: len(data) - 3000])
+    job = tinbuild.Job(inputs=[*parts[:3], broken], outputs=[tmp_path / "d_{tile}.tif"], res=10)
+    plan = plan_tiles(job, tile_size=1500, buffer=0)
+    batch = run_tiles(plan)
+    failed = batch.named("failed")
+    assert 0 < len(failed) < len(plan.tiles)
+    assert all("broken.las: truncated LAS file" in s["error"]
+               for s in batch.summaries if s["status"] == "failed")  # fmt: skip
+    assert all((tmp_path / f"d_{t}.tif").exists() for t in batch.named("done"))
+    assert _bins_left(tmp_path) == []
+
+
+def _with_crs(src, path, epsg):
+    las = laspy.read(src)
+    las.header.add_crs(__import__("pyproj").CRS.from_epsg(epsg))
+    las.write(path)
+    return str(path)
+
+
+def test_an_error_in_the_pre_pass_stops_the_batch_and_removes_the_bins(tmp_path):
+    # two files in different CRSs: one error for the batch, before any tile runs
+    parts = split_las(DATA / "simple.las", tmp_path, 2, 1)
+    inputs = [_with_crs(parts[0], tmp_path / "a.las", 32631),
+              _with_crs(parts[1], tmp_path / "b.las", 32632)]  # fmt: skip
+    job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "d_{tile}.tif"], res=10)
+    plan = plan_tiles(job, tile_size=1500)
+    with pytest.raises(CRSError, match="the inputs have different CRSs"):
+        run_tiles(plan)
+    assert _bins_left(tmp_path) == [] and list(tmp_path.glob("d_*.tif")) == []
+    # a batch cancelled in the pre-pass: nothing written, no bins left
+    plan = plan_tiles(job.replace(inputs=parts), tile_size=1500)
+    with pytest.raises(Cancelled):
+        run_tiles(plan, cancel=lambda: True)
+    assert _bins_left(tmp_path) == [] and list(tmp_path.glob("d_*.tif")) == []
+
+
+def test_the_pre_pass_holds_one_chunk_at_a_time(tmp_path, monkeypatch):
+    from tinbuild.io import lidar
+
+    rng = np.random.default_rng(3)
+    n = 300_000
+    xyz = np.round(np.column_stack([rng.uniform(0, 1000, n) + ORIGIN[0],
+                                    rng.uniform(0, 1000, n) + ORIGIN[1],
+                                    rng.uniform(0, 50, n)]), 3)  # fmt: skip
+    path = write_las(tmp_path / "big.laz", xyz)
+    xyz = read_las(path, classes="all").xyz  # as the file holds them
+    grid = [(ORIGIN[0] + x, ORIGIN[1] + y, ORIGIN[0] + x + 260, ORIGIN[1] + y + 260)
+            for x in range(0, 1000, 250) for y in range(0, 1000, 250)]  # fmt: skip
+    monkeypatch.setattr(lidar, "CHUNK_POINTS", 10_000)
+    tracemalloc.start()
+    try:
+        with binned([path], grid, {"classes": "all"}, near=tmp_path / "x.tif") as done:
+            peak = tracemalloc.get_traced_memory()[1]
+            # each bin holds the points of its box, in file order
+            for tile, box in zip(done.tiles, grid, strict=True):
+                kind, part = tile.parts[0]
+                got = np.fromfile(part, dtype="<f8").reshape(-1, 3)
+                assert kind == "bin" and np.array_equal(got, xyz[_inside(xyz, box)])
+            folder = done.folder
+    finally:
+        tracemalloc.stop()
+    assert done.points == n
+    # the whole file's points would be 7.2 MB of coordinates alone; a chunk is 10,000 points
+    assert peak < n * 24 / 4, peak
+    assert not __import__("os").path.exists(folder)
+
+
+def test_tiles_keep_the_returns_and_classes_all_options(tmp_path):
+    # the tiles' reads left out --returns (every return was triangulated) and took
+    # --classes all for a list of the letters a, l, l
+    parts = split_las(DATA / "simple.las", tmp_path, 2, 2)
+    las = laspy.read(DATA / "simple.las")
+    first = int((np.asarray(las.return_number) == 1).sum())
+    assert 0 < first < len(las.points)
+    for options in ({"returns": "first"}, {"classes": "all", "returns": "last"}):
+        plan, batch, out, full = _tiles(tmp_path, parts, res=10, tile_size=1500, buffer=5000,
+                                        **options)  # fmt: skip
+        if options["returns"] == "first":
+            assert sum(s["points_in_core"] for s in batch.summaries) == first
+        assert batch.named("failed") == [] and batch.uncertified == []
+        assert_same_dem(full[0], written(out / "dem_*.tif"))
+        assert_same_triangles(full[1], written(out / "tin_*.shp"))
+
+
+def test_copc_read_by_bounds_equals_the_las_points():
+    assert is_copc(COPC) and not is_copc(DATA / "simple.las")
+    window = (636500.0, 849500.0, 638000.0, 852000.0)
+    for classes in ("all", [2], None):
+        copc = read_las(str(COPC), window=window, classes=classes)
+        las = read_las(str(DATA / "simple.las"), window=window, classes=classes)
+        assert 0 < len(copc.xyz) < 1065
+        # the same points (the COPC file stores them in octree order)
+        assert np.array_equal(np.unique(copc.xyz, axis=0), np.unique(las.xyz, axis=0))
+        assert copc.n_filtered == las.n_filtered
+    # a window that meets no octree node's points: none decompressed, none returned
+    assert len(read_las(str(COPC), window=(0.0, 0.0, 1.0, 1.0)).xyz) == 0
+
+
+def test_tiles_of_a_copc_file_equal_the_one_run(tmp_path):
+    plan, batch, out, full = _tiles(tmp_path, [str(COPC)], res=10, tile_size=1500, buffer=5000)
+    assert batch.named("failed") == [] and batch.uncertified == [] and len(plan.tiles) > 4
+    assert_same_dem(full[0], written(out / "dem_*.tif"))
+    assert assert_same_triangles(full[1], written(out / "tin_*.shp")) == 2114
+    assert _from_bins(batch) == len(plan.tiles) and _bins_left(out) == []
