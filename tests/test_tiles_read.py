@@ -210,3 +210,25 @@ def test_tiles_of_a_copc_file_equal_the_one_run(tmp_path):
     assert_same_dem(full[0], written(out / "dem_*.tif"))
     assert assert_same_triangles(full[1], written(out / "tin_*.shp")) == 2114
     assert _from_bins(batch) == len(plan.tiles) and _bins_left(out) == []
+
+
+def test_a_tile_leaves_no_garbage_cycles_to_the_next(tmp_path):
+    # a tile's TIN and rasters sat in reference cycles after run_tile: a worker's memory grew
+    # with each tile until the cyclic collector ran (2.3 GB for tiles of 1.1 GB)
+    import gc
+
+    from tinbuild.tiles import run_tile
+
+    xyz = fringe_points(np.random.default_rng(4), 200, 100, 3000)
+    inputs = [write_las(tmp_path / "a.las", xyz)]
+    job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "d_{tile}.tif"], res=0.5)
+    plan = plan_tiles(job, tile_size=100)
+    gc.collect()
+    gc.disable()
+    try:
+        s = run_tile(plan.tiles[0])
+        left = gc.collect()
+    finally:
+        gc.enable()
+    assert s["status"] == "done" and s["triangles"] > 1000
+    assert left < 100, f"{left} objects in cycles left by the tile"

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import logging
 import math
 import os
@@ -421,6 +422,9 @@ def run_tile(tile: Tile, cancel=None) -> dict:
         except Exception as exc:  # a bug: the batch goes on, the tile says what happened
             log.debug("tile %s", tile.name, exc_info=True)
             s["error"] = f"{type(exc).__name__}: {_one_line(exc)}"
+    # the run's TIN and rasters sit in reference cycles: free them before the worker's next
+    # tile (without, a worker's memory grew by ~30 % of a tile's with each tile)
+    gc.collect()
     s["log"] = records
     s["seconds"] = time.perf_counter() - t0
     return s
@@ -446,8 +450,6 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
     :meth:`tinbuild.certify.Certificate.next_buffer`); the last one is written. An attempt
     given up for a larger buffer keeps only its info records (its warnings would repeat or
     contradict the next attempt's)."""
-    import gc
-
     from tinbuild.certify import certify, grow
 
     job, buffer = tile.job, _first_buffer(tile)
