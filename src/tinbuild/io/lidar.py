@@ -319,48 +319,83 @@ def value_dimension(point_format, wanted: str, path: str) -> str:
     )
 
 
-def _read_records(fh, n: int, value: str | None = None, path: str = ""):
+def _chunk(pts, value):
+    """(xyz columns, fields list) of one chunk of laspy records (value last, as float64)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        xyz = [np.asarray(getattr(pts, c), dtype=np.float64) for c in "xyz"]
+        fields = [_field(pts, name) for name in _FIELDS]
+        if value is not None:
+            fields.append(np.asarray(getattr(pts, value), dtype=np.float64))
+    return xyz, fields
+
+
+def _read_records(fh, n: int, value: str | None = None, path: str = "", keep=None):
     """(header, xyz (n, 3), {field: (n,) uint8} of :data:`_FIELDS`) of the first ``n`` points
     (-1: all) of an open file, read (and decompressed) a bounded number of points at a time.
     With ``value`` (a dimension name) the fields also hold it as float64 under :data:`VALUE`.
 
-    The arrays are made once at the size the header declares and filled chunk by chunk (the
-    scaled coordinates written straight into their columns): no list of parts to concatenate,
-    no laspy record kept beyond its chunk. A short file gives the rows it held."""
+    Without ``keep`` the arrays are made once at the size the header declares and filled chunk
+    by chunk (the scaled coordinates written straight into their columns): no list of parts to
+    concatenate, no laspy record kept beyond its chunk; a short file gives the rows it held.
+    ``keep(xyz, fields)``: the (n,) bool mask of each chunk's points to keep, so that only one
+    chunk and the points kept are held at a time (a tile's window of a large file)."""
     import laspy
 
     with laspy.open(fh, closefd=False) as reader:
         header = reader.header
         if value is not None:
             value = value_dimension(header.point_format, value, path)
+        names = [*_FIELDS, VALUE] if value is not None else list(_FIELDS)
         total = header.point_count if n < 0 else n
+        if keep is not None:
+            return header, *_kept_records(reader, total, value, names, keep)
         xyz = np.empty((total, 3))
-        fields = {name: np.empty(total, np.uint8) for name in _FIELDS}
-        if value is not None:
-            fields[VALUE] = np.empty(total)
+        fields = {name: np.empty(total, np.float64 if name == VALUE else np.uint8)
+                  for name in names}  # fmt: skip
         done = 0
         while done < total:
             pts = reader.read_points(min(total - done, CHUNK_POINTS))
             k = len(pts)
             if k == 0:
                 break
-            with np.errstate(over="ignore", invalid="ignore"):
-                for j, c in enumerate("xyz"):
-                    xyz[done : done + k, j] = getattr(pts, c)
-                if value is not None:
-                    fields[VALUE][done : done + k] = np.asarray(getattr(pts, value), np.float64)
-            for name in _FIELDS:
-                fields[name][done : done + k] = _field(pts, name)
-            done += k
+            cols, parts = _chunk(pts, value)
             del pts
+            for j in range(3):
+                xyz[done : done + k, j] = cols[j]
+            for name, part in zip(names, parts, strict=True):
+                fields[name][done : done + k] = part
+            done += k
     if done < total:
         xyz = xyz[:done].copy()
         fields = {name: v[:done].copy() for name, v in fields.items()}
     return header, xyz, fields
 
 
-def _read_file(fh, size: int, path: str, skip_bad_rows: bool, value=None):
-    """(header, xyz, fields, warnings) of an open LAS/LAZ file (see :func:`_read_records`)."""
+def _kept_records(reader, total: int, value, names, keep):
+    """(xyz, fields) of the points ``keep`` keeps, chunk by chunk (see :func:`_read_records`)."""
+    parts, left = [], total
+    while left > 0:
+        pts = reader.read_points(min(left, CHUNK_POINTS))
+        if len(pts) == 0:
+            break
+        left -= len(pts)
+        xyz, fields = _chunk(pts, value)
+        del pts
+        mask = keep(np.column_stack(xyz), dict(zip(names, fields, strict=True)))
+        if not mask.all():
+            xyz, fields = [v[mask] for v in xyz], [v[mask] for v in fields]
+        parts.append((xyz, fields))
+    if not parts:
+        return np.empty((0, 3)), {name: np.empty(0, np.float64 if name == VALUE else np.uint8)
+                                  for name in names}  # fmt: skip
+    xyz = np.column_stack([np.concatenate([p[0][k] for p in parts]) for k in range(3)])
+    fields = {name: np.concatenate([p[1][k] for p in parts]) for k, name in enumerate(names)}
+    return xyz, fields
+
+
+def _read_file(fh, size: int, path: str, skip_bad_rows: bool, value=None, keep=None):
+    """(header, xyz, fields, warnings) of an open LAS/LAZ file (``value``, ``keep``: see
+    :func:`_read_records`)."""
     from laspy.errors import LaspyException
 
     lay = check_layout(fh, size, path)
@@ -370,7 +405,7 @@ def _read_file(fh, size: int, path: str, skip_bad_rows: bool, value=None):
     log.addHandler(catcher)
     try:
         fh.seek(0)
-        header, xyz, cls = _read_records(fh, n, value, path)
+        header, xyz, cls = _read_records(fh, n, value, path, keep)
     except InputError:  # no such --value dimension
         raise
     except (LaspyException, OSError, ValueError, EOFError) as exc:
@@ -391,23 +426,26 @@ def _read_file(fh, size: int, path: str, skip_bad_rows: bool, value=None):
 NOISE_CLASSES = (7, 18)
 
 
-def _default_filter(fields) -> tuple[np.ndarray, list[str]]:
-    """The points kept by default: no noise class, not withheld, not overlap; what went."""
+_DEFAULT_OUT = ("noise (class 7/18)", "withheld", "overlap")
+
+
+def _default_mask(fields) -> tuple[np.ndarray, tuple]:
+    """The points kept by default (no noise class, not withheld, not overlap) and how many of
+    each of :data:`_DEFAULT_OUT` went."""
     cls = fields["classification"]
     noise = np.isin(cls, np.asarray(NOISE_CLASSES, dtype=cls.dtype))
     withheld = fields["withheld"] != 0
     overlap = (fields["overlap"] != 0) & ~noise & ~withheld
     withheld &= ~noise
-    said = [
-        f"{int(k):,} {what}"
-        for k, what in (
-            (noise.sum(), "noise (class 7/18)"),
-            (withheld.sum(), "withheld"),
-            (overlap.sum(), "overlap"),
-        )  # fmt: skip
-        if k
-    ]
-    return ~(noise | withheld | overlap), said
+    return ~(noise | withheld | overlap), (int(noise.sum()), int(withheld.sum()),
+                                            int(overlap.sum()))  # fmt: skip
+
+
+def _default_note(path: str, counts) -> list[str]:
+    said = [f"{k:,} {what}" for k, what in zip(counts, _DEFAULT_OUT, strict=True) if k]
+    if not said:
+        return []
+    return [f"{path}: left out {', '.join(said)} point(s) by default (--classes all keeps them)"]
 
 
 def _return_filter(fields, returns: str) -> np.ndarray:
@@ -418,22 +456,26 @@ def _return_filter(fields, returns: str) -> np.ndarray:
     return np.ones(len(fields["return_number"]), dtype=bool)
 
 
+def _filter_mask(fields, classes, returns) -> tuple[np.ndarray, tuple]:
+    """(the points the class and return filters keep, the default filter's counts)."""
+    counts = (0, 0, 0)
+    if classes is None:
+        keep, counts = _default_mask(fields)
+    elif classes == "all":
+        keep = np.ones(len(fields["classification"]), dtype=bool)
+    else:
+        cls = fields["classification"]
+        keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
+    return keep & _return_filter(fields, returns), counts
+
+
 def _class_filter(path: str, xyz, fields, classes, returns="all", may_empty=False):
     """(kept xyz, number filtered out, info lines, the kept rows' mask or None for all).
     ``classes``: None (the default: noise, withheld and overlap points left out), ``"all"`` or
     the codes to keep; no point left is an error listing the classes present."""
     cls = fields["classification"]
-    notes = []
-    if classes is None:
-        keep, said = _default_filter(fields)
-        if said:
-            notes.append(f"{path}: left out {', '.join(said)} point(s) by default "
-                         "(--classes all keeps them)")  # fmt: skip
-    elif classes == "all":
-        keep = np.ones(len(cls), dtype=bool)
-    else:
-        keep = np.isin(cls, np.asarray(list(classes), dtype=cls.dtype))
-    keep &= _return_filter(fields, returns)
+    keep, counts = _filter_mask(fields, classes, returns)
+    notes = _default_note(path, counts)
     if not keep.any() and may_empty:  # a tile's window may hold none of the classes
         return xyz[keep], int(len(keep)), notes, keep
     if not keep.any():
@@ -536,6 +578,67 @@ def _bad_values(path: str, field: str, xyz, values, skip_bad_rows: bool):
     return xyz[~bad], values[~bad], n_bad, [f"{path}: skipped {what}"]
 
 
+def las_info(path: str) -> FilePoints:
+    """A LAS/LAZ file's header as a FilePoints: its CRS, and the corners of its header bounds
+    as the points (nothing else read)."""
+    import laspy
+    from laspy.errors import LaspyException
+
+    try:
+        with laspy.open(path) as reader:
+            h = reader.header
+            crs, problem, warnings = header_crs(h, path)
+            corners = np.array([h.mins, h.maxs], dtype=np.float64)
+    except (LaspyException, OSError, ValueError, EOFError) as exc:
+        raise InputError(f"{path}: not a readable LAS/LAZ file ({first_line(exc)})") from None
+    return FilePoints(xyz=corners, crs=crs, crs_problem=problem, warnings=warnings)
+
+
+def is_copc(path: str) -> bool:
+    """Whether ``path`` is a COPC file (LAS 1.4 whose first VLR is the COPC info record)."""
+    try:
+        with open(path, "rb") as fh:
+            lay = _parse_header(fh.read(375), os.fstat(fh.fileno()).st_size)
+            if lay is None or not lay.compressed or lay.n_vlrs < 1:
+                return False
+            fh.seek(lay.header_size)
+            head = fh.read(_VLR_HEADER)
+    except OSError:
+        return False
+    return (
+        len(head) == _VLR_HEADER
+        and head[2:18].rstrip(b"\0") == b"copc"
+        and (_u("H", head, 18) == 1)
+    )
+
+
+def _read_copc(path: str, window, value=None):
+    """(header, xyz, fields) of the points of a COPC file in ``window``: only the octree
+    nodes that meet it are decompressed (laspy's CopcReader); ``value`` as in
+    :func:`_read_records`."""
+    import laspy
+    from laspy.copc import Bounds
+    from laspy.errors import LaspyException
+
+    try:
+        with laspy.CopcReader.open(path) as reader:
+            header = reader.header
+            pad = np.asarray(header.scales[:2], dtype=np.float64)  # a unit of the file's grid
+            box = Bounds(mins=np.array(window[:2], dtype=np.float64) - pad,
+                         maxs=np.array(window[2:], dtype=np.float64) + pad)  # fmt: skip
+            pts = reader.query(bounds=box)
+    except (LaspyException, LazrsError, OSError, ValueError, EOFError) as exc:
+        raise InputError(f"{path}: not a readable COPC file ({first_line(exc)})") from None
+    if value is not None:
+        value = value_dimension(header.point_format, value, path)
+    cols, parts = _chunk(pts, value)
+    xyz = np.column_stack(cols)
+    names = [*_FIELDS, VALUE] if value is not None else list(_FIELDS)
+    fields = dict(zip(names, parts, strict=True))
+    inside = in_window(xyz, window)
+    return header, xyz[inside], {k: v[inside] for k, v in fields.items()}
+
+
 def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, returns="all",
              window=None, value=None):  # fmt: skip
     """Read one LAS/LAZ file (or ``stream``) into a FilePoints.
@@ -544,11 +647,14 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, retur
     uncompressed file that holds fewer points than its header declares is an error, or with
     ``skip_bad_rows`` the points that are there with a warning naming both counts. With
     ``window`` (xmin, ymin, xmax, ymax; a file only) only the points inside it are kept, before
-    the class filter (a file whose header bounds miss it is not read at all; a window may hold
-    no point, and none of the ``classes``). ``value``: a dimension (:func:`value_dimension`)
-    read into ``FilePoints.value``.
+    the class filter: a file whose header bounds miss it is not read at all, a COPC file
+    (:func:`is_copc`) decompresses only the octree nodes that meet it, any other is read in
+    chunks that keep only the window's points; a window may hold no point, and none of the
+    ``classes``. ``value``: a dimension (:func:`value_dimension`) read into
+    ``FilePoints.value``.
     """
-    if window is not None and stream is None:
+    windowed = window is not None and stream is None
+    if windowed:
         missed = _outside(path, window, value)
         if missed is not None:
             return missed
@@ -556,22 +662,21 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, retur
         data = stream.read()
         fh = io.BytesIO(data)
         header, xyz, cls, warnings = _read_file(fh, len(data), path, skip_bad_rows, value)
+    elif windowed and is_copc(path):
+        (header, xyz, cls), warnings = _read_copc(path, window, value), []
     else:
         with open(path, "rb") as fh:
             size = os.fstat(fh.fileno()).st_size
-            header, xyz, cls, warnings = _read_file(fh, size, path, skip_bad_rows, value)
+            keep = (lambda xyz, _: in_window(xyz, window)) if windowed else None
+            header, xyz, cls, warnings = _read_file(fh, size, path, skip_bad_rows, value, keep)
     field = None if value is None else value_dimension(header.point_format, value, path)
-    if xyz.shape[0] == 0:
+    if xyz.shape[0] == 0 and not windowed:
         raise InputError(f"{path}: the LAS file holds no points")
-    if window is not None and stream is None:
-        inside = in_window(xyz, window)
-        xyz, cls = compact_rows(xyz, inside), {k: v[inside] for k, v in cls.items()}
-        if not len(xyz):
-            crs, problem, crs_warnings = header_crs(header, path)
-            return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem,
-                              warnings=crs_warnings + warnings, **_no_values(field))  # fmt: skip
-    xyz, n_filtered, notes, kept = _class_filter(path, xyz, cls, classes, returns,
-                                                 window is not None)  # fmt: skip
+    if windowed and not len(xyz):
+        crs, problem, crs_warnings = header_crs(header, path)
+        return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem,
+                          warnings=crs_warnings + warnings, **_no_values(field))  # fmt: skip
+    xyz, n_filtered, notes, kept = _class_filter(path, xyz, cls, classes, returns, windowed)
     _check_coordinates(path, xyz, header)
     values, n_bad = None, 0
     if value is not None:
@@ -590,3 +695,33 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, retur
         value=values,
         value_field=field,
     )
+
+
+def scan_las(path: str, visit, *, classes=None, skip_bad_rows=False, returns="all"):
+    """Read a LAS/LAZ file chunk by chunk, handing each chunk's points that the class and
+    return filters keep to ``visit(xyz)`` (in file order; one chunk is held at a time). Returns
+    the file's FilePoints without points: its CRS, warnings, notes and counts."""
+    filtered, counts, box = [0], np.zeros(3, np.int64), []
+
+    def keep(xyz, fields):
+        mask, out = _filter_mask(fields, classes, returns)
+        counts[:] += out
+        filtered[0] += int(len(mask) - mask.sum())
+        xyz = xyz[mask] if not mask.all() else xyz
+        if not all_usable(xyz):
+            _check_coordinates(path, xyz, box[0])
+        if len(xyz):
+            visit(np.ascontiguousarray(xyz))
+        return np.zeros(len(mask), dtype=bool)
+
+    with open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        lay = check_layout(fh, size, path)
+        box.append(lay)  # its scales and offsets, for a coordinate error's message
+        header, _, _, warnings = _read_file(fh, size, path, skip_bad_rows, keep=keep)
+    if header.point_count == 0:
+        raise InputError(f"{path}: the LAS file holds no points")
+    crs, problem, crs_warnings = header_crs(header, path)
+    return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem,
+                      warnings=crs_warnings + warnings, n_filtered=filtered[0],
+                      notes=_default_note(path, counts.tolist()))  # fmt: skip
