@@ -55,6 +55,38 @@ def test_geopackage_written_in_small_chunks_has_the_same_rows(tmp_path, tin, mon
     assert len(rows_chunked["triangles"]) == len(tin.triangles)
 
 
+def test_triangle_attributes_are_computed_by_chunks_with_the_same_rows(tmp_path, tin, monkeypatch):
+    """The triangles layer's attributes (9 float64 a triangle, plus their temporaries) were
+    computed for the whole TIN before the first page: now each chunk of rows computes its own.
+    The rows are those of the whole table, and so are the R-tree's, made a few nodes at a time."""
+    from tinbuild import attributes
+
+    whole = tmp_path / "whole.gpkg"
+    write_tin(whole, tin)
+    real = attributes.attribute_table
+    sizes = []
+
+    def counted(points, triangles, neighbors, ids):
+        sizes.append(len(triangles))
+        return real(points, triangles, neighbors, ids)
+
+    monkeypatch.setattr(attributes, "attribute_table", counted)
+    monkeypatch.setattr(gpkg, "CHUNK_BYTES", 4096)
+    monkeypatch.setattr(gpkg, "RTREE_BLOCK_NODES", 3)
+    chunked = tmp_path / "chunked.gpkg"
+    write_tin(chunked, tin)
+    assert 0 < max(sizes) <= 1024 < len(tin.triangles)
+    assert sum(sizes) == len(tin.triangles)
+    rows_whole, checks_whole = _rows(whole)
+    rows_chunked, checks_chunked = _rows(chunked)
+    assert checks_whole == checks_chunked == [("ok",)] * 4
+    assert rows_chunked == rows_whole
+    table = real(tin.points, tin.triangles, tin.neighbors, np.arange(len(tin.triangles)))
+    got = np.array([r[3:6] for r in rows_chunked["triangles"]])  # z_min, z_max, z_mean
+    want = np.column_stack([table["z_min"], table["z_max"], table["z_mean"]])
+    assert np.array_equal(got, want)
+
+
 def test_geopackage_writer_memory_does_not_grow_with_the_table(tmp_path, monkeypatch):
     """1M points peaked at 2.85 GB: every page of every table was built before the first
     write. Now the pages are made and written by chunks: with 1 MB chunks the writer's peak

@@ -532,6 +532,7 @@ def _gdal_reference_gpkg(path, tin, crs):
         tin.points, tin.triangles, tin.neighbors, np.arange(n_tri, dtype=np.int32)
     )
     segments, edge_columns = vector_out._edge_layer(tin, None)
+    edge_columns = edge_columns(0, len(segments))  # the rows' columns, made chunk by chunk
     node_rows, node_columns = vector_out._node_layer(tin, tin.triangles)
     dim = 3 if has_z else 2
     ccw = tin.points[tin.triangles[:, [0, 1, 2, 0]], :dim]

@@ -42,7 +42,7 @@ import numpy as np
 from tinbuild._jit import jit
 from tinbuild.errors import OutputError
 
-__all__ = ["append_rows", "check_complete", "geometry_blobs"]
+__all__ = ["append_rows", "check_complete", "column_chunks", "geometry_blobs"]
 
 _PAGE_LEAF = 13
 _PAGE_INTERIOR = 5
@@ -469,63 +469,82 @@ def _rtree(points, vertex_ids, node_size: int):
 
     Returns (blobs (M, node_size) uint8, row q the node q + 1; parent (M - 1, 2) int64
     [nodeno, parent] of every node but the root; leaf_of (N,) int64 the leaf node of each
-    row). Node 1 is the root; its first two bytes are the depth.
+    row). Node 1 is the root; its first two bytes are the depth. The node counts of every
+    level are known first, so each level goes into the blobs as soon as it is ordered (one
+    level's boxes are held at a time).
     """
     m = (node_size - 4) // _RTREE_CELL
     boxes = _boxes(np.ascontiguousarray(points, dtype=np.float64),
                    np.ascontiguousarray(vertex_ids, dtype=np.int64))  # fmt: skip
     n = len(boxes)
-    ids = np.arange(1, n + 1, dtype=np.int64)  # leaf cells point at fids
-    levels = []  # bottom-up: (cell ids (in node order), cell boxes, node start offsets)
-    while True:
-        order = _str_groups(boxes, m)
-        ids, boxes = ids[order], boxes[order]
-        starts = np.arange(0, len(ids), m)
-        levels.append((ids, boxes, starts))
-        if len(starts) == 1:
-            break
-        lo = np.minimum.reduceat(boxes[:, [0, 2]], starts, axis=0)
-        hi = np.maximum.reduceat(boxes[:, [1, 3]], starts, axis=0)
-        boxes = np.column_stack([lo[:, 0], hi[:, 0], lo[:, 1], hi[:, 1]])
-        ids = np.arange(len(starts), dtype=np.int64)  # node indices, numbered below
-    depth = len(levels) - 1
-    # number the nodes top-down: root 1, then each level below
+    nodes_per_level = [-(-n // m)]  # bottom-up
+    while nodes_per_level[-1] > 1:
+        nodes_per_level.append(-(-nodes_per_level[-1] // m))
+    depth = len(nodes_per_level) - 1
+    # the nodes are numbered top-down: root 1, then each level below
     first = {}
     next_no = 1
     for level in range(depth, -1, -1):
         first[level] = next_no
-        next_no += len(levels[level][2])
+        next_no += nodes_per_level[level]
     n_nodes = next_no - 1
     blobs = np.zeros((n_nodes, node_size), dtype=np.uint8)  # row q is node q + 1
     parent = np.zeros(n_nodes, dtype=np.int64)  # 0 for the root
     leaf_of = np.empty(n, dtype=np.int64)
-    for level in range(depth, -1, -1):
-        cell_ids, cell_boxes, starts = levels[level]
+    ids = np.arange(1, n + 1, dtype=np.int64)  # leaf cells point at fids
+    for level in range(depth + 1):
+        order = _str_groups(boxes, m)
+        ids, boxes = ids[order], boxes[order]
+        del order
+        starts = np.arange(0, len(ids), m)
+        owner = _put_level(blobs, first[level] - 1, ids if level == 0 else ids + first[level - 1],
+                           boxes, starts, m)  # fmt: skip
         if level > 0:
-            cell_ids = cell_ids + first[level - 1]  # child node numbers
-        cells = np.empty(len(cell_ids), dtype=[("id", ">i8"), ("box", ">f4", 4)])
-        cells["id"] = cell_ids
-        cells["box"] = _outward_float32(np.ascontiguousarray(cell_boxes))
-        raw = cells.view(np.uint8).reshape(len(cells), _RTREE_CELL)
-        counts = np.diff(np.append(starts, len(cell_ids)))
-        nodes = first[level] - 1 + np.arange(len(starts))  # rows in blobs
-        # every node but the last is full (m cells): place them in one go
-        full = len(starts) - 1
-        if full:
-            blobs[nodes[:full], 4 : 4 + m * _RTREE_CELL] = raw[: full * m].reshape(full, -1)
-        last = raw[full * m :].reshape(-1)
-        blobs[nodes[-1], 4 : 4 + len(last)] = last
-        blobs[nodes, 2] = counts >> 8
-        blobs[nodes, 3] = counts & 0xFF
-        owner = np.repeat(nodes + 1, counts)  # node number of each cell
-        if level > 0:
-            parent[cell_ids - 1] = owner
+            parent[ids + first[level - 1] - 1] = owner
         else:
-            leaf_of[cell_ids - 1] = owner
+            leaf_of[ids - 1] = owner
+        if level < depth:
+            lo = np.minimum.reduceat(boxes[:, [0, 2]], starts, axis=0)
+            hi = np.maximum.reduceat(boxes[:, [1, 3]], starts, axis=0)
+            boxes = np.column_stack([lo[:, 0], hi[:, 0], lo[:, 1], hi[:, 1]])
+            ids = np.arange(len(starts), dtype=np.int64)  # node indices, numbered above
     blobs[0, 0] = depth >> 8
     blobs[0, 1] = depth & 0xFF
     parent_rows = np.column_stack([np.arange(2, n_nodes + 1), parent[1:]])
     return blobs, parent_rows, leaf_of
+
+
+RTREE_BLOCK_NODES = 4096
+"""The R-tree's big-endian cells are made for this many nodes at a time."""
+
+
+def _put_level(blobs, first_row, cell_ids, cell_boxes, starts, m):
+    """The cells of one level (cell_ids, cell_boxes in node order, a node every m cells from
+    ``starts``) into blobs from row ``first_row`` on, :data:`RTREE_BLOCK_NODES` nodes at a
+    time; returns the node number of each cell."""
+    n_cells = len(cell_ids)
+    block = RTREE_BLOCK_NODES
+    for a in range(0, len(starts), block):
+        b = min(a + block, len(starts))
+        c0, c1 = a * m, min(b * m, n_cells)
+        cells = np.empty(c1 - c0, dtype=[("id", ">i8"), ("box", ">f4", 4)])
+        cells["id"] = cell_ids[c0:c1]
+        cells["box"] = _outward_float32(np.ascontiguousarray(cell_boxes[c0:c1]))
+        raw = cells.view(np.uint8).reshape(len(cells), _RTREE_CELL)
+        nodes = first_row + np.arange(a, b)  # rows in blobs
+        # every node but the level's last is full (m cells): place them in one go
+        full = (b - a) if b < len(starts) else (b - a - 1)
+        if full:
+            blobs[nodes[:full], 4 : 4 + m * _RTREE_CELL] = raw[: full * m].reshape(full, -1)
+        if full < b - a:
+            last = raw[full * m :].reshape(-1)
+            blobs[nodes[-1], 4 : 4 + len(last)] = last
+        del cells, raw
+    counts = np.diff(np.append(starts, n_cells))
+    nodes = first_row + np.arange(len(starts))
+    blobs[nodes, 2] = counts >> 8
+    blobs[nodes, 3] = counts & 0xFF
+    return np.repeat(nodes + 1, counts)  # node number of each cell
 
 
 def _interior_levels(fh, root_page: int, next_free: int, page_size: int, numbers, keys):
@@ -647,7 +666,10 @@ def _text4_codes(values: np.ndarray) -> np.ndarray:
 
 class _FeatureTable:
     """Leaf pages of one feature table (see :func:`_leaf_pages`), by chunks of rows: the
-    geometry blobs and the attributes of a chunk are made from the table's arrays only then."""
+    geometry blobs and the attributes of a chunk are made from the table's arrays only then.
+
+    ``t["columns"]`` is a dict of (N,) arrays, or a function ``columns(i0, i1)`` -> that dict
+    of rows ``i0:i1`` only (the attributes are then computed chunk by chunk, never whole)."""
 
     def __init__(self, t: dict, points: np.ndarray, has_z: bool, srs_id: int, page_size: int):
         self.vertex_ids = np.asarray(t["vertex_ids"])
@@ -657,21 +679,24 @@ class _FeatureTable:
         self.srs_id = srs_id
         self.page_size = page_size
         self.blob_len = _blob_size(self.vertex_ids.shape[1], self.polygon, self.dim)
-        kinds, slots, self.int_columns, self.real_columns = [], [], [], []
-        for values in t["columns"].values():
+        self.columns = column_chunks(t["columns"])
+        kinds, slots, self.converts, self.int_names, self.real_names = [], [], [], [], []
+        for name, values in self.columns(0, 0).items():
             values = np.asarray(values)
             if values.dtype.kind in "US":
                 kinds.append(_KIND_TEXT4)
-                slots.append(len(self.int_columns))
-                self.int_columns.append((values, _text4_codes))
+                slots.append(len(self.int_names))
+                self.int_names.append(name)
+                self.converts.append(_text4_codes)
             elif np.issubdtype(values.dtype, np.integer):
                 kinds.append(_KIND_INT)
-                slots.append(len(self.int_columns))
-                self.int_columns.append((values, None))
+                slots.append(len(self.int_names))
+                self.int_names.append(name)
+                self.converts.append(None)
             else:
                 kinds.append(_KIND_REAL)
-                slots.append(len(self.real_columns))
-                self.real_columns.append(values)
+                slots.append(len(self.real_names))
+                self.real_names.append(name)
         self.kinds = np.array(kinds, dtype=np.int64)
         self.slots = np.array(slots, dtype=np.int64)
         self.row_bytes = 32 + self.blob_len + 8 * len(kinds)
@@ -679,12 +704,15 @@ class _FeatureTable:
     def __call__(self, start: int, stop: int):
         i0, i1 = start - 1, stop - 1
         n = i1 - i0
-        ints = np.empty((len(self.int_columns), n), dtype=np.int64)
-        for k, (values, convert) in enumerate(self.int_columns):
-            ints[k] = values[i0:i1] if convert is None else convert(values[i0:i1])
-        reals = np.empty((len(self.real_columns), n), dtype=np.float64)
-        for k, values in enumerate(self.real_columns):
-            reals[k] = values[i0:i1]
+        chunk = self.columns(i0, i1)
+        ints = np.empty((len(self.int_names), n), dtype=np.int64)
+        for k, (name, convert) in enumerate(zip(self.int_names, self.converts, strict=True)):
+            values = np.asarray(chunk[name])
+            ints[k] = values if convert is None else convert(values)
+        reals = np.empty((len(self.real_names), n), dtype=np.float64)
+        for k, name in enumerate(self.real_names):
+            reals[k] = chunk[name]
+        del chunk
         scratch = np.zeros(1)
         return _leaf_pages(
             self.points,
@@ -706,12 +734,20 @@ class _FeatureTable:
         )
 
 
+def column_chunks(columns):
+    """``columns`` as a function ``(i0, i1)`` -> dict of the rows ``i0:i1`` of each column."""
+    if callable(columns):
+        return columns
+    return lambda i0, i1: {k: np.asarray(v)[i0:i1] for k, v in columns.items()}
+
+
 def append_rows(path, points, tables: list[dict], *, has_z: bool = True) -> None:
     """Fill empty GDAL-made feature tables with rows, in the file format.
 
     ``points`` (n, 3) float64; ``tables``: dicts with ``name``, ``vertex_ids`` (N, k) and
     ``polygon`` (the geometry, see :func:`geometry_blobs`), ``columns`` (the attribute arrays
-    in the table's column order) and ``extent`` (minx, miny, maxx, maxy).
+    in the table's column order, or a function ``(i0, i1)`` -> those of rows ``i0:i1``, see
+    :func:`column_chunks`) and ``extent`` (minx, miny, maxx, maxy).
     """
     path = os.fspath(path)
     page_size, roots, rtrees, srs, n_pages = _inspect(path, tables)

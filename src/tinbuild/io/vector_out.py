@@ -235,6 +235,20 @@ def _triangle_columns(tin, ids, triangles, neighbors):
     return attribute_table(tin.points, triangles, neighbors, ids)
 
 
+def _triangle_column_chunks(tin, ids, triangles, neighbors):
+    """The triangles layer's columns as ``columns(i0, i1)`` -> those of rows ``i0:i1``: the
+    GeoPackage writer computes them chunk by chunk (each value is of its own triangle only, so
+    the rows are those of :func:`_triangle_columns`), never the whole table at once."""
+    from tinbuild.attributes import attribute_table
+
+    points = tin.points
+
+    def columns(i0, i1):
+        return attribute_table(points, triangles[i0:i1], neighbors[i0:i1], ids[i0:i1])
+
+    return columns
+
+
 def value_description(value: str | None) -> str | None:
     """The triangles layer's description when its attributes are of a ``--value``."""
     if value is None:
@@ -244,7 +258,8 @@ def value_description(value: str | None) -> str | None:
 
 
 def _edge_layer(tin, keep):
-    """(segments (E', 2), columns) of the edges to write."""
+    """(segments (E', 2), columns) of the edges to write; ``columns(i0, i1)`` -> the columns
+    of rows ``i0:i1`` (see :func:`tinbuild.io.gpkg.append_rows`)."""
     edges = np.asarray(tin.edge_table)
     left = edges[:, 2].astype(np.int32)
     right = edges[:, 3].astype(np.int32)
@@ -259,12 +274,16 @@ def _edge_layer(tin, keep):
     names = np.array(EDGE_CONSTRAINTS)
     constraint = getattr(tin, "edge_constraint", None)
     code = np.zeros(len(rows), np.uint8) if constraint is None else np.asarray(constraint)[rows]
-    columns = {
-        "id": rows.astype(np.int32),
-        "left": left,
-        "right": right,
-        "constraint": names[code],
-    }
+    ids = rows.astype(np.int32)
+
+    def columns(i0, i1):  # the constraint texts chunk by chunk (16 bytes an edge whole)
+        return {
+            "id": ids[i0:i1],
+            "left": left[i0:i1],
+            "right": right[i0:i1],
+            "constraint": names[code[i0:i1]],
+        }
+
     return edges[rows, :2], columns
 
 
@@ -355,7 +374,7 @@ def _write_gpkg(
     with atomic_output(path, overwrite=overwrite) as target:
         t0 = time.perf_counter()
         for i, (name, cols, gtype) in enumerate(bulk):
-            empty = {k: np.asarray(v)[:0] for k, v in cols.items()}
+            empty = gpkg.column_chunks(cols)(0, 0)
             _pyogrio_write(
                 target.tmp,
                 name,
@@ -624,7 +643,8 @@ def write_tin(
         raise OutputError("no triangle to write (every triangle was trimmed)")
     has_z = _has_z(tin)
     t0 = time.perf_counter()
-    columns = _triangle_columns(tin if surface is None else surface, ids, triangles, neighbors)
+    column_source = _triangle_column_chunks if driver == "GPKG" else _triangle_columns
+    columns = column_source(tin if surface is None else surface, ids, triangles, neighbors)
     description = value_description(value)
     seconds["attributes"] = time.perf_counter() - t0
     features = {"triangles": int(len(ids))}
