@@ -45,7 +45,8 @@ class Result:
     built (its memory became ``tin.points``, in scan-line order; ``cloud.n_points`` keeps the
     count), and when every
     output is a DEM (or its preview) the Tin's edge tables are released before the DEM is
-    computed (:meth:`tinbuild.Tin.release_tables`).
+    computed (:meth:`tinbuild.Tin.release_tables`); and big freed blocks go back to the
+    system (:func:`tinbuild.heap.return_big_blocks`).
     """
 
     job: Job
@@ -152,6 +153,10 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
     Errors are the typed errors of :mod:`tinbuild.errors`; each carries ``written``, the files
     that were already complete when it happened.
     """
+    if not job.keep_data:
+        from tinbuild.heap import return_big_blocks
+
+        return_big_blocks()
     state = RunState(job=job, names=names, progress=progress, cancel=cancel)
     state.t_start = time.perf_counter()
     state.result = result = Result(job=job)

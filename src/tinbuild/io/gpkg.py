@@ -470,8 +470,8 @@ def _rtree(points, vertex_ids, node_size: int):
     Returns (blobs (M, node_size) uint8, row q the node q + 1; parent (M - 1, 2) int64
     [nodeno, parent] of every node but the root; leaf_of (N,) int64 the leaf node of each
     row). Node 1 is the root; its first two bytes are the depth. The node counts of every
-    level are known first, so each level goes into the blobs as soon as it is ordered (one
-    level's boxes are held at a time).
+    level are known first, so each level goes into the blobs as soon as it is ordered, a few
+    nodes at a time (:func:`_put_level`): one level's boxes are held, never a sorted copy.
     """
     m = (node_size - 4) // _RTREE_CELL
     boxes = _boxes(np.ascontiguousarray(points, dtype=np.float64),
@@ -491,23 +491,15 @@ def _rtree(points, vertex_ids, node_size: int):
     blobs = np.zeros((n_nodes, node_size), dtype=np.uint8)  # row q is node q + 1
     parent = np.zeros(n_nodes, dtype=np.int64)  # 0 for the root
     leaf_of = np.empty(n, dtype=np.int64)
-    ids = np.arange(1, n + 1, dtype=np.int64)  # leaf cells point at fids
     for level in range(depth + 1):
         order = _str_groups(boxes, m)
-        ids, boxes = ids[order], boxes[order]
+        # the cells: fids on the leaves, above them the node numbers of the level below
+        cell_ids = order + (1 if level == 0 else first[level - 1])
+        owner, boxes = _put_level(blobs, first[level] - 1, cell_ids, boxes, order, m,
+                                  level < depth)  # fmt: skip
         del order
-        starts = np.arange(0, len(ids), m)
-        owner = _put_level(blobs, first[level] - 1, ids if level == 0 else ids + first[level - 1],
-                           boxes, starts, m)  # fmt: skip
-        if level > 0:
-            parent[ids + first[level - 1] - 1] = owner
-        else:
-            leaf_of[ids - 1] = owner
-        if level < depth:
-            lo = np.minimum.reduceat(boxes[:, [0, 2]], starts, axis=0)
-            hi = np.maximum.reduceat(boxes[:, [1, 3]], starts, axis=0)
-            boxes = np.column_stack([lo[:, 0], hi[:, 0], lo[:, 1], hi[:, 1]])
-            ids = np.arange(len(starts), dtype=np.int64)  # node indices, numbered above
+        (parent if level else leaf_of)[cell_ids - 1] = owner
+        del cell_ids, owner
     blobs[0, 0] = depth >> 8
     blobs[0, 1] = depth & 0xFF
     parent_rows = np.column_stack([np.arange(2, n_nodes + 1), parent[1:]])
@@ -515,36 +507,45 @@ def _rtree(points, vertex_ids, node_size: int):
 
 
 RTREE_BLOCK_NODES = 4096
-"""The R-tree's big-endian cells are made for this many nodes at a time."""
+"""The R-tree's nodes are made this many at a time (their boxes, big-endian cells)."""
 
 
-def _put_level(blobs, first_row, cell_ids, cell_boxes, starts, m):
-    """The cells of one level (cell_ids, cell_boxes in node order, a node every m cells from
-    ``starts``) into blobs from row ``first_row`` on, :data:`RTREE_BLOCK_NODES` nodes at a
-    time; returns the node number of each cell."""
+def _put_level(blobs, first_row, cell_ids, boxes, order, m, upper: bool):
+    """The cells of one level into blobs from row ``first_row`` on: cell q is ``cell_ids[q]``
+    with the box ``boxes[order[q]]`` ([minx maxx miny maxy] float64), a node every m cells,
+    :data:`RTREE_BLOCK_NODES` nodes at a time. Returns (the node number of each cell, the
+    boxes of the nodes if ``upper`` (a level above follows), else None)."""
     n_cells = len(cell_ids)
-    block = RTREE_BLOCK_NODES
-    for a in range(0, len(starts), block):
-        b = min(a + block, len(starts))
+    n_nodes = -(-n_cells // m)
+    above = np.empty((n_nodes, 4)) if upper else None
+    for a in range(0, n_nodes, RTREE_BLOCK_NODES):
+        b = min(a + RTREE_BLOCK_NODES, n_nodes)
         c0, c1 = a * m, min(b * m, n_cells)
+        part = boxes[order[c0:c1]]
         cells = np.empty(c1 - c0, dtype=[("id", ">i8"), ("box", ">f4", 4)])
         cells["id"] = cell_ids[c0:c1]
-        cells["box"] = _outward_float32(np.ascontiguousarray(cell_boxes[c0:c1]))
+        cells["box"] = _outward_float32(part)
         raw = cells.view(np.uint8).reshape(len(cells), _RTREE_CELL)
-        nodes = first_row + np.arange(a, b)  # rows in blobs
+        rows = first_row + np.arange(a, b)
         # every node but the level's last is full (m cells): place them in one go
-        full = (b - a) if b < len(starts) else (b - a - 1)
+        full = (b - a) if b < n_nodes else (b - a - 1)
         if full:
-            blobs[nodes[:full], 4 : 4 + m * _RTREE_CELL] = raw[: full * m].reshape(full, -1)
+            blobs[rows[:full], 4 : 4 + m * _RTREE_CELL] = raw[: full * m].reshape(full, -1)
         if full < b - a:
             last = raw[full * m :].reshape(-1)
-            blobs[nodes[-1], 4 : 4 + len(last)] = last
-        del cells, raw
-    counts = np.diff(np.append(starts, n_cells))
-    nodes = first_row + np.arange(len(starts))
-    blobs[nodes, 2] = counts >> 8
-    blobs[nodes, 3] = counts & 0xFF
-    return np.repeat(nodes + 1, counts)  # node number of each cell
+            blobs[rows[-1], 4 : 4 + len(last)] = last
+        if upper:
+            starts = np.arange(0, c1 - c0, m)
+            lo = np.minimum.reduceat(part[:, [0, 2]], starts, axis=0)
+            hi = np.maximum.reduceat(part[:, [1, 3]], starts, axis=0)
+            above[a:b] = np.column_stack([lo[:, 0], hi[:, 0], lo[:, 1], hi[:, 1]])
+        del part, cells, raw
+    counts = np.full(n_nodes, m, dtype=np.int64)
+    counts[-1] = n_cells - (n_nodes - 1) * m
+    rows = first_row + np.arange(n_nodes)
+    blobs[rows, 2] = counts >> 8
+    blobs[rows, 3] = counts & 0xFF
+    return np.repeat(rows + 1, counts), above
 
 
 def _interior_levels(fh, root_page: int, next_free: int, page_size: int, numbers, keys):
