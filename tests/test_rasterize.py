@@ -431,3 +431,53 @@ def test_z_differences_beyond_float64_are_an_error_not_silent_nodata(tmp_path):
     with pytest.raises(InputError, match="z differences beyond the float64 range"):
         write_dem(tmp_path / "d.tif", tin, grid, dtype="float64")
     assert list(tmp_path.iterdir()) == []
+
+
+def _render_with_int64_tables(r, window):
+    """The window through the kernel with the int64 triangle ids, cell boxes and item lists
+    that the Rasterizer held before it made them int32."""
+    from tinbuild.grid import GridWindow
+
+    win = GridWindow(*window)
+    values = np.full((win.height, win.width), -9999.0)
+    owner = np.full((win.height, win.width), -1, dtype=np.int32)
+    tris, edges = r._lists(win)
+    r._K.rasterize_window(
+        r.points, r.triangles, r.grad, r.rot, r.tri_ids.astype(np.int64),
+        r.tri_ranges.astype(np.int64), tris.astype(np.int64), r.edges,
+        r.edge_ranges.astype(np.int64), edges.astype(np.int64), r.a, r.xoff, r.e, r.yoff,
+        win.row_off, win.col_off, r.nbands, values, owner,
+    )  # fmt: skip
+    return values, owner
+
+
+@pytest.mark.parametrize("source", ["random", "random_trimmed", "mvk-thin.las"])
+def test_int32_cell_boxes_give_the_cells_of_int64_ones(source):
+    """The cell boxes (k, 4), triangle ids and window item lists were int64, 48 bytes a
+    triangle: now int32 (GDAL's sizes, and the Tin's ids, are int32). Every cell and owner is
+    the same, bit for bit, in the indexed windows and in unaligned ones (``_select``)."""
+    if source.startswith("random"):
+        rng = np.random.default_rng(21)
+        pts = np.column_stack([rng.random(20000) * 900 + 4e5, rng.random(20000) * 700 + 5e6,
+                               rng.random(20000) * 40])  # fmt: skip
+    else:
+        from tinbuild.io.readers import read_points
+
+        pts = np.array(read_points([str(DATA / source)]).xyz)
+    tin = tinbuild.triangulate(pts)
+    keep = None
+    if source.endswith("trimmed"):
+        keep = np.random.default_rng(3).random(len(tin.triangles)) > 0.3
+    grid = GridSpec.from_options(points_xy=pts[:, :2], res=2.3)
+    r = Rasterizer(tin, grid, keep=keep, window_shape=(128, 128))
+    assert r.tri_ids.dtype == r.tri_ranges.dtype == r.edge_ranges.dtype == np.int32
+    assert r._tri_csr[1].dtype == np.int32
+    h, w = grid.height, grid.width
+    # (row_off, col_off, height, width): the whole grid, an indexed window, an unaligned one
+    for window in [(0, 0, h, w), (128, 128, min(128, h - 128), min(128, w - 128)),
+                   (37, 51, h - 70, w - 60)]:  # fmt: skip
+        got, got_owner, _ = r.render(window, dtype="float64")
+        want, want_owner = _render_with_int64_tables(r, window)
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))
+        assert np.array_equal(got_owner, want_owner)
+    assert (got_owner >= 0).sum() > 1000

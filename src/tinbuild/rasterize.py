@@ -192,7 +192,7 @@ class Rasterizer:
                 )
         if getattr(tin, "has_z", True) is False:
             raise InputError("the points have no z values: a DEM needs elevations")
-        tri_ids = np.flatnonzero(keep_arr).astype(np.int64)
+        tri_ids = np.flatnonzero(keep_arr).astype(np.int32)  # T fits int32 (the Tin's tables)
         t = grid.transform
         self.grid = grid
         self.points, self.triangles = points, triangles
@@ -247,8 +247,8 @@ class Rasterizer:
         if nr * nc == 1:
             # one window: every item is in it (the kernel skips the empty ones itself)
             k, b = len(self.tri_ranges), len(self.edge_ranges)
-            self._tri_csr = (np.array([0, k]), np.arange(k, dtype=np.int64))
-            self._edge_csr = (np.array([0, b]), np.arange(b, dtype=np.int64))
+            self._tri_csr = (np.array([0, k]), np.arange(k, dtype=np.int32))
+            self._edge_csr = (np.array([0, b]), np.arange(b, dtype=np.int32))
         else:
             self._tri_csr = K.bin_by_window(self.tri_ranges, wh, ww, nr, nc)
             self._edge_csr = K.bin_by_window(self.edge_ranges, wh, ww, nr, nc)
@@ -266,7 +266,7 @@ class Rasterizer:
             & (ranges[:, 0] <= ranges[:, 1])
             & (ranges[:, 2] <= ranges[:, 3])
         )
-        return np.flatnonzero(m).astype(np.int64)
+        return np.flatnonzero(m).astype(np.int32)
 
     def _lists(self, window):
         if self.window_shape is not None:

@@ -195,11 +195,11 @@ def last_row_ge(y, e, yoff, nrows):
 
 @pjit
 def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols):
-    """One parallel pass over the kept triangles ``tri_ids`` (k,) int64.
+    """One parallel pass over the kept triangles ``tri_ids`` (k,) int32.
 
     Returns ``(grad, ranges, flags, rot)``: ``grad`` (k, 2) float64 (the plane gradient, from
     the vertices in the order of :func:`canonical_vertices`; NaN for zero area), ``ranges``
-    (k, 4) int64 ``[row_first, row_last, col_first, col_last]``, the centres in
+    (k, 4) int32 ``[row_first, row_last, col_first, col_last]``, the centres in
     the triangle's closed bounding box, clipped to the grid (empty when first > last), and
     ``flags`` (k,) int8: 1 if the triangle is not strictly CCW (exact orientation), 2 if a
     vertex has a NaN or infinite coordinate or z, 3 if its gradient is not finite although
@@ -209,7 +209,7 @@ def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols
     """
     k = tri_ids.shape[0]
     grad = np.empty((k, 2), dtype=np.float64)
-    ranges = np.empty((k, 4), dtype=np.int64)
+    ranges = np.empty((k, 4), dtype=np.int32)  # rows, cols in [-1, 2**31 - 1] (GridSpec)
     flags = np.zeros(k, dtype=np.int8)
     rot = np.zeros(k, dtype=np.int8)
     for j in prange(k):
@@ -292,7 +292,7 @@ def boundary_edges(triangles, neighbors, keep):
 def edge_cell_ranges(points, triangles, edges, a, xoff, e, yoff, nrows, ncols):
     """Cell boxes (B, 4) of the boundary edges (B, 2) ``[triangle, side]``, as for triangles."""
     k = edges.shape[0]
-    out = np.empty((k, 4), dtype=np.int64)
+    out = np.empty((k, 4), dtype=np.int32)
     for j in range(k):
         t = edges[j, 0]
         s = edges[j, 1]
@@ -311,10 +311,10 @@ def edge_cell_ranges(points, triangles, edges, a, xoff, e, yoff, nrows, ncols):
 
 @jit
 def bin_by_window(ranges, win_h, win_w, nwin_r, nwin_c):
-    """Assign items (rows of ``ranges``, (k, 4) int64) to the windows their cell box touches.
+    """Assign items (rows of ``ranges``, (k, 4) int32) to the windows their cell box touches.
 
     Windows are ``win_h`` x ``win_w`` cells, ``nwin_r`` x ``nwin_c`` of them, numbered row-major.
-    Returns CSR arrays ``(offsets (nwin + 1,) int64, items (m,) int64)``: the items of window w
+    Returns CSR arrays ``(offsets (nwin + 1,) int64, items (m,) int32)``: the items of window w
     are ``items[offsets[w]:offsets[w + 1]]``. Memory O(k + nwin + m), never O(cells).
     """
     nwin = nwin_r * nwin_c
@@ -332,7 +332,7 @@ def bin_by_window(ranges, win_h, win_w, nwin_r, nwin_c):
                 counts[wr * nwin_c + wc + 1] += 1
     for w in range(nwin):
         counts[w + 1] += counts[w]
-    items = np.empty(counts[nwin], dtype=np.int64)
+    items = np.empty(counts[nwin], dtype=np.int32)  # k <= T, and T fits int32
     fill = counts[:nwin].copy()
     for j in range(k):
         r0 = ranges[j, 0]
@@ -517,7 +517,7 @@ def _band_items(ranges, items, row_off, h, band, nb):
             counts[b + 1] += 1
     for b in range(nb):
         counts[b + 1] += counts[b]
-    out = np.empty(counts[nb], dtype=np.int64)
+    out = np.empty(counts[nb], dtype=np.int32)
     fill = counts[:nb].copy()
     for jj in range(items.shape[0]):
         j = items[jj]
@@ -595,10 +595,10 @@ def rasterize_window(
 ):  # fmt: skip
     """Rasterise one window in place, parallel over bands of rows.
 
-    Inputs: ``points`` (n, 3) float64; ``triangles`` (T, 3) int32 CCW; ``tri_ids`` (k,) int64
+    Inputs: ``points`` (n, 3) float64; ``triangles`` (T, 3) int32 CCW; ``tri_ids`` (k,) int32
     the kept triangles, ``grad`` (k, 2) float64 their gradients, ``rot`` (k,) int8 their
-    canonical first vertices and ``tri_ranges`` (k, 4) int64 their cell boxes (all from
-    :func:`prepare_triangles`); ``win_tris`` (m,) int64
+    canonical first vertices and ``tri_ranges`` (k, 4) int32 their cell boxes (all from
+    :func:`prepare_triangles`); ``win_tris`` (m,) int32
     indices into ``tri_ids`` of the triangles touching this window; ``edges`` (B, 2),
     ``edge_ranges`` (B, 4), ``win_edges`` the same for boundary edges. ``out`` (h, w)
     float32/float64 is pre-filled with nodata and ``owner`` (h, w) int32 with -1; the window's
