@@ -488,11 +488,13 @@ def _sweep_two_halves(kxy, m, join_runs):
     cstats = _comparison_stats(comps)
     del comps, comps_l, comps_r
     count = counters[0] + counters[1]
-    st, ne, nt, hull_next, hull_edge = km.stitch(
+    st, ne, nt = km.stitch(
         kxy, m, ed, te, tv, ne_l, nt_l, 3 * m, ne_r, 2 * m, nt_r, *hl, *hr, count
     )
     if st != km.OK:
         return None
+    del hl, hr  # the halves' hull links (12 bytes a point) before the whole one's (8)
+    hull_next, hull_edge = km.hull_from_edges(ed[:ne], n)
     return kw.OK, -1, count, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats
 
 

@@ -314,9 +314,10 @@ def stitch(
     counters,
 ):
     """Everything after the two half sweeps, in one kernel (one compiled module): move and
-    renumber the right half, zip the pocket, legalise the seam, rebuild the hull links.
+    renumber the right half, zip the pocket, legalise the seam. The caller rebuilds the hull
+    links (:func:`hull_from_edges` of ``ed[:ne]``) once it has freed the halves' own.
 
-    Returns (status, edges used, triangles used, hull_next, hull_edge)."""
+    Returns (status, edges used, triangles used)."""
     n = xy.shape[0]
     move_and_renumber(ed, te, tv, n, src_e, ne_r, ne_l, src_t, nt_r, nt_l)
     st, ne, nt, seam, ns = zipper(
@@ -336,10 +337,7 @@ def stitch(
         ne_l,
     )
     if st != OK:
-        empty = np.zeros(0, np.int32)
-        return st, ne, nt, empty, empty
+        return st, ne, nt
     if flip_from(xy, ed[:ne], te[:nt], tv[:nt], seam, ns, counters) != 0:
-        empty = np.zeros(0, np.int32)
-        return NO_CANDIDATE, ne, nt, empty, empty
-    hull_next, hull_edge = hull_from_edges(ed[:ne], n)
-    return OK, ne, nt, hull_next, hull_edge
+        return NO_CANDIDATE, ne, nt
+    return OK, ne, nt
