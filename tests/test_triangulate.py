@@ -276,8 +276,8 @@ def test_average_hull_comparisons_at_most_four_on_uniform_points(rng):
     s = tin.stats
     assert s.comparisons_avg <= 4.0
     assert s.comparisons_min >= 2
-    # the points after the first hull(s) are counted (two first hulls with two half sweeps)
-    assert s.points - 20 <= s.comparisons_total / s.comparisons_avg <= s.points
+    # the points after the first hull(s) are counted (one first hull per half sweep or strip)
+    assert s.points - 10 * s.strips <= s.comparisons_total / s.comparisons_avg <= s.points
     assert s.flips > 0 and s.flip_tests >= s.flips
 
 
@@ -623,3 +623,76 @@ def test_join_runs_false_is_the_papers_point_by_point_sweep():
     assert paper.stats.comparisons_total / paper.stats.comparisons_avg == pytest.approx(
         paper.stats.points - 21, abs=1
     )
+
+
+# --- strips (kernels/strips.py) ------------------------------------------------------------
+
+
+def strips_everywhere(mp):
+    """Strips on small inputs too: about one strip per 1.5 point spacings of front."""
+    import tinbuild.tin as tt
+
+    mp.setattr(tt, "STRIPS_MIN_POINTS", 3)
+    mp.setattr(tt, "STRIP_FRONT", 1.5)
+
+
+def triangle_set(tin):
+    return {tuple(sorted(t)) for t in tin.input_index[tin.triangles].tolist()}
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c["csv_file"] for c in CASES])
+def test_strips_on_the_robustness_cases_match_triangle(case, monkeypatch):
+    strips_everywhere(monkeypatch)
+    for shift in (0.0, 5e6):
+        xy = load_case(case["csv_file"]) + shift
+        if not distinct_not_collinear(xy):
+            continue  # the shift collapsed the case (test_robustness_case_scaled_and_shifted)
+        count = triangle_count(xy)[0]
+        for threads in (1, 2):
+            tin = tinbuild.triangulate(xy, threads=threads)
+            check_tin(tin, xy)
+            assert tin.stats.triangles == count
+
+
+@pytest.mark.parametrize("kind", ["unit", "utm", "scaled1e10"])
+def test_strips_give_the_triangle_set_of_the_papers_sweep_and_of_triangle(kind, rng):
+    """Points in general position have one Delaunay triangulation: the strips (the default
+    from 20,000 points) must give exactly the triangles of the single point-by-point sweep
+    and of Shewchuk's Triangle."""
+    xy = rng.random((60_000, 2))
+    xy = {"unit": xy, "utm": xy * 1000 + [500000, 4000000], "scaled1e10": xy * 1e10}[kind]
+    ref = tinbuild.triangulate(xy, threads=1, join_runs=False)
+    assert ref.stats.strips == 1
+    theirs = {tuple(sorted(t)) for t in shewchuk.triangulate({"vertices": xy})["triangles"]}
+    assert triangle_set(ref) == theirs
+    for threads in (1, 2):
+        tin = tinbuild.triangulate(xy, threads=threads)
+        assert tin.stats.strips >= 20 and tin.stats.threads == threads
+        check_tin(tin, xy)
+        assert triangle_set(tin) == theirs
+        assert tin.stats.flips < 0.5 * ref.stats.flips  # why the strips exist
+
+
+def test_strips_on_exact_and_jittered_grids_match_the_single_sweep(rng):
+    gx, gy = np.meshgrid(np.arange(180.0), np.arange(150.0))
+    grid = np.column_stack((gx.ravel(), gy.ravel()))
+    for xy in (grid, grid + rng.uniform(-0.3, 0.3, grid.shape), grid * 1e-3 + 5e6):
+        one = tinbuild.triangulate(xy, threads=1, join_runs=False)
+        for threads in (1, 2):
+            tin = tinbuild.triangulate(xy, threads=threads)
+            assert tin.stats.strips > 1
+            check_tin(tin, xy)
+            assert triangle_set(tin) == triangle_set(one)  # ties broken the same way
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.tuples(coord, coord), min_size=3, max_size=150),
+    offsets,
+    st.integers(0, 3),
+)
+def test_property_strips_on_random_and_rounded_sets(pts, offset, digits):
+    xy = np.round(np.array(pts, dtype=float), digits) + offset
+    with pytest.MonkeyPatch.context() as mp:
+        strips_everywhere(mp)
+        run_property(xy)

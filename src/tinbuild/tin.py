@@ -34,8 +34,9 @@ class TinStats:
     by a zipper (``run_points`` points in all); their hull walks are the run's two tangents,
     ``run_comparisons`` tests in all, and they are left out of ``comparisons_*``, which
     describe the points joined one at a time as in the paper. ``threads`` is 2 when two half
-    sweeps ran at once and were stitched (then ``flips`` and
-    ``flip_tests`` include the stitch's).
+    sweeps (or the strips) ran at once and were stitched; ``strips`` > 1 when the points were
+    cut into vertical strips, each swept along y, joined left to right (then ``flips`` and
+    ``flip_tests`` include the stitches' and the comparisons are those of the strips' sweeps).
 
     With breaklines: ``segments_in`` segments given, ``segments_zero_length`` dropped (both ends
     the same point after duplicate merging), ``constrained_edges`` edges in the result,
@@ -67,6 +68,7 @@ class TinStats:
     seconds_sweep: float
     seconds_flips: float
     tie_flips: int = 0  # cocircular edges flipped to the perturbation's diagonal (kernels.ties)
+    strips: int = 1  # vertical strips swept along y and joined (kernels/strips.py); 1: not used
     # breaklines (triangulate(..., segments=...)); all 0 without them
     segments_in: int = 0
     segments_zero_length: int = 0
@@ -496,6 +498,86 @@ def _sweep_two_halves(kxy, m, join_runs):
     return kw.OK, -1, count, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats
 
 
+# Strips (kernels/strips.py): used from this many points; about this many point spacings of
+# front per strip (the strip count is sqrt(points) / STRIP_FRONT, rounded)
+STRIPS_MIN_POINTS = 20_000
+STRIP_FRONT = 10.0
+
+
+def _strip_bounds(x, threads) -> list[int]:
+    """Strip boundaries (indices into the sorted points, each between two different x values,
+    every strip >= 3 points): about sqrt(n) / STRIP_FRONT strips, at least ``threads``."""
+    n = x.shape[0]
+    k = max(threads, int(round(np.sqrt(n) / STRIP_FRONT)))
+    bounds = [0]
+    for s in range(1, k):
+        b = int(np.searchsorted(x, x[(s * n) // k], "left"))  # the first point of equal x
+        if b - bounds[-1] >= 3 and n - b >= 3:
+            bounds.append(b)
+    bounds.append(n)
+    return bounds
+
+
+def _sweep_strips(kxy, bounds, threads, join_runs):
+    """The strips swept along y on ``threads`` threads, each placed and joined to the strips on
+    its left as soon as it is done (kernels/strips.py). Returns the sweep's tuple, or None to
+    fall back."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tinbuild.kernels import merge as km
+    from tinbuild.kernels import strips as ks
+    from tinbuild.kernels import sweep as kw
+
+    n = kxy.shape[0]
+    ed = np.empty((3 * n, 4), np.int32)
+    te = np.empty((2 * n, 3), np.int32)
+    tv = np.empty((2 * n, 3), np.int32)
+    links = np.empty((3, n), np.int32)  # the hull so far: next, prev, edge (global ids)
+    comps = np.zeros(n, np.int32)  # each strip's counts in its own rows (order is irrelevant)
+    counters = np.zeros(5, np.int64)
+
+    def sweep_strip(a, b):
+        order = np.argsort(-kxy[a:b, 1], kind="stable")  # y descending, then x ascending
+        hs = np.full((3, b - a), -1, np.int32)
+        cnt = np.zeros(5, np.int64)
+        st, first, ne_s, nt_s = kw.sweep_into(
+            ks.turned(kxy, a, order), True, join_runs, ed[3 * a : 3 * b], te[2 * a : 2 * b],
+            tv[2 * a : 2 * b], hs[0], hs[1], hs[2], comps[a:b], cnt,
+        )  # fmt: skip
+        comps[a : a + first + 1] = -1  # the strip's first hull: no hull walk
+        return st, ne_s, nt_s, order, hs, cnt
+
+    spans = list(zip(bounds[:-1], bounds[1:], strict=True))
+    pool = ThreadPoolExecutor(threads) if threads > 1 else None  # 1: all in this thread
+    if pool is None:
+        done = (sweep_strip(a, b) for a, b in spans)
+    else:
+        done = (job.result() for job in [pool.submit(sweep_strip, a, b) for a, b in spans])
+    ne = nt = 0
+    mark = np.zeros(3 * n, np.uint8)
+    try:
+        for s, (st, ne_s, nt_s, order, hs, cnt) in enumerate(done):
+            if st != kw.OK:
+                return None
+            a = bounds[s]
+            counters += cnt
+            ks.place(ed, te, tv, a, order, 3 * a, ne_s, ne, 2 * a, nt_s, nt, hs, *links)
+            del order, hs
+            ne += ne_s
+            nt += nt_s
+            if s:
+                st, ne, nt = ks.join(kxy, a, ed, te, tv, ne, nt, *links, mark, counters)
+                if st != km.OK:
+                    return None
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    del links, mark
+    cstats = _comparison_stats(comps)
+    hull_next, hull_edge = km.hull_from_edges(ed[:ne], n)
+    return kw.OK, -1, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats
+
+
 KIND_CODES = {"hard": 1, "soft": 2}
 
 
@@ -628,11 +710,16 @@ def triangulate(
         Flip right after each insertion, re-testing only the edges opposite the new point
         (default, the faster), or run the course's flip loop once after the sweep (the paper).
     threads : {None, 1, 2}
-        1: one sweep over all points, exactly the paper's algorithm. 2 (incremental only):
-        the left and right halves (split between two x values) are swept at the same time on
-        two cores, the right one from the right, then stitched along the pocket between their
-        hulls and legalised; the result is again exactly Delaunay (the same triangulation when
-        it is unique). None (default): 2 when there are at least 20,000 points and 2 cores.
+        From 20,000 points (incremental, ``join_runs``) the points are cut into vertical
+        strips (about sqrt(n) / 10, split between two x values), each swept along y by the
+        paper's algorithm, and joined left to right along the pocket between their hulls
+        (kernels/strips.py): a short front, so about 3 flips a point at any n instead of 11-16
+        growing with n; ``threads`` strips are swept at once. Below that, or if a strip cannot
+        be swept (all collinear), 1: one sweep over all points, exactly the paper's algorithm;
+        2 (incremental only): the left and right halves (split between two x values) are swept
+        at the same time on two cores, the right one from the right, then stitched and
+        legalised. The result is always exactly Delaunay, the same triangulation (ties are
+        broken after). None (default): 2 when there are at least 20,000 points and 2 cores.
 
     join_runs : bool
         True (default): a vertical run (>= 3 points with equal x, right of every earlier point:
@@ -695,7 +782,7 @@ def triangulate(
     kxy = pts if scale == 1.0 else pts[:, :2] * scale
     t1 = time.perf_counter()
     incremental = legalize == "incremental"
-    result, halves = _sweep(kxy, incremental, threads, join_runs)
+    result, used, strips = _sweep(kxy, incremental, threads, join_runs)
     status, first, counters, edge_table, te, tv, hull_next, hull_edge, cstats = result
     t2 = time.perf_counter()
     if not incremental:
@@ -734,11 +821,12 @@ def triangulate(
         **cstats,
         **_counter_fields(SWEEP_COUNTERS, counters),
         legalize=legalize,
-        threads=2 if halves else 1,
+        threads=used,
         seconds_sort=t1 - t0,
         seconds_sweep=t2 - t1,
         seconds_flips=0.0 if incremental else t3 - t2,
         tie_flips=int(tie_flips),
+        strips=strips,
         segments_in=n_seg,
         segments_zero_length=n_zero,
         constrained_edges=0 if edge_constraint is None else int(np.count_nonzero(edge_constraint)),
@@ -864,7 +952,7 @@ def _merge_duplicates(x, y, z, duplicates, tolerance, reuse=None):
 def _sweep(kxy, incremental, threads, join_runs):
     """One sweep, or two half sweeps stitched (threads); raises on collinear input.
 
-    Returns (the sweep's tuple, whether two halves ran)."""
+    Returns (the sweep's tuple, the number of threads that ran, the number of strips)."""
     from tinbuild.kernels import sweep as kw
 
     m = kxy.shape[0]
@@ -873,12 +961,20 @@ def _sweep(kxy, incremental, threads, join_runs):
 
         threads = 2 if m >= PARALLEL_MIN_POINTS and (os.cpu_count() or 1) >= 2 else 1
     result = None
-    split = _split_index(kxy[:, 0]) if threads == 2 and incremental else 0
+    used = strips = 1
+    if incremental and join_runs and m >= STRIPS_MIN_POINTS:
+        bounds = _strip_bounds(kxy[:, 0], threads)
+        if len(bounds) > 2:
+            result = _sweep_strips(kxy, bounds, threads, join_runs)
+            used = min(threads, len(bounds) - 1)
+            strips = len(bounds) - 1 if result is not None else 1
+    split = _split_index(kxy[:, 0]) if result is None and threads == 2 and incremental else 0
     if split:
         result = _sweep_two_halves(kxy, split, join_runs)
-    halves = result is not None
+        used = 2
     if result is None:
         result = _sweep_one(kxy, incremental, join_runs)
+        used = 1
     status = result[0]
     if status == kw.COLLINEAR:
         raise DegenerateInputError(
@@ -886,7 +982,7 @@ def _sweep(kxy, incremental, threads, join_runs):
         )
     if status != kw.OK:
         raise InputError(f"the sweep failed with status {status} (please report this)")
-    return result, halves
+    return result, used, strips
 
 
 def _hull_table(hull_next, hull_edge):

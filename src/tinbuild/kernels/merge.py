@@ -64,23 +64,15 @@ def move_and_renumber(ed, te, tv, n, src_e, ne_r, dst_e, src_t, nt_r, dst_t):
 
 
 @jit_inline
-def _r_next(hn_r, n, g):
-    return n - 1 - hn_r[n - 1 - g]
-
-
-@jit_inline
-def _r_prev(hp_r, n, g):
-    return n - 1 - hp_r[n - 1 - g]
-
-
-@jit_inline
 def _o(xy, a, b, c):
     return orient2d(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1])
 
 
 @jit
-def tangents(xy, m, hn_l, hp_l, hn_r, hp_r):
-    """Lower (l0, r0) and upper (lu, ru) common tangents; status first."""
+def tangents(xy, m, hn, hp):
+    """Lower (l0, r0) and upper (lu, ru) common tangents of the hulls of points ..m-1 and
+    m.. (split by a vertical line; ``hn``/``hp`` the CCW hull links in global ids); status
+    first."""
     n = xy.shape[0]
     limit = 4 * n + 8
     l = m - 1
@@ -90,7 +82,7 @@ def tangents(xy, m, hn_l, hp_l, hn_r, hp_r):
     while moved and steps < limit:
         moved = False
         while steps < limit:
-            l2 = hp_l[l]
+            l2 = hp[l]
             if _o(xy, l, r, l2) < 0.0:
                 l = l2
                 moved = True
@@ -98,7 +90,7 @@ def tangents(xy, m, hn_l, hp_l, hn_r, hp_r):
             else:
                 break
         while steps < limit:
-            r2 = _r_next(hn_r, n, r)
+            r2 = hn[r]
             if _o(xy, l, r, r2) < 0.0:
                 r = r2
                 moved = True
@@ -113,7 +105,7 @@ def tangents(xy, m, hn_l, hp_l, hn_r, hp_r):
     while moved and steps < limit:
         moved = False
         while steps < limit:
-            l2 = hn_l[l]
+            l2 = hn[l]
             if _o(xy, r, l, l2) < 0.0:
                 l = l2
                 moved = True
@@ -121,7 +113,7 @@ def tangents(xy, m, hn_l, hp_l, hn_r, hp_r):
             else:
                 break
         while steps < limit:
-            r2 = _r_prev(hp_r, n, r)
+            r2 = hp[r]
             if _o(xy, r, l, r2) < 0.0:
                 r = r2
                 moved = True
@@ -134,43 +126,46 @@ def tangents(xy, m, hn_l, hp_l, hn_r, hp_r):
 
 
 @jit
-def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_r):
-    """Tile the pocket between the hulls, from the lower to the upper tangent.
-
-    ``he_r`` holds the right half's local hull-edge ids, ``e_off_r`` their offset. Returns
-    (status, ne, nt, seam, nseam), ``seam[:nseam]`` the edges to legalise."""
+def zipper(xy, m, hn, hp, he, ed, te, tv, ne, nt):
+    """Tile the pocket between the hulls of points ..m-1 and m.., from the lower to the upper
+    tangent. ``hn``, ``hp``, ``he``: both hulls' CCW links and hull edges in global ids; on
+    success they are updated to the joined hull at the four tangent points (the links of the
+    vertices that left the hull are stale). Returns (status, ne, nt, seam, nseam),
+    ``seam[:nseam]`` the edges to legalise."""
     n = xy.shape[0]
-    st, l, r, lu, ru = tangents(xy, m, hn_l, hp_l, hn_r, hp_r)
+    st, l, r, lu, ru = tangents(xy, m, hn, hp)
+    l0 = l
+    r0 = r
     seam = np.empty(0, np.int32)
     if st != OK:
         return st, ne, nt, seam, 0
     # the facing chains: L from l0 up (next) to lu, R from r0 up (prev) to ru. When both
     # tangents touch a hull at one vertex, the whole of that hull faces the other one.
     cl = 1
-    v = hn_l[l]
+    v = hn[l]
     while v != lu and cl <= n:
-        v = hn_l[v]
+        v = hn[v]
         cl += 1
     if l == lu:
         cl = 0
         v = l
         while True:
-            v = hn_l[v]
+            v = hn[v]
             cl += 1
             if v == l or cl > n:
                 break
     elif cl > n:
         return NO_TANGENT, ne, nt, seam, 0
     cr = 1
-    v = _r_prev(hp_r, n, r)
+    v = hp[r]
     while v != ru and cr <= n:
-        v = _r_prev(hp_r, n, v)
+        v = hp[v]
         cr += 1
     if r == ru:
         cr = 0
         v = r
         while True:
-            v = _r_prev(hp_r, n, v)
+            v = hp[v]
             cr += 1
             if v == r or cr > n:
                 break
@@ -178,6 +173,7 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
         return NO_TANGENT, ne, nt, seam, 0
     seam = np.empty(2 * (cl + cr) + 8, np.int32)  # a chain edge and a cross edge per step
     ns = np.int64(0)  # not Literal[int](0): one compiled signature per callee
+    first = ne
     base = ne  # l0 -> r0: the lower tangent, a hull edge with the first triangle on its left
     ed[ne, 0] = l
     ed[ne, 1] = r
@@ -190,17 +186,17 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
         l2 = -1
         r2 = -1
         if cl > 0:
-            l2 = hn_l[l]
+            l2 = hn[l]
             # r strictly outside L's edge l -> l2, and l2 outside R's angle at r
             if _o(xy, l, r, l2) > 0.0:
-                ru2 = _r_prev(hp_r, n, r)
-                rd2 = _r_next(hn_r, n, r)
+                ru2 = hp[r]
+                rd2 = hn[r]
                 ok_l = _o(xy, ru2, r, l2) < 0.0 or _o(xy, r, rd2, l2) < 0.0
         if cr > 0:
-            r2 = _r_prev(hp_r, n, r)
+            r2 = hp[r]
             if _o(xy, l, r, r2) > 0.0:
-                lu2 = hn_l[l]
-                ld2 = hp_l[l]
+                lu2 = hn[l]
+                ld2 = hp[l]
                 ok_r = _o(xy, l, lu2, r2) < 0.0 or _o(xy, ld2, l, r2) < 0.0
         if ok_l and ok_r:
             # the choice only saves flips (either triangle is valid): a float estimate will do
@@ -215,7 +211,7 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
         ed[base, 2] = t
         if ok_l:
             # t = (l, r, l2): base l -> r, new base l2 -> r (t on its right), L's edge l -> l2
-            h = he_l[l]
+            h = he[l]
             ed[ne, 0] = l2
             ed[ne, 1] = r
             ed[ne, 2] = -1
@@ -231,7 +227,7 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
             cl -= 1
         else:
             # t = (l, r, r2): base l -> r, R's edge r2 -> r, new base l -> r2 (t on its right)
-            h = he_r[n - 1 - r2] + e_off_r
+            h = he[r2]
             ed[ne, 0] = l
             ed[ne, 1] = r2
             ed[ne, 2] = -1
@@ -258,7 +254,17 @@ def zipper(xy, m, hn_l, hp_l, he_l, hn_r, hp_r, he_r, ed, te, tv, ne, nt, e_off_
     ed[base, 1] = s
     ed[base, 2] = ed[base, 3]
     ed[base, 3] = -1
+    _link(hn, hp, he, l0, r0, first)  # the lower tangent l0 -> r0
+    _link(hn, hp, he, ru, lu, base)  # the upper tangent ru -> lu
     return OK, ne, nt, seam, ns
+
+
+@jit_inline
+def _link(hn, hp, he, a, b, e):
+    """Hull edge a -> b (edge id e) in the CCW hull links."""
+    hn[a] = b
+    hp[b] = a
+    he[a] = e
 
 
 @jit
@@ -266,11 +272,19 @@ def flip_from(xy, ed, te, tv, seeds, nseeds, counters):
     """The course's flip loop started from ``seeds`` only: hull edges marked, never pushed."""
     ne = ed.shape[0]
     mark = np.zeros(ne, np.uint8)
-    stack = np.empty(2 * nseeds + 1024, np.int32)  # grows when it must
-    sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     for e in range(ne):
         if ed[e, 2] < 0 or ed[e, 3] < 0:
             mark[e] = 1
+    return flip_seeds(xy, ed, te, tv, mark, seeds, nseeds, counters)
+
+
+@jit
+def flip_seeds(xy, ed, te, tv, mark, seeds, nseeds, counters):
+    """The course's flip loop started from the unmarked ``seeds`` (interior edges) only; the
+    marks it sets are cleared again when it returns. Status 1 if the flip bound is reached."""
+    ne = ed.shape[0]
+    stack = np.empty(2 * nseeds + 1024, np.int32)  # grows when it must
+    sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     for i in range(nseeds):
         e = seeds[i]
         if mark[e] == 0:
@@ -319,22 +333,19 @@ def stitch(
     Returns (status, edges used, triangles used, hull_next, hull_edge)."""
     n = xy.shape[0]
     move_and_renumber(ed, te, tv, n, src_e, ne_r, ne_l, src_t, nt_r, nt_l)
-    st, ne, nt, seam, ns = zipper(
-        xy,
-        m,
-        hl_next,
-        hl_prev,
-        hl_edge,
-        hr_next,
-        hr_prev,
-        hr_edge,
-        ed,
-        te,
-        tv,
-        ne_l + ne_r,
-        nt_l + nt_r,
-        ne_l,
-    )
+    hn = np.empty(n, np.int32)
+    hp = np.empty(n, np.int32)
+    he = np.empty(n, np.int32)
+    for j in range(m):
+        hn[j] = hl_next[j]
+        hp[j] = hl_prev[j]
+        he[j] = hl_edge[j]
+    for j in range(n - m):  # the right half's local point j is global point n - 1 - j
+        g = n - 1 - j
+        hn[g] = n - 1 - hr_next[j] if hr_next[j] >= 0 else -1
+        hp[g] = n - 1 - hr_prev[j] if hr_prev[j] >= 0 else -1
+        he[g] = hr_edge[j] + ne_l if hr_edge[j] >= 0 else -1
+    st, ne, nt, seam, ns = zipper(xy, m, hn, hp, he, ed, te, tv, ne_l + ne_r, nt_l + nt_r)
     if st != OK:
         empty = np.zeros(0, np.int32)
         return st, ne, nt, empty, empty

@@ -1,0 +1,78 @@
+"""Many short sweeps: the points cut into vertical strips, each strip swept along y, the strips
+stitched left to right.
+
+Why (docs/benchmarks.md, "Why flips per point grow with n"): the scan-line sweep's front is a
+line across the whole point set, and the hull chain along it has few vertices, so each new point
+is first joined to far-away hull vertices and the flips undo long slivers; the flips a point
+grow with the log of the front's length in point spacings, and at 10M points the front's
+triangles are spread over the whole edge table (a cache miss per flip test). Swept along y, a
+strip of width w has a front w long: fewer flips and a working set that fits in cache.
+
+A strip is swept in its own coordinates turned by +90 degrees, (x, y) -> (-y, x), an exact
+negation and swap that keeps CCW as CCW: its scan-line order is y descending, then x ascending.
+``sweep.sweep_into`` fills the strip's slice of the tables with local point ids; ``place``
+moves the rows down behind the strips already placed, renumbers them to global point, edge and
+triangle ids, and writes the strip's hull into the global hull links; ``join`` zips it to the
+points on its left (kernels/merge.py's zipper) and legalises the seam.
+"""
+
+import numpy as np
+
+from tinbuild._jit import jit
+from tinbuild.kernels.merge import OK, flip_seeds, zipper
+
+
+@jit
+def turned(xy, a, order):
+    """The strip's points ``a + order[j]`` turned by +90 degrees, in its scan-line order."""
+    ns = order.shape[0]
+    out = np.empty((ns, 2))
+    for j in range(ns):
+        g = a + order[j]
+        out[j, 0] = -xy[g, 1]
+        out[j, 1] = xy[g, 0]
+    return out
+
+
+@jit
+def place(ed, te, tv, a, order, src_e, ne_s, dst_e, src_t, nt_s, dst_t, hs, hn, hp, he):
+    """Move a strip's rows down (dst <= src: a forward copy is safe) and renumber them: local
+    point j becomes global ``a + order[j]``, local edge and triangle ids get ``+ dst_e`` and
+    ``+ dst_t``; copy its hull links ``hs`` (3, ns: next, prev, edge; local) to ``hn``, ``hp``,
+    ``he`` (global)."""
+    for i in range(ne_s):
+        s = ed[src_e + i, 0]
+        t = ed[src_e + i, 1]
+        lt = ed[src_e + i, 2]
+        rt = ed[src_e + i, 3]
+        ed[dst_e + i, 0] = a + order[s]
+        ed[dst_e + i, 1] = a + order[t]
+        ed[dst_e + i, 2] = lt + dst_t if lt >= 0 else -1
+        ed[dst_e + i, 3] = rt + dst_t if rt >= 0 else -1
+    for i in range(nt_s):
+        for k in range(3):
+            tv[dst_t + i, k] = a + order[tv[src_t + i, k]]
+            te[dst_t + i, k] = te[src_t + i, k] + dst_e
+    for j in range(order.shape[0]):
+        g = a + order[j]
+        if hs[0, j] >= 0:
+            hn[g] = a + order[hs[0, j]]
+            hp[g] = a + order[hs[1, j]]
+            he[g] = hs[2, j] + dst_e
+        else:
+            hn[g] = -1
+            hp[g] = -1
+            he[g] = -1
+
+
+@jit
+def join(xy, m, ed, te, tv, ne, nt, hn, hp, he, mark, counters):
+    """Zip the hull of points m.. (the strip just placed) to that of points ..m-1 and legalise
+    the seam; ``mark`` (E,) is all zero and is left so (the seam edges are interior: no hull
+    edge needs a mark). Returns (status, ne, nt)."""
+    st, ne, nt, seam, ns = zipper(xy, m, hn, hp, he, ed, te, tv, ne, nt)
+    if st != OK:
+        return st, ne, nt
+    if flip_seeds(xy, ed[:ne], te[:nt], tv[:nt], mark, seam, ns, counters) != 0:
+        return 1, ne, nt
+    return OK, ne, nt
