@@ -13,9 +13,12 @@ Peers: Shewchuk's Triangle (``triangle``, exact), CGAL 6 (``cgal``: its
 ``Point_2`` is timed, not the making of the Python point objects), scipy.spatial.Delaunay
 (Qhull, default options: not exact, see docs/benchmarks.md) and startinpy (robust predicates,
 snap tolerance 1 mm by default). At 10M points only tinbuild (two threads and one),
-Triangle and CGAL run (the others take minutes). ``tinbuild_1thread`` is the single sweep:
-what a tile of the batch modes runs. Also: the paper's Table 1 on real terrain sets, and the
-numba start-up cost with a cold and a warm cache.
+Triangle and CGAL run (the others take minutes). ``tinbuild_1thread`` is one thread (the
+strips swept one after the other): what a tile of the batch modes runs. ``--strips-ablation``
+adds ``tinbuild_nostrips`` and ``tinbuild_nostrips_1thread``: the same without the strips
+(kernels/strips.py), i.e. the two half sweeps and the single sweep over all points, for a
+before/after in one run. Also: the paper's Table 1 on real terrain sets, and the numba
+start-up cost with a cold and a warm cache.
 """
 
 from __future__ import annotations
@@ -127,8 +130,12 @@ TOOLS = ["tinbuild", "tinbuild_1thread", "triangle", "cgal", "scipy", "startinpy
 BIG_TOOLS = ["tinbuild", "tinbuild_1thread", "triangle", "cgal"]  # the 10M sets
 
 
-def tools_for(name):
-    return BIG_TOOLS if name.endswith("10M") else TOOLS
+ABLATION = ["tinbuild_nostrips", "tinbuild_nostrips_1thread"]  # --strips-ablation
+
+
+def tools_for(name, ablation=False):
+    tools = BIG_TOOLS if name.endswith("10M") else TOOLS
+    return tools[:2] + ABLATION + tools[2:] if ablation else tools
 
 
 # --- one measurement in this process ---------------------------------------------------------
@@ -180,6 +187,11 @@ def run_tool(tool, pts):
             "keep": dt,
         }
     xy = np.ascontiguousarray(pts[:, :2])
+    if tool.startswith("tinbuild_nostrips"):
+        import tinbuild.tin
+
+        tinbuild.tin.STRIPS_MIN_POINTS = 1 << 62  # the engine before the strips
+        tool = tool.replace("_nostrips", "") or "tinbuild"
     if tool in ("tinbuild", "tinbuild_1thread", "tinbuild_paper"):
         import tinbuild
 
@@ -299,7 +311,7 @@ def peers_table(results, datasets):
     for name in datasets:
         ref = results[(name, "triangle")].get("seconds")
         cg = results[(name, "cgal")].get("seconds")
-        for tool in tools_for(name):
+        for tool in [t for d, t in results if d == name]:
             r = results[(name, tool)]
             if "error" in r:
                 lines.append(f"| {name} | | {tool} | failed: {r['error']} | | | | | |")
@@ -342,6 +354,9 @@ def main():
     ap.add_argument("--out")
     ap.add_argument("--data", nargs="+", help="only these data sets (e.g. uniform_10M utm_10M)")
     ap.add_argument("--no-extras", action="store_true", help="skip Table 1 and the start-up")
+    ap.add_argument(
+        "--strips-ablation", action="store_true", help="also tinbuild without the strips"
+    )
     a = ap.parse_args()
     if a.worker:
         worker(*a.worker, a.repeat)
@@ -349,9 +364,9 @@ def main():
     datasets = a.data or (QUICK_DATASETS if a.quick else DATASETS)
     results = {}
     for name in datasets:
-        for tool in tools_for(name):
+        for tool in tools_for(name, a.strips_ablation):
             # the slow peers once: they are 5 to 60 times slower, one call is precise enough
-            reps = a.repeat if tool in BIG_TOOLS else 1
+            reps = a.repeat if tool in BIG_TOOLS + ABLATION else 1
             results[(name, tool)] = measure(tool, name, reps)
             print(name, tool, results[(name, tool)].get("seconds"), file=sys.stderr)
     if a.no_extras:

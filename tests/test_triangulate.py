@@ -634,6 +634,7 @@ def strips_everywhere(mp):
 
     mp.setattr(tt, "STRIPS_MIN_POINTS", 3)
     mp.setattr(tt, "STRIP_FRONT", 1.5)
+    mp.setattr(tt, "STRIP_MIN_SIZE", 3)
 
 
 def triangle_set(tin):
@@ -671,6 +672,17 @@ def test_strips_give_the_triangle_set_of_the_papers_sweep_and_of_triangle(kind, 
         check_tin(tin, xy)
         assert triangle_set(tin) == theirs
         assert tin.stats.flips < 0.5 * ref.stats.flips  # why the strips exist
+
+
+def test_strips_follow_the_bounding_box_of_long_narrow_sets(rng):
+    """A strip is about 10 point spacings wide whatever the set's shape: a north-south
+    corridor gets few strips (their seams are long), an east-west one many."""
+    xy = rng.random((40_000, 2))
+    for scale, strips in (([100.0, 10_000.0], 2), ([10_000.0, 100.0], 200)):
+        tin = tinbuild.triangulate(xy * scale, threads=1)
+        assert tin.stats.strips == strips
+        theirs = shewchuk.triangulate({"vertices": xy * scale})["triangles"]
+        assert triangle_set(tin) == {tuple(sorted(t)) for t in theirs}
 
 
 def test_strips_on_exact_and_jittered_grids_match_the_single_sweep(rng):

@@ -499,16 +499,25 @@ def _sweep_two_halves(kxy, m, join_runs):
 
 
 # Strips (kernels/strips.py): used from this many points; about this many point spacings of
-# front per strip (the strip count is sqrt(points) / STRIP_FRONT, rounded)
+# front per strip (docs/benchmarks.md, "The engine at scale")
 STRIPS_MIN_POINTS = 20_000
 STRIP_FRONT = 10.0
+STRIP_MIN_SIZE = 64  # points
 
 
-def _strip_bounds(x, threads) -> list[int]:
+def _strip_bounds(xy, threads) -> list[int]:
     """Strip boundaries (indices into the sorted points, each between two different x values,
-    every strip >= 3 points): about sqrt(n) / STRIP_FRONT strips, at least ``threads``."""
+    every strip >= 3 points). A strip is about STRIP_FRONT point spacings wide, the spacing
+    being that of n points spread evenly over the bounding box: sqrt(n * width / height) /
+    STRIP_FRONT strips (sqrt(n) / STRIP_FRONT on a square), at least ``threads``, at most one
+    per STRIP_MIN_SIZE points."""
+    x = xy[:, 0]
     n = x.shape[0]
-    k = max(threads, int(round(np.sqrt(n) / STRIP_FRONT)))
+    width = float(x[-1] - x[0])
+    height = float(xy[:, 1].max() - xy[:, 1].min())
+    most = n // STRIP_MIN_SIZE
+    k = most if height == 0.0 else np.sqrt(n * min(width / height, n)) / STRIP_FRONT
+    k = max(threads, min(int(round(k)), most))
     bounds = [0]
     for s in range(1, k):
         b = int(np.searchsorted(x, x[(s * n) // k], "left"))  # the first point of equal x
@@ -963,7 +972,7 @@ def _sweep(kxy, incremental, threads, join_runs):
     result = None
     used = strips = 1
     if incremental and join_runs and m >= STRIPS_MIN_POINTS:
-        bounds = _strip_bounds(kxy[:, 0], threads)
+        bounds = _strip_bounds(kxy, threads)
         if len(bounds) > 2:
             result = _sweep_strips(kxy, bounds, threads, join_runs)
             used = min(threads, len(bounds) - 1)
