@@ -88,3 +88,18 @@ def test_csv_without_crs_to_dem_imports_no_crs_or_vector_bindings(tmp_path):
     loaded = [line for line in out.stdout.splitlines() if line.startswith("LOADED")]
     assert loaded == ["LOADED rasterio,numba"], out.stdout
     assert (tmp_path / "dem.tif").exists()
+
+
+def test_compile_estimate_counts_the_engine_not_only_what_is_imported(tmp_path):
+    # the quick start said "about 5 s" and compiled for 47 s: at the first compile only the text
+    # reader's module was imported, so the estimate left out the engine it was about to compile
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "empty-cache"))
+    env["PYTHONPATH"] = os.path.join(REPO, "src") + os.pathsep + env.get("PYTHONPATH", "")
+    code = "import tinbuild.io.text, tinbuild._jit as j; print(j.compile_estimate())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True)  # fmt: skip
+    from tinbuild import _jit
+
+    engine = sum(_jit.COMPILE_SECONDS[m] for m in _jit.ENGINE_MODULES)
+    assert float(out.stdout) == engine + _jit.COMPILE_SECONDS["tinbuild.io.text"]
+    assert float(out.stdout) >= 30

@@ -53,28 +53,40 @@ jit_inline = njit(cache=True, nogil=True, inline="always")
 #: not collected as one).
 NOTICE = 25
 
-#: Rough cold-compile seconds of each module's kernels on the 2-core project machine (from the
-#: compile time of each kernel; the quick start's modules add up to about 25 s, the DEM's raster
-#: kernels 9 s more). The notice adds those of the imported modules that have nothing cached.
+#: Rough cold-compile seconds (CPU) of each module's kernels on the 2-core project machine. The
+#: quick start (a text file to a GeoPackage, 155 points) measured 47 s of CPU in a fresh venv on
+#: 2026-12-17; its modules here add up to about 40 s. The notice adds those of the modules that
+#: have nothing cached: the engine's (always needed, imported for the estimate) and the others
+#: already imported.
 COMPILE_SECONDS = {
-    "tinbuild.io.text": 3.0,
-    "tinbuild.kernels.sort": 2.0,
-    "tinbuild.kernels.predicates": 6.0,
-    "tinbuild.kernels.flips": 3.0,
-    "tinbuild.kernels.sweep": 4.0,
-    "tinbuild.kernels.ties": 1.0,
-    "tinbuild.kernels.raster": 9.0,
-    "tinbuild.io.gpkg": 4.0,
-    "tinbuild.io.shapefile": 2.0,
-    "tinbuild.io.numtext": 2.0,
-    "tinbuild.kernels.merge": 4.0,
-    "tinbuild.kernels.constrain": 8.0,
-    "tinbuild.kernels.contours": 3.0,
-    "tinbuild.kernels.trim": 1.0,
-    "tinbuild.kernels.locate": 1.0,
-    "tinbuild.kernels.verify": 1.0,
-    "tinbuild.kernels.certify": 1.0,
+    "tinbuild.io.text": 5.0,
+    "tinbuild.kernels.sort": 4.0,
+    "tinbuild.kernels.predicates": 10.0,
+    "tinbuild.kernels.flips": 5.0,
+    "tinbuild.kernels.sweep": 7.0,
+    "tinbuild.kernels.ties": 2.0,
+    "tinbuild.kernels.raster": 15.0,
+    "tinbuild.io.gpkg": 7.0,
+    "tinbuild.io.shapefile": 3.0,
+    "tinbuild.io.numtext": 3.0,
+    "tinbuild.kernels.merge": 7.0,
+    "tinbuild.kernels.strips": 3.0,
+    "tinbuild.kernels.constrain": 14.0,
+    "tinbuild.kernels.contours": 5.0,
+    "tinbuild.kernels.trim": 2.0,
+    "tinbuild.kernels.locate": 2.0,
+    "tinbuild.kernels.verify": 2.0,
+    "tinbuild.kernels.certify": 2.0,
 }
+
+#: The kernels every triangulation compiles (merge and strips only from 20,000 points).
+ENGINE_MODULES = (
+    "tinbuild.kernels.sort",
+    "tinbuild.kernels.predicates",
+    "tinbuild.kernels.flips",
+    "tinbuild.kernels.sweep",
+    "tinbuild.kernels.ties",
+)
 
 log = logging.getLogger("tinbuild")
 
@@ -91,7 +103,13 @@ def _not_cached(module) -> bool:
 
 
 def compile_estimate() -> float:
-    """Seconds the kernels of the imported modules without a cache entry take to compile."""
+    """Seconds the kernels of the engine and of the other imported modules without a cache
+    entry take to compile."""
+    import importlib
+
+    for name in ENGINE_MODULES:
+        if name not in sys.modules:
+            importlib.import_module(name)  # (defines its kernels; compiles nothing)
     return sum(
         seconds
         for name, seconds in COMPILE_SECONDS.items()
