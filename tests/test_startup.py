@@ -9,13 +9,15 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")
 NOTICE = "compiling tinbuild's kernels once"
 
 
-def _command(tmp_path, *args, cache=None, debug_cache=False):
-    env = dict(os.environ)
+def _command(tmp_path, *args, cache=None, debug_cache=False, kernels="numba"):
+    env = dict(os.environ, TINBUILD_KERNELS=kernels)
     env["PYTHONPATH"] = os.path.join(REPO, "src") + os.pathsep + env.get("PYTHONPATH", "")
     if cache is not None:
         env["NUMBA_CACHE_DIR"] = str(cache)
@@ -33,7 +35,8 @@ def _command(tmp_path, *args, cache=None, debug_cache=False):
 
 def test_cold_cache_says_once_that_it_compiles(tmp_path):
     """SLOW (a cold compile). Cold: one notice line; warm: none and nothing recompiled; a module
-    whose cache entries are gone recompiles silently with -q and with the notice without."""
+    whose cache entries are gone recompiles silently with -q and with the notice without.
+    (The kernels forced compiled: this small job would run them as plain Python.)"""
     cache = tmp_path / "numba-cache"
     cold = _command(tmp_path, MEUSE, "-o", "m.gpkg", cache=cache)
     assert cold.returncode == 0, cold.stderr
@@ -64,9 +67,21 @@ def test_cold_cache_says_once_that_it_compiles(tmp_path):
     assert NOTICE in again.stderr
 
 
-def test_csv_without_crs_to_dem_imports_no_crs_or_vector_bindings(tmp_path):
-    """A CSV without CRS -> DEM needs rasterio and numba, not pyproj, fiona, pyogrio, shapely
-    or scipy.linalg (which numba's registries would import)."""
+def test_quick_start_in_a_cold_cache_compiles_nothing(tmp_path):
+    # 155 points: every kernel runs as plain Python, so a fresh environment does not compile
+    cache = tmp_path / "numba-cache"
+    cold = _command(tmp_path, MEUSE, "-o", "m.gpkg", cache=cache, kernels="auto")
+    assert cold.returncode == 0, cold.stderr
+    assert NOTICE not in cold.stderr
+    assert not cache.exists() or not any(cache.rglob("*.nbi"))
+    assert (tmp_path / "m.gpkg").stat().st_size > 0
+
+
+@pytest.mark.parametrize("kernels, expected", [("auto", "rasterio"), ("numba", "rasterio,numba")])
+def test_csv_without_crs_to_dem_imports_no_crs_or_vector_bindings(tmp_path, kernels, expected):
+    """A CSV without CRS -> DEM needs rasterio (and numba with compiled kernels; this small one
+    runs them as plain Python), not pyproj, fiona, pyogrio, shapely or scipy.linalg (which
+    numba's registries would import)."""
     csv = tmp_path / "pts.csv"
     csv.write_text("x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n5,5,2\n")
     code = (
@@ -79,14 +94,14 @@ def test_csv_without_crs_to_dem_imports_no_crs_or_vector_bindings(tmp_path):
         "mods = ('pyproj', 'fiona', 'pyogrio', 'shapely', 'scipy.linalg', 'rasterio', 'numba')\n"
         "print('LOADED', ','.join(m for m in mods if m in sys.modules))\n"
     )
-    env = dict(os.environ)
+    env = dict(os.environ, TINBUILD_KERNELS=kernels)
     env["PYTHONPATH"] = os.path.join(REPO, "src") + os.pathsep + env.get("PYTHONPATH", "")
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env
     )
     assert out.returncode == 0, out.stderr
     loaded = [line for line in out.stdout.splitlines() if line.startswith("LOADED")]
-    assert loaded == ["LOADED rasterio,numba"], out.stdout
+    assert loaded == [f"LOADED {expected}"], out.stdout
     assert (tmp_path / "dem.tif").exists()
 
 

@@ -1,8 +1,16 @@
-"""The one numba configuration of tinbuild.
+"""The one numba configuration of tinbuild, and the plain-Python path of its kernels.
 
-Every kernel is compiled with ``njit(cache=True, nogil=True)``. ``fastmath`` is never used: the
-exact predicates rely on IEEE-754 round-to-nearest and on the compiler not re-associating
-floating-point operations.
+Every kernel is a :class:`Kernel`: a Python function that runs either compiled, with
+``njit(cache=True, nogil=True)``, or as the plain Python function it is. ``fastmath`` is never
+used: the exact predicates rely on IEEE-754 round-to-nearest and on the compiler not
+re-associating floating-point operations; plain Python does the same operations in the same
+order on the same doubles, so both paths give the same bits (tests/test_python_kernels.py).
+
+numba is imported when a kernel first runs compiled, not before: a small job (up to about a
+thousand points, a small grid) runs the kernels as plain Python and never imports numba, never
+loads a cached kernel and never compiles one (:func:`python_for`). The pipeline chooses per
+step.
+``TINBUILD_KERNELS=numba`` or ``=python`` forces one path for the whole process.
 
 The first run in a fresh environment compiles the kernels it uses (later runs load them from
 numba's cache: ``__pycache__`` next to the sources, or ``NUMBA_CACHE_DIR``). When that happens,
@@ -10,22 +18,34 @@ one record at level :data:`NOTICE` on the ``tinbuild`` logger says so, once per 
 command prints it unless ``-q``); a run that loads every kernel from the cache says nothing.
 """
 
+import contextlib
+import functools
 import logging
 import os
 import sys
+import threading
+import types
 
-from numba import njit
-from numba.core import event
+import numpy as np
+
+_local = threading.local()
+_lock = threading.Lock()
+_njit = None  # numba.njit once numba is imported
+
+#: ``TINBUILD_KERNELS``: ``auto`` (the pipeline chooses by size), ``numba`` or ``python``.
+FORCED = os.environ.get("TINBUILD_KERNELS", "auto").strip().lower() or "auto"
+if FORCED not in ("auto", "numba", "python"):
+    FORCED = "auto"
 
 
 def _load_numba_registries() -> None:
     """Load numba's typing and lowering registries now, without importing scipy.linalg.
 
-    Every process pays this once, at its first kernel (compiled or loaded from the cache).
-    numba.np.arraymath imports scipy.linalg (0.2-0.4 s) only to decide whether np.correlate and
-    np.convolve call BLAS or a plain loop; no kernel of tinbuild uses them, so that import is
-    refused while the registries load (both functions then use the loop). numba's linear
-    algebra (np.dot, np.linalg) still imports scipy itself when a kernel uses it.
+    Every process pays this once, at its first compiled kernel (compiled or loaded from the
+    cache). numba.np.arraymath imports scipy.linalg (0.2-0.4 s) only to decide whether
+    np.correlate and np.convolve call BLAS or a plain loop; no kernel of tinbuild uses them, so
+    that import is refused while the registries load (both functions then use the loop).
+    numba's linear algebra (np.dot, np.linalg) still imports scipy itself when a kernel uses it.
     """
     from numba.core.registry import cpu_target
 
@@ -40,14 +60,232 @@ def _load_numba_registries() -> None:
             del sys.modules[name]
 
 
-_load_numba_registries()
+def _numba():
+    """numba's ``njit``, importing numba and installing the compile notice the first time."""
+    global _njit
+    if _njit is None:
+        with _lock:
+            if _njit is None:
+                from numba import njit
+                from numba.core import event
 
-jit = njit(cache=True, nogil=True)
+                _load_numba_registries()
+                notice = type("CompileNotice", (_CompileNotice, event.Listener), {})
+                event.register("numba:compile", notice())
+                _njit = njit
+    return _njit
 
-# Tiny helpers are inlined into their callers at numba's IR level: they are then typed with the
-# caller instead of being compiled (and cached) once per argument-type combination, which cuts
-# the cold-cache compile time.
-jit_inline = njit(cache=True, nogil=True, inline="always")
+
+def numba_loaded() -> bool:
+    """True once a kernel has run compiled in this process (numba is imported)."""
+    return _njit is not None
+
+
+class Kernel:
+    """A kernel: called from Python it runs compiled (numba) or as plain Python, as the
+    calling thread's mode says (:func:`python_kernels`); called from another compiled kernel
+    it is numba's dispatcher (``_numba_type_``), or inlined there (``targetoptions``)."""
+
+    def __init__(self, py_func, options):
+        functools.update_wrapper(self, py_func)
+        self.py_func = py_func
+        #: numba's options; numba's inliner reads ``inline`` from here
+        self.targetoptions = dict(options)
+        self._dispatcher = None
+        self._python = None
+
+    def python_function(self):
+        """The kernel as plain Python, calling the other kernels as plain Python directly
+        (without this class in between): the same code object over a copy of its module's
+        globals in which every kernel is its plain-Python function. The globals are those of
+        the first call, as numba freezes them at compile time."""
+        if self._python is None:
+            with _lock:
+                _python_of(self)
+        return self._python
+
+    def __call__(self, *args, **kwargs):
+        python = getattr(_local, "python", None)
+        if python if python is not None else FORCED == "python":
+            f = self._python
+            if f is None:
+                f = self.python_function()
+            with np.errstate(**PYTHON_ERRSTATE):
+                return _as_compiled_returns(f(*args, **kwargs))
+        d = self._dispatcher
+        if d is None:
+            d = self.dispatcher()
+        return d(*args, **kwargs)
+
+    def dispatcher(self):
+        """numba's dispatcher of this kernel (made the first time; nothing compiled yet)."""
+        if self._dispatcher is None:
+            njit = _numba()
+            with _lock:
+                if self._dispatcher is None:
+                    self._dispatcher = njit(**self.targetoptions)(self.py_func)
+        return self._dispatcher
+
+    @property
+    def _numba_type_(self):
+        from numba.core import types as numba_types
+
+        return numba_types.Dispatcher(self.dispatcher())
+
+    def __getattr__(self, name):
+        # numba's attributes (signatures, stats, _cache, ...), from the dispatcher
+        if name.startswith("__") or name in ("py_func", "targetoptions", "_dispatcher", "_python"):
+            raise AttributeError(name)
+        return getattr(self.dispatcher(), name)
+
+    def __repr__(self) -> str:
+        return f"<tinbuild kernel {self.__module__}.{self.__qualname__}>"
+
+
+def _as_compiled_returns(value):
+    """What a compiled kernel returns for what its Python function returned: numba returns
+    numpy scalars as Python ones (np.int64 -> int, np.float64 -> float, np.bool_ -> bool),
+    also inside a returned tuple; arrays are arrays both ways."""
+    if isinstance(value, tuple):
+        return tuple(_as_compiled_returns(v) for v in value)
+    item = getattr(value, "item", None)
+    if item is not None and getattr(value, "ndim", 1) == 0:
+        return item()
+    return value
+
+
+#: numpy's floating-point error handling while a kernel runs as Python: silent, as compiled
+#: (numba wraps integers and gives inf and NaN without a warning; tests make overflow raise).
+PYTHON_ERRSTATE = {"all": "ignore"}
+
+_python_modules: dict = {}  # id of a module's globals -> their plain-Python copy
+
+
+def _python_globals(module_globals: dict) -> dict:
+    """A module's globals with every kernel replaced by its plain-Python function (made on
+    first use, module by module; the caller holds ``_lock``)."""
+    key = id(module_globals)
+    g = _python_modules.get(key)
+    if g is None:
+        g = _python_modules[key] = dict(module_globals)
+        for name, value in list(g.items()):
+            if isinstance(value, Kernel):
+                g[name] = _python_of(value)
+    return g
+
+
+def _python_of(kernel: "Kernel"):
+    if kernel._python is None:
+        f = kernel.py_func
+        g = _python_globals(f.__globals__)
+        pf = types.FunctionType(f.__code__, g, f.__name__, f.__defaults__, f.__closure__)
+        pf.__kwdefaults__ = f.__kwdefaults__
+        kernel._python = pf
+    return kernel._python
+
+
+def jit(py_func):
+    """A kernel: ``njit(cache=True, nogil=True)`` when compiled."""
+    return Kernel(py_func, {"cache": True, "nogil": True})
+
+
+def jit_inline(py_func):
+    """A tiny helper kernel, inlined into its compiled callers at numba's IR level: it is then
+    typed with the caller instead of being compiled (and cached) once per argument-type
+    combination, which cuts the cold-cache compile time."""
+    return Kernel(py_func, {"cache": True, "nogil": True, "inline": "always"})
+
+
+@contextlib.contextmanager
+def python_kernels(on: bool = True):
+    """Run the kernels this thread calls as plain Python (``on``) or compiled, inside the
+    block (``TINBUILD_KERNELS`` overrides)."""
+    if FORCED != "auto":
+        on = FORCED == "python"
+    before = getattr(_local, "python", None)
+    _local.python = bool(on)
+    try:
+        yield
+    finally:
+        _local.python = before
+
+
+def running_python() -> bool:
+    """True when this thread runs the kernels as plain Python."""
+    python = getattr(_local, "python", None)
+    return python if python is not None else FORCED == "python"
+
+
+#: The most work of a step run as plain Python while numba is not loaded. Importing numba and
+#: loading the cached kernels of a job costs 0.7-1.0 s of CPU; plain Python costs about 1 ms a
+#: point (the sweep, the flips and the GeoPackage pages) and 8 us a DEM cell, so these sizes
+#: are about where the two meet (measured on the 2-core project machine, 2026-12-17).
+PYTHON_POINTS = 1_000
+PYTHON_CELLS = 60_000
+
+
+def python_for(points: int = 0, cells: int = 0) -> bool:
+    """Whether a step of this size should run its kernels as plain Python: when it is small
+    and numba is not loaded yet (once it is, the compiled kernels are cheaper), unless
+    ``TINBUILD_KERNELS`` forces a path."""
+    if FORCED != "auto":
+        return FORCED == "python"
+    return not numba_loaded() and points <= PYTHON_POINTS and cells <= PYTHON_CELLS
+
+
+_threads = None
+
+
+def threads() -> int:
+    """Threads the parallel kernels use: :func:`set_threads`, else ``NUMBA_NUM_THREADS``, else
+    the CPUs this process may run on."""
+    if _threads is not None:
+        return _threads
+    env = os.environ.get("NUMBA_NUM_THREADS", "").strip()
+    if env.isdigit() and int(env) >= 1:
+        return int(env)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def set_threads(n: int | None) -> None:
+    """Set the threads of the parallel kernels (None: back to the default)."""
+    global _threads
+    _threads = None if n is None else max(1, int(n))
+
+
+def carry(fn):
+    """``fn``, to run in another thread with this thread's kernel mode (compiled or Python)."""
+    mode = getattr(_local, "python", None)
+    if mode is None:
+        return fn
+
+    @functools.wraps(fn)
+    def in_this_mode(*args, **kwargs):
+        before = getattr(_local, "python", None)
+        _local.python = mode
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            _local.python = before
+
+    return in_this_mode
+
+
+def in_parallel(fn, tasks, workers: int | None = None) -> list:
+    """``[fn(*t) for t in tasks]``, on up to ``workers`` threads (default :func:`threads`) when
+    the kernels run compiled (they release the GIL); in this thread when they run as Python."""
+    tasks = list(tasks)
+    n = min(len(tasks), workers or threads())
+    if n <= 1 or running_python():
+        return [fn(*t) for t in tasks]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(n, thread_name_prefix="tinbuild-kernel") as pool:
+        return list(pool.map(lambda t: fn(*t), tasks))
+
 
 #: The level of the compile notice: above INFO, below WARNING (it is not a warning, and it is
 #: not collected as one).
@@ -65,7 +303,7 @@ COMPILE_SECONDS = {
     "tinbuild.kernels.flips": 5.0,
     "tinbuild.kernels.sweep": 7.0,
     "tinbuild.kernels.ties": 2.0,
-    "tinbuild.kernels.raster": 15.0,
+    "tinbuild.kernels.raster": 6.0,
     "tinbuild.io.gpkg": 7.0,
     "tinbuild.io.shapefile": 3.0,
     "tinbuild.io.numtext": 3.0,
@@ -117,9 +355,10 @@ def compile_estimate() -> float:
     )
 
 
-class _CompileNotice(event.Listener):
+class _CompileNotice:
     """Says once that tinbuild's kernels are being compiled (numba's compile event fires only
-    when a signature is not in the cache)."""
+    when a signature is not in the cache). Made a numba event listener when numba is
+    imported."""
 
     def __init__(self):
         self.said = False
@@ -141,6 +380,3 @@ class _CompileNotice(event.Listener):
 
     def on_end(self, ev):
         pass
-
-
-event.register("numba:compile", _CompileNotice())

@@ -254,11 +254,12 @@ def _on_worker(fn, tile, event: str):
     """A tile on a Dask worker: not started once the batch is cancelled (None); the kernels on
     one thread (the worker's other threads run other tiles)."""
     import distributed
-    import numba
+
+    from tinbuild._jit import set_threads
 
     if distributed.Event(event).is_set():
         return None
-    numba.set_num_threads(1)
+    set_threads(1)
     return fn(tile)
 
 

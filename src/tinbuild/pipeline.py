@@ -171,7 +171,8 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
             return result
         for step in STEPS:
             state.check()
-            step(state)
+            with _kernels_for(state, step):
+                step(state)
             if after_step is not None:
                 after_step(step.__name__, state)
         state.check()
@@ -184,6 +185,73 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
         raise
     finally:
         log.removeHandler(collector)
+
+
+def _kernels_for(state: RunState, step):
+    """The step's kernels compiled, or as plain Python when the step is small and numba is not
+    loaded yet (:func:`tinbuild._jit.python_for`): the points the step works on, and for the
+    steps that fill a DEM its cells."""
+    from tinbuild._jit import python_for, python_kernels
+
+    result = state.result
+    if step is read:
+        points = _points_estimate(state.job)
+    else:
+        cloud = result.cloud
+        points = cloud.n_points if cloud is not None else 0
+    cells = 0
+    if step in (grid, contours, write) and result.grid is not None:
+        cells = int(result.grid.n_cells)
+    return python_kernels(python_for(points=points, cells=cells))
+
+
+#: Fewest bytes a point takes in a file of each kind, to bound the points before reading:
+#: a text row "1 2 3\n" is 6 bytes; a vector point feature more.
+_BYTES_PER_POINT = {"csv": 6, "vector": 16}
+#: Text files up to this size have their lines counted for the estimate.
+_COUNT_LINES_UP_TO = 1 << 20
+
+
+def _points_estimate(job: Job) -> int:
+    """An upper bound of the points the inputs hold, from their sizes (LAS/LAZ: the header's
+    count), without reading them; a large number when it cannot tell (standard input)."""
+    from tinbuild.formats import input_format_of
+
+    if job.points is not None:
+        return len(job.points)
+    total = 0
+    for path in job.inputs:
+        try:
+            fmt = input_format_of(path, job.input_format)
+            size = os.path.getsize(path)
+        except (OSError, InputError, TypeError, ValueError):
+            return 1 << 62  # stdin, or an error the read step reports
+        if fmt == "las":
+            total += _las_count(path, size)
+        elif fmt == "csv" and size <= _COUNT_LINES_UP_TO:
+            with open(path, "rb") as f:
+                total += f.read().count(b"\n") + 1
+        else:
+            total += size // _BYTES_PER_POINT[fmt]
+    return total
+
+
+def _las_count(path: str, size: int) -> int:
+    """The point count of a LAS/LAZ header (legacy 32-bit field, or the 64-bit one of LAS 1.4),
+    else the file size."""
+    import struct
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(255)
+    except OSError:
+        return size
+    if len(head) < 111 or head[:4] != b"LASF":
+        return size
+    count = struct.unpack_from("<I", head, 107)[0]
+    if head[25] >= 4 and len(head) >= 255:
+        count = max(count, struct.unpack_from("<Q", head, 247)[0])
+    return count
 
 
 # --- the steps ---------------------------------------------------------------------------------

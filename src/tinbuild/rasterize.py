@@ -228,9 +228,9 @@ class Rasterizer:
             points, triangles, self.edges, self.a, self.xoff, self.e, self.yoff, H, W
         )
         if nbands is None:
-            import numba
+            from tinbuild._jit import threads
 
-            nbands = 4 * numba.get_num_threads()
+            nbands = 4 * threads()
         self.nbands = int(nbands)
         self.window_shape = None
         if window_shape is not None:

@@ -709,14 +709,10 @@ def _init_worker() -> None:
     """A worker process: single-threaded kernels (N workers use N cores), no Ctrl-C of its
     own (the parent stops the batch), no log output of its own (run_tile captures it)."""
     import signal
-    import sys
 
-    if "numba" in sys.modules:
-        import numba
+    from tinbuild._jit import set_threads
 
-        numba.set_num_threads(1)
-    else:
-        os.environ["NUMBA_NUM_THREADS"] = "1"
+    set_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     log.addHandler(logging.NullHandler())
     log.propagate = False

@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from tinbuild._jit import carry
 from tinbuild.errors import (
     DegenerateInputError,
     DuplicatePointError,
@@ -453,7 +454,7 @@ def _sweep_two_halves(kxy, m, join_runs):
     counters = [np.zeros(5, np.int64), np.zeros(5, np.int64)]
     with ThreadPoolExecutor(2) as pool:
         fl = pool.submit(
-            kw.sweep_into,
+            carry(kw.sweep_into),
             left,
             True,
             join_runs,
@@ -467,7 +468,7 @@ def _sweep_two_halves(kxy, m, join_runs):
             counters[0],
         )
         fr = pool.submit(
-            kw.sweep_into,
+            carry(kw.sweep_into),
             right,
             True,
             join_runs,
@@ -563,7 +564,7 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
     if pool is None:
         done = (sweep_strip(a, b) for a, b in spans)
     else:
-        done = (job.result() for job in [pool.submit(sweep_strip, a, b) for a, b in spans])
+        done = (job.result() for job in [pool.submit(carry(sweep_strip), a, b) for a, b in spans])
     ne = nt = 0
     mark = np.zeros(3 * n, np.uint8)
     try:

@@ -39,7 +39,7 @@ from itertools import islice
 
 import numpy as np
 
-from tinbuild._jit import jit, jit_inline
+from tinbuild._jit import carry, jit, jit_inline
 from tinbuild.errors import OutputError
 
 __all__ = ["append_rows", "check_complete", "column_chunks", "geometry_blobs"]
@@ -567,6 +567,7 @@ def _in_order(pool, fn, items, ahead: int = 2):
     """``fn(*item)`` of each item, computed in ``pool`` at most ``ahead`` items in advance,
     yielded in order (so that at most ``ahead + 1`` results are held at a time)."""
     items = iter(items)
+    fn = carry(fn)
     futures = deque(pool.submit(fn, *item) for item in islice(items, ahead))
     while futures:
         done = futures.popleft()
@@ -821,7 +822,7 @@ def _write_pages(path, points, tables, has_z, page_size, roots, rtrees, srs, n_p
             rtree = rtrees.get(name)
             index = None
             if rtree is not None:
-                index = pool.submit(_rtree, points, t["vertex_ids"], rtree[2])
+                index = pool.submit(carry(_rtree), points, t["vertex_ids"], rtree[2])
             rows = _FeatureTable(t, points, has_z, srs[name], page_size)
             n = len(t["vertex_ids"])
             next_free = _write_table_pages(fh, pool, roots[name], next_free, page_size, n, rows)

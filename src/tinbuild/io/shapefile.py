@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tinbuild._jit import jit
+from tinbuild._jit import carry, jit
 from tinbuild.errors import OutputError
 
 __all__ = [
@@ -498,7 +498,7 @@ def _dbf_records(columns: dict[str, np.ndarray], fields: list[DbfField], threads
 
     if len(groups) > 1:
         with ThreadPoolExecutor(len(groups)) as pool:
-            results = list(pool.map(run, groups))
+            results = list(pool.map(carry(run), groups))
     else:
         results = [run(g) for g in groups]
     for bad, field in results:
@@ -564,7 +564,7 @@ def write_triangle_shapefile(
     # geometry is built in a second thread while the attributes are formatted.
     with ThreadPoolExecutor(1) as pool:
         geometry = pool.submit(
-            _write_shp_shx, paths[".shp"], paths[".shx"], points, triangles, has_z
+            carry(_write_shp_shx), paths[".shp"], paths[".shx"], points, triangles, has_z
         )
         try:
             _write_dbf(paths[".dbf"], columns, fields)

@@ -190,7 +190,7 @@ def _parse_number(buf, s, e, decimal_comma):
     ndigits = 0
     while i < e and 48 <= buf[i] <= 57:
         if m < 100000000000000000:  # 1e17: m*10+9 still fits in int64
-            m = m * 10 + (buf[i] - 48)
+            m = m * 10 + (np.int64(buf[i]) - 48)
         else:
             big = True
             scale += 1
@@ -200,7 +200,7 @@ def _parse_number(buf, s, e, decimal_comma):
         i += 1
         while i < e and 48 <= buf[i] <= 57:
             if m < 100000000000000000:
-                m = m * 10 + (buf[i] - 48)
+                m = m * 10 + (np.int64(buf[i]) - 48)
                 scale -= 1
             else:
                 big = True
@@ -218,7 +218,7 @@ def _parse_number(buf, s, e, decimal_comma):
         ex = 0
         while i < e and 48 <= buf[i] <= 57:
             if ex < 100000:
-                ex = ex * 10 + (buf[i] - 48)
+                ex = ex * 10 + (np.int64(buf[i]) - 48)
             ed += 1
             i += 1
         if ed == 0:

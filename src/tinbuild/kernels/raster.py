@@ -38,13 +38,12 @@ Kernels never raise on data: they return counters (``status``) that the Python l
 """
 
 import numpy as np
-from numba import njit, prange
 
-from tinbuild._jit import jit
+from tinbuild._jit import in_parallel, jit, threads
 from tinbuild.kernels.predicates import orient2d
 
-# The parallel kernel needs its own decorator; same cache/nogil policy, never fastmath.
-pjit = njit(cache=True, nogil=True, parallel=True)
+#: Triangles per thread below which :func:`prepare_triangles` runs in one call.
+PREPARE_CHUNK = 65_536
 
 # status array layout returned by rasterize_window
 STATUS_DOUBLE_CLAIMS = 0  # centres claimed by two triangles in pass 1 (overlapping triangles)
@@ -193,7 +192,6 @@ def last_row_ge(y, e, yoff, nrows):
     return r
 
 
-@pjit
 def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols):
     """One parallel pass over the kept triangles ``tri_ids`` (k,) int32.
 
@@ -212,7 +210,25 @@ def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols
     ranges = np.empty((k, 4), dtype=np.int32)  # rows, cols in [-1, 2**31 - 1] (GridSpec)
     flags = np.zeros(k, dtype=np.int8)
     rot = np.zeros(k, dtype=np.int8)
-    for j in prange(k):
+    parts = max(1, min(threads(), k // PREPARE_CHUNK))
+    cuts = [k * i // parts for i in range(parts + 1)]
+    in_parallel(
+        _prepare_range,
+        [
+            (points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols, j0, j1,
+             grad, ranges, flags, rot)
+            for j0, j1 in zip(cuts[:-1], cuts[1:], strict=True)
+        ],
+    )  # fmt: skip
+    return grad, ranges, flags, rot
+
+
+@jit
+def _prepare_range(
+    points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols, j0, j1, grad, ranges, flags, rot
+):
+    """:func:`prepare_triangles` for the triangles ``tri_ids[j0:j1]``, in place."""
+    for j in range(j0, j1):
         t = tri_ids[j]
         i0, i1, i2 = canonical_vertices(points, triangles, t)
         rot[j] = 0 if i0 == triangles[t, 0] else (1 if i0 == triangles[t, 1] else 2)
@@ -257,7 +273,6 @@ def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols
         ranges[j, 1] = last_row_ge(min(y0, y1, y2), e, yoff, nrows)
         ranges[j, 2] = first_col_ge(min(x0, x1, x2), a, xoff, ncols)
         ranges[j, 3] = last_col_le(max(x0, x1, x2), a, xoff, ncols)
-    return grad, ranges, flags, rot
 
 
 @jit
@@ -588,12 +603,12 @@ def _band_pass2(
                 status[STATUS_PASS2_CELLS] += 1
 
 
-@pjit
 def rasterize_window(
     points, triangles, grad, rot, tri_ids, tri_ranges, win_tris, edges, edge_ranges, win_edges,
     a, xoff, e, yoff, row_off, col_off, nbands, out, owner,
 ):  # fmt: skip
-    """Rasterise one window in place, parallel over bands of rows.
+    """Rasterise one window in place, bands of rows in parallel (threads: the kernels release
+    the GIL).
 
     Inputs: ``points`` (n, 3) float64; ``triangles`` (T, 3) int32 CCW; ``tri_ids`` (k,) int32
     the kept triangles, ``grad`` (k, 2) float64 their gradients, ``rot`` (k,) int8 their
@@ -611,21 +626,31 @@ def rasterize_window(
     st = np.zeros((nb, STATUS_LEN), dtype=np.int64)
     toff, titems = _band_items(tri_ranges, win_tris, row_off, h, band, nb)
     eoff, eitems = _band_items(edge_ranges, win_edges, row_off, h, band, nb)
-    for b in prange(nb):
-        b0 = b * band
-        b1 = min(h, b0 + band)
-        if b0 >= b1:
-            continue
-        _band_pass1(
-            points, triangles, grad, rot, tri_ids, tri_ranges, titems[toff[b] : toff[b + 1]],
-            a, xoff, e, yoff, row_off, col_off, b0, b1, out, owner, st[b],
-        )  # fmt: skip
-        _band_pass2(
-            points, triangles, edges, edge_ranges, eitems[eoff[b] : eoff[b + 1]],
-            a, xoff, e, yoff, row_off, col_off, b0, b1, out, owner, st[b],
-        )  # fmt: skip
-    total = np.zeros(STATUS_LEN, dtype=np.int64)
-    for b in range(nb):
-        for s in range(STATUS_LEN):
-            total[s] += st[b, s]
-    return total
+    in_parallel(
+        _band,
+        [
+            (points, triangles, grad, rot, tri_ids, tri_ranges, titems[toff[b] : toff[b + 1]],
+             edges, edge_ranges, eitems[eoff[b] : eoff[b + 1]],
+             a, xoff, e, yoff, row_off, col_off, b * band, min(h, b * band + band), out, owner,
+             st[b])
+            for b in range(nb)
+            if b * band < h
+        ],
+    )  # fmt: skip
+    return st.sum(axis=0)
+
+
+@jit
+def _band(
+    points, triangles, grad, rot, tri_ids, tri_ranges, titems, edges, edge_ranges, eitems,
+    a, xoff, e, yoff, row_off, col_off, b0, b1, out, owner, st,
+):  # fmt: skip
+    """Both passes of :func:`rasterize_window` over the rows ``b0:b1`` of the window."""
+    _band_pass1(
+        points, triangles, grad, rot, tri_ids, tri_ranges, titems,
+        a, xoff, e, yoff, row_off, col_off, b0, b1, out, owner, st,
+    )  # fmt: skip
+    _band_pass2(
+        points, triangles, edges, edge_ranges, eitems,
+        a, xoff, e, yoff, row_off, col_off, b0, b1, out, owner, st,
+    )  # fmt: skip

@@ -1,0 +1,274 @@
+"""The kernels as plain Python give the same bits as compiled (tinbuild._jit).
+
+A small job runs every kernel as the plain Python function it is, without importing numba
+(tinbuild._jit.python_for). These tests run the same work both ways in one process and compare
+every table and every output file; and check, in fresh processes, which path a job takes.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conftest import DATA, load_case, load_found, robustness_cases
+from tinbuild import _jit
+from tinbuild.errors import TinbuildError
+from tinbuild.job import Job
+from tinbuild.pipeline import run
+from tinbuild.tin import triangulate
+
+REPO = Path(__file__).resolve().parent.parent
+MEUSE = str(REPO / "sample_data" / "meuse.csv")
+SIMPLE_LAS = str(REPO / "sample_data" / "simple.las")
+
+
+def _tables(tin) -> dict:
+    return {
+        "points": tin.points,
+        "triangles": tin.triangles,
+        "neighbors": tin.neighbors,
+        "hull_table": np.asarray(tin.hull_table),
+        "edge_table": np.asarray(tin.edge_table),
+        "triangle_table": np.asarray(tin.triangle_table),
+        "input_index": np.asarray(tin.input_index),
+        "point_of_input": np.asarray(tin.point_of_input),
+        "stats": {k: v for k, v in tin.stats.as_dict().items() if not k.startswith("seconds")},
+    }
+
+
+def _assert_same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for key in a:
+        if isinstance(a[key], np.ndarray):
+            assert a[key].dtype == b[key].dtype, key
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+        else:
+            assert a[key] == b[key], key
+
+
+def _both(fn):
+    """fn() compiled, then as plain Python (numpy's scalar overflow an error: numba wraps
+    silently, so an overflow there would be a difference). A refusal (a tinbuild error) must be
+    the same both ways: then both results are ``("error", type, message)``."""
+    out = []
+    strict = {"over": "raise", "invalid": "ignore", "divide": "ignore", "under": "ignore"}
+    for python in (False, True):
+        with _jit.python_kernels(python), _errstate(strict):
+            try:
+                out.append(fn())
+            except TinbuildError as exc:
+                out.append(("error", type(exc), str(exc)))
+    return out
+
+
+class _errstate:
+    """numpy's error handling inside the Python kernels, for a block."""
+
+    def __init__(self, state):
+        self.state = state
+
+    def __enter__(self):
+        self.before = _jit.PYTHON_ERRSTATE
+        _jit.PYTHON_ERRSTATE = self.state
+
+    def __exit__(self, *exc):
+        _jit.PYTHON_ERRSTATE = self.before
+
+
+def _assert_same_or_refused(compiled, python) -> None:
+    if isinstance(compiled, tuple):
+        assert python == compiled
+    else:
+        _assert_same(compiled, python)
+
+
+SMALL_CASES = [c["csv_file"] for c in robustness_cases() if int(c["n_input"]) <= 3000]
+
+
+@pytest.mark.parametrize("name", SMALL_CASES)
+@pytest.mark.parametrize("offset", [0.0, 5e6])
+def test_robustness_case_same_tin_as_python_and_compiled(name, offset):
+    xy = load_case(name) + offset
+    compiled, python = _both(lambda: _tables(triangulate(xy)))
+    _assert_same_or_refused(compiled, python)
+
+
+@pytest.mark.parametrize("name", ["subnormal_largest_coordinate.csv", "uniformly_tiny_1e-163.csv"])
+def test_found_case_same_tin_as_python_and_compiled(name):
+    xy = load_found(name)
+    compiled, python = _both(lambda: _tables(triangulate(xy)))
+    _assert_same_or_refused(compiled, python)
+
+
+def test_breaklines_same_constrained_tin_as_python_and_compiled():
+    pts = load_found("breakline_cascade_points.csv")
+    with open(DATA / "found" / "breakline_cascade_segments.csv") as f:
+        seg = np.array([[int(v) for v in line.split(",")[:2]] for line in f.readlines()[1:]])
+
+    def build():
+        tin = triangulate(pts, segments=seg)
+        out = _tables(tin)
+        out["constraint"] = np.asarray(tin.edge_constraint)
+        return out
+
+    compiled, python = _both(build)
+    _assert_same(compiled, python)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.lists(
+        st.tuples(st.integers(-6, 6), st.integers(-6, 6), st.integers(0, 3)),
+        min_size=3,
+        max_size=120,
+    ),
+    st.sampled_from([1.0, 1e-7, 1e10]),
+    st.sampled_from([0.0, 4.5e5, 1e10]),
+    st.sampled_from(["first", "mean", "max"]),
+)
+def test_random_grids_same_tin_as_python_and_compiled(rows, scale, offset, duplicates):
+    pts = np.array(rows, dtype=np.float64)
+    pts[:, :2] = pts[:, :2] * scale + offset
+    compiled, python = _both(lambda: _tables(triangulate(pts, duplicates=duplicates)))
+    _assert_same_or_refused(compiled, python)
+
+
+# --- whole jobs: every output kind ---------------------------------------------------------
+
+
+def _read_back(path: Path):
+    """What a written file holds, comparable between two runs (no timestamps)."""
+    suffix = path.suffix.lower()
+    if suffix in (".tif", ".asc"):
+        import rasterio
+
+        with rasterio.open(path) as ds:
+            return ds.read(), ds.transform, ds.crs, ds.tags(1) if suffix == ".tif" else None
+    if suffix in (".gpkg", ".shp", ".geojson", ".fgb"):
+        import pyogrio
+
+        out = {}
+        for layer, _ in pyogrio.list_layers(path):
+            meta, _, geom, fields = pyogrio.raw.read(path, layer=layer)
+            out[layer] = (
+                list(geom),
+                [np.asarray(f).tolist() for f in fields],
+                np.asarray(meta["fields"]).tolist(),
+            )
+        return out
+    return path.read_bytes()
+
+
+JOBS = {
+    "tin_gpkg_contours": dict(inputs=(MEUSE,), outputs=("t.gpkg",), contours=100.0),
+    "dem_also": dict(
+        inputs=(MEUSE,), outputs=("d.tif",), res=40, also=("slope", "aspect", "hillshade")
+    ),
+    "dem_asc_trimmed": dict(inputs=(MEUSE,), outputs=("d.asc",), res=25, max_edge=400.0),
+    "shapefile_concave": dict(inputs=(MEUSE,), outputs=("t.shp",), concavity="auto"),
+    "landxml_meshes": dict(inputs=(MEUSE,), outputs=("s.xml", "m.ply", "m.obj", "m.2dm")),
+    "vector_out": dict(inputs=(MEUSE,), outputs=("t.geojson", "t.fgb")),
+    "las_dem": dict(inputs=(SIMPLE_LAS,), outputs=("l.tif", "l.gpkg"), res=2),
+    "value": dict(inputs=(MEUSE,), outputs=("v.tif",), value="zinc", res=50),
+}
+
+
+@pytest.mark.parametrize("name", sorted(JOBS))
+def test_job_writes_the_same_files_with_python_and_compiled_kernels(name, tmp_path, monkeypatch):
+    spec = JOBS[name]
+    results = []
+    for mode in ("numba", "python"):
+        folder = tmp_path / mode
+        folder.mkdir()
+        monkeypatch.setattr(_jit, "FORCED", mode)
+        outs = tuple(str(folder / o) for o in spec["outputs"])
+        job = Job(**{**spec, "outputs": outs})
+        with _errstate({"over": "raise", "invalid": "ignore", "divide": "ignore"}):
+            run(job)
+        results.append({Path(o).name: _read_back(Path(o)) for o in outs})
+    compiled, python = results
+    assert compiled.keys() == python.keys()
+    for key in compiled:
+        if isinstance(compiled[key], tuple):  # raster: arrays, transform, crs, tags
+            np.testing.assert_array_equal(compiled[key][0], python[key][0], err_msg=key)
+            assert compiled[key][1:] == python[key][1:], key
+        else:
+            assert compiled[key] == python[key], key
+
+
+# --- which path a job takes ---------------------------------------------------------------
+
+
+def _run_command(tmp_path, *args, env=None):
+    code = (
+        "import sys, json\n"
+        "from tinbuild.cli.main import main\n"
+        "try:\n"
+        "    main(sys.argv[1:])\n"
+        "except SystemExit as e:\n"
+        "    code = e.code\n"
+        "print(json.dumps({'numba': 'numba' in sys.modules, 'code': code}))\n"
+    )
+    environ = dict(os.environ, PYTHONPATH=str(REPO / "src"))
+    environ.pop("TINBUILD_KERNELS", None)
+    environ.update(env or {})
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *args],
+        cwd=tmp_path,
+        env=environ,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1]), proc.stderr
+
+
+def test_tiny_job_runs_without_numba_also_in_the_writers_threads(tmp_path):
+    # the GeoPackage and shapefile writers run kernels in threads of their own
+    outs = ["m.tif", "m.gpkg", "m.shp", "m.xml"]
+    args = [a for o in outs for a in ("-o", o)]
+    seen, err = _run_command(tmp_path, MEUSE, *args, "--res", "40", "--contours", "50", "-q")
+    assert seen == {"numba": False, "code": 0}
+    assert err == ""
+    for o in outs:
+        assert (tmp_path / o).stat().st_size > 0
+
+
+def test_tiny_job_with_a_big_grid_compiles_the_grid(tmp_path):
+    # 155 points, but 2.8 million cells: the DEM step runs compiled
+    seen, _ = _run_command(tmp_path, MEUSE, "-o", "m.tif", "--res", "2", "-q")
+    assert seen == {"numba": True, "code": 0}
+
+
+def test_kernels_forced_compiled_by_the_environment(tmp_path):
+    seen, _ = _run_command(tmp_path, MEUSE, "-o", "m.gpkg", "-q", env={"TINBUILD_KERNELS": "numba"})
+    assert seen == {"numba": True, "code": 0}
+
+
+def test_points_estimate_reads_the_las_header_count(tmp_path):
+    import laspy
+
+    from tinbuild.pipeline import _points_estimate
+
+    with laspy.open(SIMPLE_LAS) as f:
+        count = f.header.point_count
+    assert _points_estimate(Job(inputs=(SIMPLE_LAS,), outputs=("x.gpkg",))) == count
+    with open(MEUSE, "rb") as f:
+        lines = f.read().count(b"\n") + 1
+    assert _points_estimate(Job(inputs=(MEUSE,), outputs=("x.gpkg",))) == lines
+    assert _points_estimate(Job(inputs=(MEUSE, SIMPLE_LAS), outputs=("x.gpkg",))) == (lines + count)
+
+
+def test_python_kernel_returns_python_scalars_as_compiled_ones():
+    from tinbuild.kernels.predicates import orient2d
+
+    compiled, python = _both(lambda: orient2d(0.0, 0.0, 1.0, 0.0, 0.0, 1.0))
+    assert type(compiled) is type(python) is float
+    assert compiled == python == 1.0
