@@ -53,32 +53,18 @@ def _assert_same(a: dict, b: dict) -> None:
 
 
 def _both(fn):
-    """fn() compiled, then as plain Python (numpy's scalar overflow an error: numba wraps
-    silently, so an overflow there would be a difference). A refusal (a tinbuild error) must be
-    the same both ways: then both results are ``("error", type, message)``."""
+    """fn() compiled, then as plain Python. A refusal (a tinbuild error) must be the same both
+    ways: then both results are ``("error", type, message)``. (Overflow cannot be made an error
+    here: some kernels wrap uint64 on purpose, as numba does, e.g. the text parser's
+    Eisel-Lemire path; a wrong wrap shows in the compared bits.)"""
     out = []
-    strict = {"over": "raise", "invalid": "ignore", "divide": "ignore", "under": "ignore"}
     for python in (False, True):
-        with _jit.python_kernels(python), _errstate(strict):
+        with _jit.python_kernels(python):
             try:
                 out.append(fn())
             except TinbuildError as exc:
                 out.append(("error", type(exc), str(exc)))
     return out
-
-
-class _errstate:
-    """numpy's error handling inside the Python kernels, for a block."""
-
-    def __init__(self, state):
-        self.state = state
-
-    def __enter__(self):
-        self.before = _jit.PYTHON_ERRSTATE
-        _jit.PYTHON_ERRSTATE = self.state
-
-    def __exit__(self, *exc):
-        _jit.PYTHON_ERRSTATE = self.before
 
 
 def _assert_same_or_refused(compiled, python) -> None:
@@ -188,9 +174,7 @@ def test_job_writes_the_same_files_with_python_and_compiled_kernels(name, tmp_pa
         folder.mkdir()
         monkeypatch.setattr(_jit, "FORCED", mode)
         outs = tuple(str(folder / o) for o in spec["outputs"])
-        job = Job(**{**spec, "outputs": outs})
-        with _errstate({"over": "raise", "invalid": "ignore", "divide": "ignore"}):
-            run(job)
+        run(Job(**{**spec, "outputs": outs}))
         results.append({Path(o).name: _read_back(Path(o)) for o in outs})
     compiled, python = results
     assert compiled.keys() == python.keys()
@@ -272,3 +256,48 @@ def test_python_kernel_returns_python_scalars_as_compiled_ones():
     compiled, python = _both(lambda: orient2d(0.0, 0.0, 1.0, 0.0, 0.0, 1.0))
     assert type(compiled) is type(python) is float
     assert compiled == python == 1.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(allow_nan=False, allow_infinity=False, width=64),
+            st.sampled_from(["%r", "%.17g", "%.3e", "%.25f", "%d"]),
+        ),
+        min_size=3,
+        max_size=30,
+    )
+)
+def test_text_numbers_parse_to_the_same_doubles_as_python_and_compiled(values):
+    # the fast path (Eisel-Lemire) needs Python ints where numpy gives np.int64 (math.ldexp)
+    from tinbuild.io.text import parse_text_bytes
+
+    def fmt(v, f):
+        return str(int(v)) if f == "%d" and abs(v) < 1e18 else (repr(v) if f == "%r" else f % v)
+
+    rows = [f"{fmt(v, f)},{i},{fmt(v, f)}" for i, (v, f) in enumerate(values)]
+    data = ("x,y,z\n" + "\n".join(rows) + "\n").encode()
+    compiled, python = _both(lambda: parse_text_bytes(data, "t.csv")[0])
+    if isinstance(compiled, tuple):  # refused (e.g. too few distinct rows): the same both ways
+        assert python == compiled
+        return
+    np.testing.assert_array_equal(compiled, python)
+    expected = [float(r.split(",")[0]) for r in rows]
+    np.testing.assert_array_equal(python[:, 0], expected)
+
+
+@pytest.mark.parametrize("mode", [("--each", "{stem}.tif"), ("--tile-size", "1500", "{tile}.tif")])
+def test_batch_of_tiny_files_runs_without_numba(tmp_path, mode):
+    # the batch reads the inputs for their extents and certifies each tile outside the steps
+    import shutil
+
+    for i in range(3):
+        shutil.copy(MEUSE, tmp_path / f"m{i}.csv")
+        shutil.copy(MEUSE[:-4] + ".prj", tmp_path / f"m{i}.prj")
+    (tmp_path / "out").mkdir()
+    *flags, pattern = mode
+    inputs = [f"m{i}.csv" for i in range(3)]
+    seen, err = _run_command(tmp_path, *inputs, *flags, "-o", f"out/{pattern}", "--res", "40")
+    assert seen == {"numba": False, "code": 0}, err
+    assert len(list((tmp_path / "out").glob("*.tif"))) >= 3

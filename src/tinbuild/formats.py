@@ -226,3 +226,49 @@ def input_format_of(path: str, input_format: str | None) -> str:
             f"(known: {known}); use {opt('input_format')} {'|'.join(INPUT_FORMATS)}"
         )
     return fmt
+
+
+#: Fewest bytes a point takes in a file of each kind, to bound the points before reading:
+#: a text row "1 2 3\n" is 6 bytes; a vector point feature more.
+_BYTES_PER_POINT = {"csv": 6, "vector": 16}
+#: Text files up to this size have their lines counted for the estimate.
+_COUNT_LINES_UP_TO = 1 << 20
+
+
+def points_upper_bound(paths, input_format: str | None = None) -> int:
+    """An upper bound of the points the files hold, from their sizes, without reading them:
+    a LAS/LAZ header's count, a small text file's lines; a large number when it cannot tell
+    (standard input, a missing file: the reader reports it)."""
+    total = 0
+    for path in paths:
+        try:
+            fmt = input_format_of(path, input_format)
+            size = os.path.getsize(path)
+        except (OSError, ValueError, TypeError):  # (InputError is a ValueError)
+            return 1 << 62
+        if fmt == "las":
+            total += _las_count(path, size)
+        elif fmt == "csv" and size <= _COUNT_LINES_UP_TO:
+            with open(path, "rb") as f:
+                total += f.read().count(b"\n") + 1
+        else:
+            total += size // _BYTES_PER_POINT[fmt]
+    return total
+
+
+def _las_count(path: str, size: int) -> int:
+    """The point count of a LAS/LAZ header (the legacy 32-bit field, or the 64-bit one of LAS
+    1.4), else the file size."""
+    import struct
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(255)
+    except OSError:
+        return size
+    if len(head) < 111 or head[:4] != b"LASF":
+        return size
+    count = struct.unpack_from("<I", head, 107)[0]
+    if head[25] >= 4 and len(head) >= 255:
+        count = max(count, struct.unpack_from("<Q", head, 247)[0])
+    return count

@@ -173,8 +173,8 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
             state.check()
             with _kernels_for(state, step):
                 step(state)
-            if after_step is not None:
-                after_step(step.__name__, state)
+                if after_step is not None:
+                    after_step(step.__name__, state)
         state.check()
         return state.result
     except BaseException as exc:
@@ -205,53 +205,23 @@ def _kernels_for(state: RunState, step):
     return python_kernels(python_for(points=points, cells=cells))
 
 
-#: Fewest bytes a point takes in a file of each kind, to bound the points before reading:
-#: a text row "1 2 3\n" is 6 bytes; a vector point feature more.
-_BYTES_PER_POINT = {"csv": 6, "vector": 16}
-#: Text files up to this size have their lines counted for the estimate.
-_COUNT_LINES_UP_TO = 1 << 20
-
-
 def _points_estimate(job: Job) -> int:
-    """An upper bound of the points the inputs hold, from their sizes (LAS/LAZ: the header's
-    count), without reading them; a large number when it cannot tell (standard input)."""
-    from tinbuild.formats import input_format_of
+    """An upper bound of the points the job's inputs hold, without reading them."""
+    from tinbuild.formats import points_upper_bound
 
     if job.points is not None:
         return len(job.points)
-    total = 0
-    for path in job.inputs:
-        try:
-            fmt = input_format_of(path, job.input_format)
-            size = os.path.getsize(path)
-        except (OSError, InputError, TypeError, ValueError):
-            return 1 << 62  # stdin, or an error the read step reports
-        if fmt == "las":
-            total += _las_count(path, size)
-        elif fmt == "csv" and size <= _COUNT_LINES_UP_TO:
-            with open(path, "rb") as f:
-                total += f.read().count(b"\n") + 1
-        else:
-            total += size // _BYTES_PER_POINT[fmt]
-    return total
+    return points_upper_bound(job.inputs, job.input_format)
 
 
-def _las_count(path: str, size: int) -> int:
-    """The point count of a LAS/LAZ header (legacy 32-bit field, or the 64-bit one of LAS 1.4),
-    else the file size."""
-    import struct
+def kernels_for_reading(job: Job, paths=None):
+    """The kernels of reading ``paths`` (default: the job's inputs) as plain Python when they
+    hold few points and numba is not loaded yet (:func:`tinbuild._jit.python_for`)."""
+    from tinbuild._jit import python_for, python_kernels
+    from tinbuild.formats import points_upper_bound
 
-    try:
-        with open(path, "rb") as f:
-            head = f.read(255)
-    except OSError:
-        return size
-    if len(head) < 111 or head[:4] != b"LASF":
-        return size
-    count = struct.unpack_from("<I", head, 107)[0]
-    if head[25] >= 4 and len(head) >= 255:
-        count = max(count, struct.unpack_from("<Q", head, 247)[0])
-    return count
+    paths = job.inputs if paths is None else paths
+    return python_kernels(python_for(points=points_upper_bound(paths, job.input_format)))
 
 
 # --- the steps ---------------------------------------------------------------------------------

@@ -161,14 +161,17 @@ def input_extents(job: Job) -> list:
     the others read once (one at a time)."""
     from tinbuild.io.lidar import las_extent
     from tinbuild.io.readers import detect_format, read_points
+    from tinbuild.pipeline import kernels_for_reading
 
     out = []
     for path in job.inputs:
         if detect_format(path, job.input_format) == "las":
             x0, y0, x1, y1, n = las_extent(path)
         else:
-            cloud = read_points([path], input_format=job.input_format, x=job.x, y=job.y,
-                                z=job.z, skip_bad_rows=job.skip_bad_rows, crs=job.crs)  # fmt: skip
+            with kernels_for_reading(job, [path]):
+                cloud = read_points([path], input_format=job.input_format, x=job.x, y=job.y,
+                                    z=job.z, skip_bad_rows=job.skip_bad_rows,
+                                    crs=job.crs)  # fmt: skip
             xy = cloud.xyz[:, :2]
             if len(xy) == 0:
                 raise InputError(f"{path}: no point to tile")

@@ -179,6 +179,8 @@ def _one_line(exc: BaseException) -> str:
 
 def _bin_input(task: dict) -> dict:
     """One input binned (in a worker): its bins written, what the reconciling needs."""
+    from tinbuild._jit import python_for, python_kernels
+    from tinbuild.formats import points_upper_bound
     from tinbuild.io.lidar import is_copc, las_extent, las_info, scan_las
     from tinbuild.io.readers import detect_format, read_input
 
@@ -199,7 +201,9 @@ def _bin_input(task: dict) -> dict:
                             skip_bad_rows=options.get("skip_bad_rows", False),
                             returns=options.get("returns", "all"))  # fmt: skip
         else:
-            meta = read_input(path, **options)
+            small = python_for(points=points_upper_bound([path], options.get("input_format")))
+            with python_kernels(small):
+                meta = read_input(path, **options)
             binner.add(meta.xyz)
         meta.xyz = binner.corners()
         out["meta"], out["written"], out["points"] = meta, sorted(binner.written), binner.points

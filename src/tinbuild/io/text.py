@@ -163,7 +163,7 @@ def _eisel_lemire(w, q):
         exp2 += 1
     if exp2 <= 0 or exp2 >= 0x7FF:
         return False, 0.0  # subnormal or overflow
-    return True, math.ldexp(float(mant), exp2 - 1075)
+    return True, math.ldexp(float(mant), int(exp2) - 1075)
 
 
 _SAMPLE_LINES = 50
