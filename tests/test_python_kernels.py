@@ -301,3 +301,23 @@ def test_batch_of_tiny_files_runs_without_numba(tmp_path, mode):
     seen, err = _run_command(tmp_path, *inputs, *flags, "-o", f"out/{pattern}", "--res", "40")
     assert seen == {"numba": False, "code": 0}, err
     assert len(list((tmp_path / "out").glob("*.tif"))) >= 3
+
+
+def test_job_kernels_numba_compiles_a_small_job_to_warm_the_cache(tmp_path):
+    code = (
+        "import sys, tinbuild\n"
+        f"tinbuild.run(tinbuild.Job(inputs=[{MEUSE!r}], outputs=['w.gpkg'], kernels='numba'))\n"
+        "print('numba' in sys.modules)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(REPO / "src"), TINBUILD_KERNELS="python")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "True"  # the Job's choice wins over the environment's
+
+
+def test_job_kernels_must_be_a_known_choice():
+    from tinbuild.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="kernels must be one of auto, numba, python"):
+        Job(inputs=(MEUSE,), outputs=("x.gpkg",), kernels="fast")

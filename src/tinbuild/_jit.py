@@ -197,10 +197,10 @@ def jit_inline(py_func):
 
 
 @contextlib.contextmanager
-def python_kernels(on: bool = True):
+def python_kernels(on: bool = True, *, chosen: bool = False):
     """Run the kernels this thread calls as plain Python (``on``) or compiled, inside the
-    block (``TINBUILD_KERNELS`` overrides)."""
-    if FORCED != "auto":
+    block (``TINBUILD_KERNELS`` overrides, unless the caller ``chosen`` explicitly)."""
+    if FORCED != "auto" and not chosen:
         on = FORCED == "python"
     before = getattr(_local, "python", None)
     _local.python = bool(on)

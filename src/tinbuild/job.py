@@ -30,6 +30,7 @@ _CHOICES = {
     "dtype": ("float32", "float64"),
     "input_format": formats.INPUT_FORMATS,
     "returns": ("all", "first", "last"),
+    "kernels": ("auto", "numba", "python"),
 }
 
 
@@ -267,6 +268,10 @@ class Job:
     # True (Python callers): the Result keeps the points read and the whole Tin. False (the
     # command): the run frees them as soon as no later step needs them (tinbuild.pipeline.Result)
     keep_data: bool = True
+    # "auto": each step runs its kernels as plain Python when it is small and numba is not
+    # loaded yet (tinbuild._jit.python_for), else compiled; "numba": always compiled (to warm
+    # the numba cache with a small job); "python": always plain Python
+    kernels: str = "auto"
 
     def __post_init__(self):
         def put(name, value):

@@ -193,6 +193,8 @@ def _kernels_for(state: RunState, step):
     steps that fill a DEM its cells."""
     from tinbuild._jit import python_for, python_kernels
 
+    if state.job.kernels != "auto":
+        return python_kernels(state.job.kernels == "python", chosen=True)
     result = state.result
     if step is read:
         points = _points_estimate(state.job)
@@ -220,6 +222,8 @@ def kernels_for_reading(job: Job, paths=None):
     from tinbuild._jit import python_for, python_kernels
     from tinbuild.formats import points_upper_bound
 
+    if job.kernels != "auto":
+        return python_kernels(job.kernels == "python", chosen=True)
     paths = job.inputs if paths is None else paths
     return python_kernels(python_for(points=points_upper_bound(paths, job.input_format)))
 
