@@ -171,9 +171,10 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
             return result
         for step in STEPS:
             state.check()
-            step(state)
-            if after_step is not None:
-                after_step(step.__name__, state)
+            with _kernels_for(state, step):
+                step(state)
+                if after_step is not None:
+                    after_step(step.__name__, state)
         state.check()
         return state.result
     except BaseException as exc:
@@ -184,6 +185,47 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
         raise
     finally:
         log.removeHandler(collector)
+
+
+def _kernels_for(state: RunState, step):
+    """The step's kernels compiled, or as plain Python when the step is small and numba is not
+    loaded yet (:func:`tinbuild._jit.python_for`): the points the step works on, and for the
+    steps that fill a DEM its cells."""
+    from tinbuild._jit import python_for, python_kernels
+
+    if state.job.kernels != "auto":
+        return python_kernels(state.job.kernels == "python", chosen=True)
+    result = state.result
+    if step is read:
+        points = _points_estimate(state.job)
+    else:
+        cloud = result.cloud
+        points = cloud.n_points if cloud is not None else 0
+    cells = 0
+    if step in (grid, contours, write) and result.grid is not None:
+        cells = int(result.grid.n_cells)
+    return python_kernels(python_for(points=points, cells=cells))
+
+
+def _points_estimate(job: Job) -> int:
+    """An upper bound of the points the job's inputs hold, without reading them."""
+    from tinbuild.formats import points_upper_bound
+
+    if job.points is not None:
+        return len(job.points)
+    return points_upper_bound(job.inputs, job.input_format)
+
+
+def kernels_for_reading(job: Job, paths=None):
+    """The kernels of reading ``paths`` (default: the job's inputs) as plain Python when they
+    hold few points and numba is not loaded yet (:func:`tinbuild._jit.python_for`)."""
+    from tinbuild._jit import python_for, python_kernels
+    from tinbuild.formats import points_upper_bound
+
+    if job.kernels != "auto":
+        return python_kernels(job.kernels == "python", chosen=True)
+    paths = job.inputs if paths is None else paths
+    return python_kernels(python_for(points=points_upper_bound(paths, job.input_format)))
 
 
 # --- the steps ---------------------------------------------------------------------------------
