@@ -222,8 +222,10 @@ def test_a_tile_leaves_no_garbage_cycles_to_the_next(tmp_path):
 
     xyz = fringe_points(np.random.default_rng(4), 200, 100, 3000)
     inputs = [write_las(tmp_path / "a.las", xyz)]
-    job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "d_{tile}.tif"], res=0.5)
+    job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "d_{tile}.tif"], res=0.5,
+                       overwrite=True)  # fmt: skip
     plan = plan_tiles(job, tile_size=100)
+    run_tile(plan.tiles[0])  # the first run's imports and kernel loads leave garbage once
     gc.collect()
     gc.disable()
     try:
@@ -233,6 +235,43 @@ def test_a_tile_leaves_no_garbage_cycles_to_the_next(tmp_path):
         gc.enable()
     assert s["status"] == "done" and s["triangles"] > 1000
     assert left < 100, f"{left} objects in cycles left by the tile"
+
+
+def test_small_tiles_leave_no_cycles_without_a_full_collection(tmp_path, monkeypatch):
+    # run_tile's full gc.collect() cost 72 ms a tile among numba's objects (7 of the 13 s of 100
+    # tiny files with --each) to free one cycle: the run's plan held the warn lambda, which held
+    # the run's state. The cycle is gone; small tiles (a retry with a larger buffer included) are
+    # freed by reference counting, and no full collection runs after them.
+    import gc
+
+    from tinbuild import tiles
+
+    rng = np.random.default_rng(7)
+    inputs = []
+    for i in range(4):  # four files side by side, 155 points each (bench_startup's batch)
+        x, y = 1000.0 * i + rng.uniform(0, 1000, 155), rng.uniform(0, 1000, 155)
+        inputs.append(tmp_path / f"t{i}.csv")
+        np.savetxt(inputs[-1], np.column_stack([x, y, np.sin(x / 90) * np.cos(y / 70)]),
+                   delimiter=",", header="x,y,z", comments="")  # fmt: skip
+    job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "d_{stem}.tif",
+                       tmp_path / "t_{stem}.shp"], res=40, overwrite=True)  # fmt: skip
+    plan = plan_tiles(job, each=True)
+    tiles.run_tile(plan.tiles[0])  # the first run's imports and kernel loads leave garbage once
+    calls = []
+    collect = gc.collect
+    monkeypatch.setattr(gc, "collect", lambda *a: calls.append(a) or collect(*a))
+    collect()
+    gc.disable()
+    try:
+        summaries = [tiles.run_tile(t) for t in plan.tiles]
+        left = collect()
+    finally:
+        gc.enable()
+    assert [s["status"] for s in summaries] == ["done"] * 4
+    assert max(s["attempts"] for s in summaries) >= 2 and all(s["triangles"] for s in summaries)
+    assert max(s["points"] for s in summaries) < tiles.GC_POINTS
+    assert calls == []
+    assert left == 0, f"{left} objects in cycles left by {len(summaries)} tiles"
 
 
 def test_a_killed_batch_leaves_no_bins_behind_the_next_batch(tmp_path):

@@ -184,6 +184,10 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
         raise
     finally:
         log.removeHandler(collector)
+        if state.plan is not None:
+            # plan.tell (the warn lambda) holds the state: without this the run's TIN and
+            # rasters sat in a reference cycle until a full gc.collect() (tinbuild.tiles)
+            state.plan.tell = None
 
 
 # --- the steps ---------------------------------------------------------------------------------

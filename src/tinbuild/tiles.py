@@ -46,6 +46,9 @@ log = logging.getLogger("tinbuild")
 #: tinbuild._jit.NOTICE ("compiling tinbuild's kernels once"; not imported: it imports numba).
 _NOTICE = 25
 
+#: A tile with at least this many points is followed by a full gc.collect() (run_tile).
+GC_POINTS = 500_000
+
 #: The first buffer of ``buffer="auto"``, in typical point spacings of the collection.
 AUTO_SPACINGS = 8.0
 
@@ -466,9 +469,12 @@ def run_tile(tile: Tile, cancel=None) -> dict:
         except Exception as exc:  # a bug: the batch goes on, the tile says what happened
             log.debug("tile %s", tile.name, exc_info=True)
             s["error"] = f"{type(exc).__name__}: {_one_line(exc)}"
-    # the run's TIN and rasters sit in reference cycles: free them before the worker's next
-    # tile (without, a worker's memory grew by ~30 % of a tile's with each tile)
-    gc.collect()
+    # a run leaves no reference cycle (its TIN and rasters are freed by reference counting
+    # before the worker's next tile: a cycle once grew a worker's memory by ~30 % of a tile's
+    # with each tile). A full collection stays as a safety net after a big tile only: it costs
+    # 50-100 ms among numba's objects, more than a tiny tile's whole run.
+    if s["points"] >= GC_POINTS:
+        gc.collect()
     s["log"] = records
     s["seconds"] = time.perf_counter() - t0
     return s
