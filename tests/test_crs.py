@@ -153,3 +153,49 @@ def test_points_at_the_pole_do_not_reproject_to_mercator(tmp_path, cli):
                 code=1)  # fmt: skip
     assert "1 point(s) do not reproject" in r.output.strip().splitlines()[-1]
     assert sorted(os.listdir(tmp_path)) == ["pole.csv"]
+
+
+def test_area_of_use_check_of_an_esri_wkt_builds_one_transformer(monkeypatch):
+    # an ESRI WKT (a .prj) names no authority: each Transformer.from_crs searched PROJ's database
+    # (0.06-0.08 s), three times a check with the unit hints, on every file and tile. It is now
+    # built once per CRS, from the equivalent EPSG definition, and says the same.
+    import laspy
+
+    from tinbuild import crs as crsmod
+
+    las = laspy.read(DATA / "mvk-thin.las")
+    xy = np.column_stack([las.x, las.y])
+    esri = parse_crs(crs_to_esri_wkt(CRS.from_epsg(26995)))
+    assert esri.to_authority(min_confidence=100) is not None and not esri.srs.startswith("EPSG")
+    built = []
+    from_crs = Transformer.from_crs
+    monkeypatch.setattr(
+        Transformer, "from_crs", lambda *a, **k: built.append(a) or from_crs(*a, **k)
+    )
+    crsmod._TO_LONLAT.clear()
+    first = area_of_use_warning(xy, esri, "mvk")
+    assert first is not None and "read as US survey feet they would fall inside" in first
+    assert "EPSG:26995" in first and len(built) == 1
+    assert area_of_use_warning(xy, esri, "mvk") == first and len(built) == 1
+    crsmod._TO_LONLAT.clear()
+    assert first == area_of_use_warning(xy, CRS.from_epsg(26995), "mvk")
+
+
+def test_csv_whose_prj_names_the_wrong_crs_warns_once(tmp_path):
+    from click.testing import CliRunner
+
+    from tinbuild.cli.main import cli
+
+    csv = tmp_path / "pts.csv"
+    csv.write_text("x,y,z\n" + "".join(f"{181000 + 10 * i},{333600 + 7 * (i % 5)},{i % 3}\n"
+                                       for i in range(12)))  # fmt: skip
+    (tmp_path / "pts.prj").write_text(crs_to_esri_wkt(CRS.from_epsg(26995)))  # Mississippi
+    result = CliRunner().invoke(cli, [str(csv), "-o", str(tmp_path / "d.tif"), "--res", "5"])
+    assert result.exit_code == 0, result.output
+    lines = [line for line in result.output.splitlines() if "area of use" in line]
+    assert len(lines) == 1 and lines[0].startswith("Warning: ")
+    assert "pts.csv" in lines[0] and "EPSG:26995" in lines[0]
+    import rasterio
+
+    with rasterio.open(tmp_path / "d.tif") as ds:
+        assert CRS.from_wkt(ds.crs.to_wkt()).to_epsg() == 26995  # the .prj's CRS is written

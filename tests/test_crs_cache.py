@@ -43,11 +43,11 @@ def test_tiles_identify_an_esri_crs_once_per_process_not_per_tile(tmp_path, monk
               res=5.0, tap=True)  # fmt: skip
     plan = plan_tiles(job, tile_size=400)
     assert len(plan.tiles) >= 3
-    _counting(monkeypatch, pyproj.CRS, "to_authority", calls)
+    _counting(monkeypatch, pyproj.CRS, "list_authority", calls)
     first = run_tile(plan.tiles[0])
     assert first["status"] == "done", first
     after_one = len(calls)
-    assert "to_authority" in calls and "to_string" in calls  # the first tile identifies it
+    assert "list_authority" in calls and "to_string" in calls  # the first tile identifies it
     for tile in plan.tiles[1:3]:
         assert run_tile(tile)["status"] == "done"
     assert len(calls) == after_one, calls[after_one:]  # the next tiles never again

@@ -36,21 +36,55 @@ AREA_MARGIN_DEG = 1.0
 _US_FOOT = 1200.0 / 3937.0
 _FOOT = 0.3048
 
-#: (the CRS's definition, min_confidence) -> its authority code or None. Identifying a CRS that
-#: names no authority (an ESRI WKT) searches PROJ's database: about 0.35 s a call, paid by every
-#: label, comparison and area-of-use check -- and by every tile of a batch. The answer depends on
-#: the definition only.
+#: the CRS's definition -> its authority matches of confidence >= _LOWEST, best first.
+#: Identifying a CRS that names no authority (an ESRI WKT) searches PROJ's database: 0.02-0.35 s
+#: a call, paid by every label (confidence 100), comparison (90) and area-of-use check (70) --
+#: and by every tile of a batch. The answer depends on the definition only, and one search
+#: answers every confidence: ``to_authority(min_confidence=m)`` is the first match >= m.
 _AUTHORITY: dict = {}
+_LOWEST = 70
 
 
 def _authority(crs: CRS, min_confidence: int):
-    """``crs.to_authority(min_confidence=...)``, looked up once per definition and process."""
-    key = (crs.srs, min_confidence)
-    if key not in _AUTHORITY:
+    """``crs.to_authority(min_confidence=...)``, searched once per definition and process."""
+    if min_confidence < _LOWEST:
+        return crs.to_authority(min_confidence=min_confidence)
+    if crs.srs not in _AUTHORITY:
         if len(_AUTHORITY) > 256:
             _AUTHORITY.clear()
-        _AUTHORITY[key] = crs.to_authority(min_confidence=min_confidence)
-    return _AUTHORITY[key]
+        _AUTHORITY[crs.srs] = crs.list_authority(min_confidence=_LOWEST)
+    for match in _AUTHORITY[crs.srs]:
+        if match.confidence >= min_confidence:
+            return match.auth_name, match.code
+    return None
+
+
+@functools.lru_cache(maxsize=64)
+def _from_authority(auth_name: str, code: str) -> CRS:
+    return CRS.from_authority(auth_name, code)
+
+
+#: the CRS's definition -> the transformer to its geodetic CRS (:func:`_to_lonlat`).
+_TO_LONLAT: dict = {}
+
+
+def _to_lonlat(crs: CRS):
+    """The transformer from ``crs`` to its geodetic CRS (always_xy), once per definition. Built
+    from the authority's definition when PROJ finds one equivalent (confidence 100): from an
+    ESRI WKT, building it searches PROJ's database again (0.06-0.08 s, three times with the
+    unit hints of the area-of-use check); from the code it takes 1 ms."""
+    if crs.srs not in _TO_LONLAT:
+        source = crs
+        auth = _authority(crs, 100)
+        if auth is not None:
+            try:
+                source = _from_authority(*auth)
+            except (_ProjCRSError, ProjError):
+                pass
+        if len(_TO_LONLAT) > 64:
+            _TO_LONLAT.clear()
+        _TO_LONLAT[crs.srs] = Transformer.from_crs(source, source.geodetic_crs, always_xy=True)
+    return _TO_LONLAT[crs.srs]
 
 
 @functools.lru_cache(maxsize=64)
@@ -183,7 +217,7 @@ def _area_of_use(crs: CRS):
         auth = _authority(crs, 70)
         if auth is not None:
             try:
-                area = CRS.from_authority(*auth).area_of_use
+                area = _from_authority(*auth).area_of_use
             except (_ProjCRSError, ProjError):
                 area = None
     return area
@@ -202,9 +236,7 @@ def _lonlat_inside(lon: float, lat: float, area, margin: float) -> bool:
 
 def _centre_lonlat(crs: CRS, x: float, y: float) -> tuple[float, float]:
     _pyproj()
-    geodetic = crs.geodetic_crs
-    transformer = Transformer.from_crs(crs, geodetic, always_xy=True)
-    lon, lat = transformer.transform(x, y, errcheck=False)
+    lon, lat = _to_lonlat(crs).transform(x, y, errcheck=False)
     return float(lon), float(lat)
 
 
