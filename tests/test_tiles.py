@@ -504,3 +504,24 @@ def test_cocircular_points_do_not_keep_tiles_from_equalling_one_run(tmp_path):
     assert_same_dem(full[0], written(out / "dem_*.tif"))
     assert_same_triangles(full[1], written(out / "tin_*.shp"))
     assert tinbuild.triangulate(xyz).stats.tie_flips > 0
+
+
+def test_each_tile_still_refuses_to_overwrite_an_input(tmp_path):
+    # the inputs are checked once for all the tiles (each tile re-checked every input: 10,000
+    # paths for 100 files); a later tile whose output is one of the inputs is still refused
+    from tinbuild.errors import OutputError
+
+    rng = np.random.default_rng(3)
+    inputs = []
+    for i, name in enumerate(("a.xyz", "b.tif", "c.xyz")):  # b.tif holds x y z text
+        xyz = np.column_stack([1000.0 * i + rng.uniform(0, 1000, 40), rng.uniform(0, 1000, 40),
+                               rng.uniform(0, 9, 40)])  # fmt: skip
+        np.savetxt(tmp_path / name, xyz, header="x y z", comments="")
+        inputs.append(tmp_path / name)
+    job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "{stem}.tif"], res=50,
+                       input_format="csv")  # fmt: skip
+    with pytest.raises(OutputError, match=r"b\.tif is also an input"):
+        plan_tiles(job, each=True)
+    assert (tmp_path / "b.tif").read_text().startswith("x y z")
+    plan = plan_tiles(job.replace(outputs=[tmp_path / "dem_{stem}.tif"]), each=True)
+    assert [t.name for t in plan.tiles] == ["a", "b", "c"]

@@ -328,11 +328,13 @@ class Job:
         values.update(changes)
         return Job(**values)
 
-    def validate(self, warn=None, names=None) -> Plan:
+    def validate(self, warn=None, names=None, *, real_inputs=None) -> Plan:
         """Every check that needs no data, in a fixed order; the :class:`Plan` of the run.
 
         ``warn(message)`` is told each warning as it is found (options that do not apply), with
         the parameters named by ``names(param)`` (default: their Python names).
+        ``real_inputs``: :func:`real_input_paths` of this job's inputs, already checked (the
+        tiles of a batch share their inputs: each tile checked every one, 100 x 100 files).
         Raises :class:`ParameterError`, :class:`InputError` or :class:`OutputError`.
         """
         from tinbuild.outputs import plan_outputs
@@ -360,8 +362,10 @@ class Job:
             if _all_exist(plan):
                 plan.skip = True
                 return plan
-        _check_inputs(self)
-        _check_targets(self, plan)
+        if real_inputs is None:
+            _check_inputs(self)
+            real_inputs = real_input_paths(self)
+        _check_targets(self, plan, real_inputs)
         plan.crs = _parse_crs(self.crs, "crs")
         plan.to_crs = _parse_crs(self.to_crs, "to_crs")
         return plan
@@ -423,11 +427,17 @@ def _check_inputs(job: Job) -> None:
                 raise InputError(f"{opt(name)} is a folder, not a file: {path}", param=name)
 
 
-def _check_targets(job: Job, plan: Plan) -> None:
-    """Outputs: not an input, folder writable, nothing clobbered without ``overwrite``."""
+def real_input_paths(job: Job) -> frozenset:
+    """The real paths of every file ``job`` reads (inputs, breaklines, clip)."""
     real = os.path.realpath
     inputs = {real(p) for p in job.inputs if p != "-"}
     inputs |= {real(p) for p in (*job.breaklines, *job.soft_breaklines, job.clip) if p is not None}
+    return frozenset(inputs)
+
+
+def _check_targets(job: Job, plan: Plan, inputs: frozenset) -> None:
+    """Outputs: not an input, folder writable, nothing clobbered without ``overwrite``."""
+    real = os.path.realpath
     targets = plan.targets
     if job.report is not None and job.report != "-":
         if real(job.report) in {real(t) for t in targets}:

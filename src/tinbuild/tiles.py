@@ -37,7 +37,7 @@ from tinbuild.errors import (
     opt,
     render,
 )
-from tinbuild.job import Job
+from tinbuild.job import Job, real_input_paths
 
 __all__ = ["Batch", "Tile", "TilePlan", "plan_tiles", "run_tile", "run_tiles"]
 
@@ -317,6 +317,7 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
                     job=job, options={"tile_size": tile_size, "each": bool(each),
                                       "buffer": buffer})  # fmt: skip
     owner: dict[str, str] = {}
+    real_inputs = None
     for core, fields_, name in _cores(extents, tile_size, each):
         outputs = all_outputs = _outputs(job, fields_, each)
         _check_unique(outputs, name, owner, each)
@@ -340,7 +341,11 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
             tile = _resume(plan, tile)
             if tile is None:
                 continue
-        tile.job.validate()
+        if real_inputs is None:  # the tiles share the inputs: checked once, with the first
+            tile.job.validate()
+            real_inputs = real_input_paths(tile.job)
+        else:
+            tile.job.validate(real_inputs=real_inputs)
         plan.tiles.append(tile)
     if each:
         plan.warnings.extend(_cover_warnings([t.core for t in plan.tiles], extent))
