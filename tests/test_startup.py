@@ -103,3 +103,28 @@ def test_compile_estimate_counts_the_engine_not_only_what_is_imported(tmp_path):
     engine = sum(_jit.COMPILE_SECONDS[m] for m in _jit.ENGINE_MODULES)
     assert float(out.stdout) == engine + _jit.COMPILE_SECONDS["tinbuild.io.text"]
     assert float(out.stdout) >= 30
+
+
+def test_tiny_dem_run_imports_no_module_of_steps_it_skips(tmp_path):
+    """meuse.csv (155 points, a .prj) -> DEM: no trimming, contours or derived rasters asked,
+    so their modules (and decimal, which contours needs) are not imported."""
+    code = (
+        "import sys\n"
+        "from tinbuild.cli.main import main\n"
+        "try:\n"
+        f"    main([{MEUSE!r}, '-o', 'dem.tif', '--res', '40', '-q'])\n"
+        "except SystemExit as e:\n"
+        "    assert e.code == 0, e.code\n"
+        "mods = ('tinbuild.trim', 'tinbuild.contours', 'tinbuild.derived', 'tinbuild.attributes',"
+        " 'decimal', 'tinbuild.rasterize', 'pyproj')\n"
+        "print('LOADED', ','.join(m for m in mods if m in sys.modules))\n"
+    )
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.path.join(REPO, "src") + os.pathsep + env.get("PYTHONPATH", "")
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env
+    )
+    assert out.returncode == 0, out.stderr
+    loaded = [line for line in out.stdout.splitlines() if line.startswith("LOADED")]
+    assert loaded == ["LOADED tinbuild.rasterize,pyproj"], out.stdout  # (the .prj needs pyproj)
+    assert (tmp_path / "dem.tif").exists()

@@ -632,8 +632,6 @@ def _own(state: RunState) -> None:
 
 
 def _trim(state: RunState) -> None:
-    from tinbuild.trim import trim as trim_mask
-
     job, result = state.job, state.result
     given = [n for n in ("concavity", "max_edge") if getattr(job, n) is not None]
     if state.clip_area is not None:
@@ -641,6 +639,8 @@ def _trim(state: RunState) -> None:
     with state.timed("trim"):
         if not given:
             return
+        from tinbuild.trim import trim as trim_mask
+
         tin = result.tin
         result.keep, rep = trim_mask(
             tin.points,
@@ -682,13 +682,13 @@ def grid(state: RunState) -> None:
 
 def contours(state: RunState) -> None:
     """Contour lines on the (trimmed) TIN, before any output: a bad interval writes nothing."""
+    job, result = state.job, state.result
+    if job.contours is None:
+        return
     import numpy as np
 
     from tinbuild.contours import contour_lines
 
-    job, result = state.job, state.result
-    if job.contours is None:
-        return
     base = job.contour_base if job.contour_base is not None else 0.0
     with state.timed("contours") as t:
         result.contours = contour_lines(result.surface, job.contours, base=base, keep=result.keep)

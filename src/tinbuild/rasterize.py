@@ -454,8 +454,6 @@ class DemSource:
     ):
         import time
 
-        from tinbuild.derived import DerivedOptions, parse_names
-
         if not isinstance(grid, GridSpec):
             raise InputError(f"grid must be a GridSpec, got {type(grid).__name__}")
         # a window of the grid (a tile's core): its cells, computed on the whole grid's centres
@@ -463,9 +461,13 @@ class DemSource:
         self.grid = grid if window is None else grid.window_grid(self.window)
         self.dtype = _check_dtype(dtype)
         self.nodata = _check_nodata(nodata, self.dtype)
-        self.names = parse_names(derived) if derived else ()
-        if self.names and derived_options is None:
-            derived_options = DerivedOptions()
+        self.names = ()
+        if derived:
+            from tinbuild.derived import DerivedOptions, parse_names
+
+            self.names = parse_names(derived)
+            if derived_options is None:
+                derived_options = DerivedOptions()
         t0 = time.perf_counter()
         self.rasterizer = Rasterizer(tin, grid, keep=keep)
         _check_range(self.rasterizer, self.dtype)
