@@ -64,20 +64,16 @@ def test_cold_cache_says_once_that_it_compiles(tmp_path):
     assert NOTICE in again.stderr
 
 
-def test_csv_without_crs_to_dem_imports_no_crs_or_vector_bindings(tmp_path):
-    """A CSV without CRS -> DEM needs rasterio and numba, not pyproj, fiona, pyogrio, shapely
-    or scipy.linalg (which numba's registries would import)."""
-    csv = tmp_path / "pts.csv"
-    csv.write_text("x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n5,5,2\n")
+def _loaded(tmp_path, args: list, mods: tuple) -> list:
+    """Which of ``mods`` a command run with ``args`` (in this process's Python) imported."""
     code = (
         "import sys\n"
         "from tinbuild.cli.main import main\n"
         "try:\n"
-        f"    main([{str(csv)!r}, '-o', 'dem.tif', '--res', '1', '-q'])\n"
+        f"    main({args!r})\n"
         "except SystemExit as e:\n"
         "    assert e.code == 0, e.code\n"
-        "mods = ('pyproj', 'fiona', 'pyogrio', 'shapely', 'scipy.linalg', 'rasterio', 'numba')\n"
-        "print('LOADED', ','.join(m for m in mods if m in sys.modules))\n"
+        f"print('LOADED', ','.join(m for m in {mods!r} if m in sys.modules))\n"
     )
     env = dict(os.environ)
     env["PYTHONPATH"] = os.path.join(REPO, "src") + os.pathsep + env.get("PYTHONPATH", "")
@@ -85,8 +81,17 @@ def test_csv_without_crs_to_dem_imports_no_crs_or_vector_bindings(tmp_path):
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env
     )
     assert out.returncode == 0, out.stderr
-    loaded = [line for line in out.stdout.splitlines() if line.startswith("LOADED")]
-    assert loaded == ["LOADED rasterio,numba"], out.stdout
+    return [line for line in out.stdout.splitlines() if line.startswith("LOADED")]
+
+
+def test_csv_without_crs_to_dem_imports_no_crs_or_vector_bindings(tmp_path):
+    """A CSV without CRS -> DEM needs rasterio and numba, not pyproj, fiona, pyogrio, shapely
+    or scipy.linalg (which numba's registries would import)."""
+    csv = tmp_path / "pts.csv"
+    csv.write_text("x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n5,5,2\n")
+    mods = ("pyproj", "fiona", "pyogrio", "shapely", "scipy.linalg", "rasterio", "numba")
+    loaded = _loaded(tmp_path, [str(csv), "-o", "dem.tif", "--res", "1", "-q"], mods)
+    assert loaded == ["LOADED rasterio,numba"], loaded
     assert (tmp_path / "dem.tif").exists()
 
 
@@ -108,23 +113,8 @@ def test_compile_estimate_counts_the_engine_not_only_what_is_imported(tmp_path):
 def test_tiny_dem_run_imports_no_module_of_steps_it_skips(tmp_path):
     """meuse.csv (155 points, a .prj) -> DEM: no trimming, contours or derived rasters asked,
     so their modules (and decimal, which contours needs) are not imported."""
-    code = (
-        "import sys\n"
-        "from tinbuild.cli.main import main\n"
-        "try:\n"
-        f"    main([{MEUSE!r}, '-o', 'dem.tif', '--res', '40', '-q'])\n"
-        "except SystemExit as e:\n"
-        "    assert e.code == 0, e.code\n"
-        "mods = ('tinbuild.trim', 'tinbuild.contours', 'tinbuild.derived', 'tinbuild.attributes',"
-        " 'decimal', 'tinbuild.rasterize', 'pyproj')\n"
-        "print('LOADED', ','.join(m for m in mods if m in sys.modules))\n"
-    )
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.path.join(REPO, "src") + os.pathsep + env.get("PYTHONPATH", "")
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env
-    )
-    assert out.returncode == 0, out.stderr
-    loaded = [line for line in out.stdout.splitlines() if line.startswith("LOADED")]
-    assert loaded == ["LOADED tinbuild.rasterize,pyproj"], out.stdout  # (the .prj needs pyproj)
+    mods = ("tinbuild.trim", "tinbuild.contours", "tinbuild.derived", "tinbuild.attributes",
+            "decimal", "tinbuild.rasterize", "pyproj")  # fmt: skip
+    loaded = _loaded(tmp_path, [MEUSE, "-o", "dem.tif", "--res", "40", "-q"], mods)
+    assert loaded == ["LOADED tinbuild.rasterize,pyproj"], loaded  # (the .prj needs pyproj)
     assert (tmp_path / "dem.tif").exists()
