@@ -416,6 +416,10 @@ def _decode(raw: bytes) -> str:
 
 
 def _strip_comment(line: str) -> str:
+    if "#" not in line:  # (the loops below cost ~1 ms a tiny file, in every tile of a batch)
+        return line
+    if '"' not in line:
+        return line[: line.index("#")]
     inq = False
     for i, ch in enumerate(line):
         if ch == '"':
@@ -432,6 +436,8 @@ def _split(line: str, delim: str | None) -> list[str]:
         for m in re.finditer(r'"([^"]*)"?|[^\s"]+', line):
             out.append(m.group(1) if m.group(0).startswith('"') else m.group(0))
         return out
+    if '"' not in line:
+        return [f.strip(" \t") for f in line.split(delim)]
     fields, cur, inq = [], [], False
     for ch in line:
         if ch == '"':
@@ -453,6 +459,8 @@ def _split(line: str, delim: str | None) -> list[str]:
 
 
 def _count_outside_quotes(line: str, ch: str) -> int:
+    if '"' not in line:
+        return line.count(ch)
     n, inq = 0, False
     for c in line:
         if c == '"':
