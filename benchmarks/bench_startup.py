@@ -7,6 +7,11 @@ in a private empty NUMBA_CACHE_DIR). The commands run the sources of this checko
 (PYTHONPATH=src) with Python's bytecode cache enabled, as after ``pip install``. gdal_grid reads
 the same points through an OGR VRT over the CSV and writes the same grid (extent and size taken
 from tinbuild's DEM). Prints markdown tables with the ratios; run it on a quiet machine.
+
+The second table splits the tiny job's process (under -X importtime, the numba dispatchers'
+first calls timed): numba's share (its import and registries, the kernels decorated and loaded
+from the cache), what a plain path without numba would keep, of it the interpreter with
+numpy, rasterio, pyproj and click, and the rest: tinbuild's own modules and work.
 """
 
 from __future__ import annotations
@@ -106,6 +111,95 @@ def tiny(tmp: str, repeat: int) -> list[tuple]:
              f"{repeat}", ours, "gdal_grid -a linear", peer)]  # fmt: skip
 
 
+#: The tiny job in a child process under -X importtime, with numba's Dispatcher._compile_for_args
+#: (a kernel's first call: its load from the cache) timed; prints the seconds spent there.
+_SPLIT = """
+import importlib.machinery, sys, time
+spent = [0.0, 0]
+class Hook:
+    def find_spec(self, name, path=None, target=None):
+        if name != "numba.core.dispatcher":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        run = spec.loader.exec_module
+        def exec_module(module):
+            run(module)
+            first = module.Dispatcher._compile_for_args
+            def timed(self, *args, **kw):
+                spent[1] += 1
+                t = time.perf_counter()
+                try:
+                    return first(self, *args, **kw)
+                finally:
+                    spent[1] -= 1
+                    if spent[1] == 0:
+                        spent[0] += time.perf_counter() - t
+            module.Dispatcher._compile_for_args = timed
+        spec.loader.exec_module = exec_module
+        return spec
+sys.meta_path.insert(0, Hook())
+from tinbuild.cli.main import main
+try:
+    main(sys.argv[1:])
+except SystemExit as e:
+    assert not e.code, e.code
+print("DISPATCH", spent[0])
+"""
+
+
+def numba_seconds(importtime: str) -> float:
+    """Seconds of numba's share in an -X importtime listing: every numba/llvmlite import not
+    nested in another one (cumulative), and the bodies of tinbuild._jit and tinbuild.kernels.*
+    (the registries, the decorations)."""
+    rows = []
+    for line in importtime.splitlines():
+        if line.startswith("import time:") and "self [us]" not in line:
+            own, cumulative, name = line[len("import time:") :].split("|")
+            depth = (len(name) - len(name.lstrip())) // 2 - 1
+            rows.append((depth, name.strip(), int(own), int(cumulative)))
+    numba = ("numba", "llvmlite")
+    total = 0
+    # importtime lists children before their parent: an entry's parent is the next shallower one
+    for i, (depth, name, own, cumulative) in enumerate(rows):
+        if name.startswith(("tinbuild._jit", "tinbuild.kernels")):
+            total += own
+        if not name.startswith(numba):
+            continue
+        nested, d = False, depth
+        for depth2, name2, _, _ in rows[i + 1 :]:
+            if depth2 < d:
+                nested, d = nested or name2.startswith(numba), depth2
+        if not nested:
+            total += cumulative
+    return total / 1e6
+
+
+def split(tmp: str, repeat: int) -> list[tuple]:
+    """The tiny job's process in three parts: numba (import, registries, kernels decorated and
+    loaded from the cache), the interpreter with numpy, rasterio, pyproj and click, and the
+    rest (tinbuild's modules and its work)."""
+    dem = os.path.join(tmp, "split.tif")
+    args = [sys.executable, "-X", "importtime", "-c", _SPLIT, MEUSE, "-o", dem, "--res", "40",
+            "--overwrite", "-q"]  # fmt: skip
+    runs = []
+    for _ in range(repeat + 1):
+        t0 = time.perf_counter()
+        proc = subprocess.run(args, env=environment(), capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise SystemExit(f"the split run failed:\n{proc.stderr}")
+        line = [ln for ln in proc.stdout.splitlines() if ln.startswith("DISPATCH")][-1]
+        runs.append((wall, numba_seconds(proc.stderr) + float(line.split()[1])))
+    wall, numba = min(runs[1:])
+    libs = best([sys.executable, "-c", "import numpy, rasterio, rasterio.crs, pyproj, click"],
+                repeat)[0]  # fmt: skip
+    return [("tiny job (under -X importtime)", wall), ("numba's share: import, registries, "
+            "kernels loaded", numba), ("without numba's share", wall - numba),
+            ("python + numpy, rasterio, pyproj, click", libs),
+            ("tinbuild's own modules and work", wall - numba - libs)]  # fmt: skip
+
+
 def batch(tmp: str, n: int, repeat: int) -> list[tuple]:
     folder = os.path.join(tmp, "batch")
     os.makedirs(os.path.join(folder, "dem"))
@@ -164,6 +258,7 @@ def main() -> None:
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-cache rows")
     opts = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as tmp:
+        parts = split(tmp, opts.repeat)
         rows = tiny(tmp, opts.repeat)
         if opts.batch:
             rows += batch(tmp, opts.batch, opts.repeat)
@@ -175,6 +270,12 @@ def main() -> None:
             ratio = f"{ours[0] / theirs[0]:.1f}× ({ours[1] / theirs[1]:.1f}×)"
             print(f"| {name} | {ours[0]:.2f} ({ours[1]:.2f}) | {peer} | {theirs[0]:.2f} "
                   f"({theirs[1]:.2f}) | {ratio} |")  # fmt: skip
+        print()
+        peer = rows[0][3][0]
+        print("| the tiny job's process, best of the runs | s | × gdal_grid |")
+        print("|---|---:|---:|")
+        for name, seconds in parts:
+            print(f"| {name} | {seconds:.3f} | {seconds / peer:.1f}× |")
         print()
         print("| import (own process) | s (CPU s) |")
         print("|---|---:|")
