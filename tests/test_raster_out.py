@@ -202,3 +202,23 @@ def test_failure_during_writing_leaves_nothing(tmp_path, tin, grid):
     with pytest.raises(KeyboardInterrupt):
         write_dem(out, tin, grid, progress=boom, max_cells=1000)
     assert _listing(tmp_path) == []
+
+
+@pytest.mark.parametrize("max_cells, threads", [(None, 0), (5000, 1)])
+def test_a_dem_of_one_window_is_written_without_a_thread(tmp_path, tin, grid, monkeypatch,
+                                                         max_cells, threads):  # fmt: skip
+    # the writer thread (it overlaps GDAL's write of a window with the next one's rasterising)
+    # cost 2-7 ms of start and hand-offs on a DEM of one window, every tile of a batch of small
+    # files: such a DEM is written inline; several windows still overlap on the thread
+    import threading
+
+    started = []
+    start = threading.Thread.start
+    monkeypatch.setattr(threading.Thread, "start", lambda t: started.append(t.name) or start(t))
+    out = tmp_path / "dem.tif"
+    kw = {} if max_cells is None else {"max_cells": max_cells}
+    info = write_dem(out, tin, grid, **kw)
+    assert (info["windows"] == 1) == (max_cells is None)
+    assert sum(name.startswith("tinbuild-dem-write") for name in started) == threads
+    with rasterio.open(out) as ds:
+        assert np.array_equal(ds.read(1), rasterize(tin, grid))

@@ -33,6 +33,7 @@ is replaced only with ``overwrite=True``.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import math
 import os
@@ -43,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from tinbuild.errors import CRSError, InputError, OutputError, opt
-from tinbuild.grid import DEFAULT_MAX_CELLS, GridSpec
+from tinbuild.grid import DEFAULT_MAX_CELLS, GridSpec, iter_windows
 from tinbuild.io.atomic import atomic_output
 from tinbuild.io.gdal_errors import gdal_errors, verify_raster
 
@@ -300,6 +301,27 @@ def _settings(path, grid, driver, dtype, nodata, creation_options, overviews, ma
     return _Settings(drv, opts, factors, _to_rasterio_crs(grid.crs))
 
 
+class _Now:
+    """An executor without a thread: a DEM of one window has nothing to overlap, and a thread's
+    start and hand-offs cost 2-7 ms a tiny DEM (every tile of a batch of small files)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def submit(self, fn, *args):
+        from concurrent.futures import Future
+
+        future = Future()
+        try:
+            future.set_result(fn(*args))
+        except Exception as exc:  # raised by result(), as from the writer thread
+            future.set_exception(exc)
+        return future
+
+
 def _write_all(datasets, source, max_cells, progress, info, want_range):
     """Write the source's windows; writing overlaps the computing of the next window.
 
@@ -322,8 +344,11 @@ def _write_all(datasets, source, max_cells, progress, info, want_range):
     total = source.grid.n_cells
     done = pending_cells = 0
     pending = None
-    windows = source.windows(datasets[0].block_shapes[0], max_cells, want_range=want_range)
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="tinbuild-dem-write") as pool:
+    block = datasets[0].block_shapes[0]
+    windows = source.windows(block, max_cells, want_range=want_range)
+    one = len(list(itertools.islice(iter_windows(source.grid, max_cells, block), 2))) == 1
+    pool = _Now() if one else ThreadPoolExecutor(1, thread_name_prefix="tinbuild-dem-write")
+    with pool:
         try:
             for win, arrays, cells, seconds in windows:
                 info["seconds"]["rasterize"] += seconds
