@@ -525,3 +525,42 @@ def test_each_tile_still_refuses_to_overwrite_an_input(tmp_path):
     assert (tmp_path / "b.tif").read_text().startswith("x y z")
     plan = plan_tiles(job.replace(outputs=[tmp_path / "dem_{stem}.tif"]), each=True)
     assert [t.name for t in plan.tiles] == ["a", "b", "c"]
+
+
+def test_small_tiles_run_the_parallel_kernels_on_one_thread(tmp_path):
+    # numba's parallel DEM kernels started their threads for every tile: 100 tiles of 155
+    # points took 5.2-6.4 s of CPU with two threads, 2.9-3.4 with one
+    import numba
+
+    from tinbuild import tiles
+
+    rng = np.random.default_rng(5)
+    xyz = np.column_stack([rng.uniform(0, 1000, 300), rng.uniform(0, 1000, 300),
+                           rng.uniform(0, 9, 300)])  # fmt: skip
+    np.savetxt(tmp_path / "a.csv", xyz, delimiter=",", header="x,y,z", comments="")
+    job = tinbuild.Job(inputs=[tmp_path / "a.csv"], outputs=[tmp_path / "{tile}.tif"], res=10)
+    plan = plan_tiles(job, tile_size=500)
+    cells = tiles._core_cells(plan.tiles[0])
+    assert cells == pytest.approx(2500)
+    assert tiles._core_cells(_tin_only(plan.tiles[0], tmp_path)) == 0
+    before = numba.get_num_threads()
+    with tiles._kernel_threads(300, cells):
+        assert numba.get_num_threads() == 1
+    assert numba.get_num_threads() == before
+    with tiles._kernel_threads(tiles.ONE_THREAD_POINTS, cells):
+        assert numba.get_num_threads() == before
+    with tiles._kernel_threads(300, tiles.ONE_THREAD_CELLS):
+        assert numba.get_num_threads() == before
+    with pytest.raises(InputError), tiles._kernel_threads(300, cells):
+        raise InputError("a tile that fails")
+    assert numba.get_num_threads() == before
+    batch = run_tiles(plan)
+    assert batch.named("done") and numba.get_num_threads() == before
+
+
+def _tin_only(tile, folder):
+    """The tile writing a TIN only (no DEM cells to rasterise)."""
+    import dataclasses
+
+    return dataclasses.replace(tile, job=tile.job.replace(outputs=(str(folder / "t.shp"),),
+                                                          res=None))  # fmt: skip

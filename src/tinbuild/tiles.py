@@ -49,6 +49,10 @@ _NOTICE = 25
 #: A tile with at least this many points is followed by a full gc.collect() (run_tile).
 GC_POINTS = 500_000
 
+#: Below these a tile runs numba's parallel (DEM) kernels on one thread (_kernel_threads).
+ONE_THREAD_POINTS = 20_000
+ONE_THREAD_CELLS = 250_000
+
 #: The first buffer of ``buffer="auto"``, in typical point spacings of the collection.
 AUTO_SPACINGS = 8.0
 
@@ -515,7 +519,8 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
         attempt = points.job(job, window, buffer)
         start = len(records)
         try:
-            result = _attempt(tile, attempt, window, cancel, s)
+            with _kernel_threads(len(attempt.points), _core_cells(tile)):
+                result = _attempt(tile, attempt, window, cancel, s)
         except _Stop as stop:
             if stop.why == "empty":
                 s["status"] = "empty"
@@ -545,6 +550,34 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
         s["triangles"] = int(result.keep.sum()) if result.keep is not None else 0
         s["warnings"] = list(result.warnings)
         return
+
+
+def _core_cells(tile: Tile) -> float:
+    """About how many DEM cells the tile's core holds (0 without a DEM output)."""
+    res = tile.job.res
+    if res is None or not _dem_outputs(tile.job):
+        return 0.0
+    x0, y0, x1, y1 = tile.core
+    return (x1 - x0) / res[0] * (y1 - y0) / res[1]
+
+
+@contextlib.contextmanager
+def _kernel_threads(points: int, cells: float):
+    """A small tile (few points, few DEM cells) runs numba's parallel kernels on this thread
+    alone: starting their threads costs more than its work (100 files of 155 points with
+    ``--each``: 5.2-6.4 s of CPU with two threads, 2.9-3.4 s with one, loaded machine)."""
+    import sys
+
+    numba = sys.modules.get("numba")  # (loaded by the first kernel: the first tile runs as is)
+    if numba is None or points >= ONE_THREAD_POINTS or cells >= ONE_THREAD_CELLS:
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 class _Points:
