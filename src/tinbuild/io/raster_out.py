@@ -181,11 +181,6 @@ def _option_errors():
         raise OutputError("bad creation option: " + "; ".join(dict.fromkeys(handler.messages)))
 
 
-#: a pyproj CRS's definition -> its rasterio CRS (GDAL parses the WKT: 10-15 ms a DEM, once
-#: per CRS and process instead of once per tile of a batch)
-_RIO_CRS: dict = {}
-
-
 def _to_rasterio_crs(crs):
     if crs is None:
         return None
@@ -196,14 +191,7 @@ def _to_rasterio_crs(crs):
         if isinstance(crs, RioCRS):
             return crs
         if hasattr(crs, "to_wkt"):
-            key = getattr(crs, "srs", None)
-            if not isinstance(key, str):
-                return RioCRS.from_wkt(crs.to_wkt())
-            if key not in _RIO_CRS:
-                if len(_RIO_CRS) > 64:
-                    _RIO_CRS.clear()
-                _RIO_CRS[key] = RioCRS.from_wkt(crs.to_wkt())
-            return _RIO_CRS[key]
+            return RioCRS.from_wkt(crs.to_wkt())
         return RioCRS.from_user_input(crs)
     except (RioCRSError, TypeError, ValueError) as exc:
         raise CRSError(f"cannot write CRS {crs!r} to the DEM: {exc}") from None
