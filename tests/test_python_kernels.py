@@ -7,6 +7,7 @@ every table and every output file; and check, in fresh processes, which path a j
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -148,7 +149,10 @@ def _read_back(path: Path):
                 np.asarray(meta["fields"]).tolist(),
             )
         return out
-    return path.read_bytes()
+    data = path.read_bytes()
+    if suffix == ".xml":  # LandXML: the write's date and time differ between the two runs
+        data = re.sub(rb'(date|time|timeStamp)="[^"]*"', rb'\1=""', data)
+    return data
 
 
 JOBS = {

@@ -504,3 +504,61 @@ def test_cocircular_points_do_not_keep_tiles_from_equalling_one_run(tmp_path):
     assert_same_dem(full[0], written(out / "dem_*.tif"))
     assert_same_triangles(full[1], written(out / "tin_*.shp"))
     assert tinbuild.triangulate(xyz).stats.tie_flips > 0
+
+
+def test_each_tile_still_refuses_to_overwrite_an_input(tmp_path):
+    # the inputs are checked once for all the tiles (each tile re-checked every input: 10,000
+    # paths for 100 files); a later tile whose output is one of the inputs is still refused
+    from tinbuild.errors import OutputError
+
+    rng = np.random.default_rng(3)
+    inputs = []
+    for i, name in enumerate(("a.xyz", "b.tif", "c.xyz")):  # b.tif holds x y z text
+        xyz = np.column_stack([1000.0 * i + rng.uniform(0, 1000, 40), rng.uniform(0, 1000, 40),
+                               rng.uniform(0, 9, 40)])  # fmt: skip
+        np.savetxt(tmp_path / name, xyz, header="x y z", comments="")
+        inputs.append(tmp_path / name)
+    job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "{stem}.tif"], res=50,
+                       input_format="csv")  # fmt: skip
+    with pytest.raises(OutputError, match=r"b\.tif is also an input"):
+        plan_tiles(job, each=True)
+    assert (tmp_path / "b.tif").read_text().startswith("x y z")
+    plan = plan_tiles(job.replace(outputs=[tmp_path / "dem_{stem}.tif"]), each=True)
+    assert [t.name for t in plan.tiles] == ["a", "b", "c"]
+
+
+def test_small_tiles_run_the_parallel_kernels_on_one_thread(tmp_path):
+    # numba's parallel DEM kernels started their threads for every tile: 100 tiles of 155
+    # points took 5.2-6.4 s of CPU with two threads, 2.9-3.4 with one
+    from tinbuild import _jit, tiles
+
+    rng = np.random.default_rng(5)
+    xyz = np.column_stack([rng.uniform(0, 1000, 300), rng.uniform(0, 1000, 300),
+                           rng.uniform(0, 9, 300)])  # fmt: skip
+    np.savetxt(tmp_path / "a.csv", xyz, delimiter=",", header="x,y,z", comments="")
+    job = tinbuild.Job(inputs=[tmp_path / "a.csv"], outputs=[tmp_path / "{tile}.tif"], res=10)
+    plan = plan_tiles(job, tile_size=500)
+    cells = tiles._core_cells(plan.tiles[0])
+    assert cells == pytest.approx(2500)
+    assert tiles._core_cells(_tin_only(plan.tiles[0], tmp_path)) == 0
+    before = _jit.threads()
+    with tiles._kernel_threads(300, cells):
+        assert _jit.threads() == 1
+    assert _jit.threads() == before
+    with tiles._kernel_threads(tiles.ONE_THREAD_POINTS, cells):
+        assert _jit.threads() == before
+    with tiles._kernel_threads(300, tiles.ONE_THREAD_CELLS):
+        assert _jit.threads() == before
+    with pytest.raises(InputError), tiles._kernel_threads(300, cells):
+        raise InputError("a tile that fails")
+    assert _jit.threads() == before
+    batch = run_tiles(plan)
+    assert batch.named("done") and _jit.threads() == before
+
+
+def _tin_only(tile, folder):
+    """The tile writing a TIN only (no DEM cells to rasterise)."""
+    import dataclasses
+
+    return dataclasses.replace(tile, job=tile.job.replace(outputs=(str(folder / "t.shp"),),
+                                                          res=None))  # fmt: skip

@@ -185,6 +185,10 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
         raise
     finally:
         log.removeHandler(collector)
+        if state.plan is not None:
+            # plan.tell (the warn lambda) holds the state: without this the run's TIN and
+            # rasters sat in a reference cycle until a full gc.collect() (tinbuild.tiles)
+            state.plan.tell = None
 
 
 def _kernels_for(state: RunState, step):
@@ -670,8 +674,6 @@ def _own(state: RunState) -> None:
 
 
 def _trim(state: RunState) -> None:
-    from tinbuild.trim import trim as trim_mask
-
     job, result = state.job, state.result
     given = [n for n in ("concavity", "max_edge") if getattr(job, n) is not None]
     if state.clip_area is not None:
@@ -679,6 +681,8 @@ def _trim(state: RunState) -> None:
     with state.timed("trim"):
         if not given:
             return
+        from tinbuild.trim import trim as trim_mask
+
         tin = result.tin
         result.keep, rep = trim_mask(
             tin.points,
@@ -720,13 +724,13 @@ def grid(state: RunState) -> None:
 
 def contours(state: RunState) -> None:
     """Contour lines on the (trimmed) TIN, before any output: a bad interval writes nothing."""
+    job, result = state.job, state.result
+    if job.contours is None:
+        return
     import numpy as np
 
     from tinbuild.contours import contour_lines
 
-    job, result = state.job, state.result
-    if job.contours is None:
-        return
     base = job.contour_base if job.contour_base is not None else 0.0
     with state.timed("contours") as t:
         result.contours = contour_lines(result.surface, job.contours, base=base, keep=result.keep)

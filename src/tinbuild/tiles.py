@@ -37,7 +37,7 @@ from tinbuild.errors import (
     opt,
     render,
 )
-from tinbuild.job import Job
+from tinbuild.job import Job, real_input_paths
 
 __all__ = ["Batch", "Tile", "TilePlan", "plan_tiles", "run_tile", "run_tiles"]
 
@@ -45,6 +45,13 @@ log = logging.getLogger("tinbuild")
 
 #: tinbuild._jit.NOTICE ("compiling tinbuild's kernels once"; not imported: it imports numba).
 _NOTICE = 25
+
+#: A tile with at least this many points is followed by a full gc.collect() (run_tile).
+GC_POINTS = 500_000
+
+#: Below these a tile runs the parallel (DEM) kernels on one thread (_kernel_threads).
+ONE_THREAD_POINTS = 20_000
+ONE_THREAD_CELLS = 250_000
 
 #: The first buffer of ``buffer="auto"``, in typical point spacings of the collection.
 AUTO_SPACINGS = 8.0
@@ -317,6 +324,7 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
                     job=job, options={"tile_size": tile_size, "each": bool(each),
                                       "buffer": buffer})  # fmt: skip
     owner: dict[str, str] = {}
+    real_inputs = None
     for core, fields_, name in _cores(extents, tile_size, each):
         outputs = all_outputs = _outputs(job, fields_, each)
         _check_unique(outputs, name, owner, each)
@@ -340,7 +348,11 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
             tile = _resume(plan, tile)
             if tile is None:
                 continue
-        tile.job.validate()
+        if real_inputs is None:  # the tiles share the inputs: checked once, with the first
+            tile.job.validate()
+            real_inputs = real_input_paths(tile.job)
+        else:
+            tile.job.validate(real_inputs=real_inputs)
         plan.tiles.append(tile)
     if each:
         plan.warnings.extend(_cover_warnings([t.core for t in plan.tiles], extent))
@@ -469,9 +481,12 @@ def run_tile(tile: Tile, cancel=None) -> dict:
         except Exception as exc:  # a bug: the batch goes on, the tile says what happened
             log.debug("tile %s", tile.name, exc_info=True)
             s["error"] = f"{type(exc).__name__}: {_one_line(exc)}"
-    # the run's TIN and rasters sit in reference cycles: free them before the worker's next
-    # tile (without, a worker's memory grew by ~30 % of a tile's with each tile)
-    gc.collect()
+    # a run leaves no reference cycle (its TIN and rasters are freed by reference counting
+    # before the worker's next tile: a cycle once grew a worker's memory by ~30 % of a tile's
+    # with each tile). A full collection stays as a safety net after a big tile only: it costs
+    # 50-100 ms among numba's objects, more than a tiny tile's whole run.
+    if s["points"] >= GC_POINTS:
+        gc.collect()
     s["log"] = records
     s["seconds"] = time.perf_counter() - t0
     return s
@@ -507,7 +522,8 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
         attempt = points.job(job, window, buffer)
         start = len(records)
         try:
-            result = _attempt(tile, attempt, window, cancel, s)
+            with _kernel_threads(len(attempt.points), _core_cells(tile)):
+                result = _attempt(tile, attempt, window, cancel, s)
         except _Stop as stop:
             if stop.why == "empty":
                 s["status"] = "empty"
@@ -537,6 +553,34 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
         s["triangles"] = int(result.keep.sum()) if result.keep is not None else 0
         s["warnings"] = list(result.warnings)
         return
+
+
+def _core_cells(tile: Tile) -> float:
+    """About how many DEM cells the tile's core holds (0 without a DEM output)."""
+    res = tile.job.res
+    if res is None or not _dem_outputs(tile.job):
+        return 0.0
+    x0, y0, x1, y1 = tile.core
+    return (x1 - x0) / res[0] * (y1 - y0) / res[1]
+
+
+@contextlib.contextmanager
+def _kernel_threads(points: int, cells: float):
+    """A small tile (few points, few DEM cells) runs the parallel kernels on this thread
+    alone: starting their threads costs more than its work (100 files of 155 points with
+    ``--each``: 5.2-6.4 s of CPU with two threads, 2.9-3.4 s with one, loaded machine, when
+    they were numba's parallel kernels; tiles this small now mostly run as plain Python)."""
+    from tinbuild._jit import set_threads, threads
+
+    if points >= ONE_THREAD_POINTS or cells >= ONE_THREAD_CELLS:
+        yield
+        return
+    before = threads()
+    set_threads(1)
+    try:
+        yield
+    finally:
+        set_threads(before)
 
 
 class _Points:
