@@ -708,3 +708,58 @@ def test_property_strips_on_random_and_rounded_sets(pts, offset, digits):
     with pytest.MonkeyPatch.context() as mp:
         strips_everywhere(mp)
         run_property(xy)
+
+
+def test_strip_order_is_the_stable_order_of_y_descending(rng):
+    """kernels.strips.strip_order replaces np.argsort(-y, kind="stable"): the same order, ties
+    of y (rounded data, a line of equal y) in point order."""
+    from tinbuild.kernels.strips import strip_order
+
+    sets = (
+        rng.random((3000, 3)),
+        np.round(rng.normal(size=(3000, 2)) * 5),
+        np.column_stack((rng.random(500), np.zeros(500))),
+    )
+    for xy in sets:
+        xy = np.ascontiguousarray(xy + 0.0)
+        for a, b in ((0, len(xy)), (7, 400)):
+            expected = np.argsort(-xy[a:b, 1], kind="stable")
+            np.testing.assert_array_equal(strip_order(xy, a, b), expected)
+
+
+def test_mark_ties_flags_every_exactly_cocircular_edge():
+    """break_ties tests only the edges mark_ties flags: every interior edge whose quadrilateral
+    is exactly cocircular must be among them (checked with rational arithmetic)."""
+    from tinbuild.kernels.flips import quad
+    from tinbuild.kernels.ties import mark_ties
+
+    gx, gy = np.meshgrid(np.arange(12.0), np.arange(9.0))
+    grid = np.column_stack((gx.ravel(), gy.ravel()))
+    for xy in (grid, grid * 0.1 + [500000.0, 4000000.0]):
+        tin = tinbuild.triangulate(xy, threads=1)
+        ed, te, tv = tin.edge_table, tin.triangle_table, tin.triangles
+        cand = np.full(ed.shape[0], 7, np.uint8)
+        mark_ties(tin.points, ed, te, tv, 0, ed.shape[0], cand)
+        p = tin.points[:, :2].tolist()
+        cocircular = 0
+        for e in range(ed.shape[0]):
+            if ed[e, 2] < 0 or ed[e, 3] < 0:
+                assert cand[e] == 0  # hull edges are never ties
+                continue
+            a, b, c, d = quad(ed, te, tv, e)[4:]
+            if incircle_q(p[a], p[b], p[c], p[d]) == 0:
+                cocircular += 1
+                assert cand[e] == 1
+        assert cocircular > 50  # every square of the grid is cocircular
+        assert set(np.unique(cand).tolist()) <= {0, 1}
+
+
+def test_ties_broken_the_same_with_two_threads_scanning(rng):
+    """The tie scan runs on two threads from 60,000 edges: the same tables as with one."""
+    gx, gy = np.meshgrid(np.arange(160.0), np.arange(150.0))
+    grid = np.column_stack((gx.ravel(), gy.ravel()))
+    one = tinbuild.triangulate(grid, threads=1)
+    two = tinbuild.triangulate(grid, threads=2)
+    assert one.stats.tie_flips > 1000
+    check_tin(two, grid)
+    assert triangle_set(one) == triangle_set(two)

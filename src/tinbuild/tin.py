@@ -301,16 +301,25 @@ class Tin:
         raise VerificationError("verification failed: " + messages.get(code, f"code {code}"))
 
 
-def _as_points(points) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+def _as_points(points) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, float, float]:
+    """(x, y, z, has_z, the largest |x| or |y|, the smallest non-zero one) of finite points;
+    z is empty when the points have none."""
     try:
         arr = np.asarray(points, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InputError(f"points must be an (n, 2) or (n, 3) array of numbers: {exc}") from None
     if arr.ndim != 2 or arr.shape[1] not in (2, 3):
         raise InputError(f"points must be an (n, 2) or (n, 3) array, got shape {arr.shape}")
+    from tinbuild.kernels.sort import split_columns
+
     has_z = arr.shape[1] == 3
+    arr = np.ascontiguousarray(arr)  # (one compiled signature: C-ordered rows)
+    x = np.empty(arr.shape[0])
+    y = np.empty(arr.shape[0])
+    # +0.0 turns -0.0 into +0.0, so that the sort keys see one zero
+    finite, big, tiny = split_columns(arr, x, y)
     names = ("x", "y", "z")
-    for j in range(arr.shape[1]):
+    for j in range(arr.shape[1] if not finite else 0):  # the message: first bad column and row
         bad = ~np.isfinite(arr[:, j])
         if bad.any():
             row = int(np.argmax(bad))
@@ -318,11 +327,8 @@ def _as_points(points) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
                 f"{names[j]} of point {row} is {float(arr[row, j])!r}: coordinates must be finite "
                 f"({_points_note(int(bad.sum()))})"
             )
-    # +0.0 turns -0.0 into +0.0, so that the sort keys see one zero
-    x = np.ascontiguousarray(arr[:, 0]) + 0.0
-    y = np.ascontiguousarray(arr[:, 1]) + 0.0
-    z = np.ascontiguousarray(arr[:, 2]) if has_z else np.full(arr.shape[0], np.nan)
-    return x, y, z, has_z
+    z = np.ascontiguousarray(arr[:, 2]) if has_z else np.empty(0)
+    return x, y, z, has_z, big, tiny
 
 
 #: Non-zero coordinates must be at least this fraction of the largest |coordinate|.
@@ -338,7 +344,7 @@ def _points_note(count) -> str:
     return "1 such point" if count == 1 else f"{count} such points"
 
 
-def _check_range(x, y) -> None:
+def _check_range(x, y, big=None, tiny=None) -> None:
     """Refuse data outside the domain where the predicates are exact and the results finite,
     before any kernel runs.
 
@@ -349,7 +355,10 @@ def _check_range(x, y) -> None:
     coordinates differ by at least an ulp of the smaller, so it suffices that every non-zero
     |coordinate| is at least ``EXACT_RANGE`` (2**-120, about 7.5e-37) times the largest. Data
     outside that domain (a subnormal next to 1.0, say) get InputError rather than a wrong
-    triangulation."""
+    triangulation. ``big`` and ``tiny``: the largest and smallest non-zero |coordinate|, when
+    already known (then the arrays are searched only to name an offending point)."""
+    if big is not None and big <= MAX_COORDINATE and not tiny < big * EXACT_RANGE:
+        return
     ax = np.abs(x)
     ay = np.abs(y)
     m = max(float(ax.max()), float(ay.max())) if ax.size else 0.0
@@ -376,9 +385,9 @@ def _check_range(x, y) -> None:
             )
 
 
-def _power_of_two_scale(x, y) -> float:
+def _power_of_two_scale(m) -> float:
     """An exact power of two that brings the largest |coordinate| near 1 when the data are
-    uniformly tiny (below 2**-64) or huge (above 2**64).
+    uniformly tiny (below 2**-64) or huge (above 2**64); ``m`` is the largest |x| or |y|.
 
     Multiplying by a power of two is exact and scales every orientation determinant by s**2
     and every in-circle determinant by s**4, so no predicate changes sign; it only keeps the
@@ -387,7 +396,6 @@ def _power_of_two_scale(x, y) -> float:
     When even the largest |coordinate| is subnormal (below 2**-1022), 2**-e would overflow:
     the scale is 2**1022 then, which brings the data to at least 2**-52 (every double is a
     multiple of 2**-1074), far enough from underflow."""
-    m = max(float(np.abs(x).max()), float(np.abs(y).max()))
     if m == 0.0:
         return 1.0
     e = np.frexp(m)[1]
@@ -548,7 +556,7 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
     counters = np.zeros(5, np.int64)
 
     def sweep_strip(a, b):
-        order = np.argsort(-kxy[a:b, 1], kind="stable")  # y descending, then x ascending
+        order = ks.strip_order(kxy, a, b)  # y descending, then x ascending
         hs = np.full((3, b - a), -1, np.int32)
         cnt = np.zeros(5, np.int64)
         st, first, ne_s, nt_s = kw.sweep_into(
@@ -587,6 +595,27 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
     cstats = _comparison_stats(comps)
     hull_next, hull_edge = km.hull_from_edges(ed[:ne], n)
     return kw.OK, -1, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats
+
+
+def _break_ties(xy, ed, te, tv, threads) -> int:
+    """kernels/ties.py: the undecided in-circle tests flagged (the two halves of the edge
+    table on two threads when ``threads`` is 2), then the ties among them broken in edge
+    order. Returns the number of flips."""
+    from tinbuild.kernels import ties as kt
+
+    ne = ed.shape[0]
+    cand = np.empty(ne, np.uint8)
+    if threads > 1 and ne >= 3 * PARALLEL_MIN_POINTS:
+        from concurrent.futures import ThreadPoolExecutor
+
+        half = ne // 2
+        with ThreadPoolExecutor(1) as pool:
+            job = pool.submit(kt.mark_ties, xy, ed, te, tv, half, ne, cand)
+            kt.mark_ties(xy, ed, te, tv, 0, half, cand)
+            job.result()
+    else:
+        kt.mark_ties(xy, ed, te, tv, 0, ne, cand)
+    return kt.break_ties(xy, ed, te, tv, cand)
 
 
 KIND_CODES = {"hard": 1, "soft": 2}
@@ -775,8 +804,8 @@ def triangulate(
     >>> tin.verify()
     """
     tolerance, join_runs = _check_options(duplicates, tolerance, legalize, threads, join_runs)
-    x, y, z, has_z = _as_points(points)
-    _check_range(x, y)
+    x, y, z, has_z, big, tiny = _as_points(points)
+    _check_range(x, y, big, tiny)
     n_in = x.shape[0]
     if n_in < 3:
         raise DegenerateInputError(f"need at least 3 points to triangulate, got {n_in}")
@@ -788,7 +817,9 @@ def triangulate(
     del reuse
     del x, y, z  # the input copies are no longer needed: keep the peak low
     m = pts.shape[0]
-    scale = _power_of_two_scale(pts[:, 0], pts[:, 1])
+    if tolerance > 0:  # (exact duplicates share x, y: the largest |coordinate| stays)
+        big = max(float(np.abs(pts[:, 0]).max()), float(np.abs(pts[:, 1]).max()))
+    scale = _power_of_two_scale(big)
     # the kernels read columns 0 and 1 of a C-ordered (m, >= 2) array
     kxy = pts if scale == 1.0 else pts[:, :2] * scale
     t1 = time.perf_counter()
@@ -801,9 +832,7 @@ def triangulate(
 
         if kf.flip_all(kxy, edge_table, te, tv, counters) != 0:
             raise InputError("the flip loop did not converge (please report this)")
-    from tinbuild.kernels.ties import break_ties
-
-    tie_flips = break_ties(kxy, edge_table, te, tv)  # cocircular points: one TIN, every run
+    tie_flips = _break_ties(kxy, edge_table, te, tv, used)  # cocircular: one TIN, every run
     t3 = time.perf_counter()
 
     seg, kinds, n_zero, n_seg = _as_segments(segments, segment_kinds, n_in, point_of_input)
@@ -930,12 +959,18 @@ def _merge_duplicates(x, y, z, duplicates, tolerance, reuse=None):
 
     n_in = x.shape[0]
     rule = _z_rule(duplicates)
+    pts = None
     if tolerance > 0:
         leader = ks.cluster_tolerance(x, y, tolerance)
+        if z.shape[0] == 0:
+            z = np.full(n_in, np.nan)
         rep, point_of_input, zm = ks.merge_by_leader(x, y, z, leader, rule)
     else:
         order = ks.scanline_order(x, y)
-        rep, point_of_input, zm = ks.merge_exact(x, y, z, order, rule)
+        # without reuse, the distinct points are written in the merge's own pass
+        pts = np.empty((0 if reuse is not None else n_in, 3))
+        rep, point_of_input, zm = ks.merge_exact(x, y, z, order, rule, pts)
+        del order
     m = rep.shape[0]
     if duplicates == "error" and m < n_in:
         dup = np.flatnonzero(rep[point_of_input] != np.arange(n_in))[0]
@@ -953,6 +988,10 @@ def _merge_duplicates(x, y, z, duplicates, tolerance, reuse=None):
     if reuse is not None:
         ks.gather_rows_inplace(reuse, rep, zm)
         return rep, point_of_input, reuse[:m]
+    if pts is not None:
+        if m < n_in:
+            pts.resize((m, 3), refcheck=False)  # (no view of it exists yet)
+        return rep, point_of_input, pts
     pts = np.empty((m, 3))
     pts[:, 0] = x[rep]
     pts[:, 1] = y[rep]

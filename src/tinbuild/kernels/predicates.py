@@ -362,11 +362,11 @@ def incircle_exact(ax, ay, bx, by, cx, cy, dx, dy):
     return det[ld - 1]
 
 
-@jit
-def incircle(ax, ay, bx, by, cx, cy, dx, dy):
-    """> 0 when d is strictly inside the circle through a, b, c (CCW), < 0 outside, 0 on it.
-
-    The sign is exact (Shewchuk's filter, exact expansion fallback)."""
+@jit_inline
+def incircle_filter(ax, ay, bx, by, cx, cy, dx, dy):
+    """(det, errbound): the floating-point in-circle determinant and Shewchuk's bound on its
+    error. Its sign is exact when ``|det| > errbound``; an exact 0 always has ``|det| <=
+    errbound``."""
     adx = ax - dx
     bdx = bx - dx
     cdx = cx - dx
@@ -388,7 +388,15 @@ def incircle(ax, ay, bx, by, cx, cy, dx, dy):
         + (abs(cdxady) + abs(adxcdy)) * blift
         + (abs(adxbdy) + abs(bdxady)) * clift
     )
-    errbound = ICC_ERRBOUND_A * permanent
+    return det, ICC_ERRBOUND_A * permanent
+
+
+@jit
+def incircle(ax, ay, bx, by, cx, cy, dx, dy):
+    """> 0 when d is strictly inside the circle through a, b, c (CCW), < 0 outside, 0 on it.
+
+    The sign is exact (Shewchuk's filter, exact expansion fallback)."""
+    det, errbound = incircle_filter(ax, ay, bx, by, cx, cy, dx, dy)
     if det > errbound or -det > errbound:
         return det
     exact, v = _incircle_if_exact(ax, ay, bx, by, cx, cy, dx, dy)

@@ -25,6 +25,32 @@ Z_MEAN = 4
 
 
 @jit
+def split_columns(a, x, y):
+    """``x[:] = a[:, 0] + 0.0`` and ``y[:] = a[:, 1] + 0.0`` (-0.0 becomes +0.0) in one pass
+    over the rows of ``a`` (n, 2 or 3), which also checks every column. Returns (finite: every
+    value of ``a`` is finite, the largest |x| or |y|, the smallest non-zero |x| or |y|; inf
+    when there is none)."""
+    finite = True
+    big = 0.0
+    tiny = math.inf
+    ncol = a.shape[1]
+    for i in range(a.shape[0]):
+        u = a[i, 0] + 0.0
+        v = a[i, 1] + 0.0
+        x[i] = u
+        y[i] = v
+        for j in range(ncol):
+            if not math.isfinite(a[i, j]):
+                finite = False
+        for w in (abs(u), abs(v)):
+            if w > big:
+                big = w
+            if 0.0 < w < tiny:
+                tiny = w
+    return finite, big, tiny
+
+
+@jit
 def float_keys(v):
     """uint64 keys that sort like the float64 values v (no NaN)."""
     bits = v.view(np.uint64)
@@ -166,25 +192,35 @@ def _apply_z_rule(z, rule, members, m0, m1):
 
 
 @jit
-def merge_exact(x, y, z, order, rule):
-    """Merge points with equal (x, y). ``order`` is the scan-line order.
+def merge_exact(x, y, z, order, rule, pts):
+    """Merge points with equal (x, y). ``order`` is the scan-line order; ``z`` (n,), or empty
+    when the points have no z (then every zm is NaN).
 
     Returns (rep, point_of_input, zm): ``rep[j]`` the input row (the first of its group) of the
     j-th distinct point in scan-line order, ``point_of_input[r]`` the distinct point of input
-    row r, ``zm[j]`` its z by the rule."""
+    row r, ``zm[j]`` its z by the rule. Unless ``pts`` is empty, it is (n, 3) and its first rows
+    receive the distinct points (x, y, zm), in the same pass (each input row is read once)."""
     n = x.shape[0]
     rep = np.empty(n, np.int32)
     zm = np.empty(n, np.float64)
     point_of_input = np.empty(n, np.int32)
+    has_z = z.shape[0] > 0
+    write = pts.shape[0] > 0
     m = 0
     g0 = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     while g0 < n:
         r0 = order[g0]
+        x0 = x[r0]
+        y0 = y[r0]
         g1 = g0 + 1
-        while g1 < n and x[order[g1]] == x[r0] and y[order[g1]] == y[r0]:
+        while g1 < n and x[order[g1]] == x0 and y[order[g1]] == y0:
             g1 += 1
         rep[m] = r0  # stable sort: the group is in increasing input order
-        zm[m] = _apply_z_rule(z, rule, order, g0, g1)
+        zm[m] = _apply_z_rule(z, rule, order, g0, g1) if has_z else np.nan
+        if write:
+            pts[m, 0] = x0
+            pts[m, 1] = y0
+            pts[m, 2] = zm[m]
         for j in range(g0, g1):
             point_of_input[order[j]] = m
         m += 1

@@ -20,6 +20,20 @@ import numpy as np
 
 from tinbuild._jit import jit
 from tinbuild.kernels.merge import OK, flip_seeds, zipper
+from tinbuild.kernels.sort import float_keys, radix_sort_pairs
+
+
+@jit
+def strip_order(xy, a, b):
+    """The scan-line order of the turned strip a .. b - 1: y descending, ties in point order
+    (x ascending), i.e. ``np.argsort(-xy[a:b, 1], kind="stable")``, by the stable radix sort
+    of kernels/sort.py on the y keys complemented (int64, local ids)."""
+    keys = float_keys(np.ascontiguousarray(xy[a:b, 1]))
+    for i in range(keys.shape[0]):
+        keys[i] = ~keys[i]  # complemented keys sort in descending order of y
+    order = np.arange(b - a).astype(np.int64)
+    radix_sort_pairs(keys, order)
+    return order
 
 
 @jit

@@ -14,13 +14,21 @@ triangulation of the perturbed lifted points: unique, and the same for any two p
 the quadrilateral's neighbourhood (the numbering only matters by its order, which is the
 coordinates' order). Only exactly cocircular edges are ever flipped; the exact test decides all
 others, so the TIN stays exactly Delaunay.
+
+Finding the ties is one in-circle test per interior edge, most of the work: :func:`mark_ties`
+does it with the floating-point filter alone (read only, so two threads can scan the two halves
+of the edge table at once) and flags the edges it cannot decide, a superset of the exactly
+cocircular ones; :func:`break_ties` then takes only the flagged edges in edge order. That is the
+same sequence of flips as testing every edge in order: an edge not flagged is strictly legal,
+and one whose quadrilateral a flip changed has been re-tested from the stack (and made legal)
+before the scan reaches it.
 """
 
 import numpy as np
 
 from tinbuild._jit import jit
 from tinbuild.kernels.flips import flip, grown, quad
-from tinbuild.kernels.predicates import incircle, orient2d
+from tinbuild.kernels.predicates import incircle, incircle_filter, orient2d
 
 
 @jit
@@ -42,21 +50,42 @@ def perturbed_inside(xy, a, b, c, d):
 
 
 @jit
-def break_ties(xy, ed, te, tv):
+def mark_ties(xy, ed, te, tv, lo, hi, cand):
+    """``cand[e]`` = 1 for the interior edges e in lo .. hi - 1 whose in-circle test the
+    floating-point filter cannot decide (every exactly cocircular one among them), else 0.
+    Reads the tables only."""
+    for e in range(lo, hi):
+        cand[e] = 0
+        if ed[e, 2] < 0 or ed[e, 3] < 0:
+            continue  # a hull edge
+        t1, k1, t2, k2, a, b, c, d = quad(ed, te, tv, e)
+        det, bound = incircle_filter(
+            xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1]
+        )
+        if not (det > bound or -det > bound):
+            cand[e] = 1
+
+
+@jit
+def break_ties(xy, ed, te, tv, cand):
     """Flip the exactly cocircular edges of a Delaunay TIN to the perturbation's diagonals
-    (in place); returns the number of flips. Every interior edge is tested once, in edge
-    order, and the four outer sides of each flipped quadrilateral again (from a small stack
-    that grows only with the flips: no array the size of the edge table is made)."""
+    (in place); returns the number of flips. The edges flagged in ``cand`` (by
+    :func:`mark_ties`) are tested in edge order, and the four outer sides of each flipped
+    quadrilateral again (from a small stack that grows only with the flips)."""
     ne = ed.shape[0]
     stack = np.empty(64, np.int32)
     sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     flips = 0
     nxt_edge = np.int64(0)
-    while sp > 0 or nxt_edge < ne:
+    while True:
         if sp > 0:
             sp -= 1
             e = np.int64(stack[sp])
         else:
+            while nxt_edge < ne and cand[nxt_edge] == 0:
+                nxt_edge += 1  # strictly legal (or a hull edge), and unchanged since the scan
+            if nxt_edge == ne:
+                break
             e = nxt_edge
             nxt_edge += 1
         if ed[e, 2] < 0 or ed[e, 3] < 0:
