@@ -552,30 +552,33 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
     te = np.empty((2 * n, 3), np.int32)
     tv = np.empty((2 * n, 3), np.int32)
     links = np.empty((3, n), np.int32)  # the hull so far: next, prev, edge (global ids)
-    comps = np.zeros(n, np.int32)  # each strip's counts in its own rows (order is irrelevant)
     counters = np.zeros(5, np.int64)
+    parts = []  # each strip's _comparison_part
 
     def sweep_strip(a, b):
         order = ks.strip_order(kxy, a, b)  # y descending, then x ascending
         hs = np.full((3, b - a), -1, np.int32)
         cnt = np.zeros(5, np.int64)
+        comps = np.zeros(b - a, np.int32)
         st, first, ne_s, nt_s = kw.sweep_into(
             ks.turned(kxy, a, order), True, join_runs, ed[3 * a : 3 * b], te[2 * a : 2 * b],
-            tv[2 * a : 2 * b], hs[0], hs[1], hs[2], comps[a:b], cnt,
+            tv[2 * a : 2 * b], hs[0], hs[1], hs[2], comps, cnt,
         )  # fmt: skip
-        comps[a : a + first + 1] = -1  # the strip's first hull: no hull walk
-        return st, ne_s, nt_s, order, hs, cnt
+        comps[: first + 1] = -1  # the strip's first hull: no hull walk
+        return st, ne_s, nt_s, order, hs, cnt, _comparison_part(comps)
 
     spans = list(zip(bounds[:-1], bounds[1:], strict=True))
     pool = ThreadPoolExecutor(threads) if threads > 1 else None  # 1: all in this thread
-    if pool is None:
-        done = (sweep_strip(a, b) for a, b in spans)
-    else:
-        done = (job.result() for job in [pool.submit(sweep_strip, a, b) for a, b in spans])
+    done = (
+        (sweep_strip(a, b) for a, b in spans)
+        if pool is None
+        else _ahead(pool, sweep_strip, spans, 2 * threads)
+    )
     ne = nt = 0
     mark = np.zeros(3 * n, np.uint8)
     try:
-        for s, (st, ne_s, nt_s, order, hs, cnt) in enumerate(done):
+        for s, (st, ne_s, nt_s, order, hs, cnt, part) in enumerate(done):
+            parts.append(part)
             if st != kw.OK:
                 return None
             a = bounds[s]
@@ -592,7 +595,7 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     del links, mark
-    cstats = _comparison_stats(comps)
+    cstats = _comparison_fields(parts)
     hull_next, hull_edge = km.hull_from_edges(ed[:ne], n)
     return kw.OK, -1, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats
 
@@ -616,6 +619,23 @@ def _break_ties(xy, ed, te, tv, threads) -> int:
     else:
         kt.mark_ties(xy, ed, te, tv, 0, ne, cand)
     return kt.break_ties(xy, ed, te, tv, cand)
+
+
+def _ahead(pool, fn, spans, depth):
+    """The results of ``fn(a, b)`` over ``spans`` in order, at most ``depth`` of them submitted
+    to ``pool`` and not yet taken: a strip's order and hull links (20 bytes a point) are
+    held from its sweep until it is placed, so no more strips than that are waiting."""
+    from collections import deque
+    from itertools import islice
+
+    todo = iter(spans)
+    pending = deque(pool.submit(fn, *span) for span in islice(todo, depth))
+    while pending:
+        result = pending.popleft().result()
+        span = next(todo, None)
+        if span is not None:
+            pending.append(pool.submit(fn, *span))
+        yield result
 
 
 KIND_CODES = {"hard": 1, "soft": 2}
@@ -1045,16 +1065,31 @@ def _hull_table(hull_next, hull_edge):
 
 def _comparison_stats(comps) -> dict:
     """comparisons_* of TinStats from the per-point counts (-1: no hull walk)."""
+    return _comparison_fields([_comparison_part(comps)])
+
+
+def _comparison_part(comps) -> tuple[int, int, int, int]:
+    """(points walked, min, max, total comparisons) of per-point counts (-1: no hull walk)."""
     walked = comps >= 0
     count = int(np.count_nonzero(walked))
     if not count:
-        return {"comparisons_min": 0, "comparisons_max": 0, "comparisons_avg": 0.0,
-                "comparisons_total": 0}  # fmt: skip
+        return 0, 0, 0, 0
     big = np.iinfo(np.int32).max
     total = int(comps.sum(dtype=np.int64)) + (comps.shape[0] - count)  # the -1 entries
+    return count, int(np.where(walked, comps, big).min()), int(comps.max()), total
+
+
+def _comparison_fields(parts) -> dict:
+    """comparisons_* of TinStats from the :func:`_comparison_part` of each sweep."""
+    parts = [p for p in parts if p[0]]
+    if not parts:
+        return {"comparisons_min": 0, "comparisons_max": 0, "comparisons_avg": 0.0,
+                "comparisons_total": 0}  # fmt: skip
+    count = sum(p[0] for p in parts)
+    total = sum(p[3] for p in parts)
     return {
-        "comparisons_min": int(np.where(walked, comps, big).min()),
-        "comparisons_max": int(comps.max()),
+        "comparisons_min": min(p[1] for p in parts),
+        "comparisons_max": max(p[2] for p in parts),
         "comparisons_avg": total / count,
         "comparisons_total": total,
     }
