@@ -749,9 +749,9 @@ def test_mark_ties_flags_every_exactly_cocircular_edge():
             a, b, c, d = quad(ed, te, tv, e)[4:]
             if incircle_q(p[a], p[b], p[c], p[d]) == 0:
                 cocircular += 1
-                assert cand[e] == 1
+                assert cand[e] == 2
         assert cocircular > 50  # every square of the grid is cocircular
-        assert set(np.unique(cand).tolist()) <= {0, 1}
+        assert set(np.unique(cand).tolist()) <= {0, 2}
 
 
 def test_ties_broken_the_same_with_two_threads_scanning(rng):
@@ -763,3 +763,24 @@ def test_ties_broken_the_same_with_two_threads_scanning(rng):
     assert one.stats.tie_flips > 1000
     check_tin(two, grid)
     assert triangle_set(one) == triangle_set(two)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_strip_tie_flags_give_the_tables_of_a_full_scan(threads, monkeypatch, rng):
+    """With the strips the tie candidates come from each strip's own scan and the joins' flip
+    marks; the tables must be those of a full scan of the finished TIN, edge for edge."""
+    import tinbuild.tin as tin_module
+
+    gx, gy = np.meshgrid(np.arange(200.0), np.arange(130.0))
+    grid = np.column_stack((gx.ravel(), gy.ravel()))
+    rounded = np.round(rng.random((60_000, 2)) * 400) / 3  # many cocircular quadrilaterals
+    full = tin_module._break_ties
+    for xy in (grid, grid * 0.25 + [500000.0, 4000000.0], rounded):
+        tin = tinbuild.triangulate(xy, threads=threads)
+        assert tin.stats.strips > 1 and tin.stats.tie_flips > 100
+        with monkeypatch.context() as mp:
+            mp.setattr(tin_module, "_break_ties", lambda *a: full(*a[:5]))  # no flags given
+            ref = tinbuild.triangulate(xy, threads=threads)
+        assert ref.stats.tie_flips == tin.stats.tie_flips
+        for name in ("edge_table", "triangle_table", "triangles", "hull_table"):
+            np.testing.assert_array_equal(getattr(tin, name), getattr(ref, name))

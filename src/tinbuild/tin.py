@@ -435,7 +435,7 @@ def _sweep_one(kxy, incremental, join_runs):
     comps[: first + 1] = -1  # the first hull: no hull walk
     cstats = _comparison_stats(comps)
     del comps
-    return status, first, counters, ed[:ne], te[:nt], tv[:nt], hull[0], hull[1], cstats
+    return status, first, counters, ed[:ne], te[:nt], tv[:nt], hull[0], hull[1], cstats, None
 
 
 def _sweep_two_halves(kxy, m, join_runs):
@@ -505,7 +505,7 @@ def _sweep_two_halves(kxy, m, join_runs):
         return None
     del hl, hr  # the halves' hull links (12 bytes a point) before the whole one's (8)
     hull_next, hull_edge = km.hull_from_edges(ed[:ne], n)
-    return kw.OK, -1, count, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats
+    return kw.OK, -1, count, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats, None
 
 
 # Strips (kernels/strips.py): used from this many points; about this many point spacings of
@@ -546,12 +546,15 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
     from tinbuild.kernels import merge as km
     from tinbuild.kernels import strips as ks
     from tinbuild.kernels import sweep as kw
+    from tinbuild.kernels import ties as kt
 
     n = kxy.shape[0]
     ed = np.empty((3 * n, 4), np.int32)
     te = np.empty((2 * n, 3), np.int32)
     tv = np.empty((2 * n, 3), np.int32)
     links = np.empty((3, n), np.int32)  # the hull so far: next, prev, edge (global ids)
+    # the joins' flip marks; on return, the tie candidates (kernels/ties.py, strips.join)
+    mark = np.zeros(3 * n, np.uint8)
     counters = np.zeros(5, np.int64)
     parts = []  # each strip's _comparison_part
 
@@ -560,10 +563,13 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
         hs = np.full((3, b - a), -1, np.int32)
         cnt = np.zeros(5, np.int64)
         comps = np.zeros(b - a, np.int32)
+        txy = ks.turned(kxy, a, order)
+        ed_s, te_s, tv_s = ed[3 * a : 3 * b], te[2 * a : 2 * b], tv[2 * a : 2 * b]
         st, first, ne_s, nt_s = kw.sweep_into(
-            ks.turned(kxy, a, order), True, join_runs, ed[3 * a : 3 * b], te[2 * a : 2 * b],
-            tv[2 * a : 2 * b], hs[0], hs[1], hs[2], comps, cnt,
-        )  # fmt: skip
+            txy, True, join_runs, ed_s, te_s, tv_s, hs[0], hs[1], hs[2], comps, cnt
+        )
+        if st == kw.OK:  # its tie candidates, in its rows of the marks (moved with its edges)
+            kt.mark_ties(txy, ed_s, te_s, tv_s, 0, ne_s, mark[3 * a : 3 * b])
         comps[: first + 1] = -1  # the strip's first hull: no hull walk
         return st, ne_s, nt_s, order, hs, cnt, _comparison_part(comps)
 
@@ -575,7 +581,6 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
         else _ahead(pool, sweep_strip, spans, 2 * threads)
     )
     ne = nt = 0
-    mark = np.zeros(3 * n, np.uint8)
     try:
         for s, (st, ne_s, nt_s, order, hs, cnt, part) in enumerate(done):
             parts.append(part)
@@ -584,6 +589,7 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
             a = bounds[s]
             counters += cnt
             ks.place(ed, te, tv, a, order, 3 * a, ne_s, ne, 2 * a, nt_s, nt, hs, *links)
+            mark[ne : ne + ne_s] = mark[3 * a : 3 * a + ne_s]
             del order, hs
             ne += ne_s
             nt += nt_s
@@ -594,19 +600,21 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    del links, mark
+    del links
     cstats = _comparison_fields(parts)
     hull_next, hull_edge = km.hull_from_edges(ed[:ne], n)
-    return kw.OK, -1, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats
+    return kw.OK, -1, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats, mark[:ne]
 
 
-def _break_ties(xy, ed, te, tv, threads) -> int:
+def _break_ties(xy, ed, te, tv, threads, cand=None) -> int:
     """kernels/ties.py: the undecided in-circle tests flagged (the two halves of the edge
     table on two threads when ``threads`` is 2), then the ties among them broken in edge
-    order. Returns the number of flips."""
+    order. ``cand``: the flags already made (by the strips). Returns the number of flips."""
     from tinbuild.kernels import ties as kt
 
     ne = ed.shape[0]
+    if cand is not None:
+        return kt.break_ties(xy, ed, te, tv, cand)
     cand = np.empty(ne, np.uint8)
     if threads > 1 and ne >= 3 * PARALLEL_MIN_POINTS:
         from concurrent.futures import ThreadPoolExecutor
@@ -845,14 +853,16 @@ def triangulate(
     t1 = time.perf_counter()
     incremental = legalize == "incremental"
     result, used, strips = _sweep(kxy, incremental, threads, join_runs)
-    status, first, counters, edge_table, te, tv, hull_next, hull_edge, cstats = result
+    status, first, counters, edge_table, te, tv, hull_next, hull_edge, cstats, ties = result
     t2 = time.perf_counter()
     if not incremental:
         from tinbuild.kernels import flips as kf
 
         if kf.flip_all(kxy, edge_table, te, tv, counters) != 0:
             raise InputError("the flip loop did not converge (please report this)")
-    tie_flips = _break_ties(kxy, edge_table, te, tv, used)  # cocircular: one TIN, every run
+    # cocircular points: one TIN in every run
+    tie_flips = _break_ties(kxy, edge_table, te, tv, used, ties)
+    del ties
     t3 = time.perf_counter()
 
     seg, kinds, n_zero, n_seg = _as_segments(segments, segment_kinds, n_in, point_of_input)

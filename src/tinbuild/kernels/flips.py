@@ -164,14 +164,17 @@ def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
 def flip_loop(xy, ed, te, tv, mark, stack, sp, counters, limit):
     """The course's flip loop (section VIII) on a marked stack ``stack[:sp]``.
 
-    Pop an edge, unmark it; if illegal, flip it and push the unmarked edges of its
-    internal edges of its quadrilateral (hull edges are never pushed). With exact predicates the
-    loop terminates; ``limit`` flips guard against a broken table (status 1 if reached).
-    ``counters`` is int64 [flip tests, flips, ...]."""
+    ``mark[e]`` is 1 while e is on the stack (or for an edge never to push), else 0 or 2. Pop
+    an edge; if illegal, flip it and push those internal edges of its quadrilateral that are
+    not on the stack (hull edges are never pushed). A popped edge is marked 2 when its test
+    found its four points exactly cocircular (S == 0), else 0: an edge whose quadrilateral a
+    flip changes is pushed and tested again, so on return the 2s are exactly the tested edges
+    that are ties now (kernels/ties.py). With exact predicates the loop terminates; ``limit``
+    flips guard against a broken table (status 1 if reached). ``counters`` is int64 [flip
+    tests, flips, ...]."""
     while sp > 0:
         sp -= 1
         e = stack[sp]
-        mark[e] = 0
         t1 = ed[e, 2]
         t2 = ed[e, 3]
         k1 = side_of(te, t1, e)
@@ -181,10 +184,9 @@ def flip_loop(xy, ed, te, tv, mark, stack, sp, counters, limit):
         c = tv[t1, prv(k1)]
         d = tv[t2, prv(k2)]
         counters[0] += 1
-        if (
-            flip_s(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1])
-            < 0.0
-        ):
+        s = flip_s(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1])
+        mark[e] = 2 if s == 0.0 else 0  # (flipped: the new diagonal is strictly legal)
+        if s < 0.0:
             flip(ed, te, tv, e, t1, k1, t2, k2)
             counters[1] += 1
             if counters[1] > limit:
@@ -193,7 +195,7 @@ def flip_loop(xy, ed, te, tv, mark, stack, sp, counters, limit):
             if sp + 4 > stack.shape[0]:  # no call (and no refcount) when it fits
                 stack = grown(stack, sp + 4)
             for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
-                if mark[q] == 0 and ed[q, 2] >= 0 and ed[q, 3] >= 0:
+                if mark[q] != 1 and ed[q, 2] >= 0 and ed[q, 3] >= 0:
                     mark[q] = 1
                     stack[sp] = q
                     sp += 1

@@ -280,14 +280,15 @@ def flip_from(xy, ed, te, tv, seeds, nseeds, counters):
 
 @jit
 def flip_seeds(xy, ed, te, tv, mark, seeds, nseeds, counters):
-    """The course's flip loop started from the unmarked ``seeds`` (interior edges) only; the
-    marks it sets are cleared again when it returns. Status 1 if the flip bound is reached."""
+    """The course's flip loop started from the ``seeds`` (interior edges) not on a stack
+    (``mark`` != 1) only; it leaves 0 or 2 on every edge it tests (2: a tie, see
+    flips.flip_loop). Status 1 if the flip bound is reached."""
     ne = ed.shape[0]
     stack = np.empty(2 * nseeds + 1024, np.int32)  # grows when it must
     sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     for i in range(nseeds):
         e = seeds[i]
-        if mark[e] == 0:
+        if mark[e] != 1:
             mark[e] = 1
             stack[sp] = e
             sp += 1

@@ -82,8 +82,10 @@ def place(ed, te, tv, a, order, src_e, ne_s, dst_e, src_t, nt_s, dst_t, hs, hn, 
 @jit
 def join(xy, m, ed, te, tv, ne, nt, hn, hp, he, mark, counters):
     """Zip the hull of points m.. (the strip just placed) to that of points ..m-1 and legalise
-    the seam; ``mark`` (E,) is all zero and is left so (the seam edges are interior: no hull
-    edge needs a mark). Returns (status, ne, nt)."""
+    the seam; ``mark`` (E,) holds no 1 (the seam edges are interior: no hull edge needs a
+    mark); every edge the legalisation tests is left marked 0, or 2 if it is a tie now
+    (flips.flip_loop), so that with the strips' own tie flags (ties.mark_ties) the marks flag
+    every edge the ties must test. Returns (status, ne, nt)."""
     st, ne, nt, seam, ns = zipper(xy, m, hn, hp, he, ed, te, tv, ne, nt)
     if st != OK:
         return st, ne, nt

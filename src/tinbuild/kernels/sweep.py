@@ -456,7 +456,7 @@ def insert_run(
         sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
         for q in range(ns):
             e = seeds[q]
-            if mark[e] == 0:
+            if mark[e] != 1:  # (2: tested before, see flips.flip_loop)
                 if sp + 1 > stack.shape[0]:  # no call (and no refcount) when it fits
                     stack = grown(stack, sp + 1)
                 mark[e] = 1

@@ -21,7 +21,10 @@ of the edge table at once) and flags the edges it cannot decide, a superset of t
 cocircular ones; :func:`break_ties` then takes only the flagged edges in edge order. That is the
 same sequence of flips as testing every edge in order: an edge not flagged is strictly legal,
 and one whose quadrilateral a flip changed has been re-tested from the stack (and made legal)
-before the scan reaches it.
+before the scan reaches it. With the strips (kernels/strips.py) each strip is scanned by the
+thread that swept it, on its own tables while they are in cache; the edges whose
+quadrilaterals change after that are those the joins' flip loops test, and the loops flag
+those that are ties then (flips.flip_loop).
 """
 
 import numpy as np
@@ -51,8 +54,9 @@ def perturbed_inside(xy, a, b, c, d):
 
 @jit
 def mark_ties(xy, ed, te, tv, lo, hi, cand):
-    """``cand[e]`` = 1 for the interior edges e in lo .. hi - 1 whose in-circle test the
-    floating-point filter cannot decide (every exactly cocircular one among them), else 0.
+    """``cand[e]`` = 2 for the interior edges e in lo .. hi - 1 whose in-circle test the
+    floating-point filter cannot decide (every exactly cocircular one among them), else 0
+    (2 is "tested" for flips.flip_loop, so the flags can live in the strips' mark array).
     Reads the tables only."""
     for e in range(lo, hi):
         cand[e] = 0
@@ -63,15 +67,16 @@ def mark_ties(xy, ed, te, tv, lo, hi, cand):
             xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1]
         )
         if not (det > bound or -det > bound):
-            cand[e] = 1
+            cand[e] = 2
 
 
 @jit
 def break_ties(xy, ed, te, tv, cand):
     """Flip the exactly cocircular edges of a Delaunay TIN to the perturbation's diagonals
-    (in place); returns the number of flips. The edges flagged in ``cand`` (by
-    :func:`mark_ties`) are tested in edge order, and the four outer sides of each flipped
-    quadrilateral again (from a small stack that grows only with the flips)."""
+    (in place); returns the number of flips. The edges flagged (non-zero) in ``cand`` (by
+    :func:`mark_ties`, or found cocircular by a flip loop since) are tested in edge order,
+    and the four outer sides of each flipped quadrilateral again (from a small stack that
+    grows only with the flips)."""
     ne = ed.shape[0]
     stack = np.empty(64, np.int32)
     sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
