@@ -32,7 +32,7 @@ circle through A, B, C), never when S == 0.
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.kernels.predicates import flip_s
+from tinbuild.kernels.predicates import flip_s_fast
 
 
 @jit_inline
@@ -146,7 +146,9 @@ def legalize_around(xy, ed, te, tv, p, stack, sp, counters):
         d = tv[t2, prv(k2)]
         counters[0] += 1
         if (
-            flip_s(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[p, 0], xy[p, 1], xy[d, 0], xy[d, 1])
+            flip_s_fast(
+                xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[p, 0], xy[p, 1], xy[d, 0], xy[d, 1]
+            )
             < 0.0
         ):
             flip(ed, te, tv, e, t1, k1, t2, k2)
@@ -184,7 +186,9 @@ def flip_loop(xy, ed, te, tv, mark, stack, sp, counters, limit):
         c = tv[t1, prv(k1)]
         d = tv[t2, prv(k2)]
         counters[0] += 1
-        s = flip_s(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1])
+        s = flip_s_fast(
+            xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1]
+        )
         mark[e] = 2 if s == 0.0 else 0  # (flipped: the new diagonal is strictly legal)
         if s < 0.0:
             flip(ed, te, tv, e, t1, k1, t2, k2)

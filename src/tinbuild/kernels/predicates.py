@@ -408,15 +408,20 @@ def incircle(ax, ay, bx, by, cx, cy, dx, dy):
 # --- the paper's flip test ------------------------------------------------------------------
 
 
-@jit
-def flip_s(x1, y1, x2, y2, x3, y3, x4, y4):
-    """The paper's S for triangle A(x1, y1), B(x2, y2), C(x3, y3) (CCW) and apex D(x4, y4).
+@jit_inline
+def flip_s_fast(x1, y1, x2, y2, x3, y3, x4, y4):
+    """:func:`flip_s`, its floating-point filter inlined into the caller (the flip loops' hot
+    path): the exact evaluation is called only when the filter cannot decide."""
+    s, errbound = flip_s_filter(x1, y1, x2, y2, x3, y3, x4, y4)
+    if s > errbound or -s > errbound:
+        return s
+    return flip_s(x1, y1, x2, y2, x3, y3, x4, y4)
 
-    S = [(x1-x3)(y2-y3) - (x2-x3)(y1-y3)] [(x2-x4)(x1-x4) + (y2-y4)(y1-y4)]
-      + [(x2-x4)(y1-y4) - (x1-x4)(y2-y4)] [(x1-x3)(x2-x3) + (y1-y3)(y2-y3)]
 
-    a positive multiple of sin(C + D). Flip AB to CD iff S < 0; never on S == 0.
-    The sign is exact."""
+@jit_inline
+def flip_s_filter(x1, y1, x2, y2, x3, y3, x4, y4):
+    """(S, errbound): the paper's S in floating point and the bound on its error (its sign is
+    exact when ``|S| > errbound``)."""
     acx = x1 - x3
     acy = y1 - y3
     bcx = x2 - x3
@@ -435,7 +440,19 @@ def flip_s(x1, y1, x2, y2, x3, y3, x4, y4):
     w2 = acy * bcy
     s = (t1 - t2) * (u1 + u2) + (v1 - v2) * (w1 + w2)
     perm = (abs(t1) + abs(t2)) * (abs(u1) + abs(u2)) + (abs(v1) + abs(v2)) * (abs(w1) + abs(w2))
-    errbound = FLIP_ERRBOUND_A * perm
+    return s, FLIP_ERRBOUND_A * perm
+
+
+@jit
+def flip_s(x1, y1, x2, y2, x3, y3, x4, y4):
+    """The paper's S for triangle A(x1, y1), B(x2, y2), C(x3, y3) (CCW) and apex D(x4, y4).
+
+    S = [(x1-x3)(y2-y3) - (x2-x3)(y1-y3)] [(x2-x4)(x1-x4) + (y2-y4)(y1-y4)]
+      + [(x2-x4)(y1-y4) - (x1-x4)(y2-y4)] [(x1-x3)(x2-x3) + (y1-y3)(y2-y3)]
+
+    a positive multiple of sin(C + D). Flip AB to CD iff S < 0; never on S == 0.
+    The sign is exact."""
+    s, errbound = flip_s_filter(x1, y1, x2, y2, x3, y3, x4, y4)
     if s > errbound or -s > errbound:
         return s
     exact, v = _flip_s_if_exact(x1, y1, x2, y2, x3, y3, x4, y4)
