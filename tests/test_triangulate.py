@@ -559,6 +559,27 @@ def test_scanline_order_is_x_then_y_then_input_order(n, levels, seed):
     np.testing.assert_array_equal(scanline_order(x, y), np.lexsort((np.arange(n), y, x)))
 
 
+def test_scanline_order_by_buckets_is_x_then_y_then_input_order(rng):
+    """From BUCKET_MIN points the sort deals x into buckets first: the same order as lexsort on
+    uniform, rounded (ties), tiny, huge-range, skewed (one bucket holds most points) and
+    constant x."""
+    from tinbuild.kernels.sort import BUCKET_MIN, scanline_order
+
+    n = BUCKET_MIN + 1000
+    xs = (
+        rng.random(n),
+        np.round(rng.random(n) * 50),
+        rng.normal(size=n) * 1e-300,
+        np.concatenate([np.zeros(n // 2), rng.random(n // 2 - 1) * 1e-10, [1e150]]),
+        rng.lognormal(size=n, sigma=5) - 2,
+        np.full(n, 3.0),
+    )
+    for x in xs:
+        x = x + 0.0
+        y = np.round(rng.random(n) * 100) + 0.0
+        np.testing.assert_array_equal(scanline_order(x, y), np.lexsort((np.arange(n), y, x)))
+
+
 def test_two_halves_when_both_tangents_touch_one_hull_at_a_single_vertex():
     # spade fuzz_05 split after x = 0: both common tangents touch the left hull at (-20, 10),
     # so the whole left hull faces the right one; the first zipper stopped at once there

@@ -3,7 +3,10 @@
 The order is a stable least-significant-digit radix sort on the IEEE-754 bit patterns of x,
 mapped to unsigned integers that sort like the floats (negative numbers have all bits flipped,
 positive numbers only the sign bit); passes whose digit is the same for every point are
-skipped. Runs of equal x are then sorted by y. -0.0 must have been normalised to +0.0 by the
+skipped. From ``BUCKET_MIN`` points a first pass deals the points by x into buckets of about
+``BUCKET_SIZE`` (a bucket number that never decreases with x), each then sorted alone in
+cache, which replaces the six passes over the whole array. Runs of equal x are then sorted by
+y. -0.0 must have been normalised to +0.0 by the
 caller (``x + 0.0``).
 """
 
@@ -15,6 +18,8 @@ from tinbuild._jit import jit
 
 DIGIT_BITS = 11
 BUCKETS = 1 << DIGIT_BITS
+BUCKET_MIN = 1 << 15  # points: the bucket pass from here
+BUCKET_SIZE = 4096  # points a bucket on average
 
 # z rules for merged duplicates
 Z_FIRST = 0
@@ -148,15 +153,67 @@ def _float_keys_of(v, rows):
 
 
 @jit
+def bucket_sort_pairs(x, keys, idx):
+    """(keys, idx) sorted stably by keys (the float_keys of x), as new arrays: the points dealt
+    into buckets by the value of x (a bucket number that is monotone in x, so each bucket
+    holds a range of x and equal x share a bucket), each bucket then sorted alone: insertion
+    for up to 64 points, else the radix sort. None when x has no usable range (then sort
+    with radix_sort_pairs)."""
+    n = keys.shape[0]
+    lo = x.min()
+    nb = max(1, n // BUCKET_SIZE)
+    span = x.max() - lo
+    if not span > 0.0:
+        return None
+    scale = nb / span
+    if not scale < math.inf:
+        return None
+    count = np.zeros(nb + 1, np.int64)
+    for i in range(n):
+        count[min(int((x[i] - lo) * scale), nb - 1) + 1] += 1
+    for b in range(nb):
+        count[b + 1] += count[b]
+    ks = np.empty_like(keys)
+    js = np.empty_like(idx)
+    pos = count[:nb].copy()
+    for i in range(n):  # stable: each bucket in input order
+        b = min(int((x[i] - lo) * scale), nb - 1)
+        ks[pos[b]] = keys[i]
+        js[pos[b]] = idx[i]
+        pos[b] += 1
+    for b in range(nb):
+        s = count[b]
+        e = count[b + 1]
+        if e - s > 64:
+            radix_sort_pairs(ks[s:e], js[s:e])
+            continue
+        for i in range(s + 1, e):  # stable insertion sort
+            k = ks[i]
+            v = js[i]
+            j = i - 1
+            while j >= s and ks[j] > k:
+                ks[j + 1] = ks[j]
+                js[j + 1] = js[j]
+                j -= 1
+            ks[j + 1] = k
+            js[j + 1] = v
+    return ks, js
+
+
+@jit
 def scanline_order(x, y):
     """Indices that sort the points by x, then y, then input index (all stable).
 
-    One radix sort on x (stable, so input order is kept on ties), then each run of equal x,
-    usually short, is sorted by y in place."""
+    One stable sort on x (input order is kept on ties), then each run of equal x, usually
+    short, is sorted by y in place."""
     n = x.shape[0]
     idx = np.arange(n).astype(np.int64)
     kx = float_keys(x)
-    radix_sort_pairs(kx, idx)
+    sorted_pairs = bucket_sort_pairs(x, kx, idx) if n >= BUCKET_MIN else None
+    if sorted_pairs is None:
+        radix_sort_pairs(kx, idx)
+    else:
+        kx, idx = sorted_pairs
     lo = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     while lo < n:
         hi = lo + 1
