@@ -17,7 +17,11 @@ Triangle and CGAL run (the others take minutes). ``tinbuild_1thread`` is one thr
 strips swept one after the other): what a tile of the batch modes runs. ``--strips-ablation``
 adds ``tinbuild_nostrips`` and ``tinbuild_nostrips_1thread``: the same without the strips
 (kernels/strips.py), i.e. the two half sweeps and the single sweep over all points, for a
-before/after in one run. Also: the paper's Table 1 on real terrain sets, and the numba
+before/after in one run. ``--ref SRC`` adds ``tinbuild_ref`` and ``tinbuild_ref_1thread``:
+the engine of another source tree (``SRC`` on PYTHONPATH, e.g. a worktree of an earlier
+commit's ``src``), for a before/after of an engine change in one run; ``--tools`` keeps only
+the tools named (e.g. ``--tools tinbuild tinbuild_1thread triangle cgal``, without the
+minutes of scipy and startinpy). Also: the paper's Table 1 on real terrain sets, and the numba
 start-up cost with a cold and a warm cache.
 """
 
@@ -133,9 +137,14 @@ BIG_TOOLS = ["tinbuild", "tinbuild_1thread", "triangle", "cgal"]  # the 10M sets
 ABLATION = ["tinbuild_nostrips", "tinbuild_nostrips_1thread"]  # --strips-ablation
 
 
-def tools_for(name, ablation=False):
+REF = ["tinbuild_ref", "tinbuild_ref_1thread"]  # --ref SRC
+
+
+def tools_for(name, ablation=False, ref=False, only=None):
     tools = BIG_TOOLS if name.endswith("10M") else TOOLS
-    return tools[:2] + ABLATION + tools[2:] if ablation else tools
+    extra = (ABLATION if ablation else []) + (REF if ref else [])
+    tools = tools[:2] + extra + tools[2:]
+    return [t for t in tools if only is None or t in only or (t in extra and "tinbuild" in only)]
 
 
 # --- one measurement in this process ---------------------------------------------------------
@@ -250,9 +259,16 @@ def worker(tool, name, repeat):
     print(json.dumps(best))
 
 
-def measure(tool, name, repeat):
+def measure(tool, name, repeat, ref=None):
+    env = None
+    if tool.startswith("tinbuild_ref"):  # the same worker, another tree's tinbuild first
+        env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(filter(None, [ref, os.environ.get("PYTHONPATH")])),
+        }
+        tool = tool.replace("_ref", "")
     cmd = [sys.executable, __file__, "--worker", tool, name, "--repeat", str(repeat)]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=1800, env=env)
     if p.returncode != 0:
         return {"error": (p.stderr.strip().splitlines() or ["failed"])[-1][:120]}
     return json.loads(p.stdout.strip().splitlines()[-1])
@@ -309,8 +325,8 @@ def peers_table(results, datasets):
         "|---|---:|---|---:|---:|---:|---:|---:|---:|",
     ]
     for name in datasets:
-        ref = results[(name, "triangle")].get("seconds")
-        cg = results[(name, "cgal")].get("seconds")
+        ref = results.get((name, "triangle"), {}).get("seconds")
+        cg = results.get((name, "cgal"), {}).get("seconds")
         for tool in [t for d, t in results if d == name]:
             r = results[(name, tool)]
             if "error" in r:
@@ -332,7 +348,7 @@ def stats_table(results, datasets):
         "|---|---:|---:|---|---:|---:|---:|---:|",
     ]
     for name in datasets:
-        r = results[(name, "tinbuild")]
+        r = results.get((name, "tinbuild"), {"error": "not run"})
         if "error" in r:
             continue
         s = r["stats"]
@@ -357,6 +373,8 @@ def main():
     ap.add_argument(
         "--strips-ablation", action="store_true", help="also tinbuild without the strips"
     )
+    ap.add_argument("--ref", help="also tinbuild_ref*: the tinbuild of this source tree (its src)")
+    ap.add_argument("--tools", nargs="+", help="only these tools (e.g. tinbuild triangle cgal)")
     a = ap.parse_args()
     if a.worker:
         worker(*a.worker, a.repeat)
@@ -364,10 +382,10 @@ def main():
     datasets = a.data or (QUICK_DATASETS if a.quick else DATASETS)
     results = {}
     for name in datasets:
-        for tool in tools_for(name, a.strips_ablation):
+        for tool in tools_for(name, a.strips_ablation, bool(a.ref), a.tools):
             # the slow peers once: they are 5 to 60 times slower, one call is precise enough
-            reps = a.repeat if tool in BIG_TOOLS + ABLATION else 1
-            results[(name, tool)] = measure(tool, name, reps)
+            reps = a.repeat if tool in BIG_TOOLS + ABLATION + REF else 1
+            results[(name, tool)] = measure(tool, name, reps, a.ref)
             print(name, tool, results[(name, tool)].get("seconds"), file=sys.stderr)
     if a.no_extras:
         load = os.getloadavg()[0]
