@@ -559,6 +559,27 @@ def test_scanline_order_is_x_then_y_then_input_order(n, levels, seed):
     np.testing.assert_array_equal(scanline_order(x, y), np.lexsort((np.arange(n), y, x)))
 
 
+def test_scanline_order_by_buckets_is_x_then_y_then_input_order(rng):
+    """From BUCKET_MIN points the sort deals x into buckets first: the same order as lexsort on
+    uniform, rounded (ties), tiny, huge-range, skewed (one bucket holds most points) and
+    constant x."""
+    from tinbuild.kernels.sort import BUCKET_MIN, scanline_order
+
+    n = BUCKET_MIN + 1000
+    xs = (
+        rng.random(n),
+        np.round(rng.random(n) * 50),
+        rng.normal(size=n) * 1e-300,
+        np.concatenate([np.zeros(n // 2), rng.random(n // 2 - 1) * 1e-10, [1e150]]),
+        rng.lognormal(size=n, sigma=5) - 2,
+        np.full(n, 3.0),
+    )
+    for x in xs:
+        x = x + 0.0
+        y = np.round(rng.random(n) * 100) + 0.0
+        np.testing.assert_array_equal(scanline_order(x, y), np.lexsort((np.arange(n), y, x)))
+
+
 def test_two_halves_when_both_tangents_touch_one_hull_at_a_single_vertex():
     # spade fuzz_05 split after x = 0: both common tangents touch the left hull at (-20, 10),
     # so the whole left hull faces the right one; the first zipper stopped at once there
@@ -708,3 +729,79 @@ def test_property_strips_on_random_and_rounded_sets(pts, offset, digits):
     with pytest.MonkeyPatch.context() as mp:
         strips_everywhere(mp)
         run_property(xy)
+
+
+def test_strip_order_is_the_stable_order_of_y_descending(rng):
+    """kernels.strips.strip_order replaces np.argsort(-y, kind="stable"): the same order, ties
+    of y (rounded data, a line of equal y) in point order."""
+    from tinbuild.kernels.strips import strip_order
+
+    sets = (
+        rng.random((3000, 3)),
+        np.round(rng.normal(size=(3000, 2)) * 5),
+        np.column_stack((rng.random(500), np.zeros(500))),
+    )
+    for xy in sets:
+        xy = np.ascontiguousarray(xy + 0.0)
+        for a, b in ((0, len(xy)), (7, 400)):
+            expected = np.argsort(-xy[a:b, 1], kind="stable")
+            np.testing.assert_array_equal(strip_order(xy, a, b), expected)
+
+
+def test_mark_ties_flags_every_exactly_cocircular_edge():
+    """break_ties tests only the edges mark_ties flags: every interior edge whose quadrilateral
+    is exactly cocircular must be among them (checked with rational arithmetic)."""
+    from tinbuild.kernels.flips import quad
+    from tinbuild.kernels.ties import mark_ties
+
+    gx, gy = np.meshgrid(np.arange(12.0), np.arange(9.0))
+    grid = np.column_stack((gx.ravel(), gy.ravel()))
+    for xy in (grid, grid * 0.1 + [500000.0, 4000000.0]):
+        tin = tinbuild.triangulate(xy, threads=1)
+        ed, te, tv = tin.edge_table, tin.triangle_table, tin.triangles
+        cand = np.full(ed.shape[0], 7, np.uint8)
+        mark_ties(tin.points, ed, te, tv, 0, ed.shape[0], cand)
+        p = tin.points[:, :2].tolist()
+        cocircular = 0
+        for e in range(ed.shape[0]):
+            if ed[e, 2] < 0 or ed[e, 3] < 0:
+                assert cand[e] == 0  # hull edges are never ties
+                continue
+            a, b, c, d = quad(ed, te, tv, e)[4:]
+            if incircle_q(p[a], p[b], p[c], p[d]) == 0:
+                cocircular += 1
+                assert cand[e] == 2
+        assert cocircular > 50  # every square of the grid is cocircular
+        assert set(np.unique(cand).tolist()) <= {0, 2}
+
+
+def test_ties_broken_the_same_with_two_threads_scanning(rng):
+    """The tie scan runs on two threads from 60,000 edges: the same tables as with one."""
+    gx, gy = np.meshgrid(np.arange(160.0), np.arange(150.0))
+    grid = np.column_stack((gx.ravel(), gy.ravel()))
+    one = tinbuild.triangulate(grid, threads=1)
+    two = tinbuild.triangulate(grid, threads=2)
+    assert one.stats.tie_flips > 1000
+    check_tin(two, grid)
+    assert triangle_set(one) == triangle_set(two)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_strip_tie_flags_give_the_tables_of_a_full_scan(threads, monkeypatch, rng):
+    """With the strips the tie candidates come from each strip's own scan and the joins' flip
+    marks; the tables must be those of a full scan of the finished TIN, edge for edge."""
+    import tinbuild.tin as tin_module
+
+    gx, gy = np.meshgrid(np.arange(200.0), np.arange(130.0))
+    grid = np.column_stack((gx.ravel(), gy.ravel()))
+    rounded = np.round(rng.random((60_000, 2)) * 400) / 3  # many cocircular quadrilaterals
+    full = tin_module._break_ties
+    for xy in (grid, grid * 0.25 + [500000.0, 4000000.0], rounded):
+        tin = tinbuild.triangulate(xy, threads=threads)
+        assert tin.stats.strips > 1 and tin.stats.tie_flips > 100
+        with monkeypatch.context() as mp:
+            mp.setattr(tin_module, "_break_ties", lambda *a: full(*a[:5]))  # no flags given
+            ref = tinbuild.triangulate(xy, threads=threads)
+        assert ref.stats.tie_flips == tin.stats.tie_flips
+        for name in ("edge_table", "triangle_table", "triangles", "hull_table"):
+            np.testing.assert_array_equal(getattr(tin, name), getattr(ref, name))

@@ -302,16 +302,25 @@ class Tin:
         raise VerificationError("verification failed: " + messages.get(code, f"code {code}"))
 
 
-def _as_points(points) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+def _as_points(points) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, float, float]:
+    """(x, y, z, has_z, the largest |x| or |y|, the smallest non-zero one) of finite points;
+    z is empty when the points have none."""
     try:
         arr = np.asarray(points, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InputError(f"points must be an (n, 2) or (n, 3) array of numbers: {exc}") from None
     if arr.ndim != 2 or arr.shape[1] not in (2, 3):
         raise InputError(f"points must be an (n, 2) or (n, 3) array, got shape {arr.shape}")
+    from tinbuild.kernels.sort import split_columns
+
     has_z = arr.shape[1] == 3
+    arr = np.ascontiguousarray(arr)  # (one compiled signature: C-ordered rows)
+    x = np.empty(arr.shape[0])
+    y = np.empty(arr.shape[0])
+    # +0.0 turns -0.0 into +0.0, so that the sort keys see one zero
+    finite, big, tiny = split_columns(arr, x, y)
     names = ("x", "y", "z")
-    for j in range(arr.shape[1]):
+    for j in range(arr.shape[1] if not finite else 0):  # the message: first bad column and row
         bad = ~np.isfinite(arr[:, j])
         if bad.any():
             row = int(np.argmax(bad))
@@ -319,11 +328,8 @@ def _as_points(points) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
                 f"{names[j]} of point {row} is {float(arr[row, j])!r}: coordinates must be finite "
                 f"({_points_note(int(bad.sum()))})"
             )
-    # +0.0 turns -0.0 into +0.0, so that the sort keys see one zero
-    x = np.ascontiguousarray(arr[:, 0]) + 0.0
-    y = np.ascontiguousarray(arr[:, 1]) + 0.0
-    z = np.ascontiguousarray(arr[:, 2]) if has_z else np.full(arr.shape[0], np.nan)
-    return x, y, z, has_z
+    z = np.ascontiguousarray(arr[:, 2]) if has_z else np.empty(0)
+    return x, y, z, has_z, big, tiny
 
 
 #: Non-zero coordinates must be at least this fraction of the largest |coordinate|.
@@ -339,7 +345,7 @@ def _points_note(count) -> str:
     return "1 such point" if count == 1 else f"{count} such points"
 
 
-def _check_range(x, y) -> None:
+def _check_range(x, y, big=None, tiny=None) -> None:
     """Refuse data outside the domain where the predicates are exact and the results finite,
     before any kernel runs.
 
@@ -350,7 +356,10 @@ def _check_range(x, y) -> None:
     coordinates differ by at least an ulp of the smaller, so it suffices that every non-zero
     |coordinate| is at least ``EXACT_RANGE`` (2**-120, about 7.5e-37) times the largest. Data
     outside that domain (a subnormal next to 1.0, say) get InputError rather than a wrong
-    triangulation."""
+    triangulation. ``big`` and ``tiny``: the largest and smallest non-zero |coordinate|, when
+    already known (then the arrays are searched only to name an offending point)."""
+    if big is not None and big <= MAX_COORDINATE and not tiny < big * EXACT_RANGE:
+        return
     ax = np.abs(x)
     ay = np.abs(y)
     m = max(float(ax.max()), float(ay.max())) if ax.size else 0.0
@@ -377,9 +386,9 @@ def _check_range(x, y) -> None:
             )
 
 
-def _power_of_two_scale(x, y) -> float:
+def _power_of_two_scale(m) -> float:
     """An exact power of two that brings the largest |coordinate| near 1 when the data are
-    uniformly tiny (below 2**-64) or huge (above 2**64).
+    uniformly tiny (below 2**-64) or huge (above 2**64); ``m`` is the largest |x| or |y|.
 
     Multiplying by a power of two is exact and scales every orientation determinant by s**2
     and every in-circle determinant by s**4, so no predicate changes sign; it only keeps the
@@ -388,7 +397,6 @@ def _power_of_two_scale(x, y) -> float:
     When even the largest |coordinate| is subnormal (below 2**-1022), 2**-e would overflow:
     the scale is 2**1022 then, which brings the data to at least 2**-52 (every double is a
     multiple of 2**-1074), far enough from underflow."""
-    m = max(float(np.abs(x).max()), float(np.abs(y).max()))
     if m == 0.0:
         return 1.0
     e = np.frexp(m)[1]
@@ -428,7 +436,7 @@ def _sweep_one(kxy, incremental, join_runs):
     comps[: first + 1] = -1  # the first hull: no hull walk
     cstats = _comparison_stats(comps)
     del comps
-    return status, first, counters, ed[:ne], te[:nt], tv[:nt], hull[0], hull[1], cstats
+    return status, first, counters, ed[:ne], te[:nt], tv[:nt], hull[0], hull[1], cstats, None
 
 
 def _sweep_two_halves(kxy, m, join_runs):
@@ -498,7 +506,7 @@ def _sweep_two_halves(kxy, m, join_runs):
         return None
     del hl, hr  # the halves' hull links (12 bytes a point) before the whole one's (8)
     hull_next, hull_edge = km.hull_from_edges(ed[:ne], n)
-    return kw.OK, -1, count, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats
+    return kw.OK, -1, count, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats, None
 
 
 # Strips (kernels/strips.py): used from this many points; about this many point spacings of
@@ -539,41 +547,50 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
     from tinbuild.kernels import merge as km
     from tinbuild.kernels import strips as ks
     from tinbuild.kernels import sweep as kw
+    from tinbuild.kernels import ties as kt
 
     n = kxy.shape[0]
     ed = np.empty((3 * n, 4), np.int32)
     te = np.empty((2 * n, 3), np.int32)
     tv = np.empty((2 * n, 3), np.int32)
     links = np.empty((3, n), np.int32)  # the hull so far: next, prev, edge (global ids)
-    comps = np.zeros(n, np.int32)  # each strip's counts in its own rows (order is irrelevant)
+    # the joins' flip marks; on return, the tie candidates (kernels/ties.py, strips.join)
+    mark = np.zeros(3 * n, np.uint8)
     counters = np.zeros(5, np.int64)
+    parts = []  # each strip's _comparison_part
 
     def sweep_strip(a, b):
-        order = np.argsort(-kxy[a:b, 1], kind="stable")  # y descending, then x ascending
+        order = ks.strip_order(kxy, a, b)  # y descending, then x ascending
         hs = np.full((3, b - a), -1, np.int32)
         cnt = np.zeros(5, np.int64)
+        comps = np.zeros(b - a, np.int32)
+        txy = ks.turned(kxy, a, order)
+        ed_s, te_s, tv_s = ed[3 * a : 3 * b], te[2 * a : 2 * b], tv[2 * a : 2 * b]
         st, first, ne_s, nt_s = kw.sweep_into(
-            ks.turned(kxy, a, order), True, join_runs, ed[3 * a : 3 * b], te[2 * a : 2 * b],
-            tv[2 * a : 2 * b], hs[0], hs[1], hs[2], comps[a:b], cnt,
-        )  # fmt: skip
-        comps[a : a + first + 1] = -1  # the strip's first hull: no hull walk
-        return st, ne_s, nt_s, order, hs, cnt
+            txy, True, join_runs, ed_s, te_s, tv_s, hs[0], hs[1], hs[2], comps, cnt
+        )
+        if st == kw.OK:  # its tie candidates, in its rows of the marks (moved with its edges)
+            kt.mark_ties(txy, ed_s, te_s, tv_s, 0, ne_s, mark[3 * a : 3 * b])
+        comps[: first + 1] = -1  # the strip's first hull: no hull walk
+        return st, ne_s, nt_s, order, hs, cnt, _comparison_part(comps)
 
     spans = list(zip(bounds[:-1], bounds[1:], strict=True))
     pool = ThreadPoolExecutor(threads) if threads > 1 else None  # 1: all in this thread
-    if pool is None:
-        done = (sweep_strip(a, b) for a, b in spans)
-    else:
-        done = (job.result() for job in [pool.submit(carry(sweep_strip), a, b) for a, b in spans])
+    done = (
+        (sweep_strip(a, b) for a, b in spans)
+        if pool is None
+        else _ahead(pool, carry(sweep_strip), spans, 2 * threads)
+    )
     ne = nt = 0
-    mark = np.zeros(3 * n, np.uint8)
     try:
-        for s, (st, ne_s, nt_s, order, hs, cnt) in enumerate(done):
+        for s, (st, ne_s, nt_s, order, hs, cnt, part) in enumerate(done):
+            parts.append(part)
             if st != kw.OK:
                 return None
             a = bounds[s]
             counters += cnt
             ks.place(ed, te, tv, a, order, 3 * a, ne_s, ne, 2 * a, nt_s, nt, hs, *links)
+            mark[ne : ne + ne_s] = mark[3 * a : 3 * a + ne_s]
             del order, hs
             ne += ne_s
             nt += nt_s
@@ -584,10 +601,50 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    del links, mark
-    cstats = _comparison_stats(comps)
+    del links
+    cstats = _comparison_fields(parts)
     hull_next, hull_edge = km.hull_from_edges(ed[:ne], n)
-    return kw.OK, -1, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats
+    return kw.OK, -1, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats, mark[:ne]
+
+
+def _break_ties(xy, ed, te, tv, threads, cand=None) -> int:
+    """kernels/ties.py: the undecided in-circle tests flagged (the two halves of the edge
+    table on two threads when ``threads`` is 2), then the ties among them broken in edge
+    order. ``cand``: the flags already made (by the strips). Returns the number of flips."""
+    from tinbuild.kernels import ties as kt
+
+    ne = ed.shape[0]
+    if cand is not None:
+        return kt.break_ties(xy, ed, te, tv, cand)
+    cand = np.empty(ne, np.uint8)
+    if threads > 1 and ne >= 3 * PARALLEL_MIN_POINTS:
+        from concurrent.futures import ThreadPoolExecutor
+
+        half = ne // 2
+        with ThreadPoolExecutor(1) as pool:
+            job = pool.submit(carry(kt.mark_ties), xy, ed, te, tv, half, ne, cand)
+            kt.mark_ties(xy, ed, te, tv, 0, half, cand)
+            job.result()
+    else:
+        kt.mark_ties(xy, ed, te, tv, 0, ne, cand)
+    return kt.break_ties(xy, ed, te, tv, cand)
+
+
+def _ahead(pool, fn, spans, depth):
+    """The results of ``fn(a, b)`` over ``spans`` in order, at most ``depth`` of them submitted
+    to ``pool`` and not yet taken: a strip's order and hull links (20 bytes a point) are
+    held from its sweep until it is placed, so no more strips than that are waiting."""
+    from collections import deque
+    from itertools import islice
+
+    todo = iter(spans)
+    pending = deque(pool.submit(fn, *span) for span in islice(todo, depth))
+    while pending:
+        result = pending.popleft().result()
+        span = next(todo, None)
+        if span is not None:
+            pending.append(pool.submit(fn, *span))
+        yield result
 
 
 KIND_CODES = {"hard": 1, "soft": 2}
@@ -776,8 +833,8 @@ def triangulate(
     >>> tin.verify()
     """
     tolerance, join_runs = _check_options(duplicates, tolerance, legalize, threads, join_runs)
-    x, y, z, has_z = _as_points(points)
-    _check_range(x, y)
+    x, y, z, has_z, big, tiny = _as_points(points)
+    _check_range(x, y, big, tiny)
     n_in = x.shape[0]
     if n_in < 3:
         raise DegenerateInputError(f"need at least 3 points to triangulate, got {n_in}")
@@ -789,22 +846,24 @@ def triangulate(
     del reuse
     del x, y, z  # the input copies are no longer needed: keep the peak low
     m = pts.shape[0]
-    scale = _power_of_two_scale(pts[:, 0], pts[:, 1])
+    if tolerance > 0:  # (exact duplicates share x, y: the largest |coordinate| stays)
+        big = max(float(np.abs(pts[:, 0]).max()), float(np.abs(pts[:, 1]).max()))
+    scale = _power_of_two_scale(big)
     # the kernels read columns 0 and 1 of a C-ordered (m, >= 2) array
     kxy = pts if scale == 1.0 else pts[:, :2] * scale
     t1 = time.perf_counter()
     incremental = legalize == "incremental"
     result, used, strips = _sweep(kxy, incremental, threads, join_runs)
-    status, first, counters, edge_table, te, tv, hull_next, hull_edge, cstats = result
+    status, first, counters, edge_table, te, tv, hull_next, hull_edge, cstats, ties = result
     t2 = time.perf_counter()
     if not incremental:
         from tinbuild.kernels import flips as kf
 
         if kf.flip_all(kxy, edge_table, te, tv, counters) != 0:
             raise InputError("the flip loop did not converge (please report this)")
-    from tinbuild.kernels.ties import break_ties
-
-    tie_flips = break_ties(kxy, edge_table, te, tv)  # cocircular points: one TIN, every run
+    # cocircular points: one TIN in every run
+    tie_flips = _break_ties(kxy, edge_table, te, tv, used, ties)
+    del ties
     t3 = time.perf_counter()
 
     seg, kinds, n_zero, n_seg = _as_segments(segments, segment_kinds, n_in, point_of_input)
@@ -931,12 +990,18 @@ def _merge_duplicates(x, y, z, duplicates, tolerance, reuse=None):
 
     n_in = x.shape[0]
     rule = _z_rule(duplicates)
+    pts = None
     if tolerance > 0:
         leader = ks.cluster_tolerance(x, y, tolerance)
+        if z.shape[0] == 0:
+            z = np.full(n_in, np.nan)
         rep, point_of_input, zm = ks.merge_by_leader(x, y, z, leader, rule)
     else:
         order = ks.scanline_order(x, y)
-        rep, point_of_input, zm = ks.merge_exact(x, y, z, order, rule)
+        # without reuse, the distinct points are written in the merge's own pass
+        pts = np.empty((0 if reuse is not None else n_in, 3))
+        rep, point_of_input, zm = ks.merge_exact(x, y, z, order, rule, pts)
+        del order
     m = rep.shape[0]
     if duplicates == "error" and m < n_in:
         dup = np.flatnonzero(rep[point_of_input] != np.arange(n_in))[0]
@@ -954,6 +1019,10 @@ def _merge_duplicates(x, y, z, duplicates, tolerance, reuse=None):
     if reuse is not None:
         ks.gather_rows_inplace(reuse, rep, zm)
         return rep, point_of_input, reuse[:m]
+    if pts is not None:
+        if m < n_in:
+            pts.resize((m, 3), refcheck=False)  # (no view of it exists yet)
+        return rep, point_of_input, pts
     pts = np.empty((m, 3))
     pts[:, 0] = x[rep]
     pts[:, 1] = y[rep]
@@ -1007,16 +1076,31 @@ def _hull_table(hull_next, hull_edge):
 
 def _comparison_stats(comps) -> dict:
     """comparisons_* of TinStats from the per-point counts (-1: no hull walk)."""
+    return _comparison_fields([_comparison_part(comps)])
+
+
+def _comparison_part(comps) -> tuple[int, int, int, int]:
+    """(points walked, min, max, total comparisons) of per-point counts (-1: no hull walk)."""
     walked = comps >= 0
     count = int(np.count_nonzero(walked))
     if not count:
-        return {"comparisons_min": 0, "comparisons_max": 0, "comparisons_avg": 0.0,
-                "comparisons_total": 0}  # fmt: skip
+        return 0, 0, 0, 0
     big = np.iinfo(np.int32).max
     total = int(comps.sum(dtype=np.int64)) + (comps.shape[0] - count)  # the -1 entries
+    return count, int(np.where(walked, comps, big).min()), int(comps.max()), total
+
+
+def _comparison_fields(parts) -> dict:
+    """comparisons_* of TinStats from the :func:`_comparison_part` of each sweep."""
+    parts = [p for p in parts if p[0]]
+    if not parts:
+        return {"comparisons_min": 0, "comparisons_max": 0, "comparisons_avg": 0.0,
+                "comparisons_total": 0}  # fmt: skip
+    count = sum(p[0] for p in parts)
+    total = sum(p[3] for p in parts)
     return {
-        "comparisons_min": int(np.where(walked, comps, big).min()),
-        "comparisons_max": int(comps.max()),
+        "comparisons_min": min(p[1] for p in parts),
+        "comparisons_max": max(p[2] for p in parts),
         "comparisons_avg": total / count,
         "comparisons_total": total,
     }

@@ -3,7 +3,10 @@
 The order is a stable least-significant-digit radix sort on the IEEE-754 bit patterns of x,
 mapped to unsigned integers that sort like the floats (negative numbers have all bits flipped,
 positive numbers only the sign bit); passes whose digit is the same for every point are
-skipped. Runs of equal x are then sorted by y. -0.0 must have been normalised to +0.0 by the
+skipped. From ``BUCKET_MIN`` points a first pass deals the points by x into buckets of about
+``BUCKET_SIZE`` (a bucket number that never decreases with x), each then sorted alone in
+cache, which replaces the six passes over the whole array. Runs of equal x are then sorted by
+y. -0.0 must have been normalised to +0.0 by the
 caller (``x + 0.0``).
 """
 
@@ -15,6 +18,8 @@ from tinbuild._jit import jit
 
 DIGIT_BITS = 11
 BUCKETS = 1 << DIGIT_BITS
+BUCKET_MIN = 1 << 15  # points: the bucket pass from here
+BUCKET_SIZE = 4096  # points a bucket on average
 
 # z rules for merged duplicates
 Z_FIRST = 0
@@ -22,6 +27,32 @@ Z_LAST = 1
 Z_MIN = 2
 Z_MAX = 3
 Z_MEAN = 4
+
+
+@jit
+def split_columns(a, x, y):
+    """``x[:] = a[:, 0] + 0.0`` and ``y[:] = a[:, 1] + 0.0`` (-0.0 becomes +0.0) in one pass
+    over the rows of ``a`` (n, 2 or 3), which also checks every column. Returns (finite: every
+    value of ``a`` is finite, the largest |x| or |y|, the smallest non-zero |x| or |y|; inf
+    when there is none)."""
+    finite = True
+    big = 0.0
+    tiny = math.inf
+    ncol = a.shape[1]
+    for i in range(a.shape[0]):
+        u = a[i, 0] + 0.0
+        v = a[i, 1] + 0.0
+        x[i] = u
+        y[i] = v
+        for j in range(ncol):
+            if not math.isfinite(a[i, j]):
+                finite = False
+        for w in (abs(u), abs(v)):
+            if w > big:
+                big = w
+            if 0.0 < w < tiny:
+                tiny = w
+    return finite, big, tiny
 
 
 @jit
@@ -122,15 +153,67 @@ def _float_keys_of(v, rows):
 
 
 @jit
+def bucket_sort_pairs(x, keys, idx):
+    """(keys, idx) sorted stably by keys (the float_keys of x), as new arrays: the points dealt
+    into buckets by the value of x (a bucket number that is monotone in x, so each bucket
+    holds a range of x and equal x share a bucket), each bucket then sorted alone: insertion
+    for up to 64 points, else the radix sort. None when x has no usable range (then sort
+    with radix_sort_pairs)."""
+    n = keys.shape[0]
+    lo = x.min()
+    nb = max(1, n // BUCKET_SIZE)
+    span = x.max() - lo
+    if not span > 0.0:
+        return None
+    scale = nb / span
+    if not scale < math.inf:
+        return None
+    count = np.zeros(nb + 1, np.int64)
+    for i in range(n):
+        count[min(int((x[i] - lo) * scale), nb - 1) + 1] += 1
+    for b in range(nb):
+        count[b + 1] += count[b]
+    ks = np.empty_like(keys)
+    js = np.empty_like(idx)
+    pos = count[:nb].copy()
+    for i in range(n):  # stable: each bucket in input order
+        b = min(int((x[i] - lo) * scale), nb - 1)
+        ks[pos[b]] = keys[i]
+        js[pos[b]] = idx[i]
+        pos[b] += 1
+    for b in range(nb):
+        s = count[b]
+        e = count[b + 1]
+        if e - s > 64:
+            radix_sort_pairs(ks[s:e], js[s:e])
+            continue
+        for i in range(s + 1, e):  # stable insertion sort
+            k = ks[i]
+            v = js[i]
+            j = i - 1
+            while j >= s and ks[j] > k:
+                ks[j + 1] = ks[j]
+                js[j + 1] = js[j]
+                j -= 1
+            ks[j + 1] = k
+            js[j + 1] = v
+    return ks, js
+
+
+@jit
 def scanline_order(x, y):
     """Indices that sort the points by x, then y, then input index (all stable).
 
-    One radix sort on x (stable, so input order is kept on ties), then each run of equal x,
-    usually short, is sorted by y in place."""
+    One stable sort on x (input order is kept on ties), then each run of equal x, usually
+    short, is sorted by y in place."""
     n = x.shape[0]
     idx = np.arange(n).astype(np.int64)
     kx = float_keys(x)
-    radix_sort_pairs(kx, idx)
+    sorted_pairs = bucket_sort_pairs(x, kx, idx) if n >= BUCKET_MIN else None
+    if sorted_pairs is None:
+        radix_sort_pairs(kx, idx)
+    else:
+        kx, idx = sorted_pairs
     lo = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     while lo < n:
         hi = lo + 1
@@ -166,25 +249,35 @@ def _apply_z_rule(z, rule, members, m0, m1):
 
 
 @jit
-def merge_exact(x, y, z, order, rule):
-    """Merge points with equal (x, y). ``order`` is the scan-line order.
+def merge_exact(x, y, z, order, rule, pts):
+    """Merge points with equal (x, y). ``order`` is the scan-line order; ``z`` (n,), or empty
+    when the points have no z (then every zm is NaN).
 
     Returns (rep, point_of_input, zm): ``rep[j]`` the input row (the first of its group) of the
     j-th distinct point in scan-line order, ``point_of_input[r]`` the distinct point of input
-    row r, ``zm[j]`` its z by the rule."""
+    row r, ``zm[j]`` its z by the rule. Unless ``pts`` is empty, it is (n, 3) and its first rows
+    receive the distinct points (x, y, zm), in the same pass (each input row is read once)."""
     n = x.shape[0]
     rep = np.empty(n, np.int32)
     zm = np.empty(n, np.float64)
     point_of_input = np.empty(n, np.int32)
+    has_z = z.shape[0] > 0
+    write = pts.shape[0] > 0
     m = 0
     g0 = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     while g0 < n:
         r0 = order[g0]
+        x0 = x[r0]
+        y0 = y[r0]
         g1 = g0 + 1
-        while g1 < n and x[order[g1]] == x[r0] and y[order[g1]] == y[r0]:
+        while g1 < n and x[order[g1]] == x0 and y[order[g1]] == y0:
             g1 += 1
         rep[m] = r0  # stable sort: the group is in increasing input order
-        zm[m] = _apply_z_rule(z, rule, order, g0, g1)
+        zm[m] = _apply_z_rule(z, rule, order, g0, g1) if has_z else np.nan
+        if write:
+            pts[m, 0] = x0
+            pts[m, 1] = y0
+            pts[m, 2] = zm[m]
         for j in range(g0, g1):
             point_of_input[order[j]] = m
         m += 1
