@@ -229,16 +229,32 @@ def batch(tmp: str, n: int, repeat: int) -> list[tuple]:
 
 
 def cold(tmp: str) -> list[tuple]:
+    """The quick start and its first DEM with an empty numba cache (155 points: the kernels run
+    as plain Python, nothing compiles); then the same for a job big enough to run them
+    compiled (20,000 points), which compiles them."""
     cache = os.path.join(tmp, "numba-cache")
     env = environment(cache)
     first = timed(tinbuild(MEUSE, "-o", os.path.join(tmp, "q.gpkg")), env=env)
     dem = timed(tinbuild(MEUSE, "-o", os.path.join(tmp, "q.tif"), "--res", "40"), env=env)
     warm = timed(tinbuild(MEUSE, "-o", os.path.join(tmp, "q2.gpkg")), env=env)
     shutil.rmtree(cache, ignore_errors=True)
+    rng = np.random.default_rng(11)
+    big = os.path.join(tmp, "p20k.csv")
+    x, y = rng.uniform(0, 2000, 20_000), rng.uniform(0, 2000, 20_000)
+    np.savetxt(big, np.column_stack([x, y, 10 + np.sin(x / 90) * np.cos(y / 70)]),
+               fmt="%.3f", delimiter=",", header="x,y,z", comments="")  # fmt: skip
+    big_tin = timed(tinbuild(big, "-o", os.path.join(tmp, "b.gpkg")), env=env)
+    big_dem = timed(tinbuild(big, "-o", os.path.join(tmp, "b.tif"), "--res", "2"), env=env)
+    big_warm = timed(tinbuild(big, "-o", os.path.join(tmp, "b2.gpkg")), env=env)
+    shutil.rmtree(cache, ignore_errors=True)
+    target = Seconds((10.0, 10.0))
     return [
         ("quick start meuse.csv -> TIN .gpkg, empty numba cache", first, "the same, warm", warm),
-        ("then the first DEM (its kernels compile)", dem, "target", Seconds((10.0, 10.0))),
-    ]
+        ("then its first DEM (40 m), empty cache for the DEM", dem, "target", target),
+        ("20,000-point CSV -> TIN .gpkg, empty cache (compiles)", big_tin, "the same, warm",
+         big_warm),
+        ("then its first 2 m DEM (the DEM kernels compile)", big_dem, "target", target),
+    ]  # fmt: skip
 
 
 def imports(repeat: int) -> list[tuple]:

@@ -509,3 +509,16 @@ def test_the_one_unrecognised_numeric_column_is_z(tmp_path):
     two = write(tmp_path, "two.csv", "x,y,a,b\n0,0,5,1\n1,0,6,2\n0,1,7,3\n")
     with pytest.raises(InputError, match="no z column found in the header"):
         read_points([two])
+
+
+def test_header_shorter_than_its_rows_is_one_line_error(tmp_path, cli):
+    # found by test_fuzz_cli: the rows' third field has no header name, and naming it in the
+    # "taking the one other numeric column" note raised IndexError (a traceback)
+    path = tmp_path / "short_header.csv"
+    path.write_text("x,y\n1,2,3\n4,5,6\n7,8,9\n")
+    result = cli.run(str(path), "-o", str(tmp_path / "t.gpkg"), code=1)
+    assert result.output.strip().splitlines()[-1] == (
+        f"Error: {path}: no z column found in the header (columns: x, y); pass --z NAME or a "
+        "1-based column number"
+    )
+    assert not (tmp_path / "t.gpkg").exists()

@@ -685,7 +685,8 @@ def _z_column(z, header, ncols, source, xy_cols, sample, delim, decimal_comma, n
     if any(name in lowered for name in Z_NAMES):
         return _resolve_column(z, "z", header, ncols, source)
     row = _split(sample[1], delim) if len(sample) > 1 else []
-    numeric = [k for k, f in enumerate(row) if k not in xy_cols and _is_number(f, decimal_comma)]
+    named = row[: len(header)]  # (a field beyond the header has no name to give it)
+    numeric = [k for k, f in enumerate(named) if k not in xy_cols and _is_number(f, decimal_comma)]
     if len(numeric) != 1:
         return _resolve_column(z, "z", header, ncols, source)  # the usual error
     k = numeric[0]
