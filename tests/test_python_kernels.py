@@ -325,3 +325,19 @@ def test_job_kernels_must_be_a_known_choice():
 
     with pytest.raises(ParameterError, match="kernels must be one of auto, numba, python"):
         Job(inputs=(MEUSE,), outputs=("x.gpkg",), kernels="fast")
+
+
+def test_batch_of_many_tiny_files_runs_compiled_once_per_process(tmp_path):
+    # 100 files of 155 points took 18 s with every tile's kernels as Python (0.18 s a tile)
+    # against 3 s compiled: a batch holding more than PYTHON_POINTS points loads numba once
+    import shutil
+
+    copies = _jit.PYTHON_POINTS // 150 + 1
+    for i in range(copies):
+        shutil.copy(MEUSE, tmp_path / f"m{i}.csv")
+        shutil.copy(MEUSE[:-4] + ".prj", tmp_path / f"m{i}.prj")
+    (tmp_path / "out").mkdir()
+    inputs = [f"m{i}.csv" for i in range(copies)]
+    seen, err = _run_command(tmp_path, *inputs, "--each", "-o", "out/{stem}.tif", "--res", "40")
+    assert seen == {"numba": True, "code": 0}, err
+    assert len(list((tmp_path / "out").glob("*.tif"))) == copies

@@ -300,6 +300,20 @@ def _outside_hull(extents, core, spacing) -> bool:
     return not hull.intersects(shapely.box(*grow(core, 1e-6 * spacing)))
 
 
+def _batch_kernels(job: Job) -> Job:
+    """The batch's kernels compiled for every tile when the whole batch holds more points than
+    plain Python pays for (:data:`tinbuild._jit.PYTHON_POINTS`): numba is loaded once per
+    process and every tile then costs milliseconds, where each small tile run as Python would
+    cost a tenth of a second (100 files of 155 points: 18 s as Python)."""
+    from tinbuild._jit import PYTHON_POINTS
+
+    if job.kernels != "auto" or job.points is not None:
+        return job
+    if formats.points_upper_bound(job.inputs, job.input_format) <= PYTHON_POINTS:
+        return job
+    return job.replace(kernels="numba")
+
+
 def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
                log_level=logging.WARNING) -> TilePlan:  # fmt: skip
     """The tiles of ``job`` (its outputs are patterns: ``{tile}``, ``{x}``, ``{y}``, ``{col}``,
@@ -312,6 +326,7 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
     from tinbuild.grid import core_window
 
     _check_job(job, tile_size, each, buffer)
+    job = _batch_kernels(job)
     extents = input_extents(job)
     extent = _union(extents)
     area = (extent[2] - extent[0]) * (extent[3] - extent[1])
