@@ -341,3 +341,12 @@ def test_batch_of_many_tiny_files_runs_compiled_once_per_process(tmp_path):
     seen, err = _run_command(tmp_path, *inputs, "--each", "-o", "out/{stem}.tif", "--res", "40")
     assert seen == {"numba": True, "code": 0}, err
     assert len(list((tmp_path / "out").glob("*.tif"))) == copies
+
+
+def test_kernel_pickles_by_name_as_a_function_does():
+    import pickle
+
+    from tinbuild.kernels.predicates import orient2d
+
+    orient2d(0.0, 0.0, 1.0, 0.0, 0.0, 1.0)  # (made its plain-Python function or dispatcher)
+    assert pickle.loads(pickle.dumps(orient2d)) is orient2d

@@ -141,6 +141,19 @@ class Kernel:
     def __repr__(self) -> str:
         return f"<tinbuild kernel {self.__module__}.{self.__qualname__}>"
 
+    def __reduce__(self):
+        # pickled by name, as functions are (a process pool or a Dask worker imports it)
+        return (_kernel_named, (self.__module__, self.__qualname__))
+
+
+def _kernel_named(module: str, qualname: str) -> "Kernel":
+    import importlib
+
+    value = importlib.import_module(module)
+    for part in qualname.split("."):
+        value = getattr(value, part)
+    return value
+
 
 def _as_compiled_returns(value):
     """What a compiled kernel returns for what its Python function returned: numba returns
