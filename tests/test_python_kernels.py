@@ -350,3 +350,20 @@ def test_kernel_pickles_by_name_as_a_function_does():
 
     orient2d(0.0, 0.0, 1.0, 0.0, 0.0, 1.0)  # (made its plain-Python function or dispatcher)
     assert pickle.loads(pickle.dumps(orient2d)) is orient2d
+
+
+@pytest.mark.parametrize("n, numba_loaded", [(200, False), (_jit.PYTHON_POINTS + 1, True)])
+def test_python_api_triangulate_chooses_the_kernels_by_size(n, numba_loaded):
+    code = (
+        "import sys, numpy as np, tinbuild\n"
+        f"xy = np.random.default_rng(3).uniform(0, 100, ({n}, 2))\n"
+        "tin = tinbuild.triangulate(xy)\n"
+        "tin.verify()\n"
+        "print(len(tin.triangles) > 0, 'numba' in sys.modules)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(REPO / "src"))
+    env.pop("TINBUILD_KERNELS", None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=600)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", str(numba_loaded)]

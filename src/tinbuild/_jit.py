@@ -223,6 +223,30 @@ def python_kernels(on: bool = True, *, chosen: bool = False):
         _local.python = before
 
 
+def chosen_kernels(points: int = 0, cells: int = 0):
+    """The thread's mode as it is when a caller (the pipeline) chose it; else, for a call from
+    the Python API, plain Python when the work is small and numba is not loaded
+    (:func:`python_for`)."""
+    if getattr(_local, "python", None) is not None:
+        return contextlib.nullcontext()
+    return python_kernels(python_for(points=points, cells=cells))
+
+
+def auto_kernels(fn):
+    """``fn(points, ...)`` under :func:`chosen_kernels` for ``len(points)`` points."""
+
+    @functools.wraps(fn)
+    def chosen(points, *args, **kwargs):
+        try:
+            n = len(points)
+        except TypeError:
+            n = 1 << 62
+        with chosen_kernels(points=n):
+            return fn(points, *args, **kwargs)
+
+    return chosen
+
+
 def running_python() -> bool:
     """True when this thread runs the kernels as plain Python."""
     python = getattr(_local, "python", None)

@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from tinbuild._jit import carry
+from tinbuild._jit import auto_kernels, carry, chosen_kernels
 from tinbuild.errors import (
     DegenerateInputError,
     DuplicatePointError,
@@ -85,6 +85,18 @@ class TinStats:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+def _sized(method):
+    """A Tin method's kernels as :func:`tinbuild._jit.chosen_kernels` says for its points."""
+    import functools
+
+    @functools.wraps(method)
+    def chosen(self, *args, **kwargs):
+        with chosen_kernels(points=0 if self.points is None else len(self.points)):
+            return method(self, *args, **kwargs)
+
+    return chosen
 
 
 class Tin:
@@ -230,6 +242,7 @@ class Tin:
         other._surface = None
         return other
 
+    @_sized
     def interpolate(self, xy) -> np.ndarray:
         """z of the TIN's linear surface at points ``xy`` (k, 2); NaN outside the TIN."""
         from tinbuild.kernels.locate import interpolate
@@ -267,6 +280,7 @@ class Tin:
         out[inside] = res
         return out
 
+    @_sized
     def verify(self) -> None:
         """Check the tables and the empty-circle property exactly, in O(n).
 
@@ -750,6 +764,7 @@ def _constrain(pts, kxy, scale, ed, te, tv, seg, kinds, counters):
     return pts, kxy, ed2[:ne2], te2[:nt2], tv2[:nt2], cons[:ne2], added
 
 
+@auto_kernels
 def triangulate(
     points,
     *,
