@@ -220,15 +220,15 @@ def _points_estimate(job: Job) -> int:
     return points_upper_bound(job.inputs, job.input_format)
 
 
-def kernels_for_reading(job: Job, paths=None):
-    """The kernels of reading ``paths`` (default: the job's inputs) as plain Python when they
-    hold few points and numba is not loaded yet (:func:`tinbuild._jit.python_for`)."""
+def kernels_for_reading(job: Job, paths):
+    """The kernels of reading the files ``paths`` outside a run (a batch's extents) as the
+    job says, or as plain Python when they hold few points and numba is not loaded yet
+    (:func:`tinbuild._jit.python_for`)."""
     from tinbuild._jit import python_for, python_kernels
     from tinbuild.formats import points_upper_bound
 
     if job.kernels != "auto":
         return python_kernels(job.kernels == "python", chosen=True)
-    paths = job.inputs if paths is None else paths
     return python_kernels(python_for(points=points_upper_bound(paths, job.input_format)))
 
 
