@@ -18,6 +18,21 @@ logging.getLogger("tinbuild").addFilter(lambda record: record.levelno != 25)
 ROBUSTNESS = DATA / "robustness"
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _private_crs_cache(tmp_path_factory):
+    """tinbuild's disk cache of CRS facts (tinbuild.crs_cache) in the session's temporary
+    folder, for the runs in this process and the commands it starts: tests write nowhere else."""
+    import os
+
+    saved = os.environ.get("TINBUILD_CACHE_DIR")
+    os.environ["TINBUILD_CACHE_DIR"] = str(tmp_path_factory.mktemp("tinbuild-cache"))
+    yield
+    if saved is None:
+        os.environ.pop("TINBUILD_CACHE_DIR", None)
+    else:
+        os.environ["TINBUILD_CACHE_DIR"] = saved
+
+
 def robustness_cases():
     with open(ROBUSTNESS / "reference_counts.csv", newline="") as f:
         return list(csv.DictReader(f))

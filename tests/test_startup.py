@@ -125,11 +125,15 @@ def test_compile_estimate_counts_the_engine_not_only_what_is_imported(tmp_path):
     assert float(out.stdout) >= 30
 
 
-def test_tiny_dem_run_imports_no_module_of_steps_it_skips(tmp_path):
+def test_tiny_dem_run_imports_no_module_of_steps_it_skips(tmp_path, monkeypatch):
     """meuse.csv (155 points, a .prj) -> DEM: no trimming, contours or derived rasters asked,
-    so their modules (and decimal, which contours needs) are not imported."""
+    so their modules (and decimal, which contours needs) are not imported; nor pyproj once the
+    .prj's facts are in the cache (tinbuild.crs_cache): the first run with it finds them."""
+    monkeypatch.setenv("TINBUILD_CACHE_DIR", str(tmp_path / "crs-cache"))
     mods = ("tinbuild.trim", "tinbuild.contours", "tinbuild.derived", "tinbuild.attributes",
             "decimal", "tinbuild.rasterize", "pyproj")  # fmt: skip
-    loaded = _loaded(tmp_path, [MEUSE, "-o", "dem.tif", "--res", "40", "-q"], mods)
-    assert loaded == ["LOADED tinbuild.rasterize,pyproj"], loaded  # (the .prj needs pyproj)
-    assert (tmp_path / "dem.tif").exists()
+    args = [MEUSE, "-o", "dem.tif", "--res", "40", "-q", "--overwrite"]
+    assert _loaded(tmp_path, args, mods) == ["LOADED tinbuild.rasterize,pyproj"]
+    first = (tmp_path / "dem.tif").read_bytes()
+    assert _loaded(tmp_path, args, mods) == ["LOADED tinbuild.rasterize"]
+    assert (tmp_path / "dem.tif").read_bytes() == first

@@ -1,5 +1,10 @@
 """Coordinate reference systems: parsing, comparison, sanity checks and reprojection (pyproj).
 
+A CRS read from a file's definition (a ``.prj`` sidecar: :func:`parse_known_crs`) is a
+:class:`KnownCRS`: the facts a run asks of it (label, units, kind, area of use, WKT) were found by
+pyproj once and kept on disk (:mod:`tinbuild.crs_cache`), so a later run with the same definition
+imports pyproj only when it needs more (a reprojection, a warning's wording).
+
 Every function turns pyproj's exceptions into :class:`tinbuild.errors.CRSError` with a one-line
 message that quotes the offending value. Checks that only *suspect* a problem (coordinates
 outside the CRS's area of use, degrees) return a warning string instead of raising.
@@ -8,6 +13,7 @@ outside the CRS's area of use, degrees) return a warning string instead of raisi
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import numpy as np
 
@@ -23,8 +29,10 @@ __all__ = [
     "crs_to_esri_wkt",
     "horizontal_crs",
     "horizontal_unit",
+    "KnownCRS",
     "looks_like_degrees",
     "parse_crs",
+    "parse_known_crs",
     "reproject_xy",
 ]
 
@@ -112,8 +120,185 @@ def _pyproj() -> None:
         from pyproj.exceptions import ProjError
 
 
+class _Area(NamedTuple):
+    west: float
+    south: float
+    east: float
+    north: float
+
+
+#: Degrees the samples of a projected CRS's "inside" box keep inside its area of use plus
+#: AREA_MARGIN_DEG (:func:`_inside_box`): room for what the grid of samples does not see.
+_BOX_SLACK_DEG = 0.25
+
+
+class KnownCRS:
+    """A CRS parsed from a definition whose facts a run needs were found by pyproj before, in
+    this process or an earlier one (:mod:`tinbuild.crs_cache`): its label, name, EPSG code, WKT,
+    kind, unit and area of use. Those come from the facts; anything else (and every function of
+    this module that needs more) builds pyproj's CRS from the text on first need (``.crs``), so
+    a run that needs no more never imports pyproj. Only for CRSs that are not compound (their
+    own horizontal CRS)."""
+
+    __slots__ = ("srs", "facts", "_crs")
+
+    def __init__(self, srs: str, facts: dict, crs=None):
+        self.srs, self.facts, self._crs = srs, facts, crs
+
+    @property
+    def crs(self) -> CRS:
+        """pyproj's CRS of the definition (parsed on first need)."""
+        if self._crs is None:
+            self._crs = parse_crs(self.srs)
+        return self._crs
+
+    @property
+    def name(self) -> str:
+        return self.facts["name"]
+
+    @property
+    def is_geographic(self) -> bool:
+        return self.facts["geographic"]
+
+    @property
+    def is_projected(self) -> bool:
+        return self.facts["projected"]
+
+    @property
+    def is_compound(self) -> bool:
+        return False
+
+    def to_wkt(self, *args, **kwargs) -> str:
+        """pyproj's ``to_wkt``: its default answer from the facts."""
+        return self.crs.to_wkt(*args, **kwargs) if args or kwargs else self.facts["wkt"]
+
+    def to_epsg(self, min_confidence: int = 70):
+        """pyproj's ``to_epsg``: its default answer from the facts."""
+        if min_confidence != 70:
+            return self.crs.to_epsg(min_confidence)
+        return self.facts["epsg"]
+
+    def inside(self, x: float, y: float) -> bool:
+        """True when (x, y) is surely inside the area of use plus AREA_MARGIN_DEG (False: not
+        sure; pyproj decides). Geographic: the test itself; projected: inside a box of its
+        coordinates checked against the area when the facts were found (:func:`_inside_box`)."""
+        if self.facts["geographic"]:
+            return _lonlat_inside(x, y, _Area(*self.facts["area"]), AREA_MARGIN_DEG)
+        box = self.facts["box"]
+        return box is not None and box[0] <= x <= box[2] and box[1] <= y <= box[3]
+
+    def __getattr__(self, attr):
+        if attr.startswith("__") or attr in KnownCRS.__slots__:
+            raise AttributeError(attr)
+        return getattr(self.crs, attr)
+
+    def __eq__(self, other):
+        if isinstance(other, KnownCRS):
+            return self.srs == other.srs or self.crs == other.crs
+        return self.crs == other
+
+    def __hash__(self):
+        return hash(self.facts["wkt"])  # pyproj: hash(crs.to_wkt())
+
+    def __str__(self):
+        return self.srs
+
+    def __repr__(self):
+        return repr(self.crs)
+
+    def __reduce__(self):
+        return (KnownCRS, (self.srs, self.facts))
+
+
+def _real(crs):
+    """pyproj's CRS of ``crs`` (a :class:`KnownCRS` builds it)."""
+    return crs.crs if isinstance(crs, KnownCRS) else crs
+
+
+def _inside_box(crs: CRS, area) -> list | None:
+    """[x0, y0, x1, y1]: a box of a projected CRS's coordinates whose points all lie inside its
+    area of use plus AREA_MARGIN_DEG, as :func:`area_of_use_warning` reckons (None when none is
+    found). The box of the area's projected bounds, shrunk about its centre until a 33 x 33
+    grid of its points lands inside the area plus AREA_MARGIN_DEG - _BOX_SLACK_DEG."""
+    from pyproj.enums import TransformDirection
+
+    if not crs.is_projected or area.west > area.east:
+        return None
+    try:
+        to_lonlat = _to_lonlat(crs)
+        bounds = to_lonlat.transform_bounds(area.west, area.south, area.east, area.north,
+                                            direction=TransformDirection.INVERSE)  # fmt: skip
+    except (_ProjCRSError, ProjError):
+        return None
+    if not all(np.isfinite(v) for v in bounds):
+        return None
+    cx, cy = 0.5 * (bounds[0] + bounds[2]), 0.5 * (bounds[1] + bounds[3])
+    hw, hh = 0.5 * (bounds[2] - bounds[0]), 0.5 * (bounds[3] - bounds[1])
+    m = AREA_MARGIN_DEG - _BOX_SLACK_DEG
+    for _ in range(10):
+        box = [cx - hw, cy - hh, cx + hw, cy + hh]
+        gx, gy = np.meshgrid(np.linspace(box[0], box[2], 33), np.linspace(box[1], box[3], 33))
+        try:
+            lon, lat = to_lonlat.transform(gx.ravel(), gy.ravel(), errcheck=False)
+        except (_ProjCRSError, ProjError):
+            return None
+        lon, lat = np.asarray(lon), np.asarray(lat)
+        ok = np.isfinite(lon) & np.isfinite(lat) & (lat >= area.south - m) & (lon >= area.west - m)
+        if (ok & (lat <= area.north + m) & (lon <= area.east + m)).all():
+            return [float(v) for v in box]
+        hw, hh = 0.7 * hw, 0.7 * hh
+    return None
+
+
+def crs_facts(crs: CRS) -> dict | None:
+    """What a run asks of a CRS that is not compound, as JSON-ready values (None for a compound
+    CRS): :class:`KnownCRS` answers from them."""
+    _pyproj()
+    if crs.is_compound:
+        return None
+    wkt = crs.to_wkt()
+    if not wkt:
+        return None
+    area = _area_of_use(crs)
+    if area is not None and not (crs.is_geographic or crs.geodetic_crs is not None):
+        area = None
+    unit, factor = horizontal_unit(crs)
+    return {
+        "label": crs_label(crs),
+        "name": crs.name,
+        "epsg": crs.to_epsg(),
+        "wkt": wkt,
+        "geographic": bool(crs.is_geographic),
+        "projected": bool(crs.is_projected),
+        "unit": [unit, factor],
+        "area": None if area is None else [area.west, area.south, area.east, area.north],
+        "box": None if area is None or crs.is_geographic else _inside_box(crs, area),
+    }
+
+
+def parse_known_crs(text: str, what: str = opt("crs")):
+    """:func:`parse_crs` of a definition read from a file (a ``.prj`` sidecar), as a
+    :class:`KnownCRS` whose facts the disk cache (:mod:`tinbuild.crs_cache`) keeps for the
+    next run: that run finds them there and needs pyproj only if it asks more of the CRS. A
+    compound CRS is pyproj's CRS itself."""
+    from tinbuild import crs_cache
+
+    key = text.strip()
+    facts = crs_cache.load(key) if key else None
+    if facts is not None:
+        return KnownCRS(key, facts)
+    crs = parse_crs(text, what)
+    facts = crs_facts(crs)
+    if facts is None:
+        return crs
+    crs_cache.store(key, facts)
+    return KnownCRS(key, facts, crs)
+
+
 def parse_crs(value, what: str = opt("crs")) -> CRS:
     """Parse anything :meth:`pyproj.CRS.from_user_input` accepts; raise CRSError quoting it."""
+    if isinstance(value, KnownCRS):
+        return value
     _pyproj()
     if isinstance(value, CRS):
         return value
@@ -134,6 +319,8 @@ def crs_label(crs: CRS | None) -> str:
     """A short human name: 'EPSG:26995 (NAD83 / Mississippi West)' or the CRS name."""
     if crs is None:
         return "no CRS"
+    if isinstance(crs, KnownCRS):
+        return crs.facts["label"]
     auth = _authority(crs, 100)
     name = crs.name or "unnamed CRS"
     if auth is not None:
@@ -145,7 +332,10 @@ def crs_equal(a: CRS | None, b: CRS | None) -> bool:
     """Whether two CRSs are the same system (axis order ignored; ESRI vs EPSG WKT tolerated)."""
     if a is None or b is None:
         return a is None and b is None
+    if isinstance(a, KnownCRS) and isinstance(b, KnownCRS) and a.srs == b.srs:
+        return True
     _pyproj()
+    a, b = _real(a), _real(b)
     if a == b:
         return True
     try:
@@ -163,6 +353,7 @@ def crs_equal(a: CRS | None, b: CRS | None) -> bool:
 def crs_to_esri_wkt(crs: CRS) -> str:
     """The CRS as ESRI WKT1, the dialect of shapefile ``.prj`` files."""
     _pyproj()
+    crs = _real(crs)
     try:
         wkt = crs.to_wkt(WktVersion.WKT1_ESRI)
     except (_ProjCRSError, ProjError) as exc:
@@ -187,6 +378,9 @@ def horizontal_crs(crs: CRS) -> CRS:
 
 def horizontal_unit(crs: CRS) -> tuple[str, float]:
     """Name and factor to metres (or to radians for angles) of the first horizontal axis."""
+    if isinstance(crs, KnownCRS):
+        unit, factor = crs.facts["unit"]
+        return unit, float(factor)
     axes = horizontal_crs(crs).axis_info
     if not axes:
         return "unknown", float("nan")
@@ -248,10 +442,17 @@ def area_of_use_warning(xy: np.ndarray, crs: CRS, source: str) -> str | None:
     another length unit would put them inside, the warning says so. None when all is well or when
     the CRS has no area of use to check against.
     """
-    _pyproj()
     xy = np.asarray(xy, dtype=np.float64)
     if xy.size == 0:
         return None
+    if isinstance(crs, KnownCRS):
+        if crs.facts["area"] is None:
+            return None
+        if crs.inside(0.5 * (float(np.min(xy[:, 0])) + float(np.max(xy[:, 0]))),
+                      0.5 * (float(np.min(xy[:, 1])) + float(np.max(xy[:, 1])))):  # fmt: skip
+            return None
+        crs = crs.crs  # outside, or not sure: pyproj decides and words the warning
+    _pyproj()
     horizontal = horizontal_crs(crs)
     area = _area_of_use(crs) or _area_of_use(horizontal)
     if area is None or not (horizontal.is_geographic or horizontal.geodetic_crs is not None):
@@ -331,6 +532,7 @@ def reproject_xy(xy: np.ndarray, src: CRS, dst: CRS) -> np.ndarray:
     Raises CRSError if pyproj cannot build the transformation or a point does not convert.
     """
     _pyproj()
+    src, dst = _real(src), _real(dst)
     xy = np.asarray(xy, dtype=np.float64)
     try:
         transformer = Transformer.from_crs(horizontal_crs(src), horizontal_crs(dst), always_xy=True)

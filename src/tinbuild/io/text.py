@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.crs import parse_crs
+from tinbuild.crs import parse_known_crs
 from tinbuild.errors import CRSError, InputError
 from tinbuild.io.points import COORD_LIMIT, FilePoints, all_usable, beyond_limit
 
@@ -867,7 +867,7 @@ def read_text(path: str, *, stream=None, x=None, y=None, z=None, skip_bad_rows=F
                 crs_problem = f"{prj_path} is empty"
             else:
                 try:
-                    crs = parse_crs(text, what=prj_path)
+                    crs = parse_known_crs(text, what=prj_path)
                 except CRSError as exc:
                     crs_problem = str(exc)
     return FilePoints(
