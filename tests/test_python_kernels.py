@@ -291,6 +291,41 @@ def test_text_numbers_parse_to_the_same_doubles_as_python_and_compiled(values):
     np.testing.assert_array_equal(python[:, 0], expected)
 
 
+ODD_TEXT = {
+    "quotes and comments": b'\xef\xbb\xbf# survey\n"x","y","z"\n"1.5","2",3 # c\n\n4,"5.25",6\r\n'
+                           b"7,8,9\n",
+    "blanks": b"x y z\n  1\t2  3\n4 5 6 # six\n7 8 9e-400\n1e22 2e23 123456789012345678901\n",
+    "semicolons and decimal commas": b"x;y;z\n1,5;2,25;3\n4;5,125;6\n7;8;9,0000000000000000001\n",
+    "bad number": b"x,y,z\n1,2,3\n4,five,6\n7,8,9\n",
+    "field count": b"x,y,z\n1,2,3\n4,5\n7,8,9\n10,11,12,13\n",
+    "empty and non-finite": b"x,y,z\n1,2,3\n4,,6\n7,8,nan\n1e999,2,3\n4,5,6\n",
+    "too large": b"x,y,z\n1,2,3\n1e308,5,6\n7,8,9\n10,11,12\n",
+    "long mantissas": b"x,y,z\n0.1000000000000000055511151231257827,2,3\n"
+                      b"9007199254740993,1.7976931348623157e308,4.9e-324\n7,8,9\n",
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(ODD_TEXT))
+@pytest.mark.parametrize("skip", [False, True])
+def test_text_reader_odd_files_give_the_same_rows_and_errors_both_ways(name, skip):
+    """As plain Python the text kernel reads bytes and a list of columns instead of arrays
+    (faster): the rows, warnings and error messages are those of the compiled kernel."""
+    from tinbuild.io.text import parse_text_bytes
+
+    data = ODD_TEXT[name]
+    compiled, python = _both(lambda: parse_text_bytes(data, "t.csv", skip_bad_rows=skip))
+    if isinstance(compiled[0], str):  # ("error", type, message)
+        assert python == compiled
+        return
+    np.testing.assert_array_equal(compiled[0], python[0])
+    assert compiled[0].dtype == python[0].dtype and compiled[1:] == python[1:]
+    text = data.decode("utf-8-sig").replace(",", ".") if b";" in data else ""
+    if name == "long mantissas":
+        assert python[0][0, 0] == float("0.1000000000000000055511151231257827")
+    elif text:
+        assert python[0][-1, 2] == float("9.0000000000000000001")
+
+
 @pytest.mark.parametrize("mode", [("--each", "{stem}.tif"), ("--tile-size", "1500", "{tile}.tif")])
 def test_batch_of_tiny_files_runs_without_numba(tmp_path, mode):
     # the batch reads the inputs for their extents and certifies each tile outside the steps

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tinbuild._jit import jit, jit_inline
+from tinbuild._jit import jit, jit_inline, running_python
 from tinbuild.crs import parse_known_crs
 from tinbuild.errors import CRSError, InputError
 from tinbuild.io.points import COORD_LIMIT, FilePoints, all_usable, beyond_limit
@@ -276,12 +276,12 @@ def _copy_slow(buf, fs, fe, vals, r, slow_buf, slow_idx, nslow, slen):
 def _parse_lines(
     buf, start, line0, delim, ncols, cols, comma, vals, row_line, slow_buf, slow_idx, bad, counts
 ):
-    """Parse the data lines of ``buf`` (uint8) from byte ``start``.
+    """Parse the data lines of ``buf`` (uint8; as plain Python also bytes) from byte ``start``.
 
     delim: byte value of the delimiter, 0 for runs of blanks. ncols: expected field count, or -1
     to take it from the first data line. cols: (3,) int64 0-based columns of x, y, z, or (4,)
-    with the ``value`` column last. comma: whether a decimal comma is allowed. line0: the
-    1-based number of the line that starts at ``start``.
+    with the ``value`` column last (as plain Python also a list). comma: whether a decimal
+    comma is allowed. line0: the 1-based number of the line that starts at ``start``.
     Outputs: vals (R, len(cols)) float64 and row_line (R,) int64 per good row; slow tokens
     copied to slow_buf (space-separated, ',' made '.') with their flat index into vals in
     slow_idx; bad lines in the rows of bad (line, code, arg = field count or column slot,
@@ -291,8 +291,8 @@ def _parse_lines(
     The splitting of a line stays in this loop (not in a helper): as helpers, numba's code for
     it ran 4-15 % slower.
     """
-    n = buf.shape[0]
-    nsel = cols.shape[0]
+    n = len(buf)
+    nsel = len(cols)
     fs = np.zeros(nsel, dtype=np.int64)
     fe = np.zeros(nsel, dtype=np.int64)
     nrow = 0
@@ -732,13 +732,18 @@ def _parse_data(data: bytes, lay: _Layout):
     bad = np.empty((nlines, 5), dtype=np.int64)
     counts = np.zeros(5, dtype=np.int64)
     delim = 0 if lay.delim is None else ord(lay.delim)
+    cols = lay.cols
+    if running_python():
+        # as plain Python the kernel indexes bytes and a list about twice as fast as arrays;
+        # their items are the same ints, so are its answers
+        buf, cols = bytes(data), cols.tolist()
     _parse_lines(
         buf,
         lay.start,
         lay.line0,
         delim,
         lay.ncols,
-        lay.cols,
+        cols,
         lay.decimal_comma,
         vals,
         row_line,
