@@ -41,7 +41,6 @@ import ctypes
 import errno
 import os
 import re
-import secrets
 import signal
 import stat
 import sys
@@ -650,7 +649,8 @@ def atomic_output(
     stale = tuple(e for e in stale_sidecars if e not in sidecars)
     final = check_output_path(path, overwrite=overwrite, sidecars=sidecars)
     remove_stale_temporaries(final.parent)
-    target = AtomicTarget(final, secrets.token_hex(_TOKEN_HEX // 2), sidecars)
+    # (os.urandom is what secrets.token_hex uses; importing secrets costs hashlib and hmac)
+    target = AtomicTarget(final, os.urandom(_TOKEN_HEX // 2).hex(), sidecars)
     try:
         yield target
     except BaseException as exc:
