@@ -128,10 +128,12 @@ def test_compile_estimate_counts_the_engine_not_only_what_is_imported(tmp_path):
 def test_tiny_dem_run_imports_no_module_of_steps_it_skips(tmp_path, monkeypatch):
     """meuse.csv (155 points, a .prj) -> DEM: no trimming, contours or derived rasters asked,
     so their modules (and decimal, which contours needs) are not imported; nor pyproj once the
-    .prj's facts are in the cache (tinbuild.crs_cache): the first run with it finds them."""
+    .prj's facts are in the cache (tinbuild.crs_cache): the first run with it finds them; nor
+    the LAS reader and lazrs (a text input), nor secrets (hashlib, hmac)."""
     monkeypatch.setenv("TINBUILD_CACHE_DIR", str(tmp_path / "crs-cache"))
     mods = ("tinbuild.trim", "tinbuild.contours", "tinbuild.derived", "tinbuild.attributes",
-            "decimal", "tinbuild.rasterize", "pyproj")  # fmt: skip
+            "decimal", "tinbuild.rasterize", "pyproj", "tinbuild.io.lidar", "lazrs", "laspy",
+            "secrets")  # fmt: skip
     args = [MEUSE, "-o", "dem.tif", "--res", "40", "-q", "--overwrite"]
     assert _loaded(tmp_path, args, mods) == ["LOADED tinbuild.rasterize,pyproj"]
     first = (tmp_path / "dem.tif").read_bytes()

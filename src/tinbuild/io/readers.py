@@ -21,7 +21,6 @@ from tinbuild import crs as crsmod
 from tinbuild.errors import CRSError, InputError
 from tinbuild.formats import INPUT_EXTENSIONS as _EXTENSIONS
 from tinbuild.formats import INPUT_FORMATS
-from tinbuild.io.lidar import read_las
 from tinbuild.io.points import FilePoints
 from tinbuild.io.text import read_text
 from tinbuild.io.vector_in import read_vector
@@ -81,6 +80,14 @@ def _check_readable(path: str) -> None:
         raise InputError(f"{path}: is a directory, not a file")
     if not os.access(path, os.R_OK):
         raise InputError(f"{path}: cannot read the file (permission denied)")
+
+
+def read_las(*args, **kwargs) -> FilePoints:
+    """:func:`tinbuild.io.lidar.read_las`, imported on first use: a text input needs neither
+    that module nor lazrs (3-4 ms of a tiny job)."""
+    from tinbuild.io.lidar import read_las as read
+
+    return read(*args, **kwargs)
 
 
 def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, layer=None,
