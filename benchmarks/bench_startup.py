@@ -11,7 +11,9 @@ from tinbuild's DEM). Prints markdown tables with the ratios; run it on a quiet 
 The second table splits the tiny job's process (under -X importtime, the numba dispatchers'
 first calls timed): numba's share (its import and registries, the kernels decorated and loaded
 from the cache), what a plain path without numba would keep, of it the interpreter with
-numpy, rasterio, pyproj and click, and the rest: tinbuild's own modules and work.
+numpy, rasterio and click (what the job imports once its .prj's CRS facts are cached), and the
+rest: tinbuild's own modules and work. tinbuild's cache of CRS facts (TINBUILD_CACHE_DIR) is a
+folder of the benchmark's temporary folder.
 """
 
 from __future__ import annotations
@@ -32,10 +34,17 @@ MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")
 IMPORTS = ("numpy", "numba", "rasterio", "pyproj", "fiona", "pyogrio", "scipy.linalg")
 
 
+#: tinbuild's cache of CRS facts (tinbuild.crs_cache) for the runs here: a folder of the run's
+#: temporary folder (set by main), filled by the first run with a .prj as a user's would be.
+CRS_CACHE: list = []
+
+
 def environment(cache: str | None = None) -> dict:
     env = dict(os.environ, PYTHONPATH=os.path.join(REPO, "src"))
     env.pop("PYTHONDONTWRITEBYTECODE", None)  # an installed package has its .pyc files
     env.pop("NUMBA_DEBUG_CACHE", None)
+    if CRS_CACHE:
+        env["TINBUILD_CACHE_DIR"] = CRS_CACHE[0]
     if cache is not None:
         env["NUMBA_CACHE_DIR"] = cache
     return env
@@ -104,11 +113,20 @@ def gdal_grid(csv: str, like: str, out: str, folder: str) -> list[str]:
 
 
 def tiny(tmp: str, repeat: int) -> list[tuple]:
+    """The tiny job warm (its .prj's CRS facts cached by the warm-up run: no pyproj), and its
+    first run with a .prj never seen (an empty CRS cache before each run: pyproj answers)."""
     dem = os.path.join(tmp, "tiny.tif")
-    ours = best(tinbuild(MEUSE, "-o", dem, "--res", "40", "--overwrite"), repeat)
+    command = tinbuild(MEUSE, "-o", dem, "--res", "40", "--overwrite")
+    ours = best(command, repeat)
     peer = best(gdal_grid(MEUSE, dem, os.path.join(tmp, "gg.tif"), tmp), repeat)
+    first = []
+    for _ in range(repeat):
+        shutil.rmtree(CRS_CACHE[0], ignore_errors=True)
+        first.append(timed(command))
     return [("tiny job: meuse.csv (155 points) -> 40 m DEM, warm, best of "
-             f"{repeat}", ours, "gdal_grid -a linear", peer)]  # fmt: skip
+             f"{repeat}", ours, "gdal_grid -a linear", peer),
+            ("the same, its .prj not in the CRS cache (pyproj)", fastest(first),
+             "gdal_grid -a linear", peer)]  # fmt: skip
 
 
 #: The tiny job in a child process under -X importtime, with numba's Dispatcher._compile_for_args
@@ -192,11 +210,11 @@ def split(tmp: str, repeat: int) -> list[tuple]:
         line = [ln for ln in proc.stdout.splitlines() if ln.startswith("DISPATCH")][-1]
         runs.append((wall, numba_seconds(proc.stderr) + float(line.split()[1])))
     wall, numba = min(runs[1:])
-    libs = best([sys.executable, "-c", "import numpy, rasterio, rasterio.crs, pyproj, click"],
+    libs = best([sys.executable, "-c", "import numpy, rasterio, rasterio.crs, click"],
                 repeat)[0]  # fmt: skip
     return [("tiny job (under -X importtime)", wall), ("numba's share: import, registries, "
             "kernels loaded", numba), ("without numba's share", wall - numba),
-            ("python + numpy, rasterio, pyproj, click", libs),
+            ("python + numpy, rasterio, click", libs),
             ("tinbuild's own modules and work", wall - numba - libs)]  # fmt: skip
 
 
@@ -274,6 +292,7 @@ def main() -> None:
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-cache rows")
     opts = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as tmp:
+        CRS_CACHE[:] = [os.path.join(tmp, "crs-cache")]
         parts = split(tmp, opts.repeat)
         rows = tiny(tmp, opts.repeat)
         if opts.batch:
