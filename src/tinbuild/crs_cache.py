@@ -17,6 +17,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import threading
 import zlib
 
 #: bumped whenever the facts :func:`tinbuild.crs.crs_facts` computes change in meaning
@@ -89,7 +90,7 @@ def store(text: str, facts: dict) -> None:
     path = _path(text)
     if path is None:
         return
-    tmp = f"{path}.{os.getpid()}.tmp"
+    tmp = f"{path}.{os.getpid()}-{threading.get_ident()}.tmp"  # (tiles' threads, processes)
     try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
         with open(tmp, "w", encoding="utf-8") as fh:
