@@ -181,3 +181,24 @@ def test_an_unwritable_cache_folder_is_no_error(tmp_path, monkeypatch, cli):
     assert sorted(os.listdir(tmp_path)) == ["a-file", "d.tif", "m.csv", "m.prj"]
     monkeypatch.setenv("TINBUILD_CACHE_DIR", "")  # off
     assert crs_cache.folder() is None and isinstance(parse_known_crs(prj), KnownCRS)
+
+
+def test_the_dem_s_crs_string_is_gdal_s_and_kept_on_disk(cache):
+    from rasterio.crs import CRS as RioCRS
+
+    from tinbuild.io import raster_out
+
+    rio = RioCRS.from_wkt(CRS.from_epsg(32631).to_wkt())
+    raster_out._CRS_STRINGS.clear()
+    assert raster_out._crs_string(rio) == rio.to_string() == "EPSG:32631"
+    (entry,) = glob.glob(str(cache / "gdal-*.json"))
+    data = json.load(open(entry))
+    data["facts"]["string"] = "KEPT"
+    json.dump(data, open(entry, "w"))
+    raster_out._CRS_STRINGS.clear()
+    assert raster_out._crs_string(rio) == "KEPT"  # a later process reads it from the disk
+    data["stamp"] += "|another GDAL"
+    json.dump(data, open(entry, "w"))
+    raster_out._CRS_STRINGS.clear()
+    assert raster_out._crs_string(rio) == "EPSG:32631"
+    raster_out._CRS_STRINGS.clear()

@@ -510,8 +510,26 @@ def _crs_string(crs) -> str | None:
     if key not in _CRS_STRINGS:
         if len(_CRS_STRINGS) > 64:
             _CRS_STRINGS.clear()
-        _CRS_STRINGS[key] = crs.to_string()
+        _CRS_STRINGS[key] = _gdal_crs_string(crs, key)
     return _CRS_STRINGS[key]
+
+
+def _gdal_crs_string(crs, wkt: str) -> str:
+    """``crs.to_string()``, kept on disk by its WKT with the CRS facts (:mod:`tinbuild.crs_cache`,
+    stamped with rasterio's and GDAL's versions and PROJ database): GDAL's search of the
+    database takes 5-12 ms of every small DEM."""
+    import rasterio
+
+    from tinbuild import crs_cache
+
+    proj_db = os.path.join(os.path.dirname(rasterio.__file__), "proj_data", "proj.db")
+    extra = f"|{rasterio.__version__}|{rasterio.__gdal_version__}|{crs_cache.file_stamp(proj_db)}"
+    known = crs_cache.load(wkt, "gdal", extra)
+    if known is not None and isinstance(known.get("string"), str):
+        return known["string"]
+    text = crs.to_string()
+    crs_cache.store(wkt, {"string": text}, "gdal", extra)
+    return text
 
 
 def write_windows(path, source, *, driver=None, creation_options=None, overviews=False,
