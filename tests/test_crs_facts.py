@@ -163,6 +163,9 @@ def test_the_cache_answers_and_a_stale_or_corrupt_entry_is_not_used(tmp_path, ca
     json.dump(data, open(entry, "w"))
     assert crs_label(parse_known_crs(text)) == "EPSG:32631 (WGS 84 / UTM zone 31N)"
     assert json.load(open(entry))["stamp"] == crs_cache.stamp()
+    wrong = dict(data, stamp=crs_cache.stamp(), facts=dict(data["facts"], box="x"))
+    json.dump(wrong, open(entry, "w"))  # facts of the wrong shape: not used either
+    assert crs_label(parse_known_crs(text)) == "EPSG:32631 (WGS 84 / UTM zone 31N)"
     for bad in ("{not json", '{"text": 1}', "[]", ""):
         with open(entry, "w") as fh:
             fh.write(bad)

@@ -193,6 +193,8 @@ class KnownCRS:
         return getattr(self.crs, attr)
 
     def __eq__(self, other):
+        if other is None:
+            return False
         if isinstance(other, KnownCRS):
             return self.srs == other.srs or self.crs == other.crs
         return self.crs == other
@@ -276,6 +278,22 @@ def crs_facts(crs: CRS) -> dict | None:
     }
 
 
+_FACT_TYPES = {"label": str, "name": str, "epsg": (int, type(None)), "wkt": str,
+               "geographic": bool, "projected": bool, "unit": list,
+               "area": (list, type(None)), "box": (list, type(None))}  # fmt: skip
+
+
+def _usable_facts(facts: dict) -> bool:
+    """Whether facts read from the disk have every key :class:`KnownCRS` reads, of its type
+    (an entry edited or damaged by hand is not used)."""
+    if facts.keys() != _FACT_TYPES.keys():
+        return False
+    if not all(isinstance(facts[k], t) for k, t in _FACT_TYPES.items()):
+        return False
+    sizes = (("unit", 2), ("area", 4), ("box", 4))
+    return all(facts[k] is None or len(facts[k]) == n for k, n in sizes)
+
+
 def parse_known_crs(text: str, what: str = opt("crs")):
     """:func:`parse_crs` of a definition read from a file (a ``.prj`` sidecar), as a
     :class:`KnownCRS` whose facts the disk cache (:mod:`tinbuild.crs_cache`) keeps for the
@@ -285,7 +303,7 @@ def parse_known_crs(text: str, what: str = opt("crs")):
 
     key = text.strip()
     facts = crs_cache.load(key) if key else None
-    if facts is not None:
+    if facts is not None and _usable_facts(facts):
         return KnownCRS(key, facts)
     crs = parse_crs(text, what)
     facts = crs_facts(crs)
