@@ -205,3 +205,16 @@ def test_the_dem_s_crs_string_is_gdal_s_and_kept_on_disk(cache):
     raster_out._CRS_STRINGS.clear()
     assert raster_out._crs_string(rio) == "EPSG:32631"
     raster_out._CRS_STRINGS.clear()
+
+
+def test_a_geographic_prj_inside_its_area_is_read_from_the_facts(tmp_path, cache):
+    """Degrees in ETRS89 (EPSG:4258) inside Europe: the cached run decides the area of use
+    itself, warns about degrees with the same words, and never builds pyproj's CRS."""
+    rng = np.random.default_rng(3)
+    xy = np.column_stack([rng.uniform(5.0, 6.0, 30), rng.uniform(51.0, 52.0, 30)])
+    path = _points(tmp_path, "g", xy, crs_to_esri_wkt(CRS.from_epsg(4258)))
+    first, second = read_points([path]), read_points([path])
+    assert second.crs._crs is None
+    assert second.warnings == first.warnings
+    assert [w for w in second.warnings if "look like degrees" in w] != []
+    assert not [w for w in second.warnings if "area of use" in w]
