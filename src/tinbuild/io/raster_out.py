@@ -300,14 +300,24 @@ class _Now:
         return False
 
     def submit(self, fn, *args):
-        from concurrent.futures import Future
+        return _Done(fn, args)
 
-        future = Future()
+
+class _Done:
+    """A call made at once, as :meth:`_Now.submit` returns it: ``result()`` gives its value or
+    raises its error, as a finished Future does (without importing concurrent.futures)."""
+
+    def __init__(self, fn, args):
+        self.value = self.error = None
         try:
-            future.set_result(fn(*args))
+            self.value = fn(*args)
         except Exception as exc:  # raised by result(), as from the writer thread
-            future.set_exception(exc)
-        return future
+            self.error = exc
+
+    def result(self):
+        if self.error is not None:
+            raise self.error
+        return self.value
 
 
 def _write_all(datasets, source, max_cells, progress, info, want_range):
@@ -316,8 +326,6 @@ def _write_all(datasets, source, max_cells, progress, info, want_range):
     One writer thread: while GDAL compresses and writes window i (rasterio releases the GIL),
     the numba kernel (nogil) computes window i + 1. At most two windows are held at a time.
     """
-    from concurrent.futures import ThreadPoolExecutor, wait
-
     from rasterio.windows import Window
 
     t_w = [0.0]
@@ -335,7 +343,12 @@ def _write_all(datasets, source, max_cells, progress, info, want_range):
     block = datasets[0].block_shapes[0]
     windows = source.windows(block, max_cells, want_range=want_range)
     one = len(list(itertools.islice(iter_windows(source.grid, max_cells, block), 2))) == 1
-    pool = _Now() if one else ThreadPoolExecutor(1, thread_name_prefix="tinbuild-dem-write")
+    if one:
+        pool = _Now()
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(1, thread_name_prefix="tinbuild-dem-write")
     with pool:
         try:
             for win, arrays, cells, seconds in windows:
@@ -355,8 +368,10 @@ def _write_all(datasets, source, max_cells, progress, info, want_range):
                 if progress is not None:
                     progress(done, total)
         finally:
-            if pending is not None:
+            if pending is not None and not isinstance(pending, _Done):
                 # an error or an interrupt: let the write in flight finish before the file closes
+                from concurrent.futures import wait
+
                 wait([pending])
     info["window_shape"] = source.window_shape
     info["seconds"]["gdal_write"] += t_w[0]
