@@ -218,3 +218,12 @@ def test_a_geographic_prj_inside_its_area_is_read_from_the_facts(tmp_path, cache
     assert second.warnings == first.warnings
     assert [w for w in second.warnings if "look like degrees" in w] != []
     assert not [w for w in second.warnings if "area of use" in w]
+
+
+def test_without_a_home_the_cache_is_off_not_a_tilde_folder(monkeypatch):
+    monkeypatch.delenv("TINBUILD_CACHE_DIR", raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setattr(os.path, "expanduser", lambda p: p)  # as with no HOME and no passwd
+    assert crs_cache.folder() is None
+    monkeypatch.setenv("XDG_CACHE_HOME", "/somewhere")
+    assert crs_cache.folder() == os.path.join("/somewhere", "tinbuild")

@@ -34,7 +34,12 @@ def folder() -> str | None:
     explicit = os.environ.get("TINBUILD_CACHE_DIR")
     if explicit is not None:
         return explicit or None
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        home = os.path.expanduser("~")
+        if home.startswith("~"):  # no home to find: no cache, not a "~" folder in the cwd
+            return None
+        base = os.path.join(home, ".cache")
     return os.path.join(base, "tinbuild")
 
 
