@@ -140,3 +140,22 @@ def test_tiny_dem_run_imports_no_module_of_steps_it_skips(tmp_path, monkeypatch)
     first = (tmp_path / "dem.tif").read_bytes()
     assert _loaded(tmp_path, args, mods) == ["LOADED tinbuild.rasterize"]
     assert (tmp_path / "dem.tif").read_bytes() == first
+
+
+def test_a_crs_option_seen_before_needs_no_pyproj(tmp_path, monkeypatch):
+    """--crs EPSG:28992 on a CSV without .prj: the first run asks pyproj and keeps the facts
+    (tinbuild.crs_cache); the second writes the same DEM without importing pyproj."""
+    monkeypatch.setenv("TINBUILD_CACHE_DIR", str(tmp_path / "crs-cache"))
+    import shutil
+
+    csv = tmp_path / "pts.csv"
+    shutil.copy(MEUSE, csv)  # (not its .prj)
+    args = [str(csv), "--crs", "EPSG:28992", "-o", "dem.tif", "--res", "40", "-q", "--overwrite"]
+    assert _loaded(tmp_path, args, ("pyproj",)) == ["LOADED pyproj"]
+    first = (tmp_path / "dem.tif").read_bytes()
+    assert _loaded(tmp_path, args, ("pyproj",)) == ["LOADED "]
+    assert (tmp_path / "dem.tif").read_bytes() == first
+    import rasterio
+
+    with rasterio.open(tmp_path / "dem.tif") as ds:
+        assert ds.crs.to_epsg() == 28992

@@ -30,6 +30,7 @@ __all__ = [
     "horizontal_crs",
     "horizontal_unit",
     "KnownCRS",
+    "cached_crs",
     "looks_like_degrees",
     "parse_crs",
     "parse_known_crs",
@@ -294,23 +295,30 @@ def _usable_facts(facts: dict) -> bool:
     return all(facts[k] is None or len(facts[k]) == n for k, n in sizes)
 
 
-def parse_known_crs(text: str, what: str = opt("crs")):
-    """:func:`parse_crs` of a definition read from a file (a ``.prj`` sidecar), as a
-    :class:`KnownCRS` whose facts the disk cache (:mod:`tinbuild.crs_cache`) keeps for the
-    next run: that run finds them there and needs pyproj only if it asks more of the CRS. A
-    compound CRS is pyproj's CRS itself."""
+def cached_crs(text: str, crs=None):
+    """The :class:`KnownCRS` of the definition ``text`` from the disk cache
+    (:mod:`tinbuild.crs_cache`), or None when it is not there. Given pyproj's ``crs`` of the
+    text: one whose facts are found now and kept for the next run (``crs`` itself when it is
+    compound)."""
     from tinbuild import crs_cache
 
     key = text.strip()
-    facts = crs_cache.load(key) if key else None
-    if facts is not None and _usable_facts(facts):
-        return KnownCRS(key, facts)
-    crs = parse_crs(text, what)
+    if crs is None:
+        facts = crs_cache.load(key) if key else None
+        return KnownCRS(key, facts) if facts is not None and _usable_facts(facts) else None
     facts = crs_facts(crs)
     if facts is None:
         return crs
     crs_cache.store(key, facts)
     return KnownCRS(key, facts, crs)
+
+
+def parse_known_crs(text: str, what: str = opt("crs")):
+    """:func:`parse_crs` of a definition read from a file (a ``.prj`` sidecar), as a
+    :class:`KnownCRS` whose facts the disk cache keeps (:func:`cached_crs`): a later run finds
+    them there and needs pyproj only if it asks more of the CRS."""
+    known = cached_crs(text)
+    return known if known is not None else cached_crs(text, parse_crs(text, what))
 
 
 def parse_crs(value, what: str = opt("crs")) -> CRS:

@@ -484,16 +484,24 @@ def check_folder(path: str) -> None:
 
 
 def _parse_crs(value, name: str):
+    """pyproj's CRS of ``crs`` / ``to_crs``; a text's facts kept on disk (``tinbuild.crs.
+    cached_crs``: a later run with the same ``--crs`` needs no pyproj for them)."""
     if value is None:
         return None
+    from tinbuild.crs import cached_crs
+
+    known = cached_crs(value) if isinstance(value, str) else None
+    if known is not None:
+        return known
     import pyproj
 
     if isinstance(value, pyproj.CRS):
         return value
     try:
-        return pyproj.CRS.from_user_input(value)
+        crs = pyproj.CRS.from_user_input(value)
     except pyproj.exceptions.CRSError as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise ParameterError(
             name, f"{value!r} is not a CRS that pyproj understands ({reason})"
         ) from None
+    return cached_crs(value, crs) if isinstance(value, str) else crs
