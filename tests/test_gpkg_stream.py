@@ -111,3 +111,23 @@ def test_geopackage_writer_memory_does_not_grow_with_the_table(tmp_path, monkeyp
     size = os.path.getsize(out)
     assert size > 200 << 20
     assert peak["bytes"] < 0.5 * size, (peak["bytes"] >> 20, size >> 20)
+
+
+def test_geometry_blobs_are_the_blobs_the_writer_stores(tmp_path, tin):
+    """gpkg.geometry_blobs called _write_blob without the points' bytes (a TypeError as
+    Python, a typing error compiled); its blobs are those of the triangles layer."""
+    path = tmp_path / "t.gpkg"
+    write_tin(path, tin, crs="EPSG:32631")
+    con = sqlite3.connect(path)
+    try:
+        (srs_id,) = con.execute(
+            "SELECT srs_id FROM gpkg_geometry_columns WHERE table_name = 'triangles'"
+        ).fetchone()
+        stored = [bytes(g) for (g,) in con.execute("SELECT geom FROM triangles ORDER BY fid")]
+    finally:
+        con.close()
+    points = np.ascontiguousarray(tin.points, dtype=np.float64)
+    blobs = gpkg.geometry_blobs(points, tin.triangles, polygon=True, has_z=True, srs_id=srs_id)
+    assert blobs.shape[0] == len(stored) == len(tin.triangles)
+    assert [bytes(b) for b in blobs[:50]] == stored[:50]
+    assert [bytes(b) for b in blobs[-50:]] == stored[-50:]

@@ -61,7 +61,7 @@ def _put_u32_le(row, at, v):
         row[at + k] = (v >> (8 * k)) & 0xFF
 
 
-@jit
+@jit_inline
 def _put_f64(row, at, v, scratch, scratch_bytes):
     scratch[0] = v
     for k in range(8):
@@ -124,9 +124,8 @@ def _fill_blobs(
 ):
     """The blob of each feature (see :func:`_write_blob`) into out (N, L) uint8."""
     for i in range(vertex_ids.shape[0]):
-        _write_blob(
-            out[i], 0, points, vertex_ids[i], polygon, dim, envelope, srs_id, scratch, scratch_bytes
-        )
+        _write_blob(out[i], 0, points, point_bytes, vertex_ids[i], polygon, dim, envelope,
+                    srs_id, scratch, scratch_bytes)  # fmt: skip
 
 
 def _blob_size(k: int, polygon: bool, dim: int) -> int:
@@ -169,7 +168,7 @@ def geometry_blobs(points, vertex_ids, *, polygon: bool, has_z: bool, srs_id: in
 # SQLite records and pages
 
 
-@jit
+@jit_inline
 def _varint_len(v):
     n = 1
     while n < 9 and v >= (np.int64(1) << np.int64(7 * n)):
@@ -197,7 +196,7 @@ def _put_varint(page, at, v):
     return n
 
 
-@jit
+@jit_inline
 def _int_serial(v):
     """SQLite's serial type for the integer v and its byte count."""
     if v == 0:
