@@ -52,7 +52,7 @@ FLIP_ERRBOUND_A = 12.0 * EPS
 # --- error-free transformations -------------------------------------------------------------
 
 
-@jit_inline
+@jit
 def two_sum(a, b):
     """x + y == a + b exactly, x = fl(a + b)."""
     x = a + b
@@ -63,7 +63,7 @@ def two_sum(a, b):
     return x, ar + br
 
 
-@jit_inline
+@jit
 def two_diff(a, b):
     """x + y == a - b exactly, x = fl(a - b)."""
     x = a - b
@@ -74,7 +74,7 @@ def two_diff(a, b):
     return x, ar + br
 
 
-@jit_inline
+@jit
 def fast_two_sum(a, b):
     """x + y == a + b exactly; requires |a| >= |b| (or a == 0)."""
     x = a + b
@@ -91,7 +91,7 @@ def split(a):
     return hi, a - hi
 
 
-@jit_inline
+@jit
 def two_product(a, b):
     """x + y == a * b exactly, x = fl(a * b) (Dekker's product with Veltkamp's split)."""
     x = a * b
@@ -461,19 +461,19 @@ def flip_s(x1, y1, x2, y2, x3, y3, x4, y4):
     return -incircle_exact(x1, y1, x2, y2, x3, y3, x4, y4)
 
 
-@jit_inline
+@jit
 def _exact_diff(a, b):
     x, y = two_diff(a, b)
     return x, y == 0.0
 
 
-@jit_inline
+@jit
 def _exact_product(a, b):
     x, y = two_product(a, b)
     return x, y == 0.0
 
 
-@jit_inline
+@jit
 def _exact_sum(a, b):
     x, y = two_sum(a, b)
     return x, y == 0.0
