@@ -61,7 +61,7 @@ def _put_u32_le(row, at, v):
         row[at + k] = (v >> (8 * k)) & 0xFF
 
 
-@jit_inline
+@jit
 def _put_f64(row, at, v, scratch, scratch_bytes):
     scratch[0] = v
     for k in range(8):
@@ -168,7 +168,7 @@ def geometry_blobs(points, vertex_ids, *, polygon: bool, has_z: bool, srs_id: in
 # SQLite records and pages
 
 
-@jit_inline
+@jit
 def _varint_len(v):
     n = 1
     while n < 9 and v >= (np.int64(1) << np.int64(7 * n)):
@@ -196,7 +196,7 @@ def _put_varint(page, at, v):
     return n
 
 
-@jit_inline
+@jit
 def _int_serial(v):
     """SQLite's serial type for the integer v and its byte count."""
     if v == 0:
