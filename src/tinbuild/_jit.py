@@ -328,23 +328,25 @@ def in_parallel(fn, tasks, workers: int | None = None) -> list:
 #: not collected as one).
 NOTICE = 25
 
-#: Rough cold-compile seconds (CPU) of each module's kernels on the 2-core project machine. The
-#: quick start (a text file to a GeoPackage, 155 points) measured 47 s of CPU in a fresh venv on
-#: 2026-12-17; its modules here add up to about 40 s. The notice adds those of the modules that
-#: have nothing cached: the engine's (always needed, imported for the estimate) and the others
-#: already imported.
+#: Rough cold-compile seconds (CPU) of each module's kernels on the 2-core project machine:
+#: their own compile time in ``benchmarks/bench_compile.py`` (a 20,000-point CSV -> TIN .gpkg,
+#: then its DEM; loaded machine, 2026-12-17), rounded; the modules that job does not use keep
+#: older estimates. That job's modules add up to about 55 s (it measured 55-66 s of CPU); its
+#: notice says about 40 s: it adds those of the modules that have nothing cached, the engine's
+#: (always needed, imported for the estimate) and the others already imported (the reader's;
+#: the writers' and the zipper's come later).
 COMPILE_SECONDS = {
-    "tinbuild.io.text": 5.0,
-    "tinbuild.kernels.sort": 4.0,
-    "tinbuild.kernels.predicates": 10.0,
+    "tinbuild.io.text": 6.0,
+    "tinbuild.kernels.sort": 8.0,
+    "tinbuild.kernels.predicates": 9.0,
     "tinbuild.kernels.flips": 5.0,
-    "tinbuild.kernels.sweep": 7.0,
-    "tinbuild.kernels.ties": 2.0,
-    "tinbuild.kernels.raster": 6.0,
-    "tinbuild.io.gpkg": 7.0,
+    "tinbuild.kernels.sweep": 9.0,
+    "tinbuild.kernels.ties": 4.0,
+    "tinbuild.kernels.raster": 10.0,
+    "tinbuild.io.gpkg": 6.0,
     "tinbuild.io.shapefile": 3.0,
     "tinbuild.io.numtext": 3.0,
-    "tinbuild.kernels.merge": 7.0,
+    "tinbuild.kernels.merge": 6.0,
     "tinbuild.kernels.strips": 3.0,
     "tinbuild.kernels.constrain": 14.0,
     "tinbuild.kernels.contours": 5.0,
