@@ -124,9 +124,8 @@ def _fill_blobs(
 ):
     """The blob of each feature (see :func:`_write_blob`) into out (N, L) uint8."""
     for i in range(vertex_ids.shape[0]):
-        _write_blob(
-            out[i], 0, points, vertex_ids[i], polygon, dim, envelope, srs_id, scratch, scratch_bytes
-        )
+        _write_blob(out[i], 0, points, point_bytes, vertex_ids[i], polygon, dim, envelope,
+                    srs_id, scratch, scratch_bytes)  # fmt: skip
 
 
 def _blob_size(k: int, polygon: bool, dim: int) -> int:
