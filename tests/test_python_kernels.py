@@ -126,6 +126,43 @@ def test_random_grids_same_tin_as_python_and_compiled(rows, scale, offset, dupli
     _assert_same_or_refused(compiled, python)
 
 
+@pytest.mark.parametrize("offset", [0.0, 4.5e5])
+@pytest.mark.parametrize("trimmed", [False, True])
+def test_dem_cells_same_as_python_and_compiled_with_centres_on_edges(offset, trimmed):
+    """The raster kernels as Python (their inputs as Python numbers, one band) and compiled
+    (bands in threads): the same cells, owners and counters, window by window. The points lie
+    on the lattice of the cell centres, so centres fall exactly on vertices and edges (the tie
+    rule); a trimmed region has boundary edges inside the grid (pass 2)."""
+    from affine import Affine
+
+    from tinbuild.grid import GridSpec, GridWindow
+    from tinbuild.rasterize import Rasterizer
+
+    rng = np.random.default_rng(11)
+    pts = np.column_stack([rng.integers(0, 30, size=(300, 2)) + offset, rng.normal(size=300)])
+    tin = triangulate(pts)
+    keep = rng.random(len(tin.triangles)) < 0.8 if trimmed else None
+    grid = GridSpec(Affine(0.5, 0.0, offset - 0.25, 0.0, -0.5, offset + 30.25), 62, 61)
+
+    def render():
+        r = Rasterizer(tin, grid, keep=keep, window_shape=(20, 25))
+        out = {}
+        for row in range(0, 61, 20):
+            for col in range(0, 62, 25):
+                win = GridWindow(row, col, min(20, 61 - row), min(25, 62 - col))
+                values, owner, status = r.render(win, dtype="float64")
+                out[f"{row},{col}"] = values
+                out[f"{row},{col} owner"] = owner
+                out[f"{row},{col} status"] = status
+        return out
+
+    compiled, python = _both(render)
+    _assert_same(compiled, python)
+    assert sum(v["cells_in_triangles"] for k, v in python.items() if "status" in k) > 1000
+    if trimmed:
+        assert sum(v["cells_on_boundary"] for k, v in python.items() if "status" in k) > 0
+
+
 # --- whole jobs: every output kind ---------------------------------------------------------
 
 

@@ -37,9 +37,11 @@ kept region is claimed exactly once, and no centre outside it is claimed.
 Kernels never raise on data: they return counters (``status``) that the Python layer checks.
 """
 
+import math
+
 import numpy as np
 
-from tinbuild._jit import in_parallel, jit, threads
+from tinbuild._jit import in_parallel, jit, running_python, threads
 from tinbuild.kernels.predicates import orient2d
 
 #: Triangles per thread below which :func:`prepare_triangles` runs in one call.
@@ -128,7 +130,7 @@ def first_col_ge(x, a, xoff, ncols):
         est = -1.0
     if est > ncols:
         est = float(ncols)
-    c = int(np.ceil(est))
+    c = int(math.ceil(est))
     if c < 0:
         c = 0
     while c > 0 and _xc(c - 1, a, xoff) >= x:
@@ -146,7 +148,7 @@ def last_col_le(x, a, xoff, ncols):
         est = -1.0
     if est > ncols:
         est = float(ncols)
-    c = int(np.floor(est))
+    c = int(math.floor(est))
     if c > ncols - 1:
         c = ncols - 1
     while c < ncols - 1 and _xc(c + 1, a, xoff) <= x:
@@ -164,7 +166,7 @@ def first_row_le(y, e, yoff, nrows):
         est = -1.0
     if est > nrows:
         est = float(nrows)
-    r = int(np.ceil(est))
+    r = int(math.ceil(est))
     if r < 0:
         r = 0
     while r > 0 and _yc(r - 1, e, yoff) <= y:
@@ -182,7 +184,7 @@ def last_row_ge(y, e, yoff, nrows):
         est = -1.0
     if est > nrows:
         est = float(nrows)
-    r = int(np.floor(est))
+    r = int(math.floor(est))
     if r > nrows - 1:
         r = nrows - 1
     while r < nrows - 1 and _yc(r + 1, e, yoff) >= y:
@@ -190,6 +192,16 @@ def last_row_ge(y, e, yoff, nrows):
     while r >= 0 and _yc(r, e, yoff) < y:
         r -= 1
     return r
+
+
+def _python_numbers(*arrays):
+    """The arrays a kernel only reads, for a run as plain Python: object arrays of the same
+    numbers as Python floats and ints (the same values, so the same bits; plain Python does
+    arithmetic on its own numbers several times faster than on numpy's scalars). Compiled: the
+    arrays themselves."""
+    if not running_python():
+        return arrays
+    return tuple(np.asarray(a).astype(object) for a in arrays)
 
 
 def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols):
@@ -212,6 +224,7 @@ def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols
     rot = np.zeros(k, dtype=np.int8)
     parts = max(1, min(threads(), k // PREPARE_CHUNK))
     cuts = [k * i // parts for i in range(parts + 1)]
+    points, triangles, tri_ids = _python_numbers(points, triangles, tri_ids)
     in_parallel(
         _prepare_range,
         [
@@ -248,9 +261,9 @@ def _prepare_range(
         ranges[j, 2] = 1
         ranges[j, 3] = 0
         if not (
-            np.isfinite(x0) and np.isfinite(y0) and np.isfinite(z0)
-            and np.isfinite(x1) and np.isfinite(y1) and np.isfinite(z1)
-            and np.isfinite(x2) and np.isfinite(y2) and np.isfinite(z2)
+            math.isfinite(x0) and math.isfinite(y0) and math.isfinite(z0)
+            and math.isfinite(x1) and math.isfinite(y1) and math.isfinite(z1)
+            and math.isfinite(x2) and math.isfinite(y2) and math.isfinite(z2)
         ):  # fmt: skip
             flags[j] = 2
             continue
@@ -267,7 +280,7 @@ def _prepare_range(
         if det != 0.0:
             grad[j, 0] = (d1z * d2y - d2z * d1y) / det
             grad[j, 1] = (d1x * d2z - d2x * d1z) / det
-            if not (np.isfinite(grad[j, 0]) and np.isfinite(grad[j, 1])):
+            if not (math.isfinite(grad[j, 0]) and math.isfinite(grad[j, 1])):
                 flags[j] = 3
         ranges[j, 0] = first_row_le(max(y0, y1, y2), e, yoff, nrows)
         ranges[j, 1] = last_row_ge(min(y0, y1, y2), e, yoff, nrows)
@@ -418,7 +431,7 @@ def _band_pass1(
         t = tri_ids[j]
         gx = grad[j, 0]
         gy = grad[j, 1]
-        if not (np.isfinite(gx) and np.isfinite(gy)):
+        if not (math.isfinite(gx) and math.isfinite(gy)):
             continue
         r = rot[j]
         i0 = triangles[t, r]
@@ -568,7 +581,7 @@ def _band_pass2(
         t = edges[j, 0]
         side = edges[j, 1]
         gx, gy = _gradient(points, triangles, t)
-        if not (np.isfinite(gx) and np.isfinite(gy)):
+        if not (math.isfinite(gx) and math.isfinite(gy)):
             continue
         i0 = canonical_vertices(points, triangles, t)[0]
         iu = triangles[t, side]
@@ -621,11 +634,19 @@ def rasterize_window(
     (STATUS_LEN,) int64.
     """
     h = out.shape[0]
-    nb = max(1, min(nbands, h))
+    python = running_python()  # the bands run one after the other: one band, the same cells
+    nb = 1 if python else max(1, min(nbands, h))
     band = (h + nb - 1) // nb
     st = np.zeros((nb, STATUS_LEN), dtype=np.int64)
     toff, titems = _band_items(tri_ranges, win_tris, row_off, h, band, nb)
     eoff, eitems = _band_items(edge_ranges, win_edges, row_off, h, band, nb)
+    if python:
+        points, triangles, grad, rot, tri_ids, tri_ranges, titems, edges, edge_ranges, eitems = (
+            _python_numbers(
+                points, triangles, grad, rot, tri_ids, tri_ranges, titems, edges, edge_ranges,
+                eitems,
+            )
+        )  # fmt: skip
     in_parallel(
         _band,
         [
