@@ -135,6 +135,28 @@ def test_verify_raster_finds_a_cut_short_geotiff(tmp_path):
         verify_raster(cut, 1000, 1000, 1)
 
 
+def test_verify_raster_of_a_geotiff_without_its_georeferencing_warns_nothing(tmp_path):
+    """verify_raster opens a TIFF without its georeferencing (no CRS built from the GeoKeys):
+    rasterio's 'no geotransform' warning of that open stays inside; the checks still run, and
+    an ESRI ASCII grid (no such open option) is verified as before."""
+    import warnings
+
+    from tinbuild.grid import GridSpec
+    from tinbuild.io.raster_out import write_dem
+
+    tin = tinbuild.triangulate(np.random.default_rng(5).random((50, 3)) * [100, 100, 10])
+    grid = GridSpec.from_options(bounds=(0, 0, 100, 100), res=2.0, crs="EPSG:32631")
+    for name in ("dem.tif", "dem.asc"):
+        info = write_dem(tmp_path / name, tin, grid)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            verify_raster(tmp_path / name, info["width"], info["height"], 1)
+        with pytest.raises(OutputError, match="it came out 50 x 50 x 1 instead of 50 x 49 x 1"):
+            verify_raster(tmp_path / name, 50, 49, 1)
+    with rasterio.open(tmp_path / "dem.tif") as ds:  # the file itself keeps its georeferencing
+        assert ds.crs.to_epsg() == 32631 and ds.transform.a == 2.0
+
+
 def test_gdal_errors_collects_its_own_thread_only():
     logger = logging.getLogger("rasterio._env")
     msg = "GDAL signalled an error: err_no=%r, msg=%r"

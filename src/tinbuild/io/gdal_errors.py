@@ -29,6 +29,7 @@ import ctypes
 import logging
 import os
 import threading
+import warnings
 from collections.abc import Iterator
 
 from tinbuild.errors import OutputError
@@ -256,6 +257,16 @@ def _tiff_blocks_missing(ds, file_size: int, sparse_ok: bool) -> str | None:
     return None
 
 
+def _is_tiff(path) -> bool:
+    """The file starts as a TIFF or a BigTIFF does (either byte order)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError:
+        return False
+    return head in (b"II*\0", b"MM\0*", b"II+\0", b"MM\0+")
+
+
 def verify_raster(
     path, width: int, height: int, count: int, *, name=None, sparse_ok: bool = False
 ) -> None:
@@ -269,15 +280,19 @@ def verify_raster(
     device writing NAME`` when the disk is full, else ``cannot write NAME: it came out ...``.
     """
     import rasterio
-    from rasterio.errors import RasterioError
+    from rasterio.errors import NotGeoreferencedWarning, RasterioError
 
     shown = os.fspath(name if name is not None else path)
     folder = os.path.dirname(os.path.abspath(os.fspath(path)))
     file_size = os.path.getsize(path)
     problem = None
+    # a TIFF is opened without its georeferencing, which nothing here checks: its CRS built
+    # from the GeoKeys is a search of PROJ's database (15-20 ms of a small DEM)
+    bare = {"GEOREF_SOURCES": "NONE"} if _is_tiff(path) else {}
     try:
-        with gdal_errors(shown, folder=folder):
-            with rasterio.open(path) as ds:
+        with gdal_errors(shown, folder=folder), warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)  # that of the bare open
+            with rasterio.open(path, **bare) as ds:
                 if (ds.width, ds.height, ds.count) != (width, height, count):
                     got = f"{ds.width} x {ds.height} x {ds.count}"
                     raise OutputError(
@@ -290,7 +305,7 @@ def verify_raster(
             for level in range(levels):
                 if problem:
                     break
-                with rasterio.open(path, overview_level=level) as ov:
+                with rasterio.open(path, overview_level=level, **bare) as ov:
                     problem = _tiff_blocks_missing(ov, file_size, sparse_ok)
                     _read_ends(ov)
     except RasterioError as exc:
