@@ -297,10 +297,13 @@ class Job:
         put("res", _pair("res", self.res))
         for name in ("bounds", "core", "window"):
             put(name, _box(name, getattr(self, name)))
-        from tinbuild.certify import inside
+        if self.core is not None and self.window is not None:
+            from tinbuild.certify import inside
 
-        if self.core is not None and self.window is not None and not inside(self.core, self.window):
-            raise ParameterError("window", f"the {opt('window')} must contain the {opt('core')}")
+            if not inside(self.core, self.window):
+                raise ParameterError(
+                    "window", f"the {opt('window')} must contain the {opt('core')}"
+                )
         if self.threads not in (None, 1, 2):
             raise ParameterError(
                 "threads", f"{opt('threads')} is 1, 2 or None, not {self.threads!r}"

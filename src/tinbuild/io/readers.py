@@ -23,7 +23,6 @@ from tinbuild.formats import INPUT_EXTENSIONS as _EXTENSIONS
 from tinbuild.formats import INPUT_FORMATS
 from tinbuild.io.points import FilePoints
 from tinbuild.io.text import read_text
-from tinbuild.io.vector_in import read_vector
 
 if TYPE_CHECKING:  # pragma: no cover
     import pyproj
@@ -86,6 +85,14 @@ def read_las(*args, **kwargs) -> FilePoints:
     """:func:`tinbuild.io.lidar.read_las`, imported on first use: a text input needs neither
     that module nor lazrs (3-4 ms of a tiny job)."""
     from tinbuild.io.lidar import read_las as read
+
+    return read(*args, **kwargs)
+
+
+def read_vector(*args, **kwargs) -> FilePoints:
+    """:func:`tinbuild.io.vector_in.read_vector`, imported on first use (a text input does not
+    need it)."""
+    from tinbuild.io.vector_in import read_vector as read
 
     return read(*args, **kwargs)
 
