@@ -3,7 +3,7 @@
     python benchmarks/bench_engine.py [--quick] [--out FILE.md]
 
 Each (tool, data set) runs in a fresh subprocess so that peak memory is its own: the data are
-made (or read) first, the tool is warmed up on a tiny input, then one timed call runs while a
+made (or read) first, the tool is warmed up on 30,000 points, then one timed call runs while a
 thread samples the resident set size every millisecond; "memory added" is the peak during the
 call minus the RSS before it, on the first call. Times are wall-clock seconds of one call (best
 of ``--repeat``).
@@ -238,7 +238,10 @@ def run_tool(tool, pts):
 
 def worker(tool, name, repeat):
     pts = prepare(tool, dataset(name))
-    run_tool(tool, prepare(tool, np.random.default_rng(0).random((50, 2))))  # import, warm up
+    # import and warm up: 30,000 points, so that tinbuild runs (and loads) its compiled
+    # kernels, the strips' among them, before the measured call (below about a thousand
+    # points it runs them as plain Python and never imports numba, see tinbuild._jit)
+    run_tool(tool, prepare(tool, np.random.default_rng(0).random((30_000, 2))))
     best = None
     first_mb = None
     for _ in range(repeat):

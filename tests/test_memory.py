@@ -64,10 +64,27 @@ def test_run_without_keep_data_frees_the_cloud_and_the_tables_and_writes_the_sam
     kept.tin.verify()
     assert lean.cloud.xyz is None and lean.cloud.n_points == kept.cloud.n_points > 100_000
     assert lean.tin.released and lean.tin.edge_table is None
+    assert lean.tin.neighbors is None  # a DEM of the whole TIN needs its hull only
+    np.testing.assert_array_equal(lean.tin.hull_table, kept.tin.hull_table)
     np.testing.assert_array_equal(lean.tin.triangles, kept.tin.triangles)
     with pytest.raises(InputError, match="released to save memory"):
         lean.tin.verify()
     assert lean.report["counts"]["points_read"] == kept.report["counts"]["points_read"]
+
+
+def test_run_without_keep_data_keeps_the_neighbours_a_trimmed_dem_needs(tmp_path):
+    runs = []
+    for keep_data in (True, False):
+        out = tmp_path / f"trimmed_{keep_data}.tif"
+        job = Job(inputs=[DATA / "autzen_trim.laz"], outputs=[out], res=5.0, max_edge=8.0,
+                  keep_data=keep_data)  # fmt: skip
+        result = run(job)
+        with rasterio.open(out) as src:
+            runs.append((result, src.read(1)))
+    (kept, dem_kept), (lean, dem_lean) = runs
+    assert not kept.keep.all() and lean.tin.released
+    assert lean.tin.neighbors is not None
+    np.testing.assert_array_equal(dem_lean, dem_kept)
 
 
 def test_run_without_keep_data_keeps_the_tables_a_vector_output_needs(tmp_path):

@@ -253,14 +253,17 @@ def test_a_flip_never_leaves_an_illegal_edge_behind(quad):
         return
     x = np.array([a[0], b[0], c[0], d[0]])
     y = np.array([a[1], b[1], c[1], d[1]])
-    # edges: 0 = a->b (t0 left, t1 right), 1 = b->c, 2 = c->a, 3 = a->d, 4 = d->b
-    ed = np.array(
-        [[0, 1, 0, 1], [1, 2, 0, -1], [2, 0, 0, -1], [0, 3, 1, -1], [3, 1, 1, -1]], np.int32
-    )
-    te = np.array([[0, 1, 2], [0, 3, 4]], np.int32)
+    # side 0 of both triangles is the diagonal a-b; the outer sides are hull sides
     tv = np.array([[0, 1, 2], [1, 0, 3]], np.int32)
+    nb = np.array([[1, -1, -1], [0, -1, -1]], np.int32)
+    hull = np.array([0, 0, 0, 1], np.int32)  # the triangle of the hull side from each vertex
+    mark = np.array([1, 2, 3, 1, 4, 5], np.uint8)  # (a side's mark moves with it)
     if flip_s(x[0], y[0], x[1], y[1], x[2], y[2], x[3], y[3]) < 0:
-        flip(ed, te, tv, 0, 0, 0, 1, 0)
+        flip(tv, nb, hull, mark, 0, 0, 1, 0)
+        # t0 = (c, a, d), t1 = (d, b, c): the diagonal d-c between them
+        assert tv.tolist() == [[2, 0, 3], [3, 1, 2]] and nb.tolist() == [[-1, -1, 1], [-1, -1, 0]]
+        assert hull.tolist() == [0, 1, 0, 1]  # a -> d now in t0, b -> c in t1
+        assert mark.tolist() == [3, 4, 0, 5, 2, 0]
     t0, t1 = tv[0], tv[1]
     pts = [a, b, c, d]
     assert orient_q(*[pts[i] for i in t0]) > 0 and orient_q(*[pts[i] for i in t1]) > 0
@@ -751,26 +754,29 @@ def test_strip_order_is_the_stable_order_of_y_descending(rng):
 def test_mark_ties_flags_every_exactly_cocircular_edge():
     """break_ties tests only the edges mark_ties flags: every interior edge whose quadrilateral
     is exactly cocircular must be among them (checked with rational arithmetic)."""
-    from tinbuild.kernels.flips import quad
     from tinbuild.kernels.ties import mark_ties
 
     gx, gy = np.meshgrid(np.arange(12.0), np.arange(9.0))
     grid = np.column_stack((gx.ravel(), gy.ravel()))
     for xy in (grid, grid * 0.1 + [500000.0, 4000000.0]):
         tin = tinbuild.triangulate(xy, threads=1)
-        ed, te, tv = tin.edge_table, tin.triangle_table, tin.triangles
-        cand = np.full(ed.shape[0], 7, np.uint8)
-        mark_ties(tin.points, ed, te, tv, 0, ed.shape[0], cand)
+        tv, nb = tin.triangles, tin.neighbors
+        cand = np.full(3 * tv.shape[0], 7, np.uint8)
+        mark_ties(tin.points, tv, nb, 0, tv.shape[0], cand)
+        cand = cand.reshape(-1, 3)
         p = tin.points[:, :2].tolist()
         cocircular = 0
-        for e in range(ed.shape[0]):
-            if ed[e, 2] < 0 or ed[e, 3] < 0:
-                assert cand[e] == 0  # hull edges are never ties
-                continue
-            a, b, c, d = quad(ed, te, tv, e)[4:]
-            if incircle_q(p[a], p[b], p[c], p[d]) == 0:
-                cocircular += 1
-                assert cand[e] == 2
+        for t in range(tv.shape[0]):
+            for k in range(3):
+                u = nb[t, k]
+                if u < t:
+                    assert cand[t, k] == 0  # hull sides, and edges flagged from u
+                    continue
+                j = list(nb[u]).index(t)
+                a, b, c, d = tv[t, k], tv[t, (k + 1) % 3], tv[t, (k + 2) % 3], tv[u, (j + 2) % 3]
+                if incircle_q(p[a], p[b], p[c], p[d]) == 0:
+                    cocircular += 1
+                    assert cand[t, k] == 2
         assert cocircular > 50  # every square of the grid is cocircular
         assert set(np.unique(cand).tolist()) <= {0, 2}
 
@@ -800,7 +806,7 @@ def test_strip_tie_flags_give_the_tables_of_a_full_scan(threads, monkeypatch, rn
         tin = tinbuild.triangulate(xy, threads=threads)
         assert tin.stats.strips > 1 and tin.stats.tie_flips > 100
         with monkeypatch.context() as mp:
-            mp.setattr(tin_module, "_break_ties", lambda *a: full(*a[:5]))  # no flags given
+            mp.setattr(tin_module, "_break_ties", lambda *a: full(*a[:4]))  # no flags given
             ref = tinbuild.triangulate(xy, threads=threads)
         assert ref.stats.tie_flips == tin.stats.tie_flips
         for name in ("edge_table", "triangle_table", "triangles", "hull_table"):

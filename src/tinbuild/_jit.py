@@ -340,6 +340,7 @@ COMPILE_SECONDS = {
     "tinbuild.kernels.flips": 5.0,
     "tinbuild.kernels.sweep": 7.0,
     "tinbuild.kernels.ties": 2.0,
+    "tinbuild.kernels.edges": 1.0,
     "tinbuild.kernels.raster": 6.0,
     "tinbuild.io.gpkg": 7.0,
     "tinbuild.io.shapefile": 3.0,

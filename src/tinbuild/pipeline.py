@@ -765,7 +765,8 @@ def write(state: RunState) -> None:
                   contours_seconds=result.seconds.get("contours", 0.0))  # fmt: skip
     if _dems(state):
         if not state.job.keep_data and all(o.kind in ("raster", "preview") for o in outputs):
-            result.tin.release_tables()  # a DEM needs the points and triangles only
+            # a DEM needs the points and triangles only (and the neighbours if trimmed)
+            result.tin.release_tables(neighbors=result.keep is not None)
         built.dem = _dem_source(state)
     for key in ("attributes", "rasterize", "write"):
         result.seconds[key] = 0.0

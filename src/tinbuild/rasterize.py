@@ -98,8 +98,9 @@ def _hull_sides(tin, triangles):
     Saves deriving all neighbours when only the hull is needed. None when the Tin has no such
     tables or they do not match the triangles (the caller then uses the neighbours).
     """
-    if getattr(tin, "released", False) is True:  # a Tin that dropped its edge tables
-        return np.ascontiguousarray(tin.hull_sides, dtype=np.int64)
+    sides = getattr(tin, "hull_sides", None)  # a Tin's own (no edge table needed)
+    if sides is not None:
+        return np.ascontiguousarray(sides, dtype=np.int64)
     hull = getattr(tin, "hull_table", None)
     edge_table = getattr(tin, "edge_table", None)
     if hull is None or edge_table is None:

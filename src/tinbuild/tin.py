@@ -100,7 +100,8 @@ def _sized(method):
 
 
 class Tin:
-    """A Delaunay TIN on the tables of Chen & Huang.
+    """A Delaunay TIN: its triangles and their neighbours, with the paper's edge tables
+    derived from them on first use.
 
     Attributes (numpy arrays; ids are 0-based and -1 means "none"):
 
@@ -112,19 +113,24 @@ class Tin:
         The input row of each ordered point (for merged duplicates: the first row of the group).
     point_of_input : (N,) int32
         For each input row, the ordered point it became (merged duplicates share one).
-    edge_table : (E, 4) int32
-        Directed edges: start point, end point, left triangle, right triangle. In its left
-        triangle an edge runs start -> end (counter-clockwise), in its right one end -> start.
-    triangle_table : (T, 3) int32
-        The three edge ids of each triangle, counter-clockwise.
     triangles : (T, 3) int32
-        Derived: the CCW vertex ids. Side k of triangle t runs from ``triangles[t, k]`` to
-        ``triangles[t, (k + 1) % 3]`` and is edge ``triangle_table[t, k]``.
+        The CCW vertex ids of each triangle. Side k of triangle t runs from
+        ``triangles[t, k]`` to ``triangles[t, (k + 1) % 3]``.
     neighbors : (T, 3) int32
-        Derived: the triangle across side k of t, -1 on the convex hull.
+        The triangle across side k of t, -1 on the convex hull.
+    hull_sides : (H, 2) int64
+        The convex hull, CCW: ``[triangle, side k]`` of each hull edge (from its lowest-numbered
+        vertex on).
+    edge_table : (E, 4) int32
+        Derived on first use (kernels/edges.py): directed edges, start point, end point, left
+        triangle, right triangle. In its left triangle an edge runs start -> end
+        (counter-clockwise), in its right one end -> start. Numbered triangle by triangle, side
+        by side, each edge where first met.
+    triangle_table : (T, 3) int32
+        Derived with ``edge_table``: the edge id of each side, ``triangle_table[t, k]``.
     hull_table : (H, 3) int32
-        The convex hull, CCW: edge id, start point, end point (the interior on the left). H is
-        the number of hull vertices, collinear boundary points included.
+        Derived: the convex hull, CCW: edge id, start point, end point (the interior on the
+        left). H is the number of hull vertices, collinear boundary points included.
     edge_constraint : (E,) uint8
         0 for an ordinary edge, 1 (``HARD``) or 2 (``SOFT``) for an edge of a breakline.
     stats : TinStats
@@ -135,7 +141,8 @@ class Tin:
 
     With breaklines the triangulation is the constrained Delaunay triangulation: every edge
     that is not a breakline edge is locally Delaunay. Points added where breaklines cross come
-    after the others in ``points``, with ``input_index`` -1.
+    after the others in ``points``, with ``input_index`` -1. (Their edge tables are those the
+    breaklines were inserted on, kept.)
     """
 
     def __init__(
@@ -144,27 +151,28 @@ class Tin:
         has_z,
         input_index,
         point_of_input,
-        edge_table,
-        triangle_table,
         triangles,
-        hull_table,
+        neighbors,
+        hull_sides,
         stats,
         kernel_scale=1.0,
+        edge_table=None,
+        triangle_table=None,
         edge_constraint=None,
     ):
         self.points = points
         self.has_z = has_z
         self.input_index = input_index
         self.point_of_input = point_of_input
-        self.edge_table = edge_table
-        self.triangle_table = triangle_table
         self.triangles = triangles
-        self.hull_table = hull_table
+        self.neighbors = neighbors
+        self.hull_sides = hull_sides
         self.stats = stats
-        if edge_constraint is None:
-            edge_constraint = np.zeros(edge_table.shape[0], np.uint8)
-        self.edge_constraint = edge_constraint
-        self._neighbors = None
+        self._edge_table = edge_table
+        self._triangle_table = triangle_table
+        self._edge_constraint = edge_constraint
+        self._hull_table = None
+        self._released = False
         self._surface = None  # (x, y scaled, z) for interpolate(), made on first use
         # the exact power of two the kernels multiplied x, y by (see _power_of_two_scale)
         self._kernel_scale = kernel_scale
@@ -175,32 +183,72 @@ class Tin:
 
     @property
     def released(self) -> bool:
-        """True once :meth:`release_tables` dropped the edge and triangle-edge tables."""
-        return self.edge_table is None
+        """True once :meth:`release_tables` dropped the edge tables (and the input maps)."""
+        return self._released
+
+    def _edges(self) -> None:
+        """Derive the edge tables (kernels/edges.py) unless they are there."""
+        if self._edge_table is None and not self._released:
+            from tinbuild.kernels.edges import edge_tables
+
+            with chosen_kernels(points=len(self.points)):
+                self._edge_table, self._triangle_table = edge_tables(
+                    np.ascontiguousarray(self.triangles), np.ascontiguousarray(self.neighbors)
+                )
 
     @property
-    def hull_sides(self) -> np.ndarray:
-        """(H, 2) int64: ``[triangle, side k]`` of each hull row (the side that is the hull
-        edge), from the tables; kept by :meth:`release_tables`."""
-        if getattr(self, "_hull_sides", None) is None:
-            t = self.edge_table[self.hull_table[:, 0], 2].astype(np.int64)
-            side = np.argmax(self.triangle_table[t] == self.hull_table[:, :1], axis=1)
-            self._hull_sides = np.column_stack([t, side]).astype(np.int64)
-        return self._hull_sides
+    def edge_table(self):
+        self._edges()
+        return self._edge_table
 
-    def release_tables(self) -> None:
-        """Drop what a DEM or a mesh does not need, to free memory: the edge table, the
-        triangles' edge ids, the edge constraint flags, ``input_index`` and ``point_of_input``
-        (all set to None). ``points``, ``triangles``, ``hull_table``, ``hull_sides``,
-        ``stats`` and ``neighbors`` (if it was already derived) stay. :meth:`verify`,
-        :meth:`interpolate` and a first use of :attr:`neighbors` then fail with an error. The
-        pipeline does this with ``Job(keep_data=False)`` (the command) once every later step
-        can do without them."""
-        if self.released:
+    @property
+    def triangle_table(self):
+        self._edges()
+        return self._triangle_table
+
+    @property
+    def edge_constraint(self):
+        if self._edge_constraint is None and not self._released:
+            self._edge_constraint = np.zeros(self.edge_table.shape[0], np.uint8)
+        return self._edge_constraint
+
+    @property
+    def hull_table(self) -> np.ndarray:
+        if self._hull_table is None:
+            t, k = self.hull_sides[:, 0], self.hull_sides[:, 1]
+            tv = self.triangles
+            if self._triangle_table is not None:
+                ids = self._triangle_table[t, k]
+            else:  # the ids edge_tables() gives, without making the tables
+                from tinbuild.kernels.edges import hull_edge_ids_of
+
+                with chosen_kernels(points=len(self.points)):
+                    ids = hull_edge_ids_of(
+                        np.ascontiguousarray(self.neighbors),
+                        np.ascontiguousarray(self.hull_sides),
+                    )
+            self._hull_table = np.column_stack([ids, tv[t, k], tv[t, (k + 1) % 3]]).astype(np.int32)
+        return self._hull_table
+
+    def release_tables(self, neighbors: bool = True) -> None:
+        """Drop what a DEM or a mesh does not need, to free memory: the edge tables if they were
+        derived (``edge_table``, ``triangle_table``, ``edge_constraint`` are None afterwards),
+        ``input_index`` and ``point_of_input`` (set to None), and with ``neighbors=False`` the
+        ``neighbors`` too (a DEM of the whole TIN needs only its hull, ``hull_sides``).
+        ``points``, ``triangles``, ``hull_sides``, ``hull_table`` and ``stats`` stay.
+        :meth:`verify` and :meth:`interpolate` then fail with an error. The pipeline does this
+        with ``Job(keep_data=False)`` (the command) once every later step can do without
+        them."""
+        if self._released:
+            if not neighbors:
+                self.neighbors = None
             return
-        self.hull_sides  # noqa: B018 - derived (and kept) before its tables go
-        self.edge_table = self.triangle_table = self.edge_constraint = None
+        self.hull_table  # noqa: B018 - made (and kept) while its tables and neighbours are here
+        self._edge_table = self._triangle_table = self._edge_constraint = None
         self.input_index = self.point_of_input = None
+        if not neighbors:
+            self.neighbors = None
+        self._released = True
 
     def _need_tables(self, what: str) -> None:
         if self.released:
@@ -208,17 +256,6 @@ class Tin:
                 f"{what} needs the Tin's edge tables, which were released to save memory "
                 "(a run with Job(keep_data=True), the default, keeps them)"
             )
-
-    @property
-    def neighbors(self) -> np.ndarray:
-        if self._neighbors is None:
-            self._need_tables("neighbors")
-            te = self.triangle_table
-            left = self.edge_table[te, 2]
-            right = self.edge_table[te, 3]
-            own = np.arange(te.shape[0], dtype=np.int32)[:, None]
-            self._neighbors = np.where(left == own, right, left).astype(np.int32)
-        return self._neighbors
 
     def __repr__(self) -> str:
         s = self.stats
@@ -268,9 +305,8 @@ class Tin:
         res, _ = interpolate(
             kxy,
             z,
-            self.edge_table,
-            self.triangle_table,
-            self.triangles,
+            np.ascontiguousarray(self.neighbors),
+            np.ascontiguousarray(self.triangles),
             np.ascontiguousarray(qin[:, 0] * s),
             np.ascontiguousarray(qin[:, 1] * s),
         )
@@ -289,9 +325,17 @@ class Tin:
 
         Raises VerificationError naming the first failed check; returns None when valid."""
         from tinbuild.kernels import verify as kv
+        from tinbuild.kernels.edges import bad_neighbors
 
         self._need_tables("verify()")
         xy = self.points if self._kernel_scale == 1.0 else self.points[:, :2] * self._kernel_scale
+        tv = np.ascontiguousarray(self.triangles)
+        same = self.neighbors.shape == tv.shape
+        bad = bad_neighbors(tv, np.ascontiguousarray(self.neighbors)) if same else 0
+        if bad >= 0:
+            raise VerificationError(
+                f"verification failed: the neighbours of triangle {max(bad, 0)} disagree"
+            )
         code, index = kv.verify_tables(
             xy,
             np.ascontiguousarray(self.edge_table),
@@ -437,20 +481,17 @@ def _sweep_one(kxy, incremental, join_runs):
     from tinbuild.kernels import sweep as kw
 
     n = kxy.shape[0]
-    ed = np.empty((3 * n, 4), np.int32)
-    te = np.empty((2 * n, 3), np.int32)
     tv = np.empty((2 * n, 3), np.int32)
+    nb = np.empty((2 * n, 3), np.int32)
     hull = [np.full(n, -1, np.int32) for _ in range(3)]
     comps = np.zeros(n, np.int32)
     counters = np.zeros(5, np.int64)
-    status, first, ne, nt = kw.sweep_into(
-        kxy, incremental, join_runs, ed, te, tv, *hull, comps, counters
-    )
-    del hull[1]  # hull_prev: only the sweep needs it
+    status, first, nt = kw.sweep_into(kxy, incremental, join_runs, tv, nb, *hull, comps, counters)
+    del hull  # (the hull is walked at the end, through the neighbours)
     comps[: first + 1] = -1  # the first hull: no hull walk
     cstats = _comparison_stats(comps)
     del comps
-    return status, first, counters, ed[:ne], te[:nt], tv[:nt], hull[0], hull[1], cstats, None
+    return status, first, counters, tv[:nt], nb[:nt], cstats, None
 
 
 def _sweep_two_halves(kxy, m, join_runs):
@@ -463,9 +504,8 @@ def _sweep_two_halves(kxy, m, join_runs):
 
     n = kxy.shape[0]
     nr = n - m
-    ed = np.empty((3 * n, 4), np.int32)
-    te = np.empty((2 * n, 3), np.int32)
     tv = np.empty((2 * n, 3), np.int32)
+    nb = np.empty((2 * n, 3), np.int32)
     left = kxy[:m]
     right = km.right_half(kxy, m)
     hl = [np.full(m, -1, np.int32) for _ in range(3)]
@@ -474,37 +514,16 @@ def _sweep_two_halves(kxy, m, join_runs):
     comps_l = comps[:m]
     comps_r = comps[m:]
     counters = [np.zeros(5, np.int64), np.zeros(5, np.int64)]
+    sweep = carry(kw.sweep_into)
     with ThreadPoolExecutor(2) as pool:
         fl = pool.submit(
-            carry(kw.sweep_into),
-            left,
-            True,
-            join_runs,
-            ed[: 3 * m],
-            te[: 2 * m],
-            tv[: 2 * m],
-            hl[0],
-            hl[1],
-            hl[2],
-            comps_l,
-            counters[0],
+            sweep, left, True, join_runs, tv[: 2 * m], nb[: 2 * m], *hl, comps_l, counters[0]
         )
         fr = pool.submit(
-            carry(kw.sweep_into),
-            right,
-            True,
-            join_runs,
-            ed[3 * m :],
-            te[2 * m :],
-            tv[2 * m :],
-            hr[0],
-            hr[1],
-            hr[2],
-            comps_r,
-            counters[1],
+            sweep, right, True, join_runs, tv[2 * m :], nb[2 * m :], *hr, comps_r, counters[1]
         )
-        st_l, k_l, ne_l, nt_l = fl.result()
-        st_r, k_r, ne_r, nt_r = fr.result()
+        st_l, k_l, nt_l = fl.result()
+        st_r, k_r, nt_r = fr.result()
     del right
     if st_l != kw.OK or st_r != kw.OK:
         return None
@@ -513,14 +532,10 @@ def _sweep_two_halves(kxy, m, join_runs):
     cstats = _comparison_stats(comps)
     del comps, comps_l, comps_r
     count = counters[0] + counters[1]
-    st, ne, nt = km.stitch(
-        kxy, m, ed, te, tv, ne_l, nt_l, 3 * m, ne_r, 2 * m, nt_r, *hl, *hr, count
-    )
+    st, nt = km.stitch(kxy, m, tv, nb, nt_l, 2 * m, nt_r, *hl, *hr, count)
     if st != km.OK:
         return None
-    del hl, hr  # the halves' hull links (12 bytes a point) before the whole one's (8)
-    hull_next, hull_edge = km.hull_from_edges(ed[:ne], n)
-    return kw.OK, -1, count, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats, None
+    return kw.OK, -1, count, tv[:nt], nb[:nt], cstats, None
 
 
 # Strips (kernels/strips.py): used from this many points; about this many point spacings of
@@ -564,12 +579,11 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
     from tinbuild.kernels import ties as kt
 
     n = kxy.shape[0]
-    ed = np.empty((3 * n, 4), np.int32)
-    te = np.empty((2 * n, 3), np.int32)
     tv = np.empty((2 * n, 3), np.int32)
-    links = np.empty((3, n), np.int32)  # the hull so far: next, prev, edge (global ids)
-    # the joins' flip marks; on return, the tie candidates (kernels/ties.py, strips.join)
-    mark = np.zeros(3 * n, np.uint8)
+    nb = np.empty((2 * n, 3), np.int32)
+    links = np.empty((3, n), np.int32)  # the hull so far: next, prev, triangle (global ids)
+    # the joins' flip marks, a byte a side; on return, the tie candidates (kernels/ties.py)
+    mark = np.zeros(6 * n, np.uint8)
     counters = np.zeros(5, np.int64)
     parts = []  # each strip's _comparison_part
 
@@ -579,14 +593,14 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
         cnt = np.zeros(5, np.int64)
         comps = np.zeros(b - a, np.int32)
         txy = ks.turned(kxy, a, order)
-        ed_s, te_s, tv_s = ed[3 * a : 3 * b], te[2 * a : 2 * b], tv[2 * a : 2 * b]
-        st, first, ne_s, nt_s = kw.sweep_into(
-            txy, True, join_runs, ed_s, te_s, tv_s, hs[0], hs[1], hs[2], comps, cnt
+        tv_s, nb_s = tv[2 * a : 2 * b], nb[2 * a : 2 * b]
+        st, first, nt_s = kw.sweep_into(
+            txy, True, join_runs, tv_s, nb_s, hs[0], hs[1], hs[2], comps, cnt
         )
-        if st == kw.OK:  # its tie candidates, in its rows of the marks (moved with its edges)
-            kt.mark_ties(txy, ed_s, te_s, tv_s, 0, ne_s, mark[3 * a : 3 * b])
+        if st == kw.OK:  # its tie candidates, in its rows of the marks (moved with its rows)
+            kt.mark_ties(txy, tv_s, nb_s, 0, nt_s, mark[6 * a : 6 * b])
         comps[: first + 1] = -1  # the strip's first hull: no hull walk
-        return st, ne_s, nt_s, order, hs, cnt, _comparison_part(comps)
+        return st, nt_s, order, hs, cnt, _comparison_part(comps)
 
     spans = list(zip(bounds[:-1], bounds[1:], strict=True))
     pool = ThreadPoolExecutor(threads) if threads > 1 else None  # 1: all in this thread
@@ -595,21 +609,19 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
         if pool is None
         else _ahead(pool, carry(sweep_strip), spans, 2 * threads)
     )
-    ne = nt = 0
+    nt = 0
     try:
-        for s, (st, ne_s, nt_s, order, hs, cnt, part) in enumerate(done):
+        for s, (st, nt_s, order, hs, cnt, part) in enumerate(done):
             parts.append(part)
             if st != kw.OK:
                 return None
             a = bounds[s]
             counters += cnt
-            ks.place(ed, te, tv, a, order, 3 * a, ne_s, ne, 2 * a, nt_s, nt, hs, *links)
-            mark[ne : ne + ne_s] = mark[3 * a : 3 * a + ne_s]
+            ks.place(tv, nb, a, order, 2 * a, nt_s, nt, hs, *links, mark)
             del order, hs
-            ne += ne_s
             nt += nt_s
             if s:
-                st, ne, nt = ks.join(kxy, a, ed, te, tv, ne, nt, *links, mark, counters)
+                st, nt = ks.join(kxy, a, tv, nb, nt, *links, mark, counters)
                 if st != km.OK:
                     return None
     finally:
@@ -617,31 +629,30 @@ def _sweep_strips(kxy, bounds, threads, join_runs):
             pool.shutdown(cancel_futures=True)
     del links
     cstats = _comparison_fields(parts)
-    hull_next, hull_edge = km.hull_from_edges(ed[:ne], n)
-    return kw.OK, -1, counters, ed[:ne], te[:nt], tv[:nt], hull_next, hull_edge, cstats, mark[:ne]
+    return kw.OK, -1, counters, tv[:nt], nb[:nt], cstats, mark[: 3 * nt]
 
 
-def _break_ties(xy, ed, te, tv, threads, cand=None) -> int:
-    """kernels/ties.py: the undecided in-circle tests flagged (the two halves of the edge
-    table on two threads when ``threads`` is 2), then the ties among them broken in edge
-    order. ``cand``: the flags already made (by the strips). Returns the number of flips."""
+def _break_ties(xy, tv, nb, threads, cand=None) -> int:
+    """kernels/ties.py: the undecided in-circle tests flagged (the two halves of the triangles
+    on two threads when ``threads`` is 2), then the ties among them broken in side order.
+    ``cand``: the flags already made (by the strips). Returns the number of flips."""
     from tinbuild.kernels import ties as kt
 
-    ne = ed.shape[0]
+    nt = tv.shape[0]
     if cand is not None:
-        return kt.break_ties(xy, ed, te, tv, cand)
-    cand = np.empty(ne, np.uint8)
-    if threads > 1 and ne >= 3 * PARALLEL_MIN_POINTS:
+        return kt.break_ties(xy, tv, nb, cand)
+    cand = np.empty(3 * nt, np.uint8)
+    if threads > 1 and nt >= 2 * PARALLEL_MIN_POINTS:
         from concurrent.futures import ThreadPoolExecutor
 
-        half = ne // 2
+        half = nt // 2
         with ThreadPoolExecutor(1) as pool:
-            job = pool.submit(carry(kt.mark_ties), xy, ed, te, tv, half, ne, cand)
-            kt.mark_ties(xy, ed, te, tv, 0, half, cand)
+            job = pool.submit(carry(kt.mark_ties), xy, tv, nb, half, nt, cand)
+            kt.mark_ties(xy, tv, nb, 0, half, cand)
             job.result()
     else:
-        kt.mark_ties(xy, ed, te, tv, 0, ne, cand)
-    return kt.break_ties(xy, ed, te, tv, cand)
+        kt.mark_ties(xy, tv, nb, 0, nt, cand)
+    return kt.break_ties(xy, tv, nb, cand)
 
 
 def _ahead(pool, fn, spans, depth):
@@ -719,10 +730,16 @@ def _as_segments(segments, kinds, n_in, point_of_input):
     return np.ascontiguousarray(ids[keep]), kind[keep], int(ns - keep.sum()), ns
 
 
-def _constrain(pts, kxy, scale, ed, te, tv, seg, kinds, counters):
-    """Insert the segments (kernels/constrain.py). Returns the new arrays and the number of
-    points added at crossings."""
+def _constrain(pts, kxy, scale, tv, nb, seg, kinds, counters):
+    """Insert the segments (kernels/constrain.py) on the edge tables derived from ``tv`` and
+    ``nb`` (kernels/edges.py; the memory of breaklines is not the engine's), and the
+    neighbours back from the result. Returns (pts, kxy, ed, te, tv, nb, constraint flags,
+    the number of points added at crossings)."""
     from tinbuild.kernels import constrain as kc
+    from tinbuild.kernels import edges as ke
+
+    ed, te = ke.edge_tables(tv, nb)
+    del nb
 
     n = pts.shape[0]
     ne = ed.shape[0]
@@ -761,7 +778,8 @@ def _constrain(pts, kxy, scale, ed, te, tv, seg, kinds, counters):
         new[n:, 2] = z[n:n2]
         pts = new
         kxy = pts if scale == 1.0 else np.ascontiguousarray(xy[:n2, :2])
-    return pts, kxy, ed2[:ne2], te2[:nt2], tv2[:nt2], cons[:ne2], added
+    ed2, te2, tv2 = ed2[:ne2], te2[:nt2], tv2[:nt2]
+    return pts, kxy, ed2, te2, tv2, ke.neighbors_of(ed2, te2), cons[:ne2], added
 
 
 @auto_kernels
@@ -869,41 +887,42 @@ def triangulate(
     t1 = time.perf_counter()
     incremental = legalize == "incremental"
     result, used, strips = _sweep(kxy, incremental, threads, join_runs)
-    status, first, counters, edge_table, te, tv, hull_next, hull_edge, cstats, ties = result
+    status, first, counters, tv, nb, cstats, ties = result
+    del result
     t2 = time.perf_counter()
     if not incremental:
         from tinbuild.kernels import flips as kf
 
-        if kf.flip_all(kxy, edge_table, te, tv, counters) != 0:
+        if kf.flip_all(kxy, tv, nb, counters) != 0:
             raise InputError("the flip loop did not converge (please report this)")
     # cocircular points: one TIN in every run
-    tie_flips = _break_ties(kxy, edge_table, te, tv, used, ties)
+    tie_flips = _break_ties(kxy, tv, nb, used, ties)
     del ties
     t3 = time.perf_counter()
 
     seg, kinds, n_zero, n_seg = _as_segments(segments, segment_kinds, n_in, point_of_input)
-    edge_constraint = None
+    edge_table = te = edge_constraint = None
     ccount = np.zeros(8, np.int64)
     t4 = time.perf_counter()
     if seg is not None and seg.shape[0]:
-        pts, kxy, edge_table, te, tv, edge_constraint, added = _constrain(
-            pts, kxy, scale, edge_table, te, tv, seg, kinds, ccount
+        pts, kxy, edge_table, te, tv, nb, edge_constraint, added = _constrain(
+            pts, kxy, scale, tv, nb, seg, kinds, ccount
         )
         if added:
-            from tinbuild.kernels import merge as km
-
-            hull_next, hull_edge = km.hull_from_edges(edge_table, pts.shape[0])
             rep = np.concatenate([rep, np.full(added, -1, rep.dtype)])
     t5 = time.perf_counter()
-    hull_table = _hull_table(hull_next, hull_edge)
+    from tinbuild.kernels import sweep as kw
+
+    hull_sides = kw.hull_walk(tv, nb)
     del kxy
+    h = int(hull_sides.shape[0])
     stats = TinStats(
         points_in=n_in,
         duplicates_merged=n_in - m,
         points=pts.shape[0],
-        hull_vertices=int(hull_table.shape[0]),
-        triangles=int(te.shape[0]),
-        edges=int(edge_table.shape[0]),
+        hull_vertices=h,
+        triangles=int(tv.shape[0]),
+        edges=(3 * int(tv.shape[0]) + h) // 2,
         **cstats,
         **_counter_fields(SWEEP_COUNTERS, counters),
         legalize=legalize,
@@ -924,12 +943,13 @@ def triangulate(
         has_z=has_z,
         input_index=rep,
         point_of_input=point_of_input,
-        edge_table=edge_table,
-        triangle_table=te,
         triangles=tv,
-        hull_table=hull_table,
+        neighbors=nb,
+        hull_sides=hull_sides,
         stats=stats,
         kernel_scale=scale,
+        edge_table=edge_table,
+        triangle_table=te,
         edge_constraint=edge_constraint,
     )
 
@@ -1079,14 +1099,6 @@ def _sweep(kxy, incremental, threads, join_runs):
     if status != kw.OK:
         raise InputError(f"the sweep failed with status {status} (please report this)")
     return result, used, strips
-
-
-def _hull_table(hull_next, hull_edge):
-    """The hull table (H, 3), CCW, from the hull's next-point links (kernels/sweep.py)."""
-    from tinbuild.kernels import sweep as kw
-
-    start = int(np.argmax(hull_next >= 0))
-    return kw.hull_loop(hull_next, hull_edge, start)
 
 
 def _comparison_stats(comps) -> dict:

@@ -47,7 +47,7 @@ import math
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.kernels.flips import _replace_triangle, flip, grown, nxt, prv, side_of
+from tinbuild.kernels.flips import flip_rows, grown, nxt, prv
 from tinbuild.kernels.locate import _AT_VERTEX, _FAILED, _IN, _ON_EDGE, _OUTSIDE, _other, locate
 from tinbuild.kernels.predicates import flip_s, orient2d, orient2d_exact
 
@@ -65,6 +65,47 @@ SOFT = 2
 # rounded onto an existing vertex, 6 crossed edges removed (Sloan flips), 7 turns of Sloan's
 # queue (flipped or not)
 N_COUNTERS = 8
+
+
+# --- flips on the edge tables (the engine's own work on triangles and neighbours, see
+# kernels/flips.py; the breaklines are inserted on the edge tables derived from those) ---------
+
+
+@jit_inline
+def side_of(te, t, e):
+    """Position k (0, 1, 2) of edge e in triangle t."""
+    if te[t, 0] == e:
+        return 0
+    if te[t, 1] == e:
+        return 1
+    return 2
+
+
+@jit_inline
+def _replace_triangle(ed, e, old, new):
+    if ed[e, 2] == old:
+        ed[e, 2] = new
+    else:
+        ed[e, 3] = new
+
+
+@jit
+def flip(ed, te, tv, e, t1, k1, t2, k2):
+    """Flip edge e, which is side k1 of t1 (A -> B) and side k2 of t2 (B -> A): t1 = (A, B, C)
+    and t2 = (B, A, D) become (C, A, D) and (D, B, C), e becomes D -> C with t1 on its left
+    (the picture of kernels/flips.py, the edge keeping its number)."""
+    c = tv[t1, prv(k1)]
+    d = tv[t2, prv(k2)]
+    e_bc = te[t1, nxt(k1)]
+    e_ad = te[t2, nxt(k2)]
+    flip_rows(tv, t1, k1, t2, k2, d, c)
+    flip_rows(te, t1, k1, t2, k2, e, e)
+    ed[e, 0] = d
+    ed[e, 1] = c
+    ed[e, 2] = t1
+    ed[e, 3] = t2
+    _replace_triangle(ed, e_ad, t2, t1)
+    _replace_triangle(ed, e_bc, t1, t2)
 
 
 @jit_inline
@@ -735,7 +776,8 @@ def _locate_crossing(xy, ed, te, tv, t, a, b, u, w, px, py):
     """Locate the crossing point p of a-b and u-w from triangle t: (result, triangle, side or
     vertex, px, py) as :func:`locate`, with p pushed inside when it rounded outside the hull,
     and an existing vertex within rounding of p taken for it (:func:`_snap_vertex`)."""
-    res, lt, lk = locate(xy, ed, te, tv, t, px, py)
+    none_nb = np.empty((0, 3), np.int32)  # (locate walks the edge tables)
+    res, lt, lk = locate(xy, ed, te, none_nb, tv, t, px, py)
     f = 2.0**-52
     while res == _OUTSIDE and f < 2.0**-20:
         # A crossing on (or within rounding of) the hull, as where a line crosses a hull
@@ -746,7 +788,7 @@ def _locate_crossing(xy, ed, te, tv, t, a, b, u, w, px, py):
         h1 = tv[lt, nxt(lk)]
         qx = px - f * (xy[h1, 1] - xy[h0, 1])
         qy = py + f * (xy[h1, 0] - xy[h0, 0])
-        res, lt2, lk2 = locate(xy, ed, te, tv, lt, qx, qy)
+        res, lt2, lk2 = locate(xy, ed, te, none_nb, tv, lt, qx, qy)
         if res != _OUTSIDE:
             px = qx
             py = qy

@@ -25,31 +25,41 @@ def _other(ed, e, t):
     return ed[e, 3] if ed[e, 2] == t else ed[e, 2]
 
 
+@jit_inline
+def _across(ed, te, nb, t, k):
+    """The triangle across side k of t: from the neighbours ``nb`` when given (not empty),
+    else from the edge tables."""
+    if nb.shape[0] > 0:
+        return nb[t, k]
+    return _other(ed, te[t, k], t)
+
+
 @jit
-def locate(xy, ed, te, tv, t, px, py):
+def locate(xy, ed, te, nb, tv, t, px, py):
     """Find p from triangle t by a visibility walk (sides tried from a rotating start, so it
     cannot cycle for long in a non-Delaunay triangulation), with a scan of every triangle as
-    the fallback. Returns (result, triangle, k): k is the side p lies on (_ON_EDGE) or the
-    vertex id p equals (_AT_VERTEX)."""
-    nt = te.shape[0]
+    the fallback. Walks across the neighbours ``nb`` (T, 3) when given, else across the edge
+    tables ``ed``, ``te`` (the breaklines' kernel, which flips on those). Returns (result,
+    triangle, k): k is the side p lies on (_ON_EDGE) or the vertex id p equals
+    (_AT_VERTEX)."""
+    nt = tv.shape[0]
     # a straight walk across the TIN takes about sqrt(2 nt) steps; far more means it cycles
     # (possible in a non-Delaunay triangulation): then the scan below
     limit = 8 * int(math.sqrt(nt)) + 1000
-    entry = -1
+    came = -1  # the triangle the walk came from (its side is not tried again)
     for step in range(4 * nt + 64):
         moved = False
         for j in range(3):
             k = (step + j) % 3
-            e = te[t, k]
-            if e == entry:
+            t2 = _across(ed, te, nb, t, k)
+            if t2 == came and t2 >= 0:
                 continue
             p0 = tv[t, k]
             p1 = tv[t, nxt(k)]
             if orient2d(xy[p0, 0], xy[p0, 1], xy[p1, 0], xy[p1, 1], px, py) < 0.0:
-                t2 = _other(ed, e, t)
                 if t2 < 0:
                     return _OUTSIDE, t, k
-                entry = e
+                came = t
                 t = t2
                 moved = True
                 break
@@ -92,16 +102,18 @@ def _classify(xy, tv, t, px, py):
 
 
 @jit
-def interpolate(xy, z, ed, te, tv, qx, qy):
+def interpolate(xy, z, nb, tv, qx, qy):
     """z of the linear surface at each query point (NaN outside the triangulation), walking
     from the previous query's triangle (queries along lines are close to each other).
     Also returns the triangle of each query (-1 outside)."""
     nq = qx.shape[0]
     out = np.full(nq, np.nan)
     where = np.full(nq, -1, np.int32)
+    none_ed = np.empty((0, 4), np.int32)
+    none_te = np.empty((0, 3), np.int32)
     t = 0
     for i in range(nq):
-        res, lt, lk = locate(xy, ed, te, tv, t, qx[i], qy[i])
+        res, lt, lk = locate(xy, none_ed, none_te, nb, tv, t, qx[i], qy[i])
         if res == _OUTSIDE or res == _FAILED:
             continue
         t = lt

@@ -17,13 +17,14 @@ legalised with the course's flip loop (stack and marks). Every kernel returns a 
 failure sends the caller back to the single sweep.
 
 Ids: the left half keeps its point ids 0 .. m-1; the right half's local point j is global
-point n - 1 - j. The right half's tables are moved down behind the left half's and renumbered.
+point n - 1 - j. The right half's triangles are moved down behind the left half's and
+renumbered. The tables are kernels/flips.py's ``tv`` and ``nb``.
 """
 
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.kernels.flips import flip_loop
+from tinbuild.kernels.flips import flip_loop, nxt, set_mark, side_at
 from tinbuild.kernels.predicates import orient2d
 from tinbuild.kernels.sweep import incircle_float
 
@@ -45,22 +46,14 @@ def right_half(xy, m):
 
 
 @jit
-def move_and_renumber(ed, te, tv, n, src_e, ne_r, dst_e, src_t, nt_r, dst_t):
+def move_and_renumber(tv, nb, n, src_t, nt_r, dst_t):
     """Move the right half's rows down (dst <= src: a forward copy is safe) and renumber
-    points (j -> n - 1 - j), edges (+ dst_e) and triangles (+ dst_t)."""
-    for i in range(ne_r):
-        a = ed[src_e + i, 0]
-        b = ed[src_e + i, 1]
-        lt = ed[src_e + i, 2]
-        rt = ed[src_e + i, 3]
-        ed[dst_e + i, 0] = n - 1 - a
-        ed[dst_e + i, 1] = n - 1 - b
-        ed[dst_e + i, 2] = lt + dst_t if lt >= 0 else -1
-        ed[dst_e + i, 3] = rt + dst_t if rt >= 0 else -1
+    points (j -> n - 1 - j) and triangles (+ dst_t)."""
     for i in range(nt_r):
         for k in range(3):
             tv[dst_t + i, k] = n - 1 - tv[src_t + i, k]
-            te[dst_t + i, k] = te[src_t + i, k] + dst_e
+            u = nb[src_t + i, k]
+            nb[dst_t + i, k] = u + dst_t if u >= 0 else -1
 
 
 @jit_inline
@@ -126,19 +119,20 @@ def tangents(xy, m, hn, hp):
 
 
 @jit
-def zipper(xy, m, hn, hp, he, ed, te, tv, ne, nt):
+def zipper(xy, m, hn, hp, he, tv, nb, nt):
     """Tile the pocket between the hulls of points ..m-1 and m.., from the lower to the upper
-    tangent. ``hn``, ``hp``, ``he``: both hulls' CCW links and hull edges in global ids; on
-    success they are updated to the joined hull at the four tangent points (the links of the
-    vertices that left the hull are stale). Returns (status, ne, nt, seam, nseam),
-    ``seam[:nseam]`` the edges to legalise."""
+    tangent. ``hn``, ``hp``, ``he``: both hulls' CCW links and hull triangles (``he[v]``: the
+    triangle whose side v -> hn[v] is the hull edge) in global ids; on success they are
+    updated to the joined hull at the four tangent points (the links of the vertices that left
+    the hull are stale). Returns (status, nt, seam, nseam), ``seam[:nseam]`` the sides
+    (``4 t + k``) to legalise."""
     n = xy.shape[0]
     st, l, r, lu, ru = tangents(xy, m, hn, hp)
     l0 = l
     r0 = r
     seam = np.empty(0, np.int32)
     if st != OK:
-        return st, ne, nt, seam, 0
+        return st, nt, seam, 0
     # the facing chains: L from l0 up (next) to lu, R from r0 up (prev) to ru. When both
     # tangents touch a hull at one vertex, the whole of that hull faces the other one.
     cl = 1
@@ -155,7 +149,7 @@ def zipper(xy, m, hn, hp, he, ed, te, tv, ne, nt):
             if v == l or cl > n:
                 break
     elif cl > n:
-        return NO_TANGENT, ne, nt, seam, 0
+        return NO_TANGENT, nt, seam, 0
     cr = 1
     v = hp[r]
     while v != ru and cr <= n:
@@ -170,16 +164,13 @@ def zipper(xy, m, hn, hp, he, ed, te, tv, ne, nt):
             if v == r or cr > n:
                 break
     elif cr > n:
-        return NO_TANGENT, ne, nt, seam, 0
+        return NO_TANGENT, nt, seam, 0
     seam = np.empty(2 * (cl + cr) + 8, np.int32)  # a chain edge and a cross edge per step
     ns = np.int64(0)  # not Literal[int](0): one compiled signature per callee
-    first = ne
-    base = ne  # l0 -> r0: the lower tangent, a hull edge with the first triangle on its left
-    ed[ne, 0] = l
-    ed[ne, 1] = r
-    ed[ne, 2] = -1
-    ed[ne, 3] = -1
-    ne += 1
+    # each triangle has the base l -> r as side 0 (shared with the one before; the first one's
+    # is the lower tangent l0 -> r0, a hull edge) and the next base as side ``up``
+    first = nt
+    up = 0
     while cl > 0 or cr > 0:
         ok_l = False
         ok_r = False
@@ -205,151 +196,135 @@ def zipper(xy, m, hn, hp, he, ed, te, tv, ne, nt):
             else:
                 ok_r = False
         if not ok_l and not ok_r:
-            return NO_CANDIDATE, ne, nt, seam, ns
+            return NO_CANDIDATE, nt, seam, ns
         t = nt
         nt += 1
-        ed[base, 2] = t
+        tv[t, 0] = l
+        tv[t, 1] = r
+        nb[t, 0] = -1
+        if t != first:
+            nb[t, 0] = t - 1
+            nb[t - 1, up] = t
         if ok_l:
-            # t = (l, r, l2): base l -> r, new base l2 -> r (t on its right), L's edge l -> l2
-            h = he[l]
-            ed[ne, 0] = l2
-            ed[ne, 1] = r
-            ed[ne, 2] = -1
-            ed[ne, 3] = t
-            tv[t, 0] = l
-            tv[t, 1] = r
+            # t = (l, r, l2): side 1 r -> l2 the new base, side 2 l2 -> l L's edge l -> l2
+            x = he[l]
             tv[t, 2] = l2
-            te[t, 0] = base
-            te[t, 1] = ne
-            te[t, 2] = h
-            ed[h, 3] = t
+            nb[t, 1] = -1
+            nb[t, 2] = x
+            nb[x, side_at(tv, x, l)] = t
+            seam[ns] = 4 * t + 2
+            up = 1
             l = l2
             cl -= 1
         else:
-            # t = (l, r, r2): base l -> r, R's edge r2 -> r, new base l -> r2 (t on its right)
-            h = he[r2]
-            ed[ne, 0] = l
-            ed[ne, 1] = r2
-            ed[ne, 2] = -1
-            ed[ne, 3] = t
-            tv[t, 0] = l
-            tv[t, 1] = r
+            # t = (l, r, r2): side 1 r -> r2 R's edge r2 -> r, side 2 r2 -> l the new base
+            x = he[r2]
             tv[t, 2] = r2
-            te[t, 0] = base
-            te[t, 1] = h
-            te[t, 2] = ne
-            ed[h, 3] = t
+            nb[t, 1] = x
+            nb[t, 2] = -1
+            nb[x, side_at(tv, x, r2)] = t
+            seam[ns] = 4 * t + 1
+            up = 2
             r = r2
             cr -= 1
-        seam[ns] = h
         ns += 1
-        if ed[base, 3] >= 0:  # the previous cross edge, now between two triangles
-            seam[ns] = base
+        if t != first:  # the previous cross edge, now between two triangles
+            seam[ns] = 4 * t
             ns += 1
-        base = ne
-        ne += 1
-    # the last base is the upper tangent: a hull edge, turned so that its triangle is on the left
-    s = ed[base, 0]
-    ed[base, 0] = ed[base, 1]
-    ed[base, 1] = s
-    ed[base, 2] = ed[base, 3]
-    ed[base, 3] = -1
+    # the last base, side ``up`` of the last triangle, is the upper tangent ru -> lu
     _link(hn, hp, he, l0, r0, first)  # the lower tangent l0 -> r0
-    _link(hn, hp, he, ru, lu, base)  # the upper tangent ru -> lu
-    return OK, ne, nt, seam, ns
+    _link(hn, hp, he, ru, lu, nt - 1)  # the upper tangent ru -> lu
+    return OK, nt, seam, ns
 
 
 @jit_inline
-def _link(hn, hp, he, a, b, e):
-    """Hull edge a -> b (edge id e) in the CCW hull links."""
+def _link(hn, hp, he, a, b, t):
+    """Hull edge a -> b (a side of triangle t) in the CCW hull links."""
     hn[a] = b
     hp[b] = a
-    he[a] = e
+    he[a] = t
 
 
 @jit
-def flip_from(xy, ed, te, tv, seeds, nseeds, counters):
-    """The course's flip loop started from ``seeds`` only: hull edges marked, never pushed."""
-    ne = ed.shape[0]
-    mark = np.zeros(ne, np.uint8)
-    for e in range(ne):
-        if ed[e, 2] < 0 or ed[e, 3] < 0:
-            mark[e] = 1
-    return flip_seeds(xy, ed, te, tv, mark, seeds, nseeds, counters)
+def flip_from(xy, tv, nb, hl, seeds, nseeds, counters):
+    """The course's flip loop started from ``seeds`` only (hull sides are never pushed)."""
+    mark = np.zeros(3 * tv.shape[0], np.uint8)
+    return flip_seeds(xy, tv, nb, hl, mark, seeds, nseeds, counters)
 
 
 @jit
-def flip_seeds(xy, ed, te, tv, mark, seeds, nseeds, counters):
-    """The course's flip loop started from the ``seeds`` (interior edges) not on a stack
-    (``mark`` != 1) only; it leaves 0 or 2 on every edge it tests (2: a tie, see
+def flip_seeds(xy, tv, nb, hl, mark, seeds, nseeds, counters):
+    """The course's flip loop started from the ``seeds`` (interior sides, ``4 t + k``) not on
+    a stack (``mark`` != 1) only; it leaves 0 or 2 on every edge it tests (2: a tie, see
     flips.flip_loop). Status 1 if the flip bound is reached."""
-    ne = ed.shape[0]
+    nt = tv.shape[0]
     stack = np.empty(2 * nseeds + 1024, np.int32)  # grows when it must
     sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     for i in range(nseeds):
         e = seeds[i]
-        if mark[e] != 1:
-            mark[e] = 1
+        t = e >> 2
+        k = e & 3
+        if mark[3 * t + k] != 1:
+            set_mark(nb, mark, t, k, 1)
             stack[sp] = e
             sp += 1
-    return flip_loop(xy, ed, te, tv, mark, stack, sp, counters, np.int64(ne) * np.int64(ne) + 16)
+    limit = np.int64(nt) * np.int64(nt) + 16
+    return flip_loop(xy, tv, nb, hl, mark, stack, sp, counters, limit)
 
 
 @jit
-def hull_from_edges(ed, n):
-    """hull_next / hull_edge from the edges with no right triangle (the interior on the left)."""
+def hull_from_sides(tv, nb, n):
+    """hull_next / hull_tri from the sides with no neighbour (the interior on their left)."""
     hull_next = np.full(n, -1, np.int32)
-    hull_edge = np.full(n, -1, np.int32)
-    for e in range(ed.shape[0]):
-        if ed[e, 3] < 0:
-            hull_next[ed[e, 0]] = ed[e, 1]
-            hull_edge[ed[e, 0]] = e
-    return hull_next, hull_edge
+    hull_tri = np.full(n, -1, np.int32)
+    for t in range(tv.shape[0]):
+        for k in range(3):
+            if nb[t, k] < 0:
+                v = tv[t, k]
+                hull_next[v] = tv[t, nxt(k)]
+                hull_tri[v] = t
+    return hull_next, hull_tri
 
 
 @jit
 def stitch(
     xy,
     m,
-    ed,
-    te,
     tv,
-    ne_l,
+    nb,
     nt_l,
-    src_e,
-    ne_r,
     src_t,
     nt_r,
     hl_next,
     hl_prev,
-    hl_edge,
+    hl_tri,
     hr_next,
     hr_prev,
-    hr_edge,
+    hr_tri,
     counters,
 ):
     """Everything after the two half sweeps, in one kernel (one compiled module): move and
     renumber the right half, zip the pocket, legalise the seam. The caller rebuilds the hull
-    links (:func:`hull_from_edges` of ``ed[:ne]``) once it has freed the halves' own.
+    links (:func:`hull_from_sides` of ``tv[:nt]``) once it has freed the halves' own.
 
-    Returns (status, edges used, triangles used)."""
+    Returns (status, triangles used)."""
     n = xy.shape[0]
-    move_and_renumber(ed, te, tv, n, src_e, ne_r, ne_l, src_t, nt_r, nt_l)
+    move_and_renumber(tv, nb, n, src_t, nt_r, nt_l)
     hn = np.empty(n, np.int32)
     hp = np.empty(n, np.int32)
     he = np.empty(n, np.int32)
     for j in range(m):
         hn[j] = hl_next[j]
         hp[j] = hl_prev[j]
-        he[j] = hl_edge[j]
+        he[j] = hl_tri[j]
     for j in range(n - m):  # the right half's local point j is global point n - 1 - j
         g = n - 1 - j
         hn[g] = n - 1 - hr_next[j] if hr_next[j] >= 0 else -1
         hp[g] = n - 1 - hr_prev[j] if hr_prev[j] >= 0 else -1
-        he[g] = hr_edge[j] + ne_l if hr_edge[j] >= 0 else -1
-    st, ne, nt, seam, ns = zipper(xy, m, hn, hp, he, ed, te, tv, ne_l + ne_r, nt_l + nt_r)
+        he[g] = hr_tri[j] + nt_l if hr_tri[j] >= 0 else -1
+    st, nt, seam, ns = zipper(xy, m, hn, hp, he, tv, nb, nt_l + nt_r)
     if st != OK:
-        return st, ne, nt
-    if flip_from(xy, ed[:ne], te[:nt], tv[:nt], seam, ns, counters) != 0:
-        return NO_CANDIDATE, ne, nt
-    return OK, ne, nt
+        return st, nt
+    if flip_from(xy, tv[:nt], nb[:nt], he, seam, ns, counters) != 0:
+        return NO_CANDIDATE, nt
+    return OK, nt

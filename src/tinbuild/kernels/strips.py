@@ -10,10 +10,10 @@ strip of width w has a front w long: fewer flips and a working set that fits in 
 
 A strip is swept in its own coordinates turned by +90 degrees, (x, y) -> (-y, x), an exact
 negation and swap that keeps CCW as CCW: its scan-line order is y descending, then x ascending.
-``sweep.sweep_into`` fills the strip's slice of the tables with local point ids; ``place``
-moves the rows down behind the strips already placed, renumbers them to global point, edge and
-triangle ids, and writes the strip's hull into the global hull links; ``join`` zips it to the
-points on its left (kernels/merge.py's zipper) and legalises the seam.
+``sweep.sweep_into`` fills the strip's slice of the tables (kernels/flips.py's ``tv``, ``nb``)
+with local point ids; ``place`` moves the rows down behind the strips already placed, renumbers
+them to global point and triangle ids, and writes the strip's hull into the global hull links;
+``join`` zips it to the points on its left (kernels/merge.py's zipper) and legalises the seam.
 """
 
 import numpy as np
@@ -49,30 +49,24 @@ def turned(xy, a, order):
 
 
 @jit
-def place(ed, te, tv, a, order, src_e, ne_s, dst_e, src_t, nt_s, dst_t, hs, hn, hp, he):
+def place(tv, nb, a, order, src_t, nt_s, dst_t, hs, hn, hp, he, mark):
     """Move a strip's rows down (dst <= src: a forward copy is safe) and renumber them: local
-    point j becomes global ``a + order[j]``, local edge and triangle ids get ``+ dst_e`` and
-    ``+ dst_t``; copy its hull links ``hs`` (3, ns: next, prev, edge; local) to ``hn``, ``hp``,
-    ``he`` (global)."""
-    for i in range(ne_s):
-        s = ed[src_e + i, 0]
-        t = ed[src_e + i, 1]
-        lt = ed[src_e + i, 2]
-        rt = ed[src_e + i, 3]
-        ed[dst_e + i, 0] = a + order[s]
-        ed[dst_e + i, 1] = a + order[t]
-        ed[dst_e + i, 2] = lt + dst_t if lt >= 0 else -1
-        ed[dst_e + i, 3] = rt + dst_t if rt >= 0 else -1
+    point j becomes global ``a + order[j]``, local triangle ids get ``+ dst_t``; move its
+    side marks (``mark``, one byte a side, see kernels/flips.py) with its rows; copy its
+    hull links ``hs`` (3, ns: next, prev, triangle; local) to ``hn``, ``hp``, ``he``
+    (global)."""
     for i in range(nt_s):
         for k in range(3):
             tv[dst_t + i, k] = a + order[tv[src_t + i, k]]
-            te[dst_t + i, k] = te[src_t + i, k] + dst_e
+            u = nb[src_t + i, k]
+            nb[dst_t + i, k] = u + dst_t if u >= 0 else -1
+            mark[3 * (dst_t + i) + k] = mark[3 * (src_t + i) + k]
     for j in range(order.shape[0]):
         g = a + order[j]
         if hs[0, j] >= 0:
             hn[g] = a + order[hs[0, j]]
             hp[g] = a + order[hs[1, j]]
-            he[g] = hs[2, j] + dst_e
+            he[g] = hs[2, j] + dst_t
         else:
             hn[g] = -1
             hp[g] = -1
@@ -80,15 +74,18 @@ def place(ed, te, tv, a, order, src_e, ne_s, dst_e, src_t, nt_s, dst_t, hs, hn, 
 
 
 @jit
-def join(xy, m, ed, te, tv, ne, nt, hn, hp, he, mark, counters):
+def join(xy, m, tv, nb, nt, hn, hp, he, mark, counters):
     """Zip the hull of points m.. (the strip just placed) to that of points ..m-1 and legalise
-    the seam; ``mark`` (E,) holds no 1 (the seam edges are interior: no hull edge needs a
-    mark); every edge the legalisation tests is left marked 0, or 2 if it is a tie now
+    the seam; ``mark`` (3T,) holds no 1; the zipper's new triangles' marks are cleared, and
+    every edge the legalisation tests is left marked 0, or 2 if it is a tie now
     (flips.flip_loop), so that with the strips' own tie flags (ties.mark_ties) the marks flag
-    every edge the ties must test. Returns (status, ne, nt)."""
-    st, ne, nt, seam, ns = zipper(xy, m, hn, hp, he, ed, te, tv, ne, nt)
+    every edge the ties must test. Returns (status, nt)."""
+    nt0 = nt
+    st, nt, seam, ns = zipper(xy, m, hn, hp, he, tv, nb, nt)
     if st != OK:
-        return st, ne, nt
-    if flip_seeds(xy, ed[:ne], te[:nt], tv[:nt], mark, seam, ns, counters) != 0:
-        return 1, ne, nt
-    return OK, ne, nt
+        return st, nt
+    for i in range(3 * nt0, 3 * nt):
+        mark[i] = 0
+    if flip_seeds(xy, tv[:nt], nb[:nt], he, mark, seam, ns, counters) != 0:
+        return 1, nt
+    return OK, nt

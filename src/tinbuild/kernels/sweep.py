@@ -1,11 +1,13 @@
-"""The Chen-Huang scan-line sweep: first hull, hull walk from p(i-1), the three tables.
+"""The Chen-Huang scan-line sweep: first hull, hull walk from p(i-1), the triangles and their
+neighbours (kernels/flips.py: ``tv``, ``nb``; edges are implicit, sides of triangles).
 
 Input: distinct points in scan-line order (x, then y). The convex hull is a doubly linked
-list over point ids (``hull_next``, ``hull_prev``, CCW) with ``hull_edge[v]`` the directed edge
-v -> hull_next[v], whose left triangle is the interior; each update is O(1) per hull vertex
-removed. Point p(i-1) is always on the hull (the paper's theorem 1) and at least one of its two
-hull edges sees p(i) (theorem 5); the visible edges are contiguous (theorem 2), so walking out
-from p(i-1) in both directions while p(i) is strictly right of the edge finds them all. An edge
+list over point ids (``hull_next``, ``hull_prev``, CCW) with ``hull_tri[v]`` the triangle
+whose side v -> hull_next[v] is the hull edge (the interior on its left); each update is O(1)
+per hull vertex removed. Point p(i-1) is always on the hull (the paper's theorem 1) and at
+least one of its two hull edges sees p(i) (theorem 5); the visible edges are contiguous
+(theorem 2), so walking out from p(i-1) in both directions while p(i) is strictly right of the
+edge finds them all. An edge
 p(i) is collinear with is not visible: no zero-area triangle is made.
 
 Status codes (the kernel never raises): 0 ok, 1 all points collinear, 2 fewer than 3 points,
@@ -15,7 +17,15 @@ Status codes (the kernel never raises): 0 ok, 1 all points collinear, 2 fewer th
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.kernels.flips import flip_loop, grown, legalize_around
+from tinbuild.kernels.flips import (
+    flip_loop,
+    grown,
+    legalize_around,
+    nxt,
+    set_mark,
+    side_at,
+    side_to,
+)
 from tinbuild.kernels.predicates import orient2d
 
 OK = 0
@@ -26,27 +36,15 @@ FLIP_LIMIT = 4
 
 
 @jit_inline
-def _new_edge(ed, ne, s, t):
-    ed[ne, 0] = s
-    ed[ne, 1] = t
-    ed[ne, 2] = -1
-    ed[ne, 3] = -1
-    return ne + 1
-
-
-@jit_inline
-def _reverse_edge(ed, e):
-    s = ed[e, 0]
-    ed[e, 0] = ed[e, 1]
-    ed[e, 1] = s
-    t = ed[e, 2]
-    ed[e, 2] = ed[e, 3]
-    ed[e, 3] = t
+def _join(nb, t, k, u, j):
+    """Triangles t (side k) and u (side j) share an edge."""
+    nb[t, k] = u
+    nb[u, j] = t
 
 
 @jit
 def sweep_into(
-    xy, incremental, join_runs, ed, te, tv, hull_next, hull_prev, hull_edge, comparisons, counters
+    xy, incremental, join_runs, tv, nb, hull_next, hull_prev, hull_tri, comparisons, counters
 ):
     """Triangulate distinct points ``xy`` ((n, >= 2) float64, C order; columns 0, 1 are x, y)
     in scan-line order, into caller-provided tables.
@@ -54,76 +52,67 @@ def sweep_into(
     ``incremental``: legalise right after each insertion (True), or leave every flip to
     ``flips.flip_all`` after the whole sweep (False, the paper's order). ``join_runs``: join
     vertical runs (>= 3 points of equal x) at once (``insert_run``) instead of one point at a
-    time as the paper does. ``ed`` (>= 3n, 4) is
-    the directed-edge table, ``te``/``tv`` (>= 2n, 3) the triangles' edges and vertices, the
-    hull arrays (n,) are filled with -1, ``comparisons[i]`` receives the hull-edge tests made
-    to insert point i and ``counters`` (int64) [flip tests, flips] is added to.
+    time as the paper does. ``tv``/``nb`` (>= 2n, 3) are the triangles' vertices and
+    neighbours (kernels/flips.py), the hull arrays (n,) are filled with -1 (``hull_tri[v]``:
+    the triangle whose side v -> hull_next[v] is the hull edge), ``comparisons[i]`` receives
+    the hull-edge tests made to insert point i and ``counters`` (int64) [flip tests, flips] is
+    added to.
 
-    Returns (status, first, edges used, triangles used); ``first`` is the index of the first
-    point off the line p0 p1."""
+    Returns (status, first, triangles used); ``first`` is the index of the first point off
+    the line p0 p1."""
     n = xy.shape[0]
     if n < 3:
-        return TOO_FEW, 0, 0, 0
+        return TOO_FEW, 0, 0
     # first point off the line p0 p1
     k = 2
     while k < n and orient2d(xy[0, 0], xy[0, 1], xy[1, 0], xy[1, 1], xy[k, 0], xy[k, 1]) == 0.0:
         k += 1
     if k == n:
-        return COLLINEAR, k, 0, 0
+        return COLLINEAR, k, 0
     stack = np.empty(max(1024, k + 8), np.int32)  # grows (flips.grown) when it must
 
     # --- first hull: fan p_k to the collinear chain p0 ... p(k-1) --------------------------
-    ne = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     nt = np.int64(0)  # not Literal[int](0): one compiled signature per callee
-    for j in range(k - 1):  # chain edges j -> j+1 get ids 0 .. k-2
-        ne = _new_edge(ed, ne, j, j + 1)
-    for j in range(k):  # spokes j -> k get ids k-1 .. 2k-2
-        ne = _new_edge(ed, ne, j, k)
     left = orient2d(xy[0, 0], xy[0, 1], xy[1, 0], xy[1, 1], xy[k, 0], xy[k, 1]) > 0.0
     for j in range(k - 1):
-        c = j
-        sa = k - 1 + j
-        sb = k + j
-        if left:  # (j, j+1, k) is CCW
+        # side 0 is the chain edge; the spokes j -> k and j+1 -> k are shared with the
+        # triangles of j - 1 and j + 1
+        if left:  # (j, j+1, k) is CCW: side 1 j+1 -> k, side 2 k -> j
             tv[nt, 0] = j
             tv[nt, 1] = j + 1
             tv[nt, 2] = k
-            te[nt, 0] = c
-            te[nt, 1] = sb
-            te[nt, 2] = sa
-            ed[c, 2] = nt
-            ed[sb, 2] = nt
-            ed[sa, 3] = nt
-        else:  # (j+1, j, k) is CCW
+            nb[nt, 0] = -1
+            nb[nt, 1] = -1
+            nb[nt, 2] = nt - 1 if j > 0 else -1
+        else:  # (j+1, j, k) is CCW: side 1 j -> k, side 2 k -> j+1
             tv[nt, 0] = j + 1
             tv[nt, 1] = j
             tv[nt, 2] = k
-            te[nt, 0] = c
-            te[nt, 1] = sa
-            te[nt, 2] = sb
-            ed[c, 3] = nt
-            ed[sa, 2] = nt
-            ed[sb, 3] = nt
+            nb[nt, 0] = -1
+            nb[nt, 1] = nt - 1 if j > 0 else -1
+            nb[nt, 2] = -1
+        if j > 0:
+            if left:
+                nb[nt - 1, 1] = nt
+            else:
+                nb[nt - 1, 2] = nt
         nt += 1
     if left:  # CCW hull 0 -> 1 -> ... -> k-1 -> k -> 0
         for j in range(k - 1):
             hull_next[j] = j + 1
-            hull_edge[j] = j
+            hull_tri[j] = j
         hull_next[k - 1] = k
-        hull_edge[k - 1] = 2 * k - 2
+        hull_tri[k - 1] = k - 2
         hull_next[k] = 0
-        hull_edge[k] = k - 1
-        _reverse_edge(ed, k - 1)  # spoke 0 -> k becomes k -> 0
+        hull_tri[k] = 0
     else:  # CCW hull 0 -> k -> k-1 -> ... -> 1 -> 0
         hull_next[0] = k
-        hull_edge[0] = k - 1
+        hull_tri[0] = 0
         hull_next[k] = k - 1
-        hull_edge[k] = 2 * k - 2
-        _reverse_edge(ed, 2 * k - 2)  # spoke k-1 -> k becomes k -> k-1
+        hull_tri[k] = k - 2
         for j in range(1, k):
             hull_next[j] = j - 1
-            hull_edge[j] = j - 1
-            _reverse_edge(ed, j - 1)  # chain j-1 -> j becomes j -> j-1
+            hull_tri[j] = j - 1
     for v in range(k + 1):
         hull_prev[hull_next[v]] = v
     hull_size = k + 1
@@ -131,7 +120,7 @@ def sweep_into(
         # triangle t = (j, j+1, k) or (j+1, j, k): side 0 (the chain edge) is opposite p_k
         for t in range(nt):
             stack[t] = 4 * t
-        stack = legalize_around(xy, ed, te, tv, k, stack, nt, counters)
+        stack = legalize_around(xy, tv, nb, hull_tri, k, stack, nt, counters)
 
     # --- the sweep --------------------------------------------------------------------------
     mark = np.zeros(0, np.uint8)  # stack marks for the seam flips of vertical runs
@@ -145,18 +134,16 @@ def sweep_into(
             while i + r < n and xy[i + r, 0] == px:
                 r += 1
             if mark.shape[0] == 0:
-                mark = np.zeros(ed.shape[0], np.uint8)
-            st, ne2, nt2, hs2, stack = insert_run(
+                mark = np.zeros(3 * tv.shape[0], np.uint8)
+            st, nt2, hs2, stack = insert_run(
                 xy,
                 i,
                 r,
-                ed,
-                te,
                 tv,
+                nb,
                 hull_next,
                 hull_prev,
-                hull_edge,
-                ne,
+                hull_tri,
                 nt,
                 hull_size,
                 comparisons,
@@ -166,7 +153,6 @@ def sweep_into(
                 stack,
             )
             if st == OK:
-                ne = ne2
                 nt = nt2
                 hull_size = hs2
                 i += r - 1
@@ -177,32 +163,23 @@ def sweep_into(
         u, c_back = _lower_tangent(xy, hull_prev, i - 1, i, hull_size)
         comparisons[i] = c_fwd + c_back
         if u == w or (c_fwd - 1) + (c_back - 1) >= hull_size:  # each walk ends on a failed test
-            return NOT_SORTED, k, ne, nt
-        # join p_i to the visible chain u -> ... -> w
-        spoke_a = ne
-        ne = _new_edge(ed, ne, u, i)  # u -> p_i, a new hull edge
-        spoke_u = spoke_a
+            return NOT_SORTED, k, nt
+        # join p_i to the visible chain u -> ... -> w: triangle (a, p_i, b) for each hull
+        # edge a -> b, sides a -> p_i (shared with the previous one), p_i -> b, b -> a
+        first = nt
         sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
         a = u
         while a != w:
             b = hull_next[a]
-            h = hull_edge[a]
-            spoke_b = ne
-            if b == w:
-                ne = _new_edge(ed, ne, i, w)  # p_i -> w, a new hull edge
-                ed[spoke_b, 2] = nt
-            else:
-                ne = _new_edge(ed, ne, b, i)
-                ed[spoke_b, 3] = nt
-            # triangle (a, p_i, b): sides a -> p_i (spoke_a, forward), p_i -> b, b -> a (h)
+            x = hull_tri[a]
             tv[nt, 0] = a
             tv[nt, 1] = i
             tv[nt, 2] = b
-            te[nt, 0] = spoke_a
-            te[nt, 1] = spoke_b
-            te[nt, 2] = h
-            ed[spoke_a, 2] = nt
-            ed[h, 3] = nt
+            nb[nt, 0] = nt - 1 if a != u else -1
+            nb[nt, 1] = -1
+            _join(nb, nt, 2, x, side_at(tv, x, a))
+            if a != u:
+                nb[nt - 1, 1] = nt
             if sp + 1 > stack.shape[0]:  # no call (and no refcount) when it fits
                 stack = grown(stack, sp + 1)
             stack[sp] = 4 * nt + 2  # side 2 (b -> a, the old hull edge) is opposite p_i
@@ -211,21 +188,20 @@ def sweep_into(
             if a != u:
                 hull_next[a] = -1
                 hull_prev[a] = -1
-                hull_edge[a] = -1
+                hull_tri[a] = -1
                 hull_size -= 1
             a = b
-            spoke_a = spoke_b
         hull_next[u] = i
-        hull_edge[u] = spoke_u
+        hull_tri[u] = first
         hull_prev[i] = u
         hull_next[i] = w
-        hull_edge[i] = spoke_a
+        hull_tri[i] = nt - 1
         hull_prev[w] = i
         hull_size += 1
         if incremental:
-            stack = legalize_around(xy, ed, te, tv, i, stack, sp, counters)
+            stack = legalize_around(xy, tv, nb, hull_tri, i, stack, sp, counters)
 
-    return OK, k, ne, nt
+    return OK, k, nt
 
 
 @jit_inline
@@ -311,13 +287,11 @@ def insert_run(
     xy,
     b,
     r,
-    ed,
-    te,
     tv,
+    nb,
     hull_next,
     hull_prev,
-    hull_edge,
-    ne,
+    hull_tri,
     nt,
     hull_size,
     comparisons,
@@ -334,20 +308,20 @@ def insert_run(
     from the run's top t (walks from p(b-1) as in the sweep), then a zipper up the pocket
     between the hull's facing chain and the run, as in kernels/merge.py, then the seam's flips.
     The zipper is run dry first; if it cannot finish (status 1) nothing has been changed and
-    the caller joins the points one by one. Returns (status, ne, nt, hull_size, stack)."""
+    the caller joins the points one by one. Returns (status, nt, hull_size, stack)."""
     t = b + r - 1
     v = b - 1
     l0, c0 = _lower_tangent(xy, hull_prev, v, b, hull_size)
     lu, c1 = _upper_tangent(xy, hull_next, v, t, hull_size)
     if l0 == lu:
-        return 1, ne, nt, hull_size, stack
+        return 1, nt, hull_size, stack
     cl = 0
     w = l0
     while w != lu and cl <= hull_size:
         w = hull_next[w]
         cl += 1
     if cl > hull_size:
-        return 1, ne, nt, hull_size, stack
+        return 1, nt, hull_size, stack
     # dry run
     l = l0
     rr = b
@@ -355,7 +329,7 @@ def insert_run(
     while c > 0 or rr < t:
         step = _zip_step(xy, l, rr, t, hull_next, hull_prev, c)
         if step < 0:
-            return 1, ne, nt, hull_size, stack
+            return 1, nt, hull_size, stack
         if step == 0:
             l = hull_next[l]
             c -= 1
@@ -366,120 +340,115 @@ def insert_run(
     counters[2] += 1
     counters[3] += r
     counters[4] += c0 + c1
-    # the run's edges j -> j + 1, upward, the zipper's triangles on their left: hull edges
-    chain0 = ne
-    for j in range(b, t):
-        ed[ne, 0] = j
-        ed[ne, 1] = j + 1
-        ed[ne, 2] = -1
-        ed[ne, 3] = -1
-        ne += 1
-    base = ne  # l0 -> b: the lower tangent, a hull edge
-    ed[ne, 0] = l0
-    ed[ne, 1] = b
-    ed[ne, 2] = -1
-    ed[ne, 3] = -1
-    ne += 1
+    # each zipper triangle has the base l -> rr as side 0 (shared with the one before, the
+    # first one's is the lower tangent l0 -> b, a hull edge) and the next base as side ``up``
     seeds = np.empty(2 * (cl + r) + 8, np.int32)
     ns = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     l = l0
     rr = b
     c = cl
     removed = 0
+    first = nt
+    up = 0
     while c > 0 or rr < t:
         step = _zip_step(xy, l, rr, t, hull_next, hull_prev, c)
         tri = nt
         nt += 1
-        ed[base, 2] = tri
+        tv[tri, 0] = l
+        tv[tri, 1] = rr
+        nb[tri, 0] = -1
+        nb[tri, 1] = -1
+        nb[tri, 2] = -1
+        if tri != first:
+            _join(nb, tri, 0, tri - 1, up)
         if step == 0:
-            # (l, rr, l2): base l -> rr, new base l2 -> rr (tri on its right), hull edge l -> l2
+            # (l, rr, l2): side 1 rr -> l2 the new base, side 2 l2 -> l the hull edge l -> l2
             l2 = hull_next[l]
-            h = hull_edge[l]
-            ed[ne, 0] = l2
-            ed[ne, 1] = rr
-            ed[ne, 2] = -1
-            ed[ne, 3] = tri
-            tv[tri, 0] = l
-            tv[tri, 1] = rr
+            x = hull_tri[l]
             tv[tri, 2] = l2
-            te[tri, 0] = base
-            te[tri, 1] = ne
-            te[tri, 2] = h
-            ed[h, 3] = tri
-            seeds[ns] = h
+            _join(nb, tri, 2, x, side_at(tv, x, l))
+            seeds[ns] = 4 * tri + 2
             ns += 1
+            up = 1
             if l != l0:
                 hull_next[l] = -1
                 hull_prev[l] = -1
-                hull_edge[l] = -1
+                hull_tri[l] = -1
                 removed += 1
             l = l2
             c -= 1
         else:
-            # (l, rr, rr + 1): base l -> rr, run edge rr -> rr + 1 (tri on its left), new base
-            # l -> rr + 1 (tri on its right)
-            h = chain0 + (rr - b)
-            ed[ne, 0] = l
-            ed[ne, 1] = rr + 1
-            ed[ne, 2] = -1
-            ed[ne, 3] = tri
-            tv[tri, 0] = l
-            tv[tri, 1] = rr
+            # (l, rr, rr + 1): side 1 the run edge rr -> rr + 1 (a hull edge), side 2 the new
+            # base rr + 1 -> l
             tv[tri, 2] = rr + 1
-            te[tri, 0] = base
-            te[tri, 1] = h
-            te[tri, 2] = ne
-            ed[h, 2] = tri
+            hull_tri[rr] = tri
+            up = 2
             rr += 1
-        if ed[base, 3] >= 0:
-            seeds[ns] = base
+        if tri != first:  # the previous base, now between two triangles
+            seeds[ns] = 4 * tri
             ns += 1
-        base = ne
-        ne += 1
-    # the last base is the upper tangent lu -> t: turn it so that its triangle is on its left
-    ed[base, 0] = t
-    ed[base, 1] = lu
-    ed[base, 2] = ed[base, 3]
-    ed[base, 3] = -1
+    # the last base, side ``up`` of the last triangle, is the upper tangent t -> lu
     hull_next[l0] = b
     hull_prev[b] = l0
-    hull_edge[l0] = chain0 + r - 1
+    hull_tri[l0] = first
     for j in range(b, t):
         hull_next[j] = j + 1
         hull_prev[j + 1] = j
-        hull_edge[j] = chain0 + (j - b)
     hull_next[t] = lu
     hull_prev[lu] = t
-    hull_edge[t] = base
+    hull_tri[t] = nt - 1
     hull_size += r - removed
     if incremental:
         sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
         for q in range(ns):
             e = seeds[q]
-            if mark[e] != 1:  # (2: tested before, see flips.flip_loop)
+            if mark[3 * (e >> 2) + (e & 3)] != 1:  # (2: tested before, see flips.flip_loop)
                 if sp + 1 > stack.shape[0]:  # no call (and no refcount) when it fits
                     stack = grown(stack, sp + 1)
-                mark[e] = 1
+                set_mark(nb, mark, e >> 2, e & 3, 1)
                 stack[sp] = e
                 sp += 1
-        if flip_loop(xy, ed, te, tv, mark, stack, sp, counters, np.int64(1) << 62) != 0:
-            return 2, ne, nt, hull_size, stack
-    return 0, ne, nt, hull_size, stack
+        if flip_loop(xy, tv, nb, hull_tri, mark, stack, sp, counters, np.int64(1) << 62) != 0:
+            return 2, nt, hull_size, stack
+    return 0, nt, hull_size, stack
 
 
 @jit
-def hull_loop(hull_next, hull_edge, start):
-    """The hull table, CCW from ``start``: rows (edge id, start point, end point)."""
-    h = 1
-    v = hull_next[start]
-    while v != start and h <= hull_next.shape[0]:
+def hull_walk(tv, nb):
+    """The hull, CCW from its lowest-numbered vertex: rows (triangle, side k) of its sides
+    (side k of the triangle runs from a hull vertex to the next). Walks around each hull
+    vertex through the neighbours, so nothing of size n is made."""
+    nt = tv.shape[0]
+    t0 = -1
+    k0 = -1
+    for t in range(nt):
+        for k in range(3):
+            if nb[t, k] < 0 and (t0 < 0 or tv[t, k] < tv[t0, k0]):
+                t0 = t
+                k0 = k
+    h = 0
+    t = t0
+    k = k0
+    cap = 64
+    out = np.empty((cap, 2), np.int64)
+    while True:
+        if h == cap:
+            bigger = np.empty((2 * cap, 2), np.int64)
+            bigger[:h] = out
+            out = bigger
+            cap *= 2
+        out[h, 0] = t
+        out[h, 1] = k
         h += 1
-        v = hull_next[v]
-    out = np.empty((h, 3), np.int32)
-    v = start
-    for i in range(h):
-        out[i, 0] = hull_edge[v]
-        out[i, 1] = v
-        out[i, 2] = hull_next[v]
-        v = hull_next[v]
-    return out
+        # the next hull side starts at v, the end of this one: turn around v
+        j = nxt(k)
+        steps = 0
+        while nb[t, j] >= 0 and steps <= nt:
+            u = nb[t, j]
+            j = nxt(side_to(nb, u, t))
+            t = u
+            steps += 1
+        k = j
+        if (t == t0 and k == k0) or h > nt + 2:
+            break
+    return out[:h].copy()

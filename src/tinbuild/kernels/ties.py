@@ -17,20 +17,21 @@ others, so the TIN stays exactly Delaunay.
 
 Finding the ties is one in-circle test per interior edge, most of the work: :func:`mark_ties`
 does it with the floating-point filter alone (read only, so two threads can scan the two halves
-of the edge table at once) and flags the edges it cannot decide, a superset of the exactly
-cocircular ones; :func:`break_ties` then takes only the flagged edges in edge order. That is the
-same sequence of flips as testing every edge in order: an edge not flagged is strictly legal,
-and one whose quadrilateral a flip changed has been re-tested from the stack (and made legal)
-before the scan reaches it. With the strips (kernels/strips.py) each strip is scanned by the
-thread that swept it, on its own tables while they are in cache; the edges whose
-quadrilaterals change after that are those the joins' flip loops test, and the loops flag
-those that are ties then (flips.flip_loop).
+of the triangles at once) and flags the sides it cannot decide, a superset of the exactly
+cocircular ones; :func:`break_ties` then takes only the flagged sides in side order (3 t + k).
+Every edge ends perturbed-legal: an edge not flagged is strictly legal and untouched, a flagged
+one is tested, and one whose quadrilateral a flip changed (or that a flip moved to another
+side) is pushed and re-tested from the stack. So the result is the perturbation's unique
+triangulation, whatever the order of the tests. With the strips (kernels/strips.py) each
+strip is scanned by the thread that swept it, on its own tables while they are in cache; the
+edges whose quadrilaterals change after that are those the joins' flip loops test, and the
+loops flag those that are ties then (flips.flip_loop).
 """
 
 import numpy as np
 
 from tinbuild._jit import jit
-from tinbuild.kernels.flips import flip, grown, quad
+from tinbuild.kernels.flips import flip, grown, nxt, prv, side_to
 from tinbuild.kernels.predicates import incircle, incircle_filter, orient2d
 
 
@@ -53,56 +54,70 @@ def perturbed_inside(xy, a, b, c, d):
 
 
 @jit
-def mark_ties(xy, ed, te, tv, lo, hi, cand):
-    """``cand[e]`` = 2 for the interior edges e in lo .. hi - 1 whose in-circle test the
-    floating-point filter cannot decide (every exactly cocircular one among them), else 0
-    (2 is "tested" for flips.flip_loop, so the flags can live in the strips' mark array).
-    Reads the tables only."""
-    for e in range(lo, hi):
-        cand[e] = 0
-        if ed[e, 2] < 0 or ed[e, 3] < 0:
-            continue  # a hull edge
-        t1, k1, t2, k2, a, b, c, d = quad(ed, te, tv, e)
-        det, bound = incircle_filter(
-            xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1]
-        )
-        if not (det > bound or -det > bound):
-            cand[e] = 2
+def mark_ties(xy, tv, nb, lo, hi, cand):
+    """``cand[3 t + k]`` = 2 for the sides k of the triangles t in lo .. hi - 1 whose edge's
+    in-circle test the floating-point filter cannot decide (every exactly cocircular one), else
+    0; each interior edge is tested once, from the lower-numbered of its two triangles (the
+    other side gets 0). 2 is "tested" for flips.flip_loop, so the flags can live in the
+    strips' mark array. Reads the tables only."""
+    for t in range(lo, hi):
+        for k in range(3):
+            cand[3 * t + k] = 0
+            u = nb[t, k]
+            if u <= t:
+                continue  # a hull side, or the edge is tested from u
+            a = tv[t, k]
+            b = tv[t, nxt(k)]
+            c = tv[t, prv(k)]
+            d = tv[u, prv(side_to(nb, u, t))]
+            det, bound = incircle_filter(
+                xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1], xy[d, 0], xy[d, 1]
+            )
+            if not (det > bound or -det > bound):
+                cand[3 * t + k] = 2
 
 
 @jit
-def break_ties(xy, ed, te, tv, cand):
+def break_ties(xy, tv, nb, cand):
     """Flip the exactly cocircular edges of a Delaunay TIN to the perturbation's diagonals
-    (in place); returns the number of flips. The edges flagged (non-zero) in ``cand`` (by
-    :func:`mark_ties`, or found cocircular by a flip loop since) are tested in edge order,
-    and the four outer sides of each flipped quadrilateral again (from a small stack that
-    grows only with the flips)."""
-    ne = ed.shape[0]
+    (in place); returns the number of flips. The sides flagged (non-zero) in ``cand`` (by
+    :func:`mark_ties`, or found cocircular by a flip loop since; a flip moves the flags with
+    the sides) are tested in side order, and the four outer sides of each flipped
+    quadrilateral again (from a small stack that grows only with the flips)."""
+    nside = 3 * tv.shape[0]
     stack = np.empty(64, np.int32)
     sp = np.int64(0)  # not Literal[int](0): one compiled signature per callee
     flips = 0
-    nxt_edge = np.int64(0)
+    pos = np.int64(0)
+    none = np.empty(0, np.int32)
     while True:
         if sp > 0:
             sp -= 1
-            e = np.int64(stack[sp])
+            t = np.int32(stack[sp] >> 2)
+            k = stack[sp] & 3
         else:
-            while nxt_edge < ne and cand[nxt_edge] == 0:
-                nxt_edge += 1  # strictly legal (or a hull edge), and unchanged since the scan
-            if nxt_edge == ne:
+            while pos < nside and cand[pos] == 0:
+                pos += 1  # strictly legal (or a hull side), and unchanged since the scan
+            if pos == nside:
                 break
-            e = nxt_edge
-            nxt_edge += 1
-        if ed[e, 2] < 0 or ed[e, 3] < 0:
+            t = np.int32(pos // 3)
+            k = pos - 3 * t
+            pos += 1
+        u = nb[t, k]
+        if u < 0:
             continue  # a hull edge
-        t1, k1, t2, k2, a, b, c, d = quad(ed, te, tv, e)
+        j = side_to(nb, u, t)
+        a = tv[t, k]
+        b = tv[t, nxt(k)]
+        c = tv[t, prv(k)]
+        d = tv[u, prv(j)]
         if not perturbed_inside(xy, a, b, c, d):
             continue
-        flip(ed, te, tv, e, t1, k1, t2, k2)
+        flip(tv, nb, none, cand, t, k, u, j)
         flips += 1
         if sp + 4 > stack.shape[0]:
             stack = grown(stack, sp + 4)
-        for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):  # the quadrilateral's sides
-            stack[sp] = q
+        for q in range(4):  # the quadrilateral's sides, wherever the flip put them
+            stack[sp] = 4 * (t if q < 2 else u) + (q & 1)
             sp += 1
     return flips
