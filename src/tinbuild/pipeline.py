@@ -44,8 +44,9 @@ class Result:
     longer needs, so that a large point cloud fits: ``cloud.xyz`` is None once the TIN is
     built (its memory became ``tin.points``, in scan-line order; ``cloud.n_points`` keeps the
     count), and when every
-    output is a DEM (or its preview) the Tin's edge tables are released before the DEM is
-    computed (:meth:`tinbuild.Tin.release_tables`); and big freed blocks go back to the
+    output is a DEM (or its preview) the Tin's point maps (and its neighbours, unless the TIN
+    is trimmed) are released before the DEM is computed
+    (:meth:`tinbuild.Tin.release_tables`); and big freed blocks go back to the
     system (:func:`tinbuild.heap.return_big_blocks`).
     """
 

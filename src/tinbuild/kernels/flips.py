@@ -158,16 +158,16 @@ def grown(stack, need):
 
 
 @jit
-def legalize_around(xy, tv, nb, hl, p, stack, sp, counters):
+def legalize_around(xy, tv, nb, hl, p, stack, sp, counters, nomark):
     """Legalise after inserting point p.
 
     ``stack[:sp]`` holds ``4 * t + k`` for triangles t that contain p, k being the side of t
     opposite p. Only edges opposite p need re-testing: after a flip the two outer sides of the
     other triangle become opposite p and are pushed; the edges through p are legal. Each entry
     names the one side opposite p of a triangle around p, so no flip can invalidate an entry
-    still on the stack. ``counters`` is int64 [flip tests, flips]. Returns the stack (grown
-    when it had to be)."""
-    none = np.zeros(0, np.uint8)
+    still on the stack. ``counters`` is int64 [flip tests, flips]; ``nomark`` an empty uint8
+    array (no side marks here; made once by the caller). Returns the stack (grown when it had
+    to be)."""
     while sp > 0:
         sp -= 1
         t1 = np.int32(stack[sp] >> 2)  # int32 like every other caller of flip(): one compile
@@ -186,7 +186,7 @@ def legalize_around(xy, tv, nb, hl, p, stack, sp, counters):
             )
             < 0.0
         ):
-            flip(tv, nb, hl, none, t1, k1, t2, k2)
+            flip(tv, nb, hl, nomark, t1, k1, t2, k2)
             counters[1] += 1
             # now t1 = (p, a, d): side 1 (a -> d) is opposite p; t2 = (d, b, p): side 0 (d -> b)
             if sp + 2 > stack.shape[0]:  # no call (and no refcount) when it fits
