@@ -342,6 +342,7 @@ COMPILE_SECONDS = {
     "tinbuild.kernels.flips": 5.0,
     "tinbuild.kernels.sweep": 9.0,
     "tinbuild.kernels.ties": 4.0,
+    "tinbuild.kernels.edges": 1.0,
     "tinbuild.kernels.raster": 10.0,
     "tinbuild.io.gpkg": 6.0,
     "tinbuild.io.shapefile": 3.0,
