@@ -116,3 +116,37 @@ def test_las_reader_one_file_has_no_per_row_source_array():
     np.testing.assert_array_equal(cloud.xyz, fp.xyz)
     assert cloud.source_of_row.shape == (len(fp.xyz),) and not cloud.source_of_row.any()
     assert cloud.n_points == len(fp.xyz)
+
+
+@pytest.mark.parametrize("trimmed", [False, True])
+def test_rasterizer_holds_no_gradients_and_no_ids_when_untrimmed(trimmed):
+    """The DEM's prepared tables were 37 bytes a triangle (gradient 16, cell box 16, id 4,
+    rotation 1), the command's peak at 10M points: now the cell box and the rotation, plus the
+    kept ids only when some triangle is trimmed. Counted with tracemalloc (numpy reports its
+    arrays), after a first Rasterizer has loaded the kernels; the DEM is the same either way."""
+    import tracemalloc
+
+    from tinbuild.grid import GridSpec
+    from tinbuild.rasterize import Rasterizer
+
+    rng = np.random.default_rng(8)
+    pts = np.column_stack([rng.random(100_000) * 300, rng.random(100_000) * 300,
+                           rng.random(100_000)])  # fmt: skip
+    tin = tinbuild.triangulate(pts)
+    T = len(tin.triangles)
+    # trimmed: a block cut away (few boundary edges, whose tables are not per triangle)
+    keep = (tin.points[tin.triangles[:, 0], 0] > 30) if trimmed else None
+    grid = GridSpec.from_options(points_xy=pts[:, :2], res=1.0)
+    first = Rasterizer(tin, grid, keep=keep)
+    want = first.render(None)[0]
+    del first
+    tracemalloc.start()
+    try:
+        r = Rasterizer(tin, grid, keep=keep)
+        held, _ = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    kept = T if keep is None else int(keep.sum())
+    assert (r.tri_ids is None) == (not trimmed)
+    assert held / kept < (23 if trimmed else 19)  # was 37
+    np.testing.assert_array_equal(r.render(None)[0], want)

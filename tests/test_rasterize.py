@@ -443,7 +443,8 @@ def _render_with_int64_tables(r, window):
     owner = np.full((win.height, win.width), -1, dtype=np.int32)
     tris, edges = r._lists(win)
     r._K.rasterize_window(
-        r.points, r.triangles, r.grad, r.rot, r.tri_ids.astype(np.int64),
+        r.points, r.triangles, r.rot,
+        None if r.tri_ids is None else r.tri_ids.astype(np.int64),
         r.tri_ranges.astype(np.int64), tris.astype(np.int64), r.edges,
         r.edge_ranges.astype(np.int64), edges.astype(np.int64), r.a, r.xoff, r.e, r.yoff,
         win.row_off, win.col_off, r.nbands, values, owner,
@@ -470,7 +471,9 @@ def test_int32_cell_boxes_give_the_cells_of_int64_ones(source):
         keep = np.random.default_rng(3).random(len(tin.triangles)) > 0.3
     grid = GridSpec.from_options(points_xy=pts[:, :2], res=2.3)
     r = Rasterizer(tin, grid, keep=keep, window_shape=(128, 128))
-    assert r.tri_ids.dtype == r.tri_ranges.dtype == r.edge_ranges.dtype == np.int32
+    assert r.tri_ranges.dtype == r.edge_ranges.dtype == np.int32
+    assert (r.tri_ids is None) == (keep is None)
+    assert r.tri_ids is None or r.tri_ids.dtype == np.int32
     assert r._tri_csr[1].dtype == np.int32
     h, w = grid.height, grid.width
     # (row_off, col_off, height, width): the whole grid, an indexed window, an unaligned one

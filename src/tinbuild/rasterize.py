@@ -5,10 +5,11 @@ Every cell whose centre lies in a kept triangle gets that triangle's plane at th
 trimming (``keep[t] == False``) -- gets ``nodata``. Centres exactly on edges and vertices are
 claimed by exactly one triangle (the tie rule of :mod:`tinbuild.kernels.raster`).
 
-Memory: the per-triangle tables cost O(T) (about 70 bytes per kept triangle: cell boxes, the
-gradient and the triangle-to-window index); a window of ``h x w`` cells costs
-``h * w * (itemsize + 4)`` bytes (values and the owning triangle id). The whole grid is never
-held unless a single window of that size is asked for.
+Memory: the per-triangle tables cost O(T) (about 21 bytes per kept triangle: the cell box 16,
+the canonical rotation 1 and the triangle-to-window index about 4; a trimmed TIN adds the kept
+triangles' ids, 4; the gradients are computed where they are used); a window of ``h x w``
+cells costs ``h * w * (itemsize + 4)`` bytes (values and the owning triangle id). The whole
+grid is never held unless a single window of that size is asked for.
 """
 
 from __future__ import annotations
@@ -193,29 +194,31 @@ class Rasterizer:
                 )
         if getattr(tin, "has_z", True) is False:
             raise InputError("the points have no z values: a DEM needs elevations")
-        tri_ids = np.flatnonzero(keep_arr).astype(np.int32)  # T fits int32 (the Tin's tables)
+        # the kept triangles' ids (T fits int32: the Tin's tables); None when all are kept
+        tri_ids = None if keep_arr.all() else np.flatnonzero(keep_arr).astype(np.int32)
         t = grid.transform
         self.grid = grid
         self.points, self.triangles = points, triangles
         self.a, self.xoff, self.e, self.yoff = float(t.a), float(t.c), float(t.e), float(t.f)
         H, W = grid.height, grid.width
         self.tri_ids = tri_ids
-        self.grad, self.tri_ranges, flags, self.rot = K.prepare_triangles(
+        self.tri_ranges, flags, self.rot = K.prepare_triangles(
             points, triangles, tri_ids, self.a, self.xoff, self.e, self.yoff, H, W
         )
         nonfinite = np.flatnonzero(flags == 2)
         if nonfinite.size:
             raise InputError(
                 f"{nonfinite.size} triangles have a vertex with NaN or infinite coordinates or z "
-                f"(first: triangle {int(tri_ids[nonfinite[0]])}); a DEM needs finite elevations"
+                f"(first: triangle {self._tri_id(nonfinite[0])}); a DEM needs finite elevations"
             )
         overflow = np.flatnonzero(flags == 3)
         if overflow.size:  # their cells stayed nodata, silently
             raise InputError(
                 f"{overflow.size} triangles have z differences beyond the float64 range (first: "
-                f"triangle {int(tri_ids[overflow[0]])}); the DEM cannot interpolate them"
+                f"triangle {self._tri_id(overflow[0])}); the DEM cannot interpolate them"
             )
-        not_ccw = int((flags == 1).sum())
+        not_ccw = int(np.count_nonzero(flags == 1))
+        del flags
         if not_ccw:
             raise VerificationError(
                 f"{not_ccw} triangles are not strictly counter-clockwise (zero area or CW); "
@@ -236,6 +239,15 @@ class Rasterizer:
         self.window_shape = None
         if window_shape is not None:
             self.index_windows(window_shape)
+
+    def _tri_id(self, j) -> int:
+        """The triangle id of kept triangle j (of the prepared tables)."""
+        return int(j) if self.tri_ids is None else int(self.tri_ids[j])
+
+    def kept_triangles(self) -> np.ndarray:
+        """(k, 3) int32: the kept triangles' vertices, in the order of the prepared tables
+        (the Tin's own array, not a copy, when every triangle is kept)."""
+        return self.triangles if self.tri_ids is None else self.triangles[self.tri_ids]
 
     def index_windows(self, window_shape):
         """Build the triangle-to-window index of the regular ``(h, w)`` windows (O(T))."""
@@ -297,7 +309,6 @@ class Rasterizer:
         st = self._K.rasterize_window(
             self.points,
             self.triangles,
-            self.grad,
             self.rot,
             self.tri_ids,
             self.tri_ranges,
@@ -411,7 +422,7 @@ def _check_range(r: Rasterizer, dtype) -> None:
     with np.errstate(invalid="ignore"):
         if not np.nanmax(np.abs(r.points[:, 2]), initial=0.0) > limit:
             return  # no point is that high: no vertex of a kept triangle is (no temporaries)
-    triangles = r.triangles[r.tri_ids]
+    triangles = r.kept_triangles()
     z = np.asarray(r.points[:, 2])[np.unique(triangles)] if len(triangles) else np.empty(0)
     z = z[np.isfinite(z)]
     if z.size and float(np.abs(z).max()) > limit:
@@ -488,8 +499,9 @@ class DemSource:
         from tinbuild.derived import HILLSHADE_NODATA, derived_dtype, facet_values, float_nodata
 
         r = self.rasterizer
-        kept = r.triangles[r.tri_ids]
+        kept = r.kept_triangles()
         T = r.triangles.shape[0]
+        where = slice(0, T) if r.tri_ids is None else r.tri_ids
         fnodata = float_nodata(self.nodata)
         normals = facet_normals(r.points, kept)  # shared by the derived rasters
         for name in self.names:
@@ -497,7 +509,7 @@ class DemSource:
             nd = HILLSHADE_NODATA if name == "hillshade" else fnodata
             # index T (owner -1 wraps to the last entry) is nodata; trimmed triangles too
             table = np.full(T + 1, nd, dtype=dt)
-            table[r.tri_ids] = facet_values(r.points, kept, name, options, nd, normals=normals)
+            table[where] = facet_values(r.points, kept, name, options, nd, normals=normals)
             self.bands.append((name, np.dtype(dt), nd))
             self.tables.append(table)
 

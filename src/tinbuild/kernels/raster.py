@@ -8,7 +8,7 @@ floats. Both are monotone in row / col (rounding is monotone), which the range s
 
 Value of a cell: the plane of the triangle that claims its centre,
 ``z = z0 + gx * (x - x0) + gy * (y - y0)`` with ``(x0, y0, z0)`` the triangle's *canonical*
-first vertex and ``(gx, gy)`` its gradient (:func:`prepare_triangles`), computed from the
+first vertex and ``(gx, gy)`` its gradient (:func:`_plane`), computed from the
 vertices in the canonical order of :func:`canonical_vertices`: the CCW cycle rotated so that it
 starts at the vertex opposite the longest side (ties: the smallest in (x, y) order). So a
 cell's value depends only on the
@@ -205,44 +205,53 @@ def _python_numbers(*arrays):
 
 
 def prepare_triangles(points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols):
-    """One parallel pass over the kept triangles ``tri_ids`` (k,) int32.
+    """One parallel pass over the kept triangles ``tri_ids`` (k,) int32, or over all of them
+    (k = T, triangle j is j) when ``tri_ids`` is None: no id array when nothing is trimmed.
 
-    Returns ``(grad, ranges, flags, rot)``: ``grad`` (k, 2) float64 (the plane gradient, from
-    the vertices in the order of :func:`canonical_vertices`; NaN for zero area), ``ranges``
+    Returns ``(ranges, flags, rot)``: ``ranges``
     (k, 4) int32 ``[row_first, row_last, col_first, col_last]``, the centres in
     the triangle's closed bounding box, clipped to the grid (empty when first > last), and
     ``flags`` (k,) int8: 1 if the triangle is not strictly CCW (exact orientation), 2 if a
-    vertex has a NaN or infinite coordinate or z, 3 if its gradient is not finite although
-    its area is positive (z differences that overflow float64, as with elevations near 1e308:
-    its plane cannot be evaluated, and its cells stay nodata), 0 otherwise; ``rot`` (k,) int8:
-    where that order starts (position 0, 1 or 2 of the table's row), for the pass-1 kernel.
+    vertex has a NaN or infinite coordinate or z, 3 if its gradient (:func:`_gradient`) is not
+    finite although its area is positive (z differences that overflow float64, as with
+    elevations near 1e308: its plane cannot be evaluated, and its cells would stay nodata), 0
+    otherwise; ``rot`` (k,) int8: where the order of :func:`canonical_vertices` starts
+    (position 0, 1 or 2 of the table's row), for the pass-1 kernel. The gradients are not kept
+    (16 bytes a triangle): pass 1 computes each from the same vertices in the same order, so
+    the same bits.
     """
-    k = tri_ids.shape[0]
-    grad = np.empty((k, 2), dtype=np.float64)
+    identity = tri_ids is None
+    k = triangles.shape[0] if identity else tri_ids.shape[0]
+    ids = _NO_IDS if identity else tri_ids
     ranges = np.empty((k, 4), dtype=np.int32)  # rows, cols in [-1, 2**31 - 1] (GridSpec)
     flags = np.zeros(k, dtype=np.int8)
     rot = np.zeros(k, dtype=np.int8)
     parts = max(1, min(threads(), k // PREPARE_CHUNK))
     cuts = [k * i // parts for i in range(parts + 1)]
-    points, triangles, tri_ids = _python_numbers(points, triangles, tri_ids)
+    points, triangles, ids = _python_numbers(points, triangles, ids)
     in_parallel(
         _prepare_range,
         [
-            (points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols, j0, j1,
-             grad, ranges, flags, rot)
+            (points, triangles, ids, identity, a, xoff, e, yoff, nrows, ncols, j0, j1,
+             ranges, flags, rot)
             for j0, j1 in zip(cuts[:-1], cuts[1:], strict=True)
         ],
     )  # fmt: skip
-    return grad, ranges, flags, rot
+    return ranges, flags, rot
+
+
+#: the ``tri_ids`` the kernels get when every triangle is kept (with ``identity`` True)
+_NO_IDS = np.zeros(0, dtype=np.int32)
 
 
 @jit
 def _prepare_range(
-    points, triangles, tri_ids, a, xoff, e, yoff, nrows, ncols, j0, j1, grad, ranges, flags, rot
-):
-    """:func:`prepare_triangles` for the triangles ``tri_ids[j0:j1]``, in place."""
+    points, triangles, tri_ids, identity, a, xoff, e, yoff, nrows, ncols, j0, j1, ranges,
+    flags, rot,
+):  # fmt: skip
+    """:func:`prepare_triangles` for the triangles ``j0:j1`` (of ``tri_ids``), in place."""
     for j in range(j0, j1):
-        t = tri_ids[j]
+        t = j if identity else tri_ids[j]
         i0, i1, i2 = canonical_vertices(points, triangles, t)
         rot[j] = 0 if i0 == triangles[t, 0] else (1 if i0 == triangles[t, 1] else 2)
         x0 = points[i0, 0]
@@ -254,8 +263,6 @@ def _prepare_range(
         x2 = points[i2, 0]
         y2 = points[i2, 1]
         z2 = points[i2, 2]
-        grad[j, 0] = np.nan
-        grad[j, 1] = np.nan
         ranges[j, 0] = 1
         ranges[j, 1] = 0
         ranges[j, 2] = 1
@@ -270,22 +277,30 @@ def _prepare_range(
         if not orient2d(x0, y0, x1, y1, x2, y2) > 0.0:
             flags[j] = 1
             continue
-        d1x = x1 - x0
-        d1y = y1 - y0
-        d1z = z1 - z0
-        d2x = x2 - x0
-        d2y = y2 - y0
-        d2z = z2 - z0
-        det = d1x * d2y - d1y * d2x
-        if det != 0.0:
-            grad[j, 0] = (d1z * d2y - d2z * d1y) / det
-            grad[j, 1] = (d1x * d2z - d2x * d1z) / det
-            if not (math.isfinite(grad[j, 0]) and math.isfinite(grad[j, 1])):
-                flags[j] = 3
+        gx, gy, solved = _plane(x0, y0, z0, x1, y1, z1, x2, y2, z2)
+        if solved and not (math.isfinite(gx) and math.isfinite(gy)):
+            flags[j] = 3
         ranges[j, 0] = first_row_le(max(y0, y1, y2), e, yoff, nrows)
         ranges[j, 1] = last_row_ge(min(y0, y1, y2), e, yoff, nrows)
         ranges[j, 2] = first_col_ge(min(x0, x1, x2), a, xoff, ncols)
         ranges[j, 3] = last_col_le(max(x0, x1, x2), a, xoff, ncols)
+
+
+@jit
+def _plane(x0, y0, z0, x1, y1, z1, x2, y2, z2):
+    """``(gx, gy, solved)``: the gradient of the plane through three points, NaN and False
+    when their determinant is zero. Pass 1, pass 2 and :func:`prepare_triangles` all use it
+    (from the canonical order), so every caller gets the same bits."""
+    d1x = x1 - x0
+    d1y = y1 - y0
+    d1z = z1 - z0
+    d2x = x2 - x0
+    d2y = y2 - y0
+    d2z = z2 - z0
+    det = d1x * d2y - d1y * d2x
+    if det == 0.0:
+        return np.nan, np.nan, False
+    return (d1z * d2y - d2z * d1y) / det, (d1x * d2z - d2x * d1z) / det, True
 
 
 @jit
@@ -409,7 +424,7 @@ def _put(out, owner, rr, cc, t, z):
 
 @jit
 def _band_pass1(
-    points, triangles, grad, rot, tri_ids, tri_ranges, win_tris, a, xoff, e, yoff,
+    points, triangles, rot, tri_ids, identity, tri_ranges, win_tris, a, xoff, e, yoff,
     row_off, col_off, b0, b1, out, owner, status,
 ):  # fmt: skip
     """Pass 1 for window rows [b0, b1) (window-relative); see the module docstring."""
@@ -428,11 +443,7 @@ def _band_pass1(
         c1 = min(tri_ranges[j, 3], gc1)
         if c0 > c1:
             continue
-        t = tri_ids[j]
-        gx = grad[j, 0]
-        gy = grad[j, 1]
-        if not (math.isfinite(gx) and math.isfinite(gy)):
-            continue
+        t = j if identity else tri_ids[j]
         r = rot[j]
         i0 = triangles[t, r]
         i1 = triangles[t, 0 if r == 2 else r + 1]
@@ -444,6 +455,9 @@ def _band_pass1(
         by_ = points[i1, 1]
         cx_ = points[i2, 0]
         cy_ = points[i2, 1]
+        gx, gy, _ = _plane(ax_, ay_, az_, bx_, by_, points[i1, 2], cx_, cy_, points[i2, 2])
+        if not (math.isfinite(gx) and math.isfinite(gy)):
+            continue
         for r in range(r0, r1 + 1):
             py = _yc(r, e, yoff)
             rr = r - row_off
@@ -519,16 +533,11 @@ def _band_pass1(
 def _gradient(points, triangles, t):
     """The plane gradient of triangle t, as :func:`prepare_triangles` computes it."""
     i0, i1, i2 = canonical_vertices(points, triangles, t)
-    d1x = points[i1, 0] - points[i0, 0]
-    d1y = points[i1, 1] - points[i0, 1]
-    d1z = points[i1, 2] - points[i0, 2]
-    d2x = points[i2, 0] - points[i0, 0]
-    d2y = points[i2, 1] - points[i0, 1]
-    d2z = points[i2, 2] - points[i0, 2]
-    det = d1x * d2y - d1y * d2x
-    if det == 0.0:
-        return np.nan, np.nan
-    return (d1z * d2y - d2z * d1y) / det, (d1x * d2z - d2x * d1z) / det
+    gx, gy, _ = _plane(
+        points[i0, 0], points[i0, 1], points[i0, 2], points[i1, 0], points[i1, 1],
+        points[i1, 2], points[i2, 0], points[i2, 1], points[i2, 2],
+    )  # fmt: skip
+    return gx, gy
 
 
 @jit
@@ -617,17 +626,17 @@ def _band_pass2(
 
 
 def rasterize_window(
-    points, triangles, grad, rot, tri_ids, tri_ranges, win_tris, edges, edge_ranges, win_edges,
+    points, triangles, rot, tri_ids, tri_ranges, win_tris, edges, edge_ranges, win_edges,
     a, xoff, e, yoff, row_off, col_off, nbands, out, owner,
 ):  # fmt: skip
     """Rasterise one window in place, bands of rows in parallel (threads: the kernels release
     the GIL).
 
     Inputs: ``points`` (n, 3) float64; ``triangles`` (T, 3) int32 CCW; ``tri_ids`` (k,) int32
-    the kept triangles, ``grad`` (k, 2) float64 their gradients, ``rot`` (k,) int8 their
-    canonical first vertices and ``tri_ranges`` (k, 4) int32 their cell boxes (all from
+    the kept triangles (None: all of them, k = T), ``rot`` (k,) int8 their
+    canonical first vertices and ``tri_ranges`` (k, 4) int32 their cell boxes (both from
     :func:`prepare_triangles`); ``win_tris`` (m,) int32
-    indices into ``tri_ids`` of the triangles touching this window; ``edges`` (B, 2),
+    indices into the k kept triangles of those touching this window; ``edges`` (B, 2),
     ``edge_ranges`` (B, 4), ``win_edges`` the same for boundary edges. ``out`` (h, w)
     float32/float64 is pre-filled with nodata and ``owner`` (h, w) int32 with -1; the window's
     top-left cell is (``row_off``, ``col_off``) of the grid. Returns the status counters
@@ -638,19 +647,20 @@ def rasterize_window(
     nb = 1 if python else max(1, min(nbands, h))
     band = (h + nb - 1) // nb
     st = np.zeros((nb, STATUS_LEN), dtype=np.int64)
+    identity = tri_ids is None
+    ids = _NO_IDS if identity else tri_ids
     toff, titems = _band_items(tri_ranges, win_tris, row_off, h, band, nb)
     eoff, eitems = _band_items(edge_ranges, win_edges, row_off, h, band, nb)
     if python:
-        points, triangles, grad, rot, tri_ids, tri_ranges, titems, edges, edge_ranges, eitems = (
+        points, triangles, rot, ids, tri_ranges, titems, edges, edge_ranges, eitems = (
             _python_numbers(
-                points, triangles, grad, rot, tri_ids, tri_ranges, titems, edges, edge_ranges,
-                eitems,
+                points, triangles, rot, ids, tri_ranges, titems, edges, edge_ranges, eitems,
             )
         )  # fmt: skip
     in_parallel(
         _band,
         [
-            (points, triangles, grad, rot, tri_ids, tri_ranges, titems[toff[b] : toff[b + 1]],
+            (points, triangles, rot, ids, identity, tri_ranges, titems[toff[b] : toff[b + 1]],
              edges, edge_ranges, eitems[eoff[b] : eoff[b + 1]],
              a, xoff, e, yoff, row_off, col_off, b * band, min(h, b * band + band), out, owner,
              st[b])
@@ -663,12 +673,12 @@ def rasterize_window(
 
 @jit
 def _band(
-    points, triangles, grad, rot, tri_ids, tri_ranges, titems, edges, edge_ranges, eitems,
+    points, triangles, rot, tri_ids, identity, tri_ranges, titems, edges, edge_ranges, eitems,
     a, xoff, e, yoff, row_off, col_off, b0, b1, out, owner, st,
 ):  # fmt: skip
     """Both passes of :func:`rasterize_window` over the rows ``b0:b1`` of the window."""
     _band_pass1(
-        points, triangles, grad, rot, tri_ids, tri_ranges, titems,
+        points, triangles, rot, tri_ids, identity, tri_ranges, titems,
         a, xoff, e, yoff, row_off, col_off, b0, b1, out, owner, st,
     )  # fmt: skip
     _band_pass2(
