@@ -61,22 +61,17 @@ def prv(k):
 
 @jit_inline
 def side_to(nb, t, u):
-    """Position k (0, 1, 2) of the side of t across which lies triangle u."""
-    if nb[t, 0] == u:
-        return 0
-    if nb[t, 1] == u:
-        return 1
-    return 2
+    """Position k (0, 1, 2) of the side of t across which lies triangle u (one of t's
+    neighbours). Arithmetic, not branches: which side it is is random, so a branch on it is
+    mispredicted about half the time."""
+    return (nb[t, 1] == u) + 2 * (nb[t, 2] == u)
 
 
 @jit_inline
 def side_at(tv, t, v):
-    """Position k (0, 1, 2) of the side of t that starts at vertex v."""
-    if tv[t, 0] == v:
-        return 0
-    if tv[t, 1] == v:
-        return 1
-    return 2
+    """Position k (0, 1, 2) of the side of t that starts at vertex v (one of t's vertices;
+    arithmetic, as :func:`side_to`)."""
+    return (tv[t, 1] == v) + 2 * (tv[t, 2] == v)
 
 
 @jit_inline
@@ -119,17 +114,11 @@ def flip_rows(arr, t1, k1, t2, k2, x1, x2):
 def flip(tv, nb, hl, mark, t1, k1, t2, k2):
     """Flip the edge that is side k1 of t1 (A -> B) and side k2 of t2 (B -> A). See the
     diagram. ``hl``, ``mark``: updated when not empty."""
-    k1n = nxt(k1)
-    k1p = prv(k1)
-    k2n = nxt(k2)
-    k2p = prv(k2)
-    a = tv[t1, k1]
-    b = tv[t1, k1n]
-    c = tv[t1, k1p]
-    d = tv[t2, k2p]
-    n_bc = nb[t1, k1n]
-    n_ad = nb[t2, k2n]
     if mark.shape[0] > 0:
+        k1n = nxt(k1)
+        k1p = prv(k1)
+        k2n = nxt(k2)
+        k2p = prv(k2)
         m_bc = mark[3 * t1 + k1n]
         m_ca = mark[3 * t1 + k1p]
         m_ad = mark[3 * t2 + k2n]
@@ -140,6 +129,21 @@ def flip(tv, nb, hl, mark, t1, k1, t2, k2):
         mark[3 * t2] = m_db
         mark[3 * t2 + 1] = m_bc
         mark[3 * t2 + 2] = 0
+    flip_tables(tv, nb, hl, t1, k1, t2, k2)
+
+
+@jit
+def flip_tables(tv, nb, hl, t1, k1, t2, k2):
+    """:func:`flip` without the side marks (the insertions' flips keep none). Kept this small
+    so that LLVM inlines it into ``legalize_around``: a call of a compiled kernel passes each
+    array as seven or nine words on the stack, and inlined at numba's level (``jit_inline``)
+    its arrays are reference-counted at each flip (docs/benchmarks.md, "Engine layout")."""
+    a = tv[t1, k1]
+    b = tv[t1, nxt(k1)]
+    c = tv[t1, prv(k1)]
+    d = tv[t2, prv(k2)]
+    n_bc = nb[t1, nxt(k1)]
+    n_ad = nb[t2, nxt(k2)]
     flip_rows(tv, t1, k1, t2, k2, d, c)
     flip_rows(nb, t1, k1, t2, k2, t2, t1)
     _repoint(nb, hl, tv, n_ad, t2, t1, a)
@@ -158,27 +162,34 @@ def grown(stack, need):
 
 
 @jit
-def legalize_around(xy, tv, nb, hl, p, stack, sp, counters, nomark):
+def legalize_around(xy, tv, nb, hl, p, stack, sp, counters):
     """Legalise after inserting point p.
 
     ``stack[:sp]`` holds ``4 * t + k`` for triangles t that contain p, k being the side of t
     opposite p. Only edges opposite p need re-testing: after a flip the two outer sides of the
     other triangle become opposite p and are pushed; the edges through p are legal. Each entry
     names the one side opposite p of a triangle around p, so no flip can invalidate an entry
-    still on the stack. ``counters`` is int64 [flip tests, flips]; ``nomark`` an empty uint8
-    array (no side marks here; made once by the caller). Returns the stack (grown when it had
-    to be)."""
+    still on the stack. ``counters`` is int64 [flip tests, flips]. Returns the stack (grown
+    when it had to be).
+
+    The flip is :func:`flip_tables` written out here, with no helper that takes an array: a
+    call of the compiled flip passes its arrays as about 30 words on the stack (LLVM does not
+    inline it), and a helper inlined at numba's level (``jit_inline``) has its arrays
+    reference-counted each time (docs/benchmarks.md, "Engine layout")."""
     while sp > 0:
         sp -= 1
-        t1 = np.int32(stack[sp] >> 2)  # int32 like every other caller of flip(): one compile
-        k1 = stack[sp] & 3
+        e = stack[sp]
+        t1 = np.int32(e >> 2)
+        k1 = np.int64(e & 3)
         t2 = nb[t1, k1]
         if t2 < 0:
             continue  # a hull edge
-        k2 = side_to(nb, t2, t1)
+        k2 = np.int64(nb[t2, 1] == t1) + 2 * np.int64(nb[t2, 2] == t1)  # side_to
+        k1n = nxt(k1)
+        k2p = prv(k2)
         a = tv[t1, k1]
-        b = tv[t1, nxt(k1)]
-        d = tv[t2, prv(k2)]
+        b = tv[t1, k1n]
+        d = tv[t2, k2p]
         counters[0] += 1
         if (
             flip_s_fast(
@@ -186,7 +197,35 @@ def legalize_around(xy, tv, nb, hl, p, stack, sp, counters, nomark):
             )
             < 0.0
         ):
-            flip(tv, nb, hl, nomark, t1, k1, t2, k2)
+            # flip: t1 = (A, B, p) becomes (p, A, D), t2 = (B, A, D) becomes (D, B, p); p is
+            # t1's third vertex (side k1 is opposite p)
+            k1p = prv(k1)
+            k2n = nxt(k2)
+            n_ca = nb[t1, k1p]
+            n_bc = nb[t1, k1n]
+            n_ad = nb[t2, k2n]
+            n_db = nb[t2, k2p]
+            c = tv[t1, k1p]
+            tv[t1, 0] = c
+            tv[t1, 1] = a
+            tv[t1, 2] = d
+            tv[t2, 0] = d
+            tv[t2, 1] = b
+            tv[t2, 2] = c
+            nb[t1, 0] = n_ca
+            nb[t1, 1] = n_ad
+            nb[t1, 2] = t2
+            nb[t2, 0] = n_db
+            nb[t2, 1] = n_bc
+            nb[t2, 2] = t1
+            if n_ad >= 0:  # its side across AD now faces t1
+                nb[n_ad, np.int64(nb[n_ad, 1] == t2) + 2 * np.int64(nb[n_ad, 2] == t2)] = t1
+            elif hl.shape[0] > 0:
+                hl[a] = t1  # the hull side A -> D is now t1's
+            if n_bc >= 0:
+                nb[n_bc, np.int64(nb[n_bc, 1] == t1) + 2 * np.int64(nb[n_bc, 2] == t1)] = t2
+            elif hl.shape[0] > 0:
+                hl[b] = t2
             counters[1] += 1
             # now t1 = (p, a, d): side 1 (a -> d) is opposite p; t2 = (d, b, p): side 0 (d -> b)
             if sp + 2 > stack.shape[0]:  # no call (and no refcount) when it fits

@@ -70,7 +70,6 @@ def sweep_into(
     if k == n:
         return COLLINEAR, k, 0
     stack = np.empty(max(1024, k + 8), np.int32)  # grows (flips.grown) when it must
-    nomark = np.zeros(0, np.uint8)  # (the insertions' flips keep no side marks)
 
     # --- first hull: fan p_k to the collinear chain p0 ... p(k-1) --------------------------
     nt = np.int64(0)  # not Literal[int](0): one compiled signature per callee
@@ -121,7 +120,7 @@ def sweep_into(
         # triangle t = (j, j+1, k) or (j+1, j, k): side 0 (the chain edge) is opposite p_k
         for t in range(nt):
             stack[t] = 4 * t
-        stack = legalize_around(xy, tv, nb, hull_tri, k, stack, nt, counters, nomark)
+        stack = legalize_around(xy, tv, nb, hull_tri, k, stack, nt, counters)
 
     # --- the sweep --------------------------------------------------------------------------
     mark = np.zeros(0, np.uint8)  # stack marks for the seam flips of vertical runs
@@ -200,7 +199,7 @@ def sweep_into(
         hull_prev[w] = i
         hull_size += 1
         if incremental:
-            stack = legalize_around(xy, tv, nb, hull_tri, i, stack, sp, counters, nomark)
+            stack = legalize_around(xy, tv, nb, hull_tri, i, stack, sp, counters)
 
     return OK, k, nt
 
