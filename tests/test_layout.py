@@ -91,3 +91,57 @@ def test_a_dem_run_never_derives_the_edge_tables(tmp_path):
     assert result.tin.stats.triangles > 100_000
     result.tin.verify()  # (derives them now)
     assert result.tin._edge_table is not None
+
+
+def _quad_with_outer_triangles(rng, outer):
+    """Triangles t0 = (A, B, P) and t1 = (B, A, D) on a random convex quadrilateral, the
+    triangles across their sides B -> P and A -> D (t3, t2; ``outer``, else those sides are
+    hull sides too), the other two sides on the hull; the outer triangles' third points far
+    away (their edges stay legal)."""
+    from tinbuild.kernels.predicates import orient2d
+
+    while True:
+        q = rng.random((4, 2))
+        a, b, p, d = q
+        if (
+            orient2d(*a, *b, *p) > 0
+            and orient2d(*b, *a, *d) > 0
+            and orient2d(*p, *a, *d) > 0
+            and orient2d(*d, *b, *p) > 0
+        ):
+            break
+    xy = np.vstack((q, [[-1e6, 0.0], [1e6, 0.0]]))
+    tv = np.array([[0, 1, 2], [1, 0, 3], [3, 0, 4], [2, 1, 5]], np.int32)
+    nb = np.array([[1, 3, -1], [0, 2, -1], [1, -1, -1], [0, -1, -1]], np.int32)
+    hull = np.array([3, 2, 0, 1, 2, 3], np.int32)  # (a triangle per hull side's start)
+    if not outer:
+        nb[:2, 1] = -1
+        hull[:4] = [1, 0, 0, 1]
+    return xy, tv, nb, hull
+
+
+@pytest.mark.parametrize("outer", [True, False])
+def test_legalize_around_flips_as_flip_does(outer):
+    """legalize_around writes the flip out itself (a call of the compiled flip made the sweep
+    1.2x slower than the previous engine's): the same tables and hull links as flips.flip."""
+    from tinbuild.kernels.flips import flip, legalize_around
+    from tinbuild.kernels.predicates import flip_s
+
+    rng = np.random.default_rng(14)
+    flipped = 0
+    for _ in range(50):
+        xy, tv, nb, hull = _quad_with_outer_triangles(rng, outer)
+        tv2, nb2, hull2 = tv.copy(), nb.copy(), hull.copy()
+        stack = np.array([4 * 0 + 0, 0, 0, 0], np.int32)  # side 0 of t0 (A -> B), opposite P
+        counters = np.zeros(2, np.int64)
+        legalize_around(xy, tv, nb, hull, 2, stack, 1, counters)
+        if flip_s(*xy[0], *xy[1], *xy[2], *xy[3]) < 0:
+            flip(tv2, nb2, hull2, np.zeros(0, np.uint8), 0, 0, 1, 0)
+            flipped += 1
+            assert counters.tolist() == [2 if outer else 1, 1]  # then A -> D if not on the hull
+        else:
+            assert counters.tolist() == [1, 0]
+        assert tv.tolist() == tv2.tolist()
+        assert nb.tolist() == nb2.tolist()
+        assert hull.tolist() == hull2.tolist()
+    assert 0 < flipped < 50
