@@ -643,3 +643,33 @@ def test_commit_refuses_at_the_rename_even_past_its_check(tmp_path, monkeypatch)
         _write(tmp_path / "tin.gpkg", b"mine")
     assert (tmp_path / "tin.gpkg").read_bytes() == b"another run's"
     assert _listing(tmp_path) == ["tin.gpkg"]
+
+
+def test_overwrite_retries_when_another_run_replaces_the_old_file_during_set_aside(
+    tmp_path, monkeypatch
+):
+    """Racing --overwrite runs: one failed with 'No such file or directory' when another run
+    replaced the old file (and removed its own backup of it) between our look and our link --
+    Linux refuses to link an inode whose last name just went. The link's failure is injected
+    here at that moment, after the other run's replacement really happened."""
+    out = tmp_path / "tin.gpkg"
+    out.write_bytes(b"old")
+    real_link = os.link
+    raced = []
+
+    def link(src, dst, *args, **kwargs):
+        if not raced and os.fspath(src) == os.fspath(out):
+            raced.append(True)
+            other = tmp_path / "other.tmp"
+            other.write_bytes(b"the other run")
+            os.replace(other, out)  # the other run's commit, between our look and our link
+            raise FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), os.fspath(src))
+        return real_link(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(atomic.os, "link", link)
+    monkeypatch.setattr(atomic, "_renameat2", lambda: None)  # the link path of the rename too
+    with atomic_output(out, overwrite=True) as target:
+        target.tmp.write_bytes(b"ours")
+    assert raced == [True]
+    assert out.read_bytes() == b"ours"
+    assert _listing(tmp_path) == ["tin.gpkg"]

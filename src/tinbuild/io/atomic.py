@@ -380,6 +380,31 @@ def _set_aside(final: Path, backup: Path) -> bool:
     return False
 
 
+#: attempts at setting an old file aside while other runs keep replacing it (_place)
+_SET_ASIDE_TRIES = 100
+
+
+def _place(p: _Pending, tmp: Path, final: Path, backup: Path) -> bool | None:
+    """Rename ``tmp`` to ``final`` if nothing is there (None); else, with ``overwrite``, set
+    the old file aside under ``backup`` (True: linked, False: renamed; the caller replaces it).
+    Another run may replace or remove ``final`` between our look and our link: the link then
+    fails with "no such file" (Linux refuses to link an inode whose last name just went), and
+    we look again."""
+    for _ in range(_SET_ASIDE_TRIES):
+        try:
+            _rename_noreplace(tmp, final)
+            return None
+        except FileExistsError:
+            if not p.overwrite:
+                raise _exists_error(final) from None
+        check_replaceable(final)
+        try:
+            return _set_aside(final, backup)
+        except FileNotFoundError:
+            continue
+    raise OSError(errno.EBUSY, "other runs kept replacing it", os.fspath(final))
+
+
 def _remove_quietly(paths: Iterable[Path]) -> None:
     for p in paths:
         with contextlib.suppress(FileNotFoundError, IsADirectoryError, PermissionError):
@@ -441,16 +466,11 @@ def _commit(pending: list[_Pending]) -> list[Path]:
         for p in pending:
             for ext, tmp, final in p.moves:
                 current = final
-                try:
-                    _rename_noreplace(tmp, final)
+                backup = p.target._backup(ext)
+                linked = _place(p, tmp, final, backup)
+                if linked is None:
                     done.append((final, None))
                     continue
-                except FileExistsError:
-                    if not p.overwrite:
-                        raise _exists_error(final) from None
-                check_replaceable(final)
-                backup = p.target._backup(ext)
-                linked = _set_aside(final, backup)
                 backups.append(backup)
                 if not linked:
                     done.append((final, backup))  # restoring the backup undoes the rename
