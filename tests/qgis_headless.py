@@ -204,6 +204,21 @@ def scenario_tiles_no_files():
     )  # fmt: skip
 
 
+def scenario_dem_flatten():
+    """FLATTEN (a polygon layer of a file) and FLATTEN_Z reach the command: the water's cells
+    are flat at the level."""
+    out = os.path.join(folder("dem_flatten"), "dem.tif")
+    water = QgsVectorLayer(os.path.join(CONFIG["hydro"], "meuse_oxbow.geojson"), "oxbow", "ogr")
+    answer = run(
+        "tinbuild:dem",
+        {"INPUT": MEUSE, "Z_FIELD": "elev", "RESOLUTION": 20, "FLATTEN": water,
+         "FLATTEN_Z": "level", "OUTPUT": out},
+    )  # fmt: skip
+    answer["command"] = [i for i in answer.get("infos", []) if "--overwrite" in i]
+    answer["out"] = out
+    return answer
+
+
 def scenario_dem_extent_tap():
     out = os.path.join(folder("dem_tap"), "dem.tif")
     # the extent in another CRS (WGS 84): the algorithm transforms it to the points' CRS

@@ -33,7 +33,7 @@ from tinbuild.errors import InputError, OutputError
 from tinbuild.grid import GridSpec
 from tinbuild.io.raster_out import write_dem
 
-ALL = ("slope", "aspect", "hillshade")
+ALL = ("slope", "aspect", "hillshade")  # the rasters of the facets; dz needs a base
 
 
 def read(path):
@@ -90,7 +90,7 @@ def expected_hillshade(a, b, z_factor, azimuth, altitude):
 
 
 def test_names_and_options():
-    assert DERIVED_NAMES == ALL
+    assert DERIVED_NAMES == (*ALL, "dz")
     assert parse_names("hillshade, slope") == ("slope", "hillshade")
     with pytest.raises(InputError, match="unknown derived raster 'slop'"):
         parse_names("slop")

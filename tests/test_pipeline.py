@@ -215,8 +215,8 @@ def test_steps_run_one_by_one(tmp_path):
     state.plan = job.validate()
     names = [s.__name__ for s in STEPS]
     assert names == ["read", "clean", "constrain", "triangulate", "trim", "grid", "contours",
-                     "write"]  # fmt: skip
-    read, clean, constrain, triangulate, trim, grid, contours, write = STEPS
+                     "volume", "write"]  # fmt: skip
+    read, clean, constrain, triangulate, trim, grid, contours, volume, write = STEPS
     read(state)
     assert state.xyz.shape == (155, 3)
     clean(state)
@@ -230,6 +230,8 @@ def test_steps_run_one_by_one(tmp_path):
     grid(state)
     assert state.result.grid is None  # no DEM output
     contours(state)
+    volume(state)
+    assert state.result.volume is None  # no base
     assert not os.path.exists(tmp_path / "t.gpkg")
     write(state)
     _, fields = _triangles(str(tmp_path / "t.gpkg"))

@@ -203,7 +203,42 @@ JOBS = {
     "vector_out": dict(inputs=(MEUSE,), outputs=("t.geojson", "t.fgb")),
     "las_dem": dict(inputs=(SIMPLE_LAS,), outputs=("l.tif", "l.gpkg"), res=2),
     "value": dict(inputs=(MEUSE,), outputs=("v.tif",), value="zinc", res=50),
+    "flatten_volume_dxf": dict(
+        inputs=(MEUSE,),
+        outputs=("f.tif", "f.gpkg", "f.dxf"),
+        res=40,
+        contours=1.0,
+        base=7.0,
+        also=("dz",),
+        flatten=str(REPO / "tests" / "data" / "hydro" / "meuse_oxbow.geojson"),
+    ),
 }
+
+
+def test_volumes_and_shore_levels_same_as_python_and_compiled():
+    """kernels/volume.py (a level, a raster with nodata) and kernels/along.py (a shore partly
+    outside the TIN) give the same bits both ways."""
+    import shapely
+
+    from tinbuild.flatten import WaterBody, shoreline_levels
+    from tinbuild.volume import Base, volumes
+
+    rng = np.random.default_rng(9)
+    tin = triangulate(rng.random((500, 3)) * [100, 80, 12] + [3e5, 4e6, 0])
+    cells = rng.random((11, 13)) * 12
+    cells[3, 4] = cells[8, 1] = np.nan
+    bases = (Base(level=6.0), Base(values=cells, x0=3e5 - 7, y0=4e6 + 85, dx=9.0, dy=8.5))
+    ring = shapely.Point(3e5 + 90, 4e6 + 40).buffer(35, 8)
+
+    def work():
+        rows = [volumes(tin.points, tin.triangles, b) for b in bases]
+        body = WaterBody(index=0, features=(0,), shape=ring, area=ring)
+        shoreline_levels(tin, [body])
+        return {"volumes": np.array([[r.cut, r.fill, r.area] for r in rows]),
+                "level": np.array([body.level])}  # fmt: skip
+
+    compiled, python = _both(work)
+    _assert_same(compiled, python)
 
 
 @pytest.mark.parametrize("name", sorted(JOBS))

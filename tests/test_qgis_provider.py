@@ -285,6 +285,7 @@ def qgis(tmp_path_factory):
         "plugin_dir": str(plugins),
         "exe": EXE,
         "sample_data": str(ROOT / "sample_data"),
+        "hydro": str(ROOT / "tests" / "data" / "hydro"),
         "work": str(base / "work"),
         "results": str(base / "results.json"),
         "extent_wgs84": f"{wgs[0]},{wgs[2]},{wgs[1]},{wgs[3]} [EPSG:4326]",
@@ -352,6 +353,25 @@ def test_dem_max_edge_drops_long_triangles_and_concavity_peels_in_the_dem_algori
 
 
 @needs_qgis
+def test_dem_flatten_makes_the_water_flat_at_its_level(qgis):
+    got = answer(qgis, "dem_flatten")
+    assert "results" in got, got
+    (command,) = got["command"]
+    assert "--flatten" in command and "meuse_oxbow.geojson" in command
+    assert "--flatten-z level" in command
+    import shapely
+
+    water = json.loads((ROOT / "tests" / "data" / "hydro" / "meuse_oxbow.geojson").read_text())
+    oxbow = shapely.geometry.shape(water["features"][0]["geometry"])
+    with rasterio.open(got["out"]) as ds:
+        dem = ds.read(1)
+        rows, cols = np.indices(dem.shape)
+        x, y = (np.asarray(v) for v in ds.xy(rows.ravel(), cols.ravel()))
+    inside = shapely.contains_xy(oxbow, x, y).reshape(dem.shape)
+    assert inside.sum() > 20 and (dem[inside] == np.float32(5.5)).all()
+
+
+@needs_qgis
 def test_tiles_algorithm_writes_tile_dems_and_a_mosaic_equal_to_one_run(qgis, tmp_path):
     got = answer(qgis, "tiles")
     assert "results" in got, got
@@ -393,6 +413,9 @@ def test_provider_registers_the_fixed_algorithm_ids(qgis):
         "OUTPUT",
     ):
         assert name in tin
+    # FLATTEN and FLATTEN_Z, in both, exactly when the command has --flatten
+    has_flatten = "--flatten" in runner.command_options(EXE)
+    assert has_flatten and {"FLATTEN", "FLATTEN_Z"} <= set(tin) and {"FLATTEN"} <= set(dem)
     for name in (
         "INPUT",
         "Z_FIELD",

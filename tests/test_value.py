@@ -226,7 +226,7 @@ def test_landxml_keeps_z_with_a_warning(tmp_path):
     xml = tmp_path / "tin.xml"
     result = run_cli(SIMPLE, "--value", "intensity", "-o", xml, "-o", tmp_path / "i.tif",
                      "--res", 10)  # fmt: skip
-    assert "LandXML and mesh outputs hold the TIN's z, not --value intensity" in result.stderr
+    assert "LandXML, mesh and DXF outputs hold the TIN's z, not --value intensity" in result.stderr
     plain = tmp_path / "plain" / "tin.xml"  # the same surface name
     plain.parent.mkdir()
     run_cli(SIMPLE, "-o", plain)

@@ -147,6 +147,8 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
         "SOFT_BREAKLINES": "--soft-breaklines",
         "MAX_EDGE": "--max-edge",
         "CONCAVITY": "--concavity",
+        "FLATTEN": "--flatten",
+        "FLATTEN_Z": "--flatten-z",
     }
 
     def __init__(self, options: dict | None = None):
@@ -180,7 +182,8 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
     # --- parameters -----------------------------------------------------------------------
 
     def add_point_parameters(self):
-        """INPUT, Z_FIELD, BREAKLINES, SOFT_BREAKLINES, MAX_EDGE, CONCAVITY (and CRS, advanced)."""
+        """INPUT, Z_FIELD, BREAKLINES, SOFT_BREAKLINES, MAX_EDGE, CONCAVITY, FLATTEN, FLATTEN_Z
+        (and CRS, advanced)."""
         self.add(
             QgsProcessingParameterFeatureSource(
                 "INPUT",
@@ -241,6 +244,56 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
                 "stay, however long their edges (LAStools -concavity). 'auto' as for the "
                 "maximum edge length. Both may be given: the peel first.",
             )
+        self.add_flatten_parameters()
+
+    def add_flatten_parameters(self):
+        """FLATTEN (water polygons) and FLATTEN_Z (their level field), where the command has
+        --flatten."""
+        if "--flatten" not in self.options:
+            return
+        self.add(
+            QgsProcessingParameterFeatureSource(
+                "FLATTEN",
+                "Hydro-flatten: water polygons (lakes, reservoirs, double-line rivers)",
+                [QgsProcessing.TypeVectorPolygon],
+                optional=True,
+            ),
+            "Inside each polygon the surface is flat: the points inside are dropped, the shoreline "
+            "is a hard breakline at the water's level and every triangle inside is at it; holes "
+            "(islands) keep their ground. Polygons that touch are one water body. The level: the "
+            "lowest ground along the shoreline (the TIN of the points outside the water), or the "
+            "level field below.",
+        )
+        self.add(
+            QgsProcessingParameterField(
+                "FLATTEN_Z",
+                "Water level field",
+                parentLayerParameterName="FLATTEN",
+                type=QgsProcessingParameterField.Numeric,
+                optional=True,
+            ),
+            "The attribute of the water polygons that holds each one's level. Empty: the lowest "
+            "ground along the shoreline.",
+        )
+
+    def flatten_arguments(self, parameters, context, feedback, temp: list[str]) -> list[str]:
+        """--flatten FILE [--flatten-z FIELD]: the layer by its file, or exported as INPUT is."""
+        if "--flatten" not in self.options or parameters.get("FLATTEN") in (None, ""):
+            return []
+        path = existing_file(parameters.get("FLATTEN"))
+        if not path:
+            layer = self.parameterAsVectorLayer(parameters, "FLATTEN", context)
+            path = layer_file(layer) if layer is not None else None
+        if not path:
+            source = self.parameterAsSource(parameters, "FLATTEN", context)
+            if source is None:
+                raise QgsProcessingException(self.invalidSourceError(parameters, "FLATTEN"))
+            path = export(source, context, feedback, temp)
+        args = ["--flatten", path]
+        field = self.parameterAsString(parameters, "FLATTEN_Z", context)
+        if field:
+            args += ["--flatten-z", field]
+        return args
 
     def add_crs_parameter(self):
         self.add(
@@ -279,7 +332,7 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
             value = self.parameterAsString(parameters, name, context).strip()
             if value:
                 args += [self.OPTIONS[name], value]
-        return args
+        return args + self.flatten_arguments(parameters, context, feedback, temp)
 
     def input_file(self, parameters, context, feedback, temp: list[str]) -> str:
         """INPUT as a file for the command: a file path as it is, a layer by its source, a

@@ -28,7 +28,9 @@ from tinbuild.errors import InputError
 @dataclass
 class LineSet:
     """The lines of one file: ``lines`` a list of (k, 3) arrays (z NaN where the file has
-    none), ``has_z`` per line, the ``kind`` ("hard" / "soft") and the file's CRS."""
+    none), ``has_z`` per line, the ``kind`` ("hard" / "soft") and the file's CRS.
+    ``z_fixed``: the lines keep their own z whatever ``z_mode`` says (the shorelines of
+    ``--flatten``, at their water level)."""
 
     path: str
     kind: str
@@ -36,6 +38,7 @@ class LineSet:
     has_z: np.ndarray
     crs: object = None
     warnings: list = field(default_factory=list)
+    z_fixed: bool = False
 
 
 def clip_rings(area) -> list:
@@ -77,7 +80,7 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=()):
     jobs = []  # (line (k, 3), kind, needs surface z, set index)
     for si, s in enumerate(sets):
         for line, hz in zip(s.lines, s.has_z, strict=True):
-            jobs.append((line, s.kind, (not hz) or z_mode == "surface", si))
+            jobs.append((line, s.kind, (not hz) or (z_mode == "surface" and not s.z_fixed), si))
     for line in extra_soft:
         jobs.append((line, "soft", True, -1))
     warnings = []

@@ -28,7 +28,8 @@ __all__ = [
 ]
 
 #: Output extension (lower case) -> (kind, GDAL driver or format name). Kinds: ``vector`` (the
-#: TIN's triangles, written by GDAL/our own writers), ``raster`` (a DEM), ``landxml``, ``mesh``.
+#: TIN's triangles, written by GDAL/our own writers), ``raster`` (a DEM), ``landxml``, ``mesh``,
+#: ``dxf`` (a CAD drawing: 3DFACEs, contours as 3D polylines; written with ezdxf).
 OUTPUT_EXTENSIONS = {
     ".shp": ("vector", "ESRI Shapefile"),
     ".gpkg": ("vector", "GPKG"),
@@ -43,6 +44,7 @@ OUTPUT_EXTENSIONS = {
     ".ply": ("mesh", "PLY"),
     ".obj": ("mesh", "OBJ"),
     ".2dm": ("mesh", "2DM"),
+    ".dxf": ("dxf", "DXF"),
 }
 
 #: Driver (format) name -> kind, in the order ``--help`` lists them.
@@ -58,6 +60,7 @@ DRIVER_KIND = {
     "PLY": "mesh",
     "OBJ": "mesh",
     "2DM": "mesh",
+    "DXF": "dxf",
 }
 
 #: Further names the library's writers accept for a driver (case-insensitive); the command
@@ -91,8 +94,9 @@ INPUT_EXTENSIONS = {
 #: z of points with the same x, y (``--duplicates``).
 DUPLICATE_RULES = ("first", "last", "min", "max", "mean", "error")
 
-#: The derived rasters of ``--also``, in the order they are written.
-DERIVED_NAMES = ("slope", "aspect", "hillshade")
+#: The derived rasters of ``--also``, in the order they are written (``dz``: the DEM minus the
+#: ``--base`` surface, cell by cell).
+DERIVED_NAMES = ("slope", "aspect", "hillshade", "dz")
 
 
 def drivers_of(kind: str | None = None) -> dict[str, str]:

@@ -187,12 +187,65 @@ def _check_value(job, plan) -> None:
                 f"{opt('value')} cannot be combined with {opt(name)}: breakline vertices carry "
                 "a z, not the value",
             )
-    z_only = [o.path for o in plan.outputs if o.kind in ("landxml", "mesh")]
+    z_only = [o.path for o in plan.outputs if o.kind in ("landxml", "mesh", "dxf")]
     if z_only:
         plan.warn(
-            f"{', '.join(z_only)}: LandXML and mesh outputs hold the TIN's z, not "
+            f"{', '.join(z_only)}: LandXML, mesh and DXF outputs hold the TIN's z, not "
             f"{opt('value')} {job.value}"
         )
+
+
+def _base(value):
+    """``base``: None, a finite level (a number, or text that is one) or a raster file's path."""
+    if value is None:
+        return None
+    if isinstance(value, bool):
+        raise ParameterError("base", f"{opt('base')} is a level or a raster file, not {value!r}")
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    if not isinstance(value, str):
+        return _number("base", value)
+    text = value.strip()
+    try:
+        level = float(text)
+    except ValueError:
+        if not text:
+            raise ParameterError(
+                "base", f"{opt('base')} is a level or a raster file, not ''"
+            ) from None
+        return value  # a path: checked by validate()
+    if not math.isfinite(level):
+        raise ParameterError("base", f"{opt('base')} must be a finite level, not {value!r}")
+    return level
+
+
+def _field_name(name: str, value):
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value.strip():
+        raise ParameterError(name, f"{opt(name)} names an attribute, not {value!r}")
+    return value.strip()
+
+
+def _check_hydro(job) -> None:
+    """What ``flatten``, ``flatten_z``, ``base``, ``volume_areas`` and ``also dz`` need."""
+    if job.flatten_z is not None and job.flatten is None:
+        raise ParameterError(
+            "flatten_z", f"{opt('flatten_z')} names an attribute of the {opt('flatten')} polygons"
+        )
+    if job.flatten is not None and job.value is not None:
+        raise ParameterError(
+            "flatten",
+            f"{opt('flatten')} flattens elevations; it cannot be combined with {opt('value')}",
+        )
+    if job.base is None:
+        if job.volume_areas is not None:
+            raise ParameterError("volume_areas", f"{opt('volume_areas')} gives the volume of "
+                                 f"each polygon against {opt('base')} LEVEL|RASTER: give "
+                                 "it")  # fmt: skip
+        if "dz" in job.also:
+            raise ParameterError("also", f"{opt('also')} dz is the DEM minus {opt('base')} "
+                                 "LEVEL|RASTER: give it")  # fmt: skip
 
 
 def _points(value):
@@ -240,6 +293,11 @@ class Job:
     breaklines: tuple = ()
     soft_breaklines: tuple = ()
     breakline_z: str = "line"
+    # hydro-flattening and volumes (issue 24; tinbuild.flatten, tinbuild.volume)
+    flatten: str | None = None  # water polygons: flat inside, the shoreline a hard breakline
+    flatten_z: str | None = None  # the attribute of the flatten polygons holding their level
+    base: Any = None  # a level (number) or a raster file: cut and fill volumes against it
+    volume_areas: str | None = None  # polygons (stockpiles, pits): one volume each, with base
     contours: float | None = None
     contour_base: float | None = None
     report: str | None = None
@@ -279,7 +337,7 @@ class Job:
 
         for name in ("inputs", "outputs", "breaklines", "soft_breaklines"):
             put(name, _names(getattr(self, name)))
-        for name in ("clip", "like", "report", "preview"):
+        for name in ("clip", "like", "report", "preview", "flatten", "volume_areas"):
             value = getattr(self, name)
             put(name, os.fspath(value) if isinstance(value, os.PathLike) else value)
         for name, choices in _CHOICES.items():
@@ -294,6 +352,8 @@ class Job:
             put(name, value)
         put("points", _points(self.points))
         put("value", _value(self.value))
+        put("base", _base(self.base))
+        put("flatten_z", _field_name("flatten_z", self.flatten_z))
         put("res", _pair("res", self.res))
         for name in ("bounds", "core", "window"):
             put(name, _box(name, getattr(self, name)))
@@ -361,6 +421,7 @@ class Job:
         plan.outputs = plan_outputs(self, plan.warn)
         if self.value is not None:
             _check_value(self, plan)
+        _check_hydro(self)
         if self.skip_existing:
             if self.overwrite:
                 raise ParameterError(
@@ -433,13 +494,26 @@ def _check_inputs(job: Job) -> None:
                 raise InputError(f"{opt(name)} file not found: {path}", param=name)
             if os.path.isdir(path):
                 raise InputError(f"{opt(name)} is a folder, not a file: {path}", param=name)
+    for name in ("flatten", "volume_areas"):
+        path = getattr(job, name)
+        if path is not None and not os.path.isfile(path):
+            what = "is a folder, not a file" if os.path.isdir(path) else "file not found"
+            raise InputError(f"{opt(name)} {what}: {path}", param=name)
+    if isinstance(job.base, str) and not os.path.isfile(job.base):
+        raise ParameterError(
+            "base",
+            f"{opt('base')} {job.base!r} is neither a number (a level) nor a raster file that "
+            "exists",
+        )
 
 
 def real_input_paths(job: Job) -> frozenset:
-    """The real paths of every file ``job`` reads (inputs, breaklines, clip)."""
+    """The real paths of every file ``job`` reads (inputs, breaklines, clip, flatten, base ...)."""
     real = os.path.realpath
     inputs = {real(p) for p in job.inputs if p != "-"}
-    inputs |= {real(p) for p in (*job.breaklines, *job.soft_breaklines, job.clip) if p is not None}
+    base = job.base if isinstance(job.base, str) else None
+    others = (*job.breaklines, *job.soft_breaklines, job.clip, job.flatten, job.volume_areas, base)
+    inputs |= {real(p) for p in others if p is not None}
     return frozenset(inputs)
 
 

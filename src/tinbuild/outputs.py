@@ -21,6 +21,7 @@ from tinbuild.errors import ParameterError, opt
 __all__ = [
     "Built",
     "DemOutput",
+    "DxfOutput",
     "LandXMLOutput",
     "MeshOutput",
     "Output",
@@ -302,6 +303,19 @@ class MeshOutput(_ExportOutput):
         return write_mesh, {"fmt": self.driver}
 
 
+class DxfOutput(Output):
+    """A DXF drawing (.dxf): the triangles as 3DFACEs, the contours as 3D polylines."""
+
+    kind = "dxf"
+
+    def write(self, built: Built, progress) -> dict:
+        from tinbuild.io.dxf import write_dxf
+
+        return write_dxf(self.path, built.tin, keep=built.keep, crs=built.crs,
+                         overwrite=self.job.overwrite, progress=progress,
+                         contours=built.contours)  # fmt: skip
+
+
 class PreviewOutput(Output):
     """The hillshaded quick-look PNG of the run's first DEM (``preview``)."""
 
@@ -333,7 +347,12 @@ class PreviewOutput(Output):
         return {"dem": self.dem.path, **info}
 
 
-_CLASSES = {"vector": VectorTinOutput, "raster": DemOutput, "landxml": LandXMLOutput}
+_CLASSES = {
+    "vector": VectorTinOutput,
+    "raster": DemOutput,
+    "landxml": LandXMLOutput,
+    "dxf": DxfOutput,
+}
 
 
 def _writer(job, path: str) -> Output:
@@ -445,9 +464,10 @@ def _check_contours(job, outputs, warn) -> None:
         if job.contour_base is not None:
             warn(f"{opt('contour_base')} only applies with {opt('contours')}; ignored")
         return
-    if not any(isinstance(o, VectorTinOutput) for o in outputs):
+    if not any(isinstance(o, (VectorTinOutput, DxfOutput)) for o in outputs):
         raise ParameterError(
-            "contours", "contours are lines: add a vector output (.gpkg, .shp, .geojson, .fgb)"
+            "contours",
+            "contours are lines: add a vector output (.gpkg, .shp, .geojson, .fgb) or a .dxf",
         )
     _check_clashes(outputs, _contour_clash, contours=True)
 

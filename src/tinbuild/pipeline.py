@@ -1,6 +1,6 @@
 """The pipeline: ``run(job) -> Result``, one named step after another.
 
-    read -> clean -> constrain -> triangulate -> trim -> grid -> contours -> write
+    read -> clean -> constrain -> triangulate -> trim -> grid -> contours -> volume -> write
 
 Each step is a function of the run's state (:class:`RunState`) that can be called alone in a
 test. :func:`run` works in any thread: it installs no signal handler (the caller passes
@@ -26,6 +26,10 @@ from tinbuild.job import Job, Plan
 __all__ = ["STEPS", "Result", "RunState", "run"]
 
 log = logging.getLogger("tinbuild")
+
+#: The level of a result the run was asked for (the volumes of ``base``): the command shows it
+#: unless ``-q``, on standard error; it is not a warning (:data:`tinbuild._jit.NOTICE` + 1).
+SUMMARY = 26
 
 
 @dataclass(eq=False)
@@ -63,6 +67,8 @@ class Result:
     seconds: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     skipped: bool = False  # skip_existing: every output was there, nothing was done
+    flatten: Any = None  # tinbuild.flatten.Flattening: the water bodies, levels, points dropped
+    volume: Any = None  # Volumes: cut, fill, net, area against the base (and per polygon)
 
     @property
     def report(self) -> dict:
@@ -102,6 +108,10 @@ class RunState:
     dem_window: Any = None  # with a core: the core's window of full_grid
     dem_keep: Any = None  # with a core: the DEM's mask (the trimming; keep is what is owned)
     points_alone: Any = None  # with clip or breaklines: the TIN of the points alone, if built
+    kept_rows: Any = None  # with flatten: the rows of the points read that are not in water
+    water: Any = None  # with flatten: (T,) the triangles made flat (trimming keeps them)
+    base: Any = None  # with base: the tinbuild.volume.Base
+    volume_areas: Any = None  # with volume_areas: their PolygonSet (in the points' CRS)
 
     def say(self, level: int, template: str, *args) -> None:
         """Log a message; parameters named with :func:`~tinbuild.errors.opt` as ``names`` says."""
@@ -424,36 +434,37 @@ def _check_grid_size(state: RunState, g, default_res: bool) -> None:
 
 
 def constrain(state: RunState) -> None:
-    """The ``clip`` area and the breakline files, in the points' CRS."""
+    """The ``clip`` area and the breakline files, in the points' CRS; the ``flatten`` water
+    (its points dropped, its shorelines breaklines at their levels); the volumes' ``base`` and
+    ``volume_areas``."""
     if state.job.clip is not None:
         state.clip_area = _read_clip(state)
     state.line_sets = _read_breaklines(state)
+    if state.job.flatten is not None:
+        _flatten(state)
+    if state.job.base is not None:
+        _read_base(state)
 
 
-def _crs_note(state, what: str, path: str, crs, points_crs) -> bool:
-    """Warn about a CRS mismatch; True when ``crs`` must be reprojected to the points'."""
+def _crs_note(state, what: str, path: str, crs, points_crs, later=None) -> bool:
+    """Warn about a CRS mismatch; True when ``crs`` must be reprojected to the points'.
+    ``later``: a list the warning is put in instead (said once the file proved usable)."""
     from tinbuild.crs import crs_equal, crs_label
 
-    if crs is not None and points_crs is not None and not crs_equal(crs, points_crs):
-        state.say(
-            logging.WARNING,
-            "%s %s is in %s; reprojected to the points' %s",
-            what,
-            path,
-            crs_label(crs),
-            crs_label(points_crs),
-        )
-        return True
-    if (crs is None) != (points_crs is None):
-        state.say(
-            logging.WARNING,
-            "%s %s is in %s and the points in %s: assuming the same coordinates",
-            what,
-            path,
-            crs_label(crs),
-            crs_label(points_crs),
-        )
-    return False
+    message = None
+    reproject = crs is not None and points_crs is not None and not crs_equal(crs, points_crs)
+    if reproject:
+        message = f"{what} {path} is in {crs_label(crs)}; reprojected to the points' " \
+                  f"{crs_label(points_crs)}"  # fmt: skip
+    elif (crs is None) != (points_crs is None):
+        message = f"{what} {path} is in {crs_label(crs)} and the points in " \
+                  f"{crs_label(points_crs)}: assuming the same coordinates"  # fmt: skip
+    if message is not None:
+        if later is not None:
+            later.append(message)
+        else:
+            state.say(logging.WARNING, "%s", message)
+    return reproject
 
 
 def _read_clip(state: RunState):
@@ -467,6 +478,101 @@ def _read_clip(state: RunState):
 
         area = shapely.transform(area, lambda xy: reproject_xy(xy, clip_crs, crs))
     return area
+
+
+def _read_polygons(state: RunState, param: str, **kw):
+    """A polygon file of ``param`` (:func:`tinbuild.io.lines_in.read_polygons`) in the points'
+    CRS: without a CRS of its own it is in the points' input CRS (``crs``). Its warnings (the
+    CRS's among them) are in ``warnings``, for the caller to say."""
+    from tinbuild.crs import reproject_xy
+    from tinbuild.io.lines_in import read_polygons
+
+    path, crs = getattr(state.job, param), state.result.cloud.crs
+    polys = read_polygons(path, param, **kw)
+    if polys.crs is None and state.plan.crs is not None:
+        polys.crs = state.plan.crs
+    if _crs_note(state, opt(param), path, polys.crs, crs, later=polys.warnings):
+        import shapely
+
+        polys.geoms = shapely.transform(polys.geoms, lambda xy: reproject_xy(xy, polys.crs, crs))
+    return polys
+
+
+def _flatten(state: RunState) -> None:
+    """The water bodies of ``flatten`` (:mod:`tinbuild.flatten`): cut to the points' extent,
+    the points inside dropped, their levels (given, or from the ground along the shoreline:
+    the TIN of the points left), their shorelines added as hard breaklines."""
+    import numpy as np
+
+    from tinbuild import flatten as fl
+
+    job, cloud = state.job, state.result.cloud
+    if not np.isfinite(state.xyz[:, 2]).any():
+        raise InputError(f"{opt('flatten')} flattens elevations, and the points have no z",
+                         param="flatten")  # fmt: skip
+    polys = _read_polygons(state, "flatten", field=job.flatten_z)
+    bodies = fl.water_bodies(polys.geoms, polys.levels, features=polys.features,
+                             path=job.flatten, field=job.flatten_z)  # fmt: skip
+    xy = state.xyz[:, :2]
+    found = fl.Flattening(path=job.flatten, field=job.flatten_z, polygons=len(polys.geoms),
+                          bodies=bodies, outside=fl.cut_to(bodies, fl.points_hull(xy)))  # fmt: skip
+    if found.outside == len(bodies):
+        box = " ".join(f"{v:.12g}" for v in (*xy.min(axis=0), *xy.max(axis=0)))
+        raise InputError(f"{opt('flatten')} {job.flatten}: none of its {len(polys.geoms)} "
+                         f"polygon(s) overlaps the points (their extent {box}): a different "
+                         "CRS?", param="flatten")  # fmt: skip
+    for message in polys.warnings:
+        state.say(logging.WARNING, message)
+    covered = fl.covered_points(xy, bodies)
+    if covered.any():
+        state.kept_rows = np.flatnonzero(~covered)
+        state.xyz = np.ascontiguousarray(state.xyz[state.kept_rows])
+        if not job.keep_data:
+            cloud.xyz = None  # (its rows are the kept ones' and the water's: no longer needed)
+    if len(state.xyz) < 3:
+        raise DegenerateInputError(
+            f"{len(state.xyz)} point(s) left outside the water of "
+            f"{opt('flatten')} {job.flatten}: a TIN needs at least 3"
+        )
+    if any(b.level is None and b.area is not None for b in bodies):
+        state.points_alone = _points_alone(state)
+        fl.shoreline_levels(state.points_alone, bodies)
+    state.line_sets.append(fl.shore_lines(bodies, job.flatten))
+    state.result.flatten = found
+    used = [b for b in bodies if b.area is not None]
+    state.say(logging.INFO, "%s: %d water body(ies) from %d polygon(s) (%d outside the points' "
+              "hull), %d point(s) inside dropped; levels %s", opt("flatten"), len(used),
+              len(polys.geoms), found.outside, int(covered.sum()),
+              ", ".join(f"{b.level:.6g} ({b.source})" for b in used[:10])
+              + (", ..." if len(used) > 10 else ""))  # fmt: skip
+
+
+def _read_base(state: RunState) -> None:
+    """The volumes' base (a level, or the raster over the points and lines: whole cells,
+    warped when in another CRS) and the ``volume_areas`` polygons."""
+    import numpy as np
+
+    from tinbuild.volume import Base
+
+    job = state.job
+    if isinstance(job.base, str):
+        from tinbuild.io.base_raster import raster_crs, read_base
+
+        xy = [state.xyz[:, :2]] + [line[:, :2] for s in state.line_sets for line in s.lines]
+        lo = np.min([a.min(axis=0) for a in xy if len(a)], axis=0)
+        hi = np.max([a.max(axis=0) for a in xy if len(a)], axis=0)
+        from tinbuild.crs import crs_equal
+
+        crs, own = state.result.cloud.crs, raster_crs(job.base)
+        warp = own is not None and crs is not None and not crs_equal(own, crs)
+        state.base = read_base(job.base, (*lo.tolist(), *hi.tolist()), crs, own if warp else None)
+        _crs_note(state, opt("base"), job.base, own, crs)  # (once it is read: no warning first)
+    else:
+        state.base = Base(level=job.base)
+    if job.volume_areas is not None:
+        state.volume_areas = _read_polygons(state, "volume_areas", attributes=True)
+        for message in state.volume_areas.warnings:
+            state.say(logging.WARNING, message)
 
 
 def _read_breaklines(state: RunState) -> list:
@@ -509,6 +615,8 @@ def triangulate(state: RunState) -> None:
     t0 = time.perf_counter()  # (the report takes sort, sweep, flips from tin.stats)
     if state.line_sets or state.clip_area is not None:
         tin, point_dups = _constrained(state)
+        if result.flatten is not None:
+            _flat_water(state, tin)
     else:
         lend = not job.keep_data  # (an array job's cloud is a copy of the array, also ours)
         if lend:  # the points' memory becomes tin.points: no second copy of the cloud
@@ -576,6 +684,26 @@ def _value_surface(state: RunState, tin):
     return tin.with_z(merged)
 
 
+def _flat_water(state: RunState, tin) -> None:
+    """The triangles inside the water get its level (:func:`tinbuild.flatten.flat_triangles`);
+    the Tin's input maps go back to the rows read (the water's points: -1)."""
+    import numpy as np
+
+    from tinbuild.flatten import flat_triangles
+
+    n = len(state.xyz)
+    state.water = flat_triangles(tin, state.result.flatten.bodies, n)
+    rows = state.kept_rows
+    if rows is None:
+        return
+    index = tin.input_index
+    tin.input_index = np.where(index >= 0, rows[np.maximum(index, 0)], -1).astype(np.int32)
+    poi = np.full(state.result.cloud.n_points + len(tin.point_of_input) - n, -1, np.int32)
+    poi[rows] = tin.point_of_input[:n]
+    poi[state.result.cloud.n_points :] = tin.point_of_input[n:]
+    tin.point_of_input = poi
+
+
 def _points_alone(state: RunState):
     from tinbuild.tin import triangulate as build
 
@@ -596,11 +724,12 @@ def _constrained(state: RunState):
     def surface():
         """The TIN of the points alone (built once): the surface z of Z-less lines."""
         if not points_only:
-            log.info("triangulating the points alone (the surface of lines without Z)")
-            points_only.append(
-                build(xyz, duplicates=job.duplicates, tolerance=job.tolerance, threads=job.threads)
-            )
-            state.points_alone = points_only[0]
+            if state.points_alone is None:
+                log.info("triangulating the points alone (the surface of lines without Z)")
+                state.points_alone = build(
+                    xyz, duplicates=job.duplicates, tolerance=job.tolerance, threads=job.threads
+                )
+            points_only.append(state.points_alone)
         return points_only[0]
 
     duplicates = job.duplicates
@@ -693,6 +822,7 @@ def _trim(state: RunState) -> None:
             concavity=job.concavity,
             clip=state.clip_area,
             clip_constrained=state.clip_area is not None,
+            protect=state.water,
         )
         result.trim_report = rep
     removed = {
@@ -746,6 +876,35 @@ def contours(state: RunState) -> None:
     )
 
 
+def volume(state: RunState) -> None:
+    """Cut, fill, net and area of the kept TIN against the ``base`` (:mod:`tinbuild.volume`),
+    and of its parts in each ``volume_areas`` polygon; one line of the summary."""
+    job, result = state.job, state.result
+    if job.base is None:
+        return
+    from tinbuild.volume import Volumes, summary, volume_rows, volumes
+
+    tin = result.surface
+    tri = tin.triangles if result.keep is None else tin.triangles[result.keep]
+    unit = None
+    if result.cloud.crs is not None:
+        from tinbuild.crs import horizontal_unit
+
+        unit = horizontal_unit(result.cloud.crs)[0]
+    with state.timed("volume") as t:
+        found = Volumes(base=state.base, total=volumes(tin.points, tri, state.base), unit=unit)
+        areas = state.volume_areas
+        if areas is not None:
+            found.rows = volume_rows(tin.points, tri, state.base, areas.geoms)
+            found.areas_path, found.features = job.volume_areas, areas.features.tolist()
+            found.attributes = areas.attributes
+    result.volume = found
+    state.say(SUMMARY, "volume against the %s: %s", state.base.label(), summary(found.total, unit))
+    for f, row in zip(found.features or (), found.rows or (), strict=True):
+        state.say(logging.INFO, "  %s feature %d: %s", opt("volume_areas"), f, summary(row, unit))
+    state.say(logging.INFO, "volumes in %.2f s", t.elapsed)
+
+
 def write(state: RunState) -> None:
     """Every output, committed as one step: DEMs first (their writer refuses bad creation
     options before writing anything), then the others, each into its temporary files; then all
@@ -761,6 +920,10 @@ def write(state: RunState) -> None:
         from tinbuild.io.landxml import landxml_units
 
         landxml_units(result.cloud.crs)
+    if any(o.kind == "dxf" for o in outputs):
+        from tinbuild.io.dxf import check_crs
+
+        check_crs(result.cloud.crs)  # (degrees: before any output is written, too)
     built = Built(tin=result.tin, keep=result.keep, crs=result.cloud.crs, grid=result.grid,
                   contours=result.contours, surface=result.surface, value=state.job.value,
                   contours_seconds=result.seconds.get("contours", 0.0))  # fmt: skip
@@ -830,6 +993,7 @@ def _dem_source(state: RunState):
         derived=job.also,
         derived_options=options,
         value=job.value,
+        base=state.base,
     )
 
 
@@ -881,4 +1045,4 @@ def _finish(state: RunState) -> None:
 
 
 #: The steps of :func:`run`, in order.
-STEPS = (read, clean, constrain, triangulate, trim, grid, contours, write)
+STEPS = (read, clean, constrain, triangulate, trim, grid, contours, volume, write)

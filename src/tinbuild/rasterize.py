@@ -463,6 +463,7 @@ class DemSource:
         derived_options=None,
         window=None,
         value=None,
+        base=None,
     ):
         import time
 
@@ -480,6 +481,14 @@ class DemSource:
             self.names = parse_names(derived)
             if derived_options is None:
                 derived_options = DerivedOptions()
+        if "dz" in self.names and base is None:
+            raise InputError("the dz raster is the DEM minus a base: give base (a level or a "
+                             "tinbuild.volume.Base)")  # fmt: skip
+        if base is not None and not hasattr(base, "sample"):
+            from tinbuild.volume import Base
+
+            base = Base(level=float(base))
+        self.base = base
         t0 = time.perf_counter()
         self.rasterizer = Rasterizer(tin, grid, keep=keep)
         _check_range(self.rasterizer, self.dtype)
@@ -505,6 +514,10 @@ class DemSource:
         fnodata = float_nodata(self.nodata)
         normals = facet_normals(r.points, kept)  # shared by the derived rasters
         for name in self.names:
+            if name == "dz":  # per cell, not per triangle: windows() computes it
+                self.bands.append((name, np.dtype(self.dtype), self.nodata))
+                self.tables.append(None)
+                continue
             dt = derived_dtype(name)
             nd = HILLSHADE_NODATA if name == "hillshade" else fnodata
             # index T (owner -1 wraps to the last entry) is nodata; trimmed triangles too
@@ -538,16 +551,39 @@ class DemSource:
                 t0 = time.perf_counter()
                 win = GridWindow(row, col, min(shape[0], H - row), min(shape[1], W - col))
                 of_grid = GridWindow(r0 + row, c0 + col, win.height, win.width)
-                values, owner, st = r.render(of_grid, nodata=self.nodata, dtype=self.dtype)
-                arrays = [values] + [table[owner] for table in self.tables]
+                dz = "dz" in self.names
+                values, owner, st = r.render(of_grid, nodata=self.nodata,
+                                             dtype=np.float64 if dz else self.dtype)  # fmt: skip
+                exact, values = values, values.astype(self.dtype, copy=False)
+                arrays = [values] + [self._dz(exact, owner, of_grid) if table is None
+                                     else table[owner] for table in self.tables]  # fmt: skip
                 if want_range:
                     mask = owner >= 0
                     if mask.any():
                         for k, arr in enumerate(arrays):
                             data = arr[mask]
+                            if self.tables and k and self.tables[k - 1] is None:  # dz
+                                data = data[(data != self.nodata) & ~np.isnan(data)]
+                                if not data.size:
+                                    continue
                             lo[k] = min(lo[k], float(data.min()))
                             hi[k] = max(hi[k], float(data.max()))
                 cells = st["cells_in_triangles"] + st["cells_on_boundary"]
                 yield win, arrays, cells, time.perf_counter() - t0
         if want_range:
             self.range = list(zip(lo, hi, strict=True))
+
+    def _dz(self, values, owner, window):
+        """The DEM (float64, before its cast) minus the base at the window's cell centres;
+        nodata where the DEM has none or the base has no value there."""
+        g = self.rasterizer.grid
+        t = g.transform
+        cols = window.col_off + np.arange(window.width) + 0.5
+        rows = window.row_off + np.arange(window.height) + 0.5
+        x = t.c + t.a * cols
+        y = t.f + t.e * rows
+        base = self.base.sample(*np.meshgrid(x, y))
+        out = np.full(values.shape, self.nodata, dtype=self.dtype)
+        ok = (owner >= 0) & np.isfinite(base)
+        out[ok] = values[ok] - base[ok]
+        return out

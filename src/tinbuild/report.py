@@ -19,6 +19,8 @@ from typing import Any
 REPORT_VERSION = 2
 
 PHASES = ("read", "sort", "sweep", "flips", "trim", "attributes", "rasterize", "write", "total")
+#: Phases timed only when their option is given (``volume``: with ``--base``).
+OPTIONAL_PHASES = ("verify", "volume")
 
 
 def _plain(value: Any) -> Any:
@@ -105,8 +107,9 @@ def build_report(result) -> dict:
         "write": seconds.get("write", 0.0),
         "total": seconds.get("total"),
     }
-    if "verify" in seconds:
-        phases["verify"] = seconds["verify"]
+    for name in OPTIONAL_PHASES:
+        if name in seconds:
+            phases[name] = seconds[name]
     removed = {
         name: 0 if trim_report is None else int(getattr(trim_report, "removed_" + name))
         for name in ("concavity", "max_edge", "clip")
@@ -135,6 +138,10 @@ def build_report(result) -> dict:
             "skip_bad_rows": job.skip_bad_rows,
             "verify": job.verify,
             "value": job.value,
+            "flatten": job.flatten,
+            "flatten_z": job.flatten_z,
+            "base": job.base,
+            "volume_areas": job.volume_areas,
         },
         "counts": {
             "input_rows": n_read + int(cloud.n_bad_rows) + int(cloud.n_filtered),
@@ -152,6 +159,8 @@ def build_report(result) -> dict:
             "triangles_written": kept,
         },
         "value": _value_entry(result),
+        "flatten": None if result.flatten is None else result.flatten.as_dict(),
+        "volume": None if result.volume is None else result.volume.as_dict(),
         "max_edge": lengths["max_edge"],
         "concavity": lengths["concavity"],
         "breaklines": {

@@ -69,6 +69,9 @@ _REFUSED = {
     "window": "the tiles set their own window",
     "points": "tiles read input files",
     "value": "a tile's points reach its run as x, y, z only",
+    "flatten": "the shorelines are breaklines, whose constrained edges are not certified",
+    "base": "the batch does not add up the tiles' volumes yet",
+    "volume_areas": "the batch does not add up the tiles' volumes yet",
 }
 
 

@@ -191,7 +191,7 @@ def max_edge_mask(points, triangles, max_edge):
     return keep
 
 
-def concavity_mask(points, triangles, neighbors, concavity):
+def concavity_mask(points, triangles, neighbors, concavity, protect=None):
     """Peel triangles with a long boundary side, from the outside inwards only.
 
     Parameters
@@ -205,6 +205,9 @@ def concavity_mask(points, triangles, neighbors, concavity):
     concavity : float
         Length in map units (> 0; ``inf`` peels nothing). A boundary side strictly longer is
         peeled.
+    protect : (T,) bool, optional
+        Triangles never peeled, and which the peel does not cross (the water of
+        ``--flatten``: known surface, not a gap in the data).
 
     Returns
     -------
@@ -216,10 +219,14 @@ def concavity_mask(points, triangles, neighbors, concavity):
     from tinbuild.kernels.trim import peel_long_boundary_edges
 
     keep = np.ones(len(triangles), dtype=np.bool_)
+    if protect is not None:
+        keep &= ~protect  # to the kernel, already removed: it never peels or crosses them
     if len(triangles):
         x = np.ascontiguousarray(points[:, 0])
         y = np.ascontiguousarray(points[:, 1])
         peel_long_boundary_edges(x, y, triangles, neighbors, limit, keep)
+    if protect is not None:
+        keep |= protect
     return keep
 
 
@@ -428,6 +435,7 @@ def trim(
     concavity=None,
     clip=None,
     clip_constrained=False,
+    protect=None,
 ):
     """Apply the boundary control of the CLI: the peel, then the long-edge rule, then the clip.
 
@@ -444,6 +452,10 @@ def trim(
     clip_constrained : bool
         The clip rings are edges of the TIN (inserted as breaklines): keep the triangles
         inside them (:func:`clip_mask_constrained`) instead of the covered ones.
+    protect : (T,) bool, optional
+        Triangles that neither length rule removes (the water of ``--flatten``: its triangles
+        span the water from shore to shore, and are surface, not a gap in the data); the
+        peel does not cross them. The clip still applies to them.
 
     Returns
     -------
@@ -468,13 +480,15 @@ def trim(
         report.concavity, report.concavity_auto = _length(
             concavity, "concavity", points, triangles, auto
         )
-        keep = concavity_mask(points, triangles, neighbors, report.concavity)
+        keep = concavity_mask(points, triangles, neighbors, report.concavity, protect)
         report.removed_concavity = int(len(keep) - keep.sum())
     if max_edge is not None:
         report.max_edge, report.max_edge_auto = _length(
             max_edge, "max_edge", points, triangles, auto
         )
         short = max_edge_mask(points, triangles, report.max_edge)
+        if protect is not None:
+            short |= protect
         report.removed_max_edge = int((keep & ~short).sum())
         keep &= short
     if clip is not None:

@@ -33,7 +33,8 @@ _LIBRARY_ERROR_MODULES = {"fiona", "rasterio", "pyogrio", "laspy", "pyproj", "sh
 
 
 #: tinbuild._jit.NOTICE (not imported: it imports numba): "compiling tinbuild's kernels once",
-#: shown unless -q, not a warning.
+#: shown unless -q, not a warning; and tinbuild.pipeline.SUMMARY (26): a result the run was
+#: asked for (the volumes), shown unless -q.
 _NOTICE = 25
 
 
@@ -54,7 +55,8 @@ class _ClickEchoHandler(logging.Handler):
             msg = record.getMessage()
             if record.levelno == logging.WARNING:
                 self.warnings.append(msg)
-            notice = record.levelno == _NOTICE and self.display_level <= logging.WARNING
+            notice = _NOTICE <= record.levelno < logging.WARNING
+            notice = notice and self.display_level <= logging.WARNING
             if record.levelno < self.display_level and not notice:
                 return
             if record.levelno >= logging.WARNING:
@@ -216,7 +218,7 @@ class _InterruptGuard:
     "--driver",
     metavar="DRIVER",
     help="Output driver (GPKG, 'ESRI Shapefile', GeoJSON, FlatGeobuf, GTiff, COG, AAIGrid, "
-    "LandXML, PLY, OBJ, 2DM) when the extension does not say it; -f COG writes a "
+    "LandXML, PLY, OBJ, 2DM, DXF) when the extension does not say it; -f COG writes a "
     "Cloud-Optimized GeoTIFF.",
 )
 @click.option(
@@ -330,6 +332,35 @@ class _InterruptGuard:
     "(lines without Z always take the surface).",
 )
 @click.option(
+    "--flatten",
+    type=click.Path(dir_okay=False),
+    metavar="POLYGONS",
+    help="Hydro-flatten the water of these polygons (lakes, reservoirs, double-line rivers; any "
+    "vector file GDAL reads): the points inside are dropped, the shoreline is a hard breakline "
+    "at the level and the surface inside is flat at it; holes (islands) keep their ground. "
+    "The level: the lowest ground along the shoreline, or --flatten-z.",
+)
+@click.option(
+    "--flatten-z",
+    metavar="FIELD",
+    help="The attribute of the --flatten polygons holding each one's water level (default: "
+    "the lowest elevation of the points' TIN along its shoreline).",
+)
+@click.option(
+    "--base",
+    type=opt.BaseParam(),
+    help="Volumes: cut (the TIN above) and fill (below) of the kept TIN against this level or "
+    "raster (each cell's value over its square; warped if in another CRS), exact per "
+    "triangle; printed, and in the --report under volume.",
+)
+@click.option(
+    "--volume-areas",
+    type=click.Path(dir_okay=False),
+    metavar="POLYGONS",
+    help="With --base: also the volume inside each of these polygons (a stockpile, a pit), "
+    "one row each.",
+)
+@click.option(
     "--contours",
     type=opt.PositiveFloat(),
     metavar="INTERVAL",
@@ -426,7 +457,8 @@ class _InterruptGuard:
     "--also",
     type=opt.AlsoParam(),
     help="Also write these rasters of the TIN's facets next to the DEM, on its grid: "
-    "dem_slope.tif, dem_aspect.tif, dem_hillshade.tif (any of slope,aspect,hillshade).",
+    "dem_slope.tif, dem_aspect.tif, dem_hillshade.tif (any of slope,aspect,hillshade), and "
+    "dem_dz.tif: the DEM minus the --base (dz).",
 )
 @click.option(
     "--z-factor",
@@ -524,9 +556,25 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     write the TIN, one 3D triangle per feature with the attributes id, z_min, z_max, z_mean,
     area_2d, area_3d, slope_deg, slope_pct, aspect (-1 where flat), max_edge, nbr1 nbr2 nbr3 (a
     .gpkg also gets the layers nodes, edges and hull); .tif .tiff .asc write a DEM; .xml .landxml a
-    LandXML 1.2 surface; .ply .obj .2dm a mesh. -o may be repeated: all outputs come from the
-    same (trimmed) TIN. --contours INTERVAL also traces contour lines on the TIN's triangles: a
-    layer 'contours' in a .gpkg, a file NAME_contours.EXT next to a .shp .geojson .fgb.
+    LandXML 1.2 surface; .ply .obj .2dm a mesh; .dxf a CAD drawing (a 3DFACE per triangle on
+    layer TIN, contours as 3D polylines on layer CONTOURS). -o may be repeated: all outputs come
+    from the same (trimmed) TIN. --contours INTERVAL also traces contour lines on the TIN's
+    triangles: a layer 'contours' in a .gpkg, a file NAME_contours.EXT next to a .shp .geojson
+    .fgb, the layer CONTOURS of a .dxf.
+
+    --flatten WATER.gpkg hydro-flattens lakes, reservoirs and double-line rivers: each polygon
+    (cut to the points' hull; polygons that touch are one water body) loses the points inside,
+    its shoreline becomes a hard breakline at its level and every triangle inside is flat at
+    it; islands (holes) keep their ground. The level is the lowest elevation of the TIN of the
+    points outside the water along the polygon's rings (at their vertices and where they cross
+    the TIN's edges), so the water is at or below the ground around it; --flatten-z FIELD takes
+    it from an attribute. --max-edge and --concavity leave the water's triangles.
+
+    --base LEVEL|RASTER computes the cut (TIN above the base) and fill (below) volumes of the
+    kept TIN, exactly per triangle (split along the zero line); a raster base is its cells
+    (each cell's value over its square, nodata and outside: no base). One line says them, the
+    --report has them under volume; --volume-areas POLYGONS adds one row per polygon, --also dz
+    writes DEM_dz.tif (the DEM minus the base).
 
     DEMs are pixel-is-area: a cell is a rectangle of --res, --bounds are the outer edges of the
     cells (as in gdal_translate and rio), and each cell holds the TIN's plane at the cell CENTRE
@@ -567,7 +615,7 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     tiles at a time, --scheduler ADDRESS runs them on a Dask cluster. --skip-existing resumes a
     batch (tiles whose outputs exist are not redone), --mosaic dem.vrt|dem.tif puts the tile DEMs
     together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
-    breaklines, --clip and --concavity are not supported with tiles yet.
+    breaklines, --clip, --concavity, --flatten and --base are not supported with tiles yet.
 
     \b
     Examples:
@@ -578,6 +626,8 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
       tinbuild points.xyz -o dem.tif --res 0.5 --bounds 0 0 100 100 --nodata nan
       tinbuild points.xyz -o dem.tif --res 1 --also slope,hillshade --qgis-style
       tinbuild survey.csv -o tin.gpkg --concavity auto --contours 0.5
+      tinbuild ground.laz --classes 2 -o dem.tif --res 1 --flatten lakes.gpkg
+      tinbuild survey.csv -o tin.dxf --contours 1 --base 100 --volume-areas piles.gpkg
       tinbuild ground.laz --classes 2 -o dem.tif --res 1 --max-edge 5 --concavity auto
       cat points.xyz | tinbuild - --crs EPSG:25832 -o tin.fgb
       tinbuild tiles/*.laz --each -o dem/{stem}.tif --res 1 --tap -j 2 --mosaic dem.vrt

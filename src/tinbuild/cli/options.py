@@ -85,9 +85,9 @@ class BufferParam(_LengthOrAuto):
 
 
 class AlsoParam(click.ParamType):
-    """A comma-separated list of derived rasters: ``slope,aspect,hillshade`` (any subset)."""
+    """A comma-separated list of derived rasters: ``slope,aspect,hillshade,dz`` (any subset)."""
 
-    name = "slope,aspect,hillshade"
+    name = "slope,aspect,hillshade,dz"
 
     def convert(self, value, param, ctx):
         if isinstance(value, tuple):
@@ -141,6 +141,27 @@ class FiniteFloat(click.ParamType):
         except (TypeError, ValueError):
             self.fail(f"{value!r} is not a number", param, ctx)
         return _finite(number, param, ctx, "the value")
+
+
+class BaseParam(click.ParamType):
+    """``--base``: a finite level (a number), or the path of an existing raster file."""
+
+    name = "LEVEL|RASTER"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float):
+            return _finite(value, param, ctx, "the level")
+        text = str(value).strip()
+        try:
+            number = float(text)
+        except ValueError:
+            import os
+
+            if not os.path.isfile(text):
+                self.fail(f"{value!r} is neither a number (a level) nor a raster file that "
+                          "exists", param, ctx)  # fmt: skip
+            return value
+        return _finite(number, param, ctx, "the level")
 
 
 class NodataParam(click.ParamType):

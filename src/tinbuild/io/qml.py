@@ -71,6 +71,8 @@ TERRAIN_RAMP = (
     (1.0, (245, 245, 245)),
 )
 SLOPE_RAMP = ((0.0, (255, 255, 255)), (0.5, (253, 174, 97)), (1.0, (165, 0, 38)))
+#: dz (``--also dz``): fill (below the base) blue, 0 white, cut (above) red; symmetric about 0.
+DZ_RAMP = ((0.0, (33, 102, 172)), (0.5, (247, 247, 247)), (1.0, (178, 24, 43)))
 ASPECT_RAMP = (
     (0.0, (215, 25, 28)),
     (0.25, (255, 255, 51)),
@@ -153,10 +155,10 @@ def _range(vmin, vmax):
 
 
 def raster_style(vmin, vmax, kind: str = "dem") -> str:
-    """The ``.qml`` text of a single-band raster; ``kind`` dem, slope, aspect or hillshade.
+    """The ``.qml`` text of a single-band raster; ``kind`` dem, slope, aspect, hillshade or dz.
 
     ``vmin`` and ``vmax`` are the data range (ignored for aspect, 0..360, and hillshade,
-    1..255; slope uses 0..``vmax``).
+    1..255; slope uses 0..``vmax``, dz -m..m with m the larger of their sizes).
     """
     root = _root("Symbology|Rendering|CustomProperties")
     pipe = ET.SubElement(root, "pipe")
@@ -182,6 +184,10 @@ def raster_style(vmin, vmax, kind: str = "dem") -> str:
         elif kind == "aspect":
             ramp = ASPECT_RAMP
             lo, hi = 0.0, 360.0
+        elif kind == "dz":
+            ramp = DZ_RAMP
+            m = max(abs(float(vmin)), abs(float(vmax))) or 1.0
+            lo, hi = -m, m
         else:
             raise InputError(f"unknown raster style {kind!r}")
         rr = ET.SubElement(

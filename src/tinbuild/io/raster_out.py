@@ -644,8 +644,11 @@ def _write_styles(info, outputs, targets):
     info["styles"] = []
     for k, (o, target) in enumerate(zip(outputs, targets, strict=True)):
         name = o[0] or "dem"
-        s_hi = ranges[k][1] if ranges[k][0] <= ranges[k][1] else 1.0
-        text = raster_style(lo, hi, "dem") if name == "dem" else raster_style(0.0, s_hi, name)
+        s_lo, s_hi = ranges[k] if ranges[k][0] <= ranges[k][1] else (0.0, 1.0)
+        if name == "dem":
+            text = raster_style(lo, hi, "dem")
+        else:
+            text = raster_style(s_lo if name == "dz" else 0.0, s_hi, name)
         with open(target.sidecar(".qml"), "w", encoding="utf-8") as f:
             f.write(text)
         info["styles"].append(qml_path(o[1]))

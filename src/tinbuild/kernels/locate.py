@@ -118,17 +118,23 @@ def interpolate(xy, z, nb, tv, qx, qy):
             continue
         t = lt
         where[i] = lt
-        a = tv[lt, 0]
-        b = tv[lt, 1]
-        c = tv[lt, 2]
-        ax = xy[a, 0]
-        ay = xy[a, 1]
-        # barycentric weights from the areas of the three sub-triangles
-        area = (xy[b, 0] - ax) * (xy[c, 1] - ay) - (xy[b, 1] - ay) * (xy[c, 0] - ax)
-        wb = ((qx[i] - ax) * (xy[c, 1] - ay) - (qy[i] - ay) * (xy[c, 0] - ax)) / area
-        wc = ((xy[b, 0] - ax) * (qy[i] - ay) - (xy[b, 1] - ay) * (qx[i] - ax)) / area
         if res == _AT_VERTEX:
             out[i] = z[lk]
         else:
-            out[i] = z[a] + wb * (z[b] - z[a]) + wc * (z[c] - z[a])
+            out[i] = plane_at(xy, z, tv, lt, qx[i], qy[i])
     return out, where
+
+
+@jit_inline
+def plane_at(xy, z, tv, t, qx, qy):
+    """The plane of triangle t at (qx, qy): barycentric weights from the areas of the three
+    sub-triangles."""
+    a = tv[t, 0]
+    b = tv[t, 1]
+    c = tv[t, 2]
+    ax = xy[a, 0]
+    ay = xy[a, 1]
+    area = (xy[b, 0] - ax) * (xy[c, 1] - ay) - (xy[b, 1] - ay) * (xy[c, 0] - ax)
+    wb = ((qx - ax) * (xy[c, 1] - ay) - (qy - ay) * (xy[c, 0] - ax)) / area
+    wc = ((xy[b, 0] - ax) * (qy - ay) - (xy[b, 1] - ay) * (qx - ax)) / area
+    return z[a] + wb * (z[b] - z[a]) + wc * (z[c] - z[a])

@@ -25,8 +25,10 @@ def peel_long_boundary_edges(x, y, triangles, neighbors, max_edge, keep):
     Inputs: ``x``, ``y`` (n,) float64 vertex coordinates; ``triangles`` (T, 3) int32 CCW vertex
     ids; ``neighbors`` (T, 3) int32, the triangle across side k (``triangles[t, k] ->
     triangles[t, (k + 1) % 3]``) or -1 on the hull; ``max_edge`` float64 > 0 (the
-    ``--concavity`` length); ``keep`` (T,) bool, all True on entry, cleared in place for every
-    peeled triangle. The caller has checked that every id is in range.
+    ``--concavity`` length); ``keep`` (T,) bool, cleared in place for every peeled
+    triangle; a triangle False on entry is left alone and is a wall: the peel neither
+    starts from its sides nor crosses it (the water of ``--flatten``; the caller sets it
+    back). The caller has checked that every id is in range.
 
     A triangle is peeled when one of its sides lies on the current boundary (a hull side, or a
     side shared with a peeled triangle) and is longer than ``max_edge`` in 2D. A triangle is
