@@ -113,6 +113,19 @@ def _slopes(tin):
     return slope_from_normals(nx, ny, nz, 1.0, 1.0)[0]
 
 
+def test_long_shores_go_in_batches_with_the_same_level(monkeypatch):
+    import tinbuild.flatten as fl
+
+    rng = np.random.default_rng(8)
+    tin = tinbuild.triangulate(np.column_stack([rng.random((400, 2)) * 100, rng.random(400)]))
+    angle = np.linspace(0, 2 * np.pi, 301)
+    ring = np.column_stack([50 + 40 * np.cos(angle), 50 + 30 * np.sin(angle)])
+    ring[-1] = ring[0]
+    whole = _lowest(tin, ring)
+    monkeypatch.setattr(fl, "SEGMENTS_PER_CALL", 7)
+    assert _lowest(tin, ring) == whole
+
+
 # --- water bodies ----------------------------------------------------------------------------
 
 

@@ -100,6 +100,26 @@ def test_parts_of_a_sum_add_up_to_the_whole_sums_bits():
     assert math.fsum(parts) == whole
 
 
+def test_in_chunks_the_same_bits_and_a_signal_is_seen_between_them(monkeypatch):
+    import tinbuild.volume as vol
+
+    rng = np.random.default_rng(6)
+    tin = tinbuild.triangulate(rng.random((3000, 3)) * [100, 100, 10])
+    base = Base(values=rng.random((10, 10)) * 10, x0=0.0, y0=100.0, dx=10.0, dy=10.0)
+    whole = volumes(tin.points, tin.triangles, base)
+    monkeypatch.setattr(vol, "TRIANGLES_PER_CALL", 700)
+    calls = []
+    chunked = volumes(tin.points, tin.triangles, base, check=lambda: calls.append(1))
+    assert (chunked.cut, chunked.fill, chunked.area) == (whole.cut, whole.fill, whole.area)
+    assert len(calls) == -(-len(tin.triangles) // 700)
+
+    def stop():
+        raise tinbuild.Cancelled("cancelled")
+
+    with pytest.raises(tinbuild.Cancelled):
+        volumes(tin.points, tin.triangles, base, check=stop)
+
+
 # --- independent integrations --------------------------------------------------------------
 
 

@@ -253,9 +253,13 @@ def cut_to(bodies, hull) -> int:
     return outside
 
 
-def covered_points(xy, bodies) -> np.ndarray:
+#: Points tested against the water at a time (``check`` is called between).
+POINTS_PER_CALL = 1 << 20
+
+
+def covered_points(xy, bodies, check=None) -> np.ndarray:
     """(n,) bool: the points in (or on the boundary of) a body's area (rule 3); each body's
-    ``points_dropped`` is set."""
+    ``points_dropped`` is set. ``check()`` is called between chunks of points."""
     import shapely
 
     xy = np.asarray(xy, dtype=np.float64)
@@ -269,7 +273,13 @@ def covered_points(xy, bodies) -> np.ndarray:
         (xy[:, 0] >= lo_x) & (xy[:, 0] <= hi_x) & (xy[:, 1] >= lo_y) & (xy[:, 1] <= hi_y)
     )
     shapely.prepare(union)
-    hit = near[shapely.intersects_xy(union, xy[near, 0], xy[near, 1])]
+    hits = []
+    for a in range(0, len(near), POINTS_PER_CALL):
+        part = near[a : a + POINTS_PER_CALL]
+        hits.append(part[shapely.intersects_xy(union, xy[part, 0], xy[part, 1])])
+        if check is not None:
+            check()
+    hit = np.concatenate(hits) if hits else near[:0]
     covered[hit] = True
     for body in inside:
         shapely.prepare(body.area)
@@ -287,11 +297,27 @@ def _rings(geom) -> list[np.ndarray]:
     return [shapely.get_coordinates(r) for r in rings]
 
 
-def shoreline_levels(tin, bodies) -> None:
+#: Shore segments handed to the level kernel at a time (``check`` is called between).
+SEGMENTS_PER_CALL = 1 << 14
+
+
+def _pieces(rings, owner, most: int):
+    """The rings cut into polylines of at most ``most`` segments (consecutive pieces share a
+    vertex: the lowest along a ring is the lowest of its pieces), with their owners."""
+    lines, owners = [], []
+    for ring, k in zip(rings, owner, strict=True):
+        for a in range(0, max(len(ring) - 1, 1), most):
+            lines.append(ring[a : a + most + 1])
+            owners.append(k)
+    return lines, owners
+
+
+def shoreline_levels(tin, bodies, check=None) -> None:
     """Set the ``level`` of every body that has none: the lowest of the TIN's linear surface
     along the rings of its ``shape`` (rule 4; ``tin`` is the TIN of the points outside every
     body). Bodies outside the extent (no ``area``) are skipped. Raises :class:`InputError` for a
-    body whose shoreline nowhere lies on the TIN."""
+    body whose shoreline nowhere lies on the TIN. ``check()`` is called between batches of
+    segments (to stop the run there)."""
     from tinbuild.kernels.along import lowest_along
     from tinbuild.kernels.locate import interpolate
 
@@ -303,7 +329,9 @@ def shoreline_levels(tin, bodies) -> None:
         for ring in _rings(body.shape):
             rings.append(ring)
             owner.append(body.index)
-    starts = np.concatenate([[0], np.cumsum([len(r) for r in rings])]).astype(np.int64)
+    rings, owner = _pieces(rings, owner, SEGMENTS_PER_CALL)
+    sizes = np.array([len(r) for r in rings], dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     coords = np.vstack(rings)
     s = tin._kernel_scale
     xy = np.ascontiguousarray(tin.points[:, :2] * s)
@@ -320,8 +348,23 @@ def shoreline_levels(tin, bodies) -> None:
         where[inside] = found
     sides = np.asarray(tin.hull_sides)
     hull_tri = np.ascontiguousarray(np.unique(sides[:, 0]).astype(np.int64))
-    low, _ = lowest_along(xy, z, tv, nb, hull_tri, np.ascontiguousarray(coords[:, 0] * s),
-                          np.ascontiguousarray(coords[:, 1] * s), starts, where)  # fmt: skip
+    rx, ry = np.ascontiguousarray(coords[:, 0] * s), np.ascontiguousarray(coords[:, 1] * s)
+    stamp = np.full(len(tv), -1, np.int64)
+    stack = np.empty(max(len(tv), 1), np.int64)
+    low = np.full(len(rings), np.nan)
+    seg, first = 0, 0
+    while first < len(rings):  # batches of lines of about SEGMENTS_PER_CALL segments
+        last = first + 1
+        while last < len(rings) and starts[last + 1] - starts[first] <= SEGMENTS_PER_CALL:
+            last += 1
+        a, b = starts[first], starts[last]
+        low[first:last], _, seg = lowest_along(
+            xy, z, tv, nb, hull_tri, rx[a:b], ry[a:b], starts[first : last + 1] - a,
+            where[a:b], stamp, stack, seg,
+        )  # fmt: skip
+        first = last
+        if check is not None:
+            check()
     owner = np.asarray(owner)
     for body in todo:
         values = low[owner == body.index]

@@ -523,7 +523,7 @@ def _flatten(state: RunState) -> None:
                          "CRS?", param="flatten")  # fmt: skip
     for message in polys.warnings:
         state.say(logging.WARNING, message)
-    covered = fl.covered_points(xy, bodies)
+    covered = fl.covered_points(xy, bodies, check=state.check)
     if covered.any():
         state.kept_rows = np.flatnonzero(~covered)
         state.xyz = np.ascontiguousarray(state.xyz[state.kept_rows])
@@ -536,7 +536,7 @@ def _flatten(state: RunState) -> None:
         )
     if any(b.level is None and b.area is not None for b in bodies):
         state.points_alone = _points_alone(state)
-        fl.shoreline_levels(state.points_alone, bodies)
+        fl.shoreline_levels(state.points_alone, bodies, check=state.check)
     state.line_sets.append(fl.shore_lines(bodies, job.flatten))
     state.result.flatten = found
     used = [b for b in bodies if b.area is not None]
@@ -892,10 +892,11 @@ def volume(state: RunState) -> None:
 
         unit = horizontal_unit(result.cloud.crs)[0]
     with state.timed("volume") as t:
-        found = Volumes(base=state.base, total=volumes(tin.points, tri, state.base), unit=unit)
+        total = volumes(tin.points, tri, state.base, check=state.check)
+        found = Volumes(base=state.base, total=total, unit=unit)
         areas = state.volume_areas
         if areas is not None:
-            found.rows = volume_rows(tin.points, tri, state.base, areas.geoms)
+            found.rows = volume_rows(tin.points, tri, state.base, areas.geoms, check=state.check)
             found.areas_path, found.features = job.volume_areas, areas.features.tolist()
             found.attributes = areas.attributes
     result.volume = found

@@ -158,11 +158,26 @@ def _row(cut, fill, area) -> VolumeRow:
     return VolumeRow(math.fsum(cut.tolist()), math.fsum(fill.tolist()), math.fsum(area.tolist()))
 
 
-def volumes(points, triangles, base: Base) -> VolumeRow:
-    """Cut, fill and area of the TIN's ``triangles`` (the kept ones) against ``base``."""
+#: Triangles computed at a time by :func:`volumes` (``check`` is called between).
+TRIANGLES_PER_CALL = 1 << 19
+
+
+def volumes(points, triangles, base: Base, check=None) -> VolumeRow:
+    """Cut, fill and area of the TIN's ``triangles`` (the kept ones) against ``base``, in chunks
+    of :data:`TRIANGLES_PER_CALL` (``check()`` between them), each chunk's sums kept exactly
+    (:func:`exact_parts`): the same bits as one :func:`math.fsum` of every triangle."""
     if base.level is None and base.values is None:
         raise InputError("a volume needs a base: a level or a raster's values")
-    return _row(*_per_triangle(points, triangles, base))
+    if len(triangles) <= TRIANGLES_PER_CALL:
+        return _row(*_per_triangle(points, triangles, base))
+    parts = ([], [], [])
+    for a in range(0, len(triangles), TRIANGLES_PER_CALL):
+        for k, values in enumerate(_per_triangle(points, triangles[a : a + TRIANGLES_PER_CALL],
+                                                 base)):  # fmt: skip
+            parts[k].extend(exact_parts(values))
+        if check is not None:
+            check()
+    return VolumeRow(*(math.fsum(p) for p in parts))
 
 
 def _pieces(points, triangles, polygon):
@@ -234,15 +249,19 @@ def _plane_at(corners, xy):
     return a[:, None, 2] + wb * ab[:, None, 2] + wc * ac[:, None, 2]
 
 
-def volume_rows(points, triangles, base: Base, polygons) -> list[VolumeRow]:
+def volume_rows(points, triangles, base: Base, polygons, check=None) -> list[VolumeRow]:
     """One :class:`VolumeRow` per polygon (2D Polygon / MultiPolygon): the kept ``triangles``'
-    parts inside it against ``base``."""
+    parts inside it against ``base`` (``check()`` between polygons)."""
     rows = []
     for polygon in polygons:
         whole, pts, tri = _pieces(points, triangles, polygon)
-        a = _per_triangle(points, triangles[whole], base)
-        b = _per_triangle(pts, tri, base)
-        rows.append(_row(*(np.concatenate([x, y]) for x, y in zip(a, b, strict=True))))
+        inside = volumes(points, triangles[whole], base, check)
+        cut = volumes(pts, tri, base, check)
+        rows.append(VolumeRow(*(math.fsum([x, y]) for x, y in zip(
+            (inside.cut, inside.fill, inside.area), (cut.cut, cut.fill, cut.area), strict=True
+        ))))  # fmt: skip
+        if check is not None:
+            check()
     return rows
 
 

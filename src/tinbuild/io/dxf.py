@@ -30,7 +30,7 @@ TIN_LAYER = "TIN"
 CONTOUR_LAYER = "CONTOURS"
 
 #: Faces written between two progress reports.
-BLOCK = 65536
+BLOCK = 8192
 
 
 def check_crs(crs_obj) -> None:
@@ -84,7 +84,7 @@ def write_dxf(path, tin, keep=None, crs=None, overwrite=False, progress=None,
                 closed = bool(contours.closed[i])
                 dxf.add_polyline((xyz[:-1] if closed else xyz).tolist(), closed=closed,
                                  layer=CONTOUR_LAYER)  # fmt: skip
-                if progress is not None and (i % 4096 == 4095 or i == n_lines - 1):
+                if progress is not None and (i % 256 == 255 or i == n_lines - 1):
                     progress(done + i + 1, total)
         size = os.path.getsize(target.tmp)
     return {

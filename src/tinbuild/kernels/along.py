@@ -73,24 +73,23 @@ def _lowest_in(xy, z, tv, t, ax, ay, bx, by):
 
 
 @jit
-def lowest_along(xy, z, tv, nb, hull_tri, rx, ry, starts, where):
+def lowest_along(xy, z, tv, nb, hull_tri, rx, ry, starts, where, stamp, stack, seg):
     """The lowest value of the TIN's linear surface along each polyline (NaN where a line meets
-    no triangle), and the number of triangles visited.
+    no triangle), the number of triangles visited and the last segment number used.
 
     ``xy`` (n, 2) and ``z`` (n,) float64 the vertices, ``tv`` (T, 3) int32 CCW triangles and
     ``nb`` (T, 3) int32 their neighbours (-1 on the hull), ``hull_tri`` (H,) int64 the
     triangles with a side on the hull; the lines are ``rx``, ``ry`` (P,) float64, line r
     holding the vertices ``starts[r]`` to ``starts[r + 1] - 1`` (a ring repeats its first
     vertex at the end); ``where`` (P,) int32 the triangle holding each vertex, -1 outside
-    (:func:`tinbuild.kernels.locate.interpolate` gives it).
+    (:func:`tinbuild.kernels.locate.interpolate` gives it). ``stamp`` (T,) int64 (every entry
+    below ``seg`` on the first call) and ``stack`` (T,) int64 are the caller's work arrays, so
+    that lines can be done in batches (a signal is seen between them); ``seg`` is the last
+    segment number of the previous batch (0 at first).
     """
     n_lines = starts.shape[0] - 1
     low = np.full(n_lines, np.nan)
-    nt = tv.shape[0]
-    stamp = np.full(nt, -1, np.int64)
-    stack = np.empty(max(nt, 1), np.int64)
     visited = 0
-    seg = 0
     for r in range(n_lines):
         best = np.inf
         for i in range(starts[r], starts[r + 1] - 1):
@@ -125,4 +124,4 @@ def lowest_along(xy, z, tv, nb, hull_tri, rx, ry, starts, where):
                         top += 1
         if best < np.inf:
             low[r] = best
-    return low, visited
+    return low, visited, seg
