@@ -125,17 +125,17 @@ def _per_triangle(points, triangles, base: Base):
 
 
 def exact_parts(values) -> list[float]:
-    """Floats, largest first, whose exact sum is the exact sum of ``values`` (``math.fsum``
-    of them all is the correctly rounded sum): what a part of a batch hands on so that the
-    total over all parts is the same bits as one run's ``math.fsum``."""
-    values = [float(v) for v in np.asarray(values, dtype=np.float64).ravel()]
-    parts: list[float] = []
-    for _ in range(64):
-        s = math.fsum(values + [-p for p in parts])
-        if s == 0.0:
-            break
-        parts.append(s)
-    return parts
+    """Non-overlapping floats whose exact sum is the exact sum of ``values`` (Shewchuk's
+    partials, :func:`tinbuild.kernels.volume.exact_partials`; ``math.fsum`` of them is the
+    correctly rounded sum): what a part of a batch hands on so that the total over all parts is
+    the same bits as one run's ``math.fsum`` of every value."""
+    from tinbuild.kernels.volume import exact_partials
+
+    values = np.ascontiguousarray(values, dtype=np.float64).ravel()
+    if not np.isfinite(values).all():  # (inf - inf has no partials)
+        return [math.fsum(values.tolist())]
+    out = np.empty(128)
+    return out[: exact_partials(values, out)].tolist()
 
 
 @dataclass
@@ -155,7 +155,7 @@ class VolumeRow:
 
 
 def _row(cut, fill, area) -> VolumeRow:
-    return VolumeRow(math.fsum(cut.tolist()), math.fsum(fill.tolist()), math.fsum(area.tolist()))
+    return VolumeRow(*(math.fsum(exact_parts(v)) for v in (cut, fill, area)))
 
 
 #: Triangles computed at a time by :func:`volumes` (``check`` is called between).

@@ -156,3 +156,27 @@ def raster_parts(points, tri, values, x0, y0, dx, dy, cut, fill, area):
         cut[t] = sc
         fill[t] = sf
         area[t] = sa
+
+
+@jit
+def exact_partials(values, out):
+    """Shewchuk's exact summation (the algorithm of Python's ``math.fsum``): ``out[:k]``, the
+    returned ``k`` floats, are non-overlapping and add up exactly to the sum of ``values``
+    (finite). ``out`` needs room for the partials (at most about 40 for doubles; 128 given)."""
+    n = 0
+    for v in range(values.shape[0]):
+        x = values[v]
+        i = 0
+        for j in range(n):
+            y = out[j]
+            if abs(x) < abs(y):
+                x, y = y, x
+            hi = x + y
+            lo = y - (hi - x)
+            if lo != 0.0:
+                out[i] = lo
+                i += 1
+            x = hi
+        out[i] = x
+        n = i + 1
+    return n
