@@ -90,6 +90,17 @@ def test_a_shore_through_a_vertex_meets_it_and_one_outside_the_tin_still_counts_
         _lowest(tin, [(20, 20), (30, 20), (30, 30), (20, 20)])
 
 
+@pytest.mark.parametrize("scale, offset", [(1.0, 1e10), (1e-9, 0.0), (1e9, 0.0), (3e-3, 4e5)])
+def test_the_lowest_ground_with_coordinates_scaled_and_offset(scale, offset):
+    """The hand-computed case (2.0 between two edge crossings) at 1e10 and at tiny and huge
+    scales (the TIN's kernels then work on power-of-two scaled coordinates)."""
+    pts = np.array([[0, 0, 10], [10, 0, 10], [10, 10, 10], [0, 10, 10], [5, 5, 0]], float)
+    pts[:, :2] = pts[:, :2] * scale + offset
+    tin = tinbuild.triangulate(pts)
+    ring = np.array([(1, 4), (9, 4), (9, 3), (1, 3), (1, 4)], float) * scale + offset
+    assert _lowest(tin, ring) == pytest.approx(2.0, abs=1e-6)
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31), angle=st.floats(0, 2 * math.pi))
 def test_the_lowest_ground_is_at_or_below_dense_samples_and_close_to_them(seed, angle):
@@ -272,6 +283,28 @@ def test_autzen_river_with_an_island_and_a_pond_levels_from_the_field(tmp_path, 
     assert lines
     wet = shapely.union_all([river, pond]).buffer(-0.01)
     assert not any(shapely.intersects(wet, line) for line in lines)
+
+
+def test_a_breakline_across_the_water_and_points_merged_at_the_shore_leave_it_flat(tmp_path):
+    """A breakline with its own z across the canal, and --tolerance (points within it of a
+    shore vertex merged with it, the point's z kept: sloped triangles were left in the water;
+    now such points are dropped with the water's): every triangle inside the water has the
+    level at its corners; the breakline keeps its z on land."""
+    (canal,) = polygons(CANAL)
+    across = [(85712.0, 447220.0, 3.0), (85704.0, 447196.0, -2.0)]  # crosses the canal
+    write_lines(tmp_path / "road.gpkg", [across], "EPSG:7415")
+    for extra in ({"breaklines": [tmp_path / "road.gpkg"]}, {"tolerance": 0.2}):
+        r = run(Job(inputs=[AHN], classes=[2, 9], outputs=[tmp_path / "t.gpkg"], flatten=CANAL,
+                    overwrite=True, verify=True, **extra))  # fmt: skip
+        water = r.flatten.bodies[0].area
+        tin = r.tin
+        c = tin.points[tin.triangles][:, :, :2].mean(axis=1)
+        wet = shapely.contains_xy(water, c[:, 0], c[:, 1])
+        assert wet.sum() > 4
+        assert (tin.points[tin.triangles[wet], 2] == r.flatten.bodies[0].level).all(), extra
+        if "breaklines" in extra:
+            on_land = np.flatnonzero((tin.points[:, :2] == across[0][:2]).all(axis=1))
+            assert len(on_land) == 1 and tin.points[on_land[0], 2] == 3.0
 
 
 def test_meuse_oxbow_survey_points_plain_python_and_compiled_alike(tmp_path):

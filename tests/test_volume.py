@@ -68,6 +68,21 @@ def test_a_tilted_prism_split_along_its_zero_line():
     assert (row.cut, row.fill) == pytest.approx((4.0, 4.0))
 
 
+@pytest.mark.parametrize("offset", [4e5, 1e10])
+def test_far_from_the_origin_the_same_volumes(offset):
+    """Coordinates relative to each triangle's first corner: the prism at UTM-sized and 1e10
+    offsets gives the same cut and fill, against a level and against a raster."""
+    rng = np.random.default_rng(3)
+    xy = np.vstack([[[0, 0], [4, 0], [4, 4], [0, 4]], np.round(rng.random((30, 2)) * 4, 3)])
+    pts = np.column_stack([xy + offset, 1 + xy[:, 0] / 2])
+    tin = tinbuild.triangulate(pts)
+    row = volumes(tin.points, tin.triangles, Base(level=2.0))
+    assert (row.cut, row.fill) == pytest.approx((4.0, 4.0), rel=1e-6)
+    steps = Base(values=np.array([[1.0, 3.0]]), x0=offset, y0=offset + 4, dx=2.0, dy=4.0)
+    row = volumes(tin.points, tin.triangles, steps)
+    assert (row.cut, row.fill, row.area) == pytest.approx((4.0, 4.0, 16.0), rel=1e-6)
+
+
 def test_nodata_cells_and_the_outside_of_the_raster_are_no_base():
     pts, tri = pyramid(3.0, 6.0)  # over [-3, 3]^2
     values = np.array([[np.nan, 0.0], [0.0, 0.0]])  # 3 x 3 cells of [-3, 3] x [-3, 3]

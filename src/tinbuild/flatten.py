@@ -20,7 +20,8 @@ The rules, in the order a run applies them:
    Bodies outside the hull are left out (counted in the report).
 3. **The points inside are dropped**: every point in a body's cut area or on its boundary
    (shapely's ``intersects``: the closed area; points on an island's shore are on the shoreline
-   too). Points strictly inside an island stay.
+   too), and with ``--tolerance D`` every point nearer a shore than D (it would merge with a
+   shore vertex and move the shore off its line). Points inside an island stay.
 4. **The level.** ``--flatten-z FIELD``: the polygons' attribute. Otherwise the lowest
    elevation of the *ground around the water* along the shoreline: the linear TIN of the points
    that remain (those outside every water body, without breaklines: "the points alone"), taken
@@ -257,9 +258,11 @@ def cut_to(bodies, hull) -> int:
 POINTS_PER_CALL = 1 << 20
 
 
-def covered_points(xy, bodies, check=None) -> np.ndarray:
-    """(n,) bool: the points in (or on the boundary of) a body's area (rule 3); each body's
-    ``points_dropped`` is set. ``check()`` is called between chunks of points."""
+def covered_points(xy, bodies, check=None, margin=0.0) -> np.ndarray:
+    """(n,) bool: the points in (or on the boundary of) a body's area (rule 3), or nearer
+    its boundary than ``margin`` (``--tolerance``: such a point would merge with a shore vertex
+    and move the shore off its line); each body's ``points_dropped`` is set. ``check()`` is
+    called between chunks of points."""
     import shapely
 
     xy = np.asarray(xy, dtype=np.float64)
@@ -268,6 +271,8 @@ def covered_points(xy, bodies, check=None) -> np.ndarray:
     if not inside or not len(xy):
         return covered
     union = shapely.union_all([b.area for b in inside])
+    if margin > 0:
+        union = shapely.buffer(union, margin)
     lo_x, lo_y, hi_x, hi_y = union.bounds
     near = np.flatnonzero(
         (xy[:, 0] >= lo_x) & (xy[:, 0] <= hi_x) & (xy[:, 1] >= lo_y) & (xy[:, 1] <= hi_y)
@@ -282,9 +287,10 @@ def covered_points(xy, bodies, check=None) -> np.ndarray:
     hit = np.concatenate(hits) if hits else near[:0]
     covered[hit] = True
     for body in inside:
-        shapely.prepare(body.area)
+        near = shapely.buffer(body.area, margin) if margin > 0 else body.area
+        shapely.prepare(near)
         body.points_dropped = int(
-            np.count_nonzero(shapely.intersects_xy(body.area, xy[hit, 0], xy[hit, 1]))
+            np.count_nonzero(shapely.intersects_xy(near, xy[hit, 0], xy[hit, 1]))
         )
     return covered
 

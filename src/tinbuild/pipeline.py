@@ -523,7 +523,7 @@ def _flatten(state: RunState) -> None:
                          "CRS?", param="flatten")  # fmt: skip
     for message in polys.warnings:
         state.say(logging.WARNING, message)
-    covered = fl.covered_points(xy, bodies, check=state.check)
+    covered = fl.covered_points(xy, bodies, check=state.check, margin=job.tolerance)
     if covered.any():
         state.kept_rows = np.flatnonzero(~covered)
         state.xyz = np.ascontiguousarray(state.xyz[state.kept_rows])
