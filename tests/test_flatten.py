@@ -375,6 +375,31 @@ def test_bad_flatten_input_is_one_line_and_nothing_written(tmp_path, cli, extra,
     assert sorted(os.listdir(tmp_path)) == before
 
 
+def test_water_in_another_crs_is_reprojected_to_the_points_with_a_warning(tmp_path, cli):
+    """The canal in WGS 84 (degrees): reprojected to the points' RD New, the same water."""
+    import pyproj
+
+    (canal,) = polygons(CANAL)
+    to_wgs84 = pyproj.Transformer.from_crs("EPSG:28992", "EPSG:4326", always_xy=True)
+    lonlat = shapely.transform(canal, lambda xy: np.column_stack(to_wgs84.transform(*xy.T)))
+    wgs84 = {"type": "name", "properties": {"name": "EPSG:4326"}}
+    geo = {"type": "FeatureCollection", "crs": wgs84,
+           "features": [{"type": "Feature", "properties": {},
+                         "geometry": shapely.geometry.mapping(lonlat)}]}  # fmt: skip
+    (tmp_path / "canal_wgs84.geojson").write_text(json.dumps(geo))
+    r = cli.run(AHN, "--classes", "2,9", "-o", "t.gpkg", "--flatten", "canal_wgs84.geojson",
+                "--report", "r.json", cwd=tmp_path)  # fmt: skip
+    assert "--flatten canal_wgs84.geojson is in EPSG:4326 (WGS 84); reprojected" in r.stderr
+    moved = json.loads((tmp_path / "r.json").read_text())["flatten"]["water_bodies"][0]
+    r = cli.run(AHN, "--classes", "2,9", "-o", "u.gpkg", "--flatten", CANAL, "--report",
+                "s.json", cwd=tmp_path)  # fmt: skip
+    same = json.loads((tmp_path / "s.json").read_text())["flatten"]["water_bodies"][0]
+    # (RD New to WGS 84 and back is not the identity: the datum shift's two ways differ by cm)
+    assert moved["area"] == pytest.approx(same["area"], rel=2e-3)
+    assert abs(moved["points_dropped"] - same["points_dropped"]) <= 0.02 * same["points_dropped"]
+    assert moved["level"] == pytest.approx(same["level"], abs=0.02)
+
+
 def test_touching_water_with_two_levels_is_refused(tmp_path):
     (canal,) = polygons(CANAL)
     other = shapely.box(*canal.bounds).difference(canal).geoms[0]  # shares the canal's sides
