@@ -139,7 +139,7 @@ def test_scheduler_from_python_takes_a_client(collection, cluster, tmp_path):
     import distributed
 
     import tinbuild
-    from tinbuild.tiles import plan_tiles, run_tiles
+    from tinbuild.collection import plan_tiles, run_tiles
 
     inputs = sorted(str(p) for p in collection.glob("f*.las"))
     job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "{tile}.tif"], res=0.7, tap=True)

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pyproj
 
+from tinbuild.collection import plan_tiles, run_tile
 from tinbuild.job import Job
-from tinbuild.tiles import plan_tiles, run_tile
 
 DATA = Path(__file__).parent / "data"
 
@@ -57,7 +57,8 @@ def test_a_tile_keeps_the_compile_notice_at_the_default_level(monkeypatch):
     # a tile kept warnings only, so a batch on a cold cache compiled in silence
     import logging
 
-    from tinbuild import _jit, tiles
+    from tinbuild import _jit
+    from tinbuild.collection import tile as tiles
 
     monkeypatch.setattr(logging.getLogger("tinbuild"), "filters", [])  # (conftest hides it)
 

@@ -91,10 +91,9 @@ def test_a_cycle_would_be_found():
 
 def _layer(module: str) -> str:
     parts = module.split(".")
-    if len(parts) > 1 and parts[1] in ("cli", "io", "kernels"):
+    if len(parts) > 1 and parts[1] in ("cli", "collection", "io", "kernels"):
         return parts[1]
-    if module in ("tinbuild.pipeline", "tinbuild.outputs", "tinbuild.job", "tinbuild.report",
-                  "tinbuild.tiles", "tinbuild.batch"):  # fmt: skip
+    if module in ("tinbuild.pipeline", "tinbuild.outputs", "tinbuild.job", "tinbuild.report"):
         return "pipeline"
     if module in ("tinbuild", "tinbuild.errors", "tinbuild.formats", "tinbuild._jit"):
         return "base"
@@ -103,7 +102,8 @@ def _layer(module: str) -> str:
 
 #: Which layers each layer may import (base: errors, formats, _jit, the package's lazy table).
 ALLOWED = {
-    "cli": {"cli", "pipeline", "base"},
+    "cli": {"cli", "collection", "pipeline", "base"},
+    "collection": {"collection", "pipeline", "io", "core", "kernels", "base"},
     "pipeline": {"pipeline", "io", "core", "base"},
     "io": {"io", "core", "kernels", "base"},
     "core": {"core", "kernels", "base"},

@@ -131,12 +131,12 @@ def test_tiny_dem_run_imports_no_module_of_steps_it_skips(tmp_path, monkeypatch)
     .prj's facts are in the cache (tinbuild.crs_cache): the first run with it finds them; nor
     the LAS reader and lazrs (a text input), nor the vector reader, nor secrets (hashlib,
     hmac), nor concurrent.futures (a DEM of one window is written without a thread), nor
-    tinbuild.certify (no --core and --window to compare)."""
+    tinbuild.ownership (no --core and --window to compare)."""
     monkeypatch.setenv("TINBUILD_CACHE_DIR", str(tmp_path / "crs-cache"))
     mods = ("tinbuild.trim", "tinbuild.contours", "tinbuild.derived", "tinbuild.attributes",
             "decimal", "tinbuild.rasterize", "pyproj", "tinbuild.io.lidar", "lazrs", "laspy",
             "tinbuild.io.vector_in", "secrets", "concurrent.futures",
-            "tinbuild.certify")  # fmt: skip
+            "tinbuild.ownership")  # fmt: skip
     args = [MEUSE, "-o", "dem.tif", "--res", "40", "-q", "--overwrite"]
     assert _loaded(tmp_path, args, mods) == ["LOADED tinbuild.rasterize,pyproj"]
     first = (tmp_path / "dem.tif").read_bytes()

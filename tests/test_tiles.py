@@ -24,11 +24,12 @@ from tiles_support import (
     write_las,
     written,
 )
-from tinbuild.certify import certify, owned_triangles
+from tinbuild.collection import plan_tiles, run_tiles
+from tinbuild.collection.certify import certify
 from tinbuild.errors import DegenerateInputError, InputError, ParameterError
 from tinbuild.grid import GridSpec, core_window
 from tinbuild.io.readers import read_points
-from tinbuild.tiles import plan_tiles, run_tiles
+from tinbuild.ownership import owned_triangles
 
 # --- a Job's core and window ---------------------------------------------------------------
 
@@ -530,7 +531,8 @@ def test_each_tile_still_refuses_to_overwrite_an_input(tmp_path):
 def test_small_tiles_run_the_parallel_kernels_on_one_thread(tmp_path):
     # numba's parallel DEM kernels started their threads for every tile: 100 tiles of 155
     # points took 5.2-6.4 s of CPU with two threads, 2.9-3.4 with one
-    from tinbuild import _jit, tiles
+    from tinbuild import _jit
+    from tinbuild.collection import tile as tiles
 
     rng = np.random.default_rng(5)
     xyz = np.column_stack([rng.uniform(0, 1000, 300), rng.uniform(0, 1000, 300),

@@ -25,10 +25,10 @@ from tiles_support import (
     write_las,
     written,
 )
+from tinbuild.collection import plan_tiles, run_tiles
+from tinbuild.collection.bins import binned
 from tinbuild.errors import Cancelled, CRSError
-from tinbuild.io.bins import binned
 from tinbuild.io.lidar import is_copc, read_las
-from tinbuild.tiles import plan_tiles, run_tiles
 
 COPC = DATA / "simple_DERIVED.copc.laz"
 
@@ -218,7 +218,7 @@ def test_a_tile_leaves_no_garbage_cycles_to_the_next(tmp_path):
     # with each tile until the cyclic collector ran (2.3 GB for tiles of 1.1 GB)
     import gc
 
-    from tinbuild.tiles import run_tile
+    from tinbuild.collection import run_tile
 
     xyz = fringe_points(np.random.default_rng(4), 200, 100, 3000)
     inputs = [write_las(tmp_path / "a.las", xyz)]
@@ -244,7 +244,7 @@ def test_small_tiles_leave_no_cycles_without_a_full_collection(tmp_path, monkeyp
     # freed by reference counting, and no full collection runs after them.
     import gc
 
-    from tinbuild import tiles
+    from tinbuild.collection import tile as tiles
 
     rng = np.random.default_rng(7)
     inputs = []
@@ -279,7 +279,7 @@ def test_a_killed_batch_leaves_no_bins_behind_the_next_batch(tmp_path):
     import subprocess
     import sys
 
-    from tinbuild.io import bins
+    from tinbuild.collection import bins
 
     host = bins._host()
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],

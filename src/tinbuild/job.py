@@ -262,7 +262,7 @@ class Job:
     qgis_style: bool = False
     max_grid_cells: int = 2**32  # a DEM grid beyond this many cells is refused before the work
     skip_existing: bool = False  # every output there already: do nothing (a rerun after a crash)
-    core: Any = None  # (xmin, ymin, xmax, ymax): write only this tile's part (tinbuild.certify)
+    core: Any = None  # (xmin, ymin, xmax, ymax): write only this tile's part (tinbuild.ownership)
     window: Any = None  # (xmin, ymin, xmax, ymax): read only the points inside it
     threads: int | None = None  # triangulation threads: None (automatic), 1 or 2
     # True (Python callers): the Result keeps the points read and the whole Tin. False (the
@@ -298,7 +298,7 @@ class Job:
         for name in ("bounds", "core", "window"):
             put(name, _box(name, getattr(self, name)))
         if self.core is not None and self.window is not None:
-            from tinbuild.certify import inside
+            from tinbuild.ownership import inside
 
             if not inside(self.core, self.window):
                 raise ParameterError(

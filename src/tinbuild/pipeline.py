@@ -148,8 +148,8 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
     chunks of a writer with :class:`~tinbuild.errors.Cancelled`. ``names(param)`` names the
     parameters in messages (default: their Python names; the command passes its options).
     ``after_step(name, state)`` is called after each step with the :class:`RunState` (a tile
-    certifies its TIN after ``triangulate``, :mod:`tinbuild.tiles`); what it raises stops the
-    run there.
+    certifies its TIN after ``triangulate``, :mod:`tinbuild.collection.tile`); what it raises
+    stops the run there.
 
     Errors are the typed errors of :mod:`tinbuild.errors`; each carries ``written``, the files
     that were already complete when it happened.
@@ -188,7 +188,7 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
         log.removeHandler(collector)
         if state.plan is not None:
             # plan.tell (the warn lambda) holds the state: without this the run's TIN and
-            # rasters sat in a reference cycle until a full gc.collect() (tinbuild.tiles)
+            # rasters sat in a reference cycle until a full gc.collect() (tinbuild.collection)
             state.plan.tell = None
 
 
@@ -656,7 +656,7 @@ def trim(state: RunState) -> None:
 def _own(state: RunState) -> None:
     import numpy as np
 
-    from tinbuild.certify import owned_triangles
+    from tinbuild.ownership import owned_triangles
 
     result = state.result
     tin = result.tin

@@ -650,7 +650,7 @@ def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: boo
     """The batch: plan every tile (all checked before any work), run them, sum up; a failed
     tile is an error (exit 1) once the others are done. ``progress`` (--progress): the tiles
     done, GDAL-style."""
-    from tinbuild.tiles import plan_tiles, run_tiles
+    from tinbuild.collection import plan_tiles, run_tiles
 
     plan = plan_tiles(job, tile_size=tiling["tile_size"], each=tiling["each"],
                       buffer="auto" if tiling["buffer"] is None else tiling["buffer"],

@@ -1,4 +1,4 @@
-"""Exact tests behind a tile's certificate (:mod:`tinbuild.certify`).
+"""Exact tests behind a tile's certificate (:mod:`tinbuild.collection.certify`).
 
 - :func:`open_hull_edges`: hull edges of a tile's TIN that face the tile's core (a corner of
   the core lies strictly beyond them) and behind which a point of the collection could still

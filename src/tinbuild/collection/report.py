@@ -1,9 +1,6 @@
-"""The batch conveniences around :func:`tinbuild.tiles.run_tiles`: tiles whose outputs exist
-(``skip_existing``), the mosaic of the tile DEMs, the batch report, and the tiles run on a
-``dask.distributed`` cluster.
-
-Nothing here imports :mod:`tinbuild.tiles` (which calls these): the tile function and the
-summary of a failed tile are handed in.
+"""What a batch did, and the files it writes after its tiles: :class:`Batch` (its summary
+line, per tile the summaries of :func:`tinbuild.collection.tile.run_tile`), the mosaic of the
+tile DEMs (:mod:`tinbuild.io.mosaic` writes it) and the batch report.
 """
 
 from __future__ import annotations
@@ -11,14 +8,18 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
-import secrets
 import time
+from dataclasses import dataclass, field
 
-from tinbuild.errors import Cancelled, OutputError, ParameterError, TinbuildError, opt
+from tinbuild.collection.plan import TilePlan
+from tinbuild.errors import OutputError, ParameterError, opt
 
-__all__ = ["batch_report", "check_batch", "existing_outputs", "run_on_dask", "write_mosaic"]
+__all__ = ["Batch", "batch_report", "check_batch", "write_batch_report", "write_mosaic"]
 
 log = logging.getLogger("tinbuild")
+
+#: tinbuild._jit.NOTICE ("compiling tinbuild's kernels once"; not imported: it imports numba).
+_NOTICE = 25
 
 #: Bumped when a key of the batch report changes meaning or disappears.
 BATCH_REPORT_VERSION = 1
@@ -26,56 +27,71 @@ BATCH_REPORT_VERSION = 1
 MOSAIC_EXTENSIONS = {".vrt": "VRT", ".tif": "COG", ".tiff": "COG"}
 
 
-# --- outputs that exist ------------------------------------------------------------------------
+@dataclass
+class Batch:
+    """What :func:`run_tiles` did: one summary per tile (see :func:`run_tile`), by index."""
+
+    plan: TilePlan
+    summaries: list = field(default_factory=list)
+    seconds: float = 0.0
+    settings: dict = field(default_factory=dict)  # jobs, scheduler, mosaic
+    mosaic: dict | None = None  # what the mosaic is (path, driver, tiles, ...), once written
+    mosaic_error: str | None = None  # why the mosaic was not written
+
+    def named(self, status: str) -> list:
+        return [s["tile"] for s in self.summaries if s["status"] == status]
+
+    @property
+    def uncertified(self) -> list:
+        return [s["tile"] for s in self.summaries
+                if s["status"] in ("done", "empty") and not s["certified"]]  # fmt: skip
+
+    def line(self) -> str:
+        """The one-line summary of the batch."""
+        done, failed = self.named("done"), self.named("failed")
+        empty = len(self.named("empty")) + len(self.plan.empty)
+        unc = self.uncertified
+        text = f"tiles: {len(done)} of {self.plan.total} written, {empty} empty (nothing written)"
+        skipped = len(self.named("skipped"))
+        text += f", {skipped} skipped (outputs exist)" if skipped else ""
+        text += f", {len(failed)} failed" + (f" ({_listing(failed)})" if failed else "")
+        text += f", {len(unc)} not certified" + (f" ({_listing(unc)})" if unc else "")
+        return text + f"; {self.seconds:.1f} s"
 
 
-def existing_outputs(job) -> tuple[list, list, list]:
-    """``(there, missing, dem)``: the products of ``job``'s outputs that exist and those that do
-    not, and the products of its DEM outputs (the DEM and its ``also`` siblings)."""
-    from tinbuild.outputs import DemOutput, plan_outputs
-
-    outputs = plan_outputs(job, lambda message: None)
-    products = [p for o in outputs for p in o.products()]
-    there = [p for p in products if os.path.lexists(p)]
-    dem = [p for o in outputs if isinstance(o, DemOutput) for p in o.products()]
-    return there, [p for p in products if p not in there], dem
+def _listing(names, most=8) -> str:
+    more = len(names) - most
+    return ", ".join(names[:most]) + (f" and {more} more" if more > 0 else "")
 
 
-def partial_error(name: str, there: list, missing: list) -> OutputError:
-    """The single-run rule of ``skip_existing``, per tile."""
-    return OutputError(
-        f"tile {name}: {', '.join(there)} already exist(s) but {', '.join(missing)} not: "
-        f"{opt('skip_existing')} skips a tile only when all its outputs are there (a tile's "
-        "outputs are renamed into place together); remove them to redo the tile"
+def _report_tile(s: dict, done: int, total: int, seen: set) -> None:
+    """A finished tile in the log: its records (each warning once per batch), a progress line,
+    its failure or lack of certificate."""
+    for level, message in s["log"]:
+        if level >= _NOTICE:  # warnings, and the compile notice of each worker, once a batch
+            if message in seen:
+                continue
+            seen.add(message)
+        log.log(level, "tile %s: %s", s["tile"], message)
+    what = {"done": f"{len(s['outputs'])} file(s)", "empty": "empty, nothing written",
+            "failed": "failed"}[s["status"]]  # fmt: skip
+    cert = (
+        ""
+        if s["buffer"] is None
+        else (
+            f", buffer {s['buffer']:g}" + (", certified" if s["certified"] else ", NOT certified")
+        )
     )
+    log.info("tile %d/%d %s: %s%s (%.2f s)", done, total, s["tile"], what, cert, s["seconds"])
+    if s["status"] == "failed":
+        log.error("tile %s failed: %s", s["tile"], s["error"])
+    elif not s["certified"]:
+        log.warning("tile %s is not certified with a buffer of %g (%s): its core may differ "
+                    "from one run over the whole collection", s["tile"], s["buffer"] or 0,
+                    s["reason"] or "no certificate")  # fmt: skip
 
 
 # --- before any work ---------------------------------------------------------------------------
-
-
-def check_scheduler(scheduler, jobs: int) -> None:
-    """``scheduler`` excludes ``jobs`` > 1, and needs dask.distributed installed."""
-    if scheduler is None:
-        return
-    if jobs > 1:
-        raise ParameterError(
-            "scheduler",
-            f"{opt('scheduler')} and {opt('jobs')} > 1 exclude each other: the cluster's workers "
-            "run the tiles",
-        )
-    _distributed()
-
-
-def _distributed():
-    try:
-        import distributed
-    except ImportError:
-        raise TinbuildError(
-            f"{opt('scheduler')} needs dask.distributed, which is not installed: "
-            "pip install 'tinbuild[dask]' (or pip install 'dask[distributed]')",
-            param="scheduler",
-        ) from None
-    return distributed
 
 
 def check_batch(plan, mosaic) -> dict | None:
@@ -234,83 +250,3 @@ def write_batch_report(batch) -> None:
         return
     write_report(path, report, overwrite=True)  # checked before any work (check_batch)
     log.info("batch report %s", path)
-
-
-# --- Dask --------------------------------------------------------------------------------------
-
-
-def _portable(tile):
-    """The tile as a worker elsewhere runs it: single-threaded kernels, absolute paths."""
-    job = tile.job
-    absolute = {"inputs": tuple(os.path.abspath(p) for p in job.inputs),
-                "outputs": tuple(os.path.abspath(p) for p in job.outputs),
-                "threads": 1}  # fmt: skip
-    if job.like is not None:
-        absolute["like"] = os.path.abspath(job.like)
-    return dataclasses.replace(tile, job=job.replace(**absolute))
-
-
-def _on_worker(fn, tile, event: str):
-    """A tile on a Dask worker: not started once the batch is cancelled (None); the kernels on
-    one thread (the worker's other threads run other tiles)."""
-    import distributed
-
-    from tinbuild._jit import set_threads
-
-    if distributed.Event(event).is_set():
-        return None
-    set_threads(1)
-    return fn(tile)
-
-
-def _client(distributed, scheduler):
-    if isinstance(scheduler, distributed.Client):
-        return scheduler, False
-    try:
-        return distributed.Client(scheduler, timeout="20s", set_as_default=False), True
-    except (OSError, TimeoutError, ValueError) as exc:
-        text = " ".join(str(exc).split()) or type(exc).__name__
-        raise TinbuildError(f"cannot reach the Dask scheduler {scheduler}: {text}",
-                            param="scheduler") from None  # fmt: skip
-
-
-def run_on_dask(tiles, scheduler, cancel, finished, fn, failed) -> None:
-    """Run ``fn(tile)`` for each tile on a dask.distributed cluster (``scheduler``: an address
-    or a ``distributed.Client``), handing each summary to ``finished`` as it completes. A task
-    that fails (its worker died) gets ``failed(tile, message)``. ``cancel`` stops starting new
-    tiles; the running ones finish; then :class:`Cancelled` is raised."""
-    distributed = _distributed()
-    client, own = _client(distributed, scheduler)
-    token = secrets.token_hex(6)
-    event = distributed.Event(f"tinbuild-cancel-{token}", client=client)
-    pending: dict = {}
-    stopped = False
-    try:
-        for t in tiles:
-            future = client.submit(_on_worker, fn, _portable(t), event.name, pure=False,
-                                   key=f"tinbuild-tile-{token}-{t.index}")  # fmt: skip
-            pending[future] = t
-        completed = distributed.as_completed(list(pending), loop=client.loop)
-        while pending:
-            ready = completed.next_batch(block=False)
-            if not ready:
-                time.sleep(0.1)
-            for future in ready:
-                tile = pending.pop(future)
-                try:
-                    summary = future.result()
-                except Exception as exc:  # the worker died, the task was lost
-                    text = " ".join(str(exc).split())
-                    summary = failed(tile, f"its Dask task failed ({type(exc).__name__}: {text})")
-                if summary is not None:
-                    finished(summary)
-            if not stopped and cancel is not None and cancel():
-                stopped = True
-                event.set()
-    finally:
-        if pending:
-            client.cancel(list(pending))
-        if own:
-            client.close()
-    if stopped:
-        raise Cancelled("cancelled")

@@ -1,10 +1,10 @@
-"""The geometry of tiles: what a tile owns, and the certificate that it equals one big run.
+"""The certificate that a tile equals one big run in its core.
 
 A tile is a *core* (a half-open box ``[xmin, xmax) x [ymin, ymax)``: the cores of a tiling
 cover the plane without overlap) and a *window* (the core plus a buffer): the tile reads the
 points inside the window (closed), triangulates them, and writes only its core.
 
-Ownership (:func:`owned_triangles`)
+Ownership (:func:`tinbuild.ownership.owned_triangles`)
     A triangle belongs to the tile whose core holds its centroid, computed from its three
     vertices sorted in (x, y) order as ``((a + b) + c) / 3`` per coordinate: the same triangle
     gives the same floats in every TIN (whatever its numbering or first vertex), so each
@@ -36,7 +36,7 @@ The certificate (:func:`certify`)
     alone proves that the big run has none there either: the tile is certified *empty*.
 
     It covers plain Delaunay TINs: breaklines, clip polygons and ``max_edge`` trimming reach
-    beyond any buffer and are not certified (:mod:`tinbuild.tiles` refuses them).
+    beyond any buffer and are not certified (:mod:`tinbuild.collection.plan` refuses them).
 """
 
 from __future__ import annotations
@@ -46,35 +46,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Certificate", "certify", "grow", "inside", "owned_triangles", "strips"]
+from tinbuild.ownership import grow
+
+__all__ = ["Certificate", "certify", "strips"]
 
 EPS = 2.0**-52
-
-
-def grow(box, d: float) -> tuple:
-    """``box`` (xmin, ymin, xmax, ymax) grown by ``d`` on every side."""
-    x0, y0, x1, y1 = box
-    return (x0 - d, y0 - d, x1 + d, y1 + d)
-
-
-def inside(inner, outer) -> bool:
-    """Box ``inner`` lies in box ``outer`` (both (xmin, ymin, xmax, ymax), closed)."""
-    return (outer[0] <= inner[0] and outer[1] <= inner[1]
-            and inner[2] <= outer[2] and inner[3] <= outer[3])  # fmt: skip
-
-
-def owned_triangles(points, triangles, core) -> np.ndarray:
-    """(T,) bool: the triangles whose centroid (vertices in (x, y) order) lies in the half-open
-    ``core`` [xmin, xmax) x [ymin, ymax)."""
-    from tinbuild.kernels.certify import centroids
-
-    points = np.ascontiguousarray(points, dtype=np.float64)
-    triangles = np.ascontiguousarray(triangles, dtype=np.int32)
-    if len(triangles) == 0:
-        return np.zeros(0, dtype=np.bool_)
-    c = centroids(points, triangles)
-    x0, y0, x1, y1 = core
-    return (c[:, 0] >= x0) & (c[:, 0] < x1) & (c[:, 1] >= y0) & (c[:, 1] < y1)
 
 
 def strips(extent, window) -> list[tuple]:
