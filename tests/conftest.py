@@ -79,3 +79,19 @@ def float_side_lengths(points, triangles):
         dy = p[b, 1] - p[a, 1]
         out[:, k] = np.sqrt(dx * dx + dy * dy)
     return out
+
+
+@pytest.fixture(scope="session")
+def doc_runs(tmp_path_factory):
+    """Each page run once per session (the python pages' prints are checked elsewhere too)."""
+    done = {}
+
+    from doc_examples import run_page
+
+    def run(page: str):
+        if page not in done:
+            folder = tmp_path_factory.mktemp(page.replace("/", "_").replace(".md", ""))
+            done[page] = run_page(page, folder)
+        return done[page]
+
+    return run

@@ -3,8 +3,6 @@ a killed batch, --mosaic (VRT and COG), the batch --report, Ctrl-C during -j 2."
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import os
 import shutil
@@ -188,26 +186,6 @@ def test_unreachable_scheduler_is_a_one_line_error(collection, tmp_path):
     lines = [x for x in r.stderr.splitlines() if x.startswith("Error:")]
     assert len(lines) == 1 and "cannot reach the Dask scheduler tcp://127.0.0.1:9" in lines[0]
     assert not list(tmp_path.glob("*.tif"))
-
-
-def test_readme_dask_example_runs(tmp_path, monkeypatch):
-    """The README's Python Dask example, as written (a LocalCluster of its own)."""
-    import re
-
-    pytest.importorskip("distributed")
-    text = (SRC.parent / "README.md").read_text(encoding="utf-8")
-    section = text.split("#### `--scheduler ADDRESS` (Dask)", 1)[1].split("\n#### ", 1)[0]
-    (code,) = re.findall(r"```python\n(.*?)```", section, flags=re.S)
-    os.symlink(SRC.parent / "sample_data", tmp_path / "sample_data")
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]))
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        exec(compile(code, "README Dask example", "exec"), {})
-    assert out.getvalue().startswith("tiles: 14 of 15 written, 1 empty (nothing written), 0 failed")
-    with rasterio.open(tmp_path / "dem.vrt") as f:
-        assert f.driver == "VRT" and len(f.files) == 1 + 14
-    assert len(list(tmp_path.glob("dem_*.tif"))) == 14
 
 
 # --- the mosaic ------------------------------------------------------------------------------

@@ -5,11 +5,9 @@ import os
 import subprocess
 import sys
 
-import click
 import pytest
 
 from cli_support import run_cli
-from tinbuild.cli.main import cli as command
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")
@@ -281,27 +279,6 @@ def test_existing_ascii_grid_prj_refused_before_any_work(tmp_path):
     result, before, after = invoke([MEUSE, "-o", "dem.asc", "-r", "10"], tmp_path, code=1)
     assert "dem.prj already exists" in result.output
     assert after == before
-
-
-def test_docs_have_an_example_for_every_option():
-    """The README shows every option of the command in at least one example command."""
-    import re
-
-    text = open(os.path.join(REPO, "README.md"), encoding="utf-8").read()
-    examples = " ".join(
-        line
-        for lang, block in re.findall(r"^```(\w*)\n(.*?)^```$", text, re.S | re.M)
-        if lang == ""
-        for line in block.replace("\\\n", " ").splitlines()
-        if "tinbuild " in line
-    )
-    words = set(examples.split())
-    missing = []
-    for param in command.params:
-        if isinstance(param, click.Option) and param.name != "help":
-            if not any(o in words for o in param.opts):
-                missing.append(param.opts[-1])
-    assert missing == [], f"options without an example in the README: {missing}"
 
 
 def test_the_command_restores_the_logging_configuration(tmp_path):
