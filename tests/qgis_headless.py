@@ -208,7 +208,8 @@ def scenario_dem_flatten():
     """FLATTEN (a polygon layer of a file) and FLATTEN_Z reach the command: the water's cells
     are flat at the level."""
     out = os.path.join(folder("dem_flatten"), "dem.tif")
-    water = QgsVectorLayer(os.path.join(CONFIG["hydro"], "meuse_oxbow.geojson"), "oxbow", "ogr")
+    oxbow = os.path.join(CONFIG["sample_data"], "meuse_oxbow.geojson")
+    water = QgsVectorLayer(oxbow, "oxbow", "ogr")
     answer = run(
         "tinbuild:dem",
         {"INPUT": MEUSE, "Z_FIELD": "elev", "RESOLUTION": 20, "FLATTEN": water,

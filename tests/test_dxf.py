@@ -179,7 +179,7 @@ def test_degrees_and_no_z_are_refused_before_anything_is_written(tmp_path, cli):
 def test_dxf_tiles_hold_the_one_runs_faces_each_once(tmp_path):
     """The tiles' drawings together: the 3DFACEs of one run over the whole collection, each
     written by exactly one tile (the tile owning the triangle)."""
-    from tinbuild.tiles import plan_tiles, run_tiles
+    from tinbuild.collection import plan_tiles, run_tiles
 
     xyz = fringe_points(np.random.default_rng(6), 200, 100, 900)
     inputs = files_of(xyz, tmp_path, boxes([0, 100, 200], [0, 100]))

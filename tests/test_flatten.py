@@ -1,5 +1,5 @@
 """Hydro-flattening (--flatten, --flatten-z; tinbuild.flatten and kernels/along.py): real lidar
-and survey points with water polygons drawn over them (tests/data/hydro/README_hydro.md), the
+and survey points with water polygons drawn over them (sample_data/README.md), the
 lowest ground along a shoreline against a hand-computed case and dense sampling, the water
 bodies' rules, the errors."""
 
@@ -21,13 +21,13 @@ from tinbuild.errors import InputError, ParameterError
 from tinbuild.flatten import points_hull, water_bodies
 
 DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
-HYDRO = os.path.join(DATA, "hydro")
 AHN = os.path.join(DATA, "ahn_small.laz")
 AUTZEN = os.path.join(DATA, "autzen_trim.laz")
 MEUSE = os.path.join(os.path.dirname(os.path.dirname(DATA)), "sample_data", "meuse.csv")
-CANAL = os.path.join(HYDRO, "ahn_small_canal.geojson")
-WATER = os.path.join(HYDRO, "autzen_water.geojson")
-OXBOW = os.path.join(HYDRO, "meuse_oxbow.geojson")
+SAMPLE = os.path.join(os.path.dirname(os.path.dirname(DATA)), "sample_data")
+CANAL = os.path.join(SAMPLE, "ahn_canal.geojson")
+WATER = os.path.join(SAMPLE, "autzen_water.geojson")
+OXBOW = os.path.join(SAMPLE, "meuse_oxbow.geojson")
 
 
 def polygons(path):

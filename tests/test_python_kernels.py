@@ -210,7 +210,7 @@ JOBS = {
         contours=1.0,
         base=7.0,
         also=("dz",),
-        flatten=str(REPO / "tests" / "data" / "hydro" / "meuse_oxbow.geojson"),
+        flatten=str(REPO / "sample_data" / "meuse_oxbow.geojson"),
     ),
 }
 

@@ -285,7 +285,6 @@ def qgis(tmp_path_factory):
         "plugin_dir": str(plugins),
         "exe": EXE,
         "sample_data": str(ROOT / "sample_data"),
-        "hydro": str(ROOT / "tests" / "data" / "hydro"),
         "work": str(base / "work"),
         "results": str(base / "results.json"),
         "extent_wgs84": f"{wgs[0]},{wgs[2]},{wgs[1]},{wgs[3]} [EPSG:4326]",
@@ -361,7 +360,7 @@ def test_dem_flatten_makes_the_water_flat_at_its_level(qgis):
     assert "--flatten-z level" in command
     import shapely
 
-    water = json.loads((ROOT / "tests" / "data" / "hydro" / "meuse_oxbow.geojson").read_text())
+    water = json.loads((ROOT / "sample_data" / "meuse_oxbow.geojson").read_text())
     oxbow = shapely.geometry.shape(water["features"][0]["geometry"])
     with rasterio.open(got["out"]) as ds:
         dem = ds.read(1)

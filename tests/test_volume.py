@@ -21,7 +21,8 @@ from tinbuild.volume import Base, exact_parts, volume_rows, volumes
 
 DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
 AUTZEN = os.path.join(DATA, "autzen_trim.laz")
-PILES = os.path.join(DATA, "hydro", "autzen_stockpiles.geojson")
+PILES = os.path.join(os.path.dirname(DATA), "..", "sample_data", "autzen_piles.geojson")
+PILES = os.path.normpath(PILES)
 MEUSE = os.path.join(os.path.dirname(DATA), "..", "sample_data", "meuse.csv")
 MEUSE = os.path.normpath(MEUSE)
 LUXEMBOURG = os.path.join(DATA, "terra_elev_luxembourg.tif")

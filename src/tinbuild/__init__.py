@@ -3,8 +3,8 @@
 Public API: :class:`Job` and :func:`run` (the whole pipeline, as the command runs it; ``run``
 returns a :class:`Result`), :func:`triangulate` and :class:`Tin` (the engine, breaklines included),
 :func:`read_points`, :func:`write_tin`, :class:`GridSpec`, :func:`rasterize` and
-:func:`write_dem`, :func:`contour_lines`, :func:`write_landxml`, :func:`write_mesh`, and the
-typed errors of :mod:`tinbuild.errors`.
+:func:`write_dem`, :func:`contour_lines`, :func:`write_landxml`, :func:`write_mesh`,
+:func:`write_dxf`, and the typed errors of :mod:`tinbuild.errors`.
 The heavy modules (numba kernels, GDAL bindings) are imported lazily, on first use, so that
 ``import tinbuild`` and ``tinbuild --help`` stay instant.
 """
@@ -37,6 +37,7 @@ _LAZY = {
     "contour_lines": "tinbuild.contours",
     "write_landxml": "tinbuild.io.landxml",
     "write_mesh": "tinbuild.io.mesh",
+    "write_dxf": "tinbuild.io.dxf",
 }
 
 __all__ = [
@@ -60,6 +61,7 @@ __all__ = [
     "run",
     "triangulate",
     "write_dem",
+    "write_dxf",
     "write_landxml",
     "write_mesh",
     "write_tin",
