@@ -95,6 +95,27 @@ def test_nodata_cells_and_the_outside_of_the_raster_are_no_base():
     assert volumes(pts, tri, small).area == pytest.approx(9.0)
 
 
+def test_a_window_of_the_raster_gives_the_whole_rasters_bits():
+    """A tile reads a window of the base raster: its cells' sides were computed from the
+    window's corner (x0 + c dx with another x0 and c), a few ulps off the whole raster's, and
+    the triangles' volumes differed in the last bits; now from the raster's origin."""
+    from tinbuild.volume import _per_triangle
+
+    rng = np.random.default_rng(1)
+    tin = tinbuild.triangulate(rng.random((3000, 3)) * [200, 100, 6] + [412000, 5612000, 48])
+    values = rng.random((40, 70)) * 6 + 48
+    x0, y0, dx = 412000 - 5.37, 5612000 + 107.13, 3.3
+    whole = Base(values=values, x0=x0, y0=y0, dx=dx, dy=dx)
+    window = Base(values=values[5:, 13:], x0=x0, y0=y0, dx=dx, dy=dx, col0=13, row0=5)
+    p = tin.points[tin.triangles]
+    inside = (p[:, :, 0].min(axis=1) > x0 + 13 * dx) & (p[:, :, 1].max(axis=1) < y0 - 5 * dx)
+    assert inside.sum() > 1000
+    pairs = zip(_per_triangle(tin.points, tin.triangles, whole),
+                _per_triangle(tin.points, tin.triangles, window), strict=True)  # fmt: skip
+    for a, b in pairs:
+        assert np.array_equal(a[inside], b[inside])
+
+
 def test_each_triangle_gives_the_same_bits_in_any_vertex_order():
     rng = np.random.default_rng(8)
     tin = tinbuild.triangulate(rng.random((400, 3)) * [100, 100, 10] + [4e5, 5e6, 0])
@@ -358,13 +379,6 @@ def test_bad_volume_input_is_one_line_and_nothing_written(tmp_path, cli, extra, 
     assert sorted(os.listdir(tmp_path)) == before
 
 
-def test_volumes_are_refused_in_tiles(tmp_path, cli):
-    r = cli.run(MEUSE, "-o", "t_{tile}.gpkg", "--tile-size", "1000", "--base", "7",
-                cwd=tmp_path, code=2)  # fmt: skip
-    assert "--base does not work with tiles yet" in r.output
-    assert os.listdir(tmp_path) == []
-
-
 def test_the_job_reads_a_base_as_a_level_or_a_path():
     assert Job(inputs=[MEUSE], outputs=["x.tif"], base="12.5").base == 12.5
     assert Job(inputs=[MEUSE], outputs=["x.tif"], base=3).base == 3.0
@@ -384,3 +398,61 @@ def test_a_raster_without_data_under_the_tin_is_refused(tmp_path):
     with pytest.raises(InputError, match="has no data cell under the TIN"):
         run(Job(inputs=[MEUSE], outputs=[tmp_path / "t.gpkg"], base=tmp_path / "empty.tif"))
     assert sorted(os.listdir(tmp_path)) == ["empty.tif"]
+
+
+# --- tiles ---------------------------------------------------------------------------------
+
+
+def test_tiled_volumes_equal_the_one_runs_bit_for_bit(tmp_path):
+    """Each tile's volume is of the triangles it owns, handed to the batch as exact parts: the
+    batch's cut, fill, area and each area's row are the one run's to the bit, against a level
+    and against a raster whose windows differ from tile to tile."""
+    import fiona
+    from shapely.geometry import mapping
+
+    from tiles_support import ORIGIN, boxes, files_of, fringe_points
+    from tinbuild.collection import batch_report, plan_tiles, run_tiles
+
+    xyz = fringe_points(np.random.default_rng(21), 200, 100, 1200)
+    inputs = files_of(xyz, tmp_path, boxes([0, 100, 200], [0, 50, 100]))
+    cells = np.random.default_rng(3).random((36, 66)) * 6 + 48
+    cells[4, 7] = np.nan
+    # cell sides that do not fall on round numbers: each tile reads another window of them
+    profile = dict(
+        driver="GTiff",
+        width=66,
+        height=36,
+        count=1,
+        dtype="float64",
+        nodata=np.nan,
+        transform=from_origin(ORIGIN[0] - 5.37, ORIGIN[1] + 107.13, 3.3, 3.3),
+    )
+    with rasterio.open(tmp_path / "base.tif", "w", **profile) as ds:
+        ds.write(cells, 1)
+    schema = {"geometry": "Polygon", "properties": {"name": "str"}}
+    with fiona.open(tmp_path / "piles.gpkg", "w", driver="GPKG", schema=schema) as f:
+        for name, (x, y, r) in {"a": (60, 40, 25), "b": (130, 70, 18)}.items():
+            ring = shapely.Point(ORIGIN[0] + x, ORIGIN[1] + y).buffer(r, 12)
+            f.write({"geometry": mapping(ring), "properties": {"name": name}})
+    for base in (50.0, str(tmp_path / "base.tif")):
+        options = dict(base=base, volume_areas=str(tmp_path / "piles.gpkg"))
+        out = tmp_path / "tiles"
+        out.mkdir(exist_ok=True)
+        job = Job(inputs=inputs, outputs=[out / "t_{tile}.gpkg"], overwrite=True, **options)
+        batch = run_tiles(plan_tiles(job, tile_size=40))
+        assert batch.named("failed") == [] and batch.uncertified == []
+        one = run(Job(inputs=inputs, outputs=[tmp_path / "one.gpkg"], overwrite=True, **options))
+        tiled, single = batch_report(batch)["volume"], one.report["volume"]
+        assert tiled["tiles"] > 10 and tiled["complete"]
+        for key in ("cut", "fill", "net", "area"):
+            assert tiled[key] == single[key], (base, key)
+        assert [{k: a[k] for k in ("cut", "fill", "net", "area")} for a in single["areas"]] == (
+            tiled["areas"]
+        )
+        assert batch.volume_line().startswith("volume against the ")
+
+
+def test_tiles_refuse_base_with_skip_existing(tmp_path, cli):
+    r = cli.run(MEUSE, "-o", "t_{tile}.gpkg", "--tile-size", "1000", "--base", "7",
+                "--skip-existing", cwd=tmp_path, code=2)  # fmt: skip
+    assert "--skip-existing cannot be combined with --base in tiles" in r.output

@@ -882,7 +882,7 @@ def volume(state: RunState) -> None:
     job, result = state.job, state.result
     if job.base is None:
         return
-    from tinbuild.volume import Volumes, summary, volume_rows, volumes
+    from tinbuild.volume import VolumeRow, Volumes, area_parts, summary, volume_parts
 
     tin = result.surface
     tri = tin.triangles if result.keep is None else tin.triangles[result.keep]
@@ -892,15 +892,18 @@ def volume(state: RunState) -> None:
 
         unit = horizontal_unit(result.cloud.crs)[0]
     with state.timed("volume") as t:
-        total = volumes(tin.points, tri, state.base, check=state.check)
-        found = Volumes(base=state.base, total=total, unit=unit)
+        parts = volume_parts(tin.points, tri, state.base, check=state.check)
+        found = Volumes(base=state.base, total=VolumeRow.of_parts(parts), unit=unit, parts=parts)
         areas = state.volume_areas
         if areas is not None:
-            found.rows = volume_rows(tin.points, tri, state.base, areas.geoms, check=state.check)
+            found.row_parts = area_parts(tin.points, tri, state.base, areas.geoms, state.check)
+            found.rows = [VolumeRow.of_parts(p) for p in found.row_parts]
             found.areas_path, found.features = job.volume_areas, areas.features.tolist()
             found.attributes = areas.attributes
     result.volume = found
-    state.say(SUMMARY, "volume against the %s: %s", state.base.label(), summary(found.total, unit))
+    # (a tile's volume is a part of its batch's, which says the total)
+    level = SUMMARY if job.core is None else logging.INFO
+    state.say(level, "volume against the %s: %s", state.base.label(), summary(found.total, unit))
     for f, row in zip(found.features or (), found.rows or (), strict=True):
         state.say(logging.INFO, "  %s feature %d: %s", opt("volume_areas"), f, summary(row, unit))
     state.say(logging.INFO, "volumes in %.2f s", t.elapsed)

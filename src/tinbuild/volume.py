@@ -50,14 +50,28 @@ import numpy as np
 
 from tinbuild.errors import InputError
 
-__all__ = ["Base", "VolumeRow", "Volumes", "exact_parts", "summary", "volume_rows", "volumes"]
+__all__ = [
+    "Base",
+    "VolumeRow",
+    "Volumes",
+    "area_parts",
+    "exact_parts",
+    "joined",
+    "summary",
+    "volume_parts",
+    "volume_rows",
+    "volumes",
+]
 
 
 @dataclass
 class Base:
-    """The base surface: a ``level``, or a raster's cells (``values`` (H, W) float64, NaN where
-    there is no data; the cell (r, c) is the square x0 + c dx <= x < x0 + (c + 1) dx,
-    y0 - (r + 1) dy < y <= y0 - r dy)."""
+    """The base surface: a ``level``, or a window of a raster's cells (``values`` (H, W)
+    float64, NaN where there is no data). The raster's origin is (``x0``, ``y0``) (its top left
+    corner) and the window starts at its column ``col0`` and row ``row0``: the window's cell
+    (r, c) is the square ``x0 + (col0 + c) dx <= x < x0 + (col0 + c + 1) dx``, ``y0 - (row0 + r
+    + 1) dy < y <= y0 - (row0 + r) dy``, its sides computed from the raster's origin so that
+    every window of the raster (a tile's) gives the same sides, bit for bit."""
 
     level: float | None = None
     values: np.ndarray | None = None
@@ -67,6 +81,8 @@ class Base:
     dy: float = 1.0
     path: str | None = None
     crs_note: str | None = None  # how the raster came to the points' CRS (warped), if it did
+    col0: int = 0
+    row0: int = 0
 
     def sample(self, x, y) -> np.ndarray:
         """The base at points (x, y): the value of the cell holding each (NaN outside or
@@ -77,8 +93,8 @@ class Base:
         y = np.asarray(y, dtype=np.float64)
         h, w = self.values.shape
         with np.errstate(invalid="ignore"):
-            col = np.floor((x - self.x0) / self.dx)
-            row = np.floor((self.y0 - y) / self.dy)
+            col = np.floor((x - self.x0) / self.dx) - self.col0
+            row = np.floor((self.y0 - y) / self.dy) - self.row0
         ok = (col >= 0) & (col < w) & (row >= 0) & (row < h)
         out = np.full(x.shape, np.nan)
         out[ok] = self.values[row[ok].astype(np.int64), col[ok].astype(np.int64)]
@@ -92,10 +108,17 @@ class Base:
             "raster": self.path,
             "surface": "cells (pixel-is-area): each cell's value over its square",
             "window": {
+                "col_off": self.col0,
+                "row_off": self.row0,
                 "width": w,
                 "height": h,
                 "res": [self.dx, self.dy],
-                "bounds": [self.x0, self.y0 - h * self.dy, self.x0 + w * self.dx, self.y0],
+                "bounds": [
+                    self.x0 + self.col0 * self.dx,
+                    self.y0 - (self.row0 + h) * self.dy,
+                    self.x0 + (self.col0 + w) * self.dx,
+                    self.y0 - self.row0 * self.dy,
+                ],
             },  # fmt: skip
             "cells_with_data": int(np.count_nonzero(np.isfinite(self.values))),
             "warped": self.crs_note,
@@ -119,8 +142,8 @@ def _per_triangle(points, triangles, base: Base):
     if base.level is not None:
         level_parts(points, tri, float(base.level), cut, fill, area)
     else:
-        raster_parts(points, tri, base.values, base.x0, base.y0, base.dx, base.dy, cut, fill,
-                     area)  # fmt: skip
+        raster_parts(points, tri, base.values, base.x0, base.y0, base.dx, base.dy, base.col0,
+                     base.row0, cut, fill, area)  # fmt: skip
     return cut, fill, area
 
 
@@ -153,31 +176,42 @@ class VolumeRow:
     def as_dict(self) -> dict:
         return {"cut": self.cut, "fill": self.fill, "net": self.net, "area": self.area}
 
+    @classmethod
+    def of_parts(cls, parts) -> VolumeRow:
+        """The row of ``parts`` (cut, fill, area: lists of :func:`exact_parts`, of one part or
+        of many put together): each ``math.fsum``, the correctly rounded exact sum."""
+        return cls(*(math.fsum(p) for p in parts))
 
-def _row(cut, fill, area) -> VolumeRow:
-    return VolumeRow(*(math.fsum(exact_parts(v)) for v in (cut, fill, area)))
+
+def joined(*parts) -> list:
+    """Several parts' (cut, fill, area) lists as one: what their sum is of."""
+    return [[v for p in parts for v in p[k]] for k in range(3)]
 
 
-#: Triangles computed at a time by :func:`volumes` (``check`` is called between).
+#: Triangles computed at a time by :func:`volume_parts` (``check`` is called between).
 TRIANGLES_PER_CALL = 1 << 19
 
 
-def volumes(points, triangles, base: Base, check=None) -> VolumeRow:
-    """Cut, fill and area of the TIN's ``triangles`` (the kept ones) against ``base``, in chunks
-    of :data:`TRIANGLES_PER_CALL` (``check()`` between them), each chunk's sums kept exactly
-    (:func:`exact_parts`): the same bits as one :func:`math.fsum` of every triangle."""
+def volume_parts(points, triangles, base: Base, check=None) -> list:
+    """(cut, fill, area): the :func:`exact_parts` of the TIN's ``triangles`` (the kept ones)
+    against ``base``, in chunks of :data:`TRIANGLES_PER_CALL` (``check()`` between them)."""
     if base.level is None and base.values is None:
         raise InputError("a volume needs a base: a level or a raster's values")
-    if len(triangles) <= TRIANGLES_PER_CALL:
-        return _row(*_per_triangle(points, triangles, base))
-    parts = ([], [], [])
-    for a in range(0, len(triangles), TRIANGLES_PER_CALL):
-        for k, values in enumerate(_per_triangle(points, triangles[a : a + TRIANGLES_PER_CALL],
-                                                 base)):  # fmt: skip
+    parts = [[], [], []]
+    for a in range(0, max(len(triangles), 1), TRIANGLES_PER_CALL):
+        chunk = _per_triangle(points, triangles[a : a + TRIANGLES_PER_CALL], base)
+        for k, values in enumerate(chunk):
             parts[k].extend(exact_parts(values))
         if check is not None:
             check()
-    return VolumeRow(*(math.fsum(p) for p in parts))
+    return parts
+
+
+def volumes(points, triangles, base: Base, check=None) -> VolumeRow:
+    """Cut, fill and area of the TIN's ``triangles`` (the kept ones) against ``base``: the
+    same bits as one :func:`math.fsum` of every triangle's values, in any order and in any
+    chunks (:func:`volume_parts`)."""
+    return VolumeRow.of_parts(volume_parts(points, triangles, base, check))
 
 
 def _pieces(points, triangles, polygon):
@@ -249,20 +283,20 @@ def _plane_at(corners, xy):
     return a[:, None, 2] + wb * ab[:, None, 2] + wc * ac[:, None, 2]
 
 
-def volume_rows(points, triangles, base: Base, polygons, check=None) -> list[VolumeRow]:
-    """One :class:`VolumeRow` per polygon (2D Polygon / MultiPolygon): the kept ``triangles``'
-    parts inside it against ``base`` (``check()`` between polygons)."""
-    rows = []
+def area_parts(points, triangles, base: Base, polygons, check=None) -> list:
+    """Per polygon (2D Polygon / MultiPolygon), the (cut, fill, area) parts of the kept
+    ``triangles``' parts inside it against ``base`` (``check()`` between polygons)."""
+    out = []
     for polygon in polygons:
         whole, pts, tri = _pieces(points, triangles, polygon)
-        inside = volumes(points, triangles[whole], base, check)
-        cut = volumes(pts, tri, base, check)
-        rows.append(VolumeRow(*(math.fsum([x, y]) for x, y in zip(
-            (inside.cut, inside.fill, inside.area), (cut.cut, cut.fill, cut.area), strict=True
-        ))))  # fmt: skip
-        if check is not None:
-            check()
-    return rows
+        out.append(joined(volume_parts(points, triangles[whole], base, check),
+                          volume_parts(pts, tri, base, check)))  # fmt: skip
+    return out
+
+
+def volume_rows(points, triangles, base: Base, polygons, check=None) -> list[VolumeRow]:
+    """One :class:`VolumeRow` per polygon: :func:`area_parts` summed."""
+    return [VolumeRow.of_parts(p) for p in area_parts(points, triangles, base, polygons, check)]
 
 
 @dataclass
@@ -278,6 +312,13 @@ class Volumes:
     rows: list | None = None
     features: list | None = None
     attributes: list | None = None
+    parts: list | None = None  # the total's (cut, fill, area) exact parts
+    row_parts: list | None = None  # each row's
+
+    def tile_parts(self) -> dict:
+        """What a tile hands its batch (plain lists): the exact parts of its total and of each
+        row; the batch's volume is :meth:`VolumeRow.of_parts` of them :func:`joined`."""
+        return {"total": self.parts, "areas": self.row_parts, "unit": self.unit}
 
     def as_dict(self) -> dict:
         out = {"base": self.base.describe(), **self.total.as_dict(),

@@ -615,7 +615,8 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     tiles at a time, --scheduler ADDRESS runs them on a Dask cluster. --skip-existing resumes a
     batch (tiles whose outputs exist are not redone), --mosaic dem.vrt|dem.tif puts the tile DEMs
     together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
-    breaklines, --clip, --concavity, --flatten and --base are not supported with tiles yet.
+    breaklines, --clip, --concavity and --flatten are not supported with tiles yet; volumes
+    (--base) add up over the tiles exactly.
 
     \b
     Examples:
@@ -721,6 +722,8 @@ def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: boo
         raise
     if not quiet:
         click.echo(batch.line(), err=True)
+        if batch.volume_line() is not None:
+            click.echo(batch.volume_line(), err=True)
     failed = batch.named("failed")
     if failed:
         raise click.ClickException(

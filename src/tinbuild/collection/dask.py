@@ -45,8 +45,11 @@ def _portable(tile):
     absolute = {"inputs": tuple(os.path.abspath(p) for p in job.inputs),
                 "outputs": tuple(os.path.abspath(p) for p in job.outputs),
                 "threads": 1}  # fmt: skip
-    if job.like is not None:
-        absolute["like"] = os.path.abspath(job.like)
+    for name in ("like", "volume_areas"):
+        if getattr(job, name) is not None:
+            absolute[name] = os.path.abspath(getattr(job, name))
+    if isinstance(job.base, str):  # a raster (a level is a number)
+        absolute["base"] = os.path.abspath(job.base)
     return dataclasses.replace(tile, job=job.replace(**absolute))
 
 

@@ -39,8 +39,6 @@ _REFUSED = {
     "points": "tiles read input files",
     "value": "a tile's points reach its run as x, y, z only",
     "flatten": "the shorelines are breaklines, whose constrained edges are not certified",
-    "base": "the batch does not add up the tiles' volumes yet",
-    "volume_areas": "the batch does not add up the tiles' volumes yet",
 }
 
 
@@ -147,6 +145,10 @@ def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
     if job.tolerance:
         raise ParameterError("tolerance", f"{opt('tolerance')} merges chains of points across "
                              "tiles: it does not work with tiles yet")  # fmt: skip
+    if job.base is not None and job.skip_existing:
+        raise ParameterError("skip_existing", f"{opt('skip_existing')} cannot be combined with "
+                             f"{opt('base')} in tiles: the volume is the sum over every tile, "
+                             "and a skipped tile's is not computed again")  # fmt: skip
     if not job.inputs:
         raise ParameterError("inputs", "tiles read input files: give inputs")
     if "-" in job.inputs:

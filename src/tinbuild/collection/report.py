@@ -46,6 +46,41 @@ class Batch:
         return [s["tile"] for s in self.summaries
                 if s["status"] in ("done", "empty") and not s["certified"]]  # fmt: skip
 
+    @property
+    def volume(self) -> dict | None:
+        """With ``base``: the volumes of the whole collection, each the correctly rounded sum
+        of every tile's owned triangles (their exact parts joined: the one run's bits), and per
+        ``volume_areas`` polygon; ``complete`` is False when a tile failed (its part is
+        missing). None without ``base``."""
+        from tinbuild.volume import VolumeRow, joined
+
+        job = self.plan.job
+        if job is None or job.base is None:
+            return None
+        parts = [s["volume"] for s in self.summaries if s.get("volume") is not None]
+        total = VolumeRow.of_parts(joined(*(p["total"] for p in parts)))
+        n_areas = max((len(p["areas"] or ()) for p in parts), default=0)
+        areas = [VolumeRow.of_parts(joined(*(p["areas"][k] for p in parts)))
+                 for k in range(n_areas)]  # fmt: skip
+        base = {"level": job.base} if isinstance(job.base, float) else {"raster": job.base}
+        unit = next((p["unit"] for p in parts if p.get("unit")), None)
+        return {"base": base, **total.as_dict(), "unit": unit, "areas_file": job.volume_areas,
+                "areas": [a.as_dict() for a in areas] if job.volume_areas else None,
+                "complete": not self.named("failed"), "tiles": len(parts)}  # fmt: skip
+
+    def volume_line(self) -> str | None:
+        """``volume against the level 7 (all tiles): cut ..., fill ...`` (None without base)."""
+        v = self.volume
+        if v is None:
+            return None
+        from tinbuild.volume import VolumeRow, summary
+
+        what = f"level {v['base']['level']:.12g}" if "level" in v["base"] else \
+            f"raster {v['base']['raster']}"  # fmt: skip
+        row = VolumeRow(v["cut"], v["fill"], v["area"])
+        of = "all tiles" if v["complete"] else "the tiles written: failed tiles are missing"
+        return f"volume against the {what} ({of}): {summary(row, v['unit'])}"
+
     def line(self) -> str:
         """The one-line summary of the batch."""
         done, failed = self.named("done"), self.named("failed")
@@ -235,6 +270,7 @@ def batch_report(batch) -> dict:
         "mosaic": batch.mosaic
         if batch.mosaic is not None
         else ({"error": batch.mosaic_error} if batch.mosaic_error else None),  # fmt: skip
+        "volume": batch.volume,
         "warnings": list(plan.warnings),
         "tiles": tiles,
     }

@@ -110,7 +110,8 @@ def _summary(tile: Tile, error=None) -> dict:
     return {"tile": tile.name, "index": tile.index, "core": list(tile.core), "status": "failed",
             "error": error, "buffer": None, "certified": False, "reason": "",
             "certificate": None, "points": 0, "points_in_core": 0, "triangles": 0,
-            "outputs": [], "attempts": 0, "seconds": 0.0, "warnings": [], "log": []}  # fmt: skip
+            "outputs": [], "attempts": 0, "seconds": 0.0, "warnings": [], "log": [],
+            "volume": None}  # fmt: skip
 
 
 def _one_line(exc: BaseException, names=None) -> str:
@@ -166,6 +167,8 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
         s["outputs"] = list(result.written)
         s["triangles"] = int(result.keep.sum()) if result.keep is not None else 0
         s["warnings"] = list(result.warnings)
+        if result.volume is not None:  # its exact parts: the batch adds them up
+            s["volume"] = result.volume.tile_parts()
         return
 
 

@@ -101,5 +101,5 @@ def _window(ds, path: str, bounds, own_bounds, where: str) -> Base:
     values[~np.isfinite(values)] = np.nan  # (an infinite cell is no base either)
     if not np.isfinite(values).any():
         raise InputError(f"{opt('base')} {path} has no data cell under the TIN", param="base")
-    return Base(values=np.ascontiguousarray(values), x0=left + c0 * dx, y0=top - r0 * dy, dx=dx,
-                dy=dy, path=path)  # fmt: skip
+    return Base(values=np.ascontiguousarray(values), x0=left, y0=top, dx=dx, dy=dy, path=path,
+                col0=int(c0), row0=int(r0))  # fmt: skip

@@ -84,12 +84,13 @@ def _clip(n, xs, ys, zs, ox, oy, oz, axis, bound, keep_above):
 
 
 @jit
-def raster_parts(points, tri, values, x0, y0, dx, dy, cut, fill, area):
-    """Cut, fill and 2D area of each triangle against a raster's cells: ``values`` (H, W), NaN
-    for no data; cell (r, c) is the square [x0 + c dx, x0 + (c + 1) dx] x [y0 - (r + 1) dy,
-    y0 - r dy]. Each triangle is clipped to each cell it overlaps (coordinates relative to its
-    first corner), each piece cut into a fan of triangles and split (:func:`split`); the
-    area is that of the pieces over data cells."""
+def raster_parts(points, tri, values, x0, y0, dx, dy, col0, row0, cut, fill, area):
+    """Cut, fill and 2D area of each triangle against a window of a raster's cells: ``values``
+    (H, W), NaN for no data; the window's cell (r, c) is the square [x0 + (col0 + c) dx, x0 +
+    (col0 + c + 1) dx] x [y0 - (row0 + r + 1) dy, y0 - (row0 + r) dy] ((x0, y0) the raster's
+    origin: the same sides in every window). Each triangle is clipped to each cell it overlaps
+    (coordinates relative to its first corner), each piece cut into a fan of triangles and
+    split (:func:`split`); the area is that of the pieces over data cells."""
     h = values.shape[0]
     w = values.shape[1]
     px = np.empty(8)
@@ -114,14 +115,14 @@ def raster_parts(points, tri, values, x0, y0, dx, dy, cut, fill, area):
             pz[k] = points[v, 2]
         lo_x = min(px[0], min(px[1], px[2])) + ax
         hi_x = max(px[0], max(px[1], px[2])) + ax
-        c0 = max(0, int(math.floor((lo_x - x0) / dx)))
-        c1 = min(w - 1, int(math.floor((hi_x - x0) / dx)))
+        c0 = max(0, int(math.floor((lo_x - x0) / dx)) - col0)
+        c1 = min(w - 1, int(math.floor((hi_x - x0) / dx)) - col0)
         sc = 0.0
         sf = 0.0
         sa = 0.0
         for col in range(c0, c1 + 1):
-            left = (x0 + col * dx) - ax
-            right = (x0 + (col + 1) * dx) - ax
+            left = (x0 + (col0 + col) * dx) - ax
+            right = (x0 + (col0 + col + 1) * dx) - ax
             m = _clip(3, px, py, pz, qx, qy, qz, 0, left, True)
             m = _clip(m, qx, qy, qz, rx, ry, rz, 0, right, False)
             if m < 3:
@@ -131,14 +132,14 @@ def raster_parts(points, tri, values, x0, y0, dx, dy, cut, fill, area):
             for i in range(1, m):
                 lo_y = min(lo_y, ry[i])
                 hi_y = max(hi_y, ry[i])
-            r0 = max(0, int(math.floor((y0 - (hi_y + ay)) / dy)))
-            r1 = min(h - 1, int(math.floor((y0 - (lo_y + ay)) / dy)))
+            r0 = max(0, int(math.floor((y0 - (hi_y + ay)) / dy)) - row0)
+            r1 = min(h - 1, int(math.floor((y0 - (lo_y + ay)) / dy)) - row0)
             for row in range(r0, r1 + 1):
                 base = values[row, col]
                 if not math.isfinite(base):
                     continue
-                top = (y0 - row * dy) - ay
-                bottom = (y0 - (row + 1) * dy) - ay
+                top = (y0 - (row0 + row) * dy) - ay
+                bottom = (y0 - (row0 + row + 1) * dy) - ay
                 n1 = _clip(m, rx, ry, rz, qx, qy, qz, 1, bottom, True)
                 n2 = _clip(n1, qx, qy, qz, ux, uy, uz, 1, top, False)
                 for i in range(1, n2 - 1):
