@@ -112,6 +112,8 @@ class Kernel:
                 f = self.python_function()
             with np.errstate(**PYTHON_ERRSTATE):
                 return _as_compiled_returns(f(*args, **kwargs))
+        if _unbound:
+            _bind_externals()
         d = self._dispatcher
         if d is None:
             d = self.dispatcher()
@@ -123,7 +125,14 @@ class Kernel:
             njit = _numba()
             with _lock:
                 if self._dispatcher is None:
-                    self._dispatcher = njit(**self.targetoptions)(self.py_func)
+                    options = dict(self.targetoptions)
+                    cache = options.pop("cache", False)
+                    d = njit(**options)(self.py_func)
+                    if cache:  # the shipped entries first, then numba's cache (_shipped)
+                        from tinbuild._shipped import KernelCache
+
+                        d._cache = KernelCache(self.py_func)
+                    self._dispatcher = d
         return self._dispatcher
 
     @property
@@ -144,6 +153,68 @@ class Kernel:
     def __reduce__(self):
         # pickled by name, as functions are (a process pool or a Dask worker imports it)
         return (_kernel_named, (self.__module__, self.__qualname__))
+
+
+class ExternalKernel(Kernel):
+    """A kernel that compiled kernels call by name instead of linking its code into theirs
+    (:func:`jit_external`). Called from Python it is an ordinary kernel."""
+
+    def __init__(self, py_func, signature: str):
+        super().__init__(py_func, {"cache": True, "nogil": True})
+        self.signature = signature
+        #: the symbol its C-callable compiled function is registered under with LLVM
+        self.symbol = f"tinbuild.{py_func.__module__}.{py_func.__qualname__}"
+        self._cfunc = None
+        with _lock:
+            _unbound.append(self)
+
+    @property
+    def _numba_type_(self):
+        from numba.core import sigutils
+        from numba.core import types as numba_types
+
+        self.bind()
+        args, ret = sigutils.normalize_signature(self.signature)
+        return numba_types.ExternalFunction(self.symbol, ret(*args))
+
+    def bind(self):
+        """Compile (or load) the C-callable function and register its symbol with LLVM, so
+        that compiled kernels, compiled now or loaded from a cache, call it."""
+        if self._cfunc is not None:
+            return self._cfunc
+        _numba()
+        from numba.core.compiler_lock import global_compiler_lock
+
+        # numba's lock (reentrant: compiling the function types the kernels it calls, and
+        # they may be external too), taken first as every compile takes it
+        with global_compiler_lock:
+            if self._cfunc is None:
+                import llvmlite.binding as ll
+                from numba.core import sigutils
+                from numba.core.ccallback import CFunc
+
+                from tinbuild._shipped import KernelCache
+
+                sig = sigutils.normalize_signature(self.signature)
+                cf = CFunc(self.py_func, sig, locals={}, options={"nogil": True})
+                cf._cache = KernelCache(self.py_func)
+                cf.compile()
+                ll.add_symbol(self.symbol, cf.address)
+                self._cfunc = cf
+                with _lock:
+                    if self in _unbound:
+                        _unbound.remove(self)
+        return self._cfunc
+
+
+#: The external kernels whose symbols are not registered yet: every compiled call from Python
+#: registers them first (a kernel loaded from a cache resolves them when it is loaded).
+_unbound: list = []
+
+
+def _bind_externals() -> None:
+    for kernel in list(_unbound):
+        kernel.bind()
 
 
 def _kernel_named(module: str, qualname: str) -> "Kernel":
@@ -207,6 +278,20 @@ def jit_inline(py_func):
     typed with the caller instead of being compiled (and cached) once per argument-type
     combination, which cuts the cold-cache compile time."""
     return Kernel(py_func, {"cache": True, "nogil": True, "inline": "always"})
+
+
+def jit_external(signature: str):
+    """A large kernel on a rarely taken path (the exact predicates behind their filters),
+    compiled once, as a C-callable function of this ``signature`` (scalars only, e.g.
+    ``"float64(float64, float64)"``), and called by name from the compiled kernels that use
+    it: its code is not linked into each of them, so LLVM does not optimise and generate it
+    again for every caller (issue 23: most of the cold compile's time). The same bits either
+    way: the same operations, only not inlined."""
+
+    def make(py_func):
+        return ExternalKernel(py_func, signature)
+
+    return make
 
 
 @contextlib.contextmanager
@@ -374,9 +459,9 @@ def _not_cached(module) -> bool:
     indexes = []
     for value in vars(module).values():
         py_func = getattr(value, "py_func", None)
-        cache_file = getattr(getattr(value, "_cache", None), "_cache_file", None)
-        if py_func is not None and py_func.__module__ == module.__name__ and cache_file:
-            indexes.append(cache_file._index_path)
+        paths = getattr(getattr(value, "_cache", None), "index_paths", None)
+        if py_func is not None and py_func.__module__ == module.__name__ and paths:
+            indexes.extend(paths())
     return bool(indexes) and not any(os.path.exists(p) for p in indexes)
 
 

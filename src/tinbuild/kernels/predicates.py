@@ -31,7 +31,7 @@ Assumptions: IEEE-754 binary64 with round-to-nearest, no FMA contraction and no 
 
 import numpy as np
 
-from tinbuild._jit import jit, jit_inline
+from tinbuild._jit import jit, jit_external, jit_inline
 
 EPS = 2.0**-53  # half an ulp of 1.0: |fl(a op b) - (a op b)| <= EPS |a op b|
 SPLITTER = 2.0**27 + 1.0
@@ -228,9 +228,16 @@ def _diff_expansion(a, b, out):
 
 
 # --- orientation ----------------------------------------------------------------------------
+#
+# The exact paths behind the filters are external kernels (_jit.jit_external): compiled once,
+# called by name from the kernels that use the predicates, so that their code is not linked,
+# optimised and generated again inside every caller (the cold compile, issue 23).
+
+F64_6 = "float64(float64, float64, float64, float64, float64, float64)"
+F64_8 = "float64(float64, float64, float64, float64, float64, float64, float64, float64)"
 
 
-@jit
+@jit_external(F64_6)
 def orient2d_exact(ax, ay, bx, by, cx, cy):
     """(a - c) x (b - c): the exact sign, and the value to a few ulps (:func:`estimate`)."""
     w = np.empty(96)
@@ -326,7 +333,7 @@ def _lift_times_cross(ux, lux, uy, luy, vx, lvx, vy, lvy, wx, lwx, wy, lwy, out,
     return expansion_product(lift, ll, cross, lc, out, scratch)
 
 
-@jit
+@jit_external(F64_8)
 def incircle_exact(ax, ay, bx, by, cx, cy, dx, dy):
     """Exact value (as a float with the exact sign) of the in-circle determinant."""
     wk = np.empty(4200)
@@ -399,6 +406,13 @@ def incircle(ax, ay, bx, by, cx, cy, dx, dy):
     det, errbound = incircle_filter(ax, ay, bx, by, cx, cy, dx, dy)
     if det > errbound or -det > errbound:
         return det
+    return _incircle_beyond_filter(ax, ay, bx, by, cx, cy, dx, dy)
+
+
+@jit_external(F64_8)
+def _incircle_beyond_filter(ax, ay, bx, by, cx, cy, dx, dy):
+    """:func:`incircle` where its filter cannot decide: the rounding-free evaluation when it
+    applies, else the exact one."""
     exact, v = _incircle_if_exact(ax, ay, bx, by, cx, cy, dx, dy)
     if exact:
         return v
@@ -455,6 +469,13 @@ def flip_s(x1, y1, x2, y2, x3, y3, x4, y4):
     s, errbound = flip_s_filter(x1, y1, x2, y2, x3, y3, x4, y4)
     if s > errbound or -s > errbound:
         return s
+    return _flip_s_beyond_filter(x1, y1, x2, y2, x3, y3, x4, y4)
+
+
+@jit_external(F64_8)
+def _flip_s_beyond_filter(x1, y1, x2, y2, x3, y3, x4, y4):
+    """:func:`flip_s` where its filter cannot decide: the rounding-free evaluation when it
+    applies, else the exact in-circle determinant, negated."""
     exact, v = _flip_s_if_exact(x1, y1, x2, y2, x3, y3, x4, y4)
     if exact:
         return v
