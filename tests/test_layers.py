@@ -90,19 +90,23 @@ def test_a_cycle_would_be_found():
 
 
 def _layer(module: str) -> str:
+    if module == "tinbuild._warm":
+        return "build"  # the wheel's build step: runs the command and the Python API
     parts = module.split(".")
     if len(parts) > 1 and parts[1] in ("cli", "io", "kernels"):
         return parts[1]
     if module in ("tinbuild.pipeline", "tinbuild.outputs", "tinbuild.job", "tinbuild.report",
                   "tinbuild.tiles", "tinbuild.batch"):  # fmt: skip
         return "pipeline"
-    if module in ("tinbuild", "tinbuild.errors", "tinbuild.formats", "tinbuild._jit"):
+    if module in ("tinbuild", "tinbuild.errors", "tinbuild.formats", "tinbuild._jit",
+                  "tinbuild._shipped"):  # fmt: skip
         return "base"
     return "core"
 
 
 #: Which layers each layer may import (base: errors, formats, _jit, the package's lazy table).
 ALLOWED = {
+    "build": {"cli", "pipeline", "io", "core", "kernels", "base"},
     "cli": {"cli", "pipeline", "base"},
     "pipeline": {"pipeline", "io", "core", "base"},
     "io": {"io", "core", "kernels", "base"},

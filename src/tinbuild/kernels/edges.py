@@ -60,15 +60,6 @@ def neighbors_of(ed, te):
 
 
 @jit
-def hull_edge_ids(te, sides):
-    """The edge id of each hull side ``sides`` (H, 2: triangle, side)."""
-    out = np.empty(sides.shape[0], np.int32)
-    for i in range(sides.shape[0]):
-        out[i] = te[sides[i, 0], sides[i, 1]]
-    return out
-
-
-@jit
 def hull_edge_ids_of(nb, sides):
     """The edge id :func:`edge_tables` gives each hull side ``sides`` (H, 2: triangle, side),
     without building the tables: one scan counting the edges numbered before each."""

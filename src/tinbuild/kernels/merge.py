@@ -24,7 +24,7 @@ renumbered. The tables are kernels/flips.py's ``tv`` and ``nb``.
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
-from tinbuild.kernels.flips import flip_loop, nxt, set_mark, side_at
+from tinbuild.kernels.flips import flip_loop, set_mark, side_at
 from tinbuild.kernels.predicates import orient2d
 from tinbuild.kernels.sweep import incircle_float
 
@@ -273,20 +273,6 @@ def flip_seeds(xy, tv, nb, hl, mark, seeds, nseeds, counters):
 
 
 @jit
-def hull_from_sides(tv, nb, n):
-    """hull_next / hull_tri from the sides with no neighbour (the interior on their left)."""
-    hull_next = np.full(n, -1, np.int32)
-    hull_tri = np.full(n, -1, np.int32)
-    for t in range(tv.shape[0]):
-        for k in range(3):
-            if nb[t, k] < 0:
-                v = tv[t, k]
-                hull_next[v] = tv[t, nxt(k)]
-                hull_tri[v] = t
-    return hull_next, hull_tri
-
-
-@jit
 def stitch(
     xy,
     m,
@@ -304,8 +290,7 @@ def stitch(
     counters,
 ):
     """Everything after the two half sweeps, in one kernel (one compiled module): move and
-    renumber the right half, zip the pocket, legalise the seam. The caller rebuilds the hull
-    links (:func:`hull_from_sides` of ``tv[:nt]``) once it has freed the halves' own.
+    renumber the right half, zip the pocket, legalise the seam.
 
     Returns (status, triangles used)."""
     n = xy.shape[0]

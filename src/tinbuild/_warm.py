@@ -1,0 +1,204 @@
+"""Compile every kernel of tinbuild into a numba cache folder: what the wheel ships.
+
+    python -m tinbuild._warm --into FOLDER     (the build runs it; see setup.py)
+
+The kernels are typed by use (numba compiles a kernel for the argument types it is called
+with), so the warm-up runs the command itself, with every kernel forced compiled
+(``TINBUILD_KERNELS=numba``), on made-up data through every path that reaches a kernel: text,
+LAS and LAZ input, every output kind, DEMs with their derived rasters, contours, breaklines,
+clipping, trimming, duplicates and tolerance, ``--value``, ``--verify``, tiles; at 20,000
+points (the strips and the zipper) and below (the single sweep). The entries land in
+``FOLDER/<the source file's folder in the package>/`` with numba's own file names
+(:mod:`tinbuild._shipped` reads them there).
+
+Every kernel must come out compiled: :func:`unshipped` names each :class:`~tinbuild._jit.Kernel`
+of the package that the runs did not compile (an inlined kernel counts when a compiled kernel
+calls it). The build fails on any, and ``tests/test_shipped_kernels.py`` fails naming them, so
+a new kernel is never compiled silently on a user's first run: a kernel reached by no job here
+needs a job that reaches it (:data:`JOBS`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import pkgutil
+import sys
+import tempfile
+import time
+
+#: The command lines the warm-up runs (``{d}``: its data folder). Each reaches kernels the
+#: others do not; together they compile every kernel of the package (checked).
+JOBS = (
+    # the engine at 30,000 points (strips, zipper, ties on two threads), text parser,
+    # GeoPackage writer
+    "{d}/p.csv -o {d}/t.gpkg",
+    # a DEM of more than one window (4.2 million cells)
+    "{d}/p.csv -o {d}/big.tif --res 0.9",
+    # the DEM and its derived rasters, float64, overviews, the ASCII grid
+    "{d}/p.csv -o {d}/d.tif --res 20 --also slope,aspect,hillshade --overviews",
+    "{d}/p.csv -o {d}/d64.tif --res 25 -t float64",
+    "{d}/p.csv -o {d}/d.asc --res 40",
+    # LAS and LAZ (the lidar reader), duplicates merged by value
+    "{d}/p.las -o {d}/l.tif --res 20",
+    "{d}/p.laz -o {d}/l.shp --duplicates mean --contours 0.5",
+    # the other vector writers, contours, verification, report, trimming
+    "{d}/p.csv -o {d}/t.shp --contours 0.25 --verify --report {d}/r.json --max-edge 80",
+    "{d}/p.csv -o {d}/t.geojson --concavity auto",
+    "{d}/p.csv -o {d}/t.fgb --max-edge auto",
+    # LandXML and the meshes
+    "{d}/p.csv -o {d}/t.xml -o {d}/t.ply -o {d}/t.obj -o {d}/t.2dm",
+    # below the strips: one sweep; duplicates and a tolerance; --value
+    "{d}/s.csv -o {d}/s.gpkg --tolerance 0.5 --duplicates max",
+    "{d}/s.csv -o {d}/s.tif --res 10 --value v --duplicates min",
+    "{d}/s.csv -o {d}/s2.gpkg --duplicates last --value v --contours 1",
+    # breaklines (hard and soft), clipping, breakline z from the surface
+    "{d}/s.csv -o {d}/b.gpkg -o {d}/b.tif --res 10 --breaklines {d}/hard.geojson "
+    "--soft-breaklines {d}/soft.geojson --clip {d}/clip.geojson --verify",
+    "{d}/s.csv -o {d}/b2.shp --breaklines {d}/flat.geojson --breakline-z surface --contours 1",
+    # tiles: bins, certificates, mosaics
+    "{d}/p.csv -o {d}/tile_{{tile}}.tif --res 20 --tap --tile-size 700 --mosaic {d}/m.vrt",
+    "{d}/p.las -o {d}/lt_{{tile}}.gpkg --tile-size 1000",
+)
+
+
+def kernels() -> dict:
+    """Every :class:`~tinbuild._jit.Kernel` of the package, by ``module.name`` (every module
+    imported; nothing compiled)."""
+    import tinbuild
+    from tinbuild._jit import Kernel
+
+    found = {}
+    for info in pkgutil.walk_packages(tinbuild.__path__, "tinbuild."):
+        if info.name.rsplit(".", 1)[-1] in ("__main__", "_warm"):
+            continue
+        module = importlib.import_module(info.name)
+        for name, value in vars(module).items():
+            if isinstance(value, Kernel) and value.__module__ == info.name:
+                found[f"{info.name}.{name}"] = value
+    return found
+
+
+def _calls(kernel, every: dict) -> set:
+    """The kernels ``kernel`` names in its code (its globals that are kernels)."""
+    code = kernel.py_func.__code__
+    names = set(code.co_names)
+    stack = [c for c in code.co_consts if hasattr(c, "co_names")]
+    while stack:
+        c = stack.pop()
+        names.update(c.co_names)
+        stack.extend(x for x in c.co_consts if hasattr(x, "co_names"))
+    g = kernel.py_func.__globals__
+    by_id = {id(k): name for name, k in every.items()}
+    return {by_id[id(g[n])] for n in names if n in g and id(g[n]) in by_id}
+
+
+def unshipped(compiled: set, every: dict) -> list:
+    """The kernels not covered: neither compiled (``compiled``: names) nor inlined into a
+    compiled kernel (directly or through other inlined kernels)."""
+    inline = {n for n, k in every.items() if k.targetoptions.get("inline") == "always"}
+    covered = set(compiled)
+    frontier = list(compiled)
+    while frontier:
+        name = frontier.pop()
+        for callee in _calls(every[name], every):
+            if callee in inline and callee not in covered:
+                covered.add(callee)
+                frontier.append(callee)
+    return sorted(set(every) - covered)
+
+
+def api_runs(d: str) -> None:
+    """What only the Python API reaches: the two half sweeps (``join_runs=False`` from 20,000
+    points), the flips after the sweep, one thread, the GeoPackage blobs helper."""
+    import numpy as np
+
+    import tinbuild
+    from tinbuild.io import gpkg
+
+    xyz = np.loadtxt(os.path.join(d, "p.csv"), delimiter=",", skiprows=1)
+    tinbuild.triangulate(xyz, join_runs=False, threads=2)
+    tinbuild.triangulate(xyz, join_runs=False, threads=1)
+    tin = tinbuild.triangulate(xyz[:5000], legalize="after")
+    gpkg.geometry_blobs(tin.points, tin.triangles, polygon=True, has_z=True, srs_id=0)
+
+
+def _compiled(kernel) -> bool:
+    if getattr(kernel, "_cfunc", None) is not None:  # an external kernel, bound
+        return True
+    return kernel._dispatcher is not None and bool(kernel.signatures)
+
+
+def _signatures(kernel) -> list:
+    sigs = [str(s) for s in kernel.signatures] if kernel._dispatcher is not None else []
+    if getattr(kernel, "_cfunc", None) is not None:
+        sigs.append(f"external {kernel.signature}")
+    return sigs
+
+
+def _say(message: str) -> None:
+    print(f"tinbuild: {message}", flush=True)
+
+
+def warm(into: str) -> list:
+    """Compile every kernel into ``into`` (this process: ``TINBUILD_KERNELS`` must be
+    ``numba`` before tinbuild is imported, as :func:`main` sets it). Returns the kernels not
+    compiled."""
+    from tinbuild import _shipped
+    from tinbuild.cli.main import main as command
+    from tinbuild.io.warm_inputs import write_inputs
+
+    _shipped.ship_into(into)
+    every = kernels()
+    t0, c0 = time.perf_counter(), time.process_time()
+    with tempfile.TemporaryDirectory(prefix="tinbuild-warm-") as d:
+        write_inputs(d)
+        for i, line in enumerate(JOBS, 1):
+            args = line.format(d=d).split() + ["--overwrite", "-q"]
+            _say(f"compiling kernels, run {i}/{len(JOBS)}: tinbuild {line.format(d='.')}")
+            try:
+                command(args)
+            except SystemExit as e:
+                if e.code:
+                    raise RuntimeError(f"warm-up run failed: tinbuild {' '.join(args)}") from e
+        _say("compiling kernels: the Python API's own paths")
+        api_runs(d)
+    compiled = {n for n, k in every.items() if _compiled(k)}
+    missing = unshipped(compiled, every)
+    _say(
+        f"compiled {len(compiled)} kernels ({sum(len(_signatures(every[n])) for n in compiled)} "
+        f"signatures) in {time.perf_counter() - t0:.0f} s ({time.process_time() - c0:.0f} s "
+        f"of CPU) into {into}"
+    )
+    manifest = {
+        "kernels": {n: _signatures(every[n]) for n in sorted(compiled)},
+        "inlined": sorted(set(every) - compiled - set(missing)),
+        "unshipped": missing,
+        "cpu": _shipped.cpu(),
+        "numba": _shipped.versions(),
+    }
+    with open(os.path.join(into, "MANIFEST.json"), "w") as f:
+        json.dump(manifest, f, indent=1, sort_keys=True)
+    return missing
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--into", required=True, help="the cache folder to fill")
+    opts = ap.parse_args(argv)
+    os.makedirs(opts.into, exist_ok=True)
+    missing = warm(os.path.abspath(opts.into))
+    if missing:
+        _say("kernels no warm-up run compiles (add a run to tinbuild._warm.JOBS): "
+             + ", ".join(missing))  # fmt: skip
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ["TINBUILD_KERNELS"] = "numba"
+    if "tinbuild._jit" in sys.modules:  # pragma: no cover - imported before the variable
+        raise SystemExit("tinbuild._warm must run as a script: python -m tinbuild._warm")
+    sys.exit(main())
