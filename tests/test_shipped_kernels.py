@@ -50,7 +50,7 @@ def test_every_kernel_of_the_package_is_shipped():
     manifest = _manifest()
     assert manifest["unshipped"] == [], (
         "kernels no warm-up run compiles (they would compile on a user's first run; add a run "
-        f"that reaches them to tinbuild._warm.JOBS): {manifest['unshipped']}"
+        f"that reaches them to tinbuild._warm.PARTS): {manifest['unshipped']}"
     )
     every = set(_warm.kernels())
     known = set(manifest["kernels"]) | set(manifest["inlined"])

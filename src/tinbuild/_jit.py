@@ -137,9 +137,9 @@ class Kernel:
 
     @property
     def _numba_type_(self):
-        from numba.core import types as numba_types
+        from tinbuild._shipped import KernelType
 
-        return numba_types.Dispatcher(self.dispatcher())
+        return KernelType(self.dispatcher())
 
     def __getattr__(self, name):
         # numba's attributes (signatures, stats, _cache, ...), from the dispatcher
@@ -163,7 +163,7 @@ class ExternalKernel(Kernel):
         super().__init__(py_func, {"cache": True, "nogil": True})
         self.signature = signature
         #: the symbol its C-callable compiled function is registered under with LLVM
-        self.symbol = f"tinbuild.{py_func.__module__}.{py_func.__qualname__}"
+        self.symbol = f"{py_func.__module__}.{py_func.__qualname__}"
         self._cfunc = None
         with _lock:
             _unbound.append(self)

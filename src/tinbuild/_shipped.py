@@ -21,10 +21,13 @@ its user-wide one does not read the package folder at all, hence this class.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 
 import numba
+import numba.core.datamodel.models
+import numba.core.types
 import numpy as np
 from numba.core import caching
 
@@ -147,4 +150,41 @@ class KernelCache(caching.FunctionCache):
         except OSError:
             return
         key = self._index_key(sig, data.codegen)
-        self._cache_file.save(key, self._impl.reduce(data))
+        payload = self._impl.reduce(data)
+        if _into:  # the warm-up's processes write one folder at once: one writer an index
+            with _locked(self._cache_file._index_path + ".lock"):
+                self._cache_file.save(key, payload)
+        else:
+            self._cache_file.save(key, payload)
+
+
+@contextlib.contextmanager
+def _locked(path: str):
+    """An exclusive lock on ``path`` (created) while the block runs: numba's save reads the
+    index, picks a data file's number and writes the index back, so two processes adding
+    entries to one index at once would lose one, or share a number."""
+    import fcntl
+
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+class KernelType(numba.core.types.Dispatcher):
+    """The numba type of a kernel called from another compiled kernel: numba's dispatcher type,
+    except that constant arguments are typed as their plain types (``int64``, not
+    ``Literal[int](4)``). numba would otherwise compile the callee once per distinct constant
+    (the shapefile writer's ``_put_int32`` six times, one per header offset); LLVM still sees
+    the constants once the callee is inlined, so the code is the same."""
+
+    def get_call_type(self, context, args, kws):
+        unliteral = numba.core.types.unliteral
+        args = tuple(unliteral(a) for a in args)
+        kws = {k: unliteral(v) for k, v in kws.items()}
+        return super().get_call_type(context, args, kws)
+
+
+numba.core.datamodel.models.register_default(KernelType)(numba.core.datamodel.models.OpaqueModel)

@@ -1,6 +1,6 @@
 """Compile every kernel of tinbuild into a numba cache folder: what the wheel ships.
 
-    python -m tinbuild._warm --into FOLDER     (the build runs it; see setup.py)
+    python -m tinbuild._warm --into FOLDER [--jobs 2]    (the build runs it; see setup.py)
 
 The kernels are typed by use (numba compiles a kernel for the argument types it is called
 with), so the warm-up runs the command itself, with every kernel forced compiled
@@ -15,7 +15,7 @@ Every kernel must come out compiled: :func:`unshipped` names each :class:`~tinbu
 of the package that the runs did not compile (an inlined kernel counts when a compiled kernel
 calls it). The build fails on any, and ``tests/test_shipped_kernels.py`` fails naming them, so
 a new kernel is never compiled silently on a user's first run: a kernel reached by no job here
-needs a job that reaches it (:data:`JOBS`).
+needs a run that reaches it (:data:`PARTS`).
 """
 
 from __future__ import annotations
@@ -25,43 +25,53 @@ import importlib
 import json
 import os
 import pkgutil
+import subprocess
 import sys
 import tempfile
 import time
 
-#: The command lines the warm-up runs (``{d}``: its data folder). Each reaches kernels the
-#: others do not; together they compile every kernel of the package (checked).
-JOBS = (
-    # the engine at 30,000 points (strips, zipper, ties on two threads), text parser,
-    # GeoPackage writer
-    "{d}/p.csv -o {d}/t.gpkg",
-    # a DEM of more than one window (4.2 million cells)
-    "{d}/p.csv -o {d}/big.tif --res 0.9",
-    # the DEM and its derived rasters, float64, overviews, the ASCII grid
-    "{d}/p.csv -o {d}/d.tif --res 20 --also slope,aspect,hillshade --overviews",
-    "{d}/p.csv -o {d}/d64.tif --res 25 -t float64",
-    "{d}/p.csv -o {d}/d.asc --res 40",
-    # LAS and LAZ (the lidar reader), duplicates merged by value
-    "{d}/p.las -o {d}/l.tif --res 20",
-    "{d}/p.laz -o {d}/l.shp --duplicates mean --contours 0.5",
-    # the other vector writers, contours, verification, report, trimming
-    "{d}/p.csv -o {d}/t.shp --contours 0.25 --verify --report {d}/r.json --max-edge 80",
-    "{d}/p.csv -o {d}/t.geojson --concavity auto",
-    "{d}/p.csv -o {d}/t.fgb --max-edge auto",
-    # LandXML and the meshes
-    "{d}/p.csv -o {d}/t.xml -o {d}/t.ply -o {d}/t.obj -o {d}/t.2dm",
-    # below the strips: one sweep; duplicates and a tolerance; --value
-    "{d}/s.csv -o {d}/s.gpkg --tolerance 0.5 --duplicates max",
-    "{d}/s.csv -o {d}/s.tif --res 10 --value v --duplicates min",
-    "{d}/s.csv -o {d}/s2.gpkg --duplicates last --value v --contours 1",
-    # breaklines (hard and soft), clipping, breakline z from the surface
-    "{d}/s.csv -o {d}/b.gpkg -o {d}/b.tif --res 10 --breaklines {d}/hard.geojson "
-    "--soft-breaklines {d}/soft.geojson --clip {d}/clip.geojson --verify",
-    "{d}/s.csv -o {d}/b2.shp --breaklines {d}/flat.geojson --breakline-z surface --contours 1",
-    # tiles: bins, certificates, mosaics
-    "{d}/p.csv -o {d}/tile_{{tile}}.tif --res 20 --tap --tile-size 700 --mosaic {d}/m.vrt",
-    "{d}/p.las -o {d}/lt_{{tile}}.gpkg --tile-size 1000",
-)
+#: The command lines the warm-up runs (``{d}``: its data folder), in three parts: the engine
+#: first (every other run needs it, and loads it from the folder then), then the other two at
+#: once, in two processes (``--jobs``). Each run reaches kernels the others do not; together,
+#: with :func:`api_runs`, they compile every kernel of the package (checked).
+PARTS = {
+    "engine": (
+        # the engine at 30,000 points (strips, zipper, ties on two threads), the text
+        # parser, the GeoPackage writer
+        "{d}/p.csv -o {d}/t.gpkg",
+    ),
+    "rasters": (
+        # a DEM of more than one window (4.2 million cells)
+        "{d}/p.csv -o {d}/big.tif --res 0.9",
+        # the DEM and its derived rasters, float64, overviews, the ASCII grid
+        "{d}/p.csv -o {d}/d.tif --res 20 --also slope,aspect,hillshade --overviews",
+        "{d}/p.csv -o {d}/d64.tif --res 25 -t float64",
+        "{d}/p.csv -o {d}/d.asc --res 40",
+        # LAS (the lidar reader); below the strips (one sweep), --value, duplicates
+        "{d}/p.las -o {d}/l.tif --res 20",
+        "{d}/s.csv -o {d}/s.tif --res 10 --value v --duplicates min",
+        # tiles: bins, certificates, mosaics
+        "{d}/p.csv -o {d}/tile_{{tile}}.tif --res 20 --tap --tile-size 700 --mosaic {d}/m.vrt",
+    ),
+    "vectors": (
+        # LAZ, duplicates merged by value, the shapefile writer, contours
+        "{d}/p.laz -o {d}/l.shp --duplicates mean --contours 0.5",
+        # the other vector writers, verification, report, trimming
+        "{d}/p.csv -o {d}/t.shp --contours 0.25 --verify --report {d}/r.json --max-edge 80",
+        "{d}/p.csv -o {d}/t.geojson --concavity auto",
+        "{d}/p.csv -o {d}/t.fgb --max-edge auto",
+        # LandXML and the meshes
+        "{d}/p.csv -o {d}/t.xml -o {d}/t.ply -o {d}/t.obj -o {d}/t.2dm",
+        # below the strips; duplicates and a tolerance; --value
+        "{d}/s.csv -o {d}/s.gpkg --tolerance 0.5 --duplicates max",
+        "{d}/s.csv -o {d}/s2.gpkg --duplicates last --value v --contours 1",
+        # breaklines (hard and soft), clipping, breakline z from the surface
+        "{d}/s.csv -o {d}/b.gpkg -o {d}/b.tif --res 10 --breaklines {d}/hard.geojson "
+        "--soft-breaklines {d}/soft.geojson --clip {d}/clip.geojson --verify",
+        "{d}/s.csv -o {d}/b2.shp --breaklines {d}/flat.geojson --breakline-z surface --contours 1",
+        "{d}/p.las -o {d}/lt_{{tile}}.gpkg --tile-size 1000",
+    ),
+}
 
 
 def kernels() -> dict:
@@ -142,57 +152,112 @@ def _say(message: str) -> None:
     print(f"tinbuild: {message}", flush=True)
 
 
-def warm(into: str) -> list:
-    """Compile every kernel into ``into`` (this process: ``TINBUILD_KERNELS`` must be
-    ``numba`` before tinbuild is imported, as :func:`main` sets it). Returns the kernels not
-    compiled."""
+def warm_part(into: str, part: str, data: str) -> dict:
+    """Compile the kernels the runs of ``part`` reach into ``into`` (this process:
+    ``TINBUILD_KERNELS`` must be ``numba`` before tinbuild is imported, as running the module
+    sets it). Returns {kernel: signatures} of what this process compiled or loaded."""
     from tinbuild import _shipped
     from tinbuild.cli.main import main as command
-    from tinbuild.io.warm_inputs import write_inputs
 
     _shipped.ship_into(into)
     every = kernels()
-    t0, c0 = time.perf_counter(), time.process_time()
-    with tempfile.TemporaryDirectory(prefix="tinbuild-warm-") as d:
-        write_inputs(d)
-        for i, line in enumerate(JOBS, 1):
-            args = line.format(d=d).split() + ["--overwrite", "-q"]
-            _say(f"compiling kernels, run {i}/{len(JOBS)}: tinbuild {line.format(d='.')}")
-            try:
-                command(args)
-            except SystemExit as e:
-                if e.code:
-                    raise RuntimeError(f"warm-up run failed: tinbuild {' '.join(args)}") from e
-        _say("compiling kernels: the Python API's own paths")
-        api_runs(d)
-    compiled = {n for n, k in every.items() if _compiled(k)}
-    missing = unshipped(compiled, every)
+    lines = PARTS[part]
+    for i, line in enumerate(lines, 1):
+        args = line.format(d=data).split() + ["--overwrite", "-q"]
+        _say(f"compiling kernels ({part}, {i}/{len(lines)}): tinbuild {line.format(d='.')}")
+        try:
+            command(args)
+        except SystemExit as e:
+            if e.code:
+                raise RuntimeError(f"warm-up run failed: tinbuild {' '.join(args)}") from e
+    if part == "vectors":
+        _say(f"compiling kernels ({part}): the Python API's own paths")
+        api_runs(data)
+    return {n: _signatures(k) for n, k in every.items() if _compiled(k)}
+
+
+def _part(into: str, part: str, data: str) -> subprocess.Popen:
+    env = dict(os.environ, TINBUILD_KERNELS="numba")
+    args = [sys.executable, "-m", "tinbuild._warm", "--into", into, "--part", part, data]
+    return subprocess.Popen(args, env=env)
+
+
+def warm(into: str, jobs: int = 2) -> list:
+    """Compile every kernel into ``into``: the engine's part first, then the others, ``jobs``
+    at a time, each in its own process. Writes ``into/MANIFEST.json`` (what was compiled, what
+    was not) and returns the kernels not compiled."""
+    from tinbuild import _shipped
+
+    t0 = time.perf_counter()
+    c0 = _children_cpu()
+    with tempfile.TemporaryDirectory(prefix="tinbuild-warm-") as data:
+        from tinbuild.io.warm_inputs import write_inputs
+
+        write_inputs(data)
+        order = list(PARTS)
+        if _part(into, order[0], data).wait() != 0:
+            raise RuntimeError(f"warm-up part {order[0]} failed")
+        rest = order[1:]
+        while rest:
+            running = [(p, _part(into, p, data)) for p in rest[:jobs]]
+            rest = rest[jobs:]
+            failed = [p for p, proc in running if proc.wait() != 0]
+            if failed:
+                raise RuntimeError(f"warm-up part {', '.join(failed)} failed")
+    for folder, _, files in os.walk(into):  # the locks of the parts' saves (_shipped)
+        for name in files:
+            if name.endswith(".lock"):
+                os.remove(os.path.join(folder, name))
+    compiled: dict = {}
+    for part in PARTS:
+        with open(os.path.join(into, f"part-{part}.json")) as f:
+            for name, sigs in json.load(f).items():
+                have = compiled.setdefault(name, [])
+                have.extend(s for s in sigs if s not in have)
+        os.remove(os.path.join(into, f"part-{part}.json"))
+    every = kernels()
+    missing = unshipped(set(compiled), every)
     _say(
-        f"compiled {len(compiled)} kernels ({sum(len(_signatures(every[n])) for n in compiled)} "
-        f"signatures) in {time.perf_counter() - t0:.0f} s ({time.process_time() - c0:.0f} s "
-        f"of CPU) into {into}"
+        f"compiled {len(compiled)} kernels ({sum(map(len, compiled.values()))} signatures) in "
+        f"{time.perf_counter() - t0:.0f} s ({_children_cpu() - c0:.0f} s of CPU) into {into}"
     )
     manifest = {
-        "kernels": {n: _signatures(every[n]) for n in sorted(compiled)},
-        "inlined": sorted(set(every) - compiled - set(missing)),
+        "kernels": dict(sorted(compiled.items())),
+        "inlined": sorted(set(every) - set(compiled) - set(missing)),
         "unshipped": missing,
         "cpu": _shipped.cpu(),
-        "numba": _shipped.versions(),
+        "versions": _shipped.versions(),
     }
     with open(os.path.join(into, "MANIFEST.json"), "w") as f:
         json.dump(manifest, f, indent=1, sort_keys=True)
     return missing
 
 
+def _children_cpu() -> float:
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--into", required=True, help="the cache folder to fill")
+    ap.add_argument("--jobs", type=int, default=2, help="parts compiled at once")
+    ap.add_argument("--part", choices=list(PARTS), help=argparse.SUPPRESS)  # a worker's
+    ap.add_argument("data", nargs="?", help=argparse.SUPPRESS)
     opts = ap.parse_args(argv)
-    os.makedirs(opts.into, exist_ok=True)
-    missing = warm(os.path.abspath(opts.into))
+    into = os.path.abspath(opts.into)
+    os.makedirs(into, exist_ok=True)
+    if opts.part:
+        got = warm_part(into, opts.part, opts.data)
+        with open(os.path.join(into, f"part-{opts.part}.json"), "w") as f:
+            json.dump(got, f)
+        return 0
+    missing = warm(into, max(1, opts.jobs))
     if missing:
-        _say("kernels no warm-up run compiles (add a run to tinbuild._warm.JOBS): "
-             + ", ".join(missing))  # fmt: skip
+        _say("kernels no warm-up run compiles (add a run that reaches them to "
+             "tinbuild._warm.PARTS): " + ", ".join(missing))  # fmt: skip
         return 1
     return 0
 

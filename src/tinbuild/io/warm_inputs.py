@@ -13,7 +13,8 @@ def write_las(path: str, x, y, z) -> None:
     import laspy
 
     header = laspy.LasHeader(point_format=3, version="1.2")
-    header.scales, header.offsets = [0.001] * 3, [0.0, 0.0, 0.0]
+    header.scales = [0.001] * 3
+    header.offsets = [float(np.floor(np.min(v))) if len(v) else 0.0 for v in (x, y, z)]
     las = laspy.LasData(header)
     las.x, las.y, las.z = x, y, z
     las.classification = np.full(len(x), 2, np.uint8)
