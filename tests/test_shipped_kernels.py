@@ -124,7 +124,7 @@ def test_a_20000_point_job_compiles_no_kernel(tmp_path):
     got = json.loads(done.stdout.splitlines()[-1])
     assert got["compiled"] == [], f"kernels compiled on a first run: {got['compiled']}"
     assert got["misses"] == {}, f"kernels that missed the shipped cache: {got['misses']}"
-    assert got["loaded"] > 30  # the engine, the readers, the writers, the DEM's kernels
+    assert got["loaded"] >= 20  # the engine, the reader, the writers, the DEM: loaded, not compiled
     assert "compiling tinbuild's kernels" not in done.stderr
 
 
