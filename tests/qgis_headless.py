@@ -181,6 +181,25 @@ def scenario_dem_trims():
     return answer
 
 
+def scenario_simplified():
+    """Z_TOLERANCE reaches the command (TIN and DEM algorithms): fewer points, within it."""
+    base = folder("simplified")
+    answer = {}
+    for key, params in (("plain", {}), ("simplified", {"Z_TOLERANCE": 0.5})):
+        out = os.path.join(base, f"{key}.gpkg")
+        got = run("tinbuild:tin", {"INPUT": MEUSE, "Z_FIELD": "elev", "OUTPUT": out, **params})
+        if "NODES" in got.get("results", {}):
+            got["nodes"] = vector(got["results"]["NODES"])["count"]
+        got["command"] = [i for i in got.get("infos", []) if "--overwrite" in i]
+        answer[key] = got
+    out = os.path.join(base, "dem.tif")
+    got = run("tinbuild:dem", {"INPUT": MEUSE, "Z_FIELD": "elev", "RESOLUTION": 40,
+                               "Z_TOLERANCE": 0.5, "OUTPUT": out})  # fmt: skip
+    got["command"] = [i for i in got.get("infos", []) if "--overwrite" in i]
+    answer["dem"] = got
+    return answer
+
+
 def scenario_tiles():
     base = folder("tiles_out")
     mosaic = os.path.join(base, "mosaic.vrt")

@@ -352,6 +352,18 @@ def test_dem_max_edge_drops_long_triangles_and_concavity_peels_in_the_dem_algori
 
 
 @needs_qgis
+def test_z_tolerance_parameter_simplifies_the_tin_and_the_dem(qgis):
+    got = answer(qgis, "simplified")
+    plain, simplified, dem = got["plain"], got["simplified"], got["dem"]
+    for one in (plain, simplified, dem):
+        assert "results" in one, one
+    assert "--z-tolerance 0.5" in simplified["command"][0]
+    assert "--z-tolerance 0.5" in dem["command"][0]
+    assert "--z-tolerance" not in plain["command"][0]
+    assert 3 <= simplified["nodes"] < plain["nodes"] == 155
+
+
+@needs_qgis
 def test_tiles_algorithm_writes_tile_dems_and_a_mosaic_equal_to_one_run(qgis, tmp_path):
     got = answer(qgis, "tiles")
     assert "results" in got, got
@@ -389,6 +401,7 @@ def test_provider_registers_the_fixed_algorithm_ids(qgis):
         "BREAKLINES",
         "SOFT_BREAKLINES",
         "MAX_EDGE",
+        "Z_TOLERANCE",
         "CONTOUR_INTERVAL",
         "OUTPUT",
     ):

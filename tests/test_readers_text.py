@@ -216,7 +216,7 @@ def test_comma_decimal_not_guessed_when_dots_present(tmp_path):
 
 
 def test_input_formats_constant():
-    assert INPUT_FORMATS == ("csv", "vector", "las")
+    assert INPUT_FORMATS == ("csv", "vector", "las", "raster")
 
 
 def test_xyz_extension_and_input_format_override(tmp_path):

@@ -23,6 +23,7 @@ from qgis.core import (
     QgsProcessingParameterFeatureSource,
     QgsProcessingParameterField,
     QgsProcessingParameterMultipleLayers,
+    QgsProcessingParameterNumber,
     QgsProcessingParameterString,
     QgsProcessingUtils,
     QgsProperty,
@@ -147,6 +148,7 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
         "SOFT_BREAKLINES": "--soft-breaklines",
         "MAX_EDGE": "--max-edge",
         "CONCAVITY": "--concavity",
+        "Z_TOLERANCE": "--z-tolerance",
     }
 
     def __init__(self, options: dict | None = None):
@@ -180,7 +182,8 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
     # --- parameters -----------------------------------------------------------------------
 
     def add_point_parameters(self):
-        """INPUT, Z_FIELD, BREAKLINES, SOFT_BREAKLINES, MAX_EDGE, CONCAVITY (and CRS, advanced)."""
+        """INPUT, Z_FIELD, BREAKLINES, SOFT_BREAKLINES, MAX_EDGE, CONCAVITY, Z_TOLERANCE (and CRS,
+        advanced)."""
         self.add(
             QgsProcessingParameterFeatureSource(
                 "INPUT",
@@ -241,6 +244,25 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
                 "stay, however long their edges (LAStools -concavity). 'auto' as for the "
                 "maximum edge length. Both may be given: the peel first.",
             )
+        self.add_simplify_parameter()
+
+    def add_simplify_parameter(self):
+        """Z_TOLERANCE, where the command has --z-tolerance."""
+        if "--z-tolerance" not in self.options:
+            return
+        self.add(
+            QgsProcessingParameterNumber(
+                "Z_TOLERANCE",
+                "Simplify: vertical tolerance (z units)",
+                QgsProcessingParameterNumber.Double,
+                optional=True,
+                minValue=0.0,
+            ),
+            "Keeps only the points the TIN needs so that every input point lies within this "
+            "vertical distance of it (greedy insertion, the worst-fitting point first, checked "
+            "against every point; breaklines kept whole), as ArcGIS Decimate TIN Nodes' "
+            "z_tolerance. Empty: every point.",
+        )
 
     def add_crs_parameter(self):
         self.add(
@@ -279,6 +301,9 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
             value = self.parameterAsString(parameters, name, context).strip()
             if value:
                 args += [self.OPTIONS[name], value]
+        if parameters.get("Z_TOLERANCE") is not None and "--z-tolerance" in self.options:
+            tolerance = self.parameterAsDouble(parameters, "Z_TOLERANCE", context)
+            args += ["--z-tolerance", repr(float(tolerance))]
         return args
 
     def input_file(self, parameters, context, feedback, temp: list[str]) -> str:

@@ -3,7 +3,8 @@
 Public API: :class:`Job` and :func:`run` (the whole pipeline, as the command runs it; ``run``
 returns a :class:`Result`), :func:`triangulate` and :class:`Tin` (the engine, breaklines included),
 :func:`read_points`, :func:`write_tin`, :class:`GridSpec`, :func:`rasterize` and
-:func:`write_dem`, :func:`contour_lines`, :func:`write_landxml`, :func:`write_mesh`, and the
+:func:`write_dem`, :func:`contour_lines`, :func:`write_landxml`, :func:`write_mesh`,
+:func:`simplify` (a TIN of few points within a vertical tolerance), and the
 typed errors of :mod:`tinbuild.errors`.
 The heavy modules (numba kernels, GDAL bindings) are imported lazily, on first use, so that
 ``import tinbuild`` and ``tinbuild --help`` stay instant.
@@ -37,6 +38,7 @@ _LAZY = {
     "contour_lines": "tinbuild.contours",
     "write_landxml": "tinbuild.io.landxml",
     "write_mesh": "tinbuild.io.mesh",
+    "simplify": "tinbuild.simplification",
 }
 
 __all__ = [
@@ -58,6 +60,7 @@ __all__ = [
     "rasterize",
     "read_points",
     "run",
+    "simplify",
     "triangulate",
     "write_dem",
     "write_landxml",

@@ -73,7 +73,7 @@ DRIVER_ALIASES = {
 SHAPEFILE_SIDECARS = (".shx", ".dbf", ".prj", ".cpg")
 
 #: Input formats (``--input-format``) and the extensions that select them.
-INPUT_FORMATS = ("csv", "vector", "las")
+INPUT_FORMATS = ("csv", "vector", "las", "raster")
 INPUT_EXTENSIONS = {
     ".csv": "csv",
     ".txt": "csv",
@@ -86,6 +86,15 @@ INPUT_EXTENSIONS = {
     ".fgb": "vector",
     ".las": "las",
     ".laz": "las",
+    ".tif": "raster",
+    ".tiff": "raster",
+    ".asc": "raster",
+    ".vrt": "raster",
+    ".img": "raster",
+    ".hgt": "raster",
+    ".dem": "raster",
+    ".bil": "raster",
+    ".flt": "raster",
 }
 
 #: z of points with the same x, y (``--duplicates``).
@@ -248,6 +257,8 @@ def points_upper_bound(paths, input_format: str | None = None) -> int:
             return 1 << 62
         if fmt == "las":
             total += _las_count(path, size)
+        elif fmt == "raster":
+            total += _raster_cells(path)
         elif fmt == "csv" and size <= _COUNT_LINES_UP_TO:
             with open(path, "rb") as f:
                 total += f.read().count(b"\n") + 1
@@ -272,3 +283,59 @@ def _las_count(path: str, size: int) -> int:
     if head[25] >= 4 and len(head) >= 255:
         count = max(count, struct.unpack_from("<Q", head, 247)[0])
     return count
+
+
+def _raster_cells(path: str) -> int:
+    """width x height from a GeoTIFF's first directory, an ESRI ASCII grid's header or a VRT's
+    root element (standard library only); a large number for any other raster."""
+    import struct
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+            if head[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"):
+                return _tiff_cells(f, head)
+    except (OSError, struct.error, ValueError):
+        return 1 << 62
+    text = head.decode("latin-1").lower()
+    if text.lstrip().startswith("<vrtdataset"):
+        import re
+
+        w = re.search(r'rasterxsize\s*=\s*"(\d+)"', text)
+        h = re.search(r'rasterysize\s*=\s*"(\d+)"', text)
+        if w and h:
+            return int(w.group(1)) * int(h.group(1))
+    words = text.split()
+    if "ncols" in words and "nrows" in words:
+        try:
+            ncols = int(words[words.index("ncols") + 1])
+            nrows = int(words[words.index("nrows") + 1])
+            return ncols * nrows
+        except (ValueError, IndexError):
+            pass
+    return 1 << 62
+
+
+def _tiff_cells(f, head: bytes) -> int:
+    """ImageWidth x ImageLength of a (Big)TIFF's first image file directory."""
+    import struct
+
+    end = "<" if head[:2] == b"II" else ">"
+    big = head[2:4] in (b"+\x00", b"\x00+")
+    f.seek(8 if big else 4)
+    (ifd,) = struct.unpack(end + ("Q" if big else "I"), f.read(8 if big else 4))
+    f.seek(ifd)
+    (count,) = struct.unpack(end + ("Q" if big else "H"), f.read(8 if big else 2))
+    size = 20 if big else 12
+    entries = f.read(size * min(count, 1000))
+    dims = {}
+    for i in range(len(entries) // size):
+        entry = entries[i * size : (i + 1) * size]
+        tag, kind = struct.unpack(end + "HH", entry[:4])
+        if tag in (256, 257):
+            at = 12 if big else 8
+            code = "H" if kind == 3 else ("Q" if kind == 16 else "I")
+            (dims[tag],) = struct.unpack_from(end + code, entry, at)
+    if 256 in dims and 257 in dims:
+        return int(dims[256]) * int(dims[257])
+    return 1 << 62

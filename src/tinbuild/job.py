@@ -195,6 +195,26 @@ def _check_value(job, plan) -> None:
         )
 
 
+def _whole(name: str, value, least: int) -> int | None:
+    """A whole number >= ``least`` (``band``, ``max_points``), or None."""
+    if value is None:
+        return None
+    if isinstance(value, bool):
+        raise ParameterError(name, f"{opt(name)} is a whole number, not {value!r}")
+    number = _number(name, value)
+    if number != int(number) or number < least:
+        raise ParameterError(name, f"{opt(name)} must be a whole number >= {least}, not {value!r}")
+    return int(number)
+
+
+def _simplify_fields(job, put) -> None:
+    """``band``, ``z_tolerance``, ``max_points`` normalised."""
+    put("band", _whole("band", job.band, 1))
+    put("max_points", _whole("max_points", job.max_points, 3))
+    if job.z_tolerance is not None:
+        put("z_tolerance", _number("z_tolerance", job.z_tolerance, positive=True))
+
+
 def _points(value):
     if value is None:
         return None
@@ -272,6 +292,10 @@ class Job:
     # loaded yet (tinbuild._jit.python_for), else compiled; "numba": always compiled (to warm
     # the numba cache with a small job); "python": always plain Python
     kernels: str = "auto"
+    # rasters in, simplified TINs out (tinbuild.simplification)
+    band: int | None = None  # the band of raster inputs (1-based; None: 1)
+    z_tolerance: float | None = None  # keep few points: each input point within this of the TIN
+    max_points: int | None = None  # keep the N most important points (greedy insertion order)
 
     def __post_init__(self):
         def put(name, value):
@@ -329,6 +353,7 @@ class Job:
         put("max_grid_cells", int(cells))
         if self.altitude is not None:
             put("altitude", _number("altitude", self.altitude, minimum=0.0, maximum=90.0))
+        _simplify_fields(self, put)
 
     def replace(self, **changes) -> Job:
         """A copy with some fields changed (a tile's outputs and bounds, say)."""
@@ -361,6 +386,13 @@ class Job:
         plan.outputs = plan_outputs(self, plan.warn)
         if self.value is not None:
             _check_value(self, plan)
+        if self.value is not None and (self.z_tolerance is not None or self.max_points is not None):
+            name = "z_tolerance" if self.z_tolerance is not None else "max_points"
+            raise ParameterError(
+                name,
+                f"{opt(name)} cannot be combined with {opt('value')} yet: the points are "
+                "chosen by their z",
+            )
         if self.skip_existing:
             if self.overwrite:
                 raise ParameterError(

@@ -63,6 +63,7 @@ class Result:
     seconds: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     skipped: bool = False  # skip_existing: every output was there, nothing was done
+    simplified: Any = None  # z_tolerance / max_points: tinbuild.simplification.Simplified
 
     @property
     def report(self) -> dict:
@@ -273,6 +274,7 @@ def read(state: RunState) -> None:
                 returns=job.returns,
                 window=job.window,
                 value=job.value,
+                band=job.band,
             )
     cloud = result.cloud
     for message in cloud.warnings:
@@ -509,6 +511,8 @@ def triangulate(state: RunState) -> None:
     t0 = time.perf_counter()  # (the report takes sort, sweep, flips from tin.stats)
     if state.line_sets or state.clip_area is not None:
         tin, point_dups = _constrained(state)
+    elif _simplifying(job):
+        tin, point_dups = _simplified(state, xyz)
     else:
         lend = not job.keep_data  # (an array job's cloud is a copy of the array, also ours)
         if lend:  # the points' memory becomes tin.points: no second copy of the cloud
@@ -543,6 +547,35 @@ def triangulate(state: RunState) -> None:
         with state.timed("verify") as v:
             tin.verify()
         state.say(logging.INFO, "verified: the TIN is valid and Delaunay (%.2f s)", v.elapsed)
+
+
+def _simplifying(job: Job) -> bool:
+    return job.z_tolerance is not None or job.max_points is not None
+
+
+def _simplified(state: RunState, points, forced=None, segments=None, kinds=None,
+                duplicates=None):  # fmt: skip
+    """``z_tolerance`` / ``max_points``: the simplified TIN (:func:`tinbuild.simplification.simplify`)
+    of ``points``; ``(tin, duplicates merged)``."""
+    from tinbuild.simplification import simplify
+
+    job = state.job
+    with state.timed("simplify") as t:
+        s = simplify(points, z_tolerance=job.z_tolerance, max_points=job.max_points,
+                     duplicates=duplicates or job.duplicates, tolerance=job.tolerance,
+                     forced=forced, segments=segments, segment_kinds=kinds,
+                     threads=job.threads)  # fmt: skip
+    state.result.simplified = s
+    if s.stopped == "max_points" and job.z_tolerance is not None:
+        state.say(logging.WARNING, "%s %d reached before %s %g: the largest error is %.6g",
+                  opt("max_points"), job.max_points, opt("z_tolerance"), job.z_tolerance,
+                  s.max_error)  # fmt: skip
+    state.say(logging.INFO, "simplified: %d of %d points kept (%.3g%%), max error %.6g, RMS "
+              "%.6g, in %.2f s", s.kept, s.points_in, 100.0 * s.kept / max(s.points_in, 1),
+              s.max_error, s.rms_error, t.elapsed)  # fmt: skip
+    if state.xyz is not None and not job.keep_data:
+        state.xyz = state.result.cloud.xyz = None
+    return s.tin, s.duplicates_merged
 
 
 def _value_surface(state: RunState, tin):
@@ -613,14 +646,20 @@ def _constrained(state: RunState):
     for message in asm.warnings:
         state.say(logging.WARNING, message)
     state.check()
-    tin = build(
-        asm.points,
-        duplicates=duplicates,
-        tolerance=job.tolerance,
-        segments=asm.segments,
-        segment_kinds=asm.kinds,
-        threads=job.threads,
-    )
+    if _simplifying(job):
+        # every line vertex stays: the breaklines and clip rings are kept whole
+        tin, _ = _simplified(state, asm.points, forced=np.arange(len(xyz), len(asm.points)),
+                             segments=asm.segments, kinds=asm.kinds,
+                             duplicates=duplicates)  # fmt: skip
+    else:
+        tin = build(
+            asm.points,
+            duplicates=duplicates,
+            tolerance=job.tolerance,
+            segments=asm.segments,
+            segment_kinds=asm.kinds,
+            threads=job.threads,
+        )
     st = tin.stats
     state.say(
         logging.INFO,
@@ -638,7 +677,10 @@ def _constrained(state: RunState):
         st.seconds_constrain,
     )
     n = len(xyz)
-    point_dups = n - len(np.unique(tin.point_of_input[:n]))
+    mapped = tin.point_of_input[:n]
+    point_dups = n - len(np.unique(mapped[mapped >= 0])) - int(np.count_nonzero(mapped < 0))
+    if _simplifying(job):
+        point_dups = state.result.simplified.duplicates_merged
     # the nodes' input_id names input points only: breakline vertices (rows after the points)
     # are -1 like the crossing points
     tin.input_index = np.where(tin.input_index >= n, -1, tin.input_index).astype(np.int32)

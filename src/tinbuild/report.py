@@ -107,6 +107,9 @@ def build_report(result) -> dict:
     }
     if "verify" in seconds:
         phases["verify"] = seconds["verify"]
+    simplified = getattr(result, "simplified", None)
+    if simplified is not None:
+        phases["simplify"] = seconds.get("simplify")
     removed = {
         name: 0 if trim_report is None else int(getattr(trim_report, "removed_" + name))
         for name in ("concavity", "max_edge", "clip")
@@ -135,13 +138,18 @@ def build_report(result) -> dict:
             "skip_bad_rows": job.skip_bad_rows,
             "verify": job.verify,
             "value": job.value,
+            "band": job.band,
+            "z_tolerance": job.z_tolerance,
+            "max_points": job.max_points,
         },
         "counts": {
             "input_rows": n_read + int(cloud.n_bad_rows) + int(cloud.n_filtered),
             "bad_rows_skipped": int(cloud.n_bad_rows),
             "class_filtered": int(cloud.n_filtered),
             "points_read": n_read,
-            "duplicates_merged": int(tin.n_duplicates),
+            "duplicates_merged": int(
+                tin.n_duplicates if simplified is None else simplified.duplicates_merged
+            ),
             "points": int(stats["points"]),
             "hull_vertices": int(stats["hull_vertices"]),
             "edges": int(stats["edges"]),
@@ -152,6 +160,7 @@ def build_report(result) -> dict:
             "triangles_written": kept,
         },
         "value": _value_entry(result),
+        "simplify": None if simplified is None else simplified.as_dict(),
         "max_edge": lengths["max_edge"],
         "concavity": lengths["concavity"],
         "breaklines": {

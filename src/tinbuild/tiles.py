@@ -69,6 +69,9 @@ _REFUSED = {
     "window": "the tiles set their own window",
     "points": "tiles read input files",
     "value": "a tile's points reach its run as x, y, z only",
+    "z_tolerance": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
+    "max_points": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
+    "band": "the batch's readers take band 1 of raster inputs only, for now",
 }
 
 

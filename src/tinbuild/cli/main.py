@@ -249,6 +249,12 @@ class _InterruptGuard:
     help="The layer of vector inputs with several (a GeoPackage with points and lines).",
 )
 @click.option(
+    "--band",
+    type=click.IntRange(min=1),
+    metavar="N",
+    help="The band of raster inputs (1-based; default 1): every data cell's centre is a point.",
+)
+@click.option(
     "--classes",
     type=opt.ClassesParam(),
     help="Keep only these LAS classification codes, e.g. 2 (ground) or 2,9; all keeps every point. "
@@ -352,6 +358,20 @@ class _InterruptGuard:
 )
 @click.option(
     "--verify", is_flag=True, help="Check the TIN is exactly Delaunay (O(n)); fail if not."
+)
+@click.option(
+    "--z-tolerance",
+    type=opt.PositiveFloat(),
+    metavar="T",
+    help="Simplify: keep few points, so that every input point lies within T (z units) of the "
+    "TIN, worst-fitting point first (greedy insertion; breaklines and clip rings kept whole).",
+)
+@click.option(
+    "--max-points",
+    type=click.IntRange(min=3),
+    metavar="N",
+    help="Simplify: keep the N most important points (the worst-fitting first); with "
+    "--z-tolerance, whichever is reached first.",
 )
 @click.option(
     "-r",
@@ -516,8 +536,10 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
       tinbuild INPUT... -o OUTPUT [options]
 
     INPUT is delimited text (.csv .txt .xyz .pts, or - for standard input), vector points (.shp
-    .gpkg .geojson .fgb) or lidar (.las .laz); the format comes from the extension (--input-format
-    to override). Several inputs are merged into one TIN. Text columns are found from the header
+    .gpkg .geojson .fgb), lidar (.las .laz) or a raster (.tif .tiff .asc .vrt .img .hgt .dem .bil
+    .flt, or any GDAL raster with --input-format raster: every data cell's centre is a point, of
+    --band N); the format comes from the extension (--input-format to override). Several inputs
+    are merged into one TIN. Text columns are found from the header
     (x/y/z, easting/northing/elevation, lon/lat/alt, E/N/H in any case) or named with --x --y --z.
 
     The output format comes from the extension of -o (-f to override): .shp .gpkg .geojson .fgb
@@ -556,6 +578,10 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     stays empty (unless --report -). An existing output is never replaced without --overwrite;
     outputs are written to temporary files and renamed into place together at the end, so a failed
     or interrupted run leaves nothing behind.
+
+    --z-tolerance T keeps only the points a TIN needs to stay within T of every input point
+    (greedy insertion, the worst-fitting point first; checked against every point); --max-points
+    N keeps the N most important. The report gives the points kept and the max and RMS error.
 
     Exit status: 0 success; 1 data or runtime error (one line "Error: ..."); 2 usage error (unknown
     option, bad option value); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).

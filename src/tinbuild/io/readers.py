@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tinbuild import crs as crsmod
-from tinbuild.errors import CRSError, InputError
+from tinbuild.errors import CRSError, InputError, opt
 from tinbuild.formats import INPUT_EXTENSIONS as _EXTENSIONS
 from tinbuild.formats import INPUT_FORMATS
 from tinbuild.io.points import FilePoints
@@ -97,8 +97,15 @@ def read_vector(*args, **kwargs) -> FilePoints:
     return read(*args, **kwargs)
 
 
+def read_raster(*args, **kwargs) -> FilePoints:
+    """:func:`tinbuild.io.raster_in.read_raster`, imported on first use (rasterio)."""
+    from tinbuild.io.raster_in import read_raster as read
+
+    return read(*args, **kwargs)
+
+
 def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, layer=None,
-              returns="all", window=None, value=None) -> FilePoints:  # fmt: skip
+              returns="all", window=None, value=None, band=None) -> FilePoints:  # fmt: skip
     if path == "-":
         stream = stdin if stdin is not None else sys.stdin.buffer
         if fmt == "csv":
@@ -107,13 +114,16 @@ def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, layer=None,
         if fmt == "las":
             return read_las("-", stream=stream, classes=classes, skip_bad_rows=skip_bad_rows,
                             returns=returns, value=value)  # fmt: skip
-        raise InputError("-: vector points cannot be read from stdin; give a file name")
+        what = "a raster" if fmt == "raster" else "vector points"
+        raise InputError(f"-: {what} cannot be read from stdin; give a file name")
     _check_readable(path)
     if fmt == "csv":
         return read_text(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows, value=value)
     if fmt == "vector":
         return read_vector(path, x=x, y=y, z=z, skip_bad_rows=skip_bad_rows, layer=layer,
                            value=value)  # fmt: skip
+    if fmt == "raster":
+        return read_raster(path, band=band, window=window, value=value)
     return read_las(path, classes=classes, skip_bad_rows=skip_bad_rows, returns=returns,
                     window=window, value=value)  # fmt: skip
 
@@ -121,7 +131,21 @@ def _read_one(path, fmt, *, x, y, z, classes, skip_bad_rows, stdin, layer=None,
 def _ignored_column_options(path: str, fmt: str, x, y, z) -> list[str]:
     if fmt == "las" and (x is not None or y is not None or z is not None):
         return [f"{path}: --x/--y/--z are ignored for LAS/LAZ input (x, y, z are the point's)"]
+    if fmt == "raster" and (x is not None or y is not None or z is not None):
+        return [f"{path}: --x/--y/--z are ignored for a raster input (x, y are the cell "
+                "centres, z the band's value)"]  # fmt: skip
     return []
+
+
+def _check_band(band, formats) -> None:
+    """``band`` selects a band of raster inputs: an error without one."""
+    if band is None:
+        return
+    if "raster" not in formats:
+        raise InputError(
+            f"{opt('band')} selects a band of raster inputs, but no input is a raster",
+            param="band",
+        )
 
 
 def _check_classes(classes):
@@ -316,12 +340,14 @@ def _reconcile(sources, files, override, target, warnings):
 
 
 def read_input(path: str, *, input_format=None, x=None, y=None, z=None, classes=None,
-               skip_bad_rows=False, layer=None, returns="all") -> FilePoints:  # fmt: skip
+               skip_bad_rows=False, layer=None, returns="all",
+               band=None) -> FilePoints:  # fmt: skip
     """One input file's points, as its reader gives them (no CRS handling: see
     :func:`reconcile`)."""
     fmt = detect_format(path, input_format)
     fp = _read_one(path, fmt, x=x, y=y, z=z, classes=_check_classes(classes), stdin=None,
-                   skip_bad_rows=skip_bad_rows, layer=layer, returns=returns)  # fmt: skip
+                   skip_bad_rows=skip_bad_rows, layer=layer, returns=returns,
+                   band=band if fmt == "raster" else None)  # fmt: skip
     fp.warnings = _ignored_column_options(path, fmt, x, y, z) + fp.warnings
     return fp
 
@@ -357,6 +383,7 @@ def read_points(
     returns="all",
     window=None,
     value=None,
+    band=None,
 ) -> PointCloud:
     """Read and merge the points of ``paths`` (a path, "-" for stdin, or a sequence of them).
 
@@ -366,8 +393,9 @@ def read_points(
     after ``to_crs``); LAS/LAZ files are then chosen by their header bounds and read in chunks
     (without ``to_crs``), the other inputs filtered once read. value: a LAS dimension, text
     column (name or 1-based number) or vector attribute read per point into
-    ``PointCloud.value`` (its rows follow ``xyz``'s). Raises InputError / CRSError with
-    one-line messages.
+    ``PointCloud.value`` (its rows follow ``xyz``'s). band: the band of raster inputs (1-based,
+    default 1; every data cell's centre is a point, :mod:`tinbuild.io.raster_in`). Raises
+    InputError / CRSError with one-line messages.
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
@@ -386,6 +414,7 @@ def read_points(
             "--classes filters LAS/LAZ points, but no input is a LAS/LAZ file", param="classes"
         )
 
+    _check_band(band, formats)
     warnings: list[str] = []
     if layer is not None and "vector" not in formats:
         warnings.append("--layer names a layer of vector inputs, and no input is one; ignored")
@@ -404,6 +433,7 @@ def read_points(
             returns=returns,
             window=window if target is None else None,
             value=value,
+            band=band if fmt == "raster" else None,
         )
         warnings.extend(_ignored_column_options(path, fmt, x, y, z))
         warnings.extend(fp.warnings)
