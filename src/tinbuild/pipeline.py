@@ -555,8 +555,8 @@ def _simplifying(job: Job) -> bool:
 
 def _simplified(state: RunState, points, forced=None, segments=None, kinds=None,
                 duplicates=None):  # fmt: skip
-    """``z_tolerance`` / ``max_points``: the simplified TIN (:func:`tinbuild.simplification.simplify`)
-    of ``points``; ``(tin, duplicates merged)``."""
+    """``z_tolerance`` / ``max_points``: the simplified TIN of ``points``
+    (:func:`tinbuild.simplification.simplify`); ``(tin, duplicates merged)``."""
     from tinbuild.simplification import simplify
 
     job = state.job

@@ -253,9 +253,13 @@ def simplify(
     if status == ks.BAD_INSERT:
         raise InputError("simplification: a point was not in its triangle (please report this)")
     t2 = time.perf_counter()
-    kept_pids = np.concatenate([init, lay.pid[order[:inserted]]])
+    ranked = np.concatenate([init, lay.pid[order[:inserted]]])  # most important first
     seg = _segments(segments, point_of_input)
-    tin, acc, rounds, kept_pids = _final(pts, lay, kept_pids, tol, seg, segment_kinds, threads)
+    # a budget reached first: the tolerance does not hold, the check only measures
+    held = math.inf if status == ks.BUDGET else tol
+    tin, acc, rounds, kept_pids = _final(pts, lay, ranked, held, seg, segment_kinds, threads)
+    added = np.setdiff1d(kept_pids, ranked)  # by the check's rounds (breaklines, clip rings)
+    ranked = np.concatenate([ranked, added])
     t3 = time.perf_counter()
     _link_inputs(tin, rep, point_of_input, kept_pids, n_in)
     stopped = (
@@ -272,7 +276,7 @@ def simplify(
         z_tolerance=z_tolerance,
         max_points=max_points,
         stopped=stopped,
-        order=rep[kept_pids],
+        order=rep[ranked],
         rounds=rounds,
         duplicates_merged=n_in - n,
         mode=lay.mode,
