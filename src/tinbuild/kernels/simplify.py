@@ -340,9 +340,12 @@ def scan(pts, pid, sx0, sx1, start, a, b, c, vert, tol, zspan, check, seen, viol
     if tol == math.inf:
         td = math.inf
         thr = math.inf
+        td_hi = math.inf
     else:
         td = tol * d - 8.0 * EPS * tol * pd
-        thr = td - 16.0 * EPS * (zspan * pd + wxm * pk1 + wym * pk2) * 1.0000001
+        mmax = (zspan * pd + wxm * pk1 + wym * pk2) * 1.0000001
+        thr = td - 16.0 * EPS * mmax
+        td_hi = td + 32.0 * EPS * (mmax + tol * pd)  # above: surely a violator
     if sliver:
         thr = -1.0  # no point is proved within: all are candidates above tol
     mrg = 1e-14 * (abs(ymin) + abs(ymax)) + 1e-300
@@ -383,63 +386,85 @@ def scan(pts, pid, sx0, sx1, start, a, b, c, vert, tol, zspan, check, seen, viol
         outer_lo = max(outer_lo, ymin) - mrg
         outer_hi = min(outer_hi, ymax) + mrg
         r0, r1 = _rows_between(pts, start[k], start[k + 1], outer_lo, outer_hi)
-        for r in range(r0, r1):
-            px = pts[r, 0]
-            py = pts[r, 1]
-            if not (inner_lo < py < inner_hi and x0 <= px <= x1):
-                if not _holds(ax, ay, bx, by, cx, cy, px, py):
-                    continue
-            if check:
-                if seen[r]:
-                    if vert[r] or seen[r] == 2:
+        i0 = i1 = r1
+        if not check and not sliver and x0 <= sx0[k] and sx1[k] <= x1 and inner_lo < inner_hi:
+            # the rows certainly inside: no test, and the hot loop of the greedy scans
+            i0, i1 = _rows_between(pts, r0, r1, inner_lo, inner_hi)
+            for r in range(i0, i1):
+                wx = pts[r, 0] - ax
+                wy = pts[r, 1] - ay
+                dz = pts[r, 2] - az
+                f = abs(dz * d - wx * k1 + wy * k2)
+                if f >= best_f:
+                    if not vert[r] and (f > best_f or pid[r] < pid[best]):
+                        best = r
+                        best_f = f
+                if thr < f <= td_hi:
+                    m = abs(dz) * pd + abs(wx) * pk1 + abs(wy) * pk2
+                    if not f + 16.0 * EPS * m <= td:
+                        if not within_exact(pts, a, b, c, r, tol) and not vert[r]:
+                            if f > unproved_f or (f == unproved_f and pid[r] < pid[unproved]):
+                                unproved = r
+                                unproved_f = f
+        for part in range(2):  # the rows near the boundary (all of them in check mode)
+            lo_r, hi_r = (r0, i0) if part == 0 else (i1, r1)
+            for r in range(lo_r, hi_r):
+                px = pts[r, 0]
+                py = pts[r, 1]
+                if not (inner_lo < py < inner_hi and x0 <= px <= x1):
+                    if not _holds(ax, ay, bx, by, cx, cy, px, py):
                         continue
-                elif vert[r]:
-                    seen[r] = 1
-                    acc[0] += 1.0
-                    continue
-            wx = px - ax
-            wy = py - ay
-            dz = pts[r, 2] - az
-            f = abs(dz * d - wx * k1 + wy * k2)
-            if f <= thr:
                 if check:
-                    e = f / d
+                    if seen[r]:
+                        if vert[r] or seen[r] == 2:
+                            continue
+                    elif vert[r]:
+                        seen[r] = 1
+                        acc[0] += 1.0
+                        continue
+                wx = px - ax
+                wy = py - ay
+                dz = pts[r, 2] - az
+                f = abs(dz * d - wx * k1 + wy * k2)
+                if f <= thr:
+                    if check:
+                        e = f / d
+                        if not seen[r]:
+                            seen[r] = 1
+                            acc[0] += 1.0
+                            acc[1] += e * e
+                        acc[2] = max(acc[2], e)
+                    elif f >= best_f and not vert[r]:
+                        if f > best_f or pid[r] < pid[best]:
+                            best = r
+                            best_f = f
+                    continue
+                m = abs(dz) * pd + abs(wx) * pk1 + abs(wy) * pk2
+                proved = (not sliver) and f + 16.0 * EPS * m <= td
+                if not proved and (sliver or f - 16.0 * EPS * m <= td + 16.0 * EPS * tol * pd):
+                    proved = within_exact(pts, a, b, c, r, tol)  # too close to call: exactly
+                if sliver and proved:
+                    f = 0.0  # (no float estimate of a sliver's plane is worth more)
+                if check:
+                    e = f / d if not sliver else (0.0 if proved else math.inf)
                     if not seen[r]:
                         seen[r] = 1
                         acc[0] += 1.0
                         acc[1] += e * e
                     acc[2] = max(acc[2], e)
-                elif f >= best_f and not vert[r]:
-                    if f > best_f or pid[r] < pid[best]:
-                        best = r
-                        best_f = f
-                continue
-            m = abs(dz) * pd + abs(wx) * pk1 + abs(wy) * pk2
-            proved = (not sliver) and f + 16.0 * EPS * m <= td
-            if not proved and (sliver or f - 16.0 * EPS * m <= td + 16.0 * EPS * tol * pd):
-                proved = within_exact(pts, a, b, c, r, tol)  # too close to call: exactly
-            if sliver and proved:
-                f = 0.0  # (no float estimate of a sliver's plane is worth more)
-            if check:
-                e = f / d if not sliver else (0.0 if proved else math.inf)
-                if not seen[r]:
-                    seen[r] = 1
-                    acc[0] += 1.0
-                    acc[1] += e * e
-                acc[2] = max(acc[2], e)
-                if not proved:
-                    seen[r] = 2
-                    viol[int(acc[3])] = r
-                    acc[3] += 1.0
-                continue
-            if vert[r]:
-                continue
-            if f > best_f or (f == best_f and pid[r] < pid[best]):
-                best = r
-                best_f = f
-            if not proved and (f > unproved_f or (f == unproved_f and pid[r] < pid[unproved])):
-                unproved = r
-                unproved_f = f
+                    if not proved:
+                        seen[r] = 2
+                        viol[int(acc[3])] = r
+                        acc[3] += 1.0
+                    continue
+                if vert[r]:
+                    continue
+                if f > best_f or (f == best_f and pid[r] < pid[best]):
+                    best = r
+                    best_f = f
+                if not proved and (f > unproved_f or (f == unproved_f and pid[r] < pid[unproved])):
+                    unproved = r
+                    unproved_f = f
         k += 1
     if best < 0:
         return -1, -1.0
@@ -450,74 +475,80 @@ def scan(pts, pid, sx0, sx1, start, a, b, c, vert, tol, zspan, check, seen, viol
 
 
 # --- the indexed heap of triangles, worst first -----------------------------------------------
+# Entry i: key hk[i], tie ht[i] (the candidate's scan-line number: the lower first), triangle
+# hid[i]; hpos[t] is triangle t's entry (-1: none). The keys live in the heap's own arrays, so
+# a comparison reads no table at random.
 
 
 @jit
-def _above(key, cand, pid, i, j):
-    """Does triangle i come before j: a larger key, or the same key and a lower point?"""
-    if key[i] != key[j]:
-        return key[i] > key[j]
-    return pid[cand[i]] < pid[cand[j]]
+def _above(hk, ht, i, j):
+    if hk[i] != hk[j]:
+        return hk[i] > hk[j]
+    return ht[i] < ht[j]
 
 
 @jit
-def _up(heap, hpos, key, cand, pid, i):
-    t = heap[i]
+def _swap(hk, ht, hid, hpos, i, j):
+    hk[i], hk[j] = hk[j], hk[i]
+    ht[i], ht[j] = ht[j], ht[i]
+    ti = hid[j]
+    tj = hid[i]
+    hid[i] = ti
+    hid[j] = tj
+    hpos[ti] = i
+    hpos[tj] = j
+
+
+@jit
+def _sift(hk, ht, hid, hpos, i, size):
+    """Restore the heap order around entry i (up, then down)."""
     while i > 0:
         parent = (i - 1) >> 1
-        u = heap[parent]
-        if not _above(key, cand, pid, t, u):
+        if not _above(hk, ht, i, parent):
             break
-        heap[i] = u
-        hpos[u] = i
+        _swap(hk, ht, hid, hpos, i, parent)
         i = parent
-    heap[i] = t
-    hpos[t] = i
-
-
-@jit
-def _down(heap, hpos, key, cand, pid, i, size):
-    t = heap[i]
     while True:
         child = 2 * i + 1
         if child >= size:
             break
-        if child + 1 < size and _above(key, cand, pid, heap[child + 1], heap[child]):
+        if child + 1 < size and _above(hk, ht, child + 1, child):
             child += 1
-        u = heap[child]
-        if not _above(key, cand, pid, u, t):
+        if not _above(hk, ht, child, i):
             break
-        heap[i] = u
-        hpos[u] = i
+        _swap(hk, ht, hid, hpos, i, child)
         i = child
-    heap[i] = t
-    hpos[t] = i
 
 
 @jit
-def _remove(heap, hpos, key, cand, pid, t, size):
-    """Take triangle t out of the heap (if it is in); returns the new size."""
+def _heap_set(hk, ht, hid, hpos, t, key, tie, size):
+    """Triangle t's entry set to (key, tie), added if new; returns the heap's size."""
     i = hpos[t]
     if i < 0:
-        return size
-    hpos[t] = -1
-    size -= 1
-    if i == size:
-        return size
-    last = heap[size]
-    heap[i] = last
-    hpos[last] = i
-    _down(heap, hpos, key, cand, pid, i, size)
-    _up(heap, hpos, key, cand, pid, hpos[last])
+        i = size
+        size += 1
+        hid[i] = t
+        hpos[t] = i
+    hk[i] = key
+    ht[i] = tie
+    _sift(hk, ht, hid, hpos, i, size)
     return size
 
 
 @jit
-def _push(heap, hpos, key, cand, pid, t, size):
-    heap[size] = t
-    hpos[t] = size
-    _up(heap, hpos, key, cand, pid, size)
-    return size + 1
+def _heap_drop(hk, ht, hid, hpos, t, size):
+    """Triangle t out of the heap (if it is in); returns the new size."""
+    i = hpos[t]
+    if i < 0:
+        return size
+    size -= 1
+    if i != size:
+        _swap(hk, ht, hid, hpos, i, size)
+        hpos[t] = -1
+        _sift(hk, ht, hid, hpos, i, size)
+    else:
+        hpos[t] = -1
+    return size
 
 
 # --- insertion and Lawson's flips ------------------------------------------------------------
@@ -702,10 +733,11 @@ def greedy(pts, pid, sx0, sx1, start, tv0, nb0, vert, tol, stop, max_points, zsp
     cap = max(16, 2 * ntri + 64)
     tv = _grown2(tv0, cap)
     nb = _grown2(nb0, cap)
-    key = np.full(cap, -1.0)
     cand = np.full(cap, -1, np.int64)
-    hpos = np.full(cap, -1, np.int32)
-    heap = np.empty(cap, np.int32)
+    hpos = np.full(cap, -1, np.int64)
+    hk = np.empty(cap)
+    ht = np.empty(cap, np.int64)
+    hid = np.empty(cap, np.int64)
     stamp = np.zeros(cap, np.int64)
     stack = np.empty(cap, np.int32)  # (an insertion touches fewer than all triangles)
     touched = np.empty(cap, np.int32)
@@ -718,51 +750,37 @@ def greedy(pts, pid, sx0, sx1, start, tv0, nb0, vert, tol, stop, max_points, zsp
         if vert[r]:
             nvert += 1
     for t in range(ntri):
-        q, kv = scan(
-            pts,
-            pid,
-            sx0,
-            sx1,
-            start,
-            tv[t, 0],
-            tv[t, 1],
-            tv[t, 2],
-            vert,
-            tol,
-            zspan,
-            False,
-            none8,
-            none64,
-            acc,
-        )
+        q, kv = scan(pts, pid, sx0, sx1, start, tv[t, 0], tv[t, 1], tv[t, 2], vert, tol, zspan,
+                     False, none8, none64, acc)  # fmt: skip
+        cand[t] = q
         if q >= 0:
-            key[t] = kv
-            cand[t] = q
-            size = _push(heap, hpos, key, cand, pid, t, size)
+            size = _heap_set(hk, ht, hid, hpos, t, kv, pid[q], size)
     inserted = 0
     mark = np.int64(0)
     status = DONE
     while size > 0:
-        t = heap[0]
-        if not key[t] > stop:
+        if not hk[0] > stop:
             break
         if nvert >= max_points:
             status = BUDGET
             break
+        t = hid[0]
         if ntri + 2 > cap:
             cap = 2 * cap
             tv = _grown2(tv, cap)
             nb = _grown2(nb, cap)
-            key = _grown1(key, cap, -1.0)
             cand = _grown1(cand, cap, -1)
             hpos = _grown1(hpos, cap, -1)
-            heap = _grown1(heap, cap, 0)
+            hk = _grown1(hk, cap, 0.0)
+            ht = _grown1(ht, cap, 0)
+            hid = _grown1(hid, cap, 0)
             stamp = _grown1(stamp, cap, 0)
             stack = np.empty(cap, np.int32)
             touched = np.empty(cap, np.int32)
         p = cand[t]
         mark += 1
-        ntri_new, nt = _insert(pts, pid, tv, nb, t, np.int32(p), ntri, stack, touched, stamp, mark)
+        ntri_new, nt = _insert(pts, pid, tv, nb, t, np.int32(p), ntri, stack, touched, stamp,
+                               mark)  # fmt: skip
         if ntri_new < 0:
             status = BAD_INSERT
             break
@@ -773,28 +791,13 @@ def greedy(pts, pid, sx0, sx1, start, tv0, nb0, vert, tol, stop, max_points, zsp
         inserted += 1
         for i in range(nt):
             s = touched[i]
-            size = _remove(heap, hpos, key, cand, pid, s, size)
-            q, kv = scan(
-                pts,
-                pid,
-                sx0,
-                sx1,
-                start,
-                tv[s, 0],
-                tv[s, 1],
-                tv[s, 2],
-                vert,
-                tol,
-                zspan,
-                False,
-                none8,
-                none64,
-                acc,
-            )
+            q, kv = scan(pts, pid, sx0, sx1, start, tv[s, 0], tv[s, 1], tv[s, 2], vert, tol,
+                         zspan, False, none8, none64, acc)  # fmt: skip
             cand[s] = q
-            key[s] = kv
             if q >= 0:
-                size = _push(heap, hpos, key, cand, pid, s, size)
+                size = _heap_set(hk, ht, hid, hpos, s, kv, pid[q], size)
+            else:
+                size = _heap_drop(hk, ht, hid, hpos, s, size)
     return status, inserted, tv[:ntri], nb[:ntri], ntri
 
 
