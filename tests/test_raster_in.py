@@ -50,9 +50,11 @@ def test_every_data_cell_centre_is_a_point_with_its_value(path):
     cloud = read_points(path)
     x, y, z = _reference(path)
     assert cloud.xyz.shape == (len(z), 3)
-    assert np.array_equal(cloud.xyz[:, 0], x)
-    assert np.array_equal(cloud.xyz[:, 1], y)
-    assert np.array_equal(cloud.xyz[:, 2], z)
+    # in scan-line order: x, then y, ascending (the engine's own order)
+    order = np.lexsort((y, x))
+    assert np.array_equal(cloud.xyz[:, 0], x[order])
+    assert np.array_equal(cloud.xyz[:, 1], y[order])
+    assert np.array_equal(cloud.xyz[:, 2], z[order])
 
 
 def test_counts_and_range_agree_with_gdalinfo():
@@ -126,7 +128,8 @@ def test_scale_and_offset_are_applied(tmp_path):
     raw = (_pysheds() - 100).astype(np.int16)
     path = _write(tmp_path / "scaled.tif", [raw], dtype="int16", scale=0.5, offset=10.0)
     z = read_points(path).xyz[:, 2]
-    assert np.array_equal(z, raw.ravel() * 0.5 + 10.0)
+    assert np.array_equal(np.sort(z), np.sort(raw.ravel() * 0.5 + 10.0))
+    assert np.array_equal(z, raw[::-1].T.ravel() * 0.5 + 10.0)  # column by column, y up
 
 
 def test_a_raster_with_no_data_cell_is_an_error(tmp_path, cli):

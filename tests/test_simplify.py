@@ -157,7 +157,9 @@ def _line(path, coords):
 def test_breaklines_and_clip_rings_are_kept_whole(gully, tmp_path):
     import json
 
-    vertices = (gully[[100, 500, 900], :2] + [0.7, 0.3]).tolist()  # inside the data's hull
+    centre = gully[:, :2].mean(axis=0)
+    near = np.argsort(np.hypot(*(gully[:, :2] - centre).T))
+    vertices = (gully[near[[0, 60, 200]], :2] + [0.7, 0.3]).tolist()  # well inside the hull
     line = _line(tmp_path / "ridge.geojson", vertices)
     x0, y0 = gully[:, :2].min(axis=0) + 20
     x1, y1 = gully[:, :2].max(axis=0) - 20

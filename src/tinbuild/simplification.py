@@ -162,8 +162,34 @@ def _tables(tin, lay: _Layout, pids) -> tuple[np.ndarray, np.ndarray]:
     return tv, np.ascontiguousarray(tin.neighbors.astype(np.int32))
 
 
+def _sorted_distinct(points):
+    """``points`` itself (as C-ordered float64) when its rows are already distinct and in
+    scan-line order (a north-up raster's cell centres, tinbuild.io.raster_in), else None."""
+    if not isinstance(points, np.ndarray) or points.ndim != 2 or points.shape[1] != 3:
+        return None
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    if len(pts) < 3 or not np.isfinite(pts).all():
+        return None
+    x, y = pts[:, 0], pts[:, 1]
+    dx = x[1:] - x[:-1]
+    if not ((dx > 0) | ((dx == 0) & (y[1:] > y[:-1]))).all():
+        return None
+    if (x == 0).any() or (y == 0).any():
+        return None  # (-0.0 and +0.0: the engine's merge makes them one zero)
+    return pts
+
+
 def _merged(points, duplicates, tolerance):
     from tinbuild.tin import _as_points, _check_range, _merge_duplicates, _power_of_two_scale
+
+    ready = _sorted_distinct(points) if tolerance == 0 else None
+    if ready is not None:  # nothing to sort and nothing to merge
+        a = np.abs(ready[:, :2])
+        big = float(a.max())
+        nonzero = a[a > 0]
+        _check_range(ready[:, 0], ready[:, 1], big, float(nonzero.min()) if nonzero.size else 0.0)
+        ident = np.arange(len(ready), dtype=np.int32)
+        return ident, ident.copy(), ready, _power_of_two_scale(big)
 
     x, y, z, has_z, big, tiny = _as_points(points)
     if not has_z:
@@ -182,7 +208,12 @@ def _initial(pts, lay: _Layout, forced_pids, threads):
     from tinbuild.kernels import simplify as ks
     from tinbuild.tin import triangulate
 
-    hull = ks.hull_indices(pts)
+    if lay.mode == "columns":  # a strict hull vertex is the lowest or highest of its column
+        st = lay.start
+        cand = np.unique(np.concatenate([st[:-1], st[1:] - 1]))
+        hull = cand[ks.hull_indices(np.ascontiguousarray(pts[cand]))]
+    else:
+        hull = ks.hull_indices(pts)
     if len(hull) < 3:
         raise DegenerateInputError("all points are collinear: there is no TIN")
     init = np.union1d(hull, forced_pids).astype(np.int64)

@@ -9,7 +9,10 @@ scale and offset are applied, as ``gdalinfo -stats`` and ``gdal_translate -unsca
 point of cell (row, col) is its centre, ``a * (col + 0.5) + c`` and ``e * (row + 0.5) + f`` for
 a north-up transform: the very expressions the DEM writer uses for its cell centres
 (:mod:`tinbuild.kernels.raster`), so a DEM read back on the same grid has a vertex at each data
-cell's centre. A rotated transform gives the full affine map of the centre.
+cell's centre. A rotated transform gives the full affine map of the centre. The points of a
+north-up raster come in scan-line order (x, then y, both ascending: column by column), the
+order the engine sorts points into, so that neither the engine nor the simplification sorts
+millions of cell centres again; a rotated raster's come in raster order.
 """
 
 from __future__ import annotations
@@ -114,39 +117,67 @@ def _note_bands(ds, path: str, band, chosen: int) -> list[str]:
     return []
 
 
+def _slots(t, rr, cc, height: int, width: int) -> np.ndarray:
+    """Each cell's place in scan-line order (x, then y, both ascending) of a north-up grid of
+    ``height`` x ``width`` cells (``rr``, ``cc`` from its first row and column)."""
+    ci = cc if t.a > 0 else width - 1 - cc
+    ri = height - 1 - rr if t.e < 0 else rr
+    return ci * np.int64(height) + ri
+
+
+def _compact(out: np.ndarray, present: np.ndarray, chunk: int = 1 << 20) -> int:
+    """Move the rows of ``out`` marked in ``present`` to its front, in order, chunk by chunk
+    (no second copy of the points); returns their count."""
+    j = 0
+    for s in range(0, len(present), chunk):
+        idx = np.flatnonzero(present[s : s + chunk])
+        m = len(idx)
+        if m and not (j == s and m == len(present[s : s + chunk])):
+            out[j : j + m] = out[idx + s]  # (a copy of the chunk's rows first: j <= idx + s)
+        j += m
+    return j
+
+
 def _read_cells(ds, band: int, window) -> tuple[np.ndarray, int]:
-    """(xyz of the data cells in raster order, cells looked at)."""
+    """(xyz of the data cells, cells looked at): in scan-line order (x, then y ascending, the
+    engine's own order, so that it sorts nothing) for a north-up raster, else in raster
+    order."""
     from tinbuild.io.lidar import in_window
 
     rows, cols = _span(ds, window)
-    total = (rows[1] - rows[0]) * (cols[1] - cols[0])
+    height, width = rows[1] - rows[0], cols[1] - cols[0]
+    total = height * width
+    t = ds.transform
+    ordered = t.b == 0 and t.d == 0
     # the upper bound; pages never written are never resident, and the resize at the end
     # gives the tail back
     out = np.empty((total, 3))
+    present = np.zeros(total if ordered else 0, bool)
     k = 0
     scale = float(ds.scales[band - 1] or 1.0)
     offset = float(ds.offsets[band - 1] or 0.0)
     for w in _windows(ds, band, rows, cols):
         data = ds.read(band, window=w)
-        valid = _valid(ds, band, data, w)
-        keep = np.flatnonzero(valid.ravel())
-        m = len(keep)
-        if not m:
-            continue
-        part = out[k : k + m]
-        part[:, 0], part[:, 1] = _centres(
-            ds.transform, keep // w.width + w.row_off, keep % w.width + w.col_off
-        )
+        keep = np.flatnonzero(_valid(ds, band, data, w).ravel())
+        rr = keep // w.width + w.row_off
+        cc = keep % w.width + w.col_off
+        x, y = _centres(t, rr, cc)
         z = data.ravel()[keep].astype(np.float64)
         if scale != 1.0 or offset != 0.0:
             z = z * scale + offset
-        part[:, 2] = z
         if window is not None:
-            inside = in_window(part, window)
-            if not inside.all():
-                m = int(inside.sum())
-                part[:m] = part[inside]
-        k += m
+            inside = in_window(np.column_stack([x, y]), window)
+            x, y, z, rr, cc = x[inside], y[inside], z[inside], rr[inside], cc[inside]
+        if ordered:
+            slot = _slots(t, rr - rows[0], cc - cols[0], height, width)
+            out[slot, 0], out[slot, 1], out[slot, 2] = x, y, z
+            present[slot] = True
+        else:
+            m = len(z)
+            out[k : k + m, 0], out[k : k + m, 1], out[k : k + m, 2] = x, y, z
+            k += m
+    if ordered:
+        k = _compact(out, present)
     out.resize((k, 3), refcheck=False)
     return out, total
 
