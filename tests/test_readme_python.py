@@ -20,11 +20,11 @@ def _examples() -> list[str]:
     return re.findall(r"```python\n(.*?)```", section, flags=re.S)
 
 
-def test_the_section_has_its_three_examples():
-    assert len(_examples()) == 3
+def test_the_section_has_its_four_examples():
+    assert len(_examples()) == 4
 
 
-@pytest.mark.parametrize("k", range(3))
+@pytest.mark.parametrize("k", range(4))
 def test_readme_example_runs(k, tmp_path, monkeypatch):
     os.symlink(os.path.join(REPO, "sample_data"), tmp_path / "sample_data")
     monkeypatch.chdir(tmp_path)
@@ -42,6 +42,13 @@ def test_readme_example_runs(k, tmp_path, monkeypatch):
     elif k == 1:
         assert lines == ["dem_slope.tif"]
         assert os.path.exists("dem_hillshade.tif") and os.path.exists("dem.tif")
+    elif k == 2:  # the raster and the simplified TINs
+        points_in, kept, within = lines[0].split()
+        assert int(points_in) == 1088 and 3 < int(kept) < 1088 // 2 and within == "True"
+        assert 0 < float(lines[1]) < 0.25
+        n, worst, triangles = lines[2].split()
+        assert int(n) == 100 and float(worst) > 0.25 and int(triangles) > 100
+        assert os.path.exists("gully_simplified.gpkg")
     else:
         assert lines == ["100"]
         assert os.path.exists("five.gpkg") and os.path.exists("five.tif")
