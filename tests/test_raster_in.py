@@ -204,3 +204,19 @@ def test_rasters_in_tiles_equal_one_run(tmp_path, cli):
     with rasterio.open(tmp_path / "one.tif") as one, rasterio.open(tmp_path / "all.vrt") as m:
         assert np.array_equal(one.read(1), m.read(1))
         assert (one.read(1) != one.nodata).sum() > 100_000
+
+
+def test_a_band_in_tiles_equals_one_run(tmp_path, cli):
+    a = _pysheds()
+    path = _write(tmp_path / "two.tif", [a, 3 * a - 100])
+    cli.run(path, "--band", "2", "-o", tmp_path / "one.tif", "--like", PYSHEDS, "-q")
+    (tmp_path / "t").mkdir()
+    cli.run(path, "--band", "2", "--tile-size", "0.1", "-o", tmp_path / "t" / "{tile}.tif",
+            "--like", PYSHEDS, "--mosaic", tmp_path / "all.vrt", "-q")  # fmt: skip
+    with rasterio.open(tmp_path / "one.tif") as one, rasterio.open(tmp_path / "all.vrt") as m:
+        assert np.array_equal(one.read(1), m.read(1))
+        assert np.array_equal(one.read(1), (3 * a - 100).astype(np.float32))
+    las = DATA / "simple.las"
+    result = cli.run(las, "--band", "2", "--tile-size", "500", "-o", tmp_path / "{tile}.tif",
+                     "-r", "10", code=2)  # fmt: skip
+    assert "no input is a raster" in result.output
