@@ -237,7 +237,7 @@ def _reader_options(job: Job, las_only: bool = False) -> dict:
     options = {"classes": classes, "returns": job.returns, "skip_bad_rows": job.skip_bad_rows}
     if not las_only:
         options.update(input_format=job.input_format, x=job.x, y=job.y, z=job.z,
-                       layer=job.layer)  # fmt: skip
+                       layer=job.layer, band=job.band)  # fmt: skip
     return options
 
 
