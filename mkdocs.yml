@@ -59,6 +59,7 @@ nav:
       - DEMs: guide/dems.md
       - Trimming: guide/trimming.md
       - Breaklines: guide/breaklines.md
+      - Simplified TINs: guide/simplify.md
       - Hydro-flattening: guide/hydro.md
       - Volumes: guide/volumes.md
       - Tiles and batches: guide/tiles.md

@@ -23,6 +23,7 @@ from qgis.core import (
     QgsProcessingParameterFeatureSource,
     QgsProcessingParameterField,
     QgsProcessingParameterMultipleLayers,
+    QgsProcessingParameterNumber,
     QgsProcessingParameterString,
     QgsProcessingUtils,
     QgsProperty,
@@ -149,6 +150,7 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
         "CONCAVITY": "--concavity",
         "FLATTEN": "--flatten",
         "FLATTEN_Z": "--flatten-z",
+        "Z_TOLERANCE": "--z-tolerance",
     }
 
     def __init__(self, options: dict | None = None):
@@ -182,8 +184,8 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
     # --- parameters -----------------------------------------------------------------------
 
     def add_point_parameters(self):
-        """INPUT, Z_FIELD, BREAKLINES, SOFT_BREAKLINES, MAX_EDGE, CONCAVITY, FLATTEN, FLATTEN_Z
-        (and CRS, advanced)."""
+        """INPUT, Z_FIELD, BREAKLINES, SOFT_BREAKLINES, MAX_EDGE, CONCAVITY, Z_TOLERANCE, FLATTEN,
+        FLATTEN_Z (and CRS, advanced)."""
         self.add(
             QgsProcessingParameterFeatureSource(
                 "INPUT",
@@ -244,7 +246,26 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
                 "stay, however long their edges (LAStools -concavity). 'auto' as for the "
                 "maximum edge length. Both may be given: the peel first.",
             )
+        self.add_simplify_parameter()
         self.add_flatten_parameters()
+
+    def add_simplify_parameter(self):
+        """Z_TOLERANCE, where the command has --z-tolerance."""
+        if "--z-tolerance" not in self.options:
+            return
+        self.add(
+            QgsProcessingParameterNumber(
+                "Z_TOLERANCE",
+                "Simplify: vertical tolerance (z units)",
+                QgsProcessingParameterNumber.Double,
+                optional=True,
+                minValue=0.0,
+            ),
+            "Keeps only the points the TIN needs so that every input point lies within this "
+            "vertical distance of it (greedy insertion, the worst-fitting point first, checked "
+            "against every point; breaklines kept whole), as ArcGIS Decimate TIN Nodes' "
+            "z_tolerance. Empty: every point.",
+        )
 
     def add_flatten_parameters(self):
         """FLATTEN (water polygons) and FLATTEN_Z (their level field), where the command has
@@ -332,6 +353,9 @@ class TinbuildAlgorithm(QgsProcessingAlgorithm):
             value = self.parameterAsString(parameters, name, context).strip()
             if value:
                 args += [self.OPTIONS[name], value]
+        if parameters.get("Z_TOLERANCE") is not None and "--z-tolerance" in self.options:
+            tolerance = self.parameterAsDouble(parameters, "Z_TOLERANCE", context)
+            args += ["--z-tolerance", repr(float(tolerance))]
         return args + self.flatten_arguments(parameters, context, feedback, temp)
 
     def input_file(self, parameters, context, feedback, temp: list[str]) -> str:

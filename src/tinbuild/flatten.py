@@ -413,8 +413,9 @@ def flat_triangles(tin, bodies, n_points: int) -> np.ndarray:
         return flat
     poi = np.asarray(tin.point_of_input)
     line_vertex = np.ones(len(tin.points), dtype=bool)  # crossing points are not points
-    line_vertex[poi[:n_points]] = False
-    line_vertex[poi[n_points:]] = True
+    points, lines = poi[:n_points], poi[n_points:]
+    line_vertex[points[points >= 0]] = False  # (-1: a point the simplification left out)
+    line_vertex[lines[lines >= 0]] = True
     tv = tin.triangles
     candidates = np.flatnonzero(line_vertex[tv].all(axis=1))
     if not candidates.size:

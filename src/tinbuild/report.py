@@ -110,6 +110,9 @@ def build_report(result) -> dict:
     for name in OPTIONAL_PHASES:
         if name in seconds:
             phases[name] = seconds[name]
+    simplified = getattr(result, "simplified", None)
+    if simplified is not None:
+        phases["simplify"] = seconds.get("simplify")
     removed = {
         name: 0 if trim_report is None else int(getattr(trim_report, "removed_" + name))
         for name in ("concavity", "max_edge", "clip")
@@ -142,13 +145,18 @@ def build_report(result) -> dict:
             "flatten_z": job.flatten_z,
             "base": job.base,
             "volume_areas": job.volume_areas,
+            "band": job.band,
+            "z_tolerance": job.z_tolerance,
+            "max_points": job.max_points,
         },
         "counts": {
             "input_rows": n_read + int(cloud.n_bad_rows) + int(cloud.n_filtered),
             "bad_rows_skipped": int(cloud.n_bad_rows),
             "class_filtered": int(cloud.n_filtered),
             "points_read": n_read,
-            "duplicates_merged": int(tin.n_duplicates),
+            "duplicates_merged": int(
+                tin.n_duplicates if simplified is None else simplified.duplicates_merged
+            ),
             "points": int(stats["points"]),
             "hull_vertices": int(stats["hull_vertices"]),
             "edges": int(stats["edges"]),
@@ -161,6 +169,7 @@ def build_report(result) -> dict:
         "value": _value_entry(result),
         "flatten": None if result.flatten is None else result.flatten.as_dict(),
         "volume": None if result.volume is None else result.volume.as_dict(),
+        "simplify": None if simplified is None else simplified.as_dict(),
         "max_edge": lengths["max_edge"],
         "concavity": lengths["concavity"],
         "breaklines": {
