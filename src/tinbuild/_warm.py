@@ -52,6 +52,10 @@ PARTS = {
         "{d}/s.csv -o {d}/s.tif --res 10 --value v --duplicates min",
         # tiles: bins, certificates, mosaics
         "{d}/p.csv -o {d}/tile_{{tile}}.tif --res 20 --tap --tile-size 700 --mosaic {d}/m.vrt",
+        # a raster as input (its cells as points, in column order), simplified to a tolerance
+        "{d}/d.tif --band 1 -o {d}/rs.gpkg --z-tolerance 0.5",
+        # scattered points simplified to a budget, then a DEM of the simplified TIN
+        "{d}/p.csv -o {d}/mp.tif --res 20 --max-points 2000",
     ),
     "vectors": (
         # LAZ, duplicates merged by value, the shapefile writer, contours
