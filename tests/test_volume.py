@@ -456,3 +456,27 @@ def test_tiles_refuse_base_with_skip_existing(tmp_path, cli):
     r = cli.run(MEUSE, "-o", "t_{tile}.gpkg", "--tile-size", "1000", "--base", "7",
                 "--skip-existing", cwd=tmp_path, code=2)  # fmt: skip
     assert "--skip-existing cannot be combined with --base in tiles" in r.output
+
+
+def test_tiled_dz_equals_the_one_runs_cell_for_cell(tmp_path):
+    """--also dz in tiles: each tile's dz raster holds the cells of the one run's dz, against a
+    level and against a raster base."""
+    from tiles_support import ORIGIN, assert_same_dem, boxes, files_of, fringe_points, written
+    from tinbuild.collection import plan_tiles, run_tiles
+
+    xyz = fringe_points(np.random.default_rng(8), 120, 80, 500)
+    inputs = files_of(xyz, tmp_path, boxes([0, 60, 120], [0, 80]))
+    profile = dict(driver="GTiff", width=30, height=20, count=1, dtype="float64", nodata=np.nan,
+                   transform=from_origin(ORIGIN[0] - 3.1, ORIGIN[1] + 83.7, 4.4, 4.4))  # fmt: skip
+    with rasterio.open(tmp_path / "base.tif", "w", **profile) as ds:
+        ds.write(np.random.default_rng(4).random((20, 30)) * 4 + 48, 1)
+    for k, base in enumerate((50.0, str(tmp_path / "base.tif"))):
+        out = tmp_path / f"tiles{k}"
+        out.mkdir()
+        grid = dict(res=0.9, tap=True, base=base, also="dz", dtype="float64")
+        job = Job(inputs=inputs, outputs=[out / "d_{tile}.tif"], **grid)
+        batch = run_tiles(plan_tiles(job, tile_size=30))
+        assert batch.named("failed") == [] and batch.uncertified == []
+        assert len(batch.named("done")) > 4
+        run(Job(inputs=inputs, outputs=[tmp_path / f"one{k}.tif"], **grid))
+        assert assert_same_dem(tmp_path / f"one{k}_dz.tif", written(out / "d_*_dz.tif")) > 5000

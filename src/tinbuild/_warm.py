@@ -6,8 +6,9 @@ The kernels are typed by use (numba compiles a kernel for the argument types it 
 with), so the warm-up runs the command itself, with every kernel forced compiled
 (``TINBUILD_KERNELS=numba``), on made-up data through every path that reaches a kernel: text,
 LAS and LAZ input, every output kind, DEMs with their derived rasters, contours, breaklines,
-clipping, trimming, duplicates and tolerance, ``--value``, ``--verify``, tiles; at 20,000
-points (the strips and the zipper) and below (the single sweep). The entries land in
+clipping, trimming, duplicates and tolerance, ``--value``, ``--verify``, tiles, ``--flatten``,
+``--base`` (a level and a raster), DXF; at 20,000 points (the strips and the zipper) and below
+(the single sweep). The entries land in
 ``FOLDER/<the source file's folder in the package>/`` with numba's own file names
 (:mod:`tinbuild._shipped` reads them there).
 
@@ -56,6 +57,10 @@ PARTS = {
         "{d}/d.tif --band 1 -o {d}/rs.gpkg --z-tolerance 0.5",
         # scattered points simplified to a budget, then a DEM of the simplified TIN
         "{d}/p.csv -o {d}/mp.tif --res 20 --max-points 2000",
+        # hydro-flattening: the water's level from the lowest ground along its shore
+        "{d}/s.csv -o {d}/w.tif --res 10 --flatten {d}/water.geojson --concavity auto",
+        # volumes against a raster base (its cells clipped to each triangle), dz
+        "{d}/s.csv -o {d}/v.tif --res 10 --base {d}/base.tif --also dz",
     ),
     "vectors": (
         # LAZ, duplicates merged by value, the shapefile writer, contours
@@ -74,6 +79,10 @@ PARTS = {
         "--soft-breaklines {d}/soft.geojson --clip {d}/clip.geojson --verify",
         "{d}/s.csv -o {d}/b2.shp --breaklines {d}/flat.geojson --breakline-z surface --contours 1",
         "{d}/p.las -o {d}/lt_{{tile}}.gpkg --tile-size 1000",
+        # volumes against a level, by polygon (their exact sums), the DXF writer
+        "{d}/s.csv -o {d}/v.dxf --base 5.5 --volume-areas {d}/clip.geojson",
+        # volumes in tiles: each tile's exact parts of the sums
+        "{d}/s.csv -o {d}/vt_{{tile}}.gpkg --tile-size 250 --base 5.5",
     ),
 }
 

@@ -23,7 +23,8 @@ def write_las(path: str, x, y, z) -> None:
 
 def write_inputs(d: str) -> None:
     """The made-up inputs: 30,000 and 3,000 points of a smooth terrain (CSV, LAS, LAZ; the
-    small set with a value column and duplicate points), breaklines and a clip polygon."""
+    small set with a value column and duplicate points), breaklines, a clip polygon, a water
+    polygon (``--flatten``) and a base raster (``--base``)."""
     rng = np.random.default_rng(23)
     n = 30_000
     x, y = rng.uniform(0, 2000, n), rng.uniform(0, 2000, n)
@@ -58,6 +59,22 @@ def write_inputs(d: str) -> None:
     lines("flat.geojson", [[(30, 250, 0), (470, 260, 0)]], z=False)
     clip = {"type": "Polygon", "coordinates": [[[10, 10], [490, 15], [470, 490], [20, 470],
                                                  [10, 10]]]}  # fmt: skip
-    with open(os.path.join(d, "clip.geojson"), "w") as f:
-        json.dump({"type": "FeatureCollection", "features": [
-            {"type": "Feature", "properties": {}, "geometry": clip}]}, f)  # fmt: skip
+    water = {"type": "Polygon", "coordinates": [[[200, 200], [300, 210], [290, 300], [210, 290],
+                                                  [200, 200]]]}  # fmt: skip
+    for name, geometry in (("clip.geojson", clip), ("water.geojson", water)):
+        with open(os.path.join(d, name), "w") as f:
+            json.dump({"type": "FeatureCollection", "features": [
+                {"type": "Feature", "properties": {}, "geometry": geometry}]}, f)  # fmt: skip
+    write_base(os.path.join(d, "base.tif"))
+
+
+def write_base(path: str) -> None:
+    """A volumes' base raster over the small set: 50 x 50 cells of 10, float32, a nodata hole."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    values = np.full((50, 50), 5.5, np.float32)
+    values[20:25, 20:25] = -9999
+    profile = dict(driver="GTiff", width=50, height=50, count=1, dtype="float32", nodata=-9999)
+    with rasterio.open(path, "w", transform=from_origin(0, 500, 10, 10), **profile) as ds:
+        ds.write(values, 1)
