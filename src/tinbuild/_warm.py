@@ -5,10 +5,10 @@
 The kernels are typed by use (numba compiles a kernel for the argument types it is called
 with), so the warm-up runs the command itself, with every kernel forced compiled
 (``TINBUILD_KERNELS=numba``), on made-up data through every path that reaches a kernel: text,
-LAS and LAZ input, every output kind, DEMs with their derived rasters, contours, breaklines,
-clipping, trimming, duplicates and tolerance, ``--value``, ``--verify``, tiles, ``--flatten``,
-``--base`` (a level and a raster), DXF; at 20,000 points (the strips and the zipper) and below
-(the single sweep). The entries land in
+LAS and LAZ input, every output kind (but DXF: its writer has no kernel), DEMs with their
+derived rasters, contours, breaklines, clipping, trimming, duplicates and tolerance,
+``--value``, ``--verify``, tiles, ``--flatten``, ``--base`` (a level and a raster); at 20,000
+points (the strips and the zipper) and below (the single sweep). The entries land in
 ``FOLDER/<the source file's folder in the package>/`` with numba's own file names
 (:mod:`tinbuild._shipped` reads them there).
 
@@ -79,8 +79,9 @@ PARTS = {
         "--soft-breaklines {d}/soft.geojson --clip {d}/clip.geojson --verify",
         "{d}/s.csv -o {d}/b2.shp --breaklines {d}/flat.geojson --breakline-z surface --contours 1",
         "{d}/p.las -o {d}/lt_{{tile}}.gpkg --tile-size 1000",
-        # volumes against a level, by polygon (their exact sums), the DXF writer
-        "{d}/s.csv -o {d}/v.dxf --base 5.5 --volume-areas {d}/clip.geojson",
+        # volumes against a level, by polygon (their exact sums); not DXF: its writer has no
+        # kernel, and ezdxf is not in the build's environment
+        "{d}/s.csv -o {d}/va.gpkg --base 5.5 --volume-areas {d}/clip.geojson",
         # volumes in tiles: each tile's exact parts of the sums
         "{d}/s.csv -o {d}/vt_{{tile}}.gpkg --tile-size 250 --base 5.5",
     ),
