@@ -70,7 +70,9 @@ nav:
   - Reference:
       - Command line: reference/cli.md
       - Python API: reference/api.md
-  - Benchmarks: benchmarks.md
+  - Benchmarks:
+      - Results: results.md
+      - Notes: benchmarks.md
   - Design:
       - Architecture: architecture.md
       - Failures: failures.md

@@ -39,6 +39,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from _results import Recorder, add_json_argument  # noqa: E402  (benchmarks/_results.py)
+
 EXTENT = 10_000.0
 
 
@@ -201,10 +203,14 @@ def main() -> None:
         "--repeat", type=int, default=1, help="runs per measurement; the fastest is kept"
     )
     parser.add_argument("--output", help="also write the markdown to this file")
+    add_json_argument(parser)
     args = parser.parse_args()
     buffer = io.StringIO()
+    recorder = Recorder("dem")
     with contextlib.redirect_stdout(buffer):
-        run_all(args)
+        rows_ip, rows_cli = run_all(args)
+    if args.json is not None:
+        record(recorder, rows_ip, rows_cli, args)
     text = buffer.getvalue()
     sys.stdout.write(text)
     if args.output:
@@ -212,7 +218,7 @@ def main() -> None:
             f.write(text)
 
 
-def run_all(args) -> None:
+def run_all(args) -> tuple[list, list]:
     gdal = not args.no_gdal and shutil.which("gdal_grid") is not None
 
     import numba
@@ -310,6 +316,26 @@ def run_all(args) -> None:
             "cache, duplicate handling, the grid."
         )
     print(f"\nLoad average after: {os.getloadavg()[0]:.2f} (2 cores, shared machine).")
+    return rows_ip, rows_cli
+
+
+def record(recorder, rows_ip, rows_cli, args) -> None:
+    """The two tables as data (benchmarks/_results.py)."""
+    for label, r in rows_cli:
+        p = r["phases"]
+        tri = p.get("sort", 0) + p.get("sweep", 0) + p.get("flips", 0)
+        recorder.add("command", label, "tinbuild", r["cli"], ref="gdal_grid",
+                     read_s=p.get("read"), triangulate_s=tri,
+                     rasterize_s=p.get("rasterize"), write_s=p.get("write"))  # fmt: skip
+        if r.get("gdal_grid"):
+            recorder.add("command", label, "gdal_grid", r["gdal_grid"], ref="gdal_grid")
+    for label, r in rows_ip:
+        recorder.add("in-process", label, "tinbuild", r["ours"], ref="scipy",
+                     triangulate_s=r["triangulate"], rasterize_s=r["rasterize"],
+                     max_abs_diff=r["maxdiff"])  # fmt: skip
+        recorder.add("in-process", label, "scipy", r["scipy"], ref="scipy",
+                     scaled_from_part=r["evaluate_fraction"] < 1)  # fmt: skip
+    recorder.save(args.json or None, note=f"Best of {args.repeat}.")
 
 
 if __name__ == "__main__":

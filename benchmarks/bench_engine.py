@@ -41,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from _results import Recorder, add_json_argument  # benchmarks/_results.py
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
 if not SHARED.exists():
@@ -365,6 +367,16 @@ def stats_table(results, datasets):
     return "\n".join(lines)
 
 
+def record(recorder, results, a) -> None:
+    """The peers' table as data (benchmarks/_results.py): each tool against Triangle."""
+    for (name, tool), r in results.items():
+        recorder.add("triangulation", name, tool, r.get("seconds"), ref="triangle",
+                     memory_mb=r.get("added_mb"), points=r.get("points_in"),
+                     triangles=r.get("triangles"),
+                     **({"error": r["error"]} if "error" in r else {}))  # fmt: skip
+    recorder.save(a.json or None, note=f"Best of {a.repeat} for tinbuild (slow peers: one call).")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--worker", nargs=2)
@@ -378,7 +390,9 @@ def main():
     )
     ap.add_argument("--ref", help="also tinbuild_ref*: the tinbuild of this source tree (its src)")
     ap.add_argument("--tools", nargs="+", help="only these tools (e.g. tinbuild triangle cgal)")
+    add_json_argument(ap)
     a = ap.parse_args()
+    recorder = Recorder("engine")
     if a.worker:
         worker(*a.worker, a.repeat)
         return
@@ -390,6 +404,8 @@ def main():
             reps = a.repeat if tool in BIG_TOOLS + ABLATION + REF else 1
             results[(name, tool)] = measure(tool, name, reps, a.ref)
             print(name, tool, results[(name, tool)].get("seconds"), file=sys.stderr)
+    if a.json is not None:
+        record(recorder, results, a)
     if a.no_extras:
         load = os.getloadavg()[0]
         text = (
