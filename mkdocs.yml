@@ -60,6 +60,8 @@ nav:
       - Trimming: guide/trimming.md
       - Breaklines: guide/breaklines.md
       - Simplified TINs: guide/simplify.md
+      - Hydro-flattening: guide/hydro.md
+      - Volumes: guide/volumes.md
       - Tiles and batches: guide/tiles.md
       - Dask: guide/dask.md
       - QGIS: guide/qgis.md

@@ -352,6 +352,25 @@ def test_dem_max_edge_drops_long_triangles_and_concavity_peels_in_the_dem_algori
 
 
 @needs_qgis
+def test_dem_flatten_makes_the_water_flat_at_its_level(qgis):
+    got = answer(qgis, "dem_flatten")
+    assert "results" in got, got
+    (command,) = got["command"]
+    assert "--flatten" in command and "meuse_oxbow.geojson" in command
+    assert "--flatten-z level" in command
+    import shapely
+
+    water = json.loads((ROOT / "sample_data" / "meuse_oxbow.geojson").read_text())
+    oxbow = shapely.geometry.shape(water["features"][0]["geometry"])
+    with rasterio.open(got["out"]) as ds:
+        dem = ds.read(1)
+        rows, cols = np.indices(dem.shape)
+        x, y = (np.asarray(v) for v in ds.xy(rows.ravel(), cols.ravel()))
+    inside = shapely.contains_xy(oxbow, x, y).reshape(dem.shape)
+    assert inside.sum() > 20 and (dem[inside] == np.float32(5.5)).all()
+
+
+@needs_qgis
 def test_z_tolerance_parameter_simplifies_the_tin_and_the_dem(qgis):
     got = answer(qgis, "simplified")
     plain, simplified, dem = got["plain"], got["simplified"], got["dem"]
@@ -406,6 +425,9 @@ def test_provider_registers_the_fixed_algorithm_ids(qgis):
         "OUTPUT",
     ):
         assert name in tin
+    # FLATTEN and FLATTEN_Z, in both, exactly when the command has --flatten
+    has_flatten = "--flatten" in runner.command_options(EXE)
+    assert has_flatten and {"FLATTEN", "FLATTEN_Z"} <= set(tin) and {"FLATTEN"} <= set(dem)
     for name in (
         "INPUT",
         "Z_FIELD",

@@ -19,6 +19,8 @@ from typing import Any
 REPORT_VERSION = 2
 
 PHASES = ("read", "sort", "sweep", "flips", "trim", "attributes", "rasterize", "write", "total")
+#: Phases timed only when their option is given (``volume``: with ``--base``).
+OPTIONAL_PHASES = ("verify", "volume")
 
 
 def _plain(value: Any) -> Any:
@@ -105,8 +107,9 @@ def build_report(result) -> dict:
         "write": seconds.get("write", 0.0),
         "total": seconds.get("total"),
     }
-    if "verify" in seconds:
-        phases["verify"] = seconds["verify"]
+    for name in OPTIONAL_PHASES:
+        if name in seconds:
+            phases[name] = seconds[name]
     simplified = getattr(result, "simplified", None)
     if simplified is not None:
         phases["simplify"] = seconds.get("simplify")
@@ -138,6 +141,10 @@ def build_report(result) -> dict:
             "skip_bad_rows": job.skip_bad_rows,
             "verify": job.verify,
             "value": job.value,
+            "flatten": job.flatten,
+            "flatten_z": job.flatten_z,
+            "base": job.base,
+            "volume_areas": job.volume_areas,
             "band": job.band,
             "z_tolerance": job.z_tolerance,
             "max_points": job.max_points,
@@ -160,6 +167,8 @@ def build_report(result) -> dict:
             "triangles_written": kept,
         },
         "value": _value_entry(result),
+        "flatten": None if result.flatten is None else result.flatten.as_dict(),
+        "volume": None if result.volume is None else result.volume.as_dict(),
         "simplify": None if simplified is None else simplified.as_dict(),
         "max_edge": lengths["max_edge"],
         "concavity": lengths["concavity"],

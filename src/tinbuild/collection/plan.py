@@ -38,6 +38,7 @@ _REFUSED = {
     "window": "the tiles set their own window",
     "points": "tiles read input files",
     "value": "a tile's points reach its run as x, y, z only",
+    "flatten": "the shorelines are breaklines, whose constrained edges are not certified",
     "z_tolerance": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
     "max_points": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
 }
@@ -152,6 +153,10 @@ def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
     if job.tolerance:
         raise ParameterError("tolerance", f"{opt('tolerance')} merges chains of points across "
                              "tiles: it does not work with tiles yet")  # fmt: skip
+    if job.base is not None and job.skip_existing:
+        raise ParameterError("skip_existing", f"{opt('skip_existing')} cannot be combined with "
+                             f"{opt('base')} in tiles: the volume is the sum over every tile, "
+                             "and a skipped tile's is not computed again")  # fmt: skip
     if not job.inputs:
         raise ParameterError("inputs", "tiles read input files: give inputs")
     if "-" in job.inputs:
