@@ -15,8 +15,23 @@ unconstrained run (the difference of two best-of-R times: noisy), the constrain 
 (``Tin.stats.seconds_constrain``, median of the R runs) against the plain run, and tinbuild's
 time as a ratio of Triangle's.
 
+Then dense nets of crossing lines (issue 25), each against Triangle's whole CDT of the same
+input ('pcQ': Triangle splits crossing segments as tinbuild does; both add the same points):
+
+- ``grid600``: 600 lines in a grid (300 along x, 300 along y, one segment each, jittered:
+  90,000 crossings) over 2,000 random points;
+- ``grid600_on_grid100``: the same lines over a 10 x 10 grid of 100 points;
+- ``roads``: 300 wavy polylines of 25 vertices at random angles across the square (a road
+  network: crossings at every angle, about 30,000) over 2,000 points;
+- ``parcels``: a 120 x 120 grid of lines turned by 17 degrees (parcel boundaries, 14,400
+  crossings, none along an axis) over 2,000 points.
+
+For each: the seconds of tinbuild's whole call and of its constrain phase, Triangle's whole
+call (wall, best of R, alternating), and the ratios; the points and crossings added must match.
+
     python benchmarks/bench_constrain.py                  # 1M points, 10k and 100k segments
     python benchmarks/bench_constrain.py -n 200000 -s 1000 10000 -r 1
+    python benchmarks/bench_constrain.py --crossing-only -r 5
 """
 
 from __future__ import annotations
@@ -47,6 +62,110 @@ def contour_lines(n_segments: int, rng):
     return np.vstack(pts), np.vstack(seg)
 
 
+def grid_net(k: int, rng, angle_deg: float = 0.0):
+    """k lines along x and k along y across the unit square (jittered; turned by
+    ``angle_deg`` about the centre, clipped to the square's inside): (points, segments)."""
+    t = (np.arange(k) + 0.5) / k + rng.uniform(-0.2, 0.2, k) / k
+    u = (np.arange(k) + 0.5) / k + rng.uniform(-0.2, 0.2, k) / k
+    ends = [((0.001, y), (0.999, y)) for y in t] + [((x, 0.001), (x, 0.999)) for x in u]
+    ends = np.array(ends, float)
+    if angle_deg:
+        c, s = np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))
+        centred = (ends - 0.5) * 1.45  # longer, then turned, then cut to the square
+        turned = centred @ np.array([[c, s], [-s, c]]) + 0.5
+        ends = np.array([_clip_to_square(p, q) for p, q in turned])
+        ends = ends[~np.isnan(ends).any(axis=(1, 2))]
+    pts = ends.reshape(-1, 2)
+    return pts, np.arange(len(pts)).reshape(-1, 2)
+
+
+def _clip_to_square(p, q, lo=0.001, hi=0.999):
+    """Segment p q cut to the square [lo, hi]^2 (Liang-Barsky), or NaNs."""
+    d = q - p
+    t0, t1 = 0.0, 1.0
+    for k in range(2):
+        for bound, sign in ((lo, -1.0), (hi, 1.0)):
+            den = sign * d[k]
+            num = sign * (bound - p[k])
+            if den == 0:
+                if num < 0:
+                    return np.full((2, 2), np.nan)
+                continue
+            t = num / den
+            if den > 0:
+                t1 = min(t1, t)
+            else:
+                t0 = max(t0, t)
+    if t0 >= t1:
+        return np.full((2, 2), np.nan)
+    return np.array([p + t0 * d, p + t1 * d])
+
+
+def roads(count: int, per: int, rng):
+    """``count`` wavy polylines of ``per`` vertices across the square at random angles."""
+    pts, seg, at = [], [], 0
+    for _ in range(count):
+        a = rng.uniform(0, np.pi)
+        c = rng.uniform(0.2, 0.8, 2)
+        s = np.linspace(-0.7, 0.7, per)
+        line = c + np.outer(s, [np.cos(a), np.sin(a)])
+        line += np.outer(np.sin(s * rng.uniform(3, 9)), [-np.sin(a), np.cos(a)]) * 0.03
+        line = line[np.all((line > 0.001) & (line < 0.999), axis=1)]
+        if len(line) < 2:
+            continue
+        pts.append(line)
+        seg.append(np.column_stack([np.arange(at, at + len(line) - 1),
+                                    np.arange(at + 1, at + len(line))]))  # fmt: skip
+        at += len(line)
+    return np.vstack(pts), np.vstack(seg)
+
+
+def crossing_cases(rng):
+    """(name, points, segments) of the crossing nets (see the module)."""
+    cases = []
+    lxy, seg = grid_net(300, rng)
+    cases.append(("grid600", np.vstack([lxy, rng.random((2000, 2))]), seg))
+    g = (np.arange(10) + 0.5) / 10
+    grid100 = np.array([(x, y) for x in g for y in g])
+    cases.append(("grid600_on_grid100", np.vstack([lxy, grid100]), seg))
+    rxy, rseg = roads(300, 25, rng)
+    cases.append(("roads", np.vstack([rxy, rng.random((2000, 2))]), rseg))
+    pxy, pseg = grid_net(120, rng, angle_deg=17.0)
+    cases.append(("parcels", np.vstack([pxy, rng.random((2000, 2))]), pseg))
+    return cases
+
+
+def crossing_table(repeats: int) -> None:
+    import triangle
+
+    from tinbuild import triangulate
+
+    rng = np.random.default_rng(2025)
+    print()
+    print("| case | points | segments | crossings | tinbuild s | constrain phase s | "
+          "Triangle 'pcQ' s | tinbuild / Triangle | constrain phase / Triangle |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for name, pts, seg in crossing_cases(rng):
+        triangulate(pts, segments=seg)  # (the kernels' compile or load)
+        ours, theirs, phases = [], [], []
+        tin = ref = None
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            tin = triangulate(pts, segments=seg)
+            ours.append(time.perf_counter() - t0)
+            phases.append(tin.stats.seconds_constrain)
+            t0 = time.perf_counter()
+            ref = triangle.triangulate({"vertices": pts, "segments": seg.astype(np.int32)}, "pcQ")
+            theirs.append(time.perf_counter() - t0)
+        added = len(tin.points) - len(pts)
+        assert added == len(ref["vertices"]) - len(pts), (name, added, len(ref["vertices"]))
+        assert len(tin.triangles) == len(ref["triangles"]), name
+        a, p, b = min(ours), min(phases), min(theirs)
+        row = f"| {name} | {len(pts):,} | {len(seg):,} | {tin.stats.crossing_points:,} | "
+        row += f"{a:.3f} | {p:.3f} | {b:.3f} | {a / b:.2f}x | {p / b:.2f}x |"
+        print(row, flush=True)
+
+
 def best(fn, repeats):
     times = []
     outs = []
@@ -62,7 +181,14 @@ def main(argv=None):
     parser.add_argument("-n", type=int, default=1_000_000, help="number of points in all")
     parser.add_argument("-s", type=int, nargs="+", default=[10_000, 100_000], help="segments")
     parser.add_argument("-r", type=int, default=3, help="repeats (best of)")
+    parser.add_argument("--crossing-only", action="store_true",
+                        help="only the nets of crossing lines")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.crossing_only:
+        print(f"# crossing breaklines, {datetime.date.today()}, {os.cpu_count()} cores, best of "
+              f"{args.r}")  # fmt: skip
+        crossing_table(args.r)
+        return
 
     import triangle
 
@@ -108,6 +234,7 @@ def main(argv=None):
             f"{st.constraint_crossed_flips} crossed-edge flips, {st.constraint_flips} "
             f"legalising flips, {st.constrained_edges} constrained edges -->"
         )
+    crossing_table(args.r)
 
 
 if __name__ == "__main__":

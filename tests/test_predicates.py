@@ -155,3 +155,44 @@ def test_cocircular_grid_squares_take_the_rounding_free_stage():
         assert _incircle_if_exact(*flat) == (True, 0.0)
     # a difference that rounds: the stage declines and the expansions decide
     assert _flip_s_if_exact(0.1, 0.0, 1.0, 0.3, 0.7, 1.0, 0.0, 1.0 / 3.0)[0] is False
+
+
+# --- the stages that dense nets of crossing breaklines need (issue 25) ------------------------
+
+
+def test_axis_parallel_rectangles_of_any_doubles_are_ties_at_once(rng):
+    """The cells of crossing lines along x and y (and of a grid): S is exactly 0, which the
+    float evaluation (it rounds) cannot show; equal coordinates show it without the
+    expansions (100,000 of them in the 600-line benchmark net, issue 25)."""
+    from tinbuild.kernels.predicates import _axis_rectangle
+
+    for offset in (0.0, 0.3, 4e5, 1e10):
+        for _ in range(200):
+            x1, x2 = sorted(offset + rng.random(2))
+            y1, y2 = sorted(offset + rng.random(2))
+            a, b, c, d = (x1, y1), (x2, y2), (x2, y1), (x1, y2)  # triangle a b c, d across a b
+            assert flip_s_q(a, b, c, d) == 0
+            assert _axis_rectangle(*a, *d, *b, *c)
+            assert _s(a, b, c, d) == 0.0
+            nudged = (x1, y2 + np.spacing(y2))  # an ulp off: no longer a tie
+            assert not _axis_rectangle(*a, *nudged, *b, *c)
+            assert sign(_s(a, b, c, nudged)) == sign(flip_s_q(a, b, c, nudged)) != 0
+
+
+def test_orient2d_value_is_within_an_ulp_and_eps_squared(rng):
+    """What the crossing points of breaklines use: the value to half an ulp plus 11 EPS**2 of
+    |a - c| |b - c|, also on nearly collinear points (where the float value is noise)."""
+    from fractions import Fraction
+
+    from tinbuild.kernels.predicates import orient2d_value
+
+    cases = []
+    for offset in (0.0, 5e6, 1e10):
+        cases += _nearly_collinear(rng, offset, n=200)
+        cases += [tuple(tuple(rng.random(2) * 10 + offset) for _ in range(3)) for _ in range(200)]
+    for a, b, c in cases:
+        exact = orient_q(a, b, c)
+        v = orient2d_value(*a, *b, *c)
+        scale = math.hypot(a[0] - c[0], a[1] - c[1]) * math.hypot(b[0] - c[0], b[1] - c[1])
+        bound = abs(float(exact)) * 2.0**-53 * (1 + 1e-9) + 11 * 2.0**-106 * scale * (1 + 1e-9)
+        assert abs(Fraction(v) - exact) <= Fraction(bound), (a, b, c)

@@ -251,3 +251,51 @@ def test_nodes_input_id_is_minus_one_for_breakline_vertices(ridge_data):
     assert sum(1 for i, _ in rows if i >= 0) == len(xyz)
     # the Tin's own input_index says the same
     assert np.count_nonzero(result.tin.input_index == -1) == 11
+
+
+# --- the kernels' mode follows the work (issue 25) ----------------------------------------------
+
+_NUMBA_AFTER = r"""
+import sys
+import numpy as np
+import tinbuild
+from tinbuild import Job, run
+k = int(sys.argv[2])
+t = (np.arange(k) + 0.37) / k
+lines = [[(0.0, y), (1.0, y)] for y in t] + [[(x, 0.0), (x, 1.0)] for x in t]
+g = (np.arange(10) + 0.5) / 10
+pts = np.array([(x, y, x + y) for x in g for y in g] + [(0, 0, 0), (1, 0, 1), (0, 1, 1), (1, 1, 2)])
+if sys.argv[1] == "api":
+    xy = np.vstack([pts[:, :2]] + [np.array(ln) for ln in lines])
+    seg = np.arange(len(pts), len(xy)).reshape(-1, 2)
+    tin = tinbuild.triangulate(xy, segments=seg)
+else:
+    import fiona, shapely
+    with fiona.open(sys.argv[3], "w", driver="GPKG", schema={"geometry": "3D LineString",
+                    "properties": {}}) as dst:
+        for ln in lines:
+            dst.write({"geometry": shapely.geometry.mapping(shapely.LineString(
+                [(x, y, 1.0) for x, y in ln])), "properties": {}})
+    tin = run(Job(points=pts, outputs=[sys.argv[4]], breaklines=[sys.argv[3]])).tin
+print(len(tin.points), tinbuild._jit.numba_loaded())
+"""
+
+
+@pytest.mark.parametrize("how", ["api", "run"])
+def test_a_dense_net_of_lines_over_few_points_runs_compiled(tmp_path, how):
+    """104 points and 60 crossing lines (900 crossings) made a TIN of 1,000 points that ran
+    as plain Python (the mode went by the 104 points: 100 points and 600 lines took 71 s to
+    constrain and 91 s to write); the crossings count now. A few lines over the same points
+    stay plain Python (numba is not even imported)."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ, TINBUILD_KERNELS="auto")
+    for k, compiled in ((30, True), (3, False)):
+        r = subprocess.run([sys.executable, "-c", _NUMBA_AFTER, how, str(k),
+                            str(tmp_path / f"l{k}.gpkg"), str(tmp_path / f"t{k}.gpkg")],
+                           capture_output=True, text=True, env=env, timeout=600)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        points, loaded = r.stdout.split()
+        assert int(points) == 104 + 4 * k + k * k
+        assert loaded == str(compiled), (k, r.stdout)

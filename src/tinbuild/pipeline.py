@@ -194,22 +194,59 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
 
 def _kernels_for(state: RunState, step):
     """The step's kernels compiled, or as plain Python when the step is small and numba is not
-    loaded yet (:func:`tinbuild._jit.python_for`): the points the step works on, and for the
-    steps that fill a DEM its cells."""
-    from tinbuild._jit import python_for, python_kernels
+    loaded yet (:func:`tinbuild._jit.python_for`): by the work the step really does -- the
+    points read; for the TIN, the points and the breaklines' vertices and crossings (600
+    crossing lines over 100 points make a TIN of 90,100); after it, the TIN's points, the
+    contours' segments, and for the steps that fill a DEM its cells."""
+    from tinbuild._jit import PYTHON_POINTS, python_for, python_kernels
 
     if state.job.kernels != "auto":
         return python_kernels(state.job.kernels == "python", chosen=True)
     result = state.result
     if step is read:
         points = _points_estimate(state.job)
+    elif result.tin is not None:
+        points = len(result.tin.points)
     else:
         cloud = result.cloud
         points = cloud.n_points if cloud is not None else 0
+    if step is triangulate and points <= PYTHON_POINTS:
+        points += _line_work(state, PYTHON_POINTS)
+    if step is contours and points <= PYTHON_POINTS and state.job.contours is not None:
+        points += _contour_work(result.surface, state.job.contours)
     cells = 0
     if step in (grid, contours, write) and result.grid is not None:
         cells = int(result.grid.n_cells)
     return python_kernels(python_for(points=points, cells=cells))
+
+
+def _line_work(state: RunState, limit: int) -> int:
+    """The vertices and crossings the breaklines and clip rings add (up to about ``limit``)."""
+    if not state.line_sets and state.clip_area is None:
+        return 0
+    import numpy as np
+
+    from tinbuild.breaklines import clip_rings
+    from tinbuild.tin import segment_work
+
+    lines = [line for s in state.line_sets for line in s.lines]
+    if state.clip_area is not None:
+        lines += clip_rings(state.clip_area)
+    segs = [np.column_stack([ln[:-1, :2], ln[1:, :2]]) for ln in lines if len(ln) >= 2]
+    vertices = sum(len(ln) for ln in lines)
+    return vertices + segment_work(np.vstack(segs) if segs else np.zeros((0, 4)), limit - vertices)
+
+
+def _contour_work(tin, interval: float) -> int:
+    """About the contour segments of a small TIN: each triangle once per level it spans."""
+    import numpy as np
+
+    if tin is None or not interval > 0:
+        return 0
+    z = tin.points[tin.triangles, 2]
+    with np.errstate(all="ignore"):
+        spans = (np.nanmax(z, axis=1) - np.nanmin(z, axis=1)) / interval
+    return int(np.nansum(np.minimum(spans, 1e9)))
 
 
 def _points_estimate(job: Job) -> int:

@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from tinbuild._jit import auto_kernels, carry, chosen_kernels
+from tinbuild._jit import carry, chosen_kernels
 from tinbuild.errors import (
     DegenerateInputError,
     DuplicatePointError,
@@ -782,7 +782,59 @@ def _constrain(pts, kxy, scale, tv, nb, seg, kinds, counters):
     return pts, kxy, ed2, te2, tv2, ke.neighbors_of(ed2, te2), cons[:ne2], added
 
 
-@auto_kernels
+def segment_work(segments_xy, limit: int) -> int:
+    """The points that inserting the segments ``segments_xy`` ((m, 4): x0, y0, x1, y1) adds
+    where they cross, counted up to about ``limit`` (the kernels' mode needs to know whether
+    the work is small, not how large: past the limit the count stops). A dense net of crossing
+    lines over a few points makes a large TIN (600 lines in a grid: 90,000 crossings). Float
+    orientations: an estimate (an overlap along a line is no crossing)."""
+    s = np.asarray(segments_xy, dtype=np.float64).reshape(-1, 4)
+    m = len(s)
+    if limit < 0 or m * (m - 1) // 2 <= limit:  # even if every pair crossed, the work is small
+        return m * (m - 1) // 2 if limit >= 0 else 0
+    if m > 4 * max(limit, 1):  # so many segments: large work anyway
+        return m
+    crossings = 0
+    with np.errstate(all="ignore"):
+        for i0 in range(0, m, 256):
+            a = s[i0 : i0 + 256, None, :]
+            b = s[None, :, :]
+            d1 = _orient_f(a[..., 0:2], a[..., 2:4], b[..., 0:2])
+            d2 = _orient_f(a[..., 0:2], a[..., 2:4], b[..., 2:4])
+            d3 = _orient_f(b[..., 0:2], b[..., 2:4], a[..., 0:2])
+            d4 = _orient_f(b[..., 0:2], b[..., 2:4], a[..., 2:4])
+            crossings += int(np.count_nonzero((d1 * d2 < 0) & (d3 * d4 < 0)))
+            if crossings // 2 > limit:
+                break
+    return crossings // 2  # (each pair is counted from both of its segments)
+
+
+def _orient_f(p, q, r):
+    return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
+        r[..., 0] - p[..., 0]
+    )
+
+
+def _work_of(points, segments) -> int:
+    """The points a triangulation of ``points`` with ``segments`` works on: the points, and
+    the crossings of the segments when the points are few (:func:`segment_work`)."""
+    from tinbuild._jit import PYTHON_POINTS
+
+    try:
+        n = len(points)
+    except TypeError:
+        return 1 << 62
+    if segments is None or n > PYTHON_POINTS:
+        return n
+    try:
+        xy = np.asarray(points, dtype=np.float64)[:, :2]
+        seg = np.asarray(segments, dtype=np.int64).reshape(-1, 2)
+        return n + segment_work(np.column_stack([xy[seg[:, 0]], xy[seg[:, 1]]]),
+                                PYTHON_POINTS - n)  # fmt: skip
+    except (TypeError, ValueError, IndexError):
+        return n  # (bad segments: the triangulation says what is wrong with them)
+
+
 def triangulate(
     points,
     *,
@@ -865,6 +917,13 @@ def triangulate(
     ((2, 3), 4)
     >>> tin.verify()
     """
+    with chosen_kernels(points=_work_of(points, segments)):
+        return _triangulate(points, duplicates, tolerance, legalize, threads, join_runs, segments,
+                            segment_kinds, overwrite_points)  # fmt: skip
+
+
+def _triangulate(points, duplicates, tolerance, legalize, threads, join_runs, segments,
+                 segment_kinds, overwrite_points) -> Tin:  # fmt: skip
     tolerance, join_runs = _check_options(duplicates, tolerance, legalize, threads, join_runs)
     x, y, z, has_z, big, tiny = _as_points(points)
     _check_range(x, y, big, tiny)

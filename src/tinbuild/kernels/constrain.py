@@ -49,7 +49,7 @@ import numpy as np
 from tinbuild._jit import jit, jit_inline
 from tinbuild.kernels.flips import flip_rows, grown, nxt, prv
 from tinbuild.kernels.locate import _AT_VERTEX, _FAILED, _IN, _ON_EDGE, _OUTSIDE, _other, locate
-from tinbuild.kernels.predicates import flip_s, orient2d, orient2d_exact
+from tinbuild.kernels.predicates import flip_s, orient2d, orient2d_value
 
 OK = 0
 LOOP_LIMIT = 1  # far more steps than any valid input needs: a broken table or a runaway cascade
@@ -132,8 +132,14 @@ def _flip_tracked(ed, te, tv, vedge, e, t1, k1, t2, k2):
 @jit
 def legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, sp, counters):
     """The course's flip loop on ``stack[:sp]`` (marked edges), never flipping a constrained
-    or hull edge. Returns the (possibly grown) stack."""
+    or hull edge. Returns 0 when done, or the entries left (``stack[:returned]``, nothing
+    popped) when the stack may not hold what the next flip pushes: the caller grows it and
+    calls again. It never reallocates an array itself: an array reassigned in a loop is
+    reference-counted at every call that passes it (docs/benchmarks.md, "Crossing
+    breaklines")."""
     while sp > 0:
+        if sp + 3 > stack.shape[0]:
+            return sp
         sp -= 1
         e = stack[sp]
         mark[e] = 0
@@ -156,14 +162,12 @@ def legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, sp, counters)
         ):
             _flip_tracked(ed, te, tv, vedge, e, t1, k1, t2, k2)
             counters[1] += 1
-            if sp + 4 > stack.shape[0]:
-                stack = grown(stack, sp + 4)
             for q in (te[t1, 0], te[t1, 1], te[t2, 0], te[t2, 1]):
                 if mark[q] == 0 and cons[q] == NONE and ed[q, 2] >= 0 and ed[q, 3] >= 0:
                     mark[q] = 1
                     stack[sp] = q
                     sp += 1
-    return stack
+    return 0
 
 
 @jit_inline
@@ -179,8 +183,9 @@ def _push_edge(ed, cons, mark, stack, sp, q):
 def intersection(xy, z, a, b, ka, u, w, ku):
     """The crossing point of segments a-b and u-w (which cross properly), and its z.
 
-    With D1 = orient(u, w, a), D2 = orient(u, w, b) computed exactly (expansions, rounded to
-    their leading component: relative error below 2**-51), t = D1 / (D1 - D2) has no
+    With D1 = orient(u, w, a), D2 = orient(u, w, b) computed to about an ulp
+    (:func:`~tinbuild.kernels.predicates.orient2d_value`: exact products of the rounded
+    differences and the first-order terms of their rounding), t = D1 / (D1 - D2) has no
     cancellation (D1 and D2 have opposite signs) and is accurate to a few ulps; likewise s on
     u-w. The point is a + t (b - a) on the SHORTER of the two segments, so its error is a few
     ulps of the shorter length (and of the coordinates' magnitude). z is interpolated along
@@ -194,11 +199,11 @@ def intersection(xy, z, a, b, ka, u, w, ku):
     uy = xy[u, 1]
     wx = xy[w, 0]
     wy = xy[w, 1]
-    d1 = orient2d_exact(ux, uy, wx, wy, ax, ay)
-    d2 = orient2d_exact(ux, uy, wx, wy, bx, by)
+    d1 = orient2d_value(ux, uy, wx, wy, ax, ay)
+    d2 = orient2d_value(ux, uy, wx, wy, bx, by)
     t = d1 / (d1 - d2)
-    e1 = orient2d_exact(ax, ay, bx, by, ux, uy)
-    e2 = orient2d_exact(ax, ay, bx, by, wx, wy)
+    e1 = orient2d_value(ax, ay, bx, by, ux, uy)
+    e2 = orient2d_value(ax, ay, bx, by, wx, wy)
     s = e1 / (e1 - e2)
     t = min(max(t, 0.0), 1.0)
     s = min(max(s, 0.0), 1.0)
@@ -225,7 +230,7 @@ def intersection(xy, z, a, b, ka, u, w, ku):
 def _grow_rows(a, rows):
     if rows <= a.shape[0]:
         return a
-    out = np.empty((max(rows, a.shape[0] + a.shape[0] // 8 + 1024), a.shape[1]), a.dtype)
+    out = np.empty((max(rows, a.shape[0] + a.shape[0] // 2 + 1024), a.shape[1]), a.dtype)
     for i in range(a.shape[0]):
         for j in range(a.shape[1]):
             out[i, j] = a[i, j]
@@ -236,7 +241,7 @@ def _grow_rows(a, rows):
 def _grow_flat(a, rows, fill):
     if rows <= a.shape[0]:
         return a
-    out = np.full(max(rows, a.shape[0] + a.shape[0] // 8 + 1024), fill, a.dtype)
+    out = np.full(max(rows, a.shape[0] + a.shape[0] // 2 + 1024), fill, a.dtype)
     for i in range(a.shape[0]):
         out[i] = a[i]
     return out
@@ -324,7 +329,7 @@ def _near_segment(xy, a, b, v, tol):
     elif t >= 1.0:
         d = math.hypot(vx - xy[b, 0], vy - xy[b, 1])
     else:
-        d = abs(orient2d_exact(ax, ay, xy[b, 0], xy[b, 1], vx, vy)) / math.sqrt(length2)
+        d = abs(orient2d_value(ax, ay, xy[b, 0], xy[b, 1], vx, vy)) / math.sqrt(length2)
     return d <= tol
 
 
@@ -488,6 +493,31 @@ def _around(xy, ed, te, tv, vedge, a, b):
     return -1, -1
 
 
+# what :func:`_insert_pieces` needs room for (it returns one of these, or a status below 0)
+_DONE = 0
+_ROOM_POINTS = 1  # xy, z, vedge
+_ROOM_EDGES = 2  # ed, cons, mark
+_ROOM_TRIANGLES = 3  # te, tv
+_ROOM_WORK = 4  # wa, wb, wk
+_ROOM_DEFERRED = 5  # da, db, dk
+_ROOM_WALK = 6  # crossed, ctri
+_ROOM_STACK = 7  # stack
+_ROOM_CAVITY = 8  # fresh, frozen, stack
+
+# the state of the insertion between calls of _insert_pieces (int64)
+_SP = 0  # pieces on the work stack
+_ND = 1  # pieces put off (shallow crossings)
+_FINAL = 2  # the put-off pieces are being inserted
+_STEPS = 3
+_N = 4
+_NE = 5
+_NT = 6
+_LEGAL = 7  # a flip loop left unfinished (its stack entries), to resume first
+_NF = 8  # frozen edges to unmark once that flip loop is done
+_REQ = 9  # the entries the array named by the returned need must hold
+_N_STATE = 10
+
+
 @jit
 def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_crossings):
     """Insert segments ``seg`` (S, 2) of point ids, of kinds ``kind`` (S,) (HARD / SOFT), into
@@ -496,7 +526,12 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
     (S segments cross S (S - 1) / 2 times at most): past either, LOOP_LIMIT.
 
     Returns (status, xy, z, ed, te, tv, cons, n, ne, nt): the arrays possibly reallocated
-    (larger), ``cons`` the constraint of each edge (NONE / HARD / SOFT)."""
+    (larger), ``cons`` the constraint of each edge (NONE / HARD / SOFT).
+
+    The work is :func:`_insert_pieces`, which never reallocates an array: when one is full it
+    returns what needs room, this grows it (by half) and calls it again where it stopped. (An
+    array reassigned inside the loop would be reference-counted at each call that passes it:
+    half the time of a dense net of crossing lines went to that.)"""
     cons = np.zeros(ed.shape[0], np.uint8)
     mark = np.zeros(ed.shape[0], np.uint8)
     vedge = np.full(xy.shape[0], -1, np.int32)
@@ -508,12 +543,10 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
     wa = np.empty(cap, np.int32)
     wb = np.empty(cap, np.int32)
     wk = np.empty(cap, np.uint8)
-    sp = 0
-    for s in range(ns - 1, -1, -1):
-        wa[sp] = seg[s, 0]
-        wb[sp] = seg[s, 1]
-        wk[sp] = kind[s]
-        sp += 1
+    for s in range(ns):
+        wa[ns - 1 - s] = seg[s, 0]
+        wb[ns - 1 - s] = seg[s, 1]
+        wk[ns - 1 - s] = kind[s]
     crossed = np.empty(64, np.int32)
     ctri = np.empty(64, np.int32)
     stack = np.empty(64, np.int32)
@@ -523,13 +556,105 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
     da = np.empty(64, np.int32)
     db = np.empty(64, np.int32)
     dk = np.empty(64, np.uint8)
-    nd = 0
-    final = False
-    steps = np.int64(0)
-    while sp > 0 or nd > 0:
+    st = np.zeros(_N_STATE, np.int64)
+    st[_SP] = ns
+    st[_N] = n
+    st[_NE] = ne
+    st[_NT] = nt
+    status = OK
+    while True:
+        need = _insert_pieces(xy, z, ed, te, tv, cons, mark, vedge, wa, wb, wk, da, db, dk,
+                              crossed, ctri, stack, frozen, fresh, st, counters, max_steps,
+                              max_crossings)  # fmt: skip
+        req = st[_REQ]
+        if need < 0:
+            status = -need
+            break
+        if need == _DONE:
+            break
+        if need == _ROOM_POINTS:
+            xy = _grow_rows(xy, req)
+            z = _grow_flat(z, req, np.nan)
+            vedge = _grow_flat(vedge, req, -1)
+        elif need == _ROOM_EDGES:
+            ed = _grow_rows(ed, req)
+            cons = _grow_flat(cons, req, 0)
+            mark = _grow_flat(mark, req, 0)
+        elif need == _ROOM_TRIANGLES:
+            te = _grow_rows(te, req)
+            tv = _grow_rows(tv, req)
+        elif need == _ROOM_WORK:
+            wa, wb, wk = _grow_work(wa, wb, wk, req)
+        elif need == _ROOM_DEFERRED:
+            da, db, dk = _grow_work(da, db, dk, req)
+        elif need == _ROOM_WALK:
+            crossed = grown(crossed, req)
+            ctri = grown(ctri, req)
+        elif need == _ROOM_STACK:
+            stack = grown(stack, req)
+        else:  # _ROOM_CAVITY
+            fresh = grown(fresh, req)
+            frozen = grown(frozen, 3 * req)
+            stack = grown(stack, req + 8)
+    return status, xy, z, ed, te, tv, cons, st[_N], st[_NE], st[_NT]
+
+
+@jit
+def _legalize_pending(xy, ed, te, tv, cons, vedge, mark, stack, frozen, st, counters):
+    """Finish the flip loop left on the stack (``st[_LEGAL]`` entries), then unmark the
+    frozen border of the cavity it worked in. Returns False when the stack must grow."""
+    left = legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, st[_LEGAL], counters)
+    st[_LEGAL] = left
+    if left > 0:
+        st[_REQ] = 2 * stack.shape[0]
+        return False
+    for i in range(st[_NF]):
+        mark[frozen[i]] = 0
+    st[_NF] = 0
+    return True
+
+
+@jit
+def _need(st, need, req, sp, nd, final, steps, n, ne, nt):
+    """Return ``need`` (room for ``req`` entries) with the insertion's state saved in ``st``:
+    as before the piece, which is done again once the driver made room."""
+    st[_REQ] = req
+    st[_SP] = sp
+    st[_ND] = nd
+    st[_FINAL] = 1 if final else 0
+    st[_STEPS] = steps
+    st[_N] = n
+    st[_NE] = ne
+    st[_NT] = nt
+    return need
+
+
+@jit
+def _insert_pieces(xy, z, ed, te, tv, cons, mark, vedge, wa, wb, wk, da, db, dk, crossed,
+                   ctri, stack, frozen, fresh, st, counters, max_steps, max_crossings):  # fmt: skip
+    """The pieces on the work stack (``wa, wb, wk``), inserted one after the other (see the
+    module); the state is ``st``. Returns _DONE, a need for room (``st[_REQ]`` entries: the
+    state is as before the piece, which is done again after the growth), or -status. Every
+    check for room comes before the piece changes anything."""
+    sp = st[_SP]
+    nd = st[_ND]
+    final = st[_FINAL] != 0
+    steps = st[_STEPS]
+    n = st[_N]
+    ne = st[_NE]
+    nt = st[_NT]
+    if (st[_LEGAL] > 0 or st[_NF] > 0) and not _legalize_pending(
+        xy, ed, te, tv, cons, vedge, mark, stack, frozen, st, counters
+    ):
+        return _ROOM_STACK
+    # (the state goes back into st only when the loop returns: a call at every piece costs
+    # more than the rest of a piece)
+    while True:
+        if sp == 0 and nd == 0:
+            return _need(st, _DONE, 0, sp, nd, final, steps, n, ne, nt)
         if sp == 0:
             if nd > wa.shape[0]:
-                wa, wb, wk = _grow_work(wa, wb, wk, nd)
+                return _need(st, _ROOM_WORK, nd, sp, nd, final, steps, n, ne, nt)
             for i in range(nd - 1, -1, -1):  # the first put off comes first
                 wa[sp] = da[i]
                 wb[sp] = db[i]
@@ -537,19 +662,25 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
                 sp += 1
             nd = 0
             final = True
-        sp -= 1
-        a = wa[sp]
-        b = wb[sp]
-        k = wk[sp]
+            continue
+        if sp + 3 > wa.shape[0]:  # the pop, then up to four pushes
+            return _need(st, _ROOM_WORK, sp + 3, sp, nd, final, steps, n, ne, nt)
+        if nd + 1 > da.shape[0]:
+            return _need(st, _ROOM_DEFERRED, nd + 1, sp, nd, final, steps, n, ne, nt)
+        a = wa[sp - 1]
+        b = wb[sp - 1]
+        k = wk[sp - 1]
         if a == b:
+            sp -= 1
             continue
         steps += 1
         if steps > max_steps:
-            return LOOP_LIMIT, xy, z, ed, te, tv, cons, n, ne, nt
+            return -LOOP_LIMIT
         case, first = _around(xy, ed, te, tv, vedge, a, b)
         if case < 0:
-            return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
+            return -BROKEN
         if case == 0:
+            sp -= 1
             e = first
             u = ed[e, 1] if ed[e, 0] == a else ed[e, 0]
             if cons[e] != NONE:
@@ -557,9 +688,12 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
             cons[e] = _merge_kind(cons[e], k)
             if u != b:
                 counters[2] += 1  # through an existing point
-                wa, wb, wk, sp = _push_piece(wa, wb, wk, sp, u, b, k)
+                wa[sp] = u
+                wb[sp] = b
+                wk[sp] = k
+                sp += 1
             continue
-        # the walk from the wedge triangle towards b
+        # the walk from the wedge triangle towards b (it changes nothing)
         t = first
         ka = 0
         if tv[t, 1] == a:
@@ -576,16 +710,14 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
             if cons[e] != NONE:
                 hit = e
                 break
-            if nc + 2 > crossed.shape[0]:
-                crossed = grown(crossed, nc + 2)
-            if nc + 2 > ctri.shape[0]:
-                ctri = grown(ctri, nc + 2)
+            if nc + 2 > crossed.shape[0] or nc + 2 > ctri.shape[0]:
+                return _need(st, _ROOM_WALK, 2 * (nc + 2), sp, nd, final, steps - 1, n, ne, nt)
             crossed[nc] = e
             ctri[nc] = t
             nc += 1
             t2 = _other(ed, e, t)
             if t2 < 0:
-                return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
+                return -BROKEN
             k2 = side_of(te, t2, e)
             x = tv[t2, prv(k2)]
             if x == b:
@@ -610,45 +742,52 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
             px, py, pz = intersection(xy, z, a, b, k, u, w, ku)
             lt = -1
             lk = _on_both_segments(xy, a, b, u, w, px, py)
+            split = -1
             if lk >= 0:
                 res = _AT_VERTEX
             elif not final and _shallow(xy, a, b, u, w):
                 # an uncertain crossing point: made last, it may find a vertex to go through
-                da, db, dk, nd = _push_piece(da, db, dk, nd, a, b, k)
+                sp -= 1
+                da[nd] = a
+                db[nd] = b
+                dk[nd] = k
+                nd += 1
                 continue
             else:
-                res, lt, lk, px, py = _locate_crossing(xy, ed, te, tv, t, a, b, u, w, px, py)
+                split = _split_side(xy, ed, te, tv, t, hit, a, b, u, w, px, py)
+                if split >= 0:
+                    res = _ON_EDGE
+                    lt = t
+                    lk = split
+                else:
+                    res, lt, lk, px, py = _locate_crossing(xy, ed, te, tv, t, a, b, u, w, px, py)
             if res == _OUTSIDE:
-                return OUTSIDE, xy, z, ed, te, tv, cons, n, ne, nt
+                return -OUTSIDE
             if res == _FAILED:
-                return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
-            cons[hit] = NONE
+                return -BROKEN
+            if res != _AT_VERTEX:
+                need, req = _room_for_a_point(xy, z, vedge, ed, cons, mark, te, tv, n, ne, nt)
+                if need != _DONE:
+                    return _need(st, need, req, sp, nd, final, steps - 1, n, ne, nt)
+            if 16 > stack.shape[0]:
+                return _need(st, _ROOM_STACK, 16, sp, nd, final, steps - 1, n, ne, nt)
+            sp -= 1
+            if split < 0:
+                cons[hit] = NONE  # (re-inserted in two pieces through p below)
             counters[4] += 1
             if counters[4] > max_crossings:
                 # more crossings than the segments can make: a cascade of rounded points
-                return LOOP_LIMIT, xy, z, ed, te, tv, cons, n, ne, nt
-            if 9 > stack.shape[0]:
-                stack = grown(stack, 9)
+                return -LOOP_LIMIT
             sp0 = 0
             if res == _AT_VERTEX:
                 v = lk
                 counters[5] += 1
             else:
-                xy = _grow_rows(xy, n + 1)
-                z = _grow_flat(z, n + 1, np.nan)
-                vedge = _grow_flat(vedge, n + 1, -1)
-                ed = _grow_rows(ed, ne + 3)
-                cons = _grow_flat(cons, ne + 3, 0)
-                mark = _grow_flat(mark, ne + 3, 0)
-                te = _grow_rows(te, nt + 2)
-                tv = _grow_rows(tv, nt + 2)
                 v = n
                 xy[v, 0] = px
                 xy[v, 1] = py
                 z[v] = pz
                 n += 1
-                if 9 > stack.shape[0]:
-                    stack = grown(stack, 9)
                 if res == _IN:
                     o0, o1, o2 = _insert_in_triangle(ed, te, tv, vedge, lt, v, ne, nt)
                     ne += 3
@@ -657,7 +796,8 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
                     sp0 = _push_edge(ed, cons, mark, stack, sp0, o1)
                     sp0 = _push_edge(ed, cons, mark, stack, sp0, o2)
                 else:
-                    # (p exactly on another constrained edge: both halves keep its kind)
+                    # (p on the crossed edge itself, or exactly on another one: both halves
+                    # keep its kind)
                     ne, nt, q0, q1, q2, q3 = _insert_on_edge(
                         ed, te, tv, cons, vedge, lt, lk, v, ne, nt
                     )
@@ -666,45 +806,48 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
                     if q2 >= 0:
                         sp0 = _push_edge(ed, cons, mark, stack, sp0, q2)
                         sp0 = _push_edge(ed, cons, mark, stack, sp0, q3)
-            # u -> w is free now: it may have to flip (wherever p landed)
-            sp0 = _push_edge(ed, cons, mark, stack, sp0, hit)
-            stack = legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, sp0, counters)
-            # LIFO: the crossed line's two pieces first, then the segment's
-            if sp + 4 > wa.shape[0]:
-                wa, wb, wk = _grow_work(wa, wb, wk, sp + 4)
-            wa[sp] = a
-            wb[sp] = v
-            wk[sp] = k
-            wa[sp + 1] = v
-            wb[sp + 1] = b
-            wk[sp + 1] = k
-            wa[sp + 2] = u
-            wb[sp + 2] = v
-            wk[sp + 2] = ku
-            wa[sp + 3] = v
-            wb[sp + 3] = w
-            wk[sp + 3] = ku
-            sp += 4
+            # LIFO: the crossed line's two pieces first (unless p went on its edge, whose
+            # halves stay constrained), then the segment's
+            ends = (np.int64(a), np.int64(v), np.int64(v), np.int64(b), np.int64(u),
+                    np.int64(v), np.int64(v), np.int64(w))  # fmt: skip
+            for j in range(2 if split >= 0 else 4):
+                wa[sp] = ends[2 * j]
+                wb[sp] = ends[2 * j + 1]
+                wk[sp] = k if j < 2 else ku
+                sp += 1
+            if split < 0:
+                # u -> w is free now: it may have to flip (wherever p landed)
+                sp0 = _push_edge(ed, cons, mark, stack, sp0, hit)
+            # (p went on the crossed edge: only the quadrilateral's sides may have to flip)
+            st[_LEGAL] = sp0
+            st[_NF] = 0
+            if not _legalize_pending(xy, ed, te, tv, cons, vedge, mark, stack, frozen, st,
+                                     counters):  # fmt: skip
+                return _need(st, _ROOM_STACK, st[_REQ], sp, nd, final, steps, n, ne, nt)
             continue
         if end < 0:
-            return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
+            return -BROKEN
+        if nc > fresh.shape[0] or 3 * (nc + 1) > frozen.shape[0] or nc + 4 > stack.shape[0]:
+            return _need(st, _ROOM_CAVITY, 2 * (nc + 1), sp, nd, final, steps - 1, n, ne, nt)
+        sp -= 1
         if end != b:
             counters[2] += 1
-            wa, wb, wk, sp = _push_piece(wa, wb, wk, sp, end, b, k)
+            wa[sp] = end
+            wb[sp] = b
+            wk[sp] = k
+            sp += 1
         # Sloan: flip the crossed edges away (a queue; a flipped edge still crossing returns)
         head = 0
         count = nc
         guard = np.int64(0)
         limit = np.int64(nc) * np.int64(nc) * 4 + 64
         found = -1
-        if nc > fresh.shape[0]:
-            fresh = grown(fresh, nc)
         nfresh = 0
         while count > 0:
             guard += 1
             counters[7] += 1
             if guard > limit:
-                return LOOP_LIMIT, xy, z, ed, te, tv, cons, n, ne, nt
+                return -LOOP_LIMIT
             e = crossed[head]
             head = head + 1 if head + 1 < nc else 0
             count -= 1
@@ -737,7 +880,7 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
                 crossed[(head + count) % nc] = e
                 count += 1
         if found < 0:
-            return BROKEN, xy, z, ed, te, tv, cons, n, ne, nt
+            return -BROKEN
         cons[found] = k
         # Restore the empty-circle property inside the cavity only. The cavity is two
         # polygons on either side of the new edge; once each is triangulated by its own
@@ -746,10 +889,6 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
         # test: they are marked (frozen) while the loop runs, which also keeps the loop from
         # touching the triangles outside (cold in the cache).
         sp0 = 0
-        if nc + 1 > stack.shape[0]:
-            stack = grown(stack, nc + 1)
-        if 3 * (nc + 1) > frozen.shape[0]:
-            frozen = grown(frozen, 3 * (nc + 1))
         nf = 0
         for i in range(nfresh):
             q = fresh[i]
@@ -765,10 +904,60 @@ def constrain(xy, z, ed, te, tv, n, ne, nt, seg, kind, counters, max_steps, max_
                     mark[q] = 1
                     frozen[nf] = q
                     nf += 1
-        stack = legalize_constrained(xy, ed, te, tv, cons, vedge, mark, stack, sp0, counters)
-        for i in range(nf):
-            mark[frozen[i]] = 0
-    return OK, xy, z, ed, te, tv, cons, n, ne, nt
+        st[_LEGAL] = sp0
+        st[_NF] = nf
+        if not _legalize_pending(xy, ed, te, tv, cons, vedge, mark, stack, frozen, st,
+                                 counters):  # fmt: skip
+            return _need(st, _ROOM_STACK, st[_REQ], sp, nd, final, steps, n, ne, nt)
+
+
+@jit
+def _room_for_a_point(xy, z, vedge, ed, cons, mark, te, tv, n, ne, nt):
+    """(_DONE, 0) when the tables hold one more point (3 edges, 2 triangles), else (what needs
+    room, the entries it must hold)."""
+    if n + 1 > xy.shape[0] or n + 1 > z.shape[0] or n + 1 > vedge.shape[0]:
+        return _ROOM_POINTS, n + 1
+    if ne + 3 > ed.shape[0] or ne + 3 > cons.shape[0] or ne + 3 > mark.shape[0]:
+        return _ROOM_EDGES, ne + 3
+    if nt + 2 > te.shape[0] or nt + 2 > tv.shape[0]:
+        return _ROOM_TRIANGLES, nt + 2
+    return _DONE, 0
+
+
+@jit
+def _split_side(xy, ed, te, tv, t, e, a, b, u, w, px, py):
+    """The side of triangle t that is the crossed constrained edge e, when the crossing point
+    p can go on e itself: the four triangles made by splitting e at p (and the triangle on its
+    other side) are all strictly CCW, no vertex lies within rounding of p, and on the hull p is
+    not outside. Else -1 (p is then located, and e re-inserted in two pieces through it).
+
+    p is the exact crossing rounded, off the line u -> w by a few ulps: its halves u -> p and
+    p -> w are the constrained edges the re-inserted pieces would give; splitting the edge
+    makes them at once, and keeps the line's edge in place (releasing it would let the flips
+    spread along a long line, and then undo them)."""
+    k1 = side_of(te, t, e)
+    pa = tv[t, k1]
+    pb = tv[t, nxt(k1)]
+    pc = tv[t, prv(k1)]
+    if orient2d(xy[pa, 0], xy[pa, 1], px, py, xy[pc, 0], xy[pc, 1]) <= 0.0:
+        return -1
+    if orient2d(px, py, xy[pb, 0], xy[pb, 1], xy[pc, 0], xy[pc, 1]) <= 0.0:
+        return -1
+    t2 = _other(ed, e, t)
+    if t2 < 0:
+        if orient2d(xy[pa, 0], xy[pa, 1], xy[pb, 0], xy[pb, 1], px, py) < 0.0:
+            return -1  # rounded outside the hull
+    else:
+        pd = tv[t2, prv(side_of(te, t2, e))]
+        if orient2d(px, py, xy[pa, 0], xy[pa, 1], xy[pd, 0], xy[pd, 1]) <= 0.0:
+            return -1
+        if orient2d(xy[pb, 0], xy[pb, 1], px, py, xy[pd, 0], xy[pd, 1]) <= 0.0:
+            return -1
+        if _snap_vertex(xy, tv, t2, a, b, u, w, px, py) >= 0:
+            return -1
+    if _snap_vertex(xy, tv, t, a, b, u, w, px, py) >= 0:
+        return -1
+    return k1
 
 
 @jit
@@ -801,17 +990,6 @@ def _locate_crossing(xy, ed, te, tv, t, a, b, u, w, px, py):
             res = _AT_VERTEX
             lk = near
     return res, lt, lk, px, py
-
-
-@jit_inline
-def _push_piece(wa, wb, wk, sp, a, b, k):
-    """Push the piece a -> b of kind k on a work stack (grown when full)."""
-    if sp + 1 > wa.shape[0]:
-        wa, wb, wk = _grow_work(wa, wb, wk, sp + 1)
-    wa[sp] = a
-    wb[sp] = b
-    wk[sp] = k
-    return wa, wb, wk, sp + 1
 
 
 @jit

@@ -253,6 +253,27 @@ def orient2d_exact(ax, ay, bx, by, cx, cy):
     return estimate(det, ld)
 
 
+@jit
+def orient2d_value(ax, ay, bx, by, cx, cy):
+    """(a - c) x (b - c) to about an ulp, without the expansion arithmetic: the exact products
+    of the rounded differences, exactly combined, plus the first-order terms of the
+    differences' rounding errors (Shewchuk's stages B and C of the adaptive orientation). Its
+    error is at most half an ulp of the value plus 11 EPS**2 of P = ``|a - c| |b - c|``: the
+    neglected products of two rounding errors (EPS**2 P), the corrections' own rounding
+    (3 EPS**2 P) and the sum of the small terms (7 EPS**2 P). What the breaklines' crossing
+    points and their distance tests need (their signs come from the exact predicates)."""
+    acx, acxt = two_diff(ax, cx)
+    bcx, bcxt = two_diff(bx, cx)
+    acy, acyt = two_diff(ay, cy)
+    bcy, bcyt = two_diff(by, cy)
+    l1, l0 = two_product(acx, bcy)
+    r1, r0 = two_product(acy, bcx)
+    x, xt = two_diff(l1, r1)
+    y, yt = two_diff(l0, r0)
+    corr = (acx * bcyt + bcy * acxt) - (acy * bcxt + bcx * acyt)
+    return x + (((yt + y) + xt) + corr)
+
+
 @jit_inline
 def estimate(e, elen):
     """The float nearest (to a few ulps) the value of a nonoverlapping expansion: its
@@ -455,10 +476,25 @@ def flip_s(x1, y1, x2, y2, x3, y3, x4, y4):
     s, errbound = flip_s_filter(x1, y1, x2, y2, x3, y3, x4, y4)
     if s > errbound or -s > errbound:
         return s
+    if _axis_rectangle(x1, y1, x4, y4, x2, y2, x3, y3):
+        return 0.0
     exact, v = _flip_s_if_exact(x1, y1, x2, y2, x3, y3, x4, y4)
     if exact:
         return v
     return -incircle_exact(x1, y1, x2, y2, x3, y3, x4, y4)
+
+
+@jit_inline
+def _axis_rectangle(x1, y1, x2, y2, x3, y3, x4, y4):
+    """Whether the four (distinct) points, in this cyclic order, are the corners of a rectangle
+    with sides parallel to the axes: exactly cocircular (S == 0), whatever their coordinates.
+
+    The cells of a grid and of crossing breaklines along x and y: their coordinates are
+    arbitrary doubles (0.1 apart, the rounded crossings), so the float evaluation rounds and
+    only the expansions would show the 0; equal coordinates show it at once."""
+    if x1 == x2 and y2 == y3 and x3 == x4 and y4 == y1:
+        return True
+    return y1 == y2 and x2 == x3 and y3 == y4 and x4 == x1
 
 
 @jit
