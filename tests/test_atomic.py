@@ -673,3 +673,176 @@ def test_overwrite_retries_when_another_run_replaces_the_old_file_during_set_asi
     assert raced == [True]
     assert out.read_bytes() == b"ours"
     assert _listing(tmp_path) == ["tin.gpkg"]
+
+
+# --------------------------------------------------------------------------------------------
+# killed runs (issue 25): temporaries named after their process, commits undone from journals
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_temporaries_of_a_gone_process_go_at_once_those_of_a_live_one_stay(tmp_path):
+    host = atomic.host_tag()
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        dead = _dead_pid()
+        names = {
+            "dead": [f".t.tinbuild-tmp-{host}-{dead}-0123456789ab.gpkg",
+                     f".t.tinbuild-tmp-{host}-{dead}-0123456789ab.gpkg-journal"],
+            "live": [f".t.tinbuild-tmp-{host}-{live.pid}-aaaaaaaaaaaa.gpkg"],
+            "mine": [f".t.tinbuild-tmp-{host}-{os.getpid()}-bbbbbbbbbbbb.tif"],
+            # another host's: we cannot know, a day after they were written
+            "elsewhere": [".t.tinbuild-tmp-otherbox-1-cccccccccccc.shp"],
+            "elsewhere_old": [".t.tinbuild-tmp-otherbox-2-dddddddddddd.shp"],
+        }  # fmt: skip
+        for group in names.values():
+            for name in group:
+                (tmp_path / name).write_bytes(b"x")
+        _age(tmp_path / names["elsewhere_old"][0], 2 * 86400)
+        removed = remove_stale_temporaries(tmp_path)
+        assert sorted(p.name for p in removed) == sorted(names["dead"] + names["elsewhere_old"])
+        assert _listing(tmp_path) == sorted(names["live"] + names["mine"] + names["elsewhere"])
+    finally:
+        live.kill()
+        live.wait()
+    assert [p.name for p in remove_stale_temporaries(tmp_path)] == names["live"]
+
+
+def test_a_pid_taken_by_a_newer_process_does_not_keep_old_temporaries(tmp_path):
+    """This process's pid on a file written before it started: another process's file."""
+    name = f".t.tinbuild-tmp-{atomic.host_tag()}-{os.getppid()}-0123456789ab.gpkg"
+    (tmp_path / name).write_bytes(b"x")
+    started = atomic._start_time(os.getppid())
+    if started is None:
+        pytest.skip("no /proc")
+    _age(tmp_path / name, time.time() - started + 60)  # a minute before the parent started
+    assert [p.name for p in remove_stale_temporaries(tmp_path)] == [name]
+
+
+def test_temporary_names_carry_host_and_process(tmp_path):
+    with atomic_output(tmp_path / "dem.tif") as target:
+        m = atomic._TMP_NAME.fullmatch(target.tmp.name)
+        assert (m["host"], m["pid"]) == (atomic.host_tag(), str(os.getpid()))
+        target.tmp.write_bytes(b"x")
+
+
+#: Writes an old dataset with --overwrite (a shapefile set with a stale index, a DEM with its
+#: .qml in another folder, a contours file) as one commit group, and SIGKILLs itself at the
+#: K-th rename of the commit (or never, K = 0).
+_KILLED_COMMIT = r"""
+import os, signal, sys
+from pathlib import Path
+from tinbuild.io import atomic
+a, b, k, overwrite = Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
+calls = [0]
+def killing(real):
+    def at_rename(*args, **kwargs):
+        calls[0] += 1
+        if calls[0] == k:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return real(*args, **kwargs)
+    return at_rename
+atomic.os.replace = killing(os.replace)
+atomic._rename_noreplace = killing(atomic._rename_noreplace)
+atomic.os.link = killing(os.link)
+with atomic.commit_group():
+    with atomic.atomic_output(a / "tin.shp", overwrite=overwrite, sidecars=(".shx", ".dbf", ".prj"),
+                              stale_sidecars=(".qix",)) as t:
+        for ext in (".shx", ".dbf"):
+            t.sidecar(ext).write_bytes(b"new" + ext.encode())
+        t.tmp.write_bytes(b"new.shp")
+    with atomic.atomic_output(a / "tin_contours.shp", overwrite=overwrite, sidecars=(".dbf",)) as t:
+        t.sidecar(".dbf").write_bytes(b"new contours.dbf")
+        t.tmp.write_bytes(b"new contours.shp")
+    with atomic.atomic_output(b / "dem.tif", overwrite=overwrite, sidecars=(".qml",)) as t:
+        t.sidecar(".qml").write_bytes(b"new.qml")
+        t.tmp.write_bytes(b"new.tif")
+print("renames", calls[0])
+"""
+
+
+def _state(*folders):
+    return {os.path.join(os.path.basename(f), n): (f / n).read_bytes()
+            for f in folders for n in sorted(os.listdir(f))}  # fmt: skip
+
+
+def _killed_commit(a, b, k, overwrite):
+    return subprocess.run([sys.executable, "-c", _KILLED_COMMIT, a, b, str(k), str(int(overwrite))],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+
+
+@pytest.mark.parametrize("overwrite", [False, True])
+def test_a_commit_killed_at_any_rename_is_undone_by_the_next_run(tmp_path, overwrite):
+    """SIGKILL at each rename of a commit (the shapefile set half there, the DEM without its
+    .qml, ...): the next run in either folder puts both folders back as they were."""
+    a, b = tmp_path / "tin", tmp_path / "dem"
+    old = {"tin.shp": b"old.shp", "tin.shx": b"old.shx", "tin.dbf": b"old.dbf",
+           "tin.prj": b"old.prj", "tin.qix": b"old index", "dem.tif": b"old.tif",
+           "notes.txt": b"the user's"}  # fmt: skip
+    a.mkdir()
+    b.mkdir()
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    r = _killed_commit(ref, ref, 0, False)
+    assert r.returncode == 0, r.stderr
+    renames = int(r.stdout.split()[-1])
+    assert renames >= 7
+    for k in range(1, renames + 1):
+        for folder in (a, b):
+            for name in os.listdir(folder):
+                os.unlink(folder / name)
+        if overwrite:
+            for name, data in old.items():
+                (b if name.startswith("dem") else a).joinpath(name).write_bytes(data)
+        else:
+            (a / "notes.txt").write_bytes(old["notes.txt"])
+        before = _state(a, b)
+        r = _killed_commit(a, b, k, overwrite)
+        assert r.returncode == -signal.SIGKILL, (k, r.stderr)
+        killed = _state(a, b)
+        assert any(atomic._JOURNAL_NAME.fullmatch(os.path.basename(n)) for n in killed), k
+        atomic.recover_folder(b if k % 2 else a, again=True)
+        assert _state(a, b) == before, f"killed at rename {k} of {renames}: {sorted(killed)}"
+        # and the commit runs whole the next time
+        r = _killed_commit(a, b, 0, overwrite)
+        assert r.returncode == 0, r.stderr
+        after = _state(a, b)
+        assert after["tin/tin.shp"] == b"new.shp" and after["dem/dem.qml"] == b"new.qml"
+        assert not [n for n in after if "tinbuild-" in n], sorted(after)
+        assert after.get("tin/notes.txt") == b"the user's"
+
+
+def test_recovery_never_removes_a_file_the_killed_commit_did_not_place(tmp_path):
+    """Killed after its renames, before it finished: someone then replaced one of its new
+    files with their own, which stays."""
+    a = tmp_path / "a"
+    a.mkdir()
+    r = _killed_commit(a, a, 0, False)
+    renames = int(r.stdout.split()[-1])
+    for name in os.listdir(a):
+        os.unlink(a / name)
+    r = _killed_commit(a, a, renames, False)  # killed at the last rename
+    assert r.returncode == -signal.SIGKILL
+    (a / "tin.shx").unlink()
+    (a / "tin.shx").write_bytes(b"someone else's")
+    atomic.recover_folder(a, again=True)
+    assert _state(a) == {"a/tin.shx": b"someone else's"}
+
+
+def test_a_journal_cut_short_is_removed_and_nothing_else(tmp_path):
+    name = f".tinbuild-commit-{atomic.host_tag()}-{_dead_pid()}-0123456789ab.json"
+    (tmp_path / name).write_text('{"version": 1, "moves": [{"tmp"')
+    (tmp_path / "tin.shx").write_bytes(b"whose?")
+    atomic.recover_folder(tmp_path, again=True)
+    assert _listing(tmp_path) == ["tin.shx"]
+
+
+def test_a_live_runs_journal_is_left_alone(tmp_path):
+    name = f".tinbuild-commit-{atomic.host_tag()}-{os.getppid()}-0123456789ab.json"
+    (tmp_path / name).write_text('{"version": 1, "moves": []}')
+    atomic.recover_folder(tmp_path, again=True)
+    assert _listing(tmp_path) == [name]

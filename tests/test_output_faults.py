@@ -8,7 +8,6 @@ import sqlite3
 import stat
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pyogrio
@@ -135,7 +134,8 @@ write_tin(os.path.join(folder, "tin.gpkg"), tin, progress=progress)
 
 def test_sigkill_during_geopackage_write_leaves_only_our_temporaries(tmp_path, tin):
     """A killed run cannot clean up; what it leaves is named as ours (the SQLite journal
-    too) and the next run writing to the folder removes it once it is a day old."""
+    too), with its host and process, and the next run writing to the folder removes it at once
+    (the process is gone)."""
     proc = subprocess.Popen(
         [sys.executable, "-c", _KILLED_WRITER, str(tmp_path)],
         stdout=subprocess.PIPE,
@@ -152,15 +152,9 @@ def test_sigkill_during_geopackage_write_leaves_only_our_temporaries(tmp_path, t
     left = _listing(tmp_path)
     assert len(left) == 2 and any(n.endswith(".gpkg-journal") for n in left), left
     assert all(_TMP_NAME.fullmatch(n) for n in left), left
-    # a fresh left-over may belong to a run still at work: the next run leaves it alone ...
-    write_tin(tmp_path / "other.gpkg", tin)
-    assert _listing(tmp_path) == sorted(left + ["other.gpkg"])
-    # ... and removes it once it is over a day old
-    old = time.time() - 2 * 86400
-    for name in left:
-        os.utime(tmp_path / name, (old, old))
-    write_tin(tmp_path / "third.fgb", tin)
-    assert _listing(tmp_path) == ["other.gpkg", "third.fgb"]
+    assert all(_TMP_NAME.fullmatch(n)["pid"] == str(proc.pid) for n in left), left
+    write_tin(tmp_path / "other.gpkg", tin)  # its process is gone: they go
+    assert _listing(tmp_path) == ["other.gpkg"]
 
 
 # --------------------------------------------------------------------------------------------

@@ -372,8 +372,12 @@ def _output_clash(target, first, second) -> str:
 def plan_outputs(job, warn) -> list[Output]:
     """The writers of ``job.outputs`` (and its preview), checked in the command's order.
 
-    ``warn(message)`` receives the warnings (options that do not apply).
+    ``warn(message)`` receives the warnings (options that do not apply). The outputs' folders
+    are first put right where a killed run left them (:func:`tinbuild.io.atomic.recover_folder`:
+    its half-done commits undone, its temporaries removed), so that what exists is checked
+    after that.
     """
+    _recover_folders(job)
     if job.driver is not None and len(job.outputs) > 1 and not _cog_for_dems(job):
         raise ParameterError(
             "driver", f"{opt('driver')} applies to a single output (or COG: to every DEM)"
@@ -401,6 +405,16 @@ def plan_outputs(job, warn) -> list[Output]:
         preview.check()
         outputs.append(preview)
     return outputs
+
+
+def _recover_folders(job) -> None:
+    from tinbuild.io.atomic import recover_folder
+
+    paths = [*job.outputs, *([job.report] if job.report not in (None, "-") else [])]
+    if job.preview is not None:
+        paths.append(job.preview)
+    for folder in dict.fromkeys(os.path.dirname(os.path.abspath(os.fspath(p))) for p in paths):
+        recover_folder(folder)
 
 
 def _check_grid_options(job, outputs) -> None:

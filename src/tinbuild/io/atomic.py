@@ -26,11 +26,30 @@ The promises hold at the moment of the rename, not only at the check before the 
 * A writer that fails because the disk (or quota) is full gets the one-line error
   ``no space left on device writing NAME``, whatever the library said.
 
-Temporary names are ``.<stem>.tinbuild-tmp-<12 hex digits><ext>`` (the stem reduced to
-letters, digits and ``._-+``, so that GDAL opens exactly the name we give it), and every file a
-library makes next to them (SQLite's ``-journal``, GDAL's ``.aux.xml``) carries the same token.
-A process killed by SIGKILL cannot remove them; :func:`remove_stale_temporaries`, called by
-every :func:`atomic_output` for its folder, removes those of ours older than a day.
+Temporary names are ``.<stem>.tinbuild-tmp-<host>-<pid>-<12 hex digits><ext>`` (the stem
+reduced to letters, digits and ``._-+``, so that GDAL opens exactly the name we give it; the
+host and the process that writes them), and every file a library makes next to them (SQLite's
+``-journal``, GDAL's ``.aux.xml``) carries the same token.
+
+A process killed by SIGKILL cannot clean up. What it leaves is put right by the next run that
+writes to the same folder (:func:`recover_folder`, called for every output folder before the
+outputs are checked, and by every :func:`atomic_output`):
+
+* its temporaries are removed once their process is gone (this host: the pid no longer runs,
+  or runs a newer process; another host, or a name without host and pid: a day after they were
+  last written) -- :func:`remove_stale_temporaries`;
+* a commit it was in the middle of is undone: before its first rename a commit of more than
+  one file writes a small journal (``.tinbuild-commit-<host>-<pid>-<token>.json``, in the
+  folder of the first output; a pointer to it in each other folder) naming every rename, the
+  identity (device, inode, size, time) of each new file and where each old file waits; the next
+  run finds the journal, removes the new files it names -- only those whose identity still
+  matches, never another file -- and puts the old ones back. A shapefile set half renamed, a DEM
+  without its ``.qml``, a TIN without its contours sibling: the folder is as before the killed
+  commit, and a rerun (``--skip-existing``) writes the outputs whole.
+
+The renames of a commit and the cleaning up of a run whose thread is abandoned
+(:func:`abandon`: the command's main thread, on a signal the run did not reach a check point
+for) exclude each other (:class:`Scope`).
 """
 
 from __future__ import annotations
@@ -39,8 +58,10 @@ import contextlib
 import contextvars
 import ctypes
 import errno
+import json
 import os
 import re
+import shutil
 import signal
 import stat
 import sys
@@ -49,12 +70,14 @@ import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from tinbuild.errors import OutputError, TinbuildError
+from tinbuild.errors import Cancelled, OutputError, TinbuildError
 
 __all__ = [
     "STALE_AGE_S",
     "AtomicTarget",
     "CommitGroup",
+    "Scope",
+    "abandon",
     "atomic_output",
     "check_output_path",
     "check_replaceable",
@@ -63,7 +86,9 @@ __all__ = [
     "is_disk_full",
     "mentions_no_space",
     "no_space_error",
+    "recover_folder",
     "remove_stale_temporaries",
+    "scoped",
 ]
 
 # Files that belong to an existing shapefile-like dataset without being written by us; they go
@@ -74,15 +99,25 @@ TMP_TOKEN = ".tinbuild-tmp-"
 """The part of every temporary name that marks it as ours."""
 
 STALE_AGE_S = 86400.0
-"""Temporaries of ours older than this (seconds) are left-overs of a killed run."""
+"""Temporaries of ours that another host (or an older tinbuild, without host and pid in their
+names) left are left-overs of a killed run once they are this old (seconds)."""
 
 _TOKEN_HEX = 12
-# ".<stem>.tinbuild-tmp-<token><tail>": the tail is the extension we gave (".gpkg", ".shx",
-# ".tif.aux.xml", ".old.shp") and what a library appends to it ("-journal", "-wal", ".aux.xml").
+# ".<stem>.tinbuild-tmp-<host>-<pid>-<token><tail>" (older runs: without "<host>-<pid>-"): the
+# tail is the extension we gave (".gpkg", ".shx", ".tif.aux.xml", ".old.shp") and what a
+# library appends to it ("-journal", "-wal", ".aux.xml").
 _TMP_NAME = re.compile(
-    rf"\.(?P<stem>.*){re.escape(TMP_TOKEN)}(?P<token>[0-9a-f]{{{_TOKEN_HEX}}})"
-    r"(?P<tail>(?:[.-][A-Za-z0-9_.+-]*)?)",
+    rf"\.(?P<stem>.*){re.escape(TMP_TOKEN)}(?:(?P<host>[A-Za-z0-9_]+)-(?P<pid>[0-9]+)-)?"
+    rf"(?P<token>[0-9a-f]{{{_TOKEN_HEX}}})(?P<tail>(?:[.-][A-Za-z0-9_.+-]*)?)",
     re.DOTALL,
+)
+# A commit's journal (.json, in the folder of its first output) and pointers to it (.pointer,
+# in its other folders).
+_JOURNAL_PREFIX = ".tinbuild-commit-"
+_JOURNAL_NAME = re.compile(
+    re.escape(_JOURNAL_PREFIX)
+    + rf"(?P<host>[A-Za-z0-9_]+)-(?P<pid>[0-9]+)-(?P<token>[0-9a-f]{{{_TOKEN_HEX}}})"
+    r"\.(?P<kind>json|pointer)"
 )
 _SAFE_CHARS = re.compile(r"[^A-Za-z0-9._+-]")
 _STEM_MAX = 64  # the temporary name stays far below NAME_MAX (255 bytes)
@@ -90,6 +125,29 @@ _STEM_MAX = 64  # the temporary name stays far below NAME_MAX (255 bytes)
 
 def _safe(text: str, limit: int) -> str:
     return _SAFE_CHARS.sub("_", text)[:limit]
+
+
+_HOST = None
+
+
+def host_tag() -> str:
+    """This host's name as temporary names carry it: letters, digits and ``_``, at most 40."""
+    global _HOST
+    if _HOST is None:
+        import socket
+
+        _HOST = "".join(c if c.isalnum() else "_" for c in socket.gethostname())[:40] or "host"
+    return _HOST
+
+
+def process_tag() -> str:
+    """``<host>-<pid>``: the process that writes a temporary, in its name."""
+    return f"{host_tag()}-{os.getpid()}"
+
+
+def _new_token() -> str:
+    # (os.urandom is what secrets.token_hex uses; importing secrets costs hashlib and hmac)
+    return os.urandom(_TOKEN_HEX // 2).hex()
 
 
 class AtomicTarget:
@@ -106,7 +164,7 @@ class AtomicTarget:
         # The real extension stays last so that GDAL picks the driver from the temporary name;
         # the stem is reduced to plain characters (GDAL drops a newline from a path, and would
         # then write another file than the one we look for).
-        self._tmp_stem = f".{_safe(final.stem, _STEM_MAX)}{TMP_TOKEN}{token}"
+        self._tmp_stem = f".{_safe(final.stem, _STEM_MAX)}{TMP_TOKEN}{process_tag()}-{token}"
         self.tmp = final.with_name(self._tmp_stem + _safe(final.suffix, 16))
 
     def sidecar(self, ext: str) -> Path:
@@ -262,17 +320,51 @@ def _is_write_failure(exc: BaseException) -> bool:
 
 
 # --------------------------------------------------------------------------------------------
-# stale temporaries
+# what killed runs left
 
 
-def remove_stale_temporaries(folder, max_age_s: float = STALE_AGE_S) -> list[Path]:
+def _start_time(pid: int) -> float | None:
+    """When process ``pid`` started (seconds since the epoch; Linux), or None."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            fields = fh.read().rsplit(b")", 1)[1].split()
+        with open("/proc/stat", "rb") as fh:
+            boot = next(float(line.split()[1]) for line in fh if line.startswith(b"btime"))
+        return boot + int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration, AttributeError):
+        return None
+
+
+def process_gone(host: str | None, pid: str | int | None, newest: float, now: float) -> bool:
+    """Whether the process that named a file ``<host>-<pid>`` (written last at ``newest``) no
+    longer runs: on this host, its pid is free or belongs to a process started after that;
+    elsewhere (or without host and pid) we cannot know: gone once the files are a day old."""
+    if host is None or pid is None or host != host_tag():
+        return now - newest > STALE_AGE_S
+    pid = int(pid)
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except OSError:  # it exists (another user's, say)
+        pass
+    if os.name == "nt":  # pragma: no cover - (os.kill(pid, 0) would end a process there)
+        return False
+    started = _start_time(pid)
+    return started is not None and started > newest + 2.0
+
+
+def remove_stale_temporaries(folder, max_age_s: float | None = None) -> list[Path]:
     """Remove our temporaries in ``folder`` left by a killed run; returns what was removed.
 
-    Only regular files whose name is exactly one of ours
-    (``.<stem>.tinbuild-tmp-<12 hex digits><ext>``, with a library's ``-journal`` and the
-    like) and whose every file of the same token was last modified more than ``max_age_s``
-    seconds ago are removed; a folder, a symlink, another program's file or the temporary of a
-    run still at work (its files are recent) is never touched. Errors are ignored.
+    Only regular files of this user whose name is exactly one of ours
+    (``.<stem>.tinbuild-tmp-<host>-<pid>-<12 hex digits><ext>``, with a library's ``-journal``
+    and the like) are removed, a token's files all together, once their process is gone
+    (:func:`process_gone`); a folder, a symlink, another program's or user's file, or the
+    temporary of a run still at work is never touched. ``max_age_s``: instead, remove every
+    token of ours whose files were all last modified longer ago than that. Errors are ignored.
     """
     folder = os.fspath(folder)
     try:
@@ -280,7 +372,7 @@ def remove_stale_temporaries(folder, max_age_s: float = STALE_AGE_S) -> list[Pat
     except OSError:
         return []
     now = time.time()
-    by_token: dict[str, list[tuple[str, bool]]] = {}
+    groups: dict[tuple, list[tuple[str, bool, float]]] = {}
     for entry in entries:
         m = _TMP_NAME.fullmatch(entry.name)
         if m is None:
@@ -289,19 +381,204 @@ def remove_stale_temporaries(folder, max_age_s: float = STALE_AGE_S) -> list[Pat
             st = entry.stat(follow_symlinks=False)
         except OSError:
             continue
-        old = stat.S_ISREG(st.st_mode) and now - st.st_mtime > max_age_s
-        if stat.S_ISREG(st.st_mode) and hasattr(os, "getuid") and st.st_uid != os.getuid():
-            old = False  # another user's run: not ours to judge
-        by_token.setdefault(m["token"], []).append((entry.path, old))
+        mine = stat.S_ISREG(st.st_mode)
+        if mine and hasattr(os, "getuid") and st.st_uid != os.getuid():
+            mine = False  # another user's run: not ours to judge
+        key = (m["host"], m["pid"], m["token"])
+        groups.setdefault(key, []).append((entry.path, mine, st.st_mtime))
     removed = []
-    for files in by_token.values():
-        if not all(old for _, old in files):
+    for (host, pid, _), files in groups.items():
+        if not all(mine for _, mine, _ in files):
             continue
-        for path, _ in files:
+        newest = max(t for _, _, t in files)
+        if max_age_s is not None:
+            stale = now - newest > max_age_s
+        else:
+            stale = process_gone(host, pid, newest, now)
+        if not stale:
+            continue
+        for path, _, _ in files:
             with contextlib.suppress(OSError):
                 os.unlink(path)
                 removed.append(Path(path))
     return removed
+
+
+#: folder -> time.monotonic() when it was last recovered: a batch validates thousands of tiles
+#: writing to one folder, which is looked through again only after 2 s
+_RECOVERED: dict[str, float] = {}
+_RESCAN_S = 2.0
+
+
+def recover_folder(folder, again: bool = False) -> list[Path]:
+    """Put right what killed runs left in ``folder``: undo the commits they were in the middle
+    of (their journals, :func:`_roll_back`), then remove their temporaries
+    (:func:`remove_stale_temporaries`). Returns the files removed or put back. Errors are
+    ignored; a folder recovered less than 2 s ago (``again``: False) is not looked through
+    again."""
+    folder = os.path.abspath(os.fspath(folder))
+    last = _RECOVERED.get(folder)
+    if not again and last is not None and time.monotonic() - last < _RESCAN_S:
+        return []
+    changed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return []
+    now = time.time()
+    for name in names:
+        m = _JOURNAL_NAME.fullmatch(name)
+        if m is None:
+            continue
+        path = os.path.join(folder, name)
+        try:
+            st = os.lstat(path)
+        except OSError:
+            continue
+        if not stat.S_ISREG(st.st_mode) or (hasattr(os, "getuid") and st.st_uid != os.getuid()):
+            continue
+        if process_gone(m["host"], m["pid"], st.st_mtime, now):
+            changed += _recover_journal(path, m["kind"] == "pointer")
+    changed += remove_stale_temporaries(folder)
+    _RECOVERED[folder] = time.monotonic()
+    return changed
+
+
+def _recover_journal(path: str, pointer: bool) -> list[Path]:
+    """A journal of a killed commit: the commit undone (a pointer whose journal is gone: the
+    commit was complete, only the pointer is left)."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            record = json.load(fh)
+    except (OSError, ValueError):
+        record = None  # cut short while it was written: nothing was renamed yet
+    if pointer:
+        journal = record.get("journal") if isinstance(record, dict) else None
+        with contextlib.suppress(OSError):
+            os.unlink(path)
+        if journal and os.path.lexists(journal):
+            return _recover_journal(journal, False)
+        return []
+    changed = _roll_back(record) if isinstance(record, dict) else []
+    for other in (record or {}).get("pointers", []) if isinstance(record, dict) else []:
+        with contextlib.suppress(OSError, TypeError):
+            os.unlink(other)
+    with contextlib.suppress(OSError):
+        os.unlink(path)
+    return changed
+
+
+def _identity(st: os.stat_result) -> list[int]:
+    return [st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns]
+
+
+def _is(path: str, identity) -> bool:
+    """Whether ``path`` is the very file that had ``identity`` (not another one since)."""
+    try:
+        return _identity(os.lstat(path)) == list(identity)
+    except OSError:
+        return False
+
+
+def _roll_back(record: dict) -> list[Path]:
+    """Undo a killed commit from its journal: each new file the journal names that is still in
+    place (the same device, inode, size and time) is removed, each old file set aside is put
+    back, and the temporaries go. A file that is not the one the commit placed is left alone."""
+    changed = []
+    try:
+        moves = [(m["tmp"], m["final"], m["backup"], m["identity"]) for m in record["moves"]]
+        aside = [(m["path"], m["backup"]) for m in record.get("leftovers", [])]
+    except (KeyError, TypeError):
+        return changed
+    for path, backup in reversed(aside):
+        if os.path.lexists(backup) and not os.path.lexists(path):
+            with contextlib.suppress(OSError):
+                os.rename(backup, path)
+                changed.append(Path(path))
+    for tmp, final, backup, identity in reversed(moves):
+        with contextlib.suppress(OSError):
+            if _is(final, identity):  # ours, renamed into place
+                if os.path.lexists(backup):
+                    os.replace(backup, final)  # the old file back
+                else:
+                    os.unlink(final)
+                changed.append(Path(final))
+            elif os.path.lexists(backup):
+                if not os.path.lexists(final):
+                    os.rename(backup, final)  # set aside by a rename: back
+                    changed.append(Path(final))
+                else:
+                    os.unlink(backup)  # a link to the old file, which is still in place
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+    return changed
+
+
+# --------------------------------------------------------------------------------------------
+# the run's scope: what the command's main thread cleans up when it abandons the run
+
+
+class Scope:
+    """The temporaries and commits of one run (the command runs it in a thread of its own,
+    :func:`scoped`). ``committed`` lists the outputs renamed into place (main files, in
+    order); :func:`abandon` removes every temporary file of the scope's outputs and refuses
+    its later commits."""
+
+    def __init__(self):
+        self.lock = threading.Lock()  # held by each commit, and by abandon()
+        self.abandoned = False
+        self.targets: set[AtomicTarget] = set()
+        self.folders: set[str] = set()  # other temporary folders (a batch's bins)
+        self.committed: list[Path] = []
+
+    def check(self) -> None:
+        if self.abandoned:
+            raise Cancelled("cancelled")
+
+
+_PROCESS_SCOPE = Scope()
+_SCOPE: contextvars.ContextVar[Scope | None] = contextvars.ContextVar(
+    "tinbuild_scope", default=None
+)
+
+
+def current_scope() -> Scope:
+    """The scope of this thread's run (:func:`scoped`), else the process's."""
+    return _SCOPE.get() or _PROCESS_SCOPE
+
+
+@contextlib.contextmanager
+def scoped(scope: Scope) -> Iterator[Scope]:
+    """The outputs written inside the block (in this thread) belong to ``scope``."""
+    token = _SCOPE.set(scope)
+    try:
+        yield scope
+    finally:
+        _SCOPE.reset(token)
+
+
+def abandon(scope: Scope, wait_s: float = 5.0) -> list[Path]:
+    """Give up the run of ``scope`` from another thread (its own may be stuck in a kernel or in
+    GDAL): wait for a commit in progress (at most ``wait_s``), refuse every later one and every
+    new output, and remove the temporary files of its outputs and its temporary folders.
+    Returns what was removed. A file its writer makes after this is named after the process
+    (:func:`remove_stale_temporaries` removes it once the process is gone)."""
+    locked = scope.lock.acquire(timeout=wait_s)
+    try:
+        scope.abandoned = True
+        removed = []
+        for target in list(scope.targets):
+            for path in target.temporary_files():
+                with contextlib.suppress(OSError):
+                    os.unlink(path)
+                    removed.append(path)
+        for folder in list(scope.folders):
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(Path(folder))
+        return removed
+    finally:
+        if locked:
+            scope.lock.release()
 
 
 # --------------------------------------------------------------------------------------------
@@ -414,9 +691,11 @@ def _remove_quietly(paths: Iterable[Path]) -> None:
 class _Pending:
     """One output whose writer has finished: what its commit renames and removes."""
 
-    def __init__(self, target: AtomicTarget, overwrite: bool, stale: tuple[str, ...]):
+    def __init__(self, target: AtomicTarget, overwrite: bool, stale: tuple[str, ...],
+                 scope: Scope | None = None):  # fmt: skip
         self.target = target
         self.overwrite = overwrite
+        self.scope = scope or current_scope()
         t = target
         self.produced = [ext for ext in t.sidecars if os.path.exists(t.sidecar(ext))]
         if not os.path.exists(t.tmp):
@@ -425,7 +704,8 @@ class _Pending:
         self.moves = [(ext, t.sidecar(ext), t.final_sidecar(ext)) for ext in self.produced]
         self.moves.append(("", t.tmp, t.final))
         missing = [ext for ext in t.sidecars if ext not in self.produced]
-        self.leftovers = [t.final_sidecar(ext) for ext in missing + list(stale)]
+        #: (ext, path) of the old dataset's files that the new one does not have
+        self.leftovers = [(ext, t.final_sidecar(ext)) for ext in missing + list(stale)]
 
     def check(self) -> None:
         for _, tmp, final in self.moves:
@@ -435,9 +715,15 @@ class _Pending:
             if not self.overwrite and os.path.lexists(final):
                 raise _exists_error(final)
 
+    def aside(self) -> list[tuple[Path, Path]]:
+        """(path, where it waits) of the old dataset's leftovers that are there."""
+        return [(path, self.target._backup(ext)) for ext, path in self.leftovers
+                if os.path.lexists(path) and not os.path.isdir(path)]  # fmt: skip
+
     def discard(self, keep: Iterable[Path] = ()) -> None:
         keep = set(keep)
         _remove_quietly(f for f in self.target.temporary_files() if f not in keep)
+        self.scope.targets.discard(self.target)
 
 
 def _undo(done: list[tuple[Path, Path | None]]) -> list[tuple[Path, Path | None]]:
@@ -455,14 +741,77 @@ def _undo(done: list[tuple[Path, Path | None]]) -> list[tuple[Path, Path | None]
     return failed
 
 
+class _Journal:
+    """A commit's journal: every rename, the identity of each new file, where each old file
+    waits; written before the first rename, removed once the last is done (the moment the
+    commit is complete). A run killed in between leaves it for :func:`recover_folder`."""
+
+    def __init__(self, pending: list[_Pending], aside: list[tuple[Path, Path]]):
+        token = _new_token()
+        name = f"{_JOURNAL_PREFIX}{process_tag()}-{token}"
+        folders = list(dict.fromkeys(m[2].parent for p in pending for m in p.moves))
+        self.path = folders[0] / (name + ".json")
+        self.pointers = [folder / (name + ".pointer") for folder in folders[1:]]
+        moves = [{"tmp": os.fspath(tmp), "final": os.fspath(final),
+                  "backup": os.fspath(p.target._backup(ext)), "identity": _identity(os.lstat(tmp))}
+                 for p in pending for ext, tmp, final in p.moves]  # fmt: skip
+        record = {
+            "version": 1,
+            "moves": moves,
+            "pointers": [os.fspath(q) for q in self.pointers],
+            "leftovers": [{"path": os.fspath(a), "backup": os.fspath(b)} for a, b in aside],
+        }
+        self.written: list[Path] = []
+        try:
+            self._write(self.path, record)
+            for q in self.pointers:
+                self._write(q, {"journal": os.fspath(self.path)})
+        except BaseException:
+            self.remove()
+            raise
+
+    def _write(self, path: Path, record: dict) -> None:
+        with open(path, "x", encoding="utf-8") as fh:
+            self.written.append(path)
+            json.dump(record, fh)
+
+    def remove(self) -> None:
+        """The journal first (the commit is complete, or undone), then its pointers."""
+        _remove_quietly(self.written)
+
+
+def _needs_journal(pending: list[_Pending], aside: list) -> bool:
+    """A commit that a kill can leave half done: more than one rename, an old file replaced or
+    an old leftover removed (one new file renamed into an empty place is all or nothing)."""
+    moves = [m for p in pending for m in p.moves]
+    return len(moves) > 1 or bool(aside) or any(os.path.lexists(m[2]) for m in moves)
+
+
 def _commit(pending: list[_Pending]) -> list[Path]:
-    """Rename every pending output into place, all or none; returns the final main paths."""
+    """Rename every pending output into place, all or none; returns the final main paths.
+    Refused (:class:`~tinbuild.errors.Cancelled`) once the run's scope was abandoned."""
+    scope = pending[0].scope
+    with scope.lock:
+        if scope.abandoned:
+            for p in pending:
+                p.discard()
+            raise Cancelled("cancelled")
+        done = _commit_now(pending)
+        scope.committed.extend(done)
+        return done
+
+
+def _commit_now(pending: list[_Pending]) -> list[Path]:
     done: list[tuple[Path, Path | None]] = []
     backups: list[Path] = []
-    current = None
+    aside: list[tuple[Path, Path]] = []
+    current = journal = None
     try:
         for p in pending:  # every refusal before the first rename
             p.check()
+        planned = [a for p in pending for a in p.aside()]
+        if _needs_journal(pending, planned):
+            journal = _Journal(pending, planned)
         for p in pending:
             for ext, tmp, final in p.moves:
                 current = final
@@ -477,10 +826,21 @@ def _commit(pending: list[_Pending]) -> list[Path]:
                 os.replace(tmp, final)
                 if linked:
                     done.append((final, backup))
+        # the old datasets' leftovers wait aside until every new dataset is complete
+        for path, backup in planned:
+            current = path
+            with contextlib.suppress(FileNotFoundError):
+                os.replace(path, backup)
+                aside.append((path, backup))
     except BaseException as exc:
         lost = _undo(done)
+        for path, backup in reversed(aside):
+            with contextlib.suppress(OSError):
+                os.replace(backup, path)
         # a backup whose restore failed is the only copy of the old file: it stays
         kept = {backup for _, backup in lost if backup is not None}
+        if journal is not None and not lost:
+            journal.remove()
         for p in pending:
             p.discard(keep=kept)
         if isinstance(exc, OSError):
@@ -490,10 +850,10 @@ def _commit(pending: list[_Pending]) -> list[Path]:
                 tail = " (could not put back " + ", ".join(str(f) for f, _ in lost) + ")"
             raise OutputError(f"cannot write {current}: {reason}{tail}") from exc
         raise
-    _remove_quietly(backups)
-    # Only now, with every new dataset complete, do the old datasets' leftovers go.
+    if journal is not None:
+        journal.remove()  # the commit is complete
+    _remove_quietly(backups + [b for _, b in aside])
     for p in pending:
-        _remove_quietly(p.leftovers)
         p.discard()
     return [p.target.final for p in pending]
 
@@ -667,16 +1027,19 @@ def atomic_output(
     """
     sidecars = tuple(sidecars)
     stale = tuple(e for e in stale_sidecars if e not in sidecars)
+    scope = current_scope()
+    scope.check()
+    recover_folder(os.path.dirname(os.path.abspath(os.fspath(path))))
     final = check_output_path(path, overwrite=overwrite, sidecars=sidecars)
-    remove_stale_temporaries(final.parent)
-    # (os.urandom is what secrets.token_hex uses; importing secrets costs hashlib and hmac)
-    target = AtomicTarget(final, os.urandom(_TOKEN_HEX // 2).hex(), sidecars)
+    target = AtomicTarget(final, _new_token(), sidecars)
+    scope.targets.add(target)
     try:
         yield target
     except BaseException as exc:
         full = isinstance(exc, Exception) and _is_write_failure(exc)
         full = full and is_disk_full(exc, final.parent)  # before the temporaries go
         _remove_quietly(target.temporary_files())
+        scope.targets.discard(target)
         if full:
             raise no_space_error(final) from exc
         if isinstance(exc, OSError):
@@ -684,9 +1047,10 @@ def atomic_output(
             raise OutputError(f"cannot write {final}: {reason}") from exc
         raise
     try:
-        item = _Pending(target, overwrite, stale)
+        item = _Pending(target, overwrite, stale, scope)
     except BaseException:
         _remove_quietly(target.temporary_files())
+        scope.targets.discard(target)
         raise
     group = _GROUP.get()
     if group is not None:

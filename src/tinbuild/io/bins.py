@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from tinbuild.errors import Cancelled, InputError, TinbuildError
+from tinbuild.io.atomic import host_tag, process_gone, process_tag
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ def _folder(near) -> str:
     """A private new folder next to ``near`` (an output file), else in the system's temp. Its
     name carries this host and process (``.tinbuild-bins-HOST-PID-xxxx``), so that a later
     batch can remove the folders of a batch that was killed (:func:`remove_stale_bins`)."""
-    tag = f"{_host()}-{os.getpid()}-"
+    tag = f"{process_tag()}-"
     if near:
         parent = os.path.dirname(os.path.abspath(near))
         remove_stale_bins(parent)
@@ -71,12 +72,6 @@ def _folder(near) -> str:
     return tempfile.mkdtemp(prefix="tinbuild-bins-" + tag)
 
 
-def _host() -> str:
-    import socket
-
-    return "".join(c if c.isalnum() else "_" for c in socket.gethostname())[:40] or "host"
-
-
 def remove_stale_bins(parent: str, prefix: str = ".tinbuild-bins-") -> list[str]:
     """Remove the bins folders in ``parent`` left by a batch that was killed (SIGKILL, a
     crash, a power cut: no ``finally`` ran): folders of this user named by :func:`_folder` for
@@ -84,7 +79,7 @@ def remove_stale_bins(parent: str, prefix: str = ".tinbuild-bins-") -> list[str]
     running batch's are never touched. Returns what was removed; errors are ignored."""
     import re
 
-    pattern = re.compile(re.escape(prefix) + re.escape(_host()) + r"-(\d+)-[A-Za-z0-9_]+")
+    pattern = re.compile(re.escape(prefix) + re.escape(host_tag()) + r"-(\d+)-[A-Za-z0-9_]+")
     removed = []
     try:
         entries = list(os.scandir(parent))
@@ -94,26 +89,17 @@ def remove_stale_bins(parent: str, prefix: str = ".tinbuild-bins-") -> list[str]
         m = pattern.fullmatch(entry.name)
         if m is None or not entry.is_dir(follow_symlinks=False):
             continue
-        with contextlib.suppress(OSError):
-            if hasattr(os, "getuid") and entry.stat(follow_symlinks=False).st_uid != os.getuid():
-                continue
-        if _alive(int(m.group(1))):
+        try:
+            st = entry.stat(follow_symlinks=False)
+        except OSError:
+            continue
+        if hasattr(os, "getuid") and st.st_uid != os.getuid():
+            continue
+        if not process_gone(host_tag(), m.group(1), st.st_mtime, time.time()):
             continue
         shutil.rmtree(entry.path, ignore_errors=True)
         removed.append(entry.path)
     return removed
-
-
-def _alive(pid: int) -> bool:
-    if pid == os.getpid() or os.name == "nt":  # (os.kill would end a process on Windows)
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:  # it exists (another user's, say)
-        return True
-    return True
 
 
 class _Binner:
