@@ -444,7 +444,7 @@ def test_ctrl_c_during_jobs_2_exits_130_and_leaves_whole_tiles(big, tmp_path):
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole process group
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, err
-    assert "Interrupt: stopping at the end of this step" in err
+    assert "Interrupt: stopping (again to stop at once)" in err
     n = int(err.split("Interrupted: stopped after writing the outputs of ")[1].split(" ")[0])
     assert f"tiles: {n} of " in err and out == ""
     assert _leftovers(work) == []

@@ -95,12 +95,12 @@ def test_text_after_the_dots_is_a_line_of_its_own():
     events = feed_by_character(
         reader,
         "writing dem.tif: 0...10...20Warning: the z column has 3 gaps\n"
-        "writing x.tif: 0...10Terminate signal: stopping at the end of this step\n"
+        "writing x.tif: 0...10Terminate signal: stopping (again to stop at once)\n"
         "Terminated: nothing written.\n",
     )
     assert ("warning", "the z column has 3 gaps") in [(e.kind, e.text) for e in events]
     infos = [e.text for e in events if e.kind == "info"]
-    assert infos == ["Terminate signal: stopping at the end of this step"]
+    assert infos == ["Terminate signal: stopping (again to stop at once)"]
     assert reader.labels == {"writing dem.tif": 20.0, "writing x.tif": 10.0}
     assert reader.stopped == "Terminated: nothing written."
 

@@ -9,7 +9,7 @@ error (README, "Messages and exit status"):
 - ``Warning: ...`` lines; with ``-v``, plain lines saying what each phase did;
 - on a data or runtime error, one ``Error: ...`` line (exit 1); on a usage error click's
   ``Usage:`` / ``Try ...`` lines, then ``Error: ...`` (exit 2);
-- after SIGTERM: ``Terminate signal: stopping at the end of this step ...``, then
+- after SIGTERM: ``Terminate signal: stopping (again to stop at once)``, then
   ``Terminated: nothing written.`` (or ``stopped after writing ...``), exit 143.
 """
 
@@ -242,8 +242,8 @@ def run(
 ) -> StderrReader:
     """Run ``argv`` (the executable first), reporting its standard error through ``callbacks``.
 
-    When ``callbacks.is_canceled()`` turns true the command gets SIGTERM (it stops at the end of
-    its current step and removes its temporary files, exit 143); if it is still running after
+    When ``callbacks.is_canceled()`` turns true the command gets SIGTERM (it stops within about
+    a second and removes its temporary files, exit 143); if it is still running after
     ``grace`` seconds, a second SIGTERM (stop now), and after another ``grace`` seconds, SIGKILL.
     Returns the reader on success; raises :class:`CommandCancelled` after a cancel and
     :class:`CommandError` (the ``Error:`` line) on any other failure.
@@ -320,7 +320,7 @@ def _stop_if_cancelled(proc, callbacks: Callbacks, stops: list[float], grace: fl
     now = time.monotonic()
     if not stops:
         if callbacks.is_canceled():
-            proc.terminate()  # SIGTERM: the command stops cleanly at the end of this step
+            proc.terminate()  # SIGTERM: the command stops cleanly within about a second
             stops.append(now)
     elif len(stops) == 1 and now - stops[0] > grace:
         proc.terminate()  # the second SIGTERM stops at once (still cleaning up)

@@ -23,7 +23,7 @@ from typing import Any
 from tinbuild.errors import Cancelled, DegenerateInputError, InputError, OutputError, opt, render
 from tinbuild.job import Job, Plan
 
-__all__ = ["STEPS", "Result", "RunState", "run"]
+__all__ = ["STEPS", "Result", "RunState", "abandon", "in_scope", "new_scope", "run"]
 
 log = logging.getLogger("tinbuild")
 
@@ -190,6 +190,34 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
             # plan.tell (the warn lambda) holds the state: without this the run's TIN and
             # rasters sat in a reference cycle until a full gc.collect() (tinbuild.tiles)
             state.plan.tell = None
+
+
+# --- a run that its caller may abandon ---------------------------------------------------------
+
+
+def new_scope():
+    """A scope for the outputs of a run in another thread (:func:`in_scope`), which its
+    caller can :func:`abandon` (the command's main thread, on a signal the run does not reach
+    a check point for: :class:`tinbuild.io.atomic.Scope`)."""
+    from tinbuild.io.atomic import Scope
+
+    return Scope()
+
+
+def in_scope(scope):
+    """The outputs written inside the block (in this thread) belong to ``scope``."""
+    from tinbuild.io.atomic import scoped
+
+    return scoped(scope)
+
+
+def abandon(scope) -> list:
+    """Give up the run of ``scope``: wait for a commit in progress, refuse later ones, remove
+    the temporary files of its outputs (:func:`tinbuild.io.atomic.abandon`). Returns what was
+    removed; ``scope.committed`` lists the outputs already in place."""
+    from tinbuild.io.atomic import abandon as abandon_scope
+
+    return abandon_scope(scope)
 
 
 def _kernels_for(state: RunState, step):

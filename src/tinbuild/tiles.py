@@ -776,6 +776,8 @@ def _init_worker() -> None:
 
     set_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # (started from the command's run thread, which blocks them: the parent's signal guard)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
     log.addHandler(logging.NullHandler())
     log.propagate = False
 

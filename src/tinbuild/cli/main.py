@@ -17,6 +17,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import warnings
 
 import click
@@ -117,21 +118,26 @@ def _is_library_error(exc: BaseException) -> bool:
 
 
 class _InterruptGuard:
-    """Ctrl-C (SIGINT) and SIGTERM handling that cannot crash the interpreter.
+    """Ctrl-C (SIGINT) and SIGTERM: the run stops within about a second, whatever it is doing.
 
-    A KeyboardInterrupt raised while a numba kernel hands its arrays back to Python can crash
-    the interpreter with a segmentation fault (numba issue #2324; seen here in the sweep), which
-    would leave temporary files behind. So the first signal only records the request; the
-    command stops at the next check point (between phases, and between the chunks a writer
-    reports through its progress callback), where a plain KeyboardInterrupt unwinds the atomic
-    writers cleanly. A second signal stops at once. SIGTERM (batch schedulers, ``timeout``) is
-    treated like Ctrl-C, so a killed batch job leaves no temporary files either; the exit status
-    is 128 + the signal number (130, 143). A signal that was ignored when we started (SIGINT of a
-    background job) stays ignored.
+    The run works in a thread of its own (:meth:`supervise`) while the main thread waits and
+    receives the signals (Python runs signal handlers in the main thread only, and a numba
+    kernel or a GDAL call cannot be interrupted). The first signal asks the run to stop at its
+    next check point (between steps, and between the chunks a writer reports), where
+    :class:`~tinbuild.errors.Cancelled` unwinds the atomic writers cleanly. If the run has not
+    stopped :attr:`GRACE_S` later (it is inside a long kernel, a GDAL copy, a GeoPackage page),
+    or at a second signal, the main thread abandons it (:func:`tinbuild.pipeline.abandon`:
+    it waits for a commit in progress, refuses later ones and removes every temporary file of
+    the run) and the process ends at once. SIGTERM (batch schedulers, ``timeout``) is treated
+    like Ctrl-C; the exit status is 128 + the signal number (130, 143). A signal that was
+    ignored when we started (SIGINT of a background job) stays ignored.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
-    #: Keep the handlers until the process exits (the console command; tests restore them): a
+    #: Seconds the run has to reach a check point after the first signal before it is abandoned.
+    GRACE_S = 1.0
+    #: Keep the handlers until the process exits, and end the process at once when the run is
+    #: abandoned (the console command; tests in-process restore them and get an exit code): a
     #: signal after the run's last check only records itself, the process never dies by it.
     keep_until_exit = False
 
@@ -140,6 +146,8 @@ class _InterruptGuard:
         self.immediate = False
         self.finished = False
         self.signum = signal.SIGINT
+        self.deadline = None  # when the run is abandoned (monotonic seconds)
+        self.scope = None  # the supervised run's tinbuild.io.atomic.Scope
         self._old = {}
 
     def __enter__(self):
@@ -167,11 +175,16 @@ class _InterruptGuard:
         if self.finished:
             return
         self.signum = signum
+        now = time.monotonic()
         if self.pending or self.immediate:
-            raise KeyboardInterrupt
+            if self.scope is None:
+                raise KeyboardInterrupt
+            self.deadline = now  # a second signal: stop at once
+            return
         self.pending = True
+        self.deadline = now + self.GRACE_S
         what = "Interrupt" if signum == signal.SIGINT else "Terminate signal"
-        click.echo(f"{what}: stopping at the end of this step (again to stop now)", err=True)
+        click.echo(f"{what}: stopping (again to stop at once)", err=True)
 
     @contextlib.contextmanager
     def at_once(self):
@@ -187,6 +200,69 @@ class _InterruptGuard:
         """Raise KeyboardInterrupt if Ctrl-C was pressed (call only outside numba kernels)."""
         if self.pending:
             raise KeyboardInterrupt
+
+    def supervise(self, fn):
+        """``fn()`` in a thread of its own, while this (main) thread obeys the signals; its
+        result, or what it raised. Outside the main thread (no handlers), ``fn()`` here."""
+        if not self._old:
+            return fn()
+        from tinbuild import pipeline
+
+        box: dict = {}
+        scope = pipeline.new_scope()
+
+        def work():
+            # the signals go to the main thread, which waits for them (the threads and the
+            # processes this one starts inherit the mask: the batch's workers unblock them)
+            with contextlib.suppress(AttributeError, OSError, ValueError):
+                signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
+            with pipeline.in_scope(scope):
+                try:
+                    box["value"] = fn()
+                except BaseException as exc:  # handed to the main thread
+                    box["error"] = exc
+
+        thread = threading.Thread(target=work, name="tinbuild-run", daemon=True)
+        self.scope = scope
+        thread.start()
+        try:
+            while thread.is_alive():
+                thread.join(0.05)  # (signal handlers run meanwhile)
+                if self.deadline is not None and time.monotonic() >= self.deadline:
+                    self._abandon(scope)
+        finally:
+            self.scope = None
+        if "error" in box:
+            raise box.pop("error")
+        return box.get("value")
+
+    def _abandon(self, scope) -> None:
+        """The run did not stop in time: its temporary files go, and the command ends."""
+        from tinbuild.pipeline import abandon
+
+        abandon(scope)
+        stop = _Abandoned()
+        stop.written = [str(p) for p in scope.committed]
+        if self.keep_until_exit:  # the console command: end the process, the run with it
+            _say_stopped(self, stop.written)
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(Exception):
+                    stream.flush()
+            os._exit(self.exit_code)
+        raise stop
+
+
+class _Abandoned(Exception):
+    """The run was abandoned after a signal (its thread may still be running)."""
+
+
+def _say_stopped(guard: _InterruptGuard, written: list) -> None:
+    what = "Interrupted" if guard.signum == signal.SIGINT else "Terminated"
+    if written:
+        done = ", ".join(written)
+        click.echo(f"{what}: stopped after writing {done}; nothing else written.", err=True)
+    else:
+        click.echo(f"{what}: nothing written.", err=True)
 
 
 @click.command(
@@ -596,23 +672,20 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
             display = _progress_display(show, gdal_style=kwargs_progress)
             handler.break_line = display.break_line
             if tiling["tile_size"] is not None or tiling["each"]:
-                return _run_tiled(job, tiling, guard, handler.display_level, quiet,
-                                  kwargs_progress and display)  # fmt: skip
+                return guard.supervise(lambda: _run_tiled(
+                    job, tiling, guard, handler.display_level, quiet,
+                    kwargs_progress and display))  # fmt: skip
             _untiled(tiling)
-            result = _run(job, progress=display, cancel=lambda: guard.pending)
+            result = guard.supervise(
+                lambda: _run(job, progress=display, cancel=lambda: guard.pending)
+            )
             if job.report == "-" and not result.skipped:
                 from tinbuild.report import report_text
 
                 click.echo(report_text(result.report), nl=False)  # the only thing on stdout
             guard.check()
-    except (KeyboardInterrupt, Cancelled, _KernelInterrupted) as exc:
-        what = "Interrupted" if guard.signum == signal.SIGINT else "Terminated"
-        written = _written(exc, result)
-        if written:
-            done = ", ".join(written)
-            click.echo(f"{what}: stopped after writing {done}; nothing else written.", err=True)
-        else:
-            click.echo(f"{what}: nothing written.", err=True)
+    except (KeyboardInterrupt, Cancelled, _KernelInterrupted, _Abandoned) as exc:
+        _say_stopped(guard, _written(exc, result))
         ctx.exit(guard.exit_code)
     except ParameterError as exc:
         raise click.BadParameter(exc.render(flag), param_hint=_hint(exc.param)) from None
