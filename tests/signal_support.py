@@ -71,3 +71,12 @@ def stop_in_step(work, target: str, args, signals, delay: float = 0.3, env=None,
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def start_up_seconds() -> float:
+    """The seconds a process that imports numba and the engine takes to start and end now (a
+    loaded machine takes longer): the tests allow 2 s plus this."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import numba, numpy, tinbuild.kernels.sweep"],
+                   check=True)  # fmt: skip
+    return max(1.0, time.perf_counter() - t0)

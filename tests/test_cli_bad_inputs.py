@@ -223,6 +223,9 @@ def test_ctrl_c_while_writing_removes_the_temporary_files(tmp_path, monkeypatch,
         real(paths, *args, **kwargs)  # temporary files complete on disk
         assert any(os.path.exists(p) for p in paths.values())
         os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C now
+        # (the handler runs in the main thread, which the run's thread must let have the GIL:
+        # without this pause a loaded machine could reach the commit first)
+        time.sleep(0.2)
 
     monkeypatch.setattr(shapefile, "write_triangle_shapefile", interrupted)
     name = csv(tmp_path, "p.csv", "x,y,z\n0,0,1\n10,0,2\n0,10,3\n10,10,4\n")

@@ -14,15 +14,12 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
-import time
 import warnings
 
 import numpy as np
 import pytest
 
-from signal_support import stop_in_step
+from signal_support import start_up_seconds, stop_in_step
 
 laspy = pytest.importorskip("laspy")
 pytest.importorskip("pyogrio")
@@ -72,10 +69,7 @@ def data(tmp_path_factory):
 @pytest.fixture(scope="module")
 def limit():
     """2 s, plus the seconds a process that imports numba takes to start and end now."""
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "import numba, numpy, tinbuild.kernels.sweep"],
-                   check=True)  # fmt: skip
-    return 2.0 + max(1.0, time.perf_counter() - t0)
+    return 2.0 + start_up_seconds()
 
 
 def _stop(folder, work, target, args, signals=(signal.SIGTERM,), delay=0.3, env=None):

@@ -281,7 +281,7 @@ def test_a_killed_batch_leaves_no_bins_behind_the_next_batch(tmp_path):
 
     from tinbuild.collection import bins
 
-    host = bins._host()
+    host = bins.host_tag()
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True, check=True)  # fmt: skip
     stale = tmp_path / f".tinbuild-bins-{host}-{int(dead.stdout)}-abc123"

@@ -23,7 +23,7 @@ from typing import Any
 from tinbuild.errors import Cancelled, DegenerateInputError, InputError, OutputError, opt, render
 from tinbuild.job import Job, Plan
 
-__all__ = ["STEPS", "Result", "RunState", "abandon", "in_scope", "new_scope", "run"]
+__all__ = ["STEPS", "Abandoned", "Result", "RunState", "run", "run_abandonable"]
 
 log = logging.getLogger("tinbuild")
 
@@ -195,29 +195,49 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
 # --- a run that its caller may abandon ---------------------------------------------------------
 
 
-def new_scope():
-    """A scope for the outputs of a run in another thread (:func:`in_scope`), which its
-    caller can :func:`abandon` (the command's main thread, on a signal the run does not reach
-    a check point for: :class:`tinbuild.io.atomic.Scope`)."""
-    from tinbuild.io.atomic import Scope
-
-    return Scope()
+class Abandoned(Cancelled):
+    """The run was given up by its caller (:func:`run_abandonable`); ``written`` lists the
+    outputs already renamed into place. Its thread may still be running (in a kernel, in
+    GDAL): it can commit nothing more, and its temporary files are gone."""
 
 
-def in_scope(scope):
-    """The outputs written inside the block (in this thread) belong to ``scope``."""
-    from tinbuild.io.atomic import scoped
+def run_abandonable(fn, abandon_now, poll: float = 0.05):
+    """``fn()`` in a thread of its own, while this thread waits: its result, or what it
+    raised. ``abandon_now()`` is asked every ``poll`` seconds; once it says yes the run is
+    given up (:func:`tinbuild.io.atomic.abandon`: a commit in progress ends first, no other
+    follows, every temporary file of the run's outputs goes) and :class:`Abandoned` is
+    raised. SIGINT and SIGTERM are blocked in the run's thread (and so in the threads and
+    processes it starts): a signal reaches this thread at once, whose handlers can then
+    decide (Python runs them in the main thread only, and a numba kernel cannot be
+    interrupted)."""
+    import signal
 
-    return scoped(scope)
+    from tinbuild.io.atomic import Scope, abandon, scoped
 
+    box: dict = {}
+    scope = Scope()
 
-def abandon(scope) -> list:
-    """Give up the run of ``scope``: wait for a commit in progress, refuse later ones, remove
-    the temporary files of its outputs (:func:`tinbuild.io.atomic.abandon`). Returns what was
-    removed; ``scope.committed`` lists the outputs already in place."""
-    from tinbuild.io.atomic import abandon as abandon_scope
+    def work():
+        if hasattr(signal, "pthread_sigmask"):
+            signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
+        with scoped(scope):
+            try:
+                box["value"] = fn()
+            except BaseException as exc:  # handed to the waiting thread
+                box["error"] = exc
 
-    return abandon_scope(scope)
+    thread = threading.Thread(target=work, name="tinbuild-run", daemon=True)
+    thread.start()
+    while thread.is_alive():
+        thread.join(poll)  # (signal handlers run meanwhile)
+        if thread.is_alive() and abandon_now():
+            abandon(scope)
+            stop = Abandoned("abandoned")
+            stop.written = [str(p) for p in scope.committed]
+            raise stop
+    if "error" in box:
+        raise box.pop("error")
+    return box.get("value")
 
 
 def _kernels_for(state: RunState, step):

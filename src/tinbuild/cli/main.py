@@ -126,7 +126,7 @@ class _InterruptGuard:
     next check point (between steps, and between the chunks a writer reports), where
     :class:`~tinbuild.errors.Cancelled` unwinds the atomic writers cleanly. If the run has not
     stopped :attr:`GRACE_S` later (it is inside a long kernel, a GDAL copy, a GeoPackage page),
-    or at a second signal, the main thread abandons it (:func:`tinbuild.pipeline.abandon`:
+    or at a second signal, the main thread abandons it (:func:`tinbuild.pipeline.run_abandonable`:
     it waits for a commit in progress, refuses later ones and removes every temporary file of
     the run) and the process ends at once. SIGTERM (batch schedulers, ``timeout``) is treated
     like Ctrl-C; the exit status is 128 + the signal number (130, 143). A signal that was
@@ -147,7 +147,7 @@ class _InterruptGuard:
         self.finished = False
         self.signum = signal.SIGINT
         self.deadline = None  # when the run is abandoned (monotonic seconds)
-        self.scope = None  # the supervised run's tinbuild.io.atomic.Scope
+        self.supervising = False  # the run works in a thread of its own (supervise)
         self._old = {}
 
     def __enter__(self):
@@ -177,7 +177,7 @@ class _InterruptGuard:
         self.signum = signum
         now = time.monotonic()
         if self.pending or self.immediate:
-            if self.scope is None:
+            if not self.supervising:
                 raise KeyboardInterrupt
             self.deadline = now  # a second signal: stop at once
             return
@@ -202,58 +202,27 @@ class _InterruptGuard:
             raise KeyboardInterrupt
 
     def supervise(self, fn):
-        """``fn()`` in a thread of its own, while this (main) thread obeys the signals; its
-        result, or what it raised. Outside the main thread (no handlers), ``fn()`` here."""
+        """``fn()`` in a thread of its own, while this (main) thread obeys the signals
+        (:func:`tinbuild.pipeline.run_abandonable`); its result, or what it raised. Outside
+        the main thread (no handlers), ``fn()`` here."""
         if not self._old:
             return fn()
-        from tinbuild import pipeline
+        from tinbuild.pipeline import Abandoned, run_abandonable
 
-        box: dict = {}
-        scope = pipeline.new_scope()
-
-        def work():
-            # the signals go to the main thread, which waits for them (the threads and the
-            # processes this one starts inherit the mask: the batch's workers unblock them)
-            with contextlib.suppress(AttributeError, OSError, ValueError):
-                signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
-            with pipeline.in_scope(scope):
-                try:
-                    box["value"] = fn()
-                except BaseException as exc:  # handed to the main thread
-                    box["error"] = exc
-
-        thread = threading.Thread(target=work, name="tinbuild-run", daemon=True)
-        self.scope = scope
-        thread.start()
+        self.supervising = True
         try:
-            while thread.is_alive():
-                thread.join(0.05)  # (signal handlers run meanwhile)
-                if self.deadline is not None and time.monotonic() >= self.deadline:
-                    self._abandon(scope)
+            return run_abandonable(fn, lambda: self.deadline is not None
+                                   and time.monotonic() >= self.deadline)  # fmt: skip
+        except Abandoned as stop:
+            if self.keep_until_exit:  # the console command: end the process, the run with it
+                _say_stopped(self, stop.written)
+                for stream in (sys.stdout, sys.stderr):
+                    with contextlib.suppress(Exception):
+                        stream.flush()
+                os._exit(self.exit_code)
+            raise
         finally:
-            self.scope = None
-        if "error" in box:
-            raise box.pop("error")
-        return box.get("value")
-
-    def _abandon(self, scope) -> None:
-        """The run did not stop in time: its temporary files go, and the command ends."""
-        from tinbuild.pipeline import abandon
-
-        abandon(scope)
-        stop = _Abandoned()
-        stop.written = [str(p) for p in scope.committed]
-        if self.keep_until_exit:  # the console command: end the process, the run with it
-            _say_stopped(self, stop.written)
-            for stream in (sys.stdout, sys.stderr):
-                with contextlib.suppress(Exception):
-                    stream.flush()
-            os._exit(self.exit_code)
-        raise stop
-
-
-class _Abandoned(Exception):
-    """The run was abandoned after a signal (its thread may still be running)."""
+            self.supervising = False
 
 
 def _say_stopped(guard: _InterruptGuard, written: list) -> None:
@@ -684,7 +653,7 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
 
                 click.echo(report_text(result.report), nl=False)  # the only thing on stdout
             guard.check()
-    except (KeyboardInterrupt, Cancelled, _KernelInterrupted, _Abandoned) as exc:
+    except (KeyboardInterrupt, Cancelled, _KernelInterrupted) as exc:
         _say_stopped(guard, _written(exc, result))
         ctx.exit(guard.exit_code)
     except ParameterError as exc:

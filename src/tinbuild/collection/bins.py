@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from tinbuild.errors import Cancelled, InputError, TinbuildError
-from tinbuild.io.atomic import host_tag, process_gone, process_tag
+from tinbuild.io.atomic import current_scope, host_tag, process_gone, process_tag
 
 
 @dataclass(frozen=True)
@@ -282,6 +282,8 @@ def binned(inputs, boxes, options: dict, *, crs=None, jobs: int = 1, cancel=None
 
     t0 = time.perf_counter()
     folder = _folder(near)
+    scope = current_scope()
+    scope.folders.add(folder)  # (a run abandoned after a signal removes it too)
     try:
         boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
         tasks = [{"index": i, "path": os.fspath(p), "options": options, "boxes": boxes,
@@ -300,6 +302,7 @@ def binned(inputs, boxes, options: dict, *, crs=None, jobs: int = 1, cancel=None
                      seconds=time.perf_counter() - t0)  # fmt: skip
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+        scope.folders.discard(folder)
 
 
 def load(bins: TileBins, window, options: dict) -> np.ndarray:

@@ -773,7 +773,7 @@ class _Journal:
     def _write(self, path: Path, record: dict) -> None:
         with open(path, "x", encoding="utf-8") as fh:
             self.written.append(path)
-            json.dump(record, fh)
+            fh.write(json.dumps(record))  # (json.dump's Python encoder leaves reference cycles)
 
     def remove(self) -> None:
         """The journal first (the commit is complete, or undone), then its pointers."""
@@ -797,7 +797,8 @@ def _commit(pending: list[_Pending]) -> list[Path]:
                 p.discard()
             raise Cancelled("cancelled")
         done = _commit_now(pending)
-        scope.committed.extend(done)
+        if scope is not _PROCESS_SCOPE:  # (a long-lived process would keep every name)
+            scope.committed.extend(done)
         return done
 
 
