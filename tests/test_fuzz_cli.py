@@ -23,7 +23,7 @@ import re
 import tempfile
 
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, currently_in_test_context, event, given, settings
 from hypothesis import strategies as st
 
 from cli_support import run_cli
@@ -43,9 +43,9 @@ FUZZ = settings(
 # --- the invariants ---------------------------------------------------------------------------
 
 
-def run_and_check(folder, args, outputs):
-    """Run ``tinbuild *args`` in ``folder`` and assert the invariants; return click's Result."""
-    before = sorted(os.listdir(folder))
+def _run(folder, args):
+    """``tinbuild *args`` in ``folder``: click's Result and its description; no exception but
+    SystemExit, exit 0, 1 or 2."""
     result = run_cli(*args, code=None, cwd=folder)
     what = f"tinbuild {' '.join(map(repr, args))}\nexit {result.exit_code}\n{result.output}"
     if result.exception is not None and not isinstance(result.exception, SystemExit):
@@ -55,6 +55,13 @@ def run_and_check(folder, args, outputs):
             what + "".join(traceback.format_exception(*result.exc_info))
         ) from result.exception
     assert result.exit_code in (0, 1, 2), what
+    return result, what
+
+
+def run_and_check(folder, args, outputs):
+    """Run ``tinbuild *args`` in ``folder`` and assert the invariants; return click's Result."""
+    before = sorted(os.listdir(folder))
+    result, what = _run(folder, args)
     event(f"exit {result.exit_code}")  # (pytest --hypothesis-show-statistics)
     assert "Traceback" not in result.output, what
     assert not re.search(r"(overflow|invalid value|divide by zero) encountered", result.output), (
@@ -299,3 +306,130 @@ def test_fuzzed_files_with_fuzzed_options(base, file, line):
         f.write(data)
     args, outputs = line
     run_and_check(folder, [name, *args], outputs)
+
+
+# --- (c) tiles and batches (issue 25) ------------------------------------------------------------
+
+TILE_SIZES = ["10", "25", "7.5", "100", "0", "-5", "nan", "inf", "1e-9", "1e12", "abc", "", "1,5"]
+BUFFERS = ["auto", "AUTO", "0", "2", "1e3", "-1", "nan", "inf", "x", ""]
+JOBS = ["1", "1", "1", "2", "0", "-1", "a", "1.5"]
+PATTERNS = ["dem/{tile}.tif", "tin/{tile}.gpkg", "t_{stem}.shp", "{x}_{y}.tif", "{col}-{row}.fgb",
+            "{nope}.tif", "same.tif", "dem/{tile}.asc", "m/{tile}.xml"]  # fmt: skip
+MOSAICS = ["m.vrt", "m.tif", "m.txt", "dem/{tile}.tif", "same.tif"]
+#: a file among the good ones that is not what its name says
+CORRUPT = {"bad.csv": b"x,y,z\n1,2\n3,abc,4\n", "bad.las": b"LASF" + b"\x00" * 300,
+           "empty.csv": b"", "bad.xyz": b"\xff\xfe\x00garbage\x00" * 40}  # fmt: skip
+
+
+def _collection(folder) -> list[str]:
+    """Three small CSV files side by side (a 3 x 1 row of 30 m squares, 36 points each)."""
+    names = []
+    for i in range(3):
+        rows = "".join(f"{30 * i + x * 5 + (y % 2)},{y * 5 + (x % 3) * 0.5},{(x * 7 + y * 3) % 5}\n"
+                       for x in range(6) for y in range(6))  # fmt: skip
+        names.append(f"f{i}.csv")
+        with open(os.path.join(folder, names[-1]), "w") as f:
+            f.write("x,y,z\n" + rows)
+    return names
+
+
+@st.composite
+def tiled_lines(draw):
+    """(arguments after the inputs, the -o patterns, a corrupt file to add or None)."""
+    args = (
+        ["--each"]
+        if draw(st.integers(0, 3)) == 0
+        else ["--tile-size", draw(st.sampled_from(TILE_SIZES))]
+    )
+    outputs = draw(st.lists(st.sampled_from(PATTERNS), min_size=1, max_size=2, unique=True))
+    for o in outputs:
+        args += ["-o", o]
+    args += ["--res", draw(st.sampled_from(["1", "2.5", "0", "nan", "5"]))]
+    extra = st.one_of(
+        option("--buffer", BUFFERS),
+        option("-j", JOBS),
+        option("--mosaic", MOSAICS),
+        option("--max-edge", ["auto", "10", "-1"]),
+        option("--contours", ["1", "0", "nan"]),
+        flags("--tap"),
+        flags("--skip-existing"),
+        flags("--overwrite"),
+    )
+    for more in draw(st.lists(extra, max_size=3)):
+        args += more
+    corrupt = draw(st.sampled_from([None, None, *CORRUPT]))
+    return args, outputs, corrupt
+
+
+def check_batch(folder, args):
+    """The invariants of a batch: exit 0, 1 or 2, no traceback, nothing on stdout, no
+    temporary file or bins folder left, one Error line on a failure; a usage error changes
+    nothing; a data error either changes nothing or (some tiles failed: said so) leaves only
+    whole outputs."""
+    before = {p for p in _all_files(folder)}
+    result, what = _run(folder, args)
+    if currently_in_test_context():
+        event(f"batch exit {result.exit_code}")
+    assert "Traceback" not in result.output and result.stdout == "", what
+    after = _all_files(folder)
+    assert not [p for p in after if "tinbuild-tmp" in p or ".tinbuild-bins-" in p], what
+    if result.exit_code == 0:
+        return result
+    lines = result.stderr.rstrip("\n").split("\n")
+    errors = [line for line in lines if line.startswith("Error:")]
+    assert len(errors) == 1 and lines[-1] == errors[0] and len(errors[0]) > 8, what
+    new = sorted(set(after) - before)
+    if result.exit_code == 2 or "tile(s) failed" not in errors[0]:
+        assert not new, f"the folder changed: {new}\n{what}"
+    for path in new:  # the tiles written whole
+        _assert_whole(os.path.join(folder, path), what)
+    return result
+
+
+def _all_files(folder) -> list[str]:
+    out = []
+    for root, dirs, files in os.walk(folder):
+        out += [os.path.relpath(os.path.join(root, n), folder) for n in files + dirs]
+    return sorted(out)
+
+
+def _assert_whole(path, what) -> None:
+    if os.path.isdir(path):
+        return
+    ext = os.path.splitext(path)[1].lower()
+    if ext in (".tif", ".gpkg", ".shp", ".fgb", ".vrt"):
+        import pyogrio
+        import rasterio
+
+        if ext in (".tif", ".vrt"):
+            with rasterio.open(path) as src:
+                src.read(1)
+        else:
+            assert pyogrio.read_info(path)["features"] >= 0, what
+            if ext == ".shp":
+                for side in (".shx", ".dbf"):
+                    assert os.path.exists(os.path.splitext(path)[0] + side), f"{path}\n{what}"
+
+
+BATCH_FUZZ = settings(FUZZ, max_examples=int(os.environ.get("TINBUILD_FUZZ_EXAMPLES", "30")))
+
+
+@BATCH_FUZZ
+@given(line=tiled_lines())
+def test_fuzzed_tiles_and_batches(base, line):
+    folder = fresh(base)
+    inputs = _collection(folder)
+    args, _outputs, corrupt = line
+    if corrupt is not None:
+        with open(os.path.join(folder, corrupt), "wb") as f:
+            f.write(CORRUPT[corrupt])
+        inputs.insert(1, corrupt)
+    check_batch(folder, [*inputs, "-q", *args])
+
+
+def test_a_tile_size_far_too_small_is_refused_at_once(tmp_path):
+    """--tile-size 1e-9 over 90 m cut 10^21 tiles: the planning never ended (found by the fuzz
+    above). Now one line, before any work."""
+    inputs = _collection(tmp_path)
+    r = check_batch(tmp_path, [*inputs, "--tile-size", "1e-9", "-o", "d/{tile}.tif", "--res", "1"])
+    assert r.exit_code == 2 and "--tile-size" in r.stderr and "tiles; at most" in r.stderr, r.output

@@ -173,6 +173,10 @@ def _dem_grid(job: Job, extent):
     return bounds, tap, GridSpec.from_options(bounds=bounds, res=job.res, tap=tap)
 
 
+#: The most tiles a batch cuts (a 1 cm tile size over 10 km would be 10^12).
+MAX_TILES = 1_000_000
+
+
 def _cores(extents, tile_size, each: bool) -> list:
     """``(core, fields, name)`` of every tile: fields for the output patterns."""
     if each:
@@ -189,6 +193,11 @@ def _cores(extents, tile_size, each: bool) -> list:
         return out
     S = float(tile_size)
     ex0, ey0, ex1, ey1 = _union(extents)
+    count = ((ex1 - ex0) / S + 1) * ((ey1 - ey0) / S + 1)  # (about: a float, may be inf)
+    if not count <= MAX_TILES:  # (a tile size in the wrong unit: planning would never end)
+        raise ParameterError("tile_size", f"{opt('tile_size')} {S:g} cuts the inputs' extent "
+                             f"({ex1 - ex0:g} x {ey1 - ey0:g}) into about {count:.3g} tiles; "
+                             f"at most {MAX_TILES:,}")  # fmt: skip
     i0, i1 = math.floor(ex0 / S), math.floor(ex1 / S)
     j0, j1 = math.floor(ey0 / S), math.floor(ey1 / S)
     out = []
