@@ -383,7 +383,7 @@ def big(tmp_path_factory):
     for p in folder.glob("f*.las"):
         shutil.copy(p, clean)
     _fresh(clean)
-    proc = _start(clean)
+    proc = _start(clean, "-j", "2")
     out, err = proc.communicate(timeout=900)
     assert proc.returncode == 0, err
     return folder
@@ -434,6 +434,74 @@ def test_ctrl_c_during_jobs_2_exits_130_and_leaves_whole_tiles(big, tmp_path):
     for shp in (work / "tin").glob("*.shp"):  # a TIN is there with all its parts
         assert all(shp.with_suffix(ext).exists() for ext in (".shx", ".dbf"))
         assert sorted(triangles_of(shp)) == sorted(triangles_of(big / "clean" / "tin" / shp.name))
+
+
+def _group_gone(pgid: int, timeout: float) -> bool:
+    """Whether every process of the group has ended within ``timeout`` seconds."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_sigterm_to_a_jobs_2_batch_ends_every_process_at_once(big, tmp_path):
+    """As ``timeout`` does (SIGTERM to the whole process group) while two worker processes are
+    inside their tiles: the workers stop (or abandon) their tiles, removing their temporaries,
+    and the command exits 143 within 2 s plus a start-up (it waited for the running tiles to
+    finish)."""
+    from signal_support import start_up_seconds
+
+    limit = 2.0 + start_up_seconds()
+    work = _copy(big, tmp_path)
+    proc = _start(work, "-j", "2")
+    _wait_for_a_tile(proc, work)
+    t1 = time.monotonic()
+    os.killpg(proc.pid, signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    seconds = time.monotonic() - t1
+    assert proc.returncode == 143, err
+    assert seconds < limit, (seconds, err)
+    assert _group_gone(proc.pid, 2.0), "a worker outlived the batch"
+    assert _leftovers(work) == []
+    clean = _dems(big / "clean")
+    assert all(v == clean[k] for k, v in _dems(work).items())  # whatever is there is whole
+
+
+def test_sigterm_to_a_dask_batch_exits_143_at_once_and_its_tasks_leave_nothing(
+    big, cluster, tmp_path
+):
+    """SIGTERM to a batch on a Dask cluster (two worker processes) in the middle of its tiles:
+    the command exits 143 within 2 s plus a start-up (the tasks are told through a
+    distributed Event; it no longer waits for the running ones), and once the workers are
+    idle no temporary file of theirs is left and every file written is whole."""
+    import distributed
+
+    from signal_support import start_up_seconds
+
+    limit = 2.0 + start_up_seconds()
+    work = _copy(big, tmp_path)
+    proc = _start(work, "--scheduler", cluster.scheduler_address)
+    _wait_for_a_tile(proc, work)
+    t1 = time.monotonic()
+    os.killpg(proc.pid, signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    seconds = time.monotonic() - t1
+    assert proc.returncode == 143, err
+    assert seconds < limit, (seconds, err)
+    with distributed.Client(cluster) as client:  # the cancelled tasks end on the workers
+        t0 = time.monotonic()
+        while any(client.processing().values()) and time.monotonic() - t0 < 300:
+            time.sleep(0.1)
+        assert not any(client.processing().values())
+    time.sleep(0.5)  # (a task's last removals)
+    assert _leftovers(work) == []
+    clean = _dems(big / "clean")
+    dems = _dems(work)
+    assert 0 < len(dems) < len(clean) and all(v == clean[k] for k, v in dems.items())
 
 
 def test_batch_progress_is_gdal_style_and_survives_interleaved_messages(collection, tmp_path):

@@ -77,24 +77,26 @@ def _client(distributed, scheduler):
 def run_on_dask(tiles, scheduler, cancel, finished, fn, failed) -> None:
     """Run ``fn(tile)`` for each tile on a dask.distributed cluster (``scheduler``: an address
     or a ``distributed.Client``), handing each summary to ``finished`` as it completes. A task
-    that fails (its worker died) gets ``failed(tile, message)``. ``cancel`` stops starting new
-    tiles; the running ones finish; then :class:`Cancelled` is raised."""
+    that fails (its worker died) gets ``failed(tile, message)``. ``cancel`` stops the batch:
+    the tasks stop at their next check point (a distributed Event), those that report within
+    half a second are counted, the others are cancelled, and :class:`Cancelled` is raised (a
+    task inside a long kernel stops, and removes its temporaries, when it reaches one)."""
     distributed = _distributed()
     client, own = _client(distributed, scheduler)
     token = secrets.token_hex(6)
     event = distributed.Event(f"tinbuild-cancel-{token}", client=client)
     pending: dict = {}
-    stopped = False
+    stopped, stopped_at = False, 0.0
     try:
         for t in tiles:
             future = client.submit(_on_worker, fn, _portable(t), event.name, pure=False,
                                    key=f"tinbuild-tile-{token}-{t.index}")  # fmt: skip
             pending[future] = t
         completed = distributed.as_completed(list(pending), loop=client.loop)
-        while pending:
+        while pending and not (stopped and time.monotonic() > stopped_at + 0.5):
             ready = completed.next_batch(block=False)
             if not ready:
-                time.sleep(0.1)
+                time.sleep(0.05)
             for future in ready:
                 tile = pending.pop(future)
                 try:
@@ -105,7 +107,7 @@ def run_on_dask(tiles, scheduler, cancel, finished, fn, failed) -> None:
                 if summary is not None:
                     finished(summary)
             if not stopped and cancel is not None and cancel():
-                stopped = True
+                stopped, stopped_at = True, time.monotonic()
                 event.set()
     finally:
         if pending:

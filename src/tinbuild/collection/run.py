@@ -9,6 +9,7 @@ import contextlib
 import dataclasses
 import logging
 import os
+import threading
 import time
 
 from tinbuild.collection.dask import check_scheduler, run_on_dask
@@ -35,17 +36,71 @@ __all__ = ["run_tiles"]
 log = logging.getLogger("tinbuild")
 
 
-def _init_worker() -> None:
+#: In a worker process: the batch's stop (a multiprocessing.Event the parent sets), and the
+#: worker's own SIGTERM (the system stopping the whole process group).
+_STOP = None
+_TERMINATED = [False]
+_BUSY = [False]  # a tile is running in this worker
+#: Seconds a worker's tile has to reach a check point once the batch stops, before the tile is
+#: abandoned (its temporaries removed) and the worker ends: the parent's own grace is 1 s.
+WORKER_GRACE_S = 0.5
+
+
+def _init_worker(stop=None) -> None:
     """A worker process: single-threaded kernels (N workers use N cores), no Ctrl-C of its
-    own (the parent stops the batch), no log output of its own (run_tile captures it)."""
+    own (the parent stops the batch: ``stop``), SIGTERM stops its tile as the parent's stop
+    does, no log output of its own (run_tile captures it)."""
     import signal
 
     from tinbuild._jit import set_threads
 
+    global _STOP
+    _STOP = stop
     set_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    # (started from the command's run thread, which blocks them: the parent's signal guard)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
     log.addHandler(logging.NullHandler())
     log.propagate = False
+
+
+def _on_sigterm(signum, frame) -> None:
+    """SIGTERM in a worker: its tile stops (:func:`_in_worker`); an idle worker ends now (it
+    would wait for work forever: the other workers hold its queue open once the parent is
+    gone)."""
+    _TERMINATED[0] = True
+    if not _BUSY[0]:
+        os._exit(143)
+
+
+def _stopping() -> bool:
+    return _TERMINATED[0] or (_STOP is not None and _STOP.is_set())
+
+
+def _in_worker(tile) -> dict:
+    """:func:`run_tile` in a worker process, in a thread of its own: once the batch stops the
+    tile stops at its next check point, or is abandoned :data:`WORKER_GRACE_S` later (in a
+    kernel, in GDAL: its temporary files go) and the worker ends (exit 143)."""
+    from tinbuild.pipeline import Abandoned, run_abandonable
+
+    since = []
+
+    def abandon_now() -> bool:
+        if not _stopping():
+            return False
+        since.append(time.monotonic())
+        return since[-1] - since[0] >= WORKER_GRACE_S
+
+    _BUSY[0] = True
+    try:
+        return run_abandonable(lambda: run_tile(tile, cancel=_stopping), abandon_now)
+    except Abandoned:
+        os._exit(143)
+    finally:
+        _BUSY[0] = False
+        if _TERMINATED[0]:  # the tile's summary is sent, then the worker ends
+            threading.Timer(1.0, os._exit, (143,)).start()
 
 
 def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, scheduler=None,
@@ -144,11 +199,12 @@ def _pool(plan: TilePlan, jobs: int, cancel, finished) -> None:
     context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     tiles = [dataclasses.replace(t, job=t.job.replace(threads=1)) for t in plan.tiles]
     stopped = False
+    stop = context.Event()  # the running tiles stop too (_in_worker), within half a second
     with ProcessPoolExecutor(max_workers=min(jobs, len(tiles)), mp_context=context,
-                             initializer=_init_worker) as pool:  # fmt: skip
-        pending = {pool.submit(run_tile, t): t for t in tiles}
+                             initializer=_init_worker, initargs=(stop,)) as pool:  # fmt: skip
+        pending = {pool.submit(_in_worker, t): t for t in tiles}
         while pending:
-            done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+            done, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
             for future in done:
                 tile = pending.pop(future)
                 if future.cancelled():
@@ -156,9 +212,12 @@ def _pool(plan: TilePlan, jobs: int, cancel, finished) -> None:
                 try:
                     finished(future.result())
                 except Exception as exc:  # the worker died (killed, out of memory, a crash)
-                    finished(_summary(tile, f"its worker process died ({type(exc).__name__})"))
+                    if not stopped:  # (once stopped: a tile it abandoned)
+                        why = f"its worker process died ({type(exc).__name__})"
+                        finished(_summary(tile, why))
             if not stopped and cancel is not None and cancel():
                 stopped = True
+                stop.set()
                 for future in pending:
                     future.cancel()
     if stopped:
