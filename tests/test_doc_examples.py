@@ -81,6 +81,13 @@ def test_python_guide_prints_what_it_says(doc_runs):
     assert os.path.exists(folder / "dem_hillshade.tif")
     assert third == ["100"]
     assert (folder / "five.gpkg").exists() and (folder / "five.tif").exists()
+    # the raster and the simplified TINs
+    points_in, kept, within = runs[3][0].split()
+    assert int(points_in) == 1088 and 3 < int(kept) < 1088 // 2 and within == "True"
+    assert 0 < float(runs[3][1]) < 0.25
+    n, worst, triangles = runs[3][2].split()
+    assert int(n) == 100 and float(worst) > 0.25 and int(triangles) > 100
+    assert (folder / "gully_simplified.gpkg").exists()
 
 
 def test_dask_guide_python_example_prints_the_batch_line(doc_runs):

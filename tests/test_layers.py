@@ -90,18 +90,22 @@ def test_a_cycle_would_be_found():
 
 
 def _layer(module: str) -> str:
+    if module == "tinbuild._warm":
+        return "build"  # the wheel's build step: runs the command and the Python API
     parts = module.split(".")
     if len(parts) > 1 and parts[1] in ("cli", "collection", "io", "kernels"):
         return parts[1]
     if module in ("tinbuild.pipeline", "tinbuild.outputs", "tinbuild.job", "tinbuild.report"):
         return "pipeline"
-    if module in ("tinbuild", "tinbuild.errors", "tinbuild.formats", "tinbuild._jit"):
+    if module in ("tinbuild", "tinbuild.errors", "tinbuild.formats", "tinbuild._jit",
+                  "tinbuild._shipped"):  # fmt: skip
         return "base"
     return "core"
 
 
 #: Which layers each layer may import (base: errors, formats, _jit, the package's lazy table).
 ALLOWED = {
+    "build": {"cli", "collection", "pipeline", "io", "core", "kernels", "base"},
     "cli": {"cli", "collection", "pipeline", "base"},
     "collection": {"collection", "pipeline", "io", "core", "kernels", "base"},
     "pipeline": {"pipeline", "io", "core", "base"},

@@ -38,6 +38,8 @@ _REFUSED = {
     "window": "the tiles set their own window",
     "points": "tiles read input files",
     "value": "a tile's points reach its run as x, y, z only",
+    "z_tolerance": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
+    "max_points": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
 }
 
 
@@ -107,10 +109,11 @@ def input_extents(job: Job) -> list:
         if detect_format(path, job.input_format) == "las":
             x0, y0, x1, y1, n = las_extent(path)
         else:
+            raster = detect_format(path, job.input_format) == "raster"
             with kernels_for_reading(job, [path]):
                 cloud = read_points([path], input_format=job.input_format, x=job.x, y=job.y,
-                                    z=job.z, skip_bad_rows=job.skip_bad_rows,
-                                    crs=job.crs)  # fmt: skip
+                                    z=job.z, skip_bad_rows=job.skip_bad_rows, crs=job.crs,
+                                    band=job.band if raster else None)  # fmt: skip
             xy = cloud.xyz[:, :2]
             if len(xy) == 0:
                 raise InputError(f"{path}: no point to tile")
@@ -121,6 +124,11 @@ def input_extents(job: Job) -> list:
 
 def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
     """The options a batch cannot take, and its own: one tiled mode, a sane buffer."""
+    if job.band is not None and not any(
+        formats.input_format_of(p, job.input_format) == "raster" for p in job.inputs if p != "-"
+    ):
+        raise ParameterError("band", f"{opt('band')} selects a band of raster inputs, but no "
+                             "input is a raster")  # fmt: skip
     if (tile_size is None) == (not each):
         raise ParameterError("tile_size", f"give {opt('tile_size')} or {opt('each')}, not both")
     if tile_size is not None and not (math.isfinite(tile_size) and tile_size > 0):
