@@ -433,3 +433,42 @@ def test_a_tile_size_far_too_small_is_refused_at_once(tmp_path):
     inputs = _collection(tmp_path)
     r = check_batch(tmp_path, [*inputs, "--tile-size", "1e-9", "-o", "d/{tile}.tif", "--res", "1"])
     assert r.exit_code == 2 and "--tile-size" in r.stderr and "tiles; at most" in r.stderr, r.output
+
+
+def _no_data_raster(path) -> None:
+    """A 4 x 3 GeoTIFF whose every cell is nodata."""
+    import numpy as np
+    import rasterio
+    from affine import Affine
+
+    profile = {"driver": "GTiff", "width": 4, "height": 3, "count": 1, "dtype": "float32",
+               "nodata": -9999.0, "transform": Affine(10, 0, 0, 0, -10, 30)}  # fmt: skip
+    with rasterio.open(path, "w", **profile) as dst:
+        dst.write(np.full((1, 3, 4), -9999.0, dtype=np.float32))
+
+
+def test_a_raster_with_no_data_among_the_inputs_of_a_batch_is_one_line(tmp_path):
+    inputs = _collection(tmp_path)
+    _no_data_raster(tmp_path / "empty.tif")
+    r = check_batch(tmp_path, [*inputs, "empty.tif", "--tile-size", "30", "-o", "d/{tile}.tif",
+                               "--res", "1"])  # fmt: skip
+    assert r.exit_code == 1 and "empty.tif: band 1 holds no data" in r.stderr, r.output
+    assert not (tmp_path / "d").exists()
+
+
+def test_polygons_that_are_lines_are_one_line(tmp_path):
+    """A --clip file of lines (a road centre line given as the area): one line, nothing written
+    (and the same in a batch, which refuses --clip before reading anything)."""
+    inputs = _collection(tmp_path)
+    (tmp_path / "road.geojson").write_text(
+        '{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {}, '
+        '"geometry": {"type": "LineString", "coordinates": [[0, 0], [90, 30]]}}]}'
+    )
+    r, _ = _run(tmp_path, [inputs[0], "-o", "t.gpkg", "--clip", "road.geojson"])
+    assert r.exit_code == 1 and r.stderr.splitlines()[-1] == (
+        "Error: clip file road.geojson: feature 0 is a LineString, the clip area must be polygons"
+    ), r.output
+    r = check_batch(tmp_path, [*inputs, "--tile-size", "30", "-o", "d/{tile}.gpkg", "--clip",
+                               "road.geojson"])  # fmt: skip
+    assert r.exit_code == 2 and "--clip" in r.stderr, r.output
+    assert sorted(os.listdir(tmp_path)) == sorted([*inputs, "road.geojson"])
