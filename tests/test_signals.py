@@ -136,6 +136,18 @@ def test_sigterm_during_a_geopackage_write_keeps_the_old_one(data, tmp_path, lim
     assert _left(tmp_path) == ["t.gpkg"] and (tmp_path / "t.gpkg").read_bytes() == b"the old TIN"
 
 
+def test_sigterm_in_the_greedy_simplification(data, tmp_path, limit):
+    """--z-tolerance's greedy insertion as plain Python: seconds without a check point; the
+    run is abandoned after a second."""
+    code, seconds, err = _stop(data, tmp_path, "tinbuild.simplification:simplify",
+                               ["p20k.las", "-o", "t.gpkg", "--z-tolerance", "0.001"],
+                               delay=0.5, env={"TINBUILD_KERNELS": "python"})  # fmt: skip
+    assert code == 143, err
+    assert seconds < limit, (seconds, err)
+    assert err.splitlines()[-1] == "Terminated: nothing written.", err
+    assert _left(tmp_path) == []
+
+
 def test_a_second_signal_stops_at_once(data, tmp_path):
     """The second Ctrl-C, 0.1 s after the first, ends the run before the first one's grace
     second is over."""
