@@ -383,9 +383,11 @@ def big(tmp_path_factory):
     for p in folder.glob("f*.las"):
         shutil.copy(p, clean)
     _fresh(clean)
+    t0 = time.monotonic()
     proc = _start(clean, "-j", "2")
     out, err = proc.communicate(timeout=900)
     assert proc.returncode == 0, err
+    (clean / "seconds").write_text(str(time.monotonic() - t0))  # (outside dem/ and tin/)
     return folder
 
 
@@ -502,6 +504,36 @@ def test_sigterm_to_a_dask_batch_exits_143_at_once_and_its_tasks_leave_nothing(
     clean = _dems(big / "clean")
     dems = _dems(work)
     assert 0 < len(dems) < len(clean) and all(v == clean[k] for k, v in dems.items())
+
+
+def test_a_batch_sigkilled_at_random_moments_resumes_to_the_clean_result(big, tmp_path):
+    """SIGKILL (the whole group: the workers too) at a random moment of a -j 2 batch -- while
+    binning, inside a tile, in a commit --, then a rerun with --skip-existing: the result is
+    the clean batch's, file for file, and no temporary file is left (the killed processes'
+    are removed by the rerun, their half-done commits undone)."""
+    rng = np.random.default_rng()
+    clean = (_dems(big / "clean"), _tins(big / "clean"))
+    names = {n: sorted(p.name for p in (big / "clean" / n).iterdir()) for n in ("dem", "tin")}
+    t_clean = float((big / "clean" / "seconds").read_text())
+    for trial in range(3):
+        (tmp_path / f"t{trial}").mkdir()
+        work = _copy(big, tmp_path / f"t{trial}")
+        proc = _start(work, "-j", "2")
+        wait = rng.uniform(0.2, 1.0) * t_clean
+        try:
+            proc.wait(wait)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        assert _group_gone(proc.pid, 10.0)
+        proc = _start(work, "-j", "2", "--skip-existing")
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, (trial, wait, err)
+        for n in ("dem", "tin"):
+            assert sorted(p.name for p in (work / n).iterdir()) == names[n], (trial, wait)
+        assert (_dems(work), _tins(work)) == clean, (trial, wait)
+        assert _leftovers(work) == [], (trial, wait)
+        assert not [p for p in work.rglob(".tinbuild-*")], (trial, wait)  # bins, journals
 
 
 def test_batch_progress_is_gdal_style_and_survives_interleaved_messages(collection, tmp_path):
