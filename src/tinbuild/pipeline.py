@@ -201,6 +201,16 @@ class Abandoned(Cancelled):
     outputs already renamed into place. Its thread may still be running (in a kernel, in
     GDAL): it can commit nothing more, and its temporary files are gone."""
 
+    scope = None  # the run's tinbuild.io.atomic.Scope
+
+    def remove_temporaries(self) -> None:
+        """Remove the temporaries the run's writer made since (call just before the process
+        ends: the thread is still running)."""
+        from tinbuild.io.atomic import remove_temporaries
+
+        if self.scope is not None:
+            remove_temporaries(self.scope)
+
 
 def run_abandonable(fn, abandon_now, poll: float = 0.05):
     """``fn()`` in a thread of its own, while this thread waits: its result, or what it
@@ -235,6 +245,7 @@ def run_abandonable(fn, abandon_now, poll: float = 0.05):
             abandon(scope)
             stop = Abandoned("abandoned")
             stop.written = [str(p) for p in scope.committed]
+            stop.scope = scope
             raise stop
     if "error" in box:
         raise box.pop("error")

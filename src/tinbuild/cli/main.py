@@ -219,6 +219,7 @@ class _InterruptGuard:
                 for stream in (sys.stdout, sys.stderr):
                     with contextlib.suppress(Exception):
                         stream.flush()
+                stop.remove_temporaries()
                 os._exit(self.exit_code)
             raise
         finally:

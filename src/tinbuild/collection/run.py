@@ -95,7 +95,8 @@ def _in_worker(tile) -> dict:
     _BUSY[0] = True
     try:
         return run_abandonable(lambda: run_tile(tile, cancel=_stopping), abandon_now)
-    except Abandoned:
+    except Abandoned as stop:
+        stop.remove_temporaries()
         os._exit(143)
     finally:
         _BUSY[0] = False

@@ -566,19 +566,26 @@ def abandon(scope: Scope, wait_s: float = 5.0) -> list[Path]:
     locked = scope.lock.acquire(timeout=wait_s)
     try:
         scope.abandoned = True
-        removed = []
-        for target in list(scope.targets):
-            for path in target.temporary_files():
-                with contextlib.suppress(OSError):
-                    os.unlink(path)
-                    removed.append(path)
-        for folder in list(scope.folders):
-            shutil.rmtree(folder, ignore_errors=True)
-            removed.append(Path(folder))
-        return removed
+        return remove_temporaries(scope)
     finally:
         if locked:
             scope.lock.release()
+
+
+def remove_temporaries(scope: Scope) -> list[Path]:
+    """Remove the temporary files of ``scope``'s outputs and its temporary folders (what
+    :func:`abandon` removes; again just before the process ends: the abandoned run's writer
+    may have made more since)."""
+    removed = []
+    for target in list(scope.targets):
+        for path in target.temporary_files():
+            with contextlib.suppress(OSError):
+                os.unlink(path)
+                removed.append(path)
+    for folder in list(scope.folders):
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(Path(folder))
+    return removed
 
 
 # --------------------------------------------------------------------------------------------
