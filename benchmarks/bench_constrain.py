@@ -44,6 +44,8 @@ import time
 
 import numpy as np
 
+from _results import Recorder, add_json_argument  # benchmarks/_results.py
+
 
 def contour_lines(n_segments: int, rng):
     """sqrt(S) wavy polylines y = y_j + a sin(...) across x in [0, 1]; they never cross."""
@@ -135,7 +137,7 @@ def crossing_cases(rng):
     return cases
 
 
-def crossing_table(repeats: int) -> None:
+def crossing_table(repeats: int, recorder=None) -> None:
     import triangle
 
     from tinbuild import triangulate
@@ -164,6 +166,11 @@ def crossing_table(repeats: int) -> None:
         row = f"| {name} | {len(pts):,} | {len(seg):,} | {tin.stats.crossing_points:,} | "
         row += f"{a:.3f} | {p:.3f} | {b:.3f} | {a / b:.2f}x | {p / b:.2f}x |"
         print(row, flush=True)
+        if recorder is not None:
+            case = f"{name}: {len(pts):,} points, {len(seg):,} lines"
+            recorder.add("crossing lines", case, "tinbuild", a, ref="triangle",
+                         constrain_s=p, crossings=int(tin.stats.crossing_points))  # fmt: skip
+            recorder.add("crossing lines", case, "triangle", b, ref="triangle")
 
 
 def best(fn, repeats):
@@ -183,11 +190,15 @@ def main(argv=None):
     parser.add_argument("-r", type=int, default=3, help="repeats (best of)")
     parser.add_argument("--crossing-only", action="store_true",
                         help="only the nets of crossing lines")  # fmt: skip
+    add_json_argument(parser)
     args = parser.parse_args(argv)
+    recorder = Recorder("constrain")
     if args.crossing_only:
         print(f"# crossing breaklines, {datetime.date.today()}, {os.cpu_count()} cores, best of "
               f"{args.r}")  # fmt: skip
-        crossing_table(args.r)
+        crossing_table(args.r, recorder)
+        if args.json is not None:
+            recorder.save(args.json or None, note=f"Best of {args.r}, alternating.")
         return
 
     import triangle
@@ -228,13 +239,19 @@ def main(argv=None):
             f"{tri_plain:.2f} | {tri_seg:.2f} | {(tri_seg - tri_plain) / tri_plain:.0%} | "
             f"{t_seg / tri_seg:.2f}x |"
         )
+        case = f"{args.n:,} points, {len(seg):,} contour segments"
+        recorder.add("contour lines", case, "tinbuild", t_seg, ref="triangle",
+                     plain_s=t_plain, constrain_s=phase)  # fmt: skip
+        recorder.add("contour lines", case, "triangle", tri_seg, ref="triangle", plain_s=tri_plain)
         st = tin.stats
         print(
             f"<!-- {len(seg)} segments: constrain phase {st.seconds_constrain:.3f} s, "
             f"{st.constraint_crossed_flips} crossed-edge flips, {st.constraint_flips} "
             f"legalising flips, {st.constrained_edges} constrained edges -->"
         )
-    crossing_table(args.r)
+    crossing_table(args.r, recorder)
+    if args.json is not None:
+        recorder.save(args.json or None, note=f"Best of {args.r}.")
 
 
 if __name__ == "__main__":
