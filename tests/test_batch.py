@@ -106,7 +106,7 @@ def test_scheduler_equals_the_local_run(collection, cluster, tmp_path):
     work = _copy(collection, tmp_path)
     r = _tiled("--scheduler", cluster.scheduler_address, "-v", folder=work)
     assert "tile 1/12 " in r.stderr and "tile 12/12 " in r.stderr
-    assert "tiles: 8 of 12 written, 4 empty (nothing written), 0 failed, 0 not certified" in (
+    assert "tiles: 8 of 12 written, 4 empty (nothing written), 0 failed; 12 of 12 certified" in (
         r.stderr
     )
     local = collection / "local"

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pyproj
 
-from tinbuild.collection import plan_tiles, run_tile
+from tinbuild.collection import plan_tiles, run_tile, stored
 from tinbuild.job import Job
 
 DATA = Path(__file__).parent / "data"
@@ -41,15 +41,16 @@ def test_tiles_identify_an_esri_crs_once_per_process_not_per_tile(tmp_path, monk
     monkeypatch.setattr(raster_out, "_CRS_STRINGS", Counted())
     job = Job(inputs=(str(DATA / "autzen_trim.laz"),), outputs=(str(tmp_path / "{tile}.tif"),),
               res=5.0, tap=True)  # fmt: skip
-    plan = plan_tiles(job, tile_size=400)
-    assert len(plan.tiles) >= 3
     _counting(monkeypatch, pyproj.CRS, "list_authority", calls)
-    first = run_tile(plan.tiles[0])
-    assert first["status"] == "done", first
-    after_one = len(calls)
-    assert "list_authority" in calls and "to_string" in calls  # the first tile identifies it
-    for tile in plan.tiles[1:3]:
-        assert run_tile(tile)["status"] == "done"
+    with stored(plan_tiles(job, tile_size=400)) as (plan, _):
+        assert len(plan.tiles) >= 3
+        first = run_tile(plan.tiles[0])
+        assert first["status"] == "done", first
+        after_one = len(calls)
+        # the batch's pass over the inputs or the first tile identifies it
+        assert "list_authority" in calls and "to_string" in calls
+        for tile in plan.tiles[1:3]:
+            assert run_tile(tile)["status"] == "done"
     assert len(calls) == after_one, calls[after_one:]  # the next tiles never again
 
 

@@ -25,7 +25,6 @@ from tiles_support import (
     written,
 )
 from tinbuild.collection import plan_tiles, run_tiles
-from tinbuild.collection.certify import certify
 from tinbuild.errors import DegenerateInputError, InputError, ParameterError
 from tinbuild.grid import GridSpec, core_window
 from tinbuild.io.readers import read_points
@@ -129,7 +128,6 @@ def test_core_dem_is_bit_identical_to_the_whole_grid(tmp_path, rng):
     tile = tinbuild.run(tinbuild.Job(points=xyz, outputs=[tmp_path / "tile.tif"], res=0.37,
                                      bounds=bounds, core=core, window=window))  # fmt: skip
     assert len(tile.cloud.xyz) < len(xyz) and tile.cloud.n_outside_window > 0
-    assert certify(tile.tin, core, window, bounds).certified
     big, got, count, _ = mosaic(tmp_path / "full.tif", [tmp_path / "tile.tif"])
     inside = count == 1
     assert inside.sum() == tile.grid.n_cells < full.grid.n_cells
@@ -208,19 +206,35 @@ def test_max_edge_tiles_equal_one_run(fringe):
     assert check.trim_report.removed_max_edge > 100  # the rule did drop triangles
 
 
-def test_buffer_zero_is_reported_not_hidden(fringe, caplog):
-    folder, inputs = fringe
+@pytest.fixture(scope="module")
+def lake(tmp_path_factory):
+    """250 x 150 m around a lake of 70 x 70 m, 1500 points and a fringe, in 2 files."""
+    folder = tmp_path_factory.mktemp("lake")
+    xyz = fringe_points(np.random.default_rng(5), 250, 150, 1500, holes=[(90, 40, 160, 110)])
+    return folder, files_of(xyz, folder, boxes([0, 125, 250], [0, 150]))
+
+
+def test_buffer_zero_is_reported_not_hidden(tmp_path, caplog):
+    # a fixed buffer is one triangulation: across a lake of 120 m, the cells a buffer of 0
+    # loads cannot hold the far shore, and the certificate says so
+    xyz = fringe_points(np.random.default_rng(7), 200, 200, 5000, holes=[(40, 40, 160, 160)])
+    folder, inputs = tmp_path, files_of(xyz, tmp_path, boxes([0, 200], [0, 200]))
     with caplog.at_level(logging.WARNING, logger="tinbuild"):
-        plan, batch, out = _batch(folder, inputs, tile_size=50, buffer=0)
+        plan, batch, out = _batch(folder, inputs, tile_size=40, buffer=0)
     full = _one_run(folder, inputs, plan, res=0.7)
     unc = set(batch.uncertified)
-    assert unc and f"{len(unc)} not certified" in batch.line()
+    assert unc and f"({len(unc)} not: " in batch.line()
     assert any("is not certified with a buffer of 0" in r.getMessage() for r in caplog.records)
-    # each tile that differs from the one run is among the uncertified ones
-    everything = set(triangles_of(full[1]))
-    differ = {s["tile"] for s in batch.summaries
-              if s["status"] == "done"
-              and not set(triangles_of(out / f"tin_{s['tile']}.shp")) <= everything}  # fmt: skip
+    # each tile that differs from the one run in its core is among the uncertified ones
+    everything = triangles_of(full[1])
+    differ = set()
+    for s in batch.summaries:
+        x0, y0, x1, y1 = s["core"]
+        own = {t for t in everything if x0 <= (t[0][0] + t[1][0] + t[2][0]) / 3 < x1
+               and y0 <= (t[0][1] + t[1][1] + t[2][1]) / 3 < y1}  # fmt: skip
+        tin = out / f"tin_{s['tile']}.shp"
+        if set(triangles_of(tin) if tin.exists() else []) != own:
+            differ.add(s["tile"])
     assert differ and differ <= unc
 
 
@@ -269,60 +283,51 @@ def test_real_lidar_split_into_files(simple_parts, tmp_path):
     full = _one_run(tmp_path, simple_parts, plan, res=10)
     assert_same_dem(full[0], written(out / "dem_*.tif"))
     assert assert_same_triangles(full[1], written(out / "tin_*.shp")) == 2114
-    # buffer auto: sparse points (120 m apart) and long hull edges: the tiles at the
-    # collection's border are not certified with a buffer capped at the tile size; the
-    # others are, and equal the one run
+    # buffer auto: sparse points (120 m apart) and long hull edges along a ragged outline.
+    # The index names the points the border tiles' circles and hull edges need (they were
+    # uncertified with a buffer capped at the tile size): every tile is certified and equal
     plan, batch, out = _batch(tmp_path, simple_parts, res=10, tile_size=1500)
-    unc = batch.uncertified
-    assert 0 < len(unc) < len(plan.tiles) and f"{len(unc)} not certified" in batch.line()
-    assert _certified_tiles_match(batch, full[0], out) == len(plan.tiles) - len(unc)
-    auto = {s["buffer"] for s in batch.summaries}
-    assert min(auto) == pytest.approx(8 * plan.spacing) and max(auto) == 1500
+    assert batch.uncertified == [] and f"{batch.certified} of 15 certified" in batch.line()
+    assert_same_dem(full[0], written(out / "dem_*.tif"))
+    assert assert_same_triangles(full[1], written(out / "tin_*.shp")) == 2114
+    assert min(s["buffer"] for s in batch.summaries) > 0
 
 
-def test_a_tile_whose_points_are_all_in_its_buffer(tmp_path):
+def test_a_tile_whose_points_are_all_in_its_buffer(lake):
     # a lake: the tile 412100_5612050 has no point in its core, the TIN spans it
-    lake = (90, 40, 160, 110)
-    xyz = fringe_points(np.random.default_rng(5), 250, 150, 1500, holes=[lake])
-    inputs = files_of(xyz, tmp_path, boxes([0, 125, 250], [0, 150]))
-    plan, batch, out = _batch(tmp_path, inputs, tile_size=50)
+    folder, inputs = lake
+    plan, batch, out = _batch(folder, inputs, tile_size=50)
     lake_tile = next(s for s in batch.summaries if s["tile"] == "412100_5612050")
     assert lake_tile["points_in_core"] == 0 and lake_tile["points"] > 0
     assert lake_tile["status"] == "done" and lake_tile["certified"]
-    full = _one_run(tmp_path, inputs, plan, res=0.7)
-    # its neighbours have triangles across the lake whose circles reach beyond a buffer of
-    # the tile size: those are said; the certified tiles equal the one run
-    unc = batch.uncertified
-    assert "412050_5612050" in unc and f"{len(unc)} not certified" in batch.line()
-    assert _certified_tiles_match(batch, full[0], out) == len(batch.named("done")) - len(unc)
-    # a buffer across the lake certifies every tile: all equal
-    plan, batch, out = _batch(tmp_path, inputs, tile_size=50, buffer=120)
+    full = _one_run(folder, inputs, plan, res=0.7)
+    # its neighbours have triangles across the lake, whose circles reached beyond a buffer of
+    # the tile size: the index tells them the far shore; every tile is certified and equal
     assert batch.uncertified == []
     assert_same_dem(full[0], written(out / "dem_*.tif"))
     assert_same_triangles(full[1], written(out / "tin_*.shp"))
+    # one triangulation a tile: the first cells hold the lake's shores
+    assert max(s["attempts"] for s in batch.summaries) == 1
 
 
 def test_tiles_with_no_points_write_nothing(tmp_path):
-    # an L: two files, no point in the top right. Tiles beyond the hull of the files' boxes
-    # are empty without a run; the one run has long triangles across the notch, which tiles
-    # near it cannot see with a buffer of the tile size: they say so
+    # an L: two files, no point in the top right. Tiles beyond the collection's hull are
+    # empty without a run; the one run has long triangles across the notch, whose tiles load
+    # the far side of the notch that the index names: every tile certified and equal
     xyz = fringe_points(np.random.default_rng(6), 200, 200, 2000)
     inputs = files_of(xyz, tmp_path, boxes([0, 200], [0, 100]) + boxes([0, 100], [100, 200]))
     plan, batch, out = _batch(tmp_path, inputs, tile_size=40)
-    assert "412160_5612160" in plan.empty and not (out / "dem_412160_5612160.tif").exists()
+    assert "412160_5612160" in batch.plan.empty and not (out / "dem_412160_5612160.tif").exists()
     notch = next(s for s in batch.summaries if s["tile"] == "412120_5612160")
-    assert notch["points"] > 0 and notch["points_in_core"] == 0  # its points: in the buffer
-    assert notch["status"] == "empty" and not notch["certified"] and notch["outputs"] == []
+    assert notch["points"] > 0 and notch["points_in_core"] == 0  # its points: elsewhere
+    assert notch["certified"] and notch["status"] == "done"  # the triangles across the notch
+    assert batch.uncertified == []
     full = _one_run(tmp_path, inputs, plan, res=0.7)
-    big, got, count, nodata = mosaic(full[0], written(out / "dem_*.tif"))
-    assert count.max() == 1 and ((big != nodata) & (count == 0)).any()
-    assert _certified_tiles_match(batch, full[0], out) > 10
-    # with a buffer that reaches across the notch every tile is certified and equal, the
-    # planned-empty ones included (the one run has nothing there)
-    plan, batch, out = _batch(tmp_path, inputs, tile_size=40, buffer=200)
-    assert batch.uncertified == [] and "412160_5612160" in plan.empty
     assert_same_dem(full[0], written(out / "dem_*.tif"))
     assert_same_triangles(full[1], written(out / "tin_*.shp"))
+    # tiles wholly outside the collection's hull write nothing and are not run
+    assert not any((out / f"dem_{t}.tif").exists() for t in batch.plan.empty)
+    assert not {s["tile"] for s in batch.summaries} & set(batch.plan.empty)
 
 
 def test_overlapping_files(tmp_path, simple_parts):
@@ -426,8 +431,10 @@ def test_command_tile_size_equals_the_one_run(cli, simple_parts, tmp_path):
     r = cli.run(*simple_parts, "--tile-size", 1500, "--buffer", 5000, "-o", "dem/{tile}.tif",
                 "-o", "tin_{col}_{row}.shp", "--res", 10, "--tap", "-v", cwd=tmp_path)  # fmt: skip
     assert r.stdout == ""
-    assert "tile 1/15 " in r.stderr and "tile 15/15 " in r.stderr
-    assert "tiles: 15 of 15 written, 0 empty (nothing written), 0 failed, 0 not certified" in (
+    assert "tile 1/14 " in r.stderr and "tile 14/14 " in r.stderr
+    # one tile lies outside the collection's hull (the index knows it): empty, not run
+    assert "1 tile(s) outside the collection's hull: empty, not run" in r.stderr
+    assert "tiles: 14 of 15 written, 1 empty (nothing written), 0 failed; 15 of 15 certified" in (
         r.stderr
     )
     cli.run(*simple_parts, "-o", "full.tif", "-o", "full.shp", "--res", 10, "--tap", cwd=tmp_path)
@@ -485,9 +492,17 @@ def test_command_failed_tiles_exit_1_and_are_named(cli, simple_parts, tmp_path):
 def test_command_buffer_0_is_a_buffer_of_0_not_auto(cli, simple_parts, tmp_path):
     # --buffer 0 was taken for "not given": the tiles grew their buffers as with auto
     r = cli.run(*simple_parts, "--tile-size", 1500, "--buffer", 0, "-o", "d_{tile}.tif",
-                "--res", 10, cwd=tmp_path)  # fmt: skip
+                "--res", 10, "-v", cwd=tmp_path)  # fmt: skip
     assert "not certified with a buffer of 0 (" in r.stderr
-    assert "with a buffer of 1500" not in r.stderr and "written" in r.stderr
+    assert "buffer 1500" not in r.stderr and "written" in r.stderr
+    assert (
+        max(
+            int(x.split(" attempt")[0].rsplit(" ", 1)[1])
+            for x in r.stderr.splitlines()
+            if " attempt(s)" in x
+        )
+        == 1
+    )  # a fixed buffer: one triangulation a tile
 
 
 def test_cocircular_points_do_not_keep_tiles_from_equalling_one_run(tmp_path):

@@ -3,6 +3,7 @@ in a private temporary folder that is gone afterwards; COPC read by bounds."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import shutil
@@ -42,7 +43,7 @@ def _bins_left(folder) -> list:
     return sorted(p.name for p in folder.glob("*tinbuild-bins-*"))
 
 
-def _tiles(folder, inputs, jobs=1, **kw):
+def _tiles(folder, inputs, jobs=1, guard=contextlib.nullcontext, **kw):
     """A batch of DEM + TIN tiles in folder/tiles; also the one-run outputs' names."""
     out = folder / "tiles"
     shutil.rmtree(out, ignore_errors=True)
@@ -54,15 +55,12 @@ def _tiles(folder, inputs, jobs=1, **kw):
     job = tinbuild.Job(inputs=inputs, outputs=[out / "dem_{tile}.tif", out / "tin_{tile}.shp"],
                        **options)  # fmt: skip
     plan = plan_tiles(job, log_level=logging.INFO, **kw)
-    batch = run_tiles(plan, jobs=jobs)
+    with guard():
+        batch = run_tiles(plan, jobs=jobs)
     full = [folder / "full.tif", folder / "full.shp"]
     tinbuild.run(job.replace(outputs=full, bounds=plan.grid_bounds, tap=False, overwrite=True)
                  if plan.grid_bounds else job.replace(outputs=full, overwrite=True))  # fmt: skip
     return plan, batch, out, full
-
-
-def _from_bins(batch) -> int:
-    return sum(any("from the tile's bins" in m for _, m in s["log"]) for s in batch.summaries)
 
 
 def _write_csv(path, xyz):
@@ -92,15 +90,31 @@ def mixed(tmp_path_factory):
 
 
 @pytest.mark.parametrize("jobs, size", [(1, 50), (2, 100)])
-def test_tiles_of_text_and_vector_inputs_read_their_bins_and_equal_the_one_run(mixed, jobs, size):
+def test_tiles_of_text_and_vector_inputs_read_the_store_and_equal_the_one_run(
+    mixed, jobs, size, monkeypatch
+):
     folder, inputs = mixed
-    plan, batch, out, full = _tiles(folder, inputs, jobs=jobs, tile_size=size, crs="EPSG:32632")
+
+    def no_read(*args, **kwargs):
+        raise AssertionError("a tile read its inputs")
+
+    def guard():  # the tiles read the store only (with -j 2 they run in other processes)
+        patch = monkeypatch.context()
+        with patch as m:
+            if jobs == 1:
+                m.setattr("tinbuild.io.readers.read_points", no_read)
+            yield
+
+    plan, batch, out, full = _tiles(folder, inputs, jobs=jobs, tile_size=size, crs="EPSG:32632",
+                                    guard=contextlib.contextmanager(guard))  # fmt: skip
     assert batch.named("failed") == [] and batch.uncertified == []
     assert_same_dem(full[0], written(out / "dem_*.tif"))
     assert assert_same_triangles(full[1], written(out / "tin_*.shp")) > 5000
-    # every tile read its bins, not the text and vector files; the bins are gone
-    assert _from_bins(batch) == len(plan.tiles) > 5
-    assert _bins_left(out) == []
+    # every input was read once, into the store; its folder is gone
+    assert batch.store["points"] == sum(
+        len(np.loadtxt(p, delimiter=",", skiprows=1)) for p in inputs[:2]
+    ) + len(fiona.open(inputs[2]))
+    assert len(plan.tiles) > 5 and _bins_left(out) == []
 
 
 def test_the_bins_folder_is_gone_after_a_failed_tile(tmp_path):
@@ -144,6 +158,7 @@ def test_an_error_in_the_pre_pass_stops_the_batch_and_removes_the_bins(tmp_path)
 
 
 def test_the_pre_pass_holds_one_chunk_at_a_time(tmp_path, monkeypatch):
+    from tinbuild.collection.index import CellGrid
     from tinbuild.io import lidar
 
     rng = np.random.default_rng(3)
@@ -153,25 +168,31 @@ def test_the_pre_pass_holds_one_chunk_at_a_time(tmp_path, monkeypatch):
                                     rng.uniform(0, 50, n)]), 3)  # fmt: skip
     path = write_las(tmp_path / "big.laz", xyz)
     xyz = read_las(path, classes="all").xyz  # as the file holds them
-    grid = [(ORIGIN[0] + x, ORIGIN[1] + y, ORIGIN[0] + x + 260, ORIGIN[1] + y + 260)
-            for x in range(0, 1000, 250) for y in range(0, 1000, 250)]  # fmt: skip
+    grid = CellGrid.of((*ORIGIN, *(ORIGIN + 1000)), n)
     monkeypatch.setattr(lidar, "CHUNK_POINTS", 10_000)
     tracemalloc.start()
     try:
         with binned([path], grid, {"classes": "all"}, near=tmp_path / "x.tif") as done:
             peak = tracemalloc.get_traced_memory()[1]
-            # each bin holds the points of its box, in file order
-            for tile, box in zip(done.tiles, grid, strict=True):
-                kind, part = tile.parts[0]
-                got = np.fromfile(part, dtype="<f8").reshape(-1, 3)
-                assert kind == "bin" and np.array_equal(got, xyz[_inside(xyz, box)])
-            folder = done.folder
+            store = done.store
+            # each block's file holds its points in file order; each cell its count and box
+            cell = grid.ids(xyz[:, 0], xyz[:, 1])
+            block = grid.block_of(cell)
+            for b in np.unique(block):
+                got = np.fromfile(store.part_path(b, 0), dtype="<f8").reshape(-1, 3)
+                assert np.array_equal(got, xyz[block == b])
+            assert np.array_equal(store.count, np.bincount(cell, minlength=grid.cells))
+            for c in cell[:: n // 50]:
+                mine = xyz[cell == c]
+                assert np.array_equal(store.boxes[c], [*mine[:, :2].min(0), *mine[:, :2].max(0)])
+            folder = store.folder
     finally:
         tracemalloc.stop()
-    assert done.points == n
-    # the whole file's points would be 7.2 MB of coordinates alone; a chunk is 10,000 points
-    assert peak < n * 24 / 4, peak
-    assert not __import__("os").path.exists(folder)
+    assert done.points == n and grid.cells > 5000
+    # the whole file's points would be 7.2 MB of coordinates alone; a chunk is 10,000 points,
+    # the index 40 bytes a cell (and its pyramid a third of that)
+    assert peak < 2 * 10_000 * 24 * 3 + 60 * grid.cells, peak
+    assert not os.path.exists(folder)
 
 
 def test_tiles_keep_the_returns_and_classes_all_options(tmp_path):
@@ -210,7 +231,8 @@ def test_tiles_of_a_copc_file_equal_the_one_run(tmp_path):
     assert batch.named("failed") == [] and batch.uncertified == [] and len(plan.tiles) > 4
     assert_same_dem(full[0], written(out / "dem_*.tif"))
     assert assert_same_triangles(full[1], written(out / "tin_*.shp")) == 2114
-    assert _from_bins(batch) == len(plan.tiles) and _bins_left(out) == []
+    # the COPC file is read once into the store, like any LAZ file, in its file order
+    assert batch.store["points"] == 1065 and _bins_left(out) == []
 
 
 def test_a_tile_leaves_no_garbage_cycles_to_the_next(tmp_path):
@@ -218,21 +240,21 @@ def test_a_tile_leaves_no_garbage_cycles_to_the_next(tmp_path):
     # with each tile until the cyclic collector ran (2.3 GB for tiles of 1.1 GB)
     import gc
 
-    from tinbuild.collection import run_tile
+    from tinbuild.collection import run_tile, stored
 
     xyz = fringe_points(np.random.default_rng(4), 200, 100, 3000)
     inputs = [write_las(tmp_path / "a.las", xyz)]
     job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "d_{tile}.tif"], res=0.5,
                        overwrite=True)  # fmt: skip
-    plan = plan_tiles(job, tile_size=100)
-    run_tile(plan.tiles[0])  # the first run's imports and kernel loads leave garbage once
-    gc.collect()
-    gc.disable()
-    try:
-        s = run_tile(plan.tiles[0])
-        left = gc.collect()
-    finally:
-        gc.enable()
+    with stored(plan_tiles(job, tile_size=100)) as (plan, _):
+        run_tile(plan.tiles[0])  # the first run's imports and kernel loads leave garbage once
+        gc.collect()
+        gc.disable()
+        try:
+            s = run_tile(plan.tiles[0])
+            left = gc.collect()
+        finally:
+            gc.enable()
     assert s["status"] == "done" and s["triangles"] > 1000
     assert left < 100, f"{left} objects in cycles left by the tile"
 
@@ -244,6 +266,7 @@ def test_small_tiles_leave_no_cycles_without_a_full_collection(tmp_path, monkeyp
     # freed by reference counting, and no full collection runs after them.
     import gc
 
+    from tinbuild.collection import stored
     from tinbuild.collection import tile as tiles
 
     rng = np.random.default_rng(7)
@@ -255,18 +278,19 @@ def test_small_tiles_leave_no_cycles_without_a_full_collection(tmp_path, monkeyp
                    delimiter=",", header="x,y,z", comments="")  # fmt: skip
     job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "d_{stem}.tif",
                        tmp_path / "t_{stem}.shp"], res=40, overwrite=True)  # fmt: skip
-    plan = plan_tiles(job, each=True)
-    tiles.run_tile(plan.tiles[0])  # the first run's imports and kernel loads leave garbage once
-    calls = []
-    collect = gc.collect
-    monkeypatch.setattr(gc, "collect", lambda *a: calls.append(a) or collect(*a))
-    collect()
-    gc.disable()
-    try:
-        summaries = [tiles.run_tile(t) for t in plan.tiles]
-        left = collect()
-    finally:
-        gc.enable()
+    monkeypatch.setattr(tiles, "AUTO_SPACINGS", 0.01)  # a first window too small: retries
+    with stored(plan_tiles(job, each=True)) as (plan, _):
+        tiles.run_tile(plan.tiles[0])  # the first run's imports and kernel loads: garbage once
+        calls = []
+        collect = gc.collect
+        monkeypatch.setattr(gc, "collect", lambda *a: calls.append(a) or collect(*a))
+        collect()
+        gc.disable()
+        try:
+            summaries = [tiles.run_tile(t) for t in plan.tiles]
+            left = collect()
+        finally:
+            gc.enable()
     assert [s["status"] for s in summaries] == ["done"] * 4
     assert max(s["attempts"] for s in summaries) >= 2 and all(s["triangles"] for s in summaries)
     assert max(s["points"] for s in summaries) < tiles.GC_POINTS

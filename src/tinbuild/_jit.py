@@ -355,6 +355,7 @@ COMPILE_SECONDS = {
     "tinbuild.kernels.locate": 2.0,
     "tinbuild.kernels.verify": 2.0,
     "tinbuild.kernels.certify": 2.0,
+    "tinbuild.kernels.cells": 3.0,
 }
 
 #: The kernels every triangulation compiles (merge and strips only from 20,000 points).

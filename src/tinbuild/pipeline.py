@@ -94,6 +94,7 @@ class RunState:
     names: Callable[[str], str] | None = None
     progress: Callable | None = None
     cancel: Any = None
+    cloud: Any = None  # points already read (run's cloud): the read step takes them
     xyz: Any = None
     clip_area: Any = None
     line_sets: list = field(default_factory=list)
@@ -103,10 +104,14 @@ class RunState:
     dem_keep: Any = None  # with a core: the DEM's mask (the trimming; keep is what is owned)
     points_alone: Any = None  # with clip or breaklines: the TIN of the points alone, if built
 
-    def say(self, level: int, template: str, *args) -> None:
-        """Log a message; parameters named with :func:`~tinbuild.errors.opt` as ``names`` says."""
+    def say(self, level: int, template: str, *args, about: str | None = None) -> None:
+        """Log a message; parameters named with :func:`~tinbuild.errors.opt` as ``names`` says.
+        ``about`` tags the record (``record.tinbuild_about``) with what it counts, for a batch
+        that says it once for all its tiles (``"duplicates"``)."""
         if log.isEnabledFor(level):
-            log.log(level, "%s", render(template % args if args else template, self.names))
+            extra = None if about is None else {"tinbuild_about": about}
+            log.log(level, "%s", render(template % args if args else template, self.names),
+                    extra=extra)  # fmt: skip
 
     def check(self) -> None:
         """Stop here if the caller asked to (``cancel``)."""
@@ -140,7 +145,8 @@ class _Timer:
         return False
 
 
-def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) -> Result:
+def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None,
+        cloud=None) -> Result:  # fmt: skip
     """Run ``job``: read, build, write; return the :class:`Result`.
 
     ``progress(label, done, total)`` is called as each output is written; ``cancel`` (a callable
@@ -149,7 +155,9 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
     parameters in messages (default: their Python names; the command passes its options).
     ``after_step(name, state)`` is called after each step with the :class:`RunState` (a tile
     certifies its TIN after ``triangulate``, :mod:`tinbuild.collection.tile`); what it raises
-    stops the run there.
+    stops the run there. ``cloud`` (a :class:`tinbuild.io.readers.PointCloud`): the points,
+    already read, that the read step takes instead of reading ``job.inputs`` (a tile's, from
+    its batch's store); the job still describes them (its inputs, filters, ``value``).
 
     Errors are the typed errors of :mod:`tinbuild.errors`; each carries ``written``, the files
     that were already complete when it happened.
@@ -158,7 +166,7 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None) ->
         from tinbuild.heap import return_big_blocks
 
         return_big_blocks()
-    state = RunState(job=job, names=names, progress=progress, cancel=cancel)
+    state = RunState(job=job, names=names, progress=progress, cancel=cancel, cloud=cloud)
     state.t_start = time.perf_counter()
     state.result = result = Result(job=job)
     collector = _Collector(state.result.warnings)
@@ -202,7 +210,8 @@ def _kernels_for(state: RunState, step):
         return python_kernels(state.job.kernels == "python", chosen=True)
     result = state.result
     if step is read:
-        points = _points_estimate(state.job)
+        cloud = state.cloud
+        points = _points_estimate(state.job) if cloud is None else len(cloud.xyz)
     else:
         cloud = result.cloud
         points = cloud.n_points if cloud is not None else 0
@@ -253,7 +262,9 @@ def read(state: RunState) -> None:
 
     job, plan, result = state.job, state.plan, state.result
     with state.timed("read") as t:
-        if job.points is not None:
+        if state.cloud is not None:
+            result.cloud, state.cloud = state.cloud, None
+        elif job.points is not None:
             result.cloud = _array_cloud(job.points, plan.crs, plan.to_crs, job.window)
         else:
             from tinbuild.io.readers import read_points
@@ -527,6 +538,7 @@ def triangulate(state: RunState) -> None:
             opt("duplicates"),
             job.duplicates,
             tol,
+            about="duplicates",
         )
     result.tin = tin
     result.surface = tin if job.value is None else _value_surface(state, tin)

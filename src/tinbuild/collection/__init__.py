@@ -15,7 +15,16 @@ It sits above the pipeline: a tile is a :class:`~tinbuild.Job` run by
 
 from tinbuild.collection.plan import Tile, TilePlan, plan_tiles
 from tinbuild.collection.report import Batch, batch_report
-from tinbuild.collection.run import run_tiles
+from tinbuild.collection.run import run_tiles, stored
 from tinbuild.collection.tile import run_tile
 
-__all__ = ["Batch", "Tile", "TilePlan", "batch_report", "plan_tiles", "run_tile", "run_tiles"]
+__all__ = [
+    "Batch",
+    "Tile",
+    "TilePlan",
+    "batch_report",
+    "plan_tiles",
+    "run_tile",
+    "run_tiles",
+    "stored",
+]

@@ -1,22 +1,22 @@
-"""Per-tile bins: each input of a batch read once, its points sorted into the tiles that need
-them (issue 12, item 3: read only what a tile needs).
+"""The pass that reads every point of a batch once: the store of points by block, and the index.
 
-:func:`binned` reads every input once -- LAS/LAZ chunk by chunk (one chunk held at a time),
-text and vector files whole (one file at a time) -- in ``jobs`` worker processes, with the
-batch's reader options (classes, returns, columns, ...), and appends each chunk's points that
-lie in a tile's *box* (its core plus the buffer its first attempts read) to that tile's bin
-for that input: a raw little-endian float64 ``(n, 3)`` file in a private temporary folder
-(``tempfile.mkdtemp`` next to the first output, or in the system's temporary folder), removed
-when the batch is done, also on an error or a cancel. A tile then reads its bins
-(:func:`load`) instead of decompressing its file and every neighbour its buffer touches. COPC
-files are not binned: a tile reads them by bounds (only the octree nodes its box meets).
+:func:`binned` reads every input once -- LAS/LAZ (COPC too) chunk by chunk (one chunk held at a
+time), text and vector files whole (one file at a time) -- in ``jobs`` worker processes (or on
+the Dask cluster's workers), with the batch's reader options (classes, returns, columns, ...).
+Each chunk's points go, in file order, to the raw file of their block and input in a private
+folder (:func:`_folder`: next to the first output, where a Dask worker sees it too), and are
+counted into the index: per cell the number of points and their tight bounding box
+(:mod:`tinbuild.collection.index`). The parent merges the inputs' cells, builds the pyramid and
+the collection's hull, and yields a :class:`~tinbuild.collection.index.Store` that every tile
+is handed. The folder is removed when the batch is done, also on an error or a cancel; a
+folder a killed batch left is removed by the next batch in that place
+(:func:`remove_stale_bins`).
 
-The bins keep each input's points in file order and the inputs in their order, so that a
-tile's points are exactly those the one-TIN run reads inside its box, in the same order
-(duplicates keep the first point of the inputs, as there). The inputs' CRSs are reconciled
-once here (:func:`tinbuild.io.readers.reconcile`): different CRSs are an error of the batch,
-before any tile runs. An input that cannot be read fails the tiles whose boxes meet its
-header bounds, not the batch.
+The inputs' CRSs are reconciled once here (:func:`tinbuild.io.readers.reconcile`): different
+CRSs are an error of the batch, before any tile runs, and the warnings about the inputs (their
+CRS, units, degrees, what the class filter left out) are said once for the batch. An input that
+cannot be read fails the tiles that need its points (those whose window or certificate meets
+its header bounds; every tile when it has none), not the batch.
 """
 
 from __future__ import annotations
@@ -27,34 +27,23 @@ import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from tinbuild.errors import Cancelled, InputError, TinbuildError
-
-
-@dataclass(frozen=True)
-class TileBins:
-    """What one tile reads instead of its inputs (picklable)."""
-
-    box: tuple  # the points of this closed box: the bins hold all of them
-    parts: tuple  # per input, in input order: ("bin", file), ("copc", input path) or None
-    crs: Any  # the inputs' CRS, reconciled once
-    error: str | None = None  # an input this tile needs could not be read
+from tinbuild.collection.index import CellGrid, Store, pyramid
+from tinbuild.errors import Cancelled, TinbuildError
 
 
 @dataclass
 class Binned:
-    """What :func:`binned` made: one :class:`TileBins` per box, the inputs' messages."""
+    """What :func:`binned` made: the store, the inputs' messages and what could not be read."""
 
-    tiles: list
-    folder: str | None
-    crs: Any = None
+    store: Store
     warnings: list = field(default_factory=list)
     notes: list = field(default_factory=list)
-    points: int = 0  # points binned (a point in two boxes counts once)
+    points: int = 0  # points binned
     seconds: float = 0.0
+    bytes: int = 0  # the folder's size
 
 
 def _folder(near) -> str:
@@ -117,56 +106,90 @@ def _alive(pid: int) -> bool:
 
 
 class _Binner:
-    """Appends the points of one input to the bins of the boxes they fall in."""
+    """Appends an input's points to the files of their blocks, and counts them into its cells
+    (a window of the grid that grows to hold them)."""
 
-    def __init__(self, folder: str, index: int, boxes: np.ndarray, ids: np.ndarray):
-        self.folder, self.index, self.boxes, self.ids = folder, index, boxes, ids
+    def __init__(self, folder: str, index: int, grid: CellGrid, bounds=None):
+        self.folder, self.index, self.grid = folder, index, grid
         self.written: set = set()
-        self.lo, self.hi = np.full(2, np.inf), np.full(2, -np.inf)
         self.points = 0
+        self.span = None  # (i0, j0, i1, j1) of the arrays below
+        self.count = self.box = None
+        self.hull = np.empty((0, 2))  # the vertices of the convex hull of the points so far
+        if bounds is not None:
+            self._cover(*grid.span(bounds))
 
-    def path(self, tile: int) -> str:
-        return os.path.join(self.folder, f"{tile:06d}.{self.index:06d}.xyz")
+    def _cover(self, i0, j0, i1, j1) -> None:
+        if self.span is not None:
+            a = self.span
+            if a[0] <= i0 and a[1] <= j0 and i1 <= a[2] and j1 <= a[3]:
+                return
+            i0, j0, i1, j1 = min(i0, a[0]), min(j0, a[1]), max(i1, a[2]), max(j1, a[3])
+        count = np.zeros((j1 - j0 + 1, i1 - i0 + 1), np.int64)
+        box = np.empty((j1 - j0 + 1, i1 - i0 + 1, 4))
+        box[..., :2], box[..., 2:] = np.inf, -np.inf
+        if self.span is not None:
+            a = self.span
+            r, c = slice(a[1] - j0, a[3] - j0 + 1), slice(a[0] - i0, a[2] - i0 + 1)
+            count[r, c], box[r, c] = self.count, self.box
+        self.span, self.count, self.box = (i0, j0, i1, j1), count, box
 
-    def add(self, xyz: np.ndarray) -> None:
-        if not len(xyz):
+    def add(self, rows: np.ndarray) -> None:
+        """A chunk's rows (x, y, z, then the extra columns), in file order."""
+        from tinbuild.kernels.cells import add_cell_stats, block_order
+
+        if not len(rows):
             return
-        x, y = xyz[:, 0], xyz[:, 1]
-        lo = np.array([x.min(), y.min()])
-        hi = np.array([x.max(), y.max()])
-        self.lo, self.hi = np.minimum(self.lo, lo), np.maximum(self.hi, hi)
-        b = self.boxes
-        meet = (b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0]) & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1])
-        order = xs = None
-        for k in np.flatnonzero(meet):
-            x0, y0, x1, y1 = b[k]
-            if x0 <= lo[0] and hi[0] <= x1 and y0 <= lo[1] and hi[1] <= y1:
-                part = xyz  # the whole chunk lies in this box
-            else:
-                if order is None:  # x sorted once a chunk: each box takes its strip
-                    order = np.argsort(x, kind="stable")
-                    xs = x[order]
-                strip = order[np.searchsorted(xs, x0, "left") : np.searchsorted(xs, x1, "right")]
-                strip = strip[(y[strip] >= y0) & (y[strip] <= y1)]
-                if not len(strip):
-                    continue
-                part = xyz[np.sort(strip)]  # back in file order
-            tile = int(self.ids[k])
-            with open(self.path(tile), "ab") as fh:
-                fh.write(np.ascontiguousarray(part, dtype="<f8").tobytes())
-            self.written.add(tile)
-        self.points += len(xyz)
+        g = self.grid
+        cell = g.ids(rows[:, 0], rows[:, 1])
+        j, i = np.divmod(cell, g.nx)
+        self._cover(int(i.min()), int(j.min()), int(i.max()), int(j.max()))
+        x, y = np.ascontiguousarray(rows[:, 0]), np.ascontiguousarray(rows[:, 1])
+        add_cell_stats(x, y, cell, g.nx, self.span[0], self.span[1], self.count, self.box)
+        self.hull = hull_of(np.concatenate([self.hull, _hull_points(x, y)]))
+        order, starts = block_order(cell, g.nx, g.side, g.nbx, g.blocks)
+        rows = np.ascontiguousarray(rows, dtype="<f8")
+        for b in np.flatnonzero(starts[1:] > starts[:-1]):
+            part = rows[order[starts[b] : starts[b + 1]]]
+            with open(os.path.join(self.folder, f"b{b:08d}.{self.index:06d}.bin"), "ab") as fh:
+                fh.write(part.tobytes())
+            self.written.add(int(b))
+        self.points += len(rows)
+
+    def cells(self) -> tuple:
+        """``(ids, count, box)`` of the cells that hold points."""
+        if self.span is None:
+            return np.empty(0, np.int64), np.empty(0, np.int64), np.empty((0, 4))
+        jj, ii = np.nonzero(self.count)
+        ids = (jj + self.span[1]).astype(np.int64) * self.grid.nx + (ii + self.span[0])
+        return ids, self.count[jj, ii], self.box[jj, ii]
 
     def corners(self) -> np.ndarray:
         """The corners of the points' extent (for the CRS checks), or no point."""
-        if not self.points:
+        ids, _, box = self.cells()
+        if not len(ids):
             return np.empty((0, 3))
-        return np.array([[self.lo[0], self.lo[1], 0.0], [self.hi[0], self.hi[1], 0.0]])
+        return np.array([[box[:, 0].min(), box[:, 1].min(), 0.0],
+                         [box[:, 2].max(), box[:, 3].max(), 0.0]])  # fmt: skip
 
 
-def _meets(boxes: np.ndarray, bounds) -> np.ndarray:
-    x0, y0, x1, y1 = bounds
-    return (boxes[:, 0] <= x1) & (boxes[:, 2] >= x0) & (boxes[:, 1] <= y1) & (boxes[:, 3] >= y0)
+def _hull_points(x, y) -> np.ndarray:
+    """The points of (x, y) that may be vertices of their convex hull."""
+    from tinbuild.kernels.cells import hull_candidates
+
+    keep = hull_candidates(x, y)
+    return np.column_stack([x[keep], y[keep]])
+
+
+def hull_of(xy: np.ndarray) -> np.ndarray:
+    """(k, 2): the vertices of the convex hull of the points ``xy``, counter-clockwise (exact;
+    a segment or a point where they are collinear)."""
+    from tinbuild.kernels.cells import convex_hull
+
+    if not len(xy):
+        return np.empty((0, 2))
+    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    return xy[convex_hull(x, y, np.lexsort((y, x)).astype(np.int64))]
 
 
 def _one_line(exc: BaseException) -> str:
@@ -177,39 +200,52 @@ def _one_line(exc: BaseException) -> str:
     return " ".join((text or type(exc).__name__).split())
 
 
-def _bin_input(task: dict) -> dict:
-    """One input binned (in a worker): its bins written, what the reconciling needs."""
+def bin_input(task: dict) -> dict:
+    """One input binned (in a worker, here or on a Dask worker): its block files written, its
+    cells counted; what the reconciling needs (its CRS, warnings, notes, extent)."""
     from tinbuild._jit import python_for, python_kernels
     from tinbuild.formats import points_upper_bound
-    from tinbuild.io.lidar import is_copc, las_extent, las_info, scan_las
+    from tinbuild.io.lidar import las_extent, scan_las
     from tinbuild.io.readers import detect_format, read_input
 
-    path, options, boxes = task["path"], task["options"], task["boxes"]
-    out = {"index": task["index"], "error": None, "meta": None, "written": [], "copc": False,
-           "bounds": None, "points": 0}  # fmt: skip
+    path, options, grid = task["path"], task["options"], task["grid"]
+    out = {"index": task["index"], "error": None, "meta": None, "written": [], "bounds": None,
+           "points": 0, "cells": None}  # fmt: skip
     try:
+        if not os.path.isdir(task["folder"]):
+            raise TinbuildError(f"the batch's folder {task['folder']} is not there on this "
+                                "worker: the outputs must be on a file system every worker "
+                                "sees at the same path")  # fmt: skip
         las = detect_format(path, options.get("input_format")) == "las"
         if las:
             out["bounds"] = las_extent(path)[:4]
-        ids = np.flatnonzero(_meets(boxes, out["bounds"])) if las else np.arange(len(boxes))
-        binner = _Binner(task["folder"], task["index"], boxes[ids], ids)
-        if las and is_copc(path):
-            out["copc"], out["meta"] = True, las_info(path)
-            return out
-        if las:
-            meta = scan_las(path, binner.add, classes=options.get("classes"),
-                            skip_bad_rows=options.get("skip_bad_rows", False),
-                            returns=options.get("returns", "all"))  # fmt: skip
+        binner = _Binner(task["folder"], task["index"], grid, out["bounds"])
+        kernels = task.get("kernels", "auto")
+        if kernels != "auto":
+            mode = python_kernels(kernels == "python", chosen=True)
         else:
-            small = python_for(points=points_upper_bound([path], options.get("input_format")))
-            with python_kernels(small):
+            bound = points_upper_bound([path], options.get("input_format"))
+            mode = python_kernels(python_for(points=bound))
+        with mode:
+            if las:
+                meta = scan_las(path, binner.add, classes=options.get("classes"),
+                                skip_bad_rows=options.get("skip_bad_rows", False),
+                                returns=options.get("returns", "all"))  # fmt: skip
+            else:
                 meta = read_input(path, **options)
-            binner.add(meta.xyz)
+                binner.add(meta.xyz)
+            out["cells"] = binner.cells()
         meta.xyz = binner.corners()
         out["meta"], out["written"], out["points"] = meta, sorted(binner.written), binner.points
+        out["hull"] = binner.hull
     except (TinbuildError, OSError, MemoryError) as exc:
         out["error"] = _one_line(exc)
     return out
+
+
+def _failed(task: dict, exc_text: str) -> dict:
+    return {"index": task["index"], "bounds": None, "meta": None, "error": exc_text,
+            "written": [], "points": 0, "cells": None}  # fmt: skip
 
 
 def _init_worker() -> None:
@@ -229,32 +265,42 @@ def _executor(workers: int):
     return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker)
 
 
-def _result(future, task: dict) -> dict:
-    try:
-        return future.result()
-    except Exception as exc:  # the worker died (killed, out of memory, a crash)
-        return {"index": task["index"], "bounds": None, "meta": None,
-                "error": f"{task['path']}: its worker process died while reading it "
-                f"({type(exc).__name__})"}  # fmt: skip
+def _run(tasks: list, jobs: int, cancel, client=None) -> list:
+    """The tasks' results, here (``jobs`` 1), in worker processes or on a Dask cluster
+    (``client``); ``cancel`` stops them."""
+    if client is not None:
+        from tinbuild.collection.dask import run_on_dask
 
-
-def _run(tasks: list, jobs: int, cancel) -> list:
-    """The tasks' results, here (``jobs`` 1) or in worker processes; ``cancel`` stops them."""
+        results: list = []
+        run_on_dask(tasks, client, cancel, results.append, bin_input,
+                    lambda t, why: _failed(t, f"{t['path']}: {why}"), label="bins")  # fmt: skip
+        return sorted(results, key=lambda r: r["index"])
     if jobs <= 1 or len(tasks) <= 1:
         out = []
         for task in tasks:
             if cancel is not None and cancel():
                 raise Cancelled("cancelled")
-            out.append(_bin_input(task))
+            out.append(bin_input(task))
         return out
     from concurrent.futures import FIRST_COMPLETED, wait
 
     results = []
     with _executor(min(jobs, len(tasks))) as pool:
-        pending = {pool.submit(_bin_input, t): t for t in tasks}
+        pending = {pool.submit(bin_input, t): t for t in tasks}
         while pending:
             done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-            results.extend(_result(future, pending.pop(future)) for future in done)
+            for future in done:
+                task = pending.pop(future)
+                try:
+                    results.append(future.result())
+                except Exception as exc:  # the worker died (killed, out of memory, a crash)
+                    results.append(
+                        _failed(
+                            task,
+                            f"{task['path']}: its worker process died "
+                            f"while reading it ({type(exc).__name__})",
+                        )
+                    )
             if pending and cancel is not None and cancel():
                 for future in pending:
                     future.cancel()
@@ -262,74 +308,97 @@ def _run(tasks: list, jobs: int, cancel) -> list:
     return sorted(results, key=lambda r: r["index"])
 
 
-def _tile_bins(results: list, boxes: np.ndarray, folder: str, crs) -> list:
-    """One :class:`TileBins` per box from the inputs' results."""
-    written = [set(r.get("written", ())) for r in results]
-    out = []
-    for k, box in enumerate(boxes):
-        parts, error = [], None
-        for r, mine in zip(results, written, strict=True):
-            if r["error"] is not None:
-                if error is None and (r["bounds"] is None or _meets(box[None, :], r["bounds"])[0]):
-                    error = r["error"]
-                parts.append(None)
-            elif r["copc"]:
-                parts.append(("copc", r["path"]))
-            elif k in mine:
-                parts.append(("bin", os.path.join(folder, f"{k:06d}.{r['index']:06d}.xyz")))
-            else:
-                parts.append(None)
-        out.append(TileBins(box=tuple(float(v) for v in box), parts=tuple(parts), crs=crs,
-                            error=error))  # fmt: skip
-    return out
+def _index(results: list, grid: CellGrid) -> tuple:
+    """``(count, box, failed)``: the inputs' cells merged (an input that failed: its header
+    bounds count as cells that may hold points, named with its error in ``failed``)."""
+    count = np.zeros(grid.cells, np.int64)
+    box = np.empty((grid.cells, 4))
+    box[:, :2], box[:, 2:] = np.inf, -np.inf
+    failed = []
+    for r in results:
+        if r["error"] is not None:
+            failed.append((r["bounds"], r["error"]))
+            if r["bounds"] is not None:
+                _mark(grid, r["bounds"], count, box)
+            continue
+        ids, c, b = r["cells"]
+        count[ids] += c
+        box[ids, :2] = np.minimum(box[ids, :2], b[:, :2])
+        box[ids, 2:] = np.maximum(box[ids, 2:], b[:, 2:])
+    return count, box, tuple(failed)
+
+
+def _mark(grid: CellGrid, bounds, count, box) -> None:
+    """The cells of ``bounds`` (an input that could not be read) as holding points there."""
+    i0, j0, i1, j1 = grid.span(bounds)
+    jj, ii = np.mgrid[j0 : j1 + 1, i0 : i1 + 1]
+    ids = (jj * grid.nx + ii).ravel()
+    count[ids] += 1
+    box[ids, :2] = np.minimum(box[ids, :2], bounds[:2])
+    box[ids, 2:] = np.maximum(box[ids, 2:], bounds[2:])
+
+
+def _hull(results: list) -> tuple:
+    """The convex hull of every point of the collection (and of the header bounds of the inputs
+    that could not be read): ``(x, y)`` vertices, counter-clockwise."""
+    parts = [r["hull"] for r in results if r["error"] is None]
+    for r in results:
+        if r["error"] is not None and r["bounds"] is not None:
+            x0, y0, x1, y1 = r["bounds"]
+            parts.append(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64))
+    if not parts:
+        return ()
+    return tuple(map(tuple, hull_of(np.concatenate(parts)).tolist()))
 
 
 @contextlib.contextmanager
-def binned(inputs, boxes, options: dict, *, crs=None, jobs: int = 1, cancel=None, near=None):
-    """Bin ``inputs`` (paths) into one bin per box of ``boxes`` (xmin, ymin, xmax, ymax;
-    closed); yields a :class:`Binned`. ``options``: the readers' (``input_format``, ``x``,
-    ``y``, ``z``, ``classes``, ``returns``, ``skip_bad_rows``, ``layer``); ``crs`` overrides
-    the files'. The folder (next to ``near``) is removed on leaving, whatever happens."""
+def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, cancel=None,
+           near=None, client=None, kernels="auto"):  # fmt: skip
+    """Read ``inputs`` (paths) once into a :class:`~tinbuild.collection.index.Store` on
+    ``grid``; yields a :class:`Binned`. ``options``: the readers' (``input_format``, ``x``,
+    ``y``, ``z``, ``classes``, ``returns``, ``skip_bad_rows``, ``layer``); ``crs`` overrides the
+    files'; ``client``: a Dask client whose workers read them; ``kernels``: the job's choice
+    (the caller runs this under it, :func:`tinbuild.collection.plan.kernels_of`). The folder
+    (next to ``near``) is removed on leaving, whatever happens."""
     from tinbuild.io.readers import reconcile
 
     t0 = time.perf_counter()
     folder = _folder(near)
     try:
-        boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-        tasks = [{"index": i, "path": os.fspath(p), "options": options, "boxes": boxes,
-                  "folder": folder} for i, p in enumerate(inputs)]  # fmt: skip
-        results = _run(tasks, jobs, cancel)
+        tasks = [{"index": i, "path": os.path.abspath(os.fspath(p)), "options": options,
+                  "grid": grid, "folder": folder, "kernels": kernels}
+                 for i, p in enumerate(inputs)]  # fmt: skip
+        results = _run(tasks, jobs, cancel, client)
         for r, task in zip(results, tasks, strict=True):
-            r["path"] = task["path"]
+            r["path"] = os.fspath(inputs[task["index"]])
         good = [r for r in results if r["error"] is None]
         final_crs, warnings = reconcile([r["path"] for r in good], [r["meta"] for r in good],
                                         crs=crs)  # fmt: skip
         warnings = [w for r in good for w in r["meta"].warnings] + warnings
-        yield Binned(tiles=_tile_bins(results, boxes, folder, final_crs), folder=folder,
-                     crs=final_crs, warnings=warnings,
-                     notes=[n for r in good for n in r["meta"].notes],
-                     points=sum(r.get("points", 0) for r in good),
-                     seconds=time.perf_counter() - t0)  # fmt: skip
+        count, box, failed = _index(results, grid)
+        boxes, offs, widths, heights = pyramid(box, grid.nx, grid.ny)
+        np.save(os.path.join(folder, "count.npy"), count)
+        np.save(os.path.join(folder, "boxes.npy"), boxes)
+        parts = sorted((b, r["index"]) for r in good for b in r["written"])
+        np.save(os.path.join(folder, "parts.npy"), np.asarray(parts, np.int64).reshape(-1, 2))
+        points = sum(r["points"] for r in good)
+        full = int(np.count_nonzero(count))
+        store = Store(folder=folder, grid=grid, crs=final_crs, points=points,
+                      offs=tuple(offs.tolist()), widths=tuple(widths.tolist()),
+                      heights=tuple(heights.tolist()),
+                      hull=_hull(results), failed=failed,
+                      spacing=float(np.sqrt(full * grid.size**2 / max(points, 1))))  # fmt: skip
+        size = sum(e.stat().st_size for e in os.scandir(folder) if e.is_file())
+        yield Binned(store=store, warnings=warnings,
+                     notes=[n for r in good for n in r["meta"].notes], points=points,
+                     seconds=time.perf_counter() - t0, bytes=size)  # fmt: skip
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def load(bins: TileBins, window, options: dict) -> np.ndarray:
-    """A tile's points inside ``window`` (within ``bins.box``), in input order: its bins, and
-    its COPC inputs read by bounds with the LAS ``options`` (classes, returns,
-    skip_bad_rows)."""
-    from tinbuild.io.lidar import in_window, read_las
-
-    if bins.error is not None:
-        raise InputError(bins.error)
-    parts = []
-    for part in bins.parts:
-        if part is None:
-            continue
-        kind, path = part
-        if kind == "bin":
-            parts.append(np.fromfile(path, dtype="<f8").reshape(-1, 3))
-        else:
-            parts.append(read_las(path, window=window, **options).xyz)
-    xyz = np.concatenate(parts) if parts else np.empty((0, 3))
-    return np.ascontiguousarray(xyz[in_window(xyz, window)])
+def reader_options(job) -> dict:
+    """The job's options for the point readers."""
+    classes = job.classes if job.classes in (None, "all") else list(job.classes)
+    return {"classes": classes, "returns": job.returns, "skip_bad_rows": job.skip_bad_rows,
+            "input_format": job.input_format, "x": job.x, "y": job.y, "z": job.z,
+            "layer": job.layer}  # fmt: skip

@@ -1,170 +1,155 @@
-"""The certificate that a tile equals one big run in its core.
+"""The certificate that a tile equals one run over the whole collection in its core.
 
-A tile is a *core* (a half-open box ``[xmin, xmax) x [ymin, ymax)``: the cores of a tiling
-cover the plane without overlap) and a *window* (the core plus a buffer): the tile reads the
-points inside the window (closed), triangulates them, and writes only its core.
+A tile loads the points of a set of index cells (:mod:`tinbuild.collection.index`: every point
+of a loaded cell, none of the others), triangulates them and writes only its core ``C`` (a
+half-open box; what it owns: :mod:`tinbuild.ownership`). Let ``Cm`` be ``C`` grown by a tiny
+margin. The tile is *certified* when
 
-Ownership (:func:`tinbuild.ownership.owned_triangles`)
-    A triangle belongs to the tile whose core holds its centroid, computed from its three
-    vertices sorted in (x, y) order as ``((a + b) + c) / 3`` per coordinate: the same triangle
-    gives the same floats in every TIN (whatever its numbering or first vertex), so each
-    triangle of the collection is written by exactly one tile. DEM cells belong to the tile
-    whose core holds their centre (:func:`tinbuild.grid.core_window`).
+1. no point of the collection that the tile did not load lies in the closed circumdisc of a
+   triangle of its TIN whose bounding box meets ``Cm``, and
+2. no such point lies strictly beyond an edge of the TIN's convex hull that has a corner of
+   ``Cm`` strictly beyond it (a hull edge *facing* the core).
 
-The certificate (:func:`certify`)
-    Let ``E`` be the collection's extent (the bounding box of all inputs; every point is in
-    it), ``W`` the window, ``C`` the core grown by a tiny margin. The tile is *certified* when
+Then the triangles that touch the core are exactly those of the one-TIN run: by 1 each is
+Delaunay in the whole collection (its closed disc holds no other point; cocircular points on
+its circle were all loaded, and every run breaks such ties the same way,
+:mod:`tinbuild.kernels.ties`), and by 2 the part of ``C`` outside the tile's hull is outside the
+collection's hull too, so the tile's triangles cover all of the one run's triangles at the core.
+The tile's owned triangles and its DEM cells (values from the canonical vertex order,
+:mod:`tinbuild.kernels.raster`) are then bit-identical to the one run's.
 
-    1. every triangle of its TIN whose bounding box meets ``C`` has its closed circumdisc,
-       clipped to ``E``, inside ``W`` -- then every point of the collection in that disc was
-       loaded, the disc holds none in its interior (the tile's TIN is Delaunay), so the
-       triangle is Delaunay in the whole collection too;
-    2. every edge of the TIN's convex hull that has a corner of ``C`` strictly beyond it has no
-       corner of ``E`` minus ``W`` strictly beyond it (exact orientation tests) -- then no point
-       of the collection lies beyond it, and the collection's hull meets ``C`` only where the
-       tile's hull does.
+The index decides both without reading a point where it can: a cell that holds no point, or
+whose points' bounding box a disc (or half-plane) cannot reach, holds no point that breaks 1 (or
+2). :func:`certify` asks the index which cells, not loaded, a disc or facing half-plane may reach
+(a floating-point distance with a margin that errs only towards "may reach", exact orientation
+tests for the half-planes: :mod:`tinbuild.kernels.cells`); discs inside the square of cells the
+tile loaded whole are not asked at all. :meth:`Certificate.check` then tests the points of those
+cells exactly (in-circle >= 0, orientation < 0): a tile whose named cells hold no such point is
+certified as it is; otherwise the tile loads them and triangulates again
+(:mod:`tinbuild.collection.tile`), until it is certified -- the loaded set grows each time, so it
+ends. With no triangle meeting ``Cm`` and no point beyond a facing edge, the one run has no
+triangle there either: the tile is certified *empty*.
 
-    Then the triangles that touch the core are exactly those of the one-TIN run of the whole
-    collection (2 gives that every triangle of the big run near ``C`` lies in the tile's hull;
-    1 that each tile triangle there is one of them: cocircular points on its circle are all
-    loaded, and every run breaks such ties the same way, :mod:`tinbuild.kernels.ties`), so
-    the tile's owned triangles and its DEM cells (values from the canonical vertex order,
-    :mod:`tinbuild.kernels.raster`) are bit-identical to the big run's. Test 1 is done in
-    floating point with a margin that bounds the rounding of the circumcentre and radius
-    (conservative: a triangle on the edge of certainty counts as uncertified, never the
-    reverse). With no triangle meeting ``C``, 2
-    alone proves that the big run has none there either: the tile is certified *empty*.
-
-    It covers plain Delaunay TINs: breaklines, clip polygons and ``max_edge`` trimming reach
-    beyond any buffer and are not certified (:mod:`tinbuild.collection.plan` refuses them).
+It covers Delaunay TINs of the points; what the options add (constrained edges, the trimming's
+reach) is certified by their own pieces (:mod:`tinbuild.collection.plan`).
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from tinbuild.ownership import grow
 
-__all__ = ["Certificate", "certify", "strips"]
+__all__ = ["Certificate", "certify"]
 
 EPS = 2.0**-52
 
 
-def strips(extent, window) -> list[tuple]:
-    """Closed boxes covering ``extent`` minus ``window`` (where unloaded points may be)."""
-    ex0, ey0, ex1, ey1 = extent
-    wx0, wy0, wx1, wy1 = window
-    out = []
-    if ex0 < wx0:
-        out.append((ex0, ey0, min(wx0, ex1), ey1))
-    if wx1 < ex1:
-        out.append((max(wx1, ex0), ey0, ex1, ey1))
-    mx0, mx1 = max(ex0, wx0), min(ex1, wx1)
-    if mx0 <= mx1:
-        if ey0 < wy0:
-            out.append((mx0, ey0, mx1, min(wy0, ey1)))
-        if wy1 < ey1:
-            out.append((mx0, max(wy1, ey0), mx1, ey1))
-    return out
-
-
-def _corners(boxes) -> np.ndarray:
-    pts = [(x, y) for x0, y0, x1, y1 in boxes for x in (x0, x1) for y in (y0, y1)]
-    return np.array(pts, dtype=np.float64).reshape(-1, 2)
-
-
 @dataclass
 class Certificate:
-    """What :func:`certify` found. ``certified``: the tile equals the big run in its core.
+    """What :func:`certify` found and :meth:`check` decided.
 
-    ``touching``: triangles whose bounding box meets the core (the ones checked; 0: the tile is
-    empty); ``open_discs``: of those, circumdiscs that may reach unloaded points,
-    ``border_discs`` of those the ones that reach beyond the collection's extent (long thin
-    triangles along its hull: only a window along the whole border could close them), and
-    ``needed``: the buffer that would hold the others (inf if unknown); ``facing_hull`` /
-    ``open_hull`` / ``inward_hull``:
-    hull edges that face the core, of those the ones that unloaded points could lie beyond, and
-    of those the ones that face a side where the window does not reach the collection's border
-    yet (the others face the border: only a window along the whole border could close them).
+    ``touching``: triangles whose bounding box meets the core (0: empty); ``asked``: of those,
+    the discs that reach beyond the square the tile loaded whole (asked of the index);
+    ``facing``: hull edges facing the core; ``cells``: the cells (not loaded) those discs and
+    facing half-planes may reach, ``distance`` from the core to each (to their points' box);
+    after :meth:`check` of some of them: ``checked`` points, ``triangles`` and ``edges`` the
+    discs and half-planes that hold one, ``bad`` the cells those are in.
     """
 
     touching: int = 0
-    open_discs: int = 0
-    border_discs: int = 0
-    needed: float = 0.0
-    facing_hull: int = 0
-    open_hull: int = 0
-    inward_hull: int = 0
+    asked: int = 0
+    facing: int = 0
     no_tin: bool = False
+    cells: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    distance: np.ndarray = field(default_factory=lambda: np.empty(0))
+    checked: int = 0
+    triangles: int = 0
+    edges: int = 0
+    bad: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    _done: np.ndarray = field(default=None, repr=False)  # per cell of `cells`: checked
+    _disc_pairs: np.ndarray = field(default=None, repr=False)
+    _edge_pairs: np.ndarray = field(default=None, repr=False)
+    _tri: tuple = field(default=None, repr=False)
+    _edge: tuple = field(default=None, repr=False)
+
+    @property
+    def unchecked(self) -> int:
+        return 0 if self._done is None else int(np.count_nonzero(~self._done))
 
     @property
     def certified(self) -> bool:
-        return not self.no_tin and not (self.open_discs or self.open_hull)
+        return not (self.no_tin or self.unchecked or len(self.bad))
 
     @property
     def empty(self) -> bool:
         return self.touching == 0
 
-    def next_buffer(self, buffer: float, cap: float, first: float):
-        """The buffer to try after ``buffer`` (at most ``cap``; ``first``: the first one), or
-        None: certified, or not worth a larger window. Open circles inside the extent: a
-        buffer that holds them (at least twice this one); hull edges facing inwards, or no
-        TIN: twice this one. Circles and hull edges that reach the collection's border are
-        long thin triangles along the one-TIN run's convex hull, which only a window along the
-        whole border could settle: for them the buffer doubles once (a slightly larger window
-        often changes the tile's own hull there), not up to the cap."""
-        if self.certified or buffer >= cap:
-            return None
-        grow = []
-        if self.open_discs > self.border_discs:
-            grow.append(max(2.0 * buffer, 1.01 * self.needed))
-        if self.inward_hull or self.no_tin:
-            grow.append(2.0 * buffer)
-        border = self.border_discs or self.open_hull > self.inward_hull
-        if border and buffer < 2.0 * first:
-            grow.append(2.0 * buffer)
-        nxt = min(max(grow, default=buffer), cap)
-        return nxt if nxt > buffer else None
+    def rings(self, first: float) -> list:
+        """:attr:`cells` in bands of distance from the core -- up to ``first``, then each band
+        twice as far -- nearest first."""
+        if not len(self.cells):
+            return []
+        band = np.zeros(len(self.cells), np.int64)
+        far = self.distance > first
+        with np.errstate(divide="ignore"):
+            band[far] = np.ceil(np.log2(self.distance[far] / first)).astype(np.int64)
+        return [self.cells[band == b] for b in np.unique(band)]
+
+    def check(self, rows: np.ndarray, cell: np.ndarray) -> np.ndarray:
+        """Test exactly the points ``rows`` (x, y first; of some of :attr:`cells`, sorted by
+        their ``cell``: :meth:`tinbuild.collection.index.Store.points_of`) against the discs
+        and half-planes that named their cells; returns the cells that hold a point breaking
+        the certificate (also added to :attr:`bad`)."""
+        from tinbuild.kernels.cells import disc_conflicts, edge_conflicts
+
+        given = np.unique(cell)
+        starts = np.append(np.searchsorted(cell, given, side="left"), len(cell)).astype(np.int64)
+        px, py = np.ascontiguousarray(rows[:, 0]), np.ascontiguousarray(rows[:, 1])
+        self.checked += len(rows)
+        bad = []
+        for pairs, what, test in ((self._disc_pairs, self._tri, disc_conflicts),
+                                  (self._edge_pairs, self._edge, edge_conflicts)):  # fmt: skip
+            if pairs is None or not len(pairs):
+                continue
+            mine = pairs[np.isin(pairs[:, 1], given)]
+            hits = test(*what, mine, starts, given, px, py) if len(mine) else np.zeros(0, int)
+            hit = mine[hits > 0]
+            bad.append(hit[:, 1])
+            if test is disc_conflicts:
+                self.triangles += len(np.unique(hit[:, 0]))
+            else:
+                self.edges += len(np.unique(hit[:, 0]))
+        self._done[np.searchsorted(self.cells, given)] = True
+        bad = np.unique(np.concatenate(bad)) if bad else np.empty(0, np.int64)
+        self.bad = np.union1d(self.bad, bad)
+        return bad
 
     def reason(self) -> str:
         """Why the tile is not certified, in words ("" when it is)."""
         parts = []
         if self.no_tin:
-            parts.append("its window holds no triangle")
-        if self.open_discs:
-            parts.append(
-                f"{self.open_discs} of the {self.touching} triangles at the core have circles "
-                "reaching beyond the buffer"
-                + (
-                    f" ({self.border_discs} along the collection's border)"
-                    if self.border_discs
-                    else ""
-                )  # fmt: skip
-            )
-        if self.open_hull:
-            border = self.open_hull - self.inward_hull
-            parts.append(
-                f"{self.open_hull} hull edge(s) facing the core may have points beyond them "
-                "outside the buffer"
-                + (f" ({border} along the collection's border)" if border else "")
-            )
+            parts.append("its points hold no triangle near the core")
+        if self.triangles:
+            parts.append(f"the circles of {self.triangles} triangle(s) at the core hold points "
+                         "it did not load")  # fmt: skip
+        if self.edges:
+            parts.append(f"{self.edges} hull edge(s) facing the core have points it did not "
+                         "load beyond them")  # fmt: skip
+        if len(self.bad):
+            parts[-1] += f" ({len(self.bad)} cell(s) of the index)"
+        if self.unchecked:
+            parts.append(f"{self.unchecked} cell(s) its circles and hull may reach are not "
+                         "checked")  # fmt: skip
         return "; ".join(parts)
 
     def as_dict(self) -> dict:
-        return {
-            "certified": self.certified,
-            "empty": self.empty,
-            "touching": self.touching,
-            "open_discs": self.open_discs,
-            "border_discs": self.border_discs,
-            "facing_hull": self.facing_hull,
-            "open_hull": self.open_hull,
-            "inward_hull": self.inward_hull,
-            "needed": self.needed if math.isfinite(self.needed) else None,
-        }
+        return {"certified": self.certified, "empty": self.empty, "touching": self.touching,
+                "asked": self.asked, "facing": self.facing, "cells": len(self.cells),
+                "checked": self.checked, "triangles": self.triangles, "edges": self.edges,
+                "bad_cells": len(self.bad)}  # fmt: skip
 
 
 def _margin(core) -> float:
@@ -183,28 +168,13 @@ def _touching(points, triangles, box) -> np.ndarray:
     )  # fmt: skip
 
 
-def _needed(X, Y, reach, core, extent) -> float:
-    """The buffer around ``core`` that holds these discs, clipped to ``extent``."""
-    if len(X) == 0:
-        return 0.0
-    if not (np.isfinite(X).all() and np.isfinite(Y).all() and np.isfinite(reach).all()):
-        return math.inf
-    x0, y0 = np.maximum(X - reach, extent[0]), np.maximum(Y - reach, extent[1])
-    x1, y1 = np.minimum(X + reach, extent[2]), np.minimum(Y + reach, extent[3])
-    far = np.maximum.reduce([core[0] - x0, x1 - core[2], core[1] - y0, y1 - core[3]])
-    return float(max(far.max(), 0.0))
-
-
-def open_discs(points, triangles, extent, window, core=None):
-    """(T,) bool: triangles whose closed circumdisc may meet ``extent`` outside ``window``;
-    with ``core``, ``(open, border, needed)``: also which of them reach beyond ``extent``, and
-    the buffer around ``core`` that would hold the others (:func:`_needed`).
-
-    The circumcentre and radius are computed relative to the first vertex; the test keeps a
+def discs(points, triangles) -> tuple:
+    """``(X, Y, reach)``: the circumcentres and radii of the triangles, the radius grown by a
     margin of ``128 eps (R L^2 / |d| + R + |a|)`` (R the radius, L the longest side, d four
-    times the signed area, |a| the first vertex's largest coordinate), which bounds their
-    rounding errors, so a disc is only called closed when it surely is.
-    """
+    times the signed area, |a| the first vertex's largest coordinate) that bounds the rounding
+    of centre and radius (computed relative to the first vertex), so that a point farther than
+    ``reach`` from the centre is surely outside the closed disc; inf or NaN where the triangle
+    is too flat to tell."""
     P = np.ascontiguousarray(points[:, :2], dtype=np.float64)
     a, b, c = P[triangles[:, 0]], P[triangles[:, 1]], P[triangles[:, 2]]
     bx, by = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
@@ -217,47 +187,112 @@ def open_discs(points, triangles, extent, window, core=None):
         r = np.hypot(ux, uy)
         longest = np.maximum(np.maximum(b2, c2), (cx - bx) ** 2 + (cy - by) ** 2)
         size = np.maximum(np.abs(a[:, 0]), np.abs(a[:, 1]))
-        margin = 128.0 * EPS * (r * longest / np.abs(d) + r + size)
+        reach = r + 128.0 * EPS * (r * longest / np.abs(d) + r + size)
         X, Y = a[:, 0] + ux, a[:, 1] + uy
-        reach = r + margin
-        bad = ~(np.isfinite(reach) & np.isfinite(X) & np.isfinite(Y))
-        for sx0, sy0, sx1, sy1 in strips(extent, window):
-            dx = np.maximum(np.maximum(sx0 - X, 0.0), X - sx1)
-            dy = np.maximum(np.maximum(sy0 - Y, 0.0), Y - sy1)
-            dist = np.hypot(dx, dy)
-            bad |= ~(dist > reach + 4.0 * EPS * (dist + reach))
-    if core is None:
-        return bad
+    bad = ~(np.isfinite(reach) & np.isfinite(X) & np.isfinite(Y))
+    reach[bad] = np.inf
+    X[bad], Y[bad] = a[bad, 0], a[bad, 1]
+    return X, Y, reach
+
+
+def _inside(X, Y, reach, square) -> np.ndarray:
+    """The discs surely inside the open ``square`` (the cells the tile loaded whole)."""
+    x0, y0, x1, y1 = square
     with np.errstate(invalid="ignore"):
-        out = ~((X - reach > extent[0]) & (X + reach < extent[2])
-                & (Y - reach > extent[1]) & (Y + reach < extent[3]))  # fmt: skip
-    border = bad & out
-    inner = bad & ~out
-    return bad, border, _needed(X[inner], Y[inner], reach[inner], core, extent)
+        m = reach + 4.0 * EPS * (np.abs(X) + np.abs(Y) + reach)
+        return (X - m > x0) & (X + m < x1) & (Y - m > y0) & (Y + m < y1)
 
 
-def certify(tin, core, window, extent) -> Certificate:
-    """The :class:`Certificate` of a tile's TIN (``tin``: points, triangles, neighbors,
-    hull_table; None when the window held no TIN) for its ``core``, the ``window`` it loaded
-    and the collection's ``extent`` (all three boxes ``(xmin, ymin, xmax, ymax)``)."""
-    from tinbuild.kernels.certify import open_hull_edges
+def _corners(box) -> np.ndarray:
+    x0, y0, x1, y1 = box
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
+
+
+def in_hull(box, hull) -> np.ndarray:
+    """(k, 2): the vertices of a convex polygon that holds the part of ``box`` inside the
+    convex polygon ``hull`` (CCW vertices; empty: no clipping): the box clipped by each hull
+    edge's half-plane moved outwards by a margin far above the rounding of the clipping, so
+    that it never loses a point of the true intersection (no vertex: they surely miss)."""
+    poly = _corners(box)
+    ring = np.asarray(hull, dtype=np.float64).reshape(-1, 2)
+    if len(ring) < 3 or not len(poly):
+        return poly
+    scale = max(float(np.abs(ring).max()), float(np.abs(poly).max()), 1.0)
+    delta = 1e-9 * scale
+    for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True):
+        d = b - a
+        norm = float(np.hypot(*d))
+        if not norm > 0.0:
+            continue
+        side = (d[0] * (poly[:, 1] - a[1]) - d[1] * (poly[:, 0] - a[0])) / norm + delta
+        keep = side >= 0.0
+        if keep.all():
+            continue
+        if not keep.any():
+            return np.empty((0, 2))
+        out = []
+        for k in range(len(poly)):
+            p, q, sp, sq = poly[k], poly[(k + 1) % len(poly)], side[k], side[(k + 1) % len(poly)]
+            if sp >= 0.0:
+                out.append(p)
+            if (sp >= 0.0) != (sq >= 0.0):
+                out.append(p + (q - p) * (sp / (sp - sq)))
+        poly = np.asarray(out)
+    return poly
+
+
+def certify(tin, core, store, loaded, square=None) -> Certificate:
+    """The :class:`Certificate` of a tile's TIN (``tin``: points, triangles, hull_table; None
+    when the tile's points hold no TIN) for its ``core``: the cells of the ``store``'s index
+    that may break it (``loaded``: uint8 per cell, 1 for the cells the tile loaded; ``square``:
+    a box every cell meeting which is loaded, whose discs need no question). Check the points
+    of ``Certificate.cells`` with :meth:`Certificate.check`."""
+    from tinbuild.kernels.cells import cells_reached
+    from tinbuild.kernels.certify import facing_hull_edges
 
     box = grow(core, _margin(core))
-    unloaded = strips(extent, window)
     if tin is None or len(tin.triangles) == 0:
-        # nothing loaded near the core: certified only if the collection cannot reach it
-        ex0, ey0, ex1, ey1 = extent
-        apart = box[0] > ex1 or box[2] < ex0 or box[1] > ey1 or box[3] < ey0
-        return Certificate(no_tin=not apart)
-    points = np.ascontiguousarray(tin.points, dtype=np.float64)
+        return Certificate(no_tin=True)
+    points = np.ascontiguousarray(tin.points[:, :2], dtype=np.float64)
     triangles = np.ascontiguousarray(tin.triangles, dtype=np.int32)
     near = _touching(points, triangles, box)
     cert = Certificate(touching=len(near))
-    if len(near) and unloaded:
-        bad, border, cert.needed = open_discs(points, triangles[near], extent, window, core)
-        cert.open_discs, cert.border_discs = int(bad.sum()), int(border.sum())
+    pyramid = (np.asarray(store.boxes), np.asarray(store.offs, np.int64),
+               np.asarray(store.widths, np.int64), np.asarray(store.heights, np.int64))  # fmt: skip
+    found = []
+    if len(near):
+        X, Y, reach = discs(points, triangles[near])
+        ask = np.flatnonzero(~_inside(X, Y, reach, square)) if square is not None else (
+            np.arange(len(near)))  # fmt: skip
+        cert.asked = len(ask)
+        if len(ask):
+            queries = np.column_stack([X[ask], Y[ask], reach[ask], np.full(len(ask), np.nan)])
+            pairs = cells_reached(*pyramid, loaded, queries)
+            pairs[:, 0] = ask[pairs[:, 0]]  # rows of `near`
+            t = triangles[near]
+            cert._tri = (np.ascontiguousarray(points[t, 0]), np.ascontiguousarray(points[t, 1]))
+            cert._disc_pairs = pairs
+            found.append(pairs[:, 1])
     hull = np.ascontiguousarray(tin.hull_table, dtype=np.int64)
-    boxes = (np.array(window, dtype=np.float64), np.array(extent, dtype=np.float64))
-    found = open_hull_edges(points, hull, _corners([box]), _corners(unloaded), *boxes)
-    cert.facing_hull, cert.open_hull, cert.inward_hull = (int(v) for v in found)
+    edges = facing_hull_edges(points, hull, in_hull(box, store.hull))
+    cert.facing = len(edges)
+    if len(edges):
+        u, v = hull[edges, 1], hull[edges, 2]
+        queries = np.column_stack([points[u], points[v]])
+        pairs = cells_reached(*pyramid, loaded, queries)
+        cert._edge = (np.ascontiguousarray(queries[:, [0, 2]]),
+                      np.ascontiguousarray(queries[:, [1, 3]]))  # fmt: skip
+        cert._edge_pairs = pairs
+        found.append(pairs[:, 1])
+    cert.cells = np.unique(np.concatenate(found)) if found else np.empty(0, np.int64)
+    cert._done = np.zeros(len(cert.cells), dtype=bool)
+    cert.distance = _distance(np.asarray(store.boxes)[cert.cells], core)
     return cert
+
+
+def _distance(boxes: np.ndarray, core) -> np.ndarray:
+    """The distance from the box ``core`` to each of ``boxes`` (0 where they meet)."""
+    x0, y0, x1, y1 = core
+    dx = np.maximum(np.maximum(boxes[:, 0] - x1, x0 - boxes[:, 2]), 0.0)
+    dy = np.maximum(np.maximum(boxes[:, 1] - y1, y0 - boxes[:, 3]), 0.0)
+    return np.hypot(dx, dy)

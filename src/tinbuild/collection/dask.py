@@ -1,9 +1,13 @@
-"""The tiles of a batch on a ``dask.distributed`` cluster (:func:`run_on_dask`): the same tile
-function, submitted as tasks, gathered as they complete, with cancel and lost workers handled.
+"""A batch on a ``dask.distributed`` cluster (:func:`run_on_dask`): the pass that reads the
+inputs into the store and the tiles, as tasks of the same functions that run here, gathered as
+they complete, with cancel and lost workers handled. The workers read and write the batch's
+folder (next to the first output: a file system they share with this process, as the inputs
+and outputs are).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import secrets
@@ -11,7 +15,7 @@ import time
 
 from tinbuild.errors import Cancelled, ParameterError, TinbuildError, opt
 
-__all__ = ["check_scheduler", "run_on_dask"]
+__all__ = ["check_scheduler", "connected", "run_on_dask"]
 
 
 def check_scheduler(scheduler, jobs: int) -> None:
@@ -50,9 +54,9 @@ def _portable(tile):
     return dataclasses.replace(tile, job=job.replace(**absolute))
 
 
-def _on_worker(fn, tile, event: str):
-    """A tile on a Dask worker: not started once the batch is cancelled (None); the kernels on
-    one thread (the worker's other threads run other tiles)."""
+def _on_worker(fn, item, event: str):
+    """A task on a Dask worker: not started once the batch is cancelled (None); the kernels on
+    one thread (the worker's other threads run other tasks)."""
     import distributed
 
     from tinbuild._jit import set_threads
@@ -60,7 +64,7 @@ def _on_worker(fn, tile, event: str):
     if distributed.Event(event).is_set():
         return None
     set_threads(1)
-    return fn(tile)
+    return fn(item)
 
 
 def _client(distributed, scheduler):
@@ -74,43 +78,53 @@ def _client(distributed, scheduler):
                             param="scheduler") from None  # fmt: skip
 
 
-def run_on_dask(tiles, scheduler, cancel, finished, fn, failed) -> None:
-    """Run ``fn(tile)`` for each tile on a dask.distributed cluster (``scheduler``: an address
-    or a ``distributed.Client``), handing each summary to ``finished`` as it completes. A task
-    that fails (its worker died) gets ``failed(tile, message)``. ``cancel`` stops starting new
-    tiles; the running ones finish; then :class:`Cancelled` is raised."""
+@contextlib.contextmanager
+def connected(scheduler):
+    """A ``distributed.Client`` of ``scheduler`` (an address, or a Client: kept open), closed
+    on leaving when made here."""
+    client, own = _client(_distributed(), scheduler)
+    try:
+        yield client
+    finally:
+        if own:
+            client.close()
+
+
+def run_on_dask(items, client, cancel, finished, fn, failed, label: str = "tile") -> None:
+    """Run ``fn(item)`` for each item on a dask.distributed cluster (``client``), handing each
+    result to ``finished`` as it completes. A task that fails (its worker died) gets
+    ``failed(item, message)``. ``cancel`` stops starting new tasks; the running ones finish;
+    then :class:`Cancelled` is raised. Tiles (``label`` "tile") go with absolute paths."""
     distributed = _distributed()
-    client, own = _client(distributed, scheduler)
     token = secrets.token_hex(6)
     event = distributed.Event(f"tinbuild-cancel-{token}", client=client)
     pending: dict = {}
     stopped = False
     try:
-        for t in tiles:
-            future = client.submit(_on_worker, fn, _portable(t), event.name, pure=False,
-                                   key=f"tinbuild-tile-{token}-{t.index}")  # fmt: skip
-            pending[future] = t
+        for k, item in enumerate(items):
+            future = client.submit(_on_worker, fn, _portable(item) if label == "tile" else item,
+                                   event.name, pure=False,
+                                   key=f"tinbuild-{label}-{token}-{k}")  # fmt: skip
+            pending[future] = item
         completed = distributed.as_completed(list(pending), loop=client.loop)
         while pending:
             ready = completed.next_batch(block=False)
             if not ready:
                 time.sleep(0.1)
             for future in ready:
-                tile = pending.pop(future)
+                item = pending.pop(future)
                 try:
-                    summary = future.result()
+                    result = future.result()
                 except Exception as exc:  # the worker died, the task was lost
                     text = " ".join(str(exc).split())
-                    summary = failed(tile, f"its Dask task failed ({type(exc).__name__}: {text})")
-                if summary is not None:
-                    finished(summary)
+                    result = failed(item, f"its Dask task failed ({type(exc).__name__}: {text})")
+                if result is not None:
+                    finished(result)
             if not stopped and cancel is not None and cancel():
                 stopped = True
                 event.set()
     finally:
         if pending:
             client.cancel(list(pending))
-        if own:
-            client.close()
     if stopped:
         raise Cancelled("cancelled")

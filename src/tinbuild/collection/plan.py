@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from tinbuild import formats
+from tinbuild.collection.index import CellGrid
 from tinbuild.errors import DegenerateInputError, InputError, OutputError, ParameterError, opt
 from tinbuild.job import Job, real_input_paths
 
@@ -49,13 +50,11 @@ class Tile:
     name: str  # {tile} ("x_y") or, with each, the input's stem
     index: int
     core: tuple  # (xmin, ymin, xmax, ymax), half-open
-    extent: tuple  # the collection's extent: the union of the inputs' bounding boxes
-    buffer: float | str  # "auto" or a fixed buffer in map units
+    buffer: float | str  # "auto" or a fixed buffer in map units: the first window's
     spacing: float  # the collection's typical point spacing
-    cap: float  # the largest buffer "auto" tries
     log_level: int = logging.WARNING  # what the tile's log keeps
     names: Any = None  # names(param) for messages (a module-level function: picklable)
-    bins: Any = None  # tinbuild.collection.bins.TileBins: its points, binned once for the batch
+    store: Any = None  # tinbuild.collection.index.Store: the batch's points and index
 
 
 @dataclass
@@ -74,6 +73,8 @@ class TilePlan:
     options: dict = field(default_factory=dict)  # tile_size, each, buffer
     dems: dict = field(default_factory=dict)  # tile name -> its first DEM output (the mosaic's)
     kept: set = field(default_factory=set)  # tiles run again for their non-DEM outputs only
+    cells: Any = None  # the index grid (tinbuild.collection.index.CellGrid)
+    points: int = 0  # points in the inputs (LAS/LAZ: their headers' counts)
 
     @property
     def total(self) -> int:
@@ -246,6 +247,18 @@ def _batch_kernels(job: Job) -> Job:
     return job.replace(kernels="numba")
 
 
+def kernels_of(job: Job):
+    """The kernels of the batch's own work (its store, index and certificates) as its tiles run
+    theirs: the job's choice, or as plain Python when the whole batch is small and numba is not
+    loaded (:func:`tinbuild._jit.python_for`)."""
+    from tinbuild._jit import python_for, python_kernels
+
+    if job.kernels != "auto":
+        return python_kernels(job.kernels == "python", chosen=True)
+    bound = formats.points_upper_bound(job.inputs, job.input_format)
+    return python_kernels(python_for(points=bound))
+
+
 def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
                log_level=logging.WARNING) -> TilePlan:  # fmt: skip
     """The tiles of ``job`` (its outputs are patterns: ``{tile}``, ``{x}``, ``{y}``, ``{col}``,
@@ -269,7 +282,8 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
     bounds, tap, grid = _dem_grid(job, extent)
     plan = TilePlan(tiles=[], extent=extent, spacing=spacing, grid_bounds=bounds, grid=grid,
                     job=job, options={"tile_size": tile_size, "each": bool(each),
-                                      "buffer": buffer})  # fmt: skip
+                                      "buffer": buffer},
+                    cells=CellGrid.of(extent, n), points=n)  # fmt: skip
     owner: dict[str, str] = {}
     real_inputs = None
     for core, fields_, name in _cores(extents, tile_size, each):
@@ -281,13 +295,11 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
         if not outputs or (not each and _outside_hull(extents, core, spacing)):
             plan.empty.append(name)
             continue
-        cap = float(tile_size) if not each else max(core[2] - core[0], core[3] - core[1])
         tile_job = job.replace(outputs=outputs, core=core, bounds=bounds, tap=tap, report=None)
         if outputs != all_outputs:
             tile_job = _only(tile_job)
         tile = Tile(job=tile_job, name=name, index=len(plan.tiles) + len(plan.skipped),
-                    core=core, extent=extent, buffer=buffer, spacing=spacing,
-                    cap=float(buffer) if buffer != "auto" else cap,
+                    core=core, buffer=buffer, spacing=spacing,
                     log_level=log_level)  # fmt: skip
         if _dem_outputs(tile_job):
             plan.dems[name] = _dem_outputs(tile_job)[0]

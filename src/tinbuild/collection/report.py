@@ -14,7 +14,15 @@ from dataclasses import dataclass, field
 from tinbuild.collection.plan import TilePlan
 from tinbuild.errors import OutputError, ParameterError, opt
 
-__all__ = ["Batch", "batch_report", "check_batch", "write_batch_report", "write_mosaic"]
+__all__ = [
+    "Batch",
+    "batch_report",
+    "check_batch",
+    "report_tile",
+    "say_totals",
+    "write_batch_report",
+    "write_mosaic",
+]
 
 log = logging.getLogger("tinbuild")
 
@@ -22,14 +30,15 @@ log = logging.getLogger("tinbuild")
 _NOTICE = 25
 
 #: Bumped when a key of the batch report changes meaning or disappears.
-BATCH_REPORT_VERSION = 1
+BATCH_REPORT_VERSION = 2
 
 MOSAIC_EXTENSIONS = {".vrt": "VRT", ".tif": "COG", ".tiff": "COG"}
 
 
 @dataclass
 class Batch:
-    """What :func:`run_tiles` did: one summary per tile (see :func:`run_tile`), by index."""
+    """What :func:`~tinbuild.collection.run.run_tiles` did: one summary per tile (see
+    :func:`~tinbuild.collection.tile.run_tile`), by index."""
 
     plan: TilePlan
     summaries: list = field(default_factory=list)
@@ -37,6 +46,7 @@ class Batch:
     settings: dict = field(default_factory=dict)  # jobs, scheduler, mosaic
     mosaic: dict | None = None  # what the mosaic is (path, driver, tiles, ...), once written
     mosaic_error: str | None = None  # why the mosaic was not written
+    store: dict | None = None  # the pre-pass: points, cells, cell_size, blocks, bytes, seconds
 
     def named(self, status: str) -> list:
         return [s["tile"] for s in self.summaries if s["status"] == status]
@@ -46,16 +56,33 @@ class Batch:
         return [s["tile"] for s in self.summaries
                 if s["status"] in ("done", "empty") and not s["certified"]]  # fmt: skip
 
+    @property
+    def certified(self) -> int:
+        """Tiles proven equal to the one run: those run and certified, and those outside the
+        collection's hull (empty without a run)."""
+        run = sum(1 for s in self.summaries if s["status"] in ("done", "empty") and s["certified"])
+        return run + len(self.plan.empty)
+
+    @property
+    def warnings(self) -> list:
+        """``(tile, message)`` of the tiles' own warnings (their inputs' are the batch's)."""
+        return [(s["tile"], w) for s in self.summaries for w in s.get("warnings", ())]
+
     def line(self) -> str:
         """The one-line summary of the batch."""
         done, failed = self.named("done"), self.named("failed")
         empty = len(self.named("empty")) + len(self.plan.empty)
         unc = self.uncertified
-        text = f"tiles: {len(done)} of {self.plan.total} written, {empty} empty (nothing written)"
         skipped = len(self.named("skipped"))
+        text = f"tiles: {len(done)} of {self.plan.total} written, {empty} empty (nothing written)"
         text += f", {skipped} skipped (outputs exist)" if skipped else ""
         text += f", {len(failed)} failed" + (f" ({_listing(failed)})" if failed else "")
-        text += f", {len(unc)} not certified" + (f" ({_listing(unc)})" if unc else "")
+        text += f"; {self.certified} of {self.plan.total - skipped} certified"
+        text += f" ({len(unc)} not: {_listing(unc)})" if unc else ""
+        warned = self.warnings
+        if warned:
+            tiles = len({t for t, _ in warned})
+            text += f"; {len(warned)} warning(s) in {tiles} tile(s) (-v lists them)"
         return text + f"; {self.seconds:.1f} s"
 
 
@@ -64,24 +91,25 @@ def _listing(names, most=8) -> str:
     return ", ".join(names[:most]) + (f" and {more} more" if more > 0 else "")
 
 
-def _report_tile(s: dict, done: int, total: int, seen: set) -> None:
-    """A finished tile in the log: its records (each warning once per batch), a progress line,
-    its failure or lack of certificate."""
+def report_tile(s: dict, done: int, total: int, said: set) -> None:
+    """A finished tile in the log: its records (its warnings at info level: counted in the
+    summary line, listed with -v; the compile notice of each worker once a batch), a progress
+    line, its failure or lack of certificate."""
     for level, message in s["log"]:
-        if level >= _NOTICE:  # warnings, and the compile notice of each worker, once a batch
-            if message in seen:
+        if level >= logging.WARNING:
+            log.info("tile %s: warning: %s", s["tile"], message)
+            continue
+        if level == _NOTICE:
+            if message in said:
                 continue
-            seen.add(message)
+            said.add(message)
         log.log(level, "tile %s: %s", s["tile"], message)
     what = {"done": f"{len(s['outputs'])} file(s)", "empty": "empty, nothing written",
             "failed": "failed"}[s["status"]]  # fmt: skip
-    cert = (
-        ""
-        if s["buffer"] is None
-        else (
-            f", buffer {s['buffer']:g}" + (", certified" if s["certified"] else ", NOT certified")
-        )
-    )
+    cert = ""
+    if s["buffer"] is not None:
+        cert = f", buffer {s['buffer']:g}, {s['attempts']} attempt(s), {s['cells']} cells" + (
+            ", certified" if s["certified"] else ", NOT certified")  # fmt: skip
     log.info("tile %d/%d %s: %s%s (%.2f s)", done, total, s["tile"], what, cert, s["seconds"])
     if s["status"] == "failed":
         log.error("tile %s failed: %s", s["tile"], s["error"])
@@ -89,6 +117,18 @@ def _report_tile(s: dict, done: int, total: int, seen: set) -> None:
         log.warning("tile %s is not certified with a buffer of %g (%s): its core may differ "
                     "from one run over the whole collection", s["tile"], s["buffer"] or 0,
                     s["reason"] or "no certificate")  # fmt: skip
+
+
+def say_totals(batch: Batch, names=None) -> None:
+    """What the batch says once for all its tiles: the duplicates merged in their cores."""
+    from tinbuild.errors import render
+
+    job = batch.plan.job
+    merged = sum(s.get("duplicates", 0) for s in batch.summaries)
+    if merged and job is not None:
+        tol = f", {opt('tolerance')} {job.tolerance:g}" if job.tolerance else ""
+        log.warning("%s", render(f"merged {merged} duplicate point(s) ({opt('duplicates')} "
+                                 f"{job.duplicates}{tol})", names))  # fmt: skip
 
 
 # --- before any work ---------------------------------------------------------------------------
@@ -173,8 +213,8 @@ def write_mosaic(batch, mosaic: dict) -> None:
 # --- the report --------------------------------------------------------------------------------
 
 _TILE_KEYS = ("tile", "index", "core", "status", "error", "buffer", "certified", "reason",
-              "points", "points_in_core", "triangles", "seconds", "outputs", "attempts",
-              "warnings", "certificate")  # fmt: skip
+              "points", "points_in_core", "cells", "fetched", "duplicates", "triangles",
+              "seconds", "outputs", "attempts", "warnings", "certificate")  # fmt: skip
 
 
 def _options(job) -> dict:
@@ -198,7 +238,8 @@ def batch_report(batch) -> dict:
     plan = batch.plan
     tiles = [{k: s.get(k) for k in _TILE_KEYS} for s in batch.summaries]
     tiles += [dict(dict.fromkeys(_TILE_KEYS), tile=name, status="empty", outputs=[],
-                   reason="outside the inputs' hull: not run") for name in plan.empty]  # fmt: skip
+                   certified=True, reason="outside the collection's hull: not run")
+              for name in plan.empty]  # fmt: skip
     count = {k: sum(1 for t in tiles if t["status"] == k) for k in ("done", "empty", "failed",
                                                                    "skipped")}  # fmt: skip
     totals = {
@@ -207,7 +248,11 @@ def batch_report(batch) -> dict:
         "empty": count["empty"],
         "failed": count["failed"],
         "skipped": count["skipped"],
+        "certified": batch.certified,
         "uncertified": len(batch.uncertified),
+        "attempts": sum(t["attempts"] or 0 for t in tiles),
+        "duplicates": sum(t["duplicates"] or 0 for t in tiles),
+        "warnings": len(batch.warnings),
         "points": sum(t["points_in_core"] or 0 for t in tiles),
         "points_read": sum(t["points"] or 0 for t in tiles),
         "triangles": sum(t["triangles"] or 0 for t in tiles),
@@ -235,6 +280,7 @@ def batch_report(batch) -> dict:
         "mosaic": batch.mosaic
         if batch.mosaic is not None
         else ({"error": batch.mosaic_error} if batch.mosaic_error else None),  # fmt: skip
+        "store": batch.store,
         "warnings": list(plan.warnings),
         "tiles": tiles,
     }

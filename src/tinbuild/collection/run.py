@@ -1,6 +1,7 @@
-"""A batch run: :func:`run_tiles` reads every input once into the tiles' bins, then runs the tiles
-(here, in ``jobs`` worker processes, or on a Dask cluster), then writes the mosaic and the batch
-report. A failed tile does not stop the others.
+"""A batch run: :func:`run_tiles` reads every input once into the batch's store and index
+(:mod:`tinbuild.collection.bins`), runs the tiles (here, in ``jobs`` worker processes, or on a
+Dask cluster), then writes the mosaic and the batch report. A failed tile does not stop the
+others.
 """
 
 from __future__ import annotations
@@ -11,26 +12,20 @@ import logging
 import os
 import time
 
-from tinbuild.collection.dask import check_scheduler, run_on_dask
-from tinbuild.collection.plan import TilePlan, existing_outputs
+from tinbuild.collection.dask import check_scheduler, connected, run_on_dask
+from tinbuild.collection.plan import TilePlan, existing_outputs, kernels_of
 from tinbuild.collection.report import (
     Batch,
-    _report_tile,
     check_batch,
+    report_tile,
+    say_totals,
     write_batch_report,
     write_mosaic,
 )
-from tinbuild.collection.tile import (
-    _first_buffer,
-    _one_line,
-    _read_box,
-    _reader_options,
-    _summary,
-    run_tile,
-)
+from tinbuild.collection.tile import _one_line, _summary, run_tile
 from tinbuild.errors import Cancelled, ParameterError, TinbuildError, opt, render
 
-__all__ = ["run_tiles"]
+__all__ = ["run_tiles", "stored"]
 
 log = logging.getLogger("tinbuild")
 
@@ -59,68 +54,130 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, schedul
     :class:`Batch` so far as its ``batch``. ``names(param)`` names the parameters in messages
     (a module-level function, for the workers).
 
-    Run here, every input is first read once into the tiles' bins (:func:`_binned`), removed
-    afterwards; on a cluster each tile reads its own window of the inputs (the bins are local
-    files, and the workers may be other machines).
+    Every input is first read once into the batch's store (:func:`stored`: the points by
+    block and the index, in a folder next to the first output, removed afterwards), by the
+    same workers that run the tiles; a cluster's workers must see that folder at the same path
+    (they see the inputs and outputs so already).
 
     ``mosaic`` (a ``.vrt`` or ``.tif`` path) is written after the tiles when none failed
     (``Batch.mosaic``; else ``Batch.mosaic_error`` says why not); the batch's ``job.report``
-    is written at the end (:func:`tinbuild.collection.report.batch_report`), also when tiles failed.
-    Both are checked before any work. ``progress(label, done, total)`` is called as each tile
-    finishes (label ``writing N tiles``), as :func:`tinbuild.run` reports each output."""
+    is written at the end (:func:`tinbuild.collection.report.batch_report`), also when tiles
+    failed. Both are checked before any work. ``progress(label, done, total)`` is called as
+    each tile finishes (label ``writing N tiles``), as :func:`tinbuild.run` reports each
+    output."""
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ParameterError("jobs", f"{opt('jobs')} must be a whole number >= 1, not {jobs!r}")
     check_scheduler(scheduler, jobs)
     mosaic_plan = check_batch(plan, mosaic)
     t0 = time.perf_counter()
-    binning = _binned(plan, jobs, cancel) if scheduler is None else contextlib.nullcontext(plan)
-    with binning as plan:
-        return _run_tiles(plan, t0, jobs=jobs, cancel=cancel, names=names, scheduler=scheduler,
-                          mosaic=mosaic, mosaic_plan=mosaic_plan, progress=progress)  # fmt: skip
-
-
-def _run_tiles(plan: TilePlan, t0: float, *, jobs, cancel, names, scheduler, mosaic, mosaic_plan,
-               progress) -> Batch:  # fmt: skip
     where = scheduler if scheduler is None or isinstance(scheduler, str) else "a Client"
     settings = {"jobs": jobs, "scheduler": where, "mosaic": mosaic and os.fspath(mosaic)}
     batch = Batch(plan=plan, settings=settings)
-    if names is not None:
-        plan = dataclasses.replace(plan, tiles=[dataclasses.replace(t, names=names)
-                                                for t in plan.tiles])  # fmt: skip
-        batch.plan = plan
-    for message in plan.warnings:
-        log.warning("%s", render(message, names))
-    if plan.empty:
-        log.info("%d tile(s) outside the inputs' hull: empty, not run", len(plan.empty))
-    if plan.skipped:
-        log.info("%d tile(s) skipped: their outputs exist", len(plan.skipped))
-    seen: set = set()
-
-    def finished(summary):
-        batch.summaries.append(summary)
-        _report_tile(summary, len(batch.summaries), len(plan.tiles), seen)
-        if progress is not None:
-            progress(f"writing {len(plan.tiles)} tiles", len(batch.summaries), len(plan.tiles))
-
+    cluster = connected(scheduler) if scheduler is not None else contextlib.nullcontext()
     try:
-        if scheduler is not None and plan.tiles:
-            run_on_dask(plan.tiles, scheduler, cancel, finished, run_tile, _summary)
-        elif jobs == 1 or len(plan.tiles) <= 1:
-            for tile in plan.tiles:
-                if cancel is not None and cancel():
-                    raise Cancelled("cancelled")
-                finished(run_tile(tile, cancel=cancel))
-        else:
-            _pool(plan, jobs, cancel, finished)
+        with cluster as client, _stored(batch, jobs, cancel, client, names):
+            _run_tiles(batch, jobs=jobs, cancel=cancel, names=names, client=client,
+                       progress=progress)  # fmt: skip
     except Cancelled as exc:
         batch.seconds = time.perf_counter() - t0
         exc.batch = batch
         raise
+    return _finish(batch, t0, mosaic_plan, names)
+
+
+@contextlib.contextmanager
+def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=None):
+    """``plan`` with the store its tiles read (every input read once by
+    :func:`tinbuild.collection.bins.binned`: in ``jobs`` processes, or by the workers of a
+    Dask ``client``), yielded as ``(plan, info)``: the tiles carry the store, those whose core
+    the collection's hull misses are moved to the empty ones (nothing of the one run is
+    there), the plan's warnings hold the inputs' (said once, here), ``info`` what the pass
+    did (points, cells, cell_size, blocks, bytes, seconds). The store's folder is removed on
+    leaving. Any executor can then run :func:`~tinbuild.collection.tile.run_tile` on each
+    tile inside the block."""
+    from tinbuild.collection.bins import binned, reader_options
+    from tinbuild.collection.certify import _margin
+    from tinbuild.ownership import grow
+
+    if names is not None:
+        plan = dataclasses.replace(plan, tiles=[dataclasses.replace(t, names=names)
+                                                for t in plan.tiles])  # fmt: skip
+    for message in plan.warnings:
+        log.warning("%s", render(message, names))
+    if not plan.tiles:
+        yield plan, None
+        return
+    job = plan.tiles[0].job
+    with kernels_of(job), binned(job.inputs, plan.cells, reader_options(job), crs=job.crs,
+                                 jobs=jobs, cancel=cancel, near=job.outputs[0], client=client,
+                                 kernels=job.kernels) as done:  # fmt: skip
+        for message in done.warnings:
+            log.warning("%s", render(message, names))
+        for message in done.notes:
+            log.info("%s", render(message, names))
+        store, g = done.store, done.store.grid
+        log.info("read %d points of %d input(s) once, into %d cells of %.6g (%d blocks, "
+                 "%.1f MB) in %.2f s", done.points, len(job.inputs), g.cells, g.size,
+                 g.blocks, done.bytes / 1e6, done.seconds)  # fmt: skip
+        info = {"points": done.points, "cells": g.cells, "cell_size": g.size,
+                "blocks": g.blocks, "bytes": done.bytes, "seconds": done.seconds}  # fmt: skip
+        tiles, empty = [], list(plan.empty)
+        for t in plan.tiles:
+            if store.hull and not store.meets_hull(grow(t.core, _margin(t.core))):
+                empty.append(t.name)
+            else:
+                tiles.append(dataclasses.replace(t, store=store))
+        if len(empty) > len(plan.empty):
+            log.info("%d tile(s) outside the collection's hull: empty, not run",
+                     len(empty) - len(plan.empty))  # fmt: skip
+        yield (
+            dataclasses.replace(
+                plan, tiles=tiles, empty=empty, warnings=[*plan.warnings, *done.warnings]
+            ),
+            info,
+        )
+
+
+@contextlib.contextmanager
+def _stored(batch: Batch, jobs: int, cancel, client, names):
+    """The batch's plan with its store (:func:`stored`), kept in ``batch``."""
+    with stored(batch.plan, jobs=jobs, cancel=cancel, client=client, names=names) as (plan, info):
+        batch.plan, batch.store = plan, info
+        yield
+
+
+def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress) -> None:
+    plan = batch.plan
+    if plan.skipped:
+        log.info("%d tile(s) skipped: their outputs exist", len(plan.skipped))
+    said: set = set()
+
+    def finished(summary):
+        batch.summaries.append(summary)
+        report_tile(summary, len(batch.summaries), len(plan.tiles), said)
+        if progress is not None:
+            progress(f"writing {len(plan.tiles)} tiles", len(batch.summaries), len(plan.tiles))
+
+    if client is not None and plan.tiles:
+        run_on_dask(plan.tiles, client, cancel, finished, run_tile, _summary)
+    elif jobs == 1 or len(plan.tiles) <= 1:
+        for tile in plan.tiles:
+            if cancel is not None and cancel():
+                raise Cancelled("cancelled")
+            finished(run_tile(tile, cancel=cancel))
+    else:
+        _pool(plan, jobs, cancel, finished)
+
+
+def _finish(batch: Batch, t0: float, mosaic_plan, names) -> Batch:
+    """The skipped tiles' summaries, the totals said once, the mosaic, the report."""
+    plan = batch.plan
     for tile in plan.skipped:
         s = _summary(tile)
         s.update(status="skipped", certified=None, outputs=existing_outputs(tile.job)[0])
         batch.summaries.append(s)
     batch.summaries.sort(key=lambda s: s["index"])
+    say_totals(batch, names)
     error = None
     if mosaic_plan is not None:
         try:
@@ -163,28 +220,3 @@ def _pool(plan: TilePlan, jobs: int, cancel, finished) -> None:
                     future.cancel()
     if stopped:
         raise Cancelled("cancelled")
-
-
-@contextlib.contextmanager
-def _binned(plan: TilePlan, jobs: int, cancel):
-    """``plan`` with every tile's bins (:func:`tinbuild.collection.bins.binned`: each input
-    read once, in ``jobs`` processes), removed on leaving. A single tile reads its inputs
-    itself."""
-    from tinbuild.collection.bins import binned
-
-    if len(plan.tiles) < 2:
-        yield plan
-        return
-    job = plan.tiles[0].job
-    boxes = [_read_box(t, _first_buffer(t)) for t in plan.tiles]
-    with binned(job.inputs, boxes, _reader_options(job), crs=job.crs, jobs=jobs, cancel=cancel,
-                near=job.outputs[0]) as done:  # fmt: skip
-        for message in done.warnings:
-            log.warning("%s", message)
-        for message in done.notes:
-            log.info("%s", message)
-        log.info("read %d points of %d input(s) into the bins of %d tiles in %.2f s",
-                 done.points, len(job.inputs), len(plan.tiles), done.seconds)  # fmt: skip
-        tiles = [dataclasses.replace(t, bins=b) for t, b in zip(plan.tiles, done.tiles,
-                                                                strict=True)]  # fmt: skip
-        yield dataclasses.replace(plan, tiles=tiles)

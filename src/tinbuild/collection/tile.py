@@ -1,9 +1,15 @@
-"""One tile: its points read, its TIN certified, its core written (:func:`run_tile`).
+"""One tile: its cells loaded, its TIN certified, its core written (:func:`run_tile`).
 
-:func:`run_tile` reads the points of the core plus a buffer (``window``), triangulates them,
-certifies the TIN (:func:`tinbuild.collection.certify.certify`; with ``buffer="auto"`` the buffer
-grows until the tile is certified, where a larger window can help, up to a cap:
-:meth:`tinbuild.collection.certify.Certificate.next_buffer`) and writes what the core owns.
+A tile loads the points of whole index cells from the batch's store
+(:class:`tinbuild.collection.index.Store`): first every cell of its *window* (the core grown by
+the buffer: ``buffer="auto"``, :data:`tinbuild.collection.plan.AUTO_SPACINGS` local point
+spacings), then the cells its certificate names (:mod:`tinbuild.collection.certify`). It runs
+its Job with those points (:func:`tinbuild.run`, its ``cloud``), and the hook after
+``triangulate`` certifies the TIN: the cells the certificate names are read and tested
+exactly; when none of their points breaks it the run goes on and writes the core, otherwise
+(``auto``) they are loaded and the tile is triangulated again, until it is certified. A fixed
+buffer is one attempt, certified or not (its summary says why not).
+
 ``run_tile(tile) -> dict`` is a plain picklable function of a picklable
 :class:`~tinbuild.collection.plan.Tile`, returning a plain dict: any executor can run it.
 """
@@ -13,9 +19,12 @@ from __future__ import annotations
 import contextlib
 import gc
 import logging
+import math
 import time
 
-from tinbuild.collection.plan import AUTO_SPACINGS, Tile, _dem_outputs, _only
+import numpy as np
+
+from tinbuild.collection.plan import AUTO_SPACINGS, Tile, _dem_outputs, _only, kernels_of
 from tinbuild.errors import Cancelled, DegenerateInputError, TinbuildError
 from tinbuild.job import Job
 
@@ -34,27 +43,34 @@ ONE_THREAD_POINTS = 20_000
 ONE_THREAD_CELLS = 250_000
 
 
+class _Log(list):
+    """A tile's ``(level, message)`` records; ``dropped``: the texts left out."""
+
+    dropped: set
+
+
 class _Stop(Exception):
-    """Raised by the tile's hook to stop a run before anything is written: "grow" (to
-    ``buffer``), "empty", "dem only" (it owns no triangle)."""
+    """Raised by the tile's hook to stop a run before anything is written: "grow" (the
+    certificate named points to load), "empty"."""
 
-    def __init__(self, why: str, buffer=None):
+    def __init__(self, why: str):
         super().__init__(why)
-        self.why, self.buffer = why, buffer
-
-
-def _first_buffer(tile: Tile) -> float:
-    if tile.buffer != "auto":
-        return float(tile.buffer)
-    return min(AUTO_SPACINGS * tile.spacing, tile.cap)
+        self.why = why
 
 
 class _Records(logging.Handler):
+    """A tile's log records; those the batch says once for all its tiles (tagged
+    ``tinbuild_about``: the duplicates merged) are left out, their texts kept in ``dropped``."""
+
     def __init__(self, into: list, level: int):
         super().__init__(level)
         self.into = into
+        self.dropped: set = set()
 
     def emit(self, record):
+        if getattr(record, "tinbuild_about", None) is not None:
+            self.dropped.add(record.getMessage())
+            return
         self.into.append((record.levelno, record.getMessage()))
 
 
@@ -62,9 +78,11 @@ class _Records(logging.Handler):
 def _captured(level: int):
     """The ``tinbuild`` logger's records, kept (not shown) while a tile runs."""
     saved = (log.handlers[:], log.level, log.propagate)
-    records: list = []
+    records = _Log()
     level = min(level, _NOTICE)  # the compile notice too (tinbuild._jit.NOTICE)
-    log.handlers = [_Records(records, level)]
+    handler = _Records(records, level)
+    records.dropped = handler.dropped
+    log.handlers = [handler]
     log.setLevel(level)
     log.propagate = False
     try:
@@ -77,14 +95,16 @@ def run_tile(tile: Tile, cancel=None) -> dict:
     """Run one tile; a summary dict (plain values, picklable) whatever happens.
 
     Keys: ``tile``, ``index``, ``core``, ``status`` ("done", "empty": nothing written, or
-    "failed"), ``error``, ``buffer`` (the one used), ``certified``, ``reason`` (why not),
-    ``certificate`` (:meth:`tinbuild.collection.certify.Certificate.as_dict`), ``points`` (in the
-    window), ``points_in_core``, ``triangles`` (written), ``outputs`` (files written),
-    ``attempts``, ``seconds``, ``warnings`` and ``log`` (``(level, message)`` records).
+    "failed"), ``error``, ``buffer`` (the first window's), ``certified``, ``reason`` (why not),
+    ``certificate`` (:meth:`tinbuild.collection.certify.Certificate.as_dict`), ``points``
+    (loaded), ``points_in_core``, ``cells`` (index cells loaded), ``fetched`` (points of the
+    cells its certificates named), ``triangles`` (written), ``outputs`` (files written),
+    ``attempts`` (triangulations), ``seconds``, ``warnings`` (of the run that wrote) and ``log``
+    (``(level, message)`` records).
     """
     t0 = time.perf_counter()
     s = _summary(tile)
-    with _captured(tile.log_level) as records:
+    with _captured(tile.log_level) as records, kernels_of(tile.job):
         try:
             _run_tile(tile, s, cancel, records)
         except Cancelled:
@@ -109,8 +129,9 @@ def _summary(tile: Tile, error=None) -> dict:
     """A tile's summary before it ran (see :func:`run_tile`)."""
     return {"tile": tile.name, "index": tile.index, "core": list(tile.core), "status": "failed",
             "error": error, "buffer": None, "certified": False, "reason": "",
-            "certificate": None, "points": 0, "points_in_core": 0, "triangles": 0,
-            "outputs": [], "attempts": 0, "seconds": 0.0, "warnings": [], "log": []}  # fmt: skip
+            "certificate": None, "points": 0, "points_in_core": 0, "cells": 0, "fetched": 0,
+            "duplicates": 0, "triangles": 0, "outputs": [], "attempts": 0, "seconds": 0.0,
+            "warnings": [], "log": []}  # fmt: skip
 
 
 def _one_line(exc: BaseException, names=None) -> str:
@@ -120,53 +141,128 @@ def _one_line(exc: BaseException, names=None) -> str:
     return " ".join((text or type(exc).__name__).split())
 
 
-def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
-    """Attempts with growing buffers until the tile is certified (or nothing more can be done:
-    :meth:`tinbuild.collection.certify.Certificate.next_buffer`); the last one is written. An
-    attempt given up for a larger buffer keeps only its info records (its warnings would repeat
-    or contradict the next attempt's)."""
-    from tinbuild.collection.certify import certify
-    from tinbuild.ownership import grow
+class _Cells:
+    """The points a tile loaded: whole cells of the index, in the order they came (within a
+    cell, the one run's order)."""
 
+    def __init__(self, tile: Tile):
+        self.store = store = tile.store
+        self.grid = store.grid
+        self.loaded = np.zeros(self.grid.cells, dtype=np.uint8)
+        self.rows = np.empty((0, len(store.columns)))
+        self.square = None  # a box every cell meeting which is loaded
+        self.fetched = 0
+
+    def first(self, tile: Tile, buffer: float) -> None:
+        """Load the cells the tile looks at first
+        (:func:`tinbuild.collection.window.first_cells`)."""
+        from tinbuild.collection.window import first_cells
+
+        cells, self.square = first_cells(self.store, tile.core, buffer, tile.buffer == "auto")
+        self.add(*self.store.points_of(cells[self.loaded[cells] == 0]))
+        self.loaded[cells] = 1
+
+    def around(self, bad: np.ndarray) -> np.ndarray:
+        """``bad`` and their 8 neighbours that hold points and are not loaded."""
+        g = self.grid
+        j, i = np.divmod(bad, g.nx)
+        out = [bad]
+        for dj in (-1, 0, 1):
+            for di in (-1, 0, 1):
+                jj, ii = j + dj, i + di
+                ok = (jj >= 0) & (jj < g.ny) & (ii >= 0) & (ii < g.nx)
+                out.append(jj[ok] * g.nx + ii[ok])
+        cells = np.unique(np.concatenate(out))
+        cells = cells[(self.loaded[cells] == 0) & (np.asarray(self.store.count)[cells] > 0)]
+        return cells
+
+    def add(self, rows, cell) -> None:
+        if len(rows):
+            self.rows = np.concatenate([self.rows, rows]) if len(self.rows) else rows
+        self.loaded[np.unique(cell)] = 1
+
+    def cloud(self, job: Job):
+        """The points as the pipeline's read step would give them (tinbuild.run's cloud)."""
+        from tinbuild.io.readers import PointCloud
+
+        xyz = np.ascontiguousarray(self.rows[:, :3])
+        return PointCloud(xyz=xyz, crs=self.store.crs, warnings=[], n_bad_rows=0, n_filtered=0,
+                          sources=list(job.inputs),
+                          source_of_row=np.broadcast_to(np.int32(0), (len(xyz),)))  # fmt: skip
+
+
+def _local_spacing(tile: Tile) -> float:
+    """The typical point spacing around the core, from the index's counts (the cells around
+    the core that hold points), or the collection's."""
+    g, store = tile.store.grid, tile.store
+    i0, j0, i1, j1 = g.span(tile.core)
+    counts = np.asarray(store.count).reshape(g.ny, g.nx)[j0 : j1 + 1, i0 : i1 + 1]
+    full = np.count_nonzero(counts)
+    if not full:
+        return store.spacing
+    return math.sqrt(full * g.size * g.size / float(counts.sum()))
+
+
+def _first_buffer(tile: Tile) -> float:
+    if tile.buffer != "auto":
+        return float(tile.buffer)
+    return AUTO_SPACINGS * _local_spacing(tile)
+
+
+def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
+    """Attempts until the tile is certified (``auto``; a fixed buffer is tried once); the last
+    one writes. An attempt given up for more points keeps only its info records (its warnings
+    would repeat or contradict the next attempt's)."""
+    if tile.store is None:
+        raise TinbuildError("a tile reads the batch's store: run it with run_tiles, or inside "
+                            "tinbuild.collection.stored(plan)")  # fmt: skip
     job, buffer = tile.job, _first_buffer(tile)
-    points = _Points(tile)
+    cells = _Cells(tile)
+    s["buffer"] = buffer
+    cells.first(tile, buffer)
     while True:
-        s["buffer"], s["attempts"] = buffer, s["attempts"] + 1
-        window = grow(tile.core, buffer)
-        attempt = points.job(job, window, buffer)
+        s["attempts"] += 1
         start = len(records)
         try:
-            with _kernel_threads(len(attempt.points), _core_cells(tile)):
-                result = _attempt(tile, attempt, window, cancel, s)
+            with _kernel_threads(len(cells.rows), _core_cells(tile)):
+                result = _attempt(tile, job, cells, cancel, s, buffer)
         except _Stop as stop:
             if stop.why == "empty":
                 s["status"] = "empty"
                 return
             records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
-            if stop.why == "grow":
-                buffer = stop.buffer
-            else:  # owns no triangle: its DEM cells only, the same buffer
-                log.info("the core owns no triangle: writing its DEM cells only")
-                job = _only(job.replace(outputs=_dem_outputs(job)))
             # (the given-up attempt's TIN is freed here, by reference counting: a full
             # gc.collect() cost 0.2 s a retry among numba's many objects)
             continue
-        except DegenerateInputError as exc:  # < 3 points in the window, or all collinear
-            cert = certify(None, tile.core, window, tile.extent)
-            _certificate(s, cert)
-            nxt = _next(tile, cert, buffer)
-            if nxt is not None:
+        except DegenerateInputError as exc:  # < 3 points loaded, or all collinear
+            if _no_tin(tile, cells, s, buffer):
                 records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
-                buffer = nxt
+                buffer *= 2.0
+                cells.first(tile, buffer)
                 continue
-            log.info("no TIN in the window: %s", _one_line(exc, tile.names))
+            log.info("no TIN: %s", _one_line(exc, tile.names))
             s["status"] = "empty"
             return
         s["status"] = "done"
         s["outputs"] = list(result.written)
         s["triangles"] = int(result.keep.sum()) if result.keep is not None else 0
-        s["warnings"] = list(result.warnings)
+        s["warnings"] = [w for w in result.warnings if w not in records.dropped]
         return
+
+
+def _no_tin(tile: Tile, cells: _Cells, s: dict, buffer: float) -> bool:
+    """No TIN in the loaded points: True when more points may give one that reaches the core
+    (the collection's hull meets it and some cell is not loaded yet), else the tile is
+    certified empty (False)."""
+    from tinbuild.collection.certify import Certificate, _margin
+    from tinbuild.ownership import grow
+
+    store = tile.store
+    near = store.meets_hull(grow(tile.core, _margin(tile.core)))
+    more = bool(np.any((np.asarray(store.count) > 0) & (cells.loaded == 0)))
+    cert = Certificate(no_tin=near and more)
+    _certificate(s, cert)
+    return near and more and tile.buffer == "auto"
 
 
 def _core_cells(tile: Tile) -> float:
@@ -197,92 +293,58 @@ def _kernel_threads(points: int, cells: float):
         set_threads(before)
 
 
-class _Points:
-    """A tile's points, read once for a window that its first buffers fit in (twice the
-    first: :func:`_read_box`), and again only for a larger one. They come from the tile's
-    bins (:mod:`tinbuild.collection.bins`: each input decompressed once for the batch), or from the
-    inputs for a window beyond the bins (a LAZ file decompresses whole)."""
-
-    def __init__(self, tile: Tile):
-        self.tile, self.box, self.cloud = tile, None, None
-
-    def job(self, job: Job, window, buffer: float) -> Job:
-        """``job`` reading this ``window``'s points from the memory copy."""
-        from tinbuild.io.lidar import in_window
-        from tinbuild.ownership import inside
-
-        if self.box is None or not inside(window, self.box):
-            self.box = _read_box(self.tile, buffer)
-            self.cloud = _read(self.tile, self.box)
-        xyz = self.cloud.xyz
-        return job.replace(inputs=(), points=xyz[in_window(xyz, window)], crs=self.cloud.crs,
-                           input_format=None, x=None, y=None, z=None, classes=None,
-                           returns="all", layer=None, skip_bad_rows=False,
-                           window=window)  # fmt: skip
-
-
-def _read_box(tile: Tile, buffer: float) -> tuple:
-    """The box a tile reads for an attempt with ``buffer``: with ``auto`` at least twice the
-    first buffer (its first growths fit in it), at most the cap."""
-    from tinbuild.ownership import grow
-
-    far = buffer if tile.buffer != "auto" else min(max(buffer, 2.0 * _first_buffer(tile)),
-                                                   tile.cap)  # fmt: skip
-    return grow(tile.core, far)
-
-
-def _reader_options(job: Job, las_only: bool = False) -> dict:
-    """The job's options for the point readers (``las_only``: those of :func:`read_las`)."""
-    classes = job.classes if job.classes in (None, "all") else list(job.classes)
-    options = {"classes": classes, "returns": job.returns, "skip_bad_rows": job.skip_bad_rows}
-    if not las_only:
-        options.update(input_format=job.input_format, x=job.x, y=job.y, z=job.z,
-                       layer=job.layer)  # fmt: skip
-    return options
-
-
-def _read(tile: Tile, window):
-    """The inputs' points inside ``window``: from the tile's bins where they hold it, else
-    the pipeline's read."""
-    from tinbuild.io.readers import read_points
-    from tinbuild.ownership import inside
-
-    job, bins, where = tile.job, tile.bins, " ".join(f"{v:.12g}" for v in window)
-    if bins is not None and inside(window, bins.box):
-        from types import SimpleNamespace
-
-        from tinbuild.collection.bins import load
-
-        xyz = load(bins, window, _reader_options(job, las_only=True))
-        log.info("read %d points inside %s from the tile's bins", len(xyz), where)
-        return SimpleNamespace(xyz=xyz, crs=bins.crs)
-    if bins is not None:
-        log.info("the window %s reaches beyond the tile's bins: reading the inputs", where)
-    cloud = read_points(list(job.inputs), crs=job.crs, window=window, **_reader_options(job))
-    for message in cloud.warnings:
-        log.warning("%s", message)
-    log.info("read %d points inside %s", len(cloud.xyz), where)
-    return cloud
-
-
-def _next(tile: Tile, cert, buffer: float):
-    """The next buffer of an ``auto`` tile, or None (a fixed buffer is tried once)."""
-    if tile.buffer != "auto":
-        return None
-    return cert.next_buffer(buffer, tile.cap, _first_buffer(tile))
-
-
 def _certificate(s: dict, cert) -> None:
     s["certified"], s["reason"], s["certificate"] = cert.certified, cert.reason(), cert.as_dict()
 
 
-def _attempt(tile: Tile, job: Job, window, cancel, s: dict):
-    """One run of the tile's job with this window; its hook certifies the TIN before the
-    work goes on, and stops the run (:class:`_Stop`) when a larger buffer is needed, the tile
-    is empty, or it owns no triangle but has DEM cells."""
-    import numpy as np
-
+def _certify(tile: Tile, tin, cells: _Cells, s: dict, buffer: float):
+    """The tile's certificate: the cells it names read and checked, nearest first, in bands
+    of distance from the core (up to ``buffer``, then each twice as far); with ``auto`` the
+    first band's cells that hold points breaking it are loaded (:class:`_Stop` "grow":
+    triangulate again)."""
     from tinbuild.collection.certify import certify
+
+    cert = certify(tin, tile.core, tile.store, cells.loaded, cells.square)
+    for ring in cert.rings(max(buffer, tile.store.grid.size)):
+        rows, cell = tile.store.points_of(ring)
+        s["fetched"] += len(rows)
+        bad = cert.check(rows, cell)
+        if len(bad):
+            _certificate(s, cert)
+            if tile.buffer != "auto":
+                break
+            more = cells.around(bad)
+            keep = np.isin(cell, more)
+            cells.add(rows[keep], cell[keep])
+            rows, cell = tile.store.points_of(np.setdiff1d(more, cell[keep]))
+            cells.add(rows, cell)
+            log.info("attempt %d: %s; loading the %d cell(s) around them", s["attempts"],
+                     cert.reason(), len(more))  # fmt: skip
+            raise _Stop("grow")
+    _certificate(s, cert)
+    log.info("attempt %d: %s", s["attempts"], "certified" if cert.certified else cert.reason())
+    return cert
+
+
+def _in_core(xyz, core) -> int:
+    x0, y0, x1, y1 = core
+    x, y = xyz[:, 0], xyz[:, 1]
+    return int(np.count_nonzero((x >= x0) & (x < x1) & (y >= y0) & (y < y1)))
+
+
+def _dem_only(state) -> None:
+    """The run goes on writing its DEM outputs only: the core owns no triangle (it holds DEM
+    cells of triangles that other tiles own)."""
+    log.info("the core owns no triangle: writing its DEM cells only")
+    dems = _dem_outputs(state.job)
+    state.job = _only(state.job.replace(outputs=dems))
+    state.plan.outputs = [o for o in state.plan.outputs if o.path in dems]
+
+
+def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float):
+    """One run of the tile's job on the loaded points; its hook certifies the TIN before the
+    work goes on, and stops the run (:class:`_Stop`) when more points are needed or the tile is
+    empty; a core that owns no triangle but holds DEM cells writes those only."""
     from tinbuild.ownership import owned_triangles
     from tinbuild.pipeline import run
 
@@ -290,29 +352,21 @@ def _attempt(tile: Tile, job: Job, window, cancel, s: dict):
         if name == "read":
             xyz = state.xyz
             x0, y0, x1, y1 = tile.core
-            s["points"] = len(xyz)
-            s["points_in_core"] = int(
-                np.count_nonzero(
-                    (xyz[:, 0] >= x0) & (xyz[:, 0] < x1) & (xyz[:, 1] >= y0) & (xyz[:, 1] < y1)
-                )
-            )
+            s["points"], s["cells"] = len(xyz), int(cells.loaded.sum())
+            s["points_in_core"] = _in_core(xyz, tile.core)
         if name != "triangulate":
             return
-        cert = certify(state.result.tin, tile.core, window, tile.extent)
-        _certificate(s, cert)
-        log.info("buffer %g: %s", s["buffer"], "certified" if cert.certified else cert.reason())
-        nxt = _next(tile, cert, s["buffer"])
-        if nxt is not None:
-            raise _Stop("grow", nxt)
+        tin = state.result.tin
+        s["duplicates"] = s["points_in_core"] - _in_core(tin.points, tile.core)
+        cert = _certify(tile, tin, cells, s, buffer)
         if cert.empty:
             raise _Stop("empty")
-        tin = state.result.tin
         if (
             _dem_outputs(job) != job.outputs
             and not owned_triangles(tin.points, tin.triangles, tile.core).any()
         ):
             if not _dem_outputs(job):
                 raise _Stop("empty")
-            raise _Stop("dem only")
+            _dem_only(state)
 
-    return run(job, after_step=after, cancel=cancel, names=tile.names)
+    return run(job, after_step=after, cancel=cancel, names=tile.names, cloud=cells.cloud(job))

@@ -1,8 +1,7 @@
 """Exact tests behind a tile's certificate (:mod:`tinbuild.collection.certify`).
 
-- :func:`open_hull_edges`: hull edges of a tile's TIN that face the tile's core (a corner of
-  the core lies strictly beyond them) and behind which a point of the collection could still
-  hide outside the loaded window (a corner of the unloaded region lies strictly beyond them).
+- :func:`facing_hull_edges`: the hull edges of a tile's TIN that face the tile's core (a
+  corner of the core lies strictly beyond them).
 
 It uses the exact orientation test of :mod:`tinbuild.kernels.predicates`; it never raises.
 :func:`centroids` is the ownership rule's centroid: the same floats for the same triangle in
@@ -38,41 +37,19 @@ def centroids(points, triangles):
 
 
 @jit
-def open_hull_edges(points, hull, core_corners, strip_corners, window, extent):
-    """``(facing, open, inward)``: hull edges (rows ``[edge, start, end]``, CCW, interior on
-    the left) with a corner of the core strictly beyond them; of those, the ones with a corner
-    of the unloaded strips (``strip_corners`` (m, 2)) strictly beyond them too; and of those,
-    the ones that face a side where the ``window`` (x0, y0, x1, y1) does not yet reach the
-    collection's ``extent`` (a larger window may close them; one that faces the collection's
-    border can only be closed by reaching along that border, far away)."""
-    facing = 0
-    opened = 0
-    inward = 0
+def facing_hull_edges(points, hull, core_corners):
+    """(m,) int64: the rows of ``hull`` (``[edge, start, end]``, CCW, interior on the left)
+    that have a corner of the core (``core_corners`` (4, 2)) strictly beyond them (exact)."""
+    out = np.empty(hull.shape[0], np.int64)
+    m = 0
     for h in range(hull.shape[0]):
         u = hull[h, 1]
         v = hull[h, 2]
-        ux = points[u, 0]
-        uy = points[u, 1]
-        vx = points[v, 0]
-        vy = points[v, 1]
-        faces = False
         for k in range(core_corners.shape[0]):
-            if orient2d(ux, uy, vx, vy, core_corners[k, 0], core_corners[k, 1]) < 0.0:
-                faces = True
+            cx = core_corners[k, 0]
+            cy = core_corners[k, 1]
+            if orient2d(points[u, 0], points[u, 1], points[v, 0], points[v, 1], cx, cy) < 0.0:
+                out[m] = h
+                m += 1
                 break
-        if not faces:
-            continue
-        facing += 1
-        for k in range(strip_corners.shape[0]):
-            if orient2d(ux, uy, vx, vy, strip_corners[k, 0], strip_corners[k, 1]) < 0.0:
-                opened += 1
-                nx = vy - uy  # the outer normal (the interior is on the left)
-                ny = ux - vx
-                if abs(nx) >= abs(ny):
-                    reached = window[2] >= extent[2] if nx > 0 else window[0] <= extent[0]
-                else:
-                    reached = window[3] >= extent[3] if ny > 0 else window[1] <= extent[1]
-                if not reached:
-                    inward += 1
-                break
-    return facing, opened, inward
+    return out[:m].copy()

@@ -1,0 +1,322 @@
+"""Kernels of a collection's index (:mod:`tinbuild.collection.index`): the cell of each point,
+the cells' counts and tight bounding boxes, the points ordered by block, and the questions a
+tile's certificate asks -- which cells (holding points, not loaded by the tile) a closed disc or
+the open half-plane beyond a hull edge may reach -- with the exact tests of the points fetched
+from them.
+
+A cell is the square ``[x0 + i s, x0 + (i + 1) s) x [y0 + j s, y0 + (j + 1) s)`` of the index
+grid (``s`` the cell size), numbered ``j nx + i``; a point beyond the grid goes to the cell at
+its border (the number is clipped), so every point has exactly one cell, computed by the same
+floating-point operations wherever it is computed (:func:`cell_ids`). A box is ``(xmin, ymin,
+xmax, ymax)`` of the points themselves, ``(inf, inf, -inf, -inf)`` for a cell without any.
+
+The queries walk a pyramid of boxes (level 0 the cells, each level above it the union of 2 x 2
+boxes of the level below) from the top, skipping every box the disc or half-plane cannot reach:
+a disc is tested with a floating-point distance and a margin that errs only towards "may reach"
+(:func:`box_may_meet_disc`), a half-plane exactly (a box holds a point strictly beyond a line
+only if one of its corners is strictly beyond it: :func:`orient2d`). Nothing here raises.
+"""
+
+import math
+
+import numpy as np
+
+from tinbuild._jit import jit, jit_inline
+from tinbuild.kernels.predicates import incircle, orient2d
+
+EPS = 2.0**-52
+
+
+@jit
+def cell_ids(x, y, x0, y0, size, nx, ny):
+    """(n,) int64: the cell number ``j nx + i`` of each point (``i``, ``j`` clipped to the
+    ``nx`` x ``ny`` grid)."""
+    n = x.shape[0]
+    out = np.empty(n, np.int64)
+    last_i = np.int64(nx) - 1
+    last_j = np.int64(ny) - 1
+    for k in range(n):
+        fi = math.floor((x[k] - x0) / size)
+        fj = math.floor((y[k] - y0) / size)
+        i = np.int64(0) if fi < 0 else (last_i if fi > last_i else np.int64(fi))
+        j = np.int64(0) if fj < 0 else (last_j if fj > last_j else np.int64(fj))
+        out[k] = j * np.int64(nx) + i
+    return out
+
+
+@jit
+def block_order(cell, nx, side, nbx, nblocks):
+    """``(order, starts)``: the rows in the order of their block (``side`` x ``side`` cells,
+    ``nbx`` blocks a row), stable (file order kept within a block); block ``b``'s rows are
+    ``order[starts[b]:starts[b + 1]]``."""
+    n = cell.shape[0]
+    blk = np.empty(n, np.int64)
+    starts = np.zeros(np.int64(nblocks) + 1, np.int64)
+    w = np.int64(nx)
+    s = np.int64(side)
+    for k in range(n):
+        c = cell[k]
+        j = c // w
+        i = c - j * w
+        b = (j // s) * np.int64(nbx) + i // s
+        blk[k] = b
+        starts[b + 1] += 1
+    for b in range(nblocks):
+        starts[b + 1] += starts[b]
+    fill = starts[:nblocks].copy()
+    order = np.empty(n, np.int64)
+    for k in range(n):
+        b = blk[k]
+        order[fill[b]] = k
+        fill[b] += 1
+    return order, starts
+
+
+@jit
+def add_cell_stats(x, y, cell, nx, i0, j0, count, box):
+    """Count the points into ``count`` (h, w) and grow ``box`` (h, w, 4) by them: the window of
+    the grid whose first cell is (``i0``, ``j0``) (it holds every point's cell)."""
+    w = np.int64(nx)
+    for k in range(x.shape[0]):
+        c = cell[k]
+        j = c // w
+        i = c - j * w
+        li = i - np.int64(i0)
+        lj = j - np.int64(j0)
+        count[lj, li] += 1
+        if x[k] < box[lj, li, 0]:
+            box[lj, li, 0] = x[k]
+        if y[k] < box[lj, li, 1]:
+            box[lj, li, 1] = y[k]
+        if x[k] > box[lj, li, 2]:
+            box[lj, li, 2] = x[k]
+        if y[k] > box[lj, li, 3]:
+            box[lj, li, 3] = y[k]
+
+
+@jit_inline
+def box_may_meet_disc(b0, b1, b2, b3, cx, cy, reach):
+    """False only when the box (b0, b1, b2, b3) surely misses the closed disc of centre
+    (cx, cy) and radius ``reach`` (NaN or inf: it may meet)."""
+    dx = max(max(b0 - cx, 0.0), cx - b2)
+    dy = max(max(b1 - cy, 0.0), cy - b3)
+    dist = math.sqrt(dx * dx + dy * dy)
+    return not (dist > reach + 4.0 * EPS * (dist + reach))
+
+
+@jit_inline
+def box_beyond(b0, b1, b2, b3, ux, uy, vx, vy):
+    """A corner of the box is strictly right of the line from u to v (exact)."""
+    return (
+        orient2d(ux, uy, vx, vy, b0, b1) < 0.0
+        or orient2d(ux, uy, vx, vy, b2, b1) < 0.0
+        or orient2d(ux, uy, vx, vy, b0, b3) < 0.0
+        or orient2d(ux, uy, vx, vy, b2, b3) < 0.0
+    )
+
+
+@jit
+def _grown(a, n):
+    out = np.empty((2 * a.shape[0] + 16, 2), np.int64)
+    out[:n] = a[:n]
+    return out
+
+
+@jit
+def _reached(boxes, offs, widths, heights, loaded, q, kind, out, n):
+    """Append to ``out`` (rows ``[q, cell]``, ``n`` used) the cells not ``loaded`` holding
+    points whose box may be reached by query ``q``: ``kind`` (cx, cy, reach) for a disc, or
+    (ux, uy, vx, vy) for the half-plane right of u -> v (a disc when kind[3] is NaN)."""
+    top = offs.shape[0] - 1
+    stack = np.empty((64 + 4 * offs.shape[0] * 4, 2), np.int64)
+    sp = 0
+    for r in range(heights[top]):
+        for c in range(widths[top]):
+            if sp >= stack.shape[0]:
+                stack = _grown(stack, sp)
+            stack[sp, 0] = top
+            stack[sp, 1] = r * widths[top] + c
+            sp += 1
+    disc = math.isnan(kind[3])
+    while sp > 0:
+        sp -= 1
+        level = stack[sp, 0]
+        node = stack[sp, 1]
+        row = offs[level] + node
+        b0 = boxes[row, 0]
+        b1 = boxes[row, 1]
+        b2 = boxes[row, 2]
+        b3 = boxes[row, 3]
+        if b0 > b2:
+            continue  # no point below
+        if disc:
+            if not box_may_meet_disc(b0, b1, b2, b3, kind[0], kind[1], kind[2]):
+                continue
+        elif not box_beyond(b0, b1, b2, b3, kind[0], kind[1], kind[2], kind[3]):
+            continue
+        if level == 0:
+            if loaded[node] == 0:
+                if n >= out.shape[0]:
+                    out = _grown(out, n)
+                out[n, 0] = q
+                out[n, 1] = node
+                n += 1
+            continue
+        w = widths[level]
+        r = node // w
+        c = node - r * w
+        below = level - 1
+        wb = widths[below]
+        hb = heights[below]
+        for dr in range(2):
+            for dc in range(2):
+                rb = 2 * r + dr
+                cb = 2 * c + dc
+                if rb < hb and cb < wb:
+                    if sp >= stack.shape[0]:
+                        stack = _grown(stack, sp)
+                    stack[sp, 0] = below
+                    stack[sp, 1] = rb * wb + cb
+                    sp += 1
+    return out, n
+
+
+@jit
+def cells_reached(boxes, offs, widths, heights, loaded, queries):
+    """(m, 2) int64 rows ``[query, cell]``: for each query (a row of ``queries``: ``cx, cy,
+    reach, NaN`` for a closed disc, ``ux, uy, vx, vy`` for the open half-plane right of u -> v)
+    the cells holding points, not ``loaded`` (uint8 per cell), that it may reach. ``boxes`` is
+    the pyramid: level ``l`` is ``boxes[offs[l]:]``, ``heights[l]`` x ``widths[l]`` boxes in
+    row order, level 0 the cells."""
+    out = np.empty((256, 2), np.int64)
+    n = 0
+    for q in range(queries.shape[0]):
+        out, n = _reached(boxes, offs, widths, heights, loaded, q, queries[q], out, n)
+    return out[:n].copy()
+
+
+@jit
+def disc_conflicts(tx, ty, pairs, starts, cells, px, py):
+    """(m,) int64: for each pair (rows ``[triangle, cell]``) how many of the cell's points lie
+    in the closed circumdisc of the triangle (exact in-circle test, >= 0); ``tx``, ``ty``
+    (T, 3) the triangles' corners (CCW), ``cells`` the sorted cells whose points are given,
+    ``px[starts[k]:starts[k + 1]]`` those of ``cells[k]`` (every pair's cell is there)."""
+    out = np.zeros(pairs.shape[0], np.int64)
+    for m in range(pairs.shape[0]):
+        t = pairs[m, 0]
+        k = np.searchsorted(cells, pairs[m, 1])
+        for p in range(starts[k], starts[k + 1]):
+            s = incircle(tx[t, 0], ty[t, 0], tx[t, 1], ty[t, 1], tx[t, 2], ty[t, 2], px[p], py[p])
+            if s >= 0.0:
+                out[m] += 1
+    return out
+
+
+@jit
+def edge_conflicts(ex, ey, pairs, starts, cells, px, py):
+    """(m,) int64: for each pair (rows ``[edge, cell]``) how many of the cell's points lie
+    strictly right of the hull edge (``ex``, ``ey`` (H, 2): its start and end; exact)."""
+    out = np.zeros(pairs.shape[0], np.int64)
+    for m in range(pairs.shape[0]):
+        h = pairs[m, 0]
+        k = np.searchsorted(cells, pairs[m, 1])
+        for p in range(starts[k], starts[k + 1]):
+            if orient2d(ex[h, 0], ey[h, 0], ex[h, 1], ey[h, 1], px[p], py[p]) < 0.0:
+                out[m] += 1
+    return out
+
+
+@jit
+def flood(empty, seeds):
+    """(h, w) uint8: the cells of ``empty`` (h, w uint8) 4-connected through empty cells to a
+    cell of ``seeds`` (h, w uint8) that is empty."""
+    h, w = empty.shape
+    out = np.zeros((h, w), np.uint8)
+    stack = np.empty(h * w, np.int64)
+    sp = 0
+    for r in range(h):
+        for c in range(w):
+            if seeds[r, c] and empty[r, c] and not out[r, c]:
+                out[r, c] = 1
+                stack[sp] = r * w + c
+                sp += 1
+    while sp > 0:
+        sp -= 1
+        r = stack[sp] // w
+        c = stack[sp] - r * w
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            rr = r + dr
+            cc = c + dc
+            if 0 <= rr < h and 0 <= cc < w and empty[rr, cc] and not out[rr, cc]:
+                out[rr, cc] = 1
+                stack[sp] = rr * w + cc
+                sp += 1
+    return out
+
+
+@jit
+def hull_candidates(x, y):
+    """(n,) bool: the points that may be vertices of the convex hull -- all but those surely
+    strictly inside the polygon of the extreme points in eight directions (x, y, x + y, x - y;
+    Akl and Toussaint's heuristic), tested in floating point with a margin far above its
+    rounding, so that no hull vertex is ever left out."""
+    n = x.shape[0]
+    keep = np.ones(n, np.bool_)
+    if n < 9:
+        return keep
+    ext = np.empty(8, np.int64)
+    best = np.empty(8)
+    for d in range(8):
+        best[d] = -np.inf
+    for k in range(n):
+        vals = (-x[k], -x[k] - y[k], -y[k], x[k] - y[k], x[k], x[k] + y[k], y[k], y[k] - x[k])
+        for d in range(8):
+            if vals[d] > best[d]:
+                best[d] = vals[d]
+                ext[d] = k
+    # the octagon, counter-clockwise: min x, min x + y, min y, max x - y, max x, max x + y, ...
+    for k in range(n):
+        inside = True
+        for d in range(8):
+            a = ext[d]
+            b = ext[(d + 1) % 8]
+            if a == b:
+                continue
+            ux = x[b] - x[a]
+            uy = y[b] - y[a]
+            vx = x[k] - x[a]
+            vy = y[k] - y[a]
+            det = ux * vy - uy * vx
+            bound = 8.0 * EPS * (abs(ux * vy) + abs(uy * vx))
+            if not det > bound:
+                inside = False
+                break
+        if inside:
+            keep[k] = False
+    return keep
+
+
+@jit
+def convex_hull(x, y, order):
+    """The vertices of the convex hull of the points (``order``: their indices sorted by x,
+    then y; duplicates allowed), counter-clockwise from the lowest (x, y), collinear points
+    left out: Andrew's monotone chain with the exact orientation test."""
+    n = order.shape[0]
+    out = np.empty(2 * n + 1, np.int64)
+    m = 0
+    for s in range(n):
+        k = order[s]
+        while m >= 2 and orient2d(x[out[m - 2]], y[out[m - 2]], x[out[m - 1]], y[out[m - 1]],
+                                  x[k], y[k]) <= 0.0:  # fmt: skip
+            m -= 1
+        out[m] = k
+        m += 1
+    lower = m + 1
+    for s in range(n - 2, -1, -1):
+        k = order[s]
+        while m >= lower and orient2d(x[out[m - 2]], y[out[m - 2]], x[out[m - 1]],
+                                      y[out[m - 1]], x[k], y[k]) <= 0.0:  # fmt: skip
+            m -= 1
+        out[m] = k
+        m += 1
+    return out[: max(m - 1, 1)].copy() if n else out[:0].copy()
