@@ -136,10 +136,13 @@ class Tree:
                 pass
 
 
-def measure(args: list[str], cwd: str) -> tuple[float, float, int, str]:
-    """(wall s, CPU s, peak RSS in bytes of its largest process, stderr) of one command."""
+SRC = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src")
+
+
+def measure(args: list[str], cwd: str, src: str = SRC) -> tuple[float, float, int, str]:
+    """(wall s, CPU s, peak RSS in bytes of its largest process, stderr) of one command, run
+    with the tinbuild of ``src``."""
     env = dict(os.environ)
-    src = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src")
     env["PYTHONPATH"] = os.path.abspath(src) + os.pathsep + env.get("PYTHONPATH", "")
     cmd = [sys.executable, "-m", "tinbuild.cli.main", *args]
     err = tempfile.TemporaryFile()
@@ -193,6 +196,11 @@ def main() -> None:
     parser.add_argument(
         "--no-merged", action="store_true", help="the tiled run only (too large for one TIN)"
     )
+    parser.add_argument(
+        "--src", action="append", default=[],
+        help="also run the tiled command with the tinbuild of this src folder (another "
+        "checkout: before / after, side by side in one run); repeatable",
+    )  # fmt: skip
     args = parser.parse_args()
     temp = args.data is None
     folder = tempfile.mkdtemp(prefix="bench_tiles_") if temp else args.data
@@ -219,10 +227,19 @@ def run(args, folder: str) -> None:
     if not args.no_merged:
         wall, cpu, rss, _ = measure([*names, "-o", "merged.tif", *common], out)
         rows.append(("merged (one TIN)", wall, cpu, rss))
-    tiled = [*names, "--each", "-o", "tiles/{stem}.tif", "-j", str(args.jobs), *common, "-v"]
-    wall, cpu, rss, log = measure(tiled, out)
-    rows.append((f"tiled --each -j {args.jobs}", wall, cpu, rss))
-    summary = [x for x in log.splitlines() if x.startswith("tiles: ") or "into the bins" in x]
+    tiled = [*names, "--each", "-o", "tiles/{stem}.tif", "-j", str(args.jobs), *common, "-v",
+             "--report", "report.json"]  # fmt: skip
+    summary = []
+    for src in [*args.src, SRC]:
+        wall, cpu, rss, log = measure(tiled, out, src)
+        label = f"tiled --each -j {args.jobs}" + (f" ({src})" if src != SRC else "")
+        rows.append((label, wall, cpu, rss))
+        summary += [
+            f"{label}: {x}"
+            for x in log.splitlines()
+            if x.startswith("tiles: ") or "into the bins" in x or "once, into" in x
+        ]
+        summary += [f"{label}: {_totals(os.path.join(out, 'report.json'))}"]
     print(f"| {n / 1e6:.0f}M points, {len(paths)} LAZ -> 1 m DEM | wall s | CPU s | peak RSS MB "
           "(largest process) | wall / merged | RSS / merged |")  # fmt: skip
     print("|---|---|---|---|---|---|")
@@ -232,7 +249,7 @@ def run(args, folder: str) -> None:
             ratio = f"{wall / rows[0][1]:.2f} | {rss / rows[0][3]:.2f}"
         print(f"| {label} | {wall:.1f} | {cpu:.1f} | {rss / 2**20:.0f} | {ratio} |")
     for line in summary:
-        print(f"\n{line.split('tinbuild: ')[-1]}")
+        print(f"\n{line}")
     if not args.no_merged:
         tiles = sorted(
             os.path.join(out, "tiles", f) for f in os.listdir(os.path.join(out, "tiles"))
@@ -243,6 +260,23 @@ def run(args, folder: str) -> None:
               f"or by two: {verdict}")  # fmt: skip
     if not args.keep:
         shutil.rmtree(out, ignore_errors=True)
+
+
+def _totals(path: str) -> str:
+    """What the batch report says of the attempts and the store (older reports: less)."""
+    import json
+
+    with open(path) as fh:
+        report = json.load(fh)
+    t, store = report["totals"], report.get("store") or {}
+    runs = sum(x.get("attempts") or 0 for x in report["tiles"])
+    text = f"{runs} triangulations for {t['tiles']} tiles, {t['uncertified']} not certified"
+    if store:
+        text += (
+            f"; store: {store['bytes'] / 1e6:.0f} MB ({store['bytes'] / store['points']:.1f}"
+            f" bytes a point), {store['cells']:,} cells, {store['seconds']:.1f} s"
+        )
+    return text
 
 
 def _count(path: str) -> int:

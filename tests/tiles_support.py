@@ -35,6 +35,22 @@ def split_las(src, folder: Path, nx: int, ny: int, overlap: float = 0.0) -> list
     return paths
 
 
+def cut_las(src, folder: Path, size: float) -> list[str]:
+    """``src`` cut into files of ``size`` x ``size`` map units aligned at multiples of it (each
+    file's extent is its points' box: the files leave gaps between them, as real ones do)."""
+    las = laspy.read(src)
+    x, y = np.asarray(las.x), np.asarray(las.y)
+    i, j = np.floor(x / size).astype(np.int64), np.floor(y / size).astype(np.int64)
+    paths = []
+    for a, b in sorted(set(zip(i.tolist(), j.tolist(), strict=True))):
+        out = laspy.LasData(las.header)
+        out.points = las.points[(i == a) & (j == b)]
+        path = folder / f"f_{a}_{b}.laz"
+        out.write(path)
+        paths.append(str(path))
+    return paths
+
+
 def write_las(path, xyz, scale=0.001) -> str:
     """A LAS 1.2 file of ``xyz`` (coordinates quantised to ``scale``)."""
     header = laspy.LasHeader(point_format=3, version="1.2")

@@ -7,14 +7,18 @@ margin. The tile is *certified* when
 
 1. no point of the collection that the tile did not load lies in the closed circumdisc of a
    triangle of its TIN whose bounding box meets ``Cm``, and
-2. no such point lies strictly beyond an edge of the TIN's convex hull that has a corner of
-   ``Cm`` strictly beyond it (a hull edge *facing* the core).
+2. no such point lies strictly beyond an edge of the TIN's convex hull *facing* the core: one
+   that a point of ``Cm`` inside the collection's hull ``G`` lies strictly beyond (``G`` is
+   exact, :attr:`tinbuild.collection.index.Store.hull`; the test takes a polygon a hair larger
+   than ``Cm`` clipped to ``G``, :func:`in_hull`, so it only errs towards "facing").
 
 Then the triangles that touch the core are exactly those of the one-TIN run: by 1 each is
 Delaunay in the whole collection (its closed disc holds no other point; cocircular points on
 its circle were all loaded, and every run breaks such ties the same way,
-:mod:`tinbuild.kernels.ties`), and by 2 the part of ``C`` outside the tile's hull is outside the
-collection's hull too, so the tile's triangles cover all of the one run's triangles at the core.
+:mod:`tinbuild.kernels.ties`), and by 2 the part of ``C`` inside ``G`` lies in the tile's hull
+(an edge of it with a point of ``C`` and ``G`` beyond it would have a point of the collection
+beyond it), so the tile's triangles cover all of the one run's triangles at the core: these
+lie in ``G``.
 The tile's owned triangles and its DEM cells (values from the canonical vertex order,
 :mod:`tinbuild.kernels.raster`) are then bit-identical to the one run's.
 
@@ -73,6 +77,7 @@ class Certificate:
     _disc_pairs: np.ndarray = field(default=None, repr=False)
     _edge_pairs: np.ndarray = field(default=None, repr=False)
     _tri: tuple = field(default=None, repr=False)
+    _pair_of: np.ndarray = field(default=None, repr=False)
     _edge: tuple = field(default=None, repr=False)
 
     @property
@@ -114,12 +119,13 @@ class Certificate:
                                   (self._edge_pairs, self._edge, edge_conflicts)):  # fmt: skip
             if pairs is None or not len(pairs):
                 continue
-            mine = pairs[np.isin(pairs[:, 1], given)]
+            sel = np.flatnonzero(np.isin(pairs[:, 1], given))
+            mine = pairs[sel]
             hits = test(*what, mine, starts, given, px, py) if len(mine) else np.zeros(0, int)
             hit = mine[hits > 0]
             bad.append(hit[:, 1])
             if test is disc_conflicts:
-                self.triangles += len(np.unique(hit[:, 0]))
+                self.triangles += len(np.unique(self._pair_of[sel][hits > 0]))
             else:
                 self.edges += len(np.unique(hit[:, 0]))
         self._done[np.searchsorted(self.cells, given)] = True
@@ -156,51 +162,6 @@ def _margin(core) -> float:
     x0, y0, x1, y1 = core
     scale = max(abs(x0), abs(y0), abs(x1), abs(y1), x1 - x0, y1 - y0)
     return max(1e-9 * max(x1 - x0, y1 - y0), 8 * EPS * scale)
-
-
-def _touching(points, triangles, box) -> np.ndarray:
-    x0, y0, x1, y1 = box
-    xs = np.ascontiguousarray(points[:, 0])[triangles]
-    ys = np.ascontiguousarray(points[:, 1])[triangles]
-    return np.flatnonzero(
-        (xs.min(axis=1) <= x1) & (xs.max(axis=1) >= x0)
-        & (ys.min(axis=1) <= y1) & (ys.max(axis=1) >= y0)
-    )  # fmt: skip
-
-
-def discs(points, triangles) -> tuple:
-    """``(X, Y, reach)``: the circumcentres and radii of the triangles, the radius grown by a
-    margin of ``128 eps (R L^2 / |d| + R + |a|)`` (R the radius, L the longest side, d four
-    times the signed area, |a| the first vertex's largest coordinate) that bounds the rounding
-    of centre and radius (computed relative to the first vertex), so that a point farther than
-    ``reach`` from the centre is surely outside the closed disc; inf or NaN where the triangle
-    is too flat to tell."""
-    P = np.ascontiguousarray(points[:, :2], dtype=np.float64)
-    a, b, c = P[triangles[:, 0]], P[triangles[:, 1]], P[triangles[:, 2]]
-    bx, by = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    cx, cy = c[:, 0] - a[:, 0], c[:, 1] - a[:, 1]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        d = 2.0 * (bx * cy - by * cx)
-        b2, c2 = bx * bx + by * by, cx * cx + cy * cy
-        ux = (cy * b2 - by * c2) / d
-        uy = (bx * c2 - cx * b2) / d
-        r = np.hypot(ux, uy)
-        longest = np.maximum(np.maximum(b2, c2), (cx - bx) ** 2 + (cy - by) ** 2)
-        size = np.maximum(np.abs(a[:, 0]), np.abs(a[:, 1]))
-        reach = r + 128.0 * EPS * (r * longest / np.abs(d) + r + size)
-        X, Y = a[:, 0] + ux, a[:, 1] + uy
-    bad = ~(np.isfinite(reach) & np.isfinite(X) & np.isfinite(Y))
-    reach[bad] = np.inf
-    X[bad], Y[bad] = a[bad, 0], a[bad, 1]
-    return X, Y, reach
-
-
-def _inside(X, Y, reach, square) -> np.ndarray:
-    """The discs surely inside the open ``square`` (the cells the tile loaded whole)."""
-    x0, y0, x1, y1 = square
-    with np.errstate(invalid="ignore"):
-        m = reach + 4.0 * EPS * (np.abs(X) + np.abs(Y) + reach)
-        return (X - m > x0) & (X + m < x1) & (Y - m > y0) & (Y + m < y1)
 
 
 def _corners(box) -> np.ndarray:
@@ -247,32 +208,31 @@ def certify(tin, core, store, loaded, square=None) -> Certificate:
     that may break it (``loaded``: uint8 per cell, 1 for the cells the tile loaded; ``square``:
     a box every cell meeting which is loaded, whose discs need no question). Check the points
     of ``Certificate.cells`` with :meth:`Certificate.check`."""
-    from tinbuild.kernels.cells import cells_reached
+    from tinbuild.kernels.cells import cells_reached, discs_to_ask
     from tinbuild.kernels.certify import facing_hull_edges
 
     box = grow(core, _margin(core))
     if tin is None or len(tin.triangles) == 0:
         return Certificate(no_tin=True)
     points = np.ascontiguousarray(tin.points[:, :2], dtype=np.float64)
+    px, py = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
     triangles = np.ascontiguousarray(tin.triangles, dtype=np.int32)
-    near = _touching(points, triangles, box)
-    cert = Certificate(touching=len(near))
+    inf = np.inf
+    square = np.asarray(square if square is not None else (inf, inf, -inf, -inf), np.float64)
+    near, ask, X, Y, reach = discs_to_ask(px, py, triangles, np.asarray(box, np.float64), square)
+    cert = Certificate(touching=near, asked=len(ask))
     pyramid = (np.asarray(store.boxes), np.asarray(store.offs, np.int64),
                np.asarray(store.widths, np.int64), np.asarray(store.heights, np.int64))  # fmt: skip
     found = []
-    if len(near):
-        X, Y, reach = discs(points, triangles[near])
-        ask = np.flatnonzero(~_inside(X, Y, reach, square)) if square is not None else (
-            np.arange(len(near)))  # fmt: skip
-        cert.asked = len(ask)
-        if len(ask):
-            queries = np.column_stack([X[ask], Y[ask], reach[ask], np.full(len(ask), np.nan)])
-            pairs = cells_reached(*pyramid, loaded, queries)
-            pairs[:, 0] = ask[pairs[:, 0]]  # rows of `near`
-            t = triangles[near]
-            cert._tri = (np.ascontiguousarray(points[t, 0]), np.ascontiguousarray(points[t, 1]))
-            cert._disc_pairs = pairs
-            found.append(pairs[:, 1])
+    if len(ask):
+        queries = np.column_stack([X, Y, reach, np.full(len(ask), np.nan)])
+        pairs = cells_reached(*pyramid, loaded, queries)
+        cert._pair_of = ask[pairs[:, 0]]  # the triangle of each pair
+        t = triangles[cert._pair_of]
+        pairs[:, 0] = np.arange(len(pairs))  # one row of corners a pair
+        cert._tri = (np.ascontiguousarray(px[t]), np.ascontiguousarray(py[t]))
+        cert._disc_pairs = pairs
+        found.append(pairs[:, 1])
     hull = np.ascontiguousarray(tin.hull_table, dtype=np.int64)
     edges = facing_hull_edges(points, hull, in_hull(box, store.hull))
     cert.facing = len(edges)

@@ -38,8 +38,9 @@ CELL_POINTS = 32
 #: Cells a block has on a side (a block: about 8,000 points at the mean density).
 BLOCK_SIDE = 16
 
-#: Cells at the most in the index (a collection of more points gets larger cells).
-MAX_CELLS = 1 << 26
+#: Cells at the most in the index (160 MB, its pyramid 53 MB more): a collection of more than
+#: 134 million points gets cells of more points.
+MAX_CELLS = 1 << 22
 
 
 @dataclass(frozen=True)
@@ -223,10 +224,10 @@ class Store:
             out.extend((int(b), int(s)) for s in parts[lo:hi, 1])
         return out
 
-    def points_of(self, cells) -> tuple[np.ndarray, np.ndarray]:
+    def points_of(self, cells, grouped: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """``(rows, cell)``: the points of ``cells`` ((m,) int64, any order), rows of the
-        store's columns sorted by cell (stable: within a cell the one run's order), and the cell
-        of each row."""
+        store's columns, and the cell of each row; ``grouped``: sorted by cell (stable: within
+        a cell the one run's order, which they keep in any case)."""
         cells = np.unique(np.asarray(cells, dtype=np.int64))
         ncol = len(self.columns)
         if not len(cells):
@@ -245,5 +246,7 @@ class Store:
         if not pieces:
             return np.empty((0, ncol)), np.empty(0, np.int64)
         rows, cell = np.concatenate(pieces), np.concatenate(ids)
+        if not grouped:
+            return rows, cell
         order = np.argsort(cell, kind="stable")
         return np.ascontiguousarray(rows[order]), cell[order]

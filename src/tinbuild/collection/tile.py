@@ -159,7 +159,7 @@ class _Cells:
         from tinbuild.collection.window import first_cells
 
         cells, self.square = first_cells(self.store, tile.core, buffer, tile.buffer == "auto")
-        self.add(*self.store.points_of(cells[self.loaded[cells] == 0]))
+        self.add(*self.store.points_of(cells[self.loaded[cells] == 0], grouped=False))
         self.loaded[cells] = 1
 
     def around(self, bad: np.ndarray) -> np.ndarray:

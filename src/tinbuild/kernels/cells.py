@@ -320,3 +320,68 @@ def convex_hull(x, y, order):
         out[m] = k
         m += 1
     return out[: max(m - 1, 1)].copy() if n else out[:0].copy()
+
+
+@jit
+def discs_to_ask(px, py, triangles, box, square):
+    """``(near, ask, X, Y, reach)``: how many triangles have a bounding box that meets the
+    closed ``box`` (the core, grown), and of those the ones whose closed circumdisc may reach
+    beyond the open ``square`` (the cells a tile loaded whole): their rows, circumcentres and
+    radii grown by a margin of ``128 eps (R L^2 / |d| + R + |a|)`` (R the radius, L the longest
+    side, d four times the signed area, |a| the first vertex's largest coordinate), which bounds
+    the rounding of centre and radius (computed relative to the first vertex); inf where the
+    triangle is too flat to tell. A disc is surely inside the square when its centre is
+    farther than its radius (and a margin) from each side."""
+    T = triangles.shape[0]
+    ask = np.empty(T, np.int64)
+    X = np.empty(T)
+    Y = np.empty(T)
+    R = np.empty(T)
+    near = 0
+    m = 0
+    for t in range(T):
+        a = triangles[t, 0]
+        b = triangles[t, 1]
+        c = triangles[t, 2]
+        ax = px[a]
+        ay = py[a]
+        x0 = min(ax, min(px[b], px[c]))
+        x1 = max(ax, max(px[b], px[c]))
+        y0 = min(ay, min(py[b], py[c]))
+        y1 = max(ay, max(py[b], py[c]))
+        if x0 > box[2] or x1 < box[0] or y0 > box[3] or y1 < box[1]:
+            continue
+        near += 1
+        bx = px[b] - ax
+        by = py[b] - ay
+        cx = px[c] - ax
+        cy = py[c] - ay
+        d = 2.0 * (bx * cy - by * cx)
+        b2 = bx * bx + by * by
+        c2 = cx * cx + cy * cy
+        longest = max(max(b2, c2), (cx - bx) * (cx - bx) + (cy - by) * (cy - by))
+        if d != 0.0:
+            ux = (cy * b2 - by * c2) / d
+            uy = (bx * c2 - cx * b2) / d
+            r = math.sqrt(ux * ux + uy * uy)
+            reach = r + 128.0 * EPS * (r * longest / abs(d) + r + max(abs(ax), abs(ay)))
+            cx0 = ax + ux
+            cy0 = ay + uy
+        else:
+            reach = np.inf
+            cx0 = ax
+            cy0 = ay
+        if not (math.isfinite(reach) and math.isfinite(cx0) and math.isfinite(cy0)):
+            reach = np.inf
+            cx0 = ax
+            cy0 = ay
+        grow = reach + 4.0 * EPS * (abs(cx0) + abs(cy0) + reach)
+        if (cx0 - grow > square[0] and cx0 + grow < square[2]
+                and cy0 - grow > square[1] and cy0 + grow < square[3]):  # fmt: skip
+            continue
+        ask[m] = t
+        X[m] = cx0
+        Y[m] = cy0
+        R[m] = reach
+        m += 1
+    return near, ask[:m].copy(), X[:m].copy(), Y[:m].copy(), R[:m].copy()
