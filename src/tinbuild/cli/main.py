@@ -481,8 +481,9 @@ class _InterruptGuard:
 @click.option(
     "--buffer",
     type=opt.BufferParam(),
-    help="Tiles: read this far around each core (map units), or auto (the default): grow the "
-    "buffer, where that can help, until the tile provably equals one run over all inputs.",
+    help="Tiles: read this far around each core (map units), once; or auto (the default): "
+    "then also what the batch's index names, until the tile provably equals one run over all "
+    "inputs.",
 )
 @click.option(
     "-j",
@@ -562,8 +563,9 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
 
     Tiles: --tile-size S or --each run one job per tile and write, per tile, only its core (DEM
     cells whose centres lie in it, triangles whose centroid does) from the points of the core and
-    a --buffer around it; with --buffer auto each tile is certified (by the empty-circle property)
-    to equal one run over all the inputs, and a tile that cannot be is a warning. -j N runs N
+    a --buffer around it; with --buffer auto each tile is certified (by the empty-circle property,
+    from an index of the whole collection made as its inputs are read once) to equal one run over
+    all the inputs, borders included; a tile that is not is a warning. -j N runs N
     tiles at a time, --scheduler ADDRESS runs them on a Dask cluster. --skip-existing resumes a
     batch (tiles whose outputs exist are not redone), --mosaic dem.vrt|dem.tif puts the tile DEMs
     together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
