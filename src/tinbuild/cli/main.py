@@ -679,6 +679,7 @@ def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: boo
             f"{len(failed)} of {plan.total} tile(s) failed ({', '.join(failed)}); the other "
             "tiles are written"
             + (f"; {batch.mosaic_error}" if batch.mosaic_error else "")
+            + (f"; {batch.preview_error}" if batch.preview_error else "")
             + "; rerun with --skip-existing to redo only the failed ones"
         )
 

@@ -134,6 +134,10 @@ class _Binner:
             count[r, c], box[r, c] = self.count, self.box
         self.span, self.count, self.box = (i0, j0, i1, j1), count, box
 
+    def rows(self, xyz: np.ndarray, *extra) -> None:
+        """A chunk's points (and their extra columns: the value), in file order."""
+        self.add(np.column_stack([xyz, *extra]) if extra else xyz)
+
     def add(self, rows: np.ndarray) -> None:
         """A chunk's rows (x, y, z, then the extra columns), in file order."""
         from tinbuild.kernels.cells import add_cell_stats, block_order
@@ -192,6 +196,30 @@ def hull_of(xy: np.ndarray) -> np.ndarray:
     return xy[convex_hull(x, y, np.lexsort((y, x)).astype(np.int64))]
 
 
+class _Reprojected:
+    """A visit of an input's chunks: reprojected (``reproject``: (its CRS, the batch's), or
+    None) before they are binned, their extent in the input's CRS kept (for its checks)."""
+
+    def __init__(self, binner: _Binner, reproject):
+        self.binner, self.reproject = binner, reproject
+        self.lo, self.hi = np.full(2, np.inf), np.full(2, -np.inf)
+
+    def __call__(self, xyz: np.ndarray, *extra) -> None:
+        if self.reproject is not None and len(xyz):
+            from tinbuild.crs import reproject_xy
+
+            self.lo = np.minimum(self.lo, xyz[:, :2].min(axis=0))
+            self.hi = np.maximum(self.hi, xyz[:, :2].max(axis=0))
+            xyz = xyz.copy()
+            xyz[:, :2] = reproject_xy(xyz[:, :2], *self.reproject)
+        self.binner.rows(xyz, *extra)
+
+    def corners(self) -> np.ndarray:
+        if not np.isfinite(self.lo).all():
+            return np.empty((0, 3))
+        return np.array([[self.lo[0], self.lo[1], 0.0], [self.hi[0], self.hi[1], 0.0]])
+
+
 def _one_line(exc: BaseException) -> str:
     if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
         return f"{exc.strerror}: {exc.filename}"
@@ -227,15 +255,19 @@ def bin_input(task: dict) -> dict:
             bound = points_upper_bound([path], options.get("input_format"))
             mode = python_kernels(python_for(points=bound))
         with mode:
+            value = options.get("value")
+            visit = _Reprojected(binner, task.get("reproject"))
             if las:
-                meta = scan_las(path, binner.add, classes=options.get("classes"),
+                meta = scan_las(path, visit, classes=options.get("classes"),
                                 skip_bad_rows=options.get("skip_bad_rows", False),
-                                returns=options.get("returns", "all"))  # fmt: skip
+                                returns=options.get("returns", "all"), value=value)  # fmt: skip
             else:
                 meta = read_input(path, **options)
-                binner.add(meta.xyz)
+                visit(meta.xyz, *(() if value is None else (meta.value,)))
+                meta.value = None
             out["cells"] = binner.cells()
-        meta.xyz = binner.corners()
+        out["corners"] = binner.corners()
+        meta.xyz = visit.corners() if visit.reproject else out["corners"]
         out["meta"], out["written"], out["points"] = meta, sorted(binner.written), binner.points
         out["hull"] = binner.hull
     except (TinbuildError, OSError, MemoryError) as exc:
@@ -353,27 +385,31 @@ def _hull(results: list) -> tuple:
 
 @contextlib.contextmanager
 def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, cancel=None,
-           near=None, client=None, kernels="auto"):  # fmt: skip
+           near=None, client=None, kernels="auto", to_crs=None, sources=None):  # fmt: skip
     """Read ``inputs`` (paths) once into a :class:`~tinbuild.collection.index.Store` on
     ``grid``; yields a :class:`Binned`. ``options``: the readers' (``input_format``, ``x``,
     ``y``, ``z``, ``classes``, ``returns``, ``skip_bad_rows``, ``layer``); ``crs`` overrides the
     files'; ``client``: a Dask client whose workers read them; ``kernels``: the job's choice
     (the caller runs this under it, :func:`tinbuild.collection.plan.kernels_of`). The folder
-    (next to ``near``) is removed on leaving, whatever happens."""
+    (next to ``near``) is removed on leaving, whatever happens. ``to_crs``: the points are
+    reprojected to it as they are read, from each input's CRS (``sources``:
+    :func:`tinbuild.collection.plan.input_extents`)."""
     from tinbuild.io.readers import reconcile
 
     t0 = time.perf_counter()
     folder = _folder(near)
     try:
+        moves = _moves(inputs, to_crs, sources)
         tasks = [{"index": i, "path": os.path.abspath(os.fspath(p)), "options": options,
-                  "grid": grid, "folder": folder, "kernels": kernels}
+                  "grid": grid, "folder": folder, "kernels": kernels, "reproject": moves[i]}
                  for i, p in enumerate(inputs)]  # fmt: skip
         results = _run(tasks, jobs, cancel, client)
         for r, task in zip(results, tasks, strict=True):
             r["path"] = os.fspath(inputs[task["index"]])
         good = [r for r in results if r["error"] is None]
         final_crs, warnings = reconcile([r["path"] for r in good], [r["meta"] for r in good],
-                                        crs=crs)  # fmt: skip
+                                        crs=crs, to_crs=to_crs,
+                                        reprojected=[r["corners"] for r in good])  # fmt: skip
         warnings = [w for r in good for w in r["meta"].warnings] + warnings
         count, box, failed = _index(results, grid)
         boxes, offs, widths, heights = pyramid(box, grid.nx, grid.ny)
@@ -383,7 +419,9 @@ def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, ca
         np.save(os.path.join(folder, "parts.npy"), np.asarray(parts, np.int64).reshape(-1, 2))
         points = sum(r["points"] for r in good)
         full = int(np.count_nonzero(count))
-        store = Store(folder=folder, grid=grid, crs=final_crs, points=points,
+        columns = ("x", "y", "z") + (("value",) if options.get("value") is not None else ())
+        store = Store(folder=folder, grid=grid, crs=final_crs, points=points, columns=columns,
+                      value_fields=tuple(getattr(r["meta"], "value_field", None) for r in good),
                       offs=tuple(offs.tolist()), widths=tuple(widths.tolist()),
                       heights=tuple(heights.tolist()),
                       hull=_hull(results), failed=failed,
@@ -396,9 +434,19 @@ def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, ca
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def _moves(inputs, to_crs, sources) -> list:
+    """Per input, ``(its CRS, the target)`` to reproject it, or None."""
+    if to_crs is None:
+        return [None] * len(inputs)
+    from tinbuild.crs import crs_equal, parse_crs
+
+    target = parse_crs(to_crs, "--to-crs")
+    return [None if src is None or crs_equal(src, target) else (src, target) for src in sources]
+
+
 def reader_options(job) -> dict:
     """The job's options for the point readers."""
     classes = job.classes if job.classes in (None, "all") else list(job.classes)
     return {"classes": classes, "returns": job.returns, "skip_bad_rows": job.skip_bad_rows,
             "input_format": job.input_format, "x": job.x, "y": job.y, "z": job.z,
-            "layer": job.layer}  # fmt: skip
+            "layer": job.layer, "value": job.value}  # fmt: skip

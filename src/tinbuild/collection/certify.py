@@ -202,13 +202,16 @@ def in_hull(box, hull) -> np.ndarray:
     return poly
 
 
-def certify(tin, core, store, loaded, square=None) -> Certificate:
+def certify(tin, core, store, loaded, square=None, extra=None, sides=None) -> Certificate:
     """The :class:`Certificate` of a tile's TIN (``tin``: points, triangles, hull_table; None
     when the tile's points hold no TIN) for its ``core``: the cells of the ``store``'s index
     that may break it (``loaded``: uint8 per cell, 1 for the cells the tile loaded; ``square``:
-    a box every cell meeting which is loaded, whose discs need no question). Check the points
-    of ``Certificate.cells`` with :meth:`Certificate.check`."""
-    from tinbuild.kernels.cells import cells_reached, discs_to_ask
+    a box every cell meeting which is loaded, whose discs need no question). ``extra`` (T,)
+    uint8 and ``sides`` ((m, 2) point ids ``u, v`` of hull edges): more triangles whose discs
+    must hold no point the tile did not load, and hull edges that must have none beyond them
+    (what an option's outcome at the core depends on: the concavity peel's reach). Check the
+    points of ``Certificate.cells`` with :meth:`Certificate.check`."""
+    from tinbuild.kernels.cells import cells_reached, discs_to_ask, touching
     from tinbuild.kernels.certify import facing_hull_edges
 
     box = grow(core, _margin(core))
@@ -219,8 +222,12 @@ def certify(tin, core, store, loaded, square=None) -> Certificate:
     triangles = np.ascontiguousarray(tin.triangles, dtype=np.int32)
     inf = np.inf
     square = np.asarray(square if square is not None else (inf, inf, -inf, -inf), np.float64)
-    near, ask, X, Y, reach = discs_to_ask(px, py, triangles, np.asarray(box, np.float64), square)
-    cert = Certificate(touching=near, asked=len(ask))
+    mask = touching(px, py, triangles, np.asarray(box, np.float64))
+    cert = Certificate(touching=int(np.count_nonzero(mask)))
+    if extra is not None:
+        mask |= extra
+    _, ask, X, Y, reach = discs_to_ask(px, py, triangles, mask, square)
+    cert.asked = len(ask)
     pyramid = (np.asarray(store.boxes), np.asarray(store.offs, np.int64),
                np.asarray(store.widths, np.int64), np.asarray(store.heights, np.int64))  # fmt: skip
     found = []
@@ -234,11 +241,13 @@ def certify(tin, core, store, loaded, square=None) -> Certificate:
         cert._disc_pairs = pairs
         found.append(pairs[:, 1])
     hull = np.ascontiguousarray(tin.hull_table, dtype=np.int64)
-    edges = facing_hull_edges(points, hull, in_hull(box, store.hull))
-    cert.facing = len(edges)
-    if len(edges):
-        u, v = hull[edges, 1], hull[edges, 2]
-        queries = np.column_stack([points[u], points[v]])
+    facing = facing_hull_edges(points, hull, in_hull(box, store.hull))
+    cert.facing = len(facing)
+    uv = np.column_stack([hull[facing, 1], hull[facing, 2]])
+    if sides is not None and len(sides):
+        uv = np.unique(np.concatenate([uv, np.asarray(sides, np.int64)]), axis=0)
+    if len(uv):
+        queries = np.column_stack([points[uv[:, 0]], points[uv[:, 1]]])
         pairs = cells_reached(*pyramid, loaded, queries)
         cert._edge = (np.ascontiguousarray(queries[:, [0, 2]]),
                       np.ascontiguousarray(queries[:, [1, 3]]))  # fmt: skip

@@ -161,6 +161,7 @@ class Store:
     hull: tuple = ()
     spacing: float = 0.0
     failed: tuple = ()  # (header bounds or None, error) of the inputs that could not be read
+    value_fields: tuple = ()  # with a value column: where each input gave it from
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def _array(self, name: str) -> np.ndarray:

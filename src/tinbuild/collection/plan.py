@@ -32,13 +32,9 @@ _REFUSED = {
     "breaklines": "breaklines are cut by no buffer: constrained edges are not certified",
     "soft_breaklines": "breaklines are cut by no buffer: constrained edges are not certified",
     "clip": "clip polygons become constrained edges, which are not certified",
-    "concavity": "the concavity peel runs from the whole TIN's hull inwards, not per tile",
-    "to_crs": "the tiles are cut in the inputs' CRS; reproject the inputs first",
-    "preview": "there is no quick-look of a batch yet",
     "core": "the tiles set their own core",
     "window": "the tiles set their own window",
     "points": "tiles read input files",
-    "value": "a tile's points reach its run as x, y, z only",
 }
 
 
@@ -55,6 +51,8 @@ class Tile:
     log_level: int = logging.WARNING  # what the tile's log keeps
     names: Any = None  # names(param) for messages (a module-level function: picklable)
     store: Any = None  # tinbuild.collection.index.Store: the batch's points and index
+    task: str = "write"  # or "pieces": certify, give what the global pieces need, write nothing
+    pieces: tuple = ()  # with task "pieces": the names of the pieces (tinbuild.collection.pieces)
 
 
 @dataclass
@@ -75,6 +73,8 @@ class TilePlan:
     kept: set = field(default_factory=set)  # tiles run again for their non-DEM outputs only
     cells: Any = None  # the index grid (tinbuild.collection.index.CellGrid)
     points: int = 0  # points in the inputs (LAS/LAZ: their headers' counts)
+    sources: list = field(default_factory=list)  # with to_crs: each input's CRS (else None)
+    cover: tuple | None = None  # with tile_size: the union of the cores (every point is in it)
 
     @property
     def total(self) -> int:
@@ -97,27 +97,57 @@ def _stem(path: str) -> str:
 
 
 def input_extents(job: Job) -> list:
-    """``(path, (xmin, ymin, xmax, ymax), points)`` of each input: LAS/LAZ from the header,
-    the others read once (one at a time)."""
-    from tinbuild.io.lidar import las_extent
-    from tinbuild.io.readers import detect_format, read_points
+    """``(path, (xmin, ymin, xmax, ymax), points, src)`` of each input: LAS/LAZ from the
+    header, the others read once (one at a time); with ``to_crs``, the extent in that CRS (its
+    boundary reprojected, :func:`_reprojected_box`) and ``src`` the input's own CRS (the
+    points are reprojected from it as they are read), else ``src`` None."""
+    from tinbuild.io.lidar import las_extent, las_info
+    from tinbuild.io.readers import detect_format, read_input
     from tinbuild.pipeline import kernels_for_reading
 
-    out = []
+    out, metas = [], []
     for path in job.inputs:
         if detect_format(path, job.input_format) == "las":
             x0, y0, x1, y1, n = las_extent(path)
+            if job.to_crs is not None:
+                metas.append(las_info(path))
         else:
             with kernels_for_reading(job, [path]):
-                cloud = read_points([path], input_format=job.input_format, x=job.x, y=job.y,
-                                    z=job.z, skip_bad_rows=job.skip_bad_rows,
-                                    crs=job.crs)  # fmt: skip
-            xy = cloud.xyz[:, :2]
+                fp = read_input(path, input_format=job.input_format, x=job.x, y=job.y, z=job.z,
+                                skip_bad_rows=job.skip_bad_rows, layer=job.layer)  # fmt: skip
+            xy = fp.xyz[:, :2]
             if len(xy) == 0:
                 raise InputError(f"{path}: no point to tile")
             (x0, y0), (x1, y1), n = xy.min(axis=0), xy.max(axis=0), len(xy)
-        out.append((path, (float(x0), float(y0), float(x1), float(y1)), int(n)))
-    return out
+            metas.append(fp)
+        out.append((path, (float(x0), float(y0), float(x1), float(y1)), int(n), None))
+    if job.to_crs is None:
+        return out
+    from tinbuild.crs import crs_equal
+    from tinbuild.io.readers import source_crss
+
+    src, target = source_crss(list(job.inputs), metas, crs=job.crs, to_crs=job.to_crs)
+    return [(path, box if crs_equal(c, target) else _reprojected_box(box, c, target), n, c)
+            for (path, box, n, _), c in zip(out, src, strict=True)]  # fmt: skip
+
+
+def _reprojected_box(box, src, dst) -> tuple:
+    """The box of ``box``'s image from ``src`` to ``dst``: its boundary reprojected at 256
+    points a side, grown by a thousandth of its size (the image's extremes between them)."""
+    import numpy as np
+
+    from tinbuild.crs import reproject_xy
+
+    x0, y0, x1, y1 = box
+    t = np.linspace(0.0, 1.0, 257)
+    xs = np.concatenate([x0 + t * (x1 - x0), np.full(257, x1), x1 - t * (x1 - x0),
+                         np.full(257, x0)])  # fmt: skip
+    ys = np.concatenate([np.full(257, y0), y0 + t * (y1 - y0), np.full(257, y1),
+                         y1 - t * (y1 - y0)])  # fmt: skip
+    xy = reproject_xy(np.column_stack([xs, ys]), src, dst)
+    (a, b), (c, d) = xy.min(axis=0), xy.max(axis=0)
+    pad = 1e-3 * max(c - a, d - b, 1e-9 * max(abs(a), abs(b), abs(c), abs(d), 1.0))
+    return (float(a - pad), float(b - pad), float(c + pad), float(d + pad))
 
 
 def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
@@ -136,12 +166,6 @@ def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
         given = len(value) > 0 if isinstance(value, (tuple, list, str)) else value is not None
         if given:
             raise ParameterError(name, f"{opt(name)} does not work with tiles yet: {why}")
-    if job.max_edge == "auto":  # a fixed length is a rule of each triangle alone: it tiles
-        raise ParameterError(
-            "max_edge",
-            f"{opt('max_edge')} auto does not work with tiles yet: its length comes from the "
-            "whole TIN's edges; give a length",
-        )
     if job.tolerance:
         raise ParameterError("tolerance", f"{opt('tolerance')} merges chains of points across "
                              "tiles: it does not work with tiles yet")  # fmt: skip
@@ -180,7 +204,7 @@ def _cores(extents, tile_size, each: bool) -> list:
         xs = sorted({e[1][0] for e in extents})
         ys = sorted({e[1][3] for e in extents}, reverse=True)
         out = []
-        for path, (x0, y0, x1, y1), _ in extents:
+        for path, (x0, y0, x1, y1), *_ in extents:
             if not (x0 < x1 and y0 < y1):
                 raise InputError(f"{path}: its points have no area (extent {x0:g} {y0:g} "
                                  f"{x1:g} {y1:g}): it cannot be a tile")  # fmt: skip
@@ -200,6 +224,13 @@ def _cores(extents, tile_size, each: bool) -> list:
                        "row": j1 - j}  # fmt: skip
             out.append((core, fields_, f"{fields_['x']}_{fields_['y']}"))
     return out
+
+
+def cover_of(extent, tile_size) -> tuple:
+    """The union of the S x S cores over ``extent``."""
+    S = float(tile_size)
+    return (math.floor(extent[0] / S) * S, math.floor(extent[1] / S) * S,
+            (math.floor(extent[2] / S) + 1) * S, (math.floor(extent[3] / S) + 1) * S)  # fmt: skip
 
 
 def _union(extents) -> tuple:
@@ -228,7 +259,7 @@ def _outside_hull(extents, core, spacing) -> bool:
 
     from tinbuild.ownership import grow
 
-    corners = [(x, y) for _, (x0, y0, x1, y1), _ in extents for x in (x0, x1) for y in (y0, y1)]
+    corners = [(x, y) for _, (x0, y0, x1, y1), *_ in extents for x in (x0, x1) for y in (y0, y1)]
     hull = shapely.MultiPoint(corners).convex_hull
     return not hull.intersects(shapely.box(*grow(core, 1e-6 * spacing)))
 
@@ -283,7 +314,9 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
     plan = TilePlan(tiles=[], extent=extent, spacing=spacing, grid_bounds=bounds, grid=grid,
                     job=job, options={"tile_size": tile_size, "each": bool(each),
                                       "buffer": buffer},
-                    cells=CellGrid.of(extent, n), points=n)  # fmt: skip
+                    cells=CellGrid.of(extent, n), points=n,
+                    sources=[e[3] for e in extents],
+                    cover=None if each else cover_of(extent, tile_size))  # fmt: skip
     owner: dict[str, str] = {}
     real_inputs = None
     for core, fields_, name in _cores(extents, tile_size, each):
@@ -295,7 +328,8 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
         if not outputs or (not each and _outside_hull(extents, core, spacing)):
             plan.empty.append(name)
             continue
-        tile_job = job.replace(outputs=outputs, core=core, bounds=bounds, tap=tap, report=None)
+        tile_job = job.replace(outputs=outputs, core=core, bounds=bounds, tap=tap, report=None,
+                               preview=None)  # fmt: skip
         if outputs != all_outputs:
             tile_job = _only(tile_job)
         tile = Tile(job=tile_job, name=name, index=len(plan.tiles) + len(plan.skipped),

@@ -46,7 +46,11 @@ class Batch:
     settings: dict = field(default_factory=dict)  # jobs, scheduler, mosaic
     mosaic: dict | None = None  # what the mosaic is (path, driver, tiles, ...), once written
     mosaic_error: str | None = None  # why the mosaic was not written
+    preview: dict | None = None  # the quick-look of the whole collection, once written
+    preview_error: str | None = None  # why it was not written
     store: dict | None = None  # the pre-pass: points, cells, cell_size, blocks, bytes, seconds
+    pieces: dict = field(default_factory=dict)  # the values of the whole collection, by piece
+    first_pass: list = field(default_factory=list)  # the summaries of the pieces' first pass
 
     def named(self, status: str) -> list:
         return [s["tile"] for s in self.summaries if s["status"] == status]
@@ -148,6 +152,7 @@ def check_batch(plan, mosaic) -> dict | None:
         if os.path.realpath(report) in outputs:
             raise ParameterError("report", "the report cannot be an output")
         check_output_path(report, overwrite=job.overwrite or job.skip_existing)
+    _check_preview(plan, outputs | ({os.path.realpath(report)} if report else set()))
     if mosaic is None:
         return None
     path = os.fspath(mosaic)
@@ -170,6 +175,47 @@ def check_batch(plan, mosaic) -> dict | None:
     return {"path": path, "driver": driver, "skip": skip}
 
 
+def _check_preview(plan, taken: set) -> None:
+    """The batch's ``preview`` (one quick-look of the whole collection): a .png of a DEM
+    output, not one of the batch's files, not there without ``overwrite``."""
+    from tinbuild.io.atomic import check_output_path
+    from tinbuild.outputs import PreviewOutput
+
+    job = plan.job
+    if job is None or job.preview is None:
+        return
+    if plan.grid is None:
+        raise ParameterError("preview", f"{opt('preview')} draws a DEM; add a raster output "
+                             f"({opt('outputs')} dem/{{tile}}.tif)")  # fmt: skip
+    if os.path.splitext(job.preview)[1].lower() != ".png":
+        raise ParameterError("preview", f"{job.preview!r}: the quick-look is a .png file")
+    if os.path.realpath(job.preview) in taken:
+        raise ParameterError("preview", f"{opt('preview')} cannot be an output or the report")
+    PreviewOutput(job.preview, job, None).check()  # matplotlib is there
+    if not (job.skip_existing and os.path.lexists(job.preview) and not plan.tiles):
+        check_output_path(job.preview, overwrite=job.overwrite)
+
+
+def write_batch_preview(batch) -> None:
+    """The quick-look PNG of the whole collection (the tile DEMs read through a VRT), when no
+    tile failed: ``batch.preview``, or ``batch.preview_error`` why not."""
+    from tinbuild.io.mosaic import write_preview_of
+
+    plan, path = batch.plan, batch.plan.job.preview
+    failed = batch.named("failed")
+    if failed:
+        batch.preview_error = (f"the quick-look {path} is not written because tiles "
+                               f"{', '.join(failed)} failed")  # fmt: skip
+        return
+    if plan.job.skip_existing and os.path.lexists(path) and not batch.named("done"):
+        batch.preview = {"path": path, "skipped": True}
+        return
+    info = write_preview_of(path, plan.grid, _mosaic_paths(batch), overwrite=True)
+    batch.preview = info
+    log.info("quick-look %s of the collection: %d x %d pixels", path, info["width"],
+             info["height"])  # fmt: skip
+
+
 # --- the mosaic --------------------------------------------------------------------------------
 
 
@@ -186,7 +232,23 @@ def write_mosaic(batch, mosaic: dict) -> None:
         log.info("the mosaic %s exists: kept (%s)", mosaic["path"], opt("skip_existing"))
         batch.mosaic = {"path": mosaic["path"], "driver": mosaic["driver"], "skipped": True}
         return
-    paths = []
+    paths = _mosaic_paths(batch)
+    from tinbuild.io.mosaic import write_cog, write_vrt
+
+    t0 = time.perf_counter()
+    write = write_vrt if mosaic["driver"] == "VRT" else write_cog
+    info = write(mosaic["path"], plan.grid, paths, overwrite=plan.job.overwrite)
+    batch.mosaic = {"path": mosaic["path"], "driver": mosaic["driver"], "tiles": len(paths),
+                    "width": info["width"], "height": info["height"],
+                    "seconds": time.perf_counter() - t0}  # fmt: skip
+    log.info("mosaic %s: %d tile DEM(s), %d x %d cells", mosaic["path"], len(paths),
+             info["width"], info["height"])  # fmt: skip
+
+
+def _mosaic_paths(batch) -> list:
+    """The tile DEMs of the mosaic: the first DEM output of each tile that wrote it (or has it,
+    skipped)."""
+    plan, paths = batch.plan, []
     for s in batch.summaries:
         dem = plan.dems.get(s["tile"])
         if dem is None:
@@ -198,16 +260,7 @@ def write_mosaic(batch, mosaic: dict) -> None:
             or (s["tile"] in plan.kept and os.path.exists(dem))
         ):
             paths.append(dem)
-    from tinbuild.io.mosaic import write_cog, write_vrt
-
-    t0 = time.perf_counter()
-    write = write_vrt if mosaic["driver"] == "VRT" else write_cog
-    info = write(mosaic["path"], plan.grid, paths, overwrite=plan.job.overwrite)
-    batch.mosaic = {"path": mosaic["path"], "driver": mosaic["driver"], "tiles": len(paths),
-                    "width": info["width"], "height": info["height"],
-                    "seconds": time.perf_counter() - t0}  # fmt: skip
-    log.info("mosaic %s: %d tile DEM(s), %d x %d cells", mosaic["path"], len(paths),
-             info["width"], info["height"])  # fmt: skip
+    return paths
 
 
 # --- the report --------------------------------------------------------------------------------
@@ -281,6 +334,15 @@ def batch_report(batch) -> dict:
         if batch.mosaic is not None
         else ({"error": batch.mosaic_error} if batch.mosaic_error else None),  # fmt: skip
         "store": batch.store,
+        "pieces": dict(batch.pieces),
+        "first_pass": {
+            "tiles": len(batch.first_pass),
+            "attempts": sum(s["attempts"] for s in batch.first_pass),
+            "seconds": sum(s["seconds"] for s in batch.first_pass),
+        },  # fmt: skip
+        "preview": batch.preview
+        if batch.preview is not None
+        else ({"error": batch.preview_error} if batch.preview_error else None),  # fmt: skip
         "warnings": list(plan.warnings),
         "tiles": tiles,
     }

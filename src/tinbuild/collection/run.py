@@ -19,6 +19,7 @@ from tinbuild.collection.report import (
     check_batch,
     report_tile,
     say_totals,
+    write_batch_preview,
     write_batch_report,
     write_mosaic,
 )
@@ -110,12 +111,14 @@ def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=Non
     job = plan.tiles[0].job
     with kernels_of(job), binned(job.inputs, plan.cells, reader_options(job), crs=job.crs,
                                  jobs=jobs, cancel=cancel, near=job.outputs[0], client=client,
-                                 kernels=job.kernels) as done:  # fmt: skip
+                                 kernels=job.kernels, to_crs=job.to_crs,
+                                 sources=plan.sources) as done:  # fmt: skip
         for message in done.warnings:
             log.warning("%s", render(message, names))
         for message in done.notes:
             log.info("%s", render(message, names))
         store, g = done.store, done.store.grid
+        _check_cover(plan, store)
         log.info("read %d points of %d input(s) once, into %d cells of %.6g (%d blocks, "
                  "%.1f MB) in %.2f s", done.points, len(job.inputs), g.cells, g.size,
                  g.blocks, done.bytes / 1e6, done.seconds)  # fmt: skip
@@ -138,6 +141,24 @@ def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=Non
         )
 
 
+def _check_cover(plan: TilePlan, store) -> None:
+    """Every point lies in a core (the inputs' extents reprojected with ``to_crs`` are
+    estimates: a point beyond them would be written by no tile)."""
+    import numpy as np
+
+    from tinbuild.errors import InputError
+
+    if plan.cover is None or not store.hull:
+        return
+    hull = np.asarray(store.hull)
+    (x0, y0), (x1, y1) = hull.min(axis=0), hull.max(axis=0)
+    c = plan.cover
+    if not (c[0] <= x0 and c[1] <= y0 and x1 < c[2] and y1 < c[3]):
+        raise InputError(f"the points reach {x0:.12g} {y0:.12g} {x1:.12g} {y1:.12g}, beyond the "
+                         f"tiles cut over the inputs' extents ({' '.join(f'{v:.12g}' for v in c)}"
+                         "): the extents their headers give are wrong")  # fmt: skip
+
+
 @contextlib.contextmanager
 def _stored(batch: Batch, jobs: int, cancel, client, names):
     """The batch's plan with its store (:func:`stored`), kept in ``batch``."""
@@ -147,6 +168,7 @@ def _stored(batch: Batch, jobs: int, cancel, client, names):
 
 
 def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress) -> None:
+    _global_pieces(batch, jobs, cancel, client, names)
     plan = batch.plan
     if plan.skipped:
         log.info("%d tile(s) skipped: their outputs exist", len(plan.skipped))
@@ -158,15 +180,95 @@ def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress) -> None:
         if progress is not None:
             progress(f"writing {len(plan.tiles)} tiles", len(batch.summaries), len(plan.tiles))
 
-    if client is not None and plan.tiles:
-        run_on_dask(plan.tiles, client, cancel, finished, run_tile, _summary)
-    elif jobs == 1 or len(plan.tiles) <= 1:
-        for tile in plan.tiles:
+    _execute(plan.tiles, jobs, cancel, client, finished)
+
+
+def _execute(tiles: list, jobs: int, cancel, client, finished) -> None:
+    """Run ``tiles``: on the Dask ``client``, here (``jobs`` 1) or in ``jobs`` processes."""
+    if client is not None and tiles:
+        run_on_dask(tiles, client, cancel, finished, run_tile, _summary)
+    elif jobs == 1 or len(tiles) <= 1:
+        for tile in tiles:
             if cancel is not None and cancel():
                 raise Cancelled("cancelled")
             finished(run_tile(tile, cancel=cancel))
     else:
-        _pool(plan, jobs, cancel, finished)
+        _pool(tiles, jobs, cancel, finished)
+
+
+def _global_pieces(batch: Batch, jobs: int, cancel, client, names) -> None:
+    """The values of the whole collection the options need (:mod:`tinbuild.collection.pieces`):
+    a first pass over a square tiling of the collection, every tile certified and nothing
+    written, then each value given to every tile's Job."""
+    from tinbuild.collection.pieces import wanted
+
+    plan = batch.plan
+    pieces = wanted(plan.job) if plan.job is not None and (plan.tiles or plan.skipped) else []
+    if not pieces:
+        return
+    tiles = _first_pass(plan, tuple(p.name for p in pieces))
+    parts: list = []
+
+    def finished(s):
+        if s["status"] == "failed":
+            raise TinbuildError(f"tile {s['tile']} of the pass over the collection failed: "
+                                f"{s['error']}")  # fmt: skip
+        parts.append(s.get("pieces") or {})
+        batch.first_pass.append(s)
+
+    _execute(tiles, jobs, cancel, client, finished)
+    jobs_of = {}
+    for piece in pieces:
+        value = piece.merge([p.get(piece.name) for p in parts])
+        log.info("%s", render(piece.said(value), names))
+        batch.pieces[piece.name] = value
+        jobs_of = {t.name: piece.apply(jobs_of.get(t.name, t.job), value)
+                   for t in (*plan.tiles, *plan.skipped)}  # fmt: skip
+    batch.plan = dataclasses.replace(
+        plan, tiles=[dataclasses.replace(t, job=jobs_of[t.name]) for t in plan.tiles]
+    )
+
+
+def _first_pass(plan: TilePlan, pieces: tuple) -> list:
+    """The tiles of the first pass: S x S cores (the batch's tile size; with ``each``, the
+    largest file's side) over the collection, those that meet its hull; Jobs that write
+    nothing (a vector output in the batch's folder, never written)."""
+    from tinbuild.collection.certify import _margin
+    from tinbuild.collection.plan import _only, cover_of
+    from tinbuild.ownership import grow
+
+    base = (plan.tiles or plan.skipped)[0]
+    store = base.store
+    S = plan.options["tile_size"] or max(max(t.core[2] - t.core[0], t.core[3] - t.core[1])
+                                         for t in (*plan.tiles, *plan.skipped))  # fmt: skip
+    x0, y0, x1, y1 = cover_of(plan.extent, S)
+    tiles = []
+    for j in range(round((y1 - y0) / S)):
+        for i in range(round((x1 - x0) / S)):
+            core = (x0 + i * S, y0 + j * S, x0 + (i + 1) * S, y0 + (j + 1) * S)
+            if not store.meets_hull(grow(core, _margin(core))):
+                continue
+            k = len(tiles)
+            job = _only(
+                base.job.replace(
+                    outputs=(os.path.join(store.folder, f"pass_{k}.gpkg"),),
+                    core=core,
+                    skip_existing=False,
+                    contours=None,
+                )
+            )
+            tiles.append(
+                dataclasses.replace(
+                    base,
+                    job=job,
+                    name=f"pass {i},{j}",
+                    index=k,
+                    core=core,
+                    task="pieces",
+                    pieces=pieces,
+                )
+            )
+    return tiles
 
 
 def _finish(batch: Batch, t0: float, mosaic_plan, names) -> Batch:
@@ -184,6 +286,11 @@ def _finish(batch: Batch, t0: float, mosaic_plan, names) -> Batch:
             write_mosaic(batch, mosaic_plan)
         except (TinbuildError, OSError) as exc:  # the report still says what the tiles did
             batch.mosaic_error, error = _one_line(exc, names), exc
+    if plan.job is not None and plan.job.preview is not None:
+        try:
+            write_batch_preview(batch)
+        except (TinbuildError, OSError) as exc:
+            batch.preview_error, error = _one_line(exc, names), error or exc
     batch.seconds = time.perf_counter() - t0
     if plan.job is not None and plan.job.report is not None:
         write_batch_report(batch)
@@ -193,13 +300,13 @@ def _finish(batch: Batch, t0: float, mosaic_plan, names) -> Batch:
     return batch
 
 
-def _pool(plan: TilePlan, jobs: int, cancel, finished) -> None:
+def _pool(tiles: list, jobs: int, cancel, finished) -> None:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    tiles = [dataclasses.replace(t, job=t.job.replace(threads=1)) for t in plan.tiles]
+    tiles = [dataclasses.replace(t, job=t.job.replace(threads=1)) for t in tiles]
     stopped = False
     with ProcessPoolExecutor(max_workers=min(jobs, len(tiles)), mp_context=context,
                              initializer=_init_worker) as pool:  # fmt: skip

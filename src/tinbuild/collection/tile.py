@@ -51,7 +51,7 @@ class _Log(list):
 
 class _Stop(Exception):
     """Raised by the tile's hook to stop a run before anything is written: "grow" (the
-    certificate named points to load), "empty"."""
+    certificate named points to load), "empty", "pieces" (a tile of the first pass is done)."""
 
     def __init__(self, why: str):
         super().__init__(why)
@@ -185,10 +185,15 @@ class _Cells:
         """The points as the pipeline's read step would give them (tinbuild.run's cloud)."""
         from tinbuild.io.readers import PointCloud
 
+        columns = self.store.columns
         xyz = np.ascontiguousarray(self.rows[:, :3])
+        value = None
+        if "value" in columns:
+            value = np.ascontiguousarray(self.rows[:, columns.index("value")])
         return PointCloud(xyz=xyz, crs=self.store.crs, warnings=[], n_bad_rows=0, n_filtered=0,
                           sources=list(job.inputs),
-                          source_of_row=np.broadcast_to(np.int32(0), (len(xyz),)))  # fmt: skip
+                          source_of_row=np.broadcast_to(np.int32(0), (len(xyz),)), value=value,
+                          value_fields=list(self.store.value_fields))  # fmt: skip
 
 
 def _local_spacing(tile: Tile) -> float:
@@ -227,8 +232,8 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
             with _kernel_threads(len(cells.rows), _core_cells(tile)):
                 result = _attempt(tile, job, cells, cancel, s, buffer)
         except _Stop as stop:
-            if stop.why == "empty":
-                s["status"] = "empty"
+            if stop.why in ("empty", "pieces"):
+                s["status"] = "empty" if stop.why == "empty" else "done"
                 return
             records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
             # (the given-up attempt's TIN is freed here, by reference counting: a full
@@ -304,7 +309,8 @@ def _certify(tile: Tile, tin, cells: _Cells, s: dict, buffer: float):
     triangulate again)."""
     from tinbuild.collection.certify import certify
 
-    cert = certify(tin, tile.core, tile.store, cells.loaded, cells.square)
+    extra, sides = _reach(tile, tin)
+    cert = certify(tin, tile.core, tile.store, cells.loaded, cells.square, extra, sides)
     for ring in cert.rings(max(buffer, tile.store.grid.size)):
         rows, cell = tile.store.points_of(ring)
         s["fetched"] += len(rows)
@@ -326,10 +332,45 @@ def _certify(tile: Tile, tin, cells: _Cells, s: dict, buffer: float):
     return cert
 
 
+def _reach(tile: Tile, tin) -> tuple:
+    """``(triangles, hull sides)`` beyond those at the core that the options' outcome there
+    depends on: with ``concavity`` L, the triangles the peel reaches the core's through (sides
+    longer than L) and the long hull sides it comes in by (each must be the collection's)."""
+    from tinbuild.collection.certify import _margin
+    from tinbuild.kernels.cells import long_reach, touching
+    from tinbuild.ownership import grow
+
+    limit = tile.job.concavity
+    if limit is None or isinstance(limit, str):
+        return None, None
+    px, py = np.ascontiguousarray(tin.points[:, 0]), np.ascontiguousarray(tin.points[:, 1])
+    triangles = np.ascontiguousarray(tin.triangles, dtype=np.int32)
+    box = np.asarray(grow(tile.core, _margin(tile.core)), np.float64)
+    start = touching(px, py, triangles, box)
+    reached, sides = long_reach(px, py, triangles, np.ascontiguousarray(tin.neighbors,
+                                                                        dtype=np.int32),
+                                float(limit), start)  # fmt: skip
+    k = sides[:, 1]
+    uv = np.column_stack([triangles[sides[:, 0], k], triangles[sides[:, 0], (k + 1) % 3]])
+    return reached, uv
+
+
 def _in_core(xyz, core) -> int:
     x0, y0, x1, y1 = core
     x, y = xyz[:, 0], xyz[:, 1]
     return int(np.count_nonzero((x >= x0) & (x < x1) & (y >= y0) & (y < y1)))
+
+
+def _pieces(tile: Tile, tin, s: dict) -> None:
+    """A tile of the first pass: what each global piece needs of its certified TIN, then stop
+    (nothing written)."""
+    from tinbuild.collection.pieces import PIECES
+    from tinbuild.ownership import owned_triangles
+
+    owned = owned_triangles(tin.points, tin.triangles, tile.core)
+    s["pieces"] = {p.name: p.of_tile(tin, owned, tile, tile.store.folder)
+                   for p in PIECES if p.name in tile.pieces}  # fmt: skip
+    raise _Stop("pieces")
 
 
 def _dem_only(state) -> None:
@@ -361,6 +402,8 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
         cert = _certify(tile, tin, cells, s, buffer)
         if cert.empty:
             raise _Stop("empty")
+        if tile.task == "pieces":
+            _pieces(tile, tin, s)
         if (
             _dem_outputs(job) != job.outputs
             and not owned_triangles(tin.points, tin.triangles, tile.core).any()

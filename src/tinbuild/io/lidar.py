@@ -570,12 +570,19 @@ def _bad_values(path: str, field: str, xyz, values, skip_bad_rows: bool):
     if not bad.any():
         return xyz, values, 0, []
     n_bad = int(bad.sum())
+    warnings = _bad_said(path, field, n_bad, int(np.argmax(bad)), values[bad][0], skip_bad_rows)
+    return xyz[~bad], values[~bad], n_bad, warnings
+
+
+def _bad_said(path: str, field: str, n_bad: int, first: int, first_value, skip: bool) -> list:
+    """The warning (``skip``) or the error of ``n_bad`` bad values, the first at row ``first``
+    (from 0) of the points kept."""
     what = f"{n_bad:,} point(s) have a {field} that is not a finite number (the first: point " \
-           f"{int(np.argmax(bad)) + 1:,}, {values[bad][0]!r})"  # fmt: skip
-    if not skip_bad_rows:
+           f"{first + 1:,}, {first_value!r})"  # fmt: skip
+    if not skip:
         raise InputError(f"{path}: {what}; use --skip-bad-rows to skip them",
                          param="skip_bad_rows")  # fmt: skip
-    return xyz[~bad], values[~bad], n_bad, [f"{path}: skipped {what}"]
+    return [f"{path}: skipped {what}"]
 
 
 def las_info(path: str) -> FilePoints:
@@ -697,11 +704,14 @@ def read_las(path: str, *, stream=None, classes=None, skip_bad_rows=False, retur
     )
 
 
-def scan_las(path: str, visit, *, classes=None, skip_bad_rows=False, returns="all"):
+def scan_las(path: str, visit, *, classes=None, skip_bad_rows=False, returns="all", value=None):
     """Read a LAS/LAZ file chunk by chunk, handing each chunk's points that the class and
-    return filters keep to ``visit(xyz)`` (in file order; one chunk is held at a time). Returns
-    the file's FilePoints without points: its CRS, warnings, notes and counts."""
-    filtered, counts, box = [0], np.zeros(3, np.int64), []
+    return filters keep to ``visit(xyz)`` (in file order; one chunk is held at a time) -- with
+    ``value`` (a dimension, :func:`value_dimension`) ``visit(xyz, values)``, the points whose
+    value is not a finite number left out with ``skip_bad_rows`` (else an error naming the
+    first, as :func:`read_las` says it). Returns the file's FilePoints without points: its
+    CRS, warnings, notes and counts."""
+    filtered, counts, box, seen = [0], np.zeros(3, np.int64), [], {"rows": 0, "bad": 0}
 
     def keep(xyz, fields):
         mask, out = _filter_mask(fields, classes, returns)
@@ -710,18 +720,35 @@ def scan_las(path: str, visit, *, classes=None, skip_bad_rows=False, returns="al
         xyz = xyz[mask] if not mask.all() else xyz
         if not all_usable(xyz):
             _check_coordinates(path, xyz, box[0])
-        if len(xyz):
-            visit(np.ascontiguousarray(xyz))
+        if value is None:
+            if len(xyz):
+                visit(np.ascontiguousarray(xyz))
+        else:
+            values = fields[VALUE][mask] if not mask.all() else fields[VALUE]
+            bad = ~np.isfinite(values)
+            if bad.any():
+                if not seen["bad"]:
+                    seen["first"] = seen["rows"] + int(np.argmax(bad))
+                    seen["value"] = values[bad][0]
+                seen["bad"] += int(bad.sum())
+                xyz, values = xyz[~bad], values[~bad]
+            seen["rows"] += int(len(bad))
+            if len(xyz) and not (seen["bad"] and not skip_bad_rows):
+                visit(np.ascontiguousarray(xyz), np.ascontiguousarray(values))
         return np.zeros(len(mask), dtype=bool)
 
     with open(path, "rb") as fh:
         size = os.fstat(fh.fileno()).st_size
         lay = check_layout(fh, size, path)
         box.append(lay)  # its scales and offsets, for a coordinate error's message
-        header, _, _, warnings = _read_file(fh, size, path, skip_bad_rows, keep=keep)
+        header, _, _, warnings = _read_file(fh, size, path, skip_bad_rows, value, keep=keep)
     if header.point_count == 0:
         raise InputError(f"{path}: the LAS file holds no points")
+    field = None if value is None else value_dimension(header.point_format, value, path)
+    n_bad = seen["bad"]
+    if n_bad:
+        warnings += _bad_said(path, field, n_bad, seen["first"], seen["value"], skip_bad_rows)
     crs, problem, crs_warnings = header_crs(header, path)
     return FilePoints(xyz=np.empty((0, 3)), crs=crs, crs_problem=problem,
-                      warnings=crs_warnings + warnings, n_filtered=filtered[0],
-                      notes=_default_note(path, counts.tolist()))  # fmt: skip
+                      warnings=crs_warnings + warnings, n_filtered=filtered[0], n_bad_rows=n_bad,
+                      notes=_default_note(path, counts.tolist()), **_no_values(field))  # fmt: skip

@@ -20,7 +20,7 @@ import numpy as np
 from tinbuild.errors import OutputError
 from tinbuild.grid import GridSpec, GridWindow
 
-__all__ = ["tile_rasters", "vrt_text", "write_cog", "write_vrt"]
+__all__ = ["tile_rasters", "vrt_text", "write_cog", "write_preview_of", "write_vrt"]
 
 _GDAL_TYPES = {"float32": "Float32", "float64": "Float64", "uint8": "Byte", "int16": "Int16",
                "uint16": "UInt16", "int32": "Int32", "uint32": "UInt32"}  # fmt: skip
@@ -175,3 +175,20 @@ def write_cog(path, grid: GridSpec, paths, *, overwrite=False, progress=None) ->
             source = _VrtSource(ds, whole, tiles[0]["dtype"], tiles[0]["nodata"])
             return write_windows(path, source, driver="COG", overwrite=overwrite,
                                  progress=progress)  # fmt: skip
+
+
+def write_preview_of(path, grid: GridSpec, paths, *, overwrite=False) -> dict:
+    """The quick-look PNG (:func:`tinbuild.io.raster_out.write_preview`) of the tile DEMs
+    ``paths`` on ``grid``, read through a VRT held in memory: the one of a single run of the
+    whole collection on that grid."""
+    from rasterio.io import MemoryFile
+
+    from tinbuild.io.raster_out import write_preview
+
+    tiles = tile_rasters(grid, paths)
+    if not tiles:
+        raise OutputError(f"no tile wrote a DEM: the quick-look {os.fspath(path)} is not written")
+    _check_alike(tiles)
+    whole = GridSpec(grid.transform, grid.width, grid.height, tiles[0]["crs"])
+    with MemoryFile(vrt_text(whole, tiles).encode("utf-8"), ext=".vrt") as mem:
+        return write_preview(mem.name, path, overwrite=overwrite)

@@ -316,29 +316,44 @@ def _reconcile(sources, files, override, target, warnings):
 
 
 def read_input(path: str, *, input_format=None, x=None, y=None, z=None, classes=None,
-               skip_bad_rows=False, layer=None, returns="all") -> FilePoints:  # fmt: skip
+               skip_bad_rows=False, layer=None, returns="all",
+               value=None) -> FilePoints:  # fmt: skip
     """One input file's points, as its reader gives them (no CRS handling: see
-    :func:`reconcile`)."""
+    :func:`reconcile`; ``value``: as :func:`read_points` reads it)."""
     fmt = detect_format(path, input_format)
     fp = _read_one(path, fmt, x=x, y=y, z=z, classes=_check_classes(classes), stdin=None,
-                   skip_bad_rows=skip_bad_rows, layer=layer, returns=returns)  # fmt: skip
+                   skip_bad_rows=skip_bad_rows, layer=layer, returns=returns,
+                   value=value)  # fmt: skip
     fp.warnings = _ignored_column_options(path, fmt, x, y, z) + fp.warnings
     return fp
 
 
-def reconcile(sources, files, *, crs=None) -> tuple:
+def reconcile(sources, files, *, crs=None, to_crs=None, reprojected=None) -> tuple:
     """``(crs, warnings)`` of the inputs ``sources`` whose readers gave ``files`` (FilePoints;
     their ``xyz`` may be any points spanning each file's extent, e.g. its corners), as
-    :func:`read_points` finds them: ``crs`` overrides, different CRSs are a CRSError, the
-    coordinates are checked against each CRS's area of use and for degrees."""
+    :func:`read_points` finds them: ``crs`` overrides, ``to_crs`` is the CRS they are
+    reprojected to (``reprojected``: the same points there, for the degrees check), different
+    CRSs are a CRSError without it, the coordinates are checked against each CRS's area of use
+    and for degrees."""
     warnings: list[str] = []
     override = _parse_crs_option(crs, "--crs", "crs")
-    src_crs, final_crs = _reconcile(sources, files, override, None, warnings)
+    target = _parse_crs_option(to_crs, "--to-crs", "to_crs")
+    src_crs, final_crs = _reconcile(sources, files, override, target, warnings)
     _area_warnings(sources, files, src_crs, warnings)
-    xyz = np.concatenate([fp.xyz for fp in files]) if files else np.empty((0, 3))
+    parts = reprojected if reprojected is not None else [fp.xyz for fp in files]
+    xyz = np.concatenate(parts) if len(parts) else np.empty((0, 3))
     named = [p for p, fp in zip(sources, files, strict=True) if fp.degrees_by_name]
     _unit_notes(xyz, final_crs, warnings, named)
     return final_crs, warnings
+
+
+def source_crss(sources, files, *, crs=None, to_crs=None) -> tuple:
+    """``(the CRS of each input, the points' CRS)``, as :func:`read_points` takes them
+    (``crs`` overrides; with ``to_crs`` the points' CRS is that one); raises a CRSError
+    where it does."""
+    override = _parse_crs_option(crs, "--crs", "crs")
+    target = _parse_crs_option(to_crs, "--to-crs", "to_crs")
+    return _reconcile(sources, files, override, target, [])
 
 
 def read_points(

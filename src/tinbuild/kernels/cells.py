@@ -323,10 +323,11 @@ def convex_hull(x, y, order):
 
 
 @jit
-def discs_to_ask(px, py, triangles, box, square):
-    """``(near, ask, X, Y, reach)``: how many triangles have a bounding box that meets the
-    closed ``box`` (the core, grown), and of those the ones whose closed circumdisc may reach
-    beyond the open ``square`` (the cells a tile loaded whole): their rows, circumcentres and
+def discs_to_ask(px, py, triangles, mask, square):
+    """``(near, ask, X, Y, reach)``: how many triangles ``mask`` (T,) uint8 names (those at the
+    core, and those the options' certificates add), and of those the ones whose closed
+    circumdisc may reach beyond the open ``square`` (the cells a tile loaded whole): their
+    rows, circumcentres and
     radii grown by a margin of ``128 eps (R L^2 / |d| + R + |a|)`` (R the radius, L the longest
     side, d four times the signed area, |a| the first vertex's largest coordinate), which bounds
     the rounding of centre and radius (computed relative to the first vertex); inf where the
@@ -340,17 +341,13 @@ def discs_to_ask(px, py, triangles, box, square):
     near = 0
     m = 0
     for t in range(T):
+        if not mask[t]:
+            continue
         a = triangles[t, 0]
         b = triangles[t, 1]
         c = triangles[t, 2]
         ax = px[a]
         ay = py[a]
-        x0 = min(ax, min(px[b], px[c]))
-        x1 = max(ax, max(px[b], px[c]))
-        y0 = min(ay, min(py[b], py[c]))
-        y1 = max(ay, max(py[b], py[c]))
-        if x0 > box[2] or x1 < box[0] or y0 > box[3] or y1 < box[1]:
-            continue
         near += 1
         bx = px[b] - ax
         by = py[b] - ay
@@ -385,3 +382,60 @@ def discs_to_ask(px, py, triangles, box, square):
         R[m] = reach
         m += 1
     return near, ask[:m].copy(), X[:m].copy(), Y[:m].copy(), R[:m].copy()
+
+
+@jit
+def touching(px, py, triangles, box):
+    """(T,) uint8: the triangles whose bounding box meets the closed ``box``."""
+    T = triangles.shape[0]
+    out = np.zeros(T, np.uint8)
+    for t in range(T):
+        a = triangles[t, 0]
+        b = triangles[t, 1]
+        c = triangles[t, 2]
+        if (min(px[a], min(px[b], px[c])) <= box[2] and max(px[a], max(px[b], px[c])) >= box[0]
+                and min(py[a], min(py[b], py[c])) <= box[3]
+                and max(py[a], max(py[b], py[c])) >= box[1]):  # fmt: skip
+            out[t] = 1
+    return out
+
+
+@jit
+def long_reach(px, py, triangles, neighbors, limit, start):
+    """``(reached, sides)``: the triangles reached from ``start`` (T,) uint8 by crossing sides
+    longer than ``limit`` (2D length, as :mod:`tinbuild.trim` computes it) -- the only way the
+    concavity peel goes from the hull inwards -- and the hull sides longer than ``limit`` of the
+    reached triangles, rows ``[triangle, side]`` (through one the peel comes in)."""
+    T = triangles.shape[0]
+    reached = np.zeros(T, np.uint8)
+    stack = np.empty(T, np.int64)
+    sides = np.empty((T + 1, 2), np.int64)
+    sp = 0
+    m = 0
+    for t in range(T):
+        if start[t]:
+            reached[t] = 1
+            stack[sp] = t
+            sp += 1
+    while sp > 0:
+        sp -= 1
+        t = stack[sp]
+        for k in range(3):
+            a = triangles[t, k]
+            b = triangles[t, (k + 1) % 3]
+            dx = px[b] - px[a]
+            dy = py[b] - py[a]
+            if not math.sqrt(dx * dx + dy * dy) > limit:
+                continue
+            u = neighbors[t, k]
+            if u < 0:
+                if m >= sides.shape[0]:
+                    sides = _grown(sides, m)
+                sides[m, 0] = t
+                sides[m, 1] = k
+                m += 1
+            elif not reached[u]:
+                reached[u] = 1
+                stack[sp] = u
+                sp += 1
+    return reached, sides[:m].copy()

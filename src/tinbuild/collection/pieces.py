@@ -1,0 +1,123 @@
+"""The global pieces of a batch: values of the whole collection that an option needs and a tile
+cannot know alone, computed once for the batch and given to every tile's Job.
+
+A :class:`Piece` says which jobs want it (:meth:`~Piece.wanted`), what each tile of a first
+pass over the collection contributes from its certified TIN (:meth:`~Piece.of_tile`: that pass
+triangulates and certifies every tile of a square tiling of the collection, writes nothing),
+how the contributions make the value (:meth:`~Piece.merge`) and what the value changes in the
+tiles' Jobs (:meth:`~Piece.apply`). Since every triangle of the one run is owned by exactly one
+tile of that tiling and certified there, a value computed from the owned triangles is the one
+run's, exactly. :data:`PIECES` is the list the batch runs; an option that needs a value of the
+whole collection adds its piece there.
+
+- :class:`AutoLength`: ``--max-edge auto`` and ``--concavity auto`` take
+  :data:`tinbuild.trim.AUTO_EDGE_FACTOR` times the median 2D length of the TIN's triangle
+  sides (:func:`tinbuild.trim.auto_max_edge`): each tile saves its owned triangles' side
+  lengths, sorted, in the batch's folder; the median is then found exactly by counting
+  (:func:`select`), as :func:`numpy.median` takes it.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+__all__ = ["PIECES", "AutoLength", "Piece", "select", "wanted"]
+
+
+class Piece:
+    """A value of the whole collection (see the module's docstring)."""
+
+    name = "piece"
+
+    def wanted(self, job) -> bool:
+        raise NotImplementedError
+
+    def of_tile(self, tin, owned: np.ndarray, tile, folder: str):
+        """What one tile of the first pass contributes (picklable), from its certified TIN
+        and the mask of the triangles it owns; ``folder``: the batch's, for large parts."""
+        raise NotImplementedError
+
+    def merge(self, parts: list):
+        """The value, from every tile's part (None where a tile had none)."""
+        raise NotImplementedError
+
+    def apply(self, job, value):
+        """The Job with the value in place of what asked for it."""
+        raise NotImplementedError
+
+    def said(self, value) -> str:
+        """What the batch says of the value (info)."""
+        return f"{self.name}: {value}"
+
+
+class AutoLength(Piece):
+    """``max_edge`` / ``concavity`` ``auto``: the factor times the median side length of the
+    one run's TIN."""
+
+    name = "auto_length"
+
+    def wanted(self, job) -> bool:
+        return job.max_edge == "auto" or job.concavity == "auto"
+
+    def of_tile(self, tin, owned, tile, folder):
+        t = tin.triangles[owned]
+        if not len(t):
+            return None
+        x = np.ascontiguousarray(tin.points[:, 0])[t]
+        y = np.ascontiguousarray(tin.points[:, 1])[t]
+        dx = np.roll(x, -1, axis=1)
+        dx -= x
+        dy = np.roll(y, -1, axis=1)
+        dy -= y
+        lengths = np.sort(np.sqrt(dx * dx + dy * dy).ravel())
+        path = os.path.join(folder, f"lengths_{tile.index:06d}.npy")
+        np.save(path, lengths)
+        return path
+
+    def merge(self, parts):
+        from tinbuild.errors import InputError
+        from tinbuild.trim import AUTO_EDGE_FACTOR
+
+        arrays = [np.load(p, mmap_mode="r") for p in parts if p is not None]
+        n = sum(len(a) for a in arrays)
+        if n == 0:
+            raise InputError("cannot choose an automatic max_edge: the TIN has no triangles")
+        middle = [select(arrays, (n - 1) // 2), select(arrays, n // 2)]
+        median = float(np.median(np.array(middle[: 1 if n % 2 else 2])))
+        if not median > 0.0 or not np.isfinite(median):
+            raise InputError(f"cannot choose an automatic max_edge: median edge length is {median}")
+        return AUTO_EDGE_FACTOR * median
+
+    def apply(self, job, value):
+        change = {name: value for name in ("max_edge", "concavity") if getattr(job, name) == "auto"}
+        return job.replace(**change)
+
+    def said(self, value) -> str:
+        return f"{self.name}: {value!r}"
+
+
+def select(arrays: list, k: int) -> float:
+    """The ``k``-th smallest value (from 0) of the sorted arrays ``arrays`` of non-negative
+    floats together, exactly: a bisection over the doubles' bit patterns (ordered like the
+    values), counting with :func:`numpy.searchsorted`."""
+    lo, hi = 0, 0x7FF0_0000_0000_0000  # +0.0 .. +inf
+    while lo < hi:
+        mid = (lo + hi) // 2
+        v = np.array([mid], dtype=np.uint64).view(np.float64)[0]
+        below = sum(int(np.searchsorted(a, v, side="right")) for a in arrays)
+        if below >= k + 1:
+            hi = mid
+        else:
+            lo = mid + 1
+    return float(np.array([lo], dtype=np.uint64).view(np.float64)[0])
+
+
+#: The pieces a batch computes (in this order) before its tiles.
+PIECES: list[Piece] = [AutoLength()]
+
+
+def wanted(job) -> list[Piece]:
+    """The pieces ``job`` needs."""
+    return [p for p in PIECES if p.wanted(job)]
