@@ -380,10 +380,7 @@ def test_a_failed_tile_does_not_lose_the_others(tmp_path, simple_parts):
 @pytest.mark.parametrize(
     "options, param, words",
     [
-        ({"max_edge": "auto"}, "max_edge", "auto does not work with tiles yet"),
-        ({"concavity": 30.0}, "concavity", "peel runs from the whole TIN's hull inwards"),
         ({"breaklines": ["lines.gpkg"]}, "breaklines", "constrained edges are not certified"),
-        ({"tolerance": 0.1}, "tolerance", "does not work with tiles"),
         ({"res": None}, "res", "tiled DEMs need"),
     ],
 )
@@ -461,7 +458,7 @@ def test_command_each_in_two_workers(cli, simple_parts, tmp_path):
         (["--buffer", "3"], "--buffer", "--buffer applies to tiles"),
         (["-j", "2"], "'-j' / '--jobs'", "--jobs applies to tiles"),
         (["--tile-size", "100", "--each"], "--tile-size", "not both"),
-        (["--each", "--max-edge", "auto"], "--max-edge", "does not work with tiles yet"),
+        (["--each", "--soft-breaklines", "l.gpkg"], "--soft-breaklines", "are not certified"),
         (["--each", "--buffer", "-1"], "--buffer", "must be >= 0"),
         (["--each", "-o", "more.tif"], "'-o' / '--output'", "would both write"),
     ],

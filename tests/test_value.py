@@ -215,11 +215,18 @@ def test_value_with_points_array_is_refused(tmp_path):
         tinbuild.run(job)
 
 
-def test_value_with_tiles_is_refused(tmp_path):
-    result = run_cli(SIMPLE, "--value", "intensity", "--tile-size", 1000,
-                     "-o", tmp_path / "t_{x}_{y}.tif", "--res", 10, code=2)  # fmt: skip
-    assert "--value does not work with tiles yet" in result.stderr
-    assert list(tmp_path.iterdir()) == []
+def test_value_with_tiles_writes_the_value_surface(tmp_path):
+    # it was refused: a tile's points reached its run as x, y, z only (the batch's store now
+    # keeps each point's value; tests/test_tile_options.py compares the tiles with one run)
+    run_cli(SIMPLE, "--value", "intensity", "--tile-size", 1000, "-o", tmp_path / "t_{x}_{y}.tif",
+            "--res", 10)  # fmt: skip
+    tiles = sorted(tmp_path.glob("t_*.tif"))
+    assert len(tiles) > 4
+    import rasterio
+
+    for path in tiles:
+        with rasterio.open(path) as f:
+            assert f.tags()["TINBUILD_VALUE"] == "intensity" and f.descriptions == ("intensity",)
 
 
 def test_landxml_keeps_z_with_a_warning(tmp_path):

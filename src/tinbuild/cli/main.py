@@ -569,7 +569,7 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     tiles at a time, --scheduler ADDRESS runs them on a Dask cluster. --skip-existing resumes a
     batch (tiles whose outputs exist are not redone), --mosaic dem.vrt|dem.tif puts the tile DEMs
     together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
-    breaklines, --clip and --concavity are not supported with tiles yet.
+    breaklines and --clip are not supported with tiles yet.
 
     \b
     Examples:

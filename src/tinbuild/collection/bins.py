@@ -196,13 +196,19 @@ def hull_of(xy: np.ndarray) -> np.ndarray:
     return xy[convex_hull(x, y, np.lexsort((y, x)).astype(np.int64))]
 
 
+#: A point's ``seq``: its input's number times this, plus its row among the input's points.
+SEQ_INPUT = float(1 << 40)
+
+
 class _Reprojected:
     """A visit of an input's chunks: reprojected (``reproject``: (its CRS, the batch's), or
-    None) before they are binned, their extent in the input's CRS kept (for its checks)."""
+    None) before they are binned, their extent in the input's CRS kept (for its checks); with
+    ``seq`` (the input's number), each row's place in the one run's order as one more column."""
 
-    def __init__(self, binner: _Binner, reproject):
-        self.binner, self.reproject = binner, reproject
+    def __init__(self, binner: _Binner, reproject, seq=None):
+        self.binner, self.reproject, self.seq = binner, reproject, seq
         self.lo, self.hi = np.full(2, np.inf), np.full(2, -np.inf)
+        self.rows = 0
 
     def __call__(self, xyz: np.ndarray, *extra) -> None:
         if self.reproject is not None and len(xyz):
@@ -212,6 +218,10 @@ class _Reprojected:
             self.hi = np.maximum(self.hi, xyz[:, :2].max(axis=0))
             xyz = xyz.copy()
             xyz[:, :2] = reproject_xy(xyz[:, :2], *self.reproject)
+        if self.seq is not None:
+            rows = np.arange(self.rows, self.rows + len(xyz), dtype=np.float64)
+            extra = (*extra, self.seq * SEQ_INPUT + rows)
+        self.rows += len(xyz)
         self.binner.rows(xyz, *extra)
 
     def corners(self) -> np.ndarray:
@@ -256,7 +266,8 @@ def bin_input(task: dict) -> dict:
             mode = python_kernels(python_for(points=bound))
         with mode:
             value = options.get("value")
-            visit = _Reprojected(binner, task.get("reproject"))
+            visit = _Reprojected(binner, task.get("reproject"),
+                                 task["index"] if task.get("seq") else None)  # fmt: skip
             if las:
                 meta = scan_las(path, visit, classes=options.get("classes"),
                                 skip_bad_rows=options.get("skip_bad_rows", False),
@@ -385,7 +396,8 @@ def _hull(results: list) -> tuple:
 
 @contextlib.contextmanager
 def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, cancel=None,
-           near=None, client=None, kernels="auto", to_crs=None, sources=None):  # fmt: skip
+           near=None, client=None, kernels="auto", to_crs=None, sources=None,
+           seq=False):  # fmt: skip
     """Read ``inputs`` (paths) once into a :class:`~tinbuild.collection.index.Store` on
     ``grid``; yields a :class:`Binned`. ``options``: the readers' (``input_format``, ``x``,
     ``y``, ``z``, ``classes``, ``returns``, ``skip_bad_rows``, ``layer``); ``crs`` overrides the
@@ -393,7 +405,8 @@ def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, ca
     (the caller runs this under it, :func:`tinbuild.collection.plan.kernels_of`). The folder
     (next to ``near``) is removed on leaving, whatever happens. ``to_crs``: the points are
     reprojected to it as they are read, from each input's CRS (``sources``:
-    :func:`tinbuild.collection.plan.input_extents`)."""
+    :func:`tinbuild.collection.plan.input_extents`). ``seq``: each point also keeps its place
+    in the one run's order (``--tolerance`` merges in that order)."""
     from tinbuild.io.readers import reconcile
 
     t0 = time.perf_counter()
@@ -401,8 +414,8 @@ def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, ca
     try:
         moves = _moves(inputs, to_crs, sources)
         tasks = [{"index": i, "path": os.path.abspath(os.fspath(p)), "options": options,
-                  "grid": grid, "folder": folder, "kernels": kernels, "reproject": moves[i]}
-                 for i, p in enumerate(inputs)]  # fmt: skip
+                  "grid": grid, "folder": folder, "kernels": kernels, "reproject": moves[i],
+                  "seq": seq} for i, p in enumerate(inputs)]  # fmt: skip
         results = _run(tasks, jobs, cancel, client)
         for r, task in zip(results, tasks, strict=True):
             r["path"] = os.fspath(inputs[task["index"]])
@@ -420,6 +433,7 @@ def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, ca
         points = sum(r["points"] for r in good)
         full = int(np.count_nonzero(count))
         columns = ("x", "y", "z") + (("value",) if options.get("value") is not None else ())
+        columns += ("seq",) if seq else ()
         store = Store(folder=folder, grid=grid, crs=final_crs, points=points, columns=columns,
                       value_fields=tuple(getattr(r["meta"], "value_field", None) for r in good),
                       offs=tuple(offs.tolist()), widths=tuple(widths.tolist()),

@@ -166,9 +166,6 @@ def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
         given = len(value) > 0 if isinstance(value, (tuple, list, str)) else value is not None
         if given:
             raise ParameterError(name, f"{opt(name)} does not work with tiles yet: {why}")
-    if job.tolerance:
-        raise ParameterError("tolerance", f"{opt('tolerance')} merges chains of points across "
-                             "tiles: it does not work with tiles yet")  # fmt: skip
     if not job.inputs:
         raise ParameterError("inputs", "tiles read input files: give inputs")
     if "-" in job.inputs:
@@ -295,8 +292,8 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
     """The tiles of ``job`` (its outputs are patterns: ``{tile}``, ``{x}``, ``{y}``, ``{col}``,
     ``{row}``, with ``each`` ``{stem}``); every tile's Job is validated here, before any work.
 
-    Raises :class:`ParameterError` for what a batch cannot do (breaklines, clip, concavity,
-    max_edge auto, a DEM without res, two tiles writing one file), and the errors of
+    Raises :class:`ParameterError` for what a batch cannot do (breaklines, clip, standard
+    input, a DEM without res, two tiles writing one file), and the errors of
     :meth:`Job.validate`.
     """
     from tinbuild.grid import core_window

@@ -112,7 +112,8 @@ def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=Non
     with kernels_of(job), binned(job.inputs, plan.cells, reader_options(job), crs=job.crs,
                                  jobs=jobs, cancel=cancel, near=job.outputs[0], client=client,
                                  kernels=job.kernels, to_crs=job.to_crs,
-                                 sources=plan.sources) as done:  # fmt: skip
+                                 sources=plan.sources,
+                                 seq=bool(job.tolerance)) as done:  # fmt: skip
         for message in done.warnings:
             log.warning("%s", render(message, names))
         for message in done.notes:

@@ -150,6 +150,7 @@ class _Cells:
         self.grid = store.grid
         self.loaded = np.zeros(self.grid.cells, dtype=np.uint8)
         self.rows = np.empty((0, len(store.columns)))
+        self.cell = np.empty(0, np.int64)  # the cell of each row
         self.square = None  # a box every cell meeting which is loaded
         self.fetched = 0
 
@@ -179,21 +180,63 @@ class _Cells:
     def add(self, rows, cell) -> None:
         if len(rows):
             self.rows = np.concatenate([self.rows, rows]) if len(self.rows) else rows
+            self.cell = np.concatenate([self.cell, cell])
         self.loaded[np.unique(cell)] = 1
+
+    def close(self, tol: float) -> None:
+        """Load the cells whose points lie within ``tol`` of a loaded point, until none does:
+        ``tolerance`` merges chains of points in the one run's order, so a tile whose loaded
+        points have no other point within ``tol`` merges them as the one run does."""
+        from tinbuild.kernels.cells import within_tolerance
+
+        g, count = self.grid, np.asarray(self.store.count)
+        r = math.ceil(tol / g.size) + 1
+        while True:
+            cand = np.flatnonzero(_dilated(self.loaded, g, r) & (self.loaded == 0) & (count > 0))
+            if not len(cand):
+                return
+            rows, cell = self.store.points_of(cand)
+            mark = np.zeros(g.cells, np.uint8)
+            mark[cand] = 1
+            zone = (_dilated(mark, g, r) & (self.loaded == 1))[self.cell]
+            a = self.rows[zone]
+            hit = within_tolerance(np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]),
+                                   np.ascontiguousarray(rows[:, 0]),
+                                   np.ascontiguousarray(rows[:, 1]), float(tol))  # fmt: skip
+            bad = np.unique(cell[hit.astype(bool)])
+            if not len(bad):
+                return
+            keep = np.isin(cell, bad)
+            self.add(rows[keep], cell[keep])
 
     def cloud(self, job: Job):
         """The points as the pipeline's read step would give them (tinbuild.run's cloud)."""
         from tinbuild.io.readers import PointCloud
 
-        columns = self.store.columns
-        xyz = np.ascontiguousarray(self.rows[:, :3])
+        columns, rows = self.store.columns, self.rows
+        if "seq" in columns:  # the one run's order (tolerance merges in it)
+            rows = rows[np.argsort(rows[:, columns.index("seq")], kind="stable")]
+        xyz = np.ascontiguousarray(rows[:, :3])
         value = None
         if "value" in columns:
-            value = np.ascontiguousarray(self.rows[:, columns.index("value")])
+            value = np.ascontiguousarray(rows[:, columns.index("value")])
         return PointCloud(xyz=xyz, crs=self.store.crs, warnings=[], n_bad_rows=0, n_filtered=0,
                           sources=list(job.inputs),
                           source_of_row=np.broadcast_to(np.int32(0), (len(xyz),)), value=value,
                           value_fields=list(self.store.value_fields))  # fmt: skip
+
+
+def _dilated(mask: np.ndarray, grid, r: int) -> np.ndarray:
+    """(cells,) bool: the cells within ``r`` cells (in x and in y) of a cell of ``mask``."""
+    m = mask.reshape(grid.ny, grid.nx).astype(np.int64)
+    c = np.zeros((grid.ny + 1, grid.nx + 1), np.int64)
+    c[1:, 1:] = m.cumsum(axis=0).cumsum(axis=1)
+    j0 = np.clip(np.arange(grid.ny) - r, 0, grid.ny)
+    j1 = np.clip(np.arange(grid.ny) + r + 1, 0, grid.ny)
+    i0 = np.clip(np.arange(grid.nx) - r, 0, grid.nx)
+    i1 = np.clip(np.arange(grid.nx) + r + 1, 0, grid.nx)
+    total = c[j1][:, i1] - c[j0][:, i1] - c[j1][:, i0] + c[j0][:, i0]
+    return (total > 0).ravel()
 
 
 def _local_spacing(tile: Tile) -> float:
@@ -226,6 +269,8 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
     s["buffer"] = buffer
     cells.first(tile, buffer)
     while True:
+        if job.tolerance:
+            cells.close(job.tolerance)
         s["attempts"] += 1
         start = len(records)
         try:

@@ -23,6 +23,7 @@ import numpy as np
 
 from tinbuild._jit import jit, jit_inline
 from tinbuild.kernels.predicates import incircle, orient2d
+from tinbuild.kernels.sort import _cell_key, within_tol
 
 EPS = 2.0**-52
 
@@ -439,3 +440,50 @@ def long_reach(px, py, triangles, neighbors, limit, start):
                 stack[sp] = u
                 sp += 1
     return reached, sides[:m].copy()
+
+
+@jit
+def within_tolerance(ax, ay, bx, by, tol):
+    """(m,) uint8: the points ``b`` that lie within ``tol`` of a point ``a`` -- the test of
+    :func:`tinbuild.kernels.sort.cluster_tolerance`, to the bit (squared distances, or the
+    distance itself where ``tol * tol`` would underflow or overflow), on a grid of cells of
+    ``tol`` (or of 2**-52 of the points' extent when that is larger)."""
+    n = ax.shape[0]
+    m = bx.shape[0]
+    out = np.zeros(m, np.uint8)
+    if n == 0 or m == 0:
+        return out
+    x0 = min(ax.min(), bx.min())
+    y0 = min(ay.min(), by.min())
+    span = max(max(ax.max(), bx.max()) - x0, max(ay.max(), by.max()) - y0)
+    cell = tol
+    if span > cell * 2.0**52:
+        cell = span * 2.0**-52
+    key = np.empty(n, np.int64)
+    for i in range(n):
+        cx = np.int64(math.floor((ax[i] - x0) / cell))
+        cy = np.int64(math.floor((ay[i] - y0) / cell))
+        key[i] = _cell_key(cx, cy)
+    order = np.argsort(key, kind="mergesort")
+    skey = key[order]
+    for k in range(m):
+        cx = np.int64(math.floor((bx[k] - x0) / cell))
+        cy = np.int64(math.floor((by[k] - y0) / cell))
+        found = False
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                h = _cell_key(cx + dx, cy + dy)
+                lo = np.searchsorted(skey, h, side="left")
+                hi = np.searchsorted(skey, h, side="right")
+                for s in range(lo, hi):
+                    j = order[s]
+                    if within_tol(ax[j] - bx[k], ay[j] - by[k], tol):
+                        found = True
+                        break
+                if found:
+                    break
+            if found:
+                break
+        if found:
+            out[k] = 1
+    return out

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from tinbuild._jit import jit
+from tinbuild._jit import jit, jit_inline
 
 DIGIT_BITS = 11
 BUCKETS = 1 << DIGIT_BITS
@@ -291,6 +291,15 @@ def _cell_key(cx, cy):
     return (cx * np.int64(73856093)) ^ (cy * np.int64(19349663))
 
 
+@jit_inline
+def within_tol(ddx, ddy, tol):
+    """Whether the offset (ddx, ddy) is at most ``tol`` long: squared lengths, or the length
+    itself where ``tol * tol`` would underflow or overflow (the one test of every tolerance)."""
+    if 1e-150 < tol < 1e150:
+        return ddx * ddx + ddy * ddy <= tol * tol
+    return math.hypot(ddx, ddy) <= tol
+
+
 @jit
 def cluster_tolerance(x, y, tol):
     """Greedy merge within ``tol``: in input order, each point within distance ``tol`` of an
@@ -312,9 +321,6 @@ def cluster_tolerance(x, y, tol):
     order = np.argsort(key, kind="mergesort")
     skey = key[order]
     leader = np.full(n, -1, np.int64)
-    tol2 = tol * tol
-    # tol * tol underflows (or overflows) outside this range: compare the distance itself
-    squares = 1e-150 < tol < 1e150
     for i in range(n):
         best = -1
         for dx in range(-1, 2):
@@ -328,13 +334,7 @@ def cluster_tolerance(x, y, tol):
                         break
                     if leader[j] != j:
                         continue
-                    ddx = x[j] - x[i]
-                    ddy = y[j] - y[i]
-                    if squares:
-                        near = ddx * ddx + ddy * ddy <= tol2
-                    else:
-                        near = math.hypot(ddx, ddy) <= tol
-                    if near:
+                    if within_tol(x[j] - x[i], y[j] - y[i], tol):
                         if best < 0 or j < best:
                             best = j
                         break
