@@ -59,6 +59,7 @@ nav:
       - DEMs: guide/dems.md
       - Trimming: guide/trimming.md
       - Breaklines: guide/breaklines.md
+      - Simplified TINs: guide/simplify.md
       - Tiles and batches: guide/tiles.md
       - Dask: guide/dask.md
       - QGIS: guide/qgis.md
@@ -69,7 +70,9 @@ nav:
   - Reference:
       - Command line: reference/cli.md
       - Python API: reference/api.md
-  - Benchmarks: benchmarks.md
+  - Benchmarks:
+      - Results: results.md
+      - Notes: benchmarks.md
   - Design:
       - Architecture: architecture.md
       - Failures: failures.md

@@ -463,4 +463,4 @@ def reader_options(job) -> dict:
     classes = job.classes if job.classes in (None, "all") else list(job.classes)
     return {"classes": classes, "returns": job.returns, "skip_bad_rows": job.skip_bad_rows,
             "input_format": job.input_format, "x": job.x, "y": job.y, "z": job.z,
-            "layer": job.layer, "value": job.value}  # fmt: skip
+            "layer": job.layer, "value": job.value, "band": job.band}  # fmt: skip

@@ -35,6 +35,8 @@ _REFUSED = {
     "core": "the tiles set their own core",
     "window": "the tiles set their own window",
     "points": "tiles read input files",
+    "z_tolerance": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
+    "max_points": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
 }
 
 
@@ -112,9 +114,11 @@ def input_extents(job: Job) -> list:
             if job.to_crs is not None:
                 metas.append(las_info(path))
         else:
+            raster = detect_format(path, job.input_format) == "raster"
             with kernels_for_reading(job, [path]):
                 fp = read_input(path, input_format=job.input_format, x=job.x, y=job.y, z=job.z,
-                                skip_bad_rows=job.skip_bad_rows, layer=job.layer)  # fmt: skip
+                                skip_bad_rows=job.skip_bad_rows, layer=job.layer,
+                                band=job.band if raster else None)  # fmt: skip
             xy = fp.xyz[:, :2]
             if len(xy) == 0:
                 raise InputError(f"{path}: no point to tile")
@@ -152,6 +156,11 @@ def _reprojected_box(box, src, dst) -> tuple:
 
 def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
     """The options a batch cannot take, and its own: one tiled mode, a sane buffer."""
+    if job.band is not None and not any(
+        formats.input_format_of(p, job.input_format) == "raster" for p in job.inputs if p != "-"
+    ):
+        raise ParameterError("band", f"{opt('band')} selects a band of raster inputs, but no "
+                             "input is a raster")  # fmt: skip
     if (tile_size is None) == (not each):
         raise ParameterError("tile_size", f"give {opt('tile_size')} or {opt('each')}, not both")
     if tile_size is not None and not (math.isfinite(tile_size) and tile_size > 0):
