@@ -52,6 +52,10 @@ PARTS = {
         "{d}/s.csv -o {d}/s.tif --res 10 --value v --duplicates min",
         # tiles: bins, certificates, mosaics
         "{d}/p.csv -o {d}/tile_{{tile}}.tif --res 20 --tap --tile-size 700 --mosaic {d}/m.vrt",
+        # tiles around a lake and a bay: the shores' flood, discs and facing hull edges that
+        # the index names and the certificate checks point by point (a 1 m buffer)
+        "{d}/h.csv -o {d}/h_{{tile}}.tif --res 20 --tap --tile-size 500",
+        "{d}/h.csv -o {d}/hb_{{tile}}.tif --res 20 --tap --tile-size 150 --buffer 1",
         # a raster as input (its cells as points, in column order), simplified to a tolerance
         "{d}/d.tif --band 1 -o {d}/rs.gpkg --z-tolerance 0.5",
         # scattered points simplified to a budget, then a DEM of the simplified TIN
@@ -75,11 +79,11 @@ PARTS = {
         "{d}/s.csv -o {d}/b2.shp --breaklines {d}/flat.geojson --breakline-z surface --contours 1",
         "{d}/p.las -o {d}/lt_{{tile}}.gpkg --tile-size 1000",
         # tiles with the options of the whole collection: the index's chains of --tolerance,
-        # --value in the store, the first pass of --max-edge auto, the peel's reach, --preview
+        # --value in the store, the first pass of --max-edge auto, the peel's reach (no
+        # --preview: the build has no matplotlib)
         "{d}/s.csv -o {d}/st_{{tile}}.tif -o {d}/st_{{tile}}.gpkg --res 10 --tap --tile-size 150 "
         "--value v --tolerance 0.5 --max-edge auto",
-        "{d}/s.csv -o {d}/sc_{{tile}}.tif --res 10 --tap --tile-size 150 --concavity 20 "
-        "--preview {d}/sc.png",
+        "{d}/s.csv -o {d}/sc_{{tile}}.tif --res 10 --tap --tile-size 150 --concavity 20",
     ),
 }
 

@@ -32,6 +32,11 @@ def write_inputs(d: str) -> None:
         f.write("x,y,z\n")
         np.savetxt(f, np.column_stack([x, y, z]), fmt="%.3f", delimiter=",")
     write_las(os.path.join(d, "p.las"), x, y, z)
+    # a lake and a bay (empty ground inside the hull): the tiles' shores and certificates
+    keep = ((x - 1000) ** 2 + (y - 1000) ** 2 > 400**2) & ~((x > 1300) & (y > 1300))
+    with open(os.path.join(d, "h.csv"), "w") as f:
+        f.write("x,y,z\n")
+        np.savetxt(f, np.column_stack([x, y, z])[keep], fmt="%.3f", delimiter=",")
     write_las(os.path.join(d, "p.laz"), x, y, z)
     m = 3_000
     sx, sy = rng.uniform(0, 500, m), rng.uniform(0, 500, m)
