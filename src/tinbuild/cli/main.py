@@ -579,8 +579,9 @@ def _say_stopped(guard: _InterruptGuard, written: list) -> None:
 @click.option(
     "--buffer",
     type=opt.BufferParam(),
-    help="Tiles: read this far around each core (map units), or auto (the default): grow the "
-    "buffer, where that can help, until the tile provably equals one run over all inputs.",
+    help="Tiles: read this far around each core (map units), once; or auto (the default): "
+    "then also what the batch's index names, until the tile provably equals one run over all "
+    "inputs.",
 )
 @click.option(
     "-j",
@@ -682,13 +683,14 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
 
     Tiles: --tile-size S or --each run one job per tile and write, per tile, only its core (DEM
     cells whose centres lie in it, triangles whose centroid does) from the points of the core and
-    a --buffer around it; with --buffer auto each tile is certified (by the empty-circle property)
-    to equal one run over all the inputs, and a tile that cannot be is a warning. -j N runs N
+    a --buffer around it; with --buffer auto each tile is certified (by the empty-circle property,
+    from an index of the whole collection made as its inputs are read once) to equal one run over
+    all the inputs, borders included; a tile that is not is a warning. -j N runs N
     tiles at a time, --scheduler ADDRESS runs them on a Dask cluster. --skip-existing resumes a
     batch (tiles whose outputs exist are not redone), --mosaic dem.vrt|dem.tif puts the tile DEMs
     together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
-    breaklines, --clip, --concavity and --flatten are not supported with tiles yet; volumes
-    (--base) add up over the tiles exactly.
+    breaklines, --clip, --flatten, --z-tolerance and --max-points are not supported with tiles
+    yet; volumes (--base) add up over the tiles exactly.
 
     \b
     Examples:
@@ -799,6 +801,7 @@ def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: boo
             f"{len(failed)} of {plan.total} tile(s) failed ({', '.join(failed)}); the other "
             "tiles are written"
             + (f"; {batch.mosaic_error}" if batch.mosaic_error else "")
+            + (f"; {batch.preview_error}" if batch.preview_error else "")
             + "; rerun with --skip-existing to redo only the failed ones"
         )
 

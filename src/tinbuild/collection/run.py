@@ -1,6 +1,7 @@
-"""A batch run: :func:`run_tiles` reads every input once into the tiles' bins, then runs the tiles
-(here, in ``jobs`` worker processes, or on a Dask cluster), then writes the mosaic and the batch
-report. A failed tile does not stop the others.
+"""A batch run: :func:`run_tiles` reads every input once into the batch's store and index
+(:mod:`tinbuild.collection.bins`), runs the tiles (here, in ``jobs`` worker processes, or on a
+Dask cluster), then writes the mosaic and the batch report. A failed tile does not stop the
+others.
 """
 
 from __future__ import annotations
@@ -12,26 +13,21 @@ import os
 import threading
 import time
 
-from tinbuild.collection.dask import check_scheduler, run_on_dask
-from tinbuild.collection.plan import TilePlan, existing_outputs
+from tinbuild.collection.dask import check_scheduler, connected, run_on_dask
+from tinbuild.collection.plan import TilePlan, existing_outputs, kernels_of
 from tinbuild.collection.report import (
     Batch,
-    _report_tile,
     check_batch,
+    report_tile,
+    say_totals,
+    write_batch_preview,
     write_batch_report,
     write_mosaic,
 )
-from tinbuild.collection.tile import (
-    _first_buffer,
-    _one_line,
-    _read_box,
-    _reader_options,
-    _summary,
-    run_tile,
-)
+from tinbuild.collection.tile import _one_line, _summary, run_tile
 from tinbuild.errors import Cancelled, ParameterError, TinbuildError, opt, render
 
-__all__ = ["run_tiles"]
+__all__ = ["run_tiles", "stored"]
 
 log = logging.getLogger("tinbuild")
 
@@ -115,74 +111,243 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, schedul
     :class:`Batch` so far as its ``batch``. ``names(param)`` names the parameters in messages
     (a module-level function, for the workers).
 
-    Run here, every input is first read once into the tiles' bins (:func:`_binned`), removed
-    afterwards; on a cluster each tile reads its own window of the inputs (the bins are local
-    files, and the workers may be other machines).
+    Every input is first read once into the batch's store (:func:`stored`: the points by
+    block and the index, in a folder next to the first output, removed afterwards), by the
+    same workers that run the tiles; a cluster's workers must see that folder at the same path
+    (they see the inputs and outputs so already).
 
     ``mosaic`` (a ``.vrt`` or ``.tif`` path) is written after the tiles when none failed
     (``Batch.mosaic``; else ``Batch.mosaic_error`` says why not); the batch's ``job.report``
-    is written at the end (:func:`tinbuild.collection.report.batch_report`), also when tiles failed.
-    Both are checked before any work. ``progress(label, done, total)`` is called as each tile
-    finishes (label ``writing N tiles``), as :func:`tinbuild.run` reports each output."""
+    is written at the end (:func:`tinbuild.collection.report.batch_report`), also when tiles
+    failed. Both are checked before any work. ``progress(label, done, total)`` is called as
+    each tile finishes (label ``writing N tiles``), as :func:`tinbuild.run` reports each
+    output."""
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ParameterError("jobs", f"{opt('jobs')} must be a whole number >= 1, not {jobs!r}")
     check_scheduler(scheduler, jobs)
     mosaic_plan = check_batch(plan, mosaic)
     t0 = time.perf_counter()
-    binning = _binned(plan, jobs, cancel) if scheduler is None else contextlib.nullcontext(plan)
-    with binning as plan:
-        return _run_tiles(plan, t0, jobs=jobs, cancel=cancel, names=names, scheduler=scheduler,
-                          mosaic=mosaic, mosaic_plan=mosaic_plan, progress=progress)  # fmt: skip
-
-
-def _run_tiles(plan: TilePlan, t0: float, *, jobs, cancel, names, scheduler, mosaic, mosaic_plan,
-               progress) -> Batch:  # fmt: skip
     where = scheduler if scheduler is None or isinstance(scheduler, str) else "a Client"
     settings = {"jobs": jobs, "scheduler": where, "mosaic": mosaic and os.fspath(mosaic)}
     batch = Batch(plan=plan, settings=settings)
-    if names is not None:
-        plan = dataclasses.replace(plan, tiles=[dataclasses.replace(t, names=names)
-                                                for t in plan.tiles])  # fmt: skip
-        batch.plan = plan
-    for message in plan.warnings:
-        log.warning("%s", render(message, names))
-    if plan.empty:
-        log.info("%d tile(s) outside the inputs' hull: empty, not run", len(plan.empty))
-    if plan.skipped:
-        log.info("%d tile(s) skipped: their outputs exist", len(plan.skipped))
-    seen: set = set()
-
-    def finished(summary):
-        batch.summaries.append(summary)
-        _report_tile(summary, len(batch.summaries), len(plan.tiles), seen)
-        if progress is not None:
-            progress(f"writing {len(plan.tiles)} tiles", len(batch.summaries), len(plan.tiles))
-
+    cluster = connected(scheduler) if scheduler is not None else contextlib.nullcontext()
     try:
-        if scheduler is not None and plan.tiles:
-            run_on_dask(plan.tiles, scheduler, cancel, finished, run_tile, _summary)
-        elif jobs == 1 or len(plan.tiles) <= 1:
-            for tile in plan.tiles:
-                if cancel is not None and cancel():
-                    raise Cancelled("cancelled")
-                finished(run_tile(tile, cancel=cancel))
-        else:
-            _pool(plan, jobs, cancel, finished)
+        with cluster as client, _stored(batch, jobs, cancel, client, names):
+            _run_tiles(batch, jobs=jobs, cancel=cancel, names=names, client=client,
+                       progress=progress)  # fmt: skip
     except Cancelled as exc:
         batch.seconds = time.perf_counter() - t0
         exc.batch = batch
         raise
+    return _finish(batch, t0, mosaic_plan, names)
+
+
+@contextlib.contextmanager
+def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=None):
+    """``plan`` with the store its tiles read (every input read once by
+    :func:`tinbuild.collection.bins.binned`: in ``jobs`` processes, or by the workers of a
+    Dask ``client``), yielded as ``(plan, info)``: the tiles carry the store, those whose core
+    the collection's hull misses are moved to the empty ones (nothing of the one run is
+    there), the plan's warnings hold the inputs' (said once, here), ``info`` what the pass
+    did (points, cells, cell_size, blocks, bytes, seconds). The store's folder is removed on
+    leaving. Any executor can then run :func:`~tinbuild.collection.tile.run_tile` on each
+    tile inside the block."""
+    from tinbuild.collection.bins import binned, reader_options
+    from tinbuild.collection.certify import _margin
+    from tinbuild.ownership import grow
+
+    if names is not None:
+        plan = dataclasses.replace(plan, tiles=[dataclasses.replace(t, names=names)
+                                                for t in plan.tiles])  # fmt: skip
+    for message in plan.warnings:
+        log.warning("%s", render(message, names))
+    if not plan.tiles:
+        yield plan, None
+        return
+    job = plan.tiles[0].job
+    with kernels_of(job), binned(job.inputs, plan.cells, reader_options(job), crs=job.crs,
+                                 jobs=jobs, cancel=cancel, near=job.outputs[0], client=client,
+                                 kernels=job.kernels, to_crs=job.to_crs,
+                                 sources=plan.sources,
+                                 seq=bool(job.tolerance)) as done:  # fmt: skip
+        for message in done.warnings:
+            log.warning("%s", render(message, names))
+        for message in done.notes:
+            log.info("%s", render(message, names))
+        store, g = done.store, done.store.grid
+        _check_cover(plan, store)
+        log.info("read %d points of %d input(s) once, into %d cells of %.6g (%d blocks, "
+                 "%.1f MB) in %.2f s", done.points, len(job.inputs), g.cells, g.size,
+                 g.blocks, done.bytes / 1e6, done.seconds)  # fmt: skip
+        info = {"points": done.points, "cells": g.cells, "cell_size": g.size,
+                "blocks": g.blocks, "bytes": done.bytes, "seconds": done.seconds}  # fmt: skip
+        tiles, empty = [], list(plan.empty)
+        for t in plan.tiles:
+            if store.hull and not store.meets_hull(grow(t.core, _margin(t.core))):
+                empty.append(t.name)
+            else:
+                tiles.append(dataclasses.replace(t, store=store))
+        if len(empty) > len(plan.empty):
+            log.info("%d tile(s) outside the collection's hull: empty, not run",
+                     len(empty) - len(plan.empty))  # fmt: skip
+        yield (
+            dataclasses.replace(
+                plan, tiles=tiles, empty=empty, warnings=[*plan.warnings, *done.warnings]
+            ),
+            info,
+        )
+
+
+def _check_cover(plan: TilePlan, store) -> None:
+    """Every point lies in a core (the inputs' extents reprojected with ``to_crs`` are
+    estimates: a point beyond them would be written by no tile)."""
+    import numpy as np
+
+    from tinbuild.errors import InputError
+
+    if plan.cover is None or not store.hull:
+        return
+    hull = np.asarray(store.hull)
+    (x0, y0), (x1, y1) = hull.min(axis=0), hull.max(axis=0)
+    c = plan.cover
+    if not (c[0] <= x0 and c[1] <= y0 and x1 < c[2] and y1 < c[3]):
+        raise InputError(f"the points reach {x0:.12g} {y0:.12g} {x1:.12g} {y1:.12g}, beyond the "
+                         f"tiles cut over the inputs' extents ({' '.join(f'{v:.12g}' for v in c)}"
+                         "): the extents their headers give are wrong")  # fmt: skip
+
+
+@contextlib.contextmanager
+def _stored(batch: Batch, jobs: int, cancel, client, names):
+    """The batch's plan with its store (:func:`stored`), kept in ``batch``."""
+    with stored(batch.plan, jobs=jobs, cancel=cancel, client=client, names=names) as (plan, info):
+        batch.plan, batch.store = plan, info
+        yield
+
+
+def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress) -> None:
+    _global_pieces(batch, jobs, cancel, client, names)
+    plan = batch.plan
+    if plan.skipped:
+        log.info("%d tile(s) skipped: their outputs exist", len(plan.skipped))
+    said: set = set()
+
+    def finished(summary):
+        batch.summaries.append(summary)
+        report_tile(summary, len(batch.summaries), len(plan.tiles), said)
+        if progress is not None:
+            progress(f"writing {len(plan.tiles)} tiles", len(batch.summaries), len(plan.tiles))
+
+    _execute(plan.tiles, jobs, cancel, client, finished)
+
+
+def _execute(tiles: list, jobs: int, cancel, client, finished) -> None:
+    """Run ``tiles``: on the Dask ``client``, here (``jobs`` 1) or in ``jobs`` processes."""
+    if client is not None and tiles:
+        run_on_dask(tiles, client, cancel, finished, run_tile, _summary)
+    elif jobs == 1 or len(tiles) <= 1:
+        for tile in tiles:
+            if cancel is not None and cancel():
+                raise Cancelled("cancelled")
+            finished(run_tile(tile, cancel=cancel))
+    else:
+        _pool(tiles, jobs, cancel, finished)
+
+
+def _global_pieces(batch: Batch, jobs: int, cancel, client, names) -> None:
+    """The values of the whole collection the options need (:mod:`tinbuild.collection.pieces`):
+    a first pass over a square tiling of the collection, every tile certified and nothing
+    written, then each value given to every tile's Job."""
+    from tinbuild.collection.pieces import wanted
+
+    plan = batch.plan
+    pieces = wanted(plan.job) if plan.job is not None and (plan.tiles or plan.skipped) else []
+    if not pieces:
+        return
+    tiles = _first_pass(plan, tuple(p.name for p in pieces))
+    parts: list = []
+
+    def finished(s):
+        if s["status"] == "failed":
+            raise TinbuildError(f"tile {s['tile']} of the pass over the collection failed: "
+                                f"{s['error']}")  # fmt: skip
+        parts.append(s.get("pieces") or {})
+        batch.first_pass.append(s)
+
+    _execute(tiles, jobs, cancel, client, finished)
+    jobs_of = {}
+    for piece in pieces:
+        value = piece.merge([p.get(piece.name) for p in parts])
+        log.info("%s", render(piece.said(value), names))
+        batch.pieces[piece.name] = value
+        jobs_of = {t.name: piece.apply(jobs_of.get(t.name, t.job), value)
+                   for t in (*plan.tiles, *plan.skipped)}  # fmt: skip
+    batch.plan = dataclasses.replace(
+        plan, tiles=[dataclasses.replace(t, job=jobs_of[t.name]) for t in plan.tiles]
+    )
+
+
+def _first_pass(plan: TilePlan, pieces: tuple) -> list:
+    """The tiles of the first pass: S x S cores (the batch's tile size; with ``each``, the
+    largest file's side) over the collection, those that meet its hull; Jobs that write
+    nothing (a vector output in the batch's folder, never written)."""
+    from tinbuild.collection.certify import _margin
+    from tinbuild.collection.plan import _only, cover_of
+    from tinbuild.ownership import grow
+
+    base = (plan.tiles or plan.skipped)[0]
+    store = base.store
+    S = plan.options["tile_size"] or max(max(t.core[2] - t.core[0], t.core[3] - t.core[1])
+                                         for t in (*plan.tiles, *plan.skipped))  # fmt: skip
+    x0, y0, x1, y1 = cover_of(plan.extent, S)
+    tiles = []
+    for j in range(round((y1 - y0) / S)):
+        for i in range(round((x1 - x0) / S)):
+            core = (x0 + i * S, y0 + j * S, x0 + (i + 1) * S, y0 + (j + 1) * S)
+            if not store.meets_hull(grow(core, _margin(core))):
+                continue
+            k = len(tiles)
+            job = _only(
+                base.job.replace(
+                    outputs=(os.path.join(store.folder, f"pass_{k}.gpkg"),),
+                    core=core,
+                    skip_existing=False,
+                    contours=None,
+                )
+            )
+            tiles.append(
+                dataclasses.replace(
+                    base,
+                    job=job,
+                    name=f"pass {i},{j}",
+                    index=k,
+                    core=core,
+                    task="pieces",
+                    pieces=pieces,
+                )
+            )
+    return tiles
+
+
+def _finish(batch: Batch, t0: float, mosaic_plan, names) -> Batch:
+    """The skipped tiles' summaries, the totals said once, the mosaic, the report."""
+    plan = batch.plan
     for tile in plan.skipped:
         s = _summary(tile)
         s.update(status="skipped", certified=None, outputs=existing_outputs(tile.job)[0])
         batch.summaries.append(s)
     batch.summaries.sort(key=lambda s: s["index"])
+    say_totals(batch, names)
     error = None
     if mosaic_plan is not None:
         try:
             write_mosaic(batch, mosaic_plan)
         except (TinbuildError, OSError) as exc:  # the report still says what the tiles did
             batch.mosaic_error, error = _one_line(exc, names), exc
+    if plan.job is not None and plan.job.preview is not None:
+        try:
+            write_batch_preview(batch)
+        except (TinbuildError, OSError) as exc:
+            batch.preview_error, error = _one_line(exc, names), error or exc
     batch.seconds = time.perf_counter() - t0
     if plan.job is not None and plan.job.report is not None:
         write_batch_report(batch)
@@ -192,13 +357,13 @@ def _run_tiles(plan: TilePlan, t0: float, *, jobs, cancel, names, scheduler, mos
     return batch
 
 
-def _pool(plan: TilePlan, jobs: int, cancel, finished) -> None:
+def _pool(tiles: list, jobs: int, cancel, finished) -> None:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    tiles = [dataclasses.replace(t, job=t.job.replace(threads=1)) for t in plan.tiles]
+    tiles = [dataclasses.replace(t, job=t.job.replace(threads=1)) for t in tiles]
     stopped = False
     stop = context.Event()  # the running tiles stop too (_in_worker), within half a second
     with ProcessPoolExecutor(max_workers=min(jobs, len(tiles)), mp_context=context,
@@ -223,28 +388,3 @@ def _pool(plan: TilePlan, jobs: int, cancel, finished) -> None:
                     future.cancel()
     if stopped:
         raise Cancelled("cancelled")
-
-
-@contextlib.contextmanager
-def _binned(plan: TilePlan, jobs: int, cancel):
-    """``plan`` with every tile's bins (:func:`tinbuild.collection.bins.binned`: each input
-    read once, in ``jobs`` processes), removed on leaving. A single tile reads its inputs
-    itself."""
-    from tinbuild.collection.bins import binned
-
-    if len(plan.tiles) < 2:
-        yield plan
-        return
-    job = plan.tiles[0].job
-    boxes = [_read_box(t, _first_buffer(t)) for t in plan.tiles]
-    with binned(job.inputs, boxes, _reader_options(job), crs=job.crs, jobs=jobs, cancel=cancel,
-                near=job.outputs[0]) as done:  # fmt: skip
-        for message in done.warnings:
-            log.warning("%s", message)
-        for message in done.notes:
-            log.info("%s", message)
-        log.info("read %d points of %d input(s) into the bins of %d tiles in %.2f s",
-                 done.points, len(job.inputs), len(plan.tiles), done.seconds)  # fmt: skip
-        tiles = [dataclasses.replace(t, bins=b) for t, b in zip(plan.tiles, done.tiles,
-                                                                strict=True)]  # fmt: skip
-        yield dataclasses.replace(plan, tiles=tiles)
