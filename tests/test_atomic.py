@@ -530,13 +530,21 @@ def test_sigterm_during_commit_is_held_until_every_output_is_in_place(tmp_path, 
 
 
 def test_deferred_signals_raise_the_signal_again_at_the_end():
-    with pytest.raises(KeyboardInterrupt):
-        with deferred_signals() as received:
-            os.kill(os.getpid(), signal.SIGINT)
-            for _ in range(100):  # let Python run its signal handler
-                time.sleep(0.001)
-            assert received == [signal.SIGINT]  # recorded, no KeyboardInterrupt yet
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # Python's own Ctrl-C handler, whatever an earlier test of this process left (the console
+    # command keeps its guard's handlers until the process exits); the signal is raised in
+    # this thread, so no other thread's signal mask decides who receives it
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with deferred_signals() as received:
+                signal.raise_signal(signal.SIGINT)
+                t0 = time.monotonic()
+                while not received and time.monotonic() - t0 < 2.0:  # Python runs the handler
+                    time.sleep(0.001)
+                assert received == [signal.SIGINT]  # recorded, no KeyboardInterrupt yet
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, before)
 
 
 # --------------------------------------------------------------------------------------------
