@@ -23,6 +23,7 @@ equal. Prints a markdown table with the ratios tiled / merged.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import shutil
@@ -32,6 +33,8 @@ import tempfile
 import time
 
 import numpy as np
+
+from _results import Recorder, add_json_argument  # benchmarks/_results.py
 
 ORIGIN = (500_000.0, 5_200_000.0)
 DENSITY = 5.0  # points per m²
@@ -201,7 +204,9 @@ def main() -> None:
         help="also run the tiled command with the tinbuild of this src folder (another "
         "checkout: before / after, side by side in one run); repeatable",
     )  # fmt: skip
+    add_json_argument(parser)
     args = parser.parse_args()
+    args.recorder = Recorder("tiles")
     temp = args.data is None
     folder = tempfile.mkdtemp(prefix="bench_tiles_") if temp else args.data
     try:
@@ -240,6 +245,9 @@ def run(args, folder: str) -> None:
             if x.startswith("tiles: ") or "into the bins" in x or "once, into" in x
         ]
         summary += [f"{label}: {_totals(os.path.join(out, 'report.json'))}"]
+        with open(os.path.join(out, "report.json")) as fh:
+            report = json.load(fh)
+        totals, store = report["totals"], report.get("store") or {}
     print(f"| {n / 1e6:.0f}M points, {len(paths)} LAZ -> 1 m DEM | wall s | CPU s | peak RSS MB "
           "(largest process) | wall / merged | RSS / merged |")  # fmt: skip
     print("|---|---|---|---|---|---|")
@@ -258,6 +266,20 @@ def run(args, folder: str) -> None:
         verdict = "identical" if differ == 0 and cover == 0 else "DIFFERENT"
         print(f"cells: {compared:,} compared, {differ:,} differ, {cover:,} covered by no tile "
               f"or by two: {verdict}")  # fmt: skip
+    if args.json is not None:
+        case = f"{n / 1e6:.0f}M points, {len(paths)} LAZ -> 1 m DEM"
+        ref = rows[0][0] if not args.no_merged else rows[-1][0]
+        for label, wall, cpu, rss in rows:
+            extra = {"cpu_s": cpu, "bytes_a_point": rss / n}
+            if label.startswith("tiled") and "(" not in label:
+                extra |= {"tiles": totals["tiles"], "uncertified": totals["uncertified"],
+                          "triangulations": sum(x.get("attempts") or 0 for x in report["tiles"]),
+                          "store_bytes_a_point": (store.get("bytes") or 0) / n}  # fmt: skip
+                if not args.no_merged:
+                    extra["cells_differ"] = differ + cover
+            args.recorder.add("LAZ to DEM", case, label, wall, ref=ref, memory_mb=rss / 2**20,
+                              **extra)  # fmt: skip
+        args.recorder.save(args.json or None, note="Memory: the largest process of the tree.")
     if not args.keep:
         shutil.rmtree(out, ignore_errors=True)
 

@@ -43,7 +43,8 @@ ABOUT = {
     "tiles": ("A lidar collection: tiles against one merged run",
               "`benchmarks/bench_tiles.py`: a synthetic collection of LAZ files to a 1 m DEM, "
               "one TIN of everything against `--each -j 2`; memory is the largest process of "
-              "the whole process tree (psutil); every cell is compared."),
+              "the whole process tree (psutil), also per point; every cell is compared "
+              "(`cells differ`: cells that differ or that no tile or two tiles cover)."),
 }  # fmt: skip
 
 

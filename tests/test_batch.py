@@ -363,10 +363,11 @@ def _start(folder: Path, *args):
                             stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
 
 
-def _wait_for_a_tile(proc, folder: Path, timeout=300.0) -> None:
+def _wait_for_a_tile(proc, folder: Path, timeout=300.0, started=False) -> None:
+    """Until a tile's DEM is written (``started``: until its temporary file is there too)."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
-        if [p for p in (folder / "dem").glob("*.tif") if TMP_TOKEN not in p.name]:
+        if [p for p in (folder / "dem").glob("*.tif") if started or TMP_TOKEN not in p.name]:
             return
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.02)
@@ -418,19 +419,27 @@ def test_skip_existing_after_killing_a_batch(big, tmp_path):
 
 
 def test_ctrl_c_during_jobs_2_exits_130_and_leaves_whole_tiles(big, tmp_path):
+    """Ctrl-C as the first tile is being written (a tile's file, temporary or not, is there:
+    since the collection's index the later tiles take a fraction of a second each, so waiting
+    for a finished tile could find the batch done): exit 130, the tiles written are whole and
+    counted, no temporary file is left."""
     work = _copy(big, tmp_path)
     proc = _start(work, "-j", "2")
-    _wait_for_a_tile(proc, work)
+    _wait_for_a_tile(proc, work, started=True)
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole process group
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, err
     assert "Interrupt: stopping (again to stop at once)" in err
-    n = int(err.split("Interrupted: stopped after writing the outputs of ")[1].split(" ")[0])
-    assert f"tiles: {n} of " in err and out == ""
+    if "Interrupted: nothing written." in err:
+        n = 0
+    else:
+        n = int(err.split("Interrupted: stopped after writing the outputs of ")[1].split(" ")[0])
+        assert f"tiles: {n} of " in err
+    assert out == ""
     assert _leftovers(work) == []
     dems = _dems(work)
     total = len(list((big / "clean" / "dem").glob("*.tif")))
-    assert 0 < len(dems) < total and len(dems) <= n
+    assert len(dems) <= n < total
     clean = _dems(big / "clean")
     assert all(dems[k] == clean[k] for k in dems)  # each file written whole
     for shp in (work / "tin").glob("*.shp"):  # a TIN is there with all its parts
