@@ -43,7 +43,7 @@ def main(argv=None):
 
     import tinbuild
     from tinbuild.contours import contour_lines
-    from tinbuild.io.contours_out import write_contours
+    from tinbuild.io.write.contours_out import write_contours
 
     xyz = terrain(args.n)
     rows = []

@@ -67,7 +67,7 @@ def main(argv=None) -> None:
 
     from tinbuild import triangulate
     from tinbuild.grid import GridSpec
-    from tinbuild.io.raster_out import write_dem
+    from tinbuild.io.write.raster_out import write_dem
 
     pts = make_points(args.n)
     tin = triangulate(pts)

@@ -1,4 +1,4 @@
-"""Benchmark of the LandXML and mesh exports (tinbuild.io.landxml, tinbuild.io.mesh).
+"""Benchmark of the LandXML and mesh exports (tinbuild.io.write.landxml, tinbuild.io.write.mesh).
 
 Triangulates N uniformly random points (tinbuild.triangulate), then writes the TIN as LandXML,
 PLY, OBJ and 2DM and prints a markdown table: seconds per writer, the ratio to the
@@ -28,8 +28,8 @@ WRITERS = ("xml", "ply", "obj", "2dm")
 
 
 def _write(path, tin, ext):
-    from tinbuild.io.landxml import write_landxml
-    from tinbuild.io.mesh import write_mesh
+    from tinbuild.io.write.landxml import write_landxml
+    from tinbuild.io.write.mesh import write_mesh
 
     if ext == "xml":
         return write_landxml(path, tin, crs="EPSG:32631", overwrite=True)

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from tinbuild.io.readers import read_points
+from tinbuild.io.read.readers import read_points
 
 
 def _write(path: str, xyz: np.ndarray, fmt: str) -> None:

@@ -99,13 +99,14 @@ def make_inputs(folder: str, cases) -> None:
 #: case -> (the function that says the step started, command-line arguments)
 CASES = {
     "sweep": ("tinbuild.tin:_sweep", ["p2m.las", "-o", "out.gpkg"]),
-    "dem": ("tinbuild.io.raster_out:write_windows", ["p20k.las", "-o", "out.tif", "--res", "0.1"]),
+    "dem": ("tinbuild.io.write.raster_out:write_windows",
+            ["p20k.las", "-o", "out.tif", "--res", "0.1"]),
     "constrain": ("tinbuild.tin:_constrain",
                   ["grid100.csv", "--breaklines", "lines600.gpkg", "-o", "out.gpkg"]),
     "contours": ("tinbuild.contours:contour_lines",
                  ["p1m.las", "-o", "out.gpkg", "--contours", "0.05"]),
-    "gpkg": ("tinbuild.io.gpkg:_write_pages", ["p2m.las", "-o", "out.gpkg"]),
-    "shp": ("tinbuild.io.shapefile:write_triangle_shapefile",
+    "gpkg": ("tinbuild.io.write.gpkg:_write_pages", ["p2m.las", "-o", "out.gpkg"]),
+    "shp": ("tinbuild.io.write.shapefile:write_triangle_shapefile",
             ["p200k.las", "-o", "out.shp", "--contours", "0.5"]),
 }  # fmt: skip
 

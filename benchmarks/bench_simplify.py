@@ -67,7 +67,7 @@ def main(argv=None) -> None:
     from pydelatin import Delatin
 
     import tinbuild
-    from tinbuild.io.readers import read_points
+    from tinbuild.io.read.readers import read_points
 
     with tempfile.TemporaryDirectory(prefix="bench-simplify-") as folder:
         path = make_dem(args.n, folder)

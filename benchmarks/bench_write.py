@@ -1,4 +1,4 @@
-"""Benchmark of the vector TIN writers (tinbuild.io.vector_out.write_tin).
+"""Benchmark of the vector TIN writers (tinbuild.io.write.vector_out.write_tin).
 
 Builds a TIN of N uniformly random points (tinbuild.triangulate), then writes it to each
 format and prints a markdown table with the seconds per phase as write_tin reports them
@@ -28,7 +28,7 @@ def _gdal_shapefile(path, tin, columns):
     """The same triangles and attributes written by pyogrio.raw.write (one GDAL feature each)."""
     import pyogrio.raw
 
-    from tinbuild.io.vector_out import _polygon_wkb
+    from tinbuild.io.write.vector_out import _polygon_wkb
 
     geometry = _polygon_wkb(tin.points, tin.triangles, True)
     t0 = time.perf_counter()
@@ -56,7 +56,7 @@ def main(argv=None):
 
     import tinbuild
     from tinbuild.attributes import attribute_table
-    from tinbuild.io.vector_out import write_tin
+    from tinbuild.io.write.vector_out import write_tin
 
     rng = np.random.default_rng(20261213)
     n = args.n

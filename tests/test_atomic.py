@@ -13,8 +13,8 @@ import time
 import pytest
 
 from tinbuild.errors import OutputError
-from tinbuild.io import atomic
-from tinbuild.io.atomic import (
+from tinbuild.io.write import atomic
+from tinbuild.io.write.atomic import (
     STALE_SIDECARS,
     atomic_output,
     check_replaceable,
@@ -229,7 +229,7 @@ def test_racing_runs_with_overwrite_all_succeed_and_leave_one_whole_file(tmp_pat
 
 _RACER = """
 import os, sys, time
-from tinbuild.io.atomic import atomic_output
+from tinbuild.io.write.atomic import atomic_output
 from tinbuild.errors import OutputError
 out, me, folder = sys.argv[1], sys.argv[2], sys.argv[3]
 try:
@@ -744,7 +744,7 @@ def test_temporary_names_carry_host_and_process(tmp_path):
 _KILLED_COMMIT = r"""
 import os, signal, sys
 from pathlib import Path
-from tinbuild.io import atomic
+from tinbuild.io.write import atomic
 a, b, k, overwrite = Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
 calls = [0]
 def killing(real):

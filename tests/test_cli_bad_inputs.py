@@ -215,7 +215,7 @@ def test_ctrl_c_leaves_nothing_and_exits_130(tmp_path, signum, code, word):
 
 def test_ctrl_c_while_writing_removes_the_temporary_files(tmp_path, monkeypatch, cli):
     """SIGINT arrives while the shapefile writer has half-written its temporary files."""
-    from tinbuild.io import shapefile
+    from tinbuild.io.write import shapefile
 
     real = shapefile.write_triangle_shapefile
 

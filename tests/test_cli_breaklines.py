@@ -11,7 +11,7 @@ from cli_support import run_cli
 from scenes import RIDGE_CRS as CRS
 from scenes import make_ridge, write_lines
 from tinbuild.errors import InputError
-from tinbuild.io.lines_in import read_lines
+from tinbuild.io.read.lines_in import read_lines
 
 
 def fail(folder, args, code=1):

@@ -550,7 +550,7 @@ def test_cli_usage_errors_and_nothing_left_behind(tmp_path, rng, cli):
 
 
 def test_failed_tin_write_leaves_no_contour_file(tmp_path, rng, monkeypatch):
-    import tinbuild.io.vector_out as vector_out
+    import tinbuild.io.write.vector_out as vector_out
 
     write_plane_csv(tmp_path / "p.csv", rng, n=30)
     before = sorted(os.listdir(tmp_path))
@@ -618,7 +618,7 @@ def test_same_crossings_as_gdal_contour_on_the_grid_edges(tmp_path):
 def test_real_lidar_trimmed(tmp_path):
     """simple.las (PDAL's test data; z in hundredths, so some vertices sit exactly on levels),
     trimmed with --concavity auto: every invariant holds against brute force."""
-    from tinbuild.io.readers import read_points
+    from tinbuild.io.read.readers import read_points
     from tinbuild.trim import trim
 
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -21,7 +21,7 @@ from tinbuild.crs import (
     reproject_xy,
 )
 from tinbuild.errors import CRSError
-from tinbuild.io.readers import read_points
+from tinbuild.io.read.readers import read_points
 
 DATA = Path(__file__).parent / "data"
 

@@ -27,7 +27,7 @@ def _counting(monkeypatch, cls, name, calls):
 
 def test_tiles_identify_an_esri_crs_once_per_process_not_per_tile(tmp_path, monkeypatch):
     from tinbuild import crs as crsmod
-    from tinbuild.io import raster_out
+    from tinbuild.io.write import raster_out
 
     calls: list = []
 

@@ -25,7 +25,7 @@ from tinbuild.crs import (
     looks_like_degrees,
     parse_known_crs,
 )
-from tinbuild.io.readers import read_points
+from tinbuild.io.read.readers import read_points
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")
@@ -189,7 +189,7 @@ def test_an_unwritable_cache_folder_is_no_error(tmp_path, monkeypatch, cli):
 def test_the_dem_s_crs_string_is_gdal_s_and_kept_on_disk(cache):
     from rasterio.crs import CRS as RioCRS
 
-    from tinbuild.io import raster_out
+    from tinbuild.io.write import raster_out
 
     rio = RioCRS.from_wkt(CRS.from_epsg(32631).to_wkt())
     raster_out._CRS_STRINGS.clear()

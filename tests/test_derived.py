@@ -31,7 +31,7 @@ from tinbuild.derived import (
 )
 from tinbuild.errors import InputError, OutputError
 from tinbuild.grid import GridSpec
-from tinbuild.io.raster_out import write_dem
+from tinbuild.io.write.raster_out import write_dem
 
 ALL = ("slope", "aspect", "hillshade")  # the rasters of the facets; dz needs a base
 

@@ -18,9 +18,9 @@ import fs_support
 import tinbuild
 from fs_support import fill, free_bytes
 from tinbuild.errors import OutputError
-from tinbuild.io.atomic import atomic_output
 from tinbuild.io.gdal_errors import gdal_errors, verify_raster
-from tinbuild.io.vector_out import write_tin
+from tinbuild.io.write.atomic import atomic_output
+from tinbuild.io.write.vector_out import write_tin
 
 small_disk = fs_support.small_disk  # the fixture
 
@@ -105,7 +105,7 @@ def test_the_dem_writer_under_the_guard_reports_no_false_failure(tmp_path):
     """The real DEM writer (GeoTIFF with overviews and siblings, ESRI ASCII grid) run inside
     gdal_errors and checked with verify_raster: GDAL reports no failure on a good write."""
     from tinbuild.grid import GridSpec
-    from tinbuild.io.raster_out import write_dem
+    from tinbuild.io.write.raster_out import write_dem
 
     rng = np.random.default_rng(3)
     tin = tinbuild.triangulate(rng.random((400, 3)) * [100, 100, 10])
@@ -142,7 +142,7 @@ def test_verify_raster_of_a_geotiff_without_its_georeferencing_warns_nothing(tmp
     import warnings
 
     from tinbuild.grid import GridSpec
-    from tinbuild.io.raster_out import write_dem
+    from tinbuild.io.write.raster_out import write_dem
 
     tin = tinbuild.triangulate(np.random.default_rng(5).random((50, 3)) * [100, 100, 10])
     grid = GridSpec.from_options(bounds=(0, 0, 100, 100), res=2.0, crs="EPSG:32631")

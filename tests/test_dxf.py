@@ -1,4 +1,5 @@
-"""DXF drawings (-o tin.dxf; tinbuild.io.dxf, written with ezdxf's R12 stream writer): read back
+"""DXF drawings (-o tin.dxf; tinbuild.io.write.dxf, written with ezdxf's R12 stream writer): read
+back
 by ezdxf and by GDAL's DXF driver (pyogrio in process, ogrinfo as a command), the triangles and
 contours equal the run's, atomic writes (existing file, interruption, a full disk), degrees
 refused, tiles equal to one run."""
@@ -15,7 +16,7 @@ import tinbuild
 from tiles_support import boxes, files_of, fringe_points, written
 from tinbuild import Job, run
 from tinbuild.errors import CRSError, OutputError
-from tinbuild.io.dxf import write_dxf
+from tinbuild.io.write.dxf import write_dxf
 
 small_disk = fs_support.small_disk  # the fixture
 

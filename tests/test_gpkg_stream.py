@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import tinbuild
-from tinbuild.io import gpkg
-from tinbuild.io.vector_out import write_tin
+from tinbuild.io.write import gpkg
+from tinbuild.io.write.vector_out import write_tin
 
 
 def _rows(path):

@@ -18,8 +18,8 @@ from cli_support import run_cli
 from scenes import make_ridge, ridge, write_lines
 from tinbuild import triangulate
 from tinbuild.errors import OutputError
-from tinbuild.io.qml import EDGE_CLASSES
-from tinbuild.io.vector_out import EDGE_CONSTRAINTS, write_tin
+from tinbuild.io.write.qml import EDGE_CLASSES
+from tinbuild.io.write.vector_out import EDGE_CONSTRAINTS, write_tin
 
 LAYERS = {  # layer -> (renderer type, QGIS geometry type of the style)
     "triangles": ("graduatedSymbol", "2"),

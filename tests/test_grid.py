@@ -16,7 +16,7 @@ from rasterio.warp import aligned_target
 
 from tinbuild.errors import CRSError, InputError, ParameterError
 from tinbuild.grid import GridSpec, cell_centers, default_resolution, iter_windows
-from tinbuild.io.raster_out import grid_from_raster
+from tinbuild.io.write.raster_out import grid_from_raster
 
 
 def _rio_rasterize_grid(tmp_path, bounds, res):

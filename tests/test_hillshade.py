@@ -34,7 +34,7 @@ def test_hillshade_of_planes():
 def test_write_preview(tmp_path):
     pytest.importorskip("matplotlib")
     rasterio = pytest.importorskip("rasterio")
-    from tinbuild.io.raster_out import write_preview
+    from tinbuild.io.write.raster_out import write_preview
 
     dem = tmp_path / "dem.tif"
     rows, cols = np.mgrid[0:300, 0:500].astype(np.float32)

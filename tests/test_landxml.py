@@ -16,7 +16,7 @@ import pytest
 import tinbuild
 from tinbuild import Job, run
 from tinbuild.errors import CRSError, OutputError
-from tinbuild.io.landxml import NAMESPACE, write_landxml
+from tinbuild.io.write.landxml import NAMESPACE, write_landxml
 
 NS = "{" + NAMESPACE + "}"
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -214,7 +214,7 @@ def test_interrupted_write_leaves_nothing(tmp_path):
 
 def test_streamed_in_blocks_and_matches_a_single_block(tmp_path, monkeypatch):
     """Block boundaries do not change the text: the file equals the one written in one block."""
-    import tinbuild.io.mesh as mesh
+    import tinbuild.io.write.mesh as mesh
 
     tin = tinbuild.triangulate(synthetic_points(n=500, seed=4))
     a, b = tmp_path / "a.xml", tmp_path / "b.xml"

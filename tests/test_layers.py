@@ -162,3 +162,18 @@ def test_functions_are_short(module):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and _code_lines(node) > limit
     ]
     assert long == [], f"longer than {limit} lines"
+
+
+def test_readers_and_writers_do_not_import_each_other():
+    """io/read/ turns files into points and lines, io/write/ turns results into files: neither
+    imports the other (what both need lives in io/ itself or below it)."""
+    wrong = [
+        f"{m} imports {i}"
+        for m, deps in _graph().items()
+        for i in deps
+        for a, b in (("read", "write"), ("write", "read"))
+        if m.startswith(f"tinbuild.io.{a}.") and i.startswith(f"tinbuild.io.{b}")
+    ]
+    assert wrong == []
+    assert any(m.startswith("tinbuild.io.read.") for m in MODULES)
+    assert any(m.startswith("tinbuild.io.write.") for m in MODULES)

@@ -10,7 +10,7 @@ import rasterio
 import tinbuild
 from tinbuild import Job, run
 from tinbuild.errors import InputError
-from tinbuild.io.lidar import compact_rows, read_las
+from tinbuild.io.read.lidar import compact_rows, read_las
 
 DATA = Path(__file__).parent / "data"
 
@@ -109,7 +109,7 @@ def test_compact_rows_keeps_the_rows_in_order_in_place():
 
 
 def test_las_reader_one_file_has_no_per_row_source_array():
-    from tinbuild.io.readers import read_points
+    from tinbuild.io.read.readers import read_points
 
     cloud = read_points([DATA / "simple.las"], classes="all")
     fp = read_las(str(DATA / "simple.las"), classes="all")

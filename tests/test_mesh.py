@@ -1,6 +1,6 @@
 """Mesh exports (PLY, OBJ, 2DM) read back by parsers written here and compared with the Tin:
 coordinates bit for bit, faces equal and CCW, trimming, CRS carriers, atomic writes; and the
-exact number formatting (tinbuild.io.numtext) they rely on."""
+exact number formatting (tinbuild.io.write.numtext) they rely on."""
 
 import json
 import os
@@ -11,8 +11,8 @@ import pytest
 import tinbuild
 from tinbuild import Job, run
 from tinbuild.errors import OutputError
-from tinbuild.io.mesh import write_mesh
-from tinbuild.io.numtext import RowFormat, format_rows, shortest_decimals
+from tinbuild.io.write.mesh import write_mesh
+from tinbuild.io.write.numtext import RowFormat, format_rows, shortest_decimals
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MEUSE = os.path.join(REPO, "sample_data", "meuse.csv")

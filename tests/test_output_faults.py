@@ -17,9 +17,9 @@ from click.testing import CliRunner
 import tinbuild
 from tinbuild.cli.main import cli
 from tinbuild.errors import OutputError
-from tinbuild.io import gpkg, vector_out
-from tinbuild.io.atomic import _TMP_NAME
-from tinbuild.io.vector_out import write_tin
+from tinbuild.io.write import gpkg, vector_out
+from tinbuild.io.write.atomic import _TMP_NAME
+from tinbuild.io.write.vector_out import write_tin
 
 POINTS = "x,y,z\n180000,330000,1\n180100,330000,2\n180000,330100,3\n180100,330100,4\n"
 
@@ -117,7 +117,7 @@ _KILLED_WRITER = """
 import glob, os, sqlite3, sys, time
 import numpy as np
 import tinbuild
-from tinbuild.io.vector_out import write_tin
+from tinbuild.io.write.vector_out import write_tin
 folder = sys.argv[1]
 tin = tinbuild.triangulate(np.random.default_rng(2).random((20000, 3)))
 def progress(done, total):

@@ -347,7 +347,7 @@ def test_python_kernel_returns_python_scalars_as_compiled_ones():
 )
 def test_text_numbers_parse_to_the_same_doubles_as_python_and_compiled(values):
     # the fast path (Eisel-Lemire) needs Python ints where numpy gives np.int64 (math.ldexp)
-    from tinbuild.io.text import parse_text_bytes
+    from tinbuild.io.read.text import parse_text_bytes
 
     def fmt(v, f):
         return str(int(v)) if f == "%d" and abs(v) < 1e18 else (repr(v) if f == "%r" else f % v)
@@ -382,7 +382,7 @@ ODD_TEXT = {
 def test_text_reader_odd_files_give_the_same_rows_and_errors_both_ways(name, skip):
     """As plain Python the text kernel reads bytes and a list of columns instead of arrays
     (faster): the rows, warnings and error messages are those of the compiled kernel."""
-    from tinbuild.io.text import parse_text_bytes
+    from tinbuild.io.read.text import parse_text_bytes
 
     data = ODD_TEXT[name]
     compiled, python = _both(lambda: parse_text_bytes(data, "t.csv", skip_bad_rows=skip))

@@ -20,7 +20,7 @@ import rasterio
 from tinbuild import triangulate
 from tinbuild.errors import InputError
 from tinbuild.grid import GridSpec
-from tinbuild.io.qml import (
+from tinbuild.io.write.qml import (
     equal_interval_breaks,
     outer_bounds,
     qml_path,
@@ -28,7 +28,7 @@ from tinbuild.io.qml import (
     vector_style,
     write_style,
 )
-from tinbuild.io.raster_out import write_dem
+from tinbuild.io.write.raster_out import write_dem
 
 
 def parse(path):

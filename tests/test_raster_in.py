@@ -1,4 +1,4 @@
-"""Rasters as inputs (tinbuild.io.raster_in): every data cell's centre is a point.
+"""Rasters as inputs (tinbuild.io.read.raster_in): every data cell's centre is a point.
 
 Real DEMs from tests/data (README_dem.md): pysheds_dem.tif (GeoTIFF int16, EPSG:4326, no nodata
 cell), west_bijou_gully.asc (ESRI ASCII grid, NODATA_value 0 over an irregular mask, no CRS),
@@ -17,8 +17,8 @@ import rasterio
 
 from tinbuild import formats
 from tinbuild.errors import InputError
-from tinbuild.io import raster_in
-from tinbuild.io.readers import read_points
+from tinbuild.io.read import raster_in
+from tinbuild.io.read.readers import read_points
 from tinbuild.job import Job
 from tinbuild.pipeline import run
 

@@ -13,7 +13,7 @@ from dem_support import scipy_tin
 from tinbuild.crs import crs_equal
 from tinbuild.errors import InputError, OutputError
 from tinbuild.grid import GridSpec
-from tinbuild.io.raster_out import write_dem
+from tinbuild.io.write.raster_out import write_dem
 from tinbuild.rasterize import rasterize
 
 

@@ -408,7 +408,7 @@ def test_facet_values_do_not_depend_on_the_first_vertex(rng):
 def test_float32_dem_of_elevations_beyond_its_range_is_an_error_not_inf(tmp_path):
     """A float32 DEM of |z| > 3.4e38 silently got cells of inf."""
     from tinbuild import triangulate
-    from tinbuild.io.raster_out import write_dem
+    from tinbuild.io.write.raster_out import write_dem
 
     pts = np.array([[0, 0, 1e300], [10, 0, 2e300], [0, 10, 3e300], [10, 10, 1.5e300]])
     tin = triangulate(pts)
@@ -423,7 +423,7 @@ def test_float32_dem_of_elevations_beyond_its_range_is_an_error_not_inf(tmp_path
 def test_z_differences_beyond_float64_are_an_error_not_silent_nodata(tmp_path):
     """Triangles from -1.7e308 to 1.7e308 (gradient overflows) left their cells nodata silently."""
     from tinbuild import triangulate
-    from tinbuild.io.raster_out import write_dem
+    from tinbuild.io.write.raster_out import write_dem
 
     pts = np.array([[0, 0, -1.7e308], [10, 0, 1.7e308], [0, 10, 1.7e308], [10, 10, -1.7e308]])
     tin = triangulate(pts)
@@ -462,7 +462,7 @@ def test_int32_cell_boxes_give_the_cells_of_int64_ones(source):
         pts = np.column_stack([rng.random(20000) * 900 + 4e5, rng.random(20000) * 700 + 5e6,
                                rng.random(20000) * 40])  # fmt: skip
     else:
-        from tinbuild.io.readers import read_points
+        from tinbuild.io.read.readers import read_points
 
         pts = np.array(read_points([str(DATA / source)]).xyz)
     tin = tinbuild.triangulate(pts)

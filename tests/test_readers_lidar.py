@@ -11,7 +11,7 @@ import pytest
 from laspy.vlrs.known import WktCoordinateSystemVlr
 
 from tinbuild.errors import CRSError, InputError
-from tinbuild.io.readers import read_points
+from tinbuild.io.read.readers import read_points
 
 DATA = Path(__file__).parent / "data"
 
@@ -240,7 +240,7 @@ def test_truncated_las_from_stdin_names_both_counts():
 
 @pytest.mark.parametrize("name", ["simple.las", "mvk-thin.las", "ahn_small.laz", "autzen_trim.laz"])
 def test_real_files_pass_the_header_checks_and_read_in_full(name):
-    from tinbuild.io.lidar import check_layout, points_in_file
+    from tinbuild.io.read.lidar import check_layout, points_in_file
 
     path = DATA / name
     with open(path, "rb") as fh:

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from tinbuild.errors import CRSError, InputError
-from tinbuild.io.readers import INPUT_FORMATS, read_points
-from tinbuild.io.text import detect_delimiter, parse_text_bytes
+from tinbuild.io.read.readers import INPUT_FORMATS, read_points
+from tinbuild.io.read.text import detect_delimiter, parse_text_bytes
 
 DATA = Path(__file__).parent / "data"
 SHARED = Path("/work/shared/data")

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tinbuild.errors import CRSError, InputError
-from tinbuild.io.readers import read_points
+from tinbuild.io.read.readers import read_points
 
 DATA = Path(__file__).parent / "data"
 
@@ -159,7 +159,7 @@ def test_vector_from_stdin_refused():
     "name, z", [("MASS_topo_DERIVED.shp", None), ("meuse_elev_DERIVED.gpkg", "elev")]
 )
 def test_fast_path_equals_fiona_loop(monkeypatch, name, z):
-    from tinbuild.io import vector_in
+    from tinbuild.io.read import vector_in
 
     fast = read_points([DATA / name], z=z)
     assert vector_in._read_fast(str(DATA / name), None, z and z.lower()) is not None

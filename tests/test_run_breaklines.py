@@ -225,7 +225,7 @@ def test_lines_without_crs_are_in_the_crs_given_with_crs(tmp_path):
 def test_gpkg_text4_codes_are_the_four_bytes():
     """The edges' constraint field goes into the GeoPackage pages as 4-byte TEXT; the codes
     are built from the array's memory (np.char per element cost a second at 3M edges)."""
-    from tinbuild.io.gpkg import _text4_codes
+    from tinbuild.io.write.gpkg import _text4_codes
 
     words = np.array(["none", "hard", "soft", "Zz09"])
     codes = _text4_codes(words)

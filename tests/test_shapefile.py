@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from tinbuild.errors import OutputError
-from tinbuild.io import shapefile
-from tinbuild.io.shapefile import _DIGIT_PAIRS, _format_integers, _format_reals, dbf_fields
+from tinbuild.io.write import shapefile
+from tinbuild.io.write.shapefile import _DIGIT_PAIRS, _format_integers, _format_reals, dbf_fields
 
 
 def _format(values, decimals, width):

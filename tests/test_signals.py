@@ -98,7 +98,7 @@ def test_sigterm_in_the_sweep_of_2m_points_ends_the_run_at_once(data, tmp_path, 
 
 def test_ctrl_c_in_the_write_of_a_10_cm_dem_keeps_the_old_dem(data, tmp_path, limit):
     (tmp_path / "d.tif").write_bytes(b"the old DEM")
-    code, seconds, err = _stop(data, tmp_path, "tinbuild.io.raster_out:write_windows",
+    code, seconds, err = _stop(data, tmp_path, "tinbuild.io.write.raster_out:write_windows",
                                ["p20k.las", "-o", "d.tif", "--res", "0.1", "--overwrite"],
                                signals=(signal.SIGINT,), delay=1.0)  # fmt: skip
     assert code == 130, err
@@ -129,7 +129,7 @@ def test_sigterm_while_tracing_contours(data, tmp_path, limit):
 
 def test_sigterm_during_a_geopackage_write_keeps_the_old_one(data, tmp_path, limit):
     (tmp_path / "t.gpkg").write_bytes(b"the old TIN")
-    code, seconds, err = _stop(data, tmp_path, "tinbuild.io.gpkg:_write_pages",
+    code, seconds, err = _stop(data, tmp_path, "tinbuild.io.write.gpkg:_write_pages",
                                ["p600k.las", "-o", "t.gpkg", "--overwrite"])  # fmt: skip
     assert code == 143, err
     assert seconds < limit, (seconds, err)

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 import tinbuild
 from tinbuild import _jit
 from tinbuild.errors import InputError, ParameterError
-from tinbuild.io.readers import read_points
+from tinbuild.io.read.readers import read_points
 from tinbuild.job import Job
 from tinbuild.pipeline import run
 from tinbuild.simplification import simplify

@@ -115,13 +115,13 @@ def test_compile_estimate_counts_the_engine_not_only_what_is_imported(tmp_path):
     # reader's module was imported, so the estimate left out the engine it was about to compile
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "empty-cache"))
     env["PYTHONPATH"] = os.path.join(REPO, "src") + os.pathsep + env.get("PYTHONPATH", "")
-    code = "import tinbuild.io.text, tinbuild._jit as j; print(j.compile_estimate())"
+    code = "import tinbuild.io.read.text, tinbuild._jit as j; print(j.compile_estimate())"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          check=True)  # fmt: skip
     from tinbuild import _jit
 
     engine = sum(_jit.COMPILE_SECONDS[m] for m in _jit.ENGINE_MODULES)
-    assert float(out.stdout) == engine + _jit.COMPILE_SECONDS["tinbuild.io.text"]
+    assert float(out.stdout) == engine + _jit.COMPILE_SECONDS["tinbuild.io.read.text"]
     assert float(out.stdout) >= 30
 
 
@@ -134,8 +134,8 @@ def test_tiny_dem_run_imports_no_module_of_steps_it_skips(tmp_path, monkeypatch)
     tinbuild.ownership (no --core and --window to compare)."""
     monkeypatch.setenv("TINBUILD_CACHE_DIR", str(tmp_path / "crs-cache"))
     mods = ("tinbuild.trim", "tinbuild.contours", "tinbuild.derived", "tinbuild.attributes",
-            "decimal", "tinbuild.rasterize", "pyproj", "tinbuild.io.lidar", "lazrs", "laspy",
-            "tinbuild.io.vector_in", "secrets", "concurrent.futures",
+            "decimal", "tinbuild.rasterize", "pyproj", "tinbuild.io.read.lidar", "lazrs", "laspy",
+            "tinbuild.io.read.vector_in", "secrets", "concurrent.futures",
             "tinbuild.ownership")  # fmt: skip
     args = [MEUSE, "-o", "dem.tif", "--res", "40", "-q", "--overwrite"]
     assert _loaded(tmp_path, args, mods) == ["LOADED tinbuild.rasterize,pyproj"]

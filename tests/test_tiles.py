@@ -27,7 +27,7 @@ from tiles_support import (
 from tinbuild.collection import plan_tiles, run_tiles
 from tinbuild.errors import DegenerateInputError, InputError, ParameterError
 from tinbuild.grid import GridSpec, core_window
-from tinbuild.io.readers import read_points
+from tinbuild.io.read.readers import read_points
 from tinbuild.ownership import owned_triangles
 
 # --- a Job's core and window ---------------------------------------------------------------
@@ -61,7 +61,7 @@ def simple_parts(tmp_path_factory):
 
 
 def test_window_reads_the_points_inside_in_chunks(simple_parts, monkeypatch):
-    from tinbuild.io import lidar
+    from tinbuild.io.read import lidar
 
     full = read_points(simple_parts)
     window = (636500.0, 849500.0, 638000.0, 852000.0)

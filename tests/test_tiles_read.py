@@ -29,7 +29,7 @@ from tiles_support import (
 from tinbuild.collection import plan_tiles, run_tiles
 from tinbuild.collection.bins import binned
 from tinbuild.errors import Cancelled, CRSError
-from tinbuild.io.lidar import is_copc, read_las
+from tinbuild.io.read.lidar import is_copc, read_las
 
 COPC = DATA / "simple_DERIVED.copc.laz"
 
@@ -102,7 +102,7 @@ def test_tiles_of_text_and_vector_inputs_read_the_store_and_equal_the_one_run(
         patch = monkeypatch.context()
         with patch as m:
             if jobs == 1:
-                m.setattr("tinbuild.io.readers.read_points", no_read)
+                m.setattr("tinbuild.io.read.readers.read_points", no_read)
             yield
 
     plan, batch, out, full = _tiles(folder, inputs, jobs=jobs, tile_size=size, crs="EPSG:32632",
@@ -159,7 +159,7 @@ def test_an_error_in_the_pre_pass_stops_the_batch_and_removes_the_bins(tmp_path)
 
 def test_the_pre_pass_holds_one_chunk_at_a_time(tmp_path, monkeypatch):
     from tinbuild.collection.index import CellGrid
-    from tinbuild.io import lidar
+    from tinbuild.io.read import lidar
 
     rng = np.random.default_rng(3)
     n = 300_000

@@ -11,7 +11,7 @@ from shapely.geometry import mapping
 
 from conftest import float_side_lengths
 from tinbuild.errors import InputError
-from tinbuild.io.lines_in import read_clip_polygons
+from tinbuild.io.read.lines_in import read_clip_polygons
 from tinbuild.trim import (
     AUTO_EDGE_FACTOR,
     TrimReport,

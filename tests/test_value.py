@@ -14,8 +14,8 @@ import rasterio
 import tinbuild
 from cli_support import run_cli
 from tinbuild.errors import ParameterError
-from tinbuild.io.lidar import read_las
-from tinbuild.io.readers import read_points
+from tinbuild.io.read.lidar import read_las
+from tinbuild.io.read.readers import read_points
 
 DATA = Path(__file__).parent / "data"
 SAMPLE = Path(__file__).parent.parent / "sample_data"

@@ -15,8 +15,8 @@ import tinbuild
 from tinbuild.attributes import TABLE_COLUMNS, attribute_table
 from tinbuild.crs import crs_equal
 from tinbuild.errors import OutputError
-from tinbuild.io import shapefile, vector_out
-from tinbuild.io.vector_out import resolve_driver, write_tin
+from tinbuild.io.write import shapefile, vector_out
+from tinbuild.io.write.vector_out import resolve_driver, write_tin
 
 EPSG = "EPSG:32631"
 A, B, C = 2.0, -3.0, 5.0  # the plane z = A x + B y + C
@@ -728,7 +728,7 @@ def test_geopackage_spatial_index(tmp_path):
 
 
 def test_rtree_boxes_are_rounded_outwards():
-    from tinbuild.io.gpkg import _outward_float32
+    from tinbuild.io.write.gpkg import _outward_float32
 
     rng = np.random.default_rng(12)
     boxes = rng.uniform(-1e7, 1e7, (20000, 4))
@@ -741,7 +741,7 @@ def test_rtree_boxes_are_rounded_outwards():
 
 
 def test_error_inside_the_bulk_geopackage_writer_leaves_nothing(tmp_path, tin, monkeypatch):
-    from tinbuild.io import gpkg
+    from tinbuild.io.write import gpkg
 
     out = tmp_path / "tin.gpkg"
     write_tin(out, tin)

@@ -421,7 +421,7 @@ NOTICE = 25
 #: (always needed, imported for the estimate) and the others already imported (the reader's;
 #: the writers' and the zipper's come later).
 COMPILE_SECONDS = {
-    "tinbuild.io.text": 6.0,
+    "tinbuild.io.read.text": 6.0,
     "tinbuild.kernels.sort": 8.0,
     "tinbuild.kernels.predicates": 9.0,
     "tinbuild.kernels.flips": 5.0,
@@ -429,9 +429,9 @@ COMPILE_SECONDS = {
     "tinbuild.kernels.ties": 4.0,
     "tinbuild.kernels.edges": 1.0,
     "tinbuild.kernels.raster": 10.0,
-    "tinbuild.io.gpkg": 6.0,
-    "tinbuild.io.shapefile": 3.0,
-    "tinbuild.io.numtext": 3.0,
+    "tinbuild.io.write.gpkg": 6.0,
+    "tinbuild.io.write.shapefile": 3.0,
+    "tinbuild.io.write.numtext": 3.0,
     "tinbuild.kernels.merge": 6.0,
     "tinbuild.kernels.strips": 3.0,
     "tinbuild.kernels.constrain": 14.0,

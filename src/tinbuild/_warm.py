@@ -150,7 +150,7 @@ def api_runs(d: str) -> None:
     import numpy as np
 
     import tinbuild
-    from tinbuild.io import gpkg
+    from tinbuild.io.write import gpkg
 
     xyz = np.loadtxt(os.path.join(d, "p.csv"), delimiter=",", skiprows=1)
     tinbuild.triangulate(xyz, join_runs=False, threads=2)

@@ -1,5 +1,5 @@
 """Breaklines turned into TIN points and constraint segments (the files are read by
-:func:`tinbuild.io.lines_in.read_lines`).
+:func:`tinbuild.io.read.lines_in.read_lines`).
 
 Decisions (documented in the README):
 

@@ -3,7 +3,7 @@ text), so that a later run with the same definition need not import pyproj (0.1 
 and identify the definition again (0.05 s): :func:`tinbuild.crs.parse_known_crs` uses it.
 
 The same for what GDAL says of a WKT (``kind="gdal"``: its ``to_string``, 5-12 ms of GDAL's
-database search, kept by :mod:`tinbuild.io.raster_out`).
+database search, kept by :mod:`tinbuild.io.write.raster_out`).
 
 One JSON file per definition in :func:`folder` (``TINBUILD_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/tinbuild`` or ``~/.cache/tinbuild``), named by a checksum of the text. A file
@@ -79,7 +79,7 @@ def _path(text: str, kind: str) -> str | None:
 def load(text: str, kind: str = "crs", extra: str = "") -> dict | None:
     """The facts stored for ``text`` by the same stamp, or None. ``kind`` names what they are
     (``crs``: :func:`tinbuild.crs.crs_facts`; ``gdal``: what GDAL says of a WKT, kept by
-    :mod:`tinbuild.io.raster_out`), ``extra`` what they depend on besides :func:`stamp`."""
+    :mod:`tinbuild.io.write.raster_out`), ``extra`` what they depend on besides :func:`stamp`."""
     path = _path(text, kind)
     if path is None:
         return None

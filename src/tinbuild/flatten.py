@@ -1,6 +1,6 @@
 """Hydro-flattening (``--flatten POLYGONS``): lakes, reservoirs and double-line rivers made flat
 in the TIN, as the USGS Lidar Base Specification asks of a hydro-flattened DEM (the polygon file
-is read by :func:`tinbuild.io.lines_in.read_polygons`; this module is the geometry).
+is read by :func:`tinbuild.io.read.lines_in.read_polygons`; this module is the geometry).
 
 The rules, in the order a run applies them:
 

@@ -19,7 +19,7 @@ Pixel-is-area: cell (row, col) covers ``transform * (col, row)`` to
 floats that the rasteriser uses.
 
 This module imports no GDAL binding: reading a ``like`` raster goes through
-:mod:`tinbuild.io.raster_out`.
+:mod:`tinbuild.io.write.raster_out`.
 """
 
 from __future__ import annotations
@@ -331,7 +331,7 @@ def check_like(like, res, bounds, tap) -> None:
 
 
 def _grid_like(like, crs) -> GridSpec:
-    """The grid of ``like`` (a GridSpec: :func:`tinbuild.io.raster_out.grid_from_raster` reads
+    """The grid of ``like`` (a GridSpec: :func:`tinbuild.io.write.raster_out.grid_from_raster` reads
     one from a raster), with the points' CRS checked against it."""
     from tinbuild.crs import crs_equal
 

@@ -1,6 +1,6 @@
 """Hillshade and a coloured quick-look of a DEM (for ``--preview quicklook.png``).
 
-Pure numpy; the PNG itself is written by :func:`tinbuild.io.raster_out.write_preview`, which
+Pure numpy; the PNG itself is written by :func:`tinbuild.io.write.raster_out.write_preview`, which
 needs matplotlib (an optional extra, not a dependency of tinbuild).
 
 Shading: the surface normal from central differences (:func:`numpy.gradient`, one-sided at the

@@ -557,7 +557,7 @@ def _check_targets(job: Job, plan: Plan, inputs: frozenset) -> None:
         if real(job.report) in {real(t) for t in targets}:
             raise ParameterError("report", "the report cannot be an output")
         targets.append(job.report)
-    from tinbuild.io.atomic import check_replaceable
+    from tinbuild.io.write.atomic import check_replaceable
 
     for target in targets:
         if real(target) in inputs:

@@ -106,13 +106,13 @@ class VectorTinOutput(Output):
         return [self.path] + ([self.contours_path] if self.contours_path else [])
 
     def write(self, built: Built, progress) -> dict:
-        from tinbuild.io.vector_out import write_tin
+        from tinbuild.io.write.vector_out import write_tin
 
         job = self.job
         extra = []
         sibling = contextlib.nullcontext()
         if built.contours is not None:
-            from tinbuild.io import contours_out
+            from tinbuild.io.write import contours_out
 
             if self.contours_path is None:
                 extra.append(contours_out.contour_layer(built.contours))
@@ -168,7 +168,7 @@ class VectorTinOutput(Output):
         """A graduated ramp on ``z_mean`` of the written triangles (None: no elevations)."""
         import numpy as np
 
-        from tinbuild.io.qml import vector_style
+        from tinbuild.io.write.qml import vector_style
 
         tin, keep = built.surface, built.keep
         triangles = tin.triangles if keep is None else tin.triangles[keep]
@@ -182,7 +182,7 @@ class VectorTinOutput(Output):
 
     def _write_style(self, built: Built) -> list[str]:
         """The triangles' style as the ``.qml`` sidecar of a single-layer output."""
-        from tinbuild.io.qml import write_style
+        from tinbuild.io.write.qml import write_style
 
         style = self._triangle_style(built)
         if style is None:
@@ -196,7 +196,7 @@ class VectorTinOutput(Output):
         """Layer name -> style of every layer of the GeoPackage: triangles (the elevation
         ramp), edges (breaklines apart), hull (outline), nodes (points), contours (every fifth
         level thick and labelled)."""
-        from tinbuild.io import qml
+        from tinbuild.io.write import qml
 
         styles = {}
         triangles = self._triangle_style(built)
@@ -204,7 +204,7 @@ class VectorTinOutput(Output):
             styles["triangles"] = triangles
         styles.update(nodes=qml.node_style(), edges=qml.edge_style(), hull=qml.hull_style())
         if built.contours is not None:
-            from tinbuild.io.contours_out import CONTOUR_LAYER
+            from tinbuild.io.write.contours_out import CONTOUR_LAYER
 
             base = self.job.contour_base if self.job.contour_base is not None else 0.0
             styles[CONTOUR_LAYER] = qml.contour_style(self.job.contours, base)
@@ -254,7 +254,7 @@ class DemOutput(Output):
             raise ParameterError(*problem)
 
     def write(self, built: Built, progress) -> dict:
-        from tinbuild.io.raster_out import write_windows
+        from tinbuild.io.write.raster_out import write_windows
 
         job = self.job
         return write_windows(
@@ -287,7 +287,7 @@ class LandXMLOutput(_ExportOutput):
     kind = "landxml"
 
     def writer(self):
-        from tinbuild.io.landxml import write_landxml
+        from tinbuild.io.write.landxml import write_landxml
 
         return write_landxml, {}
 
@@ -298,7 +298,7 @@ class MeshOutput(_ExportOutput):
     kind = "mesh"
 
     def writer(self):
-        from tinbuild.io.mesh import write_mesh
+        from tinbuild.io.write.mesh import write_mesh
 
         return write_mesh, {"fmt": self.driver}
 
@@ -309,7 +309,7 @@ class DxfOutput(Output):
     kind = "dxf"
 
     def write(self, built: Built, progress) -> dict:
-        from tinbuild.io.dxf import write_dxf
+        from tinbuild.io.write.dxf import write_dxf
 
         return write_dxf(self.path, built.tin, keep=built.keep, crs=built.crs,
                          overwrite=self.job.overwrite, progress=progress,
@@ -341,7 +341,7 @@ class PreviewOutput(Output):
             ) from None
 
     def write(self, built: Built, progress) -> dict:
-        from tinbuild.io.raster_out import write_preview
+        from tinbuild.io.write.raster_out import write_preview
 
         info = write_preview(self.dem.path, self.path, overwrite=self.job.overwrite)
         return {"dem": self.dem.path, **info}
@@ -392,7 +392,8 @@ def plan_outputs(job, warn) -> list[Output]:
     """The writers of ``job.outputs`` (and its preview), checked in the command's order.
 
     ``warn(message)`` receives the warnings (options that do not apply). The outputs' folders
-    are first put right where a killed run left them (:func:`tinbuild.io.atomic.recover_folder`:
+    are first put right where a killed run left them
+    (:func:`tinbuild.io.write.atomic.recover_folder`:
     its half-done commits undone, its temporaries removed), so that what exists is checked
     after that.
     """
@@ -427,7 +428,7 @@ def plan_outputs(job, warn) -> list[Output]:
 
 
 def _recover_folders(job) -> None:
-    from tinbuild.io.atomic import recover_folder
+    from tinbuild.io.write.atomic import recover_folder
 
     paths = [*job.outputs, *([job.report] if job.report not in (None, "-") else [])]
     if job.preview is not None:

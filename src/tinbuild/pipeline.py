@@ -166,7 +166,7 @@ def run(job: Job, *, progress=None, cancel=None, names=None, after_step=None,
     parameters in messages (default: their Python names; the command passes its options).
     ``after_step(name, state)`` is called after each step with the :class:`RunState` (a tile
     certifies its TIN after ``triangulate``, :mod:`tinbuild.collection.tile`); what it raises
-    stops the run there. ``cloud`` (a :class:`tinbuild.io.readers.PointCloud`): the points,
+    stops the run there. ``cloud`` (a :class:`tinbuild.io.read.readers.PointCloud`): the points,
     already read, that the read step takes instead of reading ``job.inputs`` (a tile's, from
     its batch's store); the job still describes them (its inputs, filters, ``value``).
 
@@ -219,12 +219,12 @@ class Abandoned(Cancelled):
     outputs already renamed into place. Its thread may still be running (in a kernel, in
     GDAL): it can commit nothing more, and its temporary files are gone."""
 
-    scope = None  # the run's tinbuild.io.atomic.Scope
+    scope = None  # the run's tinbuild.io.write.atomic.Scope
 
     def remove_temporaries(self) -> None:
         """Remove the temporaries the run's writer made since (call just before the process
         ends: the thread is still running)."""
-        from tinbuild.io.atomic import remove_temporaries
+        from tinbuild.io.write.atomic import remove_temporaries
 
         if self.scope is not None:
             remove_temporaries(self.scope)
@@ -233,7 +233,7 @@ class Abandoned(Cancelled):
 def run_abandonable(fn, abandon_now, poll: float = 0.05):
     """``fn()`` in a thread of its own, while this thread waits: its result, or what it
     raised. ``abandon_now()`` is asked every ``poll`` seconds; once it says yes the run is
-    given up (:func:`tinbuild.io.atomic.abandon`: a commit in progress ends first, no other
+    given up (:func:`tinbuild.io.write.atomic.abandon`: a commit in progress ends first, no other
     follows, every temporary file of the run's outputs goes) and :class:`Abandoned` is
     raised. SIGINT and SIGTERM are blocked in the run's thread (and so in the threads and
     processes it starts): a signal reaches this thread at once, whose handlers can then
@@ -241,7 +241,7 @@ def run_abandonable(fn, abandon_now, poll: float = 0.05):
     interrupted)."""
     import signal
 
-    from tinbuild.io.atomic import Scope, abandon, scoped
+    from tinbuild.io.write.atomic import Scope, abandon, scoped
 
     box: dict = {}
     scope = Scope()
@@ -374,7 +374,7 @@ def read(state: RunState) -> None:
         elif job.points is not None:
             result.cloud = _array_cloud(job.points, plan.crs, plan.to_crs, job.window)
         else:
-            from tinbuild.io.readers import read_points
+            from tinbuild.io.read.readers import read_points
 
             result.cloud = read_points(
                 list(job.inputs),
@@ -416,8 +416,8 @@ def _array_cloud(points, crs, to_crs, window=None):
     import numpy as np
 
     from tinbuild.crs import reproject_xy
-    from tinbuild.io.lidar import in_window
-    from tinbuild.io.readers import PointCloud
+    from tinbuild.io.read.lidar import in_window
+    from tinbuild.io.read.readers import PointCloud
 
     xyz = np.full((len(points), 3), np.nan)
     xyz[:, : points.shape[1]] = points
@@ -467,7 +467,7 @@ def _make_grid(state: RunState, points_xy, triangles=None):
     job = state.job
     like = None
     if job.like is not None:
-        from tinbuild.io.raster_out import grid_from_raster
+        from tinbuild.io.write.raster_out import grid_from_raster
 
         like = grid_from_raster(job.like)
     g = GridSpec.from_options(
@@ -578,7 +578,7 @@ def _crs_note(state, what: str, path: str, crs, points_crs, later=None) -> bool:
 
 def _read_clip(state: RunState):
     from tinbuild.crs import reproject_xy
-    from tinbuild.io.lines_in import read_clip_polygons
+    from tinbuild.io.read.lines_in import read_clip_polygons
 
     path, crs = state.job.clip, state.result.cloud.crs
     area, clip_crs = read_clip_polygons(path)
@@ -590,11 +590,11 @@ def _read_clip(state: RunState):
 
 
 def _read_polygons(state: RunState, param: str, **kw):
-    """A polygon file of ``param`` (:func:`tinbuild.io.lines_in.read_polygons`) in the points'
+    """A polygon file of ``param`` (:func:`tinbuild.io.read.lines_in.read_polygons`) in the points'
     CRS: without a CRS of its own it is in the points' input CRS (``crs``). Its warnings (the
     CRS's among them) are in ``warnings``, for the caller to say."""
     from tinbuild.crs import reproject_xy
-    from tinbuild.io.lines_in import read_polygons
+    from tinbuild.io.read.lines_in import read_polygons
 
     path, crs = getattr(state.job, param), state.result.cloud.crs
     polys = read_polygons(path, param, **kw)
@@ -665,7 +665,7 @@ def _read_base(state: RunState) -> None:
 
     job = state.job
     if isinstance(job.base, str):
-        from tinbuild.io.base_raster import raster_crs, read_base
+        from tinbuild.io.read.base_raster import raster_crs, read_base
 
         xy = [state.xyz[:, :2]] + [line[:, :2] for s in state.line_sets for line in s.lines]
         lo = np.min([a.min(axis=0) for a in xy if len(a)], axis=0)
@@ -688,7 +688,7 @@ def _read_breaklines(state: RunState) -> list:
     if not (state.job.breaklines or state.job.soft_breaklines):
         return []  # the line readers import fiona, pyogrio, shapely: not for a run without lines
     from tinbuild.crs import crs_label, reproject_xy
-    from tinbuild.io.lines_in import read_lines
+    from tinbuild.io.read.lines_in import read_lines
 
     job, crs = state.job, state.result.cloud.crs
     sets = []
@@ -1063,20 +1063,21 @@ def volume(state: RunState) -> None:
 def write(state: RunState) -> None:
     """Every output, committed as one step: DEMs first (their writer refuses bad creation
     options before writing anything), then the others, each into its temporary files; then all
-    renamed into place together (:func:`tinbuild.io.atomic.commit_group`: all or none), then the
+    renamed into place together (:func:`tinbuild.io.write.atomic.commit_group`: all or none), then
+    the
     preview (it reads the DEM) and the report."""
-    from tinbuild.io.atomic import commit_group
+    from tinbuild.io.write.atomic import commit_group
     from tinbuild.outputs import Built, DemOutput, LandXMLOutput, PreviewOutput
 
     result = state.result
     outputs = state.plan.outputs
     if any(isinstance(o, LandXMLOutput) for o in outputs):
         # A CRS that LandXML cannot describe (degrees) fails before any output is written.
-        from tinbuild.io.landxml import landxml_units
+        from tinbuild.io.write.landxml import landxml_units
 
         landxml_units(result.cloud.crs)
     if any(o.kind == "dxf" for o in outputs):
-        from tinbuild.io.dxf import check_crs
+        from tinbuild.io.write.dxf import check_crs
 
         check_crs(result.cloud.crs)  # (degrees: before any output is written, too)
     built = Built(tin=result.tin, keep=result.keep, crs=result.cloud.crs, grid=result.grid,

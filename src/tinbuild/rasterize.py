@@ -392,7 +392,7 @@ def rasterize(
     window
         ``(row_off, col_off, height, width)``, a :class:`~tinbuild.grid.GridWindow` or a
         rasterio ``Window``; default the whole grid (then the whole grid is in memory: use
-        :func:`tinbuild.io.raster_out.write_dem` for large grids).
+        :func:`tinbuild.io.write.raster_out.write_dem` for large grids).
     return_owner
         Also return the (h, w) int32 array of the triangle that claimed each cell (-1: nodata).
 

@@ -42,9 +42,9 @@ def report_text(report: dict) -> str:
 
 
 def write_report(path: str, report: dict, *, overwrite: bool = True) -> None:
-    """Write ``report`` as indented JSON to ``path``, atomically (:mod:`tinbuild.io.atomic`:
+    """Write ``report`` as indented JSON to ``path``, atomically (:mod:`tinbuild.io.write.atomic`:
     a temporary file in the target folder, renamed at the end, removed on any error)."""
-    from tinbuild.io.atomic import atomic_output
+    from tinbuild.io.write.atomic import atomic_output
 
     text = report_text(report)
     with atomic_output(path, overwrite=overwrite) as target:

@@ -164,7 +164,7 @@ def _tables(tin, lay: _Layout, pids) -> tuple[np.ndarray, np.ndarray]:
 
 def _sorted_distinct(points):
     """``points`` itself (as C-ordered float64) when its rows are already distinct and in
-    scan-line order (a north-up raster's cell centres, tinbuild.io.raster_in), else None."""
+    scan-line order (a north-up raster's cell centres, tinbuild.io.read.raster_in), else None."""
     if not isinstance(points, np.ndarray) or points.ndim != 2 or points.shape[1] != 3:
         return None
     pts = np.ascontiguousarray(points, dtype=np.float64)

@@ -87,7 +87,7 @@ vertices are tested with ``shapely.intersects_xy`` against the prepared area; a 
 vertex outside is removed, one with all vertices inside and far from the area's boundary (a
 grid over the TIN marks the cells the boundary passes near) is kept, and only the triangles near
 the boundary get the exact ``shapely.covers`` test. The clip file itself is read by
-:func:`tinbuild.io.lines_in.read_clip_polygons` (nothing here touches a file).
+:func:`tinbuild.io.read.lines_in.read_clip_polygons` (nothing here touches a file).
 """
 
 from dataclasses import asdict, dataclass

@@ -13,7 +13,8 @@ The base
     a level: the plane z = LEVEL. A raster: **the cells as they are (pixel-is-area)**: each data
     cell's value over the whole of its square, a step surface; nodata cells and the outside of
     the raster are no base (left out of all four numbers). A raster in another CRS is warped to
-    the points' CRS first (bilinear, :func:`tinbuild.io.base_raster.read_base`): its base is the
+    the points' CRS first (bilinear, :func:`tinbuild.io.read.base_raster.read_base`): its base is
+    the
     warped cells.
 Exactness
     dz is linear over a triangle (a level) and over each piece of a triangle inside one cell

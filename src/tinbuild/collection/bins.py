@@ -12,7 +12,7 @@ is handed. The folder is removed when the batch is done, also on an error or a c
 folder a killed batch left is removed by the next batch in that place
 (:func:`remove_stale_bins`).
 
-The inputs' CRSs are reconciled once here (:func:`tinbuild.io.readers.reconcile`): different
+The inputs' CRSs are reconciled once here (:func:`tinbuild.io.read.readers.reconcile`): different
 CRSs are an error of the batch, before any tile runs, and the warnings about the inputs (their
 CRS, units, degrees, what the class filter left out) are said once for the batch. An input that
 cannot be read fails the tiles that need its points (those whose window or certificate meets
@@ -32,7 +32,7 @@ import numpy as np
 
 from tinbuild.collection.index import CellGrid, Store, pyramid
 from tinbuild.errors import Cancelled, TinbuildError
-from tinbuild.io.atomic import current_scope, host_tag, process_gone, process_tag
+from tinbuild.io.write.atomic import current_scope, host_tag, process_gone, process_tag
 
 
 @dataclass
@@ -229,8 +229,8 @@ def bin_input(task: dict) -> dict:
     cells counted; what the reconciling needs (its CRS, warnings, notes, extent)."""
     from tinbuild._jit import python_for, python_kernels
     from tinbuild.formats import points_upper_bound
-    from tinbuild.io.lidar import las_extent, scan_las
-    from tinbuild.io.readers import detect_format, read_input
+    from tinbuild.io.read.lidar import las_extent, scan_las
+    from tinbuild.io.read.readers import detect_format, read_input
 
     path, options, grid = task["path"], task["options"], task["grid"]
     out = {"index": task["index"], "error": None, "meta": None, "written": [], "bounds": None,
@@ -395,7 +395,7 @@ def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, ca
     reprojected to it as they are read, from each input's CRS (``sources``:
     :func:`tinbuild.collection.plan.input_extents`). ``seq``: each point also keeps its place
     in the one run's order (``--tolerance`` merges in that order)."""
-    from tinbuild.io.readers import reconcile
+    from tinbuild.io.read.readers import reconcile
 
     t0 = time.perf_counter()
     folder = _folder(near)

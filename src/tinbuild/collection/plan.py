@@ -104,8 +104,8 @@ def input_extents(job: Job) -> list:
     header, the others read once (one at a time); with ``to_crs``, the extent in that CRS (its
     boundary reprojected, :func:`_reprojected_box`) and ``src`` the input's own CRS (the
     points are reprojected from it as they are read), else ``src`` None."""
-    from tinbuild.io.lidar import las_extent, las_info
-    from tinbuild.io.readers import detect_format, read_input
+    from tinbuild.io.read.lidar import las_extent, las_info
+    from tinbuild.io.read.readers import detect_format, read_input
     from tinbuild.pipeline import kernels_for_reading
 
     out, metas = [], []
@@ -129,7 +129,7 @@ def input_extents(job: Job) -> list:
     if job.to_crs is None:
         return out
     from tinbuild.crs import crs_equal
-    from tinbuild.io.readers import source_crss
+    from tinbuild.io.read.readers import source_crss
 
     src, target = source_crss(list(job.inputs), metas, crs=job.crs, to_crs=job.to_crs)
     return [(path, box if crs_equal(c, target) else _reprojected_box(box, c, target), n, c)
@@ -197,7 +197,7 @@ def _dem_grid(job: Job, extent):
     from tinbuild.grid import GridSpec
 
     if job.like is not None:
-        from tinbuild.io.raster_out import grid_from_raster
+        from tinbuild.io.write.raster_out import grid_from_raster
 
         return job.bounds, job.tap, GridSpec.from_options(like=grid_from_raster(job.like))
     bounds, tap = job.bounds, job.tap

@@ -1,6 +1,6 @@
 """What a batch did, and the files it writes after its tiles: :class:`Batch` (its summary
 line, per tile the summaries of :func:`tinbuild.collection.tile.run_tile`), the mosaic of the
-tile DEMs (:mod:`tinbuild.io.mosaic` writes it) and the batch report.
+tile DEMs (:mod:`tinbuild.io.write.mosaic` writes it) and the batch report.
 """
 
 from __future__ import annotations
@@ -178,7 +178,7 @@ def check_batch(plan, mosaic) -> dict | None:
     DEM to cover, not there without ``overwrite``; with ``skip_existing`` an existing mosaic
     is kept when every tile is skipped) and the report (not an output). Returns the mosaic's
     plan: ``path, driver, skip``, or None."""
-    from tinbuild.io.atomic import check_output_path
+    from tinbuild.io.write.atomic import check_output_path
 
     job = plan.job
     outputs = {os.path.realpath(p) for t in (*plan.tiles, *plan.skipped) for p in t.job.outputs}
@@ -213,7 +213,7 @@ def check_batch(plan, mosaic) -> dict | None:
 def _check_preview(plan, taken: set) -> None:
     """The batch's ``preview`` (one quick-look of the whole collection): a .png of a DEM
     output, not one of the batch's files, not there without ``overwrite``."""
-    from tinbuild.io.atomic import check_output_path
+    from tinbuild.io.write.atomic import check_output_path
     from tinbuild.outputs import PreviewOutput
 
     job = plan.job
@@ -234,7 +234,7 @@ def _check_preview(plan, taken: set) -> None:
 def write_batch_preview(batch) -> None:
     """The quick-look PNG of the whole collection (the tile DEMs read through a VRT), when no
     tile failed: ``batch.preview``, or ``batch.preview_error`` why not."""
-    from tinbuild.io.mosaic import write_preview_of
+    from tinbuild.io.write.mosaic import write_preview_of
 
     plan, path = batch.plan, batch.plan.job.preview
     failed = batch.named("failed")
@@ -268,7 +268,7 @@ def write_mosaic(batch, mosaic: dict) -> None:
         batch.mosaic = {"path": mosaic["path"], "driver": mosaic["driver"], "skipped": True}
         return
     paths = _mosaic_paths(batch)
-    from tinbuild.io.mosaic import write_cog, write_vrt
+    from tinbuild.io.write.mosaic import write_cog, write_vrt
 
     t0 = time.perf_counter()
     write = write_vrt if mosaic["driver"] == "VRT" else write_cog

@@ -211,7 +211,7 @@ class _Cells:
 
     def cloud(self, job: Job):
         """The points as the pipeline's read step would give them (tinbuild.run's cloud)."""
-        from tinbuild.io.readers import PointCloud
+        from tinbuild.io.read.readers import PointCloud
 
         columns, rows = self.store.columns, self.rows
         if "seq" in columns:  # the one run's order (tolerance merges in it)

@@ -33,7 +33,7 @@ import warnings
 from collections.abc import Iterator
 
 from tinbuild.errors import OutputError
-from tinbuild.io.atomic import is_disk_full, mentions_no_space, no_space_error
+from tinbuild.io.write.atomic import is_disk_full, mentions_no_space, no_space_error
 
 __all__ = ["GdalErrors", "gdal_errors", "verify_raster"]
 
@@ -185,7 +185,7 @@ def gdal_errors(name, *, folder=None) -> Iterator[GdalErrors]:
     Wrap the writes *and the close* of the dataset. At the end of the block:
 
     * if the body raised an exception and the disk of ``folder`` (default: ``name``'s) is full
-      (:func:`tinbuild.io.atomic.is_disk_full`), ``OutputError("no space left on device
+      (:func:`tinbuild.io.write.atomic.is_disk_full`), ``OutputError("no space left on device
       writing NAME")`` replaces it; other exceptions pass unchanged;
     * if the body ended normally but GDAL (or libtiff) reported a failure, the block raises
       :class:`OutputError`: the no-space message when the disk is full (or a message says

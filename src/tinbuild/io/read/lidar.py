@@ -27,7 +27,7 @@ import numpy as np
 from lazrs import LazrsError
 
 from tinbuild.errors import InputError
-from tinbuild.io.points import COORD_LIMIT, FilePoints, all_usable, beyond_limit, first_line
+from tinbuild.io.read.points import COORD_LIMIT, FilePoints, all_usable, beyond_limit, first_line
 
 
 def _crs_records(header):

@@ -39,7 +39,7 @@ import numpy as np
 from tinbuild._jit import jit, jit_inline, running_python
 from tinbuild.crs import parse_known_crs
 from tinbuild.errors import CRSError, InputError
-from tinbuild.io.points import COORD_LIMIT, FilePoints, all_usable, beyond_limit
+from tinbuild.io.read.points import COORD_LIMIT, FilePoints, all_usable, beyond_limit
 
 TEXT_EXTENSIONS = (".csv", ".txt", ".xyz", ".pts", ".tsv")
 

@@ -21,9 +21,9 @@ orientation: counter-clockwise seen from above (+z), so the face normals point u
     layer's CRS by hand (Layer Properties > Source) -- the ``.prj`` says which.
 
 Coordinates are written so that they read back bit for bit: the text formats use the shortest
-exact decimal (the digits of Python's ``repr``, :mod:`tinbuild.io.numtext`), PLY the doubles
+exact decimal (the digits of Python's ``repr``, :mod:`tinbuild.io.write.numtext`), PLY the doubles
 themselves. Text is formatted and written in blocks of rows, never as one string. Every output
-is atomic (:mod:`tinbuild.io.atomic`): an existing file is refused without ``overwrite``, and
+is atomic (:mod:`tinbuild.io.write.atomic`): an existing file is refused without ``overwrite``, and
 a failed or interrupted write leaves nothing behind.
 
 A Tin without z cannot be written (:class:`OutputError`): a mesh of a terrain needs its
@@ -120,7 +120,7 @@ def _crs_lines(crs_obj) -> list[str]:
 def _write_blocks(f, fmt, total_rows, make_block, progress, done, total):
     """Format and write ``total_rows`` rows in blocks; ``make_block(a, b)`` gives the rows'
     (ints, floats) arrays. Returns the updated ``done`` count of the progress."""
-    from tinbuild.io.numtext import format_rows
+    from tinbuild.io.write.numtext import format_rows
 
     for a in range(0, total_rows, BLOCK_ROWS):
         b = min(a + BLOCK_ROWS, total_rows)
@@ -174,7 +174,7 @@ def _write_ply(f, points, faces, crs_obj, progress):
 
 
 def _write_obj(f, points, faces, crs_obj, name, progress):
-    from tinbuild.io.numtext import RowFormat
+    from tinbuild.io.write.numtext import RowFormat
 
     head = [f"# written by tinbuild {__version__}: a TIN, faces counter-clockwise seen from +z"]
     head += ["# " + line for line in _crs_lines(crs_obj)]
@@ -202,7 +202,7 @@ def _write_obj(f, points, faces, crs_obj, name, progress):
 
 
 def _write_2dm(f, points, faces, name, progress):
-    from tinbuild.io.numtext import RowFormat
+    from tinbuild.io.write.numtext import RowFormat
 
     safe = name.replace('"', "'")
     head = ["MESH2D", f'MESHNAME "{safe}"', "NUM_MATERIALS_PER_ELEM 1"]
@@ -276,7 +276,7 @@ def write_mesh(
     >>> write_mesh("tin.ply", tin)["faces"]  # doctest: +SKIP
     2
     """
-    from tinbuild.io.atomic import atomic_output
+    from tinbuild.io.write.atomic import atomic_output
 
     t_start = time.perf_counter()
     driver = mesh_format(path, fmt)

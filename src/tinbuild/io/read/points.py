@@ -1,7 +1,8 @@
 """What every point reader returns (:class:`FilePoints`) and the helpers they share.
 
-The per-format readers (:mod:`tinbuild.io.text`, :mod:`tinbuild.io.vector_in`,
-:mod:`tinbuild.io.lidar`) import this module; :mod:`tinbuild.io.readers` imports them and merges
+The per-format readers (:mod:`tinbuild.io.read.text`, :mod:`tinbuild.io.read.vector_in`,
+:mod:`tinbuild.io.read.lidar`) import this module; :mod:`tinbuild.io.read.readers` imports them and
+merges
 their results. Nothing here imports a reader, so the imports run one way.
 """
 

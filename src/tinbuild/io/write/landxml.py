@@ -25,11 +25,11 @@ them). Around them:
   the surface from its source data (Civil 3D does) keeps the lines too. The faces already
   follow them.
 
-The text is formatted in blocks of rows by the numba kernels of :mod:`tinbuild.io.numtext` and
+The text is formatted in blocks of rows by the numba kernels of :mod:`tinbuild.io.write.numtext` and
 written as it is made, never held whole in memory. Coordinates are the shortest decimals that
 read back as the same doubles (the digits of Python's ``repr``), so a reader gets the Tin's
 coordinates bit for bit. A Tin without z is refused (:class:`OutputError`): a TIN surface needs
-elevations. The output is atomic (:mod:`tinbuild.io.atomic`).
+elevations. The output is atomic (:mod:`tinbuild.io.write.atomic`).
 """
 
 from __future__ import annotations
@@ -280,9 +280,9 @@ def write_landxml(
         ``driver`` ("LandXML"), ``points``, ``faces``, ``units`` (the ``linearUnit``),
         ``epsg``, ``bytes`` and ``seconds`` (``select``, ``write``, ``total``).
     """
-    from tinbuild.io.atomic import atomic_output
-    from tinbuild.io.mesh import BLOCK_ROWS, select_mesh
-    from tinbuild.io.numtext import RowFormat, format_rows
+    from tinbuild.io.write.atomic import atomic_output
+    from tinbuild.io.write.mesh import BLOCK_ROWS, select_mesh
+    from tinbuild.io.write.numtext import RowFormat, format_rows
 
     t_start = time.perf_counter()
     crs_obj = None

@@ -1,7 +1,8 @@
 """Read elevation points from any supported input and merge them: :func:`read_points`.
 
 The format comes from the extension (``--input-format`` overrides it); each file is read by its
-reader (:mod:`tinbuild.io.text`, :mod:`tinbuild.io.vector_in`, :mod:`tinbuild.io.lidar`) into a
+reader (:mod:`tinbuild.io.read.text`, :mod:`tinbuild.io.read.vector_in`,
+:mod:`tinbuild.io.read.lidar`) into a
 :class:`FilePoints`; then the CRSs are reconciled (``--crs`` wins, ``--to-crs`` reprojects, a
 conflict is an error) and the rows are concatenated in input order. Nothing is dropped silently:
 skipped rows are counted in ``n_bad_rows``, class-filtered LAS points in ``n_filtered``, and
@@ -21,8 +22,8 @@ from tinbuild import crs as crsmod
 from tinbuild.errors import CRSError, InputError, opt
 from tinbuild.formats import INPUT_EXTENSIONS as _EXTENSIONS
 from tinbuild.formats import INPUT_FORMATS
-from tinbuild.io.points import FilePoints
-from tinbuild.io.text import read_text
+from tinbuild.io.read.points import FilePoints
+from tinbuild.io.read.text import read_text
 
 if TYPE_CHECKING:  # pragma: no cover
     import pyproj
@@ -82,24 +83,24 @@ def _check_readable(path: str) -> None:
 
 
 def read_las(*args, **kwargs) -> FilePoints:
-    """:func:`tinbuild.io.lidar.read_las`, imported on first use: a text input needs neither
+    """:func:`tinbuild.io.read.lidar.read_las`, imported on first use: a text input needs neither
     that module nor lazrs (3-4 ms of a tiny job)."""
-    from tinbuild.io.lidar import read_las as read
+    from tinbuild.io.read.lidar import read_las as read
 
     return read(*args, **kwargs)
 
 
 def read_vector(*args, **kwargs) -> FilePoints:
-    """:func:`tinbuild.io.vector_in.read_vector`, imported on first use (a text input does not
+    """:func:`tinbuild.io.read.vector_in.read_vector`, imported on first use (a text input does not
     need it)."""
-    from tinbuild.io.vector_in import read_vector as read
+    from tinbuild.io.read.vector_in import read_vector as read
 
     return read(*args, **kwargs)
 
 
 def read_raster(*args, **kwargs) -> FilePoints:
-    """:func:`tinbuild.io.raster_in.read_raster`, imported on first use (rasterio)."""
-    from tinbuild.io.raster_in import read_raster as read
+    """:func:`tinbuild.io.read.raster_in.read_raster`, imported on first use (rasterio)."""
+    from tinbuild.io.read.raster_in import read_raster as read
 
     return read(*args, **kwargs)
 
@@ -407,7 +408,7 @@ def read_points(
     (without ``to_crs``), the other inputs filtered once read. value: a LAS dimension, text
     column (name or 1-based number) or vector attribute read per point into
     ``PointCloud.value`` (its rows follow ``xyz``'s). band: the band of raster inputs (1-based,
-    default 1; every data cell's centre is a point, :mod:`tinbuild.io.raster_in`). Raises
+    default 1; every data cell's centre is a point, :mod:`tinbuild.io.read.raster_in`). Raises
     InputError / CRSError with one-line messages.
     """
     if isinstance(paths, (str, os.PathLike)):
@@ -457,7 +458,7 @@ def read_points(
     values = None if value is None else np.concatenate([fp.value for fp in files])
     outside = 0
     if window is not None:
-        from tinbuild.io.lidar import in_window
+        from tinbuild.io.read.lidar import in_window
 
         inside = in_window(xyz, window)
         outside = int(len(inside) - inside.sum())

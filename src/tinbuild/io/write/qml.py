@@ -6,7 +6,7 @@ name and the extension ``.qml`` (``QgsMapLayer::styleURI``: ``<folder>/<complete
 of the data source's path, the layer name stripped) and applies it: ``dem.tif`` gets
 ``dem.qml``, ``tin.shp`` gets ``tin.qml``. For a GeoPackage that one file would be offered to
 *every* layer of ``tin.gpkg``; so a GeoPackage gets no sidecar but one style per layer in its
-``layer_styles`` table (:func:`tinbuild.io.vector_out.write_tin`'s ``styles``), which QGIS
+``layer_styles`` table (:func:`tinbuild.io.write.vector_out.write_tin`'s ``styles``), which QGIS
 reads first. Each vector style carries its ``<layerGeometryType>`` (0 points, 1 lines,
 2 polygons): QGIS refuses a style made for another geometry type.
 
@@ -29,7 +29,7 @@ Written here (QGIS 3 style format, ``<qgis version="3.28..." styleCategories=...
 - contour lines (:func:`contour_style`): ``RuleRenderer``, every fifth level thicker and
   labelled with its ``elev`` (rule-based labels), the others thin.
 
-Every style file is written atomically (:mod:`tinbuild.io.atomic`).
+Every style file is written atomically (:mod:`tinbuild.io.write.atomic`).
 """
 
 from __future__ import annotations
@@ -523,7 +523,7 @@ def _serialise(root: ET.Element) -> str:
 
 def write_style(path, text: str, *, overwrite: bool = False) -> str:
     """Write the style ``text`` to ``path`` atomically; returns the path."""
-    from tinbuild.io.atomic import atomic_output
+    from tinbuild.io.write.atomic import atomic_output
 
     with atomic_output(path, overwrite=overwrite) as target:
         with open(target.tmp, "w", encoding="utf-8") as f:

@@ -1,7 +1,7 @@
 """Contour lines as vector data: LineString Z (x, y, elev) with ``id``, ``elev``, ``closed``.
 
 * In a GeoPackage the lines are the layer ``contours`` next to the TIN layers:
-  :func:`contour_layer` gives what :func:`tinbuild.io.vector_out.write_tin` adds through its
+  :func:`contour_layer` gives what :func:`tinbuild.io.write.vector_out.write_tin` adds through its
   ``extra_layers`` (inside the same atomic write).
 * A single-layer format (``.shp``, ``.geojson``/``.json``, ``.fgb``) gets a sibling file
   ``<stem>_contours.<ext>`` (:func:`contour_path`), written by :func:`write_contours`,
@@ -70,8 +70,8 @@ def contours_file(path, contours, *, crs=None, driver: str, overwrite: bool = Fa
     when the block ends without an exception; on an exception nothing is left behind. This lets
     the CLI write the TIN inside the block, so the TIN and its contours appear together.
     """
-    from tinbuild.io.atomic import STALE_SIDECARS, atomic_output
-    from tinbuild.io.vector_out import SHAPEFILE_SIDECARS, _pyogrio_write
+    from tinbuild.io.write.atomic import STALE_SIDECARS, atomic_output
+    from tinbuild.io.write.vector_out import SHAPEFILE_SIDECARS, _pyogrio_write
 
     if driver == "GPKG":
         raise OutputError("contours in a GeoPackage go into the TIN's file (layer 'contours')")
@@ -103,8 +103,8 @@ def write_contours(path, contours, *, crs=None, driver: str | None = None, overw
 
     Returns ``{"driver", "features", "path"}``.
     """
-    from tinbuild.io.atomic import atomic_output
-    from tinbuild.io.vector_out import _pyogrio_write, resolve_driver
+    from tinbuild.io.write.atomic import atomic_output
+    from tinbuild.io.write.vector_out import _pyogrio_write, resolve_driver
 
     driver = resolve_driver(path, driver)
     if driver == "GPKG":

@@ -22,7 +22,7 @@ from shapely.geometry import shape
 
 from tinbuild.breaklines import LineSet
 from tinbuild.errors import InputError
-from tinbuild.io.points import first_line
+from tinbuild.io.read.points import first_line
 from tinbuild.trim import clip_area
 
 _LINE_TYPES = (1, 2, 5)  # LineString, LinearRing, MultiLineString (shapely type ids)

@@ -10,7 +10,7 @@ import os
 import numpy as np
 
 from tinbuild.errors import InputError, opt
-from tinbuild.io.points import first_line
+from tinbuild.io.read.points import first_line
 from tinbuild.volume import Base
 
 

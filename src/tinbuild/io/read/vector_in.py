@@ -18,7 +18,7 @@ import numpy as np
 
 from tinbuild.crs import parse_crs
 from tinbuild.errors import CRSError, InputError
-from tinbuild.io.points import COORD_LIMIT, FilePoints, all_usable, first_line
+from tinbuild.io.read.points import COORD_LIMIT, FilePoints, all_usable, first_line
 
 _POINT_TYPES = {"Point", "MultiPoint"}
 

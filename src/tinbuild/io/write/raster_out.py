@@ -26,7 +26,8 @@ for the per-triangle tables (about 70 bytes per triangle) and GDAL's block cache
 values, 4 + 4 + 1 bytes per cell, two windows at a time (about 75 MB more at the default
 ``max_cells``), plus a (T,) table per derived raster; they are computed in the same pass from the
 DEM window's owning triangles, not by a second rasterisation. Output is atomic
-(:func:`tinbuild.io.atomic.atomic_output`): nothing is left behind on error and an existing file
+(:func:`tinbuild.io.write.atomic.atomic_output`): nothing is left behind on error and an existing
+file
 is replaced only with ``overwrite=True``.
 """
 
@@ -45,8 +46,8 @@ import numpy as np
 
 from tinbuild.errors import CRSError, InputError, OutputError, opt
 from tinbuild.grid import DEFAULT_MAX_CELLS, GridSpec, iter_windows
-from tinbuild.io.atomic import atomic_output
 from tinbuild.io.gdal_errors import gdal_errors, verify_raster
+from tinbuild.io.write.atomic import atomic_output
 
 __all__ = [
     "DEFAULT_GTIFF_OPTIONS",
@@ -433,7 +434,7 @@ def write_dem(
         :class:`tinbuild.derived.DerivedOptions` (z factor, sun, percent, flat aspect).
     qgis_style
         Also write a QGIS style ``<stem>.qml`` next to the DEM and each derived raster
-        (:mod:`tinbuild.io.qml`), with the data range of the DEM.
+        (:mod:`tinbuild.io.write.qml`), with the data range of the DEM.
 
     Returns
     -------
@@ -634,7 +635,7 @@ def write_windows(path, source, *, driver=None, creation_options=None, overviews
 
 def _write_styles(info, outputs, targets):
     """The ``.qml`` of the DEM and of each derived raster, as sidecars of their targets."""
-    from tinbuild.io.qml import qml_path, raster_style
+    from tinbuild.io.write.qml import qml_path, raster_style
 
     ranges = info.pop("range")
     lo, hi = ranges[0]

@@ -9,7 +9,7 @@ driver open.
   every vertex at the line's level; a closed contour is a closed polyline (its repeated end
   vertex left out).
 
-The file is streamed (no drawing is held in memory) and atomic (:mod:`tinbuild.io.atomic`):
+The file is streamed (no drawing is held in memory) and atomic (:mod:`tinbuild.io.write.atomic`):
 an existing file is refused without ``overwrite``, a failed or interrupted write leaves
 nothing. The writer rounds coordinates to 6 decimals (a micrometre in metres or feet); since
 that would be 0.1 m in degrees, and a drawing is in the plane anyway, a geographic CRS is
@@ -56,8 +56,8 @@ def write_dxf(path, tin, keep=None, crs=None, overwrite=False, progress=None,
     """
     from ezdxf.addons.r12writer import r12writer
 
-    from tinbuild.io.atomic import atomic_output
-    from tinbuild.io.mesh import select_mesh
+    from tinbuild.io.write.atomic import atomic_output
+    from tinbuild.io.write.mesh import select_mesh
 
     t_start = time.perf_counter()
     crs_obj = None

@@ -4,7 +4,7 @@
 boundary-control mask ``keep`` keeps) with the attributes of :mod:`tinbuild.attributes`:
 
 * ``.shp``: one PolygonZ per triangle, the ring clockwise as the shapefile format requires,
-  written by the vectorised writer of :mod:`tinbuild.io.shapefile` (byte-identical to what
+  written by the vectorised writer of :mod:`tinbuild.io.write.shapefile` (byte-identical to what
   GDAL writes for the same data and field widths, at about a million triangles a second).
   ``.prj`` in ESRI WKT, ``.cpg`` UTF-8. A shapefile that would pass the 2 GB limit is refused
   before anything is written.
@@ -12,7 +12,7 @@ boundary-control mask ``keep`` keeps) with the attributes of :mod:`tinbuild.attr
   ``edges`` (LineStringZ, ``left`` / ``right`` triangle ids) and ``hull`` (PolygonZ of the
   area covered: the convex hull, or for a trimmed TIN the union of the kept triangles, one
   feature per connected piece). GDAL (pyogrio) creates the layers and writes the hull;
-  :mod:`tinbuild.io.gpkg` writes the rows of the three big layers straight into the SQLite
+  :mod:`tinbuild.io.write.gpkg` writes the rows of the three big layers straight into the SQLite
   file (the same rows, byte for byte, as GDAL writes them, and their R-tree indexes).
   With ``styles``, the QGIS style of each layer goes into the table ``layer_styles``
   (:func:`_write_layer_styles`), where QGIS finds a layer's default style.
@@ -20,7 +20,7 @@ boundary-control mask ``keep`` keeps) with the attributes of :mod:`tinbuild.attr
 
 Outside the shapefile, rings are counter-clockwise (exterior) as RFC 7946 and the OGC simple
 features convention have them. Triangle ids are the Tin's own; a neighbour (or an edge side)
-that was trimmed away is -1. Every output is written atomically (:mod:`tinbuild.io.atomic`).
+that was trimmed away is -1. Every output is written atomically (:mod:`tinbuild.io.write.atomic`).
 """
 
 from __future__ import annotations
@@ -259,7 +259,7 @@ def value_description(value: str | None) -> str | None:
 
 def _edge_layer(tin, keep):
     """(segments (E', 2), columns) of the edges to write; ``columns(i0, i1)`` -> the columns
-    of rows ``i0:i1`` (see :func:`tinbuild.io.gpkg.append_rows`)."""
+    of rows ``i0:i1`` (see :func:`tinbuild.io.write.gpkg.append_rows`)."""
     edges = np.asarray(tin.edge_table)
     left = edges[:, 2].astype(np.int32)
     right = edges[:, 3].astype(np.int32)
@@ -353,13 +353,14 @@ def _write_gpkg(
     styles=None,
     description=None,
 ):
-    """The four GeoPackage layers: GDAL makes them, :mod:`tinbuild.io.gpkg` fills the big ones.
+    """The four GeoPackage layers: GDAL makes them, :mod:`tinbuild.io.write.gpkg` fills the big
+    ones.
 
     ``extra_layers``: further ``(name, wkb, columns, geometry_type)`` layers written by GDAL
     into the same file, inside the same atomic write (the contours); ``styles``: layer name ->
     QGIS style (``.qml`` text), into ``layer_styles`` inside the same atomic write."""
-    from tinbuild.io import gpkg
-    from tinbuild.io.atomic import atomic_output
+    from tinbuild.io.write import gpkg
+    from tinbuild.io.write.atomic import atomic_output
 
     dim = 3 if has_z else 2
     z = " Z" if has_z else ""
@@ -600,9 +601,9 @@ def write_tin(
         Optional ``progress(done, total)`` callback, called per layer.
     extra_layers
         GeoPackage only: further ``(name, wkb, columns, geometry_type)`` layers written into
-        the same file (for example the contours of :mod:`tinbuild.io.contours_out`).
+        the same file (for example the contours of :mod:`tinbuild.io.write.contours_out`).
     styles
-        GeoPackage only: layer name -> QGIS style (``.qml`` text, :mod:`tinbuild.io.qml`),
+        GeoPackage only: layer name -> QGIS style (``.qml`` text, :mod:`tinbuild.io.write.qml`),
         written into the file's ``layer_styles`` table as each layer's default style.
     surface : Tin, optional
         The same TIN with another value as its z (``--value``): the triangles' attributes
@@ -617,7 +618,7 @@ def write_tin(
         ``driver``, ``features`` (per layer) and ``seconds`` (``attributes``, ``geometry``,
         ``write``, ``total``).
     """
-    from tinbuild.io.atomic import STALE_SIDECARS, atomic_output
+    from tinbuild.io.write.atomic import STALE_SIDECARS, atomic_output
 
     t_start = time.perf_counter()
     driver = resolve_driver(path, driver)
@@ -650,7 +651,7 @@ def write_tin(
     features = {"triangles": int(len(ids))}
 
     if driver == "ESRI Shapefile":
-        from tinbuild.io import shapefile
+        from tinbuild.io.write import shapefile
 
         fields = shapefile.dbf_fields(columns)
         shapefile.check_shapefile_size(len(ids), fields, has_z)  # before anything is written

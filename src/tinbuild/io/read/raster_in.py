@@ -22,7 +22,7 @@ import os
 import numpy as np
 
 from tinbuild.errors import InputError, opt
-from tinbuild.io.points import FilePoints, first_line
+from tinbuild.io.read.points import FilePoints, first_line
 
 #: Cells read at a time (whole blocks): 4M cells, 32 MB of float64 values.
 WINDOW_CELLS = 1 << 22
@@ -142,7 +142,7 @@ def _read_cells(ds, band: int, window) -> tuple[np.ndarray, int]:
     """(xyz of the data cells, cells looked at): in scan-line order (x, then y ascending, the
     engine's own order, so that it sorts nothing) for a north-up raster, else in raster
     order."""
-    from tinbuild.io.lidar import in_window
+    from tinbuild.io.read.lidar import in_window
 
     rows, cols = _span(ds, window)
     height, width = rows[1] - rows[0], cols[1] - cols[0]

@@ -4,9 +4,9 @@ The tiles are windows of one grid (the collection's), so the mosaic is that grid
 DEM placed at its offset. :func:`write_vrt` writes the VRT XML itself (``SimpleSource`` entries,
 paths relative to the VRT's folder, in row/column order: the same bytes for the same tiles), so
 that no GDAL tool is needed. :func:`write_cog` reads the same VRT (held in memory, absolute
-paths) window by window and writes it through :func:`tinbuild.io.raster_out.write_windows`
+paths) window by window and writes it through :func:`tinbuild.io.write.raster_out.write_windows`
 (COG: a temporary GeoTIFF copied by GDAL's COG driver). A cell that no tile covers is nodata.
-Both write atomically (:mod:`tinbuild.io.atomic`).
+Both write atomically (:mod:`tinbuild.io.write.atomic`).
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ def _check_alike(tiles: list[dict]) -> None:
 def write_vrt(path, grid: GridSpec, paths, *, overwrite=False) -> dict:
     """A VRT at ``path`` over the tile DEMs ``paths`` (windows of ``grid``), paths relative
     to its folder; written atomically. Returns ``path, driver, tiles, width, height``."""
-    from tinbuild.io.atomic import atomic_output
+    from tinbuild.io.write.atomic import atomic_output
 
     tiles = tile_rasters(grid, paths)
     if not tiles:
@@ -124,7 +124,7 @@ def write_vrt(path, grid: GridSpec, paths, *, overwrite=False) -> dict:
 
 class _VrtSource:
     """The windows of a VRT dataset, in the protocol of :class:`tinbuild.rasterize.DemSource`
-    that :func:`tinbuild.io.raster_out.write_windows` reads."""
+    that :func:`tinbuild.io.write.raster_out.write_windows` reads."""
 
     def __init__(self, dataset, grid: GridSpec, dtype, nodata):
         self.dataset, self.grid = dataset, grid
@@ -159,10 +159,10 @@ class _VrtSource:
 def write_cog(path, grid: GridSpec, paths, *, overwrite=False, progress=None) -> dict:
     """One Cloud-Optimized GeoTIFF at ``path`` of the tile DEMs ``paths`` on ``grid`` (read
     through a VRT held in memory), written atomically; returns what
-    :func:`tinbuild.io.raster_out.write_windows` does."""
+    :func:`tinbuild.io.write.raster_out.write_windows` does."""
     from rasterio.io import MemoryFile
 
-    from tinbuild.io.raster_out import write_windows
+    from tinbuild.io.write.raster_out import write_windows
 
     tiles = tile_rasters(grid, paths)
     if not tiles:
@@ -178,12 +178,12 @@ def write_cog(path, grid: GridSpec, paths, *, overwrite=False, progress=None) ->
 
 
 def write_preview_of(path, grid: GridSpec, paths, *, overwrite=False) -> dict:
-    """The quick-look PNG (:func:`tinbuild.io.raster_out.write_preview`) of the tile DEMs
+    """The quick-look PNG (:func:`tinbuild.io.write.raster_out.write_preview`) of the tile DEMs
     ``paths`` on ``grid``, read through a VRT held in memory: the one of a single run of the
     whole collection on that grid."""
     from rasterio.io import MemoryFile
 
-    from tinbuild.io.raster_out import write_preview
+    from tinbuild.io.write.raster_out import write_preview
 
     tiles = tile_rasters(grid, paths)
     if not tiles:

@@ -1,0 +1,1 @@
+"""Writers: the TIN, DEM, contours, meshes, mosaics and styles, each file committed atomically."""
