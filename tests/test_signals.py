@@ -98,9 +98,12 @@ def test_sigterm_in_the_sweep_of_2m_points_ends_the_run_at_once(data, tmp_path, 
 
 def test_ctrl_c_in_the_write_of_a_10_cm_dem_keeps_the_old_dem(data, tmp_path, limit):
     (tmp_path / "d.tif").write_bytes(b"the old DEM")
+    # 6000 x 6000 cells: the write lasts seconds (at 0.1 m, 9M cells, it could end within the
+    # second before the signal on a quiet machine; the process then died by the signal in its
+    # exit, status -2)
     code, seconds, err = _stop(data, tmp_path, "tinbuild.io.write.raster_out:write_windows",
-                               ["p20k.las", "-o", "d.tif", "--res", "0.1", "--overwrite"],
-                               signals=(signal.SIGINT,), delay=1.0)  # fmt: skip
+                               ["p20k.las", "-o", "d.tif", "--res", "0.05", "--overwrite"],
+                               signals=(signal.SIGINT,), delay=0.3)  # fmt: skip
     assert code == 130, err
     assert seconds < limit, (seconds, err)
     assert err.splitlines()[-1] == "Interrupted: nothing written.", err
