@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from tinbuild.errors import CRSError, InputError
-from tinbuild.io.read.readers import INPUT_FORMATS, read_points
+from tinbuild.formats import INPUT_FORMATS
+from tinbuild.io.read.readers import read_points
 from tinbuild.io.read.text import detect_delimiter, parse_text_bytes
 
 DATA = Path(__file__).parent / "data"

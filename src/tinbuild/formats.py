@@ -236,7 +236,8 @@ def input_format_of(path: str, input_format: str | None) -> str:
         known = " ".join(sorted(INPUT_EXTENSIONS))
         raise InputError(
             f"{path}: cannot tell the format from the extension {ext or '(none)'!r} "
-            f"(known: {known}); use {opt('input_format')} {'|'.join(INPUT_FORMATS)}"
+            f"(known: {known}); use --input-format {'|'.join(INPUT_FORMATS)}",
+            param="input_format",
         )
     return fmt
 

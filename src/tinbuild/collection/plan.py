@@ -105,17 +105,17 @@ def input_extents(job: Job) -> list:
     boundary reprojected, :func:`_reprojected_box`) and ``src`` the input's own CRS (the
     points are reprojected from it as they are read), else ``src`` None."""
     from tinbuild.io.read.lidar import las_extent, las_info
-    from tinbuild.io.read.readers import detect_format, read_input
+    from tinbuild.io.read.readers import read_input
     from tinbuild.pipeline import kernels_for_reading
 
     out, metas = [], []
     for path in job.inputs:
-        if detect_format(path, job.input_format) == "las":
+        if formats.input_format_of(path, job.input_format) == "las":
             x0, y0, x1, y1, n = las_extent(path)
             if job.to_crs is not None:
                 metas.append(las_info(path))
         else:
-            raster = detect_format(path, job.input_format) == "raster"
+            raster = formats.input_format_of(path, job.input_format) == "raster"
             with kernels_for_reading(job, [path]):
                 fp = read_input(path, input_format=job.input_format, x=job.x, y=job.y, z=job.z,
                                 skip_bad_rows=job.skip_bad_rows, layer=job.layer,

@@ -20,8 +20,7 @@ import numpy as np
 
 from tinbuild import crs as crsmod
 from tinbuild.errors import CRSError, InputError, opt
-from tinbuild.formats import INPUT_EXTENSIONS as _EXTENSIONS
-from tinbuild.formats import INPUT_FORMATS
+from tinbuild.formats import input_format_of
 from tinbuild.io.read.points import FilePoints
 from tinbuild.io.read.text import read_text
 
@@ -47,30 +46,6 @@ class PointCloud:
     def __post_init__(self):
         if self.n_points < 0 and self.xyz is not None:
             self.n_points = len(self.xyz)
-
-
-def detect_format(path: str, input_format: str | None) -> str:
-    """The reader for ``path``: ``input_format`` if given, else from the extension."""
-    if input_format is not None:
-        fmt = str(input_format).lower()
-        if fmt not in INPUT_FORMATS:
-            raise InputError(
-                f"unknown input format {input_format!r}; choose one of {', '.join(INPUT_FORMATS)}",
-                param="input_format",
-            )
-        return fmt
-    if path == "-":
-        return "csv"
-    ext = os.path.splitext(path)[1].lower()
-    fmt = _EXTENSIONS.get(ext)
-    if fmt is None:
-        known = " ".join(sorted(_EXTENSIONS))
-        raise InputError(
-            f"{path}: cannot tell the format from the extension {ext or '(none)'!r} "
-            f"(known: {known}); use --input-format {'|'.join(INPUT_FORMATS)}",
-            param="input_format",
-        )
-    return fmt
 
 
 def _check_readable(path: str) -> None:
@@ -345,7 +320,7 @@ def read_input(path: str, *, input_format=None, x=None, y=None, z=None, classes=
                value=None, band=None) -> FilePoints:  # fmt: skip
     """One input file's points, as its reader gives them (no CRS handling: see
     :func:`reconcile`; ``value``: as :func:`read_points` reads it)."""
-    fmt = detect_format(path, input_format)
+    fmt = input_format_of(path, input_format)
     fp = _read_one(path, fmt, x=x, y=y, z=z, classes=_check_classes(classes), stdin=None,
                    skip_bad_rows=skip_bad_rows, layer=layer, returns=returns,
                    value=value, band=band if fmt == "raster" else None)  # fmt: skip
@@ -422,7 +397,7 @@ def read_points(
     override = _parse_crs_option(crs, "--crs", "crs")
     target = _parse_crs_option(to_crs, "--to-crs", "to_crs")
 
-    formats = [detect_format(p, input_format) for p in sources]
+    formats = [input_format_of(p, input_format) for p in sources]
     if classes not in (None, "all") and "las" not in formats:
         raise InputError(
             "--classes filters LAS/LAZ points, but no input is a LAS/LAZ file", param="classes"
