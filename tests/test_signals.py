@@ -161,3 +161,31 @@ def test_a_second_signal_stops_at_once(data, tmp_path):
     assert "Interrupt: stopping (again to stop at once)" in err
     assert err.splitlines()[-1] == "Interrupted: nothing written.", err
     assert _left(tmp_path) == []
+
+
+@pytest.fixture(scope="module")
+def big_raster(tmp_path_factory):
+    """A 3000 x 3000 GeoTIFF (9M data cells): reading it as points takes seconds."""
+    import rasterio
+    from affine import Affine
+
+    folder = tmp_path_factory.mktemp("raster")
+    y, x = np.mgrid[0:3000, 0:3000].astype(np.float32)
+    z = 100 + 10 * np.sin(x / 97.0) * np.cos(y / 61.0)
+    profile = {"driver": "GTiff", "width": 3000, "height": 3000, "count": 1, "dtype": "float32",
+               "crs": "EPSG:25832", "transform": Affine(1.0, 0.0, 5e5, 0.0, -1.0, 5.6e6),
+               "tiled": True}  # fmt: skip
+    with rasterio.open(folder / "dem9m.tif", "w", **profile) as ds:
+        ds.write(z, 1)
+    return folder
+
+
+def test_sigterm_while_reading_a_raster_band_as_points(big_raster, tmp_path, limit):
+    """--band of a large GeoTIFF: the read has no check point inside; the run is abandoned
+    after a second."""
+    code, seconds, err = _stop(big_raster, tmp_path, "tinbuild.io.read.raster_in:_read_cells",
+                               ["dem9m.tif", "--band", "1", "-o", "t.gpkg"])  # fmt: skip
+    assert code == 143, err
+    assert seconds < limit, (seconds, err)
+    assert err.splitlines()[-1] == "Terminated: nothing written.", err
+    assert _left(tmp_path) == []
