@@ -3,6 +3,7 @@ a killed batch, --mosaic (VRT and COG), the batch --report, Ctrl-C during -j 2."
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -363,13 +364,25 @@ def _start(folder: Path, *args):
                             stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
 
 
-def _wait_for_a_tile(proc, folder: Path, timeout=300.0, started=False) -> None:
+def _ended(proc, timeout: float) -> tuple[str, str]:
+    """(stdout, stderr) of ``proc`` once it ended; after ``timeout`` seconds its whole group is
+    killed and the test fails (no wait of these tests can hang)."""
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        _, err = proc.communicate(timeout=30)
+        raise AssertionError(f"the command did not end in {timeout} s: {err[-2000:]}") from None
+
+
+def _wait_for_a_tile(proc, folder: Path, timeout=120.0, started=False) -> None:
     """Until a tile's DEM is written (``started``: until its temporary file is there too)."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         if [p for p in (folder / "dem").glob("*.tif") if started or TMP_TOKEN not in p.name]:
             return
-        assert proc.poll() is None, proc.communicate()
+        assert proc.poll() is None, _ended(proc, 30)
         time.sleep(0.02)
     raise AssertionError("no tile written in time")
 
@@ -384,11 +397,17 @@ def big(tmp_path_factory):
     for p in folder.glob("f*.las"):
         shutil.copy(p, clean)
     _fresh(clean)
-    t0 = time.monotonic()
     proc = _start(clean, "-j", "2")
-    out, err = proc.communicate(timeout=900)
+    out, err = _ended(proc, 900)  # (compiles the kernels if their cache is cold)
+    assert proc.returncode == 0, err
+    (folder / "warm").mkdir()
+    warm = _copy(folder, folder / "warm")  # the seconds of a batch whose kernels are compiled
+    t0 = time.monotonic()
+    proc = _start(warm, "-j", "2")
+    out, err = _ended(proc, 300)
     assert proc.returncode == 0, err
     (clean / "seconds").write_text(str(time.monotonic() - t0))  # (outside dem/ and tin/)
+    shutil.rmtree(warm)
     return folder
 
 
@@ -401,14 +420,14 @@ def test_skip_existing_after_killing_a_batch(big, tmp_path):
     proc = _start(work, "-j", "1")
     _wait_for_a_tile(proc, work)
     os.killpg(proc.pid, signal.SIGKILL)
-    proc.communicate()
+    _ended(proc, 60)
     done = {
         p: p.stat().st_mtime_ns for p in (work / "dem").glob("*.tif") if TMP_TOKEN not in p.name
     }
     total = len(list((big / "clean" / "dem").glob("*.tif")))
     assert 0 < len(done) < total
     proc = _start(work, "--skip-existing")
-    out, err = proc.communicate(timeout=900)
+    out, err = _ended(proc, 300)
     assert proc.returncode == 0, err
     assert f"{len(done)} skipped (outputs exist)" in err
     assert {p: p.stat().st_mtime_ns for p in done} == done  # not redone
@@ -418,33 +437,82 @@ def test_skip_existing_after_killing_a_batch(big, tmp_path):
     assert _dems(work) == _dems(big / "clean") and _tins(work) == _tins(big / "clean")
 
 
-def test_ctrl_c_during_jobs_2_exits_130_and_leaves_whole_tiles(big, tmp_path):
-    """Ctrl-C as the first tile is being written (a tile's file, temporary or not, is there:
-    since the collection's index the later tiles take a fraction of a second each, so waiting
-    for a finished tile could find the batch done): exit 130, the tiles written are whole and
-    counted, no temporary file is left."""
+@pytest.mark.parametrize("jobs, signum", [("2", signal.SIGINT), ("1", signal.SIGTERM)])
+def test_a_stopped_batch_said_nothing_written_although_tiles_were_written(
+    big, tmp_path, jobs, signum
+):
+    """Ctrl-C (-j 2) or SIGTERM (-j 1) as the first tile is being written (a tile's file,
+    temporary or not, is there: since the collection's index the later tiles take a fraction
+    of a second each, so waiting for a finished tile could find the batch done): exit 130 /
+    143, the last line counts exactly the tiles on disk (it said "nothing written" when the
+    run was abandoned after tiles were committed), the tiles written are whole, no temporary
+    file is left."""
     work = _copy(big, tmp_path)
-    proc = _start(work, "-j", "2")
+    proc = _start(work, "-j", jobs)
     _wait_for_a_tile(proc, work, started=True)
-    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole process group
-    out, err = proc.communicate(timeout=600)
-    assert proc.returncode == 130, err
-    assert "Interrupt: stopping (again to stop at once)" in err
-    if "Interrupted: nothing written." in err:
+    os.killpg(proc.pid, signum)  # as a terminal's Ctrl-C or ``timeout``: the whole group
+    out, err = _ended(proc, 120)
+    word = "Interrupted" if signum == signal.SIGINT else "Terminated"
+    assert proc.returncode == 128 + signum, err
+    last = err.splitlines()[-1]
+    dems = _dems(work)
+    if last.startswith(f"{word}: no tile written;"):
         n = 0
     else:
-        n = int(err.split("Interrupted: stopped after writing the outputs of ")[1].split(" ")[0])
-        assert f"tiles: {n} of " in err
+        assert last.startswith(f"{word}: stopped after writing the outputs of "), err
+        n = int(last.split("the outputs of ")[1].split(" ")[0])
+    assert last.endswith("; rerun with --skip-existing to finish the batch."), last
+    assert n == len(dems), (n, sorted(dems), err)
     assert out == ""
     assert _leftovers(work) == []
-    dems = _dems(work)
     total = len(list((big / "clean" / "dem").glob("*.tif")))
-    assert len(dems) <= n < total
+    assert n < total
     clean = _dems(big / "clean")
     assert all(dems[k] == clean[k] for k in dems)  # each file written whole
     for shp in (work / "tin").glob("*.shp"):  # a TIN is there with all its parts
         assert all(shp.with_suffix(ext).exists() for ext in (".shx", ".dbf"))
         assert sorted(triangles_of(shp)) == sorted(triangles_of(big / "clean" / "tin" / shp.name))
+    tins = sorted(p.stem for p in (work / "tin").glob("*.shp"))
+    assert tins == sorted(Path(k).stem for k in dems)  # every tile on disk has both outputs
+
+
+def _blocked(pid: int) -> set:
+    """The signals blocked in process ``pid``'s main thread (/proc/PID/status SigBlk)."""
+    with open(f"/proc/{pid}/status") as f:
+        mask = int(next(ln for ln in f if ln.startswith("SigBlk:")).split()[1], 16)
+    return {sig for sig in range(1, 65) if mask >> (sig - 1) & 1}
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="Linux /proc")
+def test_the_workers_of_a_killed_batch_lived_on_with_the_signals_blocked(big, tmp_path):
+    """A -j 2 batch's processes (the forkserver, the resource tracker, the workers) were
+    started from the run's thread, which blocks SIGINT and SIGTERM, and a worker lived on for
+    hours after its parent was killed (it waits for work on a queue the others hold open).
+    Now none blocks them, and when the parent is SIGKILLed alone every one of them ends."""
+    psutil = pytest.importorskip("psutil")
+    work = _copy(big, tmp_path)
+    proc = _start(work, "-j", "2")
+    parent = psutil.Process(proc.pid)
+    kids: list = []
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 120 and proc.poll() is None:
+            kids = parent.children(recursive=True)
+            workers = [k for k in kids if k.ppid() != proc.pid]  # (the forkserver's children)
+            if len(workers) >= 2:
+                break
+            time.sleep(0.05)
+        assert len(workers) >= 2, _ended(proc, 60)
+        for k in kids:
+            assert not _blocked(k.pid) & {signal.SIGINT, signal.SIGTERM}, k.cmdline()
+        os.kill(proc.pid, signal.SIGKILL)  # the parent only
+        _ended(proc, 60)
+        gone, alive = psutil.wait_procs(kids, timeout=10)
+        assert not alive, [k.cmdline()[-1][:80] for k in alive]
+    finally:
+        for k in kids:
+            with contextlib.suppress(psutil.Error):
+                k.kill()
 
 
 def _group_gone(pgid: int, timeout: float) -> bool:
@@ -472,7 +540,7 @@ def test_sigterm_to_a_jobs_2_batch_ends_every_process_at_once(big, tmp_path):
     _wait_for_a_tile(proc, work)
     t1 = time.monotonic()
     os.killpg(proc.pid, signal.SIGTERM)
-    out, err = proc.communicate(timeout=120)
+    out, err = _ended(proc, 120)
     seconds = time.monotonic() - t1
     assert proc.returncode == 143, err
     assert seconds < limit, (seconds, err)
@@ -499,7 +567,7 @@ def test_sigterm_to_a_dask_batch_exits_143_at_once_and_its_tasks_leave_nothing(
     _wait_for_a_tile(proc, work)
     t1 = time.monotonic()
     os.killpg(proc.pid, signal.SIGTERM)
-    out, err = proc.communicate(timeout=120)
+    out, err = _ended(proc, 120)
     seconds = time.monotonic() - t1
     assert proc.returncode == 143, err
     assert seconds < limit, (seconds, err)
@@ -519,24 +587,27 @@ def test_a_batch_sigkilled_at_random_moments_resumes_to_the_clean_result(big, tm
     """SIGKILL (the whole group: the workers too) at a random moment of a -j 2 batch -- while
     binning, inside a tile, in a commit --, then a rerun with --skip-existing: the result is
     the clean batch's, file for file, and no temporary file is left (the killed processes'
-    are removed by the rerun, their half-done commits undone)."""
+    are removed by the rerun, their half-done commits undone). The moment is drawn over the
+    seconds of a batch whose kernels are compiled (it was drawn over the first batch's, which
+    compiled them when their cache was cold: minutes, and most trials ran to the end), once
+    in its first half and once in its second; every wait has a timeout."""
     rng = np.random.default_rng()
     clean = (_dems(big / "clean"), _tins(big / "clean"))
     names = {n: sorted(p.name for p in (big / "clean" / n).iterdir()) for n in ("dem", "tin")}
     t_clean = float((big / "clean" / "seconds").read_text())
-    for trial in range(3):
+    for trial, (lo, hi) in enumerate([(0.05, 0.45), (0.45, 0.9)]):  # early, late
         (tmp_path / f"t{trial}").mkdir()
         work = _copy(big, tmp_path / f"t{trial}")
         proc = _start(work, "-j", "2")
-        wait = rng.uniform(0.2, 1.0) * t_clean
+        wait = rng.uniform(lo, hi) * t_clean
         try:
             proc.wait(wait)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate()
+        _ended(proc, 60)
         assert _group_gone(proc.pid, 10.0)
         proc = _start(work, "-j", "2", "--skip-existing")
-        out, err = proc.communicate(timeout=300)
+        out, err = _ended(proc, 300)
         assert proc.returncode == 0, (trial, wait, err)
         for n in ("dem", "tin"):
             assert sorted(p.name for p in (work / n).iterdir()) == names[n], (trial, wait)

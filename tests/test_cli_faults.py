@@ -90,6 +90,36 @@ def test_signal_after_the_run_does_not_kill_the_process(tmp_path):
     assert os.listdir(tmp_path) == ["t.gpkg"]
 
 
+#: The command, then a SIGINT to itself during the interpreter's exit: in an exit handler
+#: (``atexit``), or as a module's globals are torn down (``teardown``: after Python restored
+#: the default handlers).
+_LATE_SIGNAL = """
+import atexit, os, signal, sys, time
+class Late:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.3)
+if sys.argv.pop(1) == "teardown":
+    late = Late()
+from tinbuild.cli.main import main
+atexit.register(Late().__del__)
+sys.exit(main())
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "getpgid"), reason="POSIX signals")
+@pytest.mark.parametrize("when", ["atexit", "teardown"])
+def test_a_signal_during_the_interpreter_exit_killed_the_process(tmp_path, when):
+    """After the outputs were committed, a SIGINT in the interpreter's exit killed the process
+    by the signal (status -2): the run succeeded, the status is 0 (docs/guide/robustness.md)."""
+    r = subprocess.run([sys.executable, "-c", _LATE_SIGNAL, when, MEUSE, "-o",
+                        str(tmp_path / "t.gpkg")], capture_output=True, text=True,
+                       timeout=600)  # fmt: skip
+    assert r.returncode == 0, (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr and "Interrupt" not in r.stderr, r.stderr
+    assert os.listdir(tmp_path) == ["t.gpkg"]
+
+
 @pytest.mark.parametrize("option", ["--report", "--preview", "-o"])
 def test_a_folder_as_any_output_exits_1_like_other_unwritable_outputs(tmp_path, cli, option):
     """--report DIR exited 2 (click's dir_okay=False) where other unwritable outputs exit 1."""

@@ -220,6 +220,8 @@ class Abandoned(Cancelled):
     GDAL): it can commit nothing more, and its temporary files are gone."""
 
     scope = None  # the run's tinbuild.io.write.atomic.Scope
+    #: A batch: the tiles whose outputs are committed (its tallies, closed), else None.
+    tiles = None
 
     def remove_temporaries(self) -> None:
         """Remove the temporaries the run's writer made since (call just before the process
@@ -264,6 +266,7 @@ def run_abandonable(fn, abandon_now, poll: float = 0.05):
             stop = Abandoned("abandoned")
             stop.written = [str(p) for p in scope.committed]
             stop.scope = scope
+            stop.tiles = scope.tallied
             raise stop
     if "error" in box:
         raise box.pop("error")

@@ -11,6 +11,7 @@ friends or the GDAL bindings (fiona, rasterio, pyogrio, laspy, pyproj, shapely).
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import logging
 import os
@@ -217,7 +218,7 @@ class _InterruptGuard:
                                    and time.monotonic() >= self.deadline)  # fmt: skip
         except Abandoned as stop:
             if self.keep_until_exit:  # the console command: end the process, the run with it
-                _say_stopped(self, stop.written)
+                _say_stopped(self, stop.written, stop.tiles)
                 for stream in (sys.stdout, sys.stderr):
                     with contextlib.suppress(Exception):
                         stream.flush()
@@ -228,9 +229,16 @@ class _InterruptGuard:
             self.supervising = False
 
 
-def _say_stopped(guard: _InterruptGuard, written: list) -> None:
+def _say_stopped(guard: _InterruptGuard, written: list, tiles: int | None = None,
+                 more: str | None = None) -> None:  # fmt: skip
+    """The last line of a stopped run: what is on disk (a batch: the tiles whose outputs are
+    committed, counted as they commit; ``more``: what else may be)."""
     what = "Interrupted" if guard.signum == signal.SIGINT else "Terminated"
-    if written:
+    if tiles is not None:
+        done = f"stopped after writing the outputs of {tiles} tile(s)"
+        done = (done if tiles else "no tile written") + (f" ({more})" if more else "")
+        click.echo(f"{what}: {done}; rerun with --skip-existing to finish the batch.", err=True)
+    elif written:
         done = ", ".join(written)
         click.echo(f"{what}: stopped after writing {done}; nothing else written.", err=True)
     else:
@@ -734,7 +742,8 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
                 click.echo(report_text(result.report), nl=False)  # the only thing on stdout
             guard.check()
     except (KeyboardInterrupt, Cancelled, _KernelInterrupted) as exc:
-        _say_stopped(guard, _written(exc, result))
+        _say_stopped(guard, _written(exc, result), getattr(exc, "tiles", None),
+                     getattr(exc, "tiles_more", None))  # fmt: skip
         ctx.exit(guard.exit_code)
     except ParameterError as exc:
         raise click.BadParameter(exc.render(flag), param_hint=_hint(exc.param)) from None
@@ -784,10 +793,10 @@ def _run_tiled(job, tiling: dict, guard: _InterruptGuard, level: int, quiet: boo
     except (Cancelled, TinbuildError, OSError) as exc:
         done = getattr(exc, "batch", None)
         if done is not None:
-            n = len(done.named("done"))
-            exc.written = (
-                [f"the outputs of {n} tile(s)"] if n and isinstance(exc, Cancelled) else []
-            )
+            if isinstance(exc, Cancelled):
+                exc.tiles = len(done.named("done")) if done.committed is None else done.committed
+                if done.settings.get("scheduler") is not None:  # (the tasks that were running)
+                    exc.tiles_more = "tiles that were running on the cluster may be written too"
             if not quiet:
                 click.echo(done.line(), err=True)
         raise
@@ -929,9 +938,45 @@ def _progress_display(enabled: bool, gdal_style: bool = False):
 
 
 def main(argv=None):
-    """Console entry point (``tinbuild = tinbuild.cli.main:main``)."""
+    """Console entry point (``tinbuild = tinbuild.cli.main:main``). Once the command is done
+    (its outputs committed, or its error said) the process exits with the command's status,
+    whatever signal comes during the interpreter's exit (:func:`_exiting`)."""
     _InterruptGuard.keep_until_exit = True
-    return cli.main(args=argv, prog_name="tinbuild")
+    try:
+        return cli.main(args=argv, prog_name="tinbuild")
+    except SystemExit as exc:
+        code = exc.code
+        _exiting(code if isinstance(code, int) else (0 if code is None else 1))
+        raise
+
+
+#: The exit status once the command is done (:func:`_exiting`), else None.
+_EXIT_STATUS: list = [None]
+
+
+def _exiting(status: int) -> None:
+    """The command is done and the process exits with ``status``: SIGINT / SIGTERM from now on
+    end it at once with that status (an exit that hangs is still stopped; the outputs are
+    committed), and are ignored in the interpreter's last moments (:func:`_ignore_signals`:
+    Python restores the default handlers there, and the process would die by the signal)."""
+    _EXIT_STATUS[0] = status
+    for sig in _InterruptGuard.SIGNALS:
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            signal.signal(sig, _exit_now)
+
+
+def _exit_now(signum, frame) -> None:
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(_EXIT_STATUS[0])
+
+
+@atexit.register  # (registered before the libraries' own: it runs after them)
+def _ignore_signals() -> None:
+    if _EXIT_STATUS[0] is not None:
+        for sig in _InterruptGuard.SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
 
 
 if __name__ == "__main__":  # pragma: no cover

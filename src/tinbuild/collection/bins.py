@@ -228,9 +228,9 @@ def bin_input(task: dict) -> dict:
     """One input binned (in a worker, here or on a Dask worker): its block files written, its
     cells counted; what the reconciling needs (its CRS, warnings, notes, extent)."""
     from tinbuild._jit import python_for, python_kernels
-    from tinbuild.formats import points_upper_bound
+    from tinbuild.formats import input_format_of, points_upper_bound
     from tinbuild.io.read.lidar import las_extent, scan_las
-    from tinbuild.io.read.readers import detect_format, read_input
+    from tinbuild.io.read.readers import read_input
 
     path, options, grid = task["path"], task["options"], task["grid"]
     out = {"index": task["index"], "error": None, "meta": None, "written": [], "bounds": None,
@@ -240,7 +240,7 @@ def bin_input(task: dict) -> dict:
             raise TinbuildError(f"the batch's folder {task['folder']} is not there on this "
                                 "worker: the outputs must be on a file system every worker "
                                 "sees at the same path")  # fmt: skip
-        las = detect_format(path, options.get("input_format")) == "las"
+        las = input_format_of(path, options.get("input_format")) == "las"
         if las:
             out["bounds"] = las_extent(path)[:4]
         binner = _Binner(task["folder"], task["index"], grid, out["bounds"])
@@ -278,22 +278,18 @@ def _failed(task: dict, exc_text: str) -> dict:
 
 
 def _init_worker() -> None:
-    """A pre-pass worker: no Ctrl-C of its own (the parent stops the batch)."""
+    """A pre-pass worker: no Ctrl-C of its own (the parent stops the batch); it ends with its
+    parent (:mod:`tinbuild.collection.workers`)."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # (started from the command's run thread, which blocks them: the parent's signal guard)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
 
 
 def _executor(workers: int):
-    """A pool of fresh worker processes (forkserver, else spawn: no forked threads)."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    """A pool of fresh worker processes (:func:`tinbuild.collection.workers.worker_pool`)."""
+    from tinbuild.collection.workers import worker_pool
 
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker)
+    return worker_pool(workers, _init_worker)
 
 
 def _run(tasks: list, jobs: int, cancel, client=None) -> list:

@@ -57,17 +57,29 @@ def _portable(tile):
     return dataclasses.replace(tile, job=job.replace(**absolute))
 
 
-def _on_worker(fn, item, event: str):
+def _on_worker(fn, item, event: str, stoppable: bool = False):
     """A task on a Dask worker: not started once the batch is cancelled (None); the kernels on
-    one thread (the worker's other threads run other tasks)."""
+    one thread (the worker's other threads run other tasks). ``stoppable`` (a tile): the
+    batch's cancel also stops it at its next check point (``fn(item, cancel=...)``: the Event
+    asked at most every quarter second)."""
     import distributed
 
     from tinbuild._jit import set_threads
 
-    if distributed.Event(event).is_set():
+    stop = distributed.Event(event)
+    if stop.is_set():
         return None
     set_threads(1)
-    return fn(item)
+    if not stoppable:
+        return fn(item)
+    asked = [time.monotonic(), False]
+
+    def cancel() -> bool:
+        if not asked[1] and time.monotonic() - asked[0] >= 0.25:
+            asked[:] = [time.monotonic(), stop.is_set()]
+        return asked[1]
+
+    return fn(item, cancel=cancel)
 
 
 def _client(distributed, scheduler):
@@ -109,7 +121,7 @@ def run_on_dask(items, client, cancel, finished, fn, failed, label: str = "tile"
     try:
         for k, item in enumerate(items):
             future = client.submit(_on_worker, fn, _portable(item) if label == "tile" else item,
-                                   event.name, pure=False,
+                                   event.name, label == "tile", pure=False,
                                    key=f"tinbuild-{label}-{token}-{k}")  # fmt: skip
             pending[future] = item
         completed = distributed.as_completed(list(pending), loop=client.loop)

@@ -51,6 +51,7 @@ class Batch:
     store: dict | None = None  # the pre-pass: points, cells, cell_size, blocks, bytes, seconds
     pieces: dict = field(default_factory=dict)  # the values of the whole collection, by piece
     first_pass: list = field(default_factory=list)  # the summaries of the pieces' first pass
+    committed: int | None = None  # a stopped batch: the tiles whose outputs are on disk
 
     def named(self, status: str) -> list:
         return [s["tile"] for s in self.summaries if s["status"] == status]
@@ -110,12 +111,15 @@ class Batch:
     def line(self) -> str:
         """The one-line summary of the batch."""
         done, failed = self.named("done"), self.named("failed")
+        stopped = [s["tile"] for s in self.summaries if s["error"] == "cancelled"]
+        failed = [t for t in failed if t not in stopped]
         empty = len(self.named("empty")) + len(self.plan.empty)
         unc = self.uncertified
         skipped = len(self.named("skipped"))
         text = f"tiles: {len(done)} of {self.plan.total} written, {empty} empty (nothing written)"
         text += f", {skipped} skipped (outputs exist)" if skipped else ""
         text += f", {len(failed)} failed" + (f" ({_listing(failed)})" if failed else "")
+        text += f", {len(stopped)} stopped" if stopped else ""
         text += f"; {self.certified} of {self.plan.total - skipped} certified"
         text += f" ({len(unc)} not: {_listing(unc)})" if unc else ""
         warned = self.warnings

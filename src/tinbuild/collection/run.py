@@ -26,6 +26,7 @@ from tinbuild.collection.report import (
 )
 from tinbuild.collection.tile import _one_line, _summary, run_tile
 from tinbuild.errors import Cancelled, ParameterError, TinbuildError, opt, render
+from tinbuild.io.write.atomic import CommitTally, current_scope, tallied
 
 __all__ = ["run_tiles", "stored"]
 
@@ -35,6 +36,7 @@ log = logging.getLogger("tinbuild")
 #: In a worker process: the batch's stop (a multiprocessing.Event the parent sets), and the
 #: worker's own SIGTERM (the system stopping the whole process group).
 _STOP = None
+_TALLY = None  # the batch's tally of the tiles committed (tinbuild.io.write.atomic)
 _TERMINATED = [False]
 _BUSY = [False]  # a tile is running in this worker
 #: Seconds a worker's tile has to reach a check point once the batch stops, before the tile is
@@ -42,21 +44,21 @@ _BUSY = [False]  # a tile is running in this worker
 WORKER_GRACE_S = 0.5
 
 
-def _init_worker(stop=None) -> None:
+def _init_worker(stop=None, tally=None) -> None:
     """A worker process: single-threaded kernels (N workers use N cores), no Ctrl-C of its
     own (the parent stops the batch: ``stop``), SIGTERM stops its tile as the parent's stop
-    does, no log output of its own (run_tile captures it)."""
+    does (and so does the parent's end: :mod:`tinbuild.collection.workers`), each tile's
+    commit counted in the batch's ``tally``, no log output of its own (run_tile captures
+    it)."""
     import signal
 
     from tinbuild._jit import set_threads
 
-    global _STOP
-    _STOP = stop
+    global _STOP, _TALLY
+    _STOP, _TALLY = stop, tally
     set_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
-    # (started from the command's run thread, which blocks them: the parent's signal guard)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
     log.addHandler(logging.NullHandler())
     log.propagate = False
 
@@ -68,6 +70,19 @@ def _on_sigterm(signum, frame) -> None:
     _TERMINATED[0] = True
     if not _BUSY[0]:
         os._exit(143)
+
+
+def _parent_gone() -> None:
+    """The batch's process is gone (killed): as at a SIGTERM."""
+    _on_sigterm(15, None)
+
+
+def _counted(tile, tally, cancel) -> dict:
+    """:func:`run_tile`, its commits one unit of the batch's ``tally``."""
+    from tinbuild.io.write.atomic import tallied
+
+    with tallied(tally):
+        return run_tile(tile, cancel=cancel)
 
 
 def _stopping() -> bool:
@@ -90,7 +105,7 @@ def _in_worker(tile) -> dict:
 
     _BUSY[0] = True
     try:
-        return run_abandonable(lambda: run_tile(tile, cancel=_stopping), abandon_now)
+        return run_abandonable(lambda: _counted(tile, _TALLY, _stopping), abandon_now)
     except Abandoned as stop:
         stop.remove_temporaries()
         os._exit(143)
@@ -131,14 +146,24 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, schedul
     settings = {"jobs": jobs, "scheduler": where, "mosaic": mosaic and os.fspath(mosaic)}
     batch = Batch(plan=plan, settings=settings)
     cluster = connected(scheduler) if scheduler is not None else contextlib.nullcontext()
+    # the tiles committed, counted as they commit, here and in the worker processes (the
+    # command's abandon closes the tally); a cluster's tasks are not counted (they commit on
+    # their workers): its stopped batch counts the tiles whose results came back
+    scope, tally = current_scope(), CommitTally()
+    if scheduler is None:
+        scope.tallies.append(tally)
     try:
         with cluster as client, _stored(batch, jobs, cancel, client, names):
             _run_tiles(batch, jobs=jobs, cancel=cancel, names=names, client=client,
-                       progress=progress)  # fmt: skip
+                       progress=progress, tally=tally)  # fmt: skip
     except Cancelled as exc:
         batch.seconds = time.perf_counter() - t0
+        batch.committed = tally.close() if scheduler is None else None
         exc.batch = batch
         raise
+    finally:
+        if tally in scope.tallies:
+            scope.tallies.remove(tally)
     return _finish(batch, t0, mosaic_plan, names)
 
 
@@ -224,7 +249,7 @@ def _stored(batch: Batch, jobs: int, cancel, client, names):
         yield
 
 
-def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress) -> None:
+def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress, tally) -> None:
     _global_pieces(batch, jobs, cancel, client, names)
     plan = batch.plan
     if plan.skipped:
@@ -237,20 +262,23 @@ def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress) -> None:
         if progress is not None:
             progress(f"writing {len(plan.tiles)} tiles", len(batch.summaries), len(plan.tiles))
 
-    _execute(plan.tiles, jobs, cancel, client, finished)
+    _execute(plan.tiles, jobs, cancel, client, finished, tally)
 
 
-def _execute(tiles: list, jobs: int, cancel, client, finished) -> None:
-    """Run ``tiles``: on the Dask ``client``, here (``jobs`` 1) or in ``jobs`` processes."""
+def _execute(tiles: list, jobs: int, cancel, client, finished, tally=None) -> None:
+    """Run ``tiles``: on the Dask ``client``, here (``jobs`` 1) or in ``jobs`` processes;
+    each tile's commits a unit of ``tally``."""
     if client is not None and tiles:
         run_on_dask(tiles, client, cancel, finished, run_tile, _summary)
     elif jobs == 1 or len(tiles) <= 1:
         for tile in tiles:
             if cancel is not None and cancel():
                 raise Cancelled("cancelled")
-            finished(run_tile(tile, cancel=cancel))
+            with tallied(tally):
+                summary = run_tile(tile, cancel=cancel)
+            finished(summary)
     else:
-        _pool(tiles, jobs, cancel, finished)
+        _pool(tiles, jobs, cancel, finished, tally)
 
 
 def _global_pieces(batch: Batch, jobs: int, cancel, client, names) -> None:
@@ -357,17 +385,19 @@ def _finish(batch: Batch, t0: float, mosaic_plan, names) -> Batch:
     return batch
 
 
-def _pool(tiles: list, jobs: int, cancel, finished) -> None:
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+def _pool(tiles: list, jobs: int, cancel, finished, tally=None) -> None:
+    from concurrent.futures import FIRST_COMPLETED, wait
 
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    from tinbuild.collection.workers import pool_context, worker_pool
+
+    context = pool_context()
     tiles = [dataclasses.replace(t, job=t.job.replace(threads=1)) for t in tiles]
     stopped = False
     stop = context.Event()  # the running tiles stop too (_in_worker), within half a second
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tiles)), mp_context=context,
-                             initializer=_init_worker, initargs=(stop,)) as pool:  # fmt: skip
+    if tally is not None:
+        tally.shared(context)  # (the workers commit; the command's abandon closes it)
+    with worker_pool(min(jobs, len(tiles)), _init_worker, (stop, tally), _parent_gone,
+                     context) as pool:  # fmt: skip
         pending = {pool.submit(_in_worker, t): t for t in tiles}
         while pending:
             done, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
@@ -378,7 +408,8 @@ def _pool(tiles: list, jobs: int, cancel, finished) -> None:
                 try:
                     finished(future.result())
                 except Exception as exc:  # the worker died (killed, out of memory, a crash)
-                    if not stopped:  # (once stopped: a tile it abandoned)
+                    if not (stopped or (cancel is not None and cancel())):  # (a tile it
+                        # abandoned once the batch stopped, or the SIGTERM that stops it)
                         why = f"its worker process died ({type(exc).__name__})"
                         finished(_summary(tile, why))
             if not stopped and cancel is not None and cancel():

@@ -530,10 +530,86 @@ class Scope:
         self.targets: set[AtomicTarget] = set()
         self.folders: set[str] = set()  # other temporary folders (a batch's bins)
         self.committed: list[Path] = []
+        self.tallies: list[CommitTally] = []  # commits made for the run elsewhere (tiles)
+        self.tallied: int | None = None  # their units on disk, once abandoned
 
     def check(self) -> None:
         if self.abandoned:
             raise Cancelled("cancelled")
+
+
+class CommitTally:
+    """The units of work (a batch's tiles) that committed outputs for a run, counted as they
+    commit -- in this thread, in another, or in worker processes -- and refused once the run
+    is abandoned: :func:`abandon` closes the tallies of its scope (:attr:`Scope.tallies`) and
+    so learns how many units are on disk, exactly (a commit in progress ends first, no other
+    starts). A unit's commits happen inside :func:`tallied` (one count per unit, however many
+    commits it makes). :meth:`shared` makes the tally live in shared memory, for worker
+    processes (pass it to them when they are started)."""
+
+    #: Seconds a commit waits for the tally's lock (held by another commit, or by a process
+    #: killed in one) before it is refused.
+    WAIT_S = 10.0
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._state = [0, 0]  # closed, units committed
+
+    def shared(self, context) -> CommitTally:
+        """The tally in shared memory of ``context`` (a multiprocessing context), for worker
+        processes started from it; its count so far carried over."""
+        self._lock, state = context.Lock(), context.RawArray("q", 2)
+        state[:] = list(self._state)
+        self._state = state
+        return self
+
+    @property
+    def count(self) -> int:
+        return int(self._state[1])
+
+    def close(self, wait_s: float = 5.0) -> int:
+        """Refuse every later commit (after one in progress, at most ``wait_s`` seconds);
+        the units committed."""
+        locked = self._lock.acquire(timeout=wait_s)
+        try:
+            self._state[0] = 1
+            return self.count
+        finally:
+            if locked:
+                self._lock.release()
+
+    @contextlib.contextmanager
+    def _admit(self, unit: list) -> Iterator[None]:
+        if not self._lock.acquire(timeout=self.WAIT_S):
+            raise Cancelled("cancelled")
+        try:
+            if self._state[0]:
+                raise Cancelled("cancelled")
+            yield
+            if not unit[0]:  # the unit's first commit
+                unit[0] = True
+                self._state[1] += 1
+        finally:
+            self._lock.release()
+
+
+_TALLY: contextvars.ContextVar[tuple[CommitTally, list] | None] = contextvars.ContextVar(
+    "tinbuild_tally", default=None
+)
+
+
+@contextlib.contextmanager
+def tallied(tally: CommitTally | None) -> Iterator[None]:
+    """The commits inside the block (in this thread) are one unit of ``tally``: counted once,
+    refused once it is closed."""
+    if tally is None:
+        yield
+        return
+    token = _TALLY.set((tally, [False]))
+    try:
+        yield
+    finally:
+        _TALLY.reset(token)
 
 
 _PROCESS_SCOPE = Scope()
@@ -566,6 +642,9 @@ def abandon(scope: Scope, wait_s: float = 5.0) -> list[Path]:
     locked = scope.lock.acquire(timeout=wait_s)
     try:
         scope.abandoned = True
+        tallies = list(scope.tallies)
+        if tallies:
+            scope.tallied = sum(tally.close(wait_s) for tally in tallies)
         return remove_temporaries(scope)
     finally:
         if locked:
@@ -796,17 +875,22 @@ def _needs_journal(pending: list[_Pending], aside: list) -> bool:
 
 def _commit(pending: list[_Pending]) -> list[Path]:
     """Rename every pending output into place, all or none; returns the final main paths.
-    Refused (:class:`~tinbuild.errors.Cancelled`) once the run's scope was abandoned."""
+    Refused (:class:`~tinbuild.errors.Cancelled`) once the run's scope was abandoned, or the
+    tally its unit counts in (:func:`tallied`) was closed."""
     scope = pending[0].scope
-    with scope.lock:
-        if scope.abandoned:
-            for p in pending:
-                p.discard()
-            raise Cancelled("cancelled")
-        done = _commit_now(pending)
-        if scope is not _PROCESS_SCOPE:  # (a long-lived process would keep every name)
-            scope.committed.extend(done)
-        return done
+    unit = _TALLY.get()
+    try:
+        with scope.lock, unit[0]._admit(unit[1]) if unit else contextlib.nullcontext():
+            if scope.abandoned:
+                raise Cancelled("cancelled")
+            done = _commit_now(pending)
+            if scope is not _PROCESS_SCOPE:  # (a long-lived process would keep every name)
+                scope.committed.extend(done)
+            return done
+    except Cancelled:
+        for p in pending:
+            p.discard()
+        raise
 
 
 def _commit_now(pending: list[_Pending]) -> list[Path]:
