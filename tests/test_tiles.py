@@ -576,3 +576,20 @@ def _tin_only(tile, folder):
 
     return dataclasses.replace(tile, job=tile.job.replace(outputs=(str(folder / "t.shp"),),
                                                           res=None))  # fmt: skip
+
+
+def test_corner_tiles_are_certified_in_one_attempt(tmp_path):
+    """A collection whose sides hold points every metre: a corner tile loads the strips along
+    both sides with its window, an L of points whose concave side the triangulation bridges
+    with long slivers. Their bounding boxes spanned the core, so the certificate took them for
+    the core's triangles and their huge circles made the tile load ~4x more cells with each of
+    7 attempts (bench_tiles: 40 triangulations for 16 tiles, 4x the tile-seconds). A triangle
+    now touches the core only if it meets it."""
+    xyz = fringe_points(np.random.default_rng(3), 180, 180, 60_000, step=1.0)
+    inputs = files_of(xyz, tmp_path, boxes([0, 90, 180], [0, 90, 180]))
+    plan, batch, out = _batch(tmp_path, inputs, tile_size=60, res=1.0)
+    assert batch.named("failed") == [] and batch.uncertified == []
+    assert len(batch.summaries) >= 9 and {s["attempts"] for s in batch.summaries} == {1}
+    full = _one_run(tmp_path, inputs, plan, res=1.0)
+    assert assert_same_dem(full[0], written(out / "dem_*.tif")) > 30_000
+    assert assert_same_triangles(full[1], written(out / "tin_*.shp")) > 100_000

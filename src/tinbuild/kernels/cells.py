@@ -387,16 +387,39 @@ def discs_to_ask(px, py, triangles, mask, square):
 
 @jit
 def touching(px, py, triangles, box):
-    """(T,) uint8: the triangles whose bounding box meets the closed ``box``."""
+    """(T,) uint8: the triangles that meet the closed ``box`` (exactly: a triangle and a box,
+    both convex, are apart only if an axis of the box or a side of the triangle separates them;
+    a side does when every corner of the box lies strictly beyond it, :func:`orient2d`). A
+    sliver whose bounding box spans the box but which passes beside it does not touch it (the
+    long triangles of a tile's concave outline, which a bounding-box test took for the core's).
+    A degenerate (collinear) triangle is taken by its bounding box."""
     T = triangles.shape[0]
     out = np.zeros(T, np.uint8)
+    cx = (box[0], box[2], box[2], box[0])
+    cy = (box[1], box[1], box[3], box[3])
     for t in range(T):
         a = triangles[t, 0]
         b = triangles[t, 1]
         c = triangles[t, 2]
-        if (min(px[a], min(px[b], px[c])) <= box[2] and max(px[a], max(px[b], px[c])) >= box[0]
+        if not (min(px[a], min(px[b], px[c])) <= box[2] and max(px[a], max(px[b], px[c])) >= box[0]
                 and min(py[a], min(py[b], py[c])) <= box[3]
                 and max(py[a], max(py[b], py[c])) >= box[1]):  # fmt: skip
+            continue
+        turn = orient2d(px[a], py[a], px[b], py[b], px[c], py[c])
+        apart = False
+        if turn != 0.0:
+            s = 1.0 if turn > 0.0 else -1.0
+            for k in range(3):
+                u = triangles[t, k]
+                v = triangles[t, (k + 1) % 3]
+                beyond = 0
+                for q in range(4):
+                    if s * orient2d(px[u], py[u], px[v], py[v], cx[q], cy[q]) < 0.0:
+                        beyond += 1
+                if beyond == 4:
+                    apart = True
+                    break
+        if not apart:
             out[t] = 1
     return out
 
