@@ -74,13 +74,11 @@ def _on_sigterm(signum, frame) -> None:
 
 def _parent_gone() -> None:
     """The batch's process is gone (killed): as at a SIGTERM."""
-    _on_sigterm(15, None)
+    _on_sigterm(15, None)  # (SIGTERM)
 
 
 def _counted(tile, tally, cancel) -> dict:
     """:func:`run_tile`, its commits one unit of the batch's ``tally``."""
-    from tinbuild.io.write.atomic import tallied
-
     with tallied(tally):
         return run_tile(tile, cancel=cancel)
 
@@ -401,6 +399,7 @@ def _pool(tiles: list, jobs: int, cancel, finished, tally=None) -> None:
         pending = {pool.submit(_in_worker, t): t for t in tiles}
         while pending:
             done, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+            signalled = None
             for future in done:
                 tile = pending.pop(future)
                 if future.cancelled():
@@ -408,8 +407,9 @@ def _pool(tiles: list, jobs: int, cancel, finished, tally=None) -> None:
                 try:
                     finished(future.result())
                 except Exception as exc:  # the worker died (killed, out of memory, a crash)
-                    if not (stopped or (cancel is not None and cancel())):  # (a tile it
-                        # abandoned once the batch stopped, or the SIGTERM that stops it)
+                    if signalled is None:  # (once stopped: a tile it abandoned)
+                        signalled = stopped or _told_to_stop(cancel)
+                    if not signalled:
                         why = f"its worker process died ({type(exc).__name__})"
                         finished(_summary(tile, why))
             if not stopped and cancel is not None and cancel():
@@ -419,3 +419,15 @@ def _pool(tiles: list, jobs: int, cancel, finished, tally=None) -> None:
                     future.cancel()
     if stopped:
         raise Cancelled("cancelled")
+
+
+def _told_to_stop(cancel, wait_s: float = 0.5) -> bool:
+    """Whether the batch is being stopped, ``wait_s`` seconds at most: a SIGTERM to the whole
+    process group (``timeout``, a scheduler) ends an idle worker at once, and the pool breaks
+    before this process's handler has run (its tiles did not fail: the batch stops)."""
+    t0 = time.monotonic()
+    while cancel is not None and not cancel():
+        if time.monotonic() - t0 >= wait_s:
+            return False
+        time.sleep(0.02)
+    return cancel is not None
