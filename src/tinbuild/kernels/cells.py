@@ -385,6 +385,11 @@ def discs_to_ask(px, py, triangles, mask, square):
     return near, ask[:m].copy(), X[:m].copy(), Y[:m].copy(), R[:m].copy()
 
 
+@jit_inline
+def _in_box(x, y, box):
+    return box[0] <= x <= box[2] and box[1] <= y <= box[3]
+
+
 @jit
 def touching(px, py, triangles, box):
     """(T,) uint8: the triangles that meet the closed ``box`` (exactly: a triangle and a box,
@@ -404,6 +409,9 @@ def touching(px, py, triangles, box):
         if not (min(px[a], min(px[b], px[c])) <= box[2] and max(px[a], max(px[b], px[c])) >= box[0]
                 and min(py[a], min(py[b], py[c])) <= box[3]
                 and max(py[a], max(py[b], py[c])) >= box[1]):  # fmt: skip
+            continue
+        if _in_box(px[a], py[a], box) or _in_box(px[b], py[b], box) or _in_box(px[c], py[c], box):
+            out[t] = 1  # (most of them: a vertex in the box)
             continue
         turn = orient2d(px[a], py[a], px[b], py[b], px[c], py[c])
         apart = False
