@@ -296,9 +296,10 @@ def _executor(workers: int):
     return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker)
 
 
-def _run(tasks: list, jobs: int, cancel, client=None) -> list:
-    """The tasks' results, here (``jobs`` 1), in worker processes or on a Dask cluster
-    (``client``); ``cancel`` stops them."""
+def _run(tasks: list, jobs: int, cancel, client=None, workers=None) -> list:
+    """The tasks' results, here (``jobs`` 1), in worker processes (``workers``: the batch's,
+    :class:`tinbuild.collection.run.Workers`, else a pool of this pass's own) or on a Dask
+    cluster (``client``); ``cancel`` stops them."""
     if client is not None:
         from tinbuild.collection.dask import run_on_dask
 
@@ -313,29 +314,34 @@ def _run(tasks: list, jobs: int, cancel, client=None) -> list:
                 raise Cancelled("cancelled")
             out.append(bin_input(task))
         return out
+    with contextlib.nullcontext(workers) if workers else _executor(min(jobs, len(tasks))) as pool:
+        return _collect(tasks, pool, cancel)
+
+
+def _collect(tasks: list, pool, cancel) -> list:
+    """The results of ``tasks`` run by ``pool`` (anything with ``submit``)."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
     results = []
-    with _executor(min(jobs, len(tasks))) as pool:
-        pending = {pool.submit(bin_input, t): t for t in tasks}
-        while pending:
-            done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-            for future in done:
-                task = pending.pop(future)
-                try:
-                    results.append(future.result())
-                except Exception as exc:  # the worker died (killed, out of memory, a crash)
-                    results.append(
-                        _failed(
-                            task,
-                            f"{task['path']}: its worker process died "
-                            f"while reading it ({type(exc).__name__})",
-                        )
+    pending = {pool.submit(bin_input, t): t for t in tasks}
+    while pending:
+        done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+        for future in done:
+            task = pending.pop(future)
+            try:
+                results.append(future.result())
+            except Exception as exc:  # the worker died (killed, out of memory, a crash)
+                results.append(
+                    _failed(
+                        task,
+                        f"{task['path']}: its worker process died "
+                        f"while reading it ({type(exc).__name__})",
                     )
-            if pending and cancel is not None and cancel():
-                for future in pending:
-                    future.cancel()
-                raise Cancelled("cancelled")
+                )
+        if pending and cancel is not None and cancel():
+            for future in pending:
+                future.cancel()
+            raise Cancelled("cancelled")
     return sorted(results, key=lambda r: r["index"])
 
 
@@ -385,7 +391,7 @@ def _hull(results: list) -> tuple:
 @contextlib.contextmanager
 def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, cancel=None,
            near=None, client=None, kernels="auto", to_crs=None, sources=None,
-           seq=False):  # fmt: skip
+           seq=False, workers=None):  # fmt: skip
     """Read ``inputs`` (paths) once into a :class:`~tinbuild.collection.index.Store` on
     ``grid``; yields a :class:`Binned`. ``options``: the readers' (``input_format``, ``x``,
     ``y``, ``z``, ``classes``, ``returns``, ``skip_bad_rows``, ``layer``); ``crs`` overrides the
@@ -394,7 +400,8 @@ def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, ca
     (next to ``near``) is removed on leaving, whatever happens. ``to_crs``: the points are
     reprojected to it as they are read, from each input's CRS (``sources``:
     :func:`tinbuild.collection.plan.input_extents`). ``seq``: each point also keeps its place
-    in the one run's order (``--tolerance`` merges in that order)."""
+    in the one run's order (``--tolerance`` merges in that order). ``workers``: the batch's
+    worker processes (:class:`tinbuild.collection.run.Workers`), else ``jobs`` of its own."""
     from tinbuild.io.read.readers import reconcile
 
     t0 = time.perf_counter()
@@ -406,7 +413,7 @@ def binned(inputs, grid: CellGrid, options: dict, *, crs=None, jobs: int = 1, ca
         tasks = [{"index": i, "path": os.path.abspath(os.fspath(p)), "options": options,
                   "grid": grid, "folder": folder, "kernels": kernels, "reproject": moves[i],
                   "seq": seq} for i, p in enumerate(inputs)]  # fmt: skip
-        results = _run(tasks, jobs, cancel, client)
+        results = _run(tasks, jobs, cancel, client, workers)
         for r, task in zip(results, tasks, strict=True):
             r["path"] = os.fspath(inputs[task["index"]])
         good = [r for r in results if r["error"] is None]

@@ -132,9 +132,13 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, schedul
     batch = Batch(plan=plan, settings=settings)
     cluster = connected(scheduler) if scheduler is not None else contextlib.nullcontext()
     try:
-        with cluster as client, _stored(batch, jobs, cancel, client, names):
+        with (
+            cluster as client,
+            _workers(jobs, client) as workers,
+            _stored(batch, jobs, cancel, client, names, workers),
+        ):
             _run_tiles(batch, jobs=jobs, cancel=cancel, names=names, client=client,
-                       progress=progress)  # fmt: skip
+                       progress=progress, workers=workers)  # fmt: skip
     except Cancelled as exc:
         batch.seconds = time.perf_counter() - t0
         exc.batch = batch
@@ -143,7 +147,8 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, schedul
 
 
 @contextlib.contextmanager
-def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=None):
+def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=None,
+           workers=None):  # fmt: skip
     """``plan`` with the store its tiles read (every input read once by
     :func:`tinbuild.collection.bins.binned`: in ``jobs`` processes, or by the workers of a
     Dask ``client``), yielded as ``(plan, info)``: the tiles carry the store, those whose core
@@ -151,7 +156,8 @@ def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=Non
     there), the plan's warnings hold the inputs' (said once, here), ``info`` what the pass
     did (points, cells, cell_size, blocks, bytes, seconds). The store's folder is removed on
     leaving. Any executor can then run :func:`~tinbuild.collection.tile.run_tile` on each
-    tile inside the block."""
+    tile inside the block. ``workers``: the batch's :class:`Workers` (else the pass starts
+    ``jobs`` processes of its own)."""
     from tinbuild.collection.bins import binned, reader_options
     from tinbuild.collection.certify import _margin
     from tinbuild.ownership import grow
@@ -169,7 +175,7 @@ def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=Non
                                  jobs=jobs, cancel=cancel, near=job.outputs[0], client=client,
                                  kernels=job.kernels, to_crs=job.to_crs,
                                  sources=plan.sources,
-                                 seq=bool(job.tolerance)) as done:  # fmt: skip
+                                 seq=bool(job.tolerance), workers=workers) as done:  # fmt: skip
         for message in done.warnings:
             log.warning("%s", render(message, names))
         for message in done.notes:
@@ -217,15 +223,16 @@ def _check_cover(plan: TilePlan, store) -> None:
 
 
 @contextlib.contextmanager
-def _stored(batch: Batch, jobs: int, cancel, client, names):
+def _stored(batch: Batch, jobs: int, cancel, client, names, workers):
     """The batch's plan with its store (:func:`stored`), kept in ``batch``."""
-    with stored(batch.plan, jobs=jobs, cancel=cancel, client=client, names=names) as (plan, info):
+    with stored(batch.plan, jobs=jobs, cancel=cancel, client=client, names=names,
+                workers=workers) as (plan, info):  # fmt: skip
         batch.plan, batch.store = plan, info
         yield
 
 
-def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress) -> None:
-    _global_pieces(batch, jobs, cancel, client, names)
+def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress, workers) -> None:
+    _global_pieces(batch, jobs, cancel, client, names, workers)
     plan = batch.plan
     if plan.skipped:
         log.info("%d tile(s) skipped: their outputs exist", len(plan.skipped))
@@ -237,23 +244,23 @@ def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress) -> None:
         if progress is not None:
             progress(f"writing {len(plan.tiles)} tiles", len(batch.summaries), len(plan.tiles))
 
-    _execute(plan.tiles, jobs, cancel, client, finished)
+    _execute(plan.tiles, workers, cancel, client, finished)
 
 
-def _execute(tiles: list, jobs: int, cancel, client, finished) -> None:
-    """Run ``tiles``: on the Dask ``client``, here (``jobs`` 1) or in ``jobs`` processes."""
+def _execute(tiles: list, workers, cancel, client, finished) -> None:
+    """Run ``tiles``: on the Dask ``client``, in the batch's worker processes, or here."""
     if client is not None and tiles:
         run_on_dask(tiles, client, cancel, finished, run_tile, _summary)
-    elif jobs == 1 or len(tiles) <= 1:
+    elif workers is None or len(tiles) <= 1:
         for tile in tiles:
             if cancel is not None and cancel():
                 raise Cancelled("cancelled")
             finished(run_tile(tile, cancel=cancel))
     else:
-        _pool(tiles, jobs, cancel, finished)
+        _pool(tiles, workers, cancel, finished)
 
 
-def _global_pieces(batch: Batch, jobs: int, cancel, client, names) -> None:
+def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> None:
     """The values of the whole collection the options need (:mod:`tinbuild.collection.pieces`):
     a first pass over a square tiling of the collection, every tile certified and nothing
     written, then each value given to every tile's Job."""
@@ -273,7 +280,7 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names) -> None:
         parts.append(s.get("pieces") or {})
         batch.first_pass.append(s)
 
-    _execute(tiles, jobs, cancel, client, finished)
+    _execute(tiles, workers, cancel, client, finished)
     jobs_of = {}
     for piece in pieces:
         value = piece.merge([p.get(piece.name) for p in parts])
@@ -328,6 +335,19 @@ def _first_pass(plan: TilePlan, pieces: tuple) -> list:
     return tiles
 
 
+def _recover_outputs(plan: TilePlan) -> None:
+    """What tiles killed on their worker left in the outputs' folders is put right once the
+    batch is done (:func:`tinbuild.io.write.atomic.recover_folder`): a worker SIGKILLed in a
+    commit (a lost Dask worker, one of the pool's killed) leaves its temporaries, which the
+    tile's rerun on another worker does not name; they go once their process is gone."""
+    from tinbuild.io.write.atomic import recover_folder
+
+    folders = {os.path.dirname(os.path.abspath(os.fspath(p)))
+               for t in plan.tiles for p in t.job.outputs}  # fmt: skip
+    for folder in sorted(folders):
+        recover_folder(folder, again=True)
+
+
 def _finish(batch: Batch, t0: float, mosaic_plan, names) -> Batch:
     """The skipped tiles' summaries, the totals said once, the mosaic, the report."""
     plan = batch.plan
@@ -336,6 +356,7 @@ def _finish(batch: Batch, t0: float, mosaic_plan, names) -> Batch:
         s.update(status="skipped", certified=None, outputs=existing_outputs(tile.job)[0])
         batch.summaries.append(s)
     batch.summaries.sort(key=lambda s: s["index"])
+    _recover_outputs(plan)
     say_totals(batch, names)
     error = None
     if mosaic_plan is not None:
@@ -357,34 +378,85 @@ def _finish(batch: Batch, t0: float, mosaic_plan, names) -> Batch:
     return batch
 
 
-def _pool(tiles: list, jobs: int, cancel, finished) -> None:
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+class Workers:
+    """The batch's worker processes (``jobs`` > 1, no cluster): one pool for the pass that reads
+    every input, the first pass and the tiles. Each process costs its start: its imports and its
+    kernels' first calls (1-2 s of CPU, more on a loaded machine), which two pools paid twice.
+    A pool that a dead worker broke (killed, out of memory) is replaced for the next task."""
 
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    def __init__(self, jobs: int):
+        import multiprocessing
+
+        methods = multiprocessing.get_all_start_methods()
+        self.context = multiprocessing.get_context("forkserver" if "forkserver" in methods
+                                                   else "spawn")  # fmt: skip
+        self.jobs = jobs
+        self.stop = self.context.Event()  # the running tasks stop too (_in_worker)
+        self._pool = None
+
+    def _fresh(self):
+        from concurrent.futures import ProcessPoolExecutor
+
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+        self._pool = ProcessPoolExecutor(
+            max_workers=self.jobs,
+            mp_context=self.context,
+            initializer=_init_worker,
+            initargs=(self.stop,),
+        )
+        return self._pool
+
+    def submit(self, fn, *args):
+        from concurrent.futures.process import BrokenProcessPool
+
+        pool = self._pool or self._fresh()
+        try:
+            return pool.submit(fn, *args)
+        except BrokenProcessPool:
+            return self._fresh().submit(fn, *args)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+@contextlib.contextmanager
+def _workers(jobs: int, client):
+    """:class:`Workers` for a batch on ``jobs`` local processes, else None; closed on leaving."""
+    if client is not None or jobs <= 1:
+        yield None
+        return
+    workers = Workers(jobs)
+    try:
+        yield workers
+    finally:
+        workers.close()
+
+
+def _pool(tiles: list, workers: Workers, cancel, finished) -> None:
+    from concurrent.futures import FIRST_COMPLETED, wait
+
     tiles = [dataclasses.replace(t, job=t.job.replace(threads=1)) for t in tiles]
     stopped = False
-    stop = context.Event()  # the running tiles stop too (_in_worker), within half a second
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tiles)), mp_context=context,
-                             initializer=_init_worker, initargs=(stop,)) as pool:  # fmt: skip
-        pending = {pool.submit(_in_worker, t): t for t in tiles}
-        while pending:
-            done, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
-            for future in done:
-                tile = pending.pop(future)
-                if future.cancelled():
-                    continue
-                try:
-                    finished(future.result())
-                except Exception as exc:  # the worker died (killed, out of memory, a crash)
-                    if not stopped:  # (once stopped: a tile it abandoned)
-                        why = f"its worker process died ({type(exc).__name__})"
-                        finished(_summary(tile, why))
-            if not stopped and cancel is not None and cancel():
-                stopped = True
-                stop.set()
-                for future in pending:
-                    future.cancel()
+    pending = {workers.submit(_in_worker, t): t for t in tiles}
+    while pending:
+        done, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+        for future in done:
+            tile = pending.pop(future)
+            if future.cancelled():
+                continue
+            try:
+                finished(future.result())
+            except Exception as exc:  # the worker died (killed, out of memory, a crash)
+                if not stopped:  # (once stopped: a tile it abandoned)
+                    why = f"its worker process died ({type(exc).__name__})"
+                    finished(_summary(tile, why))
+        if not stopped and cancel is not None and cancel():
+            stopped = True
+            workers.stop.set()
+            for future in pending:
+                future.cancel()
     if stopped:
         raise Cancelled("cancelled")
