@@ -1,5 +1,6 @@
 import csv
 import logging
+import signal
 import sys
 from pathlib import Path
 
@@ -16,6 +17,13 @@ DATA = Path(__file__).parent / "data"
 # notice in its own processes).
 logging.getLogger("tinbuild").addFilter(lambda record: record.levelno != 25)
 ROBUSTNESS = DATA / "robustness"
+
+# A test suite started in the background by a script (``pytest ... &``, nohup, some CI runners)
+# inherits SIGINT ignored, and the commands the tests start inherit it too (an ignored signal
+# stays ignored across exec), so the command rightly leaves Ctrl-C ignored and the Ctrl-C tests
+# saw a batch run to its end (exit 0, not 130). The tests' commands get Python's own handler.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(autouse=True, scope="session")
