@@ -5,6 +5,10 @@ process: wall time, peak RSS of the largest process, and every DEM cell compared
     /work/venv/bin/python benchmarks/bench_tiles.py                    # 20M points, 16 files
     /work/venv/bin/python benchmarks/bench_tiles.py --points 100e6 --files 64 --no-merged
     /work/venv/bin/python benchmarks/bench_tiles.py --data /big/disk/coll --keep
+    /work/venv/bin/python benchmarks/bench_tiles.py --points 4e6 --dask     # + a users' cluster
+    # half a billion points (issue 22 item 4; ~13 GB of bins, ~3 GB of LAZ; not in CI):
+    /work/venv/bin/python benchmarks/bench_tiles.py --points 500e6 --files 400 --no-merged \
+        --mosaic --data /work/bench/c500m --keep --json benchmarks/results/tiles_500m.json
 
 The collection (deterministic, not committed) is generated into ``--data`` (default: a new
 temporary folder, removed afterwards unless ``--keep``; an existing collection of the same size
@@ -17,7 +21,13 @@ Each command runs as a subprocess (``python -m tinbuild.cli.main``, the sources 
 imports); its peak RSS is the largest resident set of any single process of its tree
 (psutil, polled every 50 ms), the wall time is the subprocess's. The tiled DEMs are read back
 into the merged DEM's grid: every cell equal (bit for bit, float32) and the nodata pattern
-equal. Prints a markdown table with the ratios tiled / merged.
+equal. Prints a markdown table with the ratios tiled / merged, and each run's throughput:
+points per second of wall time per core of the machine (``points / wall / cores``).
+
+``--dask`` also runs the tiled command on a Dask cluster started as users start it: ``dask
+scheduler`` and two ``dask worker`` commands of one thread each (their memory sampled with the
+command's); its DEMs must equal the local run's bit for bit. ``--mosaic`` adds ``--mosaic
+mosaic.vrt`` to the tiled command.
 """
 
 from __future__ import annotations
@@ -142,25 +152,97 @@ class Tree:
 SRC = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src")
 
 
-def measure(args: list[str], cwd: str, src: str = SRC) -> tuple[float, float, int, str]:
+def measure(args: list[str], cwd: str, src: str = SRC,
+            also=()) -> tuple[float, float, int, str]:  # fmt: skip
     """(wall s, CPU s, peak RSS in bytes of its largest process, stderr) of one command, run
-    with the tinbuild of ``src``."""
+    with the tinbuild of ``src`` (``also``: more processes whose trees count with it, a Dask
+    cluster's workers: their CPU from the command's start)."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.path.abspath(src) + os.pathsep + env.get("PYTHONPATH", "")
     cmd = [sys.executable, "-m", "tinbuild.cli.main", *args]
     err = tempfile.TemporaryFile()
     t0 = time.perf_counter()
+    others = [Tree(p) for p in also]
+    for t in others:
+        t.poll()
+    before = sum(sum(t.cpu.values()) for t in others)
     proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=err)
     tree = Tree(proc)
     while proc.poll() is None:
-        tree.poll()
+        for t in (tree, *others):
+            t.poll()
         time.sleep(0.05)
     wall = time.perf_counter() - t0
+    for t in others:
+        t.poll()
+    tree.peak = max([tree.peak, *(t.peak for t in others)])
+    extra_cpu = sum(sum(t.cpu.values()) for t in others) - before
     err.seek(0)
     text = err.read().decode(errors="replace")
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{text}")
-    return wall, sum(tree.cpu.values()), tree.peak, text
+    return wall, sum(tree.cpu.values()) + (extra_cpu if also else 0.0), tree.peak, text
+
+
+class UsersCluster:
+    """``dask scheduler`` and two ``dask worker`` commands (one thread each), as users start
+    them, each in a process group of its own; stopped on leaving."""
+
+    def __init__(self, folder: str, src: str = SRC):
+        import socket
+
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = sock.getsockname()[1]
+        self.address = f"tcp://127.0.0.1:{port}"
+        self.env = dict(os.environ)
+        self.env["PYTHONPATH"] = os.path.abspath(src) + os.pathsep + self.env.get("PYTHONPATH", "")
+        self.folder, self.port, self.procs = folder, port, []
+
+    def _start(self, *args):
+        dask = os.path.join(os.path.dirname(sys.executable), "dask")
+        log = open(os.path.join(self.folder, f"dask_{len(self.procs)}.log"), "wb")
+        self.procs.append(subprocess.Popen([dask, *args], stdout=log, stderr=subprocess.STDOUT,
+                                           env=self.env, start_new_session=True))  # fmt: skip
+
+    def __enter__(self):
+        import distributed
+
+        self._start("scheduler", "--host", "127.0.0.1", "--port", str(self.port),
+                    "--no-dashboard")  # fmt: skip
+        for k in range(2):
+            self._start("worker", self.address, "--nthreads", "1", "--nworkers", "1",
+                        "--no-dashboard", "--local-directory",
+                        os.path.join(self.folder, f"dask_worker_{k}"))  # fmt: skip
+        with distributed.Client(self.address, timeout="60s") as client:
+            client.wait_for_workers(2, timeout=120)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for p in self.procs:
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        for p in self.procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+
+def _dem_bytes(folder: str) -> dict:
+    import rasterio
+
+    out = {}
+    for name in sorted(os.listdir(folder)):
+        if name.endswith(".tif"):
+            with rasterio.open(os.path.join(folder, name)) as f:
+                out[name] = (tuple(f.transform), f.read(1).tobytes())
+    return out
 
 
 def compare(merged: str, tiles: list[str]) -> tuple[int, int, int]:
@@ -204,6 +286,14 @@ def main() -> None:
         help="also run the tiled command with the tinbuild of this src folder (another "
         "checkout: before / after, side by side in one run); repeatable",
     )  # fmt: skip
+    parser.add_argument(
+        "--dask",
+        action="store_true",
+        help="also run the tiled command on dask scheduler + 2 dask worker",
+    )
+    parser.add_argument(
+        "--mosaic", action="store_true", help="the tiled command also writes --mosaic mosaic.vrt"
+    )
     add_json_argument(parser)
     args = parser.parse_args()
     args.recorder = Recorder("tiles")
@@ -234,6 +324,8 @@ def run(args, folder: str) -> None:
         rows.append(("merged (one TIN)", wall, cpu, rss))
     tiled = [*names, "--each", "-o", "tiles/{stem}.tif", "-j", str(args.jobs), *common, "-v",
              "--report", "report.json"]  # fmt: skip
+    if args.mosaic:
+        tiled += ["--mosaic", "mosaic.vrt"]
     summary = []
     for src in [*args.src, SRC]:
         wall, cpu, rss, log = measure(tiled, out, src)
@@ -248,14 +340,34 @@ def run(args, folder: str) -> None:
         with open(os.path.join(out, "report.json")) as fh:
             report = json.load(fh)
         totals, store = report["totals"], report.get("store") or {}
+    local_label = rows[-1][0]
+    dask_same = None
+    if args.dask:
+        local = _dem_bytes(os.path.join(out, "tiles"))
+        shutil.rmtree(os.path.join(out, "tiles"))
+        os.makedirs(os.path.join(out, "tiles"))
+        k = tiled.index("-j")
+        on_dask = [*tiled[:k], *tiled[k + 2 :]]  # (no -j: the cluster's workers)
+        on_dask[on_dask.index("--report") + 1] = "report_dask.json"
+        with UsersCluster(out) as cluster:
+            wall, cpu, rss, log = measure([*on_dask, "--scheduler", cluster.address], out,
+                                          also=cluster.procs)  # fmt: skip
+        rows.append(("tiled --each on dask (2 workers)", wall, cpu, rss))
+        dask_same = _dem_bytes(os.path.join(out, "tiles")) == local
+        local_wall = next(r[1] for r in rows if r[0] == local_label)
+        summary.append(f"dask: DEMs {'bit-identical to' if dask_same else 'DIFFERENT from'} "
+                       f"the local run's ({len(local)} files); wall {wall / local_wall:.2f}x "
+                       "local")  # fmt: skip
+    cores = os.cpu_count() or 1
     print(f"| {n / 1e6:.0f}M points, {len(paths)} LAZ -> 1 m DEM | wall s | CPU s | peak RSS MB "
-          "(largest process) | wall / merged | RSS / merged |")  # fmt: skip
-    print("|---|---|---|---|---|---|")
+          "(largest process) | wall / merged | RSS / merged | points/s/core |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
     for label, wall, cpu, rss in rows:
         ratio = "- | -"
         if not args.no_merged:
             ratio = f"{wall / rows[0][1]:.2f} | {rss / rows[0][3]:.2f}"
-        print(f"| {label} | {wall:.1f} | {cpu:.1f} | {rss / 2**20:.0f} | {ratio} |")
+        print(f"| {label} | {wall:.1f} | {cpu:.1f} | {rss / 2**20:.0f} | {ratio} | "
+              f"{n / wall / cores:,.0f} |")  # fmt: skip
     for line in summary:
         print(f"\n{line}")
     if not args.no_merged:
@@ -268,17 +380,21 @@ def run(args, folder: str) -> None:
               f"or by two: {verdict}")  # fmt: skip
     if args.json is not None:
         case = f"{n / 1e6:.0f}M points, {len(paths)} LAZ -> 1 m DEM"
-        ref = rows[0][0] if not args.no_merged else rows[-1][0]
+        ref = rows[0][0] if not args.no_merged else local_label
         for label, wall, cpu, rss in rows:
-            extra = {"cpu_s": cpu, "bytes_a_point": rss / n}
+            extra = {"cpu_s": cpu, "bytes_a_point": rss / n,
+                     "points_per_s_per_core": round(n / wall / cores)}  # fmt: skip
+            if "dask" in label:
+                extra["same_as_local"] = bool(dask_same)
             if label.startswith("tiled") and "(" not in label:
                 extra |= {"tiles": totals["tiles"], "uncertified": totals["uncertified"],
                           "triangulations": sum(x.get("attempts") or 0 for x in report["tiles"]),
                           "store_bytes_a_point": (store.get("bytes") or 0) / n}  # fmt: skip
                 if not args.no_merged:
                     extra["cells_differ"] = differ + cover
-            args.recorder.add("LAZ to DEM", case, label, wall, ref=ref, memory_mb=rss / 2**20,
-                              **extra)  # fmt: skip
+            args.recorder.add("LAZ to DEM", case, label, wall,
+                              ref=local_label if "dask" in label else ref,
+                              memory_mb=rss / 2**20, **extra)  # fmt: skip
         args.recorder.save(args.json or None, note="Memory: the largest process of the tree.")
     if not args.keep:
         shutil.rmtree(out, ignore_errors=True)
