@@ -6,7 +6,8 @@ half-open box; what it owns: :mod:`tinbuild.ownership`). Let ``Cm`` be ``C`` gro
 margin. The tile is *certified* when
 
 1. no point of the collection that the tile did not load lies in the closed circumdisc of a
-   triangle of its TIN whose bounding box meets ``Cm``, and
+   triangle of its TIN that meets ``Cm`` (exactly: :func:`tinbuild.kernels.cells.touching`),
+   and
 2. no such point lies strictly beyond an edge of the TIN's convex hull *facing* the core: one
    that a point of ``Cm`` inside the collection's hull ``G`` lies strictly beyond (``G`` is
    exact, :attr:`tinbuild.collection.index.Store.hull`; the test takes a polygon a hair larger
@@ -55,7 +56,7 @@ EPS = 2.0**-52
 class Certificate:
     """What :func:`certify` found and :meth:`check` decided.
 
-    ``touching``: triangles whose bounding box meets the core (0: empty); ``asked``: of those,
+    ``touching``: triangles that meet the core (0: empty); ``asked``: of those,
     the discs that reach beyond the square the tile loaded whole (asked of the index);
     ``facing``: hull edges facing the core; ``cells``: the cells (not loaded) those discs and
     facing half-planes may reach, ``distance`` from the core to each (to their points' box);
