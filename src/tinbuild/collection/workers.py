@@ -21,7 +21,7 @@ import signal
 import threading
 from collections.abc import Callable, Iterator
 
-__all__ = ["pool_context", "worker_pool"]
+__all__ = ["executor", "parent_pipe", "pool_context", "worker_pool"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -48,27 +48,40 @@ def pool_context():
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
-@contextlib.contextmanager
-def worker_pool(workers: int, initializer: Callable, initargs: tuple = (),
-                on_parent_gone: Callable | None = None, context=None):  # fmt: skip
-    """A ``ProcessPoolExecutor`` of ``workers`` processes whose workers run
-    ``initializer(*initargs)`` first and end when this process is gone (``on_parent_gone()``
-    in the worker, else at once). ``context``: the multiprocessing context (default: the
-    forkserver's, else spawn's)."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    context = context or pool_context()
+def parent_pipe(context):
+    """``(reader, writer)``: a pipe whose reading end the workers of ``context`` are given
+    (:func:`executor`) and whose writing end only this process holds (close both when the
+    workers are done). Starts the forkserver first, with the signals unblocked."""
     if context.get_start_method() == "forkserver":
         from multiprocessing import forkserver
 
         with _unblocked():
             forkserver.ensure_running()
-    reader, writer = context.Pipe(duplex=False)  # the workers read, only this process writes
+    return context.Pipe(duplex=False)
+
+
+def executor(workers: int, context, reader, initializer: Callable, initargs: tuple = (),
+             on_parent_gone: Callable | None = None):  # fmt: skip
+    """A ``ProcessPoolExecutor`` of ``workers`` processes of ``context`` whose workers run
+    ``initializer(*initargs)`` first and end when the writing end of ``reader``'s pipe
+    (:func:`parent_pipe`) is closed: ``on_parent_gone()`` in the worker, else at once."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                               initializer=_start_worker,
+                               initargs=(reader, on_parent_gone, initializer,
+                                         initargs))  # fmt: skip
+
+
+@contextlib.contextmanager
+def worker_pool(workers: int, initializer: Callable, initargs: tuple = (),
+                on_parent_gone: Callable | None = None, context=None):  # fmt: skip
+    """:func:`executor` in a block (its pipe closed on leaving); ``context``: the
+    multiprocessing context (default: :func:`pool_context`)."""
+    context = context or pool_context()
+    reader, writer = parent_pipe(context)
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                                 initializer=_start_worker,
-                                 initargs=(reader, on_parent_gone, initializer,
-                                           initargs)) as pool:  # fmt: skip
+        with executor(workers, context, reader, initializer, initargs, on_parent_gone) as pool:
             yield pool
     finally:
         writer.close()
