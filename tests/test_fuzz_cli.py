@@ -458,7 +458,7 @@ def test_a_raster_with_no_data_among_the_inputs_of_a_batch_is_one_line(tmp_path)
 
 def test_polygons_that_are_lines_are_one_line(tmp_path):
     """A --clip file of lines (a road centre line given as the area): one line, nothing written
-    (and the same in a batch, which refuses --clip before reading anything)."""
+    (and the same in a batch, which reads it once before any tile)."""
     inputs = _collection(tmp_path)
     (tmp_path / "road.geojson").write_text(
         '{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {}, '
@@ -468,7 +468,9 @@ def test_polygons_that_are_lines_are_one_line(tmp_path):
     assert r.exit_code == 1 and r.stderr.splitlines()[-1] == (
         "Error: clip file road.geojson: feature 0 is a LineString, the clip area must be polygons"
     ), r.output
-    r = check_batch(tmp_path, [*inputs, "--tile-size", "30", "-o", "d/{tile}.gpkg", "--clip",
+    r = check_batch(tmp_path, [*inputs, "--tile-size", "30", "-o", "{tile}.gpkg", "--clip",
                                "road.geojson"])  # fmt: skip
-    assert r.exit_code == 2 and "--clip" in r.stderr, r.output
+    assert r.exit_code == 1 and r.stderr.splitlines()[-1] == (
+        "Error: clip file road.geojson: feature 0 is a LineString, the clip area must be polygons"
+    ), r.output
     assert sorted(os.listdir(tmp_path)) == sorted([*inputs, "road.geojson"])

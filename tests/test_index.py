@@ -57,7 +57,15 @@ def test_disc_and_edge_tests_are_exact_on_the_circle_and_on_the_line():
     py = np.array([2.0, 2.0, 1.0, 3.0])
     pairs = np.array([[0, 7]], dtype=np.int64)
     for k, want in enumerate([1, 0, 1, 0]):
-        got = disc_conflicts(tx, ty, pairs, np.array([k, k + 1], np.int64),
+        got = disc_conflicts(tx, ty, np.zeros((1, 3), np.uint8), pairs,
+                             np.array([k, k + 1], np.int64), np.array([7], np.int64), px,
+                             py)  # fmt: skip
+        assert got.tolist() == [want], k
+    # a breakline along the side (2,0) -> (0,2): the points beyond it (all but (1, 1), on it)
+    # are hidden from the triangle
+    walls = np.array([[0, 1, 0]], np.uint8)
+    for k, want in enumerate([0, 0, 1, 0]):
+        got = disc_conflicts(tx, ty, walls, pairs, np.array([k, k + 1], np.int64),
                              np.array([7], np.int64), px, py)  # fmt: skip
         assert got.tolist() == [want], k
     # the hull edge (0,0) -> (1,0) (its interior above): a point on its line is not beyond it,

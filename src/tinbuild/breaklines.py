@@ -65,28 +65,81 @@ class Assembled:
     vertices: int = 0
 
 
-def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=()):
-    """Line vertices appended to the points, segments between consecutive vertices.
-
-    ``surface`` is a callable returning the Tin of the points alone (built only when some line
-    needs surface z); ``extra_soft`` lines (the --clip boundary) are added as soft lines
-    taking the surface z."""
-    import shapely
-
+def line_jobs(sets, z_mode="line", extra_soft=()) -> list:
+    """``(line (k, 3), kind, needs the surface's z, set index)`` of every line, in the order
+    :func:`assemble` takes them (``extra_soft``: the clip rings, set index -1)."""
     if z_mode not in ("line", "surface"):
         raise InputError(f"unknown breakline z source {z_mode!r}: use 'line' or 'surface'")
-    points = np.asarray(points, dtype=np.float64)
-    n = len(points)
-    jobs = []  # (line (k, 3), kind, needs surface z, set index)
+    jobs = []
     for si, s in enumerate(sets):
         for line, hz in zip(s.lines, s.has_z, strict=True):
             jobs.append((line, s.kind, (not hz) or (z_mode == "surface" and not s.z_fixed), si))
     for line in extra_soft:
         jobs.append((line, "soft", True, -1))
+    return jobs
+
+
+def surface_xy(jobs) -> np.ndarray:
+    """(k, 2): the vertices that take the points' surface z, in the order :func:`assemble`
+    asks for them."""
+    xy = [j[0][:, :2] for j in jobs if j[2]]
+    return np.vstack(xy) if xy else np.empty((0, 2))
+
+
+def surface_at(tin, xy) -> np.ndarray:
+    """z of the TIN's linear surface at ``xy`` (k, 2) (NaN outside), computed the same way in
+    any TIN that holds the triangle: at a vertex its z; on an edge, along the edge from its
+    lower end (in x, then y); inside a triangle, its plane from its lowest vertex. (The plane
+    from whichever corner a TIN stores first, or either triangle of an edge, could differ in
+    the last bits: a tile of a batch must give the one run's z.)"""
+    from tinbuild.kernels.predicates import orient2d
+
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    out, where = tin.interpolate(xy, triangles=True)
+    P = tin.points
+    for i in np.flatnonzero(where >= 0):
+        v = sorted(tin.triangles[where[i]].tolist(), key=lambda k: (P[k, 0], P[k, 1]))
+        qx, qy = float(xy[i, 0]), float(xy[i, 1])
+        at = [k for k in v if P[k, 0] == qx and P[k, 1] == qy]
+        if at:
+            out[i] = P[at[0], 2]
+            continue
+        side = [(a, b) for a, b in ((v[0], v[1]), (v[0], v[2]), (v[1], v[2]))
+                if orient2d(P[a, 0], P[a, 1], P[b, 0], P[b, 1], qx, qy) == 0.0]  # fmt: skip
+        if side:
+            a, b = side[0]
+            dx, dy = P[b, 0] - P[a, 0], P[b, 1] - P[a, 1]
+            t = (qx - P[a, 0]) / dx if abs(dx) >= abs(dy) else (qy - P[a, 1]) / dy
+            out[i] = P[a, 2] + t * (P[b, 2] - P[a, 2])
+            continue
+        a, b, c = v
+        ax, ay = P[a, 0], P[a, 1]
+        area = (P[b, 0] - ax) * (P[c, 1] - ay) - (P[b, 1] - ay) * (P[c, 0] - ax)
+        wb = ((qx - ax) * (P[c, 1] - ay) - (qy - ay) * (P[c, 0] - ax)) / area
+        wc = ((P[b, 0] - ax) * (qy - ay) - (P[b, 1] - ay) * (qx - ax)) / area
+        out[i] = P[a, 2] + wb * (P[b, 2] - P[a, 2]) + wc * (P[c, 2] - P[a, 2])
+    return out
+
+
+def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=True,
+             surface_z=None):  # fmt: skip
+    """Line vertices appended to the points, segments between consecutive vertices.
+
+    ``surface`` is a callable returning the Tin of the points alone (built only when some line
+    needs surface z); ``extra_soft`` lines (the --clip boundary) are added as soft lines
+    taking the surface z. ``near``: a file none of whose lines comes near the points is an
+    error (False in a tile, whose points are a part of the collection's). ``surface_z``: the
+    surface's z at :func:`surface_xy` (a tile's: computed for the batch), instead of
+    ``surface``; every such vertex must then be inside the surface."""
+    import shapely
+
+    points = np.asarray(points, dtype=np.float64)
+    n = len(points)
+    jobs = line_jobs(sets, z_mode, extra_soft)
     warnings = []
     tin0 = None
     hull = None
-    if any(j[2] for j in jobs):
+    if any(j[2] for j in jobs) and surface_z is None:
         tin0 = surface()
         hp = tin0.points[tin0.hull_table[:, 1], :2]
         hull = shapely.Polygon(hp)
@@ -94,7 +147,7 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=()):
     lo = points[:, :2].min(axis=0)
     hi = points[:, :2].max(axis=0)
 
-    near = np.zeros(len(sets), bool)
+    check_near, close = near, np.zeros(len(sets), bool)
     out_xyz = []
     segs = []
     kinds = []
@@ -102,13 +155,17 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=()):
     at = n
     # the surface z of every vertex that needs it, in one call: the kernel walks from each
     # vertex to the next along the lines instead of from the TIN's first triangle each time
-    surface_z = []
-    if tin0 is not None:
-        needing = [j[0][:, :2] for j in jobs if j[2]]
-        if needing:
-            flat = tin0.interpolate(np.vstack(needing))
-            surface_z = np.split(flat, np.cumsum([len(x) for x in needing])[:-1])
-    next_z = iter(surface_z)
+    needing = [len(j[0]) for j in jobs if j[2]]
+    flat = None
+    if surface_z is not None:
+        flat = np.asarray(surface_z, dtype=np.float64)
+        if np.isnan(flat).any():
+            raise InputError("a breakline or clip ring leaves the points' surface in a tile "
+                             "(please report)")  # fmt: skip
+    elif tin0 is not None and needing:
+        flat = surface_at(tin0, surface_xy(jobs))
+    z_of = np.split(flat, np.cumsum(needing)[:-1]) if flat is not None and needing else []
+    next_z = iter(z_of)
     for line, kind, need_surface, si in jobs:
         pieces = [line]
         if need_surface:
@@ -122,7 +179,7 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=()):
                 pieces = []
                 for pxy in parts:
                     pxy = _pull_ends_inside(tin0, pxy)
-                    pz = tin0.interpolate(pxy)
+                    pz = surface_at(tin0, pxy)
                     ok = ~np.isnan(pz)  # a cut end still outside: dropped
                     if ok.sum() >= 2:
                         pieces.append(np.column_stack([pxy[ok], pz[ok]]))
@@ -133,11 +190,11 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=()):
             else:
                 pieces = [np.column_stack([xy, z])]
             if pieces and si >= 0:
-                near[si] = True
+                close[si] = True
         elif si >= 0:
             inside = np.all((line[:, :2] >= lo) & (line[:, :2] <= hi), axis=1)
             if inside.any() or _crosses_box(line[:, :2], lo, hi):
-                near[si] = True
+                close[si] = True
         for piece in pieces:
             k = len(piece)
             if k < 2:
@@ -147,7 +204,7 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=()):
             kinds.append(np.full(k - 1, kind))
             at += k
     for si, s in enumerate(sets):
-        if not near[si]:
+        if check_near and not close[si]:
             raise InputError(
                 f"breakline file {s.path}: every line lies outside the points' "
                 f"{'TIN' if tin0 is not None else 'extent'} (a different CRS?)"
@@ -196,3 +253,86 @@ def _pull_ends_inside(tin, xy):
                 xy[end] = q
                 break
     return xy
+
+
+def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
+    """The lines' crossings made among the lines alone: ``(assembled, stats)``.
+
+    The crossing points of the breaklines (and clip rings) are computed by inserting their
+    segments into the TIN of their own vertices alone (the points ``asm.points[n:]``), not into
+    the points' TIN: the kernel computes a crossing from the pieces the segments are cut into
+    as it goes (:mod:`tinbuild.kernels.constrain`), and among the points those pieces would
+    depend on every point the lines pass through exactly, and on the points near each crossing.
+    Among the lines alone the crossings depend on the lines only, so a tile that holds every
+    line computes the very same crossing points, bit for bit, whatever points it loaded
+    (:mod:`tinbuild.collection`). The result: the points with the crossing points appended
+    (``z`` interpolated along the lines from their vertices' z, those merged among the lines by
+    ``duplicates``) and the segments replaced by the constrained edges of that TIN (they cross
+    nowhere: inserted among the points they can only be split at points they run through
+    exactly, which adds no coordinate). ``stats``: that TIN's :class:`tinbuild.tin.TinStats`
+    (None when no segment crosses another: ``asm`` is returned as it is)."""
+    import dataclasses
+
+    from tinbuild.errors import DegenerateInputError
+    from tinbuild.tin import triangulate
+
+    if len(asm.segments) < 2:
+        return asm, None
+    lines = asm.points[n:]
+    try:
+        tin = triangulate(lines, duplicates=duplicates, segments=asm.segments - n,
+                          segment_kinds=asm.kinds, threads=threads)  # fmt: skip
+    except DegenerateInputError:
+        if _degenerate(lines):
+            return asm, None  # all on one line: no segment crosses another properly
+        raise
+    if tin.stats.crossing_points == 0:
+        return asm, None  # (the segments as they are make the same TIN)
+    rep = np.asarray(tin.input_index, np.int64)
+    new = np.flatnonzero(rep < 0)  # the crossing points (after the lines' vertices)
+    row = np.where(rep >= 0, n + rep, -1)
+    row[new] = len(asm.points) + np.arange(len(new))
+    edges, kind = tin.edge_table, np.asarray(tin.edge_constraint)
+    k = np.flatnonzero(kind)
+    segments = np.column_stack([row[edges[k, 0]], row[edges[k, 1]]]).astype(np.int64)
+    kinds = np.where(kind[k] == 1, "hard", "soft")
+    points = np.vstack([asm.points, tin.points[new]])
+    out = dataclasses.replace(asm, points=points, segments=segments, kinds=kinds)
+    return out, tin.stats
+
+
+def _degenerate(xy) -> bool:
+    """Fewer than 3 distinct points, or all on one line (exact)."""
+    from tinbuild.kernels.predicates import orient2d
+
+    p = np.unique(np.asarray(xy, np.float64)[:, :2], axis=0)
+    if len(p) < 3:
+        return True
+    a, b = p[0], p[-1]
+    return all(orient2d(a[0], a[1], b[0], b[1], q[0], q[1]) == 0.0 for q in p[1:-1])
+
+
+def pieces_in(asm: Assembled, n: int, box):
+    """A tile's breaklines: ``(assembled, left_out)``, the pieces (segments of
+    :func:`arrangement`, which cross nowhere) whose bounding box meets the closed ``box``, with
+    the line vertices they use (the others dropped), and ``left_out`` (k, 4) the boxes
+    (x0, y0, x1, y1) of the pieces left out. A tile triangulates only these: its certificate
+    then checks that no piece left out comes near a triangle at its core."""
+    import dataclasses
+
+    xy = asm.points[:, :2]
+    a, b = xy[asm.segments[:, 0]], xy[asm.segments[:, 1]]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    x0, y0, x1, y1 = box
+    meets = (lo[:, 0] <= x1) & (hi[:, 0] >= x0) & (lo[:, 1] <= y1) & (hi[:, 1] >= y0)
+    left_out = np.column_stack([lo[~meets], hi[~meets]])
+    if meets.all():
+        return asm, left_out
+    seg = asm.segments[meets]
+    used = np.zeros(len(asm.points), bool)
+    used[:n] = True
+    used[seg.ravel()] = True
+    row = np.cumsum(used) - 1
+    out = dataclasses.replace(asm, points=asm.points[used], segments=row[seg],
+                              kinds=asm.kinds[meets], vertices=int(used[n:].sum()))  # fmt: skip
+    return out, left_out

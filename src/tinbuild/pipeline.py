@@ -114,6 +114,12 @@ class RunState:
     water: Any = None  # with flatten: (T,) the triangles made flat (trimming keeps them)
     base: Any = None  # with base: the tinbuild.volume.Base
     volume_areas: Any = None  # with volume_areas: their PolygonSet (in the points' CRS)
+    # a tile's: the box whose breakline pieces it triangulates (None: every piece), and the
+    # boxes of the pieces left out (tinbuild.breaklines.pieces_in)
+    line_region: Any = None
+    lines_left_out: Any = None
+    line_z: Any = None  # a tile's: the surface z of its lines' vertices, from the batch
+    nothing_owned: Any = None  # a tile's: what to do when the trimming leaves its core nothing
 
     def say(self, level: int, template: str, *args, about: str | None = None) -> None:
         """Log a message; parameters named with :func:`~tinbuild.errors.opt` as ``names`` says.
@@ -684,6 +690,18 @@ def _read_base(state: RunState) -> None:
             state.say(logging.WARNING, message)
 
 
+def lines_of(job: Job, crs, given_crs=None) -> tuple[list, Any]:
+    """``(line sets, clip area)`` of ``job`` as its run reads them over points in ``crs``
+    (``given_crs``: the job's parsed ``crs``, which lines without one take): a batch computes
+    what its tiles' lines need from these (:mod:`tinbuild.collection.pieces`)."""
+    from types import SimpleNamespace
+
+    state = RunState(job=job, plan=SimpleNamespace(crs=given_crs),
+                     result=SimpleNamespace(cloud=SimpleNamespace(crs=crs)))  # fmt: skip
+    area = _read_clip(state) if job.clip is not None else None
+    return _read_breaklines(state), area
+
+
 def _read_breaklines(state: RunState) -> list:
     if not (state.job.breaklines or state.job.soft_breaklines):
         return []  # the line readers import fiona, pyogrio, shapely: not for a run without lines
@@ -857,7 +875,7 @@ def _constrained(state: RunState):
     """Breaklines and clip rings: the points and line vertices assembled, then the CDT."""
     import numpy as np
 
-    from tinbuild.breaklines import assemble, clip_rings
+    from tinbuild.breaklines import arrangement, assemble, clip_rings, pieces_in
     from tinbuild.tin import triangulate as build
 
     job, xyz = state.job, state.xyz
@@ -880,9 +898,15 @@ def _constrained(state: RunState):
         surface()
         duplicates = "first"
     extra = clip_rings(state.clip_area) if state.clip_area is not None else ()
-    asm = assemble(xyz, state.line_sets, z_mode=job.breakline_z, surface=surface, extra_soft=extra)
+    asm = assemble(xyz, state.line_sets, z_mode=job.breakline_z, surface=surface, extra_soft=extra,
+                   near=job.core is None, surface_z=state.line_z)  # fmt: skip
     for message in asm.warnings:
         state.say(logging.WARNING, message)
+    state.check()
+    n_segments = len(asm.segments)
+    asm, among_lines = arrangement(asm, len(xyz), duplicates=duplicates, threads=job.threads)
+    if state.line_region is not None:
+        asm, state.lines_left_out = pieces_in(asm, len(xyz), state.line_region)
     state.check()
     if _simplifying(job):
         # every line vertex stays: the breaklines and clip rings are kept whole
@@ -898,7 +922,7 @@ def _constrained(state: RunState):
             segment_kinds=asm.kinds,
             threads=job.threads,
         )
-    st = tin.stats
+    st = tin.stats = _line_stats(tin.stats, among_lines, n_segments)
     state.say(
         logging.INFO,
         "breaklines: %d line(s), %d vertices, %d segments -> %d constrained "
@@ -925,6 +949,24 @@ def _constrained(state: RunState):
     return tin, point_dups
 
 
+def _line_stats(stats, among_lines, n_segments):
+    """The TIN's breakline counts with those of the crossings made among the lines alone
+    (:func:`tinbuild.breaklines.arrangement`; None: none were)."""
+    import dataclasses
+
+    if among_lines is None:
+        return stats
+    summed = ("segment_splits_at_points", "segment_overlaps", "crossing_points",
+              "crossings_on_points", "constraint_crossed_flips", "seconds_constrain")  # fmt: skip
+    change = {f: getattr(stats, f) + getattr(among_lines, f) for f in summed if hasattr(stats, f)}
+    return dataclasses.replace(
+        stats,
+        segments_in=n_segments,
+        segments_zero_length=among_lines.segments_zero_length,
+        **change,
+    )
+
+
 def trim(state: RunState) -> None:
     """Boundary control: the ``keep`` mask of the ``concavity`` peel, ``max_edge`` and ``clip``;
     with a ``core``, ``keep`` is then what the tile owns (the DEM keeps the trimming's mask)."""
@@ -944,7 +986,9 @@ def _own(state: RunState) -> None:
     owned = owned_triangles(tin.points, tin.triangles, state.job.core)
     result.keep = owned if result.keep is None else result.keep & owned
     others = [o.path for o in state.plan.outputs if o.kind not in ("raster", "preview")]
-    if others and not result.keep.any():
+    if others and not result.keep.any() and state.nothing_owned is not None:
+        state.nothing_owned(state)  # a tile's (its DEM cells only, or nothing)
+    elif others and not result.keep.any():
         raise InputError(
             f"the {opt('core')} owns no triangle (none has its centroid in it): nothing to "
             f"write to {', '.join(others)}",

@@ -280,8 +280,9 @@ class Tin:
         return other
 
     @_sized
-    def interpolate(self, xy) -> np.ndarray:
-        """z of the TIN's linear surface at points ``xy`` (k, 2); NaN outside the TIN."""
+    def interpolate(self, xy, triangles: bool = False) -> np.ndarray:
+        """z of the TIN's linear surface at points ``xy`` (k, 2); NaN outside the TIN. With
+        ``triangles``: ``(z, triangle of each point)`` (-1 outside)."""
         from tinbuild.kernels.locate import interpolate
 
         self._need_tables("interpolate()")
@@ -302,7 +303,7 @@ class Tin:
         inside = (q[:, 0] >= lo[0]) & (q[:, 0] <= hi[0]) & (q[:, 1] >= lo[1]) & (q[:, 1] <= hi[1])
         every = bool(inside.all())
         qin = q if every else q[inside]
-        res, _ = interpolate(
+        res, where = interpolate(
             kxy,
             z,
             np.ascontiguousarray(self.neighbors),
@@ -310,11 +311,13 @@ class Tin:
             np.ascontiguousarray(qin[:, 0] * s),
             np.ascontiguousarray(qin[:, 1] * s),
         )
-        if every:
-            return res
-        out = np.full(q.shape[0], np.nan)
-        out[inside] = res
-        return out
+        if not every:
+            out = np.full(q.shape[0], np.nan)
+            out[inside] = res
+            at = np.full(q.shape[0], -1, np.int32)
+            at[inside] = where
+            res, where = out, at
+        return (res, where) if triangles else res
 
     @_sized
     def verify(self) -> None:

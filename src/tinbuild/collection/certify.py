@@ -6,7 +6,8 @@ half-open box; what it owns: :mod:`tinbuild.ownership`). Let ``Cm`` be ``C`` gro
 margin. The tile is *certified* when
 
 1. no point of the collection that the tile did not load lies in the closed circumdisc of a
-   triangle of its TIN whose bounding box meets ``Cm``, and
+   triangle of its TIN whose bounding box meets ``Cm`` (but strictly beyond a side of the
+   triangle that is a breakline: hidden from it), and
 2. no such point lies strictly beyond an edge of the TIN's convex hull *facing* the core: one
    that a point of ``Cm`` inside the collection's hull ``G`` lies strictly beyond (``G`` is
    exact, :attr:`tinbuild.collection.index.Store.hull`; the test takes a polygon a hair larger
@@ -34,8 +35,17 @@ certified as it is; otherwise the tile loads them and triangulates again
 ends. With no triangle meeting ``Cm`` and no point beyond a facing edge, the one run has no
 triangle there either: the tile is certified *empty*.
 
-It covers Delaunay TINs of the points; what the options add (constrained edges, the trimming's
-reach) is certified by their own pieces (:mod:`tinbuild.collection.plan`).
+With breaklines the TIN is the constrained Delaunay triangulation: a triangle is the one run's
+when no breakline crosses it and no point it can see (a segment from its interior to the point
+crosses no breakline) lies in its circumdisc. The tile holds every breakline piece that comes
+near those discs (:func:`tinbuild.collection.tile._lines_certified`), so none crosses them, and
+1 counts every point in the disc but those beyond a breakline side of the triangle: the points
+of the disc beyond that chord are hidden from the whole triangle (any segment between them and
+the triangle's interior crosses the chord's open interior). Points hidden otherwise still count:
+the certificate errs only towards "not certified", and the tile then loads them.
+
+What the other options add (the trimming's reach) is certified by their own pieces
+(:mod:`tinbuild.collection.plan`).
 """
 
 from __future__ import annotations
@@ -237,7 +247,8 @@ def certify(tin, core, store, loaded, square=None, extra=None, sides=None) -> Ce
         cert._pair_of = ask[pairs[:, 0]]  # the triangle of each pair
         t = triangles[cert._pair_of]
         pairs[:, 0] = np.arange(len(pairs))  # one row of corners a pair
-        cert._tri = (np.ascontiguousarray(px[t]), np.ascontiguousarray(py[t]))
+        cert._tri = (np.ascontiguousarray(px[t]), np.ascontiguousarray(py[t]),
+                     _walls(tin, cert._pair_of))  # fmt: skip
         cert._disc_pairs = pairs
         found.append(pairs[:, 1])
     hull = np.ascontiguousarray(tin.hull_table, dtype=np.int64)
@@ -257,6 +268,15 @@ def certify(tin, core, store, loaded, square=None, extra=None, sides=None) -> Ce
     cert._done = np.zeros(len(cert.cells), dtype=bool)
     cert.distance = _distance(np.asarray(store.boxes)[cert.cells], core)
     return cert
+
+
+def _walls(tin, triangles) -> np.ndarray:
+    """(k, 3) uint8: which sides of ``triangles`` are breakline edges (zeros without any)."""
+    cons = tin._edge_constraint
+    if cons is None or not np.any(cons):
+        return np.zeros((len(triangles), 3), np.uint8)
+    return np.ascontiguousarray((np.asarray(cons)[tin.triangle_table[triangles]] > 0)
+                                .astype(np.uint8))  # fmt: skip
 
 
 def _distance(boxes: np.ndarray, core) -> np.ndarray:

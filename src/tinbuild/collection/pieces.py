@@ -15,6 +15,9 @@ whole collection adds its piece there.
   sides (:func:`tinbuild.trim.auto_max_edge`): each tile saves its owned triangles' side
   lengths, sorted, in the batch's folder; the median is then found exactly by counting
   (:func:`select`), as :func:`numpy.median` takes it.
+- :class:`LineSurface`: the points' surface z at the line vertices that take it (lines
+  without z, ``--breakline-z surface``, the ``--clip`` rings), from the first pass's TINs of
+  the points alone.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import os
 
 import numpy as np
 
-__all__ = ["PIECES", "AutoLength", "Piece", "select", "wanted"]
+__all__ = ["PIECES", "AutoLength", "LineSurface", "Piece", "needs_surface", "select", "wanted"]
 
 
 class Piece:
@@ -114,8 +117,96 @@ def select(arrays: list, k: int) -> float:
     return float(np.array([lo], dtype=np.uint64).view(np.float64)[0])
 
 
+def needs_surface(job) -> bool:
+    """Some vertex of ``job``'s lines takes the points' surface z: ``clip`` (its rings),
+    ``breakline_z`` surface, or a line without z."""
+    if job.clip is not None:
+        return True
+    if not (job.breaklines or job.soft_breaklines):
+        return False
+    if job.breakline_z == "surface":
+        return True
+    from tinbuild.io.read.lines_in import read_lines
+
+    return any(not np.all(read_lines(path, kind).has_z)
+               for name, kind in (("breaklines", "hard"), ("soft_breaklines", "soft"))
+               for path in getattr(job, name))  # fmt: skip
+
+
+class LineSurface(Piece):
+    """The z of the line vertices that take the points' surface (lines without z,
+    ``breakline_z`` surface, the ``clip`` rings): the one run interpolates the TIN of the
+    points alone there (:func:`tinbuild.breaklines.surface_at`, the same bits in any TIN that
+    holds the triangle). :meth:`prepare` writes those vertices (``surface_xy.npy``, in the
+    order a run asks for them) into the batch's folder; each tile of the first pass, which
+    triangulates the points alone and certifies its core, gives the z of the vertices in its
+    half-open core (their triangle touches it: it is certified); the merged z
+    (``line_z.npy``) goes to every tile (:attr:`tinbuild.collection.plan.Tile.line_z`)."""
+
+    name = "line_z"
+
+    def wanted(self, job) -> bool:
+        return needs_surface(job)
+
+    def first_pass_job(self, job):
+        return job.replace(breaklines=(), soft_breaklines=(), clip=None)
+
+    def prepare(self, plan, store) -> None:
+        from tinbuild.breaklines import clip_rings, line_jobs, surface_xy
+        from tinbuild.crs import parse_crs
+        from tinbuild.pipeline import lines_of
+
+        job = plan.job
+        sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
+        rings = clip_rings(area) if area is not None else ()
+        xy = surface_xy(line_jobs(sets, job.breakline_z, rings))
+        np.save(os.path.join(store.folder, "surface_xy.npy"), xy)
+
+    def of_tile(self, tin, owned, tile, folder):
+        from tinbuild.breaklines import surface_at
+
+        xy = np.load(os.path.join(folder, "surface_xy.npy"))
+        x0, y0, x1, y1 = tile.core
+        mine = np.flatnonzero((xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0)
+                              & (xy[:, 1] < y1))  # fmt: skip
+        if not len(mine):
+            return None
+        return mine, surface_at(tin, xy[mine])
+
+    def merge(self, parts):
+        raise NotImplementedError  # (merge_in: it needs the batch's folder)
+
+    def merge_in(self, parts, folder):
+        from tinbuild.errors import InputError
+
+        xy = np.load(os.path.join(folder, "surface_xy.npy"))
+        z = np.full(len(xy), np.nan)
+        seen = np.zeros(len(xy), np.int64)
+        for part in parts:
+            if part is not None:
+                z[part[0]] = part[1]
+                seen[part[0]] += 1
+        if np.any(seen > 1):
+            raise InputError("a line vertex is in two cores of the pass over the collection "
+                             "(please report)")  # fmt: skip
+        if np.isnan(z).any():
+            raise InputError(f"{int(np.isnan(z).sum())} vertex(es) of the breaklines or clip "
+                             "rings that take the points' surface z lie outside the points' "
+                             "TIN; with tiles they must lie inside it (a run cuts such lines "
+                             "at its edge, which tiles do not do yet)")  # fmt: skip
+        path = os.path.join(folder, "line_z.npy")
+        np.save(path, z)
+        return path
+
+    def apply(self, job, value):
+        return job
+
+    def said(self, value) -> str:
+        return f"{self.name}: the surface z of the lines' vertices in {value}"
+
+
 #: The pieces a batch computes (in this order) before its tiles.
-PIECES: list[Piece] = [AutoLength()]
+PIECES: list[Piece] = [AutoLength(), LineSurface()]
 
 
 def wanted(job) -> list[Piece]:

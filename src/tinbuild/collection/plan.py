@@ -26,16 +26,13 @@ __all__ = ["Tile", "TilePlan", "existing_outputs", "input_extents", "plan_tiles"
 #: The first buffer of ``buffer="auto"``, in typical point spacings of the collection.
 AUTO_SPACINGS = 8.0
 
-#: Job fields that a tile cannot honour: their effect reaches beyond any buffer (constrained
-#: edges, trimming from the outside), or they are one file for the whole batch.
+#: Job fields that a tile cannot honour (yet), or that the tiles set themselves.
 _REFUSED = {
-    "breaklines": "breaklines are cut by no buffer: constrained edges are not certified",
-    "soft_breaklines": "breaklines are cut by no buffer: constrained edges are not certified",
-    "clip": "clip polygons become constrained edges, which are not certified",
     "core": "the tiles set their own core",
     "window": "the tiles set their own window",
     "points": "tiles read input files",
-    "flatten": "the shorelines are breaklines, whose constrained edges are not certified",
+    "flatten": "the water bodies are merged, cut to the points' hull and their levels taken "
+    "along whole shorelines: not done for a batch yet",
     "z_tolerance": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
     "max_points": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
 }
@@ -56,6 +53,7 @@ class Tile:
     store: Any = None  # tinbuild.collection.index.Store: the batch's points and index
     task: str = "write"  # or "pieces": certify, give what the global pieces need, write nothing
     pieces: tuple = ()  # with task "pieces": the names of the pieces (tinbuild.collection.pieces)
+    line_z: str | None = None  # the surface z of the lines' vertices (pieces.LineSurface)
 
 
 @dataclass
@@ -184,6 +182,73 @@ def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
         raise ParameterError("inputs", "tiles read input files: give inputs")
     if "-" in job.inputs:
         raise ParameterError("inputs", "standard input (-) cannot be cut into tiles: give files")
+
+
+def _check_lines(job: Job) -> None:
+    """Breaklines and clip rings in tiles: a tile computes the crossing points among every
+    line (:func:`tinbuild.breaklines.arrangement`: the same in every tile), takes the
+    surface z of the vertices that need it from the batch
+    (:class:`tinbuild.collection.pieces.LineSurface`) and certifies the pieces near its core
+    (:mod:`tinbuild.collection.tile`). Not yet: ``tolerance`` (the clustering would move the
+    lines' vertices), ``value`` (the vertices' values come from the points' value surface),
+    and an automatic length with lines that take the surface (both come from the first pass,
+    over different TINs). (That the lines lie inside the points' hull is checked once the
+    store knows it: :func:`check_lines_inside`.)"""
+    if not (job.breaklines or job.soft_breaklines or job.clip is not None):
+        return
+    what = "breaklines" if job.breaklines or job.soft_breaklines else "clip"
+    if job.tolerance:
+        raise ParameterError("tolerance", f"{opt('tolerance')} does not work with {opt(what)} "
+                             "in tiles yet: the clustering would move the lines' "
+                             "vertices")  # fmt: skip
+    if job.value is not None:
+        raise ParameterError("value", f"{opt('value')} does not work with {opt(what)} in tiles "
+                             "yet: the lines' vertices take their value from the points' value "
+                             "surface")  # fmt: skip
+    auto = [n for n in ("max_edge", "concavity") if getattr(job, n) == "auto"]
+    if auto:
+        from tinbuild.collection.pieces import needs_surface
+
+        if needs_surface(job):
+            raise ParameterError(auto[0], f"{opt(auto[0])} auto does not work in tiles yet with "
+                                 "lines that take the points' surface z (lines without z, "
+                                 f"{opt('breakline_z')} surface, {opt('clip')}): give a "
+                                 "length")  # fmt: skip
+
+
+def check_lines_inside(job: Job, store) -> None:
+    """Every vertex of the breaklines and clip rings lies in the collection's convex hull
+    (exact; in the points' CRS, read as a run reads them): lines beyond it would extend the TIN
+    where no tile is cut, or be cut at its edge, which tiles do not do yet."""
+    if not (job.breaklines or job.soft_breaklines or job.clip is not None) or not store.hull:
+        return
+    import numpy as np
+
+    from tinbuild.breaklines import clip_rings
+    from tinbuild.crs import parse_crs
+    from tinbuild.kernels.predicates import orient2d
+    from tinbuild.pipeline import lines_of
+
+    ring = np.asarray(store.hull, dtype=np.float64)
+    sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
+    named = [(opt("breaklines" if s.kind == "hard" else "soft_breaklines") + " " + s.path,
+              s.lines) for s in sets]  # fmt: skip
+    if area is not None:
+        named.append((f"{opt('clip')} {job.clip}", clip_rings(area)))
+    lo, hi = ring.min(axis=0), ring.max(axis=0)
+    for what, lines in named:
+        xy = np.vstack([line[:, :2] for line in lines])
+        out = np.any((xy < lo) | (xy > hi), axis=1)
+        for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True) if len(ring) > 2 else ():
+            o = (b[0] - a[0]) * (xy[:, 1] - a[1]) - (b[1] - a[1]) * (xy[:, 0] - a[0])
+            scale = np.abs(b - a).max() * np.abs(xy - a).max(axis=1)
+            out |= o < -1e-12 * scale  # surely right of the edge: outside
+            for k in np.flatnonzero(~out & (np.abs(o) <= 1e-12 * scale)):  # decided exactly
+                out[k] = orient2d(a[0], a[1], b[0], b[1], xy[k, 0], xy[k, 1]) < 0.0
+        if out.any():
+            raise InputError(f"{what}: {int(out.sum())} vertex(es) lie beyond the points' convex "
+                             "hull; with tiles the lines must lie inside it (lines beyond it "
+                             "do not work with tiles yet)")  # fmt: skip
 
 
 def _dem_grid(job: Job, extent):
@@ -322,6 +387,7 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
     from tinbuild.grid import core_window
 
     _check_job(job, tile_size, each, buffer)
+    _check_lines(job)
     job = _batch_kernels(job)
     extents = input_extents(job)
     extent = _union(extents)

@@ -154,6 +154,7 @@ def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=Non
     tile inside the block."""
     from tinbuild.collection.bins import binned, reader_options
     from tinbuild.collection.certify import _margin
+    from tinbuild.collection.plan import check_lines_inside
     from tinbuild.ownership import grow
 
     if names is not None:
@@ -176,6 +177,7 @@ def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=Non
             log.info("%s", render(message, names))
         store, g = done.store, done.store.grid
         _check_cover(plan, store)
+        check_lines_inside(job, store)
         log.info("read %d points of %d input(s) once, into %d cells of %.6g (%d blocks, "
                  "%.1f MB) in %.2f s", done.points, len(job.inputs), g.cells, g.size,
                  g.blocks, done.bytes / 1e6, done.seconds)  # fmt: skip
@@ -263,6 +265,10 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names) -> None:
     pieces = wanted(plan.job) if plan.job is not None and (plan.tiles or plan.skipped) else []
     if not pieces:
         return
+    store = (plan.tiles or plan.skipped)[0].store
+    for piece in pieces:
+        if hasattr(piece, "prepare"):
+            piece.prepare(plan, store)
     tiles = _first_pass(plan, tuple(p.name for p in pieces))
     parts: list = []
 
@@ -274,15 +280,22 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names) -> None:
         batch.first_pass.append(s)
 
     _execute(tiles, jobs, cancel, client, finished)
-    jobs_of = {}
+    jobs_of, line_z = {}, None
     for piece in pieces:
-        value = piece.merge([p.get(piece.name) for p in parts])
+        got = [p.get(piece.name) for p in parts]
+        if hasattr(piece, "merge_in"):
+            value = line_z = piece.merge_in(got, store.folder)
+        else:
+            value = piece.merge(got)
         log.info("%s", render(piece.said(value), names))
         batch.pieces[piece.name] = value
         jobs_of = {t.name: piece.apply(jobs_of.get(t.name, t.job), value)
                    for t in (*plan.tiles, *plan.skipped)}  # fmt: skip
     batch.plan = dataclasses.replace(
-        plan, tiles=[dataclasses.replace(t, job=jobs_of[t.name]) for t in plan.tiles]
+        plan,
+        tiles=[
+            dataclasses.replace(t, job=jobs_of[t.name], line_z=line_z) for t in plan.tiles
+        ],  # fmt: skip
     )
 
 
@@ -306,8 +319,11 @@ def _first_pass(plan: TilePlan, pieces: tuple) -> list:
             if not store.meets_hull(grow(core, _margin(core))):
                 continue
             k = len(tiles)
+            job = base.job
+            if "line_z" in pieces:  # (the points alone: the surface the lines take z from)
+                job = job.replace(breaklines=(), soft_breaklines=(), clip=None)
             job = _only(
-                base.job.replace(
+                job.replace(
                     outputs=(os.path.join(store.folder, f"pass_{k}.gpkg"),),
                     core=core,
                     skip_existing=False,

@@ -152,6 +152,7 @@ class _Cells:
         self.rows = np.empty((0, len(store.columns)))
         self.cell = np.empty(0, np.int64)  # the cell of each row
         self.square = None  # a box every cell meeting which is loaded
+        self.line_box = None  # the box whose breakline pieces the tile triangulates
         self.fetched = 0
 
     def first(self, tile: Tile, buffer: float) -> None:
@@ -379,6 +380,70 @@ def _certify(tile: Tile, tin, cells: _Cells, s: dict, buffer: float):
     return cert
 
 
+def _lines_certified(tile: Tile, tin, cells: _Cells, left_out, s: dict, buffer: float) -> None:
+    """With breaklines: no piece the tile left out (:func:`tinbuild.breaklines.pieces_in`)
+    comes near a triangle at the core -- its box misses the box of every circumdisc of the
+    triangles touching the core (float, grown by a margin far above its rounding: it errs
+    towards "near") -- else the pieces there are added (:class:`_Stop` "grow"). Then every
+    constrained edge and every line vertex in those discs is the tile's, and the certificate
+    of the points (:func:`tinbuild.collection.certify.certify`, plain emptiness of each disc:
+    stricter than the constrained one, which ignores points hidden behind a breakline) proves
+    the triangles at the core are the one run's constrained Delaunay triangles."""
+    if left_out is None or not len(left_out):
+        return
+    from tinbuild.collection.certify import _margin
+    from tinbuild.kernels.cells import touching
+    from tinbuild.ownership import grow
+
+    px, py = np.ascontiguousarray(tin.points[:, 0]), np.ascontiguousarray(tin.points[:, 1])
+    triangles = np.ascontiguousarray(tin.triangles, dtype=np.int32)
+    mask = touching(px, py, triangles, np.asarray(grow(tile.core, _margin(tile.core)),
+                                                  np.float64)).astype(bool)  # fmt: skip
+    extra, _ = _reach(tile, tin)
+    if extra is not None:
+        mask |= extra.astype(bool)
+    if not mask.any():
+        return
+    t = triangles[mask]
+    ax, ay = px[t[:, 0]], py[t[:, 0]]
+    bx, by = px[t[:, 1]] - ax, py[t[:, 1]] - ay
+    cx, cy = px[t[:, 2]] - ax, py[t[:, 2]] - ay
+    d = 2.0 * (bx * cy - by * cx)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (cy * (bx * bx + by * by) - by * (cx * cx + cy * cy)) / d
+        uy = (bx * (cx * cx + cy * cy) - cx * (bx * bx + by * by)) / d
+    r = np.hypot(ux, uy)
+    scale = max(float(np.abs(tin.points[:, :2]).max()), 1.0)
+    r = r * (1.0 + 1e-6) + 1e-9 * scale
+    if not np.all(np.isfinite(r)):
+        box = (-np.inf, -np.inf, np.inf, np.inf)  # (a flat triangle: every piece)
+    else:
+        box = (float((ax + ux - r).min()), float((ay + uy - r).min()),
+               float((ax + ux + r).max()), float((ay + uy + r).max()))  # fmt: skip
+    x0, y0, x1, y1 = box
+    near = ((left_out[:, 0] <= x1) & (left_out[:, 2] >= x0) & (left_out[:, 1] <= y1)
+            & (left_out[:, 3] >= y0))  # fmt: skip
+    if not near.any():
+        return
+    b = cells.line_box
+    cells.line_box = (min(b[0], x0), min(b[1], y0), max(b[2], x1), max(b[3], y1))
+    # the points around the pieces come with them (else the pieces' far ends would make long
+    # triangles over ground the tile has not loaded, whose circles ask for more)
+    g, count = tile.store.grid, np.asarray(tile.store.count)
+    pad = max(buffer, g.size)
+    span = [np.arange(j0, j1 + 1)[:, None] * g.nx + np.arange(i0, i1 + 1)[None, :]
+            for i0, j0, i1, j1 in (g.span((p[0] - pad, p[1] - pad, p[2] + pad, p[3] + pad))
+                                   for p in left_out[near])]  # fmt: skip
+    more = np.unique(np.concatenate([a.ravel() for a in span]))
+    more = more[(cells.loaded[more] == 0) & (count[more] > 0)]
+    if len(more):
+        cells.add(*tile.store.points_of(more))
+    log.info("attempt %d: %d breakline piece(s) the tile left out come near the circles of its "
+             "triangles at the core; adding them and the %d cell(s) around them", s["attempts"],
+             int(near.sum()), len(more))  # fmt: skip
+    raise _Stop("grow")
+
+
 def _reach(tile: Tile, tin) -> tuple:
     """``(triangles, hull sides)`` beyond those at the core that the options' outcome there
     depends on: with ``concavity`` L, the triangles the peel reaches the core's through (sides
@@ -429,6 +494,14 @@ def _dem_only(state) -> None:
     state.plan.outputs = [o for o in state.plan.outputs if o.path in dems]
 
 
+def _nothing_owned(state) -> None:
+    """The trimming (``clip``, ``max_edge``) left the core none of its triangles: the run goes
+    on with its DEM outputs only (their cells are nodata there), or the tile is empty."""
+    if not _dem_outputs(state.job):
+        raise _Stop("empty")
+    _dem_only(state)
+
+
 def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float):
     """One run of the tile's job on the loaded points; its hook certifies the TIN before the
     work goes on, and stops the run (:class:`_Stop`) when more points are needed or the tile is
@@ -442,10 +515,21 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
             x0, y0, x1, y1 = tile.core
             s["points"], s["cells"] = len(xyz), int(cells.loaded.sum())
             s["points_in_core"] = _in_core(xyz, tile.core)
+            b, q = cells.line_box, cells.square
+            cells.line_box = q if b is None else (min(b[0], q[0]), min(b[1], q[1]),
+                                                  max(b[2], q[2]), max(b[3], q[3]))  # fmt: skip
+            state.line_region = cells.line_box
+            if tile.line_z is not None:
+                state.line_z = np.load(tile.line_z)
+            state.nothing_owned = _nothing_owned
         if name != "triangulate":
             return
         tin = state.result.tin
-        s["duplicates"] = s["points_in_core"] - _in_core(tin.points, tile.core)
+        _lines_certified(tile, tin, cells, state.lines_left_out, s, buffer)
+        # (the input points only: breakline vertices and their crossings are no input rows)
+        lines = job.breaklines or job.soft_breaklines or job.clip is not None
+        kept = tin.points[tin.input_index >= 0] if lines else tin.points
+        s["duplicates"] = s["points_in_core"] - _in_core(kept, tile.core)
         cert = _certify(tile, tin, cells, s, buffer)
         if cert.empty:
             raise _Stop("empty")

@@ -197,18 +197,30 @@ def cells_reached(boxes, offs, widths, heights, loaded, queries):
 
 
 @jit
-def disc_conflicts(tx, ty, pairs, starts, cells, px, py):
+def disc_conflicts(tx, ty, walls, pairs, starts, cells, px, py):
     """(m,) int64: for each pair (rows ``[triangle, cell]``) how many of the cell's points lie
-    in the closed circumdisc of the triangle (exact in-circle test, >= 0); ``tx``, ``ty``
-    (T, 3) the triangles' corners (CCW), ``cells`` the sorted cells whose points are given,
-    ``px[starts[k]:starts[k + 1]]`` those of ``cells[k]`` (every pair's cell is there)."""
+    in the closed circumdisc of the triangle (exact in-circle test, >= 0) and are not hidden
+    behind one of its walls; ``tx``, ``ty`` (T, 3) the triangles' corners (CCW), ``walls``
+    (T, 3) uint8: side j (corner j to j + 1) is a breakline, and a point strictly beyond it is
+    hidden (every segment from the triangle's interior to a point of the disc beyond the chord
+    crosses the chord's open interior: it cannot see the triangle); ``cells`` the sorted cells
+    whose points are given, ``px[starts[k]:starts[k + 1]]`` those of ``cells[k]`` (every pair's
+    cell is there)."""
     out = np.zeros(pairs.shape[0], np.int64)
     for m in range(pairs.shape[0]):
         t = pairs[m, 0]
         k = np.searchsorted(cells, pairs[m, 1])
         for p in range(starts[k], starts[k + 1]):
             s = incircle(tx[t, 0], ty[t, 0], tx[t, 1], ty[t, 1], tx[t, 2], ty[t, 2], px[p], py[p])
-            if s >= 0.0:
+            if s < 0.0:
+                continue
+            hidden = False
+            for j in range(3):
+                if walls[t, j] != 0:
+                    i = j + 1 if j < 2 else 0
+                    if orient2d(tx[t, j], ty[t, j], tx[t, i], ty[t, i], px[p], py[p]) < 0.0:
+                        hidden = True
+            if not hidden:
                 out[m] += 1
     return out
 

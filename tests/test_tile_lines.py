@@ -1,0 +1,189 @@
+"""Breaklines with tiles (issue 21, item 2): hard and soft breaklines crossing the tiles' borders
+many times and each other, tiled against the single run on real lidar -- DEM cells bit for bit
+and the TIN's triangles exactly once, every tile certified -- and what is still refused."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import laspy
+import numpy as np
+import pytest
+import shapely
+
+import tinbuild
+from tiles_support import DATA, assert_same_dem, assert_same_triangles, cut_las, written
+from tinbuild.collection import plan_tiles, run_tiles
+from tinbuild.errors import InputError, ParameterError
+
+CRS = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::7415"}}
+
+
+@pytest.fixture(scope="module")
+def ahn(tmp_path_factory):
+    """ahn_small.laz (TU Delft campus, EPSG:7415) cut into 20 m files, and the convex hull of
+    its ground points (class 2) shrunk by half a metre: where the test lines may go."""
+    folder = tmp_path_factory.mktemp("ahn_lines")
+    las = laspy.read(DATA / "ahn_small.laz")
+    ground = np.asarray(las.classification) == 2
+    hull = shapely.MultiPoint(np.column_stack([las.x, las.y])[ground]).convex_hull
+    return folder, cut_las(DATA / "ahn_small.laz", folder, 20.0), hull.buffer(-0.5)
+
+
+def _lines(path, hull, lines) -> str:
+    """A GeoJSON of 3D lines (each (k, 3)), cut to ``hull`` (the cut vertices' z along them)."""
+    feats = []
+    for line in lines:
+        part = shapely.intersection(shapely.LineString(line), hull)
+        for p in shapely.get_parts(part):
+            if p.geom_type == "LineString":
+                geometry = {"type": "LineString", "coordinates": [list(q) for q in p.coords]}
+                feats.append({"type": "Feature", "properties": {}, "geometry": geometry})
+    path.write_text(json.dumps({"type": "FeatureCollection", "crs": CRS, "features": feats}))
+    return str(path)
+
+
+def _grid(hull, n: int, wobble: float = 0.35) -> list:
+    """``n`` wavy lines along y and ``n`` along x over the hull's box, z rising along each:
+    every line crosses every line of the other direction, and the tiles' borders."""
+    x0, y0, x1, y1 = hull.bounds
+    s9, s7 = np.linspace(0, 1, 9), np.linspace(0, 1, 7)
+    out = []
+    for k in range(n):
+        t = (k + 0.5) / n
+        xa, ya = x0 + t * (x1 - x0), y0 + t * (y1 - y0)
+        out.append(np.column_stack([xa + wobble * np.sin(7 * s9 + k), y0 + s9 * (y1 - y0),
+                                    1.0 + 0.1 * k + 0.5 * s9]))  # fmt: skip
+        out.append(np.column_stack([x0 + s7 * (x1 - x0), ya + wobble * np.cos(5 * s7 + k),
+                                    2.0 - 0.1 * k + 0.3 * s7]))  # fmt: skip
+    return out
+
+
+def _tiled_and_single(folder, inputs, options, tile_size=20.0, jobs=1):
+    """The batch (DEM + TIN tiles) against the single run on its grid, every tile certified."""
+    options = {"classes": (2,), **options}
+    out = folder / "tiles"
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir()
+    job = tinbuild.Job(inputs=inputs, outputs=[out / "d_{tile}.tif", out / "t_{tile}.gpkg"],
+                       res=0.5, tap=True, **options)  # fmt: skip
+    plan = plan_tiles(job, tile_size=tile_size)
+    batch = run_tiles(plan, jobs=jobs)
+    assert batch.named("failed") == [] and batch.uncertified == [], batch.line()
+    full = [folder / "full.tif", folder / "full.gpkg"]
+    one = tinbuild.run(job.replace(outputs=full, bounds=plan.grid_bounds, tap=False,
+                                   overwrite=True))  # fmt: skip
+    cells = assert_same_dem(full[0], written(out / "d_*.tif"))
+    triangles = assert_same_triangles(full[1], written(out / "t_*.gpkg"))
+    return batch, one, cells, triangles
+
+
+def test_a_grid_of_hard_breaklines_tiles_as_the_single_run(ahn):
+    # 12 lines, 36 crossings among them, across the borders of 20 m tiles, in two workers
+    folder, inputs, hull = ahn
+    lines = _lines(folder / "grid.geojson", hull, _grid(hull, 6))
+    batch, one, cells, triangles = _tiled_and_single(folder, inputs, {"breaklines": [lines]},
+                                                     jobs=2)  # fmt: skip
+    assert one.tin.stats.crossing_points >= 20 and cells > 4000 and triangles > 30000
+    assert len(batch.named("done")) >= 8
+    # the breaklines are in the tiles' TINs: each constrained edge of the single run is an edge
+    # of the triangles written
+    tin = one.tin
+    e = tin.edge_table[np.asarray(tin.edge_constraint) > 0]
+    written_edges = set()
+    for path in written(folder / "tiles" / "t_*.gpkg"):
+        import fiona
+
+        with fiona.open(path, layer="triangles") as src:
+            for f in src:
+                ring = [tuple(q[:2]) for q in f.geometry["coordinates"][0][:3]]
+                written_edges |= {frozenset((ring[i], ring[(i + 1) % 3])) for i in range(3)}
+    xy = tin.points[:, :2]
+    constrained = {frozenset((tuple(xy[a]), tuple(xy[b]))) for a, b in e[:, :2]}
+    assert constrained <= written_edges
+
+
+def _flat(path, hull, lines) -> str:
+    """:func:`_lines` without z: the lines take the points' surface."""
+    _lines(path, hull, lines)
+    data = json.loads(path.read_text())
+    for f in data["features"]:
+        f["geometry"]["coordinates"] = [c[:2] for c in f["geometry"]["coordinates"]]
+    path.write_text(json.dumps(data))
+    return str(path)
+
+
+def _area(path, hull, inset: float) -> str:
+    """A clip polygon: the hull shrunk by ``inset``, simplified to a few vertices."""
+    poly = shapely.Polygon(shapely.get_coordinates(hull.buffer(-inset).simplify(2.0)))
+    feature = {"type": "Feature", "properties": {}, "geometry": shapely.geometry.mapping(poly)}
+    path.write_text(json.dumps({"type": "FeatureCollection", "crs": CRS, "features": [feature]}))
+    return str(path)
+
+
+def _diagonals(hull) -> list:
+    x0, y0, x1, y1 = hull.bounds
+    s = np.linspace(0, 1, 5)[:, None]
+    return [
+        np.column_stack([np.array([x0, y0]) + s * [x1 - x0, y1 - y0], 1.5 + s[:, 0]]),
+        np.column_stack([np.array([x0, y1]) + s * [x1 - x0, y0 - y1], 0.5 + s[:, 0]]),
+    ]
+
+
+def test_lines_on_the_surface_and_a_clip_tile_as_the_single_run(ahn):
+    # every vertex takes the points' surface z (soft lines without z, hard lines with
+    # breakline_z surface, the clip ring): the batch's first pass certifies their triangles
+    folder, inputs, hull = ahn
+    options = {"breaklines": [_lines(folder / "hard.geojson", hull, _grid(hull, 3))],
+               "breakline_z": "surface",
+               "soft_breaklines": [_flat(folder / "soft.geojson", hull, _diagonals(hull))],
+               "clip": _area(folder / "area.geojson", hull, 3.0)}  # fmt: skip
+    batch, one, cells, triangles = _tiled_and_single(folder, inputs, options)
+    kinds = np.asarray(one.tin.edge_constraint)
+    assert (kinds == 1).any() and (kinds == 2).any() and one.tin.stats.crossing_points > 0
+    assert one.trim_report.removed_clip > 0 and len(batch.first_pass) > 0
+    # the z of a vertex came from the surface, not the file
+    tin = one.tin
+    hard = json.loads((folder / "hard.geojson").read_text())["features"][0]
+    x, y, z = hard["geometry"]["coordinates"][1]
+    at = np.flatnonzero((tin.points[:, 0] == x) & (tin.points[:, 1] == y))
+    assert len(at) == 1 and tin.points[at[0], 2] != z
+
+
+def test_command_soft_breaklines_and_clip_in_tiles(cli, ahn, tmp_path):
+    # the command, in two workers: the tiles load what their certificates name
+    folder, inputs, hull = ahn
+    args = ["--classes", "2", "--res", "0.5", "--tap",
+            "--soft-breaklines", _flat(tmp_path / "road.geojson", hull, _grid(hull, 2)),
+            "--clip", _area(tmp_path / "area.geojson", hull, 4.0)]  # fmt: skip
+    (tmp_path / "d").mkdir()
+    r = cli.run(*inputs, "-o", "d/{tile}.tif", "-o", "d/{tile}.gpkg", "--tile-size", 20,
+                "--buffer", "auto", "-j", 2, *args, cwd=tmp_path)  # fmt: skip
+    assert "0 failed; 16 of 16 certified" in r.stderr
+    cli.run(*inputs, "-o", "one.tif", "-o", "one.gpkg", *args, cwd=tmp_path)
+    assert_same_dem(tmp_path / "one.tif", written(tmp_path / "d" / "*.tif"))
+    assert_same_triangles(tmp_path / "one.gpkg", written(tmp_path / "d" / "*.gpkg"))
+
+
+def test_what_lines_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
+    folder, inputs, hull = ahn
+    grid = _lines(tmp_path / "grid.geojson", hull, _grid(hull, 2))
+    base = {"inputs": inputs, "outputs": [tmp_path / "d_{tile}.tif"], "res": 0.5}
+    cases = [({"breaklines": [grid], "tolerance": 0.01}, "tolerance", "move the lines"),
+             ({"clip": _area(tmp_path / "a.geojson", hull, 3.0), "value": "intensity"},
+              "value", "value surface"),
+             ({"breaklines": [grid], "breakline_z": "surface", "max_edge": "auto"},
+              "max_edge", "give a length")]  # fmt: skip
+    for options, param, words in cases:
+        with pytest.raises(ParameterError, match=words) as err:
+            plan_tiles(tinbuild.Job(**base, **options), tile_size=20)
+        assert err.value.param == param
+    # a line beyond the points' hull: refused once the store knows the hull, nothing written
+    x0, y0, x1, y1 = hull.bounds
+    beyond = _lines(tmp_path / "beyond.geojson", shapely.box(x0 - 50, y0 - 50, x1 + 50, y1 + 50),
+                    [np.array([[x0 - 10, y0, 1.0], [x1, y1, 2.0]])])  # fmt: skip
+    plan = plan_tiles(tinbuild.Job(**base, classes=(2,), breaklines=[beyond]), tile_size=20)
+    with pytest.raises(InputError, match="beyond the points' convex hull"):
+        run_tiles(plan)
+    assert not list(tmp_path.glob("d_*"))
