@@ -19,6 +19,7 @@ import rasterio
 from cli_support import run_cli
 from tiles_support import (
     DATA,
+    ORIGIN,
     assert_same_dem,
     assert_same_triangles,
     boxes,
@@ -131,6 +132,44 @@ def test_a_tile_that_fails_on_a_dask_worker_is_named(cluster, tmp_path):
         assert not (tmp_path / f"d_{n}.tif").exists()
     done = int(r.stderr.split("tiles: ")[1].split(" of 15 written")[0])
     assert len(list(tmp_path.glob("d_*.tif"))) == done > 0
+
+
+def test_breaklines_and_clip_on_dask_equal_the_single_run(collection, cluster, tmp_path):
+    # soft lines without z crossing each other and the tiles' borders, and a clip: the batch's
+    # first pass (the lines' surface z) and the tiles run on the Dask workers
+    import tinbuild
+    from tinbuild.collection import plan_tiles, run_tiles
+
+    x0, y0 = ORIGIN
+    inputs = sorted(str(p) for p in collection.glob("f*.las"))
+    lines = [
+        [[x0 + 10, y0 + 20], [x0 + 150, y0 + 90], [x0 + 290, y0 + 180]],
+        [[x0 + 10, y0 + 180], [x0 + 290, y0 + 20]],
+        [[x0 + 120, y0 + 5], [x0 + 130, y0 + 195]],
+    ]
+    area = [[x0 + 5, y0 + 5], [x0 + 295, y0 + 5], [x0 + 295, y0 + 195], [x0 + 150, y0 + 120],
+            [x0 + 5, y0 + 195], [x0 + 5, y0 + 5]]  # fmt: skip
+
+    def collection_of(kind, coords):
+        feats = [{"type": "Feature", "properties": {}, "geometry": {"type": kind,
+                  "coordinates": c}} for c in coords]  # fmt: skip
+        return json.dumps({"type": "FeatureCollection", "features": feats})
+
+    (tmp_path / "lines.geojson").write_text(collection_of("LineString", lines))
+    (tmp_path / "area.geojson").write_text(collection_of("Polygon", [[area]]))
+    outputs = [tmp_path / "d_{tile}.tif", tmp_path / "t_{tile}.gpkg"]
+    job = tinbuild.Job(inputs=inputs, outputs=outputs, res=0.7, tap=True,
+                       soft_breaklines=[tmp_path / "lines.geojson"],
+                       clip=tmp_path / "area.geojson")  # fmt: skip
+    plan = plan_tiles(job, tile_size=100)
+    batch = run_tiles(plan, scheduler=cluster.scheduler_address)
+    assert batch.named("failed") == [] and batch.uncertified == [], batch.line()
+    assert len(batch.first_pass) > 0
+    full = [tmp_path / "full.tif", tmp_path / "full.gpkg"]
+    one = tinbuild.run(job.replace(outputs=full, bounds=plan.grid_bounds, tap=False))
+    assert one.tin.stats.crossing_points >= 3 and one.trim_report.removed_clip > 0
+    assert_same_dem(full[0], written(tmp_path / "d_*.tif"))
+    assert_same_triangles(full[1], written(tmp_path / "t_*.gpkg"))
 
 
 def test_scheduler_from_python_takes_a_client(collection, cluster, tmp_path):
