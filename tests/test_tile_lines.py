@@ -4,6 +4,7 @@ and the TIN's triangles exactly once, every tile certified -- and what is still 
 
 from __future__ import annotations
 
+import copy
 import json
 import shutil
 
@@ -187,3 +188,31 @@ def test_what_lines_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
     with pytest.raises(InputError, match="beyond the points' convex hull"):
         run_tiles(plan)
     assert not list(tmp_path.glob("d_*"))
+
+
+def test_the_surface_z_of_a_vertex_is_the_same_in_any_tin_holding_its_triangle():
+    # a tile's TIN holds the one run's triangle, stored from another corner (or the other
+    # triangle of an edge): breaklines.surface_at gives the same bits (Tin.interpolate need not)
+    from tinbuild import triangulate
+    from tinbuild.breaklines import surface_at
+
+    rng = np.random.default_rng(3)
+    grid = np.array([[x, y] for x in range(12) for y in range(12)], np.float64)
+    pts = np.column_stack([grid + rng.uniform(-0.2, 0.2, grid.shape) * (grid % 3 == 0),
+                           rng.uniform(0, 5, len(grid))])  # fmt: skip
+    far = np.column_stack([rng.uniform(-80, 90, (40, 2)), rng.uniform(0, 5, 40)])
+    far = far[np.hypot(far[:, 0] - 5.5, far[:, 1] - 5.5) > 60]
+    one, tile = triangulate(np.vstack([pts, far])), copy.copy(triangulate(pts[::-1].copy()))
+    # the tile's triangles stored from their next corner (sides and neighbours turned alike)
+    tile.triangles = np.ascontiguousarray(np.roll(tile.triangles, 1, axis=1))
+    tile.neighbors = np.ascontiguousarray(np.roll(tile.neighbors, 1, axis=1))
+    tile._surface = None
+    inner = one.triangles[np.all(np.isin(one.triangles, np.arange(len(pts))), axis=1)]
+    a, b = one.points[inner[:, 0], :2], one.points[inner[:, 1], :2]
+    q = np.vstack([rng.uniform(3, 8, (300, 2)), 0.5 * (a + b)[::7], one.points[:20, :2]])
+    near = np.all((q > 2.5) & (q < 8.5), axis=1)
+    z1, z2 = surface_at(one, q[near]), surface_at(tile, q[near])
+    assert np.isfinite(z1).all() and z1.tobytes() == z2.tobytes()
+    plain = one.interpolate(q[near]), tile.interpolate(q[near])
+    assert np.allclose(z1, plain[0], rtol=0, atol=1e-9)
+    assert plain[0].tobytes() != plain[1].tobytes()  # (what the plain walk would have given)

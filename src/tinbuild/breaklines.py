@@ -96,28 +96,35 @@ def surface_at(tin, xy) -> np.ndarray:
 
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     out, where = tin.interpolate(xy, triangles=True)
+    found = np.flatnonzero(where >= 0)
+    if not len(found):
+        return out
     P = tin.points
-    for i in np.flatnonzero(where >= 0):
-        v = sorted(tin.triangles[where[i]].tolist(), key=lambda k: (P[k, 0], P[k, 1]))
-        qx, qy = float(xy[i, 0]), float(xy[i, 1])
-        at = [k for k in v if P[k, 0] == qx and P[k, 1] == qy]
-        if at:
-            out[i] = P[at[0], 2]
-            continue
-        side = [(a, b) for a, b in ((v[0], v[1]), (v[0], v[2]), (v[1], v[2]))
-                if orient2d(P[a, 0], P[a, 1], P[b, 0], P[b, 1], qx, qy) == 0.0]  # fmt: skip
-        if side:
-            a, b = side[0]
-            dx, dy = P[b, 0] - P[a, 0], P[b, 1] - P[a, 1]
-            t = (qx - P[a, 0]) / dx if abs(dx) >= abs(dy) else (qy - P[a, 1]) / dy
-            out[i] = P[a, 2] + t * (P[b, 2] - P[a, 2])
-            continue
-        a, b, c = v
-        ax, ay = P[a, 0], P[a, 1]
-        area = (P[b, 0] - ax) * (P[c, 1] - ay) - (P[b, 1] - ay) * (P[c, 0] - ax)
-        wb = ((qx - ax) * (P[c, 1] - ay) - (qy - ay) * (P[c, 0] - ax)) / area
-        wc = ((P[b, 0] - ax) * (qy - ay) - (P[b, 1] - ay) * (qx - ax)) / area
-        out[i] = P[a, 2] + wb * (P[b, 2] - P[a, 2]) + wc * (P[c, 2] - P[a, 2])
+    t = tin.triangles[where[found]].astype(np.int64)
+    # the corners in (x, y) order
+    key = np.lexsort((P[t, 1].ravel(), P[t, 0].ravel(), np.repeat(np.arange(len(t)), 3)))
+    t = t.ravel()[key].reshape(-1, 3)
+    qx, qy = xy[found, 0], xy[found, 1]
+    X, Y, Z = P[t, 0], P[t, 1], P[t, 2]
+    ax, ay = X[:, 0], Y[:, 0]
+    area = (X[:, 1] - ax) * (Y[:, 2] - ay) - (Y[:, 1] - ay) * (X[:, 2] - ax)
+    wb = ((qx - ax) * (Y[:, 2] - ay) - (qy - ay) * (X[:, 2] - ax)) / area
+    wc = ((X[:, 1] - ax) * (qy - ay) - (Y[:, 1] - ay) * (qx - ax)) / area
+    z = Z[:, 0] + wb * (Z[:, 1] - Z[:, 0]) + wc * (Z[:, 2] - Z[:, 0])
+    # on a side (or at a corner): decided exactly where the floating point cannot tell
+    scale = np.maximum(np.abs(X - qx[:, None]).max(axis=1), np.abs(Y - qy[:, None]).max(axis=1))
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        o = (X[:, b] - X[:, a]) * (qy - Y[:, a]) - (Y[:, b] - Y[:, a]) * (qx - X[:, a])
+        for i in np.flatnonzero(np.abs(o) <= 1e-10 * scale * scale):
+            if orient2d(X[i, a], Y[i, a], X[i, b], Y[i, b], qx[i], qy[i]) != 0.0:
+                continue
+            dx, dy = X[i, b] - X[i, a], Y[i, b] - Y[i, a]
+            f = (qx[i] - X[i, a]) / dx if abs(dx) >= abs(dy) else (qy[i] - Y[i, a]) / dy
+            z[i] = Z[i, a] + f * (Z[i, b] - Z[i, a])
+    for k in range(3):  # at a corner: its z
+        at = (X[:, k] == qx) & (Y[:, k] == qy)
+        z[at] = Z[at, k]
+    out[found] = z
     return out
 
 
