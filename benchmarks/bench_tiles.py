@@ -296,7 +296,7 @@ def main() -> None:
     )
     add_json_argument(parser)
     args = parser.parse_args()
-    args.recorder = Recorder("tiles")
+    args.recorder = Recorder("tiles_big" if args.no_merged else "tiles")  # (its own section)
     temp = args.data is None
     folder = tempfile.mkdtemp(prefix="bench_tiles_") if temp else args.data
     try:

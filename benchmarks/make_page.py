@@ -45,6 +45,13 @@ ABOUT = {
               "one TIN of everything against `--each -j 2`; memory is the largest process of "
               "the whole process tree (psutil), also per point; every cell is compared "
               "(`cells differ`: cells that differ or that no tile or two tiles cover)."),
+    "tiles_big": ("A collection too large for one TIN: the batch alone",
+                  "`benchmarks/bench_tiles.py --no-merged`: the same synthetic collection, "
+                  "too large for the one-TIN run on this machine (24 GB), to 1 m DEM tiles "
+                  "and a mosaic (`--mosaic`); throughput is points per second of wall time per "
+                  "core. The anchor is streaming Delaunay (Isenburg, Liu, Shewchuk, Snoeyink "
+                  "2006): 0.5 billion lidar points (the Neuse river basin, 11.2 GB) into a TIN "
+                  "in 48 minutes with 70 MB of memory, on a 2006 laptop."),
 }  # fmt: skip
 
 
