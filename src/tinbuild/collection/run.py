@@ -26,6 +26,7 @@ from tinbuild.collection.report import (
 )
 from tinbuild.collection.tile import _one_line, _summary, run_tile
 from tinbuild.errors import Cancelled, ParameterError, TinbuildError, opt, render
+from tinbuild.io.write.atomic import CommitTally, current_scope, tallied
 
 __all__ = ["run_tiles", "stored"]
 
@@ -35,6 +36,7 @@ log = logging.getLogger("tinbuild")
 #: In a worker process: the batch's stop (a multiprocessing.Event the parent sets), and the
 #: worker's own SIGTERM (the system stopping the whole process group).
 _STOP = None
+_TALLY = None  # the batch's tally of the tiles committed (tinbuild.io.write.atomic)
 _TERMINATED = [False]
 _BUSY = [False]  # a tile is running in this worker
 #: Seconds a worker's tile has to reach a check point once the batch stops, before the tile is
@@ -42,21 +44,21 @@ _BUSY = [False]  # a tile is running in this worker
 WORKER_GRACE_S = 0.5
 
 
-def _init_worker(stop=None) -> None:
+def _init_worker(stop=None, tally=None) -> None:
     """A worker process: single-threaded kernels (N workers use N cores), no Ctrl-C of its
     own (the parent stops the batch: ``stop``), SIGTERM stops its tile as the parent's stop
-    does, no log output of its own (run_tile captures it)."""
+    does (and so does the parent's end: :mod:`tinbuild.collection.workers`), each tile's
+    commit counted in the batch's ``tally``, no log output of its own (run_tile captures
+    it)."""
     import signal
 
     from tinbuild._jit import set_threads
 
-    global _STOP
-    _STOP = stop
+    global _STOP, _TALLY
+    _STOP, _TALLY = stop, tally
     set_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
-    # (started from the command's run thread, which blocks them: the parent's signal guard)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
     log.addHandler(logging.NullHandler())
     log.propagate = False
 
@@ -68,6 +70,17 @@ def _on_sigterm(signum, frame) -> None:
     _TERMINATED[0] = True
     if not _BUSY[0]:
         os._exit(143)
+
+
+def _parent_gone() -> None:
+    """The batch's process is gone (killed): as at a SIGTERM."""
+    _on_sigterm(15, None)  # (SIGTERM)
+
+
+def _counted(tile, tally, cancel) -> dict:
+    """:func:`run_tile`, its commits one unit of the batch's ``tally``."""
+    with tallied(tally):
+        return run_tile(tile, cancel=cancel)
 
 
 def _stopping() -> bool:
@@ -90,7 +103,7 @@ def _in_worker(tile) -> dict:
 
     _BUSY[0] = True
     try:
-        return run_abandonable(lambda: run_tile(tile, cancel=_stopping), abandon_now)
+        return run_abandonable(lambda: _counted(tile, _TALLY, _stopping), abandon_now)
     except Abandoned as stop:
         stop.remove_temporaries()
         os._exit(143)
@@ -131,18 +144,28 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, schedul
     settings = {"jobs": jobs, "scheduler": where, "mosaic": mosaic and os.fspath(mosaic)}
     batch = Batch(plan=plan, settings=settings)
     cluster = connected(scheduler) if scheduler is not None else contextlib.nullcontext()
+    # the tiles committed, counted as they commit, here and in the worker processes (the
+    # command's abandon closes the tally); a cluster's tasks are not counted (they commit on
+    # their workers): its stopped batch counts the tiles whose results came back
+    scope, tally = current_scope(), CommitTally()
+    if scheduler is None:
+        scope.tallies.append(tally)
     try:
         with (
             cluster as client,
-            _workers(jobs, client) as workers,
+            _workers(jobs, client, tally) as workers,
             _stored(batch, jobs, cancel, client, names, workers),
         ):
             _run_tiles(batch, jobs=jobs, cancel=cancel, names=names, client=client,
-                       progress=progress, workers=workers)  # fmt: skip
+                       progress=progress, workers=workers, tally=tally)  # fmt: skip
     except Cancelled as exc:
         batch.seconds = time.perf_counter() - t0
+        batch.committed = tally.close() if scheduler is None else None
         exc.batch = batch
         raise
+    finally:
+        if tally in scope.tallies:
+            scope.tallies.remove(tally)
     return _finish(batch, t0, mosaic_plan, names)
 
 
@@ -233,7 +256,7 @@ def _stored(batch: Batch, jobs: int, cancel, client, names, workers):
         yield
 
 
-def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress, workers) -> None:
+def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress, workers, tally) -> None:
     _global_pieces(batch, jobs, cancel, client, names, workers)
     plan = batch.plan
     if plan.skipped:
@@ -246,18 +269,21 @@ def _run_tiles(batch: Batch, *, jobs, cancel, names, client, progress, workers) 
         if progress is not None:
             progress(f"writing {len(plan.tiles)} tiles", len(batch.summaries), len(plan.tiles))
 
-    _execute(plan.tiles, workers, cancel, client, finished)
+    _execute(plan.tiles, workers, cancel, client, finished, tally)
 
 
-def _execute(tiles: list, workers, cancel, client, finished) -> None:
-    """Run ``tiles``: on the Dask ``client``, in the batch's worker processes, or here."""
+def _execute(tiles: list, workers, cancel, client, finished, tally=None) -> None:
+    """Run ``tiles``: on the Dask ``client``, in the batch's worker processes, or here; each
+    tile's commits a unit of ``tally`` (the workers': the one they were started with)."""
     if client is not None and tiles:
         run_on_dask(tiles, client, cancel, finished, run_tile, _summary)
     elif workers is None or len(tiles) <= 1:
         for tile in tiles:
             if cancel is not None and cancel():
                 raise Cancelled("cancelled")
-            finished(run_tile(tile, cancel=cancel))
+            with tallied(tally):
+                summary = run_tile(tile, cancel=cancel)
+            finished(summary)
     else:
         _pool(tiles, workers, cancel, finished)
 
@@ -398,29 +424,27 @@ class Workers:
     """The batch's worker processes (``jobs`` > 1, no cluster): one pool for the pass that reads
     every input, the first pass and the tiles. Each process costs its start: its imports and its
     kernels' first calls (1-2 s of CPU, more on a loaded machine), which two pools paid twice.
-    A pool that a dead worker broke (killed, out of memory) is replaced for the next task."""
+    A pool that a dead worker broke (killed, out of memory) is replaced for the next task. The
+    workers obey the signals and end with this process (:mod:`tinbuild.collection.workers`),
+    and count their tiles' commits in ``tally`` (shared with them)."""
 
-    def __init__(self, jobs: int):
-        import multiprocessing
+    def __init__(self, jobs: int, tally: CommitTally | None = None):
+        from tinbuild.collection.workers import parent_pipe, pool_context
 
-        methods = multiprocessing.get_all_start_methods()
-        self.context = multiprocessing.get_context("forkserver" if "forkserver" in methods
-                                                   else "spawn")  # fmt: skip
+        self.context = pool_context()
         self.jobs = jobs
         self.stop = self.context.Event()  # the running tasks stop too (_in_worker)
+        self.tally = tally.shared(self.context) if tally is not None else None
+        self._pipe = parent_pipe(self.context)
         self._pool = None
 
     def _fresh(self):
-        from concurrent.futures import ProcessPoolExecutor
+        from tinbuild.collection.workers import executor
 
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
-        self._pool = ProcessPoolExecutor(
-            max_workers=self.jobs,
-            mp_context=self.context,
-            initializer=_init_worker,
-            initargs=(self.stop,),
-        )
+        self._pool = executor(self.jobs, self.context, self._pipe[0], _init_worker,
+                              (self.stop, self.tally), _parent_gone)  # fmt: skip
         return self._pool
 
     def submit(self, fn, *args):
@@ -436,15 +460,17 @@ class Workers:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        for end in self._pipe:  # (the workers are gone)
+            end.close()
 
 
 @contextlib.contextmanager
-def _workers(jobs: int, client):
+def _workers(jobs: int, client, tally=None):
     """:class:`Workers` for a batch on ``jobs`` local processes, else None; closed on leaving."""
     if client is not None or jobs <= 1:
         yield None
         return
-    workers = Workers(jobs)
+    workers = Workers(jobs, tally)
     try:
         yield workers
     finally:
@@ -459,6 +485,7 @@ def _pool(tiles: list, workers: Workers, cancel, finished) -> None:
     pending = {workers.submit(_in_worker, t): t for t in tiles}
     while pending:
         done, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+        signalled = None
         for future in done:
             tile = pending.pop(future)
             if future.cancelled():
@@ -466,7 +493,9 @@ def _pool(tiles: list, workers: Workers, cancel, finished) -> None:
             try:
                 finished(future.result())
             except Exception as exc:  # the worker died (killed, out of memory, a crash)
-                if not stopped:  # (once stopped: a tile it abandoned)
+                if signalled is None:  # (once stopped: a tile it abandoned)
+                    signalled = stopped or _told_to_stop(cancel)
+                if not signalled:
                     why = f"its worker process died ({type(exc).__name__})"
                     finished(_summary(tile, why))
         if not stopped and cancel is not None and cancel():
@@ -476,3 +505,15 @@ def _pool(tiles: list, workers: Workers, cancel, finished) -> None:
                 future.cancel()
     if stopped:
         raise Cancelled("cancelled")
+
+
+def _told_to_stop(cancel, wait_s: float = 0.5) -> bool:
+    """Whether the batch is being stopped, ``wait_s`` seconds at most: a SIGTERM to the whole
+    process group (``timeout``, a scheduler) ends an idle worker at once, and the pool breaks
+    before this process's handler has run (its tiles did not fail: the batch stops)."""
+    t0 = time.monotonic()
+    while cancel is not None and not cancel():
+        if time.monotonic() - t0 >= wait_s:
+            return False
+        time.sleep(0.02)
+    return cancel is not None
