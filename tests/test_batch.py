@@ -583,6 +583,9 @@ def test_sigterm_to_a_jobs_2_batch_ends_every_process_at_once(big, tmp_path):
     seconds = time.monotonic() - t1
     assert proc.returncode == 143, err
     assert seconds < limit, (seconds, err)
+    # cancelling the tiles not started while the pool broke killed the pool's thread with
+    # InvalidStateError (a traceback on stderr in ~1 stop in 5 under load)
+    assert "Traceback" not in err and "InvalidStateError" not in err, err
     assert _group_gone(proc.pid, 2.0), "a worker outlived the batch"
     assert _leftovers(work) == []
     clean = _dems(big / "clean")

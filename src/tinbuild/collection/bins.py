@@ -335,8 +335,10 @@ def _collect(tasks: list, pool, cancel) -> list:
                     )
                 )
         if pending and cancel is not None and cancel():
-            for future in pending:
-                future.cancel()
+            if hasattr(pool, "cancel_pending"):  # (the batch's Workers)
+                pool.cancel_pending()
+            else:  # the pool's own thread cancels them (see Workers.cancel_pending)
+                pool.shutdown(wait=False, cancel_futures=True)
             raise Cancelled("cancelled")
     return sorted(results, key=lambda r: r["index"])
 

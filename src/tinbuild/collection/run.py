@@ -456,6 +456,15 @@ class Workers:
         except BrokenProcessPool:
             return self._fresh().submit(fn, *args)
 
+    def cancel_pending(self) -> None:
+        """Cancel the tasks not started yet, through the pool's own thread: a future cancelled
+        here while a SIGTERM to the process group breaks the pool raced with that thread
+        marking it failed, which then died with InvalidStateError (its traceback printed, the
+        pool left half torn down: the stop waited for its 1 s grace; CPython gh-107219, fixed
+        after 3.11)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
@@ -501,8 +510,10 @@ def _pool(tiles: list, workers: Workers, cancel, finished) -> None:
         if not stopped and cancel is not None and cancel():
             stopped = True
             workers.stop.set()
-            for future in pending:
-                future.cancel()
+            workers.cancel_pending()
+        if stopped:  # (the tiles that never started: cancelled by the pool's own thread)
+            for future in [f for f in pending if f.cancelled()]:
+                pending.pop(future)
     if stopped:
         raise Cancelled("cancelled")
 
