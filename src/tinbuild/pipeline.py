@@ -231,9 +231,12 @@ class Abandoned(Cancelled):
 
     def remove_temporaries(self) -> None:
         """Remove the temporaries the run's writer made since (call just before the process
-        ends: the thread is still running)."""
-        from tinbuild.io.write.atomic import remove_temporaries
+        ends: the thread is still running). The process is sealed first
+        (:func:`tinbuild.io.write.atomic.seal_process`): a writer thread creates no file
+        after this clean-up."""
+        from tinbuild.io.write.atomic import remove_temporaries, seal_process
 
+        seal_process()
         if self.scope is not None:
             remove_temporaries(self.scope)
 

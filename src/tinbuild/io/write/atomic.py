@@ -88,6 +88,8 @@ __all__ = [
     "no_space_error",
     "recover_folder",
     "remove_stale_temporaries",
+    "seal_process",
+    "create_file",
     "scoped",
 ]
 
@@ -631,6 +633,30 @@ def scoped(scope: Scope) -> Iterator[Scope]:
         yield scope
     finally:
         _SCOPE.reset(token)
+
+
+_SEAL = threading.Lock()
+_SEALED = [False]
+
+
+def seal_process() -> None:
+    """From now on no writer of this process creates a file (:func:`create_file`): the command
+    is about to end after abandoning its run, whose writer threads may still be running. A
+    file one of them created after the last clean-up was left behind (a SIGTERM at the start
+    of a shapefile write left ``.big.tinbuild-tmp-….dbf``: the writer thread took the GIL
+    back between the clean-up's listing and the process's exit, and opened its ``.dbf``)."""
+    with _SEAL:
+        _SEALED[0] = True
+
+
+def create_file(path, mode: str = "wb", **kwargs):
+    """``open(path, mode)`` for a writer's new file: refused (:class:`Cancelled`) once the
+    process is sealed (:func:`seal_process`); the name exists when this returns, inside the
+    lock the seal takes, so the clean-up after the seal sees it."""
+    with _SEAL:
+        if _SEALED[0]:
+            raise Cancelled("the run was abandoned")
+        return open(path, mode, **kwargs)
 
 
 def abandon(scope: Scope, wait_s: float = 5.0) -> list[Path]:

@@ -46,6 +46,7 @@ import numpy as np
 
 from tinbuild._jit import carry, jit
 from tinbuild.errors import OutputError
+from tinbuild.io.write.atomic import create_file
 
 __all__ = [
     "SIZE_LIMIT",
@@ -276,14 +277,14 @@ def _write_shp_shx(shp_path, shx_path, points, triangles, has_z: bool) -> float:
     shape_type = _POLYGONZ if has_z else _POLYGON
     shp_bytes = _SHP_HEADER + t * record
     shx_bytes = _SHP_HEADER + t * 8
-    with open(shp_path, "wb") as f:
+    with create_file(shp_path, "wb") as f:
         f.write(_shp_header(shp_bytes, shape_type, bbox))
         records.tofile(f)
     del records
     index = np.empty(t, dtype=[("offset", ">i4"), ("length", ">i4")])
     index["offset"] = (_SHP_HEADER + np.arange(t, dtype=np.int64) * record) // 2
     index["length"] = (record - 8) // 2
-    with open(shx_path, "wb") as f:
+    with create_file(shx_path, "wb") as f:
         f.write(_shp_header(shx_bytes, shape_type, bbox))
         index.tofile(f)
     return build
@@ -512,7 +513,7 @@ def _dbf_records(columns: dict[str, np.ndarray], fields: list[DbfField], threads
 
 def _write_dbf(dbf_path, columns: dict[str, np.ndarray], fields: list[DbfField]) -> None:
     out = _dbf_records(columns, fields)
-    with open(dbf_path, "wb") as fh:
+    with create_file(dbf_path, "wb") as fh:
         fh.write(_dbf_header(len(out), fields))
         out.tofile(fh)
         fh.write(b"\x1a")
@@ -573,10 +574,10 @@ def write_triangle_shapefile(
             geometry_error = geometry.exception()
     if geometry_error is not None:
         raise geometry_error
-    with open(paths[".cpg"], "w", encoding="ascii") as f:
+    with create_file(paths[".cpg"], "w", encoding="ascii") as f:
         f.write("UTF-8")
     if prj_wkt:
-        with open(paths[".prj"], "w", encoding="utf-8") as f:
+        with create_file(paths[".prj"], "w", encoding="utf-8") as f:
             f.write(prj_wkt)
     if timings is not None:
         # building the .shp records overlaps with the .dbf; "write" is the wall time of both
