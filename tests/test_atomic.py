@@ -854,3 +854,40 @@ def test_a_live_runs_journal_is_left_alone(tmp_path):
     (tmp_path / name).write_text('{"version": 1, "moves": []}')
     atomic.recover_folder(tmp_path, again=True)
     assert _listing(tmp_path) == [name]
+
+
+SEALED = r"""
+import sys
+import numpy as np
+from tinbuild.errors import Cancelled
+from tinbuild.io.write.atomic import create_file, seal_process
+from tinbuild.io.write.shapefile import write_triangle_shapefile
+
+folder = sys.argv[1]
+with create_file(folder + "/before.bin") as f:  # (before the seal: as open)
+    f.write(b"x")
+seal_process()
+for attempt in ("create", "shapefile"):
+    try:
+        if attempt == "create":
+            create_file(folder + "/after.bin")
+        else:
+            pts = np.array([[0.0, 0, 1], [1, 0, 2], [0, 1, 3]])
+            tri = np.array([[0, 1, 2]], np.int32)
+            paths = {e: folder + "/t" + e for e in (".shp", ".shx", ".dbf", ".prj", ".cpg")}
+            write_triangle_shapefile(paths, pts, tri, {"id": np.arange(1)})
+    except Cancelled:
+        print(attempt, "refused")
+"""
+
+
+def test_an_abandoned_runs_writer_made_its_dbf_after_the_last_clean_up(tmp_path):
+    """Once the process is sealed (an abandoned run's command is about to exit, its writer
+    threads still running), a writer creates no file: a SIGTERM at the start of a shapefile
+    write left ``.big.tinbuild-tmp-….dbf``, opened by the writer thread between the clean-up
+    and the exit. In a process of its own: the seal lasts until the process ends."""
+    done = subprocess.run([sys.executable, "-c", SEALED, str(tmp_path)], capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[:2] == ["create refused", "shapefile refused"], done.stdout
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["before.bin"]
