@@ -586,7 +586,9 @@ def test_sigterm_to_a_jobs_2_batch_ends_every_process_at_once(big, tmp_path):
     # cancelling the tiles not started while the pool broke killed the pool's thread with
     # InvalidStateError (a traceback on stderr in ~1 stop in 5 under load)
     assert "Traceback" not in err and "InvalidStateError" not in err, err
-    assert _group_gone(proc.pid, 2.0), "a worker outlived the batch"
+    # (the workers end as their tiles are abandoned, half a second after the signal, or as
+    # they see the parent's pipe close; 2 s was once too short in a loaded CI emulation)
+    assert _group_gone(proc.pid, 5.0), "a worker outlived the batch"
     assert _leftovers(work) == []
     clean = _dems(big / "clean")
     assert all(v == clean[k] for k, v in _dems(work).items())  # whatever is there is whole
