@@ -60,6 +60,8 @@ __all__ = [
     "covered_points",
     "cut_to",
     "flat_triangles",
+    "lowest_along_shores",
+    "no_ground",
     "points_hull",
     "shore_lines",
     "shoreline_levels",
@@ -164,30 +166,25 @@ def _polygonal(geom):
 
 
 def points_hull(xy):
-    """The convex hull of points ``xy`` (n, 2) as a shapely geometry (a Polygon, or a line or
-    point for degenerate sets). The points strictly inside the octagon of the eight extreme
-    points (in x, y, x + y and x - y) cannot be hull vertices and are left out first, with a
-    margin for rounding (Akl and Toussaint's heuristic); GEOS takes the hull of the rest."""
+    """The convex hull of points ``xy`` (n, 2) as a shapely geometry: a Polygon of the exact
+    hull's vertices (:func:`tinbuild.kernels.cells.convex_hull`: collinear points left out,
+    counter-clockwise from the lowest (x, y)), so that any set of points with the same hull (a
+    batch knows its collection's hull vertices, not every point) gives the same polygon; a line
+    or point for degenerate sets. The points surely strictly inside the polygon of the extreme
+    points in eight directions are left out first (Akl and Toussaint's heuristic,
+    :func:`tinbuild.kernels.cells.hull_candidates`)."""
     import shapely
 
-    xy = np.asarray(xy, dtype=np.float64)
-    if len(xy) > 64:
-        keys = (xy[:, 0], xy[:, 1], xy[:, 0] + xy[:, 1], xy[:, 0] - xy[:, 1])
-        ext = [int(f(k)) for k in keys for f in (np.argmin, np.argmax)]
-        # the octagon's corners counter-clockwise: min y, max x-y, max x, max x+y, max y, ...
-        order = [ext[2], ext[7], ext[1], ext[5], ext[3], ext[6], ext[0], ext[4]]
-        ring = xy[order]
-        span = float(np.abs(xy).max()) or 1.0
-        inside = np.ones(len(xy), dtype=bool)
-        for k in range(8):
-            a, b = ring[k], ring[(k + 1) % 8]
-            if (a == b).all():
-                continue
-            cross = (b[0] - a[0]) * (xy[:, 1] - a[1]) - (b[1] - a[1]) * (xy[:, 0] - a[0])
-            scale = np.hypot(b[0] - a[0], b[1] - a[1]) * span
-            inside &= cross > 1e-9 * scale
-        xy = xy[~inside]
-    return shapely.convex_hull(shapely.multipoints(xy))
+    from tinbuild.kernels.cells import convex_hull, hull_candidates
+
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    keep = hull_candidates(x, y)
+    x, y = np.ascontiguousarray(x[keep]), np.ascontiguousarray(y[keep])
+    ring = np.column_stack([x, y])[convex_hull(x, y, np.lexsort((y, x)).astype(np.int64))]
+    if len(ring) < 3:
+        return shapely.convex_hull(shapely.multipoints(ring))
+    return shapely.Polygon(ring)
 
 
 def _outside(p, q, x, y) -> bool:
@@ -324,17 +321,40 @@ def shoreline_levels(tin, bodies, check=None) -> None:
     body). Bodies outside the extent (no ``area``) are skipped. Raises :class:`InputError` for a
     body whose shoreline nowhere lies on the TIN. ``check()`` is called between batches of
     segments (to stop the run there)."""
+    todo = [b for b in bodies if b.level is None and b.area is not None]
+    for body, low in zip(todo, lowest_along_shores(tin, todo, check=check), strict=True):
+        if not np.isfinite(low):
+            raise no_ground(body)
+        body.level = float(low)
+
+
+def no_ground(body) -> InputError:
+    """The error of a body whose shoreline nowhere lies on the TIN of the points outside."""
+    return InputError(
+        f"{opt('flatten')}: the water body of feature(s) "
+        f"{', '.join(map(str, body.features))} has no ground around it: its shoreline "
+        f"nowhere crosses the TIN of the points outside the water; give its level with "
+        f"{opt('flatten_z')}",
+        param="flatten",
+    )
+
+
+def lowest_along_shores(tin, bodies, use=None, check=None) -> np.ndarray:
+    """(len(bodies),): the lowest of the TIN's linear surface along the rings of each body's
+    ``shape``, over the triangles ``use`` (T,) bool names (default: all; a tile of a batch
+    gives its owned ones: the lowest over the tiles is then the one run's, the values being the
+    same bits in any TIN that holds the triangle); NaN where no such triangle meets them."""
     from tinbuild.kernels.along import lowest_along
     from tinbuild.kernels.locate import interpolate
 
-    todo = [b for b in bodies if b.level is None and b.area is not None]
-    if not todo:
-        return
+    out = np.full(len(bodies), np.nan)
+    if not bodies:
+        return out
     rings, owner = [], []
-    for body in todo:
+    for k, body in enumerate(bodies):
         for ring in _rings(body.shape):
             rings.append(ring)
-            owner.append(body.index)
+            owner.append(k)
     rings, owner = _pieces(rings, owner, SEGMENTS_PER_CALL)
     sizes = np.array([len(r) for r in rings], dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
@@ -344,6 +364,7 @@ def shoreline_levels(tin, bodies, check=None) -> None:
     z = np.ascontiguousarray(tin.points[:, 2])
     tv = np.ascontiguousarray(tin.triangles)
     nb = np.ascontiguousarray(tin.neighbors)
+    use = np.ones(len(tv), np.uint8) if use is None else np.asarray(use).astype(np.uint8)
     lo, hi = tin.points[:, :2].min(axis=0), tin.points[:, :2].max(axis=0)
     inside = np.all((coords >= lo) & (coords <= hi), axis=1)
     where = np.full(len(coords), -1, np.int32)
@@ -366,24 +387,18 @@ def shoreline_levels(tin, bodies, check=None) -> None:
         a, b = starts[first], starts[last]
         low[first:last], _, seg = lowest_along(
             xy, z, tv, nb, hull_tri, rx[a:b], ry[a:b], starts[first : last + 1] - a,
-            where[a:b], stamp, stack, seg,
+            where[a:b], stamp, stack, seg, use,
         )  # fmt: skip
         first = last
         if check is not None:
             check()
     owner = np.asarray(owner)
-    for body in todo:
-        values = low[owner == body.index]
+    for k in range(len(bodies)):
+        values = low[owner == k]
         values = values[np.isfinite(values)]
-        if not values.size:
-            raise InputError(
-                f"{opt('flatten')}: the water body of feature(s) "
-                f"{', '.join(map(str, body.features))} has no ground around it: its shoreline "
-                f"nowhere crosses the TIN of the points outside the water; give its level with "
-                f"{opt('flatten_z')}",
-                param="flatten",
-            )
-        body.level = float(values.min())
+        if values.size:
+            out[k] = values.min()
+    return out
 
 
 def shore_lines(bodies, path: str = ""):

@@ -15,14 +15,16 @@ strictly on one side); they are found by a flood from a triangle that holds one 
 (or, for a segment starting and ending outside the TIN, from a hull triangle it meets) across
 the sides into every neighbour it meets: the triangles a closed segment meets are connected
 through shared sides, also where it passes exactly through a vertex (the whole fan around it
-meets the segment). The clipping and the planes are computed in floating point.
+meets the segment). The clipping and the planes are computed in floating point, the same way in
+any TIN that holds the triangle (the plane from its lowest corner in (x, y), whichever corner a
+TIN stores first): a tile of a batch gives the one run's bits for the triangles it owns
+(``use``), and the lowest over the tiles is the one run's.
 """
 
 import numpy as np
 
 from tinbuild._jit import jit, jit_inline
 from tinbuild.kernels.flips import nxt
-from tinbuild.kernels.locate import plane_at
 from tinbuild.kernels.predicates import orient2d
 
 
@@ -69,13 +71,34 @@ def _lowest_in(xy, z, tv, t, ax, ay, bx, by):
     y0 = ay if u0 == 0.0 else ay + u0 * (by - ay)
     x1 = bx if u1 == 1.0 else ax + u1 * (bx - ax)
     y1 = by if u1 == 1.0 else ay + u1 * (by - ay)
-    return min(plane_at(xy, z, tv, t, x0, y0), plane_at(xy, z, tv, t, x1, y1))
+    return min(_plane(xy, z, tv, t, x0, y0), _plane(xy, z, tv, t, x1, y1))
+
+
+@jit_inline
+def _plane(xy, z, tv, t, qx, qy):
+    """The plane of triangle t at (qx, qy), from its lowest corner in (x, y) (then counter-
+    clockwise): barycentric weights from the areas of the sub-triangles."""
+    k = 0
+    for j in (1, 2):
+        v, w = tv[t, j], tv[t, k]
+        if xy[v, 0] < xy[w, 0] or (xy[v, 0] == xy[w, 0] and xy[v, 1] < xy[w, 1]):
+            k = j
+    a = tv[t, k]
+    b = tv[t, nxt(k)]
+    c = tv[t, nxt(nxt(k))]
+    ax = xy[a, 0]
+    ay = xy[a, 1]
+    area = (xy[b, 0] - ax) * (xy[c, 1] - ay) - (xy[b, 1] - ay) * (xy[c, 0] - ax)
+    wb = ((qx - ax) * (xy[c, 1] - ay) - (qy - ay) * (xy[c, 0] - ax)) / area
+    wc = ((xy[b, 0] - ax) * (qy - ay) - (xy[b, 1] - ay) * (qx - ax)) / area
+    return z[a] + wb * (z[b] - z[a]) + wc * (z[c] - z[a])
 
 
 @jit
-def lowest_along(xy, z, tv, nb, hull_tri, rx, ry, starts, where, stamp, stack, seg):
-    """The lowest value of the TIN's linear surface along each polyline (NaN where a line meets
-    no triangle), the number of triangles visited and the last segment number used.
+def lowest_along(xy, z, tv, nb, hull_tri, rx, ry, starts, where, stamp, stack, seg, use):
+    """The lowest value of the TIN's linear surface along each polyline over the triangles
+    ``use`` (T,) uint8 names (NaN where a line meets none), the number of triangles visited and
+    the last segment number used.
 
     ``xy`` (n, 2) and ``z`` (n,) float64 the vertices, ``tv`` (T, 3) int32 CCW triangles and
     ``nb`` (T, 3) int32 their neighbours (-1 on the hull), ``hull_tri`` (H,) int64 the
@@ -115,7 +138,8 @@ def lowest_along(xy, z, tv, nb, hull_tri, rx, ry, starts, where, stamp, stack, s
                 top -= 1
                 t = stack[top]
                 visited += 1
-                best = min(best, _lowest_in(xy, z, tv, t, ax, ay, bx, by))
+                if use[t]:
+                    best = min(best, _lowest_in(xy, z, tv, t, ax, ay, bx, by))
                 for k in range(3):
                     u = nb[t, k]
                     if u >= 0 and stamp[u] != seg and _meets(xy, tv, u, ax, ay, bx, by):
