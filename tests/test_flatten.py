@@ -416,15 +416,6 @@ def test_touching_water_with_two_levels_is_refused(tmp_path):
     assert os.listdir(tmp_path) == ["two.geojson"]
 
 
-@pytest.mark.parametrize("tiles", [["--tile-size", "20"], ["--each"]])
-@pytest.mark.parametrize("level", [[], ["--flatten-z", "level"]])
-def test_flatten_is_refused_in_tiles(tmp_path, cli, tiles, level):
-    r = cli.run(AHN, "-o", "t_{tile}.tif", "--res", "1", *tiles, "--flatten", CANAL, *level,
-                cwd=tmp_path, code=2)  # fmt: skip
-    assert "--flatten does not work with tiles yet" in r.output
-    assert os.listdir(tmp_path) == []
-
-
 def test_the_job_checks_its_flatten_fields():
     with pytest.raises(ParameterError, match="flatten_z names an attribute"):
         Job(inputs=[AHN], outputs=["x.tif"], flatten_z="level").validate()

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import copy
 import json
-import shutil
 
 import laspy
 import numpy as np
@@ -14,7 +13,14 @@ import pytest
 import shapely
 
 import tinbuild
-from tiles_support import DATA, assert_same_dem, assert_same_triangles, cut_las, written
+from tiles_support import (
+    DATA,
+    assert_same_dem,
+    assert_same_triangles,
+    cut_las,
+    tiled_and_single,
+    written,
+)
 from tinbuild.collection import plan_tiles, run_tiles
 from tinbuild.errors import InputError, ParameterError
 
@@ -63,20 +69,8 @@ def _grid(hull, n: int, wobble: float = 0.35) -> list:
 
 def _tiled_and_single(folder, inputs, options, tile_size=20.0, jobs=1):
     """The batch (DEM + TIN tiles) against the single run on its grid, every tile certified."""
-    options = {"classes": (2,), **options}
-    out = folder / "tiles"
-    shutil.rmtree(out, ignore_errors=True)
-    out.mkdir()
-    job = tinbuild.Job(inputs=inputs, outputs=[out / "d_{tile}.tif", out / "t_{tile}.gpkg"],
-                       res=0.5, tap=True, **options)  # fmt: skip
-    plan = plan_tiles(job, tile_size=tile_size)
-    batch = run_tiles(plan, jobs=jobs)
-    assert batch.named("failed") == [] and batch.uncertified == [], batch.line()
-    full = [folder / "full.tif", folder / "full.gpkg"]
-    one = tinbuild.run(job.replace(outputs=full, bounds=plan.grid_bounds, tap=False,
-                                   overwrite=True))  # fmt: skip
-    cells = assert_same_dem(full[0], written(out / "d_*.tif"))
-    triangles = assert_same_triangles(full[1], written(out / "t_*.gpkg"))
+    options = {"classes": (2,), "res": 0.5, **options}
+    _, batch, one, cells, triangles = tiled_and_single(folder, inputs, options, tile_size, jobs)
     return batch, one, cells, triangles
 
 

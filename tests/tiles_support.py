@@ -4,6 +4,7 @@ checks that put tile outputs back together (DEMs into the one grid, triangles in
 from __future__ import annotations
 
 import glob
+import shutil
 from pathlib import Path
 
 import fiona
@@ -164,3 +165,27 @@ def assert_same_triangles(full_path, tile_paths):
 
 def written(pattern) -> list[str]:
     return sorted(glob.glob(str(pattern)))
+
+
+def tiled_and_single(folder: Path, inputs, options: dict, tile_size: float, jobs=1,
+                     scheduler=None):  # fmt: skip
+    """A batch of DEM and TIN tiles (``folder/tiles``) of ``tinbuild.Job(inputs, **options)``
+    against the single run on its grid (``folder/full.*``), every tile certified: ``(plan,
+    batch, one run's Result, DEM cells with data, triangles)``."""
+    import tinbuild
+    from tinbuild.collection import plan_tiles, run_tiles
+
+    out = folder / "tiles"
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir()
+    job = tinbuild.Job(inputs=inputs, outputs=[out / "d_{tile}.tif", out / "t_{tile}.gpkg"],
+                       tap=True, **options)  # fmt: skip
+    plan = plan_tiles(job, tile_size=tile_size)
+    batch = run_tiles(plan, jobs=jobs, scheduler=scheduler)
+    assert batch.named("failed") == [] and batch.uncertified == [], batch.line()
+    full = [folder / "full.tif", folder / "full.gpkg"]
+    one = tinbuild.run(job.replace(outputs=full, bounds=plan.grid_bounds, tap=False,
+                                   overwrite=True))  # fmt: skip
+    cells = assert_same_dem(full[0], written(out / "d_*.tif"))
+    triangles = assert_same_triangles(full[1], written(out / "t_*.gpkg"))
+    return plan, batch, one, cells, triangles

@@ -119,6 +119,11 @@ class RunState:
     line_region: Any = None
     lines_left_out: Any = None
     line_z: Any = None  # a tile's: the surface z of its lines' vertices, from the batch
+    # a tile's: the water bodies the batch made (tinbuild.flatten.Flattening: cut to the
+    # collection's hull, with their levels but in a first pass), and whether the run is the
+    # first pass that takes their levels (the points outside the water only, no shorelines)
+    given_water: Any = None
+    water_pass: bool = False
     nothing_owned: Any = None  # a tile's: what to do when the trimming leaves its core nothing
 
     def say(self, level: int, template: str, *args, about: str | None = None) -> None:
@@ -622,7 +627,8 @@ def _read_polygons(state: RunState, param: str, **kw):
 def _flatten(state: RunState) -> None:
     """The water bodies of ``flatten`` (:mod:`tinbuild.flatten`): cut to the points' extent,
     the points inside dropped, their levels (given, or from the ground along the shoreline:
-    the TIN of the points left), their shorelines added as hard breaklines."""
+    the TIN of the points left), their shorelines added as hard breaklines. A tile takes the
+    bodies from its batch (``given_water``: cut to the collection's hull, with their levels)."""
     import numpy as np
 
     from tinbuild import flatten as fl
@@ -631,19 +637,14 @@ def _flatten(state: RunState) -> None:
     if not np.isfinite(state.xyz[:, 2]).any():
         raise InputError(f"{opt('flatten')} flattens elevations, and the points have no z",
                          param="flatten")  # fmt: skip
-    polys = _read_polygons(state, "flatten", field=job.flatten_z)
-    bodies = fl.water_bodies(polys.geoms, polys.levels, features=polys.features,
-                             path=job.flatten, field=job.flatten_z)  # fmt: skip
     xy = state.xyz[:, :2]
-    found = fl.Flattening(path=job.flatten, field=job.flatten_z, polygons=len(polys.geoms),
-                          bodies=bodies, outside=fl.cut_to(bodies, fl.points_hull(xy)))  # fmt: skip
-    if found.outside == len(bodies):
-        box = " ".join(f"{v:.12g}" for v in (*xy.min(axis=0), *xy.max(axis=0)))
-        raise InputError(f"{opt('flatten')} {job.flatten}: none of its {len(polys.geoms)} "
-                         f"polygon(s) overlaps the points (their extent {box}): a different "
-                         "CRS?", param="flatten")  # fmt: skip
-    for message in polys.warnings:
-        state.say(logging.WARNING, message)
+    if state.given_water is not None:
+        found = state.given_water
+    else:
+        found, warnings = _water(state, fl.points_hull(xy))
+        for message in warnings:
+            state.say(logging.WARNING, message)
+    bodies = found.bodies
     covered = fl.covered_points(xy, bodies, check=state.check, margin=job.tolerance)
     if covered.any():
         state.kept_rows = np.flatnonzero(~covered)
@@ -655,17 +656,51 @@ def _flatten(state: RunState) -> None:
             f"{len(state.xyz)} point(s) left outside the water of "
             f"{opt('flatten')} {job.flatten}: a TIN needs at least 3"
         )
+    state.result.flatten = found
+    if state.water_pass:  # (a batch's pass for the levels: the points outside the water)
+        return
     if any(b.level is None and b.area is not None for b in bodies):
         state.points_alone = _points_alone(state)
         fl.shoreline_levels(state.points_alone, bodies, check=state.check)
     state.line_sets.append(fl.shore_lines(bodies, job.flatten))
-    state.result.flatten = found
     used = [b for b in bodies if b.area is not None]
     state.say(logging.INFO, "%s: %d water body(ies) from %d polygon(s) (%d outside the points' "
               "hull), %d point(s) inside dropped; levels %s", opt("flatten"), len(used),
-              len(polys.geoms), found.outside, int(covered.sum()),
+              found.polygons, found.outside, int(covered.sum()),
               ", ".join(f"{b.level:.6g} ({b.source})" for b in used[:10])
               + (", ..." if len(used) > 10 else ""))  # fmt: skip
+
+
+def _water(state: RunState, hull) -> tuple:
+    """``(Flattening, warnings)``: the water bodies of ``flatten``'s polygons (in the points'
+    CRS) cut to the points' convex ``hull``; an error when none meets it. The warnings (the
+    file's CRS) are for the caller to say, once the file proved usable."""
+    from tinbuild import flatten as fl
+
+    job = state.job
+    polys = _read_polygons(state, "flatten", field=job.flatten_z)
+    bodies = fl.water_bodies(polys.geoms, polys.levels, features=polys.features,
+                             path=job.flatten, field=job.flatten_z)  # fmt: skip
+    found = fl.Flattening(path=job.flatten, field=job.flatten_z, polygons=len(polys.geoms),
+                          bodies=bodies, outside=fl.cut_to(bodies, hull))  # fmt: skip
+    if found.outside == len(bodies):
+        box = " ".join(f"{v:.12g}" for v in hull.bounds)
+        raise InputError(f"{opt('flatten')} {job.flatten}: none of its {len(polys.geoms)} "
+                         f"polygon(s) overlaps the points (their extent {box}): a different "
+                         "CRS?", param="flatten")  # fmt: skip
+    return found, polys.warnings
+
+
+def water_of(job: Job, crs, given_crs, hull) -> tuple:
+    """``(Flattening, warnings)``: the water bodies of ``job``'s ``flatten`` as its run makes
+    them over points in ``crs`` whose convex hull is ``hull`` (a shapely geometry:
+    :func:`tinbuild.flatten.points_hull`): a batch makes them once for its tiles
+    (:mod:`tinbuild.collection.pieces`)."""
+    from types import SimpleNamespace
+
+    state = RunState(job=job, plan=SimpleNamespace(crs=given_crs),
+                     result=SimpleNamespace(cloud=SimpleNamespace(crs=crs)))  # fmt: skip
+    return _water(state, hull)
 
 
 def _read_base(state: RunState) -> None:

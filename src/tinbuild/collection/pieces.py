@@ -18,6 +18,14 @@ whole collection adds its piece there.
 - :class:`LineSurface`: the points' surface z at the line vertices that take it (lines
   without z, ``--breakline-z surface``, the ``--clip`` rings), from the first pass's TINs of
   the points alone.
+- :class:`WaterLevel`: ``--flatten`` without ``--flatten-z``: each water body's level, the
+  lowest of the TIN of the points outside every body along its whole shoreline, from the first
+  pass's TINs of those points (each tile gives the lowest over the triangles it owns).
+
+With ``--flatten`` the batch first makes the water bodies once (:func:`prepare_water`: merged
+over the whole collection and cut to its convex hull, as the one run cuts them to its points'),
+and every tile takes them from the batch's folder (:attr:`tinbuild.collection.plan.Tile.water`)
+instead of reading the polygons.
 """
 
 from __future__ import annotations
@@ -26,13 +34,25 @@ import os
 
 import numpy as np
 
-__all__ = ["PIECES", "AutoLength", "LineSurface", "Piece", "needs_surface", "select", "wanted"]
+__all__ = [
+    "PIECES",
+    "AutoLength",
+    "LineSurface",
+    "Piece",
+    "WaterLevel",
+    "load_water",
+    "needs_surface",
+    "prepare_water",
+    "select",
+    "wanted",
+]
 
 
 class Piece:
     """A value of the whole collection (see the module's docstring)."""
 
     name = "piece"
+    tile_field: str | None = None  # the Tile field the value goes to (else the Job, apply)
 
     def wanted(self, job) -> bool:
         raise NotImplementedError
@@ -144,6 +164,7 @@ class LineSurface(Piece):
     (``line_z.npy``) goes to every tile (:attr:`tinbuild.collection.plan.Tile.line_z`)."""
 
     name = "line_z"
+    tile_field = "line_z"
 
     def wanted(self, job) -> bool:
         return needs_surface(job)
@@ -205,8 +226,98 @@ class LineSurface(Piece):
         return f"{self.name}: the surface z of the lines' vertices in {value}"
 
 
+def prepare_water(job, store) -> str:
+    """The water bodies of ``job``'s ``flatten`` made once for the batch, as the one run makes
+    them (:func:`tinbuild.pipeline.water_of`): merged over the whole collection, cut to its
+    convex hull (the store's exact hull vertices: :func:`tinbuild.flatten.points_hull` gives the
+    one run's polygon); saved in the batch's folder (``water.pkl``), its path returned. The
+    polygon file's warnings (its CRS) are said here, once for the batch."""
+    import logging
+
+    from tinbuild.crs import parse_crs
+    from tinbuild.flatten import points_hull
+    from tinbuild.pipeline import water_of
+
+    hull = points_hull(np.asarray(store.hull, dtype=np.float64))
+    given = parse_crs(job.crs) if job.crs is not None else None
+    found, warnings = water_of(job, store.crs, given, hull)
+    for message in warnings:
+        logging.getLogger("tinbuild").warning("%s", message)
+    return save_water(found, store.folder, "water.pkl")
+
+
+def save_water(found, folder: str, name: str) -> str:
+    import pickle
+
+    path = os.path.join(folder, name)
+    with open(path, "wb") as f:
+        pickle.dump(found, f, protocol=pickle.HIGHEST_PROTOCOL)
+    return path
+
+
+def load_water(path: str):
+    """The batch's water bodies (a fresh :class:`tinbuild.flatten.Flattening`: a run counts
+    its own points dropped and triangles made flat in it)."""
+    import pickle
+
+    with open(path, "rb") as f:
+        return pickle.load(f)
+
+
+class WaterLevel(Piece):
+    """``flatten`` without ``flatten_z``: each water body's level. The one run takes the lowest
+    of the TIN of the points outside every body along the body's rings
+    (:func:`tinbuild.flatten.shoreline_levels`); each tile of the first pass, which triangulates
+    those points (:attr:`tinbuild.pipeline.RunState.water_pass`) and certifies its core, gives
+    the lowest over the triangles it owns (:func:`tinbuild.flatten.lowest_along_shores`: the
+    same bits in any TIN that holds the triangle), and the lowest over the tiles is the one
+    run's. The bodies with their levels (``water_levels.pkl``) go to every tile."""
+
+    name = "water_level"
+    tile_field = "water"
+
+    def wanted(self, job) -> bool:
+        return job.flatten is not None and job.flatten_z is None
+
+    def of_tile(self, tin, owned, tile, folder):
+        from tinbuild.flatten import lowest_along_shores
+
+        bodies = [b for b in load_water(tile.water).bodies if b.area is not None]
+        low = lowest_along_shores(tin, bodies, use=owned)
+        return None if np.isnan(low).all() else low
+
+    def merge(self, parts):
+        raise NotImplementedError  # (merge_in: it needs the batch's folder)
+
+    def merge_in(self, parts, folder):
+        from tinbuild.flatten import no_ground
+
+        found = load_water(os.path.join(folder, "water.pkl"))
+        bodies = [b for b in found.bodies if b.area is not None]
+        low = np.full(len(bodies), np.nan)
+        for part in parts:
+            if part is not None:
+                low = np.fmin(low, part)
+        for body, value in zip(bodies, low.tolist(), strict=True):
+            if not np.isfinite(value):
+                raise no_ground(body)
+            body.level = float(value)
+        return save_water(found, folder, "water_levels.pkl")
+
+    def apply(self, job, value):
+        return job
+
+    def said(self, value) -> str:
+        from tinbuild.errors import opt
+
+        bodies = [b for b in load_water(value).bodies if b.area is not None]
+        levels = ", ".join(f"{b.level:.12g}" for b in bodies[:10])
+        return f"{opt('flatten')}: the levels of {len(bodies)} water body(ies) along their " \
+               f"whole shorelines: {levels}{', ...' if len(bodies) > 10 else ''}"  # fmt: skip
+
+
 #: The pieces a batch computes (in this order) before its tiles.
-PIECES: list[Piece] = [AutoLength(), LineSurface()]
+PIECES: list[Piece] = [AutoLength(), LineSurface(), WaterLevel()]
 
 
 def wanted(job) -> list[Piece]:

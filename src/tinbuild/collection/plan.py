@@ -31,8 +31,6 @@ _REFUSED = {
     "core": "the tiles set their own core",
     "window": "the tiles set their own window",
     "points": "tiles read input files",
-    "flatten": "the water bodies are merged, cut to the points' hull and their levels taken "
-    "along whole shorelines: not done for a batch yet",
     "z_tolerance": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
     "max_points": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
 }
@@ -54,6 +52,7 @@ class Tile:
     task: str = "write"  # or "pieces": certify, give what the global pieces need, write nothing
     pieces: tuple = ()  # with task "pieces": the names of the pieces (tinbuild.collection.pieces)
     line_z: str | None = None  # the surface z of the lines' vertices (pieces.LineSurface)
+    water: str | None = None  # with flatten: the batch's water bodies (pieces.prepare_water)
 
 
 @dataclass
@@ -214,6 +213,32 @@ def _check_lines(job: Job) -> None:
                                  "lines that take the points' surface z (lines without z, "
                                  f"{opt('breakline_z')} surface, {opt('clip')}): give a "
                                  "length")  # fmt: skip
+
+
+def _check_flatten(job: Job) -> None:
+    """``flatten`` in tiles: the batch makes the water bodies once and takes their levels in a
+    first pass (:mod:`tinbuild.collection.pieces`); the shorelines are then hard breaklines in
+    every tile. Not yet: ``tolerance`` (the clustering would move the shores' vertices), other
+    breaklines or ``clip`` (a line vertex in the water takes the level through the flat
+    triangles around it, which a tile need not hold), and an automatic length with the levels
+    from the shorelines (the median comes from a first pass over the TIN with its shorelines,
+    which need the levels first)."""
+    if job.flatten is None:
+        return
+    if job.tolerance:
+        raise ParameterError("tolerance", f"{opt('tolerance')} does not work with "
+                             f"{opt('flatten')} in tiles yet: the clustering would move the "
+                             "shores' vertices")  # fmt: skip
+    lines = [n for n in ("breaklines", "soft_breaklines", "clip") if getattr(job, n)]
+    if lines:
+        raise ParameterError(lines[0], f"{opt(lines[0])} does not work with {opt('flatten')} in "
+                             "tiles yet: a line vertex in the water takes the level from the "
+                             "flat triangles around it, which a tile need not hold")  # fmt: skip
+    auto = [n for n in ("max_edge", "concavity") if getattr(job, n) == "auto"]
+    if auto and job.flatten_z is None:
+        raise ParameterError(auto[0], f"{opt(auto[0])} auto does not work in tiles yet with the "
+                             f"levels of {opt('flatten')} taken from the shorelines: give a "
+                             f"length, or the levels with {opt('flatten_z')}")  # fmt: skip
 
 
 def check_lines_inside(job: Job, store) -> None:
@@ -388,6 +413,7 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
 
     _check_job(job, tile_size, each, buffer)
     _check_lines(job)
+    _check_flatten(job)
     job = _batch_kernels(job)
     extents = input_extents(job)
     extent = _union(extents)

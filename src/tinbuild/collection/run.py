@@ -291,14 +291,20 @@ def _execute(tiles: list, workers, cancel, client, finished, tally=None) -> None
 def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> None:
     """The values of the whole collection the options need (:mod:`tinbuild.collection.pieces`):
     a first pass over a square tiling of the collection, every tile certified and nothing
-    written, then each value given to every tile's Job."""
-    from tinbuild.collection.pieces import wanted
+    written, then each value given to every tile's Job (or Tile). With ``flatten`` the water
+    bodies are made once first, for every tile."""
+    from tinbuild.collection.pieces import prepare_water, wanted
 
     plan = batch.plan
-    pieces = wanted(plan.job) if plan.job is not None and (plan.tiles or plan.skipped) else []
-    if not pieces:
+    if not (plan.job is not None and (plan.tiles or plan.skipped)):
         return
     store = (plan.tiles or plan.skipped)[0].store
+    if plan.job.flatten is not None:
+        water = prepare_water(plan.job, store)
+        batch.plan = plan = _tiles_with(plan, water=water)
+    pieces = wanted(plan.job)
+    if not pieces:
+        return
     for piece in pieces:
         if hasattr(piece, "prepare"):
             piece.prepare(plan, store)
@@ -313,22 +319,28 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
         batch.first_pass.append(s)
 
     _execute(tiles, workers, cancel, client, finished)
-    jobs_of, line_z = {}, None
+    jobs_of, fields = {}, {}
     for piece in pieces:
         got = [p.get(piece.name) for p in parts]
-        if hasattr(piece, "merge_in"):
-            value = line_z = piece.merge_in(got, store.folder)
-        else:
-            value = piece.merge(got)
+        value = piece.merge_in(got, store.folder) if hasattr(piece, "merge_in") else \
+            piece.merge(got)  # fmt: skip
         log.info("%s", render(piece.said(value), names))
         batch.pieces[piece.name] = value
+        if piece.tile_field is not None:
+            fields[piece.tile_field] = value
         jobs_of = {t.name: piece.apply(jobs_of.get(t.name, t.job), value)
                    for t in (*plan.tiles, *plan.skipped)}  # fmt: skip
     batch.plan = dataclasses.replace(
+        plan, tiles=[dataclasses.replace(t, job=jobs_of[t.name], **fields) for t in plan.tiles]
+    )
+
+
+def _tiles_with(plan: TilePlan, **fields) -> TilePlan:
+    """The plan, its tiles (and those skipped) with ``fields`` set."""
+    return dataclasses.replace(
         plan,
-        tiles=[
-            dataclasses.replace(t, job=jobs_of[t.name], line_z=line_z) for t in plan.tiles
-        ],  # fmt: skip
+        tiles=[dataclasses.replace(t, **fields) for t in plan.tiles],
+        skipped=[dataclasses.replace(t, **fields) for t in plan.skipped],
     )
 
 
@@ -353,7 +365,8 @@ def _first_pass(plan: TilePlan, pieces: tuple) -> list:
                 continue
             k = len(tiles)
             job = base.job
-            if "line_z" in pieces:  # (the points alone: the surface the lines take z from)
+            if "line_z" in pieces or "water_level" in pieces:  # (the points alone: the
+                # surface the lines take z from; the ground the water takes its level from)
                 job = job.replace(breaklines=(), soft_breaklines=(), clip=None)
             job = _only(
                 job.replace(

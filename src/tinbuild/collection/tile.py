@@ -509,6 +509,8 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
     from tinbuild.ownership import owned_triangles
     from tinbuild.pipeline import run
 
+    wet = [0]  # the points loaded in the core that lie in the water (flatten)
+
     def after(name, state):
         if name == "read":
             xyz = state.xyz
@@ -521,15 +523,23 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
             state.line_region = cells.line_box
             if tile.line_z is not None:
                 state.line_z = np.load(tile.line_z)
+            if tile.water is not None:
+                from tinbuild.collection.pieces import load_water
+
+                state.given_water = load_water(tile.water)
+                state.water_pass = "water_level" in tile.pieces
             state.nothing_owned = _nothing_owned
+        if name == "constrain":  # (the points in the water are dropped, not merged)
+            wet[0] = s["points_in_core"] - _in_core(state.xyz, tile.core)
         if name != "triangulate":
             return
         tin = state.result.tin
         _lines_certified(tile, tin, cells, state.lines_left_out, s, buffer)
         # (the input points only: breakline vertices and their crossings are no input rows)
         lines = job.breaklines or job.soft_breaklines or job.clip is not None
+        lines = lines or (job.flatten is not None and not state.water_pass)
         kept = tin.points[tin.input_index >= 0] if lines else tin.points
-        s["duplicates"] = s["points_in_core"] - _in_core(kept, tile.core)
+        s["duplicates"] = s["points_in_core"] - wet[0] - _in_core(kept, tile.core)
         cert = _certify(tile, tin, cells, s, buffer)
         if cert.empty:
             raise _Stop("empty")

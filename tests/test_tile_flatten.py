@@ -1,0 +1,184 @@
+"""Hydro-flattening with tiles (issue 24, item 3; issue 21, item 2): ``--flatten`` with the level
+from the shorelines and with ``--flatten-z``, in tiles of ``--tile-size``, ``--each`` and on a
+Dask cluster, against the single run on real lidar -- DEM cells bit for bit and the TIN's
+triangles exactly once, every tile certified -- with water across tile borders, over a corner
+of the tiling and beyond the collection's hull; and what is still refused."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+import tinbuild
+from tiles_support import (
+    DATA,
+    cut_las,
+    mosaic,
+    tiled_and_single,
+    triangles_of,
+    written,
+)
+from tinbuild.collection import plan_tiles, run_tiles
+from tinbuild.errors import InputError, ParameterError
+
+SAMPLE = Path(__file__).resolve().parent.parent / "sample_data"
+CANAL = str(SAMPLE / "ahn_canal.geojson")  # one polygon, a level field; crosses the hull
+WATER = str(SAMPLE / "autzen_water.geojson")  # a river with an island, and a pond
+SRC = Path(__file__).resolve().parent.parent / "src"
+
+
+@pytest.fixture(scope="module")
+def ahn(tmp_path_factory):
+    """ahn_small.laz (TU Delft campus, EPSG:7415) cut into 20 m files."""
+    folder = tmp_path_factory.mktemp("ahn_flat")
+    return folder, cut_las(DATA / "ahn_small.laz", folder, 20.0)
+
+
+def _flat_in_tiles(folder, body) -> dict:
+    """How many of the tiles' triangles lie flat at the body's level, by tile file."""
+    out = {}
+    for path in written(folder / "tiles" / "t_*.gpkg"):
+        n = sum(all(v[2] == body.level for v in t) for t in triangles_of(path))
+        if n:
+            out[os.path.basename(path)] = n
+    return out
+
+
+@pytest.mark.parametrize("level", ["shoreline", "field"])
+def test_the_canal_across_tile_borders_tiles_as_the_single_run(ahn, level):
+    # the canal crosses the border x = 85720 of the 20 m tiling and runs out of the
+    # collection's hull (its crossings with the hull's sides are vertices of the water's area)
+    folder, inputs = ahn
+    options = {"classes": (2, 9), "res": 0.5, "flatten": CANAL}
+    if level == "field":
+        options["flatten_z"] = "level"
+    jobs = 2 if level == "field" else 1
+    plan, batch, one, cells, triangles = tiled_and_single(folder, inputs, options, 20.0, jobs)
+    (body,) = one.flatten.bodies
+    assert body.source == level and body.points_dropped > 500 and body.triangles >= 8
+    assert cells > 4000 and triangles > 30000
+    x0, _, x1, _ = body.area.bounds
+    assert x0 < 85720.0 < x1 and body.area.area < 0.1 * body.shape.area
+    # the water's flat triangles are in the tiles on both sides, each written once
+    flat = _flat_in_tiles(folder, body)
+    assert len(flat) >= 2 and sum(flat.values()) == body.triangles, flat
+    # the shoreline level is the batch's piece (a first pass); flatten_z needs none
+    assert (level == "shoreline") == ("water_level" in batch.pieces)
+    assert (level == "shoreline") == bool(batch.first_pass)
+
+
+def test_autzen_river_with_an_island_and_a_pond_tiles_as_the_single_run(tmp_path):
+    # two water bodies, their levels from their whole shorelines (the river's runs out of the
+    # collection's hull; its island's shore counts too), 24 tiles of 200 ft in two workers
+    options = {"classes": (2,), "res": 3.0, "flatten": WATER}
+    plan, batch, one, cells, triangles = tiled_and_single(
+        tmp_path, [str(DATA / "autzen_trim.laz")], options, 200.0, jobs=2
+    )
+    river, pond = one.flatten.bodies
+    assert [b.source for b in (river, pond)] == ["shoreline", "shoreline"]
+    assert len(river.area.interiors) == 1 and river.triangles > 0 and pond.triangles > 0
+    # the river covers two corners of the 200 ft tiling and runs out of the collection's hull
+    assert river.area.contains(shapely.multipoints([(636200, 849400), (636400, 849400)]))
+    assert river.shape.bounds[0] < river.area.bounds[0]
+    assert len(_flat_in_tiles(tmp_path, river)) >= 6
+    assert cells > 50000 and triangles > 40000
+
+
+def test_command_each_and_the_level_once_for_the_batch(cli, ahn, tmp_path):
+    # --each: one tile per file (their extents leave gaps: the cells and triangles there are
+    # written by no tile); what the tiles write is the one run's, once
+    folder, inputs = ahn
+    args = ["--classes", "2,9", "--res", "0.5", "--tap", "--flatten", CANAL]
+    (tmp_path / "d").mkdir()
+    r = cli.run(*inputs, "-o", "d/{stem}.tif", "-o", "d/{stem}.gpkg", "--each", "-v", *args,
+                cwd=tmp_path)  # fmt: skip
+    assert "0 failed; " in r.stderr and "certified" in r.stderr
+    said = [ln for ln in r.stderr.splitlines() if "levels of 1 water body(ies)" in ln]
+    assert len(said) == 1
+    cli.run(*inputs, "-o", "one.tif", "-o", "one.gpkg", "--report", "r.json", *args,
+            cwd=tmp_path)  # fmt: skip
+    level = json.loads((tmp_path / "r.json").read_text())["flatten"]["water_bodies"][0]["level"]
+    assert f"{level:.12g}" in said[0]
+    full, got, count, nodata = mosaic(tmp_path / "one.tif", written(tmp_path / "d" / "*.tif"))
+    assert count.max() <= 1
+    covered = count == 1
+    assert covered.sum() > 3000
+    assert got[covered].astype(full.dtype).tobytes() == full[covered].tobytes()
+    assert (full[covered] == np.float32(level)).sum() > 100  # the water's cells among them
+    tiles = [t for p in written(tmp_path / "d" / "*.gpkg") for t in triangles_of(p)]
+    assert len(tiles) == len(set(tiles)) and set(tiles) <= set(triangles_of(tmp_path / "one.gpkg"))
+    assert sum(all(v[2] == level for v in t) for t in tiles) >= 8
+
+
+def test_on_a_dask_cluster_as_the_single_run(ahn, tmp_path):
+    # the water and the first pass for the level run on the cluster's workers too
+    distributed = pytest.importorskip("distributed")
+    folder, inputs = ahn
+    env = {"PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")])}
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None, env=env) as cluster:  # fmt: skip
+        options = {"classes": (2, 9), "res": 0.5, "flatten": CANAL}
+        _, batch, one, _, _ = tiled_and_single(tmp_path, inputs, options, 20.0,
+                                                scheduler=cluster.scheduler_address)  # fmt: skip
+    assert batch.first_pass and one.flatten.bodies[0].triangles >= 8
+
+
+def test_what_flatten_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
+    folder, inputs = ahn
+    lines = tmp_path / "l.geojson"
+    crs = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::7415"}}
+    line = {"type": "LineString", "coordinates": [[85705, 447205, 1.0], [85730, 447230, 2.0]]}
+    lines.write_text(json.dumps({"type": "FeatureCollection", "crs": crs, "features": [
+        {"type": "Feature", "properties": {}, "geometry": line}]}))  # fmt: skip
+    base = {"inputs": inputs, "outputs": [tmp_path / "d_{tile}.tif"], "res": 0.5, "flatten": CANAL}
+    cases = [({"tolerance": 0.01}, "tolerance", "move the shores' vertices"),
+             ({"breaklines": [str(lines)]}, "breaklines", "a line vertex in the water"),
+             ({"clip": CANAL}, "clip", "a line vertex in the water"),
+             ({"max_edge": "auto"}, "max_edge", "give a length, or the levels with flatten_z"),
+             ({"concavity": "auto"}, "concavity", "taken from the shorelines")]  # fmt: skip
+    for options, param, words in cases:
+        with pytest.raises(ParameterError, match=words) as err:
+            plan_tiles(tinbuild.Job(**base, **options), tile_size=20)
+        assert err.value.param == param
+    # water that misses the collection: the one run's error, once the store knows the hull;
+    # nothing written
+    far = tmp_path / "far.geojson"
+    box = shapely.geometry.mapping(shapely.box(85000, 446000, 85010, 446010))
+    far.write_text(json.dumps({"type": "FeatureCollection", "crs": crs, "features": [
+        {"type": "Feature", "properties": {}, "geometry": box}]}))  # fmt: skip
+    plan = plan_tiles(tinbuild.Job(**{**base, "flatten": str(far)}, classes=(2,)), tile_size=20)
+    with pytest.raises(InputError, match="none of its 1 polygon.s. overlaps the points"):
+        run_tiles(plan)
+    assert not list(tmp_path.glob("d_*"))
+
+
+def test_the_shore_level_is_the_same_bits_whichever_corner_a_tin_stores_first():
+    # a tile's TIN holds the one run's triangles, stored from another corner: the lowest along
+    # a shore over them is the same bits (the plane from the triangle's lowest corner), and
+    # over a part of the triangles, the lowest of the parts is the whole's
+    import copy
+
+    from tinbuild.flatten import WaterBody, lowest_along_shores
+
+    rng = np.random.default_rng(11)
+    xyz = np.column_stack([rng.random((300, 2)) * 100 + [4e5, 5e6], rng.random(300) * 7])
+    one = tinbuild.triangulate(xyz)
+    turned = copy.copy(one)
+    turned.triangles = np.ascontiguousarray(np.roll(one.triangles, 1, axis=1))
+    turned.neighbors = np.ascontiguousarray(np.roll(one.neighbors, 1, axis=1))
+    angle = np.linspace(0, 2 * np.pi, 41)
+    ring = np.column_stack([4e5 + 50 + 37 * np.cos(angle), 5e6 + 50 + 29 * np.sin(angle)])
+    ring[-1] = ring[0]
+    body = WaterBody(index=0, features=(0,), shape=shapely.Polygon(ring), area=True)
+    whole = lowest_along_shores(one, [body])
+    assert np.isfinite(whole).all()
+    assert lowest_along_shores(turned, [body]).tobytes() == whole.tobytes()
+    centroid = one.points[one.triangles][:, :, 0].mean(axis=1)
+    west = centroid < 4e5 + 50
+    parts = [lowest_along_shores(t, [body], use=m) for t, m in ((one, west), (turned, ~west))]
+    assert np.fmin(*parts).tobytes() == whole.tobytes() and np.isfinite(parts).all()
