@@ -179,6 +179,33 @@ def test_axis_parallel_rectangles_of_any_doubles_are_ties_at_once(rng):
             assert sign(_s(a, b, c, nudged)) == sign(flip_s_q(a, b, c, nudged)) != 0
 
 
+@settings(max_examples=300, deadline=None)
+@given(st.lists(finite, min_size=2, max_size=2), st.lists(finite, min_size=2, max_size=2),
+       st.permutations(range(4)), st.sampled_from([0.0, 0.3, 4e5, 1e10]))  # fmt: skip
+def test_incircle_is_zero_at_once_when_the_xs_and_ys_pair_up(xs, ys, order, offset):
+    """The in-circle test of the cells of crossing lines along x and y (and of a raster's
+    cell centres): the x and the y of the four points pair up, in any order of the points
+    (a rectangle, or points sharing an x, or equal twice), and the determinant is exactly 0
+    (checked in rationals); the shortcut answers it without the expansions, which took
+    0.3 of the 0.5 s of the 600-line net's tie-breaking (issue 25)."""
+    from tinbuild.kernels.predicates import _incircle_beyond_filter, _paired
+
+    x1, x2 = xs[0] + offset, xs[1] + offset
+    y1, y2 = ys[0] + offset, ys[1] + offset
+    corners = [(x1, y1), (x2, y1), (x2, y2), (x1, y2)]
+    a, b, c, d = (corners[i] for i in order)
+    assert _paired(a[0], b[0], c[0], d[0]) and _paired(a[1], b[1], c[1], d[1])
+    assert incircle_q(a, b, c, d) == 0
+    assert _incircle_beyond_filter(*a, *b, *c, *d) == 0.0
+    assert _incircle(a, b, c, d) == 0.0
+    twice = [corners[0], corners[0], corners[2], corners[2]]  # the same pairs of x and of y
+    assert incircle_q(*twice) == 0 and _incircle(*twice) == 0.0
+    if x1 != x2 and y1 != y2:  # an ulp off a corner: the values no longer pair up
+        nudged = (d[0], d[1] + np.spacing(d[1]))
+        assert not (_paired(a[0], b[0], c[0], nudged[0]) and _paired(a[1], b[1], c[1], nudged[1]))
+        assert sign(_incircle(a, b, c, nudged)) == sign(incircle_q(a, b, c, nudged)) != 0
+
+
 def test_orient2d_value_is_within_an_ulp_and_eps_squared(rng):
     """What the crossing points of breaklines use: the value to half an ulp plus 11 EPS**2 of
     |a - c| |b - c|, also on nearly collinear points (where the float value is noise)."""

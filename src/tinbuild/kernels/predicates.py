@@ -432,8 +432,11 @@ def incircle(ax, ay, bx, by, cx, cy, dx, dy):
 
 @jit_external(F64_8)
 def _incircle_beyond_filter(ax, ay, bx, by, cx, cy, dx, dy):
-    """:func:`incircle` where its filter cannot decide: the rounding-free evaluation when it
-    applies, else the exact one."""
+    """:func:`incircle` where its filter cannot decide: 0 when the x and the y of the four
+    points each pair up (:func:`_paired`), the rounding-free evaluation when it applies, else
+    the exact one."""
+    if _paired(ax, bx, cx, dx) and _paired(ay, by, cy, dy):
+        return 0.0
     exact, v = _incircle_if_exact(ax, ay, bx, by, cx, cy, dx, dy)
     if exact:
         return v
@@ -503,6 +506,24 @@ def _flip_s_beyond_filter(x1, y1, x2, y2, x3, y3, x4, y4):
     if exact:
         return v
     return -incircle_exact(x1, y1, x2, y2, x3, y3, x4, y4)
+
+
+@jit_inline
+def _paired(a, b, c, d):
+    """Whether the four values are two equal pairs (in any pairing; all four equal too).
+
+    When the x and the y of four points both pair up, the in-circle determinant is exactly 0,
+    in whatever order the points come: either they are the corners of a rectangle with sides
+    parallel to the axes (cocircular), or all four share an x or a y (their lifts lie in one
+    plane), or two points are equal twice (two equal rows). The cells of a grid, of a raster's
+    cell centres and of crossing breaklines along x and y are such rectangles, by the
+    thousand: their coordinates are arbitrary doubles, so only the expansions would show the 0,
+    at about a microsecond each."""
+    if a == b:
+        return c == d
+    if a == c:
+        return b == d
+    return a == d and b == c
 
 
 @jit_inline
