@@ -111,18 +111,23 @@ def surface_at(tin, xy) -> np.ndarray:
     wb = ((qx - ax) * (Y[:, 2] - ay) - (qy - ay) * (X[:, 2] - ax)) / area
     wc = ((X[:, 1] - ax) * (qy - ay) - (Y[:, 1] - ay) * (qx - ax)) / area
     z = Z[:, 0] + wb * (Z[:, 1] - Z[:, 0]) + wc * (Z[:, 2] - Z[:, 0])
-    # on a side (or at a corner): decided exactly where the floating point cannot tell
-    scale = np.maximum(np.abs(X - qx[:, None]).max(axis=1), np.abs(Y - qy[:, None]).max(axis=1))
+    # at a corner: its z (set last); on a side: decided exactly where the floating point
+    # cannot tell (line vertices that are points too are corners: left out of the side tests)
+    corner = (X == qx[:, None]) & (Y == qy[:, None])
+    off = ~corner.any(axis=1)
     for a, b in ((0, 1), (0, 2), (1, 2)):
-        o = (X[:, b] - X[:, a]) * (qy - Y[:, a]) - (Y[:, b] - Y[:, a]) * (qx - X[:, a])
-        for i in np.flatnonzero(np.abs(o) <= 1e-10 * scale * scale):
+        t1 = (X[:, b] - X[:, a]) * (qy - Y[:, a])
+        t2 = (Y[:, b] - Y[:, a]) * (qx - X[:, a])
+        # |t1 - t2| above 1e-14 (|t1| + |t2|) (the rounding of three operations is below 4
+        # ulps of that): the sign is not 0, the point is off that side
+        for i in np.flatnonzero(off & (np.abs(t1 - t2) <= 1e-14 * (np.abs(t1) + np.abs(t2)))):
             if orient2d(X[i, a], Y[i, a], X[i, b], Y[i, b], qx[i], qy[i]) != 0.0:
                 continue
             dx, dy = X[i, b] - X[i, a], Y[i, b] - Y[i, a]
             f = (qx[i] - X[i, a]) / dx if abs(dx) >= abs(dy) else (qy[i] - Y[i, a]) / dy
             z[i] = Z[i, a] + f * (Z[i, b] - Z[i, a])
     for k in range(3):  # at a corner: its z
-        at = (X[:, k] == qx) & (Y[:, k] == qy)
+        at = corner[:, k]
         z[at] = Z[at, k]
     out[found] = z
     return out
@@ -137,103 +142,131 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
     taking the surface z. ``near``: a file none of whose lines comes near the points is an
     error (False in a tile, whose points are a part of the collection's). ``surface_z``: the
     surface's z at :func:`surface_xy` (a tile's: computed for the batch), instead of
-    ``surface``; every such vertex must then be inside the surface."""
-    import shapely
+    ``surface``; every such vertex must then be inside the surface.
 
+    Whole arrays, not line by line (a road network or a parcel map is thousands of two-vertex
+    features): only a line that leaves the surface it takes its z from is cut one by one."""
     points = np.asarray(points, dtype=np.float64)
     n = len(points)
     jobs = line_jobs(sets, z_mode, extra_soft)
-    warnings = []
     tin0 = None
-    hull = None
     if any(j[2] for j in jobs) and surface_z is None:
         tin0 = surface()
-        hp = tin0.points[tin0.hull_table[:, 1], :2]
-        hull = shapely.Polygon(hp)
-        shapely.prepare(hull)
-    lo = points[:, :2].min(axis=0)
-    hi = points[:, :2].max(axis=0)
-
-    check_near, close = near, np.zeros(len(sets), bool)
-    out_xyz = []
-    segs = []
-    kinds = []
-    cut = dropped = 0
-    at = n
+    if not jobs:
+        return Assembled(points=points, segments=np.zeros((0, 2), np.int64),
+                         kinds=np.zeros(0, "<U4"), warnings=[])  # fmt: skip
+    lens = np.array([len(j[0]) for j in jobs], np.int64)
+    need = np.array([j[2] for j in jobs], bool)
+    xyz = np.vstack([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
+    owner = np.repeat(np.arange(len(jobs)), lens)
+    rows = need[owner]
     # the surface z of every vertex that needs it, in one call: the kernel walks from each
     # vertex to the next along the lines instead of from the TIN's first triangle each time
-    needing = [len(j[0]) for j in jobs if j[2]]
-    flat = None
     if surface_z is not None:
         flat = np.asarray(surface_z, dtype=np.float64)
         if np.isnan(flat).any():
             raise InputError("a breakline or clip ring leaves the points' surface in a tile "
                              "(please report)")  # fmt: skip
-    elif tin0 is not None and needing:
-        flat = surface_at(tin0, surface_xy(jobs))
-    z_of = np.split(flat, np.cumsum(needing)[:-1]) if flat is not None and needing else []
-    next_z = iter(z_of)
-    for line, kind, need_surface, si in jobs:
-        pieces = [line]
-        if need_surface:
-            xy = line[:, :2]
-            z = next(next_z)
-            if np.isnan(z).any():
-                geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
-                inter = shapely.intersection(geom, hull)
-                parts = [p for p in shapely.get_parts(inter) if p.geom_type == "LineString"]
-                parts = [shapely.get_coordinates(p) for p in parts if not p.is_empty]
-                pieces = []
-                for pxy in parts:
-                    pxy = _pull_ends_inside(tin0, pxy)
-                    pz = surface_at(tin0, pxy)
-                    ok = ~np.isnan(pz)  # a cut end still outside: dropped
-                    if ok.sum() >= 2:
-                        pieces.append(np.column_stack([pxy[ok], pz[ok]]))
-                if pieces:
-                    cut += 1
-                else:
-                    dropped += 1
-            else:
-                pieces = [np.column_stack([xy, z])]
-            if pieces and si >= 0:
-                close[si] = True
-        elif si >= 0:
-            inside = np.all((line[:, :2] >= lo) & (line[:, :2] <= hi), axis=1)
-            if inside.any() or _crosses_box(line[:, :2], lo, hi):
-                close[si] = True
-        for piece in pieces:
-            k = len(piece)
-            if k < 2:
-                continue
-            out_xyz.append(piece)
-            segs.append(np.column_stack([np.arange(at, at + k - 1), np.arange(at + 1, at + k)]))
-            kinds.append(np.full(k - 1, kind))
-            at += k
-    for si, s in enumerate(sets):
-        if check_near and not close[si]:
-            raise InputError(
-                f"breakline file {s.path}: every line lies outside the points' "
-                f"{'TIN' if tin0 is not None else 'extent'} (a different CRS?)"
-            )
+        xyz[rows, 2] = flat
+    elif rows.any():
+        xyz[rows, 2] = surface_at(tin0, xyz[rows, :2])
+    outside = np.bincount(owner, weights=np.isnan(xyz[:, 2]) & rows, minlength=len(jobs)) > 0
+    hull = _hull_polygon(tin0) if outside.any() else None
+    pieces = {int(i): _cut_at_surface(tin0, hull, xyz[owner == i, :2])
+              for i in np.flatnonzero(outside)}  # fmt: skip
+    cut = sum(1 for p in pieces.values() if p)
+    dropped = len(pieces) - cut
+    if near:
+        what = "TIN" if tin0 is not None else "extent"
+        _check_near(sets, jobs, xyz, owner, need, outside, pieces, points, what)
+    # the pieces in the lines' order: a line whole, or the pieces of a line that was cut
+    starts = np.concatenate([[0], np.cumsum(lens)])
+    blocks, sizes, kind_of = [], [], []
+    prev = 0
+    for i in [*sorted(pieces), len(jobs)]:
+        keep = np.flatnonzero(lens[prev:i] >= 2) + prev
+        if len(keep):
+            blocks.append(xyz[starts[prev] : starts[i]][lens[owner[starts[prev] : starts[i]]] >= 2])
+            sizes.append(lens[keep])
+            kind_of.append(np.array([jobs[k][1] for k in keep], "<U4"))
+        for piece in pieces.get(i, ()):
+            blocks.append(piece)
+            sizes.append(np.array([len(piece)], np.int64))
+            kind_of.append(np.array([jobs[i][1]], "<U4"))
+        prev = i + 1
+    warnings = []
     if cut or dropped:
         warnings.append(
             f"breaklines without z have no surface beyond the points' TIN: {cut} line(s) cut "
             f"at its edge, {dropped} outside it dropped"
         )
-    allpts = np.vstack([points] + out_xyz) if out_xyz else points
-    seg = np.vstack(segs) if segs else np.zeros((0, 2), np.int64)
-    kind = np.concatenate(kinds) if kinds else np.zeros(0, "<U4")
+    sizes = np.concatenate(sizes) if sizes else np.zeros(0, np.int64)
+    total = int(sizes.sum())
+    last = np.cumsum(sizes) - 1  # the rows of each piece's last vertex
+    first = np.ones(total, bool)
+    first[last] = False
+    seg = n + np.flatnonzero(first)
     return Assembled(
-        points=allpts,
-        segments=seg,
-        kinds=kind,
+        points=np.vstack([points, *blocks]) if blocks else points,
+        segments=np.column_stack([seg, seg + 1]).astype(np.int64),
+        kinds=np.repeat(np.concatenate(kind_of), sizes - 1) if kind_of else np.zeros(0, "<U4"),
         warnings=warnings,
         lines_in=len(jobs),
         lines_cut=cut,
         lines_dropped=dropped,
-        vertices=at - n,
+        vertices=total,
     )
+
+
+def _hull_polygon(tin):
+    import shapely
+
+    hull = shapely.Polygon(tin.points[tin.hull_table[:, 1], :2])
+    shapely.prepare(hull)
+    return hull
+
+
+def _cut_at_surface(tin0, hull, xy) -> list:
+    """The pieces (k, 3) of a line without z inside the points' TIN, z from its surface (a cut
+    end still outside after :func:`_pull_ends_inside` is dropped; pieces of fewer than 2
+    vertices too)."""
+    import shapely
+
+    geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
+    inter = shapely.intersection(geom, hull)
+    parts = [p for p in shapely.get_parts(inter) if p.geom_type == "LineString"]
+    parts = [shapely.get_coordinates(p) for p in parts if not p.is_empty]
+    out = []
+    for pxy in parts:
+        pxy = _pull_ends_inside(tin0, pxy)
+        pz = surface_at(tin0, pxy)
+        ok = ~np.isnan(pz)
+        if ok.sum() >= 2:
+            out.append(np.column_stack([pxy[ok], pz[ok]]))
+    return out
+
+
+def _check_near(sets, jobs, xyz, owner, need, outside, pieces, points, what) -> None:
+    """A line file none of whose lines comes near the points is an error (a different CRS?):
+    near is a line that takes the surface z and keeps a piece, or another line with a vertex
+    in the points' bounding box or crossing it."""
+    lo = points[:, :2].min(axis=0)
+    hi = points[:, :2].max(axis=0)
+    si = np.array([j[3] for j in jobs], np.int64)
+    inbox = np.all((xyz[:, :2] >= lo) & (xyz[:, :2] <= hi), axis=1)
+    near = np.bincount(owner, weights=inbox, minlength=len(jobs)) > 0
+    near[need] = True
+    near[outside] = [bool(pieces[int(i)]) for i in np.flatnonzero(outside)]
+    for k, s in enumerate(sets):
+        mine = np.flatnonzero(si == k)
+        if near[mine].any():
+            continue
+        if any(_crosses_box(xyz[owner == i, :2], lo, hi) for i in mine if not need[i]):
+            continue
+        raise InputError(
+            f"breakline file {s.path}: every line lies outside the points' {what} "
+            "(a different CRS?)"
+        )
 
 
 def _crosses_box(xy, lo, hi) -> bool:
