@@ -319,6 +319,8 @@ def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
     if len(asm.segments) < 2:
         return asm, None
     lines = asm.points[n:]
+    if not _may_cross(lines, asm.segments - n):
+        return asm, None  # (no crossing point to make: the lines as they are)
     try:
         tin = triangulate(lines, duplicates=duplicates, segments=asm.segments - n,
                           segment_kinds=asm.kinds, threads=threads)  # fmt: skip
@@ -339,6 +341,21 @@ def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
     points = np.vstack([asm.points, tin.points[new]])
     out = dataclasses.replace(asm, points=points, segments=segments, kinds=kinds)
     return out, tin.stats
+
+
+def _may_cross(xy, seg) -> bool:
+    """Whether two of the segments may cross properly (:mod:`tinbuild.kernels.crossings`:
+    exact; True also when telling would take too long)."""
+    from tinbuild.kernels.crossings import any_crossing
+    from tinbuild.tin import _power_of_two_scale
+
+    xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
+    big = float(np.abs(xy).max()) if len(xy) else 0.0
+    if not np.isfinite(big):
+        return True
+    xy = xy * _power_of_two_scale(big)  # (exact: no orientation changes sign)
+    seg = np.ascontiguousarray(seg, dtype=np.int64)
+    return any_crossing(xy, seg, np.int64(64 * len(seg) + 1_000_000)) != 0
 
 
 def _degenerate(xy) -> bool:

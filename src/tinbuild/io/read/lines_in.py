@@ -26,6 +26,7 @@ from tinbuild.io.read.points import first_line
 from tinbuild.trim import clip_area
 
 _LINE_TYPES = (1, 2, 5)  # LineString, LinearRing, MultiLineString (shapely type ids)
+_ONE_LAYER = (".geojson", ".geojsonl", ".geojsons", ".shp", ".fgb")  # formats of one layer
 
 
 def read_lines(path, kind: str = "hard") -> LineSet:
@@ -38,7 +39,10 @@ def read_lines(path, kind: str = "hard") -> LineSet:
     if not os.path.exists(path):
         raise InputError(f"breakline file not found: {path}")
     try:
-        layers = pyogrio.list_layers(path)
+        # (a GeoJSON, a shapefile, a FlatGeobuf hold one layer: listing it would parse a
+        # GeoJSON twice, 0.3 s for 80,000 features)
+        one = os.path.splitext(path)[1].lower() in _ONE_LAYER
+        layers = () if one else pyogrio.list_layers(path)
         layer = None
         warn = []
         if len(layers) > 1:
@@ -91,8 +95,9 @@ def read_lines(path, kind: str = "hard") -> LineSet:
     zbad = has_z[owner] & ~np.isfinite(coords[:, 2])
     if zbad.any():
         raise InputError(f"breakline file {path}: a line has a non-finite z")
-    cuts = np.flatnonzero(np.diff(owner)) + 1
-    lines = np.split(coords, cuts)
+    # the lines as views of the coordinates (np.split's own loop: 0.3 s for 80,000 lines)
+    ends = np.r_[np.flatnonzero(np.diff(owner)) + 1, len(coords)].tolist()
+    lines = [coords[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
     crs = None
     crs_text = meta.get("crs") if isinstance(meta, dict) else None
     if crs_text:
