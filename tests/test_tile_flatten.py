@@ -23,7 +23,7 @@ from tiles_support import (
     triangles_of,
     written,
 )
-from tinbuild.collection import plan_tiles, run_tiles
+from tinbuild.collection import batch_report, plan_tiles, run_tiles
 from tinbuild.errors import InputError, ParameterError
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_data"
@@ -70,6 +70,9 @@ def test_the_canal_across_tile_borders_tiles_as_the_single_run(ahn, level):
     # the shoreline level is the batch's piece (a first pass); flatten_z needs none
     assert (level == "shoreline") == ("water_level" in batch.pieces)
     assert (level == "shoreline") == bool(batch.first_pass)
+    # the batch report's flatten section is the one run's: levels, areas, points dropped and
+    # triangles made flat summed over the cores
+    assert batch_report(batch)["flatten"] == one.report["flatten"]
 
 
 def test_autzen_river_with_an_island_and_a_pond_tiles_as_the_single_run(tmp_path):
@@ -86,6 +89,7 @@ def test_autzen_river_with_an_island_and_a_pond_tiles_as_the_single_run(tmp_path
     assert river.area.contains(shapely.multipoints([(636200, 849400), (636400, 849400)]))
     assert river.shape.bounds[0] < river.area.bounds[0]
     assert len(_flat_in_tiles(tmp_path, river)) >= 6
+    assert batch_report(batch)["flatten"] == one.report["flatten"]
     assert cells > 50000 and triangles > 40000
 
 

@@ -81,6 +81,7 @@ class WaterBody:
     area: object = None  # shape cut to the points' extent: what becomes flat (None: outside)
     points_dropped: int = 0
     triangles: int = 0  # triangles made flat
+    flat: object = field(default=None, repr=False)  # their numbers in the TIN (a run's)
 
     def as_dict(self) -> dict:
         return {
@@ -419,8 +420,12 @@ def shore_lines(bodies, path: str = ""):
 def flat_triangles(tin, bodies, n_points: int) -> np.ndarray:
     """(T,) bool: the triangles inside a body; their corners get its level, in ``tin.points``
     (rule 6). ``n_points``: the rows of the triangulated input that were points (the line
-    vertices, shorelines included, come after them). Sets each body's ``triangles``."""
+    vertices, shorelines included, come after them). Sets each body's ``triangles`` (and
+    ``flat``, their numbers); a triangle's centroid is taken from its vertices in (x, y) order
+    (:func:`tinbuild.kernels.certify.centroids`), the same bits in any TIN that holds it."""
     import shapely
+
+    from tinbuild.kernels.certify import centroids
 
     inside = [b for b in bodies if b.area is not None]
     flat = np.zeros(len(tin.triangles), dtype=bool)
@@ -435,7 +440,9 @@ def flat_triangles(tin, bodies, n_points: int) -> np.ndarray:
     candidates = np.flatnonzero(line_vertex[tv].all(axis=1))
     if not candidates.size:
         return flat
-    centroid = tin.points[tv[candidates]][:, :, :2].mean(axis=1)
+    # (the centroid from the vertices in (x, y) order: the same bits in a tile's TIN)
+    centroid = centroids(np.ascontiguousarray(tin.points, dtype=np.float64),
+                         np.ascontiguousarray(tv[candidates], dtype=np.int32))  # fmt: skip
     areas = [b.area for b in inside]
     hit, body = shapely.STRtree(areas).query(shapely.points(centroid), predicate="intersects")
     z = tin.points[:, 2]
@@ -443,7 +450,7 @@ def flat_triangles(tin, bodies, n_points: int) -> np.ndarray:
         mine = candidates[hit[body == k]]
         flat[mine] = True
         z[tv[mine].ravel()] = b.level
-        b.triangles = int(len(mine))
+        b.triangles, b.flat = int(len(mine)), mine
     tin._surface = None  # (interpolate's copy of z)
     return flat
 

@@ -10,6 +10,7 @@ import logging
 import os
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 from tinbuild.collection.plan import TilePlan
 from tinbuild.errors import OutputError, ParameterError, opt
@@ -51,6 +52,7 @@ class Batch:
     store: dict | None = None  # the pre-pass: points, cells, cell_size, blocks, bytes, seconds
     pieces: dict = field(default_factory=dict)  # the values of the whole collection, by piece
     first_pass: list = field(default_factory=list)  # the summaries of the pieces' first pass
+    flatten: Any = None  # with flatten: the batch's water bodies (tinbuild.flatten.Flattening)
     committed: int | None = None  # a stopped batch: the tiles whose outputs are on disk
 
     def named(self, status: str) -> list:
@@ -375,6 +377,7 @@ def batch_report(batch) -> dict:
         "volume": batch.volume,
         "store": batch.store,
         "pieces": dict(batch.pieces),
+        "flatten": _flatten_report(batch),
         "first_pass": {
             "tiles": len(batch.first_pass),
             "attempts": sum(s["attempts"] for s in batch.first_pass),
@@ -386,6 +389,24 @@ def batch_report(batch) -> dict:
         "warnings": list(plan.warnings),
         "tiles": tiles,
     }
+
+
+def _flatten_report(batch):
+    """The one run's ``flatten`` section: the batch's water bodies, their points dropped and
+    triangles made flat summed over the tiles' cores."""
+    if batch.flatten is None:
+        return None
+    import copy
+
+    found = copy.deepcopy(batch.flatten)
+    bodies = [b for b in found.bodies if b.area is not None]
+    for b in bodies:
+        b.points_dropped = b.triangles = 0
+    for s in batch.summaries:
+        for b, (dropped, flat) in zip(bodies, s.get("flatten") or (), strict=True):
+            b.points_dropped += dropped
+            b.triangles += flat
+    return found.as_dict()
 
 
 def write_batch_report(batch) -> None:

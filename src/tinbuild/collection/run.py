@@ -293,7 +293,7 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
     a first pass over a square tiling of the collection, every tile certified and nothing
     written, then each value given to every tile's Job (or Tile). With ``flatten`` the water
     bodies are made once first, for every tile."""
-    from tinbuild.collection.pieces import prepare_water, wanted
+    from tinbuild.collection.pieces import load_water, prepare_water, wanted
 
     plan = batch.plan
     if not (plan.job is not None and (plan.tiles or plan.skipped)):
@@ -302,6 +302,7 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
     if plan.job.flatten is not None:
         water = prepare_water(plan.job, store)
         batch.plan = plan = _tiles_with(plan, water=water)
+        batch.flatten = load_water(water)
     pieces = wanted(plan.job)
     if not pieces:
         return
@@ -328,6 +329,8 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
         batch.pieces[piece.name] = value
         if piece.tile_field is not None:
             fields[piece.tile_field] = value
+        if piece.tile_field == "water":
+            batch.flatten = load_water(value)
         jobs_of = {t.name: piece.apply(jobs_of.get(t.name, t.job), value)
                    for t in (*plan.tiles, *plan.skipped)}  # fmt: skip
     batch.plan = dataclasses.replace(

@@ -131,7 +131,7 @@ def _summary(tile: Tile, error=None) -> dict:
             "error": error, "buffer": None, "certified": False, "reason": "",
             "certificate": None, "points": 0, "points_in_core": 0, "cells": 0, "fetched": 0,
             "duplicates": 0, "triangles": 0, "outputs": [], "attempts": 0, "seconds": 0.0,
-            "warnings": [], "log": [], "volume": None}  # fmt: skip
+            "warnings": [], "log": [], "volume": None, "flatten": None}  # fmt: skip
 
 
 def _one_line(exc: BaseException, names=None) -> str:
@@ -473,6 +473,30 @@ def _in_core(xyz, core) -> int:
     return int(np.count_nonzero((x >= x0) & (x < x1) & (y >= y0) & (y < y1)))
 
 
+def _core_xy(xyz, core) -> np.ndarray:
+    x0, y0, x1, y1 = core
+    x, y = xyz[:, 0], xyz[:, 1]
+    return np.ascontiguousarray(xyz[(x >= x0) & (x < x1) & (y >= y0) & (y < y1), :2])
+
+
+def _water_in_core(tile: Tile, result, core_xy) -> list:
+    """With ``flatten``: ``[points dropped, triangles made flat]`` in the tile's core for each
+    water body the batch made (over every tile, the one run's counts)."""
+    import shapely
+
+    from tinbuild.ownership import owned_triangles
+
+    tin = result.tin
+    owned = owned_triangles(tin.points, tin.triangles, tile.core)
+    out = []
+    for body in (b for b in result.flatten.bodies if b.area is not None):
+        dropped = int(np.count_nonzero(shapely.intersects_xy(body.area, core_xy[:, 0],
+                                                             core_xy[:, 1])))  # fmt: skip
+        flat = 0 if body.flat is None else int(np.count_nonzero(owned[body.flat]))
+        out.append([dropped, flat])
+    return out
+
+
 def _pieces(tile: Tile, tin, s: dict) -> None:
     """A tile of the first pass: what each global piece needs of its certified TIN, then stop
     (nothing written)."""
@@ -509,7 +533,7 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
     from tinbuild.ownership import owned_triangles
     from tinbuild.pipeline import run
 
-    wet = [0]  # the points loaded in the core that lie in the water (flatten)
+    wet = [0, None]  # with flatten: the points loaded in the core in the water, and all
 
     def after(name, state):
         if name == "read":
@@ -531,6 +555,10 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
             state.nothing_owned = _nothing_owned
         if name == "constrain":  # (the points in the water are dropped, not merged)
             wet[0] = s["points_in_core"] - _in_core(state.xyz, tile.core)
+        if name == "trim" and state.result.flatten is not None:
+            s["flatten"] = _water_in_core(tile, state.result, wet[1])
+        if name == "read" and tile.water is not None:
+            wet[1] = _core_xy(state.xyz, tile.core)
         if name != "triangulate":
             return
         tin = state.result.tin
