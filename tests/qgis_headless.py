@@ -214,6 +214,23 @@ def scenario_tiles():
     return answer
 
 
+def scenario_tiles_flatten():
+    """FLATTEN reaches the batch: sample_data/tiles (the AHN canal's lidar) in 20 m tiles."""
+    base = folder("tiles_flatten")
+    mosaic = os.path.join(base, "flat.vrt")
+    canal = os.path.join(CONFIG["sample_data"], "ahn_canal.geojson")
+    answer = run(
+        "tinbuild:tiles",
+        {"FOLDER": os.path.join(CONFIG["sample_data"], "tiles"), "PATTERN": "*.laz",
+         "CLASSES": "2,9", "MODE": 1, "TILE_SIZE": 20.0, "RESOLUTION": 0.5, "TAP": True,
+         "FLATTEN": QgsVectorLayer(canal, "canal", "ogr"), "OUTPUT_FOLDER": base,
+         "MOSAIC": mosaic},
+    )  # fmt: skip
+    answer["command"] = [i for i in answer.get("infos", []) if "--mosaic" in i]
+    answer["mosaic"] = mosaic
+    return answer
+
+
 def scenario_tiles_no_files():
     return run(
         "tinbuild:tiles",

@@ -371,6 +371,25 @@ def test_dem_flatten_makes_the_water_flat_at_its_level(qgis):
 
 
 @needs_qgis
+def test_tiles_flatten_reaches_the_batch_and_its_mosaic_is_the_one_run(qgis, tmp_path):
+    got = answer(qgis, "tiles_flatten")
+    assert "results" in got, got
+    (command,) = got["command"]
+    assert "--flatten" in command and "ahn_canal.geojson" in command and "--tile-size" in command
+    parts = sorted(str(p) for p in (ROOT / "sample_data" / "tiles").glob("*.laz"))
+    canal = str(ROOT / "sample_data" / "ahn_canal.geojson")
+    with rasterio.open(got["mosaic"]) as m:
+        whole, bounds = m.read(1), m.bounds
+    done = subprocess.run([EXE, *parts, "--classes", "2,9", "-o", str(tmp_path / "one.tif"),
+                           "--res", "0.5", "--bounds", *map(repr, bounds), "--flatten", canal],
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    with rasterio.open(tmp_path / "one.tif") as one:
+        assert one.bounds == bounds
+        assert whole.tobytes() == one.read(1).tobytes()
+
+
+@needs_qgis
 def test_z_tolerance_parameter_simplifies_the_tin_and_the_dem(qgis):
     got = answer(qgis, "simplified")
     plain, simplified, dem = got["plain"], got["simplified"], got["dem"]

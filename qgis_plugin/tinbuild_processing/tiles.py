@@ -30,6 +30,8 @@ class TilesAlgorithm(TinbuildAlgorithm):
         "FOLDER": "INPUT",
         "CLASSES": "--classes",
         "MAX_EDGE": "--max-edge",
+        "FLATTEN": "--flatten",
+        "FLATTEN_Z": "--flatten-z",
         "MODE": "--each",
         "TILE_SIZE": "--tile-size",
         "BUFFER": "--buffer",
@@ -50,6 +52,8 @@ class TilesAlgorithm(TinbuildAlgorithm):
         "empty-circle property) to equal one TIN over all the files, so the tiles meet without "
         "seams, gaps or double cells. A tile that cannot be certified (typically along the "
         "collection's outer border) is written anyway, with a warning in the log.</p>"
+        "<p>Water polygons (hydro-flattening) are flat at their level in every tile, as in "
+        "one TIN over all the files.</p>"
         "<p>The mosaic is a GDAL virtual raster (.vrt, relative paths) or one Cloud-Optimized "
         "GeoTIFF (.tif) of all the tile DEMs; it is loaded into the project.</p>"
         "<p>Runs the <b>tinbuild</b> command (Processing setting TINBUILD_EXE). Existing tile "
@@ -79,6 +83,7 @@ class TilesAlgorithm(TinbuildAlgorithm):
             "Drops every triangle with a 2D edge longer than this (lakes and voids become "
             "NODATA). A fixed length tiles exactly; 'auto' is not available for tiles.",
         )
+        self.add_flatten_parameters()  # (the water is the one run's in every tile)
         self.add(
             QgsProcessingParameterEnum("MODE", "Tiles", options=list(MODES), defaultValue=0),
             "One tile per input file (its own extent, for collections that are already tiled), "
@@ -137,6 +142,7 @@ class TilesAlgorithm(TinbuildAlgorithm):
         max_edge = self.parameterAsString(parameters, "MAX_EDGE", context).strip()
         if max_edge:
             args += ["--max-edge", max_edge]
+        args += self.flatten_arguments(parameters, context, feedback, temp)
         out_folder = self.parameterAsString(parameters, "OUTPUT_FOLDER", context)
         os.makedirs(out_folder, exist_ok=True)
         if self.parameterAsEnum(parameters, "MODE", context) == 0:
