@@ -41,6 +41,7 @@ import datetime
 import os
 import platform
 import time
+import warnings
 
 import numpy as np
 
@@ -173,6 +174,61 @@ def crossing_table(repeats: int, recorder=None) -> None:
             recorder.add("crossing lines", case, "triangle", b, ref="triangle")
 
 
+def pipeline_table(repeats: int, recorder=None) -> None:
+    """The same nets through the pipeline, as a command runs them: the lines read from a
+    GeoPackage (one feature a segment, no z: they take the points' surface), assembled,
+    crossed among themselves (``breaklines.arrangement``: the crossing points the same in
+    every tile of a batch), then the constrained TIN of the points with them. Timed per
+    step with ``run(after_step=...)``: ``constrain`` (reading the lines) and ``triangulate``
+    (all the rest, what Triangle's call does), Triangle's whole CDT beside them."""
+    import tempfile
+
+    import pyogrio
+    import shapely
+    import triangle
+
+    import tinbuild
+
+    rng = np.random.default_rng(2025)
+    print()
+    print("| case | lines read s | TIN step s | Triangle 'pcQ' s | TIN step / Triangle | "
+          "with the reading / Triangle |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|")
+    with tempfile.TemporaryDirectory(prefix="bench_constrain_") as folder:
+        for name, pts, seg in crossing_cases(rng):
+            xy = pts * 1000.0
+            lines = shapely.linestrings(np.stack([xy[seg[:, 0]], xy[seg[:, 1]]], axis=1))
+            path = os.path.join(folder, f"{name}.gpkg")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "'crs' was not provided"
+                pyogrio.raw.write(path, geometry=shapely.to_wkb(lines), field_data=[],
+                                  fields=[], geometry_type="LineString", driver="GPKG")  # fmt: skip
+            job = tinbuild.Job(points=np.column_stack([xy, np.zeros(len(xy))]),
+                               outputs=[os.path.join(folder, f"{name}.tif")], res=50.0,
+                               breaklines=[path], overwrite=True)  # fmt: skip
+            reads, tins, theirs = [], [], []
+            marks = {}
+            for k in range(repeats + 1):
+                marks.clear()
+                tinbuild.run(
+                    job, after_step=lambda n, _s, m=marks: m.__setitem__(n, time.perf_counter())
+                )
+                t0 = time.perf_counter()
+                triangle.triangulate({"vertices": xy, "segments": seg.astype(np.int32)}, "pcQ")
+                if k:  # (the first: the kernels' load)
+                    theirs.append(time.perf_counter() - t0)
+                    reads.append(marks["constrain"] - marks["clean"])
+                    tins.append(marks["triangulate"] - marks["constrain"])
+            r, t, b = min(reads), min(tins), min(theirs)
+            print(f"| {name} | {r:.3f} | {t:.3f} | {b:.3f} | {t / b:.2f}x | {(r + t) / b:.2f}x |",
+                  flush=True)  # fmt: skip
+            if recorder is not None:
+                case = f"{name}: {len(pts):,} points, {len(seg):,} lines (pipeline)"
+                recorder.add("crossing lines, pipeline", case, "tinbuild", t, ref="triangle",
+                             read_s=r)  # fmt: skip
+                recorder.add("crossing lines, pipeline", case, "triangle", b, ref="triangle")
+
+
 def best(fn, repeats):
     times = []
     outs = []
@@ -197,6 +253,7 @@ def main(argv=None):
         print(f"# crossing breaklines, {datetime.date.today()}, {os.cpu_count()} cores, best of "
               f"{args.r}")  # fmt: skip
         crossing_table(args.r, recorder)
+        pipeline_table(args.r, recorder)
         if args.json is not None:
             recorder.save(args.json or None, note=f"Best of {args.r}, alternating.")
         return
@@ -250,6 +307,7 @@ def main(argv=None):
             f"legalising flips, {st.constrained_edges} constrained edges -->"
         )
     crossing_table(args.r, recorder)
+    pipeline_table(args.r, recorder)
     if args.json is not None:
         recorder.save(args.json or None, note=f"Best of {args.r}.")
 

@@ -172,15 +172,16 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
         xyz[rows, 2] = surface_at(tin0, xyz[rows, :2])
     outside = np.bincount(owner, weights=np.isnan(xyz[:, 2]) & rows, minlength=len(jobs)) > 0
     hull = _hull_polygon(tin0) if outside.any() else None
-    pieces = {int(i): _cut_at_surface(tin0, hull, xyz[owner == i, :2])
-              for i in np.flatnonzero(outside)}  # fmt: skip
+    leaving = np.flatnonzero(outside)
+    starts = np.concatenate([[0], np.cumsum(lens)])
+    cuts = _cut_at_surface(tin0, hull, [xyz[starts[i] : starts[i + 1], :2] for i in leaving])
+    pieces = dict(zip(leaving.tolist(), cuts, strict=True))
     cut = sum(1 for p in pieces.values() if p)
     dropped = len(pieces) - cut
     if near:
         what = "TIN" if tin0 is not None else "extent"
         _check_near(sets, jobs, xyz, owner, need, outside, pieces, points, what)
     # the pieces in the lines' order: a line whole, or the pieces of a line that was cut
-    starts = np.concatenate([[0], np.cumsum(lens)])
     blocks, sizes, kind_of = [], [], []
     prev = 0
     for i in [*sorted(pieces), len(jobs)]:
@@ -226,23 +227,35 @@ def _hull_polygon(tin):
     return hull
 
 
-def _cut_at_surface(tin0, hull, xy) -> list:
-    """The pieces (k, 3) of a line without z inside the points' TIN, z from its surface (a cut
-    end still outside after :func:`_pull_ends_inside` is dropped; pieces of fewer than 2
-    vertices too)."""
+def _cut_at_surface(tin0, hull, lines) -> list:
+    """For each line (k, 2) without z: its pieces (k, 3) inside the points' TIN, z from its
+    surface (a cut end still outside after :func:`_pull_ends_inside` is dropped; pieces of
+    fewer than 2 vertices too). All the lines at once: a clip polygon or a road network larger
+    than the data is cut in hundreds of places."""
     import shapely
 
-    geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
-    inter = shapely.intersection(geom, hull)
-    parts = [p for p in shapely.get_parts(inter) if p.geom_type == "LineString"]
-    parts = [shapely.get_coordinates(p) for p in parts if not p.is_empty]
-    out = []
-    for pxy in parts:
-        pxy = _pull_ends_inside(tin0, pxy)
-        pz = surface_at(tin0, pxy)
+    out = [[] for _ in lines]
+    if not lines:
+        return out
+    geoms = np.array([shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
+                      for xy in lines], dtype=object)  # fmt: skip
+    parts, owner = shapely.get_parts(shapely.intersection(geoms, hull), return_index=True)
+    keep = (shapely.get_type_id(parts) == 1) & ~shapely.is_empty(parts)  # LineStrings
+    parts, owner = parts[keep], owner[keep]
+    if not len(parts):
+        return out
+    coords, which = shapely.get_coordinates(parts, return_index=True)
+    ends = np.r_[np.flatnonzero(np.diff(which)) + 1, len(coords)].tolist()
+    pxys = [coords[a:b].copy() for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+    _pull_ends_inside(tin0, pxys)
+    z = surface_at(tin0, np.vstack(pxys))
+    at = 0
+    for line, pxy in zip(owner.tolist(), pxys, strict=True):
+        pz = z[at : at + len(pxy)]
+        at += len(pxy)
         ok = ~np.isnan(pz)
         if ok.sum() >= 2:
-            out.append(np.column_stack([pxy[ok], pz[ok]]))
+            out[line].append(np.column_stack([pxy[ok], pz[ok]]))
     return out
 
 
@@ -278,21 +291,25 @@ def _crosses_box(xy, lo, hi) -> bool:
     return bool(shapely.intersects(shapely.LineString(xy), box))
 
 
-def _pull_ends_inside(tin, xy):
-    """A line cut at the hull boundary may end a rounding error outside it: move such an end
-    towards its neighbour by a tiny fraction of the segment until it is inside."""
-    xy = np.array(xy, dtype=np.float64)
-    if len(xy) < 2:
-        return xy
-    for end, nb in ((0, 1), (len(xy) - 1, len(xy) - 2)):
-        if not np.isnan(tin.interpolate(xy[end : end + 1])[0]):
-            continue
+def _pull_ends_inside(tin, pieces) -> None:
+    """Lines cut at the hull boundary may end a rounding error outside it: move such an end
+    towards its neighbour by a tiny fraction of the segment until it is inside (in place; the
+    first ends of every piece, then the last ones, each test over all the pieces at once)."""
+    idx = [i for i, p in enumerate(pieces) if len(p) >= 2]
+    if not idx:
+        return
+    for end, nb in ((0, 1), (-1, -2)):
+        at = np.array([pieces[i][end] for i in idx])
+        near = np.array([pieces[i][nb] for i in idx])
+        todo = np.flatnonzero(np.isnan(tin.interpolate(at)))
         for f in (2.0**-40, 2.0**-30, 2.0**-20):
-            q = xy[end] + f * (xy[nb] - xy[end])
-            if not np.isnan(tin.interpolate(q[None, :])[0]):
-                xy[end] = q
+            if not len(todo):
                 break
-    return xy
+            q = at[todo] + f * (near[todo] - at[todo])
+            inside = ~np.isnan(tin.interpolate(q))
+            for j, p in zip(todo[inside].tolist(), q[inside], strict=True):
+                pieces[idx[j]][end] = p
+            todo = todo[~inside]
 
 
 def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
