@@ -206,6 +206,27 @@ def test_incircle_is_zero_at_once_when_the_xs_and_ys_pair_up(xs, ys, order, offs
         assert sign(_incircle(a, b, c, nudged)) == sign(incircle_q(a, b, c, nudged)) != 0
 
 
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.floats(min_value=256.0, max_value=511.0), min_size=8, max_size=8),
+       st.sampled_from([1.0, 2.0**20, 2.0**-30]))  # fmt: skip
+def test_incircle_from_exact_differences_agrees_with_rationals(v, scale):
+    """The second stage (coordinates in one binade: every difference exact) against rational
+    arithmetic, on random and on nearly cocircular points (a square turned and rounded)."""
+    from tinbuild.kernels.predicates import _incircle_staged, incircle_of_differences
+
+    a, b, c, d = [(v[2 * i] * scale, v[2 * i + 1] * scale) for i in range(4)]
+    diffs = (a[0] - d[0], a[1] - d[1], b[0] - d[0], b[1] - d[1], c[0] - d[0], c[1] - d[1])
+    q = incircle_q(a, b, c, d)
+    assert sign(incircle_of_differences(*diffs)) == sign(q)
+    assert sign(_incircle_staged(*a, *b, *c, *d)) == sign(q)
+    # nearly cocircular: a square of side ~1 turned by the first value, rounded to doubles
+    t = v[0] / 100.0
+    cx, cy = v[1] * scale, v[2] * scale
+    sq = [(cx + scale * np.cos(t + k * np.pi / 2), cy + scale * np.sin(t + k * np.pi / 2))
+          for k in range(4)]  # fmt: skip
+    assert sign(_incircle_staged(*sq[0], *sq[1], *sq[2], *sq[3])) == sign(incircle_q(*sq))
+
+
 def test_orient2d_value_is_within_an_ulp_and_eps_squared(rng):
     """What the crossing points of breaklines use: the value to half an ulp plus 11 EPS**2 of
     |a - c| |b - c|, also on nearly collinear points (where the float value is noise)."""

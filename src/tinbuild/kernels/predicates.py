@@ -390,6 +390,88 @@ def incircle_exact(ax, ay, bx, by, cx, cy, dx, dy):
     return det[ld - 1]
 
 
+@jit
+def _product_difference(a, b, c, d, w, out):
+    """out = a * b - c * d exactly (up to 4 components; scratch w: 4); returns its length."""
+    p1, p0 = two_product(a, b)
+    q1, q0 = two_product(c, d)
+    w[0] = p0
+    w[1] = p1
+    w[2] = -q0
+    w[3] = -q1
+    lp = _compress2(w, 0)
+    lq = _compress2(w, 2)
+    return fast_expansion_sum(w[0:], lp, w[2:], lq, out)
+
+
+@jit_inline
+def _compress2(w, at):
+    """The two components w[at], w[at + 1] (small, large) as an expansion in place: 1 when the
+    small one is 0 (then w[at] holds the large one)."""
+    if w[at] == 0.0:
+        w[at] = w[at + 1]
+        return 1
+    return 2
+
+
+@jit
+def _lifted_term(ux, uy, e, elen, w, out):
+    """out = (ux^2 + uy^2) * e, e an expansion of up to 4 components; returns its length.
+    Scratch w: 48 entries."""
+    t1 = w[0:8]
+    t2 = w[8:24]
+    u1 = w[24:32]
+    u2 = w[32:48]
+    l1 = scale_expansion(e, elen, ux, t1)
+    l2 = scale_expansion(t1, l1, ux, t2)
+    m1 = scale_expansion(e, elen, uy, u1)
+    m2 = scale_expansion(u1, m1, uy, u2)
+    return fast_expansion_sum(t2, l2, u2, m2, out)
+
+
+@jit_external(F64_6)
+def incircle_of_differences(adx, ady, bdx, bdy, cdx, cdy):
+    """The exact in-circle determinant (as a float with the exact sign) from the six
+    differences to d, when they are exact (their tails 0: points in one binade, most data):
+    Shewchuk's second stage, the lifts times the cross products as short expansions (about a
+    sixth of :func:`incircle_exact`'s time, which multiplies general expansions)."""
+    w = np.empty(320)
+    bc = w[0:4]
+    ca = w[4:8]
+    ab = w[8:12]
+    scratch = w[12:60]
+    ta = w[60:92]
+    tb = w[92:124]
+    tc = w[124:156]
+    tab = w[156:220]
+    det = w[220:316]
+    pair = w[316:320]
+    lbc = _product_difference(bdx, cdy, cdx, bdy, pair, bc)
+    lca = _product_difference(cdx, ady, adx, cdy, pair, ca)
+    lab = _product_difference(adx, bdy, bdx, ady, pair, ab)
+    la = _lifted_term(adx, ady, bc, lbc, scratch, ta)
+    lb = _lifted_term(bdx, bdy, ca, lca, scratch, tb)
+    lc = _lifted_term(cdx, cdy, ab, lab, scratch, tc)
+    l1 = fast_expansion_sum(ta, la, tb, lb, tab)
+    ld = fast_expansion_sum(tab, l1, tc, lc, det)
+    return det[ld - 1]
+
+
+@jit
+def _incircle_staged(ax, ay, bx, by, cx, cy, dx, dy):
+    """The exact in-circle determinant: from the exact differences when they are, else by
+    :func:`incircle_exact`."""
+    adx, e1 = _exact_diff(ax, dx)
+    ady, e2 = _exact_diff(ay, dy)
+    bdx, e3 = _exact_diff(bx, dx)
+    bdy, e4 = _exact_diff(by, dy)
+    cdx, e5 = _exact_diff(cx, dx)
+    cdy, e6 = _exact_diff(cy, dy)
+    if e1 and e2 and e3 and e4 and e5 and e6:
+        return incircle_of_differences(adx, ady, bdx, bdy, cdx, cdy)
+    return incircle_exact(ax, ay, bx, by, cx, cy, dx, dy)
+
+
 @jit_inline
 def incircle_filter(ax, ay, bx, by, cx, cy, dx, dy):
     """(det, errbound): the floating-point in-circle determinant and Shewchuk's bound on its
@@ -440,7 +522,7 @@ def _incircle_beyond_filter(ax, ay, bx, by, cx, cy, dx, dy):
     exact, v = _incircle_if_exact(ax, ay, bx, by, cx, cy, dx, dy)
     if exact:
         return v
-    return incircle_exact(ax, ay, bx, by, cx, cy, dx, dy)
+    return _incircle_staged(ax, ay, bx, by, cx, cy, dx, dy)
 
 
 # --- the paper's flip test ------------------------------------------------------------------
@@ -505,7 +587,7 @@ def _flip_s_beyond_filter(x1, y1, x2, y2, x3, y3, x4, y4):
     exact, v = _flip_s_if_exact(x1, y1, x2, y2, x3, y3, x4, y4)
     if exact:
         return v
-    return -incircle_exact(x1, y1, x2, y2, x3, y3, x4, y4)
+    return -_incircle_staged(x1, y1, x2, y2, x3, y3, x4, y4)
 
 
 @jit_inline
