@@ -433,8 +433,8 @@ def _lifted_term(ux, uy, e, elen, w, out):
 def incircle_of_differences(adx, ady, bdx, bdy, cdx, cdy):
     """The exact in-circle determinant (as a float with the exact sign) from the six
     differences to d, when they are exact (their tails 0: points in one binade, most data):
-    Shewchuk's second stage, the lifts times the cross products as short expansions (about a
-    sixth of :func:`incircle_exact`'s time, which multiplies general expansions)."""
+    Shewchuk's second stage, the lifts times the cross products as short expansions (about
+    half of :func:`incircle_exact`'s time, which multiplies general expansions)."""
     w = np.empty(320)
     bc = w[0:4]
     ca = w[4:8]
@@ -458,16 +458,23 @@ def incircle_of_differences(adx, ady, bdx, bdy, cdx, cdy):
 
 
 @jit
-def _incircle_staged(ax, ay, bx, by, cx, cy, dx, dy):
-    """The exact in-circle determinant: from the exact differences when they are, else by
-    :func:`incircle_exact`."""
+def _differences_to_d(ax, ay, bx, by, cx, cy, dx, dy):
+    """(adx, ady, bdx, bdy, cdx, cdy, whether all six are exact)."""
     adx, e1 = _exact_diff(ax, dx)
     ady, e2 = _exact_diff(ay, dy)
     bdx, e3 = _exact_diff(bx, dx)
     bdy, e4 = _exact_diff(by, dy)
     cdx, e5 = _exact_diff(cx, dx)
     cdy, e6 = _exact_diff(cy, dy)
-    if e1 and e2 and e3 and e4 and e5 and e6:
+    return adx, ady, bdx, bdy, cdx, cdy, e1 and e2 and e3 and e4 and e5 and e6
+
+
+@jit
+def _incircle_staged(ax, ay, bx, by, cx, cy, dx, dy):
+    """The exact in-circle determinant: from the exact differences when they are, else by
+    :func:`incircle_exact`."""
+    adx, ady, bdx, bdy, cdx, cdy, exact = _differences_to_d(ax, ay, bx, by, cx, cy, dx, dy)
+    if exact:
         return incircle_of_differences(adx, ady, bdx, bdy, cdx, cdy)
     return incircle_exact(ax, ay, bx, by, cx, cy, dx, dy)
 
@@ -683,13 +690,8 @@ def _flip_s_if_exact(x1, y1, x2, y2, x3, y3, x4, y4):
 @jit
 def _incircle_if_exact(ax, ay, bx, by, cx, cy, dx, dy):
     """(True, det) when the floating-point in-circle determinant rounds nowhere."""
-    adx, e1 = _exact_diff(ax, dx)
-    ady, e2 = _exact_diff(ay, dy)
-    bdx, e3 = _exact_diff(bx, dx)
-    bdy, e4 = _exact_diff(by, dy)
-    cdx, e5 = _exact_diff(cx, dx)
-    cdy, e6 = _exact_diff(cy, dy)
-    if not (e1 and e2 and e3 and e4 and e5 and e6):
+    adx, ady, bdx, bdy, cdx, cdy, exact = _differences_to_d(ax, ay, bx, by, cx, cy, dx, dy)
+    if not exact:
         return False, 0.0
     ok = True
     p1, f = _exact_product(bdx, cdy)
