@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from exact import orient_q, sign
 from tinbuild import _jit
 from tinbuild.breaklines import Assembled, arrangement
-from tinbuild.kernels.crossings import any_crossing
+from tinbuild.kernels.crossings import any_crossing, crossing_segments
 
 
 def _brute(xy, seg) -> int:
@@ -23,6 +23,12 @@ def _brute(xy, seg) -> int:
         if 0 not in s and s[0] != s[1] and s[2] != s[3]:
             return 1
     return 0
+
+
+def _crossing_ones(xy, seg) -> list:
+    """Which segments cross another (brute force)."""
+    return [any(_brute(xy, seg[[i, j]]) for j in range(len(seg)) if j != i)
+            for i in range(len(seg))]  # fmt: skip
 
 
 # small integer coordinates: shared vertices, touching ends, collinear overlaps are common
@@ -38,7 +44,10 @@ def test_any_crossing_is_exact_on_touching_shared_and_overlapping_segments(segs,
     # the lines share vertices through equal coordinates (points repeated as rows)
     with _jit.python_kernels(py, chosen=True):
         got = any_crossing(xy, seg, np.int64(10**6))
-    assert got == _brute(xy, seg)
+        mark = np.zeros(len(seg), np.uint8)
+        pairs = crossing_segments(xy, seg, np.int64(10**6), mark)
+    assert got == _brute(xy, seg) == (pairs > 0)
+    assert mark.astype(bool).tolist() == _crossing_ones(xy, seg)
 
 
 @settings(max_examples=150, deadline=None)
@@ -56,12 +65,7 @@ def test_segments_without_a_proper_crossing_make_no_crossing_point_in_the_kernel
     pts = np.column_stack([corners, np.zeros(4)])
     asm = Assembled(points=np.vstack([pts, np.column_stack([xy, np.zeros(len(xy))])]),
                     segments=seg + 4, kinds=np.full(len(seg), "hard"), warnings=[])  # fmt: skip
-    real = breaklines._may_cross
-    try:
-        breaklines._may_cross = lambda xy, s: True
-        out, stats = arrangement(asm, 4, duplicates="first")
-    finally:
-        breaklines._may_cross = real
+    out, stats = breaklines._arranged(asm, 4, "first", None)  # the kernel, whatever the test says
     assert stats is None and out is asm
 
 
@@ -94,10 +98,43 @@ def test_a_net_without_crossings_skips_the_arrangement_with_the_same_lines(rng):
                     kinds=np.full(len(seg), "hard"), warnings=[])  # fmt: skip
     out, stats = arrangement(asm, len(pts), duplicates="first")
     assert out is asm and stats is None
-    real = breaklines._may_cross
-    try:
-        breaklines._may_cross = lambda xy, s: True
-        built, stats2 = arrangement(asm, len(pts), duplicates="first")
-    finally:
-        breaklines._may_cross = real
+    built, stats2 = breaklines._arranged(asm, len(pts), "first", None)  # built anyway
     assert built is asm and stats2 is None  # (it found no crossing point either)
+
+
+def test_a_few_crossings_over_many_lines_arrange_those_alone_and_make_the_same_tin(rng):
+    """Contour rings (one feature a segment) with two lines across them: only the segments
+    that cross go into the arrangement; the constrained TIN is the one the arrangement of every
+    segment gives, triangle for triangle, and no two segments of the result cross."""
+    from tinbuild import breaklines
+    from tinbuild.tin import triangulate
+
+    pts = np.column_stack([rng.random((400, 2)) * 100, rng.random(400)])
+    rings = []
+    for r in (10.0, 20.0, 30.0, 40.0):
+        t = np.linspace(0, 2 * np.pi, 80)[:-1] + rng.random()
+        rings.append(np.column_stack([50 + r * np.cos(t), 50 + r * np.sin(t), np.full(79, r)]))
+    across = np.array([[5.0, 7.0, 1.0], [93.0, 91.0, 2.0], [8.0, 90.0, 3.0], [94.0, 12.0, 4.0]])
+    lines = np.vstack([*rings, across])
+    seg = [np.column_stack([np.arange(79), (np.arange(79) + 1) % 79]) + 79 * k for k in range(4)]
+    seg = np.vstack([*seg, [[316, 317], [318, 319]]]) + len(pts)
+    asm = Assembled(points=np.vstack([pts, lines]), segments=seg,
+                    kinds=np.array(["hard"] * 316 + ["soft", "hard"]), warnings=[])  # fmt: skip
+    few, stats = arrangement(asm, len(pts), duplicates="first")
+    whole, stats_all = breaklines._arranged(asm, len(pts), "first", None)
+    assert stats.crossing_points == stats_all.crossing_points == 17  # 2 x 8 rings + 1
+    assert len(few.points) == len(whole.points)
+    mark = breaklines._crossing_segments(lines, seg - len(pts))
+    assert mark.sum() == 2 + 16  # the two lines and the 16 ring segments they cross
+    assert any_crossing(few.points[:, :2], few.segments, np.int64(10**7)) == 0
+
+    def tin_of(a):
+        tin = triangulate(a.points, duplicates="first", segments=a.segments,
+                          segment_kinds=a.kinds)  # fmt: skip
+        tri = tin.points[tin.triangles][:, :, :2]
+        return {tuple(sorted(map(tuple, t))) for t in tri.tolist()}, tin
+
+    (t1, a), (t2, b) = tin_of(few), tin_of(whole)
+    assert t1 == t2
+    np.testing.assert_array_equal(np.sort(a.points, axis=0), np.sort(b.points, axis=0))
+    assert np.count_nonzero(a.edge_constraint == 2) == np.count_nonzero(b.edge_constraint == 2)

@@ -327,17 +327,91 @@ def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
     ``duplicates``) and the segments replaced by the constrained edges of that TIN (they cross
     nowhere: inserted among the points they can only be split at points they run through
     exactly, which adds no coordinate). ``stats``: that TIN's :class:`tinbuild.tin.TinStats`
-    (None when no segment crosses another: ``asm`` is returned as it is)."""
+    (None when no segment crosses another: ``asm`` is returned as it is).
+
+    Only the segments that cross another properly go in (exact,
+    :mod:`tinbuild.kernels.crossings`; a road net with a few bridges, lines across contours):
+    the others are kept whole, as the final TIN splits them where they pass through a point
+    anyway; if a rounded crossing point then puts a piece across one of them, every segment
+    goes in. Either way a function of the lines alone, the same in every tile."""
+
+    if len(asm.segments) < 2:
+        return asm, None
+    lines = asm.points[n:]
+    crossing = _crossing_segments(lines, asm.segments - n)
+    if crossing is not None and not crossing.any():
+        return asm, None  # (no crossing point to make: the lines as they are)
+    if crossing is not None and not crossing.all():
+        out = _arranged_in_part(asm, crossing, duplicates, threads)
+        if out is not None:
+            return out
+    return _arranged(asm, n, duplicates, threads)
+
+
+def _arranged_in_part(asm: Assembled, crossing, duplicates: str, threads):
+    """:func:`arrangement` of the segments that cross another (``crossing``) among their own
+    vertices, the other segments kept whole: ``(assembled, stats)``, or None when a rounded
+    crossing point put a piece across one of the others (then every segment goes in)."""
+    import dataclasses
+
+    used = np.unique(asm.segments[crossing].ravel())  # their vertices' rows
+    row = np.full(len(asm.points), -1, np.int64)
+    row[used] = np.arange(len(used))
+    sub = dataclasses.replace(asm, points=asm.points[used], segments=row[asm.segments[crossing]],
+                              kinds=asm.kinds[crossing])  # fmt: skip
+    out, stats = _arranged(sub, 0, duplicates, threads)
+    if stats is None:
+        return asm, None
+    k = len(used)
+    back = np.concatenate([used, len(asm.points) + np.arange(len(out.points) - k)])
+    rest = asm.segments[~crossing]
+    segments = np.vstack([back[out.segments], rest])
+    points = np.vstack([asm.points, out.points[k:]])
+    if _may_cross(points, segments):
+        return None
+    xy = asm.points[:, :2]
+    zero = int(np.count_nonzero((xy[rest[:, 0]] == xy[rest[:, 1]]).all(axis=1)))
+    kinds = np.concatenate([out.kinds, asm.kinds[~crossing]])
+    out = dataclasses.replace(asm, points=points, segments=segments, kinds=kinds)
+    return out, dataclasses.replace(stats, segments_zero_length=stats.segments_zero_length + zero)
+
+
+def _crossing_segments(xy, seg):
+    """(s,) bool: the segments that cross another properly (exact), or None when telling
+    would take too long (:func:`tinbuild.kernels.crossings.crossing_segments`)."""
+    from tinbuild.kernels.crossings import crossing_segments
+
+    xy = _scaled_xy(xy)
+    if xy is None:
+        return None
+    mark = np.zeros(len(seg), np.uint8)
+    seg = np.ascontiguousarray(seg, dtype=np.int64)
+    if crossing_segments(xy, seg, np.int64(64 * len(seg) + 1_000_000), mark) < 0:
+        return None
+    return mark.astype(bool)
+
+
+def _scaled_xy(xy):
+    """The lines' x, y brought by a power of two into the predicates' range (exact: no
+    orientation changes sign), or None for a non-finite coordinate."""
+    from tinbuild.tin import _power_of_two_scale
+
+    xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
+    big = float(np.abs(xy).max()) if len(xy) else 0.0
+    if not np.isfinite(big):
+        return None
+    return xy * _power_of_two_scale(big)
+
+
+def _arranged(asm: Assembled, n: int, duplicates: str, threads):
+    """:func:`arrangement` of every segment of ``asm``: the TIN of the lines' vertices with
+    them, its constrained edges as the new segments."""
     import dataclasses
 
     from tinbuild.errors import DegenerateInputError
     from tinbuild.tin import triangulate
 
-    if len(asm.segments) < 2:
-        return asm, None
     lines = asm.points[n:]
-    if not _may_cross(lines, asm.segments - n):
-        return asm, None  # (no crossing point to make: the lines as they are)
     try:
         tin = triangulate(lines, duplicates=duplicates, segments=asm.segments - n,
                           segment_kinds=asm.kinds, threads=threads)  # fmt: skip
@@ -364,13 +438,10 @@ def _may_cross(xy, seg) -> bool:
     """Whether two of the segments may cross properly (:mod:`tinbuild.kernels.crossings`:
     exact; True also when telling would take too long)."""
     from tinbuild.kernels.crossings import any_crossing
-    from tinbuild.tin import _power_of_two_scale
 
-    xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
-    big = float(np.abs(xy).max()) if len(xy) else 0.0
-    if not np.isfinite(big):
+    xy = _scaled_xy(xy)
+    if xy is None:
         return True
-    xy = xy * _power_of_two_scale(big)  # (exact: no orientation changes sign)
     seg = np.ascontiguousarray(seg, dtype=np.int64)
     return any_crossing(xy, seg, np.int64(64 * len(seg) + 1_000_000)) != 0
 

@@ -16,6 +16,9 @@ bounding box meets: two segments that cross meet in a cell, the cells being a mo
 function of the coordinates), then the pairs of each cell are tested, their boxes first.
 Long segments over many cells, or a cell holding very many, would make this quadratic: past a
 budget of work it answers "unknown" (-1) and the arrangement is built as before.
+
+:func:`crossing_segments` marks every segment that crosses another: a road network with a few
+bridges over it, a few survey lines across contours, build the arrangement of those alone.
 """
 
 import numpy as np
@@ -44,6 +47,21 @@ def _cross(xy, a, b, c, d):
 def any_crossing(xy, seg, budget):
     """1 if two of the segments ``seg`` (s, 2) (rows of ``xy`` (n, 2)) cross properly, 0 if
     none does, -1 if telling would take more than ``budget`` cell entries or pair tests."""
+    mark = np.zeros(0, np.uint8)
+    return _scan(xy, seg, budget, mark, True)
+
+
+@jit
+def crossing_segments(xy, seg, budget, mark):
+    """``mark[i]`` = 1 for every segment that crosses another properly (``mark`` (s,) zeros
+    on entry); returns the number of crossing pairs found, or -1 past the ``budget``."""
+    return _scan(xy, seg, budget, mark, False)
+
+
+@jit
+def _scan(xy, seg, budget, mark, first):
+    """The grid and its pairs: with ``first``, 1 at the first crossing (``mark`` unused);
+    else every crossing pair marked and counted (a pair in several cells counts again)."""
     s = seg.shape[0]
     if s < 2:
         return 0
@@ -87,6 +105,7 @@ def any_crossing(xy, seg, budget):
                 cell[fill[c]] = i
                 fill[c] += 1
     tests = np.int64(0)
+    found = 0
     for c in range(m * m):
         for p in range(start[c], start[c + 1]):
             i = cell[p]
@@ -100,5 +119,9 @@ def any_crossing(xy, seg, budget):
                 if lo[i, 1] > hi[j, 1] or lo[j, 1] > hi[i, 1]:
                     continue
                 if _cross(xy, seg[i, 0], seg[i, 1], seg[j, 0], seg[j, 1]):
-                    return 1
-    return 0
+                    if first:
+                        return 1
+                    mark[i] = 1
+                    mark[j] = 1
+                    found += 1
+    return found
