@@ -172,15 +172,16 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
         xyz[rows, 2] = surface_at(tin0, xyz[rows, :2])
     outside = np.bincount(owner, weights=np.isnan(xyz[:, 2]) & rows, minlength=len(jobs)) > 0
     hull = _hull_polygon(tin0) if outside.any() else None
-    pieces = {int(i): _cut_at_surface(tin0, hull, xyz[owner == i, :2])
-              for i in np.flatnonzero(outside)}  # fmt: skip
+    leaving = np.flatnonzero(outside)
+    starts = np.concatenate([[0], np.cumsum(lens)])
+    cuts = _cut_at_surface(tin0, hull, [xyz[starts[i] : starts[i + 1], :2] for i in leaving])
+    pieces = dict(zip(leaving.tolist(), cuts, strict=True))
     cut = sum(1 for p in pieces.values() if p)
     dropped = len(pieces) - cut
     if near:
         what = "TIN" if tin0 is not None else "extent"
         _check_near(sets, jobs, xyz, owner, need, outside, pieces, points, what)
     # the pieces in the lines' order: a line whole, or the pieces of a line that was cut
-    starts = np.concatenate([[0], np.cumsum(lens)])
     blocks, sizes, kind_of = [], [], []
     prev = 0
     for i in [*sorted(pieces), len(jobs)]:
@@ -226,23 +227,35 @@ def _hull_polygon(tin):
     return hull
 
 
-def _cut_at_surface(tin0, hull, xy) -> list:
-    """The pieces (k, 3) of a line without z inside the points' TIN, z from its surface (a cut
-    end still outside after :func:`_pull_ends_inside` is dropped; pieces of fewer than 2
-    vertices too)."""
+def _cut_at_surface(tin0, hull, lines) -> list:
+    """For each line (k, 2) without z: its pieces (k, 3) inside the points' TIN, z from its
+    surface (a cut end still outside after :func:`_pull_ends_inside` is dropped; pieces of
+    fewer than 2 vertices too). All the lines at once: a clip polygon or a road network larger
+    than the data is cut in hundreds of places."""
     import shapely
 
-    geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
-    inter = shapely.intersection(geom, hull)
-    parts = [p for p in shapely.get_parts(inter) if p.geom_type == "LineString"]
-    parts = [shapely.get_coordinates(p) for p in parts if not p.is_empty]
-    out = []
-    for pxy in parts:
-        pxy = _pull_ends_inside(tin0, pxy)
-        pz = surface_at(tin0, pxy)
+    out = [[] for _ in lines]
+    if not lines:
+        return out
+    geoms = np.array([shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
+                      for xy in lines], dtype=object)  # fmt: skip
+    parts, owner = shapely.get_parts(shapely.intersection(geoms, hull), return_index=True)
+    keep = (shapely.get_type_id(parts) == 1) & ~shapely.is_empty(parts)  # LineStrings
+    parts, owner = parts[keep], owner[keep]
+    if not len(parts):
+        return out
+    coords, which = shapely.get_coordinates(parts, return_index=True)
+    ends = np.r_[np.flatnonzero(np.diff(which)) + 1, len(coords)].tolist()
+    pxys = [coords[a:b].copy() for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+    _pull_ends_inside(tin0, pxys)
+    z = surface_at(tin0, np.vstack(pxys))
+    at = 0
+    for line, pxy in zip(owner.tolist(), pxys, strict=True):
+        pz = z[at : at + len(pxy)]
+        at += len(pxy)
         ok = ~np.isnan(pz)
         if ok.sum() >= 2:
-            out.append(np.column_stack([pxy[ok], pz[ok]]))
+            out[line].append(np.column_stack([pxy[ok], pz[ok]]))
     return out
 
 
@@ -278,21 +291,25 @@ def _crosses_box(xy, lo, hi) -> bool:
     return bool(shapely.intersects(shapely.LineString(xy), box))
 
 
-def _pull_ends_inside(tin, xy):
-    """A line cut at the hull boundary may end a rounding error outside it: move such an end
-    towards its neighbour by a tiny fraction of the segment until it is inside."""
-    xy = np.array(xy, dtype=np.float64)
-    if len(xy) < 2:
-        return xy
-    for end, nb in ((0, 1), (len(xy) - 1, len(xy) - 2)):
-        if not np.isnan(tin.interpolate(xy[end : end + 1])[0]):
-            continue
+def _pull_ends_inside(tin, pieces) -> None:
+    """Lines cut at the hull boundary may end a rounding error outside it: move such an end
+    towards its neighbour by a tiny fraction of the segment until it is inside (in place; the
+    first ends of every piece, then the last ones, each test over all the pieces at once)."""
+    idx = [i for i, p in enumerate(pieces) if len(p) >= 2]
+    if not idx:
+        return
+    for end, nb in ((0, 1), (-1, -2)):
+        at = np.array([pieces[i][end] for i in idx])
+        near = np.array([pieces[i][nb] for i in idx])
+        todo = np.flatnonzero(np.isnan(tin.interpolate(at)))
         for f in (2.0**-40, 2.0**-30, 2.0**-20):
-            q = xy[end] + f * (xy[nb] - xy[end])
-            if not np.isnan(tin.interpolate(q[None, :])[0]):
-                xy[end] = q
+            if not len(todo):
                 break
-    return xy
+            q = at[todo] + f * (near[todo] - at[todo])
+            inside = ~np.isnan(tin.interpolate(q))
+            for j, p in zip(todo[inside].tolist(), q[inside], strict=True):
+                pieces[idx[j]][end] = p
+            todo = todo[~inside]
 
 
 def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
@@ -310,17 +327,91 @@ def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
     ``duplicates``) and the segments replaced by the constrained edges of that TIN (they cross
     nowhere: inserted among the points they can only be split at points they run through
     exactly, which adds no coordinate). ``stats``: that TIN's :class:`tinbuild.tin.TinStats`
-    (None when no segment crosses another: ``asm`` is returned as it is)."""
+    (None when no segment crosses another: ``asm`` is returned as it is).
+
+    Only the segments that cross another properly go in (exact,
+    :mod:`tinbuild.kernels.crossings`; a road net with a few bridges, lines across contours):
+    the others are kept whole, as the final TIN splits them where they pass through a point
+    anyway; if a rounded crossing point then puts a piece across one of them, every segment
+    goes in. Either way a function of the lines alone, the same in every tile."""
+
+    if len(asm.segments) < 2:
+        return asm, None
+    lines = asm.points[n:]
+    crossing = _crossing_segments(lines, asm.segments - n)
+    if crossing is not None and not crossing.any():
+        return asm, None  # (no crossing point to make: the lines as they are)
+    if crossing is not None and not crossing.all():
+        out = _arranged_in_part(asm, crossing, duplicates, threads)
+        if out is not None:
+            return out
+    return _arranged(asm, n, duplicates, threads)
+
+
+def _arranged_in_part(asm: Assembled, crossing, duplicates: str, threads):
+    """:func:`arrangement` of the segments that cross another (``crossing``) among their own
+    vertices, the other segments kept whole: ``(assembled, stats)``, or None when a rounded
+    crossing point put a piece across one of the others (then every segment goes in)."""
+    import dataclasses
+
+    used = np.unique(asm.segments[crossing].ravel())  # their vertices' rows
+    row = np.full(len(asm.points), -1, np.int64)
+    row[used] = np.arange(len(used))
+    sub = dataclasses.replace(asm, points=asm.points[used], segments=row[asm.segments[crossing]],
+                              kinds=asm.kinds[crossing])  # fmt: skip
+    out, stats = _arranged(sub, 0, duplicates, threads)
+    if stats is None:
+        return asm, None
+    k = len(used)
+    back = np.concatenate([used, len(asm.points) + np.arange(len(out.points) - k)])
+    rest = asm.segments[~crossing]
+    segments = np.vstack([back[out.segments], rest])
+    points = np.vstack([asm.points, out.points[k:]])
+    if _may_cross(points, segments):
+        return None
+    xy = asm.points[:, :2]
+    zero = int(np.count_nonzero((xy[rest[:, 0]] == xy[rest[:, 1]]).all(axis=1)))
+    kinds = np.concatenate([out.kinds, asm.kinds[~crossing]])
+    out = dataclasses.replace(asm, points=points, segments=segments, kinds=kinds)
+    return out, dataclasses.replace(stats, segments_zero_length=stats.segments_zero_length + zero)
+
+
+def _crossing_segments(xy, seg):
+    """(s,) bool: the segments that cross another properly (exact), or None when telling
+    would take too long (:func:`tinbuild.kernels.crossings.crossing_segments`)."""
+    from tinbuild.kernels.crossings import crossing_segments
+
+    xy = _scaled_xy(xy)
+    if xy is None:
+        return None
+    mark = np.zeros(len(seg), np.uint8)
+    seg = np.ascontiguousarray(seg, dtype=np.int64)
+    if crossing_segments(xy, seg, np.int64(64 * len(seg) + 1_000_000), mark) < 0:
+        return None
+    return mark.astype(bool)
+
+
+def _scaled_xy(xy):
+    """The lines' x, y brought by a power of two into the predicates' range (exact: no
+    orientation changes sign), or None for a non-finite coordinate."""
+    from tinbuild.tin import _power_of_two_scale
+
+    xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
+    big = float(np.abs(xy).max()) if len(xy) else 0.0
+    if not np.isfinite(big):
+        return None
+    return xy * _power_of_two_scale(big)
+
+
+def _arranged(asm: Assembled, n: int, duplicates: str, threads):
+    """:func:`arrangement` of every segment of ``asm``: the TIN of the lines' vertices with
+    them, its constrained edges as the new segments."""
     import dataclasses
 
     from tinbuild.errors import DegenerateInputError
     from tinbuild.tin import triangulate
 
-    if len(asm.segments) < 2:
-        return asm, None
     lines = asm.points[n:]
-    if not _may_cross(lines, asm.segments - n):
-        return asm, None  # (no crossing point to make: the lines as they are)
     try:
         tin = triangulate(lines, duplicates=duplicates, segments=asm.segments - n,
                           segment_kinds=asm.kinds, threads=threads)  # fmt: skip
@@ -347,13 +438,10 @@ def _may_cross(xy, seg) -> bool:
     """Whether two of the segments may cross properly (:mod:`tinbuild.kernels.crossings`:
     exact; True also when telling would take too long)."""
     from tinbuild.kernels.crossings import any_crossing
-    from tinbuild.tin import _power_of_two_scale
 
-    xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
-    big = float(np.abs(xy).max()) if len(xy) else 0.0
-    if not np.isfinite(big):
+    xy = _scaled_xy(xy)
+    if xy is None:
         return True
-    xy = xy * _power_of_two_scale(big)  # (exact: no orientation changes sign)
     seg = np.ascontiguousarray(seg, dtype=np.int64)
     return any_crossing(xy, seg, np.int64(64 * len(seg) + 1_000_000)) != 0
 
