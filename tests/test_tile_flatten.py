@@ -23,7 +23,7 @@ from tiles_support import (
     triangles_of,
     written,
 )
-from tinbuild.collection import batch_report, plan_tiles, run_tiles
+from tinbuild.collection import batch_report, plan_tiles, run_tile, run_tiles, stored
 from tinbuild.errors import InputError, ParameterError
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_data"
@@ -158,6 +158,13 @@ def test_what_flatten_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
     plan = plan_tiles(tinbuild.Job(**{**base, "flatten": str(far)}, classes=(2,)), tile_size=20)
     with pytest.raises(InputError, match="none of its 1 polygon.s. overlaps the points"):
         run_tiles(plan)
+    assert not list(tmp_path.glob("d_*"))
+    # a tile run on its own (stored, run_tile) has no water of the batch: an error, not the
+    # tile's own water (cut to its points, its own levels)
+    plan = plan_tiles(tinbuild.Job(**base, classes=(2,)), tile_size=20)
+    with stored(plan) as (plan, _):
+        s = run_tile(plan.tiles[0])
+    assert s["status"] == "failed" and "run it with run_tiles" in s["error"]
     assert not list(tmp_path.glob("d_*"))
 
 

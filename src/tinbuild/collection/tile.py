@@ -265,6 +265,10 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
     if tile.store is None:
         raise TinbuildError("a tile reads the batch's store: run it with run_tiles, or inside "
                             "tinbuild.collection.stored(plan)")  # fmt: skip
+    if tile.job.flatten is not None and tile.water is None:
+        raise TinbuildError("a tile with flatten takes the batch's water bodies (cut to the "
+                            "collection's hull, with their levels): run it with "
+                            "run_tiles")  # fmt: skip
     job, buffer = tile.job, _first_buffer(tile)
     cells = _Cells(tile)
     s["buffer"] = buffer
