@@ -101,9 +101,11 @@ def surface_at(tin, xy) -> np.ndarray:
         return out
     P = tin.points
     t = tin.triangles[where[found]].astype(np.int64)
-    # the corners in (x, y) order
-    key = np.lexsort((P[t, 1].ravel(), P[t, 0].ravel(), np.repeat(np.arange(len(t)), 3)))
-    t = t.ravel()[key].reshape(-1, 3)
+    # the corners in (x, y) order (three compare-and-swaps: the corners are distinct)
+    for i, j in ((0, 1), (1, 2), (0, 1)):
+        xi, xj = P[t[:, i], 0], P[t[:, j], 0]
+        swap = (xj < xi) | ((xj == xi) & (P[t[:, j], 1] < P[t[:, i], 1]))
+        t[swap, i], t[swap, j] = t[swap, j], t[swap, i]
     qx, qy = xy[found, 0], xy[found, 1]
     X, Y, Z = P[t, 0], P[t, 1], P[t, 2]
     ax, ay = X[:, 0], Y[:, 0]
