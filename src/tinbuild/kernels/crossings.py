@@ -54,14 +54,16 @@ def any_crossing(xy, seg, budget):
 @jit
 def crossing_segments(xy, seg, budget, mark):
     """``mark[i]`` = 1 for every segment that crosses another properly (``mark`` (s,) zeros
-    on entry); returns the number of crossing pairs found, or -1 past the ``budget``."""
+    on entry); returns the number of crossing pairs, or -1 past the ``budget``."""
     return _scan(xy, seg, budget, mark, False)
 
 
 @jit
 def _scan(xy, seg, budget, mark, first):
     """The grid and its pairs: with ``first``, 1 at the first crossing (``mark`` unused);
-    else every crossing pair marked and counted (a pair in several cells counts again)."""
+    else every crossing pair marked and counted. A pair whose boxes meet is tested in one cell,
+    that of their common box's lower corner (the cell of the larger of their lower cell
+    indices, in x and in y: both segments are in it)."""
     s = seg.shape[0]
     if s < 2:
         return 0
@@ -117,6 +119,9 @@ def _scan(xy, seg, budget, mark, first):
                 if lo[i, 0] > hi[j, 0] or lo[j, 0] > hi[i, 0]:
                     continue
                 if lo[i, 1] > hi[j, 1] or lo[j, 1] > hi[i, 1]:
+                    continue
+                # the pair once: in the cell of its boxes' common corner (x0, y0) only
+                if max(cx[i, 0], cx[j, 0]) * m + max(cy[i, 0], cy[j, 0]) != c:
                     continue
                 if _cross(xy, seg[i, 0], seg[i, 1], seg[j, 0], seg[j, 1]):
                     if first:
