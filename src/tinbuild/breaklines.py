@@ -331,7 +331,7 @@ def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
     exactly, which adds no coordinate). ``stats``: that TIN's :class:`tinbuild.tin.TinStats`
     (None when no segment crosses another: ``asm`` is returned as it is).
 
-    Only the segments that cross another properly go in (exact,
+    When at most half of them cross another properly, only those go in (exact,
     :mod:`tinbuild.kernels.crossings`; a road net with a few bridges, lines across contours):
     the others are kept whole, as the final TIN splits them where they pass through a point
     anyway; if a rounded crossing point then puts a piece across one of them, every segment
@@ -343,7 +343,8 @@ def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
     crossing = _crossing_segments(lines, asm.segments - n)
     if crossing is not None and not crossing.any():
         return asm, None  # (no crossing point to make: the lines as they are)
-    if crossing is not None and not crossing.all():
+    if crossing is not None and 2 * np.count_nonzero(crossing) <= len(crossing):
+        # (most segments cross: arranging them all costs less than checking the parts after)
         out = _arranged_in_part(asm, crossing, duplicates, threads)
         if out is not None:
             return out
