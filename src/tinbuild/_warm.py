@@ -146,7 +146,8 @@ def unshipped(compiled: set, every: dict) -> list:
 
 def api_runs(d: str) -> None:
     """What only the Python API reaches: the two half sweeps (``join_runs=False`` from 20,000
-    points), the flips after the sweep, one thread, the GeoPackage blobs helper."""
+    points), the flips after the sweep, one thread, the GeoPackage blobs helper (and the
+    breaklines' crossing check, rarely reached by a command)."""
     import numpy as np
 
     import tinbuild
@@ -157,6 +158,11 @@ def api_runs(d: str) -> None:
     tinbuild.triangulate(xyz, join_runs=False, threads=1)
     tin = tinbuild.triangulate(xyz[:5000], legalize="after")
     gpkg.geometry_blobs(tin.points, tin.triangles, polygon=True, has_z=True, srs_id=0)
+    # the check that a partial arrangement of breaklines put no piece across the others
+    # (reached only when at most half the segments cross)
+    from tinbuild.breaklines import _may_cross
+
+    _may_cross(xyz[:4, :2], np.array([[0, 1], [2, 3]]))
 
 
 def _compiled(kernel) -> bool:
