@@ -2,7 +2,8 @@
 from the shorelines and with ``--flatten-z``, in tiles of ``--tile-size``, ``--each`` and on a
 Dask cluster, against the single run on real lidar -- DEM cells bit for bit and the TIN's
 triangles exactly once, every tile certified -- with water across tile borders, over a corner
-of the tiling and beyond the collection's hull; and what is still refused."""
+of the tiling and beyond the collection's hull, with ``--concavity`` and ``--max-edge auto``;
+and what is still refused."""
 
 from __future__ import annotations
 
@@ -54,22 +55,25 @@ def test_the_canal_across_tile_borders_tiles_as_the_single_run(ahn, level):
     # the canal crosses the border x = 85720 of the 20 m tiling and runs out of the
     # collection's hull (its crossings with the hull's sides are vertices of the water's area)
     folder, inputs = ahn
-    options = {"classes": (2, 9), "res": 0.5, "flatten": CANAL}
+    # with the trimming: the peel (--concavity) and the automatic length (from a first pass
+    # over the TIN with its shores at their levels) leave the water's triangles
+    options = {"classes": (2, 9), "res": 0.5, "flatten": CANAL, "concavity": 3.0}
     if level == "field":
-        options["flatten_z"] = "level"
+        options.update(flatten_z="level", concavity=None, max_edge="auto")
     jobs = 2 if level == "field" else 1
     plan, batch, one, cells, triangles = tiled_and_single(folder, inputs, options, 20.0, jobs)
     (body,) = one.flatten.bodies
     assert body.source == level and body.points_dropped > 500 and body.triangles >= 8
-    assert cells > 4000 and triangles > 30000
+    assert cells > 3000 and triangles > 30000
     x0, _, x1, _ = body.area.bounds
     assert x0 < 85720.0 < x1 and body.area.area < 0.1 * body.shape.area
     # the water's flat triangles are in the tiles on both sides, each written once
     flat = _flat_in_tiles(folder, body)
     assert len(flat) >= 2 and sum(flat.values()) == body.triangles, flat
     # the shoreline level is the batch's piece (a first pass); flatten_z needs none
-    assert (level == "shoreline") == ("water_level" in batch.pieces)
-    assert (level == "shoreline") == bool(batch.first_pass)
+    assert ("water_level" in batch.pieces) == (level == "shoreline")
+    assert ("auto_length" in batch.pieces) == (level == "field")
+    assert batch.first_pass and not one.keep.all() and one.keep[body.flat].all()
     # the batch report's flatten section is the one run's: levels, areas, points dropped and
     # triangles made flat summed over the cores
     assert batch_report(batch)["flatten"] == one.report["flatten"]
