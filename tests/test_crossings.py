@@ -45,7 +45,7 @@ def test_any_crossing_is_exact_on_touching_shared_and_overlapping_segments(segs,
     with _jit.python_kernels(py, chosen=True):
         got = any_crossing(xy, seg, np.int64(10**6))
         mark = np.zeros(len(seg), np.uint8)
-        pairs = crossing_segments(xy, seg, np.int64(10**6), mark)
+        pairs = crossing_segments(xy, seg, np.int64(10**6), mark, np.int64(len(seg)))
     assert got == _brute(xy, seg) == (pairs > 0)
     assert mark.astype(bool).tolist() == _crossing_ones(xy, seg)
 
@@ -79,6 +79,12 @@ def test_a_crossing_in_a_grid_of_thousands_is_found_and_a_budget_gives_up(rng):
     seg2 = np.vstack([seg, [[2001, 2002]]])
     assert any_crossing(xy2, seg2, np.int64(10**6)) == 1
     assert any_crossing(xy2, seg2, np.int64(10)) == -1
+    # most of a net crossing: the marking stops past the given count of segments
+    mark = np.zeros(len(seg2), np.uint8)
+    assert crossing_segments(xy2, seg2, np.int64(10**6), mark, np.int64(1)) == -2
+    mark = np.zeros(len(seg2), np.uint8)
+    assert crossing_segments(xy2, seg2, np.int64(10**6), mark, np.int64(2)) == 1
+    assert mark.sum() == 2
 
 
 def test_a_net_without_crossings_skips_the_arrangement_with_the_same_lines(rng):

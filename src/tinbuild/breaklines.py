@@ -380,8 +380,9 @@ def _arranged_in_part(asm: Assembled, crossing, duplicates: str, threads):
 
 
 def _crossing_segments(xy, seg):
-    """(s,) bool: the segments that cross another properly (exact), or None when telling
-    would take too long (:func:`tinbuild.kernels.crossings.crossing_segments`)."""
+    """(s,) bool: the segments that cross another properly (exact; all of them once more
+    than half do), or None when telling would take too long
+    (:func:`tinbuild.kernels.crossings.crossing_segments`)."""
     from tinbuild.kernels.crossings import crossing_segments
 
     xy = _scaled_xy(xy)
@@ -389,7 +390,11 @@ def _crossing_segments(xy, seg):
         return None
     mark = np.zeros(len(seg), np.uint8)
     seg = np.ascontiguousarray(seg, dtype=np.int64)
-    if crossing_segments(xy, seg, np.int64(64 * len(seg) + 1_000_000), mark) < 0:
+    found = crossing_segments(xy, seg, np.int64(64 * len(seg) + 1_000_000), mark,
+                              np.int64(len(seg) // 2))  # fmt: skip
+    if found == -2:
+        return np.ones(len(seg), bool)  # (more than half of them: all are arranged)
+    if found < 0:
         return None
     return mark.astype(bool)
 

@@ -48,22 +48,23 @@ def any_crossing(xy, seg, budget):
     """1 if two of the segments ``seg`` (s, 2) (rows of ``xy`` (n, 2)) cross properly, 0 if
     none does, -1 if telling would take more than ``budget`` cell entries or pair tests."""
     mark = np.zeros(0, np.uint8)
-    return _scan(xy, seg, budget, mark, True)
+    return _scan(xy, seg, budget, mark, True, np.int64(0))
 
 
 @jit
-def crossing_segments(xy, seg, budget, mark):
+def crossing_segments(xy, seg, budget, mark, most):
     """``mark[i]`` = 1 for every segment that crosses another properly (``mark`` (s,) zeros
-    on entry); returns the number of crossing pairs, or -1 past the ``budget``."""
-    return _scan(xy, seg, budget, mark, False)
+    on entry); returns the number of crossing pairs, -1 past the ``budget``, or -2 as soon as
+    more than ``most`` segments are marked (the caller then takes them all)."""
+    return _scan(xy, seg, budget, mark, False, most)
 
 
 @jit
-def _scan(xy, seg, budget, mark, first):
+def _scan(xy, seg, budget, mark, first, most):
     """The grid and its pairs: with ``first``, 1 at the first crossing (``mark`` unused);
-    else every crossing pair marked and counted. A pair whose boxes meet is tested in one cell,
-    that of their common box's lower corner (the cell of the larger of their lower cell
-    indices, in x and in y: both segments are in it)."""
+    else every crossing pair marked and counted (-2 past ``most`` marked segments). A pair
+    whose boxes meet is tested in one cell, that of their common box's lower corner (the cell
+    of the larger of their lower cell indices, in x and in y: both segments are in it)."""
     s = seg.shape[0]
     if s < 2:
         return 0
@@ -108,6 +109,7 @@ def _scan(xy, seg, budget, mark, first):
                 fill[c] += 1
     tests = np.int64(0)
     found = 0
+    marked = np.int64(0)
     for c in range(m * m):
         for p in range(start[c], start[c + 1]):
             i = cell[p]
@@ -126,7 +128,10 @@ def _scan(xy, seg, budget, mark, first):
                 if _cross(xy, seg[i, 0], seg[i, 1], seg[j, 0], seg[j, 1]):
                     if first:
                         return 1
+                    marked += (1 - mark[i]) + (1 - mark[j])
                     mark[i] = 1
                     mark[j] = 1
                     found += 1
+                    if marked > most:
+                        return -2
     return found
