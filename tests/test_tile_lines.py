@@ -167,6 +167,64 @@ def test_command_soft_breaklines_and_clip_in_tiles(cli, ahn, tmp_path):
     assert_same_triangles(tmp_path / "one.gpkg", written(tmp_path / "d" / "*.gpkg"))
 
 
+def _beyond(path, hull, lines) -> str:
+    """A GeoJSON of 2D lines as they are given (not cut): they take the points' surface."""
+    feats = [{"type": "Feature", "properties": {},
+              "geometry": {"type": "LineString", "coordinates": line[:, :2].tolist()}}
+             for line in lines]  # fmt: skip
+    path.write_text(json.dumps({"type": "FeatureCollection", "crs": CRS, "features": feats}))
+    return str(path)
+
+
+def test_lines_and_a_clip_beyond_the_points_are_cut_at_their_hull_as_the_single_run(ahn, caplog):
+    # a project boundary larger than the data, a road without z and a hard line whose z is
+    # the surface's running past it, and a line wholly outside: cut at the points' convex hull
+    # in the tiles as in the single run (the same ring, the same GEOS cut, the same z)
+    folder, inputs, hull = ahn
+    x0, y0, x1, y1 = hull.bounds
+    wide = shapely.box(x0 - 30, y0 - 30, x1 + 30, y1 + 30)
+    notch = shapely.box(x1 - 9, y1 - 9, x1 + 40, y1 + 40)
+    area = folder / "project.geojson"
+    feature = {"type": "Feature", "properties": {},
+               "geometry": shapely.geometry.mapping(wide.difference(notch))}  # fmt: skip
+    area.write_text(json.dumps({"type": "FeatureCollection", "crs": CRS, "features": [feature]}))
+    mid = (0.5 * (x0 + x1), 0.5 * (y0 + y1) + 1.3)
+    road = [np.array([[x0 - 25, y0 + 3], mid, [x1 + 25, y1 - 7]]),
+            np.array([[x0 - 40, y1 + 5], [x1 + 40, y1 + 9]])]  # (outside: dropped)  # fmt: skip
+    hard = [np.array([[0.5 * (x0 + x1) + 0.7, y0 - 20], [0.5 * (x0 + x1) - 2.1, y1 + 20]])]
+    options = {"soft_breaklines": [_beyond(folder / "road.geojson", hull, road)],
+               "breaklines": [_beyond(folder / "hard_beyond.geojson", hull, hard)],
+               "breakline_z": "surface", "clip": str(area)}  # fmt: skip
+    with caplog.at_level("WARNING", logger="tinbuild"):
+        batch, one, cells, triangles = _tiled_and_single(folder, inputs, options)
+    cut = [r.getMessage() for r in caplog.records if "cut at its edge" in r.getMessage()]
+    # the batch says it once, the single run once: 2 of 3 lines and the clip ring cut, 1 dropped
+    assert cut == ["breaklines without z have no surface beyond the points' TIN: 3 line(s) cut "
+                   "at its edge, 1 outside it dropped"] * 2, cut  # fmt: skip
+    assert all(not s["warnings"] for s in batch.summaries)
+    assert cells > 4000 and triangles > 30000 and one.tin.stats.crossing_points > 0
+    assert one.trim_report.removed_clip > 0  # (the notch of the clip area)
+    # the cut ends are TIN vertices on the points' hull, in the tiles as in the single run
+    tin = one.tin
+    ring = shapely.MultiPoint(tin.points[tin.input_index >= 0][:, :2]).convex_hull.exterior
+    off = tin.points[tin.input_index < 0][:, :2]
+    on_hull = shapely.distance(shapely.points(off), ring) < 1e-6
+    assert on_hull.sum() >= 4
+
+
+def test_a_breakline_file_outside_the_points_is_refused_by_the_batch(ahn, tmp_path):
+    folder, inputs, hull = ahn
+    x0, y0, x1, y1 = hull.bounds
+    far = _beyond(tmp_path / "far.geojson", hull, [np.array([[x0 - 90, y0], [x0 - 80, y1]])])
+    job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "d_{tile}.tif"], res=0.5,
+                       classes=(2,), soft_breaklines=[far])  # fmt: skip
+    with pytest.raises(InputError, match="every line lies outside the points' TIN"):
+        tinbuild.run(job.replace(outputs=[tmp_path / "one.tif"]))
+    with pytest.raises(InputError, match="every line lies outside the points' TIN"):
+        run_tiles(plan_tiles(job, tile_size=20))
+    assert not list(tmp_path.glob("d_*")) and not list(tmp_path.glob("one*"))
+
+
 def test_what_lines_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
     folder, inputs, hull = ahn
     grid = _lines(tmp_path / "grid.geojson", hull, _grid(hull, 2))

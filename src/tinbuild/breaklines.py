@@ -79,10 +79,10 @@ def line_jobs(sets, z_mode="line", extra_soft=()) -> list:
     return jobs
 
 
-def surface_xy(jobs) -> np.ndarray:
-    """(k, 2): the vertices that take the points' surface z, in the order :func:`assemble`
-    asks for them."""
-    xy = [j[0][:, :2] for j in jobs if j[2]]
+def surface_xy(jobs, cut) -> np.ndarray:
+    """(k, 2): the vertices that take the points' surface z (those of the pieces of ``cut``,
+    :func:`cut_lines`), in the order :func:`assemble` asks for them."""
+    xy = [p for parts in cut.pieces if parts is not None for p in parts]
     return np.vstack(xy) if xy else np.empty((0, 2))
 
 
@@ -129,79 +129,47 @@ def surface_at(tin, xy) -> np.ndarray:
 
 
 def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=True,
-             surface_z=None):  # fmt: skip
+             surface_z=None, hull=None):  # fmt: skip
     """Line vertices appended to the points, segments between consecutive vertices.
 
     ``surface`` is a callable returning the Tin of the points alone (built only when some line
     needs surface z); ``extra_soft`` lines (the --clip boundary) are added as soft lines
     taking the surface z. ``near``: a file none of whose lines comes near the points is an
     error (False in a tile, whose points are a part of the collection's). ``surface_z``: the
-    surface's z at :func:`surface_xy` (a tile's: computed for the batch), instead of
-    ``surface``; every such vertex must then be inside the surface."""
-    import shapely
-
+    surface's z at :func:`surface_xy` of the lines cut (a tile's: computed for the batch),
+    instead of ``surface``, with ``hull`` the ring of the points' convex hull
+    (:func:`hull_ring`) the lines are cut at (:func:`cut_lines`)."""
     points = np.asarray(points, dtype=np.float64)
     n = len(points)
     jobs = line_jobs(sets, z_mode, extra_soft)
-    warnings = []
     tin0 = None
-    hull = None
     if any(j[2] for j in jobs) and surface_z is None:
         tin0 = surface()
-        hp = tin0.points[tin0.hull_table[:, 1], :2]
-        hull = shapely.Polygon(hp)
-        shapely.prepare(hull)
+        hull = hull_ring(tin0.points[tin0.hull_table[:, 1], :2])
+    cut = cut_lines(jobs, hull)
     lo = points[:, :2].min(axis=0)
     hi = points[:, :2].max(axis=0)
 
-    check_near, close = near, np.zeros(len(sets), bool)
     out_xyz = []
     segs = []
     kinds = []
-    cut = dropped = 0
     at = n
     # the surface z of every vertex that needs it, in one call: the kernel walks from each
     # vertex to the next along the lines instead of from the TIN's first triangle each time
-    needing = [len(j[0]) for j in jobs if j[2]]
-    flat = None
+    xy = surface_xy(jobs, cut)
     if surface_z is not None:
         flat = np.asarray(surface_z, dtype=np.float64)
-        if np.isnan(flat).any():
+        if len(flat) != len(xy) or np.isnan(flat).any():
             raise InputError("a breakline or clip ring leaves the points' surface in a tile "
                              "(please report)")  # fmt: skip
-    elif tin0 is not None and needing:
-        flat = surface_at(tin0, surface_xy(jobs))
-    z_of = np.split(flat, np.cumsum(needing)[:-1]) if flat is not None and needing else []
-    next_z = iter(z_of)
-    for line, kind, need_surface, si in jobs:
-        pieces = [line]
-        if need_surface:
-            xy = line[:, :2]
-            z = next(next_z)
-            if np.isnan(z).any():
-                geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
-                inter = shapely.intersection(geom, hull)
-                parts = [p for p in shapely.get_parts(inter) if p.geom_type == "LineString"]
-                parts = [shapely.get_coordinates(p) for p in parts if not p.is_empty]
-                pieces = []
-                for pxy in parts:
-                    pxy = _pull_ends_inside(tin0, pxy)
-                    pz = surface_at(tin0, pxy)
-                    ok = ~np.isnan(pz)  # a cut end still outside: dropped
-                    if ok.sum() >= 2:
-                        pieces.append(np.column_stack([pxy[ok], pz[ok]]))
-                if pieces:
-                    cut += 1
-                else:
-                    dropped += 1
-            else:
-                pieces = [np.column_stack([xy, z])]
-            if pieces and si >= 0:
-                close[si] = True
-        elif si >= 0:
-            inside = np.all((line[:, :2] >= lo) & (line[:, :2] <= hi), axis=1)
-            if inside.any() or _crosses_box(line[:, :2], lo, hi):
-                close[si] = True
+    else:
+        flat = surface_at(tin0, xy) if len(xy) else np.empty(0)
+    sizes = [len(p) for parts in cut.pieces if parts is not None for p in parts]
+    next_z = iter(np.split(flat, np.cumsum(sizes)[:-1]) if sizes else ())
+    if near:
+        check_near(sets, jobs, cut, lo, hi, "TIN" if tin0 is not None else "extent")
+    for (line, kind, need_surface, _), parts in zip(jobs, cut.pieces, strict=True):
+        pieces = [np.column_stack([p, next(next_z)]) for p in parts] if need_surface else [line]
         for piece in pieces:
             k = len(piece)
             if k < 2:
@@ -210,17 +178,6 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
             segs.append(np.column_stack([np.arange(at, at + k - 1), np.arange(at + 1, at + k)]))
             kinds.append(np.full(k - 1, kind))
             at += k
-    for si, s in enumerate(sets):
-        if check_near and not close[si]:
-            raise InputError(
-                f"breakline file {s.path}: every line lies outside the points' "
-                f"{'TIN' if tin0 is not None else 'extent'} (a different CRS?)"
-            )
-    if cut or dropped:
-        warnings.append(
-            f"breaklines without z have no surface beyond the points' TIN: {cut} line(s) cut "
-            f"at its edge, {dropped} outside it dropped"
-        )
     allpts = np.vstack([points] + out_xyz) if out_xyz else points
     seg = np.vstack(segs) if segs else np.zeros((0, 2), np.int64)
     kind = np.concatenate(kinds) if kinds else np.zeros(0, "<U4")
@@ -228,12 +185,126 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
         points=allpts,
         segments=seg,
         kinds=kind,
-        warnings=warnings,
+        warnings=[cut.warning] if cut.warning else [],
         lines_in=len(jobs),
-        lines_cut=cut,
-        lines_dropped=dropped,
+        lines_cut=cut.cut,
+        lines_dropped=cut.dropped,
         vertices=at - n,
     )
+
+
+def hull_ring(xy) -> np.ndarray:
+    """(k, 2): the vertices of the convex hull of the points ``xy``, counter-clockwise from the
+    lowest (x, y), collinear points left out (exact): the same ring from any set of points with
+    that hull (all the points, the TIN's hull vertices, a batch's store:
+    :attr:`tinbuild.collection.index.Store.hull`)."""
+    from tinbuild.kernels.cells import convex_hull
+
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if not len(xy):
+        return np.empty((0, 2))
+    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    return xy[convex_hull(x, y, np.lexsort((y, x)).astype(np.int64))]
+
+
+def in_hull(ring, xy) -> np.ndarray:
+    """(k,) bool: each point of ``xy`` in the closed convex polygon ``ring`` (counter-clockwise,
+    :func:`hull_ring`), exactly (a float filter, orient2d where it cannot tell) -- as the
+    TIN of the points locates it (:meth:`tinbuild.tin.Tin.interpolate` is not NaN)."""
+    from tinbuild.kernels.predicates import orient2d
+
+    ring = np.asarray(ring, dtype=np.float64).reshape(-1, 2)
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(ring) < 3:
+        return np.zeros(len(xy), bool)
+    lo, hi = ring.min(axis=0), ring.max(axis=0)
+    out = np.any((xy < lo) | (xy > hi), axis=1)
+    for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True):
+        o = (b[0] - a[0]) * (xy[:, 1] - a[1]) - (b[1] - a[1]) * (xy[:, 0] - a[0])
+        scale = np.abs(b - a).max() * np.abs(xy - a).max(axis=1)
+        out |= o < -1e-12 * scale  # surely right of the edge: outside
+        for k in np.flatnonzero(~out & (np.abs(o) <= 1e-12 * scale)):  # decided exactly
+            out[k] = orient2d(a[0], a[1], b[0], b[1], xy[k, 0], xy[k, 1]) < 0.0
+    return ~out
+
+
+@dataclass
+class Cut:
+    """:func:`cut_lines`: per line, None (it keeps its own z) or the (k, 2) pieces of it that
+    take the surface z; how many lines were cut and dropped, and the warning that says so."""
+
+    pieces: list
+    cut: int = 0
+    dropped: int = 0
+
+    @property
+    def warning(self) -> str:
+        if not (self.cut or self.dropped):
+            return ""
+        return (f"breaklines without z have no surface beyond the points' TIN: {self.cut} "
+                f"line(s) cut at its edge, {self.dropped} outside it dropped")  # fmt: skip
+
+
+def cut_lines(jobs, hull) -> Cut:
+    """The lines of :func:`line_jobs` that take the points' surface z, cut at the closed
+    convex ``hull`` of the points (:func:`hull_ring`; the points' TIN covers it exactly): a
+    line inside it whole stays; one that leaves it is intersected with it (GEOS), each part's
+    ends pulled inside where the rounding left them out, the vertices still outside dropped,
+    parts of fewer than 2 vertices dropped. From the lines and the ring alone: a batch's tiles
+    cut the very same pieces as the one run."""
+    import shapely
+
+    out, polygon = Cut(pieces=[]), None
+    lines = [j[0][:, :2] for j in jobs if j[2]]
+    inside = iter(np.split(in_hull(hull, np.vstack(lines)), np.cumsum([len(xy) for xy in lines])
+                           [:-1]) if lines else ())  # fmt: skip
+    for line, _, need_surface, _ in jobs:
+        if not need_surface:
+            out.pieces.append(None)
+            continue
+        xy = line[:, :2]
+        if next(inside).all():
+            out.pieces.append([xy])
+            continue
+        if polygon is None:
+            polygon = shapely.Polygon(hull)
+            shapely.prepare(polygon)
+        geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
+        inter = shapely.intersection(geom, polygon)
+        parts = [shapely.get_coordinates(p) for p in shapely.get_parts(inter)
+                 if p.geom_type == "LineString" and not p.is_empty]  # fmt: skip
+        pieces = []
+        for pxy in parts:
+            pxy = _pull_ends_inside(hull, pxy)
+            ok = in_hull(hull, pxy)  # a cut end still outside: dropped
+            if ok.sum() >= 2:
+                pieces.append(pxy[ok])
+        out.pieces.append(pieces)
+        if pieces:
+            out.cut += 1
+        else:
+            out.dropped += 1
+    return out
+
+
+def check_near(sets, jobs, cut, lo, hi, what: str) -> None:
+    """A file none of whose lines comes near the points is an error (almost always a CRS
+    mix-up): no piece of its lines that take the surface is left by the cut (``cut``:
+    :func:`cut_lines`), and none of its lines with their own z meets the points' extent (``lo``,
+    ``hi``); ``what``: the points' "TIN" or "extent", for the message."""
+    close = np.zeros(len(sets), bool)
+    for (line, _, need_surface, si), parts in zip(jobs, cut.pieces, strict=True):
+        if si < 0 or close[si]:
+            continue
+        if need_surface:
+            close[si] = bool(parts)
+        else:
+            inside = np.all((line[:, :2] >= lo) & (line[:, :2] <= hi), axis=1)
+            close[si] = bool(inside.any()) or _crosses_box(line[:, :2], lo, hi)
+    for si, s in enumerate(sets):
+        if not close[si]:
+            raise InputError(f"breakline file {s.path}: every line lies outside the points' "
+                             f"{what} (a different CRS?)")  # fmt: skip
 
 
 def _crosses_box(xy, lo, hi) -> bool:
@@ -245,18 +316,18 @@ def _crosses_box(xy, lo, hi) -> bool:
     return bool(shapely.intersects(shapely.LineString(xy), box))
 
 
-def _pull_ends_inside(tin, xy):
+def _pull_ends_inside(hull, xy):
     """A line cut at the hull boundary may end a rounding error outside it: move such an end
     towards its neighbour by a tiny fraction of the segment until it is inside."""
     xy = np.array(xy, dtype=np.float64)
     if len(xy) < 2:
         return xy
     for end, nb in ((0, 1), (len(xy) - 1, len(xy) - 2)):
-        if not np.isnan(tin.interpolate(xy[end : end + 1])[0]):
+        if in_hull(hull, xy[end : end + 1])[0]:
             continue
         for f in (2.0**-40, 2.0**-30, 2.0**-20):
             q = xy[end] + f * (xy[nb] - xy[end])
-            if not np.isnan(tin.interpolate(q[None, :])[0]):
+            if in_hull(hull, q[None, :])[0]:
                 xy[end] = q
                 break
     return xy

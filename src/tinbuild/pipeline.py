@@ -119,6 +119,7 @@ class RunState:
     line_region: Any = None
     lines_left_out: Any = None
     line_z: Any = None  # a tile's: the surface z of its lines' vertices, from the batch
+    line_hull: Any = None  # a tile's: the collection's convex hull the lines are cut at
     nothing_owned: Any = None  # a tile's: what to do when the trimming leaves its core nothing
 
     def say(self, level: int, template: str, *args, about: str | None = None) -> None:
@@ -905,9 +906,10 @@ def _constrained(state: RunState):
         duplicates = "first"
     extra = clip_rings(state.clip_area) if state.clip_area is not None else ()
     asm = assemble(xyz, state.line_sets, z_mode=job.breakline_z, surface=surface, extra_soft=extra,
-                   near=job.core is None, surface_z=state.line_z)  # fmt: skip
-    for message in asm.warnings:
-        state.say(logging.WARNING, message)
+                   near=job.core is None, surface_z=state.line_z,
+                   hull=state.line_hull)  # fmt: skip
+    for message in asm.warnings:  # (the lines cut at the points' hull: a batch says it once)
+        state.say(logging.WARNING, message, about="lines_cut")
     state.check()
     n_segments = len(asm.segments)
     asm, among_lines = arrangement(asm, len(xyz), duplicates=duplicates, threads=job.threads)

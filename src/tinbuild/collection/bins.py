@@ -172,14 +172,12 @@ def _hull_points(x, y) -> np.ndarray:
 
 
 def hull_of(xy: np.ndarray) -> np.ndarray:
-    """(k, 2): the vertices of the convex hull of the points ``xy``, counter-clockwise (exact;
-    a segment or a point where they are collinear)."""
-    from tinbuild.kernels.cells import convex_hull
+    """(k, 2): the vertices of the convex hull of the points ``xy``, counter-clockwise from the
+    lowest (x, y) (exact; a segment or a point where they are collinear): the ring a run cuts
+    its lines at (:func:`tinbuild.breaklines.hull_ring`)."""
+    from tinbuild.breaklines import hull_ring
 
-    if not len(xy):
-        return np.empty((0, 2))
-    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
-    return xy[convex_hull(x, y, np.lexsort((y, x)).astype(np.int64))]
+    return hull_ring(xy)
 
 
 #: A point's ``seq``: its input's number times this, plus its row among the input's points.

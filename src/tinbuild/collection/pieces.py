@@ -152,15 +152,27 @@ class LineSurface(Piece):
         return job.replace(breaklines=(), soft_breaklines=(), clip=None)
 
     def prepare(self, plan, store) -> None:
-        from tinbuild.breaklines import clip_rings, line_jobs, surface_xy
+        """The lines cut at the collection's convex hull as the one run cuts them at its
+        points' (:func:`tinbuild.breaklines.cut_lines`; the same ring, so the same pieces: the
+        tiles cut them again with it), the one run's error for a file that lies outside the
+        points and its warning for the lines cut (said once here), and the vertices of the
+        pieces written."""
+        import logging
+
+        from tinbuild.breaklines import check_near, clip_rings, cut_lines, line_jobs, surface_xy
         from tinbuild.crs import parse_crs
         from tinbuild.pipeline import lines_of
 
         job = plan.job
         sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
         rings = clip_rings(area) if area is not None else ()
-        xy = surface_xy(line_jobs(sets, job.breakline_z, rings))
-        np.save(os.path.join(store.folder, "surface_xy.npy"), xy)
+        jobs = line_jobs(sets, job.breakline_z, rings)
+        hull = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
+        cut = cut_lines(jobs, hull)
+        check_near(sets, jobs, cut, hull.min(axis=0), hull.max(axis=0), "TIN")
+        if cut.warning:
+            logging.getLogger("tinbuild").warning("%s", cut.warning)
+        np.save(os.path.join(store.folder, "surface_xy.npy"), surface_xy(jobs, cut))
 
     def of_tile(self, tin, owned, tile, folder):
         from tinbuild.breaklines import surface_at
@@ -189,11 +201,10 @@ class LineSurface(Piece):
         if np.any(seen > 1):
             raise InputError("a line vertex is in two cores of the pass over the collection "
                              "(please report)")  # fmt: skip
-        if np.isnan(z).any():
+        if np.isnan(z).any():  # (the lines were cut at the collection's hull: all inside)
             raise InputError(f"{int(np.isnan(z).sum())} vertex(es) of the breaklines or clip "
-                             "rings that take the points' surface z lie outside the points' "
-                             "TIN; with tiles they must lie inside it (a run cuts such lines "
-                             "at its edge, which tiles do not do yet)")  # fmt: skip
+                             "rings cut at the points' hull found in no tile's TIN (please "
+                             "report)")  # fmt: skip
         path = os.path.join(folder, "line_z.npy")
         np.save(path, z)
         return path

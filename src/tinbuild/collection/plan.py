@@ -217,38 +217,32 @@ def _check_lines(job: Job) -> None:
 
 
 def check_lines_inside(job: Job, store) -> None:
-    """Every vertex of the breaklines and clip rings lies in the collection's convex hull
-    (exact; in the points' CRS, read as a run reads them): lines beyond it would extend the TIN
-    where no tile is cut, or be cut at its edge, which tiles do not do yet."""
-    if not (job.breaklines or job.soft_breaklines or job.clip is not None) or not store.hull:
+    """Every vertex of the lines that keep their own z lies in the collection's convex hull
+    (exact; in the points' CRS, read as a run reads them): a run keeps such lines whole, and
+    beyond the points' hull they extend its TIN where the tiles' cover and certificates do not
+    reach. (Lines that take the points' surface z, and the clip rings, are cut at the hull
+    as the one run cuts them: :meth:`tinbuild.collection.pieces.LineSurface.prepare`.)"""
+    if not (job.breaklines or job.soft_breaklines) or not store.hull:
         return
     import numpy as np
 
-    from tinbuild.breaklines import clip_rings
+    from tinbuild.breaklines import in_hull, line_jobs
     from tinbuild.crs import parse_crs
-    from tinbuild.kernels.predicates import orient2d
     from tinbuild.pipeline import lines_of
 
-    ring = np.asarray(store.hull, dtype=np.float64)
-    sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
-    named = [(opt("breaklines" if s.kind == "hard" else "soft_breaklines") + " " + s.path,
-              s.lines) for s in sets]  # fmt: skip
-    if area is not None:
-        named.append((f"{opt('clip')} {job.clip}", clip_rings(area)))
-    lo, hi = ring.min(axis=0), ring.max(axis=0)
-    for what, lines in named:
-        xy = np.vstack([line[:, :2] for line in lines])
-        out = np.any((xy < lo) | (xy > hi), axis=1)
-        for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True) if len(ring) > 2 else ():
-            o = (b[0] - a[0]) * (xy[:, 1] - a[1]) - (b[1] - a[1]) * (xy[:, 0] - a[0])
-            scale = np.abs(b - a).max() * np.abs(xy - a).max(axis=1)
-            out |= o < -1e-12 * scale  # surely right of the edge: outside
-            for k in np.flatnonzero(~out & (np.abs(o) <= 1e-12 * scale)):  # decided exactly
-                out[k] = orient2d(a[0], a[1], b[0], b[1], xy[k, 0], xy[k, 1]) < 0.0
+    sets, _ = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
+    jobs = line_jobs(sets, job.breakline_z)
+    for si, s in enumerate(sets):
+        own = [line[:, :2] for line, _, surface, k in jobs if k == si and not surface]
+        if not own:
+            continue
+        out = ~in_hull(store.hull, np.vstack(own))
         if out.any():
-            raise InputError(f"{what}: {int(out.sum())} vertex(es) lie beyond the points' convex "
-                             "hull; with tiles the lines must lie inside it (lines beyond it "
-                             "do not work with tiles yet)")  # fmt: skip
+            what = opt("breaklines" if s.kind == "hard" else "soft_breaklines") + " " + s.path
+            raise InputError(f"{what}: {int(out.sum())} vertex(es) of lines with z lie beyond "
+                             "the points' convex hull, where they would extend the TIN: with "
+                             "tiles such lines must lie inside it (lines without z, and "
+                             f"{opt('breakline_z')} surface, are cut at the hull)")  # fmt: skip
 
 
 def _dem_grid(job: Job, extent):

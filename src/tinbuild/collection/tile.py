@@ -521,6 +521,7 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
             state.line_region = cells.line_box
             if tile.line_z is not None:
                 state.line_z = np.load(tile.line_z)
+                state.line_hull = np.asarray(tile.store.hull, dtype=np.float64)
             state.nothing_owned = _nothing_owned
         if name != "triangulate":
             return
