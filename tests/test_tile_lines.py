@@ -212,6 +212,26 @@ def test_lines_and_a_clip_beyond_the_points_are_cut_at_their_hull_as_the_single_
     assert on_hull.sum() >= 4
 
 
+@pytest.mark.parametrize("auto", ["max_edge", "concavity"])
+def test_auto_lengths_with_lines_on_the_surface_tile_as_the_single_run(ahn, auto):
+    # the lines' surface z from a first pass over the points alone, then the median side of
+    # the TIN with the lines from a second pass: the one run's length, to the bit
+    folder, inputs, hull = ahn
+    options = {"soft_breaklines": [_flat(folder / "auto.geojson", hull, _grid(hull, 3))],
+               "clip": _area(folder / "auto_area.geojson", hull, 2.0), auto: "auto"}  # fmt: skip
+    batch, one, cells, triangles = _tiled_and_single(folder, inputs, options)
+    length = getattr(one.trim_report, auto)
+    assert batch.pieces["auto_length"] == length and length > 0
+    # (the points alone give another median: the pass must be the one over the lines' TIN)
+    alone = tinbuild.Job(inputs=inputs, classes=(2,), outputs=[folder / "alone.gpkg"])
+    alone = tinbuild.run(alone.replace(max_edge="auto", overwrite=True))
+    assert alone.trim_report.max_edge != length
+    assert len(batch.first_pass) > len(batch.summaries)  # two passes over the collection
+    removed = one.trim_report.removed_max_edge + one.trim_report.removed_concavity
+    assert cells > 1000 and triangles > 20000  # (a short length: the DEM keeps the open ground)
+    assert removed > 0
+
+
 def test_a_breakline_file_outside_the_points_is_refused_by_the_batch(ahn, tmp_path):
     folder, inputs, hull = ahn
     x0, y0, x1, y1 = hull.bounds
@@ -232,8 +252,7 @@ def test_what_lines_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
     cases = [({"breaklines": [grid], "tolerance": 0.01}, "tolerance", "move the lines"),
              ({"clip": _area(tmp_path / "a.geojson", hull, 3.0), "value": "intensity"},
               "value", "value surface"),
-             ({"breaklines": [grid], "breakline_z": "surface", "max_edge": "auto"},
-              "max_edge", "give a length")]  # fmt: skip
+]  # fmt: skip
     for options, param, words in cases:
         with pytest.raises(ParameterError, match=words) as err:
             plan_tiles(tinbuild.Job(**base, **options), tile_size=20)

@@ -190,10 +190,9 @@ def _check_lines(job: Job) -> None:
     surface z of the vertices that need it from the batch
     (:class:`tinbuild.collection.pieces.LineSurface`) and certifies the pieces near its core
     (:mod:`tinbuild.collection.tile`). Not yet: ``tolerance`` (the clustering would move the
-    lines' vertices), ``value`` (the vertices' values come from the points' value surface),
-    and an automatic length with lines that take the surface (both come from the first pass,
-    over different TINs). (That the lines lie inside the points' hull is checked once the
-    store knows it: :func:`check_lines_inside`.)"""
+    lines' vertices) and ``value`` (the vertices' values come from the points' value surface).
+    (That the lines with z lie inside the points' hull is checked once the store knows it:
+    :func:`check_lines_inside`.)"""
     if not (job.breaklines or job.soft_breaklines or job.clip is not None):
         return
     what = "breaklines" if job.breaklines or job.soft_breaklines else "clip"
@@ -205,15 +204,6 @@ def _check_lines(job: Job) -> None:
         raise ParameterError("value", f"{opt('value')} does not work with {opt(what)} in tiles "
                              "yet: the lines' vertices take their value from the points' value "
                              "surface")  # fmt: skip
-    auto = [n for n in ("max_edge", "concavity") if getattr(job, n) == "auto"]
-    if auto:
-        from tinbuild.collection.pieces import needs_surface
-
-        if needs_surface(job):
-            raise ParameterError(auto[0], f"{opt(auto[0])} auto does not work in tiles yet with "
-                                 "lines that take the points' surface z (lines without z, "
-                                 f"{opt('breakline_z')} surface, {opt('clip')}): give a "
-                                 "length")  # fmt: skip
 
 
 def check_lines_inside(job: Job, store) -> None:

@@ -291,7 +291,9 @@ def _execute(tiles: list, workers, cancel, client, finished, tally=None) -> None
 def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> None:
     """The values of the whole collection the options need (:mod:`tinbuild.collection.pieces`):
     a first pass over a square tiling of the collection, every tile certified and nothing
-    written, then each value given to every tile's Job."""
+    written, then each value given to every tile's Job. The surface z of the lines
+    (``line_z``) comes first, from a pass over the points alone; the other pieces then from a
+    pass over the TIN with the lines, as the one run's (a second pass when both are wanted)."""
     from tinbuild.collection.pieces import wanted
 
     plan = batch.plan
@@ -299,10 +301,36 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
     if not pieces:
         return
     store = (plan.tiles or plan.skipped)[0].store
-    for piece in pieces:
-        if hasattr(piece, "prepare"):
-            piece.prepare(plan, store)
-    tiles = _first_pass(plan, tuple(p.name for p in pieces))
+    jobs_of, line_z = {}, None
+    for stage in ([p for p in pieces if p.name == "line_z"],
+                  [p for p in pieces if p.name != "line_z"]):  # fmt: skip
+        if not stage:
+            continue
+        for piece in stage:
+            if hasattr(piece, "prepare"):
+                piece.prepare(plan, store)
+        parts = _pass_parts(batch, _first_pass(plan, tuple(p.name for p in stage), line_z),
+                            cancel, client, workers)  # fmt: skip
+        for piece in stage:
+            got = [p.get(piece.name) for p in parts]
+            if hasattr(piece, "merge_in"):
+                value = line_z = piece.merge_in(got, store.folder)
+            else:
+                value = piece.merge(got)
+            log.info("%s", render(piece.said(value), names))
+            batch.pieces[piece.name] = value
+            jobs_of = {t.name: piece.apply(jobs_of.get(t.name, t.job), value)
+                       for t in (*plan.tiles, *plan.skipped)}  # fmt: skip
+    batch.plan = dataclasses.replace(
+        plan,
+        tiles=[
+            dataclasses.replace(t, job=jobs_of[t.name], line_z=line_z) for t in plan.tiles
+        ],  # fmt: skip
+    )
+
+
+def _pass_parts(batch: Batch, tiles: list, cancel, client, workers) -> list:
+    """The tiles of a first pass run: each one's parts (``{piece name: part}``)."""
     parts: list = []
 
     def finished(s):
@@ -313,26 +341,10 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
         batch.first_pass.append(s)
 
     _execute(tiles, workers, cancel, client, finished)
-    jobs_of, line_z = {}, None
-    for piece in pieces:
-        got = [p.get(piece.name) for p in parts]
-        if hasattr(piece, "merge_in"):
-            value = line_z = piece.merge_in(got, store.folder)
-        else:
-            value = piece.merge(got)
-        log.info("%s", render(piece.said(value), names))
-        batch.pieces[piece.name] = value
-        jobs_of = {t.name: piece.apply(jobs_of.get(t.name, t.job), value)
-                   for t in (*plan.tiles, *plan.skipped)}  # fmt: skip
-    batch.plan = dataclasses.replace(
-        plan,
-        tiles=[
-            dataclasses.replace(t, job=jobs_of[t.name], line_z=line_z) for t in plan.tiles
-        ],  # fmt: skip
-    )
+    return parts
 
 
-def _first_pass(plan: TilePlan, pieces: tuple) -> list:
+def _first_pass(plan: TilePlan, pieces: tuple, line_z=None) -> list:
     """The tiles of the first pass: S x S cores (the batch's tile size; with ``each``, the
     largest file's side) over the collection, those that meet its hull; Jobs that write
     nothing (a vector output in the batch's folder, never written)."""
@@ -372,6 +384,7 @@ def _first_pass(plan: TilePlan, pieces: tuple) -> list:
                     core=core,
                     task="pieces",
                     pieces=pieces,
+                    line_z=line_z,
                 )
             )
     return tiles
