@@ -232,6 +232,49 @@ def test_auto_lengths_with_lines_on_the_surface_tile_as_the_single_run(ahn, auto
     assert removed > 0
 
 
+def _attributes(paths, name) -> dict:
+    """Each triangle's (sorted vertices) attribute ``name`` in the TIN files ``paths``."""
+    import fiona
+
+    out = {}
+    for path in paths:
+        with fiona.open(path, layer="triangles") as src:
+            for f in src:
+                ring = np.asarray(f.geometry["coordinates"][0], dtype=np.float64)[:3]
+                out[tuple(sorted(map(tuple, ring.tolist())))] = f.properties[name]
+    return out
+
+
+@pytest.mark.parametrize("beyond", [False, True])
+def test_value_with_a_clip_tiles_as_the_single_run(ahn, beyond):
+    # the intensity surface clipped to an area inside the data, and to one past it (its ring
+    # cut at the points' hull): every point the ring adds (its vertices, the cut ends) takes
+    # the value surface of the points alone, from the batch's first pass
+    folder, inputs, hull = ahn
+    x0, y0, x1, y1 = hull.bounds
+    if beyond:
+        area = folder / "v_area.geojson"
+        inside = shapely.box(x0 - 30, y0 - 30, x1 + 30, y1 + 30).difference(
+            shapely.Polygon([(x0 - 40, y1 + 40), (0.5 * (x0 + x1), 0.5 * (y0 + y1)),
+                             (x1 + 40, y1 + 40)]))  # fmt: skip
+        feature = {"type": "Feature", "properties": {},
+                   "geometry": shapely.geometry.mapping(inside)}  # fmt: skip
+        area.write_text(json.dumps({"type": "FeatureCollection", "crs": CRS,
+                                    "features": [feature]}))  # fmt: skip
+    else:
+        area = _area(folder / "v_area.geojson", hull, 2.5)
+    options = {"value": "intensity", "clip": str(area)}
+    batch, one, cells, triangles = _tiled_and_single(folder, inputs, options)
+    assert cells > 3000 and triangles > 20000 and one.trim_report.removed_clip > 0
+    tiles = _attributes(written(folder / "tiles" / "t_*.gpkg"), "z_mean")
+    assert tiles == _attributes([folder / "full.gpkg"], "z_mean")
+    # the ring's points hold intensities (the value surface), not z
+    tin, surface = one.tin, one.surface
+    added = np.flatnonzero(tin.input_index < 0)
+    assert len(added) >= 3 and np.isfinite(surface.points[added, 2]).all()
+    assert not np.allclose(surface.points[added, 2], tin.points[added, 2])
+
+
 def test_a_breakline_file_outside_the_points_is_refused_by_the_batch(ahn, tmp_path):
     folder, inputs, hull = ahn
     x0, y0, x1, y1 = hull.bounds
@@ -249,10 +292,7 @@ def test_what_lines_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
     folder, inputs, hull = ahn
     grid = _lines(tmp_path / "grid.geojson", hull, _grid(hull, 2))
     base = {"inputs": inputs, "outputs": [tmp_path / "d_{tile}.tif"], "res": 0.5}
-    cases = [({"breaklines": [grid], "tolerance": 0.01}, "tolerance", "move the lines"),
-             ({"clip": _area(tmp_path / "a.geojson", hull, 3.0), "value": "intensity"},
-              "value", "value surface"),
-]  # fmt: skip
+    cases = [({"breaklines": [grid], "tolerance": 0.01}, "tolerance", "move the lines")]
     for options, param, words in cases:
         with pytest.raises(ParameterError, match=words) as err:
             plan_tiles(tinbuild.Job(**base, **options), tile_size=20)

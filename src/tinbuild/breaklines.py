@@ -63,6 +63,8 @@ class Assembled:
     lines_cut: int = 0
     lines_dropped: int = 0
     vertices: int = 0
+    line_rows: np.ndarray | None = None  # :func:`pieces_in`: the line rows kept (of those after
+    # the points), None: all
 
 
 def line_jobs(sets, z_mode="line", extra_soft=()) -> list:
@@ -147,8 +149,6 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
         tin0 = surface()
         hull = hull_ring(tin0.points[tin0.hull_table[:, 1], :2])
     cut = cut_lines(jobs, hull)
-    lo = points[:, :2].min(axis=0)
-    hi = points[:, :2].max(axis=0)
 
     out_xyz = []
     segs = []
@@ -167,6 +167,7 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
     sizes = [len(p) for parts in cut.pieces if parts is not None for p in parts]
     next_z = iter(np.split(flat, np.cumsum(sizes)[:-1]) if sizes else ())
     if near:
+        lo, hi = points[:, :2].min(axis=0), points[:, :2].max(axis=0)
         check_near(sets, jobs, cut, lo, hi, "TIN" if tin0 is not None else "extent")
     for (line, kind, need_surface, _), parts in zip(jobs, cut.pieces, strict=True):
         pieces = [np.column_stack([p, next(next_z)]) for p in parts] if need_surface else [line]
@@ -191,6 +192,19 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
         lines_dropped=cut.dropped,
         vertices=at - n,
     )
+
+
+def line_points(sets, *, z_mode, extra_soft, hull, duplicates, threads=None) -> np.ndarray:
+    """(k, 2): the points the lines add to a TIN, in the order of its rows after the input
+    points -- their vertices as :func:`assemble` cuts them at ``hull``, then the crossing points
+    :func:`arrangement` makes among them -- whatever the points (a batch asks the value surface
+    there: ``value`` with lines; the xy do not depend on the vertices' z)."""
+    jobs = line_jobs(sets, z_mode, extra_soft)
+    dummy = np.zeros(len(surface_xy(jobs, cut_lines(jobs, hull))))
+    asm = assemble(np.empty((0, 3)), sets, z_mode=z_mode, extra_soft=extra_soft, near=False,
+                   surface_z=dummy, hull=hull)  # fmt: skip
+    asm, _ = arrangement(asm, 0, duplicates=duplicates, threads=threads)
+    return np.ascontiguousarray(asm.points[:, :2])
 
 
 def hull_ring(xy) -> np.ndarray:
@@ -412,5 +426,6 @@ def pieces_in(asm: Assembled, n: int, box):
     used[seg.ravel()] = True
     row = np.cumsum(used) - 1
     out = dataclasses.replace(asm, points=asm.points[used], segments=row[seg],
-                              kinds=asm.kinds[meets], vertices=int(used[n:].sum()))  # fmt: skip
+                              kinds=asm.kinds[meets], vertices=int(used[n:].sum()),
+                              line_rows=np.flatnonzero(used[n:]))  # fmt: skip
     return out, left_out

@@ -120,6 +120,10 @@ class RunState:
     lines_left_out: Any = None
     line_z: Any = None  # a tile's: the surface z of its lines' vertices, from the batch
     line_hull: Any = None  # a tile's: the collection's convex hull the lines are cut at
+    # a tile's, with value: the value surface at the lines' points (breaklines.line_points), and
+    # which of them its pieces use (breaklines.pieces_in; None: all)
+    line_value: Any = None
+    line_rows: Any = None
     nothing_owned: Any = None  # a tile's: what to do when the trimming leaves its core nothing
 
     def say(self, level: int, template: str, *args, about: str | None = None) -> None:
@@ -822,25 +826,31 @@ def _simplified(state: RunState, points, forced=None, segments=None, kinds=None,
 
 def _value_surface(state: RunState, tin):
     """The TIN with ``value`` as its z: the input rows' values merged by the duplicate rule as
-    z was; the vertices no input point became (the clip rings') take the value surface of the
-    points alone, as their z takes the points' surface."""
+    z was; the rows after the points (the lines' vertices and crossings, the clip rings') take
+    the value surface of the points alone (a tile's: from the batch, ``line_value``)."""
     import numpy as np
 
+    from tinbuild.breaklines import surface_at
     from tinbuild.tin import merge_values
 
     job, values = state.job, state.result.cloud.value
     rule = "first" if job.duplicates == "error" else job.duplicates
     n = len(values)
-    if len(tin.point_of_input) > n:  # clip ring vertices after the points
+    if len(tin.point_of_input) > n and state.line_value is not None:  # a tile's, from the batch
+        rows = state.line_rows
+        line = state.line_value if rows is None else state.line_value[rows]
+        merged = merge_values(tin, np.concatenate([values, line]), rule)
+    elif len(tin.point_of_input) > n:  # line vertices and crossings after the points
         if state.points_alone is None:
             state.points_alone = _points_alone(state)
         alone = state.points_alone
         surface = alone.with_z(merge_values(alone, values, rule))
-        ring_xy = tin.points[tin.point_of_input[n:], :2]
-        values = np.concatenate([values, surface.interpolate(ring_xy)])
+        # (surface_at: the same bits in any TIN holding the triangle, as a tile's must be)
+        line_xy = tin.points[tin.point_of_input[n:], :2]
+        values = np.concatenate([values, surface_at(surface, line_xy)])
         merged = merge_values(tin, values, rule)
-        added = np.flatnonzero(np.isnan(merged))  # where rings cross: no input row
-        merged[added] = surface.interpolate(tin.points[added, :2])
+        added = np.flatnonzero(np.isnan(merged))  # no input row (none: crossings are rows)
+        merged[added] = surface_at(surface, tin.points[added, :2])
     else:
         merged = merge_values(tin, values, rule)
     v = merged[np.isfinite(merged)]
@@ -915,6 +925,7 @@ def _constrained(state: RunState):
     asm, among_lines = arrangement(asm, len(xyz), duplicates=duplicates, threads=job.threads)
     if state.line_region is not None:
         asm, state.lines_left_out = pieces_in(asm, len(xyz), state.line_region)
+        state.line_rows = asm.line_rows
     state.check()
     if _simplifying(job):
         # every line vertex stays: the breaklines and clip rings are kept whole

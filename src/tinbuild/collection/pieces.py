@@ -140,13 +140,16 @@ class LineSurface(Piece):
     holds the triangle). :meth:`prepare` writes those vertices (``surface_xy.npy``, in the
     order a run asks for them) into the batch's folder; each tile of the first pass, which
     triangulates the points alone and certifies its core, gives the z of the vertices in its
-    half-open core (their triangle touches it: it is certified); the merged z
-    (``line_z.npy``) goes to every tile (:attr:`tinbuild.collection.plan.Tile.line_z`)."""
+    half-open core (their triangle touches it: it is certified); the merged z goes to every
+    tile (``line_z.npz``, :attr:`tinbuild.collection.plan.Tile.line_z`). With ``value``, the
+    same for the value surface at every point the lines add (``value_xy.npy``: their vertices
+    and crossings, :func:`tinbuild.breaklines.line_points`), whatever their z."""
 
     name = "line_z"
 
     def wanted(self, job) -> bool:
-        return needs_surface(job)
+        lines = bool(job.breaklines or job.soft_breaklines or job.clip is not None)
+        return needs_surface(job) or (lines and job.value is not None)
 
     def first_pass_job(self, job):
         return job.replace(breaklines=(), soft_breaklines=(), clip=None)
@@ -156,34 +159,44 @@ class LineSurface(Piece):
         points' (:func:`tinbuild.breaklines.cut_lines`; the same ring, so the same pieces: the
         tiles cut them again with it), the one run's error for a file that lies outside the
         points and its warning for the lines cut (said once here), and the vertices of the
-        pieces written."""
+        pieces written (with ``value``, every point the lines add)."""
         import logging
 
-        from tinbuild.breaklines import check_near, clip_rings, cut_lines, line_jobs, surface_xy
+        from tinbuild import breaklines as bl
         from tinbuild.crs import parse_crs
         from tinbuild.pipeline import lines_of
 
         job = plan.job
         sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
-        rings = clip_rings(area) if area is not None else ()
-        jobs = line_jobs(sets, job.breakline_z, rings)
+        rings = bl.clip_rings(area) if area is not None else ()
+        jobs = bl.line_jobs(sets, job.breakline_z, rings)
         hull = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
-        cut = cut_lines(jobs, hull)
-        check_near(sets, jobs, cut, hull.min(axis=0), hull.max(axis=0), "TIN")
+        cut = bl.cut_lines(jobs, hull)
+        bl.check_near(sets, jobs, cut, hull.min(axis=0), hull.max(axis=0), "TIN")
         if cut.warning:
             logging.getLogger("tinbuild").warning("%s", cut.warning)
-        np.save(os.path.join(store.folder, "surface_xy.npy"), surface_xy(jobs, cut))
+        np.save(os.path.join(store.folder, "surface_xy.npy"), bl.surface_xy(jobs, cut))
+        if job.value is not None:
+            duplicates = "first" if job.duplicates == "error" else job.duplicates
+            xy = bl.line_points(sets, z_mode=job.breakline_z, extra_soft=rings, hull=hull,
+                                duplicates=duplicates, threads=job.threads)  # fmt: skip
+            np.save(os.path.join(store.folder, "value_xy.npy"), xy)
 
-    def of_tile(self, tin, owned, tile, folder):
+    def of_tile(self, tin, owned, tile, folder, surface=None):
         from tinbuild.breaklines import surface_at
 
-        xy = np.load(os.path.join(folder, "surface_xy.npy"))
-        x0, y0, x1, y1 = tile.core
-        mine = np.flatnonzero((xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0)
-                              & (xy[:, 1] < y1))  # fmt: skip
-        if not len(mine):
-            return None
-        return mine, surface_at(tin, xy[mine])
+        out = {}
+        for name, on in (("z", tin), ("value", surface)):
+            path = os.path.join(folder, f"{name if name == 'value' else 'surface'}_xy.npy")
+            if not os.path.exists(path):
+                continue
+            xy = np.load(path)
+            x0, y0, x1, y1 = tile.core
+            mine = np.flatnonzero((xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0)
+                                  & (xy[:, 1] < y1))  # fmt: skip
+            if len(mine):
+                out[name] = mine, surface_at(on, xy[mine])
+        return out or None
 
     def merge(self, parts):
         raise NotImplementedError  # (merge_in: it needs the batch's folder)
@@ -191,22 +204,27 @@ class LineSurface(Piece):
     def merge_in(self, parts, folder):
         from tinbuild.errors import InputError
 
-        xy = np.load(os.path.join(folder, "surface_xy.npy"))
-        z = np.full(len(xy), np.nan)
-        seen = np.zeros(len(xy), np.int64)
-        for part in parts:
-            if part is not None:
-                z[part[0]] = part[1]
-                seen[part[0]] += 1
-        if np.any(seen > 1):
-            raise InputError("a line vertex is in two cores of the pass over the collection "
-                             "(please report)")  # fmt: skip
-        if np.isnan(z).any():  # (the lines were cut at the collection's hull: all inside)
-            raise InputError(f"{int(np.isnan(z).sum())} vertex(es) of the breaklines or clip "
-                             "rings cut at the points' hull found in no tile's TIN (please "
-                             "report)")  # fmt: skip
-        path = os.path.join(folder, "line_z.npy")
-        np.save(path, z)
+        arrays = {}
+        for name in ("z", "value"):
+            path = os.path.join(folder, f"{name if name == 'value' else 'surface'}_xy.npy")
+            if not os.path.exists(path):
+                continue
+            z = np.full(len(np.load(path)), np.nan)
+            seen = np.zeros(len(z), np.int64)
+            for part in parts:
+                if part is not None and name in part:
+                    z[part[name][0]] = part[name][1]
+                    seen[part[name][0]] += 1
+            if np.any(seen > 1):
+                raise InputError("a line vertex is in two cores of the pass over the "
+                                 "collection (please report)")  # fmt: skip
+            if np.isnan(z).any():  # (the lines were cut at the collection's hull: all inside)
+                raise InputError(f"{int(np.isnan(z).sum())} point(s) of the breaklines or "
+                                 "clip rings cut at the points' hull found in no tile's TIN "
+                                 "(please report)")  # fmt: skip
+            arrays[name] = z
+        path = os.path.join(folder, "line_z.npz")
+        np.savez(path, **arrays)
         return path
 
     def apply(self, job, value):

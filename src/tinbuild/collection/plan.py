@@ -53,7 +53,8 @@ class Tile:
     store: Any = None  # tinbuild.collection.index.Store: the batch's points and index
     task: str = "write"  # or "pieces": certify, give what the global pieces need, write nothing
     pieces: tuple = ()  # with task "pieces": the names of the pieces (tinbuild.collection.pieces)
-    line_z: str | None = None  # the surface z of the lines' vertices (pieces.LineSurface)
+    line_z: str | None = None  # the lines' surface z (and value) from the batch: an .npz
+    # (pieces.LineSurface)
 
 
 @dataclass
@@ -189,8 +190,8 @@ def _check_lines(job: Job) -> None:
     line (:func:`tinbuild.breaklines.arrangement`: the same in every tile), takes the
     surface z of the vertices that need it from the batch
     (:class:`tinbuild.collection.pieces.LineSurface`) and certifies the pieces near its core
-    (:mod:`tinbuild.collection.tile`). Not yet: ``tolerance`` (the clustering would move the
-    lines' vertices) and ``value`` (the vertices' values come from the points' value surface).
+    (:mod:`tinbuild.collection.tile`), and with ``value`` the value surface at every point
+    the lines add. Not yet: ``tolerance`` (the clustering would move the lines' vertices).
     (That the lines with z lie inside the points' hull is checked once the store knows it:
     :func:`check_lines_inside`.)"""
     if not (job.breaklines or job.soft_breaklines or job.clip is not None):
@@ -200,10 +201,6 @@ def _check_lines(job: Job) -> None:
         raise ParameterError("tolerance", f"{opt('tolerance')} does not work with {opt(what)} "
                              "in tiles yet: the clustering would move the lines' "
                              "vertices")  # fmt: skip
-    if job.value is not None:
-        raise ParameterError("value", f"{opt('value')} does not work with {opt(what)} in tiles "
-                             "yet: the lines' vertices take their value from the points' value "
-                             "surface")  # fmt: skip
 
 
 def check_lines_inside(job: Job, store) -> None:

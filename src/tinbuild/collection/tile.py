@@ -473,14 +473,16 @@ def _in_core(xyz, core) -> int:
     return int(np.count_nonzero((x >= x0) & (x < x1) & (y >= y0) & (y < y1)))
 
 
-def _pieces(tile: Tile, tin, s: dict) -> None:
-    """A tile of the first pass: what each global piece needs of its certified TIN, then stop
-    (nothing written)."""
-    from tinbuild.collection.pieces import PIECES
+def _pieces(tile: Tile, tin, s: dict, surface) -> None:
+    """A tile of the first pass: what each global piece needs of its certified TIN (and its
+    ``value`` surface: the LineSurface's), then stop (nothing written)."""
+    from tinbuild.collection.pieces import PIECES, LineSurface
     from tinbuild.ownership import owned_triangles
 
     owned = owned_triangles(tin.points, tin.triangles, tile.core)
-    s["pieces"] = {p.name: p.of_tile(tin, owned, tile, tile.store.folder)
+    folder = tile.store.folder
+    s["pieces"] = {p.name: p.of_tile(tin, owned, tile, folder, surface=surface)
+                   if isinstance(p, LineSurface) else p.of_tile(tin, owned, tile, folder)
                    for p in PIECES if p.name in tile.pieces}  # fmt: skip
     raise _Stop("pieces")
 
@@ -520,7 +522,9 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
                                                   max(b[2], q[2]), max(b[3], q[3]))  # fmt: skip
             state.line_region = cells.line_box
             if tile.line_z is not None:
-                state.line_z = np.load(tile.line_z)
+                with np.load(tile.line_z) as got:
+                    state.line_z = got["z"] if "z" in got else np.empty(0)
+                    state.line_value = got["value"] if "value" in got else None
                 state.line_hull = np.asarray(tile.store.hull, dtype=np.float64)
             state.nothing_owned = _nothing_owned
         if name != "triangulate":
@@ -535,7 +539,7 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
         if cert.empty:
             raise _Stop("empty")
         if tile.task == "pieces":
-            _pieces(tile, tin, s)
+            _pieces(tile, tin, s, state.result.surface)
         if (
             _dem_outputs(job) != job.outputs
             and not owned_triangles(tin.points, tin.triangles, tile.core).any()
