@@ -15,6 +15,7 @@ import shapely
 
 import tinbuild
 from tiles_support import DATA, assert_same_dem, assert_same_triangles, cut_las, written
+from tiles_support import triangle_attributes as attributes
 from tinbuild.collection import plan_tiles, run_tiles
 from tinbuild.errors import InputError, ParameterError
 
@@ -232,19 +233,6 @@ def test_auto_lengths_with_lines_on_the_surface_tile_as_the_single_run(ahn, auto
     assert removed > 0
 
 
-def _attributes(paths, name) -> dict:
-    """Each triangle's (sorted vertices) attribute ``name`` in the TIN files ``paths``."""
-    import fiona
-
-    out = {}
-    for path in paths:
-        with fiona.open(path, layer="triangles") as src:
-            for f in src:
-                ring = np.asarray(f.geometry["coordinates"][0], dtype=np.float64)[:3]
-                out[tuple(sorted(map(tuple, ring.tolist())))] = f.properties[name]
-    return out
-
-
 @pytest.mark.parametrize("beyond", [False, True])
 def test_value_with_a_clip_tiles_as_the_single_run(ahn, beyond):
     # the intensity surface clipped to an area inside the data, and to one past it (its ring
@@ -266,8 +254,8 @@ def test_value_with_a_clip_tiles_as_the_single_run(ahn, beyond):
     options = {"value": "intensity", "clip": str(area)}
     batch, one, cells, triangles = _tiled_and_single(folder, inputs, options)
     assert cells > 3000 and triangles > 20000 and one.trim_report.removed_clip > 0
-    tiles = _attributes(written(folder / "tiles" / "t_*.gpkg"), "z_mean")
-    assert tiles == _attributes([folder / "full.gpkg"], "z_mean")
+    tiles = attributes(written(folder / "tiles" / "t_*.gpkg"), "z_mean")
+    assert tiles == attributes([folder / "full.gpkg"], "z_mean")
     # the ring's points hold intensities (the value surface), not z
     tin, surface = one.tin, one.surface
     added = np.flatnonzero(tin.input_index < 0)

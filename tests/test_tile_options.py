@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import shutil
 
-import fiona
 import numpy as np
 import pytest
 
 import tinbuild
 from tiles_support import DATA, assert_same_dem, assert_same_triangles, cut_las, written
+from tiles_support import triangle_attributes as attributes
 from tinbuild.collection import plan_tiles, run_tiles
 
 
@@ -40,22 +40,12 @@ def _tiled_and_single(folder, inputs, options, tile_size=20.0, res=0.5, tin=".gp
     return batch, one, full, out
 
 
-def _attributes(paths, name) -> dict:
-    """Each triangle's (sorted vertices) attribute ``name`` in the TIN files ``paths``."""
-    out = {}
-    for path in paths:
-        with fiona.open(path, layer="triangles") as src:
-            for f in src:
-                ring = np.asarray(f.geometry["coordinates"][0], dtype=np.float64)[:3]
-                out[tuple(sorted(map(tuple, ring.tolist())))] = f.properties[name]
-    return out
-
-
 def test_value_tiles_equal_the_single_run(ahn):
     # the intensity surface: the DEM's cells and the triangles' attributes are the value's
     folder, inputs = ahn
     batch, one, full, out = _tiled_and_single(folder, inputs, {"value": "intensity"})
-    assert _attributes(written(out / "t_*.gpkg"), "z_mean") == _attributes([full[1]], "z_mean")
+    tiles = attributes(written(out / "t_*.gpkg"), "z_mean")
+    assert tiles == attributes([full[1]], "z_mean")
     import rasterio
 
     with rasterio.open(written(out / "d_*.tif")[0]) as f:

@@ -151,6 +151,17 @@ def triangles_of(path) -> list[tuple]:
     return out
 
 
+def triangle_attributes(paths, name) -> dict:
+    """Each triangle's (sorted vertices) attribute ``name`` in the TIN files ``paths``."""
+    out = {}
+    for path in paths:
+        with fiona.open(path, layer="triangles") as src:
+            for f in src:
+                ring = np.asarray(f.geometry["coordinates"][0], dtype=np.float64)[:3]
+                out[tuple(sorted(map(tuple, ring.tolist())))] = f.properties[name]
+    return out
+
+
 def assert_same_triangles(full_path, tile_paths):
     """The tiles' triangles together are the one run's, each written by exactly one tile."""
     full = triangles_of(full_path)
