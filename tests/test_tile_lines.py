@@ -321,3 +321,35 @@ def test_the_surface_z_of_a_vertex_is_the_same_in_any_tin_holding_its_triangle()
     plain = one.interpolate(q[near]), tile.interpolate(q[near])
     assert np.allclose(z1, plain[0], rtol=0, atol=1e-9)
     assert plain[0].tobytes() != plain[1].tobytes()  # (what the plain walk would have given)
+
+
+def test_a_tiles_assembly_from_the_batchs_cut_and_z_is_the_single_runs():
+    # breaklines.assemble in a tile: the lines cut at the store's hull ring and the z the batch
+    # gave in surface_xy's order (whole lines and cut pieces interleaved), against the one run's
+    # own cut and surface: the same points and segments, bit for bit
+    from tinbuild import breaklines as bl
+    from tinbuild import triangulate
+
+    rng = np.random.default_rng(5)
+    xy = np.vstack([[[0, 0], [10, 0], [10, 10], [0, 10], [0, 5]], rng.random((80, 2)) * 10])
+    pts = np.column_stack([xy, np.sin(xy[:, 0]) + xy[:, 1]])
+    nan = np.nan
+    lines = [[[1, 1, nan], [4, 2, nan], [6, 6, nan]], [[5, 5, nan], [15, 5, nan], [15, 7, nan],
+             [5, 7.5, nan]], [[20, 20, nan], [30, 30, nan]], [[2, 8, 1.0], [8, 8.5, 2.0]],
+             [[-3, 3, nan], [13, 3.3, nan]], [[3, 3, nan], [3, 7, nan]]]  # fmt: skip
+    sets = [bl.LineSet(path="a", kind="hard", lines=[np.array(v, float) for v in lines[:3]],
+                       has_z=np.zeros(3, bool)),
+            bl.LineSet(path="b", kind="soft", lines=[np.array(v, float) for v in lines[3:]],
+                       has_z=np.array([True, False, False]))]  # fmt: skip
+    tin = triangulate(pts)
+    one = bl.assemble(pts, sets, surface=lambda: tin)
+    jobs = bl.line_jobs(sets)
+    ring = bl.hull_ring(pts[:, :2])  # (the store's: all the points, not the TIN's hull vertices)
+    cut = bl.cut_lines(jobs, ring)
+    assert cut.outside == [1, 2, 4] and (cut.cut, cut.dropped) == (2, 1)
+    z = bl.surface_at(tin, bl.surface_xy(jobs, cut))
+    tile = bl.assemble(pts, sets, surface_z=z, hull=ring, cut=cut.outside, near=False)
+    assert one.points.tobytes() == tile.points.tobytes()
+    assert one.segments.tobytes() == tile.segments.tobytes()
+    assert list(one.kinds) == list(tile.kinds) and one.warnings == tile.warnings
+    assert np.isfinite(one.points[:, 2]).all() and one.lines_cut == 2

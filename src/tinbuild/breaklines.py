@@ -113,85 +113,133 @@ def surface_at(tin, xy) -> np.ndarray:
     wb = ((qx - ax) * (Y[:, 2] - ay) - (qy - ay) * (X[:, 2] - ax)) / area
     wc = ((X[:, 1] - ax) * (qy - ay) - (Y[:, 1] - ay) * (qx - ax)) / area
     z = Z[:, 0] + wb * (Z[:, 1] - Z[:, 0]) + wc * (Z[:, 2] - Z[:, 0])
-    # on a side (or at a corner): decided exactly where the floating point cannot tell
-    scale = np.maximum(np.abs(X - qx[:, None]).max(axis=1), np.abs(Y - qy[:, None]).max(axis=1))
+    # at a corner: its z (set last); on a side: decided exactly where the floating point
+    # cannot tell (line vertices that are points too are corners: left out of the side tests)
+    corner = (X == qx[:, None]) & (Y == qy[:, None])
+    off = ~corner.any(axis=1)
     for a, b in ((0, 1), (0, 2), (1, 2)):
-        o = (X[:, b] - X[:, a]) * (qy - Y[:, a]) - (Y[:, b] - Y[:, a]) * (qx - X[:, a])
-        for i in np.flatnonzero(np.abs(o) <= 1e-10 * scale * scale):
+        t1 = (X[:, b] - X[:, a]) * (qy - Y[:, a])
+        t2 = (Y[:, b] - Y[:, a]) * (qx - X[:, a])
+        # |t1 - t2| above 1e-14 (|t1| + |t2|) (the rounding of three operations is below 4
+        # ulps of that): the sign is not 0, the point is off that side
+        for i in np.flatnonzero(off & (np.abs(t1 - t2) <= 1e-14 * (np.abs(t1) + np.abs(t2)))):
             if orient2d(X[i, a], Y[i, a], X[i, b], Y[i, b], qx[i], qy[i]) != 0.0:
                 continue
             dx, dy = X[i, b] - X[i, a], Y[i, b] - Y[i, a]
             f = (qx[i] - X[i, a]) / dx if abs(dx) >= abs(dy) else (qy[i] - Y[i, a]) / dy
             z[i] = Z[i, a] + f * (Z[i, b] - Z[i, a])
     for k in range(3):  # at a corner: its z
-        at = (X[:, k] == qx) & (Y[:, k] == qy)
+        at = corner[:, k]
         z[at] = Z[at, k]
     out[found] = z
     return out
 
 
 def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=True,
-             surface_z=None, hull=None):  # fmt: skip
+             surface_z=None, hull=None, cut=()):  # fmt: skip
     """Line vertices appended to the points, segments between consecutive vertices.
 
     ``surface`` is a callable returning the Tin of the points alone (built only when some line
     needs surface z); ``extra_soft`` lines (the --clip boundary) are added as soft lines
     taking the surface z. ``near``: a file none of whose lines comes near the points is an
-    error (False in a tile, whose points are a part of the collection's). ``surface_z``: the
-    surface's z at :func:`surface_xy` of the lines cut (a tile's: computed for the batch),
-    instead of ``surface``, with ``hull`` the ring of the points' convex hull
-    (:func:`hull_ring`) the lines are cut at (:func:`cut_lines`)."""
+    error (False in a tile, whose points are a part of the collection's). A line that takes the
+    surface z and leaves the points' TIN is cut at its convex hull (:func:`_cut_at_hull`).
+    ``surface_z``: the surface's z at :func:`surface_xy` of the lines cut (a tile's: computed
+    for the batch), instead of ``surface``, with ``cut`` the lines that leave the hull (their
+    numbers in :func:`line_jobs`: ``Cut.outside``) and ``hull`` its ring (:func:`hull_ring`).
+
+    Whole arrays, not line by line (a road network or a parcel map is thousands of two-vertex
+    features): only a line that leaves the surface it takes its z from is cut one by one."""
     points = np.asarray(points, dtype=np.float64)
     n = len(points)
     jobs = line_jobs(sets, z_mode, extra_soft)
     tin0 = None
     if any(j[2] for j in jobs) and surface_z is None:
         tin0 = surface()
-        hull = hull_ring(tin0.points[tin0.hull_table[:, 1], :2])
-    cut = cut_lines(jobs, hull)
-
-    out_xyz = []
-    segs = []
-    kinds = []
-    at = n
-    # the surface z of every vertex that needs it, in one call: the kernel walks from each
-    # vertex to the next along the lines instead of from the TIN's first triangle each time
-    xy = surface_xy(jobs, cut)
-    if surface_z is not None:
-        flat = np.asarray(surface_z, dtype=np.float64)
-        if len(flat) != len(xy) or np.isnan(flat).any():
-            raise InputError("a breakline or clip ring leaves the points' surface in a tile "
-                             "(please report)")  # fmt: skip
+    if not jobs:
+        return Assembled(points=points, segments=np.zeros((0, 2), np.int64),
+                         kinds=np.zeros(0, "<U4"), warnings=[])  # fmt: skip
+    lens = np.array([len(j[0]) for j in jobs], np.int64)
+    need = np.array([j[2] for j in jobs], bool)
+    xyz = np.vstack([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
+    owner = np.repeat(np.arange(len(jobs)), lens)
+    rows = need[owner]
+    if surface_z is None:
+        # the surface z of every vertex that needs it, in one call: the kernel walks from each
+        # vertex to the next along the lines instead of from the TIN's first triangle each time
+        if rows.any():
+            xyz[rows, 2] = surface_at(tin0, xyz[rows, :2])
+        outside = np.bincount(owner, weights=np.isnan(xyz[:, 2]) & rows, minlength=len(jobs)) > 0
+        if outside.any():
+            hull = hull_ring(tin0.points[tin0.hull_table[:, 1], :2])
     else:
-        flat = surface_at(tin0, xy) if len(xy) else np.empty(0)
-    sizes = [len(p) for parts in cut.pieces if parts is not None for p in parts]
-    next_z = iter(np.split(flat, np.cumsum(sizes)[:-1]) if sizes else ())
+        outside = np.zeros(len(jobs), bool)
+        outside[np.asarray(cut, np.int64)] = True
+    pieces = {int(i): _cut_at_hull(hull, xyz[owner == i, :2]) for i in np.flatnonzero(outside)}
+    _pieces_z(pieces, xyz, rows, outside, owner, tin0, surface_z)
+    n_cut = sum(1 for p in pieces.values() if p)
+    dropped = len(pieces) - n_cut
     if near:
+        what = "TIN" if tin0 is not None else "extent"
         lo, hi = points[:, :2].min(axis=0), points[:, :2].max(axis=0)
-        check_near(sets, jobs, cut, lo, hi, "TIN" if tin0 is not None else "extent")
-    for (line, kind, need_surface, _), parts in zip(jobs, cut.pieces, strict=True):
-        pieces = [np.column_stack([p, next(next_z)]) for p in parts] if need_surface else [line]
-        for piece in pieces:
-            k = len(piece)
-            if k < 2:
-                continue
-            out_xyz.append(piece)
-            segs.append(np.column_stack([np.arange(at, at + k - 1), np.arange(at + 1, at + k)]))
-            kinds.append(np.full(k - 1, kind))
-            at += k
-    allpts = np.vstack([points] + out_xyz) if out_xyz else points
-    seg = np.vstack(segs) if segs else np.zeros((0, 2), np.int64)
-    kind = np.concatenate(kinds) if kinds else np.zeros(0, "<U4")
+        _check_near(sets, jobs, xyz, owner, need, outside, pieces, lo, hi, what)
+    # the pieces in the lines' order: a line whole, or the pieces of a line that was cut
+    starts = np.concatenate([[0], np.cumsum(lens)])
+    blocks, sizes, kind_of = [], [], []
+    prev = 0
+    for i in [*sorted(pieces), len(jobs)]:
+        keep = np.flatnonzero(lens[prev:i] >= 2) + prev
+        if len(keep):
+            blocks.append(xyz[starts[prev] : starts[i]][lens[owner[starts[prev] : starts[i]]] >= 2])
+            sizes.append(lens[keep])
+            kind_of.append(np.array([jobs[k][1] for k in keep], "<U4"))
+        for piece in pieces.get(i, ()):
+            blocks.append(piece)
+            sizes.append(np.array([len(piece)], np.int64))
+            kind_of.append(np.array([jobs[i][1]], "<U4"))
+        prev = i + 1
+    warning = Cut(pieces=[], cut=n_cut, dropped=dropped).warning
+    sizes = np.concatenate(sizes) if sizes else np.zeros(0, np.int64)
+    total = int(sizes.sum())
+    last = np.cumsum(sizes) - 1  # the rows of each piece's last vertex
+    first = np.ones(total, bool)
+    first[last] = False
+    seg = n + np.flatnonzero(first)
     return Assembled(
-        points=allpts,
-        segments=seg,
-        kinds=kind,
-        warnings=[cut.warning] if cut.warning else [],
+        points=np.vstack([points, *blocks]) if blocks else points,
+        segments=np.column_stack([seg, seg + 1]).astype(np.int64),
+        kinds=np.repeat(np.concatenate(kind_of), sizes - 1) if kind_of else np.zeros(0, "<U4"),
+        warnings=[warning] if warning else [],
         lines_in=len(jobs),
-        lines_cut=cut.cut,
-        lines_dropped=cut.dropped,
-        vertices=at - n,
+        lines_cut=n_cut,
+        lines_dropped=dropped,
+        vertices=total,
     )
+
+
+def _pieces_z(pieces: dict, xyz, rows, outside, owner, tin0, surface_z) -> None:
+    """The surface z of the pieces (k, 2) of the lines cut (made (k, 3) in place); with
+    ``surface_z`` (in :func:`surface_xy`'s order: each line that takes the surface, whole or its
+    pieces) that of the vertices of the lines kept whole too, else those come from ``tin0``."""
+    if surface_z is None:
+        for i, parts in pieces.items():
+            pieces[i] = [np.column_stack([p, surface_at(tin0, p)]) for p in parts]
+        return
+    flat = np.asarray(surface_z, dtype=np.float64)
+    whole = rows & ~outside[owner]
+    cut = [len(p) for i in sorted(pieces) for p in pieces[i]]
+    if len(flat) != int(whole.sum()) + sum(cut) or np.isnan(flat).any():
+        raise InputError("a breakline or clip ring leaves the points' surface in a tile "
+                         "(please report)")  # fmt: skip
+    size = np.bincount(owner, minlength=len(outside))  # each line's vertices, or its pieces'
+    for i, parts in pieces.items():
+        size[i] = sum(len(p) for p in parts)
+    taker = np.flatnonzero(np.bincount(owner, weights=rows, minlength=len(outside)) > 0)
+    mask = np.repeat(~outside[taker], size[taker])
+    xyz[whole, 2] = flat[mask]
+    rest = iter(np.split(flat[~mask], np.cumsum(cut)[:-1]) if cut else ())
+    for i in sorted(pieces):
+        pieces[i] = [np.column_stack([p, next(rest)]) for p in pieces[i]]
 
 
 def line_points(sets, *, z_mode, extra_soft, hull, duplicates, threads=None) -> np.ndarray:
@@ -200,9 +248,10 @@ def line_points(sets, *, z_mode, extra_soft, hull, duplicates, threads=None) -> 
     :func:`arrangement` makes among them -- whatever the points (a batch asks the value surface
     there: ``value`` with lines; the xy do not depend on the vertices' z)."""
     jobs = line_jobs(sets, z_mode, extra_soft)
-    dummy = np.zeros(len(surface_xy(jobs, cut_lines(jobs, hull))))
+    cut = cut_lines(jobs, hull)
+    dummy = np.zeros(len(surface_xy(jobs, cut)))
     asm = assemble(np.empty((0, 3)), sets, z_mode=z_mode, extra_soft=extra_soft, near=False,
-                   surface_z=dummy, hull=hull)  # fmt: skip
+                   surface_z=dummy, hull=hull, cut=cut.outside)  # fmt: skip
     asm, _ = arrangement(asm, 0, duplicates=duplicates, threads=threads)
     return np.ascontiguousarray(asm.points[:, :2])
 
@@ -245,11 +294,13 @@ def in_hull(ring, xy) -> np.ndarray:
 @dataclass
 class Cut:
     """:func:`cut_lines`: per line, None (it keeps its own z) or the (k, 2) pieces of it that
-    take the surface z; how many lines were cut and dropped, and the warning that says so."""
+    take the surface z (the line whole, or its pieces inside the hull); how many lines were cut
+    and dropped, and the warning that says so."""
 
     pieces: list
     cut: int = 0
     dropped: int = 0
+    outside: list = field(default_factory=list)  # the lines cut (their numbers in the jobs)
 
     @property
     def warning(self) -> str:
@@ -261,64 +312,82 @@ class Cut:
 
 def cut_lines(jobs, hull) -> Cut:
     """The lines of :func:`line_jobs` that take the points' surface z, cut at the closed
-    convex ``hull`` of the points (:func:`hull_ring`; the points' TIN covers it exactly): a
-    line inside it whole stays; one that leaves it is intersected with it (GEOS), each part's
-    ends pulled inside where the rounding left them out, the vertices still outside dropped,
-    parts of fewer than 2 vertices dropped. From the lines and the ring alone: a batch's tiles
-    cut the very same pieces as the one run."""
-    import shapely
-
-    out, polygon = Cut(pieces=[]), None
+    convex ``hull`` of the points (:func:`hull_ring`; the points' TIN covers it exactly) as
+    :func:`assemble` cuts them: a line inside it whole stays, one that leaves it is cut
+    (:func:`_cut_at_hull`). From the lines and the ring alone: a batch's tiles cut the very
+    same pieces as the one run."""
+    out = Cut(pieces=[])
     lines = [j[0][:, :2] for j in jobs if j[2]]
     inside = iter(np.split(in_hull(hull, np.vstack(lines)), np.cumsum([len(xy) for xy in lines])
                            [:-1]) if lines else ())  # fmt: skip
-    for line, _, need_surface, _ in jobs:
+    for k, (line, _, need_surface, _) in enumerate(jobs):
         if not need_surface:
             out.pieces.append(None)
-            continue
-        xy = line[:, :2]
-        if next(inside).all():
-            out.pieces.append([xy])
-            continue
-        if polygon is None:
-            polygon = shapely.Polygon(hull)
-            shapely.prepare(polygon)
-        geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
-        inter = shapely.intersection(geom, polygon)
-        parts = [shapely.get_coordinates(p) for p in shapely.get_parts(inter)
-                 if p.geom_type == "LineString" and not p.is_empty]  # fmt: skip
-        pieces = []
-        for pxy in parts:
-            pxy = _pull_ends_inside(hull, pxy)
-            ok = in_hull(hull, pxy)  # a cut end still outside: dropped
-            if ok.sum() >= 2:
-                pieces.append(pxy[ok])
-        out.pieces.append(pieces)
-        if pieces:
-            out.cut += 1
+        elif next(inside).all():
+            out.pieces.append([line[:, :2]])
         else:
-            out.dropped += 1
+            out.pieces.append(_cut_at_hull(hull, line[:, :2]))
+            out.outside.append(k)
+            out.cut += bool(out.pieces[-1])
+            out.dropped += not out.pieces[-1]
+    return out
+
+
+def _cut_at_hull(hull, xy) -> list:
+    """The pieces (k, 2) of a line inside the closed convex ``hull`` (a ring): its intersection
+    with it (GEOS), each part's ends pulled inside where the rounding left them out
+    (:func:`_pull_ends_inside`), the vertices still outside dropped, then parts of fewer than 2
+    vertices."""
+    import shapely
+
+    polygon = shapely.Polygon(hull)
+    geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
+    inter = shapely.intersection(geom, polygon)
+    parts = [p for p in shapely.get_parts(inter) if p.geom_type == "LineString"]
+    parts = [shapely.get_coordinates(p) for p in parts if not p.is_empty]
+    out = []
+    for pxy in parts:
+        pxy = _pull_ends_inside(hull, pxy)
+        ok = in_hull(hull, pxy)
+        if ok.sum() >= 2:
+            out.append(pxy[ok])
     return out
 
 
 def check_near(sets, jobs, cut, lo, hi, what: str) -> None:
-    """A file none of whose lines comes near the points is an error (almost always a CRS
-    mix-up): no piece of its lines that take the surface is left by the cut (``cut``:
-    :func:`cut_lines`), and none of its lines with their own z meets the points' extent (``lo``,
-    ``hi``); ``what``: the points' "TIN" or "extent", for the message."""
-    close = np.zeros(len(sets), bool)
-    for (line, _, need_surface, si), parts in zip(jobs, cut.pieces, strict=True):
-        if si < 0 or close[si]:
+    """:func:`assemble`'s error for a file none of whose lines comes near the points, from the
+    lines cut (``cut``: :func:`cut_lines`) and the points' extent (``lo``, ``hi``): a batch's."""
+    lens = np.array([len(j[0]) for j in jobs], np.int64)
+    if not len(lens):
+        return
+    xyz = np.vstack([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
+    owner = np.repeat(np.arange(len(jobs)), lens)
+    need = np.array([j[2] for j in jobs], bool)
+    outside = np.zeros(len(jobs), bool)
+    outside[np.asarray(cut.outside, np.int64)] = True
+    pieces = {int(i): cut.pieces[i] for i in np.flatnonzero(outside)}
+    _check_near(sets, jobs, xyz, owner, need, outside, pieces, lo, hi, what)
+
+
+def _check_near(sets, jobs, xyz, owner, need, outside, pieces, lo, hi, what) -> None:
+    """A line file none of whose lines comes near the points is an error (a different CRS?):
+    near is a line that takes the surface z and keeps a piece, or another line with a vertex
+    in the points' bounding box (``lo``, ``hi``) or crossing it."""
+    si = np.array([j[3] for j in jobs], np.int64)
+    inbox = np.all((xyz[:, :2] >= lo) & (xyz[:, :2] <= hi), axis=1)
+    near = np.bincount(owner, weights=inbox, minlength=len(jobs)) > 0
+    near[need] = True
+    near[outside] = [bool(pieces[int(i)]) for i in np.flatnonzero(outside)]
+    for k, s in enumerate(sets):
+        mine = np.flatnonzero(si == k)
+        if near[mine].any():
             continue
-        if need_surface:
-            close[si] = bool(parts)
-        else:
-            inside = np.all((line[:, :2] >= lo) & (line[:, :2] <= hi), axis=1)
-            close[si] = bool(inside.any()) or _crosses_box(line[:, :2], lo, hi)
-    for si, s in enumerate(sets):
-        if not close[si]:
-            raise InputError(f"breakline file {s.path}: every line lies outside the points' "
-                             f"{what} (a different CRS?)")  # fmt: skip
+        if any(_crosses_box(xyz[owner == i, :2], lo, hi) for i in mine if not need[i]):
+            continue
+        raise InputError(
+            f"breakline file {s.path}: every line lies outside the points' {what} "
+            "(a different CRS?)"
+        )
 
 
 def _crosses_box(xy, lo, hi) -> bool:
@@ -371,6 +440,8 @@ def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
     if len(asm.segments) < 2:
         return asm, None
     lines = asm.points[n:]
+    if not _may_cross(lines, asm.segments - n):
+        return asm, None  # (no crossing point to make: the lines as they are)
     try:
         tin = triangulate(lines, duplicates=duplicates, segments=asm.segments - n,
                           segment_kinds=asm.kinds, threads=threads)  # fmt: skip
@@ -391,6 +462,21 @@ def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
     points = np.vstack([asm.points, tin.points[new]])
     out = dataclasses.replace(asm, points=points, segments=segments, kinds=kinds)
     return out, tin.stats
+
+
+def _may_cross(xy, seg) -> bool:
+    """Whether two of the segments may cross properly (:mod:`tinbuild.kernels.crossings`:
+    exact; True also when telling would take too long)."""
+    from tinbuild.kernels.crossings import any_crossing
+    from tinbuild.tin import _power_of_two_scale
+
+    xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
+    big = float(np.abs(xy).max()) if len(xy) else 0.0
+    if not np.isfinite(big):
+        return True
+    xy = xy * _power_of_two_scale(big)  # (exact: no orientation changes sign)
+    seg = np.ascontiguousarray(seg, dtype=np.int64)
+    return any_crossing(xy, seg, np.int64(64 * len(seg) + 1_000_000)) != 0
 
 
 def _degenerate(xy) -> bool:

@@ -119,7 +119,8 @@ class RunState:
     line_region: Any = None
     lines_left_out: Any = None
     line_z: Any = None  # a tile's: the surface z of its lines' vertices, from the batch
-    line_hull: Any = None  # a tile's: the collection's convex hull the lines are cut at
+    line_hull: Any = None  # a tile's: the collection's convex hull the lines are cut at,
+    line_cut: Any = ()  # and the lines that leave it (breaklines.Cut.outside)
     # a tile's, with value: the value surface at the lines' points (breaklines.line_points), and
     # which of them its pieces use (breaklines.pieces_in; None: all)
     line_value: Any = None
@@ -916,8 +917,8 @@ def _constrained(state: RunState):
         duplicates = "first"
     extra = clip_rings(state.clip_area) if state.clip_area is not None else ()
     asm = assemble(xyz, state.line_sets, z_mode=job.breakline_z, surface=surface, extra_soft=extra,
-                   near=job.core is None, surface_z=state.line_z,
-                   hull=state.line_hull)  # fmt: skip
+                   near=job.core is None, surface_z=state.line_z, hull=state.line_hull,
+                   cut=state.line_cut)  # fmt: skip
     for message in asm.warnings:  # (the lines cut at the points' hull: a batch says it once)
         state.say(logging.WARNING, message, about="lines_cut")
     state.check()

@@ -176,6 +176,7 @@ class LineSurface(Piece):
         if cut.warning:
             logging.getLogger("tinbuild").warning("%s", cut.warning)
         np.save(os.path.join(store.folder, "surface_xy.npy"), bl.surface_xy(jobs, cut))
+        np.save(os.path.join(store.folder, "cut.npy"), np.asarray(cut.outside, np.int64))
         if job.value is not None:
             duplicates = "first" if job.duplicates == "error" else job.duplicates
             xy = bl.line_points(sets, z_mode=job.breakline_z, extra_soft=rings, hull=hull,
@@ -223,6 +224,7 @@ class LineSurface(Piece):
                                  "clip rings cut at the points' hull found in no tile's TIN "
                                  "(please report)")  # fmt: skip
             arrays[name] = z
+        arrays["cut"] = np.load(os.path.join(folder, "cut.npy"))  # (the lines cut: assemble)
         path = os.path.join(folder, "line_z.npz")
         np.savez(path, **arrays)
         return path

@@ -525,6 +525,7 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
                 with np.load(tile.line_z) as got:
                     state.line_z = got["z"] if "z" in got else np.empty(0)
                     state.line_value = got["value"] if "value" in got else None
+                    state.line_cut = got["cut"] if "cut" in got else ()
                 state.line_hull = np.asarray(tile.store.hull, dtype=np.float64)
             state.nothing_owned = _nothing_owned
         if name != "triangulate":
