@@ -175,7 +175,9 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
     else:
         outside = np.zeros(len(jobs), bool)
         outside[np.asarray(cut, np.int64)] = True
-    pieces = {int(i): _cut_at_hull(hull, xyz[owner == i, :2]) for i in np.flatnonzero(outside)}
+    polygon = _polygon(hull) if outside.any() else None
+    pieces = {int(i): _cut_at_hull(hull, polygon, xyz[owner == i, :2])
+              for i in np.flatnonzero(outside)}  # fmt: skip
     _pieces_z(pieces, xyz, rows, outside, owner, tin0, surface_z)
     n_cut = sum(1 for p in pieces.values() if p)
     dropped = len(pieces) - n_cut
@@ -316,7 +318,7 @@ def cut_lines(jobs, hull) -> Cut:
     :func:`assemble` cuts them: a line inside it whole stays, one that leaves it is cut
     (:func:`_cut_at_hull`). From the lines and the ring alone: a batch's tiles cut the very
     same pieces as the one run."""
-    out = Cut(pieces=[])
+    out, polygon = Cut(pieces=[]), None
     lines = [j[0][:, :2] for j in jobs if j[2]]
     inside = iter(np.split(in_hull(hull, np.vstack(lines)), np.cumsum([len(xy) for xy in lines])
                            [:-1]) if lines else ())  # fmt: skip
@@ -326,21 +328,29 @@ def cut_lines(jobs, hull) -> Cut:
         elif next(inside).all():
             out.pieces.append([line[:, :2]])
         else:
-            out.pieces.append(_cut_at_hull(hull, line[:, :2]))
+            polygon = _polygon(hull) if polygon is None else polygon
+            out.pieces.append(_cut_at_hull(hull, polygon, line[:, :2]))
             out.outside.append(k)
             out.cut += bool(out.pieces[-1])
             out.dropped += not out.pieces[-1]
     return out
 
 
-def _cut_at_hull(hull, xy) -> list:
-    """The pieces (k, 2) of a line inside the closed convex ``hull`` (a ring): its intersection
-    with it (GEOS), each part's ends pulled inside where the rounding left them out
-    (:func:`_pull_ends_inside`), the vertices still outside dropped, then parts of fewer than 2
-    vertices."""
+def _polygon(hull):
     import shapely
 
     polygon = shapely.Polygon(hull)
+    shapely.prepare(polygon)
+    return polygon
+
+
+def _cut_at_hull(hull, polygon, xy) -> list:
+    """The pieces (k, 2) of a line inside the closed convex ``hull`` (a ring; ``polygon``: its
+    shapely polygon): its intersection with it (GEOS), each part's ends pulled inside where the
+    rounding left them out (:func:`_pull_ends_inside`), the vertices still outside dropped, then
+    parts of fewer than 2 vertices."""
+    import shapely
+
     geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
     inter = shapely.intersection(geom, polygon)
     parts = [p for p in shapely.get_parts(inter) if p.geom_type == "LineString"]
