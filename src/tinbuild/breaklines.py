@@ -103,9 +103,11 @@ def surface_at(tin, xy) -> np.ndarray:
         return out
     P = tin.points
     t = tin.triangles[where[found]].astype(np.int64)
-    # the corners in (x, y) order
-    key = np.lexsort((P[t, 1].ravel(), P[t, 0].ravel(), np.repeat(np.arange(len(t)), 3)))
-    t = t.ravel()[key].reshape(-1, 3)
+    # the corners in (x, y) order (three compare-and-swaps: the corners are distinct)
+    for i, j in ((0, 1), (1, 2), (0, 1)):
+        xi, xj = P[t[:, i], 0], P[t[:, j], 0]
+        swap = (xj < xi) | ((xj == xi) & (P[t[:, j], 1] < P[t[:, i], 1]))
+        t[swap, i], t[swap, j] = t[swap, j], t[swap, i]
     qx, qy = xy[found, 0], xy[found, 1]
     X, Y, Z = P[t, 0], P[t, 1], P[t, 2]
     ax, ay = X[:, 0], Y[:, 0]
@@ -175,9 +177,10 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
     else:
         outside = np.zeros(len(jobs), bool)
         outside[np.asarray(cut, np.int64)] = True
-    polygon = _polygon(hull) if outside.any() else None
-    pieces = {int(i): _cut_at_hull(hull, polygon, xyz[owner == i, :2])
-              for i in np.flatnonzero(outside)}  # fmt: skip
+    leaving = np.flatnonzero(outside)
+    starts = np.concatenate([[0], np.cumsum(lens)])
+    cuts = _cut_at_hull(hull, [xyz[starts[i] : starts[i + 1], :2] for i in leaving])
+    pieces = dict(zip(leaving.tolist(), cuts, strict=True))
     _pieces_z(pieces, xyz, rows, outside, owner, tin0, surface_z)
     n_cut = sum(1 for p in pieces.values() if p)
     dropped = len(pieces) - n_cut
@@ -186,7 +189,6 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
         lo, hi = points[:, :2].min(axis=0), points[:, :2].max(axis=0)
         _check_near(sets, jobs, xyz, owner, need, outside, pieces, lo, hi, what)
     # the pieces in the lines' order: a line whole, or the pieces of a line that was cut
-    starts = np.concatenate([[0], np.cumsum(lens)])
     blocks, sizes, kind_of = [], [], []
     prev = 0
     for i in [*sorted(pieces), len(jobs)]:
@@ -223,13 +225,17 @@ def _pieces_z(pieces: dict, xyz, rows, outside, owner, tin0, surface_z) -> None:
     """The surface z of the pieces (k, 2) of the lines cut (made (k, 3) in place); with
     ``surface_z`` (in :func:`surface_xy`'s order: each line that takes the surface, whole or its
     pieces) that of the vertices of the lines kept whole too, else those come from ``tin0``."""
+    cut = [len(p) for i in sorted(pieces) for p in pieces[i]]
     if surface_z is None:
-        for i, parts in pieces.items():
-            pieces[i] = [np.column_stack([p, surface_at(tin0, p)]) for p in parts]
+        if cut:  # (one call for all the pieces)
+            z = iter(np.split(surface_at(tin0, np.vstack([p for i in sorted(pieces)
+                                                          for p in pieces[i]])),
+                              np.cumsum(cut)[:-1]))  # fmt: skip
+            for i in sorted(pieces):
+                pieces[i] = [np.column_stack([p, next(z)]) for p in pieces[i]]
         return
     flat = np.asarray(surface_z, dtype=np.float64)
     whole = rows & ~outside[owner]
-    cut = [len(p) for i in sorted(pieces) for p in pieces[i]]
     if len(flat) != int(whole.sum()) + sum(cut) or np.isnan(flat).any():
         raise InputError("a breakline or clip ring leaves the points' surface in a tile "
                          "(please report)")  # fmt: skip
@@ -318,7 +324,7 @@ def cut_lines(jobs, hull) -> Cut:
     :func:`assemble` cuts them: a line inside it whole stays, one that leaves it is cut
     (:func:`_cut_at_hull`). From the lines and the ring alone: a batch's tiles cut the very
     same pieces as the one run."""
-    out, polygon = Cut(pieces=[]), None
+    out = Cut(pieces=[])
     lines = [j[0][:, :2] for j in jobs if j[2]]
     inside = iter(np.split(in_hull(hull, np.vstack(lines)), np.cumsum([len(xy) for xy in lines])
                            [:-1]) if lines else ())  # fmt: skip
@@ -328,39 +334,44 @@ def cut_lines(jobs, hull) -> Cut:
         elif next(inside).all():
             out.pieces.append([line[:, :2]])
         else:
-            polygon = _polygon(hull) if polygon is None else polygon
-            out.pieces.append(_cut_at_hull(hull, polygon, line[:, :2]))
+            out.pieces.append(None)
             out.outside.append(k)
-            out.cut += bool(out.pieces[-1])
-            out.dropped += not out.pieces[-1]
+    for k, parts in zip(out.outside, _cut_at_hull(hull, [jobs[k][0][:, :2] for k in out.outside]),
+                        strict=True):  # fmt: skip
+        out.pieces[k] = parts
+        out.cut += bool(parts)
+        out.dropped += not parts
     return out
 
 
-def _polygon(hull):
+def _cut_at_hull(hull, lines) -> list:
+    """For each line (k, 2): its pieces (k, 2) inside the closed convex ``hull`` (a ring): its
+    intersection with it (GEOS), each part's ends pulled inside where the rounding left them
+    out (:func:`_pull_ends_inside`), the vertices still outside dropped, then parts of fewer
+    than 2 vertices. All the lines at once: a clip polygon or a road network larger than the
+    data is cut in hundreds of places."""
     import shapely
 
+    out = [[] for _ in lines]
+    if not lines:
+        return out
     polygon = shapely.Polygon(hull)
     shapely.prepare(polygon)
-    return polygon
-
-
-def _cut_at_hull(hull, polygon, xy) -> list:
-    """The pieces (k, 2) of a line inside the closed convex ``hull`` (a ring; ``polygon``: its
-    shapely polygon): its intersection with it (GEOS), each part's ends pulled inside where the
-    rounding left them out (:func:`_pull_ends_inside`), the vertices still outside dropped, then
-    parts of fewer than 2 vertices."""
-    import shapely
-
-    geom = shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
-    inter = shapely.intersection(geom, polygon)
-    parts = [p for p in shapely.get_parts(inter) if p.geom_type == "LineString"]
-    parts = [shapely.get_coordinates(p) for p in parts if not p.is_empty]
-    out = []
-    for pxy in parts:
-        pxy = _pull_ends_inside(hull, pxy)
-        ok = in_hull(hull, pxy)
-        if ok.sum() >= 2:
-            out.append(pxy[ok])
+    geoms = np.array([shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
+                      for xy in lines], dtype=object)  # fmt: skip
+    parts, owner = shapely.get_parts(shapely.intersection(geoms, polygon), return_index=True)
+    keep = (shapely.get_type_id(parts) == 1) & ~shapely.is_empty(parts)  # LineStrings
+    parts, owner = parts[keep], owner[keep]
+    if not len(parts):
+        return out
+    coords, which = shapely.get_coordinates(parts, return_index=True)
+    ends = np.r_[np.flatnonzero(np.diff(which)) + 1, len(coords)].tolist()
+    pxys = [coords[a:b].copy() for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+    _pull_ends_inside(hull, pxys)
+    ok = np.split(in_hull(hull, np.vstack(pxys)), np.cumsum([len(p) for p in pxys])[:-1])
+    for line, pxy, good in zip(owner.tolist(), pxys, ok, strict=True):
+        if good.sum() >= 2:
+            out[line].append(pxy[good])
     return out
 
 
@@ -409,21 +420,25 @@ def _crosses_box(xy, lo, hi) -> bool:
     return bool(shapely.intersects(shapely.LineString(xy), box))
 
 
-def _pull_ends_inside(hull, xy):
-    """A line cut at the hull boundary may end a rounding error outside it: move such an end
-    towards its neighbour by a tiny fraction of the segment until it is inside."""
-    xy = np.array(xy, dtype=np.float64)
-    if len(xy) < 2:
-        return xy
-    for end, nb in ((0, 1), (len(xy) - 1, len(xy) - 2)):
-        if in_hull(hull, xy[end : end + 1])[0]:
-            continue
+def _pull_ends_inside(hull, pieces) -> None:
+    """Lines cut at the hull boundary may end a rounding error outside it: move such an end
+    towards its neighbour by a tiny fraction of the segment until it is inside (in place; the
+    first ends of every piece, then the last ones, each test over all the pieces at once)."""
+    idx = [i for i, p in enumerate(pieces) if len(p) >= 2]
+    if not idx:
+        return
+    for end, nb in ((0, 1), (-1, -2)):
+        at = np.array([pieces[i][end] for i in idx])
+        near = np.array([pieces[i][nb] for i in idx])
+        todo = np.flatnonzero(~in_hull(hull, at))
         for f in (2.0**-40, 2.0**-30, 2.0**-20):
-            q = xy[end] + f * (xy[nb] - xy[end])
-            if in_hull(hull, q[None, :])[0]:
-                xy[end] = q
+            if not len(todo):
                 break
-    return xy
+            q = at[todo] + f * (near[todo] - at[todo])
+            inside = in_hull(hull, q)
+            for j, p in zip(todo[inside].tolist(), q[inside], strict=True):
+                pieces[idx[j]][end] = p
+            todo = todo[~inside]
 
 
 def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
@@ -441,17 +456,92 @@ def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
     ``duplicates``) and the segments replaced by the constrained edges of that TIN (they cross
     nowhere: inserted among the points they can only be split at points they run through
     exactly, which adds no coordinate). ``stats``: that TIN's :class:`tinbuild.tin.TinStats`
-    (None when no segment crosses another: ``asm`` is returned as it is)."""
+    (None when no segment crosses another: ``asm`` is returned as it is).
+
+    When at most half of them cross another properly, only those go in (exact,
+    :mod:`tinbuild.kernels.crossings`; a road net with a few bridges, lines across contours):
+    the others are kept whole, as the final TIN splits them where they pass through a point
+    anyway; if a rounded crossing point then puts a piece across one of them, every segment
+    goes in. Either way a function of the lines alone, the same in every tile."""
+
+    if len(asm.segments) < 2:
+        return asm, None
+    lines = asm.points[n:]
+    crossing = _crossing_segments(lines, asm.segments - n)
+    if crossing is not None and not crossing.any():
+        return asm, None  # (no crossing point to make: the lines as they are)
+    if crossing is not None and 2 * np.count_nonzero(crossing) <= len(crossing):
+        # (most segments cross: arranging them all costs less than checking the parts after)
+        out = _arranged_in_part(asm, crossing, duplicates, threads)
+        if out is not None:
+            return out
+    return _arranged(asm, n, duplicates, threads)
+
+
+def _arranged_in_part(asm: Assembled, crossing, duplicates: str, threads):
+    """:func:`arrangement` of the segments that cross another (``crossing``) among their own
+    vertices, the other segments kept whole: ``(assembled, stats)``, or None when a rounded
+    crossing point put a piece across one of the others (then every segment goes in)."""
+    import dataclasses
+
+    used = np.unique(asm.segments[crossing].ravel())  # their vertices' rows
+    row = np.full(len(asm.points), -1, np.int64)
+    row[used] = np.arange(len(used))
+    sub = dataclasses.replace(asm, points=asm.points[used], segments=row[asm.segments[crossing]],
+                              kinds=asm.kinds[crossing])  # fmt: skip
+    out, stats = _arranged(sub, 0, duplicates, threads)
+    if stats is None:
+        return asm, None
+    k = len(used)
+    back = np.concatenate([used, len(asm.points) + np.arange(len(out.points) - k)])
+    rest = asm.segments[~crossing]
+    segments = np.vstack([back[out.segments], rest])
+    points = np.vstack([asm.points, out.points[k:]])
+    if _may_cross(points, segments):
+        return None
+    xy = asm.points[:, :2]
+    zero = int(np.count_nonzero((xy[rest[:, 0]] == xy[rest[:, 1]]).all(axis=1)))
+    kinds = np.concatenate([out.kinds, asm.kinds[~crossing]])
+    out = dataclasses.replace(asm, points=points, segments=segments, kinds=kinds)
+    return out, dataclasses.replace(stats, segments_zero_length=stats.segments_zero_length + zero)
+
+
+def _crossing_segments(xy, seg):
+    """(s,) bool: the segments that cross another properly (exact), or None when telling
+    would take too long (:func:`tinbuild.kernels.crossings.crossing_segments`)."""
+    from tinbuild.kernels.crossings import crossing_segments
+
+    xy = _scaled_xy(xy)
+    if xy is None:
+        return None
+    mark = np.zeros(len(seg), np.uint8)
+    seg = np.ascontiguousarray(seg, dtype=np.int64)
+    if crossing_segments(xy, seg, np.int64(64 * len(seg) + 1_000_000), mark) < 0:
+        return None
+    return mark.astype(bool)
+
+
+def _scaled_xy(xy):
+    """The lines' x, y brought by a power of two into the predicates' range (exact: no
+    orientation changes sign), or None for a non-finite coordinate."""
+    from tinbuild.tin import _power_of_two_scale
+
+    xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
+    big = float(np.abs(xy).max()) if len(xy) else 0.0
+    if not np.isfinite(big):
+        return None
+    return xy * _power_of_two_scale(big)
+
+
+def _arranged(asm: Assembled, n: int, duplicates: str, threads):
+    """:func:`arrangement` of every segment of ``asm``: the TIN of the lines' vertices with
+    them, its constrained edges as the new segments."""
     import dataclasses
 
     from tinbuild.errors import DegenerateInputError
     from tinbuild.tin import triangulate
 
-    if len(asm.segments) < 2:
-        return asm, None
     lines = asm.points[n:]
-    if not _may_cross(lines, asm.segments - n):
-        return asm, None  # (no crossing point to make: the lines as they are)
     try:
         tin = triangulate(lines, duplicates=duplicates, segments=asm.segments - n,
                           segment_kinds=asm.kinds, threads=threads)  # fmt: skip
@@ -478,13 +568,10 @@ def _may_cross(xy, seg) -> bool:
     """Whether two of the segments may cross properly (:mod:`tinbuild.kernels.crossings`:
     exact; True also when telling would take too long)."""
     from tinbuild.kernels.crossings import any_crossing
-    from tinbuild.tin import _power_of_two_scale
 
-    xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
-    big = float(np.abs(xy).max()) if len(xy) else 0.0
-    if not np.isfinite(big):
+    xy = _scaled_xy(xy)
+    if xy is None:
         return True
-    xy = xy * _power_of_two_scale(big)  # (exact: no orientation changes sign)
     seg = np.ascontiguousarray(seg, dtype=np.int64)
     return any_crossing(xy, seg, np.int64(64 * len(seg) + 1_000_000)) != 0
 
