@@ -63,6 +63,8 @@ class Assembled:
     lines_cut: int = 0
     lines_dropped: int = 0
     vertices: int = 0
+    line_rows: np.ndarray | None = None  # :func:`pieces_in`: the line rows kept (of those after
+    # the points), None: all
 
 
 def line_jobs(sets, z_mode="line", extra_soft=()) -> list:
@@ -79,10 +81,10 @@ def line_jobs(sets, z_mode="line", extra_soft=()) -> list:
     return jobs
 
 
-def surface_xy(jobs) -> np.ndarray:
-    """(k, 2): the vertices that take the points' surface z, in the order :func:`assemble`
-    asks for them."""
-    xy = [j[0][:, :2] for j in jobs if j[2]]
+def surface_xy(jobs, cut) -> np.ndarray:
+    """(k, 2): the vertices that take the points' surface z (those of the pieces of ``cut``,
+    :func:`cut_lines`), in the order :func:`assemble` asks for them."""
+    xy = [p for parts in cut.pieces if parts is not None for p in parts]
     return np.vstack(xy) if xy else np.empty((0, 2))
 
 
@@ -136,15 +138,17 @@ def surface_at(tin, xy) -> np.ndarray:
 
 
 def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=True,
-             surface_z=None):  # fmt: skip
+             surface_z=None, hull=None, cut=()):  # fmt: skip
     """Line vertices appended to the points, segments between consecutive vertices.
 
     ``surface`` is a callable returning the Tin of the points alone (built only when some line
     needs surface z); ``extra_soft`` lines (the --clip boundary) are added as soft lines
     taking the surface z. ``near``: a file none of whose lines comes near the points is an
-    error (False in a tile, whose points are a part of the collection's). ``surface_z``: the
-    surface's z at :func:`surface_xy` (a tile's: computed for the batch), instead of
-    ``surface``; every such vertex must then be inside the surface.
+    error (False in a tile, whose points are a part of the collection's). A line that takes the
+    surface z and leaves the points' TIN is cut at its convex hull (:func:`_cut_at_hull`).
+    ``surface_z``: the surface's z at :func:`surface_xy` of the lines cut (a tile's: computed
+    for the batch), instead of ``surface``, with ``cut`` the lines that leave the hull (their
+    numbers in :func:`line_jobs`: ``Cut.outside``) and ``hull`` its ring (:func:`hull_ring`).
 
     Whole arrays, not line by line (a road network or a parcel map is thousands of two-vertex
     features): only a line that leaves the surface it takes its z from is cut one by one."""
@@ -162,27 +166,28 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
     xyz = np.vstack([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
     owner = np.repeat(np.arange(len(jobs)), lens)
     rows = need[owner]
-    # the surface z of every vertex that needs it, in one call: the kernel walks from each
-    # vertex to the next along the lines instead of from the TIN's first triangle each time
-    if surface_z is not None:
-        flat = np.asarray(surface_z, dtype=np.float64)
-        if np.isnan(flat).any():
-            raise InputError("a breakline or clip ring leaves the points' surface in a tile "
-                             "(please report)")  # fmt: skip
-        xyz[rows, 2] = flat
-    elif rows.any():
-        xyz[rows, 2] = surface_at(tin0, xyz[rows, :2])
-    outside = np.bincount(owner, weights=np.isnan(xyz[:, 2]) & rows, minlength=len(jobs)) > 0
-    hull = _hull_polygon(tin0) if outside.any() else None
+    if surface_z is None:
+        # the surface z of every vertex that needs it, in one call: the kernel walks from each
+        # vertex to the next along the lines instead of from the TIN's first triangle each time
+        if rows.any():
+            xyz[rows, 2] = surface_at(tin0, xyz[rows, :2])
+        outside = np.bincount(owner, weights=np.isnan(xyz[:, 2]) & rows, minlength=len(jobs)) > 0
+        if outside.any():
+            hull = hull_ring(tin0.points[tin0.hull_table[:, 1], :2])
+    else:
+        outside = np.zeros(len(jobs), bool)
+        outside[np.asarray(cut, np.int64)] = True
     leaving = np.flatnonzero(outside)
     starts = np.concatenate([[0], np.cumsum(lens)])
-    cuts = _cut_at_surface(tin0, hull, [xyz[starts[i] : starts[i + 1], :2] for i in leaving])
+    cuts = _cut_at_hull(hull, [xyz[starts[i] : starts[i + 1], :2] for i in leaving])
     pieces = dict(zip(leaving.tolist(), cuts, strict=True))
-    cut = sum(1 for p in pieces.values() if p)
-    dropped = len(pieces) - cut
+    _pieces_z(pieces, xyz, rows, outside, owner, tin0, surface_z)
+    n_cut = sum(1 for p in pieces.values() if p)
+    dropped = len(pieces) - n_cut
     if near:
         what = "TIN" if tin0 is not None else "extent"
-        _check_near(sets, jobs, xyz, owner, need, outside, pieces, points, what)
+        lo, hi = points[:, :2].min(axis=0), points[:, :2].max(axis=0)
+        _check_near(sets, jobs, xyz, owner, need, outside, pieces, lo, hi, what)
     # the pieces in the lines' order: a line whole, or the pieces of a line that was cut
     blocks, sizes, kind_of = [], [], []
     prev = 0
@@ -197,12 +202,7 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
             sizes.append(np.array([len(piece)], np.int64))
             kind_of.append(np.array([jobs[i][1]], "<U4"))
         prev = i + 1
-    warnings = []
-    if cut or dropped:
-        warnings.append(
-            f"breaklines without z have no surface beyond the points' TIN: {cut} line(s) cut "
-            f"at its edge, {dropped} outside it dropped"
-        )
+    warning = Cut(pieces=[], cut=n_cut, dropped=dropped).warning
     sizes = np.concatenate(sizes) if sizes else np.zeros(0, np.int64)
     total = int(sizes.sum())
     last = np.cumsum(sizes) - 1  # the rows of each piece's last vertex
@@ -213,35 +213,153 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
         points=np.vstack([points, *blocks]) if blocks else points,
         segments=np.column_stack([seg, seg + 1]).astype(np.int64),
         kinds=np.repeat(np.concatenate(kind_of), sizes - 1) if kind_of else np.zeros(0, "<U4"),
-        warnings=warnings,
+        warnings=[warning] if warning else [],
         lines_in=len(jobs),
-        lines_cut=cut,
+        lines_cut=n_cut,
         lines_dropped=dropped,
         vertices=total,
     )
 
 
-def _hull_polygon(tin):
-    import shapely
+def _pieces_z(pieces: dict, xyz, rows, outside, owner, tin0, surface_z) -> None:
+    """The surface z of the pieces (k, 2) of the lines cut (made (k, 3) in place); with
+    ``surface_z`` (in :func:`surface_xy`'s order: each line that takes the surface, whole or its
+    pieces) that of the vertices of the lines kept whole too, else those come from ``tin0``."""
+    cut = [len(p) for i in sorted(pieces) for p in pieces[i]]
+    if surface_z is None:
+        if cut:  # (one call for all the pieces)
+            z = iter(np.split(surface_at(tin0, np.vstack([p for i in sorted(pieces)
+                                                          for p in pieces[i]])),
+                              np.cumsum(cut)[:-1]))  # fmt: skip
+            for i in sorted(pieces):
+                pieces[i] = [np.column_stack([p, next(z)]) for p in pieces[i]]
+        return
+    flat = np.asarray(surface_z, dtype=np.float64)
+    whole = rows & ~outside[owner]
+    if len(flat) != int(whole.sum()) + sum(cut) or np.isnan(flat).any():
+        raise InputError("a breakline or clip ring leaves the points' surface in a tile "
+                         "(please report)")  # fmt: skip
+    size = np.bincount(owner, minlength=len(outside))  # each line's vertices, or its pieces'
+    for i, parts in pieces.items():
+        size[i] = sum(len(p) for p in parts)
+    taker = np.flatnonzero(np.bincount(owner, weights=rows, minlength=len(outside)) > 0)
+    mask = np.repeat(~outside[taker], size[taker])
+    xyz[whole, 2] = flat[mask]
+    rest = iter(np.split(flat[~mask], np.cumsum(cut)[:-1]) if cut else ())
+    for i in sorted(pieces):
+        pieces[i] = [np.column_stack([p, next(rest)]) for p in pieces[i]]
 
-    hull = shapely.Polygon(tin.points[tin.hull_table[:, 1], :2])
-    shapely.prepare(hull)
-    return hull
+
+def line_points(sets, *, z_mode, extra_soft, hull, duplicates, threads=None) -> np.ndarray:
+    """(k, 2): the points the lines add to a TIN, in the order of its rows after the input
+    points -- their vertices as :func:`assemble` cuts them at ``hull``, then the crossing points
+    :func:`arrangement` makes among them -- whatever the points (a batch asks the value surface
+    there: ``value`` with lines; the xy do not depend on the vertices' z)."""
+    jobs = line_jobs(sets, z_mode, extra_soft)
+    cut = cut_lines(jobs, hull)
+    dummy = np.zeros(len(surface_xy(jobs, cut)))
+    asm = assemble(np.empty((0, 3)), sets, z_mode=z_mode, extra_soft=extra_soft, near=False,
+                   surface_z=dummy, hull=hull, cut=cut.outside)  # fmt: skip
+    asm, _ = arrangement(asm, 0, duplicates=duplicates, threads=threads)
+    return np.ascontiguousarray(asm.points[:, :2])
 
 
-def _cut_at_surface(tin0, hull, lines) -> list:
-    """For each line (k, 2) without z: its pieces (k, 3) inside the points' TIN, z from its
-    surface (a cut end still outside after :func:`_pull_ends_inside` is dropped; pieces of
-    fewer than 2 vertices too). All the lines at once: a clip polygon or a road network larger
-    than the data is cut in hundreds of places."""
+def hull_ring(xy) -> np.ndarray:
+    """(k, 2): the vertices of the convex hull of the points ``xy``, counter-clockwise from the
+    lowest (x, y), collinear points left out (exact): the same ring from any set of points with
+    that hull (all the points, the TIN's hull vertices, a batch's store:
+    :attr:`tinbuild.collection.index.Store.hull`)."""
+    from tinbuild.kernels.cells import convex_hull
+
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if not len(xy):
+        return np.empty((0, 2))
+    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    return xy[convex_hull(x, y, np.lexsort((y, x)).astype(np.int64))]
+
+
+def in_hull(ring, xy) -> np.ndarray:
+    """(k,) bool: each point of ``xy`` in the closed convex polygon ``ring`` (counter-clockwise,
+    :func:`hull_ring`), exactly (a float filter, orient2d where it cannot tell) -- as the
+    TIN of the points locates it (:meth:`tinbuild.tin.Tin.interpolate` is not NaN)."""
+    from tinbuild.kernels.predicates import orient2d
+
+    ring = np.asarray(ring, dtype=np.float64).reshape(-1, 2)
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(ring) < 3:
+        return np.zeros(len(xy), bool)
+    lo, hi = ring.min(axis=0), ring.max(axis=0)
+    out = np.any((xy < lo) | (xy > hi), axis=1)
+    for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True):
+        o = (b[0] - a[0]) * (xy[:, 1] - a[1]) - (b[1] - a[1]) * (xy[:, 0] - a[0])
+        scale = np.abs(b - a).max() * np.abs(xy - a).max(axis=1)
+        out |= o < -1e-12 * scale  # surely right of the edge: outside
+        for k in np.flatnonzero(~out & (np.abs(o) <= 1e-12 * scale)):  # decided exactly
+            out[k] = orient2d(a[0], a[1], b[0], b[1], xy[k, 0], xy[k, 1]) < 0.0
+    return ~out
+
+
+@dataclass
+class Cut:
+    """:func:`cut_lines`: per line, None (it keeps its own z) or the (k, 2) pieces of it that
+    take the surface z (the line whole, or its pieces inside the hull); how many lines were cut
+    and dropped, and the warning that says so."""
+
+    pieces: list
+    cut: int = 0
+    dropped: int = 0
+    outside: list = field(default_factory=list)  # the lines cut (their numbers in the jobs)
+
+    @property
+    def warning(self) -> str:
+        if not (self.cut or self.dropped):
+            return ""
+        return (f"breaklines without z have no surface beyond the points' TIN: {self.cut} "
+                f"line(s) cut at its edge, {self.dropped} outside it dropped")  # fmt: skip
+
+
+def cut_lines(jobs, hull) -> Cut:
+    """The lines of :func:`line_jobs` that take the points' surface z, cut at the closed
+    convex ``hull`` of the points (:func:`hull_ring`; the points' TIN covers it exactly) as
+    :func:`assemble` cuts them: a line inside it whole stays, one that leaves it is cut
+    (:func:`_cut_at_hull`). From the lines and the ring alone: a batch's tiles cut the very
+    same pieces as the one run."""
+    out = Cut(pieces=[])
+    lines = [j[0][:, :2] for j in jobs if j[2]]
+    inside = iter(np.split(in_hull(hull, np.vstack(lines)), np.cumsum([len(xy) for xy in lines])
+                           [:-1]) if lines else ())  # fmt: skip
+    for k, (line, _, need_surface, _) in enumerate(jobs):
+        if not need_surface:
+            out.pieces.append(None)
+        elif next(inside).all():
+            out.pieces.append([line[:, :2]])
+        else:
+            out.pieces.append(None)
+            out.outside.append(k)
+    for k, parts in zip(out.outside, _cut_at_hull(hull, [jobs[k][0][:, :2] for k in out.outside]),
+                        strict=True):  # fmt: skip
+        out.pieces[k] = parts
+        out.cut += bool(parts)
+        out.dropped += not parts
+    return out
+
+
+def _cut_at_hull(hull, lines) -> list:
+    """For each line (k, 2): its pieces (k, 2) inside the closed convex ``hull`` (a ring): its
+    intersection with it (GEOS), each part's ends pulled inside where the rounding left them
+    out (:func:`_pull_ends_inside`), the vertices still outside dropped, then parts of fewer
+    than 2 vertices. All the lines at once: a clip polygon or a road network larger than the
+    data is cut in hundreds of places."""
     import shapely
 
     out = [[] for _ in lines]
     if not lines:
         return out
+    polygon = shapely.Polygon(hull)
+    shapely.prepare(polygon)
     geoms = np.array([shapely.LineString(xy) if len(xy) > 1 else shapely.Point(xy[0])
                       for xy in lines], dtype=object)  # fmt: skip
-    parts, owner = shapely.get_parts(shapely.intersection(geoms, hull), return_index=True)
+    parts, owner = shapely.get_parts(shapely.intersection(geoms, polygon), return_index=True)
     keep = (shapely.get_type_id(parts) == 1) & ~shapely.is_empty(parts)  # LineStrings
     parts, owner = parts[keep], owner[keep]
     if not len(parts):
@@ -249,24 +367,33 @@ def _cut_at_surface(tin0, hull, lines) -> list:
     coords, which = shapely.get_coordinates(parts, return_index=True)
     ends = np.r_[np.flatnonzero(np.diff(which)) + 1, len(coords)].tolist()
     pxys = [coords[a:b].copy() for a, b in zip([0, *ends[:-1]], ends, strict=True)]
-    _pull_ends_inside(tin0, pxys)
-    z = surface_at(tin0, np.vstack(pxys))
-    at = 0
-    for line, pxy in zip(owner.tolist(), pxys, strict=True):
-        pz = z[at : at + len(pxy)]
-        at += len(pxy)
-        ok = ~np.isnan(pz)
-        if ok.sum() >= 2:
-            out[line].append(np.column_stack([pxy[ok], pz[ok]]))
+    _pull_ends_inside(hull, pxys)
+    ok = np.split(in_hull(hull, np.vstack(pxys)), np.cumsum([len(p) for p in pxys])[:-1])
+    for line, pxy, good in zip(owner.tolist(), pxys, ok, strict=True):
+        if good.sum() >= 2:
+            out[line].append(pxy[good])
     return out
 
 
-def _check_near(sets, jobs, xyz, owner, need, outside, pieces, points, what) -> None:
+def check_near(sets, jobs, cut, lo, hi, what: str) -> None:
+    """:func:`assemble`'s error for a file none of whose lines comes near the points, from the
+    lines cut (``cut``: :func:`cut_lines`) and the points' extent (``lo``, ``hi``): a batch's."""
+    lens = np.array([len(j[0]) for j in jobs], np.int64)
+    if not len(lens):
+        return
+    xyz = np.vstack([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
+    owner = np.repeat(np.arange(len(jobs)), lens)
+    need = np.array([j[2] for j in jobs], bool)
+    outside = np.zeros(len(jobs), bool)
+    outside[np.asarray(cut.outside, np.int64)] = True
+    pieces = {int(i): cut.pieces[i] for i in np.flatnonzero(outside)}
+    _check_near(sets, jobs, xyz, owner, need, outside, pieces, lo, hi, what)
+
+
+def _check_near(sets, jobs, xyz, owner, need, outside, pieces, lo, hi, what) -> None:
     """A line file none of whose lines comes near the points is an error (a different CRS?):
     near is a line that takes the surface z and keeps a piece, or another line with a vertex
-    in the points' bounding box or crossing it."""
-    lo = points[:, :2].min(axis=0)
-    hi = points[:, :2].max(axis=0)
+    in the points' bounding box (``lo``, ``hi``) or crossing it."""
     si = np.array([j[3] for j in jobs], np.int64)
     inbox = np.all((xyz[:, :2] >= lo) & (xyz[:, :2] <= hi), axis=1)
     near = np.bincount(owner, weights=inbox, minlength=len(jobs)) > 0
@@ -293,7 +420,7 @@ def _crosses_box(xy, lo, hi) -> bool:
     return bool(shapely.intersects(shapely.LineString(xy), box))
 
 
-def _pull_ends_inside(tin, pieces) -> None:
+def _pull_ends_inside(hull, pieces) -> None:
     """Lines cut at the hull boundary may end a rounding error outside it: move such an end
     towards its neighbour by a tiny fraction of the segment until it is inside (in place; the
     first ends of every piece, then the last ones, each test over all the pieces at once)."""
@@ -303,12 +430,12 @@ def _pull_ends_inside(tin, pieces) -> None:
     for end, nb in ((0, 1), (-1, -2)):
         at = np.array([pieces[i][end] for i in idx])
         near = np.array([pieces[i][nb] for i in idx])
-        todo = np.flatnonzero(np.isnan(tin.interpolate(at)))
+        todo = np.flatnonzero(~in_hull(hull, at))
         for f in (2.0**-40, 2.0**-30, 2.0**-20):
             if not len(todo):
                 break
             q = at[todo] + f * (near[todo] - at[todo])
-            inside = ~np.isnan(tin.interpolate(q))
+            inside = in_hull(hull, q)
             for j, p in zip(todo[inside].tolist(), q[inside], strict=True):
                 pieces[idx[j]][end] = p
             todo = todo[~inside]
@@ -487,5 +614,6 @@ def pieces_in(asm: Assembled, n: int, box):
     used[seg.ravel()] = True
     row = np.cumsum(used) - 1
     out = dataclasses.replace(asm, points=asm.points[used], segments=row[seg],
-                              kinds=asm.kinds[meets], vertices=int(used[n:].sum()))  # fmt: skip
+                              kinds=asm.kinds[meets], vertices=int(used[n:].sum()),
+                              line_rows=np.flatnonzero(used[n:]))  # fmt: skip
     return out, left_out
