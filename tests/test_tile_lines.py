@@ -21,6 +21,7 @@ from tiles_support import (
     tiled_and_single,
     written,
 )
+from tiles_support import triangle_attributes as attributes
 from tinbuild.collection import plan_tiles, run_tiles
 from tinbuild.errors import InputError, ParameterError
 
@@ -161,15 +162,119 @@ def test_command_soft_breaklines_and_clip_in_tiles(cli, ahn, tmp_path):
     assert_same_triangles(tmp_path / "one.gpkg", written(tmp_path / "d" / "*.gpkg"))
 
 
+def _beyond(path, hull, lines) -> str:
+    """A GeoJSON of 2D lines as they are given (not cut): they take the points' surface."""
+    feats = [{"type": "Feature", "properties": {},
+              "geometry": {"type": "LineString", "coordinates": line[:, :2].tolist()}}
+             for line in lines]  # fmt: skip
+    path.write_text(json.dumps({"type": "FeatureCollection", "crs": CRS, "features": feats}))
+    return str(path)
+
+
+def test_lines_and_a_clip_beyond_the_points_are_cut_at_their_hull_as_the_single_run(ahn, caplog):
+    # a project boundary larger than the data, a road without z and a hard line whose z is
+    # the surface's running past it, and a line wholly outside: cut at the points' convex hull
+    # in the tiles as in the single run (the same ring, the same GEOS cut, the same z)
+    folder, inputs, hull = ahn
+    x0, y0, x1, y1 = hull.bounds
+    wide = shapely.box(x0 - 30, y0 - 30, x1 + 30, y1 + 30)
+    notch = shapely.box(x1 - 9, y1 - 9, x1 + 40, y1 + 40)
+    area = folder / "project.geojson"
+    feature = {"type": "Feature", "properties": {},
+               "geometry": shapely.geometry.mapping(wide.difference(notch))}  # fmt: skip
+    area.write_text(json.dumps({"type": "FeatureCollection", "crs": CRS, "features": [feature]}))
+    mid = (0.5 * (x0 + x1), 0.5 * (y0 + y1) + 1.3)
+    road = [np.array([[x0 - 25, y0 + 3], mid, [x1 + 25, y1 - 7]]),
+            np.array([[x0 - 40, y1 + 5], [x1 + 40, y1 + 9]])]  # (outside: dropped)  # fmt: skip
+    hard = [np.array([[0.5 * (x0 + x1) + 0.7, y0 - 20], [0.5 * (x0 + x1) - 2.1, y1 + 20]])]
+    options = {"soft_breaklines": [_beyond(folder / "road.geojson", hull, road)],
+               "breaklines": [_beyond(folder / "hard_beyond.geojson", hull, hard)],
+               "breakline_z": "surface", "clip": str(area)}  # fmt: skip
+    with caplog.at_level("WARNING", logger="tinbuild"):
+        batch, one, cells, triangles = _tiled_and_single(folder, inputs, options)
+    cut = [r.getMessage() for r in caplog.records if "cut at its edge" in r.getMessage()]
+    # the batch says it once, the single run once: 2 of 3 lines and the clip ring cut, 1 dropped
+    assert cut == ["breaklines without z have no surface beyond the points' TIN: 3 line(s) cut "
+                   "at its edge, 1 outside it dropped"] * 2, cut  # fmt: skip
+    assert all(not s["warnings"] for s in batch.summaries)
+    assert cells > 4000 and triangles > 30000 and one.tin.stats.crossing_points > 0
+    assert one.trim_report.removed_clip > 0  # (the notch of the clip area)
+    # the cut ends are TIN vertices on the points' hull, in the tiles as in the single run
+    tin = one.tin
+    ring = shapely.MultiPoint(tin.points[tin.input_index >= 0][:, :2]).convex_hull.exterior
+    off = tin.points[tin.input_index < 0][:, :2]
+    on_hull = shapely.distance(shapely.points(off), ring) < 1e-6
+    assert on_hull.sum() >= 4
+
+
+@pytest.mark.parametrize("auto", ["max_edge", "concavity"])
+def test_auto_lengths_with_lines_on_the_surface_tile_as_the_single_run(ahn, auto):
+    # the lines' surface z from a first pass over the points alone, then the median side of
+    # the TIN with the lines from a second pass: the one run's length, to the bit
+    folder, inputs, hull = ahn
+    options = {"soft_breaklines": [_flat(folder / "auto.geojson", hull, _grid(hull, 3))],
+               "clip": _area(folder / "auto_area.geojson", hull, 2.0), auto: "auto"}  # fmt: skip
+    batch, one, cells, triangles = _tiled_and_single(folder, inputs, options)
+    length = getattr(one.trim_report, auto)
+    assert batch.pieces["auto_length"] == length and length > 0
+    # (the points alone give another median: the pass must be the one over the lines' TIN)
+    alone = tinbuild.Job(inputs=inputs, classes=(2,), outputs=[folder / "alone.gpkg"])
+    alone = tinbuild.run(alone.replace(max_edge="auto", overwrite=True))
+    assert alone.trim_report.max_edge != length
+    assert len(batch.first_pass) > len(batch.summaries)  # two passes over the collection
+    removed = one.trim_report.removed_max_edge + one.trim_report.removed_concavity
+    assert cells > 1000 and triangles > 20000  # (a short length: the DEM keeps the open ground)
+    assert removed > 0
+
+
+@pytest.mark.parametrize("beyond", [False, True])
+def test_value_with_a_clip_tiles_as_the_single_run(ahn, beyond):
+    # the intensity surface clipped to an area inside the data, and to one past it (its ring
+    # cut at the points' hull): every point the ring adds (its vertices, the cut ends) takes
+    # the value surface of the points alone, from the batch's first pass
+    folder, inputs, hull = ahn
+    x0, y0, x1, y1 = hull.bounds
+    if beyond:
+        area = folder / "v_area.geojson"
+        inside = shapely.box(x0 - 30, y0 - 30, x1 + 30, y1 + 30).difference(
+            shapely.Polygon([(x0 - 40, y1 + 40), (0.5 * (x0 + x1), 0.5 * (y0 + y1)),
+                             (x1 + 40, y1 + 40)]))  # fmt: skip
+        feature = {"type": "Feature", "properties": {},
+                   "geometry": shapely.geometry.mapping(inside)}  # fmt: skip
+        area.write_text(json.dumps({"type": "FeatureCollection", "crs": CRS,
+                                    "features": [feature]}))  # fmt: skip
+    else:
+        area = _area(folder / "v_area.geojson", hull, 2.5)
+    options = {"value": "intensity", "clip": str(area)}
+    batch, one, cells, triangles = _tiled_and_single(folder, inputs, options)
+    assert cells > 3000 and triangles > 20000 and one.trim_report.removed_clip > 0
+    tiles = attributes(written(folder / "tiles" / "t_*.gpkg"), "z_mean")
+    assert tiles == attributes([folder / "full.gpkg"], "z_mean")
+    # the ring's points hold intensities (the value surface), not z
+    tin, surface = one.tin, one.surface
+    added = np.flatnonzero(tin.input_index < 0)
+    assert len(added) >= 3 and np.isfinite(surface.points[added, 2]).all()
+    assert not np.allclose(surface.points[added, 2], tin.points[added, 2])
+
+
+def test_a_breakline_file_outside_the_points_is_refused_by_the_batch(ahn, tmp_path):
+    folder, inputs, hull = ahn
+    x0, y0, x1, y1 = hull.bounds
+    far = _beyond(tmp_path / "far.geojson", hull, [np.array([[x0 - 90, y0], [x0 - 80, y1]])])
+    job = tinbuild.Job(inputs=inputs, outputs=[tmp_path / "d_{tile}.tif"], res=0.5,
+                       classes=(2,), soft_breaklines=[far])  # fmt: skip
+    with pytest.raises(InputError, match="every line lies outside the points' TIN"):
+        tinbuild.run(job.replace(outputs=[tmp_path / "one.tif"]))
+    with pytest.raises(InputError, match="every line lies outside the points' TIN"):
+        run_tiles(plan_tiles(job, tile_size=20))
+    assert not list(tmp_path.glob("d_*")) and not list(tmp_path.glob("one*"))
+
+
 def test_what_lines_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
     folder, inputs, hull = ahn
     grid = _lines(tmp_path / "grid.geojson", hull, _grid(hull, 2))
     base = {"inputs": inputs, "outputs": [tmp_path / "d_{tile}.tif"], "res": 0.5}
-    cases = [({"breaklines": [grid], "tolerance": 0.01}, "tolerance", "move the lines"),
-             ({"clip": _area(tmp_path / "a.geojson", hull, 3.0), "value": "intensity"},
-              "value", "value surface"),
-             ({"breaklines": [grid], "breakline_z": "surface", "max_edge": "auto"},
-              "max_edge", "give a length")]  # fmt: skip
+    cases = [({"breaklines": [grid], "tolerance": 0.01}, "tolerance", "move the lines")]
     for options, param, words in cases:
         with pytest.raises(ParameterError, match=words) as err:
             plan_tiles(tinbuild.Job(**base, **options), tile_size=20)
@@ -210,3 +315,35 @@ def test_the_surface_z_of_a_vertex_is_the_same_in_any_tin_holding_its_triangle()
     plain = one.interpolate(q[near]), tile.interpolate(q[near])
     assert np.allclose(z1, plain[0], rtol=0, atol=1e-9)
     assert plain[0].tobytes() != plain[1].tobytes()  # (what the plain walk would have given)
+
+
+def test_a_tiles_assembly_from_the_batchs_cut_and_z_is_the_single_runs():
+    # breaklines.assemble in a tile: the lines cut at the store's hull ring and the z the batch
+    # gave in surface_xy's order (whole lines and cut pieces interleaved), against the one run's
+    # own cut and surface: the same points and segments, bit for bit
+    from tinbuild import breaklines as bl
+    from tinbuild import triangulate
+
+    rng = np.random.default_rng(5)
+    xy = np.vstack([[[0, 0], [10, 0], [10, 10], [0, 10], [0, 5]], rng.random((80, 2)) * 10])
+    pts = np.column_stack([xy, np.sin(xy[:, 0]) + xy[:, 1]])
+    nan = np.nan
+    lines = [[[1, 1, nan], [4, 2, nan], [6, 6, nan]], [[5, 5, nan], [15, 5, nan], [15, 7, nan],
+             [5, 7.5, nan]], [[20, 20, nan], [30, 30, nan]], [[2, 8, 1.0], [8, 8.5, 2.0]],
+             [[-3, 3, nan], [13, 3.3, nan]], [[3, 3, nan], [3, 7, nan]]]  # fmt: skip
+    sets = [bl.LineSet(path="a", kind="hard", lines=[np.array(v, float) for v in lines[:3]],
+                       has_z=np.zeros(3, bool)),
+            bl.LineSet(path="b", kind="soft", lines=[np.array(v, float) for v in lines[3:]],
+                       has_z=np.array([True, False, False]))]  # fmt: skip
+    tin = triangulate(pts)
+    one = bl.assemble(pts, sets, surface=lambda: tin)
+    jobs = bl.line_jobs(sets)
+    ring = bl.hull_ring(pts[:, :2])  # (the store's: all the points, not the TIN's hull vertices)
+    cut = bl.cut_lines(jobs, ring)
+    assert cut.outside == [1, 2, 4] and (cut.cut, cut.dropped) == (2, 1)
+    z = bl.surface_at(tin, bl.surface_xy(jobs, cut))
+    tile = bl.assemble(pts, sets, surface_z=z, hull=ring, cut=cut.outside, near=False)
+    assert one.points.tobytes() == tile.points.tobytes()
+    assert one.segments.tobytes() == tile.segments.tobytes()
+    assert list(one.kinds) == list(tile.kinds) and one.warnings == tile.warnings
+    assert np.isfinite(one.points[:, 2]).all() and one.lines_cut == 2

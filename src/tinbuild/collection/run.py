@@ -292,7 +292,10 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
     """The values of the whole collection the options need (:mod:`tinbuild.collection.pieces`):
     a first pass over a square tiling of the collection, every tile certified and nothing
     written, then each value given to every tile's Job (or Tile). With ``flatten`` the water
-    bodies are made once first, for every tile."""
+    bodies are made once first, for every tile. The surface z of the lines (``line_z``) and the
+    water's levels (``water_level``) come first, from a pass over the points alone (outside
+    the water); the other pieces then from a pass over the TIN with the lines, as the one
+    run's (a second pass when both are wanted)."""
     from tinbuild.collection.pieces import load_water, prepare_water, wanted
 
     plan = batch.plan
@@ -306,33 +309,29 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
     pieces = wanted(plan.job)
     if not pieces:
         return
-    for piece in pieces:
-        if hasattr(piece, "prepare"):
-            piece.prepare(plan, store)
-    tiles = _first_pass(plan, tuple(p.name for p in pieces))
-    parts: list = []
-
-    def finished(s):
-        if s["status"] == "failed":
-            raise TinbuildError(f"tile {s['tile']} of the pass over the collection failed: "
-                                f"{s['error']}")  # fmt: skip
-        parts.append(s.get("pieces") or {})
-        batch.first_pass.append(s)
-
-    _execute(tiles, workers, cancel, client, finished)
+    alone = ("line_z", "water_level")
     jobs_of, fields = {}, {}
-    for piece in pieces:
-        got = [p.get(piece.name) for p in parts]
-        value = piece.merge_in(got, store.folder) if hasattr(piece, "merge_in") else \
-            piece.merge(got)  # fmt: skip
-        log.info("%s", render(piece.said(value), names))
-        batch.pieces[piece.name] = value
-        if piece.tile_field is not None:
-            fields[piece.tile_field] = value
-        if piece.tile_field == "water":
-            batch.flatten = load_water(value)
-        jobs_of = {t.name: piece.apply(jobs_of.get(t.name, t.job), value)
-                   for t in (*plan.tiles, *plan.skipped)}  # fmt: skip
+    for stage in ([p for p in pieces if p.name in alone],
+                  [p for p in pieces if p.name not in alone]):  # fmt: skip
+        if not stage:
+            continue
+        for piece in stage:
+            if hasattr(piece, "prepare"):
+                piece.prepare(plan, store)
+        parts = _pass_parts(batch, _first_pass(plan, tuple(p.name for p in stage), fields),
+                            cancel, client, workers)  # fmt: skip
+        for piece in stage:
+            got = [p.get(piece.name) for p in parts]
+            value = piece.merge_in(got, store.folder) if hasattr(piece, "merge_in") else \
+                piece.merge(got)  # fmt: skip
+            log.info("%s", render(piece.said(value), names))
+            batch.pieces[piece.name] = value
+            if piece.tile_field is not None:
+                fields[piece.tile_field] = value
+            if piece.tile_field == "water":
+                batch.flatten = load_water(value)
+            jobs_of = {t.name: piece.apply(jobs_of.get(t.name, t.job), value)
+                       for t in (*plan.tiles, *plan.skipped)}  # fmt: skip
     batch.plan = dataclasses.replace(
         plan, tiles=[dataclasses.replace(t, job=jobs_of[t.name], **fields) for t in plan.tiles]
     )
@@ -347,10 +346,26 @@ def _tiles_with(plan: TilePlan, **fields) -> TilePlan:
     )
 
 
-def _first_pass(plan: TilePlan, pieces: tuple) -> list:
+def _pass_parts(batch: Batch, tiles: list, cancel, client, workers) -> list:
+    """The tiles of a first pass run: each one's parts (``{piece name: part}``)."""
+    parts: list = []
+
+    def finished(s):
+        if s["status"] == "failed":
+            raise TinbuildError(f"tile {s['tile']} of the pass over the collection failed: "
+                                f"{s['error']}")  # fmt: skip
+        parts.append(s.get("pieces") or {})
+        batch.first_pass.append(s)
+
+    _execute(tiles, workers, cancel, client, finished)
+    return parts
+
+
+def _first_pass(plan: TilePlan, pieces: tuple, fields=None) -> list:
     """The tiles of the first pass: S x S cores (the batch's tile size; with ``each``, the
     largest file's side) over the collection, those that meet its hull; Jobs that write
-    nothing (a vector output in the batch's folder, never written)."""
+    nothing (a vector output in the batch's folder, never written). ``fields``: the Tile
+    fields an earlier pass gave (``line_z``, ``water``)."""
     from tinbuild.collection.certify import _margin
     from tinbuild.collection.plan import _only, cover_of
     from tinbuild.ownership import grow
@@ -388,6 +403,7 @@ def _first_pass(plan: TilePlan, pieces: tuple) -> list:
                     core=core,
                     task="pieces",
                     pieces=pieces,
+                    **(fields or {}),
                 )
             )
     return tiles
