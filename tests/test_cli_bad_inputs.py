@@ -190,11 +190,12 @@ def test_ctrl_c_leaves_nothing_and_exits_130(tmp_path, signum, code, word):
     """A real SIGINT (or SIGTERM) to a running subprocess: exit 130 (143), nothing left."""
     if not os.path.exists(EXE):
         pytest.skip("console script not installed")
-    # Enough points that the run lasts a while (reading + triangulating + writing).
+    # Enough points that the run lasts a while (reading + triangulating + writing): 400,000
+    # were written in under 2 s on a quiet machine, so the signal came after the commit
     import numpy as np
 
     rng = np.random.default_rng(3)
-    xyz = rng.uniform(0, 1000, (400_000, 3))
+    xyz = rng.uniform(0, 1000, (1_200_000, 3))
     np.savetxt(tmp_path / "big.csv", xyz, fmt="%.4f", delimiter=",", header="x,y,z", comments="")
     before = sorted(os.listdir(tmp_path))
     proc = subprocess.Popen(
@@ -209,7 +210,21 @@ def test_ctrl_c_leaves_nothing_and_exits_130(tmp_path, signum, code, word):
     if proc.returncode == 0:
         pytest.skip("the run finished before the interrupt")
     assert proc.returncode == code, err
-    assert f"{word}: nothing written." in err and "Traceback" not in err
+    assert "Traceback" not in err
+    if f"{word}: stopped after writing" in err:
+        # the signal came after the outputs were committed (a fast machine): they are whole,
+        # what the message names, and nothing else (no temporary) is left
+        import pyogrio
+
+        added = sorted(set(os.listdir(tmp_path)) - set(before))
+        assert "big.shp, r.json" in err, err
+        assert {"big.shp", "big.shx", "big.dbf", "r.json"} <= set(added), added
+        assert all(n.startswith("big.") or n == "r.json" for n in added), added
+        report = json.loads((tmp_path / "r.json").read_text())
+        features = pyogrio.read_info(tmp_path / "big.shp")["features"]
+        assert features == report["counts"]["triangles_written"] > 0
+        return
+    assert f"{word}: nothing written." in err
     assert sorted(os.listdir(tmp_path)) == before
 
 
