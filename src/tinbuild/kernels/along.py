@@ -25,6 +25,7 @@ import numpy as np
 
 from tinbuild._jit import jit, jit_inline
 from tinbuild.kernels.flips import nxt
+from tinbuild.kernels.locate import plane_through
 from tinbuild.kernels.predicates import orient2d
 
 
@@ -83,15 +84,7 @@ def _plane(xy, z, tv, t, qx, qy):
         v, w = tv[t, j], tv[t, k]
         if xy[v, 0] < xy[w, 0] or (xy[v, 0] == xy[w, 0] and xy[v, 1] < xy[w, 1]):
             k = j
-    a = tv[t, k]
-    b = tv[t, nxt(k)]
-    c = tv[t, nxt(nxt(k))]
-    ax = xy[a, 0]
-    ay = xy[a, 1]
-    area = (xy[b, 0] - ax) * (xy[c, 1] - ay) - (xy[b, 1] - ay) * (xy[c, 0] - ax)
-    wb = ((qx - ax) * (xy[c, 1] - ay) - (qy - ay) * (xy[c, 0] - ax)) / area
-    wc = ((xy[b, 0] - ax) * (qy - ay) - (xy[b, 1] - ay) * (qx - ax)) / area
-    return z[a] + wb * (z[b] - z[a]) + wc * (z[c] - z[a])
+    return plane_through(xy, z, tv[t, k], tv[t, nxt(k)], tv[t, nxt(nxt(k))], qx, qy)
 
 
 @jit

@@ -129,9 +129,12 @@ def interpolate(xy, z, nb, tv, qx, qy):
 def plane_at(xy, z, tv, t, qx, qy):
     """The plane of triangle t at (qx, qy): barycentric weights from the areas of the three
     sub-triangles."""
-    a = tv[t, 0]
-    b = tv[t, 1]
-    c = tv[t, 2]
+    return plane_through(xy, z, tv[t, 0], tv[t, 1], tv[t, 2], qx, qy)
+
+
+@jit_inline
+def plane_through(xy, z, a, b, c, qx, qy):
+    """The plane of the triangle a, b, c (counter-clockwise) at (qx, qy), from corner a."""
     ax = xy[a, 0]
     ay = xy[a, 1]
     area = (xy[b, 0] - ax) * (xy[c, 1] - ay) - (xy[b, 1] - ay) * (xy[c, 0] - ax)
