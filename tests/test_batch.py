@@ -173,6 +173,29 @@ def test_breaklines_and_clip_on_dask_equal_the_single_run(collection, cluster, t
     assert_same_triangles(full[1], written(tmp_path / "t_*.gpkg"))
 
 
+def test_scheduler_runs_a_simplified_raster_as_one_run(cluster, tmp_path):
+    # --z-tolerance on a real DEM (pysheds_dem.tif, README_dem.md) through the Dask path: each
+    # worker simplifies its tiles' blocks (tinbuild.blocks)
+    import tinbuild
+    from tinbuild.collection import plan_tiles, run_tiles
+
+    dem = str(DATA / "pysheds_dem.tif")
+    with rasterio.open(dem) as src:
+        res = abs(src.transform.a)
+    outputs = [tmp_path / "d_{tile}.tif", tmp_path / "t_{tile}.gpkg"]
+    job = tinbuild.Job(inputs=[dem], outputs=outputs, z_tolerance=3.0, res=2 * res, tap=True)
+    plan = plan_tiles(job, tile_size=100 * res)
+    batch = run_tiles(plan, scheduler=cluster.scheduler_address)
+    assert batch.named("failed") == [] and batch.uncertified == [], batch.line()
+    assert len(plan.tiles) >= 9
+    full = [tmp_path / "full.tif", tmp_path / "full.gpkg"]
+    one = tinbuild.run(job.replace(outputs=full, bounds=plan.grid_bounds, tap=False))
+    assert one.simplified.mode == "blocks"
+    assert assert_same_dem(full[0], written(tmp_path / "d_*.tif")) > 30_000
+    assert assert_same_triangles(full[1], written(tmp_path / "t_*.gpkg")) > 5000
+    assert batch.simplify["points_kept"] == one.simplified.kept
+
+
 def test_scheduler_from_python_takes_a_client(collection, cluster, tmp_path):
     import distributed
 

@@ -274,7 +274,7 @@ def test_duplicates_are_merged_before(gully):
     (["--max-points", "2"], "2 is not in the range x>=3"),
     (["--max-points", "3"], "fewer than the"),
     (["--z-tolerance", "1", "--value", "z"], "cannot be combined with --value"),
-    (["--z-tolerance", "1", "--tile-size", "50", "-r", "5"], "does not work with tiles yet"),
+    (["--max-points", "50", "--tile-size", "50", "-r", "5"], "does not work with tiles yet"),
 ])  # fmt: skip
 def test_bad_options_are_one_line_and_write_nothing(args, message, tmp_path, cli):
     out = tmp_path / "t_{tile}.gpkg" if "--tile-size" in args else tmp_path / "t.gpkg"

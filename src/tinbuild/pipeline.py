@@ -846,7 +846,7 @@ def _simplified(state: RunState, points, forced=None, segments=None, kinds=None,
         s = simplify(points, z_tolerance=job.z_tolerance, max_points=job.max_points,
                      duplicates=duplicates or job.duplicates, tolerance=job.tolerance,
                      forced=forced, segments=segments, segment_kinds=kinds,
-                     threads=job.threads)  # fmt: skip
+                     threads=job.threads, blocks=raster_blocks(job))  # fmt: skip
     state.result.simplified = s
     if s.stopped == "max_points" and job.z_tolerance is not None:
         state.say(logging.WARNING, "%s %d reached before %s %g: the largest error is %.6g",
@@ -858,6 +858,23 @@ def _simplified(state: RunState, points, forced=None, segments=None, kinds=None,
     if state.xyz is not None and not job.keep_data:
         state.xyz = state.result.cloud.xyz = None
     return s.tin, s.duplicates_merged
+
+
+def raster_blocks(job: Job):
+    """The blocks of the simplification (:class:`tinbuild.blocks.Lattice`): the first input's
+    lattice when every input is a north-up raster and ``max_points`` is not given (a budget
+    over all the points: one greedy order), else None."""
+    if job.max_points is not None or not job.inputs or "-" in job.inputs:
+        return None
+    from tinbuild.formats import input_format_of
+
+    if any(input_format_of(p, job.input_format) != "raster" for p in job.inputs):
+        return None
+    from tinbuild.blocks import Lattice
+    from tinbuild.io.read.raster_in import raster_lattice
+
+    got = raster_lattice(job.inputs[0])
+    return None if got is None else Lattice(*got)
 
 
 def _value_surface(state: RunState, tin):

@@ -234,6 +234,7 @@ def simplify(
     segments=None,
     segment_kinds=None,
     threads=None,
+    blocks=None,
 ) -> Simplified:
     """A simplified TIN of ``points`` (n, 3): see the module's docstring.
 
@@ -244,6 +245,11 @@ def simplify(
     ``segment_kinds``: breaklines between input rows, as :func:`tinbuild.triangulate` takes
     them (their ends must be ``forced``); the TIN is then their constrained Delaunay TIN.
     ``duplicates`` / ``tolerance``: merging as in :func:`tinbuild.triangulate`.
+    ``blocks``: a :class:`tinbuild.blocks.Lattice` (a raster's cell centres): the blocked
+    simplification (:func:`tinbuild.blocks.blocked_greedy`, the one tiles compute alone), with
+    ``z_tolerance`` alone (``max_points`` is a budget over all the points: one greedy order);
+    points that are not on the lattice fall back to the one greedy order (``layout`` says
+    which ran).
     """
     from tinbuild.kernels import simplify as ks
     from tinbuild.tin import _check_options as check_engine
@@ -260,35 +266,27 @@ def simplify(
         else np.empty(0, np.int64)
     )
     lay = _layout(pts, scale)
-    init, tv0, nb0 = _initial(pts, lay, forced_pids, threads)
-    tol, stop, budget = _check_options(z_tolerance, max_points, len(init))
     t1 = time.perf_counter()
-    vert = np.zeros(n, np.uint8)
-    vert[lay.rows(init)] = 1
-    order = np.empty(n, np.int64)
-    status, inserted, _, _, _ = ks.greedy(
-        lay.pts,
-        lay.pid,
-        lay.sx0,
-        lay.sx1,
-        lay.start,
-        tv0,
-        nb0,
-        vert,
-        tol,
-        stop,
-        budget,
-        lay.zspan,
-        order,
-    )
-    if status == ks.BAD_INSERT:
-        raise InputError("simplification: a point was not in its triangle (please report this)")
+    got = None
+    if blocks is not None and max_points is None:
+        from tinbuild.blocks import blocked_greedy
+
+        tol, _, _ = _check_options(z_tolerance, None, 3)
+        got = blocked_greedy(pts, scale, blocks, forced_pids, tol, threads, (_initial, _layout))
+    if got is None:
+        ranked, status = _global_greedy(pts, lay, forced_pids, z_tolerance, max_points, threads)
+        line_seg = None
+    else:
+        (ranked, line_seg), status = got, ks.DONE
     t2 = time.perf_counter()
-    ranked = np.concatenate([init, lay.pid[order[:inserted]]])  # most important first
-    seg = _segments(segments, point_of_input)
+    tol, _, _ = _check_options(z_tolerance, max_points, 3)
+    seg, kinds = _segments(segments, point_of_input), segment_kinds
+    if line_seg is not None and len(line_seg):  # the block lines: soft edges of the TIN
+        seg, kinds = _with_lines(seg, kinds, line_seg)
     # a budget reached first: the tolerance does not hold, the check only measures
     held = math.inf if status == ks.BUDGET else tol
-    tin, acc, rounds, kept_pids = _final(pts, lay, ranked, held, seg, segment_kinds, threads)
+    tin, acc, rounds, kept_pids = _final(pts, lay, ranked, held, seg, kinds, threads,
+                                         canonical=got is not None)  # fmt: skip
     added = np.setdiff1d(kept_pids, ranked)  # by the check's rounds (breaklines, clip rings)
     ranked = np.concatenate([ranked, added])
     t3 = time.perf_counter()
@@ -310,9 +308,38 @@ def simplify(
         order=rep[ranked],
         rounds=rounds,
         duplicates_merged=n_in - n,
-        mode=lay.mode,
+        mode="blocks" if got is not None else lay.mode,
         seconds={"prepare": t1 - t0, "greedy": t2 - t1, "triangulate_and_check": t3 - t2},
     )
+
+
+def _global_greedy(pts, lay, forced_pids, z_tolerance, max_points, threads):
+    """One greedy order over all the points: (ranked scan-line numbers, status)."""
+    from tinbuild.kernels import simplify as ks
+
+    init, tv0, nb0 = _initial(pts, lay, forced_pids, threads)
+    tol, stop, budget = _check_options(z_tolerance, max_points, len(init))
+    vert = np.zeros(len(pts), np.uint8)
+    vert[lay.rows(init)] = 1
+    order = np.empty(len(pts), np.int64)
+    status, inserted, _, _, _ = ks.greedy(lay.pts, lay.pid, lay.sx0, lay.sx1, lay.start, tv0,
+                                          nb0, vert, tol, stop, budget, lay.zspan,
+                                          order)  # fmt: skip
+    if status == ks.BAD_INSERT:
+        raise InputError("simplification: a point was not in its triangle (please report this)")
+    return np.concatenate([init, lay.pid[order[:inserted]]]), status  # most important first
+
+
+def _with_lines(seg, kinds, line_seg):
+    """The user's segments and kinds with the block lines after them, as soft segments."""
+    n_user = 0 if seg is None else len(seg)
+    if kinds is None or isinstance(kinds, str):
+        user = np.full(n_user, 2 if kinds == "soft" else 1, np.uint8)
+    else:
+        raw = np.asarray(kinds)
+        user = (np.where(raw == "soft", 2, 1) if raw.dtype.kind in "US" else raw).astype(np.uint8)
+    seg = line_seg if seg is None else np.concatenate([seg, line_seg])
+    return seg, np.concatenate([user, np.full(len(line_seg), 2, np.uint8)])
 
 
 def _segments(segments, point_of_input):
@@ -322,8 +349,9 @@ def _segments(segments, point_of_input):
     return point_of_input[seg]  # as scan-line numbers of the merged points
 
 
-def _final(pts, lay: _Layout, kept_pids, tol, seg, kinds, threads):
-    """The engine's TIN of the kept points, checked against every point; the points that fail
+def _final(pts, lay: _Layout, kept_pids, tol, seg, kinds, threads, canonical=False):
+    """The engine's TIN of the kept points (``canonical``: its cocircular ties made those of
+    the greedy loop, :func:`_canonical`), checked against every point; the points that fail
     the check are added and the TIN rebuilt. Returns (tin, [points, sum of squares, max
     error, failures], rounds, the kept scan-line numbers, sorted)."""
     from tinbuild.kernels import simplify as ks
@@ -337,6 +365,8 @@ def _final(pts, lay: _Layout, kept_pids, tol, seg, kinds, threads):
             where = np.searchsorted(kept, seg)
             local = where.astype(np.int64)
         tin = triangulate(pts[kept], segments=local, segment_kinds=kinds, threads=threads)
+        if canonical and local is not None:
+            _canonical(tin)
         big, tv = _check_tables(tin, lay, kept, n)
         vert = np.zeros(len(big), np.uint8)
         vert[lay.rows(kept)] = 1
@@ -368,6 +398,31 @@ def _final(pts, lay: _Layout, kept_pids, tol, seg, kinds, threads):
     raise InputError(
         f"simplification check: points still fail after {MAX_ROUNDS} rebuilds (please report this)"
     )
+
+
+def _canonical(tin) -> None:
+    """The constrained TIN's cocircular ties broken as the greedy loop breaks them (Lawson
+    flips under its perturbed in-circle test, :func:`tinbuild.kernels.simplify.
+    legalize_constrained`): inside a block closed by its lines the TIN is then the greedy's
+    TIN of the block's points, whatever lies beyond the lines (the engine's insertion of the
+    lines leaves ties as the triangles across them had them). In place."""
+    from tinbuild.kernels import simplify as ks
+    from tinbuild.kernels import sweep as kw
+
+    cons = np.ascontiguousarray(tin.edge_constraint[tin.triangle_table], dtype=np.uint8)
+    tv = np.ascontiguousarray(tin.triangles).copy()
+    nb = np.ascontiguousarray(tin.neighbors).copy()
+    scale = tin._kernel_scale
+    kxy = np.ascontiguousarray(tin.points[:, :2] * scale if scale != 1.0 else tin.points[:, :2])
+    if not ks.legalize_constrained(kxy, tv, nb, cons):
+        return
+    tin.triangles, tin.neighbors = tv, nb
+    tin._edge_table = tin._triangle_table = tin._edge_constraint = tin._hull_table = None
+    tin.hull_sides = kw.hull_walk(tv, nb)
+    kind = np.zeros(tin.edge_table.shape[0], np.uint8)
+    side = cons > 0
+    kind[tin.triangle_table[side]] = cons[side]
+    tin._edge_constraint = kind
 
 
 def _pids(lay: _Layout, total: int) -> np.ndarray:

@@ -31,8 +31,8 @@ _REFUSED = {
     "core": "the tiles set their own core",
     "window": "the tiles set their own window",
     "points": "tiles read input files",
-    "z_tolerance": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
-    "max_points": "the greedy simplification is not tile-invariant yet (docs/architecture.md)",
+    "max_points": "it is a budget over the whole collection (one greedy order that no tile can "
+    "take alone): give --z-tolerance, or run in one piece",
 }
 
 
@@ -182,6 +182,43 @@ def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
         raise ParameterError("inputs", "tiles read input files: give inputs")
     if "-" in job.inputs:
         raise ParameterError("inputs", "standard input (-) cannot be cut into tiles: give files")
+
+
+def _check_simplify(job: Job) -> None:
+    """``z_tolerance`` in tiles: the blocked simplification (:mod:`tinbuild.blocks`) of north-up
+    raster inputs on one lattice, without lines, water or a clustering tolerance (each would
+    move or join points across the blocks)."""
+    if job.z_tolerance is None:
+        return
+    zt = opt("z_tolerance")
+    if any(formats.input_format_of(p, job.input_format) != "raster" for p in job.inputs):
+        raise ParameterError("z_tolerance", f"{zt} works in tiles with raster inputs only: "
+                             "scattered points have no lattice to cut into blocks that a tile "
+                             "simplifies alone (run them in one piece)")  # fmt: skip
+    for name in ("breaklines", "soft_breaklines", "clip", "flatten", "to_crs"):
+        value = getattr(job, name)
+        if value not in (None, (), []):
+            raise ParameterError(name, f"{opt(name)} does not work with {zt} in tiles yet: "
+                                 "the simplification's blocks would not be closed by their lines "
+                                 "alone")  # fmt: skip
+    if job.tolerance:
+        raise ParameterError("tolerance", f"{opt('tolerance')} does not work with {zt} in tiles: "
+                             "the clustering moves points off the raster's lattice")  # fmt: skip
+    from tinbuild.io.read.raster_in import raster_lattice
+
+    first = None
+    for path in job.inputs:
+        got = raster_lattice(path)
+        if got is None:
+            raise InputError(f"{path}: {zt} in tiles needs north-up rasters (this one is "
+                             "rotated)")  # fmt: skip
+        first = first or got
+        x0, y0, dx, dy = first
+        u, v = (got[0] - x0) / dx, (got[1] - y0) / dy
+        if (abs(got[2] - dx) > 1e-9 * dx or abs(got[3] - dy) > 1e-9 * dy
+                or abs(u - round(u)) > 1e-6 or abs(v - round(v)) > 1e-6):  # fmt: skip
+            raise InputError(f"{path}: {zt} in tiles needs every raster on the first one's "
+                             f"lattice (cells of {dx:g} x {dy:g}, aligned)")  # fmt: skip
 
 
 def _check_lines(job: Job) -> None:
@@ -393,6 +430,7 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
     from tinbuild.grid import core_window
 
     _check_job(job, tile_size, each, buffer)
+    _check_simplify(job)
     _check_lines(job)
     _check_flatten(job)
     job = _batch_kernels(job)

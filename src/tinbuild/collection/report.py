@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -99,6 +100,26 @@ class Batch:
         return f"volume against the {what} ({of}): {summary(row, v['unit'])}"
 
     @property
+    def simplify(self) -> dict | None:
+        """With ``z_tolerance``: the one run's ``simplify`` figures over every tile's core
+        (points in, kept, the largest and the RMS error of the points; ``complete`` False when
+        a tile failed)."""
+        job = self.plan.job
+        if job is None or job.z_tolerance is None:
+            return None
+        from tinbuild.blocks import BLOCK_CELLS
+
+        parts = [s["simplify"] for s in self.summaries if s.get("simplify")]
+        n = sum(p["points_in"] for p in parts)
+        kept = sum(p["points_kept"] for p in parts)
+        sq = math.fsum(p["sum_squares"] for p in parts)
+        return {"points_in": n, "points_kept": kept, "kept_fraction": kept / n if n else 0.0,
+                "max_error": max((p["max_error"] for p in parts), default=0.0),
+                "rms_error": math.sqrt(sq / n) if n else 0.0, "z_tolerance": job.z_tolerance,
+                "max_points": None, "layout": "blocks", "block_cells": BLOCK_CELLS,
+                "complete": not any(s["status"] == "failed" for s in self.summaries)}  # fmt: skip
+
+    @property
     def certified(self) -> int:
         """Tiles proven equal to the one run: those run and certified, and those outside the
         collection's hull (empty without a run)."""
@@ -169,6 +190,12 @@ def say_totals(batch: Batch, names=None) -> None:
     from tinbuild.errors import render
 
     job = batch.plan.job
+    simplified = batch.simplify
+    if simplified is not None and simplified["points_in"]:
+        log.info("simplified: %d of %d points kept (%.3g%%), max error %.6g, RMS %.6g (all "
+                 "tiles)", simplified["points_kept"], simplified["points_in"],
+                 100.0 * simplified["kept_fraction"], simplified["max_error"],
+                 simplified["rms_error"])  # fmt: skip
     merged = sum(s.get("duplicates", 0) for s in batch.summaries)
     if merged and job is not None:
         tol = f", {opt('tolerance')} {job.tolerance:g}" if job.tolerance else ""
@@ -308,7 +335,8 @@ def _mosaic_paths(batch) -> list:
 
 _TILE_KEYS = ("tile", "index", "core", "status", "error", "buffer", "certified", "reason",
               "points", "points_in_core", "cells", "fetched", "duplicates", "triangles",
-              "seconds", "outputs", "attempts", "warnings", "certificate")  # fmt: skip
+              "seconds", "outputs", "attempts", "warnings", "certificate",
+              "simplify")  # fmt: skip
 
 
 def _options(job) -> dict:
@@ -375,6 +403,7 @@ def batch_report(batch) -> dict:
         if batch.mosaic is not None
         else ({"error": batch.mosaic_error} if batch.mosaic_error else None),  # fmt: skip
         "volume": batch.volume,
+        "simplify": batch.simplify,
         "store": batch.store,
         "pieces": dict(batch.pieces),
         "flatten": _flatten_report(batch),

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from tinbuild.collection.plan import AUTO_SPACINGS, Tile, _dem_outputs, _only, kernels_of
-from tinbuild.errors import Cancelled, DegenerateInputError, TinbuildError
+from tinbuild.errors import Cancelled, DegenerateInputError, InputError, TinbuildError, opt
 from tinbuild.job import Job
 
 __all__ = ["run_tile"]
@@ -131,7 +131,8 @@ def _summary(tile: Tile, error=None) -> dict:
             "error": error, "buffer": None, "certified": False, "reason": "",
             "certificate": None, "points": 0, "points_in_core": 0, "cells": 0, "fetched": 0,
             "duplicates": 0, "triangles": 0, "outputs": [], "attempts": 0, "seconds": 0.0,
-            "warnings": [], "log": [], "volume": None, "flatten": None}  # fmt: skip
+            "warnings": [], "log": [], "volume": None, "flatten": None,
+            "simplify": None}  # fmt: skip
 
 
 def _one_line(exc: BaseException, names=None) -> str:
@@ -163,6 +164,31 @@ class _Cells:
         cells, self.square = first_cells(self.store, tile.core, buffer, tile.buffer == "auto")
         self.add(*self.store.points_of(cells[self.loaded[cells] == 0], grouped=False))
         self.loaded[cells] = 1
+
+    def blocks(self, tile: Tile, lat) -> tuple:
+        """With ``z_tolerance``: load the points of the blocks that meet the closed core
+        (:func:`tinbuild.blocks.block_range`), and only those: the tile simplifies exactly
+        those blocks, each as the one run does. Returns their index range."""
+        from tinbuild.blocks import block_range
+        from tinbuild.collection.window import _span_cells
+
+        i0, j0, i1, j1 = rng = block_range(lat, tile.core)
+        hx, hy = 0.5 * lat.dx, 0.5 * lat.dy
+        box = (lat.x_of(i0) - hx, lat.y_of(j0) - hy, lat.x_of(i1) + hx, lat.y_of(j1) + hy)
+        g = self.grid
+        count2d = np.asarray(self.store.count).reshape(g.ny, g.nx)
+        cells = _span_cells(g, count2d, g.span(box))
+        rows, cell = self.store.points_of(cells, grouped=False)
+        ij = lat.indices(rows[:, :2])
+        if ij is None:
+            raise InputError(f"{opt('z_tolerance')} in tiles: the inputs' cell centres are not on "
+                             "the first raster's lattice")  # fmt: skip
+        i, j = ij
+        keep = (i >= i0) & (i <= i1) & (j >= j0) & (j <= j1)
+        self.add(rows[keep], cell[keep])
+        self.loaded[cells] = 1
+        self.square = self.line_box = box
+        return rng
 
     def around(self, bad: np.ndarray) -> np.ndarray:
         """``bad`` and their 8 neighbours that hold points and are not loaded."""
@@ -272,7 +298,15 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
     job, buffer = tile.job, _first_buffer(tile)
     cells = _Cells(tile)
     s["buffer"] = buffer
-    cells.first(tile, buffer)
+    blocks = None
+    if job.z_tolerance is not None:  # the blocks meeting the core, no buffer, no certificate
+        from tinbuild.pipeline import raster_blocks
+
+        lat = raster_blocks(job)
+        blocks = (lat, cells.blocks(tile, lat))
+        s["buffer"] = 0.0
+    else:
+        cells.first(tile, buffer)
     while True:
         if job.tolerance:
             cells.close(job.tolerance)
@@ -280,7 +314,7 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
         start = len(records)
         try:
             with _kernel_threads(len(cells.rows), _core_cells(tile)):
-                result = _attempt(tile, job, cells, cancel, s, buffer)
+                result = _attempt(tile, job, cells, cancel, s, buffer, blocks)
         except _Stop as stop:
             if stop.why in ("empty", "pieces"):
                 s["status"] = "empty" if stop.why == "empty" else "done"
@@ -290,7 +324,7 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
             # gc.collect() cost 0.2 s a retry among numba's many objects)
             continue
         except DegenerateInputError as exc:  # < 3 points loaded, or all collinear
-            if _no_tin(tile, cells, s, buffer):
+            if blocks is None and _no_tin(tile, cells, s, buffer):
                 records[start:] = [r for r in records[start:] if r[0] < logging.WARNING]
                 buffer *= 2.0
                 cells.first(tile, buffer)
@@ -305,6 +339,55 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
         if result.volume is not None:  # its exact parts: the batch adds them up
             s["volume"] = result.volume.tile_parts()
         return
+
+
+def _blocks_certified(tile: Tile, cells: _Cells, s: dict, blocks) -> None:
+    """With ``z_tolerance``: every block meeting the core is closed -- each of its four
+    sides (cut to the collection's lattice extent) holds all its cells -- so that its
+    triangles depend on its points alone (:mod:`tinbuild.blocks`); else the tile fails, with
+    the block named (nodata on a block line would let the one run's triangles reach across)."""
+    from tinbuild.blocks import open_blocks
+
+    lat, rng = blocks
+    ij = lat.indices(cells.rows[:, :2])
+    hull = np.asarray(tile.store.hull, dtype=np.float64).reshape(-1, 2)
+    ext = lat.indices(np.asarray([hull.min(axis=0), hull.max(axis=0)]))
+    bad = open_blocks(ij[0], ij[1], lat, rng, ext)
+    if bad is not None:
+        raise InputError(f"{opt('z_tolerance')} in tiles: the block of cells {bad} has nodata on "
+                         "its lines, so the tiled TIN could differ from one run there: run the "
+                         "raster in one piece (or fill its nodata)")  # fmt: skip
+    s["certified"], s["reason"] = True, "the simplification's blocks meeting the core are closed"
+
+
+def _simplify_figures(tile: Tile, cells: _Cells, tin) -> dict:
+    """The tile's share of the simplification's figures: its core's distinct points (merged
+    as the one run merges them), the TIN's vertices in the core, the sum of squares and the
+    largest of the core points' errors (the TIN's interpolation). A core side on the
+    collection's last column or row holds it (with ``each`` no core would)."""
+    from tinbuild.simplification import _merged
+
+    hull = np.asarray(tile.store.hull, dtype=np.float64).reshape(-1, 2)
+    top = hull.max(axis=0)
+
+    def in_core(xy):
+        x0, y0, x1, y1 = tile.core
+        x, y = xy[:, 0], xy[:, 1]
+        right = (x < x1) | ((x == x1) & (x1 >= top[0]))
+        up = (y < y1) | ((y == y1) & (y1 >= top[1]))
+        return (x >= x0) & right & (y >= y0) & up
+
+    xyz = cells.cloud(tile.job).xyz
+    xyz = xyz[in_core(xyz)]
+    pts = xyz if len(xyz) < 3 else _merged(xyz, tile.job.duplicates, 0.0)[2]
+    err = np.abs(tin.interpolate(pts[:, :2]) - pts[:, 2]) if len(pts) else np.zeros(0)
+    kept = int(np.count_nonzero(in_core(tin.points)))
+    return {
+        "points_in": int(len(pts)),
+        "points_kept": kept,
+        "sum_squares": float(np.sum(err * err)),
+        "max_error": float(err.max(initial=0.0)),
+    }
 
 
 def _no_tin(tile: Tile, cells: _Cells, s: dict, buffer: float) -> bool:
@@ -532,11 +615,22 @@ def _nothing_owned(state) -> None:
     _dem_only(state)
 
 
-def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float):
+def _owns_none(tile: Tile, state, tin) -> None:
+    """A core that owns no triangle: the tile is empty, or writes its DEM cells only."""
+    from tinbuild.ownership import owned_triangles
+
+    job = tile.job
+    if _dem_outputs(job) != job.outputs and not owned_triangles(tin.points, tin.triangles,
+                                                                tile.core).any():  # fmt: skip
+        if not _dem_outputs(job):
+            raise _Stop("empty")
+        _dem_only(state)
+
+
+def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float, blocks=None):
     """One run of the tile's job on the loaded points; its hook certifies the TIN before the
     work goes on, and stops the run (:class:`_Stop`) when more points are needed or the tile is
     empty; a core that owns no triangle but holds DEM cells writes those only."""
-    from tinbuild.ownership import owned_triangles
     from tinbuild.pipeline import run
 
     wet = [0, None]  # with flatten: the points loaded in the core in the water, and all
@@ -572,6 +666,11 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
         if name != "triangulate":
             return
         tin = state.result.tin
+        if blocks is not None:
+            _blocks_certified(tile, cells, s, blocks)
+            s["simplify"] = _simplify_figures(tile, cells, tin)
+            _owns_none(tile, state, tin)
+            return
         _lines_certified(tile, tin, cells, state.lines_left_out, s, buffer)
         # (the input points only: breakline vertices and their crossings are no input rows)
         lines = job.breaklines or job.soft_breaklines or job.clip is not None
@@ -583,12 +682,6 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
             raise _Stop("empty")
         if tile.task == "pieces":
             _pieces(tile, tin, s, state.result.surface)
-        if (
-            _dem_outputs(job) != job.outputs
-            and not owned_triangles(tin.points, tin.triangles, tile.core).any()
-        ):
-            if not _dem_outputs(job):
-                raise _Stop("empty")
-            _dem_only(state)
+        _owns_none(tile, state, tin)
 
     return run(job, after_step=after, cancel=cancel, names=tile.names, cloud=cells.cloud(job))

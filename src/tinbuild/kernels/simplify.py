@@ -826,3 +826,140 @@ def check(pts, pid, sx0, sx1, start, tv, vert, tol, zspan, seen, viol):
             acc,
         )
     return acc
+
+
+@jit
+def line_pieces(a, b, size):
+    """The pieces of the block lines (tinbuild.blocks): ``a`` (m,) the line each point lies on
+    and ``b`` (m,) its lattice index along it, sorted by (a, b). A piece is a run of
+    consecutive indices on one line, cut at every index that is a multiple of ``size`` (a
+    block's corner: it ends one piece and starts the next). Returns (members, start): the
+    points of piece k are ``members[start[k]:start[k + 1]]`` (a corner is in both of its
+    pieces)."""
+    m = a.shape[0]
+    members = np.empty(2 * m + 1, np.int64)
+    start = np.empty(m + 2, np.int64)
+    nm = 0
+    npc = 0
+    for k in range(m):
+        new = k == 0 or a[k] != a[k - 1] or b[k] != b[k - 1] + 1
+        if new:
+            start[npc] = nm
+            npc += 1
+        elif b[k] % size == 0:  # a corner inside a run: it ends this piece, starts the next
+            members[nm] = k
+            nm += 1
+            start[npc] = nm
+            npc += 1
+        members[nm] = k
+        nm += 1
+    start[npc] = nm
+    return members[:nm], start[: npc + 1]
+
+
+@jit
+def line_keep(t, z, members, start, tol, keep):
+    """1-D greedy insertion along each piece of ``line_pieces`` (the profile: ``t`` the
+    position along the line, ``z``): both ends kept, then the worst point of each span until
+    every point is within ``tol`` of the straight line between the span's kept ends (in one
+    dimension the spans are independent, so worst-first over a span is the whole greedy). A
+    point counts as within only by a margin far above the rounding (1e-9 relative, and 1e-12
+    of the span's |z|): the TIN's check then proves it within from either side's triangle.
+    ``keep`` (m,) uint8 receives 1 for the kept points."""
+    stack = np.empty(2 * members.shape[0] + 2, np.int64)
+    for p in range(start.shape[0] - 1):
+        lo = start[p]
+        hi = start[p + 1] - 1
+        keep[members[lo]] = 1
+        keep[members[hi]] = 1
+        sp = 0
+        stack[0] = lo
+        stack[1] = hi
+        sp = 2
+        while sp > 0:
+            e = stack[sp - 1]
+            s = stack[sp - 2]
+            sp -= 2
+            if e - s < 2:
+                continue
+            ia = members[s]
+            ib = members[e]
+            dt = t[ib] - t[ia]
+            dz = z[ib] - z[ia]
+            big = max(abs(z[ia]), abs(z[ib]))
+            worst = -1.0
+            w = -1
+            for q in range(s + 1, e):
+                i = members[q]
+                f = abs((z[i] - z[ia]) * dt - dz * (t[i] - t[ia]))
+                big = max(big, abs(z[i]))
+                if f > worst:
+                    worst = f
+                    w = q
+            if worst <= tol * dt * (1.0 - 1e-9) - 1e-12 * big * dt:
+                continue
+            keep[members[w]] = 1
+            stack[sp] = s
+            stack[sp + 1] = w
+            stack[sp + 2] = w
+            stack[sp + 3] = e
+            sp += 4
+    return keep
+
+
+@jit
+def legalize_constrained(pts, tv, nb, cons):
+    """Lawson flips of every side that is not constrained (``cons[t, k]`` 0) until each is
+    locally Delaunay under the in-circle test with the symbolic perturbation of the greedy
+    loop (:func:`_perturbed_inside`, the points' numbers their rows: scan-line order). The
+    perturbed constrained Delaunay TIN is unique, so every run that holds the same points
+    and constraints gets the same triangles, whatever the engine's insertion left at
+    cocircular ties. ``cons`` (T, 3) uint8 keeps each side's constraint kind through the
+    flips. Returns the number of flips."""
+    ntri = tv.shape[0]
+    pid = np.arange(pts.shape[0])
+    stack = np.empty(3 * ntri + 8, np.int64)
+    sp = 0
+    for t in range(ntri):
+        for k in range(3):
+            if nb[t, k] > t:
+                stack[sp] = 3 * t + k
+                sp += 1
+    flips = 0
+    while sp > 0:
+        sp -= 1
+        t = stack[sp] // 3
+        k = stack[sp] % 3
+        u = nb[t, k]
+        if u < 0 or cons[t, k] != 0:
+            continue
+        a = tv[t, k]
+        b = tv[t, (k + 1) % 3]
+        c = tv[t, (k + 2) % 3]
+        m = side_to(nb, u, t)
+        d = tv[u, (m + 2) % 3]
+        if not _perturbed_inside(pts, pid, a, b, c, d):
+            continue
+        nt1, nt2 = nb[t, (k + 1) % 3], nb[t, (k + 2) % 3]
+        nu1, nu2 = nb[u, (m + 1) % 3], nb[u, (m + 2) % 3]
+        ct1, ct2 = cons[t, (k + 1) % 3], cons[t, (k + 2) % 3]
+        cu1, cu2 = cons[u, (m + 1) % 3], cons[u, (m + 2) % 3]
+        tv[t, 0], tv[t, 1], tv[t, 2] = c, a, d
+        nb[t, 0], nb[t, 1], nb[t, 2] = nt2, nu1, u
+        cons[t, 0], cons[t, 1], cons[t, 2] = ct2, cu1, 0
+        tv[u, 0], tv[u, 1], tv[u, 2] = d, b, c
+        nb[u, 0], nb[u, 1], nb[u, 2] = nu2, nt1, t
+        cons[u, 0], cons[u, 1], cons[u, 2] = cu2, ct1, 0
+        _relink(nb, nu1, u, t)
+        _relink(nb, nt1, t, u)
+        flips += 1
+        if sp + 4 > stack.shape[0]:
+            bigger = np.empty(2 * stack.shape[0], np.int64)
+            bigger[:sp] = stack[:sp]
+            stack = bigger
+        stack[sp] = 3 * t
+        stack[sp + 1] = 3 * t + 1
+        stack[sp + 2] = 3 * u
+        stack[sp + 3] = 3 * u + 1
+        sp += 4
+    return flips

@@ -231,3 +231,14 @@ def raster_cells(path: str) -> int:
     """width x height of a raster (the most points it can give), from GDAL."""
     with _open(os.fspath(path)) as ds:
         return int(ds.width) * int(ds.height)
+
+
+def raster_lattice(path: str):
+    """``(x0, y0, dx, dy)`` of a north-up raster: its first cell's centre (as the reader
+    computes it) and its cell sizes (> 0); None for a rotated one."""
+    with _open(os.fspath(path)) as ds:
+        t = ds.transform
+    if t.b != 0 or t.d != 0 or t.a == 0 or t.e == 0:
+        return None
+    x, y = _centres(t, np.zeros(1, np.int64), np.zeros(1, np.int64))
+    return float(x[0]), float(y[0]), abs(float(t.a)), abs(float(t.e))
