@@ -10,9 +10,11 @@ than a real 4000 x 4000 DEM would be; the table says so.
 For each tolerance T, side by side in one process:
 
 - pydelatin ``Delatin(dem, max_error=T)``: vertices, its max error, seconds;
-- ``tinbuild.simplify(cell centres, z_tolerance=T)``: vertices, max error, RMS, seconds (the
-  whole call: duplicate merging, the greedy loop, the engine's TIN of the kept points and the
-  check of every point against it);
+- ``tinbuild.simplify(cell centres, z_tolerance=T, blocks=the raster's lattice)``: what the
+  command runs on a raster (the blocks of tinbuild.blocks, the same in tiles): vertices, max
+  error, RMS, seconds (the whole call: duplicate merging, the lines' and blocks' greedy
+  loops, the engine's TIN of the kept points and the check of every point against it);
+- the same without blocks (one greedy order over all the points): its vertices;
 - at pydelatin's vertex count: ``tinbuild.simplify(..., max_points=that count)`` and its max
   error against T (the target: at most 1.05 T).
 
@@ -68,32 +70,36 @@ def main(argv=None) -> None:
 
     import tinbuild
     from tinbuild.io.read.readers import read_points
+    from tinbuild.pipeline import raster_blocks
 
     with tempfile.TemporaryDirectory(prefix="bench-simplify-") as folder:
         path = make_dem(args.n, folder)
         with rasterio.open(path) as ds:
             dem = ds.read(1)
         xyz = read_points(path).xyz
+        lattice = raster_blocks(tinbuild.Job(inputs=[path], outputs=["t.gpkg"], z_tolerance=1))
         z = xyz[:, 2]
         print(f"DEM {args.n} x {args.n} = {xyz.shape[0]:,} cell centres, z {z.min():.1f}.."
               f"{z.max():.1f}; load {os.getloadavg()[0]:.1f}")  # fmt: skip
         tinbuild.simplify(xyz[:20000], z_tolerance=1.0)  # warm the kernels (numba cache)
         print(
-            "| T | pydelatin vertices | tinbuild vertices | ratio | pydelatin s | tinbuild s "
-            "| time ratio | tinbuild RMS | max error at pydelatin's count (x T) |"
+            "| T | pydelatin vertices | tinbuild vertices (blocks) | ratio | one order vertices "
+            "| pydelatin s | tinbuild s | time ratio | tinbuild RMS | max error at pydelatin's "
+            "count (x T) |"
         )
-        print("|---|---|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         for tol in args.tolerances:
             t0 = time.perf_counter()
             d = Delatin(dem, max_error=tol)
             td = time.perf_counter() - t0
             nd = len(d.vertices)
             t0 = time.perf_counter()
-            s = tinbuild.simplify(xyz, z_tolerance=tol)
+            s = tinbuild.simplify(xyz, z_tolerance=tol, blocks=lattice)
             ts = time.perf_counter() - t0
+            g = tinbuild.simplify(xyz, z_tolerance=tol)
             b = tinbuild.simplify(xyz, max_points=nd)
             print(f"| {tol:g} | {nd:,} (max {d.error:.4g}) | {s.kept:,} (max "
-                  f"{s.max_error:.4g}) | {s.kept / nd:.3f} | {td:.2f} | {ts:.2f} "
+                  f"{s.max_error:.4g}) | {s.kept / nd:.3f} | {g.kept:,} | {td:.2f} | {ts:.2f} "
                   f"({s.seconds['greedy']:.2f} greedy) | {ts / td:.2f} | {s.rms_error:.4g} | "
                   f"{b.max_error:.4g} ({b.max_error / tol:.3f}) |", flush=True)  # fmt: skip
         if args.no_cli:

@@ -171,3 +171,19 @@ def test_scattered_points_are_refused_in_tiles(tmp_path, cli):
                      "20", "--z-tolerance", "1", code=2)  # fmt: skip
     assert "works in tiles with raster inputs only" in result.output
     assert list(tmp_path.iterdir()) == []
+
+
+def test_blocks_python_and_compiled_kernels_give_the_same_bits():
+    from tinbuild import _jit
+
+    gully = read_points(GULLY).xyz
+    with rasterio.open(GULLY) as src:
+        t = src.transform
+    lat = Lattice(t.c + 0.5 * t.a, t.f + 0.5 * t.e, t.a, -t.e, 8)
+    with _jit.python_kernels(True, chosen=True):
+        py = simplify(gully, z_tolerance=0.3, blocks=lat)
+    with _jit.python_kernels(False, chosen=True):
+        nb = simplify(gully, z_tolerance=0.3, blocks=lat)
+    assert py.mode == nb.mode == "blocks"
+    assert np.array_equal(py.order, nb.order) and np.array_equal(py.tin.triangles, nb.tin.triangles)
+    assert (py.max_error, py.rms_error) == (nb.max_error, nb.rms_error)

@@ -176,8 +176,11 @@ def blocked_greedy(pts, scale: float, lat: Lattice, forced, tol: float, threads,
         for ky in range(jmin // b, int(j.max()) // b + 1):
             rows = _block_rows(key, i_all, span, kx * b, (kx + 1) * b, ky * b, (ky + 1) * b,
                                jmin)  # fmt: skip
-            if len(rows) < 3 or not len(np.unique(i[rows])) > 1 or len(np.unique(j[rows])) < 2:
+            if len(rows) < 3 or i[rows[0]] == i[rows[-1]]:  # (rows sorted by i)
                 continue  # (a block of one line: the 1-D step did it)
+            jr = j[rows]
+            if jr.min() == jr.max():
+                continue
             out.append(_block(pts[rows], scale, rows, forced_mask[rows], online[rows], tol,
                               threads, ks, _initial, _layout))  # fmt: skip
     ranked = np.concatenate(out)

@@ -449,14 +449,15 @@ def _say_stopped(guard: _InterruptGuard, written: list, tiles: int | None = None
     type=opt.PositiveFloat(),
     metavar="T",
     help="Simplify: keep few points, so that every input point lies within T (z units) of the "
-    "TIN, worst-fitting point first (greedy insertion; breaklines and clip rings kept whole).",
+    "TIN, worst-fitting point first (greedy insertion; breaklines and clip rings kept whole; a "
+    "raster in blocks of 32 cells, the same in tiles).",
 )
 @click.option(
     "--max-points",
     type=click.IntRange(min=3),
     metavar="N",
     help="Simplify: keep the N most important points (the worst-fitting first); with "
-    "--z-tolerance, whichever is reached first.",
+    "--z-tolerance, whichever is reached first (one run only: not with tiles).",
 )
 @click.option(
     "-r",
@@ -698,8 +699,10 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     batch (tiles whose outputs exist are not redone), --mosaic dem.vrt|dem.tif puts the tile DEMs
     together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
     breaklines and --clip tile exactly (lines inside the points' hull), so does --flatten (not
-    yet with other lines or --tolerance); --z-tolerance and --max-points are not supported with
-    tiles yet; volumes (--base) add up over the tiles exactly.
+    yet with other lines or --tolerance); --z-tolerance tiles rasters exactly (each tile
+    simplifies the blocks of 32 cells meeting its core; not yet with lines, water, --to-crs or
+    --tolerance, nor on scattered points), --max-points is not taken in tiles; volumes (--base)
+    add up over the tiles exactly.
 
     \b
     Examples:
