@@ -68,7 +68,7 @@ def test_a_tiled_simplification_equals_the_one_run(crop, tmp_path):
     got = batch.simplify
     assert (got["points_in"], got["points_kept"]) == (s.points_in, s.kept)
     assert got["rms_error"] == pytest.approx(s.rms_error, rel=1e-9)
-    assert got["max_error"] == pytest.approx(s.max_error, abs=1e-9) and s.max_error <= 2.0
+    assert got["max_error"] == s.max_error <= 2.0  # (the largest of the tiles' proved bounds)
     assert batch_report(batch)["simplify"]["points_kept"] == s.kept
 
 
@@ -187,3 +187,17 @@ def test_blocks_python_and_compiled_kernels_give_the_same_bits():
     assert py.mode == nb.mode == "blocks"
     assert np.array_equal(py.order, nb.order) and np.array_equal(py.tin.triangles, nb.tin.triangles)
     assert (py.max_error, py.rms_error) == (nb.max_error, nb.rms_error)
+
+
+def test_a_block_is_open_only_with_nodata_on_its_sides():
+    from tinbuild.blocks import open_blocks
+
+    lat = Lattice(0.5, 0.5, 1.0, 1.0, 8)  # cells 0..20 x 0..12: blocks of 8 cells
+    i, j = (a.ravel() for a in np.meshgrid(np.arange(21), np.arange(13), indexing="ij"))
+    ext, rng = ((0, 20), (0, 12)), (0, 0, 24, 16)
+    assert open_blocks(i, j, lat, rng, ext) is None
+    hole = ~((i == 3) & (j == 5))  # inside a block: its triangles stay its own
+    assert open_blocks(i[hole], j[hole], lat, rng, ext) is None
+    for gap in ((8, 5), (3, 8), (20, 3), (4, 12)):  # on a line, on the border
+        keep = ~((i == gap[0]) & (j == gap[1]))
+        assert open_blocks(i[keep], j[keep], lat, rng, ext) is not None, gap

@@ -80,12 +80,12 @@ def block_range(lat: Lattice, core) -> tuple:
 def open_blocks(i, j, lat: Lattice, rng, ext) -> str | None:
     """The first block of ``rng`` (line indices i0, j0, i1, j1, :func:`block_range`) that is
     not closed, as a text, or None: a block is closed when every cell of its four sides, cut
-    to ``ext`` (the collection's extent as lattice indices ``((i, j) low, (i, j) high)``),
+    to ``ext`` (the collection's extent as lattice indices ``((i0, i1), (j0, j1))``),
     holds a point (``i``, ``j``: the loaded points' indices). The sides are then the lines'
     constrained edges or the collection's hull, and the block's triangles its own."""
     b = lat.size
     i0, j0, i1, j1 = rng
-    (gi0, gj0), (gi1, gj1) = (int(ext[0][0]), int(ext[1][0])), (int(ext[0][1]), int(ext[1][1]))
+    (gi0, gi1), (gj0, gj1) = (int(ext[0][0]), int(ext[0][1])), (int(ext[1][0]), int(ext[1][1]))
     have = np.zeros((i1 - i0 + 1, j1 - j0 + 1), bool)
     inside = (i >= i0) & (i <= i1) & (j >= j0) & (j <= j1)
     have[i[inside] - i0, j[inside] - j0] = True

@@ -41,8 +41,10 @@ class Simplified:
     ``rms_error``: the vertical error of every distinct input point against the TIN
     (``max_error`` is an upper bound to a few ulps); ``stopped``: ``"z_tolerance"``,
     ``"max_points"`` or ``"all points"``; ``order``: the kept points' input rows, most
-    important first (the hull and forced points, then in insertion order); ``rounds``: the
-    TIN rebuilds the check asked for."""
+    important first (the hull and forced points, then in insertion order; with blocks the
+    lines' kept points, then block by block: a ranking within each block only); ``rounds``:
+    the TIN rebuilds the check asked for; ``mode``: ``"blocks"`` (:mod:`tinbuild.blocks`), or
+    the one greedy order's layout (``"columns"``, ``"strips"``)."""
 
     tin: object
     points_in: int

@@ -221,6 +221,44 @@ def _check_simplify(job: Job) -> None:
                              f"lattice (cells of {dx:g} x {dy:g}, aligned)")  # fmt: skip
 
 
+def _check_blocks_closed(job: Job) -> None:
+    """``z_tolerance`` in tiles: every cell of the block lines and of the border of the
+    collection's extent holds data (so every block is closed, :func:`tinbuild.blocks.
+    open_blocks`, as the tiles check again), else an error before any work."""
+    import numpy as np
+
+    from tinbuild.blocks import open_blocks
+    from tinbuild.io.read.readers import read_input
+    from tinbuild.pipeline import kernels_for_reading, raster_blocks
+
+    lat = raster_blocks(job)
+    b = lat.size
+    keys, lo, hi = [], None, None
+    for path in job.inputs:
+        with kernels_for_reading(job, [path]):
+            fp = read_input(path, input_format=job.input_format, band=job.band)
+        i, j = lat.indices(fp.xyz[:, :2])
+        lo = (i.min(), j.min()) if lo is None else (min(lo[0], i.min()), min(lo[1], j.min()))
+        hi = (i.max(), j.max()) if hi is None else (max(hi[0], i.max()), max(hi[1], j.max()))
+        on = (i % b == 0) | (j % b == 0)
+        keys.append(np.column_stack([i[on], j[on]]))
+        keys.append(np.column_stack([i, j])[_border(i, j)])
+    ij = np.unique(np.concatenate(keys), axis=0)
+    (i0, j0), (i1, j1) = lo, hi
+    rng = ((i0 // b) * b, (j0 // b) * b, (i1 // b + 1) * b, (j1 // b + 1) * b)
+    bad = open_blocks(ij[:, 0], ij[:, 1], lat, rng, ((i0, i1), (j0, j1)))
+    if bad is not None:
+        raise InputError(f"{opt('z_tolerance')} in tiles: the block of cells {bad} has nodata "
+                         "on its lines, so a tiled TIN could differ from one run there: run the "
+                         "raster in one piece (or fill its nodata)")  # fmt: skip
+
+
+def _border(i, j):
+    """The points on the border rows and columns of their own box (the collection's border is
+    made of some of them)."""
+    return (i == i.min()) | (i == i.max()) | (j == j.min()) | (j == j.max())
+
+
 def _check_lines(job: Job) -> None:
     """Breaklines and clip rings in tiles: a tile computes the crossing points among every
     line (:func:`tinbuild.breaklines.arrangement`: the same in every tile), takes the
@@ -435,6 +473,8 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
     _check_flatten(job)
     job = _batch_kernels(job)
     extents = input_extents(job)
+    if job.z_tolerance is not None:
+        _check_blocks_closed(job)
     extent = _union(extents)
     area = (extent[2] - extent[0]) * (extent[3] - extent[1])
     n = sum(e[2] for e in extents)

@@ -360,11 +360,13 @@ def _blocks_certified(tile: Tile, cells: _Cells, s: dict, blocks) -> None:
     s["certified"], s["reason"] = True, "the simplification's blocks meeting the core are closed"
 
 
-def _simplify_figures(tile: Tile, cells: _Cells, tin) -> dict:
+def _simplify_figures(tile: Tile, cells: _Cells, tin, simplified) -> dict:
     """The tile's share of the simplification's figures: its core's distinct points (merged
-    as the one run merges them), the TIN's vertices in the core, the sum of squares and the
-    largest of the core points' errors (the TIN's interpolation). A core side on the
-    collection's last column or row holds it (with ``each`` no core would)."""
+    as the one run merges them), the TIN's vertices in the core, the sum of squares of the
+    core points' errors (the TIN's interpolation), and the largest error of every point of the
+    tile's blocks (the kernel's proved bound: the one run's over the same triangles, so the
+    largest over the tiles is the one run's). A core side on the collection's last column or
+    row holds it (with ``each`` no core would)."""
     from tinbuild.simplification import _merged
 
     hull = np.asarray(tile.store.hull, dtype=np.float64).reshape(-1, 2)
@@ -386,7 +388,7 @@ def _simplify_figures(tile: Tile, cells: _Cells, tin) -> dict:
         "points_in": int(len(pts)),
         "points_kept": kept,
         "sum_squares": float(np.sum(err * err)),
-        "max_error": float(err.max(initial=0.0)),
+        "max_error": float(simplified.max_error),
     }
 
 
@@ -668,7 +670,7 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
         tin = state.result.tin
         if blocks is not None:
             _blocks_certified(tile, cells, s, blocks)
-            s["simplify"] = _simplify_figures(tile, cells, tin)
+            s["simplify"] = _simplify_figures(tile, cells, tin, state.result.simplified)
             _owns_none(tile, state, tin)
             return
         _lines_certified(tile, tin, cells, state.lines_left_out, s, buffer)
