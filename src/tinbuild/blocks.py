@@ -192,7 +192,7 @@ def _block(sub, scale, rows, forced, online, tol, threads, ks, initial, layout):
     """One block's greedy insertion: the rows it inserts (its hull's corners included)."""
     lay = layout(sub, scale)
     try:
-        init, tv0, nb0 = initial(sub, lay, np.flatnonzero(forced), threads)
+        init, tv0, nb0 = initial(sub, lay, np.flatnonzero(forced), 1)  # (small: one thread)
     except DegenerateInputError:  # (all collinear: nothing to insert in two dimensions)
         return np.empty(0, np.int64)
     vert = np.zeros(len(sub), np.uint8)

@@ -289,7 +289,9 @@ def simplify(
     held = math.inf if status == ks.BUDGET else tol
     tin, acc, rounds, kept_pids = _final(pts, lay, ranked, held, seg, kinds, threads,
                                          canonical=got is not None)  # fmt: skip
-    added = np.setdiff1d(kept_pids, ranked)  # by the check's rounds (breaklines, clip rings)
+    ranked_mark = np.zeros(n, bool)
+    ranked_mark[ranked] = True
+    added = kept_pids[~ranked_mark[kept_pids]]  # by the check's rounds (kept_pids: sorted)
     ranked = np.concatenate([ranked, added])
     t3 = time.perf_counter()
     _link_inputs(tin, rep, point_of_input, kept_pids, n_in)
