@@ -103,7 +103,7 @@ class Batch:
     def simplify(self) -> dict | None:
         """With ``z_tolerance``: the one run's ``simplify`` figures over every tile's core
         (points in, kept, the largest and the RMS error of the points; ``complete`` False when
-        a tile failed)."""
+        a tile failed or was skipped: its part is not counted)."""
         job = self.plan.job
         if job is None or job.z_tolerance is None:
             return None
@@ -117,7 +117,8 @@ class Batch:
                 "max_error": max((p["max_error"] for p in parts), default=0.0),
                 "rms_error": math.sqrt(sq / n) if n else 0.0, "z_tolerance": job.z_tolerance,
                 "max_points": None, "layout": "blocks", "block_cells": BLOCK_CELLS,
-                "complete": not any(s["status"] == "failed" for s in self.summaries)}  # fmt: skip
+                "complete": not self.plan.skipped
+                and not any(s["status"] == "failed" for s in self.summaries)}  # fmt: skip
 
     @property
     def certified(self) -> int:

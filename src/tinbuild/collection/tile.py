@@ -331,6 +331,8 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
                 continue
             log.info("no TIN: %s", _one_line(exc, tile.names))
             s["status"] = "empty"
+            if blocks is not None:  # (its blocks hold no TIN: nor does the one run there)
+                s["certified"], s["reason"] = True, "its blocks hold no TIN"
             return
         s["status"] = "done"
         s["outputs"] = list(result.written)
