@@ -1,6 +1,6 @@
 """Simplification in blocks, and so in tiles (--z-tolerance with --tile-size, --each).
 
-The blocks (tinbuild.blocks): block lines through the cell centres of every 32nd column and
+The blocks (tinbuild.blocks): block lines through the cell centres of every 64th column and
 row, each line simplified alone, then each block alone; a tile simplifies the blocks meeting
 its core and gets the one run's triangles there. Checked on a real DEM (pysheds_dem.tif, SRTM
 int16, README_dem.md) and on the gully ASCII grid (nodata around the gully): the tiles against
@@ -133,7 +133,8 @@ def test_the_guarantee_holds_exactly_with_blocks_and_nodata():
         assert max(exact_errors(s.tin, gully)) <= Fraction(tol)
         assert s.max_error <= tol
         s.tin.verify()
-    assert np.count_nonzero(s.tin.edge_constraint == 2) > 10  # the block lines: soft edges
+        if size == 8:  # many block lines: soft edges of the TIN
+            assert np.count_nonzero(s.tin.edge_constraint == 2) > 10
 
 
 def test_the_command_simplifies_rasters_in_blocks_and_scattered_points_in_one_order(tmp_path):

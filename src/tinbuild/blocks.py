@@ -26,7 +26,7 @@ from tinbuild.errors import DegenerateInputError, InputError
 __all__ = ["BLOCK_CELLS", "Lattice", "block_range", "blocked_greedy", "open_blocks"]
 
 #: The block size B, in cells (1-D lines and 2-D blocks; measured in docs/architecture.md).
-BLOCK_CELLS = 32
+BLOCK_CELLS = 64
 
 
 @dataclass(frozen=True)

@@ -450,7 +450,7 @@ def _say_stopped(guard: _InterruptGuard, written: list, tiles: int | None = None
     metavar="T",
     help="Simplify: keep few points, so that every input point lies within T (z units) of the "
     "TIN, worst-fitting point first (greedy insertion; breaklines and clip rings kept whole; a "
-    "raster in blocks of 32 cells, the same in tiles).",
+    "raster in blocks of 64 cells, the same in tiles).",
 )
 @click.option(
     "--max-points",
@@ -700,7 +700,7 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
     breaklines and --clip tile exactly (lines inside the points' hull), so does --flatten (not
     yet with other lines or --tolerance); --z-tolerance tiles rasters exactly (each tile
-    simplifies the blocks of 32 cells meeting its core; not yet with lines, water, --to-crs or
+    simplifies the blocks of 64 cells meeting its core; not yet with lines, water, --to-crs or
     --tolerance, nor on scattered points), --max-points is not taken in tiles; volumes (--base)
     add up over the tiles exactly.
 
