@@ -72,6 +72,17 @@ def test_a_tiled_simplification_equals_the_one_run(crop, tmp_path):
     assert batch_report(batch)["simplify"]["points_kept"] == s.kept
 
 
+def test_max_edge_auto_in_tiles_equals_the_one_run(crop, tmp_path):
+    # the batch's first pass gives max_edge auto from the owned triangles of every tile
+    res = _cell(crop)
+    plan, batch, one, cells, triangles = tiled_and_single(
+        tmp_path, [crop], {"z_tolerance": 2.0, "res": res, "max_edge": "auto"}, 36 * res
+    )
+    assert len(batch.first_pass) == len(plan.tiles)
+    assert one.trim_report.max_edge_auto and one.trim_report.removed_max_edge > 0
+    assert triangles == one.trim_report.kept
+
+
 def test_each_input_file_as_a_tile_equals_the_one_run(tmp_path):
     # two files on one lattice sharing one column (no block line; its cells merged as
     # duplicates), so that their extents -- the cores -- meet: cores [x0, xs) and [xs, x1)
@@ -151,6 +162,8 @@ def test_the_command_simplifies_rasters_in_blocks_and_scattered_points_in_one_or
     (["--z-tolerance", "1", "--breaklines", "LINES"], "--breaklines does not work with "
      "--z-tolerance in tiles yet"),
     (["--z-tolerance", "1"], "the block of cells"),
+    (["--z-tolerance", "1", "--concavity", "20"], "--concavity does not work with --z-tolerance "
+     "in tiles yet"),
 ])  # fmt: skip
 def test_refusals_in_tiles(extra, message, tmp_path, cli):
     line = tmp_path / "l.geojson"

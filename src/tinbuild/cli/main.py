@@ -700,9 +700,9 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
     breaklines and --clip tile exactly (lines inside the points' hull), so does --flatten (not
     yet with other lines or --tolerance); --z-tolerance tiles rasters exactly (each tile
-    simplifies the blocks of 64 cells meeting its core; not yet with lines, water, --to-crs or
-    --tolerance, nor on scattered points), --max-points is not taken in tiles; volumes (--base)
-    add up over the tiles exactly.
+    simplifies the blocks of 64 cells meeting its core; not yet with lines, water, --concavity,
+    --to-crs or --tolerance, nor on scattered points), --max-points is not taken in tiles;
+    volumes (--base) add up over the tiles exactly.
 
     \b
     Examples:

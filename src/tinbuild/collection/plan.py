@@ -201,6 +201,10 @@ def _check_simplify(job: Job) -> None:
             raise ParameterError(name, f"{opt(name)} does not work with {zt} in tiles yet: "
                                  "the simplification's blocks would not be closed by their lines "
                                  "alone")  # fmt: skip
+    if job.concavity is not None:
+        raise ParameterError("concavity", f"{opt('concavity')} does not work with {zt} in tiles "
+                             "yet: its peel reaches the core from the collection's hull, through "
+                             "blocks a tile does not simplify (--max-edge does)")  # fmt: skip
     if job.tolerance:
         raise ParameterError("tolerance", f"{opt('tolerance')} does not work with {zt} in tiles: "
                              "the clustering moves points off the raster's lattice")  # fmt: skip

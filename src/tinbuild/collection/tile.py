@@ -672,6 +672,8 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
         tin = state.result.tin
         if blocks is not None:
             _blocks_certified(tile, cells, s, blocks)
+            if tile.task == "pieces":  # (the batch's max_edge auto: over the owned triangles)
+                _pieces(tile, tin, s, state.result.surface)
             s["simplify"] = _simplify_figures(tile, cells, tin, state.result.simplified)
             _owns_none(tile, state, tin)
             return
