@@ -79,9 +79,9 @@ def tinbuild_exe() -> list[str]:
     return [exe] if os.path.exists(exe) else [sys.executable, "-m", "tinbuild.cli.main"]
 
 
-def timed_run(cmd: list[str]) -> float:
+def timed_run(cmd: list[str], env=None) -> float:
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr}")
@@ -141,18 +141,26 @@ def bench_in_process(pts: np.ndarray, cells: int, scipy_max_cells: int) -> dict:
     }
 
 
-def bench_cli(csv: str, vrt: str, cells: int, tmp: str, gdal: bool) -> dict:
+def ref_env(ref: str) -> dict:
+    """The environment that runs another tree's tinbuild (``--ref``: its src or an installed
+    site-packages) with this interpreter."""
+    path = os.pathsep.join(filter(None, [ref, os.environ.get("PYTHONPATH")]))
+    return {**os.environ, "PYTHONPATH": path}
+
+
+def bench_cli(csv: str, vrt: str, cells: int, tmp: str, gdal: bool, ref=None) -> dict:
     res = EXTENT / cells
     dem = os.path.join(tmp, "dem.tif")
     report = os.path.join(tmp, "report.json")
-    cmd = tinbuild_exe() + [
-        csv, "-o", dem, "--res", repr(res), "--bounds", "0", "0", repr(EXTENT), repr(EXTENT),
-        "--overwrite", "-q", "--report", report,
-    ]  # fmt: skip
-    wall = timed_run(cmd)
+    args = [csv, "-o", dem, "--res", repr(res), "--bounds", "0", "0", repr(EXTENT), repr(EXTENT),
+            "--overwrite", "-q", "--report", report]  # fmt: skip
+    wall = timed_run(tinbuild_exe() + args)
     with open(report) as f:
         seconds = json.load(f)["seconds"]
     out = {"cli": wall, "phases": seconds}
+    if ref:
+        # the same command from the other tree, right after (the same load)
+        out["ref"] = timed_run([sys.executable, "-m", "tinbuild.cli.main", *args], ref_env(ref))
     if gdal:
         gdem = os.path.join(tmp, "gdal_grid.tif")
         layer = os.path.splitext(os.path.basename(csv))[0]
@@ -180,7 +188,7 @@ def best_of(k: int, key: str, fn, *args) -> dict:
     their minimum."""
     runs = [fn(*args) for _ in range(max(1, k))]
     best = dict(min(runs, key=lambda r: r[key]))
-    for name in ("scipy", "qhull", "evaluate", "gdal_grid"):
+    for name in ("scipy", "qhull", "evaluate", "gdal_grid", "ref"):
         if name in best:
             best[name] = min(r[name] for r in runs)
     return best
@@ -202,6 +210,8 @@ def main() -> None:
     parser.add_argument(
         "--repeat", type=int, default=1, help="runs per measurement; the fastest is kept"
     )
+    parser.add_argument("--ref", help="also time the command of this tree (its src, or an "
+                        "installed site-packages: shipped against native kernels)")  # fmt: skip
     parser.add_argument("--output", help="also write the markdown to this file")
     add_json_argument(parser)
     args = parser.parse_args()
@@ -239,7 +249,7 @@ def run_all(args) -> tuple[list, list]:
         if not args.no_scipy:
             bench_in_process(warm, 100, args.scipy_max_cells)
         if not args.no_cli:
-            bench_cli(warm_csv, write_vrt(warm_csv), 100, tmp, gdal=False)
+            bench_cli(warm_csv, write_vrt(warm_csv), 100, tmp, gdal=False, ref=args.ref)
         for n in args.n:
             pts = make_points(n)
             csv = os.path.join(tmp, f"points_{n}.csv")
@@ -254,7 +264,8 @@ def run_all(args) -> tuple[list, list]:
                     rows_ip.append((label, r))
                     print(f"in-process {label}: {r}", file=sys.stderr)
                 if not args.no_cli:
-                    r = best_of(args.repeat, "cli", bench_cli, csv, vrt, cells, tmp, gdal)
+                    r = best_of(args.repeat, "cli", bench_cli, csv, vrt, cells, tmp, gdal,
+                                args.ref)  # fmt: skip
                     rows_cli.append((label, r))
                     print(f"command {label}: {r}", file=sys.stderr)
 
@@ -288,8 +299,9 @@ def run_all(args) -> tuple[list, list]:
         print(
             "| case | **tinbuild s** | read s | sort+sweep+flips s | rasterize s | write s | "
             "other s | **gdal_grid s** | **speed-up** |"
+            + (" --ref s | this / --ref |" if args.ref else "")
         )
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|---:|" if args.ref else ""))
         for label, r in rows_cli:
             p = r["phases"]
             tri = p.get("sort", 0) + p.get("sweep", 0) + p.get("flips", 0)
@@ -303,9 +315,10 @@ def run_all(args) -> tuple[list, list]:
             gtxt = f"**{g:.2f}**" if g else "–"
             sp = f"**{g / r['cli']:.1f}×**" if g else "–"
             read = p.get("read", 0.0)
+            rtxt = f" {r['ref']:.2f} | {r['cli'] / r['ref']:.3f} |" if r.get("ref") else ""
             print(
                 f"| {label} | **{r['cli']:.2f}** | {read:.2f} | {tri:.2f} | {ras:.2f} | "
-                f"{write:.2f} | {other:.2f} | {gtxt} | {sp} |"
+                f"{write:.2f} | {other:.2f} | {gtxt} | {sp} |{rtxt}"
             )
         print(
             "\n`sort+sweep+flips` is the triangulation (the lead's engine); `rasterize` the DEM "
@@ -329,6 +342,9 @@ def record(recorder, rows_ip, rows_cli, args) -> None:
                      rasterize_s=p.get("rasterize"), write_s=p.get("write"))  # fmt: skip
         if r.get("gdal_grid"):
             recorder.add("command", label, "gdal_grid", r["gdal_grid"], ref="gdal_grid")
+        if r.get("ref"):
+            recorder.add("command", label, "tinbuild_ref", r["ref"], ref="gdal_grid",
+                         tree=args.ref)  # fmt: skip
     for label, r in rows_ip:
         recorder.add("in-process", label, "tinbuild", r["ours"], ref="scipy",
                      triangulate_s=r["triangulate"], rasterize_s=r["rasterize"],

@@ -163,7 +163,7 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
                          kinds=np.zeros(0, "<U4"), warnings=[])  # fmt: skip
     lens = np.array([len(j[0]) for j in jobs], np.int64)
     need = np.array([j[2] for j in jobs], bool)
-    xyz = np.vstack([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
+    xyz = np.concatenate([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
     owner = np.repeat(np.arange(len(jobs)), lens)
     rows = need[owner]
     if surface_z is None:
@@ -381,7 +381,7 @@ def check_near(sets, jobs, cut, lo, hi, what: str) -> None:
     lens = np.array([len(j[0]) for j in jobs], np.int64)
     if not len(lens):
         return
-    xyz = np.vstack([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
+    xyz = np.concatenate([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
     owner = np.repeat(np.arange(len(jobs)), lens)
     need = np.array([j[2] for j in jobs], bool)
     outside = np.zeros(len(jobs), bool)
@@ -467,15 +467,88 @@ def arrangement(asm: Assembled, n: int, *, duplicates: str, threads=None):
     if len(asm.segments) < 2:
         return asm, None
     lines = asm.points[n:]
-    crossing = _crossing_segments(lines, asm.segments - n)
-    if crossing is not None and not crossing.any():
+    found = _crossing_pairs(lines, asm.segments - n)
+    if found is not None and len(found[0]) == 0:
         return asm, None  # (no crossing point to make: the lines as they are)
-    if crossing is not None and 2 * np.count_nonzero(crossing) <= len(crossing):
-        # (most segments cross: arranging them all costs less than checking the parts after)
-        out = _arranged_in_part(asm, crossing, duplicates, threads)
+    if found is not None:
+        pairs, near, pad = found
+        out = _split_directly(asm, n, pairs, near, pad, duplicates)
         if out is not None:
             return out
+        crossing = np.zeros(len(asm.segments), bool)
+        crossing[pairs.ravel()] = True
+        if 2 * np.count_nonzero(crossing) <= len(crossing):
+            # (most segments cross: arranging them all costs less than checking the parts after)
+            out = _arranged_in_part(asm, crossing, duplicates, threads)
+            if out is not None:
+                return out
     return _arranged(asm, n, duplicates, threads)
+
+
+@dataclass
+class ArrangedStats:
+    """What :func:`_split_directly` did, named as in :class:`tinbuild.tin.TinStats` (the
+    counts the pipeline adds to the final TIN's)."""
+
+    crossing_points: int
+    segments_zero_length: int
+    seconds_constrain: float
+    segment_splits_at_points: int = 0
+    segment_overlaps: int = 0
+    crossings_on_points: int = 0
+    constraint_crossed_flips: int = 0
+
+
+def _split_directly(asm: Assembled, n: int, pairs, near, pad: float, duplicates: str):
+    """:func:`arrangement` made directly (:func:`tinbuild.kernels.crossings.split_at_crossings`):
+    every crossing point computed from the two segments' own ends, each segment cut at its
+    crossing points: ``(assembled, stats)``, or None when the constrain kernel must make it
+    (crossing points that cluster, a rounded one that put a piece across another, or line
+    vertices at one place with different z: the kernel merges those first).
+
+    A road net or a grid of survey lines crosses at points apart from each other: this costs a
+    fraction of inserting every segment into the lines' TIN, and its crossing points depend on
+    the two segments alone (not on the order the kernel would meet them)."""
+    import dataclasses
+    import time
+
+    from tinbuild.kernels.crossings import split_at_crossings
+
+    t0 = time.perf_counter()
+    lines = asm.points[n:]
+    if not _one_z_a_place(lines, duplicates):
+        return None
+    xy = lines[:, :2]
+    seg = asm.segments - n
+    zero = (xy[seg[:, 0]] == xy[seg[:, 1]]).all(axis=1)
+    if zero.any():
+        return None  # (the kernel drops and counts those)
+    kind = np.where(asm.kinds == "hard", 1, 2).astype(np.uint8)
+    status, points, pieces = split_at_crossings(
+        np.ascontiguousarray(xy, dtype=np.float64), np.ascontiguousarray(lines[:, 2]), kind,
+        np.ascontiguousarray(seg, dtype=np.int64), pairs, near, pad,
+    )  # fmt: skip
+    if status != 0:
+        return None
+    kinds = np.repeat(asm.kinds, np.bincount(pairs.ravel(), minlength=len(seg)) + 1)
+    out = dataclasses.replace(asm, points=np.vstack([asm.points, points]), segments=pieces + n,
+                              kinds=kinds)  # fmt: skip
+    return out, ArrangedStats(crossing_points=len(points), segments_zero_length=0,
+                              seconds_constrain=time.perf_counter() - t0)  # fmt: skip
+
+
+def _one_z_a_place(lines, duplicates: str) -> bool:
+    """Whether line vertices at one place all have one z (NaN counting as one), so that
+    merging them by ``duplicates`` changes no z the crossing points interpolate."""
+    if duplicates not in ("first", "last", "mean", "min", "max", "error"):
+        return False
+    order = np.lexsort((lines[:, 1], lines[:, 0]))
+    p = lines[order]
+    same = (p[1:, 0] == p[:-1, 0]) & (p[1:, 1] == p[:-1, 1])
+    if not same.any():
+        return True
+    za, zb = p[1:, 2][same], p[:-1, 2][same]
+    return bool(np.all((za == zb) | (np.isnan(za) & np.isnan(zb))))
 
 
 def _arranged_in_part(asm: Assembled, crossing, duplicates: str, threads):
@@ -506,24 +579,26 @@ def _arranged_in_part(asm: Assembled, crossing, duplicates: str, threads):
     return out, dataclasses.replace(stats, segments_zero_length=stats.segments_zero_length + zero)
 
 
-def _crossing_segments(xy, seg):
-    """(s,) bool: the segments that cross another properly (exact; all of them once more
-    than half do), or None when telling would take too long
-    (:func:`tinbuild.kernels.crossings.crossing_segments`)."""
-    from tinbuild.kernels.crossings import crossing_segments
+def _crossing_pairs(xy, seg):
+    """``(pairs, near, pad)``: the pairs (i, j), i < j, of the segments that cross properly
+    (exact), and those that do not but come within ``pad`` of each other, far over the
+    rounding of a crossing point (64 times
+    :func:`tinbuild.kernels.crossings.split_at_crossings`' cluster bound); or None when
+    telling would take too long (:func:`tinbuild.kernels.crossings.crossing_pairs`)."""
+    from tinbuild.kernels.crossings import crossing_pairs
+    from tinbuild.tin import _power_of_two_scale
 
-    xy = _scaled_xy(xy)
-    if xy is None:
+    xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
+    big = float(np.abs(xy).max()) if len(xy) else 0.0
+    if not np.isfinite(big):
         return None
-    mark = np.zeros(len(seg), np.uint8)
+    scale = _power_of_two_scale(big)
+    xy = xy * scale  # (exact: no orientation changes sign)
     seg = np.ascontiguousarray(seg, dtype=np.int64)
-    found = crossing_segments(xy, seg, np.int64(64 * len(seg) + 1_000_000), mark,
-                              np.int64(len(seg) // 2))  # fmt: skip
-    if found == -2:
-        return np.ones(len(seg), bool)  # (more than half of them: all are arranged)
-    if found < 0:
-        return None
-    return mark.astype(bool)
+    longest = float(np.hypot(*(xy[seg[:, 1]] - xy[seg[:, 0]]).T).max()) if len(seg) else 0.0
+    pad = 64.0 * 16.0 * (8.0 * float(np.spacing(big * scale)) + longest * 2.0**-48)
+    found, pairs, near = crossing_pairs(xy, seg, np.int64(64 * len(seg) + 1_000_000), pad)
+    return (pairs, near, pad / scale) if found >= 0 else None
 
 
 def _scaled_xy(xy):

@@ -720,10 +720,12 @@ def _as_segments(segments, kinds, n_in, point_of_input):
                 f"segment_kinds must have one entry per segment ({ns}), got {raw.shape}"
             )
         if raw.dtype.kind in "US":
-            unknown = sorted(set(np.unique(raw).tolist()) - set(KIND_CODES))
-            if unknown:
-                raise InputError(f"unknown segment kind {unknown[0]!r}: use 'hard' or 'soft'")
-            kind = np.where(raw == "hard", KIND_CODES["hard"], KIND_CODES["soft"]).astype(np.uint8)
+            hard = raw == "hard"
+            known = hard | (raw == "soft")
+            if not known.all():
+                unknown = raw[np.argmin(known)].item()
+                raise InputError(f"unknown segment kind {unknown!r}: use 'hard' or 'soft'")
+            kind = np.where(hard, KIND_CODES["hard"], KIND_CODES["soft"]).astype(np.uint8)
         else:
             if ns and not np.isin(raw, (1, 2)).all():
                 raise InputError("segment_kinds must be 'hard'/'soft' or 1 (hard) / 2 (soft)")

@@ -181,16 +181,25 @@ def _push_edge(ed, cons, mark, stack, sp, q):
 
 @jit
 def intersection(xy, z, a, b, ka, u, w, ku):
-    """The crossing point of segments a-b and u-w (which cross properly), and its z.
+    """The crossing point of segments a-b and u-w (which cross properly), and its z
+    (:func:`crossing_of`)."""
+    px, py, pz, _t, _s = crossing_of(xy, z, a, b, ka, u, w, ku)
+    return px, py, pz
+
+
+@jit
+def crossing_of(xy, z, a, b, ka, u, w, ku):
+    """The crossing point of segments a-b and u-w (which cross properly), its z, and where it
+    lies along each: ``(px, py, pz, t, s)``, p = a + t (b - a) = u + s (w - u).
 
     With D1 = orient(u, w, a), D2 = orient(u, w, b) computed to about an ulp
     (:func:`~tinbuild.kernels.predicates.orient2d_value`: exact products of the rounded
     differences and the first-order terms of their rounding), t = D1 / (D1 - D2) has no
     cancellation (D1 and D2 have opposite signs) and is accurate to a few ulps; likewise s on
-    u-w. The point is a + t (b - a) on the SHORTER of the two segments, so its error is a few
-    ulps of the shorter length (and of the coordinates' magnitude). z is interpolated along
-    each line at t and s: a hard line's z wins over a soft one's; two lines of the same kind
-    give the mean."""
+    u-w. The point is a + t (b - a) on the SHORTER of the two segments (a-b when they are as
+    long), so its error is a few ulps of the shorter length (and of the coordinates'
+    magnitude). z is interpolated along each line at t and s: a hard line's z wins over a soft
+    one's; two lines of the same kind give the mean."""
     ax = xy[a, 0]
     ay = xy[a, 1]
     bx = xy[b, 0]
@@ -223,7 +232,7 @@ def intersection(xy, z, a, b, ka, u, w, ku):
         pz = z_uw
     else:
         pz = 0.5 * (z_ab + z_uw)
-    return px, py, pz
+    return px, py, pz, t, s
 
 
 @jit
