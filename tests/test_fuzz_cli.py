@@ -322,7 +322,9 @@ CORRUPT = {"bad.csv": b"x,y,z\n1,2\n3,abc,4\n", "bad.las": b"LASF" + b"\x00" * 3
 
 
 def _collection(folder) -> list[str]:
-    """Three small CSV files side by side (a 3 x 1 row of 30 m squares, 36 points each)."""
+    """Three small CSV files side by side (a 3 x 1 row of 30 m squares, 36 points each), and
+    the vector files the options of a batch may name: lines across the files (one leaving the
+    data), an area, water (a pond with an island, and a lake leaving the data)."""
     names = []
     for i in range(3):
         rows = "".join(f"{30 * i + x * 5 + (y % 2)},{y * 5 + (x % 3) * 0.5},{(x * 7 + y * 3) % 5}\n"
@@ -330,7 +332,29 @@ def _collection(folder) -> list[str]:
         names.append(f"f{i}.csv")
         with open(os.path.join(folder, names[-1]), "w") as f:
             f.write("x,y,z\n" + rows)
+    for name, geometries in VECTORS.items():
+        features = ",".join('{"type": "Feature", "properties": {"level": 1.5}, "geometry": '
+                            f"{g}}}" for g in geometries)  # fmt: skip
+        with open(os.path.join(folder, name), "w") as f:
+            f.write(f'{{"type": "FeatureCollection", "features": [{features}]}}')
     return names
+
+
+VECTORS = {
+    "lines.geojson": [
+        '{"type": "LineString", "coordinates": [[1, 1], [88, 24]]}',
+        '{"type": "LineString", "coordinates": [[2, 24], [60, -10]]}',
+        '{"type": "LineString", "coordinates": [[40, 2, 3], [41, 20, 3]]}',
+    ],
+    "area.geojson": [
+        '{"type": "Polygon", "coordinates": [[[3, 3], [80, 2], [70, 22], [5, 20], [3, 3]]]}'
+    ],
+    "water.geojson": [
+        '{"type": "Polygon", "coordinates": [[[8, 8], [22, 8], [22, 18], [8, 18], '
+        "[8, 8]], [[12, 11], [16, 11], [16, 15], [12, 11]]]}",
+        '{"type": "Polygon", "coordinates": [[[50, 10], [99, 10], [99, 40], [50, 40], [50, 10]]]}',
+    ],
+}
 
 
 @st.composite
@@ -351,6 +375,14 @@ def tiled_lines(draw):
         option("--mosaic", MOSAICS),
         option("--max-edge", ["auto", "10", "-1"]),
         option("--contours", ["1", "0", "nan"]),
+        option("--breaklines", ["lines.geojson", "area.geojson", "missing.geojson"]),
+        option("--soft-breaklines", ["lines.geojson"]),
+        option("--clip", ["area.geojson", "lines.geojson"]),
+        option("--flatten", ["water.geojson", "lines.geojson"]),
+        option("--flatten-z", ["level", "nope"]),
+        option("--concavity", ["auto", "3", "-2"]),
+        option("--tolerance", ["0.1", "-1"]),
+        option("--z-tolerance", ["0.5", "-1"]),
         flags("--tap"),
         flags("--skip-existing"),
         flags("--overwrite"),
