@@ -505,4 +505,4 @@ def test_polygons_that_are_lines_are_one_line(tmp_path):
     assert r.exit_code == 1 and r.stderr.splitlines()[-1] == (
         "Error: clip file road.geojson: feature 0 is a LineString, the clip area must be polygons"
     ), r.output
-    assert sorted(os.listdir(tmp_path)) == sorted([*inputs, "road.geojson"])
+    assert sorted(os.listdir(tmp_path)) == sorted([*inputs, *VECTORS, "road.geojson"])
