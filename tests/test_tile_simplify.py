@@ -125,6 +125,9 @@ def test_blocks_meeting_a_box_are_computed_alone(crop):
     part = xyz[(i >= i0) & (i <= i1) & (j >= j0) & (j <= j1)]
     assert len(part) < len(xyz) // 2
     alone = simplify(part, z_tolerance=1.0, blocks=lat)
+    one_thread = simplify(xyz, z_tolerance=1.0, blocks=lat, threads=1)  # (the blocks in order)
+    assert np.array_equal(one_thread.tin.triangles, whole.tin.triangles)
+    assert np.array_equal(one_thread.order, whole.order)
 
     def owned(tin):
         t = tin.triangles[owned_triangles(tin.points, tin.triangles, box)]

@@ -21,12 +21,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tinbuild._jit import carry, in_parallel
 from tinbuild.errors import DegenerateInputError, InputError
 
 __all__ = ["BLOCK_CELLS", "Lattice", "block_range", "blocked_greedy", "open_blocks"]
 
 #: The block size B, in cells (1-D lines and 2-D blocks; measured in docs/architecture.md).
 BLOCK_CELLS = 64
+
+#: Blocks handed to the threads at a time (their rows alive together; the results, in block
+#: order, are the same on any number of threads).
+BATCH = 64
 
 
 @dataclass(frozen=True)
@@ -155,7 +160,9 @@ def blocked_greedy(pts, scale: float, lat: Lattice, forced, tol: float, threads,
     """The kept points of the blocked simplification of ``pts`` (distinct, scan-line order)
     within ``tol``: ``(ranked rows, line segments)`` (the lines' kept points and ``forced``
     first, then each block's insertions, block by block), or None if the points are not on
-    the lattice. ``steps``: (initial, layout) of :mod:`tinbuild.simplification`."""
+    the lattice. ``steps``: (initial, layout) of :mod:`tinbuild.simplification`; ``threads``:
+    the blocks on up to this many threads (None: :func:`tinbuild._jit.threads`; the greedy
+    kernel releases the GIL), the same result on any number."""
     from tinbuild.kernels import simplify as ks
 
     _initial, _layout = steps
@@ -172,6 +179,12 @@ def blocked_greedy(pts, scale: float, lat: Lattice, forced, tol: float, threads,
     i_all = np.unique(i)
     key = (i - i_all[0]) * span + (j - jmin)
     out = [np.flatnonzero(forced_mask)]
+
+    def one(rows):
+        return _block(pts[rows], scale, rows, forced_mask[rows], online[rows], tol, ks,
+                      _initial, _layout)  # fmt: skip
+
+    todo = []
     for kx in range(int(i.min()) // b, int(i.max()) // b + 1):
         for ky in range(jmin // b, int(j.max()) // b + 1):
             rows = _block_rows(key, i_all, span, kx * b, (kx + 1) * b, ky * b, (ky + 1) * b,
@@ -181,14 +194,17 @@ def blocked_greedy(pts, scale: float, lat: Lattice, forced, tol: float, threads,
             jr = j[rows]
             if jr.min() == jr.max():
                 continue
-            out.append(_block(pts[rows], scale, rows, forced_mask[rows], online[rows], tol,
-                              threads, ks, _initial, _layout))  # fmt: skip
+            todo.append((rows,))
+            if len(todo) == BATCH:
+                out += in_parallel(carry(one), todo, threads)
+                todo = []
+    out += in_parallel(carry(one), todo, threads)
     ranked = np.concatenate(out)
     _, first = np.unique(ranked, return_index=True)
     return ranked[np.sort(first)], seg
 
 
-def _block(sub, scale, rows, forced, online, tol, threads, ks, initial, layout):
+def _block(sub, scale, rows, forced, online, tol, ks, initial, layout):
     """One block's greedy insertion: the rows it inserts (its hull's corners included)."""
     lay = layout(sub, scale)
     try:
