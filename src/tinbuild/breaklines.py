@@ -163,7 +163,7 @@ def assemble(points, sets, *, z_mode="line", surface=None, extra_soft=(), near=T
                          kinds=np.zeros(0, "<U4"), warnings=[])  # fmt: skip
     lens = np.array([len(j[0]) for j in jobs], np.int64)
     need = np.array([j[2] for j in jobs], bool)
-    xyz = np.concatenate([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
+    xyz = np.concatenate([j[0] for j in jobs]).astype(np.float64, copy=False)  # ((k, 3) each)
     owner = np.repeat(np.arange(len(jobs)), lens)
     rows = need[owner]
     if surface_z is None:
@@ -381,7 +381,7 @@ def check_near(sets, jobs, cut, lo, hi, what: str) -> None:
     lens = np.array([len(j[0]) for j in jobs], np.int64)
     if not len(lens):
         return
-    xyz = np.concatenate([np.asarray(j[0], np.float64)[:, :3] for j in jobs])
+    xyz = np.concatenate([j[0] for j in jobs]).astype(np.float64, copy=False)  # ((k, 3) each)
     owner = np.repeat(np.arange(len(jobs)), lens)
     need = np.array([j[2] for j in jobs], bool)
     outside = np.zeros(len(jobs), bool)
