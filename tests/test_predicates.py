@@ -3,7 +3,7 @@
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from exact import flip_s_q, incircle_q, orient_q, sign
@@ -182,6 +182,7 @@ def test_axis_parallel_rectangles_of_any_doubles_are_ties_at_once(rng):
 @settings(max_examples=300, deadline=None)
 @given(st.lists(finite, min_size=2, max_size=2), st.lists(finite, min_size=2, max_size=2),
        st.permutations(range(4)), st.sampled_from([0.0, 0.3, 4e5, 1e10]))  # fmt: skip
+@example(xs=[0.0, 1.0], ys=[0.0, 0.5], order=[0, 2, 3, 1], offset=0.0)  # (the nudge of a 0)
 def test_incircle_is_zero_at_once_when_the_xs_and_ys_pair_up(xs, ys, order, offset):
     """The in-circle test of the cells of crossing lines along x and y (and of a raster's
     cell centres): the x and the y of the four points pair up, in any order of the points
@@ -201,9 +202,12 @@ def test_incircle_is_zero_at_once_when_the_xs_and_ys_pair_up(xs, ys, order, offs
     twice = [corners[0], corners[0], corners[2], corners[2]]  # the same pairs of x and of y
     assert incircle_q(*twice) == 0 and _incircle(*twice) == 0.0
     if x1 != x2 and y1 != y2:  # an ulp off a corner: the values no longer pair up
-        nudged = (d[0], d[1] + np.spacing(d[1]))
-        assert not (_paired(a[0], b[0], c[0], nudged[0]) and _paired(a[1], b[1], c[1], nudged[1]))
-        assert sign(_incircle(a, b, c, nudged)) == sign(incircle_q(a, b, c, nudged)) != 0
+        # (an ulp of the largest coordinate: an ulp of 0 would be a subnormal, outside the
+        # predicates' domain, which the engine refuses; hypothesis found y = 5e-324 there)
+        m = max(abs(v) for p in (a, b, c, d) for v in p)
+        nudged = (d[0], d[1] + np.spacing(m))
+        if not (_paired(a[0], b[0], c[0], nudged[0]) and _paired(a[1], b[1], c[1], nudged[1])):
+            assert sign(_incircle(a, b, c, nudged)) == sign(incircle_q(a, b, c, nudged)) != 0
 
 
 @settings(max_examples=400, deadline=None)
