@@ -136,6 +136,49 @@ def test_on_a_dask_cluster_as_the_single_run(ahn, tmp_path):
     assert batch.first_pass and one.flatten.bodies[0].triangles >= 8
 
 
+def _geojson(path, geometries) -> str:
+    crs = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::7415"}}
+    features = [{"type": "Feature", "properties": {}, "geometry": g} for g in geometries]
+    path.write_text(json.dumps({"type": "FeatureCollection", "crs": crs, "features": features}))
+    return str(path)
+
+
+@pytest.mark.parametrize("level", ["shoreline", "field"])
+def test_breaklines_and_a_clip_through_the_water_tile_as_the_single_run(ahn, tmp_path, level):
+    # a road with z with two vertices in the canal (where it meets the collection's hull), a
+    # path without z across it, and (shoreline levels) a clip edge through it: the line
+    # vertices in the water and the lines' crossings with the shore take the level through the
+    # flat triangles, in the tiles as in the single run; the lines without z are cut at the
+    # hull of the points outside the water (the surface they take z from), which the canal
+    # notches
+    folder, inputs = ahn
+    road = [[85709, 447230, 1.0], [85714, 447207.0, 0.2], [85724, 447200.9, 0.3],
+            [85736, 447215, 1.2]]  # fmt: skip
+    path = [[85703, 447222], [85718, 447204.6], [85732, 447230]]
+    lines = [{"type": "LineString", "coordinates": c} for c in (road, path)]
+    options = {"classes": (2,), "res": 0.5, "flatten": CANAL,
+               "breaklines": [_geojson(tmp_path / "road.geojson", lines[:1])],
+               "soft_breaklines": [_geojson(tmp_path / "path.geojson", lines[1:])]}  # fmt: skip
+    if level == "shoreline":
+        box = shapely.geometry.mapping(shapely.box(85695, 447190, 85727, 447250))
+        options["clip"] = _geojson(tmp_path / "clip.geojson", [box])
+    else:
+        options["flatten_z"] = "level"
+    _, batch, one, cells, triangles = tiled_and_single(tmp_path, inputs, options, 20.0)
+    (body,) = one.flatten.bodies
+    tin = one.tin
+    wet = tin.points[shapely.contains_xy(body.area, tin.points[:, 0], tin.points[:, 1])]
+    assert (wet[:, 2] == body.level).all()
+    xy = {tuple(p) for p in wet[:, :2].tolist()}
+    assert {(85714.0, 447207.0), (85724.0, 447200.9)} <= xy  # the road's, not at their z
+    assert len(xy) >= 6 + 2 * (level == "shoreline")  # crossings with the water's edge
+    assert one.tin.stats.crossing_points > 0 and batch.first_pass
+    clipped = one.trim_report is not None and one.trim_report.removed_clip > 0
+    assert clipped == (level == "shoreline")
+    assert batch_report(batch)["flatten"] == one.report["flatten"]
+    assert cells > 3000 and triangles > 20000
+
+
 def test_what_flatten_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
     folder, inputs = ahn
     lines = tmp_path / "l.geojson"
@@ -145,8 +188,6 @@ def test_what_flatten_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
         {"type": "Feature", "properties": {}, "geometry": line}]}))  # fmt: skip
     base = {"inputs": inputs, "outputs": [tmp_path / "d_{tile}.tif"], "res": 0.5, "flatten": CANAL}
     cases = [({"tolerance": 0.01}, "tolerance", "move the shores' vertices"),
-             ({"breaklines": [str(lines)]}, "breaklines", "a line vertex in the water"),
-             ({"clip": CANAL}, "clip", "a line vertex in the water"),
              ({"max_edge": "auto"}, "max_edge", "give a length, or the levels with flatten_z"),
              ({"concavity": "auto"}, "concavity", "taken from the shorelines")]  # fmt: skip
     for options, param, words in cases:

@@ -697,8 +697,8 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     tiles at a time, --scheduler ADDRESS runs them on a Dask cluster. --skip-existing resumes a
     batch (tiles whose outputs exist are not redone), --mosaic dem.vrt|dem.tif puts the tile DEMs
     together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
-    breaklines and --clip tile exactly (lines inside the points' hull), so does --flatten (not
-    yet with other lines or --tolerance); --z-tolerance and --max-points are not supported with
+    breaklines and --clip tile exactly (lines inside the points' hull), so does --flatten, with
+    them too (not yet with --tolerance); --z-tolerance and --max-points are not supported with
     tiles yet; volumes (--base) add up over the tiles exactly.
 
     \b

@@ -40,6 +40,7 @@ __all__ = [
     "LineSurface",
     "Piece",
     "WaterLevel",
+    "dry_hull",
     "load_water",
     "needs_surface",
     "prepare_water",
@@ -190,8 +191,11 @@ class LineSurface(Piece):
         job = plan.job
         sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
         rings = bl.clip_rings(area) if area is not None else ()
-        jobs = bl.line_jobs(sets, job.breakline_z, rings)
         hull = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
+        if job.flatten is not None:
+            sets, hull = _with_shores(job, store, sets)
+        jobs = bl.line_jobs(sets, job.breakline_z, rings)
+        np.save(os.path.join(store.folder, "hull.npy"), hull)
         cut = bl.cut_lines(jobs, hull)
         bl.check_near(sets, jobs, cut, hull.min(axis=0), hull.max(axis=0), "TIN")
         if cut.warning:
@@ -246,6 +250,7 @@ class LineSurface(Piece):
                                  "(please report)")  # fmt: skip
             arrays[name] = z
         arrays["cut"] = np.load(os.path.join(folder, "cut.npy"))  # (the lines cut: assemble)
+        arrays["hull"] = np.load(os.path.join(folder, "hull.npy"))  # (the ring they are cut at)
         path = os.path.join(folder, "line_z.npz")
         np.savez(path, **arrays)
         return path
@@ -255,6 +260,48 @@ class LineSurface(Piece):
 
     def said(self, value) -> str:
         return f"{self.name}: the surface z of the lines' vertices in {value}"
+
+
+def _with_shores(job, store, sets) -> tuple:
+    """``(line sets, hull)`` of a run with ``flatten``: its shorelines after the other lines,
+    as the one run appends them (their xy; their z, the levels, are not known yet here and
+    are no surface's), and the hull of the points outside the water (:func:`dry_hull`: the
+    one run's surface for the lines is the TIN of those points)."""
+    import dataclasses
+
+    from tinbuild.flatten import shore_lines
+
+    bodies = load_water(os.path.join(store.folder, "water.pkl")).bodies
+    shores = shore_lines([dataclasses.replace(b, level=b.level or 0.0) for b in bodies])
+    return [*sets, shores], dry_hull(store, bodies, job.tolerance)
+
+
+def dry_hull(store, bodies, tolerance: float = 0.0) -> np.ndarray:
+    """(k, 2): the convex hull (:func:`tinbuild.breaklines.hull_ring`) of the collection's
+    points outside the water ``bodies`` (those :func:`tinbuild.flatten.covered_points` keeps),
+    exactly: the ring the one run cuts its surface lines at (its TIN of the points alone is
+    of those points). The collection's hull vertices outside the water span a polygon ``H0``
+    inside it; a point outside ``H0`` lies in an index cell whose points' box ``H0`` does not
+    contain (exact tests of the box's corners), so the hull is that of those vertices and of
+    the dry points of those cells (none to read when no hull vertex is in the water)."""
+    from tinbuild.breaklines import hull_ring, in_hull
+    from tinbuild.flatten import covered_points
+
+    ring = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
+    dry = ring[~covered_points(ring, bodies, margin=tolerance)]
+    if len(dry) == len(ring):
+        return ring
+    h0 = hull_ring(dry)
+    count = np.asarray(store.count)
+    cells = np.flatnonzero(count > 0)
+    b = np.asarray(store.boxes)[cells]
+    inside = np.ones(len(cells), bool)
+    for cx, cy in ((0, 1), (2, 1), (2, 3), (0, 3)):
+        inside &= in_hull(h0, b[:, [cx, cy]])
+    rows, _ = store.points_of(cells[~inside])
+    xy = rows[:, :2]
+    xy = xy[~covered_points(xy, bodies, margin=tolerance)]
+    return hull_ring(np.concatenate([dry, xy]))
 
 
 def prepare_water(job, store) -> str:

@@ -205,22 +205,19 @@ def _check_lines(job: Job) -> None:
 def _check_flatten(job: Job) -> None:
     """``flatten`` in tiles: the batch makes the water bodies once and takes their levels in a
     first pass (:mod:`tinbuild.collection.pieces`); the shorelines are then hard breaklines in
-    every tile. Not yet: ``tolerance`` (the clustering would move the shores' vertices), other
-    breaklines or ``clip`` (a line vertex in the water takes the level through the flat
-    triangles around it, which a tile need not hold), and an automatic length with the levels
-    from the shorelines (the median comes from a first pass over the TIN with its shorelines,
-    which need the levels first)."""
+    every tile, after the other breaklines and clip rings (a line vertex in the water, and a
+    crossing with a shore, takes the level from the flat triangle at the core that holds it;
+    the lines without z are cut at the hull of the points outside the water, the surface they
+    take z from: :func:`tinbuild.collection.pieces.dry_hull`). Not yet: ``tolerance`` (the
+    clustering would move the shores' vertices), and an automatic length with the levels from
+    the shorelines (the median comes from a first pass over the TIN with its shorelines, which
+    need the levels first)."""
     if job.flatten is None:
         return
     if job.tolerance:
         raise ParameterError("tolerance", f"{opt('tolerance')} does not work with "
                              f"{opt('flatten')} in tiles yet: the clustering would move the "
                              "shores' vertices")  # fmt: skip
-    lines = [n for n in ("breaklines", "soft_breaklines", "clip") if getattr(job, n)]
-    if lines:
-        raise ParameterError(lines[0], f"{opt(lines[0])} does not work with {opt('flatten')} in "
-                             "tiles yet: a line vertex in the water takes the level from the "
-                             "flat triangles around it, which a tile need not hold")  # fmt: skip
     auto = [n for n in ("max_edge", "concavity") if getattr(job, n) == "auto"]
     if auto and job.flatten_z is None:
         raise ParameterError(auto[0], f"{opt(auto[0])} auto does not work in tiles yet with the "

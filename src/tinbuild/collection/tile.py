@@ -556,12 +556,13 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
                     state.line_z = got["z"] if "z" in got else np.empty(0)
                     state.line_value = got["value"] if "value" in got else None
                     state.line_cut = got["cut"] if "cut" in got else ()
-                state.line_hull = np.asarray(tile.store.hull, dtype=np.float64)
+                    hull = got["hull"] if "hull" in got else tile.store.hull
+                state.line_hull = np.asarray(hull, dtype=np.float64)
             if tile.water is not None:
                 from tinbuild.collection.pieces import load_water
 
                 state.given_water = load_water(tile.water)
-                state.water_pass = "water_level" in tile.pieces
+                state.water_pass = bool({"water_level", "line_z"} & set(tile.pieces))
             state.nothing_owned = _nothing_owned
         if name == "constrain":  # (the points in the water are dropped, not merged)
             wet[0] = s["points_in_core"] - _in_core(state.xyz, tile.core)
