@@ -60,6 +60,7 @@ __all__ = [
     "covered_points",
     "cut_to",
     "flat_triangles",
+    "line_vertices",
     "lowest_along_shores",
     "no_ground",
     "points_hull",
@@ -431,11 +432,7 @@ def flat_triangles(tin, bodies, n_points: int) -> np.ndarray:
     flat = np.zeros(len(tin.triangles), dtype=bool)
     if not inside:
         return flat
-    poi = np.asarray(tin.point_of_input)
-    line_vertex = np.ones(len(tin.points), dtype=bool)  # crossing points are not points
-    points, lines = poi[:n_points], poi[n_points:]
-    line_vertex[points[points >= 0]] = False  # (-1: a point the simplification left out)
-    line_vertex[lines[lines >= 0]] = True
+    line_vertex = line_vertices(tin, n_points)
     tv = tin.triangles
     candidates = np.flatnonzero(line_vertex[tv].all(axis=1))
     if not candidates.size:
@@ -453,6 +450,18 @@ def flat_triangles(tin, bodies, n_points: int) -> np.ndarray:
         b.triangles, b.flat = int(len(mine)), mine
     tin._surface = None  # (interpolate's copy of z)
     return flat
+
+
+def line_vertices(tin, n_points: int) -> np.ndarray:
+    """(P,) bool: the TIN's vertices that are line vertices or crossing points (those of
+    the rows after the first ``n_points``, the points; a vertex both is a line vertex): only
+    triangles whose corners all are can be flat (:func:`flat_triangles`)."""
+    poi = np.asarray(tin.point_of_input)
+    line_vertex = np.ones(len(tin.points), dtype=bool)  # crossing points are not points
+    points, lines = poi[:n_points], poi[n_points:]
+    line_vertex[points[points >= 0]] = False  # (-1: a point the simplification left out)
+    line_vertex[lines[lines >= 0]] = True
+    return line_vertex
 
 
 @dataclass

@@ -354,14 +354,14 @@ def _certificate(s: dict, cert) -> None:
     s["certified"], s["reason"], s["certificate"] = cert.certified, cert.reason(), cert.as_dict()
 
 
-def _certify(tile: Tile, tin, cells: _Cells, s: dict, buffer: float):
+def _certify(tile: Tile, tin, cells: _Cells, s: dict, buffer: float, wet=None):
     """The tile's certificate: the cells it names read and checked, nearest first, in bands
     of distance from the core (up to ``buffer``, then each twice as far); with ``auto`` the
     first band's cells that hold points breaking it are loaded (:class:`_Stop` "grow":
     triangulate again)."""
     from tinbuild.collection.certify import certify
 
-    extra, sides = _reach(tile, tin)
+    extra, sides = _reach(tile, tin, wet)
     cert = certify(tin, tile.core, tile.store, cells.loaded, cells.square, extra, sides)
     for ring in cert.rings(max(buffer, tile.store.grid.size)):
         rows, cell = tile.store.points_of(ring)
@@ -384,7 +384,8 @@ def _certify(tile: Tile, tin, cells: _Cells, s: dict, buffer: float):
     return cert
 
 
-def _lines_certified(tile: Tile, tin, cells: _Cells, left_out, s: dict, buffer: float) -> None:
+def _lines_certified(tile: Tile, tin, cells: _Cells, left_out, s: dict, buffer: float,
+                     wet=None) -> None:  # fmt: skip
     """With breaklines: no piece the tile left out (:func:`tinbuild.breaklines.pieces_in`)
     comes near a triangle at the core -- its box misses the box of every circumdisc of the
     triangles touching the core (float, grown by a margin far above its rounding: it errs
@@ -403,7 +404,7 @@ def _lines_certified(tile: Tile, tin, cells: _Cells, left_out, s: dict, buffer: 
     triangles = np.ascontiguousarray(tin.triangles, dtype=np.int32)
     mask = touching(px, py, triangles, np.asarray(grow(tile.core, _margin(tile.core)),
                                                   np.float64)).astype(bool)  # fmt: skip
-    extra, _ = _reach(tile, tin)
+    extra, _ = _reach(tile, tin, wet)
     if extra is not None:
         mask |= extra.astype(bool)
     if not mask.any():
@@ -448,26 +449,40 @@ def _lines_certified(tile: Tile, tin, cells: _Cells, left_out, s: dict, buffer: 
     raise _Stop("grow")
 
 
-def _reach(tile: Tile, tin) -> tuple:
+def _reach(tile: Tile, tin, wet=None) -> tuple:
     """``(triangles, hull sides)`` beyond those at the core that the options' outcome there
     depends on: with ``concavity`` L, the triangles the peel reaches the core's through (sides
-    longer than L) and the long hull sides it comes in by (each must be the collection's)."""
+    longer than L) and the long hull sides it comes in by (each must be the collection's);
+    with ``flatten`` and other lines (``wet``: :func:`tinbuild.flatten.line_vertices`), the
+    triangles and hull sides around each line vertex at the core (a line vertex takes the
+    level from any flat triangle around it: the tile must hold all the one run's there, and
+    no other)."""
     from tinbuild.collection.certify import _margin
     from tinbuild.kernels.cells import long_reach, touching
     from tinbuild.ownership import grow
 
     limit = tile.job.concavity
-    if limit is None or isinstance(limit, str):
+    if (limit is None or isinstance(limit, str)) and wet is None:
         return None, None
     px, py = np.ascontiguousarray(tin.points[:, 0]), np.ascontiguousarray(tin.points[:, 1])
     triangles = np.ascontiguousarray(tin.triangles, dtype=np.int32)
     box = np.asarray(grow(tile.core, _margin(tile.core)), np.float64)
     start = touching(px, py, triangles, box)
-    reached, sides = long_reach(px, py, triangles, np.ascontiguousarray(tin.neighbors,
-                                                                        dtype=np.int32),
-                                float(limit), start)  # fmt: skip
-    k = sides[:, 1]
-    uv = np.column_stack([triangles[sides[:, 0], k], triangles[sides[:, 0], (k + 1) % 3]])
+    reached, uv = np.zeros(len(triangles), np.uint8), np.empty((0, 2), np.int64)
+    if limit is not None and not isinstance(limit, str):
+        reached, sides = long_reach(px, py, triangles, np.ascontiguousarray(tin.neighbors,
+                                                                            dtype=np.int32),
+                                    float(limit), start)  # fmt: skip
+        k = sides[:, 1]
+        uv = np.column_stack([triangles[sides[:, 0], k], triangles[sides[:, 0], (k + 1) % 3]])
+    if wet is not None:  # the stars of the line vertices at the core, and their hull sides
+        mark = np.zeros(len(tin.points), bool)
+        corners = np.unique(triangles[start.astype(bool)].ravel())
+        mark[corners[wet[corners]]] = True
+        reached = reached | mark[triangles].any(axis=1).astype(np.uint8)
+        hull = np.asarray(tin.hull_table, dtype=np.int64)
+        at = hull[mark[hull[:, 1]] | mark[hull[:, 2]]]
+        uv = np.concatenate([uv, at[:, 1:3]]).astype(np.int64)
     return reached, uv
 
 
@@ -573,13 +588,18 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
         if name != "triangulate":
             return
         tin = state.result.tin
-        _lines_certified(tile, tin, cells, state.lines_left_out, s, buffer)
-        # (the input points only: breakline vertices and their crossings are no input rows)
         lines = job.breaklines or job.soft_breaklines or job.clip is not None
+        shore = None  # with flatten and lines: which vertices are line vertices
+        if lines and state.water is not None:  # (flatten, not its pass for the levels)
+            from tinbuild.flatten import line_vertices
+
+            shore = line_vertices(tin, state.result.cloud.n_points)
+        _lines_certified(tile, tin, cells, state.lines_left_out, s, buffer, shore)
+        # (the input points only: breakline vertices and their crossings are no input rows)
         lines = lines or (job.flatten is not None and not state.water_pass)
         kept = tin.points[tin.input_index >= 0] if lines else tin.points
         s["duplicates"] = s["points_in_core"] - wet[0] - _in_core(kept, tile.core)
-        cert = _certify(tile, tin, cells, s, buffer)
+        cert = _certify(tile, tin, cells, s, buffer, shore)
         if cert.empty:
             raise _Stop("empty")
         if tile.task == "pieces":
