@@ -18,6 +18,8 @@ import shapely
 import tinbuild
 from tiles_support import (
     DATA,
+    assert_same_dem,
+    assert_same_triangles,
     cut_las,
     mosaic,
     tiled_and_single,
@@ -177,6 +179,74 @@ def test_breaklines_and_a_clip_through_the_water_tile_as_the_single_run(ahn, tmp
     assert clipped == (level == "shoreline")
     assert batch_report(batch)["flatten"] == one.report["flatten"]
     assert cells > 3000 and triangles > 20000
+
+
+def _segments(paths) -> list:
+    """The contour segments of GeoPackage TINs (each its two (x, y, z) ends, unordered)."""
+    import fiona
+
+    out = []
+    for path in paths:
+        with fiona.open(path, layer="contours") as src:
+            for f in src:
+                c = [tuple(q) for q in f.geometry["coordinates"]]
+                out.extend(frozenset(pair) for pair in zip(c[:-1], c[1:], strict=True))
+    return out
+
+
+def test_contours_around_the_water_at_a_level_tile_as_the_single_run(ahn, tmp_path):
+    # contours every 15 cm and the canal at -0.45, a level: the flat water is a plateau at a
+    # contour level, outlined where it meets lower ground; the tiles' contour segments are the
+    # single run's, each written once
+    folder, inputs = ahn
+    options = {"classes": (2,), "res": 0.5, "flatten": CANAL, "flatten_z": "level",
+               "contours": 0.15}  # fmt: skip
+    _, batch, one, cells, triangles = tiled_and_single(tmp_path, inputs, options, 20.0)
+    tiles = _segments(written(tmp_path / "tiles" / "t_*.gpkg"))
+    full = _segments([tmp_path / "full.gpkg"])
+    assert len(tiles) == len(set(tiles)) and set(tiles) == set(full) and len(full) > 1000
+    # the lowest contour runs between the shore at -0.45 and the ground around it
+    (body,) = one.flatten.bodies
+    low = [
+        shapely.LineString([q[:2] for q in seg]) for seg in full if min(q[2] for q in seg) < -0.2
+    ]
+    assert low and max(shapely.distance(body.area, g) for g in low) < 1.0
+
+
+def test_to_crs_with_flatten_tiles_as_the_single_run(ahn, tmp_path):
+    # RD New + NAP to UTM 31N: the water polygons (in RD) are reprojected to the target CRS
+    # once for the batch, the tiles cut in UTM; the shoreline level from the first pass
+    folder, inputs = ahn
+    options = {"classes": (2,), "res": 0.5, "flatten": CANAL, "to_crs": "EPSG:32631"}
+    plan, batch, one, cells, triangles = tiled_and_single(tmp_path, inputs, options, 20.0)
+    (body,) = one.flatten.bodies
+    assert one.cloud.crs.to_epsg() == 32631 and 5e5 < plan.tiles[0].core[0] < 1e6
+    assert body.source == "shoreline" and body.triangles >= 8 and "water_level" in batch.pieces
+    assert batch_report(batch)["flatten"] == one.report["flatten"]
+
+
+def test_skip_existing_with_flatten_redoes_the_missing_tiles_as_the_single_run(ahn, tmp_path):
+    # a tile's outputs removed: the batch again with skip_existing takes the levels again (a
+    # first pass over the whole collection) and writes that tile as the single run's
+    folder, inputs = ahn
+    options = {"classes": (2,), "res": 0.5, "flatten": CANAL}
+    plan, batch, one, *_ = tiled_and_single(tmp_path, inputs, options, 20.0)
+    flat = _flat_in_tiles(tmp_path, one.flatten.bodies[0])
+    name = max(flat, key=flat.get)[len("t_") : -len(".gpkg")]  # the tile with the most water
+    tiles = tmp_path / "tiles"
+    before = {p: Path(p).stat().st_mtime_ns for p in written(tiles / "*")}
+    for ext in (".tif", ".gpkg"):
+        os.unlink(tiles / f"{'d' if ext == '.tif' else 't'}_{name}{ext}")
+    again = run_tiles(plan_tiles(plan.job.replace(skip_existing=True), tile_size=20))
+    # (and a tile whose core owns no triangle wrote its DEM only: it is run for its TIN again)
+    assert again.named("done") == [name] and again.uncertified == []
+    assert len(again.named("skipped")) + len(again.plan.kept) == len(batch.named("done")) - 1
+    assert "water_level" in again.pieces
+    for p, t in before.items():  # the others untouched
+        if name not in p:
+            assert Path(p).stat().st_mtime_ns == t
+    assert_same_dem(tmp_path / "full.tif", written(tiles / "d_*.tif"))
+    assert_same_triangles(tmp_path / "full.gpkg", written(tiles / "t_*.gpkg"))
 
 
 def test_what_flatten_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
