@@ -161,9 +161,9 @@ def test_breaklines_and_a_clip_through_the_water_tile_as_the_single_run(ahn, tmp
     options = {"classes": (2,), "res": 0.5, "flatten": CANAL,
                "breaklines": [_geojson(tmp_path / "road.geojson", lines[:1])],
                "soft_breaklines": [_geojson(tmp_path / "path.geojson", lines[1:])]}  # fmt: skip
-    if level == "shoreline":
+    if level == "shoreline":  # (and the automatic length of the TIN with the lines and shores)
         box = shapely.geometry.mapping(shapely.box(85695, 447190, 85727, 447250))
-        options["clip"] = _geojson(tmp_path / "clip.geojson", [box])
+        options.update(clip=_geojson(tmp_path / "clip.geojson", [box]), concavity="auto")
     else:
         options["flatten_z"] = "level"
     _, batch, one, cells, triangles = tiled_and_single(tmp_path, inputs, options, 20.0)
@@ -177,6 +177,9 @@ def test_breaklines_and_a_clip_through_the_water_tile_as_the_single_run(ahn, tmp
     assert one.tin.stats.crossing_points > 0 and batch.first_pass
     clipped = one.trim_report is not None and one.trim_report.removed_clip > 0
     assert clipped == (level == "shoreline")
+    if level == "shoreline":  # the levels and the lines' z first, then the length over them
+        assert list(batch.pieces) == ["line_z", "water_level", "auto_length"]
+        assert one.trim_report.removed_concavity > 0 and one.trim_report.concavity_auto
     assert batch_report(batch)["flatten"] == one.report["flatten"]
     assert cells > 3000 and triangles > 20000
 
@@ -251,19 +254,11 @@ def test_skip_existing_with_flatten_redoes_the_missing_tiles_as_the_single_run(a
 
 def test_what_flatten_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
     folder, inputs = ahn
-    lines = tmp_path / "l.geojson"
     crs = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::7415"}}
-    line = {"type": "LineString", "coordinates": [[85705, 447205, 1.0], [85730, 447230, 2.0]]}
-    lines.write_text(json.dumps({"type": "FeatureCollection", "crs": crs, "features": [
-        {"type": "Feature", "properties": {}, "geometry": line}]}))  # fmt: skip
     base = {"inputs": inputs, "outputs": [tmp_path / "d_{tile}.tif"], "res": 0.5, "flatten": CANAL}
-    cases = [({"tolerance": 0.01}, "tolerance", "move the shores' vertices"),
-             ({"max_edge": "auto"}, "max_edge", "give a length, or the levels with flatten_z"),
-             ({"concavity": "auto"}, "concavity", "taken from the shorelines")]  # fmt: skip
-    for options, param, words in cases:
-        with pytest.raises(ParameterError, match=words) as err:
-            plan_tiles(tinbuild.Job(**base, **options), tile_size=20)
-        assert err.value.param == param
+    with pytest.raises(ParameterError, match="move the shores' vertices") as err:
+        plan_tiles(tinbuild.Job(**base, tolerance=0.01), tile_size=20)
+    assert err.value.param == "tolerance"
     # water that misses the collection: the one run's error, once the store knows the hull;
     # nothing written
     far = tmp_path / "far.geojson"

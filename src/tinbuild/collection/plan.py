@@ -206,23 +206,17 @@ def _check_flatten(job: Job) -> None:
     """``flatten`` in tiles: the batch makes the water bodies once and takes their levels in a
     first pass (:mod:`tinbuild.collection.pieces`); the shorelines are then hard breaklines in
     every tile, after the other breaklines and clip rings (a line vertex in the water, and a
-    crossing with a shore, takes the level from the flat triangle at the core that holds it;
-    the lines without z are cut at the hull of the points outside the water, the surface they
-    take z from: :func:`tinbuild.collection.pieces.dry_hull`). Not yet: ``tolerance`` (the
-    clustering would move the shores' vertices), and an automatic length with the levels from
-    the shorelines (the median comes from a first pass over the TIN with its shorelines, which
-    need the levels first)."""
+    crossing with a shore, takes the level from the flat triangles around it, which the tile
+    certifies; the lines without z are cut at the hull of the points outside the water, the
+    surface they take z from: :func:`tinbuild.collection.pieces.dry_hull`); an automatic length
+    comes from a pass over the TIN with the shores, after the pass for their levels. Not yet:
+    ``tolerance`` (the clustering would move the shores' vertices)."""
     if job.flatten is None:
         return
     if job.tolerance:
         raise ParameterError("tolerance", f"{opt('tolerance')} does not work with "
                              f"{opt('flatten')} in tiles yet: the clustering would move the "
                              "shores' vertices")  # fmt: skip
-    auto = [n for n in ("max_edge", "concavity") if getattr(job, n) == "auto"]
-    if auto and job.flatten_z is None:
-        raise ParameterError(auto[0], f"{opt(auto[0])} auto does not work in tiles yet with the "
-                             f"levels of {opt('flatten')} taken from the shorelines: give a "
-                             f"length, or the levels with {opt('flatten_z')}")  # fmt: skip
 
 
 def check_lines_inside(job: Job, store) -> None:
