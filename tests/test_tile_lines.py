@@ -270,15 +270,55 @@ def test_a_breakline_file_outside_the_points_is_refused_by_the_batch(ahn, tmp_pa
     assert not list(tmp_path.glob("d_*")) and not list(tmp_path.glob("one*"))
 
 
+def test_tolerance_with_lines_tiles_as_the_single_run(ahn, tmp_path):
+    # --tolerance 5 cm and a hard line across the tiles with vertices 4 cm apart: each vertex
+    # merges into the one before it if that one is kept (or into a point within 5 cm of it),
+    # so whether it is kept depends on the parity of its place from where such a chain
+    # starts, however far (a tile holding only the pieces near its window starts the chain
+    # there); z averaged (duplicates mean); with a clip ring taking the surface z of the
+    # merged points
+    from tiles_support import write_las
+
+    folder, inputs, hull = ahn
+    xyz = _ground(inputs)
+    (x0, y0), (x1, y1) = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
+    xs = np.arange(np.ceil(x0) + 2, np.floor(x1) - 2, 0.04)
+    y = np.round(0.5 * (y0 + y1), 3) + 0.013
+    dense = np.column_stack([xs, np.full(len(xs), y), 1.0 + 0.001 * np.arange(len(xs))])
+    inner = shapely.box(x0 + 2, y0 + 2, x1 - 2, y1 - 2)
+    options = {"breaklines": [_lines(tmp_path / "dense.geojson", hull, [dense])],
+               "clip": _area(tmp_path / "area.geojson", inner, 1.0),
+               "tolerance": 0.05, "duplicates": "mean", "classes": None,
+               "crs": "EPSG:7415"}  # fmt: skip
+    inputs = [write_las(tmp_path / "ground.las", xyz)]
+    batch, one, cells, triangles = _tiled_and_single(tmp_path, inputs, options, tile_size=10.0)
+    tin, n = one.tin, one.cloud.n_points
+    on = tin.point_of_input[n : n + len(xs)]  # the line's vertices: fewer than one in two kept
+    assert 0.2 * len(xs) < len(np.unique(on)) < 0.6 * len(xs) and tin.n_duplicates > 100
+    assert cells > 4000 and triangles > 10000 and len(batch.named("done")) >= 20
+
+
+def _ground(inputs) -> np.ndarray:
+    """The class 2 points of the inputs."""
+    out = []
+    for path in inputs:
+        las = laspy.read(path)
+        out.append(np.column_stack([las.x, las.y, las.z])[np.asarray(las.classification) == 2])
+    return np.concatenate(out)
+
+
 def test_what_lines_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
     folder, inputs, hull = ahn
-    grid = _lines(tmp_path / "grid.geojson", hull, _grid(hull, 2))
     base = {"inputs": inputs, "outputs": [tmp_path / "d_{tile}.tif"], "res": 0.5}
-    cases = [({"breaklines": [grid], "tolerance": 0.01}, "tolerance", "move the lines")]
-    for options, param, words in cases:
-        with pytest.raises(ParameterError, match=words) as err:
-            plan_tiles(tinbuild.Job(**base, **options), tile_size=20)
-        assert err.value.param == param
+    # --tolerance with lines taking the surface z, where a point lies within it of a hull
+    # vertex (the one run's TIN of the merged points may have another hull): refused before
+    # any tile, nothing written
+    soft = _flat(tmp_path / "soft.geojson", hull, _diagonals(hull))
+    plan = plan_tiles(tinbuild.Job(**base, classes=(2,), soft_breaklines=[soft], tolerance=0.5),
+                      tile_size=20)  # fmt: skip
+    with pytest.raises(ParameterError, match="within it of a vertex of the collection's") as err:
+        run_tiles(plan)
+    assert err.value.param == "tolerance" and not list(tmp_path.glob("d_*"))
     # a line beyond the points' hull: refused once the store knows the hull, nothing written
     x0, y0, x1, y1 = hull.bounds
     beyond = _lines(tmp_path / "beyond.geojson", shapely.box(x0 - 50, y0 - 50, x1 + 50, y1 + 50),

@@ -760,3 +760,17 @@ def test_error_inside_the_bulk_geopackage_writer_leaves_nothing(tmp_path, tin, m
         write_tin(out, tin, overwrite=True)
     assert len(calls) == 3
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+def test_a_sliver_kept_alone_at_map_coordinates_is_a_shell_of_the_hull_layer():
+    # a tile's core can own a lone sliver (its neighbours owned by other tiles): its ring's
+    # area from absolute coordinates (~1e5 x 4e5) cancelled to 0 and made it a "hole in no
+    # shell", an internal error for the tile (seen with a clip and a dense breakline in tiles)
+    import tinbuild
+    from tinbuild.io.write.vector_out import _hull_polygons
+
+    base = np.array([85702.5, 447221.25])
+    xy = base + np.array([[0.0, 0.0], [0.04, 0.0], [0.02, 1e-7]])
+    tin = tinbuild.triangulate(np.column_stack([xy, np.zeros(len(xy))]))
+    (poly,) = _hull_polygons(tin, np.ones(1, bool), has_z=False)
+    assert len(poly.interiors) == 0 and 0 < poly.area < 1e-8

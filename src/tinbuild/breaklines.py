@@ -255,13 +255,21 @@ def line_points(sets, *, z_mode, extra_soft, hull, duplicates, threads=None) -> 
     points -- their vertices as :func:`assemble` cuts them at ``hull``, then the crossing points
     :func:`arrangement` makes among them -- whatever the points (a batch asks the value surface
     there: ``value`` with lines; the xy do not depend on the vertices' z)."""
+    return line_pieces(sets, z_mode=z_mode, extra_soft=extra_soft, hull=hull,
+                       duplicates=duplicates, threads=threads)[0]  # fmt: skip
+
+
+def line_pieces(sets, *, z_mode, extra_soft, hull, duplicates, threads=None) -> tuple:
+    """``(xy (k, 2), segments (s, 2))``: :func:`line_points` and the pieces of
+    :func:`arrangement` between them (rows counted from the first line point): those a run
+    over any points triangulates (:func:`pieces_in` chooses among them)."""
     jobs = line_jobs(sets, z_mode, extra_soft)
     cut = cut_lines(jobs, hull)
     dummy = np.zeros(len(surface_xy(jobs, cut)))
     asm = assemble(np.empty((0, 3)), sets, z_mode=z_mode, extra_soft=extra_soft, near=False,
                    surface_z=dummy, hull=hull, cut=cut.outside)  # fmt: skip
     asm, _ = arrangement(asm, 0, duplicates=duplicates, threads=threads)
-    return np.ascontiguousarray(asm.points[:, :2])
+    return np.ascontiguousarray(asm.points[:, :2]), np.asarray(asm.segments, np.int64)
 
 
 def hull_ring(xy) -> np.ndarray:
@@ -592,19 +600,21 @@ def _degenerate(xy) -> bool:
     return all(orient2d(a[0], a[1], b[0], b[1], q[0], q[1]) == 0.0 for q in p[1:-1])
 
 
-def pieces_in(asm: Assembled, n: int, box):
+def pieces_in(asm: Assembled, n: int, box, also=None):
     """A tile's breaklines: ``(assembled, left_out)``, the pieces (segments of
-    :func:`arrangement`, which cross nowhere) whose bounding box meets the closed ``box``, with
-    the line vertices they use (the others dropped), and ``left_out`` (k, 4) the boxes
-    (x0, y0, x1, y1) of the pieces left out. A tile triangulates only these: its certificate
-    then checks that no piece left out comes near a triangle at its core."""
+    :func:`arrangement`, which cross nowhere) whose bounding box meets the closed ``box``, and
+    those ``also`` (s,) bool names, with the line vertices they use (the others dropped), and
+    ``left_out`` (k, 4) the boxes (x0, y0, x1, y1) of the pieces left out. A tile triangulates
+    only these: its certificate then checks that no piece left out comes near a triangle at
+    its core."""
     import dataclasses
 
     xy = asm.points[:, :2]
     a, b = xy[asm.segments[:, 0]], xy[asm.segments[:, 1]]
     lo, hi = np.minimum(a, b), np.maximum(a, b)
-    x0, y0, x1, y1 = box
-    meets = (lo[:, 0] <= x1) & (hi[:, 0] >= x0) & (lo[:, 1] <= y1) & (hi[:, 1] >= y0)
+    meets = pieces_meeting(lo, hi, box)
+    if also is not None:
+        meets |= also
     left_out = np.column_stack([lo[~meets], hi[~meets]])
     if meets.all():
         return asm, left_out
@@ -617,3 +627,10 @@ def pieces_in(asm: Assembled, n: int, box):
                               kinds=asm.kinds[meets], vertices=int(used[n:].sum()),
                               line_rows=np.flatnonzero(used[n:]))  # fmt: skip
     return out, left_out
+
+
+def pieces_meeting(lo, hi, box) -> np.ndarray:
+    """(s,) bool: the pieces whose bounding box (``lo``, ``hi``: (s, 2)) meets the closed
+    ``box`` (x0, y0, x1, y1)."""
+    x0, y0, x1, y1 = box
+    return (lo[:, 0] <= x1) & (hi[:, 0] >= x0) & (lo[:, 1] <= y1) & (hi[:, 1] >= y0)

@@ -117,6 +117,7 @@ class RunState:
     # a tile's: the box whose breakline pieces it triangulates (None: every piece), and the
     # boxes of the pieces left out (tinbuild.breaklines.pieces_in)
     line_region: Any = None
+    line_also: Any = None  # a tile's, with tolerance: more pieces it takes (s,) bool
     lines_left_out: Any = None
     line_z: Any = None  # a tile's: the surface z of its lines' vertices, from the batch
     line_hull: Any = None  # a tile's: the collection's convex hull the lines are cut at,
@@ -960,7 +961,7 @@ def _constrained(state: RunState):
     n_segments = len(asm.segments)
     asm, among_lines = arrangement(asm, len(xyz), duplicates=duplicates, threads=job.threads)
     if state.line_region is not None:
-        asm, state.lines_left_out = pieces_in(asm, len(xyz), state.line_region)
+        asm, state.lines_left_out = pieces_in(asm, len(xyz), state.line_region, state.line_also)
         state.line_rows = asm.line_rows
     state.check()
     if _simplifying(job):

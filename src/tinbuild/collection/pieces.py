@@ -43,6 +43,7 @@ __all__ = [
     "dry_hull",
     "load_water",
     "needs_surface",
+    "prepare_line_pieces",
     "prepare_water",
     "select",
     "wanted",
@@ -260,6 +261,85 @@ class LineSurface(Piece):
 
     def said(self, value) -> str:
         return f"{self.name}: the surface z of the lines' vertices in {value}"
+
+
+#: The pieces of the lines (their points' xy and segments) a batch with ``tolerance`` writes.
+LINE_PIECES = "line_pieces.npz"
+
+
+def prepare_line_pieces(job, store) -> None:
+    """With ``tolerance`` and lines: every piece the lines make in a run
+    (:func:`tinbuild.breaklines.line_pieces`, cut at the collection's hull as the tiles cut
+    them) saved in the batch's folder (:data:`LINE_PIECES`): a tile takes the pieces whose
+    vertices lie within the tolerance of its points or of each other, so that its points and
+    line vertices merge as the one run's (:func:`tinbuild.collection.tile._close`). The one run
+    cuts the lines that take the surface z at the hull of its merged points: that is the
+    collection's hull when no other point lies within the tolerance of a hull vertex (else an
+    error: not yet)."""
+    from tinbuild import breaklines as bl
+    from tinbuild.crs import parse_crs
+    from tinbuild.pipeline import lines_of
+
+    sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
+    rings = bl.clip_rings(area) if area is not None else ()
+    hull = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
+    if any(j[2] for j in bl.line_jobs(sets, job.breakline_z, rings)):
+        _check_hull_kept(store, hull, job.tolerance)
+    duplicates = "first" if job.duplicates == "error" else job.duplicates
+    xy, seg = bl.line_pieces(sets, z_mode=job.breakline_z, extra_soft=rings, hull=hull,
+                             duplicates=duplicates, threads=job.threads)  # fmt: skip
+    np.savez(os.path.join(store.folder, LINE_PIECES), xy=xy, seg=seg,
+             group=near_groups(xy, job.tolerance))  # fmt: skip
+
+
+def near_groups(xy: np.ndarray, tol: float) -> np.ndarray:
+    """(k,) int64: a group number for each point of ``xy``, the same for two points within
+    ``tol`` of each other, and so for every chain of such (a few more: GEOS's distance, with
+    a margin above its rounding, errs towards "within")."""
+    import shapely
+
+    group = np.arange(len(xy), dtype=np.int64)
+    if len(xy) < 2:
+        return group
+    pts = shapely.points(xy)
+    scale = float(np.abs(xy).max()) if len(xy) else 1.0
+    a, b = shapely.STRtree(pts).query(pts, predicate="dwithin",
+                                      distance=tol * (1 + 1e-9) + 1e-12 * scale)  # fmt: skip
+    while True:  # (the smallest number of each chain: propagate, then jump to the roots)
+        before = group.copy()
+        np.minimum.at(group, a, group[b])
+        np.minimum.at(group, b, group[a])
+        while True:
+            jumped = group[group]
+            if np.array_equal(jumped, group):
+                break
+            group = jumped
+        if np.array_equal(group, before):
+            return group
+
+
+def _check_hull_kept(store, hull, tol: float) -> None:
+    """No point lies within ``tol`` of a vertex of the collection's hull but the vertex's own
+    (duplicates of it merge into its first): then every hull vertex is kept by the one run's
+    merging, and its TIN's hull is the collection's."""
+    from tinbuild.errors import ParameterError, opt
+    from tinbuild.kernels.cells import within_tolerance
+
+    g = store.grid
+    cells = [np.arange(j0, j1 + 1)[:, None] * g.nx + np.arange(i0, i1 + 1)[None, :]
+             for i0, j0, i1, j1 in (g.span((x - tol, y - tol, x + tol, y + tol))
+                                    for x, y in hull.tolist())]  # fmt: skip
+    rows, _ = store.points_of(np.unique(np.concatenate([c.ravel() for c in cells])))
+    hx, hy = np.ascontiguousarray(hull[:, 0]), np.ascontiguousarray(hull[:, 1])
+    near = within_tolerance(hx, hy, np.ascontiguousarray(rows[:, 0]),
+                            np.ascontiguousarray(rows[:, 1]), float(tol)).astype(bool)  # fmt: skip
+    on = {tuple(v) for v in hull.tolist()}
+    if any(tuple(p) not in on for p in rows[near, :2].tolist()):
+        raise ParameterError("tolerance", f"{opt('tolerance')} {tol:g} with lines that take "
+                             "the points' surface z does not work in tiles yet where a point "
+                             "lies within it of a vertex of the collection's convex hull "
+                             "(the one run cuts those lines at the hull of its merged "
+                             "points)")  # fmt: skip
 
 
 def _with_shores(job, store, sets) -> tuple:

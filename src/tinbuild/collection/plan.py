@@ -184,24 +184,6 @@ def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
         raise ParameterError("inputs", "standard input (-) cannot be cut into tiles: give files")
 
 
-def _check_lines(job: Job) -> None:
-    """Breaklines and clip rings in tiles: a tile computes the crossing points among every
-    line (:func:`tinbuild.breaklines.arrangement`: the same in every tile), takes the
-    surface z of the vertices that need it from the batch
-    (:class:`tinbuild.collection.pieces.LineSurface`) and certifies the pieces near its core
-    (:mod:`tinbuild.collection.tile`), and with ``value`` the value surface at every point
-    the lines add. Not yet: ``tolerance`` (the clustering would move the lines' vertices).
-    (That the lines with z lie inside the points' hull is checked once the store knows it:
-    :func:`check_lines_inside`.)"""
-    if not (job.breaklines or job.soft_breaklines or job.clip is not None):
-        return
-    what = "breaklines" if job.breaklines or job.soft_breaklines else "clip"
-    if job.tolerance:
-        raise ParameterError("tolerance", f"{opt('tolerance')} does not work with {opt(what)} "
-                             "in tiles yet: the clustering would move the lines' "
-                             "vertices")  # fmt: skip
-
-
 def _check_flatten(job: Job) -> None:
     """``flatten`` in tiles: the batch makes the water bodies once and takes their levels in a
     first pass (:mod:`tinbuild.collection.pieces`); the shorelines are then hard breaklines in
@@ -220,7 +202,14 @@ def _check_flatten(job: Job) -> None:
 
 
 def check_lines_inside(job: Job, store) -> None:
-    """Every vertex of the lines that keep their own z lies in the collection's convex hull
+    """(Breaklines and clip rings in tiles: a tile computes the crossing points among every
+    line, :func:`tinbuild.breaklines.arrangement`, the same in every tile, takes the surface z
+    of the vertices that need it from the batch, :class:`tinbuild.collection.pieces.LineSurface`,
+    and certifies the pieces near its core, :mod:`tinbuild.collection.tile`; with ``value``
+    the value surface at every point the lines add; with ``tolerance`` the points and line
+    pieces within the tolerance of its own, as chains: :func:`tinbuild.collection.tile._close`.)
+
+    Every vertex of the lines that keep their own z lies in the collection's convex hull
     (exact; in the points' CRS, read as a run reads them): a run keeps such lines whole, and
     beyond the points' hull they extend its TIN where the tiles' cover and certificates do not
     reach. (Lines that take the points' surface z, and the clip rings, are cut at the hull
@@ -384,7 +373,6 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
     from tinbuild.grid import core_window
 
     _check_job(job, tile_size, each, buffer)
-    _check_lines(job)
     _check_flatten(job)
     job = _batch_kernels(job)
     extents = input_extents(job)

@@ -296,7 +296,7 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
     water's levels (``water_level``) come first, from a pass over the points alone (outside
     the water); the other pieces then from a pass over the TIN with the lines, as the one
     run's (a second pass when both are wanted)."""
-    from tinbuild.collection.pieces import load_water, prepare_water, wanted
+    from tinbuild.collection.pieces import load_water, prepare_line_pieces, prepare_water, wanted
 
     plan = batch.plan
     if not (plan.job is not None and (plan.tiles or plan.skipped)):
@@ -306,6 +306,9 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
         water = prepare_water(plan.job, store)
         batch.plan = plan = _tiles_with(plan, water=water)
         batch.flatten = load_water(water)
+    job = plan.job
+    if job.tolerance and (job.breaklines or job.soft_breaklines or job.clip is not None):
+        prepare_line_pieces(job, store)
     pieces = wanted(plan.job)
     if not pieces:
         return

@@ -153,6 +153,8 @@ class _Cells:
         self.cell = np.empty(0, np.int64)  # the cell of each row
         self.square = None  # a box every cell meeting which is loaded
         self.line_box = None  # the box whose breakline pieces the tile triangulates
+        self.line_also = None  # with tolerance: more pieces it triangulates ((s,) bool)
+        self.pieces = None  # with tolerance: the batch's pieces (xy, segments, their boxes)
         self.fetched = 0
 
     def first(self, tile: Tile, buffer: float) -> None:
@@ -188,27 +190,47 @@ class _Cells:
         """Load the cells whose points lie within ``tol`` of a loaded point, until none does:
         ``tolerance`` merges chains of points in the one run's order, so a tile whose loaded
         points have no other point within ``tol`` merges them as the one run does."""
-        from tinbuild.kernels.cells import within_tolerance
-
-        g, count = self.grid, np.asarray(self.store.count)
+        g = self.grid
         r = math.ceil(tol / g.size) + 1
         while True:
-            cand = np.flatnonzero(_dilated(self.loaded, g, r) & (self.loaded == 0) & (count > 0))
+            cand = self._candidates(self.loaded, r)
             if not len(cand):
                 return
-            rows, cell = self.store.points_of(cand)
             mark = np.zeros(g.cells, np.uint8)
             mark[cand] = 1
             zone = (_dilated(mark, g, r) & (self.loaded == 1))[self.cell]
-            a = self.rows[zone]
-            hit = within_tolerance(np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]),
-                                   np.ascontiguousarray(rows[:, 0]),
-                                   np.ascontiguousarray(rows[:, 1]), float(tol))  # fmt: skip
-            bad = np.unique(cell[hit.astype(bool)])
-            if not len(bad):
+            if not self._add_near(self.rows[zone, :2], cand, tol):
                 return
-            keep = np.isin(cell, bad)
-            self.add(rows[keep], cell[keep])
+
+    def near(self, xy: np.ndarray, tol: float) -> bool:
+        """Load the cells whose points lie within ``tol`` of a point of ``xy`` (k, 2); whether
+        there were such."""
+        if not len(xy):
+            return False
+        g = self.grid
+        mark = np.zeros(g.cells, np.uint8)
+        mark[g.ids(xy[:, 0], xy[:, 1])] = 1  # (clamped to the grid: its edge cells)
+        cand = self._candidates(mark, math.ceil(tol / g.size) + 1)
+        return bool(len(cand)) and self._add_near(xy, cand, tol)
+
+    def _candidates(self, mark, r: int) -> np.ndarray:
+        count = np.asarray(self.store.count)
+        return np.flatnonzero(_dilated(mark, self.grid, r) & (self.loaded == 0) & (count > 0))
+
+    def _add_near(self, a: np.ndarray, cand: np.ndarray, tol: float) -> bool:
+        """Load the cells of ``cand`` that hold a point within ``tol`` of one of ``a``."""
+        from tinbuild.kernels.cells import within_tolerance
+
+        rows, cell = self.store.points_of(cand)
+        hit = within_tolerance(np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]),
+                               np.ascontiguousarray(rows[:, 0]),
+                               np.ascontiguousarray(rows[:, 1]), float(tol))  # fmt: skip
+        bad = np.unique(cell[hit.astype(bool)])
+        if not len(bad):
+            return False
+        keep = np.isin(cell, bad)
+        self.add(rows[keep], cell[keep])
+        return True
 
     def cloud(self, job: Job):
         """The points as the pipeline's read step would give them (tinbuild.run's cloud)."""
@@ -225,6 +247,59 @@ class _Cells:
                           sources=list(job.inputs),
                           source_of_row=np.broadcast_to(np.int32(0), (len(xyz),)), value=value,
                           value_fields=list(self.store.value_fields))  # fmt: skip
+
+
+def _close(tile: Tile, cells: _Cells, tol: float) -> None:
+    """``tolerance``: the tile's points and line vertices closed under "within ``tol``" (the
+    one run merges them greedily in its order, points first, so a point or line vertex merges
+    as there when the tile holds every point and line vertex within ``tol`` of it, and theirs):
+    the points within ``tol`` of the loaded ones (:meth:`_Cells.close`) and of the line
+    vertices of its pieces (those meeting its line box and those added), and the pieces of
+    every line vertex within ``tol`` of those (with its whole chain of line vertices within
+    ``tol`` of each other, which the batch numbered), until nothing is added (the batch's
+    pieces: :func:`tinbuild.collection.pieces.prepare_line_pieces`)."""
+    import os
+
+    from tinbuild.breaklines import pieces_meeting
+    from tinbuild.collection.pieces import LINE_PIECES
+    from tinbuild.kernels.cells import within_tolerance
+
+    cells.close(tol)
+    if cells.pieces is None:
+        path = os.path.join(tile.store.folder, LINE_PIECES)
+        if not os.path.exists(path):
+            return
+        with np.load(path) as got:
+            xy, seg, group = got["xy"], got["seg"], got["group"]
+        a, b = xy[seg[:, 0]], xy[seg[:, 1]]
+        cells.pieces = xy, seg, group, np.minimum(a, b), np.maximum(a, b)
+    xy, seg, group, lo, hi = cells.pieces
+    box = cells.square if cells.line_box is None else cells.line_box
+    take = pieces_meeting(lo, hi, box)
+    if cells.line_also is not None:
+        take |= cells.line_also
+    seen, points = np.zeros(len(xy), bool), 0  # the rows and points already looked around
+    while True:
+        chosen = np.zeros(len(xy), bool)
+        chosen[seg[take].ravel()] = True
+        fresh = chosen & ~seen
+        ref = np.concatenate([xy[fresh], cells.rows[points:, :2]])
+        seen |= chosen
+        points = len(cells.rows)
+        rest = np.flatnonzero(~chosen)
+        hit = within_tolerance(np.ascontiguousarray(ref[:, 0]), np.ascontiguousarray(ref[:, 1]),
+                               np.ascontiguousarray(xy[rest, 0]),
+                               np.ascontiguousarray(xy[rest, 1]), float(tol))  # fmt: skip
+        need = np.isin(group, group[rest[hit.astype(bool)]]) | np.isin(group, group[fresh])
+        new = need & ~chosen
+        if new.any():
+            take |= new[seg].any(axis=1)
+        grew = cells.near(xy[fresh | new], tol)
+        if grew:
+            cells.close(tol)
+        if not (new.any() or grew):
+            break
+    cells.line_also = take
 
 
 def _dilated(mask: np.ndarray, grid, r: int) -> np.ndarray:
@@ -275,7 +350,7 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
     cells.first(tile, buffer)
     while True:
         if job.tolerance:
-            cells.close(job.tolerance)
+            _close(tile, cells, job.tolerance)
         s["attempts"] += 1
         start = len(records)
         try:
@@ -565,7 +640,7 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
             b, q = cells.line_box, cells.square
             cells.line_box = q if b is None else (min(b[0], q[0]), min(b[1], q[1]),
                                                   max(b[2], q[2]), max(b[3], q[3]))  # fmt: skip
-            state.line_region = cells.line_box
+            state.line_region, state.line_also = cells.line_box, cells.line_also
             if tile.line_z is not None:
                 with np.load(tile.line_z) as got:
                     state.line_z = got["z"] if "z" in got else np.empty(0)

@@ -180,8 +180,20 @@ def _boundary_rings(triangles, neighbors, keep):
 
 
 def _signed_area(xy: np.ndarray) -> float:
-    x, y = xy[:, 0], xy[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    """The ring's signed area (> 0: counter-clockwise), from coordinates relative to
+    its first vertex (absolute map coordinates would cancel a small triangle's area away);
+    where that rounds to 0, the sign of the exact orientation at the ring's lowest vertex (a
+    convex corner)."""
+    from tinbuild.kernels.predicates import orient2d
+
+    rel = xy - xy[0]
+    x, y = rel[:, 0], rel[:, 1]
+    area = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    if area != 0.0 or len(xy) < 3:
+        return area
+    k = int(np.lexsort((xy[:, 1], xy[:, 0]))[0])
+    p, q, r = xy[k - 1], xy[k], xy[(k + 1) % len(xy)]
+    return float(orient2d(p[0], p[1], q[0], q[1], r[0], r[1]))
 
 
 def _hull_polygons(tin, keep, has_z: bool):
