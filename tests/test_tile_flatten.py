@@ -2,8 +2,9 @@
 from the shorelines and with ``--flatten-z``, in tiles of ``--tile-size``, ``--each`` and on a
 Dask cluster, against the single run on real lidar -- DEM cells bit for bit and the TIN's
 triangles exactly once, every tile certified -- with water across tile borders, over a corner
-of the tiling and beyond the collection's hull, with ``--concavity`` and ``--max-edge auto``;
-and what is still refused."""
+of the tiling and beyond the collection's hull, with ``--concavity`` and ``--max-edge auto``,
+other breaklines and ``--clip``, ``--tolerance``, ``--to-crs``, ``--skip-existing`` and contours;
+and what is refused."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from tiles_support import (
     written,
 )
 from tinbuild.collection import batch_report, plan_tiles, run_tile, run_tiles, stored
-from tinbuild.errors import InputError, ParameterError
+from tinbuild.errors import InputError
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_data"
 CANAL = str(SAMPLE / "ahn_canal.geojson")  # one polygon, a level field; crosses the hull
@@ -148,7 +149,8 @@ def _geojson(path, geometries) -> str:
 @pytest.mark.parametrize("level", ["shoreline", "field"])
 def test_breaklines_and_a_clip_through_the_water_tile_as_the_single_run(ahn, tmp_path, level):
     # a road with z with two vertices in the canal (where it meets the collection's hull), a
-    # path without z across it, and (shoreline levels) a clip edge through it: the line
+    # path without z across it, and (shoreline levels) a clip edge through it, (flatten_z)
+    # --tolerance: the line
     # vertices in the water and the lines' crossings with the shore take the level through the
     # flat triangles, in the tiles as in the single run; the lines without z are cut at the
     # hull of the points outside the water (the surface they take z from), which the canal
@@ -164,8 +166,8 @@ def test_breaklines_and_a_clip_through_the_water_tile_as_the_single_run(ahn, tmp
     if level == "shoreline":  # (and the automatic length of the TIN with the lines and shores)
         box = shapely.geometry.mapping(shapely.box(85695, 447190, 85727, 447250))
         options.update(clip=_geojson(tmp_path / "clip.geojson", [box]), concavity="auto")
-    else:
-        options["flatten_z"] = "level"
+    else:  # (and the points and line vertices merged within 5 cm, in chains across tiles)
+        options.update(flatten_z="level", tolerance=0.05, duplicates="mean")
     _, batch, one, cells, triangles = tiled_and_single(tmp_path, inputs, options, 20.0)
     (body,) = one.flatten.bodies
     tin = one.tin
@@ -173,10 +175,12 @@ def test_breaklines_and_a_clip_through_the_water_tile_as_the_single_run(ahn, tmp
     assert (wet[:, 2] == body.level).all()
     xy = {tuple(p) for p in wet[:, :2].tolist()}
     assert {(85714.0, 447207.0), (85724.0, 447200.9)} <= xy  # the road's, not at their z
-    assert len(xy) >= 6 + 2 * (level == "shoreline")  # crossings with the water's edge
+    # the crossings with the water's edge (two 4 cm apart merge within 5 cm)
+    assert len(xy) >= (8 if level == "shoreline" else 5)
     assert one.tin.stats.crossing_points > 0 and batch.first_pass
     clipped = one.trim_report is not None and one.trim_report.removed_clip > 0
     assert clipped == (level == "shoreline")
+    assert (tin.n_duplicates > 500) == (level == "field")
     if level == "shoreline":  # the levels and the lines' z first, then the length over them
         assert list(batch.pieces) == ["line_z", "water_level", "auto_length"]
         assert one.trim_report.removed_concavity > 0 and one.trim_report.concavity_auto
@@ -252,13 +256,10 @@ def test_skip_existing_with_flatten_redoes_the_missing_tiles_as_the_single_run(a
     assert_same_triangles(tmp_path / "full.gpkg", written(tiles / "t_*.gpkg"))
 
 
-def test_what_flatten_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
+def test_what_flatten_in_tiles_cannot_do_is_refused(ahn, tmp_path):
     folder, inputs = ahn
     crs = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::7415"}}
     base = {"inputs": inputs, "outputs": [tmp_path / "d_{tile}.tif"], "res": 0.5, "flatten": CANAL}
-    with pytest.raises(ParameterError, match="move the shores' vertices") as err:
-        plan_tiles(tinbuild.Job(**base, tolerance=0.01), tile_size=20)
-    assert err.value.param == "tolerance"
     # water that misses the collection: the one run's error, once the store knows the hull;
     # nothing written
     far = tmp_path / "far.geojson"

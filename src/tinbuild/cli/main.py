@@ -698,7 +698,7 @@ def cli(ctx, quiet, verbose, progress, **kwargs):
     batch (tiles whose outputs exist are not redone), --mosaic dem.vrt|dem.tif puts the tile DEMs
     together, --report writes one JSON report of the batch. Tiled DEMs need --res (or --like);
     breaklines and --clip tile exactly (lines inside the points' hull), so does --flatten, with
-    them too (not yet with --tolerance); --z-tolerance and --max-points are not supported with
+    them too; --z-tolerance and --max-points are not supported with
     tiles yet; volumes (--base) add up over the tiles exactly.
 
     \b

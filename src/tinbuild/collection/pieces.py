@@ -283,6 +283,8 @@ def prepare_line_pieces(job, store) -> None:
     sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
     rings = bl.clip_rings(area) if area is not None else ()
     hull = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
+    if job.flatten is not None:
+        sets, hull = _with_shores(job, store, sets)
     if any(j[2] for j in bl.line_jobs(sets, job.breakline_z, rings)):
         _check_hull_kept(store, hull, job.tolerance)
     duplicates = "first" if job.duplicates == "error" else job.duplicates

@@ -184,23 +184,6 @@ def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
         raise ParameterError("inputs", "standard input (-) cannot be cut into tiles: give files")
 
 
-def _check_flatten(job: Job) -> None:
-    """``flatten`` in tiles: the batch makes the water bodies once and takes their levels in a
-    first pass (:mod:`tinbuild.collection.pieces`); the shorelines are then hard breaklines in
-    every tile, after the other breaklines and clip rings (a line vertex in the water, and a
-    crossing with a shore, takes the level from the flat triangles around it, which the tile
-    certifies; the lines without z are cut at the hull of the points outside the water, the
-    surface they take z from: :func:`tinbuild.collection.pieces.dry_hull`); an automatic length
-    comes from a pass over the TIN with the shores, after the pass for their levels. Not yet:
-    ``tolerance`` (the clustering would move the shores' vertices)."""
-    if job.flatten is None:
-        return
-    if job.tolerance:
-        raise ParameterError("tolerance", f"{opt('tolerance')} does not work with "
-                             f"{opt('flatten')} in tiles yet: the clustering would move the "
-                             "shores' vertices")  # fmt: skip
-
-
 def check_lines_inside(job: Job, store) -> None:
     """(Breaklines and clip rings in tiles: a tile computes the crossing points among every
     line, :func:`tinbuild.breaklines.arrangement`, the same in every tile, takes the surface z
@@ -373,7 +356,6 @@ def plan_tiles(job: Job, *, tile_size=None, each=False, buffer="auto",
     from tinbuild.grid import core_window
 
     _check_job(job, tile_size, each, buffer)
-    _check_flatten(job)
     job = _batch_kernels(job)
     extents = input_extents(job)
     extent = _union(extents)

@@ -307,7 +307,8 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
         batch.plan = plan = _tiles_with(plan, water=water)
         batch.flatten = load_water(water)
     job = plan.job
-    if job.tolerance and (job.breaklines or job.soft_breaklines or job.clip is not None):
+    lines = job.breaklines or job.soft_breaklines or job.clip is not None
+    if job.tolerance and (lines or job.flatten is not None):
         prepare_line_pieces(job, store)
     pieces = wanted(plan.job)
     if not pieces:

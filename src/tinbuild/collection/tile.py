@@ -583,8 +583,10 @@ def _water_in_core(tile: Tile, result, core_xy) -> list:
     tin = result.tin
     owned = owned_triangles(tin.points, tin.triangles, tile.core)
     out = []
+    margin = tile.job.tolerance  # (the points nearer a shore than it are dropped too)
     for body in (b for b in result.flatten.bodies if b.area is not None):
-        dropped = int(np.count_nonzero(shapely.intersects_xy(body.area, core_xy[:, 0],
+        area = shapely.buffer(body.area, margin) if margin > 0 else body.area
+        dropped = int(np.count_nonzero(shapely.intersects_xy(area, core_xy[:, 0],
                                                              core_xy[:, 1])))  # fmt: skip
         flat = 0 if body.flat is None else int(np.count_nonzero(owned[body.flat]))
         out.append([dropped, flat])
