@@ -380,7 +380,7 @@ def test_a_failed_tile_does_not_lose_the_others(tmp_path, simple_parts):
 @pytest.mark.parametrize(
     "options, param, words",
     [
-        ({"breaklines": ["lines.gpkg"], "tolerance": 0.1}, "tolerance", "move the lines'"),
+        ({"inputs": ["-"]}, "inputs", "standard input .-. cannot be cut into tiles"),
         ({"res": None}, "res", "tiled DEMs need"),
     ],
 )
@@ -458,7 +458,6 @@ def test_command_each_in_two_workers(cli, simple_parts, tmp_path):
         (["--buffer", "3"], "--buffer", "--buffer applies to tiles"),
         (["-j", "2"], "'-j' / '--jobs'", "--jobs applies to tiles"),
         (["--tile-size", "100", "--each"], "--tile-size", "not both"),
-        (["--each", "--clip", "l.gpkg", "--tolerance", "0.1"], "--tolerance", "move the lines'"),
         (["--each", "--buffer", "-1"], "--buffer", "must be >= 0"),
         (["--each", "-o", "more.tif"], "'-o' / '--output'", "would both write"),
     ],

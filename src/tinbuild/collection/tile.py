@@ -265,6 +265,9 @@ def _close(tile: Tile, cells: _Cells, tol: float) -> None:
     from tinbuild.kernels.cells import within_tolerance
 
     cells.close(tol)
+    job = tile.job
+    if not (job.breaklines or job.soft_breaklines or job.clip is not None or job.flatten):
+        return  # (a first pass over the points alone)
     if cells.pieces is None:
         path = os.path.join(tile.store.folder, LINE_PIECES)
         if not os.path.exists(path):
