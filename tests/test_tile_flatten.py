@@ -2,8 +2,9 @@
 from the shorelines and with ``--flatten-z``, in tiles of ``--tile-size``, ``--each`` and on a
 Dask cluster, against the single run on real lidar -- DEM cells bit for bit and the TIN's
 triangles exactly once, every tile certified -- with water across tile borders, over a corner
-of the tiling and beyond the collection's hull, with ``--concavity`` and ``--max-edge auto``;
-and what is still refused."""
+of the tiling and beyond the collection's hull, with ``--concavity`` and ``--max-edge auto``,
+other breaklines and ``--clip``, ``--tolerance``, ``--to-crs``, ``--skip-existing`` and contours;
+and what is refused."""
 
 from __future__ import annotations
 
@@ -18,6 +19,8 @@ import shapely
 import tinbuild
 from tiles_support import (
     DATA,
+    assert_same_dem,
+    assert_same_triangles,
     cut_las,
     mosaic,
     tiled_and_single,
@@ -25,7 +28,7 @@ from tiles_support import (
     written,
 )
 from tinbuild.collection import batch_report, plan_tiles, run_tile, run_tiles, stored
-from tinbuild.errors import InputError, ParameterError
+from tinbuild.errors import InputError
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_data"
 CANAL = str(SAMPLE / "ahn_canal.geojson")  # one polygon, a level field; crosses the hull
@@ -136,23 +139,127 @@ def test_on_a_dask_cluster_as_the_single_run(ahn, tmp_path):
     assert batch.first_pass and one.flatten.bodies[0].triangles >= 8
 
 
-def test_what_flatten_in_tiles_cannot_do_yet_is_refused(ahn, tmp_path):
-    folder, inputs = ahn
-    lines = tmp_path / "l.geojson"
+def _geojson(path, geometries) -> str:
     crs = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::7415"}}
-    line = {"type": "LineString", "coordinates": [[85705, 447205, 1.0], [85730, 447230, 2.0]]}
-    lines.write_text(json.dumps({"type": "FeatureCollection", "crs": crs, "features": [
-        {"type": "Feature", "properties": {}, "geometry": line}]}))  # fmt: skip
+    features = [{"type": "Feature", "properties": {}, "geometry": g} for g in geometries]
+    path.write_text(json.dumps({"type": "FeatureCollection", "crs": crs, "features": features}))
+    return str(path)
+
+
+@pytest.mark.parametrize("level", ["shoreline", "field"])
+def test_breaklines_and_a_clip_through_the_water_tile_as_the_single_run(ahn, tmp_path, level):
+    # a road with z with two vertices in the canal (where it meets the collection's hull), a
+    # path without z across it, and (shoreline levels) a clip edge through it, (flatten_z)
+    # --tolerance: the line
+    # vertices in the water and the lines' crossings with the shore take the level through the
+    # flat triangles, in the tiles as in the single run; the lines without z are cut at the
+    # hull of the points outside the water (the surface they take z from), which the canal
+    # notches
+    folder, inputs = ahn
+    road = [[85709, 447230, 1.0], [85714, 447207.0, 0.2], [85724, 447200.9, 0.3],
+            [85736, 447215, 1.2]]  # fmt: skip
+    path = [[85703, 447222], [85718, 447204.6], [85732, 447230]]
+    lines = [{"type": "LineString", "coordinates": c} for c in (road, path)]
+    options = {"classes": (2,), "res": 0.5, "flatten": CANAL,
+               "breaklines": [_geojson(tmp_path / "road.geojson", lines[:1])],
+               "soft_breaklines": [_geojson(tmp_path / "path.geojson", lines[1:])]}  # fmt: skip
+    if level == "shoreline":  # (and the automatic length of the TIN with the lines and shores)
+        box = shapely.geometry.mapping(shapely.box(85695, 447190, 85727, 447250))
+        options.update(clip=_geojson(tmp_path / "clip.geojson", [box]), concavity="auto")
+    else:  # (and the points and line vertices merged within 5 cm, in chains across tiles)
+        options.update(flatten_z="level", tolerance=0.05, duplicates="mean")
+    _, batch, one, cells, triangles = tiled_and_single(tmp_path, inputs, options, 20.0)
+    (body,) = one.flatten.bodies
+    tin = one.tin
+    wet = tin.points[shapely.contains_xy(body.area, tin.points[:, 0], tin.points[:, 1])]
+    assert (wet[:, 2] == body.level).all()
+    xy = {tuple(p) for p in wet[:, :2].tolist()}
+    assert {(85714.0, 447207.0), (85724.0, 447200.9)} <= xy  # the road's, not at their z
+    # the crossings with the water's edge (two 4 cm apart merge within 5 cm)
+    assert len(xy) >= (8 if level == "shoreline" else 5)
+    assert one.tin.stats.crossing_points > 0 and batch.first_pass
+    clipped = one.trim_report is not None and one.trim_report.removed_clip > 0
+    assert clipped == (level == "shoreline")
+    assert (tin.n_duplicates > 500) == (level == "field")
+    if level == "shoreline":  # the levels and the lines' z first, then the length over them
+        assert list(batch.pieces) == ["line_z", "water_level", "auto_length"]
+        assert one.trim_report.removed_concavity > 0 and one.trim_report.concavity_auto
+    assert batch_report(batch)["flatten"] == one.report["flatten"]
+    assert cells > 3000 and triangles > 20000
+
+
+def _segments(paths) -> list:
+    """The contour segments of GeoPackage TINs (each its two (x, y, z) ends, unordered)."""
+    import fiona
+
+    out = []
+    for path in paths:
+        with fiona.open(path, layer="contours") as src:
+            for f in src:
+                c = [tuple(q) for q in f.geometry["coordinates"]]
+                out.extend(frozenset(pair) for pair in zip(c[:-1], c[1:], strict=True))
+    return out
+
+
+def test_contours_around_the_water_at_a_level_tile_as_the_single_run(ahn, tmp_path):
+    # contours every 15 cm and the canal at -0.45, a level: the flat water is a plateau at a
+    # contour level, outlined where it meets lower ground; the tiles' contour segments are the
+    # single run's, each written once
+    folder, inputs = ahn
+    options = {"classes": (2,), "res": 0.5, "flatten": CANAL, "flatten_z": "level",
+               "contours": 0.15}  # fmt: skip
+    _, batch, one, cells, triangles = tiled_and_single(tmp_path, inputs, options, 20.0)
+    tiles = _segments(written(tmp_path / "tiles" / "t_*.gpkg"))
+    full = _segments([tmp_path / "full.gpkg"])
+    assert len(tiles) == len(set(tiles)) and set(tiles) == set(full) and len(full) > 1000
+    # the lowest contour runs between the shore at -0.45 and the ground around it
+    (body,) = one.flatten.bodies
+    low = [
+        shapely.LineString([q[:2] for q in seg]) for seg in full if min(q[2] for q in seg) < -0.2
+    ]
+    assert low and max(shapely.distance(body.area, g) for g in low) < 1.0
+
+
+def test_to_crs_with_flatten_tiles_as_the_single_run(ahn, tmp_path):
+    # RD New + NAP to UTM 31N: the water polygons (in RD) are reprojected to the target CRS
+    # once for the batch, the tiles cut in UTM; the shoreline level from the first pass
+    folder, inputs = ahn
+    options = {"classes": (2,), "res": 0.5, "flatten": CANAL, "to_crs": "EPSG:32631"}
+    plan, batch, one, cells, triangles = tiled_and_single(tmp_path, inputs, options, 20.0)
+    (body,) = one.flatten.bodies
+    assert one.cloud.crs.to_epsg() == 32631 and 5e5 < plan.tiles[0].core[0] < 1e6
+    assert body.source == "shoreline" and body.triangles >= 8 and "water_level" in batch.pieces
+    assert batch_report(batch)["flatten"] == one.report["flatten"]
+
+
+def test_skip_existing_with_flatten_redoes_the_missing_tiles_as_the_single_run(ahn, tmp_path):
+    # a tile's outputs removed: the batch again with skip_existing takes the levels again (a
+    # first pass over the whole collection) and writes that tile as the single run's
+    folder, inputs = ahn
+    options = {"classes": (2,), "res": 0.5, "flatten": CANAL}
+    plan, batch, one, *_ = tiled_and_single(tmp_path, inputs, options, 20.0)
+    flat = _flat_in_tiles(tmp_path, one.flatten.bodies[0])
+    name = max(flat, key=flat.get)[len("t_") : -len(".gpkg")]  # the tile with the most water
+    tiles = tmp_path / "tiles"
+    before = {p: Path(p).stat().st_mtime_ns for p in written(tiles / "*")}
+    for ext in (".tif", ".gpkg"):
+        os.unlink(tiles / f"{'d' if ext == '.tif' else 't'}_{name}{ext}")
+    again = run_tiles(plan_tiles(plan.job.replace(skip_existing=True), tile_size=20))
+    # (and a tile whose core owns no triangle wrote its DEM only: it is run for its TIN again)
+    assert again.named("done") == [name] and again.uncertified == []
+    assert len(again.named("skipped")) + len(again.plan.kept) == len(batch.named("done")) - 1
+    assert "water_level" in again.pieces
+    for p, t in before.items():  # the others untouched
+        if name not in p:
+            assert Path(p).stat().st_mtime_ns == t
+    assert_same_dem(tmp_path / "full.tif", written(tiles / "d_*.tif"))
+    assert_same_triangles(tmp_path / "full.gpkg", written(tiles / "t_*.gpkg"))
+
+
+def test_what_flatten_in_tiles_cannot_do_is_refused(ahn, tmp_path):
+    folder, inputs = ahn
+    crs = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::7415"}}
     base = {"inputs": inputs, "outputs": [tmp_path / "d_{tile}.tif"], "res": 0.5, "flatten": CANAL}
-    cases = [({"tolerance": 0.01}, "tolerance", "move the shores' vertices"),
-             ({"breaklines": [str(lines)]}, "breaklines", "a line vertex in the water"),
-             ({"clip": CANAL}, "clip", "a line vertex in the water"),
-             ({"max_edge": "auto"}, "max_edge", "give a length, or the levels with flatten_z"),
-             ({"concavity": "auto"}, "concavity", "taken from the shorelines")]  # fmt: skip
-    for options, param, words in cases:
-        with pytest.raises(ParameterError, match=words) as err:
-            plan_tiles(tinbuild.Job(**base, **options), tile_size=20)
-        assert err.value.param == param
     # water that misses the collection: the one run's error, once the store knows the hull;
     # nothing written
     far = tmp_path / "far.geojson"
