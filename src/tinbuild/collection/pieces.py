@@ -40,8 +40,10 @@ __all__ = [
     "LineSurface",
     "Piece",
     "WaterLevel",
+    "dry_hull",
     "load_water",
     "needs_surface",
+    "prepare_line_pieces",
     "prepare_water",
     "select",
     "wanted",
@@ -190,8 +192,11 @@ class LineSurface(Piece):
         job = plan.job
         sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
         rings = bl.clip_rings(area) if area is not None else ()
-        jobs = bl.line_jobs(sets, job.breakline_z, rings)
         hull = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
+        if job.flatten is not None:
+            sets, hull = _with_shores(job, store, sets)
+        jobs = bl.line_jobs(sets, job.breakline_z, rings)
+        np.save(os.path.join(store.folder, "hull.npy"), hull)
         cut = bl.cut_lines(jobs, hull)
         bl.check_near(sets, jobs, cut, hull.min(axis=0), hull.max(axis=0), "TIN")
         if cut.warning:
@@ -246,6 +251,7 @@ class LineSurface(Piece):
                                  "(please report)")  # fmt: skip
             arrays[name] = z
         arrays["cut"] = np.load(os.path.join(folder, "cut.npy"))  # (the lines cut: assemble)
+        arrays["hull"] = np.load(os.path.join(folder, "hull.npy"))  # (the ring they are cut at)
         path = os.path.join(folder, "line_z.npz")
         np.savez(path, **arrays)
         return path
@@ -255,6 +261,129 @@ class LineSurface(Piece):
 
     def said(self, value) -> str:
         return f"{self.name}: the surface z of the lines' vertices in {value}"
+
+
+#: The pieces of the lines (their points' xy and segments) a batch with ``tolerance`` writes.
+LINE_PIECES = "line_pieces.npz"
+
+
+def prepare_line_pieces(job, store) -> None:
+    """With ``tolerance`` and lines: every piece the lines make in a run
+    (:func:`tinbuild.breaklines.line_pieces`, cut at the collection's hull as the tiles cut
+    them) saved in the batch's folder (:data:`LINE_PIECES`): a tile takes the pieces whose
+    vertices lie within the tolerance of its points or of each other, so that its points and
+    line vertices merge as the one run's (:func:`tinbuild.collection.tile._close`). The one run
+    cuts the lines that take the surface z at the hull of its merged points: that is the
+    collection's hull when no other point lies within the tolerance of a hull vertex (else an
+    error: not yet)."""
+    from tinbuild import breaklines as bl
+    from tinbuild.crs import parse_crs
+    from tinbuild.pipeline import lines_of
+
+    sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
+    rings = bl.clip_rings(area) if area is not None else ()
+    hull = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
+    if job.flatten is not None:
+        sets, hull = _with_shores(job, store, sets)
+    if any(j[2] for j in bl.line_jobs(sets, job.breakline_z, rings)):
+        _check_hull_kept(store, hull, job.tolerance)
+    duplicates = "first" if job.duplicates == "error" else job.duplicates
+    xy, seg = bl.line_pieces(sets, z_mode=job.breakline_z, extra_soft=rings, hull=hull,
+                             duplicates=duplicates, threads=job.threads)  # fmt: skip
+    np.savez(os.path.join(store.folder, LINE_PIECES), xy=xy, seg=seg,
+             group=near_groups(xy, job.tolerance))  # fmt: skip
+
+
+def near_groups(xy: np.ndarray, tol: float) -> np.ndarray:
+    """(k,) int64: a group number for each point of ``xy``, the same for two points within
+    ``tol`` of each other, and so for every chain of such (a few more: GEOS's distance, with
+    a margin above its rounding, errs towards "within")."""
+    import shapely
+
+    group = np.arange(len(xy), dtype=np.int64)
+    if len(xy) < 2:
+        return group
+    pts = shapely.points(xy)
+    scale = float(np.abs(xy).max()) if len(xy) else 1.0
+    a, b = shapely.STRtree(pts).query(pts, predicate="dwithin",
+                                      distance=tol * (1 + 1e-9) + 1e-12 * scale)  # fmt: skip
+    while True:  # (the smallest number of each chain: propagate, then jump to the roots)
+        before = group.copy()
+        np.minimum.at(group, a, group[b])
+        np.minimum.at(group, b, group[a])
+        while True:
+            jumped = group[group]
+            if np.array_equal(jumped, group):
+                break
+            group = jumped
+        if np.array_equal(group, before):
+            return group
+
+
+def _check_hull_kept(store, hull, tol: float) -> None:
+    """No point lies within ``tol`` of a vertex of the collection's hull but the vertex's own
+    (duplicates of it merge into its first): then every hull vertex is kept by the one run's
+    merging, and its TIN's hull is the collection's."""
+    from tinbuild.errors import ParameterError, opt
+    from tinbuild.kernels.cells import within_tolerance
+
+    g = store.grid
+    cells = [np.arange(j0, j1 + 1)[:, None] * g.nx + np.arange(i0, i1 + 1)[None, :]
+             for i0, j0, i1, j1 in (g.span((x - tol, y - tol, x + tol, y + tol))
+                                    for x, y in hull.tolist())]  # fmt: skip
+    rows, _ = store.points_of(np.unique(np.concatenate([c.ravel() for c in cells])))
+    hx, hy = np.ascontiguousarray(hull[:, 0]), np.ascontiguousarray(hull[:, 1])
+    near = within_tolerance(hx, hy, np.ascontiguousarray(rows[:, 0]),
+                            np.ascontiguousarray(rows[:, 1]), float(tol)).astype(bool)  # fmt: skip
+    on = {tuple(v) for v in hull.tolist()}
+    if any(tuple(p) not in on for p in rows[near, :2].tolist()):
+        raise ParameterError("tolerance", f"{opt('tolerance')} {tol:g} with lines that take "
+                             "the points' surface z does not work in tiles yet where a point "
+                             "lies within it of a vertex of the collection's convex hull "
+                             "(the one run cuts those lines at the hull of its merged "
+                             "points)")  # fmt: skip
+
+
+def _with_shores(job, store, sets) -> tuple:
+    """``(line sets, hull)`` of a run with ``flatten``: its shorelines after the other lines,
+    as the one run appends them (their xy; their z, the levels, are not known yet here and
+    are no surface's), and the hull of the points outside the water (:func:`dry_hull`: the
+    one run's surface for the lines is the TIN of those points)."""
+    import dataclasses
+
+    from tinbuild.flatten import shore_lines
+
+    bodies = load_water(os.path.join(store.folder, "water.pkl")).bodies
+    shores = shore_lines([dataclasses.replace(b, level=b.level or 0.0) for b in bodies])
+    return [*sets, shores], dry_hull(store, bodies, job.tolerance)
+
+
+def dry_hull(store, bodies, tolerance: float = 0.0) -> np.ndarray:
+    """(k, 2): the convex hull (:func:`tinbuild.breaklines.hull_ring`) of the collection's
+    points outside the water ``bodies`` (those :func:`tinbuild.flatten.covered_points` keeps),
+    exactly: the ring the one run cuts its surface lines at (its TIN of the points alone is
+    of those points). The collection's hull vertices outside the water span a polygon ``H0``
+    inside it; a point outside ``H0`` lies in an index cell whose points' box ``H0`` does not
+    contain (exact tests of the box's corners), so the hull is that of those vertices and of
+    the dry points of those cells (none to read when no hull vertex is in the water)."""
+    from tinbuild.breaklines import hull_ring, in_hull
+    from tinbuild.flatten import covered_points
+
+    ring = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
+    dry = ring[~covered_points(ring, bodies, margin=tolerance)]
+    if len(dry) == len(ring):
+        return ring
+    h0 = hull_ring(dry)
+    count = np.asarray(store.count)
+    cells = np.flatnonzero(count > 0)
+    b = np.asarray(store.boxes)[cells]
+    inside = np.ones(len(cells), bool)
+    for cx, cy in ((0, 1), (2, 1), (2, 3), (0, 3)):
+        inside &= in_hull(h0, b[:, [cx, cy]])
+    rows, _ = store.points_of(cells[~inside])
+    xy = rows[:, :2]
+    xy = xy[~covered_points(xy, bodies, margin=tolerance)]
+    return hull_ring(np.concatenate([dry, xy]))
 
 
 def prepare_water(job, store) -> str:

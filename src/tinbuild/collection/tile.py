@@ -154,6 +154,8 @@ class _Cells:
         self.cell = np.empty(0, np.int64)  # the cell of each row
         self.square = None  # a box every cell meeting which is loaded
         self.line_box = None  # the box whose breakline pieces the tile triangulates
+        self.line_also = None  # with tolerance: more pieces it triangulates ((s,) bool)
+        self.pieces = None  # with tolerance: the batch's pieces (xy, segments, their boxes)
         self.fetched = 0
 
     def first(self, tile: Tile, buffer: float) -> None:
@@ -214,27 +216,47 @@ class _Cells:
         """Load the cells whose points lie within ``tol`` of a loaded point, until none does:
         ``tolerance`` merges chains of points in the one run's order, so a tile whose loaded
         points have no other point within ``tol`` merges them as the one run does."""
-        from tinbuild.kernels.cells import within_tolerance
-
-        g, count = self.grid, np.asarray(self.store.count)
+        g = self.grid
         r = math.ceil(tol / g.size) + 1
         while True:
-            cand = np.flatnonzero(_dilated(self.loaded, g, r) & (self.loaded == 0) & (count > 0))
+            cand = self._candidates(self.loaded, r)
             if not len(cand):
                 return
-            rows, cell = self.store.points_of(cand)
             mark = np.zeros(g.cells, np.uint8)
             mark[cand] = 1
             zone = (_dilated(mark, g, r) & (self.loaded == 1))[self.cell]
-            a = self.rows[zone]
-            hit = within_tolerance(np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]),
-                                   np.ascontiguousarray(rows[:, 0]),
-                                   np.ascontiguousarray(rows[:, 1]), float(tol))  # fmt: skip
-            bad = np.unique(cell[hit.astype(bool)])
-            if not len(bad):
+            if not self._add_near(self.rows[zone, :2], cand, tol):
                 return
-            keep = np.isin(cell, bad)
-            self.add(rows[keep], cell[keep])
+
+    def near(self, xy: np.ndarray, tol: float) -> bool:
+        """Load the cells whose points lie within ``tol`` of a point of ``xy`` (k, 2); whether
+        there were such."""
+        if not len(xy):
+            return False
+        g = self.grid
+        mark = np.zeros(g.cells, np.uint8)
+        mark[g.ids(xy[:, 0], xy[:, 1])] = 1  # (clamped to the grid: its edge cells)
+        cand = self._candidates(mark, math.ceil(tol / g.size) + 1)
+        return bool(len(cand)) and self._add_near(xy, cand, tol)
+
+    def _candidates(self, mark, r: int) -> np.ndarray:
+        count = np.asarray(self.store.count)
+        return np.flatnonzero(_dilated(mark, self.grid, r) & (self.loaded == 0) & (count > 0))
+
+    def _add_near(self, a: np.ndarray, cand: np.ndarray, tol: float) -> bool:
+        """Load the cells of ``cand`` that hold a point within ``tol`` of one of ``a``."""
+        from tinbuild.kernels.cells import within_tolerance
+
+        rows, cell = self.store.points_of(cand)
+        hit = within_tolerance(np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]),
+                               np.ascontiguousarray(rows[:, 0]),
+                               np.ascontiguousarray(rows[:, 1]), float(tol))  # fmt: skip
+        bad = np.unique(cell[hit.astype(bool)])
+        if not len(bad):
+            return False
+        keep = np.isin(cell, bad)
+        self.add(rows[keep], cell[keep])
+        return True
 
     def cloud(self, job: Job):
         """The points as the pipeline's read step would give them (tinbuild.run's cloud)."""
@@ -251,6 +273,62 @@ class _Cells:
                           sources=list(job.inputs),
                           source_of_row=np.broadcast_to(np.int32(0), (len(xyz),)), value=value,
                           value_fields=list(self.store.value_fields))  # fmt: skip
+
+
+def _close(tile: Tile, cells: _Cells, tol: float) -> None:
+    """``tolerance``: the tile's points and line vertices closed under "within ``tol``" (the
+    one run merges them greedily in its order, points first, so a point or line vertex merges
+    as there when the tile holds every point and line vertex within ``tol`` of it, and theirs):
+    the points within ``tol`` of the loaded ones (:meth:`_Cells.close`) and of the line
+    vertices of its pieces (those meeting its line box and those added), and the pieces of
+    every line vertex within ``tol`` of those (with its whole chain of line vertices within
+    ``tol`` of each other, which the batch numbered), until nothing is added (the batch's
+    pieces: :func:`tinbuild.collection.pieces.prepare_line_pieces`)."""
+    import os
+
+    from tinbuild.breaklines import pieces_meeting
+    from tinbuild.collection.pieces import LINE_PIECES
+    from tinbuild.kernels.cells import within_tolerance
+
+    cells.close(tol)
+    job = tile.job
+    if not (job.breaklines or job.soft_breaklines or job.clip is not None or job.flatten):
+        return  # (a first pass over the points alone)
+    if cells.pieces is None:
+        path = os.path.join(tile.store.folder, LINE_PIECES)
+        if not os.path.exists(path):
+            return
+        with np.load(path) as got:
+            xy, seg, group = got["xy"], got["seg"], got["group"]
+        a, b = xy[seg[:, 0]], xy[seg[:, 1]]
+        cells.pieces = xy, seg, group, np.minimum(a, b), np.maximum(a, b)
+    xy, seg, group, lo, hi = cells.pieces
+    box = cells.square if cells.line_box is None else cells.line_box
+    take = pieces_meeting(lo, hi, box)
+    if cells.line_also is not None:
+        take |= cells.line_also
+    seen, points = np.zeros(len(xy), bool), 0  # the rows and points already looked around
+    while True:
+        chosen = np.zeros(len(xy), bool)
+        chosen[seg[take].ravel()] = True
+        fresh = chosen & ~seen
+        ref = np.concatenate([xy[fresh], cells.rows[points:, :2]])
+        seen |= chosen
+        points = len(cells.rows)
+        rest = np.flatnonzero(~chosen)
+        hit = within_tolerance(np.ascontiguousarray(ref[:, 0]), np.ascontiguousarray(ref[:, 1]),
+                               np.ascontiguousarray(xy[rest, 0]),
+                               np.ascontiguousarray(xy[rest, 1]), float(tol))  # fmt: skip
+        need = np.isin(group, group[rest[hit.astype(bool)]]) | np.isin(group, group[fresh])
+        new = need & ~chosen
+        if new.any():
+            take |= new[seg].any(axis=1)
+        grew = cells.near(xy[fresh | new], tol)
+        if grew:
+            cells.close(tol)
+        if not (new.any() or grew):
+            break
+    cells.line_also = take
 
 
 def _dilated(mask: np.ndarray, grid, r: int) -> np.ndarray:
@@ -309,7 +387,7 @@ def _run_tile(tile: Tile, s: dict, cancel, records: list) -> None:
         cells.first(tile, buffer)
     while True:
         if job.tolerance:
-            cells.close(job.tolerance)
+            _close(tile, cells, job.tolerance)
         s["attempts"] += 1
         start = len(records)
         try:
@@ -441,14 +519,14 @@ def _certificate(s: dict, cert) -> None:
     s["certified"], s["reason"], s["certificate"] = cert.certified, cert.reason(), cert.as_dict()
 
 
-def _certify(tile: Tile, tin, cells: _Cells, s: dict, buffer: float):
+def _certify(tile: Tile, tin, cells: _Cells, s: dict, buffer: float, wet=None):
     """The tile's certificate: the cells it names read and checked, nearest first, in bands
     of distance from the core (up to ``buffer``, then each twice as far); with ``auto`` the
     first band's cells that hold points breaking it are loaded (:class:`_Stop` "grow":
     triangulate again)."""
     from tinbuild.collection.certify import certify
 
-    extra, sides = _reach(tile, tin)
+    extra, sides = _reach(tile, tin, wet)
     cert = certify(tin, tile.core, tile.store, cells.loaded, cells.square, extra, sides)
     for ring in cert.rings(max(buffer, tile.store.grid.size)):
         rows, cell = tile.store.points_of(ring)
@@ -471,7 +549,8 @@ def _certify(tile: Tile, tin, cells: _Cells, s: dict, buffer: float):
     return cert
 
 
-def _lines_certified(tile: Tile, tin, cells: _Cells, left_out, s: dict, buffer: float) -> None:
+def _lines_certified(tile: Tile, tin, cells: _Cells, left_out, s: dict, buffer: float,
+                     wet=None) -> None:  # fmt: skip
     """With breaklines: no piece the tile left out (:func:`tinbuild.breaklines.pieces_in`)
     comes near a triangle at the core -- its box misses the box of every circumdisc of the
     triangles touching the core (float, grown by a margin far above its rounding: it errs
@@ -490,7 +569,7 @@ def _lines_certified(tile: Tile, tin, cells: _Cells, left_out, s: dict, buffer: 
     triangles = np.ascontiguousarray(tin.triangles, dtype=np.int32)
     mask = touching(px, py, triangles, np.asarray(grow(tile.core, _margin(tile.core)),
                                                   np.float64)).astype(bool)  # fmt: skip
-    extra, _ = _reach(tile, tin)
+    extra, _ = _reach(tile, tin, wet)
     if extra is not None:
         mask |= extra.astype(bool)
     if not mask.any():
@@ -535,26 +614,40 @@ def _lines_certified(tile: Tile, tin, cells: _Cells, left_out, s: dict, buffer: 
     raise _Stop("grow")
 
 
-def _reach(tile: Tile, tin) -> tuple:
+def _reach(tile: Tile, tin, wet=None) -> tuple:
     """``(triangles, hull sides)`` beyond those at the core that the options' outcome there
     depends on: with ``concavity`` L, the triangles the peel reaches the core's through (sides
-    longer than L) and the long hull sides it comes in by (each must be the collection's)."""
+    longer than L) and the long hull sides it comes in by (each must be the collection's);
+    with ``flatten`` and other lines (``wet``: :func:`tinbuild.flatten.line_vertices`), the
+    triangles and hull sides around each line vertex at the core (a line vertex takes the
+    level from any flat triangle around it: the tile must hold all the one run's there, and
+    no other)."""
     from tinbuild.collection.certify import _margin
     from tinbuild.kernels.cells import long_reach, touching
     from tinbuild.ownership import grow
 
     limit = tile.job.concavity
-    if limit is None or isinstance(limit, str):
+    if (limit is None or isinstance(limit, str)) and wet is None:
         return None, None
     px, py = np.ascontiguousarray(tin.points[:, 0]), np.ascontiguousarray(tin.points[:, 1])
     triangles = np.ascontiguousarray(tin.triangles, dtype=np.int32)
     box = np.asarray(grow(tile.core, _margin(tile.core)), np.float64)
     start = touching(px, py, triangles, box)
-    reached, sides = long_reach(px, py, triangles, np.ascontiguousarray(tin.neighbors,
-                                                                        dtype=np.int32),
-                                float(limit), start)  # fmt: skip
-    k = sides[:, 1]
-    uv = np.column_stack([triangles[sides[:, 0], k], triangles[sides[:, 0], (k + 1) % 3]])
+    reached, uv = np.zeros(len(triangles), np.uint8), np.empty((0, 2), np.int64)
+    if limit is not None and not isinstance(limit, str):
+        reached, sides = long_reach(px, py, triangles, np.ascontiguousarray(tin.neighbors,
+                                                                            dtype=np.int32),
+                                    float(limit), start)  # fmt: skip
+        k = sides[:, 1]
+        uv = np.column_stack([triangles[sides[:, 0], k], triangles[sides[:, 0], (k + 1) % 3]])
+    if wet is not None:  # the stars of the line vertices at the core, and their hull sides
+        mark = np.zeros(len(tin.points), bool)
+        corners = np.unique(triangles[start.astype(bool)].ravel())
+        mark[corners[wet[corners]]] = True
+        reached = reached | mark[triangles].any(axis=1).astype(np.uint8)
+        hull = np.asarray(tin.hull_table, dtype=np.int64)
+        at = hull[mark[hull[:, 1]] | mark[hull[:, 2]]]
+        uv = np.concatenate([uv, at[:, 1:3]]).astype(np.int64)
     return reached, uv
 
 
@@ -580,8 +673,10 @@ def _water_in_core(tile: Tile, result, core_xy) -> list:
     tin = result.tin
     owned = owned_triangles(tin.points, tin.triangles, tile.core)
     out = []
+    margin = tile.job.tolerance  # (the points nearer a shore than it are dropped too)
     for body in (b for b in result.flatten.bodies if b.area is not None):
-        dropped = int(np.count_nonzero(shapely.intersects_xy(body.area, core_xy[:, 0],
+        area = shapely.buffer(body.area, margin) if margin > 0 else body.area
+        dropped = int(np.count_nonzero(shapely.intersects_xy(area, core_xy[:, 0],
                                                              core_xy[:, 1])))  # fmt: skip
         flat = 0 if body.flat is None else int(np.count_nonzero(owned[body.flat]))
         out.append([dropped, flat])
@@ -648,18 +743,19 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
             b, q = cells.line_box, cells.square
             cells.line_box = q if b is None else (min(b[0], q[0]), min(b[1], q[1]),
                                                   max(b[2], q[2]), max(b[3], q[3]))  # fmt: skip
-            state.line_region = cells.line_box
+            state.line_region, state.line_also = cells.line_box, cells.line_also
             if tile.line_z is not None:
                 with np.load(tile.line_z) as got:
                     state.line_z = got["z"] if "z" in got else np.empty(0)
                     state.line_value = got["value"] if "value" in got else None
                     state.line_cut = got["cut"] if "cut" in got else ()
-                state.line_hull = np.asarray(tile.store.hull, dtype=np.float64)
+                    hull = got["hull"] if "hull" in got else tile.store.hull
+                state.line_hull = np.asarray(hull, dtype=np.float64)
             if tile.water is not None:
                 from tinbuild.collection.pieces import load_water
 
                 state.given_water = load_water(tile.water)
-                state.water_pass = "water_level" in tile.pieces
+                state.water_pass = bool({"water_level", "line_z"} & set(tile.pieces))
             state.nothing_owned = _nothing_owned
         if name == "constrain":  # (the points in the water are dropped, not merged)
             wet[0] = s["points_in_core"] - _in_core(state.xyz, tile.core)
@@ -677,13 +773,18 @@ def _attempt(tile: Tile, job: Job, cells: _Cells, cancel, s: dict, buffer: float
             s["simplify"] = _simplify_figures(tile, cells, tin, state.result.simplified)
             _owns_none(tile, state, tin)
             return
-        _lines_certified(tile, tin, cells, state.lines_left_out, s, buffer)
-        # (the input points only: breakline vertices and their crossings are no input rows)
         lines = job.breaklines or job.soft_breaklines or job.clip is not None
+        shore = None  # with flatten and lines: which vertices are line vertices
+        if lines and state.water is not None:  # (flatten, not its pass for the levels)
+            from tinbuild.flatten import line_vertices
+
+            shore = line_vertices(tin, state.result.cloud.n_points)
+        _lines_certified(tile, tin, cells, state.lines_left_out, s, buffer, shore)
+        # (the input points only: breakline vertices and their crossings are no input rows)
         lines = lines or (job.flatten is not None and not state.water_pass)
         kept = tin.points[tin.input_index >= 0] if lines else tin.points
         s["duplicates"] = s["points_in_core"] - wet[0] - _in_core(kept, tile.core)
-        cert = _certify(tile, tin, cells, s, buffer)
+        cert = _certify(tile, tin, cells, s, buffer, shore)
         if cert.empty:
             raise _Stop("empty")
         if tile.task == "pieces":
