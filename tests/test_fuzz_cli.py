@@ -506,3 +506,22 @@ def test_polygons_that_are_lines_are_one_line(tmp_path):
         "Error: clip file road.geojson: feature 0 is a LineString, the clip area must be polygons"
     ), r.output
     assert sorted(os.listdir(tmp_path)) == sorted([*inputs, *VECTORS, "road.geojson"])
+
+
+@pytest.mark.parametrize("lines", [["--breaklines", "lines.geojson"], ["--clip", "area.geojson"],
+                                   ["--breaklines", "lines.geojson", "-j", "2"]])  # fmt: skip
+def test_a_line_files_crs_note_is_said_once_for_a_batch(tmp_path, lines):
+    """A line file in another CRS than the points (GeoJSON: WGS 84; the CSVs: none): the note
+    was said by two of the batch's passes and by every tile (3 "warnings in 3 tiles" for 3
+    tiles). Now once, as a single run says it, and no tile counts it."""
+    inputs = _collection(tmp_path)
+    os.mkdir(tmp_path / "d")
+    r = check_batch(tmp_path, [*inputs, "--tile-size", "30", "-o", "d/{tile}.tif", "--res", "1",
+                               *lines])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    notes = [line for line in r.stderr.splitlines() if "and the points in no CRS" in line]
+    assert len(notes) == 1, r.stderr
+    assert "warning(s) in" not in r.stderr, r.stderr
+    single, _ = _run(tmp_path, [inputs[0], "-o", "one.tif", "--res", "1", *lines[:2]])
+    assert [line for line in single.stderr.splitlines() if "and the points in no CRS" in line] \
+        == notes  # fmt: skip

@@ -579,9 +579,10 @@ def constrain(state: RunState) -> None:
         _read_base(state)
 
 
-def _crs_note(state, what: str, path: str, crs, points_crs, later=None) -> bool:
+def _crs_note(state, what: str, path: str, crs, points_crs, later=None, about=None) -> bool:
     """Warn about a CRS mismatch; True when ``crs`` must be reprojected to the points'.
-    ``later``: a list the warning is put in instead (said once the file proved usable)."""
+    ``later``: a list the warning is put in instead (said once the file proved usable);
+    ``about``: the record's tag (:meth:`RunState.say`)."""
     from tinbuild.crs import crs_equal, crs_label
 
     message = None
@@ -596,7 +597,7 @@ def _crs_note(state, what: str, path: str, crs, points_crs, later=None) -> bool:
         if later is not None:
             later.append(message)
         else:
-            state.say(logging.WARNING, "%s", message)
+            state.say(logging.WARNING, "%s", message, about=about)
     return reproject
 
 
@@ -606,7 +607,7 @@ def _read_clip(state: RunState):
 
     path, crs = state.job.clip, state.result.cloud.crs
     area, clip_crs = read_clip_polygons(path)
-    if _crs_note(state, opt("clip"), path, clip_crs, crs):
+    if _crs_note(state, opt("clip"), path, clip_crs, crs, about=LINE_FILES):
         import shapely
 
         area = shapely.transform(area, lambda xy: reproject_xy(xy, clip_crs, crs))
@@ -738,13 +739,20 @@ def _read_base(state: RunState) -> None:
             state.say(logging.WARNING, message)
 
 
-def lines_of(job: Job, crs, given_crs=None) -> tuple[list, Any]:
+#: The tag (:meth:`RunState.say`'s ``about``) of what reading the line files says (their CRS,
+#: their own warnings): a batch's tiles leave it out, its parent says each once
+#: (:mod:`tinbuild.collection.run`).
+LINE_FILES = "line_files"
+
+
+def lines_of(job: Job, crs, given_crs=None, names=None) -> tuple[list, Any]:
     """``(line sets, clip area)`` of ``job`` as its run reads them over points in ``crs``
     (``given_crs``: the job's parsed ``crs``, which lines without one take): a batch computes
-    what its tiles' lines need from these (:mod:`tinbuild.collection.pieces`)."""
+    what its tiles' lines need from these (:mod:`tinbuild.collection.pieces`). ``names``
+    names the parameters in what it says (:meth:`RunState.say`)."""
     from types import SimpleNamespace
 
-    state = RunState(job=job, plan=SimpleNamespace(crs=given_crs),
+    state = RunState(job=job, plan=SimpleNamespace(crs=given_crs), names=names,
                      result=SimpleNamespace(cloud=SimpleNamespace(crs=crs)))  # fmt: skip
     area = _read_clip(state) if job.clip is not None else None
     return _read_breaklines(state), area
@@ -761,8 +769,8 @@ def _read_breaklines(state: RunState) -> list:
     for name, kind in (("breaklines", "hard"), ("soft_breaklines", "soft")):
         for path in getattr(job, name):
             s = read_lines(path, kind)
-            for message in s.warnings:
-                state.say(logging.WARNING, message)
+            for message in s.warnings:  # (tagged: a batch says the line files' notes once)
+                state.say(logging.WARNING, message, about=LINE_FILES)
             if s.crs is None and state.plan.crs is not None:
                 # lines without a CRS of their own are in the points' input CRS (crs)
                 s.crs = state.plan.crs
@@ -773,8 +781,9 @@ def _read_breaklines(state: RunState) -> list:
                     path,
                     opt("crs"),
                     crs_label(s.crs),
+                    about=LINE_FILES,
                 )
-            if _crs_note(state, opt(name), path, s.crs, crs):
+            if _crs_note(state, opt(name), path, s.crs, crs, about=LINE_FILES):
                 for line in s.lines:
                     line[:, :2] = reproject_xy(line[:, :2], s.crs, crs)
             sets.append(s)

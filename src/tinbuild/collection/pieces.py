@@ -190,7 +190,9 @@ class LineSurface(Piece):
         from tinbuild.pipeline import lines_of
 
         job = plan.job
-        sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
+        names = (plan.tiles or plan.skipped or [None])[0]
+        sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None,
+                              getattr(names, "names", None))  # fmt: skip
         rings = bl.clip_rings(area) if area is not None else ()
         hull = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
         if job.flatten is not None:
@@ -267,7 +269,7 @@ class LineSurface(Piece):
 LINE_PIECES = "line_pieces.npz"
 
 
-def prepare_line_pieces(job, store) -> None:
+def prepare_line_pieces(job, store, names=None) -> None:
     """With ``tolerance`` and lines: every piece the lines make in a run
     (:func:`tinbuild.breaklines.line_pieces`, cut at the collection's hull as the tiles cut
     them) saved in the batch's folder (:data:`LINE_PIECES`): a tile takes the pieces whose
@@ -280,7 +282,8 @@ def prepare_line_pieces(job, store) -> None:
     from tinbuild.crs import parse_crs
     from tinbuild.pipeline import lines_of
 
-    sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
+    sets, area = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None,
+                          names)  # fmt: skip
     rings = bl.clip_rings(area) if area is not None else ()
     hull = np.asarray(store.hull, dtype=np.float64).reshape(-1, 2)
     if job.flatten is not None:

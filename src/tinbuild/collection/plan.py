@@ -184,7 +184,7 @@ def _check_job(job: Job, tile_size, each: bool, buffer) -> None:
         raise ParameterError("inputs", "standard input (-) cannot be cut into tiles: give files")
 
 
-def check_lines_inside(job: Job, store) -> None:
+def check_lines_inside(job: Job, store, names=None) -> None:
     """(Breaklines and clip rings in tiles: a tile computes the crossing points among every
     line, :func:`tinbuild.breaklines.arrangement`, the same in every tile, takes the surface z
     of the vertices that need it from the batch, :class:`tinbuild.collection.pieces.LineSurface`,
@@ -205,7 +205,8 @@ def check_lines_inside(job: Job, store) -> None:
     from tinbuild.crs import parse_crs
     from tinbuild.pipeline import lines_of
 
-    sets, _ = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None)
+    sets, _ = lines_of(job, store.crs, parse_crs(job.crs) if job.crs is not None else None,
+                       names)  # fmt: skip
     jobs = line_jobs(sets, job.breakline_z)
     for si, s in enumerate(sets):
         own = [line[:, :2] for line, _, surface, k in jobs if k == si and not surface]

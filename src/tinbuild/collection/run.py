@@ -152,6 +152,7 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, schedul
         scope.tallies.append(tally)
     try:
         with (
+            _said_once(),
             cluster as client,
             _workers(jobs, client, tally) as workers,
             _stored(batch, jobs, cancel, client, names, workers),
@@ -167,6 +168,36 @@ def run_tiles(plan: TilePlan, *, jobs: int = 1, cancel=None, names=None, schedul
         if tally in scope.tallies:
             scope.tallies.remove(tally)
     return _finish(batch, t0, mosaic_plan, names)
+
+
+class _Once(logging.Filter):
+    """The notes of reading the line files (tagged ``pipeline.LINE_FILES``), each said once:
+    more than one of the batch's passes reads them (the tiles leave them out)."""
+
+    def __init__(self):
+        super().__init__()
+        self.said: set = set()
+
+    def filter(self, record) -> bool:
+        from tinbuild.pipeline import LINE_FILES
+
+        if getattr(record, "tinbuild_about", None) != LINE_FILES:
+            return True
+        text = record.getMessage()
+        if text in self.said:
+            return False
+        self.said.add(text)
+        return True
+
+
+@contextlib.contextmanager
+def _said_once():
+    once = _Once()
+    log.addFilter(once)
+    try:
+        yield
+    finally:
+        log.removeFilter(once)
 
 
 @contextlib.contextmanager
@@ -206,7 +237,7 @@ def stored(plan: TilePlan, *, jobs: int = 1, cancel=None, client=None, names=Non
             log.info("%s", render(message, names))
         store, g = done.store, done.store.grid
         _check_cover(plan, store)
-        check_lines_inside(job, store)
+        check_lines_inside(job, store, names)
         log.info("read %d points of %d input(s) once, into %d cells of %.6g (%d blocks, "
                  "%.1f MB) in %.2f s", done.points, len(job.inputs), g.cells, g.size,
                  g.blocks, done.bytes / 1e6, done.seconds)  # fmt: skip
@@ -309,7 +340,7 @@ def _global_pieces(batch: Batch, jobs: int, cancel, client, names, workers) -> N
     job = plan.job
     lines = job.breaklines or job.soft_breaklines or job.clip is not None
     if job.tolerance and (lines or job.flatten is not None):
-        prepare_line_pieces(job, store)
+        prepare_line_pieces(job, store, names)
     pieces = wanted(plan.job)
     if not pieces:
         return

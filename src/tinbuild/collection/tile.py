@@ -60,7 +60,8 @@ class _Stop(Exception):
 
 class _Records(logging.Handler):
     """A tile's log records; those the batch says once for all its tiles (tagged
-    ``tinbuild_about``: the duplicates merged) are left out, their texts kept in ``dropped``."""
+    ``tinbuild_about``: the duplicates merged, the lines cut at the hull, the notes of reading
+    the line files) are left out, their texts kept in ``dropped``."""
 
     def __init__(self, into: list, level: int):
         super().__init__(level)
