@@ -26,8 +26,10 @@ from tiles_support import (
     boxes,
     files_of,
     fringe_points,
+    semaphores,
     split_las,
     triangles_of,
+    unlink_orphaned_semaphores,
     written,
 )
 
@@ -665,6 +667,7 @@ def test_a_batch_sigkilled_at_random_moments_resumes_to_the_clean_result(big, tm
     for trial, (lo, hi) in enumerate([(0.05, 0.45), (0.45, 0.9)]):  # early, late
         (tmp_path / f"t{trial}").mkdir()
         work = _copy(big, tmp_path / f"t{trial}")
+        before = semaphores()
         proc = _start(work, "-j", "2")
         wait = rng.uniform(lo, hi) * t_clean
         try:
@@ -673,6 +676,7 @@ def test_a_batch_sigkilled_at_random_moments_resumes_to_the_clean_result(big, tm
             os.killpg(proc.pid, signal.SIGKILL)
         _ended(proc, 60)
         assert _group_gone(proc.pid, 10.0)
+        unlink_orphaned_semaphores(before)
         proc = _start(work, "-j", "2", "--skip-existing")
         out, err = _ended(proc, 300)
         assert proc.returncode == 0, (trial, wait, err)

@@ -20,7 +20,15 @@ import pytest
 import rasterio
 
 from cli_support import run_cli
-from tiles_support import boxes, files_of, fringe_points, triangles_of, written
+from tiles_support import (
+    boxes,
+    files_of,
+    fringe_points,
+    semaphores,
+    triangles_of,
+    unlink_orphaned_semaphores,
+    written,
+)
 
 distributed = pytest.importorskip("distributed")
 
@@ -68,6 +76,7 @@ def users_cluster(tmp_path_factory):
     if not DASK.exists():
         pytest.skip(f"no dask command next to {sys.executable}")
     logs = tmp_path_factory.mktemp("dask_logs")
+    before = semaphores()
     address = f"tcp://127.0.0.1:{_free_port()}"
     port = address.rsplit(":", 1)[1]
     procs = {"scheduler": _start("scheduler", "--host", "127.0.0.1", "--port", port,
@@ -87,6 +96,9 @@ def users_cluster(tmp_path_factory):
             except ProcessLookupError:
                 pass
             p.wait(timeout=30)
+        for p in procs.values():
+            _group_gone(p.pid, 10.0)
+        unlink_orphaned_semaphores(before)  # (the SIGKILL left the nannies' in /dev/shm)
 
 
 @pytest.fixture(scope="module")

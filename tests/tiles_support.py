@@ -3,6 +3,7 @@ checks that put tile outputs back together (DEMs into the one grid, triangles in
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import shutil
 from pathlib import Path
@@ -200,3 +201,35 @@ def tiled_and_single(folder: Path, inputs, options: dict, tile_size: float, jobs
     cells = assert_same_dem(full[0], written(out / "d_*.tif"))
     triangles = assert_same_triangles(full[1], written(out / "t_*.gpkg"))
     return plan, batch, one, cells, triangles
+
+
+SHM = Path("/dev/shm")
+
+
+def semaphores() -> set:
+    """The named POSIX semaphores of multiprocessing on this machine (Linux: /dev/shm)."""
+    return {p.name for p in SHM.glob("sem.mp-*")} if SHM.is_dir() else set()
+
+
+def unlink_orphaned_semaphores(before: set) -> int:
+    """Unlink the semaphores that appeared since ``before`` and that no live process maps.
+
+    A batch's worker pool (and a Dask nanny's worker) is spawned, so its queues' semaphores
+    stay named until the multiprocessing resource tracker unlinks them; a SIGKILL of the whole
+    group kills the tracker too, and they stay in /dev/shm for good (22 for a killed -j 2
+    batch, 12 for a user-started Dask cluster torn down by SIGKILL). The test that did the
+    killing removes them (a system folder: tests leave nothing there); one that a live process
+    still maps is not touched."""
+    new = semaphores() - before
+    if not new:
+        return 0
+    mapped = set()
+    for maps in Path("/proc").glob("[0-9]*/maps"):
+        with contextlib.suppress(OSError):
+            mapped |= {name for name in new if name in maps.read_text()}
+    gone = 0
+    for name in new - mapped:
+        with contextlib.suppress(FileNotFoundError):
+            (SHM / name).unlink()
+            gone += 1
+    return gone
